@@ -1,0 +1,55 @@
+"""Small helpers shared by every ``from_dict``: table type, unknown keys, number fields."""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from .errors import ConfigError
+
+
+def require_table(data: Any, where: str) -> None:
+    """Raise unless ``data`` is a mapping (a TOML table)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where} must be a table, got {type(data).__name__} {data!r}")
+
+
+def check_keys(data: Mapping[str, Any], allowed: Iterable[str], where: str) -> None:
+    """Reject keys not in ``allowed``, with a "did you mean" hint."""
+    allowed = list(allowed)
+    for key in data:
+        if key not in allowed:
+            hint = difflib.get_close_matches(str(key), allowed, n=1)
+            extra = f"; did you mean {hint[0]!r}?" if hint else f"; accepted keys: {allowed}"
+            raise ConfigError(f"{where}: unknown key {key!r}{extra}")
+
+
+def number(value: Any, where: str, *, minimum: float | None = None, strict: bool = False,
+           integer: bool = False, unit: str = "") -> float:
+    """Return ``value`` as a finite number, checked against ``minimum``.
+
+    Parameters
+    ----------
+    strict
+        If True the value must be > ``minimum``, else ≥ ``minimum``.
+    integer
+        Require an integer (``int``, not ``bool``).
+    """
+    kind = "an integer" if integer else "a number"
+    ok_type = isinstance(value, int) if integer else isinstance(value, int | float)
+    if isinstance(value, bool) or not ok_type:
+        raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{where} must be finite, got {value!r}")
+    if minimum is not None and (value <= minimum if strict else value < minimum):
+        raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _range(minimum: float | None, strict: bool, unit: str) -> str:
+    if minimum is None:
+        return ""
+    op = ">" if strict else ">="
+    return f" {op} {minimum:g}{' ' + unit if unit else ''}"

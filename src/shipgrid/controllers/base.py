@@ -1,0 +1,128 @@
+"""The one controller interface (STYLE §3).
+
+A controller is called once per sample t_k with the measured state and the load forecast,
+and returns the inputs to hold on [t_k, t_k + t_s). Whatever it carries from one step to the
+next (warm start, previously applied input) is passed in and returned explicitly as
+``memory``; the controller object itself is immutable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..grid import Grid
+
+FloatArray = NDArray[np.float64]
+
+
+class Preview(str, Enum):
+    """What the controller knows of the future load."""
+
+    SCHEDULE = "schedule"
+    """The load schedule over the horizon (the paper's d(k+j))."""
+    HOLD = "hold"
+    """Only the present load, assumed to persist over the horizon."""
+
+
+class StepStatus(str, Enum):
+    """How a step's input was obtained."""
+
+    OK = "ok"
+    """The controller's own answer (for an NMPC: a converged solve)."""
+    FALLBACK_SHIFT = "fallback_shift"
+    """The solve failed; the shifted previous plan was applied."""
+    FALLBACK_DROOP = "fallback_droop"
+    """The solve failed and no plan was left; δV = 0 (droop only) was applied."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepStats:
+    """Per-step solver statistics.
+
+    Parameters
+    ----------
+    status
+        How the applied input was obtained.
+    solver_status
+        The solver's own return status (e.g. IPOPT's ``Solve_Succeeded``).
+    iterations
+        Solver iterations.
+    solve_time
+        Wall time of the solve (s).
+    objective
+        Optimal cost of the OCP.
+    slack
+        Largest soft-constraint violation over the horizon (V for the voltage band).
+    """
+
+    status: StepStatus = StepStatus.OK
+    solver_status: str = ""
+    iterations: int = 0
+    solve_time: float = 0.0
+    objective: float = float("nan")
+    slack: float = 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Action:
+    """A controller's answer at one sample.
+
+    Parameters
+    ----------
+    u
+        δV for every resistive unit (V), in ``grid.resistive`` order, held over the interval.
+    memory
+        What the controller needs at the next step; handed back to it unchanged.
+    stats
+        Solver statistics, or None for a controller without a solver.
+    """
+
+    u: FloatArray
+    memory: Any = None
+    stats: StepStats | None = None
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the simulator needs of a controller."""
+
+    @property
+    def name(self) -> str:
+        """Short name used in results (``primary``, ``nmpc-central``...)."""
+        ...
+
+    @property
+    def horizon(self) -> int:
+        """Number of future samples of load forecast the controller wants (≥ 1)."""
+        ...
+
+    @property
+    def preview(self) -> Preview:
+        """Whether the forecast is the schedule or the held present load."""
+        ...
+
+    def start(self, grid: Grid, x0: FloatArray, t0: float) -> Any:
+        """Return the initial memory for a run that starts at ``t0`` in state ``x0``."""
+        ...
+
+    def step(self, t: float, x: FloatArray, forecast: FloatArray, memory: Any) -> Action:
+        """Inputs for [t, t + t_s).
+
+        Parameters
+        ----------
+        t
+            Sample time t_k (s).
+        x
+            Measured plant state at t_k.
+        forecast
+            Loads [P_CPL, P_PPL] (W), shape ``(horizon, 2)``: row j is the mean load over
+            [t_k + j t_s, t_k + (j+1) t_s) (schedule) or the present load (hold).
+        memory
+            What the previous step returned (or :meth:`start`).
+        """
+        ...

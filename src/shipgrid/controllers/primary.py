@@ -1,0 +1,32 @@
+"""Primary (droop-only) control: δV = 0, the paper's baseline."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..grid import Grid
+from .base import Action, FloatArray, Preview
+
+
+@dataclass(frozen=True)
+class PrimaryControl:
+    """Droop only: every restoration signal δV_i is zero.
+
+    The units follow their droop laws I_i = (V_ref − Vo)/R_i in steady state, so the bus sits
+    below V_ref by R_th·I_total.
+    """
+
+    n_inputs: int
+
+    name: str = "primary"
+    horizon: int = 1
+    preview: Preview = Preview.HOLD
+
+    def start(self, grid: Grid, x0: FloatArray, t0: float) -> Any:
+        return None
+
+    def step(self, t: float, x: FloatArray, forecast: FloatArray, memory: Any) -> Action:
+        return Action(u=np.zeros(self.n_inputs), memory=None, stats=None)

@@ -1,0 +1,245 @@
+"""Grid description: the units on the MVDC bus and the bus itself (SPEC §1).
+
+A :class:`Grid` is a frozen, validated description. It holds no dynamics; the equations
+live in :mod:`shipgrid.model`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+from .config_check import check_keys, number, require_table
+from .errors import ConfigError
+
+
+class UnitKind(str, Enum):
+    """Kind of a source on the bus and the droop law that governs it."""
+
+    GENERATOR = "generator"
+    """Gas-turbine generator with resistive (virtual-resistance) droop."""
+    BATTERY = "battery"
+    """Battery energy storage with resistive droop."""
+    SUPERCAPACITOR = "supercapacitor"
+    """Supercapacitor with capacitive droop (series virtual capacitor C)."""
+
+    @property
+    def resistive(self) -> bool:
+        """True for the kinds whose droop is resistive and that take a δV input."""
+        return self is not UnitKind.SUPERCAPACITOR
+
+    @classmethod
+    def parse(cls, value: Any, where: str) -> UnitKind:
+        """Return the kind named by ``value`` or raise a :class:`ConfigError`."""
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            accepted = ", ".join(k.value for k in cls)
+            raise ConfigError(f"{where}: kind must be one of {accepted}, got {value!r}") from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Unit:
+    """One source on the bus.
+
+    Parameters
+    ----------
+    name
+        Unique name, used in result columns (``I_<name>``, ``P_<name>``).
+    kind
+        Generator, battery (both resistive droop) or supercapacitor (capacitive droop).
+    R
+        Droop resistance R (Ω). In steady state a resistive unit delivers
+        I = (V_ref + δV − Vo)/R.
+    L
+        Branch inductance L (H).
+    C
+        Droop capacitance C (F), supercapacitors only.
+    psi
+        Economic weight ψ of the cost term ψ·I² (1/(A²·s) in the operating cost).
+    I_max
+        Current rating (A): the NMPC keeps |I| ≤ I_max (generators 0 ≤ I ≤ I_max).
+    """
+
+    name: str
+    kind: UnitKind
+    R: float
+    L: float
+    C: float | None = None
+    psi: float = 0.0
+    I_max: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise ConfigError(
+                f"unit name must be a non-empty identifier (letters, digits, _), got {self.name!r}"
+            )
+        where = f"unit {self.name}"
+        object.__setattr__(self, "kind", UnitKind.parse(self.kind, where))
+        pos = {"minimum": 0.0, "strict": True}
+        object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", **pos))
+        object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", **pos))
+        if self.kind is UnitKind.SUPERCAPACITOR:
+            if self.C is None:
+                raise ConfigError(f"C of {where} (a supercapacitor) is required, in F")
+            object.__setattr__(self, "C", number(self.C, f"C of {where}", unit="F", **pos))
+        elif self.C is not None:
+            raise ConfigError(
+                f"C of {where} is only defined for supercapacitors; "
+                f"a {self.kind.value} has resistive droop, got C={self.C!r}"
+            )
+        object.__setattr__(self, "psi", number(self.psi, f"psi of {where}", minimum=0.0))
+        if not (isinstance(self.I_max, float) and self.I_max == math.inf):
+            object.__setattr__(self, "I_max",
+                               number(self.I_max, f"I_max of {where}", unit="A", **pos))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form, as written in a scenario TOML ``[[grid.units]]`` table."""
+        d: dict[str, Any] = {"name": self.name, "kind": self.kind.value, "R": self.R, "L": self.L}
+        if self.C is not None:
+            d["C"] = self.C
+        d["psi"] = self.psi
+        if math.isfinite(self.I_max):
+            d["I_max"] = self.I_max
+        return d
+
+
+UNIT_FIELDS = ("name", "kind", "R", "L", "C", "psi", "I_max")
+GRID_FIELDS = ("V_ref", "C_eq", "units")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Grid:
+    """The MVDC bus and its units.
+
+    Parameters
+    ----------
+    units
+        The sources, in the order they appear in the state vector. Resistive units (generators,
+        batteries) come first in the state, then supercapacitor currents, then SC voltages,
+        whatever order they are given in.
+    C_eq
+        Equivalent bus capacitance C_eq (F).
+    V_ref
+        Reference (set-point) bus voltage V_ref = V_SP (V).
+    """
+
+    units: tuple[Unit, ...]
+    C_eq: float = 0.01
+    V_ref: float = 6000.0
+
+    def __post_init__(self) -> None:
+        units = tuple(self.units)
+        if not units:
+            raise ConfigError("grid.units must list at least one unit, got none")
+        for u in units:
+            if not isinstance(u, Unit):
+                raise ConfigError(f"grid.units entries must be Unit objects, got {u!r}")
+        names = [u.name for u in units]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"grid.units: unit names must be unique, got duplicates {dup}")
+        if not any(u.kind.resistive for u in units):
+            raise ConfigError(
+                "grid.units must contain at least one generator or battery (resistive droop); "
+                "supercapacitors alone cannot hold a DC bus voltage in steady state"
+            )
+        object.__setattr__(self, "units", units)
+        object.__setattr__(self, "C_eq", number(self.C_eq, "grid.C_eq", minimum=0.0, strict=True,
+                                                 unit="F"))
+        object.__setattr__(self, "V_ref", number(self.V_ref, "grid.V_ref", minimum=0.0, strict=True,
+                                                  unit="V"))
+
+    # ---- views -------------------------------------------------------------------------
+    @property
+    def resistive(self) -> tuple[Unit, ...]:
+        """Generators and batteries, in state order (these take the δV inputs)."""
+        return tuple(u for u in self.units if u.kind.resistive)
+
+    @property
+    def supercaps(self) -> tuple[Unit, ...]:
+        """Supercapacitors, in state order."""
+        return tuple(u for u in self.units if not u.kind.resistive)
+
+    @property
+    def ordered_units(self) -> tuple[Unit, ...]:
+        """All units in state order: resistive first, then supercapacitors."""
+        return self.resistive + self.supercaps
+
+    def unit(self, name: str) -> Unit:
+        """Return the unit called ``name`` or raise a ConfigError listing the names."""
+        for u in self.units:
+            if u.name == name:
+                return u
+        raise ConfigError(f"no unit named {name!r}; the grid has {[u.name for u in self.units]}")
+
+    @property
+    def thevenin_resistance(self) -> float:
+        """R_th = 1 / Σ_i 1/R_i over the resistive units (Ω)."""
+        return 1.0 / sum(1.0 / u.R for u in self.resistive)
+
+    def without(self, name: str) -> Grid:
+        """The grid with unit ``name`` removed (a unit trip)."""
+        self.unit(name)
+        return Grid(units=tuple(u for u in self.units if u.name != name),
+                    C_eq=self.C_eq, V_ref=self.V_ref)
+
+    # ---- (de)serialisation -------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form, as written in a scenario TOML ``[grid]`` table."""
+        return {"V_ref": self.V_ref, "C_eq": self.C_eq,
+                "units": [u.to_dict() for u in self.units]}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "grid") -> Grid:
+        """Build a grid from its dict form, rejecting unknown keys with a hint."""
+        require_table(data, where)
+        check_keys(data, GRID_FIELDS, where)
+        raw_units = data.get("units")
+        if not isinstance(raw_units, list) or not raw_units:
+            raise ConfigError(f"{where}.units must be a non-empty list of unit tables, "
+                              f"got {raw_units!r}")
+        units = []
+        for i, ud in enumerate(raw_units):
+            uw = f"{where}.units[{i}]"
+            require_table(ud, uw)
+            check_keys(ud, UNIT_FIELDS, uw)
+            for req in ("name", "kind", "R", "L"):
+                if req not in ud:
+                    raise ConfigError(f"{uw}: missing required field {req!r}")
+            units.append(Unit(**ud))
+        kw = {k: data[k] for k in ("V_ref", "C_eq") if k in data}
+        return cls(units=tuple(units), **kw)
+
+
+def paper_grid() -> Grid:
+    """The ship of the paper (SPEC §1, paper Table I).
+
+    Current ratings are not in the paper. **Assumption:** generators 4000 A (24 MW at 6 kV),
+    batteries 1500 A (9 MW), supercapacitors 3000 A (18 MW): each comfortably above what the
+    unit carries on the ``paper`` profile, so they bound the optimiser without shaping the
+    reproduced result.
+    """
+    G, B, S = UnitKind.GENERATOR, UnitKind.BATTERY, UnitKind.SUPERCAPACITOR
+    return Grid(
+        units=(
+            Unit(name="SGa", kind=G, R=0.05, L=0.001, psi=0.002, I_max=4000.0),
+            Unit(name="SGb", kind=G, R=0.10, L=0.001, psi=0.002, I_max=4000.0),
+            Unit(name="Ba", kind=B, R=0.225, L=0.0008, psi=0.005, I_max=1500.0),
+            Unit(name="Bb", kind=B, R=0.45, L=0.0008, psi=0.005, I_max=1500.0),
+            Unit(name="SCa", kind=S, R=0.05, L=0.0004, C=5.0, psi=0.005, I_max=3000.0),
+            Unit(name="SCb", kind=S, R=0.05, L=0.0004, C=10.0, psi=0.005, I_max=3000.0),
+        ),
+        C_eq=0.01,
+        V_ref=6000.0,
+    )
+
+
+def names(units: Iterable[Unit]) -> list[str]:
+    """The names of ``units``, in order."""
+    return [u.name for u in units]

@@ -1,0 +1,189 @@
+"""The metrics of SPEC §4, computed from a :class:`~shipgrid.results.SimulationResult`.
+
+All time-based metrics use the samples t_k = k·t_s (resolution t_s) so that runs under
+different controllers are measured alike.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .grid import UnitKind
+from .results import FloatArray, SimulationResult
+
+RECOVERY_BAND = 0.001
+"""Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (SPEC §4)."""
+SETTLING_BAND = 0.02
+"""Unit power settled: within 2 % of its final value (SPEC §4)."""
+SETTLING_FLOOR_W = 1e3
+"""Smallest settling band (W), so that a unit whose final power is ~0 has a finite band."""
+SC_RETURN_W = 0.05e6
+"""Supercapacitors returned: |P_SC| < 0.05 MW (SC return time of SPEC §4)."""
+SHARING_WINDOW = 1.0
+"""Steady-state sharing ratios: mean over the last 1 s before an event (SPEC §4)."""
+
+
+def voltage_mape(result: SimulationResult) -> float:
+    """Voltage MAPE, paper eq. 8: (1/N) Σ_{k=1..N} |Vo(k) − V_ref| / V_ref × 100 (%)."""
+    v = result.Vo[1:]
+    return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
+
+
+def _stays_after(t: FloatArray, ok: FloatArray) -> float | None:
+    """First time from which ``ok`` holds through the end of ``t``; None if it never does."""
+    if not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return float(t[0] if bad.size == 0 else t[bad[-1] + 1])
+
+
+def event_windows(result: SimulationResult, events: Sequence[float]
+                  ) -> list[tuple[float, float, np.ndarray]]:
+    """(event time, end of its window, sample indices in [event, end]) for each event."""
+    t = result.t
+    ends = [*events[1:], float(t[-1])]
+    out = []
+    for e, end in zip(events, ends, strict=True):
+        idx = np.flatnonzero((t >= e - 1e-9) & (t <= end + 1e-9))
+        if idx.size >= 2:
+            out.append((e, end, idx))
+    return out
+
+
+def _since(t: float | None, event: float) -> float | None:
+    """t − event, rounded to 1 ns to drop the round-off of k·t_s; None stays None."""
+    return None if t is None else round(t - event, 9)
+
+
+def _per_event(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
+    t, vo, p = result.t, result.Vo, result.powers
+    v_ref = result.grid.V_ref
+    res_cols = [i for i, u in enumerate(result.grid.ordered_units) if u.kind.resistive]
+    sc_cols = [i for i, u in enumerate(result.grid.ordered_units) if not u.kind.resistive]
+    rows = []
+    for e, end, idx in event_windows(result, events):
+        tw = t[idx]
+        rec = _stays_after(tw, np.abs(vo[idx] - v_ref) < RECOVERY_BAND * v_ref)
+        settle = []
+        for c in res_cols:
+            final = p[idx[-1], c]
+            band = max(SETTLING_BAND * abs(final), SETTLING_FLOOR_W)
+            settle.append(_stays_after(tw, np.abs(p[idx, c] - final) <= band))
+        sc_ret = (_stays_after(tw, np.all(np.abs(p[np.ix_(idx, sc_cols)]) < SC_RETURN_W, 1))
+                  if sc_cols else e)
+        rows.append({
+            "time": e,
+            "window_end": end,
+            "recovery_time": _since(rec, e),
+            "power_settling_time": (None if any(s is None for s in settle)
+                                    else _since(max(settle), e)),
+            "sc_return_time": _since(sc_ret, e),
+        })
+    return {"events": rows}
+
+
+def _mean_defined(values: list[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return float(np.mean(vals)) if vals else None
+
+
+def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
+    """Steady-state ratios P_first/P_other within each resistive kind (e.g. SGa/SGb, Ba/Bb).
+
+    Each ratio is the mean over the last :data:`SHARING_WINDOW` seconds before an event (and
+    before the end of the run), over the windows where the previous event lies at least that
+    far back (a steady window). Returns the per-window values and their mean.
+    """
+    t, p = result.t, result.powers
+    units = result.grid.ordered_units
+    pairs = []
+    for kind in (UnitKind.GENERATOR, UnitKind.BATTERY):
+        cols = [i for i, u in enumerate(units) if u.kind is kind]
+        pairs += [(cols[0], c) for c in cols[1:]]
+    ends = [*events, float(t[-1]) + result.t_s]
+    starts = [0.0, *events]
+    windows = []
+    for s, e in zip(starts, ends, strict=True):
+        if e - s < SHARING_WINDOW - 1e-9:
+            continue
+        idx = np.flatnonzero((t >= e - SHARING_WINDOW - 1e-9) & (t < e - 1e-9))
+        if idx.size == 0:
+            continue
+        windows.append((e, {f"{units[a].name}/{units[b].name}":
+                            float(np.mean(p[idx, a]) / np.mean(p[idx, b])) for a, b in pairs}))
+    names = [f"{units[a].name}/{units[b].name}" for a, b in pairs]
+    mean = {n: float(np.mean([w[n] for _, w in windows])) for n in names} if windows else {}
+    return {"sharing_ratio": mean,
+            "sharing_ratio_windows": [{"before": min(e, float(t[-1])), **w} for e, w in windows]}
+
+
+def solver_metrics(result: SimulationResult) -> dict[str, Any]:
+    """Per-step solve time (median, p95, max, in ms), iterations, failures and fallbacks."""
+    if not result.stats:
+        return {"solve_time_ms": {"median": 0.0, "p95": 0.0, "max": 0.0},
+                "iterations": {"mean": 0.0, "max": 0}, "solver_failures": 0,
+                "fallbacks": {}}
+    times = np.array([s.solve_time for s in result.stats]) * 1e3
+    iters = np.array([s.iterations for s in result.stats])
+    counts = result.status_counts()
+    fallbacks = {k: v for k, v in counts.items() if k != "ok"}
+    return {
+        "solve_time_ms": {"median": float(np.median(times)),
+                          "p95": float(np.percentile(times, 95)), "max": float(times.max())},
+        "iterations": {"mean": float(iters.mean()), "max": int(iters.max())},
+        "solver_failures": int(sum(fallbacks.values())),
+        "fallbacks": fallbacks,
+        "max_slack_V": float(max(s.slack for s in result.stats)),
+    }
+
+
+def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
+    """Every metric of SPEC §4 for one run.
+
+    Parameters
+    ----------
+    result
+        The run.
+    events
+        Load-event times (the profile's breakpoints inside the run).
+
+    Returns
+    -------
+    dict
+        ``voltage_mape_pct``, ``Vo_min``, ``Vo_max``, ``time_outside_1pct_s``,
+        ``time_outside_4pct_s``, per-event recovery / settling / SC return times and their
+        means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics.
+    """
+    v_ref = result.grid.V_ref
+    dev = np.abs(result.Vo[1:] - v_ref) / v_ref
+    events = [e for e in events if result.t[0] < e < result.t[-1]]
+    per_event = _per_event(result, events)
+    rows = per_event["events"]
+    out: dict[str, Any] = {
+        "voltage_mape_pct": voltage_mape(result),
+        "Vo_min": float(result.Vo.min()),
+        "Vo_max": float(result.Vo.max()),
+        "time_outside_1pct_s": float(np.count_nonzero(dev > 0.01) * result.t_s),
+        "time_outside_4pct_s": float(np.count_nonzero(dev > 0.04) * result.t_s),
+        "recovery_time_mean_s": _mean_defined([r["recovery_time"] for r in rows]),
+        "events_not_recovered": sum(1 for r in rows if r["recovery_time"] is None),
+        "power_settling_time_mean_s": _mean_defined([r["power_settling_time"] for r in rows]),
+        "sc_return_time_mean_s": _mean_defined([r["sc_return_time"] for r in rows]),
+        **sharing_ratios(result, events),
+        "power_balance_max_W": float(np.max(np.abs(result.balance))) if result.n_steps else 0.0,
+        "operating_cost": float(np.sum(result.cost)),
+        **solver_metrics(result),
+        **per_event,
+    }
+    return out
+
+
+def saving_pct(cost: float, reference: float) -> float:
+    """Operating-cost saving of a run against a reference run: (1 − cost/reference) × 100."""
+    if reference == 0 or not math.isfinite(reference):
+        return float("nan")
+    return (1.0 - cost / reference) * 100.0

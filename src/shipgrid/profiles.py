@@ -1,0 +1,396 @@
+"""Load profiles: P_CPL(t) and P_PPL(t) built from steps, pulses, pulse trains, ramps,
+piecewise tables (CSV) and sums of these (SPEC §3).
+
+Every signal is piecewise affine in time and right-continuous: at a breakpoint it takes the
+value that holds just after it. Every profile exposes its breakpoints, so the simulator can
+restart its integrator exactly there.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .config_check import check_keys, number, require_table
+from .errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Signal:
+    """Base class of a scalar, piecewise-affine, right-continuous load signal (W)."""
+
+    kind: ClassVar[str] = ""
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """Signal value at ``t`` (right-hand limit at breakpoints)."""
+        raise NotImplementedError
+
+    def slope(self, t: ArrayLike) -> FloatArray:
+        """Right derivative at ``t`` (W/s); non-zero only inside ramps and linear tables."""
+        return np.zeros_like(np.asarray(t, dtype=float))
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times at which the value or the slope changes."""
+        return ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Dict form ``{"kind": ..., fields...}`` as in a scenario TOML."""
+        d: dict[str, Any] = {"kind": self.kind}
+        for k, v in self.__dict__.items():
+            d[k] = list(v) if isinstance(v, tuple) else v
+        return d
+
+
+def _window(t: ArrayLike, start: float, stop: float) -> FloatArray:
+    t = np.asarray(t, dtype=float)
+    return ((t >= start) & (t < stop)).astype(float)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Constant(Signal):
+    """P(t) = value for all t."""
+
+    kind: ClassVar[str] = "constant"
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        return np.full_like(np.asarray(t, dtype=float), self.value_W)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Step(Signal):
+    """P(t) = value · H(t − time), H the right-continuous unit step."""
+
+    kind: ClassVar[str] = "step"
+    time: float
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        return self.value_W * _window(t, self.time, math.inf)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        return (self.time,)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pulse(Signal):
+    """Rectangular pulse: P(t) = value on [start, start + duration), 0 elsewhere."""
+
+    kind: ClassVar[str] = "pulse"
+    start: float
+    duration: float
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        return self.value_W * _window(t, self.start, self.start + self.duration)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        return (self.start, self.start + self.duration)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PulseTrain(Signal):
+    """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s,
+    the first starting at ``start``."""
+
+    kind: ClassVar[str] = "pulse_train"
+    start: float
+    on: float
+    off: float
+    count: int
+    value_W: float
+
+    def _pulses(self) -> list[Pulse]:
+        period = self.on + self.off
+        return [Pulse(start=self.start + n * period, duration=self.on, value_W=self.value_W)
+                for n in range(self.count)]
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        t = np.asarray(t, dtype=float)
+        return sum((p.value(t) for p in self._pulses()), np.zeros_like(t))
+
+    def breakpoints(self) -> tuple[float, ...]:
+        return tuple(b for p in self._pulses() for b in p.breakpoints())
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ramp(Signal):
+    """Linear ramp: 0 before ``start``, rising linearly to ``value`` at ``end``, held after."""
+
+    kind: ClassVar[str] = "ramp"
+    start: float
+    end: float
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        t = np.asarray(t, dtype=float)
+        frac = np.clip((t - self.start) / (self.end - self.start), 0.0, 1.0)
+        return self.value_W * frac
+
+    def slope(self, t: ArrayLike) -> FloatArray:
+        return self.value_W / (self.end - self.start) * _window(t, self.start, self.end)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        return (self.start, self.end)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Table(Signal):
+    """Tabulated signal: ``values`` at ``times``, held (``interpolation="hold"``) or linearly
+    interpolated (``"linear"``) in between; the first value before, the last value after."""
+
+    kind: ClassVar[str] = "table"
+    times: tuple[float, ...]
+    values: tuple[float, ...]
+    interpolation: str = "hold"
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        t = np.asarray(t, dtype=float)
+        ts, vs = np.asarray(self.times), np.asarray(self.values)
+        if self.interpolation == "linear":
+            return np.interp(t, ts, vs)
+        idx = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
+        return vs[idx]
+
+    def slope(self, t: ArrayLike) -> FloatArray:
+        t = np.asarray(t, dtype=float)
+        if self.interpolation != "linear" or len(self.times) < 2:
+            return np.zeros_like(t)
+        ts, vs = np.asarray(self.times), np.asarray(self.values)
+        slopes = np.append(np.diff(vs) / np.diff(ts), 0.0)
+        idx = np.searchsorted(ts, t, side="right") - 1
+        return np.where(idx < 0, 0.0, slopes[np.clip(idx, 0, len(ts) - 1)])
+
+    def breakpoints(self) -> tuple[float, ...]:
+        return tuple(self.times)
+
+
+SIGNAL_KINDS: dict[str, type[Signal]] = {
+    c.kind: c for c in (Constant, Step, Pulse, PulseTrain, Ramp, Table)
+}
+# In TOML the height is written ``value`` (W); in Python it is ``value_W`` so it cannot
+# shadow the method ``value(t)``.
+_TOML_NAME = {"value_W": "value"}
+
+
+def _signal_fields(cls: type[Signal]) -> list[str]:
+    return [_TOML_NAME.get(f, f) for f in cls.__dataclass_fields__]
+
+
+def _check_signal(sig: Signal, where: str) -> None:
+    """Validate the numbers of one signal."""
+    for name, v in sig.__dict__.items():
+        fname = _TOML_NAME.get(name, name)
+        if name == "count":
+            number(v, f"{where}.{fname}", minimum=1, integer=True)
+        elif name in ("duration", "on", "off"):
+            number(v, f"{where}.{fname}", minimum=0.0, strict=name != "off", unit="s")
+        elif name in ("times", "values"):
+            if not isinstance(v, tuple) or not v:
+                raise ConfigError(f"{where}.{fname} must be a non-empty list of numbers, got {v!r}")
+            for i, e in enumerate(v):
+                number(e, f"{where}.{fname}[{i}]")
+        elif name == "interpolation":
+            if v not in ("hold", "linear"):
+                raise ConfigError(f"{where}.interpolation must be 'hold' or 'linear', got {v!r}")
+        else:
+            number(v, f"{where}.{fname}")
+    if isinstance(sig, Ramp) and not sig.end > sig.start:
+        raise ConfigError(f"{where}: ramp end must be > start, got start={sig.start}, "
+                          f"end={sig.end}")
+    if isinstance(sig, Table):
+        if len(sig.times) != len(sig.values):
+            raise ConfigError(f"{where}: times and values must have the same length, got "
+                              f"{len(sig.times)} and {len(sig.values)}")
+        if any(b <= a for a, b in zip(sig.times, sig.times[1:], strict=False)):
+            raise ConfigError(f"{where}.times must be strictly increasing, got {list(sig.times)}")
+
+
+def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
+    """Build one signal from its TOML table (``kind`` plus that kind's fields)."""
+    require_table(data, where)
+    kind = data.get("kind")
+    if kind not in SIGNAL_KINDS:
+        raise ConfigError(f"{where}.kind must be one of {sorted(SIGNAL_KINDS)}, got {kind!r}")
+    cls = SIGNAL_KINDS[kind]
+    fields = _signal_fields(cls)
+    check_keys(data, ["kind", *fields], where)
+    missing = [f for f in fields if f not in data and f != "interpolation"]
+    if missing:
+        raise ConfigError(f"{where}: a {kind} signal needs {missing}")
+    kw = {}
+    for f, v in data.items():
+        if f == "kind":
+            continue
+        py = "value_W" if f == "value" else f
+        kw[py] = tuple(v) if isinstance(v, list) else v
+    sig = cls(**kw)
+    _check_signal(sig, where)
+    return sig
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoadProfile:
+    """The two load channels, each a sum of signals: d(t) = [P_CPL(t), P_PPL(t)] (W).
+
+    Parameters
+    ----------
+    cpl, ppl
+        Signals summed into the constant-power load and the pulsed-power load.
+    source
+        Where the profile came from (a built-in name or a CSV path), for the record.
+    """
+
+    cpl: tuple[Signal, ...] = ()
+    ppl: tuple[Signal, ...] = ()
+    source: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cpl", tuple(self.cpl))
+        object.__setattr__(self, "ppl", tuple(self.ppl))
+
+    @staticmethod
+    def _sum(signals: Sequence[Signal], t: FloatArray, slope: bool) -> FloatArray:
+        out = np.zeros_like(t)
+        for s in signals:
+            out = out + (s.slope(t) if slope else s.value(t))
+        return out
+
+    def loads(self, t: ArrayLike) -> FloatArray:
+        """[P_CPL, P_PPL] at ``t``: shape ``(*t.shape, 2)``, right-hand limit at breakpoints."""
+        t = np.asarray(t, dtype=float)
+        return np.stack([self._sum(self.cpl, t, False), self._sum(self.ppl, t, False)], -1)
+
+    def slopes(self, t: ArrayLike) -> FloatArray:
+        """Right derivative of :meth:`loads` (W/s), same shape."""
+        t = np.asarray(t, dtype=float)
+        return np.stack([self._sum(self.cpl, t, True), self._sum(self.ppl, t, True)], -1)
+
+    def total(self, t: ArrayLike) -> FloatArray:
+        """P_CPL + P_PPL at ``t``."""
+        return self.loads(t).sum(-1)
+
+    def breakpoints(self, t0: float = -math.inf, t1: float = math.inf) -> tuple[float, ...]:
+        """Sorted distinct breakpoints strictly inside (t0, t1)."""
+        pts = {b for s in (*self.cpl, *self.ppl) for b in s.breakpoints()}
+        return tuple(sorted(b for b in pts if t0 < b < t1))
+
+    def affine(self, a: float, b: float) -> tuple[FloatArray, FloatArray]:
+        """(d(a⁺), ḋ) on an interval [a, b] that contains no breakpoint inside.
+
+        Evaluated at the midpoint, so that floating-point round-off at a or b cannot pick the
+        value of the neighbouring segment.
+        """
+        mid = 0.5 * (a + b)
+        slope = self.slopes(mid)
+        return self.loads(mid) - slope * (mid - a), slope
+
+    def mean(self, a: float, b: float) -> FloatArray:
+        """Mean of [P_CPL, P_PPL] over [a, b] (exact for piecewise-affine signals)."""
+        edges = [a, *self.breakpoints(a, b), b]
+        total = np.zeros(2)
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            total += self.loads(0.5 * (lo + hi)) * (hi - lo)
+        return total / (b - a)
+
+    # ---- (de)serialisation -------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """TOML form: ``{"cpl": [signal...], "ppl": [signal...]}``."""
+        def conv(s: Signal) -> dict[str, Any]:
+            return {_TOML_NAME.get(k, k): v for k, v in s.to_dict().items()}
+        return {"cpl": [conv(s) for s in self.cpl], "ppl": [conv(s) for s in self.ppl]}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "profile",
+                  base_dir: Path | None = None) -> LoadProfile:
+        """Build from a TOML ``[profile]`` table: either ``cpl``/``ppl`` signal lists, or
+        ``csv = "path"`` (relative to ``base_dir``) with an optional ``interpolation``."""
+        require_table(data, where)
+        check_keys(data, ["cpl", "ppl", "csv", "interpolation"], where)
+        if "csv" in data:
+            if "cpl" in data or "ppl" in data:
+                raise ConfigError(f"{where}: give either csv or cpl/ppl signal lists, not both")
+            path = data["csv"]
+            if not isinstance(path, str):
+                raise ConfigError(f"{where}.csv must be a file path string, got {path!r}")
+            p = Path(path)
+            if base_dir is not None and not p.is_absolute():
+                p = base_dir / p
+            return cls.from_csv(p, interpolation=data.get("interpolation", "hold"))
+        if "interpolation" in data:
+            raise ConfigError(f"{where}.interpolation applies only with csv")
+        chans = {}
+        for ch in ("cpl", "ppl"):
+            raw = data.get(ch, [])
+            if not isinstance(raw, list):
+                raise ConfigError(f"{where}.{ch} must be a list of signal tables, got {raw!r}")
+            chans[ch] = tuple(signal_from_dict(s, f"{where}.{ch}[{i}]") for i, s in enumerate(raw))
+        return cls(**chans)
+
+    @classmethod
+    def from_csv(cls, path: str | Path, interpolation: str = "hold") -> LoadProfile:
+        """Read a CSV with header ``t,P_CPL,P_PPL`` (s, W, W).
+
+        Rows must have strictly increasing t. Between rows the loads are held
+        (``"hold"``, a staircase) or interpolated linearly (``"linear"``).
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"profile.csv: file not found: {p}")
+        times: list[float] = []
+        cols: list[list[float]] = [[], []]
+        with p.open(newline="") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            if header != ["t", "P_CPL", "P_PPL"]:
+                raise ConfigError(f"{p}:1: header must be t,P_CPL,P_PPL, got {','.join(header)}")
+            for line, row in enumerate(reader, start=2):
+                if not row or all(not c.strip() for c in row):
+                    continue
+                if len(row) != 3:
+                    raise ConfigError(f"{p}:{line}: expected 3 columns t,P_CPL,P_PPL, "
+                                      f"got {len(row)}")
+                try:
+                    vals = [float(c) for c in row]
+                except ValueError:
+                    raise ConfigError(f"{p}:{line}: values must be numbers, got {row}") from None
+                if not all(math.isfinite(v) for v in vals):
+                    raise ConfigError(f"{p}:{line}: values must be finite, got {row}")
+                if times and vals[0] <= times[-1]:
+                    raise ConfigError(f"{p}:{line}: t must be strictly increasing, "
+                                      f"got {vals[0]} after {times[-1]}")
+                times.append(vals[0])
+                cols[0].append(vals[1])
+                cols[1].append(vals[2])
+        if not times:
+            raise ConfigError(f"{p}: no data rows")
+        if interpolation not in ("hold", "linear"):
+            raise ConfigError(f"profile.interpolation must be 'hold' or 'linear', "
+                              f"got {interpolation!r}")
+        tt = tuple(times)
+        return cls(cpl=(Table(times=tt, values=tuple(cols[0]), interpolation=interpolation),),
+                   ppl=(Table(times=tt, values=tuple(cols[1]), interpolation=interpolation),),
+                   source=str(p))
+
+
+def paper_profile() -> LoadProfile:
+    """The built-in ``paper`` profile (SPEC §3).
+
+    P_CPL: 18 MW on 0–8 s, 24 MW on 8–16 s, 20 MW on 16–20 s.
+    P_PPL: one 8 MW pulse on 4.0–6.0 s, and four 8 MW pulses of 0.25 s every 0.5 s from 12 s.
+    """
+    return LoadProfile(
+        cpl=(Table(times=(0.0, 8.0, 16.0), values=(18e6, 24e6, 20e6)),),
+        ppl=(Pulse(start=4.0, duration=2.0, value_W=8e6),
+             PulseTrain(start=12.0, on=0.25, off=0.25, count=4, value_W=8e6)),
+        source="paper",
+    )

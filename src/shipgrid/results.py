@@ -1,0 +1,180 @@
+"""The immutable result of a closed-loop simulation, with named signals and units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .controllers.base import StepStats, StepStatus
+from .grid import Grid
+from .model import GridModel
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class DenseOutput:
+    """Plant trajectory at a finer step than t_s, for plots of fast transients.
+
+    Attributes
+    ----------
+    t
+        Times (s).
+    x
+        States, shape ``(len(t), nx)``.
+    u
+        Input held at each time, shape ``(len(t), nu)`` (the one applied on the interval that
+        contains it).
+    loads
+        [P_CPL, P_PPL] (W) at each time (right-hand limit).
+    """
+
+    t: FloatArray
+    x: FloatArray
+    u: FloatArray
+    loads: FloatArray
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationResult:
+    """One closed-loop run, sampled at t_k = k·t_s, k = 0..N.
+
+    Attributes
+    ----------
+    grid
+        The plant's grid.
+    controller
+        Name of the controller.
+    t_s
+        Sampling interval (s).
+    t
+        Sample instants, shape ``(N+1,)``.
+    x
+        Plant state at each sample, shape ``(N+1, nx)``.
+    u
+        Input δV (V) applied on [t_k, t_k+1), shape ``(N, nu)``.
+    loads
+        [P_CPL, P_PPL] (W) holding just after t_k, shape ``(N+1, 2)``.
+    cost
+        ∫ Σ_k ψ_k I_k² dt over each interval (exact quadrature of the plant), shape ``(N,)``.
+    balance
+        Energy-balance residual of each interval,
+        [Δ(½ C_eq Vo²) − ∫ (Σ_k P_k − P_load) dt] / t_s (W), shape ``(N,)``.
+    stats
+        Solver statistics per step (empty for controllers without a solver).
+    dense
+        Finer-step trajectory, if requested.
+    complete
+        False if the run ended early (collapse, interruption); the arrays then hold what was
+        computed.
+    message
+        Why the run ended.
+    """
+
+    grid: Grid
+    controller: str
+    t_s: float
+    t: FloatArray
+    x: FloatArray
+    u: FloatArray
+    loads: FloatArray
+    cost: FloatArray
+    balance: FloatArray
+    stats: tuple[StepStats, ...] = ()
+    dense: DenseOutput | None = None
+    complete: bool = True
+    message: str = "completed"
+    info: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @cached_property
+    def model(self) -> GridModel:
+        """The model of the plant's grid."""
+        return GridModel(self.grid)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control intervals simulated."""
+        return len(self.t) - 1
+
+    @property
+    def Vo(self) -> FloatArray:  # noqa: N802 - the paper's symbol
+        """Bus voltage Vo (V) at each sample."""
+        return self.x[:, 0]
+
+    @cached_property
+    def currents(self) -> FloatArray:
+        """Unit currents (A), shape ``(N+1, n_units)``, in ``grid.ordered_units`` order."""
+        return self.x[:, self.model.current_slice]
+
+    @cached_property
+    def powers(self) -> FloatArray:
+        """Unit powers P_k = Vo·I_k (W), shape ``(N+1, n_units)``."""
+        return self.currents * self.Vo[:, None]
+
+    @property
+    def unit_names(self) -> list[str]:
+        """Unit names in the column order of :attr:`currents` and :attr:`powers`."""
+        return [u.name for u in self.grid.ordered_units]
+
+    @cached_property
+    def signal_units(self) -> dict[str, str]:
+        """Column name → physical unit, for every column of :meth:`to_pandas`."""
+        return {name: unit for name, unit, _ in self._columns_meta()}
+
+    def _columns_meta(self) -> list[tuple[str, str, str]]:
+        g = self.grid
+        cols = [("t", "s", "time"), ("Vo", "V", "bus voltage")]
+        cols += [(f"I_{u.name}", "A", f"current of {u.name}") for u in g.ordered_units]
+        cols += [(f"P_{u.name}", "W", f"power of {u.name}") for u in g.ordered_units]
+        cols += [(f"Vc_{u.name}", "V", f"droop-capacitor voltage of {u.name}")
+                 for u in g.supercaps]
+        cols += [(f"dV_{u.name}", "V", f"restoration signal δV of {u.name}")
+                 for u in g.resistive]
+        cols += [("P_CPL", "W", "constant-power load"), ("P_PPL", "W", "pulsed-power load")]
+        return cols
+
+    def signal(self, name: str) -> FloatArray:
+        """One named signal (a column of :meth:`to_pandas`) as an array of length N+1."""
+        m = self.model
+        if name == "t":
+            return self.t
+        if name in m.state_names:
+            return self.x[:, m.state_names.index(name)]
+        if name.startswith("P_") and name[2:] in self.unit_names:
+            return self.powers[:, self.unit_names.index(name[2:])]
+        if name in m.input_names:
+            col = np.full(len(self.t), np.nan)
+            col[:-1] = self.u[:, m.input_names.index(name)]
+            return col
+        if name in ("P_CPL", "P_PPL"):
+            return self.loads[:, 0 if name == "P_CPL" else 1]
+        from .errors import ConfigError
+
+        raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The sampled trajectory as a DataFrame with the columns of SPEC §5.
+
+        ``dV_<unit>`` is the input applied on [t_k, t_k+1) and is NaN on the last row.
+        """
+        import pandas as pd
+
+        return pd.DataFrame({name: self.signal(name) for name, _, _ in self._columns_meta()})
+
+    def status_counts(self) -> dict[str, int]:
+        """How many steps ended in each :class:`StepStatus`."""
+        return {s.value: sum(1 for st in self.stats if st.status is s) for s in StepStatus}
+
+    def plot(self) -> Figure:
+        """Voltage, δV and unit powers of this run (see :mod:`shipgrid.plots`)."""
+        from .plots import plot_run
+
+        return plot_run(self)
