@@ -1,0 +1,150 @@
+"""Nonlinear MPC controllers: centralised NMPC (CS-I) and localised economic NMPC (CS-II).
+
+The NLP of :class:`~shipgrid.controllers.ocp.OCP` is built and handed to the solver once per
+configuration; every step only changes its parameters (measured state, load forecast,
+previously applied input) and its warm start (the shifted previous solution).
+
+A failed solve never stops the run: the controller applies the next input of the shifted
+previous plan, or, if no plan is left, δV = 0 (droop only); the step's
+:class:`~shipgrid.controllers.base.StepStats` records which.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..grid import Grid
+from ..model import GridModel
+from ..settings import NMPCSettings
+from .base import Action, FloatArray, Preview, StepStats, StepStatus
+from .ocp import OCP, Mode
+
+_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+@dataclass(frozen=True)
+class NMPCMemory:
+    """What the NMPC carries from one step to the next.
+
+    Attributes
+    ----------
+    u_prev
+        The decision input applied at the previous sample (for Δu).
+    w
+        The last accepted solution (warm start after shifting), or None.
+    lam_g, lam_x
+        Its multipliers, or None.
+    plan
+        Remaining planned inputs for the fallback, shape (k, nu); may be empty.
+    """
+
+    u_prev: FloatArray
+    w: FloatArray | None = None
+    lam_g: FloatArray | None = None
+    lam_x: FloatArray | None = None
+    plan: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+@dataclass(frozen=True)
+class NMPC:
+    """NMPC for the MVDC bus, solved at every sample.
+
+    Parameters
+    ----------
+    model
+        The prediction model (normally the plant's grid).
+    settings
+        OCP weights, bounds, horizon, preview and solver.
+    t_s
+        Sampling interval (s).
+    mode
+        ``Mode.CENTRAL`` (CS-I, one δV) or ``Mode.LOCAL`` (CS-II, one δV per unit).
+    solver_options
+        Extra options passed to the solver (e.g. ``{"ipopt.max_iter": 1}``).
+    """
+
+    model: GridModel
+    settings: NMPCSettings
+    t_s: float
+    mode: Mode
+    solver_options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        """``nmpc-central`` or ``nmpc-local``."""
+        return f"nmpc-{self.mode.value}"
+
+    @property
+    def horizon(self) -> int:
+        """N_p."""
+        return self.settings.horizon
+
+    @property
+    def preview(self) -> Preview:
+        """Schedule or hold."""
+        return self.settings.preview
+
+    @cached_property
+    def ocp(self) -> OCP:
+        """The transcribed problem."""
+        return OCP(self.model, self.settings, self.t_s, self.mode)
+
+    @cached_property
+    def solver(self) -> ca.Function:
+        """The NLP solver, built once."""
+        opts: dict[str, Any] = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": 1e-8,
+            "ipopt.max_iter": 200,
+        }
+        opts.update(self.solver_options)
+        return ca.nlpsol(f"{self.name.replace('-', '_')}", "ipopt", self.ocp.nlp, opts)
+
+    def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
+        """Start with δV = 0 applied before t0 (the grid is under droop control)."""
+        return NMPCMemory(u_prev=np.zeros(self.ocp.nu), plan=np.zeros((0, self.ocp.nu)))
+
+    def step(self, t: float, x: FloatArray, forecast: FloatArray,
+             memory: NMPCMemory) -> Action:
+        """Solve the OCP at (t, x) and return the first input of the plan."""
+        ocp = self.ocp
+        lbw, ubw, lbg, ubg = ocp.bounds
+        p = ocp.parameters(x, memory.u_prev, forecast)
+        if memory.w is None:
+            args = {"x0": ocp.initial_guess(x, memory.u_prev)}
+        else:
+            args = {"x0": ocp.shift(memory.w)}
+        tic = time.perf_counter()
+        sol = self.solver(p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, **args)
+        elapsed = time.perf_counter() - tic
+        st = self.solver.stats()
+        solver_status = str(st.get("return_status", ""))
+        iterations = int(st.get("iter_count", 0))
+        w = np.asarray(sol["x"]).ravel()
+        ok = solver_status in _SUCCESS and bool(np.all(np.isfinite(w)))
+        if ok:
+            plan = ocp.inputs(w)
+            u = plan[0]
+            stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
+                              iterations=iterations, solve_time=elapsed,
+                              objective=float(sol["f"]), slack=ocp.slack(w))
+            new = NMPCMemory(u_prev=u, w=w, lam_g=np.asarray(sol["lam_g"]).ravel(),
+                             lam_x=np.asarray(sol["lam_x"]).ravel(), plan=plan[1:])
+        else:
+            if memory.plan.shape[0] > 0:
+                u, rest, status = memory.plan[0], memory.plan[1:], StepStatus.FALLBACK_SHIFT
+            else:
+                u, rest, status = np.zeros(ocp.nu), memory.plan, StepStatus.FALLBACK_DROOP
+            stats = StepStats(status=status, solver_status=solver_status,
+                              iterations=iterations, solve_time=elapsed)
+            new = NMPCMemory(u_prev=u, w=None if memory.w is None else ocp.shift(memory.w),
+                             plan=rest)
+        return Action(u=np.asarray(ocp.unit_inputs(u), float), memory=new, stats=stats)

@@ -1,0 +1,262 @@
+"""Transcription of the optimal control problem of SPEC §2 (paper eq. 4) into an NLP.
+
+At sample k, with horizon N = N_p, measured state x̂, previously applied input u₋ and load
+forecast d_0..d_{N−1}::
+
+    min  Σ_{j=0}^{N−1} [ Q (Vo_j − V_ref)² + R ‖u_j − u_{j−1}‖² + e Σ_k ψ_k I_{k,j}² ]
+         + W Σ_{j=0}^{N} (s^V_j + s^I_j)
+    s.t. x_0 = x̂,  u_{−1} = u₋
+         x_{j+1} = F(x_j, u_j, d_j)                   (Radau IIA collocation over t_s)
+         |u_j| ≤ δV_max
+         |Vo_j − V_ref| ≤ β V_ref + s^V_j             (soft ±β band, exact L1 penalty)
+         I_lo − s^I_j ≤ I_j ≤ I_hi + s^I_j            (soft current ratings)
+         s^V_j, s^I_j ≥ 0
+
+e = 1 with the economic term (CS-II), else 0. Centralised control (CS-I) has one input
+applied to every resistive unit; localised control (CS-II) one per unit.
+
+The decision vector is ordered stage by stage, w = [x_0, u_0, z_0, s_0, x_1, …, x_N, s_N],
+with z_j the collocation states of interval j, and the constraints likewise, so that
+structure-exploiting solvers can read the stage structure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ..model import GridModel
+from ..settings import NMPCSettings
+from .base import FloatArray
+from .collocation import RadauCollocation
+
+
+class Mode(str, Enum):
+    """How the restoration signals are allocated."""
+
+    CENTRAL = "central"
+    """One δV for all resistive units (CS-I)."""
+    LOCAL = "local"
+    """One δV per resistive unit (CS-II)."""
+
+
+@dataclass(frozen=True)
+class StageLayout:
+    """Sizes of one stage's blocks in the decision vector."""
+
+    nx: int
+    nu: int
+    nz: int
+    ns: int = 2
+
+    @property
+    def stage(self) -> int:
+        """Length of a full stage [x, u, z, s]."""
+        return self.nx + self.nu + self.nz + self.ns
+
+
+@dataclass(frozen=True)
+class OCP:
+    """The NLP of one configuration, built once; the changing data are parameters.
+
+    Parameters
+    ----------
+    model
+        Grid model (prediction model = plant model unless configured otherwise).
+    settings
+        Weights, bounds, horizon and discretisation.
+    t_s
+        Sampling interval (s).
+    mode
+        Central (CS-I) or local (CS-II) allocation.
+    """
+
+    model: GridModel
+    settings: NMPCSettings
+    t_s: float
+    mode: Mode
+
+    # ---- sizes -------------------------------------------------------------------------
+    @property
+    def horizon(self) -> int:
+        """N_p."""
+        return self.settings.horizon
+
+    @property
+    def nu(self) -> int:
+        """Decision inputs per stage: 1 (central) or n_resistive (local)."""
+        return 1 if self.mode is Mode.CENTRAL else self.model.nu
+
+    @cached_property
+    def collocation(self) -> RadauCollocation:
+        """The interval discretisation."""
+        return RadauCollocation(self.model, self.t_s, self.settings.elements,
+                                self.settings.degree)
+
+    @cached_property
+    def layout(self) -> StageLayout:
+        """Block sizes of a stage."""
+        return StageLayout(self.model.nx, self.nu, self.model.nx * self.collocation.n_points)
+
+    @property
+    def n_w(self) -> int:
+        """Length of the decision vector."""
+        lay = self.layout
+        return self.horizon * lay.stage + lay.nx + lay.ns
+
+    @property
+    def n_p(self) -> int:
+        """Length of the parameter vector [x̂, u₋, d_0..d_{N−1}]."""
+        return self.model.nx + self.nu + 2 * self.horizon
+
+    @property
+    def economic(self) -> bool:
+        """Whether the economic term Σψ I² is in the cost."""
+        if self.settings.economic == "auto":
+            return self.mode is Mode.LOCAL
+        return self.settings.economic == "on"
+
+    def unit_inputs(self, u: ca.SX | FloatArray) -> ca.SX | FloatArray:
+        """δV per resistive unit from the decision input (broadcast in central mode)."""
+        if self.mode is Mode.CENTRAL:
+            if isinstance(u, np.ndarray):
+                return np.repeat(u.reshape(-1)[:1], self.model.nu)
+            return ca.repmat(u, self.model.nu, 1)
+        return u
+
+    # ---- index helpers -----------------------------------------------------------------
+    def _offset(self, j: int) -> int:
+        return j * self.layout.stage
+
+    def x_index(self, j: int) -> slice:
+        """Slice of w holding x_j, j = 0..N."""
+        o = self._offset(j)
+        return slice(o, o + self.layout.nx)
+
+    def u_index(self, j: int) -> slice:
+        """Slice of w holding u_j, j = 0..N−1."""
+        o = self._offset(j) + self.layout.nx
+        return slice(o, o + self.layout.nu)
+
+    def s_index(self, j: int) -> slice:
+        """Slice of w holding the slacks [s^V_j, s^I_j], j = 0..N."""
+        lay = self.layout
+        o = self._offset(j) + (lay.nx if j == self.horizon else lay.nx + lay.nu + lay.nz)
+        return slice(o, o + lay.ns)
+
+    def z_index(self, j: int) -> slice:
+        """Slice of w holding the collocation states of interval j."""
+        lay = self.layout
+        o = self._offset(j) + lay.nx + lay.nu
+        return slice(o, o + lay.nz)
+
+    # ---- the NLP -----------------------------------------------------------------------
+    @cached_property
+    def nlp(self) -> dict[str, ca.SX]:
+        """The NLP ``{x: w, p: p, f: J, g: g}`` in CasADi SX."""
+        m, s, lay, n = self.model, self.settings, self.layout, self.horizon
+        g_ = m.grid
+        w = ca.SX.sym("w", self.n_w)
+        p = ca.SX.sym("p", self.n_p)
+        x_hat = p[: m.nx]
+        u_prev = p[m.nx:m.nx + self.nu]
+        loads = ca.reshape(p[m.nx + self.nu:], 2, n)
+        i_lo, i_hi = m.current_limits
+        band = s.v_band * g_.V_ref
+        psi = ca.DM(m.psi * s.psi_scale)
+
+        def soft(x: ca.SX, sl: ca.SX) -> list[ca.SX]:
+            dv = x[0] - g_.V_ref
+            cur = x[m.current_slice]
+            return [dv - band - sl[0], -dv - band - sl[0],
+                    cur - ca.DM(i_hi) - sl[1], ca.DM(i_lo) - cur - sl[1]]
+
+        cost = 0
+        g = [w[self.x_index(0)] - x_hat]
+        u_last = u_prev
+        for j in range(n):
+            x, u = w[self.x_index(j)], w[self.u_index(j)]
+            z = ca.reshape(w[self.z_index(j)], m.nx, self.collocation.n_points)
+            sl = w[self.s_index(j)]
+            res, x_end = self.collocation.equations(x, self.unit_inputs(u), loads[:, j], z)
+            g += [res, *soft(x, sl), w[self.x_index(j + 1)] - x_end]
+            cost += s.Q * (x[0] - g_.V_ref) ** 2 + s.R * ca.sumsqr(u - u_last)
+            if self.economic:
+                cost += ca.dot(psi, x[m.current_slice] ** 2)
+            cost += s.slack_weight * ca.sum1(sl)
+            u_last = u
+        sl = w[self.s_index(n)]
+        g += soft(w[self.x_index(n)], sl)
+        cost += s.slack_weight * ca.sum1(sl)
+        return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
+
+    @cached_property
+    def bounds(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """(lbw, ubw, lbg, ubg)."""
+        lbw = np.full(self.n_w, -np.inf)
+        ubw = np.full(self.n_w, np.inf)
+        for j in range(self.horizon):
+            lbw[self.u_index(j)] = -self.settings.dv_max
+            ubw[self.u_index(j)] = self.settings.dv_max
+        for j in range(self.horizon + 1):
+            lbw[self.s_index(j)] = 0.0
+        ng = self.nlp["g"].shape[0]
+        lbg, ubg = np.zeros(ng), np.zeros(ng)
+        # inequality rows are the soft-bound rows: mark them g ≤ 0
+        is_ineq = self.inequality_mask
+        lbg[is_ineq] = -np.inf
+        return lbw, ubw, lbg, ubg
+
+    @cached_property
+    def inequality_mask(self) -> np.ndarray:
+        """True for the rows of g that are inequalities (g ≤ 0), False for equalities."""
+        m, lay = self.model, self.layout
+        n_soft = 2 + 2 * (m.nx - 1 - self.model.n_supercaps)
+        rows = [np.zeros(m.nx, bool)]
+        for _ in range(self.horizon):
+            rows += [np.zeros(lay.nz, bool), np.ones(n_soft, bool), np.zeros(m.nx, bool)]
+        rows.append(np.ones(n_soft, bool))
+        return np.concatenate(rows)
+
+    # ---- data in and out ---------------------------------------------------------------
+    def parameters(self, x_hat: FloatArray, u_prev: FloatArray, loads: FloatArray) -> FloatArray:
+        """Pack [x̂, u₋, d_0..d_{N−1}] (loads shape (N, 2))."""
+        return np.concatenate([x_hat, u_prev, np.asarray(loads, float).reshape(-1)])
+
+    def initial_guess(self, x_hat: FloatArray, u_prev: FloatArray) -> FloatArray:
+        """A cold start: the measured state everywhere, the previous input held."""
+        w = np.zeros(self.n_w)
+        for j in range(self.horizon + 1):
+            w[self.x_index(j)] = x_hat
+        for j in range(self.horizon):
+            w[self.u_index(j)] = u_prev
+            w[self.z_index(j)] = np.tile(x_hat, self.collocation.n_points)
+        return w
+
+    def shift(self, w: FloatArray) -> FloatArray:
+        """The solution shifted by one stage (last stage repeated): the warm start."""
+        lay, n = self.layout, self.horizon
+        out = w.copy()
+        body = w[lay.stage:n * lay.stage]
+        out[: (n - 1) * lay.stage] = body
+        last = slice((n - 1) * lay.stage, n * lay.stage)
+        out[last] = w[last]
+        out[self.x_index(n - 1)] = w[self.x_index(n)]
+        out[self.x_index(n)] = w[self.x_index(n)]
+        return out
+
+    def inputs(self, w: FloatArray) -> FloatArray:
+        """Planned decision inputs, shape (N, nu)."""
+        return np.stack([w[self.u_index(j)] for j in range(self.horizon)])
+
+    def states(self, w: FloatArray) -> FloatArray:
+        """Predicted states at the samples, shape (N+1, nx)."""
+        return np.stack([w[self.x_index(j)] for j in range(self.horizon + 1)])
+
+    def slack(self, w: FloatArray) -> float:
+        """Largest slack of the plan (V or A)."""
+        return float(max(w[self.s_index(j)].max() for j in range(self.horizon + 1)))

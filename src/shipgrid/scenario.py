@@ -1,0 +1,145 @@
+"""Scenarios: grid + load profile + controller + simulation settings, as TOML files.
+
+A scenario is a pure description (STYLE §1); :func:`shipgrid.run.run_scenario` runs it.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from .config_check import check_keys, require_table
+from .errors import ConfigError
+from .grid import Grid, paper_grid
+from .profiles import LoadProfile, paper_profile
+from .settings import (
+    ControllerKind,
+    NMPCSettings,
+    SimulationSettings,
+    from_table,
+    to_table,
+)
+
+SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "grid", "profile")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """Everything a run needs.
+
+    Parameters
+    ----------
+    name
+        Short name, used in results.
+    description
+        One line saying what the scenario is.
+    grid
+        The ship's grid.
+    profile
+        The loads.
+    controller
+        Which controller runs it.
+    nmpc
+        NMPC settings (used by the NMPC controllers).
+    simulation
+        Duration, sampling and integrator settings.
+    """
+
+    name: str
+    description: str = ""
+    grid: Grid
+    profile: LoadProfile
+    controller: ControllerKind = ControllerKind.PRIMARY
+    nmpc: NMPCSettings = field(default_factory=NMPCSettings)
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ConfigError(f"name must be a non-empty string, got {self.name!r}")
+        if not isinstance(self.description, str):
+            raise ConfigError(f"description must be a string, got {self.description!r}")
+        object.__setattr__(self, "controller", ControllerKind.parse(self.controller))
+
+    def with_controller(self, controller: ControllerKind | str) -> Scenario:
+        """The same scenario under another controller."""
+        return replace(self, controller=ControllerKind.parse(controller))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The complete TOML form (every setting written out, defaults included)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "controller": self.controller.value,
+            "simulation": to_table(self.simulation),
+            "nmpc": to_table(self.nmpc),
+            "grid": self.grid.to_dict(),
+            "profile": self.profile.to_dict(),
+        }
+
+    def to_toml(self) -> str:
+        """The scenario as a TOML document a user can save, edit and run."""
+        head = (f"# shipgrid scenario {self.name!r}. Units: SI (V, A, W, Ω, H, F, s).\n"
+                f"# Run it with: shipgrid run THIS_FILE.toml --out DIR\n")
+        return head + tomli_w.dumps(self.to_dict())
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
+        """Build from the TOML form; unknown keys are rejected with a hint."""
+        require_table(data, "scenario")
+        check_keys(data, SCENARIO_FIELDS, "scenario")
+        for req in ("name", "grid", "profile"):
+            if req not in data:
+                raise ConfigError(f"scenario: missing required field {req!r}")
+        return cls(
+            name=data["name"],
+            description=data.get("description", ""),
+            controller=ControllerKind.parse(data.get("controller", "primary")),
+            simulation=from_table(SimulationSettings, data.get("simulation", {}), "simulation"),
+            nmpc=from_table(NMPCSettings, data.get("nmpc", {}), "nmpc"),
+            grid=Grid.from_dict(data["grid"]),
+            profile=LoadProfile.from_dict(data["profile"], base_dir=base_dir),
+        )
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Scenario:
+        """Read a scenario TOML file; syntax errors are reported with file and line."""
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as err:
+            raise ConfigError(f"cannot read scenario file {p}: {err.strerror}") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{p}: malformed TOML: {err}") from None
+        return cls.from_dict(data, base_dir=p.parent)
+
+
+def paper_scenario() -> Scenario:
+    """The paper's case: SPEC §1 grid, SPEC §3 profile, T_f = 20 s, t_s = 0.05 s."""
+    return Scenario(
+        name="paper",
+        description="The paper's MVDC ship (Table I) under the reconstructed load profile "
+                    "(SPEC §3)",
+        grid=paper_grid(),
+        profile=paper_profile(),
+    )
+
+
+BUILTIN_SCENARIOS = {"paper": paper_scenario}
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a scenario TOML file by path."""
+    if name_or_path in BUILTIN_SCENARIOS:
+        return BUILTIN_SCENARIOS[name_or_path]()
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return Scenario.from_toml(p)
+    raise ConfigError(f"scenario {name_or_path!r} is neither a built-in "
+                      f"({', '.join(BUILTIN_SCENARIOS)}) nor a TOML file")

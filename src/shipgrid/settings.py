@@ -1,0 +1,166 @@
+"""Controller and simulation settings: frozen, validated, round-trip to TOML tables."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from enum import Enum
+from typing import Any, TypeVar
+
+from .config_check import check_keys, number, require_table
+from .controllers.base import Preview
+from .errors import ConfigError
+
+T = TypeVar("T")
+
+
+class ControllerKind(str, Enum):
+    """The controllers a scenario can name."""
+
+    PRIMARY = "primary"
+    """Droop only (δV = 0), the paper's baseline."""
+    NMPC_CENTRAL = "nmpc-central"
+    """CS-I: centralized NMPC, one δV for all resistive units."""
+    NMPC_LOCAL = "nmpc-local"
+    """CS-II: localized economic NMPC, one δV per resistive unit."""
+
+    @classmethod
+    def parse(cls, value: Any, where: str = "controller") -> ControllerKind:
+        """The kind named by ``value``, or a ConfigError listing the accepted names."""
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigError(f"{where} must be one of {[k.value for k in cls]}, "
+                              f"got {value!r}") from None
+
+
+def _enum(cls: type[Enum], value: Any, where: str) -> Any:
+    try:
+        return cls(value)
+    except ValueError:
+        raise ConfigError(f"{where} must be one of {[k.value for k in cls]}, got {value!r}") from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationSettings:
+    """How long and how finely to simulate.
+
+    Parameters
+    ----------
+    t_final
+        Final time T_f (s); must be a whole multiple of ``t_s``.
+    t_s
+        Sampling (sample-and-hold) interval of the controller (s).
+    dense_dt
+        Step of the optional dense output (s); 0 for none.
+    rtol, atol
+        Tolerances of the plant integrator (CVODES).
+    """
+
+    t_final: float = 20.0
+    t_s: float = 0.05
+    dense_dt: float = 0.0
+    rtol: float = 1e-10
+    atol: float = 1e-8
+
+    def __post_init__(self) -> None:
+        w = "simulation"
+        for name in ("t_final", "t_s", "rtol", "atol"):
+            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
+                                                  minimum=0.0, strict=True))
+        object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
+                                                    minimum=0.0, unit="s"))
+        n = self.t_final / self.t_s
+        if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise ConfigError(f"simulation.t_final must be a whole multiple of simulation.t_s "
+                              f"= {self.t_s:g} s (at least one step), got {self.t_final:g} s")
+        if self.dense_dt > self.t_s:
+            raise ConfigError(f"simulation.dense_dt must be ≤ t_s = {self.t_s:g} s "
+                              f"(or 0 for none), got {self.dense_dt:g}")
+        if self.rtol >= 1e-2:
+            raise ConfigError(f"simulation.rtol must be < 1e-2, got {self.rtol:g}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class NMPCSettings:
+    """The optimal control problem of SPEC §2 and how it is solved.
+
+    Parameters
+    ----------
+    horizon
+        Prediction horizon N_p (samples).
+    Q
+        Weight of (Vo − V_ref)² (1/V²).
+    R
+        Weight of ‖Δu‖² (1/V²).
+    economic
+        Include the economic term Σ ψ_k I_k²: ``"auto"`` (on for nmpc-local, off for
+        nmpc-central, as in the paper), ``"on"`` or ``"off"``.
+    psi_scale
+        Factor applied to every unit's ψ in the economic term.
+    dv_max
+        Bound |δV_i| ≤ dv_max (V).
+    v_band
+        Soft voltage band |Vo − V_ref| ≤ v_band·V_ref (fraction).
+    slack_weight
+        Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
+    preview
+        ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
+    solver
+        Optimisation path; ``"ipopt"`` is the reference.
+    elements
+        Radau collocation elements per sampling interval in the prediction model.
+    degree
+        Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
+    """
+
+    horizon: int = 10
+    Q: float = 1.0
+    R: float = 0.001
+    economic: str = "auto"
+    psi_scale: float = 1.0
+    dv_max: float = 150.0
+    v_band: float = 0.04
+    slack_weight: float = 1e5
+    preview: Preview = Preview.SCHEDULE
+    solver: str = "ipopt"
+    elements: int = 2
+    degree: int = 3
+
+    def __post_init__(self) -> None:
+        w = "nmpc"
+        object.__setattr__(self, "horizon", number(self.horizon, f"{w}.horizon", minimum=1,
+                                                   integer=True))
+        for name in ("Q", "R", "psi_scale"):
+            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
+                                                  minimum=0.0))
+        for name in ("dv_max", "v_band", "slack_weight"):
+            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
+                                                  minimum=0.0, strict=True))
+        if self.v_band >= 1:
+            raise ConfigError(f"nmpc.v_band is a fraction of V_ref and must be < 1, "
+                              f"got {self.v_band:g}")
+        if self.economic not in ("auto", "on", "off"):
+            raise ConfigError(f"nmpc.economic must be 'auto', 'on' or 'off', "
+                              f"got {self.economic!r}")
+        object.__setattr__(self, "preview", _enum(Preview, self.preview, f"{w}.preview"))
+        object.__setattr__(self, "elements", number(self.elements, f"{w}.elements",
+                                                    minimum=1, integer=True))
+        object.__setattr__(self, "degree", number(self.degree, f"{w}.degree", minimum=1,
+                                                  integer=True))
+        from .controllers.solvers import SOLVERS
+
+        if self.solver not in SOLVERS:
+            raise ConfigError(f"nmpc.solver must be one of {sorted(SOLVERS)}, "
+                              f"got {self.solver!r}")
+
+
+def to_table(obj: Any) -> dict[str, Any]:
+    """Dataclass → TOML table (enums by value)."""
+    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()}
+
+
+def from_table(cls: type[T], data: Any, where: str) -> T:
+    """TOML table → settings dataclass, rejecting unknown keys with a hint."""
+    require_table(data, where)
+    check_keys(data, [f.name for f in fields(cls)], where)  # type: ignore[arg-type]
+    return cls(**data)
