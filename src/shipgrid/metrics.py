@@ -88,7 +88,7 @@ def _per_event(result: SimulationResult, events: Sequence[float]) -> dict[str, A
 
 def _mean_defined(values: list[float | None]) -> float | None:
     vals = [v for v in values if v is not None]
-    return float(np.mean(vals)) if vals else None
+    return round(float(np.mean(vals)), 9) if vals else None
 
 
 def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:

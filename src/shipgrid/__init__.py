@@ -1,0 +1,51 @@
+"""shipgrid: MVDC shipboard microgrid simulation with nonlinear and economic MPC.
+
+Quick start::
+
+    import shipgrid as sg
+
+    scenario = sg.paper_scenario()
+    run = sg.run_scenario(scenario.with_controller("nmpc-central"))
+    print(run.metrics["voltage_mape_pct"])
+    run.result.to_pandas()
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("shipgrid")
+except PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0+unknown"
+
+from .controllers import Action, Controller, Preview, PrimaryControl, StepStats, StepStatus
+from .controllers.nmpc import NMPC
+from .controllers.ocp import Mode
+from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
+from .grid import Grid, Unit, UnitKind, paper_grid
+from .metrics import compute_metrics
+from .model import GridModel
+from .profiles import (
+    Constant,
+    LoadProfile,
+    Pulse,
+    PulseTrain,
+    Ramp,
+    Step,
+    Table,
+    paper_profile,
+)
+from .results import SimulationResult
+from .run import Run, run_scenario
+from .scenario import Scenario, load_scenario, paper_scenario
+from .settings import ControllerKind, NMPCSettings, SimulationSettings
+from .simulate import IntegratorSettings, simulate
+
+__all__ = [
+    "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Grid",
+    "GridModel", "IntegratorSettings", "LoadProfile", "Mode", "NMPCSettings", "Preview",
+    "PrimaryControl", "Pulse", "PulseTrain", "Ramp", "Run", "Scenario", "ShipgridError",
+    "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
+    "StepStatus", "Table", "Unit", "UnitKind", "VoltageCollapseError", "__version__",
+    "compute_metrics", "load_scenario", "paper_grid", "paper_profile", "paper_scenario",
+    "run_scenario", "simulate",
+]

@@ -1,0 +1,185 @@
+"""The ``shipgrid`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from . import __version__
+from .errors import ShipgridError
+from .scenario import BUILTIN_SCENARIOS, load_scenario
+from .settings import ControllerKind
+
+EXIT_CONFIG = 2
+
+
+def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callable[[], None]]:
+    """A progress callback (one tqdm bar per named run on stderr) and its closer."""
+    from tqdm import tqdm
+
+    bars: dict[str, tqdm] = {}
+
+    def update(name: str, k: int, n: int) -> None:
+        if quiet:
+            return
+        bar = bars.get(name)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            bar = bars[name] = tqdm(total=n, desc=f"{name:>12}", unit="step", file=sys.stderr,
+                                    leave=True, dynamic_ncols=True)
+        bar.update(k - bar.n)
+
+    def close() -> None:
+        for bar in bars.values():
+            bar.close()
+
+    return update, close
+
+
+def _summary_lines(metrics: dict, controller: str) -> list[str]:
+    st = metrics["solve_time_ms"]
+    return [
+        f"  controller            {controller}",
+        f"  voltage MAPE          {metrics['voltage_mape_pct']:.4f} %",
+        f"  Vo min / max          {metrics['Vo_min']:.1f} / {metrics['Vo_max']:.1f} V",
+        f"  operating cost        {metrics['operating_cost']:.6g}",
+        f"  sharing ratios        " + ", ".join(f"{k} {v:.3f}"
+                                               for k, v in metrics["sharing_ratio"].items()),
+        f"  solve time (ms)       median {st['median']:.2f}, p95 {st['p95']:.2f}, "
+        f"max {st['max']:.2f}; fallbacks {metrics['solver_failures']}",
+    ]
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``shipgrid run``."""
+    from .run import run_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.controller:
+        scenario = scenario.with_controller(args.controller)
+    nmpc_changes = {k: v for k, v in (("solver", args.solver), ("horizon", args.horizon),
+                                      ("preview", args.preview)) if v is not None}
+    if nmpc_changes:
+        scenario = replace(scenario, nmpc=replace(scenario.nmpc, **nmpc_changes))
+    if args.dense_dt is not None:
+        scenario = replace(scenario, simulation=replace(scenario.simulation,
+                                                        dense_dt=args.dense_dt))
+    out = Path(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
+    update, close = _progress_bar(args.quiet)
+    try:
+        run = run_scenario(scenario, progress=lambda k, n: update(scenario.controller.value,
+                                                                   k, n))
+    finally:
+        close()
+    run.write(out)
+    if args.figures:
+        from .plots import plot_run
+
+        plot_run(run.result).savefig(out / f"overview.{args.format}", dpi=130)
+    print(f"{scenario.name}: {run.result.message}; results in {out}/")
+    print("\n".join(_summary_lines(run.metrics, run.result.controller)))
+    return 0 if run.result.complete else 1
+
+
+def cmd_scenario(args: argparse.Namespace) -> int:
+    """``shipgrid scenario show|list``."""
+    if args.action == "list":
+        for name, make in BUILTIN_SCENARIOS.items():
+            print(f"{name:16s} {make().description}")
+        return 0
+    if not args.name:
+        raise ShipgridError("scenario show needs a NAME or a TOML path")
+    sys.stdout.write(load_scenario(args.name).to_toml())
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``shipgrid reproduce``."""
+    from .reproduce import reproduce
+
+    update, close = _progress_bar(args.quiet)
+    try:
+        res = reproduce(args.out, fmt=args.format, progress=update)
+    finally:
+        close()
+    print(f"results in {args.out}/ (primary, cs1, cs2, figures/, metrics.md, metrics.csv)\n")
+    print((Path(args.out) / "metrics.md").read_text())
+    return 0 if all(r.result.complete for r in res["runs"].values()) else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``shipgrid`` command."""
+    ap = argparse.ArgumentParser(
+        prog="shipgrid",
+        description="Simulate an MVDC shipboard microgrid under droop, centralised NMPC "
+                    "(CS-I) or localised economic NMPC (CS-II) control.",
+    )
+    ap.add_argument("--version", action="version", version=f"shipgrid {__version__}")
+    ap.add_argument("--debug", action="store_true",
+                    help="show the full traceback on errors")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run one scenario and write its result folder",
+                       description="Run SCENARIO (a built-in name or a TOML file) and write "
+                                   "summary.json and timeseries.csv into --out.")
+    r.add_argument("scenario", metavar="SCENARIO",
+                   help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
+    r.add_argument("--controller", choices=[k.value for k in ControllerKind],
+                   help="controller (default: the scenario's own)")
+    r.add_argument("--out", metavar="DIR",
+                   help="output folder (default runs/<scenario>-<controller>)")
+    r.add_argument("--solver", help="NMPC optimisation path (default: the scenario's)")
+    r.add_argument("--horizon", type=int, help="NMPC prediction horizon N_p")
+    r.add_argument("--preview", choices=["schedule", "hold"],
+                   help="NMPC load preview: the schedule, or the present load held")
+    r.add_argument("--dense-dt", type=float, metavar="S",
+                   help="also record the trajectory every S seconds (kept in memory, "
+                        "used by the figures)")
+    r.add_argument("--figures", action="store_true", help="also draw an overview figure")
+    r.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
+                   help="figure format (default png)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+
+    s = sub.add_parser("scenario", help="show or list scenarios",
+                       description="'show NAME' prints a complete scenario TOML that can be "
+                                   "saved, edited and run; 'list' names the built-ins.")
+    s.add_argument("action", choices=["show", "list"])
+    s.add_argument("name", nargs="?", metavar="NAME", help="built-in name or TOML path")
+    s.set_defaults(func=cmd_scenario)
+
+    p = sub.add_parser("reproduce", help="the paper's case studies, figures and metrics table",
+                       description="Run primary, CS-I and CS-II on the paper scenario into "
+                                   "DIR/primary, DIR/cs1, DIR/cs2; draw the paper's figures "
+                                   "into DIR/figures; write DIR/metrics.md and metrics.csv.")
+    p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
+    p.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
+                   help="figure format (default png)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_reproduce)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point: parse ``argv``, run the command, map errors to exit codes."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ShipgridError as err:
+        if args.debug:
+            traceback.print_exc()
+        print(f"shipgrid: error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        print("shipgrid: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

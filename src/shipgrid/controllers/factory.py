@@ -1,0 +1,35 @@
+"""Build the controller a scenario names."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..model import GridModel
+from ..settings import ControllerKind, NMPCSettings
+from .base import Controller
+from .nmpc import NMPC
+from .ocp import Mode
+from .primary import PrimaryControl
+
+
+def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettings,
+                    t_s: float, solver_options: dict[str, Any] | None = None) -> Controller:
+    """The controller of ``kind`` for ``model``.
+
+    Parameters
+    ----------
+    kind
+        Primary, nmpc-central or nmpc-local.
+    model
+        The prediction model (the NMPCs') and the grid whose inputs are produced.
+    settings
+        NMPC settings (ignored by primary control).
+    t_s
+        Sampling interval (s).
+    solver_options
+        Extra solver options for the NMPCs.
+    """
+    if kind is ControllerKind.PRIMARY:
+        return PrimaryControl(model.nu)
+    mode = Mode.CENTRAL if kind is ControllerKind.NMPC_CENTRAL else Mode.LOCAL
+    return NMPC(model, settings, t_s, mode, dict(solver_options or {}))

@@ -1,0 +1,59 @@
+"""Result files of SPEC §5, written atomically (temporary file, then rename)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+from .results import SimulationResult
+
+
+def atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
+    """Write a text file through ``write(fh)`` into a temporary file beside ``path``, then
+    rename it over ``path``: readers see the old file or the new one, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _json_safe(obj: Any) -> Any:
+    """Replace NaN/inf (not JSON) by None, recursively."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Atomically write ``data`` as indented JSON (NaN written as null)."""
+    atomic_write(path, lambda fh: json.dump(_json_safe(data), fh, indent=2))
+
+
+def write_timeseries(path: Path, result: SimulationResult) -> None:
+    """``timeseries.csv``: one row per sample, the columns of SPEC §5 (dV empty on the last
+    row)."""
+    df = result.to_pandas()
+    atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
+
+
+def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
+    """Write ``timeseries.csv`` and then ``summary.json`` into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_timeseries(out / "timeseries.csv", result)
+    write_json(out / "summary.json", summary)

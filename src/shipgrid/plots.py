@@ -1,0 +1,186 @@
+"""Figures. Plot functions only read results and return a matplotlib Figure (STYLE §7).
+
+They use :class:`matplotlib.figure.Figure` directly (no pyplot state), so they work
+headless and in notebooks alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from .profiles import LoadProfile
+from .results import SimulationResult
+
+MW = 1e-6
+
+_LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
+           "nmpc-local": "δV$^l$-ENMPC (CS-II)"}
+
+
+def label(result: SimulationResult) -> str:
+    """Legend label of a run."""
+    return _LABELS.get(result.controller, result.controller)
+
+
+def _finish(ax: Axes, ylabel: str, xlabel: bool = True) -> None:
+    ax.set_ylabel(ylabel)
+    if xlabel:
+        ax.set_xlabel("time (s)")
+    ax.grid(True, alpha=0.3)
+
+
+def _stairs(ax: Axes, t: np.ndarray, u: np.ndarray, **kw: object) -> None:
+    """Inputs held on [t_k, t_k+1) drawn as steps."""
+    ax.step(t, np.append(u, u[-1:], axis=0), where="post", **kw)  # type: ignore[arg-type]
+
+
+def plot_load_profile(profile: LoadProfile, t_final: float) -> Figure:
+    """Load profile: P_CPL, P_PPL and their sum (paper Fig. 'load profile')."""
+    fig = Figure(figsize=(7, 3.2), layout="constrained")
+    ax = fig.add_subplot()
+    edges = np.array([0.0, *profile.breakpoints(0, t_final), t_final])
+    t = np.unique(np.concatenate([np.linspace(0, t_final, 4001), edges, edges - 1e-9]))
+    t = t[(t >= 0) & (t <= t_final)]
+    d = profile.loads(t) * MW
+    ax.plot(t, d[:, 0], label="P$_{CPL}$")
+    ax.plot(t, d[:, 1], label="P$_{PPL}$")
+    ax.plot(t, d.sum(1), "k--", lw=1, label="total")
+    _finish(ax, "power (MW)")
+    ax.legend(loc="upper left")
+    ax.set_title("Load profile")
+    return fig
+
+
+def plot_power_balance(results: Sequence[SimulationResult]) -> Figure:
+    """Total generation Σ P_k against total demand, per run (paper Fig. 'power balance')."""
+    fig = Figure(figsize=(7, 3.2), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot(results[0].t, results[0].loads.sum(1) * MW, "k", lw=2, alpha=0.4,
+            label="demand P$_{CPL}$+P$_{PPL}$")
+    for r in results:
+        ax.plot(r.t, r.powers.sum(1) * MW, lw=1, label=f"generation, {label(r)}")
+    _finish(ax, "power (MW)")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("Power balance")
+    return fig
+
+
+def plot_voltage(results: Sequence[SimulationResult], inputs_of: SimulationResult,
+                 title: str) -> Figure:
+    """Bus voltage of each run (a) with the δV of ``inputs_of`` beneath it (b)."""
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax, bx = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
+    v_ref = inputs_of.grid.V_ref
+    ax.axhline(v_ref, color="k", lw=0.8, ls=":", label="V$_{ref}$")
+    for r in results:
+        ax.plot(r.t, r.Vo, label=label(r))
+    _finish(ax, "Vo (V)", xlabel=False)
+    ax.legend(fontsize=8)
+    ax.set_title(f"(a) {title}")
+    names = inputs_of.model.input_names
+    distinct = np.unique(inputs_of.u, axis=1).shape[1] == 1
+    cols = [0] if distinct else range(len(names))
+    for c in cols:
+        lbl = "δV (all units)" if distinct else f"δV$_{{{names[c][3:]}}}$"
+        _stairs(bx, inputs_of.t, inputs_of.u[:, c], label=lbl)
+    _finish(bx, "δV (V)")
+    bx.legend(fontsize=8, ncol=4)
+    bx.set_title(f"(b) restoration signal, {label(inputs_of)}")
+    return fig
+
+
+def plot_unit_powers(results: Sequence[SimulationResult]) -> Figure:
+    """Power of every unit, one panel per unit, runs overlaid (paper Fig. 'DGU powers')."""
+    units = results[0].unit_names
+    ncol = 2
+    nrow = int(np.ceil(len(units) / ncol))
+    fig = Figure(figsize=(9, 2.2 * nrow), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True)).ravel()
+    for i, name in enumerate(units):
+        for r in results:
+            axes[i].plot(r.t, r.powers[:, i] * MW, lw=1, label=label(r))
+        _finish(axes[i], "MW", xlabel=i >= len(units) - ncol)
+        axes[i].set_title(f"P$_{{{name}}}$", fontsize=10)
+    for ax in axes[len(units):]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def plot_sharing(result: SimulationResult, title: str) -> Figure:
+    """Power sharing of one run: every unit's power on one axis (paper Figs. 'sharing')."""
+    fig = Figure(figsize=(7, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    for i, name in enumerate(result.unit_names):
+        ax.plot(result.t, result.powers[:, i] * MW, lw=1.2, label=f"P$_{{{name}}}$")
+    _finish(ax, "power (MW)")
+    ax.legend(fontsize=8, ncol=3)
+    ax.set_title(title)
+    return fig
+
+
+def plot_transient(results: Sequence[SimulationResult], t0: float, t1: float) -> Figure:
+    """Zoom on a fast transient from the dense output: Vo (a) and SC powers (b)."""
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax, bx = fig.subplots(2, 1, sharex=True)
+    for r in results:
+        d = r.dense
+        if d is None:
+            t, x = r.t, r.x
+        else:
+            t, x = d.t, d.x
+        sel = (t >= t0) & (t <= t1)
+        ax.plot(t[sel], x[sel, 0], label=label(r))
+        model = r.model
+        for u in r.grid.supercaps:
+            col = model.state_names.index(f"I_{u.name}")
+            bx.plot(t[sel], x[sel, 0] * x[sel, col] * MW, lw=1,
+                    label=f"P$_{{{u.name}}}$, {label(r)}")
+    _finish(ax, "Vo (V)", xlabel=False)
+    ax.legend(fontsize=8)
+    ax.set_title(f"(a) bus voltage, {t0:g}–{t1:g} s (dense output)")
+    _finish(bx, "MW")
+    bx.legend(fontsize=7, ncol=2)
+    bx.set_title("(b) supercapacitor power")
+    return fig
+
+
+def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
+    """CS-II trade-off: voltage MAPE against operating-cost saving, one point per Q."""
+    fig = Figure(figsize=(6, 4), layout="constrained")
+    ax = fig.add_subplot()
+    mape = [p["voltage_mape_pct"] for p in points]
+    saving = [p["saving_pct"] for p in points]
+    ax.plot(mape, saving, "o-")
+    for p in points:
+        ax.annotate(f"Q={p['Q']:g}", (p["voltage_mape_pct"], p["saving_pct"]), fontsize=8,
+                    textcoords="offset points", xytext=(4, 4))
+    ax.set_xscale("log")
+    ax.set_xlabel("voltage MAPE (%)")
+    ax.set_ylabel("operating-cost saving vs CS-I (%)")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.set_title("CS-II: voltage restoration against cost saving (ψ fixed, Q varied)")
+    return fig
+
+
+def plot_run(result: SimulationResult) -> Figure:
+    """Overview of one run: Vo, δV and unit powers."""
+    fig = Figure(figsize=(8, 7), layout="constrained")
+    ax, bx, cx = fig.subplots(3, 1, sharex=True)
+    ax.plot(result.t, result.Vo)
+    ax.axhline(result.grid.V_ref, color="k", lw=0.8, ls=":")
+    _finish(ax, "Vo (V)", xlabel=False)
+    ax.set_title(f"{label(result)}")
+    for c, name in enumerate(result.model.input_names):
+        _stairs(bx, result.t, result.u[:, c], label=name)
+    _finish(bx, "δV (V)", xlabel=False)
+    bx.legend(fontsize=7, ncol=4)
+    for i, name in enumerate(result.unit_names):
+        cx.plot(result.t, result.powers[:, i] * MW, lw=1, label=name)
+    _finish(cx, "MW")
+    cx.legend(fontsize=7, ncol=3)
+    return fig
