@@ -130,6 +130,15 @@ class GridModel:
         -------
         The column vector dx/dt, same CasADi type as the arguments.
         """
+        return self.rhs_load_current(x, u, (d[0] + d[1]) / x[0])
+
+    def rhs_load_current(self, x: Any, u: Any, i_load: Any) -> Any:
+        """The right-hand side with the load drawn as a current i_load (A) instead of a
+        constant power: C_eq dVo/dt = Σ I − i_load, the unit equations unchanged.
+
+        With i_load = (P_CPL + P_PPL)/Vo this is :meth:`rhs`; for a given i_load it is affine
+        in (x, u, i_load), which the condensed collocation of the NMPC exploits.
+        """
         g = self.grid
         p = self._params
         nr, ns = self.n_resistive, self.n_supercaps
@@ -138,7 +147,7 @@ class GridModel:
         i_r = x[1:1 + nr]
         i_s = x[1 + nr:1 + nr + ns]
         vc = x[1 + nr + ns:]
-        dvo = (ca.sum1(i_all) - (d[0] + d[1]) / vo) / g.C_eq
+        dvo = (ca.sum1(i_all) - i_load) / g.C_eq
         di_r = (g.V_ref - p["R"][:nr] * i_r - vo + u) / p["L"][:nr]
         parts = [dvo, di_r]
         if ns:

@@ -106,7 +106,11 @@ class NMPCSettings:
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
-        Optimisation path; ``"ipopt"`` is the reference.
+        Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`): ``"fatrop"``
+        (default, the fastest converged path) or ``"ipopt"`` (the reference).
+    transcription
+        ``"condensed"`` (collocation states eliminated, load currents lifted) or
+        ``"collocation"`` (every collocation state lifted); the same discretisation.
     elements
         Radau collocation elements per sampling interval in the prediction model.
     degree
@@ -122,7 +126,8 @@ class NMPCSettings:
     v_band: float = 0.04
     slack_weight: float = 1e5
     preview: Preview = Preview.SCHEDULE
-    solver: str = "ipopt"
+    solver: str = "fatrop"
+    transcription: str = "condensed"
     elements: int = 2
     degree: int = 3
 
@@ -143,6 +148,9 @@ class NMPCSettings:
             raise ConfigError(f"nmpc.economic must be 'auto', 'on' or 'off', "
                               f"got {self.economic!r}")
         object.__setattr__(self, "preview", _enum(Preview, self.preview, f"{w}.preview"))
+        if self.transcription not in ("condensed", "collocation"):
+            raise ConfigError(f"nmpc.transcription must be 'condensed' or 'collocation', "
+                              f"got {self.transcription!r}")
         object.__setattr__(self, "elements", number(self.elements, f"{w}.elements",
                                                     minimum=1, integer=True))
         object.__setattr__(self, "degree", number(self.degree, f"{w}.degree", minimum=1,

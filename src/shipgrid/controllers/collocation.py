@@ -9,6 +9,17 @@ the collocation equations are::
 
 where h = t_s / elements and C[j, r] = ℓ_j'(τ_r) for the Lagrange basis ℓ_j on
 {0, τ_1, …, τ_d}. The element's end state is X_d (τ_d = 1).
+
+**Condensed form.** The model is affine in (x, u) except for the load current
+(P_CPL + P_PPL)/Vo. Writing w_r for the load current at collocation point r, the collocation
+equations are affine in (z, x, u, w), so the collocation states solve a *constant* linear
+system::
+
+    z = S_x x + S_u u + S_w w + s_0,
+
+and the same Radau solution is given by the n_points equations w_r · Vo_r(x, u, w) = P
+with x⁺ = E_x x + E_u u + E_w w + e_0. The NMPC carries only w (n_points values per
+interval) instead of every collocation state.
 """
 
 from __future__ import annotations
@@ -20,6 +31,24 @@ import casadi as ca
 import numpy as np
 
 from ..model import GridModel
+
+
+@dataclass(frozen=True)
+class CondensedMaps:
+    """Affine maps of one interval in the load currents w at the collocation points.
+
+    ``Vo_points = V_x x + V_u u + V_w w + v_0`` and ``x⁺ = E_x x + E_u u + E_w w + e_0``,
+    with u the δV of every resistive unit.
+    """
+
+    V_x: np.ndarray
+    V_u: np.ndarray
+    V_w: np.ndarray
+    v_0: np.ndarray
+    E_x: np.ndarray
+    E_u: np.ndarray
+    E_w: np.ndarray
+    e_0: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -60,8 +89,22 @@ class RadauCollocation:
 
     @property
     def n_points(self) -> int:
-        """Collocation states per interval: elements × degree."""
+        """Collocation points per interval: elements × degree."""
         return self.elements * self.degree
+
+    def _residuals(self, x0: ca.SX, z: ca.SX, rhs: object) -> tuple[ca.SX, ca.SX]:
+        """Residuals Σ C X / h − rhs(r, X_r) of every point, and the end state."""
+        h = self.t_s / self.elements
+        c = self.coefficients
+        res = []
+        start = x0
+        for e in range(self.elements):
+            pts = [start] + [z[:, e * self.degree + r] for r in range(self.degree)]
+            for r in range(1, self.degree + 1):
+                lhs = sum(c[j, r] * pts[j] for j in range(self.degree + 1))
+                res.append(lhs / h - rhs(e * self.degree + r - 1, pts[r]))  # type: ignore[operator]
+            start = pts[-1]
+        return ca.vertcat(*res), start
 
     def equations(self, x0: ca.SX, u: ca.SX, d: ca.SX, z: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Collocation residuals and end state of the interval.
@@ -80,17 +123,33 @@ class RadauCollocation:
         residuals, x_end
             Residuals scaled by 1/h (so they read as state derivatives), and the end state.
         """
-        h = self.t_s / self.elements
-        c = self.coefficients
-        res = []
-        start = x0
-        for e in range(self.elements):
-            pts = [start] + [z[:, e * self.degree + r] for r in range(self.degree)]
-            for r in range(1, self.degree + 1):
-                lhs = sum(c[j, r] * pts[j] for j in range(self.degree + 1))
-                res.append(lhs / h - self.model.rhs(pts[r], u, d))
-            start = pts[-1]
-        return ca.vertcat(*res), start
+        return self._residuals(x0, z, lambda _r, xr: self.model.rhs(xr, u, d))
+
+    @cached_property
+    def condensed(self) -> CondensedMaps:
+        """The affine maps of the condensed form (computed once, numerically)."""
+        m = self.model
+        x = ca.SX.sym("x", m.nx)
+        u = ca.SX.sym("u", m.nu)
+        w = ca.SX.sym("w", self.n_points)
+        z = ca.SX.sym("z", m.nx, self.n_points)
+        res, _ = self._residuals(x, z, lambda r, xr: m.rhs_load_current(xr, u, w[r]))
+        zv = ca.vec(z)
+        args = ca.vertcat(x, u, w)
+        jac = ca.Function("lin", [zv, args], [ca.jacobian(res, zv), ca.jacobian(res, args),
+                                              res])
+        j_z, j_a, r0 = (np.asarray(v) for v in jac(0, 0))
+        sol = -np.linalg.solve(j_z, np.hstack([j_a, r0]))  # z = S [x; u; w] + s0
+        s_mat, s0 = sol[:, :-1], sol[:, -1]
+        nx, nu = m.nx, m.nu
+        vo_rows = np.arange(self.n_points) * nx
+        end_rows = np.arange(nx) + (self.n_points - 1) * nx
+
+        def split(rows: np.ndarray) -> tuple[np.ndarray, ...]:
+            blk = s_mat[rows]
+            return blk[:, :nx], blk[:, nx:nx + nu], blk[:, nx + nu:], s0[rows]
+
+        return CondensedMaps(*split(vo_rows), *split(end_rows))
 
     def step_function(self) -> ca.Function:
         """The implicit one-interval map F(x, u, d) -> x⁺, by Newton's method on the
@@ -102,10 +161,11 @@ class RadauCollocation:
         z = ca.SX.sym("z", m.nx, self.n_points)
         res, x_end = self.equations(x, u, d, z)
         zv = ca.vec(z)
-        g = ca.Function("g", [zv, ca.vertcat(x, u, d)], [res])
-        solve = ca.rootfinder("solve", "newton", g, {"abstol": 1e-9})
         p = ca.vertcat(x, u, d)
-        z0 = ca.repmat(x, self.n_points, 1)
-        zs = solve(z0, p)
-        end = ca.Function("end", [zv, x, u, d], [x_end])
-        return ca.Function("F", [x, u, d], [end(zs, x, u, d)], ["x", "u", "d"], ["x_next"])
+        g = ca.Function("g", [zv, p], [res])
+        end = ca.Function("end", [zv, p], [x_end])
+        solve = ca.rootfinder("solve", "newton", g, {"abstol": 1e-6, "max_iter": 50})
+        xm, um, dm = ca.MX.sym("x", m.nx), ca.MX.sym("u", m.nu), ca.MX.sym("d", m.nd)
+        pm = ca.vertcat(xm, um, dm)
+        zs = solve(ca.repmat(xm, self.n_points, 1), pm)
+        return ca.Function("F", [xm, um, dm], [end(zs, pm)], ["x", "u", "d"], ["x_next"])

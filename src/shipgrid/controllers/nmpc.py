@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
-import casadi as ca
+import casadi as ca  # noqa: F401  (types in annotations)
 import numpy as np
 
 from ..grid import Grid
@@ -24,9 +24,7 @@ from ..model import GridModel
 from ..settings import NMPCSettings
 from .base import Action, FloatArray, Preview, StepStats, StepStatus
 from .ocp import OCP, Mode
-
-_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-
+from .solvers import build_nlpsol
 
 @dataclass(frozen=True)
 class NMPCMemory:
@@ -97,16 +95,8 @@ class NMPC:
 
     @cached_property
     def solver(self) -> ca.Function:
-        """The NLP solver, built once."""
-        opts: dict[str, Any] = {
-            "print_time": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.tol": 1e-8,
-            "ipopt.max_iter": 200,
-        }
-        opts.update(self.solver_options)
-        return ca.nlpsol(f"{self.name.replace('-', '_')}", "ipopt", self.ocp.nlp, opts)
+        """The NLP solver of ``settings.solver``, built once."""
+        return build_nlpsol(self.settings.solver, self.ocp, self.solver_options)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
         """Start with δV = 0 applied before t0 (the grid is under droop control)."""
@@ -119,7 +109,7 @@ class NMPC:
         lbw, ubw, lbg, ubg = ocp.bounds
         p = ocp.parameters(x, memory.u_prev, forecast)
         if memory.w is None:
-            args = {"x0": ocp.initial_guess(x, memory.u_prev)}
+            args = {"x0": ocp.initial_guess(x, memory.u_prev, forecast)}
         else:
             args = {"x0": ocp.shift(memory.w)}
         tic = time.perf_counter()
@@ -129,9 +119,10 @@ class NMPC:
         solver_status = str(st.get("return_status", ""))
         iterations = int(st.get("iter_count", 0))
         w = np.asarray(sol["x"]).ravel()
-        ok = solver_status in _SUCCESS and bool(np.all(np.isfinite(w)))
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
         if ok:
-            plan = ocp.inputs(w)
+            # interior-point solvers may overshoot a bound by their tolerance (~1e-6 V)
+            plan = np.clip(ocp.inputs(w), -self.settings.dv_max, self.settings.dv_max)
             u = plan[0]
             stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
                               iterations=iterations, solve_time=elapsed,

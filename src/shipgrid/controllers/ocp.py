@@ -15,9 +15,15 @@ forecast d_0..d_{N−1}::
 e = 1 with the economic term (CS-II), else 0. Centralised control (CS-I) has one input
 applied to every resistive unit; localised control (CS-II) one per unit.
 
-The decision vector is ordered stage by stage, w = [x_0, u_0, z_0, s_0, x_1, …, x_N, s_N],
-with z_j the collocation states of interval j, and the constraints likewise, so that
-structure-exploiting solvers can read the stage structure.
+The decision vector is ordered stage by stage, w = [x_0, u_0, a_0, s_0, x_1, …, x_N, s_N],
+and the constraints likewise, so that structure-exploiting solvers can read the stage
+structure. The lifted variables a_j of interval j depend on the transcription of F:
+
+- ``condensed`` (default): the load currents at the collocation points, with the equations
+  w_r · Vo_r = P_CPL + P_PPL; the collocation states are affine in (x, u, w) and eliminated
+  (see :mod:`shipgrid.controllers.collocation`).
+- ``collocation``: every collocation state, with the full collocation equations (classic
+  direct collocation). Both give the same Radau IIA solution.
 """
 
 from __future__ import annotations
@@ -33,6 +39,15 @@ from ..model import GridModel
 from ..settings import NMPCSettings
 from .base import FloatArray
 from .collocation import RadauCollocation
+
+
+class Transcription(str, Enum):
+    """How the interval map F enters the NLP."""
+
+    CONDENSED = "condensed"
+    """Load currents at the collocation points lifted, collocation states eliminated."""
+    COLLOCATION = "collocation"
+    """Every collocation state lifted (direct collocation)."""
 
 
 class Mode(str, Enum):
@@ -97,10 +112,29 @@ class OCP:
         return RadauCollocation(self.model, self.t_s, self.settings.elements,
                                 self.settings.degree)
 
+    @property
+    def transcription(self) -> Transcription:
+        """Condensed or full collocation."""
+        return Transcription(self.settings.transcription)
+
     @cached_property
     def layout(self) -> StageLayout:
         """Block sizes of a stage."""
-        return StageLayout(self.model.nx, self.nu, self.model.nx * self.collocation.n_points)
+        n = self.collocation.n_points
+        nz = n if self.transcription is Transcription.CONDENSED else self.model.nx * n
+        return StageLayout(self.model.nx, self.nu, nz)
+
+    def _interval(self, x: ca.SX, u: ca.SX, d: ca.SX, a: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Equations of the lifted variables ``a`` and the end state of one interval."""
+        m = self.model
+        if self.transcription is Transcription.COLLOCATION:
+            z = ca.reshape(a, m.nx, self.collocation.n_points)
+            return self.collocation.equations(x, u, d, z)
+        c = self.collocation.condensed
+        vo = ca.mtimes(c.V_x, x) + ca.mtimes(c.V_u, u) + ca.mtimes(c.V_w, a) + c.v_0
+        x_end = ca.mtimes(c.E_x, x) + ca.mtimes(c.E_u, u) + ca.mtimes(c.E_w, a) + c.e_0
+        # w_r · Vo_r = P, scaled by 1/V_ref so that the residual reads in amperes
+        return (a * vo - (d[0] + d[1])) / m.grid.V_ref, x_end
 
     @property
     def n_w(self) -> int:
@@ -176,14 +210,17 @@ class OCP:
                     cur - ca.DM(i_hi) - sl[1], ca.DM(i_lo) - cur - sl[1]]
 
         cost = 0
-        g = [w[self.x_index(0)] - x_hat]
+        g = []
         u_last = u_prev
         for j in range(n):
             x, u = w[self.x_index(j)], w[self.u_index(j)]
-            z = ca.reshape(w[self.z_index(j)], m.nx, self.collocation.n_points)
             sl = w[self.s_index(j)]
-            res, x_end = self.collocation.equations(x, self.unit_inputs(u), loads[:, j], z)
-            g += [res, *soft(x, sl), w[self.x_index(j + 1)] - x_end]
+            res, x_end = self._interval(x, self.unit_inputs(u), loads[:, j],
+                                        w[self.z_index(j)])
+            g.append(w[self.x_index(j + 1)] - x_end)  # gap-closing rows first (stage order)
+            if j == 0:
+                g.append(x - x_hat)
+            g += [res, *soft(x, sl)]
             cost += s.Q * (x[0] - g_.V_ref) ** 2 + s.R * ca.sumsqr(u - u_last)
             if self.economic:
                 cost += ca.dot(psi, x[m.current_slice] ** 2)
@@ -212,29 +249,49 @@ class OCP:
         return lbw, ubw, lbg, ubg
 
     @cached_property
+    def _row_kinds(self) -> np.ndarray:
+        """Kind of every row of g: 0 gap-closing (x_{j+1} − F = 0), 1 other equality,
+        2 inequality (g ≤ 0)."""
+        m, lay = self.model, self.layout
+        n_soft = 2 + 2 * len(m.grid.units)
+        rows = []
+        for j in range(self.horizon):
+            rows += [np.zeros(m.nx, int)]
+            if j == 0:
+                rows.append(np.ones(m.nx, int))
+            rows += [np.ones(lay.nz, int), np.full(n_soft, 2)]
+        rows.append(np.full(n_soft, 2))
+        return np.concatenate(rows)
+
+    @property
     def inequality_mask(self) -> np.ndarray:
         """True for the rows of g that are inequalities (g ≤ 0), False for equalities."""
-        m, lay = self.model, self.layout
-        n_soft = 2 + 2 * (m.nx - 1 - self.model.n_supercaps)
-        rows = [np.zeros(m.nx, bool)]
-        for _ in range(self.horizon):
-            rows += [np.zeros(lay.nz, bool), np.ones(n_soft, bool), np.zeros(m.nx, bool)]
-        rows.append(np.ones(n_soft, bool))
-        return np.concatenate(rows)
+        return self._row_kinds == 2
+
+    @property
+    def gap_mask(self) -> np.ndarray:
+        """True for the gap-closing rows, the stage structure a Riccati solver exploits."""
+        return self._row_kinds == 0
 
     # ---- data in and out ---------------------------------------------------------------
     def parameters(self, x_hat: FloatArray, u_prev: FloatArray, loads: FloatArray) -> FloatArray:
         """Pack [x̂, u₋, d_0..d_{N−1}] (loads shape (N, 2))."""
         return np.concatenate([x_hat, u_prev, np.asarray(loads, float).reshape(-1)])
 
-    def initial_guess(self, x_hat: FloatArray, u_prev: FloatArray) -> FloatArray:
-        """A cold start: the measured state everywhere, the previous input held."""
+    def initial_guess(self, x_hat: FloatArray, u_prev: FloatArray,
+                      loads: FloatArray) -> FloatArray:
+        """A cold start: the measured state everywhere, the previous input held, the load
+        currents at the measured voltage."""
         w = np.zeros(self.n_w)
+        n_pts = self.collocation.n_points
         for j in range(self.horizon + 1):
             w[self.x_index(j)] = x_hat
         for j in range(self.horizon):
             w[self.u_index(j)] = u_prev
-            w[self.z_index(j)] = np.tile(x_hat, self.collocation.n_points)
+            if self.transcription is Transcription.CONDENSED:
+                w[self.z_index(j)] = np.full(n_pts, np.sum(loads[j]) / x_hat[0])
+            else:
+                w[self.z_index(j)] = np.tile(x_hat, n_pts)
         return w
 
     def shift(self, w: FloatArray) -> FloatArray:
