@@ -191,6 +191,20 @@ class SpecPlant:
         return out, pieces
 
 
+def evaluate_pieces(pieces, times) -> np.ndarray:
+    """States at ``times`` from the dense per-piece solutions of :meth:`SpecPlant.integrate`
+    (the state is continuous, so a time on a piece edge may use either piece)."""
+    out = []
+    for t in times:
+        for a, b, sol in pieces:
+            if a <= t <= b:
+                out.append(sol(t))
+                break
+        else:
+            raise ValueError(f"t = {t} outside the integrated span")
+    return np.array(out)
+
+
 def make_plant(table: dict, C_eq: float, V_ref: float) -> SpecPlant:
     """SpecPlant from a {name: (kind, R, L, C, psi)} table (any order of kinds)."""
     res = [v for v in table.values() if v[0] != "supercapacitor"]
@@ -211,7 +225,7 @@ def spec():
     """The hand-written SPEC references, as one namespace."""
     return SimpleNamespace(
         table=PAPER_TABLE, C_eq=PAPER_C_EQ, V_ref=PAPER_V_REF, plant=PAPER_PLANT,
-        make_plant=make_plant, SpecPlant=SpecPlant,
+        make_plant=make_plant, SpecPlant=SpecPlant, evaluate_pieces=evaluate_pieces,
         breakpoints=PAPER_BREAKPOINTS, cpl=paper_cpl, ppl=paper_ppl, load=paper_load,
     )
 

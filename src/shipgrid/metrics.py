@@ -45,6 +45,8 @@ def event_windows(result: SimulationResult, events: Sequence[float]
                   ) -> list[tuple[float, float, np.ndarray]]:
     """(event time, end of its window, sample indices in [event, end]) for each event."""
     t = result.t
+    if not events:
+        return []
     ends = [*events[1:], float(t[-1])]
     out = []
     for e, end in zip(events, ends, strict=True):

@@ -1,0 +1,301 @@
+"""NMPC (CS-I, CS-II): optimality against independent formulations and solvers, closed-loop
+behaviour, fallbacks, and the paper's acceptance numbers."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import shipgrid as sg
+from shipgrid.controllers.base import StepStatus
+from shipgrid.controllers.collocation import RadauCollocation
+from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.simulate import IntegratorSettings, PlantIntegrator
+
+T_S = 0.05
+GRID = sg.paper_grid()
+MODEL = sg.GridModel(GRID)
+
+
+def own_rhs(x: np.ndarray, u: np.ndarray, p_load: float) -> np.ndarray:
+    """SPEC §1 written out again for the paper grid, independent of shipgrid.model."""
+    r = np.array([0.05, 0.10, 0.225, 0.45])
+    lr = np.array([1e-3, 1e-3, 8e-4, 8e-4])
+    rs, ls, cs = 0.05, 4e-4, np.array([5.0, 10.0])
+    vo, ir, isc, vc = x[0], x[1:5], x[5:7], x[7:9]
+    return np.concatenate([
+        [(ir.sum() + isc.sum() - p_load / vo) / 0.01],
+        (6000.0 - r * ir - vo + u) / lr,
+        (6000.0 - rs * isc - vc - vo) / ls,
+        isc / cs,
+    ])
+
+
+def replay(result: sg.SimulationResult, profile: sg.LoadProfile) -> np.ndarray:
+    """Re-integrate the recorded inputs with SciPy's Radau at tight tolerance, restarting at
+    every sample and load breakpoint; returns the states at the samples."""
+    xs = [result.x[0]]
+    x = result.x[0]
+    for k in range(result.n_steps):
+        a, b = result.t[k], result.t[k + 1]
+        edges = [a, *profile.breakpoints(a, b), b]
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            p_load = float(profile.total(0.5 * (lo + hi)))
+            sol = solve_ivp(lambda _t, y, u=result.u[k], p=p_load: own_rhs(y, u, p),
+                            (lo, hi), x, method="Radau", rtol=1e-10, atol=1e-8)
+            x = sol.y[:, -1]
+        xs.append(x)
+    return np.array(xs)
+
+
+@pytest.fixture(scope="module")
+def paper_runs() -> dict[str, sg.Run]:
+    base = sg.paper_scenario()
+    return {kind: sg.run_scenario(base.with_controller(kind))
+            for kind in ("primary", "nmpc-central", "nmpc-local")}
+
+
+def fixed_state_problem(mode: Mode, **settings: object):
+    """A hard fixed-state OCP: 18 MW steady state under droop, then an 8 MW pulse ahead."""
+    x = MODEL.equilibrium(18e6)
+    loads = np.tile([18e6, 8e6], (10, 1))
+    loads[:3, 1] = 0.0
+    nu = 1 if mode is Mode.CENTRAL else 4
+    return x, np.zeros(nu), loads, sg.NMPCSettings(**settings)
+
+
+def solve(settings: sg.NMPCSettings, mode: Mode, x, u_prev, loads) -> tuple[np.ndarray, float]:
+    c = sg.NMPC(MODEL, settings, T_S, mode)
+    act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
+    assert act.stats is not None and act.stats.status is StepStatus.OK
+    return act.memory.w, act.stats.objective
+
+
+_COMBOS = [("ipopt", "condensed"), ("fatrop", "condensed"), ("fatrop", "collocation")]
+
+
+@pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
+@pytest.mark.parametrize("solver,transcription", _COMBOS)
+def test_solvers_and_transcriptions_agree(mode: Mode, solver: str, transcription: str) -> None:
+    """Against IPOPT on the full direct collocation (the reference): fatrop on the same NLP,
+    and the condensed transcription (the same Radau discretisation, written another way)
+    under both solvers: the optimal plans agree.
+
+    Tolerances: the applied input u_0 within 1e-4 V; the plan within 1e-2 V but its last
+    input within 0.1 V: u_{N−1} acts only on x_N, which enters only inactive soft bounds, so
+    it is pinned by R‖Δu‖² alone (curvature 2R = 0.002 V⁻²) and an interior point stopping at
+    tol = 1e-8 leaves it loose by ~1e-2 V near a bound; the objective within 1e-6 relative.
+    """
+    if (mode, solver, transcription) == (Mode.LOCAL, "fatrop", "collocation"):
+        pytest.xfail("known limitation: fatrop does not converge in 200 iterations on the "
+                     "full-collocation CS-II NLP from a cold start (the condensed one does)")
+    x, u_prev, loads, s = fixed_state_problem(mode)
+    ref_s = replace(s, solver="ipopt", transcription="collocation")
+    ref_w, ref_f = solve(ref_s, mode, x, u_prev, loads)
+    ref_u = OCP(MODEL, ref_s, T_S, mode).inputs(ref_w)
+    st = replace(s, solver=solver, transcription=transcription)
+    w, f = solve(st, mode, x, u_prev, loads)
+    u = OCP(MODEL, st, T_S, mode).inputs(w)
+    np.testing.assert_allclose(u[0], ref_u[0], atol=1e-4)
+    np.testing.assert_allclose(u[:-1], ref_u[:-1], atol=1e-2)
+    np.testing.assert_allclose(u[-1], ref_u[-1], atol=0.1)
+    assert f == pytest.approx(ref_f, rel=1e-6)
+
+
+def test_optimum_matches_exact_multiple_shooting() -> None:
+    """CS-I at a fixed state against an independent transcription: multiple shooting with the
+    exact interval map (CVODES at rtol 1e-10), same cost and constraints, solved by IPOPT.
+
+    The two discretisations differ only by the Radau error on the fast LC modes (a few V in
+    the first interval after a load step, see test_prediction_matches_plant). So: the first
+    input — the one applied — agrees within 1 V, and our plan, costed on the exact model, is
+    within 1 % of the exact optimum (and, being feasible there, not below it).
+    """
+    x0, u_prev, loads, s = fixed_state_problem(Mode.CENTRAL)
+    xs = ca.MX.sym("x", 9)
+    p = ca.MX.sym("p", 1 + 2)
+    dae = {"x": xs, "p": p, "ode": MODEL.rhs(xs, ca.repmat(p[0], 4, 1), p[1:])}
+    step = ca.integrator("F", "cvodes", dae, 0.0, T_S, {"abstol": 1e-8, "reltol": 1e-10})
+    n = 10
+    X = ca.MX.sym("X", 9, n + 1)
+    U = ca.MX.sym("U", 1, n)
+    S = ca.MX.sym("S", 2, n + 1)
+    lo, hi = MODEL.current_limits
+    cost, g, lbg, ubg = 0, [X[:, 0] - x0], [0.0] * 9, [0.0] * 9
+    for j in range(n + 1):
+        dv = X[0, j] - 6000.0
+        cur = X[1:7, j]
+        g += [dv - 240 - S[0, j], -dv - 240 - S[0, j], cur - hi - S[1, j], lo - cur - S[1, j]]
+        lbg += [-np.inf] * 14
+        ubg += [0.0] * 14
+        cost += s.slack_weight * ca.sum1(S[:, j])
+        if j < n:
+            xn = step(x0=X[:, j], p=ca.vertcat(U[0, j], loads[j]))["xf"]
+            g.append(X[:, j + 1] - xn)
+            lbg += [0.0] * 9
+            ubg += [0.0] * 9
+            prev = u_prev[0] if j == 0 else U[0, j - 1]
+            cost += s.Q * dv**2 + s.R * (U[0, j] - prev) ** 2
+    w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
+    nw = w.shape[0]
+    lbw = np.full(nw, -np.inf)
+    ubw = np.full(nw, np.inf)
+    lbw[9 * (n + 1):9 * (n + 1) + n] = -150.0
+    ubw[9 * (n + 1):9 * (n + 1) + n] = 150.0
+    lbw[9 * (n + 1) + n:] = 0.0
+    nlp = ca.nlpsol("ms", "ipopt", {"x": w, "f": cost, "g": ca.vertcat(*g)},
+                    {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                     "ipopt.hessian_approximation": "limited-memory", "ipopt.tol": 1e-8})
+    w0 = np.concatenate([np.tile(x0, n + 1), np.zeros(n), np.zeros(2 * (n + 1))])
+    sol = nlp(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+    assert nlp.stats()["success"]
+    u_ms = np.asarray(sol["x"]).ravel()[9 * (n + 1):9 * (n + 1) + n]
+    w_ours, _ = solve(s, Mode.CENTRAL, x0, u_prev, loads)
+    u_ours = OCP(MODEL, s, T_S, Mode.CENTRAL).inputs(w_ours).ravel()
+    assert abs(u_ours[0] - u_ms[0]) < 1.0
+
+    def exact_cost(u_plan: np.ndarray) -> float:
+        x, j_cost = x0, 0.0
+        for j in range(n):
+            prev = u_prev[0] if j == 0 else u_plan[j - 1]
+            j_cost += s.Q * (x[0] - 6000.0) ** 2 + s.R * (u_plan[j] - prev) ** 2
+            x = np.asarray(step(x0=x, p=np.concatenate([[u_plan[j]], loads[j]]))["xf"]).ravel()
+        return j_cost
+
+    f_exact = float(sol["f"])
+    # slacks inactive: only the interior point's ~1e-8 slack values × weight 1e5 remain
+    assert exact_cost(u_ms) == pytest.approx(f_exact, rel=1e-5)
+    assert f_exact * (1 - 1e-5) <= exact_cost(u_ours) <= f_exact * 1.01
+
+
+def test_prediction_matches_plant() -> None:
+    """The prediction model (Radau IIA, 2 elements of degree 3 per t_s) against the plant
+    integrator over 10 intervals after a δV step and after a load step.
+
+    Bounds: after an input step the voltage error is < 2 V after the first interval and
+    < 0.05 V from the third on; after an 8 MW load step the under-resolved LC ringing
+    (−62 ± 956j s⁻¹, period 6.6 ms) leaves < 10 V after the first interval, < 1 V after the
+    second, < 0.05 V from the fourth. The condensed maps reproduce the Newton-solved
+    collocation to 1e-6 V/A (round-off of a 54×54 solve).
+    """
+    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    rc = RadauCollocation(MODEL, T_S, 2, 3)
+    newton = rc.step_function()
+    maps = rc.condensed
+    x0 = MODEL.equilibrium(18e6)
+    cases = {"input": (np.full(4, 100.0), np.array([18e6, 0.0]), [2.0, 0.5, 0.05]),
+             "load": (np.zeros(4), np.array([18e6, 8e6]), [10.0, 1.0, 0.5, 0.05])}
+    for u, d, bounds in cases.values():
+        xp = xc = x0
+        for k in range(10):
+            xp = plant.segment(xp, u, d, np.zeros(2), T_S)[0][-1]
+            xn = np.asarray(newton(xc, u, d)).ravel()
+            w = np.full(rc.n_points, d.sum() / xc[0])
+            for _ in range(30):  # fixed point on w_r = P / Vo_r (contraction: |Vo| ≫ ΔVo)
+                w = d.sum() / (maps.V_x @ xc + maps.V_u @ u + maps.V_w @ w + maps.v_0)
+            xcond = maps.E_x @ xc + maps.E_u @ u + maps.E_w @ w + maps.e_0
+            np.testing.assert_allclose(xcond, xn, atol=1e-6)
+            xc = xn
+            assert abs(xp[0] - xc[0]) < bounds[min(k, len(bounds) - 1)], k
+
+
+def test_equilibrium_is_kept() -> None:
+    """At a restored equilibrium (Vo = V_ref, common δV = P·R_th/V_ref) with no load change,
+    the CS-I optimum keeps the input: 1e-3 V (solver tolerance)."""
+    p = 20e6
+    dv = p * GRID.thevenin_resistance / GRID.V_ref
+    x = MODEL.equilibrium(p, dv)
+    assert x[0] == pytest.approx(6000.0, abs=1e-6)
+    c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL)
+    mem = replace(c.start(GRID, x, 0.0), u_prev=np.array([dv]))
+    act = c.step(0.0, x, np.tile([p, 0.0], (10, 1)), mem)
+    np.testing.assert_allclose(act.u, dv, atol=1e-3)
+
+
+def test_closed_loop_restores_voltage_and_respects_bounds() -> None:
+    """A 6 MW step at 0.5 s: CS-I and CS-II (Q = 1000) bring Vo back within 0.1 % of V_ref
+    within 0.5 s (the paper reports 0.5 s) and hold it; |δV| ≤ 150 V at every step."""
+    profile = sg.LoadProfile(cpl=(sg.Constant(value_W=18e6), sg.Step(time=0.5, value_W=6e6)))
+    for mode, s in ((Mode.CENTRAL, sg.NMPCSettings()), (Mode.LOCAL, sg.NMPCSettings(Q=1e3))):
+        c = sg.NMPC(MODEL, s, T_S, mode)
+        r = sg.simulate(GRID, c, profile, t_final=2.0, t_s=T_S)
+        assert r.complete
+        assert np.all(np.abs(r.u) <= 150.0)
+        after = r.t >= 1.0
+        assert np.all(np.abs(r.Vo[after] - 6000.0) < 6.0), mode
+
+
+def test_bounds_hold_when_saturated() -> None:
+    """At 40 MW the bus cannot be restored (a common δV restores at most ≈ 33 MW, SPEC §1, and
+    SGa reaches its 4000 A rating first): every solve still succeeds (soft band), |δV| ≤ 150 V
+    throughout, the sampled currents stay within their ratings and the bus stays below V_ref.
+
+    The ratings are constraints on the *predicted* samples, so the plant exceeds them by the
+    prediction error: ≤ 1 A in general, but at the first sample after the load step the
+    Radau model's damping of the LC ringing costs up to ~40 A (cf. the 10 V / 25 A prediction
+    error of test_prediction_matches_plant), so that sample is allowed 50 A.
+    """
+    profile = sg.LoadProfile(cpl=(sg.Constant(value_W=30e6), sg.Step(time=0.2, value_W=10e6)))
+    c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL)
+    r = sg.simulate(GRID, c, profile, t_final=1.0, t_s=T_S)
+    assert r.complete
+    assert all(s.status is StepStatus.OK for s in r.stats)
+    assert np.max(np.abs(r.u)) <= 150.0
+    lo, hi = MODEL.current_limits
+    margin = np.where(np.isclose(r.t, 0.25), 50.0, 1.0)[:, None]
+    assert np.all(r.currents <= hi + margin) and np.all(r.currents >= lo - margin)
+    assert r.currents[-1, 0] == pytest.approx(4000.0, abs=1.0)  # SGa at its rating
+    assert np.all(r.Vo[5:] < 6000.0 - 10.0)
+
+
+def test_forced_failure_takes_fallbacks() -> None:
+    """A solver allowed one iteration fails: with a plan in memory the shifted plan is applied
+    (fallback_shift), without one δV = 0 (fallback_droop); the run completes and counts it."""
+    x, u_prev, loads, s = fixed_state_problem(Mode.CENTRAL)
+    good = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
+    bad = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, {"fatrop.max_iter": 1})
+    ok = good.step(0.0, x, loads, good.start(GRID, x, 0.0))
+    plan = ok.memory.plan
+    act = bad.step(T_S, x, loads, ok.memory)
+    assert act.stats.status is StepStatus.FALLBACK_SHIFT
+    np.testing.assert_allclose(act.u, plan[0, 0])
+    act0 = bad.step(0.0, x, loads, bad.start(GRID, x, 0.0))
+    assert act0.stats.status is StepStatus.FALLBACK_DROOP
+    np.testing.assert_array_equal(act0.u, 0.0)
+    r = sg.simulate(GRID, bad, sg.paper_profile(), t_final=1.0, t_s=T_S)
+    assert r.complete
+    counts = r.status_counts()
+    assert counts["ok"] == 0 and counts["fallback_droop"] == 20
+    m = sg.compute_metrics(r, ())
+    assert m["solver_failures"] == 20
+
+
+def test_paper_acceptance(paper_runs: dict[str, sg.Run]) -> None:
+    """Issue acceptance on the paper profile: CS-I MAPE ≤ 0.02 % (paper 0.02 %) with
+    |δV| ≤ 150 V, SGa/SGb and Ba/Bb 2.0 ± 0.1; CS-II saves ≥ 12 % against CS-I (paper 15 %)."""
+    c1, c2 = paper_runs["nmpc-central"], paper_runs["nmpc-local"]
+    assert c1.metrics["voltage_mape_pct"] <= 0.02
+    assert np.max(np.abs(c1.result.u)) <= 150.0
+    for pair in ("SGa/SGb", "Ba/Bb"):
+        assert c1.metrics["sharing_ratio"][pair] == pytest.approx(2.0, abs=0.1)
+    saving = sg.metrics.saving_pct(c2.metrics["operating_cost"], c1.metrics["operating_cost"])
+    assert saving >= 12.0
+    # CS-II moves both ratios towards 1:1 (paper §CS-II)
+    for pair in ("SGa/SGb", "Ba/Bb"):
+        assert abs(c2.metrics["sharing_ratio"][pair] - 1) < abs(c1.metrics["sharing_ratio"][pair] - 1)
+
+
+@pytest.mark.parametrize("kind", ["nmpc-central", "nmpc-local"])
+def test_closed_loop_matches_independent_integration(paper_runs: dict[str, sg.Run],
+                                                     kind: str) -> None:
+    """The recorded NMPC trajectory against SciPy Radau (rtol 1e-10) replaying the recorded
+    inputs: within 0.05 V and 0.5 A at every sample (the issue's acceptance bound)."""
+    run = paper_runs[kind]
+    ref = replay(run.result, sg.paper_profile())
+    err = np.abs(ref - run.result.x)
+    assert err[:, 0].max() < 0.05
+    assert err[:, 1:7].max() < 0.5
