@@ -78,6 +78,7 @@ def one_event():
 def test_recovery_settling_and_sc_return(one_event):
     m = compute_metrics(one_event, [1.0])
     (ev,) = m["events"]
+    # window_end is t[-1] = 30·0.1 s: 1e-12 covers that product's rounding.
     assert ev["time"] == 1.0 and ev["window_end"] == pytest.approx(3.0, abs=1e-12)
     # Times are differences of sample instants, rounded to 1 ns by design: 1e-9 tolerance.
     assert ev["recovery_time"] == pytest.approx(0.6, abs=1e-9)
@@ -97,7 +98,7 @@ def test_sharing_ratios_by_construction(one_event):
     # Window 2: the last 1 s of the run (t = 2.1 .. 3.0): 1600/800 = 2, 300/150 = 2.
     # 1e-12: ratios of means of equal constants, rounding only.
     w1, w2 = s["sharing_ratio_windows"]
-    assert w1["before"] == 1.0 and w2["before"] == pytest.approx(3.0, abs=1e-12)
+    assert w1["before"] == 1.0 and w2["before"] == pytest.approx(3.0, abs=1e-12)  # 30·0.1 s
     assert w1["SGa/SGb"] == pytest.approx(2.5, rel=1e-12)
     assert w1["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
     assert w2["SGa/SGb"] == pytest.approx(2.0, rel=1e-12)
@@ -109,7 +110,9 @@ def test_sharing_ratios_by_construction(one_event):
 def test_short_window_is_not_a_steady_window(one_event):
     # Events at 1.0 and 1.5: the window (1.0, 1.5) is shorter than 1 s and is skipped.
     s = sharing_ratios(one_event, [1.0, 1.5])
-    assert [w["before"] for w in s["sharing_ratio_windows"]] == pytest.approx([1.0, 3.0])
+    # 1e-12 s: t[-1] = 30·0.1 s rounding.
+    assert [w["before"] for w in s["sharing_ratio_windows"]] == pytest.approx([1.0, 3.0],
+                                                                              abs=1e-12)
 
 
 def test_not_recovered_event():
@@ -137,18 +140,13 @@ def test_events_outside_the_run_are_ignored():
     assert [e["time"] for e in m["events"]] == [0.5]
 
 
-NO_EVENTS_BUG = ("BUG src/shipgrid/metrics.py:48-50 event_windows: with no events, "
-                 "ends = [t[-1]] is longer than events = [] and zip(strict=True) raises "
-                 "ValueError, so compute_metrics fails on any run without load events")
-
-
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=NO_EVENTS_BUG)
+# Regression: compute_metrics once raised ValueError with no events (metrics.py
+# event_windows zipped [] against [t[-1]] with strict=True); fixed in commit d17f0b9.
 def test_metrics_of_a_run_without_events():
     m = compute_metrics(synthetic(np.full(11, V_REF), np.full((11, 6), 1.0)), [])
     assert m["events"] == [] and m["recovery_time_mean_s"] is None
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=NO_EVENTS_BUG)
 def test_metrics_when_all_events_lie_outside_the_run():
     m = compute_metrics(synthetic(np.full(11, V_REF), np.full((11, 6), 1.0)), [0.0, 5.0])
     assert m["events"] == []
@@ -170,20 +168,20 @@ def test_voltage_mape_by_construction(voltages):
 
 
 def test_band_times_cost_and_balance(voltages):
-    m = compute_metrics(voltages, [0.2])  # one event (an empty list hits a bug, see above)
+    m = compute_metrics(voltages, [])
     assert m["voltage_mape_pct"] == pytest.approx(440 / 4 / 6000 * 100, rel=1e-12)
     # Outside ±1 %: samples 1, 2, 4 -> 3 × 0.1 s; outside ±4 %: sample 4 only (sample 0,
     # at 50 %, is the initial state and is not counted, as in the MAPE). 1e-12: k·t_s.
     assert m["time_outside_1pct_s"] == pytest.approx(0.3, abs=1e-12)
     assert m["time_outside_4pct_s"] == pytest.approx(0.1, abs=1e-12)
     assert m["Vo_max"] == 6070.0
-    # Σ cost = 1.5 + 2.5 + 3 + 4 = 11; max |balance| = 0.7 W.
+    # Σ cost = 1.5 + 2.5 + 3 + 4 = 11 (dyadic: exact up to an ulp); max |balance| = 0.7 W.
     assert m["operating_cost"] == pytest.approx(11.0, rel=1e-15)
     assert m["power_balance_max_W"] == 0.7
 
 
 def test_saving_pct():
-    # SPEC §4: saving of a run against a reference, the paper's 15 %.
+    # SPEC §4: saving of a run against a reference, the paper's 15 % (1e-12: rounding).
     assert saving_pct(85.0, 100.0) == pytest.approx(15.0, rel=1e-12)
     assert saving_pct(120.0, 100.0) == pytest.approx(-20.0, rel=1e-12)
     assert np.isnan(saving_pct(1.0, 0.0))
@@ -200,7 +198,7 @@ def test_solver_metrics():
     assert m["solve_time_ms"]["median"] == pytest.approx(2.0, rel=1e-12)
     assert m["solve_time_ms"]["p95"] == pytest.approx(9.2, rel=1e-12)
     assert m["solve_time_ms"]["max"] == pytest.approx(10.0, rel=1e-12)
-    assert m["iterations"] == {"mean": pytest.approx(14.0), "max": 30}
+    assert m["iterations"] == {"mean": pytest.approx(14.0, rel=1e-12), "max": 30}  # (5+7+30)/3
     assert m["solver_failures"] == 2
     assert m["fallbacks"] == {"fallback_shift": 1, "fallback_droop": 1}
     assert m["max_slack_V"] == 2.5

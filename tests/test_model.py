@@ -108,6 +108,7 @@ def test_common_dv_restores_v_ref(model):
     x = model.equilibrium(load, dv)
     # With this δV the bus quadratic has roots V_ref and δV exactly; 1e-12 is rounding.
     assert x[0] == pytest.approx(V_REF, rel=1e-12)
+    # R_i·I_i = V_ref + δV − Vo = δV up to the 1e-12 error of Vo (6e-9 V on 91 V): 1e-9.
     np.testing.assert_allclose(R_RES * x[1:5], dv, rtol=1e-9)
     assert x[0] == pytest.approx(bus_voltage_by_brentq(load, dv), rel=1e-9)
 
@@ -118,7 +119,7 @@ def test_spec_fact_restoration_limit_33mw(model):
     assert p_lim == pytest.approx(33e6, rel=0.01)  # "≈ 33 MW" is quoted to 2 digits
     x = model.equilibrium(p_lim, 150.0)
     assert x[0] == pytest.approx(V_REF, rel=1e-12)  # rounding only (see above)
-    assert np.max(R_RES * x[1:5]) == pytest.approx(150.0, rel=1e-9)
+    assert np.max(R_RES * x[1:5]) == pytest.approx(150.0, rel=1e-9)  # as in the test above
 
 
 def test_per_unit_dv_equilibrium(model):
@@ -234,6 +235,8 @@ def test_evaluate_on_a_mixed_order_grid(spec):
         # Same rounding bound as above, with this grid's scale (V_ref 5000 V, 1/L ≤ 3333).
         np.testing.assert_allclose(f, ref, rtol=1e-11, atol=1e-6)
     x_eq = model.equilibrium(12e6)
+    # Closed form vs np.roots: Vo to 1e-9 relative as above; atol 1e-7 for the zero SC
+    # currents and the ~100 V V_C entries (1e-9·5000 V ≈ 5e-6 V enters I via R ≥ 0.05).
     np.testing.assert_allclose(x_eq, plant.equilibrium(12e6), rtol=1e-9, atol=1e-7)
 
 
@@ -266,11 +269,11 @@ def test_linearize_matches_finite_differences(model, at_20mw, spec):
     # ∂f/∂u: 1/L_i on the resistive current rows (SPEC §1, eq. for L_i dI_i/dt).
     b_ref = np.zeros((9, 4))
     b_ref[1:5, :] = np.diag(1.0 / spec.plant.L_r)
-    np.testing.assert_allclose(b, b_ref, rtol=1e-15)
+    np.testing.assert_allclose(b, b_ref, rtol=1e-15)  # one division: exact to an ulp
     # ∂f/∂d: −1/(C_eq Vo) on the Vo row, for both load channels.
     e_ref = np.zeros((9, 2))
     e_ref[0, :] = -1.0 / (spec.C_eq * x[0])
-    np.testing.assert_allclose(e, e_ref, rtol=1e-14)
+    np.testing.assert_allclose(e, e_ref, rtol=1e-14)  # two roundings
 
 
 def test_eigenvalues_match_finite_difference_jacobian(model, at_20mw):

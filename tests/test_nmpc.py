@@ -285,8 +285,9 @@ def test_paper_acceptance(paper_runs: dict[str, sg.Run]) -> None:
     saving = sg.metrics.saving_pct(c2.metrics["operating_cost"], c1.metrics["operating_cost"])
     assert saving >= 12.0
     # CS-II moves both ratios towards 1:1 (paper §CS-II)
+    r1, r2 = c1.metrics["sharing_ratio"], c2.metrics["sharing_ratio"]
     for pair in ("SGa/SGb", "Ba/Bb"):
-        assert abs(c2.metrics["sharing_ratio"][pair] - 1) < abs(c1.metrics["sharing_ratio"][pair] - 1)
+        assert abs(r2[pair] - 1) < abs(r1[pair] - 1)
 
 
 @pytest.mark.parametrize("kind", ["nmpc-central", "nmpc-local"])

@@ -145,7 +145,7 @@ def test_affine_gives_right_limit_and_slope(mixed):
     np.testing.assert_allclose(slope, [5.0, 0.0], rtol=1e-12)
     # On [2.0, 2.2]: the pulse has ended at 2.0 (right-continuous), ramp at 5 W.
     d0, slope = mixed.affine(2.0, 2.2)
-    np.testing.assert_allclose(d0, [7.0, 0.0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(d0, [7.0, 0.0], rtol=1e-12, atol=1e-12)  # atol: the 0 entry
     np.testing.assert_allclose(slope, [5.0, 0.0], rtol=1e-12)
     d0, slope = mixed.affine(3.0, 4.0)
     np.testing.assert_array_equal(d0, [12.0, 0.0])
@@ -165,7 +165,7 @@ def test_paper_profile_matches_spec(spec):
     # From the SPEC §3 decision: totals 18..32 MW; every breakpoint on a 0.05 s sample.
     assert d.sum(1).min() == 18e6 and d.sum(1).max() == 32e6
     for b in spec.breakpoints:
-        assert abs(b / 0.05 - round(b / 0.05)) < 1e-9
+        assert abs(b / 0.05 - round(b / 0.05)) < 1e-9  # rounding of b/0.05 only
 
 
 def test_paper_profile_means_on_samples(spec):
@@ -173,7 +173,8 @@ def test_paper_profile_means_on_samples(spec):
     for k in range(400):
         a, b = k * 0.05, (k + 1) * 0.05
         mid = 0.5 * (a + b)
-        # No breakpoint falls inside a sample interval, so the mean is the held value.
+        # No breakpoint falls inside a sample interval, so the mean is the held value
+        # (1e-12: rounding of sum·h/h).
         np.testing.assert_allclose(pp.mean(a, b), [spec.cpl(mid), spec.ppl(mid)], rtol=1e-12)
 
 
@@ -200,6 +201,7 @@ def test_from_csv_linear(tmp_path):
     # Linear between rows: (10 -> 12) MW over [0, 1], (1 -> 0) MW over [1, 3].
     # 1e-12 relative: np.interp rounding on 1e7-sized numbers (a few ulp).
     np.testing.assert_allclose(d[:, 0], [11e6, 12e6, 12e6, 12e6], rtol=1e-12)
+    # atol 1e-6 W only for the exact-zero entry (rtol is meaningless at 0).
     np.testing.assert_allclose(d[:, 1], [0.5e6, 1e6, 0.5e6, 0.0], rtol=1e-12, atol=1e-6)
     np.testing.assert_allclose(prof.slopes(np.array([0.5, 2.0]))[:, 1], [1e6, -0.5e6],
                                rtol=1e-12)
@@ -273,9 +275,6 @@ def test_dict_form_uses_value_key():
     assert d == {"cpl": [{"kind": "step", "time": 1.0, "value": 2.0}], "ppl": []}
 
 
-@pytest.mark.xfail(strict=True, reason="BUG src/shipgrid/profiles.py Signal.to_dict: emits "
-                   "'value_W', which signal_from_dict rejects, though its docstring promises "
-                   "the scenario-TOML form (key 'value')")
 def test_signal_to_dict_round_trip():
     s = Pulse(start=1.0, duration=2.0, value_W=3.0)
     assert signal_from_dict(s.to_dict(), "profile.ppl[0]") == s

@@ -55,6 +55,7 @@ def test_paper_run_shape_and_initial_state(paper_primary_run, spec):
     r = paper_primary_run
     assert r.complete and r.message == "completed"
     assert len(r.t) == 401 and r.x.shape == (401, 9) and r.u.shape == (400, 4)
+    # t_k = k·t_s; 1e-12 s covers the rounding of the product (≤ a few ulp of 20 s).
     np.testing.assert_allclose(r.t, np.arange(401) * 0.05, rtol=0, atol=1e-12)
     # SPEC §3: x0 is the droop equilibrium at 18 MW (own np.roots solution; 1e-9 relative
     # is the bound also used in test_model for the equilibrium).
@@ -164,6 +165,7 @@ def dense_pulse_run():
 def test_dense_output_grid(dense_pulse_run):
     d = dense_pulse_run.dense
     assert d is not None
+    # Time tolerances here (1e-12 s) cover the rounding of k·dt and k·t_s only.
     assert d.t[0] == 0.0 and d.t[-1] == pytest.approx(2.0, abs=1e-12)
     dt = np.diff(d.t)
     assert np.all(dt > 0)
@@ -180,8 +182,9 @@ def test_dense_agrees_with_sampled_run(dense_pulse_run, pulse_runs):
     sampled = pulse_runs[1.013][0]
     d = dense_pulse_run.dense
     idx = [int(np.argmin(np.abs(d.t - tk))) for tk in sampled.t]
-    # Two CVODES runs at rtol 1e-10 with different output grids: agree to a few tolerance
-    # units; 1e-4 V / 1e-3 A is 500x inside the acceptance bound.
+    # Two CVODES runs at rtol 1e-10 with different output grids (so different internal
+    # steps): they agree to a few tolerance units (~2e-7 measured); 1e-4 V on Vo and 1e-3
+    # on every state are still 500x inside the acceptance bound.
     np.testing.assert_allclose(d.x[idx], sampled.x, rtol=0, atol=1e-3)
     np.testing.assert_allclose(d.x[idx][:, 0], sampled.x[:, 0], rtol=0, atol=1e-4)
     np.testing.assert_allclose(dense_pulse_run.x, sampled.x, rtol=0, atol=1e-3)
@@ -300,7 +303,7 @@ def test_collapse_mid_run_returns_partial_result(collapse_run, spec):
     # Samples 0..20 (t ≤ 1.0 s, before the step) are kept; nothing after t = 1 s.
     assert len(r.t) == 21 and r.x.shape == (21, 9)
     assert r.u.shape == (20, 4) and r.cost.shape == (20,) and r.balance.shape == (20,)
-    assert r.t[-1] == pytest.approx(1.0, abs=1e-12)
+    assert r.t[-1] == pytest.approx(1.0, abs=1e-12)  # 20·t_s, rounding only
     # Before the step the plant rests at the 18 MW droop equilibrium (own solution);
     # 1e-6 V / 1e-5 A: integrator drift from an exact equilibrium at rtol 1e-10.
     eq = spec.plant.equilibrium(18e6)
@@ -309,10 +312,6 @@ def test_collapse_mid_run_returns_partial_result(collapse_run, spec):
                                atol=1e-5)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG src/shipgrid/simulate.py: a load beyond the maximum "
-                   "transferable power collapses Vo within one interval, CVODES fails first "
-                   "and the SolverError handler reports 'plant integrator failed: ... "
-                   "CV_TOO_MUCH_WORK' instead of a voltage collapse")
 def test_collapse_mid_run_message_mentions_collapse(collapse_run):
     assert "collapse" in collapse_run.message.lower()
 
@@ -360,7 +359,7 @@ def test_nan_controller_ends_run_without_crash():
     r = simulate(paper_grid(), NanAfter(), paper_profile(), t_final=2.0, t_s=T_S)
     assert not r.complete
     assert len(r.t) == 11 and np.all(np.isfinite(r.x))  # samples 0..10 (t ≤ 0.5 s)
-    assert r.t[-1] == pytest.approx(0.5, abs=1e-12)
+    assert r.t[-1] == pytest.approx(0.5, abs=1e-12)  # 10·t_s, rounding only
     assert "0.500" in r.message
 
 
@@ -406,7 +405,7 @@ def test_ad_hoc_controller_is_used(constant_dv_run):
     np.testing.assert_array_equal(ctrl.started[0][1], r.x[0])
     assert len(ctrl.calls) == 300
     for k, (t, x, forecast, memory) in enumerate(ctrl.calls):
-        assert t == pytest.approx(k * T_S, abs=1e-12)
+        assert t == pytest.approx(k * T_S, abs=1e-12)  # k·t_s, rounding only
         np.testing.assert_array_equal(x, r.x[k])
         assert memory == f"mem{k}"
         np.testing.assert_array_equal(forecast, [[18e6, 0.0]])

@@ -48,7 +48,7 @@ def _summary_lines(metrics: dict, controller: str) -> list[str]:
         f"  voltage MAPE          {metrics['voltage_mape_pct']:.4f} %",
         f"  Vo min / max          {metrics['Vo_min']:.1f} / {metrics['Vo_max']:.1f} V",
         f"  operating cost        {metrics['operating_cost']:.6g}",
-        f"  sharing ratios        " + ", ".join(f"{k} {v:.3f}"
+        "  sharing ratios        " + ", ".join(f"{k} {v:.3f}"
                                                for k, v in metrics["sharing_ratio"].items()),
         f"  solve time (ms)       median {st['median']:.2f}, p95 {st['p95']:.2f}, "
         f"max {st['max']:.2f}; fallbacks {metrics['solver_failures']}",

@@ -9,14 +9,14 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from .config_check import check_keys, number, require_table
 from .errors import ConfigError
 
 
-class UnitKind(str, Enum):
+class UnitKind(StrEnum):
     """Kind of a source on the bus and the droop law that governs it."""
 
     GENERATOR = "generator"

@@ -116,11 +116,16 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
         if idx.size == 0:
             continue
         windows.append((e, {f"{units[a].name}/{units[b].name}":
-                            float(np.mean(p[idx, a]) / np.mean(p[idx, b])) for a, b in pairs}))
+                            _ratio(np.mean(p[idx, a]), np.mean(p[idx, b])) for a, b in pairs}))
     names = [f"{units[a].name}/{units[b].name}" for a, b in pairs]
     mean = {n: float(np.mean([w[n] for _, w in windows])) for n in names} if windows else {}
     return {"sharing_ratio": mean,
             "sharing_ratio_windows": [{"before": min(e, float(t[-1])), **w} for e, w in windows]}
+
+
+def _ratio(a: float, b: float) -> float:
+    """a / b, NaN when b is zero (a unit carrying no power has no sharing ratio)."""
+    return float(a / b) if b != 0 else float("nan")
 
 
 def solver_metrics(result: SimulationResult) -> dict[str, Any]:
@@ -156,7 +161,8 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
     Returns
     -------
     dict
-        ``voltage_mape_pct``, ``Vo_min``, ``Vo_max``, ``time_outside_1pct_s``,
+        ``voltage_mape_pct``, ``Vo_min``, ``Vo_max`` (all over k = 1..N, as the MAPE),
+        ``time_outside_1pct_s``,
         ``time_outside_4pct_s``, per-event recovery / settling / SC return times and their
         means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics.
     """
@@ -167,8 +173,8 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
     rows = per_event["events"]
     out: dict[str, Any] = {
         "voltage_mape_pct": voltage_mape(result),
-        "Vo_min": float(result.Vo.min()),
-        "Vo_max": float(result.Vo.max()),
+        "Vo_min": float(result.Vo[1:].min()) if result.n_steps else float(result.Vo[0]),
+        "Vo_max": float(result.Vo[1:].max()) if result.n_steps else float(result.Vo[0]),
         "time_outside_1pct_s": float(np.count_nonzero(dev > 0.01) * result.t_s),
         "time_outside_4pct_s": float(np.count_nonzero(dev > 0.04) * result.t_s),
         "recovery_time_mean_s": _mean_defined([r["recovery_time"] for r in rows]),

@@ -30,6 +30,9 @@ class Signal:
 
     kind: ClassVar[str] = ""
 
+    def __post_init__(self) -> None:
+        _check_signal(self, f"{self.kind} signal")
+
     def value(self, t: ArrayLike) -> FloatArray:
         """Signal value at ``t`` (right-hand limit at breakpoints)."""
         raise NotImplementedError
@@ -43,10 +46,10 @@ class Signal:
         return ()
 
     def to_dict(self) -> dict[str, Any]:
-        """Dict form ``{"kind": ..., fields...}`` as in a scenario TOML."""
+        """Dict form ``{"kind": ..., fields...}`` as in a scenario TOML (height as ``value``)."""
         d: dict[str, Any] = {"kind": self.kind}
         for k, v in self.__dict__.items():
-            d[k] = list(v) if isinstance(v, tuple) else v
+            d[_TOML_NAME.get(k, k)] = list(v) if isinstance(v, tuple) else v
         return d
 
 
@@ -233,9 +236,10 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
             continue
         py = "value_W" if f == "value" else f
         kw[py] = tuple(v) if isinstance(v, list) else v
-    sig = cls(**kw)
-    _check_signal(sig, where)
-    return sig
+    try:
+        return cls(**kw)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -305,9 +309,7 @@ class LoadProfile:
     # ---- (de)serialisation -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """TOML form: ``{"cpl": [signal...], "ppl": [signal...]}``."""
-        def conv(s: Signal) -> dict[str, Any]:
-            return {_TOML_NAME.get(k, k): v for k, v in s.to_dict().items()}
-        return {"cpl": [conv(s) for s in self.cpl], "ppl": [conv(s) for s in self.ppl]}
+        return {"cpl": [s.to_dict() for s in self.cpl], "ppl": [s.to_dict() for s in self.ppl]}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "profile",

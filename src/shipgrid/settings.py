@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import Any, TypeVar
 
 from .config_check import check_keys, number, require_table
@@ -13,7 +13,7 @@ from .errors import ConfigError
 T = TypeVar("T")
 
 
-class ControllerKind(str, Enum):
+class ControllerKind(StrEnum):
     """The controllers a scenario can name."""
 
     PRIMARY = "primary"
@@ -37,7 +37,8 @@ def _enum(cls: type[Enum], value: Any, where: str) -> Any:
     try:
         return cls(value)
     except ValueError:
-        raise ConfigError(f"{where} must be one of {[k.value for k in cls]}, got {value!r}") from None
+        accepted = [k.value for k in cls]
+        raise ConfigError(f"{where} must be one of {accepted}, got {value!r}") from None
 
 
 @dataclass(frozen=True, kw_only=True)

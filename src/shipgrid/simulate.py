@@ -214,7 +214,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                            f"below {COLLAPSE_FRACTION:.0%} of V_ref")
                 break
     except SolverError as err:
-        message = f"stopped at t = {t[done]:.3f} s: {err}"
+        message = _failure_message(model, profile, us, t, done, err)
     except KeyboardInterrupt:
         message = f"interrupted at t = {t[done]:.3f} s"
 
@@ -230,6 +230,20 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
         stats=tuple(stats), dense=dense, complete=complete, message=message,
     )
+
+
+def _failure_message(model: GridModel, profile: LoadProfile, us: FloatArray, t: FloatArray,
+                     done: int, err: SolverError) -> str:
+    """Why the run stopped in interval ``done``: a voltage collapse if the load there exceeds
+    what the grid can transfer, or the bus voltage was already falling away; else ``err``."""
+    if done < len(us) and np.all(np.isfinite(us[done])):
+        t0, t1 = t[done], t[done] + (t[1] - t[0])
+        peak = max(float(profile.total(b)) for b in (t0, *profile.breakpoints(t0, t1)))
+        p_max = model.max_transferable_power(us[done])
+        if peak > p_max:
+            return (f"voltage collapse at t = {t0:.3f} s: a load of {peak / 1e6:.3f} MW "
+                    f"exceeds the maximum transferable power {p_max / 1e6:.3f} MW")
+    return f"stopped at t = {t[done]:.3f} s: {err}"
 
 
 def _checked_input(u: FloatArray, nu: int, name: str, t: float) -> FloatArray:

@@ -9,7 +9,7 @@ next (warm start, previously applied input) is passed in and returned explicitly
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -20,7 +20,7 @@ from ..grid import Grid
 FloatArray = NDArray[np.float64]
 
 
-class Preview(str, Enum):
+class Preview(StrEnum):
     """What the controller knows of the future load."""
 
     SCHEDULE = "schedule"
@@ -29,7 +29,7 @@ class Preview(str, Enum):
     """Only the present load, assumed to persist over the horizon."""
 
 
-class StepStatus(str, Enum):
+class StepStatus(StrEnum):
     """How a step's input was obtained."""
 
     OK = "ok"

@@ -26,6 +26,7 @@ from .base import Action, FloatArray, Preview, StepStats, StepStatus
 from .ocp import OCP, Mode
 from .solvers import build_nlpsol
 
+
 @dataclass(frozen=True)
 class NMPCMemory:
     """What the NMPC carries from one step to the next.

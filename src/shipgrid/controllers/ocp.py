@@ -4,20 +4,23 @@ At sample k, with horizon N = N_p, measured state x̂, previously applied input 
 forecast d_0..d_{N−1}::
 
     min  Σ_{j=0}^{N−1} [ Q (Vo_j − V_ref)² + R ‖u_j − u_{j−1}‖² + e Σ_k ψ_k I_{k,j}² ]
-         + W Σ_{j=0}^{N} (s^V_j + s^I_j)
+         + W Σ_{j=0}^{N−1} (s^V_j + s^I_j)
     s.t. x_0 = x̂,  u_{−1} = u₋
          x_{j+1} = F(x_j, u_j, d_j)                   (Radau IIA collocation over t_s)
          |u_j| ≤ δV_max
          |Vo_j − V_ref| ≤ β V_ref + s^V_j             (soft ±β band, exact L1 penalty)
          I_lo − s^I_j ≤ I_j ≤ I_hi + s^I_j            (soft current ratings)
-         s^V_j, s^I_j ≥ 0
+         s^V_j, s^I_j ≥ 0                            (j = 0..N−1; x_0 is fixed, so in effect
+                                                      j = 1..N−1 as in paper eq. 4d)
 
 e = 1 with the economic term (CS-II), else 0. Centralised control (CS-I) has one input
 applied to every resistive unit; localised control (CS-II) one per unit.
 
-The decision vector is ordered stage by stage, w = [x_0, u_0, a_0, s_0, x_1, …, x_N, s_N],
-and the constraints likewise, so that structure-exploiting solvers can read the stage
-structure. The lifted variables a_j of interval j depend on the transcription of F:
+The previous input is carried as a state v_j (v_0 = u₋, v_{j+1} = u_j), so that the Δu term
+is local to a stage. The decision vector is ordered stage by stage,
+w = [x_0, v_0, u_0, a_0, s_0, x_1, …, x_N, v_N], and the constraints likewise (gap-closing
+rows of a stage first), so that structure-exploiting solvers can read the stage structure.
+The lifted variables a_j of interval j depend on the transcription of F:
 
 - ``condensed`` (default): the load currents at the collocation points, with the equations
   w_r · Vo_r = P_CPL + P_PPL; the collocation states are affine in (x, u, w) and eliminated
@@ -29,7 +32,7 @@ structure. The lifted variables a_j of interval j depend on the transcription of
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 from functools import cached_property
 
 import casadi as ca
@@ -41,7 +44,7 @@ from .base import FloatArray
 from .collocation import RadauCollocation
 
 
-class Transcription(str, Enum):
+class Transcription(StrEnum):
     """How the interval map F enters the NLP."""
 
     CONDENSED = "condensed"
@@ -50,7 +53,7 @@ class Transcription(str, Enum):
     """Every collocation state lifted (direct collocation)."""
 
 
-class Mode(str, Enum):
+class Mode(StrEnum):
     """How the restoration signals are allocated."""
 
     CENTRAL = "central"
@@ -61,7 +64,7 @@ class Mode(str, Enum):
 
 @dataclass(frozen=True)
 class StageLayout:
-    """Sizes of one stage's blocks in the decision vector."""
+    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s]."""
 
     nx: int
     nu: int
@@ -70,8 +73,8 @@ class StageLayout:
 
     @property
     def stage(self) -> int:
-        """Length of a full stage [x, u, z, s]."""
-        return self.nx + self.nu + self.nz + self.ns
+        """Length of a full stage [x, v, u, a, s]."""
+        return self.nx + 2 * self.nu + self.nz + self.ns
 
 
 @dataclass(frozen=True)
@@ -140,7 +143,7 @@ class OCP:
     def n_w(self) -> int:
         """Length of the decision vector."""
         lay = self.layout
-        return self.horizon * lay.stage + lay.nx + lay.ns
+        return self.horizon * lay.stage + lay.nx + lay.nu
 
     @property
     def n_p(self) -> int:
@@ -171,28 +174,33 @@ class OCP:
         o = self._offset(j)
         return slice(o, o + self.layout.nx)
 
-    def u_index(self, j: int) -> slice:
-        """Slice of w holding u_j, j = 0..N−1."""
+    def v_index(self, j: int) -> slice:
+        """Slice of w holding v_j = u_{j−1} (the previous input), j = 0..N."""
         o = self._offset(j) + self.layout.nx
         return slice(o, o + self.layout.nu)
 
-    def s_index(self, j: int) -> slice:
-        """Slice of w holding the slacks [s^V_j, s^I_j], j = 0..N."""
-        lay = self.layout
-        o = self._offset(j) + (lay.nx if j == self.horizon else lay.nx + lay.nu + lay.nz)
-        return slice(o, o + lay.ns)
+    def u_index(self, j: int) -> slice:
+        """Slice of w holding u_j, j = 0..N−1."""
+        o = self._offset(j) + self.layout.nx + self.layout.nu
+        return slice(o, o + self.layout.nu)
 
     def z_index(self, j: int) -> slice:
-        """Slice of w holding the collocation states of interval j."""
+        """Slice of w holding the lifted variables of interval j."""
         lay = self.layout
-        o = self._offset(j) + lay.nx + lay.nu
+        o = self._offset(j) + lay.nx + 2 * lay.nu
         return slice(o, o + lay.nz)
+
+    def s_index(self, j: int) -> slice:
+        """Slice of w holding the slacks [s^V_j, s^I_j], j = 0..N−1."""
+        lay = self.layout
+        o = self._offset(j) + lay.nx + 2 * lay.nu + lay.nz
+        return slice(o, o + lay.ns)
 
     # ---- the NLP -----------------------------------------------------------------------
     @cached_property
     def nlp(self) -> dict[str, ca.SX]:
         """The NLP ``{x: w, p: p, f: J, g: g}`` in CasADi SX."""
-        m, s, lay, n = self.model, self.settings, self.layout, self.horizon
+        m, s, n = self.model, self.settings, self.horizon
         g_ = m.grid
         w = ca.SX.sym("w", self.n_w)
         p = ca.SX.sym("p", self.n_p)
@@ -211,24 +219,20 @@ class OCP:
 
         cost = 0
         g = []
-        u_last = u_prev
         for j in range(n):
-            x, u = w[self.x_index(j)], w[self.u_index(j)]
+            x, v, u = w[self.x_index(j)], w[self.v_index(j)], w[self.u_index(j)]
             sl = w[self.s_index(j)]
             res, x_end = self._interval(x, self.unit_inputs(u), loads[:, j],
                                         w[self.z_index(j)])
-            g.append(w[self.x_index(j + 1)] - x_end)  # gap-closing rows first (stage order)
+            # gap-closing rows first (stage order): x_{j+1} = F(x_j, u_j), v_{j+1} = u_j
+            g += [w[self.x_index(j + 1)] - x_end, w[self.v_index(j + 1)] - u]
             if j == 0:
-                g.append(x - x_hat)
+                g += [x - x_hat, v - u_prev]
             g += [res, *soft(x, sl)]
-            cost += s.Q * (x[0] - g_.V_ref) ** 2 + s.R * ca.sumsqr(u - u_last)
+            cost += s.Q * (x[0] - g_.V_ref) ** 2 + s.R * ca.sumsqr(u - v)
             if self.economic:
                 cost += ca.dot(psi, x[m.current_slice] ** 2)
             cost += s.slack_weight * ca.sum1(sl)
-            u_last = u
-        sl = w[self.s_index(n)]
-        g += soft(w[self.x_index(n)], sl)
-        cost += s.slack_weight * ca.sum1(sl)
         return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
 
     @cached_property
@@ -239,7 +243,7 @@ class OCP:
         for j in range(self.horizon):
             lbw[self.u_index(j)] = -self.settings.dv_max
             ubw[self.u_index(j)] = self.settings.dv_max
-        for j in range(self.horizon + 1):
+        for j in range(self.horizon):
             lbw[self.s_index(j)] = 0.0
         ng = self.nlp["g"].shape[0]
         lbg, ubg = np.zeros(ng), np.zeros(ng)
@@ -256,11 +260,10 @@ class OCP:
         n_soft = 2 + 2 * len(m.grid.units)
         rows = []
         for j in range(self.horizon):
-            rows += [np.zeros(m.nx, int)]
+            rows += [np.zeros(m.nx + lay.nu, int)]
             if j == 0:
-                rows.append(np.ones(m.nx, int))
+                rows.append(np.ones(m.nx + lay.nu, int))
             rows += [np.ones(lay.nz, int), np.full(n_soft, 2)]
-        rows.append(np.full(n_soft, 2))
         return np.concatenate(rows)
 
     @property
@@ -286,6 +289,7 @@ class OCP:
         n_pts = self.collocation.n_points
         for j in range(self.horizon + 1):
             w[self.x_index(j)] = x_hat
+            w[self.v_index(j)] = u_prev
         for j in range(self.horizon):
             w[self.u_index(j)] = u_prev
             if self.transcription is Transcription.CONDENSED:
@@ -303,7 +307,7 @@ class OCP:
         last = slice((n - 1) * lay.stage, n * lay.stage)
         out[last] = w[last]
         out[self.x_index(n - 1)] = w[self.x_index(n)]
-        out[self.x_index(n)] = w[self.x_index(n)]
+        out[self.v_index(n - 1)] = w[self.v_index(n)]
         return out
 
     def inputs(self, w: FloatArray) -> FloatArray:
@@ -316,4 +320,4 @@ class OCP:
 
     def slack(self, w: FloatArray) -> float:
         """Largest slack of the plan (V or A)."""
-        return float(max(w[self.s_index(j)].max() for j in range(self.horizon + 1)))
+        return float(max(w[self.s_index(j)].max() for j in range(self.horizon)))
