@@ -155,8 +155,13 @@ class SpecPlant:
 
     def integrate(self, x0: np.ndarray, load: Callable[[float], float],
                   edges: Sequence[float], t_out: Sequence[float], u=0.0,
+                  method: str = "Radau",
                   ) -> tuple[np.ndarray, list[tuple[float, float, object]]]:
         """Radau (rtol 1e-10, atol 1e-8) from edges[0] to edges[-1], restarted at every edge.
+
+        ``method="DOP853"`` uses SciPy's explicit 8th-order Runge–Kutta instead: the model's
+        stiffness is mild (|λ| ≤ ~1000 s⁻¹), so it is stable at its own accuracy-limited steps
+        and restarts much faster than Radau, which matters when replaying 400 held inputs.
 
         ``load(t)`` is right-continuous; inside a piece [a, b] it is evaluated at
         t clamped to [a, b − 1e-9 (b − a)], so the solver never sees the value that starts at
@@ -174,9 +179,10 @@ class SpecPlant:
             def p_of(t, a=a, hi=hi):
                 return load(min(max(t, a), hi))
 
+            extra = {} if method == "DOP853" else {
+                "jac": lambda t, y, p_of=p_of: self.jac(y, p_of(t))}
             sol = solve_ivp(lambda t, y, p_of=p_of: self.fast_rhs(y, parts, p_of(t)), (a, b), x,
-                            method="Radau", rtol=1e-10, atol=1e-8, dense_output=True,
-                            jac=lambda t, y, p_of=p_of: self.jac(y, p_of(t)))
+                            method=method, rtol=1e-10, atol=1e-8, dense_output=True, **extra)
             assert sol.success, sol.message
             pieces.append((a, b, sol.sol))
             tol = 1e-9 * max(1.0, abs(b))

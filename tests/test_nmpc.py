@@ -8,7 +8,7 @@ from dataclasses import replace
 import casadi as ca
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from conftest import PAPER_BREAKPOINTS, PAPER_PLANT, paper_load
 
 import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
@@ -21,34 +21,18 @@ GRID = sg.paper_grid()
 MODEL = sg.GridModel(GRID)
 
 
-def own_rhs(x: np.ndarray, u: np.ndarray, p_load: float) -> np.ndarray:
-    """SPEC §1 written out again for the paper grid, independent of shipgrid.model."""
-    r = np.array([0.05, 0.10, 0.225, 0.45])
-    lr = np.array([1e-3, 1e-3, 8e-4, 8e-4])
-    rs, ls, cs = 0.05, 4e-4, np.array([5.0, 10.0])
-    vo, ir, isc, vc = x[0], x[1:5], x[5:7], x[7:9]
-    return np.concatenate([
-        [(ir.sum() + isc.sum() - p_load / vo) / 0.01],
-        (6000.0 - r * ir - vo + u) / lr,
-        (6000.0 - rs * isc - vc - vo) / ls,
-        isc / cs,
-    ])
-
-
-def replay(result: sg.SimulationResult, profile: sg.LoadProfile) -> np.ndarray:
-    """Re-integrate the recorded inputs with SciPy's Radau at tight tolerance, restarting at
-    every sample and load breakpoint; returns the states at the samples."""
+def replay(result: sg.SimulationResult) -> np.ndarray:
+    """Re-integrate the recorded inputs of a paper-profile run with the hand-written SPEC
+    plant of conftest (SciPy DOP853, an explicit RK integrator unrelated to CVODES, at
+    rtol 1e-10), interval by interval, restarting at every load breakpoint; returns the
+    states at the samples."""
     xs = [result.x[0]]
-    x = result.x[0]
     for k in range(result.n_steps):
         a, b = result.t[k], result.t[k + 1]
-        edges = [a, *profile.breakpoints(a, b), b]
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-            p_load = float(profile.total(0.5 * (lo + hi)))
-            sol = solve_ivp(lambda _t, y, u=result.u[k], p=p_load: own_rhs(y, u, p),
-                            (lo, hi), x, method="Radau", rtol=1e-10, atol=1e-8)
-            x = sol.y[:, -1]
-        xs.append(x)
+        edges = [a, *(e for e in PAPER_BREAKPOINTS if a < e < b), b]
+        out, _ = PAPER_PLANT.integrate(xs[-1], paper_load, edges, [b], u=result.u[k],
+                                       method="DOP853")
+        xs.append(out[0])
     return np.array(xs)
 
 
@@ -293,10 +277,10 @@ def test_paper_acceptance(paper_runs: dict[str, sg.Run]) -> None:
 @pytest.mark.parametrize("kind", ["nmpc-central", "nmpc-local"])
 def test_closed_loop_matches_independent_integration(paper_runs: dict[str, sg.Run],
                                                      kind: str) -> None:
-    """The recorded NMPC trajectory against SciPy Radau (rtol 1e-10) replaying the recorded
+    """The recorded NMPC trajectory against the independent SPEC plant replaying the recorded
     inputs: within 0.05 V and 0.5 A at every sample (the issue's acceptance bound)."""
     run = paper_runs[kind]
-    ref = replay(run.result, sg.paper_profile())
+    ref = replay(run.result)
     err = np.abs(ref - run.result.x)
     assert err[:, 0].max() < 0.05
     assert err[:, 1:7].max() < 0.5
