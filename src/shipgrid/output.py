@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -52,8 +53,23 @@ def write_timeseries(path: Path, result: SimulationResult) -> None:
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
 
 
+def write_solver_steps(path: Path, result: SimulationResult) -> None:
+    """``solver.csv``: one row per control step with its solver statistics."""
+    def write(fh: IO[str]) -> None:
+        w = csv.writer(fh)
+        w.writerow(["t", "status", "solver_status", "iterations", "solve_time_ms", "objective",
+                    "slack"])
+        for t, s in zip(result.t, result.stats, strict=False):
+            w.writerow([f"{t:.10g}", s.status.value, s.solver_status, s.iterations,
+                        f"{s.solve_time * 1e3:.6g}", f"{s.objective:.10g}", f"{s.slack:.6g}"])
+    atomic_write(path, write)
+
+
 def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
-    """Write ``timeseries.csv`` and then ``summary.json`` into ``out``."""
+    """Write ``timeseries.csv``, ``solver.csv`` (controllers with a solver) and then
+    ``summary.json`` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
+    if result.stats:
+        write_solver_steps(out / "solver.csv", result)
     write_json(out / "summary.json", summary)
