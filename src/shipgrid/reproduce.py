@@ -66,7 +66,7 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
             "with the paper's weights in SI units the economic term outweighs Q(Vo−V_ref)²; "
             "the δV ≤ 150 V bound of Bb caps the cheap redistribution, so the optimum trades "
             "bus voltage for cost (see the trade-off rows)"),
-        Row("max |δV|, CS-I / CS-II (V)", "≤ 150",
+        Row("max abs(δV), CS-I / CS-II (V)", "≤ 150",
             f"{_max_abs_dv(runs['cs1']):.1f} / {_max_abs_dv(runs['cs2']):.1f}",
             max(_max_abs_dv(runs["cs1"]), _max_abs_dv(runs["cs2"])) <= 150 + 1e-6, ""),
     ]
