@@ -284,3 +284,23 @@ def test_closed_loop_matches_independent_integration(paper_runs: dict[str, sg.Ru
     err = np.abs(ref - run.result.x)
     assert err[:, 0].max() < 0.05
     assert err[:, 1:7].max() < 0.5
+
+
+def test_hold_preview_reacts_after_the_step() -> None:
+    """With ``preview = "hold"`` the controller sees only the present load. From a restored
+    equilibrium at 18 MW, a 6 MW step at 1.0 s: in [0.95, 1.0) the schedule controller already
+    raises δV (its forecast row 1 holds the step), the hold controller keeps its steady input
+    (to 10 mV: what remains of the start from δV = 0); both restore the voltage (1 V)."""
+    profile = sg.LoadProfile(cpl=(sg.Constant(value_W=18e6), sg.Step(time=1.0, value_W=6e6)))
+    dv = 18e6 * GRID.thevenin_resistance / GRID.V_ref
+    x0 = MODEL.equilibrium(18e6, dv)
+    runs = {}
+    for preview in ("schedule", "hold"):
+        c = sg.NMPC(MODEL, sg.NMPCSettings(preview=preview), T_S, Mode.CENTRAL)
+        runs[preview] = sg.simulate(GRID, c, profile, t_final=2.0, t_s=T_S, x0=x0)
+    k = 19  # interval [0.95, 1.0)
+    sched, hold = runs["schedule"].u[:, 0], runs["hold"].u[:, 0]
+    assert abs(hold[k] - dv) < 1e-2
+    assert sched[k] - dv > 0.05
+    for r in runs.values():
+        assert abs(r.Vo[-1] - 6000.0) < 1.0
