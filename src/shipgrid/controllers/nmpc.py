@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
-import casadi as ca  # noqa: F401  (types in annotations)
+import casadi as ca
 import numpy as np
 
 from ..grid import Grid
@@ -95,9 +95,18 @@ class NMPC:
         return OCP(self.model, self.settings, self.t_s, self.mode)
 
     @cached_property
-    def solver(self) -> ca.Function:
-        """The NLP solver of ``settings.solver``, built once."""
+    def _built(self) -> tuple[ca.Function, str]:
         return build_nlpsol(self.settings.solver, self.ocp, self.solver_options)
+
+    @property
+    def solver(self) -> ca.Function:
+        """The NLP solver of ``settings.solver``, built (and compiled) once."""
+        return self._built[0]
+
+    @property
+    def solver_path(self) -> str:
+        """The solver path in use (a codegen path without a compiler falls back)."""
+        return self._built[1]
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
         """Start with δV = 0 applied before t0 (the grid is under droop control)."""

@@ -147,8 +147,8 @@ class OCP:
 
     @property
     def n_p(self) -> int:
-        """Length of the parameter vector [x̂, u₋, d_0..d_{N−1}]."""
-        return self.model.nx + self.nu + 2 * self.horizon
+        """Length of the parameter vector [x̂, u₋, d_0..d_{N−1}, Q, R, e·ψ_scale]."""
+        return self.model.nx + self.nu + 2 * self.horizon + 3
 
     @property
     def economic(self) -> bool:
@@ -206,10 +206,12 @@ class OCP:
         p = ca.SX.sym("p", self.n_p)
         x_hat = p[: m.nx]
         u_prev = p[m.nx:m.nx + self.nu]
-        loads = ca.reshape(p[m.nx + self.nu:], 2, n)
+        loads = ca.reshape(p[m.nx + self.nu:m.nx + self.nu + 2 * n], 2, n)
+        # the weights are parameters, so one built (or compiled) NLP serves every weighting
+        q_w, r_w, e_w = p[-3], p[-2], p[-1]
         i_lo, i_hi = m.current_limits
         band = s.v_band * g_.V_ref
-        psi = ca.DM(m.psi * s.psi_scale)
+        psi = ca.DM(m.psi)
 
         def soft(x: ca.SX, sl: ca.SX) -> list[ca.SX]:
             dv = x[0] - g_.V_ref
@@ -229,9 +231,8 @@ class OCP:
             if j == 0:
                 g += [x - x_hat, v - u_prev]
             g += [res, *soft(x, sl)]
-            cost += s.Q * (x[0] - g_.V_ref) ** 2 + s.R * ca.sumsqr(u - v)
-            if self.economic:
-                cost += ca.dot(psi, x[m.current_slice] ** 2)
+            cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v)
+            cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
             cost += s.slack_weight * ca.sum1(sl)
         return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
 
@@ -278,8 +279,10 @@ class OCP:
 
     # ---- data in and out ---------------------------------------------------------------
     def parameters(self, x_hat: FloatArray, u_prev: FloatArray, loads: FloatArray) -> FloatArray:
-        """Pack [x̂, u₋, d_0..d_{N−1}] (loads shape (N, 2))."""
-        return np.concatenate([x_hat, u_prev, np.asarray(loads, float).reshape(-1)])
+        """Pack [x̂, u₋, d_0..d_{N−1}, Q, R, e·ψ_scale] (loads shape (N, 2))."""
+        st = self.settings
+        weights = [st.Q, st.R, st.psi_scale if self.economic else 0.0]
+        return np.concatenate([x_hat, u_prev, np.asarray(loads, float).reshape(-1), weights])
 
     def initial_guess(self, x_hat: FloatArray, u_prev: FloatArray,
                       loads: FloatArray) -> FloatArray:

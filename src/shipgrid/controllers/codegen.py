@@ -1,0 +1,87 @@
+"""C code generation of an NLP's functions, compiled once and cached by content hash.
+
+CasADi writes the C code of the NLP's oracle functions (objective, constraints, their
+derivatives, the Hessian of the Lagrangian); the machine's C compiler turns it into a shared
+library, which the solver then loads instead of evaluating CasADi's expression graphs. The
+library is cached under ``$SHIPGRID_CACHE`` (default ``$XDG_CACHE_HOME/shipgrid`` or
+``~/.cache/shipgrid``), outside any working tree, named by the SHA-256 of the C source, the
+compiler and its flags — so an NLP is compiled once per machine, and a changed NLP can never
+load a stale library.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from ..errors import ShipgridError
+
+FLAGS = ("-O1", "-fPIC", "-shared")
+"""-O1: about 6 s to compile the paper NMPC and 4× faster evaluations than CasADi's virtual
+machine; -O2/-O3 take 2–3× longer to compile for little more speed."""
+
+
+class CodegenError(ShipgridError):
+    """No C compiler, or the generated code did not compile."""
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept."""
+    root = os.environ.get("SHIPGRID_CACHE")
+    if root:
+        return Path(root) / "codegen"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg else Path.home() / ".cache"
+    return base / "shipgrid" / "codegen"
+
+
+def compiler() -> str | None:
+    """The C compiler: ``$CC``, else ``gcc`` or ``cc`` on the PATH, else None."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+def compiled_library(solver: ca.Function) -> Path:
+    """The shared library of ``solver``'s NLP functions, compiled if not yet cached.
+
+    Raises
+    ------
+    CodegenError
+        If there is no compiler or compilation fails.
+    """
+    cc = compiler()
+    if cc is None:
+        raise CodegenError("no C compiler found (set CC, or install gcc)")
+    with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
+        src = Path(tmp) / "nlp.c"
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)  # CasADi writes the file relative to the working directory
+            solver.generate_dependencies(src.name)
+        finally:
+            os.chdir(cwd)
+        code = src.read_bytes()
+        key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
+                             + ca.__version__.encode()).hexdigest()[:24]
+        out = cache_dir() / f"nlp_{key}.so"
+        if out.is_file():
+            return out
+        out.parent.mkdir(parents=True, exist_ok=True)
+        lib = Path(tmp) / "nlp.so"
+        proc = subprocess.run([cc, *FLAGS, str(src), "-o", str(lib)], capture_output=True,
+                              text=True, check=False)
+        if proc.returncode != 0:
+            raise CodegenError(f"compiling the NLP failed: {proc.stderr.strip()[:500]}")
+        fd, part = tempfile.mkstemp(dir=out.parent, suffix=".so.part")
+        os.close(fd)
+        shutil.copyfile(lib, part)
+        os.replace(part, out)  # atomic: concurrent builders race harmlessly
+        return out
