@@ -112,6 +112,42 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0 if all(r.result.complete for r in res["runs"].values()) else 1
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """``shipgrid bench``."""
+    import importlib.util
+
+    from .bench.suite import markdown, run_suite, summary_ratios
+    from .controllers.solvers import SOLVER_PATHS
+    from .output import atomic_write, write_json
+
+    parts = [x.strip() for x in args.parts.split(",") if x.strip()]
+    known = ("solvers", "horizon", "grid", "reproduce")
+    bad = [x for x in parts if x not in known]
+    if bad:
+        raise ShipgridError(f"--parts: unknown part(s) {bad}; accepted: {list(known)}")
+    paths = None
+    if args.solvers:
+        paths = [x.strip() for x in args.solvers.split(",")]
+        unknown = [x for x in paths if x not in SOLVER_PATHS]
+        if unknown:
+            raise ShipgridError(f"--solvers: unknown path(s) {unknown}; "
+                                f"accepted: {sorted(SOLVER_PATHS)}")
+    with_dompc = not args.no_dompc and importlib.util.find_spec("do_mpc") is not None
+    if not args.no_dompc and not with_dompc:
+        print("do-mpc is not installed (pip install 'shipgrid[bench]'); leaving it out",
+              file=sys.stderr)
+    res = run_suite(parts=parts, paths=paths, with_dompc=with_dompc, quick=args.quick,
+                    progress=lambda msg: print(f"[bench] {msg}", file=sys.stderr, flush=True))
+    res["ratios"] = summary_ratios(res)
+    out = Path(args.out)
+    write_json(out / "bench.json", res)
+    text = markdown(res)
+    atomic_write(out / "bench.md", lambda fh: fh.write(text + "\n"))
+    print(text)
+    print("ratios:", res["ratios"])
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``shipgrid`` command."""
     ap = argparse.ArgumentParser(
@@ -162,6 +198,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="figure format (default png)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_reproduce)
+
+    b = sub.add_parser("bench", help="benchmarks: solver paths beside do-mpc, scaling",
+                       description="Time every NMPC solver path (and do-mpc, if installed: "
+                                   "pip install 'shipgrid[bench]') on CS-I and CS-II of the "
+                                   "paper scenario, the scaling with the horizon and the grid "
+                                   "size, and the whole 'shipgrid reproduce'. Writes "
+                                   "bench.json and bench.md into --out.")
+    b.add_argument("--out", metavar="DIR", default="bench", help="output folder (default bench)")
+    b.add_argument("--parts", default="solvers,horizon,grid,reproduce",
+                   help="comma-separated subset of solvers,horizon,grid,reproduce")
+    b.add_argument("--solvers", help="comma-separated solver paths (default: all)")
+    b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
+    b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")
+    b.set_defaults(func=cmd_bench)
     return ap
 
 

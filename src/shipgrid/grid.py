@@ -189,6 +189,15 @@ class Grid:
         return Grid(units=tuple(u for u in self.units if u.name != name),
                     C_eq=self.C_eq, V_ref=self.V_ref)
 
+    def replicated(self, copies: int) -> Grid:
+        """A ship ``copies`` times larger: every unit repeated (``SGa``, ``SGa_2``, …) and the
+        bus capacitance scaled, so that ``copies`` × the loads give the same bus voltage."""
+        from dataclasses import replace
+
+        units = tuple(u if i == 0 else replace(u, name=f"{u.name}_{i + 1}")
+                      for u in self.units for i in range(copies))
+        return Grid(units=units, C_eq=self.C_eq * copies, V_ref=self.V_ref)
+
     # ---- (de)serialisation -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form, as written in a scenario TOML ``[grid]`` table."""

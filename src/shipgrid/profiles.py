@@ -306,6 +306,20 @@ class LoadProfile:
             total += self.loads(0.5 * (lo + hi)) * (hi - lo)
         return total / (b - a)
 
+    def scaled(self, factor: float) -> LoadProfile:
+        """The same profile with every load multiplied by ``factor`` (times unchanged)."""
+        def scale(sig: Signal) -> Signal:
+            kw = {}
+            for k, v in sig.__dict__.items():
+                if k == "value_W":
+                    v = v * factor
+                elif k == "values":
+                    v = tuple(e * factor for e in v)
+                kw[k] = v
+            return type(sig)(**kw)
+        return LoadProfile(cpl=tuple(map(scale, self.cpl)), ppl=tuple(map(scale, self.ppl)),
+                           source=f"{self.source} ×{factor:g}")
+
     # ---- (de)serialisation -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """TOML form: ``{"cpl": [signal...], "ppl": [signal...]}``."""

@@ -109,8 +109,19 @@ class NMPC:
         return self._built[1]
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
-        """Start with δV = 0 applied before t0 (the grid is under droop control)."""
-        return NMPCMemory(u_prev=np.zeros(self.ocp.nu), plan=np.zeros((0, self.ocp.nu)))
+        """Start with δV = 0 applied before t0 (the grid is under droop control).
+
+        Also solves the OCP once at x0 and discards the answer, so that the solver's one-off
+        set-up (memory allocation, first factorisation) happens here, before the first
+        sample, as it would before a ship's controller is switched in.
+        """
+        u0 = np.zeros(self.ocp.nu)
+        load = float(np.sum(self.model.unit_powers(np.asarray(x0, float))))
+        loads = np.tile([max(load, 0.0), 0.0], (self.horizon, 1))
+        lbw, ubw, lbg, ubg = self.ocp.bounds
+        self.solver(x0=self.ocp.initial_guess(x0, u0, loads), lbx=lbw, ubx=ubw, lbg=lbg,
+                    ubg=ubg, p=self.ocp.parameters(x0, u0, loads))
+        return NMPCMemory(u_prev=u0, plan=np.zeros((0, self.ocp.nu)))
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray,
              memory: NMPCMemory) -> Action:

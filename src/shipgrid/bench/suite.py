@@ -1,0 +1,228 @@
+"""The benchmark suite behind ``shipgrid bench``.
+
+Every timing is measured in this process, side by side, on the same machine, so that ratios
+between paths are meaningful even on a shared, noisy machine; absolute numbers are not.
+Speed is never reported without the answer it bought: each closed loop also reports its
+voltage MAPE and operating cost, and their deviation from the IPOPT reference.
+"""
+
+from __future__ import annotations
+
+import platform
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .. import __version__
+from ..controllers.base import Controller
+from ..controllers.nmpc import NMPC
+from ..controllers.ocp import Mode
+from ..controllers.solvers import SOLVER_PATHS
+from ..grid import Grid, paper_grid
+from ..metrics import compute_metrics
+from ..model import GridModel
+from ..profiles import LoadProfile, paper_profile
+from ..settings import NMPCSettings
+from ..simulate import simulate
+
+T_S = 0.05
+MODES = {"cs1": Mode.CENTRAL, "cs2": Mode.LOCAL}
+
+Progress = Callable[[str], None]
+
+
+def machine() -> dict[str, Any]:
+    """What the numbers were measured on."""
+    import os
+
+    return {"python": platform.python_version(), "casadi": ca.__version__,
+            "shipgrid": __version__, "machine": platform.machine(),
+            "processor": platform.processor() or "unknown", "cpus": os.cpu_count(),
+            "system": platform.platform()}
+
+
+def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
+                t_final: float = 20.0) -> dict[str, Any]:
+    """Run one closed loop and return its per-step solve times and its answer."""
+    tic = time.perf_counter()
+    r = simulate(grid, controller, profile, t_final=t_final, t_s=T_S)
+    wall = time.perf_counter() - tic
+    m = compute_metrics(r, profile.breakpoints(0.0, t_final))
+    return {"median_ms": m["solve_time_ms"]["median"], "p95_ms": m["solve_time_ms"]["p95"],
+            "max_ms": m["solve_time_ms"]["max"], "iterations_mean": m["iterations"]["mean"],
+            "failures": m["solver_failures"], "voltage_mape_pct": m["voltage_mape_pct"],
+            "operating_cost": m["operating_cost"], "loop_wall_s": wall,
+            "complete": r.complete}
+
+
+def _nmpc(grid: Grid, settings: NMPCSettings, mode: Mode) -> tuple[NMPC, float]:
+    c = NMPC(GridModel(grid), settings, T_S, mode)
+    tic = time.perf_counter()
+    _ = c.solver  # build (and compile) outside the timed loop
+    return c, time.perf_counter() - tic
+
+
+def bench_solvers(paths: Sequence[str], with_dompc: bool, progress: Progress) -> list[dict]:
+    """Every solver path (and do-mpc) on CS-I and CS-II of the paper scenario."""
+    grid, profile = paper_grid(), paper_profile()
+    rows = []
+    for case, mode in MODES.items():
+        for path in paths:
+            progress(f"solvers: {case} {path}")
+            c, build = _nmpc(grid, NMPCSettings(solver=path), mode)
+            rows.append({"case": case, "solver": c.solver_path, "build_s": build,
+                         **closed_loop(c, grid, profile)})
+        if with_dompc:
+            from .dompc import DoMPCController
+
+            progress(f"solvers: {case} do-mpc")
+            tic = time.perf_counter()
+            d = DoMPCController(GridModel(grid), NMPCSettings(), T_S, mode)
+            build = time.perf_counter() - tic
+            rows.append({"case": case, "solver": "do-mpc", "build_s": build,
+                         **closed_loop(d, grid, profile)})
+    for case in MODES:
+        ref = next((r for r in rows if r["case"] == case and r["solver"] == "ipopt"), None)
+        dompc = next((r for r in rows if r["case"] == "cs1" and r["solver"] == "do-mpc"), None)
+        for r in rows:
+            if r["case"] != case:
+                continue
+            if ref is not None:
+                r["mape_vs_ipopt_pct"] = _rel(r["voltage_mape_pct"], ref["voltage_mape_pct"])
+                r["cost_vs_ipopt_pct"] = _rel(r["operating_cost"], ref["operating_cost"])
+            if dompc is not None:
+                r["speedup_vs_dompc_cs1"] = dompc["median_ms"] / r["median_ms"]
+    return rows
+
+
+def _rel(a: float, b: float) -> float:
+    return (a / b - 1.0) * 100.0 if b else float("nan")
+
+
+def bench_horizon(path: str, horizons: Sequence[int], progress: Progress) -> list[dict]:
+    """CS-I median solve time against the horizon N_p."""
+    grid, profile = paper_grid(), paper_profile()
+    rows = []
+    for n in horizons:
+        progress(f"horizon: N_p = {n}")
+        c, build = _nmpc(grid, NMPCSettings(solver=path, horizon=n), Mode.CENTRAL)
+        rows.append({"horizon": n, "solver": c.solver_path, "build_s": build,
+                     **closed_loop(c, grid, profile)})
+    base = rows[0]["median_ms"]
+    for r in rows:
+        r["ratio_to_first"] = r["median_ms"] / base
+    return rows
+
+
+def bench_grid_size(path: str, copies: Sequence[int], progress: Progress) -> list[dict]:
+    """CS-I and CS-II median solve time with 1, 2, 4… copies of every unit (loads scaled)."""
+    rows = []
+    for n in copies:
+        grid, profile = paper_grid().replicated(n), paper_profile().scaled(n)
+        for case, mode in MODES.items():
+            progress(f"grid size: {n}× {case}")
+            c, build = _nmpc(grid, NMPCSettings(solver=path), mode)
+            rows.append({"copies": n, "units": len(grid.units), "nx": GridModel(grid).nx,
+                         "case": case, "solver": c.solver_path, "build_s": build,
+                         **closed_loop(c, grid, profile)})
+    return rows
+
+
+def bench_reproduce(progress: Progress) -> dict[str, float]:
+    """Wall time of the whole ``shipgrid reproduce`` (runs, figures, tables) into a
+    temporary folder; run twice, the second time with every compiled library cached."""
+    from ..reproduce import reproduce
+
+    out = {}
+    for label in ("first", "second"):
+        progress(f"reproduce ({label})")
+        with tempfile.TemporaryDirectory() as tmp:
+            tic = time.perf_counter()
+            reproduce(tmp)
+            out[f"{label}_s"] = time.perf_counter() - tic
+    return out
+
+
+def run_suite(*, parts: Sequence[str], paths: Sequence[str] | None = None,
+              with_dompc: bool = True, quick: bool = False,
+              progress: Progress = lambda _m: None) -> dict[str, Any]:
+    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``)."""
+    paths = list(paths or SOLVER_PATHS)
+    default = NMPCSettings().solver
+    res: dict[str, Any] = {"machine": machine(), "default_solver": default}
+    if "solvers" in parts:
+        res["solvers"] = bench_solvers(paths, with_dompc, progress)
+    if "horizon" in parts:
+        res["horizon"] = bench_horizon(default, (10, 20) if quick else (10, 20, 40, 80),
+                                       progress)
+    if "grid" in parts:
+        res["grid_size"] = bench_grid_size(default, (1, 2) if quick else (1, 2, 4), progress)
+    if "reproduce" in parts:
+        res["reproduce"] = bench_reproduce(progress)
+    return res
+
+
+def markdown(res: dict[str, Any]) -> str:
+    """The results as markdown tables."""
+    out = [f"Machine: {res['machine']['system']}, {res['machine']['cpus']} CPUs, Python "
+           f"{res['machine']['python']}, CasADi {res['machine']['casadi']}, shipgrid "
+           f"{res['machine']['shipgrid']}. Default solver path: `{res['default_solver']}`.", ""]
+    if "solvers" in res:
+        out += ["### Solve time per step, paper scenario (400 steps)", "",
+                "| case | solver | median ms | p95 ms | max ms | iters | fails | MAPE % | "
+                "cost | ΔMAPE vs IPOPT % | Δcost vs IPOPT % | speed-up vs do-mpc CS-I | "
+                "build s |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in res["solvers"]:
+            out.append(
+                f"| {r['case']} | {r['solver']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
+                f"{r['max_ms']:.3f} | {r['iterations_mean']:.1f} | {r['failures']} | "
+                f"{r['voltage_mape_pct']:.5f} | {r['operating_cost']:.6g} | "
+                f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
+                f"{r.get('cost_vs_ipopt_pct', float('nan')):+.5f} | "
+                f"{r.get('speedup_vs_dompc_cs1', float('nan')):.1f}× | {r['build_s']:.2f} |")
+        out.append("")
+    if "horizon" in res:
+        out += ["### CS-I against the horizon", "",
+                "| N_p | median ms | p95 ms | max ms | ratio to N_p = 10 | MAPE % |",
+                "|---|---|---|---|---|---|"]
+        out += [f"| {r['horizon']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
+                f"{r['max_ms']:.3f} | {r['ratio_to_first']:.2f} | {r['voltage_mape_pct']:.5f} |"
+                for r in res["horizon"]]
+        out.append("")
+    if "grid_size" in res:
+        out += ["### Against the grid size (every unit repeated, loads scaled)", "",
+                "| copies | units | nx | case | median ms | p95 ms | max ms | MAPE % |",
+                "|---|---|---|---|---|---|---|---|"]
+        out += [f"| {r['copies']} | {r['units']} | {r['nx']} | {r['case']} | "
+                f"{r['median_ms']:.3f} | {r['p95_ms']:.3f} | {r['max_ms']:.3f} | "
+                f"{r['voltage_mape_pct']:.5f} |" for r in res["grid_size"]]
+        out.append("")
+    if "reproduce" in res:
+        rp = res["reproduce"]
+        out += ["### `shipgrid reproduce`, whole job (runs, figures, tables)", "",
+                f"first run {rp['first_s']:.1f} s (compiled libraries may be built), second "
+                f"run {rp['second_s']:.1f} s", ""]
+    return "\n".join(out)
+
+
+def summary_ratios(res: dict[str, Any]) -> dict[str, float]:
+    """The ratios the performance goals are stated in."""
+    out: dict[str, float] = {}
+    rows = res.get("solvers", [])
+    d1 = next((r for r in rows if r["case"] == "cs1" and r["solver"] == "do-mpc"), None)
+    default = res["default_solver"]
+    for case in MODES:
+        ours = next((r for r in rows if r["case"] == case and r["solver"] == default), None)
+        if ours and d1:
+            out[f"{case}_{default}_speedup_vs_dompc_cs1"] = d1["median_ms"] / ours["median_ms"]
+    hz = res.get("horizon")
+    if hz:
+        out["horizon_ratio_last_first"] = hz[-1]["median_ms"] / hz[0]["median_ms"]
+    return {k: float(np.round(v, 3)) for k, v in out.items()}
+
+
+__all__ = ["markdown", "run_suite", "summary_ratios"]
