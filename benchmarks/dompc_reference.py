@@ -36,13 +36,21 @@ How do-mpc states the problem, compared with :mod:`shipgrid.controllers.ocp`:
   penalised by the *largest* violation (an ∞-norm), whereas do-mpc penalises the *sum* of the
   violations of all rows (an L1 norm). The two differ only when two or more current ratings
   are violated in the same stage; on the paper profile no soft constraint is active, so the
-  optimum is the same. Ratings that are infinite are left out.
+  optimum is the same. Ratings that are infinite are left out. do-mpc thus carries
+  2 + 2·6 = 14 slacks per stage on the paper grid (shipgrid 2); as IPOPT relaxes every bound by its
+  ``bound_relax_factor`` (1e-8), each inactive slack settles at about −1e-8 and is worth
+  about −W·1e-8 = −1e-3 in the objective, so the optimal objectives of the two differ by a
+  constant ≈ −0.12 (N = 10, W = 1e5) while the optimisers agree.
 - **Discretisation.** Radau collocation with ``collocation_deg = settings.degree`` (3) and
   ``collocation_ni = settings.elements`` (2) per sampling interval, input and loads held
   over the interval: the same Radau IIA map as shipgrid's, with every collocation state a
   decision variable (shipgrid's ``transcription="collocation"``; its default ``condensed``
   eliminates them). do-mpc writes the collocation residuals as h·f − Σ C X instead of
   Σ C X / h − f: the same solution, a different row scaling for IPOPT.
+- **Solver.** IPOPT with :data:`DEFAULT_NLPSOL_OPTS` (tolerance 1e-8 and at most 200
+  iterations, as shipgrid's IPOPT path). On the paper scenario at this tolerance the
+  applied inputs agree with shipgrid's to 4e-3 V in central mode (where the cost is flat
+  near Vo = V_ref) and 3e-6 V in local mode; at ``ipopt.tol`` 1e-10 to 5e-5 V and 1.5e-8 V.
 - **Warm start.** do-mpc starts every solve from the previous solution *unshifted* (and
   passes the previous multipliers, which IPOPT ignores without ``warm_start_init_point``);
   shipgrid shifts its previous solution by one stage. The optimum is the same, the

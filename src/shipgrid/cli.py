@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import traceback
 from collections.abc import Callable, Sequence
@@ -72,8 +73,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
     update, close = _progress_bar(args.quiet)
     try:
+        # a partial run folder (marked incomplete) is written every 50 steps, and the final
+        # one also after SIGINT/SIGTERM: the simulator stops cleanly with what it computed
         run = run_scenario(scenario, progress=lambda k, n: update(scenario.controller.value,
-                                                                   k, n))
+                                                                   k, n),
+                           checkpoint=lambda partial: partial.write(out))
     finally:
         close()
     run.write(out)
@@ -110,6 +114,24 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     print(f"results in {args.out}/ (primary, cs1, cs2, figures/, metrics.md, metrics.csv)\n")
     print((Path(args.out) / "metrics.md").read_text())
     return 0 if all(r.result.complete for r in res["runs"].values()) else 1
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``shipgrid sweep``."""
+    from .sweep import SweepInterrupted, load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)
+    try:
+        report = run_sweep(sweep, args.out or f"sweeps/{sweep.name}", workers=args.workers,
+                           scheduler=args.scheduler, keep_runs=args.keep_runs,
+                           retry_failed=args.retry_failed, fmt=args.format,
+                           progress=not args.quiet,
+                           log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    except SweepInterrupted as stop:
+        print(f"shipgrid: {stop}", file=sys.stderr)
+        return 130
+    print(report.summary())
+    return 0 if report.all_ok else 1
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -199,6 +221,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_reproduce)
 
+    w = sub.add_parser("sweep", help="many closed loops over a grid or list of settings",
+                       description="Run every cell of SWEEP (a built-in name or a sweep TOML "
+                                   "file) on a local process pool or a Dask cluster; write "
+                                   "DIR/results.csv (one row per cell), DIR/cells/<key>.json "
+                                   "as each cell finishes, and DIR/figures. Running the same "
+                                   "command again resumes: only missing cells are computed.")
+    w.add_argument("sweep", metavar="SWEEP", help="built-in name (ppl, pareto) or sweep TOML")
+    w.add_argument("--out", metavar="DIR", help="output folder (default sweeps/<name>)")
+    w.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: the number of CPUs)")
+    w.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
+    w.add_argument("--keep-runs", action="store_true",
+                   help="also write each cell's run folder into DIR/runs/<key>/")
+    w.add_argument("--retry-failed", action="store_true",
+                   help="compute again the cells recorded with an error")
+    w.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
+                   help="figure format (default png)")
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(func=cmd_sweep)
+
     b = sub.add_parser("bench", help="benchmarks: solver paths beside do-mpc, scaling",
                        description="Time every NMPC solver path (and do-mpc, if installed: "
                                    "pip install 'shipgrid[bench]') on CS-I and CS-II of the "
@@ -215,10 +258,26 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGINT and SIGTERM: the run stops cleanly after its current step and saves what it
+    computed (the flag survives a solver that swallows the KeyboardInterrupt)."""
+    from .simulate import request_stop
+
+    request_stop()
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point: parse ``argv``, run the command, map errors to exit codes."""
+    """Entry point: parse ``argv``, run the command, map errors to exit codes.
+
+    Exit codes: 0 done; 1 a run ended early (collapse, interruption) or an internal error;
+    2 bad input (one line naming the field; ``--debug`` shows the traceback); 130 interrupted
+    outside a run.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     try:
         return int(args.func(args))
     except ShipgridError as err:
@@ -229,6 +288,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("shipgrid: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # a bug, not bad input: say so in one line unless --debug
+        if args.debug:
+            raise
+        print(f"shipgrid: internal error: {type(err).__name__}: {err} "
+              f"(run with --debug for the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

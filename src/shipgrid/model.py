@@ -41,9 +41,14 @@ class GridModel:
     ----------
     grid
         The grid whose equations this model holds.
+    connected
+        Per unit (``grid.ordered_units`` order), whether it is connected; empty means all.
+        A disconnected unit's branch is open: its current stays at zero (dI/dt = 0, and for a
+        supercapacitor dV_C/dt = 0), whatever its δV.
     """
 
     grid: Grid
+    connected: tuple[bool, ...] = ()
 
     # ---- dimensions and names ----------------------------------------------------------
     @property
@@ -102,6 +107,29 @@ class GridModel:
             "I_max": np.array([u.I_max for u in g.ordered_units]),
         }
 
+    @cached_property
+    def _mask(self) -> FloatArray:
+        n = len(self.grid.units)
+        if not self.connected:
+            return np.ones(n)
+        if len(self.connected) != n:
+            raise ConfigError(f"connected must have one entry per unit ({n}), "
+                              f"got {len(self.connected)}")
+        return np.array(self.connected, dtype=float)
+
+    def disconnected(self, name: str) -> GridModel:
+        """This model with unit ``name`` tripped (see ``connected``)."""
+        names = [u.name for u in self.grid.ordered_units]
+        if name not in names:
+            raise ConfigError(f"no unit named {name!r}; the grid has {names}")
+        mask = [bool(v) for v in self._mask]
+        mask[names.index(name)] = False
+        return GridModel(self.grid, tuple(mask))
+
+    def with_grid(self, grid: Grid) -> GridModel:
+        """The same connection state on a re-tuned grid (same units, new parameters)."""
+        return GridModel(grid, self.connected)
+
     @property
     def psi(self) -> FloatArray:
         """Economic weights ψ_k of the units, in state order."""
@@ -147,12 +175,17 @@ class GridModel:
         i_r = x[1:1 + nr]
         i_s = x[1 + nr:1 + nr + ns]
         vc = x[1 + nr + ns:]
+        mask = self._mask
         dvo = (ca.sum1(i_all) - i_load) / g.C_eq
         di_r = (g.V_ref - p["R"][:nr] * i_r - vo + u) / p["L"][:nr]
+        if not mask[:nr].all():
+            di_r = di_r * mask[:nr]
         parts = [dvo, di_r]
         if ns:
             di_s = (g.V_ref - p["R"][nr:] * i_s - vc - vo) / p["L"][nr:]
             dvc = i_s / p["C"]
+            if not mask[nr:].all():
+                di_s, dvc = di_s * mask[nr:], dvc * mask[nr:]
             parts += [di_s, dvc]
         return ca.vertcat(*parts)
 
@@ -194,12 +227,12 @@ class GridModel:
     def max_transferable_power(self, dv: ArrayLike | float = 0.0) -> float:
         """Largest total load (W) for which a bus equilibrium exists.
 
-        With conductances g_i = 1/R_i, the equilibrium solves
+        With conductances g_i = 1/R_i (0 for a disconnected unit), the equilibrium solves
         Vo² Σg_i − Vo Σ g_i (V_ref + δV_i) + P = 0, which has a real root while
         P ≤ P_max = (Σ g_i (V_ref + δV_i))² / (4 Σ g_i); for a common δV this is
         (V_ref + δV)² / (4 R_th).
         """
-        g = 1.0 / self._params["R"][: self.nu]
+        g = self._mask[: self.nu] / self._params["R"][: self.nu]
         a = float(np.sum(g * (self.grid.V_ref + self._input(dv))))
         return a * a / (4.0 * float(np.sum(g)))
 
@@ -219,7 +252,7 @@ class GridModel:
             raise ConfigError(f"load must be finite, got {load!r}")
         u = self._input(dv)
         r = self._params["R"][: self.nu]
-        g = 1.0 / r
+        g = self._mask[: self.nu] / r
         big_g = float(np.sum(g))
         a = float(np.sum(g * (self.grid.V_ref + u)))
         disc = a * a - 4.0 * big_g * load
@@ -232,7 +265,7 @@ class GridModel:
         vo = (a + np.sqrt(disc)) / (2.0 * big_g)
         x = np.zeros(self.nx)
         x[0] = vo
-        x[1:1 + self.nu] = (self.grid.V_ref + u - vo) / r
+        x[1:1 + self.nu] = (self.grid.V_ref + u - vo) * g
         x[self.vc_slice] = self.grid.V_ref - vo
         return x
 

@@ -7,14 +7,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import __version__
 from .controllers.factory import make_controller
+from .errors import VoltageCollapseError
+from .events import with_sheds
 from .metrics import compute_metrics
 from .model import GridModel
 from .output import write_run
 from .results import SimulationResult
 from .scenario import Scenario
+from .settings import ControllerKind
 from .simulate import IntegratorSettings, simulate
+from .uncertainty import UncertaintySettings
 
 
 @dataclass(frozen=True)
@@ -44,9 +50,40 @@ class Run:
         return path
 
 
+def check_feasible(scenario: Scenario) -> None:
+    """Refuse, before the run, a load the grid cannot carry at any admissible input.
+
+    The peak total load of the profile (sheds included) must not exceed the maximum
+    transferable power with every δV at its upper bound (δV = 0 under primary control):
+    (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), SPEC §1.
+
+    Raises
+    ------
+    VoltageCollapseError
+        Naming the peak, when it occurs, and the limit.
+    """
+    sim = scenario.simulation
+    profile = with_sheds(scenario.profile, scenario.events)
+    times = [0.0, sim.t_final, *profile.breakpoints(0.0, sim.t_final)]
+    times += [b - 1e-9 for b in times if b > 0]
+    peaks = profile.total(np.asarray(times))
+    k = int(np.argmax(peaks))
+    dv = 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
+    p_max = GridModel(scenario.grid).max_transferable_power(dv)
+    if peaks[k] > p_max:
+        raise VoltageCollapseError(
+            f"profile: the load reaches {peaks[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
+            f"the maximum transferable power of this grid, {p_max / 1e6:.3f} MW with "
+            f"δV = {dv:g} V: the bus voltage would collapse")
+
+
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
-                 solver_options: dict[str, Any] | None = None) -> Run:
+                 solver_options: dict[str, Any] | None = None,
+                 checkpoint: Callable[[Run], None] | None = None) -> Run:
     """Simulate ``scenario`` under its controller and compute every SPEC §4 metric.
+
+    With uncertainty (noise, model error) the nominal run is made too and the degradation
+    is reported under ``metrics["degradation"]``.
 
     Parameters
     ----------
@@ -56,15 +93,55 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         Called as ``progress(k, N)`` after each step.
     solver_options
         Extra options for the NMPC's solver.
+    checkpoint
+        Called with the partial run every 50 steps (to save what is computed so far).
+
+    Raises
+    ------
+    VoltageCollapseError
+        If the profile asks for more than the grid can ever transfer (:func:`check_feasible`).
     """
+    check_feasible(scenario)
+    result = _simulate(scenario, scenario.uncertainty, progress, solver_options, checkpoint)
+    metrics = compute_metrics(result, _event_times(scenario))
+    if scenario.uncertainty.active:
+        nominal = _simulate(scenario, UncertaintySettings(), None, solver_options, None)
+        metrics["degradation"] = degradation(metrics, compute_metrics(nominal,
+                                                                      _event_times(scenario)))
+    return Run(scenario, result, metrics)
+
+
+def _event_times(scenario: Scenario) -> tuple[float, ...]:
     sim = scenario.simulation
-    model = GridModel(scenario.grid)
-    controller = make_controller(scenario.controller, model, scenario.nmpc, sim.t_s,
+    times = set(with_sheds(scenario.profile, scenario.events).breakpoints(0.0, sim.t_final))
+    times |= {e.time for e in scenario.events if 0.0 < e.time < sim.t_final}
+    return tuple(sorted(times))
+
+
+def _simulate(scenario: Scenario, unc: UncertaintySettings,
+              progress: Callable[[int, int], None] | None,
+              solver_options: dict[str, Any] | None,
+              checkpoint: Callable[[Run], None] | None) -> SimulationResult:
+    sim = scenario.simulation
+    ctrl_model = GridModel(unc.controller_grid(scenario.grid))
+    controller = make_controller(scenario.controller, ctrl_model, scenario.nmpc, sim.t_s,
                                  solver_options)
-    result = simulate(
+    save = None
+    if checkpoint is not None:
+        def save(partial: SimulationResult) -> None:
+            checkpoint(Run(scenario, partial, compute_metrics(partial, _event_times(scenario))))
+    return simulate(
         scenario.grid, controller, scenario.profile, t_final=sim.t_final, t_s=sim.t_s,
         dense_dt=sim.dense_dt or None,
-        integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol), progress=progress,
+        integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol), events=scenario.events,
+        noise=unc.noise(GridModel(scenario.grid)), progress=progress, checkpoint=save,
     )
-    events = scenario.profile.breakpoints(0.0, sim.t_final)
-    return Run(scenario, result, compute_metrics(result, events))
+
+
+def degradation(with_unc: dict[str, Any], nominal: dict[str, Any]) -> dict[str, Any]:
+    """How much noise and model error cost: the key metrics with, without, and the change."""
+    out = {}
+    for key in ("voltage_mape_pct", "Vo_min", "operating_cost", "time_outside_1pct_s"):
+        a, b = with_unc[key], nominal[key]
+        out[key] = {"with_uncertainty": a, "nominal": b, "change": a - b}
+    return out

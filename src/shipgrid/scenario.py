@@ -15,6 +15,7 @@ import tomli_w
 
 from .config_check import check_keys, require_table
 from .errors import ConfigError
+from .events import Event, EventKind, check_events
 from .grid import Grid, paper_grid
 from .profiles import LoadProfile, paper_profile
 from .settings import (
@@ -24,8 +25,10 @@ from .settings import (
     from_table,
     to_table,
 )
+from .uncertainty import UncertaintySettings
 
-SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "grid", "profile")
+SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "uncertainty",
+                   "grid", "profile", "events")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,6 +51,10 @@ class Scenario:
         NMPC settings (used by the NMPC controllers).
     simulation
         Duration, sampling and integrator settings.
+    uncertainty
+        Measurement noise and plant–model mismatch.
+    events
+        Faults and load sheds (:mod:`shipgrid.events`).
     """
 
     name: str
@@ -57,6 +64,8 @@ class Scenario:
     controller: ControllerKind = ControllerKind.PRIMARY
     nmpc: NMPCSettings = field(default_factory=NMPCSettings)
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    uncertainty: UncertaintySettings = field(default_factory=UncertaintySettings)
+    events: tuple[Event, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -64,6 +73,8 @@ class Scenario:
         if not isinstance(self.description, str):
             raise ConfigError(f"description must be a string, got {self.description!r}")
         object.__setattr__(self, "controller", ControllerKind.parse(self.controller))
+        object.__setattr__(self, "events", tuple(self.events))
+        check_events(self.events, self.grid, self.simulation.t_final)
 
     def with_controller(self, controller: ControllerKind | str) -> Scenario:
         """The same scenario under another controller."""
@@ -77,8 +88,10 @@ class Scenario:
             "controller": self.controller.value,
             "simulation": to_table(self.simulation),
             "nmpc": to_table(self.nmpc),
+            "uncertainty": to_table(self.uncertainty),
             "grid": self.grid.to_dict(),
             "profile": self.profile.to_dict(),
+            "events": [e.to_dict() for e in self.events],
         }
 
     def to_toml(self) -> str:
@@ -101,8 +114,11 @@ class Scenario:
             controller=ControllerKind.parse(data.get("controller", "primary")),
             simulation=from_table(SimulationSettings, data.get("simulation", {}), "simulation"),
             nmpc=from_table(NMPCSettings, data.get("nmpc", {}), "nmpc"),
+            uncertainty=from_table(UncertaintySettings, data.get("uncertainty", {}),
+                                   "uncertainty"),
             grid=Grid.from_dict(data["grid"]),
             profile=LoadProfile.from_dict(data["profile"], base_dir=base_dir),
+            events=_events(data.get("events", [])),
         )
 
     @classmethod
@@ -120,6 +136,12 @@ class Scenario:
         return cls.from_dict(data, base_dir=p.parent)
 
 
+def _events(raw: object) -> tuple[Event, ...]:
+    if not isinstance(raw, list):
+        raise ConfigError(f"events must be a list of event tables ([[events]]), got {raw!r}")
+    return tuple(Event.from_dict(e, f"events[{i}]") for i, e in enumerate(raw))
+
+
 def paper_scenario() -> Scenario:
     """The paper's case: SPEC §1 grid, SPEC §3 profile, T_f = 20 s, t_s = 0.05 s."""
     return Scenario(
@@ -131,7 +153,14 @@ def paper_scenario() -> Scenario:
     )
 
 
-BUILTIN_SCENARIOS = {"paper": paper_scenario}
+def paper_sg_trip_scenario() -> Scenario:
+    """The ``paper`` scenario with generator SGa tripping at 10 s."""
+    return replace(paper_scenario(), name="paper-sg-trip",
+                   description="The paper scenario with generator SGa tripping at 10 s",
+                   events=(Event(kind=EventKind.TRIP, time=10.0, unit="SGa"),))
+
+
+BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario}
 
 
 def load_scenario(name_or_path: str) -> Scenario:

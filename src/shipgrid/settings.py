@@ -12,6 +12,13 @@ from .errors import ConfigError
 
 T = TypeVar("T")
 
+MAX_STEPS = 100_000
+"""Most control steps a run may take (t_final / t_s): beyond that a typo, not a study."""
+MAX_DENSE_POINTS = 2_000_000
+"""Most dense-output points a run may keep (t_final / dense_dt)."""
+MAX_HORIZON = 1000
+"""Longest NMPC horizon (samples)."""
+
 
 class ControllerKind(StrEnum):
     """The controllers a scenario can name."""
@@ -74,11 +81,17 @@ class SimulationSettings:
         if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise ConfigError(f"simulation.t_final must be a whole multiple of simulation.t_s "
                               f"= {self.t_s:g} s (at least one step), got {self.t_final:g} s")
+        if round(n) > MAX_STEPS:
+            raise ConfigError(f"simulation.t_final / t_s must be ≤ {MAX_STEPS} steps, got "
+                              f"{round(n)} ({self.t_final:g} s / {self.t_s:g} s)")
+        if self.dense_dt and self.t_final / self.dense_dt > MAX_DENSE_POINTS:
+            raise ConfigError(f"simulation.dense_dt gives {self.t_final / self.dense_dt:.3g} "
+                              f"points; at most {MAX_DENSE_POINTS} are kept")
         if self.dense_dt > self.t_s:
             raise ConfigError(f"simulation.dense_dt must be ≤ t_s = {self.t_s:g} s "
                               f"(or 0 for none), got {self.dense_dt:g}")
-        if self.rtol >= 1e-2:
-            raise ConfigError(f"simulation.rtol must be < 1e-2, got {self.rtol:g}")
+        if not 1e-14 <= self.rtol < 1e-2:
+            raise ConfigError(f"simulation.rtol must be in [1e-14, 1e-2), got {self.rtol:g}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -116,6 +129,9 @@ class NMPCSettings:
         Radau collocation elements per sampling interval in the prediction model.
     degree
         Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
+    follow_plant
+        After a fault event the NMPC's model follows the plant (True), or keeps the pre-fault
+        model (False: a deliberate plant–model mismatch).
     """
 
     horizon: int = 10
@@ -131,6 +147,7 @@ class NMPCSettings:
     transcription: str = "condensed"
     elements: int = 2
     degree: int = 3
+    follow_plant: bool = True
 
     def __post_init__(self) -> None:
         w = "nmpc"
@@ -156,6 +173,14 @@ class NMPCSettings:
                                                     minimum=1, integer=True))
         object.__setattr__(self, "degree", number(self.degree, f"{w}.degree", minimum=1,
                                                   integer=True))
+        if not isinstance(self.follow_plant, bool):
+            raise ConfigError(f"nmpc.follow_plant must be true or false, "
+                              f"got {self.follow_plant!r}")
+        if self.horizon > MAX_HORIZON:
+            raise ConfigError(f"nmpc.horizon must be ≤ {MAX_HORIZON}, got {self.horizon}")
+        if self.elements > 20 or self.degree > 9:
+            raise ConfigError(f"nmpc.elements must be ≤ 20 and nmpc.degree ≤ 9, got "
+                              f"{self.elements} and {self.degree}")
         from .controllers.solvers import SOLVERS
 
         if self.solver not in SOLVERS:

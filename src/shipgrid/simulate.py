@@ -9,7 +9,8 @@ inside a sampling interval, so that no step of the integrator straddles a discon
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -18,16 +19,29 @@ import numpy as np
 from .config_check import number
 from .controllers.base import Controller, FloatArray, Preview, StepStats
 from .errors import ConfigError, SolverError
+from .events import Event, EventKind, check_events, plant_events, retuned, with_sheds
 from .grid import Grid
 from .model import GridModel
 from .profiles import LoadProfile
 from .results import DenseOutput, SimulationResult
+from .uncertainty import MeasurementNoise
 
 _SNAP = 1e-9
 """Breakpoints closer than this fraction of t_s to a sample instant are taken to be on it."""
 
 COLLAPSE_FRACTION = 0.5
 """The run ends as a voltage collapse if Vo falls below this fraction of V_ref."""
+
+_STOP = threading.Event()
+
+
+def request_stop() -> None:
+    """Ask every running simulation to stop after its current step and return what it has.
+
+    For signal handlers: a KeyboardInterrupt raised while a solver runs may be swallowed by
+    the solver (CasADi reports it as a failed solve); this flag is not.
+    """
+    _STOP.set()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,7 +129,11 @@ def _sample_count(t_final: float, t_s: float) -> int:
 def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_final: float,
              t_s: float, x0: FloatArray | None = None, dense_dt: float | None = None,
              integrator: IntegratorSettings | None = None,
-             progress: Callable[[int, int], None] | None = None) -> SimulationResult:
+             events: Sequence[Event] = (),
+             noise: MeasurementNoise | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             checkpoint: Callable[[SimulationResult], None] | None = None,
+             checkpoint_every: int = 50) -> SimulationResult:
     """Simulate the closed loop of ``grid`` under ``controller`` and the loads of ``profile``.
 
     Parameters
@@ -135,8 +153,17 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         If given, also record the trajectory every ``dense_dt`` seconds.
     integrator
         Plant integrator tolerances.
+    events
+        Faults and load sheds (:mod:`shipgrid.events`), applied to the plant exactly at their
+        time (the integration restarts there). A controller with an ``adapted(model)``
+        method is handed the plant's new model at the first sample after a change.
+    noise
+        Measurement noise added to the state the controller sees (not to the plant).
     progress
         Called as ``progress(k, N)`` after each step.
+    checkpoint
+        Called with the partial result every ``checkpoint_every`` steps, so that a caller can
+        save what is computed while a long run goes on.
 
     Returns
     -------
@@ -147,8 +174,17 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     t_s = number(t_s, "simulation.t_s", minimum=0.0, strict=True, unit="s")
     t_final = number(t_final, "simulation.t_final", minimum=0.0, strict=True, unit="s")
     n = _sample_count(t_final, t_s)
+    check_events(events, grid, t_final)
+    profile = with_sheds(profile, events)
     model = GridModel(grid)
-    plant = PlantIntegrator(model, integrator or IntegratorSettings())
+    settings = integrator or IntegratorSettings()
+    plants: dict[GridModel, PlantIntegrator] = {}
+
+    def plant_of(m: GridModel) -> PlantIntegrator:
+        if m not in plants:
+            plants[m] = PlantIntegrator(m, settings)
+        return plants[m]
+
     if x0 is None:
         x0 = model.equilibrium(float(profile.total(0.0)))
     x0 = np.asarray(x0, dtype=float)
@@ -160,28 +196,69 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     means = np.array([profile.mean(k * t_s, (k + 1) * t_s) for k in range(n + horizon)])
     loads = profile.loads(t)
 
-    inner = _inner_breakpoints(profile, t_s, n)
+    pending = plant_events(events)
+    inner = _inner_breakpoints([*profile.breakpoints(0.0, n * t_s),
+                                *(e.time for e in pending)], t_s, n)
     dense_times = _dense_times(dense_dt, t_final) if dense_dt is not None else None
+    rng = noise.generator() if noise is not None else None
 
     xs = np.full((n + 1, model.nx), np.nan)
     us = np.full((n, model.nu), np.nan)
     cost = np.full(n, np.nan)
     balance = np.full(n, np.nan)
     stats: list[StepStats] = []
+    applied: list[dict] = []
     dense_t: list[float] = [0.0] if dense_times is not None else []
     dense_x: list[FloatArray] = [x0] if dense_times is not None else []
     dense_u: list[FloatArray] = []
-    xs[0] = x0
-    memory = controller.start(grid, x0, 0.0)
+    plant_model = model
+    changed = False
+
+    def apply_due(tt: float, x: FloatArray) -> FloatArray:
+        """Apply every pending plant event with time ≤ tt (to within the snap tolerance)."""
+        nonlocal plant_model, changed
+        while pending and pending[0].time <= tt + _SNAP * t_s:
+            e = pending.pop(0)
+            if e.kind is EventKind.TRIP:
+                plant_model = plant_model.disconnected(e.unit)
+                x = x.copy()
+                x[1 + [u.name for u in grid.ordered_units].index(e.unit)] = 0.0
+            else:
+                plant_model = plant_model.with_grid(retuned(plant_model.grid, e))
+            changed = True
+            applied.append({"time": e.time, **e.to_dict()})
+        return x
+
+    def partial(done: int, message: str) -> SimulationResult:
+        dense = None
+        if dense_times is not None:
+            du = dense_u + [dense_u[-1] if dense_u else np.zeros(model.nu)]
+            td = np.asarray(dense_t)
+            m = min(len(td), len(du))
+            dense = DenseOutput(t=td[:m], x=np.asarray(dense_x)[:m], u=np.asarray(du)[:m],
+                                loads=profile.loads(td[:m]))
+        return SimulationResult(
+            grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
+            u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
+            stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
+            message=message, info={"events": list(applied)},
+        )
+
+    xs[0] = apply_due(0.0, x0)
+    memory = controller.start(grid, xs[0], 0.0)
     done, message = 0, "completed"
     c_half = 0.5 * grid.C_eq
     try:
         for k in range(n):
+            if changed and hasattr(controller, "adapted"):
+                controller = controller.adapted(plant_model)
+            changed = False
             if controller.preview is Preview.SCHEDULE:
                 forecast = means[k:k + horizon]
             else:
                 forecast = np.repeat(loads[k][None, :], horizon, axis=0)
-            action = controller.step(float(t[k]), xs[k].copy(), forecast, memory)
+            measured = xs[k].copy() if rng is None else noise.apply(xs[k], rng)
+            action = controller.step(float(t[k]), measured, forecast, memory)
             u = _checked_input(action.u, model.nu, controller.name, t[k])
             memory = action.memory
             if action.stats is not None:
@@ -191,9 +268,11 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             x = xs[k]
             q = np.zeros(2)
             for a, b in zip(edges[:-1], edges[1:], strict=True):
+                if a > t[k]:
+                    x = apply_due(a, x)
                 d0, slope = profile.affine(a, b)
                 taus, inside = _segment_grid(dense_times, a, b)
-                traj, qs = plant.segment(x, u, d0, slope, b - a, taus)
+                traj, qs = plant_of(plant_model).segment(x, u, d0, slope, b - a, taus)
                 if dense_times is not None:
                     dense_t.extend(inside)
                     dense_x.extend(traj[: len(inside)])
@@ -203,33 +282,25 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 q += qs
             if dense_times is not None:
                 dense_u.extend([u] * (len(dense_t) - len(dense_u) - 1))
-            xs[k + 1] = x
             cost[k] = q[0]
             balance[k] = (c_half * (x[0] ** 2 - xs[k, 0] ** 2) - q[1]) / t_s
+            xs[k + 1] = apply_due(t[k + 1], x)
             done = k + 1
             if progress is not None:
                 progress(done, n)
+            if _STOP.is_set():
+                raise KeyboardInterrupt
+            if checkpoint is not None and done % checkpoint_every == 0 and done < n:
+                checkpoint(partial(done, f"running: {done} of {n} steps"))
             if x[0] < COLLAPSE_FRACTION * grid.V_ref:
                 message = (f"voltage collapse at t = {t[k + 1]:.3f} s: Vo = {x[0]:.1f} V fell "
                            f"below {COLLAPSE_FRACTION:.0%} of V_ref")
                 break
     except SolverError as err:
-        message = _failure_message(model, profile, us, t, done, err)
+        message = _failure_message(plant_model, profile, us, t, done, err)
     except KeyboardInterrupt:
         message = f"interrupted at t = {t[done]:.3f} s"
-
-    dense = None
-    if dense_times is not None:
-        dense_u.append(dense_u[-1] if dense_u else np.zeros(model.nu))
-        td = np.asarray(dense_t)
-        dense = DenseOutput(t=td, x=np.asarray(dense_x), u=np.asarray(dense_u),
-                            loads=profile.loads(td))
-    complete = done == n and message == "completed"
-    return SimulationResult(
-        grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
-        u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
-        stats=tuple(stats), dense=dense, complete=complete, message=message,
-    )
+    return partial(done, message)
 
 
 def _failure_message(model: GridModel, profile: LoadProfile, us: FloatArray, t: FloatArray,
@@ -254,10 +325,13 @@ def _checked_input(u: FloatArray, nu: int, name: str, t: float) -> FloatArray:
     return u
 
 
-def _inner_breakpoints(profile: LoadProfile, t_s: float, n: int) -> dict[int, tuple[float, ...]]:
-    """Breakpoints strictly inside sampling intervals, keyed by interval index k."""
+def _inner_breakpoints(times: Sequence[float], t_s: float, n: int
+                       ) -> dict[int, tuple[float, ...]]:
+    """The times strictly inside sampling intervals, sorted and keyed by interval index k."""
     out: dict[int, list[float]] = {}
-    for b in profile.breakpoints(0.0, n * t_s):
+    for b in sorted(set(times)):
+        if not 0.0 < b < n * t_s:
+            continue
         k = math.floor(b / t_s)
         frac = b / t_s - k
         if frac < _SNAP or frac > 1.0 - _SNAP:

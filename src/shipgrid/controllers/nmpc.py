@@ -12,7 +12,7 @@ previous plan, or, if no plan is left, δV = 0 (droop only); the step's
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -107,6 +107,15 @@ class NMPC:
     def solver_path(self) -> str:
         """The solver path in use (a codegen path without a compiler falls back)."""
         return self._built[1]
+
+    def adapted(self, plant: GridModel) -> NMPC:
+        """The controller after the plant changed (a trip, a re-tuned droop): with
+        ``settings.follow_plant`` its prediction model becomes the plant's new model (the OCP
+        is rebuilt); otherwise it keeps its model — a deliberate plant–model mismatch."""
+        if not self.settings.follow_plant or plant.grid.units == self.model.grid.units and \
+                plant.connected == self.model.connected:
+            return self
+        return replace(self, model=plant)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
         """Start with δV = 0 applied before t0 (the grid is under droop control).

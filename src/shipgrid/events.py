@@ -1,0 +1,166 @@
+"""Faults and operator actions as scenario events, applied exactly at their time.
+
+- ``trip``: a unit disconnects; its current is zero from then on (its breaker opens).
+- ``droop``: a unit's droop gain changes (R for generators and batteries, R and/or C for
+  supercapacitors).
+- ``shed``: a load is shed: ``value`` W less on the ``cpl`` or ``ppl`` channel from then on.
+
+Like loads, events are right-continuous: an event at t acts on the plant from t on, so the
+state recorded at a sample instant equal to t is already the one after it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from enum import StrEnum
+from typing import Any
+
+from .config_check import check_keys, number, require_table
+from .errors import ConfigError
+from .grid import Grid, UnitKind
+from .profiles import LoadProfile, Step
+
+
+class EventKind(StrEnum):
+    """What happens at an event."""
+
+    TRIP = "trip"
+    DROOP = "droop"
+    SHED = "shed"
+
+
+_FIELDS = {
+    EventKind.TRIP: ("kind", "time", "unit"),
+    EventKind.DROOP: ("kind", "time", "unit", "R", "C"),
+    EventKind.SHED: ("kind", "time", "channel", "value"),
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Event:
+    """One event.
+
+    Parameters
+    ----------
+    kind
+        ``trip``, ``droop`` or ``shed``.
+    time
+        When it happens (s).
+    unit
+        The unit tripped or re-tuned (trip, droop).
+    R, C
+        The new droop resistance (Ω) / capacitance (F) (droop; at least one).
+    channel, value
+        The load channel (``cpl`` or ``ppl``) and the power shed (W) (shed).
+    """
+
+    kind: EventKind
+    time: float
+    unit: str = ""
+    R: float | None = None
+    C: float | None = None
+    channel: str = "cpl"
+    value: float = 0.0
+
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "kind", EventKind(self.kind))
+        except ValueError:
+            raise ConfigError(f"event kind must be one of {[k.value for k in EventKind]}, "
+                              f"got {self.kind!r}") from None
+        w = f"{self.kind.value} event"
+        object.__setattr__(self, "time", number(self.time, f"{w}.time", minimum=0.0, unit="s"))
+        if self.kind is EventKind.SHED:
+            if self.channel not in ("cpl", "ppl"):
+                raise ConfigError(f"{w}.channel must be 'cpl' or 'ppl', got {self.channel!r}")
+            object.__setattr__(self, "value", number(self.value, f"{w}.value", minimum=0.0,
+                                                     strict=True, unit="W"))
+            return
+        if not isinstance(self.unit, str) or not self.unit:
+            raise ConfigError(f"{w}.unit must name a unit, got {self.unit!r}")
+        if self.kind is EventKind.DROOP:
+            if self.R is None and self.C is None:
+                raise ConfigError(f"{w} on {self.unit} needs a new R and/or C")
+            for name in ("R", "C"):
+                v = getattr(self, name)
+                if v is not None:
+                    object.__setattr__(self, name, number(v, f"{w}.{name}", minimum=0.0,
+                                                          strict=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML form (``[[events]]`` table)."""
+        d = {k: getattr(self, k) for k in _FIELDS[self.kind]}
+        d["kind"] = self.kind.value
+        return {k: v for k, v in d.items() if v is not None}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str) -> Event:
+        """Build from a TOML table, rejecting keys the kind does not take."""
+        require_table(data, where)
+        try:
+            kind = EventKind(data.get("kind"))
+        except ValueError:
+            raise ConfigError(f"{where}.kind must be one of {[k.value for k in EventKind]}, "
+                              f"got {data.get('kind')!r}") from None
+        check_keys(data, _FIELDS[kind], where)
+        if "time" not in data:
+            raise ConfigError(f"{where}: missing required field 'time'")
+        try:
+            return cls(**data)
+        except ConfigError as err:
+            raise ConfigError(f"{where}: {err}") from None
+
+
+def check_events(events: Sequence[Event], grid: Grid, t_final: float) -> None:
+    """Every event names a unit of ``grid``, fits its kind, and happens within the run; at
+    least one resistive unit stays connected."""
+    tripped: set[str] = set()
+    for i, e in enumerate(events):
+        where = f"events[{i}]"
+        if e.time > t_final:
+            raise ConfigError(f"{where}.time must be ≤ simulation.t_final = {t_final:g} s, "
+                              f"got {e.time:g}")
+        if e.kind is EventKind.SHED:
+            continue
+        names = [u.name for u in grid.units]
+        if e.unit not in names:
+            raise ConfigError(f"{where}.unit: no unit named {e.unit!r}; the grid has {names}")
+        unit = grid.unit(e.unit)
+        is_sc = unit.kind is UnitKind.SUPERCAPACITOR
+        if e.kind is EventKind.DROOP and e.C is not None and not is_sc:
+            raise ConfigError(f"{where}: C applies to supercapacitors only; {e.unit} is a "
+                              f"{unit.kind.value}")
+        if e.kind is EventKind.TRIP:
+            tripped.add(e.unit)
+    if tripped and all(u.name in tripped for u in grid.resistive):
+        raise ConfigError("events trip every generator and battery: nothing would hold the bus")
+
+
+def with_sheds(profile: LoadProfile, events: Sequence[Event]) -> LoadProfile:
+    """``profile`` with every shed event added as a negative step on its channel."""
+    sheds = [e for e in events if e.kind is EventKind.SHED]
+    if not sheds:
+        return profile
+    cpl = profile.cpl + tuple(Step(time=e.time, value_W=-e.value) for e in sheds
+                              if e.channel == "cpl")
+    ppl = profile.ppl + tuple(Step(time=e.time, value_W=-e.value) for e in sheds
+                              if e.channel == "ppl")
+    return LoadProfile(cpl=cpl, ppl=ppl, source=profile.source)
+
+
+def retuned(grid: Grid, event: Event) -> Grid:
+    """``grid`` after a droop event."""
+    u = grid.unit(event.unit)
+    new = replace(u, R=event.R if event.R is not None else u.R,
+                  C=event.C if event.C is not None else u.C)
+    return replace(grid, units=tuple(new if v.name == u.name else v for v in grid.units))
+
+
+def plant_events(events: Sequence[Event]) -> list[Event]:
+    """The events that change the plant (trip, droop), in time order."""
+    return sorted((e for e in events if e.kind is not EventKind.SHED), key=lambda e: e.time)
+
+
+__all__ = ["Event", "EventKind", "check_events", "plant_events", "retuned",
+           "with_sheds"]

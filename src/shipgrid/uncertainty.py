@@ -1,0 +1,95 @@
+"""Measurement noise and plant–model mismatch."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .config_check import number
+from .errors import ConfigError
+from .grid import Grid
+from .model import GridModel
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """Zero-mean Gaussian noise on the state the controller measures, seeded.
+
+    Parameters
+    ----------
+    std
+        Standard deviation per state entry (V for voltages, A for currents).
+    seed
+        Seed of the generator: the same seed gives the same noise sequence.
+    """
+
+    std: np.ndarray
+    seed: int = 0
+
+    def generator(self) -> np.random.Generator:
+        """A fresh generator for one run."""
+        return np.random.default_rng(self.seed)
+
+    def apply(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """x̂ = x + ε, ε ~ N(0, diag(std²))."""
+        return x + rng.normal(0.0, 1.0, size=x.shape) * self.std
+
+
+@dataclass(frozen=True, kw_only=True)
+class UncertaintySettings:
+    """What the controller gets wrong.
+
+    Parameters
+    ----------
+    noise_V
+        Standard deviation of the noise on measured voltages (Vo, V_C), V.
+    noise_A
+        Standard deviation of the noise on measured currents, A.
+    seed
+        Seed of the noise.
+    model_error_pct
+        The NMPC's model has every R, L, C and C_eq off by this percentage from the plant's
+        (R' = R·(1 + e/100), …); −100 < e.
+    """
+
+    noise_V: float = 0.0
+    noise_A: float = 0.0
+    seed: int = 0
+    model_error_pct: float = 0.0
+
+    def __post_init__(self) -> None:
+        w = "uncertainty"
+        object.__setattr__(self, "noise_V", number(self.noise_V, f"{w}.noise_V", minimum=0.0,
+                                                   unit="V"))
+        object.__setattr__(self, "noise_A", number(self.noise_A, f"{w}.noise_A", minimum=0.0,
+                                                   unit="A"))
+        object.__setattr__(self, "seed", number(self.seed, f"{w}.seed", minimum=0,
+                                                integer=True))
+        e = number(self.model_error_pct, f"{w}.model_error_pct")
+        if e <= -100.0 or e > 1000.0:
+            raise ConfigError(f"{w}.model_error_pct must be in (-100, 1000] %, got {e:g}")
+        object.__setattr__(self, "model_error_pct", e)
+
+    @property
+    def active(self) -> bool:
+        """Whether anything is uncertain."""
+        return bool(self.noise_V or self.noise_A or self.model_error_pct)
+
+    def noise(self, model: GridModel) -> MeasurementNoise | None:
+        """The measurement noise for ``model``'s state, or None without noise."""
+        if not (self.noise_V or self.noise_A):
+            return None
+        std = np.full(model.nx, self.noise_A)
+        std[0] = self.noise_V
+        std[model.vc_slice] = self.noise_V
+        return MeasurementNoise(std=std, seed=self.seed)
+
+    def controller_grid(self, grid: Grid) -> Grid:
+        """The grid the controller believes in: every R, L, C, C_eq scaled by 1 + e/100."""
+        if not self.model_error_pct:
+            return grid
+        f = 1.0 + self.model_error_pct / 100.0
+        units = tuple(replace(u, R=u.R * f, L=u.L * f, C=None if u.C is None else u.C * f)
+                      for u in grid.units)
+        return replace(grid, units=units, C_eq=grid.C_eq * f)
