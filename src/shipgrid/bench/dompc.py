@@ -6,14 +6,15 @@ discretise it (orthogonal collocation on finite elements, Radau points) and solv
 IPOPT). It implements the :class:`shipgrid.controllers.base.Controller` protocol, so ::
 
     import shipgrid as sg
-    from dompc_reference import DoMPCController
+    from shipgrid.bench.dompc import DoMPCController
 
     grid, profile = sg.paper_grid(), sg.paper_profile()
     ctrl = DoMPCController(sg.GridModel(grid), sg.NMPCSettings(), 0.05, sg.Mode.CENTRAL)
     result = sg.simulate(grid, ctrl, profile, t_final=20.0, t_s=0.05)
 
 runs the closed loop with do-mpc in the loop. It is an independent cross-check of shipgrid's
-own transcription and solver paths, and a timing baseline; it is not part of the package.
+own transcription and solver paths, and the timing baseline of ``shipgrid bench``; it needs
+the optional extra ``pip install 'shipgrid[bench]'``.
 
 How do-mpc states the problem, compared with :mod:`shipgrid.controllers.ocp`:
 
@@ -73,11 +74,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from shipgrid.controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
-from shipgrid.controllers.ocp import Mode
-from shipgrid.grid import Grid
-from shipgrid.model import GridModel
-from shipgrid.settings import NMPCSettings
+from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
+from ..controllers.ocp import Mode
+from ..grid import Grid
+from ..model import GridModel
+from ..settings import NMPCSettings
 
 with warnings.catch_warnings():
     # do-mpc warns at import about its optional features (ONNX, opcua, approximateMPC)
