@@ -27,8 +27,8 @@ def check_keys(data: Mapping[str, Any], allowed: Iterable[str], where: str) -> N
 
 
 def number(value: Any, where: str, *, minimum: float | None = None, strict: bool = False,
-           integer: bool = False, unit: str = "") -> float:
-    """Return ``value`` as a finite number, checked against ``minimum``.
+           integer: bool = False, unit: str = "", maximum: float | None = None) -> float:
+    """Return ``value`` as a finite number, checked against ``minimum`` and ``maximum``.
 
     Parameters
     ----------
@@ -36,6 +36,8 @@ def number(value: Any, where: str, *, minimum: float | None = None, strict: bool
         If True the value must be > ``minimum``, else ≥ ``minimum``.
     integer
         Require an integer (``int``, not ``bool``).
+    maximum
+        Largest accepted value (inclusive): a sanity bound that catches unit mistakes.
     """
     kind = "an integer" if integer else "a number"
     ok_type = isinstance(value, int) if integer else isinstance(value, int | float)
@@ -45,6 +47,9 @@ def number(value: Any, where: str, *, minimum: float | None = None, strict: bool
         raise ConfigError(f"{where} must be finite, got {value!r}")
     if minimum is not None and (value <= minimum if strict else value < minimum):
         raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"{where} must be ≤ {maximum:g}{' ' + unit if unit else ''} (a larger "
+                          f"value is almost surely a unit mistake), got {value!r}")
     return int(value) if integer else float(value)
 
 

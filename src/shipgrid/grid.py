@@ -82,12 +82,15 @@ class Unit:
         where = f"unit {self.name}"
         object.__setattr__(self, "kind", UnitKind.parse(self.kind, where))
         pos = {"minimum": 0.0, "strict": True}
-        object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", **pos))
-        object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", **pos))
+        object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", maximum=1e3,
+                                             **pos))
+        object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", maximum=10.0,
+                                             **pos))
         if self.kind is UnitKind.SUPERCAPACITOR:
             if self.C is None:
                 raise ConfigError(f"C of {where} (a supercapacitor) is required, in F")
-            object.__setattr__(self, "C", number(self.C, f"C of {where}", unit="F", **pos))
+            object.__setattr__(self, "C", number(self.C, f"C of {where}", unit="F",
+                                                 maximum=1e4, **pos))
         elif self.C is not None:
             raise ConfigError(
                 f"C of {where} is only defined for supercapacitors; "
@@ -151,9 +154,9 @@ class Grid:
             )
         object.__setattr__(self, "units", units)
         object.__setattr__(self, "C_eq", number(self.C_eq, "grid.C_eq", minimum=0.0, strict=True,
-                                                 unit="F"))
+                                                 unit="F", maximum=1e3))
         object.__setattr__(self, "V_ref", number(self.V_ref, "grid.V_ref", minimum=0.0, strict=True,
-                                                  unit="V"))
+                                                  unit="V", maximum=1e6))
 
     # ---- views -------------------------------------------------------------------------
     @property

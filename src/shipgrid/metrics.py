@@ -30,6 +30,8 @@ SHARING_WINDOW = 1.0
 def voltage_mape(result: SimulationResult) -> float:
     """Voltage MAPE, paper eq. 8: (1/N) Σ_{k=1..N} |Vo(k) − V_ref| / V_ref × 100 (%)."""
     v = result.Vo[1:]
+    if v.size == 0:
+        return float("nan")
     return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
 
 

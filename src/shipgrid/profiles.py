@@ -222,7 +222,7 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
     """Build one signal from its TOML table (``kind`` plus that kind's fields)."""
     require_table(data, where)
     kind = data.get("kind")
-    if kind not in SIGNAL_KINDS:
+    if not isinstance(kind, str) or kind not in SIGNAL_KINDS:
         raise ConfigError(f"{where}.kind must be one of {sorted(SIGNAL_KINDS)}, got {kind!r}")
     cls = SIGNAL_KINDS[kind]
     fields = _signal_fields(cls)

@@ -64,15 +64,16 @@ def check_feasible(scenario: Scenario) -> None:
     """
     sim = scenario.simulation
     profile = with_sheds(scenario.profile, scenario.events)
-    times = [0.0, sim.t_final, *profile.breakpoints(0.0, sim.t_final)]
-    times += [b - 1e-9 for b in times if b > 0]
-    peaks = profile.total(np.asarray(times))
-    k = int(np.argmax(peaks))
+    edges = [0.0, *profile.breakpoints(0.0, sim.t_final), sim.t_final]
+    times = np.array(sorted({*edges, *(b - 1e-9 for b in edges if b > 0)}))
+    loads = profile.total(times)  # piecewise affine: its peaks are at these instants
     dv = 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
     p_max = GridModel(scenario.grid).max_transferable_power(dv)
-    if peaks[k] > p_max:
+    over = np.flatnonzero(loads > p_max)
+    if over.size:
+        k = int(over[0])
         raise VoltageCollapseError(
-            f"profile: the load reaches {peaks[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
+            f"profile: the load reaches {loads[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
             f"the maximum transferable power of this grid, {p_max / 1e6:.3f} MW with "
             f"δV = {dv:g} V: the bus voltage would collapse")
 

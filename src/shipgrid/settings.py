@@ -29,6 +29,12 @@ class ControllerKind(StrEnum):
     """CS-I: centralized NMPC, one δV for all resistive units."""
     NMPC_LOCAL = "nmpc-local"
     """CS-II: localized economic NMPC, one δV per resistive unit."""
+    LINEAR_MPC = "linear-mpc"
+    """The NMPC's OCP on a linearised model (one QP per step), one δV for all units."""
+    PI_CENTRAL = "pi-central"
+    """Secondary PI voltage restoration, one loop producing the common δV."""
+    PI_LOCAL = "pi-local"
+    """Secondary PI voltage restoration, one loop per resistive unit."""
 
     @classmethod
     def parse(cls, value: Any, where: str = "controller") -> ControllerKind:
@@ -77,6 +83,9 @@ class SimulationSettings:
                                                   minimum=0.0, strict=True))
         object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
                                                     minimum=0.0, unit="s"))
+        if self.t_s > 60.0:
+            raise ConfigError(f"simulation.t_s must be ≤ 60 s (a controller's sample), got "
+                              f"{self.t_s:g}")
         n = self.t_final / self.t_s
         if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise ConfigError(f"simulation.t_final must be a whole multiple of simulation.t_s "
@@ -132,6 +141,9 @@ class NMPCSettings:
     follow_plant
         After a fault event the NMPC's model follows the plant (True), or keeps the pre-fault
         model (False: a deliberate plant–model mismatch).
+    linearization
+        linear-mpc only: linearise at the measured state every sample (``"current"``) or
+        once at the initial operating point (``"nominal"``).
     """
 
     horizon: int = 10
@@ -148,6 +160,7 @@ class NMPCSettings:
     elements: int = 2
     degree: int = 3
     follow_plant: bool = True
+    linearization: str = "current"
 
     def __post_init__(self) -> None:
         w = "nmpc"
@@ -176,6 +189,9 @@ class NMPCSettings:
         if not isinstance(self.follow_plant, bool):
             raise ConfigError(f"nmpc.follow_plant must be true or false, "
                               f"got {self.follow_plant!r}")
+        if self.linearization not in ("current", "nominal"):
+            raise ConfigError(f"nmpc.linearization must be 'current' or 'nominal', "
+                              f"got {self.linearization!r}")
         if self.horizon > MAX_HORIZON:
             raise ConfigError(f"nmpc.horizon must be ≤ {MAX_HORIZON}, got {self.horizon}")
         if self.elements > 20 or self.degree > 9:
@@ -183,7 +199,7 @@ class NMPCSettings:
                               f"{self.elements} and {self.degree}")
         from .controllers.solvers import SOLVERS
 
-        if self.solver not in SOLVERS:
+        if not isinstance(self.solver, str) or self.solver not in SOLVERS:
             raise ConfigError(f"nmpc.solver must be one of {sorted(SOLVERS)}, "
                               f"got {self.solver!r}")
 

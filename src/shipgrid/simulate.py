@@ -297,24 +297,31 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                            f"below {COLLAPSE_FRACTION:.0%} of V_ref")
                 break
     except SolverError as err:
-        message = _failure_message(plant_model, profile, us, t, done, err)
+        message = _failure_message(plant_model, profile, us, t, done, err, float(xs[done, 0]))
     except KeyboardInterrupt:
         message = f"interrupted at t = {t[done]:.3f} s"
     return partial(done, message)
 
 
 def _failure_message(model: GridModel, profile: LoadProfile, us: FloatArray, t: FloatArray,
-                     done: int, err: SolverError) -> str:
-    """Why the run stopped in interval ``done``: a voltage collapse if the load there exceeds
-    what the grid can transfer, or the bus voltage was already falling away; else ``err``."""
+                     done: int, err: SolverError, vo_last: float) -> str:
+    """Why the run stopped in interval ``done``.
+
+    The plant equations are singular only at Vo = 0 (the load current P/Vo), so when CVODES
+    fails the bus voltage has collapsed: statically, if the load there exceeds what the grid
+    can transfer, or dynamically, the constant-power load having destabilised the bus.
+    """
+    t0 = t[done]
     if done < len(us) and np.all(np.isfinite(us[done])):
-        t0, t1 = t[done], t[done] + (t[1] - t[0])
+        t1 = t0 + (t[1] - t[0])
         peak = max(float(profile.total(b)) for b in (t0, *profile.breakpoints(t0, t1)))
         p_max = model.max_transferable_power(us[done])
         if peak > p_max:
             return (f"voltage collapse at t = {t0:.3f} s: a load of {peak / 1e6:.3f} MW "
                     f"exceeds the maximum transferable power {p_max / 1e6:.3f} MW")
-    return f"stopped at t = {t[done]:.3f} s: {err}"
+    return (f"voltage collapse at t = {t0:.3f} s: the bus voltage diverged (last sample "
+            f"Vo = {vo_last:.1f} V; a constant-power load destabilises the bus) and the plant "
+            f"integration failed ({str(err).splitlines()[-1][:120]})")
 
 
 def _checked_input(u: FloatArray, nu: int, name: str, t: float) -> FloatArray:

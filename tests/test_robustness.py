@@ -1,0 +1,369 @@
+"""Bad input, impossible loads, faults, uncertainty and interrupted runs (issue 6)."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import shipgrid as sg
+from shipgrid.cli import main
+from shipgrid.errors import ShipgridError
+from shipgrid.events import Event
+
+PAPER = sg.paper_scenario().to_dict()
+
+
+def short(d: dict, t_final: float = 0.1) -> dict:
+    d = copy.deepcopy(d)
+    d["simulation"]["t_final"] = t_final
+    return d
+
+
+# ---- every input either runs or raises the configuration error ----------------------------
+FIELDS = [
+    ("name",), ("description",), ("controller",),
+    ("simulation", "t_final"), ("simulation", "t_s"), ("simulation", "dense_dt"),
+    ("simulation", "rtol"), ("simulation", "atol"),
+    ("nmpc", "horizon"), ("nmpc", "Q"), ("nmpc", "R"), ("nmpc", "economic"),
+    ("nmpc", "psi_scale"), ("nmpc", "dv_max"), ("nmpc", "v_band"), ("nmpc", "slack_weight"),
+    ("nmpc", "preview"), ("nmpc", "solver"), ("nmpc", "transcription"),
+    ("nmpc", "elements"), ("nmpc", "degree"), ("nmpc", "follow_plant"),
+    ("uncertainty", "noise_V"), ("uncertainty", "seed"), ("uncertainty", "model_error_pct"),
+    ("grid", "V_ref"), ("grid", "C_eq"), ("grid", "units", 1, "R"), ("grid", "units", 1, "L"),
+    ("grid", "units", 4, "C"), ("grid", "units", 2, "kind"), ("grid", "units", 0, "name"),
+    ("grid", "units", 3, "psi"), ("grid", "units", 0, "I_max"),
+    ("profile", "cpl", 0, "times"), ("profile", "cpl", 0, "values"),
+    ("profile", "cpl", 0, "interpolation"), ("profile", "ppl", 0, "start"),
+    ("profile", "ppl", 0, "duration"), ("profile", "ppl", 0, "value"),
+    ("profile", "ppl", 1, "count"), ("profile", "ppl", 1, "on"), ("profile", "ppl", 1, "off"),
+    ("events",), ("grid", "units"), ("profile",), ("nmpc",),
+]
+VALUES = st.one_of(
+    st.none(), st.booleans(), st.integers(-10**6, 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 0.0, -1.0, 1e-300, 1e300, 0.05, 2, 10, 1e7, 5e8, 20.0]),
+    st.text(max_size=8),
+    st.sampled_from(["primary", "nmpc-central", "nmpc-local", "hold", "schedule", "on",
+                     "off", "ipopt", "fatrop", "collocation", "generator", "battery",
+                     "supercapacitor", "linear", "hold"]),
+    st.lists(st.floats(allow_nan=False, allow_infinity=False, width=32), max_size=4),
+    st.dictionaries(st.text(max_size=4), st.integers(), max_size=2),
+    st.just([{"kind": "trip", "time": 0.05, "unit": "SGa"}]),
+)
+
+
+def _set(d: dict, path: tuple, value: object) -> None:
+    for key in path[:-1]:
+        d = d[key]
+    if value is None and isinstance(d, dict):
+        d.pop(path[-1], None)  # None stands for "field missing"
+    else:
+        d[path[-1]] = value
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(path=st.sampled_from(FIELDS), value=VALUES, extra_key=st.booleans())
+def test_any_scenario_runs_or_raises_config_error(path, value, extra_key) -> None:
+    """Break one field of the paper scenario (a 0.1 s run) with an arbitrary value: either
+    the scenario builds and runs to a result, or a ShipgridError (ConfigError,
+    VoltageCollapseError) is raised — never another exception, never a hang."""
+    d = short(PAPER)
+    _set(d, path, value)
+    if extra_key:
+        d["nmpc"] = {**d.get("nmpc", {}), "horizn": 3} if isinstance(d.get("nmpc"), dict) \
+            else d.get("nmpc")
+    try:
+        sc = sg.Scenario.from_dict(d)
+        if sc.simulation.t_final / sc.simulation.t_s > 40 or sc.nmpc.horizon > 40:
+            return  # valid but long: building is covered elsewhere
+        run = sg.run_scenario(sc)
+        # it ran: to the end, or to a recorded reason (collapse, integrator failure)
+        assert run.result.complete or run.result.message != "completed"
+    except ShipgridError as err:
+        assert str(err)
+
+
+# ---- the CLI: exit 2, one line naming the field, no traceback ------------------------------
+def _shown(tmp_path: Path) -> str:
+    return sg.load_scenario("paper").to_toml()
+
+
+BREAKAGES = {
+    "value": (lambda s: s.replace("R = 0.1\n", "R = -0.1\n"), "R of unit SGb"),
+    "type": (lambda s: s.replace("horizon = 10", 'horizon = "ten"'), "nmpc.horizon"),
+    "key": (lambda s: s.replace("t_s = 0.05", "ts = 0.05"), "did you mean 't_s'"),
+    "syntax": (lambda s: s.replace("t_s = 0.05", "t_s = = 0.05"), "malformed TOML"),
+    "kind": (lambda s: s.replace('kind = "battery"', 'kind = "fuelcell"', 1), "kind"),
+    "enum": (lambda s: s.replace('preview = "schedule"', 'preview = "psychic"'),
+             "nmpc.preview"),
+    "multiple": (lambda s: s.replace("t_final = 20.0", "t_final = 20.01"), "t_final"),
+    "times": (lambda s: s.replace("    8.0,\n", "    -8.0,\n", 1), "times"),
+    "collapse": (lambda s: s.replace("24000000.0", "400000000.0"), "collapse"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BREAKAGES))
+def test_cli_bad_scenario_exit_2(case: str, tmp_path: Path, capsys) -> None:
+    edit, expected = BREAKAGES[case]
+    text = edit(_shown(tmp_path))
+    assert text != _shown(tmp_path)
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    rc = main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "Traceback" not in err
+    assert expected in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_cli_debug_shows_traceback(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(_shown(tmp_path).replace("R = 0.1\n", "R = -0.1\n"))
+    assert main(["--debug", "run", str(path), "--quiet"]) == 2
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_unknown_scenario_name(capsys) -> None:
+    assert main(["run", "no-such-ship", "--quiet"]) == 2
+    assert "neither a built-in" in capsys.readouterr().err
+
+
+# ---- faults ---------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def trip_runs() -> dict[str, sg.Run]:
+    sc = sg.load_scenario("paper-sg-trip")
+    return {c: sg.run_scenario(sc.with_controller(c))
+            for c in ("primary", "nmpc-central", "nmpc-local")}
+
+
+def test_sg_trip_completes_and_zeroes_the_unit(trip_runs) -> None:
+    """SGa trips at 10 s: every controller completes; SGa's current is zero from then on
+    (|I| < 1e-12 A: CVODES round-off on a branch whose derivative is held at zero)."""
+    for run in trip_runs.values():
+        r = run.result
+        assert r.complete, r.message
+        after = r.t >= 10.0
+        assert np.all(np.abs(r.currents[after, 0]) < 1e-12)
+        assert np.all(r.currents[~after, 0] > 1000.0)
+        assert r.info["events"][0]["unit"] == "SGa"
+
+
+def test_sg_trip_nmpc_restores_where_inputs_allow(trip_runs) -> None:
+    """After the trip CS-I either holds Vo within 0.1 % of V_ref or has its δV at the 150 V
+    bound (the remaining units cannot do more), once the trip transient (0.5 s) is over."""
+    r = trip_runs["nmpc-central"].result
+    settled = r.t[:-1] >= 10.5
+    ok = (np.abs(r.Vo[:-1] - 6000.0) < 6.0) | (r.u[:, 0] >= 150.0 - 1e-6)
+    assert np.all(ok[settled])
+    assert r.Vo[-1] > trip_runs["primary"].result.Vo[-1] + 50.0
+
+
+def test_trip_inside_an_interval_is_applied_at_its_time() -> None:
+    """A trip at 1.013 s (inside [1.0, 1.05)) acts then, not at a sample: the run differs from
+    one with the trip at 1.05 s, and the current is zero from the next sample on."""
+    base = replace(sg.paper_scenario(), simulation=sg.SimulationSettings(t_final=2.0))
+    runs = {t: sg.run_scenario(replace(base, events=(Event(kind="trip", time=t, unit="SGb"),)))
+            for t in (1.013, 1.05)}
+    r1, r2 = runs[1.013].result, runs[1.05].result
+    k = int(round(1.05 / 0.05))
+    assert abs(r1.currents[k, 1]) < 1e-12 and r1.currents[k - 1, 1] > 0.0
+    assert abs(r1.Vo[k] - r2.Vo[k]) > 1.0
+
+
+def test_droop_change_reaches_the_analytic_steady_state() -> None:
+    """Under droop, SGb's R changes 0.1 → 0.2 Ω at 1 s: 4 s later the state is the analytic
+    equilibrium of the re-tuned grid at 18 MW (Vo within 0.05 V; the SC branches decay with
+    τ ≈ 0.85–3.4 s, so 1 V would be ~e^{-1.2} of the initial shift)."""
+    base = replace(sg.paper_scenario(), simulation=sg.SimulationSettings(t_final=15.0),
+                   profile=sg.LoadProfile(cpl=(sg.Constant(value_W=18e6),)),
+                   events=(Event(kind="droop", time=1.0, unit="SGb", R=0.2),))
+    r = sg.run_scenario(base).result
+    g = replace(sg.paper_grid(), units=tuple(replace(u, R=0.2) if u.name == "SGb" else u
+                                             for u in sg.paper_grid().units))
+    # hand-computed equilibrium of the re-tuned grid: G Vo² − A Vo + P = 0
+    gs = np.array([1 / u.R for u in g.resistive])
+    a, big_g = 6000.0 * gs.sum(), gs.sum()
+    vo = (a + math.sqrt(a * a - 4 * big_g * 18e6)) / (2 * big_g)
+    assert r.Vo[-1] == pytest.approx(vo, abs=0.05)
+
+
+def test_shed_equals_a_lower_load() -> None:
+    """Shedding 6 MW of CPL at 1 s gives the same run as a profile that steps down by 6 MW."""
+    sim = sg.SimulationSettings(t_final=2.0)
+    shed = replace(sg.paper_scenario(), simulation=sim,
+                   events=(Event(kind="shed", time=1.0, channel="cpl", value=6e6),))
+    explicit = replace(sg.paper_scenario(), simulation=sim, profile=sg.LoadProfile(
+        cpl=(sg.Constant(value_W=18e6), sg.Step(time=1.0, value_W=-6e6))))
+    a, b = sg.run_scenario(shed).result, sg.run_scenario(explicit).result
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+
+
+def test_follow_plant_false_keeps_the_old_model() -> None:
+    """With follow_plant = false the NMPC keeps predicting with the tripped SGa: a deliberate
+    mismatch that still completes, and differs from the run whose model follows."""
+    sc = replace(sg.load_scenario("paper-sg-trip").with_controller("nmpc-central"),
+                 simulation=sg.SimulationSettings(t_final=11.0))
+    follow = sg.run_scenario(sc).result
+    stale = sg.run_scenario(replace(sc, nmpc=replace(sc.nmpc, follow_plant=False))).result
+    assert follow.complete and stale.complete
+    assert np.max(np.abs(follow.u - stale.u)) > 1.0
+
+
+def test_bad_events_rejected() -> None:
+    d = short(PAPER)
+    for ev, msg in [({"kind": "trip", "time": 0.05, "unit": "SGz"}, "no unit named"),
+                    ({"kind": "trip", "time": 99.0, "unit": "SGa"}, "t_final"),
+                    ({"kind": "droop", "time": 0.05, "unit": "SGa"}, "needs a new R"),
+                    ({"kind": "shed", "time": 0.05, "channel": "aux", "value": 1.0}, "channel"),
+                    ({"kind": "melt", "time": 0.05}, "kind"),
+                    ({"kind": "trip", "time": 0.05, "unit": "SGa", "R": 1.0}, "unknown key")]:
+        d["events"] = [ev]
+        with pytest.raises(sg.ConfigError, match=msg):
+            sg.Scenario.from_dict(d)
+    d["events"] = [{"kind": "trip", "time": 0.05, "unit": u} for u in ("SGa", "SGb", "Ba", "Bb")]
+    with pytest.raises(sg.ConfigError, match="nothing would hold"):
+        sg.Scenario.from_dict(d)
+
+
+# ---- impossible loads -----------------------------------------------------------------------
+def test_impossible_load_refused_before_the_run() -> None:
+    sc = replace(sg.paper_scenario(), profile=sg.LoadProfile(
+        cpl=(sg.Constant(value_W=18e6), sg.Step(time=5.0, value_W=400e6))))
+    with pytest.raises(sg.VoltageCollapseError, match="at t = 5.000 s"):
+        sg.run_scenario(sc)
+
+
+def test_unrestorable_load_keeps_nmpc_feasible_and_reports() -> None:
+    """45 MW cannot be restored (≈ 33 MW with δV ≤ 150 V): the NMPC solves every step thanks
+    to the soft band, and the violation is reported."""
+    sc = replace(sg.paper_scenario().with_controller("nmpc-central"),
+                 simulation=sg.SimulationSettings(t_final=2.0),
+                 profile=sg.LoadProfile(cpl=(sg.Constant(value_W=30e6),
+                                             sg.Step(time=0.5, value_W=15e6))))
+    run = sg.run_scenario(sc)
+    m = run.metrics
+    assert run.result.complete
+    assert m["solver_failures"] == 0
+    assert m["time_outside_1pct_s"] > 1.0
+
+
+def test_dynamic_collapse_ends_the_run_cleanly() -> None:
+    """60 MW is below the static limit (360 MW at δV = 150 V) but beyond what the bus can
+    stabilise: the run ends early, says collapse, and keeps every sample before it."""
+    sc = replace(sg.paper_scenario().with_controller("nmpc-central"),
+                 simulation=sg.SimulationSettings(t_final=2.0),
+                 profile=sg.LoadProfile(cpl=(sg.Constant(value_W=30e6),
+                                             sg.Step(time=0.5, value_W=30e6))))
+    r = sg.run_scenario(sc).result
+    assert not r.complete
+    assert "collapse" in r.message
+    assert r.n_steps >= 10 and np.all(np.isfinite(r.x))
+
+
+# ---- noise and mismatch ---------------------------------------------------------------------
+def test_noise_is_seeded_and_degradation_reported() -> None:
+    base = replace(sg.paper_scenario().with_controller("nmpc-central"),
+                   simulation=sg.SimulationSettings(t_final=2.0))
+    unc = sg.uncertainty.UncertaintySettings(noise_V=5.0, noise_A=5.0, seed=7)
+    a = sg.run_scenario(replace(base, uncertainty=unc))
+    b = sg.run_scenario(replace(base, uncertainty=unc))
+    c = sg.run_scenario(replace(base, uncertainty=replace(unc, seed=8)))
+    nominal = sg.run_scenario(base)
+    np.testing.assert_array_equal(a.result.u, b.result.u)
+    assert np.max(np.abs(a.result.u - c.result.u)) > 0.1
+    deg = a.metrics["degradation"]["voltage_mape_pct"]
+    assert deg["nominal"] == nominal.metrics["voltage_mape_pct"]
+    assert deg["with_uncertainty"] == a.metrics["voltage_mape_pct"]
+    assert deg["change"] > 0
+
+
+def test_model_mismatch_degrades_but_runs() -> None:
+    base = replace(sg.paper_scenario().with_controller("nmpc-central"),
+                   simulation=sg.SimulationSettings(t_final=6.0))
+    run = sg.run_scenario(replace(base, uncertainty=sg.uncertainty.UncertaintySettings(
+        model_error_pct=30.0)))
+    assert run.result.complete
+    deg = run.metrics["degradation"]["voltage_mape_pct"]
+    assert deg["with_uncertainty"] >= deg["nominal"]
+
+
+# ---- nothing lost ---------------------------------------------------------------------------
+def _long_scenario(tmp_path: Path) -> Path:
+    d = sg.paper_scenario().to_dict()
+    d["simulation"]["t_final"] = 200.0
+    d["controller"] = "nmpc-local"
+    d["nmpc"]["solver"] = "ipopt"
+    p = tmp_path / "long.toml"
+    p.write_text(tomli_w.dumps(d))
+    return p
+
+
+def _start(tmp_path: Path, out: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "shipgrid.cli", "run",
+                             str(_long_scenario(tmp_path)), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    end = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < end, "no checkpoint written"
+        time.sleep(0.2)
+
+
+def _check_valid(out: Path) -> dict:
+    summary = json.loads((out / "summary.json").read_text())
+    with (out / "timeseries.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 2
+    assert float(rows[-1]["t"]) == pytest.approx(0.05 * (len(rows) - 1))
+    assert all(math.isfinite(float(r["Vo"])) for r in rows)
+    return summary
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig: int) -> None:
+    out = tmp_path / "run"
+    proc = _start(tmp_path, out)
+    _wait_for(out / "summary.json", proc)
+    proc.send_signal(sig)
+    proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    summary = _check_valid(out)
+    assert summary["complete"] is False
+    assert "interrupted" in summary["message"]
+
+
+def test_killed_run_leaves_valid_checkpoint(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = _start(tmp_path, out)
+    _wait_for(out / "summary.json", proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    summary = _check_valid(out)
+    assert summary["complete"] is False
+    assert summary["message"].startswith("running")
+
+
+def test_scenario_show_round_trips(capsys) -> None:
+    assert main(["scenario", "show", "paper-sg-trip"]) == 0
+    text = capsys.readouterr().out
+    assert sg.Scenario.from_dict(tomllib.loads(text)) == sg.load_scenario("paper-sg-trip")
