@@ -18,9 +18,12 @@ except PackageNotFoundError:  # running from a source tree
     __version__ = "0.0.0+unknown"
 
 from .controllers import Action, Controller, Preview, PrimaryControl, StepStats, StepStatus
+from .controllers.linear_mpc import LinearMPC
 from .controllers.nmpc import NMPC
 from .controllers.ocp import Mode
+from .controllers.pi import PIControl
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
+from .events import Event, EventKind
 from .grid import Grid, Unit, UnitKind, paper_grid
 from .metrics import compute_metrics
 from .model import GridModel
@@ -41,9 +44,10 @@ from .settings import ControllerKind, NMPCSettings, SimulationSettings
 from .simulate import IntegratorSettings, simulate
 
 __all__ = [
-    "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Grid",
-    "GridModel", "IntegratorSettings", "LoadProfile", "Mode", "NMPCSettings", "Preview",
-    "PrimaryControl", "Pulse", "PulseTrain", "Ramp", "Run", "Scenario", "ShipgridError",
+    "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Event",
+    "EventKind", "Grid", "GridModel", "IntegratorSettings", "LinearMPC", "LoadProfile", "Mode",
+    "NMPCSettings", "PIControl", "Preview", "PrimaryControl", "Pulse", "PulseTrain", "Ramp",
+    "Run", "Scenario", "ShipgridError",
     "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
     "StepStatus", "Table", "Unit", "UnitKind", "VoltageCollapseError", "__version__",
     "compute_metrics", "load_scenario", "paper_grid", "paper_profile", "paper_scenario",

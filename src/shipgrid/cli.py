@@ -81,11 +81,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         close()
     run.write(out)
-    if args.figures:
+    if args.figures or args.format:
         from .plots import plot_run
 
-        plot_run(run.result).savefig(out / f"overview.{args.format}", dpi=130)
-    print(f"{scenario.name}: {run.result.message}; results in {out}/")
+        plot_run(run.result).savefig(out / f"overview.{args.format or 'png'}", dpi=130)
+    from .report import write_run_report
+
+    write_run_report(run, out / "report.html")
+    print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html)")
     print("\n".join(_summary_lines(run.metrics, run.result.controller)))
     return 0 if run.result.complete else 1
 
@@ -108,10 +111,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     update, close = _progress_bar(args.quiet)
     try:
-        res = reproduce(args.out, fmt=args.format, progress=update)
+        res = reproduce(args.out, fmt=args.format, workers=args.workers, progress=update)
     finally:
         close()
-    print(f"results in {args.out}/ (primary, cs1, cs2, figures/, metrics.md, metrics.csv)\n")
+    print(f"results in {args.out}/ (report.html, primary, cs1, cs2, figures/, metrics.md, "
+          f"metrics.csv)\n")
     print((Path(args.out) / "metrics.md").read_text())
     return 0 if all(r.result.complete for r in res["runs"].values()) else 1
 
@@ -130,7 +134,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepInterrupted as stop:
         print(f"shipgrid: {stop}", file=sys.stderr)
         return 130
+    from .report import write_sweep_folder_report
+
+    page = write_sweep_folder_report(report.out, sweep, fmt=args.format)
     print(report.summary())
+    print(f"report: {page}")
     return 0 if report.all_ok else 1
 
 
@@ -170,6 +178,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """``shipgrid compare``."""
+    from .compare import compare, parse_controllers
+
+    names = parse_controllers(args.controllers)
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out or f"compare/{scenario.name}")
+    update, close = _progress_bar(args.quiet)
+    try:
+        comp = compare(scenario, names, out, fmt=args.format, progress=update,
+                       predictions=args.prediction_errors)
+    finally:
+        close()
+    print(f"{scenario.name}: results in {out}/ ({', '.join(names)}, comparison.csv, "
+          f"comparison.md, compare_*.{args.format})\n")
+    print(comp.markdown())
+    if comp.predictions:
+        print(comp.predictions_markdown())
+    return 0 if all(r.result.complete for r in comp.runs.values()) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``shipgrid`` command."""
     ap = argparse.ArgumentParser(
@@ -199,8 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also record the trajectory every S seconds (kept in memory, "
                         "used by the figures)")
     r.add_argument("--figures", action="store_true", help="also draw an overview figure")
-    r.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
-                   help="figure format (default png)")
+    r.add_argument("--format", choices=["png", "svg", "pdf"],
+                   help="format of the overview figure (default png; implies --figures)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
@@ -218,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
     p.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
                    help="figure format (default png)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="processes for the independent runs (default: one per CPU)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_reproduce)
 
@@ -255,6 +286,30 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")
     b.set_defaults(func=cmd_bench)
+
+    from .compare import DEFAULT_CONTROLLERS, accepted_controllers
+
+    c = sub.add_parser("compare", help="several controllers on one scenario, side by side",
+                       description="Run SCENARIO under each controller of --controllers into "
+                                   "DIR/<controller>/, write DIR/comparison.csv (every SPEC §4 "
+                                   "metric per controller), DIR/comparison.md and overlay "
+                                   "figures of voltage, δV and unit powers.")
+    c.add_argument("scenario", metavar="SCENARIO",
+                   help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
+    c.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
+                   help="comma-separated controllers (default "
+                        f"{','.join(DEFAULT_CONTROLLERS)}); accepted: "
+                        f"{', '.join(accepted_controllers())}")
+    c.add_argument("--out", metavar="DIR",
+                   help="output folder (default compare/<scenario>)")
+    c.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
+                   help="figure format (default png)")
+    c.add_argument("--prediction-errors", action="store_true",
+                   help="also write prediction_errors.csv: the open-loop Vo prediction error "
+                        "of the linear (current, nominal point) and nonlinear (Radau) models "
+                        "along the nmpc-central run (or the first MPC run)")
+    c.add_argument("--quiet", action="store_true", help="no progress bars")
+    c.set_defaults(func=cmd_compare)
     return ap
 
 

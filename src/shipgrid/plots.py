@@ -18,7 +18,9 @@ from .results import SimulationResult
 MW = 1e-6
 
 _LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
-           "nmpc-local": "δV$^l$-ENMPC (CS-II)"}
+           "nmpc-local": "δV$^l$-ENMPC (CS-II)", "linear-mpc": "linear MPC",
+           "linear-mpc-nominal": "linear MPC (nominal point)",
+           "pi-central": "secondary PI (central)", "pi-local": "secondary PI (per unit)"}
 
 
 def label(result: SimulationResult) -> str:

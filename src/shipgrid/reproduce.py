@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -14,6 +16,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from . import plots
+from .compare import compare as compare_controllers
+from .compare import scenario_for
 from .metrics import saving_pct
 from .output import atomic_write, write_json
 from .run import Run, run_scenario
@@ -26,6 +30,10 @@ TRADEOFF_Q = (1.0, 10.0, 100.0, 1000.0, 10000.0)
 """Voltage weights of the CS-II trade-off (Q = 1 is the paper's literal setting)."""
 DENSE_DT = 1e-3
 """Dense-output step of the reproduced runs (s), for the transient zoom."""
+BASELINES = ("primary", "pi-central", "pi-local", "linear-mpc", "linear-mpc-nominal",
+             "nmpc-central", "nmpc-local")
+"""The extra comparison table (issue 8): the paper's controllers beside secondary PI
+control and linear MPC, in ``out/comparison/``."""
 
 
 @dataclass(frozen=True)
@@ -134,35 +142,67 @@ def figures(scenario: Scenario, runs: dict[str, Run], tradeoff: Sequence[dict[st
     }
 
 
-def reproduce(out: str | Path, *, fmt: str = "png",
+def _run_job(scenario: Scenario) -> Run:
+    return run_scenario(scenario)
+
+
+def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
+             progress: Callable[[str, int, int], None] | None = None) -> dict[str, Run]:
+    """Run independent scenarios, on ``workers`` processes (default: one per CPU).
+
+    With one worker they run here, one after the other, with per-step progress; with more,
+    each job reports once, when it finishes.
+    """
+    workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    if workers == 1 or len(jobs) == 1:
+        return {name: run_scenario(sc, progress=None if progress is None else
+                                   (lambda k, n, name=name: progress(name, k, n)))
+                for name, sc in jobs.items()}
+    runs: dict[str, Run] = {}
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        futures = {pool.submit(_run_job, sc): name for name, sc in jobs.items()}
+        for fut in as_completed(futures):
+            name = futures[fut]
+            runs[name] = fut.result()
+            if progress is not None:
+                n = runs[name].result.n_steps
+                progress(name, n, n)
+    return {name: runs[name] for name in jobs}
+
+
+def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Run primary, CS-I and CS-II on the ``paper`` scenario and write everything.
 
     Writes ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of SPEC §5),
     ``out/figures/*.{fmt}``, ``out/metrics.md``, ``out/metrics.csv`` and
-    ``out/tradeoff.json``. Returns a dict of the key numbers.
+    ``out/tradeoff.json``, and the comparison with the baselines of :data:`BASELINES`
+    (``out/comparison/``: run folders, ``comparison.csv``, ``comparison.md``, overlay
+    figures), and ``out/report.html``, a self-contained page of it all
+    (:func:`shipgrid.report.write_reproduce_report`). The independent runs share
+    ``workers`` processes (:func:`run_many`). Returns a dict of the key numbers.
     """
     out = Path(out)
     base = paper_scenario()
     base = replace(base, simulation=replace(base.simulation, dense_dt=DENSE_DT))
 
-    def cb(name: str) -> Callable[[int, int], None] | None:
-        return None if progress is None else (lambda k, n: progress(name, k, n))
-
-    runs: dict[str, Run] = {}
-    for case, kind in CASES.items():
-        runs[case] = run_scenario(base.with_controller(kind), progress=cb(case))
+    plain = replace(base, simulation=replace(base.simulation, dense_dt=0.0))
+    jobs: dict[str, Scenario] = {case: base.with_controller(kind) for case, kind in CASES.items()}
+    for q in TRADEOFF_Q:
+        if q != base.nmpc.Q:
+            jobs[f"cs2 Q={q:g}"] = replace(plain.with_controller(ControllerKind.NMPC_LOCAL),
+                                           nmpc=replace(base.nmpc, Q=q))
+    for name in BASELINES:
+        if name not in ("primary", "nmpc-central", "nmpc-local"):
+            jobs[name] = scenario_for(plain, name)
+    done = run_many(jobs, workers=workers, progress=progress)
+    runs = {case: done[case] for case in CASES}
+    for case in CASES:
         runs[case].write(out / case)
     ref_cost = runs["cs1"].metrics["operating_cost"]
     tradeoff = []
     for q in TRADEOFF_Q:
-        if q == base.nmpc.Q:
-            m = runs["cs2"].metrics
-        else:
-            sc = replace(base.with_controller(ControllerKind.NMPC_LOCAL),
-                         nmpc=replace(base.nmpc, Q=q),
-                         simulation=replace(base.simulation, dense_dt=0.0))
-            m = run_scenario(sc, progress=cb(f"cs2 Q={q:g}")).metrics
+        m = runs["cs2"].metrics if q == base.nmpc.Q else done[f"cs2 Q={q:g}"].metrics
         tradeoff.append({"Q": q, "voltage_mape_pct": m["voltage_mape_pct"],
                          "operating_cost": m["operating_cost"],
                          "saving_pct": saving_pct(m["operating_cost"], ref_cost)})
@@ -171,6 +211,17 @@ def reproduce(out: str | Path, *, fmt: str = "png",
     write_table(out, rows)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
-    for stem, fig in figures(base, runs, tradeoff).items():
+    figs = figures(base, runs, tradeoff)
+    for stem, fig in figs.items():
         fig.savefig(figdir / f"{stem}.{fmt}", dpi=130)
-    return {"rows": rows, "runs": runs, "tradeoff": tradeoff}
+    # issue 8: the baselines beside the paper's controllers, as an extra table
+    reuse = {name: done[name] for name in BASELINES if name in done}
+    reuse.update({"primary": runs["primary"], "nmpc-central": runs["cs1"],
+                  "nmpc-local": runs["cs2"]})
+    comparison = compare_controllers(plain, BASELINES, out / "comparison", fmt=fmt,
+                                     progress=progress, predictions=True, reuse=reuse)
+    res = {"rows": rows, "runs": runs, "tradeoff": tradeoff, "comparison": comparison}
+    from .report import write_reproduce_report  # issue 7: the page of all of the above
+
+    write_reproduce_report(res, out / "report.html", figs, scenario=base)
+    return res

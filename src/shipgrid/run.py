@@ -104,15 +104,16 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     """
     check_feasible(scenario)
     result = _simulate(scenario, scenario.uncertainty, progress, solver_options, checkpoint)
-    metrics = compute_metrics(result, _event_times(scenario))
+    metrics = compute_metrics(result, event_times(scenario))
     if scenario.uncertainty.active:
         nominal = _simulate(scenario, UncertaintySettings(), None, solver_options, None)
         metrics["degradation"] = degradation(metrics, compute_metrics(nominal,
-                                                                      _event_times(scenario)))
+                                                                      event_times(scenario)))
     return Run(scenario, result, metrics)
 
 
-def _event_times(scenario: Scenario) -> tuple[float, ...]:
+def event_times(scenario: Scenario) -> tuple[float, ...]:
+    """The load and fault event times inside the run (where the metrics measure recovery)."""
     sim = scenario.simulation
     times = set(with_sheds(scenario.profile, scenario.events).breakpoints(0.0, sim.t_final))
     times |= {e.time for e in scenario.events if 0.0 < e.time < sim.t_final}
@@ -130,7 +131,7 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
     save = None
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:
-            checkpoint(Run(scenario, partial, compute_metrics(partial, _event_times(scenario))))
+            checkpoint(Run(scenario, partial, compute_metrics(partial, event_times(scenario))))
     return simulate(
         scenario.grid, controller, scenario.profile, t_final=sim.t_final, t_s=sim.t_s,
         dense_dt=sim.dense_dt or None,

@@ -17,7 +17,7 @@ from .config_check import check_keys, require_table
 from .errors import ConfigError
 from .events import Event, EventKind, check_events
 from .grid import Grid, paper_grid
-from .profiles import LoadProfile, paper_profile
+from .profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
 from .settings import (
     ControllerKind,
     NMPCSettings,
@@ -160,7 +160,34 @@ def paper_sg_trip_scenario() -> Scenario:
                    events=(Event(kind=EventKind.TRIP, time=10.0, unit="SGa"),))
 
 
-BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario}
+def stress_scenario() -> Scenario:
+    """Constant-power load near the limits of the paper grid, with deep pulses (issue 8).
+
+    The grid of the paper (SPEC §1); T_f = 10 s. P_CPL: 2 MW on 0–1 s (the initial state, and
+    the nominal point of a linear MPC, is the droop equilibrium there), 32 MW on 1–5.5 s
+    (just inside the ≈ 33 MW a ±150 V δV can restore), 42 MW on 5.5–8 s (beyond it: δV
+    saturates and the bus sags), 10 MW on 8–10 s. P_PPL: four 22 MW pulses of 0.2 s every
+    0.5 s from 3 s (54 MW in all), and one 14 MW pulse on 6.5–6.8 s (56 MW), close to the
+    ≈ 58.6 MW at which the droop equilibrium loses stability. The generators' 4000 A rating
+    binds during the pulses.
+    """
+    return Scenario(
+        name="stress",
+        description="Paper grid, CPL 2 → 32 → 42 → 10 MW with deep pulses to 54 and 56 MW "
+                    "(restoration limit ≈ 33 MW, droop stability limit ≈ 58.6 MW), T_f = 10 s",
+        grid=paper_grid(),
+        profile=LoadProfile(
+            cpl=(Table(times=(0.0, 1.0, 5.5, 8.0), values=(2e6, 32e6, 42e6, 10e6)),),
+            ppl=(PulseTrain(start=3.0, on=0.2, off=0.3, count=4, value_W=22e6),
+                 Pulse(start=6.5, duration=0.3, value_W=14e6)),
+            source="stress",
+        ),
+        simulation=SimulationSettings(t_final=10.0),
+    )
+
+
+BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario,
+                     "stress": stress_scenario}
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -297,7 +297,11 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                            f"below {COLLAPSE_FRACTION:.0%} of V_ref")
                 break
     except SolverError as err:
-        message = _failure_message(plant_model, profile, us, t, done, err, float(xs[done, 0]))
+        if _STOP.is_set():  # the integrator turned our interruption into a failure
+            message = f"interrupted at t = {t[done]:.3f} s"
+        else:
+            message = _failure_message(plant_model, profile, us, t, done, err,
+                                       float(xs[done, 0]))
     except KeyboardInterrupt:
         message = f"interrupted at t = {t[done]:.3f} s"
     return partial(done, message)

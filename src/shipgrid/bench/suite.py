@@ -206,7 +206,51 @@ def markdown(res: dict[str, Any]) -> str:
         out += ["### `shipgrid reproduce`, whole job (runs, figures, tables)", "",
                 f"first run {rp['first_s']:.1f} s (compiled libraries may be built), second "
                 f"run {rp['second_s']:.1f} s", ""]
+    out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
+    out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
+            for g, v, ok in goals(res)]
     return "\n".join(out)
+
+
+def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
+    """The performance goals of the project's issue, each with the measured value and
+    whether it is met (None when its part was not run)."""
+    rows = res.get("solvers", [])
+    default = res["default_solver"]
+
+    def row(case: str, solver: str) -> dict | None:
+        return next((r for r in rows if r["case"] == case and r["solver"] == solver), None)
+
+    out: list[tuple[str, str, bool | None]] = []
+    c1, c2, d1 = row("cs1", default), row("cs2", default), row("cs1", "do-mpc")
+    if c1:
+        out.append(("CS-I converged: median ≤ 1 ms per step", f"{c1['median_ms']:.3f} ms",
+                    c1["median_ms"] <= 1.0))
+    if c1 and d1:
+        sp = d1["median_ms"] / c1["median_ms"]
+        out.append(("CS-I ≥ 20× faster than do-mpc (same run)", f"{sp:.1f}×", sp >= 20.0))
+    if c2 and d1:
+        sp = d1["median_ms"] / c2["median_ms"]
+        out.append(("CS-II ≥ 10× faster than do-mpc's CS-I", f"{sp:.1f}×", sp >= 10.0))
+    if c1 and c2:
+        worst = max(c1["max_ms"], c2["max_ms"])
+        out.append(("worst step ≤ 10 ms, CS-I and CS-II", f"{worst:.2f} ms", worst <= 10.0))
+    out.append(("real-time iteration: median ≤ 0.2 ms", "no RTI path yet", None))
+    hz = res.get("horizon")
+    if hz and hz[-1]["horizon"] >= 80:
+        ratio = hz[-1]["median_ms"] / hz[0]["median_ms"]
+        out.append(("t(N_p = 80) / t(N_p = 10) ≤ 10", f"{ratio:.2f}", ratio <= 10.0))
+    rp = res.get("reproduce")
+    if rp:
+        out.append(("`shipgrid reproduce` ≤ 15 s wall", f"{rp['second_s']:.1f} s (cached)",
+                    rp["second_s"] <= 15.0))
+    fast = [r for r in rows if r["solver"] not in ("ipopt", "do-mpc")
+            and "mape_vs_ipopt_pct" in r]
+    if fast:
+        dev = max(max(abs(r["mape_vs_ipopt_pct"]), abs(r["cost_vs_ipopt_pct"])) for r in fast)
+        out.append(("every fast path within 1 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
+                    dev <= 1.0))
+    return out
 
 
 def summary_ratios(res: dict[str, Any]) -> dict[str, float]:

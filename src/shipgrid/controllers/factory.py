@@ -7,8 +7,10 @@ from typing import Any
 from ..model import GridModel
 from ..settings import ControllerKind, NMPCSettings
 from .base import Controller
+from .linear_mpc import LinearMPC
 from .nmpc import NMPC
 from .ocp import Mode
+from .pi import PIControl
 from .primary import PrimaryControl
 
 
@@ -19,11 +21,12 @@ def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettin
     Parameters
     ----------
     kind
-        Primary, nmpc-central or nmpc-local.
+        Primary, nmpc-central, nmpc-local, linear-mpc, pi-central or pi-local.
     model
         The prediction model (the NMPCs') and the grid whose inputs are produced.
     settings
-        NMPC settings (ignored by primary control).
+        NMPC settings (ignored by primary control); linear-mpc uses the same OCP settings
+        (and ``settings.linearization``), the PIs only ``settings.dv_max``.
     t_s
         Sampling interval (s).
     solver_options
@@ -31,5 +34,10 @@ def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettin
     """
     if kind is ControllerKind.PRIMARY:
         return PrimaryControl(model.nu)
+    if kind is ControllerKind.LINEAR_MPC:
+        return LinearMPC(model, settings, t_s)
+    if kind in (ControllerKind.PI_CENTRAL, ControllerKind.PI_LOCAL):
+        pi_mode = Mode.CENTRAL if kind is ControllerKind.PI_CENTRAL else Mode.LOCAL
+        return PIControl(model, t_s, settings.dv_max, pi_mode)
     mode = Mode.CENTRAL if kind is ControllerKind.NMPC_CENTRAL else Mode.LOCAL
     return NMPC(model, settings, t_s, mode, dict(solver_options or {}))

@@ -1,0 +1,453 @@
+"""Controllers side by side on one scenario: ``shipgrid compare`` (issue 8).
+
+Every controller runs the same scenario through :func:`shipgrid.run.run_scenario`; each run
+is written to ``DIR/<controller>/`` (the run folder of SPEC §5), and ``DIR/comparison.csv``
+holds one row per controller with every scalar metric of SPEC §4 (nested metrics flattened
+as in a sweep's ``results.csv``: ``solve_time_ms.median``, ``sharing_ratio.SGa/SGb``…;
+per-event lists left to the run folders), plus two columns that SPEC §4 lacks and a fair
+comparison needs:
+
+- ``rating_excess_max_A``: the largest excess of a unit current over its rating
+  (max_k max_i (I_i − I_hi,i, I_lo,i − I_i)⁺ at the samples): the MPCs respect the ratings
+  (soft), droop and PI control do not know them;
+- ``time_over_rating_s``: samples with any unit over its rating × t_s;
+
+and ``saving_vs_<reference>_pct`` = (1 − cost/cost_ref) × 100 against the first controller
+of the list. ``DIR/comparison.md`` is the same table, abridged, in Markdown, and three
+overlay figures show the bus voltage, the restoration signals and the unit powers.
+
+With ``predictions=True``, ``DIR/prediction_errors.csv`` (and a second table in
+``comparison.md``) gives the open-loop prediction error of the three prediction models —
+linear at the current point, linear at the nominal point, and the NMPC's Radau collocation
+— along one recorded closed loop (:func:`prediction_errors`): what the nonlinear model buys
+over the linear ones, separated from the closed loop.
+
+Controller names are those of :class:`~shipgrid.settings.ControllerKind`, plus the
+variants of :data:`VARIANTS` (``linear-mpc-nominal``: linear MPC linearised once at the
+initial operating point, whatever the scenario's ``nmpc.linearization``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .errors import ConfigError
+from .metrics import saving_pct
+from .output import atomic_write
+from .results import FloatArray, SimulationResult
+from .run import Run, run_scenario
+from .scenario import Scenario
+from .settings import ControllerKind
+
+MW = 1e-6
+
+VARIANTS: dict[str, tuple[ControllerKind, dict[str, Any]]] = {
+    "linear-mpc-nominal": (ControllerKind.LINEAR_MPC, {"linearization": "nominal"}),
+    "linear-mpc-current": (ControllerKind.LINEAR_MPC, {"linearization": "current"}),
+}
+"""Controller names beyond :class:`ControllerKind`: (kind, changes to ``nmpc``)."""
+
+DEFAULT_CONTROLLERS = ("primary", "pi-central", "linear-mpc", "nmpc-central")
+"""The comparison of issue 8: droop, secondary PI, linear MPC, NMPC."""
+
+def accepted_controllers() -> list[str]:
+    """Every controller name :func:`compare` accepts."""
+    return [k.value for k in ControllerKind] + list(VARIANTS)
+
+
+def parse_controllers(spec: str | Sequence[str]) -> list[str]:
+    """Controller names from ``"a,b,c"`` or a sequence, checked.
+
+    Raises
+    ------
+    ConfigError
+        For an empty list, an unknown name (the message lists the accepted ones) or a name
+        given twice.
+    """
+    names = [s.strip() for s in (spec.split(",") if isinstance(spec, str) else spec)]
+    names = [s for s in names if s]
+    if not names:
+        raise ConfigError(f"--controllers: give at least one of {accepted_controllers()}")
+    unknown = [n for n in names if n not in accepted_controllers()]
+    if unknown:
+        raise ConfigError(f"--controllers: unknown controller(s) {unknown}; accepted: "
+                          f"{accepted_controllers()}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"--controllers: {dup} given more than once")
+    return names
+
+
+def scenario_for(base: Scenario, name: str) -> Scenario:
+    """``base`` under the controller ``name`` (a kind or a variant)."""
+    if name in VARIANTS:
+        kind, changes = VARIANTS[name]
+        return replace(base.with_controller(kind), nmpc=replace(base.nmpc, **changes))
+    return base.with_controller(ControllerKind.parse(name, "--controllers"))
+
+
+def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """The scalar metrics of one run, nested tables flattened as ``<key>.<subkey>``; lists
+    (per-event rows, sharing windows) left out."""
+    out: dict[str, Any] = {}
+    for k, v in metrics.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_metrics(v, f"{name}."))
+        elif not isinstance(v, list | tuple):
+            out[name] = v
+    return out
+
+
+def rating_metrics(result: SimulationResult) -> dict[str, float]:
+    """Largest current excess over the unit ratings (A) and time over them (s)."""
+    lo, hi = result.model.current_limits
+    cur = result.currents[1:] if result.n_steps else result.currents
+    excess = np.maximum(cur - hi, lo - cur).max(axis=1).clip(min=0.0)
+    return {"rating_excess_max_A": float(excess.max()) if excess.size else 0.0,
+            "time_over_rating_s": float(np.count_nonzero(excess > 1e-6) * result.t_s)}
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The runs of one comparison and their table.
+
+    Attributes
+    ----------
+    scenario
+        The scenario compared (its own controller is ignored).
+    runs
+        Run per controller name, in the order given.
+    rows
+        One dict per controller: ``controller``, ``complete`` and the flattened metrics.
+    predictions
+        The rows of :func:`prediction_errors`, if computed.
+    """
+
+    scenario: Scenario
+    runs: dict[str, Run]
+    rows: list[dict[str, Any]]
+    predictions: list[dict[str, Any]] | None = None
+
+    @property
+    def reference(self) -> str:
+        """The controller the savings are measured against (the first)."""
+        return next(iter(self.runs))
+
+    def columns(self) -> list[str]:
+        """The CSV columns: the union of the rows' keys, in first-seen order."""
+        cols: dict[str, None] = {}
+        for row in self.rows:
+            cols.update(dict.fromkeys(row))
+        return list(cols)
+
+    def csv_text(self) -> str:
+        """``comparison.csv``."""
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        cols = self.columns()
+        w.writerow(cols)
+        for row in self.rows:
+            w.writerow([_csv_cell(row.get(c)) for c in cols])
+        return buf.getvalue()
+
+    def markdown(self) -> str:
+        """An abridged table of the key numbers, in Markdown."""
+        ref = self.reference
+        head = ["controller", "MAPE (%)", "Vo min (V)", "Vo max (V)", "outside ±1 % (s)",
+                "recovery (s)", "cost", f"saving vs {ref} (%)", "rating excess (A)",
+                "solve median / p95 / max (ms)", "fallbacks"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for row in self.rows:
+            cells = [
+                row.get("controller") + ("" if row.get("complete") else " (incomplete)"),
+                _num(row.get("voltage_mape_pct"), 4, fixed=True),
+                _num(row.get("Vo_min"), 1, fixed=True), _num(row.get("Vo_max"), 1, fixed=True),
+                _num(row.get("time_outside_1pct_s"), 2, fixed=True),
+                _num(row.get("recovery_time_mean_s"), 3),
+                _num(row.get("operating_cost"), 6), _num(row.get(f"saving_vs_{ref}_pct"), 3),
+                _num(row.get("rating_excess_max_A"), 1, fixed=True),
+                " / ".join(_num(row.get(f"solve_time_ms.{q}"), 2, fixed=True)
+                           for q in ("median", "p95", "max")),
+                str(row.get("solver_failures")),
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+
+    def predictions_markdown(self) -> str:
+        """The prediction-error table in Markdown ('' if not computed)."""
+        if not self.predictions:
+            return ""
+        p0 = self.predictions[0]
+        lines = [f"Open-loop prediction error of Vo (V) along the `{p0['trajectory']}` closed "
+                 f"loop ({p0['samples']} samples, horizon {p0['horizon']}):\n",
+                 "| model | 1 step mean | 1 step max | N steps mean | N steps max |",
+                 "|---|---|---|---|---|"]
+        for r in self.predictions:
+            lines.append(f"| {r['model']} | {r['err_1_mean_V']:.3f} | {r['err_1_max_V']:.3f} "
+                         f"| {r['err_N_mean_V']:.3f} | {r['err_N_max_V']:.3f} |")
+        return "\n".join(lines) + "\n"
+
+
+def _num(v: Any, nd: int, fixed: bool = False) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{v:.{nd}f}" if fixed else f"{v:.{nd}g}"
+
+
+def _csv_cell(v: Any) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return ""
+    if isinstance(v, float):
+        return f"{v:.10g}"
+    return str(v)
+
+
+def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
+    """One row per run: controller, completion, every scalar metric, rating columns and the
+    saving against the first run."""
+    ref_name = next(iter(runs))
+    ref_cost = runs[ref_name].metrics["operating_cost"]
+    rows = []
+    for name, run in runs.items():
+        row: dict[str, Any] = {"controller": name, "complete": run.result.complete}
+        row.update(flatten_metrics(run.metrics))
+        row.update(rating_metrics(run.result))
+        row[f"saving_vs_{ref_name}_pct"] = saving_pct(run.metrics["operating_cost"], ref_cost)
+        rows.append(row)
+    return rows
+
+
+def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTROLLERS,
+            out: str | Path | None = None, *, fmt: str = "png",
+            progress: Callable[[str, int, int], None] | None = None,
+            reuse: Mapping[str, Run] | None = None,
+            solver_options: dict[str, Any] | None = None,
+            predictions: bool = False) -> Comparison:
+    """Run ``scenario`` under each controller and, if ``out`` is given, write the results.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (its ``controller`` field is ignored).
+    controllers
+        Names (``"a,b"`` or a sequence), see :func:`accepted_controllers`.
+    out
+        Output folder: ``out/<controller>/`` run folders, ``out/comparison.csv``,
+        ``out/comparison.md`` and the overlay figures ``out/compare_*.{fmt}``.
+    fmt
+        Figure format (png, svg or pdf).
+    progress
+        Called as ``progress(controller, k, N)`` after each step.
+    reuse
+        Runs already made of this scenario, by controller name (not re-run).
+    solver_options
+        Extra options for the NMPCs' solver.
+    predictions
+        Also evaluate the prediction models along one of the runs
+        (:func:`prediction_errors`, on the run of :func:`prediction_trajectory`).
+
+    Raises
+    ------
+    ConfigError
+        For an unknown controller name.
+    """
+    names = parse_controllers(controllers)
+    reuse = dict(reuse or {})
+    runs: dict[str, Run] = {}
+    for name in names:
+        if name in reuse:
+            runs[name] = reuse[name]
+            continue
+        cb = None if progress is None else (lambda k, n, name=name: progress(name, k, n))
+        runs[name] = run_scenario(scenario_for(scenario, name), progress=cb,
+                                  solver_options=solver_options)
+    preds = None
+    if predictions:
+        preds = prediction_errors(runs[prediction_trajectory(runs)])
+    comp = Comparison(scenario, runs, comparison_rows(runs), preds)
+    if out is not None:
+        write_comparison(comp, out, fmt=fmt)
+    return comp
+
+
+def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> Path:
+    """Write the run folders, the tables and the overlay figures of ``comp`` into ``out``."""
+    path = Path(out)
+    for name, run in comp.runs.items():
+        run.write(path / name)
+    atomic_write(path / "comparison.csv", lambda fh: fh.write(comp.csv_text()))
+    text = (f"# Controller comparison: scenario `{comp.scenario.name}`\n\n"
+            f"{comp.scenario.description}\n\n{comp.markdown()}")
+    if comp.predictions:
+        text += "\n" + comp.predictions_markdown()
+        atomic_write(path / "prediction_errors.csv",
+                     lambda fh: fh.write(_rows_csv(comp.predictions)))
+    atomic_write(path / "comparison.md", lambda fh: fh.write(text))
+    results = {name: run.result for name, run in comp.runs.items()}
+    for stem, fig in overlay_figures(results).items():
+        fig.savefig(path / f"{stem}.{fmt}", dpi=130)
+    return path
+
+
+def _rows_csv(rows: Sequence[Mapping[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    cols = list(rows[0])
+    w.writerow(cols)
+    for row in rows:
+        w.writerow([_csv_cell(row.get(c)) for c in cols])
+    return buf.getvalue()
+
+
+# ---- prediction models along a recorded closed loop -----------------------------------------
+def prediction_trajectory(runs: Mapping[str, Run]) -> str:
+    """The run the prediction models are evaluated along: ``nmpc-central`` if present, else
+    the first MPC, else the first run."""
+    if "nmpc-central" in runs:
+        return "nmpc-central"
+    return next((n for n in runs if "mpc" in n), next(iter(runs)))
+
+
+def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, Any]]:
+    """Open-loop prediction error of Vo for three prediction models along a recorded run.
+
+    From every recorded sample x_k (k + N ≤ n), each model predicts x_{k+1..k+N} with the
+    inputs the run applied and the mean loads over the intervals (the schedule forecast);
+    the error is |Vo_pred − Vo_plant| against the recorded plant samples. The models:
+
+    - ``linear, current point``: linearised at (x_k, u_{k−1}, d_k), exact ZOH (the
+      ``linear-mpc`` prediction);
+    - ``linear, nominal point``: linearised once at (x_0, δV = 0, the load at x_0)
+      (``linear-mpc-nominal``);
+    - ``nonlinear, Radau e×d``: the NMPC's interval map, Radau IIA collocation with the
+      scenario's ``nmpc.elements`` × ``nmpc.degree``, solved by Newton's method.
+
+    Meant for runs without events or uncertainty (the recorded plant is then the model).
+
+    Returns
+    -------
+    list of dict
+        Per model: ``model``, ``trajectory``, ``samples``, ``horizon`` and the mean and max
+        error after 1 step and after N steps, and the max over all j (V).
+    """
+    from .controllers.collocation import RadauCollocation
+    from .controllers.linear_mpc import discrete_linear_model
+
+    sc, r = run.scenario, run.result
+    n_p = int(horizon or sc.nmpc.horizon)
+    model = r.model
+    t_s = r.t_s
+    n = r.n_steps
+    means = np.array([sc.profile.mean(k * t_s, (k + 1) * t_s) for k in range(n)])
+    radau = RadauCollocation(model, t_s, sc.nmpc.elements, sc.nmpc.degree).step_function()
+    x0 = r.x[0]
+    load0 = max(float(np.sum(model.unit_powers(x0))), 0.0)
+    nominal = discrete_linear_model(model, x0, np.zeros(model.nu), np.array([load0, 0.0]), t_s)
+    names = ("linear, current point", "linear, nominal point",
+             f"nonlinear, Radau {sc.nmpc.elements}x{sc.nmpc.degree}")
+    errs: dict[str, list[FloatArray]] = {k: [] for k in names}
+    for k in range(max(n - n_p + 1, 0)):
+        u_prev = r.u[k - 1] if k > 0 else np.zeros(model.nu)
+        current = discrete_linear_model(model, r.x[k], u_prev, means[k], t_s)
+        steps = {names[0]: current, names[1]: nominal,
+                 names[2]: lambda x, u, d: np.asarray(radau(x, u, d)).ravel()}
+        for name, f in steps.items():
+            x = r.x[k]
+            e = np.empty(n_p)
+            for j in range(n_p):
+                x = f(x, r.u[k + j], means[k + j])
+                e[j] = abs(x[0] - r.x[k + j + 1, 0])
+            errs[name].append(e)
+    out = []
+    for name in names:
+        e = np.array(errs[name]) if errs[name] else np.full((1, n_p), np.nan)
+        out.append({"model": name, "trajectory": r.controller, "samples": len(errs[name]),
+                    "horizon": n_p, "err_1_mean_V": float(e[:, 0].mean()),
+                    "err_1_max_V": float(e[:, 0].max()), "err_N_mean_V": float(e[:, -1].mean()),
+                    "err_N_max_V": float(e[:, -1].max()), "err_max_V": float(e.max())})
+    return out
+
+
+# ---- figures -------------------------------------------------------------------------------
+def overlay_figures(results: Mapping[str, SimulationResult]) -> dict[str, Figure]:
+    """The three overlay figures, by file stem."""
+    return {"compare_voltage": plot_voltage_overlay(results),
+            "compare_dv": plot_input_overlay(results),
+            "compare_powers": plot_power_overlay(results)}
+
+
+def _grid(ax: Any, ylabel: str, xlabel: bool = True) -> None:
+    ax.set_ylabel(ylabel)
+    if xlabel:
+        ax.set_xlabel("time (s)")
+    ax.grid(True, alpha=0.3)
+
+
+def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
+    """Bus voltage of every controller (a) above the load (b)."""
+    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    ax, bx = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
+    first = next(iter(results.values()))
+    v_ref = first.grid.V_ref
+    ax.axhline(v_ref, color="k", lw=0.8, ls=":", label="V$_{ref}$")
+    ax.axhspan(0.99 * v_ref, 1.01 * v_ref, color="0.9", zorder=0, label="±1 %")
+    for name, r in results.items():
+        ax.plot(r.t, r.Vo, lw=1.1, label=name)
+    _grid(ax, "Vo (V)", xlabel=False)
+    ax.legend(fontsize=8, ncol=2)
+    ax.set_title("(a) bus voltage")
+    bx.plot(first.t, first.loads.sum(1) * MW, "k", lw=1.2, label="P$_{CPL}$+P$_{PPL}$")
+    _grid(bx, "load (MW)")
+    bx.set_title("(b) load")
+    return fig
+
+
+def plot_input_overlay(results: Mapping[str, SimulationResult]) -> Figure:
+    """Restoration signal δV_i of every controller, one panel per resistive unit."""
+    first = next(iter(results.values()))
+    names = first.model.input_names
+    ncol = 2
+    nrow = int(np.ceil(len(names) / ncol))
+    fig = Figure(figsize=(9, 2.4 * nrow), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True, sharey=True)).ravel()
+    for i, inp in enumerate(names):
+        for name, r in results.items():
+            if r.n_steps:
+                axes[i].step(r.t, np.append(r.u[:, i], r.u[-1:, i]), where="post", lw=1,
+                             label=name)
+        _grid(axes[i], "δV (V)", xlabel=i >= len(names) - ncol)
+        axes[i].set_title(f"δV$_{{{inp[3:]}}}$", fontsize=10)
+    for ax in axes[len(names):]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def plot_power_overlay(results: Mapping[str, SimulationResult]) -> Figure:
+    """Power of every unit, one panel per unit, controllers overlaid."""
+    first = next(iter(results.values()))
+    units = first.unit_names
+    ncol = 2
+    nrow = int(np.ceil(len(units) / ncol))
+    fig = Figure(figsize=(9, 2.2 * nrow), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True)).ravel()
+    for i, unit in enumerate(units):
+        for name, r in results.items():
+            axes[i].plot(r.t, r.powers[:, i] * MW, lw=1, label=name)
+        _grid(axes[i], "MW", xlabel=i >= len(units) - ncol)
+        axes[i].set_title(f"P$_{{{unit}}}$", fontsize=10)
+    for ax in axes[len(units):]:
+        ax.set_visible(False)
+    axes[0].legend(fontsize=7)
+    return fig
