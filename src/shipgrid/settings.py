@@ -129,8 +129,10 @@ class NMPCSettings:
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
-        Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`): ``"fatrop"``
-        (default, the fastest converged path) or ``"ipopt"`` (the reference).
+        Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`):
+        ``"fatrop-codegen"`` (default: the fastest converged path in ``shipgrid bench``; it
+        falls back to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"`` or
+        ``"ipopt"`` (the reference).
     transcription
         ``"condensed"`` (collocation states eliminated, load currents lifted) or
         ``"collocation"`` (every collocation state lifted); the same discretisation.
@@ -155,7 +157,7 @@ class NMPCSettings:
     v_band: float = 0.04
     slack_weight: float = 1e5
     preview: Preview = Preview.SCHEDULE
-    solver: str = "fatrop"
+    solver: str = "fatrop-codegen"
     transcription: str = "condensed"
     elements: int = 2
     degree: int = 3
