@@ -27,6 +27,12 @@ FLAGS = ("-O1", "-fPIC", "-shared")
 machine; -O2/-O3 take 2–3× longer to compile for little more speed."""
 
 
+MAX_SOURCE_BYTES = 4_000_000
+"""Larger generated sources are not compiled: the compile time grows faster than the source
+(about 6 s for the 1.3 MB of the paper NMPC, minutes for the 8 MB of a grid with four copies
+of every unit), for a gain that shrinks as the solver's own work grows."""
+
+
 class CodegenError(ShipgridError):
     """No C compiler, or the generated code did not compile."""
 
@@ -69,6 +75,9 @@ def compiled_library(solver: ca.Function) -> Path:
         finally:
             os.chdir(cwd)
         code = src.read_bytes()
+        if len(code) > MAX_SOURCE_BYTES:
+            raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
+                               f"{MAX_SOURCE_BYTES / 1e6:.0f} MB): not compiled")
         key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
                              + ca.__version__.encode()).hexdigest()[:24]
         out = cache_dir() / f"nlp_{key}.so"
