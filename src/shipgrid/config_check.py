@@ -4,10 +4,38 @@ from __future__ import annotations
 
 import difflib
 import math
+import tomllib
 from collections.abc import Iterable, Mapping
-from typing import Any
+from enum import Enum
+from pathlib import Path
+from typing import Any, TypeVar
 
 from .errors import ConfigError
+
+E = TypeVar("E", bound=Enum)
+
+
+def enum_value(cls: type[E], value: Any, where: str) -> E:
+    """The member of ``cls`` whose value is ``value``, or a ConfigError listing them."""
+    try:
+        return cls(value)
+    except ValueError:
+        accepted = [k.value for k in cls]
+        raise ConfigError(f"{where} must be one of {accepted}, got {value!r}") from None
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file; an unreadable file or a syntax error (with its line and column)
+    becomes a ConfigError naming the file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"cannot read {what} file {p}: {err.strerror}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{p}: malformed TOML: {err}") from None
 
 
 def require_table(data: Any, where: str) -> None:

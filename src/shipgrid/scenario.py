@@ -5,7 +5,6 @@ A scenario is a pure description (STYLE §1); :func:`shipgrid.run.run_scenario` 
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -13,7 +12,7 @@ from typing import Any
 
 import tomli_w
 
-from .config_check import check_keys, require_table
+from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
 from .events import Event, EventKind, check_events
 from .grid import Grid, paper_grid
@@ -125,15 +124,7 @@ class Scenario:
     def from_toml(cls, path: str | Path) -> Scenario:
         """Read a scenario TOML file; syntax errors are reported with file and line."""
         p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as err:
-            raise ConfigError(f"cannot read scenario file {p}: {err.strerror}") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{p}: malformed TOML: {err}") from None
-        return cls.from_dict(data, base_dir=p.parent)
+        return cls.from_dict(read_toml(p, "scenario"), base_dir=p.parent)
 
 
 def _events(raw: object) -> tuple[Event, ...]:

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, fields
 from enum import Enum, StrEnum
 from typing import Any, TypeVar
 
-from .config_check import check_keys, number, require_table
+from .config_check import check_keys, enum_value, number, require_table
 from .controllers.base import Preview
 from .errors import ConfigError
 
@@ -44,14 +44,6 @@ class ControllerKind(StrEnum):
         except ValueError:
             raise ConfigError(f"{where} must be one of {[k.value for k in cls]}, "
                               f"got {value!r}") from None
-
-
-def _enum(cls: type[Enum], value: Any, where: str) -> Any:
-    try:
-        return cls(value)
-    except ValueError:
-        accepted = [k.value for k in cls]
-        raise ConfigError(f"{where} must be one of {accepted}, got {value!r}") from None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -180,7 +172,7 @@ class NMPCSettings:
         if self.economic not in ("auto", "on", "off"):
             raise ConfigError(f"nmpc.economic must be 'auto', 'on' or 'off', "
                               f"got {self.economic!r}")
-        object.__setattr__(self, "preview", _enum(Preview, self.preview, f"{w}.preview"))
+        object.__setattr__(self, "preview", enum_value(Preview, self.preview, f"{w}.preview"))
         if self.transcription not in ("condensed", "collocation"):
             raise ConfigError(f"nmpc.transcription must be 'condensed' or 'collocation', "
                               f"got {self.transcription!r}")

@@ -40,7 +40,6 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -55,7 +54,7 @@ from types import FrameType
 from typing import IO, Any, Protocol
 
 from . import __version__
-from .config_check import check_keys, number, require_table
+from .config_check import check_keys, enum_value, number, read_toml, require_table
 from .errors import ConfigError, ShipgridError
 from .metrics import saving_pct
 from .output import atomic_write, write_json
@@ -382,7 +381,7 @@ class Sweep:
             raise ConfigError(f"sweep: name must be a non-empty string, got {self.name!r}")
         if not isinstance(self.description, str):
             raise ConfigError(f"sweep: description must be a string, got {self.description!r}")
-        object.__setattr__(self, "mode", _parse_enum(SweepMode, self.mode, "sweep: mode"))
+        object.__setattr__(self, "mode", enum_value(SweepMode, self.mode, "sweep: mode"))
         object.__setattr__(self, "vary", tuple(self.vary))
         object.__setattr__(self, "reference", tuple(self.reference))
         if not self.vary:
@@ -563,7 +562,7 @@ class Sweep:
             name=data.get("name", default_name),
             description=data.get("description", ""),
             base=base,
-            mode=_parse_enum(SweepMode, data.get("mode", "grid"), "sweep: mode"),
+            mode=enum_value(SweepMode, data.get("mode", "grid"), "sweep: mode"),
             vary=tuple(_vary_from(v, i) for i, v in enumerate(raw_vary)),
             reference=_assignments_from(data.get("reference", {}), "reference"),
             **_plots_from(data.get("plots", {})),
@@ -573,26 +572,11 @@ class Sweep:
     def from_toml(cls, path: str | Path) -> Sweep:
         """Read a sweep TOML file; syntax errors are reported with the file."""
         p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as err:
-            raise ConfigError(f"cannot read sweep file {p}: {err.strerror}") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{p}: malformed TOML: {err}") from None
+        data = read_toml(p, "sweep")
         try:
             return cls.from_dict(data, base_dir=p.parent, default_name=p.stem)
         except ConfigError as err:
             raise ConfigError(f"{p}: {err}") from None
-
-
-def _parse_enum(cls: type[StrEnum], value: Any, where: str) -> Any:
-    try:
-        return cls(value)
-    except ValueError:
-        raise ConfigError(f"{where} must be one of {[k.value for k in cls]}, "
-                          f"got {value!r}") from None
 
 
 def _resolve_base(raw: Any, base_dir: Path | None) -> Scenario:
