@@ -333,3 +333,18 @@ def test_codegen_library_is_cached_by_content(tmp_path, monkeypatch) -> None:
     second = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # Q is a parameter
     assert second.solver_path == "fatrop-codegen"
     assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
+
+
+def test_units_without_ratings_have_no_current_rows() -> None:
+    """A grid whose units have no current rating (I_max = inf, the default) gets no rating
+    rows in the OCP but the generators' I ≥ 0, and the NMPC solves every step and restores
+    the bus after a step (1 V)."""
+    grid = replace(GRID, units=tuple(replace(u, I_max=float("inf")) for u in GRID.units))
+    model = sg.GridModel(grid)
+    c = sg.NMPC(model, sg.NMPCSettings(), T_S, Mode.CENTRAL)
+    # per stage: the two sides of the voltage band and I ≥ 0 of the two generators
+    assert c.ocp.inequality_mask.sum() == (2 + 2) * c.horizon
+    profile = sg.LoadProfile(cpl=(sg.Constant(value_W=18e6), sg.Step(time=0.5, value_W=6e6)))
+    r = sg.simulate(grid, c, profile, t_final=1.5, t_s=T_S)
+    assert all(s.status is StepStatus.OK for s in r.stats)
+    assert abs(r.Vo[-1] - 6000.0) < 1.0

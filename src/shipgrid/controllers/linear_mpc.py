@@ -74,7 +74,7 @@ from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
 from .base import Action, FloatArray, Preview, StepStats, StepStatus
-from .ocp import Mode
+from .ocp import Mode, soft_rows
 
 
 class Linearization(StrEnum):
@@ -265,10 +265,6 @@ class LinearQP:
         p = ca.vertcat(ca.vec(a_d), ca.vec(b_d), ca.vec(e_d), c_d, x_hat, u_prev,
                        ca.vec(loads), wts)
         w = ca.SX.sym("w", self.n_w)
-        i_lo, i_hi = m.current_limits
-        lo_rows = np.flatnonzero(np.isfinite(i_lo))
-        hi_rows = np.flatnonzero(np.isfinite(i_hi))
-        band = s.v_band * v_ref
         psi = ca.DM(m.psi)
         cost = 0
         rows, ub = [], []
@@ -277,14 +273,9 @@ class LinearQP:
         for j in range(n):
             u, sl = w[self.u_index(j)], w[self.s_index(j)]
             cur = x[m.current_slice]
-            rows += [x[0] - sl[0], -x[0] - sl[0]]
-            ub += [v_ref + band, -(v_ref - band)]
-            for k in hi_rows:
-                rows.append(cur[int(k)] - sl[1])
-                ub.append(float(i_hi[k]))
-            for k in lo_rows:
-                rows.append(-cur[int(k)] - sl[1])
-                ub.append(-float(i_lo[k]))
+            stage_rows = soft_rows(m, s.v_band, x, sl)
+            rows += stage_rows
+            ub += [0.0] * len(stage_rows)
             cost += wts[0] * (x[0] - v_ref) ** 2 + wts[1] * ca.sumsqr(u - v)
             cost += wts[2] * ca.dot(psi, cur ** 2) + s.slack_weight * ca.sum1(sl)
             x = ca.mtimes(a_d, x) + ca.mtimes(b_d, u) + ca.mtimes(e_d, loads[:, j]) + c_d

@@ -44,6 +44,29 @@ from .base import FloatArray
 from .collocation import RadauCollocation
 
 
+def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
+    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, SPEC §2)::
+
+        ±(Vo − V_ref) − β V_ref − s^V ≤ 0,   I_k − I_hi,k − s^I ≤ 0,   I_lo,k − I_k − s^I ≤ 0
+
+    for the finite current bounds only (a unit without a rating has no row).
+    """
+    v_ref = model.grid.V_ref
+    dv = x[0] - v_ref
+    cur = x[model.current_slice]
+    lo, hi = model.current_limits
+    rows = [dv - v_band * v_ref - slack[0], -dv - v_band * v_ref - slack[0]]
+    rows += [cur[k] - float(hi[k]) - slack[1] for k in np.flatnonzero(np.isfinite(hi))]
+    rows += [float(lo[k]) - cur[k] - slack[1] for k in np.flatnonzero(np.isfinite(lo))]
+    return rows
+
+
+def n_soft_rows(model: GridModel) -> int:
+    """Number of rows :func:`soft_rows` gives per stage."""
+    lo, hi = model.current_limits
+    return 2 + int(np.isfinite(hi).sum() + np.isfinite(lo).sum())
+
+
 class Transcription(StrEnum):
     """How the interval map F enters the NLP."""
 
@@ -209,16 +232,7 @@ class OCP:
         loads = ca.reshape(p[m.nx + self.nu:m.nx + self.nu + 2 * n], 2, n)
         # the weights are parameters, so one built (or compiled) NLP serves every weighting
         q_w, r_w, e_w = p[-3], p[-2], p[-1]
-        i_lo, i_hi = m.current_limits
-        band = s.v_band * g_.V_ref
         psi = ca.DM(m.psi)
-
-        def soft(x: ca.SX, sl: ca.SX) -> list[ca.SX]:
-            dv = x[0] - g_.V_ref
-            cur = x[m.current_slice]
-            return [dv - band - sl[0], -dv - band - sl[0],
-                    cur - ca.DM(i_hi) - sl[1], ca.DM(i_lo) - cur - sl[1]]
-
         cost = 0
         g = []
         for j in range(n):
@@ -230,7 +244,7 @@ class OCP:
             g += [w[self.x_index(j + 1)] - x_end, w[self.v_index(j + 1)] - u]
             if j == 0:
                 g += [x - x_hat, v - u_prev]
-            g += [res, *soft(x, sl)]
+            g += [res, *soft_rows(m, s.v_band, x, sl)]
             cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v)
             cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
             cost += s.slack_weight * ca.sum1(sl)
@@ -258,7 +272,7 @@ class OCP:
         """Kind of every row of g: 0 gap-closing (x_{j+1} − F = 0), 1 other equality,
         2 inequality (g ≤ 0)."""
         m, lay = self.model, self.layout
-        n_soft = 2 + 2 * len(m.grid.units)
+        n_soft = n_soft_rows(m)
         rows = []
         for j in range(self.horizon):
             rows += [np.zeros(m.nx + lay.nu, int)]
