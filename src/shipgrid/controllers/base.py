@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..grid import Grid
+from ..model import GridModel
 
 FloatArray = NDArray[np.float64]
 
@@ -85,6 +86,12 @@ class Action:
     u: FloatArray
     memory: Any = None
     stats: StepStats | None = None
+
+
+def followed_model(model: GridModel, plant: GridModel, follow: bool) -> GridModel:
+    """The prediction model a model-based controller uses after the plant changed: the
+    plant's own when ``follow`` (and it differs), else the one it had."""
+    return plant if follow and plant != model else model
 
 
 @runtime_checkable

@@ -73,7 +73,7 @@ from ..errors import ConfigError
 from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
-from .base import Action, FloatArray, Preview, StepStats, StepStatus
+from .base import Action, FloatArray, Preview, StepStats, StepStatus, followed_model
 from .ocp import Mode, soft_rows
 
 
@@ -458,10 +458,8 @@ class LinearMPC:
         """The controller after the plant changed (a trip, a re-tuned droop): with
         ``settings.follow_plant`` it linearises the plant's new model (a ``nominal`` model is
         recomputed at the same operating point); otherwise it keeps its model."""
-        if not self.settings.follow_plant or plant.grid.units == self.model.grid.units and \
-                plant.connected == self.model.connected:
-            return self
-        return replace(self, model=plant)
+        model = followed_model(self.model, plant, self.settings.follow_plant)
+        return self if model is self.model else replace(self, model=model)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> LinearMPCMemory:
         """Start with δV = 0 applied before t0; build the solver; for ``nominal``, linearise

@@ -22,7 +22,7 @@ import numpy as np
 from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
-from .base import Action, FloatArray, Preview, StepStats, StepStatus
+from .base import Action, FloatArray, Preview, StepStats, StepStatus, followed_model
 from .ocp import OCP, Mode
 from .solvers import build_nlpsol
 
@@ -112,10 +112,8 @@ class NMPC:
         """The controller after the plant changed (a trip, a re-tuned droop): with
         ``settings.follow_plant`` its prediction model becomes the plant's new model (the OCP
         is rebuilt); otherwise it keeps its model — a deliberate plant–model mismatch."""
-        if not self.settings.follow_plant or plant.grid.units == self.model.grid.units and \
-                plant.connected == self.model.connected:
-            return self
-        return replace(self, model=plant)
+        model = followed_model(self.model, plant, self.settings.follow_plant)
+        return self if model is self.model else replace(self, model=model)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
         """Start with δV = 0 applied before t0 (the grid is under droop control).
