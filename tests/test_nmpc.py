@@ -181,8 +181,8 @@ def test_prediction_matches_plant() -> None:
             xn = np.asarray(newton(xc, u, d)).ravel()
             w = np.full(rc.n_points, d.sum() / xc[0])
             for _ in range(30):  # fixed point on w_r = P / Vo_r (contraction: |Vo| ≫ ΔVo)
-                w = d.sum() / (maps.V_x @ xc + maps.V_u @ u + maps.V_w @ w + maps.v_0)
-            xcond = maps.E_x @ xc + maps.E_u @ u + maps.E_w @ w + maps.e_0
+                w = d.sum() / maps.vo(xc, u, w)
+            xcond = maps.end(xc, u, w)
             np.testing.assert_allclose(xcond, xn, atol=1e-6)
             xc = xn
             assert abs(xp[0] - xc[0]) < bounds[min(k, len(bounds) - 1)], k

@@ -64,6 +64,22 @@ class Unit:
         Economic weight ψ of the cost term ψ·I² (1/(A²·s) in the operating cost).
     I_max
         Current rating (A): the NMPC keeps |I| ≤ I_max (generators 0 ≤ I ≤ I_max).
+    P_max
+        Power rating (W). The plant's converter limits the unit to |Vo·I| ≤ P_max
+        (generators 0 ≤ Vo·I ≤ P_max, a rectifier cannot absorb power); the NMPC keeps its
+        plan within it. Default: no rating.
+    ramp_max
+        Ramp-rate limit r (W/s) of a generator's prime mover: the plant keeps
+        |dI/dt| ≤ r / V_ref. Generators only. Default: none.
+    E_max
+        Storage only. Battery: energy capacity (J). Supercapacitor: usable energy (J),
+        the energy between its minimum V_rated/2 and its rated physical voltage. Setting it
+        adds the state of charge SOC = stored usable energy / E_max to the model.
+    soc0, soc_min, soc_max
+        Initial state of charge and its bounds (fractions of E_max), with ``E_max`` only.
+    V_rated
+        Supercapacitors with ``E_max`` only: rated physical voltage (V) of the bank, from
+        which its physical voltage V_sc = V_rated·√(1/4 + 3/4·SOC) is reported.
     """
 
     name: str
@@ -73,6 +89,13 @@ class Unit:
     C: float | None = None
     psi: float = 0.0
     I_max: float = math.inf
+    P_max: float = math.inf
+    ramp_max: float = math.inf
+    E_max: float = math.inf
+    soc0: float = 0.5
+    soc_min: float = 0.0
+    soc_max: float = 1.0
+    V_rated: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -97,9 +120,54 @@ class Unit:
                 f"a {self.kind.value} has resistive droop, got C={self.C!r}"
             )
         object.__setattr__(self, "psi", number(self.psi, f"psi of {where}", minimum=0.0))
-        if not (isinstance(self.I_max, float) and self.I_max == math.inf):
-            object.__setattr__(self, "I_max",
-                               number(self.I_max, f"I_max of {where}", unit="A", **pos))
+        for field, unit, top in (("I_max", "A", 1e6), ("P_max", "W", 1e10),
+                                 ("ramp_max", "W/s", 1e12), ("E_max", "J", 1e14)):
+            object.__setattr__(self, field, _rating(getattr(self, field), f"{field} of {where}",
+                                                    unit, top))
+        if math.isfinite(self.ramp_max) and self.kind is not UnitKind.GENERATOR:
+            raise ConfigError(f"ramp_max of {where} is a prime-mover limit, for generators "
+                              f"only; a {self.kind.value} has none, got {self.ramp_max!r}")
+        self._check_storage(where)
+
+    def _check_storage(self, where: str) -> None:
+        """Validate E_max, the state-of-charge fields and V_rated."""
+        if math.isfinite(self.E_max) and self.kind is UnitKind.GENERATOR:
+            raise ConfigError(f"E_max of {where} is a storage capacity; a generator has none, "
+                              f"got {self.E_max!r}")
+        socs = {"soc0": 0.5, "soc_min": 0.0, "soc_max": 1.0}
+        for field, default in socs.items():
+            value = number(getattr(self, field), f"{field} of {where}", minimum=0.0,
+                           maximum=1.0)
+            object.__setattr__(self, field, value)
+            if not self.has_soc and value != default:
+                raise ConfigError(f"{field} of {where} needs E_max (the energy capacity, J) "
+                                  f"to mean anything, got {field}={value!r} without it")
+        if self.soc_max - self.soc_min <= 2 * SOC_TAPER:
+            raise ConfigError(f"soc_min < soc_max of {where} must leave more than "
+                              f"{2 * SOC_TAPER:g} between them, got {self.soc_min!r} and "
+                              f"{self.soc_max!r}")
+        if not self.soc_min <= self.soc0 <= self.soc_max:
+            raise ConfigError(f"soc0 of {where} must lie within [soc_min, soc_max] = "
+                              f"[{self.soc_min:g}, {self.soc_max:g}], got {self.soc0!r}")
+        if self.V_rated is not None:
+            if self.kind is not UnitKind.SUPERCAPACITOR or not self.has_soc:
+                raise ConfigError(f"V_rated of {where} is the physical voltage of a "
+                                  f"supercapacitor bank with E_max; got V_rated="
+                                  f"{self.V_rated!r} on a {self.kind.value}"
+                                  f"{'' if self.has_soc else ' without E_max'}")
+            object.__setattr__(self, "V_rated", number(self.V_rated, f"V_rated of {where}",
+                                                       minimum=0.0, strict=True, unit="V",
+                                                       maximum=1e5))
+
+    @property
+    def has_soc(self) -> bool:
+        """Whether the unit has an energy capacity, and so a state of charge."""
+        return math.isfinite(self.E_max)
+
+    @property
+    def limited(self) -> bool:
+        """Whether the plant enforces a rating, a ramp limit or state-of-charge bounds."""
+        return math.isfinite(self.P_max) or math.isfinite(self.ramp_max) or self.has_soc
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form, as written in a scenario TOML ``[[grid.units]]`` table."""
@@ -107,12 +175,30 @@ class Unit:
         if self.C is not None:
             d["C"] = self.C
         d["psi"] = self.psi
-        if math.isfinite(self.I_max):
-            d["I_max"] = self.I_max
+        for field in ("I_max", "P_max", "ramp_max", "E_max"):
+            if math.isfinite(getattr(self, field)):
+                d[field] = getattr(self, field)
+        if self.has_soc:
+            d.update(soc0=self.soc0, soc_min=self.soc_min, soc_max=self.soc_max)
+        if self.V_rated is not None:
+            d["V_rated"] = self.V_rated
         return d
 
 
-UNIT_FIELDS = ("name", "kind", "R", "L", "C", "psi", "I_max")
+def _rating(value: Any, where: str, unit: str, maximum: float) -> float:
+    """A positive limit, or ∞ (no limit) when ``value`` is ∞."""
+    if isinstance(value, float) and value == math.inf:
+        return value
+    return number(value, where, minimum=0.0, strict=True, unit=unit, maximum=maximum)
+
+
+SOC_TAPER = 0.01
+"""Width (fraction of E_max) of the band inside each SOC bound over which the plant's battery
+or supercapacitor management derates the current linearly to zero (**assumption**: a
+typical BMS taper; it keeps the plant's state of charge within its bounds)."""
+
+UNIT_FIELDS = ("name", "kind", "R", "L", "C", "psi", "I_max", "P_max", "ramp_max", "E_max",
+               "soc0", "soc_min", "soc_max", "V_rated")
 GRID_FIELDS = ("V_ref", "C_eq", "units")
 
 
@@ -180,6 +266,11 @@ class Grid:
             if u.name == name:
                 return u
         raise ConfigError(f"no unit named {name!r}; the grid has {[u.name for u in self.units]}")
+
+    @property
+    def limited(self) -> bool:
+        """Whether any unit has a rating, ramp limit or state of charge the plant enforces."""
+        return any(u.limited for u in self.units)
 
     @property
     def thevenin_resistance(self) -> float:

@@ -2,7 +2,7 @@
 
 State, for resistive units i (generators, batteries) and supercapacitors j::
 
-    x = [Vo, I_i..., I_j..., V_Cj...]
+    x = [Vo, I_i..., I_j..., V_Cj..., SOC_s...]
     u = [δV_i...]                       (one restoration signal per resistive unit)
     d = [P_CPL, P_PPL]
 
@@ -12,9 +12,13 @@ Dynamics::
     L_i  dI_i/dt = V_ref − R_i I_i − Vo + δV_i
     L_j  dI_j/dt = V_ref − R_j I_j − V_Cj − Vo
     C_j dV_Cj/dt = I_j
+    dSOC_s/dt    = −Vo I_s / E_max,s      (storage units s with an energy capacity only)
 
-The same symbolic right-hand side serves the plant integrator, the linearisation and the
-NMPC prediction model.
+The first four lines are SPEC §1, the "electrical" states; the state of charge, present only
+for units with ``E_max``, does not act back on them (lossless converters, **assumption**).
+This right-hand side serves the linearisation and the NMPC prediction model; the plant
+integrates :meth:`GridModel.plant_rhs`, which adds the physical limits of the units (power
+ratings, ramp rates, state-of-charge derating) and equals it wherever no limit acts.
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConfigError, VoltageCollapseError
-from .grid import Grid
+from .grid import SOC_TAPER, Grid, Unit, UnitKind
 
 FloatArray = NDArray[np.float64]
 
@@ -62,9 +66,19 @@ class GridModel:
         return len(self.grid.supercaps)
 
     @property
-    def nx(self) -> int:
-        """State dimension 1 + n_r + 2 n_sc."""
+    def n_electrical(self) -> int:
+        """Number of electrical states 1 + n_r + 2 n_sc (those of SPEC §1)."""
         return 1 + self.n_resistive + 2 * self.n_supercaps
+
+    @cached_property
+    def soc_units(self) -> tuple[Unit, ...]:
+        """The storage units with an energy capacity, in state order."""
+        return tuple(u for u in self.grid.ordered_units if u.has_soc)
+
+    @property
+    def nx(self) -> int:
+        """State dimension: the electrical states and one SOC per unit with ``E_max``."""
+        return self.n_electrical + len(self.soc_units)
 
     @property
     def nu(self) -> int:
@@ -79,7 +93,8 @@ class GridModel:
         """Names of the state entries, e.g. ``('Vo', 'I_SGa', ..., 'Vc_SCa', ...)``."""
         g = self.grid
         return (("Vo",) + tuple(f"I_{u.name}" for u in g.ordered_units)
-                + tuple(f"Vc_{u.name}" for u in g.supercaps))
+                + tuple(f"Vc_{u.name}" for u in g.supercaps)
+                + tuple(f"SOC_{u.name}" for u in self.soc_units))
 
     @cached_property
     def input_names(self) -> tuple[str, ...]:
@@ -94,7 +109,18 @@ class GridModel:
     @property
     def vc_slice(self) -> slice:
         """Slice of x that holds the supercapacitor voltages V_Cj."""
-        return slice(1 + self.n_resistive + self.n_supercaps, self.nx)
+        return slice(1 + self.n_resistive + self.n_supercaps, self.n_electrical)
+
+    @property
+    def soc_slice(self) -> slice:
+        """Slice of x that holds the states of charge, in :attr:`soc_units` order."""
+        return slice(self.n_electrical, self.nx)
+
+    @cached_property
+    def soc_columns(self) -> tuple[int, ...]:
+        """Index into ``grid.ordered_units`` (and the current slice) of each SOC unit."""
+        names = [u.name for u in self.grid.ordered_units]
+        return tuple(names.index(u.name) for u in self.soc_units)
 
     @cached_property
     def _params(self) -> dict[str, FloatArray]:
@@ -158,14 +184,30 @@ class GridModel:
         -------
         The column vector dx/dt, same CasADi type as the arguments.
         """
-        return self.rhs_load_current(x, u, (d[0] + d[1]) / x[0])
+        parts = [self.rhs_load_current(x, u, (d[0] + d[1]) / x[0])]
+        if self.soc_units:
+            parts.append(self.soc_rate(x))
+        return ca.vertcat(*parts)
+
+    def soc_rate(self, x: Any) -> Any:
+        """dSOC_s/dt = −Vo·I_s / E_max,s for every unit with an energy capacity.
+
+        The power Vo·I_s the unit delivers to the bus is drawn from its store through a
+        lossless converter (**assumption**: converter and storage losses of a few per cent
+        are neglected, which keeps charge and discharge symmetric).
+        """
+        e_max = np.array([u.E_max for u in self.soc_units])
+        cur = ca.vertcat(*[x[1 + c] for c in self.soc_columns])
+        return -x[0] * cur / e_max
 
     def rhs_load_current(self, x: Any, u: Any, i_load: Any) -> Any:
-        """The right-hand side with the load drawn as a current i_load (A) instead of a
-        constant power: C_eq dVo/dt = Σ I − i_load, the unit equations unchanged.
+        """The electrical right-hand side (the first :attr:`n_electrical` rows of
+        :meth:`rhs`) with the load drawn as a current i_load (A) instead of a constant
+        power: C_eq dVo/dt = Σ I − i_load, the unit equations unchanged.
 
-        With i_load = (P_CPL + P_PPL)/Vo this is :meth:`rhs`; for a given i_load it is affine
-        in (x, u, i_load), which the condensed collocation of the NMPC exploits.
+        ``x`` needs only its electrical entries. With i_load = (P_CPL + P_PPL)/Vo this is
+        the electrical part of :meth:`rhs`; for a given i_load it is affine in
+        (x, u, i_load), which the condensed collocation of the NMPC exploits.
         """
         g = self.grid
         p = self._params
@@ -174,7 +216,7 @@ class GridModel:
         i_all = x[1:1 + nr + ns]
         i_r = x[1:1 + nr]
         i_s = x[1 + nr:1 + nr + ns]
-        vc = x[1 + nr + ns:]
+        vc = x[1 + nr + ns:self.n_electrical]
         mask = self._mask
         dvo = (ca.sum1(i_all) - i_load) / g.C_eq
         di_r = (g.V_ref - p["R"][:nr] * i_r - vo + u) / p["L"][:nr]
@@ -188,6 +230,54 @@ class GridModel:
                 di_s, dvc = di_s * mask[nr:], dvc * mask[nr:]
             parts += [di_s, dvc]
         return ca.vertcat(*parts)
+
+    def plant_rhs(self, x: Any, u: Any, d: Any) -> Any:
+        """The plant: :meth:`rhs` with the physical limits of the units enforced.
+
+        Each branch equation of SPEC §1 is a current loop L dI/dt = R (I_ref − I) that
+        tracks the droop's current reference, I_ref = (V_ref + δV − Vo)/R for a resistive
+        unit and (V_ref − V_C − Vo)/R for a supercapacitor. A unit's limits act on that loop
+        as its converter would:
+
+        1. State-of-charge derating (units with ``E_max``): the discharging part of I_ref is
+           scaled by a_dis = clip((SOC − SOC_min)/τ, 0, 1) and the charging part by
+           a_chg = clip((SOC_max − SOC)/τ, 0, 1), τ = :data:`~shipgrid.grid.SOC_TAPER`, so
+           the current tapers to zero at a bound and SOC stays within its bounds.
+        2. Power rating: I_ref is clipped to [I_lo, I_hi], I_hi = P_max/Vo, and
+           I_lo = −P_max/Vo for storage, 0 for a generator (its rectifier cannot absorb).
+        3. Ramp rate (generators): dI/dt is clipped to ±r/V_ref. A turbine's ramp limit is
+           on its mechanical power; at a bus held near V_ref this is the current's rate
+           scaled by V_ref (the fast swings of Vo·I with the bus voltage are buffered by
+           the generator's rotor, which the reduced model does not carry).
+
+        Where no limit acts this is exactly :meth:`rhs`; the clips make it continuous but
+        not smooth, which the BDF integrator of the plant handles.
+        """
+        base = self.rhs(x, u, d)
+        if not self.grid.limited:
+            return base
+        rows = [base[i] for i in range(self.nx)]
+        socs = {u.name: x[self.n_electrical + i] for i, u in enumerate(self.soc_units)}
+        for k, unit in enumerate(self.grid.ordered_units):
+            if not unit.limited:
+                continue
+            cur = x[1 + k]
+            i_ref = cur + unit.L * rows[1 + k] / unit.R
+            if unit.has_soc:
+                soc = socs[unit.name]
+                a_dis = ca.fmin(ca.fmax((soc - unit.soc_min) / SOC_TAPER, 0.0), 1.0)
+                a_chg = ca.fmin(ca.fmax((unit.soc_max - soc) / SOC_TAPER, 0.0), 1.0)
+                i_ref = a_dis * ca.fmax(i_ref, 0.0) + a_chg * ca.fmin(i_ref, 0.0)
+            if np.isfinite(unit.P_max):
+                hi = unit.P_max / x[0]
+                lo = 0.0 if unit.kind is UnitKind.GENERATOR else -hi
+                i_ref = ca.fmin(ca.fmax(i_ref, lo), hi)
+            di = unit.R * (i_ref - cur) / unit.L
+            if np.isfinite(unit.ramp_max):
+                r = unit.ramp_max / self.grid.V_ref
+                di = ca.fmin(ca.fmax(di, -r), r)
+            rows[1 + k] = di * self._mask[k]
+        return ca.vertcat(*rows)
 
     @cached_property
     def f(self) -> ca.Function:
@@ -241,7 +331,8 @@ class GridModel:
 
         Solves the bus equation of :meth:`max_transferable_power` for its upper (stable)
         root Vo = (A + √(A² − 4 G P)) / (2 G); then I_i = (V_ref + δV_i − Vo)/R_i,
-        I_SC = 0 and V_Cj = V_ref − Vo.
+        I_SC = 0, V_Cj = V_ref − Vo, and each state of charge at its unit's ``soc0``.
+        Power ratings are not applied (the droop equilibrium of SPEC §1).
 
         Raises
         ------
@@ -267,6 +358,7 @@ class GridModel:
         x[0] = vo
         x[1:1 + self.nu] = (self.grid.V_ref + u - vo) * g
         x[self.vc_slice] = self.grid.V_ref - vo
+        x[self.soc_slice] = [u.soc0 for u in self.soc_units]
         return x
 
     def linearize(self, x: ArrayLike, u: ArrayLike, d: ArrayLike

@@ -20,6 +20,15 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 
+def sc_voltage(soc: FloatArray, v_rated: float) -> FloatArray:
+    """Physical voltage of a supercapacitor bank at state of charge ``soc``.
+
+    With usable energy E between V_rated/2 and V_rated, ½C(V² − V_rated²/4) = SOC·E and
+    E = ½C·¾V_rated², so V = V_rated·√(1/4 + 3/4·SOC).
+    """
+    return v_rated * np.sqrt(0.25 + 0.75 * np.asarray(soc, float))
+
+
 @dataclass(frozen=True, kw_only=True)
 class DenseOutput:
     """Plant trajectory at a finer step than t_s, for plots of fast transients.
@@ -68,6 +77,10 @@ class SimulationResult:
     balance
         Energy-balance residual of each interval,
         [Δ(½ C_eq Vo²) − ∫ (Σ_k P_k − P_load) dt] / t_s (W), shape ``(N,)``.
+    energy
+        Energy ∫ P_k dt (J) each unit delivered to the bus over each interval (exact
+        quadrature of the plant), shape ``(N, n_units)`` in ``grid.ordered_units`` order;
+        empty when not recorded.
     stats
         Solver statistics per step (empty for controllers without a solver).
     dense
@@ -88,6 +101,7 @@ class SimulationResult:
     loads: FloatArray
     cost: FloatArray
     balance: FloatArray
+    energy: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     stats: tuple[StepStats, ...] = ()
     dense: DenseOutput | None = None
     complete: bool = True
@@ -136,6 +150,10 @@ class SimulationResult:
         cols += [(f"P_{u.name}", "W", f"power of {u.name}") for u in g.ordered_units]
         cols += [(f"Vc_{u.name}", "V", f"droop-capacitor voltage of {u.name}")
                  for u in g.supercaps]
+        cols += [(f"SOC_{u.name}", "1", f"state of charge of {u.name}")
+                 for u in self.model.soc_units]
+        cols += [(f"Vsc_{u.name}", "V", f"physical bank voltage of {u.name}")
+                 for u in self.model.soc_units if u.V_rated is not None]
         cols += [(f"dV_{u.name}", "V", f"restoration signal δV of {u.name}")
                  for u in g.resistive]
         cols += [("P_CPL", "W", "constant-power load"), ("P_PPL", "W", "pulsed-power load")]
@@ -150,6 +168,10 @@ class SimulationResult:
             return self.x[:, m.state_names.index(name)]
         if name.startswith("P_") and name[2:] in self.unit_names:
             return self.powers[:, self.unit_names.index(name[2:])]
+        if name.startswith("Vsc_") and f"SOC_{name[4:]}" in m.state_names:
+            unit = self.grid.unit(name[4:])
+            if unit.V_rated is not None:
+                return sc_voltage(self.signal(f"SOC_{unit.name}"), unit.V_rated)
         if name in m.input_names:
             col = np.full(len(self.t), np.nan)
             col[:-1] = self.u[:, m.input_names.index(name)]

@@ -67,9 +67,10 @@ class PlantIntegrator:
 
         dx/dτ = h · f(x, u, d0 + ḋ · h τ)
 
-    with quadratures h·Σψ_k I_k² (operating cost) and h·(Σ_k P_k − P_load) (net power),
-    so that one CVODES instance serves every segment length. Instances are cached by their
-    normalised output grid (dense output points inside the segment).
+    with quadratures h·Σψ_k I_k² (operating cost), h·(Σ_k P_k − P_load) (net power) and
+    h·P_k (the energy each unit delivers), so that one CVODES instance serves every segment
+    length. The plant's right-hand side is :meth:`~shipgrid.model.GridModel.plant_rhs`,
+    with the units' limits. Instances are cached by their normalised output grid (dense output points inside the segment).
     """
 
     def __init__(self, model: GridModel, settings: IntegratorSettings) -> None:
@@ -81,9 +82,11 @@ class PlantIntegrator:
         u, d0, d1, h = p[: model.nu], p[model.nu:model.nu + 2], p[model.nu + 2:model.nu + 4], p[-1]
         d = d0 + d1 * h * tau
         currents = x[model.current_slice]
+        powers = model.unit_powers(x)
         quad = ca.vertcat(ca.dot(ca.DM(model.psi), currents**2),
-                          ca.sum1(model.unit_powers(x)) - ca.sum1(d))
-        self._dae = {"x": x, "p": p, "t": tau, "ode": h * model.rhs(x, u, d), "quad": h * quad}
+                          ca.sum1(powers) - ca.sum1(d), powers)
+        self._dae = {"x": x, "p": p, "t": tau, "ode": h * model.plant_rhs(x, u, d),
+                     "quad": h * quad}
         self._cache: dict[tuple[float, ...], ca.Function] = {}
 
     def _integrator(self, grid: tuple[float, ...]) -> ca.Function:
@@ -105,7 +108,7 @@ class PlantIntegrator:
         xs
             States at the normalised times ``taus`` (last one 1.0), shape ``(len(taus), nx)``.
         q
-            [∫ Σψ I² dt, ∫ (ΣP − P_load) dt] over the whole segment.
+            [∫ Σψ I² dt, ∫ (ΣP − P_load) dt, ∫ P_k dt for every unit] over the whole segment.
         """
         p = np.concatenate([u, d0, slope, [h]])
         try:
@@ -206,6 +209,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     us = np.full((n, model.nu), np.nan)
     cost = np.full(n, np.nan)
     balance = np.full(n, np.nan)
+    energy = np.full((n, len(grid.units)), np.nan)
     stats: list[StepStats] = []
     applied: list[dict] = []
     dense_t: list[float] = [0.0] if dense_times is not None else []
@@ -240,6 +244,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         return SimulationResult(
             grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
             u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
+            energy=energy[:done],
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
             message=message, info={"events": list(applied)},
         )
@@ -266,7 +271,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             us[k] = u
             edges = [t[k], *inner.get(k, ()), t[k + 1]]
             x = xs[k]
-            q = np.zeros(2)
+            q = np.zeros(2 + len(grid.units))
             for a, b in zip(edges[:-1], edges[1:], strict=True):
                 if a > t[k]:
                     x = apply_due(a, x)
@@ -283,6 +288,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             if dense_times is not None:
                 dense_u.extend([u] * (len(dense_t) - len(dense_u) - 1))
             cost[k] = q[0]
+            energy[k] = q[2:]
             balance[k] = (c_half * (x[0] ** 2 - xs[k, 0] ** 2) - q[1]) / t_s
             xs[k + 1] = apply_due(t[k + 1], x)
             done = k + 1

@@ -19,13 +19,15 @@ system::
 
 and the same Radau solution is given by the n_points equations w_r · Vo_r(x, u, w) = P
 with x⁺ = E_x x + E_u u + E_w w + e_0. The NMPC carries only w (n_points values per
-interval) instead of every collocation state.
+interval) instead of every collocation state. Only the electrical states are condensed (a
+state of charge, whose rate −Vo·I/E is not affine, does not act back on them).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -37,18 +39,27 @@ from ..model import GridModel
 class CondensedMaps:
     """Affine maps of one interval in the load currents w at the collocation points.
 
-    ``Vo_points = V_x x + V_u u + V_w w + v_0`` and ``x⁺ = E_x x + E_u u + E_w w + e_0``,
-    with u the δV of every resistive unit.
+    The electrical states at the collocation points are ``Z = Z_x x + Z_u u + Z_w w + z_0``
+    (point by point, ``n_e`` rows each, the last point being the interval's end), with x
+    the electrical state at the interval start and u the δV of every resistive unit.
     """
 
-    V_x: np.ndarray
-    V_u: np.ndarray
-    V_w: np.ndarray
-    v_0: np.ndarray
-    E_x: np.ndarray
-    E_u: np.ndarray
-    E_w: np.ndarray
-    e_0: np.ndarray
+    Z_x: np.ndarray
+    Z_u: np.ndarray
+    Z_w: np.ndarray
+    z_0: np.ndarray
+    n_e: int
+
+    def vo(self, x: Any, u: Any, w: Any) -> Any:
+        """Bus voltage at the collocation points (n_points,)."""
+        n = len(self.z_0)
+        rows = slice(0, n, self.n_e)
+        return self.Z_x[rows] @ x + self.Z_u[rows] @ u + self.Z_w[rows] @ w + self.z_0[rows]
+
+    def end(self, x: Any, u: Any, w: Any) -> Any:
+        """Electrical state at the end of the interval (the last collocation point)."""
+        rows = slice(len(self.z_0) - self.n_e, len(self.z_0))
+        return self.Z_x[rows] @ x + self.Z_u[rows] @ u + self.Z_w[rows] @ w + self.z_0[rows]
 
 
 @dataclass(frozen=True)
@@ -129,10 +140,11 @@ class RadauCollocation:
     def condensed(self) -> CondensedMaps:
         """The affine maps of the condensed form (computed once, numerically)."""
         m = self.model
-        x = ca.SX.sym("x", m.nx)
+        n_e = m.n_electrical
+        x = ca.SX.sym("x", n_e)
         u = ca.SX.sym("u", m.nu)
         w = ca.SX.sym("w", self.n_points)
-        z = ca.SX.sym("z", m.nx, self.n_points)
+        z = ca.SX.sym("z", n_e, self.n_points)
         res, _ = self._residuals(x, z, lambda r, xr: m.rhs_load_current(xr, u, w[r]))
         zv = ca.vec(z)
         args = ca.vertcat(x, u, w)
@@ -141,15 +153,8 @@ class RadauCollocation:
         j_z, j_a, r0 = (np.asarray(v) for v in jac(0, 0))
         sol = -np.linalg.solve(j_z, np.hstack([j_a, r0]))  # z = S [x; u; w] + s0
         s_mat, s0 = sol[:, :-1], sol[:, -1]
-        nx, nu = m.nx, m.nu
-        vo_rows = np.arange(self.n_points) * nx
-        end_rows = np.arange(nx) + (self.n_points - 1) * nx
-
-        def split(rows: np.ndarray) -> tuple[np.ndarray, ...]:
-            blk = s_mat[rows]
-            return blk[:, :nx], blk[:, nx:nx + nu], blk[:, nx + nu:], s0[rows]
-
-        return CondensedMaps(*split(vo_rows), *split(end_rows))
+        return CondensedMaps(s_mat[:, :n_e], s_mat[:, n_e:n_e + m.nu], s_mat[:, n_e + m.nu:],
+                             s0, n_e)
 
     def step_function(self) -> ca.Function:
         """The implicit one-interval map F(x, u, d) -> x⁺, by Newton's method on the

@@ -38,6 +38,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from ..grid import SOC_TAPER, UnitKind
 from ..model import GridModel
 from ..settings import NMPCSettings
 from .base import FloatArray
@@ -61,10 +62,56 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
     return rows
 
 
-def n_soft_rows(model: GridModel) -> int:
-    """Number of rows :func:`soft_rows` gives per stage."""
-    lo, hi = model.current_limits
-    return 2 + int(np.isfinite(hi).sum() + np.isfinite(lo).sum())
+def limit_slacks(model: GridModel) -> int:
+    """Slacks per stage: s^V, s^I, then s^R if a generator has a ramp limit and s^E if a unit
+    has a state of charge."""
+    grid = model.grid
+    return (2 + any(np.isfinite(u.ramp_max) for u in grid.units)
+            + any(u.has_soc for u in grid.units))
+
+
+def limit_rows(model: GridModel, t_s: float, x: ca.SX, previous: ca.SX, x_end: ca.SX,
+               slack: ca.SX) -> list[ca.SX]:
+    """The soft rows g ≤ 0 of the units' physical limits in one stage (issue 9), each in
+    amperes so that one slack weight serves them all:
+
+    - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^I ≤ 0, and for storage also
+      (−P_max,k − Vo I_k)/V_ref − s^I ≤ 0 (a generator's I ≥ 0 row is in :func:`soft_rows`);
+    - ramp rate of a generator from the previous sample, at the plant's scale r/V_ref
+      (:meth:`GridModel.plant_rhs`): ±(I_k,j − I_k,j−1) − r_k t_s/V_ref − s^R ≤ 0, with
+      I_k,j−1 from ``previous`` (the carried currents, in the order of the ramp-limited
+      generators). The plan keeps the sampled ramp; within an interval the plant's limiter
+      clips the fast swings that a piecewise-constant δV cannot follow;
+    - state of charge at x_{j+1}, within the window where the plant does not derate,
+      [SOC_min + τ, SOC_max − τ]: (SOC_min + τ − SOC) E_max/(V_ref t_s) − s^E ≤ 0 and
+      (SOC − SOC_max + τ) E_max/(V_ref t_s) − s^E ≤ 0 (a violation reads as the mean
+      current over one sample that it amounts to).
+    """
+    grid = model.grid
+    v_ref = grid.V_ref
+    rows: list[ca.SX] = []
+    ramped = any(np.isfinite(unit.ramp_max) for unit in grid.units)
+    s_i = slack[1]
+    n_ramped = 0
+    for k, unit in enumerate(grid.ordered_units):
+        col = 1 + k
+        if np.isfinite(unit.P_max):
+            power = x[0] * x[col]
+            rows.append((power - unit.P_max) / v_ref - s_i)
+            if unit.kind is not UnitKind.GENERATOR:
+                rows.append((-unit.P_max - power) / v_ref - s_i)
+        if np.isfinite(unit.ramp_max):
+            step = x[col] - previous[n_ramped]
+            n_ramped += 1
+            allowed = unit.ramp_max * t_s / v_ref
+            rows += [step - allowed - slack[2], -step - allowed - slack[2]]
+    for i, unit in enumerate(model.soc_units):
+        soc = x_end[model.soc_slice][i]
+        scale = unit.E_max / (v_ref * t_s)
+        s_e = slack[2 + ramped]
+        rows += [(unit.soc_min + SOC_TAPER - soc) * scale - s_e,
+                 (soc - unit.soc_max + SOC_TAPER) * scale - s_e]
+    return rows
 
 
 class Transcription(StrEnum):
@@ -87,17 +134,19 @@ class Mode(StrEnum):
 
 @dataclass(frozen=True)
 class StageLayout:
-    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s]."""
+    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s]: v holds the
+    previous input and the previous current of every ramp-limited generator."""
 
     nx: int
+    nv: int
     nu: int
     nz: int
-    ns: int = 2
+    ns: int
 
     @property
     def stage(self) -> int:
         """Length of a full stage [x, v, u, a, s]."""
-        return self.nx + 2 * self.nu + self.nz + self.ns
+        return self.nx + self.nv + self.nu + self.nz + self.ns
 
 
 @dataclass(frozen=True)
@@ -148,25 +197,40 @@ class OCP:
         """Block sizes of a stage."""
         n = self.collocation.n_points
         nz = n if self.transcription is Transcription.CONDENSED else self.model.nx * n
-        return StageLayout(self.model.nx, self.nu, nz)
+        return StageLayout(self.model.nx, self.nu + len(self.ramped_columns), self.nu, nz,
+                           limit_slacks(self.model))
+
+    @cached_property
+    def ramped_columns(self) -> tuple[int, ...]:
+        """Indices into x of the currents of the ramp-limited generators."""
+        return tuple(1 + k for k, unit in enumerate(self.model.grid.ordered_units)
+                     if np.isfinite(unit.ramp_max))
 
     def _interval(self, x: ca.SX, u: ca.SX, d: ca.SX, a: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """Equations of the lifted variables ``a`` and the end state of one interval."""
+        """Equations of the lifted variables ``a`` and the end state of one interval.
+
+        A state of charge, which does not act back on the electrical states, follows the
+        trapezoidal rule on the interval's ends in the condensed form,
+        SOC⁺ = SOC − t_s (Vo I + Vo⁺ I⁺) / (2 E_max), and Radau collocation in the full one.
+        """
         m = self.model
         if self.transcription is Transcription.COLLOCATION:
             z = ca.reshape(a, m.nx, self.collocation.n_points)
             return self.collocation.equations(x, u, d, z)
         c = self.collocation.condensed
-        vo = ca.mtimes(c.V_x, x) + ca.mtimes(c.V_u, u) + ca.mtimes(c.V_w, a) + c.v_0
-        x_end = ca.mtimes(c.E_x, x) + ca.mtimes(c.E_u, u) + ca.mtimes(c.E_w, a) + c.e_0
+        x_e = x[:m.n_electrical]
+        end = c.end(x_e, u, a)
+        if m.soc_units:
+            rates = m.soc_rate(x_e) + m.soc_rate(end)
+            end = ca.vertcat(end, x[m.soc_slice] + 0.5 * self.t_s * rates)
         # w_r · Vo_r = P, scaled by 1/V_ref so that the residual reads in amperes
-        return (a * vo - (d[0] + d[1])) / m.grid.V_ref, x_end
+        return (a * c.vo(x_e, u, a) - (d[0] + d[1])) / m.grid.V_ref, end
 
     @property
     def n_w(self) -> int:
         """Length of the decision vector."""
         lay = self.layout
-        return self.horizon * lay.stage + lay.nx + lay.nu
+        return self.horizon * lay.stage + lay.nx + lay.nv
 
     @property
     def n_p(self) -> int:
@@ -198,31 +262,33 @@ class OCP:
         return slice(o, o + self.layout.nx)
 
     def v_index(self, j: int) -> slice:
-        """Slice of w holding v_j = u_{j−1} (the previous input), j = 0..N."""
+        """Slice of w holding v_j = [u_{j−1}, I_{j−1} of the ramp-limited generators], the
+        previous input and currents, j = 0..N."""
         o = self._offset(j) + self.layout.nx
-        return slice(o, o + self.layout.nu)
+        return slice(o, o + self.layout.nv)
 
     def u_index(self, j: int) -> slice:
         """Slice of w holding u_j, j = 0..N−1."""
-        o = self._offset(j) + self.layout.nx + self.layout.nu
+        o = self._offset(j) + self.layout.nx + self.layout.nv
         return slice(o, o + self.layout.nu)
 
     def z_index(self, j: int) -> slice:
         """Slice of w holding the lifted variables of interval j."""
         lay = self.layout
-        o = self._offset(j) + lay.nx + 2 * lay.nu
+        o = self._offset(j) + lay.nx + lay.nv + lay.nu
         return slice(o, o + lay.nz)
 
     def s_index(self, j: int) -> slice:
         """Slice of w holding the slacks [s^V_j, s^I_j], j = 0..N−1."""
         lay = self.layout
-        o = self._offset(j) + lay.nx + 2 * lay.nu + lay.nz
+        o = self._offset(j) + lay.nx + lay.nv + lay.nu + lay.nz
         return slice(o, o + lay.ns)
 
     # ---- the NLP -----------------------------------------------------------------------
     @cached_property
-    def nlp(self) -> dict[str, ca.SX]:
-        """The NLP ``{x: w, p: p, f: J, g: g}`` in CasADi SX."""
+    def _transcribed(self) -> tuple[dict[str, ca.SX], np.ndarray]:
+        """The NLP and the kind of every row of g: 0 gap-closing (x_{j+1} − F = 0),
+        1 other equality, 2 inequality (g ≤ 0)."""
         m, s, n = self.model, self.settings, self.horizon
         g_ = m.grid
         w = ca.SX.sym("w", self.n_w)
@@ -234,21 +300,38 @@ class OCP:
         q_w, r_w, e_w = p[-3], p[-2], p[-1]
         psi = ca.DM(m.psi)
         cost = 0
-        g = []
+        g: list[ca.SX] = []
+        kinds: list[np.ndarray] = []
+
+        def rows(kind: int, *parts: ca.SX) -> None:
+            block = ca.vertcat(*parts)
+            g.append(block)
+            kinds.append(np.full(block.shape[0], kind))
+
         for j in range(n):
             x, v, u = w[self.x_index(j)], w[self.v_index(j)], w[self.u_index(j)]
             sl = w[self.s_index(j)]
-            res, x_end = self._interval(x, self.unit_inputs(u), loads[:, j],
-                                        w[self.z_index(j)])
-            # gap-closing rows first (stage order): x_{j+1} = F(x_j, u_j), v_{j+1} = u_j
-            g += [w[self.x_index(j + 1)] - x_end, w[self.v_index(j + 1)] - u]
-            if j == 0:
-                g += [x - x_hat, v - u_prev]
-            g += [res, *soft_rows(m, s.v_band, x, sl)]
-            cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v)
+            u_units = self.unit_inputs(u)
+            res, x_end = self._interval(x, u_units, loads[:, j], w[self.z_index(j)])
+            ramped = ca.vertcat(*[x[c] for c in self.ramped_columns])
+            # gap-closing rows first (stage order): x_{j+1} = F(x_j, u_j),
+            # v_{j+1} = [u_j, ramped currents of x_j]
+            rows(0, w[self.x_index(j + 1)] - x_end,
+                 w[self.v_index(j + 1)] - ca.vertcat(u, ramped))
+            if j == 0:  # the previous currents of stage 0 stay free: no ramp row there
+                rows(1, x - x_hat, v[:self.nu] - u_prev)
+            rows(1, res)
+            rows(2, *soft_rows(m, s.v_band, x, sl),
+                 *limit_rows(m, self.t_s, x, v[self.nu:], x_end, sl))
+            cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v[:self.nu])
             cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
             cost += s.slack_weight * ca.sum1(sl)
-        return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
+        return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}, np.concatenate(kinds)
+
+    @property
+    def nlp(self) -> dict[str, ca.SX]:
+        """The NLP ``{x: w, p: p, f: J, g: g}`` in CasADi SX."""
+        return self._transcribed[0]
 
     @cached_property
     def bounds(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -267,29 +350,15 @@ class OCP:
         lbg[is_ineq] = -np.inf
         return lbw, ubw, lbg, ubg
 
-    @cached_property
-    def _row_kinds(self) -> np.ndarray:
-        """Kind of every row of g: 0 gap-closing (x_{j+1} − F = 0), 1 other equality,
-        2 inequality (g ≤ 0)."""
-        m, lay = self.model, self.layout
-        n_soft = n_soft_rows(m)
-        rows = []
-        for j in range(self.horizon):
-            rows += [np.zeros(m.nx + lay.nu, int)]
-            if j == 0:
-                rows.append(np.ones(m.nx + lay.nu, int))
-            rows += [np.ones(lay.nz, int), np.full(n_soft, 2)]
-        return np.concatenate(rows)
-
     @property
     def inequality_mask(self) -> np.ndarray:
         """True for the rows of g that are inequalities (g ≤ 0), False for equalities."""
-        return self._row_kinds == 2
+        return self._transcribed[1] == 2
 
     @property
     def gap_mask(self) -> np.ndarray:
         """True for the gap-closing rows, the stage structure a Riccati solver exploits."""
-        return self._row_kinds == 0
+        return self._transcribed[1] == 0
 
     # ---- data in and out ---------------------------------------------------------------
     def parameters(self, x_hat: FloatArray, u_prev: FloatArray, loads: FloatArray) -> FloatArray:
@@ -306,7 +375,7 @@ class OCP:
         n_pts = self.collocation.n_points
         for j in range(self.horizon + 1):
             w[self.x_index(j)] = x_hat
-            w[self.v_index(j)] = u_prev
+            w[self.v_index(j)] = np.concatenate([u_prev, x_hat[list(self.ramped_columns)]])
         for j in range(self.horizon):
             w[self.u_index(j)] = u_prev
             if self.transcription is Transcription.CONDENSED:
@@ -336,5 +405,5 @@ class OCP:
         return np.stack([w[self.x_index(j)] for j in range(self.horizon + 1)])
 
     def slack(self, w: FloatArray) -> float:
-        """Largest slack of the plan (V or A)."""
+        """Largest slack of the plan (V or A, see :func:`soft_rows` and :func:`limit_rows`)."""
         return float(max(w[self.s_index(j)].max() for j in range(self.horizon)))
