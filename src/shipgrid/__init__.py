@@ -24,7 +24,7 @@ from .controllers.ocp import Mode
 from .controllers.pi import PIControl
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
 from .events import Event, EventKind
-from .grid import Grid, Unit, UnitKind, paper_grid
+from .grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
 from .metrics import compute_metrics
 from .model import GridModel
 from .profiles import (
@@ -50,6 +50,6 @@ __all__ = [
     "Run", "Scenario", "ShipgridError",
     "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
     "StepStatus", "Table", "Unit", "UnitKind", "VoltageCollapseError", "__version__",
-    "compute_metrics", "load_scenario", "paper_grid", "paper_profile", "paper_scenario",
-    "run_scenario", "simulate",
+    "compute_metrics", "load_scenario", "paper_grid", "paper_limits_grid", "paper_profile",
+    "paper_scenario", "run_scenario", "simulate",
 ]

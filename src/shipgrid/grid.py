@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any
 
@@ -286,8 +286,6 @@ class Grid:
     def replicated(self, copies: int) -> Grid:
         """A ship ``copies`` times larger: every unit repeated (``SGa``, ``SGa_2``, …) and the
         bus capacitance scaled, so that ``copies`` × the loads give the same bus voltage."""
-        from dataclasses import replace
-
         units = tuple(u if i == 0 else replace(u, name=f"{u.name}_{i + 1}")
                       for u in self.units for i in range(copies))
         return Grid(units=units, C_eq=self.C_eq * copies, V_ref=self.V_ref)
@@ -341,6 +339,37 @@ def paper_grid() -> Grid:
         C_eq=0.01,
         V_ref=6000.0,
     )
+
+
+PAPER_LIMITS: dict[str, dict[str, float]] = {
+    "SGa": {"P_max": 24e6, "ramp_max": 2e6},
+    "SGb": {"P_max": 12e6, "ramp_max": 1e6},
+    "Ba": {"P_max": 9e6, "E_max": 3.6e9, "soc0": 0.6, "soc_min": 0.2, "soc_max": 0.9},
+    "Bb": {"P_max": 4.5e6, "E_max": 1.8e9, "soc0": 0.6, "soc_min": 0.2, "soc_max": 0.9},
+    "SCa": {"P_max": 18e6, "E_max": 5e6, "soc0": 0.8, "V_rated": 1000.0},
+    "SCb": {"P_max": 18e6, "E_max": 10e6, "soc0": 0.8, "V_rated": 1000.0},
+}
+"""The limits of :func:`paper_limits_grid`, by unit."""
+
+
+def paper_limits_grid() -> Grid:
+    """The ship of the paper with the limits real units have (issue 9).
+
+    The paper gives none of these values; each is an **assumption**, chosen as typical:
+
+    - Power ratings: each unit's current rating of :func:`paper_grid` at 6 kV (SGa 24 MW,
+      SGb 12 MW, Ba 9 MW, Bb 4.5 MW, SCs 18 MW), the same assumption.
+    - Generator ramp rates: 2 MW/s (SGa) and 1 MW/s (SGb), about 8 % of the rating per
+      second, the order of magnitude of the loading rates of aero-derivative marine gas
+      turbines (a few to ten per cent of rating per second).
+    - Batteries: 1 MWh (Ba) and 0.5 MWh (Bb), so 9C and 9C at their ratings (high-power
+      cells), operated within 20–90 % state of charge (a common Li-ion window), starting at
+      60 %.
+    - Supercapacitors: 5 MJ (SCa) and 10 MJ (SCb) of usable energy (in proportion to their
+      droop capacitances), a 1 kV bank used between 500 V and 1 kV, starting at 80 %.
+    """
+    base = paper_grid()
+    return replace(base, units=tuple(replace(u, **PAPER_LIMITS[u.name]) for u in base.units))
 
 
 def names(units: Iterable[Unit]) -> list[str]:

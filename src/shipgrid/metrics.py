@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from .grid import UnitKind
+from .grid import Grid, UnitKind
 from .results import FloatArray, SimulationResult
 
 RECOVERY_BAND = 0.001
@@ -150,6 +150,97 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
     }
 
 
+RAMP_TOLERANCE = 1e-6
+"""Relative margin above a ramp limit before a sampled ramp counts as a violation (the
+plant's limiter holds it exactly; this absorbs the integrator's round-off)."""
+
+
+SOC_TOLERANCE = 1e-3
+"""State of charge beyond a bound by less than this (a fraction of E_max) is not counted as
+time outside: the plant's taper acts on the current reference, and the current follows it
+with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1e-4."""
+
+
+def energy_delivered(result: SimulationResult) -> FloatArray:
+    """Cumulative energy ∫_0^{t_k} Vo·I_k dt (J) each unit delivered, shape (N+1, n_units),
+    from the plant's quadrature (trapezoidal rule on the samples if none was recorded)."""
+    if result.energy.shape == (result.n_steps, len(result.unit_names)):
+        per_step = result.energy
+    else:
+        p = result.powers
+        per_step = 0.5 * (p[1:] + p[:-1]) * result.t_s
+    return np.vstack([np.zeros((1, per_step.shape[1])), np.cumsum(per_step, axis=0)])
+
+
+def soc_series(result: SimulationResult, limits: Grid | None = None) -> dict[str, FloatArray]:
+    """SOC_k(t_j) = SOC_0 − ∫_0^{t_j} Vo·I_k dt / E_max of every unit that has an energy
+    capacity in ``limits`` (default the run's grid): the lossless store of the model,
+    evaluated from the energy the unit delivered in the run."""
+    grid = limits if limits is not None else result.grid
+    energy = energy_delivered(result)
+    out = {}
+    for k, unit in enumerate(result.grid.ordered_units):
+        lim = grid.unit(unit.name)
+        if lim.has_soc:
+            out[unit.name] = lim.soc0 - energy[:, k] / lim.E_max
+    return out
+
+
+def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[str, Any]:
+    """Energy per unit, and the ramp rates and states of charge against the units' limits.
+
+    Parameters
+    ----------
+    result
+        The run.
+    limits
+        The grid whose limits the run is measured against; default the run's own grid. A
+        run of an unlimited grid measured against a limited one shows what its controller
+        would have asked of the real units.
+
+    Returns
+    -------
+    dict
+        ``energy_delivered_MJ`` per unit; ``ramp`` per generator: the largest sampled rate
+        V_ref·|I_{k+1} − I_k|/t_s (MW/s, the plant's measure of the ramp, see
+        :meth:`~shipgrid.model.GridModel.plant_rhs`) and, for a ramp-limited one, its limit,
+        the time above it and the largest excess (%); ``soc`` per storage unit with an
+        energy capacity: SOC_k(t) = SOC_0 − ∫ Vo·I_k dt / E_max (the lossless store of the
+        model), its minimum, maximum and final value, its bounds, the largest violation
+        and the time outside them by more than :data:`SOC_TOLERANCE`.
+    """
+    grid = limits if limits is not None else result.grid
+    units = result.grid.ordered_units
+    v_ref, t_s = result.grid.V_ref, result.t_s
+    energy = energy_delivered(result)
+    ramps: dict[str, Any] = {}
+    for k, unit in enumerate(units):
+        lim = grid.unit(unit.name)
+        if unit.kind is UnitKind.GENERATOR and result.n_steps:
+            rate = np.abs(np.diff(result.currents[:, k])) * v_ref / t_s
+            entry: dict[str, Any] = {"max_MW_per_s": float(rate.max()) * 1e-6}
+            if math.isfinite(lim.ramp_max):
+                over = rate > lim.ramp_max * (1 + RAMP_TOLERANCE)
+                entry.update(limit_MW_per_s=lim.ramp_max * 1e-6,
+                             exceeded_s=float(np.count_nonzero(over) * t_s),
+                             max_excess_pct=max(0.0, float(rate.max() / lim.ramp_max - 1) * 100))
+            ramps[unit.name] = entry
+    socs: dict[str, Any] = {}
+    for name, soc in soc_series(result, grid).items():
+        lim = grid.unit(name)
+        low, high = lim.soc_min - soc, soc - lim.soc_max
+        socs[name] = {
+            "min": float(soc.min()), "max": float(soc.max()), "final": float(soc[-1]),
+            "bounds": [lim.soc_min, lim.soc_max],
+            "violation": max(0.0, float(low.max()), float(high.max())),
+            "outside_s": float(np.count_nonzero((low[1:] > SOC_TOLERANCE)
+                                                | (high[1:] > SOC_TOLERANCE)) * t_s),
+        }
+    return {"energy_delivered_MJ": {u.name: float(energy[-1, k]) * 1e-6
+                                    for k, u in enumerate(units)},
+            "ramp": ramps, "soc": socs}
+
+
 def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
     """Every metric of SPEC §4 for one run.
 
@@ -166,7 +257,8 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
         ``voltage_mape_pct``, ``Vo_min``, ``Vo_max`` (all over k = 1..N, as the MAPE),
         ``time_outside_1pct_s``,
         ``time_outside_4pct_s``, per-event recovery / settling / SC return times and their
-        means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics.
+        means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics,
+        and the energies, ramp rates and states of charge of :func:`limit_metrics`.
     """
     v_ref = result.grid.V_ref
     dev = np.abs(result.Vo[1:] - v_ref) / v_ref
@@ -187,6 +279,7 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
         "power_balance_max_W": float(np.max(np.abs(result.balance))) if result.n_steps else 0.0,
         "operating_cost": float(np.sum(result.cost)),
         **solver_metrics(result),
+        **limit_metrics(result),
         **per_event,
     }
     return out

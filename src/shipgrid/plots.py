@@ -12,6 +12,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from .grid import Grid, UnitKind
 from .profiles import LoadProfile
 from .results import SimulationResult
 
@@ -166,6 +167,43 @@ def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
     ax.set_ylabel("operating-cost saving vs CS-I (%)")
     ax.grid(True, alpha=0.3, which="both")
     ax.set_title("CS-II: voltage restoration against cost saving (ψ fixed, Q varied)")
+    return fig
+
+
+def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
+    """Runs against the units' limits (issue 9): bus voltage (a), generator powers with their
+    ramp-limited counterparts (b), and the state of charge of every storage unit (c), with
+    its bounds. A run of an unlimited grid is measured against ``limits``: its SOC is what
+    its controller would have done to the stores."""
+    from .metrics import soc_series
+
+    fig = Figure(figsize=(9, 8), layout="constrained")
+    ax, bx, cx = fig.subplots(3, 1, sharex=True, height_ratios=[2, 2, 2])
+    ax.axhline(limits.V_ref, color="k", lw=0.8, ls=":")
+    gens = [i for i, u in enumerate(limits.ordered_units) if u.kind is UnitKind.GENERATOR]
+    styles = ["-", "--", ":", "-."]
+    for name, r in runs.items():
+        line = ax.plot(r.t, r.Vo, lw=1, label=name)[0]
+        for j, i in enumerate(gens):
+            bx.plot(r.t, r.powers[:, i] * MW, lw=1, color=line.get_color(),
+                    ls=styles[j % len(styles)],
+                    label=f"{name}: {limits.ordered_units[i].name}")
+        for j, (unit, soc) in enumerate(soc_series(r, limits).items()):
+            cx.plot(r.t, soc * 100, lw=1, color=line.get_color(), ls=styles[j % len(styles)],
+                    label=f"{name}: {unit}")
+    for u in limits.ordered_units:
+        if u.has_soc:
+            for b in (u.soc_min, u.soc_max):
+                cx.axhline(b * 100, color="0.6", lw=0.6, ls=":")
+    _finish(ax, "Vo (V)", xlabel=False)
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title("(a) bus voltage")
+    _finish(bx, "MW", xlabel=False)
+    bx.legend(fontsize=6, ncol=3)
+    bx.set_title("(b) generator powers (ramp-limited on the limited grid)")
+    _finish(cx, "SOC (%)")
+    cx.legend(fontsize=6, ncol=4)
+    cx.set_title("(c) state of charge (bounds dotted)")
     return fig
 
 

@@ -771,6 +771,11 @@ def reproduce_report_html(res: Mapping[str, Any],
         from .compare import overlay_figures
 
         figs.update(overlay_figures({n: r.result for n, r in comp.runs.items()}))
+    limits = res.get("limits")
+    if limits:
+        cols = list(limits[0])
+        sections.append(("limits", "Ratings, ramp rates and state of charge (paper-limits)",
+                         html_table(cols, [[r.get(c) for c in cols] for r in limits])))
     sections.append(("timeseries", "Time series", "\n".join(plots)))
     if figs:
         sections.append(("figures", "Figures", figures_html(figs)))

@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from . import plots
 from .compare import compare as compare_controllers
 from .compare import scenario_for
+from .limits_study import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
 from .metrics import saving_pct
 from .output import atomic_write, write_json
 from .run import Run, run_scenario
@@ -172,11 +173,15 @@ def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
 
 def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Run primary, CS-I and CS-II on the ``paper`` scenario and write everything.
+    """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios and write
+    everything.
 
     Writes ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of SPEC §5),
     ``out/figures/*.{fmt}``, ``out/metrics.md``, ``out/metrics.csv`` and
-    ``out/tradeoff.json``, and the comparison with the baselines of :data:`BASELINES`
+    ``out/tradeoff.json``; the three cases on the ``paper-limits`` scenario
+    (``out/paper-limits/``, ``out/limits.md``/``.csv`` beside the unlimited case measured
+    against the same limits, figures 10–13); the comparison with the baselines of
+    :data:`BASELINES`
     (``out/comparison/``: run folders, ``comparison.csv``, ``comparison.md``, overlay
     figures), and ``out/report.html``, a self-contained page of it all
     (:func:`shipgrid.report.write_reproduce_report`). The independent runs share
@@ -195,10 +200,18 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     for name in BASELINES:
         if name not in ("primary", "nmpc-central", "nmpc-local"):
             jobs[name] = scenario_for(plain, name)
+    limited_jobs = limits_jobs(CASES, DENSE_DT)  # issue 9: the paper-limits case
+    jobs.update(limited_jobs)
     done = run_many(jobs, workers=workers, progress=progress)
     runs = {case: done[case] for case in CASES}
     for case in CASES:
         runs[case].write(out / case)
+    limited = {case: done[PREFIX + case] for case in CASES}
+    for case, run in limited.items():
+        run.write(out / "paper-limits" / case)
+    limits_grid = limited_jobs[PREFIX + "primary"].grid
+    limits_table = limits_rows(runs, limited, limits_grid)
+    write_limits_table(out, limits_table)
     ref_cost = runs["cs1"].metrics["operating_cost"]
     tradeoff = []
     for q in TRADEOFF_Q:
@@ -211,7 +224,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     write_table(out, rows)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
-    figs = figures(base, runs, tradeoff)
+    figs = {**figures(base, runs, tradeoff), **limits_figures(runs, limited, limits_grid)}
     for stem, fig in figs.items():
         fig.savefig(figdir / f"{stem}.{fmt}", dpi=130)
     # issue 8: the baselines beside the paper's controllers, as an extra table
@@ -220,7 +233,8 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
                   "nmpc-local": runs["cs2"]})
     comparison = compare_controllers(plain, BASELINES, out / "comparison", fmt=fmt,
                                      progress=progress, predictions=True, reuse=reuse)
-    res = {"rows": rows, "runs": runs, "tradeoff": tradeoff, "comparison": comparison}
+    res = {"rows": rows, "runs": runs, "tradeoff": tradeoff, "comparison": comparison,
+           "limits": limits_table, "limited_runs": limited}
     from .report import write_reproduce_report  # issue 7: the page of all of the above
 
     write_reproduce_report(res, out / "report.html", figs, scenario=base)

@@ -15,7 +15,7 @@ import tomli_w
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
 from .events import Event, EventKind, check_events
-from .grid import Grid, paper_grid
+from .grid import Grid, paper_grid, paper_limits_grid
 from .profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
 from .settings import (
     ControllerKind,
@@ -177,8 +177,22 @@ def stress_scenario() -> Scenario:
     )
 
 
+def paper_limits_scenario() -> Scenario:
+    """The ``paper`` scenario on the grid with ratings, ramp rates and state of charge
+    (:func:`~shipgrid.grid.paper_limits_grid`, issue 9).
+
+    Its NMPCs use IPOPT: fatrop stalls short of its tolerance (dual infeasibility ≈ 1e-4)
+    on the NLP with active ramp-rate rows, where IPOPT converges in 10–20 iterations.
+    """
+    base = paper_scenario()
+    return replace(base, name="paper-limits",
+                   description="The paper scenario with power ratings, generator ramp rates "
+                               "and battery / supercapacitor state of charge",
+                   grid=paper_limits_grid(), nmpc=replace(base.nmpc, solver="ipopt"))
+
+
 BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario,
-                     "stress": stress_scenario}
+                     "stress": stress_scenario, "paper-limits": paper_limits_scenario}
 
 
 def load_scenario(name_or_path: str) -> Scenario:
