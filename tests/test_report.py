@@ -348,7 +348,7 @@ def test_page_in_browser(browser, pages, kind):
 
     imgs = page.locator("figure.static img")
     n_img = imgs.count()
-    assert n_img == {"run": 2, "reproduce": 12, "sweep": 2, "sweep_cli": 2}[kind]
+    assert n_img == {"run": 2, "reproduce": 16, "sweep": 2, "sweep_cli": 2}[kind]
     for i in range(n_img):
         img = imgs.nth(i)
         img.scroll_into_view_if_needed()

@@ -17,19 +17,17 @@ from .grid import Grid
 from .metrics import limit_metrics
 from .output import atomic_write
 from .run import Run
-from .scenario import Scenario, paper_limits_scenario
+from .scenario import Scenario, with_limits
 
 PREFIX = "limits "
 """Job-name prefix of the ``paper-limits`` runs in :func:`shipgrid.reproduce.run_many`."""
 
 
-def limits_jobs(cases: Mapping[str, Any], dense_dt: float) -> dict[str, Scenario]:
-    """One ``paper-limits`` job per case of the paper (``cases``: name → controller kind)."""
-    from dataclasses import replace
-
-    base = paper_limits_scenario()
-    base = replace(base, simulation=replace(base.simulation, dense_dt=dense_dt))
-    return {PREFIX + case: base.with_controller(kind) for case, kind in cases.items()}
+def limits_jobs(base: Scenario, cases: Mapping[str, Any]) -> dict[str, Scenario]:
+    """One job per case (``cases``: name → controller kind) on ``base`` with the limits of
+    :func:`~shipgrid.scenario.with_limits`."""
+    limited = with_limits(base)
+    return {PREFIX + case: limited.with_controller(kind) for case, kind in cases.items()}
 
 
 def limits_rows(paper: Mapping[str, Run], limited: Mapping[str, Run], grid: Grid

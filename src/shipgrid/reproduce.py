@@ -200,7 +200,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     for name in BASELINES:
         if name not in ("primary", "nmpc-central", "nmpc-local"):
             jobs[name] = scenario_for(plain, name)
-    limited_jobs = limits_jobs(CASES, DENSE_DT)  # issue 9: the paper-limits case
+    limited_jobs = limits_jobs(base, CASES)  # issue 9: the paper-limits case
     jobs.update(limited_jobs)
     done = run_many(jobs, workers=workers, progress=progress)
     runs = {case: done[case] for case in CASES}

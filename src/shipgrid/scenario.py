@@ -177,18 +177,22 @@ def stress_scenario() -> Scenario:
     )
 
 
-def paper_limits_scenario() -> Scenario:
-    """The ``paper`` scenario on the grid with ratings, ramp rates and state of charge
-    (:func:`~shipgrid.grid.paper_limits_grid`, issue 9).
+def with_limits(scenario: Scenario) -> Scenario:
+    """``scenario`` on the paper grid with ratings, ramp rates and state of charge
+    (:func:`~shipgrid.grid.paper_limits_grid`, issue 9), renamed ``paper-limits``.
 
     Its NMPCs use IPOPT: fatrop stalls short of its tolerance (dual infeasibility ≈ 1e-4)
     on the NLP with active ramp-rate rows, where IPOPT converges in 10–20 iterations.
     """
-    base = paper_scenario()
-    return replace(base, name="paper-limits",
+    return replace(scenario, name="paper-limits",
                    description="The paper scenario with power ratings, generator ramp rates "
                                "and battery / supercapacitor state of charge",
-                   grid=paper_limits_grid(), nmpc=replace(base.nmpc, solver="ipopt"))
+                   grid=paper_limits_grid(), nmpc=replace(scenario.nmpc, solver="ipopt"))
+
+
+def paper_limits_scenario() -> Scenario:
+    """The ``paper`` scenario with the limits of :func:`with_limits`."""
+    return with_limits(paper_scenario())
 
 
 BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario,
