@@ -231,3 +231,18 @@ def test_unlimited_run_measured_against_limits() -> None:
     assert m["ramp"]["SGa"]["max_MW_per_s"] > 10.0
     assert m["ramp"]["SGa"]["exceeded_s"] > 0.0
     assert "SCa" in m["soc"] and "SOC_SCa" not in res.model.state_names
+
+
+def test_central_nmpc_leaves_ramps_to_the_plant_and_beats_droop() -> None:
+    """CS-I cannot hold a generator back with one common δV, so its OCP carries no ramp rows
+    (:attr:`OCP.ramped_columns`); on ``paper-limits`` over 0–5 s it still restores the bus
+    better than droop (lower voltage MAPE), with the plant's limiter keeping the ramps."""
+    sc = sg.load_scenario("paper-limits")
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=5.0))
+    assert OCP(GridModel(sc.grid), sc.nmpc, T_S, Mode.CENTRAL).ramped_columns == ()
+    assert OCP(GridModel(sc.grid), sc.nmpc, T_S, Mode.LOCAL).ramped_columns == (1, 2)
+    cs1 = sg.run_scenario(sc.with_controller("nmpc-central")).metrics
+    droop = sg.run_scenario(sc.with_controller("primary")).metrics
+    assert cs1["solver_failures"] == 0
+    assert cs1["voltage_mape_pct"] < 0.8 * droop["voltage_mape_pct"]
+    assert all(r["exceeded_s"] == 0.0 for r in cs1["ramp"].values())

@@ -65,25 +65,23 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
     return rows
 
 
-def limit_slacks(model: GridModel) -> int:
-    """Slacks per stage: s^V, s^I, then s^R if a generator has a ramp limit and s^E if a unit
-    has a state of charge."""
-    grid = model.grid
-    return (2 + any(np.isfinite(u.ramp_max) for u in grid.units)
-            + any(u.has_soc for u in grid.units))
+def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
+    """Slacks per stage: s^V, s^I, then s^R with ramp rows and s^E if a unit has a state of
+    charge."""
+    return 2 + ramp_rows + bool(model.soc_units)
 
 
-def limit_rows(model: GridModel, t_s: float, x: ca.SX, previous: ca.SX, x_end: ca.SX,
-               slack: ca.SX) -> list[ca.SX]:
+def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
+               previous: ca.SX, x_end: ca.SX, slack: ca.SX) -> list[ca.SX]:
     """The soft rows g ≤ 0 of the units' physical limits in one stage (issue 9), each in
     amperes so that one slack weight serves them all:
 
     - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^I ≤ 0, and for storage also
       (−P_max,k − Vo I_k)/V_ref − s^I ≤ 0 (a generator's I ≥ 0 row is in :func:`soft_rows`);
     - ramp rate of a generator from the previous sample, at the plant's scale r/V_ref
-      (:meth:`GridModel.plant_rhs`): ±(I_k,j − I_k,j−1) − r_k t_s/V_ref − s^R ≤ 0, with
-      I_k,j−1 from ``previous`` (the carried currents, in the order of the ramp-limited
-      generators). The plan keeps the sampled ramp; within an interval the plant's limiter
+      (:meth:`GridModel.plant_rhs`): ±(I_k,j − I_k,j−1) − r_k t_s/V_ref − s^R ≤ 0 for the
+      currents x[c], c in ``ramped``, with I_k,j−1 from ``previous`` (in the same order). The
+      plan keeps the sampled ramp; within an interval the plant's limiter
       clips the fast swings that a piecewise-constant δV cannot follow;
     - state of charge at x_{j+1}, within the window where the plant does not derate,
       [SOC_min + τ, SOC_max − τ]: (SOC_min + τ − SOC) E_max/(V_ref t_s) − s^E ≤ 0 and
@@ -93,9 +91,7 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, previous: ca.SX, x_end: c
     grid = model.grid
     v_ref = grid.V_ref
     rows: list[ca.SX] = []
-    ramped = any(np.isfinite(unit.ramp_max) for unit in grid.units)
     s_i = slack[1]
-    n_ramped = 0
     for k, unit in enumerate(grid.ordered_units):
         col = 1 + k
         if np.isfinite(unit.P_max):
@@ -103,15 +99,14 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, previous: ca.SX, x_end: c
             rows.append((power - unit.P_max) / v_ref - s_i)
             if unit.kind is not UnitKind.GENERATOR:
                 rows.append((-unit.P_max - power) / v_ref - s_i)
-        if np.isfinite(unit.ramp_max):
-            step = x[col] - previous[n_ramped]
-            n_ramped += 1
+        if col in ramped:
+            step = x[col] - previous[ramped.index(col)]
             allowed = unit.ramp_max * t_s / v_ref
             rows += [step - allowed - slack[2], -step - allowed - slack[2]]
     for i, unit in enumerate(model.soc_units):
         soc = x_end[model.soc_slice][i]
         scale = unit.E_max / (v_ref * t_s)
-        s_e = slack[2 + ramped]
+        s_e = slack[2 + bool(ramped)]
         rows += [(unit.soc_min + SOC_TAPER - soc) * scale - s_e,
                  (soc - unit.soc_max + SOC_TAPER) * scale - s_e]
     return rows
@@ -201,11 +196,21 @@ class OCP:
         n = self.collocation.n_points
         nz = n if self.transcription is Transcription.CONDENSED else self.model.nx * n
         return StageLayout(self.model.nx, self.nu + len(self.ramped_columns), self.nu, nz,
-                           limit_slacks(self.model))
+                           limit_slacks(self.model, bool(self.ramped_columns)))
 
     @cached_property
     def ramped_columns(self) -> tuple[int, ...]:
-        """Indices into x of the currents of the ramp-limited generators."""
+        """Indices into x of the currents whose ramp limits the OCP carries: those of the
+        ramp-limited generators in local mode, none in central mode.
+
+        A central δV moves every unit together, so it cannot hold a generator back while
+        storage takes a load step; soft ramp rows would only make it sag the bus to slow
+        the generators down (on ``paper-limits``, 0–8 s, the voltage MAPE rose from 0.87 %
+        to 1.68 % and the supercapacitors were drained). Central control leaves the ramp
+        to the plant's limiter.
+        """
+        if self.mode is Mode.CENTRAL:
+            return ()
         return tuple(1 + k for k, unit in enumerate(self.model.grid.ordered_units)
                      if np.isfinite(unit.ramp_max))
 
@@ -325,7 +330,7 @@ class OCP:
                 rows(1, x - x_hat, v[:self.nu] - u_prev)
             rows(1, res)
             rows(2, *soft_rows(m, s.v_band, x, sl),
-                 *limit_rows(m, self.t_s, x, v[self.nu:], x_end, sl))
+                 *limit_rows(m, self.t_s, x, self.ramped_columns, v[self.nu:], x_end, sl))
             cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v[:self.nu])
             cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
             cost += s.slack_weight * ca.sum1(sl)

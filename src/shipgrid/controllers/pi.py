@@ -192,7 +192,8 @@ def tune_pi(model: GridModel, x_op: FloatArray, t_s: float, mode: Mode = Mode.CE
     if not a > 0:
         raise ConfigError(f"PI tuning: the bus does not respond to δV (a = {a:g})")
     a_c, b_c, _ = model.linearize(x_op, np.zeros(model.nu), d)
-    k_i = -np.linalg.solve(a_c, b_c)[0]   # steady-state dVo/dδV_i
+    n_e = model.n_electrical  # a state of charge is a pure integrator with no steady state
+    k_i = -np.linalg.solve(a_c[:n_e, :n_e], b_c[:n_e])[0]   # steady-state dVo/dδV_i
     k = float(k_i.sum())
     akp = -z1 * z2
     aki = (1.0 - z1 - z2 - akp) / t_s
