@@ -53,6 +53,15 @@ def _summary_lines(metrics: dict, controller: str) -> list[str]:
                                                for k, v in metrics["sharing_ratio"].items()),
         f"  solve time (ms)       median {st['median']:.2f}, p95 {st['p95']:.2f}, "
         f"max {st['max']:.2f}; fallbacks {metrics['solver_failures']}",
+        "  energy (MJ)           " + ", ".join(f"{k} {v:.2f}" for k, v in
+                                               metrics["energy_delivered_MJ"].items()),
+        *[f"  ramp {k:<16} max {r['max_MW_per_s']:.3g} MW/s"
+          + (f" (limit {r['limit_MW_per_s']:.3g}, above it {r['exceeded_s']:.2f} s)"
+             if "limit_MW_per_s" in r else "")
+          for k, r in metrics["ramp"].items()],
+        *[f"  SOC {k:<17} {s['min']:.3f} – {s['max']:.3f} (bounds {s['bounds'][0]:g} – "
+          f"{s['bounds'][1]:g}, outside {s['outside_s']:.2f} s)"
+          for k, s in metrics["soc"].items()],
     ]
 
 

@@ -208,9 +208,12 @@ def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
 
 
 def plot_run(result: SimulationResult) -> Figure:
-    """Overview of one run: Vo, δV and unit powers."""
-    fig = Figure(figsize=(8, 7), layout="constrained")
-    ax, bx, cx = fig.subplots(3, 1, sharex=True)
+    """Overview of one run: Vo, δV, unit powers and, for a grid with energy capacities, the
+    states of charge."""
+    socs = result.model.soc_units
+    fig = Figure(figsize=(8, 9 if socs else 7), layout="constrained")
+    axes = fig.subplots(4 if socs else 3, 1, sharex=True)
+    ax, bx, cx = axes[:3]
     ax.plot(result.t, result.Vo)
     ax.axhline(result.grid.V_ref, color="k", lw=0.8, ls=":")
     _finish(ax, "Vo (V)", xlabel=False)
@@ -221,6 +224,12 @@ def plot_run(result: SimulationResult) -> Figure:
     bx.legend(fontsize=7, ncol=4)
     for i, name in enumerate(result.unit_names):
         cx.plot(result.t, result.powers[:, i] * MW, lw=1, label=name)
-    _finish(cx, "MW")
+    _finish(cx, "MW", xlabel=not socs)
     cx.legend(fontsize=7, ncol=3)
+    if socs:
+        dx = axes[3]
+        for unit in socs:
+            dx.plot(result.t, result.signal(f"SOC_{unit.name}") * 100, lw=1, label=unit.name)
+        _finish(dx, "SOC (%)")
+        dx.legend(fontsize=7, ncol=4)
     return fig
