@@ -246,3 +246,43 @@ def test_central_nmpc_leaves_ramps_to_the_plant_and_beats_droop() -> None:
     assert cs1["solver_failures"] == 0
     assert cs1["voltage_mape_pct"] < 0.8 * droop["voltage_mape_pct"]
     assert all(r["exceeded_s"] == 0.0 for r in cs1["ramp"].values())
+
+
+def test_soc_prediction_matches_the_plant() -> None:
+    """The OCP's SOC update (Radau quadrature at the collocation points) against the plant
+    (CVODES, rtol 1e-10) fed the planned inputs over the 10-interval horizon of a CS-II plan
+    with an 8 MW pulse at the third interval, on the limited grid without ramp limits (whose
+    instantaneous clip the prediction does not model).
+
+    Batteries: within 2 % of their SOC change over the horizon (measured ≤ 0.1 %).
+    Supercapacitors: the Radau model damps the SC current spike of the step interval (the
+    known ≈ 150 Hz ringing error: V_C off by ≈ 0.2 V), which costs ≈ 1e-3 of SOC in that
+    interval; allowed 2e-3 (10 kJ on SCa), and no drift after it: the error at the end of the
+    horizon is within 20 % of the one just after the step.
+    """
+    from shipgrid.simulate import IntegratorSettings, PlantIntegrator
+
+    grid = _with(paper_limits_grid(), SGa={"ramp_max": math.inf}, SGb={"ramp_max": math.inf})
+    m = GridModel(grid)
+    s = sg.NMPCSettings(solver="ipopt")
+    c = sg.NMPC(m, s, T_S, Mode.LOCAL)
+    x = m.equilibrium(18e6)
+    forecast = np.array([[18e6, 0.0]] * 2 + [[18e6, 8e6]] * 8)
+    act = c.step(0.0, x, forecast, c.start(grid, x, 0.0))
+    ocp = OCP(m, s, T_S, Mode.LOCAL)
+    w = act.memory.w
+    plan, predicted = ocp.inputs(w), ocp.states(w)
+    plant = PlantIntegrator(m, IntegratorSettings())
+    xp = [x]
+    for j in range(ocp.horizon):
+        xp.append(plant.segment(xp[-1], plan[j], forecast[j], np.zeros(2), T_S)[0][-1])
+    soc_p = np.asarray(xp)[:, m.soc_slice]
+    err = np.abs(predicted[:, m.soc_slice] - soc_p)
+    for i, unit in enumerate(m.soc_units):
+        change = abs(soc_p[-1, i] - soc_p[0, i])
+        assert change > 0
+        if unit.kind is sg.UnitKind.BATTERY:
+            assert err[:, i].max() <= 0.02 * change, unit.name
+        else:
+            assert err[:, i].max() <= 2e-3, unit.name
+            assert err[-1, i] <= 1.2 * err[3, i], unit.name

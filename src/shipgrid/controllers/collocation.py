@@ -50,6 +50,11 @@ class CondensedMaps:
     z_0: np.ndarray
     n_e: int
 
+    def points(self, x: Any, u: Any, w: Any) -> Any:
+        """Electrical states at the collocation points, one column per point."""
+        z = self.Z_x @ x + self.Z_u @ u + self.Z_w @ w + self.z_0
+        return ca.reshape(z, self.n_e, len(self.z_0) // self.n_e)
+
     def vo(self, x: Any, u: Any, w: Any) -> Any:
         """Bus voltage at the collocation points (n_points,)."""
         n = len(self.z_0)
@@ -97,6 +102,13 @@ class RadauCollocation:
             deriv = np.polyder(basis)
             c[j] = [deriv(tr) for tr in tau]
         return c
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        """Quadrature weights b_r of one element: the collocation equations
+        Σ_{j≥1} C[j, r] (X_j − X_0) = h f_r give X_d − X_0 = h Σ_r b_r f_r."""
+        m = self.coefficients[1:, 1:]
+        return np.linalg.solve(m.T, np.eye(self.degree))[-1].copy()
 
     @property
     def n_points(self) -> int:

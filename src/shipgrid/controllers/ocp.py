@@ -217,20 +217,30 @@ class OCP:
     def _interval(self, x: ca.SX, u: ca.SX, d: ca.SX, a: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Equations of the lifted variables ``a`` and the end state of one interval.
 
-        A state of charge, which does not act back on the electrical states, follows the
-        trapezoidal rule on the interval's ends in the condensed form,
-        SOC⁺ = SOC − t_s (Vo I + Vo⁺ I⁺) / (2 E_max), and Radau collocation in the full one.
+        A state of charge, which does not act back on the electrical states, follows its full
+        collocation in the ``collocation`` transcription. In the condensed one the charge
+        ∫ I dt is the Radau quadrature of the collocated current and the bus voltage is taken
+        at the interval's start::
+
+            SOC⁺ = SOC − Vo · h Σ_e Σ_r b_r I_{e,r} / E_max,
+
+        which differs from the quadrature of Vo·I by the relative change of Vo within an
+        interval (≈ 1e-3) and keeps the NLP's Hessian, and its generated code, small.
         """
         m = self.model
+        colloc = self.collocation
         if self.transcription is Transcription.COLLOCATION:
-            z = ca.reshape(a, m.nx, self.collocation.n_points)
-            return self.collocation.equations(x, u, d, z)
-        c = self.collocation.condensed
+            z = ca.reshape(a, m.nx, colloc.n_points)
+            return colloc.equations(x, u, d, z)
+        c = colloc.condensed
         x_e = x[:m.n_electrical]
         end = c.end(x_e, u, a)
         if m.soc_units:
-            rates = m.soc_rate(x_e) + m.soc_rate(end)
-            end = ca.vertcat(end, x[m.soc_slice] + 0.5 * self.t_s * rates)
+            points = c.points(x_e, u, a)
+            b = np.tile(colloc.weights, colloc.elements) * (self.t_s / colloc.elements)
+            charge = ca.mtimes(points, ca.DM(b))  # ∫ x dt over the interval, per state
+            rate = m.soc_rate(ca.vertcat(x[0], charge[1:]))  # −Vo ∫ I dt / E_max
+            end = ca.vertcat(end, x[m.soc_slice] + rate)
         # w_r · Vo_r = P, scaled by 1/V_ref so that the residual reads in amperes
         return (a * c.vo(x_e, u, a) - (d[0] + d[1])) / m.grid.V_ref, end
 
