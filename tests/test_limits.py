@@ -286,3 +286,21 @@ def test_soc_prediction_matches_the_plant() -> None:
         else:
             assert err[:, i].max() <= 2e-3, unit.name
             assert err[-1, i] <= 1.2 * err[3, i], unit.name
+
+
+def test_load_above_the_ratings_is_refused_before_the_run(tmp_path, capsys) -> None:
+    """A 100 MW load on ``paper-limits`` (ratings sum to 85.5 MW, the transferable power is
+    far higher) is refused before the run with the ratings named, by the CLI too (exit 2,
+    one line, no traceback)."""
+    from shipgrid.cli import main
+
+    sc = sg.load_scenario("paper-limits")
+    sc = replace(sc, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=100e6),)))
+    with pytest.raises(sg.VoltageCollapseError, match="sum of the units' power ratings"):
+        sg.run_scenario(sc)
+    path = tmp_path / "big.toml"
+    path.write_text(sc.to_toml())
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "85.500 MW" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1

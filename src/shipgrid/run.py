@@ -55,7 +55,9 @@ def check_feasible(scenario: Scenario) -> None:
 
     The peak total load of the profile (sheds included) must not exceed the maximum
     transferable power with every δV at its upper bound (δV = 0 under primary control):
-    (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), SPEC §1.
+    (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), SPEC §1; nor, when every unit has a power rating,
+    the sum of the ratings (supercapacitors included: a load above the generators' and
+    batteries' ratings alone may still be carried for a while).
 
     Raises
     ------
@@ -76,6 +78,14 @@ def check_feasible(scenario: Scenario) -> None:
             f"profile: the load reaches {loads[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
             f"the maximum transferable power of this grid, {p_max / 1e6:.3f} MW with "
             f"δV = {dv:g} V: the bus voltage would collapse")
+    rated = sum(u.P_max for u in scenario.grid.units)
+    over = np.flatnonzero(loads > rated)
+    if over.size:
+        k = int(over[0])
+        raise VoltageCollapseError(
+            f"profile: the load reaches {loads[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
+            f"the sum of the units' power ratings (P_max), {rated / 1e6:.3f} MW: the bus "
+            f"voltage would collapse")
 
 
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
