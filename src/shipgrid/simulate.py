@@ -70,7 +70,8 @@ class PlantIntegrator:
     with quadratures h·Σψ_k I_k² (operating cost), h·(Σ_k P_k − P_load) (net power) and
     h·P_k (the energy each unit delivers), so that one CVODES instance serves every segment
     length. The plant's right-hand side is :meth:`~shipgrid.model.GridModel.plant_rhs`,
-    with the units' limits. Instances are cached by their normalised output grid (dense output points inside the segment).
+    with the units' limits. Instances are cached by their normalised output grid (dense
+    output points inside the segment).
     """
 
     def __init__(self, model: GridModel, settings: IntegratorSettings) -> None:
