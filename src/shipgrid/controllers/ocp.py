@@ -22,7 +22,8 @@ applied to every resistive unit; localised control (CS-II) one per unit.
 The previous input is carried as a state v_j (v_0 = u₋, v_{j+1} = u_j), so that the Δu term
 is local to a stage; so is the previous current of every ramp-limited generator (local mode).
 The decision vector is ordered stage by stage, w = [x_0, v_0, u_0, a_0, s_0, x_1, …, x_N, v_N],
-and the constraints likewise (gap-closing rows of a stage first), so that structure-exploiting solvers can read the stage structure.
+and the constraints likewise (gap-closing rows of a stage first), so that structure-exploiting
+solvers can read the stage structure.
 The lifted variables a_j of interval j depend on the transcription of F:
 
 - ``condensed`` (default): the load currents at the collocation points, with the equations
