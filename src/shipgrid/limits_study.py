@@ -51,6 +51,7 @@ def limits_rows(paper: Mapping[str, Run], limited: Mapping[str, Run], grid: Grid
                     row[f"ramp_exceeded_{unit}_s"] = r["exceeded_s"]
             for unit, s in lm["soc"].items():
                 row[f"soc_min_{unit}"] = s["min"]
+                row[f"soc_max_{unit}"] = s["max"]
                 row[f"soc_outside_{unit}_s"] = s["outside_s"]
             rows.append(row)
     return rows
