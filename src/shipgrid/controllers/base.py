@@ -34,7 +34,8 @@ class StepStatus(StrEnum):
     """How a step's input was obtained."""
 
     OK = "ok"
-    """The controller's own answer (for an NMPC: a converged solve)."""
+    """The controller's own answer (for an NMPC: a converged solve, or for a real-time
+    iteration a solved QP step)."""
     FALLBACK_SHIFT = "fallback_shift"
     """The solve failed; the shifted previous plan was applied."""
     FALLBACK_DROOP = "fallback_droop"

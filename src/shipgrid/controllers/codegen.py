@@ -1,8 +1,9 @@
-"""C code generation of an NLP's functions, compiled once and cached by content hash.
+"""C code generation of CasADi functions, compiled once and cached by content hash.
 
-CasADi writes the C code of the NLP's oracle functions (objective, constraints, their
-derivatives, the Hessian of the Lagrangian); the machine's C compiler turns it into a shared
-library, which the solver then loads instead of evaluating CasADi's expression graphs. The
+CasADi writes the C code of an NLP's oracle functions (objective, constraints, their
+derivatives, the Hessian of the Lagrangian), or of any plain functions (the real-time
+iteration's condensing); the machine's C compiler turns it into a shared library, which the
+solver then loads instead of evaluating CasADi's expression graphs. The
 library is cached under ``$SHIPGRID_CACHE`` (default ``$XDG_CACHE_HOME/shipgrid`` or
 ``~/.cache/shipgrid``), outside any working tree, named by the SHA-256 of the C source, the
 compiler and its flags — so an NLP is compiled once per machine, and a changed NLP can never
@@ -55,8 +56,21 @@ def compiler() -> str | None:
     return shutil.which("gcc") or shutil.which("cc")
 
 
-def compiled_library(solver: ca.Function) -> Path:
-    """The shared library of ``solver``'s NLP functions, compiled if not yet cached.
+def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
+    """Write the C source ``name`` in the working directory: an NLP solver's oracle
+    functions, or the given plain functions (each callable by its name)."""
+    if len(functions) == 1 and functions[0].is_a("Nlpsol", True):
+        functions[0].generate_dependencies(name)
+        return
+    gen = ca.CodeGenerator(name)
+    for fn in functions:
+        gen.add(fn)
+    gen.generate()
+
+
+def compiled_library(*functions: ca.Function) -> Path:
+    """The shared library of one NLP solver's functions, or of plain ``functions``, compiled
+    if not yet cached.
 
     Raises
     ------
@@ -71,7 +85,7 @@ def compiled_library(solver: ca.Function) -> Path:
         cwd = os.getcwd()
         try:
             os.chdir(tmp)  # CasADi writes the file relative to the working directory
-            solver.generate_dependencies(src.name)
+            _write_source(functions, src.name)
         finally:
             os.chdir(cwd)
         code = src.read_bytes()

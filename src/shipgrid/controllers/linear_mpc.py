@@ -56,10 +56,7 @@ numerically and mispredicts Vo at the next sample by volts after a load step.
 
 from __future__ import annotations
 
-import os
-import sys
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
@@ -74,6 +71,7 @@ from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
 from .base import Action, FloatArray, Preview, StepStats, StepStatus, followed_model
+from .evaluation import quiet_stdout
 from .ocp import Mode, soft_rows
 
 
@@ -153,28 +151,6 @@ def discrete_linear_model(model: GridModel, x: FloatArray, u: FloatArray, d: Flo
                           t_s: float) -> AffineModel:
     """:func:`linearize_affine` at (x, u, d), then :func:`discretize` over ``t_s``."""
     return discretize(linearize_affine(model, x, u, d), t_s)
-
-
-@contextmanager
-def _quiet_stdout() -> Any:
-    """Silence C-level writes to stdout (qpOASES prints a copyright banner whenever a solver
-    instance is created, ignoring ``printLevel``)."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), fd)
-            try:
-                yield
-            finally:
-                os.dup2(saved, fd)
-    finally:
-        os.close(saved)
 
 
 @dataclass(frozen=True)
@@ -306,7 +282,7 @@ class LinearQP:
         """The conic solver, built once for the QP's sparsity."""
         sym = self._symbolic
         opts = {"print_time": False, **QP_SOLVERS[self.qp_solver]}
-        with _quiet_stdout():
+        with quiet_stdout():
             return ca.conic(f"lmpc_{self.mode.value}_{self.qp_solver}", self.qp_solver,
                             {"h": sym["h_sp"], "a": sym["a_sp"]}, opts)
 

@@ -16,15 +16,15 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
 from .base import Action, FloatArray, Preview, StepStats, StepStatus, followed_model
+from .evaluation import OCPSolver
 from .ocp import OCP, Mode
-from .solvers import build_nlpsol
+from .solvers import build_solver
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,8 @@ class NMPC:
     mode
         ``Mode.CENTRAL`` (CS-I, one δV) or ``Mode.LOCAL`` (CS-II, one δV per unit).
     solver_options
-        Extra options passed to the solver (e.g. ``{"ipopt.max_iter": 1}``).
+        Extra options passed to the solver (e.g. ``{"ipopt.max_iter": 1}``; for the ``rti``
+        paths, qpOASES options such as ``{"nWSR": 1}``).
     """
 
     model: GridModel
@@ -95,12 +96,12 @@ class NMPC:
         return OCP(self.model, self.settings, self.t_s, self.mode)
 
     @cached_property
-    def _built(self) -> tuple[ca.Function, str]:
-        return build_nlpsol(self.settings.solver, self.ocp, self.solver_options)
+    def _built(self) -> tuple[OCPSolver, str]:
+        return build_solver(self.settings.solver, self.ocp, self.solver_options)
 
     @property
-    def solver(self) -> ca.Function:
-        """The NLP solver of ``settings.solver``, built (and compiled) once."""
+    def solver(self) -> OCPSolver:
+        """The solver of ``settings.solver``, built (and compiled) once."""
         return self._built[0]
 
     @property
@@ -125,38 +126,34 @@ class NMPC:
         u0 = np.zeros(self.ocp.nu)
         load = float(np.sum(self.model.unit_powers(np.asarray(x0, float))))
         loads = np.tile([max(load, 0.0), 0.0], (self.horizon, 1))
-        lbw, ubw, lbg, ubg = self.ocp.bounds
-        self.solver(x0=self.ocp.initial_guess(x0, u0, loads), lbx=lbw, ubx=ubw, lbg=lbg,
-                    ubg=ubg, p=self.ocp.parameters(x0, u0, loads))
+        self.solver.solve(self.ocp.initial_guess(x0, u0, loads),
+                          self.ocp.parameters(x0, u0, loads))
         return NMPCMemory(u_prev=u0, plan=np.zeros((0, self.ocp.nu)))
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray,
              memory: NMPCMemory) -> Action:
-        """Solve the OCP at (t, x) and return the first input of the plan."""
+        """Solve the OCP at (t, x) (for an ``rti`` path: one SQP step from the shifted previous
+        solution) and return the first input of the plan. ``solve_time`` is the wall time of
+        the solver's whole computation."""
         ocp = self.ocp
-        lbw, ubw, lbg, ubg = ocp.bounds
         p = ocp.parameters(x, memory.u_prev, forecast)
         if memory.w is None:
-            args = {"x0": ocp.initial_guess(x, memory.u_prev, forecast)}
+            w0 = ocp.initial_guess(x, memory.u_prev, forecast)
         else:
-            args = {"x0": ocp.shift(memory.w)}
+            w0 = ocp.shift(memory.w)
         tic = time.perf_counter()
-        sol = self.solver(p=p, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, **args)
+        sol = self.solver.solve(w0, p)
         elapsed = time.perf_counter() - tic
-        st = self.solver.stats()
-        solver_status = str(st.get("return_status", ""))
-        iterations = int(st.get("iter_count", 0))
-        w = np.asarray(sol["x"]).ravel()
-        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
-        if ok:
+        solver_status, iterations = sol.status, sol.iterations
+        if sol.success:
+            w = sol.w
             # interior-point solvers may overshoot a bound by their tolerance (~1e-6 V)
             plan = np.clip(ocp.inputs(w), -self.settings.dv_max, self.settings.dv_max)
             u = plan[0]
             stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
                               iterations=iterations, solve_time=elapsed,
-                              objective=float(sol["f"]), slack=ocp.slack(w))
-            new = NMPCMemory(u_prev=u, w=w, lam_g=np.asarray(sol["lam_g"]).ravel(),
-                             lam_x=np.asarray(sol["lam_x"]).ravel(), plan=plan[1:])
+                              objective=sol.objective, slack=ocp.slack(w))
+            new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=plan[1:])
         else:
             if memory.plan.shape[0] > 0:
                 u, rest, status = memory.plan[0], memory.plan[1:], StepStatus.FALLBACK_SHIFT

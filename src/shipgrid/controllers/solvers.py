@@ -1,7 +1,11 @@
-"""The optimisation paths an NMPC can be solved with, by name, all behind ``nlpsol``.
+"""The optimisation paths an NMPC can be solved with, by name.
 
-A path is an NLP solver plugin, its options, and whether the NLP's functions are evaluated
-by CasADi's virtual machine or compiled to C (:mod:`shipgrid.controllers.codegen`).
+A path is either an NLP solver plugin behind ``nlpsol`` (solved to convergence at every
+sample) or the real-time iteration of :mod:`shipgrid.controllers.rti` (one SQP step per
+sample on a condensed QP), with its options, and whether the problem's functions are
+evaluated by CasADi's virtual machine or compiled to C (:mod:`shipgrid.controllers.codegen`).
+Every path is called through :class:`~shipgrid.controllers.evaluation.BufferedFunction`, with
+the OCP's constant bounds written once.
 """
 
 from __future__ import annotations
@@ -11,8 +15,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
+import numpy as np
 
+from .base import FloatArray
 from .codegen import CodegenError, compiled_library
+from .evaluation import BufferedFunction, OCPSolver, Solution
+from .rti import RTISolver
 
 if TYPE_CHECKING:
     from .ocp import OCP
@@ -22,17 +30,26 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class SolverPath:
-    """One way of solving the NMPC's NLP."""
+    """One way of solving the NMPC's NLP.
+
+    ``plugin`` is the ``nlpsol`` plugin, or ``"rti"`` for the real-time iteration (whose QP
+    solver is qpOASES).
+    """
 
     plugin: str
     codegen: bool
     description: str
 
     def options(self, ocp: OCP) -> dict[str, Any]:
-        """The plugin's options for ``ocp``."""
+        """The plugin's options for ``ocp`` (for ``rti``: those of its qpOASES QP)."""
         if self.plugin == "ipopt":
             return {"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                     "ipopt.max_iter": 200}
+        if self.plugin == "rti":
+            # dense: the condensed QP has no sparsity worth exploiting; semidefinite: the L1
+            # slacks carry no curvature; error_on_fail: a failed QP fails the step
+            return {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
+                    "error_on_fail": True}
         # fatrop reads the stage structure from the gap-closing rows; mu_init = 1e-4 suits
         # the warm-started closed loop (the barrier need not start far from the optimum).
         return {"structure_detection": "auto", "equality": [bool(v) for v in ocp.gap_mask],
@@ -48,13 +65,47 @@ SOLVER_PATHS: dict[str, SolverPath] = {
                          "structure by a Riccati recursion, exact Hessian)"),
     "fatrop-codegen": SolverPath("fatrop", True, "fatrop with the NLP's functions compiled "
                                  "to C"),
+    "rti": SolverPath("rti", False, "real-time iteration: one Gauss–Newton SQP step per "
+                      "sample on the condensed, scaled QP (qpOASES), condensing in CasADi's "
+                      "virtual machine; not converged at every sample"),
+    "rti-codegen": SolverPath("rti", True, "real-time iteration with the condensing "
+                              "compiled to C"),
 }
 SOLVERS: dict[str, str] = {name: p.description for name, p in SOLVER_PATHS.items()}
 
 
+class NLPSolver:
+    """An ``nlpsol`` solved to convergence, with the OCP's bounds written once.
+
+    Parameters
+    ----------
+    function
+        The ``nlpsol``.
+    ocp
+        The problem whose bounds it is called with.
+    """
+
+    def __init__(self, function: ca.Function, ocp: OCP) -> None:
+        lbw, ubw, lbg, ubg = ocp.bounds
+        self._call = BufferedFunction(function, {"lbx": lbw, "ubx": ubw, "lbg": lbg,
+                                                 "ubg": ubg})
+
+    def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
+        """Solve from ``w0`` to the solver's tolerance."""
+        self._call(x0=w0, p=p)
+        st = self._call.stats()
+        out = self._call.outputs
+        w = out["x"].copy()
+        return Solution(w=w, objective=float(out["f"][0]),
+                        success=bool(st.get("success", False)) and bool(np.all(np.isfinite(w))),
+                        status=str(st.get("return_status", "")),
+                        iterations=int(st.get("iter_count", 0)), lam_g=out["lam_g"].copy(),
+                        lam_x=out["lam_x"].copy())
+
+
 def build_nlpsol(name: str, ocp: OCP, options: dict[str, Any] | None = None
                  ) -> tuple[ca.Function, str]:
-    """The NLP solver ``name`` for ``ocp`` and the path actually used.
+    """The NLP solver of the ``nlpsol`` path ``name`` for ``ocp`` and the path actually used.
 
     ``options`` override the path's defaults. A codegen path whose compilation fails (no
     compiler) falls back to the same solver without compiled functions, logs why, and
@@ -72,3 +123,16 @@ def build_nlpsol(name: str, ocp: OCP, options: dict[str, Any] | None = None
         log.warning("%s: %s; using %s without compiled functions", name, err, path.plugin)
         return plain, path.plugin
     return ca.nlpsol(fname, path.plugin, str(lib), opts), name
+
+
+def build_solver(name: str, ocp: OCP, options: dict[str, Any] | None = None
+                 ) -> tuple[OCPSolver, str]:
+    """The solver of path ``name`` for ``ocp`` and the path actually used (a codegen path
+    without a compiler reports the path without ``-codegen``); ``options`` override the
+    path's defaults (for ``rti``: qpOASES options)."""
+    path = SOLVER_PATHS[name]
+    if path.plugin == "rti":
+        rti = RTISolver(ocp, {**path.options(ocp), **(options or {})}, path.codegen)
+        return rti, name if rti.compiled or not path.codegen else name.removesuffix("-codegen")
+    nlp, used = build_nlpsol(name, ocp, options)
+    return NLPSolver(nlp, ocp), used

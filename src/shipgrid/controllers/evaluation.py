@@ -1,0 +1,130 @@
+"""Calling CasADi functions from the control loop without per-call conversions, and what one
+solve of the OCP returns.
+
+A CasADi function called from Python with NumPy arguments converts every argument to a
+``DM`` and every result back (≈ 15 µs per argument on the development machine: more than the
+whole condensed QP of a real-time iteration). :class:`BufferedFunction` evaluates through
+``Function.buffer()`` instead: the inputs and outputs are NumPy arrays allocated once, that
+CasADi reads and writes in place.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import casadi as ca
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .base import FloatArray
+
+
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence C-level writes to stdout (qpOASES prints a copyright banner whenever a solver
+    instance is created, ignoring ``printLevel``)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            try:
+                yield
+            finally:
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
+class BufferedFunction:
+    """A CasADi function evaluated in place on NumPy buffers.
+
+    Parameters
+    ----------
+    function
+        The function; every input and output is read and written as its nonzeros (dense
+        vectors for the solvers and functions of this package).
+    constants
+        Inputs that never change (e.g. a problem's bounds), written once.
+
+    Notes
+    -----
+    The outputs are views of buffers that the next call overwrites: copy what must be kept.
+    """
+
+    def __init__(self, function: ca.Function, constants: dict[str, ArrayLike] | None = None
+                 ) -> None:
+        self.function = function
+        self._buffer, self._trigger = function.buffer()
+        self.inputs = {name: np.zeros(function.nnz_in(i))
+                       for i, name in enumerate(function.name_in())}
+        self.outputs = {name: np.zeros(function.nnz_out(i))
+                        for i, name in enumerate(function.name_out())}
+        for i, name in enumerate(function.name_in()):
+            self._buffer.set_arg(i, memoryview(self.inputs[name]))
+        for i, name in enumerate(function.name_out()):
+            self._buffer.set_res(i, memoryview(self.outputs[name]))
+        for name, value in (constants or {}).items():
+            self.inputs[name][:] = np.asarray(value, float).reshape(-1)
+
+    def __call__(self, **inputs: ArrayLike) -> bool:
+        """Write ``inputs`` (the others keep their last value), evaluate; True on success
+        (CasADi's return code 0: a solver flagged ``error_on_fail`` returns non-zero when it
+        fails)."""
+        for name, value in inputs.items():
+            self.inputs[name][:] = value
+        self._trigger()
+        return self._buffer.ret() == 0
+
+    def stats(self) -> dict[str, Any]:
+        """The function's statistics of the last evaluation (a solver's return status,
+        iterations...)."""
+        return dict(self._buffer.stats())
+
+
+@dataclass(frozen=True)
+class Solution:
+    """One solve of the OCP.
+
+    Attributes
+    ----------
+    w
+        The primal solution (a copy, safe to keep).
+    objective
+        The NLP's cost at ``w``.
+    success
+        Whether the solver reports success (for a real-time iteration: the QP was solved).
+    status
+        The solver's own return status.
+    iterations
+        Solver iterations (SQP steps for a real-time iteration).
+    lam_g, lam_x
+        Multipliers of the constraints and bounds, when the solver gives them.
+    """
+
+    w: FloatArray
+    objective: float
+    success: bool
+    status: str
+    iterations: int
+    lam_g: FloatArray | None = None
+    lam_x: FloatArray | None = None
+
+
+class OCPSolver(Protocol):
+    """What the NMPC needs of a solver: the OCP's solution from a guess and parameters (the
+    bounds are the OCP's, held by the solver)."""
+
+    def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
+        """Solve from the initial guess ``w0`` with parameters ``p``."""
+        ...
