@@ -79,11 +79,19 @@ class BufferedFunction:
 
     def __call__(self, **inputs: ArrayLike) -> bool:
         """Write ``inputs`` (the others keep their last value), evaluate; True on success
-        (CasADi's return code 0: a solver flagged ``error_on_fail`` returns non-zero when it
-        fails)."""
+        (CasADi's return code 0; a QP solver that fails returns non-zero, and so does a
+        function that calls it)."""
         for name, value in inputs.items():
             self.inputs[name][:] = value
-        self._trigger()
+        try:
+            self._trigger()
+        except SystemError as err:
+            # an exception raised by Python code that CasADi calls back during the
+            # evaluation (a signal handler's KeyboardInterrupt when IPOPT checks for
+            # interrupts) reaches us wrapped in a SystemError: raise the original
+            if err.__cause__ is None:
+                raise
+            raise err.__cause__ from None
         return self._buffer.ret() == 0
 
     def stats(self) -> dict[str, Any]:

@@ -185,8 +185,8 @@ class RTISolver:
     ocp
         The problem.
     qp_options
-        Options of the qpOASES ``conic`` (``error_on_fail`` must stay True: a failed QP is
-        how a failed step is detected).
+        Options of the qpOASES ``conic``; ``error_on_fail`` must stay False: a failed QP then
+        gives a non-zero return code, which fails the step.
     codegen
         Compile the condensing and objective functions to C (falls back to CasADi's virtual
         machine without a compiler; :attr:`compiled` says which).

@@ -47,9 +47,9 @@ class SolverPath:
                     "ipopt.max_iter": 200}
         if self.plugin == "rti":
             # dense: the condensed QP has no sparsity worth exploiting; semidefinite: the L1
-            # slacks carry no curvature; error_on_fail: a failed QP fails the step
+            # slacks carry no curvature; a failed QP returns a non-zero code, not an error
             return {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
-                    "error_on_fail": True}
+                    "error_on_fail": False}
         # fatrop reads the stage structure from the gap-closing rows; mu_init = 1e-4 suits
         # the warm-started closed loop (the barrier need not start far from the optimum).
         return {"structure_detection": "auto", "equality": [bool(v) for v in ocp.gap_mask],

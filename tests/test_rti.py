@@ -1,0 +1,179 @@
+"""The real-time iteration (solver paths ``rti`` and ``rti-codegen``) against IPOPT on the same
+NLP: one step is the SQP step of the full QP, the iterated step reaches the NLP's optimum, one
+step per sample tracks the converged closed loop; failures take the NMPC's fallbacks."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import PAPER_PLANT
+
+import shipgrid as sg
+from shipgrid.controllers.base import StepStatus
+from shipgrid.controllers.ocp import Mode
+
+T_S = 0.05
+GRID = sg.paper_grid()
+MODEL = sg.GridModel(GRID)
+UNRATED = replace(GRID, units=tuple(replace(u, I_max=float("inf")) for u in GRID.units))
+# IPOPT driven to the exact optimum: by default it relaxes every bound by 1e-8 (the 2N slacks
+# at weight 1e5 then lower the cost by ≈ 0.02) and stops at tol = 1e-8, which leaves the last
+# input, pinned only by R‖Δu‖², loose by ~0.05 V
+EXACT_IPOPT = {"ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0, "ipopt.mu_target": 0.0}
+
+
+def fixed_state_problem(mode: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """18 MW steady state under droop (the hand-written SPEC equilibrium of conftest), an
+    8 MW pulse from the fourth interval on."""
+    loads = np.tile([18e6, 8e6], (10, 1))
+    loads[:3, 1] = 0.0
+    return PAPER_PLANT.equilibrium(18e6), np.zeros(1 if mode is Mode.CENTRAL else 4), loads
+
+
+def ipopt_optimum(model: sg.GridModel, mode: Mode, x, u_prev, loads) -> tuple[np.ndarray, float]:
+    c = sg.NMPC(model, sg.NMPCSettings(solver="ipopt"), T_S, mode, EXACT_IPOPT)
+    act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
+    assert act.stats.status is StepStatus.OK
+    return act.memory.w, act.stats.objective
+
+
+@pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
+def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode) -> None:
+    """From the cold start, the RTI's step (condensed, scaled, qpOASES, expanded) equals the
+    step of the uncondensed SQP QP ``min ½ΔwᵀHΔw + ∇fᵀΔw, lbg ≤ g + JΔw ≤ ubg,
+    lbw ≤ w̄ + Δw ≤ ubw`` built here from the NLP by CasADi's derivatives and solved by
+    IPOPT (exact settings): within 1e-6 V/A in every variable up to u_{N−1}, against steps of
+    ~1000 V/A; the last interval (u_{N−1}, its load currents, x_N, v_N) within 1e-2: u_{N−1}
+    sits on its bound with a near-zero multiplier (it is pinned only by R‖Δu‖²), where an
+    interior point converges slowly (IPOPT stops 7e-4 V inside the bound in CS-II)."""
+    x, u_prev, loads = fixed_state_problem(mode)
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti"), T_S, mode)
+    ocp = c.ocp
+    p, w_bar = ocp.parameters(x, u_prev, loads), ocp.initial_guess(x, u_prev, loads)
+    nlp = ocp.nlp
+    data = ca.Function("d", [nlp["x"], nlp["p"]],
+                       [*ca.hessian(nlp["f"], nlp["x"]), nlp["g"], ca.jacobian(nlp["g"], nlp["x"])])
+    hess, grad, g, jac = (np.asarray(ca.densify(v)) for v in data(w_bar, p))
+    dw = ca.SX.sym("dw", ocp.n_w)
+    qp = {"x": dw, "f": 0.5 * ca.bilin(ca.DM(hess), dw, dw) + ca.dot(ca.DM(grad), dw),
+          "g": ca.DM(g) + ca.mtimes(ca.DM(jac), dw)}
+    lbw, ubw, lbg, ubg = ocp.bounds
+    ref = ca.nlpsol("qp", "ipopt", qp, {"print_time": False, "ipopt.print_level": 0,
+                                        "ipopt.sb": "yes", **EXACT_IPOPT})
+    sol = ref(x0=0, lbx=lbw - w_bar, ubx=ubw - w_bar, lbg=lbg.ravel(), ubg=ubg.ravel())
+    assert ref.stats()["success"]
+    step = c.solver.solve(w_bar, p)
+    assert step.success and step.iterations == 1
+    expected = np.asarray(sol["x"]).ravel()
+    assert np.abs(expected).max() > 100.0  # a real step, not a fixed point
+    last = ocp.u_index(ocp.horizon - 1).start
+    np.testing.assert_allclose((step.w - w_bar)[:last], expected[:last], atol=1e-6)
+    np.testing.assert_allclose((step.w - w_bar)[last:], expected[last:], atol=1e-2)
+
+
+@pytest.mark.parametrize("mode,grid", [(Mode.CENTRAL, GRID), (Mode.LOCAL, GRID),
+                                       (Mode.CENTRAL, UNRATED)], ids=["cs1", "cs2", "unrated"])
+def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid) -> None:
+    """At fixed data, the RTI step repeated from the cold start converges (full Gauss–Newton
+    steps: ≥ 100 V first, < 1e-8 after eight) to IPOPT's optimum of the same NLP: inputs
+    within 1e-6 V but the last within 1e-3 V (u_{N−1} is pinned only by R‖Δu‖², curvature
+    2R = 0.002 V⁻², so IPOPT's own stopping error shows there first), the states x_0..x_{N−1}
+    within 1e-4 V/A, the cost within 1e-9 relative. ``unrated``: a grid without current
+    ratings, whose OCP has other row counts — the condensing reads them from the OCP."""
+    model = sg.GridModel(grid)
+    x, u_prev, loads = fixed_state_problem(mode)
+    w_ref, f_ref = ipopt_optimum(model, mode, x, u_prev, loads)
+    c = sg.NMPC(model, sg.NMPCSettings(solver="rti"), T_S, mode)
+    ocp = c.ocp
+    p, w = ocp.parameters(x, u_prev, loads), ocp.initial_guess(x, u_prev, loads)
+    steps = []
+    for _ in range(8):
+        sol = c.solver.solve(w, p)
+        assert sol.success
+        steps.append(np.abs(sol.w - w).max())
+        w = sol.w
+    assert steps[0] > 100.0 and steps[-1] < 1e-8
+    u, u_ref = ocp.inputs(w), ocp.inputs(w_ref)
+    np.testing.assert_allclose(u[:-1], u_ref[:-1], atol=1e-6)
+    np.testing.assert_allclose(u[-1], u_ref[-1], atol=1e-3)
+    np.testing.assert_allclose(ocp.states(w)[:-1], ocp.states(w_ref)[:-1], atol=1e-4)
+    assert sol.objective == pytest.approx(f_ref, rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def paper_loops() -> dict[tuple[Mode, str], sg.SimulationResult]:
+    """The paper scenario (20 s, 400 samples) under IPOPT and under the RTI, CS-I and CS-II."""
+    profile = sg.paper_profile()
+    out = {}
+    for mode in Mode:
+        for path in ("ipopt", "rti-codegen"):
+            c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path), T_S, mode)
+            out[mode, path] = sg.simulate(GRID, c, profile, t_final=20.0, t_s=T_S)
+    return out
+
+
+@pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
+def test_rti_closed_loop_tracks_the_converged_one(paper_loops, mode: Mode) -> None:
+    """One SQP step per sample from the shifted previous solution against IPOPT converged at
+    every sample, on the paper scenario: every step is a solved QP (one iteration); the
+    applied inputs agree within 0.05 V at every sample (measured: 6e-4 V CS-I, 5e-3 V CS-II;
+    the load steps of the profile move the optimum by up to 150 V, which a first-order step
+    follows up to second-order terms of the load equations), and the voltage MAPE and the
+    operating cost within 0.1 % (the bench's acceptance for a fast path is 1 %)."""
+    ref, rti = paper_loops[mode, "ipopt"], paper_loops[mode, "rti-codegen"]
+    assert rti.complete
+    assert all(s.status is StepStatus.OK and s.iterations == 1 for s in rti.stats)
+    assert np.abs(rti.u - ref.u).max() <= 0.05
+    bps = sg.paper_profile().breakpoints(0.0, 20.0)
+    m_ref, m_rti = sg.compute_metrics(ref, bps), sg.compute_metrics(rti, bps)
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert m_rti[key] == pytest.approx(m_ref[key], rel=1e-3), key
+
+
+def test_failed_qp_takes_the_fallbacks() -> None:
+    """A QP allowed one working-set change fails: with a plan in memory the shifted plan is
+    applied (fallback_shift), without one δV = 0 (fallback_droop); a run with it completes
+    and counts every failed step (near equilibrium some QPs need no more than one change)."""
+    x, u_prev, loads = fixed_state_problem(Mode.CENTRAL)
+    s = sg.NMPCSettings(solver="rti")
+    good = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
+    bad = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, {"nWSR": 1})
+    ok = good.step(0.0, x, loads, good.start(GRID, x, 0.0))
+    assert ok.stats.status is StepStatus.OK
+    act = bad.step(T_S, x, loads, ok.memory)
+    assert act.stats.status is StepStatus.FALLBACK_SHIFT
+    assert act.stats.solver_status == "qp_failed"
+    np.testing.assert_allclose(act.u, ok.memory.plan[0, 0])
+    act0 = bad.step(0.0, x, loads, bad.start(GRID, x, 0.0))
+    assert act0.stats.status is StepStatus.FALLBACK_DROOP
+    np.testing.assert_array_equal(act0.u, 0.0)
+    r = sg.simulate(GRID, bad, sg.paper_profile(), t_final=1.0, t_s=T_S)
+    assert r.complete
+    counts = r.status_counts()
+    assert counts["fallback_droop"] + counts["fallback_shift"] > 0
+    assert sg.compute_metrics(r, ())["solver_failures"] == 20 - counts["ok"]
+
+
+def test_rti_codegen_is_cached_and_falls_back(tmp_path, monkeypatch) -> None:
+    """``rti-codegen`` compiles its condensing into the cache once (a second controller of
+    the same OCP reuses the library); without a compiler it reports ``rti`` and still
+    solves."""
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    s = sg.NMPCSettings(solver="rti-codegen", horizon=3)
+    first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
+    assert first.solver_path == "rti-codegen"
+    libs = list(tmp_path.rglob("*.so"))
+    assert len(libs) == 1
+    mtime = libs[0].stat().st_mtime_ns
+    assert sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL).solver_path == "rti-codegen"
+    assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
+    monkeypatch.setenv("CC", "no-such-compiler")
+    c = sg.NMPC(MODEL, replace(s, horizon=4), T_S, Mode.CENTRAL)
+    assert c.solver_path == "rti"
+    x = PAPER_PLANT.equilibrium(18e6)
+    act = c.step(0.0, x, np.tile([18e6, 0.0], (4, 1)), c.start(GRID, x, 0.0))
+    assert act.stats.status is StepStatus.OK
+    assert list(tmp_path.rglob("*.so")) == libs
