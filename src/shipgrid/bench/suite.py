@@ -31,6 +31,8 @@ from ..simulate import simulate
 
 T_S = 0.05
 MODES = {"cs1": Mode.CENTRAL, "cs2": Mode.LOCAL}
+RTI_PATHS = ("rti-codegen", "rti")
+"""The real-time iteration paths, fastest first (the goal is judged on the first run)."""
 
 Progress = Callable[[str], None]
 
@@ -74,8 +76,8 @@ def bench_solvers(paths: Sequence[str], with_dompc: bool, progress: Progress) ->
         for path in paths:
             progress(f"solvers: {case} {path}")
             c, build = _nmpc(grid, NMPCSettings(solver=path), mode)
-            rows.append({"case": case, "solver": c.solver_path, "build_s": build,
-                         **closed_loop(c, grid, profile)})
+            rows.append({"case": case, "solver": c.solver_path, "requested": path,
+                         "build_s": build, **closed_loop(c, grid, profile)})
         if with_dompc:
             from .dompc import DoMPCController
 
@@ -177,8 +179,10 @@ def markdown(res: dict[str, Any]) -> str:
                 "cost | ΔMAPE vs IPOPT % | Δcost vs IPOPT % | speed-up vs do-mpc CS-I | "
                 "build s |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in res["solvers"]:
+            asked = r.get("requested", r["solver"])
+            name = r["solver"] if asked == r["solver"] else f"{r['solver']} (for {asked})"
             out.append(
-                f"| {r['case']} | {r['solver']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
+                f"| {r['case']} | {name} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
                 f"{r['max_ms']:.3f} | {r['iterations_mean']:.1f} | {r['failures']} | "
                 f"{r['voltage_mape_pct']:.5f} | {r['operating_cost']:.6g} | "
                 f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
@@ -235,7 +239,13 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if c1 and c2:
         worst = max(c1["max_ms"], c2["max_ms"])
         out.append(("worst step ≤ 10 ms, CS-I and CS-II", f"{worst:.2f} ms", worst <= 10.0))
-    out.append(("real-time iteration: median ≤ 0.2 ms", "no RTI path yet", None))
+    rti = next((r for name in RTI_PATHS for r in rows
+                if r["case"] == "cs1" and r["solver"] == name), None)
+    if rti:
+        out.append(("real-time iteration: median ≤ 0.2 ms per step (CS-I)",
+                    f"{rti['median_ms']:.3f} ms ({rti['solver']})", rti["median_ms"] <= 0.2))
+    else:
+        out.append(("real-time iteration: median ≤ 0.2 ms per step (CS-I)", "not run", None))
     hz = res.get("horizon")
     if hz and hz[-1]["horizon"] >= 80:
         ratio = hz[-1]["median_ms"] / hz[0]["median_ms"]
