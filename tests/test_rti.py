@@ -1,6 +1,7 @@
-"""The real-time iteration (solver paths ``rti`` and ``rti-codegen``) against IPOPT on the same
-NLP: one step is the SQP step of the full QP, the iterated step reaches the NLP's optimum, one
-step per sample tracks the converged closed loop; failures take the NMPC's fallbacks."""
+"""The real-time iteration (solver paths ``rti``, ``rti-codegen``) and the converged SQP
+(``sqp``, ``sqp-codegen``) against IPOPT on the same NLP: one step is the SQP step of the full
+QP, the iterated step reaches the NLP's optimum, one step per sample tracks the converged
+closed loop and the SQP is that closed loop; failures take the NMPC's fallbacks."""
 
 from __future__ import annotations
 
@@ -101,18 +102,41 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid) -> No
     np.testing.assert_allclose(u[-1], u_ref[-1], atol=1e-3)
     np.testing.assert_allclose(ocp.states(w)[:-1], ocp.states(w_ref)[:-1], atol=1e-4)
     assert sol.objective == pytest.approx(f_ref, rel=1e-9)
+    # the sqp path runs the same iteration to its own test (‖Δw‖∞ ≤ 1e-6)
+    sqp = sg.NMPC(model, sg.NMPCSettings(solver="sqp"), T_S, mode).solver
+    conv = sqp.solve(ocp.initial_guess(x, u_prev, loads), p)
+    assert conv.success and conv.status == "converged" and conv.iterations <= 8
+    np.testing.assert_allclose(conv.w, w, atol=1e-5)
+
+
+# the CS-II condensing takes ~30 s to compile once: the tests run it in the virtual machine
+PATHS = {(Mode.CENTRAL, "rti"): "rti-codegen", (Mode.LOCAL, "rti"): "rti",
+         (Mode.CENTRAL, "sqp"): "sqp-codegen", (Mode.LOCAL, "sqp"): "sqp"}
 
 
 @pytest.fixture(scope="module")
 def paper_loops() -> dict[tuple[Mode, str], sg.SimulationResult]:
-    """The paper scenario (20 s, 400 samples) under IPOPT and under the RTI, CS-I and CS-II."""
+    """The paper scenario (20 s, 400 samples) under IPOPT, the RTI and the converged SQP,
+    CS-I and CS-II."""
     profile = sg.paper_profile()
     out = {}
     for mode in Mode:
-        for path in ("ipopt", "rti-codegen"):
+        for kind, path in (("ipopt", "ipopt"), ("rti", PATHS[mode, "rti"]),
+                           ("sqp", PATHS[mode, "sqp"])):
             c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path), T_S, mode)
-            out[mode, path] = sg.simulate(GRID, c, profile, t_final=20.0, t_s=T_S)
+            out[mode, kind] = sg.simulate(GRID, c, profile, t_final=20.0, t_s=T_S)
     return out
+
+
+def _tracks(paper_loops, mode: Mode, kind: str, du: float, rel: float) -> None:
+    ref, run = paper_loops[mode, "ipopt"], paper_loops[mode, kind]
+    assert run.complete
+    assert all(s.status is StepStatus.OK for s in run.stats)
+    assert np.abs(run.u - ref.u).max() <= du
+    bps = sg.paper_profile().breakpoints(0.0, 20.0)
+    m_ref, m_run = sg.compute_metrics(ref, bps), sg.compute_metrics(run, bps)
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert m_run[key] == pytest.approx(m_ref[key], rel=rel), key
 
 
 @pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
@@ -123,14 +147,20 @@ def test_rti_closed_loop_tracks_the_converged_one(paper_loops, mode: Mode) -> No
     the load steps of the profile move the optimum by up to 150 V, which a first-order step
     follows up to second-order terms of the load equations), and the voltage MAPE and the
     operating cost within 0.1 % (the bench's acceptance for a fast path is 1 %)."""
-    ref, rti = paper_loops[mode, "ipopt"], paper_loops[mode, "rti-codegen"]
-    assert rti.complete
-    assert all(s.status is StepStatus.OK and s.iterations == 1 for s in rti.stats)
-    assert np.abs(rti.u - ref.u).max() <= 0.05
-    bps = sg.paper_profile().breakpoints(0.0, 20.0)
-    m_ref, m_rti = sg.compute_metrics(ref, bps), sg.compute_metrics(rti, bps)
-    for key in ("voltage_mape_pct", "operating_cost"):
-        assert m_rti[key] == pytest.approx(m_ref[key], rel=1e-3), key
+    _tracks(paper_loops, mode, "rti", du=0.05, rel=1e-3)
+    assert all(s.iterations == 1 for s in paper_loops[mode, "rti"].stats)
+
+
+@pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
+def test_sqp_closed_loop_is_the_converged_one(paper_loops, mode: Mode) -> None:
+    """The SQP iterated to ‖Δw‖∞ ≤ 1e-6 at every sample against IPOPT: every sample converges
+    (in at most 10 steps), the applied inputs agree within 5e-3 V — IPOPT's own stopping error
+    at tol = 1e-8 (it is 6e-4 V from the RTI's exact QP steps in CS-I) — and MAPE and cost
+    within 1e-4 relative (IPOPT's MAPE is 1.1e-5 above fatrop's and the SQP's in CS-I, the
+    −0.0011 % of the bench)."""
+    _tracks(paper_loops, mode, "sqp", du=5e-3, rel=1e-4)
+    run = paper_loops[mode, "sqp"]
+    assert all(s.solver_status == "converged" and s.iterations <= 10 for s in run.stats)
 
 
 def test_failed_qp_takes_the_fallbacks() -> None:

@@ -122,9 +122,12 @@ class NMPCSettings:
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
         Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`):
-        ``"fatrop-codegen"`` (default: the fastest converged path in ``shipgrid bench``; it
-        falls back to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"`` or
-        ``"ipopt"`` (the reference).
+        ``"fatrop-codegen"`` (default; it falls back to ``"fatrop"`` without a C compiler),
+        ``"fatrop"``, ``"ipopt-codegen"``, ``"ipopt"`` (the reference), ``"sqp-codegen"`` /
+        ``"sqp"`` (Gauss–Newton SQP on the condensed QP, converged at every sample: the
+        fastest converged path in ``shipgrid bench``; the CS-II condensing takes ~30 s to
+        compile once) or ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the
+        real-time iteration, not converged).
     transcription
         ``"condensed"`` (collocation states eliminated, load currents lifted) or
         ``"collocation"`` (every collocation state lifted); the same discretisation.

@@ -31,8 +31,9 @@ from ..simulate import simulate
 
 T_S = 0.05
 MODES = {"cs1": Mode.CENTRAL, "cs2": Mode.LOCAL}
-RTI_PATHS = ("rti-codegen", "rti")
-"""The real-time iteration paths, fastest first (the goal is judged on the first run)."""
+RTI_PATHS = tuple(sorted((n for n, p in SOLVER_PATHS.items() if p.plugin == "rti"),
+                         key=lambda n: not SOLVER_PATHS[n].codegen))
+"""The real-time iteration paths, compiled first (the goal is judged on the first run)."""
 
 Progress = Callable[[str], None]
 
@@ -218,27 +219,40 @@ def markdown(res: dict[str, Any]) -> str:
 
 def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     """The performance goals of the project's issue, each with the measured value and
-    whether it is met (None when its part was not run)."""
+    whether it is met (None when its part was not run). The converged goals are judged on
+    the fastest converged path of the run (every path but the real-time iteration), named
+    beside its number; the default path's CS-I time is shown as well when it is another."""
     rows = res.get("solvers", [])
     default = res["default_solver"]
 
     def row(case: str, solver: str) -> dict | None:
         return next((r for r in rows if r["case"] == case and r["solver"] == solver), None)
 
+    def fastest_converged(case: str) -> dict | None:
+        conv = [r for r in rows if r["case"] == case and r["solver"] in SOLVER_PATHS
+                and SOLVER_PATHS[r["solver"]].plugin != "rti"]
+        return min(conv, key=lambda r: r["median_ms"], default=None)
+
     out: list[tuple[str, str, bool | None]] = []
-    c1, c2, d1 = row("cs1", default), row("cs2", default), row("cs1", "do-mpc")
+    c1, c2, d1 = fastest_converged("cs1"), fastest_converged("cs2"), row("cs1", "do-mpc")
     if c1:
-        out.append(("CS-I converged: median ≤ 1 ms per step", f"{c1['median_ms']:.3f} ms",
-                    c1["median_ms"] <= 1.0))
+        out.append(("CS-I converged: median ≤ 1 ms per step",
+                    f"{c1['median_ms']:.3f} ms ({c1['solver']})", c1["median_ms"] <= 1.0))
     if c1 and d1:
         sp = d1["median_ms"] / c1["median_ms"]
-        out.append(("CS-I ≥ 20× faster than do-mpc (same run)", f"{sp:.1f}×", sp >= 20.0))
+        out.append(("CS-I ≥ 20× faster than do-mpc (same run)", f"{sp:.1f}× ({c1['solver']})",
+                    sp >= 20.0))
     if c2 and d1:
         sp = d1["median_ms"] / c2["median_ms"]
-        out.append(("CS-II ≥ 10× faster than do-mpc's CS-I", f"{sp:.1f}×", sp >= 10.0))
+        out.append(("CS-II ≥ 10× faster than do-mpc's CS-I", f"{sp:.1f}× ({c2['solver']})",
+                    sp >= 10.0))
     if c1 and c2:
         worst = max(c1["max_ms"], c2["max_ms"])
         out.append(("worst step ≤ 10 ms, CS-I and CS-II", f"{worst:.2f} ms", worst <= 10.0))
+    c1_default = row("cs1", default)
+    if c1_default and c1 is not c1_default:
+        out.append((f"(default path {default}) CS-I converged: median ≤ 1 ms per step",
+                    f"{c1_default['median_ms']:.3f} ms", c1_default["median_ms"] <= 1.0))
     rti = next((r for name in RTI_PATHS for r in rows
                 if r["case"] == "cs1" and r["solver"] == name), None)
     if rti:

@@ -1,8 +1,7 @@
-"""Real-time iteration (RTI): one Gauss–Newton SQP step on the condensed QP per sample.
+"""Real-time iteration (RTI) and its converged form: Gauss–Newton SQP on the condensed QP.
 
 The NLP of :class:`~shipgrid.controllers.ocp.OCP`, ``min f(w; p) s.t. g(w; p) ∈ [lbg, ubg],
-w ∈ [lbw, ubw]``, is linearised at the warm start w̄ (the shifted previous solution) into the
-QP of one SQP step::
+w ∈ [lbw, ubw]``, is linearised at the iterate w̄ into the QP of one SQP step::
 
     min_Δw  ½ Δwᵀ H Δw + ∇f(w̄)ᵀ Δw
     s.t.    g_E(w̄) + J_E Δw = 0                          (equality rows of g)
@@ -11,26 +10,37 @@ QP of one SQP step::
 
 with J = ∂g/∂w at w̄ and the Gauss–Newton Hessian H = ∇²_w f (the cost is quadratic in w,
 so H is its exact Hessian; the curvature of the constraints, i.e. of the load equations
-w_r · Vo_r = P, is left out). The new iterate is w⁺ = w̄ + Δw*: one step per sample, no line
-search (Diehl's real-time iteration). A fixed point Δw* = 0 is a KKT point of the NLP, so
-iterating the step at fixed data converges to the NLP's optimum.
+w_r · Vo_r = P, is left out). The new iterate is w⁺ = w̄ + Δw* (full step, no line search).
+The real-time iteration (Diehl) takes one step per sample from the shifted previous solution;
+the SQP repeats it until ‖Δw‖∞ ≤ tol. A fixed point Δw* = 0 is a KKT point of the NLP, so
+the SQP converges to the NLP's optimum.
 
-**Condensing.** The variables split into the dependent ones y — the states x_j, the carried
-inputs v_j and the lifted variables a_j, which the equality rows determine — and the free ones
-q (inputs u_j and slacks s_j). ``J_E = [J_y, J_q]`` has J_y square and, after the row and
-column permutation of its block triangular form, block lower triangular (the stages follow
-each other; the diagonal blocks are 1 × 1 for the gap rows and n_z × n_z for the load
-equations of an interval), so one block forward substitution gives::
+**Condensing.** The variables split into the stage variables s (states x_j, carried inputs
+v_j), the lifted variables l (a_j) and the free variables q (inputs u_j, slacks s_j). The
+equality rows that involve l and are not gap-closing rows (the load equations of each
+interval) determine l; the others (gap-closing and initial-value rows) determine s. The
+lifted variables are eliminated first, interval by interval (J_ll is block diagonal)::
 
-    Δy = a + M Δq,   a = −J_y⁻¹ g_E,   M = −J_y⁻¹ J_q,   i.e.   Δw = z₀ + Z Δq.
+    Δl = a_l + L_s Δs + L_q Δq,   [a_l, L_s, L_q] = −J_ll⁻¹ [g_l, J_ls, J_lq],
 
-The condensed QP in Δq is dense and small (N n_u + N n_s variables)::
+which leaves the stage recursion (block lower bidiagonal with identity diagonal blocks: the
+linearised x_{j+1} = A_j x_j + B_j u_j)::
+
+    Ĵ_ss Δs = −ĝ_s − Ĵ_sq Δq,   Ĵ_ss = J_ss + J_sl L_s,  ĝ_s = g_s + J_sl a_l,
+                                Ĵ_sq = J_sq + J_sl L_q,
+
+solved by block forward substitution on its block triangular form: Δs = a_s + M_s Δq. With
+Δw = z₀ + Z Δq (rows of Z: M_s for s, L_s M_s + L_q for l, I for q) the condensed QP in Δq is
+dense and small (N n_u + N n_s variables)::
 
     min  ½ Δqᵀ (Zᵀ H Z) Δq + (Zᵀ (∇f + H z₀))ᵀ Δq
     s.t. lbg_I − g_I − J_I z₀ ≤ J_I Z Δq ≤ ubg_I − g_I − J_I z₀
-         lbw_y − w̄_y − z₀,y ≤ Z_y Δq ≤ ubw_y − w̄_y − z₀,y   (dependent variables with a
-                                                              finite bound only)
+         lbw_k − w̄_k − z₀,k ≤ Z_k Δq ≤ ubw_k − w̄_k − z₀,k   (dependent variables k with
+                                                              a finite bound only)
          lbw_q − w̄_q ≤ Δq ≤ ubw_q − w̄_q
+
+Only the upper triangle of Zᵀ H Z is computed; the rows of Z for l only where the cost or the
+rows need them (here nowhere): after the QP, Δs and then Δl are expanded from Δq.
 
 **Scaling.** The variables span volts to amperes and the rows likewise, so the QP is
 solved in ξ = D⁻¹ Δq with D_k = 1/√(max(‖H_c[:, k]‖∞, ‖A_c[:, k]‖∞)) (one Ruiz
@@ -40,8 +50,8 @@ zero keeps the scale 1.
 Linearisation, condensing and scaling are one CasADi function of (w̄, p), compiled to C with
 :func:`~shipgrid.controllers.codegen.compiled_library` where a compiler exists; the QP goes to
 qpOASES (dense, semidefinite Hessian: the L1 slacks have no curvature), which hot-starts from
-the previous sample's active set. Everything consumes the OCP through its NLP, bounds, row
-masks and index helpers, so rows, slacks or states added to the OCP need no change here.
+the previous QP's active set. Everything consumes the OCP through its NLP, bounds, row masks
+and index helpers, so rows, slacks or states added to the OCP need no change here.
 """
 
 from __future__ import annotations
@@ -63,15 +73,21 @@ log = logging.getLogger(__name__)
 IntArray = NDArray[np.int64]
 
 
-def dependent_variables(ocp: OCP) -> IntArray:
-    """Indices of w that the equality rows determine: x_j, v_j (j = 0..N) and the lifted
-    variables a_j (j = 0..N−1), in increasing order."""
-    n = ocp.horizon
+def _indices(ocp: OCP, index: object, stages: int) -> IntArray:
     idx = np.arange(ocp.n_w)
-    blocks = [idx[ocp.x_index(j)] for j in range(n + 1)]
-    blocks += [idx[ocp.v_index(j)] for j in range(n + 1)]
-    blocks += [idx[ocp.z_index(j)] for j in range(n)]
-    return np.sort(np.concatenate(blocks))
+    return np.concatenate([idx[index(j)] for j in range(stages)])  # type: ignore[operator]
+
+
+def stage_variables(ocp: OCP) -> IntArray:
+    """Indices of w of the stage variables x_j, v_j (j = 0..N), in increasing order."""
+    n = ocp.horizon
+    return np.sort(np.concatenate([_indices(ocp, ocp.x_index, n + 1),
+                                   _indices(ocp, ocp.v_index, n + 1)]))
+
+
+def lifted_variables(ocp: OCP) -> IntArray:
+    """Indices of w of the lifted variables a_j (j = 0..N−1), in increasing order."""
+    return np.sort(_indices(ocp, ocp.z_index, ocp.horizon))
 
 
 def forward_substitution(a: ca.SX, b: ca.SX) -> ca.SX:
@@ -123,41 +139,70 @@ def _column_norms(m: ca.SX) -> list[ca.SX]:
             for k in range(m.size2())]
 
 
+def _rows_touching(jac: ca.SX, rows: list[int], cols: IntArray) -> np.ndarray:
+    """Mask over ``rows``: the row has a structural nonzero in one of ``cols``."""
+    r, c = (np.asarray(v, int) for v in jac.sparsity().get_triplet())
+    hit = np.zeros(jac.size1(), bool)
+    hit[r[np.isin(c, cols)]] = True
+    return hit[rows]
+
+
 def condensing_function(ocp: OCP) -> ca.Function:
-    """The scaled condensed QP of one SQP step, as one function of (w̄, p).
+    """The scaled condensed QP of one SQP step and its expansion, as one function of (w̄, p).
 
     Returns
     -------
     casadi.Function
-        ``rti_condense(w, p) -> (h, g, a, lba, uba, lbx, ubx, zd, z0)``: the QP
-        ``min ½ ξᵀ h ξ + gᵀ ξ, lba ≤ a ξ ≤ uba, lbx ≤ ξ ≤ ubx`` in the scaled free variables,
-        and the expansion Δw = z0 + zd ξ (zd = Z D).
+        ``rti_condense(w, p) -> (h, g, a, lba, uba, lbx, ubx, d, zs, z0s, al, ls, lq)``: the
+        QP ``min ½ ξᵀ h ξ + gᵀ ξ, lba ≤ a ξ ≤ uba, lbx ≤ ξ ≤ ubx`` in the scaled free
+        variables, and the expansion Δq = d ⊙ ξ, Δs = z0s + zs ξ, Δl = al + ls Δs + lq ξ.
+
+    Raises
+    ------
+    ValueError
+        If the equality rows do not determine the stage and lifted variables.
     """
     nlp = ocp.nlp
     w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
     lbw, ubw, lbg, ubg = ocp.bounds
-    y = dependent_variables(ocp)
-    q = np.setdiff1d(np.arange(ocp.n_w), y)
+    st, li = stage_variables(ocp), lifted_variables(ocp)
+    q = np.setdiff1d(np.arange(ocp.n_w), np.concatenate([st, li]))
+    jac = ca.jacobian(g, w)
     eq = np.flatnonzero(~ocp.inequality_mask).tolist()
     ineq = np.flatnonzero(ocp.inequality_mask).tolist()
-    if len(eq) != len(y):
-        raise ValueError(f"{len(eq)} equality rows for {len(y)} dependent variables: "
-                         "the RTI cannot condense this OCP")
-    jac = ca.jacobian(g, w)
-    hess, grad = ca.hessian(f, w)
-    yl, ql = y.tolist(), q.tolist()
-    sens = -forward_substitution(jac[eq, yl], ca.horzcat(g[eq], jac[eq, ql]))
+    local = _rows_touching(jac, eq, li) & ~ocp.gap_mask[eq]
+    rl = [r for r, k in zip(eq, local, strict=True) if k]
+    rs = [r for r, k in zip(eq, local, strict=True) if not k]
+    if len(rl) != len(li) or len(rs) != len(st):
+        raise ValueError(f"{len(rl)} and {len(rs)} equality rows for {len(li)} lifted and "
+                         f"{len(st)} stage variables: the RTI cannot condense this OCP")
+    sl, ll, ql = st.tolist(), li.tolist(), q.tolist()
+    nq = len(ql)
+    # the lifted variables, interval by interval: Δl = a_l + L_s Δs + L_q Δq
+    loc = -forward_substitution(jac[rl, ll], ca.horzcat(g[rl], jac[rl, sl], jac[rl, ql]))
+    a_l, l_s, l_q = loc[:, 0], loc[:, 1:1 + len(sl)], loc[:, 1 + len(sl):]
+    # the stage recursion: Δs = a_s + M_s Δq
+    j_sl = jac[rs, ll]
+    rec = -forward_substitution(jac[rs, sl] + ca.mtimes(j_sl, l_s),
+                                ca.horzcat(g[rs] + ca.mtimes(j_sl, a_l),
+                                           jac[rs, ql] + ca.mtimes(j_sl, l_q)))
+    a_s, m_s = rec[:, 0], rec[:, 1:]
     z0 = ca.SX(ocp.n_w, 1)
-    z0[yl] = sens[:, 0]
-    z = ca.SX(ocp.n_w, len(ql))
-    z[yl, :] = sens[:, 1:]
-    z[ql, :] = ca.SX.eye(len(ql))
-    bounded = [int(i) for i in y if np.isfinite(lbw[i]) or np.isfinite(ubw[i])]
+    z0[sl] = a_s
+    z0[ll] = a_l + ca.mtimes(l_s, a_s)
+    z = ca.SX(ocp.n_w, nq)
+    z[sl, :] = m_s
+    z[ll, :] = ca.mtimes(l_s, m_s) + l_q
+    z[ql, :] = ca.SX.eye(nq)
+    dep = np.concatenate([st, li])
+    bounded = [int(i) for i in np.sort(dep) if np.isfinite(lbw[i]) or np.isfinite(ubw[i])]
     rows = ca.vertcat(jac[ineq, :], ca.SX.eye(ocp.n_w)[bounded, :])
     level = ca.vertcat(g[ineq], w[bounded]) + ca.mtimes(rows, z0)
     lo = np.concatenate([lbg[ineq], lbw[bounded]])
     hi = np.concatenate([ubg[ineq], ubw[bounded]])
-    h_c = ca.mtimes([z.T, hess, z])
+    hess, grad = ca.hessian(f, w)
+    h_full = ca.mtimes(z.T, ca.mtimes(hess, z))
+    h_c = ca.triu(h_full) + ca.triu(h_full, False).T  # the lower triangle is never formed
     g_c = ca.mtimes(z.T, grad + ca.mtimes(hess, z0))
     a_c = ca.mtimes(rows, z)
     d = _unit_scale([ca.fmax(hn, an) for hn, an in zip(_column_norms(h_c), _column_norms(a_c),
@@ -166,9 +211,10 @@ def condensing_function(ocp: OCP) -> ca.Function:
     r = _unit_scale(_column_norms(a_d.T), 1.0)
     outs = [ca.mtimes([ca.diag(d), h_c, ca.diag(d)]), d * g_c, ca.mtimes(ca.diag(r), a_d),
             r * (lo - level), r * (hi - level), (lbw[ql] - w[ql]) / d, (ubw[ql] - w[ql]) / d,
-            ca.mtimes(z, ca.diag(d)), z0]
+            d, ca.mtimes(m_s, ca.diag(d)), a_s, a_l, l_s, ca.mtimes(l_q, ca.diag(d))]
     return ca.Function("rti_condense", [w, p], outs, ["w", "p"],
-                       ["h", "g", "a", "lba", "uba", "lbx", "ubx", "zd", "z0"])
+                       ["h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al",
+                        "ls", "lq"])
 
 
 def objective_function(ocp: OCP) -> ca.Function:
@@ -177,8 +223,14 @@ def objective_function(ocp: OCP) -> ca.Function:
     return ca.Function("rti_objective", [nlp["x"], nlp["p"]], [nlp["f"]], ["w", "p"], ["f"])
 
 
-class RTISolver:
-    """One real-time iteration per call: condense at the guess, solve the QP, expand.
+def _scatter(n: int, idx: IntArray) -> ca.DM:
+    """The n × len(idx) matrix that places a vector at the indices ``idx`` of a length-n one."""
+    return ca.DM(ca.Sparsity.triplet(n, len(idx), [int(i) for i in idx], list(range(len(idx)))),
+                 1.0)
+
+
+class CondensedSQP:
+    """Gauss–Newton SQP on the condensed QP: condense at the iterate, solve the QP, expand.
 
     Parameters
     ----------
@@ -186,14 +238,21 @@ class RTISolver:
         The problem.
     qp_options
         Options of the qpOASES ``conic``; ``error_on_fail`` must stay False: a failed QP then
-        gives a non-zero return code, which fails the step.
+        gives a non-zero return code, which fails the solve.
     codegen
         Compile the condensing and objective functions to C (falls back to CasADi's virtual
         machine without a compiler; :attr:`compiled` says which).
+    max_iter
+        SQP steps per solve: 1 is the real-time iteration (no convergence test).
+    tol
+        With ``max_iter`` > 1: converged when a step has ‖Δw‖∞ ≤ tol (V, A); not converged
+        after ``max_iter`` steps is a failure.
     """
 
-    def __init__(self, ocp: OCP, qp_options: dict[str, Any], codegen: bool) -> None:
+    def __init__(self, ocp: OCP, qp_options: dict[str, Any], codegen: bool,
+                 max_iter: int = 1, tol: float = 1e-6) -> None:
         condense, objective = condensing_function(ocp), objective_function(ocp)
+        self.max_iter, self.tol = max_iter, tol
         self.compiled = False
         if codegen:
             try:
@@ -211,20 +270,39 @@ class RTISolver:
                                                 "a": condense.sparsity_out("a")}, qp_options)
         xi = qp(h=c["h"], g=c["g"], a=c["a"], lba=c["lba"], uba=c["uba"], lbx=c["lbx"],
                 ubx=c["ubx"])["x"]
-        w = w0 + c["z0"] + ca.mtimes(c["zd"], xi)
+        st, li = stage_variables(ocp), lifted_variables(ocp)
+        q = np.setdiff1d(np.arange(ocp.n_w), np.concatenate([st, li]))
+        ds = c["z0s"] + ca.mtimes(c["zs"], xi)
+        dl = c["al"] + ca.mtimes(c["ls"], ds) + ca.mtimes(c["lq"], xi)
+        n = ocp.n_w
+        w = (w0 + ca.mtimes(_scatter(n, st), ds) + ca.mtimes(_scatter(n, li), dl)
+             + ca.mtimes(_scatter(n, q), c["d"] * xi))
         step = ca.Function("rti_step", [w0, p], [w, objective(w, p)], ["w0", "p"], ["w", "f"])
         self._step = BufferedFunction(step)
         self._evaluated = False
 
-    def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
-        """One SQP step from ``w0``: w⁺ = w0 + Δw* (see the module's equations)."""
+    def _iterate(self, w0: FloatArray, p: FloatArray) -> bool:
         if self._evaluated:
+            return self._step(w0=w0, p=p)
+        with quiet_stdout():  # the first evaluation creates another qpOASES instance
             ok = self._step(w0=w0, p=p)
-        else:  # the first evaluation creates another qpOASES instance
-            with quiet_stdout():
-                ok = self._step(w0=w0, p=p)
-            self._evaluated = True
-        w = self._step.outputs["w"].copy()
-        ok = ok and bool(np.all(np.isfinite(w)))
-        return Solution(w=w, objective=float(self._step.outputs["f"][0]), success=ok,
-                        status="qp_solved" if ok else "qp_failed", iterations=1)
+        self._evaluated = True
+        return ok
+
+    def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
+        """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations): one for the
+        real-time iteration, else until ‖Δw‖∞ ≤ tol."""
+        w = np.asarray(w0, float)
+        for k in range(1, self.max_iter + 1):
+            ok = self._iterate(w, p)
+            new = self._step.outputs["w"].copy()
+            if not ok or not np.all(np.isfinite(new)):
+                return Solution(w=new, objective=float("nan"), success=False,
+                                status="qp_failed", iterations=k)
+            step, w = float(np.max(np.abs(new - w))), new
+            if self.max_iter == 1 or step <= self.tol:
+                return Solution(w=w, objective=float(self._step.outputs["f"][0]),
+                                success=True, status="qp_solved" if self.max_iter == 1
+                                else "converged", iterations=k)
+        return Solution(w=w, objective=float(self._step.outputs["f"][0]), success=False,
+                        status="max_iter", iterations=self.max_iter)

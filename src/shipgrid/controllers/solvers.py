@@ -20,7 +20,7 @@ import numpy as np
 from .base import FloatArray
 from .codegen import CodegenError, compiled_library
 from .evaluation import BufferedFunction, OCPSolver, Solution
-from .rti import RTISolver
+from .rti import CondensedSQP
 
 if TYPE_CHECKING:
     from .ocp import OCP
@@ -32,20 +32,26 @@ log = logging.getLogger(__name__)
 class SolverPath:
     """One way of solving the NMPC's NLP.
 
-    ``plugin`` is the ``nlpsol`` plugin, or ``"rti"`` for the real-time iteration (whose QP
-    solver is qpOASES).
+    ``plugin`` is the ``nlpsol`` plugin, or ``"rti"`` (the real-time iteration) or ``"sqp"``
+    (the same step repeated to convergence) of :mod:`shipgrid.controllers.rti`, whose QP
+    solver is qpOASES.
     """
 
     plugin: str
     codegen: bool
     description: str
 
+    @property
+    def condensed(self) -> bool:
+        """Whether the path is a Gauss–Newton SQP on the condensed QP."""
+        return self.plugin in ("rti", "sqp")
+
     def options(self, ocp: OCP) -> dict[str, Any]:
-        """The plugin's options for ``ocp`` (for ``rti``: those of its qpOASES QP)."""
+        """The plugin's options for ``ocp`` (for ``rti`` and ``sqp``: those of the QP)."""
         if self.plugin == "ipopt":
             return {"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                     "ipopt.max_iter": 200}
-        if self.plugin == "rti":
+        if self.condensed:
             # dense: the condensed QP has no sparsity worth exploiting; semidefinite: the L1
             # slacks carry no curvature; a failed QP returns a non-zero code, not an error
             return {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
@@ -70,7 +76,13 @@ SOLVER_PATHS: dict[str, SolverPath] = {
                       "virtual machine; not converged at every sample"),
     "rti-codegen": SolverPath("rti", True, "real-time iteration with the condensing "
                               "compiled to C"),
+    "sqp": SolverPath("sqp", False, "the real-time iteration's Gauss–Newton SQP step "
+                      "repeated until ‖Δw‖∞ ≤ 1e-6: converged at every sample"),
+    "sqp-codegen": SolverPath("sqp", True, "converged Gauss–Newton SQP with the condensing "
+                              "compiled to C"),
 }
+SQP_MAX_ITER = 20
+"""SQP steps allowed per sample on the ``sqp`` paths before the solve counts as failed."""
 SOLVERS: dict[str, str] = {name: p.description for name, p in SOLVER_PATHS.items()}
 
 
@@ -129,10 +141,11 @@ def build_solver(name: str, ocp: OCP, options: dict[str, Any] | None = None
                  ) -> tuple[OCPSolver, str]:
     """The solver of path ``name`` for ``ocp`` and the path actually used (a codegen path
     without a compiler reports the path without ``-codegen``); ``options`` override the
-    path's defaults (for ``rti``: qpOASES options)."""
+    path's defaults (for ``rti`` and ``sqp``: qpOASES options)."""
     path = SOLVER_PATHS[name]
-    if path.plugin == "rti":
-        rti = RTISolver(ocp, {**path.options(ocp), **(options or {})}, path.codegen)
-        return rti, name if rti.compiled or not path.codegen else name.removesuffix("-codegen")
+    if path.condensed:
+        sqp = CondensedSQP(ocp, {**path.options(ocp), **(options or {})}, path.codegen,
+                           max_iter=1 if path.plugin == "rti" else SQP_MAX_ITER)
+        return sqp, name if sqp.compiled or not path.codegen else name.removesuffix("-codegen")
     nlp, used = build_nlpsol(name, ocp, options)
     return NLPSolver(nlp, ocp), used
