@@ -57,6 +57,7 @@ and index helpers, so rows, slacks or states added to the OCP need no change her
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import casadi as ca
@@ -73,9 +74,10 @@ log = logging.getLogger(__name__)
 IntArray = NDArray[np.int64]
 
 
-def _indices(ocp: OCP, index: object, stages: int) -> IntArray:
+def _indices(ocp: OCP, index: Callable[[int], slice], stages: int) -> IntArray:
+    """The indices of w that ``index(j)`` selects, j = 0..stages−1."""
     idx = np.arange(ocp.n_w)
-    return np.concatenate([idx[index(j)] for j in range(stages)])  # type: ignore[operator]
+    return np.concatenate([idx[index(j)] for j in range(stages)])
 
 
 def stage_variables(ocp: OCP) -> IntArray:
@@ -135,6 +137,7 @@ def _unit_scale(norms: list[ca.SX], exponent: float) -> ca.SX:
 
 
 def _column_norms(m: ca.SX) -> list[ca.SX]:
+    """‖m[:, k]‖∞ of every column (a structurally empty column: 0)."""
     return [ca.mmax(ca.fabs(m[:, k])) if m[:, k].nnz() else ca.SX(0)
             for k in range(m.size2())]
 
