@@ -66,7 +66,7 @@ class NMPC:
         ``Mode.CENTRAL`` (CS-I, one δV) or ``Mode.LOCAL`` (CS-II, one δV per unit).
     solver_options
         Extra options passed to the solver (e.g. ``{"ipopt.max_iter": 1}``; for the ``rti``
-        paths, qpOASES options such as ``{"nWSR": 1}``).
+        and ``sqp`` paths, qpOASES options such as ``{"nWSR": 1}``).
     """
 
     model: GridModel
@@ -132,9 +132,9 @@ class NMPC:
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray,
              memory: NMPCMemory) -> Action:
-        """Solve the OCP at (t, x) (for an ``rti`` path: one SQP step from the shifted previous
-        solution) and return the first input of the plan. ``solve_time`` is the wall time of
-        the solver's whole computation."""
+        """Solve the OCP at (t, x) from the shifted previous solution (the ``rti`` paths take
+        one SQP step) and return the first input of the plan. ``solve_time`` is the wall time
+        of the solver's whole computation."""
         ocp = self.ocp
         p = ocp.parameters(x, memory.u_prev, forecast)
         if memory.w is None:
