@@ -34,8 +34,9 @@ def fixed_state_problem(mode: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return PAPER_PLANT.equilibrium(18e6), np.zeros(1 if mode is Mode.CENTRAL else 4), loads
 
 
-def ipopt_optimum(model: sg.GridModel, mode: Mode, x, u_prev, loads) -> tuple[np.ndarray, float]:
-    c = sg.NMPC(model, sg.NMPCSettings(solver="ipopt"), T_S, mode, EXACT_IPOPT)
+def ipopt_optimum(model: sg.GridModel, settings: sg.NMPCSettings, mode: Mode, x, u_prev,
+                  loads) -> tuple[np.ndarray, float]:
+    c = sg.NMPC(model, settings, T_S, mode, EXACT_IPOPT)
     act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
     assert act.stats.status is StepStatus.OK
     return act.memory.w, act.stats.objective
@@ -75,19 +76,27 @@ def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode) -> None:
     np.testing.assert_allclose((step.w - w_bar)[last:], expected[last:], atol=1e-2)
 
 
-@pytest.mark.parametrize("mode,grid", [(Mode.CENTRAL, GRID), (Mode.LOCAL, GRID),
-                                       (Mode.CENTRAL, UNRATED)], ids=["cs1", "cs2", "unrated"])
-def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid) -> None:
+@pytest.mark.parametrize("mode,grid,transcription",
+                         [(Mode.CENTRAL, GRID, "condensed"), (Mode.LOCAL, GRID, "condensed"),
+                          (Mode.CENTRAL, UNRATED, "condensed"),
+                          (Mode.CENTRAL, GRID, "collocation")],
+                         ids=["cs1", "cs2", "unrated", "collocation"])
+def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
+                                                transcription: str) -> None:
     """At fixed data, the RTI step repeated from the cold start converges (full Gauss–Newton
     steps: ≥ 100 V first, < 1e-8 after eight) to IPOPT's optimum of the same NLP: inputs
     within 1e-6 V but the last within 1e-3 V (u_{N−1} is pinned only by R‖Δu‖², curvature
     2R = 0.002 V⁻², so IPOPT's own stopping error shows there first), the states x_0..x_{N−1}
     within 1e-4 V/A, the cost within 1e-9 relative. ``unrated``: a grid without current
-    ratings, whose OCP has other row counts — the condensing reads them from the OCP."""
+    ratings, whose OCP has other row counts; ``collocation``: every collocation state lifted
+    (54 lifted variables and rows per interval instead of 6) — the condensing reads both from
+    the OCP."""
     model = sg.GridModel(grid)
     x, u_prev, loads = fixed_state_problem(mode)
-    w_ref, f_ref = ipopt_optimum(model, mode, x, u_prev, loads)
-    c = sg.NMPC(model, sg.NMPCSettings(solver="rti"), T_S, mode)
+    settings = sg.NMPCSettings(transcription=transcription)
+    w_ref, f_ref = ipopt_optimum(model, replace(settings, solver="ipopt"), mode, x, u_prev,
+                                 loads)
+    c = sg.NMPC(model, replace(settings, solver="rti"), T_S, mode)
     ocp = c.ocp
     p, w = ocp.parameters(x, u_prev, loads), ocp.initial_guess(x, u_prev, loads)
     steps = []
@@ -103,7 +112,7 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid) -> No
     np.testing.assert_allclose(ocp.states(w)[:-1], ocp.states(w_ref)[:-1], atol=1e-4)
     assert sol.objective == pytest.approx(f_ref, rel=1e-9)
     # the sqp path runs the same iteration to its own test (‖Δw‖∞ ≤ 1e-6)
-    sqp = sg.NMPC(model, sg.NMPCSettings(solver="sqp"), T_S, mode).solver
+    sqp = sg.NMPC(model, replace(settings, solver="sqp"), T_S, mode).solver
     conv = sqp.solve(ocp.initial_guess(x, u_prev, loads), p)
     assert conv.success and conv.status == "converged" and conv.iterations <= 8
     np.testing.assert_allclose(conv.w, w, atol=1e-5)
