@@ -92,6 +92,13 @@ def lifted_variables(ocp: OCP) -> IntArray:
     return np.sort(_indices(ocp, ocp.z_index, ocp.horizon))
 
 
+def free_variables(ocp: OCP) -> IntArray:
+    """Indices of w of the free variables (inputs u_j, slacks s_j, any other block): neither
+    stage nor lifted variables, in increasing order."""
+    return np.setdiff1d(np.arange(ocp.n_w),
+                        np.concatenate([stage_variables(ocp), lifted_variables(ocp)]))
+
+
 def forward_substitution(a: ca.SX, b: ca.SX) -> ca.SX:
     """The solution Y of A Y = B for a structurally nonsingular A, by block forward
     substitution on A's block triangular form P A Q (CasADi's Dulmage–Mendelsohn
@@ -168,8 +175,7 @@ def condensing_function(ocp: OCP) -> ca.Function:
     nlp = ocp.nlp
     w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
     lbw, ubw, lbg, ubg = ocp.bounds
-    st, li = stage_variables(ocp), lifted_variables(ocp)
-    q = np.setdiff1d(np.arange(ocp.n_w), np.concatenate([st, li]))
+    st, li, q = stage_variables(ocp), lifted_variables(ocp), free_variables(ocp)
     jac = ca.jacobian(g, w)
     eq = np.flatnonzero(~ocp.inequality_mask).tolist()
     ineq = np.flatnonzero(ocp.inequality_mask).tolist()
@@ -273,13 +279,12 @@ class CondensedSQP:
                                                 "a": condense.sparsity_out("a")}, qp_options)
         xi = qp(h=c["h"], g=c["g"], a=c["a"], lba=c["lba"], uba=c["uba"], lbx=c["lbx"],
                 ubx=c["ubx"])["x"]
-        st, li = stage_variables(ocp), lifted_variables(ocp)
-        q = np.setdiff1d(np.arange(ocp.n_w), np.concatenate([st, li]))
         ds = c["z0s"] + ca.mtimes(c["zs"], xi)
         dl = c["al"] + ca.mtimes(c["ls"], ds) + ca.mtimes(c["lq"], xi)
         n = ocp.n_w
-        w = (w0 + ca.mtimes(_scatter(n, st), ds) + ca.mtimes(_scatter(n, li), dl)
-             + ca.mtimes(_scatter(n, q), c["d"] * xi))
+        w = (w0 + ca.mtimes(_scatter(n, stage_variables(ocp)), ds)
+             + ca.mtimes(_scatter(n, lifted_variables(ocp)), dl)
+             + ca.mtimes(_scatter(n, free_variables(ocp)), c["d"] * xi))
         step = ca.Function("rti_step", [w0, p], [w, objective(w, p)], ["w0", "p"], ["w", "f"])
         self._step = BufferedFunction(step)
         self._evaluated = False
