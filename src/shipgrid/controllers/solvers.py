@@ -2,8 +2,9 @@
 
 A path is either an NLP solver plugin behind ``nlpsol`` (solved to convergence at every
 sample) or the Gauss–Newton SQP of :mod:`shipgrid.controllers.rti` on a condensed QP (one step
-per sample, the real-time iteration, or to convergence), with its options, and whether the problem's functions are
-evaluated by CasADi's virtual machine or compiled to C (:mod:`shipgrid.controllers.codegen`).
+per sample, the real-time iteration, or to convergence), with its options, and whether the
+problem's functions are evaluated by CasADi's virtual machine or compiled to C
+(:mod:`shipgrid.controllers.codegen`).
 Every path is called through :class:`~shipgrid.controllers.evaluation.BufferedFunction`, with
 the OCP's constant bounds written once.
 """
