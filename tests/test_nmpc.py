@@ -241,6 +241,7 @@ def test_forced_failure_takes_fallbacks() -> None:
     """A solver allowed one iteration fails: with a plan in memory the shifted plan is applied
     (fallback_shift), without one δV = 0 (fallback_droop); the run completes and counts it."""
     x, u_prev, loads, s = fixed_state_problem(Mode.CENTRAL)
+    s = replace(s, solver="fatrop")
     good = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
     bad = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, {"fatrop.max_iter": 1})
     ok = good.step(0.0, x, loads, good.start(GRID, x, 0.0))

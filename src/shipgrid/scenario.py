@@ -181,13 +181,14 @@ def with_limits(scenario: Scenario) -> Scenario:
     """``scenario`` on the paper grid with ratings, ramp rates and state of charge
     (:func:`~shipgrid.grid.paper_limits_grid`, issue 9), renamed ``paper-limits``.
 
-    Its NMPCs use IPOPT: fatrop stalls short of its tolerance (dual infeasibility ≈ 1e-4)
-    on the NLP with active ramp-rate rows, where IPOPT converges in 10–20 iterations.
+    Its NMPCs use the converged SQP whatever the horizon: fatrop stalls short of its
+    tolerance (dual infeasibility ≈ 1e-4) on the NLP with active ramp-rate rows, where the
+    SQP (and IPOPT) converge to the same optimum.
     """
     return replace(scenario, name="paper-limits",
                    description="The paper scenario with power ratings, generator ramp rates "
                                "and battery / supercapacitor state of charge",
-                   grid=paper_limits_grid(), nmpc=replace(scenario.nmpc, solver="ipopt"))
+                   grid=paper_limits_grid(), nmpc=replace(scenario.nmpc, solver="sqp"))
 
 
 def paper_limits_scenario() -> Scenario:

@@ -121,13 +121,14 @@ class NMPCSettings:
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
-        Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`):
-        ``"fatrop-codegen"`` (default; it falls back to ``"fatrop"`` without a C compiler),
-        ``"fatrop"``, ``"ipopt-codegen"``, ``"ipopt"`` (the reference), ``"sqp-codegen"`` /
-        ``"sqp"`` (Gauss–Newton SQP on the condensed QP, converged at every sample: the
-        fastest converged path in ``shipgrid bench``; the CS-II condensing takes ~30 s to
-        compile once) or ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the
-        real-time iteration, not converged).
+        Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`): ``"auto"``
+        (default: ``"sqp"`` up to N_p = 20, ``"fatrop-codegen"`` beyond, see
+        :func:`shipgrid.controllers.solvers.resolve`); ``"fatrop-codegen"`` (it falls back
+        to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"``,
+        ``"ipopt"`` (the reference); ``"sqp-codegen"`` / ``"sqp"`` (Gauss–Newton SQP on the
+        condensed QP, converged at every sample; the CS-II condensing takes ~30 s to compile
+        once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the real-time
+        iteration, not converged).
     transcription
         ``"condensed"`` (collocation states eliminated, load currents lifted) or
         ``"collocation"`` (every collocation state lifted); the same discretisation.
@@ -152,7 +153,7 @@ class NMPCSettings:
     v_band: float = 0.04
     slack_weight: float = 1e5
     preview: Preview = Preview.SCHEDULE
-    solver: str = "fatrop-codegen"
+    solver: str = "auto"
     transcription: str = "condensed"
     elements: int = 2
     degree: int = 3

@@ -20,8 +20,8 @@ import numpy as np
 from .. import __version__
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
-from ..controllers.ocp import Mode
-from ..controllers.solvers import SOLVER_PATHS
+from ..controllers.ocp import OCP, Mode
+from ..controllers.solvers import AUTO_SQP_HORIZON, LINEAR_PATH, SOLVER_PATHS, resolve
 from ..grid import Grid, paper_grid
 from ..metrics import compute_metrics
 from ..model import GridModel
@@ -106,18 +106,21 @@ def _rel(a: float, b: float) -> float:
     return (a / b - 1.0) * 100.0 if b else float("nan")
 
 
-def bench_horizon(path: str, horizons: Sequence[int], progress: Progress) -> list[dict]:
-    """CS-I median solve time against the horizon N_p."""
+def bench_horizon(paths: Sequence[str], horizons: Sequence[int], progress: Progress
+                  ) -> list[dict]:
+    """CS-I median solve time of each path against the horizon N_p (ratio to the first)."""
     grid, profile = paper_grid(), paper_profile()
     rows = []
-    for n in horizons:
-        progress(f"horizon: N_p = {n}")
-        c, build = _nmpc(grid, NMPCSettings(solver=path, horizon=n), Mode.CENTRAL)
-        rows.append({"horizon": n, "solver": c.solver_path, "build_s": build,
-                     **closed_loop(c, grid, profile)})
-    base = rows[0]["median_ms"]
-    for r in rows:
-        r["ratio_to_first"] = r["median_ms"] / base
+    for path in paths:
+        first = None
+        for n in horizons:
+            progress(f"horizon: {path}, N_p = {n}")
+            c, build = _nmpc(grid, NMPCSettings(solver=path, horizon=n), Mode.CENTRAL)
+            row = {"horizon": n, "requested": path, "solver": c.solver_path, "build_s": build,
+                   **closed_loop(c, grid, profile)}
+            first = first or row["median_ms"]
+            row["ratio_to_first"] = row["median_ms"] / first
+            rows.append(row)
     return rows
 
 
@@ -155,13 +158,14 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[str] | None = None,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
     """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``)."""
     paths = list(paths or SOLVER_PATHS)
-    default = NMPCSettings().solver
+    default = resolve(NMPCSettings().solver,
+                      OCP(GridModel(paper_grid()), NMPCSettings(), T_S, Mode.CENTRAL))
     res: dict[str, Any] = {"machine": machine(), "default_solver": default}
     if "solvers" in parts:
         res["solvers"] = bench_solvers(paths, with_dompc, progress)
     if "horizon" in parts:
-        res["horizon"] = bench_horizon(default, (10, 20) if quick else (10, 20, 40, 80),
-                                       progress)
+        res["horizon"] = bench_horizon(dict.fromkeys((LINEAR_PATH, default)),
+                                       (10, 20) if quick else (10, 20, 40, 80), progress)
     if "grid" in parts:
         res["grid_size"] = bench_grid_size(default, (1, 2) if quick else (1, 2, 4), progress)
     if "reproduce" in parts:
@@ -192,11 +196,11 @@ def markdown(res: dict[str, Any]) -> str:
         out.append("")
     if "horizon" in res:
         out += ["### CS-I against the horizon", "",
-                "| N_p | median ms | p95 ms | max ms | ratio to N_p = 10 | MAPE % |",
-                "|---|---|---|---|---|---|"]
-        out += [f"| {r['horizon']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
-                f"{r['max_ms']:.3f} | {r['ratio_to_first']:.2f} | {r['voltage_mape_pct']:.5f} |"
-                for r in res["horizon"]]
+                "| solver | N_p | median ms | p95 ms | max ms | ratio to the shortest | "
+                "MAPE % |", "|---|---|---|---|---|---|---|"]
+        out += [f"| {r['solver']} | {r['horizon']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} "
+                f"| {r['max_ms']:.3f} | {r['ratio_to_first']:.2f} | "
+                f"{r['voltage_mape_pct']:.5f} |" for r in res["horizon"]]
         out.append("")
     if "grid_size" in res:
         out += ["### Against the grid size (every unit repeated, loads scaled)", "",
@@ -260,10 +264,11 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                     f"{rti['median_ms']:.3f} ms ({rti['solver']})", rti["median_ms"] <= 0.2))
     else:
         out.append(("real-time iteration: median ≤ 0.2 ms per step (CS-I)", "not run", None))
-    hz = res.get("horizon")
-    if hz and hz[-1]["horizon"] >= 80:
-        ratio = hz[-1]["median_ms"] / hz[0]["median_ms"]
-        out.append(("t(N_p = 80) / t(N_p = 10) ≤ 10", f"{ratio:.2f}", ratio <= 10.0))
+    linear = [r for r in res.get("horizon", []) if r["requested"] == LINEAR_PATH]
+    if linear and linear[-1]["horizon"] >= 80:
+        ratio = linear[-1]["ratio_to_first"]
+        out.append(("t(N_p = 80) / t(N_p = 10) ≤ 10", f"{ratio:.2f} ({linear[-1]['solver']}, "
+                    f"which `auto` uses beyond N_p = {AUTO_SQP_HORIZON})", ratio <= 10.0))
     rp = res.get("reproduce")
     if rp:
         out.append(("`shipgrid reproduce` ≤ 15 s wall", f"{rp['second_s']:.1f} s (cached)",
@@ -287,9 +292,9 @@ def summary_ratios(res: dict[str, Any]) -> dict[str, float]:
         ours = next((r for r in rows if r["case"] == case and r["solver"] == default), None)
         if ours and d1:
             out[f"{case}_{default}_speedup_vs_dompc_cs1"] = d1["median_ms"] / ours["median_ms"]
-    hz = res.get("horizon")
-    if hz:
-        out["horizon_ratio_last_first"] = hz[-1]["median_ms"] / hz[0]["median_ms"]
+    for path in dict.fromkeys(r["requested"] for r in res.get("horizon", [])):
+        last = [r for r in res["horizon"] if r["requested"] == path][-1]
+        out[f"horizon_ratio_last_first_{path}"] = last["ratio_to_first"]
     return {k: float(np.round(v, 3)) for k, v in out.items()}
 
 

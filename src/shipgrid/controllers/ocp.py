@@ -337,8 +337,9 @@ class OCP:
             # v_{j+1} = [u_j, ramped currents of x_j]
             rows(0, w[self.x_index(j + 1)] - x_end,
                  w[self.v_index(j + 1)] - ca.vertcat(u, ramped))
-            if j == 0:  # the previous currents of stage 0 stay free: no ramp row there
-                rows(1, x - x_hat, v[:self.nu] - u_prev)
+            if j == 0:  # the previous currents of stage 0 are the measured ones: the ramp
+                # row of stage 0 is void, the first is that of stage 1 (I_1 − I_0)
+                rows(1, x - x_hat, v - ca.vertcat(u_prev, x_hat[list(self.ramped_columns)]))
             rows(1, res)
             rows(2, *soft_rows(m, s.v_band, x, sl),
                  *limit_rows(m, self.t_s, x, self.ramped_columns, v[self.nu:], x_end, sl))

@@ -84,7 +84,37 @@ SOLVER_PATHS: dict[str, SolverPath] = {
 }
 SQP_MAX_ITER = 20
 """SQP steps allowed per sample on the ``sqp`` paths before the solve counts as failed."""
-SOLVERS: dict[str, str] = {name: p.description for name, p in SOLVER_PATHS.items()}
+AUTO = "auto"
+"""The default: the fastest path that returns the converged optimum (:func:`resolve`)."""
+AUTO_SQP_HORIZON = 20
+"""Longest horizon for which ``auto`` picks ``sqp``. Measured on CS-I of ``paper``
+(``shipgrid bench``, one 2-core machine): at N_p = 10 ``sqp`` takes 0.45 ms per step against
+1.07 ms for ``fatrop-codegen``, but its dense condensed QP grows ≈ N_p³ (26 ms at N_p = 80)
+while fatrop's Riccati recursion grows linearly (9.3 ms)."""
+SOLVERS: dict[str, str] = {
+    AUTO: f"sqp up to N_p = {AUTO_SQP_HORIZON} or with ramp limits, fatrop-codegen beyond "
+          "(the default): the fastest converged path without a compile step",
+    **{name: p.description for name, p in SOLVER_PATHS.items()}}
+
+
+def resolve(name: str, ocp: OCP) -> str:
+    """The path ``name`` stands for on ``ocp``.
+
+    ``auto`` becomes ``sqp`` for horizons up to :data:`AUTO_SQP_HORIZON` (no compilation:
+    its compiled variant saves ≈ 0.1 ms per step for 5–35 s of compiling per configuration)
+    and whenever the OCP carries ramp-rate rows (fatrop stalls short of its tolerance on
+    those), else :data:`LINEAR_PATH`; any other name is itself. Both return the converged
+    optimum (``shipgrid bench`` checks them against IPOPT)."""
+    if name != AUTO:
+        return name
+    if ocp.horizon <= AUTO_SQP_HORIZON or ocp.ramped_columns:
+        return "sqp"
+    return LINEAR_PATH
+
+
+LINEAR_PATH = "fatrop-codegen"
+"""The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
+which ``auto`` picks for long horizons."""
 
 
 class NLPSolver:
@@ -142,7 +172,9 @@ def build_solver(name: str, ocp: OCP, options: dict[str, Any] | None = None
                  ) -> tuple[OCPSolver, str]:
     """The solver of path ``name`` for ``ocp`` and the path actually used (a codegen path
     without a compiler reports the path without ``-codegen``); ``options`` override the
-    path's defaults (for ``rti`` and ``sqp``: qpOASES options)."""
+    path's defaults (for ``rti`` and ``sqp``: qpOASES options). ``auto`` is first
+    resolved (:func:`resolve`)."""
+    name = resolve(name, ocp)
     path = SOLVER_PATHS[name]
     if path.condensed:
         sqp = CondensedSQP(ocp, {**path.options(ocp), **(options or {})}, path.codegen,
