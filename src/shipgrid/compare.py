@@ -380,11 +380,14 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
 
 
 # ---- figures -------------------------------------------------------------------------------
+OVERLAY_STEMS = ("compare_voltage", "compare_dv", "compare_powers")
+"""File stems of :func:`overlay_figures`, in its order."""
+
+
 def overlay_figures(results: Mapping[str, SimulationResult]) -> dict[str, Figure]:
-    """The three overlay figures, by file stem."""
-    return {"compare_voltage": plot_voltage_overlay(results),
-            "compare_dv": plot_input_overlay(results),
-            "compare_powers": plot_power_overlay(results)}
+    """The three overlay figures, by file stem (:data:`OVERLAY_STEMS`)."""
+    plots = (plot_voltage_overlay, plot_input_overlay, plot_power_overlay)
+    return {stem: plot(results) for stem, plot in zip(OVERLAY_STEMS, plots, strict=True)}
 
 
 def _grid(ax: Any, ylabel: str, xlabel: bool = True) -> None:

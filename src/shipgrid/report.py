@@ -731,7 +731,7 @@ def _paper_table(rows: Sequence[Any]) -> str:
 
 
 def reproduce_report_html(res: Mapping[str, Any],
-                          figures: Mapping[str, Figure] | None = None,
+                          figures: Mapping[str, Figure | str | Path] | None = None,
                           scenario: Scenario | None = None) -> str:
     """The HTML of :func:`write_reproduce_report`."""
     runs: Mapping[str, Run] = res["runs"]
@@ -768,9 +768,11 @@ def reproduce_report_html(res: Mapping[str, Any],
         if getattr(comp, "predictions", None):
             text += "\n" + comp.predictions_markdown()
         sections.append(("comparison", "Baseline controllers", markdown_table_html(text)))
-        from .compare import overlay_figures
+        from .compare import OVERLAY_STEMS, overlay_figures
 
-        figs.update(overlay_figures({n: r.result for n, r in comp.runs.items()}))
+        if any(stem not in figs for stem in OVERLAY_STEMS):  # not given as files
+            drawn = overlay_figures({n: r.result for n, r in comp.runs.items()})
+            figs.update({k: v for k, v in drawn.items() if k not in figs})
     limits = res.get("limits")
     if limits:
         cols = list(limits[0])
@@ -790,7 +792,7 @@ def reproduce_report_html(res: Mapping[str, Any],
 
 
 def write_reproduce_report(res: Mapping[str, Any], path: str | Path,
-                           figures: Mapping[str, Figure] | None = None, *,
+                           figures: Mapping[str, Figure | str | Path] | None = None, *,
                            scenario: Scenario | None = None) -> Path:
     """Write the self-contained HTML report of ``shipgrid reproduce``.
 
@@ -803,7 +805,8 @@ def write_reproduce_report(res: Mapping[str, Any], path: str | Path,
     path
         The HTML file to write.
     figures
-        The paper figures (:func:`shipgrid.reproduce.figures`), by stem.
+        The paper figures (:func:`shipgrid.reproduce.figures`), by stem, as matplotlib
+        figures or as the image files they were saved to.
     scenario
         The scenario shown (default: that of the first run).
 

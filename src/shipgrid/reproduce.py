@@ -16,8 +16,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from . import plots
+from .compare import OVERLAY_STEMS, scenario_for
 from .compare import compare as compare_controllers
-from .compare import scenario_for
 from .limits_study import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
 from .metrics import saving_pct
 from .output import atomic_write, write_json
@@ -200,8 +200,9 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     for name in BASELINES:
         if name not in ("primary", "nmpc-central", "nmpc-local"):
             jobs[name] = scenario_for(plain, name)
-    limited_jobs = limits_jobs(base, CASES)  # issue 9: the paper-limits case
-    jobs.update(limited_jobs)
+    limited_jobs = limits_jobs(plain, CASES)  # issue 9: the paper-limits case
+    # the limited NMPCs are the longest jobs: start them first, so the workers end together
+    jobs = {**limited_jobs, **jobs}
     done = run_many(jobs, workers=workers, progress=progress)
     runs = {case: done[case] for case in CASES}
     for case in CASES:
@@ -237,5 +238,10 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
            "limits": limits_table, "limited_runs": limited}
     from .report import write_reproduce_report  # issue 7: the page of all of the above
 
-    write_reproduce_report(res, out / "report.html", figs, scenario=base)
+    # the page embeds the files just written (PNG, SVG) rather than drawing them again
+    shown: dict[str, Any] = figs
+    if fmt != "pdf":
+        shown = {**{stem: figdir / f"{stem}.{fmt}" for stem in figs},
+                 **{stem: out / "comparison" / f"{stem}.{fmt}" for stem in OVERLAY_STEMS}}
+    write_reproduce_report(res, out / "report.html", shown, scenario=base)
     return res
