@@ -349,3 +349,24 @@ def test_units_without_ratings_have_no_current_rows() -> None:
     r = sg.simulate(grid, c, profile, t_final=1.5, t_s=T_S)
     assert all(s.status is StepStatus.OK for s in r.stats)
     assert abs(r.Vo[-1] - 6000.0) < 1.0
+
+
+@pytest.mark.parametrize("copies,mode,horizon,expected", [
+    (1, Mode.CENTRAL, 10, "sqp"), (1, Mode.LOCAL, 10, "sqp"),
+    (2, Mode.LOCAL, 10, "fatrop-codegen"), (1, Mode.CENTRAL, 40, "fatrop-codegen")])
+def test_auto_picks_by_the_size_of_the_condensed_qp(copies: int, mode: Mode, horizon: int,
+                                                   expected: str) -> None:
+    """``auto`` (the default) is the SQP while the condensed QP has ≤ 80 variables
+    (N_p × (inputs + slacks): 30 and 60 on the paper's CS-I and CS-II), fatrop for larger
+    ones (100 with every unit doubled in CS-II, 120 at N_p = 40), as measured by
+    ``shipgrid bench``; a grid with ramp rows stays on the SQP, on which fatrop stalls."""
+    from shipgrid.controllers.solvers import resolve
+
+    grid = GRID.replicated(copies)
+    ocp = OCP(sg.GridModel(grid), sg.NMPCSettings(horizon=horizon), T_S, mode)
+    assert sg.NMPCSettings().solver == "auto"
+    assert resolve("auto", ocp) == expected
+    assert resolve("ipopt", ocp) == "ipopt"
+    ramped = OCP(sg.GridModel(sg.paper_limits_grid()), sg.NMPCSettings(horizon=40), T_S,
+                 Mode.LOCAL)
+    assert resolve("auto", ramped) == "sqp"

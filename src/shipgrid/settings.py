@@ -122,8 +122,8 @@ class NMPCSettings:
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
         Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`): ``"auto"``
-        (default: ``"sqp"`` up to N_p = 20, ``"fatrop-codegen"`` beyond, see
-        :func:`shipgrid.controllers.solvers.resolve`); ``"fatrop-codegen"`` (it falls back
+        (default: ``"sqp"`` for small condensed QPs, ``"fatrop-codegen"`` for large ones,
+        see :func:`shipgrid.controllers.solvers.resolve`); ``"fatrop-codegen"`` (it falls back
         to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"``,
         ``"ipopt"`` (the reference); ``"sqp-codegen"`` / ``"sqp"`` (Gauss–Newton SQP on the
         condensed QP, converged at every sample; the CS-II condensing takes ~30 s to compile

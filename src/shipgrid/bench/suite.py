@@ -21,7 +21,7 @@ from .. import __version__
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
 from ..controllers.ocp import OCP, Mode
-from ..controllers.solvers import AUTO_SQP_HORIZON, LINEAR_PATH, SOLVER_PATHS, resolve
+from ..controllers.solvers import LINEAR_PATH, SOLVER_PATHS, resolve
 from ..grid import Grid, paper_grid
 from ..metrics import compute_metrics
 from ..model import GridModel
@@ -167,7 +167,8 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[str] | None = None,
         res["horizon"] = bench_horizon(dict.fromkeys((LINEAR_PATH, default)),
                                        (10, 20) if quick else (10, 20, 40, 80), progress)
     if "grid" in parts:
-        res["grid_size"] = bench_grid_size(default, (1, 2) if quick else (1, 2, 4), progress)
+        res["grid_size"] = bench_grid_size(NMPCSettings().solver, (1, 2) if quick else (1, 2, 4),
+                                           progress)
     if "reproduce" in parts:
         res["reproduce"] = bench_reproduce(progress)
     return res
@@ -204,9 +205,9 @@ def markdown(res: dict[str, Any]) -> str:
         out.append("")
     if "grid_size" in res:
         out += ["### Against the grid size (every unit repeated, loads scaled)", "",
-                "| copies | units | nx | case | median ms | p95 ms | max ms | MAPE % |",
-                "|---|---|---|---|---|---|---|---|"]
-        out += [f"| {r['copies']} | {r['units']} | {r['nx']} | {r['case']} | "
+                "| copies | units | nx | case | solver | median ms | p95 ms | max ms | MAPE % |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        out += [f"| {r['copies']} | {r['units']} | {r['nx']} | {r['case']} | {r['solver']} | "
                 f"{r['median_ms']:.3f} | {r['p95_ms']:.3f} | {r['max_ms']:.3f} | "
                 f"{r['voltage_mape_pct']:.5f} |" for r in res["grid_size"]]
         out.append("")
@@ -268,7 +269,7 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if linear and linear[-1]["horizon"] >= 80:
         ratio = linear[-1]["ratio_to_first"]
         out.append(("t(N_p = 80) / t(N_p = 10) ≤ 10", f"{ratio:.2f} ({linear[-1]['solver']}, "
-                    f"which `auto` uses beyond N_p = {AUTO_SQP_HORIZON})", ratio <= 10.0))
+                    "which `auto` uses for the larger problems)", ratio <= 10.0))
     rp = res.get("reproduce")
     if rp:
         out.append(("`shipgrid reproduce` ≤ 15 s wall", f"{rp['second_s']:.1f} s (cached)",

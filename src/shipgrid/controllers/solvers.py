@@ -86,28 +86,32 @@ SQP_MAX_ITER = 20
 """SQP steps allowed per sample on the ``sqp`` paths before the solve counts as failed."""
 AUTO = "auto"
 """The default: the fastest path that returns the converged optimum (:func:`resolve`)."""
-AUTO_SQP_HORIZON = 20
-"""Longest horizon for which ``auto`` picks ``sqp``. Measured on CS-I of ``paper``
-(``shipgrid bench``, one 2-core machine): at N_p = 10 ``sqp`` takes 0.45 ms per step against
-1.07 ms for ``fatrop-codegen``, but its dense condensed QP grows ≈ N_p³ (26 ms at N_p = 80)
-while fatrop's Riccati recursion grows linearly (9.3 ms)."""
+AUTO_SQP_SIZE = 80
+"""Largest condensed QP (N_p × (decision inputs + slacks) variables) for which ``auto`` picks
+``sqp``. Measured side by side (``shipgrid bench``, one 2-core machine), ``sqp`` against
+``fatrop-codegen``, ms per step: CS-I N_p = 10 (30 variables) 0.46 / 1.08, N_p = 20 (60)
+1.18 / 2.12, N_p = 40 (120) 4.2 / 4.8 (fatrop uncompiled there), N_p = 80 (240) 24.6 / 9.6;
+CS-II (60) 1.8 / 2.6; CS-II with every unit doubled (100) 6.8 / 5.7. The dense QP grows
+with the cube of its size, fatrop's Riccati recursion linearly in the horizon."""
 SOLVERS: dict[str, str] = {
-    AUTO: f"sqp up to N_p = {AUTO_SQP_HORIZON} or with ramp limits, fatrop-codegen beyond "
-          "(the default): the fastest converged path without a compile step",
+    AUTO: f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables or with ramp limits, "
+          "else fatrop-codegen (the default): the fastest converged path without a compile "
+          "step",
     **{name: p.description for name, p in SOLVER_PATHS.items()}}
 
 
 def resolve(name: str, ocp: OCP) -> str:
     """The path ``name`` stands for on ``ocp``.
 
-    ``auto`` becomes ``sqp`` for horizons up to :data:`AUTO_SQP_HORIZON` (no compilation:
-    its compiled variant saves ≈ 0.1 ms per step for 5–35 s of compiling per configuration)
-    and whenever the OCP carries ramp-rate rows (fatrop stalls short of its tolerance on
-    those), else :data:`LINEAR_PATH`; any other name is itself. Both return the converged
-    optimum (``shipgrid bench`` checks them against IPOPT)."""
+    ``auto`` becomes ``sqp`` when the condensed QP has at most :data:`AUTO_SQP_SIZE`
+    variables (no compilation: its compiled variant saves ≈ 0.1 ms per step for 5–35 s of
+    compiling per configuration) and whenever the OCP carries ramp-rate rows (fatrop stalls
+    short of its tolerance on those), else :data:`LINEAR_PATH`; any other name is itself.
+    Both return the converged optimum (``shipgrid bench`` checks them against IPOPT)."""
     if name != AUTO:
         return name
-    if ocp.horizon <= AUTO_SQP_HORIZON or ocp.ramped_columns:
+    size = ocp.horizon * (ocp.nu + ocp.layout.ns)
+    if size <= AUTO_SQP_SIZE or ocp.ramped_columns:
         return "sqp"
     return LINEAR_PATH
 
