@@ -50,21 +50,21 @@ class CondensedMaps:
     z_0: np.ndarray
     n_e: int
 
+    def _rows(self, rows: slice, x: Any, u: Any, w: Any) -> Any:
+        """Rows ``rows`` of Z (NumPy or CasADi arguments)."""
+        return self.Z_x[rows] @ x + self.Z_u[rows] @ u + self.Z_w[rows] @ w + self.z_0[rows]
+
     def points(self, x: Any, u: Any, w: Any) -> Any:
         """Electrical states at the collocation points, one column per point."""
-        z = self.Z_x @ x + self.Z_u @ u + self.Z_w @ w + self.z_0
-        return ca.reshape(z, self.n_e, len(self.z_0) // self.n_e)
+        return ca.reshape(self._rows(slice(None), x, u, w), self.n_e, -1)
 
     def vo(self, x: Any, u: Any, w: Any) -> Any:
         """Bus voltage at the collocation points (n_points,)."""
-        n = len(self.z_0)
-        rows = slice(0, n, self.n_e)
-        return self.Z_x[rows] @ x + self.Z_u[rows] @ u + self.Z_w[rows] @ w + self.z_0[rows]
+        return self._rows(slice(0, None, self.n_e), x, u, w)
 
     def end(self, x: Any, u: Any, w: Any) -> Any:
         """Electrical state at the end of the interval (the last collocation point)."""
-        rows = slice(len(self.z_0) - self.n_e, len(self.z_0))
-        return self.Z_x[rows] @ x + self.Z_u[rows] @ u + self.Z_w[rows] @ w + self.z_0[rows]
+        return self._rows(slice(len(self.z_0) - self.n_e, None), x, u, w)
 
 
 @dataclass(frozen=True)

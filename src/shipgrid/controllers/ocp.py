@@ -104,10 +104,10 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
             step = x[col] - previous[ramped.index(col)]
             allowed = unit.ramp_max * t_s / v_ref
             rows += [step - allowed - slack[2], -step - allowed - slack[2]]
+    s_e = slack[2 + bool(ramped)] if model.soc_units else None
     for i, unit in enumerate(model.soc_units):
         soc = x_end[model.soc_slice][i]
         scale = unit.E_max / (v_ref * t_s)
-        s_e = slack[2 + bool(ramped)]
         rows += [(unit.soc_min + SOC_TAPER - soc) * scale - s_e,
                  (soc - unit.soc_max + SOC_TAPER) * scale - s_e]
     return rows

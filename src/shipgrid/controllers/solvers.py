@@ -100,6 +100,11 @@ SOLVERS: dict[str, str] = {
     **{name: p.description for name, p in SOLVER_PATHS.items()}}
 
 
+LINEAR_PATH = "fatrop-codegen"
+"""The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
+which ``auto`` picks for the larger problems."""
+
+
 def resolve(name: str, ocp: OCP) -> str:
     """The path ``name`` stands for on ``ocp``.
 
@@ -115,10 +120,6 @@ def resolve(name: str, ocp: OCP) -> str:
         return "sqp"
     return LINEAR_PATH
 
-
-LINEAR_PATH = "fatrop-codegen"
-"""The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
-which ``auto`` picks for long horizons."""
 
 
 class NLPSolver:
