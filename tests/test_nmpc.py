@@ -308,31 +308,39 @@ def test_hold_preview_reacts_after_the_step() -> None:
         assert abs(r.Vo[-1] - 6000.0) < 1.0
 
 
-def test_codegen_without_compiler_falls_back(tmp_path, monkeypatch) -> None:
+CODEGEN_PATHS = [("fatrop-codegen", "fatrop"), ("rti-codegen", "rti")]
+"""Each compiled path and the path it falls back to without a compiler."""
+
+
+@pytest.mark.parametrize("path,plain", CODEGEN_PATHS)
+def test_codegen_without_compiler_falls_back(path: str, plain: str, tmp_path,
+                                             monkeypatch) -> None:
     """No C compiler: the codegen path falls back to the same solver without compiled
     functions, says so in ``solver_path``, and still solves."""
     monkeypatch.setenv("CC", "no-such-compiler")
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
-    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="fatrop-codegen"), T_S, Mode.CENTRAL)
-    assert c.solver_path == "fatrop"
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path), T_S, Mode.CENTRAL)
+    assert c.solver_path == plain
     x = MODEL.equilibrium(18e6)
     act = c.step(0.0, x, np.tile([18e6, 0.0], (10, 1)), c.start(GRID, x, 0.0))
     assert act.stats.status is StepStatus.OK
     assert not any(tmp_path.rglob("*.so"))
 
 
-def test_codegen_library_is_cached_by_content(tmp_path, monkeypatch) -> None:
-    """The compiled library lands in the cache (outside the working tree) and a second
-    controller for the same NLP reuses it instead of compiling again."""
+@pytest.mark.parametrize("path", [p for p, _ in CODEGEN_PATHS])
+def test_codegen_library_is_cached_by_content(path: str, tmp_path, monkeypatch) -> None:
+    """The compiled library (the NLP's functions, or the RTI's condensing) lands in the cache
+    (outside the working tree) and a second controller for the same problem reuses it
+    instead of compiling again."""
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
-    s = sg.NMPCSettings(solver="fatrop-codegen", horizon=3)
+    s = sg.NMPCSettings(solver=path, horizon=3)
     first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
-    assert first.solver_path == "fatrop-codegen"
+    assert first.solver_path == path
     libs = list(tmp_path.rglob("*.so"))
     assert len(libs) == 1
     mtime = libs[0].stat().st_mtime_ns
     second = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # Q is a parameter
-    assert second.solver_path == "fatrop-codegen"
+    assert second.solver_path == path
     assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
 
 

@@ -195,24 +195,3 @@ def test_failed_qp_takes_the_fallbacks() -> None:
     assert counts["fallback_droop"] + counts["fallback_shift"] > 0
     assert sg.compute_metrics(r, ())["solver_failures"] == 20 - counts["ok"]
 
-
-def test_rti_codegen_is_cached_and_falls_back(tmp_path, monkeypatch) -> None:
-    """``rti-codegen`` compiles its condensing into the cache once (a second controller of
-    the same OCP reuses the library); without a compiler it reports ``rti`` and still
-    solves."""
-    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
-    s = sg.NMPCSettings(solver="rti-codegen", horizon=3)
-    first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
-    assert first.solver_path == "rti-codegen"
-    libs = list(tmp_path.rglob("*.so"))
-    assert len(libs) == 1
-    mtime = libs[0].stat().st_mtime_ns
-    assert sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL).solver_path == "rti-codegen"
-    assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
-    monkeypatch.setenv("CC", "no-such-compiler")
-    c = sg.NMPC(MODEL, replace(s, horizon=4), T_S, Mode.CENTRAL)
-    assert c.solver_path == "rti"
-    x = PAPER_PLANT.equilibrium(18e6)
-    act = c.step(0.0, x, np.tile([18e6, 0.0], (4, 1)), c.start(GRID, x, 0.0))
-    assert act.stats.status is StepStatus.OK
-    assert list(tmp_path.rglob("*.so")) == libs
