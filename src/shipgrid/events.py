@@ -47,12 +47,22 @@ class Event:
         ``trip``, ``droop`` or ``shed``.
     time
         When it happens (s).
+        Unit: s. Bounds: [0, ∞); at most simulation.t_final.
     unit
         The unit tripped or re-tuned (trip, droop).
-    R, C
-        The new droop resistance (Ω) / capacitance (F) (droop; at least one).
-    channel, value
-        The load channel (``cpl`` or ``ppl``) and the power shed (W) (shed).
+        Bounds: the name of a unit of the grid; at least one generator or battery stays.
+    R
+        The new droop resistance (Ω) (droop; R, C or both).
+        Unit: Ω. Bounds: (0, ∞).
+    C
+        The new droop capacitance (F) (droop, supercapacitors only; R, C or both).
+        Unit: F. Bounds: (0, ∞).
+    channel
+        The load channel the power is shed from (shed).
+        Bounds: one of "cpl", "ppl".
+    value
+        The power shed (W) (shed): that much less load from ``time`` on.
+        Unit: W. Bounds: (0, ∞).
     """
 
     kind: EventKind

@@ -51,35 +51,48 @@ class Unit:
     ----------
     name
         Unique name, used in result columns (``I_<name>``, ``P_<name>``).
+        Bounds: an identifier (letters, digits, _), unique in the grid.
     kind
         Generator, battery (both resistive droop) or supercapacitor (capacitive droop).
     R
         Droop resistance R (Ω). In steady state a resistive unit delivers
         I = (V_ref + δV − Vo)/R.
+        Unit: Ω. Bounds: (0, 1e3].
     L
         Branch inductance L (H).
+        Unit: H. Bounds: (0, 10].
     C
         Droop capacitance C (F), supercapacitors only.
+        Unit: F. Bounds: (0, 1e4]; required for a supercapacitor, refused otherwise.
     psi
         Economic weight ψ of the cost term ψ·I² (1/(A²·s) in the operating cost).
+        Unit: 1/(A²·s). Bounds: [0, ∞).
     I_max
         Current rating (A): the NMPC keeps |I| ≤ I_max (generators 0 ≤ I ≤ I_max).
+        Unit: A. Bounds: (0, 1e6]; or inf, no rating.
     P_max
         Power rating (W). The plant's converter limits the unit to |Vo·I| ≤ P_max
         (generators 0 ≤ Vo·I ≤ P_max, a rectifier cannot absorb power); the NMPC keeps its
         plan within it. Default: no rating.
+        Unit: W. Bounds: (0, 1e10]; or inf, no rating.
     ramp_max
         Ramp-rate limit r (W/s) of a generator's prime mover: the plant keeps
         |dI/dt| ≤ r / V_ref. Generators only. Default: none.
+        Unit: W/s. Bounds: (0, 1e12]; or inf, no limit; generators only.
     E_max
         Storage only. Battery: energy capacity (J). Supercapacitor: usable energy (J),
         the energy between its minimum V_rated/2 and its rated physical voltage. Setting it
         adds the state of charge SOC = stored usable energy / E_max to the model.
+        Unit: J. Bounds: (0, 1e14]; or inf, no state of charge; batteries and
+        supercapacitors only.
     soc0, soc_min, soc_max
         Initial state of charge and its bounds (fractions of E_max), with ``E_max`` only.
+        Unit: fraction of E_max. Bounds: [0, 1]; soc_min ≤ soc0 ≤ soc_max and
+        soc_max − soc_min > 2·SOC_TAPER.
     V_rated
         Supercapacitors with ``E_max`` only: rated physical voltage (V) of the bank, from
         which its physical voltage V_sc = V_rated·√(1/4 + 3/4·SOC) is reported.
+        Unit: V. Bounds: (0, 1e5].
     """
 
     name: str
@@ -212,10 +225,13 @@ class Grid:
         The sources, in the order they appear in the state vector. Resistive units (generators,
         batteries) come first in the state, then supercapacitor currents, then SC voltages,
         whatever order they are given in.
+        Bounds: at least one unit, at least one of them a generator or a battery.
     C_eq
         Equivalent bus capacitance C_eq (F).
+        Unit: F. Bounds: (0, 1e3].
     V_ref
         Reference (set-point) bus voltage V_ref = V_SP (V).
+        Unit: V. Bounds: (0, 1e6].
     """
 
     units: tuple[Unit, ...]

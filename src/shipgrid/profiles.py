@@ -60,7 +60,14 @@ def _window(t: ArrayLike, start: float, stop: float) -> FloatArray:
 
 @dataclass(frozen=True, kw_only=True)
 class Constant(Signal):
-    """P(t) = value for all t."""
+    """P(t) = value for all t.
+
+    Parameters
+    ----------
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    """
 
     kind: ClassVar[str] = "constant"
     value_W: float
@@ -71,7 +78,17 @@ class Constant(Signal):
 
 @dataclass(frozen=True, kw_only=True)
 class Step(Signal):
-    """P(t) = value · H(t − time), H the right-continuous unit step."""
+    """P(t) = value · H(t − time), H the right-continuous unit step.
+
+    Parameters
+    ----------
+    time
+        When the step happens (s).
+        Unit: s. Bounds: any finite number.
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    """
 
     kind: ClassVar[str] = "step"
     time: float
@@ -86,7 +103,20 @@ class Step(Signal):
 
 @dataclass(frozen=True, kw_only=True)
 class Pulse(Signal):
-    """Rectangular pulse: P(t) = value on [start, start + duration), 0 elsewhere."""
+    """Rectangular pulse: P(t) = value on [start, start + duration), 0 elsewhere.
+
+    Parameters
+    ----------
+    start
+        When the pulse begins (s).
+        Unit: s. Bounds: any finite number.
+    duration
+        How long it lasts (s).
+        Unit: s. Bounds: (0, ∞).
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    """
 
     kind: ClassVar[str] = "pulse"
     start: float
@@ -103,7 +133,26 @@ class Pulse(Signal):
 @dataclass(frozen=True, kw_only=True)
 class PulseTrain(Signal):
     """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s,
-    the first starting at ``start``."""
+    the first starting at ``start``.
+
+    Parameters
+    ----------
+    start
+        When the first pulse begins (s).
+        Unit: s. Bounds: any finite number.
+    on
+        Length of each pulse (s).
+        Unit: s. Bounds: (0, ∞).
+    off
+        Gap between one pulse's end and the next one's start (s).
+        Unit: s. Bounds: [0, ∞).
+    count
+        Number of pulses.
+        Bounds: integer in [1, ∞).
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    """
 
     kind: ClassVar[str] = "pulse_train"
     start: float
@@ -127,7 +176,20 @@ class PulseTrain(Signal):
 
 @dataclass(frozen=True, kw_only=True)
 class Ramp(Signal):
-    """Linear ramp: 0 before ``start``, rising linearly to ``value`` at ``end``, held after."""
+    """Linear ramp: 0 before ``start``, rising linearly to ``value`` at ``end``, held after.
+
+    Parameters
+    ----------
+    start
+        When the ramp begins (s).
+        Unit: s. Bounds: any finite number.
+    end
+        When it reaches ``value`` (s).
+        Unit: s. Bounds: any finite number; end > start.
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    """
 
     kind: ClassVar[str] = "ramp"
     start: float
@@ -149,7 +211,20 @@ class Ramp(Signal):
 @dataclass(frozen=True, kw_only=True)
 class Table(Signal):
     """Tabulated signal: ``values`` at ``times``, held (``interpolation="hold"``) or linearly
-    interpolated (``"linear"``) in between; the first value before, the last value after."""
+    interpolated (``"linear"``) in between; the first value before, the last value after.
+
+    Parameters
+    ----------
+    times
+        The table's times (s).
+        Unit: s. Bounds: a non-empty list of finite numbers, strictly increasing.
+    values
+        The load at each of ``times`` (W).
+        Unit: W. Bounds: a list of finite numbers, as long as ``times``.
+    interpolation
+        ``"hold"`` (a staircase) or ``"linear"`` between the times.
+        Bounds: one of "hold", "linear".
+    """
 
     kind: ClassVar[str] = "table"
     times: tuple[float, ...]
@@ -242,6 +317,10 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
         raise ConfigError(f"{where}: {err}") from None
 
 
+PROFILE_FIELDS = ("cpl", "ppl", "csv", "interpolation")
+"""The keys of a scenario TOML ``[profile]`` table."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class LoadProfile:
     """The two load channels, each a sum of signals: d(t) = [P_CPL(t), P_PPL(t)] (W).
@@ -252,6 +331,17 @@ class LoadProfile:
         Signals summed into the constant-power load and the pulsed-power load.
     source
         Where the profile came from (a built-in name or a CSV path), for the record.
+
+    Other Parameters
+    ----------------
+    csv : str
+        In a scenario TOML instead of ``cpl`` and ``ppl``: the path of a CSV table
+        ``t,P_CPL,P_PPL`` (s, W, W), relative to the scenario file (:meth:`from_csv`).
+        Default: none.
+    interpolation : str
+        With ``csv`` only: the loads are held between rows (``"hold"``) or interpolated
+        linearly (``"linear"``).
+        Default: "hold". Bounds: one of "hold", "linear".
     """
 
     cpl: tuple[Signal, ...] = ()
@@ -331,7 +421,7 @@ class LoadProfile:
         """Build from a TOML ``[profile]`` table: either ``cpl``/``ppl`` signal lists, or
         ``csv = "path"`` (relative to ``base_dir``) with an optional ``interpolation``."""
         require_table(data, where)
-        check_keys(data, ["cpl", "ppl", "csv", "interpolation"], where)
+        check_keys(data, PROFILE_FIELDS, where)
         if "csv" in data:
             if "cpl" in data or "ppl" in data:
                 raise ConfigError(f"{where}: give either csv or cpl/ppl signal lists, not both")

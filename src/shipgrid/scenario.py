@@ -38,6 +38,7 @@ class Scenario:
     ----------
     name
         Short name, used in results.
+        Bounds: a non-empty string.
     description
         One line saying what the scenario is.
     grid

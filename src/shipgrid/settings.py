@@ -54,12 +54,19 @@ class SimulationSettings:
     ----------
     t_final
         Final time T_f (s); must be a whole multiple of ``t_s``.
+        Unit: s. Bounds: (0, ∞); t_final / t_s a whole number of steps, at most MAX_STEPS.
     t_s
         Sampling (sample-and-hold) interval of the controller (s).
+        Unit: s. Bounds: (0, 60].
     dense_dt
         Step of the optional dense output (s); 0 for none.
-    rtol, atol
-        Tolerances of the plant integrator (CVODES).
+        Unit: s. Bounds: [0, t_s]; at most MAX_DENSE_POINTS points (t_final / dense_dt).
+    rtol
+        Relative tolerance of the plant integrator (CVODES).
+        Bounds: [1e-14, 1e-2).
+    atol
+        Absolute tolerance of the plant integrator (CVODES), on every state.
+        Unit: V, A. Bounds: (0, ∞).
     """
 
     t_final: float = 20.0
@@ -103,21 +110,29 @@ class NMPCSettings:
     ----------
     horizon
         Prediction horizon N_p (samples).
+        Unit: samples. Bounds: integer in [1, MAX_HORIZON].
     Q
         Weight of (Vo − V_ref)² (1/V²).
+        Unit: 1/V². Bounds: [0, ∞).
     R
         Weight of ‖Δu‖² (1/V²).
+        Unit: 1/V². Bounds: [0, ∞).
     economic
         Include the economic term Σ ψ_k I_k²: ``"auto"`` (on for nmpc-local, off for
         nmpc-central, as in the paper), ``"on"`` or ``"off"``.
+        Bounds: one of "auto", "on", "off".
     psi_scale
         Factor applied to every unit's ψ in the economic term.
+        Bounds: [0, ∞).
     dv_max
         Bound |δV_i| ≤ dv_max (V).
+        Unit: V. Bounds: (0, ∞).
     v_band
         Soft voltage band |Vo − V_ref| ≤ v_band·V_ref (fraction).
+        Unit: fraction of V_ref. Bounds: (0, 1).
     slack_weight
         Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
+        Unit: 1/V (1/A on the current rows). Bounds: (0, ∞).
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
@@ -129,19 +144,25 @@ class NMPCSettings:
         condensed QP, converged at every sample; the CS-II condensing takes ~30 s to compile
         once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the real-time
         iteration, not converged).
+        Bounds: one of SOLVERS.
     transcription
         ``"condensed"`` (collocation states eliminated, load currents lifted) or
         ``"collocation"`` (every collocation state lifted); the same discretisation.
+        Bounds: one of "condensed", "collocation".
     elements
         Radau collocation elements per sampling interval in the prediction model.
+        Bounds: integer in [1, 20].
     degree
         Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
+        Bounds: integer in [1, 9].
     follow_plant
         After a fault event the NMPC's model follows the plant (True), or keeps the pre-fault
         model (False: a deliberate plant–model mismatch).
+        Bounds: true or false.
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
+        Bounds: one of "current", "nominal".
     """
 
     horizon: int = 10

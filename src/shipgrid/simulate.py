@@ -54,6 +54,7 @@ class IntegratorSettings:
         Relative tolerance.
     atol
         Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
+        Unit: V, A.
     """
 
     rtol: float = 1e-10

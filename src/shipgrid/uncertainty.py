@@ -44,13 +44,17 @@ class UncertaintySettings:
     ----------
     noise_V
         Standard deviation of the noise on measured voltages (Vo, V_C), V.
+        Unit: V. Bounds: [0, ∞).
     noise_A
         Standard deviation of the noise on measured currents, A.
+        Unit: A. Bounds: [0, ∞).
     seed
         Seed of the noise.
+        Bounds: integer in [0, ∞).
     model_error_pct
         The NMPC's model has every R, L, C and C_eq off by this percentage from the plant's
         (R' = R·(1 + e/100), …); −100 < e.
+        Unit: %. Bounds: (-100, 1000].
     """
 
     noise_V: float = 0.0

@@ -1,0 +1,613 @@
+"""The scenario reference, ``docs/scenarios.md``, generated from the dataclasses.
+
+Every field of a scenario TOML is described once, in the numpydoc ``Parameters`` (or
+``Other Parameters``) section of the dataclass that holds it. An entry's description may end
+with tags that this module reads::
+
+    t_s
+        Sampling (sample-and-hold) interval of the controller (s).
+        Unit: s. Bounds: (0, 60].
+
+- ``Unit:`` the physical unit of the value (SI, as in the TOML file);
+- ``Bounds:`` what the validation accepts. The part before the first ``;`` is read as data
+  where it has one of the forms ``(a, b]`` / ``[a, b)`` / … (an interval; ``integer in``
+  before it for integers; an end may be a number, ``∞``, a module constant such as
+  ``MAX_HORIZON``, or another field of the same table), ``one of "x", "y"`` or
+  ``one of CONSTANT`` (the keys of a dict constant such as ``SOLVERS``), or ``true or false``;
+  the rest is prose. ``tests/test_docs.py`` checks the validation against every such bound.
+  A field typed with an enum needs no ``Bounds:``: its values are the enum's;
+- ``Default:`` the default, for a key that is not a dataclass field (else the field's).
+
+Constants named in the tags (``MAX_STEPS``, ``SOC_TAPER``, ``SOLVERS``…) are replaced by
+their values, so the page states the numbers the code uses.
+
+Run ``python -m shipgrid.docs_reference --write`` from the repository root after changing a
+settings dataclass; ``tests/test_docs.py`` fails while ``docs/scenarios.md`` is stale.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib
+import inspect
+import math
+import re
+import sys
+import textwrap
+import typing
+from collections.abc import Iterable, Mapping
+from dataclasses import MISSING, dataclass, fields, is_dataclass
+from enum import Enum
+from pathlib import Path
+from types import ModuleType, UnionType
+from typing import Any
+
+import tomli_w
+
+from . import events as events_mod
+from . import grid as grid_mod
+from . import profiles as profiles_mod
+from . import scenario as scenario_mod
+from . import settings as settings_mod
+from . import uncertainty as uncertainty_mod
+from .controllers import solvers as solvers_mod
+
+simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-exports the
+# function ``simulate`` under the module's name
+
+SECTIONS = ("Parameters", "Other Parameters", "Attributes")
+"""The numpydoc sections whose entries describe fields."""
+TAGS = ("Unit", "Bounds", "Default")
+"""The tags an entry's description may end with."""
+CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, grid_mod, profiles_mod, events_mod,
+                                            uncertainty_mod, simulate_mod, scenario_mod,
+                                            solvers_mod)
+"""Where the constants named in a ``Bounds:`` tag are looked up, in this order."""
+DEFAULT_PATH = Path("docs") / "scenarios.md"
+"""Where ``--write`` puts the page (relative to the repository root)."""
+
+_TAG_RE = re.compile(r"\b(Unit|Bounds|Default):\s*")
+_CONST_RE = re.compile(r"\b[A-Z][A-Z0-9]*_[A-Z0-9_]+\b|\bSOLVERS\b")
+_INTERVAL_RE = re.compile(r"^(integer in )?([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
+
+
+# ---- numpydoc ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Entry:
+    """One entry of a numpydoc parameter list.
+
+    Attributes
+    ----------
+    names
+        The names the entry describes (``soc0, soc_min, soc_max`` describes three).
+    type
+        The type after ``name :``, or "".
+    description
+        The description without its tags, one paragraph.
+    tags
+        ``{"Unit": ..., "Bounds": ..., "Default": ...}``, those present.
+    """
+
+    names: tuple[str, ...]
+    type: str
+    description: str
+    tags: dict[str, str]
+
+
+def parse_entries(doc: str | None) -> dict[str, Entry]:
+    """The entries of the ``Parameters``, ``Other Parameters`` and ``Attributes`` sections of
+    a numpydoc docstring, by name."""
+    lines = inspect.cleandoc(doc or "").splitlines()
+    out: dict[str, Entry] = {}
+    section = None
+    head: str | None = None
+    body: list[str] = []
+
+    def flush() -> None:
+        if head is None:
+            return
+        name_part, _, type_part = head.partition(" : ")
+        names = tuple(n.strip() for n in name_part.split(","))
+        entry = _entry(names, type_part.strip(), body)
+        for n in names:
+            out[n] = entry
+
+    for i, line in enumerate(lines):
+        if i + 1 < len(lines) and re.fullmatch(r"-{3,}", lines[i + 1].strip()) and line.strip():
+            flush()
+            head, body = None, []
+            section = line.strip()
+            continue
+        if re.fullmatch(r"-{3,}", line.strip()) or section not in SECTIONS:
+            continue
+        if line and not line[0].isspace():
+            flush()
+            head, body = line.strip(), []
+        elif head is not None:
+            body.append(line.strip())
+    flush()
+    return out
+
+
+def _entry(names: tuple[str, ...], type_: str, body: list[str]) -> Entry:
+    text = " ".join(b for b in body if b)
+    tags: dict[str, str] = {}
+    first = next((i for i, b in enumerate(body) if _TAG_RE.match(b)), None)
+    if first is not None:
+        text = " ".join(b for b in body[:first] if b)
+        tag_text = " ".join(b for b in body[first:] if b)
+        marks = list(_TAG_RE.finditer(tag_text))
+        for m, nxt in zip(marks, [*marks[1:], None], strict=True):
+            end = nxt.start() if nxt is not None else len(tag_text)
+            tags[m.group(1)] = tag_text[m.end():end].strip().removesuffix(".")
+    return Entry(names, type_, text, tags)
+
+
+def markdown(text: str) -> str:
+    """reStructuredText roles and literals of a docstring as Markdown, safe in a table."""
+    text = re.sub(r":\w+:`~[\w.]*?\.?(\w+)`", r"`\1`", text)
+    text = re.sub(r":\w+:`([\w.]+)`", r"`\1`", text)
+    text = text.replace("``", "`")
+    return text.replace("|", "\\|")
+
+
+def enum_member_docs(cls: type[Enum]) -> dict[str, str]:
+    """The docstrings written under the members of an enum (``X = "x"`` then a string), by
+    value, read from the source; members without one are left out."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    out = {}
+    for stmt, nxt in zip(body, body[1:], strict=False):
+        if (isinstance(stmt, ast.Assign) and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
+            member = getattr(cls, stmt.targets[0].id)  # type: ignore[attr-defined]
+            out[member.value] = " ".join(nxt.value.value.split())
+    return out
+
+
+# ---- bounds as data ------------------------------------------------------------------------
+def constant(name: str) -> Any:
+    """The value of the module constant ``name`` (see :data:`CONSTANT_MODULES`)."""
+    for mod in CONSTANT_MODULES:
+        if hasattr(mod, name):
+            return getattr(mod, name)
+    raise KeyError(f"no constant {name!r} in {[m.__name__ for m in CONSTANT_MODULES]}")
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A numeric bound read from a ``Bounds:`` tag: lo < x < hi, ≤ where closed; an end
+    that is a string names another field of the same table."""
+
+    lo: float | str
+    hi: float | str
+    lo_closed: bool
+    hi_closed: bool
+    integer: bool = False
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The accepted values of a string (or boolean) field."""
+
+    values: tuple[Any, ...]
+
+
+def _end(token: str) -> float | str:
+    t = token.replace("−", "-")
+    if t in ("∞", "+∞", "inf"):
+        return math.inf
+    if t in ("-∞", "-inf"):
+        return -math.inf
+    if _CONST_RE.fullmatch(t):
+        return float(constant(t))
+    try:
+        return float(t)
+    except ValueError:
+        if t.isidentifier():
+            return t
+        raise ValueError(f"bad interval end {token!r}") from None
+
+
+def parse_bounds(text: str) -> Interval | Choice | None:
+    """The machine-readable part of a ``Bounds:`` tag (before the first ``;``), or None
+    where it is prose."""
+    head = text.split(";")[0].strip()
+    if head == "true or false":
+        return Choice((True, False))
+    if head.startswith("one of "):
+        rest = head.removeprefix("one of ").strip()
+        if _CONST_RE.fullmatch(rest):
+            return Choice(tuple(constant(rest)))
+        return Choice(tuple(re.findall(r'"([^"]*)"', rest)))
+    m = _INTERVAL_RE.match(head)
+    if m:
+        return Interval(_end(m.group(3)), _end(m.group(4)), m.group(2) == "[",
+                        m.group(5) == "]", integer=bool(m.group(1)))
+    return None
+
+
+def _render_bounds(text: str) -> str:
+    """A ``Bounds:`` tag for the page: constants replaced by their values."""
+    head, sep, rest = text.partition(";")
+    if head.strip().startswith("one of "):
+        parsed = parse_bounds(head)
+        if isinstance(parsed, Choice):
+            head = "one of " + ", ".join(_quote(v) for v in parsed.values)
+
+    def value(m: re.Match[str]) -> str:
+        v = constant(m.group(0))
+        return f"{v:g}" if isinstance(v, float) else str(v)
+
+    return (_CONST_RE.sub(value, head) + sep + _CONST_RE.sub(value, rest)).strip()
+
+
+# ---- fields --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FieldDoc:
+    """One key of a TOML table, as the page states it.
+
+    Attributes
+    ----------
+    key
+        The TOML key.
+    attr
+        The dataclass field (or docstring entry) it comes from.
+    type
+        TOML type: number, integer, string, boolean, table, array of tables….
+    unit
+        Physical unit, or "".
+    default
+        The default as TOML, "required", or "—" (unset).
+    bounds
+        What the validation accepts, as text.
+    description
+        What it means.
+    parsed
+        The bounds as data, or None.
+    """
+
+    key: str
+    attr: str
+    type: str
+    unit: str
+    default: str
+    bounds: str
+    description: str
+    parsed: Interval | Choice | None
+
+
+def _quote(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return f'"{v}"' if isinstance(v, str) else str(v)
+
+
+def toml_value(value: Any) -> str:
+    """A default as it is written in TOML (``inf`` for an absent rating)."""
+    if isinstance(value, Enum):
+        value = value.value
+    if value is None:
+        return "—"
+    if isinstance(value, tuple | list) and not value:
+        return "[]"
+    return tomli_w.dumps({"v": value}).partition("=")[2].strip()
+
+
+def _toml_type(hint: Any) -> str:
+    origin = typing.get_origin(hint)
+    if origin in (UnionType, typing.Union):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        return _toml_type(args[0])
+    if origin is tuple:
+        item = typing.get_args(hint)[0]
+        inner = _toml_type(item)
+        return "array of tables" if inner == "table" else f"array of {inner}s"
+    if isinstance(hint, type):
+        if issubclass(hint, bool):
+            return "boolean"
+        if issubclass(hint, Enum) or issubclass(hint, str):
+            return "string"
+        if issubclass(hint, int):
+            return "integer"
+        if issubclass(hint, float):
+            return "number"
+        if is_dataclass(hint):
+            return "table"
+    return "table"
+
+
+_DOC_TYPES = {"str": "string", "float": "number", "int": "integer", "bool": "boolean"}
+
+
+def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | None = None
+               ) -> list[FieldDoc]:
+    """The documented keys ``keys`` of the table that ``cls`` is built from.
+
+    Parameters
+    ----------
+    cls
+        The dataclass.
+    keys
+        The TOML keys, in page order (what its ``from_dict`` accepts).
+    toml_names
+        Dataclass field name → TOML key where they differ (``value_W`` → ``value``).
+
+    Raises
+    ------
+    ValueError
+        If a key has no docstring entry: every key must be described.
+    """
+    entries = parse_entries(cls.__doc__)
+    hints = typing.get_type_hints(cls)
+    by_key = {v: k for k, v in (toml_names or {}).items()}
+    dc_fields = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    out = []
+    for key in keys:
+        attr = by_key.get(key, key)
+        entry = entries.get(attr)
+        if entry is None:
+            raise ValueError(f"{cls.__name__}.{attr} (TOML key {key!r}) has no entry in the "
+                             f"docstring's Parameters: describe it there")
+        hint = hints.get(attr)
+        toml_type = _DOC_TYPES.get(entry.type) or (_toml_type(hint) if hint else "string")
+        f = dc_fields.get(attr)
+        if "Default" in entry.tags:
+            default = entry.tags["Default"]
+        elif f is None or (f.default is MISSING and f.default_factory is MISSING):
+            default = "required"
+        elif f.default is not MISSING:
+            default = toml_value(f.default)
+        else:
+            value = f.default_factory()  # type: ignore[misc]
+            default = "see its section" if is_dataclass(value) else toml_value(value)
+        if default not in ("required", "—", "none", "see its section"):
+            default = f"`{default}`"
+        bounds = entry.tags.get("Bounds", "")
+        parsed = parse_bounds(bounds) if bounds else None
+        if not bounds and isinstance(hint, type) and issubclass(hint, Enum):
+            parsed = Choice(tuple(m.value for m in hint))
+            bounds = "one of " + ", ".join(_quote(v) for v in parsed.values)
+        else:
+            bounds = _render_bounds(bounds)
+        out.append(FieldDoc(key=key, attr=attr, type=toml_type, unit=entry.tags.get("Unit", ""),
+                            default=default, bounds=bounds,
+                            description=markdown(entry.description), parsed=parsed))
+    return out
+
+
+def table(rows: list[FieldDoc], extra: tuple[str, Mapping[str, str]] | None = None) -> str:
+    """The Markdown table of ``rows`` (with an optional extra column: header, key → text)."""
+    head = ["key", "type", "unit", "default", "bounds", "meaning"]
+    if extra:
+        head.insert(1, extra[0])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [f"`{r.key}`", r.type, r.unit or "–", r.default, markdown(r.bounds) or "–",
+                 r.description]
+        if extra:
+            cells.insert(1, extra[1].get(r.key, ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# ---- the page ------------------------------------------------------------------------------
+def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
+    """Every TOML table of a scenario: its name on the page → (dataclass, its keys)."""
+    sig_names = profiles_mod._TOML_NAME
+    out: dict[str, tuple[type, list[FieldDoc]]] = {
+        "scenario": (scenario_mod.Scenario,
+                     field_docs(scenario_mod.Scenario, scenario_mod.SCENARIO_FIELDS)),
+        "simulation": (settings_mod.SimulationSettings,
+                       field_docs(settings_mod.SimulationSettings,
+                                  [f.name for f in fields(settings_mod.SimulationSettings)])),
+        "nmpc": (settings_mod.NMPCSettings,
+                 field_docs(settings_mod.NMPCSettings,
+                            [f.name for f in fields(settings_mod.NMPCSettings)])),
+        "uncertainty": (uncertainty_mod.UncertaintySettings,
+                        field_docs(uncertainty_mod.UncertaintySettings,
+                                   [f.name for f in fields(uncertainty_mod.UncertaintySettings)])),
+        "grid": (grid_mod.Grid, field_docs(grid_mod.Grid, grid_mod.GRID_FIELDS)),
+        "grid.units": (grid_mod.Unit, field_docs(grid_mod.Unit, grid_mod.UNIT_FIELDS)),
+        "profile": (profiles_mod.LoadProfile,
+                    field_docs(profiles_mod.LoadProfile, profiles_mod.PROFILE_FIELDS)),
+    }
+    for kind, cls in profiles_mod.SIGNAL_KINDS.items():
+        keys = [sig_names.get(f.name, f.name) for f in fields(cls)]
+        out[f"signal {kind}"] = (cls, field_docs(cls, keys, sig_names))
+    ev_keys = list(dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks))
+    out["events"] = (events_mod.Event, field_docs(events_mod.Event, ev_keys))
+    out["integrator"] = (simulate_mod.IntegratorSettings,
+                         field_docs(simulate_mod.IntegratorSettings,
+                                    [f.name for f in fields(simulate_mod.IntegratorSettings)]))
+    return out
+
+
+def _summary(cls: type) -> str:
+    """The first paragraph of a class docstring, as Markdown."""
+    doc = inspect.cleandoc(cls.__doc__ or "")
+    return markdown(" ".join(doc.split("\n\n")[0].split())).replace("\\|", "|")
+
+
+EXAMPLE_TOML = '''\
+name = "my-ship"
+description = "Two generators, a battery and a supercapacitor under a ramp and a pulse"
+controller = "nmpc-central"
+
+[simulation]
+t_final = 10.0
+t_s = 0.05
+
+[nmpc]
+horizon = 10
+Q = 1.0
+
+[grid]
+V_ref = 6000.0
+C_eq = 0.01
+
+[[grid.units]]
+name = "SG1"
+kind = "generator"
+R = 0.05
+L = 0.001
+psi = 0.002
+I_max = 4000.0
+
+[[grid.units]]
+name = "SG2"
+kind = "generator"
+R = 0.1
+L = 0.001
+psi = 0.002
+
+[[grid.units]]
+name = "B1"
+kind = "battery"
+R = 0.225
+L = 0.0008
+psi = 0.005
+E_max = 3.6e9
+soc0 = 0.6
+soc_min = 0.2
+soc_max = 0.9
+
+[[grid.units]]
+name = "SC1"
+kind = "supercapacitor"
+R = 0.05
+L = 0.0004
+C = 5.0
+psi = 0.005
+
+[[profile.cpl]]
+kind = "ramp"
+start = 1.0
+end = 3.0
+value = 15e6
+
+[[profile.ppl]]
+kind = "pulse"
+start = 5.0
+duration = 0.5
+value = 5e6
+
+[[events]]
+kind = "trip"
+time = 8.0
+unit = "SG2"
+'''
+"""A complete scenario file, shown on the page (``tests/test_docs.py`` loads it)."""
+
+
+def generate() -> str:
+    """The Markdown of ``docs/scenarios.md``."""
+    t = tables()
+    ctrl = enum_member_docs(settings_mod.ControllerKind)
+    kinds = enum_member_docs(grid_mod.UnitKind)
+    preview = enum_member_docs(settings_mod.Preview)
+    ev_kinds = {k: ", ".join(f"`{e.value}`" for e, ks in events_mod._FIELDS.items() if k in ks)
+                for k in dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks)}
+    signal_sections = []
+    for kind in profiles_mod.SIGNAL_KINDS:
+        cls, rows = t[f"signal {kind}"]
+        signal_sections.append(f"### `kind = \"{kind}\"`\n\n{_summary(cls)}\n\n{table(rows)}")
+    parts = [
+        "# Scenario files",
+        "<!-- Generated by `python -m shipgrid.docs_reference --write` from the docstrings of "
+        "the settings dataclasses; do not edit by hand (tests/test_docs.py checks it is "
+        "current). -->",
+        "A scenario is one TOML file: the grid, the loads, the controller and how to simulate "
+        "them. `shipgrid scenario show paper` prints a complete one, every default written out; "
+        "`shipgrid run FILE.toml` runs it. Every value is in SI units (V, A, W, J, Ω, H, F, s). "
+        "A key not listed here is refused with the nearest accepted one; a value outside its "
+        "bounds is refused with a message naming the key, before the run starts. Keys marked "
+        "*required* must be given; every other key may be left out and takes its default. "
+        "The equations these parameters enter are in [model.md](model.md), the controllers' "
+        "settings in [nmpc.md](nmpc.md), what a run writes in [outputs.md](outputs.md).",
+        "## 1. A complete file",
+        "```toml\n" + EXAMPLE_TOML.rstrip() + "\n```",
+        "## 2. Top level",
+        f"{_summary(scenario_mod.Scenario)}\n\n{table(t['scenario'][1])}",
+        "Controllers (`controller`):\n\n" + "\n".join(
+            f"- `{k.value}`: {markdown(ctrl.get(k.value, ''))}"
+            for k in settings_mod.ControllerKind),
+        "Built-in scenarios, which `shipgrid run NAME` accepts in place of a file: "
+        + ", ".join(f"`{n}`" for n in scenario_mod.BUILTIN_SCENARIOS) + ".",
+        "## 3. `[simulation]`",
+        f"{_summary(settings_mod.SimulationSettings)}\n\n{table(t['simulation'][1])}",
+        "## 4. `[nmpc]`",
+        f"{_summary(settings_mod.NMPCSettings)} Read by `nmpc-central`, `nmpc-local` and "
+        "`linear-mpc`; the PI controllers read only `dv_max`.\n\n" + table(t["nmpc"][1]),
+        "Load preview (`preview`):\n\n" + "\n".join(
+            f"- `{k.value}`: {markdown(preview.get(k.value, ''))}" for k in settings_mod.Preview),
+        "### 4.1 Solver paths (`solver`)\n\nWhat each path is and when `auto` picks which: "
+        "[nmpc.md](nmpc.md) §6.\n\n| `solver` | what it is |\n|---|---|\n" + "\n".join(
+            f"| `{name}` | {markdown(text)} |" for name, text in solvers_mod.SOLVERS.items()),
+        "## 5. `[uncertainty]`",
+        f"{_summary(uncertainty_mod.UncertaintySettings)} With any of these set, the run is "
+        "repeated without them and the change is reported (`degradation` in "
+        "[outputs.md](outputs.md) §2).\n\n" + table(t["uncertainty"][1]),
+        "## 6. `[grid]`",
+        f"{_summary(grid_mod.Grid)}\n\n{table(t['grid'][1])}",
+        "## 7. `[[grid.units]]`",
+        f"{_summary(grid_mod.Unit)} One table per unit; a ship may have any number of each "
+        "kind.\n\n" + table(t["grid.units"][1]),
+        "Unit kinds (`kind`):\n\n" + "\n".join(
+            f"- `{k.value}`: {markdown(kinds.get(k.value, ''))}" for k in grid_mod.UnitKind),
+        "## 8. `[profile]`",
+        f"{_summary(profiles_mod.LoadProfile)} Give either the signal lists `[[profile.cpl]]` "
+        "and `[[profile.ppl]]` (§9), each a sum of signals, or `csv` (§10).\n\n"
+        + table(t["profile"][1]),
+        "## 9. Load signals (`[[profile.cpl]]`, `[[profile.ppl]]`)",
+        "Every signal is piecewise affine in time and right-continuous: at a breakpoint it "
+        "takes the value that holds just after it; the simulator restarts its integrator at "
+        "every breakpoint, inside a sampling interval too. Each table names its `kind`, then "
+        "that kind's keys; the load's height is written `value` (W).",
+        *signal_sections,
+        "## 10. CSV load tables",
+        "`csv = \"loads.csv\"` (relative to the scenario file) reads a table whose header is "
+        "`t,P_CPL,P_PPL` (s, W, W), one row per time, times strictly increasing; blank rows are "
+        "skipped. Between rows the loads are held (`interpolation = \"hold\"`, a staircase) or "
+        "interpolated linearly (`\"linear\"`); before the first row the first values hold, "
+        "after the last row the last. It becomes one `table` signal per channel (§9).",
+        "## 11. `[[events]]`",
+        f"{_summary(events_mod.Event)} An event acts on the plant exactly at `time` (the "
+        "integration restarts there) and from then on. `trip`: the unit disconnects, its "
+        "current is zero from then on. `droop`: the unit's droop R (and, for a "
+        "supercapacitor, C) changes. `shed`: `value` W less load on the channel. With "
+        "`nmpc.follow_plant = true` the NMPC's prediction model follows a trip or a droop "
+        "change at the next sample.\n\n" + table(t["events"][1], ("kinds", ev_kinds)),
+        "## 12. Python only: the plant integrator",
+        f"{_summary(simulate_mod.IntegratorSettings)} Not a TOML table: a scenario's "
+        "`simulation.rtol` and `simulation.atol` (§3) are passed to it; "
+        "`shipgrid.simulate(..., integrator=IntegratorSettings(...))` takes it directly.\n\n"
+        + table(t["integrator"][1]),
+    ]
+    return "\n\n".join(parts) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m shipgrid.docs_reference [--write [PATH]]``: print the page, or write it."""
+    ap = argparse.ArgumentParser(prog="python -m shipgrid.docs_reference",
+                                 description="Generate docs/scenarios.md from the settings "
+                                             "dataclasses.")
+    ap.add_argument("--write", nargs="?", const=str(DEFAULT_PATH), metavar="PATH",
+                    help=f"write the page to PATH (default {DEFAULT_PATH}, run from the "
+                         "repository root) instead of printing it")
+    args = ap.parse_args(argv)
+    text = generate()
+    if args.write is None:
+        sys.stdout.write(text)
+        return 0
+    path = Path(args.write)
+    if not path.parent.is_dir():
+        ap.error(f"{path.parent} is not a folder: run from the repository root or give PATH")
+    path.write_text(text, encoding="utf-8")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,220 @@
+"""The pages in docs/: current, complete, and true to the code.
+
+- docs/scenarios.md is generated (``python -m shipgrid.docs_reference --write``); it must be
+  what the generator gives now, and every bound it states as data must be what the validation
+  enforces (probed at and just beyond each end).
+- docs/outputs.md documents every summary.json key and every CSV column a run writes.
+- No page, module or the README points at material outside the repository.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import fields, replace
+from pathlib import Path
+
+import pytest
+
+from shipgrid import docs_reference as ref
+from shipgrid.errors import ConfigError
+from shipgrid.events import Event
+from shipgrid.grid import Grid, Unit, paper_grid
+from shipgrid.profiles import SIGNAL_KINDS, LoadProfile, paper_profile
+from shipgrid.scenario import Scenario, paper_scenario
+from shipgrid.settings import NMPCSettings, SimulationSettings
+from shipgrid.uncertainty import UncertaintySettings
+
+ROOT = Path(__file__).parents[1]
+DOCS = ROOT / "docs"
+
+
+# ---- docs/scenarios.md ---------------------------------------------------------------------
+def test_scenarios_page_is_current():
+    page = (DOCS / "scenarios.md").read_text(encoding="utf-8")
+    assert page == ref.generate(), (
+        "docs/scenarios.md is stale: run `python -m shipgrid.docs_reference --write` from the "
+        "repository root")
+
+
+def test_example_scenario_of_the_page_loads():
+    scenario = Scenario.from_dict(tomllib.loads(ref.EXAMPLE_TOML))
+    assert scenario.name == "my-ship" and len(scenario.grid.units) == 4
+    assert scenario.events[0].unit == "SG2"
+
+
+def test_every_toml_key_is_on_the_page():
+    """Each table lists exactly the keys its ``from_dict`` accepts (the generator refuses a
+    key without a docstring entry; this checks no accepted key is missing)."""
+    t = ref.tables()
+    keys = {name: {r.key for r in rows} for name, (_, rows) in t.items()}
+    assert keys["scenario"] == set(paper_scenario().to_dict())
+    for name, cls in (("simulation", SimulationSettings), ("nmpc", NMPCSettings),
+                      ("uncertainty", UncertaintySettings)):
+        assert keys[name] == {f.name for f in fields(cls)}
+    assert keys["grid"] == set(paper_grid().to_dict())
+    unit_keys = set()
+    for u in (*paper_grid().units, Unit(name="S", kind="supercapacitor", R=1, L=1, C=1,
+                                        E_max=1e6, V_rated=1e3)):
+        unit_keys |= set(u.to_dict())
+    assert unit_keys <= keys["grid.units"]
+    for kind, cls in SIGNAL_KINDS.items():
+        assert keys[f"signal {kind}"] == {"value" if f.name == "value_W" else f.name
+                                          for f in fields(cls)}
+
+
+# Builders: one valid object per table, with one field set to a probed value. Where the field
+# needs other fields to mean anything (C of a supercapacitor, soc of a unit with E_max), the
+# base provides them.
+_UNIT_BASES = {
+    "C": {"kind": "supercapacitor", "C": 5.0},
+    "V_rated": {"kind": "supercapacitor", "C": 5.0, "E_max": 1e6},
+    "E_max": {"kind": "battery"},
+    "soc0": {"kind": "battery", "E_max": 1e9},
+    "soc_min": {"kind": "battery", "E_max": 1e9},
+    "soc_max": {"kind": "battery", "E_max": 1e9},
+}
+_SIGNAL_BASE = {"start": 0.0, "duration": 1.0, "on": 1.0, "off": 1.0, "count": 1,
+                "value_W": 1.0, "time": 0.0, "end": 1.0, "times": (0.0,), "values": (1.0,)}
+_EVENT_BASES = {
+    "R": {"kind": "droop", "unit": "SGa"}, "C": {"kind": "droop", "unit": "SCa"},
+    "channel": {"kind": "shed", "value": 1.0}, "value": {"kind": "shed"},
+}
+
+
+def _builder(table: str, attr: str, tmp_path: Path):
+    """A function of the probed value that builds (and so validates) the table's object."""
+    if table == "scenario":
+        base = paper_scenario()
+        return lambda v: replace(base, **{attr: v})
+    if table == "simulation":
+        extra = {"t_final": 60.0} if attr == "t_s" else {}
+        return lambda v: SimulationSettings(**{**extra, attr: v})
+    if table == "nmpc":
+        return lambda v: NMPCSettings(**{attr: v})
+    if table == "uncertainty":
+        return lambda v: UncertaintySettings(**{attr: v})
+    if table == "grid":
+        return lambda v: Grid(units=paper_grid().units, **{attr: v})
+    if table == "grid.units":
+        base = {"name": "U", "kind": "generator", "R": 0.1, "L": 0.001,
+                **_UNIT_BASES.get(attr, {})}
+        if attr == "kind":  # a supercapacitor needs its C
+            return lambda v: Unit(**{**base, "kind": v,
+                                     "C": 5.0 if v == "supercapacitor" else None})
+        return lambda v: Unit(**{**base, attr: v})
+    if table == "profile":
+        csv = tmp_path / "loads.csv"
+        csv.write_text("t,P_CPL,P_PPL\n0,1e6,0\n1,2e6,0\n")
+        return lambda v: LoadProfile.from_dict({"csv": str(csv), attr: v})
+    if table.startswith("signal "):
+        cls = SIGNAL_KINDS[table.removeprefix("signal ")]
+        base = {k: v for k, v in _SIGNAL_BASE.items() if k in cls.__dataclass_fields__}
+        return lambda v: cls(**{**base, attr: v})
+    if table == "events":
+        base = {"kind": "trip", "time": 1.0, "unit": "SGa", **_EVENT_BASES.get(attr, {})}
+        if attr == "kind":  # each kind with the fields it needs
+            needs = {"droop": {"R": 0.1}, "shed": {"value": 1.0}}
+            return lambda v: Event(**{**base, "kind": v, **needs.get(v, {})})
+        return lambda v: Event(**{**base, attr: v})
+    raise AssertionError(f"no builder for table {table!r}")
+
+
+_BASE_OBJECTS = {"simulation": SimulationSettings(), "nmpc": NMPCSettings()}
+
+# Ends that no valid object can take because of another field's rule (stated in the bounds'
+# prose): soc_max − soc_min must exceed 2·SOC_TAPER, so soc_min = 1 and soc_max = 0 never fit.
+_NO_INSIDE_PROBE = {("grid.units", "soc_min", "hi"), ("grid.units", "soc_max", "lo")}
+
+
+def _probes():
+    for name, (_, rows) in ref.tables().items():
+        for r in rows:
+            if r.parsed is not None:
+                yield pytest.param(name, r, id=f"{name}.{r.key}")
+
+
+def _rejects(build, value, key: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        build(value)
+    assert re.search(rf"\b{re.escape(key)}\b", str(err.value)), (
+        f"{value!r} was refused, but the message does not name {key!r}: {err.value}")
+
+
+@pytest.mark.parametrize("table,row", list(_probes()))
+def test_documented_bounds_are_enforced(table, row, tmp_path):
+    build = _builder(table, row.attr, tmp_path)
+    b = row.parsed
+    if isinstance(b, ref.Choice):
+        for v in b.values:
+            build(v)
+        _rejects(build, "not-one-of-them", row.attr)
+        return
+    base = _BASE_OBJECTS.get(table)
+    for side, end, closed in (("lo", b.lo, b.lo_closed), ("hi", b.hi, b.hi_closed)):
+        if isinstance(end, str):
+            end = getattr(base, end)
+        if math.isinf(end):
+            continue
+        sign = -1 if side == "lo" else 1
+        delta = 1 if b.integer else max(abs(end) * 1e-6, 1e-12)
+        if b.integer:
+            end = int(end)
+        _rejects(build, end + sign * delta, row.attr)
+        if not closed:
+            _rejects(build, end, row.attr)
+        elif (table, row.attr, side) not in _NO_INSIDE_PROBE:
+            build(end)
+    if b.integer:
+        _rejects(build, 1.5 if b.lo <= 1.5 <= b.hi else b.lo + 0.5, row.attr)
+    if "or inf" in row.bounds:
+        build(math.inf)
+
+
+def test_bounds_parser_reads_every_form():
+    assert ref.parse_bounds("(0, 60]") == ref.Interval(0.0, 60.0, False, True)
+    assert ref.parse_bounds("integer in [1, MAX_HORIZON]; prose") == ref.Interval(
+        1.0, 1000.0, True, True, integer=True)
+    assert ref.parse_bounds("[0, t_s]; at most") == ref.Interval(0.0, "t_s", True, True)
+    assert ref.parse_bounds("(−100, ∞)") == ref.Interval(-100.0, math.inf, False, False)
+    assert ref.parse_bounds('one of "a", "b"') == ref.Choice(("a", "b"))
+    assert "auto" in ref.parse_bounds("one of SOLVERS").values
+    assert ref.parse_bounds("true or false") == ref.Choice((True, False))
+    assert ref.parse_bounds("a non-empty string") is None
+
+
+def test_docstring_entries_and_tags_are_parsed():
+    doc = """Summary.
+
+    Parameters
+    ----------
+    a, b : str
+        First line,
+        second line.
+        Unit: V. Bounds: (0, 1]; prose. Default: "x".
+    c
+        Plain.
+
+    Returns
+    -------
+    d
+        Not a field.
+    """
+    e = ref.parse_entries(doc)
+    assert set(e) == {"a", "b", "c"}
+    assert e["a"].type == "str" and e["a"].description == "First line, second line."
+    assert e["a"].tags == {"Unit": "V", "Bounds": "(0, 1]; prose", "Default": '"x"'}
+    assert e["c"].tags == {}
+
+
+def test_paper_profile_on_the_model_page_is_the_code():
+    """docs/model.md states the reconstructed load profile; it must be the built-in one."""
+    page = (DOCS / "model.md").read_text(encoding="utf-8")
+    prof = paper_profile()
+    for t, cpl in ((0.0, 18), (8.0, 24), (16.0, 20)):
+        assert prof.loads(t)[0] == cpl * 1e6
+        assert f"{cpl} MW" in page
+    assert prof.breakpoints(0, 20) == (4.0, 6.0, 8.0, 12.0, 12.25, 12.5, 12.75, 13.0, 13.25,
+                                       13.5, 13.75, 16.0)
+    assert "12.0–12.25, 12.5–12.75, 13.0–13.25, 13.5–13.75 s" in page
