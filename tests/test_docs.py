@@ -218,3 +218,91 @@ def test_paper_profile_on_the_model_page_is_the_code():
     assert prof.breakpoints(0, 20) == (4.0, 6.0, 8.0, 12.0, 12.25, 12.5, 12.75, 13.0, 13.25,
                                        13.5, 13.75, 16.0)
     assert "12.0–12.25, 12.5–12.75, 13.0–13.25, 13.5–13.75 s" in page
+
+
+# ---- docs/outputs.md -----------------------------------------------------------------------
+def _documented(section: int) -> dict[str, str]:
+    """Key (first cell, in backticks) → the rest of its row, for the tables of section
+    ``section`` of docs/outputs.md."""
+    page = (DOCS / "outputs.md").read_text(encoding="utf-8")
+    parts = re.split(r"^## (\d+)\. .*$", page, flags=re.M)
+    body = dict(zip(parts[1::2], parts[2::2], strict=True))[str(section)]
+    return {m.group(1): m.group(2) for m in re.finditer(r"^\| `([^`]+)` \|(.*)$", body, re.M)}
+
+
+@pytest.fixture(scope="module")
+def run_folders(tmp_path_factory):
+    """Short runs that between them write every kind of key and column: the paper scenario
+    to just past its first load event under droop and under CS-I, and ``paper-limits``
+    (ratings, ramps, state of charge) with measurement noise (the degradation table)."""
+    from shipgrid.run import run_scenario
+    from shipgrid.scenario import paper_limits_scenario
+
+    out = tmp_path_factory.mktemp("runs")
+    short = SimulationSettings(t_final=5.0)
+    paper = replace(paper_scenario(), simulation=short)
+    limits = replace(paper_limits_scenario(), simulation=SimulationSettings(t_final=1.0),
+                     uncertainty=UncertaintySettings(noise_V=1.0, noise_A=1.0))
+    folders = {}
+    for name, scenario in (("primary", paper), ("cs1", paper.with_controller("nmpc-central")),
+                           ("limits", limits)):
+        run = run_scenario(scenario)
+        assert run.result.complete, run.result.message
+        folders[name] = (run.write(out / name), scenario)
+    return folders
+
+
+def _sub_keys(value) -> set[str]:
+    """The keys of a nested metric: of a dict, of the dicts it holds, of the dicts a list
+    holds."""
+    keys: set[str] = set()
+    items = value if isinstance(value, list) else [value]
+    for item in items:
+        if isinstance(item, dict):
+            keys |= set(item)
+            for v in item.values():
+                if isinstance(v, dict):
+                    keys |= set(v)
+    return keys
+
+
+def test_every_summary_key_is_documented(run_folders):
+    import json
+
+    documented = _documented(2)
+    for folder, scenario in run_folders.values():
+        summary = json.loads((folder / "summary.json").read_text())
+        units = {u.name for u in scenario.grid.units}
+        for key, value in summary.items():
+            assert key in documented, f"summary.json key {key!r} is not in docs/outputs.md §2"
+            if key == "config":  # the scenario itself, documented in docs/scenarios.md
+                continue
+            for sub in _sub_keys(value):
+                if sub in units or set(sub.split("/")) <= units:  # per unit, per pair
+                    continue
+                assert f"`{sub}`" in documented[key], (
+                    f"summary.json {key}.{sub} is not named in its row of docs/outputs.md §2")
+
+
+def _pattern(column: str, units: set[str]) -> str:
+    prefix, _, name = column.partition("_")
+    return f"{prefix}_<unit>" if name in units else column
+
+
+def test_every_csv_column_is_documented(run_folders):
+    import csv
+
+    series, steps = _documented(3), _documented(4)
+    seen_solver = False
+    for folder, scenario in run_folders.values():
+        units = {u.name for u in scenario.grid.units}
+        with (folder / "timeseries.csv").open() as fh:
+            for col in next(csv.reader(fh)):
+                assert _pattern(col, units) in series, (
+                    f"timeseries.csv column {col!r} is not in docs/outputs.md §3")
+        if (folder / "solver.csv").exists():
+            seen_solver = True
+            with (folder / "solver.csv").open() as fh:
+                for col in next(csv.reader(fh)):
+                    assert col in steps, f"solver.csv column {col!r} is not in docs/outputs.md §4"
+    assert seen_solver
