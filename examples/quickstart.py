@@ -30,7 +30,7 @@ controller = sg.NMPC(model, sg.NMPCSettings(), t_s=0.05, mode=sg.Mode.CENTRAL)
 # 2. the closed loop
 result = sg.simulate(grid, controller, profile, t_final=T_FINAL, t_s=0.05)
 
-# 3. results: a DataFrame, the SPEC §4 metrics, a figure
+# 3. results: a DataFrame, the metrics (docs/model.md §10), a figure
 df = result.to_pandas()                      # t, Vo, I_*, P_*, Vc_*, dV_*, P_CPL, P_PPL
 print(df[["t", "Vo", "P_SGa", "dV_SGa"]].head())
 metrics = sg.compute_metrics(result, profile.breakpoints(0, T_FINAL))

@@ -1,6 +1,6 @@
 """Shared, package-independent references for the shipgrid tests.
 
-Everything in this file is written from /work/shared/SPEC.md (sections 1 and 3) by hand:
+Everything in this file is written from docs/model.md (§3, §6, §9.1) by hand:
 the Table I numbers, the right-hand side of the §1 equations in plain NumPy, its Jacobian,
 the analytic droop equilibrium, the §3 ``paper`` load profile, and a reference integrator
 (SciPy Radau, rtol 1e-10, atol 1e-8) that restarts at every load breakpoint. None of it
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-# ---- SPEC §1, Table I, typed in by hand ----------------------------------------------------
+# ---- docs/model.md §6.1, Table I, typed in by hand -----------------------------------------
 PAPER_TABLE = {
     # name: (kind, R [Ω], L [H], C [F] or None, psi)
     "SGa": ("generator", 0.05, 0.001, None, 0.002),
@@ -31,13 +31,13 @@ PAPER_TABLE = {
 PAPER_C_EQ = 0.01
 PAPER_V_REF = 6000.0
 
-# ---- SPEC §3, the ``paper`` profile, typed in by hand --------------------------------------
+# ---- docs/model.md §9.1, the ``paper`` profile, typed in by hand ---------------------------
 PAPER_BREAKPOINTS = (4.0, 6.0, 8.0, 12.0, 12.25, 12.5, 12.75, 13.0, 13.25, 13.5, 13.75, 16.0)
 PAPER_TRAIN_STARTS = (12.0, 12.5, 13.0, 13.5)
 
 
 def paper_cpl(t: float) -> float:
-    """P_CPL of SPEC §3 (W), right-continuous."""
+    """P_CPL of docs/model.md §9.1 (W), right-continuous."""
     if t < 8.0:
         return 18e6
     if t < 16.0:
@@ -46,7 +46,7 @@ def paper_cpl(t: float) -> float:
 
 
 def paper_ppl(t: float) -> float:
-    """P_PPL of SPEC §3 (W), right-continuous."""
+    """P_PPL of docs/model.md §9.1 (W), right-continuous."""
     if 4.0 <= t < 6.0:
         return 8e6
     if any(s <= t < s + 0.25 for s in PAPER_TRAIN_STARTS):
@@ -55,16 +55,16 @@ def paper_ppl(t: float) -> float:
 
 
 def paper_load(t: float) -> float:
-    """P_CPL + P_PPL of SPEC §3 (W)."""
+    """P_CPL + P_PPL of docs/model.md §9.1 (W)."""
     return paper_cpl(t) + paper_ppl(t)
 
 
 @dataclass
 class SpecPlant:
-    """The SPEC §1 equations in NumPy, for one set of unit parameters.
+    """The docs/model.md §3 equations in NumPy, for one set of unit parameters.
 
     State x = [Vo, I_r..., I_s..., Vc...]: resistive units first, then supercapacitor
-    currents, then supercapacitor voltages (SPEC §1 "Decision").
+    currents, then supercapacitor voltages (docs/model.md §4).
     """
 
     R_r: np.ndarray
@@ -93,7 +93,7 @@ class SpecPlant:
         return x[0], x[1:1 + nr], x[1 + nr:1 + nr + ns], x[1 + nr + ns:]
 
     def rhs(self, x: np.ndarray, u, load: float) -> np.ndarray:
-        """dx/dt of SPEC §1 for inputs δV = u (V) and total load ``load`` (W)."""
+        """dx/dt of docs/model.md §3 for inputs δV = u (V) and total load ``load`` (W)."""
         vo, i_r, i_s, vc = self.split(np.asarray(x, dtype=float))
         u = np.broadcast_to(np.asarray(u, dtype=float), (self.nr,))
         dvo = (np.sum(i_r) + np.sum(i_s) - load / vo) / self.C_eq
@@ -228,7 +228,7 @@ PAPER_PLANT = make_plant(PAPER_TABLE, PAPER_C_EQ, PAPER_V_REF)
 
 @pytest.fixture(scope="session")
 def spec():
-    """The hand-written SPEC references, as one namespace."""
+    """The hand-written references of docs/model.md, as one namespace."""
     return SimpleNamespace(
         table=PAPER_TABLE, C_eq=PAPER_C_EQ, V_ref=PAPER_V_REF, plant=PAPER_PLANT,
         make_plant=make_plant, SpecPlant=SpecPlant, evaluate_pieces=evaluate_pieces,

@@ -1,4 +1,4 @@
-"""Baselines of issue 8: linear MPC (exact ZOH discretisation of the linearised model, one
+"""The baselines: linear MPC (exact ZOH discretisation of the linearised model, one
 QP per step), secondary PI restoration (central and per unit), and ``shipgrid compare``."""
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ V_REF = 6000.0
 
 
 def restored_equilibrium(load: float) -> tuple[np.ndarray, float]:
-    """Steady state at Vo = V_ref under a common δV: δV = R_th · P / V_ref (SPEC §1)."""
+    """Steady state at Vo = V_ref under a common δV: δV = R_th · P / V_ref (docs/model.md §7)."""
     r_th = 1.0 / sum(1.0 / u.R for u in GRID.resistive)
     dv = r_th * load / V_REF
     return MODEL.equilibrium(load, dv), dv
@@ -91,7 +91,7 @@ def test_linear_model_matches_plant_near_the_operating_point() -> None:
 
 # ---- linear MPC ----------------------------------------------------------------------------
 def test_qp_cost_is_the_ocp_cost() -> None:
-    """The QP's objective at its optimum equals the SPEC §2 cost evaluated by hand on the
+    """The QP's objective at its optimum equals the docs/nmpc.md §2 cost evaluated by hand on the
     linear model's predicted states (Q(Vo−V_ref)² + R‖Δu‖² over j = 0..N−1 and the L1
     slack penalty), so the condensing and its constant term are right; qpOASES and HiGHS
     agree on the optimum."""

@@ -306,3 +306,29 @@ def test_every_csv_column_is_documented(run_folders):
                 for col in next(csv.reader(fh)):
                     assert col in steps, f"solver.csv column {col!r} is not in docs/outputs.md §4"
     assert seen_solver
+
+
+# ---- the project stands on its own ---------------------------------------------------------
+_OUTSIDE = re.compile(r"\bSPEC\b|\bSTYLE §|\b(?i:issue) #?\d+|/work/shared|shared/paper")
+"""References to material outside the repository: the background specification, the house
+style notes, issue numbers, the shared folder."""
+
+
+def _text_files():
+    for folder in (ROOT / "src", ROOT / "docs", ROOT / "examples"):
+        for path in sorted(folder.rglob("*")):
+            if (path.is_file() and path.suffix in (".py", ".md", ".toml", ".txt", ".html")
+                    and not any(p.endswith(".egg-info") or p == "__pycache__"
+                                for p in path.parts)):
+                yield path
+    yield ROOT / "README.md"
+
+
+def test_no_references_outside_the_repository():
+    found = []
+    for path in _text_files():
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if _OUTSIDE.search(line):
+                found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert not found, ("refer to docs/model.md, docs/nmpc.md, docs/scenarios.md or "
+                       "docs/outputs.md instead:\n" + "\n".join(found))

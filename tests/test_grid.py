@@ -1,4 +1,4 @@
-"""Grid description (SPEC §1): the paper's Table I, validation, other grid sizes."""
+"""Grid description (docs/model.md §2, §6): the paper's Table I, validation, other grid sizes."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def test_paper_grid_views_and_thevenin():
     grid = paper_grid()
     assert [u.name for u in grid.resistive] == ["SGa", "SGb", "Ba", "Bb"]
     assert [u.name for u in grid.supercaps] == ["SCa", "SCb"]
-    # SPEC §1: R_th = 1/Σ(1/R_i) = 1/(20 + 10 + 4.444 + 2.222) = 0.02727 Ω ("0.0273").
+    # docs/model.md §7: R_th = 1/Σ(1/R_i) = 1/(20 + 10 + 4.444 + 2.222) = 0.02727 Ω ("0.0273").
     # 1e-12 relative: the only error is floating-point summation of four terms.
     assert grid.thevenin_resistance == pytest.approx(3.0 / 110.0, rel=1e-12)
     assert round(grid.thevenin_resistance, 4) == 0.0273
@@ -174,7 +174,7 @@ def test_three_gen_two_batt_three_sc_grid_in_mixed_order():
     n_r, n_sc = 5, 3
     assert model.nx == 1 + n_r + 2 * n_sc == 12
     assert model.nu == n_r
-    # SPEC §1 decision: resistive currents first, then SC currents, then SC voltages,
+    # docs/model.md §4: resistive currents first, then SC currents, then SC voltages,
     # whatever order the units are given in.
     assert model.state_names == (
         "Vo", "I_G1", "I_B1", "I_G2", "I_G3", "I_B2", "I_SC1", "I_SC2", "I_SC3",

@@ -56,7 +56,7 @@ def test_bad_limits_name_the_field(fields: dict, message: str) -> None:
 
 def test_limits_round_trip_and_add_soc_states() -> None:
     """The limited paper grid survives to_dict/from_dict, and its model carries one SOC
-    state per storage unit (named SOC_<unit>) after the nine of SPEC §1, initialised at
+    state per storage unit (named SOC_<unit>) after the nine of docs/model.md §4, initialised at
     soc0 by the equilibrium."""
     g = paper_limits_grid()
     assert Grid.from_dict(g.to_dict()) == g

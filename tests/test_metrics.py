@@ -1,4 +1,4 @@
-"""Metrics of SPEC §4 on hand-made results (expected values known by construction) and on
+"""Metrics of docs/model.md §10 on hand-made results (expected values known by construction) and on
 the primary-control paper run (issue acceptance for the sharing ratios)."""
 
 from __future__ import annotations
@@ -181,7 +181,7 @@ def test_band_times_cost_and_balance(voltages):
 
 
 def test_saving_pct():
-    # SPEC §4: saving of a run against a reference, the paper's 15 % (1e-12: rounding).
+    # docs/model.md §10.9: saving of a run against a reference, the paper's 15 % (1e-12: rounding).
     assert saving_pct(85.0, 100.0) == pytest.approx(15.0, rel=1e-12)
     assert saving_pct(120.0, 100.0) == pytest.approx(-20.0, rel=1e-12)
     assert np.isnan(saving_pct(1.0, 0.0))
@@ -227,14 +227,14 @@ def test_primary_paper_sharing_ratios(paper_primary_run, spec):
 
 def test_primary_paper_metrics_keys(paper_primary_run, spec):
     m = compute_metrics(paper_primary_run, list(spec.breakpoints))
-    # SPEC §5 key names.
+    # docs/outputs.md key names.
     assert {"voltage_mape_pct", "operating_cost", "solve_time_ms"} <= set(m)
     assert set(m["solve_time_ms"]) == {"median", "p95", "max"}
     assert len(m["events"]) == len(spec.breakpoints)
     # Under droop alone the bus never returns to within 0.1 % of V_ref (it sits ≥ 1.4 %
-    # low at ≥ 18 MW, SPEC §1), so no event recovers.
+    # low at ≥ 18 MW, docs/model.md §7), so no event recovers.
     assert m["events_not_recovered"] == len(spec.breakpoints)
-    # Droop keeps Vo inside ±4 % (5760 V at 32 MW, by the SPEC §1 quadratic: ≈ 5853 V),
+    # Droop keeps Vo inside ±4 % (5760 V at 32 MW, by the docs/model.md §7 quadratic: ≈ 5853 V),
     # and outside ±1 % throughout (sag ≥ 82 V at 18 MW).
     assert m["time_outside_4pct_s"] == 0.0
     assert m["time_outside_1pct_s"] == pytest.approx(20.0, abs=1e-9)

@@ -1,9 +1,9 @@
-"""The MVDC model (SPEC §1) against hand-written references.
+"""The MVDC model (docs/model.md §3) against hand-written references.
 
-References used here: the SPEC §1 equations in NumPy (tests/conftest.py, ``spec.plant``),
+References used here: the docs/model.md §3 equations in NumPy (tests/conftest.py, ``spec.plant``),
 a finite-difference Jacobian of that NumPy right-hand side, bus equilibria found with
 scipy.optimize.brentq on the unreduced sum Σ_i (V_ref + δV_i − Vo)·Vo/R_i = P, and the
-numbers SPEC §1 quotes. Nothing here is derived from shipgrid.
+numbers docs/model.md §7 quotes. Nothing here is derived from shipgrid.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from shipgrid.grid import Grid, Unit, UnitKind, paper_grid
 from shipgrid.model import GridModel
 
 V_REF = 6000.0
-R_RES = np.array([0.05, 0.10, 0.225, 0.45])  # SGa, SGb, Ba, Bb (SPEC Table I)
+R_RES = np.array([0.05, 0.10, 0.225, 0.45])  # SGa, SGb, Ba, Bb (docs/model.md §6.1)
 R_TH = 1.0 / np.sum(1.0 / R_RES)
 
 
@@ -49,12 +49,12 @@ def test_equilibrium_matches_hand_solution(model, load):
     vo = bus_voltage_by_brentq(load)
     x = model.equilibrium(load)
     assert x.shape == (9,)
-    # SPEC-derived requirement: Vo to 1e-9 relative (brentq is converged to 1e-10 V).
+    # Requirement from docs/model.md: Vo to 1e-9 relative (brentq is converged to 1e-10 V).
     assert x[0] == pytest.approx(vo, rel=1e-9)
     # Currents I_i = (V_ref − Vo)/R_i. A Vo error of 1e-9·V_ref = 6e-6 V moves I_SGa by
     # 6e-6/0.05 = 1.2e-4 A, so that is the tolerance implied by the Vo bound.
     np.testing.assert_allclose(x[1:5], (V_REF - vo) / R_RES, rtol=0, atol=1.2e-4)
-    # SC currents are zero and V_Cj = V_ref − Vo (SPEC §1 steady state).
+    # SC currents are zero and V_Cj = V_ref − Vo (docs/model.md §7 steady state).
     assert np.all(x[5:7] == 0.0)
     np.testing.assert_allclose(x[7:9], V_REF - vo, rtol=0, atol=1e-9 * V_REF)
 
@@ -70,7 +70,7 @@ def test_sharing_in_proportion_to_conductance(model, load):
     shares = i / i.sum()
     # Hand fractions: g = (20, 10, 40/9, 20/9) S, Σg = 110/3 S -> 6/11, 3/11, 4/33, 2/33.
     np.testing.assert_allclose(shares, [6 / 11, 3 / 11, 4 / 33, 2 / 33], rtol=1e-12)
-    # The rounded percentages SPEC §1 quotes.
+    # The rounded percentages docs/model.md §7 quotes.
     assert list(np.round(100 * shares, 1)) == [54.5, 27.3, 12.1, 6.1]
     # Power balance of the steady state: Vo·ΣI = P (1e-12 relative: rounding only).
     assert x[0] * i.sum() == pytest.approx(load, rel=1e-12)
@@ -78,7 +78,7 @@ def test_sharing_in_proportion_to_conductance(model, load):
 
 def test_spec_fact_20mw_bus_sag(model):
     sag = V_REF - model.equilibrium(20e6)[0]
-    # SPEC §1: "≈ 92 V (1.54 %) low" — compared at the precision SPEC quotes.
+    # docs/model.md §7: "92.3 V (1.54 %) below" — compared at the precision it quotes.
     assert round(sag) == 92
     assert round(100 * sag / V_REF, 2) == 1.54
 
@@ -114,7 +114,7 @@ def test_common_dv_restores_v_ref(model):
 
 
 def test_spec_fact_restoration_limit_33mw(model):
-    # SPEC §1: a common δV ≤ 150 V restores V_ref up to ≈ 33 MW: P = 150·V_ref/R_th.
+    # docs/model.md §7: a common δV ≤ 150 V restores V_ref up to ≈ 33 MW: P = 150·V_ref/R_th.
     p_lim = 150.0 * V_REF / R_TH
     assert p_lim == pytest.approx(33e6, rel=0.01)  # "≈ 33 MW" is quoted to 2 digits
     x = model.equilibrium(p_lim, 150.0)
@@ -132,7 +132,7 @@ def test_per_unit_dv_equilibrium(model):
 
 @pytest.mark.parametrize("dv", [0.0, 100.0, -150.0])
 def test_collapse_threshold(model, dv):
-    p_max = (V_REF + dv) ** 2 / (4 * R_TH)  # SPEC §1
+    p_max = (V_REF + dv) ** 2 / (4 * R_TH)  # docs/model.md §7
     assert model.max_transferable_power(dv) == pytest.approx(p_max, rel=1e-12)
     # Just below the nose (1e-9 relative margin, far above the 1e-16 rounding of the
     # discriminant) an equilibrium exists, at Vo ≈ (V_ref + δV)/2: the nose of the
@@ -174,7 +174,7 @@ def test_equilibrium_rejects_non_finite(model, bad):
 
 # ---- right-hand side -----------------------------------------------------------------------
 def _term_scale(plant, x, u, load):
-    """Σ |terms| of each SPEC §1 equation at (x, u, load): bounds its rounding error."""
+    """Σ |terms| of each docs/model.md §3 equation at (x, u, load): bounds its rounding error."""
     vo, i_r, i_s, vc = plant.split(x)
     s_vo = (np.sum(np.abs(i_r)) + np.sum(np.abs(i_s)) + abs(load / vo)) / plant.C_eq
     s_ir = (V_REF + np.abs(plant.R_r * i_r) + abs(vo) + np.abs(u)) / plant.L_r
@@ -242,7 +242,7 @@ def test_evaluate_on_a_mixed_order_grid(spec):
 
 # ---- linearisation and eigenvalues ---------------------------------------------------------
 def fd_jacobian(plant, x, load, h=1e-2):
-    """Central differences of the NumPy SPEC rhs. The rhs is linear in every entry except
+    """Central differences of the NumPy reference rhs. The rhs is linear in every entry except
     Vo (via P/Vo), so the truncation error is (h/Vo)² ≈ 3e-12 relative; rounding is
     ~eps·1.5e7/h ≈ 3e-7 absolute on entries of order 1..2500."""
     n = len(x)
@@ -266,7 +266,7 @@ def test_linearize_matches_finite_differences(model, at_20mw, spec):
     a, b, e = model.linearize(x, np.zeros(4), [20e6, 0.0])
     # FD rounding bound from fd_jacobian's docstring, with a factor ~3 margin.
     np.testing.assert_allclose(a, jac, rtol=0, atol=1e-6)
-    # ∂f/∂u: 1/L_i on the resistive current rows (SPEC §1, eq. for L_i dI_i/dt).
+    # ∂f/∂u: 1/L_i on the resistive current rows (docs/model.md §3, eq. 3.2).
     b_ref = np.zeros((9, 4))
     b_ref[1:5, :] = np.diag(1.0 / spec.plant.L_r)
     np.testing.assert_allclose(b, b_ref, rtol=1e-15)  # one division: exact to an ulp
@@ -297,11 +297,11 @@ def test_spec_fact_eigenvalues_at_20mw(model, at_20mw, which):
     slowest = lam[np.argmax(lam.real)]
     fastest = lam[np.argmin(lam.real)]
     pair = lam[np.argmax(np.abs(lam.imag))]
-    # SPEC quotes "−1.2 s⁻¹" (two significant digits: ±0.05) and τ ≈ 0.85 s.
+    # The quoted "−1.2 s⁻¹" (two significant digits: ±0.05) and τ ≈ 0.85 s.
     assert abs(slowest.imag) < 1e-9
     assert slowest.real == pytest.approx(-1.2, abs=0.05)
     assert round(-1.0 / slowest.real, 2) == 0.85
-    # "−62 ± 956j" and "−518 s⁻¹": to 1 % (SPEC rounds to 2–3 digits).
+    # "−62 ± 956j" and "−518 s⁻¹": to 1 % (quoted to 2–3 digits).
     assert pair.real == pytest.approx(-62, rel=0.01)
     assert abs(pair.imag) == pytest.approx(956, rel=0.01)
     assert np.sum(np.abs(lam.imag) > 1.0) == 2  # exactly one complex pair
@@ -312,7 +312,7 @@ def test_spec_fact_explicit_stability_limits(at_20mw):
     _, _, lam = at_20mw
     # Explicit Euler is stable while |1 + hλ| ≤ 1, i.e. h ≤ −2 Re λ / |λ|² for every λ.
     h_euler = min(-2 * mu.real / abs(mu) ** 2 for mu in lam)
-    # SPEC: "≈ 0.14 ms" (2 digits). The exact value 0.1350 ms sits on the rounding edge,
+    # docs/model.md §7: "≈ 0.14 ms" (2 digits). The exact value 0.1350 ms sits on the rounding edge,
     # hence 5 %.
     assert h_euler == pytest.approx(0.14e-3, rel=0.05)
 
@@ -324,5 +324,5 @@ def test_spec_fact_explicit_stability_limits(at_20mw):
         return hs[np.argmax(bad)] if bad.any() else np.inf
 
     h_rk4 = min(rk4_limit(mu) for mu in lam)
-    # SPEC: "RK4 below ≈ 3 ms" (one digit: [2.5, 3.5) ms).
+    # docs/model.md §7: "RK4 below ≈ 3 ms" (one digit: [2.5, 3.5) ms).
     assert 2.5e-3 <= h_rk4 < 3.5e-3

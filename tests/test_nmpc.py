@@ -22,7 +22,7 @@ MODEL = sg.GridModel(GRID)
 
 
 def replay(result: sg.SimulationResult) -> np.ndarray:
-    """Re-integrate the recorded inputs of a paper-profile run with the hand-written SPEC
+    """Re-integrate the recorded inputs of a paper-profile run with the hand-written reference
     plant of conftest (SciPy DOP853, an explicit RK integrator unrelated to CVODES, at
     rtol 1e-10), interval by interval, restarting at every load breakpoint; returns the
     states at the samples."""
@@ -215,7 +215,7 @@ def test_closed_loop_restores_voltage_and_respects_bounds() -> None:
 
 
 def test_bounds_hold_when_saturated() -> None:
-    """At 40 MW the bus cannot be restored (a common δV restores at most ≈ 33 MW, SPEC §1, and
+    """At 40 MW the bus cannot be restored (a common δV restores ≤ 33 MW, docs/model.md §7, and
     SGa reaches its 4000 A rating first): every solve still succeeds (soft band), |δV| ≤ 150 V
     throughout, the sampled currents stay within their ratings and the bus stays below V_ref.
 
@@ -279,7 +279,7 @@ def test_paper_acceptance(paper_runs: dict[str, sg.Run]) -> None:
 @pytest.mark.parametrize("kind", ["nmpc-central", "nmpc-local"])
 def test_closed_loop_matches_independent_integration(paper_runs: dict[str, sg.Run],
                                                      kind: str) -> None:
-    """The recorded NMPC trajectory against the independent SPEC plant replaying the recorded
+    """The recorded NMPC trajectory against the independent reference plant replaying the recorded
     inputs: within 0.05 V and 0.5 A at every sample (the issue's acceptance bound)."""
     run = paper_runs[kind]
     ref = replay(run.result)

@@ -1,7 +1,7 @@
-"""Load profiles (SPEC §3): every signal kind, breakpoints, means, CSV, dict form.
+"""Load profiles (docs/scenarios.md §8–§10): every signal kind, breakpoints, means, CSV, dict form.
 
 Expected values are worked out by hand from each signal's definition; the paper profile is
-compared with the SPEC §3 text typed into tests/conftest.py.
+compared with the docs/model.md §9.1 text typed into tests/conftest.py.
 """
 
 from __future__ import annotations
@@ -157,12 +157,12 @@ def test_paper_profile_matches_spec(spec):
     ts = np.concatenate([np.arange(0, 20001) * 1e-3, spec.breakpoints,
                          np.array(spec.breakpoints) - 1e-9, np.array(spec.breakpoints) + 1e-9])
     d = pp.loads(ts)
-    # SPEC §3 by hand (values are stored constants: exact).
+    # docs/model.md §9.1 by hand (values are stored constants: exact).
     np.testing.assert_array_equal(d[:, 0], [spec.cpl(t) for t in ts])
     np.testing.assert_array_equal(d[:, 1], [spec.ppl(t) for t in ts])
     assert pp.breakpoints(0.0, 20.0) == spec.breakpoints
     assert [b for b in pp.breakpoints() if b > 0.0] == list(spec.breakpoints)
-    # From the SPEC §3 decision: totals 18..32 MW; every breakpoint on a 0.05 s sample.
+    # From docs/model.md §9.1: totals 18..32 MW; every breakpoint on a 0.05 s sample.
     assert d.sum(1).min() == 18e6 and d.sum(1).max() == 32e6
     for b in spec.breakpoints:
         assert abs(b / 0.05 - round(b / 0.05)) < 1e-9  # rounding of b/0.05 only

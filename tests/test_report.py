@@ -1,4 +1,4 @@
-"""The HTML reports (issue 7): self-contained pages of a run, of the reproduction and of a
+"""The HTML reports: self-contained pages of a run, of the reproduction and of a
 sweep, checked as text and in a real headless browser (Debian's chromium driven by
 Playwright).
 

@@ -1,4 +1,4 @@
-"""Bad input, impossible loads, faults, uncertainty and interrupted runs (issue 6)."""
+"""Bad input, impossible loads, faults, uncertainty and interrupted runs."""
 
 from __future__ import annotations
 

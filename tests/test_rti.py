@@ -27,7 +27,7 @@ EXACT_IPOPT = {"ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0, "ipopt.mu_ta
 
 
 def fixed_state_problem(mode: Mode) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """18 MW steady state under droop (the hand-written SPEC equilibrium of conftest), an
+    """18 MW steady state under droop (the hand-written reference equilibrium of conftest), an
     8 MW pulse from the fourth interval on."""
     loads = np.tile([18e6, 8e6], (10, 1))
     loads[:3, 1] = 0.0

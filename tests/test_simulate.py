@@ -1,7 +1,7 @@
-"""The closed-loop simulator against an independent integration of SPEC §1.
+"""The closed-loop simulator against an independent integration of docs/model.md §3.
 
 The reference (tests/conftest.py) is SciPy's Radau at rtol 1e-10, atol 1e-8 applied to a
-NumPy right-hand side written from SPEC §1, restarted at every load breakpoint, with the
+NumPy right-hand side written from docs/model.md §3, restarted at every load breakpoint, with the
 loads typed in from the scenario definitions below. shipgrid integrates with CVODES, so the
 two share no code.
 
@@ -57,7 +57,7 @@ def test_paper_run_shape_and_initial_state(paper_primary_run, spec):
     assert len(r.t) == 401 and r.x.shape == (401, 9) and r.u.shape == (400, 4)
     # t_k = k·t_s; 1e-12 s covers the rounding of the product (≤ a few ulp of 20 s).
     np.testing.assert_allclose(r.t, np.arange(401) * 0.05, rtol=0, atol=1e-12)
-    # SPEC §3: x0 is the droop equilibrium at 18 MW (own np.roots solution; 1e-9 relative
+    # docs/model.md §8: x0 is the droop equilibrium at 18 MW (own np.roots solution; 1e-9 relative
     # is the bound also used in test_model for the equilibrium).
     np.testing.assert_allclose(r.x[0], spec.plant.equilibrium(18e6), rtol=1e-9, atol=1e-6)
     assert np.all(r.u == 0.0)  # primary control: δV = 0
@@ -71,7 +71,7 @@ def test_paper_run_matches_independent_integration(paper_primary_run, paper_refe
 def test_paper_run_recorded_loads_are_right_limits(paper_primary_run, spec):
     r = paper_primary_run
     expected = np.array([[spec.cpl(t), spec.ppl(t)] for t in np.arange(401) * 0.05])
-    # SPEC §5: the loads that hold on [t_k, t_k+1). Exact constants.
+    # docs/outputs.md §3: the loads that hold on [t_k, t_k+1). Exact constants.
     np.testing.assert_array_equal(r.loads, expected)
 
 
@@ -83,7 +83,7 @@ def test_paper_run_table_columns(paper_primary_run):
                 + ["Vc_SCa", "Vc_SCb"] + [f"dV_{u}" for u in units[:4]] + ["P_CPL", "P_PPL"])
     assert list(df.columns) == expected
     assert len(df) == 401
-    # P_k = Vo·I_k (SPEC §1): one multiplication, so to 1e-15 relative.
+    # P_k = Vo·I_k (docs/model.md §3): one multiplication, so to 1e-15 relative.
     np.testing.assert_allclose(df["P_SGa"], df["Vo"] * df["I_SGa"], rtol=1e-15)
     assert np.isnan(df["dV_SGa"].iloc[-1]) and np.all(df["dV_SGa"].iloc[:-1] == 0.0)
 
@@ -265,7 +265,7 @@ def test_operating_cost_against_reference(paper_primary_run, fine_reference, spe
     cost = 0.0
     for t, x, _ in fine_reference:
         cost += np.trapezoid(spec.plant.psi @ x[1:7] ** 2, t)
-    # SPEC §4: ∫Σψ_k I_k² dt ≈ 2.4e5. Σψ I² is dominated by slowly varying currents; the
+    # docs/model.md §10.9: ∫Σψ_k I_k² dt ≈ 2.4e5. Σψ I² is dominated by slowly varying currents; the
     # trapezoid at 50 µs resolves it to ≲ 1e-9 relative and both trajectories agree to
     # ~1e-5 A on ~2000 A (1e-8 relative in I²): 1e-7 leaves margin (measured ~1e-10).
     assert np.sum(paper_primary_run.cost) == pytest.approx(cost, rel=1e-7)
@@ -274,7 +274,7 @@ def test_operating_cost_against_reference(paper_primary_run, fine_reference, spe
 # ---- (f) voltage MAPE ----------------------------------------------------------------------
 def test_primary_mape_on_paper_profile(paper_primary_run, paper_reference):
     vo = paper_primary_run.Vo
-    # SPEC §4 / paper eq. 8: mean over k = 1..N of |Vo(k) − V_ref| / V_ref × 100.
+    # docs/model.md §10.1 / paper eq. 8: mean over k = 1..N of |Vo(k) − V_ref| / V_ref × 100.
     mape = float(np.mean(np.abs(vo[1:] - 6000.0)) / 6000.0 * 100.0)
     # Issue acceptance: 1.5 % ≤ MAPE ≤ 1.9 % (paper: 1.67 %).
     assert 1.5 <= mape <= 1.9
@@ -288,7 +288,7 @@ def test_primary_mape_on_paper_profile(paper_primary_run, paper_reference):
 
 # ---- (g) collapse --------------------------------------------------------------------------
 def collapse_profile():
-    # 350 MW from t = 1 s: above V_ref²/(4 R_th) = 330 MW (SPEC §1).
+    # 350 MW from t = 1 s: above V_ref²/(4 R_th) = 330 MW (docs/model.md §7).
     return LoadProfile(cpl=(Constant(value_W=18e6), Step(time=1.0, value_W=332e6)))
 
 
@@ -317,7 +317,7 @@ def test_collapse_mid_run_message_mentions_collapse(collapse_run):
 
 
 def test_initial_load_beyond_limit_raises():
-    prof = LoadProfile(cpl=(Constant(value_W=331e6),))  # > 330 MW (SPEC §1)
+    prof = LoadProfile(cpl=(Constant(value_W=331e6),))  # > 330 MW (docs/model.md §7)
     with pytest.raises(VoltageCollapseError):
         simulate(paper_grid(), PrimaryControl(4), prof, t_final=1.0, t_s=T_S)
 

@@ -1,4 +1,4 @@
-"""Sweeps (issue 5): description and validation, local and Dask execution giving the same
+"""Sweeps: description and validation, local and Dask execution giving the same
 results, resume, failing cells, interruption, results.csv, figures and the CLI.
 
 The sweeps here are tiny (1 s runs, a few cells) so that the file runs in seconds; the
@@ -34,14 +34,14 @@ from shipgrid.sweep import (
     set_field,
 )
 
-SPEC_METRICS = (
+REQUIRED_METRICS = (
     "voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s", "time_outside_4pct_s",
     "recovery_time_mean_s", "power_settling_time_mean_s", "sc_return_time_mean_s",
     "sharing_ratio.SGa/SGb", "sharing_ratio.Ba/Bb", "power_balance_max_W", "operating_cost",
     "solve_time_ms.median", "solve_time_ms.p95", "solve_time_ms.max", "iterations.mean",
     "solver_failures",
 )
-"""Columns every results.csv must have (SPEC §4)."""
+"""Columns every results.csv must have (docs/model.md §10)."""
 
 WALL_TIME_PREFIX = "solve_time_ms."
 """The only columns allowed to differ between two runs of the same cell (wall times)."""
@@ -238,7 +238,7 @@ def test_local_run_writes_one_row_per_cell(local_run: tuple[Sweep, Path, Any]) -
     assert len(rows) == 8
     header = list(rows[0])
     assert header[:3] == list(sweep.fields)
-    for m in SPEC_METRICS:
+    for m in REQUIRED_METRICS:
         assert m in header, m
     assert "events" not in header  # per-event lists stay in the cell JSON
     assert all(r["status"] == "ok" for r in rows)

@@ -300,8 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("compare", help="several controllers on one scenario, side by side",
                        description="Run SCENARIO under each controller of --controllers into "
-                                   "DIR/<controller>/, write DIR/comparison.csv (every SPEC §4 "
-                                   "metric per controller), DIR/comparison.md and overlay "
+                                   "DIR/<controller>/, write DIR/comparison.csv (every metric of "
+                                   "docs/model.md §10 per controller), DIR/comparison.md, overlay "
                                    "figures of voltage, δV and unit powers.")
     c.add_argument("scenario", metavar="SCENARIO",
                    help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")

@@ -1,10 +1,10 @@
-"""Controllers side by side on one scenario: ``shipgrid compare`` (issue 8).
+"""Controllers side by side on one scenario: ``shipgrid compare``.
 
 Every controller runs the same scenario through :func:`shipgrid.run.run_scenario`; each run
-is written to ``DIR/<controller>/`` (the run folder of SPEC §5), and ``DIR/comparison.csv``
-holds one row per controller with every scalar metric of SPEC §4 (nested metrics flattened
+is written to ``DIR/<controller>/`` (the run folder of docs/outputs.md), and ``DIR/comparison.csv``
+holds one row per controller with every scalar metric of docs/model.md §10 (nested metrics flattened
 as in a sweep's ``results.csv``: ``solve_time_ms.median``, ``sharing_ratio.SGa/SGb``…;
-per-event lists left to the run folders), plus two columns that SPEC §4 lacks and a fair
+per-event lists left to the run folders), plus two columns those metrics lack and a fair
 comparison needs:
 
 - ``rating_excess_max_A``: the largest excess of a unit current over its rating
@@ -57,7 +57,7 @@ VARIANTS: dict[str, tuple[ControllerKind, dict[str, Any]]] = {
 """Controller names beyond :class:`ControllerKind`: (kind, changes to ``nmpc``)."""
 
 DEFAULT_CONTROLLERS = ("primary", "pi-central", "linear-mpc", "nmpc-central")
-"""The comparison of issue 8: droop, secondary PI, linear MPC, NMPC."""
+"""The default comparison: droop, secondary PI, linear MPC, NMPC."""
 
 def accepted_controllers() -> list[str]:
     """Every controller name :func:`compare` accepts."""

@@ -1,4 +1,4 @@
-"""Grid description: the units on the MVDC bus and the bus itself (SPEC §1).
+"""Grid description: the units on the MVDC bus and the bus itself (docs/model.md §2).
 
 A :class:`Grid` is a frozen, validated description. It holds no dynamics; the equations
 live in :mod:`shipgrid.model`.
@@ -335,7 +335,7 @@ class Grid:
 
 
 def paper_grid() -> Grid:
-    """The ship of the paper (SPEC §1, paper Table I).
+    """The ship of the paper (docs/model.md §6, paper Table I).
 
     Current ratings are not in the paper. **Assumption:** generators 4000 A (24 MW at 6 kV),
     batteries 1500 A (9 MW), supercapacitors 3000 A (18 MW): each comfortably above what the
@@ -369,7 +369,7 @@ PAPER_LIMITS: dict[str, dict[str, float]] = {
 
 
 def paper_limits_grid() -> Grid:
-    """The ship of the paper with the limits real units have (issue 9).
+    """The ship of the paper with the limits real units have (docs/model.md §6.3).
 
     The paper gives none of these values; each is an **assumption**, chosen as typical:
 

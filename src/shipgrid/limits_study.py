@@ -1,4 +1,4 @@
-"""The extra case of ``shipgrid reproduce`` (issue 9): the paper's controllers on the grid
+"""The extra case of ``shipgrid reproduce`` (docs/model.md §6.3): the paper's controllers on a grid
 with ratings, ramp rates and states of charge (the ``paper-limits`` scenario), beside the
 unlimited paper case measured against the same limits."""
 

@@ -1,4 +1,4 @@
-"""The metrics of SPEC §4, computed from a :class:`~shipgrid.results.SimulationResult`.
+"""The metrics of docs/model.md §10, computed from a :class:`~shipgrid.results.SimulationResult`.
 
 All time-based metrics use the samples t_k = k·t_s (resolution t_s) so that runs under
 different controllers are measured alike.
@@ -16,15 +16,15 @@ from .grid import Grid, UnitKind
 from .results import FloatArray, SimulationResult
 
 RECOVERY_BAND = 0.001
-"""Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (SPEC §4)."""
+"""Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (docs/model.md §10.4)."""
 SETTLING_BAND = 0.02
-"""Unit power settled: within 2 % of its final value (SPEC §4)."""
+"""Unit power settled: within 2 % of its final value (docs/model.md §10.5)."""
 SETTLING_FLOOR_W = 1e3
 """Smallest settling band (W), so that a unit whose final power is ~0 has a finite band."""
 SC_RETURN_W = 0.05e6
-"""Supercapacitors returned: |P_SC| < 0.05 MW (SC return time of SPEC §4)."""
+"""Supercapacitors returned: |P_SC| < 0.05 MW (docs/model.md §10.6)."""
 SHARING_WINDOW = 1.0
-"""Steady-state sharing ratios: mean over the last 1 s before an event (SPEC §4)."""
+"""Steady-state sharing ratios: mean over the last 1 s before an event (docs/model.md §10.7)."""
 
 
 def voltage_mape(result: SimulationResult) -> float:
@@ -242,7 +242,7 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
 
 
 def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
-    """Every metric of SPEC §4 for one run.
+    """Every metric of docs/model.md §10 for one run.
 
     Parameters
     ----------

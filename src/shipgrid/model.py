@@ -1,4 +1,4 @@
-"""The reduced-order MVDC model of SPEC §1 (paper eq. 1), written once.
+"""The reduced-order MVDC model of docs/model.md §3 (paper eq. 1), written once.
 
 State, for resistive units i (generators, batteries) and supercapacitors j::
 
@@ -14,7 +14,7 @@ Dynamics::
     C_j dV_Cj/dt = I_j
     dSOC_s/dt    = −Vo I_s / E_max,s      (storage units s with an energy capacity only)
 
-The first four lines are SPEC §1, the "electrical" states; the state of charge, present only
+The first four lines, docs/model.md §3, are the "electrical" states; the state of charge, only
 for units with ``E_max``, does not act back on them (lossless converters, **assumption**).
 This right-hand side serves the linearisation and the NMPC prediction model; the plant
 integrates :meth:`GridModel.plant_rhs`, which adds the physical limits of the units (power
@@ -67,7 +67,7 @@ class GridModel:
 
     @property
     def n_electrical(self) -> int:
-        """Number of electrical states 1 + n_r + 2 n_sc (those of SPEC §1)."""
+        """Number of electrical states 1 + n_r + 2 n_sc (docs/model.md §4)."""
         return 1 + self.n_resistive + 2 * self.n_supercaps
 
     @cached_property
@@ -173,7 +173,7 @@ class GridModel:
 
     # ---- the right-hand side -----------------------------------------------------------
     def rhs(self, x: Any, u: Any, d: Any) -> Any:
-        """Right-hand side f(x, u, d) of SPEC §1 for CasADi (SX/MX/DM) arguments.
+        """Right-hand side f(x, u, d) of docs/model.md §3 for CasADi (SX/MX/DM) arguments.
 
         Parameters
         ----------
@@ -234,7 +234,7 @@ class GridModel:
     def plant_rhs(self, x: Any, u: Any, d: Any) -> Any:
         """The plant: :meth:`rhs` with the physical limits of the units enforced.
 
-        Each branch equation of SPEC §1 is a current loop L dI/dt = R (I_ref − I) that
+        Each branch equation (docs/model.md §5.1) is a current loop L dI/dt = R (I_ref − I) that
         tracks the droop's current reference, I_ref = (V_ref + δV − Vo)/R for a resistive
         unit and (V_ref − V_C − Vo)/R for a supercapacitor. A unit's limits act on that loop
         as its converter would:
@@ -332,7 +332,7 @@ class GridModel:
         Solves the bus equation of :meth:`max_transferable_power` for its upper (stable)
         root Vo = (A + √(A² − 4 G P)) / (2 G); then I_i = (V_ref + δV_i − Vo)/R_i,
         I_SC = 0, V_Cj = V_ref − Vo, and each state of charge at its unit's ``soc0``.
-        Power ratings are not applied (the droop equilibrium of SPEC §1).
+        Power ratings are not applied (the droop equilibrium of docs/model.md §7).
 
         Raises
         ------

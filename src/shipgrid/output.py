@@ -1,4 +1,4 @@
-"""Result files of SPEC §5, written atomically (temporary file, then rename)."""
+"""Result files of docs/outputs.md, written atomically (temporary file, then rename)."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def write_timeseries(path: Path, result: SimulationResult) -> None:
-    """``timeseries.csv``: one row per sample, the columns of SPEC §5 (dV empty on the last
+    """``timeseries.csv``: one row per sample, columns of docs/outputs.md §3 (dV empty on the last
     row)."""
     df = result.to_pandas()
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))

@@ -1,4 +1,4 @@
-"""Figures. Plot functions only read results and return a matplotlib Figure (STYLE §7).
+"""Figures. Plot functions only read results and return a matplotlib Figure (no pyplot state).
 
 They use :class:`matplotlib.figure.Figure` directly (no pyplot state), so they work
 headless and in notebooks alike.
@@ -171,7 +171,7 @@ def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
 
 
 def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
-    """Runs against the units' limits (issue 9): bus voltage (a), generator powers with their
+    """Runs against the units' limits (docs/model.md §5): bus voltage (a), generator powers with
     ramp-limited counterparts (b), and the state of charge of every storage unit (c), with
     its bounds. A run of an unlimited grid is measured against ``limits``: its SOC is what
     its controller would have done to the stores."""

@@ -1,5 +1,5 @@
 """Load profiles: P_CPL(t) and P_PPL(t) built from steps, pulses, pulse trains, ramps,
-piecewise tables (CSV) and sums of these (SPEC §3).
+piecewise tables (CSV) and sums of these (docs/scenarios.md §8–§10).
 
 Every signal is piecewise affine in time and right-continuous: at a breakpoint it takes the
 value that holds just after it. Every profile exposes its breakpoints, so the simulator can
@@ -489,7 +489,7 @@ class LoadProfile:
 
 
 def paper_profile() -> LoadProfile:
-    """The built-in ``paper`` profile (SPEC §3).
+    """The built-in ``paper`` profile (docs/model.md §9.1).
 
     P_CPL: 18 MW on 0–8 s, 24 MW on 8–16 s, 20 MW on 16–20 s.
     P_PPL: one 8 MW pulse on 4.0–6.0 s, and four 8 MW pulses of 0.25 s every 0.5 s from 12 s.

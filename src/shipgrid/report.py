@@ -534,7 +534,7 @@ def _flat(value: Any, prefix: str) -> list[tuple[str, Any]]:
 
 def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
                  ) -> list[tuple[str, str, list[Any]]]:
-    """(quantity, unit, value per run) of every SPEC §4 metric; metrics not known here
+    """(quantity, unit, value per run) of every metric of docs/model.md §10; metrics not known here
     (added later, or ``degradation``) follow, flattened, so none is left out."""
     runs = list(metrics_by_run.values())
     rows: list[tuple[str, str, list[Any]]] = []
@@ -696,7 +696,7 @@ def write_run_report(run: Run, path: str | Path,
                      figures: Mapping[str, Figure] | None = None) -> Path:
     """Write the self-contained HTML report of one run.
 
-    The page holds the scenario, every SPEC §4 metric, zoomable Vo/δV and unit-power time
+    The page holds the scenario, every metric (docs/model.md §10), zoomable Vo/δV and unit-power
     series (the dense output, decimated, when the run has one), the static figures and the
     solver statistics.
 

@@ -33,7 +33,7 @@ DENSE_DT = 1e-3
 """Dense-output step of the reproduced runs (s), for the transient zoom."""
 BASELINES = ("primary", "pi-central", "pi-local", "linear-mpc", "linear-mpc-nominal",
              "nmpc-central", "nmpc-local")
-"""The extra comparison table (issue 8): the paper's controllers beside secondary PI
+"""The extra comparison table: the paper's controllers beside secondary PI
 control and linear MPC, in ``out/comparison/``."""
 
 
@@ -67,7 +67,7 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
     rows = [
         Row("voltage MAPE, primary (%)", "1.67", _fmt(p["voltage_mape_pct"]),
             1.5 <= p["voltage_mape_pct"] <= 1.9,
-            "profile reconstructed (SPEC §3): the paper's load figure is not available"),
+            "profile reconstructed (docs/model.md §9.1): the paper's load figure is not available"),
         Row("voltage MAPE, CS-I (%)", "0.02", _fmt(c1["voltage_mape_pct"]),
             c1["voltage_mape_pct"] <= 0.02, ""),
         Row("voltage MAPE, CS-II (%)", "0.02 (conclusion)", _fmt(c2["voltage_mape_pct"]),
@@ -125,7 +125,7 @@ def write_table(out: Path, rows: Sequence[Row]) -> None:
 
 def figures(scenario: Scenario, runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]
             ) -> dict[str, Figure]:
-    """Every paper figure of SPEC §4 (and the CS-II trade-off), by file stem."""
+    """Every paper figure (docs/model.md §10) (and the CS-II trade-off), by file stem."""
     p, c1, c2 = (runs[k].result for k in ("primary", "cs1", "cs2"))
     onset = next((b for b in scenario.profile.breakpoints(0, scenario.simulation.t_final)
                   if scenario.profile.loads(b)[1] > scenario.profile.loads(b - 1e-6)[1]), 4.0)
@@ -176,7 +176,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios and write
     everything.
 
-    Writes ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of SPEC §5),
+    Writes ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of docs/outputs.md),
     ``out/figures/*.{fmt}``, ``out/metrics.md``, ``out/metrics.csv`` and
     ``out/tradeoff.json``; the three cases on the ``paper-limits`` scenario
     (``out/paper-limits/``, ``out/limits.md``/``.csv`` beside the unlimited case measured
@@ -200,7 +200,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     for name in BASELINES:
         if name not in ("primary", "nmpc-central", "nmpc-local"):
             jobs[name] = scenario_for(plain, name)
-    limited_jobs = limits_jobs(plain, CASES)  # issue 9: the paper-limits case
+    limited_jobs = limits_jobs(plain, CASES)  # the paper-limits case
     # the limited NMPCs are the longest jobs: start them first, so the workers end together
     jobs = {**limited_jobs, **jobs}
     done = run_many(jobs, workers=workers, progress=progress)
@@ -228,7 +228,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     figs = {**figures(base, runs, tradeoff), **limits_figures(runs, limited, limits_grid)}
     for stem, fig in figs.items():
         fig.savefig(figdir / f"{stem}.{fmt}", dpi=130)
-    # issue 8: the baselines beside the paper's controllers, as an extra table
+    # the baselines beside the paper's controllers, as an extra table
     reuse = {name: done[name] for name in BASELINES if name in done}
     reuse.update({"primary": runs["primary"], "nmpc-central": runs["cs1"],
                   "nmpc-local": runs["cs2"]})
@@ -236,7 +236,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
                                      progress=progress, predictions=True, reuse=reuse)
     res = {"rows": rows, "runs": runs, "tradeoff": tradeoff, "comparison": comparison,
            "limits": limits_table, "limited_runs": limited}
-    from .report import write_reproduce_report  # issue 7: the page of all of the above
+    from .report import write_reproduce_report  # the page of all of the above
 
     # the page embeds the files just written (PNG, SVG) rather than drawing them again
     shown: dict[str, Any] = figs

@@ -183,7 +183,7 @@ class SimulationResult:
         raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")
 
     def to_pandas(self) -> pd.DataFrame:
-        """The sampled trajectory as a DataFrame with the columns of SPEC §5.
+        """The sampled trajectory as a DataFrame with the columns of docs/outputs.md §3.
 
         ``dV_<unit>`` is the input applied on [t_k, t_k+1) and is NaN on the last row.
         """

@@ -32,7 +32,7 @@ class Run:
     metrics: dict[str, Any]
 
     def summary(self) -> dict[str, Any]:
-        """The content of ``summary.json`` (SPEC §5)."""
+        """The content of ``summary.json`` (docs/outputs.md §2)."""
         return {
             "scenario": self.scenario.name,
             "controller": self.result.controller,
@@ -55,7 +55,7 @@ def check_feasible(scenario: Scenario) -> None:
 
     The peak total load of the profile (sheds included) must not exceed the maximum
     transferable power with every δV at its upper bound (δV = 0 under primary control):
-    (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), SPEC §1; nor, when every unit has a power rating,
+    (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), docs/model.md §7; nor, if every unit has a rating P_max,
     the sum of the ratings (supercapacitors included: a load above the generators' and
     batteries' ratings alone may still be carried for a while).
 
@@ -91,7 +91,7 @@ def check_feasible(scenario: Scenario) -> None:
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                  solver_options: dict[str, Any] | None = None,
                  checkpoint: Callable[[Run], None] | None = None) -> Run:
-    """Simulate ``scenario`` under its controller and compute every SPEC §4 metric.
+    """Simulate ``scenario`` under its controller and compute every metric of docs/model.md §10.
 
     With uncertainty (noise, model error) the nominal run is made too and the degradation
     is reported under ``metrics["degradation"]``.

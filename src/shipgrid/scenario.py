@@ -1,6 +1,6 @@
 """Scenarios: grid + load profile + controller + simulation settings, as TOML files.
 
-A scenario is a pure description (STYLE §1); :func:`shipgrid.run.run_scenario` runs it.
+A scenario is a pure description (it runs nothing); :func:`shipgrid.run.run_scenario` runs it.
 """
 
 from __future__ import annotations
@@ -135,11 +135,11 @@ def _events(raw: object) -> tuple[Event, ...]:
 
 
 def paper_scenario() -> Scenario:
-    """The paper's case: SPEC §1 grid, SPEC §3 profile, T_f = 20 s, t_s = 0.05 s."""
+    """The paper's case: docs/model.md §6 grid, §9.1 profile, T_f = 20 s, t_s = 0.05 s."""
     return Scenario(
         name="paper",
         description="The paper's MVDC ship (Table I) under the reconstructed load profile "
-                    "(SPEC §3)",
+                    "(docs/model.md §9.1)",
         grid=paper_grid(),
         profile=paper_profile(),
     )
@@ -153,9 +153,9 @@ def paper_sg_trip_scenario() -> Scenario:
 
 
 def stress_scenario() -> Scenario:
-    """Constant-power load near the limits of the paper grid, with deep pulses (issue 8).
+    """Constant-power load near the limits of the paper grid, with deep pulses.
 
-    The grid of the paper (SPEC §1); T_f = 10 s. P_CPL: 2 MW on 0–1 s (the initial state, and
+    The paper grid (docs/model.md §6); T_f = 10 s. P_CPL: 2 MW on 0–1 s (the initial state, and
     the nominal point of a linear MPC, is the droop equilibrium there), 32 MW on 1–5.5 s
     (just inside the ≈ 33 MW a ±150 V δV can restore), 42 MW on 5.5–8 s (beyond it: δV
     saturates and the bus sags), 10 MW on 8–10 s. P_PPL: four 22 MW pulses of 0.2 s every
@@ -180,7 +180,7 @@ def stress_scenario() -> Scenario:
 
 def with_limits(scenario: Scenario) -> Scenario:
     """``scenario`` on the paper grid with ratings, ramp rates and state of charge
-    (:func:`~shipgrid.grid.paper_limits_grid`, issue 9), renamed ``paper-limits``.
+    (:func:`~shipgrid.grid.paper_limits_grid`, docs/model.md §6.3), renamed ``paper-limits``.
 
     Its NMPCs use the converged SQP whatever the horizon: fatrop stalls short of its
     tolerance (dual infeasibility ≈ 1e-4) on the NLP with active ramp-rate rows, where the

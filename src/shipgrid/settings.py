@@ -104,7 +104,7 @@ class SimulationSettings:
 
 @dataclass(frozen=True, kw_only=True)
 class NMPCSettings:
-    """The optimal control problem of SPEC §2 and how it is solved.
+    """The optimal control problem of docs/nmpc.md and how it is solved.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """The closed loop, in one place: plant integration, sample-and-hold, load breakpoints.
 
-The plant of SPEC §1 is integrated by SUNDIALS CVODES (BDF, for the stiff model) at tight
+The plant of docs/model.md §3, §5 is integrated by SUNDIALS CVODES (BDF, for stiffness) at tight
 tolerance. The controller is called at every t_k = k·t_s; its input is held on
 [t_k, t_k+1). The integration is restarted exactly at every load breakpoint, including one
 inside a sampling interval, so that no step of the integrator straddles a discontinuity.
@@ -153,7 +153,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         Final time and sampling interval (s); t_final must be a whole multiple of t_s.
     x0
         Initial plant state; default the droop equilibrium for the load at t = 0
-        (SPEC §3), which raises :class:`~shipgrid.errors.VoltageCollapseError` if none exists.
+        (docs/model.md §8); :class:`~shipgrid.errors.VoltageCollapseError` if none exists.
     dense_dt
         If given, also record the trajectory every ``dense_dt`` seconds.
     integrator

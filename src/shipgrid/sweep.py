@@ -7,8 +7,8 @@ draw. :func:`run_sweep` runs it into a folder::
 
     DIR/sweep.json          the definition used (a folder made by another one is refused)
     DIR/cells/<key>.json    one file per finished cell, written atomically at once
-    DIR/runs/<key>/         the cell's run folder (SPEC §5), with ``keep_runs``
-    DIR/results.csv         one row per cell: the varied fields, then every SPEC §4 metric
+    DIR/runs/<key>/         the cell's run folder (docs/outputs.md), with ``keep_runs``
+    DIR/results.csv         one row per cell: the varied fields, then every metric
     DIR/figures/            heatmaps and the Pareto plot the sweep asks for
 
 Every cell is computed by the same pure function, :func:`run_cell`, on a local process pool
@@ -69,7 +69,7 @@ HEATMAP_FIELDS = ("x", "y", "panels", "metrics")
 PARETO_FIELDS = ("x", "y", "label", "series")
 
 SAVING_COLUMN = "operating_cost_saving_pct"
-"""Operating-cost saving of a cell against the reference cell (%), SPEC §4."""
+"""Operating-cost saving of a cell against the reference cell (%), docs/model.md §10.9."""
 
 METRIC_COLUMNS = (
     "voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s", "time_outside_4pct_s",
@@ -706,7 +706,7 @@ class CellOutcome:
     error
         The error text (``Type: message``), or the simulator's message for an incomplete run.
     metrics
-        Every SPEC §4 metric (None if the run raised).
+        Every metric of docs/model.md §10 (None if the run raised).
     complete, message
         The simulation's own completion flag and message.
     traceback

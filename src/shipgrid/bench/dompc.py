@@ -1,6 +1,6 @@
 """Reference controller: shipgrid's OCP built and solved by do-mpc.
 
-:class:`DoMPCController` states the optimal control problem of SPEC §2 (the one
+:class:`DoMPCController` states the optimal control problem of docs/nmpc.md §2–§3 (the one
 :class:`shipgrid.controllers.ocp.OCP` transcribes) through do-mpc's public API and lets do-mpc
 discretise it (orthogonal collocation on finite elements, Radau points) and solve it (CasADi +
 IPOPT). It implements the :class:`shipgrid.controllers.base.Controller` protocol, so ::

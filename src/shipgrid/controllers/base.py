@@ -1,4 +1,4 @@
-"""The one controller interface (STYLE §3).
+"""The one controller interface: every controller answers ``step(t, x, forecast, memory)``.
 
 A controller is called once per sample t_k with the measured state and the load forecast,
 and returns the inputs to hold on [t_k, t_k + t_s). Whatever it carries from one step to the

@@ -1,7 +1,7 @@
 """Linear MPC: the optimal control problem of the NMPC on a linearised, exactly discretised
 model, one convex QP per step through CasADi's ``conic`` interface.
 
-**Linear model.** At a linearisation point (x̄, ū, d̄) the plant of SPEC §1 is replaced by::
+**Linear model.** At a linearisation point (x̄, ū, d̄) the plant of docs/model.md §3 is replaced by::
 
     dx/dt = A x + B u + E d + c,     A = ∂f/∂x,  B = ∂f/∂u,  E = ∂f/∂d  at (x̄, ū, d̄),
                                      c = f(x̄, ū, d̄) − A x̄ − B ū − E d̄,
@@ -25,7 +25,7 @@ stiff model would not allow at t_s = 0.05 s).
   whole run (the textbook linear MPC designed once at the nominal operating point).
 
 **QP.** The cost and constraints are those of :class:`~shipgrid.controllers.ocp.OCP`
-(SPEC §2), with the states eliminated (condensed) through the linear model::
+(docs/nmpc.md §2–§3), with the states eliminated (condensed) through the linear model::
 
     min  Σ_{j=0}^{N−1} [ Q (Vo_j − V_ref)² + R ‖u_j − u_{j−1}‖² + e Σ_k ψ_k I_{k,j}² ]
          + W Σ_{j=0}^{N−1} (s^V_j + s^I_j)
@@ -43,7 +43,7 @@ of the L1 slacks; HiGHS and OSQP are accepted alternatives).
 A failed QP never stops the run: as in the NMPC, the shifted previous plan is applied, or
 δV = 0 if no plan is left.
 
-**What the linear model misses, and what it does not.** The only nonlinearity of SPEC §1
+**What the linear model misses, and what it does not.** The only nonlinearity of the model
 is the load current P/Vo. Linearised at the measured state it is exact to second order in
 the voltage change over the horizon (a few volts under restoration). Its incremental
 conductance P/Vo², though, sets the damping of the ≈ 150 Hz bus mode, which is lightly
@@ -162,7 +162,7 @@ class LinearQP:
     model
         Grid model (gives sizes, V_ref, ψ and current ratings).
     settings
-        Weights, bounds and horizon (the NMPC's, SPEC §2).
+        Weights, bounds and horizon (the NMPC's, docs/nmpc.md §2–§3).
     t_s
         Sampling interval (s).
     mode

@@ -1,4 +1,4 @@
-"""Transcription of the optimal control problem of SPEC §2 (paper eq. 4) into an NLP.
+"""Transcription of the optimal control problem of docs/nmpc.md §2–§3 (paper eq. 4) into an NLP.
 
 At sample k, with horizon N = N_p, measured state x̂, previously applied input u₋ and load
 forecast d_0..d_{N−1}::
@@ -13,7 +13,7 @@ forecast d_0..d_{N−1}::
          s^V_j, s^I_j ≥ 0                            (j = 0..N−1; x_0 is fixed, so in effect
                                                       j = 1..N−1 as in paper eq. 4d)
 
-With unit limits (issue 9) each stage also carries the soft rows of :func:`limit_rows`
+With unit limits (docs/model.md §5) each stage also carries the soft rows of :func:`limit_rows`
 (power ratings, generator ramp rates, state-of-charge windows) with their own slacks.
 
 e = 1 with the economic term (CS-II), else 0. Centralised control (CS-I) has one input
@@ -50,7 +50,7 @@ from .collocation import RadauCollocation
 
 
 def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
-    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, SPEC §2)::
+    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, docs/nmpc.md §3)::
 
         ±(Vo − V_ref) − β V_ref − s^V ≤ 0,   I_k − I_hi,k − s^I ≤ 0,   I_lo,k − I_k − s^I ≤ 0
 
@@ -74,7 +74,7 @@ def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
 
 def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
                previous: ca.SX, x_end: ca.SX, slack: ca.SX) -> list[ca.SX]:
-    """The soft rows g ≤ 0 of the units' physical limits in one stage (issue 9), each in
+    """The soft rows g ≤ 0 of the units' physical limits in one stage (docs/nmpc.md §3), each in
     amperes so that one slack weight serves them all:
 
     - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^I ≤ 0, and for storage also
