@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .controllers.base import StepStats, StepStatus
+from .envelope import IntervalEnvelope
 from .grid import Grid
 from .model import GridModel
 
@@ -81,6 +82,9 @@ class SimulationResult:
         Energy ∫ P_k dt (J) each unit delivered to the bus over each interval (exact
         quadrature of the plant), shape ``(N, n_units)`` in ``grid.ordered_units`` order;
         empty when not recorded.
+    envelope
+        Continuous-time figures of Vo(t) on every interval (extremes, band times, mean
+        deviation; :mod:`shipgrid.envelope`); empty when not recorded.
     stats
         Solver statistics per step (empty for controllers without a solver).
     dense
@@ -102,6 +106,7 @@ class SimulationResult:
     cost: FloatArray
     balance: FloatArray
     energy: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    envelope: IntervalEnvelope = field(default_factory=IntervalEnvelope.empty)
     stats: tuple[StepStats, ...] = ()
     dense: DenseOutput | None = None
     complete: bool = True

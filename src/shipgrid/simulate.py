@@ -18,6 +18,7 @@ import numpy as np
 
 from .config_check import number
 from .controllers.base import Controller, FloatArray, Preview, StepStats
+from .envelope import EnvelopeRecorder, envelope_step
 from .errors import ConfigError, SolverError
 from .events import Event, EventKind, check_events, plant_events, retuned, with_sheds
 from .grid import Grid
@@ -88,6 +89,8 @@ class PlantIntegrator:
                           ca.sum1(powers) - ca.sum1(d), powers)
         self._dae = {"x": x, "p": p, "t": tau, "ode": h * model.plant_rhs(x, u, d),
                      "quad": h * quad}
+        xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("d", 2)
+        self._vo_rate = ca.Function("vo_rate", [xr, ur, dr], [model.plant_rhs(xr, ur, dr)[0]])
         self._cache: dict[tuple[float, ...], ca.Function] = {}
 
     def _integrator(self, grid: tuple[float, ...]) -> ca.Function:
@@ -119,6 +122,11 @@ class PlantIntegrator:
         xs = np.asarray(out["xf"]).T
         q = np.asarray(out["qf"])[:, -1]
         return xs, q
+
+    def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
+        """dVo/dt of the plant at states ``x`` (nx × m), inputs ``u`` (nu × m) and loads
+        ``d`` (2 × m), one column a point."""
+        return np.asarray(self._vo_rate(x, u, d)).reshape(-1)
 
 
 def _sample_count(t_final: float, t_s: float) -> int:
@@ -205,6 +213,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                                 *(e.time for e in pending)], t_s, n)
     dense_times = _dense_times(dense_dt, t_final) if dense_dt is not None else None
     rng = noise.generator() if noise is not None else None
+    recorder = EnvelopeRecorder(grid.V_ref, envelope_step(
+        model.eigenvalues(x0, np.zeros(model.nu), loads[0]), t_s))
 
     xs = np.full((n + 1, model.nx), np.nan)
     us = np.full((n, model.nu), np.nan)
@@ -246,6 +256,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
             u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
             energy=energy[:done],
+            envelope=recorder.result().head(done),
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
             message=message, info={"events": list(applied)},
         )
@@ -277,11 +288,16 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 if a > t[k]:
                     x = apply_due(a, x)
                 d0, slope = profile.affine(a, b)
-                taus, inside = _segment_grid(dense_times, a, b)
-                traj, qs = plant_of(plant_model).segment(x, u, d0, slope, b - a, taus)
+                taus, inside = _segment_grid(dense_times, a, b, recorder.step)
+                plant = plant_of(plant_model)
+                traj, qs = plant.segment(x, u, d0, slope, b - a, taus)
+                tt = a + (b - a) * np.array([0.0, *taus])
+                states = np.vstack([x, traj])
+                recorder.add(k, tt, states, u, d0 + slope * (tt - a)[:, None], plant.vo_rate)
                 if dense_times is not None:
+                    picked = np.searchsorted(taus, inside_taus(inside, a, b))
                     dense_t.extend(inside)
-                    dense_x.extend(traj[: len(inside)])
+                    dense_x.extend(traj[picked])
                     dense_t.append(b)
                     dense_x.append(traj[-1])
                 x = traj[-1]
@@ -363,15 +379,29 @@ def _dense_times(dense_dt: float, t_final: float) -> FloatArray:
     return np.arange(1, math.floor(t_final / dt + 1e-9) + 1) * dt
 
 
-def _segment_grid(dense_times: FloatArray | None, a: float, b: float
+_ENVELOPE_GRIDS: dict[int, tuple[float, ...]] = {}
+"""Normalised envelope grids by their number of points."""
+
+
+def inside_taus(inside: Sequence[float], a: float, b: float) -> list[float]:
+    """Normalised times (t − a)/(b − a) of ``inside``, rounded as the output grid is."""
+    return [round((v - a) / (b - a), 12) for v in inside]
+
+
+def _segment_grid(dense_times: FloatArray | None, a: float, b: float, step: float
                   ) -> tuple[tuple[float, ...], list[float]]:
-    """Normalised output grid for [a, b]: dense points strictly inside, then 1.0."""
-    if dense_times is None:
-        return (1.0,), []
+    """Normalised output grid for [a, b]: the continuous-envelope grid (points at most
+    ``step`` apart, see :mod:`shipgrid.envelope`) and the dense points strictly inside,
+    sorted, ending at 1.0; and the dense points inside (s)."""
     h = b - a
+    n_env = max(1, math.ceil(h / step - 1e-9))
+    env = _ENVELOPE_GRIDS.get(n_env)
+    if env is None:
+        env = _ENVELOPE_GRIDS[n_env] = tuple(np.round(np.arange(1, n_env + 1) / n_env, 12))
+    if dense_times is None:
+        return env, []
     tol = _SNAP * h
     lo = np.searchsorted(dense_times, a + tol, side="right")
     hi = np.searchsorted(dense_times, b - tol, side="left")
     inside = [float(v) for v in dense_times[lo:hi]]
-    taus = tuple(round((v - a) / h, 12) for v in inside) + (1.0,)
-    return taus, inside
+    return tuple(sorted({*env, *inside_taus(inside, a, b)})), inside

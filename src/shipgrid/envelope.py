@@ -1,0 +1,329 @@
+"""Continuous-time voltage figures: extremes, band times and the mean deviation of Vo(t)
+between the samples, from the plant integration that already runs.
+
+The plant integrator returns the state on a fine grid inside every integration segment
+(:func:`envelope_step`: a fraction of the period of the fastest mode of the plant), and
+the bus-voltage derivative dVo/dt = f(x, u, d)₀ is evaluated at the same points. On each
+grid interval [t_i, t_i+1] of length h the voltage is the cubic Hermite interpolant of
+(Vo_i, Vo'_i, Vo_i+1, Vo'_i+1)::
+
+    p(s) = c0 + c1 s + c2 s² + c3 s³,  s = (t − t_i)/h ∈ [0, 1]
+    c0 = Vo_i,  c1 = h Vo'_i,  c2 = 3ΔV − 2h Vo'_i − h Vo'_i+1,  c3 = −2ΔV + h Vo'_i + h Vo'_i+1
+
+whose interpolation error is at most h⁴/384 · max|Vo⁗| on the interval. The extremes of p
+(roots of p′), the measure of {|p − V_ref| > b·V_ref} for the bands b (roots of p − level,
+by bisection on the monotone pieces of p) and ∫|p − V_ref| dt are exact for the
+interpolant. The error bound is estimated a posteriori from the jumps of p‴ between
+neighbouring intervals (Vo⁗ ≈ Δp‴/h) and reported with the figures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+BANDS: tuple[float, float] = (0.01, 0.04)
+"""The voltage bands whose continuous exceedance time is measured: ±1 % and ±4 % of V_ref
+(the ±4 % band is the OCP's soft voltage constraint)."""
+
+POINTS_PER_PERIOD = 8
+"""Envelope grid points per period 2π/|λ|max of the fastest eigenvalue of the plant: the
+Hermite error bound (h·|λ|)⁴/384 of a mode is then ≈ 6·10⁻⁶ of its amplitude."""
+
+MAX_STEP = 1e-3
+"""Largest envelope grid step (s), whatever the plant's modes."""
+
+_BISECTIONS = 52
+"""Bisection steps for a band crossing: the crossing time to 2⁻⁵² of a grid interval."""
+
+
+def envelope_step(eigenvalues: NDArray[np.complex128], t_s: float) -> float:
+    """Grid step h of the envelope: 2π / (:data:`POINTS_PER_PERIOD` · max|λ|), at most
+    :data:`MAX_STEP` and ``t_s``."""
+    lam = float(np.max(np.abs(eigenvalues))) if len(eigenvalues) else 0.0
+    h = 2.0 * math.pi / (POINTS_PER_PERIOD * lam) if lam > 0 else MAX_STEP
+    return min(h, MAX_STEP, t_s)
+
+
+@dataclass(frozen=True, kw_only=True)
+class IntervalEnvelope:
+    """Continuous-time figures of Vo(t) on every sampling interval [t_k, t_k+1].
+
+    Attributes
+    ----------
+    v_min, v_max
+        Smallest and largest Vo on the interval (V), shape ``(N,)``.
+    t_min, t_max
+        When they occur (s).
+    outside
+        Time with |Vo − V_ref| > b·V_ref (s) for each b of :data:`BANDS`, shape
+        ``(N, len(BANDS))``.
+    abs_dev
+        ∫ |Vo − V_ref| dt over the interval (V·s).
+    error_V
+        A posteriori estimate of the interpolation error of Vo on the interval (V).
+    step
+        Envelope grid step (s).
+    """
+
+    v_min: FloatArray
+    v_max: FloatArray
+    t_min: FloatArray
+    t_max: FloatArray
+    outside: FloatArray
+    abs_dev: FloatArray
+    error_V: FloatArray
+    step: float
+
+    @property
+    def n(self) -> int:
+        """Number of intervals."""
+        return len(self.v_min)
+
+    @classmethod
+    def empty(cls, step: float = 0.0) -> IntervalEnvelope:
+        """No interval."""
+        z = np.zeros(0)
+        return cls(v_min=z, v_max=z, t_min=z, t_max=z, outside=np.zeros((0, len(BANDS))),
+                   abs_dev=z, error_V=z, step=step)
+
+    def head(self, n: int) -> IntervalEnvelope:
+        """The first ``n`` intervals."""
+        return IntervalEnvelope(v_min=self.v_min[:n], v_max=self.v_max[:n],
+                                t_min=self.t_min[:n], t_max=self.t_max[:n],
+                                outside=self.outside[:n], abs_dev=self.abs_dev[:n],
+                                error_V=self.error_V[:n], step=self.step)
+
+    @staticmethod
+    def concatenate(parts: list[IntervalEnvelope], step: float) -> IntervalEnvelope:
+        """The intervals of ``parts``, in order."""
+        if not parts:
+            return IntervalEnvelope.empty(step)
+        return IntervalEnvelope(
+            **{name: np.concatenate([getattr(p, name) for p in parts])
+               for name in ("v_min", "v_max", "t_min", "t_max", "outside", "abs_dev",
+                            "error_V")}, step=step)
+
+
+RateFunction = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
+"""dVo/dt at states (nx × m), inputs (nu × m) and loads (2 × m), one column a point."""
+
+
+class EnvelopeRecorder:
+    """Collects the envelope grid of every integration segment and reduces it, a batch of
+    sampling intervals at a time, to an :class:`IntervalEnvelope`.
+
+    dVo/dt at the grid points is evaluated at each reduction, in one call per plant model
+    for the whole batch.
+
+    Parameters
+    ----------
+    v_ref
+        Reference voltage (V).
+    step
+        Envelope grid step (s), see :func:`envelope_step`.
+    batch
+        Intervals reduced together (bounds the memory held).
+    """
+
+    def __init__(self, v_ref: float, step: float, batch: int = 50) -> None:
+        self.v_ref = v_ref
+        self.step = step
+        self.batch = batch
+        self._segments: list[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray,
+                                   RateFunction]] = []
+        self._done: list[IntervalEnvelope] = []
+        self._n_pending = 0
+        self._last_k = -1
+
+    def add(self, k: int, t: FloatArray, states: FloatArray, u: FloatArray,
+            loads: FloatArray, rate: RateFunction) -> None:
+        """Record one segment of interval ``k``.
+
+        Parameters
+        ----------
+        k
+            The sampling interval.
+        t
+            Grid times (s), both ends of the segment included.
+        states
+            Plant states at ``t``, shape ``(len(t), nx)``.
+        u
+            The input held on the segment.
+        loads
+            [P_CPL, P_PPL] (W) at ``t`` (the segment's own: left limits at its end).
+        rate
+            dVo/dt of the segment's plant model.
+        """
+        if k != self._last_k:
+            if self._n_pending >= self.batch:
+                self._flush()
+            self._n_pending += 1
+            self._last_k = k
+        self._segments.append((k, t, states, u, loads, rate))
+
+    def result(self) -> IntervalEnvelope:
+        """The figures of every interval recorded so far (reduces what is pending)."""
+        self._flush()
+        return IntervalEnvelope.concatenate(self._done, self.step)
+
+    def _flush(self) -> None:
+        if not self._segments:
+            return
+        rates: dict[RateFunction, list[int]] = {}
+        for i, seg in enumerate(self._segments):
+            rates.setdefault(seg[5], []).append(i)  # bound methods: equal for one plant
+        dvs: list[FloatArray] = [np.zeros(0)] * len(self._segments)
+        for members in rates.values():
+            segs = [self._segments[i] for i in members]
+            x = np.vstack([s[2] for s in segs]).T
+            u = np.hstack([np.repeat(s[3][:, None], len(s[1]), axis=1) for s in segs])
+            d = np.hstack([s[4].T for s in segs])
+            dv = segs[0][5](x, u, d)
+            for i, part in zip(members, np.split(dv, np.cumsum([len(s[1]) for s in segs])[:-1]),
+                               strict=True):
+                dvs[i] = part
+        batch = [(s[0], s[1], s[2][:, 0], dv) for s, dv in zip(self._segments, dvs,
+                                                               strict=True)]
+        self._done = [IntervalEnvelope.concatenate(
+            [*self._done, batch_envelope(batch, self.v_ref, self.step)], self.step)]
+        self._segments = []
+        self._n_pending = 0
+
+
+def _poly(c: FloatArray, s: FloatArray) -> FloatArray:
+    return c[..., 0] + s * (c[..., 1] + s * (c[..., 2] + s * c[..., 3]))
+
+
+def _poly_integral(c: FloatArray, s: FloatArray) -> FloatArray:
+    return s * (c[..., 0] + s * (c[..., 1] / 2 + s * (c[..., 2] / 3 + s * c[..., 3] / 4)))
+
+
+def _critical_points(c: FloatArray) -> FloatArray:
+    """The roots of p′ inside (0, 1) of every interval, NaN where there is none, shape
+    ``(n, 2)``."""
+    a, b, cc = 3 * c[:, 3], 2 * c[:, 2], c[:, 1]
+    out = np.full((len(c), 2), np.nan)
+    scale = np.abs(a) + np.abs(b) + np.abs(cc)
+    quad = np.abs(a) > 1e-12 * scale
+    disc = b * b - 4 * a * cc
+    ok = quad & (disc >= 0)
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    # numerically stable roots of a s² + b s + c
+    qq = -0.5 * (b + np.copysign(sq, b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = np.where(ok, qq / np.where(a == 0, 1.0, a), np.nan)
+        r2 = np.where(ok & (qq != 0), cc / np.where(qq == 0, 1.0, qq), np.nan)
+        lin = ~quad & (np.abs(b) > 1e-12 * scale)
+        r1 = np.where(lin, -cc / np.where(b == 0, 1.0, b), r1)
+    out[:, 0], out[:, 1] = r1, r2
+    out[(out <= 0) | (out >= 1)] = np.nan
+    return np.sort(out, axis=1)
+
+
+def _above(c: FloatArray, knots: FloatArray, level: float) -> tuple[FloatArray, FloatArray]:
+    """Measure of {s ∈ [0, 1]: p(s) > level} and ∫ (p − level)₊ ds on every interval.
+
+    ``knots`` (shape ``(n, 4)``: 0, the critical points, 1) split [0, 1] into pieces on
+    which p is monotone, so each piece holds at most one crossing, found by bisection.
+    """
+    q = c.copy()
+    q[:, 0] -= level
+    a, b = knots[:, :-1], knots[:, 1:]
+    qa, qb = _poly(q[:, None, :], a), _poly(q[:, None, :], b)
+    up_a, up_b = qa > 0, qb > 0
+    cross = up_a != up_b
+    root = np.where(cross, 0.5 * (a + b), a)
+    if np.any(cross):
+        idx = np.nonzero(cross)
+        lo, hi = a[idx].copy(), b[idx].copy()
+        qi = q[idx[0]]
+        rising = ~up_a[idx]
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            pos = _poly(qi, mid) > 0
+            go_lo = pos == rising  # the crossing lies below mid
+            hi = np.where(go_lo, mid, hi)
+            lo = np.where(go_lo, lo, mid)
+        root[idx] = 0.5 * (lo + hi)
+    start = np.where(cross & ~up_a, root, a)
+    end = np.where(cross & up_a, root, b)
+    inside = up_a | up_b
+    length = np.where(inside, end - start, 0.0)
+    integral = np.where(inside, _poly_integral(q[:, None, :], end)
+                        - _poly_integral(q[:, None, :], start), 0.0)
+    return length.sum(axis=1), np.maximum(integral, 0.0).sum(axis=1)
+
+
+def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]],
+                   v_ref: float, step: float) -> IntervalEnvelope:
+    """Continuous-time figures of the Hermite interpolant of Vo, per sampling interval.
+
+    Parameters
+    ----------
+    segments
+        ``(k, t, v, dv)`` for each integration segment, k increasing by one from one
+        interval to the next (an interval may have several segments): the grid times (s,
+        both ends included), Vo (V) and dVo/dt (V/s) at them.
+    v_ref
+        Reference voltage (V).
+    step
+        Envelope grid step (s), recorded with the result.
+    """
+    ks = np.array([k for k, *_ in segments])
+    t = np.concatenate([s[1] for s in segments])
+    v = np.concatenate([s[2] for s in segments])
+    dv = np.concatenate([s[3] for s in segments])
+    sizes = np.array([len(s[1]) for s in segments])
+    ends = np.cumsum(sizes)
+    # grid intervals (i, i+1) inside a segment: every i except each segment's last point
+    first = np.ones(len(t), bool)
+    first[ends - 1] = False
+    left = np.flatnonzero(first)
+    seg_of = np.repeat(np.arange(len(segments)), sizes - 1)
+    owner = ks[seg_of] - ks[0]
+    h = t[left + 1] - t[left]
+    m0, m1 = h * dv[left], h * dv[left + 1]
+    dvv = v[left + 1] - v[left]
+    c = np.column_stack([v[left], m0, 3 * dvv - 2 * m0 - m1, -2 * dvv + m0 + m1])
+    crit = _critical_points(c)
+    knots = np.sort(np.column_stack([np.zeros(len(c)), np.nan_to_num(crit, nan=1.0),
+                                     np.ones(len(c))]), axis=1)
+    vals = _poly(c[:, None, :], knots)
+    n = int(owner[-1]) + 1
+    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    piece_min, piece_max = vals.min(axis=1), vals.max(axis=1)
+    v_min = np.minimum.reduceat(piece_min, starts)
+    v_max = np.maximum.reduceat(piece_max, starts)
+    t_min, t_max = np.empty(n), np.empty(n)
+    for out, pick, best, arg in ((t_min, piece_min, v_min, np.argmin),
+                                 (t_max, piece_max, v_max, np.argmax)):
+        hit = np.flatnonzero(pick == best[owner])
+        first_hit = hit[np.r_[True, owner[hit][1:] != owner[hit][:-1]]]
+        j = arg(vals[first_hit], axis=1)
+        out[owner[first_hit]] = t[left[first_hit]] + knots[first_hit, j] * h[first_hit]
+    outside = np.zeros((n, len(BANDS)))
+    for b, band in enumerate(BANDS):
+        above, _ = _above(c, knots, v_ref * (1 + band))
+        not_below, _ = _above(c, knots, v_ref * (1 - band))
+        outside[:, b] = np.add.reduceat(h * (above + 1.0 - not_below), starts)
+    _, pos = _above(c, knots, v_ref)
+    net = _poly_integral(c, np.ones(len(c))) - v_ref
+    abs_dev = np.add.reduceat(h * (2.0 * pos - net), starts)
+    # p‴ = 6 c3 / h³ on each grid interval; Vo⁗ ≈ its jump to the next one / h
+    d3 = 6.0 * c[:, 3] / h**3
+    same = seg_of[1:] == seg_of[:-1]
+    err = np.zeros(len(c))
+    hh = np.maximum(h[:-1], h[1:])
+    jump = np.where(same, np.abs(np.diff(d3)) / hh * hh**4 / 384.0, 0.0)
+    err[:-1] = jump
+    err[1:] = np.maximum(err[1:], jump)
+    error = np.maximum.reduceat(err, starts)
+    return IntervalEnvelope(v_min=v_min, v_max=v_max, t_min=t_min, t_max=t_max,
+                            outside=outside, abs_dev=abs_dev, error_V=error, step=step)
