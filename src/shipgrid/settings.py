@@ -118,6 +118,12 @@ class NMPCSettings:
         Soft voltage band |Vo − V_ref| ≤ v_band·V_ref (fraction).
     slack_weight
         Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
+    limit_weight
+        Weight of the exact (L1) penalty on the violation of the units' limits: current
+        and power ratings, ramp rates, state-of-charge windows (1/A). Far below
+        ``slack_weight``, so that the band comes first: on a ship loaded beyond its ratings
+        the optimiser keeps the bus in its band and lets the ratings go (the plant's
+        converters clip the power anyway) rather than sag the bus to spare a rating.
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
@@ -152,6 +158,7 @@ class NMPCSettings:
     dv_max: float = 150.0
     v_band: float = 0.04
     slack_weight: float = 1e5
+    limit_weight: float = 10.0
     preview: Preview = Preview.SCHEDULE
     solver: str = "auto"
     transcription: str = "condensed"
@@ -167,7 +174,7 @@ class NMPCSettings:
         for name in ("Q", "R", "psi_scale"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0))
-        for name in ("dv_max", "v_band", "slack_weight"):
+        for name in ("dv_max", "v_band", "slack_weight", "limit_weight"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0, strict=True))
         if self.v_band >= 1:

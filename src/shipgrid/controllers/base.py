@@ -89,6 +89,18 @@ class Action:
     stats: StepStats | None = None
 
 
+def restoring(u: FloatArray, vo: float, v_ref: float) -> FloatArray:
+    """The components of a fallback input that restore the bus, the others set to zero.
+
+    A failed solve leaves a plan made for an earlier state. δV_i > 0 raises the bus voltage
+    and δV_i < 0 lowers it, so a component is kept only where sign(δV_i) = sign(V_ref − Vo)
+    at the measured Vo: the fallback never drives the bus further from V_ref than droop
+    alone (δV = 0) would.
+    """
+    u = np.asarray(u, float)
+    return np.where(u * (v_ref - vo) > 0, u, 0.0)
+
+
 def followed_model(model: GridModel, plant: GridModel, follow: bool) -> GridModel:
     """The prediction model a model-based controller uses after the plant changed: the
     plant's own when ``follow`` (and it differs), else the one it had."""

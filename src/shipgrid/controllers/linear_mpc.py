@@ -70,7 +70,15 @@ from ..errors import ConfigError
 from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
-from .base import Action, FloatArray, Preview, StepStats, StepStatus, followed_model
+from .base import (
+    Action,
+    FloatArray,
+    Preview,
+    StepStats,
+    StepStatus,
+    followed_model,
+    restoring,
+)
 from .evaluation import quiet_stdout
 from .ocp import Mode, soft_rows
 
@@ -253,7 +261,7 @@ class LinearQP:
             rows += stage_rows
             ub += [0.0] * len(stage_rows)
             cost += wts[0] * (x[0] - v_ref) ** 2 + wts[1] * ca.sumsqr(u - v)
-            cost += wts[2] * ca.dot(psi, cur ** 2) + s.slack_weight * ca.sum1(sl)
+            cost += wts[2] * ca.dot(psi, cur ** 2) + s.slack_weight * sl[0] + s.limit_weight * sl[1]
             x = ca.mtimes(a_d, x) + ca.mtimes(b_d, u) + ca.mtimes(e_d, loads[:, j]) + c_d
             v = u
             states.append(x)
@@ -486,7 +494,8 @@ class LinearMPC:
             rest = plan[1:]
         else:
             if memory.plan.shape[0] > 0:
-                u, rest, status = memory.plan[0], memory.plan[1:], StepStatus.FALLBACK_SHIFT
+                u = restoring(memory.plan[0], float(x[0]), self.model.grid.V_ref)
+                rest, status = memory.plan[1:], StepStatus.FALLBACK_SHIFT
             else:
                 u, rest, status = np.zeros(qp.nu), memory.plan, StepStatus.FALLBACK_DROOP
             stats = StepStats(status=status, solver_status=solver_status,

@@ -21,7 +21,15 @@ import numpy as np
 from ..grid import Grid
 from ..model import GridModel
 from ..settings import NMPCSettings
-from .base import Action, FloatArray, Preview, StepStats, StepStatus, followed_model
+from .base import (
+    Action,
+    FloatArray,
+    Preview,
+    StepStats,
+    StepStatus,
+    followed_model,
+    restoring,
+)
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
 from .solvers import build_solver
@@ -156,7 +164,8 @@ class NMPC:
             new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=plan[1:])
         else:
             if memory.plan.shape[0] > 0:
-                u, rest, status = memory.plan[0], memory.plan[1:], StepStatus.FALLBACK_SHIFT
+                u = restoring(memory.plan[0], float(x[0]), self.model.grid.V_ref)
+                rest, status = memory.plan[1:], StepStatus.FALLBACK_SHIFT
             else:
                 u, rest, status = np.zeros(ocp.nu), memory.plan, StepStatus.FALLBACK_DROOP
             stats = StepStats(status=status, solver_status=solver_status,

@@ -345,8 +345,16 @@ class OCP:
                  *limit_rows(m, self.t_s, x, self.ramped_columns, v[self.nu:], x_end, sl))
             cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v[:self.nu])
             cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
-            cost += s.slack_weight * ca.sum1(sl)
+            cost += ca.dot(self.slack_weights, sl)
         return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}, np.concatenate(kinds)
+
+    @cached_property
+    def slack_weights(self) -> ca.DM:
+        """Weights of the slacks of one stage: the band's ``slack_weight`` (per V), then
+        ``limit_weight`` (per A) for the units' limits (:func:`limit_slacks`)."""
+        n = limit_slacks(self.model, bool(self.ramped_columns))
+        s = self.settings
+        return ca.DM([s.slack_weight] + [s.limit_weight] * (n - 1))
 
     @property
     def nlp(self) -> dict[str, ca.SX]:
