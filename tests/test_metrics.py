@@ -3,6 +3,8 @@ the primary-control paper run (issue acceptance for the sharing ratios)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -172,9 +174,11 @@ def test_band_times_cost_and_balance(voltages):
     assert m["voltage_mape_pct"] == pytest.approx(440 / 4 / 6000 * 100, rel=1e-12)
     # Outside ±1 %: samples 1, 2, 4 -> 3 × 0.1 s; outside ±4 %: sample 4 only (sample 0,
     # at 50 %, is the initial state and is not counted, as in the MAPE). 1e-12: k·t_s.
-    assert m["time_outside_1pct_s"] == pytest.approx(0.3, abs=1e-12)
-    assert m["time_outside_4pct_s"] == pytest.approx(0.1, abs=1e-12)
-    assert m["Vo_max"] == 6070.0
+    assert m["time_outside_1pct_s_sampled"] == pytest.approx(0.3, abs=1e-12)
+    assert m["time_outside_4pct_s_sampled"] == pytest.approx(0.1, abs=1e-12)
+    assert m["Vo_max_sampled"] == 6070.0
+    # a hand-made result has no continuous trajectory: its continuous figures are unknown
+    assert math.isnan(m["Vo_max"]) and m["voltage_envelope"] is None
     # Σ cost = 1.5 + 2.5 + 3 + 4 = 11 (dyadic: exact up to an ulp); max |balance| = 0.7 W.
     assert m["operating_cost"] == pytest.approx(11.0, rel=1e-15)
     assert m["power_balance_max_W"] == 0.7
@@ -234,7 +238,13 @@ def test_primary_paper_metrics_keys(paper_primary_run, spec):
     # Under droop alone the bus never returns to within 0.1 % of V_ref (it sits ≥ 1.4 %
     # low at ≥ 18 MW, SPEC §1), so no event recovers.
     assert m["events_not_recovered"] == len(spec.breakpoints)
-    # Droop keeps Vo inside ±4 % (5760 V at 32 MW, by the SPEC §1 quadratic: ≈ 5853 V),
-    # and outside ±1 % throughout (sag ≥ 82 V at 18 MW).
-    assert m["time_outside_4pct_s"] == 0.0
-    assert m["time_outside_1pct_s"] == pytest.approx(20.0, abs=1e-9)
+    # Droop keeps the samples inside ±4 % (5760 V; at 32 MW the steady state of the SPEC §1
+    # quadratic is ≈ 5853 V), and outside ±1 % throughout (sag ≥ 82 V at 18 MW).
+    assert m["time_outside_4pct_s_sampled"] == 0.0
+    assert m["time_outside_1pct_s_sampled"] == pytest.approx(20.0, abs=1e-9)
+    # Between the samples the ≈150 Hz ringing after the pulse edges undershoots the steady
+    # 5853 V by ~100 V, briefly below 5760 V: a few ms in all, less than one sample.
+    assert 0.0 < m["time_outside_4pct_s"] < 0.05
+    assert m["Vo_min"] < 5760.0 < m["Vo_min_sampled"]
+    # ... and its overshoot after the falling edges briefly lifts Vo inside ±1 %
+    assert 19.5 < m["time_outside_1pct_s"] < 20.0

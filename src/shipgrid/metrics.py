@@ -1,7 +1,10 @@
 """The metrics of SPEC §4, computed from a :class:`~shipgrid.results.SimulationResult`.
 
-All time-based metrics use the samples t_k = k·t_s (resolution t_s) so that runs under
-different controllers are measured alike.
+The voltage figures ``Vo_min``, ``Vo_max``, ``time_outside_1pct_s``, ``time_outside_4pct_s``
+and ``voltage_mape_continuous_pct`` are those of the continuous trajectory Vo(t), from the
+envelope that the plant integration records (:mod:`shipgrid.envelope`); the same figures at
+the samples t_k = k·t_s carry a ``_sampled`` suffix, and ``voltage_mape_pct`` is the paper's
+MAPE at the samples (eq. 8). The event metrics (recovery, settling, sharing) use the samples.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .envelope import BANDS
 from .grid import Grid, UnitKind
 from .results import FloatArray, SimulationResult
 
@@ -33,6 +37,49 @@ def voltage_mape(result: SimulationResult) -> float:
     if v.size == 0:
         return float("nan")
     return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
+
+
+def sampled_voltage(result: SimulationResult) -> dict[str, float]:
+    """``Vo_min_sampled``, ``Vo_max_sampled`` (V) and ``time_outside_1pct_s_sampled``,
+    ``time_outside_4pct_s_sampled`` (s): the voltage figures at the samples k = 1..N (as the
+    MAPE), a sample outside a band counting for t_s."""
+    v = result.Vo[1:] if result.n_steps else result.Vo[:1]
+    dev = np.abs(v - result.grid.V_ref) / result.grid.V_ref
+    out = {"Vo_min_sampled": float(v.min()), "Vo_max_sampled": float(v.max())}
+    for band in BANDS:
+        out[f"time_outside_{band * 100:.0f}pct_s_sampled"] = float(
+            np.count_nonzero(dev > band) * result.t_s) if result.n_steps else 0.0
+    return out
+
+
+def continuous_voltage(result: SimulationResult) -> dict[str, Any]:
+    """The voltage figures of the continuous trajectory Vo(t) over [0, t_N].
+
+    From the envelope of :mod:`shipgrid.envelope`: ``Vo_min``, ``Vo_max`` (V) and when they
+    occur (``Vo_min_time_s``, ``Vo_max_time_s``); ``time_outside_1pct_s`` and
+    ``time_outside_4pct_s``, the measure of {t: |Vo(t) − V_ref| > b·V_ref} (s);
+    ``voltage_mape_continuous_pct`` = ∫₀^T |Vo − V_ref| / V_ref dt / T × 100; and
+    ``voltage_envelope``: the envelope's grid step (s) and its estimated error (V). All NaN
+    (and ``voltage_envelope`` None) for a result without an envelope.
+    """
+    env = result.envelope
+    keys = ("Vo_min", "Vo_max", "Vo_min_time_s", "Vo_max_time_s",
+            *(f"time_outside_{b * 100:.0f}pct_s" for b in BANDS),
+            "voltage_mape_continuous_pct")
+    if result.n_steps == 0 or env.n != result.n_steps:
+        return {**{k: float("nan") for k in keys}, "voltage_envelope": None}
+    v_ref = result.grid.V_ref
+    i_min, i_max = int(np.argmin(env.v_min)), int(np.argmax(env.v_max))
+    out: dict[str, Any] = {
+        "Vo_min": float(env.v_min[i_min]), "Vo_max": float(env.v_max[i_max]),
+        "Vo_min_time_s": float(env.t_min[i_min]), "Vo_max_time_s": float(env.t_max[i_max]),
+    }
+    for j, band in enumerate(BANDS):
+        out[f"time_outside_{band * 100:.0f}pct_s"] = float(np.sum(env.outside[:, j]))
+    out["voltage_mape_continuous_pct"] = float(
+        np.sum(env.abs_dev) / (v_ref * result.n_steps * result.t_s) * 100.0)
+    out["voltage_envelope"] = {"step_s": env.step, "error_V": float(np.max(env.error_V))}
+    return out
 
 
 def _stays_after(t: FloatArray, ok: FloatArray) -> float | None:
@@ -100,10 +147,13 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
 
     Each ratio is the mean over the last :data:`SHARING_WINDOW` seconds before an event (and
     before the end of the run), over the windows where the previous event lies at least that
-    far back (a steady window). Returns the per-window values and their mean.
+    far back (a steady window) and both units are connected (a tripped unit shares nothing:
+    a window after its trip has no ratio for its pairs). Returns the per-window values and
+    their mean (NaN for a pair with no such window).
     """
     t, p = result.t, result.powers
     units = result.grid.ordered_units
+    trips = trip_times(result)
     pairs = []
     for kind in (UnitKind.GENERATOR, UnitKind.BATTERY):
         cols = [i for i, u in enumerate(units) if u.kind is kind]
@@ -118,11 +168,28 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
         if idx.size == 0:
             continue
         windows.append((e, {f"{units[a].name}/{units[b].name}":
-                            _ratio(np.mean(p[idx, a]), np.mean(p[idx, b])) for a, b in pairs}))
+                            _ratio(np.mean(p[idx, a]), np.mean(p[idx, b]))
+                            for a, b in pairs
+                            if _connected(trips, units[a].name, units[b].name, e)}))
     names = [f"{units[a].name}/{units[b].name}" for a, b in pairs]
-    mean = {n: float(np.mean([w[n] for _, w in windows])) for n in names} if windows else {}
+    mean = {}
+    for n in names:
+        vals = [w[n] for _, w in windows if n in w]
+        mean[n] = float(np.mean(vals)) if vals else float("nan")
     return {"sharing_ratio": mean,
             "sharing_ratio_windows": [{"before": min(e, float(t[-1])), **w} for e, w in windows]}
+
+
+def trip_times(result: SimulationResult) -> dict[str, float]:
+    """When each tripped unit of the run disconnected (s)."""
+    return {e["unit"]: float(e["time"]) for e in result.info.get("events", [])
+            if e.get("kind") == "trip"}
+
+
+def _connected(trips: dict[str, float], a: str, b: str, end: float) -> bool:
+    """Whether units ``a`` and ``b`` are both connected throughout a window ending at
+    ``end``."""
+    return all(trips.get(u, math.inf) >= end - 1e-9 for u in (a, b))
 
 
 def _ratio(a: float, b: float) -> float:
@@ -204,7 +271,8 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
         ``energy_delivered_MJ`` per unit; ``ramp`` per generator: the largest sampled rate
         V_ref·|I_{k+1} − I_k|/t_s (MW/s, the plant's measure of the ramp, see
         :meth:`~shipgrid.model.GridModel.plant_rhs`) and, for a ramp-limited one, its limit,
-        the time above it and the largest excess (%); ``soc`` per storage unit with an
+        the time above it and the largest excess (%), from the samples while the unit is
+        connected (a trip's drop to zero is not a ramp); ``soc`` per storage unit with an
         energy capacity: SOC_k(t) = SOC_0 − ∫ Vo·I_k dt / E_max (the lossless store of the
         model), its minimum, maximum and final value, its bounds, the largest violation
         and the time outside them by more than :data:`SOC_TOLERANCE`.
@@ -213,11 +281,14 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
     units = result.grid.ordered_units
     v_ref, t_s = result.grid.V_ref, result.t_s
     energy = energy_delivered(result)
+    trips = trip_times(result)
     ramps: dict[str, Any] = {}
     for k, unit in enumerate(units):
         lim = grid.unit(unit.name)
         if unit.kind is UnitKind.GENERATOR and result.n_steps:
             rate = np.abs(np.diff(result.currents[:, k])) * v_ref / t_s
+            if unit.name in trips:  # the disconnection itself is not a ramp
+                rate[result.t[1:] >= trips[unit.name] - 1e-9 * t_s] = 0.0
             entry: dict[str, Any] = {"max_MW_per_s": float(rate.max()) * 1e-6}
             if math.isfinite(lim.ramp_max):
                 over = rate > lim.ramp_max * (1 + RAMP_TOLERANCE)
@@ -254,23 +325,19 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
     Returns
     -------
     dict
-        ``voltage_mape_pct``, ``Vo_min``, ``Vo_max`` (all over k = 1..N, as the MAPE),
-        ``time_outside_1pct_s``,
-        ``time_outside_4pct_s``, per-event recovery / settling / SC return times and their
+        ``voltage_mape_pct`` (at the samples k = 1..N), the continuous-time voltage figures
+        of :func:`continuous_voltage` and the sampled ones of :func:`sampled_voltage`,
+        per-event recovery / settling / SC return times and their
         means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics,
         and the energies, ramp rates and states of charge of :func:`limit_metrics`.
     """
-    v_ref = result.grid.V_ref
-    dev = np.abs(result.Vo[1:] - v_ref) / v_ref
     events = [e for e in events if result.t[0] < e < result.t[-1]]
     per_event = _per_event(result, events)
     rows = per_event["events"]
     out: dict[str, Any] = {
         "voltage_mape_pct": voltage_mape(result),
-        "Vo_min": float(result.Vo[1:].min()) if result.n_steps else float(result.Vo[0]),
-        "Vo_max": float(result.Vo[1:].max()) if result.n_steps else float(result.Vo[0]),
-        "time_outside_1pct_s": float(np.count_nonzero(dev > 0.01) * result.t_s),
-        "time_outside_4pct_s": float(np.count_nonzero(dev > 0.04) * result.t_s),
+        **continuous_voltage(result),
+        **sampled_voltage(result),
         "recovery_time_mean_s": _mean_defined([r["recovery_time"] for r in rows]),
         "events_not_recovered": sum(1 for r in rows if r["recovery_time"] is None),
         "power_settling_time_mean_s": _mean_defined([r["power_settling_time"] for r in rows]),
