@@ -44,15 +44,21 @@ def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callabl
 
 def _summary_lines(metrics: dict, controller: str) -> list[str]:
     st = metrics["solve_time_ms"]
+    over = metrics.get("overruns", {}).get("count", 0)
     return [
         f"  controller            {controller}",
-        f"  voltage MAPE          {metrics['voltage_mape_pct']:.4f} %",
-        f"  Vo min / max          {metrics['Vo_min']:.1f} / {metrics['Vo_max']:.1f} V",
+        f"  voltage MAPE          {metrics['voltage_mape_pct']:.4f} % at the samples, "
+        f"{metrics['voltage_mape_continuous_pct']:.4f} % continuous",
+        f"  Vo min / max          {metrics['Vo_min']:.1f} / {metrics['Vo_max']:.1f} V "
+        f"continuous; {metrics['Vo_min_sampled']:.1f} / {metrics['Vo_max_sampled']:.1f} V "
+        f"at the samples",
+        f"  outside ±1 % / ±4 %   {metrics['time_outside_1pct_s']:.3f} / "
+        f"{metrics['time_outside_4pct_s']:.3f} s continuous",
         f"  operating cost        {metrics['operating_cost']:.6g}",
         "  sharing ratios        " + ", ".join(f"{k} {v:.3f}"
                                                for k, v in metrics["sharing_ratio"].items()),
         f"  solve time (ms)       median {st['median']:.2f}, p95 {st['p95']:.2f}, "
-        f"max {st['max']:.2f}; fallbacks {metrics['solver_failures']}",
+        f"max {st['max']:.2f}; fallbacks {metrics['solver_failures']}, overruns {over}",
         "  energy (MJ)           " + ", ".join(f"{k} {v:.2f}" for k, v in
                                                metrics["energy_delivered_MJ"].items()),
         *[f"  ramp {k:<16} max {r['max_MW_per_s']:.3g} MW/s"
@@ -80,6 +86,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = replace(scenario, simulation=replace(scenario.simulation,
                                                         dense_dt=args.dense_dt))
     out = Path(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
+    from .run import sampling_warnings
+
+    warn(sampling_warnings(scenario))
     update, close = _progress_bar(args.quiet)
     try:
         # a partial run folder (marked incomplete) is written every 50 steps, and the final
@@ -99,7 +108,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     write_run_report(run, out / "report.html")
     print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html)")
     print("\n".join(_summary_lines(run.metrics, run.result.controller)))
-    return 0 if run.result.complete else 1
+    print("\n".join(status_lines(run.status.value, run.status_reasons)))
+    return run.status.exit_code
+
+
+def warn(lines: Sequence[str]) -> None:
+    """Print each warning on stderr, one line each."""
+    for line in lines:
+        print(f"shipgrid: warning: {line}", file=sys.stderr)
+
+
+def status_lines(status: str, reasons: Sequence[str]) -> list[str]:
+    """The status line of a run and, indented, its reasons."""
+    head = f"status: {status.upper()}" if status != "complete" else "status: complete"
+    return [head, *(f"  - {r}" for r in reasons)]
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:
@@ -234,8 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--preview", choices=["schedule", "hold"],
                    help="NMPC load preview: the schedule, or the present load held")
     r.add_argument("--dense-dt", type=float, metavar="S",
-                   help="also record the trajectory every S seconds (kept in memory, "
-                        "used by the figures)")
+                   help="also record the trajectory every S seconds into DIR/dense.csv "
+                        "(the timeseries columns; the figures use it too)")
     r.add_argument("--figures", action="store_true", help="also draw an overview figure")
     r.add_argument("--format", choices=["png", "svg", "pdf"],
                    help="format of the overview figure (default png; implies --figures)")
@@ -334,9 +356,9 @@ def _interrupt(signum: int, frame: object) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv``, run the command, map errors to exit codes.
 
-    Exit codes: 0 done; 1 a run ended early (collapse, interruption) or an internal error;
-    2 bad input (one line naming the field; ``--debug`` shows the traceback); 130 interrupted
-    outside a run.
+    Exit codes: 0 done (every run complete); 3 a run is degraded (its status says why);
+    1 a run ended early (collapse, interruption) or an internal error; 2 bad input (one line
+    naming the field; ``--debug`` shows the traceback); 130 interrupted outside a run.
     """
     parser = build_parser()
     args = parser.parse_args(argv)

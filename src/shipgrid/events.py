@@ -31,8 +31,8 @@ class EventKind(StrEnum):
 
 
 _FIELDS = {
-    EventKind.TRIP: ("kind", "time", "unit"),
-    EventKind.DROOP: ("kind", "time", "unit", "R", "C"),
+    EventKind.TRIP: ("kind", "time", "unit", "detection_delay"),
+    EventKind.DROOP: ("kind", "time", "unit", "R", "C", "detection_delay"),
     EventKind.SHED: ("kind", "time", "channel", "value"),
 }
 
@@ -53,6 +53,9 @@ class Event:
         The new droop resistance (Ω) / capacitance (F) (droop; at least one).
     channel, value
         The load channel (``cpl`` or ``ppl``) and the power shed (W) (shed).
+    detection_delay
+        For a fault (trip, droop): the time (s) before a model-based controller is told of
+        it; default the scenario's ``simulation.detection_delay`` (one sample unless set).
     """
 
     kind: EventKind
@@ -62,6 +65,7 @@ class Event:
     C: float | None = None
     channel: str = "cpl"
     value: float = 0.0
+    detection_delay: float | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -71,6 +75,9 @@ class Event:
                               f"got {self.kind!r}") from None
         w = f"{self.kind.value} event"
         object.__setattr__(self, "time", number(self.time, f"{w}.time", minimum=0.0, unit="s"))
+        if self.detection_delay is not None:
+            object.__setattr__(self, "detection_delay", number(
+                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
         if self.kind is EventKind.SHED:
             if self.channel not in ("cpl", "ppl"):
                 raise ConfigError(f"{w}.channel must be 'cpl' or 'ppl', got {self.channel!r}")

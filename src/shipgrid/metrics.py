@@ -198,12 +198,18 @@ def _ratio(a: float, b: float) -> float:
 
 
 def solver_metrics(result: SimulationResult) -> dict[str, Any]:
-    """Per-step solve time (median, p95, max, in ms), iterations, failures and fallbacks."""
+    """Per-step solve time (median, p95, max, in ms), iterations, failures and fallbacks, and
+    the ``overruns``: the steps whose solve took longer than t_s (their count, the worst in
+    ms and when it happened; the first step after a fault includes the controller's
+    rebuild)."""
     if not result.stats:
         return {"solve_time_ms": {"median": 0.0, "p95": 0.0, "max": 0.0},
                 "iterations": {"mean": 0.0, "max": 0}, "solver_failures": 0,
-                "fallbacks": {}}
+                "fallbacks": {}, "max_slack_V": 0.0,
+                "overruns": {"count": 0, "worst_ms": 0.0, "worst_at_s": None}}
     times = np.array([s.solve_time for s in result.stats]) * 1e3
+    over = np.flatnonzero(times > result.t_s * 1e3)
+    worst = int(np.argmax(times))
     iters = np.array([s.iterations for s in result.stats])
     counts = result.status_counts()
     fallbacks = {k: v for k, v in counts.items() if k != "ok"}
@@ -214,12 +220,21 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
         "solver_failures": int(sum(fallbacks.values())),
         "fallbacks": fallbacks,
         "max_slack_V": float(max(s.slack for s in result.stats)),
+        "overruns": {"count": int(over.size),
+                     "worst_ms": float(times[worst]) if over.size else 0.0,
+                     "worst_at_s": float(result.t[worst]) if over.size else None},
     }
 
 
 RAMP_TOLERANCE = 1e-6
 """Relative margin above a ramp limit before a sampled ramp counts as a violation (the
 plant's limiter holds it exactly; this absorbs the integrator's round-off)."""
+
+
+RATING_TOLERANCE = 0.01
+"""A current or power above its rating by less than this fraction is not counted as time
+above it: the plant clips a converter's current reference, and the current follows it with
+the branch time constant L/R."""
 
 
 SOC_TOLERANCE = 1e-3
@@ -275,7 +290,9 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
         connected (a trip's drop to zero is not a ramp); ``soc`` per storage unit with an
         energy capacity: SOC_k(t) = SOC_0 − ∫ Vo·I_k dt / E_max (the lossless store of the
         model), its minimum, maximum and final value, its bounds, the largest violation
-        and the time outside them by more than :data:`SOC_TOLERANCE`.
+        and the time outside them by more than :data:`SOC_TOLERANCE`; ``rating`` per unit
+        with a current (I_max) or power (P_max) rating: the largest sampled |I|/I_max and
+        |P|/P_max (%) and the time above either by more than :data:`RATING_TOLERANCE`.
     """
     grid = limits if limits is not None else result.grid
     units = result.grid.ordered_units
@@ -307,9 +324,25 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
             "outside_s": float(np.count_nonzero((low[1:] > SOC_TOLERANCE)
                                                 | (high[1:] > SOC_TOLERANCE)) * t_s),
         }
+    ratings: dict[str, Any] = {}
+    for k, unit in enumerate(units):
+        lim = grid.unit(unit.name)
+        entry = {}
+        over = np.zeros(len(result.t), bool)
+        if math.isfinite(lim.I_max):
+            load = np.abs(result.currents[:, k]) / lim.I_max
+            entry["max_current_pct"] = float(load.max()) * 100
+            over |= load > 1 + RATING_TOLERANCE
+        if math.isfinite(lim.P_max):
+            load = np.abs(result.powers[:, k]) / lim.P_max
+            entry["max_power_pct"] = float(load.max()) * 100
+            over |= load > 1 + RATING_TOLERANCE
+        if entry:
+            entry["exceeded_s"] = float(np.count_nonzero(over[1:]) * t_s)
+            ratings[unit.name] = entry
     return {"energy_delivered_MJ": {u.name: float(energy[-1, k]) * 1e-6
                                     for k, u in enumerate(units)},
-            "ramp": ramps, "soc": socs}
+            "ramp": ramps, "soc": socs, "rating": ratings}
 
 
 def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
@@ -347,6 +380,7 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
         "operating_cost": float(np.sum(result.cost)),
         **solver_metrics(result),
         **limit_metrics(result),
+        "faults": list(result.info.get("faults", [])),
         **per_event,
     }
     return out

@@ -76,10 +76,15 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
 
 
 def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
-    """Write ``timeseries.csv``, ``solver.csv`` (controllers with a solver) and then
-    ``summary.json`` into ``out``."""
+    """Write ``timeseries.csv``, ``dense.csv`` (with dense output: the same columns at its
+    step), ``solver.csv`` (controllers with a solver) and then ``summary.json`` into
+    ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
+    if result.dense is not None:
+        df = result.dense_frame()
+        atomic_write(out / "dense.csv",
+                     lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
     write_json(out / "summary.json", summary)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -195,6 +195,20 @@ class SimulationResult:
         import pandas as pd
 
         return pd.DataFrame({name: self.signal(name) for name, _, _ in self._columns_meta()})
+
+    def dense_frame(self) -> pd.DataFrame:
+        """The dense output as a DataFrame with the columns of :meth:`to_pandas` (δV in a
+        row is the input that holds from that time on); empty without dense output."""
+        import pandas as pd
+
+        d = self.dense
+        if d is None or len(d.t) == 0:
+            return pd.DataFrame(columns=[name for name, _, _ in self._columns_meta()])
+        view = replace(self, t=d.t, x=d.x, u=d.u[:-1], loads=d.loads)
+        df = view.to_pandas()
+        for i, name in enumerate(self.model.input_names):
+            df.loc[df.index[-1], name] = d.u[-1, i]
+        return df
 
     def status_counts(self) -> dict[str, int]:
         """How many steps ended in each :class:`StepStatus`."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -20,22 +21,43 @@ from .results import SimulationResult
 from .scenario import Scenario
 from .settings import ControllerKind
 from .simulate import IntegratorSettings, simulate
+from .status import RunStatus, assess
 from .uncertainty import UncertaintySettings
 
 
 @dataclass(frozen=True)
 class Run:
-    """A finished run: the scenario, its result and its metrics."""
+    """A finished run: the scenario, its result, its metrics and the warnings about its
+    set-up (:func:`sampling_warnings`)."""
 
     scenario: Scenario
     result: SimulationResult
     metrics: dict[str, Any]
+    warnings: tuple[str, ...] = ()
+
+    @cached_property
+    def assessment(self) -> tuple[RunStatus, list[str]]:
+        """The run's status and its reasons (:func:`shipgrid.status.assess`)."""
+        return assess(self.result, self.metrics)
+
+    @property
+    def status(self) -> RunStatus:
+        """complete, degraded, incomplete or collapsed."""
+        return self.assessment[0]
+
+    @property
+    def status_reasons(self) -> list[str]:
+        """One sentence with numbers per caveat."""
+        return self.assessment[1]
 
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json`` (SPEC §5)."""
         return {
             "scenario": self.scenario.name,
             "controller": self.result.controller,
+            "status": self.status.value,
+            "status_reasons": self.status_reasons,
+            "warnings": list(self.warnings),
             "complete": self.result.complete,
             "message": self.result.message,
             **self.metrics,
@@ -113,13 +135,55 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         If the profile asks for more than the grid can ever transfer (:func:`check_feasible`).
     """
     check_feasible(scenario)
-    result = _simulate(scenario, scenario.uncertainty, progress, solver_options, checkpoint)
+    warnings = sampling_warnings(scenario)
+    result = _simulate(scenario, scenario.uncertainty, progress, solver_options, checkpoint,
+                       warnings)
     metrics = compute_metrics(result, event_times(scenario))
     if scenario.uncertainty.active:
-        nominal = _simulate(scenario, UncertaintySettings(), None, solver_options, None)
+        nominal = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
+                            warnings)
         metrics["degradation"] = degradation(metrics, compute_metrics(nominal,
                                                                       event_times(scenario)))
-    return Run(scenario, result, metrics)
+    return Run(scenario, result, metrics, warnings)
+
+
+MODE_PERIODS_PER_SAMPLE = 20.0
+"""A sample time longer than this many periods of the bus's fastest oscillatory mode gets a
+warning: the controller sees that ringing only as aliased samples."""
+
+
+def sampling_warnings(scenario: Scenario) -> tuple[str, ...]:
+    """Warnings about the sample time of a scenario, one sentence each.
+
+    - a load that holds for less than one sample between two of its breakpoints (a pulse
+      shorter than t_s): the samples may miss it (the continuous figures do not);
+    - a sample time longer than :data:`MODE_PERIODS_PER_SAMPLE` periods of the fastest
+      oscillatory mode of the bus at the initial operating point.
+    """
+    sim = scenario.simulation
+    out = []
+    profile = with_sheds(scenario.profile, scenario.events)
+    edges = np.array(sorted({0.0, *profile.breakpoints(0.0, sim.t_final), sim.t_final}))
+    gaps = np.diff(edges)
+    short = np.flatnonzero(gaps < sim.t_s * (1 - 1e-9))
+    if short.size:
+        i = int(short[np.argmin(gaps[short])])
+        out.append(f"the load holds for only {gaps[i] * 1e3:.3g} ms from t = {edges[i]:.3f} s, "
+                   f"less than the sample time t_s = {sim.t_s * 1e3:g} ms: the sampled "
+                   f"figures (and the controller) may miss it; the continuous ones do not")
+    model = GridModel(scenario.grid)
+    load = float(profile.total(0.0))
+    lam = model.eigenvalues(model.equilibrium(load), np.zeros(model.nu),
+                            [load, 0.0])
+    osc = lam[np.abs(lam.imag) > 1e-9]
+    if osc.size:
+        period = float(2 * np.pi / np.max(np.abs(osc.imag)))
+        if sim.t_s > MODE_PERIODS_PER_SAMPLE * period:
+            out.append(f"the sample time t_s = {sim.t_s * 1e3:g} ms is "
+                       f"{sim.t_s / period:.0f} periods of the bus's fastest mode "
+                       f"({1 / period:.0f} Hz): the controller sees its ringing only as "
+                       f"aliased samples")
+    return tuple(out)
 
 
 def event_times(scenario: Scenario) -> tuple[float, ...]:
@@ -133,7 +197,8 @@ def event_times(scenario: Scenario) -> tuple[float, ...]:
 def _simulate(scenario: Scenario, unc: UncertaintySettings,
               progress: Callable[[int, int], None] | None,
               solver_options: dict[str, Any] | None,
-              checkpoint: Callable[[Run], None] | None) -> SimulationResult:
+              checkpoint: Callable[[Run], None] | None,
+              warnings: tuple[str, ...] = ()) -> SimulationResult:
     sim = scenario.simulation
     ctrl_model = GridModel(unc.controller_grid(scenario.grid))
     controller = make_controller(scenario.controller, ctrl_model, scenario.nmpc, sim.t_s,
@@ -141,11 +206,13 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
     save = None
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:
-            checkpoint(Run(scenario, partial, compute_metrics(partial, event_times(scenario))))
+            checkpoint(Run(scenario, partial, compute_metrics(partial, event_times(scenario)),
+                           warnings))
     return simulate(
         scenario.grid, controller, scenario.profile, t_final=sim.t_final, t_s=sim.t_s,
         dense_dt=sim.dense_dt or None,
         integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol), events=scenario.events,
+        detection_delay=sim.detection_delay,
         noise=unc.noise(GridModel(scenario.grid)), progress=progress, checkpoint=save,
     )
 

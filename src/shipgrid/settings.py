@@ -60,6 +60,10 @@ class SimulationSettings:
         Step of the optional dense output (s); 0 for none.
     rtol, atol
         Tolerances of the plant integrator (CVODES).
+    detection_delay
+        Time (s) between a fault (a trip, a droop change) and the moment a model-based
+        controller is told of it; absent: one sample, t_s (the fault is seen in the next
+        measurement). An event's own ``detection_delay`` overrides it.
     """
 
     t_final: float = 20.0
@@ -67,6 +71,7 @@ class SimulationSettings:
     dense_dt: float = 0.0
     rtol: float = 1e-10
     atol: float = 1e-8
+    detection_delay: float | None = None
 
     def __post_init__(self) -> None:
         w = "simulation"
@@ -75,6 +80,9 @@ class SimulationSettings:
                                                   minimum=0.0, strict=True))
         object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
                                                     minimum=0.0, unit="s"))
+        if self.detection_delay is not None:
+            object.__setattr__(self, "detection_delay", number(
+                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
         if self.t_s > 60.0:
             raise ConfigError(f"simulation.t_s must be ≤ 60 s (a controller's sample), got "
                               f"{self.t_s:g}")
@@ -210,8 +218,9 @@ class NMPCSettings:
 
 
 def to_table(obj: Any) -> dict[str, Any]:
-    """Dataclass → TOML table (enums by value)."""
-    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()}
+    """Dataclass → TOML table (enums by value; a field left at None is not written)."""
+    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()
+            if v is not None}
 
 
 def from_table(cls: type[T], data: Any, where: str) -> T:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -142,6 +143,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
              t_s: float, x0: FloatArray | None = None, dense_dt: float | None = None,
              integrator: IntegratorSettings | None = None,
              events: Sequence[Event] = (),
+             detection_delay: float | None = None,
              noise: MeasurementNoise | None = None,
              progress: Callable[[int, int], None] | None = None,
              checkpoint: Callable[[SimulationResult], None] | None = None,
@@ -168,7 +170,13 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     events
         Faults and load sheds (:mod:`shipgrid.events`), applied to the plant exactly at their
         time (the integration restarts there). A controller with an ``adapted(model)``
-        method is handed the plant's new model at the first sample after a change.
+        method is handed the plant's new model once the fault is detected: at the first
+        sample t_k ≥ time + detection delay. The time it takes to adapt (rebuild its
+        problem) is counted in the solve time of that step, as on a real controller.
+    detection_delay
+        Delay (s) between a fault (trip, droop change) and the moment a model-based
+        controller is told of it; default one sample, t_s. An event's own
+        ``detection_delay`` overrides it.
     noise
         Measurement noise added to the state the controller sees (not to the plant).
     progress
@@ -227,11 +235,14 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     dense_x: list[FloatArray] = [x0] if dense_times is not None else []
     dense_u: list[FloatArray] = []
     plant_model = model
-    changed = False
+    delay = t_s if detection_delay is None else number(
+        detection_delay, "simulation.detection_delay", minimum=0.0, unit="s")
+    notices: list[tuple[float, GridModel, dict]] = []  # (detected at, plant model, fault)
+    faults: list[dict] = []
 
     def apply_due(tt: float, x: FloatArray) -> FloatArray:
         """Apply every pending plant event with time ≤ tt (to within the snap tolerance)."""
-        nonlocal plant_model, changed
+        nonlocal plant_model
         while pending and pending[0].time <= tt + _SNAP * t_s:
             e = pending.pop(0)
             if e.kind is EventKind.TRIP:
@@ -240,8 +251,11 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 x[1 + [u.name for u in grid.ordered_units].index(e.unit)] = 0.0
             else:
                 plant_model = plant_model.with_grid(retuned(plant_model.grid, e))
-            changed = True
             applied.append({"time": e.time, **e.to_dict()})
+            fault = {**e.to_dict(), "time": e.time, "detected_at": None}
+            faults.append(fault)
+            wait = delay if e.detection_delay is None else e.detection_delay
+            notices.append((e.time + wait, plant_model, fault))
         return x
 
     def partial(done: int, message: str) -> SimulationResult:
@@ -258,7 +272,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             energy=energy[:done],
             envelope=recorder.result().head(done),
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
-            message=message, info={"events": list(applied)},
+            message=message, info={"events": list(applied), "faults": list(faults)},
         )
 
     xs[0] = apply_due(0.0, x0)
@@ -267,9 +281,16 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     c_half = 0.5 * grid.C_eq
     try:
         for k in range(n):
-            if changed and hasattr(controller, "adapted"):
-                controller = controller.adapted(plant_model)
-            changed = False
+            adapt_time = 0.0
+            due = [n for n in notices if n[0] <= t[k] + _SNAP * t_s]
+            if due:
+                notices = [n for n in notices if n[0] > t[k] + _SNAP * t_s]
+                if hasattr(controller, "adapted"):
+                    tic = time.perf_counter()
+                    controller = controller.adapted(due[-1][1])
+                    adapt_time = time.perf_counter() - tic
+                    for *_, fault in due:
+                        fault["detected_at"] = float(t[k])
             if controller.preview is Preview.SCHEDULE:
                 forecast = means[k:k + horizon]
             else:
@@ -279,7 +300,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             u = _checked_input(action.u, model.nu, controller.name, t[k])
             memory = action.memory
             if action.stats is not None:
-                stats.append(action.stats)
+                stats.append(replace(action.stats,
+                                     solve_time=action.stats.solve_time + adapt_time))
             us[k] = u
             edges = [t[k], *inner.get(k, ()), t[k + 1]]
             x = xs[k]

@@ -1,0 +1,121 @@
+"""A run's status: whether what it reports can be taken at face value.
+
+A run is
+
+- ``complete`` when it ran to the end and nothing below happened;
+- ``degraded`` when it ran to the end but its figures come with a caveat: a controller step
+  fell back, a soft constraint of the plans was violated, a solve took longer than t_s, the
+  plant's power balance does not close, the continuous bus voltage left the ±4 % band, a
+  unit's rating, ramp or state-of-charge window was exceeded, or the continuous-time
+  figures are not known to :data:`ENVELOPE_TOLERANCE_V`;
+- ``incomplete`` when it stopped early (interrupted, or the integration failed);
+- ``collapsed`` when the bus voltage collapsed.
+
+Each caveat is one sentence with its numbers in ``status_reasons``.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import Any
+
+from .results import SimulationResult
+
+
+class RunStatus(StrEnum):
+    """How far a run's figures can be trusted (see the module)."""
+
+    COMPLETE = "complete"
+    DEGRADED = "degraded"
+    INCOMPLETE = "incomplete"
+    COLLAPSED = "collapsed"
+
+    @property
+    def exit_code(self) -> int:
+        """``shipgrid run``'s exit code: 0 complete, 3 degraded, 1 incomplete or collapsed."""
+        return {RunStatus.COMPLETE: 0, RunStatus.DEGRADED: 3}.get(self, 1)
+
+
+SLACK_TOLERANCE = 0.01
+"""Largest soft-constraint violation of a plan (V for the band, A for the limits) still
+taken as none: the solvers' tolerances are far below it."""
+
+BALANCE_TOLERANCE_W = 1.0
+"""Largest energy-balance residual of an interval (W) still taken as closed: at the default
+integrator tolerances it is about a milliwatt."""
+
+ENVELOPE_TOLERANCE_V = 1.0
+"""Largest estimated error of the continuous-time voltage figures (V)."""
+
+
+def assess(result: SimulationResult, metrics: dict[str, Any]) -> tuple[RunStatus, list[str]]:
+    """The status of a run and the reasons for it, from its result and its metrics.
+
+    Parameters
+    ----------
+    result
+        The run.
+    metrics
+        Its metrics (:func:`shipgrid.metrics.compute_metrics`).
+
+    Returns
+    -------
+    status, reasons
+        The status, and one sentence with numbers for every caveat found (also for an
+        incomplete or collapsed run, after the reason it stopped).
+    """
+    reasons: list[str] = []
+    if not result.complete:
+        reasons.append(f"the run stopped early: {result.message}")
+    n = len(result.stats)
+    failures = int(metrics.get("solver_failures", 0))
+    if failures:
+        kinds = ", ".join(f"{k} {v}" for k, v in metrics["fallbacks"].items() if v)
+        reasons.append(f"{failures} of {n} controller steps fell back ({kinds}): the "
+                       f"controller's own answer was not applied there")
+    slack = float(metrics.get("max_slack_V", 0.0))
+    if slack > SLACK_TOLERANCE:
+        reasons.append(f"the controller's plans violate a soft constraint by up to "
+                       f"{slack:.3g} (V for the ±band, A for a rating; tolerance "
+                       f"{SLACK_TOLERANCE:g})")
+    over = metrics.get("overruns", {})
+    if over.get("count", 0):
+        reasons.append(f"{over['count']} of {n} solves took longer than the sample time "
+                       f"t_s = {result.t_s * 1e3:g} ms (worst {over['worst_ms']:.1f} ms at "
+                       f"t = {over['worst_at_s']:.3f} s)")
+    balance = float(metrics.get("power_balance_max_W", 0.0))
+    if balance > BALANCE_TOLERANCE_W:
+        reasons.append(f"the plant's power balance does not close: residual up to "
+                       f"{balance:.3g} W (tolerance {BALANCE_TOLERANCE_W:g} W; tighten "
+                       f"simulation.rtol/atol)")
+    out4 = metrics.get("time_outside_4pct_s", math.nan)
+    if math.isfinite(out4) and out4 > 0:
+        reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "
+                       f"(continuous Vo {metrics['Vo_min']:.1f}–{metrics['Vo_max']:.1f} V)")
+    envelope = metrics.get("voltage_envelope")
+    if envelope is None:
+        reasons.append("the continuous-time voltage figures are not known (no envelope was "
+                       "recorded)")
+    elif envelope["error_V"] > ENVELOPE_TOLERANCE_V:
+        reasons.append(f"the continuous-time voltage figures are known only to "
+                       f"{envelope['error_V']:.2g} V (tolerance {ENVELOPE_TOLERANCE_V:g} V)")
+    for name, r in metrics.get("rating", {}).items():
+        if r["exceeded_s"] > 0:
+            peak = max(r.get("max_current_pct", 0.0), r.get("max_power_pct", 0.0))
+            reasons.append(f"{name} ran above its rating for {r['exceeded_s']:.2f} s (up to "
+                           f"{peak:.0f} % of it)")
+    for name, r in metrics.get("ramp", {}).items():
+        if r.get("exceeded_s", 0.0) > 0:
+            reasons.append(f"{name} ramped faster than its limit {r['limit_MW_per_s']:.3g} "
+                           f"MW/s for {r['exceeded_s']:.2f} s (up to "
+                           f"{r['max_MW_per_s']:.3g} MW/s)")
+    for name, r in metrics.get("soc", {}).items():
+        if r["outside_s"] > 0:
+            reasons.append(f"{name}'s state of charge left its window "
+                           f"{r['bounds'][0]:g}–{r['bounds'][1]:g} for {r['outside_s']:.2f} s "
+                           f"(range {r['min']:.3f}–{r['max']:.3f})")
+    if not result.complete:
+        collapsed = result.message.startswith("voltage collapse")
+        return (RunStatus.COLLAPSED if collapsed else RunStatus.INCOMPLETE), reasons
+    return (RunStatus.DEGRADED if reasons else RunStatus.COMPLETE), reasons
