@@ -42,12 +42,13 @@ from .run import Run, run_scenario
 from .scenario import Scenario, load_scenario, paper_scenario
 from .settings import ControllerKind, NMPCSettings, SimulationSettings
 from .simulate import IntegratorSettings, simulate
+from .status import RunStatus
 
 __all__ = [
     "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Event",
     "EventKind", "Grid", "GridModel", "IntegratorSettings", "LinearMPC", "LoadProfile", "Mode",
     "NMPCSettings", "PIControl", "Preview", "PrimaryControl", "Pulse", "PulseTrain", "Ramp",
-    "Run", "Scenario", "ShipgridError",
+    "Run", "RunStatus", "Scenario", "ShipgridError",
     "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
     "StepStatus", "Table", "Unit", "UnitKind", "VoltageCollapseError", "__version__",
     "compute_metrics", "load_scenario", "paper_grid", "paper_limits_grid", "paper_profile",

@@ -1,0 +1,120 @@
+"""The continuous-time voltage figures against references that do not come from shipgrid:
+closed forms for a sinusoid, and the hand-written plant of conftest integrated by SciPy on a
+0.05 ms grid for the paper runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import PAPER_BREAKPOINTS, PAPER_PLANT, paper_load
+
+import shipgrid as sg
+from shipgrid.envelope import BANDS, batch_envelope
+
+V_REF = 6000.0
+
+
+def test_sinusoid_against_closed_forms():
+    # Vo = V_ref + A sin(ωt) over whole periods, cut into two sampling intervals of 5 periods
+    # each and an integration segment boundary inside the first. Closed forms: extremes
+    # V_ref ± A; time with |sin| > β is T (1 − 2 asin(β)/π); mean |Vo − V_ref| = 2A/π.
+    a, w = 150.0, 2 * math.pi * 150.0
+    period = 2 * math.pi / w
+    h = period / 8  # the grid of 8 points per period that the plant integration uses
+    segs = []
+    for k, (lo, hi) in enumerate([(0.0, 2.3 * period), (2.3 * period, 5 * period),
+                                  (5 * period, 10 * period)]):
+        t = np.linspace(lo, hi, math.ceil((hi - lo) / h) + 1)
+        segs.append((0 if k < 2 else 1, t, V_REF + a * np.sin(w * t), a * w * np.cos(w * t)))
+    env = batch_envelope(segs, V_REF, h)
+    assert env.n == 2
+    # Hermite error bound (ωh)⁴/384·A = 0.0037·150 V ≈ 0.59 V: the extremes within 0.6 V,
+    # and the error estimate must cover the true error.
+    for k in range(2):
+        assert env.v_max[k] == pytest.approx(V_REF + a, abs=0.6)
+        assert env.v_min[k] == pytest.approx(V_REF - a, abs=0.6)
+        assert abs(env.v_max[k] - V_REF - a) <= env.error_V[k]
+        for j, band in enumerate(BANDS):
+            beta = band * V_REF / a
+            expected = 5 * period * (1 - 2 * math.asin(beta) / math.pi) if beta < 1 else 0.0
+            # a crossing time is off by (value error)/(slope) ≲ 0.6 V / (A ω cos) ≈ 1 µs at
+            # the ±1 % crossings (20 of them): 50 µs covers it
+            assert env.outside[k, j] == pytest.approx(expected, abs=5e-5)
+        # ∫|Vo − V_ref| over 5 periods = 5 T · 2A/π; the Hermite error is ≲ 0.4 % of it
+        assert env.abs_dev[k] == pytest.approx(5 * period * 2 * a / math.pi, rel=4e-3)
+    assert env.t_max[0] == pytest.approx(period / 4, abs=period / 50)
+
+
+def _fine_figures(pieces, step: float) -> dict[str, float]:
+    """Extremes, band times (by linear interpolation of the crossings) and the continuous
+    MAPE of the reference on a grid of at most ``step`` inside every piece."""
+    t_all, v_all = [], []
+    for a, b, sol in pieces:
+        t = np.linspace(a, b, max(2, math.ceil((b - a) / step)) + 1)
+        t_all.append(t)
+        v_all.append(sol(t)[0])
+    out = {"Vo_min": min(v.min() for v in v_all), "Vo_max": max(v.max() for v in v_all)}
+    for band in BANDS:
+        total = 0.0
+        for t, v in zip(t_all, v_all, strict=True):
+            dev = np.abs(v - V_REF) - band * V_REF
+            # fraction of each grid interval outside: linear between the end values
+            d0, d1 = dev[:-1], dev[1:]
+            frac = np.where((d0 > 0) & (d1 > 0), 1.0, 0.0)
+            cross = (d0 > 0) != (d1 > 0)
+            f = np.where(cross, np.where(d0 > 0, d0, d1) / np.abs(d0 - d1 + 1e-300), 0.0)
+            total += float(np.sum(np.diff(t) * (frac + f)))
+        out[f"time_outside_{band * 100:.0f}pct_s"] = total
+    total_abs = sum(np.trapezoid(np.abs(v - V_REF), t) for t, v in zip(t_all, v_all,
+                                                                          strict=True))
+    out["voltage_mape_continuous_pct"] = total_abs / (V_REF * 20.0) * 100
+    return out
+
+
+def _compare(metrics: dict, ref: dict) -> None:
+    # Issue tolerances: extremes within 1 V, band times within 5 ms; the continuous MAPE
+    # within 0.1 % of itself (the reference's trapezoid at 50 µs resolves the ringing to
+    # (ωh)²/12 ≈ 2e-4).
+    assert metrics["Vo_min"] == pytest.approx(ref["Vo_min"], abs=1.0)
+    assert metrics["Vo_max"] == pytest.approx(ref["Vo_max"], abs=1.0)
+    for band in BANDS:
+        key = f"time_outside_{band * 100:.0f}pct_s"
+        assert metrics[key] == pytest.approx(ref[key], abs=5e-3)
+    assert metrics["voltage_mape_continuous_pct"] == pytest.approx(
+        ref["voltage_mape_continuous_pct"], rel=1e-3)
+
+
+def test_primary_paper_run_against_fine_reference(paper_primary_run, paper_reference):
+    """Droop: the Radau reference of conftest, read every 0.05 ms."""
+    _, _, pieces = paper_reference
+    m = sg.compute_metrics(paper_primary_run, PAPER_BREAKPOINTS)
+    ref = _fine_figures(pieces, 5e-5)
+    _compare(m, ref)
+    # the figures are not the sampled ones: the ringing between samples is seen
+    assert m["Vo_min"] < m["Vo_min_sampled"] - 50.0
+
+
+@pytest.mark.slow
+def test_cs1_paper_run_against_replay():
+    """CS-I on ``paper``: its recorded inputs replayed through the hand-written plant by
+    SciPy DOP853 (rtol 1e-10), interval by interval, read every 0.05 ms."""
+    run = sg.run_scenario(sg.paper_scenario().with_controller("nmpc-central"))
+    r = run.result
+    pieces = []
+    x = r.x[0]
+    for k in range(r.n_steps):
+        a, b = r.t[k], r.t[k + 1]
+        edges = [a, *(e for e in PAPER_BREAKPOINTS if a < e < b), b]
+        out, ps = PAPER_PLANT.integrate(x, paper_load, edges, [b], u=r.u[k], method="DOP853")
+        pieces += ps
+        x = out[0]
+    ref = _fine_figures(pieces, 5e-5)
+    _compare(run.metrics, ref)
+    assert run.status is sg.RunStatus.COMPLETE, run.status_reasons
+    # the figures of the issue that found the sampled ones wanting: the ringing reaches
+    # ≈ ±130 V and leaves ±1 % for ≈ 0.09 s, where the samples say 5993–6009 V and 0 s
+    assert ref["Vo_min"] < 5900 and ref["Vo_max"] > 6100
+    assert run.metrics["time_outside_1pct_s_sampled"] == 0.0
+    assert run.metrics["time_outside_1pct_s"] > 0.05
