@@ -67,6 +67,11 @@ class SimulationSettings:
     atol
         Absolute tolerance of the plant integrator (CVODES), on every state.
         Unit: V, A. Bounds: (0, ∞).
+    detection_delay
+        Time (s) between a fault (a trip, a droop change) and the moment a model-based
+        controller is told of it; absent: one sample, t_s (the fault is seen in the next
+        measurement). An event's own ``detection_delay`` overrides it.
+        Unit: s. Bounds: [0, ∞). Default: one sample, t_s.
     """
 
     t_final: float = 20.0
@@ -74,6 +79,7 @@ class SimulationSettings:
     dense_dt: float = 0.0
     rtol: float = 1e-10
     atol: float = 1e-8
+    detection_delay: float | None = None
 
     def __post_init__(self) -> None:
         w = "simulation"
@@ -82,6 +88,9 @@ class SimulationSettings:
                                                   minimum=0.0, strict=True))
         object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
                                                     minimum=0.0, unit="s"))
+        if self.detection_delay is not None:
+            object.__setattr__(self, "detection_delay", number(
+                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
         if self.t_s > 60.0:
             raise ConfigError(f"simulation.t_s must be ≤ 60 s (a controller's sample), got "
                               f"{self.t_s:g}")
@@ -132,7 +141,14 @@ class NMPCSettings:
         Unit: fraction of V_ref. Bounds: (0, 1).
     slack_weight
         Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
-        Unit: 1/V (1/A on the current rows). Bounds: (0, ∞).
+        Unit: 1/V. Bounds: (0, ∞).
+    limit_weight
+        Weight of the exact (L1) penalty on the violation of the units' limits: current
+        and power ratings, ramp rates, state-of-charge windows (1/A). Far below
+        ``slack_weight``, so that the band comes first: on a ship loaded beyond its ratings
+        the optimiser keeps the bus in its band and lets the ratings go (the plant's
+        converters clip the power anyway) rather than sag the bus to spare a rating.
+        Unit: 1/A. Bounds: (0, ∞).
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
@@ -173,6 +189,7 @@ class NMPCSettings:
     dv_max: float = 150.0
     v_band: float = 0.04
     slack_weight: float = 1e5
+    limit_weight: float = 10.0
     preview: Preview = Preview.SCHEDULE
     solver: str = "auto"
     transcription: str = "condensed"
@@ -188,7 +205,7 @@ class NMPCSettings:
         for name in ("Q", "R", "psi_scale"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0))
-        for name in ("dv_max", "v_band", "slack_weight"):
+        for name in ("dv_max", "v_band", "slack_weight", "limit_weight"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0, strict=True))
         if self.v_band >= 1:
@@ -224,8 +241,9 @@ class NMPCSettings:
 
 
 def to_table(obj: Any) -> dict[str, Any]:
-    """Dataclass → TOML table (enums by value)."""
-    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()}
+    """Dataclass → TOML table (enums by value; a field left at None is not written)."""
+    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()
+            if v is not None}
 
 
 def from_table(cls: type[T], data: Any, where: str) -> T:
