@@ -233,18 +233,19 @@ def _documented(section: int) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def run_folders(tmp_path_factory):
     """Short runs that between them write every kind of key and column: the paper scenario
-    to just past its first load event under droop and under CS-I, and ``paper-limits``
-    (ratings, ramps, state of charge) with measurement noise (the degradation table)."""
+    to just past its first load event under droop, the generator trip under CS-I, and
+    ``paper-limits`` (ratings, ramps, state of charge) with measurement noise (the
+    degradation table)."""
     from shipgrid.run import run_scenario
-    from shipgrid.scenario import paper_limits_scenario
+    from shipgrid.scenario import paper_limits_scenario, paper_sg_trip_scenario
 
     out = tmp_path_factory.mktemp("runs")
-    short = SimulationSettings(t_final=5.0)
-    paper = replace(paper_scenario(), simulation=short)
+    paper = replace(paper_scenario(), simulation=SimulationSettings(t_final=5.0))
+    trip = replace(paper_sg_trip_scenario(), simulation=SimulationSettings(t_final=10.5))
     limits = replace(paper_limits_scenario(), simulation=SimulationSettings(t_final=1.0),
                      uncertainty=UncertaintySettings(noise_V=1.0, noise_A=1.0))
     folders = {}
-    for name, scenario in (("primary", paper), ("cs1", paper.with_controller("nmpc-central")),
+    for name, scenario in (("primary", paper), ("cs1", trip.with_controller("nmpc-central")),
                            ("limits", limits)):
         run = run_scenario(scenario)
         assert run.result.complete, run.result.message

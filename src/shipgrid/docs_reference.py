@@ -353,8 +353,10 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
         hint = hints.get(attr)
         toml_type = _DOC_TYPES.get(entry.type) or (_toml_type(hint) if hint else "string")
         f = dc_fields.get(attr)
+        literal = True
         if "Default" in entry.tags:
             default = entry.tags["Default"]
+            literal = bool(re.fullmatch(r'".*"|[-+\d.e]+|true|false|inf', default))
         elif f is None or (f.default is MISSING and f.default_factory is MISSING):
             default = "required"
         elif f.default is not MISSING:
@@ -362,7 +364,7 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
         else:
             value = f.default_factory()  # type: ignore[misc]
             default = "see its section" if is_dataclass(value) else toml_value(value)
-        if default not in ("required", "—", "none", "see its section"):
+        if literal and default not in ("required", "—", "none", "see its section"):
             default = f"`{default}`"
         bounds = entry.tags.get("Bounds", "")
         parsed = parse_bounds(bounds) if bounds else None
