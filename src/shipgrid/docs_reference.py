@@ -149,6 +149,7 @@ def markdown(text: str) -> str:
     text = re.sub(r":\w+:`~[\w.]*?\.?(\w+)`", r"`\1`", text)
     text = re.sub(r":\w+:`([\w.]+)`", r"`\1`", text)
     text = text.replace("``", "`")
+    text = re.sub(r"\bdocs/(\w+\.md)", r"[\1](\1)", text)  # the page sits in docs/
     return text.replace("|", "\\|")
 
 
