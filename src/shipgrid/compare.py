@@ -163,13 +163,14 @@ class Comparison:
     def markdown(self) -> str:
         """An abridged table of the key numbers, in Markdown."""
         ref = self.reference
-        head = ["controller", "MAPE (%)", "Vo min (V)", "Vo max (V)", "outside ±1 % (s)",
+        head = ["controller", "status", "MAPE at the samples (%)", "Vo min, continuous (V)",
+                "Vo max, continuous (V)", "outside ±1 %, continuous (s)",
                 "recovery (s)", "cost", f"saving vs {ref} (%)", "rating excess (A)",
                 "solve median / p95 / max (ms)", "fallbacks"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for row in self.rows:
             cells = [
-                row.get("controller") + ("" if row.get("complete") else " (incomplete)"),
+                row.get("controller"), str(row.get("status", "")),
                 _num(row.get("voltage_mape_pct"), 4, fixed=True),
                 _num(row.get("Vo_min"), 1, fixed=True), _num(row.get("Vo_max"), 1, fixed=True),
                 _num(row.get("time_outside_1pct_s"), 2, fixed=True),
@@ -220,7 +221,8 @@ def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
     ref_cost = runs[ref_name].metrics["operating_cost"]
     rows = []
     for name, run in runs.items():
-        row: dict[str, Any] = {"controller": name, "complete": run.result.complete}
+        row: dict[str, Any] = {"controller": name, "status": run.status.value,
+                               "complete": run.result.complete}
         row.update(flatten_metrics(run.metrics))
         row.update(rating_metrics(run.result))
         row[f"saving_vs_{ref_name}_pct"] = saving_pct(run.metrics["operating_cost"], ref_cost)

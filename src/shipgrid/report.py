@@ -76,6 +76,7 @@ nav a { margin-right: 1em; color: #0969da; text-decoration: none; }
           font-size: 0.9em; }
 .ok { background: #dafbe1; color: #116329; }
 .bad { background: #ffebe9; color: #a40e26; }
+.warn { background: #fff8c5; color: #7d4e00; }
 .neutral { color: #57606a; }
 .scroll { overflow-x: auto; }
 table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.92em; }
@@ -506,11 +507,16 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
 
 
 _METRIC_ROWS: tuple[tuple[str, str, str], ...] = (
-    ("voltage_mape_pct", "voltage MAPE (paper eq. 8)", "%"),
-    ("Vo_min", "Vo minimum", "V"),
-    ("Vo_max", "Vo maximum", "V"),
-    ("time_outside_1pct_s", "time outside ±1 %", "s"),
-    ("time_outside_4pct_s", "time outside ±4 %", "s"),
+    ("voltage_mape_pct", "voltage MAPE at the samples (paper eq. 8)", "%"),
+    ("voltage_mape_continuous_pct", "voltage MAPE of the continuous Vo(t)", "%"),
+    ("Vo_min", "Vo minimum, continuous", "V"),
+    ("Vo_max", "Vo maximum, continuous", "V"),
+    ("time_outside_1pct_s", "time outside ±1 %, continuous", "s"),
+    ("time_outside_4pct_s", "time outside ±4 %, continuous", "s"),
+    ("Vo_min_sampled", "Vo minimum at the samples", "V"),
+    ("Vo_max_sampled", "Vo maximum at the samples", "V"),
+    ("time_outside_1pct_s_sampled", "time outside ±1 % at the samples", "s"),
+    ("time_outside_4pct_s_sampled", "time outside ±4 % at the samples", "s"),
     ("recovery_time_mean_s", "recovery time (|Vo − V_ref| < 0.1 %), mean over events", "s"),
     ("events_not_recovered", "events not recovered", ""),
     ("power_settling_time_mean_s", "DGU power settling (within 2 %), mean over events", "s"),
@@ -655,6 +661,17 @@ def _status(complete: bool, message: str) -> str:
     return f'<span class="status {cls}">{esc(message)}</span>'
 
 
+def run_status_html(run: Run) -> str:
+    """A run's status badge (complete, degraded, incomplete, collapsed) and its reasons."""
+    status = run.status.value
+    cls = {"complete": "ok", "degraded": "warn"}.get(status, "bad")
+    reasons = "".join(f"<li>{esc(r)}</li>" for r in run.status_reasons)
+    warnings = "".join(f"<li>warning: {esc(w)}</li>" for w in run.warnings)
+    items = f"<ul>{reasons}{warnings}</ul>" if reasons or warnings else ""
+    return (f'<span class="status {cls}">{esc(status)}</span> {esc(run.result.message)}'
+            + items)
+
+
 def run_figures(run: Run) -> dict[str, Figure]:
     """The static figures of a run's report: the overview and the load profile."""
     from .plots import plot_load_profile, plot_run
@@ -688,7 +705,7 @@ def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> st
         sections.append(("figures", "Figures", figures_html(figs)))
     sections.append(("solver", "Solver statistics", solver))
     sub = (f"{esc(run.scenario.name)} under {_label(name)}, T_f = "
-           f"{run.scenario.simulation.t_final:g} s: {_status(r.complete, r.message)}")
+           f"{run.scenario.simulation.t_final:g} s: {run_status_html(run)}")
     return page(f"shipgrid run: {run.scenario.name} / {name}", sub, sections, plotly=True)
 
 

@@ -127,11 +127,12 @@ class NMPCSettings:
     slack_weight
         Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
     limit_weight
-        Weight of the exact (L1) penalty on the violation of the units' limits: current
-        and power ratings, ramp rates, state-of-charge windows (1/A). Far below
-        ``slack_weight``, so that the band comes first: on a ship loaded beyond its ratings
-        the optimiser keeps the bus in its band and lets the ratings go (the plant's
-        converters clip the power anyway) rather than sag the bus to spare a rating.
+        Weight of the exact (L1) penalty on the violation of the units' current ratings
+        I_max (1/A). Far below ``slack_weight``, so that the band and the tracking of V_ref
+        come first: on a ship loaded beyond its current ratings the optimiser keeps the bus
+        at V_ref and lets the ratings go, rather than sag the bus to spare a rating (the
+        run is then reported degraded). Power ratings, ramps and SOC windows keep
+        ``slack_weight``.
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver

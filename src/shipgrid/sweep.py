@@ -728,6 +728,8 @@ class CellOutcome:
     elapsed_s: float = 0.0
     worker: str = ""
     files: dict[str, str] | None = None
+    run_status: str = ""
+    status_reasons: tuple[str, ...] = ()
 
 
 class CellInterrupted(RuntimeError):
@@ -778,7 +780,8 @@ def run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
         status=CellStatus.OK if res.complete else CellStatus.ERROR,
         error=None if res.complete else res.message, metrics=run.metrics,
         complete=res.complete, message=res.message, elapsed_s=time.perf_counter() - tic,
-        worker=worker, files=files)
+        worker=worker, files=files, run_status=run.status.value,
+        status_reasons=tuple(run.status_reasons))
 
 
 # ---- execution backends --------------------------------------------------------------------
@@ -1011,6 +1014,7 @@ def _record(cell: Cell, outcome: CellOutcome) -> dict[str, Any]:
                                                                   cell.assignments],
         "status": outcome.status.value, "error": outcome.error,
         "complete": outcome.complete, "message": outcome.message,
+        "run_status": outcome.run_status, "status_reasons": list(outcome.status_reasons),
         "metrics": outcome.metrics, "traceback": outcome.traceback,
         "elapsed_s": outcome.elapsed_s, "worker": outcome.worker,
         "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -1049,7 +1053,9 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
             cost = metrics.get("operating_cost")
             row[SAVING_COLUMN] = (saving_pct(cost, ref_cost) if cost is not None
                                   and ref_cost is not None else None)
-        row.update({"status": rec["status"], "error": rec.get("error"),
+        row.update({"status": rec["status"], "run_status": rec.get("run_status", ""),
+                    "status_reasons": "; ".join(rec.get("status_reasons") or []),
+                    "error": rec.get("error"),
                     "complete": rec.get("complete"), "message": rec.get("message"),
                     "role": c.role.value, "key": c.key})
         rows.append(row)
@@ -1057,7 +1063,8 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
 
 
 def _columns(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    tail = ["status", "error", "complete", "message", "role", "key"]
+    tail = ["status", "run_status", "status_reasons", "error", "complete", "message", "role",
+            "key"]
     head = list(sweep.fields)
     metrics: list[str] = []
     for r in rows:

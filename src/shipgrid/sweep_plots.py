@@ -29,18 +29,21 @@ from .sweep import (
 )
 
 METRIC_LABELS = {
-    "voltage_mape_pct": "voltage MAPE (%)",
-    "Vo_min": "minimum bus voltage Vo (V)",
-    "Vo_max": "maximum bus voltage Vo (V)",
+    "voltage_mape_pct": "voltage MAPE at the samples (%)",
+    "Vo_min": "minimum bus voltage Vo, continuous (V)",
+    "Vo_max": "maximum bus voltage Vo, continuous (V)",
     "recovery_time_mean_s": "recovery time, mean over events (s)",
     "operating_cost": "operating cost ∫Σψ$_k$I$_k^2$dt",
     SAVING_COLUMN: "operating-cost saving vs reference (%)",
-    "time_outside_1pct_s": "time outside ±1 % (s)",
-    "time_outside_4pct_s": "time outside ±4 % (s)",
+    "time_outside_1pct_s": "time outside ±1 %, continuous (s)",
+    "time_outside_4pct_s": "time outside ±4 %, continuous (s)",
     "sc_return_time_mean_s": "SC return time, mean (s)",
     "power_settling_time_mean_s": "DGU power settling time, mean (s)",
 }
 """Axis and colour-bar labels of the metric columns."""
+
+DEGRADED_MARK = "*"
+"""Appended to the value of a heatmap cell whose run is degraded."""
 
 LOWER_IS_WORSE = frozenset({"Vo_min", SAVING_COLUMN})
 """Metrics where a small value is the bad one (their colour maps are reversed, so that the
@@ -108,6 +111,23 @@ def heatmap_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary, metric: st
     return z
 
 
+def degraded_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary,
+                  where: Mapping[str, Any] | None = None) -> np.ndarray:
+    """Which cells of the grid of :func:`heatmap_grid` ran to the end with a status other
+    than complete (``run_status`` degraded)."""
+    col = {_key(v): j for j, v in enumerate(x.values)}
+    row = {_key(v): i for i, v in enumerate(y.values)}
+    out = np.zeros((len(y.values), len(x.values)), bool)
+    for r in rows:
+        if where and any(_key(r.get(f)) != _key(v) for f, v in where.items()):
+            continue
+        i, j = row.get(_key(r.get(y.field))), col.get(_key(r.get(x.field)))
+        if i is not None and j is not None and r.get("run_status") not in (None, "",
+                                                                          "complete"):
+            out[i, j] = True
+    return out
+
+
 def _decimals(z: np.ndarray) -> int | None:
     """Decimals that resolve the spread of a panel's values to about three digits (None:
     three significant digits, for a panel whose values are all equal)."""
@@ -118,11 +138,13 @@ def _decimals(z: np.ndarray) -> int | None:
     return int(min(6, max(0, 2 - math.floor(math.log10(spread)))))
 
 
-def _annotate(ax: Axes, z: np.ndarray, norm: Normalize) -> None:
+def _annotate(ax: Axes, z: np.ndarray, norm: Normalize, degraded: np.ndarray) -> None:
     decimals = _decimals(z)
     for (i, j), v in np.ndenumerate(z):
         if math.isfinite(v):
             text = f"{v:.3g}" if decimals is None else f"{v:.{decimals}f}"
+            if degraded[i, j]:
+                text += DEGRADED_MARK
             bright = norm(v) > 0.6 if norm.vmax != norm.vmin else False
             ax.text(j, i, text, ha="center", va="center", fontsize=7,
                     color="black" if bright else "white")
@@ -147,9 +169,11 @@ def plot_heatmap(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: HeatmapS
                  metric: str) -> Figure:
     """One metric over the x × y grid, one panel per value of ``spec.panels``.
 
-    Each panel has its own colour scale (the controllers differ by orders of magnitude) and
-    every cell is labelled with its value; "–" marks a missing value (a failed cell, or a
-    voltage that never came back within 0.1 % for the recovery time).
+    The panels share one colour scale (logarithmic where the values span more than 30×),
+    so that a colour means the same value in every panel; every cell is labelled with its
+    value, a degraded run's value marked with :data:`DEGRADED_MARK`; "–" marks a missing
+    value (a failed cell, or a voltage that never came back within 0.1 % for the recovery
+    time).
     """
     by_field = {v.field: v for v in sweep.vary}
     x, y = by_field[spec.x], by_field[spec.y]
@@ -159,23 +183,29 @@ def plot_heatmap(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: HeatmapS
     axes = np.atleast_1d(fig.subplots(1, n, squeeze=False)).ravel()
     cmap = colormaps["viridis_r" if metric in LOWER_IS_WORSE else "viridis"].with_extremes(
         bad="0.85")
-    for ax, pv in zip(axes, panel_values, strict=True):
-        where = {spec.panels: pv} if spec.panels else None
-        z = heatmap_grid(rows, x, y, metric, where)
-        norm = _norm(z, metric)
+    wheres = [{spec.panels: pv} if spec.panels else None for pv in panel_values]
+    grids = [heatmap_grid(rows, x, y, metric, where) for where in wheres]
+    norm = _norm(np.concatenate([g.ravel() for g in grids]), metric)
+    any_degraded = False
+    for ax, pv, where, z in zip(axes, panel_values, wheres, grids, strict=True):
+        degraded = degraded_grid(rows, x, y, where)
+        any_degraded |= bool(np.any(degraded & np.isfinite(z)))
         im = ax.imshow(np.ma.masked_invalid(z), origin="lower", aspect="auto", cmap=cmap,
                        norm=norm, interpolation="nearest")
-        _annotate(ax, z, norm)
+        _annotate(ax, z, norm, degraded)
         ax.set_xticks(range(len(x.values)), [_tick(v, x.factor) for v in x.values])
         ax.set_yticks(range(len(y.values)), [_tick(v, y.factor) for v in y.values])
         ax.set_xlabel(x.display)
         ax.set_ylabel(y.display)
         if pv is not None:
             ax.set_title(_tick(pv, 1.0), fontsize=10)
-        fig.colorbar(im, ax=ax, shrink=0.9)
+    fig.colorbar(im, ax=list(axes), shrink=0.9)
     fig.suptitle(f"{sweep.name}: {METRIC_LABELS.get(metric, metric)}")
-    if metric in MISSING_NOTES:
-        fig.supxlabel(MISSING_NOTES[metric], fontsize=8, color="0.3")  # laid out below
+    notes = [MISSING_NOTES[metric]] if metric in MISSING_NOTES else []
+    if any_degraded:
+        notes.append(f"{DEGRADED_MARK}: a degraded run (its reasons are in results.csv)")
+    if notes:
+        fig.supxlabel("; ".join(notes), fontsize=8, color="0.3")  # laid out below
     return fig
 
 

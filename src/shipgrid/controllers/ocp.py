@@ -66,10 +66,14 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
     return rows
 
 
+def _power_rated(model: GridModel) -> bool:
+    return any(np.isfinite(u.P_max) for u in model.grid.units)
+
+
 def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
-    """Slacks per stage: s^V, s^I, then s^R with ramp rows and s^E if a unit has a state of
-    charge."""
-    return 2 + ramp_rows + bool(model.soc_units)
+    """Slacks per stage: s^V, s^I, then s^P if a unit has a power rating, s^R with ramp rows
+    and s^E if a unit has a state of charge."""
+    return 2 + _power_rated(model) + ramp_rows + bool(model.soc_units)
 
 
 def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
@@ -77,8 +81,8 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
     """The soft rows g ≤ 0 of the units' physical limits in one stage (issue 9), each in
     amperes so that one slack weight serves them all:
 
-    - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^I ≤ 0, and for storage also
-      (−P_max,k − Vo I_k)/V_ref − s^I ≤ 0 (a generator's I ≥ 0 row is in :func:`soft_rows`);
+    - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^P ≤ 0, and for storage also
+      (−P_max,k − Vo I_k)/V_ref − s^P ≤ 0 (a generator's I ≥ 0 row is in :func:`soft_rows`);
     - ramp rate of a generator from the previous sample, at the plant's scale r/V_ref
       (:meth:`GridModel.plant_rhs`): ±(I_k,j − I_k,j−1) − r_k t_s/V_ref − s^R ≤ 0 for the
       currents x[c], c in ``ramped``, with I_k,j−1 from ``previous`` (in the same order). The
@@ -92,19 +96,21 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
     grid = model.grid
     v_ref = grid.V_ref
     rows: list[ca.SX] = []
-    s_i = slack[1]
+    powered = _power_rated(model)
+    s_p = slack[2] if powered else None
+    s_r = slack[2 + powered] if ramped else None
     for k, unit in enumerate(grid.ordered_units):
         col = 1 + k
         if np.isfinite(unit.P_max):
             power = x[0] * x[col]
-            rows.append((power - unit.P_max) / v_ref - s_i)
+            rows.append((power - unit.P_max) / v_ref - s_p)
             if unit.kind is not UnitKind.GENERATOR:
-                rows.append((-unit.P_max - power) / v_ref - s_i)
+                rows.append((-unit.P_max - power) / v_ref - s_p)
         if col in ramped:
             step = x[col] - previous[ramped.index(col)]
             allowed = unit.ramp_max * t_s / v_ref
-            rows += [step - allowed - slack[2], -step - allowed - slack[2]]
-    s_e = slack[2 + bool(ramped)] if model.soc_units else None
+            rows += [step - allowed - s_r, -step - allowed - s_r]
+    s_e = slack[2 + powered + bool(ramped)] if model.soc_units else None
     for i, unit in enumerate(model.soc_units):
         soc = x_end[model.soc_slice][i]
         scale = unit.E_max / (v_ref * t_s)
@@ -350,11 +356,19 @@ class OCP:
 
     @cached_property
     def slack_weights(self) -> ca.DM:
-        """Weights of the slacks of one stage: the band's ``slack_weight`` (per V), then
-        ``limit_weight`` (per A) for the units' limits (:func:`limit_slacks`)."""
+        """Weights of the slacks of one stage (:func:`limit_slacks`): ``limit_weight`` (per A)
+        for the current ratings s^I, ``slack_weight`` for the others (the band, per V; the
+        power ratings, ramps and SOC windows, in A).
+
+        The priorities of an exact penalty: a current rating that the load makes impossible
+        to hold must not be bought with the band, nor with the tracking of V_ref (a sag of
+        1 V moves some 40 A onto the supercapacitors of the paper ship for a while, worth
+        40·limit_weight against 2·Q·ΔV of tracking), while the power ratings, ramps and SOC
+        windows, which the plant's converters enforce and storage can meet, stay exact.
+        """
         n = limit_slacks(self.model, bool(self.ramped_columns))
         s = self.settings
-        return ca.DM([s.slack_weight] + [s.limit_weight] * (n - 1))
+        return ca.DM([s.slack_weight, s.limit_weight] + [s.slack_weight] * (n - 2))
 
     @property
     def nlp(self) -> dict[str, ca.SX]:
