@@ -9,6 +9,7 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,8 @@ class Row:
     ours: str
     agrees: bool | None
     note: str
+    rule: str = "not compared"
+    """How ``ours`` is judged against ``paper``, in words; a loose rule says so."""
 
 
 def _fmt(v: float | None, nd: int = 3) -> str:
@@ -67,40 +70,48 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
     rows = [
         Row("voltage MAPE, primary (%)", "1.67", _fmt(p["voltage_mape_pct"]),
             1.5 <= p["voltage_mape_pct"] <= 1.9,
-            "profile reconstructed (SPEC §3): the paper's load figure is not available"),
+            "profile reconstructed (SPEC §3): the paper's load figure is not available",
+            rule="within 1.5–1.9 % (±14 % of the paper's)"),
         Row("voltage MAPE, CS-I (%)", "0.02", _fmt(c1["voltage_mape_pct"]),
-            c1["voltage_mape_pct"] <= 0.02, ""),
+            c1["voltage_mape_pct"] <= 0.02, "", rule='upper bound: ≤ 0.02 %'),
         Row("voltage MAPE, CS-II (%)", "0.02 (conclusion)", _fmt(c2["voltage_mape_pct"]),
             c2["voltage_mape_pct"] <= 0.02,
             "with the paper's weights in SI units the economic term outweighs Q(Vo−V_ref)²; "
             "the δV ≤ 150 V bound of Bb caps the cheap redistribution, so the optimum trades "
-            "bus voltage for cost (see the trade-off rows)"),
+            "bus voltage for cost (see the trade-off rows)", rule='upper bound: ≤ 0.02 %'),
         Row("max abs(δV), CS-I / CS-II (V)", "≤ 150",
             f"{_max_abs_dv(runs['cs1']):.1f} / {_max_abs_dv(runs['cs2']):.1f}",
-            max(_max_abs_dv(runs["cs1"]), _max_abs_dv(runs["cs2"])) <= 150 + 1e-6, ""),
+            max(_max_abs_dv(runs["cs1"]), _max_abs_dv(runs["cs2"])) <= 150 + 1e-6, "",
+            rule='upper bound: ≤ 150 V'),
     ]
     sc1, scp = c1["sc_return_time_mean_s"], p["sc_return_time_mean_s"]
     rows.append(Row("SC back below 0.05 MW after an event, CS-I (s)", "0.5", _fmt(sc1),
-                    sc1 is not None and sc1 <= 1.0, "mean over load events"))
+                    sc1 is not None and sc1 <= 1.0, "mean over load events",
+                    rule='within a factor of two: ≤ 1 s (loose)'))
     rows.append(Row("SC back below 0.05 MW, droop (s)", "≈ 2 s longer than NMPC",
                     _fmt(scp), None if scp is None or sc1 is None else 1.0 <= scp - sc1 <= 4.0,
                     "mean over the events after which the SCs return within the window; "
-                    "under droop they often do not before the next event"))
+                    "under droop they often do not before the next event",
+                    rule='1–4 s longer than CS-I (loose)'))
     ts_p, ts_1 = p["power_settling_time_mean_s"], c1["power_settling_time_mean_s"]
     speed = ts_p / ts_1 if ts_p and ts_1 else None
     rows.append(Row("unit power settling, droop ÷ CS-I (×)", "≈ 4", _fmt(speed),
                     None if speed is None else 2.0 <= speed <= 8.0,
                     f"settling within 2 % of final value: droop {_fmt(ts_p)} s, "
-                    f"CS-I {_fmt(ts_1)} s (mean over events)"))
+                    f"CS-I {_fmt(ts_1)} s (mean over events)",
+                    rule='within a factor of two of 4: 2–8 (loose)'))
     for pair in c1["sharing_ratio"]:
         r1, r2 = c1["sharing_ratio"][pair], c2["sharing_ratio"][pair]
         rows.append(Row(f"steady-state {pair}, CS-I", "≈ 2", _fmt(r1, 4),
-                        abs(r1 - 2.0) <= 0.1, "mean over the last 1 s before each event"))
+                        abs(r1 - 2.0) <= 0.1, "mean over the last 1 s before each event",
+                        rule='within ±0.1 of 2 (5 %)'))
         rows.append(Row(f"steady-state {pair}, CS-II", "towards 1:1", _fmt(r2, 4),
-                        abs(r2 - 1.0) < abs(r1 - 1.0), ""))
+                        abs(r2 - 1.0) < abs(r1 - 1.0), "",
+                        rule='same direction: closer to 1:1 than CS-I (loose)'))
     sav = saving_pct(c2["operating_cost"], c1["operating_cost"])
     rows.append(Row("operating-cost saving, CS-II vs CS-I (%)", "15", _fmt(sav),
-                    sav >= 12.0, "∫ Σ ψ_k I_k² dt over the run"))
+                    sav >= 12.0, "∫ Σ ψ_k I_k² dt over the run",
+                    rule='lower bound: ≥ 12 % (paper 15 %)'))
     for pt in tradeoff:
         rows.append(Row(f"CS-II with Q = {pt['Q']:g}: MAPE (%) / saving (%)", "not reported",
                         f"{_fmt(pt['voltage_mape_pct'])} / {_fmt(pt['saving_pct'])}", None,
@@ -108,18 +119,29 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
     return rows
 
 
-def write_table(out: Path, rows: Sequence[Row]) -> None:
-    """``metrics.md`` and ``metrics.csv``."""
+INCOMPLETE_MARKER = "INCOMPLETE"
+"""The file that marks a reproduction folder as unfinished (removed when it is done)."""
+
+
+def write_table(out: Path, rows: Sequence[Row], runs: dict[str, Run] | None = None) -> None:
+    """``metrics.md`` and ``metrics.csv``: each row with its agreement rule in words; below
+    the table of ``metrics.md``, the status of each run and its reasons."""
     def verdict(r: Row) -> str:
         return "–" if r.agrees is None else ("agrees" if r.agrees else "differs")
 
-    md = ["| quantity | paper | ours | agreement | note |", "|---|---|---|---|---|"]
-    md += [f"| {r.quantity} | {r.paper} | {r.ours} | {verdict(r)} | {r.note} |" for r in rows]
+    md = ["| quantity | paper | ours | agreement | rule | note |", "|---|---|---|---|---|---|"]
+    md += [f"| {r.quantity} | {r.paper} | {r.ours} | {verdict(r)} | {r.rule} | {r.note} |"
+           for r in rows]
+    md += ["", "MAPE: at the 50 ms samples (paper eq. 8); the continuous-time figures are in "
+           "each run's summary.json. Run status:"] if runs else []
+    for case, run in (runs or {}).items():
+        md.append(f"- {case}: {run.status.value}"
+                  + "".join(f"; {reason}" for reason in run.status_reasons))
     atomic_write(out / "metrics.md", lambda fh: fh.write("\n".join(md) + "\n"))
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["quantity", "paper", "ours", "agreement", "note"])
-    w.writerows([[r.quantity, r.paper, r.ours, verdict(r), r.note] for r in rows])
+    w.writerow(["quantity", "paper", "ours", "agreement", "rule", "note"])
+    w.writerows([[r.quantity, r.paper, r.ours, verdict(r), r.rule, r.note] for r in rows])
     atomic_write(out / "metrics.csv", lambda fh: fh.write(buf.getvalue()))
 
 
@@ -188,6 +210,11 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     ``workers`` processes (:func:`run_many`). Returns a dict of the key numbers.
     """
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    marker = out / INCOMPLETE_MARKER
+    atomic_write(marker, lambda fh: fh.write(
+        f"shipgrid reproduce started at {datetime.now(UTC).isoformat(timespec='seconds')}: "
+        f"this folder is incomplete until it finishes (this file is then removed).\n"))
     base = paper_scenario()
     base = replace(base, simulation=replace(base.simulation, dense_dt=DENSE_DT))
 
@@ -222,7 +249,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
                          "saving_pct": saving_pct(m["operating_cost"], ref_cost)})
     write_json(out / "tradeoff.json", {"points": tradeoff})
     rows = paper_rows(runs, tradeoff)
-    write_table(out, rows)
+    write_table(out, rows, {case: run for case, run in runs.items()})
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
     figs = {**figures(base, runs, tradeoff), **limits_figures(runs, limited, limits_grid)}
@@ -244,4 +271,5 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
         shown = {**{stem: figdir / f"{stem}.{fmt}" for stem in figs},
                  **{stem: out / "comparison" / f"{stem}.{fmt}" for stem in OVERLAY_STEMS}}
     write_reproduce_report(res, out / "report.html", shown, scenario=base)
+    marker.unlink(missing_ok=True)
     return res
