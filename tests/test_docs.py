@@ -333,3 +333,33 @@ def test_no_references_outside_the_repository():
                 found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
     assert not found, ("refer to docs/model.md, docs/nmpc.md, docs/scenarios.md or "
                        "docs/outputs.md instead:\n" + "\n".join(found))
+
+
+_SECTION_REF = re.compile(r"(?:docs/|\[)(model|nmpc|scenarios|outputs)\.md(?:\]\(\1\.md\))?"
+                          r"((?:,? (?:and )?§\d+(?:\.\d+)?(?:–§\d+(?:\.\d+)?)?)+)")
+
+
+def _has_section(page: str, ref: str) -> bool:
+    """Whether ``page`` has section ``ref`` ("3", "5.1"): a heading ``## 3.`` / ``### 5.1``,
+    or item ``4.`` of the numbered list of section 10 for "10.4"."""
+    if re.search(rf"^#+ {re.escape(ref)}[. ]", page, re.M):
+        return True
+    major, _, minor = ref.partition(".")
+    parts = re.split(r"^## (\d+)\. .*$", page, flags=re.M)
+    body = dict(zip(parts[1::2], parts[2::2], strict=True)).get(major, "")
+    return bool(minor) and re.search(rf"^{minor}\. ", body, re.M) is not None
+
+
+def test_section_references_exist():
+    """Every "docs/model.md §3" (or "[model.md](model.md) §3") in the code, the tests, the
+    README and the pages names a section that exists."""
+    pages = {p.stem: p.read_text(encoding="utf-8") for p in DOCS.glob("*.md")}
+    files = [*_text_files(), *sorted((ROOT / "tests").glob("*.py"))]
+    bad = []
+    for path in files:
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            for m in _SECTION_REF.finditer(line):
+                for ref in re.findall(r"§(\d+(?:\.\d+)?)", m.group(2)):
+                    if not _has_section(pages[m.group(1)], ref):
+                        bad.append(f"{path.relative_to(ROOT)}:{n}: {m.group(0)} (§{ref})")
+    assert not bad, "references to sections that do not exist:\n" + "\n".join(bad)
