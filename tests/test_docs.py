@@ -359,7 +359,7 @@ def test_section_references_exist():
     for path in files:
         for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             for m in _SECTION_REF.finditer(line):
-                for ref in re.findall(r"§(\d+(?:\.\d+)?)", m.group(2)):
-                    if not _has_section(pages[m.group(1)], ref):
-                        bad.append(f"{path.relative_to(ROOT)}:{n}: {m.group(0)} (§{ref})")
+                for section in re.findall(r"§(\d+(?:\.\d+)?)", m.group(2)):
+                    if not _has_section(pages[m.group(1)], section):
+                        bad.append(f"{path.relative_to(ROOT)}:{n}: {m.group(0)} (§{section})")
     assert not bad, "references to sections that do not exist:\n" + "\n".join(bad)
