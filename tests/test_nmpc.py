@@ -215,14 +215,15 @@ def test_closed_loop_restores_voltage_and_respects_bounds() -> None:
 
 
 def test_bounds_hold_when_saturated() -> None:
-    """At 40 MW the bus cannot be restored (a common δV restores ≤ 33 MW, docs/model.md §7, and
-    SGa reaches its 4000 A rating first): every solve still succeeds (soft band), |δV| ≤ 150 V
-    throughout, the sampled currents stay within their ratings and the bus stays below V_ref.
+    """At 40 MW the bus cannot be restored (a common δV restores ≤ 33 MW, docs/model.md §7):
+    every solve still succeeds (soft band), |δV| ≤ 150 V throughout and the bus stays below
+    V_ref.
 
-    The ratings are constraints on the *predicted* samples, so the plant exceeds them by the
-    prediction error: ≤ 1 A in general, but at the first sample after the load step the
-    Radau model's damping of the LC ringing costs up to ~40 A (cf. the 10 V / 25 A prediction
-    error of test_prediction_matches_plant), so that sample is allowed 50 A.
+    The current ratings come after the band and the tracking of V_ref (``limit_weight``): the
+    NMPC lifts the bus well above droop's 5813 V (the droop equilibrium at 40 MW by the
+    quadratic of docs/model.md §7) and lets SGa run above its 4000 A rating while the
+    supercapacitors hand the step over; the metrics must report that excess, and SGa must be
+    back within its rating (by 1 A) once the step has settled.
     """
     profile = sg.LoadProfile(cpl=(sg.Constant(value_W=30e6), sg.Step(time=0.2, value_W=10e6)))
     c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL)
@@ -230,11 +231,17 @@ def test_bounds_hold_when_saturated() -> None:
     assert r.complete
     assert all(s.status is StepStatus.OK for s in r.stats)
     assert np.max(np.abs(r.u)) <= 150.0
-    lo, hi = MODEL.current_limits
-    margin = np.where(np.isclose(r.t, 0.25), 50.0, 1.0)[:, None]
-    assert np.all(r.currents <= hi + margin) and np.all(r.currents >= lo - margin)
-    assert r.currents[-1, 0] == pytest.approx(4000.0, abs=1.0)  # SGa at its rating
     assert np.all(r.Vo[5:] < 6000.0 - 10.0)
+    g = 1 / 0.05 + 1 / 0.1 + 1 / 0.225 + 1 / 0.45
+    droop = (6000 + np.sqrt(6000**2 - 4 * 40e6 / g)) / 2
+    assert r.Vo[-1] > droop + 100.0
+    excess = r.currents[:, 0] - 4000.0
+    m = sg.compute_metrics(r, [0.2])
+    assert excess.max() > 1.0  # it does run above the rating...
+    assert m["rating"]["SGa"]["exceeded_s"] > 0.0  # ...and says so
+    assert m["rating"]["SGa"]["max_current_pct"] == pytest.approx(
+        100 * r.currents[:, 0].max() / 4000.0, rel=1e-12)
+    assert r.currents[-1, 0] <= 4000.0 + 1.0
 
 
 def test_forced_failure_takes_fallbacks() -> None:

@@ -210,7 +210,8 @@ def test_report_of_a_run_cut_short(runs, tmp_path, steps):
                   stats=r.stats[:steps], dense=None, complete=False, message="interrupted")
     page = write_run_report(sg.Run(run.scenario, cut, sg.compute_metrics(cut, ())),
                             tmp_path / "cut.html")
-    assert '<span class="status bad">interrupted</span>' in page.read_text(encoding="utf-8")
+    text = page.read_text(encoding="utf-8")
+    assert '<span class="status bad">incomplete</span> interrupted' in text
 
 
 def test_sweep_page(pages):

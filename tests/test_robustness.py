@@ -261,17 +261,23 @@ def test_unrestorable_load_keeps_nmpc_feasible_and_reports() -> None:
     m = run.metrics
     assert run.result.complete
     assert m["solver_failures"] == 0
-    assert m["time_outside_1pct_s"] > 1.0
+    # the bus never comes back within 0.1 % of V_ref, and stays outside ±1 % for a while
+    # (0.67 s of the 1.5 s after the step, continuous)
+    assert m["events_not_recovered"] == 1
+    assert m["time_outside_1pct_s"] > 0.5
 
 
 def test_dynamic_collapse_ends_the_run_cleanly() -> None:
-    """60 MW is below the static limit (360 MW at δV = 150 V) but beyond what the bus can
-    stabilise: the run ends early, says collapse, and keeps every sample before it."""
+    """75 MW is below the static limit (360 MW at δV = 150 V) but beyond what the bus can
+    stabilise (60 MW it holds under CS-I): the run ends early, says collapse, and keeps every
+    sample before it."""
     sc = replace(sg.paper_scenario().with_controller("nmpc-central"),
                  simulation=sg.SimulationSettings(t_final=2.0),
                  profile=sg.LoadProfile(cpl=(sg.Constant(value_W=30e6),
-                                             sg.Step(time=0.5, value_W=30e6))))
-    r = sg.run_scenario(sc).result
+                                             sg.Step(time=0.5, value_W=45e6))))
+    run = sg.run_scenario(sc)
+    r = run.result
+    assert run.status is sg.RunStatus.COLLAPSED
     assert not r.complete
     assert "collapse" in r.message
     assert r.n_steps >= 10 and np.all(np.isfinite(r.x))
