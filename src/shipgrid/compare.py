@@ -169,7 +169,7 @@ class Comparison:
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for row in self.rows:
             cells = [
-                row.get("controller") + ("" if row.get("complete") else " (incomplete)"),
+                row["controller"] + ("" if row.get("complete") else " (incomplete)"),
                 _num(row.get("voltage_mape_pct"), 4, fixed=True),
                 _num(row.get("Vo_min"), 1, fixed=True), _num(row.get("Vo_max"), 1, fixed=True),
                 _num(row.get("time_outside_1pct_s"), 2, fixed=True),
@@ -291,8 +291,9 @@ def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> 
             f"{comp.scenario.description}\n\n{comp.markdown()}")
     if comp.predictions:
         text += "\n" + comp.predictions_markdown()
+        predictions = comp.predictions
         atomic_write(path / "prediction_errors.csv",
-                     lambda fh: fh.write(_rows_csv(comp.predictions)))
+                     lambda fh: fh.write(_rows_csv(predictions)))
     atomic_write(path / "comparison.md", lambda fh: fh.write(text))
     results = {name: run.result for name, run in comp.runs.items()}
     for stem, fig in overlay_figures(results).items():
@@ -360,8 +361,9 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
     for k in range(max(n - n_p + 1, 0)):
         u_prev = r.u[k - 1] if k > 0 else np.zeros(model.nu)
         current = discrete_linear_model(model, r.x[k], u_prev, means[k], t_s)
-        steps = {names[0]: current, names[1]: nominal,
-                 names[2]: lambda x, u, d: np.asarray(radau(x, u, d)).ravel()}
+        steps: dict[str, Callable[[FloatArray, FloatArray, FloatArray], FloatArray]] = {
+            names[0]: current, names[1]: nominal,
+            names[2]: lambda x, u, d: np.asarray(radau(x, u, d)).ravel()}
         for name, f in steps.items():
             x = r.x[k]
             e = np.empty(n_p)

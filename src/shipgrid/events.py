@@ -99,7 +99,7 @@ class Event:
         """Build from a TOML table, rejecting keys the kind does not take."""
         require_table(data, where)
         try:
-            kind = EventKind(data.get("kind"))
+            kind = EventKind(data.get("kind", ""))
         except ValueError:
             raise ConfigError(f"{where}.kind must be one of {[k.value for k in EventKind]}, "
                               f"got {data.get('kind')!r}") from None

@@ -10,7 +10,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from enum import StrEnum
-from typing import Any
+from typing import Any, TypedDict
 
 from .config_check import check_keys, number, require_table
 from .errors import ConfigError
@@ -104,16 +104,15 @@ class Unit:
             )
         where = f"unit {self.name}"
         object.__setattr__(self, "kind", UnitKind.parse(self.kind, where))
-        pos = {"minimum": 0.0, "strict": True}
         object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", maximum=1e3,
-                                             **pos))
+                                             minimum=0.0, strict=True))
         object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", maximum=10.0,
-                                             **pos))
+                                             minimum=0.0, strict=True))
         if self.kind is UnitKind.SUPERCAPACITOR:
             if self.C is None:
                 raise ConfigError(f"C of {where} (a supercapacitor) is required, in F")
             object.__setattr__(self, "C", number(self.C, f"C of {where}", unit="F",
-                                                 maximum=1e4, **pos))
+                                                 maximum=1e4, minimum=0.0, strict=True))
         elif self.C is not None:
             raise ConfigError(
                 f"C of {where} is only defined for supercapacitors; "
@@ -341,7 +340,19 @@ def paper_grid() -> Grid:
     )
 
 
-PAPER_LIMITS: dict[str, dict[str, float]] = {
+class UnitLimits(TypedDict, total=False):
+    """The optional limit fields of a :class:`Unit`, for :func:`dataclasses.replace`."""
+
+    P_max: float
+    ramp_max: float
+    E_max: float
+    soc0: float
+    soc_min: float
+    soc_max: float
+    V_rated: float
+
+
+PAPER_LIMITS: dict[str, UnitLimits] = {
     "SGa": {"P_max": 24e6, "ramp_max": 2e6},
     "SGb": {"P_max": 12e6, "ramp_max": 1e6},
     "Ba": {"P_max": 9e6, "E_max": 3.6e9, "soc0": 0.6, "soc_min": 0.2, "soc_max": 0.9},

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .grid import Grid, UnitKind
 from .results import FloatArray, SimulationResult
@@ -35,7 +36,7 @@ def voltage_mape(result: SimulationResult) -> float:
     return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
 
 
-def _stays_after(t: FloatArray, ok: FloatArray) -> float | None:
+def _stays_after(t: FloatArray, ok: NDArray[np.bool_]) -> float | None:
     """First time from which ``ok`` holds through the end of ``t``; None if it never does."""
     if not ok[-1]:
         return None
@@ -77,14 +78,17 @@ def _per_event(result: SimulationResult, events: Sequence[float]) -> dict[str, A
             final = p[idx[-1], c]
             band = max(SETTLING_BAND * abs(final), SETTLING_FLOOR_W)
             settle.append(_stays_after(tw, np.abs(p[idx, c] - final) <= band))
-        sc_ret = (_stays_after(tw, np.all(np.abs(p[np.ix_(idx, sc_cols)]) < SC_RETURN_W, 1))
-                  if sc_cols else e)
+        settled = [s for s in settle if s is not None]
+        sc_ret: float | None = e
+        if sc_cols:
+            sc_p = np.abs(p[np.ix_(idx, np.asarray(sc_cols))])
+            sc_ret = _stays_after(tw, np.all(sc_p < SC_RETURN_W, 1))
         rows.append({
             "time": e,
             "window_end": end,
             "recovery_time": _since(rec, e),
-            "power_settling_time": (None if any(s is None for s in settle)
-                                    else _since(max(settle), e)),
+            "power_settling_time": (None if len(settled) < len(settle)
+                                    else _since(max(settled), e)),
             "sc_return_time": _since(sc_ret, e),
         })
     return {"events": rows}

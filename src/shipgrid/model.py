@@ -368,7 +368,10 @@ class GridModel:
                                  np.asarray(d, float))
         return np.asarray(a), np.asarray(b), np.asarray(e)
 
-    def eigenvalues(self, x: ArrayLike, u: ArrayLike, d: ArrayLike) -> NDArray[np.complex128]:
-        """Eigenvalues of A = ∂f/∂x at (x, u, d), sorted by real part (slowest first)."""
+    def eigenvalues(self, x: ArrayLike, u: ArrayLike, d: ArrayLike) -> NDArray[np.inexact[Any]]:
+        """Eigenvalues of A = ∂f/∂x at (x, u, d), sorted by real part (slowest first).
+
+        Complex, or real where every eigenvalue is (as :func:`numpy.linalg.eigvals`).
+        """
         lam = np.linalg.eigvals(self.linearize(x, u, d)[0])
         return lam[np.argsort(-lam.real)]

@@ -23,7 +23,7 @@ def _umask() -> int:
 _UMASK = _umask()
 
 
-def atomic_write(path: Path, write: Callable[[IO[str]], None]) -> None:
+def atomic_write(path: Path, write: Callable[[IO[str]], object]) -> None:
     """Write a text file through ``write(fh)`` into a temporary file beside ``path``, then
     rename it over ``path``: readers see the old file or the new one, never half of one."""
     path.parent.mkdir(parents=True, exist_ok=True)

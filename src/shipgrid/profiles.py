@@ -344,13 +344,13 @@ class LoadProfile:
             return cls.from_csv(p, interpolation=data.get("interpolation", "hold"))
         if "interpolation" in data:
             raise ConfigError(f"{where}.interpolation applies only with csv")
-        chans = {}
+        chans: dict[str, tuple[Signal, ...]] = {}
         for ch in ("cpl", "ppl"):
             raw = data.get(ch, [])
             if not isinstance(raw, list):
                 raise ConfigError(f"{where}.{ch} must be a list of signal tables, got {raw!r}")
             chans[ch] = tuple(signal_from_dict(s, f"{where}.{ch}[{i}]") for i, s in enumerate(raw))
-        return cls(**chans)
+        return cls(cpl=chans["cpl"], ppl=chans["ppl"])
 
     @classmethod
     def from_csv(cls, path: str | Path, interpolation: str = "hold") -> LoadProfile:

@@ -669,6 +669,7 @@ def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> st
     r, m = run.result, run.metrics
     name = r.controller
     events = event_times(run.scenario)
+    figs: Mapping[str, Figure]
     if figures is None:
         figs = run_figures(run) if r.n_steps else {}  # nothing to draw before one step
     else:

@@ -9,6 +9,7 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -157,7 +158,7 @@ def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
     workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
     if workers == 1 or len(jobs) == 1:
         return {name: run_scenario(sc, progress=None if progress is None else
-                                   (lambda k, n, name=name: progress(name, k, n)))
+                                   partial(progress, name))
                 for name, sc in jobs.items()}
     runs: dict[str, Run] = {}
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:

@@ -90,7 +90,7 @@ def check_feasible(scenario: Scenario) -> None:
 
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                  solver_options: dict[str, Any] | None = None,
-                 checkpoint: Callable[[Run], None] | None = None) -> Run:
+                 checkpoint: Callable[[Run], object] | None = None) -> Run:
     """Simulate ``scenario`` under its controller and compute every SPEC §4 metric.
 
     With uncertainty (noise, model error) the nominal run is made too and the degradation
@@ -133,7 +133,7 @@ def event_times(scenario: Scenario) -> tuple[float, ...]:
 def _simulate(scenario: Scenario, unc: UncertaintySettings,
               progress: Callable[[int, int], None] | None,
               solver_options: dict[str, Any] | None,
-              checkpoint: Callable[[Run], None] | None) -> SimulationResult:
+              checkpoint: Callable[[Run], object] | None) -> SimulationResult:
     sim = scenario.simulation
     ctrl_model = GridModel(unc.controller_grid(scenario.grid))
     controller = make_controller(scenario.controller, ctrl_model, scenario.nmpc, sim.t_s,

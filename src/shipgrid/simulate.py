@@ -195,7 +195,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     if x0.shape != (model.nx,) or not np.all(np.isfinite(x0)) or x0[0] <= 0:
         raise ConfigError(f"x0 must be {model.nx} finite numbers with Vo > 0, got {x0}")
 
-    t = np.arange(n + 1) * t_s
+    t = np.arange(n + 1, dtype=float) * t_s
     horizon = max(1, int(controller.horizon))
     means = np.array([profile.mean(k * t_s, (k + 1) * t_s) for k in range(n + horizon)])
     loads = profile.loads(t)
@@ -263,7 +263,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 forecast = means[k:k + horizon]
             else:
                 forecast = np.repeat(loads[k][None, :], horizon, axis=0)
-            measured = xs[k].copy() if rng is None else noise.apply(xs[k], rng)
+            measured = (xs[k].copy() if noise is None or rng is None
+                        else noise.apply(xs[k], rng))
             action = controller.step(float(t[k]), measured, forecast, memory)
             u = _checked_input(action.u, model.nu, controller.name, t[k])
             memory = action.memory
@@ -360,7 +361,7 @@ def _inner_breakpoints(times: Sequence[float], t_s: float, n: int
 
 def _dense_times(dense_dt: float, t_final: float) -> FloatArray:
     dt = number(dense_dt, "simulation.dense_dt", minimum=0.0, strict=True, unit="s")
-    return np.arange(1, math.floor(t_final / dt + 1e-9) + 1) * dt
+    return np.arange(1, math.floor(t_final / dt + 1e-9) + 1, dtype=float) * dt
 
 
 def _segment_grid(dense_times: FloatArray | None, a: float, b: float

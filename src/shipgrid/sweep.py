@@ -49,6 +49,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from enum import StrEnum
+from operator import methodcaller
 from pathlib import Path
 from types import FrameType
 from typing import IO, Any, Protocol
@@ -1201,7 +1202,7 @@ def _save(folder: SweepFolder, cell: Cell, outcome: CellOutcome) -> dict[str, An
         names = sorted(outcome.files, key=lambda n: n == "summary.json")
         for name in names:
             text = outcome.files[name]
-            atomic_write(run_dir / name, lambda fh, text=text: fh.write(text))
+            atomic_write(run_dir / name, methodcaller("write", text))  # fh.write(text)
     path = folder.cell_file(cell.key)
     write_json(path, _record(cell, outcome))
     return json.loads(path.read_text(encoding="utf-8"))

@@ -42,7 +42,8 @@ def machine() -> dict[str, Any]:
     """What the numbers were measured on."""
     import os
 
-    return {"python": platform.python_version(), "casadi": ca.__version__,
+    casadi_version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
+    return {"python": platform.python_version(), "casadi": casadi_version,
             "shipgrid": __version__, "machine": platform.machine(),
             "processor": platform.processor() or "unknown", "cpus": os.cpu_count(),
             "system": platform.platform()}
@@ -164,7 +165,7 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[str] | None = None,
     if "solvers" in parts:
         res["solvers"] = bench_solvers(paths, with_dompc, progress)
     if "horizon" in parts:
-        res["horizon"] = bench_horizon(dict.fromkeys((LINEAR_PATH, default)),
+        res["horizon"] = bench_horizon(list(dict.fromkeys((LINEAR_PATH, default))),
                                        (10, 20) if quick else (10, 20, 40, 80), progress)
     if "grid" in parts:
         res["grid_size"] = bench_grid_size(NMPCSettings().solver, (1, 2) if quick else (1, 2, 4),

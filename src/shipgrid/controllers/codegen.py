@@ -92,8 +92,9 @@ def compiled_library(*functions: ca.Function) -> Path:
         if len(code) > MAX_SOURCE_BYTES:
             raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
                                f"{MAX_SOURCE_BYTES / 1e6:.0f} MB): not compiled")
+        version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
         key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
-                             + ca.__version__.encode()).hexdigest()[:24]
+                             + version.encode()).hexdigest()[:24]
         out = cache_dir() / f"nlp_{key}.so"
         if out.is_file():
             return out

@@ -71,9 +71,10 @@ class BufferedFunction:
         self.outputs = {name: np.zeros(function.nnz_out(i))
                         for i, name in enumerate(function.name_out())}
         for i, name in enumerate(function.name_in()):
-            self._buffer.set_arg(i, memoryview(self.inputs[name]))
+            # casadi's stubs list the buffer's size, which SWIG takes from the buffer itself
+            self._buffer.set_arg(i, self.inputs[name].data)  # type: ignore[call-arg]
         for i, name in enumerate(function.name_out()):
-            self._buffer.set_res(i, memoryview(self.outputs[name]))
+            self._buffer.set_res(i, self.outputs[name].data)  # type: ignore[call-arg]
         for name, value in (constants or {}).items():
             self.inputs[name][:] = np.asarray(value, float).reshape(-1)
 

@@ -242,7 +242,7 @@ class LinearQP:
                        ca.vec(loads), wts)
         w = ca.SX.sym("w", self.n_w)
         psi = ca.DM(m.psi)
-        cost = 0
+        cost = ca.SX(0)
         rows, ub = [], []
         x, v = x_hat, u_prev
         states = [x]

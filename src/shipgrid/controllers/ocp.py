@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
+from typing import overload
 
 import casadi as ca
 import numpy as np
@@ -61,8 +62,8 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
     cur = x[model.current_slice]
     lo, hi = model.current_limits
     rows = [dv - v_band * v_ref - slack[0], -dv - v_band * v_ref - slack[0]]
-    rows += [cur[k] - float(hi[k]) - slack[1] for k in np.flatnonzero(np.isfinite(hi))]
-    rows += [float(lo[k]) - cur[k] - slack[1] for k in np.flatnonzero(np.isfinite(lo))]
+    rows += [cur[int(k)] - float(hi[k]) - slack[1] for k in np.flatnonzero(np.isfinite(hi))]
+    rows += [float(lo[k]) - cur[int(k)] - slack[1] for k in np.flatnonzero(np.isfinite(lo))]
     return rows
 
 
@@ -104,12 +105,13 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
             step = x[col] - previous[ramped.index(col)]
             allowed = unit.ramp_max * t_s / v_ref
             rows += [step - allowed - slack[2], -step - allowed - slack[2]]
-    s_e = slack[2 + bool(ramped)] if model.soc_units else None
-    for i, unit in enumerate(model.soc_units):
-        soc = x_end[model.soc_slice][i]
-        scale = unit.E_max / (v_ref * t_s)
-        rows += [(unit.soc_min + SOC_TAPER - soc) * scale - s_e,
-                 (soc - unit.soc_max + SOC_TAPER) * scale - s_e]
+    if model.soc_units:
+        s_e = slack[2 + bool(ramped)]
+        for i, unit in enumerate(model.soc_units):
+            soc = x_end[model.soc_slice][i]
+            scale = unit.E_max / (v_ref * t_s)
+            rows += [(unit.soc_min + SOC_TAPER - soc) * scale - s_e,
+                     (soc - unit.soc_max + SOC_TAPER) * scale - s_e]
     return rows
 
 
@@ -263,6 +265,12 @@ class OCP:
             return self.mode is Mode.LOCAL
         return self.settings.economic == "on"
 
+    @overload
+    def unit_inputs(self, u: ca.SX) -> ca.SX: ...
+
+    @overload
+    def unit_inputs(self, u: FloatArray) -> FloatArray: ...
+
     def unit_inputs(self, u: ca.SX | FloatArray) -> ca.SX | FloatArray:
         """δV per resistive unit from the decision input (broadcast in central mode)."""
         if self.mode is Mode.CENTRAL:
@@ -318,7 +326,7 @@ class OCP:
         # the weights are parameters, so one built (or compiled) NLP serves every weighting
         q_w, r_w, e_w = p[-3], p[-2], p[-1]
         psi = ca.DM(m.psi)
-        cost = 0
+        cost = ca.SX(0)
         g: list[ca.SX] = []
         kinds: list[np.ndarray] = []
 
