@@ -1,5 +1,7 @@
-"""A grid of your own: three generators, one battery and one supercapacitor, under a ramp
-of the propulsion load and a radar pulse; droop against the centralised NMPC (CS-I).
+"""A grid of your own: three generators, one battery and one supercapacitor.
+
+Under a ramp of the propulsion load and a radar pulse; droop against the centralised NMPC
+(CS-I).
 
     python examples/custom_grid.py [OUTPUT_DIR]
 """

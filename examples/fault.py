@@ -1,5 +1,7 @@
-"""A generator trip: SGb leaves the bus at t = 1 s under 16 MW. Droop lets the voltage sag;
-the centralised NMPC (CS-I) restores it with the remaining units.
+"""A generator trip: SGb leaves the bus at t = 1 s under 16 MW.
+
+Droop lets the voltage sag; the centralised NMPC (CS-I) restores it with the remaining
+units.
 
     python examples/fault.py [OUTPUT_DIR]
 """

@@ -323,8 +323,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _interrupt(signum: int, frame: object) -> None:
-    """SIGINT and SIGTERM: the run stops cleanly after its current step and saves what it
-    computed (the flag survives a solver that swallows the KeyboardInterrupt)."""
+    """SIGINT and SIGTERM: the run stops cleanly after its current step.
+
+    It saves what it computed (the flag survives a solver that swallows the
+    KeyboardInterrupt).
+    """
     from .simulate import request_stop
 
     request_stop()

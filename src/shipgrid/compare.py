@@ -96,8 +96,10 @@ def scenario_for(base: Scenario, name: str) -> Scenario:
 
 
 def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """The scalar metrics of one run, nested tables flattened as ``<key>.<subkey>``; lists
-    (per-event rows, sharing windows) left out."""
+    """The scalar metrics of one run, nested tables flattened as ``<key>.<subkey>``.
+
+    Lists (per-event rows, sharing windows) are left out.
+    """
     out: dict[str, Any] = {}
     for k, v in metrics.items():
         name = f"{prefix}{k}"
@@ -214,8 +216,11 @@ def _csv_cell(v: Any) -> str:
 
 
 def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
-    """One row per run: controller, completion, every scalar metric, rating columns and the
-    saving against the first run."""
+    """One row per run.
+
+    Each row holds the controller, completion, every scalar metric, rating columns and the
+    saving against the first run.
+    """
     ref_name = next(iter(runs))
     ref_cost = runs[ref_name].metrics["operating_cost"]
     rows = []
@@ -313,8 +318,10 @@ def _rows_csv(rows: Sequence[Mapping[str, Any]]) -> str:
 
 # ---- prediction models along a recorded closed loop -----------------------------------------
 def prediction_trajectory(runs: Mapping[str, Run]) -> str:
-    """The run the prediction models are evaluated along: ``nmpc-central`` if present, else
-    the first MPC, else the first run."""
+    """The run the prediction models are evaluated along.
+
+    ``nmpc-central`` if present, else the first MPC, else the first run.
+    """
     if "nmpc-central" in runs:
         return "nmpc-central"
     return next((n for n in runs if "mpc" in n), next(iter(runs)))

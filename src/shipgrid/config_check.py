@@ -25,8 +25,11 @@ def enum_value(cls: type[E], value: Any, where: str) -> E:
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """Parse a TOML file; an unreadable file or a syntax error (with its line and column)
-    becomes a ConfigError naming the file."""
+    """Parse a TOML file.
+
+    An unreadable file or a syntax error (with its line and column) becomes a ConfigError
+    naming the file.
+    """
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

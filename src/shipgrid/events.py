@@ -113,8 +113,10 @@ class Event:
 
 
 def check_events(events: Sequence[Event], grid: Grid, t_final: float) -> None:
-    """Every event names a unit of ``grid``, fits its kind, and happens within the run; at
-    least one resistive unit stays connected."""
+    """Check that every event names a unit of ``grid``, fits its kind, and is within the run.
+
+    At least one resistive unit must stay connected.
+    """
     tripped: set[str] = set()
     for i, e in enumerate(events):
         where = f"events[{i}]"

@@ -283,8 +283,11 @@ class Grid:
                     C_eq=self.C_eq, V_ref=self.V_ref)
 
     def replicated(self, copies: int) -> Grid:
-        """A ship ``copies`` times larger: every unit repeated (``SGa``, ``SGa_2``, …) and the
-        bus capacitance scaled, so that ``copies`` × the loads give the same bus voltage."""
+        """A ship ``copies`` times larger.
+
+        Every unit is repeated (``SGa``, ``SGa_2``, …) and the bus capacitance scaled, so that
+        ``copies`` × the loads give the same bus voltage.
+        """
         units = tuple(u if i == 0 else replace(u, name=f"{u.name}_{i + 1}")
                       for u in self.units for i in range(copies))
         return Grid(units=units, C_eq=self.C_eq * copies, V_ref=self.V_ref)

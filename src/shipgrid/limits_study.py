@@ -1,6 +1,9 @@
-"""The extra case of ``shipgrid reproduce`` (issue 9): the paper's controllers on the grid
-with ratings, ramp rates and states of charge (the ``paper-limits`` scenario), beside the
-unlimited paper case measured against the same limits."""
+"""The extra case of ``shipgrid reproduce`` (issue 9).
+
+The paper's controllers on the grid with ratings, ramp rates and states of charge (the
+``paper-limits`` scenario), beside the unlimited paper case measured against the same
+limits.
+"""
 
 from __future__ import annotations
 
@@ -24,16 +27,21 @@ PREFIX = "limits "
 
 
 def limits_jobs(base: Scenario, cases: Mapping[str, Any]) -> dict[str, Scenario]:
-    """One job per case (``cases``: name → controller kind) on ``base`` with the limits of
-    :func:`~shipgrid.scenario.with_limits`."""
+    """One job per case (``cases``: name → controller kind).
+
+    Each runs on ``base`` with the limits of :func:`~shipgrid.scenario.with_limits`.
+    """
     limited = with_limits(base)
     return {PREFIX + case: limited.with_controller(kind) for case, kind in cases.items()}
 
 
 def limits_rows(paper: Mapping[str, Run], limited: Mapping[str, Run], grid: Grid
                 ) -> list[dict[str, Any]]:
-    """One row per run: voltage, cost and solver health, then the ramp rates and states of
-    charge of :func:`~shipgrid.metrics.limit_metrics` measured against ``grid``'s limits."""
+    """One row per run.
+
+    Voltage, cost and solver health, then the ramp rates and states of charge of
+    :func:`~shipgrid.metrics.limit_metrics` measured against ``grid``'s limits.
+    """
     rows = []
     for scenario, runs in (("paper", paper), ("paper-limits", limited)):
         for case, run in runs.items():

@@ -60,7 +60,7 @@ def event_windows(result: SimulationResult, events: Sequence[float]
 
 
 def _since(t: float | None, event: float) -> float | None:
-    """t − event, rounded to 1 ns to drop the round-off of k·t_s; None stays None."""
+    """The time t − event, rounded to 1 ns to drop the round-off of k·t_s; None stays None."""
     return None if t is None else round(t - event, 9)
 
 
@@ -130,7 +130,7 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
 
 
 def _ratio(a: float, b: float) -> float:
-    """a / b, NaN when b is zero (a unit carrying no power has no sharing ratio)."""
+    """The ratio a / b, NaN when b is zero (a unit carrying no power has no sharing ratio)."""
     return float(a / b) if b != 0 else float("nan")
 
 
@@ -166,8 +166,10 @@ with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1
 
 
 def energy_delivered(result: SimulationResult) -> FloatArray:
-    """Cumulative energy ∫_0^{t_k} Vo·I_k dt (J) each unit delivered, shape (N+1, n_units),
-    from the plant's quadrature (trapezoidal rule on the samples if none was recorded)."""
+    """Cumulative energy ∫_0^{t_k} Vo·I_k dt (J) each unit delivered, shape (N+1, n_units).
+
+    From the plant's quadrature (trapezoidal rule on the samples if none was recorded).
+    """
     if result.energy.shape == (result.n_steps, len(result.unit_names)):
         per_step = result.energy
     else:
@@ -177,9 +179,12 @@ def energy_delivered(result: SimulationResult) -> FloatArray:
 
 
 def soc_series(result: SimulationResult, limits: Grid | None = None) -> dict[str, FloatArray]:
-    """SOC_k(t_j) = SOC_0 − ∫_0^{t_j} Vo·I_k dt / E_max of every unit that has an energy
-    capacity in ``limits`` (default the run's grid): the lossless store of the model,
-    evaluated from the energy the unit delivered in the run."""
+    """State of charge of every unit that has an energy capacity in ``limits``.
+
+    SOC_k(t_j) = SOC_0 − ∫_0^{t_j} Vo·I_k dt / E_max for the units with an energy capacity in
+    ``limits`` (default the run's grid): the lossless store of the model, evaluated from the
+    energy the unit delivered in the run.
+    """
     grid = limits if limits is not None else result.grid
     energy = energy_delivered(result)
     out = {}

@@ -144,7 +144,7 @@ class GridModel:
         return np.array(self.connected, dtype=float)
 
     def disconnected(self, name: str) -> GridModel:
-        """This model with unit ``name`` tripped (see ``connected``)."""
+        """The same model with unit ``name`` tripped (see ``connected``)."""
         names = [u.name for u in self.grid.ordered_units]
         if name not in names:
             raise ConfigError(f"no unit named {name!r}; the grid has {names}")
@@ -201,9 +201,10 @@ class GridModel:
         return -x[0] * cur / e_max
 
     def rhs_load_current(self, x: Any, u: Any, i_load: Any) -> Any:
-        """The electrical right-hand side (the first :attr:`n_electrical` rows of
-        :meth:`rhs`) with the load drawn as a current i_load (A) instead of a constant
-        power: C_eq dVo/dt = Σ I − i_load, the unit equations unchanged.
+        """The electrical right-hand side with the load drawn as a current i_load (A).
+
+        The first :attr:`n_electrical` rows of :meth:`rhs`, with a load current instead of a
+        constant power: C_eq dVo/dt = Σ I − i_load, the unit equations unchanged.
 
         ``x`` needs only its electrical entries. With i_load = (P_CPL + P_PPL)/Vo this is
         the electrical part of :meth:`rhs`; for a given i_load it is affine in

@@ -24,8 +24,11 @@ _UMASK = _umask()
 
 
 def atomic_write(path: Path, write: Callable[[IO[str]], object]) -> None:
-    """Write a text file through ``write(fh)`` into a temporary file beside ``path``, then
-    rename it over ``path``: readers see the old file or the new one, never half of one."""
+    """Write a text file through ``write(fh)`` atomically.
+
+    The text goes into a temporary file beside ``path``, which is then renamed over ``path``:
+    readers see the old file or the new one, never half of one.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes it 0600; results are meant to be shared
@@ -57,8 +60,10 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def write_timeseries(path: Path, result: SimulationResult) -> None:
-    """``timeseries.csv``: one row per sample, the columns of SPEC §5 (dV empty on the last
-    row)."""
+    """Write ``timeseries.csv``: one row per sample, the columns of SPEC §5.
+
+    dV is empty on the last row.
+    """
     df = result.to_pandas()
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
 
@@ -76,8 +81,11 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
 
 
 def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
-    """Write ``timeseries.csv``, ``solver.csv`` (controllers with a solver) and then
-    ``summary.json`` into ``out``."""
+    """Write a run folder into ``out``.
+
+    ``timeseries.csv``, ``solver.csv`` (controllers with a solver) and then
+    ``summary.json``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
     if result.stats:

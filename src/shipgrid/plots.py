@@ -171,10 +171,13 @@ def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
 
 
 def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
-    """Runs against the units' limits (issue 9): bus voltage (a), generator powers with their
-    ramp-limited counterparts (b), and the state of charge of every storage unit (c), with
-    its bounds. A run of an unlimited grid is measured against ``limits``: its SOC is what
-    its controller would have done to the stores."""
+    """Runs against the units' limits (issue 9).
+
+    Bus voltage (a), generator powers with their ramp-limited counterparts (b), and the state
+    of charge of every storage unit (c), with its bounds. A run of an unlimited grid is
+    measured against ``limits``: its SOC is what its controller would have done to the
+    stores.
+    """
     from .metrics import soc_series
 
     fig = Figure(figsize=(9, 8), layout="constrained")
@@ -208,8 +211,10 @@ def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
 
 
 def plot_run(result: SimulationResult) -> Figure:
-    """Overview of one run: Vo, δV, unit powers and, for a grid with energy capacities, the
-    states of charge."""
+    """Overview of one run.
+
+    Vo, δV, unit powers and, for a grid with energy capacities, the states of charge.
+    """
     socs = result.model.soc_units
     fig = Figure(figsize=(8, 9 if socs else 7), layout="constrained")
     axes = fig.subplots(4 if socs else 3, 1, sharex=True)

@@ -1,5 +1,7 @@
-"""Load profiles: P_CPL(t) and P_PPL(t) built from steps, pulses, pulse trains, ramps,
-piecewise tables (CSV) and sums of these (SPEC §3).
+"""Load profiles P_CPL(t) and P_PPL(t) (SPEC §3).
+
+They are built from steps, pulses, pulse trains, ramps, piecewise tables (CSV) and sums
+of these.
 
 Every signal is piecewise affine in time and right-continuous: at a breakpoint it takes the
 value that holds just after it. Every profile exposes its breakpoints, so the simulator can
@@ -66,6 +68,7 @@ class Constant(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` at every ``t``."""
         return np.full_like(np.asarray(t, dtype=float), self.value_W)
 
 
@@ -78,9 +81,11 @@ class Step(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` from ``time`` on, 0 before."""
         return self.value_W * _window(t, self.time, math.inf)
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The step time."""
         return (self.time,)
 
 
@@ -94,16 +99,20 @@ class Pulse(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` on [start, start + duration), 0 elsewhere."""
         return self.value_W * _window(t, self.start, self.start + self.duration)
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The pulse's start and end."""
         return (self.start, self.start + self.duration)
 
 
 @dataclass(frozen=True, kw_only=True)
 class PulseTrain(Signal):
-    """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s,
-    the first starting at ``start``."""
+    """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s.
+
+    The first starts at ``start``.
+    """
 
     kind: ClassVar[str] = "pulse_train"
     start: float
@@ -118,10 +127,12 @@ class PulseTrain(Signal):
                 for n in range(self.count)]
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """The sum of the pulses at ``t``."""
         t = np.asarray(t, dtype=float)
         return sum((p.value(t) for p in self._pulses()), np.zeros_like(t))
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The start and end of every pulse."""
         return tuple(b for p in self._pulses() for b in p.breakpoints())
 
 
@@ -135,21 +146,27 @@ class Ramp(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """0 before ``start``, linear up to ``value_W`` at ``end``, ``value_W`` after."""
         t = np.asarray(t, dtype=float)
         frac = np.clip((t - self.start) / (self.end - self.start), 0.0, 1.0)
         return self.value_W * frac
 
     def slope(self, t: ArrayLike) -> FloatArray:
+        """value_W / (end − start) on [start, end), 0 elsewhere."""
         return self.value_W / (self.end - self.start) * _window(t, self.start, self.end)
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The ramp's start and end."""
         return (self.start, self.end)
 
 
 @dataclass(frozen=True, kw_only=True)
 class Table(Signal):
-    """Tabulated signal: ``values`` at ``times``, held (``interpolation="hold"``) or linearly
-    interpolated (``"linear"``) in between; the first value before, the last value after."""
+    """Tabulated signal: ``values`` at ``times``.
+
+    Held (``interpolation="hold"``) or linearly interpolated (``"linear"``) in between; the
+    first value before, the last value after.
+    """
 
     kind: ClassVar[str] = "table"
     times: tuple[float, ...]
@@ -157,6 +174,7 @@ class Table(Signal):
     interpolation: str = "hold"
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """The tabulated value at ``t``, held or interpolated."""
         t = np.asarray(t, dtype=float)
         ts, vs = np.asarray(self.times), np.asarray(self.values)
         if self.interpolation == "linear":
@@ -165,6 +183,7 @@ class Table(Signal):
         return vs[idx]
 
     def slope(self, t: ArrayLike) -> FloatArray:
+        """The slope of the linear interpolation at ``t`` (0 when held, before and after)."""
         t = np.asarray(t, dtype=float)
         if self.interpolation != "linear" or len(self.times) < 2:
             return np.zeros_like(t)
@@ -174,6 +193,7 @@ class Table(Signal):
         return np.where(idx < 0, 0.0, slopes[np.clip(idx, 0, len(ts) - 1)])
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The table's times."""
         return tuple(self.times)
 
 
@@ -328,8 +348,11 @@ class LoadProfile:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "profile",
                   base_dir: Path | None = None) -> LoadProfile:
-        """Build from a TOML ``[profile]`` table: either ``cpl``/``ppl`` signal lists, or
-        ``csv = "path"`` (relative to ``base_dir``) with an optional ``interpolation``."""
+        """Build from a TOML ``[profile]`` table.
+
+        Either ``cpl``/``ppl`` signal lists, or ``csv = "path"`` (relative to ``base_dir``) with
+        an optional ``interpolation``.
+        """
         require_table(data, where)
         check_keys(data, ["cpl", "ppl", "csv", "interpolation"], where)
         if "csv" in data:

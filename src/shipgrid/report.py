@@ -199,8 +199,10 @@ _MIME = {".png": "image/png", ".svg": "image/svg+xml", ".jpg": "image/jpeg",
 
 
 def file_data_uri(path: str | Path) -> str | None:
-    """An image file as a ``data:`` URI; None for a format a browser cannot show in an
-    ``<img>`` (PDF)."""
+    """An image file as a ``data:`` URI.
+
+    None for a format a browser cannot show in an ``<img>`` (PDF).
+    """
     p = Path(path)
     mime = _MIME.get(p.suffix.lower())
     if mime is None:
@@ -390,8 +392,10 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
 
 def plot_powers_interactive(results: Mapping[str, SimulationResult],
                             events: Sequence[float] = ()) -> PlotlyFigure:
-    """Zoomable unit powers P_k = Vo·I_k (MW), one panel per run, with the demand
-    P_CPL + P_PPL; from the dense output when the run has one."""
+    """Zoomable unit powers P_k = Vo·I_k (MW), one panel per run.
+
+    With the demand P_CPL + P_PPL; from the dense output when the run has one.
+    """
     from plotly.subplots import make_subplots
 
     n = len(results)
@@ -417,8 +421,10 @@ def plot_powers_interactive(results: Mapping[str, SimulationResult],
 
 
 def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFigure | None:
-    """Per-step solve time (ms, log axis) and iterations of the runs that have a solver;
-    fallback steps marked with a cross. None if no run has solver statistics."""
+    """Per-step solve time (ms, log axis) and iterations of the runs that have a solver.
+
+    Fallback steps are marked with a cross. None if no run has solver statistics.
+    """
     from plotly.subplots import make_subplots
 
     runs = {k: r for k, r in results.items() if r.stats}
@@ -446,8 +452,10 @@ def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFi
 
 
 def plotly_div(fig: PlotlyFigure, div_id: str, caption: str = "") -> str:
-    """A plotly figure as a ``<figure>`` holding its div and the script that draws it; the
-    plotly library itself is embedded once per page by :func:`page`."""
+    """A plotly figure as a ``<figure>`` holding its div and the script that draws it.
+
+    The plotly library itself is embedded once per page by :func:`page`.
+    """
     import plotly.io as pio
 
     div = pio.to_html(fig, include_plotlyjs=False, full_html=False, div_id=div_id,
@@ -464,8 +472,10 @@ def _kv(rows: Sequence[tuple[str, Any]]) -> str:
 
 
 def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
-    """The scenario: settings, the units of the grid, the loads, the events, and the full
-    TOML (folded)."""
+    """The scenario section.
+
+    Settings, the units of the grid, the loads, the events, and the full TOML (folded).
+    """
     sim, nm = scenario.simulation, scenario.nmpc
     rows: list[tuple[str, Any]] = [
         ("name", scenario.name), ("description", scenario.description or "–"),
@@ -534,8 +544,11 @@ def _flat(value: Any, prefix: str) -> list[tuple[str, Any]]:
 
 def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
                  ) -> list[tuple[str, str, list[Any]]]:
-    """(quantity, unit, value per run) of every SPEC §4 metric; metrics not known here
-    (added later, or ``degradation``) follow, flattened, so none is left out."""
+    """(quantity, unit, value per run) of every SPEC §4 metric.
+
+    Metrics not known here (added later, or ``degradation``) follow, flattened, so none is
+    left out.
+    """
     runs = list(metrics_by_run.values())
     rows: list[tuple[str, str, list[Any]]] = []
     for key, what, unit in _METRIC_ROWS:
@@ -583,8 +596,11 @@ def events_html(metrics: Mapping[str, Any]) -> str:
 
 def solver_html(results: Mapping[str, SimulationResult],
                 metrics_by_run: Mapping[str, Mapping[str, Any]]) -> str:
-    """Solver statistics of each run: steps, how each step's input was obtained, wall time
-    per step (median, p95, max), iterations."""
+    """Solver statistics of each run.
+
+    Steps, how each step's input was obtained, wall time per step (median, p95, max),
+    iterations.
+    """
     header = ["", *results]
     names = list(results)
 
@@ -615,8 +631,11 @@ def solver_html(results: Mapping[str, SimulationResult],
 # ---- the page -------------------------------------------------------------------------------
 def page(title: str, subtitle: str, sections: Sequence[tuple[str, str, str]], *,
          plotly: bool) -> str:
-    """A complete HTML page: title, navigation, the ``(id, heading, html)`` sections, and,
-    if ``plotly``, the plotly.js library embedded once in the head."""
+    """A complete HTML page.
+
+    Title, navigation, the ``(id, heading, html)`` sections, and, if ``plotly``, the
+    plotly.js library embedded once in the head.
+    """
     js = ""
     if plotly:
         from plotly.offline import get_plotlyjs

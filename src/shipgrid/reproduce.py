@@ -1,5 +1,7 @@
-"""``shipgrid reproduce``: the paper's case studies, its figures and a metrics table that puts
-the paper's reported values beside ours."""
+"""``shipgrid reproduce``: the paper's case studies, its figures and a metrics table.
+
+The table puts the paper's reported values beside ours.
+"""
 
 from __future__ import annotations
 
@@ -174,10 +176,9 @@ def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
 
 def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios and write
-    everything.
+    """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios.
 
-    Writes ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of SPEC §5),
+    Write everything: ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of SPEC §5),
     ``out/figures/*.{fmt}``, ``out/metrics.md``, ``out/metrics.csv`` and
     ``out/tradeoff.json``; the three cases on the ``paper-limits`` scenario
     (``out/paper-limits/``, ``out/limits.md``/``.csv`` beside the unlimited case measured

@@ -178,8 +178,10 @@ def stress_scenario() -> Scenario:
 
 
 def with_limits(scenario: Scenario) -> Scenario:
-    """``scenario`` on the paper grid with ratings, ramp rates and state of charge
-    (:func:`~shipgrid.grid.paper_limits_grid`, issue 9), renamed ``paper-limits``.
+    """``scenario`` on the paper grid with ratings, ramp rates and state of charge.
+
+    The grid is :func:`~shipgrid.grid.paper_limits_grid` (issue 9); the scenario is renamed
+    ``paper-limits``.
 
     Its NMPCs use the converged SQP whatever the horizon: fatrop stalls short of its
     tolerance (dual infeasibility ≈ 1e-4) on the NLP with active ramp-rate rows, where the

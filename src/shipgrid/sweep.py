@@ -411,8 +411,10 @@ class Sweep:
         self._check_plots()
 
     def _check_duplicates(self) -> None:
-        """Two equal cells would share one key: reject a value given twice (grid) or a row
-        given twice (list)."""
+        """Reject a value given twice (grid) or a row given twice (list).
+
+        Two equal cells would share one key.
+        """
         if self.mode is SweepMode.GRID:
             for v in self.vary:
                 seen: set[str] = set()
@@ -471,8 +473,10 @@ class Sweep:
         return tuple(v.field for v in self.vary)
 
     def cells(self) -> list[Cell]:
-        """Every cell, in sweep order (grid: the first field varies slowest), then the
-        reference."""
+        """Every cell, in sweep order, then the reference.
+
+        In a grid the first field varies slowest.
+        """
         if self.mode is SweepMode.GRID:
             combos: Iterable[tuple[Any, ...]] = itertools.product(*(v.values for v in self.vary))
         else:
@@ -809,8 +813,11 @@ def _watch_parent(parent: int) -> None:
 
 
 def _init_worker() -> None:
-    """Pool-worker initializer: Ctrl-C is for the parent, which stops the sweep cleanly;
-    a worker whose parent died exits by itself."""
+    """Pool-worker initializer.
+
+    Ctrl-C is for the parent, which stops the sweep cleanly; a worker whose parent died exits
+    by itself.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True,
                      name="shipgrid-parent-watch").start()
@@ -839,8 +846,10 @@ class _LocalPool:
         return _futures_completed(futures)
 
     def stop(self, futures: list[Any]) -> None:
-        """Drop the pending cells and let the running ones finish (their results are kept);
-        a second Ctrl-C abandons them."""
+        """Drop the pending cells and let the running ones finish (their results are kept).
+
+        A second Ctrl-C abandons them.
+        """
         # Cancel here, synchronously: a future that the pool's manager thread cancels later
         # is never marked notified, and concurrent.futures.wait() would wait for it forever.
         for f in futures:
@@ -1020,8 +1029,10 @@ def _record(cell: Cell, outcome: CellOutcome) -> dict[str, Any]:
 
 
 def flatten_metrics(metrics: Mapping[str, Any] | None, prefix: str = "") -> dict[str, Any]:
-    """Scalar metrics with nested tables flattened (``solve_time_ms.median``); lists (the
-    per-event and per-window tables) are left out — they stay in the cell's JSON."""
+    """Scalar metrics with nested tables flattened (``solve_time_ms.median``).
+
+    Lists (the per-event and per-window tables) are left out — they stay in the cell's JSON.
+    """
     out: dict[str, Any] = {}
     for k, v in (metrics or {}).items():
         name = f"{prefix}{k}"
@@ -1033,8 +1044,11 @@ def flatten_metrics(metrics: Mapping[str, Any] | None, prefix: str = "") -> dict
 
 
 def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per recorded cell, in sweep order: the varied fields, then every metric, then
-    the saving against the reference (if any), status, error, role and key."""
+    """One row per recorded cell, in sweep order.
+
+    The varied fields, then every metric, then the saving against the reference (if any),
+    status, error, role and key.
+    """
     cells = [c for c in sweep.cells() if c.key in records]
     ref = next((records[c.key] for c in cells if c.role is CellRole.REFERENCE), None)
     ref_cost = None
@@ -1195,8 +1209,10 @@ def _to_compute(folder: SweepFolder, cells: Sequence[Cell], keep_runs: bool,
 
 
 def _save(folder: SweepFolder, cell: Cell, outcome: CellOutcome) -> dict[str, Any]:
-    """Write a finished cell (run folder first, then its JSON) and return its record as
-    read back from disk."""
+    """Write a finished cell (run folder first, then its JSON).
+
+    Return its record as read back from disk.
+    """
     if outcome.files:
         run_dir = folder.run_dir(cell.key)
         names = sorted(outcome.files, key=lambda n: n == "summary.json")
@@ -1209,8 +1225,10 @@ def _save(folder: SweepFolder, cell: Cell, outcome: CellOutcome) -> dict[str, An
 
 
 def _order(cells: Sequence[Cell]) -> list[Cell]:
-    """Submission order: by key, i.e. a fixed shuffle, so that slow and fast cells mix and
-    the progress bar's ETA is fair from the start."""
+    """Submission order: by key, i.e. a fixed shuffle.
+
+    So that slow and fast cells mix and the progress bar's ETA is fair from the start.
+    """
     return sorted(cells, key=lambda c: c.key)
 
 

@@ -80,8 +80,10 @@ def _ok_cells(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
 
 def heatmap_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary, metric: str,
                  where: Mapping[str, Any] | None = None) -> np.ndarray:
-    """The metric over the (y, x) grid of values, NaN where a cell is missing, failed, or
-    has no value (e.g. a voltage that never recovered).
+    """The metric over the (y, x) grid of values.
+
+    NaN where a cell is missing, failed, or has no value (e.g. a voltage that never
+    recovered).
 
     Parameters
     ----------
@@ -109,8 +111,10 @@ def heatmap_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary, metric: st
 
 
 def _decimals(z: np.ndarray) -> int | None:
-    """Decimals that resolve the spread of a panel's values to about three digits (None:
-    three significant digits, for a panel whose values are all equal)."""
+    """Decimals that resolve the spread of a panel's values to about three digits.
+
+    None: three significant digits, for a panel whose values are all equal.
+    """
     finite = z[np.isfinite(z)]
     spread = float(finite.max() - finite.min()) if finite.size else 0.0
     if spread <= 0:
@@ -192,8 +196,10 @@ def pareto_front(points: Sequence[tuple[float, float]], maximize_y: bool
 
 
 def _labelled_series(sweep: Sweep, spec: ParetoSpec, series: Sequence[Any]) -> Any:
-    """The series whose points get labels (one, so that labels do not pile up): the one at
-    the base scenario's value, else the first."""
+    """The series whose points get labels (one, so that labels do not pile up).
+
+    The one at the base scenario's value, else the first.
+    """
     if not spec.series:
         return None
     base_value = get_field(sweep.base.to_dict(), spec.series)
@@ -201,9 +207,11 @@ def _labelled_series(sweep: Sweep, spec: ParetoSpec, series: Sequence[Any]) -> A
 
 
 def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpec) -> Figure:
-    """``spec.y`` against ``spec.x`` for every cell, one line per ``spec.series`` value,
-    with the non-dominated front and the reference; the points of one series (the base
-    scenario's value) are labelled by ``spec.label``."""
+    """``spec.y`` against ``spec.x`` for every cell, one line per ``spec.series`` value.
+
+    With the non-dominated front and the reference; the points of one series (the base
+    scenario's value) are labelled by ``spec.label``.
+    """
     by_field = {v.field: v for v in sweep.vary}
     fig = Figure(figsize=(7, 4.6), layout="constrained")
     ax = fig.add_subplot()
@@ -256,8 +264,10 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
 
 
 def sweep_figures(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> dict[str, Figure]:
-    """Every figure the sweep's ``[plots]`` asks for, by file stem (``heatmap_<metric>``,
-    ``pareto``); none if no cell has finished."""
+    """Every figure the sweep's ``[plots]`` asks for, by file stem.
+
+    The stems are ``heatmap_<metric>`` and ``pareto``; none if no cell has finished.
+    """
     if not any(r.get("status") == CellStatus.OK.value for r in rows):
         return {}
     figs: dict[str, Figure] = {}

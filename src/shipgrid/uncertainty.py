@@ -77,8 +77,11 @@ class UncertaintySettings:
         return bool(self.noise_V or self.noise_A or self.model_error_pct)
 
     def noise(self, model: GridModel) -> MeasurementNoise | None:
-        """The measurement noise for ``model``'s state, or None without noise (noise_V on
-        Vo and the V_C, noise_A on the currents; a state of charge is measured exactly)."""
+        """The measurement noise for ``model``'s state, or None without noise.
+
+        noise_V on Vo and the V_C, noise_A on the currents; a state of charge is measured
+        exactly.
+        """
         if not (self.noise_V or self.noise_A):
             return None
         std = np.full(model.nx, self.noise_A)

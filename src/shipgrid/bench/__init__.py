@@ -1,2 +1,5 @@
-"""Benchmarks (``shipgrid bench``): solve times of every solver path beside do-mpc, scaling
-with the horizon and the grid size, and the wall time of ``shipgrid reproduce``."""
+"""Benchmarks (``shipgrid bench``).
+
+Solve times of every solver path beside do-mpc, scaling with the horizon and the grid size,
+and the wall time of ``shipgrid reproduce``.
+"""

@@ -98,8 +98,9 @@ DEFAULT_NLPSOL_OPTS: dict[str, Any] = {
 
 
 class DoMPCController:
-    """The same OCP as shipgrid's NMPC, built and solved by do-mpc (orthogonal collocation +
-    IPOPT).
+    """The same OCP as shipgrid's NMPC, built and solved by do-mpc.
+
+    do-mpc discretises it by orthogonal collocation and solves it with IPOPT.
 
     Parameters
     ----------

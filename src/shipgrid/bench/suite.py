@@ -140,8 +140,11 @@ def bench_grid_size(path: str, copies: Sequence[int], progress: Progress) -> lis
 
 
 def bench_reproduce(progress: Progress) -> dict[str, float]:
-    """Wall time of the whole ``shipgrid reproduce`` (runs, figures, tables) into a
-    temporary folder; run twice, the second time with every compiled library cached."""
+    """Wall time of the whole ``shipgrid reproduce`` (runs, figures, tables).
+
+    It writes into a temporary folder and runs twice, the second time with every compiled
+    library cached.
+    """
     from ..reproduce import reproduce
 
     out = {}
@@ -224,10 +227,12 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
-    """The performance goals of the project's issue, each with the measured value and
-    whether it is met (None when its part was not run). The converged goals are judged on
-    the fastest converged path of the run (every path but the real-time iteration), named
-    beside its number; the default path's CS-I time is shown as well when it is another."""
+    """The performance goals of the project's issue, each with the measured value.
+
+    Each says whether it is met (None when its part was not run). The converged goals are
+    judged on the fastest converged path of the run (every path but the real-time iteration),
+    named beside its number; the default path's CS-I time is shown as well when it is another.
+    """
     rows = res.get("solvers", [])
     default = res["default_solver"]
 

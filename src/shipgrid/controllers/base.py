@@ -90,8 +90,10 @@ class Action:
 
 
 def followed_model(model: GridModel, plant: GridModel, follow: bool) -> GridModel:
-    """The prediction model a model-based controller uses after the plant changed: the
-    plant's own when ``follow`` (and it differs), else the one it had."""
+    """The prediction model a model-based controller uses after the plant changed.
+
+    The plant's own when ``follow`` (and it differs), else the one it had.
+    """
     return plant if follow and plant != model else model
 
 

@@ -57,8 +57,11 @@ def compiler() -> str | None:
 
 
 def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
-    """Write the C source ``name`` in the working directory: an NLP solver's oracle
-    functions, or the given plain functions (each callable by its name)."""
+    """Write the C source ``name`` in the working directory.
+
+    The source holds an NLP solver's oracle functions, or the given plain functions (each
+    callable by its name).
+    """
     if len(functions) == 1 and functions[0].is_a("Nlpsol", True):
         functions[0].generate_dependencies(name)
         return
@@ -69,8 +72,9 @@ def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
 
 
 def compiled_library(*functions: ca.Function) -> Path:
-    """The shared library of one NLP solver's functions, or of plain ``functions``, compiled
-    if not yet cached.
+    """The shared library of one NLP solver's functions, or of plain ``functions``.
+
+    It is compiled if not yet cached.
 
     Raises
     ------

@@ -105,8 +105,11 @@ class RadauCollocation:
 
     @cached_property
     def weights(self) -> np.ndarray:
-        """Quadrature weights b_r of one element: the collocation equations
-        Σ_{j≥1} C[j, r] (X_j − X_0) = h f_r give X_d − X_0 = h Σ_r b_r f_r."""
+        """Quadrature weights b_r of one element.
+
+        The collocation equations Σ_{j≥1} C[j, r] (X_j − X_0) = h f_r give
+        X_d − X_0 = h Σ_r b_r f_r.
+        """
         m = self.coefficients[1:, 1:]
         return np.linalg.solve(m.T, np.eye(self.degree))[-1].copy()
 
@@ -169,8 +172,11 @@ class RadauCollocation:
                              s0, n_e)
 
     def step_function(self) -> ca.Function:
-        """The implicit one-interval map F(x, u, d) -> x⁺, by Newton's method on the
-        collocation equations (for checking the prediction against the plant)."""
+        """The implicit one-interval map F(x, u, d) -> x⁺.
+
+        It solves the collocation equations by Newton's method (for checking the prediction
+        against the plant).
+        """
         m = self.model
         x = ca.SX.sym("x", m.nx)
         u = ca.SX.sym("u", m.nu)

@@ -1,5 +1,6 @@
-"""Calling CasADi functions from the control loop without per-call conversions, and what one
-solve of the OCP returns.
+"""Calling CasADi functions from the control loop without per-call conversions.
+
+The module also holds what one solve of the OCP returns.
 
 A CasADi function called from Python with NumPy arguments converts every argument to a
 ``DM`` and every result back (≈ 15 µs per argument on the development machine: more than the
@@ -26,8 +27,11 @@ from .base import FloatArray
 
 @contextmanager
 def quiet_stdout() -> Iterator[None]:
-    """Silence C-level writes to stdout (qpOASES prints a copyright banner whenever a solver
-    instance is created, ignoring ``printLevel``)."""
+    """Silence C-level writes to stdout.
+
+    qpOASES prints a copyright banner whenever a solver instance is created, ignoring
+    ``printLevel``.
+    """
     try:
         fd = sys.stdout.fileno()
     except (AttributeError, OSError, ValueError):  # a captured or replaced stdout
@@ -79,9 +83,11 @@ class BufferedFunction:
             self.inputs[name][:] = np.asarray(value, float).reshape(-1)
 
     def __call__(self, **inputs: ArrayLike) -> bool:
-        """Write ``inputs`` (the others keep their last value), evaluate; True on success
-        (CasADi's return code 0; a QP solver that fails returns non-zero, and so does a
-        function that calls it)."""
+        """Write ``inputs`` (the others keep their last value), evaluate; True on success.
+
+        Success is CasADi's return code 0; a QP solver that fails returns non-zero, and so does a
+        function that calls it.
+        """
         for name, value in inputs.items():
             self.inputs[name][:] = value
         try:
@@ -96,8 +102,10 @@ class BufferedFunction:
         return self._buffer.ret() == 0
 
     def stats(self) -> dict[str, Any]:
-        """The function's statistics of the last evaluation (a solver's return status,
-        iterations...)."""
+        """The function's statistics of the last evaluation.
+
+        For a solver: its return status, iterations...
+        """
         return dict(self._buffer.stats())
 
 
@@ -131,8 +139,11 @@ class Solution:
 
 
 class OCPSolver(Protocol):
-    """What the NMPC needs of a solver: the OCP's solution from a guess and parameters (the
-    bounds are the OCP's, held by the solver)."""
+    """What the NMPC needs of a solver.
+
+    The OCP's solution from a guess and parameters (the bounds are the OCP's, held by the
+    solver).
+    """
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
         """Solve from the initial guess ``w0`` with parameters ``p``."""

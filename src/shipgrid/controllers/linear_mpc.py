@@ -1,5 +1,7 @@
-"""Linear MPC: the optimal control problem of the NMPC on a linearised, exactly discretised
-model, one convex QP per step through CasADi's ``conic`` interface.
+"""Linear MPC: the optimal control problem of the NMPC on a linearised model.
+
+The model is discretised exactly; one convex QP per step goes through CasADi's ``conic``
+interface.
 
 **Linear model.** At a linearisation point (x̄, ū, d̄) the plant of SPEC §1 is replaced by::
 
@@ -405,8 +407,10 @@ class LinearMPC:
 
     @property
     def name(self) -> str:
-        """``linear-mpc`` (current linearisation) or ``linear-mpc-nominal``; ``-local`` is
-        appended in local mode."""
+        """``linear-mpc`` (current linearisation) or ``linear-mpc-nominal``.
+
+        ``-local`` is appended in local mode.
+        """
         base = "linear-mpc" + ("-nominal" if self.linearization is Linearization.NOMINAL
                                else "")
         return base + ("-local" if self.mode is Mode.LOCAL else "")
@@ -431,15 +435,19 @@ class LinearMPC:
         return discrete_linear_model(self.model, x, u_units, d, self.t_s)
 
     def adapted(self, plant: GridModel) -> LinearMPC:
-        """The controller after the plant changed (a trip, a re-tuned droop): with
-        ``settings.follow_plant`` it linearises the plant's new model (a ``nominal`` model is
-        recomputed at the same operating point); otherwise it keeps its model."""
+        """The controller after the plant changed (a trip, a re-tuned droop).
+
+        With ``settings.follow_plant`` it linearises the plant's new model (a ``nominal`` model
+        is recomputed at the same operating point); otherwise it keeps its model.
+        """
         model = followed_model(self.model, plant, self.settings.follow_plant)
         return self if model is self.model else replace(self, model=model)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> LinearMPCMemory:
-        """Start with δV = 0 applied before t0; build the solver; for ``nominal``, linearise
-        at (x0, δV = 0, load carried at x0)."""
+        """Start with δV = 0 applied before t0 and build the solver.
+
+        For ``nominal``, linearise at (x0, δV = 0, load carried at x0).
+        """
         x0 = np.asarray(x0, float)
         _ = self.qp.solver
         u0 = np.zeros(self.qp.nu)

@@ -110,9 +110,11 @@ class NMPC:
         return self._built[1]
 
     def adapted(self, plant: GridModel) -> NMPC:
-        """The controller after the plant changed (a trip, a re-tuned droop): with
-        ``settings.follow_plant`` its prediction model becomes the plant's new model (the OCP
-        is rebuilt); otherwise it keeps its model — a deliberate plant–model mismatch."""
+        """The controller after the plant changed (a trip, a re-tuned droop).
+
+        With ``settings.follow_plant`` its prediction model becomes the plant's new model (the OCP
+        is rebuilt); otherwise it keeps its model — a deliberate plant–model mismatch.
+        """
         model = followed_model(self.model, plant, self.settings.follow_plant)
         return self if model is self.model else replace(self, model=model)
 
@@ -132,9 +134,11 @@ class NMPC:
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray,
              memory: NMPCMemory) -> Action:
-        """Solve the OCP at (t, x) from the shifted previous solution (the ``rti`` paths take
-        one SQP step) and return the first input of the plan. ``solve_time`` is the wall time
-        of the solver's whole computation."""
+        """Solve the OCP at (t, x) and return the first input of the plan.
+
+        The solve starts from the shifted previous solution (the ``rti`` paths take one SQP
+        step). ``solve_time`` is the wall time of the solver's whole computation.
+        """
         ocp = self.ocp
         p = ocp.parameters(x, memory.u_prev, forecast)
         if memory.w is None:

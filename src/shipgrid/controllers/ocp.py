@@ -51,7 +51,9 @@ from .collocation import RadauCollocation
 
 
 def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
-    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, SPEC §2)::
+    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, SPEC §2).
+
+    The rows are::
 
         ±(Vo − V_ref) − β V_ref − s^V ≤ 0,   I_k − I_hi,k − s^I ≤ 0,   I_lo,k − I_k − s^I ≤ 0
 
@@ -68,15 +70,18 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
 
 
 def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
-    """Slacks per stage: s^V, s^I, then s^R with ramp rows and s^E if a unit has a state of
-    charge."""
+    """Slacks per stage.
+
+    s^V, s^I, then s^R with ramp rows and s^E if a unit has a state of charge.
+    """
     return 2 + ramp_rows + bool(model.soc_units)
 
 
 def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
                previous: ca.SX, x_end: ca.SX, slack: ca.SX) -> list[ca.SX]:
-    """The soft rows g ≤ 0 of the units' physical limits in one stage (issue 9), each in
-    amperes so that one slack weight serves them all:
+    """The soft rows g ≤ 0 of the units' physical limits in one stage (issue 9).
+
+    Each is in amperes so that one slack weight serves them all:
 
     - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^I ≤ 0, and for storage also
       (−P_max,k − Vo I_k)/V_ref − s^I ≤ 0 (a generator's I ≥ 0 row is in :func:`soft_rows`);
@@ -135,8 +140,10 @@ class Mode(StrEnum):
 
 @dataclass(frozen=True)
 class StageLayout:
-    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s]: v holds the
-    previous input and the previous current of every ramp-limited generator."""
+    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s].
+
+    v holds the previous input and the previous current of every ramp-limited generator.
+    """
 
     nx: int
     nv: int
@@ -203,8 +210,9 @@ class OCP:
 
     @cached_property
     def ramped_columns(self) -> tuple[int, ...]:
-        """Indices into x of the currents whose ramp limits the OCP carries: those of the
-        ramp-limited generators in local mode, none in central mode.
+        """Indices into x of the currents whose ramp limits the OCP carries.
+
+        Those of the ramp-limited generators in local mode, none in central mode.
 
         A central δV moves every unit together, so it cannot hold a generator back while
         storage takes a load step; soft ramp rows would only make it sag the bus to slow
@@ -289,8 +297,11 @@ class OCP:
         return slice(o, o + self.layout.nx)
 
     def v_index(self, j: int) -> slice:
-        """Slice of w holding v_j = [u_{j−1}, I_{j−1} of the ramp-limited generators], the
-        previous input and currents, j = 0..N."""
+        """Slice of w holding v_j, j = 0..N.
+
+        v_j = [u_{j−1}, I_{j−1} of the ramp-limited generators], the previous input and
+        currents.
+        """
         o = self._offset(j) + self.layout.nx
         return slice(o, o + self.layout.nv)
 
@@ -314,8 +325,10 @@ class OCP:
     # ---- the NLP -----------------------------------------------------------------------
     @cached_property
     def _transcribed(self) -> tuple[dict[str, ca.SX], np.ndarray]:
-        """The NLP and the kind of every row of g: 0 gap-closing (x_{j+1} − F = 0),
-        1 other equality, 2 inequality (g ≤ 0)."""
+        """The NLP and the kind of every row of g.
+
+        The kinds: 0 gap-closing (x_{j+1} − F = 0), 1 other equality, 2 inequality (g ≤ 0).
+        """
         m, s, n = self.model, self.settings, self.horizon
         g_ = m.grid
         w = ca.SX.sym("w", self.n_w)
@@ -397,8 +410,11 @@ class OCP:
 
     def initial_guess(self, x_hat: FloatArray, u_prev: FloatArray,
                       loads: FloatArray) -> FloatArray:
-        """A cold start: the measured state everywhere, the previous input held, the load
-        currents at the measured voltage."""
+        """A cold start.
+
+        The measured state everywhere, the previous input held, the load currents at the
+        measured voltage.
+        """
         w = np.zeros(self.n_w)
         n_pts = self.collocation.n_points
         for j in range(self.horizon + 1):

@@ -159,8 +159,9 @@ def participation_factors(model: GridModel, rule: Participation | str) -> FloatA
 def tune_pi(model: GridModel, x_op: FloatArray, t_s: float, mode: Mode = Mode.CENTRAL,
             participation: Participation | str = Participation.ECONOMIC,
             poles: tuple[float, float] = (DOMINANT_POLE, SECOND_POLE)) -> PIGains:
-    """PI gains by the rule of the module docstring, identified at the operating point
-    ``x_op`` (δV = 0 there, the load it carries).
+    """PI gains by the rule of the module docstring.
+
+    They are identified at the operating point ``x_op`` (δV = 0 there, the load it carries).
 
     Parameters
     ----------

@@ -26,7 +26,9 @@ class PrimaryControl:
     preview: Preview = Preview.HOLD
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> Any:
+        """No memory: droop needs none."""
         return None
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray, memory: Any) -> Action:
+        """δV = 0 for every unit."""
         return Action(u=np.zeros(self.n_inputs), memory=None, stats=None)

@@ -93,16 +93,19 @@ def lifted_variables(ocp: OCP) -> IntArray:
 
 
 def free_variables(ocp: OCP) -> IntArray:
-    """Indices of w of the free variables (inputs u_j, slacks s_j, any other block): neither
-    stage nor lifted variables, in increasing order."""
+    """Indices of w of the free variables (inputs u_j, slacks s_j, any other block).
+
+    Neither stage nor lifted variables, in increasing order.
+    """
     return np.setdiff1d(np.arange(ocp.n_w),
                         np.concatenate([stage_variables(ocp), lifted_variables(ocp)]))
 
 
 def forward_substitution(a: ca.SX, b: ca.SX) -> ca.SX:
-    """The solution Y of A Y = B for a structurally nonsingular A, by block forward
-    substitution on A's block triangular form P A Q (CasADi's Dulmage–Mendelsohn
-    permutation, block lower triangular)::
+    """The solution Y of A Y = B for a structurally nonsingular A.
+
+    It is found by block forward substitution on A's block triangular form P A Q (CasADi's
+    Dulmage–Mendelsohn permutation, block lower triangular)::
 
         Y_k = A_kk⁻¹ (B_k − Σ_{l<k} A_kl Y_l),   Y = Q [Y_1; …; Y_nb]
 
@@ -298,8 +301,10 @@ class CondensedSQP:
         return ok
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
-        """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations): one for the
-        real-time iteration, else until ‖Δw‖∞ ≤ tol."""
+        """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations).
+
+        One for the real-time iteration, else until ‖Δw‖∞ ≤ tol.
+        """
         w = np.asarray(w0, float)
         for k in range(1, self.max_iter + 1):
             ok = self._iterate(w, p)

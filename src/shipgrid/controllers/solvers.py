@@ -112,7 +112,8 @@ def resolve(name: str, ocp: OCP) -> str:
     variables (no compilation: its compiled variant saves ≈ 0.1 ms per step for 5–35 s of
     compiling per configuration) and whenever the OCP carries ramp-rate rows (fatrop stalls
     short of its tolerance on those), else :data:`LINEAR_PATH`; any other name is itself.
-    Both return the converged optimum (``shipgrid bench`` checks them against IPOPT)."""
+    Both return the converged optimum (``shipgrid bench`` checks them against IPOPT).
+    """
     if name != AUTO:
         return name
     size = ocp.horizon * (ocp.nu + ocp.layout.ns)
@@ -175,10 +176,12 @@ def build_nlpsol(name: str, ocp: OCP, options: dict[str, Any] | None = None
 
 def build_solver(name: str, ocp: OCP, options: dict[str, Any] | None = None
                  ) -> tuple[OCPSolver, str]:
-    """The solver of path ``name`` for ``ocp`` and the path actually used (a codegen path
-    without a compiler reports the path without ``-codegen``); ``options`` override the
-    path's defaults (for ``rti`` and ``sqp``: qpOASES options). ``auto`` is first
-    resolved (:func:`resolve`)."""
+    """The solver of path ``name`` for ``ocp`` and the path actually used.
+
+    A codegen path without a compiler reports the path without ``-codegen``; ``options``
+    override the path's defaults (for ``rti`` and ``sqp``: qpOASES options). ``auto`` is
+    first resolved (:func:`resolve`).
+    """
     name = resolve(name, ocp)
     path = SOLVER_PATHS[name]
     if path.condensed:
