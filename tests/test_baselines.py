@@ -277,6 +277,7 @@ def test_pi_local_shares_economically_and_droop_participation_is_central() -> No
 
 
 # ---- compare -------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_compare_writes_folders_and_table(tmp_path) -> None:
     """``compare`` on a 1.5 s scenario: one run folder per controller, comparison.csv with one
     row per controller and every scalar metric (flattened), the Markdown table, figures."""

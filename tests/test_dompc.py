@@ -17,7 +17,8 @@ MODEL = sg.GridModel(GRID)
 PROFILE = sg.paper_profile()
 
 
-@pytest.mark.parametrize("mode", [sg.Mode.CENTRAL, sg.Mode.LOCAL])
+@pytest.mark.parametrize("mode", [sg.Mode.CENTRAL,
+                                  pytest.param(sg.Mode.LOCAL, marks=pytest.mark.slow)])
 def test_closed_loop_agrees_with_dompc(mode: sg.Mode) -> None:
     """Over the first 6 s of the paper profile (the 8 MW pulse at 4–6 s included) the
     applied inputs agree with do-mpc's to 0.05 V and our closed-loop cost is not higher than

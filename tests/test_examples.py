@@ -15,13 +15,17 @@ import pytest
 
 ROOT = Path(__file__).parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+FAST_EXAMPLE = "custom_grid"
+"""The example the fast lane (``-m "not slow"``) runs; the others are marked slow."""
 
 
 def test_there_are_examples():
     assert {p.stem for p in EXAMPLES} >= {"quickstart", "custom_grid", "fault"}
 
 
-@pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+@pytest.mark.parametrize("script", [
+    pytest.param(p, id=p.stem, marks=() if p.stem == FAST_EXAMPLE else pytest.mark.slow)
+    for p in EXAMPLES])
 def test_example_runs(script, tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg")
     out = tmp_path / "out"
@@ -32,6 +36,7 @@ def test_example_runs(script, tmp_path):
     assert out.is_dir() and any(out.rglob("*")), "the example wrote no file"
 
 
+@pytest.mark.slow
 def test_readme_quick_start_runs_as_written(tmp_path):
     """The README's "Python quick start" block, verbatim (a 20 s run of CS-I and of CS-II)."""
     readme = (ROOT / "README.md").read_text(encoding="utf-8")

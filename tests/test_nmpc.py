@@ -91,6 +91,7 @@ def test_solvers_and_transcriptions_agree(mode: Mode, solver: str, transcription
     assert f == pytest.approx(ref_f, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_optimum_matches_exact_multiple_shooting() -> None:
     """CS-I at a fixed state against an independent transcription: multiple shooting with the
     exact interval map (CVODES at rtol 1e-10), same cost and constraints, solved by IPOPT.
@@ -260,6 +261,7 @@ def test_forced_failure_takes_fallbacks() -> None:
     assert m["solver_failures"] == 20
 
 
+@pytest.mark.slow
 def test_paper_acceptance(paper_runs: dict[str, sg.Run]) -> None:
     """Issue acceptance on the paper profile: CS-I MAPE ≤ 0.02 % (paper 0.02 %) with
     |δV| ≤ 150 V, SGa/SGb and Ba/Bb 2.0 ± 0.1; CS-II saves ≥ 12 % against CS-I (paper 15 %)."""
@@ -276,6 +278,7 @@ def test_paper_acceptance(paper_runs: dict[str, sg.Run]) -> None:
         assert abs(r2[pair] - 1) < abs(r1[pair] - 1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["nmpc-central", "nmpc-local"])
 def test_closed_loop_matches_independent_integration(paper_runs: dict[str, sg.Run],
                                                      kind: str) -> None:
@@ -327,7 +330,8 @@ def test_codegen_without_compiler_falls_back(path: str, plain: str, tmp_path,
     assert not any(tmp_path.rglob("*.so"))
 
 
-@pytest.mark.parametrize("path", [p for p, _ in CODEGEN_PATHS])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p == "fatrop-codegen"
+                                  else p for p, _ in CODEGEN_PATHS])
 def test_codegen_library_is_cached_by_content(path: str, tmp_path, monkeypatch) -> None:
     """The compiled library (the NLP's functions, or the RTI's condensing) lands in the cache
     (outside the working tree) and a second controller for the same problem reuses it

@@ -139,6 +139,7 @@ def _outside_plotlyjs(text: str) -> str:
 KINDS = ["run", "reproduce", "sweep", "sweep_cli"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_page_names_nothing_outside_itself(pages, kind):
     text = pages[kind].read_text(encoding="utf-8")
@@ -152,6 +153,7 @@ def test_page_names_nothing_outside_itself(pages, kind):
     assert "<iframe" not in rest
 
 
+@pytest.mark.slow
 def test_page_sizes(pages):
     plotly_js = 5.5e6  # plotly.js, once per page
     assert pages["run"].stat().st_size < plotly_js + 1.5e6
@@ -159,6 +161,7 @@ def test_page_sizes(pages):
     assert pages["sweep"].stat().st_size < 0.5e6
 
 
+@pytest.mark.slow
 def test_run_page_content(pages, runs):
     text = pages["run"].read_text(encoding="utf-8")
     m = runs["nmpc-local"].metrics
@@ -171,6 +174,7 @@ def test_run_page_content(pages, runs):
     assert "Full scenario (TOML)" in text
 
 
+@pytest.mark.slow
 def test_reproduce_writes_report_and_format(pages):
     root = pages["reproduce"].parent
     figs = sorted(p.name for p in (root / "figures").iterdir())
@@ -183,6 +187,7 @@ def test_reproduce_writes_report_and_format(pages):
         assert f"<td>{row.quantity.replace('&', '&amp;')}</td>" in text
 
 
+@pytest.mark.slow
 def test_user_strings_are_escaped(runs, tmp_path, pages):
     run = runs["primary"]
     evil = "<script>alert('x')</script> & <b>bold</b>"
@@ -213,6 +218,7 @@ def test_report_of_a_run_cut_short(runs, tmp_path, steps):
     assert '<span class="status bad">interrupted</span>' in page.read_text(encoding="utf-8")
 
 
+@pytest.mark.slow
 def test_sweep_page(pages):
     text = pages["sweep"].read_text(encoding="utf-8")
     assert text.count("<tr>") == 1 + 7  # header + every row of results.csv
@@ -324,6 +330,7 @@ def open_page(browser, path: Path):
     return page, errors, requests
 
 
+@pytest.mark.slow
 def test_browser_check_sees_requests_and_errors(browser, tmp_path):
     """The harness itself: a page that fetches and fails is caught (nothing leaves the
     machine: the request is aborted)."""
@@ -338,6 +345,7 @@ def test_browser_check_sees_requests_and_errors(browser, tmp_path):
     assert any("boom" in e for e in errors) and any("undefinedFunction" in e for e in errors)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", KINDS)
 def test_page_in_browser(browser, pages, kind):
     page, errors, requests = open_page(browser, pages[kind])

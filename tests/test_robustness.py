@@ -77,6 +77,7 @@ def _set(d: dict, path: tuple, value: object) -> None:
         d[path[-1]] = value
 
 
+@pytest.mark.slow
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(path=st.sampled_from(FIELDS), value=VALUES, extra_key=st.booleans())
 def test_any_scenario_runs_or_raises_config_error(path, value, extra_key) -> None:
@@ -153,6 +154,7 @@ def trip_runs() -> dict[str, sg.Run]:
             for c in ("primary", "nmpc-central", "nmpc-local")}
 
 
+@pytest.mark.slow
 def test_sg_trip_completes_and_zeroes_the_unit(trip_runs) -> None:
     """SGa trips at 10 s: every controller completes; SGa's current is zero from then on
     (|I| < 1e-12 A: CVODES round-off on a branch whose derivative is held at zero)."""
@@ -165,6 +167,7 @@ def test_sg_trip_completes_and_zeroes_the_unit(trip_runs) -> None:
         assert r.info["events"][0]["unit"] == "SGa"
 
 
+@pytest.mark.slow
 def test_sg_trip_nmpc_restores_where_inputs_allow(trip_runs) -> None:
     """After the trip CS-I either holds Vo within 0.1 % of V_ref or has its δV at the 150 V
     bound (the remaining units cannot do more), once the trip transient (0.5 s) is over."""
@@ -278,6 +281,7 @@ def test_dynamic_collapse_ends_the_run_cleanly() -> None:
 
 
 # ---- noise and mismatch ---------------------------------------------------------------------
+@pytest.mark.slow
 def test_noise_is_seeded_and_degradation_reported() -> None:
     base = replace(sg.paper_scenario().with_controller("nmpc-central"),
                    simulation=sg.SimulationSettings(t_final=2.0))
@@ -339,6 +343,7 @@ def _check_valid(out: Path) -> dict:
     return summary
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig: int) -> None:
     out = tmp_path / "run"

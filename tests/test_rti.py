@@ -79,7 +79,8 @@ def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode) -> None:
 @pytest.mark.parametrize("mode,grid,transcription",
                          [(Mode.CENTRAL, GRID, "condensed"), (Mode.LOCAL, GRID, "condensed"),
                           (Mode.CENTRAL, UNRATED, "condensed"),
-                          (Mode.CENTRAL, GRID, "collocation")],
+                          pytest.param(Mode.CENTRAL, GRID, "collocation",
+                                       marks=pytest.mark.slow)],
                          ids=["cs1", "cs2", "unrated", "collocation"])
 def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
                                                 transcription: str) -> None:
@@ -148,6 +149,7 @@ def _tracks(paper_loops, mode: Mode, kind: str, du: float, rel: float) -> None:
         assert m_run[key] == pytest.approx(m_ref[key], rel=rel), key
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
 def test_rti_closed_loop_tracks_the_converged_one(paper_loops, mode: Mode) -> None:
     """One SQP step per sample from the shifted previous solution against IPOPT converged at
@@ -160,6 +162,7 @@ def test_rti_closed_loop_tracks_the_converged_one(paper_loops, mode: Mode) -> No
     assert all(s.iterations == 1 for s in paper_loops[mode, "rti"].stats)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
 def test_sqp_closed_loop_is_the_converged_one(paper_loops, mode: Mode) -> None:
     """The SQP iterated to ‖Δw‖∞ ≤ 1e-6 at every sample against IPOPT: every sample converges

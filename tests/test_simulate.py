@@ -63,6 +63,7 @@ def test_paper_run_shape_and_initial_state(paper_primary_run, spec):
     assert np.all(r.u == 0.0)  # primary control: δV = 0
 
 
+@pytest.mark.slow
 def test_paper_run_matches_independent_integration(paper_primary_run, paper_reference, spec):
     _, ref, _ = paper_reference
     assert_matches_reference(paper_primary_run.x, ref, spec.plant)
@@ -113,6 +114,7 @@ def pulse_runs(spec):
     return out
 
 
+@pytest.mark.slow
 def test_inner_pulse_matches_reference(pulse_runs, spec):
     for start in (1.013, 1.05):
         r, ref, _ = pulse_runs[start]
@@ -120,6 +122,7 @@ def test_inner_pulse_matches_reference(pulse_runs, spec):
         assert_matches_reference(r.x, ref, spec.plant)
 
 
+@pytest.mark.slow
 def test_inner_pulse_breakpoint_matters(pulse_runs, spec):
     (r1, ref1, _), (r2, ref2, _) = pulse_runs[1.013], pulse_runs[1.05]
     k = 21  # t = 1.05: 37 ms into the first pulse, the instant the shifted one starts
@@ -178,6 +181,7 @@ def test_dense_output_grid(dense_pulse_run):
     np.testing.assert_array_equal(d.loads.sum(1), [pulse_load(1.013)(t) for t in d.t])
 
 
+@pytest.mark.slow
 def test_dense_agrees_with_sampled_run(dense_pulse_run, pulse_runs):
     sampled = pulse_runs[1.013][0]
     d = dense_pulse_run.dense
@@ -190,6 +194,7 @@ def test_dense_agrees_with_sampled_run(dense_pulse_run, pulse_runs):
     np.testing.assert_allclose(dense_pulse_run.x, sampled.x, rtol=0, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_dense_agrees_with_reference_inside_intervals(dense_pulse_run, pulse_runs, spec):
     d = dense_pulse_run.dense
     probes = [0.5, 1.013, 1.02, 1.037, 1.064, 1.1, 1.113, 1.127, 1.5, 1.999]
@@ -245,6 +250,7 @@ def fine_reference(paper_reference, spec):
     return out
 
 
+@pytest.mark.slow
 def test_energy_balance_over_run_against_reference(paper_primary_run, fine_reference, spec):
     r = paper_primary_run
     d_energy = 0.5 * spec.C_eq * (r.Vo[-1] ** 2 - r.Vo[0] ** 2)
@@ -261,6 +267,7 @@ def test_energy_balance_over_run_against_reference(paper_primary_run, fine_refer
     assert d_energy < -100.0  # it is not a trivially zero comparison: the bus lost energy
 
 
+@pytest.mark.slow
 def test_operating_cost_against_reference(paper_primary_run, fine_reference, spec):
     cost = 0.0
     for t, x, _ in fine_reference:
@@ -272,6 +279,7 @@ def test_operating_cost_against_reference(paper_primary_run, fine_reference, spe
 
 
 # ---- (f) voltage MAPE ----------------------------------------------------------------------
+@pytest.mark.slow
 def test_primary_mape_on_paper_profile(paper_primary_run, paper_reference):
     vo = paper_primary_run.Vo
     # SPEC §4 / paper eq. 8: mean over k = 1..N of |Vo(k) − V_ref| / V_ref × 100.
@@ -463,6 +471,7 @@ def test_schedule_forecast_is_interval_means():
 
 
 # ---- other grid sizes ----------------------------------------------------------------------
+@pytest.mark.slow
 def test_mixed_grid_simulation_matches_reference(spec):
     table = {"SC1": ("supercapacitor", 0.05, 0.0004, 5.0, 0.0),
              "G1": ("generator", 0.05, 0.001, None, 0.0),

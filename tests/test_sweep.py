@@ -231,6 +231,7 @@ def test_cell_keys_are_stable_and_distinct() -> None:
 
 
 # ---- running -------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_local_run_writes_one_row_per_cell(local_run: tuple[Sweep, Path, Any]) -> None:
     sweep, out, report = local_run
     assert report.all_ok and report.computed == 8 and report.skipped == 0
@@ -250,6 +251,7 @@ def test_local_run_writes_one_row_per_cell(local_run: tuple[Sweep, Path, Any]) -
         assert (out / "figures" / f"heatmap_{metric}.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_physics_of_the_tiny_sweep(local_run: tuple[Sweep, Path, Any]) -> None:
     _, out, _ = local_run
     rows = read_rows(out / "results.csv")
@@ -266,6 +268,7 @@ def test_physics_of_the_tiny_sweep(local_run: tuple[Sweep, Path, Any]) -> None:
     assert mape("nmpc-central", 8e6, 0.25) < 0.5 * mape("primary", 8e6, 0.25)
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_same_results(local_run: tuple[Sweep, Path, Any],
                                              tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
@@ -278,6 +281,7 @@ def test_dask_cluster_gives_the_same_results(local_run: tuple[Sweep, Path, Any],
         deterministic(read_rows(out / "results.csv"))
 
 
+@pytest.mark.slow
 def test_resume_computes_only_the_missing_cells(local_run: tuple[Sweep, Path, Any],
                                                 tmp_path: Path) -> None:
     sweep, out, _ = local_run
@@ -300,6 +304,7 @@ def test_resume_computes_only_the_missing_cells(local_run: tuple[Sweep, Path, An
     assert run_sweep(sweep, folder, workers=1, figures=False).computed == 0
 
 
+@pytest.mark.slow
 def test_folder_of_another_sweep_is_refused(local_run: tuple[Sweep, Path, Any],
                                             tmp_path: Path) -> None:
     _, out, _ = local_run
@@ -332,6 +337,7 @@ def test_failing_cell_is_recorded_and_the_others_complete(tmp_path: Path) -> Non
     assert run_sweep(sweep, out, workers=1, retry_failed=True).computed == 1
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_keeps_finished_cells_and_resumes(tmp_path: Path) -> None:
     d = tiny_sweep_dict()
     d.pop("plots")
