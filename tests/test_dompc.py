@@ -12,13 +12,16 @@ from shipgrid.controllers.base import StepStatus
 pytest.importorskip("do_mpc")
 from shipgrid.bench.dompc import DoMPCController  # noqa: E402
 
+# each test is 6 s of closed loop under shipgrid's NMPC and under do-mpc (6-7 s of wall time
+# on a 2-core machine): there is no quick one to keep in the fast lane
+pytestmark = pytest.mark.slow
+
 GRID = sg.paper_grid()
 MODEL = sg.GridModel(GRID)
 PROFILE = sg.paper_profile()
 
 
-@pytest.mark.parametrize("mode", [sg.Mode.CENTRAL,
-                                  pytest.param(sg.Mode.LOCAL, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("mode", [sg.Mode.CENTRAL, sg.Mode.LOCAL])
 def test_closed_loop_agrees_with_dompc(mode: sg.Mode) -> None:
     """Over the first 6 s of the paper profile (the 8 MW pulse at 4–6 s included) the
     applied inputs agree with do-mpc's to 0.05 V and our closed-loop cost is not higher than
