@@ -12,6 +12,10 @@ from shipgrid.controllers.base import StepStatus
 pytest.importorskip("do_mpc")
 from shipgrid.bench.dompc import DoMPCController  # noqa: E402
 
+# each test is 6 s of closed loop under shipgrid's NMPC and under do-mpc (6-7 s of wall time
+# on a 2-core machine): there is no quick one to keep in the fast lane
+pytestmark = pytest.mark.slow
+
 GRID = sg.paper_grid()
 MODEL = sg.GridModel(GRID)
 PROFILE = sg.paper_profile()

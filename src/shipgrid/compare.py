@@ -96,8 +96,10 @@ def scenario_for(base: Scenario, name: str) -> Scenario:
 
 
 def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """The scalar metrics of one run, nested tables flattened as ``<key>.<subkey>``; lists
-    (per-event rows, sharing windows) left out."""
+    """The scalar metrics of one run, nested tables flattened as ``<key>.<subkey>``.
+
+    Lists (per-event rows, sharing windows) are left out.
+    """
     out: dict[str, Any] = {}
     for k, v in metrics.items():
         name = f"{prefix}{k}"
@@ -215,8 +217,11 @@ def _csv_cell(v: Any) -> str:
 
 
 def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
-    """One row per run: controller, completion, every scalar metric, rating columns and the
-    saving against the first run."""
+    """One row per run.
+
+    Each row holds the controller, completion, every scalar metric, rating columns and the
+    saving against the first run.
+    """
     ref_name = next(iter(runs))
     ref_cost = runs[ref_name].metrics["operating_cost"]
     rows = []
@@ -293,8 +298,9 @@ def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> 
             f"{comp.scenario.description}\n\n{comp.markdown()}")
     if comp.predictions:
         text += "\n" + comp.predictions_markdown()
+        predictions = comp.predictions
         atomic_write(path / "prediction_errors.csv",
-                     lambda fh: fh.write(_rows_csv(comp.predictions)))
+                     lambda fh: fh.write(_rows_csv(predictions)))
     atomic_write(path / "comparison.md", lambda fh: fh.write(text))
     results = {name: run.result for name, run in comp.runs.items()}
     for stem, fig in overlay_figures(results).items():
@@ -314,8 +320,10 @@ def _rows_csv(rows: Sequence[Mapping[str, Any]]) -> str:
 
 # ---- prediction models along a recorded closed loop -----------------------------------------
 def prediction_trajectory(runs: Mapping[str, Run]) -> str:
-    """The run the prediction models are evaluated along: ``nmpc-central`` if present, else
-    the first MPC, else the first run."""
+    """The run the prediction models are evaluated along.
+
+    ``nmpc-central`` if present, else the first MPC, else the first run.
+    """
     if "nmpc-central" in runs:
         return "nmpc-central"
     return next((n for n in runs if "mpc" in n), next(iter(runs)))
@@ -362,8 +370,9 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
     for k in range(max(n - n_p + 1, 0)):
         u_prev = r.u[k - 1] if k > 0 else np.zeros(model.nu)
         current = discrete_linear_model(model, r.x[k], u_prev, means[k], t_s)
-        steps = {names[0]: current, names[1]: nominal,
-                 names[2]: lambda x, u, d: np.asarray(radau(x, u, d)).ravel()}
+        steps: dict[str, Callable[[FloatArray, FloatArray, FloatArray], FloatArray]] = {
+            names[0]: current, names[1]: nominal,
+            names[2]: lambda x, u, d: np.asarray(radau(x, u, d)).ravel()}
         for name, f in steps.items():
             x = r.x[k]
             e = np.empty(n_p)

@@ -117,7 +117,7 @@ class Event:
         """Build from a TOML table, rejecting keys the kind does not take."""
         require_table(data, where)
         try:
-            kind = EventKind(data.get("kind"))
+            kind = EventKind(data.get("kind", ""))
         except ValueError:
             raise ConfigError(f"{where}.kind must be one of {[k.value for k in EventKind]}, "
                               f"got {data.get('kind')!r}") from None
@@ -131,8 +131,10 @@ class Event:
 
 
 def check_events(events: Sequence[Event], grid: Grid, t_final: float) -> None:
-    """Every event names a unit of ``grid``, fits its kind, and happens within the run; at
-    least one resistive unit stays connected."""
+    """Check that every event names a unit of ``grid``, fits its kind, and is within the run.
+
+    At least one resistive unit must stay connected.
+    """
     tripped: set[str] = set()
     for i, e in enumerate(events):
         where = f"events[{i}]"

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .envelope import BANDS
 from .grid import Grid, UnitKind
@@ -106,7 +107,7 @@ def event_windows(result: SimulationResult, events: Sequence[float]
 
 
 def _since(t: float | None, event: float) -> float | None:
-    """t − event, rounded to 1 ns to drop the round-off of k·t_s; None stays None."""
+    """The time t − event, rounded to 1 ns to drop the round-off of k·t_s; None stays None."""
     return None if t is None else round(t - event, 9)
 
 
@@ -124,14 +125,17 @@ def _per_event(result: SimulationResult, events: Sequence[float]) -> dict[str, A
             final = p[idx[-1], c]
             band = max(SETTLING_BAND * abs(final), SETTLING_FLOOR_W)
             settle.append(_stays_after(tw, np.abs(p[idx, c] - final) <= band))
-        sc_ret = (_stays_after(tw, np.all(np.abs(p[np.ix_(idx, sc_cols)]) < SC_RETURN_W, 1))
-                  if sc_cols else e)
+        settled = [s for s in settle if s is not None]
+        sc_ret: float | None = e
+        if sc_cols:
+            sc_p = np.abs(p[np.ix_(idx, np.asarray(sc_cols))])
+            sc_ret = _stays_after(tw, np.all(sc_p < SC_RETURN_W, 1))
         rows.append({
             "time": e,
             "window_end": end,
             "recovery_time": _since(rec, e),
-            "power_settling_time": (None if any(s is None for s in settle)
-                                    else _since(max(settle), e)),
+            "power_settling_time": (None if len(settled) < len(settle)
+                                    else _since(max(settled), e)),
             "sc_return_time": _since(sc_ret, e),
         })
     return {"events": rows}
@@ -193,7 +197,7 @@ def _connected(trips: dict[str, float], a: str, b: str, end: float) -> bool:
 
 
 def _ratio(a: float, b: float) -> float:
-    """a / b, NaN when b is zero (a unit carrying no power has no sharing ratio)."""
+    """The ratio a / b, NaN when b is zero (a unit carrying no power has no sharing ratio)."""
     return float(a / b) if b != 0 else float("nan")
 
 
@@ -244,8 +248,10 @@ with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1
 
 
 def energy_delivered(result: SimulationResult) -> FloatArray:
-    """Cumulative energy ∫_0^{t_k} Vo·I_k dt (J) each unit delivered, shape (N+1, n_units),
-    from the plant's quadrature (trapezoidal rule on the samples if none was recorded)."""
+    """Cumulative energy ∫_0^{t_k} Vo·I_k dt (J) each unit delivered, shape (N+1, n_units).
+
+    From the plant's quadrature (trapezoidal rule on the samples if none was recorded).
+    """
     if result.energy.shape == (result.n_steps, len(result.unit_names)):
         per_step = result.energy
     else:
@@ -255,9 +261,12 @@ def energy_delivered(result: SimulationResult) -> FloatArray:
 
 
 def soc_series(result: SimulationResult, limits: Grid | None = None) -> dict[str, FloatArray]:
-    """SOC_k(t_j) = SOC_0 − ∫_0^{t_j} Vo·I_k dt / E_max of every unit that has an energy
-    capacity in ``limits`` (default the run's grid): the lossless store of the model,
-    evaluated from the energy the unit delivered in the run."""
+    """State of charge of every unit that has an energy capacity in ``limits``.
+
+    SOC_k(t_j) = SOC_0 − ∫_0^{t_j} Vo·I_k dt / E_max for the units with an energy capacity in
+    ``limits`` (default the run's grid): the lossless store of the model, evaluated from the
+    energy the unit delivered in the run.
+    """
     grid = limits if limits is not None else result.grid
     energy = energy_delivered(result)
     out = {}

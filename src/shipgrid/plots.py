@@ -208,8 +208,10 @@ def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
 
 
 def plot_run(result: SimulationResult) -> Figure:
-    """Overview of one run: Vo, δV, unit powers and, for a grid with energy capacities, the
-    states of charge."""
+    """Overview of one run.
+
+    Vo, δV, unit powers and, for a grid with energy capacities, the states of charge.
+    """
     socs = result.model.soc_units
     fig = Figure(figsize=(8, 9 if socs else 7), layout="constrained")
     axes = fig.subplots(4 if socs else 3, 1, sharex=True)

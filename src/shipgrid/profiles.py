@@ -73,6 +73,7 @@ class Constant(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` at every ``t``."""
         return np.full_like(np.asarray(t, dtype=float), self.value_W)
 
 
@@ -95,9 +96,11 @@ class Step(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` from ``time`` on, 0 before."""
         return self.value_W * _window(t, self.time, math.inf)
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The step time."""
         return (self.time,)
 
 
@@ -124,9 +127,11 @@ class Pulse(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` on [start, start + duration), 0 elsewhere."""
         return self.value_W * _window(t, self.start, self.start + self.duration)
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The pulse's start and end."""
         return (self.start, self.start + self.duration)
 
 
@@ -167,10 +172,12 @@ class PulseTrain(Signal):
                 for n in range(self.count)]
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """The sum of the pulses at ``t``."""
         t = np.asarray(t, dtype=float)
         return sum((p.value(t) for p in self._pulses()), np.zeros_like(t))
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The start and end of every pulse."""
         return tuple(b for p in self._pulses() for b in p.breakpoints())
 
 
@@ -197,14 +204,17 @@ class Ramp(Signal):
     value_W: float
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """0 before ``start``, linear up to ``value_W`` at ``end``, ``value_W`` after."""
         t = np.asarray(t, dtype=float)
         frac = np.clip((t - self.start) / (self.end - self.start), 0.0, 1.0)
         return self.value_W * frac
 
     def slope(self, t: ArrayLike) -> FloatArray:
+        """value_W / (end − start) on [start, end), 0 elsewhere."""
         return self.value_W / (self.end - self.start) * _window(t, self.start, self.end)
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The ramp's start and end."""
         return (self.start, self.end)
 
 
@@ -232,6 +242,7 @@ class Table(Signal):
     interpolation: str = "hold"
 
     def value(self, t: ArrayLike) -> FloatArray:
+        """The tabulated value at ``t``, held or interpolated."""
         t = np.asarray(t, dtype=float)
         ts, vs = np.asarray(self.times), np.asarray(self.values)
         if self.interpolation == "linear":
@@ -240,6 +251,7 @@ class Table(Signal):
         return vs[idx]
 
     def slope(self, t: ArrayLike) -> FloatArray:
+        """The slope of the linear interpolation at ``t`` (0 when held, before and after)."""
         t = np.asarray(t, dtype=float)
         if self.interpolation != "linear" or len(self.times) < 2:
             return np.zeros_like(t)
@@ -249,6 +261,7 @@ class Table(Signal):
         return np.where(idx < 0, 0.0, slopes[np.clip(idx, 0, len(ts) - 1)])
 
     def breakpoints(self) -> tuple[float, ...]:
+        """The table's times."""
         return tuple(self.times)
 
 
@@ -418,8 +431,11 @@ class LoadProfile:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "profile",
                   base_dir: Path | None = None) -> LoadProfile:
-        """Build from a TOML ``[profile]`` table: either ``cpl``/``ppl`` signal lists, or
-        ``csv = "path"`` (relative to ``base_dir``) with an optional ``interpolation``."""
+        """Build from a TOML ``[profile]`` table.
+
+        Either ``cpl``/``ppl`` signal lists, or ``csv = "path"`` (relative to ``base_dir``) with
+        an optional ``interpolation``.
+        """
         require_table(data, where)
         check_keys(data, PROFILE_FIELDS, where)
         if "csv" in data:
@@ -434,13 +450,13 @@ class LoadProfile:
             return cls.from_csv(p, interpolation=data.get("interpolation", "hold"))
         if "interpolation" in data:
             raise ConfigError(f"{where}.interpolation applies only with csv")
-        chans = {}
+        chans: dict[str, tuple[Signal, ...]] = {}
         for ch in ("cpl", "ppl"):
             raw = data.get(ch, [])
             if not isinstance(raw, list):
                 raise ConfigError(f"{where}.{ch} must be a list of signal tables, got {raw!r}")
             chans[ch] = tuple(signal_from_dict(s, f"{where}.{ch}[{i}]") for i, s in enumerate(raw))
-        return cls(**chans)
+        return cls(cpl=chans["cpl"], ppl=chans["ppl"])
 
     @classmethod
     def from_csv(cls, path: str | Path, interpolation: str = "hold") -> LoadProfile:

@@ -1,5 +1,7 @@
-"""``shipgrid reproduce``: the paper's case studies, its figures and a metrics table that puts
-the paper's reported values beside ours."""
+"""``shipgrid reproduce``: the paper's case studies, its figures and a metrics table.
+
+The table puts the paper's reported values beside ours.
+"""
 
 from __future__ import annotations
 
@@ -179,7 +181,7 @@ def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
     workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
     if workers == 1 or len(jobs) == 1:
         return {name: run_scenario(sc, progress=None if progress is None else
-                                   (lambda k, n, name=name: progress(name, k, n)))
+                                   partial(progress, name))
                 for name, sc in jobs.items()}
     runs: dict[str, Run] = {}
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
@@ -195,8 +197,7 @@ def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
 
 def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios and write
-    everything.
+    """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios.
 
     Writes ``out/primary``, ``out/cs1``, ``out/cs2`` (run folders of docs/outputs.md),
     ``out/figures/*.{fmt}``, ``out/metrics.md``, ``out/metrics.csv`` and

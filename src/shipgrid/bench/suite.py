@@ -42,7 +42,8 @@ def machine() -> dict[str, Any]:
     """What the numbers were measured on."""
     import os
 
-    return {"python": platform.python_version(), "casadi": ca.__version__,
+    casadi_version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
+    return {"python": platform.python_version(), "casadi": casadi_version,
             "shipgrid": __version__, "machine": platform.machine(),
             "processor": platform.processor() or "unknown", "cpus": os.cpu_count(),
             "system": platform.platform()}
@@ -139,8 +140,11 @@ def bench_grid_size(path: str, copies: Sequence[int], progress: Progress) -> lis
 
 
 def bench_reproduce(progress: Progress) -> dict[str, float]:
-    """Wall time of the whole ``shipgrid reproduce`` (runs, figures, tables) into a
-    temporary folder; run twice, the second time with every compiled library cached."""
+    """Wall time of the whole ``shipgrid reproduce`` (runs, figures, tables).
+
+    It writes into a temporary folder and runs twice, the second time with every compiled
+    library cached.
+    """
     from ..reproduce import reproduce
 
     out = {}
@@ -164,7 +168,7 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[str] | None = None,
     if "solvers" in parts:
         res["solvers"] = bench_solvers(paths, with_dompc, progress)
     if "horizon" in parts:
-        res["horizon"] = bench_horizon(dict.fromkeys((LINEAR_PATH, default)),
+        res["horizon"] = bench_horizon(list(dict.fromkeys((LINEAR_PATH, default))),
                                        (10, 20) if quick else (10, 20, 40, 80), progress)
     if "grid" in parts:
         res["grid_size"] = bench_grid_size(NMPCSettings().solver, (1, 2) if quick else (1, 2, 4),
@@ -223,10 +227,12 @@ def markdown(res: dict[str, Any]) -> str:
 
 
 def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
-    """The performance goals of the project's issue, each with the measured value and
-    whether it is met (None when its part was not run). The converged goals are judged on
-    the fastest converged path of the run (every path but the real-time iteration), named
-    beside its number; the default path's CS-I time is shown as well when it is another."""
+    """The performance goals of the project's issue, each with the measured value.
+
+    Each says whether it is met (None when its part was not run). The converged goals are
+    judged on the fastest converged path of the run (every path but the real-time iteration),
+    named beside its number; the default path's CS-I time is shown as well when it is another.
+    """
     rows = res.get("solvers", [])
     default = res["default_solver"]
 

@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
+from typing import overload
 
 import casadi as ca
 import numpy as np
@@ -61,8 +62,8 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
     cur = x[model.current_slice]
     lo, hi = model.current_limits
     rows = [dv - v_band * v_ref - slack[0], -dv - v_band * v_ref - slack[0]]
-    rows += [cur[k] - float(hi[k]) - slack[1] for k in np.flatnonzero(np.isfinite(hi))]
-    rows += [float(lo[k]) - cur[k] - slack[1] for k in np.flatnonzero(np.isfinite(lo))]
+    rows += [cur[int(k)] - float(hi[k]) - slack[1] for k in np.flatnonzero(np.isfinite(hi))]
+    rows += [float(lo[k]) - cur[int(k)] - slack[1] for k in np.flatnonzero(np.isfinite(lo))]
     return rows
 
 
@@ -139,8 +140,10 @@ class Mode(StrEnum):
 
 @dataclass(frozen=True)
 class StageLayout:
-    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s]: v holds the
-    previous input and the previous current of every ramp-limited generator."""
+    """Sizes of one stage's blocks in the decision vector [x, v, u, a, s].
+
+    v holds the previous input and the previous current of every ramp-limited generator.
+    """
 
     nx: int
     nv: int
@@ -207,8 +210,9 @@ class OCP:
 
     @cached_property
     def ramped_columns(self) -> tuple[int, ...]:
-        """Indices into x of the currents whose ramp limits the OCP carries: those of the
-        ramp-limited generators in local mode, none in central mode.
+        """Indices into x of the currents whose ramp limits the OCP carries.
+
+        Those of the ramp-limited generators in local mode, none in central mode.
 
         A central δV moves every unit together, so it cannot hold a generator back while
         storage takes a load step; soft ramp rows would only make it sag the bus to slow
@@ -269,6 +273,12 @@ class OCP:
             return self.mode is Mode.LOCAL
         return self.settings.economic == "on"
 
+    @overload
+    def unit_inputs(self, u: ca.SX) -> ca.SX: ...
+
+    @overload
+    def unit_inputs(self, u: FloatArray) -> FloatArray: ...
+
     def unit_inputs(self, u: ca.SX | FloatArray) -> ca.SX | FloatArray:
         """δV per resistive unit from the decision input (broadcast in central mode)."""
         if self.mode is Mode.CENTRAL:
@@ -287,8 +297,11 @@ class OCP:
         return slice(o, o + self.layout.nx)
 
     def v_index(self, j: int) -> slice:
-        """Slice of w holding v_j = [u_{j−1}, I_{j−1} of the ramp-limited generators], the
-        previous input and currents, j = 0..N."""
+        """Slice of w holding v_j, j = 0..N.
+
+        v_j = [u_{j−1}, I_{j−1} of the ramp-limited generators], the previous input and
+        currents.
+        """
         o = self._offset(j) + self.layout.nx
         return slice(o, o + self.layout.nv)
 
@@ -312,8 +325,10 @@ class OCP:
     # ---- the NLP -----------------------------------------------------------------------
     @cached_property
     def _transcribed(self) -> tuple[dict[str, ca.SX], np.ndarray]:
-        """The NLP and the kind of every row of g: 0 gap-closing (x_{j+1} − F = 0),
-        1 other equality, 2 inequality (g ≤ 0)."""
+        """The NLP and the kind of every row of g.
+
+        The kinds: 0 gap-closing (x_{j+1} − F = 0), 1 other equality, 2 inequality (g ≤ 0).
+        """
         m, s, n = self.model, self.settings, self.horizon
         g_ = m.grid
         w = ca.SX.sym("w", self.n_w)
@@ -324,7 +339,7 @@ class OCP:
         # the weights are parameters, so one built (or compiled) NLP serves every weighting
         q_w, r_w, e_w = p[-3], p[-2], p[-1]
         psi = ca.DM(m.psi)
-        cost = 0
+        cost = ca.SX(0)
         g: list[ca.SX] = []
         kinds: list[np.ndarray] = []
 
@@ -411,8 +426,11 @@ class OCP:
 
     def initial_guess(self, x_hat: FloatArray, u_prev: FloatArray,
                       loads: FloatArray) -> FloatArray:
-        """A cold start: the measured state everywhere, the previous input held, the load
-        currents at the measured voltage."""
+        """A cold start.
+
+        The measured state everywhere, the previous input held, the load currents at the
+        measured voltage.
+        """
         w = np.zeros(self.n_w)
         n_pts = self.collocation.n_points
         for j in range(self.horizon + 1):
