@@ -95,7 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         # one also after SIGINT/SIGTERM: the simulator stops cleanly with what it computed
         run = run_scenario(scenario, progress=lambda k, n: update(scenario.controller.value,
                                                                    k, n),
-                           checkpoint=lambda partial: partial.write(out))
+                           checkpoint=lambda partial: None if partial.write(out) else None)
     finally:
         close()
     run.write(out)

@@ -183,7 +183,7 @@ class Comparison:
                            for q in ("median", "p95", "max")),
                 str(row.get("solver_failures")),
             ]
-            lines.append("| " + " | ".join(cells) + " |")
+            lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         return "\n".join(lines) + "\n"
 
 

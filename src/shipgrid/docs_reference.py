@@ -97,7 +97,8 @@ class Entry:
 
 def parse_entries(doc: str | None) -> dict[str, Entry]:
     """The entries of the ``Parameters``, ``Other Parameters`` and ``Attributes`` sections of
-    a numpydoc docstring, by name."""
+    a numpydoc docstring, by name.
+    """
     lines = inspect.cleandoc(doc or "").splitlines()
     out: dict[str, Entry] = {}
     section = None
@@ -145,7 +146,7 @@ def _entry(names: tuple[str, ...], type_: str, body: list[str]) -> Entry:
 
 
 def markdown(text: str) -> str:
-    """reStructuredText roles and literals of a docstring as Markdown, safe in a table."""
+    """ReStructuredText roles and literals of a docstring as Markdown, safe in a table."""
     text = re.sub(r":\w+:`~[\w.]*?\.?(\w+)`", r"`\1`", text)
     text = re.sub(r":\w+:`([\w.]+)`", r"`\1`", text)
     text = text.replace("``", "`")
@@ -155,7 +156,8 @@ def markdown(text: str) -> str:
 
 def enum_member_docs(cls: type[Enum]) -> dict[str, str]:
     """The docstrings written under the members of an enum (``X = "x"`` then a string), by
-    value, read from the source; members without one are left out."""
+    value, read from the source; members without one are left out.
+    """
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     out = {}
@@ -179,7 +181,8 @@ def constant(name: str) -> Any:
 @dataclass(frozen=True)
 class Interval:
     """A numeric bound read from a ``Bounds:`` tag: lo < x < hi, ≤ where closed; an end
-    that is a string names another field of the same table."""
+    that is a string names another field of the same table.
+    """
 
     lo: float | str
     hi: float | str
@@ -213,7 +216,8 @@ def _end(token: str) -> float | str:
 
 def parse_bounds(text: str) -> Interval | Choice | None:
     """The machine-readable part of a ``Bounds:`` tag (before the first ``;``), or None
-    where it is prose."""
+    where it is prose.
+    """
     head = text.split(";")[0].strip()
     if head == "true or false":
         return Choice((True, False))
@@ -343,7 +347,7 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
     entries = parse_entries(cls.__doc__)
     hints = typing.get_type_hints(cls)
     by_key = {v: k for k, v in (toml_names or {}).items()}
-    dc_fields = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    dc_fields = {f.name: f for f in fields(cls)}
     out = []
     for key in keys:
         attr = by_key.get(key, key)
@@ -363,7 +367,7 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
         elif f.default is not MISSING:
             default = toml_value(f.default)
         else:
-            value = f.default_factory()  # type: ignore[misc]
+            value = f.default_factory()  # type: ignore[operator]
             default = "see its section" if is_dataclass(value) else toml_value(value)
         if literal and default not in ("required", "—", "none", "see its section"):
             default = f"`{default}`"

@@ -43,9 +43,10 @@ _BISECTIONS = 52
 """Bisection steps for a band crossing: the crossing time to 2⁻⁵² of a grid interval."""
 
 
-def envelope_step(eigenvalues: NDArray[np.complex128], t_s: float) -> float:
+def envelope_step(eigenvalues: NDArray[np.inexact], t_s: float) -> float:
     """Grid step h of the envelope: 2π / (:data:`POINTS_PER_PERIOD` · max|λ|), at most
-    :data:`MAX_STEP` and ``t_s``."""
+    :data:`MAX_STEP` and ``t_s``.
+    """
     lam = float(np.max(np.abs(eigenvalues))) if len(eigenvalues) else 0.0
     h = 2.0 * math.pi / (POINTS_PER_PERIOD * lam) if lam > 0 else MAX_STEP
     return min(h, MAX_STEP, t_s)
@@ -207,7 +208,8 @@ def _poly_integral(c: FloatArray, s: FloatArray) -> FloatArray:
 
 def _critical_points(c: FloatArray) -> FloatArray:
     """The roots of p′ inside (0, 1) of every interval, NaN where there is none, shape
-    ``(n, 2)``."""
+    ``(n, 2)``.
+    """
     a, b, cc = 3 * c[:, 3], 2 * c[:, 2], c[:, 1]
     out = np.full((len(c), 2), np.nan)
     scale = np.abs(a) + np.abs(b) + np.abs(cc)

@@ -1,6 +1,7 @@
 """The extra case of ``shipgrid reproduce`` (docs/model.md §6.3): the paper's controllers on a grid
 with ratings, ramp rates and states of charge (the ``paper-limits`` scenario), beside the
-unlimited paper case measured against the same limits."""
+unlimited paper case measured against the same limits.
+"""
 
 from __future__ import annotations
 

@@ -43,7 +43,8 @@ def voltage_mape(result: SimulationResult) -> float:
 def sampled_voltage(result: SimulationResult) -> dict[str, float]:
     """``Vo_min_sampled``, ``Vo_max_sampled`` (V) and ``time_outside_1pct_s_sampled``,
     ``time_outside_4pct_s_sampled`` (s): the voltage figures at the samples k = 1..N (as the
-    MAPE), a sample outside a band counting for t_s."""
+    MAPE), a sample outside a band counting for t_s.
+    """
     v = result.Vo[1:] if result.n_steps else result.Vo[:1]
     dev = np.abs(v - result.grid.V_ref) / result.grid.V_ref
     out = {"Vo_min_sampled": float(v.min()), "Vo_max_sampled": float(v.max())}
@@ -83,7 +84,7 @@ def continuous_voltage(result: SimulationResult) -> dict[str, Any]:
     return out
 
 
-def _stays_after(t: FloatArray, ok: FloatArray) -> float | None:
+def _stays_after(t: FloatArray, ok: NDArray[np.bool_]) -> float | None:
     """First time from which ``ok`` holds through the end of ``t``; None if it never does."""
     if not ok[-1]:
         return None
@@ -192,7 +193,8 @@ def trip_times(result: SimulationResult) -> dict[str, float]:
 
 def _connected(trips: dict[str, float], a: str, b: str, end: float) -> bool:
     """Whether units ``a`` and ``b`` are both connected throughout a window ending at
-    ``end``."""
+    ``end``.
+    """
     return all(trips.get(u, math.inf) >= end - 1e-9 for u in (a, b))
 
 
@@ -205,7 +207,8 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
     """Per-step solve time (median, p95, max, in ms), iterations, failures and fallbacks, and
     the ``overruns``: the steps whose solve took longer than t_s (their count, the worst in
     ms and when it happened; the first step after a fault includes the controller's
-    rebuild)."""
+    rebuild).
+    """
     if not result.stats:
         return {"solve_time_ms": {"median": 0.0, "p95": 0.0, "max": 0.0},
                 "iterations": {"mean": 0.0, "max": 0}, "solver_failures": 0,

@@ -61,7 +61,8 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 def write_timeseries(path: Path, result: SimulationResult) -> None:
     """``timeseries.csv``: one row per sample, columns of docs/outputs.md §3 (dV empty on the last
-    row)."""
+    row).
+    """
     df = result.to_pandas()
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
 
@@ -81,7 +82,8 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
 def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
     """Write ``timeseries.csv``, ``dense.csv`` (with dense output: the same columns at its
     step), ``solver.csv`` (controllers with a solver) and then ``summary.json`` into
-    ``out``."""
+    ``out``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
     if result.dense is not None:

@@ -551,7 +551,8 @@ def _flat(value: Any, prefix: str) -> list[tuple[str, Any]]:
 def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
                  ) -> list[tuple[str, str, list[Any]]]:
     """(quantity, unit, value per run) of every metric of docs/model.md §10; metrics not known here
-    (added later, or ``degradation``) follow, flattened, so none is left out."""
+    (added later, or ``degradation``) follow, flattened, so none is left out.
+    """
     runs = list(metrics_by_run.values())
     rows: list[tuple[str, str, list[Any]]] = []
     for key, what, unit in _METRIC_ROWS:

@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -127,7 +128,8 @@ INCOMPLETE_MARKER = "INCOMPLETE"
 
 def write_table(out: Path, rows: Sequence[Row], runs: dict[str, Run] | None = None) -> None:
     """``metrics.md`` and ``metrics.csv``: each row with its agreement rule in words; below
-    the table of ``metrics.md``, the status of each run and its reasons."""
+    the table of ``metrics.md``, the status of each run and its reasons.
+    """
     def verdict(r: Row) -> str:
         return "–" if r.agrees is None else ("agrees" if r.agrees else "differs")
 

@@ -198,7 +198,8 @@ class SimulationResult:
 
     def dense_frame(self) -> pd.DataFrame:
         """The dense output as a DataFrame with the columns of :meth:`to_pandas` (δV in a
-        row is the input that holds from that time on); empty without dense output."""
+        row is the input that holds from that time on); empty without dense output.
+        """
         import pandas as pd
 
         d = self.dense

@@ -28,7 +28,8 @@ from .uncertainty import UncertaintySettings
 @dataclass(frozen=True)
 class Run:
     """A finished run: the scenario, its result, its metrics and the warnings about its
-    set-up (:func:`sampling_warnings`)."""
+    set-up (:func:`sampling_warnings`).
+    """
 
     scenario: Scenario
     result: SimulationResult

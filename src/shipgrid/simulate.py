@@ -127,7 +127,8 @@ class PlantIntegrator:
 
     def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
         """dVo/dt of the plant at states ``x`` (nx × m), inputs ``u`` (nu × m) and loads
-        ``d`` (2 × m), one column a point."""
+        ``d`` (2 × m), one column a point.
+        """
         return np.asarray(self._vo_rate(x, u, d)).reshape(-1)
 
 
@@ -416,7 +417,8 @@ def _segment_grid(dense_times: FloatArray | None, a: float, b: float, step: floa
                   ) -> tuple[tuple[float, ...], list[float]]:
     """Normalised output grid for [a, b]: the continuous-envelope grid (points at most
     ``step`` apart, see :mod:`shipgrid.envelope`) and the dense points strictly inside,
-    sorted, ending at 1.0; and the dense points inside (s)."""
+    sorted, ending at 1.0; and the dense points inside (s).
+    """
     h = b - a
     n_env = max(1, math.ceil(h / step - 1e-9))
     env = _ENVELOPE_GRIDS.get(n_env)

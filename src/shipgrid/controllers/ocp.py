@@ -73,7 +73,8 @@ def _power_rated(model: GridModel) -> bool:
 
 def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
     """Slacks per stage: s^V, s^I, then s^P if a unit has a power rating, s^R with ramp rows
-    and s^E if a unit has a state of charge."""
+    and s^E if a unit has a state of charge.
+    """
     return 2 + _power_rated(model) + ramp_rows + bool(model.soc_units)
 
 
@@ -98,8 +99,8 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
     v_ref = grid.V_ref
     rows: list[ca.SX] = []
     powered = _power_rated(model)
-    s_p = slack[2] if powered else None
-    s_r = slack[2 + powered] if ramped else None
+    s_p = slack[2] if powered else slack[0]  # (only read when there is a power row)
+    s_r = slack[2 + powered] if ramped else slack[0]  # (only read when there are ramp rows)
     for k, unit in enumerate(grid.ordered_units):
         col = 1 + k
         if np.isfinite(unit.P_max):
@@ -111,7 +112,7 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
             step = x[col] - previous[ramped.index(col)]
             allowed = unit.ramp_max * t_s / v_ref
             rows += [step - allowed - s_r, -step - allowed - s_r]
-    s_e = slack[2 + powered + bool(ramped)] if model.soc_units else None
+    s_e = slack[2 + powered + bool(ramped)] if model.soc_units else slack[0]  # (SOC rows only)
     for i, unit in enumerate(model.soc_units):
         soc = x_end[model.soc_slice][i]
         scale = unit.E_max / (v_ref * t_s)
