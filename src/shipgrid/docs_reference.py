@@ -96,8 +96,9 @@ class Entry:
 
 
 def parse_entries(doc: str | None) -> dict[str, Entry]:
-    """The entries of the ``Parameters``, ``Other Parameters`` and ``Attributes`` sections of
-    a numpydoc docstring, by name.
+    """The entries of a numpydoc docstring's sections, by name.
+
+    The sections read are ``Parameters``, ``Other Parameters`` and ``Attributes``.
     """
     lines = inspect.cleandoc(doc or "").splitlines()
     out: dict[str, Entry] = {}
@@ -155,8 +156,10 @@ def markdown(text: str) -> str:
 
 
 def enum_member_docs(cls: type[Enum]) -> dict[str, str]:
-    """The docstrings written under the members of an enum (``X = "x"`` then a string), by
-    value, read from the source; members without one are left out.
+    """The docstrings written under the members of an enum, by value.
+
+    They are read from the source (``X = "x"`` then a string); members without one are left
+    out.
     """
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
@@ -180,8 +183,9 @@ def constant(name: str) -> Any:
 
 @dataclass(frozen=True)
 class Interval:
-    """A numeric bound read from a ``Bounds:`` tag: lo < x < hi, ≤ where closed; an end
-    that is a string names another field of the same table.
+    """A numeric bound read from a ``Bounds:`` tag: lo < x < hi, ≤ where closed.
+
+    An end that is a string names another field of the same table.
     """
 
     lo: float | str
@@ -215,8 +219,9 @@ def _end(token: str) -> float | str:
 
 
 def parse_bounds(text: str) -> Interval | Choice | None:
-    """The machine-readable part of a ``Bounds:`` tag (before the first ``;``), or None
-    where it is prose.
+    """The machine-readable part of a ``Bounds:`` tag (before the first ``;``).
+
+    None where it is prose.
     """
     head = text.split(";")[0].strip()
     if head == "true or false":

@@ -1,5 +1,7 @@
-"""Continuous-time voltage figures: extremes, band times and the mean deviation of Vo(t)
-between the samples, from the plant integration that already runs.
+"""Continuous-time voltage figures: extremes, band times and mean deviation of Vo(t).
+
+The figures hold between the samples and come from the plant integration that already
+runs.
 
 The plant integrator returns the state on a fine grid inside every integration segment
 (:func:`envelope_step`: a fraction of the period of the fastest mode of the plant), and
@@ -44,8 +46,9 @@ _BISECTIONS = 52
 
 
 def envelope_step(eigenvalues: NDArray[np.inexact], t_s: float) -> float:
-    """Grid step h of the envelope: 2π / (:data:`POINTS_PER_PERIOD` · max|λ|), at most
-    :data:`MAX_STEP` and ``t_s``.
+    """Grid step h of the envelope: 2π / (:data:`POINTS_PER_PERIOD` · max|λ|).
+
+    At most :data:`MAX_STEP` and ``t_s``.
     """
     lam = float(np.max(np.abs(eigenvalues))) if len(eigenvalues) else 0.0
     h = 2.0 * math.pi / (POINTS_PER_PERIOD * lam) if lam > 0 else MAX_STEP
@@ -117,8 +120,9 @@ RateFunction = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
 
 
 class EnvelopeRecorder:
-    """Collects the envelope grid of every integration segment and reduces it, a batch of
-    sampling intervals at a time, to an :class:`IntervalEnvelope`.
+    """Collects the envelope grid of every integration segment and reduces it.
+
+    It reduces a batch of sampling intervals at a time to an :class:`IntervalEnvelope`.
 
     dVo/dt at the grid points is evaluated at each reduction, in one call per plant model
     for the whole batch.
@@ -207,8 +211,9 @@ def _poly_integral(c: FloatArray, s: FloatArray) -> FloatArray:
 
 
 def _critical_points(c: FloatArray) -> FloatArray:
-    """The roots of p′ inside (0, 1) of every interval, NaN where there is none, shape
-    ``(n, 2)``.
+    """The roots of p′ inside (0, 1) of every interval, shape ``(n, 2)``.
+
+    NaN where there is none.
     """
     a, b, cc = 3 * c[:, 3], 2 * c[:, 2], c[:, 1]
     out = np.full((len(c), 2), np.nan)

@@ -1,6 +1,8 @@
-"""The extra case of ``shipgrid reproduce`` (docs/model.md §6.3): the paper's controllers on a grid
-with ratings, ramp rates and states of charge (the ``paper-limits`` scenario), beside the
-unlimited paper case measured against the same limits.
+"""The extra case of ``shipgrid reproduce`` (docs/model.md §6.3).
+
+The paper's controllers on a grid with ratings, ramp rates and states of charge (the
+``paper-limits`` scenario), beside the unlimited paper case measured against the same
+limits.
 """
 
 from __future__ import annotations

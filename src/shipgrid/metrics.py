@@ -41,9 +41,10 @@ def voltage_mape(result: SimulationResult) -> float:
 
 
 def sampled_voltage(result: SimulationResult) -> dict[str, float]:
-    """``Vo_min_sampled``, ``Vo_max_sampled`` (V) and ``time_outside_1pct_s_sampled``,
-    ``time_outside_4pct_s_sampled`` (s): the voltage figures at the samples k = 1..N (as the
-    MAPE), a sample outside a band counting for t_s.
+    """The voltage figures at the samples k = 1..N (as the MAPE).
+
+    ``Vo_min_sampled``, ``Vo_max_sampled`` (V) and ``time_outside_1pct_s_sampled``,
+    ``time_outside_4pct_s_sampled`` (s), a sample outside a band counting for t_s.
     """
     v = result.Vo[1:] if result.n_steps else result.Vo[:1]
     dev = np.abs(v - result.grid.V_ref) / result.grid.V_ref
@@ -192,9 +193,7 @@ def trip_times(result: SimulationResult) -> dict[str, float]:
 
 
 def _connected(trips: dict[str, float], a: str, b: str, end: float) -> bool:
-    """Whether units ``a`` and ``b`` are both connected throughout a window ending at
-    ``end``.
-    """
+    """Whether units ``a`` and ``b`` are both connected throughout a window ending at ``end``."""
     return all(trips.get(u, math.inf) >= end - 1e-9 for u in (a, b))
 
 
@@ -204,9 +203,10 @@ def _ratio(a: float, b: float) -> float:
 
 
 def solver_metrics(result: SimulationResult) -> dict[str, Any]:
-    """Per-step solve time (median, p95, max, in ms), iterations, failures and fallbacks, and
-    the ``overruns``: the steps whose solve took longer than t_s (their count, the worst in
-    ms and when it happened; the first step after a fault includes the controller's
+    """Per-step solve time (median, p95, max, in ms), iterations, failures and fallbacks.
+
+    And the ``overruns``: the steps whose solve took longer than t_s (their count, the worst
+    in ms and when it happened; the first step after a fault includes the controller's
     rebuild).
     """
     if not result.stats:

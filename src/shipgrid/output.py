@@ -60,8 +60,9 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def write_timeseries(path: Path, result: SimulationResult) -> None:
-    """``timeseries.csv``: one row per sample, columns of docs/outputs.md §3 (dV empty on the last
-    row).
+    """Write ``timeseries.csv``: one row per sample, columns of docs/outputs.md §3.
+
+    dV is empty on the last row.
     """
     df = result.to_pandas()
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
@@ -80,9 +81,10 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
 
 
 def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
-    """Write ``timeseries.csv``, ``dense.csv`` (with dense output: the same columns at its
-    step), ``solver.csv`` (controllers with a solver) and then ``summary.json`` into
-    ``out``.
+    """Write a run folder into ``out``.
+
+    ``timeseries.csv``, ``dense.csv`` (with dense output: the same columns at its step),
+    ``solver.csv`` (controllers with a solver) and then ``summary.json``.
     """
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)

@@ -171,10 +171,11 @@ def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
 
 
 def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
-    """Runs against the units' limits (docs/model.md §5): bus voltage (a), generator powers with
-    ramp-limited counterparts (b), and the state of charge of every storage unit (c), with
-    its bounds. A run of an unlimited grid is measured against ``limits``: its SOC is what
-    its controller would have done to the stores.
+    """Runs against the units' limits (docs/model.md §5).
+
+    Bus voltage (a), generator powers with ramp-limited counterparts (b), and the state of
+    charge of every storage unit (c), with its bounds. A run of an unlimited grid is measured
+    against ``limits``: its SOC is what its controller would have done to the stores.
     """
     from .metrics import soc_series
 

@@ -1,5 +1,7 @@
-"""Load profiles: P_CPL(t) and P_PPL(t) built from steps, pulses, pulse trains, ramps,
-piecewise tables (CSV) and sums of these (docs/scenarios.md §8–§10).
+"""Load profiles P_CPL(t) and P_PPL(t) (docs/scenarios.md §8–§10).
+
+They are built from steps, pulses, pulse trains, ramps, piecewise tables (CSV) and sums
+of these.
 
 Every signal is piecewise affine in time and right-continuous: at a breakpoint it takes the
 value that holds just after it. Every profile exposes its breakpoints, so the simulator can
@@ -137,8 +139,9 @@ class Pulse(Signal):
 
 @dataclass(frozen=True, kw_only=True)
 class PulseTrain(Signal):
-    """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s,
-    the first starting at ``start``.
+    """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s.
+
+    The first starts at ``start``.
 
     Parameters
     ----------
@@ -220,8 +223,10 @@ class Ramp(Signal):
 
 @dataclass(frozen=True, kw_only=True)
 class Table(Signal):
-    """Tabulated signal: ``values`` at ``times``, held (``interpolation="hold"``) or linearly
-    interpolated (``"linear"``) in between; the first value before, the last value after.
+    """Tabulated signal: ``values`` at ``times``, held or linear in between, the end values outside.
+
+    Held (``interpolation="hold"``) or linearly interpolated (``"linear"``) in between; the
+    first value before, the last value after.
 
     Parameters
     ----------

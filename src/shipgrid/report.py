@@ -550,8 +550,10 @@ def _flat(value: Any, prefix: str) -> list[tuple[str, Any]]:
 
 def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
                  ) -> list[tuple[str, str, list[Any]]]:
-    """(quantity, unit, value per run) of every metric of docs/model.md §10; metrics not known here
-    (added later, or ``degradation``) follow, flattened, so none is left out.
+    """(quantity, unit, value per run) of every metric of docs/model.md §10.
+
+    Metrics not known here (added later, or ``degradation``) follow, flattened, so none is
+    left out.
     """
     runs = list(metrics_by_run.values())
     rows: list[tuple[str, str, list[Any]]] = []

@@ -127,8 +127,9 @@ INCOMPLETE_MARKER = "INCOMPLETE"
 
 
 def write_table(out: Path, rows: Sequence[Row], runs: dict[str, Run] | None = None) -> None:
-    """``metrics.md`` and ``metrics.csv``: each row with its agreement rule in words; below
-    the table of ``metrics.md``, the status of each run and its reasons.
+    """Write ``metrics.md`` and ``metrics.csv``: each row with its agreement rule in words.
+
+    Below the table of ``metrics.md``, the status of each run and its reasons.
     """
     def verdict(r: Row) -> str:
         return "–" if r.agrees is None else ("agrees" if r.agrees else "differs")

@@ -197,8 +197,9 @@ class SimulationResult:
         return pd.DataFrame({name: self.signal(name) for name, _, _ in self._columns_meta()})
 
     def dense_frame(self) -> pd.DataFrame:
-        """The dense output as a DataFrame with the columns of :meth:`to_pandas` (δV in a
-        row is the input that holds from that time on); empty without dense output.
+        """The dense output as a DataFrame with the columns of :meth:`to_pandas`.
+
+        δV in a row is the input that holds from that time on; empty without dense output.
         """
         import pandas as pd
 

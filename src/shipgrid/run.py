@@ -27,8 +27,10 @@ from .uncertainty import UncertaintySettings
 
 @dataclass(frozen=True)
 class Run:
-    """A finished run: the scenario, its result, its metrics and the warnings about its
-    set-up (:func:`sampling_warnings`).
+    """A finished run.
+
+    The scenario, its result, its metrics and the warnings about its set-up
+    (:func:`sampling_warnings`).
     """
 
     scenario: Scenario

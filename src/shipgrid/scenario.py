@@ -179,8 +179,10 @@ def stress_scenario() -> Scenario:
 
 
 def with_limits(scenario: Scenario) -> Scenario:
-    """``scenario`` on the paper grid with ratings, ramp rates and state of charge
-    (:func:`~shipgrid.grid.paper_limits_grid`, docs/model.md §6.3), renamed ``paper-limits``.
+    """``scenario`` on the paper grid with ratings, ramp rates and state of charge.
+
+    The grid is :func:`~shipgrid.grid.paper_limits_grid` (docs/model.md §6.3); the scenario is
+    renamed ``paper-limits``.
 
     Its NMPCs use the converged SQP whatever the horizon: fatrop stalls short of its
     tolerance (dual infeasibility ≈ 1e-4) on the NLP with active ramp-rate rows, where the

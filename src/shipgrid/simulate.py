@@ -126,8 +126,9 @@ class PlantIntegrator:
         return xs, q
 
     def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
-        """dVo/dt of the plant at states ``x`` (nx × m), inputs ``u`` (nu × m) and loads
-        ``d`` (2 × m), one column a point.
+        """The plant's dVo/dt at states ``x`` (nx × m), inputs ``u`` (nu × m), loads ``d`` (2 × m).
+
+        One column a point.
         """
         return np.asarray(self._vo_rate(x, u, d)).reshape(-1)
 
@@ -415,9 +416,10 @@ def inside_taus(inside: Sequence[float], a: float, b: float) -> list[float]:
 
 def _segment_grid(dense_times: FloatArray | None, a: float, b: float, step: float
                   ) -> tuple[tuple[float, ...], list[float]]:
-    """Normalised output grid for [a, b]: the continuous-envelope grid (points at most
-    ``step`` apart, see :mod:`shipgrid.envelope`) and the dense points strictly inside,
-    sorted, ending at 1.0; and the dense points inside (s).
+    """Normalised output grid for [a, b], and the dense points inside (s).
+
+    The grid holds the continuous-envelope grid (points at most ``step`` apart, see
+    :mod:`shipgrid.envelope`) and the dense points strictly inside, sorted, ending at 1.0.
     """
     h = b - a
     n_env = max(1, math.ceil(h / step - 1e-9))

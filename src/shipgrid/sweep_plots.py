@@ -115,8 +115,9 @@ def heatmap_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary, metric: st
 
 def degraded_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary,
                   where: Mapping[str, Any] | None = None) -> np.ndarray:
-    """Which cells of the grid of :func:`heatmap_grid` ran to the end with a status other
-    than complete (``run_status`` degraded).
+    """Which cells of the grid of :func:`heatmap_grid` ran to the end, degraded.
+
+    They have a status other than complete (``run_status`` degraded).
     """
     col = {_key(v): j for j, v in enumerate(x.values)}
     row = {_key(v): i for i, v in enumerate(y.values)}

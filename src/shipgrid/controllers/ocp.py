@@ -51,7 +51,9 @@ from .collocation import RadauCollocation
 
 
 def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
-    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, docs/nmpc.md §3)::
+    """The soft bounds of one stage as rows g ≤ 0 (paper eq. 4d, docs/nmpc.md §3).
+
+    The rows are::
 
         ±(Vo − V_ref) − β V_ref − s^V ≤ 0,   I_k − I_hi,k − s^I ≤ 0,   I_lo,k − I_k − s^I ≤ 0
 
@@ -72,16 +74,19 @@ def _power_rated(model: GridModel) -> bool:
 
 
 def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
-    """Slacks per stage: s^V, s^I, then s^P if a unit has a power rating, s^R with ramp rows
-    and s^E if a unit has a state of charge.
+    """Slacks per stage.
+
+    s^V, s^I, then s^P if a unit has a power rating, s^R with ramp rows and s^E if a unit has
+    a state of charge.
     """
     return 2 + _power_rated(model) + ramp_rows + bool(model.soc_units)
 
 
 def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
                previous: ca.SX, x_end: ca.SX, slack: ca.SX) -> list[ca.SX]:
-    """The soft rows g ≤ 0 of the units' physical limits in one stage (docs/nmpc.md §3), each in
-    amperes so that one slack weight serves them all:
+    """The soft rows g ≤ 0 of the units' physical limits in one stage (docs/nmpc.md §3).
+
+    Each is in amperes so that one slack weight serves them all:
 
     - power rating at x_j: (Vo I_k − P_max,k)/V_ref − s^P ≤ 0, and for storage also
       (−P_max,k − Vo I_k)/V_ref − s^P ≤ 0 (a generator's I ≥ 0 row is in :func:`soft_rows`);
@@ -372,9 +377,10 @@ class OCP:
 
     @cached_property
     def slack_weights(self) -> ca.DM:
-        """Weights of the slacks of one stage (:func:`limit_slacks`): ``limit_weight`` (per A)
-        for the current ratings s^I, ``slack_weight`` for the others (the band, per V; the
-        power ratings, ramps and SOC windows, in A).
+        """Weights of the slacks of one stage (:func:`limit_slacks`).
+
+        ``limit_weight`` (per A) for the current ratings s^I, ``slack_weight`` for the others (the
+        band, per V; the power ratings, ramps and SOC windows, in A).
 
         The priorities of an exact penalty: a current rating that the load makes impossible
         to hold must not be bought with the band, nor with the tracking of V_ref (a sag of
