@@ -86,6 +86,7 @@ def _compare(metrics: dict, ref: dict) -> None:
         ref["voltage_mape_continuous_pct"], rel=1e-3)
 
 
+@pytest.mark.slow  # paper_reference: a 15 s SciPy integration (its other users are slow too)
 def test_primary_paper_run_against_fine_reference(paper_primary_run, paper_reference):
     """Droop: the Radau reference of conftest, read every 0.05 ms."""
     _, _, pieces = paper_reference
