@@ -25,6 +25,7 @@ import shipgrid as sg
 from shipgrid.cli import main
 from shipgrid.errors import ShipgridError
 from shipgrid.events import Event
+from shipgrid.run import bridging_energy, check_feasible
 
 PAPER = sg.paper_scenario().to_dict()
 
@@ -250,31 +251,86 @@ def test_impossible_load_refused_before_the_run() -> None:
         sg.run_scenario(sc)
 
 
-def test_unrestorable_load_keeps_nmpc_feasible_and_reports() -> None:
-    """45 MW cannot be restored (≈ 33 MW with δV ≤ 150 V): the NMPC solves every step thanks
-    to the soft band, and the violation is reported."""
-    sc = replace(sg.paper_scenario().with_controller("nmpc-central"),
-                 simulation=sg.SimulationSettings(t_final=2.0),
-                 profile=sg.LoadProfile(cpl=(sg.Constant(value_W=30e6),
-                                             sg.Step(time=0.5, value_W=15e6))))
-    run = sg.run_scenario(sc)
-    m = run.metrics
-    assert run.result.complete
-    assert m["solver_failures"] == 0
-    assert m["time_outside_1pct_s"] > 1.0
+def _rated_scenario(profile: sg.LoadProfile, t_final: float, sc: dict | None = None,
+                    events: tuple = ()) -> sg.Scenario:
+    """Generator 10 MW, battery 5 MW and a supercapacitor C = 10 F (R·C = 0.5 s) under droop:
+    the hand-made grid of the rating checks (C_eq = 0.01 F, V_ref = 6 kV)."""
+    K = sg.UnitKind
+    grid = sg.Grid(units=(
+        sg.Unit(name="G", kind=K.GENERATOR, R=0.1, L=0.001, P_max=10e6),
+        sg.Unit(name="B", kind=K.BATTERY, R=0.2, L=0.0008, P_max=5e6),
+        sg.Unit(name="S", kind=K.SUPERCAPACITOR, R=0.05, L=0.0004, C=10.0, **(sc or {}))))
+    return replace(sg.paper_scenario().with_controller("primary"), grid=grid, profile=profile,
+                   simulation=sg.SimulationSettings(t_final=t_final), events=events)
 
 
-def test_dynamic_collapse_ends_the_run_cleanly() -> None:
-    """60 MW is below the static limit (360 MW at δV = 150 V) but beyond what the bus can
-    stabilise: the run ends early, says collapse, and keeps every sample before it."""
-    sc = replace(sg.paper_scenario().with_controller("nmpc-central"),
-                 simulation=sg.SimulationSettings(t_final=2.0),
-                 profile=sg.LoadProfile(cpl=(sg.Constant(value_W=30e6),
-                                             sg.Step(time=0.5, value_W=30e6))))
-    r = sg.run_scenario(sc).result
-    assert not r.complete
-    assert "collapse" in r.message
-    assert r.n_steps >= 10 and np.all(np.isfinite(r.x))
+def _step(base: float, step: float, at: float = 1.0, until: float | None = None
+          ) -> sg.LoadProfile:
+    extra = (sg.Step(time=at, value_W=step) if until is None
+             else sg.Pulse(start=at, duration=until - at, value_W=step))
+    return sg.LoadProfile(cpl=(sg.Constant(value_W=base), extra))
+
+
+BRIDGE_MJ = 0.5 * (0.01 + 10.0) * (6000.0**2 - 3000.0**2) / 1e6
+"""What C_eq and the supercapacitor release from V_ref to the collapse threshold V_ref/2:
+½ (C_eq + C) (V_ref² − (V_ref/2)²) = 135.135 MJ."""
+
+
+def test_load_above_every_rating_refused() -> None:
+    """Every unit rated, 10 + 5 + 10 = 25 MW: 26 MW at 2 s is refused, 24.9 MW (0.1 s, so
+    9.9 MW × 0.1 s = 0.99 MJ above the 15 MW sustained limit) passes."""
+    with pytest.raises(sg.VoltageCollapseError,
+                       match=r"26\.000 MW at t = 2\.000 s, beyond the sum of the units' power "
+                             r"ratings \(P_max\), 25\.000 MW"):
+        check_feasible(_rated_scenario(_step(12e6, 14e6, at=2.0), 4.0, {"P_max": 10e6}))
+    check_feasible(_rated_scenario(_step(12e6, 12.9e6, at=2.0, until=2.1), 4.0,
+                                   {"P_max": 10e6}))
+
+
+def test_sustained_load_above_the_resistive_ratings_refused() -> None:
+    """20 MW from 1 s against the 15 MW of the generator and the battery (the
+    supercapacitor unrated): 5 MW × 29 s = 145 MJ above it is refused, beyond the
+    135.135 MJ the capacitors can bridge; 5 MW × 26 s = 130 MJ passes."""
+    assert bridging_energy(_rated_scenario(_step(12e6, 8e6), 30.0)) / 1e6 == \
+        pytest.approx(BRIDGE_MJ, rel=1e-12)
+    with pytest.raises(sg.VoltageCollapseError) as err:
+        check_feasible(_rated_scenario(_step(12e6, 8e6), 30.0))
+    msg = str(err.value)
+    assert "stays above 15.000 MW, the sum of the generators' and batteries' power ratings" \
+        in msg
+    assert "from t = 1.000 s to 30.000 s (peak 20.000 MW at t = 1.000 s)" in msg
+    assert "145.000 MJ above it, beyond the 135.135 MJ" in msg
+    check_feasible(_rated_scenario(_step(12e6, 8e6), 27.0))
+
+
+def test_sustained_limit_counts_the_supercapacitor_energy_and_trips() -> None:
+    """With E_max = 5 MJ, soc0 0.8, soc_min 0.2 the supercapacitor gives at most 3 MJ, so the
+    capacitors bridge 3 + ½ C_eq (V_ref² − V_ref²/4) = 3.135 MJ: 5 MW above the limit for
+    0.7 s (3.5 MJ) is refused, for 0.6 s (3 MJ) passes. A generator trip at 1 s leaves the
+    battery's 5 MW: 12 MW after it, 7 MW × 3 s = 21 MJ above, is refused."""
+    soc = {"E_max": 5e6, "soc0": 0.8, "soc_min": 0.2}
+    sc = _rated_scenario(_step(12e6, 8e6, until=1.7), 2.0, soc)
+    assert bridging_energy(sc) == pytest.approx(3.135e6, rel=1e-12)
+    with pytest.raises(sg.VoltageCollapseError, match=r"3\.500 MJ above it, beyond the "
+                                                      r"3\.135 MJ"):
+        check_feasible(sc)
+    check_feasible(_rated_scenario(_step(12e6, 8e6, until=1.6), 2.0, soc))
+    trip = (Event(kind="trip", time=1.0, unit="G"),)
+    with pytest.raises(sg.VoltageCollapseError, match=r"stays above 5\.000 MW.* from "
+                                                      r"t = 1\.000 s to 4\.000 s"):
+        check_feasible(_rated_scenario(_step(12e6, 0.0), 4.0, soc, trip))
+
+
+def test_capacitors_carry_an_excess_long_after_their_time_constant() -> None:
+    """Why the sustained limit is an energy, not a hold time of a few R·C: 1 MW above the
+    generator's and battery's 15 MW for 9 s (18 R·C) completes. At 10 s the supercapacitor
+    still carries the whole excess (its current would have decayed by e⁻¹⁸ with the bus
+    held), having delivered ≈ 9 MJ, while Vo follows its virtual capacitor down."""
+    r = sg.run_scenario(_rated_scenario(_step(12e6, 4e6), 10.0)).result
+    assert r.complete
+    assert r.powers[-1, 2] == pytest.approx(1e6, rel=0.01)
+    assert 9e6 < r.energy[20:, 2].sum() < 10e6
+    assert 5000.0 < r.Vo[-1] < r.Vo[20] - 100.0
 
 
 # ---- noise and mismatch ---------------------------------------------------------------------

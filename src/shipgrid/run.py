@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,14 +13,16 @@ import numpy as np
 from . import __version__
 from .controllers.factory import make_controller
 from .errors import VoltageCollapseError
-from .events import with_sheds
+from .events import EventKind, with_sheds
+from .grid import Unit
 from .metrics import compute_metrics
 from .model import GridModel
 from .output import write_run
+from .profiles import LoadProfile
 from .results import SimulationResult
 from .scenario import Scenario
 from .settings import ControllerKind
-from .simulate import IntegratorSettings, simulate
+from .simulate import COLLAPSE_FRACTION, IntegratorSettings, simulate
 from .uncertainty import UncertaintySettings
 
 
@@ -53,11 +56,32 @@ class Run:
 def check_feasible(scenario: Scenario) -> None:
     """Refuse, before the run, a load the grid cannot carry at any admissible input.
 
-    The peak total load of the profile (sheds included) must not exceed the maximum
-    transferable power with every δV at its upper bound (δV = 0 under primary control):
-    (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), SPEC §1; nor, when every unit has a power rating,
-    the sum of the ratings (supercapacitors included: a load above the generators' and
-    batteries' ratings alone may still be carried for a while).
+    Three rules, each refusing only what must collapse (the run reports the rest):
+
+    1. The total load of the profile (sheds included) must never exceed the maximum
+       transferable power with every δV at its upper bound (δV = 0 under primary control):
+       (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), SPEC §1.
+    2. When every connected unit has a power rating, the load must never exceed the sum of
+       the ratings (supercapacitors included): the converters deliver no more.
+    3. Above the sum of the connected generators' and batteries' ratings (an unrated one
+       counts as unlimited), the excess can only come out of capacitors: the bus capacitor
+       C_eq and the supercapacitors' virtual droop capacitors C_j. The supercapacitor
+       current decays with the time constant R_j·C_j only while the resistive units can
+       take the load up; once they are at their ratings the virtual capacitor keeps
+       discharging and Vo follows its voltage down, Vo ≈ V_ref − V_C,j, at
+       dVo/dt ≈ −ΔP / (Vo Σ C): no steady state exists, the load is bridged only until Vo
+       reaches the collapse threshold COLLAPSE_FRACTION·V_ref. So a fixed hold time
+       (such as 3·R·C) is not the limit; the capacitors' energy is. Over each stretch of time
+       in which the load stays above the sustained limit, the energy asked above it,
+       ∫ (P_load − ΣP_max) dt, must not exceed what the capacitors release from their
+       highest steady voltage, V_ref + δV_max, to the collapse threshold:
+       E_bridge = ½ (C_eq + Σ_j C_j) ((V_ref + δV_max)² − (COLLAPSE_FRACTION·V_ref)²),
+       with a supercapacitor's share capped by its usable energy (soc0 − soc_min)·E_max
+       when it has one. For a constant excess ΔP this is a hold time of E_bridge / ΔP.
+       The capacitors are taken to recharge fully between such stretches, so that the rule
+       stays on the side of running.
+
+    A unit that trips (an event) adds nothing to the ratings from its trip time on.
 
     Raises
     ------
@@ -65,12 +89,13 @@ def check_feasible(scenario: Scenario) -> None:
         Naming the peak, when it occurs, and the limit.
     """
     sim = scenario.simulation
+    grid = scenario.grid
     profile = with_sheds(scenario.profile, scenario.events)
     edges = [0.0, *profile.breakpoints(0.0, sim.t_final), sim.t_final]
     times = np.array(sorted({*edges, *(b - 1e-9 for b in edges if b > 0)}))
     loads = profile.total(times)  # piecewise affine: its peaks are at these instants
     dv = 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
-    p_max = GridModel(scenario.grid).max_transferable_power(dv)
+    p_max = GridModel(grid).max_transferable_power(dv)
     over = np.flatnonzero(loads > p_max)
     if over.size:
         k = int(over[0])
@@ -78,14 +103,97 @@ def check_feasible(scenario: Scenario) -> None:
             f"profile: the load reaches {loads[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
             f"the maximum transferable power of this grid, {p_max / 1e6:.3f} MW with "
             f"δV = {dv:g} V: the bus voltage would collapse")
-    rated = sum(u.P_max for u in scenario.grid.units)
-    over = np.flatnonzero(loads > rated)
-    if over.size:
-        k = int(over[0])
+    trips = {e.unit: e.time for e in scenario.events if e.kind is EventKind.TRIP}
+
+    def rated(units: tuple[Unit, ...]) -> Callable[[float], float]:
+        return lambda t: sum(u.P_max for u in units if trips.get(u.name, math.inf) > t)
+
+    cuts = sorted(t for t in trips.values() if 0.0 < t < sim.t_final)
+    beyond = _above(profile, sim.t_final, rated(grid.units), cuts)
+    if beyond:
+        s = beyond[0]
         raise VoltageCollapseError(
-            f"profile: the load reaches {loads[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
-            f"the sum of the units' power ratings (P_max), {rated / 1e6:.3f} MW: the bus "
+            f"profile: the load reaches {s.peak / 1e6:.3f} MW at t = {s.t_peak:.3f} s, beyond "
+            f"the sum of the units' power ratings (P_max), {s.limit / 1e6:.3f} MW: the bus "
             f"voltage would collapse")
+    bridge = bridging_energy(scenario)
+    beyond = [s for s in _above(profile, sim.t_final, rated(grid.resistive), cuts)
+              if s.energy > bridge]
+    if beyond:
+        s = beyond[0]
+        raise VoltageCollapseError(
+            f"profile: the load stays above {s.limit / 1e6:.3f} MW, the sum of the "
+            f"generators' and batteries' power ratings (P_max), from t = {s.start:.3f} s "
+            f"to {s.end:.3f} s (peak {s.peak / 1e6:.3f} MW at t = {s.t_peak:.3f} s): "
+            f"{s.energy / 1e6:.3f} MJ above it, beyond the {bridge / 1e6:.3f} MJ that the "
+            f"supercapacitors and the bus capacitor can bridge before Vo falls below "
+            f"{COLLAPSE_FRACTION:.0%} of V_ref: the bus voltage would collapse")
+
+
+def bridging_energy(scenario: Scenario) -> float:
+    """E_bridge of :func:`check_feasible` (J): what the bus capacitor and the
+    supercapacitors' droop capacitors release between V_ref + δV_max and the collapse
+    threshold, each supercapacitor's share capped by its usable stored energy."""
+    grid = scenario.grid
+    dv = 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
+    v_hi, v_lo = grid.V_ref + dv, COLLAPSE_FRACTION * grid.V_ref
+    span = 0.5 * (v_hi**2 - v_lo**2)
+    total = grid.C_eq * span
+    for u in grid.supercaps:
+        c = max([u.C or 0.0, *(e.C for e in scenario.events if e.kind is EventKind.DROOP
+                               and e.unit == u.name and e.C is not None)])
+        share = c * span
+        if u.has_soc:
+            share = min(share, max(u.soc0 - u.soc_min, 0.0) * u.E_max)
+        total += share
+    return total
+
+
+@dataclass(frozen=True)
+class _Stretch:
+    """A maximal interval [start, end] in which the load exceeds a limit."""
+
+    start: float
+    end: float
+    peak: float
+    t_peak: float
+    limit: float
+    energy: float
+    """∫ (load − limit) dt over the interval (J)."""
+
+
+def _above(profile: LoadProfile, t_final: float, limit: Callable[[float], float],
+           cuts: Sequence[float]) -> list[_Stretch]:
+    """The stretches of [0, t_final] where the total load exceeds ``limit(t)``, a step
+    function that changes only at ``cuts`` (exact: the load is affine between breakpoints)."""
+    edges = sorted({0.0, *profile.breakpoints(0.0, t_final), *cuts, t_final})
+    out: list[_Stretch] = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        lim = limit(0.5 * (a + b))
+        if not math.isfinite(lim):
+            continue
+        d0, slope = profile.affine(a, b)
+        la, s = float(np.sum(d0)), float(np.sum(slope))
+        lb = la + s * (b - a)
+        if max(la, lb) <= lim:
+            continue
+        t0, t1 = a, b
+        if s > 0 and la <= lim:
+            t0 = a + (lim - la) / s
+        elif s < 0 and lb <= lim:
+            t1 = a + (lim - la) / s
+        v0, v1 = la + s * (t0 - a), la + s * (t1 - a)
+        peak, t_peak = (v0, t0) if v0 >= v1 else (v1, t1)
+        energy = 0.5 * (v0 + v1 - 2.0 * lim) * (t1 - t0)
+        prev = out[-1] if out else None
+        if prev is not None and prev.end >= t0 - 1e-12 * max(1.0, t0):
+            if peak <= prev.peak:
+                peak, t_peak = prev.peak, prev.t_peak
+            out[-1] = _Stretch(prev.start, t1, peak, t_peak, min(prev.limit, lim),
+                               prev.energy + energy)
+        else:
+            out.append(_Stretch(t0, t1, peak, t_peak, lim, energy))
+    return out
 
 
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
