@@ -18,6 +18,10 @@ MAX_DENSE_POINTS = 2_000_000
 """Most dense-output points a run may keep (t_final / dense_dt)."""
 MAX_HORIZON = 1000
 """Longest NMPC horizon (samples)."""
+RTOL_RANGE = (1e-14, 1e-8)
+"""Accepted ``simulation.rtol``, see :class:`SimulationSettings`."""
+ATOL_RANGE = (1e-14, 1e-5)
+"""Accepted ``simulation.atol``, see :class:`SimulationSettings`."""
 
 
 class ControllerKind(StrEnum):
@@ -59,7 +63,13 @@ class SimulationSettings:
     dense_dt
         Step of the optional dense output (s); 0 for none.
     rtol, atol
-        Tolerances of the plant integrator (CVODES).
+        Tolerances of the plant integrator (CVODES), within :data:`RTOL_RANGE` and
+        :data:`ATOL_RANGE`. The rule: the upper ends are one decade inside the loosest
+        tolerances at which every sampled Vo stays within 0.01 V, and the power-balance
+        residual ``power_balance_max_W`` within 1 W, of a run at rtol 1e-12, atol 1e-10 (what
+        the metrics resolve); the lower ends are the tightest measured to integrate without
+        failing (far tighter ones make CVODES fail, which the run would report as a
+        collapse). The measurements are in ``docs/tolerances.md``.
     """
 
     t_final: float = 20.0
@@ -91,8 +101,11 @@ class SimulationSettings:
         if self.dense_dt > self.t_s:
             raise ConfigError(f"simulation.dense_dt must be ≤ t_s = {self.t_s:g} s "
                               f"(or 0 for none), got {self.dense_dt:g}")
-        if not 1e-14 <= self.rtol < 1e-2:
-            raise ConfigError(f"simulation.rtol must be in [1e-14, 1e-2), got {self.rtol:g}")
+        for name, (lo, hi) in (("rtol", RTOL_RANGE), ("atol", ATOL_RANGE)):
+            if not lo <= getattr(self, name) <= hi:
+                raise ConfigError(f"simulation.{name} must be in [{lo:g}, {hi:g}] (where the "
+                                  f"metrics can trust the plant integration), got "
+                                  f"{getattr(self, name):g}")
 
 
 @dataclass(frozen=True, kw_only=True)
