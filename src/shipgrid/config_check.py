@@ -25,17 +25,25 @@ def enum_value(cls: type[E], value: Any, where: str) -> E:
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """Parse a TOML file; an unreadable file or a syntax error (with its line and column)
-    becomes a ConfigError naming the file."""
+    """Parse a TOML file; an unreadable file, one that is not UTF-8 text or a syntax error
+    (with its line and column) becomes a ConfigError naming the file."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as err:
         raise ConfigError(f"cannot read {what} file {p}: {err.strerror}") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(not_utf8(p, what, err)) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{p}: malformed TOML: {err}") from None
+
+
+def not_utf8(path: Path, what: str, err: UnicodeDecodeError) -> str:
+    """The message for a file that is not UTF-8 text."""
+    return (f"{what} file {path}: not UTF-8 text (byte 0x{err.object[err.start]:02x} at "
+            f"offset {err.start}); save it as UTF-8")
 
 
 def require_table(data: Any, where: str) -> None:

@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .config_check import check_keys, number, require_table
+from .config_check import check_keys, not_utf8, number, require_table
 from .errors import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -362,9 +362,18 @@ class LoadProfile:
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"profile.csv: file not found: {p}")
+        try:
+            return cls._read_csv(p, interpolation)
+        except UnicodeDecodeError as err:
+            raise ConfigError(not_utf8(p, "profile.csv", err)) from None
+        except OSError as err:
+            raise ConfigError(f"cannot read profile.csv file {p}: {err.strerror}") from None
+
+    @classmethod
+    def _read_csv(cls, p: Path, interpolation: str) -> LoadProfile:
         times: list[float] = []
         cols: list[list[float]] = [[], []]
-        with p.open(newline="") as fh:
+        with p.open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.reader(fh)
             header = [h.strip() for h in next(reader, [])]
             if header != ["t", "P_CPL", "P_PPL"]:
