@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 
 import shipgrid as sg
 from shipgrid.cli import main
+from shipgrid.console import capture_native_output, console
 from shipgrid.errors import ShipgridError
 from shipgrid.events import Event
 from shipgrid.run import bridging_energy, check_feasible
@@ -148,6 +149,132 @@ def test_cli_debug_shows_traceback(tmp_path: Path, capsys) -> None:
 def test_unknown_scenario_name(capsys) -> None:
     assert main(["run", "no-such-ship", "--quiet"]) == 2
     assert "neither a built-in" in capsys.readouterr().err
+
+
+# ---- the console: solver output in solver.log, output folders, undecodable files -----------
+def _collapsing_toml(tmp_path: Path) -> Path:
+    """Primary control, 30 MW + a 30 MW step at 0.5 s: the bus collapses dynamically and
+    CVODES complains (mxstep) before the run ends."""
+    d = short(PAPER, 2.0)
+    d["controller"] = "primary"
+    d["profile"] = {"cpl": [{"kind": "constant", "value": 30e6},
+                            {"kind": "step", "time": 0.5, "value": 30e6}]}
+    p = tmp_path / "collapse.toml"
+    p.write_text(tomli_w.dumps(d))
+    return p
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "shipgrid.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_solver_output_goes_to_solver_log_not_the_console(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = _cli("run", str(_collapsing_toml(tmp_path)), "--out", str(out))
+    assert proc.returncode == 1, proc.stderr
+    for noise in ("[CVODES", "mxstep", "Internal t ="):
+        assert noise not in proc.stderr and noise not in proc.stdout
+    assert proc.stderr == ""  # and no progress bar: stderr is not a terminal
+    assert "voltage collapse" in proc.stdout and "solver.log" in proc.stdout
+    log = (out / "solver.log").read_text()
+    assert log.startswith("== shipgrid run, ") and "mxstep steps taken" in log
+    proc = _cli("--debug", "run", str(_collapsing_toml(tmp_path)), "--out", str(out), "--quiet")
+    assert "mxstep steps taken" in proc.stderr  # --debug shows it too
+    assert (out / "solver.log").read_text().count("== shipgrid run") == 1  # a fresh log
+
+
+def test_capture_keeps_python_console_and_nests(tmp_path: Path, capfd) -> None:
+    """C-level writes to fds 1 and 2 and Python's sys.stdout/sys.stderr go to the log; the
+    console stream reaches the terminal; an inner capture takes what is printed inside it."""
+    log = tmp_path / "solver.log"
+    with capture_native_output(log, header="outer") as outer:
+        os.write(1, b"c stdout\n")
+        os.write(2, b"c stderr\n")
+        print("py stderr", file=sys.stderr)
+        print("to the console", file=console())
+        with capture_native_output(None) as inner:
+            os.write(2, b"inner\n")
+            print("also to the console", file=console())
+    err = capfd.readouterr().err
+    assert err == "to the console\nalso to the console\n"
+    assert inner.text == "inner\n"
+    assert outer.text == "c stdout\nc stderr\npy stderr\n"
+    assert log.read_text() == "== outer ==\nc stdout\nc stderr\npy stderr\n"
+
+
+def _one_error_line(capsys, rc: int, *words: str) -> None:
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "Traceback" not in err and "internal error" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+
+
+@pytest.mark.parametrize("command", [["run", "paper", "--quiet"], ["compare", "paper", "--quiet"],
+                                     ["reproduce", "--quiet"], ["sweep", "ppl", "--quiet"],
+                                     ["bench", "--quick"]])
+def test_cli_out_that_is_a_file(command: list[str], tmp_path: Path, capsys) -> None:
+    taken = tmp_path / "taken"
+    taken.write_text("x")
+    _one_error_line(capsys, main([*command, "--out", str(taken)]), "--out", str(taken),
+                    "exists and is not a folder")
+
+
+def test_cli_out_that_cannot_be_created(tmp_path: Path, capsys) -> None:
+    (tmp_path / "file").write_text("x")
+    out = tmp_path / "file" / "run"
+    _one_error_line(capsys, main(["run", "paper", "--out", str(out), "--quiet"]), "--out",
+                    str(out), "cannot create the folder", "Not a directory")
+
+
+def test_cli_out_read_only(tmp_path: Path, capsys, monkeypatch) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        (ro / "probe").touch()
+    except PermissionError:
+        pass
+    else:  # root ignores the mode: make the write fail as it does for everyone else
+        (ro / "probe").unlink()
+
+        def refuse(*args: object, **kwargs: object) -> None:
+            raise PermissionError(13, "Permission denied")
+
+        monkeypatch.setattr("shipgrid.cli.tempfile.mkstemp", refuse)
+    try:
+        rc = main(["run", "paper", "--out", str(ro), "--quiet"])
+    finally:
+        ro.chmod(0o755)
+    _one_error_line(capsys, rc, "--out", str(ro), "cannot write into the folder",
+                    "Permission denied")
+
+
+def test_cli_files_that_are_not_utf8(tmp_path: Path, capsys) -> None:
+    latin1 = b'description = "caf\xe9 '
+    scenario = tmp_path / "latin1.toml"
+    scenario.write_bytes(_shown(tmp_path).encode().replace(b'description = "', latin1, 1))
+    _one_error_line(capsys, main(["run", str(scenario), "--quiet", "--out", str(tmp_path / "o")]),
+                    f"scenario file {scenario}: not UTF-8 text")
+
+    from shipgrid.sweep import SWEEP_DIR
+
+    sweep = tmp_path / "latin1-sweep.toml"
+    sweep.write_bytes((SWEEP_DIR / "ppl.toml").read_bytes().replace(b'description = "', latin1,
+                                                                   1))
+    _one_error_line(capsys, main(["sweep", str(sweep), "--out", str(tmp_path / "s")]),
+                    f"sweep file {sweep}: not UTF-8 text")
+
+    table = tmp_path / "loads.csv"
+    table.write_bytes(b"t,P_CPL,P_PPL\n0,18e6,0\n1,20e6,0\n# \xe9t\xe9\n")
+    d = short(PAPER, 2.0)
+    d["profile"] = {"csv": "loads.csv"}
+    with_csv = tmp_path / "csv.toml"
+    with_csv.write_text(tomli_w.dumps(d))
+    _one_error_line(capsys, main(["run", str(with_csv), "--quiet", "--out", str(tmp_path / "c")]),
+                    f"profile.csv file {table}: not UTF-8 text")
 
 
 # ---- faults ---------------------------------------------------------------------------------

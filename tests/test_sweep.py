@@ -411,3 +411,26 @@ def test_cli_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", str(path), "--out", str(out), "--workers", "2",
                  "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert main(["sweep", str(path), "--out", str(out), "--workers", "0"]) == 2
+
+
+def test_sweep_workers_keep_solver_output_off_the_console(tmp_path: Path,
+                                                         capfd: pytest.CaptureFixture[str]
+                                                         ) -> None:
+    """A 60 MW pulse on the 20 MW load collapses the bus and CVODES complains in the worker:
+    nothing of it on the console (file-descriptor level), all of it in DIR/solver.log under
+    the cell's key, and in the cell's run folder."""
+    d = tiny_sweep_dict()
+    d.pop("plots")
+    d["vary"] = [{"field": "profile.ppl[0].value", "values": [8e6, 60e6]}]
+    path = tmp_path / "collapse.toml"
+    path.write_text(tomli_w.dumps(d))
+    out = tmp_path / "collapse"
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "2", "--keep-runs"]) == 1
+    shown = capfd.readouterr()
+    for noise in ("[CVODES", "mxstep", "Internal t ="):
+        assert noise not in shown.err and noise not in shown.out
+    log = (out / "solver.log").read_text()
+    assert "== cell " in log and "mxstep steps taken" in log
+    logs = [p.read_text() for p in (out / "runs").glob("*/solver.log")]
+    assert len(logs) == 1 and "mxstep steps taken" in logs[0]
+

@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+import tempfile
 import traceback
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import replace
+from datetime import datetime
 from pathlib import Path
 
 from . import __version__
-from .errors import ShipgridError
+from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
+from .errors import ConfigError, ShipgridError
 from .scenario import BUILTIN_SCENARIOS, load_scenario
 from .settings import ControllerKind
 
@@ -19,10 +24,12 @@ EXIT_CONFIG = 2
 
 
 def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callable[[], None]]:
-    """A progress callback (one tqdm bar per named run on stderr) and its closer."""
+    """A progress callback (one tqdm bar per named run on the console's stderr, none when
+    stderr is not a terminal) and its closer."""
     from tqdm import tqdm
 
     bars: dict[str, tqdm] = {}
+    quiet = quiet or not console_is_terminal()
 
     def update(name: str, k: int, n: int) -> None:
         if quiet:
@@ -31,7 +38,7 @@ def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callabl
         if bar is None:
             for other in bars.values():
                 other.close()
-            bar = bars[name] = tqdm(total=n, desc=f"{name:>12}", unit="step", file=sys.stderr,
+            bar = bars[name] = tqdm(total=n, desc=f"{name:>12}", unit="step", file=console(),
                                     leave=True, dynamic_ncols=True)
         bar.update(k - bar.n)
 
@@ -40,6 +47,41 @@ def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callabl
             bar.close()
 
     return update, close
+
+
+def _out_folder(path: str | Path, flag: str = "--out") -> Path:
+    """``path`` as an output folder that exists and can be written, created if need be.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``flag``, the path and why not: an existing file, a folder that cannot be
+        created or one that cannot be written.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{flag} {p}: exists and is not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"{flag} {p}: cannot create the folder: "
+                          f"{err.strerror or err}") from None
+    try:
+        fd, probe = tempfile.mkstemp(dir=p, prefix=".shipgrid-write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise ConfigError(f"{flag} {p}: cannot write into the folder: "
+                          f"{err.strerror or err}") from None
+    return p
+
+
+def _native_log(out: Path, args: argparse.Namespace, *, fresh: bool = True
+                ) -> AbstractContextManager[NativeOutput]:
+    """The capture of the solver libraries' output of a command into ``out/solver.log``."""
+    stamp = datetime.now().isoformat(timespec="seconds")
+    return capture_native_output(out / LOG_NAME, echo=args.debug, fresh=fresh,
+                                 header=f"shipgrid {args.command}, {stamp}")
 
 
 def _summary_lines(metrics: dict, controller: str) -> list[str]:
@@ -79,16 +121,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.dense_dt is not None:
         scenario = replace(scenario, simulation=replace(scenario.simulation,
                                                         dense_dt=args.dense_dt))
-    out = Path(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
+    out = _out_folder(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
     update, close = _progress_bar(args.quiet)
-    try:
-        # a partial run folder (marked incomplete) is written every 50 steps, and the final
-        # one also after SIGINT/SIGTERM: the simulator stops cleanly with what it computed
-        run = run_scenario(scenario, progress=lambda k, n: update(scenario.controller.value,
-                                                                   k, n),
-                           checkpoint=lambda partial: partial.write(out))
-    finally:
-        close()
+    with _native_log(out, args) as native:
+        try:
+            # a partial run folder (marked incomplete) is written every 50 steps, and the
+            # final one also after SIGINT/SIGTERM: the simulator stops cleanly with what it
+            # computed
+            run = run_scenario(scenario, progress=lambda k, n: update(
+                scenario.controller.value, k, n), checkpoint=lambda partial: partial.write(out))
+        finally:
+            close()
     run.write(out)
     if args.figures or args.format:
         from .plots import plot_run
@@ -97,7 +140,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .report import write_run_report
 
     write_run_report(run, out / "report.html")
-    print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html)")
+    logged = f", {LOG_NAME}" if native.text else ""
+    print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html{logged})")
     print("\n".join(_summary_lines(run.metrics, run.result.controller)))
     return 0 if run.result.complete else 1
 
@@ -118,11 +162,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     """``shipgrid reproduce``."""
     from .reproduce import reproduce
 
+    out = _out_folder(args.out)
     update, close = _progress_bar(args.quiet)
-    try:
-        res = reproduce(args.out, fmt=args.format, workers=args.workers, progress=update)
-    finally:
-        close()
+    with _native_log(out, args):
+        try:
+            res = reproduce(out, fmt=args.format, workers=args.workers, progress=update)
+        finally:
+            close()
     print(f"results in {args.out}/ (report.html, primary, cs1, cs2, figures/, metrics.md, "
           f"metrics.csv)\n")
     print((Path(args.out) / "metrics.md").read_text())
@@ -134,12 +180,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import SweepInterrupted, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
+    out = _out_folder(args.out or f"sweeps/{sweep.name}")
     try:
-        report = run_sweep(sweep, args.out or f"sweeps/{sweep.name}", workers=args.workers,
-                           scheduler=args.scheduler, keep_runs=args.keep_runs,
-                           retry_failed=args.retry_failed, fmt=args.format,
-                           progress=not args.quiet,
-                           log=lambda msg: print(msg, file=sys.stderr, flush=True))
+        with _native_log(out, args, fresh=False):  # a sweep folder is resumed: append
+            report = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                               keep_runs=args.keep_runs, retry_failed=args.retry_failed,
+                               fmt=args.format, progress=not args.quiet,
+                               log=lambda msg: print(msg, file=console(), flush=True))
     except SweepInterrupted as stop:
         print(f"shipgrid: {stop}", file=sys.stderr)
         return 130
@@ -171,6 +218,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if unknown:
             raise ShipgridError(f"--solvers: unknown path(s) {unknown}; "
                                 f"accepted: {sorted(SOLVER_PATHS)}")
+    out = _out_folder(args.out)
     with_dompc = not args.no_dompc and importlib.util.find_spec("do_mpc") is not None
     if not args.no_dompc and not with_dompc:
         print("do-mpc is not installed (pip install 'shipgrid[bench]'); leaving it out",
@@ -178,7 +226,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     res = run_suite(parts=parts, paths=paths, with_dompc=with_dompc, quick=args.quick,
                     progress=lambda msg: print(f"[bench] {msg}", file=sys.stderr, flush=True))
     res["ratios"] = summary_ratios(res)
-    out = Path(args.out)
     write_json(out / "bench.json", res)
     text = markdown(res)
     atomic_write(out / "bench.md", lambda fh: fh.write(text + "\n"))
@@ -193,13 +240,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     names = parse_controllers(args.controllers)
     scenario = load_scenario(args.scenario)
-    out = Path(args.out or f"compare/{scenario.name}")
+    out = _out_folder(args.out or f"compare/{scenario.name}")
     update, close = _progress_bar(args.quiet)
-    try:
-        comp = compare(scenario, names, out, fmt=args.format, progress=update,
-                       predictions=args.prediction_errors)
-    finally:
-        close()
+    with _native_log(out, args):
+        try:
+            comp = compare(scenario, names, out, fmt=args.format, progress=update,
+                           predictions=args.prediction_errors)
+        finally:
+            close()
     print(f"{scenario.name}: results in {out}/ ({', '.join(names)}, comparison.csv, "
           f"comparison.md, compare_*.{args.format})\n")
     print(comp.markdown())

@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from . import plots
 from .compare import OVERLAY_STEMS, scenario_for
 from .compare import compare as compare_controllers
+from .console import capture_native_output, emit_native
 from .limits_study import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
 from .metrics import saving_pct
 from .output import atomic_write, write_json
@@ -143,8 +144,12 @@ def figures(scenario: Scenario, runs: dict[str, Run], tradeoff: Sequence[dict[st
     }
 
 
-def _run_job(scenario: Scenario) -> Run:
-    return run_scenario(scenario)
+def _run_job(scenario: Scenario) -> tuple[Run, str]:
+    """One job on a pool worker, with what the solver libraries printed meanwhile (handed to
+    the parent, whose capture, if any, takes it: see :mod:`shipgrid.console`)."""
+    with capture_native_output() as native:
+        run = run_scenario(scenario)
+    return run, native.text
 
 
 def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
@@ -164,7 +169,8 @@ def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
         futures = {pool.submit(_run_job, sc): name for name, sc in jobs.items()}
         for fut in as_completed(futures):
             name = futures[fut]
-            runs[name] = fut.result()
+            runs[name], native = fut.result()
+            emit_native(native)
             if progress is not None:
                 n = runs[name].result.n_steps
                 progress(name, n, n)

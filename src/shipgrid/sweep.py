@@ -36,7 +36,6 @@ import os
 import re
 import signal
 import socket
-import sys
 import tempfile
 import threading
 import time
@@ -46,7 +45,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import as_completed as _futures_completed
 from concurrent.futures import wait as _futures_wait
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from enum import StrEnum
 from pathlib import Path
@@ -55,6 +54,14 @@ from typing import IO, Any, Protocol
 
 from . import __version__
 from .config_check import check_keys, enum_value, number, read_toml, require_table
+from .console import (
+    LOG_NAME,
+    append_log,
+    capture_native_output,
+    clipped,
+    console,
+    console_is_terminal,
+)
 from .errors import ConfigError, ShipgridError
 from .metrics import saving_pct
 from .output import atomic_write, write_json
@@ -717,6 +724,10 @@ class CellOutcome:
         ``host:pid`` of the process that ran it.
     files
         The run folder's files (name → text) when asked for, else None.
+    solver_log
+        What the solver libraries printed while the cell ran (see
+        :func:`shipgrid.console.capture_native_output`); appended to the sweep's
+        ``solver.log``, not kept in the cell's record.
     """
 
     status: CellStatus
@@ -728,6 +739,7 @@ class CellOutcome:
     elapsed_s: float = 0.0
     worker: str = ""
     files: dict[str, str] | None = None
+    solver_log: str = ""
 
 
 class CellInterrupted(RuntimeError):
@@ -759,6 +771,17 @@ def run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
     keep_run
         Also return the run folder's files (``summary.json``, ``timeseries.csv``...).
     """
+    with capture_native_output() as native:  # never on the worker's console
+        outcome = _run_cell(base, assignments, keep_run)
+    if not native.text:
+        return outcome
+    text = clipped(native.text)
+    files = None if outcome.files is None else {**outcome.files, LOG_NAME: text}
+    return replace(outcome, solver_log=text, files=files)
+
+
+def _run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
+              keep_run: bool) -> CellOutcome:
     from .run import run_scenario
 
     tic = time.perf_counter()
@@ -1202,6 +1225,9 @@ def _save(folder: SweepFolder, cell: Cell, outcome: CellOutcome) -> dict[str, An
         for name in names:
             text = outcome.files[name]
             atomic_write(run_dir / name, lambda fh, text=text: fh.write(text))
+    if outcome.solver_log:
+        append_log(folder.root / LOG_NAME, outcome.solver_log,
+                   f"cell {cell.key} on {outcome.worker}")
     path = folder.cell_file(cell.key)
     write_json(path, _record(cell, outcome))
     return json.loads(path.read_text(encoding="utf-8"))
@@ -1294,8 +1320,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
             f"computing {len(todo)} on {executor}")
         from tqdm import tqdm
 
-        bar = tqdm(total=len(todo), desc=sweep.name, unit="cell", file=sys.stderr,
-                   disable=not progress, dynamic_ncols=True)
+        bar = tqdm(total=len(todo), desc=sweep.name, unit="cell", file=console(),
+                   disable=not progress or not console_is_terminal(), dynamic_ncols=True)
         base = sweep.base.to_dict()
         futures: list[Any] = []
         cell_of: dict[int, Cell] = {}
