@@ -137,6 +137,7 @@ def test_cli_bad_scenario_exit_2(case: str, tmp_path: Path, capsys) -> None:
     assert "Traceback" not in err
     assert expected in err, err
     assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # refused: no empty run folder left behind
 
 
 def test_cli_debug_shows_traceback(tmp_path: Path, capsys) -> None:

@@ -9,7 +9,7 @@ import sys
 import tempfile
 import traceback
 from collections.abc import Callable, Sequence
-from contextlib import AbstractContextManager
+from contextlib import AbstractContextManager, suppress
 from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
@@ -61,8 +61,10 @@ def _out_folder(path: str | Path, flag: str = "--out") -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"{flag} {p}: exists and is not a folder")
+    new = [q for q in (p, *p.parents) if not q.exists()]
     try:
         p.mkdir(parents=True, exist_ok=True)
+        _CREATED.extend(new)
     except OSError as err:
         raise ConfigError(f"{flag} {p}: cannot create the folder: "
                           f"{err.strerror or err}") from None
@@ -74,6 +76,17 @@ def _out_folder(path: str | Path, flag: str = "--out") -> Path:
         raise ConfigError(f"{flag} {p}: cannot write into the folder: "
                           f"{err.strerror or err}") from None
     return p
+
+
+_CREATED: list[Path] = []
+"""Folders :func:`_out_folder` created, innermost first: removed again, if still empty,
+when the command then refuses its input (exit 2)."""
+
+
+def _remove_created() -> None:
+    while _CREATED:
+        with suppress(OSError):
+            _CREATED.pop(0).rmdir()
 
 
 def _native_log(out: Path, args: argparse.Namespace, *, fresh: bool = True
@@ -388,11 +401,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_args(argv)
+    _CREATED.clear()
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
     try:
         return int(args.func(args))
     except ShipgridError as err:
+        _remove_created()
         if args.debug:
             traceback.print_exc()
         print(f"shipgrid: error: {err}", file=sys.stderr)
