@@ -204,6 +204,22 @@ def test_capture_keeps_python_console_and_nests(tmp_path: Path, capfd) -> None:
     assert log.read_text() == "== outer ==\nc stdout\nc stderr\npy stderr\n"
 
 
+def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, capfd) -> None:
+    """reproduce's process pool: what CVODES prints in a worker reaches the parent's
+    solver.log, not the console."""
+    from shipgrid.reproduce import run_many
+
+    collapse = sg.Scenario.from_toml(_collapsing_toml(tmp_path))
+    calm = replace(collapse, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=18e6),)))
+    log = tmp_path / "solver.log"
+    with capture_native_output(log):
+        runs = run_many({"collapse": collapse, "calm": calm}, workers=2)
+    assert not runs["collapse"].result.complete and runs["calm"].result.complete
+    shown = capfd.readouterr()
+    assert "mxstep" not in shown.err + shown.out
+    assert "mxstep steps taken" in log.read_text()
+
+
 def _one_error_line(capsys, rc: int, *words: str) -> None:
     err = capsys.readouterr().err
     assert rc == 2

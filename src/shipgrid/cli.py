@@ -236,8 +236,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if not args.no_dompc and not with_dompc:
         print("do-mpc is not installed (pip install 'shipgrid[bench]'); leaving it out",
               file=sys.stderr)
-    res = run_suite(parts=parts, paths=paths, with_dompc=with_dompc, quick=args.quick,
-                    progress=lambda msg: print(f"[bench] {msg}", file=sys.stderr, flush=True))
+    with _native_log(out, args):
+        res = run_suite(parts=parts, paths=paths, with_dompc=with_dompc, quick=args.quick,
+                        progress=lambda msg: print(f"[bench] {msg}", file=console(),
+                                                   flush=True))
     res["ratios"] = summary_ratios(res)
     write_json(out / "bench.json", res)
     text = markdown(res)
