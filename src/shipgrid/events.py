@@ -31,8 +31,8 @@ class EventKind(StrEnum):
 
 
 _FIELDS = {
-    EventKind.TRIP: ("kind", "time", "unit"),
-    EventKind.DROOP: ("kind", "time", "unit", "R", "C"),
+    EventKind.TRIP: ("kind", "time", "unit", "detection_delay"),
+    EventKind.DROOP: ("kind", "time", "unit", "R", "C", "detection_delay"),
     EventKind.SHED: ("kind", "time", "channel", "value"),
 }
 
@@ -47,12 +47,26 @@ class Event:
         ``trip``, ``droop`` or ``shed``.
     time
         When it happens (s).
+        Unit: s. Bounds: [0, ∞); at most simulation.t_final.
     unit
         The unit tripped or re-tuned (trip, droop).
-    R, C
-        The new droop resistance (Ω) / capacitance (F) (droop; at least one).
-    channel, value
-        The load channel (``cpl`` or ``ppl``) and the power shed (W) (shed).
+        Bounds: the name of a unit of the grid; at least one generator or battery stays.
+    R
+        The new droop resistance (Ω) (droop; R, C or both).
+        Unit: Ω. Bounds: (0, ∞).
+    C
+        The new droop capacitance (F) (droop, supercapacitors only; R, C or both).
+        Unit: F. Bounds: (0, ∞).
+    channel
+        The load channel the power is shed from (shed).
+        Bounds: one of "cpl", "ppl".
+    value
+        The power shed (W) (shed): that much less load from ``time`` on.
+        Unit: W. Bounds: (0, ∞).
+    detection_delay
+        For a fault (trip, droop): the time (s) before a model-based controller is told of
+        it; default the scenario's ``simulation.detection_delay`` (one sample unless set).
+        Unit: s. Bounds: [0, ∞). Default: simulation.detection_delay.
     """
 
     kind: EventKind
@@ -62,6 +76,7 @@ class Event:
     C: float | None = None
     channel: str = "cpl"
     value: float = 0.0
+    detection_delay: float | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -71,6 +86,9 @@ class Event:
                               f"got {self.kind!r}") from None
         w = f"{self.kind.value} event"
         object.__setattr__(self, "time", number(self.time, f"{w}.time", minimum=0.0, unit="s"))
+        if self.detection_delay is not None:
+            object.__setattr__(self, "detection_delay", number(
+                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
         if self.kind is EventKind.SHED:
             if self.channel not in ("cpl", "ppl"):
                 raise ConfigError(f"{w}.channel must be 'cpl' or 'ppl', got {self.channel!r}")

@@ -1,4 +1,4 @@
-"""Result files of SPEC §5, written atomically (temporary file, then rename)."""
+"""Result files of docs/outputs.md, written atomically (temporary file, then rename)."""
 
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def write_timeseries(path: Path, result: SimulationResult) -> None:
-    """``timeseries.csv``: one row per sample, the columns of SPEC §5 (dV empty on the last
+    """``timeseries.csv``: one row per sample, columns of docs/outputs.md §3 (dV empty on the last
     row)."""
     df = result.to_pandas()
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
@@ -76,10 +76,15 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
 
 
 def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
-    """Write ``timeseries.csv``, ``solver.csv`` (controllers with a solver) and then
-    ``summary.json`` into ``out``."""
+    """Write ``timeseries.csv``, ``dense.csv`` (with dense output: the same columns at its
+    step), ``solver.csv`` (controllers with a solver) and then ``summary.json`` into
+    ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
+    if result.dense is not None:
+        df = result.dense_frame()
+        atomic_write(out / "dense.csv",
+                     lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
     write_json(out / "summary.json", summary)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .controllers.base import StepStats, StepStatus
+from .envelope import IntervalEnvelope
 from .grid import Grid
 from .model import GridModel
 
@@ -81,6 +82,9 @@ class SimulationResult:
         Energy ∫ P_k dt (J) each unit delivered to the bus over each interval (exact
         quadrature of the plant), shape ``(N, n_units)`` in ``grid.ordered_units`` order;
         empty when not recorded.
+    envelope
+        Continuous-time figures of Vo(t) on every interval (extremes, band times, mean
+        deviation; :mod:`shipgrid.envelope`); empty when not recorded.
     stats
         Solver statistics per step (empty for controllers without a solver).
     dense
@@ -102,6 +106,7 @@ class SimulationResult:
     cost: FloatArray
     balance: FloatArray
     energy: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    envelope: IntervalEnvelope = field(default_factory=IntervalEnvelope.empty)
     stats: tuple[StepStats, ...] = ()
     dense: DenseOutput | None = None
     complete: bool = True
@@ -183,13 +188,27 @@ class SimulationResult:
         raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")
 
     def to_pandas(self) -> pd.DataFrame:
-        """The sampled trajectory as a DataFrame with the columns of SPEC §5.
+        """The sampled trajectory as a DataFrame with the columns of docs/outputs.md §3.
 
         ``dV_<unit>`` is the input applied on [t_k, t_k+1) and is NaN on the last row.
         """
         import pandas as pd
 
         return pd.DataFrame({name: self.signal(name) for name, _, _ in self._columns_meta()})
+
+    def dense_frame(self) -> pd.DataFrame:
+        """The dense output as a DataFrame with the columns of :meth:`to_pandas` (δV in a
+        row is the input that holds from that time on); empty without dense output."""
+        import pandas as pd
+
+        d = self.dense
+        if d is None or len(d.t) == 0:
+            return pd.DataFrame(columns=[name for name, _, _ in self._columns_meta()])
+        view = replace(self, t=d.t, x=d.x, u=d.u[:-1], loads=d.loads)
+        df = view.to_pandas()
+        for i, name in enumerate(self.model.input_names):
+            df.loc[df.index[-1], name] = d.u[-1, i]
+        return df
 
     def status_counts(self) -> dict[str, int]:
         """How many steps ended in each :class:`StepStatus`."""

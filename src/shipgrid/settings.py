@@ -58,18 +58,30 @@ class SimulationSettings:
     ----------
     t_final
         Final time T_f (s); must be a whole multiple of ``t_s``.
+        Unit: s. Bounds: (0, ∞); t_final / t_s a whole number of steps, at most MAX_STEPS.
     t_s
         Sampling (sample-and-hold) interval of the controller (s).
+        Unit: s. Bounds: (0, 60].
     dense_dt
         Step of the optional dense output (s); 0 for none.
-    rtol, atol
-        Tolerances of the plant integrator (CVODES), within :data:`RTOL_RANGE` and
-        :data:`ATOL_RANGE`. The rule: the upper ends are one decade inside the loosest
-        tolerances at which every sampled Vo stays within 0.01 V, and the power-balance
-        residual ``power_balance_max_W`` within 1 W, of a run at rtol 1e-12, atol 1e-10 (what
-        the metrics resolve); the lower ends are the tightest measured to integrate without
-        failing (far tighter ones make CVODES fail, which the run would report as a
-        collapse). The measurements are in ``docs/tolerances.md``.
+        Unit: s. Bounds: [0, t_s]; at most MAX_DENSE_POINTS points (t_final / dense_dt).
+    rtol
+        Relative tolerance of the plant integrator (CVODES), where the metrics can trust
+        the integration (:data:`RTOL_RANGE`): the loose end is one decade inside the
+        loosest tolerance at which every sampled Vo stayed within 0.01 V, and
+        ``power_balance_max_W`` within 1 W, of a run at rtol 1e-12, atol 1e-10; the tight
+        end is the tightest measured to integrate (docs/tolerances.md).
+        Bounds: [1e-14, 1e-8].
+    atol
+        Absolute tolerance of the plant integrator (CVODES), on every state; accepted by the
+        rule of ``rtol`` (:data:`ATOL_RANGE`; far tighter values make CVODES fail, which
+        the run would report as a collapse).
+        Unit: V, A. Bounds: [1e-14, 1e-5].
+    detection_delay
+        Time (s) between a fault (a trip, a droop change) and the moment a model-based
+        controller is told of it; absent: one sample, t_s (the fault is seen in the next
+        measurement). An event's own ``detection_delay`` overrides it.
+        Unit: s. Bounds: [0, ∞). Default: one sample, t_s.
     """
 
     t_final: float = 20.0
@@ -77,6 +89,7 @@ class SimulationSettings:
     dense_dt: float = 0.0
     rtol: float = 1e-10
     atol: float = 1e-8
+    detection_delay: float | None = None
 
     def __post_init__(self) -> None:
         w = "simulation"
@@ -85,6 +98,9 @@ class SimulationSettings:
                                                   minimum=0.0, strict=True))
         object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
                                                     minimum=0.0, unit="s"))
+        if self.detection_delay is not None:
+            object.__setattr__(self, "detection_delay", number(
+                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
         if self.t_s > 60.0:
             raise ConfigError(f"simulation.t_s must be ≤ 60 s (a controller's sample), got "
                               f"{self.t_s:g}")
@@ -110,27 +126,43 @@ class SimulationSettings:
 
 @dataclass(frozen=True, kw_only=True)
 class NMPCSettings:
-    """The optimal control problem of SPEC §2 and how it is solved.
+    """The optimal control problem of docs/nmpc.md and how it is solved.
 
     Parameters
     ----------
     horizon
         Prediction horizon N_p (samples).
+        Unit: samples. Bounds: integer in [1, MAX_HORIZON].
     Q
         Weight of (Vo − V_ref)² (1/V²).
+        Unit: 1/V². Bounds: [0, ∞).
     R
         Weight of ‖Δu‖² (1/V²).
+        Unit: 1/V². Bounds: [0, ∞).
     economic
         Include the economic term Σ ψ_k I_k²: ``"auto"`` (on for nmpc-local, off for
         nmpc-central, as in the paper), ``"on"`` or ``"off"``.
+        Bounds: one of "auto", "on", "off".
     psi_scale
         Factor applied to every unit's ψ in the economic term.
+        Bounds: [0, ∞).
     dv_max
         Bound |δV_i| ≤ dv_max (V).
+        Unit: V. Bounds: (0, ∞).
     v_band
         Soft voltage band |Vo − V_ref| ≤ v_band·V_ref (fraction).
+        Unit: fraction of V_ref. Bounds: (0, 1).
     slack_weight
         Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
+        Unit: 1/V. Bounds: (0, ∞).
+    limit_weight
+        Weight of the exact (L1) penalty on the violation of the units' current ratings
+        I_max (1/A). Far below ``slack_weight``, so that the band and the tracking of V_ref
+        come first: on a ship loaded beyond its current ratings the optimiser keeps the bus
+        at V_ref and lets the ratings go, rather than sag the bus to spare a rating (the
+        run is then reported degraded). Power ratings, ramps and SOC windows keep
+        ``slack_weight``.
+        Unit: 1/A. Bounds: (0, ∞).
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
@@ -142,19 +174,25 @@ class NMPCSettings:
         condensed QP, converged at every sample; the CS-II condensing takes ~30 s to compile
         once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the real-time
         iteration, not converged).
+        Bounds: one of SOLVERS.
     transcription
         ``"condensed"`` (collocation states eliminated, load currents lifted) or
         ``"collocation"`` (every collocation state lifted); the same discretisation.
+        Bounds: one of "condensed", "collocation".
     elements
         Radau collocation elements per sampling interval in the prediction model.
+        Bounds: integer in [1, 20].
     degree
         Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
+        Bounds: integer in [1, 9].
     follow_plant
         After a fault event the NMPC's model follows the plant (True), or keeps the pre-fault
         model (False: a deliberate plant–model mismatch).
+        Bounds: true or false.
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
+        Bounds: one of "current", "nominal".
     """
 
     horizon: int = 10
@@ -165,6 +203,7 @@ class NMPCSettings:
     dv_max: float = 150.0
     v_band: float = 0.04
     slack_weight: float = 1e5
+    limit_weight: float = 10.0
     preview: Preview = Preview.SCHEDULE
     solver: str = "auto"
     transcription: str = "condensed"
@@ -180,7 +219,7 @@ class NMPCSettings:
         for name in ("Q", "R", "psi_scale"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0))
-        for name in ("dv_max", "v_band", "slack_weight"):
+        for name in ("dv_max", "v_band", "slack_weight", "limit_weight"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0, strict=True))
         if self.v_band >= 1:
@@ -216,8 +255,9 @@ class NMPCSettings:
 
 
 def to_table(obj: Any) -> dict[str, Any]:
-    """Dataclass → TOML table (enums by value)."""
-    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()}
+    """Dataclass → TOML table (enums by value; a field left at None is not written)."""
+    return {k: (v.value if isinstance(v, Enum) else v) for k, v in asdict(obj).items()
+            if v is not None}
 
 
 def from_table(cls: type[T], data: Any, where: str) -> T:

@@ -1,6 +1,6 @@
 """The closed loop, in one place: plant integration, sample-and-hold, load breakpoints.
 
-The plant of SPEC §1 is integrated by SUNDIALS CVODES (BDF, for the stiff model) at tight
+The plant of docs/model.md §3, §5 is integrated by SUNDIALS CVODES (BDF, for stiffness) at tight
 tolerance. The controller is called at every t_k = k·t_s; its input is held on
 [t_k, t_k+1). The integration is restarted exactly at every load breakpoint, including one
 inside a sampling interval, so that no step of the integrator straddles a discontinuity.
@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from .config_check import number
 from .controllers.base import Controller, FloatArray, Preview, StepStats
+from .envelope import EnvelopeRecorder, envelope_step
 from .errors import ConfigError, SolverError
 from .events import Event, EventKind, check_events, plant_events, retuned, with_sheds
 from .grid import Grid
@@ -54,6 +56,7 @@ class IntegratorSettings:
         Relative tolerance.
     atol
         Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
+        Unit: V, A.
     """
 
     rtol: float = 1e-10
@@ -88,6 +91,8 @@ class PlantIntegrator:
                           ca.sum1(powers) - ca.sum1(d), powers)
         self._dae = {"x": x, "p": p, "t": tau, "ode": h * model.plant_rhs(x, u, d),
                      "quad": h * quad}
+        xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("d", 2)
+        self._vo_rate = ca.Function("vo_rate", [xr, ur, dr], [model.plant_rhs(xr, ur, dr)[0]])
         self._cache: dict[tuple[float, ...], ca.Function] = {}
 
     def _integrator(self, grid: tuple[float, ...]) -> ca.Function:
@@ -120,6 +125,11 @@ class PlantIntegrator:
         q = np.asarray(out["qf"])[:, -1]
         return xs, q
 
+    def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
+        """dVo/dt of the plant at states ``x`` (nx × m), inputs ``u`` (nu × m) and loads
+        ``d`` (2 × m), one column a point."""
+        return np.asarray(self._vo_rate(x, u, d)).reshape(-1)
+
 
 def _sample_count(t_final: float, t_s: float) -> int:
     n = t_final / t_s
@@ -134,6 +144,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
              t_s: float, x0: FloatArray | None = None, dense_dt: float | None = None,
              integrator: IntegratorSettings | None = None,
              events: Sequence[Event] = (),
+             detection_delay: float | None = None,
              noise: MeasurementNoise | None = None,
              progress: Callable[[int, int], None] | None = None,
              checkpoint: Callable[[SimulationResult], None] | None = None,
@@ -152,7 +163,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         Final time and sampling interval (s); t_final must be a whole multiple of t_s.
     x0
         Initial plant state; default the droop equilibrium for the load at t = 0
-        (SPEC §3), which raises :class:`~shipgrid.errors.VoltageCollapseError` if none exists.
+        (docs/model.md §8); :class:`~shipgrid.errors.VoltageCollapseError` if none exists.
     dense_dt
         If given, also record the trajectory every ``dense_dt`` seconds.
     integrator
@@ -160,7 +171,13 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     events
         Faults and load sheds (:mod:`shipgrid.events`), applied to the plant exactly at their
         time (the integration restarts there). A controller with an ``adapted(model)``
-        method is handed the plant's new model at the first sample after a change.
+        method is handed the plant's new model once the fault is detected: at the first
+        sample t_k ≥ time + detection delay. The time it takes to adapt (rebuild its
+        problem) is counted in the solve time of that step, as on a real controller.
+    detection_delay
+        Delay (s) between a fault (trip, droop change) and the moment a model-based
+        controller is told of it; default one sample, t_s. An event's own
+        ``detection_delay`` overrides it.
     noise
         Measurement noise added to the state the controller sees (not to the plant).
     progress
@@ -205,6 +222,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                                 *(e.time for e in pending)], t_s, n)
     dense_times = _dense_times(dense_dt, t_final) if dense_dt is not None else None
     rng = noise.generator() if noise is not None else None
+    recorder = EnvelopeRecorder(grid.V_ref, envelope_step(
+        model.eigenvalues(x0, np.zeros(model.nu), loads[0]), t_s))
 
     xs = np.full((n + 1, model.nx), np.nan)
     us = np.full((n, model.nu), np.nan)
@@ -217,11 +236,14 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     dense_x: list[FloatArray] = [x0] if dense_times is not None else []
     dense_u: list[FloatArray] = []
     plant_model = model
-    changed = False
+    delay = t_s if detection_delay is None else number(
+        detection_delay, "simulation.detection_delay", minimum=0.0, unit="s")
+    notices: list[tuple[float, GridModel, dict]] = []  # (detected at, plant model, fault)
+    faults: list[dict] = []
 
     def apply_due(tt: float, x: FloatArray) -> FloatArray:
         """Apply every pending plant event with time ≤ tt (to within the snap tolerance)."""
-        nonlocal plant_model, changed
+        nonlocal plant_model
         while pending and pending[0].time <= tt + _SNAP * t_s:
             e = pending.pop(0)
             if e.kind is EventKind.TRIP:
@@ -230,8 +252,11 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 x[1 + [u.name for u in grid.ordered_units].index(e.unit)] = 0.0
             else:
                 plant_model = plant_model.with_grid(retuned(plant_model.grid, e))
-            changed = True
             applied.append({"time": e.time, **e.to_dict()})
+            fault = {**e.to_dict(), "time": e.time, "detected_at": None}
+            faults.append(fault)
+            wait = delay if e.detection_delay is None else e.detection_delay
+            notices.append((e.time + wait, plant_model, fault))
         return x
 
     def partial(done: int, message: str) -> SimulationResult:
@@ -246,8 +271,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
             u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
             energy=energy[:done],
+            envelope=recorder.result().head(done),
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
-            message=message, info={"events": list(applied)},
+            message=message, info={"events": list(applied), "faults": list(faults)},
         )
 
     xs[0] = apply_due(0.0, x0)
@@ -256,9 +282,16 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     c_half = 0.5 * grid.C_eq
     try:
         for k in range(n):
-            if changed and hasattr(controller, "adapted"):
-                controller = controller.adapted(plant_model)
-            changed = False
+            adapt_time = 0.0
+            due = [n for n in notices if n[0] <= t[k] + _SNAP * t_s]
+            if due:
+                notices = [n for n in notices if n[0] > t[k] + _SNAP * t_s]
+                if hasattr(controller, "adapted"):
+                    tic = time.perf_counter()
+                    controller = controller.adapted(due[-1][1])
+                    adapt_time = time.perf_counter() - tic
+                    for *_, fault in due:
+                        fault["detected_at"] = float(t[k])
             if controller.preview is Preview.SCHEDULE:
                 forecast = means[k:k + horizon]
             else:
@@ -268,7 +301,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             u = _checked_input(action.u, model.nu, controller.name, t[k])
             memory = action.memory
             if action.stats is not None:
-                stats.append(action.stats)
+                stats.append(replace(action.stats,
+                                     solve_time=action.stats.solve_time + adapt_time))
             us[k] = u
             edges = [t[k], *inner.get(k, ()), t[k + 1]]
             x = xs[k]
@@ -277,11 +311,16 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 if a > t[k]:
                     x = apply_due(a, x)
                 d0, slope = profile.affine(a, b)
-                taus, inside = _segment_grid(dense_times, a, b)
-                traj, qs = plant_of(plant_model).segment(x, u, d0, slope, b - a, taus)
+                taus, inside = _segment_grid(dense_times, a, b, recorder.step)
+                plant = plant_of(plant_model)
+                traj, qs = plant.segment(x, u, d0, slope, b - a, taus)
+                tt = a + (b - a) * np.array([0.0, *taus])
+                states = np.vstack([x, traj])
+                recorder.add(k, tt, states, u, d0 + slope * (tt - a)[:, None], plant.vo_rate)
                 if dense_times is not None:
+                    picked = np.searchsorted(taus, inside_taus(inside, a, b))
                     dense_t.extend(inside)
-                    dense_x.extend(traj[: len(inside)])
+                    dense_x.extend(traj[picked])
                     dense_t.append(b)
                     dense_x.append(traj[-1])
                 x = traj[-1]
@@ -363,15 +402,29 @@ def _dense_times(dense_dt: float, t_final: float) -> FloatArray:
     return np.arange(1, math.floor(t_final / dt + 1e-9) + 1) * dt
 
 
-def _segment_grid(dense_times: FloatArray | None, a: float, b: float
+_ENVELOPE_GRIDS: dict[int, tuple[float, ...]] = {}
+"""Normalised envelope grids by their number of points."""
+
+
+def inside_taus(inside: Sequence[float], a: float, b: float) -> list[float]:
+    """Normalised times (t − a)/(b − a) of ``inside``, rounded as the output grid is."""
+    return [round((v - a) / (b - a), 12) for v in inside]
+
+
+def _segment_grid(dense_times: FloatArray | None, a: float, b: float, step: float
                   ) -> tuple[tuple[float, ...], list[float]]:
-    """Normalised output grid for [a, b]: dense points strictly inside, then 1.0."""
-    if dense_times is None:
-        return (1.0,), []
+    """Normalised output grid for [a, b]: the continuous-envelope grid (points at most
+    ``step`` apart, see :mod:`shipgrid.envelope`) and the dense points strictly inside,
+    sorted, ending at 1.0; and the dense points inside (s)."""
     h = b - a
+    n_env = max(1, math.ceil(h / step - 1e-9))
+    env = _ENVELOPE_GRIDS.get(n_env)
+    if env is None:
+        env = _ENVELOPE_GRIDS[n_env] = tuple(np.round(np.arange(1, n_env + 1) / n_env, 12))
+    if dense_times is None:
+        return env, []
     tol = _SNAP * h
     lo = np.searchsorted(dense_times, a + tol, side="right")
     hi = np.searchsorted(dense_times, b - tol, side="left")
     inside = [float(v) for v in dense_times[lo:hi]]
-    taus = tuple(round((v - a) / h, 12) for v in inside) + (1.0,)
-    return taus, inside
+    return tuple(sorted({*env, *inside_taus(inside, a, b)})), inside

@@ -7,8 +7,8 @@ draw. :func:`run_sweep` runs it into a folder::
 
     DIR/sweep.json          the definition used (a folder made by another one is refused)
     DIR/cells/<key>.json    one file per finished cell, written atomically at once
-    DIR/runs/<key>/         the cell's run folder (SPEC §5), with ``keep_runs``
-    DIR/results.csv         one row per cell: the varied fields, then every SPEC §4 metric
+    DIR/runs/<key>/         the cell's run folder (docs/outputs.md), with ``keep_runs``
+    DIR/results.csv         one row per cell: the varied fields, then every metric
     DIR/figures/            heatmaps and the Pareto plot the sweep asks for
 
 Every cell is computed by the same pure function, :func:`run_cell`, on a local process pool
@@ -76,7 +76,7 @@ HEATMAP_FIELDS = ("x", "y", "panels", "metrics")
 PARETO_FIELDS = ("x", "y", "label", "series")
 
 SAVING_COLUMN = "operating_cost_saving_pct"
-"""Operating-cost saving of a cell against the reference cell (%), SPEC §4."""
+"""Operating-cost saving of a cell against the reference cell (%), docs/model.md §10.9."""
 
 METRIC_COLUMNS = (
     "voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s", "time_outside_4pct_s",
@@ -713,7 +713,7 @@ class CellOutcome:
     error
         The error text (``Type: message``), or the simulator's message for an incomplete run.
     metrics
-        Every SPEC §4 metric (None if the run raised).
+        Every metric of docs/model.md §10 (None if the run raised).
     complete, message
         The simulation's own completion flag and message.
     traceback
@@ -740,6 +740,8 @@ class CellOutcome:
     worker: str = ""
     files: dict[str, str] | None = None
     solver_log: str = ""
+    run_status: str = ""
+    status_reasons: tuple[str, ...] = ()
 
 
 class CellInterrupted(RuntimeError):
@@ -801,7 +803,8 @@ def _run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
         status=CellStatus.OK if res.complete else CellStatus.ERROR,
         error=None if res.complete else res.message, metrics=run.metrics,
         complete=res.complete, message=res.message, elapsed_s=time.perf_counter() - tic,
-        worker=worker, files=files)
+        worker=worker, files=files, run_status=run.status.value,
+        status_reasons=tuple(run.status_reasons))
 
 
 # ---- execution backends --------------------------------------------------------------------
@@ -1034,6 +1037,7 @@ def _record(cell: Cell, outcome: CellOutcome) -> dict[str, Any]:
                                                                   cell.assignments],
         "status": outcome.status.value, "error": outcome.error,
         "complete": outcome.complete, "message": outcome.message,
+        "run_status": outcome.run_status, "status_reasons": list(outcome.status_reasons),
         "metrics": outcome.metrics, "traceback": outcome.traceback,
         "elapsed_s": outcome.elapsed_s, "worker": outcome.worker,
         "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -1072,7 +1076,9 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
             cost = metrics.get("operating_cost")
             row[SAVING_COLUMN] = (saving_pct(cost, ref_cost) if cost is not None
                                   and ref_cost is not None else None)
-        row.update({"status": rec["status"], "error": rec.get("error"),
+        row.update({"status": rec["status"], "run_status": rec.get("run_status", ""),
+                    "status_reasons": "; ".join(rec.get("status_reasons") or []),
+                    "error": rec.get("error"),
                     "complete": rec.get("complete"), "message": rec.get("message"),
                     "role": c.role.value, "key": c.key})
         rows.append(row)
@@ -1080,7 +1086,8 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
 
 
 def _columns(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    tail = ["status", "error", "complete", "message", "role", "key"]
+    tail = ["status", "run_status", "status_reasons", "error", "complete", "message", "role",
+            "key"]
     head = list(sweep.fields)
     metrics: list[str] = []
     for r in rows:

@@ -1,4 +1,4 @@
-"""The one controller interface (STYLE §3).
+"""The one controller interface: every controller answers ``step(t, x, forecast, memory)``.
 
 A controller is called once per sample t_k with the measured state and the load forecast,
 and returns the inputs to hold on [t_k, t_k + t_s). Whatever it carries from one step to the
@@ -87,6 +87,18 @@ class Action:
     u: FloatArray
     memory: Any = None
     stats: StepStats | None = None
+
+
+def restoring(u: FloatArray, vo: float, v_ref: float) -> FloatArray:
+    """The components of a fallback input that restore the bus, the others set to zero.
+
+    A failed solve leaves a plan made for an earlier state. δV_i > 0 raises the bus voltage
+    and δV_i < 0 lowers it, so a component is kept only where sign(δV_i) = sign(V_ref − Vo)
+    at the measured Vo: the fallback never drives the bus further from V_ref than droop
+    alone (δV = 0) would.
+    """
+    u = np.asarray(u, float)
+    return np.where(u * (v_ref - vo) > 0, u, 0.0)
 
 
 def followed_model(model: GridModel, plant: GridModel, follow: bool) -> GridModel:
