@@ -23,8 +23,10 @@ from hypothesis import strategies as st
 
 import shipgrid as sg
 from shipgrid.cli import main
+from shipgrid.console import capture_native_output, console
 from shipgrid.errors import ShipgridError
 from shipgrid.events import Event
+from shipgrid.run import bridging_energy, check_feasible
 
 PAPER = sg.paper_scenario().to_dict()
 
@@ -116,6 +118,10 @@ BREAKAGES = {
     "multiple": (lambda s: s.replace("t_final = 20.0", "t_final = 20.01"), "t_final"),
     "times": (lambda s: s.replace("    8.0,\n", "    -8.0,\n", 1), "times"),
     "collapse": (lambda s: s.replace("24000000.0", "400000000.0"), "collapse"),
+    "atol": (lambda s: s.replace("atol = 1e-08", "atol = 1000.0"),
+             "simulation.atol must be in [1e-14, 1e-05]"),
+    "rtol": (lambda s: s.replace("rtol = 1e-10", "rtol = 0.001"),
+             "simulation.rtol must be in [1e-14, 1e-08]"),
 }
 
 
@@ -132,6 +138,7 @@ def test_cli_bad_scenario_exit_2(case: str, tmp_path: Path, capsys) -> None:
     assert "Traceback" not in err
     assert expected in err, err
     assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()  # refused: no empty run folder left behind
 
 
 def test_cli_debug_shows_traceback(tmp_path: Path, capsys) -> None:
@@ -144,6 +151,148 @@ def test_cli_debug_shows_traceback(tmp_path: Path, capsys) -> None:
 def test_unknown_scenario_name(capsys) -> None:
     assert main(["run", "no-such-ship", "--quiet"]) == 2
     assert "neither a built-in" in capsys.readouterr().err
+
+
+# ---- the console: solver output in solver.log, output folders, undecodable files -----------
+def _collapsing_toml(tmp_path: Path) -> Path:
+    """Primary control, 30 MW + a 30 MW step at 0.5 s: the bus collapses dynamically and
+    CVODES complains (mxstep) before the run ends."""
+    d = short(PAPER, 2.0)
+    d["controller"] = "primary"
+    d["profile"] = {"cpl": [{"kind": "constant", "value": 30e6},
+                            {"kind": "step", "time": 0.5, "value": 30e6}]}
+    p = tmp_path / "collapse.toml"
+    p.write_text(tomli_w.dumps(d))
+    return p
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "shipgrid.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_solver_output_goes_to_solver_log_not_the_console(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = _cli("run", str(_collapsing_toml(tmp_path)), "--out", str(out))
+    assert proc.returncode == 1, proc.stderr
+    for noise in ("[CVODES", "mxstep", "Internal t ="):
+        assert noise not in proc.stderr and noise not in proc.stdout
+    assert proc.stderr == ""  # and no progress bar: stderr is not a terminal
+    assert "voltage collapse" in proc.stdout and "solver.log" in proc.stdout
+    log = (out / "solver.log").read_text()
+    assert log.startswith("== shipgrid run, ") and "mxstep steps taken" in log
+    proc = _cli("--debug", "run", str(_collapsing_toml(tmp_path)), "--out", str(out), "--quiet")
+    assert "mxstep steps taken" in proc.stderr  # --debug shows it too
+    assert (out / "solver.log").read_text().count("== shipgrid run") == 1  # a fresh log
+
+
+def test_capture_keeps_python_console_and_nests(tmp_path: Path, capfd) -> None:
+    """C-level writes to fds 1 and 2 and Python's sys.stdout/sys.stderr go to the log; the
+    console stream reaches the terminal; an inner capture takes what is printed inside it."""
+    log = tmp_path / "solver.log"
+    with capture_native_output(log, header="outer") as outer:
+        os.write(1, b"c stdout\n")
+        os.write(2, b"c stderr\n")
+        print("py stderr", file=sys.stderr)
+        print("to the console", file=console())
+        with capture_native_output(None) as inner:
+            os.write(2, b"inner\n")
+            print("also to the console", file=console())
+    err = capfd.readouterr().err
+    assert err == "to the console\nalso to the console\n"
+    assert inner.text == "inner\n"
+    assert outer.text == "c stdout\nc stderr\npy stderr\n"
+    assert log.read_text() == "== outer ==\nc stdout\nc stderr\npy stderr\n"
+
+
+def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, capfd) -> None:
+    """reproduce's process pool: what CVODES prints in a worker reaches the parent's
+    solver.log, not the console."""
+    from shipgrid.reproduce import run_many
+
+    collapse = sg.Scenario.from_toml(_collapsing_toml(tmp_path))
+    calm = replace(collapse, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=18e6),)))
+    log = tmp_path / "solver.log"
+    with capture_native_output(log):
+        runs = run_many({"collapse": collapse, "calm": calm}, workers=2)
+    assert not runs["collapse"].result.complete and runs["calm"].result.complete
+    shown = capfd.readouterr()
+    assert "mxstep" not in shown.err + shown.out
+    assert "mxstep steps taken" in log.read_text()
+
+
+def _one_error_line(capsys, rc: int, *words: str) -> None:
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "Traceback" not in err and "internal error" not in err
+    assert len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+
+
+@pytest.mark.parametrize("command", [["run", "paper", "--quiet"], ["compare", "paper", "--quiet"],
+                                     ["reproduce", "--quiet"], ["sweep", "ppl", "--quiet"],
+                                     ["bench", "--quick"]])
+def test_cli_out_that_is_a_file(command: list[str], tmp_path: Path, capsys) -> None:
+    taken = tmp_path / "taken"
+    taken.write_text("x")
+    _one_error_line(capsys, main([*command, "--out", str(taken)]), "--out", str(taken),
+                    "exists and is not a folder")
+
+
+def test_cli_out_that_cannot_be_created(tmp_path: Path, capsys) -> None:
+    (tmp_path / "file").write_text("x")
+    out = tmp_path / "file" / "run"
+    _one_error_line(capsys, main(["run", "paper", "--out", str(out), "--quiet"]), "--out",
+                    str(out), "cannot create the folder", "Not a directory")
+
+
+def test_cli_out_read_only(tmp_path: Path, capsys, monkeypatch) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        (ro / "probe").touch()
+    except PermissionError:
+        pass
+    else:  # root ignores the mode: make the write fail as it does for everyone else
+        (ro / "probe").unlink()
+
+        def refuse(*args: object, **kwargs: object) -> None:
+            raise PermissionError(13, "Permission denied")
+
+        monkeypatch.setattr("shipgrid.cli.tempfile.mkstemp", refuse)
+    try:
+        rc = main(["run", "paper", "--out", str(ro), "--quiet"])
+    finally:
+        ro.chmod(0o755)
+    _one_error_line(capsys, rc, "--out", str(ro), "cannot write into the folder",
+                    "Permission denied")
+
+
+def test_cli_files_that_are_not_utf8(tmp_path: Path, capsys) -> None:
+    latin1 = b'description = "caf\xe9 '
+    scenario = tmp_path / "latin1.toml"
+    scenario.write_bytes(_shown(tmp_path).encode().replace(b'description = "', latin1, 1))
+    _one_error_line(capsys, main(["run", str(scenario), "--quiet", "--out", str(tmp_path / "o")]),
+                    f"scenario file {scenario}: not UTF-8 text")
+
+    from shipgrid.sweep import SWEEP_DIR
+
+    sweep = tmp_path / "latin1-sweep.toml"
+    sweep.write_bytes((SWEEP_DIR / "ppl.toml").read_bytes().replace(b'description = "', latin1,
+                                                                   1))
+    _one_error_line(capsys, main(["sweep", str(sweep), "--out", str(tmp_path / "s")]),
+                    f"sweep file {sweep}: not UTF-8 text")
+
+    table = tmp_path / "loads.csv"
+    table.write_bytes(b"t,P_CPL,P_PPL\n0,18e6,0\n1,20e6,0\n# \xe9t\xe9\n")
+    d = short(PAPER, 2.0)
+    d["profile"] = {"csv": "loads.csv"}
+    with_csv = tmp_path / "csv.toml"
+    with_csv.write_text(tomli_w.dumps(d))
+    _one_error_line(capsys, main(["run", str(with_csv), "--quiet", "--out", str(tmp_path / "c")]),
+                    f"profile.csv file {table}: not UTF-8 text")
 
 
 # ---- faults ---------------------------------------------------------------------------------
@@ -284,6 +433,88 @@ def test_dynamic_collapse_ends_the_run_cleanly() -> None:
     assert not r.complete
     assert "collapse" in r.message
     assert r.n_steps >= 10 and np.all(np.isfinite(r.x))
+
+
+def _rated_scenario(profile: sg.LoadProfile, t_final: float, sc: dict | None = None,
+                    events: tuple = ()) -> sg.Scenario:
+    """Generator 10 MW, battery 5 MW and a supercapacitor C = 10 F (R·C = 0.5 s) under droop:
+    the hand-made grid of the rating checks (C_eq = 0.01 F, V_ref = 6 kV)."""
+    K = sg.UnitKind
+    grid = sg.Grid(units=(
+        sg.Unit(name="G", kind=K.GENERATOR, R=0.1, L=0.001, P_max=10e6),
+        sg.Unit(name="B", kind=K.BATTERY, R=0.2, L=0.0008, P_max=5e6),
+        sg.Unit(name="S", kind=K.SUPERCAPACITOR, R=0.05, L=0.0004, C=10.0, **(sc or {}))))
+    return replace(sg.paper_scenario().with_controller("primary"), grid=grid, profile=profile,
+                   simulation=sg.SimulationSettings(t_final=t_final), events=events)
+
+
+def _step(base: float, step: float, at: float = 1.0, until: float | None = None
+          ) -> sg.LoadProfile:
+    extra = (sg.Step(time=at, value_W=step) if until is None
+             else sg.Pulse(start=at, duration=until - at, value_W=step))
+    return sg.LoadProfile(cpl=(sg.Constant(value_W=base), extra))
+
+
+BRIDGE_MJ = 0.5 * (0.01 + 10.0) * (6000.0**2 - 3000.0**2) / 1e6
+"""What C_eq and the supercapacitor release from V_ref to the collapse threshold V_ref/2:
+½ (C_eq + C) (V_ref² − (V_ref/2)²) = 135.135 MJ."""
+
+
+def test_load_above_every_rating_refused() -> None:
+    """Every unit rated, 10 + 5 + 10 = 25 MW: 26 MW at 2 s is refused, 24.9 MW (0.1 s, so
+    9.9 MW × 0.1 s = 0.99 MJ above the 15 MW sustained limit) passes."""
+    with pytest.raises(sg.VoltageCollapseError,
+                       match=r"26\.000 MW at t = 2\.000 s, beyond the sum of the units' power "
+                             r"ratings \(P_max\), 25\.000 MW"):
+        check_feasible(_rated_scenario(_step(12e6, 14e6, at=2.0), 4.0, {"P_max": 10e6}))
+    check_feasible(_rated_scenario(_step(12e6, 12.9e6, at=2.0, until=2.1), 4.0,
+                                   {"P_max": 10e6}))
+
+
+def test_sustained_load_above_the_resistive_ratings_refused() -> None:
+    """20 MW from 1 s against the 15 MW of the generator and the battery (the
+    supercapacitor unrated): 5 MW × 29 s = 145 MJ above it is refused, beyond the
+    135.135 MJ the capacitors can bridge; 5 MW × 26 s = 130 MJ passes."""
+    assert bridging_energy(_rated_scenario(_step(12e6, 8e6), 30.0)) / 1e6 == \
+        pytest.approx(BRIDGE_MJ, rel=1e-12)
+    with pytest.raises(sg.VoltageCollapseError) as err:
+        check_feasible(_rated_scenario(_step(12e6, 8e6), 30.0))
+    msg = str(err.value)
+    assert "stays above 15.000 MW, the sum of the generators' and batteries' power ratings" \
+        in msg
+    assert "from t = 1.000 s to 30.000 s (peak 20.000 MW at t = 1.000 s)" in msg
+    assert "145.000 MJ above it, beyond the 135.135 MJ" in msg
+    check_feasible(_rated_scenario(_step(12e6, 8e6), 27.0))
+
+
+def test_sustained_limit_counts_the_supercapacitor_energy_and_trips() -> None:
+    """With E_max = 5 MJ, soc0 0.8, soc_min 0.2 the supercapacitor gives at most 3 MJ, so the
+    capacitors bridge 3 + ½ C_eq (V_ref² − V_ref²/4) = 3.135 MJ: 5 MW above the limit for
+    0.7 s (3.5 MJ) is refused, for 0.6 s (3 MJ) passes. A generator trip at 1 s leaves the
+    battery's 5 MW: 12 MW after it, 7 MW × 3 s = 21 MJ above, is refused."""
+    soc = {"E_max": 5e6, "soc0": 0.8, "soc_min": 0.2}
+    sc = _rated_scenario(_step(12e6, 8e6, until=1.7), 2.0, soc)
+    assert bridging_energy(sc) == pytest.approx(3.135e6, rel=1e-12)
+    with pytest.raises(sg.VoltageCollapseError, match=r"3\.500 MJ above it, beyond the "
+                                                      r"3\.135 MJ"):
+        check_feasible(sc)
+    check_feasible(_rated_scenario(_step(12e6, 8e6, until=1.6), 2.0, soc))
+    trip = (Event(kind="trip", time=1.0, unit="G"),)
+    with pytest.raises(sg.VoltageCollapseError, match=r"stays above 5\.000 MW.* from "
+                                                      r"t = 1\.000 s to 4\.000 s"):
+        check_feasible(_rated_scenario(_step(12e6, 0.0), 4.0, soc, trip))
+
+
+def test_capacitors_carry_an_excess_long_after_their_time_constant() -> None:
+    """Why the sustained limit is an energy, not a hold time of a few R·C: 1 MW above the
+    generator's and battery's 15 MW for 9 s (18 R·C) completes. At 10 s the supercapacitor
+    still carries the whole excess (its current would have decayed by e⁻¹⁸ with the bus
+    held), having delivered ≈ 9 MJ, while Vo follows its virtual capacitor down."""
+    r = sg.run_scenario(_rated_scenario(_step(12e6, 4e6), 10.0)).result
+    assert r.complete
+    assert r.powers[-1, 2] == pytest.approx(1e6, rel=0.01)
+    assert 9e6 < r.energy[20:, 2].sum() < 10e6
+    assert 5000.0 < r.Vo[-1] < r.Vo[20] - 100.0
 
 
 # ---- noise and mismatch ---------------------------------------------------------------------

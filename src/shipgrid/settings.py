@@ -18,6 +18,10 @@ MAX_DENSE_POINTS = 2_000_000
 """Most dense-output points a run may keep (t_final / dense_dt)."""
 MAX_HORIZON = 1000
 """Longest NMPC horizon (samples)."""
+RTOL_RANGE = (1e-14, 1e-8)
+"""Accepted ``simulation.rtol``, see :class:`SimulationSettings`."""
+ATOL_RANGE = (1e-14, 1e-5)
+"""Accepted ``simulation.atol``, see :class:`SimulationSettings`."""
 
 
 class ControllerKind(StrEnum):
@@ -62,11 +66,17 @@ class SimulationSettings:
         Step of the optional dense output (s); 0 for none.
         Unit: s. Bounds: [0, t_s]; at most MAX_DENSE_POINTS points (t_final / dense_dt).
     rtol
-        Relative tolerance of the plant integrator (CVODES).
-        Bounds: [1e-14, 1e-2).
+        Relative tolerance of the plant integrator (CVODES), where the metrics can trust
+        the integration (:data:`RTOL_RANGE`): the loose end is one decade inside the
+        loosest tolerance at which every sampled Vo stayed within 0.01 V, and
+        ``power_balance_max_W`` within 1 W, of a run at rtol 1e-12, atol 1e-10; the tight
+        end is the tightest measured to integrate (docs/tolerances.md).
+        Bounds: [1e-14, 1e-8].
     atol
-        Absolute tolerance of the plant integrator (CVODES), on every state.
-        Unit: V, A. Bounds: (0, ∞).
+        Absolute tolerance of the plant integrator (CVODES), on every state; accepted by the
+        rule of ``rtol`` (:data:`ATOL_RANGE`; far tighter values make CVODES fail, which
+        the run would report as a collapse).
+        Unit: V, A. Bounds: [1e-14, 1e-5].
     detection_delay
         Time (s) between a fault (a trip, a droop change) and the moment a model-based
         controller is told of it; absent: one sample, t_s (the fault is seen in the next
@@ -107,8 +117,11 @@ class SimulationSettings:
         if self.dense_dt > self.t_s:
             raise ConfigError(f"simulation.dense_dt must be ≤ t_s = {self.t_s:g} s "
                               f"(or 0 for none), got {self.dense_dt:g}")
-        if not 1e-14 <= self.rtol < 1e-2:
-            raise ConfigError(f"simulation.rtol must be in [1e-14, 1e-2), got {self.rtol:g}")
+        for name, (lo, hi) in (("rtol", RTOL_RANGE), ("atol", ATOL_RANGE)):
+            if not lo <= getattr(self, name) <= hi:
+                raise ConfigError(f"simulation.{name} must be in [{lo:g}, {hi:g}] (where the "
+                                  f"metrics can trust the plant integration), got "
+                                  f"{getattr(self, name):g}")
 
 
 @dataclass(frozen=True, kw_only=True)
