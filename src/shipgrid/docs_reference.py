@@ -436,6 +436,12 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
     return out
 
 
+def _choices(title: str, enum: type[Enum], texts: Mapping[str, str]) -> str:
+    """A Markdown list of an enum's values, each with its text from ``texts``."""
+    return f"{title}:\n\n" + "\n".join(f"- `{k.value}`: {markdown(texts.get(k.value, ''))}"
+                                       for k in enum)
+
+
 def _summary(cls: type) -> str:
     """The first paragraph of a class docstring, as Markdown."""
     doc = inspect.cleandoc(cls.__doc__ or "")
@@ -542,9 +548,7 @@ def generate() -> str:
         "```toml\n" + EXAMPLE_TOML.rstrip() + "\n```",
         "## 2. Top level",
         f"{_summary(scenario_mod.Scenario)}\n\n{table(t['scenario'][1])}",
-        "Controllers (`controller`):\n\n" + "\n".join(
-            f"- `{k.value}`: {markdown(ctrl.get(k.value, ''))}"
-            for k in settings_mod.ControllerKind),
+        _choices("Controllers (`controller`)", settings_mod.ControllerKind, ctrl),
         "Built-in scenarios, which `shipgrid run NAME` accepts in place of a file: "
         + ", ".join(f"`{n}`" for n in scenario_mod.BUILTIN_SCENARIOS) + ".",
         "## 3. `[simulation]`",
@@ -552,8 +556,7 @@ def generate() -> str:
         "## 4. `[nmpc]`",
         f"{_summary(settings_mod.NMPCSettings)} Read by `nmpc-central`, `nmpc-local` and "
         "`linear-mpc`; the PI controllers read only `dv_max`.\n\n" + table(t["nmpc"][1]),
-        "Load preview (`preview`):\n\n" + "\n".join(
-            f"- `{k.value}`: {markdown(preview.get(k.value, ''))}" for k in settings_mod.Preview),
+        _choices("Load preview (`preview`)", settings_mod.Preview, preview),
         "### 4.1 Solver paths (`solver`)\n\nWhat each path is and when `auto` picks which: "
         "[nmpc.md](nmpc.md) §6.\n\n| `solver` | what it is |\n|---|---|\n" + "\n".join(
             f"| `{name}` | {markdown(text)} |" for name, text in solvers_mod.SOLVERS.items()),
@@ -566,8 +569,7 @@ def generate() -> str:
         "## 7. `[[grid.units]]`",
         f"{_summary(grid_mod.Unit)} One table per unit; a ship may have any number of each "
         "kind.\n\n" + table(t["grid.units"][1]),
-        "Unit kinds (`kind`):\n\n" + "\n".join(
-            f"- `{k.value}`: {markdown(kinds.get(k.value, ''))}" for k in grid_mod.UnitKind),
+        _choices("Unit kinds (`kind`)", grid_mod.UnitKind, kinds),
         "## 8. `[profile]`",
         f"{_summary(profiles_mod.LoadProfile)} Give either the signal lists `[[profile.cpl]]` "
         "and `[[profile.ppl]]` (§9), each a sum of signals, or `csv` (§10).\n\n"
