@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,10 +99,7 @@ class IntervalEnvelope:
 
     def head(self, n: int) -> IntervalEnvelope:
         """The first ``n`` intervals."""
-        return IntervalEnvelope(v_min=self.v_min[:n], v_max=self.v_max[:n],
-                                t_min=self.t_min[:n], t_max=self.t_max[:n],
-                                outside=self.outside[:n], abs_dev=self.abs_dev[:n],
-                                error_V=self.error_V[:n], step=self.step)
+        return replace(self, **{name: getattr(self, name)[:n] for name in _PER_INTERVAL})
 
     @staticmethod
     def concatenate(parts: list[IntervalEnvelope], step: float) -> IntervalEnvelope:
@@ -111,8 +108,11 @@ class IntervalEnvelope:
             return IntervalEnvelope.empty(step)
         return IntervalEnvelope(
             **{name: np.concatenate([getattr(p, name) for p in parts])
-               for name in ("v_min", "v_max", "t_min", "t_max", "outside", "abs_dev",
-                            "error_V")}, step=step)
+               for name in _PER_INTERVAL}, step=step)
+
+
+_PER_INTERVAL = tuple(f.name for f in fields(IntervalEnvelope) if f.name != "step")
+"""The fields of :class:`IntervalEnvelope` with one entry per interval."""
 
 
 RateFunction = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]

@@ -285,9 +285,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     try:
         for k in range(n):
             adapt_time = 0.0
-            due = [n for n in notices if n[0] <= t[k] + _SNAP * t_s]
+            due = [note for note in notices if note[0] <= t[k] + _SNAP * t_s]
             if due:
-                notices = [n for n in notices if n[0] > t[k] + _SNAP * t_s]
+                notices = [note for note in notices if note[0] > t[k] + _SNAP * t_s]
                 if hasattr(controller, "adapted"):
                     tic = time.perf_counter()
                     controller = controller.adapted(due[-1][1])
@@ -321,7 +321,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 states = np.vstack([x, traj])
                 recorder.add(k, tt, states, u, d0 + slope * (tt - a)[:, None], plant.vo_rate)
                 if dense_times is not None:
-                    picked = np.searchsorted(taus, inside_taus(inside, a, b))
+                    picked = np.searchsorted(taus, _inside_taus(inside, a, b))
                     dense_t.extend(inside)
                     dense_x.extend(traj[picked])
                     dense_t.append(b)
@@ -409,7 +409,7 @@ _ENVELOPE_GRIDS: dict[int, tuple[float, ...]] = {}
 """Normalised envelope grids by their number of points."""
 
 
-def inside_taus(inside: Sequence[float], a: float, b: float) -> list[float]:
+def _inside_taus(inside: Sequence[float], a: float, b: float) -> list[float]:
     """Normalised times (t − a)/(b − a) of ``inside``, rounded as the output grid is."""
     return [round((v - a) / (b - a), 12) for v in inside]
 
@@ -432,4 +432,4 @@ def _segment_grid(dense_times: FloatArray | None, a: float, b: float, step: floa
     lo = np.searchsorted(dense_times, a + tol, side="right")
     hi = np.searchsorted(dense_times, b - tol, side="left")
     inside = [float(v) for v in dense_times[lo:hi]]
-    return tuple(sorted({*env, *inside_taus(inside, a, b)})), inside
+    return tuple(sorted({*env, *_inside_taus(inside, a, b)})), inside
