@@ -40,6 +40,11 @@ def voltage_mape(result: SimulationResult) -> float:
     return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
 
 
+def band_key(band: float) -> str:
+    """The metric key of the time outside ±``band`` (a fraction): ``time_outside_1pct_s``."""
+    return f"time_outside_{band * 100:.0f}pct_s"
+
+
 def sampled_voltage(result: SimulationResult) -> dict[str, float]:
     """The voltage figures at the samples k = 1..N (as the MAPE).
 
@@ -50,7 +55,7 @@ def sampled_voltage(result: SimulationResult) -> dict[str, float]:
     dev = np.abs(v - result.grid.V_ref) / result.grid.V_ref
     out = {"Vo_min_sampled": float(v.min()), "Vo_max_sampled": float(v.max())}
     for band in BANDS:
-        out[f"time_outside_{band * 100:.0f}pct_s_sampled"] = float(
+        out[band_key(band) + "_sampled"] = float(
             np.count_nonzero(dev > band) * result.t_s) if result.n_steps else 0.0
     return out
 
@@ -67,7 +72,7 @@ def continuous_voltage(result: SimulationResult) -> dict[str, Any]:
     """
     env = result.envelope
     keys = ("Vo_min", "Vo_max", "Vo_min_time_s", "Vo_max_time_s",
-            *(f"time_outside_{b * 100:.0f}pct_s" for b in BANDS),
+            *(band_key(b) for b in BANDS),
             "voltage_mape_continuous_pct")
     if result.n_steps == 0 or env.n != result.n_steps:
         return {**{k: float("nan") for k in keys}, "voltage_envelope": None}
@@ -78,7 +83,7 @@ def continuous_voltage(result: SimulationResult) -> dict[str, Any]:
         "Vo_min_time_s": float(env.t_min[i_min]), "Vo_max_time_s": float(env.t_max[i_max]),
     }
     for j, band in enumerate(BANDS):
-        out[f"time_outside_{band * 100:.0f}pct_s"] = float(np.sum(env.outside[:, j]))
+        out[band_key(band)] = float(np.sum(env.outside[:, j]))
     out["voltage_mape_continuous_pct"] = float(
         np.sum(env.abs_dev) / (v_ref * result.n_steps * result.t_s) * 100.0)
     out["voltage_envelope"] = {"step_s": env.step, "error_V": float(np.max(env.error_V))}
