@@ -116,16 +116,13 @@ def check_feasible(scenario: Scenario) -> None:
     sim = scenario.simulation
     grid = scenario.grid
     profile = with_sheds(scenario.profile, scenario.events)
-    edges = [0.0, *profile.breakpoints(0.0, sim.t_final), sim.t_final]
-    times = np.array(sorted({*edges, *(b - 1e-9 for b in edges if b > 0)}))
-    loads = profile.total(times)  # piecewise affine: its peaks are at these instants
-    dv = 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
+    dv = _dv_max(scenario)
     p_max = GridModel(grid).max_transferable_power(dv)
-    over = np.flatnonzero(loads > p_max)
-    if over.size:
-        k = int(over[0])
+    beyond = _above(profile, sim.t_final, lambda t: p_max, [])
+    if beyond:
+        s = beyond[0]
         raise VoltageCollapseError(
-            f"profile: the load reaches {loads[k] / 1e6:.3f} MW at t = {times[k]:.3f} s, beyond "
+            f"profile: the load reaches {s.peak / 1e6:.3f} MW at t = {s.t_peak:.3f} s, beyond "
             f"the maximum transferable power of this grid, {p_max / 1e6:.3f} MW with "
             f"δV = {dv:g} V: the bus voltage would collapse")
     trips = {e.unit: e.time for e in scenario.events if e.kind is EventKind.TRIP}
@@ -155,6 +152,11 @@ def check_feasible(scenario: Scenario) -> None:
             f"{COLLAPSE_FRACTION:.0%} of V_ref: the bus voltage would collapse")
 
 
+def _dv_max(scenario: Scenario) -> float:
+    """The largest restoration signal the scenario's controller can apply (V): 0 for droop."""
+    return 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
+
+
 def bridging_energy(scenario: Scenario) -> float:
     """E_bridge of :func:`check_feasible` (J).
 
@@ -163,8 +165,7 @@ def bridging_energy(scenario: Scenario) -> float:
     usable stored energy.
     """
     grid = scenario.grid
-    dv = 0.0 if scenario.controller is ControllerKind.PRIMARY else scenario.nmpc.dv_max
-    v_hi, v_lo = grid.V_ref + dv, COLLAPSE_FRACTION * grid.V_ref
+    v_hi, v_lo = grid.V_ref + _dv_max(scenario), COLLAPSE_FRACTION * grid.V_ref
     span = 0.5 * (v_hi**2 - v_lo**2)
     total = grid.C_eq * span
     for u in grid.supercaps:
