@@ -82,7 +82,7 @@ from .base import (
     restoring,
 )
 from .evaluation import quiet_stdout
-from .ocp import Mode, soft_rows
+from .ocp import Mode, slack_weights, soft_rows
 
 
 class Linearization(StrEnum):
@@ -263,7 +263,7 @@ class LinearQP:
             rows += stage_rows
             ub += [0.0] * len(stage_rows)
             cost += wts[0] * (x[0] - v_ref) ** 2 + wts[1] * ca.sumsqr(u - v)
-            cost += wts[2] * ca.dot(psi, cur ** 2) + s.slack_weight * sl[0] + s.limit_weight * sl[1]
+            cost += wts[2] * ca.dot(psi, cur ** 2) + ca.dot(ca.DM(slack_weights(s, 2)), sl)
             x = ca.mtimes(a_d, x) + ca.mtimes(b_d, u) + ca.mtimes(e_d, loads[:, j]) + c_d
             v = u
             states.append(x)

@@ -82,6 +82,21 @@ def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
     return 2 + _power_rated(model) + ramp_rows + bool(model.soc_units)
 
 
+def slack_weights(settings: NMPCSettings, n: int) -> list[float]:
+    """Weights of the ``n`` slacks of one stage, in the order of :func:`limit_slacks`.
+
+    ``limit_weight`` (per A) for the current ratings s^I, ``slack_weight`` for the others (the
+    band, per V; the power ratings, ramps and SOC windows, in A).
+
+    The priorities of an exact penalty: a current rating that the load makes impossible
+    to hold must not be bought with the band, nor with the tracking of V_ref (a sag of
+    1 V moves some 40 A onto the supercapacitors of the paper ship for a while, worth
+    40·limit_weight against 2·Q·ΔV of tracking), while the power ratings, ramps and SOC
+    windows, which the plant's converters enforce and storage can meet, stay exact.
+    """
+    return [settings.slack_weight, settings.limit_weight] + [settings.slack_weight] * (n - 2)
+
+
 def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
                previous: ca.SX, x_end: ca.SX, slack: ca.SX) -> list[ca.SX]:
     """The soft rows g ≤ 0 of the units' physical limits in one stage (docs/nmpc.md §3).
@@ -377,20 +392,9 @@ class OCP:
 
     @cached_property
     def slack_weights(self) -> ca.DM:
-        """Weights of the slacks of one stage (:func:`limit_slacks`).
-
-        ``limit_weight`` (per A) for the current ratings s^I, ``slack_weight`` for the others (the
-        band, per V; the power ratings, ramps and SOC windows, in A).
-
-        The priorities of an exact penalty: a current rating that the load makes impossible
-        to hold must not be bought with the band, nor with the tracking of V_ref (a sag of
-        1 V moves some 40 A onto the supercapacitors of the paper ship for a while, worth
-        40·limit_weight against 2·Q·ΔV of tracking), while the power ratings, ramps and SOC
-        windows, which the plant's converters enforce and storage can meet, stay exact.
-        """
+        """Weights of the slacks of one stage (:func:`slack_weights`)."""
         n = limit_slacks(self.model, bool(self.ramped_columns))
-        s = self.settings
-        return ca.DM([s.slack_weight, s.limit_weight] + [s.slack_weight] * (n - 2))
+        return ca.DM(slack_weights(self.settings, n))
 
     @property
     def nlp(self) -> dict[str, ca.SX]:
