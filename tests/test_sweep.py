@@ -440,3 +440,35 @@ def test_sweep_workers_keep_solver_output_off_the_console(tmp_path: Path,
     logs = [p.read_text() for p in (out / "runs").glob("*/solver.log")]
     assert len(logs) == 1 and "mxstep steps taken" in logs[0]
 
+
+
+def test_results_carry_the_run_status_and_figures_mark_degraded_cells(
+        local_run: tuple[Sweep, Path, Any]) -> None:
+    """Every row of results.csv has the run's status and its reasons (the cell JSON's, read
+    back); the heatmap panels share one colour scale, and a degraded cell's value is marked
+    in the figure (its text ends with the mark), a complete one's is not."""
+    from shipgrid.sweep import results_rows
+    from shipgrid.sweep_plots import DEGRADED_MARK, plot_heatmap
+
+    sweep, out, _ = local_run
+    rows = read_rows(out / "results.csv")
+    cells = {json.loads(p.read_text())["key"]: json.loads(p.read_text())
+             for p in (out / "cells").glob("*.json")}
+    for r in rows:
+        assert r["run_status"] == cells[r["key"]]["run_status"]
+        assert r["run_status"] in {"complete", "degraded"}
+        assert (r["status_reasons"] == "") == (r["run_status"] == "complete")
+    spec = sweep.heatmap
+    assert spec is not None
+    # the figures read the typed rows; mark one cell degraded by hand: exactly its value
+    # gets the mark
+    typed = results_rows(sweep, cells)
+    edited = [dict(r, run_status="complete", status_reasons="") for r in typed]
+    edited[0]["run_status"] = "degraded"
+    fig = plot_heatmap(edited, sweep, spec, "voltage_mape_pct")
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert sum(t.endswith(DEGRADED_MARK) for t in texts) == 1
+    images = [im for ax in fig.axes for im in ax.get_images()]
+    assert len(images) == 2
+    assert images[0].norm.vmin == images[1].norm.vmin
+    assert images[0].norm.vmax == images[1].norm.vmax

@@ -126,10 +126,14 @@ def degraded_grid(rows: Sequence[Mapping[str, Any]], x: Vary, y: Vary,
         if where and any(_key(r.get(f)) != _key(v) for f, v in where.items()):
             continue
         i, j = row.get(_key(r.get(y.field))), col.get(_key(r.get(x.field)))
-        if i is not None and j is not None and r.get("run_status") not in (None, "",
-                                                                          "complete"):
+        if i is not None and j is not None and _degraded(r):
             out[i, j] = True
     return out
+
+
+def _degraded(row: Mapping[str, Any]) -> bool:
+    """Whether a results row is of a run with a status other than complete."""
+    return row.get("run_status") not in (None, "", "complete")
 
 
 def _decimals(z: np.ndarray) -> int | None:
@@ -242,7 +246,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
     """``spec.y`` against ``spec.x`` for every cell, one line per ``spec.series`` value.
 
     With the non-dominated front and the reference; the points of one series (the base
-    scenario's value) are labelled by ``spec.label``.
+    scenario's value) are labelled by ``spec.label``; a degraded run's point is ringed.
     """
     by_field = {v.field: v for v in sweep.vary}
     fig = Figure(figsize=(7, 4.6), layout="constrained")
@@ -252,6 +256,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
     label_vary = by_field.get(spec.label)
     labelled = _labelled_series(sweep, spec, series)
     xs_all: list[tuple[float, float]] = []
+    degraded: list[tuple[float, float]] = []
     for sv in series:
         pts = [r for r in ok if sv is None or _key(r.get(spec.series)) == _key(sv)]
         if label_vary is not None:
@@ -259,6 +264,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
             pts.sort(key=lambda r: order.get(_key(r.get(spec.label)), 0))
         xy = [(_number(r.get(spec.x)), _number(r.get(spec.y))) for r in pts]
         xs_all += xy
+        degraded += [p for r, p in zip(pts, xy, strict=True) if _degraded(r)]
         name = None if sv is None else f"{by_field[spec.series].display} = " \
                                        f"{_tick(sv, by_field[spec.series].factor)}"
         ax.plot([p[0] for p in xy], [p[1] for p in xy], "o-", ms=5, lw=1, label=name)
@@ -269,6 +275,9 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
                     ax.annotate(f"{short}={_tick(r.get(spec.label), label_vary.factor)}",
                                 (px, py), fontsize=7, textcoords="offset points",
                                 xytext=(4, 3))
+    if degraded:
+        ax.plot([p[0] for p in degraded], [p[1] for p in degraded], "o", ms=10, mfc="none",
+                mec="tab:red", label="degraded run (reasons in results.csv)")
     maximize = spec.y == SAVING_COLUMN
     front = pareto_front(xs_all, maximize)
     if len(front) > 1:
