@@ -609,3 +609,65 @@ def test_scenario_show_round_trips(capsys) -> None:
     assert main(["scenario", "show", "paper-sg-trip"]) == 0
     text = capsys.readouterr().out
     assert sg.Scenario.from_dict(tomllib.loads(text)) == sg.load_scenario("paper-sg-trip")
+
+
+# ---- an interrupted reproduce resumes -------------------------------------------------------
+def _short(controller: str, t_final: float = 0.5) -> sg.Scenario:
+    sc = sg.paper_scenario().with_controller(controller)
+    return replace(sc, simulation=replace(sc.simulation, t_final=t_final))
+
+
+def test_run_many_keeps_each_finished_run_and_resumes(tmp_path: Path, monkeypatch) -> None:
+    """A job whose run is in the store is not run again (counted by hand: the calls of
+    run_scenario), a changed job is, and the kept run is the one computed."""
+    import shipgrid.reproduce as rep
+
+    calls: list[str] = []
+    real = rep.run_scenario
+
+    def counting(sc, **kw):
+        calls.append(sc.controller.value)
+        return real(sc, **kw)
+
+    monkeypatch.setattr(rep, "run_scenario", counting)
+    jobs = {"a": _short("primary"), "b": _short("pi-central")}
+    first = rep.run_many(jobs, workers=1, store=tmp_path)
+    assert calls == ["primary", "pi-central"] and len(list(tmp_path.glob("*.pickle"))) == 2
+    again = rep.run_many(jobs, workers=1, store=tmp_path)
+    assert calls == ["primary", "pi-central"]  # nothing recomputed
+    np.testing.assert_array_equal(again["b"].result.x, first["b"].result.x)
+    # (as JSON text: the metrics hold NaN, which is not equal to itself)
+    assert json.dumps(again["b"].metrics, sort_keys=True, default=str) == json.dumps(
+        first["b"].metrics, sort_keys=True, default=str)
+    changed = {**jobs, "b": _short("pi-central", t_final=1.0)}
+    rep.run_many(changed, workers=1, store=tmp_path)
+    assert calls == ["primary", "pi-central", "pi-central"]
+
+
+def test_an_interrupted_job_is_not_kept_and_stops_the_batch(tmp_path: Path,
+                                                             monkeypatch) -> None:
+    """A run cut short by a signal is not a result: run_many raises KeyboardInterrupt, keeps
+    the jobs finished before it and not the interrupted one, and reproduce's folder keeps
+    its INCOMPLETE marker."""
+    import shipgrid.reproduce as rep
+
+    real = rep.run_scenario
+    cut = {"pi-central"}
+
+    def interrupted(sc, **kw):
+        run = real(replace(sc, simulation=replace(sc.simulation, t_final=0.5)), **kw)
+        if sc.controller.value in cut:
+            return replace(run, result=replace(run.result, complete=False,
+                                               message="interrupted at t = 0.100 s"))
+        return run
+
+    monkeypatch.setattr(rep, "run_scenario", interrupted)
+    jobs = {"a": _short("primary"), "b": _short("pi-central"), "c": _short("primary", 1.0)}
+    with pytest.raises(KeyboardInterrupt):
+        rep.run_many(jobs, workers=1, store=tmp_path)
+    kept = sorted(p.name.split("-")[0] for p in tmp_path.glob("*.pickle"))
+    assert kept == ["a"]
+    cut.update(k.value for k in sg.ControllerKind)  # reproduce: its first job is cut short
+    with pytest.raises(KeyboardInterrupt):
+        rep.reproduce(tmp_path / "out", workers=1)
+    assert (tmp_path / "out" / rep.INCOMPLETE_MARKER).exists()

@@ -29,11 +29,21 @@ def atomic_write(path: Path, write: Callable[[IO[str]], object]) -> None:
     The text goes into a temporary file beside ``path``, which is then renamed over ``path``:
     readers see the old file or the new one, never half of one.
     """
+    _atomic(path, write, binary=False)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically, as :func:`atomic_write` does text."""
+    _atomic(path, lambda fh: fh.write(data), binary=True)
+
+
+def _atomic(path: Path, write: Callable[[Any], object], *, binary: bool) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes it 0600; results are meant to be shared
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+        with (os.fdopen(fd, "wb") if binary
+              else os.fdopen(fd, "w", encoding="utf-8", newline="")) as fh:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
