@@ -289,10 +289,14 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
 
 
 def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> Path:
-    """Write the run folders, the tables and the overlay figures of ``comp`` into ``out``."""
+    """Write the run folders, the tables and the overlay figures of ``comp`` into ``out``.
+
+    The run folders leave out ``dense.csv``: a dense output a comparison holds is one made
+    for figures (``reproduce``'s), not one asked of the comparison.
+    """
     path = Path(out)
     for name, run in comp.runs.items():
-        run.write(path / name)
+        run.write(path / name, dense=False)
     atomic_write(path / "comparison.csv", lambda fh: fh.write(comp.csv_text()))
     text = (f"# Controller comparison: scenario `{comp.scenario.name}`\n\n"
             f"{comp.scenario.description}\n\n{comp.markdown()}")

@@ -9,9 +9,12 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from .results import SimulationResult
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def _umask() -> int:
@@ -74,7 +77,11 @@ def write_timeseries(path: Path, result: SimulationResult) -> None:
 
     dV is empty on the last row.
     """
-    df = result.to_pandas()
+    write_frame(path, result.to_pandas())
+
+
+def write_frame(path: Path, df: pd.DataFrame) -> None:
+    """Write a table of signals as CSV atomically (10 significant digits, NaN empty)."""
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
 
 
@@ -90,18 +97,18 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
     atomic_write(path, write)
 
 
-def write_run(out: Path, result: SimulationResult, summary: dict[str, Any]) -> None:
+def write_run(out: Path, result: SimulationResult, summary: dict[str, Any], *,
+              dense: bool = True) -> None:
     """Write a run folder into ``out``.
 
-    ``timeseries.csv``, ``dense.csv`` (with dense output: the same columns at its step),
-    ``solver.csv`` (controllers with a solver) and then ``summary.json``.
+    ``timeseries.csv``, ``dense.csv`` (with dense output, unless ``dense`` is False: the same
+    columns at its step), ``solver.csv`` (controllers with a solver) and then
+    ``summary.json``.
     """
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
-    if result.dense is not None:
-        df = result.dense_frame()
-        atomic_write(out / "dense.csv",
-                     lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
+    if dense and result.dense is not None:
+        write_frame(out / "dense.csv", result.dense_frame())
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
     write_json(out / "summary.json", summary)

@@ -300,7 +300,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     done = run_many(jobs, workers=workers, progress=progress, store=store)
     runs = {case: done[case] for case in CASES}
     for case in CASES:
-        runs[case].write(out / case)
+        runs[case].write(out / case, dense=False)  # its 1 ms dense output feeds figure 8
     limited = {case: done[PREFIX + case] for case in CASES}
     for case, run in limited.items():
         run.write(out / "paper-limits" / case)

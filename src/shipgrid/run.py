@@ -71,10 +71,14 @@ class Run:
             "config": self.scenario.to_dict(),
         }
 
-    def write(self, out: str | Path) -> Path:
-        """Write the run folder (``summary.json``, ``timeseries.csv``) and return it."""
+    def write(self, out: str | Path, *, dense: bool = True) -> Path:
+        """Write the run folder (docs/outputs.md §1) and return it.
+
+        ``dense=False`` leaves out ``dense.csv`` (for a dense output the caller made for its
+        own figures rather than one the user asked for).
+        """
         path = Path(out)
-        write_run(path, self.result, self.summary())
+        write_run(path, self.result, self.summary(), dense=dense)
         return path
 
 
