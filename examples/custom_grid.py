@@ -48,5 +48,5 @@ print("CS-I sharing ratios:", ", ".join(f"{k} {v:.3f}" for k, v in ratios.items(
 
 for kind, run in runs.items():
     run.write(out / kind)
-    run.result.plot().savefig(out / kind / "overview.png", dpi=100)
+    sg.plot_run(run.result).savefig(out / kind / "overview.png", dpi=100)
 print(f"files in {out}")

@@ -36,7 +36,7 @@ print(df[["t", "Vo", "P_SGa", "dV_SGa"]].head())
 metrics = sg.compute_metrics(result, profile.breakpoints(0, T_FINAL))
 print(f"voltage MAPE {metrics['voltage_mape_pct']:.4f} %, "
       f"solve time median {metrics['solve_time_ms']['median']:.2f} ms")
-result.plot().savefig(out / "run.png")
+sg.plot_run(result).savefig(out / "run.png")
 
 # 4. or run a whole scenario, as `shipgrid run` does, and write its folder and report
 scenario = sg.paper_scenario().with_controller("nmpc-local")

@@ -10,12 +10,7 @@ Quick start::
     run.result.to_pandas()
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("shipgrid")
-except PackageNotFoundError:  # running from a source tree
-    __version__ = "0.0.0+unknown"
+from .version import __version__
 
 from .controllers import Action, Controller, Preview, PrimaryControl, StepStats, StepStatus
 from .controllers.linear_mpc import LinearMPC
@@ -27,6 +22,7 @@ from .events import Event, EventKind
 from .grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
 from .metrics import compute_metrics
 from .model import GridModel
+from .plots import plot_run
 from .profiles import (
     Constant,
     LoadProfile,
@@ -52,5 +48,5 @@ __all__ = [
     "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
     "StepStatus", "Table", "Unit", "UnitKind", "VoltageCollapseError", "__version__",
     "compute_metrics", "load_scenario", "paper_grid", "paper_limits_grid", "paper_profile",
-    "paper_scenario", "run_scenario", "simulate",
+    "paper_scenario", "plot_run", "run_scenario", "simulate",
 ]

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import __version__, plots
+from . import plots
+from .version import __version__
 from .compare import OVERLAY_STEMS, scenario_for
 from .compare import compare as compare_controllers
 from .console import capture_native_output, emit_native

@@ -16,7 +16,6 @@ from .model import GridModel
 
 if TYPE_CHECKING:
     import pandas as pd
-    from matplotlib.figure import Figure
 
 FloatArray = NDArray[np.float64]
 
@@ -215,9 +214,3 @@ class SimulationResult:
     def status_counts(self) -> dict[str, int]:
         """How many steps ended in each :class:`StepStatus`."""
         return {s.value: sum(1 for st in self.stats if st.status is s) for s in StepStatus}
-
-    def plot(self) -> Figure:
-        """Voltage, δV and unit powers of this run (see :mod:`shipgrid.plots`)."""
-        from .plots import plot_run
-
-        return plot_run(self)

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from .version import __version__
 from .controllers.factory import make_controller
 from .errors import VoltageCollapseError
 from .events import EventKind, with_sheds

@@ -53,7 +53,7 @@ from pathlib import Path
 from types import FrameType
 from typing import IO, Any, Protocol
 
-from . import __version__
+from .version import __version__
 from .config_check import check_keys, enum_value, number, read_toml, require_table
 from .console import (
     LOG_NAME,

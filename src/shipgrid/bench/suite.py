@@ -17,7 +17,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .. import __version__
+from ..version import __version__
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
 from ..controllers.ocp import OCP, Mode
