@@ -241,8 +241,8 @@ def spec():
 def paper_primary_run():
     """shipgrid's primary-control run of the paper profile (T_f = 20 s, t_s = 0.05 s)."""
     from shipgrid.controllers import PrimaryControl
-    from shipgrid.grid import paper_grid
-    from shipgrid.profiles import paper_profile
+    from shipgrid.plant.grid import paper_grid
+    from shipgrid.plant.profiles import paper_profile
     from shipgrid.simulate import simulate
 
     return simulate(paper_grid(), PrimaryControl(4), paper_profile(), t_final=20.0, t_s=0.05)

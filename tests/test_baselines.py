@@ -14,7 +14,6 @@ from scipy.integrate import solve_ivp
 
 import shipgrid as sg
 from shipgrid.cli import main
-from shipgrid.compare import compare, flatten_metrics, parse_controllers
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.linear_mpc import (
     LinearMPC,
@@ -24,9 +23,10 @@ from shipgrid.controllers.linear_mpc import (
 )
 from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.pi import PIControl, tune_pi
-from shipgrid.profiles import LoadProfile, Table
+from shipgrid.plant.profiles import LoadProfile, Table
 from shipgrid.scenario import load_scenario
 from shipgrid.simulate import IntegratorSettings, PlantIntegrator
+from shipgrid.studies.compare import compare, flatten_metrics, parse_controllers
 
 T_S = 0.05
 GRID = sg.paper_grid()
@@ -350,7 +350,7 @@ def test_prediction_errors_separate_the_models() -> None:
     linearised at the measured state); the NMPC's Radau 2 × 3 collocation misses the decaying
     150 Hz bus mode after the step by volts; the nominal linear model is biased by the
     operating point moving away from 18 MW."""
-    from shipgrid.compare import prediction_errors
+    from shipgrid.studies.compare import prediction_errors
 
     run = sg.run_scenario(step_scenario((0.0, 0.5), (18e6, 24e6), 1.5, "linear-mpc"))
     rows = {r["model"]: r for r in prediction_errors(run)}

@@ -19,12 +19,12 @@ import pytest
 
 from shipgrid import docs_reference as ref
 from shipgrid.errors import ConfigError
-from shipgrid.events import Event
-from shipgrid.grid import Grid, Unit, paper_grid
-from shipgrid.profiles import SIGNAL_KINDS, LoadProfile, paper_profile
+from shipgrid.plant.events import Event
+from shipgrid.plant.grid import Grid, Unit, paper_grid
+from shipgrid.plant.profiles import SIGNAL_KINDS, LoadProfile, paper_profile
+from shipgrid.plant.uncertainty import UncertaintySettings
 from shipgrid.scenario import Scenario, paper_scenario
 from shipgrid.settings import NMPCSettings, SimulationSettings
-from shipgrid.uncertainty import UncertaintySettings
 
 ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs"
@@ -236,8 +236,8 @@ def run_folders(tmp_path_factory):
     to just past its first load event under droop, the generator trip under CS-I, and
     ``paper-limits`` (ratings, ramps, state of charge) with measurement noise (the
     degradation table)."""
-    from shipgrid.run import run_scenario
     from shipgrid.scenario import paper_limits_scenario, paper_sg_trip_scenario
+    from shipgrid.studies.run import run_scenario
 
     out = tmp_path_factory.mktemp("runs")
     paper = replace(paper_scenario(), simulation=SimulationSettings(t_final=5.0))

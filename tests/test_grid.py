@@ -7,8 +7,8 @@ import math
 import pytest
 
 from shipgrid.errors import ConfigError
-from shipgrid.grid import Grid, Unit, UnitKind, paper_grid
-from shipgrid.model import GridModel
+from shipgrid.plant.grid import Grid, Unit, UnitKind, paper_grid
+from shipgrid.plant.model import GridModel
 
 G, B, S = UnitKind.GENERATOR, UnitKind.BATTERY, UnitKind.SUPERCAPACITOR
 

@@ -20,9 +20,9 @@ from scipy.integrate import cumulative_trapezoid
 import shipgrid as sg
 from shipgrid.controllers.ocp import OCP, Mode
 from shipgrid.errors import ConfigError
-from shipgrid.grid import SOC_TAPER, Grid, Unit, paper_grid, paper_limits_grid
 from shipgrid.metrics import limit_metrics
-from shipgrid.model import GridModel
+from shipgrid.plant.grid import SOC_TAPER, Grid, Unit, paper_grid, paper_limits_grid
+from shipgrid.plant.model import GridModel
 
 T_S = 0.05
 V_REF = 6000.0

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from shipgrid.controllers import StepStats, StepStatus
-from shipgrid.grid import paper_grid
 from shipgrid.metrics import (
     compute_metrics,
     saving_pct,
@@ -17,6 +16,7 @@ from shipgrid.metrics import (
     solver_metrics,
     voltage_mape,
 )
+from shipgrid.plant.grid import paper_grid
 from shipgrid.results import SimulationResult
 
 V_REF = 6000.0

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from shipgrid.errors import ConfigError
-from shipgrid.profiles import (
+from shipgrid.plant.profiles import (
     Constant,
     LoadProfile,
     Pulse,

@@ -29,9 +29,9 @@ import tomli_w
 from matplotlib.figure import Figure
 
 import shipgrid as sg
-import shipgrid.reproduce as reproduce_mod
+import shipgrid.studies.reproduce as reproduce_mod
 from shipgrid.cli import main
-from shipgrid.report import (
+from shipgrid.report.pages import (
     decimate,
     event_mask,
     fmt_value,

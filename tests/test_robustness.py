@@ -25,8 +25,8 @@ import shipgrid as sg
 from shipgrid.cli import main
 from shipgrid.console import capture_native_output, console
 from shipgrid.errors import ShipgridError
-from shipgrid.events import Event
-from shipgrid.run import bridging_energy, check_feasible
+from shipgrid.plant.events import Event
+from shipgrid.studies.run import bridging_energy, check_feasible
 
 PAPER = sg.paper_scenario().to_dict()
 
@@ -208,7 +208,7 @@ def test_capture_keeps_python_console_and_nests(tmp_path: Path, capfd) -> None:
 def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, capfd) -> None:
     """reproduce's process pool: what CVODES prints in a worker reaches the parent's
     solver.log, not the console."""
-    from shipgrid.reproduce import run_many
+    from shipgrid.studies.reproduce import run_many
 
     collapse = sg.Scenario.from_toml(_collapsing_toml(tmp_path))
     calm = replace(collapse, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=18e6),)))
@@ -277,7 +277,7 @@ def test_cli_files_that_are_not_utf8(tmp_path: Path, capsys) -> None:
     _one_error_line(capsys, main(["run", str(scenario), "--quiet", "--out", str(tmp_path / "o")]),
                     f"scenario file {scenario}: not UTF-8 text")
 
-    from shipgrid.sweep import SWEEP_DIR
+    from shipgrid.studies.sweep.spec import SWEEP_DIR
 
     sweep = tmp_path / "latin1-sweep.toml"
     sweep.write_bytes((SWEEP_DIR / "ppl.toml").read_bytes().replace(b'description = "', latin1,
@@ -522,7 +522,7 @@ def test_capacitors_carry_an_excess_long_after_their_time_constant() -> None:
 def test_noise_is_seeded_and_degradation_reported() -> None:
     base = replace(sg.paper_scenario().with_controller("nmpc-central"),
                    simulation=sg.SimulationSettings(t_final=2.0))
-    unc = sg.uncertainty.UncertaintySettings(noise_V=5.0, noise_A=5.0, seed=7)
+    unc = sg.UncertaintySettings(noise_V=5.0, noise_A=5.0, seed=7)
     a = sg.run_scenario(replace(base, uncertainty=unc))
     b = sg.run_scenario(replace(base, uncertainty=unc))
     c = sg.run_scenario(replace(base, uncertainty=replace(unc, seed=8)))
@@ -538,7 +538,7 @@ def test_noise_is_seeded_and_degradation_reported() -> None:
 def test_model_mismatch_degrades_but_runs() -> None:
     base = replace(sg.paper_scenario().with_controller("nmpc-central"),
                    simulation=sg.SimulationSettings(t_final=6.0))
-    run = sg.run_scenario(replace(base, uncertainty=sg.uncertainty.UncertaintySettings(
+    run = sg.run_scenario(replace(base, uncertainty=sg.UncertaintySettings(
         model_error_pct=30.0)))
     assert run.result.complete
     deg = run.metrics["degradation"]["voltage_mape_pct"]
@@ -620,7 +620,7 @@ def _short(controller: str, t_final: float = 0.5) -> sg.Scenario:
 def test_run_many_keeps_each_finished_run_and_resumes(tmp_path: Path, monkeypatch) -> None:
     """A job whose run is in the store is not run again (counted by hand: the calls of
     run_scenario), a changed job is, and the kept run is the one computed."""
-    import shipgrid.reproduce as rep
+    import shipgrid.studies.reproduce as rep
 
     calls: list[str] = []
     real = rep.run_scenario
@@ -649,7 +649,7 @@ def test_an_interrupted_job_is_not_kept_and_stops_the_batch(tmp_path: Path,
     """A run cut short by a signal is not a result: run_many raises KeyboardInterrupt, keeps
     the jobs finished before it and not the interrupted one, and reproduce's folder keeps
     its INCOMPLETE marker."""
-    import shipgrid.reproduce as rep
+    import shipgrid.studies.reproduce as rep
 
     real = rep.run_scenario
     cut = {"pi-central"}

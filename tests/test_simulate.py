@@ -21,9 +21,9 @@ import pytest
 
 from shipgrid.controllers import Action, Controller, Preview, PrimaryControl
 from shipgrid.errors import ConfigError, VoltageCollapseError
-from shipgrid.grid import Grid, Unit, UnitKind, paper_grid
 from shipgrid.metrics import voltage_mape
-from shipgrid.profiles import Constant, LoadProfile, Pulse, Ramp, Step, paper_profile
+from shipgrid.plant.grid import Grid, Unit, UnitKind, paper_grid
+from shipgrid.plant.profiles import Constant, LoadProfile, Pulse, Ramp, Step, paper_profile
 from shipgrid.simulate import simulate
 
 ACCEPT_V, ACCEPT_A = 0.05, 0.5  # project acceptance bound (see module docstring)

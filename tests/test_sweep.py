@@ -21,8 +21,7 @@ from shipgrid.cli import main
 from shipgrid.errors import ConfigError
 from shipgrid.metrics import saving_pct
 from shipgrid.scenario import Scenario, load_scenario
-from shipgrid.sweep import (
-    SAVING_COLUMN,
+from shipgrid.studies.sweep import (
     CellStatus,
     Sweep,
     SweepInterrupted,
@@ -33,6 +32,7 @@ from shipgrid.sweep import (
     run_sweep,
     set_field,
 )
+from shipgrid.studies.sweep.spec import SAVING_COLUMN
 
 REQUIRED_METRICS = (
     "voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s", "time_outside_4pct_s",
@@ -447,8 +447,8 @@ def test_results_carry_the_run_status_and_figures_mark_degraded_cells(
     """Every row of results.csv has the run's status and its reasons (the cell JSON's, read
     back); the heatmap panels share one colour scale, and a degraded cell's value is marked
     in the figure (its text ends with the mark), a complete one's is not."""
-    from shipgrid.sweep import results_rows
-    from shipgrid.sweep_plots import DEGRADED_MARK, plot_heatmap
+    from shipgrid.studies.sweep import results_rows
+    from shipgrid.studies.sweep.figures import DEGRADED_MARK, plot_heatmap
 
     sweep, out, _ = local_run
     rows = read_rows(out / "results.csv")

@@ -10,20 +10,17 @@ Quick start::
     run.result.to_pandas()
 """
 
-from .version import __version__
-
 from .controllers import Action, Controller, Preview, PrimaryControl, StepStats, StepStatus
 from .controllers.linear_mpc import LinearMPC
 from .controllers.nmpc import NMPC
 from .controllers.ocp import Mode
 from .controllers.pi import PIControl
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
-from .events import Event, EventKind
-from .grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
 from .metrics import compute_metrics
-from .model import GridModel
-from .plots import plot_run
-from .profiles import (
+from .plant.events import Event, EventKind
+from .plant.grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
+from .plant.model import GridModel
+from .plant.profiles import (
     Constant,
     LoadProfile,
     Pulse,
@@ -33,12 +30,15 @@ from .profiles import (
     Table,
     paper_profile,
 )
+from .plant.uncertainty import UncertaintySettings
+from .plots.run import plot_run
 from .results import SimulationResult
-from .run import Run, run_scenario
 from .scenario import Scenario, load_scenario, paper_scenario
 from .settings import ControllerKind, NMPCSettings, SimulationSettings
 from .simulate import IntegratorSettings, simulate
 from .status import RunStatus
+from .studies.run import Run, run_scenario
+from .version import __version__
 
 __all__ = [
     "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Event",
@@ -46,7 +46,8 @@ __all__ = [
     "NMPCSettings", "PIControl", "Preview", "PrimaryControl", "Pulse", "PulseTrain", "Ramp",
     "Run", "RunStatus", "Scenario", "ShipgridError",
     "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
-    "StepStatus", "Table", "Unit", "UnitKind", "VoltageCollapseError", "__version__",
+    "StepStatus", "Table", "UncertaintySettings", "Unit", "UnitKind", "VoltageCollapseError",
+    "__version__",
     "compute_metrics", "load_scenario", "paper_grid", "paper_limits_grid", "paper_profile",
     "paper_scenario", "plot_run", "run_scenario", "simulate",
 ]

@@ -14,11 +14,11 @@ from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
 
-from .version import __version__
 from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
 from .errors import ConfigError, ShipgridError
 from .scenario import BUILTIN_SCENARIOS, load_scenario
 from .settings import ControllerKind
+from .version import __version__
 
 EXIT_CONFIG = 2
 
@@ -130,7 +130,7 @@ def _summary_lines(metrics: dict, controller: str) -> list[str]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``shipgrid run``."""
-    from .run import Run, run_scenario, sampling_warnings
+    from .studies.run import Run, run_scenario, sampling_warnings
 
     scenario = load_scenario(args.scenario)
     if args.controller:
@@ -160,10 +160,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             close()
     run.write(out)
     if args.figures or args.format:
-        from .plots import plot_run
+        from .plots.run import plot_run
 
         plot_run(run.result).savefig(out / f"overview.{args.format or 'png'}", dpi=130)
-    from .report import write_run_report
+    from .report.pages import write_run_report
 
     write_run_report(run, out / "report.html")
     logged = f", {LOG_NAME}" if native.text else ""
@@ -199,7 +199,7 @@ def cmd_scenario(args: argparse.Namespace) -> int:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``shipgrid reproduce``."""
-    from .reproduce import reproduce
+    from .studies.reproduce import reproduce
 
     out = _out_folder(args.out)
     update, close = _progress_bar(args.quiet)
@@ -216,7 +216,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``shipgrid sweep``."""
-    from .sweep import SweepInterrupted, load_sweep, run_sweep
+    from .studies.sweep import SweepInterrupted, load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
     out = _out_folder(args.out or f"sweeps/{sweep.name}")
@@ -229,7 +229,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepInterrupted as stop:
         print(f"shipgrid: {stop}", file=sys.stderr)
         return 130
-    from .report import write_sweep_folder_report
+    from .report.pages import write_sweep_folder_report
 
     page = write_sweep_folder_report(report.out, sweep, fmt=args.format)
     print(report.summary())
@@ -277,7 +277,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``shipgrid compare``."""
-    from .compare import compare, parse_controllers
+    from .studies.compare import compare, parse_controllers
 
     names = parse_controllers(args.controllers)
     scenario = load_scenario(args.scenario)
@@ -385,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")
     b.set_defaults(func=cmd_bench)
 
-    from .compare import DEFAULT_CONTROLLERS, accepted_controllers
+    from .studies.compare import DEFAULT_CONTROLLERS, accepted_controllers
 
     c = sub.add_parser("compare", help="several controllers on one scenario, side by side",
                        description="Run SCENARIO under each controller of --controllers into "

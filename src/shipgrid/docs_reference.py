@@ -45,13 +45,13 @@ from typing import Any
 
 import tomli_w
 
-from . import events as events_mod
-from . import grid as grid_mod
-from . import profiles as profiles_mod
 from . import scenario as scenario_mod
 from . import settings as settings_mod
-from . import uncertainty as uncertainty_mod
 from .controllers import solvers as solvers_mod
+from .plant import events as events_mod
+from .plant import grid as grid_mod
+from .plant import profiles as profiles_mod
+from .plant import uncertainty as uncertainty_mod
 
 simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-exports the
 # function ``simulate`` under the module's name

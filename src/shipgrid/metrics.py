@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .envelope import BANDS
-from .grid import Grid, UnitKind
+from .plant.grid import Grid, UnitKind
 from .results import FloatArray, SimulationResult
 
 RECOVERY_BAND = 0.001
@@ -302,7 +302,7 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
     dict
         ``energy_delivered_MJ`` per unit; ``ramp`` per generator: the largest sampled rate
         V_ref·|I_{k+1} − I_k|/t_s (MW/s, the plant's measure of the ramp, see
-        :meth:`~shipgrid.model.GridModel.plant_rhs`) and, for a ramp-limited one, its limit,
+        :meth:`~shipgrid.plant.model.GridModel.plant_rhs`) and, for a ramp-limited one, its limit,
         the time above it and the largest excess (%), from the samples while the unit is
         connected (a trip's drop to zero is not a ramp); ``soc`` per storage unit with an
         energy capacity: SOC_k(t) = SOC_0 − ∫ Vo·I_k dt / E_max (the lossless store of the

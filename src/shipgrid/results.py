@@ -11,8 +11,8 @@ from numpy.typing import NDArray
 
 from .controllers.base import StepStats, StepStatus
 from .envelope import IntervalEnvelope
-from .grid import Grid
-from .model import GridModel
+from .plant.grid import Grid
+from .plant.model import GridModel
 
 if TYPE_CHECKING:
     import pandas as pd

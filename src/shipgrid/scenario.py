@@ -1,6 +1,7 @@
 """Scenarios: grid + load profile + controller + simulation settings, as TOML files.
 
-A scenario is a pure description (it runs nothing); :func:`shipgrid.run.run_scenario` runs it.
+A scenario is a pure description (it runs nothing);
+:func:`shipgrid.studies.run.run_scenario` runs it.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ import tomli_w
 
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
-from .events import Event, EventKind, check_events
-from .grid import Grid, paper_grid, paper_limits_grid
-from .profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
+from .plant.events import Event, EventKind, check_events
+from .plant.grid import Grid, paper_grid, paper_limits_grid
+from .plant.profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
+from .plant.uncertainty import UncertaintySettings
 from .settings import (
     ControllerKind,
     NMPCSettings,
@@ -24,7 +26,6 @@ from .settings import (
     from_table,
     to_table,
 )
-from .uncertainty import UncertaintySettings
 
 SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "uncertainty",
                    "grid", "profile", "events")
@@ -54,7 +55,7 @@ class Scenario:
     uncertainty
         Measurement noise and plant–model mismatch.
     events
-        Faults and load sheds (:mod:`shipgrid.events`).
+        Faults and load sheds (:mod:`shipgrid.plant.events`).
     """
 
     name: str
@@ -181,7 +182,7 @@ def stress_scenario() -> Scenario:
 def with_limits(scenario: Scenario) -> Scenario:
     """``scenario`` on the paper grid with ratings, ramp rates and state of charge.
 
-    The grid is :func:`~shipgrid.grid.paper_limits_grid` (docs/model.md §6.3); the scenario is
+    The grid is :func:`~shipgrid.plant.grid.paper_limits_grid` (docs/model.md §6.3); the scenario is
     renamed ``paper-limits``.
 
     Its NMPCs use the converged SQP whatever the horizon: fatrop stalls short of its

@@ -21,12 +21,12 @@ from .config_check import number
 from .controllers.base import Controller, FloatArray, Preview, StepStats
 from .envelope import EnvelopeRecorder, envelope_step
 from .errors import ConfigError, SolverError
-from .events import Event, EventKind, check_events, plant_events, retuned, with_sheds
-from .grid import Grid
-from .model import GridModel
-from .profiles import LoadProfile
+from .plant.events import Event, EventKind, check_events, plant_events, retuned, with_sheds
+from .plant.grid import Grid
+from .plant.model import GridModel
+from .plant.profiles import LoadProfile
+from .plant.uncertainty import MeasurementNoise
 from .results import DenseOutput, SimulationResult
-from .uncertainty import MeasurementNoise
 
 _SNAP = 1e-9
 """Breakpoints closer than this fraction of t_s to a sample instant are taken to be on it."""
@@ -72,7 +72,7 @@ class PlantIntegrator:
 
     with quadratures h·Σψ_k I_k² (operating cost), h·(Σ_k P_k − P_load) (net power) and
     h·P_k (the energy each unit delivers), so that one CVODES instance serves every segment
-    length. The plant's right-hand side is :meth:`~shipgrid.model.GridModel.plant_rhs`,
+    length. The plant's right-hand side is :meth:`~shipgrid.plant.model.GridModel.plant_rhs`,
     with the units' limits. Instances are cached by their normalised output grid (dense
     output points inside the segment).
     """
@@ -171,7 +171,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     integrator
         Plant integrator tolerances.
     events
-        Faults and load sheds (:mod:`shipgrid.events`), applied to the plant exactly at their
+        Faults and load sheds (:mod:`shipgrid.plant.events`), applied to the plant exactly at their
         time (the integration restarts there). A controller with an ``adapted(model)``
         method is handed the plant's new model once the fault is detected: at the first
         sample t_k ≥ time + detection delay. The time it takes to adapt (rebuild its

@@ -76,8 +76,8 @@ import numpy as np
 
 from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
 from ..controllers.ocp import Mode
-from ..grid import Grid
-from ..model import GridModel
+from ..plant.grid import Grid
+from ..plant.model import GridModel
 from ..settings import NMPCSettings
 
 with warnings.catch_warnings():

@@ -17,17 +17,17 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..version import __version__
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
 from ..controllers.ocp import OCP, Mode
 from ..controllers.solvers import LINEAR_PATH, SOLVER_PATHS, resolve
-from ..grid import Grid, paper_grid
 from ..metrics import compute_metrics
-from ..model import GridModel
-from ..profiles import LoadProfile, paper_profile
+from ..plant.grid import Grid, paper_grid
+from ..plant.model import GridModel
+from ..plant.profiles import LoadProfile, paper_profile
 from ..settings import NMPCSettings
 from ..simulate import simulate
+from ..version import __version__
 
 T_S = 0.05
 MODES = {"cs1": Mode.CENTRAL, "cs2": Mode.LOCAL}
@@ -145,7 +145,7 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
     It writes into a temporary folder and runs twice, the second time with every compiled
     library cached.
     """
-    from ..reproduce import reproduce
+    from ..studies.reproduce import reproduce
 
     out = {}
     for label in ("first", "second"):

@@ -15,8 +15,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..grid import Grid
-from ..model import GridModel
+from ..plant.grid import Grid
+from ..plant.model import GridModel
 
 FloatArray = NDArray[np.float64]
 

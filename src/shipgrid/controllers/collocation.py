@@ -32,7 +32,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..model import GridModel
+from ..plant.model import GridModel
 
 
 @dataclass(frozen=True)

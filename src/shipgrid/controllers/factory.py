@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..model import GridModel
+from ..plant.model import GridModel
 from ..settings import ControllerKind, NMPCSettings
 from .base import Controller
 from .linear_mpc import LinearMPC

@@ -69,8 +69,8 @@ import numpy as np
 from scipy.linalg import expm
 
 from ..errors import ConfigError
-from ..grid import Grid
-from ..model import GridModel
+from ..plant.grid import Grid
+from ..plant.model import GridModel
 from ..settings import NMPCSettings
 from .base import (
     Action,

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..grid import Grid
-from ..model import GridModel
+from ..plant.grid import Grid
+from ..plant.model import GridModel
 from ..settings import NMPCSettings
 from .base import (
     Action,

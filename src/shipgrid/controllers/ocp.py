@@ -43,8 +43,8 @@ from typing import overload
 import casadi as ca
 import numpy as np
 
-from ..grid import SOC_TAPER, UnitKind
-from ..model import GridModel
+from ..plant.grid import SOC_TAPER, UnitKind
+from ..plant.model import GridModel
 from ..settings import NMPCSettings
 from .base import FloatArray
 from .collocation import RadauCollocation

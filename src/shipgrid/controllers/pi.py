@@ -83,8 +83,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..grid import Grid
-from ..model import GridModel
+from ..plant.grid import Grid
+from ..plant.model import GridModel
 from .base import Action, FloatArray, Preview
 from .linear_mpc import discrete_linear_model
 from .ocp import Mode

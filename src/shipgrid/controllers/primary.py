@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ..grid import Grid
+from ..plant.grid import Grid
 from .base import Action, FloatArray, Preview
 
 

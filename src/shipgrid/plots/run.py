@@ -12,9 +12,9 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from .grid import Grid, UnitKind
-from .profiles import LoadProfile
-from .results import SimulationResult
+from ..plant.grid import Grid, UnitKind
+from ..plant.profiles import LoadProfile
+from ..results import SimulationResult
 
 MW = 1e-6
 
@@ -177,7 +177,7 @@ def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
     charge of every storage unit (c), with its bounds. A run of an unlimited grid is measured
     against ``limits``: its SOC is what its controller would have done to the stores.
     """
-    from .metrics import soc_series
+    from ..metrics import soc_series
 
     fig = Figure(figsize=(9, 8), layout="constrained")
     ax, bx, cx = fig.subplots(3, 1, sharex=True, height_ratios=[2, 2, 2])

@@ -1,6 +1,6 @@
 """Controllers side by side on one scenario: ``shipgrid compare``.
 
-Every controller runs the same scenario through :func:`shipgrid.run.run_scenario`; each run
+Every controller runs the same scenario through :func:`shipgrid.studies.run.run_scenario`; each run
 is written to ``DIR/<controller>/`` (the run folder of docs/outputs.md), and ``DIR/comparison.csv``
 holds one row per controller with every scalar metric of docs/model.md §10 (nested metrics flattened
 as in a sweep's ``results.csv``: ``solve_time_ms.median``, ``sharing_ratio.SGa/SGb``…;
@@ -40,13 +40,13 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .errors import ConfigError
-from .metrics import saving_pct
-from .output import atomic_write
-from .results import FloatArray, SimulationResult
+from ..errors import ConfigError
+from ..metrics import saving_pct
+from ..output import atomic_write
+from ..results import FloatArray, SimulationResult
+from ..scenario import Scenario
+from ..settings import ControllerKind
 from .run import Run, run_scenario
-from .scenario import Scenario
-from .settings import ControllerKind
 
 MW = 1e-6
 
@@ -355,8 +355,8 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
         Per model: ``model``, ``trajectory``, ``samples``, ``horizon`` and the mean and max
         error after 1 step and after N steps, and the max over all j (V).
     """
-    from .controllers.collocation import RadauCollocation
-    from .controllers.linear_mpc import discrete_linear_model
+    from ..controllers.collocation import RadauCollocation
+    from ..controllers.linear_mpc import discrete_linear_model
 
     sc, r = run.scenario, run.result
     n_p = int(horizon or sc.nmpc.horizon)

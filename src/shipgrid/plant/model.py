@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ConfigError, VoltageCollapseError
+from ..errors import ConfigError, VoltageCollapseError
 from .grid import SOC_TAPER, Grid, Unit, UnitKind
 
 FloatArray = NDArray[np.float64]
@@ -39,7 +39,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class GridModel:
-    """Symbolic and numeric model of one :class:`~shipgrid.grid.Grid`.
+    """Symbolic and numeric model of one :class:`~shipgrid.plant.grid.Grid`.
 
     Parameters
     ----------
@@ -242,7 +242,7 @@ class GridModel:
 
         1. State-of-charge derating (units with ``E_max``): the discharging part of I_ref is
            scaled by a_dis = clip((SOC − SOC_min)/τ, 0, 1) and the charging part by
-           a_chg = clip((SOC_max − SOC)/τ, 0, 1), τ = :data:`~shipgrid.grid.SOC_TAPER`, so
+           a_chg = clip((SOC_max − SOC)/τ, 0, 1), τ = :data:`~shipgrid.plant.grid.SOC_TAPER`, so
            the current tapers to zero at a bound and SOC stays within its bounds.
         2. Power rating: I_ref is clipped to [I_lo, I_hi], I_hi = P_max/Vo, and
            I_lo = −P_max/Vo for storage, 0 for a generator (its rectifier cannot absorb).

@@ -6,8 +6,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .config_check import number
-from .errors import ConfigError
+from ..config_check import number
+from ..errors import ConfigError
 from .grid import Grid
 from .model import GridModel
 

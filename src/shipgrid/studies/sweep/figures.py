@@ -1,7 +1,7 @@
 """Figures of a sweep: metric heatmaps (one panel per controller) and the Pareto plot.
 
-Plot functions only read the rows of ``results.csv`` (:func:`shipgrid.sweep.results_rows`)
-and return a :class:`matplotlib.figure.Figure` (no pyplot state), as in :mod:`shipgrid.plots`.
+Plot functions only read the rows of ``results.csv`` (:func:`shipgrid.studies.sweep.results_rows`)
+and return a :class:`matplotlib.figure.Figure` (no pyplot state), as in :mod:`shipgrid.plots.run`.
 """
 
 from __future__ import annotations
@@ -17,16 +17,8 @@ from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 
-from .sweep import (
-    SAVING_COLUMN,
-    CellRole,
-    CellStatus,
-    HeatmapSpec,
-    ParetoSpec,
-    Sweep,
-    Vary,
-    get_field,
-)
+from .paths import get_field
+from .spec import SAVING_COLUMN, CellRole, CellStatus, HeatmapSpec, ParetoSpec, Sweep, Vary
 
 METRIC_LABELS = {
     "voltage_mape_pct": "voltage MAPE at the samples (%)",

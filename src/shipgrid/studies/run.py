@@ -11,21 +11,21 @@ from typing import Any
 
 import numpy as np
 
-from .version import __version__
-from .controllers.factory import make_controller
-from .errors import VoltageCollapseError
-from .events import EventKind, with_sheds
-from .grid import Unit
-from .metrics import compute_metrics
-from .model import GridModel
-from .output import write_run
-from .profiles import LoadProfile
-from .results import SimulationResult
-from .scenario import Scenario
-from .settings import ControllerKind
-from .simulate import COLLAPSE_FRACTION, IntegratorSettings, simulate
-from .status import RunStatus, assess
-from .uncertainty import UncertaintySettings
+from ..controllers.factory import make_controller
+from ..errors import VoltageCollapseError
+from ..metrics import compute_metrics
+from ..output import write_run
+from ..plant.events import EventKind, with_sheds
+from ..plant.grid import Unit
+from ..plant.model import GridModel
+from ..plant.profiles import LoadProfile
+from ..plant.uncertainty import UncertaintySettings
+from ..results import SimulationResult
+from ..scenario import Scenario
+from ..settings import ControllerKind
+from ..simulate import COLLAPSE_FRACTION, IntegratorSettings, simulate
+from ..status import RunStatus, assess
+from ..version import __version__
 
 
 @dataclass(frozen=True)

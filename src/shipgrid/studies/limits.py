@@ -15,15 +15,15 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
-from . import plots
-from .grid import Grid
-from .metrics import limit_metrics
-from .output import atomic_write
+from ..metrics import limit_metrics
+from ..output import atomic_write
+from ..plant.grid import Grid
+from ..plots import run as plots
+from ..scenario import Scenario, with_limits
 from .run import Run
-from .scenario import Scenario, with_limits
 
 PREFIX = "limits "
-"""Job-name prefix of the ``paper-limits`` runs in :func:`shipgrid.reproduce.run_many`."""
+"""Job-name prefix of the ``paper-limits`` runs in :func:`shipgrid.studies.reproduce.run_many`."""
 
 
 def limits_jobs(base: Scenario, cases: Mapping[str, Any]) -> dict[str, Scenario]:

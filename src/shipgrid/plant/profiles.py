@@ -20,8 +20,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .config_check import check_keys, not_utf8, number, require_table
-from .errors import ConfigError
+from ..config_check import check_keys, not_utf8, number, require_table
+from ..errors import ConfigError
 
 FloatArray = NDArray[np.float64]
 

@@ -22,17 +22,17 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import plots
-from .version import __version__
+from ..console import capture_native_output, emit_native
+from ..metrics import saving_pct
+from ..output import atomic_write, atomic_write_bytes, write_json
+from ..plots import run as plots
+from ..scenario import Scenario, paper_scenario
+from ..settings import ControllerKind
+from ..version import __version__
 from .compare import OVERLAY_STEMS, scenario_for
 from .compare import compare as compare_controllers
-from .console import capture_native_output, emit_native
-from .limits_study import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
-from .metrics import saving_pct
-from .output import atomic_write, atomic_write_bytes, write_json
+from .limits import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
 from .run import Run, run_scenario
-from .scenario import Scenario, paper_scenario
-from .settings import ControllerKind
 
 CASES = {"primary": ControllerKind.PRIMARY, "cs1": ControllerKind.NMPC_CENTRAL,
          "cs2": ControllerKind.NMPC_LOCAL}
@@ -273,7 +273,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     :data:`BASELINES`
     (``out/comparison/``: run folders, ``comparison.csv``, ``comparison.md``, overlay
     figures), and ``out/report.html``, a self-contained page of it all
-    (:func:`shipgrid.report.write_reproduce_report`). The independent runs share
+    (:func:`shipgrid.report.pages.write_reproduce_report`). The independent runs share
     ``workers`` processes (:func:`run_many`). Returns a dict of the key numbers.
     """
     out = Path(out)
@@ -331,7 +331,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
                                      progress=progress, predictions=True, reuse=reuse)
     res = {"rows": rows, "runs": runs, "tradeoff": tradeoff, "comparison": comparison,
            "limits": limits_table, "limited_runs": limited}
-    from .report import write_reproduce_report  # the page of all of the above
+    from ..report.pages import write_reproduce_report  # the page of all of the above
 
     # the page embeds the files just written (PNG, SVG) rather than drawing them again
     shown: dict[str, Any] = figs

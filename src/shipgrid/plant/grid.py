@@ -1,7 +1,7 @@
 """Grid description: the units on the MVDC bus and the bus itself (docs/model.md §2).
 
 A :class:`Grid` is a frozen, validated description. It holds no dynamics; the equations
-live in :mod:`shipgrid.model`.
+live in :mod:`shipgrid.plant.model`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any, TypedDict
 
-from .config_check import check_keys, number, require_table
-from .errors import ConfigError
+from ..config_check import check_keys, number, require_table
+from ..errors import ConfigError
 
 
 class UnitKind(StrEnum):

@@ -12,7 +12,7 @@ trace keeps the extremes of every bucket of samples and every sample near a load
 
 Usage::
 
-    from shipgrid.report import write_run_report
+    from shipgrid.report.pages import write_run_report
     write_run_report(run, "out/cs1/report.html")
 """
 
@@ -32,17 +32,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .version import __version__
-from .output import atomic_write
-from .run import event_times
+from ..output import atomic_write
+from ..studies.run import event_times
+from ..version import __version__
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
     from plotly.graph_objects import Figure as PlotlyFigure
 
-    from .results import SimulationResult
-    from .run import Run
-    from .scenario import Scenario
+    from ..results import SimulationResult
+    from ..scenario import Scenario
+    from ..studies.run import Run
 
 MW = 1e-6
 PLOT_BUCKETS = 1000
@@ -693,7 +693,7 @@ def run_status_html(run: Run) -> str:
 
 def run_figures(run: Run) -> dict[str, Figure]:
     """The static figures of a run's report: the overview and the load profile."""
-    from .plots import plot_load_profile, plot_run
+    from ..plots.run import plot_load_profile, plot_run
 
     return {"overview": plot_run(run.result),
             "load_profile": plot_load_profile(run.scenario.profile,
@@ -805,7 +805,7 @@ def reproduce_report_html(res: Mapping[str, Any],
         if getattr(comp, "predictions", None):
             text += "\n" + comp.predictions_markdown()
         sections.append(("comparison", "Baseline controllers", markdown_table_html(text)))
-        from .compare import OVERLAY_STEMS, overlay_figures
+        from ..studies.compare import OVERLAY_STEMS, overlay_figures
 
         if any(stem not in figs for stem in OVERLAY_STEMS):  # not given as files
             drawn = overlay_figures({n: r.result for n, r in comp.runs.items()})
@@ -836,13 +836,13 @@ def write_reproduce_report(res: Mapping[str, Any], path: str | Path,
     Parameters
     ----------
     res
-        What :func:`shipgrid.reproduce.reproduce` returns: ``rows`` (the table beside the
+        What :func:`shipgrid.studies.reproduce.reproduce` returns: ``rows`` (the table beside the
         paper), ``runs`` (``primary``, ``cs1``, ``cs2``), ``tradeoff`` and, optionally,
         ``comparison`` (its table and overlay figures are added).
     path
         The HTML file to write.
     figures
-        The paper figures (:func:`shipgrid.reproduce.figures`), by stem, as matplotlib
+        The paper figures (:func:`shipgrid.studies.reproduce.figures`), by stem, as matplotlib
         figures or as the image files they were saved to.
     scenario
         The scenario shown (default: that of the first run).
@@ -952,7 +952,7 @@ def write_sweep_folder_report(out: str | Path, sweep: Any = None, *, fmt: str = 
                               ) -> Path:
     """Write ``out/report.html`` for the sweep folder ``out`` (:func:`write_sweep_report`).
 
-    The figures are ``out/figures/*.{fmt}`` as written by :func:`shipgrid.sweep.run_sweep`;
+    The figures are ``out/figures/*.{fmt}`` as written by :func:`shipgrid.studies.sweep.run_sweep`;
     PDF figures cannot be shown in a page, so with ``fmt="pdf"`` and the ``sweep`` given they
     are drawn again from the cells' records and embedded as PNG.
 
@@ -961,7 +961,7 @@ def write_sweep_folder_report(out: str | Path, sweep: Any = None, *, fmt: str = 
     out
         The sweep's results folder (holds ``results.csv``).
     sweep
-        The :class:`shipgrid.sweep.Sweep` (its name, description and, for PDF, its figures).
+        The :class:`shipgrid.studies.sweep.Sweep` (its name, description and, for PDF, its figures).
     fmt
         The format of the figure files.
 
@@ -973,8 +973,8 @@ def write_sweep_folder_report(out: str | Path, sweep: Any = None, *, fmt: str = 
     root = Path(out)
     figures: Mapping[str, Any] | Sequence[Path]
     if fmt == "pdf" and sweep is not None:
-        from .sweep import SweepFolder, results_rows
-        from .sweep_plots import sweep_figures
+        from ..studies.sweep import SweepFolder, results_rows
+        from ..studies.sweep.figures import sweep_figures
 
         folder = SweepFolder(root)
         records = {c.key: rec for c in sweep.cells()

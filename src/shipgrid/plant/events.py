@@ -16,8 +16,8 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any
 
-from .config_check import check_keys, number, require_table
-from .errors import ConfigError
+from ..config_check import check_keys, number, require_table
+from ..errors import ConfigError
 from .grid import Grid, UnitKind
 from .profiles import LoadProfile, Step
 

@@ -1,0 +1,1 @@
+"""The self-contained HTML reports of a run, a reproduction and a sweep."""

@@ -1,0 +1,113 @@
+"""Dotted field paths into a scenario's TOML form, read and set.
+
+For example ``controller``, ``nmpc.Q``, ``profile.ppl[0].value``, ``grid.units[3].psi``.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import json
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+from ...errors import ConfigError
+
+# ---- field paths ---------------------------------------------------------------------------
+_SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
+
+
+PathPart = str | int
+
+
+def parse_field(path: Any, where: str = "field") -> tuple[PathPart, ...]:
+    """Split a dotted field path into keys and list indices.
+
+    ``"profile.ppl[0].value"`` → ``("profile", "ppl", 0, "value")``.
+
+    Raises
+    ------
+    ConfigError
+        If ``path`` is not a string of ``key`` / ``key[index]`` segments joined by dots.
+    """
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"{where} must be a dotted field path such as 'nmpc.Q' or "
+                          f"'profile.ppl[0].value', got {path!r}")
+    parts: list[PathPart] = []
+    for seg in path.split("."):
+        m = _SEGMENT.fullmatch(seg)
+        if m is None:
+            raise ConfigError(f"{where} {path!r}: segment {seg!r} must be a key or key[index] "
+                              f"(e.g. 'profile.ppl[0].value')")
+        parts.append(m.group(1))
+        parts.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    return tuple(parts)
+
+
+def _show(parts: Sequence[PathPart]) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
+    return out or "the scenario"
+
+
+def _child(node: Any, part: PathPart, done: Sequence[PathPart], path: str) -> Any:
+    """``node[part]``, or a ConfigError saying why the path does not exist there."""
+    here = _show(done)
+    if isinstance(part, int):
+        if not isinstance(node, list):
+            raise ConfigError(f"unknown field {path!r}: {here} is not a list, so it takes no "
+                              f"index [{part}]")
+        if part >= len(node):
+            count = f"{len(node)} {'entry' if len(node) == 1 else 'entries'}"
+            raise ConfigError(f"unknown field {path!r}: {here} has {count}, index [{part}] "
+                              f"is out of range")
+        return node[part]
+    if isinstance(node, list):
+        raise ConfigError(f"unknown field {path!r}: {here} is a list; index it, e.g. "
+                          f"{here}[0].{part}")
+    if not isinstance(node, Mapping):
+        raise ConfigError(f"unknown field {path!r}: {here} is a value, not a table")
+    if part not in node:
+        keys = [str(k) for k in node]
+        hint = ([k for k in keys if k.lower() == part.lower()]
+                or difflib.get_close_matches(part, keys, n=1))
+        extra = f"did you mean {_show([*done, hint[0]])!r}?" if hint else f"keys: {keys}"
+        raise ConfigError(f"unknown field {path!r}: {here} has no key {part!r}; {extra}")
+    return node[part]
+
+
+def get_field(data: Mapping[str, Any], path: str) -> Any:
+    """The value at ``path`` in a scenario dict (ConfigError with a hint if there is none)."""
+    node: Any = data
+    parts = parse_field(path)
+    for i, part in enumerate(parts):
+        node = _child(node, part, parts[:i], path)
+    return node
+
+
+def set_field(data: Mapping[str, Any], path: str, value: Any) -> dict[str, Any]:
+    """A deep copy of ``data`` with the existing field at ``path`` replaced by ``value``."""
+    out = copy.deepcopy(dict(data))
+    parts = parse_field(path)
+    node: Any = out
+    for i, part in enumerate(parts[:-1]):
+        node = _child(node, part, parts[:i], path)
+    _child(node, parts[-1], parts[:-1], path)  # the field itself must exist
+    node[parts[-1]] = copy.deepcopy(value)
+    return out
+
+
+def apply_assignments(base: Mapping[str, Any], assignments: Iterable[tuple[str, Any]]
+                      ) -> dict[str, Any]:
+    """``base`` with every (field path, value) of ``assignments`` set, in order."""
+    out = copy.deepcopy(dict(base))
+    for path, value in assignments:
+        out = set_field(out, path, value)
+    return out
+
+
+def canonical(obj: Any) -> str:
+    """A value as compact JSON with sorted keys: one text per value, for keys and digests."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
