@@ -13,7 +13,7 @@ from pathlib import Path
 
 import shipgrid as sg
 from shipgrid.plant.events import Event
-from shipgrid.report.pages import write_run_report
+from shipgrid.report import write_run_report
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else tempfile.mkdtemp(prefix="shipgrid-"))
 

@@ -14,7 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import shipgrid as sg
-from shipgrid.report.pages import write_run_report
+from shipgrid.report import write_run_report
 
 T_FINAL = 2.0  # the paper's run is 20 s; 2 s keeps this example fast
 

@@ -31,15 +31,9 @@ from matplotlib.figure import Figure
 import shipgrid as sg
 import shipgrid.studies.reproduce as reproduce_mod
 from shipgrid.cli import main
-from shipgrid.report.pages import (
-    decimate,
-    event_mask,
-    fmt_value,
-    markdown_table_html,
-    metrics_rows,
-    write_run_report,
-    write_sweep_report,
-)
+from shipgrid.plots.interactive import decimate, event_mask
+from shipgrid.report.html import fmt_value, markdown_table_html, metrics_rows
+from shipgrid.report.pages import write_run_report, write_sweep_report
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
 T_FINAL = 5.0  # long enough for the 4 s pulse, short enough for a fast test

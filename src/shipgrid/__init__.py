@@ -32,12 +32,13 @@ from .plant.profiles import (
 )
 from .plant.uncertainty import UncertaintySettings
 from .plots.run import plot_run
+from .record import Run
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario, paper_scenario
 from .settings import ControllerKind, NMPCSettings, SimulationSettings
 from .simulate import IntegratorSettings, simulate
 from .status import RunStatus
-from .studies.run import Run, run_scenario
+from .studies.run import run_scenario
 from .version import __version__
 
 __all__ = [

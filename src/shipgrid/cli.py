@@ -130,7 +130,8 @@ def _summary_lines(metrics: dict, controller: str) -> list[str]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``shipgrid run``."""
-    from .studies.run import Run, run_scenario, sampling_warnings
+    from .record import Run
+    from .studies.run import run_scenario, sampling_warnings
 
     scenario = load_scenario(args.scenario)
     if args.controller:
@@ -229,7 +230,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepInterrupted as stop:
         print(f"shipgrid: {stop}", file=sys.stderr)
         return 130
-    from .report.pages import write_sweep_folder_report
+    from .studies.sweep.report import write_sweep_folder_report
 
     page = write_sweep_folder_report(report.out, sweep, fmt=args.format)
     print(report.summary())

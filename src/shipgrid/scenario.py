@@ -15,7 +15,7 @@ import tomli_w
 
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
-from .plant.events import Event, EventKind, check_events
+from .plant.events import Event, EventKind, check_events, with_sheds
 from .plant.grid import Grid, paper_grid, paper_limits_grid
 from .plant.profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
 from .plant.uncertainty import UncertaintySettings
@@ -213,3 +213,11 @@ def load_scenario(name_or_path: str) -> Scenario:
         return Scenario.from_toml(p)
     raise ConfigError(f"scenario {name_or_path!r} is neither a built-in "
                       f"({', '.join(BUILTIN_SCENARIOS)}) nor a TOML file")
+
+
+def event_times(scenario: Scenario) -> tuple[float, ...]:
+    """The load and fault event times inside the run (where the metrics measure recovery)."""
+    sim = scenario.simulation
+    times = set(with_sheds(scenario.profile, scenario.events).breakpoints(0.0, sim.t_final))
+    times |= {e.time for e in scenario.events if 0.0 < e.time < sim.t_final}
+    return tuple(sorted(times))

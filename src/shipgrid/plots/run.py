@@ -6,27 +6,43 @@ headless and in notebooks alike.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from ..markup import esc
 from ..plant.grid import Grid, UnitKind
 from ..plant.profiles import LoadProfile
 from ..results import SimulationResult
 
 MW = 1e-6
 
-_LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
-           "nmpc-local": "δV$^l$-ENMPC (CS-II)", "linear-mpc": "linear MPC",
-           "linear-mpc-nominal": "linear MPC (nominal point)",
-           "pi-central": "secondary PI (central)", "pi-local": "secondary PI (per unit)"}
+CONTROLLER_LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
+                     "nmpc-local": "δV$^l$-ENMPC (CS-II)", "linear-mpc": "linear MPC",
+                     "linear-mpc-nominal": "linear MPC (nominal point)",
+                     "pi-central": "secondary PI (central)",
+                     "pi-local": "secondary PI (per unit)"}
+"""Legend labels of the controllers, in matplotlib's mathtext (:func:`controller_label`)."""
+
+
+def controller_label(name: str, html: bool = False) -> str:
+    """The label of controller ``name`` (the name itself if it has none).
+
+    ``html=True`` gives the form of the HTML pages and plotly figures: escaped, with the
+    mathtext superscripts ``$^c$`` as ``<sup>c</sup>``.
+    """
+    text = CONTROLLER_LABELS.get(name, name)
+    if not html:
+        return text
+    return re.sub(r"\$\^(\w+)\$", r"<sup>\1</sup>", esc(text))
 
 
 def label(result: SimulationResult) -> str:
     """Legend label of a run."""
-    return _LABELS.get(result.controller, result.controller)
+    return controller_label(result.controller)
 
 
 def _finish(ax: Axes, ylabel: str, xlabel: bool = True) -> None:

@@ -1,1 +1,9 @@
-"""The self-contained HTML reports of a run, a reproduction and a sweep."""
+"""The self-contained HTML reports of a run, a reproduction and a sweep.
+
+:mod:`~shipgrid.report.html` holds the building blocks (escaped tables, embedded figures,
+the page shell), :mod:`~shipgrid.report.pages` the three pages.
+"""
+
+from .pages import write_reproduce_report, write_run_report, write_sweep_report
+
+__all__ = ["write_reproduce_report", "write_run_report", "write_sweep_report"]

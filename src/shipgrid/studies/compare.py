@@ -43,10 +43,11 @@ from matplotlib.figure import Figure
 from ..errors import ConfigError
 from ..metrics import saving_pct
 from ..output import atomic_write
+from ..record import Run
 from ..results import FloatArray, SimulationResult
 from ..scenario import Scenario
 from ..settings import ControllerKind
-from .run import Run, run_scenario
+from .run import run_scenario
 
 MW = 1e-6
 

@@ -19,8 +19,8 @@ from ..metrics import limit_metrics
 from ..output import atomic_write
 from ..plant.grid import Grid
 from ..plots import run as plots
+from ..record import Run
 from ..scenario import Scenario, with_limits
-from .run import Run
 
 PREFIX = "limits "
 """Job-name prefix of the ``paper-limits`` runs in :func:`shipgrid.studies.reproduce.run_many`."""

@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cached_property
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,72 +12,16 @@ import numpy as np
 from ..controllers.factory import make_controller
 from ..errors import VoltageCollapseError
 from ..metrics import compute_metrics
-from ..output import write_run
 from ..plant.events import EventKind, with_sheds
 from ..plant.grid import Unit
 from ..plant.model import GridModel
 from ..plant.profiles import LoadProfile
 from ..plant.uncertainty import UncertaintySettings
+from ..record import Run
 from ..results import SimulationResult
-from ..scenario import Scenario
+from ..scenario import Scenario, event_times
 from ..settings import ControllerKind
 from ..simulate import COLLAPSE_FRACTION, IntegratorSettings, simulate
-from ..status import RunStatus, assess
-from ..version import __version__
-
-
-@dataclass(frozen=True)
-class Run:
-    """A finished run.
-
-    The scenario, its result, its metrics and the warnings about its set-up
-    (:func:`sampling_warnings`).
-    """
-
-    scenario: Scenario
-    result: SimulationResult
-    metrics: dict[str, Any]
-    warnings: tuple[str, ...] = ()
-
-    @cached_property
-    def assessment(self) -> tuple[RunStatus, list[str]]:
-        """The run's status and its reasons (:func:`shipgrid.status.assess`)."""
-        return assess(self.result, self.metrics)
-
-    @property
-    def status(self) -> RunStatus:
-        """complete, degraded, incomplete or collapsed."""
-        return self.assessment[0]
-
-    @property
-    def status_reasons(self) -> list[str]:
-        """One sentence with numbers per caveat."""
-        return self.assessment[1]
-
-    def summary(self) -> dict[str, Any]:
-        """The content of ``summary.json`` (docs/outputs.md §2)."""
-        return {
-            "scenario": self.scenario.name,
-            "controller": self.result.controller,
-            "status": self.status.value,
-            "status_reasons": self.status_reasons,
-            "warnings": list(self.warnings),
-            "complete": self.result.complete,
-            "message": self.result.message,
-            **self.metrics,
-            "shipgrid_version": __version__,
-            "config": self.scenario.to_dict(),
-        }
-
-    def write(self, out: str | Path, *, dense: bool = True) -> Path:
-        """Write the run folder (docs/outputs.md §1) and return it.
-
-        ``dense=False`` leaves out ``dense.csv`` (for a dense output the caller made for its
-        own figures rather than one the user asked for).
-        """
-        path = Path(out)
-        write_run(path, self.result, self.summary(), dense=dense)
-        return path
 
 
 def check_feasible(scenario: Scenario) -> None:
@@ -306,14 +248,6 @@ def sampling_warnings(scenario: Scenario) -> tuple[str, ...]:
                        f"({1 / period:.0f} Hz): the controller sees its ringing only as "
                        f"aliased samples")
     return tuple(out)
-
-
-def event_times(scenario: Scenario) -> tuple[float, ...]:
-    """The load and fault event times inside the run (where the metrics measure recovery)."""
-    sim = scenario.simulation
-    times = set(with_sheds(scenario.profile, scenario.events).breakpoints(0.0, sim.t_final))
-    times |= {e.time for e in scenario.events if 0.0 < e.time < sim.t_final}
-    return tuple(sorted(times))
 
 
 def _simulate(scenario: Scenario, unc: UncertaintySettings,

@@ -17,6 +17,7 @@ from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 
+from ...plots.run import controller_label
 from .paths import get_field
 from .spec import SAVING_COLUMN, CellRole, CellStatus, HeatmapSpec, ParetoSpec, Sweep, Vary
 
@@ -48,10 +49,6 @@ MISSING_NOTES = {
 }
 """Footnotes of heatmaps whose metric may have no value in a finished cell."""
 
-CONTROLLER_LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
-                     "nmpc-local": "δV$^l$-ENMPC (CS-II)"}
-
-
 def _key(v: Any) -> str:
     return json.dumps(v, sort_keys=True)
 
@@ -66,7 +63,7 @@ def _number(v: Any) -> float:
 def _tick(v: Any, factor: float) -> str:
     if isinstance(v, int | float) and not isinstance(v, bool):
         return f"{v * factor:g}"
-    return CONTROLLER_LABELS.get(v, str(v)) if isinstance(v, str) else _key(v)
+    return controller_label(v) if isinstance(v, str) else _key(v)
 
 
 def _ok_cells(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
@@ -281,7 +278,7 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
         rx, ry = _number(ref.get(spec.x)), _number(ref.get(spec.y))
         if math.isfinite(rx) and math.isfinite(ry):
             ctrl = dict(sweep.reference).get("controller", ref.get("controller"))
-            name = CONTROLLER_LABELS.get(ctrl, ctrl) if isinstance(ctrl, str) else "reference"
+            name = controller_label(ctrl) if isinstance(ctrl, str) else "reference"
             ax.plot([rx], [ry], "k*", ms=11, label=f"reference: {name}")
     finite_x = [p[0] for p in xs_all if math.isfinite(p[0]) and p[0] > 0]
     if finite_x and max(finite_x) / min(finite_x) > 30:

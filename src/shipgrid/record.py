@@ -1,0 +1,68 @@
+"""A finished run: its scenario, result, metrics, set-up warnings and status; its folder."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from .output import write_run
+from .results import SimulationResult
+from .scenario import Scenario
+from .status import RunStatus, assess
+from .version import __version__
+
+
+@dataclass(frozen=True)
+class Run:
+    """A finished run.
+
+    The scenario, its result, its metrics and the warnings about its set-up
+    (:func:`sampling_warnings`).
+    """
+
+    scenario: Scenario
+    result: SimulationResult
+    metrics: dict[str, Any]
+    warnings: tuple[str, ...] = ()
+
+    @cached_property
+    def assessment(self) -> tuple[RunStatus, list[str]]:
+        """The run's status and its reasons (:func:`shipgrid.status.assess`)."""
+        return assess(self.result, self.metrics)
+
+    @property
+    def status(self) -> RunStatus:
+        """complete, degraded, incomplete or collapsed."""
+        return self.assessment[0]
+
+    @property
+    def status_reasons(self) -> list[str]:
+        """One sentence with numbers per caveat."""
+        return self.assessment[1]
+
+    def summary(self) -> dict[str, Any]:
+        """The content of ``summary.json`` (docs/outputs.md §2)."""
+        return {
+            "scenario": self.scenario.name,
+            "controller": self.result.controller,
+            "status": self.status.value,
+            "status_reasons": self.status_reasons,
+            "warnings": list(self.warnings),
+            "complete": self.result.complete,
+            "message": self.result.message,
+            **self.metrics,
+            "shipgrid_version": __version__,
+            "config": self.scenario.to_dict(),
+        }
+
+    def write(self, out: str | Path, *, dense: bool = True) -> Path:
+        """Write the run folder (docs/outputs.md §1) and return it.
+
+        ``dense=False`` leaves out ``dense.csv`` (for a dense output the caller made for its
+        own figures rather than one the user asked for).
+        """
+        path = Path(out)
+        write_run(path, self.result, self.summary(), dense=dense)
+        return path

@@ -1,0 +1,472 @@
+"""HTML building blocks of the reports.
+
+Escaping, tables, embedded figures, the page shell, and the scenario, metrics and solver
+sections.
+
+Every string that comes from a user (scenario and unit names, descriptions, CSV cells) is
+HTML-escaped; figures are embedded as ``data:`` URIs, so a page fetches nothing.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..markup import esc
+from ..version import __version__
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from plotly.graph_objects import Figure as PlotlyFigure
+
+    from ..results import SimulationResult
+    from ..scenario import Scenario
+
+
+FIGURE_DPI = 100
+"""Resolution of the PNG figures embedded in a page."""
+
+
+MAX_TABLE_ROWS = 2000
+"""Rows of a sweep's results shown in its page (the CSV holds them all)."""
+
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, "Helvetica Neue", Arial,
+       sans-serif; margin: 0 auto; max-width: 1200px; padding: 0 1.2em 3em; color: #1b1f23;
+       line-height: 1.45; }
+h1 { font-size: 1.6em; margin: 0.8em 0 0.2em; }
+h2 { font-size: 1.25em; margin-top: 1.8em; border-bottom: 1px solid #d0d7de;
+     padding-bottom: 0.2em; }
+h3 { font-size: 1.05em; margin-top: 1.2em; }
+.sub { color: #57606a; margin: 0 0 0.8em; }
+nav { margin: 0.6em 0 1em; font-size: 0.95em; }
+nav a { margin-right: 1em; color: #0969da; text-decoration: none; }
+.status { display: inline-block; padding: 0.1em 0.6em; border-radius: 0.8em;
+          font-size: 0.9em; }
+.ok { background: #dafbe1; color: #116329; }
+.bad { background: #ffebe9; color: #a40e26; }
+.warn { background: #fff8c5; color: #7d4e00; }
+.neutral { color: #57606a; }
+.scroll { overflow-x: auto; }
+table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.92em; }
+th, td { border: 1px solid #d0d7de; padding: 0.25em 0.6em; text-align: left;
+         vertical-align: top; }
+th { background: #f6f8fa; position: sticky; top: 0; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
+td.agrees { background: #dafbe1; }
+td.differs { background: #ffebe9; }
+figure { margin: 1.2em 0; }
+figure img { max-width: 100%; height: auto; border: 1px solid #eaeef2; }
+figcaption { color: #57606a; font-size: 0.9em; margin-top: 0.3em; }
+pre { background: #f6f8fa; padding: 0.8em; overflow-x: auto; font-size: 0.85em; }
+details { margin: 0.6em 0; }
+footer { margin-top: 3em; color: #57606a; font-size: 0.85em; }
+"""
+
+
+# ---- small HTML helpers ---------------------------------------------------------------------
+def fmt_value(value: Any, digits: int = 4) -> str:
+    """A metric value as text: ``digits`` significant digits, ``–`` for none or NaN."""
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | np.integer):
+        return str(int(value))
+    if isinstance(value, float | np.floating):
+        v = float(value)
+        if not math.isfinite(v):
+            return "–" if math.isnan(v) else ("∞" if v > 0 else "−∞")
+        text = f"{v:.{digits}g}"
+        if "e" in text and 1.0 <= abs(v) < 1e12:  # 42847 rather than 4.285e+04
+            text = f"{v:.0f}"
+        return text
+    return str(value)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+        value, bool)
+
+
+def html_table(header: Sequence[str] | None, rows: Iterable[Sequence[Any]], *,
+               table_id: str | None = None, digits: int = 4,
+               cell_classes: Sequence[Sequence[str]] | None = None) -> str:
+    """An HTML table; every cell is formatted (:func:`fmt_value`) and escaped.
+
+    Parameters
+    ----------
+    header
+        Column titles; None for a table without a header row.
+    rows
+        Cell values; numbers are right-aligned.
+    table_id
+        ``id`` attribute of the table.
+    digits
+        Significant digits of the numbers.
+    cell_classes
+        Extra CSS class per cell (same shape as ``rows``).
+    """
+    id_attr = f' id="{esc(table_id)}"' if table_id else ""
+    out = [f'<div class="scroll"><table{id_attr}>']
+    if header is not None:
+        out.append("<thead><tr>" + "".join(f"<th>{esc(h)}</th>" for h in header)
+                   + "</tr></thead>")
+    out.append("<tbody>")
+    for i, row in enumerate(rows):
+        cells = []
+        for j, v in enumerate(row):
+            cls = ["num"] if _is_number(v) else []
+            if cell_classes is not None and cell_classes[i][j]:
+                cls.append(cell_classes[i][j])
+            attr = f' class="{" ".join(cls)}"' if cls else ""
+            cells.append(f"<td{attr}>{esc(fmt_value(v, digits))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    out.append("</tbody></table></div>")
+    return "\n".join(out)
+
+
+def markdown_table_html(text: str, table_id: str | None = None) -> str:
+    """The pipe tables of a Markdown text as HTML tables (other lines as paragraphs).
+
+    Enough for the tables this package writes (``comparison.md``): one header row, one
+    separator row, cells without ``|``.
+    """
+    blocks: list[str] = []
+    lines = [ln.rstrip() for ln in text.splitlines()]
+    i = 0
+    while i < len(lines):
+        if lines[i].startswith("|") and i + 1 < len(lines) and set(lines[i + 1]) <= set("|-: "):
+            header = [c.strip() for c in lines[i].strip("|").split("|")]
+            rows = []
+            i += 2
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip("|").split("|")])
+                i += 1
+            blocks.append(html_table(header, rows, table_id=table_id))
+            table_id = None
+            continue
+        if lines[i].strip() and not lines[i].startswith("#"):
+            blocks.append(f"<p>{esc(lines[i].replace('`', ''))}</p>")
+        i += 1
+    return "\n".join(blocks)
+
+
+def figure_data_uri(fig: Figure, dpi: int = FIGURE_DPI) -> str:
+    """A matplotlib figure as a ``data:image/png;base64,...`` URI (no metadata)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+_MIME = {".png": "image/png", ".svg": "image/svg+xml", ".jpg": "image/jpeg",
+         ".jpeg": "image/jpeg", ".gif": "image/gif", ".webp": "image/webp"}
+
+
+def file_data_uri(path: str | Path) -> str | None:
+    """An image file as a ``data:`` URI.
+
+    None for a format a browser cannot show in an ``<img>`` (PDF).
+    """
+    p = Path(path)
+    mime = _MIME.get(p.suffix.lower())
+    if mime is None:
+        return None
+    return f"data:{mime};base64," + base64.b64encode(p.read_bytes()).decode("ascii")
+
+
+def _img_figure(uri: str, caption: str, stem: str) -> str:
+    return (f'<figure class="static" id="fig-{esc(stem)}"><img src="{uri}" '
+            f'alt="{esc(caption)}"><figcaption>{esc(caption)}</figcaption></figure>')
+
+
+def figures_html(figures: Mapping[str, Figure | str | Path] | Sequence[str | Path]) -> str:
+    """``<figure>`` elements for matplotlib figures (by stem) or image files.
+
+    PNG, SVG and JPEG files are embedded as they are; a PDF file, which an ``<img>`` cannot
+    show, is named with a note (pass the matplotlib figure instead to embed it).
+    """
+    items = (figures.items() if isinstance(figures, Mapping)
+             else ((Path(f).stem, f) for f in figures))
+    out = []
+    for stem, fig in items:
+        caption = _caption(stem)
+        if isinstance(fig, str | Path):
+            uri = file_data_uri(fig)
+            if uri is None:
+                out.append(f'<p class="neutral">{esc(Path(fig).name)}: a '
+                           f'{esc(Path(fig).suffix)} file, not embedded (a browser shows '
+                           f'PNG or SVG figures in a page).</p>')
+                continue
+        else:
+            uri = figure_data_uri(fig)
+        out.append(_img_figure(uri, caption, stem))
+    return "\n".join(out)
+
+
+_CAPTIONS = {
+    "fig1_load_profile": "Load profile: P_CPL, P_PPL and their sum",
+    "fig2_power_balance": "Power balance: generation against demand, droop and CS-I",
+    "fig3_cs1_voltage": "CS-I: bus voltage (droop and δVc-NMPC) and its δV",
+    "fig4_cs2_voltage": "CS-II: bus voltage (droop and δVl-ENMPC) and its δV_i",
+    "fig5_unit_powers": "Unit powers, droop against CS-I",
+    "fig6_cs1_sharing": "CS-I: power sharing",
+    "fig7_cs2_sharing": "CS-II: power sharing",
+    "fig8_transient_zoom": "Fast transient at the first pulse (dense output)",
+    "fig9_cs2_tradeoff": "CS-II: voltage MAPE against cost saving as Q grows",
+    "overview": "Overview: bus voltage, δV and unit powers",
+    "load_profile": "Load profile",
+    "compare_voltage": "Bus voltage, every controller",
+    "compare_inputs": "Restoration signals δV, every controller",
+    "compare_powers": "Unit powers, every controller",
+    "pareto": "Pareto front",
+}
+
+
+def _caption(stem: str) -> str:
+    if stem in _CAPTIONS:
+        return _CAPTIONS[stem]
+    if stem.startswith("heatmap_"):
+        return f"Heatmap of {stem[len('heatmap_'):]}"
+    return stem.replace("_", " ")
+
+
+def plotly_div(fig: PlotlyFigure, div_id: str, caption: str = "") -> str:
+    """A plotly figure as a ``<figure>`` holding its div and the script that draws it.
+
+    The plotly library itself is embedded once per page by :func:`page`.
+    """
+    import plotly.io as pio
+
+    div = pio.to_html(fig, include_plotlyjs=False, full_html=False, div_id=div_id,
+                      default_height=f"{fig.layout.height or 500}px",
+                      config={"displaylogo": False, "responsive": True,
+                              "toImageButtonOptions": {"format": "png", "filename": div_id}})
+    cap = f"<figcaption>{esc(caption)}</figcaption>" if caption else ""
+    return f'<figure class="plot">{div}{cap}</figure>'
+
+
+# ---- sections -------------------------------------------------------------------------------
+def _kv(rows: Sequence[tuple[str, Any]]) -> str:
+    return html_table(None, rows)
+
+
+def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
+    """The scenario section.
+
+    Settings, the units of the grid, the loads, the events, and the full TOML (folded).
+    """
+    sim, nm = scenario.simulation, scenario.nmpc
+    rows: list[tuple[str, Any]] = [
+        ("name", scenario.name), ("description", scenario.description or "–"),
+        ("controller", controllers or scenario.controller.value),
+        ("T_f (s)", sim.t_final), ("t_s (s)", sim.t_s),
+        ("control steps", int(round(sim.t_final / sim.t_s))),
+        ("dense output step (s)", sim.dense_dt or "none"),
+        ("V_ref (V)", scenario.grid.V_ref), ("C_eq (F)", scenario.grid.C_eq),
+        ("NMPC: N_p, Q, R", f"{nm.horizon}, {nm.Q:g}, {nm.R:g}"),
+        ("NMPC: |δV| ≤ (V), preview, solver", f"{nm.dv_max:g}, {nm.preview}, {nm.solver}"),
+    ]
+    units = [(u.name, u.kind.value, u.R, u.L, u.C if u.C is not None else "–", u.psi,
+              u.I_max if math.isfinite(u.I_max) else "–") for u in scenario.grid.units]
+    loads = []
+    for channel, sigs in (("P_CPL", scenario.profile.cpl), ("P_PPL", scenario.profile.ppl)):
+        for s in sigs:
+            d = s.to_dict()
+            text = ", ".join(f"{k} = {v}" for k, v in d.items() if k != "kind")
+            loads.append((channel, d.get("kind", ""), text[:160] + ("…" if len(text) > 160
+                                                                      else "")))
+    parts = [_kv(rows), "<h3>Units</h3>",
+             html_table(["unit", "kind", "R (Ω)", "L (H)", "C (F)", "ψ", "I_max (A)"], units),
+             "<h3>Loads</h3>",
+             html_table(["channel", "signal", "parameters"], loads) if loads
+             else "<p>no load</p>"]
+    if scenario.profile.source:
+        parts.append(f'<p class="neutral">profile source: {esc(scenario.profile.source)}</p>')
+    if scenario.events:
+        ev = []
+        for e in scenario.events:
+            d = e.to_dict()
+            ev.append((d.pop("kind", ""), d.pop("time", ""),
+                       ", ".join(f"{k} = {v}" for k, v in d.items())))
+        parts += ["<h3>Events</h3>", html_table(["event", "time (s)", "parameters"], ev)]
+    parts.append(f"<details><summary>Full scenario (TOML)</summary><pre>"
+                 f"{esc(scenario.to_toml())}</pre></details>")
+    return "\n".join(parts)
+
+
+_METRIC_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("voltage_mape_pct", "voltage MAPE at the samples (paper eq. 8)", "%"),
+    ("voltage_mape_continuous_pct", "voltage MAPE of the continuous Vo(t)", "%"),
+    ("Vo_min", "Vo minimum, continuous", "V"),
+    ("Vo_max", "Vo maximum, continuous", "V"),
+    ("time_outside_1pct_s", "time outside ±1 %, continuous", "s"),
+    ("time_outside_4pct_s", "time outside ±4 %, continuous", "s"),
+    ("Vo_min_sampled", "Vo minimum at the samples", "V"),
+    ("Vo_max_sampled", "Vo maximum at the samples", "V"),
+    ("time_outside_1pct_s_sampled", "time outside ±1 % at the samples", "s"),
+    ("time_outside_4pct_s_sampled", "time outside ±4 % at the samples", "s"),
+    ("recovery_time_mean_s", "recovery time (|Vo − V_ref| < 0.1 %), mean over events", "s"),
+    ("events_not_recovered", "events not recovered", ""),
+    ("power_settling_time_mean_s", "DGU power settling (within 2 %), mean over events", "s"),
+    ("sc_return_time_mean_s", "SC return (|P_SC| < 0.05 MW), mean over events", "s"),
+    ("power_balance_max_W", "power balance residual, max", "W"),
+    ("operating_cost", "operating cost ∫ Σ ψ_k I_k² dt", "ψ·A²·s"),
+    ("max_slack_V", "largest soft-constraint slack", "V"),
+    ("solver_failures", "solver failures (fallback steps)", ""),
+)
+
+
+_SOLVER_KEYS = frozenset({"solve_time_ms", "iterations", "fallbacks"})
+
+
+_SKIP_KEYS = frozenset({"events", "sharing_ratio_windows"})
+
+
+def _flat(value: Any, prefix: str) -> list[tuple[str, Any]]:
+    if isinstance(value, Mapping):
+        return [kv for k, v in value.items() for kv in _flat(v, f"{prefix}.{k}")]
+    if isinstance(value, list | tuple):
+        return []
+    return [(prefix, value)]
+
+
+def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
+                 ) -> list[tuple[str, str, list[Any]]]:
+    """(quantity, unit, value per run) of every metric of docs/model.md §10.
+
+    Metrics not known here (added later, or ``degradation``) follow, flattened, so none is
+    left out.
+    """
+    runs = list(metrics_by_run.values())
+    rows: list[tuple[str, str, list[Any]]] = []
+    for key, what, unit in _METRIC_ROWS:
+        if any(key in m for m in runs):
+            rows.append((what, unit, [m.get(key) for m in runs]))
+        if key == "sc_return_time_mean_s":
+            pairs: dict[str, None] = {}
+            for m in runs:
+                pairs.update(dict.fromkeys(m.get("sharing_ratio", {})))
+            for pair in pairs:
+                rows.append((f"sharing ratio P_{pair.replace('/', ' / P_')}, steady state",
+                             "", [m.get("sharing_ratio", {}).get(pair) for m in runs]))
+    known = {k for k, _, _ in _METRIC_ROWS} | _SOLVER_KEYS | _SKIP_KEYS | {"sharing_ratio"}
+    extra: dict[str, None] = {}
+    for m in runs:
+        extra.update(dict.fromkeys(k for k in m if k not in known))
+    for key in extra:
+        flat: dict[str, list[Any]] = {}
+        for j, m in enumerate(runs):
+            for name, v in _flat(m.get(key), key):
+                flat.setdefault(name, [None] * len(runs))[j] = v
+        rows += [(name, "", vals) for name, vals in flat.items()]
+    return rows
+
+
+def metrics_html(metrics_by_run: Mapping[str, Mapping[str, Any]],
+                 table_id: str | None = None) -> str:
+    """The metrics of one or more runs as a table, one column per run."""
+    header = ["quantity", "unit", *(metrics_by_run if len(metrics_by_run) > 1 else ["value"])]
+    return html_table(header, [(q, u, *v) for q, u, v in metrics_rows(metrics_by_run)],
+                      table_id=table_id)
+
+
+def events_html(metrics: Mapping[str, Any]) -> str:
+    """Per-event recovery, settling and SC return times ('' without events)."""
+    events = metrics.get("events") or []
+    if not events:
+        return ""
+    rows = [(e.get("time"), e.get("window_end"), e.get("recovery_time"),
+             e.get("power_settling_time"), e.get("sc_return_time")) for e in events]
+    return ("<h3>After each load event</h3>"
+            + html_table(["event (s)", "window end (s)", "recovery (s)",
+                          "power settling (s)", "SC return (s)"], rows))
+
+
+def solver_html(results: Mapping[str, SimulationResult],
+                metrics_by_run: Mapping[str, Mapping[str, Any]]) -> str:
+    """Solver statistics of each run.
+
+    Steps, how each step's input was obtained, wall time per step (median, p95, max),
+    iterations.
+    """
+    header = ["", *results]
+    names = list(results)
+
+    def row(what: str, f: Any) -> tuple[Any, ...]:
+        return (what, *(f(results[n], metrics_by_run[n]) for n in names))
+
+    def st(key: str) -> Any:
+        return lambda r, m: (m.get("solve_time_ms") or {}).get(key) if r.stats else None
+
+    rows = [
+        row("controller", lambda r, m: r.controller),
+        row("steps simulated", lambda r, m: r.n_steps),
+        row("steps with solver statistics", lambda r, m: len(r.stats)),
+        *(row(f"steps {s}", (lambda r, m, s=s: r.status_counts()[s] if r.stats else None))
+          for s in ("ok", "fallback_shift", "fallback_droop")),
+        row("solve time median (ms)", st("median")),
+        row("solve time p95 (ms)", st("p95")),
+        row("solve time max (ms)", st("max")),
+        row("iterations mean", lambda r, m: (m.get("iterations") or {}).get("mean")
+            if r.stats else None),
+        row("iterations max", lambda r, m: (m.get("iterations") or {}).get("max")
+            if r.stats else None),
+        row("run", lambda r, m: r.message),
+    ]
+    return html_table(header if len(names) > 1 else ["", "value"], rows, table_id="solver")
+
+
+# ---- the page -------------------------------------------------------------------------------
+def page(title: str, subtitle: str, sections: Sequence[tuple[str, str, str]], *,
+         plotly: bool) -> str:
+    """A complete HTML page.
+
+    Title, navigation, the ``(id, heading, html)`` sections, and, if ``plotly``, the
+    plotly.js library embedded once in the head.
+    """
+    js = ""
+    if plotly:
+        from plotly.offline import get_plotlyjs
+
+        js = (f'<script id="plotlyjs">window.PlotlyConfig = {{MathJaxConfig: "local"}};'
+              f"\n{get_plotlyjs()}\n</script>")
+    nav = "".join(f'<a href="#{esc(sid)}">{esc(head)}</a>' for sid, head, _ in sections)
+    body = "\n".join(f'<section id="{esc(sid)}"><h2>{esc(head)}</h2>\n{content}\n</section>'
+                     for sid, head, content in sections)
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return f"""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<meta name="generator" content="shipgrid {esc(__version__)}">
+<title>{esc(title)}</title>
+<link rel="icon" href="data:,">
+<style>{_CSS}</style>
+{js}
+</head>
+<body>
+<header><h1>{esc(title)}</h1><p class="sub">{subtitle}</p><nav>{nav}</nav></header>
+<main>
+{body}
+</main>
+<footer>Written by shipgrid {esc(__version__)} on {stamp}. A self-contained page: every
+figure and script is embedded, nothing is fetched.</footer>
+</body>
+</html>
+"""
+
+
+def status_badge(complete: bool, message: str) -> str:
+    """A coloured badge: green for ``complete``, red otherwise, with ``message``."""
+    cls = "ok" if complete else "bad"
+    return f'<span class="status {cls}">{esc(message)}</span>'
