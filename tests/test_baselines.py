@@ -23,10 +23,11 @@ from shipgrid.controllers.linear_mpc import (
 )
 from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.pi import PIControl, tune_pi
+from shipgrid.metrics import flatten_metrics
 from shipgrid.plant.profiles import LoadProfile, Table
 from shipgrid.scenario import load_scenario
 from shipgrid.simulate import IntegratorSettings, PlantIntegrator
-from shipgrid.studies.compare import compare, flatten_metrics, parse_controllers
+from shipgrid.studies.compare import compare, parse_controllers
 
 T_S = 0.05
 GRID = sg.paper_grid()

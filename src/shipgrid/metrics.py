@@ -10,7 +10,7 @@ MAPE at the samples (eq. 8). The event metrics (recovery, settling, sharing) use
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -400,6 +400,22 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
         "faults": list(result.info.get("faults", [])),
         **per_event,
     }
+    return out
+
+
+def flatten_metrics(metrics: Mapping[str, Any] | None, prefix: str = "") -> dict[str, Any]:
+    """The scalar metrics of a run, nested tables flattened as ``<key>.<subkey>``.
+
+    For example ``solve_time_ms.median``. Lists (the per-event rows, the sharing windows,
+    the faults) are left out: they stay in ``summary.json``.
+    """
+    out: dict[str, Any] = {}
+    for k, v in (metrics or {}).items():
+        name = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_metrics(v, f"{name}."))
+        elif not isinstance(v, list | tuple):
+            out[name] = v
     return out
 
 

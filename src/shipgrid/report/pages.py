@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from ..record import Run
     from ..scenario import Scenario
 from ..markup import esc
+from ..plots.compare import OVERLAY_STEMS, overlay_figures
 from ..plots.interactive import (
     plot_powers_interactive,
     plot_solver_interactive,
@@ -179,7 +180,6 @@ def reproduce_report_html(res: Mapping[str, Any],
         if getattr(comp, "predictions", None):
             text += "\n" + comp.predictions_markdown()
         sections.append(("comparison", "Baseline controllers", markdown_table_html(text)))
-        from ..studies.compare import OVERLAY_STEMS, overlay_figures
 
         if any(stem not in figs for stem in OVERLAY_STEMS):  # not given as files
             drawn = overlay_figures({n: r.result for n, r in comp.runs.items()})

@@ -38,18 +38,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from ..errors import ConfigError
-from ..metrics import saving_pct
+from ..metrics import flatten_metrics, saving_pct
 from ..output import atomic_write
+from ..plots.compare import overlay_figures
 from ..record import Run
 from ..results import FloatArray, SimulationResult
 from ..scenario import Scenario
 from ..settings import ControllerKind
 from .run import run_scenario
-
-MW = 1e-6
 
 VARIANTS: dict[str, tuple[ControllerKind, dict[str, Any]]] = {
     "linear-mpc-nominal": (ControllerKind.LINEAR_MPC, {"linearization": "nominal"}),
@@ -57,8 +55,10 @@ VARIANTS: dict[str, tuple[ControllerKind, dict[str, Any]]] = {
 }
 """Controller names beyond :class:`ControllerKind`: (kind, changes to ``nmpc``)."""
 
+
 DEFAULT_CONTROLLERS = ("primary", "pi-central", "linear-mpc", "nmpc-central")
 """The default comparison: droop, secondary PI, linear MPC, NMPC."""
+
 
 def accepted_controllers() -> list[str]:
     """Every controller name :func:`compare` accepts."""
@@ -94,21 +94,6 @@ def scenario_for(base: Scenario, name: str) -> Scenario:
         kind, changes = VARIANTS[name]
         return replace(base.with_controller(kind), nmpc=replace(base.nmpc, **changes))
     return base.with_controller(ControllerKind.parse(name, "--controllers"))
-
-
-def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """The scalar metrics of one run, nested tables flattened as ``<key>.<subkey>``.
-
-    Lists (per-event rows, sharing windows) are left out.
-    """
-    out: dict[str, Any] = {}
-    for k, v in metrics.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten_metrics(v, f"{name}."))
-        elif not isinstance(v, list | tuple):
-            out[name] = v
-    return out
 
 
 def rating_metrics(result: SimulationResult) -> dict[str, float]:
@@ -393,80 +378,3 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
                     "err_1_max_V": float(e[:, 0].max()), "err_N_mean_V": float(e[:, -1].mean()),
                     "err_N_max_V": float(e[:, -1].max()), "err_max_V": float(e.max())})
     return out
-
-
-# ---- figures -------------------------------------------------------------------------------
-OVERLAY_STEMS = ("compare_voltage", "compare_dv", "compare_powers")
-"""File stems of :func:`overlay_figures`, in its order."""
-
-
-def overlay_figures(results: Mapping[str, SimulationResult]) -> dict[str, Figure]:
-    """The three overlay figures, by file stem (:data:`OVERLAY_STEMS`)."""
-    plots = (plot_voltage_overlay, plot_input_overlay, plot_power_overlay)
-    return {stem: plot(results) for stem, plot in zip(OVERLAY_STEMS, plots, strict=True)}
-
-
-def _grid(ax: Any, ylabel: str, xlabel: bool = True) -> None:
-    ax.set_ylabel(ylabel)
-    if xlabel:
-        ax.set_xlabel("time (s)")
-    ax.grid(True, alpha=0.3)
-
-
-def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
-    """Bus voltage of every controller (a) above the load (b)."""
-    fig = Figure(figsize=(8, 5.5), layout="constrained")
-    ax, bx = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
-    first = next(iter(results.values()))
-    v_ref = first.grid.V_ref
-    ax.axhline(v_ref, color="k", lw=0.8, ls=":", label="V$_{ref}$")
-    ax.axhspan(0.99 * v_ref, 1.01 * v_ref, color="0.9", zorder=0, label="±1 %")
-    for name, r in results.items():
-        ax.plot(r.t, r.Vo, lw=1.1, label=name)
-    _grid(ax, "Vo (V)", xlabel=False)
-    ax.legend(fontsize=8, ncol=2)
-    ax.set_title("(a) bus voltage")
-    bx.plot(first.t, first.loads.sum(1) * MW, "k", lw=1.2, label="P$_{CPL}$+P$_{PPL}$")
-    _grid(bx, "load (MW)")
-    bx.set_title("(b) load")
-    return fig
-
-
-def plot_input_overlay(results: Mapping[str, SimulationResult]) -> Figure:
-    """Restoration signal δV_i of every controller, one panel per resistive unit."""
-    first = next(iter(results.values()))
-    names = first.model.input_names
-    ncol = 2
-    nrow = int(np.ceil(len(names) / ncol))
-    fig = Figure(figsize=(9, 2.4 * nrow), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True, sharey=True)).ravel()
-    for i, inp in enumerate(names):
-        for name, r in results.items():
-            if r.n_steps:
-                axes[i].step(r.t, np.append(r.u[:, i], r.u[-1:, i]), where="post", lw=1,
-                             label=name)
-        _grid(axes[i], "δV (V)", xlabel=i >= len(names) - ncol)
-        axes[i].set_title(f"δV$_{{{inp[3:]}}}$", fontsize=10)
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
-    axes[0].legend(fontsize=7)
-    return fig
-
-
-def plot_power_overlay(results: Mapping[str, SimulationResult]) -> Figure:
-    """Power of every unit, one panel per unit, controllers overlaid."""
-    first = next(iter(results.values()))
-    units = first.unit_names
-    ncol = 2
-    nrow = int(np.ceil(len(units) / ncol))
-    fig = Figure(figsize=(9, 2.2 * nrow), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True)).ravel()
-    for i, unit in enumerate(units):
-        for name, r in results.items():
-            axes[i].plot(r.t, r.powers[:, i] * MW, lw=1, label=name)
-        _grid(axes[i], "MW", xlabel=i >= len(units) - ncol)
-        axes[i].set_title(f"P$_{{{unit}}}$", fontsize=10)
-    for ax in axes[len(units):]:
-        ax.set_visible(False)
-    axes[0].legend(fontsize=7)
-    return fig

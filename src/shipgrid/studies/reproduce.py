@@ -26,12 +26,13 @@ from ..console import capture_native_output, emit_native
 from ..metrics import saving_pct
 from ..output import atomic_write, atomic_write_bytes, write_json
 from ..plots import run as plots
+from ..plots.compare import OVERLAY_STEMS
 from ..record import Run
 from ..scenario import Scenario, paper_scenario
 from ..settings import ControllerKind
 from ..version import __version__
-from .compare import OVERLAY_STEMS, scenario_for
 from .compare import compare as compare_controllers
+from .compare import scenario_for
 from .limits import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
 from .run import run_scenario
 

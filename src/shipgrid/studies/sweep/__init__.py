@@ -23,11 +23,11 @@ from .spec import (
     builtin_sweeps,
     load_sweep,
 )
-from .store import SweepFolder, flatten_metrics, results_rows, write_results
+from .store import SweepFolder, results_rows, write_results
 
 __all__ = [
     "Cell", "CellOutcome", "CellRole", "CellStatus", "HeatmapSpec", "ParetoSpec", "Sweep",
     "SweepFolder", "SweepInterrupted", "SweepMode", "SweepReport", "Vary", "apply_assignments",
-    "builtin_sweeps", "flatten_metrics", "get_field", "load_sweep", "parse_field",
+    "builtin_sweeps", "get_field", "load_sweep", "parse_field",
     "results_rows", "run_cell", "run_sweep", "set_field", "write_results",
 ]

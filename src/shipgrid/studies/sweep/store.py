@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from ...errors import ConfigError
-from ...metrics import saving_pct
+from ...metrics import flatten_metrics, saving_pct
 from ...output import atomic_write, write_json
 from ...version import __version__
 from .cells import CellOutcome
@@ -128,21 +128,6 @@ def cell_record(cell: Cell, outcome: CellOutcome) -> dict[str, Any]:
         "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "shipgrid_version": __version__,
     }
-
-
-def flatten_metrics(metrics: Mapping[str, Any] | None, prefix: str = "") -> dict[str, Any]:
-    """Scalar metrics with nested tables flattened (``solve_time_ms.median``).
-
-    Lists (the per-event and per-window tables) are left out — they stay in the cell's JSON.
-    """
-    out: dict[str, Any] = {}
-    for k, v in (metrics or {}).items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten_metrics(v, f"{name}."))
-        elif not isinstance(v, list | tuple):
-            out[name] = v
-    return out
 
 
 def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[dict[str, Any]]:
