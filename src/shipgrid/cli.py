@@ -8,11 +8,12 @@ import signal
 import sys
 import tempfile
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager, suppress
 from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
 from .errors import ConfigError, ShipgridError
@@ -99,31 +100,50 @@ def _native_log(out: Path, args: argparse.Namespace, *, fresh: bool = True
                                  header=f"shipgrid {args.command}, {stamp}")
 
 
-def _summary_lines(metrics: dict, controller: str) -> list[str]:
-    st = metrics["solve_time_ms"]
-    over = metrics.get("overruns", {}).get("count", 0)
+def _summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
+    """The metrics printed after ``shipgrid run``.
+
+    The units, formats and the words saying where each voltage figure is taken (continuous
+    or at the samples) come from the registry (:mod:`shipgrid.metrics.registry`).
+    """
+    from .metrics import flatten_metrics, metric
+
+    flat = flatten_metrics(metrics)
+
+    def v(key: str) -> str:  # the value by the registry's format
+        return metric(key).format(flat.get(key))
+
+    def vu(key: str) -> str:  # with its unit
+        spec = metric(key)
+        return f"{spec.format(flat.get(key))} {spec.unit}".rstrip()
+
+    def where(key: str) -> str:
+        return metric(key).where_words
+
+    mape, mape_c = "voltage_mape_pct", "voltage_mape_continuous_pct"
+    out1, out4 = "time_outside_1pct_s", "time_outside_4pct_s"
+    ms = metric("solve_time_ms.median").unit
+    mj = metric("energy_delivered_MJ.<unit>").unit
     return [
         f"  controller            {controller}",
-        f"  voltage MAPE          {metrics['voltage_mape_pct']:.4f} % at the samples, "
-        f"{metrics['voltage_mape_continuous_pct']:.4f} % continuous",
-        f"  Vo min / max          {metrics['Vo_min']:.1f} / {metrics['Vo_max']:.1f} V "
-        f"continuous; {metrics['Vo_min_sampled']:.1f} / {metrics['Vo_max_sampled']:.1f} V "
-        f"at the samples",
-        f"  outside ±1 % / ±4 %   {metrics['time_outside_1pct_s']:.3f} / "
-        f"{metrics['time_outside_4pct_s']:.3f} s continuous",
-        f"  operating cost        {metrics['operating_cost']:.6g}",
-        "  sharing ratios        " + ", ".join(f"{k} {v:.3f}"
-                                               for k, v in metrics["sharing_ratio"].items()),
-        f"  solve time (ms)       median {st['median']:.2f}, p95 {st['p95']:.2f}, "
-        f"max {st['max']:.2f}; fallbacks {metrics['solver_failures']}, overruns {over}",
-        "  energy (MJ)           " + ", ".join(f"{k} {v:.2f}" for k, v in
-                                               metrics["energy_delivered_MJ"].items()),
-        *[f"  ramp {k:<16} max {r['max_MW_per_s']:.3g} MW/s"
-          + (f" (limit {r['limit_MW_per_s']:.3g}, above it {r['exceeded_s']:.2f} s)"
+        f"  voltage MAPE          {vu(mape)} {where(mape)}, {vu(mape_c)} {where(mape_c)}",
+        f"  Vo min / max          {v('Vo_min')} / {vu('Vo_max')} {where('Vo_min')}; "
+        f"{v('Vo_min_sampled')} / {vu('Vo_max_sampled')} {where('Vo_min_sampled')}",
+        f"  outside ±1 % / ±4 %   {v(out1)} / {vu(out4)} {where(out1)}",
+        f"  operating cost        {v('operating_cost')}",
+        "  sharing ratios        " + ", ".join(f"{k} {v(f'sharing_ratio.{k}')}"
+                                               for k in metrics["sharing_ratio"]),
+        f"  solve time ({ms})       median {v('solve_time_ms.median')}, "
+        f"p95 {v('solve_time_ms.p95')}, max {v('solve_time_ms.max')}; "
+        f"fallbacks {v('solver_failures')}, overruns {v('overruns.count')}",
+        f"  energy ({mj})           " + ", ".join(f"{k} {v(f'energy_delivered_MJ.{k}')}"
+                                                  for k in metrics["energy_delivered_MJ"]),
+        *[f"  ramp {k:<16} max {vu(f'ramp.{k}.max_MW_per_s')}"
+          + (f" (limit {v(f'ramp.{k}.limit_MW_per_s')}, above it {vu(f'ramp.{k}.exceeded_s')})"
              if "limit_MW_per_s" in r else "")
           for k, r in metrics["ramp"].items()],
-        *[f"  SOC {k:<17} {s['min']:.3f} – {s['max']:.3f} (bounds {s['bounds'][0]:g} – "
-          f"{s['bounds'][1]:g}, outside {s['outside_s']:.2f} s)"
+        *[f"  SOC {k:<17} {v(f'soc.{k}.min')} – {v(f'soc.{k}.max')} (bounds "
+          f"{s['bounds'][0]:g} – {s['bounds'][1]:g}, outside {vu(f'soc.{k}.outside_s')})"
           for k, s in metrics["soc"].items()],
     ]
 

@@ -7,7 +7,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -60,14 +60,14 @@ def _json_safe(obj: Any) -> Any:
     """Replace NaN/inf (not JSON) by None, recursively."""
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
-    if isinstance(obj, dict):
+    if isinstance(obj, Mapping):  # a dict, or a run's Metrics
         return {k: _json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [_json_safe(v) for v in obj]
     return obj
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
+def write_json(path: Path, data: Mapping[str, Any]) -> None:
     """Atomically write ``data`` as indented JSON (NaN written as null)."""
     atomic_write(path, lambda fh: json.dump(_json_safe(data), fh, indent=2))
 

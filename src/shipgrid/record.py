@@ -7,6 +7,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from .metrics import Metrics
 from .output import write_run
 from .results import SimulationResult
 from .scenario import Scenario
@@ -18,13 +19,13 @@ from .version import __version__
 class Run:
     """A finished run.
 
-    The scenario, its result, its metrics and the warnings about its set-up
-    (:func:`sampling_warnings`).
+    The scenario, its result, its metrics (:func:`shipgrid.metrics.compute_metrics`) and the
+    warnings about its set-up (:func:`sampling_warnings`).
     """
 
     scenario: Scenario
     result: SimulationResult
-    metrics: dict[str, Any]
+    metrics: Metrics
     warnings: tuple[str, ...] = ()
 
     @cached_property

@@ -17,6 +17,7 @@ Each caveat is one sentence with its numbers in ``status_reasons``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from enum import StrEnum
 from typing import Any
 
@@ -49,7 +50,7 @@ ENVELOPE_TOLERANCE_V = 1.0
 """Largest estimated error of the continuous-time voltage figures (V)."""
 
 
-def assess(result: SimulationResult, metrics: dict[str, Any]) -> tuple[RunStatus, list[str]]:
+def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunStatus, list[str]]:
     """The status of a run and the reasons for it, from its result and its metrics.
 
     Parameters

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from ..controllers.factory import make_controller
 from ..errors import VoltageCollapseError
-from ..metrics import compute_metrics
+from ..metrics import DEGRADATION_METRICS, compute_metrics
 from ..plant.events import EventKind, with_sheds
 from ..plant.grid import Unit
 from ..plant.model import GridModel
@@ -206,8 +206,8 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     if scenario.uncertainty.active:
         nominal = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
                             warnings)
-        metrics["degradation"] = degradation(metrics, compute_metrics(nominal,
-                                                                      event_times(scenario)))
+        metrics = metrics.with_items(degradation=degradation(
+            metrics, compute_metrics(nominal, event_times(scenario))))
     return Run(scenario, result, metrics, warnings)
 
 
@@ -273,10 +273,13 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
     )
 
 
-def degradation(with_unc: dict[str, Any], nominal: dict[str, Any]) -> dict[str, Any]:
-    """How much noise and model error cost: the key metrics with, without, and the change."""
+def degradation(with_unc: Mapping[str, Any], nominal: Mapping[str, Any]) -> dict[str, Any]:
+    """How much noise and model error cost: the key metrics with, without, and the change.
+
+    The metrics of :data:`~shipgrid.metrics.DEGRADATION_METRICS`.
+    """
     out = {}
-    for key in ("voltage_mape_pct", "Vo_min", "operating_cost", "time_outside_1pct_s"):
+    for key in DEGRADATION_METRICS:
         a, b = with_unc[key], nominal[key]
         out[key] = {"with_uncertainty": a, "nominal": b, "change": a - b}
     return out

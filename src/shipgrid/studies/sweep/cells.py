@@ -57,7 +57,7 @@ class CellOutcome:
 
     status: CellStatus
     error: str | None = None
-    metrics: dict[str, Any] | None = None
+    metrics: Mapping[str, Any] | None = None
     complete: bool = False
     message: str = ""
     traceback: str | None = None

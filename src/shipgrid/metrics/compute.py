@@ -5,31 +5,35 @@ and ``voltage_mape_continuous_pct`` are those of the continuous trajectory Vo(t)
 envelope that the plant integration records (:mod:`shipgrid.envelope`); the same figures at
 the samples t_k = k·t_s carry a ``_sampled`` suffix, and ``voltage_mape_pct`` is the paper's
 MAPE at the samples (eq. 8). The event metrics (recovery, settling, sharing) use the samples.
+What each key means, its label, unit and format: :mod:`shipgrid.metrics.registry`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .envelope import BANDS
-from .plant.grid import Grid, UnitKind
-from .results import FloatArray, SimulationResult
+from ..controllers.base import StepStatus
+from ..envelope import BANDS
+from ..plant.grid import Grid, UnitKind
+from ..results import FloatArray, SimulationResult
+from .registry import (
+    RATING_TOLERANCE,
+    RECOVERY_BAND,
+    SC_RETURN_W,
+    SETTLING_BAND,
+    SHARING_WINDOW,
+    SOC_TOLERANCE,
+    band_key,
+)
+from .values import Metrics
 
-RECOVERY_BAND = 0.001
-"""Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (docs/model.md §10.4)."""
-SETTLING_BAND = 0.02
-"""Unit power settled: within 2 % of its final value (docs/model.md §10.5)."""
 SETTLING_FLOOR_W = 1e3
 """Smallest settling band (W), so that a unit whose final power is ~0 has a finite band."""
-SC_RETURN_W = 0.05e6
-"""Supercapacitors returned: |P_SC| < 0.05 MW (docs/model.md §10.6)."""
-SHARING_WINDOW = 1.0
-"""Steady-state sharing ratios: mean over the last 1 s before an event (docs/model.md §10.7)."""
 
 
 def voltage_mape(result: SimulationResult) -> float:
@@ -38,11 +42,6 @@ def voltage_mape(result: SimulationResult) -> float:
     if v.size == 0:
         return float("nan")
     return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
-
-
-def band_key(band: float) -> str:
-    """The metric key of the time outside ±``band`` (a fraction): ``time_outside_1pct_s``."""
-    return f"time_outside_{band * 100:.0f}pct_s"
 
 
 def sampled_voltage(result: SimulationResult) -> dict[str, float]:
@@ -212,19 +211,21 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
 
     And the ``overruns``: the steps whose solve took longer than t_s (their count, the worst
     in ms and when it happened; the first step after a fault includes the controller's
-    rebuild).
+    rebuild). A run without solver statistics (droop, PI) has the same keys, at 0, and a
+    count of 0 for every fallback kind.
     """
-    if not result.stats:
+    if not result.stats:  # no solver (or no step): the same keys, at 0
         return {"solve_time_ms": {"median": 0.0, "p95": 0.0, "max": 0.0},
                 "iterations": {"mean": 0.0, "max": 0}, "solver_failures": 0,
-                "fallbacks": {}, "max_slack_V": 0.0,
+                "fallbacks": {s.value: 0 for s in StepStatus if s is not StepStatus.OK},
+                "max_slack_V": 0.0,
                 "overruns": {"count": 0, "worst_ms": 0.0, "worst_at_s": None}}
     times = np.array([s.solve_time for s in result.stats]) * 1e3
     over = np.flatnonzero(times > result.t_s * 1e3)
     worst = int(np.argmax(times))
     iters = np.array([s.iterations for s in result.stats])
     counts = result.status_counts()
-    fallbacks = {k: v for k, v in counts.items() if k != "ok"}
+    fallbacks = {k: v for k, v in counts.items() if k != StepStatus.OK.value}
     return {
         "solve_time_ms": {"median": float(np.median(times)),
                           "p95": float(np.percentile(times, 95)), "max": float(times.max())},
@@ -241,18 +242,6 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
 RAMP_TOLERANCE = 1e-6
 """Relative margin above a ramp limit before a sampled ramp counts as a violation (the
 plant's limiter holds it exactly; this absorbs the integrator's round-off)."""
-
-
-RATING_TOLERANCE = 0.01
-"""A current or power above its rating by less than this fraction is not counted as time
-above it: the plant clips a converter's current reference, and the current follows it with
-the branch time constant L/R."""
-
-
-SOC_TOLERANCE = 1e-3
-"""State of charge beyond a bound by less than this (a fraction of E_max) is not counted as
-time outside: the plant's taper acts on the current reference, and the current follows it
-with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1e-4."""
 
 
 def energy_delivered(result: SimulationResult) -> FloatArray:
@@ -362,7 +351,7 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
             "ramp": ramps, "soc": socs, "rating": ratings}
 
 
-def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
+def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metrics:
     """Every metric of docs/model.md §10 for one run.
 
     Parameters
@@ -374,10 +363,11 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
 
     Returns
     -------
-    dict
-        ``voltage_mape_pct`` (at the samples k = 1..N), the continuous-time voltage figures
-        of :func:`continuous_voltage` and the sampled ones of :func:`sampled_voltage`,
-        per-event recovery / settling / SC return times and their
+    Metrics
+        A read-only mapping with the keys of docs/outputs.md §2, the same for every
+        controller: ``voltage_mape_pct`` (at the samples k = 1..N), the continuous-time
+        voltage figures of :func:`continuous_voltage` and the sampled ones of
+        :func:`sampled_voltage`, per-event recovery / settling / SC return times and their
         means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics,
         and the energies, ramp rates and states of charge of :func:`limit_metrics`.
     """
@@ -400,23 +390,7 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> dict[s
         "faults": list(result.info.get("faults", [])),
         **per_event,
     }
-    return out
-
-
-def flatten_metrics(metrics: Mapping[str, Any] | None, prefix: str = "") -> dict[str, Any]:
-    """The scalar metrics of a run, nested tables flattened as ``<key>.<subkey>``.
-
-    For example ``solve_time_ms.median``. Lists (the per-event rows, the sharing windows,
-    the faults) are left out: they stay in ``summary.json``.
-    """
-    out: dict[str, Any] = {}
-    for k, v in (metrics or {}).items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(flatten_metrics(v, f"{name}."))
-        elif not isinstance(v, list | tuple):
-            out[name] = v
-    return out
+    return Metrics(out)
 
 
 def saving_pct(cost: float, reference: float) -> float:

@@ -1,0 +1,453 @@
+"""Every metric defined once: its key, label, unit, better direction and format.
+
+One :class:`MetricSpec` per scalar metric of :func:`~shipgrid.metrics.compute_metrics`, a
+nested one by its dotted key as in a sweep's ``results.csv`` (``solve_time_ms.median``), a
+family of them by a pattern (``sharing_ratio.<pair>``, ``ramp.<unit>.max_MW_per_s``); then the
+columns a study derives from its runs (the sweep's saving against its reference cell, the
+comparison's rating columns). The report's tables, the sweep figures, the comparison table
+and ``shipgrid run``'s summary take their words from here; :func:`metric` looks a key up and
+names the nearest known key for a typo.
+
+The voltage figures say in their label which trajectory they are taken from: the continuous
+Vo(t) (``where = "continuous"``, from the envelope of :mod:`shipgrid.envelope`) or the
+samples t_k = k·t_s (``where = "samples"``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from collections.abc import Collection
+from dataclasses import dataclass, replace
+from typing import Any, Literal
+
+from ..envelope import BANDS
+from ..errors import ConfigError
+
+Better = Literal["lower", "higher"]
+Where = Literal["continuous", "samples"]
+Source = Literal["run", "uncertainty", "sweep", "compare"]
+
+RECOVERY_BAND = 0.001
+"""Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (docs/model.md §10.4)."""
+SETTLING_BAND = 0.02
+"""Unit power settled: within 2 % of its final value (docs/model.md §10.5)."""
+SC_RETURN_W = 0.05e6
+"""Supercapacitors returned: |P_SC| < 0.05 MW (docs/model.md §10.6)."""
+SHARING_WINDOW = 1.0
+"""Steady-state sharing ratios: mean over the last 1 s before an event (docs/model.md §10.7)."""
+RATING_TOLERANCE = 0.01
+"""A current or power above its rating by less than this fraction is not counted as time
+above it: the plant clips a converter's current reference, and the current follows it with
+the branch time constant L/R."""
+SOC_TOLERANCE = 1e-3
+"""State of charge beyond a bound by less than this (a fraction of E_max) is not counted as
+time outside: the plant's taper acts on the current reference, and the current follows it
+with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1e-4."""
+
+WHERE_WORDS: dict[str, str] = {"continuous": "continuous", "samples": "at the samples"}
+"""How a voltage figure's ``where`` reads in words."""
+
+DEGRADATION_METRICS = ("voltage_mape_pct", "Vo_min", "operating_cost", "time_outside_1pct_s")
+"""The metrics ``degradation`` compares with and without uncertainty."""
+
+SAVING_COLUMN = "operating_cost_saving_pct"
+"""Operating-cost saving of a sweep cell against the reference cell (%), docs/model.md §10.9."""
+
+
+def band_key(band: float) -> str:
+    """The metric key of the time outside ±``band`` (a fraction): ``time_outside_1pct_s``."""
+    return f"time_outside_{band * 100:.0f}pct_s"
+
+
+def saving_key(reference: str) -> str:
+    """The comparison's column of the saving against ``reference``: ``saving_vs_primary_pct``."""
+    return f"saving_vs_{reference}_pct"
+
+
+_PLACEHOLDER = re.compile(r"<(\w+)>")
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """What one metric is and how it is shown.
+
+    Attributes
+    ----------
+    key
+        The key in the run's metrics, nested keys joined by ``.`` as in ``results.csv``; a
+        pattern names its free part in angle brackets (``sharing_ratio.<pair>``).
+    label
+        The quantity in words, without its unit; a voltage figure's label says whether it is
+        continuous or at the samples. In a pattern, ``{pair}`` (``{unit}``, …) stands for the
+        free part.
+    unit
+        The unit shown beside the value ('' for a count or a ratio).
+    better
+        ``"lower"`` or ``"higher"``: which way the metric improves (None: neither, e.g. a
+        time or a ratio with a target).
+    fmt
+        Format spec of one value (``".4f"``), as in the summaries and tables.
+    where
+        For a voltage figure: ``"continuous"`` (the trajectory Vo(t)) or ``"samples"``;
+        None otherwise.
+    description
+        One sentence: how the value is obtained.
+    short
+        A short name for narrow tables and summary lines (``"Vo min"``); the label if empty.
+    missing
+        What a missing value (null) means, for the figures' footnotes ('' if it is always
+        defined).
+    log_scale
+        Whether a heatmap may colour it on a logarithmic scale (values spanning decades).
+    source
+        Where the value comes from: ``"run"`` (every run's metrics), ``"uncertainty"`` (a run
+        with ``[uncertainty]``), ``"sweep"`` or ``"compare"`` (a column the study adds).
+    """
+
+    key: str
+    label: str
+    unit: str = ""
+    better: Better | None = None
+    fmt: str = ".4g"
+    where: Where | None = None
+    description: str = ""
+    short: str = ""
+    missing: str = ""
+    log_scale: bool = False
+    source: Source = "run"
+
+    @property
+    def is_pattern(self) -> bool:
+        """Whether the key has a free part (``<pair>``)."""
+        return _PLACEHOLDER.search(self.key) is not None
+
+    @property
+    def where_words(self) -> str:
+        """``"continuous"``, ``"at the samples"`` or ''."""
+        return WHERE_WORDS.get(self.where or "", "")
+
+    @property
+    def title(self) -> str:
+        """The label with its unit: ``minimum bus voltage Vo, continuous (V)``."""
+        return f"{self.label} ({self.unit})" if self.unit else self.label
+
+    @property
+    def brief(self) -> str:
+        """The short name with where it is taken: ``Vo min, continuous``."""
+        name = self.short or self.label
+        if not self.where or self.where_words in name:
+            return name
+        return f"{name}, continuous" if self.where == "continuous" else f"{name} at the samples"
+
+    @property
+    def brief_title(self) -> str:
+        """:attr:`brief` with the unit: ``Vo min, continuous (V)``."""
+        return f"{self.brief} ({self.unit})" if self.unit else self.brief
+
+    def format(self, value: Any, missing: str = "–") -> str:
+        """``value`` as text by :attr:`fmt`; ``missing`` for None or NaN."""
+        if value is None:
+            return missing
+        if isinstance(value, bool):
+            return "yes" if value else "no"
+        if not isinstance(value, int | float):
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                return str(value)
+        if isinstance(value, float):
+            if math.isnan(value):
+                return missing
+            if math.isinf(value):
+                return "∞" if value > 0 else "−∞"
+            if self.fmt.endswith("d"):
+                return format(round(value), self.fmt) if value.is_integer() else f"{value:g}"
+        return format(value, self.fmt)
+
+    def match(self, key: str) -> MetricSpec | None:
+        """For a pattern, the spec of the concrete ``key`` it matches (None if none)."""
+        if not self.is_pattern:
+            return self if key == self.key else None
+        found = _regex(self.key).fullmatch(key)
+        if found is None:
+            return None
+        parts = found.groupdict()
+        return replace(self, key=key, label=self.label.format(**parts),
+                       short=self.short.format(**parts),
+                       description=self.description.format(**parts))
+
+
+def _regex(pattern: str) -> re.Pattern[str]:
+    pieces = _PLACEHOLDER.split(pattern)  # literal, name, literal, name, …
+    return re.compile("".join(re.escape(p) if i % 2 == 0 else f"(?P<{p}>[^.]+?)"
+                              for i, p in enumerate(pieces)))
+
+
+class UnknownMetricError(ConfigError, KeyError):
+    """A metric key that the registry does not know; the message names the nearest one."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+def _band(band: float) -> str:
+    return f"±{band * 100:g} %"
+
+
+def _voltage() -> list[MetricSpec]:
+    out = [
+        MetricSpec("voltage_mape_pct", "voltage MAPE at the samples", "%", "lower", ".4f",
+                   "samples", "(1/N) Σ_k |Vo(k) − V_ref| / V_ref × 100 over the samples "
+                   "k = 1..N: the paper's measure (eq. 8)", short="voltage MAPE",
+                   log_scale=True),
+        MetricSpec("voltage_mape_continuous_pct", "voltage MAPE of the continuous Vo(t)", "%",
+                   "lower", ".4f", "continuous", "the time average of |Vo(t) − V_ref| / V_ref "
+                   "× 100 over [0, T_f]", short="voltage MAPE", log_scale=True),
+        MetricSpec("Vo_min", "minimum bus voltage Vo, continuous", "V", "higher", ".1f",
+                   "continuous", "smallest bus voltage of the continuous trajectory Vo(t)",
+                   short="Vo min"),
+        MetricSpec("Vo_max", "maximum bus voltage Vo, continuous", "V", "lower", ".1f",
+                   "continuous", "largest bus voltage of the continuous trajectory Vo(t)",
+                   short="Vo max"),
+        MetricSpec("Vo_min_time_s", "time of the minimum bus voltage, continuous", "s", None,
+                   ".3f", "continuous", "when Vo_min occurs", short="time of Vo min"),
+        MetricSpec("Vo_max_time_s", "time of the maximum bus voltage, continuous", "s", None,
+                   ".3f", "continuous", "when Vo_max occurs", short="time of Vo max"),
+    ]
+    out += [MetricSpec(band_key(b), f"time outside {_band(b)}, continuous", "s", "lower",
+                       ".3f", "continuous", f"measure of the times with |Vo(t) − V_ref| > "
+                       f"{b * 100:g} % of V_ref", short=f"outside {_band(b)}") for b in BANDS]
+    out += [
+        MetricSpec("voltage_envelope.step_s", "grid step of the continuous voltage envelope",
+                   "s", None, ".3g", "continuous", "the grid step of the interpolant of Vo(t) "
+                   "between the samples", short="envelope step"),
+        MetricSpec("voltage_envelope.error_V",
+                   "estimated error of the continuous voltage figures", "V", "lower", ".2g",
+                   "continuous", "the envelope's largest estimated error",
+                   short="envelope error"),
+        MetricSpec("Vo_min_sampled", "minimum bus voltage Vo at the samples", "V", "higher",
+                   ".1f", "samples", "smallest bus voltage at the samples k = 1..N",
+                   short="Vo min"),
+        MetricSpec("Vo_max_sampled", "maximum bus voltage Vo at the samples", "V", "lower",
+                   ".1f", "samples", "largest bus voltage at the samples k = 1..N",
+                   short="Vo max"),
+    ]
+    out += [MetricSpec(band_key(b) + "_sampled", f"time outside {_band(b)} at the samples",
+                       "s", "lower", ".3f", "samples", f"t_s × the number of samples k = 1..N "
+                       f"with |Vo − V_ref| > {b * 100:g} % of V_ref",
+                       short=f"outside {_band(b)}") for b in BANDS]
+    return out
+
+
+def _events() -> list[MetricSpec]:
+    rec, settle = f"{RECOVERY_BAND * 100:g} %", f"{SETTLING_BAND * 100:g} %"
+    sc = f"{SC_RETURN_W * 1e-6:g} MW"
+    return [
+        MetricSpec("recovery_time_mean_s", f"voltage recovery time (|Vo − V_ref| < {rec} at "
+                   f"the samples), mean over events", "s", "lower", ".3g", "samples",
+                   f"mean over the events that recovered of the time after which Vo stays "
+                   f"within {rec} of V_ref until the next event", short="recovery",
+                   missing=f"the bus never came back within {rec} of V_ref and stayed there "
+                   f"(droop's steady offset; CS-II's economic trade-off)", log_scale=True),
+        MetricSpec("events_not_recovered", "events not recovered", "", "lower", "d", None,
+                   f"events after which Vo did not settle within {rec} before the next one",
+                   short="not recovered"),
+        MetricSpec("power_settling_time_mean_s", f"DGU power settling time (within {settle}), "
+                   f"mean over events", "s", "lower", ".3g", None,
+                   f"mean over the events where every resistive unit settled of the time "
+                   f"after which its power stays within {settle} of its final value",
+                   short="power settling", missing=f"no event after which every resistive "
+                   f"unit settled within {settle} before the next one"),
+        MetricSpec("sc_return_time_mean_s", f"SC return time (|P_SC| < {sc}), mean over events",
+                   "s", "lower", ".3g", None, f"mean over the events where the supercapacitors "
+                   f"returned of the time after which |P_SC| < {sc}", short="SC return",
+                   missing=f"the supercapacitors did not return below {sc} before the next "
+                   f"event"),
+        MetricSpec("sharing_ratio.<pair>", "sharing ratio {pair}, steady state", "", None,
+                   ".3f", None, f"P_first / P_other of two units of one kind, the mean over "
+                   f"the last {SHARING_WINDOW:g} s before each event, over the steady windows",
+                   short="sharing ratio {pair}", missing="no steady window with both units "
+                   "connected"),
+        MetricSpec("power_balance_max_W", "power balance residual, max", "W", "lower", ".3g",
+                   None, "largest residual of the bus energy balance over an interval",
+                   short="balance residual"),
+        MetricSpec("operating_cost", "operating cost ∫ Σ ψ_k I_k² dt", "ψ·A²·s", "lower", ".6g",
+                   None, "∫ Σ_k ψ_k I_k² dt over the run", short="operating cost"),
+    ]
+
+
+def _solver() -> list[MetricSpec]:
+    q = {"median": "median", "p95": "95th percentile", "max": "max"}
+    return [
+        *(MetricSpec(f"solve_time_ms.{k}", f"solve time per step, {words}", "ms", "lower",
+                     ".2f", None, f"{words} of the wall time of the controller's solve per "
+                     f"step (0 without a solver)", short=f"solve {k}") for k, words in q.items()),
+        MetricSpec("iterations.mean", "solver iterations per step, mean", "", "lower", ".3g",
+                   None, "solver iterations per step (SQP steps for sqp/rti)",
+                   short="iterations mean"),
+        MetricSpec("iterations.max", "solver iterations per step, max", "", "lower", "d", None,
+                   "most solver iterations of a step", short="iterations max"),
+        MetricSpec("solver_failures", "solver failures (fallback steps)", "", "lower", "d",
+                   None, "steps whose solve failed (each then fell back)", short="fallbacks"),
+        MetricSpec("fallbacks.fallback_shift", "steps with the shifted previous plan "
+                   "(fallback_shift)", "", "lower", "d", None, "steps whose solve failed and "
+                   "the shifted previous plan was applied", short="fallback_shift"),
+        MetricSpec("fallbacks.fallback_droop", "steps with droop only (fallback_droop)", "",
+                   "lower", "d", None, "steps whose solve failed with no plan left: δV = 0 "
+                   "was applied", short="fallback_droop"),
+        MetricSpec("max_slack_V", "largest soft-constraint slack", "V", "lower", ".3g", None,
+                   "largest slack of any applied plan (V for the voltage band, A for the "
+                   "current, power and scaled ramp / state-of-charge rows)", short="max slack"),
+        MetricSpec("overruns.count", "solves longer than the sample time t_s", "", "lower", "d",
+                   None, "steps whose solve took longer than t_s", short="overruns"),
+        MetricSpec("overruns.worst_ms", "longest solve over t_s", "ms", "lower", ".1f", None,
+                   "the longest of the solves over t_s (0 if none)", short="worst overrun"),
+        MetricSpec("overruns.worst_at_s", "time of the longest solve over t_s", "s", None,
+                   ".3f", None, "when the longest solve over t_s happened",
+                   short="time of worst overrun", missing="no solve took longer than t_s"),
+    ]
+
+
+def _limits() -> list[MetricSpec]:
+    rating = f"{RATING_TOLERANCE * 100:g} %"
+    return [
+        MetricSpec("energy_delivered_MJ.<unit>", "energy delivered by {unit}", "MJ", None,
+                   ".2f", None, "∫ Vo·I dt {unit} delivered to the bus (negative: absorbed)",
+                   short="energy {unit}"),
+        MetricSpec("ramp.<unit>.max_MW_per_s", "largest sampled ramp of {unit}", "MW/s",
+                   "lower", ".3g", None, "the largest sampled V_ref·|ΔI|/t_s of {unit} while "
+                   "connected", short="ramp {unit}"),
+        MetricSpec("ramp.<unit>.limit_MW_per_s", "ramp limit of {unit}", "MW/s", None, ".3g",
+                   None, "the ramp limit of {unit}", short="ramp limit {unit}"),
+        MetricSpec("ramp.<unit>.exceeded_s", "time {unit} ramped faster than its limit", "s",
+                   "lower", ".2f", None, "time with the sampled ramp of {unit} above its limit",
+                   short="ramp exceeded {unit}"),
+        MetricSpec("ramp.<unit>.max_excess_pct", "largest ramp of {unit} above its limit", "%",
+                   "lower", ".3g", None, "how far the largest ramp of {unit} exceeds its limit",
+                   short="ramp excess {unit}"),
+        *(MetricSpec(f"soc.<unit>.{k}", f"state of charge of {{unit}}, {words}", "", None,
+                     ".3f", None, f"the {words} state of charge of {{unit}} (a fraction of "
+                     f"E_max)", short=f"SOC {words} {{unit}}")
+          for k, words in (("min", "minimum"), ("max", "maximum"), ("final", "final"))),
+        MetricSpec("soc.<unit>.violation", "largest excursion of the state of charge of {unit} "
+                   "beyond its bounds", "", "lower", ".3g", None, "the largest excursion of "
+                   "the state of charge of {unit} beyond [soc_min, soc_max]",
+                   short="SOC violation {unit}"),
+        MetricSpec("soc.<unit>.outside_s", "time the state of charge of {unit} spent outside "
+                   "its bounds", "s", "lower", ".2f", None, f"time with the state of charge "
+                   f"of {{unit}} beyond its bounds by more than {SOC_TOLERANCE:g}",
+                   short="SOC outside {unit}"),
+        MetricSpec("rating.<unit>.max_current_pct", "largest current of {unit}, of its rating "
+                   "I_max", "%", "lower", ".3g", None, "the largest sampled |I|/I_max of {unit}",
+                   short="current {unit}"),
+        MetricSpec("rating.<unit>.max_power_pct", "largest power of {unit}, of its rating "
+                   "P_max", "%", "lower", ".3g", None, "the largest sampled |P|/P_max of {unit}",
+                   short="power {unit}"),
+        MetricSpec("rating.<unit>.exceeded_s", "time {unit} ran above its rating", "s", "lower",
+                   ".2f", None, f"time with {{unit}} above its current or power rating by more "
+                   f"than {rating}", short="over rating {unit}"),
+    ]
+
+
+def _degradation(by_key: dict[str, MetricSpec]) -> list[MetricSpec]:
+    parts = (("with_uncertainty", "with uncertainty"),
+             ("nominal", "nominal run (no uncertainty)"),
+             ("change", "change under uncertainty"))
+    return [MetricSpec(f"degradation.{key}.{part}", f"{inner.label}, {words}", inner.unit,
+                       inner.better, inner.fmt, inner.where,
+                       f"{inner.label}: the run with noise and model error, a second run "
+                       f"without, and the change (with − nominal)",
+                       short=f"{inner.brief}, {words}", source="uncertainty")
+            for key in DEGRADATION_METRICS for inner in (by_key[key],) for part, words in parts]
+
+
+def _studies() -> list[MetricSpec]:
+    return [
+        MetricSpec(SAVING_COLUMN, "operating-cost saving vs the reference cell", "%", "higher",
+                   ".3g", None, "(1 − cost / cost of the reference cell) × 100",
+                   short="saving vs reference", source="sweep"),
+        MetricSpec(saving_key("<reference>"), "operating-cost saving vs {reference}", "%",
+                   "higher", ".3g", None, "(1 − cost / cost of {reference}) × 100",
+                   short="saving vs {reference}", source="compare"),
+        MetricSpec("rating_excess_max_A", "largest unit current above its rating", "A", "lower",
+                   ".1f", None, "max over the samples of max_i (I_i − I_hi,i, I_lo,i − I_i)⁺",
+                   short="rating excess", source="compare"),
+        MetricSpec("time_over_rating_s", "time with a unit over its rating", "s", "lower",
+                   ".3g", None, "t_s × the samples with any unit over its rating",
+                   short="over rating", source="compare"),
+    ]
+
+
+def _build() -> tuple[MetricSpec, ...]:
+    specs = [*_voltage(), *_events(), *_solver(), *_limits()]
+    specs += _degradation({s.key: s for s in specs})
+    specs += _studies()
+    keys = [s.key for s in specs]
+    dup = sorted({k for k in keys if keys.count(k) > 1})
+    if dup:
+        raise RuntimeError(f"metric keys registered twice: {dup}")
+    return tuple(specs)
+
+
+METRICS: tuple[MetricSpec, ...] = _build()
+"""Every metric, in the order tables show them."""
+
+_BY_KEY = {s.key: s for s in METRICS if not s.is_pattern}
+_PATTERNS = tuple(s for s in METRICS if s.is_pattern)
+
+
+def _group_ranks() -> dict[str, int]:
+    ranks: dict[str, int] = {}
+    for rank, spec in enumerate(METRICS):
+        ranks.setdefault(spec.key.split(".", 1)[0], rank)
+    return ranks
+
+
+_GROUP_RANK = _group_ranks()
+
+
+def find_metric(key: str, sources: Collection[str] | None = None) -> MetricSpec | None:
+    """The spec of ``key`` (a pattern's, resolved to ``key``), or None if none is registered.
+
+    ``sources`` restricts the search to those :attr:`MetricSpec.source` values.
+    """
+    spec = _BY_KEY.get(key)
+    if spec is None:
+        spec = next((m for p in _PATTERNS if (m := p.match(key)) is not None), None)
+    if spec is not None and sources is not None and spec.source not in sources:
+        return None
+    return spec
+
+
+def metric_keys(sources: Collection[str] | None = None) -> list[str]:
+    """Every registered key (patterns with their ``<part>``), in table order."""
+    return [s.key for s in METRICS if sources is None or s.source in sources]
+
+
+def metric(key: Any, sources: Collection[str] | None = None) -> MetricSpec:
+    """The spec of the metric ``key``.
+
+    Raises
+    ------
+    UnknownMetricError
+        (a :class:`~shipgrid.errors.ConfigError` and a KeyError) for a key the registry does
+        not know, naming the nearest known key.
+    """
+    spec = find_metric(key, sources) if isinstance(key, str) else None
+    if spec is None:
+        known = metric_keys(sources)
+        hint = difflib.get_close_matches(str(key), known, n=1)
+        extra = f"; did you mean {hint[0]!r}?" if hint else f"; one of {tuple(known)}"
+        raise UnknownMetricError(f"unknown metric {key!r}{extra}")
+    return spec
+
+
+def table_rank(key: str) -> int:
+    """Where ``key`` goes in a table: the position of its group in :data:`METRICS`.
+
+    The group is the top-level key (``solve_time_ms`` of ``solve_time_ms.median``); an
+    unknown key goes after every known one.
+    """
+    return _GROUP_RANK.get(key.split(".", 1)[0], len(METRICS))
