@@ -31,8 +31,9 @@ from matplotlib.figure import Figure
 import shipgrid as sg
 import shipgrid.studies.reproduce as reproduce_mod
 from shipgrid.cli import main
+from shipgrid.metrics import metric
 from shipgrid.plots.interactive import decimate, event_mask
-from shipgrid.report.html import fmt_value, markdown_table_html, metrics_rows
+from shipgrid.report.html import markdown_table_html, metrics_rows
 from shipgrid.report.pages import write_run_report, write_sweep_report
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
@@ -159,7 +160,9 @@ def test_page_sizes(pages):
 def test_run_page_content(pages, runs):
     text = pages["run"].read_text(encoding="utf-8")
     m = runs["nmpc-local"].metrics
-    assert f"<td class=\"num\">{fmt_value(m['voltage_mape_pct'])}</td>" in text
+    spec = metric("voltage_mape_pct")  # label, unit and format from the registry
+    assert (f'<td>{spec.label}</td><td>{spec.unit}</td>'
+            f'<td class="num">{spec.format(m["voltage_mape_pct"])}</td>') in text
     for section in ("scenario", "metrics", "timeseries", "figures", "solver"):
         assert f'<section id="{section}">' in text
     for div in ("plot-voltage", "plot-powers", "plot-solver"):
@@ -232,8 +235,11 @@ def test_every_metric_has_a_row(runs):
     m = dict(runs["nmpc-central"].metrics, degradation={"voltage_mape_pct": {"change": 0.1}},
              new_metric=3.5)
     names = [q for q, _, _ in metrics_rows({"x": m})]
-    assert "new_metric" in names and "degradation.voltage_mape_pct.change" in names
-    assert any(q.startswith("sharing ratio P_SGa / P_SGb") for q in names)
+    # a metric the registry does not know is shown under its key; the others by their label
+    assert "new_metric" in names
+    assert metric("degradation.voltage_mape_pct.change").label in names
+    assert metric("sharing_ratio.SGa/SGb").label in names
+    assert metric("rating.SGa.max_current_pct").label in names
 
 
 def test_markdown_tables_become_html():

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..markup import esc
+from ..metrics import MetricSpec, find_metric, flatten_metrics, metric, table_rank
 from ..version import __version__
 
 if TYPE_CHECKING:
@@ -92,8 +93,14 @@ def fmt_value(value: Any, digits: int = 4) -> str:
     return str(value)
 
 
+class Num(str):
+    """A number already formatted as text: shown as it is, right-aligned as a number."""
+
+    __slots__ = ()
+
+
 def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(
+    return isinstance(value, Num | int | float | np.integer | np.floating) and not isinstance(
         value, bool)
 
 
@@ -303,80 +310,50 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
     return "\n".join(parts)
 
 
-_METRIC_ROWS: tuple[tuple[str, str, str], ...] = (
-    ("voltage_mape_pct", "voltage MAPE at the samples (paper eq. 8)", "%"),
-    ("voltage_mape_continuous_pct", "voltage MAPE of the continuous Vo(t)", "%"),
-    ("Vo_min", "Vo minimum, continuous", "V"),
-    ("Vo_max", "Vo maximum, continuous", "V"),
-    ("time_outside_1pct_s", "time outside ±1 %, continuous", "s"),
-    ("time_outside_4pct_s", "time outside ±4 %, continuous", "s"),
-    ("Vo_min_sampled", "Vo minimum at the samples", "V"),
-    ("Vo_max_sampled", "Vo maximum at the samples", "V"),
-    ("time_outside_1pct_s_sampled", "time outside ±1 % at the samples", "s"),
-    ("time_outside_4pct_s_sampled", "time outside ±4 % at the samples", "s"),
-    ("recovery_time_mean_s", "recovery time (|Vo − V_ref| < 0.1 %), mean over events", "s"),
-    ("events_not_recovered", "events not recovered", ""),
-    ("power_settling_time_mean_s", "DGU power settling (within 2 %), mean over events", "s"),
-    ("sc_return_time_mean_s", "SC return (|P_SC| < 0.05 MW), mean over events", "s"),
-    ("power_balance_max_W", "power balance residual, max", "W"),
-    ("operating_cost", "operating cost ∫ Σ ψ_k I_k² dt", "ψ·A²·s"),
-    ("max_slack_V", "largest soft-constraint slack", "V"),
-    ("solver_failures", "solver failures (fallback steps)", ""),
-)
+_SOLVER_GROUPS = frozenset({"solve_time_ms", "iterations", "fallbacks"})
+"""Metrics shown in the solver table (:func:`solver_html`) rather than the metrics table."""
 
 
-_SOLVER_KEYS = frozenset({"solve_time_ms", "iterations", "fallbacks"})
-
-
-_SKIP_KEYS = frozenset({"events", "sharing_ratio_windows"})
-
-
-def _flat(value: Any, prefix: str) -> list[tuple[str, Any]]:
-    if isinstance(value, Mapping):
-        return [kv for k, v in value.items() for kv in _flat(v, f"{prefix}.{k}")]
-    if isinstance(value, list | tuple):
-        return []
-    return [(prefix, value)]
+def _metric_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
+                 ) -> list[tuple[str, MetricSpec | None, list[Any]]]:
+    runs = [flatten_metrics(m) for m in metrics_by_run.values()]
+    keys: dict[str, None] = {}
+    for flat in runs:
+        keys.update(dict.fromkeys(k for k in flat if k.split(".", 1)[0] not in _SOLVER_GROUPS))
+    return [(key, find_metric(key), [flat.get(key) for flat in runs])
+            for key in sorted(keys, key=table_rank)]
 
 
 def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
                  ) -> list[tuple[str, str, list[Any]]]:
-    """(quantity, unit, value per run) of every metric of docs/model.md §10.
+    """(quantity, unit, value per run) of every scalar metric of docs/model.md §10.
 
-    Metrics not known here (added later, or ``degradation``) follow, flattened, so none is
-    left out.
+    The quantity and unit from the registry (:func:`shipgrid.metrics.metric`), in its
+    order; a metric it does not know (added later) follows under its key, so none is left
+    out. The solver statistics are left to :func:`solver_html`.
     """
-    runs = list(metrics_by_run.values())
-    rows: list[tuple[str, str, list[Any]]] = []
-    for key, what, unit in _METRIC_ROWS:
-        if any(key in m for m in runs):
-            rows.append((what, unit, [m.get(key) for m in runs]))
-        if key == "sc_return_time_mean_s":
-            pairs: dict[str, None] = {}
-            for m in runs:
-                pairs.update(dict.fromkeys(m.get("sharing_ratio", {})))
-            for pair in pairs:
-                rows.append((f"sharing ratio P_{pair.replace('/', ' / P_')}, steady state",
-                             "", [m.get("sharing_ratio", {}).get(pair) for m in runs]))
-    known = {k for k, _, _ in _METRIC_ROWS} | _SOLVER_KEYS | _SKIP_KEYS | {"sharing_ratio"}
-    extra: dict[str, None] = {}
-    for m in runs:
-        extra.update(dict.fromkeys(k for k in m if k not in known))
-    for key in extra:
-        flat: dict[str, list[Any]] = {}
-        for j, m in enumerate(runs):
-            for name, v in _flat(m.get(key), key):
-                flat.setdefault(name, [None] * len(runs))[j] = v
-        rows += [(name, "", vals) for name, vals in flat.items()]
-    return rows
+    return [(spec.label if spec else key, spec.unit if spec else "", values)
+            for key, spec, values in _metric_rows(metrics_by_run)]
 
 
 def metrics_html(metrics_by_run: Mapping[str, Mapping[str, Any]],
                  table_id: str | None = None) -> str:
-    """The metrics of one or more runs as a table, one column per run."""
+    """The metrics of one or more runs as a table, one column per run.
+
+    Each value in the registry's format.
+    """
     header = ["quantity", "unit", *(metrics_by_run if len(metrics_by_run) > 1 else ["value"])]
-    return html_table(header, [(q, u, *v) for q, u, v in metrics_rows(metrics_by_run)],
-                      table_id=table_id)
+    rows = [(spec.label if spec else key, spec.unit if spec else "",
+             *(_shown(spec, v) for v in values))
+            for key, spec, values in _metric_rows(metrics_by_run)]
+    return html_table(header, rows, table_id=table_id)
+
+
+def _shown(spec: MetricSpec | None, value: Any) -> Any:
+    """A metric value as its spec formats it (a :class:`Num`), or as it is."""
+    if spec is None or value is None or not _is_number(value):
+        return value
+    return Num(spec.format(value))
 
 
 def events_html(metrics: Mapping[str, Any]) -> str:
@@ -404,8 +381,10 @@ def solver_html(results: Mapping[str, SimulationResult],
     def row(what: str, f: Any) -> tuple[Any, ...]:
         return (what, *(f(results[n], metrics_by_run[n]) for n in names))
 
-    def st(key: str) -> Any:
-        return lambda r, m: (m.get("solve_time_ms") or {}).get(key) if r.stats else None
+    def stat(key: str) -> tuple[Any, ...]:  # a metric of the solver, by the registry
+        spec = metric(key)
+        return row(spec.title, lambda r, m: _shown(spec, flatten_metrics(m).get(key))
+                   if r.stats else None)
 
     rows = [
         row("controller", lambda r, m: r.controller),
@@ -413,13 +392,9 @@ def solver_html(results: Mapping[str, SimulationResult],
         row("steps with solver statistics", lambda r, m: len(r.stats)),
         *(row(f"steps {s}", (lambda r, m, s=s: r.status_counts()[s] if r.stats else None))
           for s in ("ok", "fallback_shift", "fallback_droop")),
-        row("solve time median (ms)", st("median")),
-        row("solve time p95 (ms)", st("p95")),
-        row("solve time max (ms)", st("max")),
-        row("iterations mean", lambda r, m: (m.get("iterations") or {}).get("mean")
-            if r.stats else None),
-        row("iterations max", lambda r, m: (m.get("iterations") or {}).get("max")
-            if r.stats else None),
+        *(stat(f"solve_time_ms.{q}") for q in ("median", "p95", "max")),
+        stat("iterations.mean"),
+        stat("iterations.max"),
         row("run", lambda r, m: r.message),
     ]
     return html_table(header if len(names) > 1 else ["", "value"], rows, table_id="solver")

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from ..record import Run
     from ..scenario import Scenario
 from ..markup import esc
+from ..metrics import metric, saving_key
 from ..plots.compare import OVERLAY_STEMS, overlay_figures
 from ..plots.interactive import (
     plot_powers_interactive,
@@ -159,7 +160,9 @@ def reproduce_report_html(res: Mapping[str, Any],
     tradeoff = res.get("tradeoff") or []
     if tradeoff:
         table += "<h3>CS-II trade-off: the voltage weight Q against the cost saving</h3>"
-        table += html_table(["Q", "voltage MAPE (%)", "operating cost", "saving vs CS-I (%)"],
+        head = [metric(k).brief_title for k in ("voltage_mape_pct", "operating_cost",
+                                                 saving_key("CS-I"))]
+        table += html_table(["Q", *head],
                             [(p["Q"], p["voltage_mape_pct"], p["operating_cost"],
                               p["saving_pct"]) for p in tradeoff])
     plots = [plotly_div(plot_voltage_interactive(results, events), "plot-voltage"),

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..metrics import flatten_metrics, saving_pct
+from ..metrics import flatten_metrics, metric, saving_key, saving_pct
 from ..output import atomic_write
 from ..plots.compare import overlay_figures
 from ..record import Run
@@ -149,29 +149,27 @@ class Comparison:
         return buf.getvalue()
 
     def markdown(self) -> str:
-        """An abridged table of the key numbers, in Markdown."""
-        ref = self.reference
-        head = ["controller", "status", "MAPE at the samples (%)", "Vo min, continuous (V)",
-                "Vo max, continuous (V)", "outside ±1 %, continuous (s)",
-                "recovery (s)", "cost", f"saving vs {ref} (%)", "rating excess (A)",
-                "solve median / p95 / max (ms)", "fallbacks"]
+        """An abridged table of the key numbers, in Markdown.
+
+        Headers, units and formats from the registry (:func:`shipgrid.metrics.metric`).
+        """
+        solve = [f"solve_time_ms.{q}" for q in ("median", "p95", "max")]
+        keys = ["voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s",
+                "recovery_time_mean_s", "operating_cost", saving_key(self.reference),
+                "rating_excess_max_A"]
+        head = ["controller", "status", *(metric(k).brief_title for k in keys),
+                f"solve {' / '.join(q.rsplit('.', 1)[1] for q in solve)} "
+                f"({metric(solve[0]).unit})", metric("solver_failures").brief_title]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for row in self.rows:
             cells = [
                 row.get("controller"), str(row.get("status", "")),
-                _num(row.get("voltage_mape_pct"), 4, fixed=True),
-                _num(row.get("Vo_min"), 1, fixed=True), _num(row.get("Vo_max"), 1, fixed=True),
-                _num(row.get("time_outside_1pct_s"), 2, fixed=True),
-                _num(row.get("recovery_time_mean_s"), 3),
-                _num(row.get("operating_cost"), 6), _num(row.get(f"saving_vs_{ref}_pct"), 3),
-                _num(row.get("rating_excess_max_A"), 1, fixed=True),
-                " / ".join(_num(row.get(f"solve_time_ms.{q}"), 2, fixed=True)
-                           for q in ("median", "p95", "max")),
-                str(row.get("solver_failures")),
+                *(metric(k).format(row.get(k), missing="n/a") for k in keys),
+                " / ".join(metric(k).format(row.get(k), missing="n/a") for k in solve),
+                metric("solver_failures").format(row.get("solver_failures"), missing="n/a"),
             ]
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         return "\n".join(lines) + "\n"
-
 
     def predictions_markdown(self) -> str:
         """The prediction-error table in Markdown ('' if not computed)."""
@@ -186,12 +184,6 @@ class Comparison:
             lines.append(f"| {r['model']} | {r['err_1_mean_V']:.3f} | {r['err_1_max_V']:.3f} "
                          f"| {r['err_N_mean_V']:.3f} | {r['err_N_max_V']:.3f} |")
         return "\n".join(lines) + "\n"
-
-
-def _num(v: Any, nd: int, fixed: bool = False) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    return f"{v:.{nd}f}" if fixed else f"{v:.{nd}g}"
 
 
 def _csv_cell(v: Any) -> str:
@@ -216,7 +208,7 @@ def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
                                "complete": run.result.complete}
         row.update(flatten_metrics(run.metrics))
         row.update(rating_metrics(run.result))
-        row[f"saving_vs_{ref_name}_pct"] = saving_pct(run.metrics["operating_cost"], ref_cost)
+        row[saving_key(ref_name)] = saving_pct(run.metrics["operating_cost"], ref_cost)
         rows.append(row)
     return rows
 

@@ -23,7 +23,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..console import capture_native_output, emit_native
-from ..metrics import saving_pct
+from ..metrics import metric, saving_pct
 from ..output import atomic_write, atomic_write_bytes, write_json
 from ..plots import run as plots
 from ..plots.compare import OVERLAY_STEMS
@@ -65,6 +65,13 @@ def _fmt(v: float | None, nd: int = 3) -> str:
     return "n/a" if v is None or not np.isfinite(v) else f"{v:.{nd}g}"
 
 
+def _quantity(key: str, case: str) -> str:
+    """A metric of one case, named by the registry: ``voltage MAPE, CS-I (%)``."""
+    spec = metric(key)
+    name = spec.short or spec.label
+    return f"{name}, {case} ({spec.unit})" if spec.unit else f"{name}, {case}"
+
+
 def _max_abs_dv(run: Run) -> float:
     return float(np.max(np.abs(run.result.u))) if run.result.u.size else 0.0
 
@@ -78,13 +85,14 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
     """
     p, c1, c2 = (runs[k].metrics for k in ("primary", "cs1", "cs2"))
     rows = [
-        Row("voltage MAPE, primary (%)", "1.67", _fmt(p["voltage_mape_pct"]),
+        Row(_quantity("voltage_mape_pct", "primary"), "1.67", _fmt(p["voltage_mape_pct"]),
             1.5 <= p["voltage_mape_pct"] <= 1.9,
             "profile reconstructed (docs/model.md §9.1): the paper's load figure is not available",
             rule="within 1.5–1.9 % (±14 % of the paper's)"),
-        Row("voltage MAPE, CS-I (%)", "0.02", _fmt(c1["voltage_mape_pct"]),
+        Row(_quantity("voltage_mape_pct", "CS-I"), "0.02", _fmt(c1["voltage_mape_pct"]),
             c1["voltage_mape_pct"] <= 0.02, "", rule='upper bound: ≤ 0.02 %'),
-        Row("voltage MAPE, CS-II (%)", "0.02 (conclusion)", _fmt(c2["voltage_mape_pct"]),
+        Row(_quantity("voltage_mape_pct", "CS-II"), "0.02 (conclusion)",
+            _fmt(c2["voltage_mape_pct"]),
             c2["voltage_mape_pct"] <= 0.02,
             "with the paper's weights in SI units the economic term outweighs Q(Vo−V_ref)²; "
             "the δV ≤ 150 V bound of Bb caps the cheap redistribution, so the optimum trades "

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -17,37 +18,26 @@ from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 
+from ...metrics import find_metric
 from ...plots.run import controller_label
 from .paths import get_field
-from .spec import SAVING_COLUMN, CellRole, CellStatus, HeatmapSpec, ParetoSpec, Sweep, Vary
+from .spec import CellRole, CellStatus, HeatmapSpec, ParetoSpec, Sweep, Vary
 
-METRIC_LABELS = {
-    "voltage_mape_pct": "voltage MAPE at the samples (%)",
-    "Vo_min": "minimum bus voltage Vo, continuous (V)",
-    "Vo_max": "maximum bus voltage Vo, continuous (V)",
-    "recovery_time_mean_s": "recovery time, mean over events (s)",
-    "operating_cost": "operating cost ∫Σψ$_k$I$_k^2$dt",
-    SAVING_COLUMN: "operating-cost saving vs reference (%)",
-    "time_outside_1pct_s": "time outside ±1 %, continuous (s)",
-    "time_outside_4pct_s": "time outside ±4 %, continuous (s)",
-    "sc_return_time_mean_s": "SC return time, mean (s)",
-    "power_settling_time_mean_s": "DGU power settling time, mean (s)",
-}
-"""Axis and colour-bar labels of the metric columns."""
+
+def metric_label(key: str) -> str:
+    """The axis and colour-bar label of a metric column: its registry label and unit."""
+    spec = find_metric(key)
+    return spec.title if spec else key
+
 
 DEGRADED_MARK = "*"
 """Appended to the value of a heatmap cell whose run is degraded."""
 
-LOWER_IS_WORSE = frozenset({"Vo_min", SAVING_COLUMN})
-"""Metrics where a small value is the bad one (their colour maps are reversed, so that the
-bad end is bright in every heatmap)."""
 
-MISSING_NOTES = {
-    "recovery_time_mean_s": "–: the bus never came back within 0.1 % of V_ref and stayed "
-                            "there (droop's steady offset; CS-II's economic trade-off), or "
-                            "the cell failed",
-}
-"""Footnotes of heatmaps whose metric may have no value in a finished cell."""
+def _wrap(text: str, fig: Figure, fontsize: float) -> str:
+    """``text`` broken into lines that fit the width of ``fig`` at ``fontsize`` points."""
+    return textwrap.fill(text, width=max(20, int(fig.get_figwidth() * 72 / (0.55 * fontsize))))
+
 
 def _key(v: Any) -> str:
     return json.dumps(v, sort_keys=True)
@@ -156,7 +146,8 @@ def _norm(z: np.ndarray, metric: str) -> Normalize:
     if finite.size == 0:
         return Normalize(0.0, 1.0)
     lo, hi = float(finite.min()), float(finite.max())
-    if metric in ("voltage_mape_pct", "recovery_time_mean_s") and lo > 0 and hi / lo > 30:
+    spec = find_metric(metric)
+    if spec is not None and spec.log_scale and lo > 0 and hi / lo > 30:
         return LogNorm(lo, hi)
     if lo == hi:
         pad = abs(lo) * 1e-6 or 1e-9
@@ -168,11 +159,13 @@ def plot_heatmap(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: HeatmapS
                  metric: str) -> Figure:
     """One metric over the x × y grid, one panel per value of ``spec.panels``.
 
-    The panels share one colour scale (logarithmic where the values span more than 30×),
-    so that a colour means the same value in every panel; every cell is labelled with its
-    value, a degraded run's value marked with :data:`DEGRADED_MARK`; "–" marks a missing
-    value (a failed cell, or a voltage that never came back within 0.1 % for the recovery
-    time).
+    The panels share one colour scale (logarithmic where the values span more than 30×
+    and the registry allows it), so that a colour means the same value in every panel, its
+    bright end the bad one (the registry's better direction); every cell is labelled with
+    its value, a degraded run's value marked with :data:`DEGRADED_MARK`; "–" marks a
+    missing value (a failed cell, or what the registry says a missing value means, e.g. a
+    voltage that never came back within 0.1 % for the recovery time). The title and the
+    colour bar name the metric by its registry label.
     """
     by_field = {v.field: v for v in sweep.vary}
     x, y = by_field[spec.x], by_field[spec.y]
@@ -180,8 +173,10 @@ def plot_heatmap(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: HeatmapS
     n = len(panel_values)
     fig = Figure(figsize=(1.2 + 3.9 * n, 3.9), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, n, squeeze=False)).ravel()
-    cmap = colormaps["viridis_r" if metric in LOWER_IS_WORSE else "viridis"].with_extremes(
-        bad="0.85")
+    spec_m = find_metric(metric)
+    # the bad end bright in every heatmap: reversed where a small value is the bad one
+    higher = spec_m is not None and spec_m.better == "higher"
+    cmap = colormaps["viridis_r" if higher else "viridis"].with_extremes(bad="0.85")
     wheres = [{spec.panels: pv} if spec.panels else None for pv in panel_values]
     grids = [heatmap_grid(rows, x, y, metric, where) for where in wheres]
     norm = _norm(np.concatenate([g.ravel() for g in grids]), metric)
@@ -198,13 +193,15 @@ def plot_heatmap(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: HeatmapS
         ax.set_ylabel(y.display)
         if pv is not None:
             ax.set_title(_tick(pv, 1.0), fontsize=10)
-    fig.colorbar(im, ax=list(axes), shrink=0.9)
-    fig.suptitle(f"{sweep.name}: {METRIC_LABELS.get(metric, metric)}")
-    notes = [MISSING_NOTES[metric]] if metric in MISSING_NOTES else []
+    bar = fig.colorbar(im, ax=list(axes), shrink=0.9)
+    bar.set_label(spec_m.brief_title if spec_m else metric)
+    fig.suptitle(_wrap(f"{sweep.name}: {metric_label(metric)}", fig, 12))
+    notes = [f"–: {spec_m.missing}, or the cell failed"] if spec_m and spec_m.missing else []
     if any_degraded:
         notes.append(f"{DEGRADED_MARK}: a degraded run (its reasons are in results.csv)")
     if notes:
-        fig.supxlabel("; ".join(notes), fontsize=8, color="0.3")  # laid out below
+        fig.supxlabel(_wrap("; ".join(notes), fig, 8), fontsize=8,
+                      color="0.3")  # laid out below
     return fig
 
 
@@ -234,8 +231,10 @@ def _labelled_series(sweep: Sweep, spec: ParetoSpec, series: Sequence[Any]) -> A
 def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpec) -> Figure:
     """``spec.y`` against ``spec.x`` for every cell, one line per ``spec.series`` value.
 
-    With the non-dominated front and the reference; the points of one series (the base
-    scenario's value) are labelled by ``spec.label``; a degraded run's point is ringed.
+    With the non-dominated front (x minimised, y maximised where the registry says higher
+    is better, else minimised) and the reference; the points of one series (the base
+    scenario's value) are labelled by ``spec.label``; a degraded run's point is ringed. The
+    axes are named by the metrics' registry labels.
     """
     by_field = {v.field: v for v in sweep.vary}
     fig = Figure(figsize=(7, 4.6), layout="constrained")
@@ -267,7 +266,8 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
     if degraded:
         ax.plot([p[0] for p in degraded], [p[1] for p in degraded], "o", ms=10, mfc="none",
                 mec="tab:red", label="degraded run (reasons in results.csv)")
-    maximize = spec.y == SAVING_COLUMN
+    y_spec = find_metric(spec.y)
+    maximize = y_spec is not None and y_spec.better == "higher"
     front = pareto_front(xs_all, maximize)
     if len(front) > 1:
         ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=0.8, alpha=0.6,
@@ -283,13 +283,13 @@ def plot_pareto(rows: Sequence[Mapping[str, Any]], sweep: Sweep, spec: ParetoSpe
     finite_x = [p[0] for p in xs_all if math.isfinite(p[0]) and p[0] > 0]
     if finite_x and max(finite_x) / min(finite_x) > 30:
         ax.set_xscale("log")
-    ax.set_xlabel(METRIC_LABELS.get(spec.x, spec.x))
-    ax.set_ylabel(METRIC_LABELS.get(spec.y, spec.y))
+    ax.set_xlabel(metric_label(spec.x))
+    ax.set_ylabel(metric_label(spec.y))
     ax.grid(True, alpha=0.3, which="both")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
-    ax.set_title(f"{sweep.name}: {METRIC_LABELS.get(spec.y, spec.y)} against "
-                 f"{METRIC_LABELS.get(spec.x, spec.x)}", fontsize=10)
+    ax.set_title(_wrap(f"{sweep.name}: {metric_label(spec.y)} against {metric_label(spec.x)}",
+                       fig, 10), fontsize=10)
     return fig
 
 

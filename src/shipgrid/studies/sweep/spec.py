@@ -6,7 +6,6 @@ A base scenario, the fields to vary and how they combine (a cartesian ``grid`` o
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import itertools
 from collections.abc import Iterable, Mapping, Sequence
@@ -17,6 +16,7 @@ from typing import Any
 
 from ...config_check import check_keys, enum_value, number, read_toml, require_table
 from ...errors import ConfigError
+from ...metrics import SAVING_COLUMN, UnknownMetricError, metric
 from ...scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from .paths import apply_assignments, canonical, get_field, parse_field
 
@@ -36,18 +36,9 @@ HEATMAP_FIELDS = ("x", "y", "panels", "metrics")
 PARETO_FIELDS = ("x", "y", "label", "series")
 
 
-SAVING_COLUMN = "operating_cost_saving_pct"
-"""Operating-cost saving of a cell against the reference cell (%), docs/model.md §10.9."""
-
-
-METRIC_COLUMNS = (
-    "voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s", "time_outside_4pct_s",
-    "recovery_time_mean_s", "events_not_recovered", "power_settling_time_mean_s",
-    "sc_return_time_mean_s", "power_balance_max_W", "operating_cost", SAVING_COLUMN,
-    "solve_time_ms.median", "solve_time_ms.p95", "solve_time_ms.max", "iterations.mean",
-    "iterations.max", "solver_failures", "max_slack_V",
-)
-"""Scalar metric columns a figure may name (plus ``sharing_ratio.*`` and ``fallbacks.*``)."""
+SWEEP_SOURCES = ("run", "uncertainty", "sweep")
+"""The registry's metrics a sweep figure may name: every scalar a run records (its
+``results.csv`` column) and the sweep's own :data:`SAVING_COLUMN`."""
 
 
 HEATMAP_METRICS = ("voltage_mape_pct", "Vo_min", "recovery_time_mean_s", "operating_cost")
@@ -139,7 +130,8 @@ class HeatmapSpec:
     panels
         Varied field with one panel per value (e.g. ``controller``), or empty.
     metrics
-        Metric columns, one figure each.
+        Metric columns, one figure each: keys of the registry
+        (:func:`shipgrid.metrics.metric`), nested ones dotted (``solve_time_ms.median``).
     """
 
     x: str
@@ -322,12 +314,10 @@ class Sweep:
                                       f"{varied}, got {f!r}")
 
     def _check_metric(self, name: Any, where: str) -> None:
-        known = name in METRIC_COLUMNS or (isinstance(name, str) and name.startswith(
-            ("sharing_ratio.", "fallbacks.")))
-        if not known:
-            hint = difflib.get_close_matches(str(name), METRIC_COLUMNS, n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else f"; one of {METRIC_COLUMNS}"
-            raise ConfigError(f"{where}: unknown metric {name!r}{extra}")
+        try:
+            metric(name, SWEEP_SOURCES)
+        except UnknownMetricError as err:
+            raise ConfigError(f"{where}: {err}") from None
         if name == SAVING_COLUMN and not self.reference:
             raise ConfigError(f"{where}: {SAVING_COLUMN!r} needs a [reference] cell to measure "
                               f"the saving against")
