@@ -208,7 +208,7 @@ def test_capture_keeps_python_console_and_nests(tmp_path: Path, capfd) -> None:
 def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, capfd) -> None:
     """reproduce's process pool: what CVODES prints in a worker reaches the parent's
     solver.log, not the console."""
-    from shipgrid.studies.reproduce import run_many
+    from shipgrid.studies.runner import run_many
 
     collapse = sg.Scenario.from_toml(_collapsing_toml(tmp_path))
     calm = replace(collapse, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=18e6),)))
@@ -620,7 +620,7 @@ def _short(controller: str, t_final: float = 0.5) -> sg.Scenario:
 def test_run_many_keeps_each_finished_run_and_resumes(tmp_path: Path, monkeypatch) -> None:
     """A job whose run is in the store is not run again (counted by hand: the calls of
     run_scenario), a changed job is, and the kept run is the one computed."""
-    import shipgrid.studies.reproduce as rep
+    import shipgrid.studies.runner as rep
 
     calls: list[str] = []
     real = rep.run_scenario
@@ -649,7 +649,7 @@ def test_an_interrupted_job_is_not_kept_and_stops_the_batch(tmp_path: Path,
     """A run cut short by a signal is not a result: run_many raises KeyboardInterrupt, keeps
     the jobs finished before it and not the interrupted one, and reproduce's folder keeps
     its INCOMPLETE marker."""
-    import shipgrid.studies.reproduce as rep
+    import shipgrid.studies.runner as rep
 
     real = rep.run_scenario
     cut = {"pi-central"}
@@ -668,6 +668,8 @@ def test_an_interrupted_job_is_not_kept_and_stops_the_batch(tmp_path: Path,
     kept = sorted(p.name.split("-")[0] for p in tmp_path.glob("*.pickle"))
     assert kept == ["a"]
     cut.update(k.value for k in sg.ControllerKind)  # reproduce: its first job is cut short
+    import shipgrid.studies.reproduce as reproduce_mod
+
     with pytest.raises(KeyboardInterrupt):
-        rep.reproduce(tmp_path / "out", workers=1)
-    assert (tmp_path / "out" / rep.INCOMPLETE_MARKER).exists()
+        reproduce_mod.reproduce(tmp_path / "out", workers=1)
+    assert (tmp_path / "out" / reproduce_mod.INCOMPLETE_MARKER).exists()

@@ -32,6 +32,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -47,7 +48,7 @@ from ..record import Run
 from ..results import FloatArray, SimulationResult
 from ..scenario import Scenario
 from ..settings import ControllerKind
-from .run import run_scenario
+from .runner import STORE_DIR, run_many
 
 VARIANTS: dict[str, tuple[ControllerKind, dict[str, Any]]] = {
     "linear-mpc-nominal": (ControllerKind.LINEAR_MPC, {"linearization": "nominal"}),
@@ -226,7 +227,8 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
             progress: Callable[[str, int, int], None] | None = None,
             reuse: Mapping[str, Run] | None = None,
             solver_options: dict[str, Any] | None = None,
-            predictions: bool = False) -> Comparison:
+            predictions: bool = False, workers: int | None = None,
+            scheduler: str | None = None) -> Comparison:
     """Run ``scenario`` under each controller and, if ``out`` is given, write the results.
 
     Parameters
@@ -241,7 +243,8 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
     fmt
         Figure format (png, svg or pdf).
     progress
-        Called as ``progress(controller, k, N)`` after each step.
+        Called as ``progress(controller, k, N)`` after each step (after each run on a
+        pool).
     reuse
         Runs already made of this scenario, by controller name (not re-run).
     solver_options
@@ -249,6 +252,10 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
     predictions
         Also evaluate the prediction models along one of the runs
         (:func:`prediction_errors`, on the run of :func:`prediction_trajectory`).
+    workers, scheduler
+        Where the runs go (:func:`~shipgrid.studies.runner.make_backend`). With ``out``,
+        every finished run is kept in ``out/.runs/`` until the comparison is written, so
+        that an interrupted comparison, started again, resumes.
 
     Raises
     ------
@@ -257,20 +264,19 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
     """
     names = parse_controllers(controllers)
     reuse = dict(reuse or {})
-    runs: dict[str, Run] = {}
-    for name in names:
-        if name in reuse:
-            runs[name] = reuse[name]
-            continue
-        cb = None if progress is None else (lambda k, n, name=name: progress(name, k, n))
-        runs[name] = run_scenario(scenario_for(scenario, name), progress=cb,
-                                  solver_options=solver_options)
+    store = None if out is None else Path(out) / STORE_DIR
+    made = run_many({name: scenario_for(scenario, name) for name in names
+                     if name not in reuse}, workers=workers, scheduler=scheduler,
+                    progress=progress, store=store, solver_options=solver_options)
+    runs = {name: reuse[name] if name in reuse else made[name] for name in names}
     preds = None
     if predictions:
         preds = prediction_errors(runs[prediction_trajectory(runs)])
     comp = Comparison(scenario, runs, comparison_rows(runs), preds)
     if out is not None:
         write_comparison(comp, out, fmt=fmt)
+    if store is not None:
+        shutil.rmtree(store, ignore_errors=True)
     return comp
 
 

@@ -6,35 +6,28 @@ The table puts the paper's reported values beside ours.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
-import os
-import pickle
 import shutil
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..console import capture_native_output, emit_native
 from ..metrics import saving_pct
-from ..output import atomic_write, atomic_write_bytes, write_json
+from ..output import atomic_write, write_json
 from ..plots import run as plots
 from ..plots.compare import OVERLAY_STEMS
 from ..record import Run
 from ..scenario import Scenario, paper_scenario
 from ..settings import ControllerKind
-from ..version import __version__
 from .compare import compare as compare_controllers
 from .compare import scenario_for
 from .limits import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
-from .run import run_scenario
+from .runner import STORE_DIR, run_many
 
 CASES = {"primary": ControllerKind.PRIMARY, "cs1": ControllerKind.NMPC_CENTRAL,
          "cs2": ControllerKind.NMPC_LOCAL}
@@ -175,92 +168,6 @@ def figures(scenario: Scenario, runs: dict[str, Run], tradeoff: Sequence[dict[st
         "fig8_transient_zoom": plots.plot_transient([p, c1], onset - 0.05, onset + 0.1),
         "fig9_cs2_tradeoff": plots.plot_tradeoff(tradeoff),
     }
-
-
-def _run_job(scenario: Scenario) -> tuple[Run, str]:
-    """One job on a pool worker, with what the solver libraries printed meanwhile.
-
-    The text is handed to the parent, whose capture, if any, takes it (see
-    :mod:`shipgrid.console`).
-    """
-    with capture_native_output() as native:
-        run = run_scenario(scenario)
-    return run, native.text
-
-
-def run_many(jobs: dict[str, Scenario], *, workers: int | None = None,
-             progress: Callable[[str, int, int], None] | None = None,
-             store: Path | None = None) -> dict[str, Run]:
-    """Run independent scenarios, on ``workers`` processes (default: one per CPU).
-
-    With one worker they run here, one after the other, with per-step progress; with more,
-    each job reports once, when it finishes.
-
-    With a ``store`` folder every finished run is kept there at once (:func:`_stored`), and
-    a job whose run is already there is not run again: an interrupted ``reproduce``,
-    started again, resumes. A run stopped by an interruption is not kept, and the
-    interruption is raised (KeyboardInterrupt) instead of being returned as a result.
-    """
-    workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
-    runs: dict[str, Run] = {}
-    for name, sc in jobs.items():
-        kept = None if store is None else _load(_stored(store, name, sc))
-        if kept is not None:
-            runs[name] = kept
-            if progress is not None:
-                progress(name, kept.result.n_steps, kept.result.n_steps)
-    todo = {name: sc for name, sc in jobs.items() if name not in runs}
-
-    def finished(name: str, run: Run) -> None:
-        if run.result.message.startswith("interrupted"):
-            raise KeyboardInterrupt(f"{name}: {run.result.message}")
-        runs[name] = run
-        if store is not None:
-            atomic_write_bytes(_stored(store, name, jobs[name]), pickle.dumps(run))
-
-    if workers == 1 or len(todo) <= 1:
-        for name, sc in todo.items():
-            finished(name, run_scenario(sc, progress=None if progress is None else
-                                        partial(progress, name)))
-    else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo))) as pool:
-            futures = {pool.submit(_run_job, sc): name for name, sc in todo.items()}
-            for fut in as_completed(futures):
-                name = futures[fut]
-                run, native = fut.result()
-                emit_native(native)
-                finished(name, run)
-                if progress is not None:
-                    progress(name, run.result.n_steps, run.result.n_steps)
-    return {name: runs[name] for name in jobs}
-
-
-STORE_DIR = ".runs"
-"""Where ``reproduce`` keeps its finished runs while it works (removed when it is done)."""
-
-
-def _stored(store: Path, name: str, scenario: Scenario) -> Path:
-    """The file of a job's finished run.
-
-    Named by the job and a digest of its complete scenario and of the package version, so
-    that a changed job is run again.
-    """
-    digest = hashlib.sha256(f"{__version__}\n{scenario.to_toml()}".encode()).hexdigest()[:16]
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
-    return store / f"{safe}-{digest}.pickle"
-
-
-def _load(path: Path) -> Run | None:
-    """A run kept by :func:`run_many`, or None if there is none or it cannot be read back.
-
-    The file is one this package wrote into its own output folder.
-    """
-    try:
-        with path.open("rb") as fh:
-            run = pickle.load(fh)  # noqa: S301 - a file this package wrote itself
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
-        return None
-    return run if isinstance(run, Run) else None
 
 
 def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,

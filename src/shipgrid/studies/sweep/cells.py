@@ -69,8 +69,12 @@ class CellOutcome:
     status_reasons: tuple[str, ...] = ()
 
 
-class CellInterrupted(RuntimeError):
-    """A cell's simulation was interrupted (a signal reached its worker); not a result."""
+class CellInterrupted(KeyboardInterrupt):
+    """A cell's simulation was interrupted (a signal reached its worker); not a result.
+
+    A KeyboardInterrupt, so that the runner stops the sweep as on Ctrl-C, whether the cell
+    ran here or on a pool worker (whose future hands it back).
+    """
 
 
 def _run_files(run: Any) -> dict[str, str]:

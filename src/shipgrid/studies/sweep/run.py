@@ -25,19 +25,13 @@ Fields are addressed by dotted paths into the scenario's TOML form
 from __future__ import annotations
 
 import json
-import os
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from operator import methodcaller
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
-from ...config_check import number
 from ...console import (
     LOG_NAME,
     append_log,
@@ -46,8 +40,8 @@ from ...console import (
 )
 from ...errors import ConfigError
 from ...output import atomic_write, write_json
-from .backends import Backend, DaskCluster, LocalPool
-from .cells import CellOutcome
+from ..runner import check_backend, make_backend, run_jobs
+from .cells import CellOutcome, run_cell
 from .spec import (
     Cell,
     CellStatus,
@@ -129,23 +123,6 @@ class SweepInterrupted(KeyboardInterrupt):
         super().__init__(f"sweep interrupted: {report.done} of {report.total} cells done and "
                          f"saved in {report.out}/; run the same command again to resume")
         self.report = report
-
-
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM stops the sweep like Ctrl-C (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def _to_compute(folder: SweepFolder, cells: Sequence[Cell], keep_runs: bool,
@@ -236,14 +213,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
         On Ctrl-C or SIGTERM, after the finished cells are saved.
     """
     tic = time.perf_counter()
-    if scheduler is not None and workers is not None:
-        raise ConfigError("--workers sets the size of the local pool; with --scheduler the "
-                          "cluster's own workers run the cells")
-    if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
-        raise ConfigError(f"--scheduler must be a Dask scheduler address such as "
-                          f"tcp://HOST:8786, got {scheduler!r}")
-    n_workers = int(number(workers if workers is not None else (os.cpu_count() or 1),
-                           "--workers", minimum=1, integer=True))
+    check_backend(workers, scheduler)
     if fmt not in ("png", "svg", "pdf"):
         raise ConfigError(f"figure format must be png, svg or pdf, got {fmt!r}")
     say = log or (lambda _m: None)
@@ -251,10 +221,11 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
     folder = SweepFolder(Path(out))
     folder.claim(sweep)
     records, todo = _to_compute(folder, cells, keep_runs, retry_failed)
+    backend = make_backend(workers, scheduler, len(todo)) if todo else None
     failed: set[str] = set()
     lost: list[tuple[str, str]] = []
     computed = 0
-    executor = ""
+    executor = backend.description if backend is not None else ""
 
     def report() -> SweepReport:
         fails = {k for k, r in records.items() if r["status"] == CellStatus.ERROR.value}
@@ -264,10 +235,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
                            executor=executor)
 
     write_results(folder.results, sweep, results_rows(sweep, records))
-    if todo:
-        backend: Backend = (DaskCluster(scheduler) if scheduler is not None
-                             else LocalPool(min(n_workers, len(todo))))
-        executor = backend.description
+    if backend is not None:
         say(f"{sweep.name}: {len(cells)} cells, {len(cells) - len(todo)} already done, "
             f"computing {len(todo)} on {executor}")
         from tqdm import tqdm
@@ -275,25 +243,16 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
         bar = tqdm(total=len(todo), desc=sweep.name, unit="cell", file=console(),
                    disable=not progress or not console_is_terminal(), dynamic_ncols=True)
         base = sweep.base.to_dict()
-        futures: list[Any] = []
-        cell_of: dict[int, Cell] = {}
-        seen: set[int] = set()
+        by_key = {c.key: c for c in todo}
         last_table = time.perf_counter()
 
-        def finish(fut: Any) -> None:
+        def finish(key: str, outcome: CellOutcome) -> None:
             nonlocal computed, last_table
-            seen.add(id(fut))
-            cell = cell_of[id(fut)]
-            try:
-                outcome = fut.result()
-            except Exception as err:  # noqa: BLE001  (a lost worker, not the cell's error)
-                lost.append((cell.key, f"{type(err).__name__}: {err}"))
-                return
-            rec = _save(folder, cell, outcome)
-            records[cell.key] = rec
+            rec = _save(folder, by_key[key], outcome)
+            records[key] = rec
             computed += 1
             if rec["status"] == CellStatus.ERROR.value:
-                failed.add(cell.key)
+                failed.add(key)
             if time.perf_counter() - last_table >= RESULTS_EVERY_S:
                 write_results(folder.results, sweep, results_rows(sweep, records))
                 last_table = time.perf_counter()
@@ -302,28 +261,21 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
             if on_cell is not None:
                 on_cell(rec)
 
+        def interrupted() -> None:
+            bar.close()
+            say(f"{sweep.name}: interrupted; letting the running cells finish and saving "
+                f"them (Ctrl-C again to abandon them) ...")
+
+        jobs = {c.key: (run_cell, (base, c.assignments, keep_runs)) for c in _order(todo)}
         try:
-            with _sigterm_as_interrupt():
-                try:
-                    for c in _order(todo):
-                        fut = backend.submit(base, c, keep_runs)
-                        futures.append(fut)
-                        cell_of[id(fut)] = c
-                    for fut in backend.as_completed(futures):
-                        finish(fut)
-                except KeyboardInterrupt:
-                    bar.close()
-                    say(f"{sweep.name}: interrupted; letting the running cells finish and "
-                        f"saving them (Ctrl-C again to abandon them) ...")
-                    backend.stop(futures)
-                    for fut in futures:
-                        if id(fut) not in seen and fut.done() and not fut.cancelled():
-                            finish(fut)
-                    write_results(folder.results, sweep, results_rows(sweep, records))
-                    raise SweepInterrupted(report()) from None
+            run_jobs(jobs, backend, finish,  # a lost worker, not the cell's own error:
+                     lost=lambda key, err: lost.append((key, f"{type(err).__name__}: {err}")),
+                     interrupted=interrupted)
+        except KeyboardInterrupt:
+            write_results(folder.results, sweep, results_rows(sweep, records))
+            raise SweepInterrupted(report()) from None
         finally:
             bar.close()
-            backend.close()
     rows = results_rows(sweep, records)
     write_results(folder.results, sweep, rows)
     if figures:
