@@ -326,11 +326,11 @@ CODEGEN_PATHS = [("fatrop-codegen", "fatrop"), ("rti-codegen", "rti")]
 def test_codegen_without_compiler_falls_back(path: str, plain: str, tmp_path,
                                              monkeypatch) -> None:
     """No C compiler: the codegen path falls back to the same solver without compiled
-    functions, says so in ``solver_path``, and still solves."""
+    functions, says so in ``solver_record``, and still solves."""
     monkeypatch.setenv("CC", "no-such-compiler")
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path), T_S, Mode.CENTRAL)
-    assert c.solver_path == plain
+    assert c.solver_record.used == plain
     x = MODEL.equilibrium(18e6)
     act = c.step(0.0, x, np.tile([18e6, 0.0], (10, 1)), c.start(GRID, x, 0.0))
     assert act.stats.status is StepStatus.OK
@@ -346,12 +346,12 @@ def test_codegen_library_is_cached_by_content(path: str, tmp_path, monkeypatch) 
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     s = sg.NMPCSettings(solver=path, horizon=3)
     first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
-    assert first.solver_path == path
+    assert first.solver_record.used == path
     libs = list(tmp_path.rglob("*.so"))
     assert len(libs) == 1
     mtime = libs[0].stat().st_mtime_ns
     second = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # Q is a parameter
-    assert second.solver_path == path
+    assert second.solver_record.used == path
     assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
 
 
@@ -379,7 +379,10 @@ def test_auto_picks_by_the_size_of_the_condensed_qp(copies: int, mode: Mode, hor
     (N_p × (inputs + slacks): 30 and 60 on the paper's CS-I and CS-II), fatrop for larger
     ones (100 with every unit doubled in CS-II, 120 at N_p = 40), as measured by
     ``shipgrid bench``; a grid with ramp rows stays on the SQP, on which fatrop stalls."""
-    from shipgrid.controllers.solvers import resolve
+    from shipgrid.controllers.solvers import parse_solver
+
+    def resolve(name: str, ocp: OCP) -> str:
+        return parse_solver(name).resolve(ocp).name
 
     grid = GRID.replicated(copies)
     ocp = OCP(sg.GridModel(grid), sg.NMPCSettings(horizon=horizon), T_S, mode)

@@ -100,10 +100,14 @@ def _native_log(out: Path, args: argparse.Namespace, *, fresh: bool = True
 
 
 def _summary_lines(metrics: dict, controller: str) -> list[str]:
+    from .controllers.solvers import describe_solver
+
     st = metrics["solve_time_ms"]
     over = metrics.get("overruns", {}).get("count", 0)
     return [
         f"  controller            {controller}",
+        *([f"  solver used           {describe_solver(metrics['solver'])}"]
+          if metrics.get("solver") else []),
         f"  voltage MAPE          {metrics['voltage_mape_pct']:.4f} % at the samples, "
         f"{metrics['voltage_mape_continuous_pct']:.4f} % continuous",
         f"  Vo min / max          {metrics['Vo_min']:.1f} / {metrics['Vo_max']:.1f} V "
@@ -243,7 +247,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import importlib.util
 
     from .bench.suite import markdown, run_suite, summary_ratios
-    from .controllers.solvers import SOLVER_PATHS
+    from .controllers.solvers import parse_solver
     from .output import atomic_write, write_json
 
     parts = [x.strip() for x in args.parts.split(",") if x.strip()]
@@ -253,11 +257,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise ShipgridError(f"--parts: unknown part(s) {bad}; accepted: {list(known)}")
     paths = None
     if args.solvers:
-        paths = [x.strip() for x in args.solvers.split(",")]
-        unknown = [x for x in paths if x not in SOLVER_PATHS]
-        if unknown:
-            raise ShipgridError(f"--solvers: unknown path(s) {unknown}; "
-                                f"accepted: {sorted(SOLVER_PATHS)}")
+        paths = [parse_solver(x.strip(), "--solvers") for x in args.solvers.split(",")]
     out = _out_folder(args.out)
     with_dompc = not args.no_dompc and importlib.util.find_spec("do_mpc") is not None
     if not args.no_dompc and not with_dompc:

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 from enum import Enum, StrEnum
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from .config_check import check_keys, enum_value, number, require_table
 from .controllers.base import Preview
 from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .controllers.solvers import SolverStrategy
 
 T = TypeVar("T")
 
@@ -168,7 +171,7 @@ class NMPCSettings:
     solver
         Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`): ``"auto"``
         (default: ``"sqp"`` for small condensed QPs, ``"fatrop-codegen"`` for large ones,
-        see :func:`shipgrid.controllers.solvers.resolve`); ``"fatrop-codegen"`` (it falls back
+        see :class:`shipgrid.controllers.solvers.Auto`); ``"fatrop-codegen"`` (it falls back
         to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"``,
         ``"ipopt"`` (the reference); ``"sqp-codegen"`` / ``"sqp"`` (Gauss–Newton SQP on the
         condensed QP, converged at every sample; the CS-II condensing takes ~30 s to compile
@@ -247,11 +250,16 @@ class NMPCSettings:
         if self.elements > 20 or self.degree > 9:
             raise ConfigError(f"nmpc.elements must be ≤ 20 and nmpc.degree ≤ 9, got "
                               f"{self.elements} and {self.degree}")
-        from .controllers.solvers import SOLVERS
+        from .controllers.solvers import parse_solver
 
-        if not isinstance(self.solver, str) or self.solver not in SOLVERS:
-            raise ConfigError(f"nmpc.solver must be one of {sorted(SOLVERS)}, "
-                              f"got {self.solver!r}")
+        parse_solver(self.solver)  # else a ConfigError naming the accepted names
+
+    @property
+    def strategy(self) -> SolverStrategy:
+        """The solver strategy ``solver`` names (:func:`~.controllers.solvers.parse_solver`)."""
+        from .controllers.solvers import parse_solver
+
+        return parse_solver(self.solver)
 
 
 def to_table(obj: Any) -> dict[str, Any]:

@@ -20,7 +20,7 @@ import numpy as np
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
 from ..controllers.ocp import OCP, Mode
-from ..controllers.solvers import LINEAR_PATH, SOLVER_PATHS, resolve
+from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy
 from ..metrics import compute_metrics
 from ..plant.grid import Grid, paper_grid
 from ..plant.model import GridModel
@@ -31,8 +31,8 @@ from ..version import __version__
 
 T_S = 0.05
 MODES = {"cs1": Mode.CENTRAL, "cs2": Mode.LOCAL}
-RTI_PATHS = tuple(sorted((n for n, p in SOLVER_PATHS.items() if p.plugin == "rti"),
-                         key=lambda n: not SOLVER_PATHS[n].codegen))
+RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
+                         key=lambda n: not getattr(PATHS[n], "compiled", False)))
 """The real-time iteration paths, compiled first (the goal is judged on the first run)."""
 
 Progress = Callable[[str], None]
@@ -63,22 +63,24 @@ def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
             "complete": r.complete}
 
 
-def _nmpc(grid: Grid, settings: NMPCSettings, mode: Mode) -> tuple[NMPC, float]:
-    c = NMPC(GridModel(grid), settings, T_S, mode)
+def _nmpc(grid: Grid, settings: NMPCSettings, mode: Mode, strategy: SolverStrategy
+          ) -> tuple[NMPC, float]:
+    c = NMPC(GridModel(grid), settings, T_S, mode, strategy=strategy)
     tic = time.perf_counter()
     _ = c.solver  # build (and compile) outside the timed loop
     return c, time.perf_counter() - tic
 
 
-def bench_solvers(paths: Sequence[str], with_dompc: bool, progress: Progress) -> list[dict]:
-    """Every solver path (and do-mpc) on CS-I and CS-II of the paper scenario."""
+def bench_solvers(paths: Sequence[SolverStrategy], with_dompc: bool, progress: Progress
+                  ) -> list[dict]:
+    """Every solver strategy (and do-mpc) on CS-I and CS-II of the paper scenario."""
     grid, profile = paper_grid(), paper_profile()
     rows = []
     for case, mode in MODES.items():
         for path in paths:
-            progress(f"solvers: {case} {path}")
-            c, build = _nmpc(grid, NMPCSettings(solver=path), mode)
-            rows.append({"case": case, "solver": c.solver_path, "requested": path,
+            progress(f"solvers: {case} {path.name}")
+            c, build = _nmpc(grid, NMPCSettings(), mode, path)
+            rows.append({"case": case, "solver": c.solver_record.used, "requested": path.name,
                          "build_s": build, **closed_loop(c, grid, profile)})
         if with_dompc:
             from .dompc import DoMPCController
@@ -107,17 +109,18 @@ def _rel(a: float, b: float) -> float:
     return (a / b - 1.0) * 100.0 if b else float("nan")
 
 
-def bench_horizon(paths: Sequence[str], horizons: Sequence[int], progress: Progress
-                  ) -> list[dict]:
+def bench_horizon(paths: Sequence[SolverStrategy], horizons: Sequence[int],
+                  progress: Progress) -> list[dict]:
     """CS-I median solve time of each path against the horizon N_p (ratio to the first)."""
     grid, profile = paper_grid(), paper_profile()
     rows = []
     for path in paths:
         first = None
         for n in horizons:
-            progress(f"horizon: {path}, N_p = {n}")
-            c, build = _nmpc(grid, NMPCSettings(solver=path, horizon=n), Mode.CENTRAL)
-            row = {"horizon": n, "requested": path, "solver": c.solver_path, "build_s": build,
+            progress(f"horizon: {path.name}, N_p = {n}")
+            c, build = _nmpc(grid, NMPCSettings(horizon=n), Mode.CENTRAL, path)
+            row = {"horizon": n, "requested": path.name, "solver": c.solver_record.used,
+                   "build_s": build,
                    **closed_loop(c, grid, profile)}
             first = first or row["median_ms"]
             row["ratio_to_first"] = row["median_ms"] / first
@@ -125,16 +128,17 @@ def bench_horizon(paths: Sequence[str], horizons: Sequence[int], progress: Progr
     return rows
 
 
-def bench_grid_size(path: str, copies: Sequence[int], progress: Progress) -> list[dict]:
+def bench_grid_size(path: SolverStrategy, copies: Sequence[int], progress: Progress
+                    ) -> list[dict]:
     """CS-I and CS-II median solve time with 1, 2, 4… copies of every unit (loads scaled)."""
     rows = []
     for n in copies:
         grid, profile = paper_grid().replicated(n), paper_profile().scaled(n)
         for case, mode in MODES.items():
             progress(f"grid size: {n}× {case}")
-            c, build = _nmpc(grid, NMPCSettings(solver=path), mode)
+            c, build = _nmpc(grid, NMPCSettings(), mode, path)
             rows.append({"copies": n, "units": len(grid.units), "nx": GridModel(grid).nx,
-                         "case": case, "solver": c.solver_path, "build_s": build,
+                         "case": case, "solver": c.solver_record.used, "build_s": build,
                          **closed_loop(c, grid, profile)})
     return rows
 
@@ -157,22 +161,25 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
     return out
 
 
-def run_suite(*, parts: Sequence[str], paths: Sequence[str] | None = None,
+def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = None,
               with_dompc: bool = True, quick: bool = False,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
-    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``)."""
-    paths = list(paths or SOLVER_PATHS)
-    default = resolve(NMPCSettings().solver,
-                      OCP(GridModel(paper_grid()), NMPCSettings(), T_S, Mode.CENTRAL))
-    res: dict[str, Any] = {"machine": machine(), "default_solver": default}
+    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``).
+
+    ``paths``: the strategies of the ``solvers`` part, by default every named one but
+    ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
+    """
+    paths = list(paths or PATHS.values())
+    auto = NMPCSettings().strategy
+    default = auto.resolve(OCP(GridModel(paper_grid()), NMPCSettings(), T_S, Mode.CENTRAL))
+    res: dict[str, Any] = {"machine": machine(), "default_solver": default.name}
     if "solvers" in parts:
         res["solvers"] = bench_solvers(paths, with_dompc, progress)
     if "horizon" in parts:
-        res["horizon"] = bench_horizon(list(dict.fromkeys((LINEAR_PATH, default))),
+        res["horizon"] = bench_horizon(list(dict.fromkeys((LINEAR_STRATEGY, default))),
                                        (10, 20) if quick else (10, 20, 40, 80), progress)
     if "grid" in parts:
-        res["grid_size"] = bench_grid_size(NMPCSettings().solver, (1, 2) if quick else (1, 2, 4),
-                                           progress)
+        res["grid_size"] = bench_grid_size(auto, (1, 2) if quick else (1, 2, 4), progress)
     if "reproduce" in parts:
         res["reproduce"] = bench_reproduce(progress)
     return res
@@ -240,8 +247,8 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         return next((r for r in rows if r["case"] == case and r["solver"] == solver), None)
 
     def fastest_converged(case: str) -> dict | None:
-        conv = [r for r in rows if r["case"] == case and r["solver"] in SOLVER_PATHS
-                and SOLVER_PATHS[r["solver"]].plugin != "rti"]
+        conv = [r for r in rows if r["case"] == case and r["solver"] in PATHS
+                and PATHS[r["solver"]].converged]
         return min(conv, key=lambda r: r["median_ms"], default=None)
 
     out: list[tuple[str, str, bool | None]] = []
@@ -271,7 +278,7 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                     f"{rti['median_ms']:.3f} ms ({rti['solver']})", rti["median_ms"] <= 0.2))
     else:
         out.append(("real-time iteration: median ≤ 0.2 ms per step (CS-I)", "not run", None))
-    linear = [r for r in res.get("horizon", []) if r["requested"] == LINEAR_PATH]
+    linear = [r for r in res.get("horizon", []) if r["requested"] == LINEAR_STRATEGY.name]
     if linear and linear[-1]["horizon"] >= 80:
         ratio = linear[-1]["ratio_to_first"]
         out.append(("t(N_p = 80) / t(N_p = 10) ≤ 10", f"{ratio:.2f} ({linear[-1]['solver']}, "

@@ -83,6 +83,7 @@ from .base import (
 )
 from .evaluation import quiet_stdout
 from .ocp import Mode, slack_weights, soft_rows
+from .solvers import SolverRecord
 
 
 class Linearization(StrEnum):
@@ -432,6 +433,11 @@ class LinearMPC:
     def preview(self) -> Preview:
         """Schedule or hold."""
         return self.settings.preview
+
+    @property
+    def solver_record(self) -> SolverRecord:
+        """The QP solver asked for and used (the same: nothing is compiled here)."""
+        return SolverRecord(self.qp_solver, self.qp_solver, False)
 
     @cached_property
     def qp(self) -> LinearQP:

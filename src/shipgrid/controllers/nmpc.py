@@ -12,6 +12,7 @@ previous plan, or, if no plan is left, δV = 0 (droop only); the step's
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
@@ -32,7 +33,7 @@ from .base import (
 )
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
-from .solvers import build_solver
+from .solvers import SolverRecord, SolverStrategy
 
 
 @dataclass(frozen=True)
@@ -73,15 +74,19 @@ class NMPC:
     mode
         ``Mode.CENTRAL`` (CS-I, one δV) or ``Mode.LOCAL`` (CS-II, one δV per unit).
     solver_options
-        Extra options passed to the solver (e.g. ``{"ipopt.max_iter": 1}``; for the ``rti``
-        and ``sqp`` paths, qpOASES options such as ``{"nWSR": 1}``).
+        Raw options added to the strategy's own (its ``options``: of the ``nlpsol`` plugin,
+        e.g. ``{"ipopt.max_iter": 1}``, or of qpOASES for the SQP, e.g. ``{"nWSR": 1}``).
+    strategy
+        The solver strategy (:mod:`shipgrid.controllers.solvers`); None: the one
+        ``settings.solver`` names.
     """
 
     model: GridModel
     settings: NMPCSettings
     t_s: float
     mode: Mode
-    solver_options: dict[str, Any] = field(default_factory=dict)
+    solver_options: Mapping[str, Any] = field(default_factory=dict)
+    strategy: SolverStrategy | None = None
 
     @property
     def name(self) -> str:
@@ -103,18 +108,27 @@ class NMPC:
         """The transcribed problem."""
         return OCP(self.model, self.settings, self.t_s, self.mode)
 
+    @property
+    def solver_strategy(self) -> SolverStrategy:
+        """``strategy`` (else the one ``settings.solver`` names) with ``solver_options``."""
+        strategy = self.strategy or self.settings.strategy
+        return strategy.with_options(self.solver_options) if self.solver_options else strategy
+
     @cached_property
-    def _built(self) -> tuple[OCPSolver, str]:
-        return build_solver(self.settings.solver, self.ocp, self.solver_options)
+    def _built(self) -> tuple[OCPSolver, SolverRecord]:
+        return self.solver_strategy.build(self.ocp)
 
     @property
     def solver(self) -> OCPSolver:
-        """The solver of ``settings.solver``, built (and compiled) once."""
+        """The solver of :attr:`solver_strategy`, built (and compiled) once."""
         return self._built[0]
 
     @property
-    def solver_path(self) -> str:
-        """The solver path in use (a codegen path without a compiler falls back)."""
+    def solver_record(self) -> SolverRecord:
+        """The path asked for and the path in use.
+
+        ``auto`` is resolved; a compiled path without a compiler falls back, and says why.
+        """
         return self._built[1]
 
     def adapted(self, plant: GridModel) -> NMPC:
@@ -144,8 +158,8 @@ class NMPC:
              memory: NMPCMemory) -> Action:
         """Solve the OCP at (t, x) and return the first input of the plan.
 
-        The solve starts from the shifted previous solution (the ``rti`` paths take one SQP
-        step). ``solve_time`` is the wall time of the solver's whole computation.
+        The solve starts from the shifted previous solution (the real-time iteration takes
+        one SQP step). ``solve_time`` is the wall time of the solver's whole computation.
         """
         ocp = self.ocp
         p = ocp.parameters(x, memory.u_prev, forecast)

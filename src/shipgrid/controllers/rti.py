@@ -253,7 +253,7 @@ class CondensedSQP:
         gives a non-zero return code, which fails the solve.
     codegen
         Compile the condensing and objective functions to C (falls back to CasADi's virtual
-        machine without a compiler; :attr:`compiled` says which).
+        machine without a compiler; :attr:`compiled` says which, :attr:`fallback` why not).
     max_iter
         SQP steps per solve: 1 is the real-time iteration (no convergence test).
     tol
@@ -266,6 +266,7 @@ class CondensedSQP:
         condense, objective = condensing_function(ocp), objective_function(ocp)
         self.max_iter, self.tol = max_iter, tol
         self.compiled = False
+        self.fallback: str | None = None
         if codegen:
             try:
                 lib = str(compiled_library(condense, objective))
@@ -274,6 +275,7 @@ class CondensedSQP:
                 self.compiled = True
             except CodegenError as err:
                 log.warning("rti: %s; condensing in CasADi's virtual machine", err)
+                self.fallback = str(err)
         w0 = ca.MX.sym("w0", ocp.n_w)
         p = ca.MX.sym("p", ocp.n_p)
         c = condense(w=w0, p=p)

@@ -1,10 +1,20 @@
-"""The optimisation paths an NMPC can be solved with, by name.
+"""How an NMPC's NLP is solved: solver strategies, and the record of what actually ran.
 
-A path is either an NLP solver plugin behind ``nlpsol`` (solved to convergence at every
-sample) or the Gauss–Newton SQP of :mod:`shipgrid.controllers.rti` on a condensed QP (one step
-per sample, the real-time iteration, or to convergence), with its options, and whether the
-problem's functions are evaluated by CasADi's virtual machine or compiled to C
-(:mod:`shipgrid.controllers.codegen`).
+A strategy is a frozen dataclass with its typed options and its compile choice:
+
+- :class:`Ipopt` and :class:`Fatrop`: an NLP solver plugin behind ``nlpsol``, solved to
+  convergence at every sample;
+- :class:`GaussNewtonSQP`: the Gauss–Newton SQP of :mod:`shipgrid.controllers.rti` on a
+  condensed QP, to convergence, or one step per sample (``max_iter=1``: the real-time
+  iteration);
+- :class:`Auto`: the converged SQP for small condensed QPs, compiled fatrop for large ones.
+
+``compiled`` chooses whether the problem's functions are evaluated by CasADi's virtual
+machine or compiled to C (:mod:`shipgrid.controllers.codegen`).
+:meth:`~SolverStrategy.build` returns the solver and a :class:`SolverRecord` saying which
+path runs (``auto`` resolved, a compiled path that fell back without a compiler).
+Strings name strategies only at the edges (``nmpc.solver`` in a scenario, ``--solver``):
+:func:`parse_solver` turns the names of :data:`SOLVERS` into strategies.
 Every path is called through :class:`~shipgrid.controllers.evaluation.BufferedFunction`, with
 the OCP's constant bounds written once.
 """
@@ -12,12 +22,15 @@ the OCP's constant bounds written once.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING, Any, Self
 
 import casadi as ca
 import numpy as np
 
+from ..errors import ConfigError
 from .base import FloatArray
 from .codegen import CodegenError, compiled_library
 from .evaluation import BufferedFunction, OCPSolver, Solution
@@ -28,64 +41,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-
-@dataclass(frozen=True)
-class SolverPath:
-    """One way of solving the NMPC's NLP.
-
-    ``plugin`` is the ``nlpsol`` plugin, or ``"rti"`` (the real-time iteration) or ``"sqp"``
-    (the same step repeated to convergence) of :mod:`shipgrid.controllers.rti`, whose QP
-    solver is qpOASES.
-    """
-
-    plugin: str
-    codegen: bool
-    description: str
-
-    @property
-    def condensed(self) -> bool:
-        """Whether the path is a Gauss–Newton SQP on the condensed QP."""
-        return self.plugin in ("rti", "sqp")
-
-    def options(self, ocp: OCP) -> dict[str, Any]:
-        """The plugin's options for ``ocp`` (for ``rti`` and ``sqp``: those of the QP)."""
-        if self.plugin == "ipopt":
-            return {"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
-                    "ipopt.max_iter": 200}
-        if self.condensed:
-            # dense: the condensed QP has no sparsity worth exploiting; semidefinite: the L1
-            # slacks carry no curvature; a failed QP returns a non-zero code, not an error
-            return {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
-                    "error_on_fail": False}
-        # fatrop reads the stage structure from the gap-closing rows; mu_init = 1e-4 suits
-        # the warm-started closed loop (the barrier need not start far from the optimum).
-        return {"structure_detection": "auto", "equality": [bool(v) for v in ocp.gap_mask],
-                "fatrop.print_level": 0, "fatrop.tol": 1e-8, "fatrop.max_iter": 200,
-                "fatrop.mu_init": 1e-4}
-
-
-SOLVER_PATHS: dict[str, SolverPath] = {
-    "ipopt": SolverPath("ipopt", False, "IPOPT (interior point, sparse LDLᵀ by MUMPS, exact "
-                        "Hessian), functions in CasADi's virtual machine: the reference"),
-    "ipopt-codegen": SolverPath("ipopt", True, "IPOPT with the NLP's functions compiled to C"),
-    "fatrop": SolverPath("fatrop", False, "fatrop (interior point exploiting the stage "
-                         "structure by a Riccati recursion, exact Hessian)"),
-    "fatrop-codegen": SolverPath("fatrop", True, "fatrop with the NLP's functions compiled "
-                                 "to C"),
-    "rti": SolverPath("rti", False, "real-time iteration: one Gauss–Newton SQP step per "
-                      "sample on the condensed, scaled QP (qpOASES), condensing in CasADi's "
-                      "virtual machine; not converged at every sample"),
-    "rti-codegen": SolverPath("rti", True, "real-time iteration with the condensing "
-                              "compiled to C"),
-    "sqp": SolverPath("sqp", False, "the real-time iteration's Gauss–Newton SQP step "
-                      "repeated until ‖Δw‖∞ ≤ 1e-6: converged at every sample"),
-    "sqp-codegen": SolverPath("sqp", True, "converged Gauss–Newton SQP with the condensing "
-                              "compiled to C"),
-}
-SQP_MAX_ITER = 20
-"""SQP steps allowed per sample on the ``sqp`` paths before the solve counts as failed."""
-AUTO = "auto"
-"""The default: the fastest path that returns the converged optimum (:func:`resolve`)."""
 AUTO_SQP_SIZE = 80
 """Largest condensed QP (N_p × (decision inputs + slacks) variables) for which ``auto`` picks
 ``sqp``. Measured side by side (``shipgrid bench``, one 2-core machine), ``sqp`` against
@@ -93,34 +48,52 @@ AUTO_SQP_SIZE = 80
 1.18 / 2.12, N_p = 40 (120) 4.2 / 4.8 (fatrop uncompiled there), N_p = 80 (240) 24.6 / 9.6;
 CS-II (60) 1.8 / 2.6; CS-II with every unit doubled (100) 6.8 / 5.7. The dense QP grows
 with the cube of its size, fatrop's Riccati recursion linearly in the horizon."""
-SOLVERS: dict[str, str] = {
-    AUTO: f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables or with ramp limits, "
-          "else fatrop-codegen (the default): the fastest converged path without a compile "
-          "step",
-    **{name: p.description for name, p in SOLVER_PATHS.items()}}
 
 
-LINEAR_PATH = "fatrop-codegen"
-"""The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
-which ``auto`` picks for the larger problems."""
+@dataclass(frozen=True)
+class SolverRecord:
+    """Which solver path a controller asked for and which one runs.
 
-
-def resolve(name: str, ocp: OCP) -> str:
-    """The path ``name`` stands for on ``ocp``.
-
-    ``auto`` becomes ``sqp`` when the condensed QP has at most :data:`AUTO_SQP_SIZE`
-    variables (no compilation: its compiled variant saves ≈ 0.1 ms per step for 5–35 s of
-    compiling per configuration) and whenever the OCP carries ramp-rate rows (fatrop stalls
-    short of its tolerance on those), else :data:`LINEAR_PATH`; any other name is itself.
-    Both return the converged optimum (``shipgrid bench`` checks them against IPOPT).
+    Attributes
+    ----------
+    requested
+        The path asked for (``"auto"``, ``"fatrop-codegen"``…).
+    used
+        The path that runs: ``"sqp"`` when ``auto`` picked it, ``"fatrop"`` when
+        ``fatrop-codegen`` found no compiler.
+    compiled
+        Whether its functions run compiled to C.
+    fallback
+        None, or why a compiled path runs without compiled code (e.g. no C compiler).
     """
-    if name != AUTO:
-        return name
-    size = ocp.horizon * (ocp.nu + ocp.layout.ns)
-    if size <= AUTO_SQP_SIZE or ocp.ramped_columns:
-        return "sqp"
-    return LINEAR_PATH
 
+    requested: str
+    used: str
+    compiled: bool
+    fallback: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{"requested", "used", "compiled", "fallback"}`` (``summary.json``'s ``solver``)."""
+        return asdict(self)
+
+
+def describe_solver(record: SolverRecord | Mapping[str, Any]) -> str:
+    """One line: the path used, what was asked for if another, compiled or why not."""
+    d = record.as_dict() if isinstance(record, SolverRecord) else record
+    text = str(d["used"])
+    if d["requested"] != d["used"]:
+        text += f" (for {d['requested']})"
+    if d["compiled"]:
+        text += ", compiled to C"
+    if d["fallback"]:
+        text += f"; not compiled: {d['fallback']}"
+    return text
+
+
+def solver_summary(controller: object) -> dict[str, Any] | None:
+    """The :class:`SolverRecord` of ``controller`` as a dict, None for one without a solver."""
+    record = getattr(controller, "solver_record", None)
+    return record.as_dict() if isinstance(record, SolverRecord) else None
 
 
 class NLPSolver:
@@ -152,41 +125,264 @@ class NLPSolver:
                         lam_x=out["lam_x"].copy())
 
 
-def build_nlpsol(name: str, ocp: OCP, options: dict[str, Any] | None = None
-                 ) -> tuple[ca.Function, str]:
-    """The NLP solver of the ``nlpsol`` path ``name`` for ``ocp`` and the path actually used.
+class SolverStrategy(ABC):
+    """A way of solving the NMPC's NLP (the concrete strategies are frozen dataclasses).
 
-    ``options`` override the path's defaults. A codegen path whose compilation fails (no
-    compiler) falls back to the same solver without compiled functions, logs why, and
-    reports the path without the ``-codegen`` suffix.
+    Each has ``options``: raw options of the solver underneath (the ``nlpsol`` plugin's, or
+    qpOASES' for :class:`GaussNewtonSQP`), applied over the typed ones — for what the typed
+    fields do not cover, such as forcing a failure in a test.
     """
-    path = SOLVER_PATHS[name]
-    opts = {"print_time": False, **path.options(ocp), **(options or {})}
-    fname = f"nmpc_{ocp.mode.value}_{path.plugin}"
-    plain = ca.nlpsol(fname, path.plugin, ocp.nlp, {**opts, "expand": True})
-    if not path.codegen:
-        return plain, name
+
+    options: Mapping[str, Any]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "options", dict(self.options))  # a copy: the caller's may change
+
+    @property
+    @abstractmethod
+    def name(self) -> str:
+        """The path's name in :data:`SOLVERS` (``"fatrop-codegen"``…)."""
+
+    @property
+    def converged(self) -> bool:
+        """Whether the path returns the NLP's optimum at every sample."""
+        return True
+
+    def resolve(self, ocp: OCP) -> SolverStrategy:
+        """The strategy that solves ``ocp`` (``auto`` picks one; any other is itself)."""
+        return self
+
+    def with_options(self, options: Mapping[str, Any]) -> Self:
+        """The same strategy with ``options`` added to its raw options."""
+        return replace(self, options={**self.options, **options})  # type: ignore[type-var]
+
+    @abstractmethod
+    def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
+        """The solver of ``ocp`` (compiled where asked and possible) and its record."""
+
+
+def _nlpsol(name: str, plugin: str, compiled: bool, options: dict[str, Any], ocp: OCP
+            ) -> tuple[OCPSolver, SolverRecord]:
+    """An ``nlpsol`` path: compiled if asked and a compiler is found, else without.
+
+    A compiled path whose compilation fails (no compiler, too large a source) falls back to
+    the same solver without compiled functions, logs why and records it.
+    """
+    opts = {"print_time": False, **options}
+    fname = f"nmpc_{ocp.mode.value}_{plugin}"
+    plain = ca.nlpsol(fname, plugin, ocp.nlp, {**opts, "expand": True})
+    if not compiled:
+        return NLPSolver(plain, ocp), SolverRecord(name, name, False)
     try:
         lib = compiled_library(plain)
     except CodegenError as err:
-        log.warning("%s: %s; using %s without compiled functions", name, err, path.plugin)
-        return plain, path.plugin
-    return ca.nlpsol(fname, path.plugin, str(lib), opts), name
+        log.warning("%s: %s; using %s without compiled functions", name, err, plugin)
+        return NLPSolver(plain, ocp), SolverRecord(name, plugin, False, str(err))
+    return (NLPSolver(ca.nlpsol(fname, plugin, str(lib), opts), ocp),
+            SolverRecord(name, name, True))
 
 
-def build_solver(name: str, ocp: OCP, options: dict[str, Any] | None = None
-                 ) -> tuple[OCPSolver, str]:
-    """The solver of path ``name`` for ``ocp`` and the path actually used.
+def _suffix(compiled: bool) -> str:
+    return "-codegen" if compiled else ""
 
-    A codegen path without a compiler reports the path without ``-codegen``; ``options``
-    override the path's defaults (for ``rti`` and ``sqp``: qpOASES options). ``auto`` is
-    first resolved (:func:`resolve`).
+
+@dataclass(frozen=True)
+class Ipopt(SolverStrategy):
+    """IPOPT on the full NLP: interior point, sparse LDLᵀ by MUMPS, exact Hessian.
+
+    Parameters
+    ----------
+    tol
+        IPOPT's ``tol``.
+    max_iter
+        Iterations per sample before the solve counts as failed.
+    compiled
+        Compile the NLP's functions to C.
+    options
+        Raw IPOPT options (``{"ipopt.bound_relax_factor": 0.0}``), over the typed ones.
     """
-    name = resolve(name, ocp)
-    path = SOLVER_PATHS[name]
-    if path.condensed:
-        sqp = CondensedSQP(ocp, {**path.options(ocp), **(options or {})}, path.codegen,
-                           max_iter=1 if path.plugin == "rti" else SQP_MAX_ITER)
-        return sqp, name if sqp.compiled or not path.codegen else name.removesuffix("-codegen")
-    nlp, used = build_nlpsol(name, ocp, options)
-    return NLPSolver(nlp, ocp), used
+
+    tol: float = 1e-8
+    max_iter: int = 200
+    compiled: bool = False
+    options: Mapping[str, Any] = field(default_factory=dict, hash=False)
+
+    @property
+    def name(self) -> str:
+        """``ipopt`` or ``ipopt-codegen``."""
+        return "ipopt" + _suffix(self.compiled)
+
+    def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
+        """The ``nlpsol`` of ``ocp`` and its record."""
+        opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": self.tol,
+                "ipopt.max_iter": self.max_iter, **self.options}
+        return _nlpsol(self.name, "ipopt", self.compiled, opts, ocp)
+
+
+@dataclass(frozen=True)
+class Fatrop(SolverStrategy):
+    """fatrop: interior point exploiting the stage structure by a Riccati recursion.
+
+    Parameters
+    ----------
+    tol
+        fatrop's ``tol``.
+    max_iter
+        Iterations per sample before the solve counts as failed.
+    mu_init
+        Initial barrier parameter: 1e-4 suits the warm-started closed loop (the barrier
+        need not start far from the optimum).
+    compiled
+        Compile the NLP's functions to C.
+    options
+        Raw ``nlpsol`` options for fatrop (``{"fatrop.max_iter": 1}``), over the typed ones.
+    """
+
+    tol: float = 1e-8
+    max_iter: int = 200
+    mu_init: float = 1e-4
+    compiled: bool = False
+    options: Mapping[str, Any] = field(default_factory=dict, hash=False)
+
+    @property
+    def name(self) -> str:
+        """``fatrop`` or ``fatrop-codegen``."""
+        return "fatrop" + _suffix(self.compiled)
+
+    def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
+        """The ``nlpsol`` of ``ocp`` (stages read from its gap-closing rows), its record."""
+        opts = {"structure_detection": "auto", "equality": [bool(v) for v in ocp.gap_mask],
+                "fatrop.print_level": 0, "fatrop.tol": self.tol,
+                "fatrop.max_iter": self.max_iter, "fatrop.mu_init": self.mu_init,
+                **self.options}
+        return _nlpsol(self.name, "fatrop", self.compiled, opts, ocp)
+
+
+@dataclass(frozen=True)
+class GaussNewtonSQP(SolverStrategy):
+    """Gauss–Newton SQP on the condensed, scaled QP (qpOASES) of :mod:`~.rti`.
+
+    Parameters
+    ----------
+    max_iter
+        SQP steps per sample: 1 is the real-time iteration (no convergence test, not
+        converged); more: until ‖Δw‖∞ ≤ ``tol``, a failure if not within ``max_iter``.
+    tol
+        Convergence test on the step (V, A).
+    compiled
+        Compile the condensing to C.
+    options
+        Raw qpOASES options (``{"nWSR": 1}``), over the defaults: dense (the condensed QP has
+        no sparsity worth exploiting), semidefinite Hessian (the L1 slacks carry no
+        curvature), a failed QP returns a non-zero code rather than an error.
+    """
+
+    max_iter: int = 20
+    tol: float = 1e-6
+    compiled: bool = False
+    options: Mapping[str, Any] = field(default_factory=dict, hash=False)
+
+    @property
+    def name(self) -> str:
+        """``sqp`` / ``sqp-codegen``, or ``rti`` / ``rti-codegen`` for one step."""
+        return ("rti" if self.max_iter == 1 else "sqp") + _suffix(self.compiled)
+
+    @property
+    def converged(self) -> bool:
+        """False for the real-time iteration (one step per sample)."""
+        return self.max_iter > 1
+
+    def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
+        """The SQP of ``ocp`` and its record."""
+        opts = {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
+                "error_on_fail": False, **self.options}
+        sqp = CondensedSQP(ocp, opts, self.compiled, max_iter=self.max_iter, tol=self.tol)
+        used = self.name if sqp.compiled or not self.compiled else replace(
+            self, compiled=False).name
+        return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback)
+
+
+RTI = GaussNewtonSQP(max_iter=1)
+"""The real-time iteration: one SQP step per sample."""
+LINEAR_STRATEGY = Fatrop(compiled=True)
+"""The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
+which ``auto`` picks for the larger problems."""
+
+
+@dataclass(frozen=True)
+class Auto(SolverStrategy):
+    """The fastest path that returns the converged optimum (the default).
+
+    The converged :class:`GaussNewtonSQP` when the condensed QP has at most ``sqp_size``
+    variables (no compilation: its compiled variant saves ≈ 0.1 ms per step for 5–35 s of
+    compiling per configuration) and whenever the OCP carries ramp-rate rows (fatrop stalls
+    short of its tolerance on those), else :data:`LINEAR_STRATEGY`. Both return the
+    converged optimum (``shipgrid bench`` checks them against IPOPT).
+
+    Parameters
+    ----------
+    sqp_size
+        Largest condensed QP (N_p × (decision inputs + slacks) variables) for the SQP.
+    options
+        Raw options handed to the strategy picked.
+    """
+
+    sqp_size: int = AUTO_SQP_SIZE
+    options: Mapping[str, Any] = field(default_factory=dict, hash=False)
+
+    @property
+    def name(self) -> str:
+        """``auto``."""
+        return "auto"
+
+    def resolve(self, ocp: OCP) -> SolverStrategy:
+        """The SQP or compiled fatrop, by the size of ``ocp``'s condensed QP."""
+        size = ocp.horizon * (ocp.nu + ocp.layout.ns)
+        picked: SolverStrategy = (GaussNewtonSQP() if size <= self.sqp_size or ocp.ramped_columns
+                                  else LINEAR_STRATEGY)
+        return picked.with_options(self.options) if self.options else picked
+
+    def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
+        """The solver of the strategy picked for ``ocp``; the record names ``auto``."""
+        solver, record = self.resolve(ocp).build(ocp)
+        return solver, replace(record, requested=self.name)
+
+
+_NAMED: tuple[tuple[SolverStrategy, str], ...] = (
+    (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables or with ramp limits, "
+             "else fatrop-codegen (the default): the fastest converged path without a compile "
+             "step"),
+    (Ipopt(), "IPOPT (interior point, sparse LDLᵀ by MUMPS, exact Hessian), functions in "
+              "CasADi's virtual machine: the reference"),
+    (Ipopt(compiled=True), "IPOPT with the NLP's functions compiled to C"),
+    (Fatrop(), "fatrop (interior point exploiting the stage structure by a Riccati "
+               "recursion, exact Hessian)"),
+    (Fatrop(compiled=True), "fatrop with the NLP's functions compiled to C"),
+    (RTI, "real-time iteration: one Gauss–Newton SQP step per sample on the condensed, "
+          "scaled QP (qpOASES), condensing in CasADi's virtual machine; not converged at "
+          "every sample"),
+    (replace(RTI, compiled=True), "real-time iteration with the condensing compiled to C"),
+    (GaussNewtonSQP(), "the real-time iteration's Gauss–Newton SQP step repeated until "
+                       "‖Δw‖∞ ≤ 1e-6: converged at every sample"),
+    (GaussNewtonSQP(compiled=True), "converged Gauss–Newton SQP with the condensing compiled "
+                                    "to C"),
+)
+STRATEGIES: dict[str, SolverStrategy] = {s.name: s for s, _ in _NAMED}
+"""The named strategies, by the name ``nmpc.solver`` and ``--solver`` accept."""
+SOLVERS: dict[str, str] = {s.name: text for s, text in _NAMED}
+"""The same names, each with its one-line description (docs/scenarios.md §4.1)."""
+PATHS: dict[str, SolverStrategy] = {n: s for n, s in STRATEGIES.items() if not isinstance(s, Auto)}
+"""The named strategies other than ``auto``: every path ``shipgrid bench`` times."""
+
+
+def parse_solver(name: object, where: str = "nmpc.solver") -> SolverStrategy:
+    """The strategy named ``name`` (a key of :data:`SOLVERS`).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``where`` and the accepted names, if ``name`` is none of them.
+    """
+    if isinstance(name, str) and name in STRATEGIES:
+        return STRATEGIES[name]
+    raise ConfigError(f"{where} must be one of {sorted(STRATEGIES)}, got {name!r}")

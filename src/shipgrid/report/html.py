@@ -395,9 +395,11 @@ def solver_html(results: Mapping[str, SimulationResult],
                 metrics_by_run: Mapping[str, Mapping[str, Any]]) -> str:
     """Solver statistics of each run.
 
-    Steps, how each step's input was obtained, wall time per step (median, p95, max),
-    iterations.
+    The solver path used, steps, how each step's input was obtained, wall time per step
+    (median, p95, max), iterations.
     """
+    from ..controllers.solvers import describe_solver
+
     header = ["", *results]
     names = list(results)
 
@@ -409,6 +411,8 @@ def solver_html(results: Mapping[str, SimulationResult],
 
     rows = [
         row("controller", lambda r, m: r.controller),
+        row("solver used", lambda r, m: describe_solver(m["solver"]) if m.get("solver")
+            else None),
         row("steps simulated", lambda r, m: r.n_steps),
         row("steps with solver statistics", lambda r, m: len(r.stats)),
         *(row(f"steps {s}", (lambda r, m, s=s: r.status_counts()[s] if r.stats else None))

@@ -9,7 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers.base import Controller
 from ..controllers.factory import make_controller
+from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
 from ..metrics import compute_metrics
 from ..plant.events import EventKind, with_sheds
@@ -200,12 +202,13 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     """
     check_feasible(scenario)
     warnings = sampling_warnings(scenario)
-    result = _simulate(scenario, scenario.uncertainty, progress, solver_options, checkpoint,
-                       warnings)
+    result, controller = _simulate(scenario, scenario.uncertainty, progress, solver_options,
+                                   checkpoint, warnings)
     metrics = compute_metrics(result, event_times(scenario))
+    metrics["solver"] = solver_summary(controller)
     if scenario.uncertainty.active:
-        nominal = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
-                            warnings)
+        nominal, _ = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
+                               warnings)
         metrics["degradation"] = degradation(metrics, compute_metrics(nominal,
                                                                       event_times(scenario)))
     return Run(scenario, result, metrics, warnings)
@@ -254,7 +257,7 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
               progress: Callable[[int, int], None] | None,
               solver_options: dict[str, Any] | None,
               checkpoint: Callable[[Run], None] | None,
-              warnings: tuple[str, ...] = ()) -> SimulationResult:
+              warnings: tuple[str, ...] = ()) -> tuple[SimulationResult, Controller]:
     sim = scenario.simulation
     ctrl_model = GridModel(unc.controller_grid(scenario.grid))
     controller = make_controller(scenario.controller, ctrl_model, scenario.nmpc, sim.t_s,
@@ -270,7 +273,7 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
         integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol), events=scenario.events,
         detection_delay=sim.detection_delay,
         noise=unc.noise(GridModel(scenario.grid)), progress=progress, checkpoint=save,
-    )
+    ), controller
 
 
 def degradation(with_unc: dict[str, Any], nominal: dict[str, Any]) -> dict[str, Any]:
