@@ -1,0 +1,146 @@
+"""Solver strategies: the names of ``nmpc.solver`` parse into them and back, their typed options
+are those the paths always had, and what actually ran is on record (``auto`` resolved, a compiled
+path that fell back without a compiler) in the controller and in summary.json."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import shipgrid as sg
+from shipgrid.cli import _summary_lines
+from shipgrid.controllers import codegen
+from shipgrid.controllers.base import StepStatus
+from shipgrid.controllers.linear_mpc import LinearMPC
+from shipgrid.controllers.ocp import Mode
+from shipgrid.controllers.solvers import (
+    SOLVERS,
+    STRATEGIES,
+    Auto,
+    Fatrop,
+    GaussNewtonSQP,
+    Ipopt,
+    SolverRecord,
+    parse_solver,
+)
+from shipgrid.errors import ConfigError
+from shipgrid.settings import SimulationSettings, from_table, to_table
+
+T_S = 0.05
+GRID = sg.paper_grid()
+MODEL = sg.GridModel(GRID)
+
+
+def short(controller: str, solver: str = "auto") -> sg.Scenario:
+    """The paper scenario for 0.5 s under ``controller`` and ``solver``."""
+    sc = sg.paper_scenario().with_controller(controller)
+    return replace(sc, simulation=SimulationSettings(t_final=0.5),
+                   nmpc=replace(sc.nmpc, solver=solver))
+
+
+@pytest.mark.parametrize("name", list(SOLVERS))
+def test_every_name_round_trips(name: str) -> None:
+    """Each name of ``nmpc.solver`` parses into a strategy whose name it is, and settings holding
+    it write the same string to their TOML table and read it back."""
+    strategy = parse_solver(name)
+    assert strategy.name == name and STRATEGIES[name] is strategy
+    settings = sg.NMPCSettings(solver=name)
+    assert settings.strategy == strategy
+    table = to_table(settings)
+    assert table["solver"] == name
+    assert from_table(sg.NMPCSettings, table, "nmpc") == settings
+
+
+def test_the_names_are_the_typed_strategies() -> None:
+    """The names stand for the strategies with the options the paths always had."""
+    assert parse_solver("ipopt") == Ipopt(tol=1e-8, max_iter=200, compiled=False)
+    assert parse_solver("fatrop-codegen") == Fatrop(tol=1e-8, max_iter=200, mu_init=1e-4,
+                                                    compiled=True)
+    assert parse_solver("sqp") == GaussNewtonSQP(max_iter=20, tol=1e-6)
+    assert parse_solver("rti") == GaussNewtonSQP(max_iter=1)
+    assert parse_solver("rti-codegen") == GaussNewtonSQP(max_iter=1, compiled=True)
+    assert parse_solver("auto") == Auto()
+    assert not parse_solver("rti").converged and parse_solver("sqp").converged
+    assert GaussNewtonSQP(max_iter=1, options={"nWSR": 1}).name == "rti"
+
+
+@pytest.mark.parametrize("bad", ["fatropp", "IPOPT", "", 3, None])
+def test_an_unknown_name_is_one_config_error(bad: object) -> None:
+    """An unknown name is a ConfigError naming ``nmpc.solver``, every accepted name and the
+    value given; from a scenario table as from the settings."""
+    with pytest.raises(ConfigError) as err:
+        sg.NMPCSettings(solver=bad)  # type: ignore[arg-type]
+    text = str(err.value)
+    assert text.startswith("nmpc.solver must be one of") and repr(bad) in text
+    assert all(repr(name) in text for name in SOLVERS)
+    data = sg.paper_scenario().to_dict()
+    data["nmpc"]["solver"] = bad
+    with pytest.raises(ConfigError, match="nmpc.solver must be one of"):
+        sg.Scenario.from_dict(data)
+    with pytest.raises(ConfigError, match="^--solvers must be one of"):
+        parse_solver(bad, "--solvers")
+
+
+def test_auto_on_the_paper_cs1_records_the_sqp() -> None:
+    """``auto`` (the default) on the paper's CS-I: the record says it asked for auto and runs the
+    converged SQP, uncompiled, with nothing to fall back from."""
+    c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL)
+    assert c.solver_record == SolverRecord("auto", "sqp", False, None)
+    assert isinstance(c.solver_strategy.resolve(c.ocp), GaussNewtonSQP)
+
+
+def test_raw_options_are_added_to_the_strategy() -> None:
+    """``solver_options`` go into the strategy's raw options; the typed field does the same: one
+    fatrop iteration fails the cold-start solve (δV = 0 applied)."""
+    s = sg.NMPCSettings(solver="fatrop")
+    raw = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, {"fatrop.max_iter": 1})
+    assert raw.solver_strategy == Fatrop(options={"fatrop.max_iter": 1})
+    typed = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, strategy=Fatrop(max_iter=1))
+    x = MODEL.equilibrium(18e6)
+    loads = np.tile([18e6, 8e6], (10, 1))
+    for c in (raw, typed):
+        act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
+        assert act.stats.status is StepStatus.FALLBACK_DROOP
+        assert c.solver_record == SolverRecord("fatrop", "fatrop", False, None)
+
+
+@pytest.mark.parametrize("path,plain", [("fatrop-codegen", "fatrop"), ("ipopt-codegen", "ipopt"),
+                                        ("rti-codegen", "rti"), ("sqp-codegen", "sqp")])
+def test_no_compiler_is_a_recorded_fallback(path: str, plain: str, tmp_path,
+                                           monkeypatch) -> None:
+    """Without a C compiler a compiled path runs uncompiled, and its record says which path runs
+    and why."""
+    monkeypatch.setattr(codegen, "compiler", lambda: None)
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path, horizon=3), T_S, Mode.CENTRAL)
+    rec = c.solver_record
+    assert (rec.requested, rec.used, rec.compiled) == (path, plain, False)
+    assert rec.fallback is not None and "no C compiler" in rec.fallback
+    assert not any(tmp_path.rglob("*.so"))
+
+
+def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
+    """A run whose compiled path fell back completes, and its summary.json and the CLI's summary
+    say which path ran and why."""
+    monkeypatch.setattr(codegen, "compiler", lambda: None)
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path / "cache"))
+    run = sg.run_scenario(short("nmpc-central", "rti-codegen"))
+    assert run.result.complete
+    summary = json.loads((run.write(tmp_path / "run") / "summary.json").read_text())
+    assert summary["solver"] == {"requested": "rti-codegen", "used": "rti", "compiled": False,
+                                 "fallback": "no C compiler found (set CC, or install gcc)"}
+    line = next(x for x in _summary_lines(run.metrics, "nmpc-central") if "solver used" in x)
+    assert "rti (for rti-codegen)" in line and "no C compiler" in line
+
+
+def test_summary_solver_of_each_controller() -> None:
+    """The summary names the solver of the NMPC (auto resolved) and of the linear MPC (its QP
+    solver); null for a controller without one."""
+    assert sg.run_scenario(short("nmpc-central")).summary()["solver"] == {
+        "requested": "auto", "used": "sqp", "compiled": False, "fallback": None}
+    assert sg.run_scenario(short("primary")).summary()["solver"] is None
+    assert LinearMPC(MODEL, sg.NMPCSettings(), T_S).solver_record == SolverRecord(
+        "qpoases", "qpoases", False)
