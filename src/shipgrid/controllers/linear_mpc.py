@@ -62,7 +62,7 @@ import time
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -71,7 +71,6 @@ from scipy.linalg import expm
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from ..settings import NMPCSettings
 from .base import (
     Action,
     FloatArray,
@@ -84,6 +83,9 @@ from .base import (
 from .evaluation import quiet_stdout
 from .ocp import Mode, slack_weights, soft_rows
 from .solvers import SolverRecord
+
+if TYPE_CHECKING:
+    from ..settings import NMPCSettings
 
 
 class Linearization(StrEnum):

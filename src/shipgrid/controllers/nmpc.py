@@ -15,13 +15,12 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from ..settings import NMPCSettings
 from .base import (
     Action,
     FloatArray,
@@ -34,6 +33,9 @@ from .base import (
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
 from .solvers import SolverRecord, SolverStrategy
+
+if TYPE_CHECKING:
+    from ..settings import NMPCSettings
 
 
 @dataclass(frozen=True)

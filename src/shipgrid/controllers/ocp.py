@@ -38,16 +38,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
-from typing import overload
+from typing import TYPE_CHECKING, overload
 
 import casadi as ca
 import numpy as np
 
 from ..plant.grid import SOC_TAPER, UnitKind
 from ..plant.model import GridModel
-from ..settings import NMPCSettings
 from .base import FloatArray
 from .collocation import RadauCollocation
+
+if TYPE_CHECKING:
+    from ..settings import NMPCSettings
 
 
 def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
