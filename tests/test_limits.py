@@ -304,3 +304,37 @@ def test_load_above_the_ratings_is_refused_before_the_run(tmp_path, capsys) -> N
     err = capsys.readouterr().err
     assert "85.500 MW" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_linear_mpc_carries_the_ocps_limit_rows() -> None:
+    """The linear MPC shares the OCP's rows: in local mode on the limited paper grid, with the
+    6 MW step ahead of the NMPC test above, its QP plan keeps the sampled ramps
+    |ΔI| ≤ r t_s/V_ref and the SOC window on its own linear prediction (rows affine in the
+    plan: exact to qpOASES' tolerance, 1e-6 A and 1e-9), and the ramp of SGb binds as in the
+    NMPC's plan; the power ratings, bilinear, are linearised (checked to 1 % of P_max)."""
+    from shipgrid.controllers.linear_mpc import LinearMPC
+
+    grid = paper_limits_grid()
+    m = GridModel(grid)
+    c = LinearMPC(m, sg.NMPCSettings(), T_S, Mode.LOCAL)
+    assert c.qp.n_slack == 5  # s^V, s^I, s^P, s^R, s^E: the OCP's layout for this grid
+    x = m.equilibrium(18e6)
+    forecast = np.array([[18e6, 0.0]] * 3 + [[24e6, 0.0]] * 7)
+    memory = c.start(grid, x, 0.0)
+    lin = c.linear_model(x, c.qp.unit_inputs(memory.u_prev), forecast[0])
+    p = c.qp.parameters(lin, x, memory.u_prev, forecast)
+    w, _, _ = c.qp.solve(p)
+    assert w is not None
+    xs = c.qp.states(w, p)
+    for k, unit in enumerate(grid.ordered_units):
+        power = xs[:-1, 0] * xs[:-1, 1 + k]
+        assert np.all(power <= unit.P_max * 1.01)
+        if math.isfinite(unit.ramp_max):
+            steps = np.abs(np.diff(xs[:-1, 1 + k]))
+            assert np.all(steps <= unit.ramp_max * T_S / V_REF + 1e-6), unit.name
+    for i, unit in enumerate(m.soc_units):
+        soc = xs[1:, m.n_electrical + i]
+        assert np.all(soc >= unit.soc_min + SOC_TAPER - 1e-9)
+        assert np.all(soc <= unit.soc_max - SOC_TAPER + 1e-9)
+    steps = np.abs(np.diff(xs[:-1, 2]))
+    assert steps.max() == pytest.approx(1e6 * T_S / V_REF, rel=1e-3)

@@ -81,7 +81,7 @@ from .base import (
     restoring,
 )
 from .evaluation import quiet_stdout
-from .ocp import Mode, slack_weights, soft_rows
+from .ocp import Mode, limit_rows, limit_slacks, ramped_columns, slack_weights, soft_rows
 from .solvers import SolverRecord
 
 if TYPE_CHECKING:
@@ -206,10 +206,23 @@ class LinearQP:
         """Decision inputs per stage: 1 (central) or n_resistive (local)."""
         return 1 if self.mode is Mode.CENTRAL else self.model.nu
 
+    @cached_property
+    def ramped(self) -> tuple[int, ...]:
+        """Indices into x of the currents with ramp rows, as in the OCP.
+
+        See :func:`~shipgrid.controllers.ocp.ramped_columns`.
+        """
+        return ramped_columns(self.model, self.mode)
+
+    @property
+    def n_slack(self) -> int:
+        """Slacks per stage, in the OCP's layout (:func:`~.ocp.limit_slacks`)."""
+        return limit_slacks(self.model, bool(self.ramped))
+
     @property
     def n_w(self) -> int:
         """Length of the decision vector [u_0..u_{N−1}, s_0..s_{N−1}]."""
-        return self.horizon * (self.nu + 2)
+        return self.horizon * (self.nu + self.n_slack)
 
     @property
     def economic(self) -> bool:
@@ -233,9 +246,9 @@ class LinearQP:
         return slice(j * self.nu, (j + 1) * self.nu)
 
     def s_index(self, j: int) -> slice:
-        """Slice of w holding [s^V_j, s^I_j]."""
-        o = self.horizon * self.nu + 2 * j
-        return slice(o, o + 2)
+        """Slice of w holding the slacks of stage j, [s^V_j, s^I_j, …] as in the OCP."""
+        o = self.horizon * self.nu + self.n_slack * j
+        return slice(o, o + self.n_slack)
 
     # ---- the parametric QP -------------------------------------------------------------
     @cached_property
@@ -259,15 +272,22 @@ class LinearQP:
         rows, ub = [], []
         x, v = x_hat, u_prev
         states = [x]
+        weights = ca.DM(slack_weights(s, self.n_slack))
+        previous = ca.vertcat(*[x[c] for c in self.ramped])  # stage 0: its own, a void row
         for j in range(n):
             u, sl = w[self.u_index(j)], w[self.s_index(j)]
             cur = x[m.current_slice]
-            stage_rows = soft_rows(m, s.v_band, x, sl)
+            x_next = ca.mtimes(a_d, x) + ca.mtimes(b_d, u) + ca.mtimes(e_d, loads[:, j]) + c_d
+            # the OCP's soft rows; those not affine in w (the power ratings Vo·I) enter the
+            # QP linearised at w = 0, as the rest of the QP
+            stage_rows = [*soft_rows(m, s.v_band, x, sl),
+                          *limit_rows(m, self.t_s, x, self.ramped, previous, x_next, sl)]
             rows += stage_rows
             ub += [0.0] * len(stage_rows)
             cost += wts[0] * (x[0] - v_ref) ** 2 + wts[1] * ca.sumsqr(u - v)
-            cost += wts[2] * ca.dot(psi, cur ** 2) + ca.dot(ca.DM(slack_weights(s, 2)), sl)
-            x = ca.mtimes(a_d, x) + ca.mtimes(b_d, u) + ca.mtimes(e_d, loads[:, j]) + c_d
+            cost += wts[2] * ca.dot(psi, cur ** 2) + ca.dot(weights, sl)
+            previous = ca.vertcat(*[x[c] for c in self.ramped])
+            x = x_next
             v = u
             states.append(x)
         g = ca.vertcat(*rows)

@@ -84,6 +84,23 @@ def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
     return 2 + _power_rated(model) + ramp_rows + bool(model.soc_units)
 
 
+def ramped_columns(model: GridModel, mode: Mode) -> tuple[int, ...]:
+    """Indices into x of the currents whose ramp limits the problem carries.
+
+    Those of the ramp-limited generators in local mode, none in central mode.
+
+    A central δV moves every unit together, so it cannot hold a generator back while
+    storage takes a load step; soft ramp rows would only make it sag the bus to slow
+    the generators down (on ``paper-limits``, 0–8 s, the voltage MAPE rose from 0.87 %
+    to 1.68 % and the supercapacitors were drained). Central control leaves the ramp
+    to the plant's limiter.
+    """
+    if mode is Mode.CENTRAL:
+        return ()
+    return tuple(1 + k for k, unit in enumerate(model.grid.ordered_units)
+                 if np.isfinite(unit.ramp_max))
+
+
 def slack_weights(settings: NMPCSettings, n: int) -> list[float]:
     """Weights of the ``n`` slacks of one stage, in the order of :func:`limit_slacks`.
 
@@ -235,18 +252,9 @@ class OCP:
     def ramped_columns(self) -> tuple[int, ...]:
         """Indices into x of the currents whose ramp limits the OCP carries.
 
-        Those of the ramp-limited generators in local mode, none in central mode.
-
-        A central δV moves every unit together, so it cannot hold a generator back while
-        storage takes a load step; soft ramp rows would only make it sag the bus to slow
-        the generators down (on ``paper-limits``, 0–8 s, the voltage MAPE rose from 0.87 %
-        to 1.68 % and the supercapacitors were drained). Central control leaves the ramp
-        to the plant's limiter.
+        See :func:`ramped_columns`.
         """
-        if self.mode is Mode.CENTRAL:
-            return ()
-        return tuple(1 + k for k, unit in enumerate(self.model.grid.ordered_units)
-                     if np.isfinite(unit.ramp_max))
+        return ramped_columns(self.model, self.mode)
 
     def _interval(self, x: ca.SX, u: ca.SX, d: ca.SX, a: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Equations of the lifted variables ``a`` and the end state of one interval.
