@@ -3,8 +3,8 @@
 The module also holds what one solve of the OCP returns.
 
 A CasADi function called from Python with NumPy arguments converts every argument to a
-``DM`` and every result back (≈ 15 µs per argument on the development machine: more than the
-whole condensed QP of a real-time iteration). :class:`BufferedFunction` evaluates through
+``DM`` and every result back, which costs more than the whole condensed QP of a real-time
+iteration (benchmarks/RESULTS.md). :class:`BufferedFunction` evaluates through
 ``Function.buffer()`` instead: the inputs and outputs are NumPy arrays allocated once, that
 CasADi reads and writes in place.
 """

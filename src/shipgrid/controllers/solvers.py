@@ -43,11 +43,10 @@ log = logging.getLogger(__name__)
 
 AUTO_SQP_SIZE = 80
 """Largest condensed QP (N_p × (decision inputs + slacks) variables) for which ``auto`` picks
-``sqp``. Measured side by side (``shipgrid bench``, one 2-core machine), ``sqp`` against
-``fatrop-codegen``, ms per step: CS-I N_p = 10 (30 variables) 0.46 / 1.08, N_p = 20 (60)
-1.18 / 2.12, N_p = 40 (120) 4.2 / 4.8 (fatrop uncompiled there), N_p = 80 (240) 24.6 / 9.6;
-CS-II (60) 1.8 / 2.6; CS-II with every unit doubled (100) 6.8 / 5.7. The dense QP grows
-with the cube of its size, fatrop's Riccati recursion linearly in the horizon."""
+``sqp``: the crossover of ``sqp`` and ``fatrop-codegen`` measured side by side by
+``shipgrid bench`` (its horizon and grid scaling; the times are in benchmarks/RESULTS.md).
+The dense QP grows with the cube of its size, fatrop's Riccati recursion linearly in the
+horizon."""
 
 
 @dataclass(frozen=True)
@@ -314,10 +313,11 @@ class Auto(SolverStrategy):
     """The fastest path that returns the converged optimum (the default).
 
     The converged :class:`GaussNewtonSQP` when the condensed QP has at most ``sqp_size``
-    variables (no compilation: its compiled variant saves ≈ 0.1 ms per step for 5–35 s of
-    compiling per configuration) and whenever the OCP carries ramp-rate rows (fatrop stalls
-    short of its tolerance on those), else :data:`LINEAR_STRATEGY`. Both return the
-    converged optimum (``shipgrid bench`` checks them against IPOPT).
+    variables (no compilation: its compiled variant saves little per step for many seconds
+    of compiling per configuration, benchmarks/RESULTS.md) and whenever the OCP carries
+    ramp-rate rows (fatrop stalls short of its tolerance on those), else
+    :data:`LINEAR_STRATEGY`. Both return the converged optimum (``shipgrid bench`` checks
+    them against IPOPT).
 
     Parameters
     ----------
