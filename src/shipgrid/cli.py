@@ -210,7 +210,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     update, close = _progress_bar(args.quiet)
     with _native_log(out, args):
         try:
-            res = reproduce(out, fmt=args.format, workers=args.workers, progress=update)
+            res = reproduce(out, fmt=args.format, workers=args.workers,
+                            scheduler=args.scheduler, progress=update)
         finally:
             close()
     print(f"results in {args.out}/ (report.html, primary, cs1, cs2, figures/, metrics.md, "
@@ -287,7 +288,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     with _native_log(out, args):
         try:
             comp = compare(scenario, names, out, fmt=args.format, progress=update,
-                           predictions=args.prediction_errors)
+                           predictions=args.prediction_errors, workers=args.workers,
+                           scheduler=args.scheduler)
         finally:
             close()
     print(f"{scenario.name}: results in {out}/ ({', '.join(names)}, comparison.csv, "
@@ -296,6 +298,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if comp.predictions:
         print(comp.predictions_markdown())
     return 0 if all(r.result.complete for r in comp.runs.values()) else 1
+
+
+def _runner_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--workers`` and ``--scheduler``: where the independent runs of a study go.
+
+    See :func:`shipgrid.studies.runner.make_backend`.
+    """
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help="local processes for the independent runs (default: one per "
+                             "CPU; 1 runs them here, one after the other)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run them on an existing Dask cluster, e.g. tcp://HOST:8786 "
+                             "(pip install 'shipgrid[dask]')")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -346,8 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
     p.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
                    help="figure format (default png)")
-    p.add_argument("--workers", type=int, metavar="N",
-                   help="processes for the independent runs (default: one per CPU)")
+    _runner_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_reproduce)
 
@@ -359,10 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "command again resumes: only missing cells are computed.")
     w.add_argument("sweep", metavar="SWEEP", help="built-in name (ppl, pareto) or sweep TOML")
     w.add_argument("--out", metavar="DIR", help="output folder (default sweeps/<name>)")
-    w.add_argument("--workers", type=int, metavar="N",
-                   help="local worker processes (default: the number of CPUs)")
-    w.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on an existing Dask cluster, e.g. tcp://HOST:8786")
+    _runner_arguments(w)
     w.add_argument("--keep-runs", action="store_true",
                    help="also write each cell's run folder into DIR/runs/<key>/")
     w.add_argument("--retry-failed", action="store_true",
@@ -403,6 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder (default compare/<scenario>)")
     c.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
                    help="figure format (default png)")
+    _runner_arguments(c)
     c.add_argument("--prediction-errors", action="store_true",
                    help="also write prediction_errors.csv: the open-loop Vo prediction error "
                         "of the linear (current, nominal point) and nonlinear (Radau) models "

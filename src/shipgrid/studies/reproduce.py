@@ -27,7 +27,7 @@ from ..settings import ControllerKind
 from .compare import compare as compare_controllers
 from .compare import scenario_for
 from .limits import PREFIX, limits_figures, limits_jobs, limits_rows, write_limits_table
-from .runner import STORE_DIR, run_many
+from .runner import STORE_DIR, check_backend, run_many
 
 CASES = {"primary": ControllerKind.PRIMARY, "cs1": ControllerKind.NMPC_CENTRAL,
          "cs2": ControllerKind.NMPC_LOCAL}
@@ -171,6 +171,7 @@ def figures(scenario: Scenario, runs: dict[str, Run], tradeoff: Sequence[dict[st
 
 
 def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
+              scheduler: str | None = None,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios.
 
@@ -186,6 +187,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     ``workers`` processes (:func:`run_many`). Returns a dict of the key numbers.
     """
     out = Path(out)
+    check_backend(workers, scheduler)
     out.mkdir(parents=True, exist_ok=True)
     marker = out / INCOMPLETE_MARKER
     atomic_write(marker, lambda fh: fh.write(
@@ -207,7 +209,8 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     # the limited NMPCs are the longest jobs: start them first, so the workers end together
     jobs = {**limited_jobs, **jobs}
     store = out / STORE_DIR
-    done = run_many(jobs, workers=workers, progress=progress, store=store)
+    done = run_many(jobs, workers=workers, scheduler=scheduler, progress=progress,
+                    store=store)
     runs = {case: done[case] for case in CASES}
     for case in CASES:
         runs[case].write(out / case, dense=False)  # its 1 ms dense output feeds figure 8
