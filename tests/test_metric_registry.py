@@ -54,10 +54,15 @@ def runs() -> dict[str, sg.Run]:
 def test_every_scalar_of_a_run_is_registered(runs):
     for name, run in runs.items():
         for key, value in flatten_metrics(run.metrics).items():
+            if key == "solver" and value is None:  # the record of a controller with a solver
+                continue
             spec = find_metric(key)
             assert spec is not None, f"{name}: metric {key!r} has no registry entry"
-            assert spec.source == "run", key
-            assert value is None or isinstance(value, int | float), key
+            if spec.source == "solver":
+                assert value is None or isinstance(value, str | bool), key
+            else:
+                assert spec.source == "run", key
+                assert value is None or isinstance(value, int | float), key
         assert set(run.metrics) - {k.split(".", 1)[0] for k in metric_keys()} == LISTS
 
 
@@ -69,15 +74,20 @@ def test_every_registry_entry_occurs_in_a_run(runs):
         if spec.source == "run" and not spec.is_pattern:
             for name in ("primary", "nmpc-central"):
                 assert spec.key in flat[name], f"{spec.key!r} is in no {name} run's metrics"
+        if spec.source == "solver":  # the solver record: a controller with a solver
+            assert spec.key in flat["nmpc-central"], spec.key
     patterns = [s for s in METRICS if s.source == "run" and s.is_pattern]
     for spec in patterns:  # every pattern matches something on the limited grid
         assert any(spec.match(k) for k in flat["limits"]), spec.key
 
 
 def test_the_schema_is_the_same_for_every_controller(runs):
-    keys = {name: list(flatten_metrics(run.metrics)) for name, run in runs.items()}
+    """The same keys for droop and the NMPC; only the solver record is null for droop."""
+    keys = {name: [k for k in flatten_metrics(run.metrics) if k.split(".")[0] != "solver"]
+            for name, run in runs.items()}
     assert keys["primary"] == keys["nmpc-central"]
     assert list(runs["primary"].metrics) == list(runs["nmpc-central"].metrics)
+    assert runs["primary"].metrics["solver"] is None
     m = runs["primary"].metrics
     assert m["fallbacks"] == {"fallback_shift": 0, "fallback_droop": 0}
     assert m["overruns"]["count"] == 0 and m["max_slack_V"] == 0.0
@@ -88,8 +98,9 @@ def test_uncertainty_adds_the_registered_degradation():
     sc = sg.Scenario.from_dict({**sc.to_dict(), "uncertainty": {"noise_V": 5.0, "seed": 1}})
     run = sg.run_scenario(sc)
     for key in flatten_metrics(run.metrics):
-        spec = metric(key)
-        assert spec.source == ("uncertainty" if key.startswith("degradation.") else "run")
+        if key != "solver":
+            spec = metric(key)
+            assert spec.source == ("uncertainty" if key.startswith("degradation.") else "run")
     uncertain = {s.key for s in METRICS if s.source == "uncertainty"}
     assert uncertain <= set(flatten_metrics(run.metrics))
 

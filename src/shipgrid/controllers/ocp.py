@@ -38,16 +38,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
-from typing import overload
+from typing import TYPE_CHECKING, overload
 
 import casadi as ca
 import numpy as np
 
 from ..plant.grid import SOC_TAPER, UnitKind
 from ..plant.model import GridModel
-from ..settings import NMPCSettings
 from .base import FloatArray
 from .collocation import RadauCollocation
+
+if TYPE_CHECKING:
+    from ..settings import NMPCSettings
 
 
 def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
@@ -80,6 +82,23 @@ def limit_slacks(model: GridModel, ramp_rows: bool) -> int:
     a state of charge.
     """
     return 2 + _power_rated(model) + ramp_rows + bool(model.soc_units)
+
+
+def ramped_columns(model: GridModel, mode: Mode) -> tuple[int, ...]:
+    """Indices into x of the currents whose ramp limits the problem carries.
+
+    Those of the ramp-limited generators in local mode, none in central mode.
+
+    A central δV moves every unit together, so it cannot hold a generator back while
+    storage takes a load step; soft ramp rows would only make it sag the bus to slow
+    the generators down (on ``paper-limits``, 0–8 s, the voltage MAPE rose from 0.87 %
+    to 1.68 % and the supercapacitors were drained). Central control leaves the ramp
+    to the plant's limiter.
+    """
+    if mode is Mode.CENTRAL:
+        return ()
+    return tuple(1 + k for k, unit in enumerate(model.grid.ordered_units)
+                 if np.isfinite(unit.ramp_max))
 
 
 def slack_weights(settings: NMPCSettings, n: int) -> list[float]:
@@ -233,18 +252,9 @@ class OCP:
     def ramped_columns(self) -> tuple[int, ...]:
         """Indices into x of the currents whose ramp limits the OCP carries.
 
-        Those of the ramp-limited generators in local mode, none in central mode.
-
-        A central δV moves every unit together, so it cannot hold a generator back while
-        storage takes a load step; soft ramp rows would only make it sag the bus to slow
-        the generators down (on ``paper-limits``, 0–8 s, the voltage MAPE rose from 0.87 %
-        to 1.68 % and the supercapacitors were drained). Central control leaves the ramp
-        to the plant's limiter.
+        See :func:`ramped_columns`.
         """
-        if self.mode is Mode.CENTRAL:
-            return ()
-        return tuple(1 + k for k, unit in enumerate(self.model.grid.ordered_units)
-                     if np.isfinite(unit.ramp_max))
+        return ramped_columns(self.model, self.mode)
 
     def _interval(self, x: ca.SX, u: ca.SX, d: ca.SX, a: ca.SX) -> tuple[ca.SX, ca.SX]:
         """Equations of the lifted variables ``a`` and the end state of one interval.

@@ -27,7 +27,7 @@ from ..errors import ConfigError
 
 Better = Literal["lower", "higher"]
 Where = Literal["continuous", "samples"]
-Source = Literal["run", "uncertainty", "sweep", "compare"]
+Source = Literal["run", "solver", "uncertainty", "sweep", "compare"]
 
 RECOVERY_BAND = 0.001
 """Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (docs/model.md §10.4)."""
@@ -102,8 +102,10 @@ class MetricSpec:
     log_scale
         Whether a heatmap may colour it on a logarithmic scale (values spanning decades).
     source
-        Where the value comes from: ``"run"`` (every run's metrics), ``"uncertainty"`` (a run
-        with ``[uncertainty]``), ``"sweep"`` or ``"compare"`` (a column the study adds).
+        Where the value comes from: ``"run"`` (every run's metrics), ``"solver"`` (the
+        solver record of a controller that has one; null for droop and the PIs),
+        ``"uncertainty"`` (a run with ``[uncertainty]``), ``"sweep"`` or ``"compare"`` (a
+        column the study adds).
     """
 
     key: str
@@ -152,6 +154,8 @@ class MetricSpec:
             return missing
         if isinstance(value, bool):
             return "yes" if value else "no"
+        if isinstance(value, str):
+            return value
         if not isinstance(value, int | float):
             try:
                 value = float(value)
@@ -164,7 +168,10 @@ class MetricSpec:
                 return "∞" if value > 0 else "−∞"
             if self.fmt.endswith("d"):
                 return format(round(value), self.fmt) if value.is_integer() else f"{value:g}"
-        return format(value, self.fmt)
+        try:
+            return format(value, self.fmt)
+        except ValueError:  # a number where the spec formats text
+            return f"{value:g}"
 
     def match(self, key: str) -> MetricSpec | None:
         """For a pattern, the spec of the concrete ``key`` it matches (None if none)."""
@@ -310,6 +317,24 @@ def _solver() -> list[MetricSpec]:
     ]
 
 
+def _solver_record() -> list[MetricSpec]:
+    return [
+        MetricSpec("solver.requested", "solver path asked for", "", None, "s", None,
+                   "the nmpc.solver asked for (for linear-mpc its QP solver)",
+                   short="solver asked for", source="solver"),
+        MetricSpec("solver.used", "solver path used", "", None, "s", None,
+                   "the path that ran (sqp where auto picked it, fatrop where fatrop-codegen "
+                   "found no C compiler)", short="solver used", source="solver"),
+        MetricSpec("solver.compiled", "solver compiled to C", "", None, "s", None,
+                   "whether the solver's functions ran compiled to C", short="compiled",
+                   source="solver"),
+        MetricSpec("solver.fallback", "why the solver ran without compiled code", "", None,
+                   "s", None, "why a compiled path ran without compiled code (null if it "
+                   "did not)", short="not compiled", missing="not a fallback",
+                   source="solver"),
+    ]
+
+
 def _limits() -> list[MetricSpec]:
     rating = f"{RATING_TOLERANCE * 100:g} %"
     return [
@@ -381,7 +406,7 @@ def _studies() -> list[MetricSpec]:
 
 
 def _build() -> tuple[MetricSpec, ...]:
-    specs = [*_voltage(), *_events(), *_solver(), *_limits()]
+    specs = [*_voltage(), *_events(), *_solver(), *_solver_record(), *_limits()]
     specs += _degradation({s.key: s for s in specs})
     specs += _studies()
     keys = [s.key for s in specs]
