@@ -16,7 +16,7 @@ from .controllers.nmpc import NMPC
 from .controllers.ocp import Mode
 from .controllers.pi import PIControl
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
-from .metrics import compute_metrics
+from .metrics import Metrics, MetricSpec, compute_metrics, metric
 from .plant.events import Event, EventKind
 from .plant.grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
 from .plant.model import GridModel
@@ -43,12 +43,13 @@ from .version import __version__
 
 __all__ = [
     "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Event",
-    "EventKind", "Grid", "GridModel", "IntegratorSettings", "LinearMPC", "LoadProfile", "Mode",
+    "EventKind", "Grid", "GridModel", "IntegratorSettings", "LinearMPC", "LoadProfile",
+    "MetricSpec", "Metrics", "Mode",
     "NMPCSettings", "PIControl", "Preview", "PrimaryControl", "Pulse", "PulseTrain", "Ramp",
     "Run", "RunStatus", "Scenario", "ShipgridError",
     "SimulationResult", "SimulationSettings", "SolverError", "Step", "StepStats",
     "StepStatus", "Table", "UncertaintySettings", "Unit", "UnitKind", "VoltageCollapseError",
     "__version__",
-    "compute_metrics", "load_scenario", "paper_grid", "paper_limits_grid", "paper_profile",
-    "paper_scenario", "plot_run", "run_scenario", "simulate",
+    "compute_metrics", "load_scenario", "metric", "paper_grid", "paper_limits_grid",
+    "paper_profile", "paper_scenario", "plot_run", "run_scenario", "simulate",
 ]

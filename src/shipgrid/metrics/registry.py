@@ -16,6 +16,7 @@ samples t_k = k·t_s (``where = "samples"``).
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import re
 from collections.abc import Collection
@@ -186,6 +187,7 @@ class MetricSpec:
                        description=self.description.format(**parts))
 
 
+@functools.cache
 def _regex(pattern: str) -> re.Pattern[str]:
     pieces = _PLACEHOLDER.split(pattern)  # literal, name, literal, name, …
     return re.compile("".join(re.escape(p) if i % 2 == 0 else f"(?P<{p}>[^.]+?)"

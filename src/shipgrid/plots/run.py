@@ -14,6 +14,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ..markup import esc
+from ..metrics import metric, saving_key
 from ..plant.grid import Grid, UnitKind
 from ..plant.profiles import LoadProfile
 from ..results import SimulationResult
@@ -179,8 +180,8 @@ def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
         ax.annotate(f"Q={p['Q']:g}", (p["voltage_mape_pct"], p["saving_pct"]), fontsize=8,
                     textcoords="offset points", xytext=(4, 4))
     ax.set_xscale("log")
-    ax.set_xlabel("voltage MAPE (%)")
-    ax.set_ylabel("operating-cost saving vs CS-I (%)")
+    ax.set_xlabel(metric("voltage_mape_pct").title)
+    ax.set_ylabel(metric(saving_key("CS-I")).title)
     ax.grid(True, alpha=0.3, which="both")
     ax.set_title("CS-II: voltage restoration against cost saving (ψ fixed, Q varied)")
     return fig
