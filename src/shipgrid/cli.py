@@ -296,6 +296,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """``shipgrid analyze``."""
+    from .output import atomic_write, write_json
+    from .studies.analysis import analysis_lines, analyze
+
+    scenario = load_scenario(args.scenario)
+    out = _out_folder(args.out) if args.out else None
+    res = analyze(scenario)
+    text = "\n".join(analysis_lines(res))
+    if out is not None:
+        write_json(out / "analysis.json", res)
+        atomic_write(out / "analysis.md", lambda fh: fh.write(text + "\n"))
+    print(text)
+    if out is not None:
+        print(f"results in {out}/ (analysis.json, analysis.md)")
+    return 1 if any(isl["collapsed"] for isl in res["islands"]) else 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """``shipgrid compare``."""
     from .studies.compare import compare, parse_controllers
@@ -415,6 +433,20 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")
     b.set_defaults(func=cmd_bench)
+
+    a = sub.add_parser("analyze", help="power flow, modes and stability margin of a scenario",
+                       description="At SCENARIO's t = 0 loads under droop: the power flow "
+                                   "(Newton), the eigenvalues and least-damped modes (with "
+                                   "the states that take part) and the constant-power "
+                                   "stability margin (the load, scaled up, at which the "
+                                   "bus becomes unstable) beside the maximum transferable "
+                                   "power. Prints a table; with --out, writes "
+                                   "analysis.json and analysis.md. Exit 1 if the bus "
+                                   "collapses.")
+    a.add_argument("scenario", metavar="SCENARIO",
+                   help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
+    a.add_argument("--out", metavar="DIR", help="also write analysis.json and analysis.md")
+    a.set_defaults(func=cmd_analyze)
 
     from .studies.compare import DEFAULT_CONTROLLERS, accepted_controllers
 

@@ -1,0 +1,101 @@
+"""``shipgrid analyze`` against references that do not come from shipgrid: SciPy's root
+solver on the hand-written plant of conftest, a finite-difference Jacobian of that plant,
+and the closed-form stability condition of a bus fed by one droop source."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import PAPER_PLANT
+from scipy.optimize import brentq, root
+
+import shipgrid as sg
+from shipgrid.cli import main
+from shipgrid.studies.analysis import analyze
+
+
+@pytest.fixture(scope="module")
+def paper() -> dict:
+    return analyze(sg.paper_scenario())["islands"][0]
+
+
+def test_power_flow_against_scipy(paper: dict) -> None:
+    # the steady state of the SPEC plant at 18 MW, δV = 0, by SciPy's hybrid root solver
+    # (tolerance 1e-12 relative): the same state to 1e-6 V and 1e-6 A
+    ref = root(lambda x: PAPER_PLANT.rhs(x, 0.0, 18e6), PAPER_PLANT.equilibrium(18e6) * 1.01,
+               tol=1e-12)
+    assert ref.success
+    ours = np.array(list(paper["power_flow"].values()))
+    np.testing.assert_allclose(ours, ref.x, atol=1e-6)
+
+
+def test_eigenvalues_against_a_finite_difference_jacobian(paper: dict) -> None:
+    # central differences of the SPEC plant's right-hand side (step 1e-4 in each state):
+    # the truncation error is O(h²·f''') ≈ 1e-6 of the entries; eigenvalues agree to 1e-4
+    x0 = PAPER_PLANT.equilibrium(18e6)
+    h = 1e-4
+    jac = np.column_stack([
+        (PAPER_PLANT.rhs(x0 + h * e, 0.0, 18e6) - PAPER_PLANT.rhs(x0 - h * e, 0.0, 18e6))
+        / (2 * h) for e in np.eye(len(x0))])
+    ref = np.linalg.eigvals(jac)
+    ours = [complex(*m["eigenvalue"]) for m in paper["modes"]]
+    ours += [z.conjugate() for z in ours if abs(z.imag) > 1e-9]
+    assert len(ours) == len(ref)
+    for z in ref:
+        assert min(abs(z - w) for w in ours) < 1e-4 * max(1.0, abs(z))
+    # the least-damped mode is the ≈150 Hz LC mode of the bus, the bus voltage taking part
+    first = paper["modes"][0]
+    assert 140 < first["frequency_Hz"] < 160 and first["damping_ratio"] < 0.1
+    assert "Vo" in first["states"]
+
+
+def _one_source(r: float, ind: float, c: float, load: float) -> sg.Scenario:
+    grid = sg.Grid(units=(sg.Unit(name="G", kind=sg.UnitKind.GENERATOR, R=r, L=ind),),
+                   C_eq=c, V_ref=6000.0)
+    profile = sg.LoadProfile(cpl=(sg.Constant(value_W=load),))
+    return replace(sg.paper_scenario(), grid=grid, profile=profile)
+
+
+@pytest.mark.parametrize("r, ind, c", [(0.05, 1e-3, 0.01), (0.1, 2e-3, 0.005)])
+def test_stability_margin_of_one_source_against_the_closed_form(r: float, ind: float,
+                                                                c: float) -> None:
+    # bus C dV/dt = I − P/V, source L dI/dt = V_ref − R I − V: the 2×2 Jacobian has trace
+    # P/(C V²) − R/L and determinant (1 − P R/V²)/(L C) > 0 on the upper branch, so
+    # stability is lost where P/V² = R·C/L, V the equilibrium V² − V_ref V + P R = 0.
+    # Solved by Brent's method to 1e-9 relative; the bisection of shipgrid stops at 1e-6.
+    def v_of(p: float) -> float:
+        return (6000.0 + math.sqrt(6000.0**2 - 4 * p * r)) / 2
+
+    p_max = 6000.0**2 / (4 * r)
+    p_star = brentq(lambda p: p / v_of(p) ** 2 - r * c / ind, 1.0, p_max * (1 - 1e-12),
+                    rtol=1e-12)
+    res = analyze(_one_source(r, ind, c, 0.1 * p_star))
+    isl = res["islands"][0]
+    assert isl["limited_by"] == "stability" and isl["stable"]
+    assert res["cpl_stability_margin_W"] == pytest.approx(p_star, rel=5e-6)
+    assert isl["max_transferable_power_W"] == pytest.approx(p_max, rel=1e-12)
+
+
+def test_a_load_beyond_the_transferable_power_is_reported_as_collapse(tmp_path, capsys):
+    sc = _one_source(0.05, 1e-3, 0.01, 200e6)  # P_max = 6000²/(4·0.05) = 180 MW
+    path = tmp_path / "heavy.toml"
+    path.write_text(sc.to_toml())
+    assert main(["analyze", str(path), "--out", str(tmp_path / "an")]) == 1
+    res = json.loads((tmp_path / "an" / "analysis.json").read_text())
+    assert res["islands"][0]["collapsed"] and res["cpl_stability_margin_W"] is None
+    assert "180.000 MW" in res["islands"][0]["message"]
+    assert "Collapsed" in capsys.readouterr().out
+
+
+def test_cli_analyze_writes_its_files(tmp_path, capsys):
+    assert main(["analyze", "paper", "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert "stability margin" in out and (tmp_path / "a" / "analysis.md").exists()
+    res = json.loads((tmp_path / "a" / "analysis.json").read_text())
+    # the margin of the paper ship (docs/model.md §7: ≈ 58.6 MW), well inside the
+    # transferable 330 MW
+    assert 55e6 < res["cpl_stability_margin_W"] < 62e6
