@@ -422,6 +422,9 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
                                    [f.name for f in fields(uncertainty_mod.UncertaintySettings)])),
         "grid": (grid_mod.Grid, field_docs(grid_mod.Grid, grid_mod.GRID_FIELDS)),
         "grid.units": (grid_mod.Unit, field_docs(grid_mod.Unit, grid_mod.UNIT_FIELDS)),
+        "grid.buses": (grid_mod.Bus, field_docs(grid_mod.Bus, grid_mod.BUS_FIELDS)),
+        "grid.lines": (grid_mod.Line, field_docs(grid_mod.Line, grid_mod.LINE_FIELDS,
+                                                 {"src": "from", "dst": "to"})),
         "profile": (profiles_mod.LoadProfile,
                     field_docs(profiles_mod.LoadProfile, profiles_mod.PROFILE_FIELDS)),
     }
@@ -570,6 +573,16 @@ def generate() -> str:
         f"{_summary(grid_mod.Unit)} One table per unit; a ship may have any number of each "
         "kind.\n\n" + table(t["grid.units"][1]),
         _choices("Unit kinds (`kind`)", grid_mod.UnitKind, kinds),
+        "### 7.1 `[[grid.buses]]`",
+        f"{_summary(grid_mod.Bus)} A grid with buses is a network (docs/model.md §11): every "
+        "unit and every load names its `bus`, and `grid.C_eq` is replaced by each bus's "
+        "`C`. Without buses the grid is the single bus of capacitance `C_eq`.\n\n"
+        + table(t["grid.buses"][1]),
+        "### 7.2 `[[grid.lines]]`",
+        f"{_summary(grid_mod.Line)} Each line is a series R–L branch; its breaker is closed "
+        "or open at t = 0 and `kind = \"breaker\"` events (§11) switch it. The buses joined "
+        "by closed lines form an island; an island without a connected generator or battery "
+        "is dead (its loads shed).\n\n" + table(t["grid.lines"][1]),
         "## 8. `[profile]`",
         f"{_summary(profiles_mod.LoadProfile)} Give either the signal lists `[[profile.cpl]]` "
         "and `[[profile.ppl]]` (§9), each a sum of signals, or `csv` (§10).\n\n"
@@ -590,9 +603,12 @@ def generate() -> str:
         f"{_summary(events_mod.Event)} An event acts on the plant exactly at `time` (the "
         "integration restarts there) and from then on. `trip`: the unit disconnects, its "
         "current is zero from then on. `droop`: the unit's droop R (and, for a "
-        "supercapacitor, C) changes. `shed`: `value` W less load on the channel. With "
-        "`nmpc.follow_plant = true` the NMPC's prediction model follows a trip or a droop "
-        "change at the next sample.\n\n" + table(t["events"][1], ("kinds", ev_kinds)),
+        "supercapacitor, C) changes. `shed`: `value` W less load on the channel (of `bus`, on "
+        "a network). `breaker`: the breaker of `line` opens (`closed = false`) or closes; an "
+        "opened line's current is zero from then on, and an island left without a source "
+        "is blacked out (reported in `faults`). With "
+        "`nmpc.follow_plant = true` the NMPC's prediction model follows a trip, a droop "
+        "change or a breaker after the detection delay.\n\n" + table(t["events"][1], ("kinds", ev_kinds)),
         "## 12. Python only: the plant integrator",
         f"{_summary(simulate_mod.IntegratorSettings)} Not a TOML table: a scenario's "
         "`simulation.rtol` and `simulation.atol` (§3) are passed to it; "

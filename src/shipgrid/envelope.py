@@ -116,7 +116,44 @@ _PER_INTERVAL = tuple(f.name for f in fields(IntervalEnvelope) if f.name != "ste
 
 
 RateFunction = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
-"""dVo/dt at states (nx × m), inputs (nu × m) and loads (2 × m), one column a point."""
+"""dV_b/dt of every bus at states (nx × m), inputs (nu × m) and bus loads (nd × m), one
+column a point (shape (n_b, m), or (m,) for one bus)."""
+
+
+def worst_bus(envelopes: list[IntervalEnvelope], live: FloatArray) -> IntervalEnvelope:
+    """The figures of a network, interval by interval, over its live buses.
+
+    The lowest minimum and the highest maximum of any bus, the longest time any one bus spent
+    outside each band, the mean ∫|V_b − V_ref| dt over the buses and the largest error.
+
+    Parameters
+    ----------
+    envelopes
+        One per bus, all over the same intervals.
+    live
+        1 where a bus is live on an interval, 0 where it is dead, shape ``(N, n_b)``; an
+        interval with no live bus gets NaN.
+    """
+    n = envelopes[0].n
+    live = np.asarray(live, dtype=bool)[:n]
+    if len(envelopes) == 1:
+        return envelopes[0]
+    stack = {name: np.stack([getattr(e, name) for e in envelopes], axis=1)
+             for name in _PER_INTERVAL}
+    anyone = live.any(axis=1)
+    v_min = np.where(live, stack["v_min"], np.inf)
+    v_max = np.where(live, stack["v_max"], -np.inf)
+    i_min, i_max = np.argmin(v_min, axis=1), np.argmax(v_max, axis=1)
+    rows = np.arange(n)
+    count = np.maximum(live.sum(axis=1), 1)
+    nan = np.where(anyone, 1.0, np.nan)
+    return IntervalEnvelope(
+        v_min=v_min[rows, i_min] * nan, v_max=v_max[rows, i_max] * nan,
+        t_min=stack["t_min"][rows, i_min], t_max=stack["t_max"][rows, i_max],
+        outside=np.where(live[:, :, None], stack["outside"], 0.0).max(axis=1),
+        abs_dev=np.where(live, stack["abs_dev"], 0.0).sum(axis=1) / count,
+        error_V=np.where(live, stack["error_V"], 0.0).max(axis=1),
+        step=envelopes[0].step)
 
 
 class EnvelopeRecorder:
@@ -137,13 +174,14 @@ class EnvelopeRecorder:
         Intervals reduced together (bounds the memory held).
     """
 
-    def __init__(self, v_ref: float, step: float, batch: int = 50) -> None:
+    def __init__(self, v_ref: float, step: float, batch: int = 50, buses: int = 1) -> None:
         self.v_ref = v_ref
         self.step = step
         self.batch = batch
+        self.buses = buses
         self._segments: list[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray,
                                    RateFunction]] = []
-        self._done: list[IntervalEnvelope] = []
+        self._done: list[IntervalEnvelope] = [IntervalEnvelope.empty(step)] * buses
         self._n_pending = 0
         self._last_k = -1
 
@@ -162,9 +200,9 @@ class EnvelopeRecorder:
         u
             The input held on the segment.
         loads
-            [P_CPL, P_PPL] (W) at ``t`` (the segment's own: left limits at its end).
+            The bus loads (W) at ``t`` (the segment's own: left limits at its end).
         rate
-            dVo/dt of the segment's plant model.
+            dV_b/dt of every bus of the segment's plant model (one row a bus).
         """
         if k != self._last_k:
             if self._n_pending >= self.batch:
@@ -174,9 +212,14 @@ class EnvelopeRecorder:
         self._segments.append((k, t, states, u, loads, rate))
 
     def result(self) -> IntervalEnvelope:
-        """The figures of every interval recorded so far (reduces what is pending)."""
+        """The figures of the first bus on every interval recorded so far."""
+        return self.results()[0]
+
+    def results(self) -> list[IntervalEnvelope]:
+        """The figures of every bus on every interval recorded so far (reduces what is
+        pending)."""
         self._flush()
-        return IntervalEnvelope.concatenate(self._done, self.step)
+        return list(self._done)
 
     def _flush(self) -> None:
         if not self._segments:
@@ -190,14 +233,15 @@ class EnvelopeRecorder:
             x = np.vstack([s[2] for s in segs]).T
             u = np.hstack([np.repeat(s[3][:, None], len(s[1]), axis=1) for s in segs])
             d = np.hstack([s[4].T for s in segs])
-            dv = segs[0][5](x, u, d)
-            for i, part in zip(members, np.split(dv, np.cumsum([len(s[1]) for s in segs])[:-1]),
-                               strict=True):
+            dv = segs[0][5](x, u, d).reshape(self.buses, -1)
+            cuts = np.cumsum([len(s[1]) for s in segs])[:-1]
+            for i, part in zip(members, np.split(dv, cuts, axis=1), strict=True):
                 dvs[i] = part
-        batch = [(s[0], s[1], s[2][:, 0], dv) for s, dv in zip(self._segments, dvs,
-                                                               strict=True)]
-        self._done = [IntervalEnvelope.concatenate(
-            [*self._done, batch_envelope(batch, self.v_ref, self.step)], self.step)]
+        for b in range(self.buses):
+            batch = [(s[0], s[1], s[2][:, b], dv[b]) for s, dv in zip(self._segments, dvs,
+                                                                      strict=True)]
+            self._done[b] = IntervalEnvelope.concatenate(
+                [self._done[b], batch_envelope(batch, self.v_ref, self.step)], self.step)
         self._segments = []
         self._n_pending = 0
 
@@ -318,8 +362,8 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     outside = np.zeros((n, len(BANDS)))
     for b, band in enumerate(BANDS):
         above, _ = _above(c, knots, v_ref * (1 + band))
-        not_below, _ = _above(c, knots, v_ref * (1 - band))
-        outside[:, b] = np.add.reduceat(h * (above + 1.0 - not_below), starts)
+        below, _ = _above(-c, knots, -v_ref * (1 - band))  # {p < level}, exactly 0 if empty
+        outside[:, b] = np.add.reduceat(h * (above + below), starts)
     _, pos = _above(c, knots, v_ref)
     net = _poly_integral(c, np.ones(len(c))) - v_ref
     abs_dev = np.add.reduceat(h * (2.0 * pos - net), starts)

@@ -83,7 +83,13 @@ class SimulationResult:
         empty when not recorded.
     envelope
         Continuous-time figures of Vo(t) on every interval (extremes, band times, mean
-        deviation; :mod:`shipgrid.envelope`); empty when not recorded.
+        deviation; :mod:`shipgrid.envelope`); empty when not recorded. On a network, those of
+        its live buses together (:func:`~shipgrid.envelope.worst_bus`).
+    bus_envelopes
+        On a network, the figures of every bus (``grid.bus_names`` order); empty otherwise.
+    bus_live
+        On every interval, 1 for each bus that is live (in an island with a source), 0 for a
+        dead one, shape ``(N, n_b)``; empty when not recorded.
     stats
         Solver statistics per step (empty for controllers without a solver).
     dense
@@ -106,6 +112,8 @@ class SimulationResult:
     balance: FloatArray
     energy: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     envelope: IntervalEnvelope = field(default_factory=IntervalEnvelope.empty)
+    bus_envelopes: tuple[IntervalEnvelope, ...] = ()
+    bus_live: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     stats: tuple[StepStats, ...] = ()
     dense: DenseOutput | None = None
     complete: bool = True

@@ -19,6 +19,7 @@ from .plant.events import Event, EventKind, check_events, with_sheds
 from .plant.grid import Grid, paper_grid, paper_limits_grid
 from .plant.profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
 from .plant.uncertainty import UncertaintySettings
+from .plant.zonal import two_zone_grid, two_zone_profile
 from .settings import (
     ControllerKind,
     NMPCSettings,
@@ -76,6 +77,7 @@ class Scenario:
         object.__setattr__(self, "controller", ControllerKind.parse(self.controller))
         object.__setattr__(self, "events", tuple(self.events))
         check_events(self.events, self.grid, self.simulation.t_final)
+        self.profile.check_buses(self.grid)
 
     def with_controller(self, controller: ControllerKind | str) -> Scenario:
         """The same scenario under another controller."""
@@ -200,8 +202,39 @@ def paper_limits_scenario() -> Scenario:
     return with_limits(paper_scenario())
 
 
+def two_zone_scenario() -> Scenario:
+    """The two-zone 12 kV ship of docs/model.md §11.3 on its loads, 20 s at t_s = 0.05 s."""
+    return Scenario(
+        name="two-zone",
+        description="two-zone 12 kV MVDC ship: four buses in a ring, two 36 MW PGMs in 2:1 "
+                    "droop, a battery and a supercapacitor per zone",
+        grid=two_zone_grid(),
+        profile=two_zone_profile(),
+    )
+
+
+SPLIT_TIME = 10.0
+"""When ``two-zone-split`` opens its cross-ties (s)."""
+
+
+def two_zone_split_scenario() -> Scenario:
+    """``two-zone`` with both cross-ties opened at 10 s (docs/model.md §11.3).
+
+    The ring splits into a port island (PGM1, B2, the zone-1 propulsion and the pulsed load)
+    and a starboard island (PGM2, B1, both supercapacitors' zones' other buses), each with
+    one generator and one battery.
+    """
+    base = two_zone_scenario()
+    return replace(base, name="two-zone-split",
+                   description="the two-zone ship split into port and starboard islands at "
+                               "10 s (both cross-ties open)",
+                   events=tuple(Event(kind=EventKind.BREAKER, time=SPLIT_TIME, line=ln,
+                                      closed=False) for ln in ("XT1", "XT2")))
+
+
 BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario,
-                     "stress": stress_scenario, "paper-limits": paper_limits_scenario}
+                     "stress": stress_scenario, "paper-limits": paper_limits_scenario,
+                     "two-zone": two_zone_scenario, "two-zone-split": two_zone_split_scenario}
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -19,7 +19,7 @@ import numpy as np
 
 from .config_check import number
 from .controllers.base import Controller, FloatArray, Preview, StepStats
-from .envelope import EnvelopeRecorder, envelope_step
+from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, SolverError
 from .plant.events import Event, EventKind, check_events, plant_events, retuned, with_sheds
 from .plant.grid import Grid
@@ -80,19 +80,25 @@ class PlantIntegrator:
     def __init__(self, model: GridModel, settings: IntegratorSettings) -> None:
         self.model = model
         self.settings = settings
+        nu, nd = model.nu, model.nd
         x = ca.SX.sym("x", model.nx)
-        p = ca.SX.sym("p", model.nu + 5)
+        p = ca.SX.sym("p", nu + 2 * nd + 1)
         tau = ca.SX.sym("tau")
-        u, d0, d1, h = p[: model.nu], p[model.nu:model.nu + 2], p[model.nu + 2:model.nu + 4], p[-1]
+        u, d0, d1, h = p[:nu], p[nu:nu + nd], p[nu + nd:nu + 2 * nd], p[-1]
         d = d0 + d1 * h * tau
         currents = x[model.current_slice]
         powers = model.unit_powers(x)
+        if model.grid.is_network:  # the loads served (not those of dead buses), line losses
+            served = ca.dot(ca.DM(np.repeat(model.bus_live, 2)), d) + model.line_losses(x)
+        else:
+            served = ca.sum1(d)
         quad = ca.vertcat(ca.dot(ca.DM(model.psi), currents**2),
-                          ca.sum1(powers) - ca.sum1(d), powers)
+                          ca.sum1(powers) - served, powers)
         self._dae = {"x": x, "p": p, "t": tau, "ode": h * model.plant_rhs(x, u, d),
                      "quad": h * quad}
-        xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("d", 2)
-        self._vo_rate = ca.Function("vo_rate", [xr, ur, dr], [model.plant_rhs(xr, ur, dr)[0]])
+        xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", nu), ca.SX.sym("d", nd)
+        self._vo_rate = ca.Function("vo_rate", [xr, ur, dr],
+                                    [model.plant_rhs(xr, ur, dr)[model.bus_slice]])
         self._cache: dict[tuple[float, ...], ca.Function] = {}
 
     def _integrator(self, grid: tuple[float, ...]) -> ca.Function:
@@ -114,7 +120,8 @@ class PlantIntegrator:
         xs
             States at the normalised times ``taus`` (last one 1.0), shape ``(len(taus), nx)``.
         q
-            [∫ Σψ I² dt, ∫ (ΣP − P_load) dt, ∫ P_k dt for every unit] over the whole segment.
+            [∫ Σψ I² dt, ∫ (ΣP − P_load − line losses) dt, ∫ P_k dt for every unit] over the
+            whole segment.
         """
         p = np.concatenate([u, d0, slope, [h]])
         try:
@@ -126,11 +133,12 @@ class PlantIntegrator:
         return xs, q
 
     def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
-        """The plant's dVo/dt at states ``x`` (nx × m), inputs ``u`` (nu × m), loads ``d`` (2 × m).
+        """The plant's dV_b/dt at states ``x`` (nx × m), inputs ``u`` (nu × m), loads ``d`` (nd × m).
 
-        One column a point.
+        One column a point; shape (n_b, m), or (m,) for one bus.
         """
-        return np.asarray(self._vo_rate(x, u, d)).reshape(-1)
+        out = np.asarray(self._vo_rate(x, u, d))
+        return out.reshape(-1) if out.shape[0] == 1 else out
 
 
 def _sample_count(t_final: float, t_s: float) -> int:
@@ -208,16 +216,19 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             plants[m] = PlantIntegrator(m, settings)
         return plants[m]
 
+    profile.check_buses(grid)
     if x0 is None:
-        x0 = model.equilibrium(float(profile.total(0.0)))
+        x0 = model.operating_point(profile.loads(0.0, grid))
     x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (model.nx,) or not np.all(np.isfinite(x0)) or x0[0] <= 0:
-        raise ConfigError(f"x0 must be {model.nx} finite numbers with Vo > 0, got {x0}")
+    if (x0.shape != (model.nx,) or not np.all(np.isfinite(x0))
+            or np.any(x0[model.bus_slice] <= 0)):
+        raise ConfigError(f"x0 must be {model.nx} finite numbers with every bus voltage > 0, "
+                          f"got {x0}")
 
     t = np.arange(n + 1, dtype=float) * t_s
     horizon = max(1, int(controller.horizon))
-    means = np.array([profile.mean(k * t_s, (k + 1) * t_s) for k in range(n + horizon)])
-    loads = profile.loads(t)
+    means = np.array([profile.mean(k * t_s, (k + 1) * t_s, grid) for k in range(n + horizon)])
+    loads = profile.loads(t, grid)
 
     pending = plant_events(events)
     inner = _inner_breakpoints([*profile.breakpoints(0.0, n * t_s),
@@ -225,7 +236,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     dense_times = _dense_times(dense_dt, t_final) if dense_dt is not None else None
     rng = noise.generator() if noise is not None else None
     recorder = EnvelopeRecorder(grid.V_ref, envelope_step(
-        model.eigenvalues(x0, np.zeros(model.nu), loads[0]), t_s))
+        model.eigenvalues(x0, np.zeros(model.nu), loads[0]), t_s), buses=model.n_buses)
+    live = np.ones((n, model.n_buses))
 
     xs = np.full((n + 1, model.nx), np.nan)
     us = np.full((n, model.nu), np.nan)
@@ -248,14 +260,22 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         nonlocal plant_model
         while pending and pending[0].time <= tt + _SNAP * t_s:
             e = pending.pop(0)
+            was_live = plant_model.bus_live
             if e.kind is EventKind.TRIP:
                 plant_model = plant_model.disconnected(e.unit)
-                x = x.copy()
-                x[1 + [u.name for u in grid.ordered_units].index(e.unit)] = 0.0
+            elif e.kind is EventKind.BREAKER:
+                plant_model = plant_model.switched(e.line, e.closed)
             else:
                 plant_model = plant_model.with_grid(retuned(plant_model.grid, e))
+            x = plant_model.dead_state(x)
             applied.append({"time": e.time, **e.to_dict()})
             fault = {**e.to_dict(), "time": e.time, "detected_at": None}
+            dead = [grid.bus_names[b] for b in np.flatnonzero(was_live > plant_model.bus_live)]
+            if dead:
+                fault["blackout"] = {
+                    "buses": dead,
+                    "shed_W": float(sum(profile.loads(e.time, grid).reshape(-1, 2)[
+                        grid.bus_names.index(b)].sum() for b in dead))}
             faults.append(fault)
             wait = delay if e.detection_delay is None else e.detection_delay
             notices.append((e.time + wait, plant_model, fault))
@@ -268,12 +288,15 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             td = np.asarray(dense_t)
             m = min(len(td), len(du))
             dense = DenseOutput(t=td[:m], x=np.asarray(dense_x)[:m], u=np.asarray(du)[:m],
-                                loads=profile.loads(td[:m]))
+                                loads=profile.loads(td[:m], grid))
+        envelopes = [e.head(done) for e in recorder.results()]
         return SimulationResult(
             grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
             u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],
             energy=energy[:done],
-            envelope=recorder.result().head(done),
+            envelope=worst_bus(envelopes, live[:done]),
+            bus_envelopes=tuple(envelopes) if grid.is_network else (),
+            bus_live=live[:done],
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
             message=message, info={"events": list(applied), "faults": list(faults)},
         )
@@ -281,7 +304,6 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     xs[0] = apply_due(0.0, x0)
     memory = controller.start(grid, xs[0], 0.0)
     done, message = 0, "completed"
-    c_half = 0.5 * grid.C_eq
     try:
         for k in range(n):
             adapt_time = 0.0
@@ -298,6 +320,10 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 forecast = means[k:k + horizon]
             else:
                 forecast = np.repeat(loads[k][None, :], horizon, axis=0)
+            live[k] = plant_model.bus_live
+            if not live[k].all():  # what a dead bus would draw is shed
+                loads[k] *= np.repeat(live[k], 2)
+                forecast = forecast * np.repeat(live[k], 2)
             measured = (xs[k].copy() if noise is None or rng is None
                         else noise.apply(xs[k], rng))
             action = controller.step(float(t[k]), measured, forecast, memory)
@@ -313,7 +339,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             for a, b in zip(edges[:-1], edges[1:], strict=True):
                 if a > t[k]:
                     x = apply_due(a, x)
-                d0, slope = profile.affine(a, b)
+                d0, slope = profile.affine(a, b, grid)
                 taus, inside = _segment_grid(dense_times, a, b, recorder.step)
                 plant = plant_of(plant_model)
                 traj, qs = plant.segment(x, u, d0, slope, b - a, taus)
@@ -332,7 +358,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 dense_u.extend([u] * (len(dense_t) - len(dense_u) - 1))
             cost[k] = q[0]
             energy[k] = q[2:]
-            balance[k] = (c_half * (x[0] ** 2 - xs[k, 0] ** 2) - q[1]) / t_s
+            balance[k] = (model.energy_change(xs[k], x) - q[1]) / t_s
             xs[k + 1] = apply_due(t[k + 1], x)
             done = k + 1
             if progress is not None:
@@ -341,9 +367,12 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 raise KeyboardInterrupt
             if checkpoint is not None and done % checkpoint_every == 0 and done < n:
                 checkpoint(partial(done, f"running: {done} of {n} steps"))
-            if x[0] < COLLAPSE_FRACTION * grid.V_ref:
-                message = (f"voltage collapse at t = {t[k + 1]:.3f} s: Vo = {x[0]:.1f} V fell "
-                           f"below {COLLAPSE_FRACTION:.0%} of V_ref")
+            v_live = x[model.bus_slice][plant_model.bus_live > 0]
+            if v_live.size and v_live.min() < COLLAPSE_FRACTION * grid.V_ref:
+                low = model.bus_state_names[int(np.argmin(
+                    np.where(plant_model.bus_live > 0, x[model.bus_slice], np.inf)))]
+                message = (f"voltage collapse at t = {t[k + 1]:.3f} s: {low} = "
+                           f"{v_live.min():.1f} V fell below {COLLAPSE_FRACTION:.0%} of V_ref")
                 break
     except SolverError as err:
         if _STOP.is_set():  # the integrator turned our interruption into a failure

@@ -89,13 +89,23 @@ class Action:
     stats: StepStats | None = None
 
 
-def restoring(u: FloatArray, vo: float, v_ref: float) -> FloatArray:
+def warm_up_loads(model: GridModel, x0: FloatArray) -> FloatArray:
+    """Bus loads d for a warm-up solve at ``x0``: the power the units deliver, as constant
+    power, shared equally by the live buses (one bus: [ΣP_k, 0])."""
+    load = max(float(np.sum(model.unit_powers(np.asarray(x0, float)))), 0.0)
+    d = np.zeros(model.nd)
+    d[0::2] = load * model.bus_live / max(float(model.bus_live.sum()), 1.0)
+    return d
+
+
+def restoring(u: FloatArray, vo: float | FloatArray, v_ref: float) -> FloatArray:
     """The components of a fallback input that restore the bus, the others set to zero.
 
     A failed solve leaves a plan made for an earlier state. δV_i > 0 raises the bus voltage
     and δV_i < 0 lowers it, so a component is kept only where sign(δV_i) = sign(V_ref − Vo)
-    at the measured Vo: the fallback never drives the bus further from V_ref than droop
-    alone (δV = 0) would.
+    at the measured Vo (on a network, that of the bus or island the input acts on, one per
+    component): the fallback never drives the bus further from V_ref than droop alone
+    (δV = 0) would.
     """
     u = np.asarray(u, float)
     return np.where(u * (v_ref - vo) > 0, u, 0.0)

@@ -10,16 +10,16 @@ the collocation equations are::
 where h = t_s / elements and C[j, r] = ℓ_j'(τ_r) for the Lagrange basis ℓ_j on
 {0, τ_1, …, τ_d}. The element's end state is X_d (τ_d = 1).
 
-**Condensed form.** The model is affine in (x, u) except for the load current
-(P_CPL + P_PPL)/Vo. Writing w_r for the load current at collocation point r, the collocation
-equations are affine in (z, x, u, w), so the collocation states solve a *constant* linear
+**Condensed form.** The model is affine in (x, u) except for the load currents
+P_b/V_b of the buses. Writing w_r for the load currents at collocation point r (one per
+bus), the collocation equations are affine in (z, x, u, w), so the collocation states solve a *constant* linear
 system::
 
     z = S_x x + S_u u + S_w w + s_0,
 
-and the same Radau solution is given by the n_points equations w_r · Vo_r(x, u, w) = P
-with x⁺ = E_x x + E_u u + E_w w + e_0. The NMPC carries only w (n_points values per
-interval) instead of every collocation state. Only the electrical states are condensed (a
+and the same Radau solution is given by the n_points · n_b equations
+w_r,b · V_b,r(x, u, w) = P_b with x⁺ = E_x x + E_u u + E_w w + e_0. The NMPC carries only w
+(n_points · n_b values per interval) instead of every collocation state. Only the electrical states are condensed (a
 state of charge, whose rate −Vo·I/E is not affine, does not act back on them).
 """
 
@@ -49,8 +49,9 @@ class CondensedMaps:
     Z_w: np.ndarray
     z_0: np.ndarray
     n_e: int
+    n_b: int = 1
 
-    def _rows(self, rows: slice, x: Any, u: Any, w: Any) -> Any:
+    def _rows(self, rows: slice | list[int], x: Any, u: Any, w: Any) -> Any:
         """Rows ``rows`` of Z (NumPy or CasADi arguments)."""
         return self.Z_x[rows] @ x + self.Z_u[rows] @ u + self.Z_w[rows] @ w + self.z_0[rows]
 
@@ -59,8 +60,11 @@ class CondensedMaps:
         return ca.reshape(self._rows(slice(None), x, u, w), self.n_e, -1)
 
     def vo(self, x: Any, u: Any, w: Any) -> Any:
-        """Bus voltage at the collocation points (n_points,)."""
-        return self._rows(slice(0, None, self.n_e), x, u, w)
+        """Bus voltages at the collocation points, point by point (n_points · n_b,)."""
+        if self.n_b == 1:
+            return self._rows(slice(0, None, self.n_e), x, u, w)
+        rows = [r + b for r in range(0, len(self.z_0), self.n_e) for b in range(self.n_b)]
+        return self._rows(rows, x, u, w)
 
     def end(self, x: Any, u: Any, w: Any) -> Any:
         """Electrical state at the end of the interval (the last collocation point)."""
@@ -155,12 +159,13 @@ class RadauCollocation:
     def condensed(self) -> CondensedMaps:
         """The affine maps of the condensed form (computed once, numerically)."""
         m = self.model
-        n_e = m.n_electrical
+        n_e, n_b = m.n_electrical, m.n_buses
         x = ca.SX.sym("x", n_e)
         u = ca.SX.sym("u", m.nu)
-        w = ca.SX.sym("w", self.n_points)
+        w = ca.SX.sym("w", self.n_points * n_b)
         z = ca.SX.sym("z", n_e, self.n_points)
-        res, _ = self._residuals(x, z, lambda r, xr: m.rhs_load_current(xr, u, w[r]))
+        res, _ = self._residuals(
+            x, z, lambda r, xr: m.rhs_load_current(xr, u, w[r * n_b:(r + 1) * n_b]))
         zv = ca.vec(z)
         args = ca.vertcat(x, u, w)
         jac = ca.Function("lin", [zv, args], [ca.jacobian(res, zv), ca.jacobian(res, args),
@@ -169,7 +174,7 @@ class RadauCollocation:
         sol = -np.linalg.solve(j_z, np.hstack([j_a, r0]))  # z = S [x; u; w] + s0
         s_mat, s0 = sol[:, :-1], sol[:, -1]
         return CondensedMaps(s_mat[:, :n_e], s_mat[:, n_e:n_e + m.nu], s_mat[:, n_e + m.nu:],
-                             s0, n_e)
+                             s0, n_e, n_b)
 
     def step_function(self) -> ca.Function:
         """The implicit one-interval map F(x, u, d) -> x⁺.

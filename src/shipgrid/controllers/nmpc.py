@@ -29,6 +29,7 @@ from .base import (
     StepStatus,
     followed_model,
     restoring,
+    warm_up_loads,
 )
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
@@ -150,8 +151,7 @@ class NMPC:
         sample, as it would before a ship's controller is switched in.
         """
         u0 = np.zeros(self.ocp.nu)
-        load = float(np.sum(self.model.unit_powers(np.asarray(x0, float))))
-        loads = np.tile([max(load, 0.0), 0.0], (self.horizon, 1))
+        loads = np.tile(warm_up_loads(self.model, x0), (self.horizon, 1))
         self.solver.solve(self.ocp.initial_guess(x0, u0, loads),
                           self.ocp.parameters(x0, u0, loads))
         return NMPCMemory(u_prev=u0, plan=np.zeros((0, self.ocp.nu)))
@@ -164,6 +164,9 @@ class NMPC:
         one SQP step). ``solve_time`` is the wall time of the solver's whole computation.
         """
         ocp = self.ocp
+        if memory.u_prev.shape != (ocp.nu,):  # the islands changed: a new problem
+            memory = NMPCMemory(u_prev=ocp.decision_inputs(memory.u_prev),
+                                plan=np.zeros((0, ocp.nu)))
         p = ocp.parameters(x, memory.u_prev, forecast)
         if memory.w is None:
             w0 = ocp.initial_guess(x, memory.u_prev, forecast)
@@ -184,7 +187,7 @@ class NMPC:
             new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=plan[1:])
         else:
             if memory.plan.shape[0] > 0:
-                u = restoring(memory.plan[0], float(x[0]), self.model.grid.V_ref)
+                u = restoring(memory.plan[0], ocp.input_voltages(x), self.model.grid.V_ref)
                 rest, status = memory.plan[1:], StepStatus.FALLBACK_SHIFT
             else:
                 u, rest, status = np.zeros(ocp.nu), memory.plan, StepStatus.FALLBACK_DROOP

@@ -57,18 +57,31 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
 
     The rows are::
 
-        ±(Vo − V_ref) − β V_ref − s^V ≤ 0,   I_k − I_hi,k − s^I ≤ 0,   I_lo,k − I_k − s^I ≤ 0
+        ±(V_b − V_ref) − β V_ref − s^V ≤ 0,   I_k − I_hi,k − s^I ≤ 0,   I_lo,k − I_k − s^I ≤ 0
 
-    for the finite current bounds only (a unit without a rating has no row).
+    for every live bus b (the one bus Vo of a grid without buses) and the finite current
+    bounds only (a unit without a rating has no row).
     """
     v_ref = model.grid.V_ref
-    dv = x[0] - v_ref
     cur = x[model.current_slice]
     lo, hi = model.current_limits
-    rows = [dv - v_band * v_ref - slack[0], -dv - v_band * v_ref - slack[0]]
+    rows = []
+    for b in np.flatnonzero(model.bus_live):
+        dv = x[int(b)] - v_ref
+        rows += [dv - v_band * v_ref - slack[0], -dv - v_band * v_ref - slack[0]]
     rows += [cur[int(k)] - float(hi[k]) - slack[1] for k in np.flatnonzero(np.isfinite(hi))]
     rows += [float(lo[k]) - cur[int(k)] - slack[1] for k in np.flatnonzero(np.isfinite(lo))]
     return rows
+
+
+def tracking_cost(model: GridModel, x: ca.SX) -> ca.SX:
+    """Σ_b w_b (V_b − V_ref)² over the live buses, w_b the bus's ``weight``; (Vo − V_ref)²
+    on a grid without buses."""
+    v_ref = model.grid.V_ref
+    if not model.grid.is_network:
+        return (x[0] - v_ref) ** 2
+    return sum((bus.weight * (x[b] - v_ref) ** 2 for b, bus in enumerate(model.grid.buses)
+                if model.bus_live[b]), ca.SX(0))
 
 
 def _power_rated(model: GridModel) -> bool:
@@ -97,7 +110,8 @@ def ramped_columns(model: GridModel, mode: Mode) -> tuple[int, ...]:
     """
     if mode is Mode.CENTRAL:
         return ()
-    return tuple(1 + k for k, unit in enumerate(model.grid.ordered_units)
+    o = model.current_slice.start
+    return tuple(o + k for k, unit in enumerate(model.grid.ordered_units)
                  if np.isfinite(unit.ramp_max))
 
 
@@ -140,10 +154,11 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
     powered = _power_rated(model)
     s_p = slack[2] if powered else slack[0]  # (only read when there is a power row)
     s_r = slack[2 + powered] if ramped else slack[0]  # (only read when there are ramp rows)
+    o = model.current_slice.start
     for k, unit in enumerate(grid.ordered_units):
-        col = 1 + k
+        col = o + k
         if np.isfinite(unit.P_max):
-            power = x[0] * x[col]
+            power = x[model.unit_bus[k]] * x[col]
             rows.append((power - unit.P_max) / v_ref - s_p)
             if unit.kind is not UnitKind.GENERATOR:
                 rows.append((-unit.P_max - power) / v_ref - s_p)
@@ -226,8 +241,49 @@ class OCP:
 
     @property
     def nu(self) -> int:
-        """Decision inputs per stage: 1 (central) or n_resistive (local)."""
-        return 1 if self.mode is Mode.CENTRAL else self.model.nu
+        """Decision inputs per stage: one per live island (central) or n_resistive (local)."""
+        return self.allocation.shape[1]
+
+    @cached_property
+    def allocation(self) -> FloatArray:
+        """The map M from decision inputs to the δV of every resistive unit, δV = M u.
+
+        Central: one column per live island (an island with a source), 1 for the units in
+        it; local: the identity.
+        """
+        m = self.model
+        if self.mode is Mode.LOCAL:
+            return np.eye(m.nu)
+        live = [i for i, on in enumerate(m.live_islands) if on]
+        alloc = np.zeros((m.nu, len(live)))
+        for k in range(m.nu):
+            island = m.bus_island[m.unit_bus[k]]
+            if island in live:
+                alloc[k, live.index(island)] = 1.0
+        return alloc
+
+    def input_voltages(self, x: FloatArray) -> FloatArray:
+        """The bus voltage each decision input acts on, at state ``x``.
+
+        Local: each unit's bus; central: the mean of each live island's buses.
+        """
+        m = self.model
+        v = np.asarray(x, float)[m.bus_slice]
+        if self.mode is Mode.LOCAL:
+            return v[list(m.unit_bus[:m.nu])]
+        return np.array([v[list(isl)].mean() for isl, on in zip(m.islands, m.live_islands,
+                                                                 strict=True) if on])
+
+    def decision_inputs(self, u_prev: FloatArray) -> FloatArray:
+        """A previous decision input of another topology carried to this one.
+
+        The same size: unchanged; else (central control after a split or a merge of
+        islands) the mean of the previous inputs, on every island.
+        """
+        u_prev = np.asarray(u_prev, float).reshape(-1)
+        if u_prev.shape == (self.nu,):
+            return u_prev
+        return np.full(self.nu, float(u_prev.mean()) if u_prev.size else 0.0)
 
     @cached_property
     def collocation(self) -> RadauCollocation:
@@ -244,7 +300,8 @@ class OCP:
     def layout(self) -> StageLayout:
         """Block sizes of a stage."""
         n = self.collocation.n_points
-        nz = n if self.transcription is Transcription.CONDENSED else self.model.nx * n
+        nz = (n * self.model.n_buses if self.transcription is Transcription.CONDENSED
+              else self.model.nx * n)
         return StageLayout(self.model.nx, self.nu + len(self.ramped_columns), self.nu, nz,
                            limit_slacks(self.model, bool(self.ramped_columns)))
 
@@ -281,10 +338,17 @@ class OCP:
             points = c.points(x_e, u, a)
             b = np.tile(colloc.weights, colloc.elements) * (self.t_s / colloc.elements)
             charge = ca.mtimes(points, ca.DM(b))  # ∫ x dt over the interval, per state
-            rate = m.soc_rate(ca.vertcat(x[0], charge[1:]))  # −Vo ∫ I dt / E_max
+            o = m.current_slice.start
+            rate = m.soc_rate(ca.vertcat(x[:o], charge[o:]))  # −V_b ∫ I dt / E_max
             end = ca.vertcat(end, x[m.soc_slice] + rate)
-        # w_r · Vo_r = P, scaled by 1/V_ref so that the residual reads in amperes
-        return (a * c.vo(x_e, u, a) - (d[0] + d[1])) / m.grid.V_ref, end
+        # w_r · V_b,r = P_b, scaled by 1/V_ref so that the residual reads in amperes
+        if m.bus_live.all():
+            power = ca.repmat(m.bus_power(d), colloc.n_points, 1)
+            return (a * c.vo(x_e, u, a) - power) / m.grid.V_ref, end
+        live = ca.DM(np.tile(m.bus_live, colloc.n_points))
+        power = ca.repmat(m.bus_power(d), colloc.n_points, 1)
+        return (live * (a * c.vo(x_e, u, a) - power) / m.grid.V_ref
+                + (1 - live) * a), end  # a dead bus draws nothing: w = 0
 
     @property
     def n_w(self) -> int:
@@ -295,7 +359,7 @@ class OCP:
     @property
     def n_p(self) -> int:
         """Length of the parameter vector [x̂, u₋, d_0..d_{N−1}, Q, R, e·ψ_scale]."""
-        return self.model.nx + self.nu + 2 * self.horizon + 3
+        return self.model.nx + self.nu + self.model.nd * self.horizon + 3
 
     @property
     def economic(self) -> bool:
@@ -311,12 +375,16 @@ class OCP:
     def unit_inputs(self, u: FloatArray) -> FloatArray: ...
 
     def unit_inputs(self, u: ca.SX | FloatArray) -> ca.SX | FloatArray:
-        """δV per resistive unit from the decision input (broadcast in central mode)."""
-        if self.mode is Mode.CENTRAL:
+        """δV per resistive unit from the decision input, M u (:attr:`allocation`)."""
+        if self.mode is Mode.LOCAL:
+            return u
+        if self.nu == 1 and self.allocation.all():  # one island: a broadcast
             if isinstance(u, np.ndarray):
                 return np.repeat(u.reshape(-1)[:1], self.model.nu)
             return ca.repmat(u, self.model.nu, 1)
-        return u
+        if isinstance(u, np.ndarray):
+            return self.allocation @ u.reshape(-1)
+        return ca.mtimes(ca.DM(self.allocation), u)
 
     # ---- index helpers -----------------------------------------------------------------
     def _offset(self, j: int) -> int:
@@ -361,12 +429,11 @@ class OCP:
         The kinds: 0 gap-closing (x_{j+1} − F = 0), 1 other equality, 2 inequality (g ≤ 0).
         """
         m, s, n = self.model, self.settings, self.horizon
-        g_ = m.grid
         w = ca.SX.sym("w", self.n_w)
         p = ca.SX.sym("p", self.n_p)
         x_hat = p[: m.nx]
         u_prev = p[m.nx:m.nx + self.nu]
-        loads = ca.reshape(p[m.nx + self.nu:m.nx + self.nu + 2 * n], 2, n)
+        loads = ca.reshape(p[m.nx + self.nu:m.nx + self.nu + m.nd * n], m.nd, n)
         # the weights are parameters, so one built (or compiled) NLP serves every weighting
         q_w, r_w, e_w = p[-3], p[-2], p[-1]
         psi = ca.DM(m.psi)
@@ -395,7 +462,7 @@ class OCP:
             rows(1, res)
             rows(2, *soft_rows(m, s.v_band, x, sl),
                  *limit_rows(m, self.t_s, x, self.ramped_columns, v[self.nu:], x_end, sl))
-            cost += q_w * (x[0] - g_.V_ref) ** 2 + r_w * ca.sumsqr(u - v[:self.nu])
+            cost += q_w * tracking_cost(m, x) + r_w * ca.sumsqr(u - v[:self.nu])
             cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
             cost += ca.dot(self.slack_weights, sl)
         return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}, np.concatenate(kinds)
@@ -440,7 +507,7 @@ class OCP:
 
     # ---- data in and out ---------------------------------------------------------------
     def parameters(self, x_hat: FloatArray, u_prev: FloatArray, loads: FloatArray) -> FloatArray:
-        """Pack [x̂, u₋, d_0..d_{N−1}, Q, R, e·ψ_scale] (loads shape (N, 2))."""
+        """Pack [x̂, u₋, d_0..d_{N−1}, Q, R, e·ψ_scale] (loads shape (N, nd))."""
         st = self.settings
         weights = [st.Q, st.R, st.psi_scale if self.economic else 0.0]
         return np.concatenate([x_hat, u_prev, np.asarray(loads, float).reshape(-1), weights])
@@ -460,7 +527,10 @@ class OCP:
         for j in range(self.horizon):
             w[self.u_index(j)] = u_prev
             if self.transcription is Transcription.CONDENSED:
-                w[self.z_index(j)] = np.full(n_pts, np.sum(loads[j]) / x_hat[0])
+                m = self.model
+                v = np.where(m.bus_live > 0, x_hat[m.bus_slice], 1.0)
+                power = np.asarray(loads[j], float).reshape(-1, 2).sum(1) * m.bus_live
+                w[self.z_index(j)] = np.tile(power / v, n_pts)
             else:
                 w[self.z_index(j)] = np.tile(x_hat, n_pts)
         return w

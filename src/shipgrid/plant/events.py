@@ -28,12 +28,14 @@ class EventKind(StrEnum):
     TRIP = "trip"
     DROOP = "droop"
     SHED = "shed"
+    BREAKER = "breaker"
 
 
 _FIELDS = {
     EventKind.TRIP: ("kind", "time", "unit", "detection_delay"),
     EventKind.DROOP: ("kind", "time", "unit", "R", "C", "detection_delay"),
-    EventKind.SHED: ("kind", "time", "channel", "value"),
+    EventKind.SHED: ("kind", "time", "channel", "value", "bus"),
+    EventKind.BREAKER: ("kind", "time", "line", "closed", "detection_delay"),
 }
 
 
@@ -44,7 +46,8 @@ class Event:
     Parameters
     ----------
     kind
-        ``trip``, ``droop`` or ``shed``.
+        ``trip``, ``droop``, ``shed`` or ``breaker`` (a line's breaker opens or closes: a
+        cable fault cleared, a bus tie opened; the ship may split into islands).
     time
         When it happens (s).
         Unit: s. Bounds: [0, ∞); at most simulation.t_final.
@@ -63,6 +66,15 @@ class Event:
     value
         The power shed (W) (shed): that much less load from ``time`` on.
         Unit: W. Bounds: (0, ∞).
+    bus
+        The bus whose load is shed (shed, in a grid with buses).
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    line
+        The line whose breaker acts (breaker).
+        Bounds: the name of a line of the grid.
+    closed
+        Whether the breaker closes (true) or opens (false) (breaker).
+        Default: false.
     detection_delay
         For a fault (trip, droop): the time (s) before a model-based controller is told of
         it; default the scenario's ``simulation.detection_delay`` (one sample unless set).
@@ -77,6 +89,9 @@ class Event:
     channel: str = "cpl"
     value: float = 0.0
     detection_delay: float | None = None
+    bus: str = ""
+    line: str = ""
+    closed: bool = False
 
     def __post_init__(self) -> None:
         try:
@@ -95,6 +110,12 @@ class Event:
             object.__setattr__(self, "value", number(self.value, f"{w}.value", minimum=0.0,
                                                      strict=True, unit="W"))
             return
+        if self.kind is EventKind.BREAKER:
+            if not isinstance(self.line, str) or not self.line:
+                raise ConfigError(f"{w}.line must name a line, got {self.line!r}")
+            if not isinstance(self.closed, bool):
+                raise ConfigError(f"{w}.closed must be true or false, got {self.closed!r}")
+            return
         if not isinstance(self.unit, str) or not self.unit:
             raise ConfigError(f"{w}.unit must name a unit, got {self.unit!r}")
         if self.kind is EventKind.DROOP:
@@ -110,7 +131,7 @@ class Event:
         """TOML form (``[[events]]`` table)."""
         d = {k: getattr(self, k) for k in _FIELDS[self.kind]}
         d["kind"] = self.kind.value
-        return {k: v for k, v in d.items() if v is not None}
+        return {k: v for k, v in d.items() if v is not None and not (k == "bus" and v == "")}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str) -> Event:
@@ -142,6 +163,13 @@ def check_events(events: Sequence[Event], grid: Grid, t_final: float) -> None:
             raise ConfigError(f"{where}.time must be ≤ simulation.t_final = {t_final:g} s, "
                               f"got {e.time:g}")
         if e.kind is EventKind.SHED:
+            grid.bus_index(e.bus, f"{where}.bus")
+            continue
+        if e.kind is EventKind.BREAKER:
+            lines = [ln.name for ln in grid.lines]
+            if e.line not in lines:
+                raise ConfigError(f"{where}.line: no line named {e.line!r}; the grid has "
+                                  f"{lines}")
             continue
         names = [u.name for u in grid.units]
         if e.unit not in names:
@@ -162,9 +190,9 @@ def with_sheds(profile: LoadProfile, events: Sequence[Event]) -> LoadProfile:
     sheds = [e for e in events if e.kind is EventKind.SHED]
     if not sheds:
         return profile
-    cpl = profile.cpl + tuple(Step(time=e.time, value_W=-e.value) for e in sheds
+    cpl = profile.cpl + tuple(Step(time=e.time, value_W=-e.value, bus=e.bus) for e in sheds
                               if e.channel == "cpl")
-    ppl = profile.ppl + tuple(Step(time=e.time, value_W=-e.value) for e in sheds
+    ppl = profile.ppl + tuple(Step(time=e.time, value_W=-e.value, bus=e.bus) for e in sheds
                               if e.channel == "ppl")
     return LoadProfile(cpl=cpl, ppl=ppl, source=profile.source)
 
@@ -178,7 +206,7 @@ def retuned(grid: Grid, event: Event) -> Grid:
 
 
 def plant_events(events: Sequence[Event]) -> list[Event]:
-    """The events that change the plant (trip, droop), in time order."""
+    """The events that change the plant (trip, droop, breaker), in time order."""
     return sorted((e for e in events if e.kind is not EventKind.SHED), key=lambda e: e.time)
 
 

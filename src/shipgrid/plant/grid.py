@@ -1,7 +1,9 @@
-"""Grid description: the units on the MVDC bus and the bus itself (docs/model.md §2).
+"""Grid description: the units, the buses and the cables between them (docs/model.md §2, §11).
 
 A :class:`Grid` is a frozen, validated description. It holds no dynamics; the equations
-live in :mod:`shipgrid.plant.model`.
+live in :mod:`shipgrid.plant.model`. Without ``buses`` a grid is the paper's single bus of
+capacitance ``C_eq``; with them it is a network of :class:`Bus` es joined by :class:`Line` s
+(cables, bus ties, breakers), every unit and load on a named bus.
 """
 
 from __future__ import annotations
@@ -93,6 +95,9 @@ class Unit:
         Supercapacitors with ``E_max`` only: rated physical voltage (V) of the bank, from
         which its physical voltage V_sc = V_rated·√(1/4 + 3/4·SOC) is reported.
         Unit: V. Bounds: (0, 1e5].
+    bus
+        The bus the unit feeds, in a grid with ``buses``; empty (the one bus) otherwise.
+        Bounds: a bus name of the grid. Default: "".
     """
 
     name: str
@@ -109,8 +114,11 @@ class Unit:
     soc_min: float = 0.0
     soc_max: float = 1.0
     V_rated: float | None = None
+    bus: str = ""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.bus, str):
+            raise ConfigError(f"bus of unit {self.name}: must be a bus name, got {self.bus!r}")
         if not isinstance(self.name, str) or not self.name.isidentifier():
             raise ConfigError(
                 f"unit name must be a non-empty identifier (letters, digits, _), got {self.name!r}"
@@ -194,6 +202,8 @@ class Unit:
             d.update(soc0=self.soc0, soc_min=self.soc_min, soc_max=self.soc_max)
         if self.V_rated is not None:
             d["V_rated"] = self.V_rated
+        if self.bus:
+            d["bus"] = self.bus
         return d
 
 
@@ -210,8 +220,107 @@ or supercapacitor management derates the current linearly to zero (**assumption*
 typical BMS taper; it keeps the plant's state of charge within its bounds)."""
 
 UNIT_FIELDS = ("name", "kind", "R", "L", "C", "psi", "I_max", "P_max", "ramp_max", "E_max",
-               "soc0", "soc_min", "soc_max", "V_rated")
-GRID_FIELDS = ("V_ref", "C_eq", "units")
+               "soc0", "soc_min", "soc_max", "V_rated", "bus")
+GRID_FIELDS = ("V_ref", "C_eq", "units", "buses", "lines")
+BUS_FIELDS = ("name", "C", "weight")
+LINE_FIELDS = ("name", "from", "to", "R", "L", "closed")
+
+
+def _identifier(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value.isidentifier():
+        raise ConfigError(f"{where}: a name must be a non-empty identifier (letters, digits, "
+                          f"_), got {value!r}")
+    return value
+
+
+@dataclass(frozen=True, kw_only=True)
+class Bus:
+    """One bus of a network: a node with its own capacitance (docs/model.md §11).
+
+    Parameters
+    ----------
+    name
+        Unique name, used in result columns (``Vo_<name>``, ``P_load_<name>``).
+        Bounds: an identifier (letters, digits, _), unique among the buses.
+    C
+        The bus's capacitance C_b (F): its filter capacitor and the DC links of the drives on it.
+        Unit: F. Bounds: (0, 1e3].
+    weight
+        Weight of this bus's voltage error in the NMPC's tracking cost, Q·weight·(V_b − V_ref)².
+        Bounds: [0, 1e3]. Default: 1.0 (every bus counts alike).
+    """
+
+    name: str
+    C: float
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        _identifier(self.name, "bus name")
+        object.__setattr__(self, "C", number(self.C, f"C of bus {self.name}", unit="F",
+                                             minimum=0.0, strict=True, maximum=1e3))
+        object.__setattr__(self, "weight", number(self.weight, f"weight of bus {self.name}",
+                                                  minimum=0.0, maximum=1e3))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form, as written in a scenario TOML ``[[grid.buses]]`` table."""
+        d: dict[str, Any] = {"name": self.name, "C": self.C}
+        if self.weight != 1.0:
+            d["weight"] = self.weight
+        return d
+
+
+@dataclass(frozen=True, kw_only=True)
+class Line:
+    """A cable segment or bus tie between two buses: series R and L, and a breaker.
+
+    Parameters
+    ----------
+    name
+        Unique name, used in result columns (``I_<name>``, positive from ``src`` to ``dst``).
+        Bounds: an identifier, unique among the lines and the units.
+    src
+        The bus it leaves (``from`` in a scenario TOML).
+        Bounds: a bus name of the grid.
+    dst
+        The bus it enters (``to`` in a scenario TOML).
+        Bounds: a bus name of the grid, not ``from``.
+    R
+        Series resistance (Ω).
+        Unit: Ω. Bounds: [0, 1e3].
+    L
+        Series inductance (H).
+        Unit: H. Bounds: (0, 10].
+    closed
+        Whether its breaker is closed at t = 0; ``kind = "breaker"`` events open and close it.
+        Default: true.
+    """
+
+    name: str
+    src: str
+    dst: str
+    R: float
+    L: float
+    closed: bool = True
+
+    def __post_init__(self) -> None:
+        _identifier(self.name, "line name")
+        where = f"line {self.name}"
+        _identifier(self.src, f"from of {where}")
+        _identifier(self.dst, f"to of {where}")
+        if self.src == self.dst:
+            raise ConfigError(f"{where}: from and to must be different buses, got "
+                              f"{self.src!r} twice")
+        object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", minimum=0.0,
+                                             maximum=1e3))
+        object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", minimum=0.0,
+                                             strict=True, maximum=10.0))
+        if not isinstance(self.closed, bool):
+            raise ConfigError(f"closed of {where} must be true or false, got {self.closed!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-dict form, as written in a scenario TOML ``[[grid.lines]]`` table."""
+        return {"name": self.name, "from": self.src, "to": self.dst, "R": self.R, "L": self.L,
+                "closed": self.closed}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -231,11 +340,20 @@ class Grid:
     V_ref
         Reference (set-point) bus voltage V_ref = V_SP (V).
         Unit: V. Bounds: (0, 1e6].
+    buses
+        The buses of a network (``[[grid.buses]]``); empty for the single bus of capacitance
+        ``C_eq``. With buses, ``C_eq`` is not used and every unit and load names its bus.
+        Default: none (one bus).
+    lines
+        The cables, bus ties and breakers between the buses (``[[grid.lines]]``).
+        Default: none.
     """
 
     units: tuple[Unit, ...]
     C_eq: float = 0.01
     V_ref: float = 6000.0
+    buses: tuple[Bus, ...] = ()
+    lines: tuple[Line, ...] = ()
 
     def __post_init__(self) -> None:
         units = tuple(self.units)
@@ -258,6 +376,43 @@ class Grid:
                                                  unit="F", maximum=1e3))
         object.__setattr__(self, "V_ref", number(self.V_ref, "grid.V_ref", minimum=0.0, strict=True,
                                                   unit="V", maximum=1e6))
+        self._check_network()
+
+    def _check_network(self) -> None:
+        """Validate the buses and lines and every unit's bus."""
+        buses, lines = tuple(self.buses), tuple(self.lines)
+        object.__setattr__(self, "buses", buses)
+        object.__setattr__(self, "lines", lines)
+        for b in buses:
+            if not isinstance(b, Bus):
+                raise ConfigError(f"grid.buses entries must be Bus objects, got {b!r}")
+        for ln in lines:
+            if not isinstance(ln, Line):
+                raise ConfigError(f"grid.lines entries must be Line objects, got {ln!r}")
+        if lines and not buses:
+            raise ConfigError("grid.lines need grid.buses to join; a grid without buses is "
+                              "one bus")
+        bus_names = [b.name for b in buses]
+        dup = sorted({n for n in bus_names if bus_names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"grid.buses: bus names must be unique, got duplicates {dup}")
+        branch = [u.name for u in self.units] + [ln.name for ln in lines]
+        dup = sorted({n for n in branch if branch.count(n) > 1})
+        if dup:
+            raise ConfigError(f"grid.lines: line names must differ from each other and from "
+                              f"the unit names (both give I_<name>), got duplicates {dup}")
+        for ln in lines:
+            for end, name in (("from", ln.src), ("to", ln.dst)):
+                if name not in bus_names:
+                    raise ConfigError(f"{end} of line {ln.name}: no bus named {name!r}; the "
+                                      f"grid has {bus_names}")
+        for u in self.units:
+            if buses and u.bus not in bus_names:
+                raise ConfigError(f"bus of unit {u.name}: must name one of the grid's buses "
+                                  f"{bus_names}, got {u.bus!r}")
+            if not buses and u.bus:
+                raise ConfigError(f"bus of unit {u.name}: the grid has one bus (no "
+                                  f"grid.buses), got bus = {u.bus!r}")
 
     # ---- views -------------------------------------------------------------------------
     @property
@@ -292,11 +447,45 @@ class Grid:
         """R_th = 1 / Σ_i 1/R_i over the resistive units (Ω)."""
         return 1.0 / sum(1.0 / u.R for u in self.resistive)
 
+    @property
+    def is_network(self) -> bool:
+        """Whether the grid has buses (and so a state per bus and line)."""
+        return bool(self.buses)
+
+    @property
+    def bus_names(self) -> tuple[str, ...]:
+        """The bus names; ``("bus",)`` for the single bus of a grid without buses."""
+        return tuple(b.name for b in self.buses) if self.buses else ("bus",)
+
+    @property
+    def bus_capacitances(self) -> tuple[float, ...]:
+        """C_b of every bus (F); ``(C_eq,)`` for the single bus."""
+        return tuple(b.C for b in self.buses) if self.buses else (self.C_eq,)
+
+    def bus_index(self, name: str, where: str) -> int:
+        """Index of bus ``name``; "" is the single bus of a grid without buses."""
+        if not self.buses:
+            if name:
+                raise ConfigError(f"{where}: the grid has one bus (no grid.buses), got bus = "
+                                  f"{name!r}")
+            return 0
+        names = self.bus_names
+        if name not in names:
+            raise ConfigError(f"{where}: must name one of the grid's buses {list(names)}, "
+                              f"got {name!r}")
+        return names.index(name)
+
+    def line(self, name: str) -> Line:
+        """Return the line called ``name`` or raise a ConfigError listing the names."""
+        for ln in self.lines:
+            if ln.name == name:
+                return ln
+        raise ConfigError(f"no line named {name!r}; the grid has {[ln.name for ln in self.lines]}")
+
     def without(self, name: str) -> Grid:
         """The grid with unit ``name`` removed (a unit trip)."""
         self.unit(name)
-        return Grid(units=tuple(u for u in self.units if u.name != name),
-                    C_eq=self.C_eq, V_ref=self.V_ref)
+        return replace(self, units=tuple(u for u in self.units if u.name != name))
 
     def replicated(self, copies: int) -> Grid:
         """A ship ``copies`` times larger.
@@ -304,6 +493,9 @@ class Grid:
         Every unit is repeated (``SGa``, ``SGa_2``, …) and the bus capacitance scaled, so that
         ``copies`` × the loads give the same bus voltage.
         """
+        if self.buses:
+            raise ConfigError("a network grid cannot be replicated; describe the larger "
+                              "ship's buses and lines")
         units = tuple(u if i == 0 else replace(u, name=f"{u.name}_{i + 1}")
                       for u in self.units for i in range(copies))
         return Grid(units=units, C_eq=self.C_eq * copies, V_ref=self.V_ref)
@@ -311,7 +503,11 @@ class Grid:
     # ---- (de)serialisation -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form, as written in a scenario TOML ``[grid]`` table."""
-        return {"V_ref": self.V_ref, "C_eq": self.C_eq,
+        if not self.buses:
+            return {"V_ref": self.V_ref, "C_eq": self.C_eq,
+                    "units": [u.to_dict() for u in self.units]}
+        return {"V_ref": self.V_ref, "buses": [b.to_dict() for b in self.buses],
+                "lines": [ln.to_dict() for ln in self.lines],
                 "units": [u.to_dict() for u in self.units]}
 
     @classmethod
@@ -333,7 +529,34 @@ class Grid:
                     raise ConfigError(f"{uw}: missing required field {req!r}")
             units.append(Unit(**ud))
         kw = {k: data[k] for k in ("V_ref", "C_eq") if k in data}
-        return cls(units=tuple(units), **kw)
+        if "buses" in data and "C_eq" in data:
+            raise ConfigError(f"{where}.C_eq: a grid with buses has a capacitance per bus "
+                              f"(grid.buses[].C); remove C_eq")
+        return cls(units=tuple(units), buses=_tables(data, "buses", Bus, BUS_FIELDS, where),
+                   lines=_tables(data, "lines", Line, LINE_FIELDS, where), **kw)
+
+
+def _tables(data: Mapping[str, Any], key: str, cls: type[Bus] | type[Line],
+            fields: tuple[str, ...], where: str) -> Any:
+    """The ``[[grid.buses]]`` or ``[[grid.lines]]`` tables as objects."""
+    raw = data.get(key, [])
+    if not isinstance(raw, list) or (key in data and not raw):
+        raise ConfigError(f"{where}.{key} must be a non-empty list of tables, got {raw!r}")
+    out = []
+    for i, d in enumerate(raw):
+        w = f"{where}.{key}[{i}]"
+        require_table(d, w)
+        check_keys(d, fields, w)
+        required = [f for f in fields if f not in ("weight", "closed")]
+        for req in required:
+            if req not in d:
+                raise ConfigError(f"{w}: missing required field {req!r}")
+        kw = {{"from": "src", "to": "dst"}.get(k, k): v for k, v in d.items()}
+        try:
+            out.append(cls(**kw))
+        except ConfigError as err:
+            raise ConfigError(f"{w}: {err}") from None
+    return tuple(out)
 
 
 def paper_grid() -> Grid:

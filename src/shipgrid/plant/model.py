@@ -1,21 +1,26 @@
-"""The reduced-order MVDC model of docs/model.md §3 (paper eq. 1), written once.
+"""The reduced-order MVDC model of docs/model.md §3 (paper eq. 1) and §11, written once.
 
-State, for resistive units i (generators, batteries) and supercapacitors j::
+State, for buses b, lines l, resistive units i (generators, batteries) and supercapacitors j::
 
-    x = [Vo, I_i..., I_j..., V_Cj..., SOC_s...]
+    x = [V_b..., I_l..., I_i..., I_j..., V_Cj..., SOC_s...]
     u = [δV_i...]                       (one restoration signal per resistive unit)
-    d = [P_CPL, P_PPL]
+    d = [P_CPL,b, P_PPL,b for each bus b]
 
-Dynamics::
+Dynamics, with b(k) the bus of unit k and P_b = P_CPL,b + P_PPL,b::
 
-    C_eq dVo/dt  = Σ_i I_i + Σ_j I_j − (P_CPL + P_PPL) / Vo
-    L_i  dI_i/dt = V_ref − R_i I_i − Vo + δV_i
-    L_j  dI_j/dt = V_ref − R_j I_j − V_Cj − Vo
+    C_b  dV_b/dt = Σ_{k at b} I_k + Σ_{l into b} I_l − Σ_{l out of b} I_l − P_b / V_b
+    L_l  dI_l/dt = V_from(l) − V_to(l) − R_l I_l
+    L_i  dI_i/dt = V_ref − R_i I_i − V_b(i) + δV_i
+    L_j  dI_j/dt = V_ref − R_j I_j − V_Cj − V_b(j)
     C_j dV_Cj/dt = I_j
-    dSOC_s/dt    = −Vo I_s / E_max,s      (storage units s with an energy capacity only)
+    dSOC_s/dt    = −V_b(s) I_s / E_max,s    (storage units s with an energy capacity only)
 
-The first four lines, docs/model.md §3, are the "electrical" states; the state of charge, only
-for units with ``E_max``, does not act back on them (lossless converters, **assumption**).
+A grid without buses is the single bus of docs/model.md §3: one V_b = Vo with C_b = C_eq,
+no lines, d = [P_CPL, P_PPL], and these are exactly its equations. The state of charge, only
+for units with ``E_max``, does not act back on the electrical states (lossless converters,
+**assumption**). An open line (a breaker) carries no current; a bus in an island without a
+connected generator or battery is *dead*: its voltage is held at 0, its loads are shed and
+the units on it are disconnected (their converters trip on undervoltage, **assumption**).
 This right-hand side serves the linearisation and the NMPC prediction model; the plant
 integrates :meth:`GridModel.plant_rhs`, which adds the physical limits of the units (power
 ratings, ramp rates, state-of-charge derating) and equals it wherever no limit acts.
@@ -49,12 +54,26 @@ class GridModel:
         Per unit (``grid.ordered_units`` order), whether it is connected; empty means all.
         A disconnected unit's branch is open: its current stays at zero (dI/dt = 0, and for a
         supercapacitor dV_C/dt = 0), whatever its δV.
+    closed
+        Per line (``grid.lines`` order), whether its breaker is closed; empty means as the
+        grid's lines say. An open line's current stays at zero.
     """
 
     grid: Grid
     connected: tuple[bool, ...] = ()
+    closed: tuple[bool, ...] = ()
 
     # ---- dimensions and names ----------------------------------------------------------
+    @property
+    def n_buses(self) -> int:
+        """Number of buses (1 for a grid without buses)."""
+        return len(self.grid.bus_names)
+
+    @property
+    def n_lines(self) -> int:
+        """Number of lines."""
+        return len(self.grid.lines)
+
     @property
     def n_resistive(self) -> int:
         """Number of resistive-droop units (= number of δV inputs)."""
@@ -67,8 +86,8 @@ class GridModel:
 
     @property
     def n_electrical(self) -> int:
-        """Number of electrical states 1 + n_r + 2 n_sc (docs/model.md §4)."""
-        return 1 + self.n_resistive + 2 * self.n_supercaps
+        """Number of electrical states n_b + n_l + n_r + 2 n_sc (docs/model.md §4, §11)."""
+        return self.n_buses + self.n_lines + self.n_resistive + 2 * self.n_supercaps
 
     @cached_property
     def soc_units(self) -> tuple[Unit, ...]:
@@ -85,14 +104,24 @@ class GridModel:
         """Input dimension n_r (one δV per resistive unit)."""
         return self.n_resistive
 
-    nd: ClassVar[int] = 2
-    """Disturbance dimension: [P_CPL, P_PPL]."""
+    @property
+    def nd(self) -> int:
+        """Disturbance dimension: [P_CPL, P_PPL] of every bus."""
+        return 2 * self.n_buses
+
+    @cached_property
+    def bus_state_names(self) -> tuple[str, ...]:
+        """``('Vo',)`` for the single bus, else ``('Vo_<bus>', ...)``."""
+        if not self.grid.is_network:
+            return ("Vo",)
+        return tuple(f"Vo_{b}" for b in self.grid.bus_names)
 
     @cached_property
     def state_names(self) -> tuple[str, ...]:
         """Names of the state entries, e.g. ``('Vo', 'I_SGa', ..., 'Vc_SCa', ...)``."""
         g = self.grid
-        return (("Vo",) + tuple(f"I_{u.name}" for u in g.ordered_units)
+        return (self.bus_state_names + tuple(f"I_{ln.name}" for ln in g.lines)
+                + tuple(f"I_{u.name}" for u in g.ordered_units)
                 + tuple(f"Vc_{u.name}" for u in g.supercaps)
                 + tuple(f"SOC_{u.name}" for u in self.soc_units))
 
@@ -102,14 +131,25 @@ class GridModel:
         return tuple(f"dV_{u.name}" for u in self.grid.resistive)
 
     @property
+    def bus_slice(self) -> slice:
+        """Slice of x that holds the bus voltages."""
+        return slice(0, self.n_buses)
+
+    @property
+    def line_slice(self) -> slice:
+        """Slice of x that holds the line currents."""
+        return slice(self.n_buses, self.n_buses + self.n_lines)
+
+    @property
     def current_slice(self) -> slice:
         """Slice of x that holds the unit currents, in ``grid.ordered_units`` order."""
-        return slice(1, 1 + self.n_resistive + self.n_supercaps)
+        o = self.n_buses + self.n_lines
+        return slice(o, o + self.n_resistive + self.n_supercaps)
 
     @property
     def vc_slice(self) -> slice:
         """Slice of x that holds the supercapacitor voltages V_Cj."""
-        return slice(1 + self.n_resistive + self.n_supercaps, self.n_electrical)
+        return slice(self.current_slice.stop, self.n_electrical)
 
     @property
     def soc_slice(self) -> slice:
@@ -123,6 +163,12 @@ class GridModel:
         return tuple(names.index(u.name) for u in self.soc_units)
 
     @cached_property
+    def unit_bus(self) -> tuple[int, ...]:
+        """The bus index of every unit, in ``grid.ordered_units`` order."""
+        return tuple(self.grid.bus_index(u.bus, f"bus of unit {u.name}")
+                     for u in self.grid.ordered_units)
+
+    @cached_property
     def _params(self) -> dict[str, FloatArray]:
         g = self.grid
         return {
@@ -133,8 +179,52 @@ class GridModel:
             "I_max": np.array([u.I_max for u in g.ordered_units]),
         }
 
+    # ---- topology ----------------------------------------------------------------------
     @cached_property
-    def _mask(self) -> FloatArray:
+    def line_closed(self) -> tuple[bool, ...]:
+        """Whether each line is closed."""
+        if not self.closed:
+            return tuple(ln.closed for ln in self.grid.lines)
+        if len(self.closed) != self.n_lines:
+            raise ConfigError(f"closed must have one entry per line ({self.n_lines}), "
+                              f"got {len(self.closed)}")
+        return tuple(bool(c) for c in self.closed)
+
+    @cached_property
+    def islands(self) -> tuple[tuple[int, ...], ...]:
+        """The buses joined by closed lines, each island's bus indices in order.
+
+        Islands are ordered by their first bus.
+        """
+        parent = list(range(self.n_buses))
+
+        def root(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        names = self.grid.bus_names
+        for ln, on in zip(self.grid.lines, self.line_closed, strict=True):
+            if on:
+                a, b = root(names.index(ln.src)), root(names.index(ln.dst))
+                parent[max(a, b)] = min(a, b)
+        groups: dict[int, list[int]] = {}
+        for i in range(self.n_buses):
+            groups.setdefault(root(i), []).append(i)
+        return tuple(tuple(v) for v in groups.values())
+
+    @cached_property
+    def bus_island(self) -> tuple[int, ...]:
+        """The island index of every bus."""
+        out = [0] * self.n_buses
+        for k, isl in enumerate(self.islands):
+            for b in isl:
+                out[b] = k
+        return tuple(out)
+
+    @cached_property
+    def _unit_connected(self) -> FloatArray:
         n = len(self.grid.units)
         if not self.connected:
             return np.ones(n)
@@ -143,18 +233,63 @@ class GridModel:
                               f"got {len(self.connected)}")
         return np.array(self.connected, dtype=float)
 
+    @cached_property
+    def live_islands(self) -> tuple[bool, ...]:
+        """Whether each island has a connected generator or battery (a source)."""
+        conn = self._unit_connected
+        live = [False] * len(self.islands)
+        for k in range(self.n_resistive):
+            if conn[k]:
+                live[self.bus_island[self.unit_bus[k]]] = True
+        return tuple(live)
+
+    @cached_property
+    def bus_live(self) -> FloatArray:
+        """1 for a bus in an island with a source, 0 for a dead bus."""
+        return np.array([float(self.live_islands[i]) for i in self.bus_island])
+
+    @cached_property
+    def _mask(self) -> FloatArray:
+        """1 for a unit connected and on a live bus, else 0."""
+        return self._unit_connected * self.bus_live[list(self.unit_bus)]
+
+    @cached_property
+    def _line_mask(self) -> FloatArray:
+        live = self.bus_live
+        names = self.grid.bus_names
+        return np.array([float(on) * live[names.index(ln.src)]
+                         for ln, on in zip(self.grid.lines, self.line_closed, strict=True)])
+
     def disconnected(self, name: str) -> GridModel:
         """The same model with unit ``name`` tripped (see ``connected``)."""
         names = [u.name for u in self.grid.ordered_units]
         if name not in names:
             raise ConfigError(f"no unit named {name!r}; the grid has {names}")
-        mask = [bool(v) for v in self._mask]
+        mask = [bool(v) for v in self._unit_connected]
         mask[names.index(name)] = False
-        return GridModel(self.grid, tuple(mask))
+        return GridModel(self.grid, tuple(mask), self.closed)
+
+    def switched(self, line: str, closed: bool) -> GridModel:
+        """The same model with the breaker of ``line`` opened or closed."""
+        names = [ln.name for ln in self.grid.lines]
+        if line not in names:
+            raise ConfigError(f"no line named {line!r}; the grid has {names}")
+        state = list(self.line_closed)
+        state[names.index(line)] = bool(closed)
+        return GridModel(self.grid, self.connected, tuple(state))
 
     def with_grid(self, grid: Grid) -> GridModel:
         """The same connection state on a re-tuned grid (same units, new parameters)."""
-        return GridModel(grid, self.connected)
+        return GridModel(grid, self.connected, self.closed)
+
+    def dead_state(self, x: FloatArray) -> FloatArray:
+        """``x`` with the voltages of dead buses, and the currents of open lines and of units
+        not connected, set to zero (what a breaker or a trip does at its instant)."""
+        x = np.array(x, dtype=float)
+        x[self.bus_slice] *= self.bus_live
+        x[self.line_slice] *= self._line_mask
+        x[self.current_slice] *= self._mask
+        return x
 
     @property
     def psi(self) -> FloatArray:
@@ -164,68 +299,127 @@ class GridModel:
     @property
     def current_limits(self) -> tuple[FloatArray, FloatArray]:
         """Lower and upper current bounds: generators [0, I_max], storage [−I_max, I_max]."""
-        from .grid import UnitKind
-
         hi = self._params["I_max"]
         lo = np.array([0.0 if u.kind is UnitKind.GENERATOR else -u.I_max
                        for u in self.grid.ordered_units])
         return lo, hi
 
     # ---- the right-hand side -----------------------------------------------------------
+    def bus_voltages(self, x: Any) -> Any:
+        """The bus voltages V_b, the first :attr:`n_buses` entries of ``x``."""
+        return x[: self.n_buses]
+
+    def unit_voltages(self, x: Any, columns: Any = None) -> Any:
+        """The voltage V_b(k) of the bus of each unit (all, or those at ``columns``)."""
+        cols = range(len(self.unit_bus)) if columns is None else columns
+        if isinstance(x, np.ndarray):
+            return x[[self.unit_bus[c] for c in cols]]
+        if self.n_buses == 1:
+            return ca.repmat(x[0], len(cols), 1) if len(cols) != 1 else x[0]
+        return ca.vertcat(*[x[self.unit_bus[c]] for c in cols])
+
+    def bus_power(self, d: Any) -> Any:
+        """P_b = P_CPL,b + P_PPL,b of every bus, from d = [P_CPL,b, P_PPL,b, ...]."""
+        if self.n_buses == 1:
+            return d[0] + d[1]
+        if isinstance(d, np.ndarray):
+            return d[0::2] + d[1::2]
+        return ca.vertcat(*[d[2 * b] + d[2 * b + 1] for b in range(self.n_buses)])
+
+    def load_current(self, x: Any, d: Any) -> Any:
+        """P_b / V_b of every bus; 0 on a dead bus (its loads are shed)."""
+        if self.bus_live.all():
+            return self.bus_power(d) / self.bus_voltages(x)
+        live = ca.DM(self.bus_live)
+        return live * self.bus_power(d) / (self.bus_voltages(x) + (1 - live))
+
     def rhs(self, x: Any, u: Any, d: Any) -> Any:
-        """Right-hand side f(x, u, d) of docs/model.md §3 for CasADi (SX/MX/DM) arguments.
+        """Right-hand side f(x, u, d) of docs/model.md §3, §11 for CasADi (SX/MX/DM) arguments.
 
         Parameters
         ----------
         x, u, d
-            State (nx), inputs δV (nu) and loads [P_CPL, P_PPL] (W).
+            State (nx), inputs δV (nu) and loads [P_CPL,b, P_PPL,b, ...] (W).
 
         Returns
         -------
         The column vector dx/dt, same CasADi type as the arguments.
         """
-        parts = [self.rhs_load_current(x, u, (d[0] + d[1]) / x[0])]
+        parts = [self.rhs_load_current(x, u, self.load_current(x, d))]
         if self.soc_units:
             parts.append(self.soc_rate(x))
         return ca.vertcat(*parts)
 
     def soc_rate(self, x: Any) -> Any:
-        """dSOC_s/dt = −Vo·I_s / E_max,s for every unit with an energy capacity.
+        """dSOC_s/dt = −V_b(s)·I_s / E_max,s for every unit with an energy capacity.
 
-        The power Vo·I_s the unit delivers to the bus is drawn from its store through a
+        The power V_b·I_s the unit delivers to its bus is drawn from its store through a
         lossless converter (**assumption**: converter and storage losses of a few per cent
-        are neglected, which keeps charge and discharge symmetric).
+        are neglected, which keeps charge and discharge symmetric). ``x`` needs its bus
+        voltages and unit currents (the rows of :attr:`current_slice`).
         """
         e_max = np.array([u.E_max for u in self.soc_units])
-        cur = ca.vertcat(*[x[1 + c] for c in self.soc_columns])
-        return -x[0] * cur / e_max
+        o = self.current_slice.start
+        cur = ca.vertcat(*[x[o + c] for c in self.soc_columns])
+        return -self.unit_voltages(x, self.soc_columns) * cur / e_max
+
+    @cached_property
+    def _incidence(self) -> tuple[FloatArray, FloatArray]:
+        """(K_u, K_l): bus-by-unit and bus-by-line incidence (+1 into the bus)."""
+        k_u = np.zeros((self.n_buses, len(self.unit_bus)))
+        for k, b in enumerate(self.unit_bus):
+            k_u[b, k] = 1.0
+        names = self.grid.bus_names
+        k_l = np.zeros((self.n_buses, self.n_lines))
+        for i, ln in enumerate(self.grid.lines):
+            k_l[names.index(ln.src), i] = -1.0
+            k_l[names.index(ln.dst), i] = 1.0
+        return k_u, k_l
 
     def rhs_load_current(self, x: Any, u: Any, i_load: Any) -> Any:
-        """The electrical right-hand side with the load drawn as a current i_load (A).
+        """The electrical right-hand side with the loads drawn as currents i_load (A per bus).
 
         The first :attr:`n_electrical` rows of :meth:`rhs`, with a load current instead of a
-        constant power: C_eq dVo/dt = Σ I − i_load, the unit equations unchanged.
+        constant power at each bus: C_b dV_b/dt = Σ I − i_load,b, the line and unit equations
+        unchanged.
 
-        ``x`` needs only its electrical entries. With i_load = (P_CPL + P_PPL)/Vo this is
-        the electrical part of :meth:`rhs`; for a given i_load it is affine in
-        (x, u, i_load), which the condensed collocation of the NMPC exploits.
+        ``x`` needs only its electrical entries. With i_load = P_b/V_b this is the electrical
+        part of :meth:`rhs`; for a given i_load it is affine in (x, u, i_load), which the
+        condensed collocation of the NMPC exploits.
         """
         g = self.grid
         p = self._params
-        nr, ns = self.n_resistive, self.n_supercaps
-        vo = x[0]
-        i_all = x[1:1 + nr + ns]
-        i_r = x[1:1 + nr]
-        i_s = x[1 + nr:1 + nr + ns]
-        vc = x[1 + nr + ns:self.n_electrical]
+        nb, nl, nr, ns = self.n_buses, self.n_lines, self.n_resistive, self.n_supercaps
+        o = nb + nl
+        i_all = x[o:o + nr + ns]
+        i_r = x[o:o + nr]
+        i_s = x[o + nr:o + nr + ns]
+        vc = x[o + nr + ns:self.n_electrical]
         mask = self._mask
-        dvo = (ca.sum1(i_all) - i_load) / g.C_eq
-        di_r = (g.V_ref - p["R"][:nr] * i_r - vo + u) / p["L"][:nr]
+        if nb == 1:
+            dv = (ca.sum1(i_all) - i_load) / g.C_eq
+            v_r = v_s = x[0]
+        else:
+            k_u, k_l = self._incidence
+            v = x[:nb]
+            inflow = ca.mtimes(ca.DM(k_u), i_all) + ca.mtimes(ca.DM(k_l), x[nb:o])
+            dv = (inflow - i_load) / np.array(g.bus_capacitances) * self.bus_live
+            v_r = self.unit_voltages(x, range(nr))
+            v_s = self.unit_voltages(x, range(nr, nr + ns))
+        parts = [dv]
+        if nl:
+            names = g.bus_names
+            r_l = np.array([ln.R for ln in g.lines])
+            l_l = np.array([ln.L for ln in g.lines])
+            v_from = ca.vertcat(*[v[names.index(ln.src)] for ln in g.lines])
+            v_to = ca.vertcat(*[v[names.index(ln.dst)] for ln in g.lines])
+            parts.append((v_from - v_to - r_l * x[nb:o]) / l_l * self._line_mask)
+        di_r = (g.V_ref - p["R"][:nr] * i_r - v_r + u) / p["L"][:nr]
         if not mask[:nr].all():
             di_r = di_r * mask[:nr]
-        parts = [dvo, di_r]
+        parts.append(di_r)
         if ns:
-            di_s = (g.V_ref - p["R"][nr:] * i_s - vc - vo) / p["L"][nr:]
+            di_s = (g.V_ref - p["R"][nr:] * i_s - vc - v_s) / p["L"][nr:]
             dvc = i_s / p["C"]
             if not mask[nr:].all():
                 di_s, dvc = di_s * mask[nr:], dvc * mask[nr:]
@@ -259,25 +453,29 @@ class GridModel:
             return base
         rows = [base[i] for i in range(self.nx)]
         socs = {u.name: x[self.n_electrical + i] for i, u in enumerate(self.soc_units)}
+        o = self.current_slice.start
         for k, unit in enumerate(self.grid.ordered_units):
             if not unit.limited:
                 continue
-            cur = x[1 + k]
-            i_ref = cur + unit.L * rows[1 + k] / unit.R
+            cur = x[o + k]
+            i_ref = cur + unit.L * rows[o + k] / unit.R
             if unit.has_soc:
                 soc = socs[unit.name]
                 a_dis = ca.fmin(ca.fmax((soc - unit.soc_min) / SOC_TAPER, 0.0), 1.0)
                 a_chg = ca.fmin(ca.fmax((unit.soc_max - soc) / SOC_TAPER, 0.0), 1.0)
                 i_ref = a_dis * ca.fmax(i_ref, 0.0) + a_chg * ca.fmin(i_ref, 0.0)
             if np.isfinite(unit.P_max):
-                hi = unit.P_max / x[0]
+                v_bus = x[self.unit_bus[k]]
+                if not self.bus_live[self.unit_bus[k]]:
+                    v_bus = v_bus + self.grid.V_ref  # a dead bus: the unit is off anyway
+                hi = unit.P_max / v_bus
                 lo = 0.0 if unit.kind is UnitKind.GENERATOR else -hi
                 i_ref = ca.fmin(ca.fmax(i_ref, lo), hi)
             di = unit.R * (i_ref - cur) / unit.L
             if np.isfinite(unit.ramp_max):
                 r = unit.ramp_max / self.grid.V_ref
                 di = ca.fmin(ca.fmax(di, -r), r)
-            rows[1 + k] = di * self._mask[k]
+            rows[o + k] = di * self._mask[k]
         return ca.vertcat(*rows)
 
     @cached_property
@@ -300,8 +498,33 @@ class GridModel:
                            ["x", "u", "d"], ["A", "B", "E"])
 
     def unit_powers(self, x: Any) -> Any:
-        """Unit powers P_k = Vo·I_k (W), in ``grid.ordered_units`` order."""
-        return x[0] * x[self.current_slice]
+        """Unit powers P_k = V_b(k)·I_k (W), in ``grid.ordered_units`` order."""
+        return self.unit_voltages(x) * x[self.current_slice]
+
+    def line_losses(self, x: Any) -> Any:
+        """Σ_l R_l I_l² (W), the power the lines dissipate."""
+        if not self.n_lines:
+            return ca.DM(0.0) if isinstance(x, ca.DM) else 0.0
+        r_l = np.array([ln.R for ln in self.grid.lines])
+        return ca.dot(ca.DM(r_l), x[self.line_slice] ** 2)
+
+    def energy_change(self, x0: FloatArray, x1: FloatArray) -> float:
+        """Δ(½ Σ_b C_b V_b² + ½ Σ_l L_l I_l²) (J) from state ``x0`` to ``x1``.
+
+        The energy stored in the buses' capacitance and the lines' inductance.
+        """
+        if not self.grid.is_network:
+            return 0.5 * self.grid.C_eq * (x1[0] ** 2 - x0[0] ** 2)
+        return self.stored_energy(x1) - self.stored_energy(x0)
+
+    def stored_energy(self, x: FloatArray) -> float:
+        """½ Σ_b C_b V_b² + ½ Σ_l L_l I_l² (J): the energy in the buses and the lines."""
+        c = np.array(self.grid.bus_capacitances)
+        e = 0.5 * float(np.sum(c * np.asarray(x)[self.bus_slice] ** 2))
+        if self.n_lines:
+            l_l = np.array([ln.L for ln in self.grid.lines])
+            e += 0.5 * float(np.sum(l_l * np.asarray(x)[self.line_slice] ** 2))
+        return e
 
     # ---- numeric helpers ---------------------------------------------------------------
     def evaluate(self, x: ArrayLike, u: ArrayLike, d: ArrayLike) -> FloatArray:
@@ -318,7 +541,8 @@ class GridModel:
     def max_transferable_power(self, dv: ArrayLike | float = 0.0) -> float:
         """Largest total load (W) for which a bus equilibrium exists.
 
-        With conductances g_i = 1/R_i (0 for a disconnected unit), the equilibrium solves
+        On a network the lines are neglected (an upper bound: the buses merged into one,
+        the limit of the whole ship if its lines were lossless). With conductances g_i = 1/R_i (0 for a disconnected unit), the equilibrium solves
         Vo² Σg_i − Vo Σ g_i (V_ref + δV_i) + P = 0, which has a real root while
         P ≤ P_max = (Σ g_i (V_ref + δV_i))² / (4 Σ g_i); for a common δV this is
         (V_ref + δV)² / (4 R_th).
@@ -340,6 +564,9 @@ class GridModel:
         VoltageCollapseError
             If ``load`` exceeds the maximum transferable power (no real root).
         """
+        if self.grid.is_network:
+            raise ConfigError("equilibrium(load) is the single bus's; a network's operating "
+                              "point needs the load of every bus: operating_point(d)")
         if not np.isfinite(load):
             raise ConfigError(f"load must be finite, got {load!r}")
         u = self._input(dv)
@@ -361,6 +588,67 @@ class GridModel:
         x[self.vc_slice] = self.grid.V_ref - vo
         x[self.soc_slice] = [u.soc0 for u in self.soc_units]
         return x
+
+    @cached_property
+    def _active(self) -> NDArray[np.intp]:
+        """Indices of the electrical states that move: live buses, closed live lines, the
+        branches of connected live units (the others are held at zero)."""
+        keep = np.concatenate([self.bus_live, self._line_mask, self._mask,
+                               self._mask[self.n_resistive:]])
+        return np.flatnonzero(keep > 0)
+
+    @cached_property
+    def _flow_solver(self) -> ca.Function:
+        """Newton's method on f(x, u, d) = 0 over the :attr:`_active` electrical states."""
+        act = self._active.tolist()
+        z = ca.SX.sym("z", len(act))
+        u = ca.SX.sym("u", self.nu)
+        d = ca.SX.sym("d", self.nd)
+        x = ca.SX.zeros(self.n_electrical)
+        for i, k in enumerate(act):
+            x[k] = z[i]
+        full = ca.vertcat(x, ca.DM([s.soc0 for s in self.soc_units]))
+        g = self.grid
+        # each row times its capacitance or inductance, so that it reads in A or V
+        scale = np.concatenate([g.bus_capacitances, [ln.L for ln in g.lines],
+                                self._params["L"], self._params["C"]])[act]
+        res = self.rhs(full, u, d)[act] * scale
+        return ca.rootfinder("flow", "newton", ca.Function("g", [z, ca.vertcat(u, d)], [res]),
+                             {"abstol": 1e-7, "max_iter": 100, "error_on_fail": False})
+
+    def operating_point(self, d: ArrayLike, dv: ArrayLike | float = 0.0) -> FloatArray:
+        """Steady state f(x, u, d) = 0 for the bus loads ``d`` (W) and inputs ``dv`` (V).
+
+        On a single bus the closed form of :meth:`equilibrium`; on a network the DC power
+        flow with constant-power loads, by Newton's method from a flat start (live buses at
+        V_ref, no current), dead buses and open lines held at zero.
+
+        Raises
+        ------
+        VoltageCollapseError
+            If Newton's method finds no operating point with every live bus voltage positive
+            (the loads beyond what the network can transfer).
+        """
+        d = np.asarray(d, dtype=float).reshape(-1)
+        if d.shape != (self.nd,) or not np.all(np.isfinite(d)):
+            raise ConfigError(f"bus loads must be {self.nd} finite numbers, got {d}")
+        u = self._input(dv)
+        if not self.grid.is_network:
+            return self.equilibrium(float(d.sum()), u)
+        x = np.zeros(self.n_electrical)
+        x[self.bus_slice] = self.grid.V_ref * self.bus_live
+        x[self.vc_slice] = 0.0
+        act = self._active
+        out = np.asarray(self._flow_solver(x[act], np.concatenate([u, d]))).reshape(-1)
+        x[act] = out
+        v = x[self.bus_slice][self.bus_live > 0]
+        if (not self._flow_solver.stats()["success"] or not np.all(np.isfinite(out))
+                or np.any(v <= 0.1 * self.grid.V_ref)):
+            raise VoltageCollapseError(
+                f"power flow: no operating point at bus loads "
+                f"{[round(float(p) / 1e6, 3) for p in np.asarray(self.bus_power(d)).ravel()]}"
+                f" MW: voltage collapse")
+        return np.concatenate([x, [s.soc0 for s in self.soc_units]])
 
     def linearize(self, x: ArrayLike, u: ArrayLike, d: ArrayLike
                   ) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config_check import check_keys, not_utf8, number, require_table
 from ..errors import ConfigError
+from .grid import Grid
 
 FloatArray = NDArray[np.float64]
 
@@ -31,6 +32,8 @@ class Signal:
     """Base class of a scalar, piecewise-affine, right-continuous load signal (W)."""
 
     kind: ClassVar[str] = ""
+    bus: str = ""
+    """The bus the load is on, in a grid with buses ("" for the single bus)."""
 
     def __post_init__(self) -> None:
         _check_signal(self, f"{self.kind} signal")
@@ -51,6 +54,8 @@ class Signal:
         """Dict form ``{"kind": ..., fields...}`` as in a scenario TOML (height as ``value``)."""
         d: dict[str, Any] = {"kind": self.kind}
         for k, v in self.__dict__.items():
+            if k == "bus" and not v:
+                continue
             d[_TOML_NAME.get(k, k)] = list(v) if isinstance(v, tuple) else v
         return d
 
@@ -69,6 +74,9 @@ class Constant(Signal):
     value_W
         The load's height (W); ``value`` in a scenario TOML.
         Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "constant"
@@ -91,6 +99,9 @@ class Step(Signal):
     value_W
         The load's height (W); ``value`` in a scenario TOML.
         Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "step"
@@ -121,6 +132,9 @@ class Pulse(Signal):
     value_W
         The load's height (W); ``value`` in a scenario TOML.
         Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "pulse"
@@ -160,6 +174,9 @@ class PulseTrain(Signal):
     value_W
         The load's height (W); ``value`` in a scenario TOML.
         Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "pulse_train"
@@ -199,6 +216,9 @@ class Ramp(Signal):
     value_W
         The load's height (W); ``value`` in a scenario TOML.
         Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "ramp"
@@ -239,6 +259,9 @@ class Table(Signal):
     interpolation
         ``"hold"`` (a staircase) or ``"linear"`` between the times.
         Bounds: one of "hold", "linear".
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "table"
@@ -286,7 +309,10 @@ def _check_signal(sig: Signal, where: str) -> None:
     """Validate the numbers of one signal."""
     for name, v in sig.__dict__.items():
         fname = _TOML_NAME.get(name, name)
-        if name == "count":
+        if name == "bus":
+            if not isinstance(v, str) or (v and not v.isidentifier()):
+                raise ConfigError(f"{where}.bus must be a bus name, got {v!r}")
+        elif name == "count":
             number(v, f"{where}.{fname}", minimum=1, integer=True)
         elif name in ("duration", "on", "off"):
             number(v, f"{where}.{fname}", minimum=0.0, strict=name != "off", unit="s")
@@ -320,7 +346,7 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
     cls = SIGNAL_KINDS[kind]
     fields = _signal_fields(cls)
     check_keys(data, ["kind", *fields], where)
-    missing = [f for f in fields if f not in data and f != "interpolation"]
+    missing = [f for f in fields if f not in data and f not in ("interpolation", "bus")]
     if missing:
         raise ConfigError(f"{where}: a {kind} signal needs {missing}")
     kw = {}
@@ -377,15 +403,33 @@ class LoadProfile:
             out = out + (s.slope(t) if slope else s.value(t))
         return out
 
-    def loads(self, t: ArrayLike) -> FloatArray:
-        """[P_CPL, P_PPL] at ``t``: shape ``(*t.shape, 2)``, right-hand limit at breakpoints."""
-        t = np.asarray(t, dtype=float)
-        return np.stack([self._sum(self.cpl, t, False), self._sum(self.ppl, t, False)], -1)
+    def check_buses(self, grid: Grid) -> None:
+        """Raise a :class:`ConfigError` unless every load is on a bus of ``grid``."""
+        for ch, signals in (("cpl", self.cpl), ("ppl", self.ppl)):
+            for i, s in enumerate(signals):
+                grid.bus_index(s.bus, f"profile.{ch}[{i}].bus")
 
-    def slopes(self, t: ArrayLike) -> FloatArray:
+    def _stacked(self, t: FloatArray, slope: bool, grid: Grid | None) -> FloatArray:
+        if grid is None:
+            return np.stack([self._sum(self.cpl, t, slope), self._sum(self.ppl, t, slope)], -1)
+        out = np.zeros((*t.shape, 2 * len(grid.bus_names)))
+        for col, signals in ((0, self.cpl), (1, self.ppl)):
+            for s in signals:
+                b = grid.bus_index(s.bus, "bus of a load")
+                out[..., 2 * b + col] += s.slope(t) if slope else s.value(t)
+        return out
+
+    def loads(self, t: ArrayLike, grid: Grid | None = None) -> FloatArray:
+        """[P_CPL, P_PPL] at ``t``: shape ``(*t.shape, 2)``, right-hand limit at breakpoints.
+
+        With ``grid``, the loads of each of its buses, [P_CPL,b, P_PPL,b, ...]: shape
+        ``(*t.shape, 2 n_b)`` (the same for a grid of one bus).
+        """
+        return self._stacked(np.asarray(t, dtype=float), False, grid)
+
+    def slopes(self, t: ArrayLike, grid: Grid | None = None) -> FloatArray:
         """Right derivative of :meth:`loads` (W/s), same shape."""
-        t = np.asarray(t, dtype=float)
-        return np.stack([self._sum(self.cpl, t, True), self._sum(self.ppl, t, True)], -1)
+        return self._stacked(np.asarray(t, dtype=float), True, grid)
 
     def total(self, t: ArrayLike) -> FloatArray:
         """P_CPL + P_PPL at ``t``."""
@@ -396,22 +440,23 @@ class LoadProfile:
         pts = {b for s in (*self.cpl, *self.ppl) for b in s.breakpoints()}
         return tuple(sorted(b for b in pts if t0 < b < t1))
 
-    def affine(self, a: float, b: float) -> tuple[FloatArray, FloatArray]:
+    def affine(self, a: float, b: float, grid: Grid | None = None
+               ) -> tuple[FloatArray, FloatArray]:
         """(d(a⁺), ḋ) on an interval [a, b] that contains no breakpoint inside.
 
         Evaluated at the midpoint, so that floating-point round-off at a or b cannot pick the
         value of the neighbouring segment.
         """
         mid = 0.5 * (a + b)
-        slope = self.slopes(mid)
-        return self.loads(mid) - slope * (mid - a), slope
+        slope = self.slopes(mid, grid)
+        return self.loads(mid, grid) - slope * (mid - a), slope
 
-    def mean(self, a: float, b: float) -> FloatArray:
-        """Mean of [P_CPL, P_PPL] over [a, b] (exact for piecewise-affine signals)."""
+    def mean(self, a: float, b: float, grid: Grid | None = None) -> FloatArray:
+        """Mean of :meth:`loads` over [a, b] (exact for piecewise-affine signals)."""
         edges = [a, *self.breakpoints(a, b), b]
-        total = np.zeros(2)
+        total = np.zeros(2 * len(grid.bus_names) if grid is not None else 2)
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-            total += self.loads(0.5 * (lo + hi)) * (hi - lo)
+            total += self.loads(0.5 * (lo + hi), grid) * (hi - lo)
         return total / (b - a)
 
     def scaled(self, factor: float) -> LoadProfile:

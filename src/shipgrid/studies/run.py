@@ -239,9 +239,8 @@ def sampling_warnings(scenario: Scenario) -> tuple[str, ...]:
                    f"less than the sample time t_s = {sim.t_s * 1e3:g} ms: the sampled "
                    f"figures (and the controller) may miss it; the continuous ones do not")
     model = GridModel(scenario.grid)
-    load = float(profile.total(0.0))
-    lam = model.eigenvalues(model.equilibrium(load), np.zeros(model.nu),
-                            [load, 0.0])
+    d0 = profile.loads(0.0, scenario.grid)
+    lam = model.eigenvalues(model.operating_point(d0), np.zeros(model.nu), d0)
     osc = lam[np.abs(lam.imag) > 1e-9]
     if osc.size:
         period = float(2 * np.pi / np.max(np.abs(osc.imag)))
