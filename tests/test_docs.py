@@ -20,10 +20,11 @@ import pytest
 from shipgrid import docs_reference as ref
 from shipgrid.errors import ConfigError
 from shipgrid.plant.events import Event
-from shipgrid.plant.grid import Grid, Unit, paper_grid
+from shipgrid.plant.grid import Bus, Grid, Line, Unit, paper_grid
 from shipgrid.plant.profiles import SIGNAL_KINDS, LoadProfile, paper_profile
 from shipgrid.plant.uncertainty import UncertaintySettings
-from shipgrid.scenario import Scenario, paper_scenario
+from shipgrid.plant.zonal import two_zone_grid
+from shipgrid.scenario import Scenario, paper_scenario, two_zone_scenario
 from shipgrid.settings import NMPCSettings, SimulationSettings
 
 ROOT = Path(__file__).parents[1]
@@ -53,7 +54,9 @@ def test_every_toml_key_is_on_the_page():
     for name, cls in (("simulation", SimulationSettings), ("nmpc", NMPCSettings),
                       ("uncertainty", UncertaintySettings)):
         assert keys[name] == {f.name for f in fields(cls)}
-    assert keys["grid"] == set(paper_grid().to_dict())
+    assert keys["grid"] == set(paper_grid().to_dict()) | set(two_zone_grid().to_dict())
+    assert keys["grid.buses"] == {"name", "C", "weight"}
+    assert keys["grid.lines"] == set(two_zone_grid().lines[0].to_dict())
     unit_keys = set()
     for u in (*paper_grid().units, Unit(name="S", kind="supercapacitor", R=1, L=1, C=1,
                                         E_max=1e6, V_rated=1e3)):
@@ -104,6 +107,11 @@ def _builder(table: str, attr: str, tmp_path: Path):
             return lambda v: Unit(**{**base, "kind": v,
                                      "C": 5.0 if v == "supercapacitor" else None})
         return lambda v: Unit(**{**base, attr: v})
+    if table == "grid.buses":
+        return lambda v: Bus(**{"name": "B", "C": 1e-3, attr: v})
+    if table == "grid.lines":
+        return lambda v: Line(**{"name": "L", "src": "A", "dst": "B", "R": 1e-3, "L": 1e-5,
+                                 attr: v})
     if table == "profile":
         csv = tmp_path / "loads.csv"
         csv.write_text("t,P_CPL,P_PPL\n0,1e6,0\n1,2e6,0\n")
@@ -115,7 +123,7 @@ def _builder(table: str, attr: str, tmp_path: Path):
     if table == "events":
         base = {"kind": "trip", "time": 1.0, "unit": "SGa", **_EVENT_BASES.get(attr, {})}
         if attr == "kind":  # each kind with the fields it needs
-            needs = {"droop": {"R": 0.1}, "shed": {"value": 1.0}}
+            needs = {"droop": {"R": 0.1}, "shed": {"value": 1.0}, "breaker": {"line": "XT1"}}
             return lambda v: Event(**{**base, "kind": v, **needs.get(v, {})})
         return lambda v: Event(**{**base, attr: v})
     raise AssertionError(f"no builder for table {table!r}")
@@ -244,9 +252,12 @@ def run_folders(tmp_path_factory):
     trip = replace(paper_sg_trip_scenario(), simulation=SimulationSettings(t_final=10.5))
     limits = replace(paper_limits_scenario(), simulation=SimulationSettings(t_final=1.0),
                      uncertainty=UncertaintySettings(noise_V=1.0, noise_A=1.0))
+    split = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=3.0), events=(
+        Event(kind="trip", time=1.0, unit="B1"),
+        *(Event(kind="breaker", time=2.0, line=ln) for ln in ("XT1", "LS"))))
     folders = {}
     for name, scenario in (("primary", paper), ("cs1", trip.with_controller("nmpc-central")),
-                           ("limits", limits)):
+                           ("limits", limits), ("network", split)):
         run = run_scenario(scenario)
         assert run.result.complete, run.result.message
         folders[name] = (run.write(out / name), scenario)
@@ -273,7 +284,7 @@ def test_every_summary_key_is_documented(run_folders):
     documented = _documented(2)
     for folder, scenario in run_folders.values():
         summary = json.loads((folder / "summary.json").read_text())
-        units = {u.name for u in scenario.grid.units}
+        units = {u.name for u in scenario.grid.units} | set(scenario.grid.bus_names)
         for key, value in summary.items():
             assert key in documented, f"summary.json key {key!r} is not in docs/outputs.md §2"
             if key == "config":  # the scenario itself, documented in docs/scenarios.md
@@ -285,9 +296,13 @@ def test_every_summary_key_is_documented(run_folders):
                     f"summary.json {key}.{sub} is not named in its row of docs/outputs.md §2")
 
 
-def _pattern(column: str, units: set[str]) -> str:
-    prefix, _, name = column.partition("_")
-    return f"{prefix}_<unit>" if name in units else column
+def _pattern(column: str, grid: Grid) -> str:
+    prefix, _, name = column.rpartition("_")
+    for kind, names in (("unit", [u.name for u in grid.units]), ("bus", grid.bus_names),
+                        ("line", [ln.name for ln in grid.lines])):
+        if name in names and grid.is_network | (kind == "unit"):
+            return f"{prefix}_<{kind}>"
+    return column
 
 
 def test_every_csv_column_is_documented(run_folders):
@@ -296,10 +311,9 @@ def test_every_csv_column_is_documented(run_folders):
     series, steps = _documented(3), _documented(4)
     seen_solver = False
     for folder, scenario in run_folders.values():
-        units = {u.name for u in scenario.grid.units}
         with (folder / "timeseries.csv").open() as fh:
             for col in next(csv.reader(fh)):
-                assert _pattern(col, units) in series, (
+                assert _pattern(col, scenario.grid) in series, (
                     f"timeseries.csv column {col!r} is not in docs/outputs.md §3")
         if (folder / "solver.csv").exists():
             seen_solver = True

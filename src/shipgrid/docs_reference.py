@@ -608,7 +608,8 @@ def generate() -> str:
         "opened line's current is zero from then on, and an island left without a source "
         "is blacked out (reported in `faults`). With "
         "`nmpc.follow_plant = true` the NMPC's prediction model follows a trip, a droop "
-        "change or a breaker after the detection delay.\n\n" + table(t["events"][1], ("kinds", ev_kinds)),
+        "change or a breaker after the detection delay.\n\n"
+        + table(t["events"][1], ("kinds", ev_kinds)),
         "## 12. Python only: the plant integrator",
         f"{_summary(simulate_mod.IntegratorSettings)} Not a TOML table: a scenario's "
         "`simulation.rtol` and `simulation.atol` (§3) are passed to it; "

@@ -216,8 +216,10 @@ class EnvelopeRecorder:
         return self.results()[0]
 
     def results(self) -> list[IntervalEnvelope]:
-        """The figures of every bus on every interval recorded so far (reduces what is
-        pending)."""
+        """The figures of every bus on every interval recorded so far.
+
+        Reduces what is pending.
+        """
         self._flush()
         return list(self._done)
 

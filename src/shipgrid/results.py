@@ -71,7 +71,8 @@ class SimulationResult:
     u
         Input δV (V) applied on [t_k, t_k+1), shape ``(N, nu)``.
     loads
-        [P_CPL, P_PPL] (W) holding just after t_k, shape ``(N+1, 2)``.
+        [P_CPL, P_PPL] (W) holding just after t_k, shape ``(N+1, 2)``; on a network those of
+        every bus, [P_CPL,b, P_PPL,b, ...], shape ``(N+1, 2 n_b)`` (a dead bus's are 0).
     cost
         ∫ Σ_k ψ_k I_k² dt over each interval (exact quadrature of the plant), shape ``(N,)``.
     balance
@@ -130,10 +131,36 @@ class SimulationResult:
         """Number of control intervals simulated."""
         return len(self.t) - 1
 
-    @property
+    @cached_property
     def Vo(self) -> FloatArray:  # noqa: N802 - the paper's symbol
-        """Bus voltage Vo (V) at each sample."""
-        return self.x[:, 0]
+        """Bus voltage Vo (V) at each sample.
+
+        On a network, that of the live bus farthest from V_ref at each sample (so that
+        |Vo − V_ref| is the largest deviation of any bus).
+        """
+        if not self.grid.is_network:
+            return self.x[:, 0]
+        v = self.bus_voltages
+        dev = np.where(np.isnan(v), -1.0, np.abs(v - self.grid.V_ref))
+        return v[np.arange(len(v)), np.argmax(dev, axis=1)]
+
+    @cached_property
+    def sample_live(self) -> FloatArray:
+        """1 where a bus is live at a sample, shape ``(N+1, n_b)``.
+
+        A sample takes its interval's state, t_N the last interval's.
+        """
+        n_b = self.model.n_buses
+        live = self.bus_live if self.bus_live.shape[1:] == (n_b,) else np.ones((0, n_b))
+        if len(live) == 0:
+            return np.ones((len(self.t), n_b))
+        return np.vstack([live, live[-1:]])[: len(self.t)]
+
+    @cached_property
+    def bus_voltages(self) -> FloatArray:
+        """Bus voltages V_b (V), shape ``(N+1, n_b)``; NaN where a bus is dead."""
+        v = self.x[:, self.model.bus_slice]
+        return np.where(self.sample_live > 0, v, np.nan)
 
     @cached_property
     def currents(self) -> FloatArray:
@@ -142,8 +169,9 @@ class SimulationResult:
 
     @cached_property
     def powers(self) -> FloatArray:
-        """Unit powers P_k = Vo·I_k (W), shape ``(N+1, n_units)``."""
-        return self.currents * self.Vo[:, None]
+        """Unit powers P_k = V_b(k)·I_k (W), shape ``(N+1, n_units)``."""
+        v = self.x[:, self.model.bus_slice][:, list(self.model.unit_bus)]
+        return self.currents * v
 
     @property
     def unit_names(self) -> list[str]:
@@ -157,7 +185,13 @@ class SimulationResult:
 
     def _columns_meta(self) -> list[tuple[str, str, str]]:
         g = self.grid
-        cols = [("t", "s", "time"), ("Vo", "V", "bus voltage")]
+        cols = [("t", "s", "time")]
+        if g.is_network:
+            cols += [(f"Vo_{b}", "V", f"voltage of bus {b}") for b in g.bus_names]
+            cols += [(f"I_{ln.name}", "A", f"current of line {ln.name} ({ln.src} to {ln.dst})")
+                     for ln in g.lines]
+        else:
+            cols += [("Vo", "V", "bus voltage")]
         cols += [(f"I_{u.name}", "A", f"current of {u.name}") for u in g.ordered_units]
         cols += [(f"P_{u.name}", "W", f"power of {u.name}") for u in g.ordered_units]
         cols += [(f"Vc_{u.name}", "V", f"droop-capacitor voltage of {u.name}")
@@ -169,6 +203,8 @@ class SimulationResult:
         cols += [(f"dV_{u.name}", "V", f"restoration signal δV of {u.name}")
                  for u in g.resistive]
         cols += [("P_CPL", "W", "constant-power load"), ("P_PPL", "W", "pulsed-power load")]
+        if g.is_network:
+            cols += [(f"P_load_{b}", "W", f"load served at bus {b}") for b in g.bus_names]
         return cols
 
     def signal(self, name: str) -> FloatArray:
@@ -189,7 +225,10 @@ class SimulationResult:
             col[:-1] = self.u[:, m.input_names.index(name)]
             return col
         if name in ("P_CPL", "P_PPL"):
-            return self.loads[:, 0 if name == "P_CPL" else 1]
+            return self.loads[:, (0 if name == "P_CPL" else 1)::2].sum(axis=1)
+        if name.startswith("P_load_") and name[7:] in self.grid.bus_names:
+            b = self.grid.bus_names.index(name[7:])
+            return self.loads[:, 2 * b] + self.loads[:, 2 * b + 1]
         from .errors import ConfigError
 
         raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")

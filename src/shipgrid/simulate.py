@@ -133,9 +133,10 @@ class PlantIntegrator:
         return xs, q
 
     def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
-        """The plant's dV_b/dt at states ``x`` (nx × m), inputs ``u`` (nu × m), loads ``d`` (nd × m).
+        """The plant's dV_b/dt at states ``x`` (nx × m), inputs ``u`` and loads ``d``.
 
-        One column a point; shape (n_b, m), or (m,) for one bus.
+        ``u`` is nu × m, ``d`` nd × m, one column a point; the result has shape (n_b, m), or
+        (m,) for one bus.
         """
         out = np.asarray(self._vo_rate(x, u, d))
         return out.reshape(-1) if out.shape[0] == 1 else out

@@ -12,15 +12,16 @@ where h = t_s / elements and C[j, r] = ℓ_j'(τ_r) for the Lagrange basis ℓ_j
 
 **Condensed form.** The model is affine in (x, u) except for the load currents
 P_b/V_b of the buses. Writing w_r for the load currents at collocation point r (one per
-bus), the collocation equations are affine in (z, x, u, w), so the collocation states solve a *constant* linear
-system::
+bus), the collocation equations are affine in (z, x, u, w), so the collocation states
+solve a *constant* linear system::
 
     z = S_x x + S_u u + S_w w + s_0,
 
 and the same Radau solution is given by the n_points · n_b equations
 w_r,b · V_b,r(x, u, w) = P_b with x⁺ = E_x x + E_u u + E_w w + e_0. The NMPC carries only w
-(n_points · n_b values per interval) instead of every collocation state. Only the electrical states are condensed (a
-state of charge, whose rate −Vo·I/E is not affine, does not act back on them).
+(n_points · n_b values per interval) instead of every collocation state. Only the
+electrical states are condensed (a state of charge, whose rate −Vo·I/E is not affine,
+does not act back on them).
 """
 
 from __future__ import annotations

@@ -75,8 +75,10 @@ def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[c
 
 
 def tracking_cost(model: GridModel, x: ca.SX) -> ca.SX:
-    """Σ_b w_b (V_b − V_ref)² over the live buses, w_b the bus's ``weight``; (Vo − V_ref)²
-    on a grid without buses."""
+    """The tracking term of one stage, Σ_b w_b (V_b − V_ref)², over the live buses.
+
+    w_b is the bus's ``weight``; (Vo − V_ref)² on a grid without buses.
+    """
     v_ref = model.grid.V_ref
     if not model.grid.is_network:
         return (x[0] - v_ref) ** 2

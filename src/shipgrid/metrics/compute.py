@@ -11,7 +11,7 @@ What each key means, its label, unit and format: :mod:`shipgrid.metrics.registry
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,7 @@ from ..controllers.base import StepStatus
 from ..envelope import BANDS
 from ..plant.grid import Grid, UnitKind
 from ..results import FloatArray, SimulationResult
+from .network import bus_metrics, island_metrics
 from .registry import (
     RATING_TOLERANCE,
     RECOVERY_BAND,
@@ -37,22 +38,27 @@ SETTLING_FLOOR_W = 1e3
 
 
 def voltage_mape(result: SimulationResult) -> float:
-    """Voltage MAPE, paper eq. 8: (1/N) Σ_{k=1..N} |Vo(k) − V_ref| / V_ref × 100 (%)."""
-    v = result.Vo[1:]
-    if v.size == 0:
+    """Voltage MAPE, paper eq. 8: (1/N) Σ_{k=1..N} |Vo(k) − V_ref| / V_ref × 100 (%).
+
+    On a network, the mean over the live buses and the samples.
+    """
+    v = result.bus_voltages[1:] if result.grid.is_network else result.Vo[1:]
+    if v.size == 0 or np.all(np.isnan(v)):
         return float("nan")
-    return float(np.mean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
+    return float(np.nanmean(np.abs(v - result.grid.V_ref)) / result.grid.V_ref * 100.0)
 
 
 def sampled_voltage(result: SimulationResult) -> dict[str, float]:
     """The voltage figures at the samples k = 1..N (as the MAPE).
 
     ``Vo_min_sampled``, ``Vo_max_sampled`` (V) and ``time_outside_1pct_s_sampled``,
-    ``time_outside_4pct_s_sampled`` (s), a sample outside a band counting for t_s.
+    ``time_outside_4pct_s_sampled`` (s), a sample outside a band counting for t_s. On a
+    network, over every live bus: a sample counts when any bus is outside.
     """
-    v = result.Vo[1:] if result.n_steps else result.Vo[:1]
-    dev = np.abs(v - result.grid.V_ref) / result.grid.V_ref
-    out = {"Vo_min_sampled": float(v.min()), "Vo_max_sampled": float(v.max())}
+    v = result.bus_voltages
+    v = v[1:] if result.n_steps else v[:1]
+    dev = np.nanmax(np.abs(v - result.grid.V_ref), axis=1) / result.grid.V_ref
+    out = {"Vo_min_sampled": float(np.nanmin(v)), "Vo_max_sampled": float(np.nanmax(v))}
     for band in BANDS:
         out[band_key(band) + "_sampled"] = float(
             np.count_nonzero(dev > band) * result.t_s) if result.n_steps else 0.0
@@ -164,6 +170,7 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
     t, p = result.t, result.powers
     units = result.grid.ordered_units
     trips = trip_times(result)
+    joined = same_island(result)
     pairs = []
     for kind in (UnitKind.GENERATOR, UnitKind.BATTERY):
         cols = [i for i, u in enumerate(units) if u.kind is kind]
@@ -180,7 +187,8 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
         windows.append((e, {f"{units[a].name}/{units[b].name}":
                             _ratio(np.mean(p[idx, a]), np.mean(p[idx, b]))
                             for a, b in pairs
-                            if _connected(trips, units[a].name, units[b].name, e)}))
+                            if _connected(trips, units[a].name, units[b].name, e)
+                            and joined(a, b, e)}))
     names = [f"{units[a].name}/{units[b].name}" for a, b in pairs]
     mean = {}
     for n in names:
@@ -188,6 +196,31 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
         mean[n] = float(np.mean(vals)) if vals else float("nan")
     return {"sharing_ratio": mean,
             "sharing_ratio_windows": [{"before": min(e, float(t[-1])), **w} for e, w in windows]}
+
+
+def same_island(result: SimulationResult) -> Callable[[int, int, float], bool]:
+    """A test of whether two units were in one island over a sharing window.
+
+    ``joined(a, b, end)`` for units a, b (``grid.ordered_units`` indices) and the window
+    ending at ``end``; always true on a grid without breaker events.
+    """
+    switches = [(float(e["time"]), e["line"], bool(e["closed"]))
+                for e in result.info.get("events", []) if e.get("kind") == "breaker"]
+    model = result.model
+    models = [(0.0, model)]
+    for time, line, closed in sorted(switches):
+        model = model.switched(line, closed)
+        models.append((time, model))
+
+    def joined(a: int, b: int, end: float) -> bool:
+        start = end - SHARING_WINDOW
+        for i, (since, m) in enumerate(models):
+            until = models[i + 1][0] if i + 1 < len(models) else math.inf
+            if until > start + 1e-9 and since < end - 1e-9:
+                if m.bus_island[m.unit_bus[a]] != m.bus_island[m.unit_bus[b]]:
+                    return False
+        return True
+    return joined
 
 
 def trip_times(result: SimulationResult) -> dict[str, float]:
@@ -390,6 +423,8 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metric
         "faults": list(result.info.get("faults", [])),
         **per_event,
     }
+    if result.grid.is_network:
+        out.update(buses=bus_metrics(result), islands=island_metrics(result, events))
     return Metrics(out)
 
 

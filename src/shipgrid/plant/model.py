@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, ClassVar
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -224,7 +224,8 @@ class GridModel:
         return tuple(out)
 
     @cached_property
-    def _unit_connected(self) -> FloatArray:
+    def unit_connected(self) -> FloatArray:
+        """1 for each connected unit (``grid.ordered_units`` order), 0 for a tripped one."""
         n = len(self.grid.units)
         if not self.connected:
             return np.ones(n)
@@ -236,7 +237,7 @@ class GridModel:
     @cached_property
     def live_islands(self) -> tuple[bool, ...]:
         """Whether each island has a connected generator or battery (a source)."""
-        conn = self._unit_connected
+        conn = self.unit_connected
         live = [False] * len(self.islands)
         for k in range(self.n_resistive):
             if conn[k]:
@@ -251,7 +252,7 @@ class GridModel:
     @cached_property
     def _mask(self) -> FloatArray:
         """1 for a unit connected and on a live bus, else 0."""
-        return self._unit_connected * self.bus_live[list(self.unit_bus)]
+        return self.unit_connected * self.bus_live[list(self.unit_bus)]
 
     @cached_property
     def _line_mask(self) -> FloatArray:
@@ -265,7 +266,7 @@ class GridModel:
         names = [u.name for u in self.grid.ordered_units]
         if name not in names:
             raise ConfigError(f"no unit named {name!r}; the grid has {names}")
-        mask = [bool(v) for v in self._unit_connected]
+        mask = [bool(v) for v in self.unit_connected]
         mask[names.index(name)] = False
         return GridModel(self.grid, tuple(mask), self.closed)
 
@@ -283,8 +284,10 @@ class GridModel:
         return GridModel(grid, self.connected, self.closed)
 
     def dead_state(self, x: FloatArray) -> FloatArray:
-        """``x`` with the voltages of dead buses, and the currents of open lines and of units
-        not connected, set to zero (what a breaker or a trip does at its instant)."""
+        """``x`` with what a breaker or a trip sets to zero at its instant, set to zero.
+
+        The voltages of dead buses, the currents of open lines and of units not connected.
+        """
         x = np.array(x, dtype=float)
         x[self.bus_slice] *= self.bus_live
         x[self.line_slice] *= self._line_mask
@@ -542,7 +545,8 @@ class GridModel:
         """Largest total load (W) for which a bus equilibrium exists.
 
         On a network the lines are neglected (an upper bound: the buses merged into one,
-        the limit of the whole ship if its lines were lossless). With conductances g_i = 1/R_i (0 for a disconnected unit), the equilibrium solves
+        the limit of the whole ship if its lines were lossless). With conductances g_i = 1/R_i
+        (0 for a disconnected unit), the equilibrium solves
         Vo² Σg_i − Vo Σ g_i (V_ref + δV_i) + P = 0, which has a real root while
         P ≤ P_max = (Σ g_i (V_ref + δV_i))² / (4 Σ g_i); for a common δV this is
         (V_ref + δV)² / (4 R_th).
@@ -591,8 +595,11 @@ class GridModel:
 
     @cached_property
     def _active(self) -> NDArray[np.intp]:
-        """Indices of the electrical states that move: live buses, closed live lines, the
-        branches of connected live units (the others are held at zero)."""
+        """Indices of the electrical states that move.
+
+        Live buses, closed live lines, the branches of connected live units (the others are
+        held at zero).
+        """
         keep = np.concatenate([self.bus_live, self._line_mask, self._mask,
                                self._mask[self.n_resistive:]])
         return np.flatnonzero(keep > 0)

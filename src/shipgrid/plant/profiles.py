@@ -349,7 +349,7 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
     missing = [f for f in fields if f not in data and f not in ("interpolation", "bus")]
     if missing:
         raise ConfigError(f"{where}: a {kind} signal needs {missing}")
-    kw = {}
+    kw: dict[str, Any] = {}
     for f, v in data.items():
         if f == "kind":
             continue

@@ -18,17 +18,19 @@ At the scenario's t = 0 loads, with every δV = 0 (droop):
    crosses into the right half-plane (bisection on s to a relative 1e-6), or the maximum
    transferable power if the equilibrium disappears first.
 
-The ship is one island (one bus); the figures are reported per island so that a network of
-several keeps the same form.
+On a network (docs/model.md §11) each island is analysed on its own: its states, its modes,
+its loads scaled (the other islands' held), its transferable limit found by bisection on the
+power flow's existence. The ship's margin is the total load at which the first island loses
+stability, every load scaled up together.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from ..errors import VoltageCollapseError
@@ -70,46 +72,41 @@ class Mode:
                 "states": self.participation}
 
 
-def power_flow(model: GridModel, load: float) -> np.ndarray:
-    """The droop operating point (δV = 0) at a total load ``load`` (W), by Newton's method.
+def power_flow(model: GridModel, d: np.ndarray) -> np.ndarray:
+    """The droop operating point (δV = 0) at the bus loads ``d`` (W), by Newton's method.
+
+    :meth:`~shipgrid.plant.model.GridModel.operating_point`; on a single bus the load beyond
+    the maximum transferable power is reported with that limit.
 
     Raises
     ------
     VoltageCollapseError
-        If the load is beyond the maximum transferable power (no operating point), or
+        If there is no operating point (the loads beyond what the grid can transfer), or
         Newton's method does not converge.
     """
-    p_max = model.max_transferable_power(0.0)
-    if load > p_max:
-        raise VoltageCollapseError(
-            f"power flow: a load of {load / 1e6:.3f} MW exceeds the maximum transferable "
-            f"power {p_max / 1e6:.3f} MW: no operating point exists (voltage collapse)")
-    ne = model.n_electrical
-    x = ca.SX.sym("x", ne)
-    full = ca.vertcat(x, ca.DM([u.soc0 for u in model.soc_units]))
-    residual = model.rhs(full, ca.DM.zeros(model.nu), ca.DM([load, 0.0]))[:ne]
-    solver = ca.rootfinder("power_flow", "newton",
-                           ca.Function("f", [x], [residual]),
-                           {"abstol": 1e-9, "max_iter": 100, "error_on_fail": False})
-    start = np.zeros(ne)
-    start[0] = model.grid.V_ref
-    out = np.asarray(solver(start)).reshape(-1)
-    if not solver.stats()["success"] or not np.all(np.isfinite(out)) or out[0] <= 0:
-        raise VoltageCollapseError(f"power flow: Newton's method did not converge at "
-                                   f"{load / 1e6:.3f} MW")
-    x_full = np.concatenate([out, [u.soc0 for u in model.soc_units]])
-    return x_full
+    d = np.asarray(d, float)
+    if not model.grid.is_network:
+        load = float(d.sum())
+        p_max = model.max_transferable_power(0.0)
+        if load > p_max:
+            raise VoltageCollapseError(
+                f"power flow: a load of {load / 1e6:.3f} MW exceeds the maximum transferable "
+                f"power {p_max / 1e6:.3f} MW: no operating point exists (voltage collapse)")
+    return model.operating_point(d)
 
 
-def modes(model: GridModel, x: np.ndarray, load: float) -> list[Mode]:
+def modes(model: GridModel, x: np.ndarray, d: np.ndarray,
+          states: list[int] | None = None) -> list[Mode]:
     """The modes at operating point ``x``, least damped first.
 
-    Among modes of equal damping (the real ones), the slowest first.
+    Among modes of equal damping (the real ones), the slowest first. With ``states``, those
+    of the submatrix of A on those states (one island's: islands do not couple).
     """
-    a = model.linearize(x, np.zeros(model.nu), [load, 0.0])[0]
-    lam, right = np.linalg.eig(a)
+    a = model.linearize(x, np.zeros(model.nu), d)[0]
+    keep = list(range(model.nx)) if states is None else states
+    lam, right = np.linalg.eig(a[np.ix_(keep, keep)])
     left = np.linalg.inv(right)  # rows: left eigenvectors with w_i v_i = 1
-    names = model.state_names
+    names = [model.state_names[k] for k in keep]
     out = []
     for i, value in enumerate(lam):
         if value.imag < -1e-9:
@@ -121,38 +118,104 @@ def modes(model: GridModel, x: np.ndarray, load: float) -> list[Mode]:
     return sorted(out, key=lambda m: (m.damping_ratio, -m.frequency_hz, -m.eigenvalue.real))
 
 
-def _max_real(model: GridModel, load: float) -> float:
-    """Largest real part of the eigenvalues at the operating point of ``load``."""
-    x = power_flow(model, load)
-    return float(np.max(np.linalg.eigvals(
-        model.linearize(x, np.zeros(model.nu), [load, 0.0])[0]).real))
+def island_states(model: GridModel, island: int) -> list[int]:
+    """The state indices of one island.
+
+    Its buses and lines, its units' currents, their supercapacitor voltages and states of
+    charge.
+    """
+    buses = set(model.islands[island])
+    names = model.grid.bus_names
+    units = [k for k, b in enumerate(model.unit_bus) if b in buses]
+    o = model.current_slice.start
+    out = list(buses) + [model.n_buses + i for i, ln in enumerate(model.grid.lines)
+                         if names.index(ln.src) in buses and model.line_closed[i]]
+    out += [o + k for k in units]
+    out += [model.vc_slice.start + k - model.n_resistive for k in units
+            if k >= model.n_resistive]
+    out += [model.n_electrical + i for i, c in enumerate(model.soc_columns) if c in units]
+    return sorted(out)
 
 
-def stability_margin(model: GridModel, load: float) -> dict[str, Any]:
-    """The constant-power stability margin from the load ``load`` (W), scaled up.
+def _scaled(d: np.ndarray, model: GridModel, island: int, s: float) -> np.ndarray:
+    """The loads with those of ``island`` scaled by ``s``."""
+    mask = np.repeat([b in model.islands[island] for b in range(model.n_buses)], 2)
+    return np.where(mask, d * s, d)
+
+
+def _max_real(model: GridModel, d: np.ndarray, states: list[int]) -> float:
+    """Largest real part of the island's eigenvalues at the operating point of ``d``."""
+    x = power_flow(model, d)
+    a = model.linearize(x, np.zeros(model.nu), d)[0]
+    return float(np.max(np.linalg.eigvals(a[np.ix_(states, states)]).real))
+
+
+def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> tuple[float, float]:
+    """Bisection: (a, b) with ok(a) true, ok(b) false and b − a ≤ MARGIN_RTOL·b.
+
+    From ok(lo) true and ok(hi) false.
+    """
+    while hi - lo > MARGIN_RTOL * hi:
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
+
+
+def transferable_scale(model: GridModel, d: np.ndarray, island: int) -> float:
+    """The largest scale of the island's loads with an operating point.
+
+    On a single bus the closed form of docs/model.md §7; on a network by bisection on the
+    power flow's existence (to a relative :data:`MARGIN_RTOL`), at most :data:`MAX_SCALE`.
+    """
+    base = float(np.sum(_scaled(d, model, island, 1.0) - _scaled(d, model, island, 0.0)))
+    if not model.grid.is_network:
+        return model.max_transferable_power(0.0) / max(base, 1.0)
+
+    def exists(s: float) -> bool:
+        try:
+            power_flow(model, _scaled(d, model, island, s))
+        except VoltageCollapseError:
+            return False
+        return True
+
+    return MAX_SCALE if exists(MAX_SCALE) else _bisect(exists, 1.0, MAX_SCALE)[0]
+
+
+def stability_margin(model: GridModel, d: np.ndarray, island: int = 0) -> dict[str, Any]:
+    """The constant-power stability margin of one island, its loads ``d`` (W) scaled up.
 
     Returns
     -------
     dict
-        ``cpl_stability_margin_W`` (the total load at which stability is lost, or the
-        transferable limit), ``scale`` (that load over ``load``), ``limited_by``
-        (``"stability"`` or ``"transferable power"``) and ``max_transferable_power_W``.
+        ``cpl_stability_margin_W`` (the island's total load at which stability is lost, or
+        the transferable limit), ``scale`` (that load over the island's load),
+        ``limited_by`` (``"stability"`` or ``"transferable power"``) and
+        ``max_transferable_power_W`` (the island's load at the transferable limit).
     """
-    p_max = model.max_transferable_power(0.0)
-    base = max(load, 1.0)
-    if _max_real(model, base) >= 0:
-        lo, hi = 0.0, 1.0  # unstable already: find where it was lost, below
+    d = np.asarray(d, float)
+    if not np.any(_scaled(d, model, island, 1.0) != _scaled(d, model, island, 0.0)):
+        d = np.where(np.repeat([b in model.islands[island] for b in range(model.n_buses)], 2)
+                     & (np.arange(model.nd) % 2 == 0), 1.0, d)  # an unloaded island: 1 W a bus
+    base = float(np.sum(_scaled(d, model, island, 1.0) - _scaled(d, model, island, 0.0)))
+    states = island_states(model, island)
+    limit = transferable_scale(model, d, island)
+    p_max = limit * base
+
+    def stable(s: float) -> bool:
+        return _max_real(model, _scaled(d, model, island, s), states) < 0
+
+    if not stable(1.0):
+        hi = _bisect(stable, 0.0, 1.0)[1] if stable(0.0) else 0.0
     else:
-        lo, hi = 1.0, min(MAX_SCALE, p_max / base)
-        if _max_real(model, hi * base * (1 - 1e-9)) < 0:
-            return {"cpl_stability_margin_W": hi * base, "scale": hi,
+        top = min(MAX_SCALE, limit)
+        edge = top * (1 - 1e-9) if not model.grid.is_network else top  # the closed form's
+        if stable(edge):
+            return {"cpl_stability_margin_W": top * base, "scale": top,
                     "limited_by": "transferable power", "max_transferable_power_W": p_max}
-    while hi - lo > MARGIN_RTOL * hi:
-        mid = 0.5 * (lo + hi)
-        if _max_real(model, mid * base) < 0:
-            lo = mid
-        else:
-            hi = mid
+        hi = _bisect(stable, 1.0, edge)[1]
     return {"cpl_stability_margin_W": hi * base, "scale": hi, "limited_by": "stability",
             "max_transferable_power_W": p_max}
 
@@ -162,30 +225,53 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
 
     The content of ``analysis.json``: ``scenario``, ``islands`` (per island its buses, units,
     load, whether it collapsed, the power flow, the modes, whether it is stable, the margin)
-    and ``cpl_stability_margin_W`` (the ship's, None if it collapsed).
+    and ``cpl_stability_margin_W`` (the ship's: the total constant-power load at which the
+    first island loses stability, all loads scaled up together; None if one collapsed).
     """
-    model = GridModel(scenario.grid)
-    loads = scenario.profile.loads(np.array([0.0]))[0]
-    load = float(np.sum(loads))
-    island: dict[str, Any] = {"buses": ["bus"],
-                              "units": [u.name for u in scenario.grid.ordered_units],
-                              "load_W": load}
-    try:
-        x = power_flow(model, load)
-    except VoltageCollapseError as err:
-        island.update(collapsed=True, message=str(err))
-        return {"scenario": scenario.name, "islands": [island],
-                "cpl_stability_margin_W": None}
-    found = modes(model, x, load)
-    margin = stability_margin(model, load)
-    island.update(
-        collapsed=False,
-        power_flow={name: float(v) for name, v in zip(model.state_names, x, strict=True)},
-        modes=[m.to_dict() for m in found],
-        stable=bool(all(m.eigenvalue.real < 0 for m in found)),
-        **margin)
-    return {"scenario": scenario.name, "islands": [island],
-            "cpl_stability_margin_W": margin["cpl_stability_margin_W"]}
+    grid = scenario.grid
+    model = GridModel(grid)
+    d = scenario.profile.loads(0.0, grid)
+    names = grid.bus_names
+    units = grid.ordered_units
+    islands: list[dict[str, Any]] = []
+    out: dict[str, Any] = {"scenario": scenario.name, "islands": islands,
+                           "cpl_stability_margin_W": None}
+    for i, buses in enumerate(model.islands):
+        members = [units[k].name for k, b in enumerate(model.unit_bus) if b in buses]
+        island: dict[str, Any] = {"buses": [names[b] for b in buses], "units": members,
+                                  "load_W": float(sum(d[2 * b] + d[2 * b + 1] for b in buses))}
+        islands.append(island)
+        if not model.live_islands[i]:
+            island.update(collapsed=False, live=False, message="no generator or battery: dead")
+            continue
+        try:
+            x = power_flow(model, d)
+        except VoltageCollapseError as err:
+            island.update(collapsed=True, live=True, message=str(err))
+            continue
+        states = island_states(model, i)
+        found = modes(model, x, d, states)
+        island.update(
+            collapsed=False, live=True,
+            power_flow={model.state_names[k]: float(x[k]) for k in states},
+            modes=[m.to_dict() for m in found],
+            stable=bool(all(m.eigenvalue.real < 0 for m in found)),
+            **stability_margin(model, d, i))
+    if all(not isl["collapsed"] for isl in islands):
+        out["cpl_stability_margin_W"] = _ship_margin(model, d)
+    return out
+
+
+def _ship_margin(model: GridModel, d: np.ndarray) -> float:
+    """The total load at which the first island loses stability, all loads scaled up.
+
+    Or at which it reaches its transferable limit, if that comes first.
+    """
+    if model.n_buses == 1 or len(model.islands) == 1:
+        return float(stability_margin(model, d, 0)["cpl_stability_margin_W"])
+    scales = [stability_margin(model, d, i)["scale"]
+              for i, live in enumerate(model.live_islands) if live]
+    return float(min(scales) * np.sum(d))
 
 
 def analysis_lines(res: dict[str, Any], modes_shown: int = 4) -> list[str]:
@@ -194,11 +280,13 @@ def analysis_lines(res: dict[str, Any], modes_shown: int = 4) -> list[str]:
     for i, isl in enumerate(res["islands"]):
         lines.append(f"## Island {i + 1}: {', '.join(isl['buses'])} "
                      f"({len(isl['units'])} units, load {isl['load_W'] / 1e6:.3f} MW)")
-        if isl["collapsed"]:
-            lines += ["", f"**Collapsed**: {isl['message']}", ""]
+        if isl["collapsed"] or not isl["live"]:
+            word = "Collapsed" if isl["collapsed"] else "Dead"
+            lines += ["", f"**{word}**: {isl['message']}", ""]
             continue
         pf = isl["power_flow"]
-        lines += ["", f"- bus voltage Vo = {pf['Vo']:.1f} V; "
+        volts = ", ".join(f"{k} = {v:.1f} V" for k, v in pf.items() if k.startswith("Vo"))
+        lines += ["", f"- bus voltage {volts}; "
                       f"{'stable' if isl['stable'] else 'UNSTABLE'}",
                   f"- constant-power stability margin: {isl['cpl_stability_margin_W'] / 1e6:.3f}"
                   f" MW ({isl['scale']:.3f} × the load; limited by {isl['limited_by']})",

@@ -1,0 +1,106 @@
+"""The metrics of a network run, per bus and per island (docs/model.md §11.4).
+
+On a grid with buses, ``summary.json`` adds
+
+- ``buses``: for every bus, the continuous-time voltage figures of its own trajectory V_b(t)
+  (extremes, time outside ±1 % and ±4 %, mean deviation; from the envelope the plant
+  integration records for each bus), its MAPE at the samples, and how long it was dead;
+- ``islands``: the islands of the topology at the end of the run (after the last breaker
+  event), each with its buses, its units, whether it is live, the load it was carrying and
+  the steady-state sharing ratios of its resistive units, P_first/P_other, measured in the
+  windows of :data:`~shipgrid.metrics.registry.SHARING_WINDOW` before each event after that
+  topology took over (and before the end).
+
+Every figure is over the time the bus is live: a dead bus has no voltage to regulate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..envelope import BANDS
+from ..plant.model import GridModel
+from ..results import SimulationResult
+from .registry import SHARING_WINDOW, band_key
+
+
+def bus_metrics(result: SimulationResult) -> dict[str, dict[str, Any]]:
+    """The voltage figures of every bus (see the module docstring), by bus name."""
+    g = result.grid
+    v_ref = g.V_ref
+    live = result.bus_live.astype(bool) if result.bus_live.size else np.ones(
+        (result.n_steps, len(g.bus_names)), bool)
+    out: dict[str, dict[str, Any]] = {}
+    for b, name in enumerate(g.bus_names):
+        row: dict[str, Any] = {"dead_s": float(np.count_nonzero(~live[:, b]) * result.t_s)}
+        env = result.bus_envelopes[b] if result.bus_envelopes else None
+        on = live[:, b]
+        if env is None or env.n != result.n_steps or not on.any():
+            row.update({"Vo_min": float("nan"), "Vo_max": float("nan"),
+                        **{band_key(x): float("nan") for x in BANDS},
+                        "voltage_mape_pct": float("nan"),
+                        "voltage_mape_continuous_pct": float("nan")})
+            out[name] = row
+            continue
+        row["Vo_min"] = float(env.v_min[on].min())
+        row["Vo_max"] = float(env.v_max[on].max())
+        for j, band in enumerate(BANDS):
+            row[band_key(band)] = float(env.outside[on, j].sum())
+        v = result.bus_voltages[1:, b]
+        row["voltage_mape_pct"] = float(np.nanmean(np.abs(v - v_ref)) / v_ref * 100.0)
+        row["voltage_mape_continuous_pct"] = float(
+            env.abs_dev[on].sum() / (v_ref * np.count_nonzero(on) * result.t_s) * 100.0)
+        out[name] = row
+    return out
+
+
+def final_model(result: SimulationResult) -> tuple[GridModel, float]:
+    """The plant's topology at the end of the run and since when it holds (s).
+
+    The trips and breaker events of the run applied in time order.
+    """
+    model, since = result.model, float(result.t[0])
+    for e in sorted(result.info.get("events", []), key=lambda e: float(e["time"])):
+        if e.get("kind") == "breaker":
+            model = model.switched(e["line"], bool(e["closed"]))
+        elif e.get("kind") == "trip":
+            model = model.disconnected(e["unit"])
+        else:
+            continue
+        since = float(e["time"])
+    return model, since
+
+
+def island_metrics(result: SimulationResult, events: Sequence[float]) -> list[dict[str, Any]]:
+    """The islands of the final topology (see the module docstring)."""
+    g = result.grid
+    model, since = final_model(result)
+    t, p = result.t, result.powers
+    units = g.ordered_units
+    ends = sorted({e for e in events if e > since + SHARING_WINDOW - 1e-9}
+                  | {float(t[-1]) + result.t_s})
+    starts = [since, *ends[:-1]]
+    windows = [np.flatnonzero((t >= e - SHARING_WINDOW - 1e-9) & (t < e - 1e-9))
+               for s, e in zip(starts, ends, strict=True) if e - s >= SHARING_WINDOW - 1e-9]
+    connected = model.unit_connected
+    out = []
+    for i, buses in enumerate(model.islands):
+        members = [k for k, u in enumerate(units) if model.unit_bus[k] in buses]
+        resistive = [k for k in members if units[k].kind.resistive and connected[k]]
+        ratios: dict[str, float] = {}
+        for other in resistive[1:]:
+            vals = [float(np.mean(p[idx, resistive[0]]) / np.mean(p[idx, other]))
+                    for idx in windows if idx.size and np.mean(p[idx, other]) != 0]
+            ratios[f"{units[resistive[0]].name}/{units[other].name}"] = (
+                float(np.mean(vals)) if vals else float("nan"))
+        load = result.loads[-1].reshape(-1, 2).sum(axis=1)
+        out.append({"buses": [g.bus_names[b] for b in buses],
+                    "units": [units[k].name for k in members],
+                    "live": bool(model.live_islands[i]),
+                    "since_s": since,
+                    "load_W": float(sum(load[b] for b in buses)),
+                    "sharing_ratio": ratios})
+    return out
