@@ -291,6 +291,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             dense = DenseOutput(t=td[:m], x=np.asarray(dense_x)[:m], u=np.asarray(du)[:m],
                                 loads=profile.loads(td[:m], grid))
         envelopes = [e.head(done) for e in recorder.results()]
+        loads[done] = profile.loads(t[done], grid) * np.repeat(plant_model.bus_live, 2)
         return SimulationResult(
             grid=grid, controller=controller.name, t_s=t_s, t=t[: done + 1], x=xs[: done + 1],
             u=us[:done], loads=loads[: done + 1], cost=cost[:done], balance=balance[:done],

@@ -1,0 +1,348 @@
+"""Networks (docs/model.md §11) against references that do not come from shipgrid's model.
+
+The reference plant here is written from the grid description alone, loop by loop over
+buses, lines and units (Kirchhoff's current law at each bus, Ohm's and Faraday's laws on each
+branch), in NumPy; SciPy solves and integrates it. The single-bus results of the code before
+networks existed are stored in ``tests/data/paper_before_networks.npz`` (written by the
+pre-network tree's ``run_scenario``: paper under droop, CS-I and CS-II, 20 s).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import root
+
+import shipgrid as sg
+from shipgrid.cli import main
+from shipgrid.errors import ConfigError
+from shipgrid.plant.events import Event
+from shipgrid.plant.grid import Bus, Grid, Line, paper_grid
+from shipgrid.plant.profiles import Constant, LoadProfile, paper_profile
+from shipgrid.scenario import Scenario, load_scenario, paper_scenario, two_zone_scenario
+from shipgrid.settings import SimulationSettings
+from shipgrid.studies.analysis import analyze
+
+DATA = Path(__file__).parent / "data"
+
+
+class NetworkPlant:
+    """The network equations of docs/model.md §11.1, from the grid description, by hand.
+
+    State: bus voltages, line currents, unit currents (resistive first, then
+    supercapacitors), supercapacitor voltages. No limits, no state of charge.
+    """
+
+    def __init__(self, grid: Grid, open_lines: tuple[str, ...] = ()) -> None:
+        self.grid = grid
+        self.buses = [b.name for b in grid.buses]
+        self.units = [u for u in grid.units if u.kind.resistive] + [
+            u for u in grid.units if not u.kind.resistive]
+        self.closed = [ln.name not in open_lines for ln in grid.lines]
+        self.nb, self.nl, self.nu = len(self.buses), len(grid.lines), len(self.units)
+        self.nr = sum(u.kind.resistive for u in self.units)
+
+    def rhs(self, x: np.ndarray, dv: np.ndarray, bus_load: np.ndarray) -> np.ndarray:
+        g, nb, nl, nu = self.grid, self.nb, self.nl, self.nu
+        v, il, iu, vc = x[:nb], x[nb:nb + nl], x[nb + nl:nb + nl + nu], x[nb + nl + nu:]
+        out = np.zeros_like(x)
+        for b, bus in enumerate(g.buses):
+            inflow = sum(iu[k] for k, u in enumerate(self.units) if u.bus == bus.name)
+            for i, ln in enumerate(g.lines):
+                inflow += il[i] * ((ln.dst == bus.name) - (ln.src == bus.name))
+            out[b] = (inflow - bus_load[b] / v[b]) / bus.C
+        for i, ln in enumerate(g.lines):
+            va, vb = v[self.buses.index(ln.src)], v[self.buses.index(ln.dst)]
+            out[nb + i] = (va - vb - ln.R * il[i]) / ln.L if self.closed[i] else 0.0
+        for k, u in enumerate(self.units):
+            vk = v[self.buses.index(u.bus)]
+            if u.kind.resistive:
+                out[nb + nl + k] = (g.V_ref + dv[k] - u.R * iu[k] - vk) / u.L
+            else:
+                j = k - self.nr
+                out[nb + nl + k] = (g.V_ref - u.R * iu[k] - vc[j] - vk) / u.L
+                out[nb + nl + nu + j] = iu[k] / u.C
+        return out
+
+
+def _bus_loads(profile: LoadProfile, grid: Grid, t: float) -> np.ndarray:
+    """P_b at t, summed here from the signals of each bus (not from LoadProfile.loads)."""
+    return np.array([sum(float(s.value(t)) for s in (*profile.cpl, *profile.ppl)
+                         if s.bus == b.name) for b in grid.buses])
+
+
+# ---- the single bus is what it was -------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["primary", "nmpc-central", "nmpc-local"])
+def test_paper_is_unchanged_by_networks(controller):
+    # relative 1e-9 of each signal's range: the single-bus code path evaluates the same
+    # expressions as before networks existed (today bit for bit)
+    ref = np.load(DATA / "paper_before_networks.npz")
+    run = sg.run_scenario(paper_scenario().with_controller(controller))
+    for part, ours in (("x", run.result.x), ("u", run.result.u)):
+        theirs = ref[f"paper-{controller}-{part}"]
+        scale = np.maximum(np.abs(theirs).max(axis=0), 1.0)
+        assert np.max(np.abs(ours - theirs) / scale) < 1e-9
+    m = run.metrics
+    np.testing.assert_allclose(
+        [m["voltage_mape_pct"], m["operating_cost"], m["Vo_min"], m["Vo_max"],
+         m["voltage_mape_continuous_pct"]], ref[f"paper-{controller}-m"], rtol=1e-9)
+
+
+# ---- steady state and modes ----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def two_zone_analysis() -> dict:
+    return analyze(two_zone_scenario())["islands"][0]
+
+
+def test_power_flow_against_scipy(two_zone_analysis):
+    # SciPy's hybrid root solver on the hand-written network at the t = 0 loads (tolerance
+    # 1e-12): the same state within 1e-6 V and A
+    sc = two_zone_scenario()
+    plant = NetworkPlant(sc.grid)
+    loads = _bus_loads(sc.profile, sc.grid, 0.0)
+    n = plant.nb + plant.nl + plant.nu + plant.nu - plant.nr
+    scale = np.concatenate([[b.C for b in sc.grid.buses], [ln.L for ln in sc.grid.lines],
+                            [u.L for u in plant.units],
+                            [u.C for u in plant.units if not u.kind.resistive]])
+    start = np.zeros(n)
+    start[:plant.nb] = sc.grid.V_ref
+    ref = root(lambda x: plant.rhs(x, np.zeros(plant.nr), loads) * scale, start, tol=1e-12)
+    assert ref.success
+    ours = np.array(list(two_zone_analysis["power_flow"].values()))
+    np.testing.assert_allclose(ours, ref.x, atol=1e-6)
+    # Kirchhoff: the sources deliver the load and the lines' losses
+    il = ref.x[plant.nb:plant.nb + plant.nl]
+    losses = sum(ln.R * i**2 for ln, i in zip(sc.grid.lines, il, strict=True))
+    v_unit = [ref.x[plant.buses.index(u.bus)] for u in plant.units]
+    delivered = np.dot(v_unit, ref.x[plant.nb + plant.nl:plant.nb + plant.nl + plant.nu])
+    assert delivered == pytest.approx(loads.sum() + losses, rel=1e-9)
+
+
+def test_eigenvalues_against_a_finite_difference_jacobian(two_zone_analysis):
+    # central differences of the hand-written network (step 1e-4 V or A): truncation
+    # O(h²·f''') ≈ 1e-8 of the entries; the eigenvalues agree to 1e-4 relative
+    sc = two_zone_scenario()
+    plant = NetworkPlant(sc.grid)
+    loads = _bus_loads(sc.profile, sc.grid, 0.0)
+    x0 = np.array(list(two_zone_analysis["power_flow"].values()))
+    h = 1e-4
+    zero = np.zeros(plant.nr)
+    jac = np.column_stack([(plant.rhs(x0 + h * e, zero, loads) - plant.rhs(x0 - h * e, zero,
+                                                                          loads)) / (2 * h)
+                           for e in np.eye(len(x0))])
+    ref = np.linalg.eigvals(jac)
+    ours = [complex(*m["eigenvalue"]) for m in two_zone_analysis["modes"]]
+    ours += [z.conjugate() for z in ours if abs(z.imag) > 1e-9]
+    assert len(ours) == len(ref)
+    for z in ref:
+        assert min(abs(z - w) for w in ours) < 1e-4 * max(1.0, abs(z))
+    # the least-damped modes are the cables' (≈ 500–830 Hz), a line current taking part
+    first = two_zone_analysis["modes"][0]
+    assert 400 < first["frequency_Hz"] < 900 and first["damping_ratio"] < 0.02
+    assert any(k.startswith("I_XT") or k.startswith("I_L") for k in first["states"])
+
+
+def test_a_split_ship_is_analysed_per_island():
+    sc = two_zone_scenario()
+    lines = tuple(replace(ln, closed=ln.name not in ("XT1", "XT2")) for ln in sc.grid.lines)
+    res = analyze(replace(sc, grid=replace(sc.grid, lines=lines)))
+    assert [isl["buses"] for isl in res["islands"]] == [["Z1P", "Z2P"], ["Z1S", "Z2S"]]
+    for isl in res["islands"]:
+        assert isl["stable"] and isl["limited_by"] in ("stability", "transferable power")
+    assert [k for k in res["islands"][0]["power_flow"] if k.startswith("Vo")] == [
+        "Vo_Z1P", "Vo_Z2P"]
+    assert "I_XT1" not in res["islands"][0]["power_flow"]  # an open line has no state
+    # the ship loses stability when its first island does, all loads scaled together
+    scales = [isl["scale"] for isl in res["islands"]]
+    assert res["cpl_stability_margin_W"] == pytest.approx(min(scales) * 20e6, rel=1e-9)
+
+
+# ---- the merged bus --------------------------------------------------------------------
+def _two_bus_paper(r: float, ind: float) -> Scenario:
+    """The paper ship on two buses A, B (half of C_eq each) joined by one line: the
+    generators and SCa on A, the batteries and SCb on B, the CPL on A, the PPL on B."""
+    on_a = {"SGa", "SGb", "SCa"}
+    units = tuple(replace(u, bus="A" if u.name in on_a else "B") for u in paper_grid().units)
+    grid = Grid(units=units, V_ref=6000.0, buses=(Bus(name="A", C=0.005), Bus(name="B", C=0.005)),
+                lines=(Line(name="AB", src="A", dst="B", R=r, L=ind),))
+    prof = paper_profile()
+    prof = LoadProfile(cpl=tuple(replace(s, bus="A") for s in prof.cpl),
+                       ppl=tuple(replace(s, bus="B") for s in prof.ppl))
+    sc = replace(paper_scenario(), grid=grid, profile=prof)
+    return replace(sc, simulation=replace(sc.simulation, t_final=6.0))
+
+
+@pytest.mark.slow
+def test_two_buses_joined_by_a_negligible_line_are_the_merged_bus():
+    # R = 20 µΩ (≤ 0.06 V at the ≈ 3 kA the line carries), L = 0.1 µH: the line's mode
+    # (≈ 10 kHz, decay R/2L = 100/s) rings for a few ms after each edge; at the samples and
+    # in the sharing the two buses are the paper's one bus of C_eq = C_A + C_B within 0.1 V
+    # and 0.5 A, under droop and under CS-I (6 s: the first CPL step and the 4–6 s pulse)
+    for controller in ("primary", "nmpc-central"):
+        merged = sg.run_scenario(replace(paper_scenario(), simulation=replace(
+            paper_scenario().simulation, t_final=6.0)).with_controller(controller)).result
+        net = sg.run_scenario(_two_bus_paper(2e-5, 1e-7).with_controller(controller)).result
+        assert net.complete
+        for b in ("A", "B"):
+            assert np.max(np.abs(net.signal(f"Vo_{b}") - merged.Vo)) < 0.1
+        for u in merged.unit_names:
+            assert np.max(np.abs(net.signal(f"I_{u}") - merged.signal(f"I_{u}"))) < 0.5
+
+
+# ---- the two-zone ship -----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def two_zone_runs() -> dict[str, sg.Run]:
+    """The three controllers on ``two-zone``, the NMPCs on ``two-zone-split``."""
+    out = {}
+    for name in ("two-zone", "two-zone-split"):
+        controllers = ("primary", "nmpc-central", "nmpc-local") if name == "two-zone" else (
+            "nmpc-central", "nmpc-local")
+        for c in controllers:
+            out[f"{name}:{c}"] = sg.run_scenario(load_scenario(name).with_controller(c))
+    return out
+
+
+@pytest.mark.slow
+def test_two_zone_holds_every_bus_within_the_band(two_zone_runs):
+    for key, run in two_zone_runs.items():
+        assert run.result.complete, (key, run.result.message)
+        buses = run.metrics["buses"]
+        assert set(buses) == {"Z1P", "Z1S", "Z2P", "Z2S"}
+        for name, fig in buses.items():
+            # continuous-time: no bus leaves ±4 % at any time, events included
+            assert fig["time_outside_4pct_s"] == 0.0, (key, name)
+            assert 0.96 * 12e3 < fig["Vo_min"] and fig["Vo_max"] < 1.04 * 12e3, (key, name)
+            assert fig["dead_s"] == 0.0
+        if key.endswith("primary"):
+            continue
+        # the NMPCs restore the voltage: the mean deviation is a fraction of droop's (1.03 %)
+        droop = two_zone_runs["two-zone:primary"].metrics["voltage_mape_pct"]
+        assert run.metrics["voltage_mape_pct"] < 0.2 * droop, key
+
+
+@pytest.mark.slow
+def test_two_zone_shares_as_its_droop_says(two_zone_runs):
+    # droop and CS-I keep the 2:1 sharing of the two PGMs (R = 0.2 and 0.1 Ω): the ratio of
+    # their powers is R_2/R_1 = 0.5 up to the bus-voltage differences (< 0.02 %) and the
+    # settling within the 1 s windows (1 %)
+    for c in ("primary", "nmpc-central"):
+        ratio = two_zone_runs[f"two-zone:{c}"].metrics["sharing_ratio"]["PGM1/PGM2"]
+        assert ratio == pytest.approx(0.5, rel=0.02)
+    assert len(two_zone_runs["two-zone:nmpc-central"].metrics["islands"]) == 1
+
+
+@pytest.mark.slow
+def test_two_zone_split_islands_survive_and_share_per_island(two_zone_runs):
+    for c in ("nmpc-central", "nmpc-local"):
+        run = two_zone_runs[f"two-zone-split:{c}"]
+        islands = run.metrics["islands"]
+        assert [isl["buses"] for isl in islands] == [["Z1P", "Z2P"], ["Z1S", "Z2S"]]
+        assert all(isl["live"] for isl in islands)
+        assert all(f["detected_at"] == pytest.approx(10.05) for f in run.metrics["faults"])
+        ratios = {k: v for isl in islands for k, v in isl["sharing_ratio"].items()}
+        assert set(ratios) == {"PGM1/B2", "PGM2/B1"}
+        if c == "nmpc-central":
+            # one δV per island keeps each island's droop sharing: P_PGM1/P_B2 = R_B2/R_PGM1
+            # = 1.8/0.2 = 9 and P_PGM2/P_B1 = 0.9/0.1 = 9, to the 1 s windows' settling (2 %)
+            assert ratios["PGM1/B2"] == pytest.approx(9.0, rel=0.02)
+            assert ratios["PGM2/B1"] == pytest.approx(9.0, rel=0.02)
+            t = run.result.t[:-1]
+            du = run.result.u
+            names = list(run.result.model.input_names)
+            after = t >= 10.05 - 1e-9
+            before = t < 10.05 - 1e-9
+            col = {n: du[:, names.index(f"dV_{n}")] for n in ("PGM1", "PGM2", "B1", "B2")}
+            assert np.array_equal(col["PGM1"][before], col["PGM2"][before])
+            assert np.array_equal(col["PGM1"][after], col["B2"][after])
+            assert np.array_equal(col["PGM2"][after], col["B1"][after])
+            assert not np.array_equal(col["PGM1"][after], col["PGM2"][after])
+
+
+def test_an_island_without_a_source_is_blacked_out_and_the_ship_runs_on(tmp_path):
+    # B1 trips at 1 s; at 2 s XT1 and LS open: Z1S is alone without a generator or battery
+    sc = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=3.0), events=(
+        Event(kind="trip", time=1.0, unit="B1"),
+        Event(kind="breaker", time=2.0, line="XT1"), Event(kind="breaker", time=2.0, line="LS")))
+    run = sg.run_scenario(sc)
+    assert run.result.complete, run.result.message
+    out = run.write(tmp_path / "r")
+    summary = json.loads((out / "summary.json").read_text())
+    blackout = [f["blackout"] for f in summary["faults"] if "blackout" in f]
+    assert blackout == [{"buses": ["Z1S"], "shed_W": 2e6}]
+    assert summary["buses"]["Z1S"]["dead_s"] == pytest.approx(1.0)
+    assert [isl["live"] for isl in summary["islands"]] == [True, False]
+    ts = run.result.to_pandas()
+    dead = ts["t"] > 2.0
+    assert (ts.loc[dead, "Vo_Z1S"] == 0).all() and (ts.loc[dead, "P_load_Z1S"] == 0).all()
+    # open lines: zero to the integrator's round-off (their rate is identically 0)
+    assert (ts.loc[dead, ["I_XT1", "I_LS"]].abs() < 1e-12).all().all()
+    for b in ("Z1P", "Z2P", "Z2S"):  # the rest holds its band
+        assert summary["buses"][b]["time_outside_4pct_s"] == 0.0
+
+
+@pytest.mark.slow
+def test_a_network_run_re_integrated_independently(two_zone_runs):
+    # every step of the two-zone CS-I run (0–4 s: the 6 MW pulse at 3 s), from the recorded
+    # state with the recorded δV and loads, integrated by SciPy's Radau (rtol 1e-10,
+    # atol 1e-6) on the hand-written network: within 0.05 V and 0.5 A at the next sample
+    run = two_zone_runs["two-zone:nmpc-central"]
+    res = run.result
+    plant = NetworkPlant(res.grid)
+    sc = two_zone_scenario()
+    n_e = plant.nb + plant.nl + plant.nu + plant.nu - plant.nr
+    worst_v = worst_i = 0.0
+    for k in range(int(round(4.0 / res.t_s))):
+        loads = _bus_loads(sc.profile, sc.grid, float(res.t[k]) + 1e-9)
+        sol = solve_ivp(lambda _t, x, k=k, d=loads: plant.rhs(x, res.u[k], d),
+                        (0.0, res.t_s), res.x[k, :n_e], method="Radau", rtol=1e-10, atol=1e-6)
+        err = np.abs(sol.y[:, -1] - res.x[k + 1, :n_e])
+        worst_v = max(worst_v, err[:plant.nb].max(), err[plant.nb + plant.nl + plant.nu:].max())
+        worst_i = max(worst_i, err[plant.nb:plant.nb + plant.nl + plant.nu].max())
+    assert worst_v < 0.05 and worst_i < 0.5
+
+
+# ---- descriptions ------------------------------------------------------------------------
+def test_the_two_zone_scenario_round_trips_through_toml(tmp_path, capsys):
+    assert main(["scenario", "show", "two-zone-split"]) == 0
+    text = capsys.readouterr().out
+    path = tmp_path / "tz.toml"
+    path.write_text(text)
+    again = Scenario.from_toml(path)
+    assert again.grid == two_zone_scenario().grid
+    assert again.profile == load_scenario("two-zone-split").profile
+    assert again.events == load_scenario("two-zone-split").events
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda g: {**g, "lines": [{**g["lines"][0], "to": "Z9"}]}, "to of line LP: no bus named"),
+    (lambda g: {**g, "units": [{**g["units"][0], "bus": ""}, *g["units"][1:]]},
+     "bus of unit PGM1"),
+    (lambda g: {**g, "C_eq": 0.01}, "grid.C_eq"),
+    (lambda g: {**g, "lines": [{**g["lines"][0], "L": 0.0}]}, "L of line LP"),
+    (lambda g: {**g, "buses": [{**g["buses"][0], "Cx": 1.0}]}, r"grid.buses\[0\]: unknown key"),
+])
+def test_bad_networks_are_refused_naming_the_field(change, words):
+    data = two_zone_scenario().to_dict()
+    data["grid"] = change(data["grid"])
+    with pytest.raises(ConfigError, match=words):
+        Scenario.from_dict(data)
+
+
+def test_a_load_on_an_unknown_bus_is_refused():
+    data = two_zone_scenario().to_dict()
+    data["profile"]["cpl"][0]["bus"] = "Z9"
+    with pytest.raises(ConfigError, match=r"profile.cpl\[0\].bus"):
+        Scenario.from_dict(data)
+    single = paper_scenario().to_dict()
+    single["profile"]["cpl"][0]["bus"] = "Z1P"
+    with pytest.raises(ConfigError, match="one bus"):
+        Scenario.from_dict(single)
+    with pytest.raises(ConfigError, match=r"events\[0\].line: no line named 'XX'"):
+        replace(two_zone_scenario(), events=(Event(kind="breaker", time=1.0, line="XX"),))
+    assert Constant(value_W=1.0, bus="Z1P").to_dict()["bus"] == "Z1P"
