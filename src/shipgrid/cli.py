@@ -7,6 +7,7 @@ import os
 import signal
 import sys
 import tempfile
+import tomllib
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager, suppress
@@ -17,7 +18,7 @@ from typing import Any
 
 from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
 from .errors import ConfigError, ShipgridError
-from .scenario import BUILTIN_SCENARIOS, load_scenario
+from .scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from .settings import ControllerKind
 from .version import __version__
 
@@ -151,12 +152,44 @@ def _summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
     ]
 
 
+def assignments(texts: Sequence[str] | None) -> list[tuple[str, Any]]:
+    """The ``--set PATH=VALUE`` options as (path, value) pairs.
+
+    VALUE is read as a TOML value (``10``, ``true``, ``"x"``, ``[1, 2]``) where it is one,
+    else as the text itself (``nmpc-local``, ``0.4 mH``).
+
+    Raises
+    ------
+    ConfigError
+        For an option without ``=``.
+    """
+    out = []
+    for text in texts or ():
+        path, eq, value = text.partition("=")
+        if not eq or not path.strip():
+            raise ConfigError(f"--set {text!r}: expected PATH=VALUE, e.g. nmpc.Q=10 or "
+                              f"'grid.units[0].L=0.4 mH'")
+        try:
+            parsed: Any = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            parsed = value.strip()
+        out.append((path.strip(), parsed))
+    return out
+
+
+def with_overrides(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """``scenario`` with the command's ``--set`` options applied (then validated)."""
+    from .studies.sweep import with_assignments
+
+    return with_assignments(scenario, assignments(args.set), "--set")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``shipgrid run``."""
     from .record import Run
     from .studies.run import run_scenario, sampling_warnings
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_overrides(load_scenario(args.scenario), args)
     if args.controller:
         scenario = scenario.with_controller(args.controller)
     nmpc_changes = {k: v for k, v in (("solver", args.solver), ("horizon", args.horizon),
@@ -217,19 +250,21 @@ def cmd_scenario(args: argparse.Namespace) -> int:
         return 0
     if not args.name:
         raise ShipgridError("scenario show needs a NAME or a TOML path")
-    sys.stdout.write(load_scenario(args.name).to_toml())
+    sys.stdout.write(load_scenario(args.name).to_toml(args.units))
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``shipgrid reproduce``."""
+    from .scenario import paper_scenario
     from .studies.reproduce import reproduce
 
+    base = with_overrides(paper_scenario(), args)
     out = _out_folder(args.out)
     update, close = _progress_bar(args.quiet)
     with _native_log(out, args):
         try:
-            res = reproduce(out, fmt=args.format, workers=args.workers,
+            res = reproduce(out, base=base, fmt=args.format, workers=args.workers,
                             scheduler=args.scheduler, progress=update)
         finally:
             close()
@@ -243,6 +278,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """``shipgrid sweep``."""
     from .studies.sweep import SweepInterrupted, load_sweep, run_sweep
 
+    if args.sweep == "show":
+        if not args.name:
+            raise ShipgridError("sweep show needs a NAME (a built-in sweep) or a TOML path")
+        sys.stdout.write(load_sweep(args.name).to_toml())
+        return 0
+    if args.name:
+        raise ShipgridError(f"sweep takes one SWEEP, got {args.sweep!r} and {args.name!r} "
+                            f"(to print a sweep: shipgrid sweep show NAME)")
     sweep = load_sweep(args.sweep)
     out = _out_folder(args.out or f"sweeps/{sweep.name}")
     try:
@@ -301,7 +344,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from .output import atomic_write, write_json
     from .studies.analysis import analysis_lines, analyze
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_overrides(load_scenario(args.scenario), args)
     out = _out_folder(args.out) if args.out else None
     res = analyze(scenario)
     text = "\n".join(analysis_lines(res))
@@ -319,7 +362,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .studies.compare import compare, parse_controllers
 
     names = parse_controllers(args.controllers)
-    scenario = load_scenario(args.scenario)
+    scenario = with_overrides(load_scenario(args.scenario), args)
     out = _out_folder(args.out or f"compare/{scenario.name}")
     update, close = _progress_bar(args.quiet)
     with _native_log(out, args):
@@ -348,6 +391,15 @@ def _runner_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run them on an existing Dask cluster, e.g. tcp://HOST:8786 "
                              "(pip install 'shipgrid[dask]')")
+
+
+def _set_argument(parser: argparse.ArgumentParser) -> None:
+    """``--set PATH=VALUE``, repeatable: a field of the scenario, before it is validated."""
+    parser.add_argument("--set", action="append", metavar="PATH=VALUE",
+                        help="set a field of the scenario by its dotted path, as a sweep "
+                             "does (nmpc.Q=10, simulation.t_final=2, "
+                             "'profile.ppl[0].value=8 MW', 'grid.units[0].L=0.4 mH'); "
+                             "repeatable; units allowed; recorded in summary.json's config")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -382,6 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--format", choices=["png", "svg", "pdf"],
                    help="format of the overview figure (default png; implies --figures)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _set_argument(r)
     r.set_defaults(func=cmd_run)
 
     s = sub.add_parser("scenario", help="show or list scenarios",
@@ -389,6 +442,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "saved, edited and run; 'list' names the built-ins.")
     s.add_argument("action", choices=["show", "list"])
     s.add_argument("name", nargs="?", metavar="NAME", help="built-in name or TOML path")
+    s.add_argument("--units", choices=["si", "eng"], default="si",
+                   help="write plain SI numbers (si, default) or engineering quantities "
+                        "with their units, \"30 MW\", \"0.4 mH\" (eng); both load to the "
+                        "same scenario")
     s.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("reproduce", help="the paper's case studies, figures and metrics table",
@@ -400,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="figure format (default png)")
     _runner_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    _set_argument(p)
     p.set_defaults(func=cmd_reproduce)
 
     w = sub.add_parser("sweep", help="many closed loops over a grid or list of settings",
@@ -408,7 +466,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "DIR/results.csv (one row per cell), DIR/cells/<key>.json "
                                    "as each cell finishes, and DIR/figures. Running the same "
                                    "command again resumes: only missing cells are computed.")
-    w.add_argument("sweep", metavar="SWEEP", help="built-in name (ppl, pareto) or sweep TOML")
+    w.add_argument("sweep", metavar="SWEEP", help="built-in name (ppl, pareto) or sweep TOML; "
+                                              "'show NAME' prints it as a TOML to start from")
+    w.add_argument("name", nargs="?", metavar="NAME", help=argparse.SUPPRESS)
     w.add_argument("--out", metavar="DIR", help="output folder (default sweeps/<name>)")
     _runner_arguments(w)
     w.add_argument("--keep-runs", action="store_true",
@@ -446,6 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("scenario", metavar="SCENARIO",
                    help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
     a.add_argument("--out", metavar="DIR", help="also write analysis.json and analysis.md")
+    _set_argument(a)
     a.set_defaults(func=cmd_analyze)
 
     from .studies.compare import DEFAULT_CONTROLLERS, accepted_controllers
@@ -471,6 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "of the linear (current, nominal point) and nonlinear (Radau) models "
                         "along the nmpc-central run (or the first MPC run)")
     c.add_argument("--quiet", action="store_true", help="no progress bars")
+    _set_argument(c)
     c.set_defaults(func=cmd_compare)
     return ap
 

@@ -48,6 +48,7 @@ import tomli_w
 from . import scenario as scenario_mod
 from . import settings as settings_mod
 from .controllers import solvers as solvers_mod
+from .fielddoc import parse_entries
 from .plant import events as events_mod
 from .plant import grid as grid_mod
 from .plant import profiles as profiles_mod
@@ -56,10 +57,6 @@ from .plant import uncertainty as uncertainty_mod
 simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-exports the
 # function ``simulate`` under the module's name
 
-SECTIONS = ("Parameters", "Other Parameters", "Attributes")
-"""The numpydoc sections whose entries describe fields."""
-TAGS = ("Unit", "Bounds", "Default")
-"""The tags an entry's description may end with."""
 CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, grid_mod, profiles_mod, events_mod,
                                             uncertainty_mod, simulate_mod, scenario_mod,
                                             solvers_mod)
@@ -67,83 +64,8 @@ CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, grid_mod, profiles_mod
 DEFAULT_PATH = Path("docs") / "scenarios.md"
 """Where ``--write`` puts the page (relative to the repository root)."""
 
-_TAG_RE = re.compile(r"\b(Unit|Bounds|Default):\s*")
 _CONST_RE = re.compile(r"\b[A-Z][A-Z0-9]*_[A-Z0-9_]+\b|\bSOLVERS\b")
 _INTERVAL_RE = re.compile(r"^(integer in )?([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
-
-
-# ---- numpydoc ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Entry:
-    """One entry of a numpydoc parameter list.
-
-    Attributes
-    ----------
-    names
-        The names the entry describes (``soc0, soc_min, soc_max`` describes three).
-    type
-        The type after ``name :``, or "".
-    description
-        The description without its tags, one paragraph.
-    tags
-        ``{"Unit": ..., "Bounds": ..., "Default": ...}``, those present.
-    """
-
-    names: tuple[str, ...]
-    type: str
-    description: str
-    tags: dict[str, str]
-
-
-def parse_entries(doc: str | None) -> dict[str, Entry]:
-    """The entries of a numpydoc docstring's sections, by name.
-
-    The sections read are ``Parameters``, ``Other Parameters`` and ``Attributes``.
-    """
-    lines = inspect.cleandoc(doc or "").splitlines()
-    out: dict[str, Entry] = {}
-    section = None
-    head: str | None = None
-    body: list[str] = []
-
-    def flush() -> None:
-        if head is None:
-            return
-        name_part, _, type_part = head.partition(" : ")
-        names = tuple(n.strip() for n in name_part.split(","))
-        entry = _entry(names, type_part.strip(), body)
-        for n in names:
-            out[n] = entry
-
-    for i, line in enumerate(lines):
-        if i + 1 < len(lines) and re.fullmatch(r"-{3,}", lines[i + 1].strip()) and line.strip():
-            flush()
-            head, body = None, []
-            section = line.strip()
-            continue
-        if re.fullmatch(r"-{3,}", line.strip()) or section not in SECTIONS:
-            continue
-        if line and not line[0].isspace():
-            flush()
-            head, body = line.strip(), []
-        elif head is not None:
-            body.append(line.strip())
-    flush()
-    return out
-
-
-def _entry(names: tuple[str, ...], type_: str, body: list[str]) -> Entry:
-    text = " ".join(b for b in body if b)
-    tags: dict[str, str] = {}
-    first = next((i for i, b in enumerate(body) if _TAG_RE.match(b)), None)
-    if first is not None:
-        text = " ".join(b for b in body[:first] if b)
-        tag_text = " ".join(b for b in body[first:] if b)
-        marks = list(_TAG_RE.finditer(tag_text))
-        for m, nxt in zip(marks, [*marks[1:], None], strict=True):
-            end = nxt.start() if nxt is not None else len(tag_text)
-            tags[m.group(1)] = tag_text[m.end():end].strip().removesuffix(".")
-    return Entry(names, type_, text, tags)
 
 
 def markdown(text: str) -> str:

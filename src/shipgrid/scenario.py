@@ -16,8 +16,8 @@ import tomli_w
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
 from .plant.events import Event, EventKind, check_events, with_sheds
-from .plant.grid import Grid, paper_grid, paper_limits_grid
-from .plant.profiles import LoadProfile, Pulse, PulseTrain, Table, paper_profile
+from .plant.grid import Grid, Unit, paper_grid, paper_limits_grid
+from .plant.profiles import SIGNAL_KINDS, LoadProfile, Pulse, PulseTrain, Table, paper_profile
 from .plant.uncertainty import UncertaintySettings
 from .settings import (
     ControllerKind,
@@ -26,6 +26,12 @@ from .settings import (
     from_table,
     to_table,
 )
+from .units import in_engineering
+
+UNIT_STYLES = {"si": "SI (V, A, W, Ω, H, F, s)",
+               "eng": "engineering, each value with its unit (\"30 MW\", \"0.4 mH\"); a bare "
+                      "number is SI"}
+"""How :meth:`Scenario.to_toml` writes quantities: ``scenario show --units``."""
 
 SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "uncertainty",
                    "grid", "profile", "events")
@@ -81,9 +87,16 @@ class Scenario:
         """The same scenario under another controller."""
         return replace(self, controller=ControllerKind.parse(controller))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The complete TOML form (every setting written out, defaults included)."""
-        return {
+    def to_dict(self, units: str = "si") -> dict[str, Any]:
+        """The complete TOML form (every setting written out, defaults included).
+
+        ``units="eng"`` writes every quantity with an engineering prefix and its unit
+        (``"30 MW"``, ``"0.4 mH"``, ``"50 ms"``; :func:`shipgrid.units.engineering`), which
+        :meth:`from_dict` reads back to the same scenario; ``"si"`` plain SI numbers.
+        """
+        if units not in UNIT_STYLES:
+            raise ConfigError(f"units must be one of {list(UNIT_STYLES)}, got {units!r}")
+        d = {
             "name": self.name,
             "description": self.description,
             "controller": self.controller.value,
@@ -94,12 +107,16 @@ class Scenario:
             "profile": self.profile.to_dict(),
             "events": [e.to_dict() for e in self.events],
         }
+        return _engineering(d) if units == "eng" else d
 
-    def to_toml(self) -> str:
-        """The scenario as a TOML document a user can save, edit and run."""
-        head = (f"# shipgrid scenario {self.name!r}. Units: SI (V, A, W, Ω, H, F, s).\n"
+    def to_toml(self, units: str = "si") -> str:
+        """The scenario as a TOML document a user can save, edit and run.
+
+        ``units`` as in :meth:`to_dict`.
+        """
+        head = (f"# shipgrid scenario {self.name!r}. Units: {UNIT_STYLES[units]}.\n"
                 f"# Run it with: shipgrid run THIS_FILE.toml --out DIR\n")
-        return head + tomli_w.dumps(self.to_dict())
+        return head + tomli_w.dumps(self.to_dict(units))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], base_dir: Path | None = None) -> Scenario:
@@ -127,6 +144,20 @@ class Scenario:
         """Read a scenario TOML file; syntax errors are reported with file and line."""
         p = Path(path)
         return cls.from_dict(read_toml(p, "scenario"), base_dir=p.parent)
+
+
+def _engineering(d: dict[str, Any]) -> dict[str, Any]:
+    """The SI form of :meth:`Scenario.to_dict` with its quantities in engineering units."""
+    out = {**d, "simulation": in_engineering(SimulationSettings, d["simulation"]),
+           "nmpc": in_engineering(NMPCSettings, d["nmpc"]),
+           "uncertainty": in_engineering(UncertaintySettings, d["uncertainty"])}
+    grid = d["grid"]
+    out["grid"] = {**in_engineering(Grid, grid),
+                   "units": [in_engineering(Unit, u) for u in grid["units"]]}
+    out["profile"] = {ch: [in_engineering(SIGNAL_KINDS[s["kind"]], s, {"value": "value_W"})
+                           for s in sigs] for ch, sigs in d["profile"].items()}
+    out["events"] = [in_engineering(Event, e) for e in d["events"]]
+    return out
 
 
 def _events(raw: object) -> tuple[Event, ...]:

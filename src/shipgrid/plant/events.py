@@ -18,6 +18,7 @@ from typing import Any
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
+from ..units import with_quantities
 from .grid import Grid, UnitKind
 from .profiles import LoadProfile, Step
 
@@ -124,6 +125,7 @@ class Event:
         check_keys(data, _FIELDS[kind], where)
         if "time" not in data:
             raise ConfigError(f"{where}: missing required field 'time'")
+        data = with_quantities(cls, data, where)
         try:
             return cls(**data)
         except ConfigError as err:

@@ -14,6 +14,7 @@ from typing import Any, TypedDict
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
+from ..units import with_quantities
 
 
 class UnitKind(StrEnum):
@@ -331,8 +332,8 @@ class Grid:
             for req in ("name", "kind", "R", "L"):
                 if req not in ud:
                     raise ConfigError(f"{uw}: missing required field {req!r}")
-            units.append(Unit(**ud))
-        kw = {k: data[k] for k in ("V_ref", "C_eq") if k in data}
+            units.append(Unit(**with_quantities(Unit, ud, uw)))
+        kw = with_quantities(cls, {k: data[k] for k in ("V_ref", "C_eq") if k in data}, where)
         return cls(units=tuple(units), **kw)
 
 

@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config_check import check_keys, not_utf8, number, require_table
 from ..errors import ConfigError
+from ..units import with_quantities
 
 FloatArray = NDArray[np.float64]
 
@@ -324,7 +325,7 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
     if missing:
         raise ConfigError(f"{where}: a {kind} signal needs {missing}")
     kw = {}
-    for f, v in data.items():
+    for f, v in with_quantities(cls, data, where, {"value": "value_W"}).items():
         if f == "kind":
             continue
         py = "value_W" if f == "value" else f

@@ -178,7 +178,8 @@ def figures(scenario: Scenario, runs: dict[str, Run], tradeoff: Sequence[dict[st
     }
 
 
-def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
+def reproduce(out: str | Path, *, base: Scenario | None = None, fmt: str = "png",
+              workers: int | None = None,
               scheduler: str | None = None,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Run primary, CS-I and CS-II on the ``paper`` and ``paper-limits`` scenarios.
@@ -192,7 +193,8 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     (``out/comparison/``: run folders, ``comparison.csv``, ``comparison.md``, overlay
     figures), and ``out/report.html``, a self-contained page of it all
     (:func:`shipgrid.report.pages.write_reproduce_report`). The independent runs share
-    ``workers`` processes (:func:`run_many`). Returns a dict of the key numbers.
+    ``workers`` processes (:func:`run_many`). ``base`` replaces the ``paper`` scenario
+    (``shipgrid reproduce --set``). Returns a dict of the key numbers.
     """
     out = Path(out)
     check_backend(workers, scheduler)
@@ -201,7 +203,7 @@ def reproduce(out: str | Path, *, fmt: str = "png", workers: int | None = None,
     atomic_write(marker, lambda fh: fh.write(
         f"shipgrid reproduce started at {datetime.now(UTC).isoformat(timespec='seconds')}: "
         f"this folder is incomplete until it finishes (this file is then removed).\n"))
-    base = paper_scenario()
+    base = base or paper_scenario()
     base = replace(base, simulation=replace(base.simulation, dense_dt=DENSE_DT))
 
     plain = replace(base, simulation=replace(base.simulation, dense_dt=0.0))

@@ -22,6 +22,7 @@ from .spec import (
     Vary,
     builtin_sweeps,
     load_sweep,
+    with_assignments,
 )
 from .store import SweepFolder, results_rows, write_results
 
@@ -29,5 +30,5 @@ __all__ = [
     "Cell", "CellOutcome", "CellRole", "CellStatus", "HeatmapSpec", "ParetoSpec", "Sweep",
     "SweepFolder", "SweepInterrupted", "SweepMode", "SweepReport", "Vary", "apply_assignments",
     "builtin_sweeps", "get_field", "load_sweep", "parse_field",
-    "results_rows", "run_cell", "run_sweep", "set_field", "write_results",
+    "results_rows", "run_cell", "run_sweep", "set_field", "with_assignments", "write_results",
 ]

@@ -9,10 +9,12 @@ from __future__ import annotations
 import hashlib
 import itertools
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
+
+import tomli_w
 
 from ...config_check import check_keys, enum_value, number, read_toml, require_table
 from ...errors import ConfigError
@@ -393,6 +395,12 @@ class Sweep:
             d["plots"] = plots
         return d
 
+    def to_toml(self) -> str:
+        """The sweep as a TOML file that ``shipgrid sweep`` runs (``shipgrid sweep show``)."""
+        head = (f"# shipgrid sweep {self.name!r}: {self.description}\n"
+                f"# Run it with: shipgrid sweep THIS_FILE.toml --out DIR\n")
+        return head + tomli_w.dumps(self.to_dict())
+
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], base_dir: Path | None = None,
                   default_name: str = "sweep") -> Sweep:
@@ -472,14 +480,32 @@ def _assignments_from(raw: Any, where: str) -> tuple[tuple[str, Any], ...]:
 
 
 def _apply_set(base: Scenario, raw: Any) -> Scenario:
-    assign = _assignments_from(raw, "set")
-    if not assign:
+    return with_assignments(base, _assignments_from(raw, "set"), "set")
+
+
+def with_assignments(base: Scenario, assignments: Sequence[tuple[str, Any]],
+                     where: str = "set") -> Scenario:
+    """``base`` with every (dotted field path, value) set, validated as a scenario file is.
+
+    A value may be a quantity with a unit (``"8 MW"``). Where no path is under ``profile``
+    the profile is kept as it is (its source and the span of a CSV table, checked against
+    the new ``simulation.t_final``).
+
+    Raises
+    ------
+    ConfigError
+        Prefixed by ``where``: an unknown path (with the nearest existing one) or a value
+        the scenario refuses.
+    """
+    if not assignments:
         return base
-    data = apply_assignments(base.to_dict(), assign)
     try:
-        return Scenario.from_dict(data)
+        new = Scenario.from_dict(apply_assignments(base.to_dict(), assignments))
+        if not any(parse_field(path)[0] == "profile" for path, _ in assignments):
+            new = replace(new, profile=base.profile)
     except ConfigError as err:
-        raise ConfigError(f"set: {err}") from None
+        raise ConfigError(f"{where}: {err}") from None
+    return new
 
 
 def _vary_from(raw: Any, i: int) -> Vary:
