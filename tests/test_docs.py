@@ -21,7 +21,7 @@ from shipgrid import docs_reference as ref
 from shipgrid.errors import ConfigError
 from shipgrid.plant.events import Event
 from shipgrid.plant.grid import Grid, Unit, paper_grid
-from shipgrid.plant.profiles import SIGNAL_KINDS, LoadProfile, paper_profile
+from shipgrid.plant.profiles import SIGNAL_KINDS, Column, LoadProfile, paper_profile
 from shipgrid.plant.uncertainty import UncertaintySettings
 from shipgrid.scenario import Scenario, paper_scenario
 from shipgrid.settings import NMPCSettings, SimulationSettings
@@ -108,6 +108,8 @@ def _builder(table: str, attr: str, tmp_path: Path):
         csv = tmp_path / "loads.csv"
         csv.write_text("t,P_CPL,P_PPL\n0,1e6,0\n1,2e6,0\n")
         return lambda v: LoadProfile.from_dict({"csv": str(csv), attr: v})
+    if table == "profile.columns":
+        return lambda v: Column(**{"kind": "cpl", attr: v})
     if table.startswith("signal "):
         cls = SIGNAL_KINDS[table.removeprefix("signal ")]
         base = {k: v for k, v in _SIGNAL_BASE.items() if k in cls.__dataclass_fields__}

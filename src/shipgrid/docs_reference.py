@@ -346,6 +346,8 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
         "grid.units": (grid_mod.Unit, field_docs(grid_mod.Unit, grid_mod.UNIT_FIELDS)),
         "profile": (profiles_mod.LoadProfile,
                     field_docs(profiles_mod.LoadProfile, profiles_mod.PROFILE_FIELDS)),
+        "profile.columns": (profiles_mod.Column,
+                            field_docs(profiles_mod.Column, profiles_mod.COLUMN_FIELDS)),
     }
     for kind, cls in profiles_mod.SIGNAL_KINDS.items():
         keys = [sig_names.get(f.name, f.name) for f in fields(cls)]
@@ -460,7 +462,15 @@ def generate() -> str:
         "current). -->",
         "A scenario is one TOML file: the grid, the loads, the controller and how to simulate "
         "them. `shipgrid scenario show paper` prints a complete one, every default written out; "
-        "`shipgrid run FILE.toml` runs it. Every value is in SI units (V, A, W, J, Ω, H, F, s). "
+        "`shipgrid run FILE.toml` runs it. A number is in SI units (V, A, W, J, Ω, H, F, s); "
+        "a string with a unit is converted to them (`value = \"30 MW\"`, `L = \"0.4 mH\"`, "
+        "`V_ref = \"12 kV\"`, `time = \"250 ms\"`), for every key the tables below give a "
+        "unit; a unit of the wrong dimension is refused, naming the key. "
+        "`shipgrid scenario show NAME --units eng` writes that form; it loads to the same "
+        "scenario as the SI one. "
+        "On the command line, `--set PATH=VALUE` sets one key by its dotted path "
+        "(`nmpc.Q=10`, `'grid.units[0].L=0.4 mH'`, `'profile.ppl[0].value=8 MW'`) before "
+        "the scenario is validated. "
         "A key not listed here is refused with the nearest accepted one; a value outside its "
         "bounds is refused with a message naming the key, before the run starts. Keys marked "
         "*required* must be given; every other key may be left out and takes its default. "
@@ -503,11 +513,25 @@ def generate() -> str:
         "that kind's keys; the load's height is written `value` (W).",
         *signal_sections,
         "## 10. CSV load tables",
-        "`csv = \"loads.csv\"` (relative to the scenario file) reads a table whose header is "
-        "`t,P_CPL,P_PPL` (s, W, W), one row per time, times strictly increasing; blank rows are "
-        "skipped. Between rows the loads are held (`interpolation = \"hold\"`, a staircase) or "
-        "interpolated linearly (`\"linear\"`); before the first row the first values hold, "
-        "after the last row the last. It becomes one `table` signal per channel (§9).",
+        "`csv = \"loads.csv\"` (relative to the scenario file) reads a table exported from a "
+        "spreadsheet: the time `t` first, then one column per load, any number of them, one "
+        "row per time, times strictly increasing; blank rows are skipped. A header may give "
+        "its unit in brackets (`t [s]`, `P_prop [MW]`; default s and W). A byte-order mark "
+        "(\"CSV UTF-8\") is accepted, and `;` as the separator (a decimal comma is then "
+        "allowed). Each load column becomes one `table` signal (§9) of its channel, held or "
+        "interpolated linearly between rows by its own `interpolation`; the columns of one "
+        "channel add up. Without `[profile.columns]` the header must be `t,P_CPL,P_PPL`. A "
+        "table must cover the run, from t = 0 to `simulation.t_final`, unless "
+        "`extend = \"hold\"` holds its first and last rows. "
+        "[examples/loads.toml](../examples/loads.toml) and "
+        "[examples/loads.csv](../examples/loads.csv):",
+        "```toml\n[profile]\ncsv = \"loads.csv\"\n\n[profile.columns.P_prop]\nkind = "
+        "\"cpl\"\ninterpolation = \"linear\"\n\n[profile.columns.P_hotel]\nkind = \"cpl\"\n"
+        "\n[profile.columns.P_radar]\nkind = \"ppl\"\n```",
+        "```text\nt [s];P_prop [MW];P_hotel [MW];P_radar [MW]\n0;12;2,5;0\n1;12;2,5;4\n"
+        "1,2;12;2,5;0\n…\n```",
+        "### `[profile.columns.<name>]`",
+        f"{_summary(profiles_mod.Column)}\n\n{table(t['profile.columns'][1])}",
         "## 11. `[[events]]`",
         f"{_summary(events_mod.Event)} An event acts on the plant exactly at `time` (the "
         "integration restarts there) and from then on. `trip`: the unit disconnects, its "

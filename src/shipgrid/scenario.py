@@ -82,6 +82,12 @@ class Scenario:
         object.__setattr__(self, "controller", ControllerKind.parse(self.controller))
         object.__setattr__(self, "events", tuple(self.events))
         check_events(self.events, self.grid, self.simulation.t_final)
+        span, t_final = self.profile.span, self.simulation.t_final
+        if span is not None and (span[0] > 0.0 or span[1] < t_final):
+            raise ConfigError(f"profile.csv {self.profile.source}: the table covers t = "
+                              f"{span[0]:g}–{span[1]:g} s, the run 0–{t_final:g} s; add rows, "
+                              f"or set profile.extend = \"hold\" to hold its first and last "
+                              f"values")
 
     def with_controller(self, controller: ControllerKind | str) -> Scenario:
         """The same scenario under another controller."""

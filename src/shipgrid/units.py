@@ -108,8 +108,8 @@ def factor(unit_text: str, unit: str, where: str, given: str = "") -> Decimal:
 def quantity(value: Any, unit: str, where: str) -> Any:
     """``value`` in ``unit``: a string ``"<number> <unit>"`` converted, anything else as it is.
 
-    A string that is not a quantity is returned as it is, for the field's own check to
-    refuse it with its message.
+    A string that is not a quantity (a bare number in quotes too) is returned as it is, for
+    the field's own check to refuse it with its message.
 
     Raises
     ------
@@ -119,7 +119,7 @@ def quantity(value: Any, unit: str, where: str) -> Any:
     if not isinstance(value, str):
         return value
     m = _NUMBER.fullmatch(value)
-    if m is None:
+    if m is None or not m.group(2):
         return value
     exact = Decimal(m.group(1)) * factor(m.group(2), unit, where, value)
     return float(exact)

@@ -11,7 +11,9 @@ restart its integrator exactly there.
 from __future__ import annotations
 
 import csv
+import difflib
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config_check import check_keys, not_utf8, number, require_table
 from ..errors import ConfigError
-from ..units import with_quantities
+from ..units import factor, scaled, with_quantities
 
 FloatArray = NDArray[np.float64]
 
@@ -336,8 +338,57 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
         raise ConfigError(f"{where}: {err}") from None
 
 
-PROFILE_FIELDS = ("cpl", "ppl", "csv", "interpolation")
+PROFILE_FIELDS = ("cpl", "ppl", "csv", "interpolation", "columns", "extend")
 """The keys of a scenario TOML ``[profile]`` table."""
+COLUMN_FIELDS = ("kind", "interpolation", "bus")
+"""The keys of a ``[profile.columns.<name>]`` table."""
+DEFAULT_COLUMNS = {"P_CPL": "cpl", "P_PPL": "ppl"}
+"""The load columns of a CSV table read without ``[profile.columns]``, and their channels."""
+EXTEND = ("refuse", "hold")
+"""What ``profile.extend`` accepts: a CSV table that does not cover the run is refused, or
+its first and last rows are held before and after it."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Column:
+    """One load column of a CSV table, ``[profile.columns.<header name>]``.
+
+    Parameters
+    ----------
+    kind
+        The channel the column's load adds to: constant-power (``"cpl"``) or pulsed-power
+        (``"ppl"``). Several columns may add to one channel.
+        Bounds: one of "cpl", "ppl".
+    interpolation
+        Between rows this column is held (``"hold"``, a staircase: a pulse stays a pulse)
+        or interpolated linearly (``"linear"``, a ramp).
+        Bounds: one of "hold", "linear". Default: profile.interpolation.
+    bus
+        The bus the load is on, once the grid has several; "" (the default) is the single
+        bus.
+        Bounds: a bus name, or "".
+    """
+
+    kind: str
+    interpolation: str = "hold"
+    bus: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("cpl", "ppl"):
+            raise ConfigError(f"kind must be 'cpl' or 'ppl', got {self.kind!r}")
+        if self.interpolation not in ("hold", "linear"):
+            raise ConfigError(f"interpolation must be 'hold' or 'linear', "
+                              f"got {self.interpolation!r}")
+        if not isinstance(self.bus, str):
+            raise ConfigError(f"bus must be a bus name (a string), got {self.bus!r}")
+        if self.bus and "bus" not in Table.__dataclass_fields__:
+            raise ConfigError(f"bus {self.bus!r}: this version has a single bus; leave bus "
+                              f"out")
+
+    def signal(self, times: tuple[float, ...], values: tuple[float, ...]) -> Table:
+        """The column as a :class:`Table` signal (on its bus, where signals have one)."""
+        bus: dict[str, Any] = {"bus": self.bus} if self.bus else {}
+        return Table(times=times, values=values, interpolation=self.interpolation, **bus)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -353,19 +404,42 @@ class LoadProfile:
 
     Other Parameters
     ----------------
+    span
+        The times a CSV table covers, checked against the run's (``extend``); None for
+        signals defined at every time.
+
+    Other Parameters
+    ----------------
     csv : str
-        In a scenario TOML instead of ``cpl`` and ``ppl``: the path of a CSV table
-        ``t,P_CPL,P_PPL`` (s, W, W), relative to the scenario file (:meth:`from_csv`).
+        In a scenario TOML instead of ``cpl`` and ``ppl``: the path of a CSV table,
+        relative to the scenario file (:meth:`from_csv`). Its first column is the time
+        ``t``, every other column one load, named by its header; a header may give its unit
+        in brackets (``t [s]``, ``P_prop [MW]``; default s and W). A byte-order mark
+        (a spreadsheet's "CSV UTF-8") is accepted, and ``;`` as the separator, with a
+        decimal comma then allowed (``0,5``). Without ``columns`` the header must be
+        ``t,P_CPL,P_PPL``.
         Default: none.
     interpolation : str
-        With ``csv`` only: the loads are held between rows (``"hold"``) or interpolated
-        linearly (``"linear"``).
+        With ``csv`` only: the default of every column's ``interpolation``: held between
+        rows (``"hold"``) or interpolated linearly (``"linear"``).
         Default: "hold". Bounds: one of "hold", "linear".
+    columns : table
+        With ``csv`` only: one table per load column, named by its header without the
+        unit, ``[profile.columns.P_prop]``, with the column's ``kind`` (``"cpl"`` or
+        ``"ppl"``), ``interpolation`` and ``bus`` (§10). Every load column of the file must
+        have one.
+        Default: P_CPL and P_PPL, the channels they name.
+    extend : str
+        With ``csv`` only: a table that begins after t = 0 or ends before
+        ``simulation.t_final`` is refused (``"refuse"``), or its first and last rows are
+        held before and after it (``"hold"``).
+        Default: "refuse". Bounds: one of EXTEND.
     """
 
     cpl: tuple[Signal, ...] = ()
     ppl: tuple[Signal, ...] = ()
     source: str = field(default="", compare=False)
+    span: tuple[float, float] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cpl", tuple(self.cpl))
@@ -440,7 +514,7 @@ class LoadProfile:
         """Build from a TOML ``[profile]`` table.
 
         Either ``cpl``/``ppl`` signal lists, or ``csv = "path"`` (relative to ``base_dir``) with
-        an optional ``interpolation``.
+        optional ``interpolation``, ``columns`` and ``extend``.
         """
         require_table(data, where)
         check_keys(data, PROFILE_FIELDS, where)
@@ -453,9 +527,15 @@ class LoadProfile:
             p = Path(path)
             if base_dir is not None and not p.is_absolute():
                 p = base_dir / p
-            return cls.from_csv(p, interpolation=data.get("interpolation", "hold"))
-        if "interpolation" in data:
-            raise ConfigError(f"{where}.interpolation applies only with csv")
+            interpolation = data.get("interpolation", "hold")
+            columns = None
+            if "columns" in data:
+                columns = _columns(data["columns"], interpolation, f"{where}.columns")
+            return cls.from_csv(p, interpolation=interpolation, columns=columns,
+                                extend=data.get("extend", "refuse"))
+        for key in ("interpolation", "columns", "extend"):
+            if key in data:
+                raise ConfigError(f"{where}.{key} applies only with csv")
         chans: dict[str, tuple[Signal, ...]] = {}
         for ch in ("cpl", "ppl"):
             raw = data.get(ch, [])
@@ -465,58 +545,132 @@ class LoadProfile:
         return cls(cpl=chans["cpl"], ppl=chans["ppl"])
 
     @classmethod
-    def from_csv(cls, path: str | Path, interpolation: str = "hold") -> LoadProfile:
-        """Read a CSV with header ``t,P_CPL,P_PPL`` (s, W, W).
+    def from_csv(cls, path: str | Path, interpolation: str = "hold",
+                 columns: Mapping[str, Column] | None = None,
+                 extend: str = "hold") -> LoadProfile:
+        """Read a CSV load table: a time column ``t``, then one column per load.
 
-        Rows must have strictly increasing t. Between rows the loads are held
-        (``"hold"``, a staircase) or interpolated linearly (``"linear"``).
+        Parameters
+        ----------
+        path
+            The file (docs/scenarios.md §10: units in the headers, a byte-order mark, ``;``
+            separators).
+        interpolation
+            How the columns of ``t,P_CPL,P_PPL`` (no ``columns``) go between rows:
+            ``"hold"`` (a staircase) or ``"linear"``.
+        columns
+            Header name → :class:`Column` (its channel and interpolation); None for
+            ``t,P_CPL,P_PPL``.
+        extend
+            ``"refuse"``: the profile records the span the table covers, which a
+            :class:`~shipgrid.scenario.Scenario` checks against its run; ``"hold"``: the
+            first and last rows hold before and after the table.
         """
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"profile.csv: file not found: {p}")
+        if interpolation not in ("hold", "linear"):
+            raise ConfigError(f"profile.interpolation must be 'hold' or 'linear', "
+                              f"got {interpolation!r}")
+        if extend not in EXTEND:
+            raise ConfigError(f"profile.extend must be one of {list(EXTEND)}, got {extend!r}")
+        if columns is None:
+            columns = {name: Column(kind=kind, interpolation=interpolation)
+                       for name, kind in DEFAULT_COLUMNS.items()}
         try:
-            return cls._read_csv(p, interpolation)
+            text = p.read_text(encoding="utf-8-sig")
         except UnicodeDecodeError as err:
             raise ConfigError(not_utf8(p, "profile.csv", err)) from None
         except OSError as err:
             raise ConfigError(f"cannot read profile.csv file {p}: {err.strerror}") from None
-
-    @classmethod
-    def _read_csv(cls, p: Path, interpolation: str) -> LoadProfile:
-        times: list[float] = []
-        cols: list[list[float]] = [[], []]
-        with p.open(newline="", encoding="utf-8-sig") as fh:
-            reader = csv.reader(fh)
-            header = [h.strip() for h in next(reader, [])]
-            if header != ["t", "P_CPL", "P_PPL"]:
-                raise ConfigError(f"{p}:1: header must be t,P_CPL,P_PPL, got {','.join(header)}")
-            for line, row in enumerate(reader, start=2):
-                if not row or all(not c.strip() for c in row):
-                    continue
-                if len(row) != 3:
-                    raise ConfigError(f"{p}:{line}: expected 3 columns t,P_CPL,P_PPL, "
-                                      f"got {len(row)}")
-                try:
-                    vals = [float(c) for c in row]
-                except ValueError:
-                    raise ConfigError(f"{p}:{line}: values must be numbers, got {row}") from None
-                if not all(math.isfinite(v) for v in vals):
-                    raise ConfigError(f"{p}:{line}: values must be finite, got {row}")
-                if times and vals[0] <= times[-1]:
-                    raise ConfigError(f"{p}:{line}: t must be strictly increasing, "
-                                      f"got {vals[0]} after {times[-1]}")
-                times.append(vals[0])
-                cols[0].append(vals[1])
-                cols[1].append(vals[2])
-        if not times:
-            raise ConfigError(f"{p}: no data rows")
-        if interpolation not in ("hold", "linear"):
-            raise ConfigError(f"profile.interpolation must be 'hold' or 'linear', "
-                              f"got {interpolation!r}")
+        times, loads = _read_table(p, text, columns)
         tt = tuple(times)
-        return cls(cpl=(Table(times=tt, values=tuple(cols[0]), interpolation=interpolation),),
-                   ppl=(Table(times=tt, values=tuple(cols[1]), interpolation=interpolation),),
-                   source=str(p))
+        sigs = {ch: tuple(columns[name].signal(tt, tuple(vals)) for name, vals in loads.items()
+                          if columns[name].kind == ch) for ch in ("cpl", "ppl")}
+        return cls(cpl=sigs["cpl"], ppl=sigs["ppl"], source=str(p),
+                   span=(tt[0], tt[-1]) if extend == "refuse" else None)
+
+
+def _columns(raw: Any, interpolation: str, where: str) -> dict[str, Column]:
+    """The ``[profile.columns]`` tables as :class:`Column` objects, by header name."""
+    require_table(raw, where)
+    out = {}
+    for name, col in raw.items():
+        require_table(col, f"{where}.{name}")
+        check_keys(col, COLUMN_FIELDS, f"{where}.{name}")
+        if "kind" not in col:
+            raise ConfigError(f"{where}.{name}: missing required key 'kind' (\"cpl\" or "
+                              f"\"ppl\")")
+        try:
+            out[name] = Column(**{"interpolation": interpolation, **col})
+        except ConfigError as err:
+            raise ConfigError(f"{where}.{name}.{err}") from None
+    if not out:
+        raise ConfigError(f"{where} must name at least one load column")
+    return out
+
+
+_HEADER = re.compile(r"\s*(.*?)\s*(?:\[\s*(.*?)\s*\])?\s*")
+
+
+def _read_table(p: Path, text: str, columns: Mapping[str, Column]
+                ) -> tuple[list[float], dict[str, list[float]]]:
+    """The times (s) and each load column (W) of a CSV table's text, checked row by row."""
+    lines = text.splitlines()
+    first = next((i for i, line in enumerate(lines) if line.strip()), None)
+    if first is None:
+        raise ConfigError(f"{p}: no header and no data rows")
+    head_line = lines[first]
+    delim = ";" if head_line.count(";") > head_line.count(",") else ","
+    rows = enumerate(csv.reader(lines[first:], delimiter=delim), start=first + 1)
+    head_no, head = next(rows)
+    parsed = [_HEADER.fullmatch(h).groups() for h in head]  # type: ignore[union-attr]
+    names = [name for name, _ in parsed]
+    where = f"{p}:{head_no}"
+    if names[0] != "t":
+        raise ConfigError(f"{where}: header must begin with the time column t, got "
+                          f"{delim.join(head)}")
+    loads = names[1:]
+    if set(columns) == set(DEFAULT_COLUMNS) and sorted(loads) != sorted(DEFAULT_COLUMNS):
+        raise ConfigError(f"{where}: header must be t,P_CPL,P_PPL (or name every load column "
+                          f"in [profile.columns]), got {delim.join(head)}")
+    for name in loads:
+        if name not in columns or loads.count(name) > 1:
+            hint = difflib.get_close_matches(name, list(columns), n=1)
+            why = "appears twice" if name in columns else (
+                f"has no [profile.columns.{name}] table" + (f"; did you mean {hint[0]!r}?"
+                                                            if hint else ""))
+            raise ConfigError(f"{where}: header column {name!r} {why}")
+    missing = [c for c in columns if c not in loads]
+    if missing:
+        raise ConfigError(f"{where}: profile.columns names {missing}, which the header "
+                          f"{delim.join(head)} does not have")
+    scale = [factor(unit or ("s" if i == 0 else "W"), "s" if i == 0 else "W",
+                    f"{where}: column {names[i]!r}") for i, (_, unit) in enumerate(parsed)]
+    times: list[float] = []
+    cols: list[list[float]] = [[] for _ in loads]
+    for line, row in rows:
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != len(names):
+            raise ConfigError(f"{p}:{line}: expected {len(names)} columns "
+                              f"{','.join(names)}, got {len(row)}")
+        try:
+            vals = [scaled(c.replace(",", ".") if delim == ";" else c, s)
+                    for c, s in zip(row, scale, strict=True)]
+        except ValueError:
+            raise ConfigError(f"{p}:{line}: values must be numbers, got {row}") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise ConfigError(f"{p}:{line}: values must be finite, got {row}")
+        if times and vals[0] <= times[-1]:
+            raise ConfigError(f"{p}:{line}: t must be strictly increasing, "
+                              f"got {vals[0]} after {times[-1]}")
+        times.append(vals[0])
+        for col, v in zip(cols, vals[1:], strict=True):
+            col.append(v)
+    if not times:
+        raise ConfigError(f"{p}: no data rows")
+    return times, dict(zip(loads, cols, strict=True))
 
 
 def paper_profile() -> LoadProfile:
