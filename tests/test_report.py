@@ -75,6 +75,9 @@ def pages(runs, tmp_path_factory) -> dict[str, Path]:
     finally:
         mp.undo()
     out["reproduce"] = root / "reproduce" / "report.html"
+    # the real compare(), on the runs above (reused, none run again), PNG files embedded
+    sg.compare(short(sg.paper_scenario()), list(runs), root / "compare", reuse=runs)
+    out["compare"] = root / "compare" / "report.html"
     out["reproduce_res"] = res  # type: ignore[assignment]
 
     sweep = root / "sweep"
@@ -131,7 +134,7 @@ def _outside_plotlyjs(text: str) -> str:
     return re.sub(r'<script id="plotlyjs">.*?</script>', "", text, flags=re.S)
 
 
-KINDS = ["run", "reproduce", "sweep", "sweep_cli"]
+KINDS = ["run", "reproduce", "compare", "sweep", "sweep_cli"]
 
 
 @pytest.mark.slow
@@ -169,6 +172,18 @@ def test_run_page_content(pages, runs):
         assert f'id="{div}"' in text
     assert text.count('<figure class="static"') == 2  # overview, load profile
     assert "Full scenario (TOML)" in text
+
+
+@pytest.mark.slow
+def test_compare_page_content(pages, runs):
+    text = pages["compare"].read_text(encoding="utf-8")
+    for section in ("metrics", "figures", "timeseries", "runs", "solver", "scenario"):
+        assert f'<section id="{section}">' in text
+    assert text.count('<figure class="static"') == 3  # the overlays, embedded from the PNGs
+    table = text.split('<table id="metrics"', 1)[1].split("</table>", 1)[0]
+    assert table.count("<tr>") == 1 + len(runs)
+    for name in runs:
+        assert f"<td>{name}</td>" in table
 
 
 @pytest.mark.slow
@@ -357,7 +372,7 @@ def test_page_in_browser(browser, pages, kind):
 
     imgs = page.locator("figure.static img")
     n_img = imgs.count()
-    assert n_img == {"run": 2, "reproduce": 16, "sweep": 2, "sweep_cli": 2}[kind]
+    assert n_img == {"run": 2, "reproduce": 16, "compare": 3, "sweep": 2, "sweep_cli": 2}[kind]
     for i in range(n_img):
         img = imgs.nth(i)
         img.scroll_into_view_if_needed()
@@ -366,7 +381,7 @@ def test_page_in_browser(browser, pages, kind):
 
     plots = page.locator(".plotly-graph-div")
     n_plot = plots.count()
-    assert n_plot == {"run": 3, "reproduce": 3}.get(kind, 0)
+    assert n_plot == {"run": 3, "reproduce": 3, "compare": 3}.get(kind, 0)
     for i in range(n_plot):
         div = plots.nth(i)
         assert div.is_visible()

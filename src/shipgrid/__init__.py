@@ -33,6 +33,7 @@ from .plant.profiles import (
 from .plant.uncertainty import UncertaintySettings
 from .plots.run import plot_run
 from .record import Run
+from .report import notebook as _notebook  # noqa: F401 - registers the notebook views
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario, paper_scenario
 from .settings import ControllerKind, NMPCSettings, SimulationSettings

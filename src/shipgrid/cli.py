@@ -372,8 +372,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
                            scheduler=args.scheduler)
         finally:
             close()
-    print(f"{scenario.name}: results in {out}/ ({', '.join(names)}, comparison.csv, "
-          f"comparison.md, compare_*.{args.format})\n")
+    print(f"{scenario.name}: results in {out}/ ({', '.join(names)}, report.html, "
+          f"comparison.csv, comparison.md, compare_*.{args.format})\n")
     print(comp.markdown())
     if comp.predictions:
         print(comp.predictions_markdown())

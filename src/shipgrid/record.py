@@ -7,6 +7,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from .markup import HtmlView
 from .metrics import Metrics
 from .output import write_run
 from .results import SimulationResult
@@ -16,7 +17,7 @@ from .version import __version__
 
 
 @dataclass(frozen=True)
-class Run:
+class Run(HtmlView):
     """A finished run.
 
     The scenario, its result, its metrics (:func:`shipgrid.metrics.compute_metrics`) and the

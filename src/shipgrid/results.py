@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
@@ -11,11 +12,17 @@ from numpy.typing import NDArray
 
 from .controllers.base import StepStats, StepStatus
 from .envelope import IntervalEnvelope
+from .markup import HtmlView
 from .plant.grid import Grid
 from .plant.model import GridModel
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.figure import Figure
+
+UNIT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+               "#7f7f7f", "#bcbd22", "#17becf")
+"""The colours of the units, in the grid's order (matplotlib's tab10), cycled."""
 
 FloatArray = NDArray[np.float64]
 
@@ -53,7 +60,7 @@ class DenseOutput:
 
 
 @dataclass(frozen=True, kw_only=True)
-class SimulationResult:
+class SimulationResult(HtmlView):
     """One closed-loop run, sampled at t_k = k·t_s, k = 0..N.
 
     Attributes
@@ -210,6 +217,52 @@ class SimulationResult:
         for i, name in enumerate(self.model.input_names):
             df.loc[df.index[-1], name] = d.u[-1, i]
         return df
+
+    @cached_property
+    def unit_colors(self) -> dict[str, str]:
+        """One colour per unit, in the grid's order: the same in every figure of the run."""
+        return {u.name: UNIT_COLORS[i % len(UNIT_COLORS)]
+                for i, u in enumerate(self.grid.units)}
+
+    def color(self, signal: str) -> str | None:
+        """The colour of a signal of one unit (``P_SGa``, ``dV_Ba``), None for the others."""
+        return self.unit_colors.get(signal.partition("_")[2])
+
+    def plot(self, signals: Sequence[str] | None = None, *,
+             figsize: tuple[float, float] | None = None) -> Figure:
+        """The named signals (columns of :meth:`to_pandas`) against time.
+
+        One panel per physical unit, its axis in engineering units (kV, MW, kA); each unit's
+        signals in its colour (:attr:`unit_colors`). Default: Vo and the unit powers.
+
+        Raises
+        ------
+        ConfigError
+            For a name that is not a signal of the run.
+        """
+        from matplotlib.figure import Figure
+
+        from .units import display
+
+        names = list(signals) if signals is not None else ["Vo", *(f"P_{n}" for n in
+                                                                     self.unit_names)]
+        data = {name: self.signal(name) for name in names}
+        groups: dict[str, list[str]] = {}
+        for name in names:
+            groups.setdefault(self.signal_units[name], []).append(name)
+        fig = Figure(figsize=figsize or (7, 1.2 + 1.8 * len(groups)), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(len(groups), 1, sharex=True, squeeze=False)[:, 0])
+        for ax, (unit, members) in zip(axes, groups.items(), strict=True):
+            top = max((float(np.nanmax(np.abs(data[n]))) for n in members), default=0.0)
+            scale, shown = display(top, unit)
+            factor = scale / top if top else 1.0
+            for n in members:
+                ax.plot(self.t, data[n] * factor, lw=1, label=n, color=self.color(n))
+            ax.set_ylabel(shown if unit != "1" else "fraction")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7, ncol=4)
+        axes[-1].set_xlabel("time (s)")
+        return fig
 
     def status_counts(self) -> dict[str, int]:
         """How many steps ended in each :class:`StepStatus`."""

@@ -15,6 +15,7 @@ import tomli_w
 
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
+from .markup import HtmlView
 from .plant.events import Event, EventKind, check_events, with_sheds
 from .plant.grid import Grid, Unit, paper_grid, paper_limits_grid
 from .plant.profiles import SIGNAL_KINDS, LoadProfile, Pulse, PulseTrain, Table, paper_profile
@@ -38,7 +39,7 @@ SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "u
 
 
 @dataclass(frozen=True, kw_only=True)
-class Scenario:
+class Scenario(HtmlView):
     """Everything a run needs.
 
     Parameters

@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
     from ..results import SimulationResult
 from ..markup import esc
+from ..results import UNIT_COLORS
 from .run import MW, controller_label
 
 PLOT_BUCKETS = 1000
@@ -30,8 +31,7 @@ EVENT_WINDOW_S = (0.02, 0.25)
 
 
 
-_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-            "#7f7f7f", "#bcbd22", "#17becf")
+_COLOURS = UNIT_COLORS
 
 
 # ---- decimation of the zoomable series ------------------------------------------------------
@@ -134,8 +134,10 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
                         line={"width": 1.4, "color": _COLOURS[i % len(_COLOURS)]},
                         row=1, col=1)
     fig.add_hline(y=v_ref, line={"dash": "dot", "color": "black", "width": 1}, row=1, col=1)
-    for s in (-1, 1):
+    for s in (-1, 1):  # the ±1 % band and the ±4 % limits
         fig.add_hline(y=v_ref * (1 + 0.01 * s), line={"dash": "dash", "color": "#999",
+                                                        "width": 1}, row=1, col=1)
+        fig.add_hline(y=v_ref * (1 + 0.04 * s), line={"dash": "dashdot", "color": "#666",
                                                         "width": 1}, row=1, col=1)
     k = 0
     for name, r in results.items():
@@ -179,7 +181,7 @@ def plot_powers_interactive(results: Mapping[str, SimulationResult],
             tx, y = _xy(t, p[:, i] * MW, keep)
             fig.add_scatter(x=tx, y=y, name=f"P<sub>{esc(unit)}</sub>", legendgroup=unit,
                             showlegend=row == 1, mode="lines",
-                            line={"width": 1.2, "color": _COLOURS[i % len(_COLOURS)]},
+                            line={"width": 1.2, "color": r.unit_colors[unit]},
                             row=row, col=1)
         tx, y = _xy(t, loads.sum(axis=1) * MW, keep)
         fig.add_scatter(x=tx, y=y, name="demand P<sub>CPL</sub>+P<sub>PPL</sub>",

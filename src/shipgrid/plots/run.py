@@ -53,6 +53,67 @@ def _finish(ax: Axes, ylabel: str, xlabel: bool = True) -> None:
     ax.grid(True, alpha=0.3)
 
 
+def voltage_bands(ax: Axes, v_ref: float) -> None:
+    """V_ref, the ±1 % band (shaded) and the ±4 % limits (dashed) on a bus-voltage axis."""
+    ax.axhline(v_ref, color="k", lw=0.8, ls=":", label="V$_{ref}$")
+    ax.axhspan(0.99 * v_ref, 1.01 * v_ref, color="0.85", alpha=0.5, lw=0, label="±1 %")
+    for side in (-1, 1):
+        ax.axhline(v_ref * (1 + side * 0.04), color="0.4", lw=0.8, ls="--",
+                   label="±4 %" if side == 1 else None)
+
+
+def mark_extremes(ax: Axes, result: SimulationResult, color: str | None = None) -> None:
+    """The continuous-time extremes of Vo (``Vo_min``, ``Vo_max`` of the summary), marked.
+
+    They come from the Hermite envelope between the samples (:mod:`shipgrid.envelope`):
+    the ringing after a load edge, which the sampled curve misses.
+    """
+    env = result.envelope
+    if not env.n:
+        return
+    lo, hi = int(np.argmin(env.v_min)), int(np.argmax(env.v_max))
+    ax.plot([env.t_min[lo]], [env.v_min[lo]], "v", color=color or "C3", ms=6,
+            label=f"continuous min {env.v_min[lo]:.0f} V")
+    ax.plot([env.t_max[hi]], [env.v_max[hi]], "^", color=color or "C3", ms=6,
+            label=f"continuous max {env.v_max[hi]:.0f} V")
+
+
+def plot_ratings(result: SimulationResult) -> Figure | None:
+    """Unit currents against their ratings and states of charge against their windows.
+
+    Each unit in its colour (:attr:`SimulationResult.unit_colors`), its rating ±I_max
+    dashed; SOC with its window [soc_min, soc_max] shaded. None when no unit has a rating
+    or a state of charge.
+    """
+    rated = [(i, u) for i, u in enumerate(result.grid.ordered_units) if np.isfinite(u.I_max)]
+    socs = result.model.soc_units
+    if not rated and not socs:
+        return None
+    fig = Figure(figsize=(8, 3 * (bool(rated) + bool(socs))), layout="constrained")
+    axes = list(np.atleast_1d(fig.subplots(bool(rated) + bool(socs), 1, sharex=True)))
+    if rated:
+        ax = axes.pop(0)
+        for i, u in rated:
+            c = result.unit_colors[u.name]
+            ax.plot(result.t, result.currents[:, i] * 1e-3, lw=1, color=c, label=u.name)
+            ax.axhline(u.I_max * 1e-3, color=c, lw=0.8, ls="--")
+            if u.kind is not UnitKind.GENERATOR:
+                ax.axhline(-u.I_max * 1e-3, color=c, lw=0.8, ls="--")
+        _finish(ax, "current (kA)", xlabel=not socs)
+        ax.legend(fontsize=7, ncol=4)
+        ax.set_title("unit currents against their ratings (dashed)")
+    if socs:
+        bx = axes.pop(0)
+        for u in socs:
+            c = result.unit_colors[u.name]
+            bx.plot(result.t, result.signal(f"SOC_{u.name}") * 100, lw=1, color=c, label=u.name)
+            bx.axhspan(u.soc_min * 100, u.soc_max * 100, color=c, alpha=0.08, lw=0)
+        _finish(bx, "SOC (%)")
+        bx.legend(fontsize=7, ncol=4)
+        bx.set_title("state of charge against its window (shaded)")
+    return fig
+
+
 def _stairs(ax: Axes, t: np.ndarray, u: np.ndarray, **kw: object) -> None:
     """Inputs held on [t_k, t_k+1) drawn as steps."""
     ax.step(t, np.append(u, u[-1:], axis=0), where="post", **kw)  # type: ignore[arg-type]
@@ -94,10 +155,10 @@ def plot_voltage(results: Sequence[SimulationResult], inputs_of: SimulationResul
     """Bus voltage of each run (a) with the δV of ``inputs_of`` beneath it (b)."""
     fig = Figure(figsize=(7, 5), layout="constrained")
     ax, bx = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
-    v_ref = inputs_of.grid.V_ref
-    ax.axhline(v_ref, color="k", lw=0.8, ls=":", label="V$_{ref}$")
+    voltage_bands(ax, inputs_of.grid.V_ref)
     for r in results:
-        ax.plot(r.t, r.Vo, label=label(r))
+        line = ax.plot(r.t, r.Vo, label=label(r))[0]
+        mark_extremes(ax, r, line.get_color())
     _finish(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=8)
     ax.set_title(f"(a) {title}")
@@ -235,22 +296,26 @@ def plot_run(result: SimulationResult) -> Figure:
     fig = Figure(figsize=(8, 9 if socs else 7), layout="constrained")
     axes = fig.subplots(4 if socs else 3, 1, sharex=True)
     ax, bx, cx = axes[:3]
-    ax.plot(result.t, result.Vo)
-    ax.axhline(result.grid.V_ref, color="k", lw=0.8, ls=":")
+    voltage_bands(ax, result.grid.V_ref)
+    ax.plot(result.t, result.Vo, color="k", lw=1, label="Vo (samples)")
+    mark_extremes(ax, result)
     _finish(ax, "Vo (V)", xlabel=False)
+    ax.legend(fontsize=7, ncol=3)
     ax.set_title(f"{label(result)}")
     for c, name in enumerate(result.model.input_names):
-        _stairs(bx, result.t, result.u[:, c], label=name)
+        _stairs(bx, result.t, result.u[:, c], label=name, color=result.color(name))
     _finish(bx, "δV (V)", xlabel=False)
     bx.legend(fontsize=7, ncol=4)
     for i, name in enumerate(result.unit_names):
-        cx.plot(result.t, result.powers[:, i] * MW, lw=1, label=name)
-    _finish(cx, "MW", xlabel=not socs)
+        cx.plot(result.t, result.powers[:, i] * MW, lw=1, label=name,
+                color=result.unit_colors[name])
+    _finish(cx, "power (MW)", xlabel=not socs)
     cx.legend(fontsize=7, ncol=3)
     if socs:
         dx = axes[3]
         for unit in socs:
-            dx.plot(result.t, result.signal(f"SOC_{unit.name}") * 100, lw=1, label=unit.name)
+            dx.plot(result.t, result.signal(f"SOC_{unit.name}") * 100, lw=1, label=unit.name,
+                    color=result.unit_colors[unit.name])
         _finish(dx, "SOC (%)")
         dx.legend(fontsize=7, ncol=4)
     return fig

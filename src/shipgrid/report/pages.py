@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from ..record import Run
+    from ..results import SimulationResult
     from ..scenario import Scenario
 from ..markup import esc
 from ..metrics import metric, saving_key
@@ -68,12 +69,33 @@ def run_status_html(run: Run) -> str:
 
 
 def run_figures(run: Run) -> dict[str, Figure]:
-    """The static figures of a run's report: the overview and the load profile."""
-    from ..plots.run import plot_load_profile, plot_run
+    """The static figures of a run's report.
 
-    return {"overview": plot_run(run.result),
+    The overview, the load profile and, where the grid has them, the currents against
+    their ratings and the states of charge against their windows.
+    """
+    from ..plots.run import plot_load_profile, plot_ratings, plot_run
+
+    figs = {"overview": plot_run(run.result),
             "load_profile": plot_load_profile(run.scenario.profile,
                                               run.scenario.simulation.t_final)}
+    ratings = plot_ratings(run.result)
+    if ratings is not None:
+        figs["ratings"] = ratings
+    return figs
+
+
+def _series_and_solver(results: Mapping[str, SimulationResult],
+                       metrics: Mapping[str, Mapping[str, Any]], events: Sequence[float]
+                       ) -> tuple[str, str]:
+    """The zoomable time series (Vo and δV, unit powers) and the solver section."""
+    plots = [plotly_div(plot_voltage_interactive(results, events), "plot-voltage"),
+             plotly_div(plot_powers_interactive(results, events), "plot-powers")]
+    solver = solver_html(results, metrics)
+    solver_fig = plot_solver_interactive(results)
+    if solver_fig is not None:
+        solver += plotly_div(solver_fig, "plot-solver")
+    return "\n".join(plots), solver
 
 
 def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> str:
@@ -86,16 +108,11 @@ def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> st
         figs = run_figures(run) if r.n_steps else {}  # nothing to draw before one step
     else:
         figs = figures
-    plots = [plotly_div(plot_voltage_interactive({name: r}, events), "plot-voltage"),
-             plotly_div(plot_powers_interactive({name: r}, events), "plot-powers")]
-    solver_fig = plot_solver_interactive({name: r})
-    solver = solver_html({name: r}, {name: m})
-    if solver_fig is not None:
-        solver += plotly_div(solver_fig, "plot-solver")
+    series, solver = _series_and_solver({name: r}, {name: m}, events)
     sections = [
         ("scenario", "Scenario", scenario_html(run.scenario)),
         ("metrics", "Metrics", metrics_html({name: m}, table_id="metrics") + events_html(m)),
-        ("timeseries", "Time series", "\n".join(plots)),
+        ("timeseries", "Time series", series),
     ]
     if figs:
         sections.append(("figures", "Figures", figures_html(figs)))
@@ -165,12 +182,7 @@ def reproduce_report_html(res: Mapping[str, Any],
         table += html_table(["Q", *head],
                             [(p["Q"], p["voltage_mape_pct"], p["operating_cost"],
                               p["saving_pct"]) for p in tradeoff])
-    plots = [plotly_div(plot_voltage_interactive(results, events), "plot-voltage"),
-             plotly_div(plot_powers_interactive(results, events), "plot-powers")]
-    solver = solver_html(results, metrics)
-    solver_fig = plot_solver_interactive(results)
-    if solver_fig is not None:
-        solver += plotly_div(solver_fig, "plot-solver")
+    series, solver = _series_and_solver(results, metrics, events)
     sections = [
         ("scenario", "Scenario", scenario_html(scenario, ", ".join(results))),
         ("metrics", "The paper's results beside ours", table),
@@ -192,7 +204,7 @@ def reproduce_report_html(res: Mapping[str, Any],
         cols = list(limits[0])
         sections.append(("limits", "Ratings, ramp rates and state of charge (paper-limits)",
                          html_table(cols, [[r.get(c) for c in cols] for r in limits])))
-    sections.append(("timeseries", "Time series", "\n".join(plots)))
+    sections.append(("timeseries", "Time series", series))
     if figs:
         sections.append(("figures", "Figures", figures_html(figs)))
     sections.append(("solver", "Solver statistics", solver))
@@ -235,6 +247,61 @@ def write_reproduce_report(res: Mapping[str, Any], path: str | Path,
     return p
 
 
+def compare_report_html(scenario: Scenario, runs: Mapping[str, Run], table: str,
+                        figures: Mapping[str, Figure | str | Path] | None = None) -> str:
+    """The HTML of :func:`write_compare_report`."""
+    results = {name: run.result for name, run in runs.items()}
+    metrics = {name: run.metrics for name, run in runs.items()}
+    series, solver = _series_and_solver(results, metrics, event_times(scenario))
+    figs = figures if figures is not None else overlay_figures(results)
+    statuses = "".join(f"<li>{esc(name)}: {run_status_html(run)}</li>"
+                       for name, run in runs.items())
+    sections = [
+        ("metrics", "The controllers side by side", markdown_table_html(table, "metrics")
+         + f"<ul>{statuses}</ul>"),
+        ("figures", "Overlaid figures", figures_html(figs)),
+        ("timeseries", "Time series", series),
+        ("runs", "Every metric of each controller", metrics_html(metrics)),
+        ("solver", "Solver statistics", solver),
+        ("scenario", "Scenario", scenario_html(scenario, ", ".join(runs))),
+    ]
+    complete = all(r.complete for r in results.values())
+    sub = (f"{esc(scenario.name)} under {len(runs)} controllers, T_f = "
+           f"{scenario.simulation.t_final:g} s. "
+           + status_badge(complete, "all runs completed" if complete else "a run ended early"))
+    return page(f"shipgrid compare: {scenario.name}", sub, sections, plotly=True)
+
+
+def write_compare_report(scenario: Scenario, runs: Mapping[str, Run], table: str,
+                         path: str | Path,
+                         figures: Mapping[str, Figure | str | Path] | None = None) -> Path:
+    """Write the self-contained HTML report of ``shipgrid compare``.
+
+    Parameters
+    ----------
+    scenario
+        The scenario compared.
+    runs
+        Its run under each controller, by controller name.
+    table
+        The comparison table in Markdown (``comparison.md``).
+    path
+        The HTML file to write.
+    figures
+        The overlay figures, as matplotlib figures or the image files they were saved to;
+        None to draw them (:func:`~shipgrid.plots.compare.overlay_figures`).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    text = compare_report_html(scenario, runs, table, figures)
+    p = Path(path)
+    atomic_write(p, lambda fh: fh.write(text))
+    return p
+
+
 def _csv_cell(text: str) -> Any:
     """A results.csv cell as a number where it is one (so it is formatted), else text."""
     if text == "":
@@ -249,25 +316,13 @@ def _csv_cell(text: str) -> Any:
         return text
 
 
-def sweep_report_html(results_csv: str | Path,
-                      figures: Mapping[str, Figure | str | Path] | Sequence[str | Path] = (),
-                      *, title: str | None = None, description: str = "") -> str:
-    """The HTML of :func:`write_sweep_report`."""
+def sweep_table_html(results_csv: str | Path) -> tuple[str, int, dict[str, int]]:
+    """A sweep's ``results.csv`` as a table (its first rows), its row count and statuses."""
     csv_path = Path(results_csv)
     with csv_path.open(newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
         header = next(reader, [])
         rows = [[_csv_cell(c) for c in row] for row in reader]
-    name = title
-    definition = csv_path.parent / "sweep.json"
-    if definition.is_file():
-        try:
-            meta = json.loads(definition.read_text(encoding="utf-8"))
-            name = name or meta.get("name")
-            description = description or meta.get("description") or ""
-        except ValueError:
-            pass
-    name = name or csv_path.parent.name
     status_col = header.index("status") if "status" in header else None
     counts: dict[str, int] = {}
     if status_col is not None:
@@ -285,13 +340,32 @@ def sweep_report_html(results_csv: str | Path,
     if len(rows) > len(shown):
         table += (f'<p class="neutral">the first {len(shown)} of {len(rows)} rows; '
                   f"{esc(csv_path.name)} holds them all</p>")
+    return table, len(rows), counts
+
+
+def sweep_report_html(results_csv: str | Path,
+                      figures: Mapping[str, Figure | str | Path] | Sequence[str | Path] = (),
+                      *, title: str | None = None, description: str = "") -> str:
+    """The HTML of :func:`write_sweep_report`."""
+    csv_path = Path(results_csv)
+    table, n_rows, counts = sweep_table_html(csv_path)
+    name = title
+    definition = csv_path.parent / "sweep.json"
+    if definition.is_file():
+        try:
+            meta = json.loads(definition.read_text(encoding="utf-8"))
+            name = name or meta.get("name")
+            description = description or meta.get("description") or ""
+        except ValueError:
+            pass
+    name = name or csv_path.parent.name
     summary = ", ".join(f"{n} {esc(s)}" for s, n in counts.items()) or "no cell"
     sections = [("metrics", "Results, one row per cell", table)]
     figs = figures_html(figures)
     if figs:
         sections.insert(0, ("figures", "Figures", figs))
     sub = (f"{esc(description)} — " if description else "") + (
-        f"{len(rows)} cells ({summary}); table from {esc(csv_path.name)}")
+        f"{n_rows} cells ({summary}); table from {esc(csv_path.name)}")
     return page(f"shipgrid sweep: {name}", sub, sections, plotly=False)
 
 

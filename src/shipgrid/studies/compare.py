@@ -41,10 +41,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..markup import esc
 from ..metrics import flatten_metrics, metric, saving_key, saving_pct
 from ..output import atomic_write
 from ..plots.compare import overlay_figures
 from ..record import Run
+from ..report.html import markdown_table_html
+from ..report.pages import write_compare_report
 from ..results import FloatArray, SimulationResult
 from ..scenario import Scenario
 from ..settings import ControllerKind
@@ -172,6 +175,12 @@ class Comparison:
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         return "\n".join(lines) + "\n"
 
+    def _repr_html_(self) -> str:
+        """The comparison in a notebook: its table and every run's status."""
+        statuses = "".join(f"<li>{esc(name)}: {esc(run.status.value)}</li>"
+                           for name, run in self.runs.items())
+        return markdown_table_html(self.markdown()) + f"<ul>{statuses}</ul>"
+
     def predictions_markdown(self) -> str:
         """The prediction-error table in Markdown ('' if not computed)."""
         if not self.predictions:
@@ -273,7 +282,7 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
 
 
 def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> Path:
-    """Write the run folders, the tables and the overlay figures of ``comp`` into ``out``.
+    """Write the run folders, the tables, the overlay figures and report.html into ``out``.
 
     The run folders leave out ``dense.csv``: a dense output a comparison holds is one made
     for figures (``reproduce``'s), not one asked of the comparison.
@@ -291,8 +300,12 @@ def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> 
                      lambda fh: fh.write(_rows_csv(predictions)))
     atomic_write(path / "comparison.md", lambda fh: fh.write(text))
     results = {name: run.result for name, run in comp.runs.items()}
-    for stem, fig in overlay_figures(results).items():
+    figures: dict[str, Any] = overlay_figures(results)
+    for stem, fig in figures.items():
         fig.savefig(path / f"{stem}.{fmt}", dpi=130)
+        if fmt != "pdf":  # the page embeds the files just written rather than drawing again
+            figures[stem] = path / f"{stem}.{fmt}"
+    write_compare_report(comp.scenario, comp.runs, text, path / "report.html", figures)
     return path
 
 

@@ -98,6 +98,17 @@ class SweepReport:
         """Every cell recorded, none with an error."""
         return self.done == self.total and not self.failed and not self.lost
 
+    def _repr_html_(self) -> str:
+        """The sweep in a notebook: its figures and its results table, from its folder."""
+        from ...markup import esc
+        from ...report.html import figures_html
+        from ...report.pages import sweep_table_html
+
+        figs = sorted(p for p in (self.out / "figures").glob("*") if p.suffix in (".png", ".svg"))
+        table = (sweep_table_html(self.out / "results.csv")[0]
+                 if (self.out / "results.csv").is_file() else "")
+        return f"<p>{esc(self.summary())}</p>" + figures_html(figs) + table
+
     def summary(self) -> str:
         """A few lines for the terminal."""
         how = (f"{self.computed} computed on {self.executor} in {self.elapsed_s:.1f} s, "
