@@ -21,6 +21,8 @@ import numpy as np
 
 from ..markup import esc
 from ..metrics import MetricSpec, find_metric, flatten_metrics, metric, table_rank
+from ..plant.events import Event
+from ..units import engineering, in_engineering
 from ..version import __version__
 
 if TYPE_CHECKING:
@@ -275,24 +277,33 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
     rows: list[tuple[str, Any]] = [
         ("name", scenario.name), ("description", scenario.description or "–"),
         ("controller", controllers or scenario.controller.value),
-        ("T_f (s)", sim.t_final), ("t_s (s)", sim.t_s),
+        ("T_f", engineering(sim.t_final, "s")), ("t_s", engineering(sim.t_s, "s")),
         ("control steps", int(round(sim.t_final / sim.t_s))),
-        ("dense output step (s)", sim.dense_dt or "none"),
-        ("V_ref (V)", scenario.grid.V_ref), ("C_eq (F)", scenario.grid.C_eq),
-        ("NMPC: N_p, Q, R", f"{nm.horizon}, {nm.Q:g}, {nm.R:g}"),
-        ("NMPC: |δV| ≤ (V), preview, solver", f"{nm.dv_max:g}, {nm.preview}, {nm.solver}"),
+        ("dense output step", engineering(sim.dense_dt, "s") if sim.dense_dt else "none"),
+        ("V_ref", engineering(scenario.grid.V_ref, "V")),
+        ("C_eq", engineering(scenario.grid.C_eq, "F")),
+        ("NMPC: N_p, Q (1/V²), R (1/V²)", f"{nm.horizon}, {nm.Q:g}, {nm.R:g}"),
+        ("NMPC: |δV| ≤, preview, solver",
+         f"{engineering(nm.dv_max, 'V')}, {nm.preview}, {nm.solver}"),
     ]
-    units = [(u.name, u.kind.value, u.R, u.L, u.C if u.C is not None else "–", u.psi,
-              u.I_max if math.isfinite(u.I_max) else "–") for u in scenario.grid.units]
+
+    def rated(value: float | None, scale: float) -> Any:
+        return value * scale if value is not None and math.isfinite(value) else "–"
+
+    units = [(u.name, u.kind.value, u.R, u.L * 1e3, rated(u.C, 1.0), u.psi,
+              rated(u.I_max, 1e-3), rated(u.P_max, 1e-6), rated(u.E_max, 1e-6))
+             for u in scenario.grid.units]
     loads = []
     for channel, sigs in (("P_CPL", scenario.profile.cpl), ("P_PPL", scenario.profile.ppl)):
         for s in sigs:
-            d = s.to_dict()
-            text = ", ".join(f"{k} = {v}" for k, v in d.items() if k != "kind")
+            d = in_engineering(type(s), s.to_dict(), {"value": "value_W"})
+            text = ", ".join(f"{k} = " + (f"[{', '.join(map(str, v))}]" if isinstance(v, list)
+                                          else str(v)) for k, v in d.items() if k != "kind")
             loads.append((channel, d.get("kind", ""), text[:160] + ("…" if len(text) > 160
                                                                       else "")))
     parts = [_kv(rows), "<h3>Units</h3>",
-             html_table(["unit", "kind", "R (Ω)", "L (H)", "C (F)", "ψ", "I_max (A)"], units),
+             html_table(["unit", "kind", "R (Ω)", "L (mH)", "C (F)", "ψ (1/(A²·s))",
+                         "I_max (kA)", "P_max (MW)", "E_max (MJ)"], units),
              "<h3>Loads</h3>",
              html_table(["channel", "signal", "parameters"], loads) if loads
              else "<p>no load</p>"]
@@ -301,10 +312,10 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
     if scenario.events:
         ev = []
         for e in scenario.events:
-            d = e.to_dict()
+            d = in_engineering(Event, e.to_dict())
             ev.append((d.pop("kind", ""), d.pop("time", ""),
                        ", ".join(f"{k} = {v}" for k, v in d.items())))
-        parts += ["<h3>Events</h3>", html_table(["event", "time (s)", "parameters"], ev)]
+        parts += ["<h3>Events</h3>", html_table(["event", "time", "parameters"], ev)]
     parts.append(f"<details><summary>Full scenario (TOML)</summary><pre>"
                  f"{esc(scenario.to_toml())}</pre></details>")
     return "\n".join(parts)
