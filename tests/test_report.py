@@ -35,6 +35,7 @@ from shipgrid.metrics import metric
 from shipgrid.plots.interactive import decimate, event_mask
 from shipgrid.report.html import markdown_table_html, metrics_rows
 from shipgrid.report.pages import write_run_report, write_sweep_report
+from shipgrid.studies.compare import compare
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
 T_FINAL = 5.0  # long enough for the 4 s pulse, short enough for a fast test
@@ -76,7 +77,7 @@ def pages(runs, tmp_path_factory) -> dict[str, Path]:
         mp.undo()
     out["reproduce"] = root / "reproduce" / "report.html"
     # the real compare(), on the runs above (reused, none run again), PNG files embedded
-    sg.compare(short(sg.paper_scenario()), list(runs), root / "compare", reuse=runs)
+    compare(short(sg.paper_scenario()), list(runs), root / "compare", reuse=runs)
     out["compare"] = root / "compare" / "report.html"
     out["reproduce_res"] = res  # type: ignore[assignment]
 
@@ -170,7 +171,7 @@ def test_run_page_content(pages, runs):
         assert f'<section id="{section}">' in text
     for div in ("plot-voltage", "plot-powers", "plot-solver"):
         assert f'id="{div}"' in text
-    assert text.count('<figure class="static"') == 2  # overview, load profile
+    assert text.count('<figure class="static"') == 3  # overview, load profile, ratings
     assert "Full scenario (TOML)" in text
 
 
@@ -372,7 +373,7 @@ def test_page_in_browser(browser, pages, kind):
 
     imgs = page.locator("figure.static img")
     n_img = imgs.count()
-    assert n_img == {"run": 2, "reproduce": 16, "compare": 3, "sweep": 2, "sweep_cli": 2}[kind]
+    assert n_img == {"run": 3, "reproduce": 16, "compare": 3, "sweep": 2, "sweep_cli": 2}[kind]
     for i in range(n_img):
         img = imgs.nth(i)
         img.scroll_into_view_if_needed()
