@@ -29,11 +29,6 @@ EVENT_WINDOW_S = (0.02, 0.25)
 """Seconds before and after each load event in which every dense sample is kept."""
 
 
-
-
-_COLOURS = UNIT_COLORS
-
-
 # ---- decimation of the zoomable series ------------------------------------------------------
 def event_mask(t: NDArray[np.float64], events: Sequence[float],
                window: tuple[float, float] = EVENT_WINDOW_S) -> NDArray[np.bool_]:
@@ -131,7 +126,7 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
         t, x, _ = _trajectory(r)
         tx, vo = _xy(t, x[:, 0], event_mask(t, events))
         fig.add_scatter(x=tx, y=vo, name=f"Vo, {_html_label(name)}", mode="lines",
-                        line={"width": 1.4, "color": _COLOURS[i % len(_COLOURS)]},
+                        line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]},
                         row=1, col=1)
     fig.add_hline(y=v_ref, line={"dash": "dot", "color": "black", "width": 1}, row=1, col=1)
     for s in (-1, 1):  # the ±1 % band and the ±4 % limits
@@ -152,7 +147,7 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
             fig.add_scatter(x=t_u.astype(np.float32),
                             y=np.append(r.u[:, c], r.u[-1, c]).astype(np.float32),
                             name=f"{what}, {_html_label(name)}", mode="lines", line_shape="hv",
-                            line={"width": 1.2, "color": _COLOURS[(k + 3) % len(_COLOURS)]},
+                            line={"width": 1.2, "color": UNIT_COLORS[(k + 3) % len(UNIT_COLORS)]},
                             row=2, col=1)
             k += 1
     fig.update_yaxes(title_text="Vo (V)", row=1, col=1)
@@ -207,7 +202,7 @@ def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFi
         t = r.t[:len(r.stats)].astype(np.float32)
         ms = np.array([s.solve_time * 1e3 for s in r.stats], dtype=np.float32)
         it = np.array([s.iterations for s in r.stats], dtype=np.float32)
-        colour = _COLOURS[i % len(_COLOURS)]
+        colour = UNIT_COLORS[i % len(UNIT_COLORS)]
         fig.add_scatter(x=t, y=ms, name=f"solve time, {_html_label(name)}", mode="lines",
                         line={"width": 1, "color": colour}, row=1, col=1)
         fig.add_scatter(x=t, y=it, name=f"iterations, {_html_label(name)}", mode="lines",
