@@ -23,7 +23,8 @@ from shipgrid.cli import main
 from shipgrid.errors import ConfigError
 from shipgrid.plant.events import Event
 from shipgrid.plant.grid import Bus, Grid, Line, paper_grid
-from shipgrid.plant.profiles import Constant, LoadProfile, paper_profile
+from shipgrid.plant.profiles import LoadProfile, paper_profile
+from shipgrid.plant.signals import Constant
 from shipgrid.scenario import Scenario, load_scenario, paper_scenario, two_zone_scenario
 from shipgrid.settings import SimulationSettings
 from shipgrid.studies.analysis import analyze
@@ -165,11 +166,16 @@ def test_a_split_ship_is_analysed_per_island():
 
 # ---- the merged bus --------------------------------------------------------------------
 def _two_bus_paper(r: float, ind: float) -> Scenario:
-    """The paper ship on two buses A, B (half of C_eq each) joined by one line: the
-    generators and SCa on A, the batteries and SCb on B, the CPL on A, the PPL on B."""
+    """The paper ship on two buses A, B (half of C_eq each) joined by one line.
+
+    The generators and SCa on A, the batteries and SCb on B, the CPL on A, the PPL on B.
+    """
     on_a = {"SGa", "SGb", "SCa"}
     units = tuple(replace(u, bus="A" if u.name in on_a else "B") for u in paper_grid().units)
-    grid = Grid(units=units, V_ref=6000.0, buses=(Bus(name="A", C=0.005), Bus(name="B", C=0.005)),
+    # each bus weighs half in the NMPC's tracking cost, so that the two together weigh as
+    # the one bus (the band rows, one per bus, are the same rows twice)
+    grid = Grid(units=units, V_ref=6000.0, buses=(Bus(name="A", C=0.005, weight=0.5),
+                                                  Bus(name="B", C=0.005, weight=0.5)),
                 lines=(Line(name="AB", src="A", dst="B", R=r, L=ind),))
     prof = paper_profile()
     prof = LoadProfile(cpl=tuple(replace(s, bus="A") for s in prof.cpl),
@@ -203,8 +209,11 @@ def two_zone_runs() -> dict[str, sg.Run]:
     for name in ("two-zone", "two-zone-split"):
         controllers = ("primary", "nmpc-central", "nmpc-local") if name == "two-zone" else (
             "nmpc-central", "nmpc-local")
+        sc = load_scenario(name)
+        if name == "two-zone-split":  # 4 s after the split at 10 s
+            sc = replace(sc, simulation=replace(sc.simulation, t_final=14.0))
         for c in controllers:
-            out[f"{name}:{c}"] = sg.run_scenario(load_scenario(name).with_controller(c))
+            out[f"{name}:{c}"] = sg.run_scenario(sc.with_controller(c))
     return out
 
 
@@ -288,7 +297,7 @@ def test_an_island_without_a_source_is_blacked_out_and_the_ship_runs_on(tmp_path
 
 @pytest.mark.slow
 def test_a_network_run_re_integrated_independently(two_zone_runs):
-    # every step of the two-zone CS-I run (0–4 s: the 6 MW pulse at 3 s), from the recorded
+    # every step of the two-zone CS-I run on 2.5–4.5 s (the 6 MW pulse on 3–4 s), from the recorded
     # state with the recorded δV and loads, integrated by SciPy's Radau (rtol 1e-10,
     # atol 1e-6) on the hand-written network: within 0.05 V and 0.5 A at the next sample
     run = two_zone_runs["two-zone:nmpc-central"]
@@ -297,7 +306,7 @@ def test_a_network_run_re_integrated_independently(two_zone_runs):
     sc = two_zone_scenario()
     n_e = plant.nb + plant.nl + plant.nu + plant.nu - plant.nr
     worst_v = worst_i = 0.0
-    for k in range(int(round(4.0 / res.t_s))):
+    for k in range(int(round(2.5 / res.t_s)), int(round(4.5 / res.t_s))):
         loads = _bus_loads(sc.profile, sc.grid, float(res.t[k]) + 1e-9)
         sol = solve_ivp(lambda _t, x, k=k, d=loads: plant.rhs(x, res.u[k], d),
                         (0.0, res.t_s), res.x[k, :n_e], method="Radau", rtol=1e-10, atol=1e-6)

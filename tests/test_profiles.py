@@ -12,15 +12,14 @@ import numpy as np
 import pytest
 
 from shipgrid.errors import ConfigError
-from shipgrid.plant.profiles import (
+from shipgrid.plant.profiles import LoadProfile, paper_profile
+from shipgrid.plant.signals import (
     Constant,
-    LoadProfile,
     Pulse,
     PulseTrain,
     Ramp,
     Step,
     Table,
-    paper_profile,
     signal_from_dict,
 )
 

@@ -35,6 +35,7 @@ from shipgrid.metrics import metric
 from shipgrid.plots.interactive import decimate, event_mask
 from shipgrid.report.html import markdown_table_html, metrics_rows
 from shipgrid.report.pages import write_run_report, write_sweep_report
+from shipgrid.studies.compare import compare
 
 ARTIFACTS = Path(__file__).parent / "artifacts"
 T_FINAL = 5.0  # long enough for the 4 s pulse, short enough for a fast test
@@ -75,6 +76,9 @@ def pages(runs, tmp_path_factory) -> dict[str, Path]:
     finally:
         mp.undo()
     out["reproduce"] = root / "reproduce" / "report.html"
+    # the real compare(), on the runs above (reused, none run again), PNG files embedded
+    compare(short(sg.paper_scenario()), list(runs), root / "compare", reuse=runs)
+    out["compare"] = root / "compare" / "report.html"
     out["reproduce_res"] = res  # type: ignore[assignment]
 
     sweep = root / "sweep"
@@ -131,7 +135,7 @@ def _outside_plotlyjs(text: str) -> str:
     return re.sub(r'<script id="plotlyjs">.*?</script>', "", text, flags=re.S)
 
 
-KINDS = ["run", "reproduce", "sweep", "sweep_cli"]
+KINDS = ["run", "reproduce", "compare", "sweep", "sweep_cli"]
 
 
 @pytest.mark.slow
@@ -167,8 +171,20 @@ def test_run_page_content(pages, runs):
         assert f'<section id="{section}">' in text
     for div in ("plot-voltage", "plot-powers", "plot-solver"):
         assert f'id="{div}"' in text
-    assert text.count('<figure class="static"') == 2  # overview, load profile
+    assert text.count('<figure class="static"') == 3  # overview, load profile, ratings
     assert "Full scenario (TOML)" in text
+
+
+@pytest.mark.slow
+def test_compare_page_content(pages, runs):
+    text = pages["compare"].read_text(encoding="utf-8")
+    for section in ("metrics", "figures", "timeseries", "runs", "solver", "scenario"):
+        assert f'<section id="{section}">' in text
+    assert text.count('<figure class="static"') == 3  # the overlays, embedded from the PNGs
+    table = text.split('<table id="metrics"', 1)[1].split("</table>", 1)[0]
+    assert table.count("<tr>") == 1 + len(runs)
+    for name in runs:
+        assert f"<td>{name}</td>" in table
 
 
 @pytest.mark.slow
@@ -357,7 +373,7 @@ def test_page_in_browser(browser, pages, kind):
 
     imgs = page.locator("figure.static img")
     n_img = imgs.count()
-    assert n_img == {"run": 2, "reproduce": 16, "sweep": 2, "sweep_cli": 2}[kind]
+    assert n_img == {"run": 3, "reproduce": 16, "compare": 3, "sweep": 2, "sweep_cli": 2}[kind]
     for i in range(n_img):
         img = imgs.nth(i)
         img.scroll_into_view_if_needed()
@@ -366,7 +382,7 @@ def test_page_in_browser(browser, pages, kind):
 
     plots = page.locator(".plotly-graph-div")
     n_plot = plots.count()
-    assert n_plot == {"run": 3, "reproduce": 3}.get(kind, 0)
+    assert n_plot == {"run": 3, "reproduce": 3, "compare": 3}.get(kind, 0)
     for i in range(n_plot):
         div = plots.nth(i)
         assert div.is_visible()

@@ -23,7 +23,8 @@ from shipgrid.controllers import Action, Controller, Preview, PrimaryControl
 from shipgrid.errors import ConfigError, VoltageCollapseError
 from shipgrid.metrics import voltage_mape
 from shipgrid.plant.grid import Grid, Unit, UnitKind, paper_grid
-from shipgrid.plant.profiles import Constant, LoadProfile, Pulse, Ramp, Step, paper_profile
+from shipgrid.plant.profiles import LoadProfile, paper_profile
+from shipgrid.plant.signals import Constant, Pulse, Ramp, Step
 from shipgrid.simulate import simulate
 
 ACCEPT_V, ACCEPT_A = 0.05, 0.5  # project acceptance bound (see module docstring)

@@ -20,19 +20,12 @@ from .metrics import Metrics, MetricSpec, compute_metrics, metric
 from .plant.events import Event, EventKind
 from .plant.grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
 from .plant.model import GridModel
-from .plant.profiles import (
-    Constant,
-    LoadProfile,
-    Pulse,
-    PulseTrain,
-    Ramp,
-    Step,
-    Table,
-    paper_profile,
-)
+from .plant.profiles import LoadProfile, paper_profile
+from .plant.signals import Constant, Pulse, PulseTrain, Ramp, Step, Table
 from .plant.uncertainty import UncertaintySettings
 from .plots.run import plot_run
 from .record import Run
+from .report import notebook as _notebook  # noqa: F401 - registers the notebook views
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario, paper_scenario
 from .settings import ControllerKind, NMPCSettings, SimulationSettings

@@ -48,18 +48,16 @@ import tomli_w
 from . import scenario as scenario_mod
 from . import settings as settings_mod
 from .controllers import solvers as solvers_mod
+from .fielddoc import parse_entries
 from .plant import events as events_mod
 from .plant import grid as grid_mod
 from .plant import profiles as profiles_mod
+from .plant import signals as signals_mod
 from .plant import uncertainty as uncertainty_mod
 
 simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-exports the
 # function ``simulate`` under the module's name
 
-SECTIONS = ("Parameters", "Other Parameters", "Attributes")
-"""The numpydoc sections whose entries describe fields."""
-TAGS = ("Unit", "Bounds", "Default")
-"""The tags an entry's description may end with."""
 CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, grid_mod, profiles_mod, events_mod,
                                             uncertainty_mod, simulate_mod, scenario_mod,
                                             solvers_mod)
@@ -67,83 +65,8 @@ CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, grid_mod, profiles_mod
 DEFAULT_PATH = Path("docs") / "scenarios.md"
 """Where ``--write`` puts the page (relative to the repository root)."""
 
-_TAG_RE = re.compile(r"\b(Unit|Bounds|Default):\s*")
 _CONST_RE = re.compile(r"\b[A-Z][A-Z0-9]*_[A-Z0-9_]+\b|\bSOLVERS\b")
 _INTERVAL_RE = re.compile(r"^(integer in )?([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
-
-
-# ---- numpydoc ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Entry:
-    """One entry of a numpydoc parameter list.
-
-    Attributes
-    ----------
-    names
-        The names the entry describes (``soc0, soc_min, soc_max`` describes three).
-    type
-        The type after ``name :``, or "".
-    description
-        The description without its tags, one paragraph.
-    tags
-        ``{"Unit": ..., "Bounds": ..., "Default": ...}``, those present.
-    """
-
-    names: tuple[str, ...]
-    type: str
-    description: str
-    tags: dict[str, str]
-
-
-def parse_entries(doc: str | None) -> dict[str, Entry]:
-    """The entries of a numpydoc docstring's sections, by name.
-
-    The sections read are ``Parameters``, ``Other Parameters`` and ``Attributes``.
-    """
-    lines = inspect.cleandoc(doc or "").splitlines()
-    out: dict[str, Entry] = {}
-    section = None
-    head: str | None = None
-    body: list[str] = []
-
-    def flush() -> None:
-        if head is None:
-            return
-        name_part, _, type_part = head.partition(" : ")
-        names = tuple(n.strip() for n in name_part.split(","))
-        entry = _entry(names, type_part.strip(), body)
-        for n in names:
-            out[n] = entry
-
-    for i, line in enumerate(lines):
-        if i + 1 < len(lines) and re.fullmatch(r"-{3,}", lines[i + 1].strip()) and line.strip():
-            flush()
-            head, body = None, []
-            section = line.strip()
-            continue
-        if re.fullmatch(r"-{3,}", line.strip()) or section not in SECTIONS:
-            continue
-        if line and not line[0].isspace():
-            flush()
-            head, body = line.strip(), []
-        elif head is not None:
-            body.append(line.strip())
-    flush()
-    return out
-
-
-def _entry(names: tuple[str, ...], type_: str, body: list[str]) -> Entry:
-    text = " ".join(b for b in body if b)
-    tags: dict[str, str] = {}
-    first = next((i for i, b in enumerate(body) if _TAG_RE.match(b)), None)
-    if first is not None:
-        text = " ".join(b for b in body[:first] if b)
-        tag_text = " ".join(b for b in body[first:] if b)
-        marks = list(_TAG_RE.finditer(tag_text))
-        for m, nxt in zip(marks, [*marks[1:], None], strict=True):
-            end = nxt.start() if nxt is not None else len(tag_text)
-            tags[m.group(1)] = tag_text[m.end():end].strip().removesuffix(".")
-    return Entry(names, type_, text, tags)
 
 
 def markdown(text: str) -> str:
@@ -407,7 +330,7 @@ def table(rows: list[FieldDoc], extra: tuple[str, Mapping[str, str]] | None = No
 # ---- the page ------------------------------------------------------------------------------
 def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
     """Every TOML table of a scenario: its name on the page → (dataclass, its keys)."""
-    sig_names = profiles_mod._TOML_NAME
+    sig_names = signals_mod._TOML_NAME
     out: dict[str, tuple[type, list[FieldDoc]]] = {
         "scenario": (scenario_mod.Scenario,
                      field_docs(scenario_mod.Scenario, scenario_mod.SCENARIO_FIELDS)),
@@ -427,8 +350,10 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
                                                  {"src": "from", "dst": "to"})),
         "profile": (profiles_mod.LoadProfile,
                     field_docs(profiles_mod.LoadProfile, profiles_mod.PROFILE_FIELDS)),
+        "profile.columns": (profiles_mod.Column,
+                            field_docs(profiles_mod.Column, profiles_mod.COLUMN_FIELDS)),
     }
-    for kind, cls in profiles_mod.SIGNAL_KINDS.items():
+    for kind, cls in signals_mod.SIGNAL_KINDS.items():
         keys = [sig_names.get(f.name, f.name) for f in fields(cls)]
         out[f"signal {kind}"] = (cls, field_docs(cls, keys, sig_names))
     ev_keys = list(dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks))
@@ -531,7 +456,7 @@ def generate() -> str:
     ev_kinds = {k: ", ".join(f"`{e.value}`" for e, ks in events_mod._FIELDS.items() if k in ks)
                 for k in dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks)}
     signal_sections = []
-    for kind in profiles_mod.SIGNAL_KINDS:
+    for kind in signals_mod.SIGNAL_KINDS:
         cls, rows = t[f"signal {kind}"]
         signal_sections.append(f"### `kind = \"{kind}\"`\n\n{_summary(cls)}\n\n{table(rows)}")
     parts = [
@@ -541,7 +466,15 @@ def generate() -> str:
         "current). -->",
         "A scenario is one TOML file: the grid, the loads, the controller and how to simulate "
         "them. `shipgrid scenario show paper` prints a complete one, every default written out; "
-        "`shipgrid run FILE.toml` runs it. Every value is in SI units (V, A, W, J, Ω, H, F, s). "
+        "`shipgrid run FILE.toml` runs it. A number is in SI units (V, A, W, J, Ω, H, F, s); "
+        "a string with a unit is converted to them (`value = \"30 MW\"`, `L = \"0.4 mH\"`, "
+        "`V_ref = \"12 kV\"`, `time = \"250 ms\"`), for every key the tables below give a "
+        "unit; a unit of the wrong dimension is refused, naming the key. "
+        "`shipgrid scenario show NAME --units eng` writes that form; it loads to the same "
+        "scenario as the SI one. "
+        "On the command line, `--set PATH=VALUE` sets one key by its dotted path "
+        "(`nmpc.Q=10`, `'grid.units[0].L=0.4 mH'`, `'profile.ppl[0].value=8 MW'`) before "
+        "the scenario is validated. "
         "A key not listed here is refused with the nearest accepted one; a value outside its "
         "bounds is refused with a message naming the key, before the run starts. Keys marked "
         "*required* must be given; every other key may be left out and takes its default. "
@@ -594,11 +527,25 @@ def generate() -> str:
         "that kind's keys; the load's height is written `value` (W).",
         *signal_sections,
         "## 10. CSV load tables",
-        "`csv = \"loads.csv\"` (relative to the scenario file) reads a table whose header is "
-        "`t,P_CPL,P_PPL` (s, W, W), one row per time, times strictly increasing; blank rows are "
-        "skipped. Between rows the loads are held (`interpolation = \"hold\"`, a staircase) or "
-        "interpolated linearly (`\"linear\"`); before the first row the first values hold, "
-        "after the last row the last. It becomes one `table` signal per channel (§9).",
+        "`csv = \"loads.csv\"` (relative to the scenario file) reads a table exported from a "
+        "spreadsheet: the time `t` first, then one column per load, any number of them, one "
+        "row per time, times strictly increasing; blank rows are skipped. A header may give "
+        "its unit in brackets (`t [s]`, `P_prop [MW]`; default s and W). A byte-order mark "
+        "(\"CSV UTF-8\") is accepted, and `;` as the separator (a decimal comma is then "
+        "allowed). Each load column becomes one `table` signal (§9) of its channel, held or "
+        "interpolated linearly between rows by its own `interpolation`; the columns of one "
+        "channel add up. Without `[profile.columns]` the header must be `t,P_CPL,P_PPL`. A "
+        "table must cover the run, from t = 0 to `simulation.t_final`, unless "
+        "`extend = \"hold\"` holds its first and last rows. "
+        "[examples/loads.toml](../examples/loads.toml) and "
+        "[examples/loads.csv](../examples/loads.csv):",
+        "```toml\n[profile]\ncsv = \"loads.csv\"\n\n[profile.columns.P_prop]\nkind = "
+        "\"cpl\"\ninterpolation = \"linear\"\n\n[profile.columns.P_hotel]\nkind = \"cpl\"\n"
+        "\n[profile.columns.P_radar]\nkind = \"ppl\"\n```",
+        "```text\nt [s];P_prop [MW];P_hotel [MW];P_radar [MW]\n0;12;2,5;0\n1;12;2,5;4\n"
+        "1,2;12;2,5;0\n…\n```",
+        "### `[profile.columns.<name>]`",
+        f"{_summary(profiles_mod.Column)}\n\n{table(t['profile.columns'][1])}",
         "## 11. `[[events]]`",
         f"{_summary(events_mod.Event)} An event acts on the plant exactly at `time` (the "
         "integration restarts there) and from then on. `trip`: the unit disconnects, its "

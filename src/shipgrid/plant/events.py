@@ -18,8 +18,10 @@ from typing import Any
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
+from ..units import with_quantities
 from .grid import Grid, UnitKind
-from .profiles import LoadProfile, Step
+from .profiles import LoadProfile
+from .signals import Step
 
 
 class EventKind(StrEnum):
@@ -145,6 +147,7 @@ class Event:
         check_keys(data, _FIELDS[kind], where)
         if "time" not in data:
             raise ConfigError(f"{where}: missing required field 'time'")
+        data = with_quantities(cls, data, where)
         try:
             return cls(**data)
         except ConfigError as err:

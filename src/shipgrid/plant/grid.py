@@ -16,6 +16,7 @@ from typing import Any, TypedDict
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
+from ..units import with_quantities
 
 
 class UnitKind(StrEnum):
@@ -527,8 +528,8 @@ class Grid:
             for req in ("name", "kind", "R", "L"):
                 if req not in ud:
                     raise ConfigError(f"{uw}: missing required field {req!r}")
-            units.append(Unit(**ud))
-        kw = {k: data[k] for k in ("V_ref", "C_eq") if k in data}
+            units.append(Unit(**with_quantities(Unit, ud, uw)))
+        kw = with_quantities(cls, {k: data[k] for k in ("V_ref", "C_eq") if k in data}, where)
         if "buses" in data and "C_eq" in data:
             raise ConfigError(f"{where}.C_eq: a grid with buses has a capacitance per bus "
                               f"(grid.buses[].C); remove C_eq")
@@ -551,7 +552,8 @@ def _tables(data: Mapping[str, Any], key: str, cls: type[Bus] | type[Line],
         for req in required:
             if req not in d:
                 raise ConfigError(f"{w}: missing required field {req!r}")
-        kw = {{"from": "src", "to": "dst"}.get(k, k): v for k, v in d.items()}
+        kw = {{"from": "src", "to": "dst"}.get(k, k): v
+              for k, v in with_quantities(cls, d, w).items()}
         try:
             out.append(cls(**kw))
         except ConfigError as err:

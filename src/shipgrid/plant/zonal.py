@@ -10,7 +10,8 @@ Every value is an **assumption**, stated with its reasoning where it is set.
 from __future__ import annotations
 
 from .grid import Bus, Grid, Line, Unit, UnitKind
-from .profiles import LoadProfile, Pulse, PulseTrain, Table
+from .profiles import LoadProfile
+from .signals import Pulse, PulseTrain, Table
 
 V_REF = 12e3
 """Bus voltage (V): 12 kV, the reference model's MVDC bus."""

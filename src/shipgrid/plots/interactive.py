@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
     from ..results import SimulationResult
 from ..markup import esc
+from ..results import UNIT_COLORS
 from .run import MW, controller_label
 
 PLOT_BUCKETS = 1000
@@ -26,12 +27,6 @@ PLOT_BUCKETS = 1000
 
 EVENT_WINDOW_S = (0.02, 0.25)
 """Seconds before and after each load event in which every dense sample is kept."""
-
-
-
-
-_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-            "#7f7f7f", "#bcbd22", "#17becf")
 
 
 # ---- decimation of the zoomable series ------------------------------------------------------
@@ -131,11 +126,13 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
         t, x, _ = _trajectory(r)
         tx, vo = _xy(t, x[:, 0], event_mask(t, events))
         fig.add_scatter(x=tx, y=vo, name=f"Vo, {_html_label(name)}", mode="lines",
-                        line={"width": 1.4, "color": _COLOURS[i % len(_COLOURS)]},
+                        line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]},
                         row=1, col=1)
     fig.add_hline(y=v_ref, line={"dash": "dot", "color": "black", "width": 1}, row=1, col=1)
-    for s in (-1, 1):
+    for s in (-1, 1):  # the ±1 % band and the ±4 % limits
         fig.add_hline(y=v_ref * (1 + 0.01 * s), line={"dash": "dash", "color": "#999",
+                                                        "width": 1}, row=1, col=1)
+        fig.add_hline(y=v_ref * (1 + 0.04 * s), line={"dash": "dashdot", "color": "#666",
                                                         "width": 1}, row=1, col=1)
     k = 0
     for name, r in results.items():
@@ -150,7 +147,7 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
             fig.add_scatter(x=t_u.astype(np.float32),
                             y=np.append(r.u[:, c], r.u[-1, c]).astype(np.float32),
                             name=f"{what}, {_html_label(name)}", mode="lines", line_shape="hv",
-                            line={"width": 1.2, "color": _COLOURS[(k + 3) % len(_COLOURS)]},
+                            line={"width": 1.2, "color": UNIT_COLORS[(k + 3) % len(UNIT_COLORS)]},
                             row=2, col=1)
             k += 1
     fig.update_yaxes(title_text="Vo (V)", row=1, col=1)
@@ -179,7 +176,7 @@ def plot_powers_interactive(results: Mapping[str, SimulationResult],
             tx, y = _xy(t, p[:, i] * MW, keep)
             fig.add_scatter(x=tx, y=y, name=f"P<sub>{esc(unit)}</sub>", legendgroup=unit,
                             showlegend=row == 1, mode="lines",
-                            line={"width": 1.2, "color": _COLOURS[i % len(_COLOURS)]},
+                            line={"width": 1.2, "color": r.unit_colors[unit]},
                             row=row, col=1)
         tx, y = _xy(t, loads.sum(axis=1) * MW, keep)
         fig.add_scatter(x=tx, y=y, name="demand P<sub>CPL</sub>+P<sub>PPL</sub>",
@@ -205,7 +202,7 @@ def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFi
         t = r.t[:len(r.stats)].astype(np.float32)
         ms = np.array([s.solve_time * 1e3 for s in r.stats], dtype=np.float32)
         it = np.array([s.iterations for s in r.stats], dtype=np.float32)
-        colour = _COLOURS[i % len(_COLOURS)]
+        colour = UNIT_COLORS[i % len(UNIT_COLORS)]
         fig.add_scatter(x=t, y=ms, name=f"solve time, {_html_label(name)}", mode="lines",
                         line={"width": 1, "color": colour}, row=1, col=1)
         fig.add_scatter(x=t, y=it, name=f"iterations, {_html_label(name)}", mode="lines",

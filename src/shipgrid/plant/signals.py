@@ -1,0 +1,356 @@
+"""Load signals: constants, steps, pulses, pulse trains, ramps and tables (docs/scenarios.md §9).
+
+Every signal is piecewise affine in time and right-continuous: at a breakpoint it takes the
+value that holds just after it, and it exposes its breakpoints, so the simulator can restart
+its integrator exactly there. Each is on a bus (``bus``, in a grid with buses).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..config_check import check_keys, number, require_table
+from ..errors import ConfigError
+from ..units import with_quantities
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Signal:
+    """Base class of a scalar, piecewise-affine, right-continuous load signal (W)."""
+
+    kind: ClassVar[str] = ""
+    bus: str = ""
+    """The bus the load is on, in a grid with buses ("" for the single bus)."""
+
+    def __post_init__(self) -> None:
+        _check_signal(self, f"{self.kind} signal")
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """Signal value at ``t`` (right-hand limit at breakpoints)."""
+        raise NotImplementedError
+
+    def slope(self, t: ArrayLike) -> FloatArray:
+        """Right derivative at ``t`` (W/s); non-zero only inside ramps and linear tables."""
+        return np.zeros_like(np.asarray(t, dtype=float))
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times at which the value or the slope changes."""
+        return ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Dict form ``{"kind": ..., fields...}`` as in a scenario TOML (height as ``value``)."""
+        d: dict[str, Any] = {"kind": self.kind}
+        for k, v in self.__dict__.items():
+            if k == "bus" and not v:
+                continue
+            d[_TOML_NAME.get(k, k)] = list(v) if isinstance(v, tuple) else v
+        return d
+
+
+def _window(t: ArrayLike, start: float, stop: float) -> FloatArray:
+    t = np.asarray(t, dtype=float)
+    return ((t >= start) & (t < stop)).astype(float)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Constant(Signal):
+    """P(t) = value for all t.
+
+    Parameters
+    ----------
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    """
+
+    kind: ClassVar[str] = "constant"
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` at every ``t``."""
+        return np.full_like(np.asarray(t, dtype=float), self.value_W)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Step(Signal):
+    """P(t) = value · H(t − time), H the right-continuous unit step.
+
+    Parameters
+    ----------
+    time
+        When the step happens (s).
+        Unit: s. Bounds: any finite number.
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    """
+
+    kind: ClassVar[str] = "step"
+    time: float
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` from ``time`` on, 0 before."""
+        return self.value_W * _window(t, self.time, math.inf)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The step time."""
+        return (self.time,)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pulse(Signal):
+    """Rectangular pulse: P(t) = value on [start, start + duration), 0 elsewhere.
+
+    Parameters
+    ----------
+    start
+        When the pulse begins (s).
+        Unit: s. Bounds: any finite number.
+    duration
+        How long it lasts (s).
+        Unit: s. Bounds: (0, ∞).
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    """
+
+    kind: ClassVar[str] = "pulse"
+    start: float
+    duration: float
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """``value_W`` on [start, start + duration), 0 elsewhere."""
+        return self.value_W * _window(t, self.start, self.start + self.duration)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The pulse's start and end."""
+        return (self.start, self.start + self.duration)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PulseTrain(Signal):
+    """``count`` pulses of height value, each ``on`` s long, separated by ``off`` s.
+
+    The first starts at ``start``.
+
+    Parameters
+    ----------
+    start
+        When the first pulse begins (s).
+        Unit: s. Bounds: any finite number.
+    on
+        Length of each pulse (s).
+        Unit: s. Bounds: (0, ∞).
+    off
+        Gap between one pulse's end and the next one's start (s).
+        Unit: s. Bounds: [0, ∞).
+    count
+        Number of pulses.
+        Bounds: integer in [1, ∞).
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    """
+
+    kind: ClassVar[str] = "pulse_train"
+    start: float
+    on: float
+    off: float
+    count: int
+    value_W: float
+
+    def _pulses(self) -> list[Pulse]:
+        period = self.on + self.off
+        return [Pulse(start=self.start + n * period, duration=self.on, value_W=self.value_W)
+                for n in range(self.count)]
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """The sum of the pulses at ``t``."""
+        t = np.asarray(t, dtype=float)
+        return sum((p.value(t) for p in self._pulses()), np.zeros_like(t))
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The start and end of every pulse."""
+        return tuple(b for p in self._pulses() for b in p.breakpoints())
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ramp(Signal):
+    """Linear ramp: 0 before ``start``, rising linearly to ``value`` at ``end``, held after.
+
+    Parameters
+    ----------
+    start
+        When the ramp begins (s).
+        Unit: s. Bounds: any finite number.
+    end
+        When it reaches ``value`` (s).
+        Unit: s. Bounds: any finite number; end > start.
+    value_W
+        The load's height (W); ``value`` in a scenario TOML.
+        Unit: W. Bounds: any finite number.
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    """
+
+    kind: ClassVar[str] = "ramp"
+    start: float
+    end: float
+    value_W: float
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """0 before ``start``, linear up to ``value_W`` at ``end``, ``value_W`` after."""
+        t = np.asarray(t, dtype=float)
+        frac = np.clip((t - self.start) / (self.end - self.start), 0.0, 1.0)
+        return self.value_W * frac
+
+    def slope(self, t: ArrayLike) -> FloatArray:
+        """value_W / (end − start) on [start, end), 0 elsewhere."""
+        return self.value_W / (self.end - self.start) * _window(t, self.start, self.end)
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The ramp's start and end."""
+        return (self.start, self.end)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Table(Signal):
+    """Tabulated signal: ``values`` at ``times``, held or linear in between, the end values outside.
+
+    Held (``interpolation="hold"``) or linearly interpolated (``"linear"``) in between; the
+    first value before, the last value after.
+
+    Parameters
+    ----------
+    times
+        The table's times (s).
+        Unit: s. Bounds: a non-empty list of finite numbers, strictly increasing.
+    values
+        The load at each of ``times`` (W).
+        Unit: W. Bounds: a list of finite numbers, as long as ``times``.
+    interpolation
+        ``"hold"`` (a staircase) or ``"linear"`` between the times.
+        Bounds: one of "hold", "linear".
+    bus
+        The bus the load is on, in a grid with buses.
+        Bounds: a bus name of the grid. Default: "" (the single bus).
+    """
+
+    kind: ClassVar[str] = "table"
+    times: tuple[float, ...]
+    values: tuple[float, ...]
+    interpolation: str = "hold"
+
+    def value(self, t: ArrayLike) -> FloatArray:
+        """The tabulated value at ``t``, held or interpolated."""
+        t = np.asarray(t, dtype=float)
+        ts, vs = np.asarray(self.times), np.asarray(self.values)
+        if self.interpolation == "linear":
+            return np.interp(t, ts, vs)
+        idx = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
+        return vs[idx]
+
+    def slope(self, t: ArrayLike) -> FloatArray:
+        """The slope of the linear interpolation at ``t`` (0 when held, before and after)."""
+        t = np.asarray(t, dtype=float)
+        if self.interpolation != "linear" or len(self.times) < 2:
+            return np.zeros_like(t)
+        ts, vs = np.asarray(self.times), np.asarray(self.values)
+        slopes = np.append(np.diff(vs) / np.diff(ts), 0.0)
+        idx = np.searchsorted(ts, t, side="right") - 1
+        return np.where(idx < 0, 0.0, slopes[np.clip(idx, 0, len(ts) - 1)])
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """The table's times."""
+        return tuple(self.times)
+
+
+SIGNAL_KINDS: dict[str, type[Signal]] = {
+    c.kind: c for c in (Constant, Step, Pulse, PulseTrain, Ramp, Table)
+}
+# In TOML the height is written ``value`` (W); in Python it is ``value_W`` so it cannot
+# shadow the method ``value(t)``.
+_TOML_NAME = {"value_W": "value"}
+
+
+def _signal_fields(cls: type[Signal]) -> list[str]:
+    return [_TOML_NAME.get(f, f) for f in cls.__dataclass_fields__]
+
+
+def _check_signal(sig: Signal, where: str) -> None:
+    """Validate the numbers of one signal."""
+    for name, v in sig.__dict__.items():
+        fname = _TOML_NAME.get(name, name)
+        if name == "bus":
+            if not isinstance(v, str) or (v and not v.isidentifier()):
+                raise ConfigError(f"{where}.bus must be a bus name, got {v!r}")
+        elif name == "count":
+            number(v, f"{where}.{fname}", minimum=1, integer=True)
+        elif name in ("duration", "on", "off"):
+            number(v, f"{where}.{fname}", minimum=0.0, strict=name != "off", unit="s")
+        elif name in ("times", "values"):
+            if not isinstance(v, tuple) or not v:
+                raise ConfigError(f"{where}.{fname} must be a non-empty list of numbers, got {v!r}")
+            for i, e in enumerate(v):
+                number(e, f"{where}.{fname}[{i}]")
+        elif name == "interpolation":
+            if v not in ("hold", "linear"):
+                raise ConfigError(f"{where}.interpolation must be 'hold' or 'linear', got {v!r}")
+        else:
+            number(v, f"{where}.{fname}")
+    if isinstance(sig, Ramp) and not sig.end > sig.start:
+        raise ConfigError(f"{where}: ramp end must be > start, got start={sig.start}, "
+                          f"end={sig.end}")
+    if isinstance(sig, Table):
+        if len(sig.times) != len(sig.values):
+            raise ConfigError(f"{where}: times and values must have the same length, got "
+                              f"{len(sig.times)} and {len(sig.values)}")
+        if any(b <= a for a, b in zip(sig.times, sig.times[1:], strict=False)):
+            raise ConfigError(f"{where}.times must be strictly increasing, got {list(sig.times)}")
+
+
+def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
+    """Build one signal from its TOML table (``kind`` plus that kind's fields)."""
+    require_table(data, where)
+    kind = data.get("kind")
+    if not isinstance(kind, str) or kind not in SIGNAL_KINDS:
+        raise ConfigError(f"{where}.kind must be one of {sorted(SIGNAL_KINDS)}, got {kind!r}")
+    cls = SIGNAL_KINDS[kind]
+    fields = _signal_fields(cls)
+    check_keys(data, ["kind", *fields], where)
+    missing = [f for f in fields if f not in data and f not in ("interpolation", "bus")]
+    if missing:
+        raise ConfigError(f"{where}: a {kind} signal needs {missing}")
+    kw: dict[str, Any] = {}
+    for f, v in with_quantities(cls, data, where, {"value": "value_W"}).items():
+        if f == "kind":
+            continue
+        py = "value_W" if f == "value" else f
+        kw[py] = tuple(v) if isinstance(v, list) else v
+    try:
+        return cls(**kw)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
