@@ -178,7 +178,8 @@ def _above(profile: LoadProfile, t_final: float, limit: Callable[[float], float]
 
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                  solver_options: dict[str, Any] | None = None,
-                 checkpoint: Callable[[Run], None] | None = None) -> Run:
+                 checkpoint: Callable[[Run], None] | None = None,
+                 controller: Controller | None = None) -> Run:
     """Simulate ``scenario`` under its controller and compute every metric of docs/model.md §10.
 
     With uncertainty (noise, model error) the nominal run is made too and the degradation
@@ -194,6 +195,10 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         Extra options for the NMPC's solver.
     checkpoint
         Called with the partial run every 50 steps (to save what is computed so far).
+    controller
+        The controller of the run, instead of the one the scenario names (built here): e.g.
+        a controller served over the network (:mod:`shipgrid.service`). The nominal run of
+        a scenario with uncertainty is made with the scenario's own, in this process.
 
     Raises
     ------
@@ -202,10 +207,10 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     """
     check_feasible(scenario)
     warnings = sampling_warnings(scenario)
-    result, controller = _simulate(scenario, scenario.uncertainty, progress, solver_options,
-                                   checkpoint, warnings)
+    result, used = _simulate(scenario, scenario.uncertainty, progress, solver_options,
+                             checkpoint, warnings, controller)
     metrics = compute_metrics(result, event_times(scenario)).with_items(
-        solver=solver_summary(controller))
+        solver=solver_summary(used))
     if scenario.uncertainty.active:
         nominal, _ = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
                                warnings)
@@ -253,15 +258,23 @@ def sampling_warnings(scenario: Scenario) -> tuple[str, ...]:
     return tuple(out)
 
 
+def scenario_controller(scenario: Scenario, unc: UncertaintySettings | None = None,
+                        solver_options: dict[str, Any] | None = None) -> Controller:
+    """The controller ``scenario`` names, on the grid its model sees (model error included)."""
+    unc = scenario.uncertainty if unc is None else unc
+    return make_controller(scenario.controller, GridModel(unc.controller_grid(scenario.grid)),
+                           scenario.nmpc, scenario.simulation.t_s, solver_options)
+
+
 def _simulate(scenario: Scenario, unc: UncertaintySettings,
               progress: Callable[[int, int], None] | None,
               solver_options: dict[str, Any] | None,
               checkpoint: Callable[[Run], None] | None,
-              warnings: tuple[str, ...] = ()) -> tuple[SimulationResult, Controller]:
+              warnings: tuple[str, ...] = (),
+              controller: Controller | None = None) -> tuple[SimulationResult, Controller]:
     sim = scenario.simulation
-    ctrl_model = GridModel(unc.controller_grid(scenario.grid))
-    controller = make_controller(scenario.controller, ctrl_model, scenario.nmpc, sim.t_s,
-                                 solver_options)
+    if controller is None:
+        controller = scenario_controller(scenario, unc, solver_options)
     save = None
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:

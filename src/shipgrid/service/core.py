@@ -1,0 +1,156 @@
+"""The service's controller, without the network: one control step per accepted measurement.
+
+:class:`ServiceCore` holds the scenario's controller and its memory between steps. A session
+begins with :meth:`ServiceCore.start` (the plant's ``Start`` call: the controller's own
+``start`` at the measured state, a fresh warm start) and goes on with one
+:meth:`ServiceCore.step` per measurement whose sequence number rises. A measurement that
+fails :meth:`~shipgrid.service.namespace.Namespace.check` never reaches the controller.
+
+When no measurement came for ``stale_after`` seconds the outputs are stale
+(:meth:`ServiceCore.watch`): the service stops answering with set-points from the old
+session's memory, and the next measurement starts a fresh one from the measured state.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers.base import Controller, FloatArray, Preview, StepStats
+from ..plant.events import with_sheds
+from ..plant.model import GridModel
+from ..scenario import Scenario
+from .namespace import Namespace, Rejected
+
+LOG = logging.getLogger("shipgrid.service")
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The service's answer to one measurement.
+
+    Parameters
+    ----------
+    seq
+        The sequence number answered.
+    u
+        δV for every resistive unit (V), in the namespace's set-point order.
+    status
+        The step's status: the controller's (``ok``, ``fallback_shift``, ``fallback_droop``).
+    stats
+        The controller's statistics, or None for a controller without a solver.
+    """
+
+    seq: int
+    u: FloatArray
+    status: str
+    stats: StepStats | None
+
+
+@dataclass
+class ServiceCore:
+    """The controller of ``scenario`` served one step at a time (see the module).
+
+    Parameters
+    ----------
+    scenario
+        What the plant runs: its grid, t_s and load schedule (the forecast of a controller
+        with the schedule preview is the scenario's, as in process).
+    controller
+        The controller.
+    stale_after
+        Seconds without a measurement after which the outputs are stale.
+    clock
+        Monotonic time (s).
+    """
+
+    scenario: Scenario
+    controller: Controller
+    stale_after: float = 1.0
+    clock: Callable[[], float] = time.monotonic
+    namespace: Namespace = field(init=False)
+    memory: object = field(init=False, default=None)
+    last_seq: int | None = field(init=False, default=None)
+    last_time: float = field(init=False, default=-np.inf)
+    stale: bool = field(init=False, default=True)
+    steps: int = field(init=False, default=0)
+    rejected: int = field(init=False, default=0)
+    stale_episodes: int = field(init=False, default=0)
+    last_rejection: str = field(init=False, default="")
+    last_answer: Answer | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        self.namespace = Namespace.of(GridModel(self.scenario.grid), self.scenario.nmpc.dv_max)
+        self._profile = with_sheds(self.scenario.profile, self.scenario.events)
+
+    def start(self, t: object, state: object) -> None:
+        """Begin a session at sample time ``t`` in the measured ``state``."""
+        try:
+            t0, x = self.namespace.check_time(t), self.namespace.check_state(state)
+        except Rejected as err:
+            raise self.reject("Start", err) from None
+        self._begin(t0, x, "Start")
+
+    def _begin(self, t: float, x: FloatArray, why: str) -> None:
+        self.memory = self.controller.start(self.scenario.grid, x, t)
+        self.last_seq = None
+        self.stale = False
+        self.last_time = self.clock()
+        LOG.info("session started (%s) at t = %.3f s: fresh warm start at the measured state",
+                 why, t)
+
+    def step(self, seq: object, t: object, values: object) -> Answer:
+        """One control step for a measurement (``Step``); :class:`Rejected` if it is bad."""
+        try:
+            k, tk, y = self.namespace.check(seq, t, values, self.last_seq)
+        except Rejected as err:
+            raise self.reject("Step", err) from None
+        n = self.namespace.n_states
+        x, loads = y[:n], y[n:]
+        if self.stale or self.memory is None:
+            self._begin(tk, x, "measurement after stale outputs")
+        action = self.controller.step(tk, x, self._forecast(tk, loads), self.memory)
+        self.memory = action.memory
+        self.last_seq = k
+        self.last_time = self.clock()
+        self.steps += 1
+        status = action.stats.status.value if action.stats is not None else "ok"
+        answer = Answer(seq=k, u=np.asarray(action.u, float), status=status,
+                        stats=action.stats)
+        self.last_answer = answer
+        return answer
+
+    def _forecast(self, t: float, loads: FloatArray) -> FloatArray:
+        """The load forecast ``simulate`` would give the controller at ``t``.
+
+        The scenario's schedule (mean load per interval) or the measured loads held.
+        """
+        horizon = max(1, int(self.controller.horizon))
+        if self.controller.preview is Preview.SCHEDULE:
+            t_s = self.scenario.simulation.t_s
+            k = round(t / t_s)
+            return np.array([self._profile.mean(j * t_s, (j + 1) * t_s)
+                             for j in range(k, k + horizon)])
+        return np.repeat(loads[None, :], horizon, axis=0)
+
+    def reject(self, where: str, err: Rejected) -> Rejected:
+        """Count and log ``err``, a refused call of ``where``; returns it."""
+        self.rejected += 1
+        self.last_rejection = f"{where}: {err}"
+        LOG.warning("rejected %s (%d so far): %s", where, self.rejected, err)
+        return err
+
+    def watch(self) -> bool:
+        """Mark the outputs stale if no measurement came for ``stale_after`` s; True if so."""
+        if not self.stale and self.clock() - self.last_time > self.stale_after:
+            self.stale = True
+            self.memory = None
+            self.stale_episodes += 1
+            LOG.warning("no measurement for %.1f s after sequence number %s: outputs stale "
+                        "(episode %d); the next measurement starts afresh",
+                        self.stale_after, self.last_seq, self.stale_episodes)
+        return self.stale

@@ -1,0 +1,200 @@
+"""A controller across the network, with the converter's fail-safe to droop.
+
+:class:`RemoteController` is a :class:`~shipgrid.controllers.base.Controller`: the closed
+loop of :func:`shipgrid.simulate.simulate` calls it at every sample as it calls a controller
+in process. It sends the measured state and the present loads to the service, waits for the
+answer until the deadline and returns the set-point; the plant integration, events, noise
+and the run's records are the loop's own.
+
+- **Lock-step** (default): it waits up to the deadline (default
+  :data:`LOCKSTEP_DEADLINE_S`) for every answer; the plant runs as fast as the loop allows.
+- **Real time**: each sample is sent at its wall-clock time (the run's start plus t_k), and
+  what has arrived by the deadline (default half a sample) is applied.
+
+**Fail-safe.** A sample without a timely answer (late, the link down, the measurement
+rejected) is a missed sample. On the first ``hold`` missed samples in a row the last applied
+set-point is held; on the next ``ramp`` ones δV falls linearly to zero, δV_k = δV_held ·
+(1 − j/ramp) at the j-th, and it stays at zero (droop alone) until an answer comes in time
+again: δV is zero at the latest ``(hold + ramp)·t_s`` after the first missed sample. An
+answer in time ends the episode at once. After a link failure the next exchange connects
+again and begins a new session (``Start``) at the measured state, a fresh warm start.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from asyncua.ua.uaerrors import UaStatusCodeError
+
+from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
+from ..controllers.solvers import SolverRecord
+from ..plant.grid import Grid
+from .link import Link, Reply, ServiceInfo
+from .records import Applied, StepRecord
+
+LOCKSTEP_DEADLINE_S = 1.0
+"""Default deadline of an answer in lock-step (s)."""
+
+DEFAULT_HOLD = 4
+"""Default number of missed samples on which the last set-point is held."""
+
+DEFAULT_RAMP = 10
+"""Default number of samples over which δV then ramps to zero."""
+
+
+@dataclass(frozen=True)
+class FailSafeSettings:
+    """When a set-point counts as missing and what the plant then does (see the module).
+
+    Parameters
+    ----------
+    deadline
+        Seconds after sending by which the answer must be in.
+    hold
+        Missed samples on which the last set-point is held.
+    ramp
+        Samples over which δV then falls to zero.
+    """
+
+    deadline: float
+    hold: int = DEFAULT_HOLD
+    ramp: int = DEFAULT_RAMP
+
+
+@dataclass(frozen=True)
+class FailSafe:
+    """The fail-safe's state: the last applied answer and the missed samples since."""
+
+    held: FloatArray
+    missed: int = 0
+
+    def answered(self, u: FloatArray) -> FailSafe:
+        """The state after an answer in time."""
+        return FailSafe(held=np.asarray(u, float), missed=0)
+
+    def miss(self, settings: FailSafeSettings) -> tuple[FailSafe, FloatArray, Applied]:
+        """The state after one more missed sample, the input to apply and what it is."""
+        n = self.missed + 1
+        j = n - settings.hold
+        if j <= 0:
+            return replace(self, missed=n), self.held, Applied.HOLD
+        if j < settings.ramp:
+            return replace(self, missed=n), self.held * (1.0 - j / settings.ramp), Applied.RAMP
+        return replace(self, missed=n), np.zeros_like(self.held), Applied.DROOP
+
+
+@dataclass(frozen=True)
+class RemoteMemory:
+    """What the remote controller carries from one sample to the next."""
+
+    seq: int
+    fresh: bool
+    failsafe: FailSafe
+    pending: Future[Reply] | None = None
+
+
+@dataclass
+class RemoteController:
+    """The service's controller, reached over ``link`` (see the module).
+
+    Parameters
+    ----------
+    link
+        The connection.
+    info
+        What the service said of itself.
+    failsafe
+        Deadline, hold and ramp.
+    realtime
+        Pace the samples to the wall clock.
+    records
+        One :class:`StepRecord` per sample of the run, filled as it goes.
+    """
+
+    link: Link
+    info: ServiceInfo
+    failsafe: FailSafeSettings
+    realtime: bool = False
+    records: list[StepRecord] = field(default_factory=list)
+    _origin: float = 0.0
+
+    @property
+    def name(self) -> str:
+        """The served controller's name."""
+        return self.info.controller
+
+    @property
+    def horizon(self) -> int:
+        """One: the service builds its own forecast from the present loads or its schedule."""
+        return 1
+
+    @property
+    def preview(self) -> Preview:
+        """The present load, sent with the state."""
+        return Preview.HOLD
+
+    @property
+    def solver_record(self) -> SolverRecord | None:
+        """The served controller's solver path, as the service reports it."""
+        return SolverRecord(**json.loads(self.info.solver)) if self.info.solver else None
+
+    def _now(self) -> float:
+        return time.perf_counter() - self._origin
+
+    def start(self, grid: Grid, x0: FloatArray, t0: float) -> RemoteMemory:
+        """A new run: the clock starts at ``t0``; the first sample opens the session."""
+        self.records.clear()
+        self._origin = time.perf_counter() - t0
+        return RemoteMemory(seq=0, fresh=True, failsafe=FailSafe(np.zeros(len(
+            self.info.setpoints))))
+
+    def step(self, t: float, x: FloatArray, forecast: FloatArray, memory: RemoteMemory
+             ) -> Action:
+        """Send the measurement of ``t``; the answer if in time, else the fail-safe's input."""
+        if self.realtime:
+            time.sleep(max(0.0, t - self._now()))
+        measurement = np.concatenate([x, forecast[0]])
+        seq, fresh, pending = memory.seq, memory.fresh, memory.pending
+        if pending is not None and pending.done():
+            fresh = fresh or pending.exception() is not None
+            pending = None
+        sent = self._now()
+        reply: Reply | None = None
+        if pending is not None:
+            cause = "the previous exchange is still unanswered"
+        else:
+            future = self.link.exchange(seq, t, measurement, fresh)
+            try:
+                reply = future.result(timeout=max(0.0, sent + self.failsafe.deadline
+                                                  - self._now()))
+                cause = "" if reply.seq == seq else f"answer to sequence number {reply.seq}"
+            except FutureTimeout:
+                pending, cause = future, "no answer by the deadline"
+            except UaStatusCodeError as err:
+                cause = f"refused: {type(err).__name__}"
+            except Exception as err:  # noqa: BLE001  (any failure of the link is a miss)
+                fresh, cause = True, f"link down: {type(err).__name__}"
+        answered = self._now()
+        if reply is not None and not cause:
+            state, u, applied = memory.failsafe.answered(reply.u), reply.u, Applied.ANSWER
+            stats = StepStats(status=StepStatus(reply.status), solver_status=reply.solver_status,
+                              iterations=reply.iterations, solve_time=reply.solve_time,
+                              objective=reply.objective, slack=reply.slack)
+            fresh = False
+        else:
+            state, u, applied = memory.failsafe.miss(self.failsafe)
+            answered = float("nan")
+            status = StepStatus.FALLBACK_SHIFT if applied is Applied.HOLD else (
+                StepStatus.FALLBACK_DROOP)
+            stats = StepStats(status=status, solver_status=f"network: {cause}")
+        self.records.append(StepRecord(t=t, seq=seq, sent_s=sent, answered_s=answered,
+                                       late=applied is not Applied.ANSWER, applied=applied,
+                                       cause=cause))
+        return Action(u=np.asarray(u, float), stats=stats,
+                      memory=RemoteMemory(seq=seq + 1, fresh=fresh, failsafe=state,
+                                          pending=pending))
