@@ -30,6 +30,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("plots",),
     ("report",),
     ("studies",),
+    ("service",),
     ("bench", "docs_reference"),
     ("cli",),
 )

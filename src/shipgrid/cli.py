@@ -13,13 +13,17 @@ from contextlib import AbstractContextManager, suppress
 from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
 from .errors import ConfigError, ShipgridError
 from .scenario import BUILTIN_SCENARIOS, load_scenario
 from .settings import ControllerKind
 from .version import __version__
+
+if TYPE_CHECKING:
+    from .record import Run
+    from .scenario import Scenario
 
 EXIT_CONFIG = 2
 
@@ -151,22 +155,42 @@ def _summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
     ]
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    """``shipgrid run``."""
-    from .record import Run
-    from .studies.run import run_scenario, sampling_warnings
-
+def _scenario_of(args: argparse.Namespace) -> Scenario:
+    """The scenario of ``shipgrid run`` or ``plant``, with the options that change it."""
     scenario = load_scenario(args.scenario)
-    if args.controller:
+    if getattr(args, "controller", None):
         scenario = scenario.with_controller(args.controller)
-    nmpc_changes = {k: v for k, v in (("solver", args.solver), ("horizon", args.horizon),
-                                      ("preview", args.preview)) if v is not None}
+    nmpc_changes = {k: v for k in ("solver", "horizon", "preview")
+                    if (v := getattr(args, k, None)) is not None}
     if nmpc_changes:
         scenario = replace(scenario, nmpc=replace(scenario.nmpc, **nmpc_changes))
-    if args.dense_dt is not None:
+    if getattr(args, "dense_dt", None) is not None:
         scenario = replace(scenario, simulation=replace(scenario.simulation,
                                                         dense_dt=args.dense_dt))
+    return scenario
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``shipgrid run``."""
+    from .studies.run import run_scenario
+
+    scenario = _scenario_of(args)
     out = _out_folder(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
+    return _run_and_report(scenario, out, args, lambda progress, save: run_scenario(
+        scenario, progress=progress, checkpoint=save))
+
+
+def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
+                    execute: Callable[[Callable[[int, int], None], Callable[[Run], None]],
+                                      Run], after: Callable[[Run], list[str]] | None = None
+                    ) -> int:
+    """Run ``execute(progress, checkpoint)`` and write, draw and print as ``shipgrid run``.
+
+    ``after(run)`` writes what else the command adds to the folder and gives the lines it
+    prints before the status.
+    """
+    from .studies.run import sampling_warnings
+
     warn(sampling_warnings(scenario))
     update, close = _progress_bar(args.quiet)
 
@@ -178,11 +202,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             # a partial run folder (marked incomplete) is written every 50 steps, and the
             # final one also after SIGINT/SIGTERM: the simulator stops cleanly with what it
             # computed
-            run = run_scenario(scenario, progress=lambda k, n: update(
-                scenario.controller.value, k, n), checkpoint=save)
+            run = execute(lambda k, n: update(scenario.controller.value, k, n), save)
         finally:
             close()
     run.write(out)
+    extra = after(run) if after is not None else []
     if args.figures or args.format:
         from .plots.run import plot_run
 
@@ -192,9 +216,62 @@ def cmd_run(args: argparse.Namespace) -> int:
     write_run_report(run, out / "report.html")
     logged = f", {LOG_NAME}" if native.text else ""
     print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html{logged})")
-    print("\n".join(_summary_lines(run.metrics, run.result.controller)))
+    print("\n".join(_summary_lines(run.metrics, run.result.controller) + extra))
     print("\n".join(status_lines(run.status.value, run.status_reasons)))
     return run.status.exit_code
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``shipgrid serve``."""
+    import asyncio
+
+    from .service import commands
+    from .service.certs import init_certs
+
+    if args.init_certs:
+        paths = init_certs(args.init_certs)
+        print(f"certificates in {paths.root}/: server.der, server_key.pem, client.der, "
+              f"client_key.pem, trusted/client.der")
+        return 0
+    endpoint, certs = commands.link_of(args, "server", warn)
+    from .service.server import build_service, log_to
+
+    scenario = _scenario_of(args)
+    log_to(_out_folder(args.out) / "service.log" if args.out else None)
+    commands.quiet_asyncua()
+    service = build_service(scenario, endpoint, certs, stale_after=commands.stale_after(args))
+    try:
+        asyncio.run(service.run(lambda line: print(line, flush=True)))
+    except OSError as err:
+        raise ConfigError(f"--endpoint {args.endpoint}: cannot listen: "
+                          f"{err.strerror or err}") from None
+    except KeyboardInterrupt:
+        print("shipgrid serve: stopped", file=sys.stderr)
+    return 0
+
+
+def cmd_plant(args: argparse.Namespace) -> int:
+    """``shipgrid plant``."""
+    from .service import commands
+    from .service.plant import NetworkRun, run_plant
+
+    endpoint, certs = commands.link_of(args, "client", warn)
+    scenario = _scenario_of(args)
+    failsafe = commands.failsafe_of(args, scenario.simulation.t_s)
+    out = _out_folder(args.out)
+    commands.quiet_asyncua()
+    done: list[NetworkRun] = []
+
+    def execute(progress: Callable[[int, int], None], save: Callable[[Run], None]) -> Run:
+        done.append(run_plant(scenario, endpoint, certs, failsafe=failsafe,
+                              realtime=args.realtime, progress=progress, checkpoint=save))
+        return done[0].run
+
+    def after(run: Run) -> list[str]:
+        done[0].write(out)
+        return [commands.network_line(run.metrics["network"])]
+
+    return _run_and_report(scenario, out, args, execute, after)
 
 
 def warn(lines: Sequence[str]) -> None:
@@ -383,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="format of the overview figure (default png; implies --figures)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+
+    from .service.commands import add_parsers
+
+    add_parsers(sub, cmd_serve, cmd_plant)
 
     s = sub.add_parser("scenario", help="show or list scenarios",
                        description="'show NAME' prints a complete scenario TOML that can be "

@@ -6,8 +6,9 @@ A run is
 - ``degraded`` when it ran to the end but its figures come with a caveat: a controller step
   fell back, a soft constraint of the plans was violated, a solve took longer than t_s, the
   plant's power balance does not close, the continuous bus voltage left the ±4 % band, a
-  unit's rating, ramp or state-of-charge window was exceeded, or the continuous-time
-  figures are not known to :data:`ENVELOPE_TOLERANCE_V`;
+  unit's rating, ramp or state-of-charge window was exceeded, the continuous-time
+  figures are not known to :data:`ENVELOPE_TOLERANCE_V`, or (a run over the network) a
+  set-point came late or not at all and the plant's fail-safe set δV;
 - ``incomplete`` when it stopped early (interrupted, or the integration failed);
 - ``collapsed`` when the bus voltage collapsed.
 
@@ -116,6 +117,14 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
             reasons.append(f"{name}'s state of charge left its window "
                            f"{r['bounds'][0]:g}–{r['bounds'][1]:g} for {r['outside_s']:.2f} s "
                            f"(range {r['min']:.3f}–{r['max']:.3f})")
+    network = metrics.get("network")
+    if network and network["late"]:
+        fs = network["failsafe"]
+        reasons.append(f"{network['late']} of {network['steps']} set-points came late or not "
+                       f"at all over the network ({fs['episodes']} fail-safe episode(s), the "
+                       f"longest {fs['longest_s']:.2f} s; held {fs['hold']}, ramped "
+                       f"{fs['ramp']}, droop alone {fs['droop']} samples): the plant's "
+                       f"fail-safe, not the controller, set δV there")
     if not result.complete:
         collapsed = result.message.startswith("voltage collapse")
         return (RunStatus.COLLAPSED if collapsed else RunStatus.INCOMPLETE), reasons

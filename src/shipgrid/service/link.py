@@ -21,7 +21,7 @@ from asyncua import Client, Node, ua
 
 from ..controllers.base import FloatArray
 from .certs import CertPaths
-from .namespace import LOAD_NAMES, OBJECT, URI
+from .namespace import LOAD_NAMES, OBJECT, URI, node_id
 from .security import LIMITS, Endpoint, secure_client
 
 T = TypeVar("T")
@@ -102,12 +102,13 @@ class Link:
         if self._object is not None:
             return self._object
         client = Client(self.endpoint.url, timeout=self.timeout)
-        client.limits = LIMITS
+        client.max_messagesize = LIMITS.max_message_size
+        client.max_chunkcount = LIMITS.max_chunk_count
         await secure_client(client, self.certs)
         await asyncio.wait_for(client.connect(), CONNECT_TIMEOUT_S)
         self._client = client
         self._idx = await client.get_namespace_index(URI)
-        self._object = client.get_node(ua.NodeId(OBJECT, self._idx))
+        self._object = client.get_node(node_id(OBJECT, self._idx))
         self.connects += 1
         return self._object
 
@@ -116,7 +117,7 @@ class Link:
         if client is not None:
             try:
                 await asyncio.wait_for(client.disconnect(), 0.5)
-            except Exception:  # noqa: BLE001  (a dead link cannot be closed politely)
+            except Exception:  # a dead link cannot be closed politely
                 client.uaclient.protocol = None
 
     async def info(self) -> ServiceInfo:
@@ -125,7 +126,7 @@ class Link:
         assert self._client is not None
         names = ("Controller", "Scenario", "SampleTime", "MeasurementNames",
                  "SetpointNames", "Solver")
-        nodes = [self._client.get_node(ua.NodeId(f"Service.{n}", self._idx)) for n in names]
+        nodes = [self._client.get_node(node_id(f"Service.{n}", self._idx)) for n in names]
         v = await self._client.read_values(nodes)
         return ServiceInfo(str(v[0]), str(v[1]), float(v[2]), tuple(v[3]), tuple(v[4]),
                            str(v[5]))
@@ -134,7 +135,7 @@ class Link:
                         ) -> Reply:
         try:
             obj = await self._connect()
-            start, step = (ua.NodeId(n, self._idx) for n in ("Start", "Step"))
+            start, step = (node_id(n, self._idx) for n in ("Start", "Step"))
             if fresh:
                 n = len(measurement) - len(LOAD_NAMES)
                 await obj.call_method(start, ua.Variant(t, ua.VariantType.Double),

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from asyncua import ua
 
 from ..controllers.base import FloatArray
 from ..plant.model import GridModel
@@ -52,6 +53,11 @@ SOC_MARGIN = 0.01
 
 MAX_VALUES = 4096
 """The longest measurement array looked at: a longer one is refused unread."""
+
+
+def node_id(name: str, idx: int) -> ua.NodeId:
+    """The node id ``ns=<idx>;s=<name>`` of one of the service's nodes (docs/opcua.md)."""
+    return ua.NodeId(ua.String(name), ua.Int16(idx))
 
 
 class Rejected(ValueError):

@@ -88,7 +88,7 @@ def run_plant(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | None, *
     try:
         try:
             info = link.run(link.info()).result(timeout=2 * CONNECT_TIMEOUT_S)
-        except Exception as err:  # noqa: BLE001  (whatever failed, the service is not there)
+        except Exception as err:  # whatever failed, the service is not there
             raise ShipgridError(f"{flag} {endpoint.url}: no service answers "
                                 f"({type(err).__name__})") from None
         check_service(info, scenario, flag)

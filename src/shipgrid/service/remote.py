@@ -177,7 +177,7 @@ class RemoteController:
                 pending, cause = future, "no answer by the deadline"
             except UaStatusCodeError as err:
                 cause = f"refused: {type(err).__name__}"
-            except Exception as err:  # noqa: BLE001  (any failure of the link is a miss)
+            except Exception as err:  # any failure of the link is a miss
                 fresh, cause = True, f"link down: {type(err).__name__}"
         answered = self._now()
         if reply is not None and not cause:

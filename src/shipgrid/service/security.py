@@ -86,7 +86,8 @@ async def secure_server(server: Server, certs: CertPaths | None) -> int:
     server.set_security_policy([ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt])
     server.set_identity_tokens([ua.X509IdentityToken])
     users = CertificateUserManager()
-    server.iserver.user_manager = users
+    # asyncua types it a UserManager in all but name
+    server.iserver.user_manager = users  # type: ignore[assignment]
     trusted = sorted(certs.trusted.glob("*.der"))
     for path in trusted:
         await users.add_user(path, name=path.stem)

@@ -26,7 +26,7 @@ from ..scenario import Scenario
 from ..studies.run import scenario_controller
 from .certs import CertPaths
 from .core import LOG, Answer, ServiceCore
-from .namespace import OBJECT, URI, Rejected
+from .namespace import OBJECT, URI, Rejected, node_id
 from .security import POLICY, Endpoint, secure_server
 
 WATCH_PERIOD_S = 0.05
@@ -39,7 +39,7 @@ D, I64, S, B = (ua.VariantType.Double, ua.VariantType.Int64, ua.VariantType.Stri
 def _argument(name: str, vtype: ua.VariantType, array: bool = False) -> ua.Argument:
     arg = ua.Argument()
     arg.Name = name
-    arg.DataType = ua.NodeId(vtype.value)
+    arg.DataType = ua.NodeId(ua.Int32(vtype.value))
     arg.ValueRank = 1 if array else -1
     arg.ArrayDimensions = [0] if array else []
     return arg
@@ -81,7 +81,7 @@ class ControllerService:
         self._trusted = await secure_server(self.server, self.certs)
         idx = await self.server.register_namespace(URI)
         self.idx = idx
-        obj = await self.server.nodes.objects.add_object(ua.NodeId(OBJECT, idx), OBJECT)
+        obj = await self.server.nodes.objects.add_object(node_id(OBJECT, idx), OBJECT)
         ns = self.core.namespace
         record = solver_summary(self.core.controller)
         sim = self.core.scenario.simulation
@@ -100,15 +100,15 @@ class ControllerService:
                         ("StaleEpisodes", I64, 0)],
         }
         for folder, variables in folders.items():
-            node = await obj.add_folder(ua.NodeId(folder, idx), folder)
+            node = await obj.add_folder(node_id(folder, idx), folder)
             for name, vtype, value in variables:
                 key = f"{folder}.{name}"
-                self._vars[key] = await node.add_variable(ua.NodeId(key, idx), name,
+                self._vars[key] = await node.add_variable(node_id(key, idx), name,
                                                           ua.Variant(value, vtype))
-        await obj.add_method(ua.NodeId("Step", idx), "Step", self._step,
+        await obj.add_method(node_id("Step", idx), "Step", self._step,
                              [_argument(*a) for a in STEP_INPUTS],
                              [_argument(*a) for a in STEP_OUTPUTS])
-        await obj.add_method(ua.NodeId("Start", idx), "Start", self._start,
+        await obj.add_method(node_id("Start", idx), "Start", self._start,
                              [_argument(*a) for a in START_INPUTS], [])
 
     async def _write(self, values: dict[str, tuple[Any, ua.VariantType]]) -> None:
