@@ -163,3 +163,5 @@ class Link:
         finally:
             self._loop.call_soon_threadsafe(self._loop.stop)
             self._thread.join(timeout=2.0)
+            if not self._thread.is_alive():
+                self._loop.close()

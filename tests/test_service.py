@@ -1,0 +1,296 @@
+"""The OPC UA service's parts without a network: namespace, checks, session, fail-safe, certs,
+the command line's refusals, the status rule and the documentation of the new outputs.
+
+The loopback runs are in test_service_loopback.py (slow).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shipgrid.cli import main
+from shipgrid.controllers.factory import make_controller
+from shipgrid.plant.grid import Unit, paper_grid, paper_limits_grid
+from shipgrid.plant.model import GridModel
+from shipgrid.scenario import paper_scenario
+from shipgrid.service.certs import CLIENT_URI, SERVER_URI, CertPaths, init_certs
+from shipgrid.service.core import ServiceCore
+from shipgrid.service.namespace import Namespace, Rejected
+from shipgrid.service.records import Applied, StepRecord, network_summary
+from shipgrid.service.remote import FailSafe, FailSafeSettings
+from shipgrid.settings import SimulationSettings
+from shipgrid.status import RunStatus, assess
+from shipgrid.studies.run import run_scenario
+
+DOCS = Path(__file__).parents[1] / "docs"
+
+
+# ---- the namespace follows the model ------------------------------------------------------
+def test_namespace_is_the_models_states_and_inputs():
+    for grid in (paper_grid(), paper_limits_grid()):
+        model = GridModel(grid)
+        ns = Namespace.of(model, 150.0)
+        assert ns.measurements == (*model.state_names, "P_CPL", "P_PPL")
+        assert ns.setpoints == model.input_names
+        assert ns.n_states == model.nx
+    limits = Namespace.of(GridModel(paper_limits_grid()), 150.0)
+    assert any(n.startswith("SOC_") for n in limits.measurements)
+    # a grid with other units gets other variables, nothing is named by hand
+    three = replace(paper_grid(), units=(*paper_grid().units,
+                                         Unit(name="SGc", kind="generator", R=0.1, L=1e-3)))
+    ns3 = Namespace.of(GridModel(three), 150.0)
+    assert "I_SGc" in ns3.measurements and "dV_SGc" in ns3.setpoints
+
+
+def test_bounds_by_kind_of_quantity():
+    ns = Namespace.of(GridModel(paper_limits_grid()), 150.0)
+    b = dict(zip(ns.measurements, zip(ns.lower, ns.upper, strict=True), strict=True))
+    assert 0 < b["Vo"][0] < 1e-300 and b["Vo"][1] == 12000.0  # a bus voltage: positive
+    assert b["Vc_SCa"] == (-12000.0, 12000.0)
+    i_max = 2 * 6000.0 / 0.05  # twice the short-circuit current of the stiffest branch
+    assert b["I_SGa"] == (-i_max, i_max)
+    assert b["P_CPL"][0] == 0.0 and b["P_CPL"][1] > 50e6
+    soc = next(n for n in ns.measurements if n.startswith("SOC_"))
+    assert b[soc] == (-0.01, 1.01)
+
+
+GOOD = [6000.0, 2000.0, 1000.0, 400.0, 200.0, 0.0, 0.0, 0.0, 0.0, 18e6, 0.0]
+
+
+@pytest.mark.parametrize(("seq", "t", "values", "code", "words"), [
+    (3, 0.1, [*GOOD[:3], math.nan, *GOOD[4:]], "BadOutOfRange", "I_Ba is not finite"),
+    (3, 0.1, [*GOOD[:1], math.inf, *GOOD[2:]], "BadOutOfRange", "I_SGa is not finite"),
+    (3, 0.1, [-5.0, *GOOD[1:]], "BadOutOfRange", "Vo = -5 is out of its physical range"),
+    (3, 0.1, [*GOOD[:-2], -1e6, 0.0], "BadOutOfRange", "P_CPL"),
+    (3, 0.1, GOOD[:-1], "BadInvalidArgument", "must have 11 entries"),
+    (3, 0.1, [*GOOD, 0.0], "BadInvalidArgument", "must have 11 entries"),
+    (3, 0.1, "6000,2000", "BadTypeMismatch", "must be an array"),
+    (3, 0.1, [*GOOD[:2], "1000", *GOOD[3:]], "BadTypeMismatch", "I_SGb must be a number"),
+    (3, 0.1, [True, *GOOD[1:]], "BadTypeMismatch", "Vo must be a number"),
+    (2, 0.1, GOOD, "BadSequenceNumberInvalid", "does not follow 2"),
+    (1, 0.1, GOOD, "BadSequenceNumberInvalid", "does not follow 2"),
+    (-4, 0.1, GOOD, "BadInvalidArgument", "integer >= 0"),
+    (3.0, 0.1, GOOD, "BadInvalidArgument", "integer >= 0"),
+    (3, math.nan, GOOD, "BadInvalidArgument", "time must be"),
+    (3, -0.05, GOOD, "BadInvalidArgument", "time must be"),
+])
+def test_a_bad_measurement_is_rejected_with_its_reason(seq, t, values, code, words):
+    ns = Namespace.of(GridModel(paper_grid()), 150.0)
+    with pytest.raises(Rejected, match=re.escape(words)) as err:
+        ns.check(seq, t, values, last_seq=2)
+    assert err.value.code == code
+    k, tk, y = ns.check(3, 0.1, GOOD, last_seq=2)  # the good one passes unchanged
+    assert (k, tk) == (3, 0.1) and y.tolist() == GOOD
+
+
+# ---- the service's session ----------------------------------------------------------------
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def _core(clock: Clock) -> tuple[ServiceCore, np.ndarray]:
+    scenario = paper_scenario().with_controller("pi-central")
+    controller = make_controller(scenario.controller, GridModel(scenario.grid), scenario.nmpc,
+                                 scenario.simulation.t_s)
+    x0 = GridModel(scenario.grid).equilibrium(18e6)
+    return ServiceCore(scenario, controller, stale_after=0.5, clock=clock), x0
+
+
+def test_rejected_measurements_do_not_touch_the_session():
+    """The same good measurements, with and without bad ones between them, give the same
+    answers (the PI's integrator state is the memory a bad one could have corrupted)."""
+    def answers(with_bad: bool) -> list[list[float]]:
+        core, x0 = _core(Clock())
+        core.start(0.0, list(x0))
+        out = []
+        for k in range(4):
+            meas = [5999.0 - k, *x0[1:], 18e6, 0.0]
+            if with_bad:
+                for bad in ([math.nan, *meas[1:]], meas[:-1], [1e9, *meas[1:]]):
+                    with pytest.raises(Rejected):
+                        core.step(k, 0.05 * k, bad)
+                if k:
+                    with pytest.raises(Rejected):
+                        core.step(k - 1, 0.05 * k, meas)
+            out.append(core.step(k, 0.05 * k, meas).u.tolist())
+        assert core.rejected == (15 if with_bad else 0)
+        return out
+
+    clean, noisy = answers(False), answers(True)
+    assert clean == noisy
+    assert clean[3] != clean[1]  # the answers do depend on the memory
+
+
+def test_stale_outputs_then_a_fresh_start():
+    clock = Clock()
+    core, x0 = _core(clock)
+    meas = [5990.0, *x0[1:], 18e6, 0.0]
+    core.start(0.0, meas[:-2])
+    first = core.step(0, 0.0, meas).u
+    second = core.step(1, 0.05, meas).u
+    assert not np.allclose(first, second)  # the PI integrates
+    clock.now = 0.4
+    assert not core.watch()
+    clock.now = 1.2  # 1.2 − 0.0 > 0.5 s without a measurement
+    assert core.watch() and core.stale_episodes == 1 and core.memory is None
+    again = core.step(2, 0.1, meas).u  # a fresh session from the measured state
+    assert np.allclose(again, first) and not core.stale
+
+
+# ---- the plant's fail-safe ----------------------------------------------------------------
+def test_failsafe_holds_then_ramps_to_zero_then_droop():
+    settings = FailSafeSettings(deadline=0.025, hold=3, ramp=4)
+    state = FailSafe(np.zeros(2)).answered(np.array([80.0, -40.0]))
+    seen = []
+    for _ in range(9):
+        state, u, applied = state.miss(settings)
+        seen.append((u.tolist(), applied))
+    assert [a for _, a in seen] == [Applied.HOLD] * 3 + [Applied.RAMP] * 3 + [Applied.DROOP] * 3
+    assert [u[0] for u, _ in seen] == [80.0, 80.0, 80.0, 60.0, 40.0, 20.0, 0.0, 0.0, 0.0]
+    assert seen[4][0][1] == -20.0
+    assert state.answered(np.array([5.0, 5.0])).missed == 0
+
+
+def _records(applied: list[Applied]) -> list[StepRecord]:
+    return [StepRecord(t=0.05 * k, seq=k, sent_s=0.05 * k,
+                       answered_s=0.05 * k + 0.002 if a is Applied.ANSWER else math.nan,
+                       late=a is not Applied.ANSWER, applied=a,
+                       cause="" if a is Applied.ANSWER else "link down: ConnectionError")
+            for k, a in enumerate(applied)]
+
+
+def test_network_summary_counts_episodes():
+    A, H, R, D = Applied.ANSWER, Applied.HOLD, Applied.RAMP, Applied.DROOP
+    recs = _records([A, A, H, H, R, D, D, A, H, A])
+    net = network_summary(recs, endpoint="opc.tcp://127.0.0.1:4840", security="none",
+                          realtime=True, failsafe=FailSafeSettings(0.025, 2, 1), t_s=0.05,
+                          reconnects=1)
+    assert (net["steps"], net["answered"], net["late"]) == (10, 4, 6)
+    assert net["failsafe"] == {"episodes": 2, "hold": 3, "ramp": 1, "droop": 2,
+                               "longest_s": pytest.approx(0.25)}
+    assert [(e["start_s"], e["samples"], e["deepest"]) for e in net["episodes"]] == [
+        (pytest.approx(0.1), 5, "droop"), (pytest.approx(0.4), 1, "hold")]
+    assert net["latency_ms"]["median"] == pytest.approx(2.0)
+
+
+def test_a_run_with_failsafe_episodes_is_degraded_with_numbers():
+    run = run_scenario(replace(paper_scenario(), simulation=SimulationSettings(t_final=0.5))
+                       .with_controller("nmpc-central"))
+    assert run.status is RunStatus.COMPLETE
+    net = network_summary(_records([Applied.ANSWER] * 4 + [Applied.HOLD] * 3
+                                   + [Applied.ANSWER] * 3),
+                          endpoint="e", security="none", realtime=False,
+                          failsafe=FailSafeSettings(1.0), t_s=0.05, reconnects=0)
+    status, reasons = assess(run.result, run.metrics.with_items(network=net))
+    assert status is RunStatus.DEGRADED
+    assert reasons == ["3 of 10 set-points came late or not at all over the network (1 "
+                       "fail-safe episode(s), the longest 0.15 s; held 3, ramped 0, droop "
+                       "alone 0 samples): the plant's fail-safe, not the controller, set δV "
+                       "there"]
+
+
+def test_network_keys_are_documented():
+    """Every key of ``network`` is named in its row of docs/outputs.md §2, every column of
+    network.csv in §5 (the loopback runs write them; the keys come from the same code)."""
+    from shipgrid.service.records import NETWORK_COLUMNS
+
+    page = (DOCS / "outputs.md").read_text(encoding="utf-8")
+    row = next(line for line in page.splitlines() if line.startswith("| `network` |"))
+    net = network_summary(_records([Applied.ANSWER, Applied.HOLD]), endpoint="e",
+                          security="none", realtime=False, failsafe=FailSafeSettings(1.0),
+                          t_s=0.05, reconnects=0)
+    keys = set(net) | set(net["latency_ms"]) | set(net["failsafe"]) | set(net["episodes"][0])
+    missing = [k for k in keys if f"`{k}`" not in row]
+    assert not missing, f"network keys not in docs/outputs.md: {missing}"
+    section = page.split("## 5. `network.csv`", 1)[1]
+    assert all(f"| `{c}` |" in section for c in NETWORK_COLUMNS)
+
+
+# ---- certificates -------------------------------------------------------------------------
+def test_init_certs_makes_a_pair_opc_ua_accepts(tmp_path):
+    import asyncio
+
+    from asyncua import ua
+    from asyncua.common.utils import ServiceError
+    from asyncua.crypto.truststore import TrustStore
+    from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+    from cryptography import x509
+
+    paths = init_certs(tmp_path / "certs")
+    assert paths.checked("server") == paths and paths.checked("client") == paths
+    for cert, uri in ((paths.server_cert, SERVER_URI), (paths.client_cert, CLIENT_URI)):
+        c = x509.load_der_x509_certificate(cert.read_bytes())
+        san = c.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        assert uri in san.get_values_for_type(x509.UniformResourceIdentifier)
+    for key in (paths.server_key, paths.client_key):
+        assert os.stat(key).st_mode & 0o077 == 0  # the owner's only
+
+    async def validate(cert_path: Path, trusted: Path) -> None:
+        store = TrustStore([trusted], [])
+        await store.load()
+        validator = CertificateValidator(CertificateValidatorOptions.TRUSTED_VALIDATION
+                                         | CertificateValidatorOptions.PEER_CLIENT, store)
+        app = ua.ApplicationDescription()
+        app.ApplicationUri = CLIENT_URI
+        app.ApplicationType = ua.ApplicationType.Client
+        await validator.validate(x509.load_der_x509_certificate(cert_path.read_bytes()), app)
+
+    asyncio.run(validate(paths.client_cert, paths.trusted))  # trusted: no exception
+    other = init_certs(tmp_path / "other")
+    with pytest.raises(ServiceError) as err:
+        asyncio.run(validate(other.client_cert, paths.trusted))
+    assert err.value.code == ua.StatusCodes.BadCertificateUntrusted
+
+
+def test_certs_folder_checks(tmp_path):
+    with pytest.raises(Exception, match="no such folder"):
+        CertPaths(tmp_path / "none").checked("server")
+    paths = init_certs(tmp_path / "c")
+    paths.client_key.unlink()
+    assert paths.checked("server") == paths
+    with pytest.raises(Exception, match="client_key.pem is missing"):
+        paths.checked("client")
+
+
+# ---- the command line refuses bad input in one line, exit 2 --------------------------------
+@pytest.mark.parametrize(("argv", "words"), [
+    (["serve", "paper", "--endpoint", "http://127.0.0.1:4840", "--insecure"],
+     "--endpoint 'http://127.0.0.1:4840': expected opc.tcp://HOST:PORT"),
+    (["serve", "paper", "--endpoint", "opc.tcp://127.0.0.1", "--insecure"],
+     "expected a port 1–65535"),
+    (["serve", "paper", "--endpoint", "opc.tcp://127.0.0.1:99999", "--insecure"],
+     "--endpoint"),
+    (["serve", "paper", "--endpoint", "opc.tcp://127.0.0.1:4840"], "--certs DIR is required"),
+    (["serve", "paper", "--endpoint", "opc.tcp://127.0.0.1:4840", "--certs", "{tmp}/nope"],
+     "no such folder"),
+    (["serve", "--endpoint", "opc.tcp://127.0.0.1:4840", "--insecure"], "needs a SCENARIO"),
+    (["serve", "paper", "--endpoint", "opc.tcp://127.0.0.1:4840", "--insecure",
+      "--stale-after", "0"], "--stale-after"),
+    (["plant", "paper", "--connect", "opc.tcp://127.0.0.1:4840", "--out", "{tmp}/o",
+      "--insecure", "--hold", "-1"], "--hold"),
+    (["plant", "paper", "--connect", "opc.tcp://127.0.0.1:4840", "--out", "{tmp}/o",
+      "--insecure", "--deadline", "nan"], "--deadline"),
+    (["plant", "paper", "--connect", "opc.tcp://127.0.0.1:{port}", "--out", "{tmp}/o",
+      "--insecure"], "no service answers"),
+    (["plant", "paper", "--connect", "opc.tcp://127.0.0.1:4840", "--out", "{tmp}/o",
+      "--insecure", "--certs", "{tmp}"], "--certs and --insecure"),
+])
+def test_cli_refuses_bad_input(argv, words, tmp_path, capsys):
+    from shipgrid.service.launch import free_port
+
+    argv = [a.format(tmp=tmp_path, port=free_port()) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert words in err[-1] and err[-1].startswith("shipgrid: error: ")
+    assert not any("Traceback" in line for line in err)
