@@ -1,0 +1,292 @@
+"""The controller service over loopback: ``shipgrid serve`` in a process of its own, the plant
+here (or in a process too, to be killed).
+
+- lock-step over OPC UA gives the in-process run (CS-I and CS-II, on the first 5 s of
+  ``paper``: the 4 s pulse included), and real time at t_s = 50 ms has no late step;
+- anonymous, untrusted and malformed clients are refused, and the next good step is the one
+  a clean session gives;
+- killing the controller mid-run: hold, ramp to droop (checked against an independent
+  integration of the plant under droop), the bus within ±4 %, a degraded run folder; the
+  restarted controller takes over again;
+- killing the plant: the service marks its outputs stale, keeps serving, and a new plant
+  gets the in-process run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from asyncua import Client, ua
+from asyncua.crypto import security_policies
+
+from shipgrid.plant.profiles import LoadProfile, Table
+from shipgrid.scenario import Scenario, paper_scenario
+from shipgrid.service.certs import CLIENT_URI, CertPaths, init_certs
+from shipgrid.service.launch import free_port, start_service
+from shipgrid.service.namespace import OBJECT, URI, node_id
+from shipgrid.service.plant import run_plant
+from shipgrid.service.records import Applied
+from shipgrid.service.remote import FailSafeSettings
+from shipgrid.service.security import Endpoint, secure_client
+from shipgrid.settings import SimulationSettings
+from shipgrid.studies.run import run_scenario
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory) -> CertPaths:
+    return init_certs(tmp_path_factory.mktemp("certs"))
+
+
+def _short(t_final: float, controller: str = "nmpc-central") -> Scenario:
+    return replace(paper_scenario(), simulation=SimulationSettings(t_final=t_final)
+                   ).with_controller(controller)
+
+
+def _serve(scenario: Scenario, certs: CertPaths, tmp_path, *extra: str
+           ) -> tuple[subprocess.Popen[str], Endpoint]:
+    path = tmp_path / f"{scenario.name}-{scenario.controller.value}.toml"
+    path.write_text(scenario.to_toml(), encoding="utf-8")
+    url = f"opc.tcp://127.0.0.1:{free_port()}"
+    proc = start_service([str(path), "--endpoint", url, "--certs", str(certs.root), *extra])
+    return proc, Endpoint.parse(url, "--endpoint")
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    proc.kill()
+    proc.wait()
+    if proc.stdout is not None:
+        proc.stdout.close()
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / abs(b)
+
+
+@pytest.mark.parametrize("controller", ["nmpc-central", "nmpc-local"])
+def test_lockstep_over_opcua_is_the_in_process_run(controller, certs, tmp_path):
+    scenario = _short(5.0, controller)
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    try:
+        net = run_plant(scenario.with_controller("primary"), endpoint, certs,
+                        failsafe=FailSafeSettings(deadline=2.0))
+        if controller == "nmpc-central":  # real time at t_s = 50 ms: no late step
+            rt = run_plant(_short(2.0), endpoint, certs, realtime=True,
+                           failsafe=FailSafeSettings(deadline=0.025))
+            assert rt.run.metrics["network"]["late"] == 0, rt.run.metrics["network"]
+            assert rt.run.metrics["network"]["latency_ms"]["p99"] < 25.0
+    finally:
+        _stop(proc)
+    ref = run_scenario(scenario)
+    run = net.run
+    assert run.result.controller == controller and run.status.value == ref.status.value
+    for key in ("voltage_mape_pct", "operating_cost", "voltage_mape_continuous_pct"):
+        assert _rel(run.metrics[key], ref.metrics[key]) < 1e-6, key
+    assert np.allclose(run.result.u, ref.result.u, rtol=0, atol=1e-4)
+    assert run.metrics["solver"] == ref.metrics["solver"]
+    n = run.metrics["network"]
+    assert (n["steps"], n["late"], n["security"]) == (100, 0, "Basic256Sha256 SignAndEncrypt")
+    folder = net.write(tmp_path / "out")
+    assert {p.name for p in folder.iterdir()} >= {"summary.json", "timeseries.csv",
+                                                  "solver.csv", "network.csv"}
+    assert len((folder / "network.csv").read_text().splitlines()) == 101
+
+
+async def _session(endpoint: Endpoint, certs: CertPaths | None, *, anonymous: bool = False):
+    client = Client(endpoint.url, timeout=5)
+    if not anonymous:
+        await secure_client(client, certs)
+    else:
+        client.application_uri = CLIENT_URI
+    await client.connect()
+    return client
+
+
+def test_bad_clients_are_refused_and_the_next_good_step_is_unaffected(certs, tmp_path):
+    scenario = _short(5.0)
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    other = init_certs(tmp_path / "untrusted")
+    x0 = [float(v) for v in run_scenario(_short(0.1)).result.x[0]]
+    m0, m1 = [*x0, 18e6, 0.0], [x0[0] - 20.0, *x0[1:], 18e6, 0.0]
+
+    async def scenario_of_calls():
+        with pytest.raises(Exception):  # no anonymous, unencrypted endpoint
+            await _session(endpoint, None, anonymous=True)
+        with pytest.raises(Exception):  # a valid, self-signed but untrusted certificate
+            await _session(endpoint, other)
+        # a secure channel with an untrusted certificate but the trusted identity: refused
+        client = Client(endpoint.url, timeout=5)
+        client.application_uri = CLIENT_URI
+        await client.set_security(security_policies.SecurityPolicyBasic256Sha256,
+                                  str(other.client_cert), str(other.client_key),
+                                  server_certificate=str(certs.server_cert))
+        with pytest.raises(Exception):
+            await client.connect()
+        good = await _session(endpoint, certs)
+        idx = await good.get_namespace_index(URI)
+        obj = good.get_node(node_id(OBJECT, idx))
+        start, step = node_id("Start", idx), node_id("Step", idx)
+        D, I64 = ua.VariantType.Double, ua.VariantType.Int64
+
+        async def call(seq, values, t=0.0, vtype=D):
+            out = await obj.call_method(step, ua.Variant(seq, I64), ua.Variant(t, D),
+                                        ua.Variant(values, vtype))
+            return out[1]
+
+        async def clean_pair():
+            await obj.call_method(start, ua.Variant(0.0, D), ua.Variant(x0, D))
+            return await call(0, m0), await call(1, m1, 0.05)
+
+        a0, a1 = await clean_pair()
+        await obj.call_method(start, ua.Variant(0.0, D), ua.Variant(x0, D))
+        b0 = await call(0, m0)
+        bad = [([float("nan"), *m0[1:]], D, "BadOutOfRange"),
+               ([float("inf"), *m0[1:]], D, "BadOutOfRange"),
+               ([1e7, *m0[1:]], D, "BadOutOfRange"),
+               (m0[:-1], D, "BadInvalidArgument"),
+               ([str(v) for v in m0], ua.VariantType.String, "BadTypeMismatch")]
+        for values, vtype, code in bad:
+            with pytest.raises(ua.UaStatusCodeError) as err:
+                await call(1, values, 0.05, vtype)
+            assert type(err.value).__name__ == code
+        with pytest.raises(ua.UaStatusCodeError) as err:  # the sequence number goes back
+            await call(0, m1, 0.05)
+        assert type(err.value).__name__ == "BadSequenceNumberInvalid"
+        with pytest.raises(ua.UaStatusCodeError):  # measurements cannot be written directly
+            await good.get_node(node_id("Measurement.Vo", idx)).write_value(1.0)
+        b1 = await call(1, m1, 0.05)
+        rejected = await good.get_node(node_id("Service.Rejected", idx)).read_value()
+        last = await good.get_node(node_id("Service.LastRejection", idx)).read_value()
+        await good.disconnect()
+        return (a0, a1), (b0, b1), rejected, last
+
+    try:
+        clean, noisy, rejected, last = asyncio.run(scenario_of_calls())
+    finally:
+        _stop(proc)
+    assert np.allclose(clean, noisy, rtol=1e-9, atol=1e-9)
+    assert clean[1][0] > clean[0][0] + 1.0  # the second answer reacts to the 20 V sag
+    assert rejected == 6 and "sequence number 0 does not follow 0" in last
+
+
+def _const_load_scenario(t_final: float) -> Scenario:
+    """The paper grid under a constant 18 MW: the outage sees no load edge."""
+    return replace(_short(t_final), name="const18",
+                   profile=LoadProfile(cpl=(Table(times=(0.0,), values=(18e6,)),),
+                                       source="constant"))
+
+
+def test_killing_the_controller_falls_back_to_droop_and_restarting_resumes(certs, tmp_path,
+                                                                           spec):
+    scenario = _const_load_scenario(9.0)
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    url = endpoint.url
+    port = str(endpoint.port)
+    restarted: list[subprocess.Popen[str]] = []
+
+    def restart() -> None:
+        path = tmp_path / "const18-nmpc-central.toml"
+        restarted.append(start_service([str(path), "--endpoint", url, "--certs",
+                                        str(certs.root)]))
+
+    def progress(k: int, n: int) -> None:
+        if k == 20:  # t = 1 s: kill the controller, start another one beside
+            proc.kill()
+            threading.Thread(target=restart, daemon=True).start()
+
+    hold, ramp = 4, 10
+    try:
+        net = run_plant(scenario, endpoint, certs, realtime=True, progress=progress,
+                        failsafe=FailSafeSettings(deadline=0.025, hold=hold, ramp=ramp))
+    finally:
+        proc.wait()
+        for p in restarted:
+            _stop(p)
+    assert port in url
+    run, records = net.run, net.records
+    late = [r.late for r in records]
+    k1 = late.index(True)
+    k2 = late.index(False, k1)  # the restarted controller's first answer
+    assert 20 <= k1 <= 22 and k2 - k1 > hold + ramp + 10
+    assert not any(late[k2:]), "the loop resumed for good"
+    u = run.result.u
+    held = u[k1 - 1]
+    for j in range(hold + ramp):  # hold, then the linear ramp, then zero
+        factor = 1.0 if j < hold else max(0.0, 1.0 - (j + 1 - hold) / ramp)
+        assert np.allclose(u[k1 + j], held * factor, atol=1e-12), j
+    assert np.all(u[k1 + hold + ramp - 1:k2] == 0.0)
+    assert [r.applied for r in records[k1:k1 + hold]] == [Applied.HOLD] * hold
+    # under droop the plant is the plant of docs/model.md §3: an independent integration
+    k0 = k1 + hold + ramp - 1
+    t_out = np.arange(k0, k2 + 1) * 0.05
+    x_ref, _ = spec.plant.integrate(run.result.x[k0], lambda t: 18e6, [t_out[0], t_out[-1]],
+                                    t_out, u=0.0)
+    assert np.allclose(run.result.x[k0:k2 + 1, 0], x_ref[:, 0], atol=1e-3)
+    droop_vo = spec.plant.equilibrium(18e6)[0]
+    if k2 - k0 > 40:  # 2 s of droop alone: settled at its equilibrium
+        assert abs(run.result.x[k2, 0] - droop_vo) < 1.0
+    m = run.metrics
+    assert 0.96 * 6000 <= m["Vo_min"] and m["Vo_max"] <= 1.04 * 6000
+    assert abs(run.result.x[-1, 0] - 6000.0) < 6.0  # restored after the restart
+    n = m["network"]
+    assert n["reconnects"] == 1 and n["failsafe"]["episodes"] == 1
+    assert n["episodes"][0]["deepest"] == "droop"
+    assert run.status.value == "degraded" and any(
+        "came late or not at all over the network" in r for r in run.status_reasons)
+    folder = net.write(tmp_path / "killed")
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["complete"] and summary["status"] == "degraded"
+    assert len((folder / "network.csv").read_text().splitlines()) == len(records) + 1
+
+
+async def _read(endpoint: Endpoint, certs: CertPaths, names: list[str]) -> list:
+    client = await _session(endpoint, certs)
+    try:
+        idx = await client.get_namespace_index(URI)
+        return await client.read_values([client.get_node(node_id(n, idx)) for n in names])
+    finally:
+        await client.disconnect()
+
+
+def test_killing_the_plant_leaves_the_service_stale_and_serving(certs, tmp_path):
+    scenario = _short(20.0)
+    proc, endpoint = _serve(scenario, certs, tmp_path, "--stale-after", "0.5")
+    toml = tmp_path / "paper-nmpc-central.toml"
+    plant = subprocess.Popen([sys.executable, "-m", "shipgrid.cli", "plant", str(toml),
+                              "--connect", endpoint.url, "--certs", str(certs.root), "--out",
+                              str(tmp_path / "p1"), "--realtime", "--quiet"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while asyncio.run(_read(endpoint, certs, ["Service.Steps"]))[0] < 10:
+            assert time.monotonic() < deadline and plant.poll() is None
+            time.sleep(0.2)
+        plant.kill()
+        plant.wait()
+        time.sleep(1.0)  # > stale_after
+        stale, status, episodes, seq = asyncio.run(_read(endpoint, certs, [
+            "Setpoint.Stale", "Setpoint.Status", "Service.StaleEpisodes",
+            "Setpoint.Sequence"]))
+        assert (stale, status, episodes) == (True, "stale", 1)
+        time.sleep(0.3)
+        assert asyncio.run(_read(endpoint, certs, ["Setpoint.Sequence"]))[0] == seq
+        assert proc.poll() is None  # still serving
+        net = run_plant(_short(1.0), endpoint, certs, failsafe=FailSafeSettings(2.0))
+        after = asyncio.run(_read(endpoint, certs, ["Setpoint.Stale"]))[0]
+    finally:
+        _stop(proc)
+        if plant.poll() is None:
+            plant.kill()
+    assert after is False
+    assert net.run.metrics["network"]["late"] == 0
+    ref = run_scenario(_short(1.0))
+    assert _rel(net.run.metrics["voltage_mape_pct"], ref.metrics["voltage_mape_pct"]) < 1e-6
