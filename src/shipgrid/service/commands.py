@@ -82,10 +82,11 @@ def quiet_asyncua() -> None:
 
     handler = logging.StreamHandler()
     handler.setFormatter(OneLine("asyncua: %(levelname)s: %(message)s"))
-    log = logging.getLogger("asyncua")
-    log.setLevel(logging.ERROR)
-    log.addHandler(handler)
-    log.propagate = False
+    for name in ("asyncua", "asyncuagds"):  # the library's loggers
+        log = logging.getLogger(name)
+        log.setLevel(logging.ERROR)
+        log.addHandler(handler)
+        log.propagate = False
 
 
 def add_parsers(sub: Any, serve: Command, plant: Command) -> None:
