@@ -120,19 +120,34 @@ def test_bad_clients_are_refused_and_the_next_good_step_is_unaffected(certs, tmp
     x1 = GridModel(scenario.grid).equilibrium(18e6, 90.0)  # restored near V_ref by δV = 90 V
     m0, m1 = [*x0, 18e6, 0.0], [*(float(v) for v in x1), 18e6, 0.0]
 
-    async def scenario_of_calls():
-        with pytest.raises(Exception):  # no anonymous, unencrypted endpoint
-            await _session(endpoint, None, anonymous=True)
-        with pytest.raises(Exception):  # a valid, self-signed but untrusted certificate
-            await _session(endpoint, other)
-        # a secure channel with an untrusted certificate but the trusted identity: refused
+    async def client_of(channel: CertPaths, identity: CertPaths | None) -> Client:
         client = Client(endpoint.url, timeout=5)
         client.application_uri = CLIENT_URI
         await client.set_security(security_policies.SecurityPolicyBasic256Sha256,
-                                  str(other.client_cert), str(other.client_key),
+                                  str(channel.client_cert), str(channel.client_key),
                                   server_certificate=str(certs.server_cert))
-        with pytest.raises(Exception):
-            await client.connect()
+        if identity is not None:
+            await client.load_client_certificate(str(identity.client_cert))
+            await client.load_private_key(identity.client_key)
+        return client
+
+    async def scenario_of_calls():
+        probe = Client(endpoint.url, timeout=5)
+        offered = await probe.connect_and_get_server_endpoints()
+        assert [(e.SecurityMode, e.SecurityPolicyUri.rsplit("#")[-1],
+                 [t.TokenType for t in e.UserIdentityTokens]) for e in offered] == [
+            (ua.MessageSecurityMode.SignAndEncrypt, "Basic256Sha256",
+             [ua.UserTokenType.Certificate])]
+        with pytest.raises(ua.UaError, match="No matching endpoints"):  # no open endpoint
+            await _session(endpoint, None, anonymous=True)
+        refused = {}
+        for what, channel, identity in (("anonymous", certs, None),
+                                        ("untrusted certificate", other, other),
+                                        ("untrusted identity", certs, other)):
+            client = await client_of(channel, identity)
+            with pytest.raises(ua.UaStatusCodeError) as err:
+                await client.connect()
+            refused[what] = type(err.value).__name__
         good = await _session(endpoint, certs)
         idx = await good.get_namespace_index(URI)
         obj = good.get_node(node_id(OBJECT, idx))
@@ -169,15 +184,18 @@ def test_bad_clients_are_refused_and_the_next_good_step_is_unaffected(certs, tmp
         rejected = await good.get_node(node_id("Service.Rejected", idx)).read_value()
         last = await good.get_node(node_id("Service.LastRejection", idx)).read_value()
         await good.disconnect()
-        return (a0, a1), (b0, b1), rejected, last
+        return (a0, a1), (b0, b1), rejected, last, refused
 
     try:
-        clean, noisy, rejected, last = asyncio.run(scenario_of_calls())
+        clean, noisy, rejected, last, refused = asyncio.run(scenario_of_calls())
     finally:
         _stop(proc)
     assert np.allclose(clean, noisy, rtol=1e-9, atol=1e-9)
     assert clean[1][0] < clean[0][0] - 1.0  # the second answer reacts to the restored state
     assert rejected == 6 and "sequence number 0 does not follow 0" in last
+    assert refused == {"anonymous": "BadIdentityTokenRejected",
+                       "untrusted certificate": "BadCertificateUntrusted",
+                       "untrusted identity": "BadUserAccessDenied"}
 
 
 def _const_load_scenario(t_final: float) -> Scenario:

@@ -164,7 +164,7 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
 def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = None,
               with_dompc: bool = True, quick: bool = False,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
-    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``).
+    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``, ``latency``).
 
     ``paths``: the strategies of the ``solvers`` part, by default every named one but
     ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
@@ -182,6 +182,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         res["grid_size"] = bench_grid_size(auto, (1, 2) if quick else (1, 2, 4), progress)
     if "reproduce" in parts:
         res["reproduce"] = bench_reproduce(progress)
+    if "latency" in parts:
+        from .latency import bench_latency
+
+        res["latency"] = bench_latency(progress)
     return res
 
 
@@ -227,6 +231,10 @@ def markdown(res: dict[str, Any]) -> str:
         out += ["### `shipgrid reproduce`, whole job (runs, figures, tables)", "",
                 f"first run {rp['first_s']:.1f} s (compiled libraries may be built), second "
                 f"run {rp['second_s']:.1f} s", ""]
+    if "latency" in res:
+        from .latency import latency_markdown
+
+        out += latency_markdown(res["latency"])
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
@@ -293,6 +301,14 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         dev = max(max(abs(r["mape_vs_ipopt_pct"]), abs(r["cost_vs_ipopt_pct"])) for r in fast)
         out.append(("every fast path within 1 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
                     dev <= 1.0))
+    for r in res.get("latency", []):
+        if r["mode"] == "lock-step":
+            out.append(("CS-I over OPC UA, loopback: round trip p99 ≤ 10 ms",
+                        f"{r['p99_ms']:.2f} ms (median {r['median_ms']:.2f} ms)",
+                        r["p99_ms"] <= 10.0))
+        else:
+            out.append((f"`--realtime` at t_s = {r['t_s_ms']:g} ms: no late step",
+                        f"{r['late']} of {r['steps']} late", r["late"] == 0))
     return out
 
 
