@@ -414,6 +414,27 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0 if all(r.result.complete for r in comp.runs.values()) else 1
 
 
+def _controller_options(parser: argparse.ArgumentParser) -> None:
+    """``--controller``, ``--solver``, ``--horizon``, ``--preview``: the controller to run."""
+    parser.add_argument("--controller", choices=[k.value for k in ControllerKind],
+                        help="controller (default: the scenario's own)")
+    parser.add_argument("--solver", help="NMPC optimisation path (default: the scenario's)")
+    parser.add_argument("--horizon", type=int, help="NMPC prediction horizon N_p")
+    parser.add_argument("--preview", choices=["schedule", "hold"],
+                        help="NMPC load preview: the schedule, or the present load held")
+
+
+def _run_folder_options(parser: argparse.ArgumentParser) -> None:
+    """``--dense-dt``, ``--figures``, ``--format``, ``--quiet``: what a run folder gets."""
+    parser.add_argument("--dense-dt", type=float, metavar="S",
+                        help="also record the trajectory every S seconds into DIR/dense.csv "
+                             "(the timeseries columns; the figures use it too)")
+    parser.add_argument("--figures", action="store_true", help="also draw an overview figure")
+    parser.add_argument("--format", choices=["png", "svg", "pdf"],
+                        help="format of the overview figure (default png; implies --figures)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _runner_arguments(parser: argparse.ArgumentParser) -> None:
     """``--workers`` and ``--scheduler``: where the independent runs of a study go.
 
@@ -444,26 +465,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "summary.json and timeseries.csv into --out.")
     r.add_argument("scenario", metavar="SCENARIO",
                    help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
-    r.add_argument("--controller", choices=[k.value for k in ControllerKind],
-                   help="controller (default: the scenario's own)")
     r.add_argument("--out", metavar="DIR",
                    help="output folder (default runs/<scenario>-<controller>)")
-    r.add_argument("--solver", help="NMPC optimisation path (default: the scenario's)")
-    r.add_argument("--horizon", type=int, help="NMPC prediction horizon N_p")
-    r.add_argument("--preview", choices=["schedule", "hold"],
-                   help="NMPC load preview: the schedule, or the present load held")
-    r.add_argument("--dense-dt", type=float, metavar="S",
-                   help="also record the trajectory every S seconds into DIR/dense.csv "
-                        "(the timeseries columns; the figures use it too)")
-    r.add_argument("--figures", action="store_true", help="also draw an overview figure")
-    r.add_argument("--format", choices=["png", "svg", "pdf"],
-                   help="format of the overview figure (default png; implies --figures)")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    _controller_options(r)
+    _run_folder_options(r)
     r.set_defaults(func=cmd_run)
 
     from .service.commands import add_parsers
 
-    add_parsers(sub, cmd_serve, cmd_plant)
+    add_parsers(sub, cmd_serve, cmd_plant, _controller_options, _run_folder_options)
 
     s = sub.add_parser("scenario", help="show or list scenarios",
                        description="'show NAME' prints a complete scenario TOML that can be "

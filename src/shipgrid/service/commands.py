@@ -15,12 +15,12 @@ from typing import Any
 from ..config_check import number
 from ..errors import ConfigError
 from ..scenario import BUILTIN_SCENARIOS
-from ..settings import ControllerKind
 from .certs import CertPaths
 from .remote import DEFAULT_HOLD, DEFAULT_RAMP, LOCKSTEP_DEADLINE_S, FailSafeSettings
 from .security import INSECURE_WARNING, Endpoint
 
 Command = Callable[[argparse.Namespace], int]
+Options = Callable[[argparse.ArgumentParser], None]
 
 
 def link_of(args: argparse.Namespace, side: str, warn: Callable[[Sequence[str]], None]
@@ -89,8 +89,13 @@ def quiet_asyncua() -> None:
         log.propagate = False
 
 
-def add_parsers(sub: Any, serve: Command, plant: Command) -> None:
-    """Add ``shipgrid serve`` (running ``serve``) and ``plant`` to the subparsers ``sub``."""
+def add_parsers(sub: Any, serve: Command, plant: Command, controller_options: Options,
+                run_folder_options: Options) -> None:
+    """Add ``shipgrid serve`` (running ``serve``) and ``plant`` to the subparsers ``sub``.
+
+    ``controller_options`` adds to ``serve`` the options of ``shipgrid run`` that choose the
+    controller, ``run_folder_options`` to ``plant`` those that shape its run folder.
+    """
     scen = f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file"
 
     def security(p: argparse.ArgumentParser) -> None:
@@ -106,16 +111,11 @@ def add_parsers(sub: Any, serve: Command, plant: Command) -> None:
                                    "docs/opcua.md). Basic256Sha256 SignAndEncrypt with "
                                    "certificate clients only; --insecure to go without.")
     v.add_argument("scenario", metavar="SCENARIO", nargs="?", help=scen)
-    v.add_argument("--controller", choices=[k.value for k in ControllerKind],
-                   help="controller (default: the scenario's own)")
     v.add_argument("--endpoint", metavar="URL", help="where to listen: opc.tcp://HOST:PORT")
     security(v)
     v.add_argument("--init-certs", metavar="DIR",
                    help="write a self-signed server and client pair into DIR, then exit")
-    v.add_argument("--solver", help="NMPC optimisation path (default: the scenario's)")
-    v.add_argument("--horizon", type=int, help="NMPC prediction horizon N_p")
-    v.add_argument("--preview", choices=["schedule", "hold"],
-                   help="NMPC load preview: the schedule, or the present load held")
+    controller_options(v)
     v.add_argument("--stale-after", type=float, default=1.0, metavar="S",
                    help="mark the outputs stale after S seconds without a measurement "
                         "(default 1)")
@@ -145,10 +145,5 @@ def add_parsers(sub: Any, serve: Command, plant: Command) -> None:
                         f"{DEFAULT_HOLD})")
     q.add_argument("--ramp", type=int, default=DEFAULT_RAMP, metavar="N",
                    help=f"samples over which δV then ramps to zero (default {DEFAULT_RAMP})")
-    q.add_argument("--dense-dt", type=float, metavar="S",
-                   help="also record the trajectory every S seconds into DIR/dense.csv")
-    q.add_argument("--figures", action="store_true", help="also draw an overview figure")
-    q.add_argument("--format", choices=["png", "svg", "pdf"],
-                   help="format of the overview figure (default png; implies --figures)")
-    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    run_folder_options(q)
     q.set_defaults(func=plant)
