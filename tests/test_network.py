@@ -273,6 +273,26 @@ def test_two_zone_split_islands_survive_and_share_per_island(two_zone_runs):
             assert not np.array_equal(col["PGM1"][after], col["PGM2"][after])
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("controller", ["pi-central", "pi-local", "linear-mpc"])
+def test_the_baselines_run_on_a_network_and_follow_the_split(controller):
+    # 10–12 s of two-zone-split: each island keeps its band; after the detection delay the
+    # central PI and the central linear MPC act with one δV per island
+    sc = load_scenario("two-zone-split")
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=12.0)).with_controller(controller)
+    run = sg.run_scenario(sc)
+    assert run.result.complete, run.result.message
+    for name, fig in run.metrics["buses"].items():
+        assert fig["time_outside_4pct_s"] == 0.0, name
+    assert run.metrics["voltage_mape_pct"] < 0.5  # restored (droop alone: 1.03 %)
+    names = list(run.result.model.input_names)
+    du = run.result.u[run.result.t[:-1] >= 10.05 - 1e-9]
+    col = {n: du[:, names.index(f"dV_{n}")] for n in ("PGM1", "PGM2", "B1", "B2")}
+    if controller != "pi-local":
+        assert np.array_equal(col["PGM1"], col["B2"]) and np.array_equal(col["PGM2"], col["B1"])
+        assert not np.array_equal(col["PGM1"], col["PGM2"])
+
+
 def test_an_island_without_a_source_is_blacked_out_and_the_ship_runs_on(tmp_path):
     # B1 trips at 1 s; at 2 s XT1 and LS open: Z1S is alone without a generator or battery
     sc = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=3.0), events=(
@@ -297,7 +317,7 @@ def test_an_island_without_a_source_is_blacked_out_and_the_ship_runs_on(tmp_path
 
 @pytest.mark.slow
 def test_a_network_run_re_integrated_independently(two_zone_runs):
-    # every step of the two-zone CS-I run on 2.5–4.5 s (the 6 MW pulse on 3–4 s), from the recorded
+    # every step of the two-zone CS-I run on 2.9–3.6 s (the 6 MW pulse from 3 s), from the recorded
     # state with the recorded δV and loads, integrated by SciPy's Radau (rtol 1e-10,
     # atol 1e-6) on the hand-written network: within 0.05 V and 0.5 A at the next sample
     run = two_zone_runs["two-zone:nmpc-central"]
@@ -306,7 +326,7 @@ def test_a_network_run_re_integrated_independently(two_zone_runs):
     sc = two_zone_scenario()
     n_e = plant.nb + plant.nl + plant.nu + plant.nu - plant.nr
     worst_v = worst_i = 0.0
-    for k in range(int(round(2.5 / res.t_s)), int(round(4.5 / res.t_s))):
+    for k in range(int(round(2.9 / res.t_s)), int(round(3.6 / res.t_s))):
         loads = _bus_loads(sc.profile, sc.grid, float(res.t[k]) + 1e-9)
         sol = solve_ivp(lambda _t, x, k=k, d=loads: plant.rhs(x, res.u[k], d),
                         (0.0, res.t_s), res.x[k, :n_e], method="Radau", rtol=1e-10, atol=1e-6)

@@ -79,9 +79,21 @@ from .base import (
     StepStatus,
     followed_model,
     restoring,
+    warm_up_loads,
 )
 from .evaluation import quiet_stdout
-from .ocp import Mode, limit_rows, limit_slacks, ramped_columns, slack_weights, soft_rows
+from .ocp import (
+    Mode,
+    allocation,
+    decision_inputs,
+    input_voltages,
+    limit_rows,
+    limit_slacks,
+    ramped_columns,
+    slack_weights,
+    soft_rows,
+    tracking_cost,
+)
 from .solvers import SolverRecord
 
 if TYPE_CHECKING:
@@ -203,8 +215,8 @@ class LinearQP:
 
     @property
     def nu(self) -> int:
-        """Decision inputs per stage: 1 (central) or n_resistive (local)."""
-        return 1 if self.mode is Mode.CENTRAL else self.model.nu
+        """Decision inputs per stage: one per live island (central) or n_resistive (local)."""
+        return self.allocation.shape[1]
 
     @cached_property
     def ramped(self) -> tuple[int, ...]:
@@ -233,9 +245,8 @@ class LinearQP:
 
     @cached_property
     def allocation(self) -> FloatArray:
-        """T with δV_units = T u: a column of ones (central) or the identity (local)."""
-        n = self.model.nu
-        return np.ones((n, 1)) if self.mode is Mode.CENTRAL else np.eye(n)
+        """T with δV_units = T u, as the OCP's (:func:`~.ocp.allocation`)."""
+        return allocation(self.model, self.mode)
 
     def unit_inputs(self, u: FloatArray) -> FloatArray:
         """δV per resistive unit from the decision input."""
@@ -255,7 +266,6 @@ class LinearQP:
     def _symbolic(self) -> dict[str, Any]:
         m, s, n = self.model, self.settings, self.horizon
         nx, nu = m.nx, self.nu
-        v_ref = m.grid.V_ref
         a_d = ca.SX.sym("A_d", nx, nx)
         b_d = ca.SX.sym("B_d", nx, nu)
         e_d = ca.SX.sym("E_d", nx, m.nd)
@@ -284,7 +294,7 @@ class LinearQP:
                           *limit_rows(m, self.t_s, x, self.ramped, previous, x_next, sl)]
             rows += stage_rows
             ub += [0.0] * len(stage_rows)
-            cost += wts[0] * (x[0] - v_ref) ** 2 + wts[1] * ca.sumsqr(u - v)
+            cost += wts[0] * tracking_cost(m, x) + wts[1] * ca.sumsqr(u - v)
             cost += wts[2] * ca.dot(psi, cur ** 2) + ca.dot(weights, sl)
             previous = ca.vertcat(*[x[c] for c in self.ramped])
             x = x_next
@@ -489,8 +499,7 @@ class LinearMPC:
         u0 = np.zeros(self.qp.nu)
         if self.linearization is not Linearization.NOMINAL:
             return LinearMPCMemory(u_prev=u0, plan=np.zeros((0, self.qp.nu)))
-        load = max(float(np.sum(self.model.unit_powers(x0))), 0.0)
-        point = (x0.copy(), np.array([load, 0.0]))
+        point = (x0.copy(), warm_up_loads(self.model, x0))
         return LinearMPCMemory(u_prev=u0, plan=np.zeros((0, self.qp.nu)),
                                nominal=self.linear_model(point[0], np.zeros(self.model.nu),
                                                          point[1]),
@@ -503,6 +512,9 @@ class LinearMPC:
         The recorded solve time covers the linearisation, the discretisation and the QP.
         """
         qp = self.qp
+        if memory.u_prev.shape != (qp.nu,):  # the islands changed: carry δV over
+            memory = replace(memory, u_prev=decision_inputs(memory.u_prev, qp.nu),
+                             plan=np.zeros((0, qp.nu)))
         tic = time.perf_counter()
         x = np.asarray(x, float)
         forecast = np.asarray(forecast, float)
@@ -530,7 +542,8 @@ class LinearMPC:
             rest = plan[1:]
         else:
             if memory.plan.shape[0] > 0:
-                u = restoring(memory.plan[0], float(x[0]), self.model.grid.V_ref)
+                u = restoring(memory.plan[0], input_voltages(self.model, self.mode, x),
+                              self.model.grid.V_ref)
                 rest, status = memory.plan[1:], StepStatus.FALLBACK_SHIFT
             else:
                 u, rest, status = np.zeros(qp.nu), memory.plan, StepStatus.FALLBACK_DROOP

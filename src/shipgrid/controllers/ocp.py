@@ -195,6 +195,47 @@ class Mode(StrEnum):
     """One δV per resistive unit (CS-II)."""
 
 
+def allocation(model: GridModel, mode: Mode) -> FloatArray:
+    """The map M from decision inputs to the δV of every resistive unit, δV = M u.
+
+    Central: one column per live island (an island with a source), 1 for the units in it
+    (one column of ones on a single bus); local: the identity.
+    """
+    if mode is Mode.LOCAL:
+        return np.eye(model.nu)
+    live = [i for i, on in enumerate(model.live_islands) if on]
+    alloc = np.zeros((model.nu, len(live)))
+    for k in range(model.nu):
+        island = model.bus_island[model.unit_bus[k]]
+        if island in live:
+            alloc[k, live.index(island)] = 1.0
+    return alloc
+
+
+def input_voltages(model: GridModel, mode: Mode, x: FloatArray) -> FloatArray:
+    """The bus voltage each decision input acts on, at state ``x``.
+
+    Local: each unit's bus; central: the mean of each live island's buses.
+    """
+    v = np.asarray(x, float)[model.bus_slice]
+    if mode is Mode.LOCAL:
+        return v[list(model.unit_bus[:model.nu])]
+    return np.array([v[list(isl)].mean() for isl, on in zip(model.islands, model.live_islands,
+                                                             strict=True) if on])
+
+
+def decision_inputs(u_prev: FloatArray, nu: int) -> FloatArray:
+    """A previous decision input of another topology carried to one of ``nu`` inputs.
+
+    The same size: unchanged; else (central control after a split or a merge of islands)
+    the mean of the previous inputs, on every island.
+    """
+    u_prev = np.asarray(u_prev, float).reshape(-1)
+    if u_prev.shape == (nu,):
+        return u_prev
+    return np.full(nu, float(u_prev.mean()) if u_prev.size else 0.0)
+
+
 @dataclass(frozen=True)
 class StageLayout:
     """Sizes of one stage's blocks in the decision vector [x, v, u, a, s].
@@ -248,44 +289,16 @@ class OCP:
 
     @cached_property
     def allocation(self) -> FloatArray:
-        """The map M from decision inputs to the δV of every resistive unit, δV = M u.
-
-        Central: one column per live island (an island with a source), 1 for the units in
-        it; local: the identity.
-        """
-        m = self.model
-        if self.mode is Mode.LOCAL:
-            return np.eye(m.nu)
-        live = [i for i, on in enumerate(m.live_islands) if on]
-        alloc = np.zeros((m.nu, len(live)))
-        for k in range(m.nu):
-            island = m.bus_island[m.unit_bus[k]]
-            if island in live:
-                alloc[k, live.index(island)] = 1.0
-        return alloc
+        """The map M from decision inputs to the δV of every resistive unit (:func:`allocation`)."""
+        return allocation(self.model, self.mode)
 
     def input_voltages(self, x: FloatArray) -> FloatArray:
-        """The bus voltage each decision input acts on, at state ``x``.
-
-        Local: each unit's bus; central: the mean of each live island's buses.
-        """
-        m = self.model
-        v = np.asarray(x, float)[m.bus_slice]
-        if self.mode is Mode.LOCAL:
-            return v[list(m.unit_bus[:m.nu])]
-        return np.array([v[list(isl)].mean() for isl, on in zip(m.islands, m.live_islands,
-                                                                 strict=True) if on])
+        """The bus voltage each decision input acts on (:func:`input_voltages`)."""
+        return input_voltages(self.model, self.mode, x)
 
     def decision_inputs(self, u_prev: FloatArray) -> FloatArray:
-        """A previous decision input of another topology carried to this one.
-
-        The same size: unchanged; else (central control after a split or a merge of
-        islands) the mean of the previous inputs, on every island.
-        """
-        u_prev = np.asarray(u_prev, float).reshape(-1)
-        if u_prev.shape == (self.nu,):
-            return u_prev
-        return np.full(self.nu, float(u_prev.mean()) if u_prev.size else 0.0)
+        """A previous decision input carried to this topology (:func:`decision_inputs`)."""
+        return decision_inputs(u_prev, self.nu)
 
     @cached_property
     def collocation(self) -> RadauCollocation:

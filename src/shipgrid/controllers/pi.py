@@ -72,12 +72,19 @@ its own anti-windup: with one error for all, their sum is fixed by the voltage b
 split is neutrally stable, so every saturation episode shifts it for good (on the
 ``paper`` run such loops ended with δV_Bb ≈ 40 V instead of its 150 V share, and a higher
 operating cost than the central PI).
+
+**On a network** (docs/model.md §11) the measured Vo of a loop is the mean voltage of the
+live buses of its island, and there is one loop S per live island: after a breaker splits
+the ship each island's units restore their own island, each new loop starting from the
+integral of the loop it came from. The gains stay those tuned for the whole ship at the
+start, with a and K taken on the mean bus voltage.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -85,9 +92,9 @@ import numpy as np
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from .base import Action, FloatArray, Preview
+from .base import Action, FloatArray, Preview, warm_up_loads
 from .linear_mpc import discrete_linear_model
-from .ocp import Mode
+from .ocp import Mode, allocation, decision_inputs, input_voltages
 
 DOMINANT_POLE = 0.5
 """z₁: the dominant pole of the sampled fast loop (the error halves every sample)."""
@@ -186,15 +193,18 @@ def tune_pi(model: GridModel, x_op: FloatArray, t_s: float, mode: Mode = Mode.CE
     if not (0.0 < z1 < 1.0 and -1.0 < z2 <= 0.0):
         raise ConfigError(f"PI poles must satisfy 0 < z1 < 1 and -1 < z2 <= 0, got {poles}")
     x_op = np.asarray(x_op, float)
-    load = max(float(np.sum(model.unit_powers(x_op))), 0.0)
-    d = np.array([load, 0.0])
+    d = warm_up_loads(model, x_op)
     lin = discrete_linear_model(model, x_op, np.zeros(model.nu), d, t_s)
-    a = float(lin.B[0].sum())             # one-sample response of Vo to a common δV step
+    buses = np.flatnonzero(model.bus_live)  # the measured voltage: the mean of these
+    a = float(lin.B[buses].sum(axis=1).mean())  # one-sample response to a common δV step
     if not a > 0:
         raise ConfigError(f"PI tuning: the bus does not respond to δV (a = {a:g})")
     a_c, b_c, _ = model.linearize(x_op, np.zeros(model.nu), d)
     n_e = model.n_electrical  # a state of charge is a pure integrator with no steady state
-    k_i = -np.linalg.solve(a_c[:n_e, :n_e], b_c[:n_e])[0]   # steady-state dVo/dδV_i
+    act = model.active_states  # the states that move (dead buses, open lines held)
+    sens = np.zeros((n_e, model.nu))
+    sens[act] = -np.linalg.solve(a_c[np.ix_(act, act)], b_c[act])
+    k_i = sens[buses].mean(axis=0)  # steady-state dVo/dδV_i
     k = float(k_i.sum())
     akp = -z1 * z2
     aki = (1.0 - z1 - z2 - akp) / t_s
@@ -207,9 +217,9 @@ def tune_pi(model: GridModel, x_op: FloatArray, t_s: float, mode: Mode = Mode.CE
 
 @dataclass(frozen=True)
 class PIMemory:
-    """The integral S of the common loop (V) and the gains in use."""
+    """The integral S of the common loop (V), one per live island, and the gains in use."""
 
-    integral: float
+    integral: FloatArray
     gains: PIGains
 
 
@@ -271,7 +281,22 @@ class PIControl:
         if gains.beta.shape != (self.model.nu,) or not np.all(gains.beta > 0):
             raise ConfigError(f"{self.name}: beta must be {self.model.nu} positive numbers, "
                               f"got {gains.beta}")
-        return PIMemory(integral=0.0, gains=gains)
+        return PIMemory(integral=np.zeros(self.loops.shape[1]), gains=gains)
+
+    @cached_property
+    def loops(self) -> FloatArray:
+        """The map from the loops (one per live island) to the units: ``allocation``."""
+        return allocation(self.model, Mode.CENTRAL)
+
+    def adapted(self, plant: GridModel) -> PIControl:
+        """The same PI after a change of topology: one loop per live island from then on.
+
+        The gains stay those tuned at the start; a new island's loop starts from the
+        integral of the loop it came from (their mean, for islands merged).
+        """
+        if plant.islands == self.model.islands and plant.live_islands == self.model.live_islands:
+            return self
+        return replace(self, model=plant)
 
     def u_max(self, gains: PIGains) -> float:
         """U at which the last unit saturates: δV_max / min β_i."""
@@ -280,13 +305,14 @@ class PIControl:
     def step(self, t: float, x: FloatArray, forecast: FloatArray, memory: PIMemory) -> Action:
         """One PI update with back-calculation; returns δV per resistive unit."""
         g = memory.gains
-        e = self.model.grid.V_ref - float(x[0])
-        cand = memory.integral + g.ki * self.t_s * e
+        integral = decision_inputs(memory.integral, self.loops.shape[1])
+        e = self.model.grid.V_ref - input_voltages(self.model, Mode.CENTRAL, x)
+        cand = integral + g.ki * self.t_s * e
         big_u = g.kp * e + cand
         u_max = self.u_max(g)
-        sat = min(max(big_u, -u_max), u_max)
+        sat = np.clip(big_u, -u_max, u_max)
         integral = cand + (sat - big_u)        # back-calculation, T_t = t_s
-        u = np.clip(g.beta * sat, -self.dv_max, self.dv_max)
+        u = np.clip(g.beta * (self.loops @ sat), -self.dv_max, self.dv_max)
         return Action(u=u, memory=PIMemory(integral=integral, gains=g), stats=None)
 
 

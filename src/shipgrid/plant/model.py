@@ -594,7 +594,7 @@ class GridModel:
         return x
 
     @cached_property
-    def _active(self) -> NDArray[np.intp]:
+    def active_states(self) -> NDArray[np.intp]:
         """Indices of the electrical states that move.
 
         Live buses, closed live lines, the branches of connected live units (the others are
@@ -607,7 +607,7 @@ class GridModel:
     @cached_property
     def _flow_solver(self) -> ca.Function:
         """Newton's method on f(x, u, d) = 0 over the :attr:`_active` electrical states."""
-        act = self._active.tolist()
+        act = self.active_states.tolist()
         z = ca.SX.sym("z", len(act))
         u = ca.SX.sym("u", self.nu)
         d = ca.SX.sym("d", self.nd)
@@ -645,7 +645,7 @@ class GridModel:
         x = np.zeros(self.n_electrical)
         x[self.bus_slice] = self.grid.V_ref * self.bus_live
         x[self.vc_slice] = 0.0
-        act = self._active
+        act = self.active_states
         out = np.asarray(self._flow_solver(x[act], np.concatenate([u, d]))).reshape(-1)
         x[act] = out
         v = x[self.bus_slice][self.bus_live > 0]
