@@ -375,3 +375,21 @@ def test_a_load_on_an_unknown_bus_is_refused():
     with pytest.raises(ConfigError, match=r"events\[0\].line: no line named 'XX'"):
         replace(two_zone_scenario(), events=(Event(kind="breaker", time=1.0, line="XX"),))
     assert Constant(value_W=1.0, bus="Z1P").to_dict()["bus"] == "Z1P"
+
+
+def test_cli_runs_and_analyses_a_network_with_its_report(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", "two-zone", "--quiet", "--set", "simulation.t_final=1",
+                 "--out", str(out)])
+    assert code in (0, 3)
+    html = (out / "report.html").read_text()
+    assert 'id="buses"' in html and 'id="islands"' in html
+    for bus in ("Z1P", "Z1S", "Z2P", "Z2S"):
+        assert f"<td>{bus}</td>" in html
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert "Vo" not in header and {"Vo_Z1P", "I_LP", "P_load_Z2P"} <= set(header)
+    assert main(["analyze", "two-zone", "--out", str(tmp_path / "an")]) == 0
+    page = (tmp_path / "an" / "report.html").read_text()
+    res = json.loads((tmp_path / "an" / "analysis.json").read_text())
+    assert f"{res['cpl_stability_margin_W'] / 1e6:.3f} MW" in page
+    assert "Island 1: Z1P, Z1S, Z2P, Z2S" in page and "<table" in page

@@ -426,11 +426,15 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     res = analyze(scenario)
     text = "\n".join(analysis_lines(res))
     if out is not None:
+        from .report.network import write_analysis_report
+
         write_json(out / "analysis.json", res)
         atomic_write(out / "analysis.md", lambda fh: fh.write(text + "\n"))
+        write_analysis_report(analysis_lines(res), res["cpl_stability_margin_W"], scenario,
+                              out / "report.html")
     print(text)
     if out is not None:
-        print(f"results in {out}/ (analysis.json, analysis.md)")
+        print(f"results in {out}/ (analysis.json, analysis.md, report.html)")
     return 1 if any(isl["collapsed"] for isl in res["islands"]) else 0
 
 

@@ -122,12 +122,15 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
                         vertical_spacing=0.06)
     first = next(iter(results.values()))
     v_ref = first.grid.V_ref
-    for i, (name, r) in enumerate(results.items()):
+    i = 0
+    for name, r in results.items():
         t, x, _ = _trajectory(r)
-        tx, vo = _xy(t, x[:, 0], event_mask(t, events))
-        fig.add_scatter(x=tx, y=vo, name=f"Vo, {_html_label(name)}", mode="lines",
-                        line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]},
-                        row=1, col=1)
+        for b, bus in enumerate(r.model.bus_state_names):  # "Vo", or "Vo_<bus>" on a network
+            tx, vo = _xy(t, x[:, b], event_mask(t, events))
+            fig.add_scatter(x=tx, y=vo, name=f"{esc(bus)}, {_html_label(name)}", mode="lines",
+                            line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]},
+                            row=1, col=1)
+            i += 1
     fig.add_hline(y=v_ref, line={"dash": "dot", "color": "black", "width": 1}, row=1, col=1)
     for s in (-1, 1):  # the ±1 % band and the ±4 % limits
         fig.add_hline(y=v_ref * (1 + 0.01 * s), line={"dash": "dash", "color": "#999",
@@ -171,7 +174,7 @@ def plot_powers_interactive(results: Mapping[str, SimulationResult],
     for row, r in enumerate(results.values(), start=1):
         t, x, loads = _trajectory(r)
         keep = event_mask(t, events)
-        p = x[:, r.model.current_slice] * x[:, :1]
+        p = x[:, r.model.current_slice] * x[:, list(r.model.unit_bus)]  # V_b(k)·I_k
         for i, unit in enumerate(r.unit_names):
             tx, y = _xy(t, p[:, i] * MW, keep)
             fig.add_scatter(x=tx, y=y, name=f"P<sub>{esc(unit)}</sub>", legendgroup=unit,

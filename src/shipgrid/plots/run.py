@@ -297,7 +297,11 @@ def plot_run(result: SimulationResult) -> Figure:
     axes = fig.subplots(4 if socs else 3, 1, sharex=True)
     ax, bx, cx = axes[:3]
     voltage_bands(ax, result.grid.V_ref)
-    ax.plot(result.t, result.Vo, color="k", lw=1, label="Vo (samples)")
+    if result.grid.is_network:
+        for b, bus in enumerate(result.model.bus_state_names):
+            ax.plot(result.t, result.bus_voltages[:, b], lw=1, label=f"{bus} (samples)")
+    else:
+        ax.plot(result.t, result.Vo, color="k", lw=1, label="Vo (samples)")
     mark_extremes(ax, result)
     _finish(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=7, ncol=3)

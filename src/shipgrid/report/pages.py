@@ -55,6 +55,7 @@ from .html import (
     solver_html,
     status_badge,
 )
+from .network import network_html
 
 
 def run_status_html(run: Run) -> str:
@@ -114,6 +115,8 @@ def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> st
         ("metrics", "Metrics", metrics_html({name: m}, table_id="metrics") + events_html(m)),
         ("timeseries", "Time series", series),
     ]
+    if "buses" in m:
+        sections.append(("network", "Buses and islands", network_html(m)))
     if figs:
         sections.append(("figures", "Figures", figures_html(figs)))
     sections.append(("solver", "Solver statistics", solver))
