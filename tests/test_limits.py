@@ -202,6 +202,7 @@ def test_nmpc_plan_respects_every_limit() -> None:
     assert steps.max() == pytest.approx(1e6 * T_S / V_REF, rel=1e-4)
 
 
+@pytest.mark.slow
 def test_nmpc_closed_loop_on_limited_grid_keeps_the_limits() -> None:
     """CS-II closed loop on ``paper-limits`` over the first 5 s (the 4–6 s pulse): no
     fallback, the plant's sampled ramps within their limits and the SOCs within bounds,

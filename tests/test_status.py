@@ -138,6 +138,7 @@ def test_trip_is_read_right():
                             "detected_at": pytest.approx(10.05)}]
 
 
+@pytest.mark.slow
 def test_overruns_are_counted_and_degrade_the_run(tmp_path):
     # t_s = 1 ms with IPOPT (several ms per solve): most solves overrun. The reference count
     # is read from solver.csv, not from the metrics.

@@ -361,6 +361,7 @@ def test_interrupted_sweep_keeps_finished_cells_and_resumes(tmp_path: Path) -> N
     assert report.computed == 8 - done and report.all_ok
 
 
+@pytest.mark.slow
 def test_list_mode_with_reference_gives_savings_and_pareto(tmp_path: Path) -> None:
     d = {
         "name": "tiny-pareto",
@@ -391,6 +392,7 @@ def test_list_mode_with_reference_gives_savings_and_pareto(tmp_path: Path) -> No
 
 
 # ---- command line --------------------------------------------------------------------------
+@pytest.mark.slow
 def test_cli_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     d = tiny_sweep_dict()
     d["vary"][0]["values"] = ["primary"]
@@ -419,6 +421,7 @@ def test_cli_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sweep", str(path), "--out", str(out), "--workers", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_sweep_workers_keep_solver_output_off_the_console(tmp_path: Path,
                                                          capfd: pytest.CaptureFixture[str]
                                                          ) -> None:
@@ -442,6 +445,7 @@ def test_sweep_workers_keep_solver_output_off_the_console(tmp_path: Path,
 
 
 
+@pytest.mark.slow
 def test_results_carry_the_run_status_and_figures_mark_degraded_cells(
         local_run: tuple[Sweep, Path, Any]) -> None:
     """Every row of results.csv has the run's status and its reasons (the cell JSON's, read
