@@ -6,10 +6,11 @@ On a grid with buses, ``summary.json`` adds
   (extremes, time outside ±1 % and ±4 %, mean deviation; from the envelope the plant
   integration records for each bus), its MAPE at the samples, and how long it was dead;
 - ``islands``: the islands of the topology at the end of the run (after the last breaker
-  event), each with its buses, its units, whether it is live, the load it was carrying and
-  the steady-state sharing ratios of its resistive units, P_first/P_other, measured in the
-  windows of :data:`~shipgrid.metrics.registry.SHARING_WINDOW` before each event after that
-  topology took over (and before the end).
+  event), each with its buses, its units, whether it is live, the load it was carrying, the
+  continuous-time voltage figures of its buses since then and the steady-state sharing
+  ratios of its resistive units, P_first/P_other, measured in the windows of
+  :data:`~shipgrid.metrics.registry.SHARING_WINDOW` before each event after that topology
+  took over (and before the end).
 
 Every figure is over the time the bus is live: a dead bus has no voltage to regulate.
 """
@@ -102,5 +103,28 @@ def island_metrics(result: SimulationResult, events: Sequence[float]) -> list[di
                     "live": bool(model.live_islands[i]),
                     "since_s": since,
                     "load_W": float(sum(load[b] for b in buses)),
+                    **_island_voltage(result, buses, since, bool(model.live_islands[i])),
                     "sharing_ratio": ratios})
+    return out
+
+
+def _island_voltage(result: SimulationResult, buses: Sequence[int], since: float,
+                    live: bool) -> dict[str, float]:
+    """The continuous-time voltage figures of an island's buses since ``since``.
+
+    ``Vo_min``, ``Vo_max`` (V) of any of its buses, and ``time_outside_1pct_s``,
+    ``time_outside_4pct_s`` (s): on each interval the longest time one of its buses spent
+    outside, summed (NaN for a dead island or without an envelope).
+    """
+    envs = [result.bus_envelopes[b] for b in buses] if result.bus_envelopes else []
+    keys = ("Vo_min", "Vo_max", *(band_key(x) for x in BANDS))
+    if not live or not envs or envs[0].n != result.n_steps:
+        return {k: float("nan") for k in keys}
+    on = result.t[:-1] >= since - 1e-9 * result.t_s
+    if not on.any():
+        return {k: float("nan") for k in keys}
+    out = {"Vo_min": float(min(e.v_min[on].min() for e in envs)),
+           "Vo_max": float(max(e.v_max[on].max() for e in envs))}
+    for j, band in enumerate(BANDS):
+        out[band_key(band)] = float(np.max([e.outside[on, j] for e in envs], axis=0).sum())
     return out
