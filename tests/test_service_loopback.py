@@ -29,7 +29,7 @@ from asyncua.crypto import security_policies
 
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.profiles import LoadProfile, Table
-from shipgrid.scenario import Scenario, paper_scenario
+from shipgrid.scenario import Scenario, paper_scenario, two_zone_scenario
 from shipgrid.service.certs import CLIENT_URI, CertPaths, init_certs
 from shipgrid.service.launch import free_port, start_service
 from shipgrid.service.namespace import OBJECT, URI, node_id
@@ -100,6 +100,23 @@ def test_lockstep_over_opcua_is_the_in_process_run(controller, certs, tmp_path):
     assert {p.name for p in folder.iterdir()} >= {"summary.json", "timeseries.csv",
                                                   "solver.csv", "network.csv"}
     assert len((folder / "network.csv").read_text().splitlines()) == 101
+
+
+def test_a_network_over_opcua_is_the_in_process_run(certs, tmp_path):
+    # two-zone under CS-I, 1 s: the namespace has every bus voltage, line current and the
+    # loads of every bus; lock-step equals the in-process run (relative 1e-6)
+    scenario = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=1.0)
+                       ).with_controller("nmpc-central")
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    try:
+        net = run_plant(scenario.with_controller("primary"), endpoint, certs,
+                        failsafe=FailSafeSettings(deadline=2.0))
+    finally:
+        _stop(proc)
+    ref = run_scenario(scenario)
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert _rel(net.run.metrics[key], ref.metrics[key]) < 1e-6, key
+    assert net.run.metrics["network"]["late"] == 0
 
 
 async def _session(endpoint: Endpoint, certs: CertPaths | None, *, anonymous: bool = False):

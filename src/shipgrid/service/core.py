@@ -133,7 +133,7 @@ class ServiceCore:
         if self.controller.preview is Preview.SCHEDULE:
             t_s = self.scenario.simulation.t_s
             k = round(t / t_s)
-            return np.array([self._profile.mean(j * t_s, (j + 1) * t_s)
+            return np.array([self._profile.mean(j * t_s, (j + 1) * t_s, self.scenario.grid)
                              for j in range(k, k + horizon)])
         return np.repeat(loads[None, :], horizon, axis=0)
 

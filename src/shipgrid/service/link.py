@@ -21,7 +21,7 @@ from asyncua import Client, Node, ua
 
 from ..controllers.base import FloatArray
 from .certs import CertPaths
-from .namespace import LOAD_NAMES, OBJECT, URI, node_id
+from .namespace import OBJECT, URI, node_id
 from .security import LIMITS, Endpoint, secure_client
 
 T = TypeVar("T")
@@ -131,15 +131,15 @@ class Link:
         return ServiceInfo(str(v[0]), str(v[1]), float(v[2]), tuple(v[3]), tuple(v[4]),
                            str(v[5]))
 
-    async def _exchange(self, seq: int, t: float, measurement: list[float], fresh: bool
-                        ) -> Reply:
+    async def _exchange(self, seq: int, t: float, measurement: list[float], fresh: bool,
+                        n_states: int) -> Reply:
         try:
             obj = await self._connect()
             start, step = (node_id(n, self._idx) for n in ("Start", "Step"))
             if fresh:
-                n = len(measurement) - len(LOAD_NAMES)
                 await obj.call_method(start, ua.Variant(t, ua.VariantType.Double),
-                                      ua.Variant(measurement[:n], ua.VariantType.Double))
+                                      ua.Variant(measurement[:n_states],
+                                                 ua.VariantType.Double))
             out = await obj.call_method(step, ua.Variant(seq, ua.VariantType.Int64),
                                         ua.Variant(t, ua.VariantType.Double),
                                         ua.Variant(measurement, ua.VariantType.Double))
@@ -151,10 +151,12 @@ class Link:
         return Reply(int(out[0]), np.array(out[1], dtype=float), str(out[2]),
                      str(out[3]), int(out[4]), float(out[5]), float(out[6]), float(out[7]))
 
-    def exchange(self, seq: int, t: float, measurement: FloatArray, fresh: bool
-                 ) -> Future[Reply]:
-        """Send one measurement (after a ``Start`` if ``fresh``); the future of the reply."""
-        return self.run(self._exchange(seq, t, [float(v) for v in measurement], fresh))
+    def exchange(self, seq: int, t: float, measurement: FloatArray, fresh: bool,
+                 n_states: int) -> Future[Reply]:
+        """Send one measurement (after a ``Start`` with its first ``n_states`` entries, the
+        state, if ``fresh``); the future of the reply."""
+        return self.run(self._exchange(seq, t, [float(v) for v in measurement], fresh,
+                                       n_states))
 
     def close(self) -> None:
         """Disconnect and stop the loop."""

@@ -2,8 +2,8 @@
 
 The measurement variables are the model's states
 (:attr:`~shipgrid.plant.model.GridModel.state_names`: ``Vo``, ``I_<unit>``, ``Vc_<sc>``,
-``SOC_<unit>``, and on a network model ``V_<bus>``, ``I_<line>``) followed by the loads
-``P_CPL``, ``P_PPL``; the set-points are its inputs
+``SOC_<unit>``, and on a network model ``Vo_<bus>``, ``I_<line>``) followed by the loads
+``P_CPL``, ``P_PPL`` (on a network ``P_CPL_<bus>``, ``P_PPL_<bus>`` of every bus); the set-points are its inputs
 (:attr:`~shipgrid.plant.model.GridModel.input_names`: ``dV_<unit>``). Nothing here names a
 particular state: a model with more buses gets more variables. docs/opcua.md describes the
 whole namespace.
@@ -33,8 +33,16 @@ URI = "urn:shipgrid:nmpc-service"
 OBJECT = "ShipgridController"
 """Browse name of the service's object under Objects."""
 
-LOAD_NAMES = ("P_CPL", "P_PPL")
-"""The load measurements after the states (W)."""
+LOAD_KINDS = ("P_CPL", "P_PPL")
+"""The load measurements after the states (W): of the one bus, or ``P_CPL_<bus>``,
+``P_PPL_<bus>`` of every bus of a network."""
+
+
+def load_names(model: GridModel) -> tuple[str, ...]:
+    """The names of the load measurements of ``model``, in the order of its loads d."""
+    if not model.grid.is_network:
+        return LOAD_KINDS
+    return tuple(f"{k}_{b}" for b in model.grid.bus_names for k in LOAD_KINDS)
 
 VOLTAGE_FACTOR = 2.0
 """A voltage measurement beyond this multiple of V_ref (either sign) is out of range; a bus
@@ -102,14 +110,14 @@ class Namespace:
         v_ref = g.V_ref
         i_max = CURRENT_FACTOR * v_ref / min(u.R for u in g.units)
         p_max = LOAD_FACTOR * model.max_transferable_power(dv_max)
-        names = (*model.state_names, *LOAD_NAMES)
+        names = (*model.state_names, *load_names(model))
         lo, hi = zip(*(_bounds(n, v_ref, i_max, p_max) for n in names), strict=True)
         return cls(names, tuple(model.input_names), tuple(lo), tuple(hi))
 
     @property
     def n_states(self) -> int:
         """Number of state entries at the head of a measurement."""
-        return len(self.measurements) - len(LOAD_NAMES)
+        return sum(1 for n in self.measurements if not n.startswith(LOAD_KINDS))
 
     def check(self, seq: Any, t: Any, values: Any, last_seq: int | None
               ) -> tuple[int, float, FloatArray]:
@@ -169,8 +177,10 @@ class Namespace:
 def _bounds(name: str, v_ref: float, i_max: float, p_max: float) -> tuple[float, float]:
     """The physical range of a measurement, by the kind its name's prefix says."""
     v_max = VOLTAGE_FACTOR * v_ref
-    if name == "Vo" or name.startswith("V_"):  # a bus voltage
+    if name == "Vo":  # the one bus's voltage
         return math.ulp(0.0), v_max
+    if name.startswith("Vo_"):  # a bus of a network: 0 while it is dead
+        return 0.0, v_max
     if name.startswith("V"):  # a capacitor's voltage (Vc_<sc>, Vsc_<sc>)
         return -v_max, v_max
     if name.startswith("I_"):

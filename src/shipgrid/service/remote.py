@@ -168,7 +168,7 @@ class RemoteController:
         if pending is not None:
             cause = "the previous exchange is still unanswered"
         else:
-            future = self.link.exchange(seq, t, measurement, fresh)
+            future = self.link.exchange(seq, t, measurement, fresh, len(x))
             try:
                 reply = future.result(timeout=max(0.0, sent + self.failsafe.deadline
                                                   - self._now()))

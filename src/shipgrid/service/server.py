@@ -204,7 +204,7 @@ def build_service(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | Non
     """
     controller = scenario_controller(scenario)
     model = GridModel(scenario.grid)
-    controller.start(scenario.grid, model.equilibrium(float(scenario.profile.total(0.0))), 0.0)
+    controller.start(scenario.grid, model.operating_point(scenario.profile.loads(0.0, scenario.grid)), 0.0)
     return ControllerService(ServiceCore(scenario, controller, stale_after), endpoint, certs)
 
 
