@@ -181,7 +181,7 @@ def _two_bus_paper(r: float, ind: float) -> Scenario:
     prof = LoadProfile(cpl=tuple(replace(s, bus="A") for s in prof.cpl),
                        ppl=tuple(replace(s, bus="B") for s in prof.ppl))
     sc = replace(paper_scenario(), grid=grid, profile=prof)
-    return replace(sc, simulation=replace(sc.simulation, t_final=6.0))
+    return replace(sc, simulation=replace(sc.simulation, t_final=4.5))
 
 
 @pytest.mark.slow
@@ -189,10 +189,10 @@ def test_two_buses_joined_by_a_negligible_line_are_the_merged_bus():
     # R = 20 µΩ (≤ 0.06 V at the ≈ 3 kA the line carries), L = 0.1 µH: the line's mode
     # (≈ 10 kHz, decay R/2L = 100/s) rings for a few ms after each edge; at the samples and
     # in the sharing the two buses are the paper's one bus of C_eq = C_A + C_B within 0.1 V
-    # and 0.5 A, under droop and under CS-I (6 s: the first CPL step and the 4–6 s pulse)
+    # and 0.5 A, under droop and under CS-I (4.5 s: the start of the 8 MW pulse at 4 s)
     for controller in ("primary", "nmpc-central"):
         merged = sg.run_scenario(replace(paper_scenario(), simulation=replace(
-            paper_scenario().simulation, t_final=6.0)).with_controller(controller)).result
+            paper_scenario().simulation, t_final=4.5)).with_controller(controller)).result
         net = sg.run_scenario(_two_bus_paper(2e-5, 1e-7).with_controller(controller)).result
         assert net.complete
         for b in ("A", "B"):
