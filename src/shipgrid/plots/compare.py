@@ -30,7 +30,11 @@ def _grid(ax: Any, ylabel: str, xlabel: bool = True) -> None:
 
 
 def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
-    """Bus voltage of every controller (a) above the load (b)."""
+    """Bus voltage of every controller (a) above the load (b).
+
+    On a network, the voltage of the bus farthest from V_ref at each sample
+    (:attr:`~shipgrid.results.SimulationResult.Vo`).
+    """
     fig = Figure(figsize=(8, 5.5), layout="constrained")
     ax, bx = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
     first = next(iter(results.values()))
@@ -41,7 +45,8 @@ def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
         ax.plot(r.t, r.Vo, lw=1.1, label=name)
     _grid(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=8, ncol=2)
-    ax.set_title("(a) bus voltage")
+    ax.set_title("(a) bus voltage at the samples" + (
+        ": at each sample the bus farthest from V$_{ref}$" if first.grid.is_network else ""))
     bx.plot(first.t, first.loads.sum(1) * MW, "k", lw=1.2, label="P$_{CPL}$+P$_{PPL}$")
     _grid(bx, "load (MW)")
     bx.set_title("(b) load")

@@ -153,8 +153,10 @@ class Link:
 
     def exchange(self, seq: int, t: float, measurement: FloatArray, fresh: bool,
                  n_states: int) -> Future[Reply]:
-        """Send one measurement (after a ``Start`` with its first ``n_states`` entries, the
-        state, if ``fresh``); the future of the reply."""
+        """Send one measurement; the future of the reply.
+
+        If ``fresh``, a ``Start`` with its first ``n_states`` entries (the state) goes first.
+        """
         return self.run(self._exchange(seq, t, [float(v) for v in measurement], fresh,
                                        n_states))
 

@@ -204,7 +204,8 @@ def build_service(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | Non
     """
     controller = scenario_controller(scenario)
     model = GridModel(scenario.grid)
-    controller.start(scenario.grid, model.operating_point(scenario.profile.loads(0.0, scenario.grid)), 0.0)
+    x0 = model.operating_point(scenario.profile.loads(0.0, scenario.grid))
+    controller.start(scenario.grid, x0, 0.0)
     return ControllerService(ServiceCore(scenario, controller, stale_after), endpoint, certs)
 
 
