@@ -4,9 +4,9 @@ The measurement variables are the model's states
 (:attr:`~shipgrid.plant.model.GridModel.state_names`: ``Vo``, ``I_<unit>``, ``Vc_<sc>``,
 ``SOC_<unit>``, and on a network model ``Vo_<bus>``, ``I_<line>``) followed by the loads
 ``P_CPL``, ``P_PPL`` (on a network ``P_CPL_<bus>``, ``P_PPL_<bus>`` of every bus); the
-set-points are its inputs (:attr:`~shipgrid.plant.model.GridModel.input_names`: ``dV_<unit>``). Nothing here names a
-particular state: a model with more buses gets more variables. docs/opcua.md describes the
-whole namespace.
+set-points are its inputs (:attr:`~shipgrid.plant.model.GridModel.input_names`:
+``dV_<unit>``). Nothing here names a particular state: a model with more buses gets more
+variables. docs/opcua.md describes the whole namespace.
 
 Every measurement is checked before it can reach the solver (:meth:`Namespace.check`): its
 type and length, every value finite and inside the physical range of its kind (the bounds
