@@ -50,11 +50,16 @@ def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode) -> None:
     IPOPT (exact settings): within 1e-6 V/A in every variable up to u_{N−1}, against steps of
     ~1000 V/A; the last interval (u_{N−1}, its load currents, x_N, v_N) within 1e-2: u_{N−1}
     sits on its bound with a near-zero multiplier (it is pinned only by R‖Δu‖²), where an
-    interior point converges slowly (IPOPT stops 7e-4 V inside the bound in CS-II)."""
+    interior point converges slowly (IPOPT stops 7e-4 V inside the bound in CS-II).
+
+    The iterate's initial state is off the measured one (by 30 V and 40 A, as a shifted
+    plan's is): the step is prepared at the iterate's x_0 and fed back with the measured x̂,
+    and must still be the step of the QP built at the measured x̂."""
     x, u_prev, loads = fixed_state_problem(mode)
     c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti"), T_S, mode)
     ocp = c.ocp
-    p, w_bar = ocp.parameters(x, u_prev, loads), ocp.initial_guess(x, u_prev, loads)
+    off = np.concatenate([[30.0], np.full(MODEL.nx - 1, 40.0)])
+    p, w_bar = ocp.parameters(x, u_prev, loads), ocp.initial_guess(x + off, u_prev, loads)
     nlp = ocp.nlp
     data = ca.Function("d", [nlp["x"], nlp["p"]],
                        [*ca.hessian(nlp["f"], nlp["x"]), nlp["g"], ca.jacobian(nlp["g"], nlp["x"])])

@@ -7,6 +7,7 @@ import json
 import math
 import os
 import tempfile
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -85,30 +86,37 @@ def write_frame(path: Path, df: pd.DataFrame) -> None:
     atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
 
 
+def _ms(seconds: float) -> str:
+    """Seconds as milliseconds (6 significant digits), empty for NaN."""
+    return f"{seconds * 1e3:.6g}" if math.isfinite(seconds) else ""
+
+
 def write_solver_steps(path: Path, result: SimulationResult) -> None:
     """``solver.csv``: one row per control step with its solver statistics."""
     def write(fh: IO[str]) -> None:
         w = csv.writer(fh)
         w.writerow(["t", "status", "solver_status", "iterations", "solve_time_ms", "objective",
-                    "slack"])
+                    "slack", "prepare_ms", "feedback_ms"])
         for t, s in zip(result.t, result.stats, strict=False):
             w.writerow([f"{t:.10g}", s.status.value, s.solver_status, s.iterations,
-                        f"{s.solve_time * 1e3:.6g}", f"{s.objective:.10g}", f"{s.slack:.6g}"])
+                        f"{s.solve_time * 1e3:.6g}", f"{s.objective:.10g}", f"{s.slack:.6g}",
+                        _ms(s.prepare_time), _ms(s.feedback_time)])
     atomic_write(path, write)
 
 
-def write_run(out: Path, result: SimulationResult, summary: dict[str, Any], *,
-              dense: bool = True) -> None:
+def write_run(out: Path, result: SimulationResult,
+              summary: Callable[[float], dict[str, Any]], *, dense: bool = True) -> None:
     """Write a run folder into ``out``.
 
     ``timeseries.csv``, ``dense.csv`` (with dense output, unless ``dense`` is False: the same
     columns at its step), ``solver.csv`` (controllers with a solver) and then
-    ``summary.json``.
+    ``summary.json``: ``summary(s)``, told the seconds the other files took.
     """
+    tic = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
     if dense and result.dense is not None:
         write_frame(out / "dense.csv", result.dense_frame())
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
-    write_json(out / "summary.json", summary)
+    write_json(out / "summary.json", summary(time.perf_counter() - tic))

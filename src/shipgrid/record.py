@@ -44,8 +44,12 @@ class Run(HtmlView):
         """One sentence with numbers per caveat."""
         return self.assessment[1]
 
-    def summary(self) -> dict[str, Any]:
-        """The content of ``summary.json`` (docs/outputs.md §2)."""
+    def summary(self, written_s: float = 0.0) -> dict[str, Any]:
+        """The content of ``summary.json`` (docs/outputs.md §2).
+
+        ``written_s``: the seconds spent writing the run's other files, which its
+        ``wall_time_s.output`` counts.
+        """
         return {
             "scenario": self.scenario.name,
             "controller": self.result.controller,
@@ -55,9 +59,23 @@ class Run(HtmlView):
             "complete": self.result.complete,
             "message": self.result.message,
             **self.metrics,
+            "wall_time_s": self.wall_time(written_s),
             "shipgrid_version": __version__,
             "config": self.scenario.to_dict(),
         }
+
+    def wall_time(self, written_s: float = 0.0) -> dict[str, float]:
+        """Where the run's time went (s): build, plant, controller, loop, output, per step.
+
+        ``output`` is computing the metrics, the checkpoints and ``written_s``; the per-step
+        figures (ms) are the plant's and the controller's totals over the steps run.
+        """
+        clock = {"build": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0, "output": 0.0,
+                 **self.result.info.get("wall_time_s", {})}
+        clock["output"] += written_s
+        steps = max(1, len(self.result.u))
+        return {**clock, "plant_per_step_ms": clock["plant"] / steps * 1e3,
+                "controller_per_step_ms": clock["controller"] / steps * 1e3}
 
     def write(self, out: str | Path, *, dense: bool = True) -> Path:
         """Write the run folder (docs/outputs.md §1) and return it.
@@ -66,5 +84,5 @@ class Run(HtmlView):
         own figures rather than one the user asked for).
         """
         path = Path(out)
-        write_run(path, self.result, self.summary(), dense=dense)
+        write_run(path, self.result, self.summary, dense=dense)
         return path

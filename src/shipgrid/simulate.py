@@ -201,7 +201,12 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     -------
     SimulationResult
         With ``complete=False`` and the part computed so far if the bus voltage collapsed,
-        the integrator failed, or the run was interrupted (KeyboardInterrupt).
+        the integrator failed, or the run was interrupted (KeyboardInterrupt). Its
+        ``info["wall_time_s"]`` says where the time went (s): ``build`` (the controller's
+        start: building, compiling and warming up its solver), ``plant`` (the integration),
+        ``controller`` (its steps, rebuilds after a fault included), ``loop`` (the closed
+        loop after the build, those two included, the checkpoints not) and ``output`` (the
+        checkpoints).
     """
     t_s = number(t_s, "simulation.t_s", minimum=0.0, strict=True, unit="s")
     t_final = number(t_final, "simulation.t_final", minimum=0.0, strict=True, unit="s")
@@ -304,7 +309,11 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         )
 
     xs[0] = apply_due(0.0, x0)
+    clock = {"build": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0, "output": 0.0}
+    tic = time.perf_counter()
     memory = controller.start(grid, xs[0], 0.0)
+    clock["build"] = time.perf_counter() - tic
+    loop_start = time.perf_counter()
     done, message = 0, "completed"
     try:
         for k in range(n):
@@ -328,7 +337,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 forecast = forecast * np.repeat(live[k], 2)
             measured = (xs[k].copy() if noise is None or rng is None
                         else noise.apply(xs[k], rng))
+            tic = time.perf_counter()
             action = controller.step(float(t[k]), measured, forecast, memory)
+            clock["controller"] += time.perf_counter() - tic + adapt_time
             u = _checked_input(action.u, model.nu, controller.name, t[k])
             memory = action.memory
             if action.stats is not None:
@@ -344,7 +355,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 d0, slope = profile.affine(a, b, grid)
                 taus, inside = _segment_grid(dense_times, a, b, recorder.step)
                 plant = plant_of(plant_model)
+                tic = time.perf_counter()
                 traj, qs = plant.segment(x, u, d0, slope, b - a, taus)
+                clock["plant"] += time.perf_counter() - tic
                 tt = a + (b - a) * np.array([0.0, *taus])
                 states = np.vstack([x, traj])
                 recorder.add(k, tt, states, u, d0 + slope * (tt - a)[:, None], plant.vo_rate)
@@ -368,7 +381,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             if _STOP.is_set():
                 raise KeyboardInterrupt
             if checkpoint is not None and done % checkpoint_every == 0 and done < n:
+                tic = time.perf_counter()
                 checkpoint(partial(done, f"running: {done} of {n} steps"))
+                clock["output"] += time.perf_counter() - tic
             v_live = x[model.bus_slice][plant_model.bus_live > 0]
             if v_live.size and v_live.min() < COLLAPSE_FRACTION * grid.V_ref:
                 low = model.bus_state_names[int(np.argmin(
@@ -384,7 +399,10 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                                        float(xs[done, 0]))
     except KeyboardInterrupt:
         message = f"interrupted at t = {t[done]:.3f} s"
-    return partial(done, message)
+    clock["loop"] = time.perf_counter() - loop_start - clock["output"]
+    result = partial(done, message)
+    result.info["wall_time_s"] = clock
+    return result
 
 
 def _failure_message(model: GridModel, profile: LoadProfile, us: FloatArray, t: FloatArray,

@@ -60,6 +60,10 @@ class StepStats:
         Optimal cost of the OCP.
     slack
         Largest soft-constraint violation over the horizon (V for the voltage band).
+    prepare_time, feedback_time
+        For a solver split as the real-time iteration is (preparation before the
+        measurement, feedback after it), the wall time (s) of each phase, summing to
+        ``solve_time``; NaN for one that is not split.
     """
 
     status: StepStatus = StepStatus.OK
@@ -68,6 +72,8 @@ class StepStats:
     solve_time: float = 0.0
     objective: float = float("nan")
     slack: float = 0.0
+    prepare_time: float = float("nan")
+    feedback_time: float = float("nan")
 
 
 @dataclass(frozen=True, kw_only=True)

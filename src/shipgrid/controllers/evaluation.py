@@ -60,18 +60,26 @@ class BufferedFunction:
         vectors for the solvers and functions of this package).
     constants
         Inputs that never change (e.g. a problem's bounds), written once.
+    shared
+        Inputs read in place from these arrays (e.g. another function's outputs), by name;
+        each must have the input's number of nonzeros.
 
     Notes
     -----
     The outputs are views of buffers that the next call overwrites: copy what must be kept.
     """
 
-    def __init__(self, function: ca.Function, constants: dict[str, ArrayLike] | None = None
-                 ) -> None:
+    def __init__(self, function: ca.Function, constants: dict[str, ArrayLike] | None = None,
+                 shared: dict[str, FloatArray] | None = None) -> None:
         self.function = function
         self._buffer, self._trigger = function.buffer()
-        self.inputs = {name: np.zeros(function.nnz_in(i))
+        shared = shared or {}
+        self.inputs = {name: shared[name] if name in shared else np.zeros(function.nnz_in(i))
                        for i, name in enumerate(function.name_in())}
+        for i, name in enumerate(function.name_in()):
+            if self.inputs[name].shape != (function.nnz_in(i),):
+                raise ValueError(f"shared input {name!r} has {self.inputs[name].size} entries, "
+                                 f"the function reads {function.nnz_in(i)}")
         self.outputs = {name: np.zeros(function.nnz_out(i))
                         for i, name in enumerate(function.name_out())}
         for i, name in enumerate(function.name_in()):

@@ -161,7 +161,8 @@ class NMPC:
         """Solve the OCP at (t, x) and return the first input of the plan.
 
         The solve starts from the shifted previous solution (the real-time iteration takes
-        one SQP step). ``solve_time`` is the wall time of the solver's whole computation.
+        one SQP step). ``solve_time`` is the wall time of the solver's whole computation; a
+        solver split into preparation and feedback (the RTI and SQP) gives both phases' times.
         """
         ocp = self.ocp
         if memory.u_prev.shape != (ocp.nu,):  # the islands changed: a new problem
@@ -176,6 +177,9 @@ class NMPC:
         sol = self.solver.solve(w0, p)
         elapsed = time.perf_counter() - tic
         solver_status, iterations = sol.status, sol.iterations
+        phases = getattr(self.solver, "last_phases", None)
+        split = ({} if phases is None else
+                 {"prepare_time": phases.prepare, "feedback_time": elapsed - phases.prepare})
         if sol.success:
             w = sol.w
             # interior-point solvers may overshoot a bound by their tolerance (~1e-6 V)
@@ -183,7 +187,7 @@ class NMPC:
             u = plan[0]
             stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
                               iterations=iterations, solve_time=elapsed,
-                              objective=sol.objective, slack=ocp.slack(w))
+                              objective=sol.objective, slack=ocp.slack(w), **split)
             new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=plan[1:])
         else:
             if memory.plan.shape[0] > 0:
@@ -192,7 +196,7 @@ class NMPC:
             else:
                 u, rest, status = np.zeros(ocp.nu), memory.plan, StepStatus.FALLBACK_DROOP
             stats = StepStats(status=status, solver_status=solver_status,
-                              iterations=iterations, solve_time=elapsed)
+                              iterations=iterations, solve_time=elapsed, **split)
             new = NMPCMemory(u_prev=u, w=None if memory.w is None else ocp.shift(memory.w),
                              plan=rest)
         return Action(u=np.asarray(ocp.unit_inputs(u), float), memory=new, stats=stats)

@@ -47,17 +47,31 @@ solved in ξ = D⁻¹ Δq with D_k = 1/√(max(‖H_c[:, k]‖∞, ‖A_c[:, k]�
 equilibration pass) and every row of A_c D divided by its ∞-norm; a column or row that is
 zero keeps the scale 1.
 
-Linearisation, condensing and scaling are one CasADi function of (w̄, p), compiled to C with
-:func:`~shipgrid.controllers.codegen.compiled_library` where a compiler exists; the QP goes to
-qpOASES (dense, semidefinite Hessian: the L1 slacks have no curvature), which hot-starts from
-the previous QP's active set. Everything consumes the OCP through its NLP, bounds, row masks
-and index helpers, so rows, slacks or states added to the OCP need no change here.
+**Preparation and feedback** (as acados splits the real-time iteration). The measured state
+x̂ enters only the initial-value rows x_0 − x̂ = 0, so every vector of the condensed QP is
+affine in x̂ and its matrices do not depend on it. The *preparation* linearises, condenses
+and scales at the shifted iterate with x̂ set to that iterate's own x_0 — it needs no
+measurement — and also returns the vectors' derivatives in x̂ (the extra right-hand-side
+columns ∂g/∂x̂ through the same eliminations). The *feedback*, once x̂ is measured, moves the
+QP's gradient and row bounds and the expansion's offsets by those derivatives times
+Δx̂ = x̂ − x_0 (a few small matrix–vector products), solves the QP and expands the step:
+exactly the step of the QP condensed at the measured x̂.
+
+The preparation is one CasADi function of (w̄, p), compiled to C with
+:func:`~shipgrid.controllers.codegen.compiled_library` where a compiler exists; the feedback
+is another, holding the QP (qpOASES: dense, semidefinite Hessian, since the L1 slacks have
+no curvature; hot-started from the previous QP's active set), the expansion and the
+objective. The feedback reads the preparation's outputs in place (shared buffers).
+Everything consumes the OCP through its NLP, bounds, row masks and index helpers, so rows,
+slacks or states added to the OCP need no change here.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -161,25 +175,38 @@ def _rows_touching(jac: ca.SX, rows: list[int], cols: IntArray) -> np.ndarray:
 
 
 def condensing_function(ocp: OCP) -> ca.Function:
-    """The scaled condensed QP of one SQP step and its expansion, as one function of (w̄, p).
+    """The preparation phase: the scaled condensed QP of one SQP step, as a function of (w̄, p).
+
+    The measured state x̂ (the first entries of p) enters the NLP only through the
+    initial-value rows x_0 − x̂ = 0, affinely with constant coefficients, so the condensed
+    QP's vectors are affine in x̂: the function returns them at the given p and their
+    derivatives in x̂, and the feedback phase adds ``(x̂ − x̂_p)`` times those.
 
     Returns
     -------
     casadi.Function
-        ``rti_condense(w, p) -> (h, g, a, lba, uba, lbx, ubx, d, zs, z0s, al, ls, lq)``: the
-        QP ``min ½ ξᵀ h ξ + gᵀ ξ, lba ≤ a ξ ≤ uba, lbx ≤ ξ ≤ ubx`` in the scaled free
-        variables, and the expansion Δq = d ⊙ ξ, Δs = z0s + zs ξ, Δl = al + ls Δs + lq ξ.
+        ``rti_prepare(w, p) -> (h, g, a, lba, uba, lbx, ubx, d, zs, z0s, al, ls, lq, gx, ax,
+        z0x, alx)``: the QP ``min ½ ξᵀ h ξ + gᵀ ξ, lba ≤ a ξ ≤ uba, lbx ≤ ξ ≤ ubx`` in the
+        scaled free variables, the expansion Δq = d ⊙ ξ, Δs = z0s + zs ξ,
+        Δl = al + ls Δs + lq ξ; and for a change Δx̂ of the measured state: g + gx Δx̂,
+        lba − ax Δx̂, uba − ax Δx̂, z0s + z0x Δx̂, al + alx Δx̂.
 
     Raises
     ------
     ValueError
-        If the equality rows do not determine the stage and lifted variables.
+        If the equality rows do not determine the stage and lifted variables, or x̂ enters
+        the NLP otherwise than affinely with constant coefficients.
     """
     nlp = ocp.nlp
     w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+    x_hat = p[:ocp.model.nx]
     lbw, ubw, lbg, ubg = ocp.bounds
     st, li, q = stage_variables(ocp), lifted_variables(ocp), free_variables(ocp)
     jac = ca.jacobian(g, w)
+    jx = ca.jacobian(g, x_hat)
+    if ca.depends_on(jx, ca.vertcat(w, p)) or ca.depends_on(f, x_hat):
+        raise ValueError("the measured state enters the NLP otherwise than through affine "
+                         "initial-value rows: the RTI cannot split this OCP")
     eq = np.flatnonzero(~ocp.inequality_mask).tolist()
     ineq = np.flatnonzero(ocp.inequality_mask).tolist()
     local = _rows_touching(jac, eq, li) & ~ocp.gap_mask[eq]
@@ -189,16 +216,19 @@ def condensing_function(ocp: OCP) -> ca.Function:
         raise ValueError(f"{len(rl)} and {len(rs)} equality rows for {len(li)} lifted and "
                          f"{len(st)} stage variables: the RTI cannot condense this OCP")
     sl, ll, ql = st.tolist(), li.tolist(), q.tolist()
-    nq = len(ql)
-    # the lifted variables, interval by interval: Δl = a_l + L_s Δs + L_q Δq
-    loc = -forward_substitution(jac[rl, ll], ca.horzcat(g[rl], jac[rl, sl], jac[rl, ql]))
-    a_l, l_s, l_q = loc[:, 0], loc[:, 1:1 + len(sl)], loc[:, 1 + len(sl):]
-    # the stage recursion: Δs = a_s + M_s Δq
+    nq, ns = len(ql), len(sl)
+    # the lifted variables, interval by interval: Δl = a_l + L_s Δs + L_q Δq + L_x Δx̂
+    loc = -forward_substitution(jac[rl, ll], ca.horzcat(g[rl], jac[rl, sl], jac[rl, ql],
+                                                        jx[rl, :]))
+    a_l, l_s = loc[:, 0], loc[:, 1:1 + ns]
+    l_q, l_x = loc[:, 1 + ns:1 + ns + nq], loc[:, 1 + ns + nq:]
+    # the stage recursion: Δs = a_s + M_s Δq + M_x Δx̂
     j_sl = jac[rs, ll]
     rec = -forward_substitution(jac[rs, sl] + ca.mtimes(j_sl, l_s),
                                 ca.horzcat(g[rs] + ca.mtimes(j_sl, a_l),
-                                           jac[rs, ql] + ca.mtimes(j_sl, l_q)))
-    a_s, m_s = rec[:, 0], rec[:, 1:]
+                                           jac[rs, ql] + ca.mtimes(j_sl, l_q),
+                                           jx[rs, :] + ca.mtimes(j_sl, l_x)))
+    a_s, m_s, m_x = rec[:, 0], rec[:, 1:1 + nq], rec[:, 1 + nq:]
     z0 = ca.SX(ocp.n_w, 1)
     z0[sl] = a_s
     z0[ll] = a_l + ca.mtimes(l_s, a_s)
@@ -206,6 +236,9 @@ def condensing_function(ocp: OCP) -> ca.Function:
     z[sl, :] = m_s
     z[ll, :] = ca.mtimes(l_s, m_s) + l_q
     z[ql, :] = ca.SX.eye(nq)
+    z_x = ca.SX(ocp.n_w, x_hat.numel())
+    z_x[sl, :] = m_x
+    z_x[ll, :] = ca.mtimes(l_s, m_x) + l_x
     dep = np.concatenate([st, li])
     bounded = [int(i) for i in np.sort(dep) if np.isfinite(lbw[i]) or np.isfinite(ubw[i])]
     rows = ca.vertcat(jac[ineq, :], ca.SX.eye(ocp.n_w)[bounded, :])
@@ -221,12 +254,50 @@ def condensing_function(ocp: OCP) -> ca.Function:
                                                         strict=True)], 0.5)
     a_d = ca.mtimes(a_c, ca.diag(d))
     r = _unit_scale(_column_norms(a_d.T), 1.0)
+    # a change Δx̂ moves the level by (∂g_I/∂x̂ + rows Z_x) Δx̂, the gradient by Zᵀ H Z_x Δx̂
+    level_x = ca.vertcat(jx[ineq, :], ca.SX(len(bounded), x_hat.numel())) + ca.mtimes(rows, z_x)
     outs = [ca.mtimes([ca.diag(d), h_c, ca.diag(d)]), d * g_c, ca.mtimes(ca.diag(r), a_d),
             r * (lo - level), r * (hi - level), (lbw[ql] - w[ql]) / d, (ubw[ql] - w[ql]) / d,
-            d, ca.mtimes(m_s, ca.diag(d)), a_s, a_l, l_s, ca.mtimes(l_q, ca.diag(d))]
-    return ca.Function("rti_condense", [w, p], outs, ["w", "p"],
-                       ["h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al",
-                        "ls", "lq"])
+            d, ca.mtimes(m_s, ca.diag(d)), a_s, a_l, l_s, ca.mtimes(l_q, ca.diag(d)),
+            ca.mtimes(ca.diag(d), ca.mtimes(z.T, ca.mtimes(hess, z_x))),
+            ca.mtimes(ca.diag(r), level_x), m_x, l_x]
+    return ca.Function("rti_prepare", [w, p], outs, ["w", "p"], list(PREPARED))
+
+
+PREPARED = ("h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al", "ls", "lq", "gx",
+            "ax", "z0x", "alx")
+"""The outputs of the preparation phase (:func:`condensing_function`), in order."""
+
+
+def feedback_function(ocp: OCP, prepare: ca.Function, objective: ca.Function,
+                      qp_options: dict[str, Any]) -> ca.Function:
+    """The feedback phase: the QP at the measured state, its solution and the new iterate.
+
+    Returns
+    -------
+    casadi.Function
+        ``rti_feedback(w0, p, dx, <the outputs of prepare>) -> (w, f)``: the QP's vectors
+        moved by ``dx`` = x̂ − x̂_p (the measured state less the one ``prepare`` was
+        evaluated at), solved by qpOASES, expanded into w = w0 + Δw; f the NLP's cost there.
+    """
+    n = ocp.n_w
+    w0, p = ca.MX.sym("w0", n), ca.MX.sym("p", ocp.n_p)
+    dx = ca.MX.sym("dx", ocp.model.nx)
+    c = {name: ca.MX.sym(name, prepare.sparsity_out(name)) for name in PREPARED}
+    shift = ca.mtimes(c["ax"], dx)
+    with quiet_stdout():  # qpOASES prints a banner for every instance it creates
+        qp = ca.conic("rti_qp", "qpoases", {"h": c["h"].sparsity(), "a": c["a"].sparsity()},
+                      qp_options)
+    xi = qp(h=c["h"], g=c["g"] + ca.mtimes(c["gx"], dx), a=c["a"], lba=c["lba"] - shift,
+            uba=c["uba"] - shift, lbx=c["lbx"], ubx=c["ubx"])["x"]
+    ds = c["z0s"] + ca.mtimes(c["z0x"], dx) + ca.mtimes(c["zs"], xi)
+    dl = (c["al"] + ca.mtimes(c["alx"], dx) + ca.mtimes(c["ls"], ds)
+          + ca.mtimes(c["lq"], xi))
+    w = (w0 + ca.mtimes(_scatter(n, stage_variables(ocp)), ds)
+         + ca.mtimes(_scatter(n, lifted_variables(ocp)), dl)
+         + ca.mtimes(_scatter(n, free_variables(ocp)), c["d"] * xi))
+    return ca.Function("rti_feedback", [w0, p, dx, *c.values()], [w, objective(w, p)],
+                       ["w0", "p", "dx", *c], ["w", "f"])
 
 
 def objective_function(ocp: OCP) -> ca.Function:
@@ -241,8 +312,48 @@ def _scatter(n: int, idx: IntArray) -> ca.DM:
                  1.0)
 
 
+_NOT_ARITHMETIC = frozenset({ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER,
+                             ca.OP_ASSIGN})
+
+
+def operation_count(function: ca.Function) -> int:
+    """The arithmetic operations of one evaluation of an SX ``function`` (its flops)."""
+    return sum(function.instruction_id(k) not in _NOT_ARITHMETIC
+               for k in range(function.n_instructions()))
+
+
+def feedback_flops(prepare: ca.Function) -> int:
+    """An estimate of the feedback phase's flops: its products and a dense QP's floor.
+
+    The products are those of :func:`feedback_function` (2 per nonzero of gx, ax, z0x, alx,
+    zs, ls, lq); the QP's floor is one Cholesky factorisation of its n × n Hessian (n³/3) and
+    one pass over its m × n rows (2 m n): a lower bound on an active-set solve.
+    """
+    nnz = sum(prepare.nnz_out(name) for name in ("gx", "ax", "z0x", "alx", "zs", "ls", "lq"))
+    n, m = prepare.size2_out("a"), prepare.size1_out("a")
+    return 2 * nnz + n ** 3 // 3 + 2 * m * n
+
+
+@dataclass(frozen=True)
+class PhaseTimes:
+    """Wall times (s) of one solve split as acados splits the real-time iteration.
+
+    Attributes
+    ----------
+    prepare
+        The preparation phase: linearising and condensing at the shifted iterate, which needs
+        no measurement (it could run before the measurement arrives).
+    feedback
+        Everything after the measurement: the QP's initial-state terms, the QP, the
+        expansion, and, for the converged SQP, its further steps.
+    """
+
+    prepare: float
+    feedback: float
+
+
 class CondensedSQP:
-    """Gauss–Newton SQP on the condensed QP: condense at the iterate, solve the QP, expand.
+    """Gauss–Newton SQP on the condensed QP: prepare (condense), feed back (QP, expand).
 
     Parameters
     ----------
@@ -252,72 +363,86 @@ class CondensedSQP:
         Options of the qpOASES ``conic``; ``error_on_fail`` must stay False: a failed QP then
         gives a non-zero return code, which fails the solve.
     codegen
-        Compile the condensing and objective functions to C (falls back to CasADi's virtual
+        Compile the preparation and objective functions to C (falls back to CasADi's virtual
         machine without a compiler; :attr:`compiled` says which, :attr:`fallback` why not).
     max_iter
         SQP steps per solve: 1 is the real-time iteration (no convergence test).
     tol
         With ``max_iter`` > 1: converged when a step has ‖Δw‖∞ ≤ tol (V, A); not converged
         after ``max_iter`` steps is a failure.
+
+    Attributes
+    ----------
+    flops
+        Estimated flops of one step: the preparation's operations (:func:`operation_count`)
+        and the feedback's (:func:`feedback_flops`).
+    last_phases
+        The :class:`PhaseTimes` of the last solve.
     """
 
     def __init__(self, ocp: OCP, qp_options: dict[str, Any], codegen: bool,
                  max_iter: int = 1, tol: float = 1e-6) -> None:
-        condense, objective = condensing_function(ocp), objective_function(ocp)
+        prepare, objective = condensing_function(ocp), objective_function(ocp)
+        self.flops = {"prepare": operation_count(prepare), "feedback": feedback_flops(prepare)}
         self.max_iter, self.tol = max_iter, tol
         self.compiled = False
         self.fallback: str | None = None
         if codegen:
             try:
-                lib = str(compiled_library(condense, objective))
-                condense = ca.external(condense.name(), lib)
+                lib = str(compiled_library(prepare, objective))
+                prepare = ca.external(prepare.name(), lib)
                 objective = ca.external(objective.name(), lib)
                 self.compiled = True
             except CodegenError as err:
                 log.warning("rti: %s; condensing in CasADi's virtual machine", err)
                 self.fallback = str(err)
-        w0 = ca.MX.sym("w0", ocp.n_w)
-        p = ca.MX.sym("p", ocp.n_p)
-        c = condense(w=w0, p=p)
-        with quiet_stdout():  # qpOASES prints a banner for every instance it creates
-            qp = ca.conic("rti_qp", "qpoases", {"h": condense.sparsity_out("h"),
-                                                "a": condense.sparsity_out("a")}, qp_options)
-        xi = qp(h=c["h"], g=c["g"], a=c["a"], lba=c["lba"], uba=c["uba"], lbx=c["lbx"],
-                ubx=c["ubx"])["x"]
-        ds = c["z0s"] + ca.mtimes(c["zs"], xi)
-        dl = c["al"] + ca.mtimes(c["ls"], ds) + ca.mtimes(c["lq"], xi)
-        n = ocp.n_w
-        w = (w0 + ca.mtimes(_scatter(n, stage_variables(ocp)), ds)
-             + ca.mtimes(_scatter(n, lifted_variables(ocp)), dl)
-             + ca.mtimes(_scatter(n, free_variables(ocp)), c["d"] * xi))
-        step = ca.Function("rti_step", [w0, p], [w, objective(w, p)], ["w0", "p"], ["w", "f"])
-        self._step = BufferedFunction(step)
+        self._prepare = BufferedFunction(prepare)
+        self._feedback = BufferedFunction(feedback_function(ocp, prepare, objective, qp_options),
+                                          shared=self._prepare.outputs)
+        self._x0 = ocp.x_index(0)
+        self._nx = ocp.model.nx
         self._evaluated = False
-
-    def _iterate(self, w0: FloatArray, p: FloatArray) -> bool:
-        if self._evaluated:
-            return self._step(w0=w0, p=p)
-        with quiet_stdout():  # the first evaluation creates another qpOASES instance
-            ok = self._step(w0=w0, p=p)
-        self._evaluated = True
-        return ok
+        self.last_phases = PhaseTimes(0.0, 0.0)
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
         """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations).
 
-        One for the real-time iteration, else until ‖Δw‖∞ ≤ tol.
+        One for the real-time iteration, else until ‖Δw‖∞ ≤ tol. The first step is
+        prepared at ``w0``'s own initial state and fed back with the measured one
+        (``p``'s); :attr:`last_phases` holds the times of both phases.
         """
+        tic = time.perf_counter()
         w = np.asarray(w0, float)
-        for k in range(1, self.max_iter + 1):
-            ok = self._iterate(w, p)
-            new = self._step.outputs["w"].copy()
-            if not ok or not np.all(np.isfinite(new)):
-                return Solution(w=new, objective=float("nan"), success=False,
-                                status="qp_failed", iterations=k)
-            step, w = float(np.max(np.abs(new - w))), new
-            if self.max_iter == 1 or step <= self.tol:
-                return Solution(w=w, objective=float(self._step.outputs["f"][0]),
-                                success=True, status="qp_solved" if self.max_iter == 1
-                                else "converged", iterations=k)
-        return Solution(w=w, objective=float(self._step.outputs["f"][0]), success=False,
-                        status="max_iter", iterations=self.max_iter)
+        predicted = p.copy()
+        predicted[:self._nx] = w[self._x0]
+        self._prepare(w=w, p=predicted)
+        prepared = time.perf_counter()
+        dx = p[:self._nx] - w[self._x0]
+        try:
+            for k in range(1, self.max_iter + 1):
+                if k == 1:
+                    ok = self._feed_back(w, p, dx)
+                else:
+                    self._prepare(w=w, p=p)
+                    ok = self._feed_back(w, p, np.zeros(self._nx))
+                new = self._feedback.outputs["w"].copy()
+                if not ok or not np.all(np.isfinite(new)):
+                    return Solution(w=new, objective=float("nan"), success=False,
+                                    status="qp_failed", iterations=k)
+                step, w = float(np.max(np.abs(new - w))), new
+                if self.max_iter == 1 or step <= self.tol:
+                    return Solution(w=w, objective=float(self._feedback.outputs["f"][0]),
+                                    success=True, status="qp_solved" if self.max_iter == 1
+                                    else "converged", iterations=k)
+            return Solution(w=w, objective=float(self._feedback.outputs["f"][0]), success=False,
+                            status="max_iter", iterations=self.max_iter)
+        finally:
+            self.last_phases = PhaseTimes(prepared - tic, time.perf_counter() - prepared)
+
+    def _feed_back(self, w: FloatArray, p: FloatArray, dx: FloatArray) -> bool:
+        if self._evaluated:
+            return self._feedback(w0=w, p=p, dx=dx)
+        with quiet_stdout():  # the first evaluation creates another qpOASES instance
+            ok = self._feedback(w0=w, p=p, dx=dx)
+        self._evaluated = True
+        return ok

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -209,8 +210,12 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     warnings = sampling_warnings(scenario)
     result, used = _simulate(scenario, scenario.uncertainty, progress, solver_options,
                              checkpoint, warnings, controller)
+    tic = time.perf_counter()
     metrics = compute_metrics(result, event_times(scenario)).with_items(
         solver=solver_summary(used))
+    clock = dict(result.info.get("wall_time_s", {}))
+    clock["output"] = clock.get("output", 0.0) + time.perf_counter() - tic
+    result = replace(result, info={**result.info, "wall_time_s": clock})
     if scenario.uncertainty.active:
         nominal, _ = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
                                warnings)
