@@ -105,14 +105,19 @@ def test_cs1_paper_run_against_replay():
     r = run.result
     pieces = []
     x = r.x[0]
+    samples = [x]
     for k in range(r.n_steps):
         a, b = r.t[k], r.t[k + 1]
         edges = [a, *(e for e in PAPER_BREAKPOINTS if a < e < b), b]
         out, ps = PAPER_PLANT.integrate(x, paper_load, edges, [b], u=r.u[k], method="DOP853")
         pieces += ps
         x = out[0]
+        samples.append(x)
     ref = _fine_figures(pieces, 5e-5)
     _compare(run.metrics, ref)
+    # the closed loop's plant at every sample: within 0.05 V and 0.5 A
+    err = np.abs(np.asarray(samples) - r.x).max(axis=0)
+    assert err[0] < 0.05 and err[1:7].max() < 0.5, err
     assert run.status is sg.RunStatus.COMPLETE, run.status_reasons
     # the figures of the issue that found the sampled ones wanting: the ringing reaches
     # ≈ ±130 V and leaves ±1 % for ≈ 0.09 s, where the samples say 5993–6009 V and 0 s

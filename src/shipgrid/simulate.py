@@ -19,6 +19,7 @@ import numpy as np
 
 from .config_check import number
 from .controllers.base import Controller, FloatArray, Preview, StepStats
+from .controllers.evaluation import BufferedFunction
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, SolverError
 from .plant.events import Event, EventKind, check_events, plant_events, retuned, with_sheds
@@ -55,12 +56,12 @@ class IntegratorSettings:
     rtol
         Relative tolerance.
     atol
-        Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
+        Absolute tolerance (V, A): 1e-5 is far below anything the metrics resolve.
         Unit: V, A.
     """
 
-    rtol: float = 1e-10
-    atol: float = 1e-8
+    rtol: float = 1e-9
+    atol: float = 1e-5
 
 
 class PlantIntegrator:
@@ -99,15 +100,15 @@ class PlantIntegrator:
         xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", nu), ca.SX.sym("d", nd)
         self._vo_rate = ca.Function("vo_rate", [xr, ur, dr],
                                     [model.plant_rhs(xr, ur, dr)[model.bus_slice]])
-        self._cache: dict[tuple[float, ...], ca.Function] = {}
+        self._cache: dict[tuple[float, ...], BufferedFunction] = {}
 
-    def _integrator(self, grid: tuple[float, ...]) -> ca.Function:
+    def _integrator(self, grid: tuple[float, ...]) -> BufferedFunction:
         f = self._cache.get(grid)
         if f is None:
             opts = {"abstol": self.settings.atol, "reltol": self.settings.rtol,
                     "max_num_steps": 100000}
-            f = ca.integrator(f"plant{len(self._cache)}", "cvodes", self._dae, 0.0,
-                              list(grid), opts)
+            f = BufferedFunction(ca.integrator(f"plant{len(self._cache)}", "cvodes", self._dae,
+                                               0.0, list(grid), opts))
             self._cache[grid] = f
         return f
 
@@ -123,13 +124,18 @@ class PlantIntegrator:
             [∫ Σψ I² dt, ∫ (ΣP − P_load − line losses) dt, ∫ P_k dt for every unit] over the
             whole segment.
         """
-        p = np.concatenate([u, d0, slope, [h]])
+        f = self._integrator(taus)
+        p = f.inputs["p"]
+        nu, nd = self.model.nu, self.model.nd
+        p[:nu], p[nu:nu + nd], p[nu + nd:-1], p[-1] = u, d0, slope, h
         try:
-            out = self._integrator(taus)(x0=x0, p=p)
+            ok = f(x0=x0)
         except RuntimeError as err:
             raise SolverError(f"plant integrator failed: {err}") from err
-        xs = np.asarray(out["xf"]).T
-        q = np.asarray(out["qf"])[:, -1]
+        if not ok:
+            raise SolverError("plant integrator failed (CVODES returned an error)")
+        xs = f.outputs["xf"].reshape(len(taus), self.model.nx).copy()
+        q = f.outputs["qf"][-f.function.size1_out("qf"):].copy()  # at the segment's end
         return xs, q
 
     def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
