@@ -49,17 +49,47 @@ def machine() -> dict[str, Any]:
             "system": platform.platform()}
 
 
+def flop_rate(size: int = 32, batch: int = 2000, repeats: int = 5) -> float:
+    """The floor's rate (flop/s): tuned small-matrix code on this machine.
+
+    The best of ``repeats`` batched products of ``size`` × ``size`` matrices (NumPy's
+    matmul over a stack, one call: no per-product overhead), 2·size³ flops each.
+    """
+    a = np.random.default_rng(0).standard_normal((batch, size, size))
+    best = float("inf")
+    for _ in range(repeats):
+        tic = time.perf_counter()
+        np.matmul(a, a)
+        best = min(best, time.perf_counter() - tic)
+    return 2.0 * size ** 3 * batch / best
+
+
+def _median_ms(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.median(finite)) * 1e3 if finite else float("nan")
+
+
 def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
                 t_final: float = 20.0) -> dict[str, Any]:
-    """Run one closed loop and return its per-step solve times and its answer."""
+    """Run one closed loop and return its per-step solve times, where the time went, its answer.
+
+    For the RTI and SQP paths also the medians of the preparation and feedback phases and the
+    flop estimate of one step (``flops``).
+    """
     tic = time.perf_counter()
     r = simulate(grid, controller, profile, t_final=t_final, t_s=T_S)
     wall = time.perf_counter() - tic
     m = compute_metrics(r, profile.breakpoints(0.0, t_final))
+    clock = r.info["wall_time_s"]
+    flops = getattr(getattr(controller, "solver", None), "flops", None)
     return {"median_ms": m["solve_time_ms"]["median"], "p95_ms": m["solve_time_ms"]["p95"],
             "max_ms": m["solve_time_ms"]["max"], "iterations_mean": m["iterations"]["mean"],
+            "prepare_median_ms": _median_ms([s.prepare_time for s in r.stats]),
+            "feedback_median_ms": _median_ms([s.feedback_time for s in r.stats]),
+            "flops": sum(flops.values()) if flops else None,
             "failures": m["solver_failures"], "voltage_mape_pct": m["voltage_mape_pct"],
             "operating_cost": m["operating_cost"], "loop_wall_s": wall,
+            "plant_ms_per_step": clock["plant"] / max(1, len(r.u)) * 1e3,
             "complete": r.complete}
 
 
@@ -91,7 +121,13 @@ def bench_solvers(paths: Sequence[SolverStrategy], with_dompc: bool, progress: P
             build = time.perf_counter() - tic
             rows.append({"case": case, "solver": "do-mpc", "build_s": build,
                          **closed_loop(d, grid, profile)})
-    for case in MODES:
+    compare_to_ipopt(rows)
+    return rows
+
+
+def compare_to_ipopt(rows: list[dict]) -> None:
+    """Add each row's deviation from the IPOPT row of its case, and its speed-up on do-mpc."""
+    for case in dict.fromkeys(r["case"] for r in rows):
         ref = next((r for r in rows if r["case"] == case and r["solver"] == "ipopt"), None)
         dompc = next((r for r in rows if r["case"] == "cs1" and r["solver"] == "do-mpc"), None)
         for r in rows:
@@ -102,7 +138,6 @@ def bench_solvers(paths: Sequence[SolverStrategy], with_dompc: bool, progress: P
                 r["cost_vs_ipopt_pct"] = _rel(r["operating_cost"], ref["operating_cost"])
             if dompc is not None:
                 r["speedup_vs_dompc_cs1"] = dompc["median_ms"] / r["median_ms"]
-    return rows
 
 
 def _rel(a: float, b: float) -> float:
@@ -164,7 +199,7 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
 def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = None,
               with_dompc: bool = True, quick: bool = False,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
-    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``, ``latency``).
+    """Run the chosen parts: solvers, horizon, grid, reproduce, latency, network.
 
     ``paths``: the strategies of the ``solvers`` part, by default every named one but
     ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
@@ -172,7 +207,8 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
     paths = list(paths or PATHS.values())
     auto = NMPCSettings().strategy
     default = auto.resolve(OCP(GridModel(paper_grid()), NMPCSettings(), T_S, Mode.CENTRAL))
-    res: dict[str, Any] = {"machine": machine(), "default_solver": default.name}
+    res: dict[str, Any] = {"machine": machine(), "default_solver": default.name,
+                           "flop_rate": flop_rate()}
     if "solvers" in parts:
         res["solvers"] = bench_solvers(paths, with_dompc, progress)
     if "horizon" in parts:
@@ -186,6 +222,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .latency import bench_latency
 
         res["latency"] = bench_latency(progress)
+    if "network" in parts:
+        from .network import bench_network
+
+        res["network"] = bench_network((10, 20) if quick else (10, 20, 30, 50), progress)
     return res
 
 
@@ -196,20 +236,7 @@ def markdown(res: dict[str, Any]) -> str:
            f"{res['machine']['shipgrid']}. Default solver path: `{res['default_solver']}`.", ""]
     if "solvers" in res:
         out += ["### Solve time per step, paper scenario (400 steps)", "",
-                "| case | solver | median ms | p95 ms | max ms | iters | fails | MAPE % | "
-                "cost | ΔMAPE vs IPOPT % | Δcost vs IPOPT % | speed-up vs do-mpc CS-I | "
-                "build s |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for r in res["solvers"]:
-            asked = r.get("requested", r["solver"])
-            name = r["solver"] if asked == r["solver"] else f"{r['solver']} (for {asked})"
-            out.append(
-                f"| {r['case']} | {name} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
-                f"{r['max_ms']:.3f} | {r['iterations_mean']:.1f} | {r['failures']} | "
-                f"{r['voltage_mape_pct']:.5f} | {r['operating_cost']:.6g} | "
-                f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
-                f"{r.get('cost_vs_ipopt_pct', float('nan')):+.5f} | "
-                f"{r.get('speedup_vs_dompc_cs1', float('nan')):.1f}× | {r['build_s']:.2f} |")
-        out.append("")
+                *solver_table(res["solvers"], res.get("flop_rate"))]
     if "horizon" in res:
         out += ["### CS-I against the horizon", "",
                 "| solver | N_p | median ms | p95 ms | max ms | ratio to the shortest | "
@@ -235,10 +262,46 @@ def markdown(res: dict[str, Any]) -> str:
         from .latency import latency_markdown
 
         out += latency_markdown(res["latency"])
+    if "network" in res:
+        from .network import network_markdown
+
+        out += network_markdown(res["network"], res.get("flop_rate"))
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
     return "\n".join(out)
+
+
+def solver_table(rows: list[dict], rate: float | None) -> list[str]:
+    """The markdown table of closed-loop rows (one solver path and case each).
+
+    With the phases of the split paths and, given the floor's ``rate`` (flop/s), the flop
+    estimate of one step and the median's ratio to the floor's time for it.
+    """
+    out = ["| case | solver | median ms | p95 ms | max ms | prepare ms | feedback ms | iters | "
+           "fails | MAPE % | cost | ΔMAPE vs IPOPT % | Δcost vs IPOPT % | speed-up vs do-mpc "
+           "CS-I | kflop | × floor | plant ms/step | build s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        asked = r.get("requested", r["solver"])
+        name = r["solver"] if asked == r["solver"] else f"{r['solver']} (for {asked})"
+        flops = r.get("flops")
+        floor = (f"{flops / 1e3:.0f} | {r['median_ms'] / (flops / rate * 1e3):.0f}×"
+                 if flops and rate else "– | –")
+        out.append(
+            f"| {r['case']} | {name} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
+            f"{r['max_ms']:.3f} | {_opt(r.get('prepare_median_ms'))} | "
+            f"{_opt(r.get('feedback_median_ms'))} | {r['iterations_mean']:.1f} | "
+            f"{r['failures']} | {r['voltage_mape_pct']:.5f} | {r['operating_cost']:.6g} | "
+            f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
+            f"{r.get('cost_vs_ipopt_pct', float('nan')):+.5f} | "
+            f"{r.get('speedup_vs_dompc_cs1', float('nan')):.1f}× | {floor} | "
+            f"{_opt(r.get('plant_ms_per_step'))} | {r['build_s']:.2f} |")
+    return [*out, ""]
+
+
+def _opt(value: float | None) -> str:
+    return "–" if value is None or not np.isfinite(value) else f"{value:.3f}"
 
 
 def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
@@ -295,12 +358,17 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if rp:
         out.append(("`shipgrid reproduce` ≤ 15 s wall", f"{rp['second_s']:.1f} s (cached)",
                     rp["second_s"] <= 15.0))
+    out += closer_goals(rows, default, rti, d1)
     fast = [r for r in rows if r["solver"] not in ("ipopt", "do-mpc")
             and "mape_vs_ipopt_pct" in r]
     if fast:
         dev = max(max(abs(r["mape_vs_ipopt_pct"]), abs(r["cost_vs_ipopt_pct"])) for r in fast)
-        out.append(("every fast path within 1 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
-                    dev <= 1.0))
+        out.append(("every fast path within 0.01 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
+                    dev <= 0.01))
+    if "network" in res:
+        from .network import network_goals
+
+        out += network_goals(res["network"])
     for r in res.get("latency", []):
         if r["mode"] == "lock-step":
             out.append(("CS-I over OPC UA, loopback: round trip p99 ≤ 10 ms",
@@ -309,6 +377,45 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         else:
             out.append((f"`--realtime` at t_s = {r['t_s_ms']:g} ms: no late step",
                         f"{r['late']} of {r['steps']} late", r["late"] == 0))
+    return out
+
+
+def closer_goals(rows: list[dict], default: str, rti: dict | None, dompc: dict | None
+                 ) -> list[tuple[str, str, bool | None]]:
+    """The goals of getting close to the floor: RTI and feedback, converged, in process."""
+    out: list[tuple[str, str, bool | None]] = []
+    if rti:
+        out.append(("CS-I real-time iteration: median ≤ 60 µs, feedback ≤ 15 µs",
+                    f"{rti['median_ms'] * 1e3:.0f} µs, feedback "
+                    f"{rti['feedback_median_ms'] * 1e3:.0f} µs ({rti['solver']})",
+                    rti["median_ms"] <= 0.06 and rti["feedback_median_ms"] <= 0.015))
+    conv = [r for r in rows if r["case"] == "cs1" and r["solver"] in PATHS
+            and PATHS[r["solver"]].converged]
+    best = min(conv, key=lambda r: r["median_ms"], default=None)
+    if best:
+        out.append(("CS-I converged: median ≤ 150 µs",
+                    f"{best['median_ms'] * 1e3:.0f} µs ({best['solver']})",
+                    best["median_ms"] <= 0.15))
+    for case, limit in (("cs1", 1.0), ("cs2", 3.0)):
+        r = next((r for r in rows if r["case"] == case and r["solver"] == default), None)
+        if r is None:
+            continue
+        if case == "cs2":
+            out.append(("CS-II converged by the default path: median ≤ 1 ms",
+                        f"{r['median_ms']:.3f} ms ({default})", r["median_ms"] <= 1.0))
+            if dompc:
+                sp = dompc["median_ms"] / r["median_ms"]
+                out.append(("CS-II by the default path ≥ 10× do-mpc's CS-I", f"{sp:.1f}×",
+                            sp >= 10.0))
+        out.append((f"{'CS-I' if case == 'cs1' else 'CS-II'} worst step ≤ {limit:g} ms "
+                    f"(default path)", f"{r['max_ms']:.2f} ms", r["max_ms"] <= limit))
+        if case == "cs1":
+            total = r["build_s"] + r["loop_wall_s"]
+            out.append(("paper CS-I closed loop in process (build, plant, controller): ≤ 0.3 s",
+                        f"{total:.2f} s (build {r['build_s']:.2f} s, plant "
+                        f"{r['plant_ms_per_step']:.3f} ms/step)", total <= 0.3))
+            out.append(("plant: one sample ≤ 0.3 ms", f"{r['plant_ms_per_step']:.3f} ms",
+                        r["plant_ms_per_step"] <= 0.3))
     return out
 
 
