@@ -38,7 +38,7 @@ def bench_network(horizons: Sequence[int], progress: Callable[[str], None]) -> d
             progress(f"network: {case} {path.name}")
             rows.append({"case": case, **_row(base, mode, path)})
     compare_to_ipopt(rows)
-    sweep = []
+    sweep: list[dict[str, Any]] = []
     for n in horizons:
         progress(f"network: horizon {LINEAR_STRATEGY.name}, N_p = {n}")
         row = {"horizon": n, **_row(replace(base, horizon=n), Mode.CENTRAL, LINEAR_STRATEGY)}
