@@ -84,12 +84,35 @@ def test_an_unknown_name_is_one_config_error(bad: object) -> None:
         parse_solver(bad, "--solvers")
 
 
-def test_auto_on_the_paper_cs1_records_the_sqp() -> None:
-    """``auto`` (the default) on the paper's CS-I: the record says it asked for auto and runs the
-    converged SQP, uncompiled, with nothing to fall back from."""
+def test_auto_on_the_paper_cs1_records_the_sqp(tmp_path, monkeypatch) -> None:
+    """``auto`` (the default) on the paper's CS-I with nothing cached: the record says it asked
+    for auto and runs the converged SQP, uncompiled, because no compiled build is cached; it
+    compiles nothing."""
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL)
-    assert c.solver_record == SolverRecord("auto", "sqp", False, None)
+    rec = c.solver_record
+    assert (rec.requested, rec.used, rec.compiled) == ("auto", "sqp", False)
+    assert rec.fallback is not None and "no compiled build cached" in rec.fallback
     assert isinstance(c.solver_strategy.resolve(c.ocp), GaussNewtonSQP)
+    assert not any(tmp_path.rglob("*.so"))
+
+
+@pytest.mark.slow  # compiles the condensing once
+def test_auto_uses_the_cached_compiled_sqp(tmp_path, monkeypatch) -> None:
+    """Once ``sqp-codegen`` has built its library, ``auto`` loads it (and compiles nothing
+    more), and its step is the uncompiled SQP's to rounding."""
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    settings = sg.NMPCSettings(horizon=3)
+    x, loads = MODEL.equilibrium(18e6), np.tile([18e6, 8e6], (3, 1))
+    plain = sg.NMPC(MODEL, replace(settings, solver="sqp"), T_S, Mode.CENTRAL)
+    built = sg.NMPC(MODEL, replace(settings, solver="sqp-codegen"), T_S, Mode.CENTRAL)
+    assert built.solver_record.compiled
+    libraries = sorted(tmp_path.rglob("*.so"))
+    auto = sg.NMPC(MODEL, settings, T_S, Mode.CENTRAL)
+    assert auto.solver_record == SolverRecord("auto", "sqp-codegen", True, None)
+    assert sorted(tmp_path.rglob("*.so")) == libraries
+    w = [c.step(0.0, x, loads, c.start(GRID, x, 0.0)).memory.w for c in (plain, auto)]
+    np.testing.assert_allclose(w[1], w[0], rtol=0, atol=1e-9)
 
 
 def test_raw_options_are_added_to_the_strategy() -> None:
@@ -136,11 +159,13 @@ def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
     assert "rti (for rti-codegen)" in line and "no C compiler" in line
 
 
-def test_summary_solver_of_each_controller() -> None:
-    """The summary names the solver of the NMPC (auto resolved) and of the linear MPC (its QP
-    solver); null for a controller without one."""
+def test_summary_solver_of_each_controller(tmp_path, monkeypatch) -> None:
+    """The summary names the solver of the NMPC (auto resolved, with nothing cached) and of the
+    linear MPC (its QP solver); null for a controller without one."""
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     assert sg.run_scenario(short("nmpc-central")).summary()["solver"] == {
-        "requested": "auto", "used": "sqp", "compiled": False, "fallback": None}
+        "requested": "auto", "used": "sqp", "compiled": False,
+        "fallback": "no compiled build cached yet (the -codegen path compiles it once)"}
     assert sg.run_scenario(short("primary")).summary()["solver"] is None
     assert LinearMPC(MODEL, sg.NMPCSettings(), T_S).solver_record == SolverRecord(
         "qpoases", "qpoases", False)

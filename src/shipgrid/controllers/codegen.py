@@ -28,10 +28,11 @@ FLAGS = ("-O1", "-fPIC", "-shared")
 machine; -O2/-O3 take 2–3× longer to compile for little more speed."""
 
 
-MAX_SOURCE_BYTES = 4_000_000
+MAX_SOURCE_BYTES = 5_000_000
 """Larger generated sources are not compiled: the compile time grows faster than the source
-(about 6 s for the 1.3 MB of the paper NMPC, minutes for the 8 MB of a grid with four copies
-of every unit), for a gain that shrinks as the solver's own work grows."""
+(about 6 s for the 1.3 MB of the paper NMPC, 50 s for the 4.6 MB of the paper CS-II
+condensing, minutes for the 8 MB of a grid with four copies of every unit), for a gain that
+shrinks as the solver's own work grows."""
 
 
 class CodegenError(ShipgridError):
@@ -71,6 +72,49 @@ def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
     gen.generate()
 
 
+def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
+    """Write the C source of ``functions`` into ``tmp``; return it and its cached library.
+
+    Raises
+    ------
+    CodegenError
+        If there is no compiler or the source is larger than :data:`MAX_SOURCE_BYTES`.
+    """
+    cc = compiler()
+    if cc is None:
+        raise CodegenError("no C compiler found (set CC, or install gcc)")
+    src = tmp / "nlp.c"
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp)  # CasADi writes the file relative to the working directory
+        _write_source(functions, src.name)
+    finally:
+        os.chdir(cwd)
+    code = src.read_bytes()
+    if len(code) > MAX_SOURCE_BYTES:
+        raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
+                           f"{MAX_SOURCE_BYTES / 1e6:.0f} MB): not compiled")
+    version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
+    key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
+                         + version.encode()).hexdigest()[:24]
+    return src, cache_dir() / f"nlp_{key}.so"
+
+
+def cached_library(*functions: ca.Function) -> Path | None:
+    """The library :func:`compiled_library` would return, if it is cached; else None.
+
+    Nothing is compiled (the source is generated, to find its name).
+
+    Raises
+    ------
+    CodegenError
+        If there is no compiler or the source is too large to be compiled.
+    """
+    with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
+        out = _source(functions, Path(tmp))[1]
+    return out if out.is_file() else None
+
+
 def compiled_library(*functions: ca.Function) -> Path:
     """The shared library of one NLP solver's functions, or of plain ``functions``.
 
@@ -81,31 +125,14 @@ def compiled_library(*functions: ca.Function) -> Path:
     CodegenError
         If there is no compiler or compilation fails.
     """
-    cc = compiler()
-    if cc is None:
-        raise CodegenError("no C compiler found (set CC, or install gcc)")
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        src = Path(tmp) / "nlp.c"
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)  # CasADi writes the file relative to the working directory
-            _write_source(functions, src.name)
-        finally:
-            os.chdir(cwd)
-        code = src.read_bytes()
-        if len(code) > MAX_SOURCE_BYTES:
-            raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
-                               f"{MAX_SOURCE_BYTES / 1e6:.0f} MB): not compiled")
-        version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-        key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
-                             + version.encode()).hexdigest()[:24]
-        out = cache_dir() / f"nlp_{key}.so"
+        src, out = _source(functions, Path(tmp))
         if out.is_file():
             return out
         out.parent.mkdir(parents=True, exist_ok=True)
         lib = Path(tmp) / "nlp.so"
-        proc = subprocess.run([cc, *FLAGS, str(src), "-o", str(lib)], capture_output=True,
-                              text=True, check=False)
+        proc = subprocess.run([str(compiler()), *FLAGS, str(src), "-o", str(lib)],
+                              capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise CodegenError(f"compiling the NLP failed: {proc.stderr.strip()[:500]}")
         fd, part = tempfile.mkstemp(dir=out.parent, suffix=".so.part")

@@ -79,7 +79,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .base import FloatArray
-from .codegen import CodegenError, compiled_library
+from .codegen import CodegenError, cached_library, compiled_library
 from .evaluation import BufferedFunction, Solution, quiet_stdout
 from .ocp import OCP
 
@@ -174,13 +174,15 @@ def _rows_touching(jac: ca.SX, rows: list[int], cols: IntArray) -> np.ndarray:
     return hit[rows]
 
 
-def condensing_function(ocp: OCP) -> ca.Function:
+def condensing_function(ocp: OCP, split: bool = True) -> ca.Function:
     """The preparation phase: the scaled condensed QP of one SQP step, as a function of (w̄, p).
 
     The measured state x̂ (the first entries of p) enters the NLP only through the
     initial-value rows x_0 − x̂ = 0, affinely with constant coefficients, so the condensed
-    QP's vectors are affine in x̂: the function returns them at the given p and their
-    derivatives in x̂, and the feedback phase adds ``(x̂ − x̂_p)`` times those.
+    QP's vectors are affine in x̂: with ``split`` the function returns them at the given p
+    and their derivatives in x̂, and the feedback phase adds ``(x̂ − x̂_p)`` times those;
+    without, the derivatives have no columns (the converged SQP, which condenses at the
+    measured x̂ and so needs none).
 
     Returns
     -------
@@ -203,8 +205,8 @@ def condensing_function(ocp: OCP) -> ca.Function:
     lbw, ubw, lbg, ubg = ocp.bounds
     st, li, q = stage_variables(ocp), lifted_variables(ocp), free_variables(ocp)
     jac = ca.jacobian(g, w)
-    jx = ca.jacobian(g, x_hat)
-    if ca.depends_on(jx, ca.vertcat(w, p)) or ca.depends_on(f, x_hat):
+    jx = ca.jacobian(g, x_hat) if split else ca.SX(g.numel(), 0)
+    if split and (ca.depends_on(jx, ca.vertcat(w, p)) or ca.depends_on(f, x_hat)):
         raise ValueError("the measured state enters the NLP otherwise than through affine "
                          "initial-value rows: the RTI cannot split this OCP")
     eq = np.flatnonzero(~ocp.inequality_mask).tolist()
@@ -236,7 +238,7 @@ def condensing_function(ocp: OCP) -> ca.Function:
     z[sl, :] = m_s
     z[ll, :] = ca.mtimes(l_s, m_s) + l_q
     z[ql, :] = ca.SX.eye(nq)
-    z_x = ca.SX(ocp.n_w, x_hat.numel())
+    z_x = ca.SX(ocp.n_w, jx.size2())
     z_x[sl, :] = m_x
     z_x[ll, :] = ca.mtimes(l_s, m_x) + l_x
     dep = np.concatenate([st, li])
@@ -255,7 +257,7 @@ def condensing_function(ocp: OCP) -> ca.Function:
     a_d = ca.mtimes(a_c, ca.diag(d))
     r = _unit_scale(_column_norms(a_d.T), 1.0)
     # a change Δx̂ moves the level by (∂g_I/∂x̂ + rows Z_x) Δx̂, the gradient by Zᵀ H Z_x Δx̂
-    level_x = ca.vertcat(jx[ineq, :], ca.SX(len(bounded), x_hat.numel())) + ca.mtimes(rows, z_x)
+    level_x = ca.vertcat(jx[ineq, :], ca.SX(len(bounded), jx.size2())) + ca.mtimes(rows, z_x)
     outs = [ca.mtimes([ca.diag(d), h_c, ca.diag(d)]), d * g_c, ca.mtimes(ca.diag(r), a_d),
             r * (lo - level), r * (hi - level), (lbw[ql] - w[ql]) / d, (ubw[ql] - w[ql]) / d,
             d, ca.mtimes(m_s, ca.diag(d)), a_s, a_l, l_s, ca.mtimes(l_q, ca.diag(d)),
@@ -282,7 +284,7 @@ def feedback_function(ocp: OCP, prepare: ca.Function, objective: ca.Function,
     """
     n = ocp.n_w
     w0, p = ca.MX.sym("w0", n), ca.MX.sym("p", ocp.n_p)
-    dx = ca.MX.sym("dx", ocp.model.nx)
+    dx = ca.MX.sym("dx", prepare.size2_out("gx"))  # none when not split
     c = {name: ca.MX.sym(name, prepare.sparsity_out(name)) for name in PREPARED}
     shift = ca.mtimes(c["ax"], dx)
     with quiet_stdout():  # qpOASES prints a banner for every instance it creates
@@ -355,6 +357,11 @@ class PhaseTimes:
 class CondensedSQP:
     """Gauss–Newton SQP on the condensed QP: prepare (condense), feed back (QP, expand).
 
+    The real-time iteration (``max_iter`` = 1) is split: prepared at the shifted iterate's
+    own initial state, fed back with the measured one. The converged SQP condenses at the
+    measured state at every step (its preparation needs no derivatives in x̂, and its later
+    steps need the measurement anyway).
+
     Parameters
     ----------
     ocp
@@ -370,6 +377,9 @@ class CondensedSQP:
     tol
         With ``max_iter`` > 1: converged when a step has ‖Δw‖∞ ≤ tol (V, A); not converged
         after ``max_iter`` steps is a failure.
+    cached_only
+        With ``codegen``: load the compiled functions only if their build is cached, never
+        compile (:attr:`fallback` then says that none is cached yet).
 
     Attributes
     ----------
@@ -377,22 +387,28 @@ class CondensedSQP:
         Estimated flops of one step: the preparation's operations (:func:`operation_count`)
         and the feedback's (:func:`feedback_flops`).
     last_phases
-        The :class:`PhaseTimes` of the last solve.
+        The :class:`PhaseTimes` of the last solve of the real-time iteration; None for the
+        converged SQP.
     """
 
     def __init__(self, ocp: OCP, qp_options: dict[str, Any], codegen: bool,
-                 max_iter: int = 1, tol: float = 1e-6) -> None:
-        prepare, objective = condensing_function(ocp), objective_function(ocp)
+                 max_iter: int = 1, tol: float = 1e-6, cached_only: bool = False) -> None:
+        self.split = max_iter == 1
+        prepare, objective = condensing_function(ocp, self.split), objective_function(ocp)
         self.flops = {"prepare": operation_count(prepare), "feedback": feedback_flops(prepare)}
         self.max_iter, self.tol = max_iter, tol
         self.compiled = False
         self.fallback: str | None = None
         if codegen:
             try:
-                lib = str(compiled_library(prepare, objective))
-                prepare = ca.external(prepare.name(), lib)
-                objective = ca.external(objective.name(), lib)
-                self.compiled = True
+                lib = (cached_library if cached_only else compiled_library)(prepare, objective)
+                if lib is None:
+                    self.fallback = ("no compiled build cached yet (the -codegen path "
+                                     "compiles it once)")
+                else:
+                    prepare = ca.external(prepare.name(), str(lib))
+                    objective = ca.external(objective.name(), str(lib))
+                    self.compiled = True
             except CodegenError as err:
                 log.warning("rti: %s; condensing in CasADi's virtual machine", err)
                 self.fallback = str(err)
@@ -402,29 +418,31 @@ class CondensedSQP:
         self._x0 = ocp.x_index(0)
         self._nx = ocp.model.nx
         self._evaluated = False
-        self.last_phases = PhaseTimes(0.0, 0.0)
+        self.last_phases: PhaseTimes | None = None
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
         """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations).
 
-        One for the real-time iteration, else until ‖Δw‖∞ ≤ tol. The first step is
-        prepared at ``w0``'s own initial state and fed back with the measured one
+        One for the real-time iteration, else until ‖Δw‖∞ ≤ tol. The real-time iteration's
+        step is prepared at ``w0``'s own initial state and fed back with the measured one
         (``p``'s); :attr:`last_phases` holds the times of both phases.
         """
         tic = time.perf_counter()
         w = np.asarray(w0, float)
-        predicted = p.copy()
-        predicted[:self._nx] = w[self._x0]
-        self._prepare(w=w, p=predicted)
+        if self.split:
+            predicted = p.copy()
+            predicted[:self._nx] = w[self._x0]
+            self._prepare(w=w, p=predicted)
+            dx = p[:self._nx] - w[self._x0]
+        else:
+            self._prepare(w=w, p=p)
+            dx = np.zeros(0)
         prepared = time.perf_counter()
-        dx = p[:self._nx] - w[self._x0]
         try:
             for k in range(1, self.max_iter + 1):
-                if k == 1:
-                    ok = self._feed_back(w, p, dx)
-                else:
+                if k > 1:
                     self._prepare(w=w, p=p)
-                    ok = self._feed_back(w, p, np.zeros(self._nx))
+                ok = self._feed_back(w, p, dx)
                 new = self._feedback.outputs["w"].copy()
                 if not ok or not np.all(np.isfinite(new)):
                     return Solution(w=new, objective=float("nan"), success=False,
@@ -437,7 +455,8 @@ class CondensedSQP:
             return Solution(w=w, objective=float(self._feedback.outputs["f"][0]), success=False,
                             status="max_iter", iterations=self.max_iter)
         finally:
-            self.last_phases = PhaseTimes(prepared - tic, time.perf_counter() - prepared)
+            if self.split:
+                self.last_phases = PhaseTimes(prepared - tic, time.perf_counter() - prepared)
 
     def _feed_back(self, w: FloatArray, p: FloatArray, dx: FloatArray) -> bool:
         if self._evaluated:

@@ -270,6 +270,9 @@ class GaussNewtonSQP(SolverStrategy):
         Convergence test on the step (V, A).
     compiled
         Compile the condensing to C.
+    cached_only
+        With ``compiled``: use the compiled condensing only if its build is cached, and
+        never compile (what ``auto`` does: a first run stays uncompiled and says so).
     options
         Raw qpOASES options (``{"nWSR": 1}``), over the defaults: dense (the condensed QP has
         no sparsity worth exploiting), semidefinite Hessian (the L1 slacks carry no
@@ -279,6 +282,7 @@ class GaussNewtonSQP(SolverStrategy):
     max_iter: int = 20
     tol: float = 1e-6
     compiled: bool = False
+    cached_only: bool = False
     options: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     @property
@@ -295,7 +299,8 @@ class GaussNewtonSQP(SolverStrategy):
         """The SQP of ``ocp`` and its record."""
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
                 "error_on_fail": False, **self.options}
-        sqp = CondensedSQP(ocp, opts, self.compiled, max_iter=self.max_iter, tol=self.tol)
+        sqp = CondensedSQP(ocp, opts, self.compiled, max_iter=self.max_iter, tol=self.tol,
+                           cached_only=self.cached_only)
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback)
@@ -303,6 +308,8 @@ class GaussNewtonSQP(SolverStrategy):
 
 RTI = GaussNewtonSQP(max_iter=1)
 """The real-time iteration: one SQP step per sample."""
+AUTO_SQP = GaussNewtonSQP(compiled=True, cached_only=True)
+"""The converged SQP as ``auto`` runs it: compiled where its build is cached."""
 LINEAR_STRATEGY = Fatrop(compiled=True)
 """The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
 which ``auto`` picks for the larger problems."""
@@ -313,10 +320,11 @@ class Auto(SolverStrategy):
     """The fastest path that returns the converged optimum (the default).
 
     The converged :class:`GaussNewtonSQP` when the condensed QP has at most ``sqp_size``
-    variables (no compilation: its compiled variant saves little per step for many seconds
-    of compiling per configuration, benchmarks/RESULTS.md) and whenever the OCP carries
-    ramp-rate rows (fatrop stalls short of its tolerance on those), else
-    :data:`LINEAR_STRATEGY`. Both return the converged optimum (``shipgrid bench`` checks
+    variables and whenever the OCP carries ramp-rate rows (fatrop stalls short of its
+    tolerance on those), else :data:`LINEAR_STRATEGY`. The SQP runs compiled when its
+    compiled build is cached (``sqp-codegen`` built it once) and is never compiled by
+    ``auto`` itself: compiling takes seconds to a minute per configuration
+    (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. Both return the converged optimum (``shipgrid bench`` checks
     them against IPOPT).
 
     Parameters
@@ -338,7 +346,7 @@ class Auto(SolverStrategy):
     def resolve(self, ocp: OCP) -> SolverStrategy:
         """The SQP or compiled fatrop, by the size of ``ocp``'s condensed QP."""
         size = ocp.horizon * (ocp.nu + ocp.layout.ns)
-        picked: SolverStrategy = (GaussNewtonSQP() if size <= self.sqp_size or ocp.ramped_columns
+        picked: SolverStrategy = (AUTO_SQP if size <= self.sqp_size or ocp.ramped_columns
                                   else LINEAR_STRATEGY)
         return picked.with_options(self.options) if self.options else picked
 
@@ -349,9 +357,9 @@ class Auto(SolverStrategy):
 
 
 _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
-    (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables or with ramp limits, "
-             "else fatrop-codegen (the default): the fastest converged path without a compile "
-             "step"),
+    (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables or with ramp limits "
+             "(compiled where sqp-codegen's build is cached), else fatrop-codegen (the "
+             "default): the fastest converged path without a compile step of its own"),
     (Ipopt(), "IPOPT (interior point, sparse LDLᵀ by MUMPS, exact Hessian), functions in "
               "CasADi's virtual machine: the reference"),
     (Ipopt(compiled=True), "IPOPT with the NLP's functions compiled to C"),
