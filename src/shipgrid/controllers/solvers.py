@@ -324,8 +324,8 @@ class Auto(SolverStrategy):
     tolerance on those), else :data:`LINEAR_STRATEGY`. The SQP runs compiled when its
     compiled build is cached (``sqp-codegen`` built it once) and is never compiled by
     ``auto`` itself: compiling takes seconds to a minute per configuration
-    (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. Both return the converged optimum (``shipgrid bench`` checks
-    them against IPOPT).
+    (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. Both
+    return the converged optimum (``shipgrid bench`` checks them against IPOPT).
 
     Parameters
     ----------
