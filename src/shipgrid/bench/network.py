@@ -74,7 +74,8 @@ def network_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         out.append(("two-zone CS-II converged (default path): median ≤ 5 ms",
                     f"{cs2['median_ms']:.3f} ms ({cs2['solver']})", cs2["median_ms"] <= 5.0))
     for r in (r for r in rows if r["requested"] == RTI.name):
-        out.append((f"two-zone {r['case'].upper()} real-time iteration: median ≤ 1 ms",
+        name = "CS-I" if r["case"] == "cs1" else "CS-II"
+        out.append((f"two-zone {name} real-time iteration: median ≤ 1 ms",
                     f"{r['median_ms']:.3f} ms", r["median_ms"] <= 1.0))
     fast = [r for r in rows if r["solver"] != "ipopt"]
     if fast:

@@ -295,9 +295,13 @@ def solver_table(rows: list[dict], rate: float | None) -> list[str]:
             f"{r['failures']} | {r['voltage_mape_pct']:.5f} | {r['operating_cost']:.6g} | "
             f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
             f"{r.get('cost_vs_ipopt_pct', float('nan')):+.5f} | "
-            f"{r.get('speedup_vs_dompc_cs1', float('nan')):.1f}× | {floor} | "
+            f"{_times(r.get('speedup_vs_dompc_cs1'))} | {floor} | "
             f"{_opt(r.get('plant_ms_per_step'))} | {r['build_s']:.2f} |")
     return [*out, ""]
+
+
+def _times(value: float | None) -> str:
+    return "–" if value is None or not np.isfinite(value) else f"{value:.1f}×"
 
 
 def _opt(value: float | None) -> str:
