@@ -16,14 +16,14 @@ from ..controllers.ocp import Mode
 from ..controllers.solvers import LINEAR_STRATEGY, RTI, Ipopt, SolverStrategy
 from ..scenario import load_scenario
 from ..settings import NMPCSettings
-from .suite import MODES, _nmpc, closed_loop, compare_to_ipopt, solver_table
+from .loops import MODES, closed_loop, compare_to_ipopt, nmpc, solver_table
 
 SCENARIO = "two-zone"
 
 
 def _row(settings: NMPCSettings, mode: Mode, path: SolverStrategy) -> dict[str, Any]:
     sc = load_scenario(SCENARIO)
-    c, build = _nmpc(sc.grid, settings, mode, path)
+    c, build = nmpc(sc.grid, settings, mode, path)
     return {"solver": c.solver_record.used, "requested": path.name, "build_s": build,
             **closed_loop(c, sc.grid, sc.profile, sc.simulation.t_final)}
 
