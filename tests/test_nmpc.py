@@ -379,16 +379,18 @@ def test_auto_picks_by_the_size_of_the_condensed_qp(copies: int, mode: Mode, hor
     (N_p × (inputs + slacks): 30 and 60 on the paper's CS-I and CS-II), fatrop for larger
     ones (100 with every unit doubled in CS-II, 120 at N_p = 40), as measured by
     ``shipgrid bench``; a grid with ramp rows stays on the SQP, on which fatrop stalls."""
-    from shipgrid.controllers.solvers import parse_solver
+    from shipgrid.controllers.solvers import AUTO_SQP, LINEAR_STRATEGY, parse_solver
 
     def resolve(name: str, ocp: OCP) -> str:
         return parse_solver(name).resolve(ocp).name
 
+    # the SQP as auto runs it: compiled where sqp-codegen's build is cached
+    names = {"sqp": AUTO_SQP.name, "fatrop-codegen": LINEAR_STRATEGY.name}
     grid = GRID.replicated(copies)
     ocp = OCP(sg.GridModel(grid), sg.NMPCSettings(horizon=horizon), T_S, mode)
     assert sg.NMPCSettings().solver == "auto"
-    assert resolve("auto", ocp) == expected
+    assert resolve("auto", ocp) == names[expected]
     assert resolve("ipopt", ocp) == "ipopt"
     ramped = OCP(sg.GridModel(sg.paper_limits_grid()), sg.NMPCSettings(horizon=40), T_S,
                  Mode.LOCAL)
-    assert resolve("auto", ramped) == "sqp"
+    assert resolve("auto", ramped) == names["sqp"]

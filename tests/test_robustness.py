@@ -118,9 +118,9 @@ BREAKAGES = {
     "multiple": (lambda s: s.replace("t_final = 20.0", "t_final = 20.01"), "t_final"),
     "times": (lambda s: s.replace("    8.0,\n", "    -8.0,\n", 1), "times"),
     "collapse": (lambda s: s.replace("24000000.0", "400000000.0"), "collapse"),
-    "atol": (lambda s: s.replace("atol = 1e-08", "atol = 1000.0"),
+    "atol": (lambda s: s.replace("atol = 1e-05", "atol = 1000.0"),
              "simulation.atol must be in [1e-14, 1e-05]"),
-    "rtol": (lambda s: s.replace("rtol = 1e-10", "rtol = 0.001"),
+    "rtol": (lambda s: s.replace("rtol = 1e-09", "rtol = 0.001"),
              "simulation.rtol must be in [1e-14, 1e-08]"),
 }
 
