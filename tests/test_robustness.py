@@ -118,9 +118,9 @@ BREAKAGES = {
     "multiple": (lambda s: s.replace("t_final = 20.0", "t_final = 20.01"), "t_final"),
     "times": (lambda s: s.replace("    8.0,\n", "    -8.0,\n", 1), "times"),
     "collapse": (lambda s: s.replace("24000000.0", "400000000.0"), "collapse"),
-    "atol": (lambda s: s.replace("atol = 1e-05", "atol = 1000.0"),
+    "atol": (lambda s: s.replace("atol = 1e-08", "atol = 1000.0"),
              "simulation.atol must be in [1e-14, 1e-05]"),
-    "rtol": (lambda s: s.replace("rtol = 1e-09", "rtol = 0.001"),
+    "rtol": (lambda s: s.replace("rtol = 1e-10", "rtol = 0.001"),
              "simulation.rtol must be in [1e-14, 1e-08]"),
 }
 
@@ -171,6 +171,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_solver_output_goes_to_solver_log_not_the_console(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = _cli("run", str(_collapsing_toml(tmp_path)), "--out", str(out))
@@ -205,6 +206,7 @@ def test_capture_keeps_python_console_and_nests(tmp_path: Path, capfd) -> None:
     assert log.read_text() == "== outer ==\nc stdout\nc stderr\npy stderr\n"
 
 
+@pytest.mark.slow
 def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, capfd) -> None:
     """reproduce's process pool: what CVODES prints in a worker reaches the parent's
     solver.log, not the console."""
@@ -367,6 +369,7 @@ def test_shed_equals_a_lower_load() -> None:
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_follow_plant_false_keeps_the_old_model() -> None:
     """With follow_plant = false the NMPC keeps predicting with the tripped SGa: a deliberate
     mismatch that still completes, and differs from the run whose model follows."""
@@ -594,6 +597,7 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig: int) -> None:
     assert "interrupted" in summary["message"]
 
 
+@pytest.mark.slow
 def test_killed_run_leaves_valid_checkpoint(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = _start(tmp_path, out)

@@ -91,8 +91,8 @@ class SimulationSettings:
     t_final: float = 20.0
     t_s: float = 0.05
     dense_dt: float = 0.0
-    rtol: float = 1e-9
-    atol: float = 1e-5
+    rtol: float = 1e-10
+    atol: float = 1e-8
     detection_delay: float | None = None
 
     def __post_init__(self) -> None:

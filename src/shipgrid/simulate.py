@@ -56,12 +56,12 @@ class IntegratorSettings:
     rtol
         Relative tolerance.
     atol
-        Absolute tolerance (V, A): 1e-5 is far below anything the metrics resolve.
+        Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
         Unit: V, A.
     """
 
-    rtol: float = 1e-9
-    atol: float = 1e-5
+    rtol: float = 1e-10
+    atol: float = 1e-8
 
 
 class PlantIntegrator:
