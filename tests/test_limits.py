@@ -1,4 +1,4 @@
-"""Issue 9: power ratings, generator ramp rates and storage state of charge, in the grid,
+"""Power ratings, generator ramp rates and storage state of charge, in the grid,
 the plant, the NMPC and the metrics.
 
 References that do not come from the code under test: the analytic ramp of a rate-limited

@@ -17,20 +17,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..controllers.base import Controller
-from ..controllers.nmpc import NMPC
 from ..controllers.ocp import OCP, Mode
 from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy
-from ..metrics import compute_metrics
-from ..plant.grid import Grid, paper_grid
+from ..plant.grid import paper_grid
 from ..plant.model import GridModel
-from ..plant.profiles import LoadProfile, paper_profile
+from ..plant.profiles import paper_profile
 from ..settings import NMPCSettings
-from ..simulate import simulate
 from ..version import __version__
+from .loops import MODES, T_S, closed_loop, compare_to_ipopt, flop_rate, nmpc, solver_table
 
-T_S = 0.05
-MODES = {"cs1": Mode.CENTRAL, "cs2": Mode.LOCAL}
 RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
                          key=lambda n: not getattr(PATHS[n], "compiled", False)))
 """The real-time iteration paths, compiled first (the goal is judged on the first run)."""
@@ -49,28 +44,6 @@ def machine() -> dict[str, Any]:
             "system": platform.platform()}
 
 
-def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
-                t_final: float = 20.0) -> dict[str, Any]:
-    """Run one closed loop and return its per-step solve times and its answer."""
-    tic = time.perf_counter()
-    r = simulate(grid, controller, profile, t_final=t_final, t_s=T_S)
-    wall = time.perf_counter() - tic
-    m = compute_metrics(r, profile.breakpoints(0.0, t_final))
-    return {"median_ms": m["solve_time_ms"]["median"], "p95_ms": m["solve_time_ms"]["p95"],
-            "max_ms": m["solve_time_ms"]["max"], "iterations_mean": m["iterations"]["mean"],
-            "failures": m["solver_failures"], "voltage_mape_pct": m["voltage_mape_pct"],
-            "operating_cost": m["operating_cost"], "loop_wall_s": wall,
-            "complete": r.complete}
-
-
-def _nmpc(grid: Grid, settings: NMPCSettings, mode: Mode, strategy: SolverStrategy
-          ) -> tuple[NMPC, float]:
-    c = NMPC(GridModel(grid), settings, T_S, mode, strategy=strategy)
-    tic = time.perf_counter()
-    _ = c.solver  # build (and compile) outside the timed loop
-    return c, time.perf_counter() - tic
-
-
 def bench_solvers(paths: Sequence[SolverStrategy], with_dompc: bool, progress: Progress
                   ) -> list[dict]:
     """Every solver strategy (and do-mpc) on CS-I and CS-II of the paper scenario."""
@@ -79,7 +52,7 @@ def bench_solvers(paths: Sequence[SolverStrategy], with_dompc: bool, progress: P
     for case, mode in MODES.items():
         for path in paths:
             progress(f"solvers: {case} {path.name}")
-            c, build = _nmpc(grid, NMPCSettings(), mode, path)
+            c, build = nmpc(grid, NMPCSettings(), mode, path)
             rows.append({"case": case, "solver": c.solver_record.used, "requested": path.name,
                          "build_s": build, **closed_loop(c, grid, profile)})
         if with_dompc:
@@ -91,22 +64,8 @@ def bench_solvers(paths: Sequence[SolverStrategy], with_dompc: bool, progress: P
             build = time.perf_counter() - tic
             rows.append({"case": case, "solver": "do-mpc", "build_s": build,
                          **closed_loop(d, grid, profile)})
-    for case in MODES:
-        ref = next((r for r in rows if r["case"] == case and r["solver"] == "ipopt"), None)
-        dompc = next((r for r in rows if r["case"] == "cs1" and r["solver"] == "do-mpc"), None)
-        for r in rows:
-            if r["case"] != case:
-                continue
-            if ref is not None:
-                r["mape_vs_ipopt_pct"] = _rel(r["voltage_mape_pct"], ref["voltage_mape_pct"])
-                r["cost_vs_ipopt_pct"] = _rel(r["operating_cost"], ref["operating_cost"])
-            if dompc is not None:
-                r["speedup_vs_dompc_cs1"] = dompc["median_ms"] / r["median_ms"]
+    compare_to_ipopt(rows)
     return rows
-
-
-def _rel(a: float, b: float) -> float:
-    return (a / b - 1.0) * 100.0 if b else float("nan")
 
 
 def bench_horizon(paths: Sequence[SolverStrategy], horizons: Sequence[int],
@@ -118,7 +77,7 @@ def bench_horizon(paths: Sequence[SolverStrategy], horizons: Sequence[int],
         first = None
         for n in horizons:
             progress(f"horizon: {path.name}, N_p = {n}")
-            c, build = _nmpc(grid, NMPCSettings(horizon=n), Mode.CENTRAL, path)
+            c, build = nmpc(grid, NMPCSettings(horizon=n), Mode.CENTRAL, path)
             row = {"horizon": n, "requested": path.name, "solver": c.solver_record.used,
                    "build_s": build,
                    **closed_loop(c, grid, profile)}
@@ -136,7 +95,7 @@ def bench_grid_size(path: SolverStrategy, copies: Sequence[int], progress: Progr
         grid, profile = paper_grid().replicated(n), paper_profile().scaled(n)
         for case, mode in MODES.items():
             progress(f"grid size: {n}× {case}")
-            c, build = _nmpc(grid, NMPCSettings(), mode, path)
+            c, build = nmpc(grid, NMPCSettings(), mode, path)
             rows.append({"copies": n, "units": len(grid.units), "nx": GridModel(grid).nx,
                          "case": case, "solver": c.solver_record.used, "build_s": build,
                          **closed_loop(c, grid, profile)})
@@ -164,7 +123,7 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
 def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = None,
               with_dompc: bool = True, quick: bool = False,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
-    """Run the chosen parts (``solvers``, ``horizon``, ``grid``, ``reproduce``, ``latency``).
+    """Run the chosen parts: solvers, horizon, grid, reproduce, latency, network.
 
     ``paths``: the strategies of the ``solvers`` part, by default every named one but
     ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
@@ -172,7 +131,8 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
     paths = list(paths or PATHS.values())
     auto = NMPCSettings().strategy
     default = auto.resolve(OCP(GridModel(paper_grid()), NMPCSettings(), T_S, Mode.CENTRAL))
-    res: dict[str, Any] = {"machine": machine(), "default_solver": default.name}
+    res: dict[str, Any] = {"machine": machine(), "default_solver": default.name,
+                           "flop_rate": flop_rate()}
     if "solvers" in parts:
         res["solvers"] = bench_solvers(paths, with_dompc, progress)
     if "horizon" in parts:
@@ -186,6 +146,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .latency import bench_latency
 
         res["latency"] = bench_latency(progress)
+    if "network" in parts:
+        from .network import bench_network
+
+        res["network"] = bench_network((10, 20) if quick else (10, 20, 30, 50), progress)
     return res
 
 
@@ -196,20 +160,7 @@ def markdown(res: dict[str, Any]) -> str:
            f"{res['machine']['shipgrid']}. Default solver path: `{res['default_solver']}`.", ""]
     if "solvers" in res:
         out += ["### Solve time per step, paper scenario (400 steps)", "",
-                "| case | solver | median ms | p95 ms | max ms | iters | fails | MAPE % | "
-                "cost | ΔMAPE vs IPOPT % | Δcost vs IPOPT % | speed-up vs do-mpc CS-I | "
-                "build s |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for r in res["solvers"]:
-            asked = r.get("requested", r["solver"])
-            name = r["solver"] if asked == r["solver"] else f"{r['solver']} (for {asked})"
-            out.append(
-                f"| {r['case']} | {name} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
-                f"{r['max_ms']:.3f} | {r['iterations_mean']:.1f} | {r['failures']} | "
-                f"{r['voltage_mape_pct']:.5f} | {r['operating_cost']:.6g} | "
-                f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
-                f"{r.get('cost_vs_ipopt_pct', float('nan')):+.5f} | "
-                f"{r.get('speedup_vs_dompc_cs1', float('nan')):.1f}× | {r['build_s']:.2f} |")
-        out.append("")
+                *solver_table(res["solvers"], res.get("flop_rate"))]
     if "horizon" in res:
         out += ["### CS-I against the horizon", "",
                 "| solver | N_p | median ms | p95 ms | max ms | ratio to the shortest | "
@@ -235,6 +186,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .latency import latency_markdown
 
         out += latency_markdown(res["latency"])
+    if "network" in res:
+        from .network import network_markdown
+
+        out += network_markdown(res["network"], res.get("flop_rate"))
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
@@ -295,12 +250,17 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if rp:
         out.append(("`shipgrid reproduce` ≤ 15 s wall", f"{rp['second_s']:.1f} s (cached)",
                     rp["second_s"] <= 15.0))
+    out += closer_goals(rows, default, rti, d1)
     fast = [r for r in rows if r["solver"] not in ("ipopt", "do-mpc")
             and "mape_vs_ipopt_pct" in r]
     if fast:
         dev = max(max(abs(r["mape_vs_ipopt_pct"]), abs(r["cost_vs_ipopt_pct"])) for r in fast)
-        out.append(("every fast path within 1 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
-                    dev <= 1.0))
+        out.append(("every fast path within 0.01 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
+                    dev <= 0.01))
+    if "network" in res:
+        from .network import network_goals
+
+        out += network_goals(res["network"])
     for r in res.get("latency", []):
         if r["mode"] == "lock-step":
             out.append(("CS-I over OPC UA, loopback: round trip p99 ≤ 10 ms",
@@ -309,6 +269,45 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         else:
             out.append((f"`--realtime` at t_s = {r['t_s_ms']:g} ms: no late step",
                         f"{r['late']} of {r['steps']} late", r["late"] == 0))
+    return out
+
+
+def closer_goals(rows: list[dict], default: str, rti: dict | None, dompc: dict | None
+                 ) -> list[tuple[str, str, bool | None]]:
+    """The goals of getting close to the floor: RTI and feedback, converged, in process."""
+    out: list[tuple[str, str, bool | None]] = []
+    if rti:
+        out.append(("CS-I real-time iteration: median ≤ 60 µs, feedback ≤ 15 µs",
+                    f"{rti['median_ms'] * 1e3:.0f} µs, feedback "
+                    f"{rti['feedback_median_ms'] * 1e3:.0f} µs ({rti['solver']})",
+                    rti["median_ms"] <= 0.06 and rti["feedback_median_ms"] <= 0.015))
+    conv = [r for r in rows if r["case"] == "cs1" and r["solver"] in PATHS
+            and PATHS[r["solver"]].converged]
+    best = min(conv, key=lambda r: r["median_ms"], default=None)
+    if best:
+        out.append(("CS-I converged: median ≤ 150 µs",
+                    f"{best['median_ms'] * 1e3:.0f} µs ({best['solver']})",
+                    best["median_ms"] <= 0.15))
+    for case, limit in (("cs1", 1.0), ("cs2", 3.0)):
+        r = next((r for r in rows if r["case"] == case and r["solver"] == default), None)
+        if r is None:
+            continue
+        if case == "cs2":
+            out.append(("CS-II converged by the default path: median ≤ 1 ms",
+                        f"{r['median_ms']:.3f} ms ({default})", r["median_ms"] <= 1.0))
+            if dompc:
+                sp = dompc["median_ms"] / r["median_ms"]
+                out.append(("CS-II by the default path ≥ 10× do-mpc's CS-I", f"{sp:.1f}×",
+                            sp >= 10.0))
+        out.append((f"{'CS-I' if case == 'cs1' else 'CS-II'} worst step ≤ {limit:g} ms "
+                    f"(default path)", f"{r['max_ms']:.2f} ms", r["max_ms"] <= limit))
+        if case == "cs1":
+            total = r["build_s"] + r["loop_wall_s"]
+            out.append(("paper CS-I closed loop in process (build, plant, controller): ≤ 0.3 s",
+                        f"{total:.2f} s (build {r['build_s']:.2f} s, plant "
+                        f"{r['plant_ms_per_step']:.3f} ms/step)", total <= 0.3))
+            out.append(("plant: one sample ≤ 0.3 ms", f"{r['plant_ms_per_step']:.3f} ms",
+                        r["plant_ms_per_step"] <= 0.3))
     return out
 
 
