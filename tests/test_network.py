@@ -393,3 +393,16 @@ def test_cli_runs_and_analyses_a_network_with_its_report(tmp_path, capsys):
     res = json.loads((tmp_path / "an" / "analysis.json").read_text())
     assert f"{res['cpl_stability_margin_W'] / 1e6:.3f} MW" in page
     assert "Island 1: Z1P, Z1S, Z2P, Z2S" in page and "<table" in page
+
+
+def test_prediction_errors_of_a_network_run():
+    # the comparison's open-loop prediction check on a network: the loads of every bus,
+    # the NMPC's Radau map within a few volts of the recorded plant a sample ahead (the
+    # cables' ≈ 500–830 Hz ringing, which the 50 ms prediction does not resolve, is the rest)
+    from shipgrid.studies.compare import prediction_errors
+
+    sc = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=1.0))
+    rows = {r["model"]: r for r in prediction_errors(sg.run_scenario(sc))}
+    radau = rows["nonlinear, Radau 2x3"]
+    assert radau["samples"] == 11 and radau["err_1_mean_V"] < 1.0 and radau["err_max_V"] < 20.0
+    assert all(np.isfinite(r["err_max_V"]) for r in rows.values())

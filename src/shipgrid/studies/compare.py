@@ -333,6 +333,8 @@ def prediction_trajectory(runs: Mapping[str, Run]) -> str:
 def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, Any]]:
     """Open-loop prediction error of Vo for three prediction models along a recorded run.
 
+    (On a network: of its first bus's voltage, ``Vo_<first bus>``.)
+
     From every recorded sample x_k (k + N ≤ n), each model predicts x_{k+1..k+N} with the
     inputs the run applied and the mean loads over the intervals (the schedule forecast);
     the error is |Vo_pred − Vo_plant| against the recorded plant samples. The models:
@@ -352,6 +354,7 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
         Per model: ``model``, ``trajectory``, ``samples``, ``horizon`` and the mean and max
         error after 1 step and after N steps, and the max over all j (V).
     """
+    from ..controllers.base import warm_up_loads
     from ..controllers.collocation import RadauCollocation
     from ..controllers.linear_mpc import discrete_linear_model
 
@@ -360,11 +363,10 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
     model = r.model
     t_s = r.t_s
     n = r.n_steps
-    means = np.array([sc.profile.mean(k * t_s, (k + 1) * t_s) for k in range(n)])
+    means = np.array([sc.profile.mean(k * t_s, (k + 1) * t_s, sc.grid) for k in range(n)])
     radau = RadauCollocation(model, t_s, sc.nmpc.elements, sc.nmpc.degree).step_function()
     x0 = r.x[0]
-    load0 = max(float(np.sum(model.unit_powers(x0))), 0.0)
-    nominal = discrete_linear_model(model, x0, np.zeros(model.nu), np.array([load0, 0.0]), t_s)
+    nominal = discrete_linear_model(model, x0, np.zeros(model.nu), warm_up_loads(model, x0), t_s)
     names = ("linear, current point", "linear, nominal point",
              f"nonlinear, Radau {sc.nmpc.elements}x{sc.nmpc.degree}")
     errs: dict[str, list[FloatArray]] = {k: [] for k in names}
