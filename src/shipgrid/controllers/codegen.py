@@ -93,7 +93,7 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     code = src.read_bytes()
     if len(code) > MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
-                           f"{MAX_SOURCE_BYTES / 1e6:.0f} MB): not compiled")
+                           f"{MAX_SOURCE_BYTES / 1e6:.0f} MB)")
     version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
     key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
                          + version.encode()).hexdigest()[:24]
