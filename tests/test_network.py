@@ -406,3 +406,21 @@ def test_prediction_errors_of_a_network_run():
     radau = rows["nonlinear, Radau 2x3"]
     assert radau["samples"] == 11 and radau["err_1_mean_V"] < 1.0 and radau["err_max_V"] < 20.0
     assert all(np.isfinite(r["err_max_V"]) for r in rows.values())
+
+
+@pytest.mark.slow
+def test_the_problems_of_the_planned_topologies_are_built_before_the_run():
+    # two-zone-split to 10.5 s under the linear MPC: with nmpc.prebuild (the default) the
+    # QP of the split ship is built before the run, and the step at the detection (10.05 s)
+    # costs what the others cost; without, its rebuild is in that step's solve time. The
+    # inputs are the same either way (the same problem, built at another time)
+    sc = load_scenario("two-zone-split").with_controller("linear-mpc")
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=10.5))
+    runs = {flag: sg.run_scenario(replace(sc, nmpc=replace(sc.nmpc, prebuild=flag)))
+            for flag in (True, False)}
+    k = int(round(10.05 / sc.simulation.t_s))
+    for flag, run in runs.items():
+        times = np.array([s.solve_time for s in run.result.stats])
+        ratio = times[k] / np.median(times)
+        assert (ratio < 5.0) if flag else (ratio > 10.0), (flag, ratio)
+    np.testing.assert_array_equal(runs[True].result.u, runs[False].result.u)

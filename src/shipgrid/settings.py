@@ -193,6 +193,12 @@ class NMPCSettings:
         After a fault event the NMPC's model follows the plant (True), or keeps the pre-fault
         model (False: a deliberate plant–model mismatch).
         Bounds: true or false.
+    prebuild
+        Build, before the run, the problems of the plant models the scenario's events will
+        produce (after each trip, droop change or breaker), as a power-management system
+        holds those of its planned reconfigurations; False: build each one when the fault is
+        detected, inside that step's solve time.
+        Bounds: true or false.
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
@@ -214,6 +220,7 @@ class NMPCSettings:
     elements: int = 2
     degree: int = 3
     follow_plant: bool = True
+    prebuild: bool = True
     linearization: str = "current"
 
     def __post_init__(self) -> None:
@@ -240,9 +247,10 @@ class NMPCSettings:
                                                     minimum=1, integer=True))
         object.__setattr__(self, "degree", number(self.degree, f"{w}.degree", minimum=1,
                                                   integer=True))
-        if not isinstance(self.follow_plant, bool):
-            raise ConfigError(f"nmpc.follow_plant must be true or false, "
-                              f"got {self.follow_plant!r}")
+        for flag in ("follow_plant", "prebuild"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"nmpc.{flag} must be true or false, "
+                                  f"got {getattr(self, flag)!r}")
         if self.linearization not in ("current", "nominal"):
             raise ConfigError(f"nmpc.linearization must be 'current' or 'nominal', "
                               f"got {self.linearization!r}")

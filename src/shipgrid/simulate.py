@@ -22,7 +22,7 @@ from .controllers.base import Controller, FloatArray, Preview, StepStats
 from .controllers.evaluation import BufferedFunction
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, SolverError
-from .plant.events import Event, EventKind, check_events, plant_events, retuned, with_sheds
+from .plant.events import Event, after, check_events, planned_models, plant_events, with_sheds
 from .plant.grid import Grid
 from .plant.model import GridModel
 from .plant.profiles import LoadProfile
@@ -273,12 +273,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         while pending and pending[0].time <= tt + _SNAP * t_s:
             e = pending.pop(0)
             was_live = plant_model.bus_live
-            if e.kind is EventKind.TRIP:
-                plant_model = plant_model.disconnected(e.unit)
-            elif e.kind is EventKind.BREAKER:
-                plant_model = plant_model.switched(e.line, e.closed)
-            else:
-                plant_model = plant_model.with_grid(retuned(plant_model.grid, e))
+            plant_model = after(plant_model, e)
             x = plant_model.dead_state(x)
             applied.append({"time": e.time, **e.to_dict()})
             fault = {**e.to_dict(), "time": e.time, "detected_at": None}
@@ -317,6 +312,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     xs[0] = apply_due(0.0, x0)
     clock = {"build": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0, "output": 0.0}
     tic = time.perf_counter()
+    if hasattr(controller, "prepare"):  # the problems of the topologies ahead, built now
+        controller = controller.prepare(planned_models(model, events))
     memory = controller.start(grid, xs[0], 0.0)
     clock["build"] = time.perf_counter() - tic
     loop_start = time.perf_counter()

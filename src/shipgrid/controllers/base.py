@@ -8,7 +8,8 @@ next (warm start, previously applied input) is passed in and returned explicitly
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any, Protocol, runtime_checkable
 
@@ -93,6 +94,40 @@ class Action:
     u: FloatArray
     memory: Any = None
     stats: StepStats | None = None
+
+
+def adapted_to(controller: Any, plant: GridModel) -> Any:
+    """A model-based controller (fields ``model``, ``settings``, ``prepared``) after a change.
+
+    With ``settings.follow_plant`` its model becomes the plant's (:func:`followed_model`):
+    the copy built for it in advance (``prepared``) if there is one, else a new copy, which
+    builds its problem on first use; without, the controller itself.
+    """
+    model = followed_model(controller.model, plant, controller.settings.follow_plant)
+    if model is controller.model:
+        return controller
+    return controller.prepared.get(model) or replace(controller, model=model)
+
+
+def prepared(controller: Any, models: Sequence[GridModel], build: Callable[[Any], object]
+             ) -> Any:
+    """``controller`` with its problems for the plant ``models`` built in advance.
+
+    With ``settings.prebuild`` and ``settings.follow_plant`` (else ``controller`` itself).
+    Every copy shares one table ``prepared`` (model → controller built for it), which
+    :func:`adapted_to` looks the plant's new model up in; ``build`` builds one copy.
+    """
+    if not (controller.settings.prebuild and controller.settings.follow_plant):
+        return controller
+    table: dict[GridModel, Any] = {}
+    out = replace(controller, prepared=table)
+    table[out.model] = out
+    for m in models:
+        if m not in table:
+            c = replace(out, model=m)
+            build(c)
+            table[m] = c
+    return out
 
 
 def warm_up_loads(model: GridModel, x0: FloatArray) -> FloatArray:

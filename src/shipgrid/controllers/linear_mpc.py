@@ -59,6 +59,7 @@ numerically and mispredicts Vo at the next sample by volts after a load step.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
@@ -77,7 +78,8 @@ from .base import (
     Preview,
     StepStats,
     StepStatus,
-    followed_model,
+    adapted_to,
+    prepared,
     restoring,
     warm_up_loads,
 )
@@ -427,6 +429,8 @@ class LinearMPC:
         Conic plugin (see :data:`QP_SOLVERS`).
     linearization
         Overrides ``settings.linearization`` if given.
+    prepared
+        Controllers already built for other plant models (:meth:`prepare`), by model.
     """
 
     model: GridModel
@@ -435,6 +439,8 @@ class LinearMPC:
     mode: Mode = Mode.CENTRAL
     qp_solver: str = "qpoases"
     linearization: Linearization | str | None = field(default=None)
+    prepared: Mapping[GridModel, LinearMPC] = field(default_factory=dict, compare=False,
+                                                    repr=False)
 
     def __post_init__(self) -> None:
         lin = self.linearization
@@ -486,8 +492,11 @@ class LinearMPC:
         With ``settings.follow_plant`` it linearises the plant's new model (a ``nominal`` model
         is recomputed at the same operating point); otherwise it keeps its model.
         """
-        model = followed_model(self.model, plant, self.settings.follow_plant)
-        return self if model is self.model else replace(self, model=model)
+        return adapted_to(self, plant)
+
+    def prepare(self, models: Sequence[GridModel]) -> LinearMPC:
+        """The controller with its QPs for the plant ``models`` built now (:func:`prepared`)."""
+        return prepared(self, models, lambda c: c.qp.solver)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> LinearMPCMemory:
         """Start with δV = 0 applied before t0 and build the solver.

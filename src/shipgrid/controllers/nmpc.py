@@ -12,8 +12,8 @@ previous plan, or, if no plan is left, δV = 0 (droop only); the step's
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +27,8 @@ from .base import (
     Preview,
     StepStats,
     StepStatus,
-    followed_model,
+    adapted_to,
+    prepared,
     restoring,
     warm_up_loads,
 )
@@ -82,6 +83,8 @@ class NMPC:
     strategy
         The solver strategy (:mod:`shipgrid.controllers.solvers`); None: the one
         ``settings.solver`` names.
+    prepared
+        Controllers already built for other plant models (:meth:`prepare`), by model.
     """
 
     model: GridModel
@@ -90,6 +93,7 @@ class NMPC:
     mode: Mode
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     strategy: SolverStrategy | None = None
+    prepared: Mapping[GridModel, NMPC] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def name(self) -> str:
@@ -140,8 +144,14 @@ class NMPC:
         With ``settings.follow_plant`` its prediction model becomes the plant's new model (the OCP
         is rebuilt); otherwise it keeps its model — a deliberate plant–model mismatch.
         """
-        model = followed_model(self.model, plant, self.settings.follow_plant)
-        return self if model is self.model else replace(self, model=model)
+        return adapted_to(self, plant)
+
+    def prepare(self, models: Sequence[GridModel]) -> NMPC:
+        """The controller with its problems for the plant ``models`` built now (:func:`prepared`).
+
+        :meth:`adapted` then finds them built instead of building at the fault's detection.
+        """
+        return prepared(self, models, lambda c: c.solver)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
         """Start with δV = 0 applied before t0 (the grid is under droop control).

@@ -20,6 +20,7 @@ from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
 from ..units import with_quantities
 from .grid import Grid, UnitKind
+from .model import GridModel
 from .profiles import LoadProfile
 from .signals import Step
 
@@ -208,10 +209,28 @@ def retuned(grid: Grid, event: Event) -> Grid:
     return replace(grid, units=tuple(new if v.name == u.name else v for v in grid.units))
 
 
+def after(model: GridModel, event: Event) -> GridModel:
+    """The plant's model after ``event`` (a trip, a droop change or a breaker)."""
+    if event.kind is EventKind.TRIP:
+        return model.disconnected(event.unit)
+    if event.kind is EventKind.BREAKER:
+        return model.switched(event.line, event.closed)
+    return model.with_grid(retuned(model.grid, event))
+
+
+def planned_models(model: GridModel, events: Sequence[Event]) -> list[GridModel]:
+    """The plant models ``events`` produce, one after each plant event, in time order."""
+    out = []
+    for e in plant_events(events):
+        model = after(model, e)
+        out.append(model)
+    return out
+
+
 def plant_events(events: Sequence[Event]) -> list[Event]:
     """The events that change the plant (trip, droop, breaker), in time order."""
     return sorted((e for e in events if e.kind is not EventKind.SHED), key=lambda e: e.time)
 
 
-__all__ = ["Event", "EventKind", "check_events", "plant_events", "retuned",
-           "with_sheds"]
+__all__ = ["Event", "EventKind", "after", "check_events", "planned_models", "plant_events",
+           "retuned", "with_sheds"]
