@@ -35,6 +35,12 @@ condensing, minutes for the 8 MB of a grid with four copies of every unit), for 
 shrinks as the solver's own work grows."""
 
 
+BYTES_PER_INSTRUCTION = 25.0
+"""Generated C per SX instruction, about 25 bytes (24.6–26.5 on the paper and two-zone
+condensing functions): a source clearly beyond :data:`MAX_SOURCE_BYTES` is refused from its
+instruction count, without the seconds it takes to write it."""
+
+
 class CodegenError(ShipgridError):
     """No C compiler, or the generated code did not compile."""
 
@@ -83,6 +89,11 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     cc = compiler()
     if cc is None:
         raise CodegenError("no C compiler found (set CC, or install gcc)")
+    plain = [fn for fn in functions if not fn.is_a("Nlpsol", True)]
+    estimate = BYTES_PER_INSTRUCTION * sum(fn.n_instructions() for fn in plain)
+    if plain and estimate > 1.5 * MAX_SOURCE_BYTES:
+        raise CodegenError(f"the generated code would be about {estimate / 1e6:.0f} MB (more "
+                           f"than {MAX_SOURCE_BYTES / 1e6:.0f} MB)")
     src = tmp / "nlp.c"
     cwd = os.getcwd()
     try:

@@ -83,22 +83,27 @@ class UncertaintySettings:
     def noise(self, model: GridModel) -> MeasurementNoise | None:
         """The measurement noise for ``model``'s state, or None without noise.
 
-        noise_V on Vo and the V_C, noise_A on the currents; a state of charge is measured
-        exactly.
+        noise_V on the bus voltages and the V_C, noise_A on the currents (of the units and the
+        lines); a state of charge is measured exactly.
         """
         if not (self.noise_V or self.noise_A):
             return None
         std = np.full(model.nx, self.noise_A)
-        std[0] = self.noise_V
+        std[model.bus_slice] = self.noise_V
         std[model.vc_slice] = self.noise_V
         std[model.soc_slice] = 0.0
         return MeasurementNoise(std=std, seed=self.seed)
 
     def controller_grid(self, grid: Grid) -> Grid:
-        """The grid the controller believes in: every R, L, C, C_eq scaled by 1 + e/100."""
+        """The grid the controller believes in: every R, L, C, C_eq scaled by 1 + e/100.
+
+        On a network the buses' C and the lines' R and L too.
+        """
         if not self.model_error_pct:
             return grid
         f = 1.0 + self.model_error_pct / 100.0
         units = tuple(replace(u, R=u.R * f, L=u.L * f, C=None if u.C is None else u.C * f)
                       for u in grid.units)
-        return replace(grid, units=units, C_eq=grid.C_eq * f)
+        return replace(grid, units=units, C_eq=grid.C_eq * f,
+                       buses=tuple(replace(b, C=b.C * f) for b in grid.buses),
+                       lines=tuple(replace(ln, R=ln.R * f, L=ln.L * f) for ln in grid.lines))
