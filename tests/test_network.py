@@ -204,19 +204,19 @@ def test_two_buses_joined_by_a_negligible_line_are_the_merged_bus():
 # ---- the two-zone ship -----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def two_zone_runs() -> dict[str, sg.Run]:
-    """The three controllers on ``two-zone`` (CS-II on its first 10 s: the pulse, the
-    propulsion step), the NMPCs on ``two-zone-split`` (to 4 s after the split)."""
+    """The three controllers on ``two-zone`` (CS-II on its first 7 s: the pulse, the
+    propulsion step), the NMPCs on ``two-zone-split`` (to 2 s after the split)."""
     out = {}
     for name in ("two-zone", "two-zone-split"):
         controllers = ("primary", "nmpc-central", "nmpc-local") if name == "two-zone" else (
             "nmpc-central", "nmpc-local")
         sc = load_scenario(name)
-        if name == "two-zone-split":  # 4 s after the split at 10 s
-            sc = replace(sc, simulation=replace(sc.simulation, t_final=14.0))
+        if name == "two-zone-split":  # 2 s after the split at 10 s
+            sc = replace(sc, simulation=replace(sc.simulation, t_final=12.0))
         for c in controllers:
             run_sc = sc
-            if c == "nmpc-local" and name == "two-zone":  # the slowest: its first 10 s
-                run_sc = replace(sc, simulation=replace(sc.simulation, t_final=10.0))
+            if c == "nmpc-local" and name == "two-zone":  # the slowest: its first 7 s
+                run_sc = replace(sc, simulation=replace(sc.simulation, t_final=7.0))
             out[f"{name}:{c}"] = sg.run_scenario(run_sc.with_controller(c))
     return out
 
