@@ -15,8 +15,9 @@ import pytest
 
 ROOT = Path(__file__).parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
-FAST_EXAMPLE = "custom_grid"
-"""The example the fast lane (``-m "not slow"``) runs; the others are marked slow."""
+FAST_EXAMPLE = ""
+"""The example the fast lane (``-m "not slow"``) runs, if any; the others are marked slow
+(every example starts a Python process and runs a closed loop: seconds each)."""
 
 
 def test_there_are_examples():

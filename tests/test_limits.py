@@ -222,6 +222,7 @@ def test_nmpc_closed_loop_on_limited_grid_keeps_the_limits() -> None:
     assert set(m["energy_delivered_MJ"]) == {u.name for u in sc.grid.units}
 
 
+@pytest.mark.slow
 def test_unlimited_run_measured_against_limits() -> None:
     """The paper's CS-I over the 4 s pulse onset, measured against the limited grid: it asks
     SGa for tens of MW/s against a 2 MW/s limit (the paper ignores ramp rates)."""
@@ -234,6 +235,7 @@ def test_unlimited_run_measured_against_limits() -> None:
     assert "SCa" in m["soc"] and "SOC_SCa" not in res.model.state_names
 
 
+@pytest.mark.slow
 def test_central_nmpc_leaves_ramps_to_the_plant_and_beats_droop() -> None:
     """CS-I cannot hold a generator back with one common δV, so its OCP carries no ramp rows
     (:attr:`OCP.ramped_columns`); on ``paper-limits`` over 0–5 s it still restores the bus

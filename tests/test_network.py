@@ -381,6 +381,7 @@ def test_a_load_on_an_unknown_bus_is_refused():
     assert Constant(value_W=1.0, bus="Z1P").to_dict()["bus"] == "Z1P"
 
 
+@pytest.mark.slow
 def test_cli_runs_and_analyses_a_network_with_its_report(tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["run", "two-zone", "--quiet", "--set", "simulation.t_final=1",

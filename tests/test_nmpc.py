@@ -202,6 +202,7 @@ def test_equilibrium_is_kept() -> None:
     np.testing.assert_allclose(act.u, dv, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_closed_loop_restores_voltage_and_respects_bounds() -> None:
     """A 6 MW step at 0.5 s: CS-I and CS-II (Q = 1000) bring Vo back within 0.1 % of V_ref
     within 0.5 s (the paper reports 0.5 s) and hold it; |δV| ≤ 150 V at every step."""
@@ -337,8 +338,8 @@ def test_codegen_without_compiler_falls_back(path: str, plain: str, tmp_path,
     assert not any(tmp_path.rglob("*.so"))
 
 
-@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p == "fatrop-codegen"
-                                  else p for p, _ in CODEGEN_PATHS])
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p, _ in CODEGEN_PATHS])
 def test_codegen_library_is_cached_by_content(path: str, tmp_path, monkeypatch) -> None:
     """The compiled library (the NLP's functions, or the RTI's condensing) lands in the cache
     (outside the working tree) and a second controller for the same problem reuses it

@@ -213,11 +213,13 @@ def test_user_strings_are_escaped(runs, tmp_path, pages):
     assert "ppl &amp; &lt;duty&gt;" in sweep
 
 
+@pytest.mark.slow
 def test_primary_run_has_no_solver_plot(runs, tmp_path):
     text = write_run_report(runs["primary"], tmp_path / "p.html").read_text(encoding="utf-8")
     assert 'id="plot-solver"' not in text and 'id="solver"' in text
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("steps", [0, 1])
 def test_report_of_a_run_cut_short(runs, tmp_path, steps):
     """An interrupted run (no step, or one) still gets its page, marked incomplete."""
@@ -247,6 +249,7 @@ def test_sweep_page(pages):
     assert text.count('<td class="differs">error</td>') == 1
 
 
+@pytest.mark.slow
 def test_every_metric_has_a_row(runs):
     m = dict(runs["nmpc-central"].metrics, degradation={"voltage_mape_pct": {"change": 0.1}},
              new_metric=3.5)
@@ -281,6 +284,7 @@ def test_decimate_keeps_extremes_and_events():
     np.testing.assert_array_equal(decimate(y[:50], buckets=500), np.arange(50))
 
 
+@pytest.mark.slow
 def test_cli_run_writes_report_figures_and_summary(tmp_path, capsys):
     toml = tmp_path / "short.toml"
     toml.write_text(replace(sg.paper_scenario(), simulation=replace(

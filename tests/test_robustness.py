@@ -538,6 +538,7 @@ def test_noise_is_seeded_and_degradation_reported() -> None:
     assert deg["change"] > 0
 
 
+@pytest.mark.slow
 def test_model_mismatch_degrades_but_runs() -> None:
     base = replace(sg.paper_scenario().with_controller("nmpc-central"),
                    simulation=sg.SimulationSettings(t_final=6.0))

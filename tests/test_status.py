@@ -55,6 +55,7 @@ def _toml(sc: sg.Scenario, tmp_path) -> str:
     return str(path)
 
 
+@pytest.mark.slow
 def test_sample_time_longer_than_the_pulses(tmp_path, capsys):
     # t_s = 5 s: no sample falls inside a pulse train of 0.25 s pulses. The continuous Vo_min
     # must see the pulses: under droop the bus sits at the docs/model.md §7 equilibrium for 32 MW,

@@ -316,6 +316,7 @@ def test_folder_of_another_sweep_is_refused(local_run: tuple[Sweep, Path, Any],
         run_sweep(Sweep.from_dict(d), folder, workers=1)
 
 
+@pytest.mark.slow
 def test_failing_cell_is_recorded_and_the_others_complete(tmp_path: Path) -> None:
     d = tiny_sweep_dict()
     d.pop("plots")

@@ -110,6 +110,7 @@ def test_set_overrides_are_applied_and_recorded(tmp_path):
     assert len((out / "timeseries.csv").read_text().splitlines()) == 1 + 21
 
 
+@pytest.mark.slow
 def test_set_on_the_issues_command_runs_40_samples_with_q_10(tmp_path):
     out = tmp_path / "run"
     assert main(["run", "paper", "--set", "simulation.t_final=2", "--set", "nmpc.Q=10",
