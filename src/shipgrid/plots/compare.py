@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from ..results import SimulationResult
-from .run import MW
+from .run import MW, finish_axes, unit_power_panels
 
 # ---- figures -------------------------------------------------------------------------------
 OVERLAY_STEMS = ("compare_voltage", "compare_dv", "compare_powers")
@@ -21,12 +20,6 @@ def overlay_figures(results: Mapping[str, SimulationResult]) -> dict[str, Figure
     plots = (plot_voltage_overlay, plot_input_overlay, plot_power_overlay)
     return {stem: plot(results) for stem, plot in zip(OVERLAY_STEMS, plots, strict=True)}
 
-
-def _grid(ax: Any, ylabel: str, xlabel: bool = True) -> None:
-    ax.set_ylabel(ylabel)
-    if xlabel:
-        ax.set_xlabel("time (s)")
-    ax.grid(True, alpha=0.3)
 
 
 def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
@@ -43,12 +36,12 @@ def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
     ax.axhspan(0.99 * v_ref, 1.01 * v_ref, color="0.9", zorder=0, label="±1 %")
     for name, r in results.items():
         ax.plot(r.t, r.Vo, lw=1.1, label=name)
-    _grid(ax, "Vo (V)", xlabel=False)
+    finish_axes(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=8, ncol=2)
     ax.set_title("(a) bus voltage at the samples" + (
         ": at each sample the bus farthest from V$_{ref}$" if first.grid.is_network else ""))
     bx.plot(first.t, first.loads.sum(1) * MW, "k", lw=1.2, label="P$_{CPL}$+P$_{PPL}$")
-    _grid(bx, "load (MW)")
+    finish_axes(bx, "load (MW)")
     bx.set_title("(b) load")
     return fig
 
@@ -66,7 +59,7 @@ def plot_input_overlay(results: Mapping[str, SimulationResult]) -> Figure:
             if r.n_steps:
                 axes[i].step(r.t, np.append(r.u[:, i], r.u[-1:, i]), where="post", lw=1,
                              label=name)
-        _grid(axes[i], "δV (V)", xlabel=i >= len(names) - ncol)
+        finish_axes(axes[i], "δV (V)", xlabel=i >= len(names) - ncol)
         axes[i].set_title(f"δV$_{{{inp[3:]}}}$", fontsize=10)
     for ax in axes[len(names):]:
         ax.set_visible(False)
@@ -76,18 +69,4 @@ def plot_input_overlay(results: Mapping[str, SimulationResult]) -> Figure:
 
 def plot_power_overlay(results: Mapping[str, SimulationResult]) -> Figure:
     """Power of every unit, one panel per unit, controllers overlaid."""
-    first = next(iter(results.values()))
-    units = first.unit_names
-    ncol = 2
-    nrow = int(np.ceil(len(units) / ncol))
-    fig = Figure(figsize=(9, 2.2 * nrow), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True)).ravel()
-    for i, unit in enumerate(units):
-        for name, r in results.items():
-            axes[i].plot(r.t, r.powers[:, i] * MW, lw=1, label=name)
-        _grid(axes[i], "MW", xlabel=i >= len(units) - ncol)
-        axes[i].set_title(f"P$_{{{unit}}}$", fontsize=10)
-    for ax in axes[len(units):]:
-        ax.set_visible(False)
-    axes[0].legend(fontsize=7)
-    return fig
+    return unit_power_panels(list(results.items()))

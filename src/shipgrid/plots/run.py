@@ -46,7 +46,8 @@ def label(result: SimulationResult) -> str:
     return controller_label(result.controller)
 
 
-def _finish(ax: Axes, ylabel: str, xlabel: bool = True) -> None:
+def finish_axes(ax: Axes, ylabel: str, xlabel: bool = True) -> None:
+    """Label an axis ``ylabel`` (and time on x, with ``xlabel``) and draw a light grid."""
     ax.set_ylabel(ylabel)
     if xlabel:
         ax.set_xlabel("time (s)")
@@ -99,7 +100,7 @@ def plot_ratings(result: SimulationResult) -> Figure | None:
             ax.axhline(u.I_max * 1e-3, color=c, lw=0.8, ls="--")
             if u.kind is not UnitKind.GENERATOR:
                 ax.axhline(-u.I_max * 1e-3, color=c, lw=0.8, ls="--")
-        _finish(ax, "current (kA)", xlabel=not socs)
+        finish_axes(ax, "current (kA)", xlabel=not socs)
         ax.legend(fontsize=7, ncol=4)
         ax.set_title("unit currents against their ratings (dashed)")
     if socs:
@@ -108,7 +109,7 @@ def plot_ratings(result: SimulationResult) -> Figure | None:
             c = result.unit_colors[u.name]
             bx.plot(result.t, result.signal(f"SOC_{u.name}") * 100, lw=1, color=c, label=u.name)
             bx.axhspan(u.soc_min * 100, u.soc_max * 100, color=c, alpha=0.08, lw=0)
-        _finish(bx, "SOC (%)")
+        finish_axes(bx, "SOC (%)")
         bx.legend(fontsize=7, ncol=4)
         bx.set_title("state of charge against its window (shaded)")
     return fig
@@ -130,7 +131,7 @@ def plot_load_profile(profile: LoadProfile, t_final: float) -> Figure:
     ax.plot(t, d[:, 0], label="P$_{CPL}$")
     ax.plot(t, d[:, 1], label="P$_{PPL}$")
     ax.plot(t, d.sum(1), "k--", lw=1, label="total")
-    _finish(ax, "power (MW)")
+    finish_axes(ax, "power (MW)")
     ax.legend(loc="upper left")
     ax.set_title("Load profile")
     return fig
@@ -144,7 +145,7 @@ def plot_power_balance(results: Sequence[SimulationResult]) -> Figure:
             label="demand P$_{CPL}$+P$_{PPL}$")
     for r in results:
         ax.plot(r.t, r.powers.sum(1) * MW, lw=1, label=f"generation, {label(r)}")
-    _finish(ax, "power (MW)")
+    finish_axes(ax, "power (MW)")
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title("Power balance")
     return fig
@@ -159,7 +160,7 @@ def plot_voltage(results: Sequence[SimulationResult], inputs_of: SimulationResul
     for r in results:
         line = ax.plot(r.t, r.Vo, label=label(r))[0]
         mark_extremes(ax, r, line.get_color())
-    _finish(ax, "Vo (V)", xlabel=False)
+    finish_axes(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=8)
     ax.set_title(f"(a) {title}")
     names = inputs_of.model.input_names
@@ -168,7 +169,7 @@ def plot_voltage(results: Sequence[SimulationResult], inputs_of: SimulationResul
     for c in cols:
         lbl = "δV (all units)" if distinct else f"δV$_{{{names[c][3:]}}}$"
         _stairs(bx, inputs_of.t, inputs_of.u[:, c], label=lbl)
-    _finish(bx, "δV (V)")
+    finish_axes(bx, "δV (V)")
     bx.legend(fontsize=8, ncol=4)
     bx.set_title(f"(b) restoration signal, {label(inputs_of)}")
     return fig
@@ -176,15 +177,20 @@ def plot_voltage(results: Sequence[SimulationResult], inputs_of: SimulationResul
 
 def plot_unit_powers(results: Sequence[SimulationResult]) -> Figure:
     """Power of every unit, one panel per unit, runs overlaid (paper Fig. 'DGU powers')."""
-    units = results[0].unit_names
+    return unit_power_panels([(label(r), r) for r in results])
+
+
+def unit_power_panels(runs: Sequence[tuple[str, SimulationResult]]) -> Figure:
+    """Power of every unit of the first run, one panel per unit, the ``(label, run)`` overlaid."""
+    units = runs[0][1].unit_names
     ncol = 2
     nrow = int(np.ceil(len(units) / ncol))
     fig = Figure(figsize=(9, 2.2 * nrow), layout="constrained")
     axes = np.atleast_1d(fig.subplots(nrow, ncol, sharex=True)).ravel()
     for i, name in enumerate(units):
-        for r in results:
-            axes[i].plot(r.t, r.powers[:, i] * MW, lw=1, label=label(r))
-        _finish(axes[i], "MW", xlabel=i >= len(units) - ncol)
+        for lbl, r in runs:
+            axes[i].plot(r.t, r.powers[:, i] * MW, lw=1, label=lbl)
+        finish_axes(axes[i], "MW", xlabel=i >= len(units) - ncol)
         axes[i].set_title(f"P$_{{{name}}}$", fontsize=10)
     for ax in axes[len(units):]:
         ax.set_visible(False)
@@ -198,7 +204,7 @@ def plot_sharing(result: SimulationResult, title: str) -> Figure:
     ax = fig.add_subplot()
     for i, name in enumerate(result.unit_names):
         ax.plot(result.t, result.powers[:, i] * MW, lw=1.2, label=f"P$_{{{name}}}$")
-    _finish(ax, "power (MW)")
+    finish_axes(ax, "power (MW)")
     ax.legend(fontsize=8, ncol=3)
     ax.set_title(title)
     return fig
@@ -221,10 +227,10 @@ def plot_transient(results: Sequence[SimulationResult], t0: float, t1: float) ->
             col = model.state_names.index(f"I_{u.name}")
             bx.plot(t[sel], x[sel, 0] * x[sel, col] * MW, lw=1,
                     label=f"P$_{{{u.name}}}$, {label(r)}")
-    _finish(ax, "Vo (V)", xlabel=False)
+    finish_axes(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=8)
     ax.set_title(f"(a) bus voltage, {t0:g}–{t1:g} s (dense output)")
-    _finish(bx, "MW")
+    finish_axes(bx, "MW")
     bx.legend(fontsize=7, ncol=2)
     bx.set_title("(b) supercapacitor power")
     return fig
@@ -275,13 +281,13 @@ def plot_limits(runs: Mapping[str, SimulationResult], limits: Grid) -> Figure:
         if u.has_soc:
             for b in (u.soc_min, u.soc_max):
                 cx.axhline(b * 100, color="0.6", lw=0.6, ls=":")
-    _finish(ax, "Vo (V)", xlabel=False)
+    finish_axes(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=7, ncol=3)
     ax.set_title("(a) bus voltage")
-    _finish(bx, "MW", xlabel=False)
+    finish_axes(bx, "MW", xlabel=False)
     bx.legend(fontsize=6, ncol=3)
     bx.set_title("(b) generator powers (ramp-limited on the limited grid)")
-    _finish(cx, "SOC (%)")
+    finish_axes(cx, "SOC (%)")
     cx.legend(fontsize=6, ncol=4)
     cx.set_title("(c) state of charge (bounds dotted)")
     return fig
@@ -303,23 +309,23 @@ def plot_run(result: SimulationResult) -> Figure:
     else:
         ax.plot(result.t, result.Vo, color="k", lw=1, label="Vo (samples)")
     mark_extremes(ax, result)
-    _finish(ax, "Vo (V)", xlabel=False)
+    finish_axes(ax, "Vo (V)", xlabel=False)
     ax.legend(fontsize=7, ncol=3)
     ax.set_title(f"{label(result)}")
     for c, name in enumerate(result.model.input_names):
         _stairs(bx, result.t, result.u[:, c], label=name, color=result.color(name))
-    _finish(bx, "δV (V)", xlabel=False)
+    finish_axes(bx, "δV (V)", xlabel=False)
     bx.legend(fontsize=7, ncol=4)
     for i, name in enumerate(result.unit_names):
         cx.plot(result.t, result.powers[:, i] * MW, lw=1, label=name,
                 color=result.unit_colors[name])
-    _finish(cx, "power (MW)", xlabel=not socs)
+    finish_axes(cx, "power (MW)", xlabel=not socs)
     cx.legend(fontsize=7, ncol=3)
     if socs:
         dx = axes[3]
         for unit in socs:
             dx.plot(result.t, result.signal(f"SOC_{unit.name}") * 100, lw=1, label=unit.name,
                     color=result.unit_colors[unit.name])
-        _finish(dx, "SOC (%)")
+        finish_axes(dx, "SOC (%)")
         dx.legend(fontsize=7, ncol=4)
     return fig
