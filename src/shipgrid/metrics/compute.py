@@ -11,7 +11,7 @@ What each key means, its label, unit and format: :mod:`shipgrid.metrics.registry
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -21,7 +21,7 @@ from ..controllers.base import StepStatus
 from ..envelope import BANDS
 from ..plant.grid import Grid, UnitKind
 from ..results import FloatArray, SimulationResult
-from .network import bus_metrics, island_metrics
+from .network import bus_metrics, island_metrics, same_island
 from .registry import (
     RATING_TOLERANCE,
     RECOVERY_BAND,
@@ -196,31 +196,6 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
         mean[n] = float(np.mean(vals)) if vals else float("nan")
     return {"sharing_ratio": mean,
             "sharing_ratio_windows": [{"before": min(e, float(t[-1])), **w} for e, w in windows]}
-
-
-def same_island(result: SimulationResult) -> Callable[[int, int, float], bool]:
-    """A test of whether two units were in one island over a sharing window.
-
-    ``joined(a, b, end)`` for units a, b (``grid.ordered_units`` indices) and the window
-    ending at ``end``; always true on a grid without breaker events.
-    """
-    switches = [(float(e["time"]), e["line"], bool(e["closed"]))
-                for e in result.info.get("events", []) if e.get("kind") == "breaker"]
-    model = result.model
-    models = [(0.0, model)]
-    for time, line, closed in sorted(switches):
-        model = model.switched(line, closed)
-        models.append((time, model))
-
-    def joined(a: int, b: int, end: float) -> bool:
-        start = end - SHARING_WINDOW
-        for i, (since, m) in enumerate(models):
-            until = models[i + 1][0] if i + 1 < len(models) else math.inf
-            if until > start + 1e-9 and since < end - 1e-9:
-                if m.bus_island[m.unit_bus[a]] != m.bus_island[m.unit_bus[b]]:
-                    return False
-        return True
-    return joined
 
 
 def trip_times(result: SimulationResult) -> dict[str, float]:

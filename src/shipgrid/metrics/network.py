@@ -17,12 +17,14 @@ Every figure is over the time the bus is live: a dead bus has no voltage to regu
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..envelope import BANDS
+from ..plant.events import Event, EventKind, after
 from ..plant.model import GridModel
 from ..results import SimulationResult
 from .registry import SHARING_WINDOW, band_key
@@ -58,27 +60,43 @@ def bus_metrics(result: SimulationResult) -> dict[str, dict[str, Any]]:
     return out
 
 
-def final_model(result: SimulationResult) -> tuple[GridModel, float]:
-    """The plant's topology at the end of the run and since when it holds (s).
+def topologies(result: SimulationResult) -> list[tuple[float, GridModel]]:
+    """The plant's topologies over the run: (since when (s), model), in time order.
 
-    The trips and breaker events of the run applied in time order.
+    The run's first model, then one after each trip and breaker event it applied
+    (:func:`~shipgrid.plant.events.after`).
     """
-    model, since = result.model, float(result.t[0])
-    for e in sorted(result.info.get("events", []), key=lambda e: float(e["time"])):
-        if e.get("kind") == "breaker":
-            model = model.switched(e["line"], bool(e["closed"]))
-        elif e.get("kind") == "trip":
-            model = model.disconnected(e["unit"])
-        else:
-            continue
-        since = float(e["time"])
-    return model, since
+    out = [(float(result.t[0]), result.model)]
+    for rec in sorted(result.info.get("events", []), key=lambda e: float(e["time"])):
+        if rec.get("kind") in (EventKind.TRIP, EventKind.BREAKER):
+            event = Event.from_dict(rec, "events")
+            out.append((event.time, after(out[-1][1], event)))
+    return out
+
+
+def same_island(result: SimulationResult) -> Callable[[int, int, float], bool]:
+    """A test of whether two units were in one island over a sharing window.
+
+    ``joined(a, b, end)`` for units a, b (``grid.ordered_units`` indices) and the window
+    ending at ``end``; always true on a grid without breaker events.
+    """
+    models = topologies(result)
+
+    def joined(a: int, b: int, end: float) -> bool:
+        start = end - SHARING_WINDOW
+        for i, (since, m) in enumerate(models):
+            until = models[i + 1][0] if i + 1 < len(models) else math.inf
+            if until > start + 1e-9 and since < end - 1e-9:
+                if m.bus_island[m.unit_bus[a]] != m.bus_island[m.unit_bus[b]]:
+                    return False
+        return True
+    return joined
 
 
 def island_metrics(result: SimulationResult, events: Sequence[float]) -> list[dict[str, Any]]:
     """The islands of the final topology (see the module docstring)."""
     g = result.grid
-    model, since = final_model(result)
+    since, model = topologies(result)[-1]
     t, p = result.t, result.powers
     units = g.ordered_units
     ends = sorted({e for e in events if e > since + SHARING_WINDOW - 1e-9}
