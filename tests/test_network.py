@@ -415,17 +415,24 @@ def test_prediction_errors_of_a_network_run():
 
 @pytest.mark.slow
 def test_the_problems_of_the_planned_topologies_are_built_before_the_run():
-    # two-zone-split to 10.5 s under the linear MPC: with nmpc.prebuild (the default) the
-    # QP of the split ship is built before the run, and the step at the detection (10.05 s)
-    # costs what the others cost; without, its rebuild is in that step's solve time. The
-    # inputs are the same either way (the same problem, built at another time)
+    # two-zone-split under the linear MPC: with nmpc.prebuild (the default) the controller
+    # the detection hands over is the one prepared before the run, its QP already built;
+    # without, a new one that builds its QP when first used (inside that step). Checked by
+    # what is built, not by timing; the closed loops are the same either way
+    from shipgrid.controllers.factory import make_controller
+    from shipgrid.plant.events import planned_models
+    from shipgrid.plant.model import GridModel
+
     sc = load_scenario("two-zone-split").with_controller("linear-mpc")
+    model = GridModel(sc.grid)
+    split = planned_models(model, sc.events)[-1]
+    for flag in (True, False):
+        nmpc = replace(sc.nmpc, prebuild=flag)
+        ctrl = make_controller(sc.controller, model, nmpc, sc.simulation.t_s, None)
+        later = ctrl.prepare(planned_models(model, sc.events)).adapted(split)
+        assert later.model == split
+        assert ("solver" in later.qp.__dict__) is flag  # built in advance, or not yet
     sc = replace(sc, simulation=replace(sc.simulation, t_final=10.5))
     runs = {flag: sg.run_scenario(replace(sc, nmpc=replace(sc.nmpc, prebuild=flag)))
             for flag in (True, False)}
-    k = int(round(10.05 / sc.simulation.t_s))
-    for flag, run in runs.items():
-        times = np.array([s.solve_time for s in run.result.stats])
-        ratio = times[k] / np.median(times)
-        assert (ratio < 5.0) if flag else (ratio > 10.0), (flag, ratio)
     np.testing.assert_array_equal(runs[True].result.u, runs[False].result.u)
