@@ -42,8 +42,9 @@ def ipopt_optimum(model: sg.GridModel, settings: sg.NMPCSettings, mode: Mode, x,
     return act.memory.w, act.stats.objective
 
 
+@pytest.mark.parametrize("condensing", ["symbolic", "structured"])
 @pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
-def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode) -> None:
+def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode, condensing: str) -> None:
     """From the cold start, the RTI's step (condensed, scaled, qpOASES, expanded) equals the
     step of the uncondensed SQP QP ``min ½ΔwᵀHΔw + ∇fᵀΔw, lbg ≤ g + JΔw ≤ ubg,
     lbw ≤ w̄ + Δw ≤ ubw`` built here from the NLP by CasADi's derivatives and solved by
@@ -54,9 +55,10 @@ def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode) -> None:
 
     The iterate's initial state is off the measured one (by 30 V and 40 A, as a shifted
     plan's is): the step is prepared at the iterate's x_0 and fed back with the measured x̂,
-    and must still be the step of the QP built at the measured x̂."""
+    and must still be the step of the QP built at the measured x̂. Both condensings (one
+    symbolic expression of the horizon, or stage blocks in NumPy)."""
     x, u_prev, loads = fixed_state_problem(mode)
-    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti"), T_S, mode)
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti", condensing=condensing), T_S, mode)
     ocp = c.ocp
     off = np.concatenate([[30.0], np.full(MODEL.nx - 1, 40.0)])
     p, w_bar = ocp.parameters(x, u_prev, loads), ocp.initial_guess(x + off, u_prev, loads)
@@ -95,8 +97,8 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
     2R = 0.002 V⁻², so IPOPT's own stopping error shows there first), the states x_0..x_{N−1}
     within 1e-4 V/A, the cost within 1e-9 relative. ``unrated``: a grid without current
     ratings, whose OCP has other row counts; ``collocation``: every collocation state lifted
-    (54 lifted variables and rows per interval instead of 6) — the condensing reads both from
-    the OCP."""
+    (54 lifted variables and rows per interval instead of 6, condensed by stage blocks, which
+    ``auto`` picks there) — the condensing reads both from the OCP."""
     model = sg.GridModel(grid)
     x, u_prev, loads = fixed_state_problem(mode)
     settings = sg.NMPCSettings(transcription=transcription)

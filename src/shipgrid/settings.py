@@ -179,6 +179,13 @@ class NMPCSettings:
         once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the real-time
         iteration, not converged).
         Bounds: one of SOLVERS.
+    condensing
+        How the SQP paths (``sqp*``, ``rti*``, and ``auto`` when it picks the SQP) condense
+        the QP: ``"auto"`` (structured on a zonal network, symbolic on one bus),
+        ``"symbolic"`` (one CasADi function of the whole horizon, compiled by the
+        ``-codegen`` paths) or ``"structured"`` (stage by stage in dense blocks, the NLP's
+        derivatives compiled by the ``-codegen`` paths); the same QP either way.
+        Bounds: one of "auto", "symbolic", "structured".
     transcription
         ``"condensed"`` (collocation states eliminated, load currents lifted) or
         ``"collocation"`` (every collocation state lifted); the same discretisation.
@@ -216,6 +223,7 @@ class NMPCSettings:
     limit_weight: float = 10.0
     preview: Preview = Preview.SCHEDULE
     solver: str = "auto"
+    condensing: str = "auto"
     transcription: str = "condensed"
     elements: int = 2
     degree: int = 3
@@ -262,13 +270,19 @@ class NMPCSettings:
         from .controllers.solvers import parse_solver
 
         parse_solver(self.solver)  # else a ConfigError naming the accepted names
+        if self.condensing not in ("auto", "symbolic", "structured"):
+            raise ConfigError(f"nmpc.condensing must be 'auto', 'symbolic' or 'structured', "
+                              f"got {self.condensing!r}")
 
     @property
     def strategy(self) -> SolverStrategy:
-        """The solver strategy ``solver`` names (:func:`~.controllers.solvers.parse_solver`)."""
-        from .controllers.solvers import parse_solver
+        """The solver strategy ``solver`` names, condensing by ``condensing``.
 
-        return parse_solver(self.solver)
+        See :func:`~.controllers.solvers.parse_solver`.
+        """
+        from .controllers.solvers import Condensing, parse_solver
+
+        return parse_solver(self.solver).with_condensing(Condensing(self.condensing))
 
 
 def to_table(obj: Any) -> dict[str, Any]:

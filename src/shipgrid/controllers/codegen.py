@@ -18,6 +18,7 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 
@@ -63,22 +64,24 @@ def compiler() -> str | None:
     return shutil.which("gcc") or shutil.which("cc")
 
 
-def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
+def _write_source(functions: tuple[ca.Function, ...], name: str,
+                  options: dict[str, Any] | None = None) -> None:
     """Write the C source ``name`` in the working directory.
 
     The source holds an NLP solver's oracle functions, or the given plain functions (each
-    callable by its name).
+    callable by its name), generated with the ``CodeGenerator`` ``options``.
     """
     if len(functions) == 1 and functions[0].is_a("Nlpsol", True):
         functions[0].generate_dependencies(name)
         return
-    gen = ca.CodeGenerator(name)
+    gen = ca.CodeGenerator(name, options or {})
     for fn in functions:
         gen.add(fn)
     gen.generate()
 
 
-def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
+def _source(functions: tuple[ca.Function, ...], tmp: Path,
+            options: dict[str, Any] | None = None) -> tuple[Path, Path]:
     """Write the C source of ``functions`` into ``tmp``; return it and its cached library.
 
     Raises
@@ -98,7 +101,7 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     cwd = os.getcwd()
     try:
         os.chdir(tmp)  # CasADi writes the file relative to the working directory
-        _write_source(functions, src.name)
+        _write_source(functions, src.name, options)
     finally:
         os.chdir(cwd)
     code = src.read_bytes()
@@ -111,7 +114,8 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     return src, cache_dir() / f"nlp_{key}.so"
 
 
-def cached_library(*functions: ca.Function) -> Path | None:
+def cached_library(*functions: ca.Function, options: dict[str, Any] | None = None
+                   ) -> Path | None:
     """The library :func:`compiled_library` would return, if it is cached; else None.
 
     Nothing is compiled (the source is generated, to find its name).
@@ -122,14 +126,15 @@ def cached_library(*functions: ca.Function) -> Path | None:
         If there is no compiler or the source is too large to be compiled.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _source(functions, Path(tmp))[1]
+        out = _source(functions, Path(tmp), options)[1]
     return out if out.is_file() else None
 
 
-def compiled_library(*functions: ca.Function) -> Path:
+def compiled_library(*functions: ca.Function, options: dict[str, Any] | None = None) -> Path:
     """The shared library of one NLP solver's functions, or of plain ``functions``.
 
-    It is compiled if not yet cached.
+    It is compiled if not yet cached; ``options`` are those of CasADi's ``CodeGenerator``
+    for plain functions (e.g. ``{"avoid_stack": True}``).
 
     Raises
     ------
@@ -137,7 +142,7 @@ def compiled_library(*functions: ca.Function) -> Path:
         If there is no compiler or compilation fails.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        src, out = _source(functions, Path(tmp))
+        src, out = _source(functions, Path(tmp), options)
         if out.is_file():
             return out
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -151,3 +156,23 @@ def compiled_library(*functions: ca.Function) -> Path:
         shutil.copyfile(lib, part)
         os.replace(part, out)  # atomic: concurrent builders race harmlessly
         return out
+
+
+def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False,
+                       options: dict[str, Any] | None = None
+                       ) -> tuple[tuple[ca.Function, ...], str | None]:
+    """Plain ``functions`` loaded from their compiled library, or themselves and why not.
+
+    With ``cached_only`` the library is loaded only if it is cached (nothing is compiled);
+    ``options`` go to CasADi's ``CodeGenerator``. A missing compiler, a source too large, a
+    failed compilation or (``cached_only``) no cached build gives the functions unchanged and
+    the reason.
+    """
+    try:
+        lib = (cached_library if cached_only else compiled_library)(*functions,
+                                                                    options=options)
+    except CodegenError as err:
+        return functions, str(err)
+    if lib is None:
+        return functions, "no compiled build cached yet (the -codegen path compiles it once)"
+    return tuple(ca.external(fn.name(), str(lib)) for fn in functions), None

@@ -438,48 +438,76 @@ class OCP:
 
     # ---- the NLP -----------------------------------------------------------------------
     @cached_property
+    def stage_function(self) -> ca.Function:
+        """The rows and the cost of one stage j, every stage's the same function.
+
+        ``stage(z, s_next, d, weights) -> (gap, local, ineq, cost)`` with z = w's block of
+        stage j, [x_j, v_j, u_j, a_j, s_j]; s_next = [x_{j+1}, v_{j+1}]; d = d_j; weights
+        = [Q, R, e·ψ_scale]. ``gap`` are the gap-closing rows s_next − (F(x_j, u_j, a_j),
+        u_j, ramped currents of x_j); ``local`` the equations of the lifted variables a_j;
+        ``ineq`` the soft rows g ≤ 0 (:func:`soft_rows`, :func:`limit_rows`); ``cost`` the
+        stage's term of the objective. The NLP is these stages and the initial-value rows
+        of stage 0; the structured condensing evaluates this function stage by stage.
+        """
+        m, s, lay = self.model, self.settings, self.layout
+        z = ca.SX.sym("z", lay.stage)
+        s_next = ca.SX.sym("s_next", lay.nx + lay.nv)
+        d = ca.SX.sym("d", m.nd)
+        weights = ca.SX.sym("weights", 3)
+        ends = np.cumsum([lay.nx, lay.nv, lay.nu, lay.nz, lay.ns])
+        xj, vj, uj, aj, slj = (z[int(lo):int(hi)] for lo, hi in zip([0, *ends[:-1]], ends,
+                                                                     strict=True))
+        res, x_end = self._interval(xj, self.unit_inputs(uj), d, aj)
+        ramped = ca.vertcat(*[xj[c] for c in self.ramped_columns])
+        gap = s_next - ca.vertcat(x_end, uj, ramped)
+        ineq = ca.vertcat(*soft_rows(m, s.v_band, xj, slj),
+                          *limit_rows(m, self.t_s, xj, self.ramped_columns, vj[self.nu:],
+                                      x_end, slj))
+        q_w, r_w, e_w = weights[0], weights[1], weights[2]
+        cost = (q_w * tracking_cost(m, xj) + r_w * ca.sumsqr(uj - vj[:self.nu])
+                + e_w * ca.dot(ca.DM(m.psi), xj[m.current_slice] ** 2)
+                + ca.dot(self.slack_weights, slj))
+        return ca.Function("stage", [z, s_next, d, weights], [gap, res, ineq, cost],
+                           ["z", "s_next", "d", "weights"], ["gap", "local", "ineq", "cost"])
+
+    @cached_property
     def _transcribed(self) -> tuple[dict[str, ca.SX], np.ndarray]:
         """The NLP and the kind of every row of g.
 
-        The kinds: 0 gap-closing (x_{j+1} − F = 0), 1 other equality, 2 inequality (g ≤ 0).
+        The kinds: 0 gap-closing (x_{j+1} − F = 0), 1 other equality, 2 inequality (g ≤ 0),
+        3 initial value (x_0 − x̂ = 0, v_0 − … = 0).
         """
-        m, s, n = self.model, self.settings, self.horizon
+        m, n, lay = self.model, self.horizon, self.layout
         w = ca.SX.sym("w", self.n_w)
         p = ca.SX.sym("p", self.n_p)
         x_hat = p[: m.nx]
         u_prev = p[m.nx:m.nx + self.nu]
         loads = ca.reshape(p[m.nx + self.nu:m.nx + self.nu + m.nd * n], m.nd, n)
         # the weights are parameters, so one built (or compiled) NLP serves every weighting
-        q_w, r_w, e_w = p[-3], p[-2], p[-1]
-        psi = ca.DM(m.psi)
+        weights = p[-3:]
         cost = ca.SX(0)
         g: list[ca.SX] = []
         kinds: list[np.ndarray] = []
 
-        def rows(kind: int, *parts: ca.SX) -> None:
-            block = ca.vertcat(*parts)
+        def rows(kind: int, block: ca.SX) -> None:
             g.append(block)
             kinds.append(np.full(block.shape[0], kind))
 
         for j in range(n):
-            x, v, u = w[self.x_index(j)], w[self.v_index(j)], w[self.u_index(j)]
-            sl = w[self.s_index(j)]
-            u_units = self.unit_inputs(u)
-            res, x_end = self._interval(x, u_units, loads[:, j], w[self.z_index(j)])
-            ramped = ca.vertcat(*[x[c] for c in self.ramped_columns])
+            o = self._offset(j)
+            z = w[o:o + lay.stage]
+            s_next = ca.vertcat(w[self.x_index(j + 1)], w[self.v_index(j + 1)])
+            gap, local, ineq, stage_cost = self.stage_function(z, s_next, loads[:, j], weights)
             # gap-closing rows first (stage order): x_{j+1} = F(x_j, u_j),
             # v_{j+1} = [u_j, ramped currents of x_j]
-            rows(0, w[self.x_index(j + 1)] - x_end,
-                 w[self.v_index(j + 1)] - ca.vertcat(u, ramped))
+            rows(0, gap)
             if j == 0:  # the previous currents of stage 0 are the measured ones: the ramp
                 # row of stage 0 is void, the first is that of stage 1 (I_1 − I_0)
-                rows(1, x - x_hat, v - ca.vertcat(u_prev, x_hat[list(self.ramped_columns)]))
-            rows(1, res)
-            rows(2, *soft_rows(m, s.v_band, x, sl),
-                 *limit_rows(m, self.t_s, x, self.ramped_columns, v[self.nu:], x_end, sl))
-            cost += q_w * tracking_cost(m, x) + r_w * ca.sumsqr(u - v[:self.nu])
-            cost += e_w * ca.dot(psi, x[m.current_slice] ** 2)
-            cost += ca.dot(self.slack_weights, sl)
+                rows(3, ca.vertcat(w[self.x_index(0)] - x_hat, w[self.v_index(0)]
+                                   - ca.vertcat(u_prev, x_hat[list(self.ramped_columns)])))
+            rows(1, local)
+            rows(2, ineq)
+            cost += stage_cost
         return {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}, np.concatenate(kinds)
 
     @cached_property
@@ -514,6 +542,11 @@ class OCP:
     def inequality_mask(self) -> np.ndarray:
         """True for the rows of g that are inequalities (g ≤ 0), False for equalities."""
         return self._transcribed[1] == 2
+
+    @property
+    def initial_mask(self) -> np.ndarray:
+        """True for the initial-value rows x_0 − x̂ = 0, v_0 − [u₋, x̂_ramped] = 0."""
+        return self._transcribed[1] == 3
 
     @property
     def gap_mask(self) -> np.ndarray:

@@ -72,14 +72,14 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
 from .base import FloatArray
-from .codegen import CodegenError, cached_library, compiled_library
+from .codegen import compiled_functions
 from .evaluation import BufferedFunction, Solution, quiet_stdout
 from .ocp import OCP
 
@@ -271,21 +271,25 @@ PREPARED = ("h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al", "
 """The outputs of the preparation phase (:func:`condensing_function`), in order."""
 
 
-def feedback_function(ocp: OCP, prepare: ca.Function, objective: ca.Function,
+def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: ca.Function,
                       qp_options: dict[str, Any]) -> ca.Function:
     """The feedback phase: the QP at the measured state, its solution and the new iterate.
+
+    ``sparsities`` are those of the preparation's outputs (:data:`PREPARED`), symbolic or
+    structured.
 
     Returns
     -------
     casadi.Function
-        ``rti_feedback(w0, p, dx, <the outputs of prepare>) -> (w, f)``: the QP's vectors
-        moved by ``dx`` = x̂ − x̂_p (the measured state less the one ``prepare`` was
-        evaluated at), solved by qpOASES, expanded into w = w0 + Δw; f the NLP's cost there.
+        ``rti_feedback(w0, p, dx, <the outputs of the preparation>) -> (w, f)``: the QP's
+        vectors moved by ``dx`` = x̂ − x̂_p (the measured state less the one the preparation
+        was evaluated at), solved by qpOASES, expanded into w = w0 + Δw; f the NLP's cost
+        there.
     """
     n = ocp.n_w
     w0, p = ca.MX.sym("w0", n), ca.MX.sym("p", ocp.n_p)
-    dx = ca.MX.sym("dx", prepare.size2_out("gx"))  # none when not split
-    c = {name: ca.MX.sym(name, prepare.sparsity_out(name)) for name in PREPARED}
+    dx = ca.MX.sym("dx", sparsities["gx"].size2())  # none when not split
+    c = {name: ca.MX.sym(name, sparsities[name]) for name in PREPARED}
     shift = ca.mtimes(c["ax"], dx)
     with quiet_stdout():  # qpOASES prints a banner for every instance it creates
         qp = ca.conic("rti_qp", "qpoases", {"h": c["h"].sparsity(), "a": c["a"].sparsity()},
@@ -324,15 +328,15 @@ def operation_count(function: ca.Function) -> int:
                for k in range(function.n_instructions()))
 
 
-def feedback_flops(prepare: ca.Function) -> int:
+def feedback_flops(sparsities: dict[str, ca.Sparsity]) -> int:
     """An estimate of the feedback phase's flops: its products and a dense QP's floor.
 
     The products are those of :func:`feedback_function` (2 per nonzero of gx, ax, z0x, alx,
     zs, ls, lq); the QP's floor is one Cholesky factorisation of its n × n Hessian (n³/3) and
     one pass over its m × n rows (2 m n): a lower bound on an active-set solve.
     """
-    nnz = sum(prepare.nnz_out(name) for name in ("gx", "ax", "z0x", "alx", "zs", "ls", "lq"))
-    n, m = prepare.size2_out("a"), prepare.size1_out("a")
+    nnz = sum(sparsities[name].nnz() for name in ("gx", "ax", "z0x", "alx", "zs", "ls", "lq"))
+    n, m = sparsities["a"].size2(), sparsities["a"].size1()
     return 2 * nnz + n ** 3 // 3 + 2 * m * n
 
 
@@ -354,6 +358,67 @@ class PhaseTimes:
     feedback: float
 
 
+class SymbolicCondensing:
+    """The preparation phase as one symbolic CasADi function (:func:`condensing_function`).
+
+    Compact and fast where the horizon and the stage blocks are small (the paper's ship); its
+    size grows with the square of the horizon and the product of the state, lifted and input
+    sizes, which :class:`~shipgrid.controllers.structured.StructuredCondensing` avoids.
+
+    Attributes
+    ----------
+    functions
+        The function code generation may compile (``rti_prepare``).
+    sparsities
+        The sparsity of every output of :data:`PREPARED`.
+    outputs
+        Their nonzeros after a call, in buffers allocated once.
+    flops
+        Arithmetic operations of one call (:func:`operation_count`).
+    """
+
+    def __init__(self, ocp: OCP, split: bool) -> None:
+        prepare = condensing_function(ocp, split)
+        self.split = split
+        self.codegen_options: dict[str, Any] = {}
+        self.functions: tuple[ca.Function, ...] = (prepare,)
+        self.sparsities = {name: prepare.sparsity_out(name) for name in PREPARED}
+        self.flops = operation_count(prepare)
+        self.bind(prepare)
+
+    def bind(self, function: ca.Function) -> None:
+        """Evaluate ``function`` (``rti_prepare``, compiled or not) at every call."""
+        self._call = BufferedFunction(function)
+        self.outputs = self._call.outputs
+
+    def __call__(self, w: FloatArray, p: FloatArray) -> None:
+        """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
+        self._call(w=w, p=p)
+
+
+class Preparation(Protocol):
+    """What the SQP needs of a preparation phase (symbolic or structured condensing)."""
+
+    functions: tuple[ca.Function, ...]
+    """The CasADi functions it evaluates, which code generation may compile."""
+    sparsities: dict[str, ca.Sparsity]
+    """The sparsity of every output of :data:`PREPARED`."""
+    outputs: dict[str, FloatArray]
+    """Their nonzeros after a call."""
+    flops: int
+    """Arithmetic operations of one call."""
+    split: bool
+    """Whether the outputs carry the derivatives in the measured state."""
+    codegen_options: dict[str, Any]
+    """Options of CasADi's ``CodeGenerator`` for :attr:`functions`."""
+
+    def bind(self, function: ca.Function) -> None:
+        """Evaluate ``function`` (the first of :attr:`functions`, compiled) from now on."""
+
+    def __call__(self, w: FloatArray, p: FloatArray) -> None:
+        """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
+
+
 class CondensedSQP:
     """Gauss–Newton SQP on the condensed QP: prepare (condense), feed back (QP, expand).
 
@@ -366,12 +431,17 @@ class CondensedSQP:
     ----------
     ocp
         The problem.
+    preparation
+        Its preparation phase (:class:`SymbolicCondensing` or
+        :class:`~shipgrid.controllers.structured.StructuredCondensing`), split (derivatives
+        in x̂) for the real-time iteration and only then.
     qp_options
         Options of the qpOASES ``conic``; ``error_on_fail`` must stay False: a failed QP then
         gives a non-zero return code, which fails the solve.
     codegen
-        Compile the preparation and objective functions to C (falls back to CasADi's virtual
-        machine without a compiler; :attr:`compiled` says which, :attr:`fallback` why not).
+        Compile the preparation's CasADi function and the objective to C (falls back to
+        CasADi's virtual machine without a compiler; :attr:`compiled` says which,
+        :attr:`fallback` why not).
     max_iter
         SQP steps per solve: 1 is the real-time iteration (no convergence test).
     tol
@@ -384,37 +454,39 @@ class CondensedSQP:
     Attributes
     ----------
     flops
-        Estimated flops of one step: the preparation's operations (:func:`operation_count`)
-        and the feedback's (:func:`feedback_flops`).
+        Estimated flops of one step: the preparation's (its ``flops``) and the feedback's
+        (:func:`feedback_flops`).
     last_phases
         The :class:`PhaseTimes` of the last solve of the real-time iteration; None for the
         converged SQP.
     """
 
-    def __init__(self, ocp: OCP, qp_options: dict[str, Any], codegen: bool,
-                 max_iter: int = 1, tol: float = 1e-6, cached_only: bool = False) -> None:
+    def __init__(self, ocp: OCP, preparation: Preparation, qp_options: dict[str, Any],
+                 codegen: bool, max_iter: int = 1, tol: float = 1e-6,
+                 cached_only: bool = False) -> None:
         self.split = max_iter == 1
-        prepare, objective = condensing_function(ocp, self.split), objective_function(ocp)
-        self.flops = {"prepare": operation_count(prepare), "feedback": feedback_flops(prepare)}
+        if preparation.split != self.split:
+            raise ValueError("the real-time iteration needs a split preparation, the converged "
+                             "SQP an unsplit one")
+        prep = preparation
+        objective = objective_function(ocp)
+        self.flops = {"prepare": prep.flops, "feedback": feedback_flops(prep.sparsities)}
         self.max_iter, self.tol = max_iter, tol
         self.compiled = False
         self.fallback: str | None = None
         if codegen:
-            try:
-                lib = (cached_library if cached_only else compiled_library)(prepare, objective)
-                if lib is None:
-                    self.fallback = ("no compiled build cached yet (the -codegen path "
-                                     "compiles it once)")
-                else:
-                    prepare = ca.external(prepare.name(), str(lib))
-                    objective = ca.external(objective.name(), str(lib))
-                    self.compiled = True
-            except CodegenError as err:
-                log.warning("rti: %s; condensing in CasADi's virtual machine", err)
-                self.fallback = str(err)
-        self._prepare = BufferedFunction(prepare)
-        self._feedback = BufferedFunction(feedback_function(ocp, prepare, objective, qp_options),
-                                          shared=self._prepare.outputs)
+            functions, self.fallback = compiled_functions((*prep.functions, objective),
+                                                          cached_only, prep.codegen_options)
+            if self.fallback is None:
+                self.compiled = True
+                prep.bind(functions[0])
+                objective = functions[-1]
+            elif not cached_only:
+                log.warning("rti: %s; condensing in CasADi's virtual machine", self.fallback)
+        self._prepare = prep
+        self._feedback = BufferedFunction(
+            feedback_function(ocp, prep.sparsities, objective, qp_options),
+            shared=prep.outputs)
         self._x0 = ocp.x_index(0)
         self._nx = ocp.model.nx
         self._evaluated = False

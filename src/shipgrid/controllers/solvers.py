@@ -25,6 +25,7 @@ import logging
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
+from enum import StrEnum
 from typing import TYPE_CHECKING, Any, Self
 
 import casadi as ca
@@ -34,12 +35,37 @@ from ..errors import ConfigError
 from .base import FloatArray
 from .codegen import CodegenError, compiled_library
 from .evaluation import BufferedFunction, OCPSolver, Solution
-from .rti import CondensedSQP
+from .rti import CondensedSQP, Preparation, SymbolicCondensing
+from .structured import StructuredCondensing
 
 if TYPE_CHECKING:
     from .ocp import OCP
 
 log = logging.getLogger(__name__)
+
+class Condensing(StrEnum):
+    """How the SQP's preparation phase condenses the QP."""
+
+    AUTO = "auto"
+    """Structured where an interval lifts more than one load current per collocation point
+    (a zonal network, or the ``collocation`` transcription), else symbolic: the symbolic
+    form's size grows with the lifted block, and beyond the paper's ship it is too large
+    to compile (benchmarks/RESULTS.md)."""
+    SYMBOLIC = "symbolic"
+    """One symbolic function of the whole horizon (:class:`~.rti.SymbolicCondensing`)."""
+    STRUCTURED = "structured"
+    """Stage by stage in dense blocks (:class:`~.structured.StructuredCondensing`)."""
+
+
+def preparation(ocp: OCP, condensing: Condensing, split: bool) -> Preparation:
+    """The SQP's preparation phase for ``ocp`` by ``condensing`` (AUTO resolved)."""
+    if condensing is Condensing.AUTO:
+        condensing = (Condensing.STRUCTURED if ocp.layout.nz > ocp.collocation.n_points
+                      else Condensing.SYMBOLIC)
+    if condensing is Condensing.STRUCTURED:
+        return StructuredCondensing(ocp, split)
+    return SymbolicCondensing(ocp, split)
+
 
 AUTO_SQP_SIZE = 80
 """Largest condensed QP (N_p × (decision inputs + slacks) variables) for which ``auto`` picks
@@ -154,6 +180,10 @@ class SolverStrategy(ABC):
     def with_options(self, options: Mapping[str, Any]) -> Self:
         """The same strategy with ``options`` added to its raw options."""
         return replace(self, options={**self.options, **options})  # type: ignore[type-var]
+
+    def with_condensing(self, condensing: Condensing) -> SolverStrategy:
+        """The same strategy whose SQP, if it runs one, condenses by ``condensing``."""
+        return self
 
     @abstractmethod
     def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
@@ -283,6 +313,7 @@ class GaussNewtonSQP(SolverStrategy):
     tol: float = 1e-6
     compiled: bool = False
     cached_only: bool = False
+    condensing: Condensing = Condensing.AUTO
     options: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     @property
@@ -295,12 +326,17 @@ class GaussNewtonSQP(SolverStrategy):
         """False for the real-time iteration (one step per sample)."""
         return self.max_iter > 1
 
+    def with_condensing(self, condensing: Condensing) -> SolverStrategy:
+        """The same SQP condensing by ``condensing``."""
+        return replace(self, condensing=condensing)
+
     def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
         """The SQP of ``ocp`` and its record."""
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
                 "error_on_fail": False, **self.options}
-        sqp = CondensedSQP(ocp, opts, self.compiled, max_iter=self.max_iter, tol=self.tol,
-                           cached_only=self.cached_only)
+        prep = preparation(ocp, self.condensing, split=self.max_iter == 1)
+        sqp = CondensedSQP(ocp, prep, opts, self.compiled, max_iter=self.max_iter,
+                           tol=self.tol, cached_only=self.cached_only)
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback)
@@ -331,11 +367,14 @@ class Auto(SolverStrategy):
     ----------
     sqp_size
         Largest condensed QP (N_p × (decision inputs + slacks) variables) for the SQP.
+    condensing
+        How the SQP, when picked, condenses (:class:`Condensing`).
     options
         Raw options handed to the strategy picked.
     """
 
     sqp_size: int = AUTO_SQP_SIZE
+    condensing: Condensing = Condensing.AUTO
     options: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     @property
@@ -346,9 +385,13 @@ class Auto(SolverStrategy):
     def resolve(self, ocp: OCP) -> SolverStrategy:
         """The SQP or compiled fatrop, by the size of ``ocp``'s condensed QP."""
         size = ocp.horizon * (ocp.nu + ocp.layout.ns)
-        picked: SolverStrategy = (AUTO_SQP if size <= self.sqp_size or ocp.ramped_columns
-                                  else LINEAR_STRATEGY)
+        picked = (AUTO_SQP.with_condensing(self.condensing)
+                  if size <= self.sqp_size or ocp.ramped_columns else LINEAR_STRATEGY)
         return picked.with_options(self.options) if self.options else picked
+
+    def with_condensing(self, condensing: Condensing) -> SolverStrategy:
+        """``auto`` whose SQP, when picked, condenses by ``condensing``."""
+        return replace(self, condensing=condensing)
 
     def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
         """The solver of the strategy picked for ``ocp``; the record names ``auto``."""

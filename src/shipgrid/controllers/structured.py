@@ -1,0 +1,324 @@
+"""Block-structured condensing: the SQP's preparation phase stage by stage, in dense blocks.
+
+The same condensed, scaled QP as :func:`~shipgrid.controllers.rti.condensing_function` (the
+equations are in :mod:`shipgrid.controllers.rti`), computed stage by stage in dense blocks
+instead of as one symbolic expression of the whole horizon. The symbolic form grows with
+the square of the horizon and the product of the state, lifted and input sizes: on a zonal
+network it is megabytes of C, too large to be worth compiling, and runs on CasADi's
+virtual machine. Here one CasADi function of one stage — its residuals and their
+derivatives, :func:`stage_linearisation` of the OCP's
+:attr:`~shipgrid.controllers.ocp.OCP.stage_function` — is mapped over the stages (small
+enough to compile in seconds, and one stage's code serves all), and the rest is batched
+NumPy (LAPACK, BLAS) over the stages.
+
+With stage j's variables split into s_j = [x_j, v_j] (stage), q_j = [u_j, s_j] (free) and
+l_j = a_j (lifted), and its rows into the local rows (the load equations), the gap-closing
+rows s_{j+1} − F_j = 0, its inequality rows and (stage 0) the initial-value rows::
+
+    1. lifted, every stage at once (one batched LU):
+           Δl_j = a_l,j + L_s,j Δs_j + L_q,j Δq_j,
+           [L_s, L_q, a_l]_j = −J_ll,j⁻¹ [J_ls, J_lq, g_l]_j
+    2. the stage's rows with Δl_j eliminated (one batched product):
+           Δs_{j+1} = −(Â_j Δs_j + B̂_j Δq_j + ĝ_j),   C_j Δs_j + D_j Δq_j + e_j (inequalities)
+    3. the stage recursion on y_j = [Δs_j; Δq_j; 1] = Y_j [Δq; Δx̂; 1] (one product a stage):
+           Y_0 = [−G_x̂ Δx̂ − g_0; E_0; 1],   Δs_{j+1} = −[Â_j B̂_j ĝ_j] Y_j
+    4. the cost, ½ Σ_j y_jᵀ H̃_j y_j with H̃_j the stage cost's Hessian in (s_j, q_j) and its
+       gradient in the last row and column (the cost is quadratic and free of l_j):
+           [H_c g_c G_x] = rows q of Σ_j Y_jᵀ H̃_j Y_j     (one product over all stages)
+       and the rows [C_j D_j e_j] Y_j (one batched product).
+
+g_0 and G_x̂ are the residual and the measured state's coefficients in the initial-value rows
+x_0 − x̂ = 0, v_0 − [u₋, x̂_ramped] = 0, E_0 selects q_0 from Δq; G_x and the x̂ columns of
+the rows and of Y give the derivatives of the QP's vectors in x̂ that the feedback phase
+applies (the real-time iteration's split). The scaling is that of
+:mod:`~shipgrid.controllers.rti`, the outputs are :data:`~shipgrid.controllers.rti.PREPARED`
+with the sparsities of :attr:`StructuredCondensing.sparsities` (the expansion's L_s and L_q
+block diagonal by stage), so one feedback phase serves both condensings.
+
+The stage function and the lifted elimination cost time linear in the horizon; the
+condensed QP itself O(N_p²) (its Hessian has N_p² blocks), as any dense condensing; the
+flops of one preparation are :attr:`StructuredCondensing.flops`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .base import FloatArray
+from .evaluation import BufferedFunction
+from .ocp import OCP
+from .rti import operation_count
+
+
+def _block_diagonal(blocks: int, rows: int, cols: int, n_rows: int, n_cols: int) -> ca.Sparsity:
+    """``blocks`` dense rows × cols blocks on the diagonal of an n_rows × n_cols matrix."""
+    r: list[int] = []
+    c: list[int] = []
+    for j in range(blocks):
+        for k in range(cols):
+            r += range(j * rows, (j + 1) * rows)
+            c += [j * cols + k] * rows
+    return ca.Sparsity.triplet(n_rows, n_cols, r, c)
+
+
+def _constant(expr: ca.SX, args: ca.SX) -> bool:
+    return not ca.depends_on(expr, args)
+
+
+def stage_linearisation(ocp: OCP) -> ca.Function:
+    """One stage's residuals and derivatives in dense blocks (from ``ocp.stage_function``).
+
+    With z = [x, v, u, a, s] the stage's block of w, its parts s = [x, v], q = [u, s] and
+    l = a, and z_next the next stage's block (its first entries s_next)::
+
+        loc = [∂local/∂l  ∂local/∂s  ∂local/∂q  local]                (n_l × (n_l + k))
+        row = [∂r/∂s  ∂r/∂q  r  ∂r/∂l],  r = [gap; ineq]               ((n_s + m) × (k + n_l))
+        hes = [∇²_(s,q) cost  ∇_(s,q) cost; ∇_(s,q) costᵀ  0]          (k × k), k = n_s + n_q + 1
+
+    Each is returned transposed, so that the outputs of a ``map`` over the stages are, in
+    CasADi's column-major storage, the stages' blocks one after another in row-major order.
+
+    Raises
+    ------
+    ValueError
+        If the gap-closing rows do not read s_next − F(z) = 0, another row involves the next
+        stage, the cost involves the lifted variables or is not quadratic, or the lifted
+        variables have other than one row each.
+    """
+    lay = ocp.layout
+    ns, nl = lay.nx + lay.nv, lay.nz
+    z = ca.SX.sym("z", lay.stage)
+    z_next = ca.SX.sym("z_next", lay.stage)
+    d = ca.SX.sym("d", ocp.model.nd)
+    weights = ca.SX.sym("weights", 3)
+    gap, local, ineq, cost = ocp.stage_function(z, z_next[:ns], d, weights)
+    zs = z[:ns]
+    zq = ca.vertcat(z[ns:ns + lay.nu], z[ns + lay.nu + nl:])
+    zl = z[ns + lay.nu:ns + lay.nu + nl]
+    if (not _constant(ca.jacobian(gap, z_next), ca.vertcat(z, z_next, d, weights))
+            or np.any(np.asarray(ca.evalf(ca.densify(ca.jacobian(gap, z_next))))
+                      != np.eye(ns, lay.stage))):
+        raise ValueError("the gap-closing rows must read s_next − F(z) = 0: the structured "
+                         "condensing cannot condense this OCP")
+    if ca.depends_on(ca.vertcat(local, ineq, cost), z_next):
+        raise ValueError("a row or the cost of a stage involves the next stage: the "
+                         "structured condensing cannot condense this OCP")
+    if ca.depends_on(cost, zl) or local.numel() != nl:
+        raise ValueError("the structured condensing needs a cost in the stage and free "
+                         "variables and one equation per lifted variable")
+    hess, grad = ca.hessian(cost, ca.vertcat(zs, zq))
+    if ca.depends_on(hess, z):
+        raise ValueError("the cost is not quadratic: the Gauss–Newton SQP needs a quadratic "
+                         "cost")
+    rows = ca.vertcat(gap, ineq)
+    loc = ca.horzcat(ca.jacobian(local, zl), ca.jacobian(local, zs), ca.jacobian(local, zq),
+                     local)
+    row = ca.horzcat(ca.jacobian(rows, zs), ca.jacobian(rows, zq), rows,
+                     ca.jacobian(rows, zl))
+    hes = ca.vertcat(ca.horzcat(hess, grad), ca.horzcat(grad.T, ca.SX(1, 1)))
+    return ca.Function("sqp_stage", [z, z_next, d, weights],
+                       [ca.densify(loc.T), ca.densify(row.T), ca.densify(hes.T)],
+                       ["z", "z_next", "d", "weights"], ["loc", "row", "hes"])
+
+
+class StructuredCondensing:
+    """The preparation phase of :class:`~shipgrid.controllers.rti.CondensedSQP`, by stage blocks.
+
+    Parameters
+    ----------
+    ocp
+        The problem: its NLP is :attr:`~shipgrid.controllers.ocp.OCP.stage_function` over
+        the stages and the initial-value rows, its bounds on the free variables only.
+    split
+        Also return the QP vectors' derivatives in the measured state (the real-time
+        iteration); without, those outputs have no columns.
+
+    Attributes
+    ----------
+    functions
+        The CasADi function evaluated at every call (``sqp_linearise``:
+        :func:`stage_linearisation` mapped over the stages), which code generation may
+        compile; :meth:`bind` takes the one to use.
+    codegen_options
+        ``{}``: CasADi's ``CodeGenerator`` defaults.
+    sparsities
+        The sparsity of every output of :data:`~shipgrid.controllers.rti.PREPARED`.
+    outputs
+        Their nonzeros after a call (column-major), in buffers allocated once.
+    flops
+        Arithmetic operations of one call: those of the stage function times the stages,
+        and of the dense block operations (LU 2n³/3, products 2mnk).
+
+    Raises
+    ------
+    ValueError
+        If the OCP does not have that structure (:func:`stage_linearisation`), or bounds a
+        stage or lifted variable.
+    """
+
+    def __init__(self, ocp: OCP, split: bool) -> None:
+        self.split = split
+        self.codegen_options: dict[str, Any] = {}
+        lay, n, m = ocp.layout, ocp.horizon, ocp.model
+        ns, nq, nl = lay.nx + lay.nv, lay.nu + lay.ns, lay.nz
+        k1 = ns + nq + 1  # y_j = [Δs_j; Δq_j; 1]
+        nx = m.nx if split else 0
+        self._dims = (n, ns, nq, nl, nx)
+        lbw, ubw, lbg, ubg = ocp.bounds
+        idx = np.arange(ocp.n_w)
+        free = np.concatenate([np.r_[idx[ocp.u_index(j)], idx[ocp.s_index(j)]]
+                               for j in range(n)])
+        dependent = np.setdiff1d(idx, free)
+        if np.any(np.isfinite(lbw[dependent]) | np.isfinite(ubw[dependent])):
+            raise ValueError("the structured condensing takes bounds on the free variables "
+                             "only (inputs and slacks)")
+        stage = stage_linearisation(ocp)
+        lin = stage.map("sqp_linearise", "serial", n, [3], [])
+        self.functions: tuple[ca.Function, ...] = (lin,)
+        # w and p in buffers that the function reads in place: the stages' blocks z_j and
+        # z_{j+1} are two overlapping slices of w padded to N + 1 whole blocks
+        self._w = np.zeros((n + 1) * lay.stage)
+        self._p = np.zeros(ocp.n_p)
+        o = m.nx + ocp.nu
+        self._inputs = {"z": self._w[:n * lay.stage], "z_next": self._w[lay.stage:],
+                        "d": self._p[o:o + m.nd * n], "weights": self._p[-3:]}
+        self._nw = ocp.n_w
+        # the initial-value rows: g_0 = s_0 + G_p p + c_0, affine with constant coefficients
+        nlp = ocp.nlp
+        w_sym, p_sym = nlp["x"], nlp["p"]
+        init = nlp["g"][[int(r) for r in np.flatnonzero(ocp.initial_mask)]]
+        jw, jp = ca.jacobian(init, w_sym), ca.jacobian(init, p_sym)
+        s0 = np.r_[idx[ocp.x_index(0)], idx[ocp.v_index(0)]]
+        if (init.numel() != ns or not _constant(ca.vertcat(ca.vec(jw), ca.vec(jp)),
+                                                 ca.vertcat(w_sym, p_sym))
+                or np.any(np.asarray(ca.evalf(ca.densify(jw)))[:, s0] != np.eye(ns))):
+            raise ValueError("the initial-value rows must read s_0 − (x̂, u₋, …) = 0")
+        self._gp = np.asarray(ca.evalf(ca.densify(jp)))
+        self._c0 = np.asarray(ca.Function("c0", [w_sym, p_sym], [init])(0, 0)).ravel()
+        self._s0 = s0
+        # the stage blocks: views of the function's outputs
+        self._call = BufferedFunction(lin, shared=self._inputs)
+        self._bind_views()
+        mi = stage.size2_out("row") - ns  # inequality rows per stage
+        kq = n * nq  # columns of Y: [Δq (n·nq) | Δx̂ (nx) | 1]
+        self._kq, self._k = kq, kq + nx + 1
+        self._y = np.zeros((n + 1, k1, self._k))
+        for j in range(n):
+            self._y[j, ns:ns + nq, j * nq:(j + 1) * nq] = np.eye(nq)
+        self._y[:, -1, -1] = 1.0
+        # the intermediate blocks, allocated once
+        self._red = np.zeros((n, ns + mi, k1))
+        self._hyy = np.zeros((n, k1, self._k))
+        self._full = np.zeros((self._k, self._k))
+        self._rows = np.zeros((n, mi, self._k))
+        self._x0_cols = -self._gp[:, :m.nx] if split else np.zeros((ns, 0))
+        ineq = ocp.inequality_mask
+        self._lo, self._hi = lbg[ineq], ubg[ineq]
+        self._lbq, self._ubq, self._free = lbw[free], ubw[free], free
+        rows_total = n * mi
+        ns_all, nl_all = (n + 1) * ns, n * nl
+        self.sparsities: dict[str, ca.Sparsity] = {
+            "h": ca.Sparsity.dense(kq, kq), "g": ca.Sparsity.dense(kq, 1),
+            "a": ca.Sparsity.dense(rows_total, kq), "lba": ca.Sparsity.dense(rows_total, 1),
+            "uba": ca.Sparsity.dense(rows_total, 1), "lbx": ca.Sparsity.dense(kq, 1),
+            "ubx": ca.Sparsity.dense(kq, 1), "d": ca.Sparsity.dense(kq, 1),
+            "zs": ca.Sparsity.dense(ns_all, kq), "z0s": ca.Sparsity.dense(ns_all, 1),
+            "al": ca.Sparsity.dense(nl_all, 1),
+            "ls": _block_diagonal(n, nl, ns, nl_all, ns_all),
+            "lq": _block_diagonal(n, nl, nq, nl_all, kq),
+            "gx": ca.Sparsity.dense(kq, nx), "ax": ca.Sparsity.dense(rows_total, nx),
+            "z0x": ca.Sparsity.dense(ns_all, nx), "alx": ca.Sparsity(nl_all, nx)}
+        self.outputs = {name: np.zeros(sp.nnz()) for name, sp in self.sparsities.items()}
+        out = self.outputs
+        # views of the (column-major) output buffers in the shapes the blocks are computed in
+        self._views = {"h": out["h"].reshape(kq, kq).T, "a": out["a"].reshape(kq, rows_total).T,
+                       "zs": out["zs"].reshape(kq, n + 1, ns).transpose(1, 2, 0),
+                       "ls": out["ls"].reshape(n, ns, nl).transpose(0, 2, 1),
+                       "lq": out["lq"].reshape(n, nq, nl).transpose(0, 2, 1),
+                       "gx": out["gx"].reshape(nx, kq).T, "ax": out["ax"].reshape(nx, rows_total).T,
+                       "z0x": out["z0x"].reshape(nx, n + 1, ns).transpose(1, 2, 0)}
+        lu = n * (2 * nl ** 3 // 3 + 2 * nl * nl * k1)
+        products = 2 * n * ((ns + mi) * nl * k1 + ns * k1 * self._k + mi * k1 * self._k
+                            + k1 * k1 * self._k + k1 * self._k * kq)
+        self.flops = n * operation_count(stage) + lu + products
+
+    def _bind_views(self) -> None:
+        """The stage blocks as (stage, row, column) views of the function's outputs."""
+        n, ns, nq, nl, _ = self._dims
+        k1 = ns + nq + 1
+        out = self._call.outputs
+        self._loc = out["loc"].reshape(n, nl, nl + k1)
+        self._row = out["row"].reshape(n, -1, k1 + nl)
+        self._hes = out["hes"].reshape(n, k1, k1)
+
+    def bind(self, function: ca.Function) -> None:
+        """Evaluate ``function`` (``sqp_linearise``, compiled or not) at every call."""
+        self._call = BufferedFunction(function, shared=self._inputs)
+        self._bind_views()
+
+    def __call__(self, w: FloatArray, p: FloatArray) -> None:
+        """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
+        n, ns, nq, nl, nx = self._dims
+        self._w[:self._nw] = w
+        self._p[:] = p
+        self._call()
+        k1, kq = ns + nq + 1, self._kq
+        # 1. the lifted variables of every stage: [L_s L_q a_l] = −J_ll⁻¹ [J_ls J_lq g_l]
+        red = self._red
+        if nl:
+            sol = -np.asarray(np.linalg.solve(self._loc[:, :, :nl], self._loc[:, :, nl:]),
+                              np.float64)
+            np.matmul(self._row[:, :, k1:], sol, out=red)
+            red += self._row[:, :, :k1]
+        else:
+            sol = np.zeros((n, 0, k1))
+            red[:] = self._row[:, :, :k1]
+        # 3. the stage recursion Δs_{j+1} = −[Â B̂ ĝ]_j y_j from Δs_0 = −g_0 − G_x̂ Δx̂
+        y = self._y
+        if nx:
+            y[0, :ns, kq:kq + nx] = self._x0_cols
+        y[0, :ns, -1] = -(w[self._s0] + self._gp @ p + self._c0)
+        gap = -red[:, :ns, :]
+        for j in range(n):
+            np.matmul(gap[j], y[j], out=y[j + 1, :ns, :])
+        # 4. the cost: rows q of Σ_j Y_jᵀ H̃_j Y_j; the condensed rows [C_j D_j e_j] Y_j
+        hyy, full, rows = self._hyy, self._full, self._rows
+        np.matmul(self._hes, y[:n], out=hyy)
+        np.matmul(y[:n].reshape(-1, self._k).T, hyy.reshape(-1, self._k), out=full)
+        np.matmul(red[:, ns:, :], y[:n], out=rows)
+        self._scale(full[:kq], rows.reshape(-1, self._k), w, sol)
+
+    def _scale(self, full: FloatArray, rows: FloatArray, w: FloatArray, sol: FloatArray) -> None:
+        """The Ruiz-scaled QP and the expansion, into :attr:`outputs` (through :attr:`_views`)."""
+        n, ns, nq, nl, nx = self._dims
+        kq, o, v = self._kq, self.outputs, self._views
+        h_c, a_c = full[:, :kq], rows[:, :kq]
+        norms = np.maximum(np.abs(h_c).max(0), np.abs(a_c).max(0, initial=0.0))
+        d = np.ones(kq)
+        d[norms > 0] = norms[norms > 0] ** -0.5
+        a_d = a_c * d
+        rn = np.abs(a_d).max(1, initial=0.0)
+        r = np.ones(len(rn))
+        r[rn > 0] = 1.0 / rn[rn > 0]
+        dd = np.outer(0.5 * d, d)
+        np.multiply(h_c + h_c.T, dd, out=v["h"])  # symmetric to rounding: made exact
+        np.multiply(full[:, -1], d, out=o["g"])
+        np.multiply(a_d, r[:, None], out=v["a"])
+        np.multiply(r, self._lo - rows[:, -1], out=o["lba"])
+        np.multiply(r, self._hi - rows[:, -1], out=o["uba"])
+        wq = w[self._free]
+        np.divide(self._lbq - wq, d, out=o["lbx"])
+        np.divide(self._ubq - wq, d, out=o["ubx"])
+        o["d"][:] = d
+        m_s = self._y[:, :ns, :]
+        np.multiply(m_s[:, :, :kq], d, out=v["zs"])
+        o["z0s"].reshape(n + 1, ns)[:] = m_s[:, :, -1]
+        o["al"].reshape(n, nl)[:] = sol[:, :, -1]
+        v["ls"][:] = sol[:, :, :ns]
+        np.multiply(sol[:, :, ns:ns + nq], d.reshape(n, 1, nq), out=v["lq"])
+        np.multiply(full[:, kq:kq + nx], d[:, None], out=v["gx"])
+        np.multiply(rows[:, kq:kq + nx], r[:, None], out=v["ax"])
+        v["z0x"][:] = m_s[:, :, kq:kq + nx]

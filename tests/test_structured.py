@@ -1,0 +1,129 @@
+"""The block-structured condensing (``nmpc.condensing = "structured"``) against two references
+that do not share its code: the symbolic condensing of the same OCP (one CasADi expression of
+the whole horizon, eliminated by CasADi's own block triangular solve) and, on the two-zone
+network, IPOPT on the uncondensed NLP in closed loop."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import shipgrid as sg
+from shipgrid.controllers.base import StepStatus
+from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.controllers.rti import PREPARED, SymbolicCondensing
+from shipgrid.controllers.solvers import Condensing, preparation
+from shipgrid.controllers.structured import StructuredCondensing
+from shipgrid.scenario import two_zone_scenario
+
+T_S = 0.05
+
+
+def _ocp(grid: sg.Grid, mode: Mode, **settings: object) -> OCP:
+    return OCP(sg.GridModel(grid), sg.NMPCSettings(**settings), T_S, mode)  # type: ignore[arg-type]
+
+
+def _off_iterate(ocp: OCP) -> tuple[np.ndarray, np.ndarray]:
+    """A cold start at 18 MW (an 8 MW pulse from the fourth interval) moved off by a random
+    perturbation of every variable, and a measured state 1 V/A off its x_0: every block of
+    the QP is exercised (no residual is zero)."""
+    m = ocp.model
+    loads = np.tile(np.r_[18e6, 8e6] / m.n_buses, (ocp.horizon, m.n_buses))
+    loads[:3, 1::2] = 0.0
+    x = m.operating_point(loads[0])
+    rng = np.random.default_rng(7)
+    w = ocp.initial_guess(x, np.zeros(ocp.nu), loads) + rng.standard_normal(ocp.n_w)
+    p = ocp.parameters(w[ocp.x_index(0)] + rng.standard_normal(m.nx), np.zeros(ocp.nu), loads)
+    return w, p
+
+
+def _dense(prep: object, name: str) -> np.ndarray:
+    return np.asarray(ca.densify(ca.DM(prep.sparsities[name], prep.outputs[name])))  # type: ignore[attr-defined]
+
+
+CASES = [pytest.param(sg.paper_grid(), Mode.CENTRAL, id="paper-cs1"),
+         pytest.param(sg.paper_grid(), Mode.LOCAL, id="paper-cs2"),
+         pytest.param(two_zone_scenario().grid, Mode.LOCAL, id="two-zone-cs2",
+                      marks=pytest.mark.slow)]  # its symbolic condensing takes seconds to build
+
+
+@pytest.mark.parametrize("split", [True, False], ids=["rti", "sqp"])
+@pytest.mark.parametrize("grid,mode", CASES)
+def test_structured_condensing_is_the_symbolic_one(grid: sg.Grid, mode: Mode,
+                                                   split: bool) -> None:
+    """Every output of the preparation (the scaled condensed QP, the expansion, and for the
+    real-time iteration the derivatives in x̂) at an iterate off the measured state, from
+    both condensings: within 1e-9 of each output's largest entry (measured: 2e-13, rounding
+    in a different order of the same products); the infinite row bounds alike."""
+    ocp = _ocp(grid, mode)
+    w, p = _off_iterate(ocp)
+    sym, struct = SymbolicCondensing(ocp, split), StructuredCondensing(ocp, split)
+    sym(w, p)
+    struct(w, p)
+    for name in PREPARED:
+        a, b = _dense(sym, name), _dense(struct, name)
+        assert a.shape == b.shape, name
+        finite = np.isfinite(a)
+        np.testing.assert_array_equal(finite, np.isfinite(b), err_msg=name)
+        np.testing.assert_array_equal(a[~finite], b[~finite], err_msg=name)
+        scale = max(1.0, float(np.abs(a[finite]).max(initial=0.0)))
+        np.testing.assert_allclose(b[finite], a[finite], rtol=0, atol=1e-9 * scale,
+                                   err_msg=name)
+    assert np.abs(_dense(struct, "h")).max() > 0 and np.abs(_dense(struct, "zs")).max() > 0
+
+
+def test_auto_condenses_a_network_by_stage_blocks() -> None:
+    """``auto`` picks the structured condensing where an interval lifts more than one load
+    current per collocation point (two-zone: 4 buses; the ``collocation`` transcription:
+    every state), the symbolic one on the paper's single bus; ``nmpc.condensing`` forces it."""
+    paper, zonal = sg.paper_grid(), two_zone_scenario().grid
+    pick = {(g, t): type(preparation(_ocp(grid, Mode.CENTRAL, transcription=t),
+                                     Condensing.AUTO, split=True))
+            for g, grid in (("paper", paper), ("zonal", zonal))
+            for t in ("condensed", "collocation") if not (g == "zonal" and t == "collocation")}
+    assert pick["paper", "condensed"] is SymbolicCondensing
+    assert pick["paper", "collocation"] is StructuredCondensing
+    assert pick["zonal", "condensed"] is StructuredCondensing
+    forced = sg.NMPCSettings(solver="sqp", condensing="structured").strategy
+    assert forced.condensing is Condensing.STRUCTURED  # type: ignore[attr-defined]
+    auto = sg.NMPCSettings(condensing="symbolic").strategy.resolve(_ocp(zonal, Mode.CENTRAL))
+    assert auto.condensing is Condensing.SYMBOLIC  # type: ignore[attr-defined]
+
+
+def test_a_bad_condensing_is_refused_naming_the_field() -> None:
+    with pytest.raises(sg.ConfigError, match="nmpc.condensing"):
+        sg.NMPCSettings(condensing="sparse")
+
+
+@pytest.fixture(scope="module")
+def two_zone_loops() -> dict[tuple[Mode, str], sg.SimulationResult]:
+    """The two-zone scenario's first 2 s (its first load step included) under IPOPT, the
+    converged SQP and the real-time iteration, both condensed by stage blocks."""
+    sc = two_zone_scenario()
+    out = {}
+    for mode in Mode:
+        for solver in ("ipopt", "sqp", "rti"):
+            settings = replace(sc.nmpc, solver=solver, condensing="structured")
+            c = sg.NMPC(sg.GridModel(sc.grid), settings, sc.simulation.t_s, mode)
+            out[mode, solver] = sg.simulate(sc.grid, c, sc.profile, t_final=2.0,
+                                            t_s=sc.simulation.t_s)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])
+def test_structured_sqp_on_the_network_is_ipopts_closed_loop(two_zone_loops,
+                                                              mode: Mode) -> None:
+    """The structured SQP converges at every sample and applies IPOPT's inputs within 1e-4 V
+    (measured 3e-5 V: IPOPT's own stopping error at tol 1e-8); the real-time iteration,
+    one step per sample, within 0.05 V (measured 5e-3 V), as on the paper's ship."""
+    ref = two_zone_loops[mode, "ipopt"]
+    sqp, rti = two_zone_loops[mode, "sqp"], two_zone_loops[mode, "rti"]
+    for run in (sqp, rti):
+        assert run.complete and all(s.status is StepStatus.OK for s in run.stats)
+    assert all(s.solver_status == "converged" for s in sqp.stats)
+    assert np.abs(sqp.u - ref.u).max() <= 1e-4
+    assert np.abs(rti.u - ref.u).max() <= 0.05
