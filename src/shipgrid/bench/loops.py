@@ -68,6 +68,7 @@ def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
             "failures": m["solver_failures"], "voltage_mape_pct": m["voltage_mape_pct"],
             "operating_cost": m["operating_cost"], "loop_wall_s": wall,
             "plant_ms_per_step": clock["plant"] / max(1, len(r.u)) * 1e3,
+            "condensing": getattr(getattr(controller, "solver_record", None), "condensing", None),
             "complete": r.complete}
 
 
@@ -112,6 +113,8 @@ def solver_table(rows: list[dict], rate: float | None) -> list[str]:
     for r in rows:
         asked = r.get("requested", r["solver"])
         name = r["solver"] if asked == r["solver"] else f"{r['solver']} (for {asked})"
+        if r.get("condensing"):
+            name += f", {r['condensing']}"
         flops = r.get("flops")
         floor = (f"{flops / 1e3:.0f} | {r['median_ms'] / (flops / rate * 1e3):.0f}×"
                  if flops and rate else "– | –")

@@ -1,9 +1,12 @@
 """The zonal network in ``shipgrid bench`` (``--parts network``): the `two-zone` ship.
 
-CS-I and CS-II on the `two-zone` scenario (four buses, four lines, 16 states) by the default
-path, the real-time iteration and the IPOPT reference, each closed loop with its answer
-beside its speed; and CS-I against the horizon on the structure-exploiting path (fatrop's
-Riccati recursion over the stages), whose cost should grow linearly in N_p.
+CS-I and CS-II on the `two-zone` scenario (four buses, four lines, 16 states) by
+``sqp-codegen`` (which compiles the stage function that the default path then loads from
+the cache), the default path, the compiled real-time iteration, the converged SQP with the
+symbolic condensing (side by side with the structured one that the others use on a
+network) and the IPOPT reference, each closed loop with its answer beside its speed; and
+CS-I against the horizon on the structure-exploiting path (fatrop's Riccati recursion over
+the stages), whose cost should grow linearly in N_p.
 """
 
 from __future__ import annotations
@@ -13,12 +16,21 @@ from dataclasses import replace
 from typing import Any
 
 from ..controllers.ocp import Mode
-from ..controllers.solvers import LINEAR_STRATEGY, RTI, Ipopt, SolverStrategy
+from ..controllers.solvers import (
+    LINEAR_STRATEGY,
+    RTI,
+    Condensing,
+    GaussNewtonSQP,
+    Ipopt,
+    SolverStrategy,
+)
 from ..scenario import load_scenario
 from ..settings import NMPCSettings
 from .loops import MODES, closed_loop, compare_to_ipopt, nmpc, solver_table
 
 SCENARIO = "two-zone"
+RTI_COMPILED = replace(RTI, compiled=True)
+"""The real-time iteration the network rows time: its stage function compiled (seconds)."""
 
 
 def _row(settings: NMPCSettings, mode: Mode, path: SolverStrategy) -> dict[str, Any]:
@@ -33,8 +45,11 @@ def bench_network(horizons: Sequence[int], progress: Callable[[str], None]) -> d
     base = load_scenario(SCENARIO).nmpc
     default = base.strategy
     rows = []
+    symbolic = GaussNewtonSQP(condensing=Condensing.SYMBOLIC)  # what the network had before
+    # sqp-codegen first: it compiles the stage function, whose cached build auto then loads
+    compiled, rti = GaussNewtonSQP(compiled=True), RTI_COMPILED
     for case, mode in MODES.items():
-        for path in (default, RTI, Ipopt()):
+        for path in (compiled, default, rti, symbolic, Ipopt()):
             progress(f"network: {case} {path.name}")
             rows.append({"case": case, **_row(base, mode, path)})
     compare_to_ipopt(rows)
@@ -73,11 +88,11 @@ def network_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if cs2:
         out.append(("two-zone CS-II converged (default path): median ≤ 5 ms",
                     f"{cs2['median_ms']:.3f} ms ({cs2['solver']})", cs2["median_ms"] <= 5.0))
-    for r in (r for r in rows if r["requested"] == RTI.name):
+    for r in (r for r in rows if r["requested"] == RTI_COMPILED.name):
         name = "CS-I" if r["case"] == "cs1" else "CS-II"
         out.append((f"two-zone {name} real-time iteration: median ≤ 1 ms",
                     f"{r['median_ms']:.3f} ms", r["median_ms"] <= 1.0))
-    fast = [r for r in rows if r["solver"] != "ipopt"]
+    fast = [r for r in rows if r["requested"] in (res["default_solver"], RTI_COMPILED.name)]
     if fast:
         worst = max(r["max_ms"] for r in fast)
         out.append(("two-zone worst step ≤ t_s (default path and RTI)", f"{worst:.2f} ms",

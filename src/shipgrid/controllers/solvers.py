@@ -57,12 +57,17 @@ class Condensing(StrEnum):
     """Stage by stage in dense blocks (:class:`~.structured.StructuredCondensing`)."""
 
 
+def resolve_condensing(ocp: OCP, condensing: Condensing) -> Condensing:
+    """``condensing``, or for AUTO the one it picks for ``ocp`` (:attr:`Condensing.AUTO`)."""
+    if condensing is not Condensing.AUTO:
+        return condensing
+    return (Condensing.STRUCTURED if ocp.layout.nz > ocp.collocation.n_points
+            else Condensing.SYMBOLIC)
+
+
 def preparation(ocp: OCP, condensing: Condensing, split: bool) -> Preparation:
     """The SQP's preparation phase for ``ocp`` by ``condensing`` (AUTO resolved)."""
-    if condensing is Condensing.AUTO:
-        condensing = (Condensing.STRUCTURED if ocp.layout.nz > ocp.collocation.n_points
-                      else Condensing.SYMBOLIC)
-    if condensing is Condensing.STRUCTURED:
+    if resolve_condensing(ocp, condensing) is Condensing.STRUCTURED:
         return StructuredCondensing(ocp, split)
     return SymbolicCondensing(ocp, split)
 
@@ -90,15 +95,22 @@ class SolverRecord:
         Whether its functions run compiled to C.
     fallback
         None, or why a compiled path runs without compiled code (e.g. no C compiler).
+    condensing
+        For the SQP paths, how the QP is condensed (``"symbolic"`` or ``"structured"``,
+        :class:`Condensing`); None for the others.
     """
 
     requested: str
     used: str
     compiled: bool
     fallback: str | None = None
+    condensing: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """``{"requested", "used", "compiled", "fallback"}`` (``summary.json``'s ``solver``)."""
+        """``{"requested", "used", "compiled", "fallback", "condensing"}``.
+
+        ``summary.json``'s ``solver``.
+        """
         return asdict(self)
 
 
@@ -108,6 +120,8 @@ def describe_solver(record: SolverRecord | Mapping[str, Any]) -> str:
     text = str(d["used"])
     if d["requested"] != d["used"]:
         text += f" (for {d['requested']})"
+    if d.get("condensing"):
+        text += f", {d['condensing']} condensing"
     if d["compiled"]:
         text += ", compiled to C"
     if d["fallback"]:
@@ -334,12 +348,13 @@ class GaussNewtonSQP(SolverStrategy):
         """The SQP of ``ocp`` and its record."""
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
                 "error_on_fail": False, **self.options}
-        prep = preparation(ocp, self.condensing, split=self.max_iter == 1)
+        condensing = resolve_condensing(ocp, self.condensing)
+        prep = preparation(ocp, condensing, split=self.max_iter == 1)
         sqp = CondensedSQP(ocp, prep, opts, self.compiled, max_iter=self.max_iter,
                            tol=self.tol, cached_only=self.cached_only)
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
-        return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback)
+        return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback, condensing.value)
 
 
 RTI = GaussNewtonSQP(max_iter=1)
