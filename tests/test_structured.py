@@ -127,3 +127,18 @@ def test_structured_sqp_on_the_network_is_ipopts_closed_loop(two_zone_loops,
     assert all(s.solver_status == "converged" for s in sqp.stats)
     assert np.abs(sqp.u - ref.u).max() <= 1e-4
     assert np.abs(rti.u - ref.u).max() <= 0.05
+
+
+def test_the_record_says_how_the_sqp_condenses() -> None:
+    """summary.json's ``solver`` and ``solver used`` name the condensing of the SQP paths
+    (none for an NLP path)."""
+    from shipgrid.controllers.solvers import describe_solver
+
+    sc = two_zone_scenario()
+    c = sg.NMPC(sg.GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, Mode.CENTRAL)
+    assert c.solver_record.condensing == "structured"
+    assert "structured condensing" in describe_solver(c.solver_record.as_dict())
+    ipopt = sg.NMPC(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(solver="ipopt"), T_S,
+                    Mode.CENTRAL)
+    assert ipopt.solver_record.condensing is None
+    assert "condensing" not in describe_solver(ipopt.solver_record)

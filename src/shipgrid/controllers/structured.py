@@ -6,7 +6,7 @@ instead of as one symbolic expression of the whole horizon. The symbolic form gr
 the square of the horizon and the product of the state, lifted and input sizes: on a zonal
 network it is megabytes of C, too large to be worth compiling, and runs on CasADi's
 virtual machine. Here one CasADi function of one stage — its residuals and their
-derivatives, :func:`stage_linearisation` of the OCP's
+derivatives, :func:`stage_blocks` of the OCP's
 :attr:`~shipgrid.controllers.ocp.OCP.stage_function` — is mapped over the stages (small
 enough to compile in seconds, and one stage's code serves all), and the rest is batched
 NumPy (LAPACK, BLAS) over the stages.
@@ -42,7 +42,7 @@ flops of one preparation are :attr:`StructuredCondensing.flops`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -50,7 +50,7 @@ import numpy as np
 from .base import FloatArray
 from .evaluation import BufferedFunction
 from .ocp import OCP
-from .rti import operation_count
+from .rti import IntArray, operation_count
 
 
 def _block_diagonal(blocks: int, rows: int, cols: int, n_rows: int, n_cols: int) -> ca.Sparsity:
@@ -68,7 +68,31 @@ def _constant(expr: ca.SX, args: ca.SX) -> bool:
     return not ca.depends_on(expr, args)
 
 
-def stage_linearisation(ocp: OCP) -> ca.Function:
+class StageBlocks(NamedTuple):
+    """One stage's residuals and derivatives, laid out as dense blocks (:func:`stage_blocks`).
+
+    Attributes
+    ----------
+    function
+        ``sqp_stage(z, z_next, d, weights) -> v``: the entries of the blocks that change
+        with the iterate or the data, in the order of ``varying``.
+    shapes
+        The blocks' shapes: ``loc``, ``row``, ``hes`` (in that order in one flat array).
+    varying
+        The flat positions of the entries ``function`` returns.
+    constant, values
+        The flat positions and values of the entries that never change (the collocation's
+        affine maps, the soft rows' ±1); every other entry is a structural zero.
+    """
+
+    function: ca.Function
+    shapes: tuple[tuple[int, int], ...]
+    varying: IntArray
+    constant: IntArray
+    values: FloatArray
+
+
+def stage_blocks(ocp: OCP) -> StageBlocks:
     """One stage's residuals and derivatives in dense blocks (from ``ocp.stage_function``).
 
     With z = [x, v, u, a, s] the stage's block of w, its parts s = [x, v], q = [u, s] and
@@ -78,8 +102,8 @@ def stage_linearisation(ocp: OCP) -> ca.Function:
         row = [∂r/∂s  ∂r/∂q  r  ∂r/∂l],  r = [gap; ineq]               ((n_s + m) × (k + n_l))
         hes = [∇²_(s,q) cost  ∇_(s,q) cost; ∇_(s,q) costᵀ  0]          (k × k), k = n_s + n_q + 1
 
-    Each is returned transposed, so that the outputs of a ``map`` over the stages are, in
-    CasADi's column-major storage, the stages' blocks one after another in row-major order.
+    Only the entries that vary are computed at every call: about half of the blocks'
+    structural nonzeros are constants, written once.
 
     Raises
     ------
@@ -114,14 +138,32 @@ def stage_linearisation(ocp: OCP) -> ca.Function:
         raise ValueError("the cost is not quadratic: the Gauss–Newton SQP needs a quadratic "
                          "cost")
     rows = ca.vertcat(gap, ineq)
-    loc = ca.horzcat(ca.jacobian(local, zl), ca.jacobian(local, zs), ca.jacobian(local, zq),
-                     local)
-    row = ca.horzcat(ca.jacobian(rows, zs), ca.jacobian(rows, zq), rows,
-                     ca.jacobian(rows, zl))
-    hes = ca.vertcat(ca.horzcat(hess, grad), ca.horzcat(grad.T, ca.SX(1, 1)))
-    return ca.Function("sqp_stage", [z, z_next, d, weights],
-                       [ca.densify(loc.T), ca.densify(row.T), ca.densify(hes.T)],
-                       ["z", "z_next", "d", "weights"], ["loc", "row", "hes"])
+    blocks = (ca.horzcat(ca.jacobian(local, zl), ca.jacobian(local, zs),
+                         ca.jacobian(local, zq), local),
+              ca.horzcat(ca.jacobian(rows, zs), ca.jacobian(rows, zq), rows,
+                         ca.jacobian(rows, zl)),
+              ca.vertcat(ca.horzcat(hess, grad), ca.horzcat(grad.T, ca.SX(1, 1))))
+    varying: list[int] = []
+    constant: list[int] = []
+    values: list[float] = []
+    entries: list[ca.SX] = []
+    offset = 0
+    for block in blocks:
+        r, c = block.sparsity().get_triplet()
+        for k, (i, j) in enumerate(zip(r, c, strict=True)):
+            entry = block.nz[k]
+            pos = offset + i * block.size2() + j  # row-major within the block
+            if entry.is_constant():
+                constant.append(pos)
+                values.append(float(ca.evalf(entry)))
+            else:
+                varying.append(pos)
+                entries.append(entry)
+        offset += block.numel()
+    fn = ca.Function("sqp_stage", [z, z_next, d, weights], [ca.vertcat(*entries)],
+                     ["z", "z_next", "d", "weights"], ["v"])
+    return StageBlocks(fn, tuple(b.shape for b in blocks), np.array(varying, int),
+                       np.array(constant, int), np.array(values))
 
 
 class StructuredCondensing:
@@ -140,7 +182,7 @@ class StructuredCondensing:
     ----------
     functions
         The CasADi function evaluated at every call (``sqp_linearise``:
-        :func:`stage_linearisation` mapped over the stages), which code generation may
+        :func:`stage_blocks` mapped over the stages), which code generation may
         compile; :meth:`bind` takes the one to use.
     codegen_options
         ``{}``: CasADi's ``CodeGenerator`` defaults.
@@ -155,7 +197,7 @@ class StructuredCondensing:
     Raises
     ------
     ValueError
-        If the OCP does not have that structure (:func:`stage_linearisation`), or bounds a
+        If the OCP does not have that structure (:func:`stage_blocks`), or bounds a
         stage or lifted variable.
     """
 
@@ -175,8 +217,8 @@ class StructuredCondensing:
         if np.any(np.isfinite(lbw[dependent]) | np.isfinite(ubw[dependent])):
             raise ValueError("the structured condensing takes bounds on the free variables "
                              "only (inputs and slacks)")
-        stage = stage_linearisation(ocp)
-        lin = stage.map("sqp_linearise", "serial", n, [3], [])
+        stage = stage_blocks(ocp)
+        lin = stage.function.map("sqp_linearise", "serial", n, [3], [])
         self.functions: tuple[ca.Function, ...] = (lin,)
         # w and p in buffers that the function reads in place: the stages' blocks z_j and
         # z_{j+1} are two overlapping slices of w padded to N + 1 whole blocks
@@ -201,8 +243,16 @@ class StructuredCondensing:
         self._s0 = s0
         # the stage blocks: views of the function's outputs
         self._call = BufferedFunction(lin, shared=self._inputs)
-        self._bind_views()
-        mi = stage.size2_out("row") - ns  # inequality rows per stage
+        # the stage blocks, their constant entries written once, the varying ones each call
+        size = sum(r * c for r, c in stage.shapes)
+        self._blocks = np.zeros((n, size))
+        self._blocks[:, stage.constant] = stage.values
+        self._dst = (np.arange(n)[:, None] * size + stage.varying).ravel()
+        (l_r, l_c), (r_r, r_c), (h_r, h_c) = stage.shapes
+        self._loc = self._blocks[:, :l_r * l_c].reshape(n, l_r, l_c)
+        self._row = self._blocks[:, l_r * l_c:l_r * l_c + r_r * r_c].reshape(n, r_r, r_c)
+        self._hes = self._blocks[:, size - h_r * h_c:].reshape(n, h_r, h_c)
+        mi = r_r - ns  # inequality rows per stage
         kq = n * nq  # columns of Y: [Δq (n·nq) | Δx̂ (nx) | 1]
         self._kq, self._k = kq, kq + nx + 1
         self._y = np.zeros((n + 1, k1, self._k))
@@ -243,21 +293,11 @@ class StructuredCondensing:
         lu = n * (2 * nl ** 3 // 3 + 2 * nl * nl * k1)
         products = 2 * n * ((ns + mi) * nl * k1 + ns * k1 * self._k + mi * k1 * self._k
                             + k1 * k1 * self._k + k1 * self._k * kq)
-        self.flops = n * operation_count(stage) + lu + products
-
-    def _bind_views(self) -> None:
-        """The stage blocks as (stage, row, column) views of the function's outputs."""
-        n, ns, nq, nl, _ = self._dims
-        k1 = ns + nq + 1
-        out = self._call.outputs
-        self._loc = out["loc"].reshape(n, nl, nl + k1)
-        self._row = out["row"].reshape(n, -1, k1 + nl)
-        self._hes = out["hes"].reshape(n, k1, k1)
+        self.flops = n * operation_count(stage.function) + lu + products
 
     def bind(self, function: ca.Function) -> None:
         """Evaluate ``function`` (``sqp_linearise``, compiled or not) at every call."""
         self._call = BufferedFunction(function, shared=self._inputs)
-        self._bind_views()
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
@@ -265,6 +305,7 @@ class StructuredCondensing:
         self._w[:self._nw] = w
         self._p[:] = p
         self._call()
+        self._blocks.reshape(-1)[self._dst] = self._call.outputs["v"]
         k1, kq = ns + nq + 1, self._kq
         # 1. the lifted variables of every stage: [L_s L_q a_l] = −J_ll⁻¹ [J_ls J_lq g_l]
         red = self._red
