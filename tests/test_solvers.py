@@ -154,7 +154,8 @@ def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
     assert run.result.complete
     summary = json.loads((run.write(tmp_path / "run") / "summary.json").read_text())
     assert summary["solver"] == {"requested": "rti-codegen", "used": "rti", "compiled": False,
-                                 "fallback": "no C compiler found (set CC, or install gcc)"}
+                                 "fallback": "no C compiler found (set CC, or install gcc)",
+                                 "condensing": "symbolic"}
     line = next(x for x in _summary_lines(run.metrics, "nmpc-central") if "solver used" in x)
     assert "rti (for rti-codegen)" in line and "no C compiler" in line
 
@@ -165,7 +166,8 @@ def test_summary_solver_of_each_controller(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     assert sg.run_scenario(short("nmpc-central")).summary()["solver"] == {
         "requested": "auto", "used": "sqp", "compiled": False,
-        "fallback": "no compiled build cached yet (the -codegen path compiles it once)"}
+        "fallback": "no compiled build cached yet (the -codegen path compiles it once)",
+        "condensing": "symbolic"}
     assert sg.run_scenario(short("primary")).summary()["solver"] is None
     assert LinearMPC(MODEL, sg.NMPCSettings(), T_S).solver_record == SolverRecord(
         "qpoases", "qpoases", False)

@@ -1,9 +1,10 @@
 """C code generation of CasADi functions, compiled once and cached by content hash.
 
 CasADi writes the C code of an NLP's oracle functions (objective, constraints, their
-derivatives, the Hessian of the Lagrangian), or of any plain functions (the real-time
-iteration's condensing); the machine's C compiler turns it into a shared library, which the
-solver then loads instead of evaluating CasADi's expression graphs. The
+derivatives, the Hessian of the Lagrangian), or of any plain functions (the SQP's symbolic
+condensing, or the stage function of its structured one); the machine's C compiler turns it
+into a shared library, which the solver then loads instead of evaluating CasADi's
+expression graphs. The
 library is cached under ``$SHIPGRID_CACHE`` (default ``$XDG_CACHE_HOME/shipgrid`` or
 ``~/.cache/shipgrid``), outside any working tree, named by the SHA-256 of the C source, the
 compiler and its flags — so an NLP is compiled once per machine, and a changed NLP can never
@@ -18,7 +19,6 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Any
 
 import casadi as ca
 
@@ -64,24 +64,22 @@ def compiler() -> str | None:
     return shutil.which("gcc") or shutil.which("cc")
 
 
-def _write_source(functions: tuple[ca.Function, ...], name: str,
-                  options: dict[str, Any] | None = None) -> None:
+def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
     """Write the C source ``name`` in the working directory.
 
     The source holds an NLP solver's oracle functions, or the given plain functions (each
-    callable by its name), generated with the ``CodeGenerator`` ``options``.
+    callable by its name).
     """
     if len(functions) == 1 and functions[0].is_a("Nlpsol", True):
         functions[0].generate_dependencies(name)
         return
-    gen = ca.CodeGenerator(name, options or {})
+    gen = ca.CodeGenerator(name)
     for fn in functions:
         gen.add(fn)
     gen.generate()
 
 
-def _source(functions: tuple[ca.Function, ...], tmp: Path,
-            options: dict[str, Any] | None = None) -> tuple[Path, Path]:
+def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     """Write the C source of ``functions`` into ``tmp``; return it and its cached library.
 
     Raises
@@ -101,7 +99,7 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path,
     cwd = os.getcwd()
     try:
         os.chdir(tmp)  # CasADi writes the file relative to the working directory
-        _write_source(functions, src.name, options)
+        _write_source(functions, src.name)
     finally:
         os.chdir(cwd)
     code = src.read_bytes()
@@ -114,8 +112,7 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path,
     return src, cache_dir() / f"nlp_{key}.so"
 
 
-def cached_library(*functions: ca.Function, options: dict[str, Any] | None = None
-                   ) -> Path | None:
+def cached_library(*functions: ca.Function) -> Path | None:
     """The library :func:`compiled_library` would return, if it is cached; else None.
 
     Nothing is compiled (the source is generated, to find its name).
@@ -126,15 +123,14 @@ def cached_library(*functions: ca.Function, options: dict[str, Any] | None = Non
         If there is no compiler or the source is too large to be compiled.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _source(functions, Path(tmp), options)[1]
+        out = _source(functions, Path(tmp))[1]
     return out if out.is_file() else None
 
 
-def compiled_library(*functions: ca.Function, options: dict[str, Any] | None = None) -> Path:
+def compiled_library(*functions: ca.Function) -> Path:
     """The shared library of one NLP solver's functions, or of plain ``functions``.
 
-    It is compiled if not yet cached; ``options`` are those of CasADi's ``CodeGenerator``
-    for plain functions (e.g. ``{"avoid_stack": True}``).
+    It is compiled if not yet cached.
 
     Raises
     ------
@@ -142,7 +138,7 @@ def compiled_library(*functions: ca.Function, options: dict[str, Any] | None = N
         If there is no compiler or compilation fails.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        src, out = _source(functions, Path(tmp), options)
+        src, out = _source(functions, Path(tmp))
         if out.is_file():
             return out
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -158,19 +154,16 @@ def compiled_library(*functions: ca.Function, options: dict[str, Any] | None = N
         return out
 
 
-def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False,
-                       options: dict[str, Any] | None = None
+def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False
                        ) -> tuple[tuple[ca.Function, ...], str | None]:
     """Plain ``functions`` loaded from their compiled library, or themselves and why not.
 
-    With ``cached_only`` the library is loaded only if it is cached (nothing is compiled);
-    ``options`` go to CasADi's ``CodeGenerator``. A missing compiler, a source too large, a
-    failed compilation or (``cached_only``) no cached build gives the functions unchanged and
-    the reason.
+    With ``cached_only`` the library is loaded only if it is cached (nothing is compiled). A
+    missing compiler, a source too large, a failed compilation or (``cached_only``) no cached
+    build gives the functions unchanged and the reason.
     """
     try:
-        lib = (cached_library if cached_only else compiled_library)(*functions,
-                                                                    options=options)
+        lib = (cached_library if cached_only else compiled_library)(*functions)
     except CodegenError as err:
         return functions, str(err)
     if lib is None:

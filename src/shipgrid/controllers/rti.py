@@ -380,7 +380,6 @@ class SymbolicCondensing:
     def __init__(self, ocp: OCP, split: bool) -> None:
         prepare = condensing_function(ocp, split)
         self.split = split
-        self.codegen_options: dict[str, Any] = {}
         self.functions: tuple[ca.Function, ...] = (prepare,)
         self.sparsities = {name: prepare.sparsity_out(name) for name in PREPARED}
         self.flops = operation_count(prepare)
@@ -409,8 +408,6 @@ class Preparation(Protocol):
     """Arithmetic operations of one call."""
     split: bool
     """Whether the outputs carry the derivatives in the measured state."""
-    codegen_options: dict[str, Any]
-    """Options of CasADi's ``CodeGenerator`` for :attr:`functions`."""
 
     def bind(self, function: ca.Function) -> None:
         """Evaluate ``function`` (the first of :attr:`functions`, compiled) from now on."""
@@ -476,7 +473,7 @@ class CondensedSQP:
         self.fallback: str | None = None
         if codegen:
             functions, self.fallback = compiled_functions((*prep.functions, objective),
-                                                          cached_only, prep.codegen_options)
+                                                          cached_only)
             if self.fallback is None:
                 self.compiled = True
                 prep.bind(functions[0])

@@ -42,7 +42,7 @@ flops of one preparation are :attr:`StructuredCondensing.flops`.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -184,8 +184,6 @@ class StructuredCondensing:
         The CasADi function evaluated at every call (``sqp_linearise``:
         :func:`stage_blocks` mapped over the stages), which code generation may
         compile; :meth:`bind` takes the one to use.
-    codegen_options
-        ``{}``: CasADi's ``CodeGenerator`` defaults.
     sparsities
         The sparsity of every output of :data:`~shipgrid.controllers.rti.PREPARED`.
     outputs
@@ -203,7 +201,6 @@ class StructuredCondensing:
 
     def __init__(self, ocp: OCP, split: bool) -> None:
         self.split = split
-        self.codegen_options: dict[str, Any] = {}
         lay, n, m = ocp.layout, ocp.horizon, ocp.model
         ns, nq, nl = lay.nx + lay.nv, lay.nu + lay.ns, lay.nz
         k1 = ns + nq + 1  # y_j = [Δs_j; Δq_j; 1]
