@@ -175,9 +175,9 @@ class NMPCSettings:
         see :class:`shipgrid.controllers.solvers.Auto`); ``"fatrop-codegen"`` (it falls back
         to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"``,
         ``"ipopt"`` (the reference); ``"sqp-codegen"`` / ``"sqp"`` (Gauss–Newton SQP on the
-        condensed QP, converged at every sample; the CS-II condensing takes ~30 s to compile
-        once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the real-time
-        iteration, not converged).
+        condensed QP, converged at every sample; the paper's CS-II symbolic condensing takes
+        ~30 s to compile once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the
+        real-time iteration, not converged).
         Bounds: one of SOLVERS.
     condensing
         How the SQP paths (``sqp*``, ``rti*``, and ``auto`` when it picks the SQP) condense

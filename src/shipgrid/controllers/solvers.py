@@ -425,13 +425,14 @@ _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
                "recursion, exact Hessian)"),
     (Fatrop(compiled=True), "fatrop with the NLP's functions compiled to C"),
     (RTI, "real-time iteration: one Gauss–Newton SQP step per sample on the condensed, "
-          "scaled QP (qpOASES), condensing in CasADi's virtual machine; not converged at "
-          "every sample"),
-    (replace(RTI, compiled=True), "real-time iteration with the condensing compiled to C"),
+          "scaled QP (qpOASES), condensing in CasADi's virtual machine (and NumPy, condensed "
+          "by stage blocks); not converged at every sample"),
+    (replace(RTI, compiled=True), "real-time iteration with the condensing (the symbolic one, "
+                                  "or the stage function of the structured one) compiled to C"),
     (GaussNewtonSQP(), "the real-time iteration's Gauss–Newton SQP step repeated until "
                        "‖Δw‖∞ ≤ 1e-6: converged at every sample"),
-    (GaussNewtonSQP(compiled=True), "converged Gauss–Newton SQP with the condensing compiled "
-                                    "to C"),
+    (GaussNewtonSQP(compiled=True), "converged Gauss–Newton SQP with the condensing (or its "
+                                    "stage function) compiled to C"),
 )
 STRATEGIES: dict[str, SolverStrategy] = {s.name: s for s, _ in _NAMED}
 """The named strategies, by the name ``nmpc.solver`` and ``--solver`` accept."""

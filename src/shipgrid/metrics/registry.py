@@ -334,6 +334,10 @@ def _solver_record() -> list[MetricSpec]:
                    "s", None, "why a compiled path ran without compiled code (null if it "
                    "did not)", short="not compiled", missing="not a fallback",
                    source="solver"),
+        MetricSpec("solver.condensing", "how the SQP condenses its QP", "", None, "s", None,
+                   "symbolic (one expression of the horizon) or structured (stage by stage in "
+                   "dense blocks), for the SQP paths; null for the others", short="condensing",
+                   missing="not an SQP path", source="solver"),
     ]
 
 
