@@ -50,38 +50,21 @@ CASES = [pytest.param(sg.paper_grid(), Mode.CENTRAL, id="paper-cs1"),
                       marks=pytest.mark.slow)]  # its symbolic condensing takes seconds to build
 
 
-MOVED = {"g": ("gx", 1.0), "lba": ("ax", -1.0), "uba": ("ax", -1.0), "z0s": ("z0x", 1.0)}
-"""The QP vectors the measured state moves: (their derivative in x̂, the sign) in the
-symbolic condensing's outputs."""
-
-
 @pytest.mark.parametrize("split", [True, False], ids=["rti", "sqp"])
 @pytest.mark.parametrize("grid,mode", CASES)
 def test_structured_condensing_is_the_symbolic_one(grid: sg.Grid, mode: Mode,
                                                    split: bool) -> None:
-    """Every output of the preparation (the scaled condensed QP and the expansion) at an
-    iterate off the measured state, from both condensings: within 1e-9 of each output's
-    largest entry (measured: 2e-13, rounding in a different order of the same products);
-    the infinite row bounds alike. For the real-time iteration both are then fed the
-    measured state 1 V/A off the prepared one: the symbolic outputs moved by their
-    derivatives in x̂ (as its feedback function moves them) against the structured ones
-    moved by the vector it runs through the stage recursion."""
+    """Every output of the preparation (the scaled condensed QP, the expansion, and for the
+    real-time iteration the derivatives in x̂) at an iterate off the measured state, from
+    both condensings: within 1e-9 of each output's largest entry (measured: 2e-13, rounding
+    in a different order of the same products); the infinite row bounds alike."""
     ocp = _ocp(grid, mode)
     w, p = _off_iterate(ocp)
     sym, struct = SymbolicCondensing(ocp, split), StructuredCondensing(ocp, split)
     sym(w, p)
     struct(w, p)
-    dx = np.random.default_rng(11).standard_normal(ocp.model.nx)
-    if split:
-        assert struct.feed(dx).size == 0
-        assert np.array_equal(sym.feed(dx), dx)
     for name in PREPARED:
-        if struct.sparsities[name].nnz() == 0:  # the structured condensing has no ∂/∂x̂
-            continue
         a, b = _dense(sym, name), _dense(struct, name)
-        if split and name in MOVED:
-            deriv, sign = MOVED[name]
-            a = a + sign * (_dense(sym, deriv) @ dx)[:, None]
         assert a.shape == b.shape, name
         finite = np.isfinite(a)
         np.testing.assert_array_equal(finite, np.isfinite(b), err_msg=name)

@@ -394,10 +394,6 @@ class SymbolicCondensing:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
         self._call(w=w, p=p)
 
-    def feed(self, dx: FloatArray) -> FloatArray:
-        """``dx`` unchanged: the feedback function applies the derivatives in x̂ itself."""
-        return dx
-
 
 class Preparation(Protocol):
     """What the SQP needs of a preparation phase (symbolic or structured condensing)."""
@@ -418,13 +414,6 @@ class Preparation(Protocol):
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
-
-    def feed(self, dx: FloatArray) -> FloatArray:
-        """Account for the measured state x̂_p + ``dx`` (after :meth:`__call__` at x̂_p).
-
-        Returns the ``dx`` the feedback function takes: this one, for a preparation whose
-        outputs carry the derivatives in x̂, or none for one that moved its outputs itself.
-        """
 
 
 class CondensedSQP:
@@ -513,12 +502,11 @@ class CondensedSQP:
             predicted = p.copy()
             predicted[:self._nx] = w[self._x0]
             self._prepare(w=w, p=predicted)
-            prepared = time.perf_counter()
-            dx = self._prepare.feed(p[:self._nx] - w[self._x0])
+            dx = p[:self._nx] - w[self._x0]
         else:
             self._prepare(w=w, p=p)
             dx = np.zeros(0)
-            prepared = time.perf_counter()
+        prepared = time.perf_counter()
         try:
             for k in range(1, self.max_iter + 1):
                 if k > 1:

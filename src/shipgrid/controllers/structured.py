@@ -20,20 +20,17 @@ rows s_{j+1} − F_j = 0, its inequality rows and (stage 0) the initial-value ro
            [L_s, L_q, a_l]_j = −J_ll,j⁻¹ [J_ls, J_lq, g_l]_j
     2. the stage's rows with Δl_j eliminated (one batched product):
            Δs_{j+1} = −(Â_j Δs_j + B̂_j Δq_j + ĝ_j),   C_j Δs_j + D_j Δq_j + e_j (inequalities)
-    3. the stage recursion on y_j = [Δs_j; Δq_j; 1] = Y_j [Δq; 1] (one product a stage):
-           Y_0 = [−g_0; E_0; 1],   Δs_{j+1} = −[Â_j B̂_j ĝ_j] Y_j
+    3. the stage recursion on y_j = [Δs_j; Δq_j; 1] = Y_j [Δq; Δx̂; 1] (one product a stage):
+           Y_0 = [−G_x̂ Δx̂ − g_0; E_0; 1],   Δs_{j+1} = −[Â_j B̂_j ĝ_j] Y_j
     4. the cost, ½ Σ_j y_jᵀ H̃_j y_j with H̃_j the stage cost's Hessian in (s_j, q_j) and its
        gradient in the last row and column (the cost is quadratic and free of l_j):
            [H_c g_c G_x] = rows q of Σ_j Y_jᵀ H̃_j Y_j     (one product over all stages)
        and the rows [C_j D_j e_j] Y_j (one batched product).
 
-g_0 is the residual of the initial-value rows x_0 − x̂ = 0, v_0 − [u₋, x̂_ramped] = 0 and
-E_0 selects q_0 from Δq. The real-time iteration prepares at the iterate's own initial state
-and feeds the measured one back (:meth:`StructuredCondensing.feed`): the change δs_0 = −G_x̂
-Δx̂ (G_x̂ the measured state's coefficients in those rows) runs through the recursion as one
-vector, δs_{j+1} = −Â_j δs_j, and moves the gradient, the rows' levels and the expansion's
-offsets — where the symbolic condensing carries n_x more columns through every step of the
-preparation. The scaling is that of
+g_0 and G_x̂ are the residual and the measured state's coefficients in the initial-value rows
+x_0 − x̂ = 0, v_0 − [u₋, x̂_ramped] = 0, E_0 selects q_0 from Δq; G_x and the x̂ columns of
+the rows and of Y give the derivatives of the QP's vectors in x̂ that the feedback phase
+applies (the real-time iteration's split). The scaling is that of
 :mod:`~shipgrid.controllers.rti`, the outputs are :data:`~shipgrid.controllers.rti.PREPARED`
 with the sparsities of :attr:`StructuredCondensing.sparsities` (the expansion's L_s and L_q
 block diagonal by stage), so one feedback phase serves both condensings.
@@ -207,7 +204,8 @@ class StructuredCondensing:
         lay, n, m = ocp.layout, ocp.horizon, ocp.model
         ns, nq, nl = lay.nx + lay.nv, lay.nu + lay.ns, lay.nz
         k1 = ns + nq + 1  # y_j = [Δs_j; Δq_j; 1]
-        self._dims = (n, ns, nq, nl, m.nx)
+        nx = m.nx if split else 0
+        self._dims = (n, ns, nq, nl, nx)
         lbw, ubw, lbg, ubg = ocp.bounds
         idx = np.arange(ocp.n_w)
         free = np.concatenate([np.r_[idx[ocp.u_index(j)], idx[ocp.s_index(j)]]
@@ -252,8 +250,8 @@ class StructuredCondensing:
         self._row = self._blocks[:, l_r * l_c:l_r * l_c + r_r * r_c].reshape(n, r_r, r_c)
         self._hes = self._blocks[:, size - h_r * h_c:].reshape(n, h_r, h_c)
         mi = r_r - ns  # inequality rows per stage
-        kq = n * nq  # columns of Y: [Δq (n·nq) | 1]
-        self._kq, self._k = kq, kq + 1
+        kq = n * nq  # columns of Y: [Δq (n·nq) | Δx̂ (nx) | 1]
+        self._kq, self._k = kq, kq + nx + 1
         self._y = np.zeros((n + 1, k1, self._k))
         for j in range(n):
             self._y[j, ns:ns + nq, j * nq:(j + 1) * nq] = np.eye(nq)
@@ -263,9 +261,7 @@ class StructuredCondensing:
         self._hyy = np.zeros((n, k1, self._k))
         self._full = np.zeros((self._k, self._k))
         self._rows = np.zeros((n, mi, self._k))
-        self._gap = np.zeros((n, ns, k1))
-        self._ds = np.zeros((n + 1, ns))
-        self._x0_cols = -self._gp[:, :m.nx]
+        self._x0_cols = -self._gp[:, :m.nx] if split else np.zeros((ns, 0))
         ineq = ocp.inequality_mask
         self._lo, self._hi = lbg[ineq], ubg[ineq]
         self._lbq, self._ubq, self._free = lbw[free], ubw[free], free
@@ -280,15 +276,17 @@ class StructuredCondensing:
             "al": ca.Sparsity.dense(nl_all, 1),
             "ls": _block_diagonal(n, nl, ns, nl_all, ns_all),
             "lq": _block_diagonal(n, nl, nq, nl_all, kq),
-            "gx": ca.Sparsity(kq, 0), "ax": ca.Sparsity(rows_total, 0),
-            "z0x": ca.Sparsity(ns_all, 0), "alx": ca.Sparsity(nl_all, 0)}
+            "gx": ca.Sparsity.dense(kq, nx), "ax": ca.Sparsity.dense(rows_total, nx),
+            "z0x": ca.Sparsity.dense(ns_all, nx), "alx": ca.Sparsity(nl_all, nx)}
         self.outputs = {name: np.zeros(sp.nnz()) for name, sp in self.sparsities.items()}
         out = self.outputs
         # views of the (column-major) output buffers in the shapes the blocks are computed in
         self._views = {"h": out["h"].reshape(kq, kq).T, "a": out["a"].reshape(kq, rows_total).T,
                        "zs": out["zs"].reshape(kq, n + 1, ns).transpose(1, 2, 0),
                        "ls": out["ls"].reshape(n, ns, nl).transpose(0, 2, 1),
-                       "lq": out["lq"].reshape(n, nq, nl).transpose(0, 2, 1)}
+                       "lq": out["lq"].reshape(n, nq, nl).transpose(0, 2, 1),
+                       "gx": out["gx"].reshape(nx, kq).T, "ax": out["ax"].reshape(nx, rows_total).T,
+                       "z0x": out["z0x"].reshape(nx, n + 1, ns).transpose(1, 2, 0)}
         lu = n * (2 * nl ** 3 // 3 + 2 * nl * nl * k1)
         products = 2 * n * ((ns + mi) * nl * k1 + ns * k1 * self._k + mi * k1 * self._k
                             + k1 * k1 * self._k + k1 * self._k * kq)
@@ -300,7 +298,7 @@ class StructuredCondensing:
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
-        n, ns, nq, nl, _ = self._dims
+        n, ns, nq, nl, nx = self._dims
         self._w[:self._nw] = w
         self._p[:] = p
         self._call()
@@ -318,9 +316,10 @@ class StructuredCondensing:
             red[:] = self._row[:, :, :k1]
         # 3. the stage recursion Δs_{j+1} = −[Â B̂ ĝ]_j y_j from Δs_0 = −g_0 − G_x̂ Δx̂
         y = self._y
+        if nx:
+            y[0, :ns, kq:kq + nx] = self._x0_cols
         y[0, :ns, -1] = -(w[self._s0] + self._gp @ p + self._c0)
-        gap = self._gap
-        np.negative(red[:, :ns, :], out=gap)
+        gap = -red[:, :ns, :]
         for j in range(n):
             np.matmul(gap[j], y[j], out=y[j + 1, :ns, :])
         # 4. the cost: rows q of Σ_j Y_jᵀ H̃_j Y_j; the condensed rows [C_j D_j e_j] Y_j
@@ -330,32 +329,9 @@ class StructuredCondensing:
         np.matmul(red[:, ns:, :], y[:n], out=rows)
         self._scale(full[:kq], rows.reshape(-1, self._k), w, sol)
 
-    def feed(self, dx: FloatArray) -> FloatArray:
-        """Move the prepared QP to the measured state x̂ = x̂_p + ``dx`` (the feedback phase).
-
-        The change of the initial state, δs_0 = −G_x̂ dx, runs through the stage recursion,
-        δs_{j+1} = −Â_j δs_j, and moves the expansion's offsets (z0s += δs), the gradient
-        (g += D Σ_j Y_j,qᵀ H̃_j,s δs_j) and the rows' levels (lba, uba −= r ⊙ C_j δs_j): a
-        vector through the recursion where the symbolic condensing carries the n_x columns
-        of ∂/∂x̂. Returns the (empty) ``dx`` the feedback function then takes.
-        """
-        n, ns, _, _, _ = self._dims
-        o = self.outputs
-        ds = self._ds
-        ds[0] = self._x0_cols @ dx
-        for j in range(n):
-            np.matmul(self._gap[j, :, :ns], ds[j], out=ds[j + 1])
-        o["z0s"] += ds.ravel()
-        hs = np.matmul(self._hes[:, :, :ns], ds[:n, :, None])  # H̃_j [δs_j; 0; 0]
-        o["g"] += self._d * (self._y[:n, :, :self._kq].reshape(-1, self._kq).T @ hs.ravel())
-        shift = self._r * np.matmul(self._red[:, ns:, :ns], ds[:n, :, None]).ravel()
-        o["lba"] -= shift
-        o["uba"] -= shift
-        return np.zeros(0)
-
     def _scale(self, full: FloatArray, rows: FloatArray, w: FloatArray, sol: FloatArray) -> None:
         """The Ruiz-scaled QP and the expansion, into :attr:`outputs` (through :attr:`_views`)."""
-        n, ns, nq, nl, _ = self._dims
+        n, ns, nq, nl, nx = self._dims
         kq, o, v = self._kq, self.outputs, self._views
         h_c, a_c = full[:, :kq], rows[:, :kq]
         norms = np.maximum(np.abs(h_c).max(0), np.abs(a_c).max(0, initial=0.0))
@@ -381,4 +357,6 @@ class StructuredCondensing:
         o["al"].reshape(n, nl)[:] = sol[:, :, -1]
         v["ls"][:] = sol[:, :, :ns]
         np.multiply(sol[:, :, ns:ns + nq], d.reshape(n, 1, nq), out=v["lq"])
-        self._d, self._r = d, r
+        np.multiply(full[:, kq:kq + nx], d[:, None], out=v["gx"])
+        np.multiply(rows[:, kq:kq + nx], r[:, None], out=v["ax"])
+        v["z0x"][:] = m_s[:, :, kq:kq + nx]
