@@ -238,7 +238,6 @@ class StructuredCondensing:
         self._gp = np.asarray(ca.evalf(ca.densify(jp)))
         self._c0 = np.asarray(ca.Function("c0", [w_sym, p_sym], [init])(0, 0)).ravel()
         self._s0 = s0
-        # the stage blocks: views of the function's outputs
         self._call = BufferedFunction(lin, shared=self._inputs)
         # the stage blocks, their constant entries written once, the varying ones each call
         size = sum(r * c for r, c in stage.shapes)
