@@ -142,3 +142,42 @@ def test_the_record_says_how_the_sqp_condenses() -> None:
                     Mode.CENTRAL)
     assert ipopt.solver_record.condensing is None
     assert "condensing" not in describe_solver(ipopt.solver_record)
+
+
+class _LiftedCost(OCP):
+    """An OCP whose stage cost also weighs the lifted load currents."""
+
+    @property
+    def stage_function(self) -> ca.Function:
+        base = super().stage_function
+        lay = self.layout
+        z, s_next = ca.SX.sym("z", lay.stage), ca.SX.sym("s", lay.nx + lay.nv)
+        d, wts = ca.SX.sym("d", self.model.nd), ca.SX.sym("w", 3)
+        gap, local, ineq, cost = base(z, s_next, d, wts)
+        a0 = lay.nx + lay.nv + lay.nu
+        return ca.Function("stage", [z, s_next, d, wts], [gap, local, ineq,
+                                                          cost + z[a0] ** 2])
+
+
+class _NextStageRow(OCP):
+    """An OCP with a soft row of stage j on the next stage's state."""
+
+    @property
+    def stage_function(self) -> ca.Function:
+        base = super().stage_function
+        lay = self.layout
+        z, s_next = ca.SX.sym("z", lay.stage), ca.SX.sym("s", lay.nx + lay.nv)
+        d, wts = ca.SX.sym("d", self.model.nd), ca.SX.sym("w", 3)
+        gap, local, ineq, cost = base(z, s_next, d, wts)
+        return ca.Function("stage", [z, s_next, d, wts],
+                           [gap, local, ca.vertcat(ineq, s_next[0] - 1e5), cost])
+
+
+@pytest.mark.parametrize("kind,words", [(_LiftedCost, "cost in the stage and free"),
+                                        (_NextStageRow, "involves the next stage")])
+def test_a_problem_without_the_stage_structure_is_refused(kind: type[OCP], words: str) -> None:
+    """The structured condensing refuses, naming why, a problem it cannot condense stage by
+    stage: a cost on the lifted variables, a row of one stage on the next."""
+    ocp = kind(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), T_S, Mode.CENTRAL)
+    with pytest.raises(ValueError, match=words):
+        StructuredCondensing(ocp, split=True)
