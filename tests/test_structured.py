@@ -144,8 +144,12 @@ def test_the_record_says_how_the_sqp_condenses() -> None:
     assert "condensing" not in describe_solver(ipopt.solver_record)
 
 
-class _LiftedCost(OCP):
-    """An OCP whose stage cost also weighs the lifted load currents."""
+class _ChangedStage(OCP):
+    """An OCP whose stage function is the OCP's own with :meth:`change` applied to its
+    outputs (gap, local, ineq, cost), given the stage's z and s_next."""
+
+    def change(self, z: ca.SX, s_next: ca.SX, outs: list[ca.SX]) -> list[ca.SX]:
+        raise NotImplementedError
 
     @property
     def stage_function(self) -> ca.Function:
@@ -153,24 +157,25 @@ class _LiftedCost(OCP):
         lay = self.layout
         z, s_next = ca.SX.sym("z", lay.stage), ca.SX.sym("s", lay.nx + lay.nv)
         d, wts = ca.SX.sym("d", self.model.nd), ca.SX.sym("w", 3)
-        gap, local, ineq, cost = base(z, s_next, d, wts)
-        a0 = lay.nx + lay.nv + lay.nu
-        return ca.Function("stage", [z, s_next, d, wts], [gap, local, ineq,
-                                                          cost + z[a0] ** 2])
+        outs = self.change(z, s_next, list(base(z, s_next, d, wts)))
+        return ca.Function("stage", [z, s_next, d, wts], outs)
 
 
-class _NextStageRow(OCP):
-    """An OCP with a soft row of stage j on the next stage's state."""
+class _LiftedCost(_ChangedStage):
+    """The stage cost also weighs a lifted load current."""
 
-    @property
-    def stage_function(self) -> ca.Function:
-        base = super().stage_function
+    def change(self, z: ca.SX, s_next: ca.SX, outs: list[ca.SX]) -> list[ca.SX]:
         lay = self.layout
-        z, s_next = ca.SX.sym("z", lay.stage), ca.SX.sym("s", lay.nx + lay.nv)
-        d, wts = ca.SX.sym("d", self.model.nd), ca.SX.sym("w", 3)
-        gap, local, ineq, cost = base(z, s_next, d, wts)
-        return ca.Function("stage", [z, s_next, d, wts],
-                           [gap, local, ca.vertcat(ineq, s_next[0] - 1e5), cost])
+        gap, local, ineq, cost = outs
+        return [gap, local, ineq, cost + z[lay.nx + lay.nv + lay.nu] ** 2]
+
+
+class _NextStageRow(_ChangedStage):
+    """A soft row of stage j on the next stage's state."""
+
+    def change(self, z: ca.SX, s_next: ca.SX, outs: list[ca.SX]) -> list[ca.SX]:
+        gap, local, ineq, cost = outs
+        return [gap, local, ca.vertcat(ineq, s_next[0] - 1e5), cost]
 
 
 @pytest.mark.parametrize("kind,words", [(_LiftedCost, "cost in the stage and free"),

@@ -367,7 +367,7 @@ class SymbolicCondensing:
 
     Attributes
     ----------
-    functions
+    function
         The function code generation may compile (``rti_prepare``).
     sparsities
         The sparsity of every output of :data:`PREPARED`.
@@ -380,7 +380,7 @@ class SymbolicCondensing:
     def __init__(self, ocp: OCP, split: bool) -> None:
         prepare = condensing_function(ocp, split)
         self.split = split
-        self.functions: tuple[ca.Function, ...] = (prepare,)
+        self.function = prepare
         self.sparsities = {name: prepare.sparsity_out(name) for name in PREPARED}
         self.flops = operation_count(prepare)
         self.bind(prepare)
@@ -398,8 +398,8 @@ class SymbolicCondensing:
 class Preparation(Protocol):
     """What the SQP needs of a preparation phase (symbolic or structured condensing)."""
 
-    functions: tuple[ca.Function, ...]
-    """The CasADi functions it evaluates, which code generation may compile."""
+    function: ca.Function
+    """The CasADi function it evaluates, which code generation may compile."""
     sparsities: dict[str, ca.Sparsity]
     """The sparsity of every output of :data:`PREPARED`."""
     outputs: dict[str, FloatArray]
@@ -410,7 +410,7 @@ class Preparation(Protocol):
     """Whether the outputs carry the derivatives in the measured state."""
 
     def bind(self, function: ca.Function) -> None:
-        """Evaluate ``function`` (the first of :attr:`functions`, compiled) from now on."""
+        """Evaluate ``function`` (:attr:`function`, compiled) from now on."""
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
@@ -465,25 +465,25 @@ class CondensedSQP:
         if preparation.split != self.split:
             raise ValueError("the real-time iteration needs a split preparation, the converged "
                              "SQP an unsplit one")
-        prep = preparation
         objective = objective_function(ocp)
-        self.flops = {"prepare": prep.flops, "feedback": feedback_flops(prep.sparsities)}
+        self.flops = {"prepare": preparation.flops,
+                      "feedback": feedback_flops(preparation.sparsities)}
         self.max_iter, self.tol = max_iter, tol
         self.compiled = False
         self.fallback: str | None = None
         if codegen:
-            functions, self.fallback = compiled_functions((*prep.functions, objective),
-                                                          cached_only)
+            (function, compiled_objective), self.fallback = compiled_functions(
+                (preparation.function, objective), cached_only)
             if self.fallback is None:
                 self.compiled = True
-                prep.bind(functions[0])
-                objective = functions[-1]
+                preparation.bind(function)
+                objective = compiled_objective
             elif not cached_only:
                 log.warning("rti: %s; condensing in CasADi's virtual machine", self.fallback)
-        self._prepare = prep
+        self._prepare = preparation
         self._feedback = BufferedFunction(
-            feedback_function(ocp, prep.sparsities, objective, qp_options),
-            shared=prep.outputs)
+            feedback_function(ocp, preparation.sparsities, objective, qp_options),
+            shared=preparation.outputs)
         self._x0 = ocp.x_index(0)
         self._nx = ocp.model.nx
         self._evaluated = False

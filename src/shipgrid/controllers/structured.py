@@ -50,7 +50,7 @@ import numpy as np
 from .base import FloatArray
 from .evaluation import BufferedFunction
 from .ocp import OCP
-from .rti import IntArray, operation_count
+from .rti import IntArray, free_variables, operation_count
 
 
 def _block_diagonal(blocks: int, rows: int, cols: int, n_rows: int, n_cols: int) -> ca.Sparsity:
@@ -180,7 +180,7 @@ class StructuredCondensing:
 
     Attributes
     ----------
-    functions
+    function
         The CasADi function evaluated at every call (``sqp_linearise``:
         :func:`stage_blocks` mapped over the stages), which code generation may
         compile; :meth:`bind` takes the one to use.
@@ -208,15 +208,14 @@ class StructuredCondensing:
         self._dims = (n, ns, nq, nl, nx)
         lbw, ubw, lbg, ubg = ocp.bounds
         idx = np.arange(ocp.n_w)
-        free = np.concatenate([np.r_[idx[ocp.u_index(j)], idx[ocp.s_index(j)]]
-                               for j in range(n)])
+        free = free_variables(ocp)  # [u_j, s_j] stage by stage
         dependent = np.setdiff1d(idx, free)
         if np.any(np.isfinite(lbw[dependent]) | np.isfinite(ubw[dependent])):
             raise ValueError("the structured condensing takes bounds on the free variables "
                              "only (inputs and slacks)")
         stage = stage_blocks(ocp)
         lin = stage.function.map("sqp_linearise", "serial", n, [3], [])
-        self.functions: tuple[ca.Function, ...] = (lin,)
+        self.function = lin
         # w and p in buffers that the function reads in place: the stages' blocks z_j and
         # z_{j+1} are two overlapping slices of w padded to N + 1 whole blocks
         self._w = np.zeros((n + 1) * lay.stage)
