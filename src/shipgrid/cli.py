@@ -391,7 +391,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .output import atomic_write, write_json
 
     parts = [x.strip() for x in args.parts.split(",") if x.strip()]
-    known = ("solvers", "horizon", "grid", "reproduce", "latency", "network")
+    known = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing")
     bad = [x for x in parts if x not in known]
     if bad:
         raise ShipgridError(f"--parts: unknown part(s) {bad}; accepted: {list(known)}")
@@ -597,7 +597,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--parts", default="solvers,horizon,grid,reproduce",
                    help="comma-separated subset of solvers,horizon,grid,reproduce,latency "
                         "(the OPC UA round trip; not in the default),network (the two-zone "
-                        "ship; not in the default)")
+                        "ship; not in the default),condensing (the symbolic and the "
+                        "structured condensing on the paper's ship; not in the default)")
     b.add_argument("--solvers", help="comma-separated solver paths (default: all)")
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")

@@ -1,12 +1,13 @@
 """The zonal network in ``shipgrid bench`` (``--parts network``): the `two-zone` ship.
 
-CS-I and CS-II on the `two-zone` scenario (four buses, four lines, 16 states) by
-``sqp-codegen`` (which compiles the stage function that the default path then loads from
-the cache), the default path, the compiled real-time iteration, the converged SQP with the
-symbolic condensing (side by side with the structured one that the others use on a
-network) and the IPOPT reference, each closed loop with its answer beside its speed; and
-CS-I against the horizon on the structure-exploiting path (fatrop's Riccati recursion over
-the stages), whose cost should grow linearly in N_p.
+CS-I and CS-II on the `two-zone` scenario (four buses, four lines, 16 states) by ``sqp``
+(what the default path runs on a first run, nothing compiled), ``sqp-codegen`` (which
+compiles the stage function that the default path then loads from the cache), the default
+path, the compiled real-time iteration, the converged SQP with the symbolic condensing
+(side by side with the structured one that the others use on a network) and the IPOPT
+reference, each closed loop with its answer beside its speed; and CS-I against the horizon
+on the structure-exploiting path (fatrop's Riccati recursion over the stages), whose cost
+should grow linearly in N_p.
 """
 
 from __future__ import annotations
@@ -46,10 +47,11 @@ def bench_network(horizons: Sequence[int], progress: Callable[[str], None]) -> d
     default = base.strategy
     rows = []
     symbolic = GaussNewtonSQP(condensing=Condensing.SYMBOLIC)  # what the network had before
-    # sqp-codegen first: it compiles the stage function, whose cached build auto then loads
-    compiled, rti = GaussNewtonSQP(compiled=True), RTI_COMPILED
+    # sqp first: the default path of a first run, with nothing compiled; then sqp-codegen,
+    # which compiles the stage function whose cached build auto then loads
+    plain, compiled, rti = GaussNewtonSQP(), GaussNewtonSQP(compiled=True), RTI_COMPILED
     for case, mode in MODES.items():
-        for path in (compiled, default, rti, symbolic, Ipopt()):
+        for path in (plain, compiled, default, rti, symbolic, Ipopt()):
             progress(f"network: {case} {path.name}")
             rows.append({"case": case, **_row(base, mode, path)})
     compare_to_ipopt(rows)

@@ -123,7 +123,7 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
 def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = None,
               with_dompc: bool = True, quick: bool = False,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
-    """Run the chosen parts: solvers, horizon, grid, reproduce, latency, network.
+    """Run the chosen parts: solvers, horizon, grid, reproduce, latency, network, condensing.
 
     ``paths``: the strategies of the ``solvers`` part, by default every named one but
     ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
@@ -150,6 +150,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .network import bench_network
 
         res["network"] = bench_network((10, 20) if quick else (10, 20, 30, 50), progress)
+    if "condensing" in parts:
+        from .condensing import bench_condensing
+
+        res["condensing"] = bench_condensing(1 if quick else 3, progress)
     return res
 
 
@@ -190,6 +194,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .network import network_markdown
 
         out += network_markdown(res["network"], res.get("flop_rate"))
+    if "condensing" in res:
+        from .condensing import condensing_markdown
+
+        out += condensing_markdown(res["condensing"])
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
