@@ -171,3 +171,25 @@ def test_summary_solver_of_each_controller(tmp_path, monkeypatch) -> None:
     assert sg.run_scenario(short("primary")).summary()["solver"] is None
     assert LinearMPC(MODEL, sg.NMPCSettings(), T_S).solver_record == SolverRecord(
         "qpoases", "qpoases", False)
+
+
+def test_a_buffered_function_reads_and_writes_numpy_arrays_in_place() -> None:
+    """Shared inputs are read and results written in place; a result of the wrong size or
+    layout is refused, naming it (the structured condensing relies on both)."""
+    import casadi as ca
+
+    from shipgrid.controllers.evaluation import BufferedFunction
+
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("f", [x], [ca.vertcat(2 * x, x[0] + x[2])], ["x"], ["y"])
+    arg, out = np.array([1.0, 2.0, 3.0]), np.zeros((2, 2))
+    call = BufferedFunction(f, shared={"x": arg}, results={"y": out})
+    assert call()
+    np.testing.assert_array_equal(out, [[2.0, 4.0], [6.0, 4.0]])
+    arg[1] = -5.0  # read in place: no copy was taken
+    assert call()
+    np.testing.assert_array_equal(out.ravel(), [2.0, -10.0, 6.0, 4.0])
+    with pytest.raises(ValueError, match="result 'y' has 3 entries"):
+        BufferedFunction(f, results={"y": np.zeros(3)})
+    with pytest.raises(ValueError, match="not contiguous"):
+        BufferedFunction(f, results={"y": np.zeros((4, 2))[:, 0]})

@@ -63,6 +63,9 @@ class BufferedFunction:
     shared
         Inputs read in place from these arrays (e.g. another function's outputs), by name;
         each must have the input's number of nonzeros.
+    results
+        Outputs written in place into these arrays, by name (e.g. blocks that NumPy then
+        works on); each must be contiguous with the output's number of nonzeros.
 
     Notes
     -----
@@ -70,17 +73,24 @@ class BufferedFunction:
     """
 
     def __init__(self, function: ca.Function, constants: dict[str, ArrayLike] | None = None,
-                 shared: dict[str, FloatArray] | None = None) -> None:
+                 shared: dict[str, FloatArray] | None = None,
+                 results: dict[str, FloatArray] | None = None) -> None:
         self.function = function
         self._buffer, self._trigger = function.buffer()
-        shared = shared or {}
+        shared, results = shared or {}, results or {}
         self.inputs = {name: shared[name] if name in shared else np.zeros(function.nnz_in(i))
                        for i, name in enumerate(function.name_in())}
         for i, name in enumerate(function.name_in()):
             if self.inputs[name].shape != (function.nnz_in(i),):
                 raise ValueError(f"shared input {name!r} has {self.inputs[name].size} entries, "
                                  f"the function reads {function.nnz_in(i)}")
-        self.outputs = {name: np.zeros(function.nnz_out(i))
+        for i, name in enumerate(function.name_out()):
+            if name in results and (results[name].size != function.nnz_out(i)
+                                    or not results[name].flags.c_contiguous):
+                raise ValueError(f"result {name!r} has {results[name].size} entries or is not "
+                                 f"contiguous, the function writes {function.nnz_out(i)}")
+        self.outputs = {name: results[name].reshape(-1) if name in results
+                        else np.zeros(function.nnz_out(i))
                         for i, name in enumerate(function.name_out())}
         for i, name in enumerate(function.name_in()):
             # casadi's stubs list the buffer's size, which SWIG takes from the buffer itself

@@ -23,9 +23,11 @@ rows s_{j+1} − F_j = 0, its inequality rows and (stage 0) the initial-value ro
     3. the stage recursion on y_j = [Δs_j; Δq_j; 1] = Y_j [Δq; Δx̂; 1] (one product a stage):
            Y_0 = [−G_x̂ Δx̂ − g_0; E_0; 1],   Δs_{j+1} = −[Â_j B̂_j ĝ_j] Y_j
     4. the cost, ½ Σ_j y_jᵀ H̃_j y_j with H̃_j the stage cost's Hessian in (s_j, q_j) and its
-       gradient in the last row and column (the cost is quadratic and free of l_j):
-           [H_c g_c G_x] = rows q of Σ_j Y_jᵀ H̃_j Y_j     (one product over all stages)
-       and the rows [C_j D_j e_j] Y_j (one batched product).
+       gradient ∇_j in the last row and column (the cost is quadratic and free of l_j), on
+       the rows P of Y_j where the Hessian is nonzero (bus voltages, inputs, slacks):
+           [H_c g_c G_x] = rows q of Σ_j Y_j[P]ᵀ H_j[P, P] Y_j[P],   g_c += Σ_j Y_jᵀ ∇_j
+       (one product over all stages), and the rows [C_j D_j e_j] Y_j on the columns the
+       inequality rows involve (one batched product).
 
 g_0 and G_x̂ are the residual and the measured state's coefficients in the initial-value rows
 x_0 − x̂ = 0, v_0 − [u₋, x̂_ramped] = 0, E_0 selects q_0 from Δq; G_x and the x̂ columns of
@@ -33,7 +35,8 @@ the rows and of Y give the derivatives of the QP's vectors in x̂ that the feedb
 applies (the real-time iteration's split). The scaling is that of
 :mod:`~shipgrid.controllers.rti`, the outputs are :data:`~shipgrid.controllers.rti.PREPARED`
 with the sparsities of :attr:`StructuredCondensing.sparsities` (the expansion's L_s and L_q
-block diagonal by stage), so one feedback phase serves both condensings.
+block diagonal by stage), so one feedback phase serves both condensings. The stage function
+writes its blocks straight into the arrays that NumPy then works on.
 
 The stage function and the lifted elimination cost time linear in the horizon; the
 condensed QP itself O(N_p²) (its Hessian has N_p² blocks), as any dense condensing; the
@@ -68,42 +71,57 @@ def _constant(expr: ca.SX, args: ca.SX) -> bool:
     return not ca.depends_on(expr, args)
 
 
+def _used(block: ca.SX, axis: int) -> IntArray:
+    """The rows (``axis`` 1) or columns (``axis`` 0) of ``block`` with a structural nonzero."""
+    r, c = block.sparsity().get_triplet()
+    return np.unique(np.asarray(c if axis == 0 else r, int))
+
+
 class StageBlocks(NamedTuple):
     """One stage's residuals and derivatives, laid out as dense blocks (:func:`stage_blocks`).
 
     Attributes
     ----------
     function
-        ``sqp_stage(z, z_next, d, weights) -> v``: the entries of the blocks that change
-        with the iterate or the data, in the order of ``varying``.
+        ``sqp_stage(z, z_next, d, weights) -> blocks``: the blocks of :attr:`shapes`, each
+        dense and row-major, one after the other (constants and structural zeros included,
+        so that the output is the blocks' memory).
     shapes
-        The blocks' shapes: ``loc``, ``row``, ``hes`` (in that order in one flat array).
-    varying
-        The flat positions of the entries ``function`` returns.
-    constant, values
-        The flat positions and values of the entries that never change (the collocation's
-        affine maps, the soft rows' ±1); every other entry is a structural zero.
+        The blocks' shapes by name: ``loc``, ``gap``, ``ineq``, ``hes``, ``grad``, in that
+        order in ``blocks``.
+    curvature
+        The entries of (s, q) on which the cost has curvature: ``hes`` is the cost's Hessian
+        on those rows and columns (its other rows and columns are zero).
+    columns
+        The columns of [s, q, 1] that the inequality rows involve: ``ineq`` holds those
+        columns only, or all of them and the lifted ones (``lifted``) if the inequality rows
+        involve the lifted variables.
+    lifted
+        Whether the inequality rows involve the lifted variables.
     """
 
     function: ca.Function
-    shapes: tuple[tuple[int, int], ...]
-    varying: IntArray
-    constant: IntArray
-    values: FloatArray
+    shapes: dict[str, tuple[int, int]]
+    curvature: IntArray
+    columns: IntArray
+    lifted: bool
 
 
 def stage_blocks(ocp: OCP) -> StageBlocks:
     """One stage's residuals and derivatives in dense blocks (from ``ocp.stage_function``).
 
     With z = [x, v, u, a, s] the stage's block of w, its parts s = [x, v], q = [u, s] and
-    l = a, and z_next the next stage's block (its first entries s_next)::
+    l = a, and z_next the next stage's block (its first entries s_next), k = n_s + n_q + 1::
 
-        loc = [∂local/∂l  ∂local/∂s  ∂local/∂q  local]                (n_l × (n_l + k))
-        row = [∂r/∂s  ∂r/∂q  r  ∂r/∂l],  r = [gap; ineq]               ((n_s + m) × (k + n_l))
-        hes = [∇²_(s,q) cost  ∇_(s,q) cost; ∇_(s,q) costᵀ  0]          (k × k), k = n_s + n_q + 1
+        loc  = [∂local/∂l  ∂local/∂s  ∂local/∂q  local]           (n_l × (n_l + k))
+        gap  = [∂r/∂s  ∂r/∂q  r  ∂r/∂l],  r = s_next − F(z)         (n_s × (k + n_l))
+        ineq = [∂c/∂s  ∂c/∂q  c][:, columns]                        (m × |columns|)
+               ([∂c/∂s  ∂c/∂q  c  ∂c/∂l] if c involves l)
+        hes  = ∇²_(s,q) cost [curvature, curvature],  grad = ∇_(s,q) costᵀ
 
-    Only the entries that vary are computed at every call: about half of the blocks'
-    structural nonzeros are constants, written once.
+    The inequality rows (load limits, the soft voltage band) read a few states and free
+    variables, and the cost's curvature lies on a few of them (bus voltages, inputs): the
+    blocks keep only those, which the condensing's products then skip.
 
     Raises
     ------
@@ -133,37 +151,28 @@ def stage_blocks(ocp: OCP) -> StageBlocks:
     if ca.depends_on(cost, zl) or local.numel() != nl:
         raise ValueError("the structured condensing needs a cost in the stage and free "
                          "variables and one equation per lifted variable")
-    hess, grad = ca.hessian(cost, ca.vertcat(zs, zq))
+    zsq = ca.vertcat(zs, zq)
+    hess, grad = ca.hessian(cost, zsq)
     if ca.depends_on(hess, z):
         raise ValueError("the cost is not quadratic: the Gauss–Newton SQP needs a quadratic "
                          "cost")
-    rows = ca.vertcat(gap, ineq)
-    blocks = (ca.horzcat(ca.jacobian(local, zl), ca.jacobian(local, zs),
-                         ca.jacobian(local, zq), local),
-              ca.horzcat(ca.jacobian(rows, zs), ca.jacobian(rows, zq), rows,
-                         ca.jacobian(rows, zl)),
-              ca.vertcat(ca.horzcat(hess, grad), ca.horzcat(grad.T, ca.SX(1, 1))))
-    varying: list[int] = []
-    constant: list[int] = []
-    values: list[float] = []
-    entries: list[ca.SX] = []
-    offset = 0
-    for block in blocks:
-        r, c = block.sparsity().get_triplet()
-        for k, (i, j) in enumerate(zip(r, c, strict=True)):
-            entry = block.nz[k]
-            pos = offset + i * block.size2() + j  # row-major within the block
-            if entry.is_constant():
-                constant.append(pos)
-                values.append(float(ca.evalf(entry)))
-            else:
-                varying.append(pos)
-                entries.append(entry)
-        offset += block.numel()
-    fn = ca.Function("sqp_stage", [z, z_next, d, weights], [ca.vertcat(*entries)],
-                     ["z", "z_next", "d", "weights"], ["v"])
-    return StageBlocks(fn, tuple(b.shape for b in blocks), np.array(varying, int),
-                       np.array(constant, int), np.array(values))
+    curvature = _used(hess, 0)
+    ineq_sq = ca.horzcat(ca.jacobian(ineq, zs), ca.jacobian(ineq, zq), ineq)
+    ineq_l = ca.jacobian(ineq, zl)
+    lifted = ineq_l.nnz() > 0
+    columns = np.arange(zsq.numel() + 1) if lifted else _used(ineq_sq, 0)
+    blocks = {"loc": ca.horzcat(ca.jacobian(local, zl), ca.jacobian(local, zs),
+                                ca.jacobian(local, zq), local),
+              "gap": ca.horzcat(ca.jacobian(gap, zs), ca.jacobian(gap, zq), gap,
+                                ca.jacobian(gap, zl)),
+              "ineq": ca.horzcat(ineq_sq, ineq_l) if lifted else ineq_sq[:, columns.tolist()],
+              "hes": hess[curvature.tolist(), curvature.tolist()], "grad": grad.T}
+    # each block dense and row-major: vec of the transpose
+    flat = ca.vertcat(*(ca.vec(ca.densify(b).T) for b in blocks.values()))
+    fn = ca.Function("sqp_stage", [z, z_next, d, weights], [flat],
+                     ["z", "z_next", "d", "weights"], ["blocks"])
+    return StageBlocks(fn, {name: b.shape for name, b in blocks.items()}, curvature, columns,
+                       lifted)
 
 
 class StructuredCondensing:
@@ -237,17 +246,19 @@ class StructuredCondensing:
         self._gp = np.asarray(ca.evalf(ca.densify(jp)))
         self._c0 = np.asarray(ca.Function("c0", [w_sym, p_sym], [init])(0, 0)).ravel()
         self._s0 = s0
-        self._call = BufferedFunction(lin, shared=self._inputs)
-        # the stage blocks, their constant entries written once, the varying ones each call
-        size = sum(r * c for r, c in stage.shapes)
-        self._blocks = np.zeros((n, size))
-        self._blocks[:, stage.constant] = stage.values
-        self._dst = (np.arange(n)[:, None] * size + stage.varying).ravel()
-        (l_r, l_c), (r_r, r_c), (h_r, h_c) = stage.shapes
-        self._loc = self._blocks[:, :l_r * l_c].reshape(n, l_r, l_c)
-        self._row = self._blocks[:, l_r * l_c:l_r * l_c + r_r * r_c].reshape(n, r_r, r_c)
-        self._hes = self._blocks[:, size - h_r * h_c:].reshape(n, h_r, h_c)
-        mi = r_r - ns  # inequality rows per stage
+        # the stage blocks, written in place by the function, stage after stage
+        shapes = stage.shapes
+        sizes = [r * c for r, c in shapes.values()]
+        self._blocks = np.zeros((n, sum(sizes)))
+        self._results = {"blocks": self._blocks}
+        self._call = BufferedFunction(lin, shared=self._inputs, results=self._results)
+        ends = np.cumsum(sizes)
+        view = {name: self._blocks[:, e - k:e].reshape(n, *shape)
+                for (name, shape), k, e in zip(shapes.items(), sizes, ends, strict=True)}
+        self._loc, self._gap, self._ineq = view["loc"], view["gap"], view["ineq"]
+        self._hes, self._grad = view["hes"], view["grad"]
+        self._curvature, self._columns, self._lifted = stage.curvature, stage.columns, stage.lifted
+        mi = shapes["ineq"][0]  # inequality rows per stage
         kq = n * nq  # columns of Y: [Δq (n·nq) | Δx̂ (nx) | 1]
         self._kq, self._k = kq, kq + nx + 1
         self._y = np.zeros((n + 1, k1, self._k))
@@ -255,9 +266,15 @@ class StructuredCondensing:
             self._y[j, ns:ns + nq, j * nq:(j + 1) * nq] = np.eye(nq)
         self._y[:, -1, -1] = 1.0
         # the intermediate blocks, allocated once
-        self._red = np.zeros((n, ns + mi, k1))
-        self._hyy = np.zeros((n, k1, self._k))
-        self._full = np.zeros((self._k, self._k))
+        nc, ni = len(stage.curvature), len(stage.columns)
+        self._sol = np.zeros((n, nl, k1))
+        self._red = np.zeros((n, ns, k1))
+        self._red_ineq = np.zeros((n, mi, k1)) if stage.lifted else np.zeros((n, 0, k1))
+        self._yc = np.zeros((n, nc, self._k))  # the rows of Y_j where the cost has curvature
+        self._yi = np.zeros((n, ni, self._k))  # the rows of Y_j the inequality rows read
+        self._hyy = np.zeros((n, nc, self._k))
+        self._gy = np.zeros((n, 1, self._k))
+        self._full = np.zeros((kq, self._k))
         self._rows = np.zeros((n, mi, self._k))
         self._x0_cols = -self._gp[:, :m.nx] if split else np.zeros((ns, 0))
         ineq = ocp.inequality_mask
@@ -286,13 +303,14 @@ class StructuredCondensing:
                        "gx": out["gx"].reshape(nx, kq).T, "ax": out["ax"].reshape(nx, rows_total).T,
                        "z0x": out["z0x"].reshape(nx, n + 1, ns).transpose(1, 2, 0)}
         lu = n * (2 * nl ** 3 // 3 + 2 * nl * nl * k1)
-        products = 2 * n * ((ns + mi) * nl * k1 + ns * k1 * self._k + mi * k1 * self._k
-                            + k1 * k1 * self._k + k1 * self._k * kq)
+        lifted_rows = ns + (mi if stage.lifted else 0)
+        products = 2 * n * (lifted_rows * nl * k1 + ns * k1 * self._k + mi * ni * self._k
+                            + nc * nc * self._k + nc * self._k * kq + (k1 - 1) * self._k)
         self.flops = n * operation_count(stage.function) + lu + products
 
     def bind(self, function: ca.Function) -> None:
         """Evaluate ``function`` (``sqp_linearise``, compiled or not) at every call."""
-        self._call = BufferedFunction(function, shared=self._inputs)
+        self._call = BufferedFunction(function, shared=self._inputs, results=self._results)
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
@@ -300,37 +318,46 @@ class StructuredCondensing:
         self._w[:self._nw] = w
         self._p[:] = p
         self._call()
-        self._blocks.reshape(-1)[self._dst] = self._call.outputs["v"]
         k1, kq = ns + nq + 1, self._kq
-        # 1. the lifted variables of every stage: [L_s L_q a_l] = −J_ll⁻¹ [J_ls J_lq g_l]
-        red = self._red
+        # 1. the lifted variables of every stage: −[L_s L_q a_l] = J_ll⁻¹ [J_ls J_lq g_l]; the
+        # gap-closing rows with them eliminated, negated: red = −[Â B̂ ĝ]
+        sol, red, gap = self._sol, self._red, self._gap
         if nl:
-            sol = -np.asarray(np.linalg.solve(self._loc[:, :, :nl], self._loc[:, :, nl:]),
-                              np.float64)
-            np.matmul(self._row[:, :, k1:], sol, out=red)
-            red += self._row[:, :, :k1]
+            sol[:] = np.linalg.solve(self._loc[:, :, :nl], self._loc[:, :, nl:])
+            np.matmul(gap[:, :, k1:], sol, out=red)
+            red -= gap[:, :, :k1]
         else:
-            sol = np.zeros((n, 0, k1))
-            red[:] = self._row[:, :, :k1]
+            np.negative(gap[:, :, :k1], out=red)
         # 3. the stage recursion Δs_{j+1} = −[Â B̂ ĝ]_j y_j from Δs_0 = −g_0 − G_x̂ Δx̂
         y = self._y
         if nx:
             y[0, :ns, kq:kq + nx] = self._x0_cols
         y[0, :ns, -1] = -(w[self._s0] + self._gp @ p + self._c0)
-        gap = -red[:, :ns, :]
         for j in range(n):
-            np.matmul(gap[j], y[j], out=y[j + 1, :ns, :])
-        # 4. the cost: rows q of Σ_j Y_jᵀ H̃_j Y_j; the condensed rows [C_j D_j e_j] Y_j
-        hyy, full, rows = self._hyy, self._full, self._rows
-        np.matmul(self._hes, y[:n], out=hyy)
-        np.matmul(y[:n].reshape(-1, self._k).T, hyy.reshape(-1, self._k), out=full)
-        np.matmul(red[:, ns:, :], y[:n], out=rows)
-        self._scale(full[:kq], rows.reshape(-1, self._k), w, sol)
+            np.matmul(red[j], y[j], out=y[j + 1, :ns, :])
+        # 4. the cost: rows q of Σ_j Y_jᵀ H̃_j Y_j, on the rows of Y_j where the cost has
+        # curvature, and the gradient's Σ_j Y_jᵀ ∇_j in the last column; the condensed rows
+        # [C_j D_j e_j] Y_j, on the rows of Y_j they read
+        ys, yc, hyy, full = y[:n], self._yc, self._hyy, self._full
+        np.take(ys, self._curvature, axis=1, out=yc)
+        np.matmul(self._hes, yc, out=hyy)
+        np.matmul(yc.reshape(-1, self._k)[:, :kq].T, hyy.reshape(-1, self._k), out=full)
+        np.matmul(self._grad, ys[:, :k1 - 1, :], out=self._gy)
+        full[:, -1] += self._gy[:, 0, :kq].sum(0)
+        rows = self._rows
+        if self._lifted:
+            np.matmul(self._ineq[:, :, k1:], sol, out=self._red_ineq)
+            np.subtract(self._ineq[:, :, :k1], self._red_ineq, out=self._red_ineq)
+            np.matmul(self._red_ineq, ys, out=rows)
+        else:
+            np.take(ys, self._columns, axis=1, out=self._yi)
+            np.matmul(self._ineq, self._yi, out=rows)
+        self._scale(full, rows.reshape(-1, self._k), w)
 
-    def _scale(self, full: FloatArray, rows: FloatArray, w: FloatArray, sol: FloatArray) -> None:
+    def _scale(self, full: FloatArray, rows: FloatArray, w: FloatArray) -> None:
         """The Ruiz-scaled QP and the expansion, into :attr:`outputs` (through :attr:`_views`)."""
         n, ns, nq, nl, nx = self._dims
-        kq, o, v = self._kq, self.outputs, self._views
+        kq, o, v, sol = self._kq, self.outputs, self._views, self._sol
         h_c, a_c = full[:, :kq], rows[:, :kq]
         norms = np.maximum(np.abs(h_c).max(0), np.abs(a_c).max(0, initial=0.0))
         d = np.ones(kq)
@@ -352,9 +379,9 @@ class StructuredCondensing:
         m_s = self._y[:, :ns, :]
         np.multiply(m_s[:, :, :kq], d, out=v["zs"])
         o["z0s"].reshape(n + 1, ns)[:] = m_s[:, :, -1]
-        o["al"].reshape(n, nl)[:] = sol[:, :, -1]
-        v["ls"][:] = sol[:, :, :ns]
-        np.multiply(sol[:, :, ns:ns + nq], d.reshape(n, 1, nq), out=v["lq"])
+        np.negative(sol[:, :, -1], out=o["al"].reshape(n, nl))
+        np.negative(sol[:, :, :ns], out=v["ls"])
+        np.multiply(sol[:, :, ns:ns + nq], -d.reshape(n, 1, nq), out=v["lq"])
         np.multiply(full[:, kq:kq + nx], d[:, None], out=v["gx"])
         np.multiply(rows[:, kq:kq + nx], r[:, None], out=v["ax"])
         v["z0x"][:] = m_s[:, :, kq:kq + nx]
