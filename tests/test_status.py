@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pytest
@@ -115,6 +115,31 @@ def test_an_event_detection_delay_overrides_the_scenario():
     sg.simulate(sg.paper_grid(), Spy(seen), sg.paper_profile(), t_final=10.5, t_s=0.05,
                 events=events, detection_delay=0.1)
     assert seen[0] == pytest.approx(10.3, abs=1e-9)
+
+
+@dataclass(frozen=True)
+class ModelSpy(Spy):
+    """A :class:`Spy` with a prediction model of its own; records the models it is handed."""
+
+    model: sg.GridModel | None = None
+    handed: list = field(default_factory=list)
+
+    def adapted(self, model):
+        self.handed.append(model)
+        return replace(self, told=True, model=model)
+
+
+def test_a_model_error_survives_a_trip():
+    # the controller's model has every R, L, C 10 % off the plant's: after the trip it must be
+    # handed its own model with SGa tripped, not the plant's true one
+    grid = sg.paper_grid()
+    own = sg.GridModel(sg.UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
+    spy = ModelSpy([], model=own)
+    sg.simulate(grid, spy, sg.paper_profile(), t_final=10.5, t_s=0.05,
+                events=[sg.Event(kind="trip", time=10.0, unit="SGa")])
+    assert spy.handed == [own.disconnected("SGa")]
+    assert spy.handed[0] != sg.GridModel(grid).disconnected("SGa")
+    assert spy.handed[0].grid.units[0].R == pytest.approx(grid.units[0].R * 1.1, rel=1e-12)
 
 
 @pytest.mark.slow

@@ -197,8 +197,9 @@ class NMPCSettings:
         Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
         Bounds: integer in [1, 9].
     follow_plant
-        After a fault event the NMPC's model follows the plant (True), or keeps the pre-fault
-        model (False: a deliberate plant–model mismatch).
+        After a fault event the NMPC's model follows the plant's change (True: the trip, the
+        breaker or the new droop gains applied to its own model, a model error included), or
+        keeps the pre-fault model (False: a deliberate plant–model mismatch).
         Bounds: true or false.
     prebuild
         Build, before the run, the problems of the plant models the scenario's events will

@@ -188,9 +188,12 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     events
         Faults and load sheds (:mod:`shipgrid.plant.events`), applied to the plant exactly at their
         time (the integration restarts there). A controller with an ``adapted(model)``
-        method is handed the plant's new model once the fault is detected: at the first
-        sample t_k ≥ time + detection delay. The time it takes to adapt (rebuild its
-        problem) is counted in the solve time of that step, as on a real controller.
+        method is handed its own model (its ``model``, or the plant's if it has none) with
+        the same events applied once the fault is detected: at the first sample t_k ≥ time
+        + detection delay. A model error (the controller's R, L, C off the plant's) thus
+        survives the fault: the controller learns the new topology, not the true parameters.
+        The time it takes to adapt (rebuild its problem) is counted in the solve time of that
+        step, as on a real controller.
     detection_delay
         Delay (s) between a fault (trip, droop change) and the moment a model-based
         controller is told of it; default one sample, t_s. An event's own
@@ -262,6 +265,10 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     dense_x: list[FloatArray] = [x0] if dense_times is not None else []
     dense_u: list[FloatArray] = []
     plant_model = model
+    # the model-based controller's own model (the plant's, or one with a model error) with
+    # the same events applied: what it is handed once a fault is detected
+    own = getattr(controller, "model", None)
+    believed = own if isinstance(own, GridModel) else model
     delay = t_s if detection_delay is None else number(
         detection_delay, "simulation.detection_delay", minimum=0.0, unit="s")
     notices: list[tuple[float, GridModel, dict]] = []  # (detected at, plant model, fault)
@@ -269,11 +276,11 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
 
     def apply_due(tt: float, x: FloatArray) -> FloatArray:
         """Apply every pending plant event with time ≤ tt (to within the snap tolerance)."""
-        nonlocal plant_model
+        nonlocal plant_model, believed
         while pending and pending[0].time <= tt + _SNAP * t_s:
             e = pending.pop(0)
             was_live = plant_model.bus_live
-            plant_model = after(plant_model, e)
+            plant_model, believed = after(plant_model, e), after(believed, e)
             x = plant_model.dead_state(x)
             applied.append({"time": e.time, **e.to_dict()})
             fault = {**e.to_dict(), "time": e.time, "detected_at": None}
@@ -285,7 +292,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                         grid.bus_names.index(b)].sum() for b in dead))}
             faults.append(fault)
             wait = delay if e.detection_delay is None else e.detection_delay
-            notices.append((e.time + wait, plant_model, fault))
+            notices.append((e.time + wait, believed, fault))
         return x
 
     def partial(done: int, message: str) -> SimulationResult:
@@ -313,7 +320,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     clock = {"build": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0, "output": 0.0}
     tic = time.perf_counter()
     if hasattr(controller, "prepare"):  # the problems of the topologies ahead, built now
-        controller = controller.prepare(planned_models(model, events))
+        controller = controller.prepare(planned_models(believed, events))
     memory = controller.start(grid, xs[0], 0.0)
     clock["build"] = time.perf_counter() - tic
     loop_start = time.perf_counter()
