@@ -74,7 +74,13 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
+from ..controllers.base import (
+    Action,
+    FloatArray,
+    SettingsForecast,
+    StepStats,
+    StepStatus,
+)
 from ..controllers.ocp import Mode
 from ..plant.grid import Grid
 from ..plant.model import GridModel
@@ -97,7 +103,7 @@ DEFAULT_NLPSOL_OPTS: dict[str, Any] = {
 """IPOPT options: silent, and the tolerance and iteration limit of shipgrid's IPOPT path."""
 
 
-class DoMPCController:
+class DoMPCController(SettingsForecast):
     """The same OCP as shipgrid's NMPC, built and solved by do-mpc.
 
     do-mpc discretises it by orthogonal collocation and solves it with IPOPT.
@@ -154,16 +160,6 @@ class DoMPCController:
     def name(self) -> str:
         """``do-mpc-central`` or ``do-mpc-local``."""
         return f"do-mpc-{self.mode.value}"
-
-    @property
-    def horizon(self) -> int:
-        """N_p (do-mpc's ``n_horizon``)."""
-        return self.settings.horizon
-
-    @property
-    def preview(self) -> Preview:
-        """Schedule or hold, from the settings."""
-        return self.settings.preview
 
     @property
     def nu(self) -> int:

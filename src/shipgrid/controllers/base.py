@@ -11,13 +11,16 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from enum import StrEnum
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..plant.grid import Grid
 from ..plant.model import GridModel
+
+if TYPE_CHECKING:
+    from ..settings import NMPCSettings
 
 FloatArray = NDArray[np.float64]
 
@@ -29,6 +32,26 @@ class Preview(StrEnum):
     """The load schedule over the horizon (the paper's d(k+j))."""
     HOLD = "hold"
     """Only the present load, assumed to persist over the horizon."""
+
+
+class SettingsForecast:
+    """The forecast a predictive controller asks for, read from its ``settings``.
+
+    A mixin of the controllers that carry NMPC settings (the NMPC, the linear MPC, do-mpc's):
+    :attr:`horizon` and :attr:`preview` of the :class:`Controller` protocol.
+    """
+
+    settings: NMPCSettings
+
+    @property
+    def horizon(self) -> int:
+        """N_p (``settings.horizon``)."""
+        return self.settings.horizon
+
+    @property
+    def preview(self) -> Preview:
+        """Schedule or hold (``settings.preview``)."""
+        return self.settings.preview
 
 
 class StepStatus(StrEnum):

@@ -75,7 +75,7 @@ from ..plant.model import GridModel
 from .base import (
     Action,
     FloatArray,
-    Preview,
+    SettingsForecast,
     StepStats,
     StepStatus,
     adapted_to,
@@ -86,7 +86,7 @@ from .base import (
 from .evaluation import quiet_stdout
 from .ocp import (
     Mode,
-    allocation,
+    StageSizes,
     decision_inputs,
     input_voltages,
     limit_rows,
@@ -181,7 +181,7 @@ def discrete_linear_model(model: GridModel, x: FloatArray, u: FloatArray, d: Flo
 
 
 @dataclass(frozen=True)
-class LinearQP:
+class LinearQP(StageSizes):
     """The condensed QP of the linear MPC, built once; the changing data are parameters.
 
     Parameters
@@ -210,16 +210,6 @@ class LinearQP:
                               f"got {self.qp_solver!r}")
 
     # ---- sizes -------------------------------------------------------------------------
-    @property
-    def horizon(self) -> int:
-        """N_p."""
-        return self.settings.horizon
-
-    @property
-    def nu(self) -> int:
-        """Decision inputs per stage: one per live island (central) or n_resistive (local)."""
-        return self.allocation.shape[1]
-
     @cached_property
     def ramped(self) -> tuple[int, ...]:
         """Indices into x of the currents with ramp rows, as in the OCP.
@@ -244,11 +234,6 @@ class LinearQP:
         if self.settings.economic == "auto":
             return self.mode is Mode.LOCAL
         return self.settings.economic == "on"
-
-    @cached_property
-    def allocation(self) -> FloatArray:
-        """T with δV_units = T u, as the OCP's (:func:`~.ocp.allocation`)."""
-        return allocation(self.model, self.mode)
 
     def unit_inputs(self, u: FloatArray) -> FloatArray:
         """δV per resistive unit from the decision input."""
@@ -411,7 +396,7 @@ class LinearMPCMemory:
 
 
 @dataclass(frozen=True)
-class LinearMPC:
+class LinearMPC(SettingsForecast):
     """Linear MPC for the MVDC bus: the NMPC's OCP on a linear model, one QP per sample.
 
     Parameters
@@ -461,16 +446,6 @@ class LinearMPC:
         base = "linear-mpc" + ("-nominal" if self.linearization is Linearization.NOMINAL
                                else "")
         return base + ("-local" if self.mode is Mode.LOCAL else "")
-
-    @property
-    def horizon(self) -> int:
-        """N_p."""
-        return self.settings.horizon
-
-    @property
-    def preview(self) -> Preview:
-        """Schedule or hold."""
-        return self.settings.preview
 
     @property
     def solver_record(self) -> SolverRecord:

@@ -24,7 +24,7 @@ from ..plant.model import GridModel
 from .base import (
     Action,
     FloatArray,
-    Preview,
+    SettingsForecast,
     StepStats,
     StepStatus,
     adapted_to,
@@ -64,7 +64,7 @@ class NMPCMemory:
 
 
 @dataclass(frozen=True)
-class NMPC:
+class NMPC(SettingsForecast):
     """NMPC for the MVDC bus, solved at every sample.
 
     Parameters
@@ -99,16 +99,6 @@ class NMPC:
     def name(self) -> str:
         """``nmpc-central`` or ``nmpc-local``."""
         return f"nmpc-{self.mode.value}"
-
-    @property
-    def horizon(self) -> int:
-        """N_p."""
-        return self.settings.horizon
-
-    @property
-    def preview(self) -> Preview:
-        """Schedule or hold."""
-        return self.settings.preview
 
     @cached_property
     def ocp(self) -> OCP:

@@ -255,8 +255,35 @@ class StageLayout:
         return self.nx + self.nv + self.nu + self.nz + self.ns
 
 
+class StageSizes:
+    """The horizon and the decision inputs of a problem over the stages.
+
+    A mixin of the problems with a ``model``, NMPC ``settings`` and a ``mode``: the OCP and
+    the linear MPC's QP.
+    """
+
+    model: GridModel
+    settings: NMPCSettings
+    mode: Mode
+
+    @property
+    def horizon(self) -> int:
+        """N_p."""
+        return self.settings.horizon
+
+    @property
+    def nu(self) -> int:
+        """Decision inputs per stage: one per live island (central) or n_resistive (local)."""
+        return self.allocation.shape[1]
+
+    @cached_property
+    def allocation(self) -> FloatArray:
+        """The map M with δV_units = M u (:func:`allocation`)."""
+        return allocation(self.model, self.mode)
+
+
 @dataclass(frozen=True)
-class OCP:
+class OCP(StageSizes):
     """The NLP of one configuration, built once; the changing data are parameters.
 
     Parameters
@@ -277,21 +304,6 @@ class OCP:
     mode: Mode
 
     # ---- sizes -------------------------------------------------------------------------
-    @property
-    def horizon(self) -> int:
-        """N_p."""
-        return self.settings.horizon
-
-    @property
-    def nu(self) -> int:
-        """Decision inputs per stage: one per live island (central) or n_resistive (local)."""
-        return self.allocation.shape[1]
-
-    @cached_property
-    def allocation(self) -> FloatArray:
-        """The map M from decision inputs to the δV of every resistive unit (:func:`allocation`)."""
-        return allocation(self.model, self.mode)
-
     def input_voltages(self, x: FloatArray) -> FloatArray:
         """The bus voltage each decision input acts on (:func:`input_voltages`)."""
         return input_voltages(self.model, self.mode, x)
