@@ -17,9 +17,9 @@ from typing import Any
 
 from ..scenario import paper_scenario
 from ..service.certs import init_certs
+from ..service.failsafe import LOCKSTEP_DEADLINE_S, FailSafeSettings
 from ..service.launch import free_port, start_service
 from ..service.plant import run_plant
-from ..service.remote import LOCKSTEP_DEADLINE_S, FailSafeSettings
 from ..service.security import Endpoint
 
 REALTIME_S = 10.0

@@ -67,7 +67,6 @@ from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
 
 from ..errors import ConfigError
 from ..plant.grid import Grid
@@ -159,6 +158,8 @@ def discretize(lin: AffineModel, t_s: float) -> AffineModel:
     diag(I, D⁻¹) M diag(I, D) = [[A, G D], [0, 0]] is exact and undone afterwards), so that
     the large entries of c (≈ 10⁷ V/s) do not inflate the number of squarings.
     """
+    from scipy.linalg import expm  # here: importing scipy.linalg is slow, and only this needs it
+
     nx, nu, nd = lin.A.shape[0], lin.B.shape[1], lin.E.shape[1]
     g = np.hstack([lin.B, lin.E, lin.c[:, None]])
     col = np.abs(g).max(axis=0)

@@ -10,14 +10,16 @@ import argparse
 import logging
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..config_check import number
 from ..errors import ConfigError
 from ..scenario import BUILTIN_SCENARIOS
 from .certs import CertPaths
-from .remote import DEFAULT_HOLD, DEFAULT_RAMP, LOCKSTEP_DEADLINE_S, FailSafeSettings
-from .security import INSECURE_WARNING, Endpoint
+from .failsafe import DEFAULT_HOLD, DEFAULT_RAMP, LOCKSTEP_DEADLINE_S, FailSafeSettings
+
+if TYPE_CHECKING:
+    from .security import Endpoint
 
 Command = Callable[[argparse.Namespace], int]
 Options = Callable[[argparse.ArgumentParser], None]
@@ -29,6 +31,8 @@ def link_of(args: argparse.Namespace, side: str, warn: Callable[[Sequence[str]],
 
     None for the certificates with ``--insecure``, after ``warn`` has printed why not.
     """
+    from .security import INSECURE_WARNING, Endpoint  # loads OPC UA: only serve and plant
+
     flag = "--endpoint" if side == "server" else "--connect"
     url = getattr(args, flag[2:])
     if not getattr(args, "scenario", None) or not url:

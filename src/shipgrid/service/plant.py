@@ -17,10 +17,11 @@ from ..record import Run
 from ..scenario import Scenario
 from ..studies.run import run_scenario
 from .certs import CertPaths
+from .failsafe import FailSafeSettings
 from .link import CONNECT_TIMEOUT_S, Link, ServiceInfo
 from .namespace import Namespace
 from .records import StepRecord, network_summary, write_network
-from .remote import FailSafeSettings, RemoteController
+from .remote import RemoteController
 from .security import POLICY, Endpoint
 
 

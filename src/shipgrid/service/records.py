@@ -19,7 +19,7 @@ import numpy as np
 from ..output import atomic_write
 
 if TYPE_CHECKING:
-    from .remote import FailSafeSettings
+    from .failsafe import FailSafeSettings
 
 class Applied(StrEnum):
     """What the plant applied at a sample."""

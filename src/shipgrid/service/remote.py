@@ -7,17 +7,17 @@ answer until the deadline and returns the set-point; the plant integration, even
 and the run's records are the loop's own.
 
 - **Lock-step** (default): it waits up to the deadline (default
-  :data:`LOCKSTEP_DEADLINE_S`) for every answer; the plant runs as fast as the loop allows.
+  :data:`~.failsafe.LOCKSTEP_DEADLINE_S`) for every answer; the plant runs as fast as the
+  loop allows.
 - **Real time**: each sample is sent at its wall-clock time (the run's start plus t_k), and
   what has arrived by the deadline (default half a sample) is applied.
 
-**Fail-safe.** A sample without a timely answer (late, the link down, the measurement
-rejected) is a missed sample. On the first ``hold`` missed samples in a row the last applied
-set-point is held; on the next ``ramp`` ones δV falls linearly to zero, δV_k = δV_held ·
-(1 − j/ramp) at the j-th, and it stays at zero (droop alone) until an answer comes in time
-again: δV is zero at the latest ``(hold + ramp)·t_s`` after the first missed sample. An
-answer in time ends the episode at once. After a link failure the next exchange connects
-again and begins a new session (``Start``) at the measured state, a fresh warm start.
+**Fail-safe** (:mod:`.failsafe`). A sample without a timely answer (late, the link down, the
+measurement rejected) is a missed sample. On the first ``hold`` missed samples in a row the
+last applied set-point is held; on the next ``ramp`` ones δV falls linearly to zero, and it
+stays at zero (droop alone) until an answer comes in time again. After a link failure the
+next exchange connects again and begins a new session (``Start``) at the measured state, a
+fresh warm start.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import json
 import time
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from asyncua.ua.uaerrors import UaStatusCodeError
@@ -34,58 +34,9 @@ from asyncua.ua.uaerrors import UaStatusCodeError
 from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
 from ..controllers.solvers import SolverRecord
 from ..plant.grid import Grid
+from .failsafe import FailSafe, FailSafeSettings
 from .link import Link, Reply, ServiceInfo
 from .records import Applied, StepRecord
-
-LOCKSTEP_DEADLINE_S = 1.0
-"""Default deadline of an answer in lock-step (s)."""
-
-DEFAULT_HOLD = 4
-"""Default number of missed samples on which the last set-point is held."""
-
-DEFAULT_RAMP = 10
-"""Default number of samples over which δV then ramps to zero."""
-
-
-@dataclass(frozen=True)
-class FailSafeSettings:
-    """When a set-point counts as missing and what the plant then does (see the module).
-
-    Parameters
-    ----------
-    deadline
-        Seconds after sending by which the answer must be in.
-    hold
-        Missed samples on which the last set-point is held.
-    ramp
-        Samples over which δV then falls to zero.
-    """
-
-    deadline: float
-    hold: int = DEFAULT_HOLD
-    ramp: int = DEFAULT_RAMP
-
-
-@dataclass(frozen=True)
-class FailSafe:
-    """The fail-safe's state: the last applied answer and the missed samples since."""
-
-    held: FloatArray
-    missed: int = 0
-
-    def answered(self, u: FloatArray) -> FailSafe:
-        """The state after an answer in time."""
-        return FailSafe(held=np.asarray(u, float), missed=0)
-
-    def miss(self, settings: FailSafeSettings) -> tuple[FailSafe, FloatArray, Applied]:
-        """The state after one more missed sample, the input to apply and what it is."""
-        n = self.missed + 1
-        j = n - settings.hold
-        if j <= 0:
-            return replace(self, missed=n), self.held, Applied.HOLD
-        if j < settings.ramp:
-            return replace(self, missed=n), self.held * (1.0 - j / settings.ramp), Applied.RAMP
-        return replace(self, missed=n), np.zeros_like(self.held), Applied.DROOP
 
 
 @dataclass(frozen=True)

@@ -44,10 +44,8 @@ from ..errors import ConfigError
 from ..markup import esc
 from ..metrics import flatten_metrics, metric, saving_key, saving_pct
 from ..output import atomic_write
-from ..plots.compare import overlay_figures
 from ..record import Run
 from ..report.html import markdown_table_html
-from ..report.pages import write_compare_report
 from ..results import FloatArray, SimulationResult
 from ..scenario import Scenario
 from ..settings import ControllerKind
@@ -299,6 +297,9 @@ def write_comparison(comp: Comparison, out: str | Path, *, fmt: str = "png") -> 
         atomic_write(path / "prediction_errors.csv",
                      lambda fh: fh.write(_rows_csv(predictions)))
     atomic_write(path / "comparison.md", lambda fh: fh.write(text))
+    from ..plots.compare import overlay_figures  # matplotlib, plotly: only to draw
+    from ..report.pages import write_compare_report
+
     results = {name: run.result for name, run in comp.runs.items()}
     figures: dict[str, Any] = overlay_figures(results)
     for stem, fig in figures.items():
