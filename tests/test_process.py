@@ -1,7 +1,8 @@
-"""``shipgrid run`` as a process: what it imports.
+"""``shipgrid run`` as a process: what it imports, and the shortcuts its outputs take.
 
 The command line imports the plotting, network and SciPy libraries only where a command
-uses them (a check of the import graph in a fresh interpreter, not of any timing).
+uses them (a check of the import graph in a fresh interpreter, not of any timing); the run
+folder's CSV files are written without pandas, the same bytes as pandas writes.
 """
 
 from __future__ import annotations
@@ -9,12 +10,17 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+import pandas as pd
 import pytest
 
 import shipgrid
 import shipgrid as sg
+from shipgrid.output import write_columns, write_frame
 
 HEAVY = ("asyncua", "matplotlib", "plotly", "scipy", "pandas")
 """Libraries that ``import shipgrid`` and the command line's parser must not load."""
@@ -56,3 +62,48 @@ def test_the_public_api_is_whole():
     assert shipgrid.report.write_run_report is write_run_report
     with pytest.raises(AttributeError, match="no_such_name"):
         _ = sg.no_such_name
+
+
+# ---- the CSV files, without pandas ------------------------------------------------------
+def _frame_bytes(tmp_path: Path, columns: dict[str, Any]) -> tuple[bytes, bytes]:
+    write_columns(tmp_path / "fast.csv", columns)
+    write_frame(tmp_path / "pandas.csv", pd.DataFrame(columns))
+    return (tmp_path / "fast.csv").read_bytes(), (tmp_path / "pandas.csv").read_bytes()
+
+
+def test_columns_are_written_as_pandas_writes_them(tmp_path):
+    """The same bytes as pandas' ``to_csv`` (``%.10g``, NaN empty), awkward values and
+    header names included."""
+    rng = np.random.default_rng(1)
+    columns = {
+        "t": np.arange(6) * 0.05,
+        "Vo": 6000 + rng.normal(size=6),
+        'odd, "name"': np.array([np.nan, np.inf, -np.inf, -0.0, 1e-300, 1.23456789012345e20]),
+        "dV_SGa": np.array([1.0, 2.5, np.nan, 3.0, np.nan, np.nan]),
+        "P": rng.normal(size=6) * 1e7,
+    }
+    fast, slow = _frame_bytes(tmp_path, columns)
+    assert fast == slow
+    empty = {name: np.zeros(0) for name in columns}
+    write_columns(tmp_path / "empty.csv", empty)
+    write_frame(tmp_path / "empty_pandas.csv", pd.DataFrame(columns=list(columns)))
+    assert (tmp_path / "empty.csv").read_bytes() == (tmp_path / "empty_pandas.csv").read_bytes()
+
+
+@pytest.fixture(scope="module")
+def short_run() -> sg.Run:
+    """One second of the paper's ship under droop, with a dense output."""
+    sc = sg.paper_scenario()
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=1.0, dense_dt=0.01))
+    return sg.run_scenario(sc.with_controller("primary"))
+
+
+def test_run_folder_csvs_are_those_of_the_dataframes(short_run, tmp_path):
+    r = short_run.result
+    assert _frame_bytes(tmp_path, r.columns())[0] == _frame_bytes(tmp_path, dict(
+        r.to_pandas()))[1]
+    short_run.write(tmp_path / "run")
+    write_frame(tmp_path / "ts.csv", r.to_pandas())
+    write_frame(tmp_path / "dense.csv", r.dense_frame())
+    assert (tmp_path / "run" / "timeseries.csv").read_bytes() == (tmp_path / "ts.csv").read_bytes()
+    assert (tmp_path / "run" / "dense.csv").read_bytes() == (tmp_path / "dense.csv").read_bytes()

@@ -12,6 +12,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
+import numpy as np
+
 from .results import SimulationResult
 
 if TYPE_CHECKING:
@@ -78,12 +80,44 @@ def write_timeseries(path: Path, result: SimulationResult) -> None:
 
     dV is empty on the last row.
     """
-    write_frame(path, result.to_pandas())
+    write_columns(path, result.columns())
+
+
+_FLOAT_FORMAT = "%.10g"
+"""How a number is written in a CSV of signals: 10 significant digits."""
 
 
 def write_frame(path: Path, df: pd.DataFrame) -> None:
     """Write a table of signals as CSV atomically (10 significant digits, NaN empty)."""
-    atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format="%.10g", na_rep=""))
+    atomic_write(path, lambda fh: df.to_csv(fh, index=False, float_format=_FLOAT_FORMAT,
+                                            na_rep=""))
+
+
+def write_columns(path: Path, columns: Mapping[str, Any]) -> None:
+    """Write equally long columns of numbers as CSV atomically, as :func:`write_frame` does.
+
+    The same bytes as the columns' DataFrame through :func:`write_frame` (10 significant
+    digits, NaN empty, the header quoted where a name needs it, the platform's line end),
+    without pandas, whose import and per-value formatting cost more than the file.
+    """
+    names = list(columns)
+    table = np.column_stack([np.asarray(columns[n], dtype=float) for n in names]) if names \
+        else np.zeros((0, 0))
+    # the float_format of write_frame, applied by pandas as `float_format % value`
+    row = ",".join([_FLOAT_FORMAT] * len(names))
+
+    def write(fh: IO[str]) -> None:
+        csv.writer(fh, lineterminator=os.linesep).writerow(names)
+        lines = []
+        for values in table.tolist():
+            if any(v != v for v in values):  # a NaN is written as an empty field
+                lines.append(",".join("" if v != v else _FLOAT_FORMAT % v for v in values))
+            else:
+                lines.append(row % tuple(values))
+        if lines:
+            fh.write(os.linesep.join(lines) + os.linesep)
+
+    atomic_write(path, write)
 
 
 def _ms(seconds: float) -> str:
@@ -116,7 +150,7 @@ def write_run(out: Path, result: SimulationResult,
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
     if dense and result.dense is not None:
-        write_frame(out / "dense.csv", result.dense_frame())
+        write_columns(out / "dense.csv", result.dense_columns())
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
     write_json(out / "summary.json", summary(time.perf_counter() - tic))

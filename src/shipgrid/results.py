@@ -240,6 +240,27 @@ class SimulationResult(HtmlView):
 
         raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")
 
+    def columns(self) -> dict[str, FloatArray]:
+        """The sampled trajectory by column, the columns of docs/outputs.md §3 in their order.
+
+        ``dV_<unit>`` is the input applied on [t_k, t_k+1) and is NaN on the last row.
+        """
+        return {name: self.signal(name) for name, _, _ in self._columns_meta()}
+
+    def dense_columns(self) -> dict[str, FloatArray]:
+        """The dense output by column, the columns of :meth:`columns`.
+
+        δV in a row is the input that holds from that time on; every column is empty
+        without dense output.
+        """
+        d = self.dense
+        if d is None or len(d.t) == 0:
+            return {name: np.zeros(0) for name, _, _ in self._columns_meta()}
+        cols = replace(self, t=d.t, x=d.x, u=d.u[:-1], loads=d.loads).columns()
+        for i, name in enumerate(self.model.input_names):
+            cols[name] = np.append(cols[name][:-1], d.u[-1, i])
+        return cols
+
     def to_pandas(self) -> pd.DataFrame:
         """The sampled trajectory as a DataFrame with the columns of docs/outputs.md §3.
 
@@ -247,7 +268,7 @@ class SimulationResult(HtmlView):
         """
         import pandas as pd
 
-        return pd.DataFrame({name: self.signal(name) for name, _, _ in self._columns_meta()})
+        return pd.DataFrame(self.columns())
 
     def dense_frame(self) -> pd.DataFrame:
         """The dense output as a DataFrame with the columns of :meth:`to_pandas`.
@@ -259,11 +280,7 @@ class SimulationResult(HtmlView):
         d = self.dense
         if d is None or len(d.t) == 0:
             return pd.DataFrame(columns=[name for name, _, _ in self._columns_meta()])
-        view = replace(self, t=d.t, x=d.x, u=d.u[:-1], loads=d.loads)
-        df = view.to_pandas()
-        for i, name in enumerate(self.model.input_names):
-            df.loc[df.index[-1], name] = d.u[-1, i]
-        return df
+        return pd.DataFrame(self.dense_columns())
 
     @cached_property
     def unit_colors(self) -> dict[str, str]:
