@@ -2,11 +2,13 @@
 
 The command line imports the plotting, network and SciPy libraries only where a command
 uses them (a check of the import graph in a fresh interpreter, not of any timing); the run
-folder's CSV files are written without pandas, the same bytes as pandas writes.
+folder's CSV files are written without pandas and the report's zoomable figures are built
+as plain dicts without plotly's graph objects, each the same as the slow route gives.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -20,6 +22,7 @@ import pytest
 
 import shipgrid
 import shipgrid as sg
+from shipgrid.controllers.base import StepStats, StepStatus
 from shipgrid.output import write_columns, write_frame
 
 HEAVY = ("asyncua", "matplotlib", "plotly", "scipy", "pandas")
@@ -107,3 +110,31 @@ def test_run_folder_csvs_are_those_of_the_dataframes(short_run, tmp_path):
     write_frame(tmp_path / "dense.csv", r.dense_frame())
     assert (tmp_path / "run" / "timeseries.csv").read_bytes() == (tmp_path / "ts.csv").read_bytes()
     assert (tmp_path / "run" / "dense.csv").read_bytes() == (tmp_path / "dense.csv").read_bytes()
+
+
+# ---- the zoomable figures, without plotly's graph objects --------------------------------
+def _with_solver_stats(result: sg.SimulationResult) -> sg.SimulationResult:
+    """``result`` with made-up solver statistics, one step a fallback."""
+    stats = [StepStats(iterations=1 + k % 3, solve_time=1e-4 * (1 + k % 5))
+             for k in range(result.n_steps)]
+    stats[3] = replace(stats[3], status=StepStatus.FALLBACK_SHIFT)
+    return replace(result, stats=tuple(stats))
+
+
+def test_figure_dicts_are_what_plotlys_graph_objects_hold(short_run):
+    """Validating each figure dict through ``plotly.graph_objects.Figure`` refuses nothing
+    and changes nothing: the page embeds what the graph objects would have written."""
+    from plotly.graph_objects import Figure
+    from plotly.io.json import to_json_plotly
+
+    from shipgrid.plots.interactive import powers_figure, solver_figure, voltage_figure
+
+    solved = _with_solver_stats(short_run.result)
+    two = {"primary": short_run.result, "nmpc-central": solved}
+    specs = [voltage_figure({"primary": short_run.result}, [0.5]), voltage_figure(two),
+             powers_figure(two, [0.5]), solver_figure(two)]
+    assert solver_figure({"primary": short_run.result}) is None
+    for spec in specs:
+        assert spec is not None
+        assert json.loads(to_json_plotly(Figure(spec).to_dict())) == json.loads(
+            to_json_plotly(spec))

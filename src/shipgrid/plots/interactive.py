@@ -7,8 +7,12 @@ the extremes of every bucket of samples and every sample near a load event.
 
 from __future__ import annotations
 
+import base64
+import json
+import pkgutil
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
+from functools import cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -93,50 +97,136 @@ def _trajectory(result: SimulationResult) -> tuple[NDArray[np.float64], NDArray[
     return result.t, result.x, result.loads
 
 
+# ---- plotly figures, as the plain dicts plotly.js reads ------------------------------------
+# The figures are built as dicts, not through plotly's graph objects: those validate every
+# property as it is set, which costs far more than the figure (their first use in a process
+# also loads the validators). The dicts are what the graph objects would hold: each
+# ``plot_*_interactive`` function wraps its dict in a ``plotly.graph_objects.Figure``, and the
+# tests check that the wrapping, which validates, changes nothing.
+PlotlyDict = dict[str, Any]
+"""A plotly figure as plotly.js reads it: ``{"data": [trace, ...], "layout": {...}}``."""
+
+TEMPLATE = "plotly_white"
+"""The plotly template of the figures."""
 
 
-# ---- plotly figures -------------------------------------------------------------------------
+@cache
+def _template_json(name: str) -> str:
+    """The JSON of plotly's template ``name``, as plotly ships it."""
+    try:
+        raw = pkgutil.get_data("plotly", f"package_data/templates/{name}.json")
+    except OSError:  # pragma: no cover - a plotly that keeps its templates elsewhere
+        raw = None
+    if raw is None:  # pragma: no cover - (slower) plotly's own template object
+        import plotly.io as pio
+
+        return json.dumps(pio.templates[name].to_plotly_json())
+    return raw.decode("utf-8")
+
+
+def _series(values: NDArray[Any]) -> Any:
+    """A series as float32, in plotly.js's base64 typed-array form.
+
+    As plotly writes a numpy array; an empty one as an empty list.
+    """
+    a = np.ascontiguousarray(values, dtype=np.float32)
+    if a.size == 0:
+        return []
+    return {"dtype": "f4", "bdata": base64.b64encode(a.tobytes()).decode("ascii")}
+
+
+def _stacked_layout(rows: int, spacing: float, heights: Sequence[float] | None = None,
+                    titles: Sequence[str] = ()) -> PlotlyDict:
+    """The layout of ``rows`` panels one above the other sharing the time axis.
+
+    What ``plotly.subplots.make_subplots(rows, 1, shared_xaxes=True, vertical_spacing=
+    spacing, row_heights=heights, subplot_titles=titles)`` lays out, computed as it does:
+    panel r (1 at the top) on x axis ``x<r>`` and y axis ``y<r>``, the upper x axes matching
+    the bottom one without tick labels, each title centred above its panel.
+    """
+    free = 1.0 - spacing * (rows - 1)
+    if heights is None:
+        h = [free / rows] * rows
+    else:
+        total = float(sum(heights))
+        h = [free * (x / total) for x in heights][::-1]  # bottom panel first
+    layout: PlotlyDict = {}
+    tops = []
+    for r in range(rows):  # r = 0 is the top panel
+        below = rows - 1 - r
+        y0 = sum(h[:below]) + below * spacing
+        lo, hi = y0 + 0.0, y0 + h[-1 - r] - 0.0
+        lo = 0.0 if -0.01 < lo < 0.0 else (1.0 if 1.0 < lo < 1.01 else lo)
+        hi = 0.0 if -0.01 < hi < 0.0 else (1.0 if 1.0 < hi < 1.01 else hi)
+        domain = [max(0.0, lo), min(1.0, hi)]
+        n = "" if r == 0 else str(r + 1)
+        layout[f"xaxis{n}"] = {"anchor": f"y{n}", "domain": [0.0, 1.0]}
+        layout[f"yaxis{n}"] = {"anchor": f"x{n}", "domain": domain}
+        tops.append(domain[1])
+    for r in range(rows - 1):  # the x axes of the upper panels follow the bottom one's
+        layout[f"xaxis{'' if r == 0 else r + 1}"].update(matches=f"x{rows}",
+                                                         showticklabels=False)
+    notes = [{"font": {"size": 16}, "showarrow": False, "text": text, "x": 0.5,
+              "xanchor": "center", "xref": "paper", "y": top, "yanchor": "bottom",
+              "yref": "paper"} for text, top in zip(titles, tops, strict=False) if text]
+    if notes:
+        layout["annotations"] = notes
+    return layout
+
+
+def _axis(row: int) -> str:
+    """The axis suffix of panel ``row`` (1 at the top): ``""``, ``"2"``, ..."""
+    return "" if row == 1 else str(row)
+
+
+def _line(x: NDArray[Any], y: NDArray[Any], row: int, **props: Any) -> PlotlyDict:
+    """A scatter trace of panel ``row`` with the properties ``props`` (name, mode, line...)."""
+    n = _axis(row)
+    return {"type": "scatter", "x": _series(x), "y": _series(y), **props,
+            "xaxis": f"x{n}", "yaxis": f"y{n}"}
+
+
+def _hline(y: float, line: Mapping[str, Any]) -> PlotlyDict:
+    """A horizontal line across the top panel at ``y`` (plotly's ``add_hline``)."""
+    return {"line": dict(line), "type": "line", "x0": 0, "x1": 1, "xref": "x domain",
+            "y0": y, "y1": y, "yref": "y"}
+
+
+def _finish(data: list[PlotlyDict], layout: PlotlyDict, height: int,
+            title: str) -> PlotlyDict:
+    """The figure: ``data`` and ``layout`` with the page's template, title, margins, legend."""
+    return {"data": data, "layout": {
+        **layout, "title": {"font": {"size": 15}, "text": title, "x": 0.01},
+        "template": json.loads(_template_json(TEMPLATE)),
+        "margin": {"l": 70, "r": 20, "t": 50, "b": 45},
+        "legend": {"orientation": "h", "y": -0.08, "yanchor": "top"},
+        "height": height, "hovermode": "x unified"}}
+
+
 def _html_label(name: str) -> str:
     return controller_label(name, html=True)
 
 
-def _plotly_layout(fig: PlotlyFigure, height: int, title: str) -> PlotlyFigure:
-    fig.update_layout(height=height, title={"text": title, "x": 0.01, "font": {"size": 15}},
-                      template="plotly_white", hovermode="x unified",
-                      margin={"l": 70, "r": 20, "t": 50, "b": 45},
-                      legend={"orientation": "h", "y": -0.08, "yanchor": "top"})
-    return fig
-
-
-def plot_voltage_interactive(results: Mapping[str, SimulationResult],
-                             events: Sequence[float] = ()) -> PlotlyFigure:
-    """Zoomable bus voltage Vo(t) of each run (top) and the restoration signals δV (bottom).
-
-    Vo comes from the dense output when the run has one. The dotted line is V_ref, the
-    dashed ones the ±1 % band |Vo − V_ref| ≤ 0.01 V_ref. δV_i is drawn as held on
-    [t_k, t_k+1); a run whose inputs are all equal (CS-I, droop) is drawn as one line.
-    """
-    from plotly.subplots import make_subplots
-
-    fig = make_subplots(rows=2, cols=1, shared_xaxes=True, row_heights=[0.62, 0.38],
-                        vertical_spacing=0.06)
+def voltage_figure(results: Mapping[str, SimulationResult],
+                   events: Sequence[float] = ()) -> PlotlyDict:
+    """The figure of :func:`plot_voltage_interactive`, as a plain dict."""
     first = next(iter(results.values()))
     v_ref = first.grid.V_ref
+    data = []
     i = 0
     for name, r in results.items():
         t, x, _ = _trajectory(r)
         for b, bus in enumerate(r.model.bus_state_names):  # "Vo", or "Vo_<bus>" on a network
             tx, vo = _xy(t, x[:, b], event_mask(t, events))
-            fig.add_scatter(x=tx, y=vo, name=f"{esc(bus)}, {_html_label(name)}", mode="lines",
-                            line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]},
-                            row=1, col=1)
+            data.append(_line(tx, vo, 1, name=f"{esc(bus)}, {_html_label(name)}", mode="lines",
+                              line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]}))
             i += 1
-    fig.add_hline(y=v_ref, line={"dash": "dot", "color": "black", "width": 1}, row=1, col=1)
+    shapes = [_hline(v_ref, {"dash": "dot", "color": "black", "width": 1})]
     for s in (-1, 1):  # the ±1 % band and the ±4 % limits
-        fig.add_hline(y=v_ref * (1 + 0.01 * s), line={"dash": "dash", "color": "#999",
-                                                        "width": 1}, row=1, col=1)
-        fig.add_hline(y=v_ref * (1 + 0.04 * s), line={"dash": "dashdot", "color": "#666",
-                                                        "width": 1}, row=1, col=1)
+        shapes.append(_hline(v_ref * (1 + 0.01 * s), {"dash": "dash", "color": "#999",
+                                                       "width": 1}))
+        shapes.append(_hline(v_ref * (1 + 0.04 * s), {"dash": "dashdot", "color": "#666",
+                                                       "width": 1}))
     k = 0
     for name, r in results.items():
         if r.u.size == 0 or (len(results) > 1 and not np.any(r.u)):
@@ -147,17 +237,82 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
         t_u = r.t[:len(r.u) + 1]
         for c in cols:
             what = "δV (all units)" if equal else f"δV<sub>{esc(names[c][3:])}</sub>"
-            fig.add_scatter(x=t_u.astype(np.float32),
-                            y=np.append(r.u[:, c], r.u[-1, c]).astype(np.float32),
-                            name=f"{what}, {_html_label(name)}", mode="lines", line_shape="hv",
-                            line={"width": 1.2, "color": UNIT_COLORS[(k + 3) % len(UNIT_COLORS)]},
-                            row=2, col=1)
+            data.append(_line(t_u, np.append(r.u[:, c], r.u[-1, c]), 2,
+                              name=f"{what}, {_html_label(name)}", mode="lines",
+                              line={"width": 1.2, "shape": "hv",
+                                    "color": UNIT_COLORS[(k + 3) % len(UNIT_COLORS)]}))
             k += 1
-    fig.update_yaxes(title_text="Vo (V)", row=1, col=1)
-    fig.update_yaxes(title_text="δV (V)", row=2, col=1)
-    fig.update_xaxes(title_text="time (s)", row=2, col=1)
-    return _plotly_layout(fig, 620, "Bus voltage and restoration signal (drag to zoom, "
-                                    "double-click to reset)")
+    layout = _stacked_layout(2, 0.06, heights=[0.62, 0.38])
+    layout["yaxis"]["title"] = {"text": "Vo (V)"}
+    layout["yaxis2"]["title"] = {"text": "δV (V)"}
+    layout["xaxis2"]["title"] = {"text": "time (s)"}
+    layout["shapes"] = shapes
+    return _finish(data, layout, 620, "Bus voltage and restoration signal (drag to zoom, "
+                                      "double-click to reset)")
+
+
+def powers_figure(results: Mapping[str, SimulationResult],
+                  events: Sequence[float] = ()) -> PlotlyDict:
+    """The figure of :func:`plot_powers_interactive`, as a plain dict."""
+    n = len(results)
+    layout = _stacked_layout(n, 0.08 / max(n, 1), titles=[_html_label(k) for k in results])
+    data = []
+    for row, r in enumerate(results.values(), start=1):
+        t, x, loads = _trajectory(r)
+        keep = event_mask(t, events)
+        p = x[:, r.model.current_slice] * x[:, list(r.model.unit_bus)]  # V_b(k)·I_k
+        for i, unit in enumerate(r.unit_names):
+            tx, y = _xy(t, p[:, i] * MW, keep)
+            data.append(_line(tx, y, row, name=f"P<sub>{esc(unit)}</sub>", legendgroup=unit,
+                              showlegend=row == 1, mode="lines",
+                              line={"width": 1.2, "color": r.unit_colors[unit]}))
+        tx, y = _xy(t, loads.sum(axis=1) * MW, keep)
+        data.append(_line(tx, y, row, name="demand P<sub>CPL</sub>+P<sub>PPL</sub>",
+                          legendgroup="demand", showlegend=row == 1, mode="lines",
+                          line={"width": 1.5, "color": "black", "dash": "dot"}))
+        layout[f"yaxis{_axis(row)}"]["title"] = {"text": "MW"}
+    layout[f"xaxis{_axis(n)}"]["title"] = {"text": "time (s)"}
+    return _finish(data, layout, 260 + 230 * n, "Unit powers and demand")
+
+
+def solver_figure(results: Mapping[str, SimulationResult]) -> PlotlyDict | None:
+    """The figure of :func:`plot_solver_interactive`, as a plain dict (None likewise)."""
+    runs = {k: r for k, r in results.items() if r.stats}
+    if not runs:
+        return None
+    data = []
+    for i, (name, r) in enumerate(runs.items()):
+        t = r.t[:len(r.stats)].astype(np.float32)
+        ms = np.array([s.solve_time * 1e3 for s in r.stats], dtype=np.float32)
+        it = np.array([s.iterations for s in r.stats], dtype=np.float32)
+        colour = UNIT_COLORS[i % len(UNIT_COLORS)]
+        data.append(_line(t, ms, 1, name=f"solve time, {_html_label(name)}", mode="lines",
+                          line={"width": 1, "color": colour}))
+        data.append(_line(t, it, 2, name=f"iterations, {_html_label(name)}", mode="lines",
+                          line={"width": 1, "color": colour, "dash": "dot"}))
+        bad = np.array([s.status.value != "ok" for s in r.stats])
+        if bad.any():
+            data.append(_line(t[bad], ms[bad], 1, name=f"fallback, {_html_label(name)}",
+                              mode="markers", marker={"symbol": "x", "size": 8,
+                                                      "color": "#d62728"}))
+    layout = _stacked_layout(2, 0.08)
+    layout["yaxis"].update(title={"text": "solve time (ms)"}, type="log")
+    layout["yaxis2"]["title"] = {"text": "iterations"}
+    layout["xaxis2"]["title"] = {"text": "time (s)"}
+    return _finish(data, layout, 480, "Solver: wall time and iterations per step")
+
+
+def plot_voltage_interactive(results: Mapping[str, SimulationResult],
+                             events: Sequence[float] = ()) -> PlotlyFigure:
+    """Zoomable bus voltage Vo(t) of each run (top) and the restoration signals δV (bottom).
+
+    Vo comes from the dense output when the run has one. The dotted line is V_ref, the
+    dashed ones the ±1 % band |Vo − V_ref| ≤ 0.01 V_ref. δV_i is drawn as held on
+    [t_k, t_k+1); a run whose inputs are all equal (CS-I, droop) is drawn as one line.
+    """
+    from plotly.graph_objects import Figure
+
+    return Figure(voltage_figure(results, events))
 
 
 def plot_powers_interactive(results: Mapping[str, SimulationResult],
@@ -166,28 +321,9 @@ def plot_powers_interactive(results: Mapping[str, SimulationResult],
 
     With the demand P_CPL + P_PPL; from the dense output when the run has one.
     """
-    from plotly.subplots import make_subplots
+    from plotly.graph_objects import Figure
 
-    n = len(results)
-    fig = make_subplots(rows=n, cols=1, shared_xaxes=True, vertical_spacing=0.08 / max(n, 1),
-                        subplot_titles=[_html_label(k) for k in results])
-    for row, r in enumerate(results.values(), start=1):
-        t, x, loads = _trajectory(r)
-        keep = event_mask(t, events)
-        p = x[:, r.model.current_slice] * x[:, list(r.model.unit_bus)]  # V_b(k)·I_k
-        for i, unit in enumerate(r.unit_names):
-            tx, y = _xy(t, p[:, i] * MW, keep)
-            fig.add_scatter(x=tx, y=y, name=f"P<sub>{esc(unit)}</sub>", legendgroup=unit,
-                            showlegend=row == 1, mode="lines",
-                            line={"width": 1.2, "color": r.unit_colors[unit]},
-                            row=row, col=1)
-        tx, y = _xy(t, loads.sum(axis=1) * MW, keep)
-        fig.add_scatter(x=tx, y=y, name="demand P<sub>CPL</sub>+P<sub>PPL</sub>",
-                        legendgroup="demand", showlegend=row == 1, mode="lines",
-                        line={"width": 1.5, "color": "black", "dash": "dot"}, row=row, col=1)
-        fig.update_yaxes(title_text="MW", row=row, col=1)
-    fig.update_xaxes(title_text="time (s)", row=n, col=1)
-    return _plotly_layout(fig, 260 + 230 * n, "Unit powers and demand")
+    return Figure(powers_figure(results, events))
 
 
 def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFigure | None:
@@ -195,27 +331,7 @@ def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFi
 
     Fallback steps are marked with a cross. None if no run has solver statistics.
     """
-    from plotly.subplots import make_subplots
+    from plotly.graph_objects import Figure
 
-    runs = {k: r for k, r in results.items() if r.stats}
-    if not runs:
-        return None
-    fig = make_subplots(rows=2, cols=1, shared_xaxes=True, vertical_spacing=0.08)
-    for i, (name, r) in enumerate(runs.items()):
-        t = r.t[:len(r.stats)].astype(np.float32)
-        ms = np.array([s.solve_time * 1e3 for s in r.stats], dtype=np.float32)
-        it = np.array([s.iterations for s in r.stats], dtype=np.float32)
-        colour = UNIT_COLORS[i % len(UNIT_COLORS)]
-        fig.add_scatter(x=t, y=ms, name=f"solve time, {_html_label(name)}", mode="lines",
-                        line={"width": 1, "color": colour}, row=1, col=1)
-        fig.add_scatter(x=t, y=it, name=f"iterations, {_html_label(name)}", mode="lines",
-                        line={"width": 1, "color": colour, "dash": "dot"}, row=2, col=1)
-        bad = np.array([s.status.value != "ok" for s in r.stats])
-        if bad.any():
-            fig.add_scatter(x=t[bad], y=ms[bad], name=f"fallback, {_html_label(name)}",
-                            mode="markers", marker={"symbol": "x", "size": 8,
-                                                    "color": "#d62728"}, row=1, col=1)
-    fig.update_yaxes(title_text="solve time (ms)", type="log", row=1, col=1)
-    fig.update_yaxes(title_text="iterations", row=2, col=1)
-    fig.update_xaxes(title_text="time (s)", row=2, col=1)
-    return _plotly_layout(fig, 480, "Solver: wall time and iterations per step")
+    spec = solver_figure(results)
+    return None if spec is None else Figure(spec)

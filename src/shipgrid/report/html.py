@@ -248,15 +248,21 @@ def _caption(stem: str) -> str:
     return stem.replace("_", " ")
 
 
-def plotly_div(fig: PlotlyFigure, div_id: str, caption: str = "") -> str:
+def plotly_div(fig: PlotlyFigure | Mapping[str, Any], div_id: str, caption: str = "") -> str:
     """A plotly figure as a ``<figure>`` holding its div and the script that draws it.
 
-    The plotly library itself is embedded once per page by :func:`page`.
+    ``fig`` is a plotly figure or one as a plain dict (:mod:`shipgrid.plots.interactive`),
+    written as it is, without the validation of plotly's graph objects. The plotly library
+    itself is embedded once per page by :func:`page`.
     """
     import plotly.io as pio
 
-    div = pio.to_html(fig, include_plotlyjs=False, full_html=False, div_id=div_id,
-                      default_height=f"{fig.layout.height or 500}px",
+    if isinstance(fig, Mapping):
+        height, spec, validate = fig.get("layout", {}).get("height"), dict(fig), False
+    else:
+        height, spec, validate = fig.layout.height, fig, True
+    div = pio.to_html(spec, validate=validate, include_plotlyjs=False, full_html=False,
+                      div_id=div_id, default_height=f"{height or 500}px",
                       config={"displaylogo": False, "responsive": True,
                               "toImageButtonOptions": {"format": "png", "filename": div_id}})
     cap = f"<figcaption>{esc(caption)}</figcaption>" if caption else ""

@@ -36,11 +36,7 @@ if TYPE_CHECKING:
 from ..markup import esc
 from ..metrics import metric, saving_key
 from ..plots.compare import OVERLAY_STEMS, overlay_figures
-from ..plots.interactive import (
-    plot_powers_interactive,
-    plot_solver_interactive,
-    plot_voltage_interactive,
-)
+from ..plots.interactive import powers_figure, solver_figure, voltage_figure
 from ..plots.run import controller_label
 from .html import (
     MAX_TABLE_ROWS,
@@ -90,10 +86,10 @@ def _series_and_solver(results: Mapping[str, SimulationResult],
                        metrics: Mapping[str, Mapping[str, Any]], events: Sequence[float]
                        ) -> tuple[str, str]:
     """The zoomable time series (Vo and δV, unit powers) and the solver section."""
-    plots = [plotly_div(plot_voltage_interactive(results, events), "plot-voltage"),
-             plotly_div(plot_powers_interactive(results, events), "plot-powers")]
+    plots = [plotly_div(voltage_figure(results, events), "plot-voltage"),
+             plotly_div(powers_figure(results, events), "plot-powers")]
     solver = solver_html(results, metrics)
-    solver_fig = plot_solver_interactive(results)
+    solver_fig = solver_figure(results)
     if solver_fig is not None:
         solver += plotly_div(solver_fig, "plot-solver")
     return "\n".join(plots), solver
