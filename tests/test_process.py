@@ -3,7 +3,8 @@
 The command line imports the plotting, network and SciPy libraries only where a command
 uses them (a check of the import graph in a fresh interpreter, not of any timing); the run
 folder's CSV files are written without pandas and the report's zoomable figures are built
-as plain dicts without plotly's graph objects, each the same as the slow route gives.
+as plain dicts without plotly's graph objects — each the same as the slow route gives; and
+a controller prepared for the plant models ahead builds its own problem once.
 """
 
 from __future__ import annotations
@@ -12,7 +13,8 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +24,7 @@ import pytest
 
 import shipgrid
 import shipgrid as sg
-from shipgrid.controllers.base import StepStats, StepStatus
+from shipgrid.controllers.base import StepStats, StepStatus, prepared
 from shipgrid.output import write_columns, write_frame
 
 HEAVY = ("asyncua", "matplotlib", "plotly", "scipy", "pandas")
@@ -138,3 +140,35 @@ def test_figure_dicts_are_what_plotlys_graph_objects_hold(short_run):
         assert spec is not None
         assert json.loads(to_json_plotly(Figure(spec).to_dict())) == json.loads(
             to_json_plotly(spec))
+
+
+# ---- a controller prepared for the models ahead ---------------------------------------------
+@dataclass(frozen=True)
+class _Settings:
+    prebuild: bool = True
+    follow_plant: bool = True
+
+
+@dataclass(frozen=True)
+class _Controller:
+    model: str
+    settings: _Settings = _Settings()
+    prepared: dict[str, Any] = field(default_factory=dict, compare=False)
+    builds: list[str] = field(default_factory=list, compare=False)
+
+    @cached_property
+    def solver(self) -> object:
+        self.builds.append(self.model)
+        return object()
+
+
+def test_a_prepared_controller_builds_its_own_problem_once():
+    """Nothing ahead: the controller itself. Models ahead: its copy in the table shares
+    what it built, so that its solver record (asked of it after the run) is not built
+    again."""
+    c = _Controller("a")
+    assert prepared(c, [], lambda x: x.solver) is c
+    assert prepared(c, ["a"], lambda x: x.solver) is c
+    out = prepared(c, ["b", "a"], lambda x: x.solver)
+    assert out is not c and out.solver is c.solver and set(out.prepared) == {"a", "b"}
+    assert sorted(c.builds) == ["a", "b"]

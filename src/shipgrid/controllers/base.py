@@ -9,7 +9,7 @@ next (warm start, previously applied input) is passed in and returned explicitly
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from enum import StrEnum
 from typing import Any, Protocol, runtime_checkable
 
@@ -116,11 +116,21 @@ def prepared(controller: Any, models: Sequence[GridModel], build: Callable[[Any]
     With ``settings.prebuild`` and ``settings.follow_plant`` (else ``controller`` itself).
     Every copy shares one table ``prepared`` (model → controller built for it), which
     :func:`adapted_to` looks the plant's new model up in; ``build`` builds one copy.
+
+    ``controller``'s own problem is built once: with no other model ahead it is returned
+    as it is, and otherwise it is built and its copy in the table shares what it built (its
+    cached properties), so that asking ``controller`` afterwards (its solver record) builds
+    nothing again.
     """
     if not (controller.settings.prebuild and controller.settings.follow_plant):
         return controller
+    if all(m == controller.model for m in models):
+        return controller
+    build(controller)
     table: dict[GridModel, Any] = {}
     out = replace(controller, prepared=table)
+    names = {f.name for f in fields(controller)}
+    vars(out).update({k: v for k, v in vars(controller).items() if k not in names})
     table[out.model] = out
     for m in models:
         if m not in table:
