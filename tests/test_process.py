@@ -26,6 +26,7 @@ import shipgrid
 import shipgrid as sg
 from shipgrid.controllers.base import StepStats, StepStatus, prepared
 from shipgrid.output import write_columns, write_frame
+from shipgrid.plant.signals import Pulse, PulseTrain
 
 HEAVY = ("asyncua", "matplotlib", "plotly", "scipy", "pandas")
 """Libraries that ``import shipgrid`` and the command line's parser must not load."""
@@ -172,3 +173,14 @@ def test_a_prepared_controller_builds_its_own_problem_once():
     out = prepared(c, ["b", "a"], lambda x: x.solver)
     assert out is not c and out.solver is c.solver and set(out.prepared) == {"a", "b"}
     assert sorted(c.builds) == ["a", "b"]
+
+
+# ---- a pulse train, without a Pulse per pulse --------------------------------------------
+def test_pulse_train_is_the_sum_of_its_pulses():
+    train = PulseTrain(start=12.0, on=0.25, off=0.25, count=4, value_W=8e6)
+    period = train.on + train.off
+    pulses = [Pulse(start=train.start + n * period, duration=train.on, value_W=train.value_W)
+              for n in range(train.count)]
+    t = np.linspace(11.0, 15.0, 4001)
+    assert np.array_equal(train.value(t), sum((p.value(t) for p in pulses), np.zeros_like(t)))
+    assert train.breakpoints() == tuple(b for p in pulses for b in p.breakpoints())

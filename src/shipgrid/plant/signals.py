@@ -181,19 +181,21 @@ class PulseTrain(Signal):
     count: int
     value_W: float
 
-    def _pulses(self) -> list[Pulse]:
+    def _windows(self) -> list[tuple[float, float]]:
+        """[start, end) of every pulse: those of :class:`Pulse`, without making one each."""
         period = self.on + self.off
-        return [Pulse(start=self.start + n * period, duration=self.on, value_W=self.value_W)
-                for n in range(self.count)]
+        starts = [self.start + n * period for n in range(self.count)]
+        return [(a, a + self.on) for a in starts]
 
     def value(self, t: ArrayLike) -> FloatArray:
         """The sum of the pulses at ``t``."""
         t = np.asarray(t, dtype=float)
-        return sum((p.value(t) for p in self._pulses()), np.zeros_like(t))
+        return sum((self.value_W * _window(t, a, b) for a, b in self._windows()),
+                   np.zeros_like(t))
 
     def breakpoints(self) -> tuple[float, ...]:
         """The start and end of every pulse."""
-        return tuple(b for p in self._pulses() for b in p.breakpoints())
+        return tuple(b for w in self._windows() for b in w)
 
 
 @dataclass(frozen=True, kw_only=True)
