@@ -3,8 +3,10 @@
 The command line imports the plotting, network and SciPy libraries only where a command
 uses them (a check of the import graph in a fresh interpreter, not of any timing); the run
 folder's CSV files are written without pandas and the report's zoomable figures are built
-as plain dicts without plotly's graph objects — each the same as the slow route gives; and
-a controller prepared for the plant models ahead builds its own problem once.
+as plain dicts without plotly's graph objects — each the same as the slow route gives; a
+controller prepared for the plant models ahead builds its own problem once; a pulse train's
+loads need no Pulse per pulse; and the bench's ``process`` part states its goal from what
+it measured.
 """
 
 from __future__ import annotations
@@ -184,3 +186,23 @@ def test_pulse_train_is_the_sum_of_its_pulses():
     t = np.linspace(11.0, 15.0, 4001)
     assert np.array_equal(train.value(t), sum((p.value(t) for p in pulses), np.zeros_like(t)))
     assert train.breakpoints() == tuple(b for p in pulses for b in p.breakpoints())
+
+
+# ---- the bench part that times the process -------------------------------------------------
+def test_process_part_reports_its_goal_from_the_measurement():
+    """The ``process`` part's table and goal line come from its measurement (a made-up one
+    here: no timing is taken), judged on the median."""
+    from shipgrid.bench.process import process_goal, process_markdown
+    from shipgrid.bench.suite import PARTS, closer_goals
+
+    clocks = {"build": 0.3, "plant": 0.4, "controller": 0.2, "loop": 0.7, "output": 0.1}
+    res = {"command": "shipgrid run paper --controller nmpc-central --out DIR", "repeats": 3,
+           "import": {"best_s": 0.3, "median_s": 0.35}, "run": {"best_s": 1.4, "median_s": 1.6},
+           "breakdown_s": clocks}
+    goal, measured, met = process_goal(res)
+    assert "as a process ≤ 1.5 s" in goal and "1.60 s median of 3" in measured and not met
+    assert process_goal({**res, "run": {"best_s": 1.2, "median_s": 1.3}})[2]
+    assert (goal, measured, met) in closer_goals([], "sqp", None, None, res)
+    text = "\n".join(process_markdown(res))
+    assert "| the whole process | 1.40 | 1.60 |" in text and "build 0.30 s" in text
+    assert "process" in PARTS

@@ -386,15 +386,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """``shipgrid bench``."""
     import importlib.util
 
-    from .bench.suite import markdown, run_suite, summary_ratios
+    from .bench.suite import PARTS, markdown, run_suite, summary_ratios
     from .controllers.solvers import parse_solver
     from .output import atomic_write, write_json
 
     parts = [x.strip() for x in args.parts.split(",") if x.strip()]
-    known = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing")
-    bad = [x for x in parts if x not in known]
+    bad = [x for x in parts if x not in PARTS]
     if bad:
-        raise ShipgridError(f"--parts: unknown part(s) {bad}; accepted: {list(known)}")
+        raise ShipgridError(f"--parts: unknown part(s) {bad}; accepted: {list(PARTS)}")
     paths = None
     if args.solvers:
         paths = [parse_solver(x.strip(), "--solvers") for x in args.solvers.split(",")]
@@ -598,7 +597,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated subset of solvers,horizon,grid,reproduce,latency "
                         "(the OPC UA round trip; not in the default),network (the two-zone "
                         "ship; not in the default),condensing (the symbolic and the "
-                        "structured condensing on the paper's ship; not in the default)")
+                        "structured condensing on the paper's ship; not in the default),"
+                        "process ('shipgrid run paper --controller nmpc-central' as a whole "
+                        "process, and the import alone; not in the default)")
     b.add_argument("--solvers", help="comma-separated solver paths (default: all)")
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")

@@ -32,6 +32,10 @@ RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
 
 Progress = Callable[[str], None]
 
+PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing",
+         "process")
+"""The parts of the suite (``shipgrid bench --parts``)."""
+
 
 def machine() -> dict[str, Any]:
     """What the numbers were measured on."""
@@ -123,7 +127,7 @@ def bench_reproduce(progress: Progress) -> dict[str, float]:
 def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = None,
               with_dompc: bool = True, quick: bool = False,
               progress: Progress = lambda _m: None) -> dict[str, Any]:
-    """Run the chosen parts: solvers, horizon, grid, reproduce, latency, network, condensing.
+    """Run the chosen parts of :data:`PARTS`.
 
     ``paths``: the strategies of the ``solvers`` part, by default every named one but
     ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
@@ -154,6 +158,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .condensing import bench_condensing
 
         res["condensing"] = bench_condensing(1 if quick else 3, progress)
+    if "process" in parts:
+        from .process import bench_process
+
+        res["process"] = bench_process(1 if quick else 3, progress)
     return res
 
 
@@ -198,6 +206,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .condensing import condensing_markdown
 
         out += condensing_markdown(res["condensing"])
+    if "process" in res:
+        from .process import process_markdown
+
+        out += process_markdown(res["process"])
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
@@ -258,7 +270,7 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if rp:
         out.append(("`shipgrid reproduce` ≤ 15 s wall", f"{rp['second_s']:.1f} s (cached)",
                     rp["second_s"] <= 15.0))
-    out += closer_goals(rows, default, rti, d1)
+    out += closer_goals(rows, default, rti, d1, res.get("process"))
     fast = [r for r in rows if r["solver"] not in ("ipopt", "do-mpc")
             and "mape_vs_ipopt_pct" in r]
     if fast:
@@ -280,9 +292,13 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     return out
 
 
-def closer_goals(rows: list[dict], default: str, rti: dict | None, dompc: dict | None
-                 ) -> list[tuple[str, str, bool | None]]:
-    """The goals of getting close to the floor: RTI and feedback, converged, in process."""
+def closer_goals(rows: list[dict], default: str, rti: dict | None, dompc: dict | None,
+                 process: dict[str, Any] | None = None) -> list[tuple[str, str, bool | None]]:
+    """The goals of getting close to the floor: RTI and feedback, converged, in process.
+
+    With ``process`` (the ``process`` part), the goal of the whole ``shipgrid run`` as a
+    process.
+    """
     out: list[tuple[str, str, bool | None]] = []
     if rti:
         out.append(("CS-I real-time iteration: median ≤ 60 µs, feedback ≤ 15 µs",
@@ -316,6 +332,10 @@ def closer_goals(rows: list[dict], default: str, rti: dict | None, dompc: dict |
                         f"{r['plant_ms_per_step']:.3f} ms/step)", total <= 0.3))
             out.append(("plant: one sample ≤ 0.3 ms", f"{r['plant_ms_per_step']:.3f} ms",
                         r["plant_ms_per_step"] <= 0.3))
+    if process is not None:
+        from .process import process_goal
+
+        out.append(process_goal(process))
     return out
 
 
@@ -335,4 +355,4 @@ def summary_ratios(res: dict[str, Any]) -> dict[str, float]:
     return {k: float(np.round(v, 3)) for k, v in out.items()}
 
 
-__all__ = ["markdown", "run_suite", "summary_ratios"]
+__all__ = ["PARTS", "markdown", "run_suite", "summary_ratios"]
