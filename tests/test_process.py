@@ -5,8 +5,8 @@ uses them (a check of the import graph in a fresh interpreter, not of any timing
 folder's CSV files are written without pandas and the report's zoomable figures are built
 as plain dicts without plotly's graph objects — each the same as the slow route gives; a
 controller prepared for the plant models ahead builds its own problem once; a pulse train's
-loads need no Pulse per pulse; and the bench's ``process`` part states its goal from what
-it measured.
+loads need no Pulse per pulse; a command's exit spares the cycle collector; and the bench's
+``process`` part states its goal from what it measured.
 """
 
 from __future__ import annotations
@@ -34,17 +34,21 @@ HEAVY = ("asyncua", "matplotlib", "plotly", "scipy", "pandas")
 """Libraries that ``import shipgrid`` and the command line's parser must not load."""
 
 
+def _python(code: str) -> str:
+    """What ``code`` prints, run in a fresh Python on this package."""
+    src = str(Path(shipgrid.__file__).resolve().parents[1])
+    path = [src, *filter(None, [os.environ.get("PYTHONPATH")])]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(path)}, check=True)
+    return out.stdout
+
+
 def _loaded_after(*stages: str) -> list[set[str]]:
     """The packages of :data:`HEAVY` loaded after each of ``stages`` (code run one after the
     other in one fresh Python)."""
     show = f"print(' '.join(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r})))"
     probe = "\n".join(["import sys", *(f"{code}\n{show}" for code in stages)])
-    src = str(Path(shipgrid.__file__).resolve().parents[1])
-    path = [src, *filter(None, [os.environ.get("PYTHONPATH")])]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(path)}
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         env=env, check=True)
-    return [set(line.split()) for line in out.stdout.splitlines()]
+    return [set(line.split()) for line in _python(probe).splitlines()]
 
 
 def test_import_and_parser_load_no_plotting_network_or_scipy_library():
@@ -56,6 +60,14 @@ def test_import_and_parser_load_no_plotting_network_or_scipy_library():
                                  "shipgrid.plot_run")
     assert parser == set()
     assert plot == {"matplotlib"}
+
+
+def test_a_command_leaves_its_objects_to_the_exit_not_to_the_collector():
+    """After a command, the exit handlers freeze the collector's view (gc.freeze) instead
+    of letting the shutdown scan every object for cycles."""
+    out = _python("import atexit, gc, shipgrid.cli as cli\ncli.main(['scenario', 'list'])\n"
+                  "atexit._run_exitfuncs()\nprint(gc.get_freeze_count() > 0)")
+    assert out.split()[-1] == "True"
 
 
 def test_the_public_api_is_whole():

@@ -667,8 +667,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     1 a run ended early (collapse, interruption) or an internal error; 2 bad input (one line
     naming the field; ``--debug`` shows the traceback); 130 interrupted outside a run.
     """
+    from .console import quick_exit_collection
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    quick_exit_collection()
     _CREATED.clear()
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)

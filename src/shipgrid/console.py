@@ -6,12 +6,14 @@ Python's ``sys.stderr`` / ``sys.stdout``; qpOASES, fatrop and compiled code writ
 to the C-level file descriptors 1 and 2. :func:`capture_native_output` takes both into a
 temporary file while a run goes on and appends what it caught to a log file. shipgrid's
 own console output (progress bars, messages) goes to :func:`console`, the terminal's
-stderr still.
+stderr still. :func:`quick_exit_collection` shortens the exit of a command's process.
 """
 
 from __future__ import annotations
 
+import atexit
 import ctypes
+import gc
 import io
 import os
 import sys
@@ -77,6 +79,20 @@ def console_is_terminal() -> bool:
         return bool(console().isatty())
     except (AttributeError, OSError, ValueError):
         return False
+
+
+def quick_exit_collection() -> None:
+    """At the interpreter's exit, spare the cycle collector's passes over what is alive.
+
+    A command ends with the solver and plotting libraries loaded and its run in memory, and
+    the interpreter's shutdown would scan all of it for reference cycles before the process
+    ends. :func:`gc.freeze` as an exit handler (registered once; the handlers registered
+    after it, the libraries' own, run before it) takes those objects out of the collector's
+    sight: the process ends as soon as the modules are cleared. Files are written and
+    closed by then; Python never promises the finalizers of objects alive at exit anyway.
+    """
+    atexit.unregister(gc.freeze)
+    atexit.register(gc.freeze)
 
 
 def append_log(path: Path, text: str, header: str | None = None) -> None:
