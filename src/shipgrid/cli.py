@@ -493,6 +493,13 @@ def _run_folder_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _figure_options(parser: argparse.ArgumentParser) -> None:
+    """``--format`` of the figures a study draws and ``--quiet``."""
+    parser.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
+                        help="figure format (default png)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def _runner_arguments(parser: argparse.ArgumentParser) -> None:
     """``--workers`` and ``--scheduler``: where the independent runs of a study go.
 
@@ -559,10 +566,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "DIR/primary, DIR/cs1, DIR/cs2; draw the paper's figures "
                                    "into DIR/figures; write DIR/metrics.md and metrics.csv.")
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
-    p.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
-                   help="figure format (default png)")
+    _figure_options(p)
     _runner_arguments(p)
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
     _set_argument(p)
     p.set_defaults(func=cmd_reproduce)
 
@@ -581,9 +586,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write each cell's run folder into DIR/runs/<key>/")
     w.add_argument("--retry-failed", action="store_true",
                    help="compute again the cells recorded with an error")
-    w.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
-                   help="figure format (default png)")
-    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    _figure_options(w)
     w.set_defaults(func=cmd_sweep)
 
     b = sub.add_parser("bench", help="benchmarks: solver paths beside do-mpc, scaling",
@@ -635,14 +638,12 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{', '.join(accepted_controllers())}")
     c.add_argument("--out", metavar="DIR",
                    help="output folder (default compare/<scenario>)")
-    c.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
-                   help="figure format (default png)")
+    _figure_options(c)
     _runner_arguments(c)
     c.add_argument("--prediction-errors", action="store_true",
                    help="also write prediction_errors.csv: the open-loop Vo prediction error "
                         "of the linear (current, nominal point) and nonlinear (Radau) models "
                         "along the nmpc-central run (or the first MPC run)")
-    c.add_argument("--quiet", action="store_true", help="no progress bars")
     _set_argument(c)
     c.set_defaults(func=cmd_compare)
     return ap
