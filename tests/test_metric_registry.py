@@ -15,7 +15,6 @@ from dataclasses import replace
 import pytest
 
 import shipgrid as sg
-from shipgrid.cli import _summary_lines
 from shipgrid.errors import ConfigError
 from shipgrid.metrics import (
     METRICS,
@@ -26,6 +25,7 @@ from shipgrid.metrics import (
     metric,
     metric_keys,
 )
+from shipgrid.metrics.lines import summary_lines
 from shipgrid.output import write_json
 from shipgrid.report.pages import run_report_html
 from shipgrid.studies.compare import Comparison, comparison_rows
@@ -172,7 +172,7 @@ def test_report_and_summary_take_their_labels_from_the_registry(runs):
                 "overruns.count", "energy_delivered_MJ.SGa", "sharing_ratio.Ba/Bb"):
         assert f"<td>{metric(key).label}</td>" in page, key
     assert f"<td>{metric('solve_time_ms.p95').title}</td>" in page  # the solver table
-    lines = "\n".join(_summary_lines(run.metrics, "nmpc-central"))
+    lines = "\n".join(summary_lines(run.metrics, "nmpc-central"))
     spec = metric("voltage_mape_pct")
     assert f"{spec.format(run.metrics['voltage_mape_pct'])} % at the samples" in lines
     assert f"{metric('Vo_max').format(run.metrics['Vo_max'])} V continuous" in lines

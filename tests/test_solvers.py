@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import shipgrid as sg
-from shipgrid.cli import _summary_lines
 from shipgrid.controllers import codegen
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.linear_mpc import LinearMPC
@@ -27,6 +26,7 @@ from shipgrid.controllers.solvers import (
     parse_solver,
 )
 from shipgrid.errors import ConfigError
+from shipgrid.metrics.lines import summary_lines
 from shipgrid.settings import SimulationSettings, from_table, to_table
 
 T_S = 0.05
@@ -156,7 +156,7 @@ def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
     assert summary["solver"] == {"requested": "rti-codegen", "used": "rti", "compiled": False,
                                  "fallback": "no C compiler found (set CC, or install gcc)",
                                  "condensing": "symbolic"}
-    line = next(x for x in _summary_lines(run.metrics, "nmpc-central") if "solver used" in x)
+    line = next(x for x in summary_lines(run.metrics, "nmpc-central") if "solver used" in x)
     assert "rti (for rti-codegen)" in line and "no C compiler" in line
 
 

@@ -9,7 +9,7 @@ import sys
 import tempfile
 import tomllib
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, suppress
 from dataclasses import replace
 from datetime import datetime
@@ -18,8 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
 from .errors import ConfigError, ShipgridError
+from .metrics.lines import summary_lines
 from .scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from .settings import ControllerKind
+from .status import status_lines
 from .version import __version__
 
 if TYPE_CHECKING:
@@ -103,57 +105,6 @@ def _native_log(out: Path, args: argparse.Namespace, *, fresh: bool = True
     stamp = datetime.now().isoformat(timespec="seconds")
     return capture_native_output(out / LOG_NAME, echo=args.debug, fresh=fresh,
                                  header=f"shipgrid {args.command}, {stamp}")
-
-
-def _summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
-    """The metrics printed after ``shipgrid run``.
-
-    The units, formats and the words saying where each voltage figure is taken (continuous
-    or at the samples) come from the registry (:mod:`shipgrid.metrics.registry`).
-    """
-    from .controllers.solvers import describe_solver
-    from .metrics import flatten_metrics, metric
-
-    flat = flatten_metrics(metrics)
-
-    def v(key: str) -> str:  # the value by the registry's format
-        return metric(key).format(flat.get(key))
-
-    def vu(key: str) -> str:  # with its unit
-        spec = metric(key)
-        return f"{spec.format(flat.get(key))} {spec.unit}".rstrip()
-
-    def where(key: str) -> str:
-        return metric(key).where_words
-
-    mape, mape_c = "voltage_mape_pct", "voltage_mape_continuous_pct"
-    out1, out4 = "time_outside_1pct_s", "time_outside_4pct_s"
-    ms = metric("solve_time_ms.median").unit
-    mj = metric("energy_delivered_MJ.<unit>").unit
-    return [
-        f"  controller            {controller}",
-        *([f"  solver used           {describe_solver(metrics['solver'])}"]
-          if metrics.get("solver") else []),
-        f"  voltage MAPE          {vu(mape)} {where(mape)}, {vu(mape_c)} {where(mape_c)}",
-        f"  Vo min / max          {v('Vo_min')} / {vu('Vo_max')} {where('Vo_min')}; "
-        f"{v('Vo_min_sampled')} / {vu('Vo_max_sampled')} {where('Vo_min_sampled')}",
-        f"  outside ±1 % / ±4 %   {v(out1)} / {vu(out4)} {where(out1)}",
-        f"  operating cost        {v('operating_cost')}",
-        "  sharing ratios        " + ", ".join(f"{k} {v(f'sharing_ratio.{k}')}"
-                                               for k in metrics["sharing_ratio"]),
-        f"  solve time ({ms})       median {v('solve_time_ms.median')}, "
-        f"p95 {v('solve_time_ms.p95')}, max {v('solve_time_ms.max')}; "
-        f"fallbacks {v('solver_failures')}, overruns {v('overruns.count')}",
-        f"  energy ({mj})           " + ", ".join(f"{k} {v(f'energy_delivered_MJ.{k}')}"
-                                                  for k in metrics["energy_delivered_MJ"]),
-        *[f"  ramp {k:<16} max {vu(f'ramp.{k}.max_MW_per_s')}"
-          + (f" (limit {v(f'ramp.{k}.limit_MW_per_s')}, above it {vu(f'ramp.{k}.exceeded_s')})"
-             if "limit_MW_per_s" in r else "")
-          for k, r in metrics["ramp"].items()],
-        *[f"  SOC {k:<17} {v(f'soc.{k}.min')} – {v(f'soc.{k}.max')} (bounds "
-          f"{s['bounds'][0]:g} – {s['bounds'][1]:g}, outside {vu(f'soc.{k}.outside_s')})"
-          for k, s in metrics["soc"].items()],
-    ]
 
 
 def assignments(texts: Sequence[str] | None) -> list[tuple[str, Any]]:
@@ -249,7 +200,7 @@ def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
     write_run_report(run, out / "report.html")
     logged = f", {LOG_NAME}" if native.text else ""
     print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html{logged})")
-    print("\n".join(_summary_lines(run.metrics, run.result.controller) + extra))
+    print("\n".join(summary_lines(run.metrics, run.result.controller) + extra))
     print("\n".join(status_lines(run.status.value, run.status_reasons)))
     return run.status.exit_code
 
@@ -311,12 +262,6 @@ def warn(lines: Sequence[str]) -> None:
     """Print each warning on stderr, one line each."""
     for line in lines:
         print(f"shipgrid: warning: {line}", file=sys.stderr)
-
-
-def status_lines(status: str, reasons: Sequence[str]) -> list[str]:
-    """The status line of a run and, indented, its reasons."""
-    head = f"status: {status.upper()}" if status != "complete" else "status: complete"
-    return [head, *(f"  - {r}" for r in reasons)]
 
 
 def cmd_scenario(args: argparse.Namespace) -> int:

@@ -18,7 +18,7 @@ Each caveat is one sentence with its numbers in ``status_reasons``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from enum import StrEnum
 from typing import Any
 
@@ -129,3 +129,9 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
         collapsed = result.message.startswith("voltage collapse")
         return (RunStatus.COLLAPSED if collapsed else RunStatus.INCOMPLETE), reasons
     return (RunStatus.DEGRADED if reasons else RunStatus.COMPLETE), reasons
+
+
+def status_lines(status: str, reasons: Sequence[str]) -> list[str]:
+    """The status line of a run and, indented, its reasons (as ``shipgrid run`` prints them)."""
+    head = f"status: {status.upper()}" if status != "complete" else "status: complete"
+    return [head, *(f"  - {r}" for r in reasons)]
