@@ -186,3 +186,36 @@ def test_a_problem_without_the_stage_structure_is_refused(kind: type[OCP], words
     ocp = kind(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), T_S, Mode.CENTRAL)
     with pytest.raises(ValueError, match=words):
         StructuredCondensing(ocp, split=True)
+
+
+class _LiftedRow(_ChangedStage):
+    """One more soft row of each stage, on a lifted load current (the voltage slack's)."""
+
+    def change(self, z: ca.SX, s_next: ca.SX, outs: list[ca.SX]) -> list[ca.SX]:
+        lay = self.layout
+        gap, local, ineq, cost = outs
+        current, slack = z[lay.nx + lay.nv + lay.nu], z[lay.stage - lay.ns]
+        return [gap, local, ca.vertcat(ineq, 1e-3 * current - slack - 1.0), cost]
+
+
+@pytest.mark.parametrize("split", [True, False], ids=["rti", "sqp"])
+def test_a_soft_row_on_a_lifted_variable_is_condensed_as_symbolically(split: bool) -> None:
+    """The soft rows of the OCP read no lifted variable, so the structured condensing keeps
+    only the columns they read; a row that does read one goes through the lifted elimination
+    instead. Both give the symbolic condensing's QP (1e-9 of each output's largest entry)."""
+    ocp = _LiftedRow(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), T_S, Mode.LOCAL)
+    w, p = _off_iterate(ocp)
+    sym, struct = SymbolicCondensing(ocp, split), StructuredCondensing(ocp, split)
+    assert struct._lifted  # the path under test
+    sym(w, p)
+    struct(w, p)
+    for name in PREPARED:
+        a, b = _dense(sym, name), _dense(struct, name)
+        finite = np.isfinite(a)
+        np.testing.assert_array_equal(finite, np.isfinite(b), err_msg=name)
+        scale = max(1.0, float(np.abs(a[finite]).max(initial=0.0)))
+        np.testing.assert_allclose(b[finite], a[finite], rtol=0, atol=1e-9 * scale,
+                                   err_msg=name)
+    # the new row is in the QP: one more row per stage than the OCP's own
+    plain = StructuredCondensing(_ocp(sg.paper_grid(), Mode.LOCAL), split)
+    assert struct.sparsities["a"].size1() == plain.sparsities["a"].size1() + ocp.horizon
