@@ -271,7 +271,8 @@ class StructuredCondensing:
         self._red = np.zeros((n, ns, k1))
         self._red_ineq = np.zeros((n, mi, k1)) if stage.lifted else np.zeros((n, 0, k1))
         self._yc = np.zeros((n, nc, self._k))  # the rows of Y_j where the cost has curvature
-        self._yi = np.zeros((n, ni, self._k))  # the rows of Y_j the inequality rows read
+        # the rows of Y_j the inequality rows read (all of Y_j, unselected, if they read l)
+        self._yi = np.zeros((n, 0 if stage.lifted else ni, self._k))
         self._hyy = np.zeros((n, nc, self._k))
         self._gy = np.zeros((n, 1, self._k))
         self._full = np.zeros((kq, self._k))
