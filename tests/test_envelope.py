@@ -124,3 +124,22 @@ def test_cs1_paper_run_against_replay():
     assert ref["Vo_min"] < 5900 and ref["Vo_max"] > 6100
     assert run.metrics["time_outside_1pct_s_sampled"] == 0.0
     assert run.metrics["time_outside_1pct_s"] > 0.05
+
+
+def test_a_plant_too_fast_for_any_grid_is_refused_naming_the_grid() -> None:
+    """C_eq of 1e-148 F makes a mode of ≈ 5e147 rad/s: its envelope grid would not fit in
+    memory. The run is refused with a ConfigError naming the grid, not a NumPy error."""
+    from dataclasses import replace
+
+    from shipgrid.envelope import MAX_POINTS_PER_SAMPLE, envelope_step
+    from shipgrid.errors import ConfigError
+
+    assert envelope_step(np.array([-1e3 + 2e4j]), 0.05) > 0  # a plausible mode is fine
+    lam = 2 * np.pi * MAX_POINTS_PER_SAMPLE / (8 * 0.05) * 1.01  # just past the limit
+    with pytest.raises(ConfigError, match="envelope points per sample"):
+        envelope_step(np.array([-lam]), 0.05)
+    sc = sg.paper_scenario()
+    bad = replace(sc, grid=replace(sc.grid, C_eq=1e-148),
+                  simulation=replace(sc.simulation, t_final=0.1))
+    with pytest.raises(ConfigError, match="^grid: the plant's fastest mode"):
+        sg.run_scenario(bad)

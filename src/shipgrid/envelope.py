@@ -28,6 +28,8 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import ConfigError
+
 FloatArray = NDArray[np.float64]
 
 BANDS: tuple[float, float] = (0.01, 0.04)
@@ -45,14 +47,33 @@ _BISECTIONS = 52
 """Bisection steps for a band crossing: the crossing time to 2⁻⁵² of a grid interval."""
 
 
+MAX_POINTS_PER_SAMPLE = 100_000
+"""The most envelope grid points one sample may take (a mode of ≈ 250 kHz at t_s = 50 ms):
+a plant whose fastest mode needs more is refused rather than integrated on a grid that
+would not fit in memory."""
+
+
 def envelope_step(eigenvalues: NDArray[np.inexact], t_s: float) -> float:
     """Grid step h of the envelope: 2π / (:data:`POINTS_PER_PERIOD` · max|λ|).
 
     At most :data:`MAX_STEP` and ``t_s``.
+
+    Raises
+    ------
+    ConfigError
+        If a sample would take more than :data:`MAX_POINTS_PER_SAMPLE` points: the grid's
+        capacitances and inductances make a mode far faster than any power system's.
     """
     lam = float(np.max(np.abs(eigenvalues))) if len(eigenvalues) else 0.0
     h = 2.0 * math.pi / (POINTS_PER_PERIOD * lam) if lam > 0 else MAX_STEP
-    return min(h, MAX_STEP, t_s)
+    h = min(h, MAX_STEP, t_s)
+    if not t_s <= MAX_POINTS_PER_SAMPLE * h:
+        raise ConfigError(
+            f"grid: the plant's fastest mode (|λ| = {lam:.3g} rad/s) would take "
+            f"{t_s / h:.3g} envelope points per sample of t_s = {t_s:g} s, more than "
+            f"{MAX_POINTS_PER_SAMPLE}: check the capacitances (C_eq, the buses' C) and "
+            f"inductances (the units' and lines' L), which set it")
+    return h
 
 
 @dataclass(frozen=True, kw_only=True)
