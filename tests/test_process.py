@@ -178,14 +178,15 @@ class _Controller:
 
 
 def test_a_prepared_controller_builds_its_own_problem_once():
-    """Nothing ahead: the controller itself. Models ahead: its copy in the table shares
-    what it built, so that its solver record (asked of it after the run) is not built
-    again."""
+    """The controller itself comes back, with the copies for the models ahead in its table:
+    what it builds for its own model (asked of it by the run, then by its solver record) is
+    built once."""
     c = _Controller("a")
     assert prepared(c, [], lambda x: x.solver) is c
     assert prepared(c, ["a"], lambda x: x.solver) is c
     out = prepared(c, ["b", "a"], lambda x: x.solver)
-    assert out is not c and out.solver is c.solver and set(out.prepared) == {"a", "b"}
+    assert out is c and out.solver is c.solver and set(out.prepared) == {"a", "b"}
+    assert out.prepared["a"] is c and out.prepared["b"].prepared is out.prepared
     assert sorted(c.builds) == ["a", "b"]
 
 

@@ -9,7 +9,7 @@ next (warm start, previously applied input) is passed in and returned explicitly
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -136,31 +136,22 @@ def prepared(controller: Any, models: Sequence[GridModel], build: Callable[[Any]
              ) -> Any:
     """``controller`` with its problems for the plant ``models`` built in advance.
 
-    With ``settings.prebuild`` and ``settings.follow_plant`` (else ``controller`` itself).
-    Every copy shares one table ``prepared`` (model → controller built for it), which
-    :func:`adapted_to` looks the plant's new model up in; ``build`` builds one copy.
-
-    ``controller``'s own problem is built once: with no other model ahead it is returned
-    as it is, and otherwise it is built and its copy in the table shares what it built (its
-    cached properties), so that asking ``controller`` afterwards (its solver record) builds
-    nothing again.
+    With ``settings.prebuild`` and ``settings.follow_plant``; else nothing is built ahead.
+    The copies built for the other models go into ``controller``'s own table ``prepared``
+    (model → controller built for it), which every copy shares (``replace`` carries the
+    table) and :func:`adapted_to` looks the plant's new model up in; ``build`` builds one
+    copy. ``controller`` itself is returned, so that what it builds for its own model is
+    built once, whoever asks (the run, then its solver record).
     """
-    if not (controller.settings.prebuild and controller.settings.follow_plant):
-        return controller
-    if all(m == controller.model for m in models):
-        return controller
-    build(controller)
-    table: dict[GridModel, Any] = {}
-    out = replace(controller, prepared=table)
-    names = {f.name for f in fields(controller)}
-    vars(out).update({k: v for k, v in vars(controller).items() if k not in names})
-    table[out.model] = out
-    for m in models:
-        if m not in table:
-            c = replace(out, model=m)
-            build(c)
-            table[m] = c
-    return out
+    if controller.settings.prebuild and controller.settings.follow_plant:
+        table = controller.prepared
+        table.setdefault(controller.model, controller)
+        for m in models:
+            if m not in table:
+                c = replace(controller, model=m)
+                build(c)
+                table[m] = c
+    return controller
 
 
 def warm_up_loads(model: GridModel, x0: FloatArray) -> FloatArray:

@@ -59,7 +59,7 @@ numerically and mispredicts Vo at the next sample by volts after a load step.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
@@ -416,7 +416,8 @@ class LinearMPC(SettingsForecast):
     linearization
         Overrides ``settings.linearization`` if given.
     prepared
-        Controllers already built for other plant models (:meth:`prepare`), by model.
+        Controllers already built for other plant models (:meth:`prepare`), by model; one
+        table shared by the controller and its copies, filled by :meth:`prepare`.
     """
 
     model: GridModel
@@ -425,7 +426,7 @@ class LinearMPC(SettingsForecast):
     mode: Mode = Mode.CENTRAL
     qp_solver: str = "qpoases"
     linearization: Linearization | str | None = field(default=None)
-    prepared: Mapping[GridModel, LinearMPC] = field(default_factory=dict, compare=False,
+    prepared: dict[GridModel, LinearMPC] = field(default_factory=dict, compare=False,
                                                     repr=False)
 
     def __post_init__(self) -> None:

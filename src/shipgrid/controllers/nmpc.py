@@ -84,7 +84,8 @@ class NMPC(SettingsForecast):
         The solver strategy (:mod:`shipgrid.controllers.solvers`); None: the one
         ``settings.solver`` names.
     prepared
-        Controllers already built for other plant models (:meth:`prepare`), by model.
+        Controllers already built for other plant models (:meth:`prepare`), by model; one
+        table shared by the controller and its copies, filled by :meth:`prepare`.
     """
 
     model: GridModel
@@ -93,7 +94,7 @@ class NMPC(SettingsForecast):
     mode: Mode
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     strategy: SolverStrategy | None = None
-    prepared: Mapping[GridModel, NMPC] = field(default_factory=dict, compare=False, repr=False)
+    prepared: dict[GridModel, NMPC] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def name(self) -> str:
