@@ -157,6 +157,25 @@ def test_figure_dicts_are_what_plotlys_graph_objects_hold(short_run):
             to_json_plotly(spec))
 
 
+@pytest.mark.parametrize("rows,spacing,heights,titles", [
+    (2, 0.06, [0.62, 0.38], ()),              # the voltage figure
+    (2, 0.08, None, ()),                      # the solver figure
+    (1, 0.08, None, ("droop",)),              # the powers figure of one run
+    (3, 0.08 / 3, None, ("droop", "CS-I", "CS-II"))])  # ... and of three
+def test_the_stacked_layout_is_plotlys_make_subplots(rows, spacing, heights, titles):
+    """The panels' axes, domains and titles are what plotly's own ``make_subplots`` lays out
+    for the same arguments (the reference: the library whose layout the dicts stand in for)."""
+    from plotly.subplots import make_subplots
+
+    from shipgrid.plots.interactive import _stacked_layout
+
+    ref = make_subplots(rows=rows, cols=1, shared_xaxes=True, vertical_spacing=spacing,
+                        row_heights=heights, subplot_titles=list(titles) or None)
+    expected = {k: v for k, v in ref.to_plotly_json()["layout"].items() if k != "template"}
+    assert json.loads(json.dumps(_stacked_layout(rows, spacing, heights, titles))) == \
+        json.loads(json.dumps(expected))
+
+
 # ---- a controller prepared for the models ahead ---------------------------------------------
 @dataclass(frozen=True)
 class _Settings:

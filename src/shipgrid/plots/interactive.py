@@ -155,10 +155,8 @@ def _stacked_layout(rows: int, spacing: float, heights: Sequence[float] | None =
     for r in range(rows):  # r = 0 is the top panel
         below = rows - 1 - r
         y0 = sum(h[:below]) + below * spacing
-        lo, hi = y0 + 0.0, y0 + h[-1 - r] - 0.0
-        lo = 0.0 if -0.01 < lo < 0.0 else (1.0 if 1.0 < lo < 1.01 else lo)
-        hi = 0.0 if -0.01 < hi < 0.0 else (1.0 if 1.0 < hi < 1.01 else hi)
-        domain = [max(0.0, lo), min(1.0, hi)]
+        # [y0, y0 + height], rounding outside [0, 1] clipped
+        domain = [min(max(y0, 0.0), 1.0), min(max(y0 + h[-1 - r], 0.0), 1.0)]
         n = "" if r == 0 else str(r + 1)
         layout[f"xaxis{n}"] = {"anchor": f"y{n}", "domain": [0.0, 1.0]}
         layout[f"yaxis{n}"] = {"anchor": f"x{n}", "domain": domain}
