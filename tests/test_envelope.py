@@ -97,6 +97,32 @@ def test_primary_paper_run_against_fine_reference(paper_primary_run, paper_refer
     assert m["Vo_min"] < m["Vo_min_sampled"] - 50.0
 
 
+@pytest.mark.slow  # paper_reference, as above
+def test_the_zoomable_voltage_figure_draws_the_continuous_extremes(paper_primary_run,
+                                                                    paper_reference):
+    """The page's zoomable Vo figure: the sampled trace says it is sampled, and the dotted
+    extremes between the samples reach the reference's continuous extremes (1 V, as above;
+    the page's float32 adds < 1e-3 V at 6 kV), which the samples miss by tens of volts."""
+    import base64
+
+    from shipgrid.plots.interactive import voltage_figure
+
+    def values(series):
+        return np.frombuffer(base64.b64decode(series["bdata"]), np.float32)
+
+    _, _, pieces = paper_reference
+    ref = _fine_figures(pieces, 5e-5)
+    top = {tr["name"].split(",")[0]: values(tr["y"])
+           for tr in voltage_figure({"primary": paper_primary_run})["data"] if tr["yaxis"] == "y"}
+    assert set(top) == {"Vo (samples)", "continuous max of Vo between the samples",
+                        "continuous min of Vo between the samples"}
+    assert top["continuous max of Vo between the samples"].max() == pytest.approx(
+        ref["Vo_max"], abs=1.0)
+    assert top["continuous min of Vo between the samples"].min() == pytest.approx(
+        ref["Vo_min"], abs=1.0)
+    assert top["Vo (samples)"].min() > ref["Vo_min"] + 50.0
+
+
 @pytest.mark.slow
 def test_cs1_paper_run_against_replay():
     """CS-I on ``paper``: its recorded inputs replayed through the hand-written plant by

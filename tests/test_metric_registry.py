@@ -33,7 +33,8 @@ from shipgrid.studies.sweep import Sweep
 from shipgrid.studies.sweep.figures import plot_heatmap, plot_pareto
 
 LISTS = {"events", "sharing_ratio_windows", "faults"}
-"""The metrics that are lists (per event, per window, per fault): left to summary.json."""
+"""The metrics that are lists (per event, per window, per fault): left to summary.json (and a
+network's ``islands``)."""
 
 
 def short(name: str, t_final: float = 1.0) -> sg.Scenario:
@@ -44,10 +45,11 @@ def short(name: str, t_final: float = 1.0) -> sg.Scenario:
 @pytest.fixture(scope="module")
 def runs() -> dict[str, sg.Run]:
     """Droop and the central NMPC on a 1 s paper run, droop on the paper-limits grid (its
-    ramp limits and states of charge)."""
+    ramp limits and states of charge) and on the two-zone network (its buses)."""
     return {"primary": sg.run_scenario(short("paper").with_controller("primary")),
             "nmpc-central": sg.run_scenario(short("paper").with_controller("nmpc-central")),
-            "limits": sg.run_scenario(short("paper-limits").with_controller("primary"))}
+            "limits": sg.run_scenario(short("paper-limits").with_controller("primary")),
+            "network": sg.run_scenario(short("two-zone", 0.5).with_controller("primary"))}
 
 
 # ---- the registry against real runs ----------------------------------------------------------
@@ -63,7 +65,8 @@ def test_every_scalar_of_a_run_is_registered(runs):
             else:
                 assert spec.source == "run", key
                 assert value is None or isinstance(value, int | float), key
-        assert set(run.metrics) - {k.split(".", 1)[0] for k in metric_keys()} == LISTS
+        lists = LISTS | ({"islands"} if name == "network" else set())
+        assert set(run.metrics) - {k.split(".", 1)[0] for k in metric_keys()} == lists
 
 
 def test_every_registry_entry_occurs_in_a_run(runs):
@@ -77,8 +80,8 @@ def test_every_registry_entry_occurs_in_a_run(runs):
         if spec.source == "solver":  # the solver record: a controller with a solver
             assert spec.key in flat["nmpc-central"], spec.key
     patterns = [s for s in METRICS if s.source == "run" and s.is_pattern]
-    for spec in patterns:  # every pattern matches something on the limited grid
-        assert any(spec.match(k) for k in flat["limits"]), spec.key
+    for spec in patterns:  # every pattern matches something on the limited grid or a network
+        assert any(spec.match(k) for k in (*flat["limits"], *flat["network"])), spec.key
 
 
 def test_the_schema_is_the_same_for_every_controller(runs):

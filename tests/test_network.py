@@ -310,6 +310,11 @@ def test_an_island_without_a_source_is_blacked_out_and_the_ship_runs_on(tmp_path
     assert blackout == [{"buses": ["Z1S"], "shed_W": 2e6}]
     assert summary["buses"]["Z1S"]["dead_s"] == pytest.approx(1.0)
     assert [isl["live"] for isl in summary["islands"]] == [True, False]
+    # a blackout is a caveat of the run, named in its status (not only in faults[])
+    assert summary["status"] == "degraded"
+    dark = [r for r in summary["status_reasons"] if "blacked out" in r]
+    assert len(dark) == 1 and "Z1S (dead 1.00 s)" in dark[0] and "2 MW" in dark[0], dark
+    assert "breaker of XT1 opened" in dark[0] or "breaker of LS opened" in dark[0]
     ts = run.result.to_pandas()
     dead = ts["t"] > 2.0
     assert (ts.loc[dead, "Vo_Z1S"] == 0).all() and (ts.loc[dead, "P_load_Z1S"] == 0).all()

@@ -41,6 +41,15 @@ def test_beyond_its_ratings_the_nmpc_is_degraded_not_worse_than_droop(tmp_path, 
     assert "status: DEGRADED" in out
     # the reasons name the ratings, with numbers
     assert any("above its rating" in r and "%" in r for r in summary["status_reasons"])
+    # the plans' violation is of a limit, in amperes, apart from the band's in volts: the plan's
+    # first stage is the measured state, so its limit slack is at least the largest measured
+    # excess of a current over its rating at a sample (timeseries.csv, not the solver)
+    ts = np.genfromtxt(tmp_path / "cs1" / "timeseries.csv", delimiter=",", names=True)
+    excess = max(float(np.max(np.abs(ts[f"I_{u.name}"]) - u.I_max))
+                 for u in sc.grid.ordered_units if np.isfinite(u.I_max))
+    assert excess > 1.0 and summary["max_slack_A"] >= excess - 1e-6
+    assert any("soft unit limit" in r and " A (tolerance" in r for r in summary["status_reasons"])
+    assert summary["max_slack_V"] < summary["max_slack_A"]
     # every solve converged: no iteration-limit fallback
     assert summary["solver_failures"] == 0
     # and the NMPC's continuous envelope is no wider than droop's (measured: ±167 V against

@@ -31,6 +31,7 @@ from shipgrid.studies.sweep import (
     parse_field,
     run_sweep,
     set_field,
+    with_assignments,
 )
 from shipgrid.studies.sweep.spec import SAVING_COLUMN
 
@@ -113,6 +114,25 @@ def test_field_paths_address_the_scenario_dict() -> None:
     assert get_field(base, "profile.ppl[0].duration") == 0.25  # base untouched
     both = apply_assignments(base, [("controller", "nmpc-local"), ("simulation.t_final", 2.0)])
     assert both["controller"] == "nmpc-local" and both["simulation"]["t_final"] == 2.0
+
+
+def test_a_key_the_scenario_leaves_out_when_unset_can_be_set() -> None:
+    """``to_dict`` writes no unset ``detection_delay`` and no infinite rating, yet their tables
+    take them: a path to one is set (and the scenario reads it), a misspelt one is not."""
+    base = load_scenario("paper-sg-trip").to_dict()
+    assert "detection_delay" not in base["simulation"]
+    assert "ramp_max" not in base["grid"]["units"][0]
+    new = with_assignments(load_scenario("paper-sg-trip"), [
+        ("simulation.detection_delay", 0.0), ("grid.units[0].ramp_max", 5e7),
+        ("events[0].detection_delay", 0.1)], "--set")
+    assert new.simulation.detection_delay == 0.0 and new.grid.units[0].ramp_max == 5e7
+    assert new.events[0].detection_delay == 0.1
+    with pytest.raises(ConfigError, match=r"did you mean 'simulation.detection_delay'"):
+        set_field(base, "simulation.detection_dela", 0.0)
+    with pytest.raises(ConfigError, match=r"did you mean 'grid.units\[0\].ramp_max'"):
+        set_field(base, "grid.units[0].ramp_maxx", 1.0)
+    with pytest.raises(ConfigError, match="unknown field 'events\\[0\\].R'"):
+        set_field(base, "events[0].R", 1.0)  # a trip takes no R (a droop event does)
 
 
 @pytest.mark.parametrize(("path", "words"), [

@@ -130,11 +130,11 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
     def write(fh: IO[str]) -> None:
         w = csv.writer(fh)
         w.writerow(["t", "status", "solver_status", "iterations", "solve_time_ms", "objective",
-                    "slack", "prepare_ms", "feedback_ms"])
+                    "slack", "limit_slack", "prepare_ms", "feedback_ms"])
         for t, s in zip(result.t, result.stats, strict=False):
             w.writerow([f"{t:.10g}", s.status.value, s.solver_status, s.iterations,
                         f"{s.solve_time * 1e3:.6g}", f"{s.objective:.10g}", f"{s.slack:.6g}",
-                        _ms(s.prepare_time), _ms(s.feedback_time)])
+                        f"{s.limit_slack:.6g}", _ms(s.prepare_time), _ms(s.feedback_time)])
     atomic_write(path, write)
 
 

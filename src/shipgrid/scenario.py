@@ -6,8 +6,8 @@ A scenario is a pure description (it runs nothing);
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +16,17 @@ import tomli_w
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
 from .markup import HtmlView
-from .plant.events import Event, EventKind, check_events, with_sheds
-from .plant.grid import Grid, Unit, paper_grid, paper_limits_grid
+from .plant.events import Event, EventKind, check_events, event_keys, with_sheds
+from .plant.grid import (
+    BUS_FIELDS,
+    GRID_FIELDS,
+    LINE_FIELDS,
+    UNIT_FIELDS,
+    Grid,
+    Unit,
+    paper_grid,
+    paper_limits_grid,
+)
 from .plant.profiles import LoadProfile, paper_profile
 from .plant.signals import SIGNAL_KINDS, Pulse, PulseTrain, Table
 from .plant.uncertainty import UncertaintySettings
@@ -293,3 +302,23 @@ def event_times(scenario: Scenario) -> tuple[float, ...]:
     times = set(with_sheds(scenario.profile, scenario.events).breakpoints(0.0, sim.t_final))
     times |= {e.time for e in scenario.events if 0.0 < e.time < sim.t_final}
     return tuple(sorted(times))
+
+
+def table_keys(table: Sequence[str | int], node: Mapping[str, Any]) -> tuple[str, ...]:
+    """The keys the table at the path ``table`` of a scenario's TOML form takes.
+
+    ``node`` is that table. What :meth:`Scenario.to_dict` leaves out of a table (a setting
+    left unset such as ``simulation.detection_delay``, a unit's infinite rating ``I_max``)
+    can still be set there (``--set``, a sweep's axis). () for a table whose keys this does
+    not list (the profile's): it takes the keys it has.
+    """
+    shape = tuple("[]" if isinstance(p, int) else p for p in table)
+    if shape == ("events", "[]"):
+        return event_keys(node.get("kind"))
+    settings = {("simulation",): SimulationSettings, ("nmpc",): NMPCSettings,
+                ("uncertainty",): UncertaintySettings}
+    if shape in settings:
+        return tuple(f.name for f in fields(settings[shape]))
+    return {(): SCENARIO_FIELDS, ("grid",): GRID_FIELDS, ("grid", "units", "[]"): UNIT_FIELDS,
+            ("grid", "buses", "[]"): BUS_FIELDS, ("grid", "lines", "[]"): LINE_FIELDS
+            }.get(shape, ())

@@ -6,8 +6,9 @@ A run is
 - ``degraded`` when it ran to the end but its figures come with a caveat: a controller step
   fell back, a soft constraint of the plans was violated, a solve took longer than t_s, the
   plant's power balance does not close, the continuous bus voltage left the ±4 % band, a
-  unit's rating, ramp or state-of-charge window was exceeded, the continuous-time
-  figures are not known to :data:`ENVELOPE_TOLERANCE_V`, or (a run over the network) a
+  trip or breaker left a bus without a source (blacked out, its loads shed), a unit's
+  rating, ramp or state-of-charge window was exceeded, the continuous-time figures are not
+  known to :data:`ENVELOPE_TOLERANCE_V`, or (a run over the network) a
   set-point came late or not at all and the plant's fail-safe set δV;
 - ``incomplete`` when it stopped early (interrupted, or the integration failed);
 - ``collapsed`` when the bus voltage collapsed.
@@ -76,11 +77,13 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
         kinds = ", ".join(f"{k} {v}" for k, v in metrics["fallbacks"].items() if v)
         reasons.append(f"{failures} of {n} controller steps fell back ({kinds}): the "
                        f"controller's own answer was not applied there")
-    slack = float(metrics.get("max_slack_V", 0.0))
-    if slack > SLACK_TOLERANCE:
-        reasons.append(f"the controller's plans violate a soft constraint by up to "
-                       f"{slack:.3g} (V for the ±band, A for a rating; tolerance "
-                       f"{SLACK_TOLERANCE:g})")
+    for key, what, unit in (("max_slack_V", "the soft voltage band", "V"),
+                            ("max_slack_A", "a soft unit limit (rating, ramp or SOC window)",
+                             "A")):
+        slack = float(metrics.get(key, 0.0))
+        if slack > SLACK_TOLERANCE:
+            reasons.append(f"the controller's plans violate {what} by up to {slack:.3g} "
+                           f"{unit} (tolerance {SLACK_TOLERANCE:g} {unit})")
     over = metrics.get("overruns", {})
     if over.get("count", 0):
         reasons.append(f"{over['count']} of {n} solves took longer than the sample time "
@@ -95,13 +98,14 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     if math.isfinite(out4) and out4 > 0:
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "
                        f"(continuous Vo {metrics['Vo_min']:.1f}–{metrics['Vo_max']:.1f} V)")
+    reasons += _blackouts(metrics)
     envelope = metrics.get("voltage_envelope")
     if envelope is None:
         reasons.append("the continuous-time voltage figures are not known (no envelope was "
                        "recorded)")
     elif envelope["error_V"] > ENVELOPE_TOLERANCE_V:
         reasons.append(f"the continuous-time voltage figures are known only to "
-                       f"{envelope['error_V']:.2g} V (tolerance {ENVELOPE_TOLERANCE_V:g} V)")
+                       f"{envelope['error_V']:.3g} V (tolerance {ENVELOPE_TOLERANCE_V:g} V)")
     for name, r in metrics.get("rating", {}).items():
         if r["exceeded_s"] > 0:
             peak = max(r.get("max_current_pct", 0.0), r.get("max_power_pct", 0.0))
@@ -129,6 +133,24 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
         collapsed = result.message.startswith("voltage collapse")
         return (RunStatus.COLLAPSED if collapsed else RunStatus.INCOMPLETE), reasons
     return (RunStatus.DEGRADED if reasons else RunStatus.COMPLETE), reasons
+
+
+def _blackouts(metrics: Mapping[str, Any]) -> list[str]:
+    """One sentence per event that left buses without a source (``faults[].blackout``)."""
+    out = []
+    buses = metrics.get("buses", {})
+    for fault in metrics.get("faults", ()):
+        dark = fault.get("blackout")
+        if not dark:
+            continue
+        what = (f"the breaker of {fault['line']} opened" if fault.get("line")
+                else f"{fault.get('unit') or 'a unit'} tripped")
+        dead = ", ".join(f"{b} (dead {buses[b]['dead_s']:.2f} s)" if b in buses else b
+                         for b in dark["buses"])
+        out.append(f"at t = {fault['time']:.3f} s {what} and left {dead} without a source: "
+                   f"blacked out, {dark['shed_W'] / 1e6:.3g} MW of load shed; the ship's "
+                   f"voltage figures leave a dead bus out")
+    return out
 
 
 def status_lines(status: str, reasons: Sequence[str]) -> list[str]:

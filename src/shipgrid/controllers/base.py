@@ -83,7 +83,10 @@ class StepStats:
     objective
         Optimal cost of the OCP.
     slack
-        Largest soft-constraint violation over the horizon (V for the voltage band).
+        Largest violation of the soft voltage band over the horizon (V).
+    limit_slack
+        Largest violation of a soft unit limit over the horizon (A: a current or power
+        rating, a ramp or a state-of-charge window, each row in amperes).
     prepare_time, feedback_time
         For a solver split as the real-time iteration is (preparation before the
         measurement, feedback after it), the wall time (s) of each phase, summing to
@@ -96,6 +99,7 @@ class StepStats:
     solve_time: float = 0.0
     objective: float = float("nan")
     slack: float = 0.0
+    limit_slack: float = 0.0
     prepare_time: float = float("nan")
     feedback_time: float = float("nan")
 

@@ -90,6 +90,7 @@ from .ocp import (
     input_voltages,
     limit_rows,
     limit_slacks,
+    plan_slacks,
     ramped_columns,
     slack_weights,
     soft_rows,
@@ -365,9 +366,9 @@ class LinearQP(StageSizes):
         """Predicted states x_0..x_N of the linear model, shape (N+1, nx)."""
         return np.asarray(self._symbolic["states"](w, p))
 
-    def slack(self, w: FloatArray) -> float:
-        """Largest slack of the plan (V or A)."""
-        return float(max(w[self.s_index(j)].max() for j in range(self.horizon)))
+    def slacks(self, w: FloatArray) -> tuple[float, float]:
+        """The plan's largest slacks: of the band (V), of the limits (A) (:func:`plan_slacks`)."""
+        return plan_slacks(w, (self.s_index(j) for j in range(self.horizon)))
 
 
 @dataclass(frozen=True)
@@ -522,9 +523,10 @@ class LinearMPC(SettingsForecast):
         if w is not None:
             plan = np.clip(qp.inputs(w), -self.settings.dv_max, self.settings.dv_max)
             u = plan[0]
+            band, limits = qp.slacks(w)
             stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
                               iterations=iterations, solve_time=elapsed, objective=objective,
-                              slack=qp.slack(w))
+                              slack=band, limit_slack=limits)
             rest = plan[1:]
         else:
             if memory.plan.shape[0] > 0:

@@ -186,9 +186,10 @@ class NMPC(SettingsForecast):
             # interior-point solvers may overshoot a bound by their tolerance (~1e-6 V)
             plan = np.clip(ocp.inputs(w), -self.settings.dv_max, self.settings.dv_max)
             u = plan[0]
+            band, limits = ocp.slacks(w)
             stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
                               iterations=iterations, solve_time=elapsed,
-                              objective=sol.objective, slack=ocp.slack(w), **split)
+                              objective=sol.objective, slack=band, limit_slack=limits, **split)
             new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=plan[1:])
         else:
             if memory.plan.shape[0] > 0:

@@ -35,6 +35,7 @@ The lifted variables a_j of interval j depend on the transcription of F:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
@@ -115,6 +116,17 @@ def ramped_columns(model: GridModel, mode: Mode) -> tuple[int, ...]:
     o = model.current_slice.start
     return tuple(o + k for k, unit in enumerate(model.grid.ordered_units)
                  if np.isfinite(unit.ramp_max))
+
+
+def plan_slacks(w: FloatArray, stages: Iterable[slice]) -> tuple[float, float]:
+    """The largest slack of a plan: of the voltage band (V) and of the units' limits (A).
+
+    ``stages`` are the slices of w holding each stage's slacks, in the order of
+    :func:`limit_slacks`: s^V (the band, V) first, then the limits' (A): the current and
+    power ratings, ramps and state-of-charge windows. 0 for a kind the problem has none of.
+    """
+    s = np.stack([w[k] for k in stages])
+    return float(max(0.0, s[:, 0].max())), float(max(0.0, s[:, 1:].max(initial=0.0)))
 
 
 def slack_weights(settings: NMPCSettings, n: int) -> list[float]:
@@ -615,6 +627,6 @@ class OCP(StageSizes):
         """Predicted states at the samples, shape (N+1, nx)."""
         return np.stack([w[self.x_index(j)] for j in range(self.horizon + 1)])
 
-    def slack(self, w: FloatArray) -> float:
-        """Largest slack of the plan (V or A, see :func:`soft_rows` and :func:`limit_rows`)."""
-        return float(max(w[self.s_index(j)].max() for j in range(self.horizon)))
+    def slacks(self, w: FloatArray) -> tuple[float, float]:
+        """The plan's largest slacks: of the band (V), of the limits (A) (:func:`plan_slacks`)."""
+        return plan_slacks(w, (self.s_index(j) for j in range(self.horizon)))

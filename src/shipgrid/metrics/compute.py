@@ -226,7 +226,7 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
         return {"solve_time_ms": {"median": 0.0, "p95": 0.0, "max": 0.0},
                 "iterations": {"mean": 0.0, "max": 0}, "solver_failures": 0,
                 "fallbacks": {s.value: 0 for s in StepStatus if s is not StepStatus.OK},
-                "max_slack_V": 0.0,
+                "max_slack_V": 0.0, "max_slack_A": 0.0,
                 "overruns": {"count": 0, "worst_ms": 0.0, "worst_at_s": None}}
     times = np.array([s.solve_time for s in result.stats]) * 1e3
     over = np.flatnonzero(times > result.t_s * 1e3)
@@ -241,6 +241,7 @@ def solver_metrics(result: SimulationResult) -> dict[str, Any]:
         "solver_failures": int(sum(fallbacks.values())),
         "fallbacks": fallbacks,
         "max_slack_V": float(max(s.slack for s in result.stats)),
+        "max_slack_A": float(max(s.limit_slack for s in result.stats)),
         "overruns": {"count": int(over.size),
                      "worst_ms": float(times[worst]) if over.size else 0.0,
                      "worst_at_s": float(result.t[worst]) if over.size else None},

@@ -306,9 +306,13 @@ def _solver() -> list[MetricSpec]:
         MetricSpec("fallbacks.fallback_droop", "steps with droop only (fallback_droop)", "",
                    "lower", "d", None, "steps whose solve failed with no plan left: δV = 0 "
                    "was applied", short="fallback_droop"),
-        MetricSpec("max_slack_V", "largest soft-constraint slack", "V", "lower", ".3g", None,
-                   "largest slack of any applied plan (V for the voltage band, A for the "
-                   "current, power and scaled ramp / state-of-charge rows)", short="max slack"),
+        MetricSpec("max_slack_V", "largest slack of the voltage band in a plan", "V", "lower",
+                   ".3g", None, "largest violation of the soft ±band |Vo − V_ref| ≤ band·V_ref "
+                   "in any applied plan", short="max band slack"),
+        MetricSpec("max_slack_A", "largest slack of a unit limit in a plan", "A", "lower",
+                   ".3g", None, "largest violation of a soft unit limit (current or power "
+                   "rating, ramp, state-of-charge window; each row in amperes) in any applied "
+                   "plan", short="max limit slack"),
         MetricSpec("overruns.count", "solves longer than the sample time t_s", "", "lower", "d",
                    None, "steps whose solve took longer than t_s", short="overruns"),
         MetricSpec("overruns.worst_ms", "longest solve over t_s", "ms", "lower", ".1f", None,
@@ -394,6 +398,23 @@ def _degradation(by_key: dict[str, MetricSpec]) -> list[MetricSpec]:
             for key in DEGRADATION_METRICS for inner in (by_key[key],) for part, words in parts]
 
 
+BUS_METRICS = ("Vo_min", "Vo_max", *(band_key(b) for b in BANDS), "voltage_mape_pct",
+               "voltage_mape_continuous_pct")
+"""The voltage figures ``summary.json`` gives for every bus of a network (``buses.<bus>.…``,
+:func:`shipgrid.metrics.network.bus_metrics`), beside its ``dead_s``."""
+
+
+def _buses(by_key: dict[str, MetricSpec]) -> list[MetricSpec]:
+    dead = MetricSpec("buses.<bus>.dead_s", "bus {bus}: time dead (no source)", "s", "lower",
+                      ".2f", None, "t_s × the samples at which bus {bus} was dead "
+                      "(blacked out)", short="{bus} dead")
+    return [dead, *(MetricSpec(f"buses.<bus>.{key}", f"bus {{bus}}: {inner.label}", inner.unit,
+                               inner.better, inner.fmt, inner.where,
+                               f"{inner.description}, of bus {{bus}} over the time it is live",
+                               short=f"{{bus}} {inner.short or inner.label}")
+                    for key in BUS_METRICS for inner in (by_key[key],))]
+
+
 def _studies() -> list[MetricSpec]:
     return [
         MetricSpec(SAVING_COLUMN, "operating-cost saving vs the reference cell", "%", "higher",
@@ -413,7 +434,8 @@ def _studies() -> list[MetricSpec]:
 
 def _build() -> tuple[MetricSpec, ...]:
     specs = [*_voltage(), *_events(), *_solver(), *_solver_record(), *_limits()]
-    specs += _degradation({s.key: s for s in specs})
+    by_key = {s.key: s for s in specs}
+    specs += _degradation(by_key) + _buses(by_key)
     specs += _studies()
     keys = [s.key for s in specs]
     dup = sorted({k for k in keys if keys.count(k) > 1})

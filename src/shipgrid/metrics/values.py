@@ -68,6 +68,7 @@ class Metrics(Mapping[str, Any]):
     operating_cost = _Key[float]()
     solver_failures = _Key[int]()
     max_slack_V = _Key[float]()
+    max_slack_A = _Key[float]()
     sharing_ratio = _Key[dict[str, float]]()
     solve_time_ms = _Key[dict[str, float]]()
     events = _Key[list[dict[str, Any]]]()

@@ -42,6 +42,14 @@ _FIELDS = {
 }
 
 
+def event_keys(kind: Any) -> tuple[str, ...]:
+    """The keys an ``[[events]]`` table of ``kind`` takes (() for an unknown kind)."""
+    try:
+        return _FIELDS[EventKind(kind)]
+    except ValueError:
+        return ()
+
+
 @dataclass(frozen=True, kw_only=True)
 class Event:
     """One event.

@@ -205,6 +205,27 @@ def _html_label(name: str) -> str:
     return controller_label(name, html=True)
 
 
+def _extremes(r: SimulationResult, name: str, of: str, color: str,
+              events: Sequence[float]) -> list[PlotlyDict]:
+    """The continuous-time extremes of each sample interval (the summary's envelope), dotted.
+
+    max_{t ∈ [t_k, t_k+1]} V(t) at its time and likewise the min, over the live buses of a
+    network: the ringing between the samples that the sampled curve misses. None without an
+    envelope.
+    """
+    env = r.envelope
+    if not env.n:
+        return []
+    out = []
+    for side, tt, v in (("max", env.t_max, env.v_max), ("min", env.t_min, env.v_min)):
+        ok = np.isfinite(v)
+        tx, y = _xy(tt[ok], v[ok], event_mask(tt[ok], events))
+        out.append(_line(tx, y, 1, name=f"continuous {side} of {of} between the samples, "
+                         f"{_html_label(name)}", mode="lines", legendgroup=name,
+                         line={"width": 0.8, "dash": "dot", "color": color}))
+    return out
+
+
 def voltage_figure(results: Mapping[str, SimulationResult],
                    events: Sequence[float] = ()) -> PlotlyDict:
     """The figure of :func:`plot_voltage_interactive`, as a plain dict."""
@@ -214,11 +235,17 @@ def voltage_figure(results: Mapping[str, SimulationResult],
     i = 0
     for name, r in results.items():
         t, x, _ = _trajectory(r)
-        for b, bus in enumerate(r.model.bus_state_names):  # "Vo", or "Vo_<bus>" on a network
+        where = "samples" if len(t) == len(r.t) else f"every {(t[1] - t[0]) * 1e3:.3g} ms"
+        buses = r.model.bus_state_names  # "Vo", or "Vo_<bus>" on a network
+        for b, bus in enumerate(buses):
             tx, vo = _xy(t, x[:, b], event_mask(t, events))
-            data.append(_line(tx, vo, 1, name=f"{esc(bus)}, {_html_label(name)}", mode="lines",
+            data.append(_line(tx, vo, 1, name=f"{esc(bus)} ({where}), {_html_label(name)}",
+                              mode="lines", legendgroup=name,
                               line={"width": 1.4, "color": UNIT_COLORS[i % len(UNIT_COLORS)]}))
             i += 1
+        data += _extremes(r, name, "Vo" if len(buses) == 1 else "the buses",
+                          UNIT_COLORS[(i - 1) % len(UNIT_COLORS)] if len(buses) == 1
+                          else "black", events)
     shapes = [_hline(v_ref, {"dash": "dot", "color": "black", "width": 1})]
     for s in (-1, 1):  # the ±1 % band and the ±4 % limits
         shapes.append(_hline(v_ref * (1 + 0.01 * s), {"dash": "dash", "color": "#999",
@@ -245,7 +272,8 @@ def voltage_figure(results: Mapping[str, SimulationResult],
     layout["yaxis2"]["title"] = {"text": "δV (V)"}
     layout["xaxis2"]["title"] = {"text": "time (s)"}
     layout["shapes"] = shapes
-    return _finish(data, layout, 620, "Bus voltage and restoration signal (drag to zoom, "
+    return _finish(data, layout, 620, "Bus voltage (with its continuous extremes between the "
+                                      "samples) and restoration signal (drag to zoom, "
                                       "double-click to reset)")
 
 
@@ -304,8 +332,11 @@ def plot_voltage_interactive(results: Mapping[str, SimulationResult],
                              events: Sequence[float] = ()) -> PlotlyFigure:
     """Zoomable bus voltage Vo(t) of each run (top) and the restoration signals δV (bottom).
 
-    Vo comes from the dense output when the run has one. The dotted line is V_ref, the
-    dashed ones the ±1 % band |Vo − V_ref| ≤ 0.01 V_ref. δV_i is drawn as held on
+    Vo comes from the dense output when the run has one, else from the samples (each trace's
+    name says which); the thin dotted traces are the continuous extremes of each sample
+    interval (over the live buses of a network), the figures ``Vo_min`` and ``Vo_max`` of the
+    summary come from. The dotted line is V_ref, the dashed ones the ±1 % band
+    |Vo − V_ref| ≤ 0.01 V_ref, the dash-dotted ones ±4 %. δV_i is drawn as held on
     [t_k, t_k+1); a run whose inputs are all equal (CS-I, droop) is drawn as one line.
     """
     from plotly.graph_objects import Figure

@@ -102,7 +102,7 @@ def plot_ratings(result: SimulationResult) -> Figure | None:
                 ax.axhline(-u.I_max * 1e-3, color=c, lw=0.8, ls="--")
         finish_axes(ax, "current (kA)", xlabel=not socs)
         ax.legend(fontsize=7, ncol=4)
-        ax.set_title("unit currents against their ratings (dashed)")
+        ax.set_title("unit currents at the samples against their ratings (dashed)")
     if socs:
         bx = axes.pop(0)
         for u in socs:

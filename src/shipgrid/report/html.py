@@ -231,7 +231,10 @@ _CAPTIONS = {
     "fig7_cs2_sharing": "CS-II: power sharing",
     "fig8_transient_zoom": "Fast transient at the first pulse (dense output)",
     "fig9_cs2_tradeoff": "CS-II: voltage MAPE against cost saving as Q grows",
-    "overview": "Overview: bus voltage, δV and unit powers",
+    "overview": "Overview: bus voltage at the samples with its continuous extremes marked, δV "
+                "and unit powers",
+    "ratings": "Unit currents at the samples against their ratings ±I_max (dashed), and "
+               "states of charge against their windows",
     "load_profile": "Load profile",
     "compare_voltage": "Bus voltage, every controller",
     "compare_inputs": "Restoration signals δV, every controller",

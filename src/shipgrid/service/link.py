@@ -66,6 +66,7 @@ class Reply:
     solve_time: float
     objective: float
     slack: float
+    limit_slack: float
 
 
 class Link:
@@ -149,7 +150,8 @@ class Link:
             await self._drop()
             raise
         return Reply(int(out[0]), np.array(out[1], dtype=float), str(out[2]),
-                     str(out[3]), int(out[4]), float(out[5]), float(out[6]), float(out[7]))
+                     str(out[3]), int(out[4]), float(out[5]), float(out[6]), float(out[7]),
+                     float(out[8]))
 
     def exchange(self, seq: int, t: float, measurement: FloatArray, fresh: bool,
                  n_states: int) -> Future[Reply]:

@@ -135,7 +135,8 @@ class RemoteController:
             state, u, applied = memory.failsafe.answered(reply.u), reply.u, Applied.ANSWER
             stats = StepStats(status=StepStatus(reply.status), solver_status=reply.solver_status,
                               iterations=reply.iterations, solve_time=reply.solve_time,
-                              objective=reply.objective, slack=reply.slack)
+                              objective=reply.objective, slack=reply.slack,
+                              limit_slack=reply.limit_slack)
             fresh = False
         else:
             state, u, applied = memory.failsafe.miss(self.failsafe)

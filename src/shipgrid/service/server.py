@@ -48,7 +48,8 @@ def _argument(name: str, vtype: ua.VariantType, array: bool = False) -> ua.Argum
 STEP_INPUTS = (("Sequence", I64, False), ("Time", D, False), ("Measurement", D, True))
 STEP_OUTPUTS = (("Sequence", I64, False), ("Setpoint", D, True), ("Status", S, False),
                 ("SolverStatus", S, False), ("Iterations", I64, False),
-                ("SolveTime", D, False), ("Objective", D, False), ("Slack", D, False))
+                ("SolveTime", D, False), ("Objective", D, False), ("Slack", D, False),
+                ("LimitSlack", D, False))
 START_INPUTS = (("Time", D, False), ("State", D, True))
 
 
@@ -151,7 +152,8 @@ class ControllerService:
                 ua.Variant(st.iterations if st else 0, I64),
                 ua.Variant(st.solve_time if st else 0.0, D),
                 ua.Variant(st.objective if st else np.nan, D),
-                ua.Variant(st.slack if st else 0.0, D)]
+                ua.Variant(st.slack if st else 0.0, D),
+                ua.Variant(st.limit_slack if st else 0.0, D)]
 
     async def _publish(self, answer: Answer, t: float, measurement: Sequence[float]) -> None:
         ns = self.core.namespace

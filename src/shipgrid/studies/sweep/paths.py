@@ -13,6 +13,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from ...errors import ConfigError
+from ...scenario import table_keys
 
 # ---- field paths ---------------------------------------------------------------------------
 _SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
@@ -70,7 +71,7 @@ def _child(node: Any, part: PathPart, done: Sequence[PathPart], path: str) -> An
     if not isinstance(node, Mapping):
         raise ConfigError(f"unknown field {path!r}: {here} is a value, not a table")
     if part not in node:
-        keys = [str(k) for k in node]
+        keys = list(dict.fromkeys([*(str(k) for k in node), *table_keys(done, node)]))
         hint = ([k for k in keys if k.lower() == part.lower()]
                 or difflib.get_close_matches(part, keys, n=1))
         extra = f"did you mean {_show([*done, hint[0]])!r}?" if hint else f"keys: {keys}"
@@ -88,14 +89,23 @@ def get_field(data: Mapping[str, Any], path: str) -> Any:
 
 
 def set_field(data: Mapping[str, Any], path: str, value: Any) -> dict[str, Any]:
-    """A deep copy of ``data`` with the existing field at ``path`` replaced by ``value``."""
+    """A deep copy of ``data`` with the field at ``path`` set to ``value``.
+
+    The field must exist, or be a key its table takes that the scenario leaves out when
+    unset (:func:`~shipgrid.scenario.table_keys`): ``simulation.detection_delay``, a unit's
+    ``I_max``.
+    """
     out = copy.deepcopy(dict(data))
     parts = parse_field(path)
     node: Any = out
     for i, part in enumerate(parts[:-1]):
         node = _child(node, part, parts[:i], path)
-    _child(node, parts[-1], parts[:-1], path)  # the field itself must exist
-    node[parts[-1]] = copy.deepcopy(value)
+    last = parts[-1]
+    # the field itself must exist, or be one its table takes that the scenario left out
+    if not (isinstance(node, Mapping) and isinstance(last, str)
+            and last in table_keys(parts[:-1], node)):
+        _child(node, last, parts[:-1], path)
+    node[last] = copy.deepcopy(value)
     return out
 
 
