@@ -441,3 +441,17 @@ def test_the_problems_of_the_planned_topologies_are_built_before_the_run():
     runs = {flag: sg.run_scenario(replace(sc, nmpc=replace(sc.nmpc, prebuild=flag)))
             for flag in (True, False)}
     np.testing.assert_array_equal(runs[True].result.u, runs[False].result.u)
+
+
+def test_a_bus_without_a_source_at_the_start_is_refused_naming_it(tmp_path, capsys):
+    """A bus no closed line joins to a generator or battery has no voltage to start from:
+    ``run`` refuses it in one line naming the bus (``analyze`` reports its island dead)."""
+    sc = two_zone_scenario()
+    grid = replace(sc.grid, buses=(*sc.grid.buses, Bus(name="ISO", C=2e-3)))
+    path = tmp_path / "iso.toml"
+    path.write_text(replace(sc, grid=grid).to_toml())
+    assert main(["run", "--quiet", "--out", str(tmp_path / "r"), str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == ("shipgrid: error: grid: 'ISO' has no generator or battery on its island "
+                       "at t = 0 (no closed line to one): give it a source or close a line to one")
+    assert not (tmp_path / "r" / "summary.json").exists()

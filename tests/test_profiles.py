@@ -7,6 +7,7 @@ compared with the docs/model.md §9.1 text typed into tests/conftest.py.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -317,3 +318,19 @@ def test_bad_profile_tables():
         LoadProfile.from_dict({"cpl": {"kind": "constant", "value": 1.0}})
     with pytest.raises(ConfigError, match="must be a table"):
         LoadProfile.from_dict({"cpl": [3.0]})
+
+
+def test_a_pulse_train_is_evaluated_from_its_nearest_pulses_at_any_count():
+    """value(t) and breakpoints(t0, t1) visit only the pulses near t or inside [t0, t1]: the
+    same values as the sum over every pulse, and a count of 10⁹ costs no more than one of 4
+    (summing or listing every pulse ran out of memory)."""
+    few = PulseTrain(start=12.0, on=0.25, off=0.25, count=4, value_W=5e6)
+    many = replace(few, count=10**9)
+    t = np.r_[np.linspace(0.0, 14.0, 2801), 12.0, 12.25, 13.75, 14.0]
+    ref = sum(5e6 * ((t >= 12.0 + 0.5 * n) & (t < 12.0 + 0.5 * n + 0.25)) for n in range(4))
+    assert np.array_equal(few.value(t), ref)
+    assert np.array_equal(many.value(t[t < 14.0]), ref[t < 14.0])
+    assert many.value(np.array([14.0, 1e6 + 12.1]))[1] == 5e6  # pulse 2·10⁶ of the 10⁹
+    assert few.breakpoints() == (12.0, 12.25, 12.5, 12.75, 13.0, 13.25, 13.5, 13.75)
+    assert many.breakpoints(0.0, 13.0) == (12.0, 12.25, 12.5, 12.75, 13.0)
+    assert len(many.breakpoints(0.0, 20.0)) == 33  # 16 pulses in [12, 20), and 20 s starts one

@@ -599,6 +599,25 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig: int) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("gap", [0.02, 0.3])
+def test_a_second_interrupt_does_not_lose_the_report(tmp_path: Path, gap: float) -> None:
+    """Ctrl-C twice, ``gap`` s apart (the second while the run stops, or while its results
+    are written): it is told to wait, and the run still writes every file, its report too."""
+    out = tmp_path / "run"
+    proc = _start(tmp_path, out)
+    _wait_for(out / "summary.json", proc)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(gap)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "writing what the run computed" in err
+    summary = _check_valid(out)
+    assert summary["complete"] is False and "interrupted" in summary["message"]
+    assert (out / "report.html").stat().st_size > 10_000
+
+
+@pytest.mark.slow
 def test_killed_run_leaves_valid_checkpoint(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = _start(tmp_path, out)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from shipgrid.cli import main
 from shipgrid.errors import ConfigError
@@ -39,6 +41,20 @@ def _one_error_line(capsys, code: int, *needles: str) -> str:
 ])
 def test_quantity_is_the_exact_si_float(text, unit, si):
     assert quantity(text, unit, "x") == si  # equal, not approximately: the same float
+
+
+def test_inf_and_nan_with_a_unit_reach_the_fields_own_check(tmp_path, capsys):
+    """``"inf A"`` is the unlimited rating TOML's ``inf`` is; ``"nan Ω"`` is refused by the
+    field's finiteness check, naming it, not as a string that is not a number."""
+    assert quantity("inf A", "A", "x") == math.inf and quantity("-Inf W", "W", "x") == -math.inf
+    assert math.isnan(quantity("nan V", "V", "x"))
+    sc = Scenario.from_dict({**paper_scenario().to_dict(), "grid": {
+        **paper_scenario().to_dict()["grid"],
+        "units": [{**u, "I_max": "inf A"} for u in paper_scenario().to_dict()["grid"]["units"]]}})
+    assert all(u.I_max == math.inf for u in sc.grid.units)
+    assert main(["run", "paper", "--quiet", "--out", str(tmp_path / "r"),
+                 "--set", "grid.units[1].R=nan Ω"]) == 2
+    assert "R of unit SGb must be finite, got nan" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("si, unit, text", [
@@ -94,6 +110,39 @@ def test_scenario_show_units_eng(capsys):
     text = capsys.readouterr().out
     assert 'V_ref = "6 kV"' in text and 't_s = "50 ms"' in text and 'value = "8 MW"' in text
     assert Scenario.from_dict(tomllib.loads(text)) == paper_scenario()
+
+
+# ---- a reused output folder ------------------------------------------------------------------
+def test_a_run_into_a_used_folder_leaves_none_of_the_earlier_runs_files(tmp_path):
+    """The NMPC run with dense output and a figure, then droop into the same folder: the
+    folder holds the droop run only (no dense.csv, solver.csv or overview.png of the first,
+    nor a temporary file a killed write left), and a file of the user's stays."""
+    out = tmp_path / "run"
+    assert main(["run", "paper", "--quiet", "--out", str(out), "--controller", "nmpc-central",
+                 "--set", "simulation.t_final=0.5", "--dense-dt", "0.01", "--figures"]) in (0, 3)
+    first = {p.name for p in out.iterdir()}
+    assert {"dense.csv", "solver.csv", "overview.png"} <= first
+    (out / ".solver.csv.x1y2.tmp").write_text("half a file")
+    (out / "notes.txt").write_text("mine")
+    assert main(["run", "paper", "--quiet", "--out", str(out),
+                 "--set", "simulation.t_final=0.5"]) in (0, 3)
+    assert {p.name for p in out.iterdir()} == {"timeseries.csv", "summary.json", "report.html",
+                                               "notes.txt"}
+    assert json.loads((out / "summary.json").read_text())["controller"] == "primary"
+
+
+@pytest.mark.parametrize("name", ["../x/y", "a/b", "a\\b", ".hidden", " ", "two\nlines"])
+def test_a_scenario_name_that_would_leave_runs_is_refused(tmp_path, capsys, name):
+    """The name makes the default output folder runs/<name>-<controller>: one that would
+    climb out of it, or hide, is refused naming the key, and nothing is written."""
+    path = tmp_path / "s.toml"
+    data = paper_scenario().to_dict()
+    data["name"] = name
+    path.write_text(tomli_w.dumps(data))
+    assert main(["run", "--quiet", str(path)]) == 2
+    assert "error: " in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="name must be a non-empty line"):
+        Scenario.from_dict(data)
 
 
 # ---- --set ---------------------------------------------------------------------------------

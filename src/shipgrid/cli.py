@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
 from .errors import ConfigError, ShipgridError
 from .metrics.lines import summary_lines
+from .output import remove_stale
 from .scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from .settings import ControllerKind
 from .status import status_lines
@@ -29,6 +30,8 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 EXIT_CONFIG = 2
+FIGURE_FORMATS = ("png", "svg", "pdf")
+"""The formats ``--format`` draws figures in."""
 
 
 def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callable[[], None]]:
@@ -181,23 +184,27 @@ def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
     def save(partial: Run) -> None:
         partial.write(out)
 
-    with _native_log(out, args) as native:
-        try:
-            # a partial run folder (marked incomplete) is written every 50 steps, and the
-            # final one also after SIGINT/SIGTERM: the simulator stops cleanly with what it
-            # computed
-            run = execute(lambda k, n: update(scenario.controller.value, k, n), save)
-        finally:
-            close()
-    run.write(out)
-    extra = after(run) if after is not None else []
-    if args.figures or args.format:
-        from .plots.run import plot_run
+    with _RunSignals() as signals:
+        with _native_log(out, args) as native:
+            try:
+                # a partial run folder (marked incomplete) is written every 50 steps, and the
+                # final one also after SIGINT/SIGTERM: the simulator stops cleanly with what
+                # it computed
+                run = execute(lambda k, n: update(scenario.controller.value, k, n), save)
+            finally:
+                close()
+        signals.writing = True
+        run.write(out)
+        extra = after(run) if after is not None else []
+        drawn = f"overview.{args.format or 'png'}" if args.figures or args.format else None
+        remove_stale(out, [f"overview.{f}" for f in FIGURE_FORMATS if f"overview.{f}" != drawn])
+        if drawn:
+            from .plots.run import plot_run
 
-        plot_run(run.result).savefig(out / f"overview.{args.format or 'png'}", dpi=130)
-    from .report.pages import write_run_report
+            plot_run(run.result).savefig(out / drawn, dpi=130)
+        from .report.pages import write_run_report
 
-    write_run_report(run, out / "report.html")
+        write_run_report(run, out / "report.html")
     logged = f", {LOG_NAME}" if native.text else ""
     print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html{logged})")
     print("\n".join(summary_lines(run.metrics, run.result.controller) + extra))
@@ -433,14 +440,14 @@ def _run_folder_options(parser: argparse.ArgumentParser) -> None:
                         help="also record the trajectory every S seconds into DIR/dense.csv "
                              "(the timeseries columns; the figures use it too)")
     parser.add_argument("--figures", action="store_true", help="also draw an overview figure")
-    parser.add_argument("--format", choices=["png", "svg", "pdf"],
+    parser.add_argument("--format", choices=FIGURE_FORMATS,
                         help="format of the overview figure (default png; implies --figures)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _figure_options(parser: argparse.ArgumentParser) -> None:
     """``--format`` of the figures a study draws and ``--quiet``."""
-    parser.add_argument("--format", choices=["png", "svg", "pdf"], default="png",
+    parser.add_argument("--format", choices=FIGURE_FORMATS, default="png",
                         help="figure format (default png)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -592,6 +599,43 @@ def build_parser() -> argparse.ArgumentParser:
     _set_argument(c)
     c.set_defaults(func=cmd_compare)
     return ap
+
+
+class _RunSignals:
+    """SIGINT and SIGTERM during a run of ``shipgrid run`` and the commands built on it.
+
+    While it runs, the first stops it after its current step (it keeps and writes what it
+    computed). While it stops, one is told to wait; while its results are written (a second
+    or two), the first is told to wait and a second abandons them (each file is written whole
+    or not at all). Used as a context: installed on entry, the previous handlers back on exit.
+    """
+
+    def __init__(self) -> None:
+        self.writing = False
+        self._noted = False
+        self._before: dict[int, Any] = {}
+
+    def __enter__(self) -> _RunSignals:
+        self._before = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self._before.items():
+            signal.signal(s, handler)
+
+    def __call__(self, signum: int, frame: object) -> None:
+        """Handle one signal (see the class)."""
+        from .simulate import request_stop, stop_requested
+
+        if not self.writing and not stop_requested():
+            request_stop()
+            raise KeyboardInterrupt
+        if self.writing and self._noted:
+            raise KeyboardInterrupt
+        self._noted = self.writing
+        print("shipgrid: writing what the run computed, a moment"
+              + ("; interrupt again to abandon it" if self.writing else ""),
+              file=sys.stderr, flush=True)
 
 
 def _interrupt(signum: int, frame: object) -> None:

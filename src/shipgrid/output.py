@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import csv
+import glob
 import json
 import math
 import os
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -138,19 +139,42 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
     atomic_write(path, write)
 
 
+RUN_FILES = ("timeseries.csv", "dense.csv", "solver.csv", "summary.json")
+"""The data files of a run folder (:func:`write_run`)."""
+
+
 def write_run(out: Path, result: SimulationResult,
               summary: Callable[[float], dict[str, Any]], *, dense: bool = True) -> None:
     """Write a run folder into ``out``.
 
     ``timeseries.csv``, ``dense.csv`` (with dense output, unless ``dense`` is False: the same
     columns at its step), ``solver.csv`` (controllers with a solver) and then
-    ``summary.json``: ``summary(s)``, told the seconds the other files took.
+    ``summary.json``: ``summary(s)``, told the seconds the other files took. A file of
+    :data:`RUN_FILES` that this run does not write, left in ``out`` by an earlier run, is
+    removed (so is a temporary file an interrupted write left), so that the folder holds
+    one run.
     """
     tic = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     write_timeseries(out / "timeseries.csv", result)
+    written = {"timeseries.csv", "summary.json"}
     if dense and result.dense is not None:
         write_columns(out / "dense.csv", result.dense_columns())
+        written.add("dense.csv")
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
+        written.add("solver.csv")
+    remove_stale(out, [n for n in RUN_FILES if n not in written], RUN_FILES)
     write_json(out / "summary.json", summary(time.perf_counter() - tic))
+
+
+def remove_stale(out: Path, files: Sequence[str], written: Sequence[str] = ()) -> None:
+    """Remove ``files`` from ``out``, and the temporary files of interrupted writes.
+
+    Those an interrupted :func:`atomic_write` of any of ``files`` or ``written`` left there.
+    """
+    for name in files:
+        (out / name).unlink(missing_ok=True)
+    for name in {*files, *written}:
+        for tmp in out.glob(f".{glob.escape(name)}.*.tmp"):
+            tmp.unlink(missing_ok=True)

@@ -57,7 +57,7 @@ class Scenario(HtmlView):
     ----------
     name
         Short name, used in results.
-        Bounds: a non-empty string.
+        Bounds: a non-empty line without a slash or a backslash, not starting with '.'.
     description
         One line saying what the scenario is.
     grid
@@ -87,8 +87,11 @@ class Scenario(HtmlView):
     events: tuple[Event, ...] = ()
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name:
-            raise ConfigError(f"name must be a non-empty string, got {self.name!r}")
+        if (not isinstance(self.name, str) or not self.name.strip() or self.name[0] == "."
+                or any(c in self.name for c in "/\\") or not self.name.isprintable()):
+            raise ConfigError(f"name must be a non-empty line without '/' or '\\', not "
+                              f"starting with '.' (it names the default output folder "
+                              f"runs/<name>-<controller>), got {self.name!r}")
         if not isinstance(self.description, str):
             raise ConfigError(f"description must be a string, got {self.description!r}")
         object.__setattr__(self, "controller", ControllerKind.parse(self.controller))

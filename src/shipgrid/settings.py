@@ -114,7 +114,7 @@ class SimulationSettings:
                               f"= {self.t_s:g} s (at least one step), got {self.t_final:g} s")
         if round(n) > MAX_STEPS:
             raise ConfigError(f"simulation.t_final / t_s must be ≤ {MAX_STEPS} steps, got "
-                              f"{round(n)} ({self.t_final:g} s / {self.t_s:g} s)")
+                              f"{n:.6g} ({self.t_final:g} s / {self.t_s:g} s)")
         if self.dense_dt and self.t_final / self.dense_dt > MAX_DENSE_POINTS:
             raise ConfigError(f"simulation.dense_dt gives {self.t_final / self.dense_dt:.3g} "
                               f"points; at most {MAX_DENSE_POINTS} are kept")

@@ -47,6 +47,11 @@ def request_stop() -> None:
     _STOP.set()
 
 
+def stop_requested() -> bool:
+    """Whether :func:`request_stop` was called in this process."""
+    return _STOP.is_set()
+
+
 @dataclass(frozen=True, kw_only=True)
 class IntegratorSettings:
     """Tolerances of the plant integrator (CVODES BDF).
@@ -232,6 +237,12 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         return plants[m]
 
     profile.check_buses(grid)
+    dead = [grid.bus_names[b] for b in np.flatnonzero(model.bus_live == 0)]
+    if dead:
+        raise ConfigError(f"grid: {', '.join(map(repr, dead))} "
+                          f"{'has' if len(dead) == 1 else 'have'} no generator or battery "
+                          f"on {'its' if len(dead) == 1 else 'their'} island at t = 0 (no "
+                          f"closed line to one): give it a source or close a line to one")
     if x0 is None:
         x0 = model.operating_point(profile.loads(0.0, grid))
     x0 = np.asarray(x0, dtype=float)

@@ -36,7 +36,10 @@ _LARGEST = {"s": 0}
 """Largest prefix per unit (time stays in s rather than ks)."""
 _SMALLEST = {"H": -3, "Ω": 0}
 """Smallest prefix per unit (inductances in mH, resistances in Ω, as engineers write them)."""
-_NUMBER = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*")
+_NUMBER = re.compile(r"\s*([-+]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|(?i:inf|infinity|nan)))"
+                     r"\s*(.*?)\s*")
+"""A number (``inf`` and ``nan`` too, which the field's own check then takes or refuses) and
+its unit."""
 
 
 @cache

@@ -182,7 +182,7 @@ class LoadProfile:
 
     def breakpoints(self, t0: float = -math.inf, t1: float = math.inf) -> tuple[float, ...]:
         """Sorted distinct breakpoints strictly inside (t0, t1)."""
-        pts = {b for s in (*self.cpl, *self.ppl) for b in s.breakpoints()}
+        pts = {b for s in (*self.cpl, *self.ppl) for b in s.breakpoints(t0, t1)}
         return tuple(sorted(b for b in pts if t0 < b < t1))
 
     def affine(self, a: float, b: float, grid: Grid | None = None
@@ -283,7 +283,8 @@ class LoadProfile:
         """
         p = Path(path)
         if not p.is_file():
-            raise ConfigError(f"profile.csv: file not found: {p}")
+            why = "a folder, not a CSV file" if p.is_dir() else "file not found"
+            raise ConfigError(f"profile.csv: {why}: {p}")
         if interpolation not in ("hold", "linear"):
             raise ConfigError(f"profile.interpolation must be 'hold' or 'linear', "
                               f"got {interpolation!r}")

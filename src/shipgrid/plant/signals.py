@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -41,8 +41,12 @@ class Signal:
         """Right derivative at ``t`` (W/s); non-zero only inside ramps and linear tables."""
         return np.zeros_like(np.asarray(t, dtype=float))
 
-    def breakpoints(self) -> tuple[float, ...]:
-        """Times at which the value or the slope changes."""
+    def breakpoints(self, t0: float = -math.inf, t1: float = math.inf) -> tuple[float, ...]:
+        """Times in [t0, t1] at which the value or the slope changes."""
+        return tuple(b for b in self._breakpoints() if t0 <= b <= t1)
+
+    def _breakpoints(self) -> tuple[float, ...]:
+        """Every time at which the value or the slope changes."""
         return ()
 
     def to_dict(self) -> dict[str, Any]:
@@ -107,7 +111,7 @@ class Step(Signal):
         """``value_W`` from ``time`` on, 0 before."""
         return self.value_W * _window(t, self.time, math.inf)
 
-    def breakpoints(self) -> tuple[float, ...]:
+    def _breakpoints(self) -> tuple[float, ...]:
         """The step time."""
         return (self.time,)
 
@@ -141,7 +145,7 @@ class Pulse(Signal):
         """``value_W`` on [start, start + duration), 0 elsewhere."""
         return self.value_W * _window(t, self.start, self.start + self.duration)
 
-    def breakpoints(self) -> tuple[float, ...]:
+    def _breakpoints(self) -> tuple[float, ...]:
         """The pulse's start and end."""
         return (self.start, self.start + self.duration)
 
@@ -181,21 +185,33 @@ class PulseTrain(Signal):
     count: int
     value_W: float
 
-    def _windows(self) -> list[tuple[float, float]]:
-        """[start, end) of every pulse: those of :class:`Pulse`, without making one each."""
-        period = self.on + self.off
-        starts = [self.start + n * period for n in range(self.count)]
-        return [(a, a + self.on) for a in starts]
-
     def value(self, t: ArrayLike) -> FloatArray:
-        """The sum of the pulses at ``t``."""
-        t = np.asarray(t, dtype=float)
-        return sum((self.value_W * _window(t, a, b) for a, b in self._windows()),
-                   np.zeros_like(t))
+        """The pulse at ``t``: value_W where start + n·(on + off) ≤ t < that + on, n < count.
 
-    def breakpoints(self) -> tuple[float, ...]:
-        """The start and end of every pulse."""
-        return tuple(b for w in self._windows() for b in w)
+        The pulses n = ⌊(t − start)/(on + off)⌋ and its neighbours (rounding of the
+        quotient) are the only ones that can hold t: the pulses are disjoint, so the sum over
+        all of them is the sum over those, at any count.
+        """
+        t = np.asarray(t, dtype=float)
+        period = self.on + self.off
+        with np.errstate(invalid="ignore"):
+            near = np.floor((t - self.start) / period)
+        out = np.zeros_like(t)
+        for n in (near - 1, near, near + 1):
+            a = self.start + n * period
+            out = out + self.value_W * ((n >= 0) & (n < self.count) & (t >= a)
+                                        & (t < a + self.on))
+        return out
+
+    def breakpoints(self, t0: float = -math.inf, t1: float = math.inf) -> tuple[float, ...]:
+        """The starts and ends of the pulses in [t0, t1] (only those pulses are visited)."""
+        period = self.on + self.off
+        first = 0 if t0 == -math.inf else max(0, math.floor((t0 - self.start) / period) - 1)
+        last = self.count if t1 == math.inf else min(
+            self.count, max(0, math.floor((t1 - self.start) / period) + 2))
+        edges = ((a, a + self.on) for a in (self.start + n * period
+                                            for n in range(first, last)))
+        return tuple(b for w in edges for b in w if t0 <= b <= t1)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -233,7 +249,7 @@ class Ramp(Signal):
         """value_W / (end − start) on [start, end), 0 elsewhere."""
         return self.value_W / (self.end - self.start) * _window(t, self.start, self.end)
 
-    def breakpoints(self) -> tuple[float, ...]:
+    def _breakpoints(self) -> tuple[float, ...]:
         """The ramp's start and end."""
         return (self.start, self.end)
 
@@ -285,7 +301,7 @@ class Table(Signal):
         idx = np.searchsorted(ts, t, side="right") - 1
         return np.where(idx < 0, 0.0, slopes[np.clip(idx, 0, len(ts) - 1)])
 
-    def breakpoints(self) -> tuple[float, ...]:
+    def _breakpoints(self) -> tuple[float, ...]:
         """The table's times."""
         return tuple(self.times)
 
@@ -299,7 +315,8 @@ _TOML_NAME = {"value_W": "value"}
 
 
 def _signal_fields(cls: type[Signal]) -> list[str]:
-    return [_TOML_NAME.get(f, f) for f in cls.__dataclass_fields__]
+    """The TOML keys of a signal kind's fields (``kind``, a class variable, is not one)."""
+    return [_TOML_NAME.get(f.name, f.name) for f in fields(cls)]
 
 
 def _check_signal(sig: Signal, where: str) -> None:
@@ -341,9 +358,9 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
     if not isinstance(kind, str) or kind not in SIGNAL_KINDS:
         raise ConfigError(f"{where}.kind must be one of {sorted(SIGNAL_KINDS)}, got {kind!r}")
     cls = SIGNAL_KINDS[kind]
-    fields = _signal_fields(cls)
-    check_keys(data, ["kind", *fields], where)
-    missing = [f for f in fields if f not in data and f not in ("interpolation", "bus")]
+    keys = _signal_fields(cls)
+    check_keys(data, ["kind", *keys], where)
+    missing = [f for f in keys if f not in data and f not in ("interpolation", "bus")]
     if missing:
         raise ConfigError(f"{where}: a {kind} signal needs {missing}")
     kw: dict[str, Any] = {}
