@@ -17,6 +17,7 @@ import pytest
 
 from shipgrid.cli import main
 from shipgrid.controllers.factory import make_controller
+from shipgrid.errors import ConfigError
 from shipgrid.plant.grid import Unit, paper_grid, paper_limits_grid
 from shipgrid.plant.model import GridModel
 from shipgrid.scenario import paper_scenario
@@ -261,6 +262,116 @@ def test_certs_folder_checks(tmp_path):
     assert paths.checked("server") == paths
     with pytest.raises(Exception, match="client_key.pem is missing"):
         paths.checked("client")
+
+
+@pytest.fixture(scope="module")
+def two_pairs(tmp_path_factory) -> tuple[CertPaths, CertPaths]:
+    """Two folders made by init_certs (copied, not changed, by the tests below)."""
+    root = tmp_path_factory.mktemp("pairs")
+    return init_certs(root / "a"), init_certs(root / "b")
+
+
+def _refused(argv: list[str], capsys) -> str:
+    """The one error line of ``main(argv)``, which must exit 2 without a traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("shipgrid: error: ")
+    assert not any("Traceback" in line or "internal error" in line for line in err)
+    return err[-1]
+
+
+@pytest.mark.parametrize(("side", "name", "content", "words"), [
+    ("server", "server.der", b"garbage\n", "server.der is not a DER certificate ("),
+    ("server", "server.der", b"", "server.der is not a DER certificate (the file is empty)"),
+    ("server", "trusted/client.der", b"garbage\n",
+     "trusted/client.der is not a DER certificate ("),
+    ("server", "trusted/extra.pem", b"garbage\n", "trusted/extra.pem is not a PEM certificate"),
+    ("server", "server_key.pem", b"garbage\n", "server_key.pem is not a PEM private key ("),
+    ("server", "server_key.pem", "b/server_key.pem",
+     "server_key.pem is not the private key of server.der"),
+    ("client", "client.der", b"garbage\n", "client.der is not a DER certificate ("),
+    ("client", "client_key.pem", b"garbage\n", "client_key.pem is not a PEM private key ("),
+    ("client", "server.der", b"garbage\n", "server.der is not a DER certificate ("),
+    ("client", "client_key.pem", "b/client_key.pem",
+     "client_key.pem is not the private key of client.der"),
+])
+def test_a_bad_certificate_or_key_is_refused_at_start_up(side, name, content, words, two_pairs,
+                                                         tmp_path, capsys, monkeypatch):
+    """Exit 2 naming the file, before the service listens or the plant connects."""
+    import shutil
+
+    import shipgrid.service.plant
+    import shipgrid.service.server
+
+    def reached(*args, **kwargs):
+        raise AssertionError("started before the certificates were checked")
+
+    monkeypatch.setattr(shipgrid.service.server, "build_service", reached)
+    monkeypatch.setattr(shipgrid.service.plant, "run_plant", reached)
+    a, b = two_pairs
+    folder = tmp_path / "c"
+    shutil.copytree(a.root, folder)
+    (folder / name).write_bytes(content if isinstance(content, bytes)
+                                else (b.root.parent / content).read_bytes())
+    url = "opc.tcp://127.0.0.1:48556"
+    argv = (["serve", "paper", "--endpoint", url] if side == "server"
+            else ["plant", "paper", "--connect", url, "--out", str(tmp_path / "o")])
+    line = _refused([*argv, "--certs", str(folder)], capsys)
+    assert f"--certs {folder}: {words}" in line
+    if "private key of" in words:  # a key from another pair: both files named
+        assert name in line and name.replace("_key.pem", ".der") in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_keys_and_certificates_of_the_wrong_kind_are_refused(two_pairs, tmp_path):
+    import shutil
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+
+    a, _ = two_pairs
+    pem = serialization.Encoding.PEM
+    ec_key = ec.generate_private_key(ec.SECP256R1()).private_bytes(
+        pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    locked = serialization.load_pem_private_key(a.client_key.read_bytes(), None).private_bytes(
+        pem, serialization.PrivateFormat.PKCS8, serialization.BestAvailableEncryption(b"pw"))
+    pem_cert = x509.load_der_x509_certificate(a.client_cert.read_bytes()).public_bytes(pem)
+    for name, content, words in (("client_key.pem", ec_key, "client_key.pem is not an RSA"),
+                                 ("client_key.pem", locked, "client_key.pem is an encrypted"),
+                                 ("client.der", pem_cert, "client.der is not a DER "
+                                                          "certificate (it is PEM text")):
+        folder = tmp_path / f"{name}-{len(content)}"
+        shutil.copytree(a.root, folder)
+        (folder / name).write_bytes(content)
+        with pytest.raises(ConfigError, match=re.escape(f"--certs {folder}: {words}")):
+            CertPaths(folder).checked("client")
+    assert a.checked("server") == a and a.checked("client") == a
+
+
+def test_init_certs_never_overwrites(tmp_path, capsys):
+    folder = tmp_path / "c"
+    assert main(["serve", "--init-certs", str(folder)]) == 0
+    capsys.readouterr()
+    paths = CertPaths(folder)
+    files = (paths.server_cert, paths.server_key, paths.client_cert, paths.client_key,
+             paths.trusted / "client.der")
+    before = {p: p.read_bytes() for p in files}
+    line = _refused(["serve", "--init-certs", str(folder)], capsys)
+    assert (f"--init-certs {folder}: server.der, server_key.pem, client.der, client_key.pem, "
+            f"trusted/client.der already exist; not overwritten") in line
+    assert {p: p.read_bytes() for p in files} == before  # the old pair is intact
+    for p in files:
+        if p != paths.server_key:
+            p.unlink()
+    line = _refused(["serve", "--init-certs", str(folder)], capsys)
+    assert f"--init-certs {folder}: server_key.pem already exists" in line
+    assert not paths.server_cert.exists()  # nothing written beside it
+    paths.server_key.unlink()
+    (folder / "notes.txt").write_text("other files may stay\n")
+    assert main(["serve", "--init-certs", str(folder)]) == 0  # emptied: a new pair
+    assert paths.checked("server") == paths and paths.server_cert.read_bytes() != before[
+        paths.server_cert]
 
 
 # ---- the command line refuses bad input in one line, exit 2 --------------------------------

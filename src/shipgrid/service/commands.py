@@ -104,7 +104,8 @@ def add_parsers(sub: Any, serve: Command, plant: Command, controller_options: Op
 
     def security(p: argparse.ArgumentParser) -> None:
         p.add_argument("--certs", metavar="DIR",
-                       help="certificate folder (shipgrid serve --init-certs DIR makes one)")
+                       help="certificate folder (shipgrid serve --init-certs DIR makes one); "
+                            "every certificate and key in it is checked at start-up")
         p.add_argument("--insecure", action="store_true",
                        help="no signing, no encryption, no client authentication (a warning "
                             "is printed)")
@@ -118,7 +119,9 @@ def add_parsers(sub: Any, serve: Command, plant: Command, controller_options: Op
     v.add_argument("--endpoint", metavar="URL", help="where to listen: opc.tcp://HOST:PORT")
     security(v)
     v.add_argument("--init-certs", metavar="DIR",
-                   help="write a self-signed server and client pair into DIR, then exit")
+                   help="write a self-signed server and client pair into DIR, then exit; "
+                        "refused if DIR already holds any of its files (remove them to make "
+                        "a new pair: clients with the old certificate are then locked out)")
     controller_options(v)
     v.add_argument("--stale-after", type=float, default=1.0, metavar="S",
                    help="mark the outputs stale after S seconds without a measurement "
