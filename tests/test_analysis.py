@@ -15,6 +15,7 @@ from scipy.optimize import brentq, root
 
 import shipgrid as sg
 from shipgrid.cli import main
+from shipgrid.plant.grid import Bus, Line
 from shipgrid.studies.analysis import analyze
 
 
@@ -99,3 +100,82 @@ def test_cli_analyze_writes_its_files(tmp_path, capsys):
     # the margin of the paper ship (docs/model.md §7: ≈ 58.6 MW), well inside the
     # transferable 330 MW
     assert 55e6 < res["cpl_stability_margin_W"] < 62e6
+
+
+# ---- islands, empty loads, states of charge and ratings -------------------------------------
+def test_states_of_charge_leave_the_bus_stable():
+    """``paper-limits`` is the paper's electrical ship with states of charge, integrators of
+    the units' power that nothing reads back: the same operating point, modes and margin as
+    ``paper`` (not an eigenvalue 0 taken for instability)."""
+    paper = analyze(sg.paper_scenario())
+    limits = analyze(sg.load_scenario("paper-limits"))
+    a, b = paper["islands"][0], limits["islands"][0]
+    assert b["stable"] and b["limited_by"] == "stability"
+    assert limits["cpl_stability_margin_W"] == pytest.approx(paper["cpl_stability_margin_W"],
+                                                             rel=1e-9)
+    np.testing.assert_allclose([m["eigenvalue"] for m in b["modes"]],
+                               [m["eigenvalue"] for m in a["modes"]], rtol=1e-9)
+    assert not any(k.startswith("SOC") for m in b["modes"] for k in m["states"])
+
+
+@pytest.mark.parametrize("load", [0.0, 1e4])
+def test_the_margin_of_an_unloaded_or_lightly_loaded_bus_is_the_closed_form(load: float):
+    """No load, or 10 kW, at t = 0: the margin is still where P/V² = R·C/L (as above), not a
+    cap of the load scale; with no load there is no scale to report."""
+    r, ind, c = 0.1, 1e-3, 0.01
+
+    def v_of(p: float) -> float:
+        return (6000.0 + math.sqrt(6000.0**2 - 4 * p * r)) / 2
+
+    p_star = brentq(lambda p: p / v_of(p) ** 2 - r * c / ind, 1.0, 6000.0**2 / (4 * r) * 0.999,
+                    rtol=1e-12)
+    res = analyze(_one_source(r, ind, c, load))
+    isl = res["islands"][0]
+    assert isl["limited_by"] == "stability"
+    assert isl["cpl_stability_margin_W"] == pytest.approx(p_star, rel=5e-6)
+    assert isl["max_transferable_power_W"] == pytest.approx(6000.0**2 / (4 * r), rel=1e-12)
+    if load:
+        assert isl["scale"] == pytest.approx(p_star / load, rel=5e-6)
+        assert res["cpl_stability_margin_W"] == pytest.approx(p_star, rel=5e-6)
+    else:
+        assert isl["scale"] is None and res["cpl_stability_margin_W"] is None
+
+
+def _islands(load_s: float) -> sg.Scenario:
+    """P–Q (joined) and S (its line to Q open): a generator on P, one on S, loads on Q, S."""
+    units = (sg.Unit(name="G1", kind=sg.UnitKind.GENERATOR, R=0.1, L=1e-3, bus="P"),
+             sg.Unit(name="G2", kind=sg.UnitKind.GENERATOR, R=0.15, L=1.2e-3, bus="S"))
+    grid = sg.Grid(units=units, V_ref=6000.0,
+                   buses=(Bus(name="P", C=5e-3), Bus(name="Q", C=3e-3),
+                          Bus(name="S", C=4e-3)),
+                   lines=(Line(name="LPQ", src="P", dst="Q", R=0.02, L=1e-4),
+                          Line(name="LQS", src="Q", dst="S", R=0.02, L=1e-4, closed=False)))
+    profile = sg.LoadProfile(cpl=(sg.Constant(value_W=8e6, bus="Q"),
+                                  sg.Constant(value_W=load_s, bus="S")))
+    return replace(sg.paper_scenario(), grid=grid, profile=profile)
+
+
+def test_an_island_that_collapses_leaves_the_other_islands_figures():
+    """S alone can carry 6000²/(4·0.15) = 60 MW: at 70 MW it collapses, while P–Q keeps
+    the power flow, modes and margin it has with S at 5 MW (islands do not couple)."""
+    heavy, light = analyze(_islands(70e6)), analyze(_islands(5e6))
+    assert [isl["buses"] for isl in heavy["islands"]] == [["P", "Q"], ["S"]]
+    assert heavy["islands"][1]["collapsed"] and "70.0] MW" in heavy["islands"][1]["message"]
+    assert not heavy["islands"][0]["collapsed"] and heavy["cpl_stability_margin_W"] is None
+    for key in ("power_flow", "cpl_stability_margin_W", "max_transferable_power_W"):
+        assert heavy["islands"][0][key] == light["islands"][0][key], key
+    # the ship's margin: all loads scaled by the smaller island scale, over the live load
+    scales = [isl["scale"] for isl in light["islands"]]
+    assert light["cpl_stability_margin_W"] == pytest.approx(min(scales) * 13e6, rel=1e-12)
+
+
+def test_a_rating_the_operating_point_exceeds_is_noted():
+    """G1 (R = 0.05 Ω) would carry 2/3 of 20 MW in droop, above its 5 MW rating: the power
+    flow is that of the equations without limits, and the island says so."""
+    units = (sg.Unit(name="G1", kind=sg.UnitKind.GENERATOR, R=0.05, L=1e-3, P_max=5e6),
+             sg.Unit(name="G2", kind=sg.UnitKind.GENERATOR, R=0.1, L=1e-3))
+    sc = replace(sg.paper_scenario(), grid=sg.Grid(units=units, C_eq=0.01, V_ref=6000.0),
+                 profile=sg.LoadProfile(cpl=(sg.Constant(value_W=20e6),)))
+    isl = analyze(sc)["islands"][0]
+    assert len(isl["notes"]) == 1 and isl["notes"][0].startswith("G1 carries")
+    assert "above its rating 5.000 MW" in isl["notes"][0]

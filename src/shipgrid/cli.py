@@ -566,12 +566,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the states that take part) and the constant-power "
                                    "stability margin (the load, scaled up, at which the "
                                    "bus becomes unstable) beside the maximum transferable "
-                                   "power. Prints a table; with --out, writes "
-                                   "analysis.json and analysis.md. Exit 1 if the bus "
-                                   "collapses.")
+                                   "power, each island on its own. Prints a table; with "
+                                   "--out, writes analysis.json, analysis.md and "
+                                   "report.html. Exit 1 if an island collapses.")
     a.add_argument("scenario", metavar="SCENARIO",
                    help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
-    a.add_argument("--out", metavar="DIR", help="also write analysis.json and analysis.md")
+    a.add_argument("--out", metavar="DIR",
+                   help="also write analysis.json, analysis.md and report.html")
     _set_argument(a)
     a.set_defaults(func=cmd_analyze)
 

@@ -290,7 +290,7 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
         ("control steps", int(round(sim.t_final / sim.t_s))),
         ("dense output step", engineering(sim.dense_dt, "s") if sim.dense_dt else "none"),
         ("V_ref", engineering(scenario.grid.V_ref, "V")),
-        ("C_eq", engineering(scenario.grid.C_eq, "F")),
+        *(() if scenario.grid.is_network else (("C_eq", engineering(scenario.grid.C_eq, "F")),)),
         ("NMPC: N_p, Q (1/V²), R (1/V²)", f"{nm.horizon}, {nm.Q:g}, {nm.R:g}"),
         ("NMPC: |δV| ≤, preview, solver",
          f"{engineering(nm.dv_max, 'V')}, {nm.preview}, {nm.solver}"),
@@ -299,9 +299,10 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
     def rated(value: float | None, scale: float) -> Any:
         return value * scale if value is not None and math.isfinite(value) else "–"
 
-    units = [(u.name, u.kind.value, u.R, u.L * 1e3, rated(u.C, 1.0), u.psi,
-              rated(u.I_max, 1e-3), rated(u.P_max, 1e-6), rated(u.E_max, 1e-6))
-             for u in scenario.grid.units]
+    grid = scenario.grid
+    units = [(u.name, u.kind.value, *((u.bus,) if grid.is_network else ()), u.R, u.L * 1e3,
+              rated(u.C, 1.0), u.psi, rated(u.I_max, 1e-3), rated(u.P_max, 1e-6),
+              rated(u.E_max, 1e-6)) for u in grid.units]
     loads = []
     for channel, sigs in (("P_CPL", scenario.profile.cpl), ("P_PPL", scenario.profile.ppl)):
         for s in sigs:
@@ -310,9 +311,19 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
                                           else str(v)) for k, v in d.items() if k != "kind")
             loads.append((channel, d.get("kind", ""), text[:160] + ("…" if len(text) > 160
                                                                       else "")))
-    parts = [_kv(rows), "<h3>Units</h3>",
-             html_table(["unit", "kind", "R (Ω)", "L (mH)", "C (F)", "ψ (1/(A²·s))",
-                         "I_max (kA)", "P_max (MW)", "E_max (MJ)"], units),
+    network = []
+    if grid.is_network:
+        network = ["<h3>Buses</h3>",
+                   html_table(["bus", "C (mF)", "weight"],
+                              [(b.name, b.C * 1e3, b.weight) for b in grid.buses]),
+                   "<h3>Lines</h3>",
+                   html_table(["line", "from", "to", "R (mΩ)", "L (µH)", "closed at t = 0"],
+                              [(ln.name, ln.src, ln.dst, ln.R * 1e3, ln.L * 1e6,
+                                "yes" if ln.closed else "no") for ln in grid.lines])]
+    parts = [_kv(rows), *network, "<h3>Units</h3>",
+             html_table(["unit", "kind", *(["bus"] if grid.is_network else []), "R (Ω)",
+                         "L (mH)", "C (F)", "ψ (1/(A²·s))", "I_max (kA)", "P_max (MW)",
+                         "E_max (MJ)"], units),
              "<h3>Loads</h3>",
              html_table(["channel", "signal", "parameters"], loads) if loads
              else "<p>no load</p>"]

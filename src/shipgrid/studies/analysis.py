@@ -40,9 +40,6 @@ from ..scenario import Scenario
 MARGIN_RTOL = 1e-6
 """Relative tolerance of the load scale factor found by bisection."""
 
-MAX_SCALE = 1e3
-"""Largest load scale searched: a margin beyond it is reported as at least this much."""
-
 PARTICIPANTS = 3
 """States named per mode: those with the largest participation factors."""
 
@@ -61,9 +58,9 @@ class Mode:
 
     @property
     def damping_ratio(self) -> float:
-        """ζ = −Re λ / |λ| (1 for a stable real mode, negative if unstable)."""
+        """ζ = −Re λ / |λ| (1 for a stable real mode, negative if unstable; NaN for λ = 0)."""
         mag = abs(self.eigenvalue)
-        return -self.eigenvalue.real / mag if mag > 0 else 1.0
+        return -self.eigenvalue.real / mag if mag > 0 else math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -100,10 +97,11 @@ def modes(model: GridModel, x: np.ndarray, d: np.ndarray,
     """The modes at operating point ``x``, least damped first.
 
     Among modes of equal damping (the real ones), the slowest first. With ``states``, those
-    of the submatrix of A on those states (one island's: islands do not couple).
+    of the submatrix of A on those states (one island's: islands do not couple); in either
+    case of the states that act on the others (:func:`acting_states`).
     """
     a = model.linearize(x, np.zeros(model.nu), d)[0]
-    keep = list(range(model.nx)) if states is None else states
+    keep = acting_states(a, list(range(model.nx)) if states is None else states)
     lam, right = np.linalg.eig(a[np.ix_(keep, keep)])
     left = np.linalg.inv(right)  # rows: left eigenvectors with w_i v_i = 1
     names = [model.state_names[k] for k in keep]
@@ -115,7 +113,10 @@ def modes(model: GridModel, x: np.ndarray, d: np.ndarray,
         p = p / p.sum() if p.sum() > 0 else p
         top = np.argsort(-p)[:PARTICIPANTS]
         out.append(Mode(complex(value), {names[k]: float(p[k]) for k in top if p[k] > 0}))
-    return sorted(out, key=lambda m: (m.damping_ratio, -m.frequency_hz, -m.eigenvalue.real))
+    # a mode at λ = 0 (its damping undefined) counts as the least damped
+    return sorted(out, key=lambda m: (-math.inf if math.isnan(m.damping_ratio)
+                                      else m.damping_ratio, -m.frequency_hz,
+                                      -m.eigenvalue.real))
 
 
 def island_states(model: GridModel, island: int) -> list[int]:
@@ -137,17 +138,62 @@ def island_states(model: GridModel, island: int) -> list[int]:
     return sorted(out)
 
 
-def _scaled(d: np.ndarray, model: GridModel, island: int, s: float) -> np.ndarray:
-    """The loads with those of ``island`` scaled by ``s``."""
-    mask = np.repeat([b in model.islands[island] for b in range(model.n_buses)], 2)
-    return np.where(mask, d * s, d)
+def acting_states(a: np.ndarray, states: list[int]) -> list[int]:
+    """The ``states`` that act on another (or on themselves) through A = ∂f/∂x.
+
+    A state whose column of A on ``states`` is zero (a state of charge: an integral of its
+    unit's power that nothing reads back while it is inside its window) only adds an
+    eigenvalue 0 that says nothing of the bus's stability; it is left out, and so, in turn,
+    is a state that acts on such states only. The eigenvalues of A on the rest are those of A
+    on ``states`` less those zeros (A is block triangular in that order).
+    """
+    keep = list(states)
+    while True:
+        kept = [k for k in keep if np.any(a[np.ix_(keep, [k])] != 0)]
+        if kept == keep:
+            return keep
+        keep = kept
+
+
+def _island_loads(model: GridModel, island: int) -> np.ndarray:
+    """True at the entries of the bus loads d (P_CPL, P_PPL per bus) on ``island``."""
+    return np.repeat([b in model.islands[island] for b in range(model.n_buses)], 2)
+
+
+def load_pattern(model: GridModel, d: np.ndarray, island: int) -> tuple[np.ndarray, float]:
+    """How the island's load grows, per W of its total, and its total at t = 0 (W).
+
+    Its own t = 0 loads in proportion (those of the other islands at zero: islands do not
+    couple), or, where they add up to nothing, an equal constant-power load on each of its
+    buses.
+    """
+    mask = _island_loads(model, island)
+    own = np.where(mask, d, 0.0)
+    total = float(own.sum())
+    if total > 0:
+        return own / total, total
+    cpl = (mask & (np.arange(model.nd) % 2 == 0)).astype(float)
+    return cpl / cpl.sum(), total
+
+
+def _power_bound(model: GridModel, island: int) -> float:
+    """An upper bound of the island's transferable power (W).
+
+    Its lines lossless and its buses merged (:meth:`GridModel.max_transferable_power` of its
+    own connected generators and batteries): (Σ g_k V_ref)² / (4 Σ g_k).
+    """
+    g = np.array([model.unit_connected[k] / model.grid.ordered_units[k].R
+                  for k in range(model.n_resistive)
+                  if model.unit_bus[k] in model.islands[island]])
+    return float(g.sum()) * model.grid.V_ref ** 2 / 4.0
 
 
 def _max_real(model: GridModel, d: np.ndarray, states: list[int]) -> float:
     """Largest real part of the island's eigenvalues at the operating point of ``d``."""
     x = power_flow(model, d)
     a = model.linearize(x, np.zeros(model.nu), d)[0]
-    return float(np.max(np.linalg.eigvals(a[np.ix_(states, states)]).real))
+    keep = acting_states(a, states)
+    return float(np.max(np.linalg.eigvals(a[np.ix_(keep, keep)]).real))
 
 
 def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> tuple[float, float]:
@@ -164,69 +210,91 @@ def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> tuple[float, f
     return lo, hi
 
 
-def transferable_scale(model: GridModel, d: np.ndarray, island: int) -> float:
-    """The largest scale of the island's loads with an operating point.
+def transferable_power(model: GridModel, d: np.ndarray, island: int) -> float:
+    """The largest load of the island (W, grown by :func:`load_pattern`) with an operating point.
 
     On a single bus the closed form of docs/model.md §7; on a network by bisection on the
-    power flow's existence (to a relative :data:`MARGIN_RTOL`), at most :data:`MAX_SCALE`.
+    power flow's existence (to a relative :data:`MARGIN_RTOL`) below :func:`_power_bound`.
     """
-    base = float(np.sum(_scaled(d, model, island, 1.0) - _scaled(d, model, island, 0.0)))
     if not model.grid.is_network:
-        return model.max_transferable_power(0.0) / max(base, 1.0)
+        return model.max_transferable_power(0.0)
+    pattern, _ = load_pattern(model, d, island)
 
-    def exists(s: float) -> bool:
+    def exists(p: float) -> bool:
         try:
-            power_flow(model, _scaled(d, model, island, s))
+            power_flow(model, p * pattern)
         except VoltageCollapseError:
             return False
         return True
 
-    return MAX_SCALE if exists(MAX_SCALE) else _bisect(exists, 1.0, MAX_SCALE)[0]
+    return _bisect(exists, 0.0, _power_bound(model, island) * (1 + 1e-9))[0]
 
 
 def stability_margin(model: GridModel, d: np.ndarray, island: int = 0) -> dict[str, Any]:
-    """The constant-power stability margin of one island, its loads ``d`` (W) scaled up.
+    """The constant-power stability margin of one island, its loads ``d`` (W) grown.
+
+    The island's load P grows as :func:`load_pattern` says; stability is that of the states
+    that act on the others (:func:`acting_states`).
 
     Returns
     -------
     dict
         ``cpl_stability_margin_W`` (the island's total load at which stability is lost, or
-        the transferable limit), ``scale`` (that load over the island's load),
-        ``limited_by`` (``"stability"`` or ``"transferable power"``) and
-        ``max_transferable_power_W`` (the island's load at the transferable limit).
+        the transferable limit), ``scale`` (that load over the island's t = 0 load; None
+        when that is zero), ``limited_by`` (``"stability"`` or ``"transferable power"``)
+        and ``max_transferable_power_W`` (the island's load at the transferable limit).
     """
     d = np.asarray(d, float)
-    if not np.any(_scaled(d, model, island, 1.0) != _scaled(d, model, island, 0.0)):
-        d = np.where(np.repeat([b in model.islands[island] for b in range(model.n_buses)], 2)
-                     & (np.arange(model.nd) % 2 == 0), 1.0, d)  # an unloaded island: 1 W a bus
-    base = float(np.sum(_scaled(d, model, island, 1.0) - _scaled(d, model, island, 0.0)))
+    pattern, base = load_pattern(model, d, island)
     states = island_states(model, island)
-    limit = transferable_scale(model, d, island)
-    p_max = limit * base
+    p_max = transferable_power(model, d, island)
 
-    def stable(s: float) -> bool:
-        return _max_real(model, _scaled(d, model, island, s), states) < 0
+    def stable(p: float) -> bool:
+        return _max_real(model, p * pattern, states) < 0
 
-    if not stable(1.0):
-        hi = _bisect(stable, 0.0, 1.0)[1] if stable(0.0) else 0.0
-    else:
-        top = min(MAX_SCALE, limit)
-        edge = top * (1 - 1e-9) if not model.grid.is_network else top  # the closed form's
-        if stable(edge):
-            return {"cpl_stability_margin_W": top * base, "scale": top,
-                    "limited_by": "transferable power", "max_transferable_power_W": p_max}
-        hi = _bisect(stable, 1.0, edge)[1]
-    return {"cpl_stability_margin_W": hi * base, "scale": hi, "limited_by": "stability",
-            "max_transferable_power_W": p_max}
+    def result(p: float, limited_by: str) -> dict[str, Any]:
+        return {"cpl_stability_margin_W": p, "scale": p / base if base > 0 else None,
+                "limited_by": limited_by, "max_transferable_power_W": p_max}
+
+    if base > 0 and not stable(base):
+        return result(_bisect(stable, 0.0, base)[1] if stable(0.0) else 0.0, "stability")
+    edge = p_max * (1 - 1e-9)  # just inside the limit, where the equilibrium still exists
+    if stable(edge):
+        return result(p_max, "transferable power")
+    return result(_bisect(stable, base, edge)[1], "stability")
+
+
+def _rating_notes(model: GridModel, x: np.ndarray, island: int) -> list[str]:
+    """The units of the island whose rating the operating point exceeds.
+
+    The power flow is that of the droop equations; the plant's limiter would hold such a
+    unit at its rating, and the ship at another point.
+    """
+    out = []
+    for k, unit in enumerate(model.grid.ordered_units):
+        if model.unit_bus[k] not in model.islands[island] or not model.unit_connected[k]:
+            continue
+        i = float(x[model.current_slice][k])
+        p = i * float(x[model.unit_bus[k]])
+        if abs(i) > unit.I_max or abs(p) > unit.P_max:
+            rating = (f"{unit.I_max:.0f} A" if abs(i) > unit.I_max
+                      else f"{unit.P_max / 1e6:.3f} MW")
+            out.append(f"{unit.name} carries {i:.0f} A ({p / 1e6:.3f} MW) at this point, "
+                       f"above its rating {rating}: the plant's limiter holds it there, so "
+                       f"the ship settles elsewhere; these figures are of the droop "
+                       f"equations without limits")
+    return out
 
 
 def analyze(scenario: Scenario) -> dict[str, Any]:
     """Power flow, modes and stability margin of ``scenario`` at its t = 0 loads.
 
     The content of ``analysis.json``: ``scenario``, ``islands`` (per island its buses, units,
-    load, whether it collapsed, the power flow, the modes, whether it is stable, the margin)
-    and ``cpl_stability_margin_W`` (the ship's: the total constant-power load at which the
-    first island loses stability, all loads scaled up together; None if one collapsed).
+    load, whether it collapsed, the power flow, the modes, whether it is stable, the margin,
+    ``notes``) and ``cpl_stability_margin_W`` (the ship's: the total constant-power load of
+    its live islands at which the first loses stability, all loads scaled up together; None
+    if one collapsed or none carries a load). Each island is solved on its own (islands do
+    not couple): one that collapses leaves the others' figures.
     """
     grid = scenario.grid
     model = GridModel(grid)
@@ -238,60 +306,67 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
                            "cpl_stability_margin_W": None}
     for i, buses in enumerate(model.islands):
         members = [units[k].name for k, b in enumerate(model.unit_bus) if b in buses]
+        own = np.where(_island_loads(model, i), d, 0.0)
         island: dict[str, Any] = {"buses": [names[b] for b in buses], "units": members,
-                                  "load_W": float(sum(d[2 * b] + d[2 * b + 1] for b in buses))}
+                                  "load_W": float(own.sum())}
         islands.append(island)
         if not model.live_islands[i]:
-            island.update(collapsed=False, live=False, message="no generator or battery: dead")
+            island.update(collapsed=False, live=False,
+                          message="no generator or battery on this island")
             continue
         try:
-            x = power_flow(model, d)
+            x = power_flow(model, own)
         except VoltageCollapseError as err:
             island.update(collapsed=True, live=True, message=str(err))
             continue
         states = island_states(model, i)
-        found = modes(model, x, d, states)
+        found = modes(model, x, own, states)
         island.update(
             collapsed=False, live=True,
             power_flow={model.state_names[k]: float(x[k]) for k in states},
             modes=[m.to_dict() for m in found],
             stable=bool(all(m.eigenvalue.real < 0 for m in found)),
-            **stability_margin(model, d, i))
+            **stability_margin(model, d, i), notes=_rating_notes(model, x, i))
     if all(not isl["collapsed"] for isl in islands):
-        out["cpl_stability_margin_W"] = _ship_margin(model, d)
+        out["cpl_stability_margin_W"] = _ship_margin(islands)
     return out
 
 
-def _ship_margin(model: GridModel, d: np.ndarray) -> float:
-    """The total load at which the first island loses stability, all loads scaled up.
+def _ship_margin(islands: list[dict[str, Any]]) -> float | None:
+    """The total load of the live islands at which the first loses stability.
 
-    Or at which it reaches its transferable limit, if that comes first.
+    Or reaches its transferable limit, if that comes first; every island's t = 0 load
+    scaled up together (an island without load is never the first). None if no live
+    island carries a load.
     """
-    if model.n_buses == 1 or len(model.islands) == 1:
-        return float(stability_margin(model, d, 0)["cpl_stability_margin_W"])
-    scales = [stability_margin(model, d, i)["scale"]
-              for i, live in enumerate(model.live_islands) if live]
-    return float(min(scales) * np.sum(d))
+    live = [isl for isl in islands if isl["live"] and isl["scale"] is not None]
+    if not live:
+        return None
+    return float(min(isl["scale"] for isl in live) * sum(isl["load_W"] for isl in live))
 
 
 def analysis_lines(res: dict[str, Any], modes_shown: int = 4) -> list[str]:
     """A short table of :func:`analyze`'s result, for the console and ``analysis.md``."""
     lines = [f"# Analysis of scenario `{res['scenario']}` (t = 0 loads, droop)", ""]
     for i, isl in enumerate(res["islands"]):
+        n = len(isl["units"])
         lines.append(f"## Island {i + 1}: {', '.join(isl['buses'])} "
-                     f"({len(isl['units'])} units, load {isl['load_W'] / 1e6:.3f} MW)")
+                     f"({n} unit{'' if n == 1 else 's'}, load {isl['load_W'] / 1e6:.3f} MW)")
         if isl["collapsed"] or not isl["live"]:
             word = "Collapsed" if isl["collapsed"] else "Dead"
-            lines += ["", f"**{word}**: {isl['message']}", ""]
+            lines += ["", f"{word}: {isl['message']}", ""]
             continue
         pf = isl["power_flow"]
         volts = ", ".join(f"{k} = {v:.1f} V" for k, v in pf.items() if k.startswith("Vo"))
+        times = (f"{isl['scale']:.3f} × the load" if isl["scale"] is not None
+                 else "the t = 0 load is zero: an equal constant-power load on each bus")
         lines += ["", f"- bus voltage {volts}; "
                       f"{'stable' if isl['stable'] else 'UNSTABLE'}",
                   f"- constant-power stability margin: {isl['cpl_stability_margin_W'] / 1e6:.3f}"
-                  f" MW ({isl['scale']:.3f} × the load; limited by {isl['limited_by']})",
+                  f" MW ({times}; limited by {isl['limited_by']})",
                   f"- maximum transferable power: "
-                  f"{isl['max_transferable_power_W'] / 1e6:.3f} MW", "",
+                  f"{isl['max_transferable_power_W'] / 1e6:.3f} MW",
+                  *(f"- note: {note}" for note in isl["notes"]), "",
                   "| mode | eigenvalue (1/s) | frequency (Hz) | damping ratio | states |",
                   "|---|---|---|---|---|"]
         for k, m in enumerate(isl["modes"][:modes_shown]):
