@@ -100,6 +100,11 @@ def test_cli_analyze_writes_its_files(tmp_path, capsys):
     # the margin of the paper ship (docs/model.md §7: ≈ 58.6 MW), well inside the
     # transferable 330 MW
     assert 55e6 < res["cpl_stability_margin_W"] < 62e6
+    # what was analysed is recorded, a --set included
+    assert main(["analyze", "paper", "--out", str(tmp_path / "b"),
+                 "--set", "grid.C_eq=0.02"]) == 0
+    assert json.loads((tmp_path / "b" / "analysis.json").read_text())["config"]["grid"][
+        "C_eq"] == 0.02
 
 
 # ---- islands, empty loads, states of charge and ratings -------------------------------------

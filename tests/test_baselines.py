@@ -308,6 +308,46 @@ def test_compare_writes_folders_and_table(tmp_path) -> None:
     assert "| linear-mpc |" in (tmp_path / "comparison.md").read_text()
 
 
+def test_a_run_that_stops_early_has_no_saving(tmp_path) -> None:
+    """C_eq = 0.3 mF: CS-II collapses at its first step (its cost: of the no time it ran).
+    The comparison gives it no saving (not 100 %), and no sampled extremes it never had."""
+    sc = sg.paper_scenario()
+    sc = replace(sc, grid=replace(sc.grid, C_eq=3e-4),
+                 simulation=replace(sc.simulation, t_final=2.0))
+    comp = compare(sc, ["primary", "nmpc-local"], tmp_path, fmt="png")
+    by = {r["controller"]: r for r in comp.rows}
+    assert by["nmpc-local"]["status"] == "collapsed" and not by["nmpc-local"]["complete"]
+    assert np.isnan(by["nmpc-local"]["saving_vs_primary_pct"])
+    assert by["primary"]["saving_vs_primary_pct"] == 0.0
+    run = comp.runs["nmpc-local"]
+    assert run.result.n_steps == 0  # it fails within its first interval
+    assert np.isnan(run.metrics["Vo_min_sampled"]) and np.isnan(run.metrics["Vo_max_sampled"])
+
+
+def test_the_time_over_rating_is_one_rule_in_the_comparison_and_the_run(tmp_path) -> None:
+    """SGa rated 1700 A and Ba 350 A under droop: the comparison's time over rating and each
+    unit's ``exceeded_s`` count the samples k ≥ 1 above a rating by more than 1 % (counted here
+    from the currents and powers themselves), and the largest current is of those samples."""
+    sc = sg.paper_scenario()
+    units = tuple(replace(u, I_max={"SGa": 1700.0, "Ba": 350.0}.get(u.name, u.I_max))
+                  for u in sc.grid.units)
+    sc = replace(sc, grid=replace(sc.grid, units=units),
+                 simulation=replace(sc.simulation, t_final=6.0))
+    comp = compare(sc, ["primary"], tmp_path, fmt="png")
+    run, row = comp.runs["primary"], comp.rows[0]
+    r = run.result
+    i_max = np.array([u.I_max for u in r.grid.ordered_units])
+    over = np.abs(r.currents[1:]) > 1.01 * i_max
+    assert over.any()
+    assert row["time_over_rating_s"] == pytest.approx(over.any(axis=1).sum() * r.t_s, abs=1e-12)
+    for k, u in enumerate(r.grid.ordered_units):
+        if np.isfinite(u.I_max):
+            m = run.metrics["rating"][u.name]
+            assert m["exceeded_s"] == pytest.approx(over[:, k].sum() * r.t_s, abs=1e-12)
+            assert m["max_current_pct"] == pytest.approx(
+                100 * np.max(np.abs(r.currents[1:, k])) / u.I_max, rel=1e-12)
+
+
 def test_unknown_controller_is_a_config_error(tmp_path, capsys) -> None:
     with pytest.raises(sg.ConfigError, match="accepted.*pi-central"):
         parse_controllers("primary,pid")

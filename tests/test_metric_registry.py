@@ -56,8 +56,6 @@ def runs() -> dict[str, sg.Run]:
 def test_every_scalar_of_a_run_is_registered(runs):
     for name, run in runs.items():
         for key, value in flatten_metrics(run.metrics).items():
-            if key == "solver" and value is None:  # the record of a controller with a solver
-                continue
             spec = find_metric(key)
             assert spec is not None, f"{name}: metric {key!r} has no registry entry"
             if spec.source == "solver":

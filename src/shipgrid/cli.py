@@ -471,7 +471,8 @@ def _set_argument(parser: argparse.ArgumentParser) -> None:
                         help="set a field of the scenario by its dotted path, as a sweep "
                              "does (nmpc.Q=10, simulation.t_final=2, "
                              "'profile.ppl[0].value=8 MW', 'grid.units[0].L=0.4 mH'); "
-                             "repeatable; units allowed; recorded in summary.json's config")
+                             "repeatable; units allowed; recorded in the config of the "
+                             "summary.json (analysis.json for analyze) it writes")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -251,7 +251,8 @@ def _toml_type(hint: Any) -> str:
     return "table"
 
 
-_DOC_TYPES = {"str": "string", "float": "number", "int": "integer", "bool": "boolean"}
+_DOC_TYPES = {"str": "string", "float": "number", "int": "integer", "bool": "boolean",
+              "table": "table"}
 
 
 def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | None = None

@@ -53,15 +53,17 @@ def sampled_voltage(result: SimulationResult) -> dict[str, float]:
 
     ``Vo_min_sampled``, ``Vo_max_sampled`` (V) and ``time_outside_1pct_s_sampled``,
     ``time_outside_4pct_s_sampled`` (s), a sample outside a band counting for t_s. On a
-    network, over every live bus: a sample counts when any bus is outside.
+    network, over every live bus: a sample counts when any bus is outside. A run that
+    stopped before its first sample has none: NaN extremes, no time outside.
     """
-    v = result.bus_voltages
-    v = v[1:] if result.n_steps else v[:1]
+    if not result.n_steps:
+        return {"Vo_min_sampled": math.nan, "Vo_max_sampled": math.nan,
+                **{band_key(band) + "_sampled": 0.0 for band in BANDS}}
+    v = result.bus_voltages[1:]
     dev = np.nanmax(np.abs(v - result.grid.V_ref), axis=1) / result.grid.V_ref
     out = {"Vo_min_sampled": float(np.nanmin(v)), "Vo_max_sampled": float(np.nanmax(v))}
     for band in BANDS:
-        out[band_key(band) + "_sampled"] = float(
-            np.count_nonzero(dev > band) * result.t_s) if result.n_steps else 0.0
+        out[band_key(band) + "_sampled"] = float(np.count_nonzero(dev > band) * result.t_s)
     return out
 
 
@@ -283,6 +285,22 @@ def soc_series(result: SimulationResult, limits: Grid | None = None) -> dict[str
     return out
 
 
+def over_rating(result: SimulationResult, limits: Grid | None = None) -> NDArray[np.bool_]:
+    """Whether each unit is above its current or power rating at the samples k = 1..N.
+
+    Above by more than :data:`RATING_TOLERANCE` of the rating: |I_k| > (1 + tol)·I_max or
+    |P_k| > (1 + tol)·P_max. Shape (N, n_units), ``grid.ordered_units`` order; ``limits`` as
+    in :func:`limit_metrics`.
+    """
+    grid = limits if limits is not None else result.grid
+    names = [u.name for u in result.grid.ordered_units]
+    i_max = np.array([grid.unit(n).I_max for n in names])
+    p_max = np.array([grid.unit(n).P_max for n in names])
+    with np.errstate(invalid="ignore"):  # an unrated unit: |x|/∞ = 0
+        return ((np.abs(result.currents[1:]) > (1 + RATING_TOLERANCE) * i_max)
+                | (np.abs(result.powers[1:]) > (1 + RATING_TOLERANCE) * p_max))
+
+
 def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[str, Any]:
     """Energy per unit, and the ramp rates and states of charge against the units' limits.
 
@@ -306,8 +324,8 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
         energy capacity: SOC_k(t) = SOC_0 − ∫ Vo·I_k dt / E_max (the lossless store of the
         model), its minimum, maximum and final value, its bounds, the largest violation
         and the time outside them by more than :data:`SOC_TOLERANCE`; ``rating`` per unit
-        with a current (I_max) or power (P_max) rating: the largest sampled |I|/I_max and
-        |P|/P_max (%) and the time above either by more than :data:`RATING_TOLERANCE`.
+        with a current (I_max) or power (P_max) rating: the largest |I|/I_max and |P|/P_max
+        (%) at the samples k = 1..N and the time above either (:func:`over_rating`).
     """
     grid = limits if limits is not None else result.grid
     units = result.grid.ordered_units
@@ -340,20 +358,17 @@ def limit_metrics(result: SimulationResult, limits: Grid | None = None) -> dict[
                                                 | (high[1:] > SOC_TOLERANCE)) * t_s),
         }
     ratings: dict[str, Any] = {}
+    over = over_rating(result, grid)
     for k, unit in enumerate(units):
         lim = grid.unit(unit.name)
         entry = {}
-        over = np.zeros(len(result.t), bool)
-        if math.isfinite(lim.I_max):
-            load = np.abs(result.currents[:, k]) / lim.I_max
-            entry["max_current_pct"] = float(load.max()) * 100
-            over |= load > 1 + RATING_TOLERANCE
-        if math.isfinite(lim.P_max):
-            load = np.abs(result.powers[:, k]) / lim.P_max
-            entry["max_power_pct"] = float(load.max()) * 100
-            over |= load > 1 + RATING_TOLERANCE
+        for key, rating, values in (("max_current_pct", lim.I_max, result.currents),
+                                    ("max_power_pct", lim.P_max, result.powers)):
+            if math.isfinite(rating):
+                load = np.abs(values[1:, k]) / rating
+                entry[key] = float(load.max()) * 100 if load.size else math.nan
         if entry:
-            entry["exceeded_s"] = float(np.count_nonzero(over[1:]) * t_s)
+            entry["exceeded_s"] = float(np.count_nonzero(over[:, k]) * t_s)
             ratings[unit.name] = entry
     return {"energy_delivered_MJ": {u.name: float(energy[-1, k]) * 1e-6
                                     for k, u in enumerate(units)},
@@ -405,7 +420,11 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metric
 
 
 def saving_pct(cost: float, reference: float) -> float:
-    """Operating-cost saving of a run against a reference run: (1 − cost/reference) × 100."""
+    """Operating-cost saving of a run against a reference run: (1 − cost/reference) × 100.
+
+    Only of two runs that ran to the end: the cost of one that stopped early is of the part
+    it ran (the callers give NaN for it).
+    """
     if reference == 0 or not math.isfinite(reference):
         return float("nan")
     return (1.0 - cost / reference) * 100.0

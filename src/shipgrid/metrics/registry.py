@@ -375,10 +375,12 @@ def _limits() -> list[MetricSpec]:
                    f"of {{unit}} beyond its bounds by more than {SOC_TOLERANCE:g}",
                    short="SOC outside {unit}"),
         MetricSpec("rating.<unit>.max_current_pct", "largest current of {unit}, of its rating "
-                   "I_max", "%", "lower", ".3g", None, "the largest sampled |I|/I_max of {unit}",
+                   "I_max", "%", "lower", ".3g", None,
+                   "the largest |I|/I_max of {unit} at the samples k = 1..N",
                    short="current {unit}"),
         MetricSpec("rating.<unit>.max_power_pct", "largest power of {unit}, of its rating "
-                   "P_max", "%", "lower", ".3g", None, "the largest sampled |P|/P_max of {unit}",
+                   "P_max", "%", "lower", ".3g", None,
+                   "the largest |P|/P_max of {unit} at the samples k = 1..N",
                    short="power {unit}"),
         MetricSpec("rating.<unit>.exceeded_s", "time {unit} ran above its rating", "s", "lower",
                    ".2f", None, f"time with {{unit}} above its current or power rating by more "
@@ -427,7 +429,8 @@ def _studies() -> list[MetricSpec]:
                    ".1f", None, "max over the samples of max_i (I_i − I_hi,i, I_lo,i − I_i)⁺",
                    short="rating excess", source="compare"),
         MetricSpec("time_over_rating_s", "time with a unit over its rating", "s", "lower",
-                   ".3g", None, "t_s × the samples with any unit over its rating",
+                   ".3g", None, f"t_s × the samples k = 1..N with any unit above its current "
+                   f"or power rating by more than {RATING_TOLERANCE * 100:g} %",
                    short="over rating", source="compare"),
     ]
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping
 from typing import Any, Generic, TypeVar, overload
 
-from .registry import metric
+from .registry import find_metric, metric
 
 T = TypeVar("T")
 
@@ -132,13 +132,17 @@ def flatten_metrics(metrics: Mapping[str, Any] | None, prefix: str = "") -> dict
     """The scalar metrics of a run, nested tables flattened as ``<key>.<subkey>``.
 
     For example ``solve_time_ms.median``. Lists (the per-event rows, the sharing windows,
-    the faults) are left out: they stay in ``summary.json``.
+    the faults) are left out: they stay in ``summary.json``; so is a table that is null
+    (the solver record of droop, the envelope of a run that failed), whose keys are those of
+    its entries, not its own.
     """
     out: dict[str, Any] = {}
     for k, v in (metrics or {}).items():
         name = f"{prefix}{k}"
         if isinstance(v, Mapping):
             out.update(flatten_metrics(v, f"{name}."))
+        elif v is None and find_metric(name) is None:
+            continue  # a null table: no column of its own
         elif not isinstance(v, list | tuple):
             out[name] = v
     return out

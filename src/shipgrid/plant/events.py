@@ -75,8 +75,9 @@ class Event:
         The load channel the power is shed from (shed).
         Bounds: one of "cpl", "ppl".
     value
-        The power shed (W) (shed): that much less load from ``time`` on.
-        Unit: W. Bounds: (0, ∞).
+        The power shed (W) (shed): that much less load from ``time`` on; a shed event must
+        give it.
+        Unit: W. Bounds: (0, ∞); required for a shed.
     bus
         The bus whose load is shed (shed, in a grid with buses).
         Bounds: a bus name of the grid. Default: "" (the single bus).
@@ -87,8 +88,8 @@ class Event:
         Whether the breaker closes (true) or opens (false) (breaker).
         Default: false.
     detection_delay
-        For a fault (trip, droop): the time (s) before a model-based controller is told of
-        it; default the scenario's ``simulation.detection_delay`` (one sample unless set).
+        For a fault (trip, droop, breaker): the time (s) before a model-based controller is
+        told of it; default the scenario's ``simulation.detection_delay`` (one sample unless set).
         Unit: s. Bounds: [0, ∞). Default: simulation.detection_delay.
     """
 

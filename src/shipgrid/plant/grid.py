@@ -277,7 +277,8 @@ class Line:
     Parameters
     ----------
     name
-        Unique name, used in result columns (``I_<name>``, positive from ``src`` to ``dst``).
+        Unique name, used in result columns (``I_<name>``, positive from its ``from`` bus to
+        its ``to`` bus).
         Bounds: an identifier, unique among the lines and the units.
     src
         The bus it leaves (``from`` in a scenario TOML).

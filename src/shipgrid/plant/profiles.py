@@ -93,8 +93,10 @@ class LoadProfile:
 
     Parameters
     ----------
-    cpl, ppl
-        Signals summed into the constant-power load and the pulsed-power load.
+    cpl
+        Signals summed into the constant-power load (W).
+    ppl
+        Signals summed into the pulsed-power load (W).
     source
         Where the profile came from (a built-in name or a CSV path), for the record.
 
@@ -129,7 +131,7 @@ class LoadProfile:
         With ``csv`` only: a table that begins after t = 0 or ends before
         ``simulation.t_final`` is refused (``"refuse"``), or its first and last rows are
         held before and after it (``"hold"``).
-        Default: "refuse". Bounds: one of EXTEND.
+        Default: "refuse". Bounds: one of "refuse", "hold".
     """
 
     cpl: tuple[Signal, ...] = ()

@@ -236,9 +236,15 @@ _CAPTIONS = {
     "ratings": "Unit currents at the samples against their ratings ±I_max (dashed), and "
                "states of charge against their windows",
     "load_profile": "Load profile",
-    "compare_voltage": "Bus voltage, every controller",
-    "compare_inputs": "Restoration signals δV, every controller",
-    "compare_powers": "Unit powers, every controller",
+    "compare_voltage": "Bus voltage at the samples, every controller",
+    "compare_dv": "Restoration signals δV (held over each sample), every controller",
+    "compare_powers": "Unit powers at the samples, every controller",
+    "fig10_limits_overview": "paper-limits against paper: bus voltage, generator powers "
+                             "(ramp-limited) and states of charge against their bounds",
+    "fig11_limits_voltage": "paper-limits: bus voltage at the samples with its continuous "
+                            "extremes marked (droop, CS-I, CS-II) and CS-II's δV",
+    "fig12_limits_cs1_sharing": "paper-limits CS-I: power sharing",
+    "fig13_limits_cs2_sharing": "paper-limits CS-II: power sharing",
     "pareto": "Pareto front",
 }
 

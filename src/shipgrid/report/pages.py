@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from ..results import SimulationResult
     from ..scenario import Scenario
 from ..markup import esc
-from ..metrics import metric, saving_key
+from ..metrics import find_metric, metric, saving_key
 from ..plots.compare import OVERLAY_STEMS, overlay_figures
 from ..plots.interactive import powers_figure, solver_figure, voltage_figure
 from ..plots.run import controller_label
@@ -316,7 +316,11 @@ def _csv_cell(text: str) -> Any:
 
 
 def sweep_table_html(results_csv: str | Path) -> tuple[str, int, dict[str, int]]:
-    """A sweep's ``results.csv`` as a table (its first rows), its row count and statuses."""
+    """A sweep's ``results.csv`` as a table (its first rows), its row count and statuses.
+
+    A metric's column is headed by the registry's name and unit (``Vo min, continuous
+    (V)``), a varied field or a cell's record by its key.
+    """
     csv_path = Path(results_csv)
     with csv_path.open(newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
@@ -335,7 +339,8 @@ def sweep_table_html(results_csv: str | Path) -> tuple[str, int, dict[str, int]]
     if status_col is not None:
         for c, r in zip(classes, shown, strict=True):
             c[status_col] = "agrees" if r[status_col] == "ok" else "differs"
-    table = html_table(header, shown, table_id="metrics", cell_classes=classes)
+    titles = [spec.brief_title if (spec := find_metric(key)) else key for key in header]
+    table = html_table(titles, shown, table_id="metrics", cell_classes=classes)
     if len(rows) > len(shown):
         table += (f'<p class="neutral">the first {len(shown)} of {len(rows)} rows; '
                   f"{esc(csv_path.name)} holds them all</p>")

@@ -293,7 +293,8 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
     load, whether it collapsed, the power flow, the modes, whether it is stable, the margin,
     ``notes``) and ``cpl_stability_margin_W`` (the ship's: the total constant-power load of
     its live islands at which the first loses stability, all loads scaled up together; None
-    if one collapsed or none carries a load). Each island is solved on its own (islands do
+    if one collapsed or none carries a load) and ``config`` (the scenario analysed, every
+    ``--set`` applied, as in ``summary.json``). Each island is solved on its own (islands do
     not couple): one that collapses leaves the others' figures.
     """
     grid = scenario.grid
@@ -329,6 +330,7 @@ def analyze(scenario: Scenario) -> dict[str, Any]:
             **stability_margin(model, d, i), notes=_rating_notes(model, x, i))
     if all(not isl["collapsed"] for isl in islands):
         out["cpl_stability_margin_W"] = _ship_margin(islands)
+    out["config"] = scenario.to_dict()
     return out
 
 

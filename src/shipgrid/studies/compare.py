@@ -10,7 +10,9 @@ comparison needs:
 - ``rating_excess_max_A``: the largest excess of a unit current over its rating
   (max_k max_i (I_i − I_hi,i, I_lo,i − I_i)⁺ at the samples): the MPCs respect the ratings
   (soft), droop and PI control do not know them;
-- ``time_over_rating_s``: samples with any unit over its rating × t_s;
+- ``time_over_rating_s``: samples with any unit over its current or power rating × t_s
+  (:func:`~shipgrid.metrics.compute.over_rating`, as the status and the per-unit
+  ``rating.<unit>.exceeded_s``);
 
 and ``saving_vs_<reference>_pct`` = (1 − cost/cost_ref) × 100 against the first controller
 of the list. ``DIR/comparison.md`` is the same table, abridged, in Markdown, and three
@@ -43,6 +45,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..markup import esc
 from ..metrics import flatten_metrics, metric, saving_key, saving_pct
+from ..metrics.compute import over_rating
 from ..output import atomic_write
 from ..record import Run
 from ..report.html import markdown_table_html
@@ -104,7 +107,8 @@ def rating_metrics(result: SimulationResult) -> dict[str, float]:
     cur = result.currents[1:] if result.n_steps else result.currents
     excess = np.maximum(cur - hi, lo - cur).max(axis=1).clip(min=0.0)
     return {"rating_excess_max_A": float(excess.max()) if excess.size else 0.0,
-            "time_over_rating_s": float(np.count_nonzero(excess > 1e-6) * result.t_s)}
+            "time_over_rating_s": float(np.count_nonzero(over_rating(result).any(axis=1))
+                                        * result.t_s)}
 
 
 @dataclass(frozen=True)
@@ -209,14 +213,17 @@ def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
     saving against the first run.
     """
     ref_name = next(iter(runs))
-    ref_cost = runs[ref_name].metrics["operating_cost"]
+    ref = runs[ref_name]
+    ref_cost = ref.metrics["operating_cost"] if ref.result.complete else math.nan
     rows = []
     for name, run in runs.items():
         row: dict[str, Any] = {"controller": name, "status": run.status.value,
                                "complete": run.result.complete}
         row.update(flatten_metrics(run.metrics))
         row.update(rating_metrics(run.result))
-        row[saving_key(ref_name)] = saving_pct(run.metrics["operating_cost"], ref_cost)
+        # a run that stopped early has the cost of the part it ran: no saving
+        row[saving_key(ref_name)] = (saving_pct(run.metrics["operating_cost"], ref_cost)
+                                     if run.result.complete else math.nan)
         rows.append(row)
     return rows
 

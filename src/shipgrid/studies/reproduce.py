@@ -8,7 +8,7 @@ from __future__ import annotations
 import csv
 import io
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -99,10 +99,17 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
     rows.append(Row("SC back below 0.05 MW after an event, CS-I (s)", "0.5", _fmt(sc1),
                     sc1 is not None and sc1 <= 1.0, "mean over load events",
                     rule='within a factor of two: ≤ 1 s (loose)'))
-    rows.append(Row("SC back below 0.05 MW, droop (s)", "≈ 2 s longer than NMPC",
-                    _fmt(scp), None if scp is None or sc1 is None else 1.0 <= scp - sc1 <= 4.0,
-                    "mean over the events after which the SCs return within the window; "
-                    "under droop they often do not before the next event",
+    def returned(m: Mapping[str, Any]) -> str:
+        events = m.get("events") or []
+        back = sum(e.get("sc_return_time") is not None for e in events)
+        return f"{back} of {len(events)} events"
+
+    longer = None if scp is None or sc1 is None else scp - sc1
+    rows.append(Row("SC back below 0.05 MW, droop less CS-I (s)", "≈ 2 s longer than NMPC",
+                    _fmt(longer), None if longer is None else 1.0 <= longer <= 4.0,
+                    f"means over the events after which the SCs return before the next one: "
+                    f"droop {_fmt(scp)} s ({returned(p)}), CS-I {_fmt(sc1)} s "
+                    f"({returned(c1)}); under droop they often do not return in time",
                     rule='1–4 s longer than CS-I (loose)'))
     ts_p, ts_1 = p["power_settling_time_mean_s"], c1["power_settling_time_mean_s"]
     speed = ts_p / ts_1 if ts_p and ts_1 else None

@@ -18,8 +18,9 @@ import pickle
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor
 from concurrent.futures import as_completed as _futures_completed
 from concurrent.futures import wait as _futures_wait
 from contextlib import contextmanager
@@ -56,8 +57,11 @@ class Backend(Protocol):
         """The futures, each as it finishes."""
         ...
 
-    def stop(self, futures: list[Any]) -> None:
-        """Drop the jobs not yet finished."""
+    def stop(self, futures: list[Any], done: Callable[[Any], None]) -> None:
+        """Drop the jobs not yet started; let the running ones finish, ``done(f)`` on each.
+
+        A KeyboardInterrupt meanwhile abandons them.
+        """
         ...
 
     def close(self) -> None:
@@ -88,7 +92,12 @@ def _init_worker() -> None:
 
 
 class LocalPool:
-    """A pool of local worker processes (spawned, each reused for many jobs)."""
+    """A pool of local worker processes (spawned, each reused for many jobs).
+
+    It hands the process pool no more jobs than it has workers: the others wait here, where
+    they can still be cancelled (a job in the pool's own queue cannot), so that a stop lets
+    only the running jobs finish.
+    """
 
     def __init__(self, workers: int) -> None:
         import multiprocessing
@@ -97,34 +106,67 @@ class LocalPool:
         self._mp = multiprocessing
         self._others = set(multiprocessing.active_children())
         self._workers: set[Any] = set()
+        self._size = workers
+        self._waiting: deque[tuple[Future[Any], Callable[..., Any], tuple[Any, ...]]] = deque()
+        self._running = 0
+        self._stopping = False
+        self._lock = threading.Lock()
         self._pool = ProcessPoolExecutor(max_workers=workers,
                                          mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_init_worker)
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
-        """Start ``fn(*args)`` on a pool process."""
-        fut = self._pool.submit(fn, *args)
-        self._workers |= set(self._mp.active_children()) - self._others
+        """Queue ``fn(*args)`` for a pool process; its future."""
+        fut: Future[Any] = Future()
+        with self._lock:
+            self._waiting.append((fut, fn, args))
+        self._start_waiting()
         return fut
+
+    def _start_waiting(self) -> None:
+        """Hand the pool waiting jobs while a worker is free (not once stopping)."""
+        with self._lock:
+            while self._waiting and self._running < self._size and not self._stopping:
+                fut, fn, args = self._waiting.popleft()
+                if not fut.set_running_or_notify_cancel():
+                    continue  # cancelled while it waited
+                self._running += 1
+                inner = self._pool.submit(fn, *args)
+                inner.add_done_callback(partial(self._finished, fut))
+                self._workers |= set(self._mp.active_children()) - self._others
+
+    def _finished(self, fut: Future[Any], inner: Future[Any]) -> None:
+        """A pool job ended: its outcome to ``fut``, and the next waiting job to the pool."""
+        with self._lock:
+            self._running -= 1
+        err = inner.exception() if not inner.cancelled() else CancelledError()
+        if err is None:
+            fut.set_result(inner.result())
+        else:
+            fut.set_exception(err)
+        self._start_waiting()
 
     def as_completed(self, futures: list[Any]) -> Iterator[Any]:
         """The futures, each as it finishes."""
         return _futures_completed(futures)
 
-    def stop(self, futures: list[Any]) -> None:
-        """Drop the pending jobs and let the running ones finish (their results are kept).
+    def stop(self, futures: list[Any], done: Callable[[Any], None]) -> None:
+        """Drop the waiting jobs; let the running ones finish, ``done(f)`` on each at once.
 
-        A second Ctrl-C abandons them.
+        A second Ctrl-C abandons them (the workers are terminated).
         """
-        # Cancel here, synchronously: a future that the pool's manager thread cancels later
-        # is never marked notified, and concurrent.futures.wait() would wait for it forever.
+        with self._lock:
+            self._stopping = True
         for f in futures:
-            f.cancel()
+            f.cancel()  # a waiting job's future: the running ones cannot be
         self._pool.shutdown(wait=False, cancel_futures=True)
         running = [f for f in futures if not f.done()]
         try:
             while running:
-                _, pending = _futures_wait(running, timeout=1.0)
+                finished, pending = _futures_wait(running, timeout=1.0,
+                                                  return_when=FIRST_COMPLETED)
+                for f in finished:
+                    done(f)
                 running = list(pending)
                 if running and not any(p.is_alive() for p in self._workers):
                     break  # no worker left to finish them: they are lost, not waited for
@@ -184,8 +226,8 @@ class DaskCluster:
         """The futures, each as it finishes."""
         return iter(self._distributed.as_completed(futures, loop=self._client.loop))
 
-    def stop(self, futures: list[Any]) -> None:
-        """Cancel the jobs not yet finished."""
+    def stop(self, futures: list[Any], done: Callable[[Any], None]) -> None:
+        """Cancel the jobs not yet finished (the cluster drops them at once)."""
         self._client.cancel([f for f in futures if not f.done()])
 
     def close(self) -> None:
@@ -213,8 +255,8 @@ class Serial:
         """The futures, all finished already."""
         return iter(futures)
 
-    def stop(self, futures: list[Any]) -> None:
-        """Nothing is pending."""
+    def stop(self, futures: list[Any], done: Callable[[Any], None]) -> None:
+        """Nothing is pending: every job ran at its submission."""
 
     def close(self) -> None:
         """Nothing to release."""
@@ -290,8 +332,9 @@ def run_jobs(jobs: Mapping[str, tuple[Callable[..., Any], tuple[Any, ...]]], bac
         Called with (name, error) for a job that raised (for a pool, also a worker that
         died); without it the error is raised.
     interrupted
-        Called on Ctrl-C or SIGTERM after the running jobs were let finish and handed to
-        ``finished``; the KeyboardInterrupt is raised after it.
+        Called on Ctrl-C or SIGTERM, before the running jobs are let finish and handed to
+        ``finished`` one by one as they do (the pending ones are dropped); the
+        KeyboardInterrupt is raised after that.
     """
     futures: list[Any] = []
     name_of: dict[int, str] = {}
@@ -322,12 +365,17 @@ def run_jobs(jobs: Mapping[str, tuple[Callable[..., Any], tuple[Any, ...]]], bac
                     if id(fut) not in seen:
                         hand_over(fut)
             except KeyboardInterrupt:
-                backend.stop(futures)
-                for fut in futures:
-                    if id(fut) not in seen and fut.done() and not fut.cancelled():
-                        hand_over(fut)
                 if interrupted is not None:
                     interrupted()
+
+                def keep(fut: Any) -> None:
+                    if id(fut) not in seen and not fut.cancelled():
+                        hand_over(fut)
+
+                backend.stop(futures, keep)  # each running job handed over as it finishes
+                for fut in futures:
+                    if fut.done():
+                        keep(fut)
                 raise
     finally:
         backend.close()

@@ -2,8 +2,9 @@
 
 The package's modules, lowest first: :mod:`~shipgrid.studies.sweep.paths` (dotted field
 paths), :mod:`~shipgrid.studies.sweep.spec` (the description and its cells),
-:mod:`~shipgrid.studies.sweep.cells` (running one cell), :mod:`~shipgrid.studies.sweep.backends`
-(local pool, Dask), :mod:`~shipgrid.studies.sweep.store` (the folder and ``results.csv``),
+:mod:`~shipgrid.studies.sweep.cells` (running one cell, on the backends of
+:mod:`shipgrid.studies.runner`: this process, a local pool, Dask),
+:mod:`~shipgrid.studies.sweep.store` (the folder and ``results.csv``),
 :mod:`~shipgrid.studies.sweep.figures` (heatmaps, Pareto plot) and
 :mod:`~shipgrid.studies.sweep.run` (:func:`run_sweep`, resuming, signals).
 """

@@ -139,7 +139,7 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
     cells = [c for c in sweep.cells() if c.key in records]
     ref = next((records[c.key] for c in cells if c.role is CellRole.REFERENCE), None)
     ref_cost = None
-    if ref is not None and ref["status"] == CellStatus.OK.value:
+    if ref is not None and ref["status"] == CellStatus.OK.value and ref.get("complete"):
         ref_cost = (ref.get("metrics") or {}).get("operating_cost")
     rows = []
     for c in cells:
@@ -149,8 +149,9 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
         row.update(metrics)
         if sweep.reference:
             cost = metrics.get("operating_cost")
+            # a cell that stopped early has the cost of the part it ran: no saving
             row[SAVING_COLUMN] = (saving_pct(cost, ref_cost) if cost is not None
-                                  and ref_cost is not None else None)
+                                  and ref_cost is not None and rec.get("complete") else None)
         row.update({"status": rec["status"], "run_status": rec.get("run_status", ""),
                     "status_reasons": "; ".join(rec.get("status_reasons") or []),
                     "error": rec.get("error"),
