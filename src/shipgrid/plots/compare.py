@@ -42,7 +42,7 @@ def plot_voltage_overlay(results: Mapping[str, SimulationResult]) -> Figure:
         ": at each sample the bus farthest from V$_{ref}$" if first.grid.is_network else ""))
     bx.plot(first.t, first.loads.sum(1) * MW, "k", lw=1.2, label="P$_{CPL}$+P$_{PPL}$")
     finish_axes(bx, "load (MW)")
-    bx.set_title("(b) load")
+    bx.set_title("(b) load at the samples")
     return fig
 
 

@@ -227,12 +227,8 @@ def load_private_key(path: Path, where: str, root: Path) -> RSAPrivateKey:
 
     Parameters
     ----------
-    path
-        The file.
-    where
-        What the messages start with (the option and the folder).
-    root
-        The certificate folder; the messages name ``path`` relative to it.
+    path, where, root
+        As for :func:`load_certificate`.
 
     Returns
     -------
