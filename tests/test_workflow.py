@@ -225,6 +225,18 @@ def test_csv_column_errors(tmp_path, text, table, pattern):
         _profile(tmp_path, text, **table)
 
 
+def test_a_columns_unknown_bus_is_named_by_its_key_in_the_file(tmp_path):
+    """A CSV column on a bus the grid lacks: the message names ``profile.columns.<name>``,
+    the key the user wrote, not the channel index it was read into."""
+    d = _short(paper_scenario(), 1.0)
+    (tmp_path / "l.csv").write_text("t,P_prop [MW],P_radar [MW]\n0,10,1\n1,10,1\n")
+    d["profile"] = {"csv": "l.csv", "columns": {"P_prop": {"kind": "cpl"},
+                                                "P_radar": {"kind": "ppl", "bus": "Z1"}}}
+    with pytest.raises(ConfigError, match=r"^profile\.columns\.P_radar\.bus: the grid has one "
+                                          r"bus"):
+        Scenario.from_dict(d, base_dir=tmp_path)
+
+
 def test_a_table_that_does_not_cover_the_run_is_refused_unless_extended(tmp_path):
     d = _short(paper_scenario(), 2.0)
     (tmp_path / "l.csv").write_text("t,P_CPL,P_PPL\n0,1e6,0\n1,2e6,0\n")

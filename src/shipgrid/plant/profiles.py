@@ -105,6 +105,10 @@ class LoadProfile:
     span
         The times a CSV table covers, checked against the run's (``extend``); None for
         signals defined at every time.
+    keys
+        The scenario file's key of each load, ``cpl`` then ``ppl``, where it is not
+        ``profile.cpl[i]``: ``profile.columns.<name>`` for a CSV table's column (for the
+        messages); () otherwise.
 
     Other Parameters
     ----------------
@@ -138,6 +142,7 @@ class LoadProfile:
     ppl: tuple[Signal, ...] = ()
     source: str = field(default="", compare=False)
     span: tuple[float, float] | None = field(default=None, compare=False)
+    keys: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cpl", tuple(self.cpl))
@@ -151,10 +156,16 @@ class LoadProfile:
         return out
 
     def check_buses(self, grid: Grid) -> None:
-        """Raise a :class:`ConfigError` unless every load is on a bus of ``grid``."""
-        for ch, signals in (("cpl", self.cpl), ("ppl", self.ppl)):
-            for i, s in enumerate(signals):
-                grid.bus_index(s.bus, f"profile.{ch}[{i}].bus")
+        """Raise a :class:`ConfigError` unless every load is on a bus of ``grid``.
+
+        The message names the load by its key in the scenario file: ``profile.cpl[0]``, or
+        ``profile.columns.<name>`` for a column of a CSV table.
+        """
+        where = iter(self.keys or [f"profile.{ch}[{i}]" for ch, sigs in
+                                   (("cpl", self.cpl), ("ppl", self.ppl))
+                                   for i in range(len(sigs))])
+        for s, key in zip((*self.cpl, *self.ppl), where, strict=True):
+            grid.bus_index(s.bus, f"{key}.bus")
 
     def _stacked(self, t: FloatArray, slope: bool, grid: Grid | None) -> FloatArray:
         if grid is None:
@@ -303,10 +314,12 @@ class LoadProfile:
             raise ConfigError(f"cannot read profile.csv file {p}: {err.strerror}") from None
         times, loads = _read_table(p, text, columns)
         tt = tuple(times)
-        sigs = {ch: tuple(columns[name].signal(tt, tuple(vals)) for name, vals in loads.items()
-                          if columns[name].kind == ch) for ch in ("cpl", "ppl")}
-        return cls(cpl=sigs["cpl"], ppl=sigs["ppl"], source=str(p),
-                   span=(tt[0], tt[-1]) if extend == "refuse" else None)
+        names = {ch: tuple(name for name in loads if columns[name].kind == ch)
+                 for ch in ("cpl", "ppl")}
+        return cls(cpl=tuple(columns[n].signal(tt, tuple(loads[n])) for n in names["cpl"]),
+                   ppl=tuple(columns[n].signal(tt, tuple(loads[n])) for n in names["ppl"]),
+                   source=str(p), span=(tt[0], tt[-1]) if extend == "refuse" else None,
+                   keys=tuple(f"profile.columns.{n}" for n in (*names["cpl"], *names["ppl"])))
 
 
 def _columns(raw: Any, interpolation: str, where: str) -> dict[str, Column]:
