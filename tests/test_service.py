@@ -77,10 +77,14 @@ GOOD = [6000.0, 2000.0, 1000.0, 400.0, 200.0, 0.0, 0.0, 0.0, 0.0, 18e6, 0.0]
     (3, 0.1, [True, *GOOD[1:]], "BadTypeMismatch", "Vo must be a number"),
     (2, 0.1, GOOD, "BadSequenceNumberInvalid", "does not follow 2"),
     (1, 0.1, GOOD, "BadSequenceNumberInvalid", "does not follow 2"),
-    (-4, 0.1, GOOD, "BadInvalidArgument", "integer >= 0"),
-    (3.0, 0.1, GOOD, "BadInvalidArgument", "integer >= 0"),
-    (3, math.nan, GOOD, "BadInvalidArgument", "time must be"),
-    (3, -0.05, GOOD, "BadInvalidArgument", "time must be"),
+    (-4, 0.1, GOOD, "BadOutOfRange", "integer >= 0"),
+    (3.0, 0.1, GOOD, "BadTypeMismatch", "integer >= 0"),
+    ("3", 0.1, GOOD, "BadTypeMismatch", "integer >= 0"),
+    (3, "0.1", GOOD, "BadTypeMismatch", "time must be a number"),
+    (3, math.nan, GOOD, "BadOutOfRange", "time must be in [0, 1e+09] s"),
+    (3, -0.05, GOOD, "BadOutOfRange", "time must be in"),
+    # t + t_s would round to t: the schedule's intervals would have no length
+    (3, 1e16, GOOD, "BadOutOfRange", "time must be in [0, 1e+09] s, got float 1e+16"),
 ])
 def test_a_bad_measurement_is_rejected_with_its_reason(seq, t, values, code, words):
     ns = Namespace.of(GridModel(paper_grid()), 150.0)
@@ -147,6 +151,10 @@ def test_stale_outputs_then_a_fresh_start():
     assert core.watch() and core.stale_episodes == 1 and core.memory is None
     again = core.step(2, 0.1, meas).u  # a fresh session from the measured state
     assert np.allclose(again, first) and not core.stale
+    # a rig that restarts its count after a pause (stale outputs) is served from 0 again
+    clock.now = 3.0
+    assert core.watch()
+    assert np.allclose(core.step(0, 0.15, meas).u, first) and core.last_seq == 0
 
 
 # ---- the plant's fail-safe ----------------------------------------------------------------

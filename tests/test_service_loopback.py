@@ -27,6 +27,7 @@ import pytest
 from asyncua import Client, ua
 from asyncua.crypto import security_policies
 
+from shipgrid.plant.events import Event
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.profiles import LoadProfile, Table
 from shipgrid.scenario import Scenario, paper_scenario, two_zone_scenario
@@ -135,6 +136,26 @@ def test_a_network_over_opcua_is_the_in_process_run(certs, tmp_path):
     ref = run_scenario(scenario)
     for key in ("voltage_mape_pct", "operating_cost"):
         assert _rel(net.run.metrics[key], ref.metrics[key]) < 1e-6, key
+    assert net.run.metrics["network"]["late"] == 0
+
+
+def test_a_fault_reaches_the_served_controller_as_in_process(certs, tmp_path):
+    """SGa trips at 0.5 s: the service reads the scenario's fault and hands its controller
+    the model without SGa at the detection time, as ``simulate`` does; the inputs equal the
+    in-process run's."""
+    scenario = replace(_short(1.5), events=(Event(kind="trip", time=0.5, unit="SGa"),))
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    try:
+        net = run_plant(scenario.with_controller("primary"), endpoint, certs,
+                        failsafe=FailSafeSettings(deadline=2.0))
+    finally:
+        _stop(proc)
+    ref = run_scenario(scenario)
+    assert ref.result.info["faults"][0]["detected_at"] == pytest.approx(0.55)
+    # the fault matters: a controller kept blind to it answers tens of volts apart
+    blind = run_scenario(replace(scenario, nmpc=replace(scenario.nmpc, follow_plant=False)))
+    assert np.max(np.abs(blind.result.u - ref.result.u)) > 10.0
+    assert np.allclose(net.run.result.u, ref.result.u, rtol=0, atol=1e-4)
     assert net.run.metrics["network"]["late"] == 0
 
 

@@ -22,7 +22,15 @@ from .controllers.base import Controller, FloatArray, Preview, StepStats
 from .controllers.evaluation import BufferedFunction
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, SolverError
-from .plant.events import Event, after, check_events, planned_models, plant_events, with_sheds
+from .plant.events import (
+    Event,
+    after,
+    check_events,
+    detected_at,
+    planned_models,
+    plant_events,
+    with_sheds,
+)
 from .plant.grid import Grid
 from .plant.model import GridModel
 from .plant.profiles import LoadProfile
@@ -302,8 +310,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                     "shed_W": float(sum(profile.loads(e.time, grid).reshape(-1, 2)[
                         grid.bus_names.index(b)].sum() for b in dead))}
             faults.append(fault)
-            wait = delay if e.detection_delay is None else e.detection_delay
-            notices.append((e.time + wait, believed, fault))
+            notices.append((detected_at(e, delay), believed, fault))
         return x
 
     def partial(done: int, message: str) -> SimulationResult:

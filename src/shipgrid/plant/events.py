@@ -236,10 +236,18 @@ def planned_models(model: GridModel, events: Sequence[Event]) -> list[GridModel]
     return out
 
 
+def detected_at(event: Event, delay: float) -> float:
+    """When a model-based controller is told of ``event``.
+
+    Its time plus its own ``detection_delay``, or ``delay`` (the scenario's) if it has none.
+    """
+    return event.time + (delay if event.detection_delay is None else event.detection_delay)
+
+
 def plant_events(events: Sequence[Event]) -> list[Event]:
     """The events that change the plant (trip, droop, breaker), in time order."""
     return sorted((e for e in events if e.kind is not EventKind.SHED), key=lambda e: e.time)
 
 
-__all__ = ["Event", "EventKind", "after", "check_events", "planned_models", "plant_events",
-           "retuned", "with_sheds"]
+__all__ = ["Event", "EventKind", "after", "check_events", "detected_at", "planned_models",
+           "plant_events", "retuned", "with_sheds"]

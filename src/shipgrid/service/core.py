@@ -9,6 +9,12 @@ fails :meth:`~shipgrid.service.namespace.Namespace.check` never reaches the cont
 When no measurement came for ``stale_after`` seconds the outputs are stale
 (:meth:`ServiceCore.watch`): the service stops answering with set-points from the old
 session's memory, and the next measurement starts a fresh one from the measured state.
+
+The scenario's faults (trips, droop changes, breakers) reach the controller as they do in
+``simulate``: each at its detection time (its time plus the detection delay), read from the
+measurement's time, the controller is handed its model with the fault applied (built in
+advance); a schedule forecast leaves out the loads of a bus the faults have blacked out.
+The served controller answers as the one in process.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..controllers.base import Controller, FloatArray, Preview, StepStats
-from ..plant.events import with_sheds
+from ..plant.events import detected_at, planned_models, plant_events, with_sheds
 from ..plant.model import GridModel
 from ..scenario import Scenario
 from .namespace import Namespace, Rejected
@@ -84,8 +90,36 @@ class ServiceCore:
     last_answer: Answer | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
-        self.namespace = Namespace.of(GridModel(self.scenario.grid), self.scenario.nmpc.dv_max)
+        plant = GridModel(self.scenario.grid)
+        self.namespace = Namespace.of(plant, self.scenario.nmpc.dv_max)
         self._profile = with_sheds(self.scenario.profile, self.scenario.events)
+        sim, events = self.scenario.simulation, plant_events(self.scenario.events)
+        delay = sim.t_s if sim.detection_delay is None else sim.detection_delay
+        own = getattr(self.controller, "model", None)
+        believed = planned_models(own if isinstance(own, GridModel) else plant, events)
+        if believed and hasattr(self.controller, "prepare"):
+            self.controller = self.controller.prepare(believed)
+        self._base = self.controller
+        self._notices = [(detected_at(e, delay), m) for e, m in zip(events, believed,
+                                                                       strict=True)]
+        self._told = 0
+        self._plant = [(e.time, m) for e, m in zip(events, planned_models(plant, events),
+                                                   strict=True)]
+
+    def _follow(self, t: float) -> None:
+        """Hand the controller the model of the faults it has been told of by ``t``."""
+        snap = 1e-9 * self.scenario.simulation.t_s
+        told = sum(when <= t + snap for when, _ in self._notices)
+        if told != self._told and hasattr(self._base, "adapted"):
+            self.controller = self._base.adapted(self._notices[told - 1][1]) if told else self._base
+            LOG.info("t = %.3f s: the controller follows %d fault(s) of the scenario", t, told)
+        self._told = told
+
+    def _live(self, t: float) -> FloatArray:
+        """1 for each bus live at ``t`` after the scenario's faults, 0 for a dead one."""
+        snap = 1e-9 * self.scenario.simulation.t_s
+        models = [m for when, m in self._plant if when <= t + snap]
+        return models[-1].bus_live if models else np.ones(len(self.scenario.grid.bus_names))
 
     def start(self, t: object, state: object) -> None:
         """Begin a session at sample time ``t`` in the measured ``state``."""
@@ -96,6 +130,7 @@ class ServiceCore:
         self._begin(t0, x, "Start")
 
     def _begin(self, t: float, x: FloatArray, why: str) -> None:
+        self._follow(t)
         self.memory = self.controller.start(self.scenario.grid, x, t)
         self.last_seq = None
         self.stale = False
@@ -106,13 +141,16 @@ class ServiceCore:
     def step(self, seq: object, t: object, values: object) -> Answer:
         """One control step for a measurement (``Step``); :class:`Rejected` if it is bad."""
         try:
-            k, tk, y = self.namespace.check(seq, t, values, self.last_seq)
+            # after stale outputs the next measurement starts a session: any sequence number
+            k, tk, y = self.namespace.check(seq, t, values,
+                                            None if self.stale else self.last_seq)
         except Rejected as err:
             raise self.reject("Step", err) from None
         n = self.namespace.n_states
         x, loads = y[:n], y[n:]
         if self.stale or self.memory is None:
             self._begin(tk, x, "measurement after stale outputs")
+        self._follow(tk)
         action = self.controller.step(tk, x, self._forecast(tk, loads), self.memory)
         self.memory = action.memory
         self.last_seq = k
@@ -127,15 +165,18 @@ class ServiceCore:
     def _forecast(self, t: float, loads: FloatArray) -> FloatArray:
         """The load forecast ``simulate`` would give the controller at ``t``.
 
-        The scenario's schedule (mean load per interval) or the measured loads held.
+        The scenario's schedule (mean load per interval) or the measured loads held, without
+        the loads of a bus the scenario's faults have blacked out by then.
         """
         horizon = max(1, int(self.controller.horizon))
         if self.controller.preview is Preview.SCHEDULE:
             t_s = self.scenario.simulation.t_s
             k = round(t / t_s)
-            return np.array([self._profile.mean(j * t_s, (j + 1) * t_s, self.scenario.grid)
-                             for j in range(k, k + horizon)])
-        return np.repeat(loads[None, :], horizon, axis=0)
+            forecast = np.array([self._profile.mean(j * t_s, (j + 1) * t_s, self.scenario.grid)
+                                 for j in range(k, k + horizon)])
+        else:
+            forecast = np.repeat(loads[None, :], horizon, axis=0)
+        return forecast * np.repeat(self._live(t), 2)  # what a dead bus would draw is shed
 
     def reject(self, where: str, err: Rejected) -> Rejected:
         """Count and log ``err``, a refused call of ``where``; returns it."""

@@ -68,6 +68,11 @@ def node_id(name: str, idx: int) -> ua.NodeId:
     return ua.NodeId(ua.String(name), ua.Int16(idx))
 
 
+MAX_TIME_S = 1e9
+"""Largest sample time accepted (s, about 30 years): far beyond it a sample's t + t_s rounds
+to t in floating point and the controller's schedule would have intervals of no length."""
+
+
 class Rejected(ValueError):
     """A measurement refused before it reached the solver; the message says why.
 
@@ -134,8 +139,12 @@ class Namespace:
         last_seq
             The sequence number of the last accepted measurement of the session, or None.
         """
-        if not _is_int(seq) or seq < 0:
-            raise Rejected(f"sequence number must be an integer >= 0, got {_show(seq)}")
+        if not _is_int(seq):
+            raise Rejected(f"sequence number must be an integer >= 0, got {_show(seq)}",
+                           "BadTypeMismatch")
+        if seq < 0:
+            raise Rejected(f"sequence number must be an integer >= 0, got {_show(seq)}",
+                           "BadOutOfRange")
         if last_seq is not None and seq <= last_seq:
             raise Rejected(f"sequence number {seq} does not follow {last_seq}: it must rise",
                            "BadSequenceNumberInvalid")
@@ -143,9 +152,13 @@ class Namespace:
 
     @staticmethod
     def check_time(t: Any) -> float:
-        """A sample time (s) if it is a finite number ≥ 0."""
-        if not _is_number(t) or not math.isfinite(t) or t < 0:
-            raise Rejected(f"time must be a finite number >= 0 (s), got {_show(t)}")
+        """A sample time (s) if it is a number in [0, :data:`MAX_TIME_S`]."""
+        if not _is_number(t):
+            raise Rejected(f"time must be a number of seconds, got {_show(t)}",
+                           "BadTypeMismatch")
+        if not math.isfinite(t) or not 0 <= t <= MAX_TIME_S:
+            raise Rejected(f"time must be in [0, {MAX_TIME_S:g}] s, got {_show(t)}",
+                           "BadOutOfRange")
         return float(t)
 
     def check_state(self, values: Any) -> FloatArray:

@@ -129,7 +129,9 @@ class ControllerService:
             self.core.start(args[0].Value, args[1].Value)
         except Rejected as err:
             return await self._rejected(err)
-        await self._write({"Setpoint.Stale": (False, B)})
+        # a new session: no set-point of it yet (those shown are the old session's)
+        await self._write({"Setpoint.Stale": (True, B), "Setpoint.Status": ("stale", S),
+                           "Setpoint.Sequence": (-1, I64)})
         return []
 
     def _wrong_count(self, where: str, args: Sequence[object], expected: Sequence[Any]
