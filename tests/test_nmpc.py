@@ -14,6 +14,7 @@ import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.collocation import RadauCollocation
 from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt
 from shipgrid.simulate import IntegratorSettings, PlantIntegrator
 
 T_S = 0.05
@@ -200,6 +201,27 @@ def test_equilibrium_is_kept() -> None:
     mem = replace(c.start(GRID, x, 0.0), u_prev=np.array([dv]))
     act = c.step(0.0, x, np.tile([p, 0.0], (10, 1)), mem)
     np.testing.assert_allclose(act.u, dv, atol=1e-3)
+
+
+@pytest.mark.parametrize("strategy", [Ipopt(), Fatrop()])
+def test_an_interior_point_objective_is_the_cost_within_the_bounds(strategy) -> None:
+    """At that equilibrium the optimal cost J is nearly zero; an interior-point solver ends
+    with its slacks a relaxation (≈ 1e-8) below 0, worth −1e-2 at weight 1e5 over ten stages.
+    The objective recorded is J of the solution within the bounds: not negative, and that of
+    the SQP (which ends on its bounds) to 1e-4: an interior point stops with its slacks about
+    μ/weight above their bound, which its tolerance 1e-8 leaves at ≈ 1e-5 of J here (the
+    objective at the unclipped point was off by 1e-2)."""
+    p = 20e6
+    dv = p * GRID.thevenin_resistance / GRID.V_ref
+    x = MODEL.equilibrium(p, dv)
+    objectives = []
+    for path in (strategy, GaussNewtonSQP()):
+        c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL, strategy=path)
+        mem = replace(c.start(GRID, x, 0.0), u_prev=np.array([dv]))
+        act = c.step(0.0, x, np.tile([p, 0.0], (10, 1)), mem)
+        objectives.append(act.stats.objective)
+    assert min(objectives) >= 0.0
+    assert objectives[0] == pytest.approx(objectives[1], abs=1e-4)
 
 
 @pytest.mark.slow

@@ -35,7 +35,7 @@ from ..errors import ConfigError
 from .base import FloatArray
 from .codegen import CodegenError, compiled_library
 from .evaluation import BufferedFunction, OCPSolver, Solution
-from .rti import CondensedSQP, Preparation, SymbolicCondensing
+from .rti import CondensedSQP, Preparation, SymbolicCondensing, objective_function
 from .structured import StructuredCondensing
 
 if TYPE_CHECKING:
@@ -138,6 +138,12 @@ def solver_summary(controller: object) -> dict[str, Any] | None:
 class NLPSolver:
     """An ``nlpsol`` solved to convergence, with the OCP's bounds written once.
 
+    Its objective is the cost at the solution moved into the variables' bounds: an
+    interior-point solver ends up to its bound relaxation outside them (IPOPT's
+    ``bound_relax_factor``, 1e-8), and a slack at −1e-8 weighted 1e5 over ten stages would
+    take 1e-2 off a cost that is never negative. The solution itself (the next warm start) is
+    the solver's.
+
     Parameters
     ----------
     function
@@ -150,6 +156,8 @@ class NLPSolver:
         lbw, ubw, lbg, ubg = ocp.bounds
         self._call = BufferedFunction(function, {"lbx": lbw, "ubx": ubw, "lbg": lbg,
                                                  "ubg": ubg})
+        self._objective = BufferedFunction(objective_function(ocp))
+        self._lbw, self._ubw = lbw, ubw
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
         """Solve from ``w0`` to the solver's tolerance."""
@@ -157,7 +165,8 @@ class NLPSolver:
         st = self._call.stats()
         out = self._call.outputs
         w = out["x"].copy()
-        return Solution(w=w, objective=float(out["f"][0]),
+        self._objective(w=np.clip(w, self._lbw, self._ubw), p=p)
+        return Solution(w=w, objective=float(self._objective.outputs["f"][0]),
                         success=bool(st.get("success", False)) and bool(np.all(np.isfinite(w))),
                         status=str(st.get("return_status", "")),
                         iterations=int(st.get("iter_count", 0)), lam_g=out["lam_g"].copy(),
