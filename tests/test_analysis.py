@@ -92,6 +92,18 @@ def test_a_load_beyond_the_transferable_power_is_reported_as_collapse(tmp_path, 
     assert "Collapsed" in capsys.readouterr().out
 
 
+def test_an_unstable_operating_point_exits_3(tmp_path, capsys):
+    """A load between the stability margin and the transferable power: an operating point
+    exists, but an eigenvalue is in the right half-plane; ``analyze`` says UNSTABLE and
+    exits 3 (as a degraded run does), 0 below the margin."""
+    margin = analyze(_one_source(0.05, 1e-3, 0.01, 1e6))["cpl_stability_margin_W"]
+    for load, code in ((0.8 * margin, 0), (1.2 * margin, 3)):
+        path = tmp_path / f"{code}.toml"
+        path.write_text(_one_source(0.05, 1e-3, 0.01, load).to_toml())
+        assert main(["analyze", str(path)]) == code
+        assert ("UNSTABLE" in capsys.readouterr().out) == (code == 3)
+
+
 def test_cli_analyze_writes_its_files(tmp_path, capsys):
     assert main(["analyze", "paper", "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out

@@ -386,7 +386,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     print(text)
     if out is not None:
         print(f"results in {out}/ (analysis.json, analysis.md, report.html)")
-    return 1 if any(isl["collapsed"] for isl in res["islands"]) else 0
+    if any(isl["collapsed"] for isl in res["islands"]):
+        return 1
+    return 3 if any(isl.get("stable") is False for isl in res["islands"]) else 0
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -569,7 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "bus becomes unstable) beside the maximum transferable "
                                    "power, each island on its own. Prints a table; with "
                                    "--out, writes analysis.json, analysis.md and "
-                                   "report.html. Exit 1 if an island collapses.")
+                                   "report.html. Exit 1 if an island collapses, 3 if one "
+                                   "is unstable at its t = 0 load, else 0.")
     a.add_argument("scenario", metavar="SCENARIO",
                    help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
     a.add_argument("--out", metavar="DIR",
