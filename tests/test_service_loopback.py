@@ -70,6 +70,16 @@ def _stop(proc: subprocess.Popen[str]) -> None:
         proc.stdout.close()
 
 
+def _lockstep(scenario: Scenario, certs: CertPaths, tmp_path):
+    """The plant of ``scenario`` in lock-step with its controller served over loopback."""
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    try:
+        return run_plant(scenario.with_controller("primary"), endpoint, certs,
+                         failsafe=FailSafeSettings(deadline=2.0))
+    finally:
+        _stop(proc)
+
+
 def _rel(a: float, b: float) -> float:
     return abs(a - b) / abs(b)
 
@@ -127,12 +137,7 @@ def test_a_network_over_opcua_is_the_in_process_run(certs, tmp_path):
     # loads of every bus; lock-step equals the in-process run (relative 1e-6)
     scenario = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=1.0)
                        ).with_controller("nmpc-central")
-    proc, endpoint = _serve(scenario, certs, tmp_path)
-    try:
-        net = run_plant(scenario.with_controller("primary"), endpoint, certs,
-                        failsafe=FailSafeSettings(deadline=2.0))
-    finally:
-        _stop(proc)
+    net = _lockstep(scenario, certs, tmp_path)
     ref = run_scenario(scenario)
     for key in ("voltage_mape_pct", "operating_cost"):
         assert _rel(net.run.metrics[key], ref.metrics[key]) < 1e-6, key
@@ -144,12 +149,7 @@ def test_a_fault_reaches_the_served_controller_as_in_process(certs, tmp_path):
     the model without SGa at the detection time, as ``simulate`` does; the inputs equal the
     in-process run's."""
     scenario = replace(_short(1.5), events=(Event(kind="trip", time=0.5, unit="SGa"),))
-    proc, endpoint = _serve(scenario, certs, tmp_path)
-    try:
-        net = run_plant(scenario.with_controller("primary"), endpoint, certs,
-                        failsafe=FailSafeSettings(deadline=2.0))
-    finally:
-        _stop(proc)
+    net = _lockstep(scenario, certs, tmp_path)
     ref = run_scenario(scenario)
     assert ref.result.info["faults"][0]["detected_at"] == pytest.approx(0.55)
     # the fault matters: a controller kept blind to it answers tens of volts apart
