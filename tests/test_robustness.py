@@ -701,10 +701,10 @@ def test_an_interrupted_job_is_not_kept_and_stops_the_batch(tmp_path: Path,
 
 @pytest.mark.slow  # spawns a pool of two workers
 def test_an_interrupt_lets_only_the_running_jobs_finish_each_handed_over_at_once():
-    """Six jobs of 0.4 s on two workers, interrupted when the first is handed over: the
-    caller is told at once, only the jobs then running finish (the pool is never handed more
-    jobs than it has workers: a job in its own queue could not be cancelled), and each is
-    handed over as it finishes."""
+    """Six jobs on two workers, interrupted when the first (0.2 s; the others 1 s) is handed
+    over, with j1 and j2 then running: the caller is told at once, only those two finish
+    (the pool is never handed more jobs than it has workers: a job in its own queue could
+    not be cancelled), and each is handed over as it finishes."""
     from shipgrid.studies.runner import LocalPool, run_jobs
 
     events: list[str] = []
@@ -714,9 +714,8 @@ def test_an_interrupt_lets_only_the_running_jobs_finish_each_handed_over_at_once
         if len(events) == 1:
             raise KeyboardInterrupt  # Ctrl-C, as the first result comes in
 
-    jobs = {f"j{i}": (time.sleep, (0.4,)) for i in range(6)}
+    jobs = {f"j{i}": (time.sleep, (0.2 if i == 0 else 1.0,)) for i in range(6)}
     with pytest.raises(KeyboardInterrupt):
         run_jobs(jobs, LocalPool(2), finished, interrupted=lambda: events.append("told"))
-    assert events[:2] == [events[0], "told"]
-    handed = [e for e in events if e != "told"]
-    assert 2 <= len(handed) <= 3 and len(set(handed)) == len(handed)  # ≤ 1 + two running
+    assert events[:2] == ["j0", "told"]
+    assert sorted(events[2:]) == ["j1", "j2"]  # j3–j5 never started
