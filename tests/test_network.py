@@ -455,3 +455,14 @@ def test_a_bus_without_a_source_at_the_start_is_refused_naming_it(tmp_path, caps
     assert err[-1] == ("shipgrid: error: grid: 'ISO' has no generator or battery on its island "
                        "at t = 0 (no closed line to one): give it a source or close a line to one")
     assert not (tmp_path / "r" / "summary.json").exists()
+
+
+def test_a_network_run_shows_in_a_notebook_and_plots_its_buses():
+    """The notebook view and the default plot of a network run draw every bus voltage
+    ``Vo_<bus>`` (there is no single ``Vo`` signal on a network)."""
+    sc = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=0.2))
+    run = sg.run_scenario(sc)
+    assert "<img" in run._repr_html_() and "<img" in run.result._repr_html_()
+    fig = run.result.plot()
+    labels = [line.get_label() for ax in fig.axes for line in ax.get_lines()]
+    assert {"Vo_Z1P", "Vo_Z1S", "Vo_Z2P", "Vo_Z2S"} <= set(labels)

@@ -494,3 +494,31 @@ def test_mixed_grid_simulation_matches_reference(spec):
     assert r.complete and r.x.shape == (13, 12)
     np.testing.assert_allclose(r.x[0], plant.equilibrium(8e6), rtol=1e-9, atol=1e-6)
     assert_matches_reference(r.x, ref, plant)
+
+
+@pytest.mark.parametrize("answer, words", [
+    (lambda m: Action(u=np.zeros(2), memory=m), "returned δV = array([0., 0.])"),
+    (lambda m: Action(u=None, memory=m), "returned δV = None"),
+    (lambda m: Action(u="abc", memory=m), "returned δV = 'abc'"),
+    (lambda m: Action(u=np.full(4, np.nan), memory=m), "array([nan, nan, nan, nan])"),
+    (lambda m: np.zeros(4), "step() must return a shipgrid.Action, got ndarray"),
+    (lambda m: Action(u=np.zeros(4), memory=m, stats="x"), "stats of type str"),
+])
+def test_a_controller_that_breaks_its_contract_is_named_not_a_collapse(answer, words):
+    """A controller's step() that returns the wrong thing ends the run (what it computed is
+    kept) with a message naming the controller and the inputs expected, and the run is
+    incomplete, not a voltage collapse (as it was reported)."""
+    import shipgrid as sg
+
+    class Broken(PrimaryControl):
+        def step(self, t, x, forecast, memory):
+            return answer(memory) if t >= 0.1 - 1e-9 else super().step(t, x, forecast, memory)
+
+    r = simulate(paper_grid(), Broken(4), paper_profile(), t_final=0.3, t_s=0.05)
+    assert not r.complete and r.n_steps == 2  # the steps before the broken one are kept
+    assert r.message.startswith("stopped at t = 0.100 s: controller primary: ")
+    assert words in r.message and "collapse" not in r.message
+    if "δV =" in words:
+        assert "4 finite numbers (V), one per resistive unit: dV_SGa, dV_SGb" in r.message
+    status, _ = sg.status.assess(r, sg.compute_metrics(r, ()))
+    assert status is sg.RunStatus.INCOMPLETE

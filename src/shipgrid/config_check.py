@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 import tomllib
 from collections.abc import Iterable, Mapping
 from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
+
+import numpy as np
 
 from .errors import ConfigError
 
@@ -74,13 +77,15 @@ def number(value: Any, where: str, *, minimum: float | None = None, strict: bool
     strict
         If True the value must be > ``minimum``, else ≥ ``minimum``.
     integer
-        Require an integer (``int``, not ``bool``).
+        Require an integer (``int`` or a NumPy integer, not ``bool``).
     maximum
         Largest accepted value (inclusive): a sanity bound that catches unit mistakes.
     """
     kind = "an integer" if integer else "a number"
-    ok_type = isinstance(value, int) if integer else isinstance(value, int | float)
-    if isinstance(value, bool) or not ok_type:
+    # NumPy's scalars too (np.int64, np.float32: what a notebook computes), never a bool
+    ok_type = (isinstance(value, numbers.Integral) if integer
+               else isinstance(value, numbers.Real))
+    if isinstance(value, bool | np.bool_) or not ok_type:
         raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got {value!r}")
     if not math.isfinite(value):
         raise ConfigError(f"{where} must be finite, got {value!r}")

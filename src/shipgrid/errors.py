@@ -22,5 +22,13 @@ class VoltageCollapseError(ShipgridError, ValueError):
     """No bus-voltage equilibrium exists: the load exceeds the maximum transferable power."""
 
 
+class ControllerError(ShipgridError, TypeError):
+    """A controller broke its contract (a programming error, not a failed solve).
+
+    Its ``step`` did not return a :class:`~shipgrid.controllers.base.Action` with one finite
+    δV per resistive unit. A run ends there, incomplete, with this message.
+    """
+
+
 class SolverError(ShipgridError, RuntimeError):
     """A numerical solver (integrator or optimiser) failed where no fallback was configured."""

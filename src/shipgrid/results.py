@@ -297,7 +297,8 @@ class SimulationResult(HtmlView):
         """The named signals (columns of :meth:`to_pandas`) against time.
 
         One panel per physical unit, its axis in engineering units (kV, MW, kA); each unit's
-        signals in its colour (:attr:`unit_colors`). Default: Vo and the unit powers.
+        signals in its colour (:attr:`unit_colors`). Default: the bus voltage (every bus's,
+        ``Vo_<bus>``, on a network) and the unit powers.
 
         Raises
         ------
@@ -308,8 +309,8 @@ class SimulationResult(HtmlView):
 
         from .units import display
 
-        names = list(signals) if signals is not None else ["Vo", *(f"P_{n}" for n in
-                                                                     self.unit_names)]
+        names = list(signals) if signals is not None else [
+            *self.model.bus_state_names, *(f"P_{n}" for n in self.unit_names)]
         data = {name: self.signal(name) for name in names}
         groups: dict[str, list[str]] = {}
         for name in names:

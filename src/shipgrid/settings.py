@@ -111,7 +111,8 @@ class SimulationSettings:
         n = self.t_final / self.t_s
         if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise ConfigError(f"simulation.t_final must be a whole multiple of simulation.t_s "
-                              f"= {self.t_s:g} s (at least one step), got {self.t_final:g} s")
+                              f"= {self.t_s:.12g} s (at least one step), got "
+                              f"{self.t_final:.12g} s ({n:.12g} steps)")
         if round(n) > MAX_STEPS:
             raise ConfigError(f"simulation.t_final / t_s must be ≤ {MAX_STEPS} steps, got "
                               f"{n:.6g} ({self.t_final:g} s / {self.t_s:g} s)")

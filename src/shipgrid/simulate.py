@@ -18,10 +18,10 @@ import casadi as ca
 import numpy as np
 
 from .config_check import number
-from .controllers.base import Controller, FloatArray, Preview, StepStats
+from .controllers.base import Action, Controller, FloatArray, Preview, StepStats
 from .controllers.evaluation import BufferedFunction
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
-from .errors import ConfigError, SolverError
+from .errors import ConfigError, ControllerError, SolverError
 from .plant.events import (
     Event,
     after,
@@ -368,7 +368,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             tic = time.perf_counter()
             action = controller.step(float(t[k]), measured, forecast, memory)
             clock["controller"] += time.perf_counter() - tic + adapt_time
-            u = _checked_input(action.u, model.nu, controller.name, t[k])
+            u = _checked_input(action, model, controller.name, t[k])
             memory = action.memory
             if action.stats is not None:
                 stats.append(replace(action.stats,
@@ -419,6 +419,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
                 message = (f"voltage collapse at t = {t[k + 1]:.3f} s: {low} = "
                            f"{v_live.min():.1f} V fell below {COLLAPSE_FRACTION:.0%} of V_ref")
                 break
+    except ControllerError as err:  # the run so far is kept, and says why it stopped
+        message = f"stopped at t = {t[done]:.3f} s: {err}"
     except SolverError as err:
         if _STOP.is_set():  # the integrator turned our interruption into a failure
             message = f"interrupted at t = {t[done]:.3f} s"
@@ -454,11 +456,23 @@ def _failure_message(model: GridModel, profile: LoadProfile, us: FloatArray, t: 
             f"integration failed ({str(err).splitlines()[-1][:120]})")
 
 
-def _checked_input(u: FloatArray, nu: int, name: str, t: float) -> FloatArray:
-    u = np.asarray(u, dtype=float).reshape(-1)
+def _checked_input(action: object, model: GridModel, name: str, t: float) -> FloatArray:
+    """The δV of a controller's answer, or a :class:`ControllerError` saying what is wrong."""
+    if not isinstance(action, Action):
+        raise ControllerError(f"controller {name}: step() must return a shipgrid.Action, got "
+                              f"{type(action).__name__} at t = {t:.3f} s")
+    if action.stats is not None and not isinstance(action.stats, StepStats):
+        raise ControllerError(f"controller {name}: step() returned stats of type "
+                              f"{type(action.stats).__name__}; expected a StepStats or None")
+    nu = model.nu
+    try:
+        u = np.asarray(action.u, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        u = np.array([np.nan])
     if u.shape != (nu,) or not np.all(np.isfinite(u)):
-        raise SolverError(f"controller {name} returned an invalid input at t = {t:.3f} s: "
-                          f"expected {nu} finite values, got {u}")
+        raise ControllerError(f"controller {name}: step() returned δV = {action.u!r} at "
+                              f"t = {t:.3f} s; expected {nu} finite numbers (V), one per "
+                              f"resistive unit: {', '.join(model.input_names)}")
     return u
 
 

@@ -477,16 +477,20 @@ class LinearMPC(SettingsForecast):
         return prepared(self, models, lambda c: c.qp.solver)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> LinearMPCMemory:
-        """Start with δV = 0 applied before t0 and build the solver.
+        """Start with δV = 0 applied before t0 and build the solver and the linearisation.
 
-        For ``nominal``, linearise at (x0, δV = 0, load carried at x0).
+        For ``nominal``, linearise at (x0, δV = 0, load carried at x0); for ``current`` the
+        same linearisation is made once to build it, so that the first step's time is a
+        step's.
         """
         x0 = np.asarray(x0, float)
         _ = self.qp.solver
         u0 = np.zeros(self.qp.nu)
-        if self.linearization is not Linearization.NOMINAL:
-            return LinearMPCMemory(u_prev=u0, plan=np.zeros((0, self.qp.nu)))
         point = (x0.copy(), warm_up_loads(self.model, x0))
+        if self.linearization is not Linearization.NOMINAL:
+            # the linearisation and discretisation built now, not in the first timed step
+            self.linear_model(point[0], np.zeros(self.model.nu), point[1])
+            return LinearMPCMemory(u_prev=u0, plan=np.zeros((0, self.qp.nu)))
         return LinearMPCMemory(u_prev=u0, plan=np.zeros((0, self.qp.nu)),
                                nominal=self.linear_model(point[0], np.zeros(self.model.nu),
                                                          point[1]),

@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..config_check import enum_value, number
+from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
 from .base import (
@@ -95,6 +97,14 @@ class NMPC(SettingsForecast):
     solver_options: Mapping[str, Any] = field(default_factory=dict)
     strategy: SolverStrategy | None = None
     prepared: dict[GridModel, NMPC] = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, GridModel):
+            raise ConfigError(f"NMPC: model must be a GridModel (GridModel(grid)), got "
+                              f"{type(self.model).__name__}")
+        object.__setattr__(self, "mode", enum_value(Mode, self.mode, "NMPC: mode"))
+        object.__setattr__(self, "t_s", number(self.t_s, "NMPC: t_s", minimum=0.0,
+                                               strict=True, unit="s"))
 
     @property
     def name(self) -> str:

@@ -32,7 +32,7 @@ def result_html(result: SimulationResult, metrics: Mapping[str, Any], status: st
     """A run in a notebook: its status and reasons, the headline metrics, a small Vo figure."""
     rows = [(metric(k).label, metric(k).unit, metric(k).format(metrics.get(k)))
             for k in HEADLINE if k in metrics]
-    fig = result.plot(["Vo"], figsize=(6, 2.2))
+    fig = result.plot(list(result.model.bus_state_names), figsize=(6, 2.2))
     reasons_html = "".join(f"<li>{esc(r)}</li>" for r in reasons)
     return (f"<div><p><b>{esc(title or result.controller)}</b>: <b>{esc(status)}</b> — "
             f"{esc(result.message)}, {result.n_steps} steps of {result.t_s:g} s</p>"
