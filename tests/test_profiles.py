@@ -334,3 +334,16 @@ def test_a_pulse_train_is_evaluated_from_its_nearest_pulses_at_any_count():
     assert few.breakpoints() == (12.0, 12.25, 12.5, 12.75, 13.0, 13.25, 13.5, 13.75)
     assert many.breakpoints(0.0, 13.0) == (12.0, 12.25, 12.5, 12.75, 13.0)
     assert len(many.breakpoints(0.0, 20.0)) == 33  # 16 pulses in [12, 20), and 20 s starts one
+
+
+def test_a_notebooks_lists_arrays_and_numpy_scalars_are_taken():
+    """What a notebook computes is accepted: a list or array of table points, NumPy scalars
+    (np.int64, np.float32) as numbers; a NumPy boolean is still not a number."""
+    import shipgrid as sg
+
+    t = Table(times=[0.0, 1.0], values=np.array([1e6, 2e6]))
+    assert t.times == (0.0, 1.0) and t.values == (1e6, 2e6)
+    assert Constant(value_W=np.int64(1_000_000)).value_W == 1e6
+    assert sg.SimulationSettings(t_final=np.float64(1.0), t_s=np.int64(1)).t_s == 1.0
+    with pytest.raises(ConfigError, match="must be a number"):
+        Constant(value_W=np.bool_(True))

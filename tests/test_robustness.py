@@ -719,3 +719,30 @@ def test_an_interrupt_lets_only_the_running_jobs_finish_each_handed_over_at_once
         run_jobs(jobs, LocalPool(2), finished, interrupted=lambda: events.append("told"))
     assert events[:2] == ["j0", "told"]
     assert sorted(events[2:]) == ["j1", "j2"]  # j3–j5 never started
+
+
+def test_the_python_api_names_a_wrong_argument():
+    """A notebook's slips get one ConfigError saying what was expected, not an
+    AttributeError from inside: a Run where its result is meant, events that are not times,
+    a signal named by a number, a plot asked for a string instead of a list, a bad
+    ``sources``."""
+    sc = replace(sg.paper_scenario(), simulation=replace(sg.paper_scenario().simulation,
+                                                         t_final=0.2))
+    run = sg.run_scenario(sc)
+    cases = [
+        (lambda: sg.plot_run(run), "plot_run takes a SimulationResult, got Run (a Run: pass"),
+        (lambda: sg.compute_metrics(run, []), "compute_metrics takes a SimulationResult"),
+        (lambda: sg.compute_metrics(run.result, None), "events must be a sequence of times"),
+        (lambda: run.result.signal(3), "a signal is named by a string"),
+        (lambda: run.result.plot("Vo"), "write ['Vo']"),
+        (lambda: sg.metric("voltage_mape_pct", sources="x"), "sources must be a collection"),
+        (lambda: sg.NMPC(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), 0.05, "bogus"),
+         "NMPC: mode must be one of ['central', 'local']"),
+    ]
+    for call, words in cases:
+        with pytest.raises(sg.ConfigError) as err:
+            call()
+        assert words in str(err.value), (words, str(err.value))
+    # a mode given as its string is the mode
+    assert sg.NMPC(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), 0.05,
+                   "central").name == "nmpc-central"

@@ -15,6 +15,7 @@ degraded integrator.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -522,3 +523,14 @@ def test_a_controller_that_breaks_its_contract_is_named_not_a_collapse(answer, w
         assert "4 finite numbers (V), one per resistive unit: dV_SGa, dV_SGb" in r.message
     status, _ = sg.status.assess(r, sg.compute_metrics(r, ()))
     assert status is sg.RunStatus.INCOMPLETE
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"t_final": 1e9}, "must be ≤ 100000 steps, got 2e+10"),   # not a 149 GiB allocation
+    ({"checkpoint_every": 0}, "checkpoint_every must be an integer >= 1"),
+])
+def test_simulate_refuses_what_the_scenario_refuses(kwargs, words):
+    """simulate() checks its own arguments as a scenario's settings are checked."""
+    args = {"t_final": 0.2, "t_s": T_S, **kwargs}
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        simulate(paper_grid(), PrimaryControl(4), paper_profile(), **args)

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from .controllers.base import StepStats, StepStatus
 from .envelope import IntervalEnvelope
+from .errors import ConfigError
 from .markup import HtmlView
 from .plant.grid import Grid
 from .plant.model import GridModel
@@ -57,6 +58,14 @@ class DenseOutput:
     x: FloatArray
     u: FloatArray
     loads: FloatArray
+
+
+def require_result(result: object, where: str) -> None:
+    """A :class:`ConfigError` unless ``result`` is a :class:`SimulationResult`."""
+    if not isinstance(result, SimulationResult):
+        hint = " (a Run: pass its .result)" if hasattr(result, "result") else ""
+        raise ConfigError(f"{where} takes a SimulationResult, got "
+                          f"{type(result).__name__}{hint}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -216,6 +225,9 @@ class SimulationResult(HtmlView):
 
     def signal(self, name: str) -> FloatArray:
         """One named signal (a column of :meth:`to_pandas`) as an array of length N+1."""
+        if not isinstance(name, str):
+            raise ConfigError(f"a signal is named by a string (one of {list(self.signal_units)}"
+                              f"), got {name!r}")
         m = self.model
         if name == "t":
             return self.t
@@ -236,8 +248,6 @@ class SimulationResult(HtmlView):
         if name.startswith("P_load_") and name[7:] in self.grid.bus_names:
             b = self.grid.bus_names.index(name[7:])
             return self.loads[:, 2 * b] + self.loads[:, 2 * b + 1]
-        from .errors import ConfigError
-
         raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")
 
     def columns(self) -> dict[str, FloatArray]:
@@ -309,6 +319,9 @@ class SimulationResult(HtmlView):
 
         from .units import display
 
+        if isinstance(signals, str):
+            raise ConfigError(f"plot takes a list of signal names, got the string {signals!r} "
+                              f"(write [{signals!r}])")
         names = list(signals) if signals is not None else [
             *self.model.bus_state_names, *(f"P_{n}" for n in self.unit_names)]
         data = {name: self.signal(name) for name in names}

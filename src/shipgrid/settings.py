@@ -54,6 +54,25 @@ class ControllerKind(StrEnum):
                               f"got {value!r}") from None
 
 
+def sample_count(t_final: float, t_s: float) -> int:
+    """The number of samples N = t_final / t_s of a run.
+
+    Raises
+    ------
+    ConfigError
+        Unless it is a whole number (to 1e-9) in [1, :data:`MAX_STEPS`].
+    """
+    n = t_final / t_s
+    if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
+        raise ConfigError(f"simulation.t_final must be a whole multiple of simulation.t_s "
+                          f"= {t_s:.12g} s (at least one step), got {t_final:.12g} s "
+                          f"({n:.12g} steps)")
+    if round(n) > MAX_STEPS:
+        raise ConfigError(f"simulation.t_final / t_s must be ≤ {MAX_STEPS} steps, got "
+                          f"{n:.6g} ({t_final:g} s / {t_s:g} s)")
+    return round(n)
+
+
 @dataclass(frozen=True, kw_only=True)
 class SimulationSettings:
     """How long and how finely to simulate.
@@ -108,14 +127,7 @@ class SimulationSettings:
         if self.t_s > 60.0:
             raise ConfigError(f"simulation.t_s must be ≤ 60 s (a controller's sample), got "
                               f"{self.t_s:g}")
-        n = self.t_final / self.t_s
-        if round(n) < 1 or abs(n - round(n)) > 1e-9 * max(1.0, n):
-            raise ConfigError(f"simulation.t_final must be a whole multiple of simulation.t_s "
-                              f"= {self.t_s:.12g} s (at least one step), got "
-                              f"{self.t_final:.12g} s ({n:.12g} steps)")
-        if round(n) > MAX_STEPS:
-            raise ConfigError(f"simulation.t_final / t_s must be ≤ {MAX_STEPS} steps, got "
-                              f"{n:.6g} ({self.t_final:g} s / {self.t_s:g} s)")
+        sample_count(self.t_final, self.t_s)
         if self.dense_dt and self.t_final / self.dense_dt > MAX_DENSE_POINTS:
             raise ConfigError(f"simulation.dense_dt gives {self.t_final / self.dense_dt:.3g} "
                               f"points; at most {MAX_DENSE_POINTS} are kept")

@@ -36,6 +36,7 @@ from .plant.model import GridModel
 from .plant.profiles import LoadProfile
 from .plant.uncertainty import MeasurementNoise
 from .results import DenseOutput, SimulationResult
+from .settings import sample_count
 
 _SNAP = 1e-9
 """Breakpoints closer than this fraction of t_s to a sample instant are taken to be on it."""
@@ -161,15 +162,6 @@ class PlantIntegrator:
         return out.reshape(-1) if out.shape[0] == 1 else out
 
 
-def _sample_count(t_final: float, t_s: float) -> int:
-    n = t_final / t_s
-    k = round(n)
-    if k < 1 or abs(n - k) > 1e-9 * max(1.0, n):
-        raise ConfigError(f"simulation.t_final must be a positive whole multiple of "
-                          f"simulation.t_s = {t_s:g} s, got t_final = {t_final:g} s")
-    return k
-
-
 def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_final: float,
              t_s: float, x0: FloatArray | None = None, dense_dt: float | None = None,
              integrator: IntegratorSettings | None = None,
@@ -232,7 +224,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     """
     t_s = number(t_s, "simulation.t_s", minimum=0.0, strict=True, unit="s")
     t_final = number(t_final, "simulation.t_final", minimum=0.0, strict=True, unit="s")
-    n = _sample_count(t_final, t_s)
+    n = sample_count(t_final, t_s)
+    checkpoint_every = int(number(checkpoint_every, "checkpoint_every", minimum=1,
+                                  integer=True))
     check_events(events, grid, t_final)
     profile = with_sheds(profile, events)
     model = GridModel(grid)

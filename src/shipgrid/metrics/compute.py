@@ -19,8 +19,9 @@ from numpy.typing import NDArray
 
 from ..controllers.base import StepStatus
 from ..envelope import BANDS
+from ..errors import ConfigError
 from ..plant.grid import Grid, UnitKind
-from ..results import FloatArray, SimulationResult
+from ..results import FloatArray, SimulationResult, require_result
 from .network import bus_metrics, island_metrics, same_island
 from .registry import (
     RATING_TOLERANCE,
@@ -394,7 +395,19 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metric
         :func:`sampled_voltage`, per-event recovery / settling / SC return times and their
         means, sharing ratios, ``power_balance_max_W``, ``operating_cost``, solver statistics,
         and the energies, ramp rates and states of charge of :func:`limit_metrics`.
+
+    Raises
+    ------
+    ConfigError
+        If ``result`` is not a :class:`~shipgrid.results.SimulationResult` (a ``Run``: pass
+        its ``result``) or ``events`` not a sequence of times (s).
     """
+    require_result(result, "compute_metrics")
+    try:
+        events = [float(e) for e in events]
+    except (TypeError, ValueError):
+        raise ConfigError(f"compute_metrics: events must be a sequence of times (s), got "
+                          f"{events!r}") from None
     events = [e for e in events if result.t[0] < e < result.t[-1]]
     per_event = _per_event(result, events)
     rows = per_event["events"]

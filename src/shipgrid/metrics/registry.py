@@ -19,6 +19,7 @@ import difflib
 import functools
 import math
 import re
+import typing
 from collections.abc import Collection
 from dataclasses import dataclass, replace
 from typing import Any, Literal
@@ -491,6 +492,10 @@ def metric(key: Any, sources: Collection[str] | None = None) -> MetricSpec:
         (a :class:`~shipgrid.errors.ConfigError` and a KeyError) for a key the registry does
         not know, naming the nearest known key.
     """
+    known_sources = typing.get_args(Source)
+    if sources is not None and (isinstance(sources, str)
+                                or not set(sources) <= set(known_sources)):
+        raise ConfigError(f"sources must be a collection of {known_sources}, got {sources!r}")
     spec = find_metric(key, sources) if isinstance(key, str) else None
     if spec is None:
         known = metric_keys(sources)

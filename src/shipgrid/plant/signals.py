@@ -31,6 +31,9 @@ class Signal:
     """The bus the load is on, in a grid with buses ("" for the single bus)."""
 
     def __post_init__(self) -> None:
+        for name, v in vars(self).items():  # a list or an array of numbers: kept as a tuple
+            if isinstance(v, list | np.ndarray):
+                object.__setattr__(self, name, tuple(np.asarray(v).tolist()))
         _check_signal(self, f"{self.kind} signal")
 
     def value(self, t: ArrayLike) -> FloatArray:

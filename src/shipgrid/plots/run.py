@@ -17,7 +17,7 @@ from ..markup import esc
 from ..metrics import metric, saving_key
 from ..plant.grid import Grid, UnitKind
 from ..plant.profiles import LoadProfile
-from ..results import SimulationResult
+from ..results import SimulationResult, require_result
 
 MW = 1e-6
 
@@ -297,7 +297,14 @@ def plot_run(result: SimulationResult) -> Figure:
     """Overview of one run.
 
     Vo, δV, unit powers and, for a grid with energy capacities, the states of charge.
+
+    Raises
+    ------
+    ConfigError
+        If ``result`` is not a :class:`~shipgrid.results.SimulationResult` (a ``Run``: pass
+        its ``result``).
     """
+    require_result(result, "plot_run")
     socs = result.model.soc_units
     fig = Figure(figsize=(8, 9 if socs else 7), layout="constrained")
     axes = fig.subplots(4 if socs else 3, 1, sharex=True)
