@@ -38,7 +38,7 @@ from .plant.uncertainty import MeasurementNoise
 from .results import DenseOutput, SimulationResult
 from .settings import sample_count
 
-_SNAP = 1e-9
+SNAP = 1e-9
 """Breakpoints closer than this fraction of t_s to a sample instant are taken to be on it."""
 
 COLLAPSE_FRACTION = 0.5
@@ -290,7 +290,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     def apply_due(tt: float, x: FloatArray) -> FloatArray:
         """Apply every pending plant event with time ≤ tt (to within the snap tolerance)."""
         nonlocal plant_model, believed
-        while pending and pending[0].time <= tt + _SNAP * t_s:
+        while pending and pending[0].time <= tt + SNAP * t_s:
             e = pending.pop(0)
             was_live = plant_model.bus_live
             plant_model, believed = after(plant_model, e), after(believed, e)
@@ -340,9 +340,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     try:
         for k in range(n):
             adapt_time = 0.0
-            due = [note for note in notices if note[0] <= t[k] + _SNAP * t_s]
+            due = [note for note in notices if note[0] <= t[k] + SNAP * t_s]
             if due:
-                notices = [note for note in notices if note[0] > t[k] + _SNAP * t_s]
+                notices = [note for note in notices if note[0] > t[k] + SNAP * t_s]
                 if hasattr(controller, "adapted"):
                     tic = time.perf_counter()
                     controller = controller.adapted(due[-1][1])
@@ -479,7 +479,7 @@ def _inner_breakpoints(times: Sequence[float], t_s: float, n: int
             continue
         k = math.floor(b / t_s)
         frac = b / t_s - k
-        if frac < _SNAP or frac > 1.0 - _SNAP:
+        if frac < SNAP or frac > 1.0 - SNAP:
             continue  # on a sample instant: the interval edges already restart there
         out.setdefault(k, []).append(b)
     return {k: tuple(v) for k, v in out.items()}
@@ -513,7 +513,7 @@ def _segment_grid(dense_times: FloatArray | None, a: float, b: float, step: floa
         env = _ENVELOPE_GRIDS[n_env] = tuple(np.round(np.arange(1, n_env + 1) / n_env, 12))
     if dense_times is None:
         return env, []
-    tol = _SNAP * h
+    tol = SNAP * h
     lo = np.searchsorted(dense_times, a + tol, side="right")
     hi = np.searchsorted(dense_times, b - tol, side="left")
     inside = [float(v) for v in dense_times[lo:hi]]

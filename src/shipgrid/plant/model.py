@@ -541,17 +541,20 @@ class GridModel:
             raise ConfigError(f"δV must be finite, got {u}")
         return u
 
-    def max_transferable_power(self, dv: ArrayLike | float = 0.0) -> float:
+    def max_transferable_power(self, dv: ArrayLike | float = 0.0,
+                               island: int | None = None) -> float:
         """Largest total load (W) for which a bus equilibrium exists.
 
         On a network the lines are neglected (an upper bound: the buses merged into one,
-        the limit of the whole ship if its lines were lossless). With conductances g_i = 1/R_i
-        (0 for a disconnected unit), the equilibrium solves
-        Vo² Σg_i − Vo Σ g_i (V_ref + δV_i) + P = 0, which has a real root while
-        P ≤ P_max = (Σ g_i (V_ref + δV_i))² / (4 Σ g_i); for a common δV this is
+        the limit of the whole ship, or with ``island`` of that island's units only, if its
+        lines were lossless). With conductances g_i = 1/R_i (0 for a disconnected unit), the
+        equilibrium solves Vo² Σg_i − Vo Σ g_i (V_ref + δV_i) + P = 0, which has a real root
+        while P ≤ P_max = (Σ g_i (V_ref + δV_i))² / (4 Σ g_i); for a common δV this is
         (V_ref + δV)² / (4 R_th).
         """
         g = self._mask[: self.nu] / self._params["R"][: self.nu]
+        if island is not None:
+            g = g * np.isin(self.unit_bus[: self.nu], self.islands[island])
         a = float(np.sum(g * (self.grid.V_ref + self._input(dv))))
         return a * a / (4.0 * float(np.sum(g)))
 

@@ -30,6 +30,7 @@ from ..controllers.base import Controller, FloatArray, Preview, StepStats
 from ..plant.events import detected_at, planned_models, plant_events, with_sheds
 from ..plant.model import GridModel
 from ..scenario import Scenario
+from ..simulate import SNAP
 from .namespace import Namespace, Rejected
 
 LOG = logging.getLogger("shipgrid.service")
@@ -103,13 +104,13 @@ class ServiceCore:
         self._notices = [(detected_at(e, delay), m) for e, m in zip(events, believed,
                                                                        strict=True)]
         self._told = 0
+        self._snap = SNAP * sim.t_s  # a time this close to a sample is on it, as in simulate
         self._plant = [(e.time, m) for e, m in zip(events, planned_models(plant, events),
                                                    strict=True)]
 
     def _follow(self, t: float) -> None:
         """Hand the controller the model of the faults it has been told of by ``t``."""
-        snap = 1e-9 * self.scenario.simulation.t_s
-        told = sum(when <= t + snap for when, _ in self._notices)
+        told = sum(when <= t + self._snap for when, _ in self._notices)
         if told != self._told and hasattr(self._base, "adapted"):
             self.controller = self._base.adapted(self._notices[told - 1][1]) if told else self._base
             LOG.info("t = %.3f s: the controller follows %d fault(s) of the scenario", t, told)
@@ -117,8 +118,7 @@ class ServiceCore:
 
     def _live(self, t: float) -> FloatArray:
         """1 for each bus live at ``t`` after the scenario's faults, 0 for a dead one."""
-        snap = 1e-9 * self.scenario.simulation.t_s
-        models = [m for when, m in self._plant if when <= t + snap]
+        models = [m for when, m in self._plant if when <= t + self._snap]
         return models[-1].bus_live if models else np.ones(len(self.scenario.grid.bus_names))
 
     def start(self, t: object, state: object) -> None:

@@ -176,18 +176,6 @@ def load_pattern(model: GridModel, d: np.ndarray, island: int) -> tuple[np.ndarr
     return cpl / cpl.sum(), total
 
 
-def _power_bound(model: GridModel, island: int) -> float:
-    """An upper bound of the island's transferable power (W).
-
-    Its lines lossless and its buses merged (:meth:`GridModel.max_transferable_power` of its
-    own connected generators and batteries): (Σ g_k V_ref)² / (4 Σ g_k).
-    """
-    g = np.array([model.unit_connected[k] / model.grid.ordered_units[k].R
-                  for k in range(model.n_resistive)
-                  if model.unit_bus[k] in model.islands[island]])
-    return float(g.sum()) * model.grid.V_ref ** 2 / 4.0
-
-
 def _max_real(model: GridModel, d: np.ndarray, states: list[int]) -> float:
     """Largest real part of the island's eigenvalues at the operating point of ``d``."""
     x = power_flow(model, d)
@@ -214,7 +202,8 @@ def transferable_power(model: GridModel, d: np.ndarray, island: int) -> float:
     """The largest load of the island (W, grown by :func:`load_pattern`) with an operating point.
 
     On a single bus the closed form of docs/model.md §7; on a network by bisection on the
-    power flow's existence (to a relative :data:`MARGIN_RTOL`) below :func:`_power_bound`.
+    power flow's existence (to a relative :data:`MARGIN_RTOL`) below the island's upper
+    bound, its lines lossless (:meth:`GridModel.max_transferable_power`).
     """
     if not model.grid.is_network:
         return model.max_transferable_power(0.0)
@@ -227,7 +216,8 @@ def transferable_power(model: GridModel, d: np.ndarray, island: int) -> float:
             return False
         return True
 
-    return _bisect(exists, 0.0, _power_bound(model, island) * (1 + 1e-9))[0]
+    bound = model.max_transferable_power(0.0, island)  # the island's lines lossless
+    return _bisect(exists, 0.0, bound * (1 + 1e-9))[0]
 
 
 def stability_margin(model: GridModel, d: np.ndarray, island: int = 0) -> dict[str, Any]:
