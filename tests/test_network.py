@@ -20,6 +20,7 @@ from scipy.optimize import root
 
 import shipgrid as sg
 from shipgrid.cli import main
+from shipgrid.controllers.solvers import AUTO_SQP, Auto
 from shipgrid.errors import ConfigError
 from shipgrid.plant.events import Event
 from shipgrid.plant.grid import Bus, Grid, Line, paper_grid
@@ -82,17 +83,29 @@ def _bus_loads(profile: LoadProfile, grid: Grid, t: float) -> np.ndarray:
 @pytest.mark.parametrize("controller", ["primary", "nmpc-central", "nmpc-local"])
 def test_paper_is_unchanged_by_networks(controller):
     # relative 1e-9 of each signal's range: the single-bus code path evaluates the same
-    # expressions as before networks existed (today bit for bit)
+    # expressions as before networks existed (today bit for bit). The arrays were made with
+    # qpOASES on every QP of the SQP that auto picks; the NMPCs here run that path, and the
+    # default path (the certified bounds-only QP first) is held to the SQP's own accuracy
     ref = np.load(DATA / "paper_before_networks.npz")
-    run = sg.run_scenario(paper_scenario().with_controller(controller))
-    for part, ours in (("x", run.result.x), ("u", run.result.u)):
-        theirs = ref[f"paper-{controller}-{part}"]
-        scale = np.maximum(np.abs(theirs).max(axis=0), 1.0)
-        assert np.max(np.abs(ours - theirs) / scale) < 1e-9
-    m = run.metrics
-    np.testing.assert_allclose(
-        [m["voltage_mape_pct"], m["operating_cost"], m["Vo_min"], m["Vo_max"],
-         m["voltage_mape_continuous_pct"]], ref[f"paper-{controller}-m"], rtol=1e-9)
+    sc = paper_scenario().with_controller(controller)
+    runs = {1e-9: sg.run_scenario(sc)}
+    if controller != "primary":
+        nmpc = sg.NMPC(sg.GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, controller[5:],
+                       strategy=replace(AUTO_SQP, bounds_first=False))
+        assert Auto().resolve(nmpc.ocp) == AUTO_SQP
+        # the SQP stops at steps of ‖Δw‖∞ ≤ 1e-6 (V, A): two runs whose QP answers differ
+        # at the solvers' tolerances (≈ 3e-9 in the scaled QP) stop within a few 1e-6 of
+        # each other, ≈ 1e-8 of the inputs' range; 1e-7 leaves a factor of ten
+        runs = {1e-9: sg.run_scenario(sc, controller=nmpc), 1e-7: runs[1e-9]}
+    for tol, run in runs.items():
+        for part, ours in (("x", run.result.x), ("u", run.result.u)):
+            theirs = ref[f"paper-{controller}-{part}"]
+            scale = np.maximum(np.abs(theirs).max(axis=0), 1.0)
+            assert np.max(np.abs(ours - theirs) / scale) < tol
+        m = run.metrics
+        np.testing.assert_allclose(
+            [m["voltage_mape_pct"], m["operating_cost"], m["Vo_min"], m["Vo_max"],
+             m["voltage_mape_continuous_pct"]], ref[f"paper-{controller}-m"], rtol=tol)
 
 
 # ---- steady state and modes ----------------------------------------------------------------

@@ -205,3 +205,100 @@ def test_failed_qp_takes_the_fallbacks() -> None:
     assert counts["fallback_droop"] + counts["fallback_shift"] > 0
     assert sg.compute_metrics(r, ())["solver_failures"] == 20 - counts["ok"]
 
+
+
+def _qp_cases(rng: np.random.Generator):
+    """Small QPs ``min ½ξᵀhξ + gᵀξ, lba ≤ aξ ≤ uba, lbx ≤ ξ ≤ ubx`` shaped as the condensed
+    ones: inputs with curvature (positive definite, or one direction without), two slack
+    columns without curvature, linear cost and soft rows −s ≤ row − level ≤ s."""
+    for k in range(60):
+        n_in = 4
+        m = rng.standard_normal((n_in, n_in))
+        h_in = m @ m.T + 0.1 * np.eye(n_in)
+        if k % 4 == 3:  # one input direction without curvature: DAQP's answer may be wrong
+            e, q = np.linalg.eigh(h_in)
+            e[0] = 0.0
+            h_in = (q * e) @ q.T
+        h = np.zeros((n_in + 2, n_in + 2))
+        h[:n_in, :n_in] = h_in
+        g = np.concatenate([rng.standard_normal(n_in), [10.0, 10.0]])
+        lbx = np.concatenate([-rng.uniform(0.2, 2.0, n_in), [0.0, -0.5 if k % 5 == 4 else 0.0]])
+        ubx = np.concatenate([rng.uniform(0.2, 2.0, n_in), [np.inf, np.inf]])
+        rows = rng.standard_normal((3, n_in))
+        level = rng.uniform(0.5, 3.0, 3) if k % 3 else rng.uniform(0.0, 0.3, 3)  # tight: bind
+        a = np.zeros((6, n_in + 2))
+        a[:3, :n_in], a[3:, :n_in] = rows, rows
+        a[:3, n_in], a[3:, n_in] = -1.0, 1.0  # row − s ≤ level, row + s ≥ −level
+        a[:, n_in + 1] = np.tile([-1.0, -1.0, 0.0], 2) * np.repeat([1.0, -1.0], 3)
+        lba = np.concatenate([np.full(3, -np.inf), -level])
+        uba = np.concatenate([level, np.full(3, np.inf)])
+        yield h, g, a, lba, uba, lbx, ubx
+
+
+def test_bounds_only_qp_is_taken_only_where_it_is_the_qp_optimum() -> None:
+    """The certified bounds-only QP (DAQP, slacks at their lower bounds, rows left out)
+    against qpOASES on the full QP, a second solver: on 60 random QPs shaped as the condensed
+    ones (rows that bind or not, a slack whose iterate is positive, inputs with a direction
+    of no curvature where DAQP's answer can be wrong) every certified answer is qpOASES' to
+    1e-7 (qpOASES' own accuracy on these sizes is ≈ 1e-9), every uncertified one is not the
+    optimum or has a binding row, and both kinds occur."""
+    from shipgrid.controllers.evaluation import quiet_stdout
+    from shipgrid.controllers.rti import bounds_only_qp
+
+    n, m = 6, 6
+    sym = {name: ca.MX.sym(name, *shape) for name, shape in
+           (("h", (n, n)), ("g", (n, 1)), ("a", (m, n)), ("lba", (m, 1)), ("uba", (m, 1)),
+            ("lbx", (n, 1)), ("ubx", (n, 1)))}
+    xi, certified = bounds_only_qp(*sym.values(), np.array([4, 5]))
+    bounds_qp = ca.Function("b", list(sym.values()), [xi, certified])
+    with quiet_stdout():
+        full = ca.conic("full", "qpoases", {"h": ca.Sparsity.dense(n, n),
+                                            "a": ca.Sparsity.dense(m, n)},
+                        {"printLevel": "none", "hessian_type": "semidef",
+                         "terminationTolerance": 1e-12})
+    taken = refused = caught = 0
+    for h, g, a, lba, uba, lbx, ubx in _qp_cases(np.random.default_rng(7)):
+        x, ok = (np.asarray(v).ravel() for v in bounds_qp(h, g, a, lba, uba, lbx, ubx))
+        ref = full(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+        x_ref, lam_a = np.asarray(ref["x"]).ravel(), np.asarray(ref["lam_a"]).ravel()
+        cost = 0.5 * x @ h @ x + g @ x
+        cost_ref = float(ref["cost"])
+        if ok[0]:
+            taken += 1
+            assert abs(cost - cost_ref) <= 1e-7 * max(1.0, abs(cost_ref))
+            if np.linalg.eigvalsh(h[:4, :4])[0] > 1e-6:  # else the optimum need not be unique
+                np.testing.assert_allclose(x, x_ref, atol=1e-7)
+        else:
+            refused += 1
+            feasible = np.all(a @ x >= lba - 1e-9) and np.all(a @ x <= uba + 1e-9)
+            wrong = not feasible or cost > cost_ref + 1e-9 * max(1.0, abs(cost_ref))
+            assert wrong or np.any(np.abs(lam_a) > 0)
+            caught += wrong and not np.any(np.abs(lam_a) > 0)
+    # answers of each kind, and at least one wrong answer of DAQP's with no row binding
+    assert taken >= 10 and refused >= 10 and caught >= 1
+
+
+@pytest.mark.parametrize("scenario,bounds", [("paper", True), ("paper-limits", False)])
+def test_bounds_first_takes_the_bounds_only_qp_where_no_row_binds(scenario: str,
+                                                                  bounds: bool) -> None:
+    """The real-time iteration with the bounds-only QP first and with qpOASES on every QP
+    (``bounds_first=False``) on the same closed loop, 2 s of CS-I: the same inputs within
+    1e-6 V (each QP's answer is qpOASES' to its tolerance); on ``paper`` (no row binds) the
+    bounds-only QP answers all but the first QP, on ``paper-limits`` (its current and ramp
+    rows bind) qpOASES answers most."""
+    from shipgrid.controllers.solvers import RTI
+
+    sc = sg.load_scenario(scenario)
+    runs, counts = [], []
+    for first in (True, False):
+        c = sg.NMPC(sg.GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, Mode.CENTRAL,
+                    strategy=replace(RTI, bounds_first=first))
+        runs.append(sg.simulate(sc.grid, c, sc.profile, t_final=2.0, t_s=sc.simulation.t_s))
+        counts.append(c.solver.qp_counts)
+    qps = sum(counts[1].values())  # a step each, and the start's
+    np.testing.assert_allclose(runs[0].u, runs[1].u, atol=1e-6)
+    assert counts[1] == {"bounds": 0, "full": qps} and sum(counts[0].values()) == qps
+    if bounds:
+        assert counts[0] == {"bounds": qps - 1, "full": 1}
+    else:
+        assert counts[0]["full"] > qps / 2

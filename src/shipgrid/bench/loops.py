@@ -51,20 +51,25 @@ def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
                 t_final: float = 20.0) -> dict[str, Any]:
     """Run one closed loop and return its per-step solve times, where the time went, its answer.
 
-    For the RTI and SQP paths also the medians of the preparation and feedback phases and the
-    flop estimate of one step (``flops``).
+    For the RTI and SQP paths also the medians of the preparation and feedback phases, the
+    flop estimate of one step (``flops``) and the share of the loop's QPs that the certified
+    bounds-only QP answered (``bounds_qp_pct``, :func:`~shipgrid.controllers.rti.bounds_only_qp`).
     """
+    solver = getattr(controller, "solver", None)
+    before = dict(getattr(solver, "qp_counts", {}))
     tic = time.perf_counter()
     r = simulate(grid, controller, profile, t_final=t_final, t_s=T_S)
     wall = time.perf_counter() - tic
     m = compute_metrics(r, profile.breakpoints(0.0, t_final))
     clock = r.info["wall_time_s"]
-    flops = getattr(getattr(controller, "solver", None), "flops", None)
+    flops = getattr(solver, "flops", None)
+    qps = {k: v - before[k] for k, v in getattr(solver, "qp_counts", {}).items()}
     return {"median_ms": m["solve_time_ms"]["median"], "p95_ms": m["solve_time_ms"]["p95"],
             "max_ms": m["solve_time_ms"]["max"], "iterations_mean": m["iterations"]["mean"],
             "prepare_median_ms": _median_ms([s.prepare_time for s in r.stats]),
             "feedback_median_ms": _median_ms([s.feedback_time for s in r.stats]),
             "flops": sum(flops.values()) if flops else None,
+            "bounds_qp_pct": 100.0 * qps["bounds"] / max(1, sum(qps.values())) if qps else None,
             "failures": m["solver_failures"], "voltage_mape_pct": m["voltage_mape_pct"],
             "operating_cost": m["operating_cost"], "loop_wall_s": wall,
             "plant_ms_per_step": clock["plant"] / max(1, len(r.u)) * 1e3,
@@ -108,8 +113,8 @@ def solver_table(rows: list[dict], rate: float | None) -> list[str]:
     """
     out = ["| case | solver | median ms | p95 ms | max ms | prepare ms | feedback ms | iters | "
            "fails | MAPE % | cost | ΔMAPE vs IPOPT % | Δcost vs IPOPT % | speed-up vs do-mpc "
-           "CS-I | kflop | × floor | plant ms/step | build s |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "CS-I | kflop | × floor | bounds-only QPs % | plant ms/step | build s |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         asked = r.get("requested", r["solver"])
         name = r["solver"] if asked == r["solver"] else f"{r['solver']} (for {asked})"
@@ -126,12 +131,17 @@ def solver_table(rows: list[dict], rate: float | None) -> list[str]:
             f"{r.get('mape_vs_ipopt_pct', float('nan')):+.4f} | "
             f"{r.get('cost_vs_ipopt_pct', float('nan')):+.5f} | "
             f"{_times(r.get('speedup_vs_dompc_cs1'))} | {floor} | "
-            f"{_opt(r.get('plant_ms_per_step'))} | {r['build_s']:.2f} |")
+            f"{_pct(r.get('bounds_qp_pct'))} | {_opt(r.get('plant_ms_per_step'))} | "
+            f"{r['build_s']:.2f} |")
     return [*out, ""]
 
 
 def _times(value: float | None) -> str:
     return "–" if value is None or not np.isfinite(value) else f"{value:.1f}×"
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{value:.0f}"
 
 
 def _opt(value: float | None) -> str:

@@ -59,9 +59,12 @@ exactly the step of the QP condensed at the measured x̂.
 
 The preparation is one CasADi function of (w̄, p), compiled to C with
 :func:`~shipgrid.controllers.codegen.compiled_library` where a compiler exists; the feedback
-is another, holding the QP (qpOASES: dense, semidefinite Hessian, since the L1 slacks have
-no curvature; hot-started from the previous QP's active set), the expansion and the
-objective. The feedback reads the preparation's outputs in place (shared buffers).
+is another, holding the QP, the expansion and the objective. The QP is solved first with
+every slack at zero and only the variables' bounds (DAQP, a box-constrained QP with the
+cost's curvature), its answer taken only where it satisfies the full QP's KKT conditions;
+else by qpOASES (dense, semidefinite Hessian, since the L1 slacks have no curvature;
+hot-started from the previous QP's active set): see :func:`feedback_function`. The feedback
+reads the preparation's outputs in place (shared buffers).
 Everything consumes the OCP through its NLP, bounds, row masks and index helpers, so rows,
 slacks or states added to the OCP need no change here.
 """
@@ -271,6 +274,60 @@ PREPARED = ("h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al", "
 """The outputs of the preparation phase (:func:`condensing_function`), in order."""
 
 
+CERTIFICATE_TOL = 1e-8
+"""Tolerance of the bounds-only QP's certificate (:func:`feedback_function`), in the scaled QP.
+
+The QP is equilibrated (rows of unit ∞-norm, columns scaled by the Hessian's and the rows'
+norms), so this is relative to its entries; qpOASES' own answers on the recorded QPs of the
+benchmark scenarios differ from the certified ones by up to 3e-9 (benchmarks/RESULTS.md)."""
+
+
+def slack_positions(ocp: OCP) -> IntArray:
+    """The positions in the condensed QP's variables (the free variables) of the slacks."""
+    slacks = np.concatenate([np.arange(ocp.n_w)[ocp.s_index(j)] for j in range(ocp.horizon)])
+    return np.flatnonzero(np.isin(free_variables(ocp), slacks))
+
+
+def bounds_only_qp(h: ca.MX, g: ca.MX, a: ca.MX, lba: ca.MX, uba: ca.MX, lbx: ca.MX,
+                   ubx: ca.MX, slacks: IntArray) -> tuple[ca.MX, ca.MX]:
+    """The QP ``min ½ ξᵀ h ξ + gᵀ ξ, lba ≤ a ξ ≤ uba, lbx ≤ ξ ≤ ubx`` by its bounds alone.
+
+    The slacks (positions ``slacks``) are fixed at their lower bounds, the rows left out, and
+    DAQP solves the box-constrained QP in the other variables (``h`` restricted to them must
+    be positive definite for DAQP's answer to be right). The answer ξ is certified when it
+    satisfies the full QP's KKT conditions with no row binding::
+
+        ‖ξ − P_[lbx, ubx](ξ − (h ξ + g))‖∞ ≤ tol     (the natural residual: stationarity,
+                                                      each bound's multiplier of its sign)
+        lba − tol ≤ a ξ ≤ uba + tol                   (every row feasible)
+
+    tol = :data:`CERTIFICATE_TOL`. For a convex QP (``h`` positive semidefinite) a certified
+    ξ is its optimum.
+
+    Returns
+    -------
+    tuple of casadi.MX
+        ξ, and 1 if it is certified (else 0: a row binds, a slack is needed, or DAQP's answer
+        is wrong).
+    """
+    n = g.numel()
+    keep = np.setdiff1d(np.arange(n), slacks).tolist()
+    h = ca.densify(h)
+    xi = ca.MX(n, 1)
+    xi[slacks.tolist()] = lbx[slacks.tolist()]
+    with quiet_stdout():
+        box = ca.conic("rti_bounds_qp", "daqp", {"h": ca.Sparsity.dense(len(keep), len(keep)),
+                                                 "a": ca.Sparsity(0, len(keep))},
+                       {"error_on_fail": False})
+    xi[keep] = box(h=h[keep, keep], g=(g + ca.mtimes(h, xi))[keep], lbx=lbx[keep],
+                   ubx=ubx[keep])["x"]
+    checks = [ca.mmax(ca.fabs(xi - ca.fmin(ca.fmax(xi - (ca.mtimes(h, xi) + g), lbx), ubx)))]
+    if a.size1():
+        level = ca.mtimes(a, xi)
+        checks.append(ca.mmax(ca.vertcat(lba - level, level - uba)))
+    return xi, ca.mmax(ca.vertcat(*checks)) <= CERTIFICATE_TOL
+
+
 def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: ca.Function,
                       qp_options: dict[str, Any]) -> ca.Function:
     """The feedback phase: the QP at the measured state, its solution and the new iterate.
@@ -278,32 +335,52 @@ def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: c
     ``sparsities`` are those of the preparation's outputs (:data:`PREPARED`), symbolic or
     structured.
 
+    **The bounds-only QP first.** With every slack at zero and the rows left out, the QP is
+    a box-constrained QP in the inputs, with the cost's curvature; DAQP solves it in a
+    fraction of qpOASES' set-up time, and its answer is taken where it is certified to be the
+    full QP's own (:func:`bounds_only_qp`). Else — a row binds, a slack is needed, or DAQP's
+    answer is wrong — qpOASES solves the full QP. The bounds-only QP is tried only while the
+    last answer had no binding row (``box`` = 1): where rows bind at every step (ramp
+    limits) qpOASES runs alone.
+
     Returns
     -------
     casadi.Function
-        ``rti_feedback(w0, p, dx, <the outputs of the preparation>) -> (w, f)``: the QP's
-        vectors moved by ``dx`` = x̂ − x̂_p (the measured state less the one the preparation
-        was evaluated at), solved by qpOASES, expanded into w = w0 + Δw; f the NLP's cost
-        there.
+        ``rti_feedback(w0, p, dx, box, <the outputs of the preparation>) -> (w, f, bounds,
+        free)``: the QP's vectors moved by ``dx`` = x̂ − x̂_p (the measured state less the one
+        the preparation was evaluated at), solved as above, expanded into w = w0 + Δw; f the
+        NLP's cost there; ``bounds`` 1 if the bounds-only QP's answer was taken; ``free`` 1 if
+        no row binds at the answer (try the bounds-only QP next time).
     """
     n = ocp.n_w
     w0, p = ca.MX.sym("w0", n), ca.MX.sym("p", ocp.n_p)
     dx = ca.MX.sym("dx", sparsities["gx"].size2())  # none when not split
+    box = ca.MX.sym("box")
     c = {name: ca.MX.sym(name, sparsities[name]) for name in PREPARED}
+    nq = sparsities["g"].numel()
     shift = ca.mtimes(c["ax"], dx)
+    g, lba, uba = c["g"] + ca.mtimes(c["gx"], dx), c["lba"] - shift, c["uba"] - shift
+    fast = ca.if_else(box, ca.vertcat(*bounds_only_qp(c["h"], g, c["a"], lba, uba, c["lbx"],
+                                                      c["ubx"], slack_positions(ocp))),
+                      ca.DM.zeros(nq + 1), True)
     with quiet_stdout():  # qpOASES prints a banner for every instance it creates
         qp = ca.conic("rti_qp", "qpoases", {"h": c["h"].sparsity(), "a": c["a"].sparsity()},
                       qp_options)
-    xi = qp(h=c["h"], g=c["g"] + ca.mtimes(c["gx"], dx), a=c["a"], lba=c["lba"] - shift,
-            uba=c["uba"] - shift, lbx=c["lbx"], ubx=c["ubx"])["x"]
+    full = qp(h=c["h"], g=g, a=c["a"], lba=lba, uba=uba, lbx=c["lbx"], ubx=c["ubx"])
+    binding = ca.mmax(ca.fabs(full["lam_a"])) if c["a"].size1() else ca.DM(0)
+    taken = fast[nq]
+    answer = ca.if_else(taken, ca.vertcat(fast[:nq], 1),
+                        ca.vertcat(full["x"], binding == 0), True)
+    xi = answer[:nq]
     ds = c["z0s"] + ca.mtimes(c["z0x"], dx) + ca.mtimes(c["zs"], xi)
     dl = (c["al"] + ca.mtimes(c["alx"], dx) + ca.mtimes(c["ls"], ds)
           + ca.mtimes(c["lq"], xi))
     w = (w0 + ca.mtimes(_scatter(n, stage_variables(ocp)), ds)
          + ca.mtimes(_scatter(n, lifted_variables(ocp)), dl)
          + ca.mtimes(_scatter(n, free_variables(ocp)), c["d"] * xi))
-    return ca.Function("rti_feedback", [w0, p, dx, *c.values()], [w, objective(w, p)],
-                       ["w0", "p", "dx", *c], ["w", "f"])
+    return ca.Function("rti_feedback", [w0, p, dx, box, *c.values()],
+                       [w, objective(w, p), taken, answer[nq]],
+                       ["w0", "p", "dx", "box", *c], ["w", "f", "bounds", "free"])
 
 
 def objective_function(ocp: OCP) -> ca.Function:
@@ -447,6 +524,9 @@ class CondensedSQP:
     cached_only
         With ``codegen``: load the compiled functions only if their build is cached, never
         compile (:attr:`fallback` then says that none is cached yet).
+    bounds_first
+        Try the certified bounds-only QP before qpOASES (:func:`feedback_function`); False:
+        qpOASES on every QP.
 
     Attributes
     ----------
@@ -456,11 +536,14 @@ class CondensedSQP:
     last_phases
         The :class:`PhaseTimes` of the last solve of the real-time iteration; None for the
         converged SQP.
+    qp_counts
+        How many QPs so far were answered by the certified bounds-only QP (``"bounds"``) and
+        by qpOASES on the full QP (``"full"``) (:func:`feedback_function`).
     """
 
     def __init__(self, ocp: OCP, preparation: Preparation, qp_options: dict[str, Any],
                  codegen: bool, max_iter: int = 1, tol: float = 1e-6,
-                 cached_only: bool = False) -> None:
+                 cached_only: bool = False, bounds_first: bool = True) -> None:
         self.split = max_iter == 1
         if preparation.split != self.split:
             raise ValueError("the real-time iteration needs a split preparation, the converged "
@@ -487,6 +570,9 @@ class CondensedSQP:
         self._x0 = ocp.x_index(0)
         self._nx = ocp.model.nx
         self._evaluated = False
+        self._box = np.zeros(1)  # the first QP is the full one
+        self._bounds_first = bounds_first
+        self.qp_counts = {"bounds": 0, "full": 0}
         self.last_phases: PhaseTimes | None = None
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
@@ -529,8 +615,12 @@ class CondensedSQP:
 
     def _feed_back(self, w: FloatArray, p: FloatArray, dx: FloatArray) -> bool:
         if self._evaluated:
-            return self._feedback(w0=w, p=p, dx=dx)
-        with quiet_stdout():  # the first evaluation creates another qpOASES instance
-            ok = self._feedback(w0=w, p=p, dx=dx)
-        self._evaluated = True
+            ok = self._feedback(w0=w, p=p, dx=dx, box=self._box)
+        else:  # the full QP, whose first evaluation creates another qpOASES instance
+            with quiet_stdout():
+                ok = self._feedback(w0=w, p=p, dx=dx, box=self._box)
+            self._evaluated = True
+        out = self._feedback.outputs
+        self.qp_counts["bounds" if out["bounds"][0] else "full"] += 1
+        self._box[0] = out["free"][0] if self._bounds_first else 0.0
         return ok

@@ -312,7 +312,7 @@ class Fatrop(SolverStrategy):
 
 @dataclass(frozen=True)
 class GaussNewtonSQP(SolverStrategy):
-    """Gauss–Newton SQP on the condensed, scaled QP (qpOASES) of :mod:`~.rti`.
+    """Gauss–Newton SQP on the condensed, scaled QP of :mod:`~.rti`.
 
     Parameters
     ----------
@@ -330,6 +330,9 @@ class GaussNewtonSQP(SolverStrategy):
         Raw qpOASES options (``{"nWSR": 1}``), over the defaults: dense (the condensed QP has
         no sparsity worth exploiting), semidefinite Hessian (the L1 slacks carry no
         curvature), a failed QP returns a non-zero code rather than an error.
+    bounds_first
+        Try the certified bounds-only QP (DAQP) before qpOASES
+        (:func:`~.rti.feedback_function`); False: qpOASES on every QP.
     """
 
     max_iter: int = 20
@@ -337,6 +340,7 @@ class GaussNewtonSQP(SolverStrategy):
     compiled: bool = False
     cached_only: bool = False
     condensing: Condensing = Condensing.AUTO
+    bounds_first: bool = True
     options: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     @property
@@ -360,7 +364,8 @@ class GaussNewtonSQP(SolverStrategy):
         condensing = resolve_condensing(ocp, self.condensing)
         prep = preparation(ocp, condensing, split=self.max_iter == 1)
         sqp = CondensedSQP(ocp, prep, opts, self.compiled, max_iter=self.max_iter,
-                           tol=self.tol, cached_only=self.cached_only)
+                           tol=self.tol, cached_only=self.cached_only,
+                           bounds_first=self.bounds_first)
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback, condensing.value)
@@ -434,8 +439,9 @@ _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
                "recursion, exact Hessian)"),
     (Fatrop(compiled=True), "fatrop with the NLP's functions compiled to C"),
     (RTI, "real-time iteration: one Gauss–Newton SQP step per sample on the condensed, "
-          "scaled QP (qpOASES), condensing in CasADi's virtual machine (and NumPy, condensed "
-          "by stage blocks); not converged at every sample"),
+          "scaled QP (DAQP on its bounds alone where certified, else qpOASES), condensing in "
+          "CasADi's virtual machine (and NumPy, condensed by stage blocks); not converged at "
+          "every sample"),
     (replace(RTI, compiled=True), "real-time iteration with the condensing (the symbolic one, "
                                   "or the stage function of the structured one) compiled to C"),
     (GaussNewtonSQP(), "the real-time iteration's Gauss–Newton SQP step repeated until "
