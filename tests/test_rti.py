@@ -302,3 +302,23 @@ def test_bounds_first_takes_the_bounds_only_qp_where_no_row_binds(scenario: str,
         assert counts[0] == {"bounds": qps - 1, "full": 1}
     else:
         assert counts[0]["full"] > qps / 2
+
+
+def test_feedback_step_is_the_step_norm_and_nan_for_a_non_finite_iterate() -> None:
+    """The feedback's ``step`` output, which the SQP's convergence test and its failure test
+    read: ‖w − w0‖∞ (checked against NumPy on the returned w), NaN when an entry of w is NaN
+    or infinite (CasADi's max alone would skip a NaN)."""
+    x, u_prev, loads = fixed_state_problem(Mode.CENTRAL)
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti"), T_S, Mode.CENTRAL)
+    act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
+    assert act.stats.status is StepStatus.OK
+    fb = c.solver._feedback
+    w0 = fb.inputs["w0"].copy()
+    assert fb(w0=w0)
+    np.testing.assert_allclose(fb.outputs["step"][0], np.max(np.abs(fb.outputs["w"] - w0)),
+                               rtol=1e-15)
+    for bad in (np.nan, np.inf):
+        poisoned = w0.copy()
+        poisoned[3] = bad
+        fb(w0=poisoned)
+        assert np.isnan(fb.outputs["step"][0])

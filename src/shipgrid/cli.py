@@ -552,12 +552,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "bench.json and bench.md into --out.")
     b.add_argument("--out", metavar="DIR", default="bench", help="output folder (default bench)")
     b.add_argument("--parts", default="solvers,horizon,grid,reproduce",
-                   help="comma-separated subset of solvers,horizon,grid,reproduce,latency "
-                        "(the OPC UA round trip; not in the default),network (the two-zone "
-                        "ship; not in the default),condensing (the symbolic and the "
-                        "structured condensing on the paper's ship; not in the default),"
-                        "process ('shipgrid run paper --controller nmpc-central' as a whole "
-                        "process, and the import alone; not in the default)")
+                   help="comma-separated subset of solvers,horizon,grid,reproduce and, not "
+                        "in the default, latency (the OPC UA round trip),network (the two-zone "
+                        "ship),condensing (symbolic and structured on the paper's ship),qp "
+                        "(the QP by its bounds first, or by qpOASES alone),process ('shipgrid "
+                        "run paper --controller nmpc-central' as a process, and the import)")
     b.add_argument("--solvers", help="comma-separated solver paths (default: all)")
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..controllers.solvers import RTI, Condensing, GaussNewtonSQP
 from ..scenario import load_scenario
-from .loops import MODES, closed_loop, nmpc
+from .loops import MODES, alternated, counted, nmpc
 
 PATHS = (GaussNewtonSQP(), GaussNewtonSQP(compiled=True), replace(RTI, compiled=True))
 """The SQP paths timed with either condensing."""
@@ -31,12 +31,10 @@ def bench_condensing(repeats: int, progress: Callable[[str], None]) -> list[dict
         for path in PATHS:
             built = {c: nmpc(sc.grid, sc.nmpc, mode, replace(path, condensing=c))[0]
                      for c in (Condensing.SYMBOLIC, Condensing.STRUCTURED)}
-            medians: dict[Condensing, list[float]] = {c: [] for c in built}
-            for k in range(repeats):
-                for c, controller in built.items():
-                    progress(f"condensing: {case} {path.name} {c.value} ({k + 1}/{repeats})")
-                    run = closed_loop(controller, sc.grid, sc.profile, sc.simulation.t_final)
-                    medians[c].append(run["median_ms"])
+            label = f"condensing: {case} {path.name}"
+            runs = alternated(built, sc.grid, sc.profile, sc.simulation.t_final, repeats,
+                              counted(progress, label, repeats))
+            medians = {c: [r["median_ms"] for r in v] for c, v in runs.items()}
             rows.append({"case": case, "solver": path.name, "runs": repeats,
                          **{f"{c.value}_ms": float(np.median(v)) for c, v in medians.items()},
                          **{f"{c.value}_runs_ms": v for c, v in medians.items()}})

@@ -8,7 +8,8 @@ so that speed is never shown without the answer it bought.
 from __future__ import annotations
 
 import time
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -75,6 +76,34 @@ def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
             "plant_ms_per_step": clock["plant"] / max(1, len(r.u)) * 1e3,
             "condensing": getattr(getattr(controller, "solver_record", None), "condensing", None),
             "complete": r.complete}
+
+
+K = TypeVar("K")
+
+
+def alternated(controllers: Mapping[K, Controller], grid: Grid, profile: LoadProfile,
+               t_final: float, repeats: int, progress: Callable[[K, int], None]
+               ) -> dict[K, list[dict[str, Any]]]:
+    """The closed loops of several controllers, alternated ``repeats`` times in one process.
+
+    So that every variant sees the same machine: each round runs every controller once, and
+    ``progress(key, round)`` is called before each loop. Returns each controller's
+    :func:`closed_loop` results, one per round.
+    """
+    runs: dict[K, list[dict[str, Any]]] = {key: [] for key in controllers}
+    for k in range(repeats):
+        for key, controller in controllers.items():
+            progress(key, k)
+            runs[key].append(closed_loop(controller, grid, profile, t_final))
+    return runs
+
+
+def counted(progress: Callable[[str], None], label: str, repeats: int
+            ) -> Callable[[object, int], None]:
+    """``progress`` as :func:`alternated` calls it: ``"<label> <key> (<round>/<repeats>)"``."""
+    def report(key: object, k: int) -> None:
+        progress(f"{label} {key} ({k + 1}/{repeats})")
+    return report
 
 
 def nmpc(grid: Grid, settings: NMPCSettings, mode: Mode, strategy: SolverStrategy

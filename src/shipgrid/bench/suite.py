@@ -32,7 +32,7 @@ RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
 
 Progress = Callable[[str], None]
 
-PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing",
+PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing", "qp",
          "process")
 """The parts of the suite (``shipgrid bench --parts``)."""
 
@@ -158,6 +158,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .condensing import bench_condensing
 
         res["condensing"] = bench_condensing(1 if quick else 3, progress)
+    if "qp" in parts:
+        from .qp import bench_qp
+
+        res["qp"] = bench_qp(1 if quick else 3, progress)
     if "process" in parts:
         from .process import bench_process
 
@@ -206,6 +210,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .condensing import condensing_markdown
 
         out += condensing_markdown(res["condensing"])
+    if "qp" in res:
+        from .qp import qp_markdown
+
+        out += qp_markdown(res["qp"])
     if "process" in res:
         from .process import process_markdown
 

@@ -72,6 +72,7 @@ slacks or states added to the OCP need no change here.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -346,11 +347,12 @@ def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: c
     Returns
     -------
     casadi.Function
-        ``rti_feedback(w0, p, dx, box, <the outputs of the preparation>) -> (w, f, bounds,
-        free)``: the QP's vectors moved by ``dx`` = x̂ − x̂_p (the measured state less the one
-        the preparation was evaluated at), solved as above, expanded into w = w0 + Δw; f the
-        NLP's cost there; ``bounds`` 1 if the bounds-only QP's answer was taken; ``free`` 1 if
-        no row binds at the answer (try the bounds-only QP next time).
+        ``rti_feedback(w0, p, dx, box, <the outputs of the preparation>) -> (w, step, f,
+        bounds, free)``: the QP's vectors moved by ``dx`` = x̂ − x̂_p (the measured state less
+        the one the preparation was evaluated at), solved as above, expanded into
+        w = w0 + Δw; ``step`` = ‖Δw‖∞ (NaN if w has an entry that is not finite); f the NLP's
+        cost there; ``bounds`` 1 if the bounds-only QP's answer was taken; ``free`` 1 if no
+        row binds at the answer (try the bounds-only QP next time).
     """
     n = ocp.n_w
     w0, p = ca.MX.sym("w0", n), ca.MX.sym("p", ocp.n_p)
@@ -378,9 +380,11 @@ def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: c
     w = (w0 + ca.mtimes(_scatter(n, stage_variables(ocp)), ds)
          + ca.mtimes(_scatter(n, lifted_variables(ocp)), dl)
          + ca.mtimes(_scatter(n, free_variables(ocp)), c["d"] * xi))
+    finite = ca.mmin(ca.fabs(w) < np.inf)  # 0 where an entry is NaN or infinite
+    step = ca.if_else(finite, ca.mmax(ca.fabs(w - w0)), np.nan)
     return ca.Function("rti_feedback", [w0, p, dx, box, *c.values()],
-                       [w, objective(w, p), taken, answer[nq]],
-                       ["w0", "p", "dx", "box", *c], ["w", "f", "bounds", "free"])
+                       [w, step, objective(w, p), taken, answer[nq]],
+                       ["w0", "p", "dx", "box", *c], ["w", "step", "f", "bounds", "free"])
 
 
 def objective_function(ocp: OCP) -> ca.Function:
@@ -598,11 +602,11 @@ class CondensedSQP:
                 if k > 1:
                     self._prepare(w=w, p=p)
                 ok = self._feed_back(w, p, dx)
-                new = self._feedback.outputs["w"].copy()
-                if not ok or not np.all(np.isfinite(new)):
-                    return Solution(w=new, objective=float("nan"), success=False,
+                w = self._feedback.outputs["w"].copy()
+                step = float(self._feedback.outputs["step"][0])
+                if not ok or not math.isfinite(step):
+                    return Solution(w=w, objective=float("nan"), success=False,
                                     status="qp_failed", iterations=k)
-                step, w = float(np.max(np.abs(new - w))), new
                 if self.max_iter == 1 or step <= self.tol:
                     return Solution(w=w, objective=float(self._feedback.outputs["f"][0]),
                                     success=True, status="qp_solved" if self.max_iter == 1

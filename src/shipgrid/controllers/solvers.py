@@ -327,9 +327,10 @@ class GaussNewtonSQP(SolverStrategy):
         With ``compiled``: use the compiled condensing only if its build is cached, and
         never compile (what ``auto`` does: a first run stays uncompiled and says so).
     options
-        Raw qpOASES options (``{"nWSR": 1}``), over the defaults: dense (the condensed QP has
-        no sparsity worth exploiting), semidefinite Hessian (the L1 slacks carry no
-        curvature), a failed QP returns a non-zero code rather than an error.
+        Raw qpOASES options (``{"nWSR": 1}``) of the full QP, over the defaults: dense (the
+        condensed QP has no sparsity worth exploiting), semidefinite Hessian (the L1 slacks
+        carry no curvature), a failed QP returns a non-zero code rather than an error. They
+        do not reach the bounds-only QP (``bounds_first``).
     bounds_first
         Try the certified bounds-only QP (DAQP) before qpOASES
         (:func:`~.rti.feedback_function`); False: qpOASES on every QP.

@@ -361,22 +361,21 @@ class StructuredCondensing:
         kq, o, v, sol = self._kq, self.outputs, self._views, self._sol
         h_c, a_c = full[:, :kq], rows[:, :kq]
         norms = np.maximum(np.abs(h_c).max(0), np.abs(a_c).max(0, initial=0.0))
-        d = np.ones(kq)
-        d[norms > 0] = norms[norms > 0] ** -0.5
-        a_d = a_c * d
+        d = o["d"]  # norm^(-1/2) where the norm is positive, else 1 (so r below)
+        d[:] = 1.0
+        np.power(norms, -0.5, out=d, where=norms > 0)
+        a_d = np.multiply(a_c, d, out=v["a"])
         rn = np.abs(a_d).max(1, initial=0.0)
         r = np.ones(len(rn))
-        r[rn > 0] = 1.0 / rn[rn > 0]
-        dd = np.outer(0.5 * d, d)
-        np.multiply(h_c + h_c.T, dd, out=v["h"])  # symmetric to rounding: made exact
+        np.divide(1.0, rn, out=r, where=rn > 0)
+        np.multiply(h_c + h_c.T, np.outer(0.5 * d, d), out=v["h"])  # symmetric: made exact
         np.multiply(full[:, -1], d, out=o["g"])
-        np.multiply(a_d, r[:, None], out=v["a"])
+        a_d *= r[:, None]
         np.multiply(r, self._lo - rows[:, -1], out=o["lba"])
         np.multiply(r, self._hi - rows[:, -1], out=o["uba"])
         wq = w[self._free]
         np.divide(self._lbq - wq, d, out=o["lbx"])
         np.divide(self._ubq - wq, d, out=o["ubx"])
-        o["d"][:] = d
         m_s = self._y[:, :ns, :]
         np.multiply(m_s[:, :, :kq], d, out=v["zs"])
         o["z0s"].reshape(n + 1, ns)[:] = m_s[:, :, -1]
