@@ -276,7 +276,7 @@ PREPARED = ("h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al", "
 
 
 CERTIFICATE_TOL = 1e-8
-"""Tolerance of the bounds-only QP's certificate (:func:`feedback_function`), in the scaled QP.
+"""Tolerance of the bounds-only QP's certificate (:func:`bounds_only_qp`), in the scaled QP.
 
 The QP is equilibrated (rows of unit ∞-norm, columns scaled by the Hessian's and the rows'
 norms), so this is relative to its entries; qpOASES' own answers on the recorded QPs of the
