@@ -278,6 +278,41 @@ def test_bounds_only_qp_is_taken_only_where_it_is_the_qp_optimum() -> None:
     assert taken >= 10 and refused >= 10 and caught >= 1
 
 
+@pytest.mark.parametrize("case,certified", [
+    ("interior", True), ("row violated by 100 tol", False), ("row violated by tol/2", True),
+    ("row violated by 1e-6", False),
+    ("slack wanted", False), ("positive slack iterate", True), ("NaN in a row", False),
+    ("NaN in a row bound", False)])
+def test_bounds_only_qp_certificate_at_its_edges(case: str, certified: bool) -> None:
+    """The certificate on QPs whose answer is known by hand: min ½‖ξ_u‖² − ξ_u,1 over
+    ξ_u ∈ [−2, 2]², the slack ξ_s ∈ [lbx_s, ∞) with a cost g_s and no curvature, and one soft
+    row ξ_u,1 − ξ_s ≤ ub. The bounds-only answer is ξ_u = (1, 0), ξ_s = lbx_s: taken where the
+    row holds to the tolerance (a violation of half of it is taken, of 100 times not, nor one
+    of 1e-6: the scaled QP's answers are accurate to ≈ 3e-9) and the slack's cost is not
+    negative; an iterate whose slack is positive (lbx_s = −0.5, ξ_s held
+    at s = 0) is still the optimum; a NaN in the row or its bound is never taken."""
+    from shipgrid.controllers.rti import CERTIFICATE_TOL, bounds_only_qp
+
+    ub = {"row violated by 100 tol": 1.0 - 100 * CERTIFICATE_TOL,
+          "row violated by tol/2": 1.0 - CERTIFICATE_TOL / 2,
+          "row violated by 1e-6": 1.0 - 1e-6}.get(case, 3.0)
+    a = np.array([[1.0, 0.0, -0.5 if case == "positive slack iterate" else -1.0]])
+    if case == "NaN in a row":
+        a[0, 1] = np.nan
+    uba = np.array([np.nan if case == "NaN in a row bound" else ub])
+    lbx = np.array([-2.0, -2.0, -0.5 if case == "positive slack iterate" else 0.0])
+    g = np.array([-1.0, 0.0, -1.0 if case == "slack wanted" else 10.0])
+    h = np.diag([1.0, 1.0, 0.0])
+    sym = [ca.MX.sym(k, *shape) for k, shape in (("h", (3, 3)), ("g", (3, 1)), ("a", (1, 3)),
+                                                 ("lba", (1, 1)), ("uba", (1, 1)),
+                                                 ("lbx", (3, 1)), ("ubx", (3, 1)))]
+    xi, ok = ca.Function("b", sym, [*bounds_only_qp(*sym, np.array([2]))])(
+        h, g, a, -np.inf, uba, lbx, [2.0, 2.0, np.inf])
+    assert bool(ok) is certified
+    if certified:
+        np.testing.assert_allclose(np.asarray(xi).ravel(), [1.0, 0.0, lbx[2]], atol=1e-12)
+
+
 @pytest.mark.parametrize("scenario,bounds", [("paper", True), ("paper-limits", False)])
 def test_bounds_first_takes_the_bounds_only_qp_where_no_row_binds(scenario: str,
                                                                   bounds: bool) -> None:

@@ -302,8 +302,9 @@ def bounds_only_qp(h: ca.MX, g: ca.MX, a: ca.MX, lba: ca.MX, uba: ca.MX, lbx: ca
                                                       each bound's multiplier of its sign)
         lba − tol ≤ a ξ ≤ uba + tol                   (every row feasible)
 
-    tol = :data:`CERTIFICATE_TOL`. For a convex QP (``h`` positive semidefinite) a certified
-    ξ is its optimum.
+    tol = :data:`CERTIFICATE_TOL`. For a convex QP (``h`` positive semidefinite, as the
+    Gauss–Newton Hessian is) a certified ξ is its optimum. An entry that is not a number
+    anywhere in the QP fails the certificate.
 
     Returns
     -------
@@ -322,19 +323,20 @@ def bounds_only_qp(h: ca.MX, g: ca.MX, a: ca.MX, lba: ca.MX, uba: ca.MX, lbx: ca
                        {"error_on_fail": False})
     xi[keep] = box(h=h[keep, keep], g=(g + ca.mtimes(h, xi))[keep], lbx=lbx[keep],
                    ubx=ubx[keep])["x"]
-    checks = [ca.mmax(ca.fabs(xi - ca.fmin(ca.fmax(xi - (ca.mtimes(h, xi) + g), lbx), ubx)))]
+    checks = [ca.fabs(xi - ca.fmin(ca.fmax(xi - (ca.mtimes(h, xi) + g), lbx), ubx))]
     if a.size1():
         level = ca.mtimes(a, xi)
-        checks.append(ca.mmax(ca.vertcat(lba - level, level - uba)))
-    return xi, ca.mmax(ca.vertcat(*checks)) <= CERTIFICATE_TOL
+        checks += [lba - level, level - uba]
+    # each comparison is 0 or 1, also for NaN (a maximum of the residuals would skip a NaN)
+    return xi, ca.mmin(ca.vertcat(*checks) <= CERTIFICATE_TOL)
 
 
 def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: ca.Function,
-                      qp_options: dict[str, Any]) -> ca.Function:
+                      qp_options: dict[str, Any], bounds_first: bool = True) -> ca.Function:
     """The feedback phase: the QP at the measured state, its solution and the new iterate.
 
     ``sparsities`` are those of the preparation's outputs (:data:`PREPARED`), symbolic or
-    structured.
+    structured; without ``bounds_first`` qpOASES solves every QP.
 
     **The bounds-only QP first.** With every slack at zero and the rows left out, the QP is
     a box-constrained QP in the inputs, with the cost's curvature; DAQP solves it in a
@@ -362,17 +364,16 @@ def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: c
     nq = sparsities["g"].numel()
     shift = ca.mtimes(c["ax"], dx)
     g, lba, uba = c["g"] + ca.mtimes(c["gx"], dx), c["lba"] - shift, c["uba"] - shift
-    fast = ca.if_else(box, ca.vertcat(*bounds_only_qp(c["h"], g, c["a"], lba, uba, c["lbx"],
-                                                      c["ubx"], slack_positions(ocp))),
-                      ca.DM.zeros(nq + 1), True)
+    fast = (ca.if_else(box, ca.vertcat(*bounds_only_qp(c["h"], g, c["a"], lba, uba, c["lbx"],
+                                                       c["ubx"], slack_positions(ocp))),
+                       ca.DM.zeros(nq + 1), True) if bounds_first else ca.DM.zeros(nq + 1))
     with quiet_stdout():  # qpOASES prints a banner for every instance it creates
         qp = ca.conic("rti_qp", "qpoases", {"h": c["h"].sparsity(), "a": c["a"].sparsity()},
                       qp_options)
     full = qp(h=c["h"], g=g, a=c["a"], lba=lba, uba=uba, lbx=c["lbx"], ubx=c["ubx"])
-    binding = ca.mmax(ca.fabs(full["lam_a"])) if c["a"].size1() else ca.DM(0)
+    free = ca.mmin(full["lam_a"] == 0) if c["a"].size1() else ca.DM(1)  # (0 for a NaN)
     taken = fast[nq]
-    answer = ca.if_else(taken, ca.vertcat(fast[:nq], 1),
-                        ca.vertcat(full["x"], binding == 0), True)
+    answer = ca.if_else(taken, ca.vertcat(fast[:nq], 1), ca.vertcat(full["x"], free), True)
     xi = answer[:nq]
     ds = c["z0s"] + ca.mtimes(c["z0x"], dx) + ca.mtimes(c["zs"], xi)
     dl = (c["al"] + ca.mtimes(c["alx"], dx) + ca.mtimes(c["ls"], ds)
@@ -569,13 +570,12 @@ class CondensedSQP:
                 log.warning("rti: %s; condensing in CasADi's virtual machine", self.fallback)
         self._prepare = preparation
         self._feedback = BufferedFunction(
-            feedback_function(ocp, preparation.sparsities, objective, qp_options),
+            feedback_function(ocp, preparation.sparsities, objective, qp_options, bounds_first),
             shared=preparation.outputs)
         self._x0 = ocp.x_index(0)
         self._nx = ocp.model.nx
         self._evaluated = False
         self._box = np.zeros(1)  # the first QP is the full one
-        self._bounds_first = bounds_first
         self.qp_counts = {"bounds": 0, "full": 0}
         self.last_phases: PhaseTimes | None = None
 
@@ -626,5 +626,5 @@ class CondensedSQP:
             self._evaluated = True
         out = self._feedback.outputs
         self.qp_counts["bounds" if out["bounds"][0] else "full"] += 1
-        self._box[0] = out["free"][0] if self._bounds_first else 0.0
+        self._box[0] = out["free"][0]
         return ok
