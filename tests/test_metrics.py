@@ -109,6 +109,17 @@ def test_sharing_ratios_by_construction(one_event):
     assert s["sharing_ratio"]["Ba/Bb"] == pytest.approx(2.5, rel=1e-12)
 
 
+def test_a_unit_carrying_no_power_has_no_sharing_ratio(one_event):
+    # Bb carries 1e-7 A (0.6 mW, an unloaded island's rounding) in the last window: no Ba/Bb
+    # ratio there (NaN, not 3e9), and the mean is the first window's 3.0
+    x = one_event.x.copy()
+    x[21:, 1 + 3] = 1e-7  # t ≥ 2.1 s; the columns: Vo, then the currents SGa, SGb, Ba, Bb, …
+    s = sharing_ratios(synthetic(x[:, 0], x[:, 1:7], x[:, 7:]), [1.0])
+    w1, w2 = s["sharing_ratio_windows"]
+    assert math.isnan(w2["Ba/Bb"]) and w1["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
+    assert s["sharing_ratio"]["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
+
+
 def test_short_window_is_not_a_steady_window(one_event):
     # Events at 1.0 and 1.5: the window (1.0, 1.5) is shorter than 1 s and is skipped.
     s = sharing_ratios(one_event, [1.0, 1.5])

@@ -399,6 +399,28 @@ def test_a_load_on_an_unknown_bus_is_refused():
     assert Constant(value_W=1.0, bus="Z1P").to_dict()["bus"] == "Z1P"
 
 
+def test_events_that_change_nothing_are_warned_of():
+    # the two-zone lines start closed: opening XT1 twice (the second time in a file listed
+    # first), closing LS while closed, and a unit tripped twice are each warned of once;
+    # reopening XT1 after closing it again is not
+    from shipgrid.studies.run import scenario_warnings
+
+    events = (Event(kind="breaker", time=3.0, line="XT1"),
+              Event(kind="breaker", time=1.0, line="XT1"),
+              Event(kind="breaker", time=2.0, line="LS", closed=True),
+              Event(kind="trip", time=1.0, unit="B1"), Event(kind="trip", time=1.5, unit="B1"),
+              Event(kind="breaker", time=4.0, line="XT1", closed=True),
+              Event(kind="breaker", time=5.0, line="XT1"))
+    warned = [w for w in scenario_warnings(replace(two_zone_scenario(), events=events))
+              if "changes nothing" in w]
+    assert warned == [
+        "events[4] at t = 1.5 s trips B1, which has already tripped: it changes nothing",
+        "events[2] at t = 2 s sets the breaker of LS closed, as it already is: it changes "
+        "nothing",
+        "events[0] at t = 3 s sets the breaker of XT1 open, as it already is: it changes "
+        "nothing"]
+
+
 @pytest.mark.slow
 def test_cli_runs_and_analyses_a_network_with_its_report(tmp_path, capsys):
     out = tmp_path / "run"

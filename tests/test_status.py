@@ -198,3 +198,25 @@ def test_paper_primary_is_complete(paper_primary_run):
     # droop on ``paper``: the edges' ringing takes the bus below −4 % for a few ms
     assert status is sg.RunStatus.DEGRADED
     assert len(reasons) == 1 and "±4 % band" in reasons[0]
+
+
+def test_a_plan_slack_before_a_fault_is_detected_is_said_so(paper_primary_run):
+    """Steps between a fault and its detection plan on the grid before it (a dead bus still
+    in the model needs the band's slack from 0 V): the slack reason counts them and gives
+    the largest slack inside and outside those windows. Stats and faults written by hand: a
+    fault at 2.5 s detected at 2.55 s, slacks of 11520 V at 2.5 s and 3 V at 4.0 s."""
+    run = paper_primary_run
+    t = run.t[:len(run.u)]
+    slack = np.where(np.isclose(t, 2.5), 11520.0, np.where(np.isclose(t, 4.0), 3.0, 0.0))
+    stats = tuple(sg.StepStats(slack=float(v)) for v in slack)
+    result = replace(run, stats=stats)
+    m = sg.compute_metrics(result, []).with_items(
+        faults=[{"kind": "breaker", "line": "X", "time": 2.5, "detected_at": 2.55}])
+    reason = next(r for r in assess(result, m)[1] if "soft voltage band" in r)
+    assert "by up to 1.15e+04 V" in reason
+    assert "1 of 2 fall between a fault and its detection" in reason
+    assert "up to 1.15e+04 V there, 3 V elsewhere" in reason
+    # never detected within the run: stale to its end
+    m = m.with_items(faults=[{"kind": "trip", "unit": "SGa", "time": 3.0, "detected_at": None}])
+    reason = next(r for r in assess(result, m)[1] if "soft voltage band" in r)
+    assert "1 of 2 fall between" in reason and "up to 3 V there, 1.15e+04 V elsewhere" in reason

@@ -176,9 +176,9 @@ def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
     ``after(run)`` writes what else the command adds to the folder and gives the lines it
     prints before the status.
     """
-    from .studies.run import sampling_warnings
+    from .studies.run import scenario_warnings
 
-    warn(sampling_warnings(scenario))
+    warn(scenario_warnings(scenario))
     update, close = _progress_bar(args.quiet)
 
     def save(partial: Run) -> None:

@@ -21,7 +21,7 @@ class Run(HtmlView):
     """A finished run.
 
     The scenario, its result, its metrics (:func:`shipgrid.metrics.compute_metrics`) and the
-    warnings about its set-up (:func:`sampling_warnings`).
+    warnings about its set-up (:func:`scenario_warnings`).
     """
 
     scenario: Scenario

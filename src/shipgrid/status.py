@@ -83,7 +83,8 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
         slack = float(metrics.get(key, 0.0))
         if slack > SLACK_TOLERANCE:
             reasons.append(f"the controller's plans violate {what} by up to {slack:.3g} "
-                           f"{unit} (tolerance {SLACK_TOLERANCE:g} {unit})")
+                           f"{unit} (tolerance {SLACK_TOLERANCE:g} {unit})"
+                           + _before_detection(result, metrics, key, unit))
     over = metrics.get("overruns", {})
     if over.get("count", 0):
         reasons.append(f"{over['count']} of {n} solves took longer than the sample time "
@@ -133,6 +134,35 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
         collapsed = result.message.startswith("voltage collapse")
         return (RunStatus.COLLAPSED if collapsed else RunStatus.INCOMPLETE), reasons
     return (RunStatus.DEGRADED if reasons else RunStatus.COMPLETE), reasons
+
+
+_STEP_SLACK = {"max_slack_V": "slack", "max_slack_A": "limit_slack"}
+"""The StepStats field behind each plan-slack metric."""
+
+
+def _before_detection(result: SimulationResult, metrics: Mapping[str, Any], key: str,
+                      unit: str) -> str:
+    """Where the plans' slack ``key`` was taken while a fault was not yet detected.
+
+    Between a fault (``faults[].time``) and its detection (``detected_at``; the end of the
+    run if never) the controller plans on the grid before the fault: a bus that has gone
+    dead is still in its model, and its plan needs the slack to reach the band from 0 V. The
+    clause says how many of the violating steps fall there and the largest slack inside and
+    outside those windows; empty if none does.
+    """
+    slacks = [getattr(st, _STEP_SLACK[key]) for st in result.stats]
+    stale = [any(f["time"] - 1e-9 <= t < (math.inf if f.get("detected_at") is None
+                                           else f["detected_at"]) - 1e-9
+                 for f in metrics.get("faults", ()))
+             for t in result.t[:len(slacks)]]
+    inside = [v for v, s in zip(slacks, stale, strict=True) if s and v > SLACK_TOLERANCE]
+    if not inside:
+        return ""
+    outside = max((v for v, s in zip(slacks, stale, strict=True) if not s), default=0.0)
+    count = sum(v > SLACK_TOLERANCE for v in slacks)
+    return (f"; of the steps with a violation, {len(inside)} of {count} fall between a fault "
+            f"and its detection, when the controller still planned on the grid before it (up "
+            f"to {max(inside):.3g} {unit} there, {outside:.3g} {unit} elsewhere)")
 
 
 def _blackouts(metrics: Mapping[str, Any]) -> list[str]:

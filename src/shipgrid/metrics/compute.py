@@ -31,6 +31,7 @@ from .registry import (
     SHARING_WINDOW,
     SOC_TOLERANCE,
     band_key,
+    power_ratio,
 )
 from .values import Metrics
 
@@ -188,14 +189,14 @@ def sharing_ratios(result: SimulationResult, events: Sequence[float]) -> dict[st
         if idx.size == 0:
             continue
         windows.append((e, {f"{units[a].name}/{units[b].name}":
-                            _ratio(np.mean(p[idx, a]), np.mean(p[idx, b]))
+                            power_ratio(np.mean(p[idx, a]), np.mean(p[idx, b]))
                             for a, b in pairs
                             if _connected(trips, units[a].name, units[b].name, e)
                             and joined(a, b, e)}))
     names = [f"{units[a].name}/{units[b].name}" for a, b in pairs]
     mean = {}
     for n in names:
-        vals = [w[n] for _, w in windows if n in w]
+        vals = [w[n] for _, w in windows if n in w and math.isfinite(w[n])]
         mean[n] = float(np.mean(vals)) if vals else float("nan")
     return {"sharing_ratio": mean,
             "sharing_ratio_windows": [{"before": min(e, float(t[-1])), **w} for e, w in windows]}
@@ -210,11 +211,6 @@ def trip_times(result: SimulationResult) -> dict[str, float]:
 def _connected(trips: dict[str, float], a: str, b: str, end: float) -> bool:
     """Whether units ``a`` and ``b`` are both connected throughout a window ending at ``end``."""
     return all(trips.get(u, math.inf) >= end - 1e-9 for u in (a, b))
-
-
-def _ratio(a: float, b: float) -> float:
-    """The ratio a / b, NaN when b is zero (a unit carrying no power has no sharing ratio)."""
-    return float(a / b) if b != 0 else float("nan")
 
 
 def solver_metrics(result: SimulationResult) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from ..envelope import BANDS
 from ..plant.events import Event, EventKind, after
 from ..plant.model import GridModel
 from ..results import SimulationResult
-from .registry import SHARING_WINDOW, band_key
+from .registry import SHARING_WINDOW, band_key, power_ratio
 
 
 def bus_metrics(result: SimulationResult) -> dict[str, dict[str, Any]]:
@@ -111,8 +111,9 @@ def island_metrics(result: SimulationResult, events: Sequence[float]) -> list[di
         resistive = [k for k in members if units[k].kind.resistive and connected[k]]
         ratios: dict[str, float] = {}
         for other in resistive[1:]:
-            vals = [float(np.mean(p[idx, resistive[0]]) / np.mean(p[idx, other]))
-                    for idx in windows if idx.size and np.mean(p[idx, other]) != 0]
+            vals = [power_ratio(np.mean(p[idx, resistive[0]]), np.mean(p[idx, other]))
+                    for idx in windows if idx.size]
+            vals = [v for v in vals if math.isfinite(v)]
             ratios[f"{units[resistive[0]].name}/{units[other].name}"] = (
                 float(np.mean(vals)) if vals else float("nan"))
         load = result.loads[-1].reshape(-1, 2).sum(axis=1)

@@ -39,6 +39,9 @@ SC_RETURN_W = 0.05e6
 """Supercapacitors returned: |P_SC| < 0.05 MW (docs/model.md §10.6)."""
 SHARING_WINDOW = 1.0
 """Steady-state sharing ratios: mean over the last 1 s before an event (docs/model.md §10.7)."""
+SHARING_FLOOR_W = 1e3
+"""A unit carrying less than this mean power (W) in a window shares nothing there: the ratio
+of two powers of ~1e-6 W (an island without load) is rounding, not sharing."""
 RATING_TOLERANCE = 0.01
 """A current or power above its rating by less than this fraction is not counted as time
 above it: the plant clips a converter's current reference, and the current follows it with
@@ -47,6 +50,16 @@ SOC_TOLERANCE = 1e-3
 """State of charge beyond a bound by less than this (a fraction of E_max) is not counted as
 time outside: the plant's taper acts on the current reference, and the current follows it
 with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1e-4."""
+
+def power_ratio(first: float, other: float) -> float:
+    """The sharing ratio P_first / P_other of two mean powers (W) (docs/model.md §10.7).
+
+    NaN when either carries less than :data:`SHARING_FLOOR_W` in magnitude.
+    """
+    if min(abs(first), abs(other)) < SHARING_FLOOR_W:
+        return float("nan")
+    return float(first / other)
+
 
 WHERE_WORDS: dict[str, str] = {"continuous": "continuous", "samples": "at the samples"}
 """How a voltage figure's ``where`` reads in words."""

@@ -174,7 +174,7 @@ def check_events(events: Sequence[Event], grid: Grid, t_final: float) -> None:
         where = f"events[{i}]"
         if e.time > t_final:
             raise ConfigError(f"{where}.time must be ≤ simulation.t_final = {t_final:g} s, "
-                              f"got {e.time:g}")
+                              f"got {e.time:g} s")
         if e.kind is EventKind.SHED:
             grid.bus_index(e.bus, f"{where}.bus")
             continue
@@ -244,10 +244,34 @@ def detected_at(event: Event, delay: float) -> float:
     return event.time + (delay if event.detection_delay is None else event.detection_delay)
 
 
+def idle_events(events: Sequence[Event], grid: Grid) -> list[str]:
+    """One sentence per event that changes nothing when it comes, in time order.
+
+    A breaker set to the state its line already has (open at t = 0, or by an earlier event),
+    or a trip of a unit already tripped.
+    """
+    closed = {ln.name: ln.closed for ln in grid.lines}
+    tripped: set[str] = set()
+    out = []
+    for i, e in sorted(enumerate(events), key=lambda ie: ie[1].time):
+        if e.kind is EventKind.BREAKER:
+            if closed[e.line] == e.closed:
+                out.append(f"events[{i}] at t = {e.time:g} s sets the breaker of {e.line} "
+                           f"{'closed' if e.closed else 'open'}, as it already is: it "
+                           f"changes nothing")
+            closed[e.line] = bool(e.closed)
+        elif e.kind is EventKind.TRIP:
+            if e.unit in tripped:
+                out.append(f"events[{i}] at t = {e.time:g} s trips {e.unit}, which has "
+                           f"already tripped: it changes nothing")
+            tripped.add(str(e.unit))
+    return out
+
+
 def plant_events(events: Sequence[Event]) -> list[Event]:
     """The events that change the plant (trip, droop, breaker), in time order."""
     return sorted((e for e in events if e.kind is not EventKind.SHED), key=lambda e: e.time)
 
 
-__all__ = ["Event", "EventKind", "after", "check_events", "detected_at", "planned_models",
-           "plant_events", "retuned", "with_sheds"]
+__all__ = ["Event", "EventKind", "after", "check_events", "detected_at", "idle_events",
+           "planned_models", "plant_events", "retuned", "with_sheds"]

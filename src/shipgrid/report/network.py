@@ -46,7 +46,7 @@ def analysis_report_html(lines: Sequence[str], margin: float | None,
     tables, under the ship's constant-power stability ``margin`` (W).
     """
     sub = (f"{esc(scenario.name)}: constant-power stability margin "
-           + (f"{margin / 1e6:.3f} MW" if margin is not None
+           + (f"{margin / 1e6:.3f} MW of total load" if margin is not None
               else "none (an island collapsed, or no live island carries a load)"))
     sections = [("scenario", "Scenario", scenario_html(scenario)),
                 ("analysis", "Power flow, modes and stability margin",

@@ -355,10 +355,14 @@ def analysis_lines(res: dict[str, Any], modes_shown: int = 4) -> list[str]:
         lines += ["", f"- bus voltage {volts}; "
                       f"{'stable' if isl['stable'] else 'UNSTABLE'}",
                   f"- constant-power stability margin: {isl['cpl_stability_margin_W'] / 1e6:.3f}"
-                  f" MW ({times}; limited by {isl['limited_by']})",
+                  f" MW of total load ({times}, "
+                  f"{(isl['cpl_stability_margin_W'] - isl['load_W']) / 1e6:.3f} MW above the "
+                  f"t = 0 load; limited by {isl['limited_by']})",
                   f"- maximum transferable power: "
                   f"{isl['max_transferable_power_W'] / 1e6:.3f} MW",
                   *(f"- note: {note}" for note in isl["notes"]), "",
+                  f"The {min(modes_shown, len(isl['modes']))} least-damped of its "
+                  f"{len(isl['modes'])} modes (all in analysis.json):", "",
                   "| mode | eigenvalue (1/s) | frequency (Hz) | damping ratio | states |",
                   "|---|---|---|---|---|"]
         for k, m in enumerate(isl["modes"][:modes_shown]):

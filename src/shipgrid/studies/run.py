@@ -15,7 +15,7 @@ from ..controllers.factory import make_controller
 from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
 from ..metrics import DEGRADATION_METRICS, compute_metrics
-from ..plant.events import EventKind, with_sheds
+from ..plant.events import EventKind, idle_events, with_sheds
 from ..plant.grid import Unit
 from ..plant.model import GridModel
 from ..plant.profiles import LoadProfile
@@ -207,7 +207,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         If the profile asks for more than the grid can ever transfer (:func:`check_feasible`).
     """
     check_feasible(scenario)
-    warnings = sampling_warnings(scenario)
+    warnings = scenario_warnings(scenario)
     result, used = _simulate(scenario, scenario.uncertainty, progress, solver_options,
                              checkpoint, warnings, controller)
     tic = time.perf_counter()
@@ -229,13 +229,14 @@ MODE_PERIODS_PER_SAMPLE = 20.0
 warning: the controller sees that ringing only as aliased samples."""
 
 
-def sampling_warnings(scenario: Scenario) -> tuple[str, ...]:
-    """Warnings about the sample time of a scenario, one sentence each.
+def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
+    """Warnings about the set-up of a scenario, one sentence each.
 
     - a load that holds for less than one sample between two of its breakpoints (a pulse
       shorter than t_s): the samples may miss it (the continuous figures do not);
     - a sample time longer than :data:`MODE_PERIODS_PER_SAMPLE` periods of the fastest
-      oscillatory mode of the bus at the initial operating point.
+      oscillatory mode of the bus at the initial operating point;
+    - an event that changes nothing (:func:`~shipgrid.plant.events.idle_events`).
     """
     sim = scenario.simulation
     out = []
@@ -259,7 +260,7 @@ def sampling_warnings(scenario: Scenario) -> tuple[str, ...]:
                        f"{sim.t_s / period:.0f} periods of the bus's fastest mode "
                        f"({1 / period:.0f} Hz): the controller sees its ringing only as "
                        f"aliased samples")
-    return tuple(out)
+    return (*out, *idle_events(scenario.events, scenario.grid))
 
 
 def scenario_controller(scenario: Scenario, unc: UncertaintySettings | None = None,
