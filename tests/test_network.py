@@ -371,9 +371,10 @@ def test_the_two_zone_scenario_round_trips_through_toml(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("change, words", [
-    (lambda g: {**g, "lines": [{**g["lines"][0], "to": "Z9"}]}, "to of line LP: no bus named"),
+    (lambda g: {**g, "lines": [{**g["lines"][0], "to": "Z9"}]},
+     r"grid.lines\[0\].to \(line LP\): no bus named"),
     (lambda g: {**g, "units": [{**g["units"][0], "bus": ""}, *g["units"][1:]]},
-     "bus of unit PGM1"),
+     r"grid.units\[0\].bus \(unit PGM1\)"),
     (lambda g: {**g, "C_eq": 0.01}, "grid.C_eq"),
     (lambda g: {**g, "lines": [{**g["lines"][0], "L": 0.0}]}, "L of line LP"),
     (lambda g: {**g, "buses": [{**g["buses"][0], "Cx": 1.0}]}, r"grid.buses\[0\]: unknown key"),

@@ -403,18 +403,18 @@ class Grid:
         if dup:
             raise ConfigError(f"grid.lines: line names must differ from each other and from "
                               f"the unit names (both give I_<name>), got duplicates {dup}")
-        for ln in lines:
+        for i, ln in enumerate(lines):
             for end, name in (("from", ln.src), ("to", ln.dst)):
                 if name not in bus_names:
-                    raise ConfigError(f"{end} of line {ln.name}: no bus named {name!r}; the "
-                                      f"grid has {bus_names}")
-        for u in self.units:
+                    raise ConfigError(f"grid.lines[{i}].{end} (line {ln.name}): no bus named "
+                                      f"{name!r}; the grid has {bus_names}")
+        for i, u in enumerate(self.units):
             if buses and u.bus not in bus_names:
-                raise ConfigError(f"bus of unit {u.name}: must name one of the grid's buses "
-                                  f"{bus_names}, got {u.bus!r}")
+                raise ConfigError(f"grid.units[{i}].bus (unit {u.name}): must name one of the "
+                                  f"grid's buses {bus_names}, got {u.bus!r}")
             if not buses and u.bus:
-                raise ConfigError(f"bus of unit {u.name}: the grid has one bus (no "
-                                  f"grid.buses), got bus = {u.bus!r}")
+                raise ConfigError(f"grid.units[{i}].bus (unit {u.name}): the grid has one bus "
+                                  f"(no grid.buses), got bus = {u.bus!r}")
 
     # ---- views -------------------------------------------------------------------------
     @property
