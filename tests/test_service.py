@@ -137,6 +137,44 @@ def test_rejected_measurements_do_not_touch_the_session():
     assert clean[3] != clean[1]  # the answers do depend on the memory
 
 
+def test_a_time_going_back_is_rejected_and_the_session_goes_on():
+    """Within a session the sample times must not go back: a step at 0.05 s after one at
+    0.10 s is refused (BadOutOfRange, naming both times) and changes nothing; the same time
+    again is taken (a rig may resend a sample), and Start begins anew at any time."""
+    def run(with_back: bool) -> list[list[float]]:
+        core, x0 = _core(Clock())
+        meas = [5990.0, *x0[1:], 18e6, 0.0]
+        core.start(0.0, meas[:-2])
+        out = [core.step(0, 0.0, meas).u.tolist(), core.step(1, 0.1, meas).u.tolist()]
+        if with_back:
+            with pytest.raises(Rejected, match=r"time 0.05 s is before the session's last "
+                                               r"step at 0.1 s") as err:
+                core.step(2, 0.05, meas)
+            assert err.value.code == "BadOutOfRange" and core.rejected == 1
+        out.append(core.step(3, 0.15, meas).u.tolist())
+        core.step(4, 0.15, meas)  # the same time again
+        core.start(0.0, meas[:-2])
+        out.append(core.step(0, 0.0, meas).u.tolist())
+        return out
+
+    clean, back = run(False), run(True)
+    assert clean == back and back[-1] == back[0]
+
+
+def test_a_plant_refuses_the_service_of_another_scenario():
+    from shipgrid.service.link import ServiceInfo
+    from shipgrid.service.plant import check_service
+
+    sc = paper_scenario()
+    ns = Namespace.of(GridModel(sc.grid), sc.nmpc.dv_max)
+    info = ServiceInfo(controller="nmpc-central", scenario="paper-sg-trip", t_s=0.05,
+                       measurements=ns.measurements, setpoints=ns.setpoints, solver="")
+    with pytest.raises(ConfigError, match="the service runs scenario 'paper-sg-trip', this "
+                                          "plant 'paper'"):
+        check_service(info, sc, "--connect")
+    check_service(replace(info, scenario="paper"), sc, "--connect")
+
+
 def test_stale_outputs_then_a_fresh_start():
     clock = Clock()
     core, x0 = _core(clock)

@@ -157,6 +157,8 @@ def test_a_fault_reaches_the_served_controller_as_in_process(certs, tmp_path):
     assert np.max(np.abs(blind.result.u - ref.result.u)) > 10.0
     assert np.allclose(net.run.result.u, ref.result.u, rtol=0, atol=1e-4)
     assert net.run.metrics["network"]["late"] == 0
+    # and the plant's record says when the served controller was told, as in process
+    assert net.run.result.info["faults"][0]["detected_at"] == pytest.approx(0.55)
 
 
 async def _session(endpoint: Endpoint, certs: CertPaths | None, *, anonymous: bool = False):

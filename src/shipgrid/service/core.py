@@ -82,6 +82,7 @@ class ServiceCore:
     namespace: Namespace = field(init=False)
     memory: object = field(init=False, default=None)
     last_seq: int | None = field(init=False, default=None)
+    last_t: float = field(init=False, default=-np.inf)
     last_time: float = field(init=False, default=-np.inf)
     stale: bool = field(init=False, default=True)
     steps: int = field(init=False, default=0)
@@ -133,6 +134,7 @@ class ServiceCore:
         self._follow(t)
         self.memory = self.controller.start(self.scenario.grid, x, t)
         self.last_seq = None
+        self.last_t = t
         self.stale = False
         self.last_time = self.clock()
         LOG.info("session started (%s) at t = %.3f s: fresh warm start at the measured state",
@@ -146,14 +148,21 @@ class ServiceCore:
                                             None if self.stale else self.last_seq)
         except Rejected as err:
             raise self.reject("Step", err) from None
+        fresh = self.stale or self.memory is None
+        if not fresh and tk < self.last_t - self._snap:
+            raise self.reject("Step", Rejected(
+                f"time {tk:g} s is before the session's last step at {self.last_t:g} s: the "
+                f"sample times of a session must not go back (Start begins a new one)",
+                "BadOutOfRange"))
         n = self.namespace.n_states
         x, loads = y[:n], y[n:]
-        if self.stale or self.memory is None:
+        if fresh:
             self._begin(tk, x, "measurement after stale outputs")
         self._follow(tk)
         action = self.controller.step(tk, x, self._forecast(tk, loads), self.memory)
         self.memory = action.memory
         self.last_seq = k
+        self.last_t = tk
         self.last_time = self.clock()
         self.steps += 1
         status = action.stats.status.value if action.stats is not None else "ok"

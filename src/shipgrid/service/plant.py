@@ -40,13 +40,20 @@ class NetworkRun:
 
 
 def check_service(info: ServiceInfo, scenario: Scenario, flag: str) -> None:
-    """Refuse a service whose namespace or sample time is not this plant's.
+    """Refuse a service whose scenario, namespace or sample time is not this plant's.
+
+    The served controller follows its own scenario's faults and load schedule, so a service
+    of another scenario (by name) would control this plant blind to its events.
 
     Raises
     ------
     ConfigError
         Naming ``flag`` and what differs.
     """
+    if info.scenario != scenario.name:
+        raise ConfigError(f"{flag}: the service runs scenario {info.scenario!r}, this plant "
+                          f"{scenario.name!r}: its controller follows the faults and the load "
+                          f"schedule of its own scenario; serve the same one")
     ns = Namespace.of(GridModel(scenario.grid), scenario.nmpc.dv_max)
     for what, theirs, ours in (("measurements", info.measurements, ns.measurements),
                                ("set-points", info.setpoints, ns.setpoints)):

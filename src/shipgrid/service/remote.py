@@ -94,6 +94,15 @@ class RemoteController:
         """The served controller's solver path, as the service reports it."""
         return SolverRecord(**json.loads(self.info.solver)) if self.info.solver else None
 
+    def adapted(self, model: object) -> RemoteController:
+        """Itself: the service follows the scenario's faults on its own.
+
+        It hands its controller the model after each fault at the fault's detection time,
+        by the same rule as ``simulate`` (``plant.events.detected_at``), so the run records
+        that time as when the controller was told (``faults[].detected_at``).
+        """
+        return self
+
     def _now(self) -> float:
         return time.perf_counter() - self._origin
 
