@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from shipgrid.cli import main
+from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.factory import make_controller
 from shipgrid.errors import ConfigError
 from shipgrid.plant.grid import Unit, paper_grid, paper_limits_grid
@@ -243,8 +244,18 @@ def test_a_run_with_failsafe_episodes_is_degraded_with_numbers():
     assert status is RunStatus.DEGRADED
     assert reasons == ["3 of 10 set-points came late or not at all over the network (1 "
                        "fail-safe episode(s), the longest 0.15 s; held 3, ramped 0, droop "
-                       "alone 0 samples): the plant's fail-safe, not the controller, set δV "
-                       "there"]
+                       "alone 0 samples; episodes begun by link down: ConnectionError (1)): "
+                       "the plant's fail-safe, not the controller, set δV there"]
+    # the samples the network lost are not counted again as the controller's fallbacks
+    lost = tuple(replace(st, status=StepStatus.FALLBACK_SHIFT,
+                         solver_status="network: link down: ConnectionError")
+                 if 4 <= k < 7 else st for k, st in enumerate(run.result.stats))
+    _, reasons = assess(replace(run.result, stats=lost), run.metrics.with_items(network=net))
+    assert len(reasons) == 1 and "fell back" not in reasons[0]
+    own = tuple(replace(st, status=StepStatus.FALLBACK_DROOP) if k == 8 else st
+                for k, st in enumerate(lost))
+    _, reasons = assess(replace(run.result, stats=own), run.metrics.with_items(network=net))
+    assert reasons[0].startswith("1 of 10 controller steps fell back (fallback_droop 1)")
 
 
 def test_network_keys_are_documented():

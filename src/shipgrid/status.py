@@ -19,6 +19,7 @@ Each caveat is one sentence with its numbers in ``status_reasons``.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from enum import StrEnum
 from typing import Any
@@ -39,6 +40,10 @@ class RunStatus(StrEnum):
         """``shipgrid run``'s exit code: 0 complete, 3 degraded, 1 incomplete or collapsed."""
         return {RunStatus.COMPLETE: 0, RunStatus.DEGRADED: 3}.get(self, 1)
 
+
+NETWORK_MISS = "network: "
+"""How a sample's ``solver_status`` begins when the network lost its set-point (the plant's
+fail-safe set δV: :mod:`shipgrid.service.remote`)."""
 
 SLACK_TOLERANCE = 0.01
 """Largest soft-constraint violation of a plan (V for the band, A for the limits) still
@@ -72,10 +77,13 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     if not result.complete:
         reasons.append(f"the run stopped early: {result.message}")
     n = len(result.stats)
-    failures = int(metrics.get("solver_failures", 0))
-    if failures:
-        kinds = ", ".join(f"{k} {v}" for k, v in metrics["fallbacks"].items() if v)
-        reasons.append(f"{failures} of {n} controller steps fell back ({kinds}): the "
+    # a sample whose set-point the network lost is the plant's fail-safe (its own reason
+    # below), not a fallback of the controller
+    own = Counter(st.status.value for st in result.stats if st.status.value != "ok"
+                  and not st.solver_status.startswith(NETWORK_MISS))
+    if own:
+        kinds = ", ".join(f"{k} {v}" for k, v in own.items())
+        reasons.append(f"{sum(own.values())} of {n} controller steps fell back ({kinds}): the "
                        f"controller's own answer was not applied there")
     for key, what, unit in (("max_slack_V", "the soft voltage band", "V"),
                             ("max_slack_A", "a soft unit limit (rating, ramp or SOC window)",
@@ -125,11 +133,13 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     network = metrics.get("network")
     if network and network["late"]:
         fs = network["failsafe"]
+        causes = Counter(e["cause"] for e in network.get("episodes", ()))
         reasons.append(f"{network['late']} of {network['steps']} set-points came late or not "
                        f"at all over the network ({fs['episodes']} fail-safe episode(s), the "
                        f"longest {fs['longest_s']:.2f} s; held {fs['hold']}, ramped "
-                       f"{fs['ramp']}, droop alone {fs['droop']} samples): the plant's "
-                       f"fail-safe, not the controller, set δV there")
+                       f"{fs['ramp']}, droop alone {fs['droop']} samples; episodes begun by "
+                       + ", ".join(f"{c} ({k})" for c, k in causes.items())
+                       + "): the plant's fail-safe, not the controller, set δV there")
     if not result.complete:
         collapsed = result.message.startswith("voltage collapse")
         return (RunStatus.COLLAPSED if collapsed else RunStatus.INCOMPLETE), reasons

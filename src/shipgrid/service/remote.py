@@ -34,6 +34,7 @@ from asyncua.ua.uaerrors import UaStatusCodeError
 from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
 from ..controllers.solvers import SolverRecord
 from ..plant.grid import Grid
+from ..status import NETWORK_MISS
 from .failsafe import FailSafe, FailSafeSettings
 from .link import Link, Reply, ServiceInfo
 from .records import Applied, StepRecord
@@ -152,7 +153,7 @@ class RemoteController:
             answered = float("nan")
             status = StepStatus.FALLBACK_SHIFT if applied is Applied.HOLD else (
                 StepStatus.FALLBACK_DROOP)
-            stats = StepStats(status=status, solver_status=f"network: {cause}")
+            stats = StepStats(status=status, solver_status=f"{NETWORK_MISS}{cause}")
         self.records.append(StepRecord(t=t, seq=seq, sent_s=sent, answered_s=answered,
                                        late=applied is not Applied.ANSWER, applied=applied,
                                        cause=cause))
