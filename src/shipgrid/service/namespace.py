@@ -163,15 +163,16 @@ class Namespace:
 
     def check_state(self, values: Any) -> FloatArray:
         """A state alone (the ``Start`` method's), checked as :meth:`check` checks values."""
-        return self.check_values(values, self.measurements[:self.n_states])
+        return self.check_values(values, self.measurements[:self.n_states], "state")
 
-    def check_values(self, values: Any, names: Sequence[str]) -> FloatArray:
-        """``values`` as an array if they are one finite number in range per name."""
+    def check_values(self, values: Any, names: Sequence[str], what: str = "measurement"
+                     ) -> FloatArray:
+        """``values`` (a ``what``) as an array if they are one finite number in range per name."""
         if not isinstance(values, list | tuple):
-            raise Rejected(f"measurement must be an array of {len(names)} numbers, got "
+            raise Rejected(f"{what} must be an array of {len(names)} numbers, got "
                            f"{type(values).__name__}", "BadTypeMismatch")
         if len(values) != len(names):
-            raise Rejected(f"measurement must have {len(names)} entries ({', '.join(names)}), "
+            raise Rejected(f"{what} must have {len(names)} entries ({', '.join(names)}), "
                            f"got {len(values) if len(values) <= MAX_VALUES else 'more'}")
         bad = next((i for i, v in enumerate(values) if not _is_number(v)), None)
         if bad is not None:

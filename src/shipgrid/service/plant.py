@@ -97,8 +97,13 @@ def run_plant(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | None, *
         try:
             info = link.run(link.info()).result(timeout=2 * CONNECT_TIMEOUT_S)
         except Exception as err:  # whatever failed, the service is not there
+            said = str(err).strip().splitlines()[0][:160] if str(err).strip() else ""
+            hint = ("; without --certs the plant asks for an endpoint without security, "
+                    "which a service started with certificates does not offer"
+                    if certs is None and "endpoint" in said.lower() else "")
             raise ShipgridError(f"{flag} {endpoint.url}: no service answers "
-                                f"({type(err).__name__})") from None
+                                f"({type(err).__name__}{': ' + said if said else ''}){hint}"
+                                ) from None
         check_service(info, scenario, flag)
         remote = RemoteController(link, info, failsafe, realtime)
         run = run_scenario(scenario.with_controller(info.controller), progress=progress,
