@@ -502,3 +502,22 @@ def test_a_network_run_shows_in_a_notebook_and_plots_its_buses():
     fig = run.result.plot()
     labels = [line.get_label() for ax in fig.axes for line in ax.get_lines()]
     assert {"Vo_Z1P", "Vo_Z1S", "Vo_Z2P", "Vo_Z2S"} <= set(labels)
+
+
+def test_a_network_of_one_bus_is_its_own_capacitance_and_reads_back():
+    # one bus of C = 2 mF (grid.C_eq left at its default 10 mF) with one source: the
+    # stability margin is the closed form P = V² R C / L with the bus's C, not C_eq; and the
+    # grid written as TOML (no lines) reads back as the same grid
+    from shipgrid.plant.grid import Unit, UnitKind
+
+    unit = Unit(name="G", kind=UnitKind.GENERATOR, R=0.2, L=2e-3, psi=0.002, bus="A")
+    grid = Grid(units=(unit,), V_ref=12000.0, buses=(Bus(name="A", C=0.002),), lines=())
+    sc = replace(two_zone_scenario(), grid=grid, events=(),
+                 profile=LoadProfile(cpl=(Constant(value_W=5e6, bus="A"),), ppl=()))
+    # at the limit P/V² = R C/L on the source's line V = V_ref − R P/V: V = V_ref/(1 + R²C/L)
+    # (as tests/test_analysis.py derives it); analyze's bisection stops at 1e-6 relative
+    v_star = 12000.0 / (1 + 0.2**2 * 0.002 / 2e-3)
+    p_star = 0.2 * 0.002 / 2e-3 * v_star**2  # 26.6 MW; with C_eq's 10 mF it would be 5×
+    margin = analyze(sc)["islands"][0]["cpl_stability_margin_W"]
+    assert margin == pytest.approx(p_star, rel=5e-6)
+    assert Scenario.from_dict(sc.to_dict()).grid == grid

@@ -508,8 +508,8 @@ class Grid:
         if not self.buses:
             return {"V_ref": self.V_ref, "C_eq": self.C_eq,
                     "units": [u.to_dict() for u in self.units]}
-        return {"V_ref": self.V_ref, "buses": [b.to_dict() for b in self.buses],
-                "lines": [ln.to_dict() for ln in self.lines],
+        lines = {"lines": [ln.to_dict() for ln in self.lines]} if self.lines else {}
+        return {"V_ref": self.V_ref, "buses": [b.to_dict() for b in self.buses], **lines,
                 "units": [u.to_dict() for u in self.units]}
 
     @classmethod

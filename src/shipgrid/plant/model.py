@@ -400,7 +400,7 @@ class GridModel:
         vc = x[o + nr + ns:self.n_electrical]
         mask = self._mask
         if nb == 1:
-            dv = (ca.sum1(i_all) - i_load) / g.C_eq
+            dv = (ca.sum1(i_all) - i_load) / g.bus_capacitances[0]  # C_eq, or the bus's C
             v_r = v_s = x[0]
         else:
             k_u, k_l = self._incidence

@@ -39,7 +39,8 @@ def check_feasible(scenario: Scenario) -> None:
        the ratings (supercapacitors included): the converters deliver no more.
     3. Above the sum of the connected generators' and batteries' ratings (an unrated one
        counts as unlimited), the excess can only come out of capacitors: the bus capacitor
-       C_eq and the supercapacitors' virtual droop capacitors C_j. The supercapacitor
+       C_eq (on a network, every bus's C_b) and the supercapacitors' virtual droop
+       capacitors C_j. The supercapacitor
        current decays with the time constant R_j·C_j only while the resistive units can
        take the load up; once they are at their ratings the virtual capacitor keeps
        discharging and Vo follows its voltage down, Vo ≈ V_ref − V_C,j, at
@@ -49,7 +50,7 @@ def check_feasible(scenario: Scenario) -> None:
        in which the load stays above the sustained limit, the energy asked above it,
        ∫ (P_load − ΣP_max) dt, must not exceed what the capacitors release from their
        highest steady voltage, V_ref + δV_max, to the collapse threshold:
-       E_bridge = ½ (C_eq + Σ_j C_j) ((V_ref + δV_max)² − (COLLAPSE_FRACTION·V_ref)²),
+       E_bridge = ½ (Σ_b C_b + Σ_j C_j) ((V_ref + δV_max)² − (COLLAPSE_FRACTION·V_ref)²),
        with a supercapacitor's share capped by its usable energy (soc0 − soc_min)·E_max
        when it has one. For a constant excess ΔP this is a hold time of E_bridge / ΔP.
        The capacitors are taken to recharge fully between such stretches, so that the rule
@@ -116,7 +117,7 @@ def bridging_energy(scenario: Scenario) -> float:
     grid = scenario.grid
     v_hi, v_lo = grid.V_ref + _dv_max(scenario), COLLAPSE_FRACTION * grid.V_ref
     span = 0.5 * (v_hi**2 - v_lo**2)
-    total = grid.C_eq * span
+    total = sum(grid.bus_capacitances) * span
     for u in grid.supercaps:
         c = max([u.C or 0.0, *(e.C for e in scenario.events if e.kind is EventKind.DROOP
                                and e.unit == u.name and e.C is not None)])
