@@ -112,6 +112,12 @@ def test_cli_analyze_writes_its_files(tmp_path, capsys):
     # the margin of the paper ship (docs/model.md §7: ≈ 58.6 MW), well inside the
     # transferable 330 MW
     assert 55e6 < res["cpl_stability_margin_W"] < 62e6
+    # the table says how many of the modes it lists and the margin's headroom above the load
+    isl = res["islands"][0]
+    shown = min(4, len(isl["modes"]))
+    assert f"The {shown} least-damped of its {len(isl['modes'])} modes" in out
+    headroom = (isl["cpl_stability_margin_W"] - isl["load_W"]) / 1e6
+    assert f"{headroom:.3f} MW above the t = 0 load" in out
     # what was analysed is recorded, a --set included
     assert main(["analyze", "paper", "--out", str(tmp_path / "b"),
                  "--set", "grid.C_eq=0.02"]) == 0

@@ -162,6 +162,12 @@ def test_a_time_going_back_is_rejected_and_the_session_goes_on():
     assert clean == back and back[-1] == back[0]
 
 
+def test_a_start_state_of_the_wrong_length_is_named_a_state():
+    core, x0 = _core(Clock())
+    with pytest.raises(Rejected, match=rf"^state must have {len(x0)} entries"):
+        core.start(0.0, list(x0[:-1]))
+
+
 def test_a_plant_refuses_the_service_of_another_scenario():
     from shipgrid.service.link import ServiceInfo
     from shipgrid.service.plant import check_service
