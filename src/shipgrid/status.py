@@ -24,7 +24,9 @@ from collections.abc import Mapping, Sequence
 from enum import StrEnum
 from typing import Any
 
+from .controllers.base import StepStatus
 from .results import SimulationResult
+from .simulate import SNAP
 
 
 class RunStatus(StrEnum):
@@ -79,7 +81,7 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     n = len(result.stats)
     # a sample whose set-point the network lost is the plant's fail-safe (its own reason
     # below), not a fallback of the controller
-    own = Counter(st.status.value for st in result.stats if st.status.value != "ok"
+    own = Counter(st.status.value for st in result.stats if st.status is not StepStatus.OK
                   and not st.solver_status.startswith(NETWORK_MISS))
     if own:
         kinds = ", ".join(f"{k} {v}" for k, v in own.items())
@@ -158,11 +160,13 @@ def _before_detection(result: SimulationResult, metrics: Mapping[str, Any], key:
     run if never) the controller plans on the grid before the fault: a bus that has gone
     dead is still in its model, and its plan needs the slack to reach the band from 0 V. The
     clause says how many of the violating steps fall there and the largest slack inside and
-    outside those windows; empty if none does.
+    outside those windows; empty if none does. A time within ``SNAP``·t_s of a sample is on
+    it, as ``simulate`` applies the event and tells the controller.
     """
+    snap = SNAP * result.t_s
     slacks = [getattr(st, _STEP_SLACK[key]) for st in result.stats]
-    stale = [any(f["time"] - 1e-9 <= t < (math.inf if f.get("detected_at") is None
-                                           else f["detected_at"]) - 1e-9
+    stale = [any(f["time"] - snap <= t < (math.inf if f.get("detected_at") is None
+                                          else f["detected_at"]) - snap
                  for f in metrics.get("faults", ()))
              for t in result.t[:len(slacks)]]
     inside = [v for v, s in zip(slacks, stale, strict=True) if s and v > SLACK_TOLERANCE]

@@ -43,9 +43,8 @@ def bench_qp(repeats: int, progress: Callable[[str], None]) -> list[dict[str, An
             row: dict[str, Any] = {"scenario": name, "case": case, "solver": path.name,
                                    "runs": repeats}
             for v, results in runs.items():
-                last = results[-1]
-                row |= {f"{v}_ms": float(np.median([r["median_ms"] for r in results])),
-                        f"{v}_runs_ms": [r["median_ms"] for r in results],
+                last, medians = results[-1], [r["median_ms"] for r in results]
+                row |= {f"{v}_ms": float(np.median(medians)), f"{v}_runs_ms": medians,
                         f"{v}_feedback_ms": float(np.median([r["feedback_median_ms"]
                                                              for r in results])),
                         f"{v}_bounds_qp_pct": last["bounds_qp_pct"],

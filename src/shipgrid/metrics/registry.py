@@ -51,6 +51,7 @@ SOC_TOLERANCE = 1e-3
 time outside: the plant's taper acts on the current reference, and the current follows it
 with its branch time constant L/R (≈ 2–8 ms), which overshoots a bound by ~1e-4."""
 
+
 def power_ratio(first: float, other: float) -> float:
     """The sharing ratio P_first / P_other of two mean powers (W) (docs/model.md §10.7).
 

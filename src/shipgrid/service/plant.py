@@ -97,7 +97,7 @@ def run_plant(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | None, *
         try:
             info = link.run(link.info()).result(timeout=2 * CONNECT_TIMEOUT_S)
         except Exception as err:  # whatever failed, the service is not there
-            said = str(err).strip().splitlines()[0][:160] if str(err).strip() else ""
+            said = (str(err).strip().splitlines() or [""])[0][:160]
             hint = ("; without --certs the plant asks for an endpoint without security, "
                     "which a service started with certificates does not offer"
                     if certs is None and "endpoint" in said.lower() else "")
