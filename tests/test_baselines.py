@@ -23,11 +23,11 @@ from shipgrid.controllers.linear_mpc import (
 )
 from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.pi import PIControl, tune_pi
+from shipgrid.integration import IntegratorSettings, PlantIntegrator
 from shipgrid.metrics import flatten_metrics
 from shipgrid.plant.profiles import LoadProfile, Table
 from shipgrid.scenario import load_scenario
-from shipgrid.simulate import IntegratorSettings, PlantIntegrator
-from shipgrid.studies.compare import compare, parse_controllers
+from shipgrid.studies.compare import compare, comparison_rows, parse_controllers
 
 T_S = 0.05
 GRID = sg.paper_grid()
@@ -308,18 +308,26 @@ def test_compare_writes_folders_and_table(tmp_path) -> None:
     assert "| linear-mpc |" in (tmp_path / "comparison.md").read_text()
 
 
-def test_a_run_that_stops_early_has_no_saving(tmp_path) -> None:
-    """C_eq = 0.3 mF: CS-II collapses at its first step (its cost: of the no time it ran).
-    The comparison gives it no saving (not 100 %), and no sampled extremes it never had."""
-    sc = sg.paper_scenario()
-    sc = replace(sc, grid=replace(sc.grid, C_eq=3e-4),
-                 simulation=replace(sc.simulation, t_final=2.0))
-    comp = compare(sc, ["primary", "nmpc-local"], tmp_path, fmt="png")
-    by = {r["controller"]: r for r in comp.rows}
+def test_a_run_that_stops_early_has_no_saving() -> None:
+    """C_eq = 0.3 mF: the bus is unstable under droop (its linearisation at t = 0 has an
+    eigenvalue of real part ≈ +761 1/s), and CS-II's first move sets the divergence off, so
+    it collapses within its first interval (its cost: of the no time it ran). Against a
+    complete droop run on the paper's ship, the comparison gives it no saving (not 100 %),
+    and no sampled extremes it never had."""
+    short = replace(sg.paper_scenario(), simulation=replace(sg.paper_scenario().simulation,
+                                                            t_final=2.0))
+    unstable = replace(short, grid=replace(short.grid, C_eq=3e-4))
+    model = sg.GridModel(unstable.grid)
+    d = unstable.profile.loads(0.0, unstable.grid)
+    x0 = model.operating_point(d)
+    assert max(model.eigenvalues(x0, np.zeros(model.nu), d).real) > 700.0
+    runs = {"primary": sg.run_scenario(short.with_controller("primary")),
+            "nmpc-local": sg.run_scenario(unstable.with_controller("nmpc-local"))}
+    by = {r["controller"]: r for r in comparison_rows(runs)}
     assert by["nmpc-local"]["status"] == "collapsed" and not by["nmpc-local"]["complete"]
     assert np.isnan(by["nmpc-local"]["saving_vs_primary_pct"])
-    assert by["primary"]["saving_vs_primary_pct"] == 0.0
-    run = comp.runs["nmpc-local"]
+    assert by["primary"]["complete"] and by["primary"]["saving_vs_primary_pct"] == 0.0
+    run = runs["nmpc-local"]
     assert run.result.n_steps == 0  # it fails within its first interval
     assert np.isnan(run.metrics["Vo_min_sampled"]) and np.isnan(run.metrics["Vo_max_sampled"])
 

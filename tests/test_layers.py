@@ -23,6 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("settings",),
     ("controllers.factory",),
     ("envelope", "results"),
+    ("integration",),
     ("simulate",),
     ("metrics", "status"),
     ("scenario",),

@@ -263,7 +263,7 @@ def test_soc_prediction_matches_the_plant() -> None:
     interval; allowed 2e-3 (10 kJ on SCa), and no drift after it: the error at the end of the
     horizon is within 20 % of the one just after the step.
     """
-    from shipgrid.simulate import IntegratorSettings, PlantIntegrator
+    from shipgrid.integration import IntegratorSettings, PlantIntegrator
 
     grid = _with(paper_limits_grid(), SGa={"ramp_max": math.inf}, SGb={"ramp_max": math.inf})
     m = GridModel(grid)

@@ -60,6 +60,8 @@ def test_every_scalar_of_a_run_is_registered(runs):
             assert spec is not None, f"{name}: metric {key!r} has no registry entry"
             if spec.source == "solver":
                 assert value is None or isinstance(value, str | bool), key
+            elif spec.source == "integrator":
+                assert value is None or isinstance(value, str | int), key
             else:
                 assert spec.source == "run", key
                 assert value is None or isinstance(value, int | float), key
@@ -101,7 +103,9 @@ def test_uncertainty_adds_the_registered_degradation():
     for key in flatten_metrics(run.metrics):
         if key != "solver":
             spec = metric(key)
-            assert spec.source == ("uncertainty" if key.startswith("degradation.") else "run")
+            expected = ("uncertainty" if key.startswith("degradation.") else
+                        "integrator" if key.startswith("plant_integrator.") else "run")
+            assert spec.source == expected
     uncertain = {s.key for s in METRICS if s.source == "uncertainty"}
     assert uncertain <= set(flatten_metrics(run.metrics))
 

@@ -15,7 +15,7 @@ from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.collocation import RadauCollocation
 from shipgrid.controllers.ocp import OCP, Mode
 from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt
-from shipgrid.simulate import IntegratorSettings, PlantIntegrator
+from shipgrid.integration import IntegratorSettings, PlantIntegrator
 
 T_S = 0.05
 GRID = sg.paper_grid()

@@ -24,6 +24,7 @@ from .controllers.nmpc import NMPC
 from .controllers.ocp import Mode
 from .controllers.pi import PIControl
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
+from .integration import IntegratorSettings
 from .metrics import Metrics, MetricSpec, compute_metrics, metric
 from .plant.events import Event, EventKind
 from .plant.grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
@@ -36,7 +37,7 @@ from .report import notebook as _notebook  # noqa: F401 - registers the notebook
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario, paper_scenario
 from .settings import ControllerKind, NMPCSettings, SimulationSettings
-from .simulate import IntegratorSettings, simulate
+from .simulate import simulate
 from .status import RunStatus
 from .studies.run import run_scenario
 from .version import __version__

@@ -562,7 +562,8 @@ def generate() -> str:
         + table(t["events"][1], ("kinds", ev_kinds)),
         "## 12. Python only: the plant integrator",
         f"{_summary(simulate_mod.IntegratorSettings)} Not a TOML table: a scenario's "
-        "`simulation.rtol` and `simulation.atol` (§3) are passed to it; "
+        "`simulation.rtol`, `simulation.atol` and `simulation.integrator` (§3) are passed to "
+        "it; "
         "`shipgrid.simulate(..., integrator=IntegratorSettings(...))` takes it directly.\n\n"
         + table(t["integrator"][1]),
     ]

@@ -54,6 +54,17 @@ class ControllerKind(StrEnum):
                               f"got {value!r}") from None
 
 
+class PlantMethod(StrEnum):
+    """How the plant is integrated (docs/tolerances.md, "The two integrators")."""
+
+    AUTO = "auto"
+    """Compiled Dormand–Prince 8(5,3) steps, each certified by its own error estimate at
+    ``rtol`` and ``atol``; CVODES for a segment they do not certify, and throughout where no C
+    compiler is found."""
+    CVODES = "cvodes"
+    """CVODES BDF for every segment (the reference)."""
+
+
 def sample_count(t_final: float, t_s: float) -> int:
     """The number of samples N = t_final / t_s of a run.
 
@@ -89,17 +100,25 @@ class SimulationSettings:
         Step of the optional dense output (s); 0 for none.
         Unit: s. Bounds: [0, t_s]; at most MAX_DENSE_POINTS points (t_final / dense_dt).
     rtol
-        Relative tolerance of the plant integrator (CVODES), where the metrics can trust
+        Relative tolerance of the plant integrator, where the metrics can trust
         the integration (:data:`RTOL_RANGE`): the loose end is one decade inside the
         loosest tolerance at which every sampled Vo stayed within 0.01 V, and
         ``power_balance_max_W`` within 1 W, of a run at rtol 1e-12, atol 1e-10; the tight
         end is the tightest measured to integrate (docs/tolerances.md).
         Bounds: [1e-14, 1e-8].
     atol
-        Absolute tolerance of the plant integrator (CVODES), on every state; accepted by the
+        Absolute tolerance of the plant integrator, on every state; accepted by the
         rule of ``rtol`` (:data:`ATOL_RANGE`; far tighter values make CVODES fail, which
         the run would report as a collapse).
         Unit: V, A. Bounds: [1e-14, 1e-5].
+    integrator
+        ``"auto"``: compiled explicit steps (Dormand–Prince 8(5,3)), every step certified by
+        its error estimate at ``rtol`` and ``atol`` as an adaptive integrator accepts a step,
+        CVODES for a segment with a step that fails it (and throughout without a C
+        compiler; the compiled build is cached per plant model); ``"cvodes"``: CVODES BDF
+        for every segment. The run's ``summary.json`` says which integrated how many
+        segments (``plant_integrator``).
+        Bounds: one of "auto", "cvodes".
     detection_delay
         Time (s) between a fault (a trip, a droop change) and the moment a model-based
         controller is told of it; absent: one sample, t_s (the fault is seen in the next
@@ -112,6 +131,7 @@ class SimulationSettings:
     dense_dt: float = 0.0
     rtol: float = 1e-10
     atol: float = 1e-8
+    integrator: PlantMethod = PlantMethod.AUTO
     detection_delay: float | None = None
 
     def __post_init__(self) -> None:
@@ -121,6 +141,8 @@ class SimulationSettings:
                                                   minimum=0.0, strict=True))
         object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
                                                     minimum=0.0, unit="s"))
+        object.__setattr__(self, "integrator", enum_value(PlantMethod, self.integrator,
+                                                          f"{w}.integrator"))
         if self.detection_delay is not None:
             object.__setattr__(self, "detection_delay", number(
                 self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))

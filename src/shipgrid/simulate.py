@@ -1,9 +1,11 @@
 """The closed loop, in one place: plant integration, sample-and-hold, load breakpoints.
 
-The plant of docs/model.md §3, §5 is integrated by SUNDIALS CVODES (BDF, for stiffness) at tight
-tolerance. The controller is called at every t_k = k·t_s; its input is held on
-[t_k, t_k+1). The integration is restarted exactly at every load breakpoint, including one
-inside a sampling interval, so that no step of the integrator straddles a discontinuity.
+The plant of docs/model.md §3, §5 is integrated at tight tolerance by
+:class:`~shipgrid.integration.PlantIntegrator` (compiled explicit steps certified by their
+error estimates, or SUNDIALS CVODES). The controller is called at every t_k = k·t_s; its
+input is held on [t_k, t_k+1). The integration is restarted exactly at every load
+breakpoint, including one inside a sampling interval, so that no step of the integrator
+straddles a discontinuity.
 """
 
 from __future__ import annotations
@@ -12,16 +14,15 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
-import casadi as ca
 import numpy as np
 
 from .config_check import number
 from .controllers.base import Action, Controller, FloatArray, Preview, StepStats
-from .controllers.evaluation import BufferedFunction
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, ControllerError, SolverError
+from .integration import IntegratorSettings, PlantIntegrator
 from .plant.events import (
     Event,
     after,
@@ -59,107 +60,6 @@ def request_stop() -> None:
 def stop_requested() -> bool:
     """Whether :func:`request_stop` was called in this process."""
     return _STOP.is_set()
-
-
-@dataclass(frozen=True, kw_only=True)
-class IntegratorSettings:
-    """Tolerances of the plant integrator (CVODES BDF).
-
-    Parameters
-    ----------
-    rtol
-        Relative tolerance.
-    atol
-        Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
-        Unit: V, A.
-    """
-
-    rtol: float = 1e-10
-    atol: float = 1e-8
-
-
-class PlantIntegrator:
-    """Exact integration of the plant over one segment with constant input and affine load.
-
-    On a segment [a, a + h] the ODE is written in normalised time τ ∈ [0, 1]::
-
-        dx/dτ = h · f(x, u, d0 + ḋ · h τ)
-
-    with quadratures h·Σψ_k I_k² (operating cost), h·(Σ_k P_k − P_load) (net power) and
-    h·P_k (the energy each unit delivers), so that one CVODES instance serves every segment
-    length. The plant's right-hand side is :meth:`~shipgrid.plant.model.GridModel.plant_rhs`,
-    with the units' limits. Instances are cached by their normalised output grid (dense
-    output points inside the segment).
-    """
-
-    def __init__(self, model: GridModel, settings: IntegratorSettings) -> None:
-        self.model = model
-        self.settings = settings
-        nu, nd = model.nu, model.nd
-        x = ca.SX.sym("x", model.nx)
-        p = ca.SX.sym("p", nu + 2 * nd + 1)
-        tau = ca.SX.sym("tau")
-        u, d0, d1, h = p[:nu], p[nu:nu + nd], p[nu + nd:nu + 2 * nd], p[-1]
-        d = d0 + d1 * h * tau
-        currents = x[model.current_slice]
-        powers = model.unit_powers(x)
-        if model.grid.is_network:  # the loads served (not those of dead buses), line losses
-            served = ca.dot(ca.DM(np.repeat(model.bus_live, 2)), d) + model.line_losses(x)
-        else:
-            served = ca.sum1(d)
-        quad = ca.vertcat(ca.dot(ca.DM(model.psi), currents**2),
-                          ca.sum1(powers) - served, powers)
-        self._dae = {"x": x, "p": p, "t": tau, "ode": h * model.plant_rhs(x, u, d),
-                     "quad": h * quad}
-        xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", nu), ca.SX.sym("d", nd)
-        self._vo_rate = ca.Function("vo_rate", [xr, ur, dr],
-                                    [model.plant_rhs(xr, ur, dr)[model.bus_slice]])
-        self._cache: dict[tuple[float, ...], BufferedFunction] = {}
-
-    def _integrator(self, grid: tuple[float, ...]) -> BufferedFunction:
-        f = self._cache.get(grid)
-        if f is None:
-            opts = {"abstol": self.settings.atol, "reltol": self.settings.rtol,
-                    "max_num_steps": 100000}
-            f = BufferedFunction(ca.integrator(f"plant{len(self._cache)}", "cvodes", self._dae,
-                                               0.0, list(grid), opts))
-            self._cache[grid] = f
-        return f
-
-    def segment(self, x0: FloatArray, u: FloatArray, d0: FloatArray, slope: FloatArray,
-                h: float, taus: tuple[float, ...] = (1.0,)) -> tuple[FloatArray, FloatArray]:
-        """Integrate from ``x0`` over a segment of length ``h``.
-
-        Returns
-        -------
-        xs
-            States at the normalised times ``taus`` (last one 1.0), shape ``(len(taus), nx)``.
-        q
-            [∫ Σψ I² dt, ∫ (ΣP − P_load − line losses) dt, ∫ P_k dt for every unit] over the
-            whole segment.
-        """
-        f = self._integrator(taus)
-        p = f.inputs["p"]
-        nu, nd = self.model.nu, self.model.nd
-        p[:nu], p[nu:nu + nd], p[nu + nd:-1], p[-1] = u, d0, slope, h
-        try:
-            ok = f(x0=x0)
-        except RuntimeError as err:
-            raise SolverError(f"plant integrator failed: {err}") from err
-        if not ok:
-            raise SolverError("plant integrator failed (CVODES returned an error)")
-        xs = f.outputs["xf"].reshape(len(taus), self.model.nx).copy()
-        q = f.outputs["qf"][-f.function.size1_out("qf"):].copy()  # at the segment's end
-        return xs, q
-
-    def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
-        """The plant's dV_b/dt at states ``x`` (nx × m), inputs ``u`` and loads ``d``.
-
-        ``u`` is nu × m, ``d`` nd × m, one column a point; the result has shape (n_b, m), or
-        (m,) for one bus.
-        """
-        out = np.asarray(self._vo_rate(x, u, d))
-        return out.reshape(-1) if out.shape[0] == 1 else out
 
 
 def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_final: float,
@@ -234,8 +134,10 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     plants: dict[GridModel, PlantIntegrator] = {}
 
     def plant_of(m: GridModel) -> PlantIntegrator:
-        if m not in plants:
+        if m not in plants:  # its build (a compilation, the first time) counts as plant time
+            tic = time.perf_counter()
             plants[m] = PlantIntegrator(m, settings)
+            clock["plant"] += time.perf_counter() - tic
         return plants[m]
 
     profile.check_buses(grid)
@@ -287,6 +189,15 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     notices: list[tuple[float, GridModel, dict]] = []  # (detected at, plant model, fault)
     faults: list[dict] = []
 
+    def plant_record() -> dict[str, object]:
+        """Which integrator answered how many segments (every plant model of the run)."""
+        counts = [p.counts for p in plants.values()]
+        reasons = sorted({c.reason for c in counts if c.reason})
+        return {"method": settings.method.value,
+                "explicit_segments": sum(c.explicit for c in counts),
+                "cvodes_segments": sum(c.cvodes for c in counts),
+                "reason": "; ".join(reasons) or None}
+
     def apply_due(tt: float, x: FloatArray) -> FloatArray:
         """Apply every pending plant event with time ≤ tt (to within the snap tolerance)."""
         nonlocal plant_model, believed
@@ -325,7 +236,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             bus_envelopes=tuple(envelopes) if grid.is_network else (),
             bus_live=live[:done],
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
-            message=message, info={"events": list(applied), "faults": list(faults)},
+            message=message, info={"events": list(applied), "faults": list(faults),
+                                   "plant_integrator": plant_record()},
         )
 
     xs[0] = apply_due(0.0, x0)

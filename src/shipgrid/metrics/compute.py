@@ -421,6 +421,7 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metric
         **solver_metrics(result),
         **limit_metrics(result),
         "faults": list(result.info.get("faults", [])),
+        "plant_integrator": dict(result.info.get("plant_integrator", {})),
         **per_event,
     }
     if result.grid.is_network:

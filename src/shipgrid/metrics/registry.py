@@ -29,7 +29,7 @@ from ..errors import ConfigError
 
 Better = Literal["lower", "higher"]
 Where = Literal["continuous", "samples"]
-Source = Literal["run", "solver", "uncertainty", "sweep", "compare"]
+Source = Literal["run", "solver", "integrator", "uncertainty", "sweep", "compare"]
 
 RECOVERY_BAND = 0.001
 """Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (docs/model.md §10.4)."""
@@ -120,6 +120,7 @@ class MetricSpec:
     source
         Where the value comes from: ``"run"`` (every run's metrics), ``"solver"`` (the
         solver record of a controller that has one; null for droop and the PIs),
+        ``"integrator"`` (every run's record of how its plant was integrated),
         ``"uncertainty"`` (a run with ``[uncertainty]``), ``"sweep"`` or ``"compare"`` (a
         column the study adds).
     """
@@ -360,6 +361,25 @@ def _solver_record() -> list[MetricSpec]:
     ]
 
 
+def _plant_integrator() -> list[MetricSpec]:
+    return [
+        MetricSpec("plant_integrator.method", "plant integrator asked for", "", None, "s",
+                   None, "simulation.integrator: auto (compiled DOP853 steps, certified) or "
+                   "cvodes", short="plant integrator", source="integrator"),
+        MetricSpec("plant_integrator.explicit_segments", "segments by the compiled DOP853 "
+                   "steps", "", None, "d", None, "segments whose every step passed its error "
+                   "test at the run's rtol and atol", short="DOP853 segments", source="integrator"),
+        MetricSpec("plant_integrator.cvodes_segments", "segments by CVODES", "", None, "d",
+                   None, "segments integrated by CVODES: every one under cvodes, under auto "
+                   "those with a step that failed its error test", short="CVODES segments",
+                   source="integrator"),
+        MetricSpec("plant_integrator.reason", "why the plant ran on CVODES alone", "", None,
+                   "s", None, "why auto ran without the compiled steps (no C compiler, a "
+                   "failed compilation); null if it had them", short="CVODES alone",
+                   missing="the compiled steps were available", source="integrator"),
+    ]
+
+
 def _limits() -> list[MetricSpec]:
     rating = f"{RATING_TOLERANCE * 100:g} %"
     return [
@@ -451,7 +471,8 @@ def _studies() -> list[MetricSpec]:
 
 
 def _build() -> tuple[MetricSpec, ...]:
-    specs = [*_voltage(), *_events(), *_solver(), *_solver_record(), *_limits()]
+    specs = [*_voltage(), *_events(), *_solver(), *_solver_record(), *_plant_integrator(),
+             *_limits()]
     by_key = {s.key: s for s in specs}
     specs += _degradation(by_key) + _buses(by_key)
     specs += _studies()

@@ -289,7 +289,8 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
     return simulate(
         scenario.grid, controller, scenario.profile, t_final=sim.t_final, t_s=sim.t_s,
         dense_dt=sim.dense_dt or None,
-        integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol), events=scenario.events,
+        integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol, method=sim.integrator),
+        events=scenario.events,
         detection_delay=sim.detection_delay,
         noise=unc.noise(GridModel(scenario.grid)), progress=progress, checkpoint=save,
     ), controller
