@@ -186,7 +186,7 @@ class PlantIntegrator:
         xr, ur, dr = ca.SX.sym("x", model.nx), ca.SX.sym("u", nu), ca.SX.sym("d", nd)
         self._vo_rate = ca.Function("vo_rate", [xr, ur, dr],
                                     [model.plant_rhs(xr, ur, dr)[model.bus_slice]])
-        self._cache: dict[tuple[float, ...], BufferedFunction] = {}
+        self._cache: dict[tuple[float, tuple[float, ...]], BufferedFunction] = {}
         self.counts = SegmentCounts()
         self._steps: BufferedFunction | None = None
         if settings.method is PlantMethod.AUTO:
