@@ -84,20 +84,25 @@ def _bus_loads(profile: LoadProfile, grid: Grid, t: float) -> np.ndarray:
 def test_paper_is_unchanged_by_networks(controller):
     # relative 1e-9 of each signal's range: the single-bus code path evaluates the same
     # expressions as before networks existed (today bit for bit). The arrays were made with
-    # qpOASES on every QP of the SQP that auto picks; the NMPCs here run that path, and the
-    # default path (the certified bounds-only QP first) is held to the SQP's own accuracy
+    # CVODES as the plant integrator and qpOASES on every QP of the SQP that auto picks; the
+    # strict runs here take that path.
     ref = np.load(DATA / "paper_before_networks.npz")
     sc = paper_scenario().with_controller(controller)
-    runs = {1e-9: sg.run_scenario(sc)}
+    strict = replace(sc, simulation=replace(sc.simulation, integrator="cvodes"))
+    nmpc = None
     if controller != "primary":
         nmpc = sg.NMPC(sg.GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, controller[5:],
                        strategy=replace(AUTO_SQP, bounds_first=False))
         assert Auto().resolve(nmpc.ocp) == AUTO_SQP
-        # the SQP stops at steps of ‖Δw‖∞ ≤ 1e-6 (V, A): two runs whose QP answers differ
-        # at the solvers' tolerances (≈ 3e-9 in the scaled QP) stop within a few 1e-6 of
-        # each other, ≈ 1e-8 of the inputs' range; 1e-7 leaves a factor of ten
-        runs = {1e-9: sg.run_scenario(sc, controller=nmpc), 1e-7: runs[1e-9]}
-    for tol, run in runs.items():
+    # The default path (the compiled DOP853 plant steps, the certified bounds-only QP first)
+    # is held to the integrators' own accuracy. States and inputs: 5e-7 of the range, where
+    # CVODES at the default tolerances is off the tight reference by 1.3e-5 V and 3.3e-5 A on
+    # this closed loop (≈ 1e-7 of a supercapacitor current's range; the SQP's 1e-6 stop adds
+    # ≈ 1e-8 of the inputs'). Metrics: relative 1e-4, as the sampled MAPE of CS-I averages
+    # deviations of only ≈ 0.26 V, which an error of 1.3e-5 V moves by 5e-5 of itself.
+    runs = {(1e-9, 1e-9): sg.run_scenario(strict, controller=nmpc),
+            (5e-7, 1e-4): sg.run_scenario(sc)}
+    for (tol, metric_tol), run in runs.items():
         for part, ours in (("x", run.result.x), ("u", run.result.u)):
             theirs = ref[f"paper-{controller}-{part}"]
             scale = np.maximum(np.abs(theirs).max(axis=0), 1.0)
@@ -105,7 +110,7 @@ def test_paper_is_unchanged_by_networks(controller):
         m = run.metrics
         np.testing.assert_allclose(
             [m["voltage_mape_pct"], m["operating_cost"], m["Vo_min"], m["Vo_max"],
-             m["voltage_mape_continuous_pct"]], ref[f"paper-{controller}-m"], rtol=tol)
+             m["voltage_mape_continuous_pct"]], ref[f"paper-{controller}-m"], rtol=metric_tol)
 
 
 # ---- steady state and modes ----------------------------------------------------------------

@@ -33,7 +33,7 @@ RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
 Progress = Callable[[str], None]
 
 PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing", "qp",
-         "process")
+         "plant", "process")
 """The parts of the suite (``shipgrid bench --parts``)."""
 
 
@@ -162,6 +162,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .qp import bench_qp
 
         res["qp"] = bench_qp(1 if quick else 3, progress)
+    if "plant" in parts:
+        from .plant import bench_plant
+
+        res["plant"] = bench_plant(1 if quick else 3, progress)
     if "process" in parts:
         from .process import bench_process
 
@@ -214,6 +218,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .qp import qp_markdown
 
         out += qp_markdown(res["qp"])
+    if "plant" in res:
+        from .plant import plant_markdown
+
+        out += plant_markdown(res["plant"])
     if "process" in res:
         from .process import process_markdown
 

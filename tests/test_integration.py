@@ -1,0 +1,129 @@
+"""The plant's two integrators (:mod:`shipgrid.integration`): the compiled DOP853 steps against
+CVODES at tight tolerance, the error test that hands a segment to CVODES, and the record."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import DOP853
+
+import shipgrid as sg
+from shipgrid.envelope import envelope_step
+from shipgrid.integration import SUBSTEPS, IntegratorSettings, PlantIntegrator, dop853
+from shipgrid.plant.model import GridModel
+from shipgrid.settings import PlantMethod
+
+MODEL = GridModel(sg.paper_grid())
+LOADS = sg.paper_profile().loads(0.0, sg.paper_grid())
+X0 = MODEL.operating_point(LOADS)
+T_S = 0.05
+N_GRID = round(T_S / envelope_step(MODEL.eigenvalues(X0, np.zeros(MODEL.nu), LOADS), T_S))
+TAUS = tuple(np.round(np.arange(1, N_GRID + 1) / N_GRID, 12))
+U = np.full(MODEL.nu, 60.0)  # a restoration step: the 152 Hz mode rings through the sample
+SLOPE = np.array([2e6, 0.0])  # W/s: a load ramp inside the segment
+
+
+def _segment(plant: PlantIntegrator, x0=X0, u=U):
+    return plant.segment(x0, u, LOADS, SLOPE, T_S, TAUS)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """CVODES at rtol 1e-12, atol 1e-10: two decades below the default's rtol."""
+    return _segment(PlantIntegrator(MODEL, IntegratorSettings(rtol=1e-12, atol=1e-10,
+                                                              method=PlantMethod.CVODES)))
+
+
+def test_the_tableau_is_scipys():
+    """data/dop853.json holds SciPy's DOP853 coefficients, to the last bit."""
+    rk = dop853()
+    for mine, theirs in ((rk.a, DOP853.A), (rk.b, DOP853.B), (rk.c, DOP853.C),
+                         (rk.e3, DOP853.E3), (rk.e5, DOP853.E5)):
+        assert np.array_equal(mine, np.asarray(theirs, dtype=float))
+    assert rk.stages == DOP853.n_stages
+
+
+def test_the_compiled_steps_match_cvodes_at_tight_tolerance(reference):
+    """At the default tolerances the compiled steps answer the whole segment, and every
+    state on the output grid is within 1e-6 V / 1e-6 A of the tight CVODES run: a decade
+    below the error of CVODES itself at the default tolerances on this segment (checked
+    here too), which `reproduce`'s table already tolerates. The quadratures (cost, net power,
+    unit energies) agree to 1e-9 of the largest unit energy (≈ 6e5 J): CVODES leaves them
+    out of its error test, and the net power is a difference of terms that large."""
+    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    assert plant.method == "dop853-codegen", plant.counts.reason
+    xs, q = _segment(plant)
+    assert plant.counts.explicit == 1 and plant.counts.cvodes == 0
+    ref_x, ref_q = reference
+    err = np.abs(xs - ref_x)
+    assert err[:, 0].max() < 1e-6 and err[:, 1:].max() < 1e-6
+    assert np.abs(q - ref_q).max() < 1e-9 * np.abs(ref_q).max()
+    assert np.abs(ref_x[-1, 0] - X0[0]) > 1.0  # the segment moves: the check means something
+    cv_x, _ = _segment(PlantIntegrator(MODEL, IntegratorSettings(method=PlantMethod.CVODES)))
+    assert np.abs(cv_x - ref_x)[:, 0].max() > err[:, 0].max()
+
+
+class _FailingAt:
+    """The compiled steps, with the error estimate of one interval's first step set to
+    ``value`` (as if it had failed its test)."""
+
+    def __init__(self, steps, interval: int, value: float) -> None:
+        self._steps, self._at, self._value = steps, interval, value
+        self.inputs, self.outputs, self.function = steps.inputs, steps.outputs, steps.function
+
+    def __call__(self):
+        out = self._steps()
+        self.outputs["err"][self._at * SUBSTEPS] = self._value
+        return out
+
+
+@pytest.mark.parametrize("value", [2.0, float("nan")])
+def test_cvodes_finishes_a_segment_from_the_first_failed_step(reference, value):
+    """An interval whose step fails the test (or gives NaN) and every one after it are
+    integrated by CVODES from the last certified state; the intervals before keep the
+    compiled steps' states, and the whole agrees with the tight reference."""
+    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    clean, _ = _segment(plant)
+    assert plant._steps is not None
+    plant._steps = _FailingAt(plant._steps, 20, value)  # type: ignore[assignment]
+    xs, q = _segment(plant)
+    assert plant.counts.explicit == 1 and plant.counts.cvodes == 1
+    assert np.array_equal(xs[:20], clean[:20])
+    assert not np.array_equal(xs[20:], clean[20:])  # CVODES's own answer from there on
+    ref_x, ref_q = reference
+    assert np.abs(xs - ref_x)[:, 0].max() < 1e-4  # CVODES at the default tolerances
+    assert np.abs(q - ref_q).max() < 1e-9 * np.abs(ref_q).max()
+
+
+def test_cvodes_alone_when_asked_or_without_a_compiler(monkeypatch):
+    """``cvodes`` never builds the compiled steps; ``auto`` without a C compiler runs CVODES
+    and says why. Both give CVODES's answer exactly."""
+    asked = PlantIntegrator(MODEL, IntegratorSettings(method="cvodes"))
+    assert asked.method == "cvodes" and asked.counts.reason is None
+    monkeypatch.setenv("CC", "no-such-compiler-here")
+    bare = PlantIntegrator(MODEL, IntegratorSettings())
+    assert bare.method == "cvodes"
+    assert "no C compiler" in (bare.counts.reason or "")
+    for a, b in zip(_segment(asked), _segment(bare), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_the_run_records_its_integrator():
+    """summary.json's plant_integrator counts the segments of every plant model of the run,
+    a trip's new model included."""
+    sc = sg.paper_scenario()
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=1.0), events=(
+        sg.Event(kind="trip", time=0.5, unit="SGb"),))
+    auto = sg.run_scenario(sc.with_controller("primary")).summary()["plant_integrator"]
+    assert auto == {"method": "auto", "explicit_segments": 20, "cvodes_segments": 0,
+                    "reason": None}
+    sc = replace(sc, simulation=replace(sc.simulation, integrator="cvodes"))
+    assert sg.run_scenario(sc).summary()["plant_integrator"]["cvodes_segments"] == 20
+
+
+def test_a_bad_integrator_name_is_refused():
+    with pytest.raises(sg.ConfigError, match=r"simulation\.integrator must be one of"):
+        sg.Scenario.from_dict({**sg.paper_scenario().to_dict(),
+                               "simulation": {"integrator": "euler"}})
