@@ -127,3 +127,25 @@ def test_a_bad_integrator_name_is_refused():
     with pytest.raises(sg.ConfigError, match=r"simulation\.integrator must be one of"):
         sg.Scenario.from_dict({**sg.paper_scenario().to_dict(),
                                "simulation": {"integrator": "euler"}})
+
+
+def test_the_plant_bench_replays_the_recorded_segments():
+    """``--parts plant`` records every segment of a run and replays it: the same integrator
+    from the same start states gives the run's own states, bit for bit; the class is left as
+    it was. Its goal line is judged on the measurement (made-up rows: no timing here)."""
+    from shipgrid.bench.plant import plant_goal, recorded_segments, replay
+
+    sc = sg.paper_scenario()
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=0.2))
+    with recorded_segments() as calls:
+        run = sg.run_scenario(sc.with_controller("nmpc-central"))
+    assert PlantIntegrator.segment.__name__ == "segment" and len(calls) == 4
+    _, states, plant = replay(calls, IntegratorSettings())
+    assert plant.method == "dop853-codegen"
+    assert np.array_equal(np.array([s[-1] for s in states]), run.result.x[1:])
+    row = {"scenario": "paper", "method": "auto", "used": "dop853-codegen",
+           "ms_per_segment": 0.25, "error_V": 3e-7, "error_A": 7e-7}
+    goal, measured, met = plant_goal([row])[0]
+    assert "≤ 0.3 ms" in goal and "0.250 ms" in measured and met
+    assert not plant_goal([{**row, "ms_per_segment": 0.31}])[0][2]
+    assert not plant_goal([{**row, "error_V": 0.06}])[0][2]

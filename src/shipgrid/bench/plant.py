@@ -113,3 +113,17 @@ def plant_markdown(rows: list[dict[str, Any]]) -> list[str]:
                    f"{r['ms_per_segment']:.3f} | {r['ms_per_segment'] / base[r['scenario']]:.2f}"
                    f" | {r['error_V']:.1e} | {r['error_A']:.1e} | {r['cvodes_segments']} |")
     return [*out, ""]
+
+
+def plant_goal(rows: list[dict[str, Any]]) -> list[tuple[str, str, bool | None]]:
+    """The plant's goal on the `paper` replay, by the default integrator.
+
+    One sample within 0.05 V / 0.5 A of the reference at ≤ 0.3 ms.
+    """
+    r = next((r for r in rows if r["scenario"] == "paper" and r["method"] == "auto"), None)
+    if r is None:
+        return []
+    return [("plant: one `paper` sample within 0.05 V / 0.5 A of the reference at ≤ 0.3 ms "
+             "(replayed)", f"{r['ms_per_segment']:.3f} ms, {r['error_V']:.1e} V, "
+             f"{r['error_A']:.1e} A ({r['used']})",
+             r["ms_per_segment"] <= 0.3 and r["error_V"] <= 0.05 and r["error_A"] <= 0.5)]

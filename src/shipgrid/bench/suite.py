@@ -293,6 +293,10 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         dev = max(max(abs(r["mape_vs_ipopt_pct"]), abs(r["cost_vs_ipopt_pct"])) for r in fast)
         out.append(("every fast path within 0.01 % of IPOPT (MAPE, cost)", f"{dev:.4f} %",
                     dev <= 0.01))
+    if "plant" in res:
+        from .plant import plant_goal
+
+        out += plant_goal(res["plant"])
     if "network" in res:
         from .network import network_goals
 
