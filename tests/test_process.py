@@ -144,12 +144,21 @@ def test_figure_dicts_are_what_plotlys_graph_objects_hold(short_run):
     from plotly.graph_objects import Figure
     from plotly.io.json import to_json_plotly
 
-    from shipgrid.plots.interactive import powers_figure, solver_figure, voltage_figure
+    from shipgrid.plots.interactive import (
+        load_figure,
+        powers_figure,
+        ratings_figure,
+        solver_figure,
+        voltage_figure,
+    )
 
     solved = _with_solver_stats(short_run.result)
     two = {"primary": short_run.result, "nmpc-central": solved}
+    limited = sg.run_scenario(replace(sg.load_scenario("paper-limits"), simulation=replace(
+        sg.load_scenario("paper-limits").simulation, t_final=0.2)))
     specs = [voltage_figure({"primary": short_run.result}, [0.5]), voltage_figure(two),
-             powers_figure(two, [0.5]), solver_figure(two)]
+             powers_figure(two, [0.5]), solver_figure(two),
+             load_figure(sg.paper_profile(), 20.0), ratings_figure(limited.result)]
     assert solver_figure({"primary": short_run.result}) is None
     for spec in specs:
         assert spec is not None

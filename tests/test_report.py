@@ -167,11 +167,12 @@ def test_run_page_content(pages, runs):
     spec = metric("voltage_mape_pct")  # label, unit and format from the registry
     assert (f'<td>{spec.label}</td><td>{spec.unit}</td>'
             f'<td class="num">{spec.format(m["voltage_mape_pct"])}</td>') in text
-    for section in ("scenario", "metrics", "timeseries", "figures", "solver"):
+    for section in ("scenario", "metrics", "timeseries", "solver"):
         assert f'<section id="{section}">' in text
-    for div in ("plot-voltage", "plot-powers", "plot-solver"):
+    for div in ("plot-voltage", "plot-powers", "plot-loads", "plot-ratings", "plot-solver"):
         assert f'id="{div}"' in text
-    assert text.count('<figure class="static"') == 3  # overview, load profile, ratings
+    # the page draws nothing with matplotlib unless it is handed figures
+    assert '<section id="figures">' not in text and '<figure class="static"' not in text
     assert "Full scenario (TOML)" in text
 
 
@@ -294,6 +295,9 @@ def test_cli_run_writes_report_figures_and_summary(tmp_path, capsys):
                  "--format", "svg", "--quiet"]) == 0
     assert (out / "report.html").stat().st_size > 1e6
     assert (out / "overview.svg").read_text().lstrip().startswith("<?xml")
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert page.count('<figure class="static"') == 1  # the overview drawn, embedded
+    assert 'src="data:image/svg+xml;base64,' in page
     printed = capsys.readouterr().out
     assert "report.html" in printed
     for line in ("voltage MAPE", "Vo min / max", "operating cost", "solve time (ms)"):
@@ -377,7 +381,7 @@ def test_page_in_browser(browser, pages, kind):
 
     imgs = page.locator("figure.static img")
     n_img = imgs.count()
-    assert n_img == {"run": 3, "reproduce": 16, "compare": 3, "sweep": 2, "sweep_cli": 2}[kind]
+    assert n_img == {"run": 0, "reproduce": 16, "compare": 3, "sweep": 2, "sweep_cli": 2}[kind]
     for i in range(n_img):
         img = imgs.nth(i)
         img.scroll_into_view_if_needed()
@@ -386,7 +390,7 @@ def test_page_in_browser(browser, pages, kind):
 
     plots = page.locator(".plotly-graph-div")
     n_plot = plots.count()
-    assert n_plot == {"run": 3, "reproduce": 3, "compare": 3}.get(kind, 0)
+    assert n_plot == {"run": 5, "reproduce": 3, "compare": 3}.get(kind, 0)
     for i in range(n_plot):
         div = plots.nth(i)
         assert div.is_visible()

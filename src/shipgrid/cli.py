@@ -204,7 +204,7 @@ def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
             plot_run(run.result).savefig(out / drawn, dpi=130)
         from .report.pages import write_run_report
 
-        write_run_report(run, out / "report.html")
+        write_run_report(run, out / "report.html", {"overview": out / drawn} if drawn else None)
     logged = f", {LOG_NAME}" if native.text else ""
     print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html{logged})")
     print("\n".join(summary_lines(run.metrics, run.result.controller) + extra))

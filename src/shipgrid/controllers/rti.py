@@ -76,6 +76,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Protocol
 
 import casadi as ca
@@ -464,8 +465,12 @@ class SymbolicCondensing:
         self.split = split
         self.function = prepare
         self.sparsities = {name: prepare.sparsity_out(name) for name in PREPARED}
-        self.flops = operation_count(prepare)
         self.bind(prepare)
+
+    @cached_property
+    def flops(self) -> int:
+        """Arithmetic operations of one call (:func:`operation_count`), counted when asked."""
+        return operation_count(self.function)
 
     def bind(self, function: ca.Function) -> None:
         """Evaluate ``function`` (``rti_prepare``, compiled or not) at every call."""
@@ -486,8 +491,10 @@ class Preparation(Protocol):
     """The sparsity of every output of :data:`PREPARED`."""
     outputs: dict[str, FloatArray]
     """Their nonzeros after a call."""
-    flops: int
-    """Arithmetic operations of one call."""
+    @property
+    def flops(self) -> int:
+        """Arithmetic operations of one call."""
+
     split: bool
     """Whether the outputs carry the derivatives in the measured state."""
 
@@ -535,9 +542,6 @@ class CondensedSQP:
 
     Attributes
     ----------
-    flops
-        Estimated flops of one step: the preparation's (its ``flops``) and the feedback's
-        (:func:`feedback_flops`).
     last_phases
         The :class:`PhaseTimes` of the last solve of the real-time iteration; None for the
         converged SQP.
@@ -554,8 +558,6 @@ class CondensedSQP:
             raise ValueError("the real-time iteration needs a split preparation, the converged "
                              "SQP an unsplit one")
         objective = objective_function(ocp)
-        self.flops = {"prepare": preparation.flops,
-                      "feedback": feedback_flops(preparation.sparsities)}
         self.max_iter, self.tol = max_iter, tol
         self.compiled = False
         self.fallback: str | None = None
@@ -578,6 +580,15 @@ class CondensedSQP:
         self._box = np.zeros(1)  # the first QP is the full one
         self.qp_counts = {"bounds": 0, "full": 0}
         self.last_phases: PhaseTimes | None = None
+
+    @cached_property
+    def flops(self) -> dict[str, int]:
+        """Estimated flops of one step: the preparation's and the feedback's.
+
+        Counted when asked: the count walks every instruction of the preparation.
+        """
+        return {"prepare": self._prepare.flops,
+                "feedback": feedback_flops(self._prepare.sparsities)}
 
     def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
         """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations).

@@ -8,12 +8,10 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..results import SimulationResult
-from .run import MW, finish_axes, unit_power_panels
+from .labels import MW, OVERLAY_STEMS
+from .run import finish_axes, unit_power_panels
 
 # ---- figures -------------------------------------------------------------------------------
-OVERLAY_STEMS = ("compare_voltage", "compare_dv", "compare_powers")
-"""File stems of :func:`overlay_figures`, in its order."""
-
 
 def overlay_figures(results: Mapping[str, SimulationResult]) -> dict[str, Figure]:
     """The three overlay figures, by file stem (:data:`OVERLAY_STEMS`)."""

@@ -20,10 +20,12 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from plotly.graph_objects import Figure as PlotlyFigure
 
+    from ..plant.profiles import LoadProfile
     from ..results import SimulationResult
 from ..markup import esc
+from ..plant.grid import UnitKind
 from ..results import UNIT_COLORS
-from .run import MW, controller_label
+from .labels import MW, controller_label
 
 PLOT_BUCKETS = 1000
 """Buckets of the min–max decimation of a zoomable trace (at most two points each)."""
@@ -326,6 +328,73 @@ def solver_figure(results: Mapping[str, SimulationResult]) -> PlotlyDict | None:
     layout["yaxis2"]["title"] = {"text": "iterations"}
     layout["xaxis2"]["title"] = {"text": "time (s)"}
     return _finish(data, layout, 480, "Solver: wall time and iterations per step")
+
+
+def load_figure(profile: LoadProfile, t_final: float) -> PlotlyDict:
+    """The load profile: P_CPL, P_PPL and their sum (MW), its steps drawn at their times.
+
+    The figure of the paper's load profile, as :func:`~shipgrid.plots.run.plot_load_profile`
+    draws it: 4001 points and both sides of every breakpoint.
+    """
+    edges = np.array([0.0, *profile.breakpoints(0, t_final), t_final])
+    t = np.unique(np.concatenate([np.linspace(0, t_final, 4001), edges, edges - 1e-9]))
+    t = t[(t >= 0) & (t <= t_final)]
+    d = profile.loads(t) * MW
+    data = [_line(t, d[:, 0], 1, name="P<sub>CPL</sub>", mode="lines",
+                  line={"width": 1.4, "color": UNIT_COLORS[0]}),
+            _line(t, d[:, 1], 1, name="P<sub>PPL</sub>", mode="lines",
+                  line={"width": 1.4, "color": UNIT_COLORS[1]}),
+            _line(t, d.sum(axis=1), 1, name="total", mode="lines",
+                  line={"width": 1, "color": "black", "dash": "dash"})]
+    layout = _stacked_layout(1, 0.0)
+    layout["yaxis"]["title"] = {"text": "power (MW)"}
+    layout["xaxis"]["title"] = {"text": "time (s)"}
+    return _finish(data, layout, 340, "Load profile")
+
+
+def ratings_figure(result: SimulationResult) -> PlotlyDict | None:
+    """Unit currents against their ratings and states of charge against their windows.
+
+    As :func:`~shipgrid.plots.run.plot_ratings`: each unit in its colour, at the samples, its
+    rating ±I_max dashed (+I_max only for a generator); SOC with its window
+    [soc_min, soc_max] shaded. None when no unit has a rating or a state of charge.
+    """
+    rated = [(i, u) for i, u in enumerate(result.grid.ordered_units) if np.isfinite(u.I_max)]
+    socs = result.model.soc_units
+    if not rated and not socs:
+        return None
+    rows = bool(rated) + bool(socs)
+    layout = _stacked_layout(rows, 0.1)
+    data, shapes = [], []
+    if rated:
+        for i, u in rated:
+            c = result.unit_colors[u.name]
+            data.append(_line(result.t, result.currents[:, i] * 1e-3, 1, name=esc(u.name),
+                              legendgroup=u.name, mode="lines",
+                              line={"width": 1.2, "color": c}))
+            for sign in (1, -1) if u.kind is not UnitKind.GENERATOR else (1,):
+                shapes.append({"line": {"dash": "dash", "color": c, "width": 0.8},
+                               "type": "line", "x0": 0, "x1": 1, "xref": "x domain",
+                               "y0": sign * u.I_max * 1e-3, "y1": sign * u.I_max * 1e-3,
+                               "yref": "y"})
+        layout["yaxis"]["title"] = {"text": "current (kA)"}
+    if socs:
+        row = rows
+        for u in socs:
+            c = result.unit_colors[u.name]
+            data.append(_line(result.t, result.signal(f"SOC_{u.name}") * 100, row,
+                              name=f"SOC {esc(u.name)}", legendgroup=u.name, mode="lines",
+                              line={"width": 1.2, "color": c}))
+            shapes.append({"fillcolor": c, "opacity": 0.08, "line": {"width": 0},
+                           "type": "rect", "x0": 0, "x1": 1, "xref": f"x{_axis(row)} domain",
+                           "y0": u.soc_min * 100, "y1": u.soc_max * 100,
+                           "yref": f"y{_axis(row)}"})
+        layout[f"yaxis{_axis(row)}"]["title"] = {"text": "SOC (%)"}
+    layout[f"xaxis{_axis(rows)}"]["title"] = {"text": "time (s)"}
+    layout["shapes"] = shapes
+    return _finish(data, layout, 200 + 260 * rows,
+                   "Unit currents at the samples against their ratings (dashed)"
+                   + (" and states of charge against their windows (shaded)" if socs else ""))
 
 
 def plot_voltage_interactive(results: Mapping[str, SimulationResult],

@@ -6,39 +6,17 @@ headless and in notebooks alike.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ..markup import esc
 from ..metrics import metric, saving_key
 from ..plant.grid import Grid, UnitKind
 from ..plant.profiles import LoadProfile
 from ..results import SimulationResult, require_result
-
-MW = 1e-6
-
-CONTROLLER_LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
-                     "nmpc-local": "δV$^l$-ENMPC (CS-II)", "linear-mpc": "linear MPC",
-                     "linear-mpc-nominal": "linear MPC (nominal point)",
-                     "pi-central": "secondary PI (central)",
-                     "pi-local": "secondary PI (per unit)"}
-"""Legend labels of the controllers, in matplotlib's mathtext (:func:`controller_label`)."""
-
-
-def controller_label(name: str, html: bool = False) -> str:
-    """The label of controller ``name`` (the name itself if it has none).
-
-    ``html=True`` gives the form of the HTML pages and plotly figures: escaped, with the
-    mathtext superscripts ``$^c$`` as ``<sup>c</sup>``.
-    """
-    text = CONTROLLER_LABELS.get(name, name)
-    if not html:
-        return text
-    return re.sub(r"\$\^(\w+)\$", r"<sup>\1</sup>", esc(text))
+from .labels import MW, controller_label
 
 
 def label(result: SimulationResult) -> str:

@@ -35,9 +35,14 @@ if TYPE_CHECKING:
     from ..scenario import Scenario
 from ..markup import esc
 from ..metrics import find_metric, metric, saving_key
-from ..plots.compare import OVERLAY_STEMS, overlay_figures
-from ..plots.interactive import powers_figure, solver_figure, voltage_figure
-from ..plots.run import controller_label
+from ..plots.interactive import (
+    load_figure,
+    powers_figure,
+    ratings_figure,
+    solver_figure,
+    voltage_figure,
+)
+from ..plots.labels import OVERLAY_STEMS, controller_label
 from .html import (
     MAX_TABLE_ROWS,
     events_html,
@@ -65,23 +70,6 @@ def run_status_html(run: Run) -> str:
             + items)
 
 
-def run_figures(run: Run) -> dict[str, Figure]:
-    """The static figures of a run's report.
-
-    The overview, the load profile and, where the grid has them, the currents against
-    their ratings and the states of charge against their windows.
-    """
-    from ..plots.run import plot_load_profile, plot_ratings, plot_run
-
-    figs = {"overview": plot_run(run.result),
-            "load_profile": plot_load_profile(run.scenario.profile,
-                                              run.scenario.simulation.t_final)}
-    ratings = plot_ratings(run.result)
-    if ratings is not None:
-        figs["ratings"] = ratings
-    return figs
-
-
 def _series_and_solver(results: Mapping[str, SimulationResult],
                        metrics: Mapping[str, Mapping[str, Any]], events: Sequence[float]
                        ) -> tuple[str, str]:
@@ -95,17 +83,18 @@ def _series_and_solver(results: Mapping[str, SimulationResult],
     return "\n".join(plots), solver
 
 
-def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> str:
+def run_report_html(run: Run, figures: Mapping[str, Figure | str | Path] | None = None
+                    ) -> str:
     """The HTML of :func:`write_run_report`."""
     r, m = run.result, run.metrics
     name = r.controller
     events = event_times(run.scenario)
-    figs: Mapping[str, Figure]
-    if figures is None:
-        figs = run_figures(run) if r.n_steps else {}  # nothing to draw before one step
-    else:
-        figs = figures
     series, solver = _series_and_solver({name: r}, {name: m}, events)
+    series += plotly_div(load_figure(run.scenario.profile, run.scenario.simulation.t_final),
+                         "plot-loads")
+    ratings = ratings_figure(r) if r.n_steps else None
+    if ratings is not None:
+        series += plotly_div(ratings, "plot-ratings")
     sections = [
         ("scenario", "Scenario", scenario_html(run.scenario)),
         ("metrics", "Metrics", metrics_html({name: m}, table_id="metrics") + events_html(m)),
@@ -113,8 +102,8 @@ def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> st
     ]
     if "buses" in m:
         sections.append(("network", "Buses and islands", network_html(m)))
-    if figs:
-        sections.append(("figures", "Figures", figures_html(figs)))
+    if figures:
+        sections.append(("figures", "Figures", figures_html(figures)))
     sections.append(("solver", "Solver statistics", solver))
     sub = (f"{esc(run.scenario.name)} under {controller_label(name, html=True)}, T_f = "
            f"{run.scenario.simulation.t_final:g} s: {run_status_html(run)}")
@@ -122,12 +111,15 @@ def run_report_html(run: Run, figures: Mapping[str, Figure] | None = None) -> st
 
 
 def write_run_report(run: Run, path: str | Path,
-                     figures: Mapping[str, Figure] | None = None) -> Path:
+                     figures: Mapping[str, Figure | str | Path] | None = None) -> Path:
     """Write the self-contained HTML report of one run.
 
-    The page holds the scenario, every metric (docs/model.md §10), zoomable Vo/δV and unit-power
-    series (the dense output, decimated, when the run has one), the static figures and the
-    solver statistics.
+    The page holds the scenario, every metric (docs/model.md §10), zoomable figures (Vo with
+    its continuous extremes and bands, and δV; the unit powers, from the dense output,
+    decimated, when the run has one; the load profile; the currents against their ratings
+    and the states of charge against their windows, where the grid has them; the solver's
+    time per step), static figures if given, and the solver statistics. The page needs no
+    matplotlib: plotly.js draws its figures in the browser.
 
     Parameters
     ----------
@@ -136,7 +128,8 @@ def write_run_report(run: Run, path: str | Path,
     path
         The HTML file to write (its folder is created).
     figures
-        Matplotlib figures to embed, by stem; None for :func:`run_figures`.
+        Static figures to embed, by stem: matplotlib figures or the image files they were
+        saved to (``shipgrid run --figures`` embeds its overview); None for none.
 
     Returns
     -------
@@ -196,6 +189,8 @@ def reproduce_report_html(res: Mapping[str, Any],
         sections.append(("comparison", "Baseline controllers", markdown_table_html(text)))
 
         if any(stem not in figs for stem in OVERLAY_STEMS):  # not given as files
+            from ..plots.compare import overlay_figures
+
             drawn = overlay_figures({n: r.result for n, r in comp.runs.items()})
             figs.update({k: v for k, v in drawn.items() if k not in figs})
     limits = res.get("limits")
@@ -252,7 +247,11 @@ def compare_report_html(scenario: Scenario, runs: Mapping[str, Run], table: str,
     results = {name: run.result for name, run in runs.items()}
     metrics = {name: run.metrics for name, run in runs.items()}
     series, solver = _series_and_solver(results, metrics, event_times(scenario))
-    figs = figures if figures is not None else overlay_figures(results)
+    if figures is None:
+        from ..plots.compare import overlay_figures
+
+        figures = overlay_figures(results)
+    figs = figures
     statuses = "".join(f"<li>{esc(name)}: {run_status_html(run)}</li>"
                        for name, run in runs.items())
     sections = [
