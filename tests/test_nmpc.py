@@ -422,8 +422,9 @@ def test_auto_picks_by_the_size_of_the_condensed_qp(copies: int, mode: Mode, hor
 def test_a_source_far_beyond_the_size_limit_is_refused_without_writing_it(tmp_path,
                                                                           monkeypatch):
     # 300 instructions ≈ 7.5 kB of C against a limit of 1 kB: refused from the count alone
-    # (no file is written); against 6 kB (within 1.5× of the estimate) the source is written
-    # and refused by its measured size
+    # (no file is written); against 6 kB (within 1.5× of the estimate) the library's name
+    # needs no source (it comes from the serialization), and compiling writes the source
+    # and refuses it by its measured size
     from shipgrid.controllers import codegen
 
     x = ca.SX.sym("x")
@@ -431,12 +432,16 @@ def test_a_source_far_beyond_the_size_limit_is_refused_without_writing_it(tmp_pa
     for k in range(100):
         expr = ca.sin(expr) + k
     fn = ca.Function("big", [x], [expr])
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(codegen, "MAX_SOURCE_BYTES", 1000)
     monkeypatch.setattr(codegen, "compiler", lambda: "/bin/true")
     with pytest.raises(codegen.CodegenError, match="would be about"):
-        codegen._source((fn,), tmp_path)
-    assert not (tmp_path / "nlp.c").exists()
+        codegen._library((fn,), tmp_path)
+    assert not any(tmp_path.iterdir())
     monkeypatch.setattr(codegen, "MAX_SOURCE_BYTES", 6000)
+    assert codegen.cached_library(fn) is None
     with pytest.raises(codegen.CodegenError, match=r"the generated code is [\d.]+ MB"):
-        codegen._source((fn,), tmp_path)
+        codegen.compiled_library(fn)
+    with pytest.raises(codegen.CodegenError, match="the generated code is"):
+        codegen._write((fn,), tmp_path)  # what compiling wrote and refused
     assert (tmp_path / "nlp.c").stat().st_size > 6000

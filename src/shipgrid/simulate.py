@@ -157,7 +157,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
 
     t = np.arange(n + 1, dtype=float) * t_s
     horizon = max(1, int(controller.horizon))
-    means = np.array([profile.mean(k * t_s, (k + 1) * t_s, grid) for k in range(n + horizon)])
+    means = profile.means(np.arange(n + horizon + 1) * t_s, grid)
+    sample_loads = profile.affines(t[:-1], t[1:], grid)  # (d(t_k⁺), ḋ) of every sample
     loads = profile.loads(t, grid)
 
     pending = plant_events(events)
@@ -286,7 +287,10 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             for a, b in zip(edges[:-1], edges[1:], strict=True):
                 if a > t[k]:
                     x = apply_due(a, x)
-                d0, slope = profile.affine(a, b, grid)
+                if len(edges) == 2:  # the whole sample: its loads computed for every one at once
+                    d0, slope = sample_loads[0][k], sample_loads[1][k]
+                else:
+                    d0, slope = profile.affine(a, b, grid)
                 taus, inside = _segment_grid(dense_times, a, b, recorder.step)
                 plant = plant_of(plant_model)
                 tic = time.perf_counter()

@@ -8,7 +8,8 @@ expression graphs. The
 library is cached under ``$SHIPGRID_CACHE`` (default ``$XDG_CACHE_HOME/shipgrid`` or
 ``~/.cache/shipgrid``), outside any working tree, named by the SHA-256 of the C source, the
 compiler and its flags — so an NLP is compiled once per machine, and a changed NLP can never
-load a stale library.
+load a stale library (plain functions are named by their serialization instead, which
+determines their C and is quicker to write).
 """
 
 from __future__ import annotations
@@ -79,13 +80,14 @@ def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
     gen.generate()
 
 
-def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
-    """Write the C source of ``functions`` into ``tmp``; return it and its cached library.
+def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
+    """The compiler, if there is one and the source of ``functions`` is not too large.
 
     Raises
     ------
     CodegenError
-        If there is no compiler or the source is larger than :data:`MAX_SOURCE_BYTES`.
+        If there is no compiler or the source would be clearly larger than
+        :data:`MAX_SOURCE_BYTES` (estimated from the instruction count).
     """
     cc = compiler()
     if cc is None:
@@ -95,6 +97,17 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     if plain and estimate > 1.5 * MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code would be about {estimate / 1e6:.0f} MB (more "
                            f"than {MAX_SOURCE_BYTES / 1e6:.0f} MB)")
+    return cc
+
+
+def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
+    """Write the C source of ``functions`` as ``tmp/nlp.c``; return it.
+
+    Raises
+    ------
+    CodegenError
+        If the source is larger than :data:`MAX_SOURCE_BYTES`.
+    """
     src = tmp / "nlp.c"
     cwd = os.getcwd()
     try:
@@ -106,16 +119,32 @@ def _source(functions: tuple[ca.Function, ...], tmp: Path) -> tuple[Path, Path]:
     if len(code) > MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
                            f"{MAX_SOURCE_BYTES / 1e6:.0f} MB)")
+    return code
+
+
+def _library(functions: tuple[ca.Function, ...], tmp: Path) -> Path:
+    """The cached library's path for ``functions`` (which may not exist yet).
+
+    Named by the SHA-256 of what determines the generated C, the compiler, its flags and
+    CasADi's version: for plain functions their serialization (every operation, sparsity and
+    name; several times faster than writing the C), for an NLP solver the C of its oracle
+    functions (written into ``tmp``).
+    """
+    cc = _checked_compiler(functions)
+    if any(fn.is_a("Nlpsol", True) for fn in functions):
+        content = b"c:" + _write(functions, tmp)
+    else:
+        content = b"s:" + "".join(fn.serialize() for fn in functions).encode()
     version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-    key = hashlib.sha256(code + cc.encode() + " ".join(FLAGS).encode()
+    key = hashlib.sha256(content + cc.encode() + " ".join(FLAGS).encode()
                          + version.encode()).hexdigest()[:24]
-    return src, cache_dir() / f"nlp_{key}.so"
+    return cache_dir() / f"nlp_{key}.so"
 
 
 def cached_library(*functions: ca.Function) -> Path | None:
     """The library :func:`compiled_library` would return, if it is cached; else None.
 
-    Nothing is compiled (the source is generated, to find its name).
+    Nothing is compiled.
 
     Raises
     ------
@@ -123,7 +152,7 @@ def cached_library(*functions: ca.Function) -> Path | None:
         If there is no compiler or the source is too large to be compiled.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _source(functions, Path(tmp))[1]
+        out = _library(functions, Path(tmp))
     return out if out.is_file() else None
 
 
@@ -138,9 +167,12 @@ def compiled_library(*functions: ca.Function) -> Path:
         If there is no compiler or compilation fails.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        src, out = _source(functions, Path(tmp))
+        out = _library(functions, Path(tmp))
         if out.is_file():
             return out
+        src = Path(tmp) / "nlp.c"
+        if not src.is_file():
+            _write(functions, Path(tmp))
         out.parent.mkdir(parents=True, exist_ok=True)
         lib = Path(tmp) / "nlp.so"
         proc = subprocess.run([str(compiler()), *FLAGS, str(src), "-o", str(lib)],

@@ -202,20 +202,39 @@ class LoadProfile:
                ) -> tuple[FloatArray, FloatArray]:
         """(d(a⁺), ḋ) on an interval [a, b] that contains no breakpoint inside.
 
-        Evaluated at the midpoint, so that floating-point round-off at a or b cannot pick the
-        value of the neighbouring segment.
+        One interval of :meth:`affines`.
         """
-        mid = 0.5 * (a + b)
+        d0, slope = self.affines(np.array([a]), np.array([b]), grid)
+        return d0[0], slope[0]
+
+    def affines(self, a: ArrayLike, b: ArrayLike, grid: Grid | None = None
+                ) -> tuple[FloatArray, FloatArray]:
+        """(d(a⁺), ḋ) on each interval [a_i, b_i], none with a breakpoint inside.
+
+        Evaluated at the midpoints, so that floating-point round-off at a or b cannot pick
+        the value of the neighbouring segment: d(a⁺) = d(m) − ḋ·(m − a), m = (a + b)/2.
+        """
+        lo, hi = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        mid = 0.5 * (lo + hi)
         slope = self.slopes(mid, grid)
-        return self.loads(mid, grid) - slope * (mid - a), slope
+        return self.loads(mid, grid) - slope * (mid - lo)[:, None], slope
 
     def mean(self, a: float, b: float, grid: Grid | None = None) -> FloatArray:
         """Mean of :meth:`loads` over [a, b] (exact for piecewise-affine signals)."""
-        edges = [a, *self.breakpoints(a, b), b]
-        total = np.zeros(2 * len(grid.bus_names) if grid is not None else 2)
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-            total += self.loads(0.5 * (lo + hi), grid) * (hi - lo)
-        return total / (b - a)
+        return self.means(np.array([a, b]), grid)[0]
+
+    def means(self, edges: ArrayLike, grid: Grid | None = None) -> FloatArray:
+        """Mean of :meth:`loads` over each [edges_i, edges_i+1] (edges increasing).
+
+        Exact for piecewise-affine signals: (1/(b − a)) Σ_j d(m_j)·(c_j+1 − c_j) over the
+        pieces [c_j, c_j+1] that the breakpoints cut [a, b] into, m_j their midpoints.
+        """
+        edges = np.asarray(edges, dtype=float)
+        cuts = np.union1d(edges, self.breakpoints(edges[0], edges[-1]))
+        mids = 0.5 * (cuts[:-1] + cuts[1:])
+        weighted = self.loads(mids, grid) * np.diff(cuts)[:, None]
+        starts = np.searchsorted(cuts, edges[:-1])
+        return np.add.reduceat(weighted, starts, axis=0) / np.diff(edges)[:, None]
 
     def scaled(self, factor: float) -> LoadProfile:
         """The same profile with every load multiplied by ``factor`` (times unchanged)."""

@@ -181,8 +181,8 @@ class ServiceCore:
         if self.controller.preview is Preview.SCHEDULE:
             t_s = self.scenario.simulation.t_s
             k = round(t / t_s)
-            forecast = np.array([self._profile.mean(j * t_s, (j + 1) * t_s, self.scenario.grid)
-                                 for j in range(k, k + horizon)])
+            forecast = self._profile.means(np.arange(k, k + horizon + 1) * t_s,
+                                           self.scenario.grid)
         else:
             forecast = np.repeat(loads[None, :], horizon, axis=0)
         return forecast * np.repeat(self._live(t), 2)  # what a dead bus would draw is shed
