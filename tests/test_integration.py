@@ -149,3 +149,27 @@ def test_the_plant_bench_replays_the_recorded_segments():
     assert "≤ 0.3 ms" in goal and "0.250 ms" in measured and met
     assert not plant_goal([{**row, "ms_per_segment": 0.31}])[0][2]
     assert not plant_goal([{**row, "error_V": 0.06}])[0][2]
+
+
+def test_the_compiled_steps_are_found_again_by_their_recipe(monkeypatch, tmp_path):
+    """A fresh cache: the first integrator builds and compiles the steps and records them
+    under their recipe (the model's repr, the tolerances); the second loads that library
+    without building them, and integrates bit for bit alike. Another tolerance, or another
+    package source, misses the record."""
+    from shipgrid.controllers import codegen
+
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    first = PlantIntegrator(MODEL, IntegratorSettings())
+    built = []
+    monkeypatch.setattr("shipgrid.integration._dop853_interval",
+                        lambda *a: built.append(a) or pytest.fail("built again"))
+    second = PlantIntegrator(MODEL, IntegratorSettings())
+    assert second.method == "dop853-codegen" and not built
+    for a, b in zip(_segment(first), _segment(second), strict=True):
+        assert np.array_equal(a, b)
+    recipe = f"plant_steps | {MODEL!r} | rtol=1e-10 atol=1e-08"
+    assert codegen.recorded_functions(recipe, ("plant_steps",)) is not None
+    assert codegen.recorded_functions(recipe.replace("atol=1e-08", "atol=1e-09"),
+                                      ("plant_steps",)) is None
+    monkeypatch.setattr(codegen, "_package_source", lambda: b"another source")
+    assert codegen.recorded_functions(recipe, ("plant_steps",)) is None

@@ -378,6 +378,28 @@ def test_codegen_library_is_cached_by_content(path: str, tmp_path, monkeypatch) 
     assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
 
 
+@pytest.mark.slow
+def test_a_recorded_build_is_loaded_without_building_the_condensing(tmp_path, monkeypatch):
+    """The SQP's compiled condensing is recorded under its recipe (the OCP's repr, the
+    split): a second controller of the same OCP loads the library without building the
+    symbolic condensing, and steps bit for bit alike; another OCP misses the record and
+    finds the library by the functions' own serialization."""
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    s = sg.NMPCSettings(solver="rti-codegen", horizon=3)
+    first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
+    second = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
+    assert first.solver_record.compiled and second.solver_record.compiled
+    assert "function" in vars(first.solver._prepare)  # built, then compiled
+    assert "function" not in vars(second.solver._prepare)  # loaded by its recipe
+    x = MODEL.equilibrium(17e6)
+    loads = np.tile([18e6, 0.0], (3, 1))
+    a, b = (c.step(0.0, x, loads, c.start(GRID, x, 0.0)) for c in (first, second))
+    assert np.array_equal(a.u, b.u)
+    third = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # another recipe
+    assert third.solver_record.compiled and "function" in vars(third.solver._prepare)
+    assert len(list(tmp_path.rglob("*.so"))) == 1
+
+
 def test_units_without_ratings_have_no_current_rows() -> None:
     """A grid whose units have no current rating (I_max = inf, the default) gets no rating
     rows in the OCP but the generators' I ≥ 0, and the NMPC solves every step and restores

@@ -36,7 +36,7 @@ import numpy as np
 
 from .config_check import enum_value
 from .controllers.base import FloatArray
-from .controllers.codegen import compiled_functions
+from .controllers.codegen import compiled_functions, recorded_functions
 from .controllers.evaluation import BufferedFunction
 from .errors import SolverError
 from .plant.model import GridModel
@@ -198,7 +198,17 @@ class PlantIntegrator:
         return "cvodes" if self._steps is None else "dop853-codegen"
 
     def _compiled_steps(self) -> BufferedFunction | None:
-        """The compiled DOP853 steps over :data:`CHUNK` intervals, or None and the reason."""
+        """The compiled DOP853 steps over :data:`CHUNK` intervals, or None and the reason.
+
+        Loaded by their recipe (the model's repr and the tolerances) where an earlier build
+        recorded one, else built and compiled (:func:`~shipgrid.controllers.codegen.
+        recorded_functions`).
+        """
+        recipe = (f"plant_steps | {self.model!r} | rtol={self.settings.rtol!r} "
+                  f"atol={self.settings.atol!r}")
+        loaded = recorded_functions(recipe, ("plant_steps",))
+        if loaded is not None:
+            return BufferedFunction(loaded[0])
         nx = self.model.nx
         nz = nx + self._dae["quad"].numel()
         z = ca.SX.sym("z", nz)
@@ -212,7 +222,7 @@ class PlantIntegrator:
         zs, errs = acc(z0, pm, tau0, dtau)
         chunk = ca.Function("plant_steps", [z0, pm, tau0, dtau], [zs, errs],
                             ["z0", "p", "tau0", "dtau"], ["z", "err"])
-        (built,), why = compiled_functions((chunk,))
+        (built,), why = compiled_functions((chunk,), recipe=recipe)
         if why is not None:
             self.counts.reason = f"CVODES throughout: {why}"
             return None

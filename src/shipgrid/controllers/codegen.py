@@ -19,9 +19,11 @@ import os
 import shutil
 import subprocess
 import tempfile
+from functools import cache
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from ..errors import ShipgridError
 
@@ -186,13 +188,15 @@ def compiled_library(*functions: ca.Function) -> Path:
         return out
 
 
-def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False
+def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False,
+                       recipe: str | None = None
                        ) -> tuple[tuple[ca.Function, ...], str | None]:
     """Plain ``functions`` loaded from their compiled library, or themselves and why not.
 
     With ``cached_only`` the library is loaded only if it is cached (nothing is compiled). A
     missing compiler, a source too large, a failed compilation or (``cached_only``) no cached
-    build gives the functions unchanged and the reason.
+    build gives the functions unchanged and the reason. With a ``recipe`` (what the functions
+    were built from, see :func:`recorded_functions`) the library found is recorded under it.
     """
     try:
         lib = (cached_library if cached_only else compiled_library)(*functions)
@@ -200,4 +204,67 @@ def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = F
         return functions, str(err)
     if lib is None:
         return functions, "no compiled build cached yet (the -codegen path compiles it once)"
+    if recipe is not None:
+        _record(recipe, lib)
     return tuple(ca.external(fn.name(), str(lib)) for fn in functions), None
+
+
+# ---- recipes: a cached build found without building its functions --------------------------
+# Building the symbolic functions of a controller (and serializing them, to name their
+# library) takes longer than the rest of its start. A recipe is the exact text of what they
+# are built from (e.g. the repr of the frozen dataclasses of an OCP); recorded with the
+# package's own source, CasADi's and NumPy's versions, the compiler and its flags, it names
+# the library an earlier build of the same recipe found or compiled. Any change to any
+# module of the package, or to the recipe, misses the record, and the functions are built and
+# named by their serialization again.
+
+@cache
+def _package_source() -> bytes:
+    """The SHA-256 of every module of the package (their paths and bytes)."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return digest.digest()
+
+
+def _recipe_file(recipe: str) -> Path | None:
+    """Where ``recipe``'s record is kept; None without a compiler."""
+    cc = compiler()
+    if cc is None:
+        return None
+    version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
+    key = hashlib.sha256(recipe.encode() + _package_source() + cc.encode()
+                         + " ".join(FLAGS).encode() + version.encode()
+                         + np.__version__.encode()).hexdigest()[:24]
+    return cache_dir() / f"recipe_{key}.txt"
+
+
+def _record(recipe: str, lib: Path) -> None:
+    """Record that ``recipe`` builds the functions of ``lib`` (atomically)."""
+    path = _recipe_file(recipe)
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, part = tempfile.mkstemp(dir=path.parent, suffix=".part")
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(lib.name)
+    os.replace(part, path)
+
+
+def recorded_functions(recipe: str, names: tuple[str, ...]) -> tuple[ca.Function, ...] | None:
+    """The compiled functions ``names`` of the library recorded for ``recipe``, if any.
+
+    None if no build of ``recipe`` was recorded (by :func:`compiled_functions`) with this
+    package, compiler and CasADi, or its library is gone: then build the functions.
+    """
+    path = _recipe_file(recipe)
+    if path is None:
+        return None
+    try:
+        lib = path.parent / path.read_text(encoding="utf-8").strip()
+    except OSError:
+        return None
+    if not lib.is_file():
+        return None
+    return tuple(ca.external(name, str(lib)) for name in names)

@@ -389,6 +389,16 @@ def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: c
                        ["w0", "p", "dx", "box", *c], ["w", "step", "f", "bounds", "free"])
 
 
+def symbolic_recipe(ocp: OCP, split: bool) -> str:
+    """What :class:`SymbolicCondensing` and :func:`objective_function` are built from, exactly.
+
+    The repr of the frozen OCP (its grid model, settings, t_s and mode, every number in
+    full) and the split: the recipe under which their compiled build is recorded
+    (:func:`~shipgrid.controllers.codegen.recorded_functions`).
+    """
+    return f"rti_prepare, rti_objective | {ocp!r} | split={split}"
+
+
 def objective_function(ocp: OCP) -> ca.Function:
     """``rti_objective(w, p) -> f``: the NLP's cost."""
     nlp = ocp.nlp
@@ -448,24 +458,33 @@ class SymbolicCondensing:
     size grows with the square of the horizon and the product of the state, lifted and input
     sizes, which :class:`~shipgrid.controllers.structured.StructuredCondensing` avoids.
 
+    Parameters
+    ----------
+    ocp, split
+        What :func:`condensing_function` builds it from.
+    compiled
+        Its compiled build, loaded by its recipe (:func:`symbolic_recipe`): then the symbolic
+        function is built only if asked for (:attr:`function`, :attr:`flops`).
+
     Attributes
     ----------
-    function
-        The function code generation may compile (``rti_prepare``).
     sparsities
         The sparsity of every output of :data:`PREPARED`.
     outputs
         Their nonzeros after a call, in buffers allocated once.
-    flops
-        Arithmetic operations of one call (:func:`operation_count`).
     """
 
-    def __init__(self, ocp: OCP, split: bool) -> None:
-        prepare = condensing_function(ocp, split)
+    def __init__(self, ocp: OCP, split: bool, compiled: ca.Function | None = None) -> None:
+        self._ocp = ocp
         self.split = split
-        self.function = prepare
-        self.sparsities = {name: prepare.sparsity_out(name) for name in PREPARED}
-        self.bind(prepare)
+        evaluated = self.function if compiled is None else compiled
+        self.sparsities = {name: evaluated.sparsity_out(name) for name in PREPARED}
+        self.bind(evaluated)
+
+    @cached_property
+    def function(self) -> ca.Function:
+        """The function code generation may compile (``rti_prepare``)."""
+        return condensing_function(self._ocp, self.split)
 
     @cached_property
     def flops(self) -> int:
@@ -485,8 +504,10 @@ class SymbolicCondensing:
 class Preparation(Protocol):
     """What the SQP needs of a preparation phase (symbolic or structured condensing)."""
 
-    function: ca.Function
-    """The CasADi function it evaluates, which code generation may compile."""
+    @property
+    def function(self) -> ca.Function:
+        """The CasADi function it evaluates, which code generation may compile."""
+
     sparsities: dict[str, ca.Sparsity]
     """The sparsity of every output of :data:`PREPARED`."""
     outputs: dict[str, FloatArray]
@@ -539,6 +560,13 @@ class CondensedSQP:
     bounds_first
         Try the certified bounds-only QP before qpOASES (:func:`feedback_function`); False:
         qpOASES on every QP.
+    recipe
+        With ``codegen``: what the preparation and the objective were built from
+        (:func:`symbolic_recipe`), under which the compiled build found is recorded.
+    objective
+        The compiled objective loaded with the preparation's compiled build by their recipe
+        (the preparation already evaluates its compiled function): nothing is built or
+        compiled.
 
     Attributes
     ----------
@@ -552,24 +580,27 @@ class CondensedSQP:
 
     def __init__(self, ocp: OCP, preparation: Preparation, qp_options: dict[str, Any],
                  codegen: bool, max_iter: int = 1, tol: float = 1e-6,
-                 cached_only: bool = False, bounds_first: bool = True) -> None:
+                 cached_only: bool = False, bounds_first: bool = True,
+                 recipe: str | None = None, objective: ca.Function | None = None) -> None:
         self.split = max_iter == 1
         if preparation.split != self.split:
             raise ValueError("the real-time iteration needs a split preparation, the converged "
                              "SQP an unsplit one")
-        objective = objective_function(ocp)
         self.max_iter, self.tol = max_iter, tol
-        self.compiled = False
+        self.compiled = objective is not None
         self.fallback: str | None = None
-        if codegen:
-            (function, compiled_objective), self.fallback = compiled_functions(
-                (preparation.function, objective), cached_only)
-            if self.fallback is None:
-                self.compiled = True
-                preparation.bind(function)
-                objective = compiled_objective
-            elif not cached_only:
-                log.warning("rti: %s; condensing in CasADi's virtual machine", self.fallback)
+        if objective is None:
+            objective = objective_function(ocp)
+            if codegen:
+                (function, compiled_objective), self.fallback = compiled_functions(
+                    (preparation.function, objective), cached_only, recipe)
+                if self.fallback is None:
+                    self.compiled = True
+                    preparation.bind(function)
+                    objective = compiled_objective
+                elif not cached_only:
+                    log.warning("rti: %s; condensing in CasADi's virtual machine",
+                                self.fallback)
         self._prepare = preparation
         self._feedback = BufferedFunction(
             feedback_function(ocp, preparation.sparsities, objective, qp_options, bounds_first),

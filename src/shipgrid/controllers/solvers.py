@@ -33,9 +33,15 @@ import numpy as np
 
 from ..errors import ConfigError
 from .base import FloatArray
-from .codegen import CodegenError, compiled_library
+from .codegen import CodegenError, compiled_library, recorded_functions
 from .evaluation import BufferedFunction, OCPSolver, Solution
-from .rti import CondensedSQP, Preparation, SymbolicCondensing, objective_function
+from .rti import (
+    CondensedSQP,
+    Preparation,
+    SymbolicCondensing,
+    objective_function,
+    symbolic_recipe,
+)
 from .structured import StructuredCondensing
 
 if TYPE_CHECKING:
@@ -363,10 +369,17 @@ class GaussNewtonSQP(SolverStrategy):
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
                 "error_on_fail": False, **self.options}
         condensing = resolve_condensing(ocp, self.condensing)
-        prep = preparation(ocp, condensing, split=self.max_iter == 1)
+        split = self.max_iter == 1
+        recipe = (symbolic_recipe(ocp, split)
+                  if self.compiled and condensing is Condensing.SYMBOLIC else None)
+        loaded = (recorded_functions(recipe, ("rti_prepare", "rti_objective"))
+                  if recipe is not None else None)
+        prep: Preparation = (preparation(ocp, condensing, split) if loaded is None
+                             else SymbolicCondensing(ocp, split, compiled=loaded[0]))
         sqp = CondensedSQP(ocp, prep, opts, self.compiled, max_iter=self.max_iter,
                            tol=self.tol, cached_only=self.cached_only,
-                           bounds_first=self.bounds_first)
+                           bounds_first=self.bounds_first, recipe=recipe,
+                           objective=None if loaded is None else loaded[1])
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback, condensing.value)
