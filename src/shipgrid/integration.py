@@ -187,6 +187,8 @@ class PlantIntegrator:
         self._vo_rate = ca.Function("vo_rate", [xr, ur, dr],
                                     [model.plant_rhs(xr, ur, dr)[model.bus_slice]])
         self._cache: dict[tuple[float, tuple[float, ...]], BufferedFunction] = {}
+        self._rates: dict[int, BufferedFunction] = {}  # vo_rate mapped over columns
+        self._grids: dict[tuple[float, ...], list[tuple[int, int, FloatArray, FloatArray]]] = {}
         self.counts = SegmentCounts()
         self._steps: BufferedFunction | None = None
         if settings.method is PlantMethod.AUTO:
@@ -287,16 +289,12 @@ class PlantIntegrator:
         """
         assert self._steps is not None
         steps = self._steps
-        edges = np.concatenate([[0.0], taus])
         n, nz = len(taus), z.size
         steps.inputs["z0"][:] = z
         steps.inputs["p"][:] = p
-        for start in range(0, n, CHUNK):
-            m = min(CHUNK, n - start)
-            steps.inputs["tau0"][:m] = edges[start:start + m]
-            steps.inputs["dtau"][:m] = np.diff(edges[start:start + m + 1])
-            steps.inputs["tau0"][m:] = edges[start + m]
-            steps.inputs["dtau"][m:] = 0.0
+        for start, m, tau0, dtau in self._chunks(taus):
+            steps.inputs["tau0"][:] = tau0
+            steps.inputs["dtau"][:] = dtau
             steps()
             zs = steps.outputs["z"].reshape(CHUNK, nz)[:m]
             passed = (np.all(steps.outputs["err"].reshape(CHUNK, SUBSTEPS)[:m] <= 1.0, axis=1)
@@ -308,11 +306,43 @@ class PlantIntegrator:
             steps.inputs["z0"][:] = zs[m - 1]
         return n, out[n - 1].copy()
 
+    def _chunks(self, taus: tuple[float, ...]
+                ) -> list[tuple[int, int, FloatArray, FloatArray]]:
+        """The calls of the compiled steps over ``taus``: (first interval, intervals, τ0, Δτ).
+
+        Each call's τ0 and Δτ have :data:`CHUNK` entries, the last call's padded with steps
+        of zero length at τ = 1; kept per output grid.
+        """
+        out = self._grids.get(taus)
+        if out is None:
+            edges = np.concatenate([[0.0], taus])
+            out = []
+            for start in range(0, len(taus), CHUNK):
+                m = min(CHUNK, len(taus) - start)
+                tau0 = np.full(CHUNK, edges[start + m])
+                dtau = np.zeros(CHUNK)
+                tau0[:m] = edges[start:start + m]
+                dtau[:m] = np.diff(edges[start:start + m + 1])
+                out.append((start, m, tau0, dtau))
+            self._grids[taus] = out
+        return out
+
     def vo_rate(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
         """The plant's dV_b/dt at states ``x`` (nx × m), inputs ``u`` and loads ``d``.
 
         ``u`` is nu × m, ``d`` nd × m, one column a point; the result has shape (n_b, m), or
         (m,) for one bus.
         """
-        out = np.asarray(self._vo_rate(x, u, d))
-        return out.reshape(-1) if out.shape[0] == 1 else out
+        m = x.shape[1]
+        capacity = max(64, 1 << (m - 1).bit_length())  # one mapped function per power of two
+        f = self._rates.get(capacity)
+        if f is None:
+            f = self._rates[capacity] = BufferedFunction(self._vo_rate.map(capacity))
+            f.inputs["i0"][:] = 1.0  # the columns beyond m: any state with Vo ≠ 0
+        f.inputs["i0"][:x.size] = x.reshape(-1, order="F")
+        f.inputs["i1"][:u.size] = u.reshape(-1, order="F")
+        f.inputs["i2"][:d.size] = d.reshape(-1, order="F")
+        f()
+        nb = self._vo_rate.size1_out(0)
+        out = f.outputs["o0"][:nb * m].reshape(m, nb).T.copy()
+        return out.reshape(-1) if nb == 1 else out
