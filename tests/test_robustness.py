@@ -560,9 +560,10 @@ def _long_scenario(tmp_path: Path) -> Path:
     return p
 
 
-def _start(tmp_path: Path, out: Path) -> subprocess.Popen:
+def _start(tmp_path: Path, out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "shipgrid.cli", "run",
-                             str(_long_scenario(tmp_path)), "--out", str(out), "--quiet"],
+                             str(_long_scenario(tmp_path)), "--out", str(out), "--quiet",
+                             *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -599,15 +600,17 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig: int) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("gap", [0.02, 0.3])
-def test_a_second_interrupt_does_not_lose_the_report(tmp_path: Path, gap: float) -> None:
-    """Ctrl-C twice, ``gap`` s apart (the second while the run stops, or while its results
-    are written): it is told to wait, and the run still writes every file, its report too."""
+def test_a_second_interrupt_does_not_lose_the_report(tmp_path: Path) -> None:
+    """Ctrl-C twice, 0.1 s apart: the second while the results are written (the dense output
+    at 0.1 ms makes the writing last ≈ 0.3 s, measured; a step of the run takes ≈ 15 ms). It
+    is told to wait, and the run still writes every file, its report too. (Two signals that
+    both arrive inside one call into C reach Python as one: the state machine itself is
+    checked without timing in the next test.)"""
     out = tmp_path / "run"
-    proc = _start(tmp_path, out)
+    proc = _start(tmp_path, out, "--dense-dt", "1e-4")
     _wait_for(out / "summary.json", proc)
     proc.send_signal(signal.SIGINT)
-    time.sleep(gap)
+    time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
@@ -615,6 +618,29 @@ def test_a_second_interrupt_does_not_lose_the_report(tmp_path: Path, gap: float)
     summary = _check_valid(out)
     assert summary["complete"] is False and "interrupted" in summary["message"]
     assert (out / "report.html").stat().st_size > 10_000
+
+
+def test_the_interrupt_handler_stops_waits_and_abandons(capsys) -> None:
+    """``shipgrid run``'s handler: the first signal stops the run (KeyboardInterrupt, the
+    stop flag set); one while it stops is told to wait; once the results are being written,
+    the first is told to wait and that a second abandons them, and the second does."""
+    from shipgrid.cli import _RunSignals
+    from shipgrid.simulate import _STOP, stop_requested
+
+    handler = _RunSignals()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGINT, None)
+        assert stop_requested()
+        handler(signal.SIGINT, None)  # while it stops
+        assert "a moment" in capsys.readouterr().err
+        handler.writing = True
+        handler(signal.SIGINT, None)
+        assert "interrupt again to abandon it" in capsys.readouterr().err
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGINT, None)
+    finally:
+        _STOP.clear()
 
 
 @pytest.mark.slow
