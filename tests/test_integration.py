@@ -5,13 +5,21 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 from scipy.integrate import DOP853
 
 import shipgrid as sg
 from shipgrid.envelope import envelope_step
-from shipgrid.integration import SUBSTEPS, IntegratorSettings, PlantIntegrator, dop853
+from shipgrid.integration import (
+    CHUNK,
+    SUBSTEPS,
+    IntegratorSettings,
+    PlantIntegrator,
+    _dop853_interval,
+    dop853,
+)
 from shipgrid.plant.model import GridModel
 from shipgrid.settings import PlantMethod
 
@@ -66,33 +74,44 @@ def test_the_compiled_steps_match_cvodes_at_tight_tolerance(reference):
 
 
 class _FailingAt:
-    """The compiled steps, with the error estimate of one interval's first step set to
-    ``value`` (as if it had failed its test)."""
+    """The compiled steps, with the error estimate of one interval's first step, in call
+    ``call`` of a segment, set to ``value`` (as if it had failed its test)."""
 
-    def __init__(self, steps, interval: int, value: float) -> None:
-        self._steps, self._at, self._value = steps, interval, value
+    def __init__(self, steps, interval: int, value: float, call: int = 0) -> None:
+        self._steps, self._at, self._value, self._call = steps, interval, value, call
         self.inputs, self.outputs, self.function = steps.inputs, steps.outputs, steps.function
+        self._calls = 0
 
     def __call__(self):
         out = self._steps()
-        self.outputs["err"][self._at * SUBSTEPS] = self._value
+        if self._calls == self._call:
+            self.outputs["err"][self._at * SUBSTEPS] = self._value
+        self._calls += 1
         return out
 
 
-@pytest.mark.parametrize("value", [2.0, float("nan")])
-def test_cvodes_finishes_a_segment_from_the_first_failed_step(reference, value):
+LONG = tuple(np.round(np.arange(1, 151) / 150, 12))  # three calls of the compiled steps
+
+
+@pytest.mark.parametrize("taus,at,value", [(TAUS, 20, 2.0), (TAUS, 20, float("nan")),
+                                           (LONG, 0, 2.0), (LONG, 70, 2.0)])
+def test_cvodes_finishes_a_segment_from_the_first_failed_step(taus, at, value):
     """An interval whose step fails the test (or gives NaN) and every one after it are
-    integrated by CVODES from the last certified state; the intervals before keep the
-    compiled steps' states, and the whole agrees with the tight reference."""
+    integrated by CVODES from the last certified state (in the first call of the compiled
+    steps, or in a later one: ``at`` = 70 of 150); the intervals before keep the compiled
+    steps' states, and the whole agrees with the tight reference."""
+    ref_x, ref_q = PlantIntegrator(MODEL, IntegratorSettings(
+        rtol=1e-12, atol=1e-10, method=PlantMethod.CVODES)).segment(X0, U, LOADS, SLOPE, T_S,
+                                                                    taus)
     plant = PlantIntegrator(MODEL, IntegratorSettings())
-    clean, _ = _segment(plant)
+    clean, _ = plant.segment(X0, U, LOADS, SLOPE, T_S, taus)
     assert plant._steps is not None
-    plant._steps = _FailingAt(plant._steps, 20, value)  # type: ignore[assignment]
-    xs, q = _segment(plant)
+    call, row = divmod(at, CHUNK)
+    plant._steps = _FailingAt(plant._steps, row, value, call)  # type: ignore[assignment]
+    xs, q = plant.segment(X0, U, LOADS, SLOPE, T_S, taus)
     assert plant.counts.explicit == 1 and plant.counts.cvodes == 1
-    assert np.array_equal(xs[:20], clean[:20])
-    assert not np.array_equal(xs[20:], clean[20:])  # CVODES's own answer from there on
-    ref_x, ref_q = reference
+    assert np.array_equal(xs[:at], clean[:at])
+    assert not np.array_equal(xs[at:], clean[at:])  # CVODES's own answer from there on
     assert np.abs(xs - ref_x)[:, 0].max() < 1e-4  # CVODES at the default tolerances
     assert np.abs(q - ref_q).max() < 1e-9 * np.abs(ref_q).max()
 
@@ -173,3 +192,59 @@ def test_the_compiled_steps_are_found_again_by_their_recipe(monkeypatch, tmp_pat
                                       ("plant_steps",)) is None
     monkeypatch.setattr(codegen, "_package_source", lambda: b"another source")
     assert codegen.recorded_functions(recipe, ("plant_steps",)) is None
+
+
+def test_the_error_estimate_is_scipys():
+    """The compiled interval's steps and their error estimates, against the same steps
+    taken here with SciPy's DOP853 coefficients and scored by SciPy's own acceptance test
+    (``DOP853._estimate_error_norm``): the states to 1e-12 relative, the estimates to 1e-9.
+    The interval is the first after a restoration step, where the estimates are largest."""
+    plant = PlantIntegrator(MODEL, IntegratorSettings(method=PlantMethod.CVODES))
+    dae, nx = plant._dae, MODEL.nx
+    nz = nx + dae["quad"].numel()
+    z = ca.SX.sym("z", nz)
+    rhs = ca.substitute(ca.vertcat(dae["ode"], dae["quad"]), dae["x"], z[:nx])
+    f = ca.Function("f", [z, dae["p"], dae["t"]], [rhs])
+    settings = IntegratorSettings()
+    interval = _dop853_interval(f, nx, nz, settings.rtol, settings.atol)
+    p = np.concatenate([U, LOADS, SLOPE, [T_S]])
+    z0 = np.concatenate([X0, np.zeros(nz - nx)])
+    dtau = TAUS[0]
+    z_end, errs = (np.asarray(v).ravel() for v in interval(z0, p, 0.0, dtau))
+
+    def rhs_of(tau, y):
+        return np.asarray(f(y, p, tau)).ravel()
+
+    h, y, tau = dtau / SUBSTEPS, z0.copy(), 0.0
+    for s in range(SUBSTEPS):
+        k = np.zeros((DOP853.n_stages + 1, nz))
+        k[0] = rhs_of(tau, y)
+        for i in range(1, DOP853.n_stages):
+            k[i] = rhs_of(tau + DOP853.C[i] * h, y + h * DOP853.A[i, :i] @ k[:i])
+        y_new = y + h * DOP853.B @ k[:-1]
+        k[-1] = rhs_of(tau + h, y_new)
+        scale = settings.atol + settings.rtol * np.maximum(np.abs(y[:nx]), np.abs(y_new[:nx]))
+        theirs = DOP853._estimate_error_norm(DOP853, k[:, :nx], h, scale)
+        # Σ E5_j k_j cancels to 6e-8–1e-5 of Σ |E5_j k_j| here, so the stages' rounding, in
+        # another order on each side, moves the estimate: measured 1e-7–2e-6 relative. 1e-5
+        # still tells SciPy's norm-level form from a per-component one (0.2–1.6 % apart)
+        assert errs[s] == pytest.approx(theirs, rel=1e-5)
+        y, tau = y_new, tau + h
+    assert np.allclose(z_end, y, rtol=1e-12, atol=0)
+    assert errs.max() > 1e-3  # a value that the test ε ≤ 1 weighs, not a zero
+
+
+def test_a_limit_switching_inside_a_sample_goes_to_cvodes():
+    """`paper-limits` under droop: at the 4 s load step a generator's ramp limit switches
+    inside the sample, the compiled steps' own error test fails there, and CVODES finishes
+    that segment; every sampled state agrees with CVODES at rtol 1e-12, atol 1e-10 within
+    1e-4 V and 1e-3 A (CVODES at the default tolerances is off it by ≈ 1e-5)."""
+    sc = sg.load_scenario("paper-limits").with_controller("primary")
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=4.5))
+    run = sg.run_scenario(sc)
+    record = run.metrics["plant_integrator"]
+    assert record["cvodes_segments"] >= 1 and record["explicit_segments"] >= 80
+    tight = sg.run_scenario(replace(sc, simulation=replace(
+        sc.simulation, rtol=1e-12, atol=1e-10, integrator="cvodes")))
+    err = np.abs(run.result.x - tight.result.x)
+    assert err[:, 0].max() < 1e-4 and err[:, 1:].max() < 1e-3

@@ -10,10 +10,11 @@ tolerances (docs/tolerances.md §4):
   :data:`SUBSTEPS` explicit steps per interval of the segment's output grid, whose spacing
   already follows the plant's fastest mode (:func:`~shipgrid.envelope.envelope_step`), so
   that |λ|·h stays far inside the method's stability region. Every step's embedded error
-  estimate, in CVODES' weighted RMS norm with the same ``rtol`` and ``atol``, must be ≤ 1:
-  the test by which an adaptive integrator accepts a step. A segment with one step that
-  fails it (a unit's limit switching inside it, a collapsing bus, a mode faster than the
-  grid) is integrated again by CVODES, so no answer rests on an unchecked step.
+  estimate, weighted by the same ``rtol`` and ``atol``, must be ≤ 1: the test by which
+  SciPy's adaptive DOP853 accepts a step (:func:`_dop853_interval`). A segment with one step
+  that fails it (a unit's limit switching inside it, a collapsing bus, a mode faster than the
+  grid) is finished by CVODES from that step's interval on, so no answer rests on an
+  unchecked step.
 
 On a segment [a, a + h] the ODE is written in normalised time τ ∈ [0, 1]::
 
@@ -26,7 +27,6 @@ h·P_k (the energy each unit delivers), so that one integrator serves every segm
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -44,7 +44,7 @@ from .settings import PlantMethod
 
 SUBSTEPS = 3
 """DOP853 steps per output-grid interval: |λ|·h ≈ 0.26 on the fastest mode, where the
-paper's closed loop passes the error test on every step (2 steps fail it on some)."""
+paper's closed loop passes the error test on every step (with 2, some fail it)."""
 
 CHUNK = 64
 """Output-grid intervals per call of the compiled steps (a paper sample has 62; longer
@@ -117,11 +117,15 @@ def _dop853_interval(f: ca.Function, nx: int, nz: int, rtol: float, atol: float
                      ) -> ca.Function:
     """:data:`SUBSTEPS` DOP853 steps over one output interval [τ0, τ0 + Δτ].
 
-    Each step of length Δτ/SUBSTEPS is z₊ = z + Δτ/SUBSTEPS · Σ_i b_i k_i with stages
-    k_i = f(z + Σ_j a_ij k_j, τ + c_i Δτ/SUBSTEPS); its error estimate is SciPy's DOP853 one,
-    e = e₅·|e₅| / √(e₅² + 0.01·e₃²) with e₅, e₃ the two embedded differences, measured as
-    ‖e / (atol + rtol·max(|z|, |z₊|))‖₂ / √nx over the states (not the quadratures, which
-    CVODES leaves out of its error test too).
+    Each step of length h = Δτ/SUBSTEPS is z₊ = z + h Σ_i b_i k_i with stages
+    k_i = f(z + h Σ_j a_ij k_j, τ + c_i h). Its error estimate is the one by which SciPy's
+    DOP853 accepts a step (``DOP853._estimate_error_norm``)::
+
+        ε = h ‖e₅‖² / √((‖e₅‖² + 0.01 ‖e₃‖²) · n),   e₅ = Σ_j E5_j k_j / s,  e₃ = Σ_j E3_j k_j / s
+
+    with s = atol + rtol·max(|z|, |z₊|), over the n = nx states (not the quadratures, which
+    CVODES leaves out of its error test too), and ε = 0 where both sums vanish; a NaN or an
+    infinity in them gives NaN or ∞, which the test ε ≤ 1 refuses.
     """
     rk = dop853()
     a, b, c, e3, e5, ns = rk.a, rk.b, rk.c, rk.e3, rk.e5, rk.stages
@@ -141,12 +145,13 @@ def _dop853_interval(f: ca.Function, nx: int, nz: int, rtol: float, atol: float
         znew = zk + dt * sum((b[j] * ks[j] for j in range(ns) if b[j]), ca.SX.zeros(nz))
         k0 = f(znew, p, t + dt)  # the first stage of the next step (FSAL)
         ks.append(k0)
-        err5 = dt * sum((e5[j] * ks[j][:nx] for j in range(ns + 1) if e5[j]), ca.SX.zeros(nx))
-        err3 = dt * sum((e3[j] * ks[j][:nx] for j in range(ns + 1) if e3[j]), ca.SX.zeros(nx))
-        denom = ca.sqrt(err5**2 + 0.01 * err3**2)
-        err = ca.if_else(denom > 0, err5 * ca.fabs(err5) / denom, 0.0)
         scale = atol + rtol * ca.fmax(ca.fabs(zk[:nx]), ca.fabs(znew[:nx]))
-        errors.append(ca.norm_2(err / scale) / math.sqrt(nx))
+        n5 = ca.sumsqr(sum((e5[j] * ks[j][:nx] for j in range(ns + 1) if e5[j]),
+                           ca.SX.zeros(nx)) / scale)
+        n3 = ca.sumsqr(sum((e3[j] * ks[j][:nx] for j in range(ns + 1) if e3[j]),
+                           ca.SX.zeros(nx)) / scale)
+        errors.append(ca.if_else(n5 + n3 == 0, 0.0,
+                                 ca.fabs(dt) * n5 / ca.sqrt((n5 + 0.01 * n3) * nx)))
         zk = znew
     return ca.Function("dop853_interval", [z, p, tau0, dtau], [zk, ca.vertcat(*errors)])
 

@@ -212,18 +212,24 @@ def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = F
 # ---- recipes: a cached build found without building its functions --------------------------
 # Building the symbolic functions of a controller (and serializing them, to name their
 # library) takes longer than the rest of its start. A recipe is the exact text of what they
-# are built from (e.g. the repr of the frozen dataclasses of an OCP); recorded with the
-# package's own source, CasADi's and NumPy's versions, the compiler and its flags, it names
-# the library an earlier build of the same recipe found or compiled. Any change to any
-# module of the package, or to the recipe, misses the record, and the functions are built and
-# named by their serialization again.
+# are built from (e.g. the repr of the frozen dataclasses of an OCP); recorded with every file
+# of the package (its modules and data), CasADi's and NumPy's versions, the compiler's path
+# and the flags, it names the library an earlier build of the same recipe found or compiled.
+# Any change to any file of the package, or to the recipe, misses the record, and the
+# functions are built and named by their serialization again. (A compiler upgraded in place
+# is not seen; nor is it by the libraries' own names.)
 
 @cache
 def _package_source() -> bytes:
-    """The SHA-256 of every module of the package (their paths and bytes)."""
+    """The SHA-256 of every file of the package, its modules and its data (paths and bytes).
+
+    Python's own bytecode caches (``__pycache__``) are left out: they appear as the package
+    is imported.
+    """
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
+    for path in sorted(p for p in root.rglob("*")
+                       if p.is_file() and "__pycache__" not in p.parts):
         digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
     return digest.digest()
 
