@@ -27,7 +27,7 @@ h·P_k (the energy each unit delivers), so that one integrator serves every segm
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
@@ -60,10 +60,15 @@ class Tableau:
     """An explicit Runge–Kutta pair with two embedded error estimators, as SciPy's DOP853."""
 
     a: np.ndarray
+    """The stages' coefficients a_ij (s × s, lower triangular)."""
     b: np.ndarray
+    """The weights b_j of the step (s)."""
     c: np.ndarray
+    """The nodes c_i (s)."""
     e3: np.ndarray
+    """The 3rd-order estimator's weights over the s stages and the next step's first (s + 1)."""
     e5: np.ndarray
+    """The 5th-order estimator's weights, likewise (s + 1)."""
 
     @property
     def stages(self) -> int:
@@ -108,9 +113,11 @@ class SegmentCounts:
     """Which integrator answered each segment, and why the explicit steps are not used."""
 
     explicit: int = 0
+    """Segments the compiled steps answered whole."""
     cvodes: int = 0
+    """Segments CVODES integrated, whole or from a step that failed its error test on."""
     reason: str | None = None
-    notes: list[str] = field(default_factory=list)
+    """Why the compiled steps are not in use (no C compiler, a failed compilation)."""
 
 
 def _dop853_interval(f: ca.Function, nx: int, nz: int, rtol: float, atol: float

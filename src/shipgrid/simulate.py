@@ -89,7 +89,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     dense_dt
         If given, also record the trajectory every ``dense_dt`` seconds.
     integrator
-        Plant integrator tolerances.
+        Plant integrator tolerances and method (:class:`~shipgrid.integration.
+        IntegratorSettings`); the result's ``info["plant_integrator"]`` says which
+        integrator answered how many segments.
     events
         Faults and load sheds (:mod:`shipgrid.plant.events`), applied to the plant exactly at their
         time (the integration restarts there). A controller with an ``adapted(model)``
@@ -117,7 +119,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         With ``complete=False`` and the part computed so far if the bus voltage collapsed,
         the integrator failed, or the run was interrupted (KeyboardInterrupt). Its
         ``info["wall_time_s"]`` says where the time went (s): ``build`` (the controller's
-        start: building, compiling and warming up its solver), ``plant`` (the integration),
+        start: building, compiling and warming up its solver), ``plant`` (the integration,
+        and the plant integrators' build: a compilation the first time on a machine),
         ``controller`` (its steps, rebuilds after a fault included), ``loop`` (the closed
         loop after the build, those two included, the checkpoints not) and ``output`` (the
         checkpoints).
