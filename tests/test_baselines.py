@@ -409,3 +409,23 @@ def test_prediction_errors_separate_the_models() -> None:
     assert cur["err_1_max_V"] < 0.1
     assert rad["err_1_max_V"] > 1.0 > cur["err_1_max_V"]
     assert nom["err_N_mean_V"] > cur["err_N_mean_V"]
+
+
+def test_an_unstable_droop_operating_point_is_warned_of() -> None:
+    """C_eq = 2.2 mF: the droop equilibrium at t = 0 is unstable (an eigenvalue with real
+    part ≈ +22 1/s, from the linearisation, independent of any integrator), and the run's
+    warnings say so, however the run itself ends; the paper's ship (C_eq = 10 mF) is not
+    warned of."""
+    from shipgrid.studies.run import scenario_warnings
+
+    sc = sg.paper_scenario()
+    thin = replace(sc, grid=replace(sc.grid, C_eq=2.2e-3),
+                   simulation=replace(sc.simulation, t_final=0.5))
+    model = sg.GridModel(thin.grid)
+    d = thin.profile.loads(0.0, thin.grid)
+    lam = model.eigenvalues(model.operating_point(d), np.zeros(model.nu), d)
+    assert 20.0 < max(lam.real) < 25.0
+    assert not any("unstable" in w for w in scenario_warnings(sc))
+    run = sg.run_scenario(thin.with_controller("primary"))
+    assert any("operating point at t = 0 is unstable" in w and "22.4 1/s" in w
+               for w in run.warnings)

@@ -294,7 +294,8 @@ def test_soc_prediction_matches_the_plant() -> None:
 def test_load_above_the_ratings_is_refused_before_the_run(tmp_path, capsys) -> None:
     """A 100 MW load on ``paper-limits`` (ratings sum to 85.5 MW, the transferable power is
     far higher) is refused before the run with the ratings named, by the CLI too (exit 2,
-    one line, no traceback)."""
+    one line, no traceback; before it, only the warning that the droop operating point of
+    so large a load is unstable)."""
     from shipgrid.cli import main
 
     sc = sg.load_scenario("paper-limits")
@@ -306,7 +307,9 @@ def test_load_above_the_ratings_is_refused_before_the_run(tmp_path, capsys) -> N
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "85.500 MW" in err and "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1
+    *before, refusal = err.strip().splitlines()
+    assert "85.500 MW" in refusal
+    assert len(before) == 1 and "operating point at t = 0 is unstable" in before[0]
 
 
 def test_linear_mpc_carries_the_ocps_limit_rows() -> None:

@@ -237,6 +237,9 @@ def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
       shorter than t_s): the samples may miss it (the continuous figures do not);
     - a sample time longer than :data:`MODE_PERIODS_PER_SAMPLE` periods of the fastest
       oscillatory mode of the bus at the initial operating point;
+    - an operating point at t = 0 that is unstable under droop (an eigenvalue of its
+      linearisation with a positive real part): the run leaves it at the first disturbance,
+      and one that stays there does so only while rounding leaves the state exactly on it;
     - an event that changes nothing (:func:`~shipgrid.plant.events.idle_events`).
     """
     sim = scenario.simulation
@@ -253,6 +256,13 @@ def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
     model = GridModel(scenario.grid)
     d0 = profile.loads(0.0, scenario.grid)
     lam = model.eigenvalues(model.operating_point(d0), np.zeros(model.nu), d0)
+    if np.max(lam.real) > 0:
+        worst = lam[np.argmax(lam.real)]
+        out.append(f"the droop operating point at t = 0 is unstable (an eigenvalue of its "
+                   f"linearisation has real part {worst.real:.3g} 1/s, "
+                   f"{abs(worst.imag) / (2 * np.pi):.0f} Hz): the bus leaves it at the first "
+                   f"disturbance, and a run that stays on it does so only while rounding "
+                   f"leaves the state exactly there")
     osc = lam[np.abs(lam.imag) > 1e-9]
     if osc.size:
         period = float(2 * np.pi / np.max(np.abs(osc.imag)))
