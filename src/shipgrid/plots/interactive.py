@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 from ..markup import esc
 from ..plant.grid import UnitKind
 from ..results import UNIT_COLORS
-from .labels import MW, controller_label
+from .labels import MW, controller_label, profile_curve
 
 PLOT_BUCKETS = 1000
 """Buckets of the min–max decimation of a zoomable trace (at most two points each)."""
@@ -333,13 +333,10 @@ def solver_figure(results: Mapping[str, SimulationResult]) -> PlotlyDict | None:
 def load_figure(profile: LoadProfile, t_final: float) -> PlotlyDict:
     """The load profile: P_CPL, P_PPL and their sum (MW), its steps drawn at their times.
 
-    The figure of the paper's load profile, as :func:`~shipgrid.plots.run.plot_load_profile`
-    draws it: 4001 points and both sides of every breakpoint.
+    The profile as the scenario defines it (:func:`~shipgrid.plots.labels.profile_curve`,
+    as :func:`~shipgrid.plots.run.plot_load_profile` draws it), not the loads sampled.
     """
-    edges = np.array([0.0, *profile.breakpoints(0, t_final), t_final])
-    t = np.unique(np.concatenate([np.linspace(0, t_final, 4001), edges, edges - 1e-9]))
-    t = t[(t >= 0) & (t <= t_final)]
-    d = profile.loads(t) * MW
+    t, d = profile_curve(profile, t_final)
     data = [_line(t, d[:, 0], 1, name="P<sub>CPL</sub>", mode="lines",
                   line={"width": 1.4, "color": UNIT_COLORS[0]}),
             _line(t, d[:, 1], 1, name="P<sub>PPL</sub>", mode="lines",
@@ -349,15 +346,16 @@ def load_figure(profile: LoadProfile, t_final: float) -> PlotlyDict:
     layout = _stacked_layout(1, 0.0)
     layout["yaxis"]["title"] = {"text": "power (MW)"}
     layout["xaxis"]["title"] = {"text": "time (s)"}
-    return _finish(data, layout, 340, "Load profile")
+    return _finish(data, layout, 340, "Load profile, as the scenario defines it (each step at "
+                                      "its time)")
 
 
 def ratings_figure(result: SimulationResult) -> PlotlyDict | None:
     """Unit currents against their ratings and states of charge against their windows.
 
-    As :func:`~shipgrid.plots.run.plot_ratings`: each unit in its colour, at the samples, its
-    rating ±I_max dashed (+I_max only for a generator); SOC with its window
-    [soc_min, soc_max] shaded. None when no unit has a rating or a state of charge.
+    Each unit in its colour, at the samples, its rating ±I_max dashed (+I_max only for a
+    generator); SOC, at the samples, with its window [soc_min, soc_max] shaded. None when no
+    unit has a rating or a state of charge.
     """
     rated = [(i, u) for i, u in enumerate(result.grid.ordered_units) if np.isfinite(u.I_max)]
     socs = result.model.soc_units
@@ -394,7 +392,8 @@ def ratings_figure(result: SimulationResult) -> PlotlyDict | None:
     layout["shapes"] = shapes
     return _finish(data, layout, 200 + 260 * rows,
                    "Unit currents at the samples against their ratings (dashed)"
-                   + (" and states of charge against their windows (shaded)" if socs else ""))
+                   + (" and states of charge at the samples against their windows (shaded)"
+                      if socs else ""))
 
 
 def plot_voltage_interactive(results: Mapping[str, SimulationResult],

@@ -1,4 +1,4 @@
-"""Names and scales the figures share, matplotlib's and plotly's alike.
+"""Names, scales and curves the figures share, matplotlib's and plotly's alike.
 
 No plotting library is imported here, so that the HTML pages and their plotly figures load
 without matplotlib.
@@ -7,8 +7,15 @@ without matplotlib.
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from ..markup import esc
+
+if TYPE_CHECKING:
+    from ..controllers.base import FloatArray
+    from ..plant.profiles import LoadProfile
 
 MW = 1e-6
 
@@ -34,3 +41,15 @@ def controller_label(name: str, html: bool = False) -> str:
 
 OVERLAY_STEMS = ("compare_voltage", "compare_dv", "compare_powers")
 """File stems of :func:`~shipgrid.plots.compare.overlay_figures`, in its order."""
+
+
+def profile_curve(profile: LoadProfile, t_final: float) -> tuple[FloatArray, FloatArray]:
+    """The load profile as its figures draw it: times (s) and [P_CPL, P_PPL] (MW).
+
+    4001 points over [0, t_final] and both sides of every breakpoint, so that each step is
+    drawn at its time.
+    """
+    edges = np.array([0.0, *profile.breakpoints(0, t_final), t_final])
+    t = np.unique(np.concatenate([np.linspace(0, t_final, 4001), edges, edges - 1e-9]))
+    t = t[(t >= 0) & (t <= t_final)]
+    return t, profile.loads(t) * MW

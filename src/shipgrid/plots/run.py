@@ -16,7 +16,7 @@ from ..metrics import metric, saving_key
 from ..plant.grid import Grid, UnitKind
 from ..plant.profiles import LoadProfile
 from ..results import SimulationResult, require_result
-from .labels import MW, controller_label
+from .labels import MW, controller_label, profile_curve
 
 
 def label(result: SimulationResult) -> str:
@@ -57,42 +57,6 @@ def mark_extremes(ax: Axes, result: SimulationResult, color: str | None = None) 
             label=f"continuous max {env.v_max[hi]:.0f} V")
 
 
-def plot_ratings(result: SimulationResult) -> Figure | None:
-    """Unit currents against their ratings and states of charge against their windows.
-
-    Each unit in its colour (:attr:`SimulationResult.unit_colors`), its rating ±I_max
-    dashed; SOC with its window [soc_min, soc_max] shaded. None when no unit has a rating
-    or a state of charge.
-    """
-    rated = [(i, u) for i, u in enumerate(result.grid.ordered_units) if np.isfinite(u.I_max)]
-    socs = result.model.soc_units
-    if not rated and not socs:
-        return None
-    fig = Figure(figsize=(8, 3 * (bool(rated) + bool(socs))), layout="constrained")
-    axes = list(np.atleast_1d(fig.subplots(bool(rated) + bool(socs), 1, sharex=True)))
-    if rated:
-        ax = axes.pop(0)
-        for i, u in rated:
-            c = result.unit_colors[u.name]
-            ax.plot(result.t, result.currents[:, i] * 1e-3, lw=1, color=c, label=u.name)
-            ax.axhline(u.I_max * 1e-3, color=c, lw=0.8, ls="--")
-            if u.kind is not UnitKind.GENERATOR:
-                ax.axhline(-u.I_max * 1e-3, color=c, lw=0.8, ls="--")
-        finish_axes(ax, "current (kA)", xlabel=not socs)
-        ax.legend(fontsize=7, ncol=4)
-        ax.set_title("unit currents at the samples against their ratings (dashed)")
-    if socs:
-        bx = axes.pop(0)
-        for u in socs:
-            c = result.unit_colors[u.name]
-            bx.plot(result.t, result.signal(f"SOC_{u.name}") * 100, lw=1, color=c, label=u.name)
-            bx.axhspan(u.soc_min * 100, u.soc_max * 100, color=c, alpha=0.08, lw=0)
-        finish_axes(bx, "SOC (%)")
-        bx.legend(fontsize=7, ncol=4)
-        bx.set_title("state of charge against its window (shaded)")
-    return fig
-
-
 def _stairs(ax: Axes, t: np.ndarray, u: np.ndarray, **kw: object) -> None:
     """Inputs held on [t_k, t_k+1) drawn as steps."""
     ax.step(t, np.append(u, u[-1:], axis=0), where="post", **kw)  # type: ignore[arg-type]
@@ -102,10 +66,7 @@ def plot_load_profile(profile: LoadProfile, t_final: float) -> Figure:
     """Load profile: P_CPL, P_PPL and their sum (paper Fig. 'load profile')."""
     fig = Figure(figsize=(7, 3.2), layout="constrained")
     ax = fig.add_subplot()
-    edges = np.array([0.0, *profile.breakpoints(0, t_final), t_final])
-    t = np.unique(np.concatenate([np.linspace(0, t_final, 4001), edges, edges - 1e-9]))
-    t = t[(t >= 0) & (t <= t_final)]
-    d = profile.loads(t) * MW
+    t, d = profile_curve(profile, t_final)
     ax.plot(t, d[:, 0], label="P$_{CPL}$")
     ax.plot(t, d[:, 1], label="P$_{PPL}$")
     ax.plot(t, d.sum(1), "k--", lw=1, label="total")
