@@ -1,7 +1,7 @@
 """The plant's integration over one segment of constant input and affine load.
 
 Two integrators of the same ODE (docs/model.md §3, §5) and its quadratures, held to the same
-tolerances (docs/tolerances.md §4):
+tolerances (docs/tolerances.md, "The two integrators"):
 
 - **CVODES** (SUNDIALS' BDF, adaptive in step and order), for any stiffness: the reference,
   and the integrator of every segment the other one does not certify.

@@ -124,6 +124,16 @@ def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
     return code
 
 
+def _digest(content: bytes, cc: str) -> str:
+    """The name of what ``content`` builds with compiler ``cc``.
+
+    The SHA-256 of it, the compiler, its flags and CasADi's version (24 hex digits).
+    """
+    version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
+    return hashlib.sha256(content + cc.encode() + " ".join(FLAGS).encode()
+                          + version.encode()).hexdigest()[:24]
+
+
 def _library(functions: tuple[ca.Function, ...], tmp: Path) -> Path:
     """The cached library's path for ``functions`` (which may not exist yet).
 
@@ -137,10 +147,7 @@ def _library(functions: tuple[ca.Function, ...], tmp: Path) -> Path:
         content = b"c:" + _write(functions, tmp)
     else:
         content = b"s:" + "".join(fn.serialize() for fn in functions).encode()
-    version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-    key = hashlib.sha256(content + cc.encode() + " ".join(FLAGS).encode()
-                         + version.encode()).hexdigest()[:24]
-    return cache_dir() / f"nlp_{key}.so"
+    return cache_dir() / f"nlp_{_digest(content, cc)}.so"
 
 
 def cached_library(*functions: ca.Function) -> Path | None:
@@ -239,10 +246,7 @@ def _recipe_file(recipe: str) -> Path | None:
     cc = compiler()
     if cc is None:
         return None
-    version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-    key = hashlib.sha256(recipe.encode() + _package_source() + cc.encode()
-                         + " ".join(FLAGS).encode() + version.encode()
-                         + np.__version__.encode()).hexdigest()[:24]
+    key = _digest(recipe.encode() + _package_source() + np.__version__.encode(), cc)
     return cache_dir() / f"recipe_{key}.txt"
 
 
