@@ -371,10 +371,8 @@ def ratings_figure(result: SimulationResult) -> PlotlyDict | None:
                               legendgroup=u.name, mode="lines",
                               line={"width": 1.2, "color": c}))
             for sign in (1, -1) if u.kind is not UnitKind.GENERATOR else (1,):
-                shapes.append({"line": {"dash": "dash", "color": c, "width": 0.8},
-                               "type": "line", "x0": 0, "x1": 1, "xref": "x domain",
-                               "y0": sign * u.I_max * 1e-3, "y1": sign * u.I_max * 1e-3,
-                               "yref": "y"})
+                shapes.append(_hline(sign * u.I_max * 1e-3,
+                                     {"dash": "dash", "color": c, "width": 0.8}))
         layout["yaxis"]["title"] = {"text": "current (kA)"}
     if socs:
         row = rows
