@@ -15,6 +15,7 @@ from conftest import PAPER_PLANT
 import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.ocp import Mode
+from shipgrid.controllers.sqp import converged
 
 T_S = 0.05
 GRID = sg.paper_grid()
@@ -119,11 +120,42 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
     np.testing.assert_allclose(u[-1], u_ref[-1], atol=1e-3)
     np.testing.assert_allclose(ocp.states(w)[:-1], ocp.states(w_ref)[:-1], atol=1e-4)
     assert sol.objective == pytest.approx(f_ref, rel=1e-9)
-    # the sqp path runs the same iteration to its own test (‖Δw‖∞ ≤ 1e-6)
+    # the sqp path runs the same iteration to its own test: its iterate within 1e-6 (V, A)
+    # of the fixed point, which the eight steps above reach to 1e-8
     sqp = sg.NMPC(model, replace(settings, solver="sqp"), T_S, mode).solver
     conv = sqp.solve(ocp.initial_guess(x, u_prev, loads), p)
     assert conv.success and conv.status == "converged" and conv.iterations <= 8
-    np.testing.assert_allclose(conv.w, w, atol=1e-5)
+    np.testing.assert_allclose(conv.w, w, rtol=0, atol=1e-6 + 1e-8)
+
+
+@pytest.mark.parametrize("rate", [1e-4, 0.1, 0.5, 0.9])
+def test_convergence_test_bounds_the_distance_to_the_fixed_point(rate: float) -> None:
+    """On a linear contraction e_k = rate · e_{k−1} (the model of the estimate, where it is
+    exact) the test stops at the first iterate within tol of the fixed point once the rate is
+    known (from the second step on), and before it only where the step itself is ≤ tol —
+    which for a rate above 1/2 is an iterate up to rate/(1 − rate) · tol away."""
+    tol, err, previous = 1e-6, 3.0, np.inf
+    for k in range(1, 400):
+        step = (1 - rate) * err  # |w_k − w_{k−1}| for e_{k−1} = err
+        err *= rate  # |w_k − w*|
+        stop = converged(step, previous, tol)
+        if stop:
+            assert err <= tol * (1 + 1e-12) or step <= tol, (k, err)
+            assert err <= max(1.0, rate / (1 - rate)) * tol * (1 + 1e-12), (k, err)
+            break
+        assert k == 1 or err > tol * (1 - 1e-12), (k, err)  # none later than needed
+        previous = step
+    assert stop and k < 399
+
+
+def test_convergence_test_needs_a_contraction() -> None:
+    """The first step (no rate yet) and a step that grows stop only by their own size; a
+    shrinking one by the estimate rate/(1 − rate) · step."""
+    assert not converged(2e-6, np.inf, 1e-6) and converged(1e-6, np.inf, 1e-6)
+    assert not converged(2e-6, 1e-6, 1e-6)  # growing: no estimate
+    assert converged(2e-6, 1e-2, 1e-6)  # rate 2e-4: distance 4e-10
+    assert not converged(2e-6, 3e-6, 1e-6)  # rate 2/3: distance 4e-6
+    assert not converged(np.nan, 1e-2, 1e-6)
 
 
 # the CS-II condensing takes ~30 s to compile once: the tests run it in the virtual machine
@@ -243,7 +275,7 @@ def test_bounds_only_qp_is_taken_only_where_it_is_the_qp_optimum() -> None:
     1e-7 (qpOASES' own accuracy on these sizes is ≈ 1e-9), every uncertified one is not the
     optimum or has a binding row, and both kinds occur."""
     from shipgrid.controllers.evaluation import quiet_stdout
-    from shipgrid.controllers.rti import bounds_only_qp
+    from shipgrid.controllers.feedback import bounds_only_qp
 
     n, m = 6, 6
     sym = {name: ca.MX.sym(name, *shape) for name, shape in
@@ -291,7 +323,7 @@ def test_bounds_only_qp_certificate_at_its_edges(case: str, certified: bool) -> 
     of 1e-6: the scaled QP's answers are accurate to ≈ 3e-9) and the slack's cost is not
     negative; an iterate whose slack is positive (lbx_s = −0.5, ξ_s held
     at s = 0) is still the optimum; a NaN in the row or its bound is never taken."""
-    from shipgrid.controllers.rti import CERTIFICATE_TOL, bounds_only_qp
+    from shipgrid.controllers.feedback import CERTIFICATE_TOL, bounds_only_qp
 
     ub = {"row violated by 100 tol": 1.0 - 100 * CERTIFICATE_TOL,
           "row violated by tol/2": 1.0 - CERTIFICATE_TOL / 2,
@@ -339,21 +371,29 @@ def test_bounds_first_takes_the_bounds_only_qp_where_no_row_binds(scenario: str,
         assert counts[0]["full"] > qps / 2
 
 
-def test_feedback_step_is_the_step_norm_and_nan_for_a_non_finite_iterate() -> None:
-    """The feedback's ``step`` output, which the SQP's convergence test and its failure test
+@pytest.mark.parametrize("path", ["rti", "rti-codegen"])
+def test_feedback_step_is_the_step_norm_and_nan_for_a_non_finite_iterate(path: str) -> None:
+    """Both feedbacks' ``step`` output, which the SQP's convergence test and its failure test
     read: ‖w − w0‖∞ (checked against NumPy on the returned w), NaN when an entry of w is NaN
-    or infinite (CasADi's max alone would skip a NaN)."""
+    or infinite (CasADi's max alone would skip a NaN); in CasADi's virtual machine and
+    compiled (the bounds-only one then runs DAQP's generated code). Both answer the same QP
+    here (no row binds): the same w within 1e-9 V, A."""
     x, u_prev, loads = fixed_state_problem(Mode.CENTRAL)
-    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti"), T_S, Mode.CENTRAL)
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path), T_S, Mode.CENTRAL)
     act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
     assert act.stats.status is StepStatus.OK
-    fb = c.solver._feedback
-    w0 = fb.inputs["w0"].copy()
-    assert fb(w0=w0)
-    np.testing.assert_allclose(fb.outputs["step"][0], np.max(np.abs(fb.outputs["w"] - w0)),
-                               rtol=1e-15)
-    for bad in (np.nan, np.inf):
-        poisoned = w0.copy()
-        poisoned[3] = bad
-        fb(w0=poisoned)
-        assert np.isnan(fb.outputs["step"][0])
+    assert c.solver.compiled is (path == "rti-codegen")
+    answers, last = [], {k: c.solver._full.inputs[k].copy() for k in ("w0", "p", "dx")}
+    for fb in (c.solver._bounds, c.solver._full):
+        w0 = last["w0"]
+        assert fb(**last)
+        np.testing.assert_allclose(fb.outputs["step"][0],
+                                   np.max(np.abs(fb.outputs["w"] - w0)), rtol=1e-15)
+        answers.append(fb.outputs["w"].copy())
+        for bad in (np.nan, np.inf):
+            poisoned = w0.copy()
+            poisoned[3] = bad
+            fb(w0=poisoned)
+            assert np.isnan(fb.outputs["step"][0])
+    assert c.solver._bounds.outputs["certified"][0] == 1
+    np.testing.assert_allclose(answers[0], answers[1], rtol=0, atol=1e-9)

@@ -54,7 +54,8 @@ def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
 
     For the RTI and SQP paths also the medians of the preparation and feedback phases, the
     flop estimate of one step (``flops``) and the share of the loop's QPs that the certified
-    bounds-only QP answered (``bounds_qp_pct``, :func:`~shipgrid.controllers.rti.bounds_only_qp`).
+    bounds-only QP answered (``bounds_qp_pct``,
+    :func:`~shipgrid.controllers.feedback.bounds_only_qp`).
     """
     solver = getattr(controller, "solver", None)
     before = dict(getattr(solver, "qp_counts", {}))

@@ -2,7 +2,7 @@
 
 The SQP paths ``sqp-codegen`` and ``rti-codegen`` on the paper's ship, the `two-zone` network
 and `paper-limits` (whose current and ramp rows bind), each once with the certified
-bounds-only QP first (the default, :func:`~shipgrid.controllers.rti.bounds_only_qp`) and once
+bounds-only QP first (the default, :func:`~shipgrid.controllers.feedback.bounds_only_qp`) and once
 with qpOASES on every QP (``bounds_first=False``), the closed loops alternated ``repeats``
 times in one process; the median of the runs' medians, the share of QPs the bounds-only QP
 answered, and both answers (MAPE, cost).

@@ -32,6 +32,22 @@ FLAGS = ("-O1", "-fPIC", "-shared")
 machine; -O2/-O3 take 2–3× longer to compile for little more speed."""
 
 
+@cache
+def casadi_libraries() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The compiler's arguments before and after the source for code that calls DAQP.
+
+    CasADi generates a DAQP ``conic`` as calls into DAQP; its wheel ships DAQP's headers
+    (``include/``) and a static, position-independent DAQP library (``libdaqpstat.a``), so
+    the library built needs nothing at run time. Without them: no arguments (compiling code
+    that calls DAQP then fails, and the caller falls back to CasADi's virtual machine).
+    """
+    root = Path(ca.__file__).resolve().parent
+    archive = root / "libdaqpstat.a"
+    if not (archive.is_file() and (root / "include" / "daqp").is_dir()):
+        return (), ()
+    return (f"-I{root / 'include'}",), (str(archive), "-lm")
+
+
 MAX_SOURCE_BYTES = 5_000_000
 """Larger generated sources are not compiled: the compile time grows faster than the source
 (about 6 s for the 1.3 MB of the paper NMPC, 50 s for the 4.6 MB of the paper CS-II
@@ -127,10 +143,13 @@ def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
 def _digest(content: bytes, cc: str) -> str:
     """The name of what ``content`` builds with compiler ``cc``.
 
-    The SHA-256 of it, the compiler, its flags and CasADi's version (24 hex digits).
+    The SHA-256 of it, the compiler, its flags (:data:`FLAGS`, :func:`casadi_libraries`) and
+    CasADi's version (24 hex digits).
     """
     version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-    return hashlib.sha256(content + cc.encode() + " ".join(FLAGS).encode()
+    before, after = casadi_libraries()
+    flags = " ".join((*FLAGS, *before, *after))
+    return hashlib.sha256(content + cc.encode() + flags.encode()
                           + version.encode()).hexdigest()[:24]
 
 
@@ -184,8 +203,9 @@ def compiled_library(*functions: ca.Function) -> Path:
             _write(functions, Path(tmp))
         out.parent.mkdir(parents=True, exist_ok=True)
         lib = Path(tmp) / "nlp.so"
-        proc = subprocess.run([str(compiler()), *FLAGS, str(src), "-o", str(lib)],
-                              capture_output=True, text=True, check=False)
+        before, after = casadi_libraries()
+        proc = subprocess.run([str(compiler()), *FLAGS, *before, str(src), "-o", str(lib),
+                               *after], capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise CodegenError(f"compiling the NLP failed: {proc.stderr.strip()[:500]}")
         fd, part = tempfile.mkstemp(dir=out.parent, suffix=".so.part")

@@ -1,4 +1,4 @@
-"""Real-time iteration (RTI) and its converged form: Gauss–Newton SQP on the condensed QP.
+"""The real-time iteration's (RTI) and the SQP's QP: linearised, condensed, scaled.
 
 The NLP of :class:`~shipgrid.controllers.ocp.OCP`, ``min f(w; p) s.t. g(w; p) ∈ [lbg, ubg],
 w ∈ [lbw, ubw]``, is linearised at the iterate w̄ into the QP of one SQP step::
@@ -12,8 +12,9 @@ with J = ∂g/∂w at w̄ and the Gauss–Newton Hessian H = ∇²_w f (the cost
 so H is its exact Hessian; the curvature of the constraints, i.e. of the load equations
 w_r · Vo_r = P, is left out). The new iterate is w⁺ = w̄ + Δw* (full step, no line search).
 The real-time iteration (Diehl) takes one step per sample from the shifted previous solution;
-the SQP repeats it until ‖Δw‖∞ ≤ tol. A fixed point Δw* = 0 is a KKT point of the NLP, so
-the SQP converges to the NLP's optimum.
+the SQP repeats it until the iterate is within tol of the fixed point, by the contraction
+estimate of :func:`converged` (or ‖Δw‖∞ ≤ tol). A fixed point Δw* = 0 is a KKT point of the
+NLP, so the SQP converges to the NLP's optimum.
 
 **Condensing.** The variables split into the stage variables s (states x_j, carried inputs
 v_j), the lifted variables l (a_j) and the free variables q (inputs u_j, slacks s_j). The
@@ -57,14 +58,16 @@ QP's gradient and row bounds and the expansion's offsets by those derivatives ti
 Δx̂ = x̂ − x_0 (a few small matrix–vector products), solves the QP and expands the step:
 exactly the step of the QP condensed at the measured x̂.
 
-The preparation is one CasADi function of (w̄, p), compiled to C with
-:func:`~shipgrid.controllers.codegen.compiled_library` where a compiler exists; the feedback
-is another, holding the QP, the expansion and the objective. The QP is solved first with
-every slack at zero and only the variables' bounds (DAQP, a box-constrained QP with the
-cost's curvature), its answer taken only where it satisfies the full QP's KKT conditions;
-else by qpOASES (dense, semidefinite Hessian, since the L1 slacks have no curvature;
-hot-started from the previous QP's active set): see :func:`feedback_function`. The feedback
-reads the preparation's outputs in place (shared buffers).
+The preparation is one CasADi function of (w̄, p) (here, or by stage blocks in
+:mod:`~shipgrid.controllers.structured`), compiled to C with
+:func:`~shipgrid.controllers.codegen.compiled_library` where a compiler exists. The feedback
+(:mod:`~shipgrid.controllers.feedback`) solves the QP first with every slack at zero and
+only the variables' bounds (DAQP, a box-constrained QP with the cost's curvature), in one
+function compiled with it, its answer taken only where it satisfies the full QP's KKT
+conditions; else by qpOASES (dense, semidefinite Hessian, since the L1 slacks have no
+curvature; hot-started from the previous QP's active set). It reads the preparation's
+outputs in place (shared buffers). The iteration itself, its convergence test and its
+phases' times are :class:`~shipgrid.controllers.sqp.CondensedSQP`'s.
 Everything consumes the OCP through its NLP, bounds, row masks and index helpers, so rows,
 slacks or states added to the OCP need no change here.
 """
@@ -72,20 +75,16 @@ slacks or states added to the OCP need no change here.
 from __future__ import annotations
 
 import logging
-import math
-import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Protocol
+from typing import Protocol
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
 from .base import FloatArray
-from .codegen import compiled_functions
-from .evaluation import BufferedFunction, Solution, quiet_stdout
+from .evaluation import BufferedFunction
 from .ocp import OCP
 
 log = logging.getLogger(__name__)
@@ -276,119 +275,6 @@ PREPARED = ("h", "g", "a", "lba", "uba", "lbx", "ubx", "d", "zs", "z0s", "al", "
 """The outputs of the preparation phase (:func:`condensing_function`), in order."""
 
 
-CERTIFICATE_TOL = 1e-8
-"""Tolerance of the bounds-only QP's certificate (:func:`bounds_only_qp`), in the scaled QP.
-
-The QP is equilibrated (rows of unit ∞-norm, columns scaled by the Hessian's and the rows'
-norms), so this is relative to its entries; qpOASES' own answers on the recorded QPs of the
-benchmark scenarios differ from the certified ones by up to 3e-9 (benchmarks/RESULTS.md)."""
-
-
-def slack_positions(ocp: OCP) -> IntArray:
-    """The positions in the condensed QP's variables (the free variables) of the slacks."""
-    slacks = np.concatenate([np.arange(ocp.n_w)[ocp.s_index(j)] for j in range(ocp.horizon)])
-    return np.flatnonzero(np.isin(free_variables(ocp), slacks))
-
-
-def bounds_only_qp(h: ca.MX, g: ca.MX, a: ca.MX, lba: ca.MX, uba: ca.MX, lbx: ca.MX,
-                   ubx: ca.MX, slacks: IntArray) -> tuple[ca.MX, ca.MX]:
-    """The QP ``min ½ ξᵀ h ξ + gᵀ ξ, lba ≤ a ξ ≤ uba, lbx ≤ ξ ≤ ubx`` by its bounds alone.
-
-    The slacks (positions ``slacks``) are fixed at their lower bounds, the rows left out, and
-    DAQP solves the box-constrained QP in the other variables (``h`` restricted to them must
-    be positive definite for DAQP's answer to be right). The answer ξ is certified when it
-    satisfies the full QP's KKT conditions with no row binding::
-
-        ‖ξ − P_[lbx, ubx](ξ − (h ξ + g))‖∞ ≤ tol     (the natural residual: stationarity,
-                                                      each bound's multiplier of its sign)
-        lba − tol ≤ a ξ ≤ uba + tol                   (every row feasible)
-
-    tol = :data:`CERTIFICATE_TOL`. For a convex QP (``h`` positive semidefinite, as the
-    Gauss–Newton Hessian is) a certified ξ is its optimum. An entry that is not a number
-    anywhere in the QP fails the certificate.
-
-    Returns
-    -------
-    tuple of casadi.MX
-        ξ, and 1 if it is certified (else 0: a row binds, a slack is needed, or DAQP's answer
-        is wrong).
-    """
-    n = g.numel()
-    keep = np.setdiff1d(np.arange(n), slacks).tolist()
-    h = ca.densify(h)
-    xi = ca.MX(n, 1)
-    xi[slacks.tolist()] = lbx[slacks.tolist()]
-    with quiet_stdout():
-        box = ca.conic("rti_bounds_qp", "daqp", {"h": ca.Sparsity.dense(len(keep), len(keep)),
-                                                 "a": ca.Sparsity(0, len(keep))},
-                       {"error_on_fail": False})
-    xi[keep] = box(h=h[keep, keep], g=(g + ca.mtimes(h, xi))[keep], lbx=lbx[keep],
-                   ubx=ubx[keep])["x"]
-    checks = [ca.fabs(xi - ca.fmin(ca.fmax(xi - (ca.mtimes(h, xi) + g), lbx), ubx))]
-    if a.size1():
-        level = ca.mtimes(a, xi)
-        checks += [lba - level, level - uba]
-    # each comparison is 0 or 1, also for NaN (a maximum of the residuals would skip a NaN)
-    return xi, ca.mmin(ca.vertcat(*checks) <= CERTIFICATE_TOL)
-
-
-def feedback_function(ocp: OCP, sparsities: dict[str, ca.Sparsity], objective: ca.Function,
-                      qp_options: dict[str, Any], bounds_first: bool = True) -> ca.Function:
-    """The feedback phase: the QP at the measured state, its solution and the new iterate.
-
-    ``sparsities`` are those of the preparation's outputs (:data:`PREPARED`), symbolic or
-    structured; without ``bounds_first`` qpOASES solves every QP.
-
-    **The bounds-only QP first.** With every slack at zero and the rows left out, the QP is
-    a box-constrained QP in the inputs, with the cost's curvature; DAQP solves it in a
-    fraction of qpOASES' set-up time, and its answer is taken where it is certified to be the
-    full QP's own (:func:`bounds_only_qp`). Else — a row binds, a slack is needed, or DAQP's
-    answer is wrong — qpOASES solves the full QP. The bounds-only QP is tried only while the
-    last answer had no binding row (``box`` = 1): where rows bind at every step (ramp
-    limits) qpOASES runs alone.
-
-    Returns
-    -------
-    casadi.Function
-        ``rti_feedback(w0, p, dx, box, <the outputs of the preparation>) -> (w, step, f,
-        bounds, free)``: the QP's vectors moved by ``dx`` = x̂ − x̂_p (the measured state less
-        the one the preparation was evaluated at), solved as above, expanded into
-        w = w0 + Δw; ``step`` = ‖Δw‖∞ (NaN if w has an entry that is not finite); f the NLP's
-        cost there; ``bounds`` 1 if the bounds-only QP's answer was taken; ``free`` 1 if no
-        row binds at the answer (try the bounds-only QP next time).
-    """
-    n = ocp.n_w
-    w0, p = ca.MX.sym("w0", n), ca.MX.sym("p", ocp.n_p)
-    dx = ca.MX.sym("dx", sparsities["gx"].size2())  # none when not split
-    box = ca.MX.sym("box")
-    c = {name: ca.MX.sym(name, sparsities[name]) for name in PREPARED}
-    nq = sparsities["g"].numel()
-    shift = ca.mtimes(c["ax"], dx)
-    g, lba, uba = c["g"] + ca.mtimes(c["gx"], dx), c["lba"] - shift, c["uba"] - shift
-    fast = (ca.if_else(box, ca.vertcat(*bounds_only_qp(c["h"], g, c["a"], lba, uba, c["lbx"],
-                                                       c["ubx"], slack_positions(ocp))),
-                       ca.DM.zeros(nq + 1), True) if bounds_first else ca.DM.zeros(nq + 1))
-    with quiet_stdout():  # qpOASES prints a banner for every instance it creates
-        qp = ca.conic("rti_qp", "qpoases", {"h": c["h"].sparsity(), "a": c["a"].sparsity()},
-                      qp_options)
-    full = qp(h=c["h"], g=g, a=c["a"], lba=lba, uba=uba, lbx=c["lbx"], ubx=c["ubx"])
-    free = ca.mmin(full["lam_a"] == 0) if c["a"].size1() else ca.DM(1)  # (0 for a NaN)
-    taken = fast[nq]
-    answer = ca.if_else(taken, ca.vertcat(fast[:nq], 1), ca.vertcat(full["x"], free), True)
-    xi = answer[:nq]
-    ds = c["z0s"] + ca.mtimes(c["z0x"], dx) + ca.mtimes(c["zs"], xi)
-    dl = (c["al"] + ca.mtimes(c["alx"], dx) + ca.mtimes(c["ls"], ds)
-          + ca.mtimes(c["lq"], xi))
-    w = (w0 + ca.mtimes(_scatter(n, stage_variables(ocp)), ds)
-         + ca.mtimes(_scatter(n, lifted_variables(ocp)), dl)
-         + ca.mtimes(_scatter(n, free_variables(ocp)), c["d"] * xi))
-    finite = ca.mmin(ca.fabs(w) < np.inf)  # 0 where an entry is NaN or infinite
-    step = ca.if_else(finite, ca.mmax(ca.fabs(w - w0)), np.nan)
-    return ca.Function("rti_feedback", [w0, p, dx, box, *c.values()],
-                       [w, step, objective(w, p), taken, answer[nq]],
-                       ["w0", "p", "dx", "box", *c], ["w", "step", "f", "bounds", "free"])
-
-
 def symbolic_recipe(ocp: OCP, split: bool) -> str:
     """What :class:`SymbolicCondensing` and :func:`objective_function` are built from, exactly.
 
@@ -405,12 +291,6 @@ def objective_function(ocp: OCP) -> ca.Function:
     return ca.Function("rti_objective", [nlp["x"], nlp["p"]], [nlp["f"]], ["w", "p"], ["f"])
 
 
-def _scatter(n: int, idx: IntArray) -> ca.DM:
-    """The n × len(idx) matrix that places a vector at the indices ``idx`` of a length-n one."""
-    return ca.DM(ca.Sparsity.triplet(n, len(idx), [int(i) for i in idx], list(range(len(idx)))),
-                 1.0)
-
-
 _NOT_ARITHMETIC = frozenset({ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER,
                              ca.OP_ASSIGN})
 
@@ -419,36 +299,6 @@ def operation_count(function: ca.Function) -> int:
     """The arithmetic operations of one evaluation of an SX ``function`` (its flops)."""
     return sum(function.instruction_id(k) not in _NOT_ARITHMETIC
                for k in range(function.n_instructions()))
-
-
-def feedback_flops(sparsities: dict[str, ca.Sparsity]) -> int:
-    """An estimate of the feedback phase's flops: its products and a dense QP's floor.
-
-    The products are those of :func:`feedback_function` (2 per nonzero of gx, ax, z0x, alx,
-    zs, ls, lq); the QP's floor is one Cholesky factorisation of its n × n Hessian (n³/3) and
-    one pass over its m × n rows (2 m n): a lower bound on an active-set solve.
-    """
-    nnz = sum(sparsities[name].nnz() for name in ("gx", "ax", "z0x", "alx", "zs", "ls", "lq"))
-    n, m = sparsities["a"].size2(), sparsities["a"].size1()
-    return 2 * nnz + n ** 3 // 3 + 2 * m * n
-
-
-@dataclass(frozen=True)
-class PhaseTimes:
-    """Wall times (s) of one solve split as acados splits the real-time iteration.
-
-    Attributes
-    ----------
-    prepare
-        The preparation phase: linearising and condensing at the shifted iterate, which needs
-        no measurement (it could run before the measurement arrives).
-    feedback
-        Everything after the measurement: the QP's initial-state terms, the QP, the
-        expansion, and, for the converged SQP, its further steps.
-    """
-
-    prepare: float
-    feedback: float
 
 
 class SymbolicCondensing:
@@ -524,149 +374,3 @@ class Preparation(Protocol):
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
-
-
-class CondensedSQP:
-    """Gauss–Newton SQP on the condensed QP: prepare (condense), feed back (QP, expand).
-
-    The real-time iteration (``max_iter`` = 1) is split: prepared at the shifted iterate's
-    own initial state, fed back with the measured one. The converged SQP condenses at the
-    measured state at every step (its preparation needs no derivatives in x̂, and its later
-    steps need the measurement anyway).
-
-    Parameters
-    ----------
-    ocp
-        The problem.
-    preparation
-        Its preparation phase (:class:`SymbolicCondensing` or
-        :class:`~shipgrid.controllers.structured.StructuredCondensing`), split (derivatives
-        in x̂) for the real-time iteration and only then.
-    qp_options
-        Options of the qpOASES ``conic``; ``error_on_fail`` must stay False: a failed QP then
-        gives a non-zero return code, which fails the solve.
-    codegen
-        Compile the preparation's CasADi function and the objective to C (falls back to
-        CasADi's virtual machine without a compiler; :attr:`compiled` says which,
-        :attr:`fallback` why not).
-    max_iter
-        SQP steps per solve: 1 is the real-time iteration (no convergence test).
-    tol
-        With ``max_iter`` > 1: converged when a step has ‖Δw‖∞ ≤ tol (V, A); not converged
-        after ``max_iter`` steps is a failure.
-    cached_only
-        With ``codegen``: load the compiled functions only if their build is cached, never
-        compile (:attr:`fallback` then says that none is cached yet).
-    bounds_first
-        Try the certified bounds-only QP before qpOASES (:func:`feedback_function`); False:
-        qpOASES on every QP.
-    recipe
-        With ``codegen``: what the preparation and the objective were built from
-        (:func:`symbolic_recipe`), under which the compiled build found is recorded.
-    objective
-        The compiled objective loaded with the preparation's compiled build by their recipe
-        (the preparation already evaluates its compiled function): nothing is built or
-        compiled.
-
-    Attributes
-    ----------
-    last_phases
-        The :class:`PhaseTimes` of the last solve of the real-time iteration; None for the
-        converged SQP.
-    qp_counts
-        How many QPs so far were answered by the certified bounds-only QP (``"bounds"``) and
-        by qpOASES on the full QP (``"full"``) (:func:`feedback_function`).
-    """
-
-    def __init__(self, ocp: OCP, preparation: Preparation, qp_options: dict[str, Any],
-                 codegen: bool, max_iter: int = 1, tol: float = 1e-6,
-                 cached_only: bool = False, bounds_first: bool = True,
-                 recipe: str | None = None, objective: ca.Function | None = None) -> None:
-        self.split = max_iter == 1
-        if preparation.split != self.split:
-            raise ValueError("the real-time iteration needs a split preparation, the converged "
-                             "SQP an unsplit one")
-        self.max_iter, self.tol = max_iter, tol
-        self.compiled = objective is not None
-        self.fallback: str | None = None
-        if objective is None:
-            objective = objective_function(ocp)
-            if codegen:
-                (function, compiled_objective), self.fallback = compiled_functions(
-                    (preparation.function, objective), cached_only, recipe)
-                if self.fallback is None:
-                    self.compiled = True
-                    preparation.bind(function)
-                    objective = compiled_objective
-                elif not cached_only:
-                    log.warning("rti: %s; condensing in CasADi's virtual machine",
-                                self.fallback)
-        self._prepare = preparation
-        self._feedback = BufferedFunction(
-            feedback_function(ocp, preparation.sparsities, objective, qp_options, bounds_first),
-            shared=preparation.outputs)
-        self._x0 = ocp.x_index(0)
-        self._nx = ocp.model.nx
-        self._evaluated = False
-        self._box = np.zeros(1)  # the first QP is the full one
-        self.qp_counts = {"bounds": 0, "full": 0}
-        self.last_phases: PhaseTimes | None = None
-
-    @cached_property
-    def flops(self) -> dict[str, int]:
-        """Estimated flops of one step: the preparation's and the feedback's.
-
-        Counted when asked: the count walks every instruction of the preparation.
-        """
-        return {"prepare": self._prepare.flops,
-                "feedback": feedback_flops(self._prepare.sparsities)}
-
-    def solve(self, w0: FloatArray, p: FloatArray) -> Solution:
-        """SQP steps w⁺ = w + Δw* from ``w0`` (see the module's equations).
-
-        One for the real-time iteration, else until ‖Δw‖∞ ≤ tol. The real-time iteration's
-        step is prepared at ``w0``'s own initial state and fed back with the measured one
-        (``p``'s); :attr:`last_phases` holds the times of both phases.
-        """
-        tic = time.perf_counter()
-        w = np.asarray(w0, float)
-        if self.split:
-            predicted = p.copy()
-            predicted[:self._nx] = w[self._x0]
-            self._prepare(w=w, p=predicted)
-            dx = p[:self._nx] - w[self._x0]
-        else:
-            self._prepare(w=w, p=p)
-            dx = np.zeros(0)
-        prepared = time.perf_counter()
-        try:
-            for k in range(1, self.max_iter + 1):
-                if k > 1:
-                    self._prepare(w=w, p=p)
-                ok = self._feed_back(w, p, dx)
-                w = self._feedback.outputs["w"].copy()
-                step = float(self._feedback.outputs["step"][0])
-                if not ok or not math.isfinite(step):
-                    return Solution(w=w, objective=float("nan"), success=False,
-                                    status="qp_failed", iterations=k)
-                if self.max_iter == 1 or step <= self.tol:
-                    return Solution(w=w, objective=float(self._feedback.outputs["f"][0]),
-                                    success=True, status="qp_solved" if self.max_iter == 1
-                                    else "converged", iterations=k)
-            return Solution(w=w, objective=float(self._feedback.outputs["f"][0]), success=False,
-                            status="max_iter", iterations=self.max_iter)
-        finally:
-            if self.split:
-                self.last_phases = PhaseTimes(prepared - tic, time.perf_counter() - prepared)
-
-    def _feed_back(self, w: FloatArray, p: FloatArray, dx: FloatArray) -> bool:
-        if self._evaluated:
-            ok = self._feedback(w0=w, p=p, dx=dx, box=self._box)
-        else:  # the full QP, whose first evaluation creates another qpOASES instance
-            with quiet_stdout():
-                ok = self._feedback(w0=w, p=p, dx=dx, box=self._box)
-            self._evaluated = True
-        out = self._feedback.outputs
-        self.qp_counts["bounds" if out["bounds"][0] else "full"] += 1
-        self._box[0] = out["free"][0]
-        return ok

@@ -35,13 +35,8 @@ from ..errors import ConfigError
 from .base import FloatArray
 from .codegen import CodegenError, compiled_library, recorded_functions
 from .evaluation import BufferedFunction, OCPSolver, Solution
-from .rti import (
-    CondensedSQP,
-    Preparation,
-    SymbolicCondensing,
-    objective_function,
-    symbolic_recipe,
-)
+from .rti import Preparation, SymbolicCondensing, objective_function, symbolic_recipe
+from .sqp import CondensedSQP
 from .structured import StructuredCondensing
 
 if TYPE_CHECKING:
@@ -324,9 +319,11 @@ class GaussNewtonSQP(SolverStrategy):
     ----------
     max_iter
         SQP steps per sample: 1 is the real-time iteration (no convergence test, not
-        converged); more: until ‖Δw‖∞ ≤ ``tol``, a failure if not within ``max_iter``.
+        converged); more: until the iterate is within ``tol`` of the solution by the
+        contraction estimate of :func:`~.rti.converged` (or ‖Δw‖∞ ≤ ``tol``), a failure if not
+        within ``max_iter``.
     tol
-        Convergence test on the step (V, A).
+        Convergence test on the iterate's estimated distance from the solution (V, A).
     compiled
         Compile the condensing to C.
     cached_only
@@ -339,7 +336,7 @@ class GaussNewtonSQP(SolverStrategy):
         do not reach the bounds-only QP (``bounds_first``).
     bounds_first
         Try the certified bounds-only QP (DAQP) before qpOASES
-        (:func:`~.rti.feedback_function`); False: qpOASES on every QP.
+        (:func:`~.feedback.bounds_feedback_function`); False: qpOASES on every QP.
     """
 
     max_iter: int = 20
@@ -372,14 +369,15 @@ class GaussNewtonSQP(SolverStrategy):
         split = self.max_iter == 1
         recipe = (symbolic_recipe(ocp, split)
                   if self.compiled and condensing is Condensing.SYMBOLIC else None)
-        loaded = (recorded_functions(recipe, ("rti_prepare", "rti_objective"))
+        loaded = (recorded_functions(recipe, ("rti_prepare", "rti_objective",
+                                              "rti_bounds_feedback"))
                   if recipe is not None else None)
         prep: Preparation = (preparation(ocp, condensing, split) if loaded is None
                              else SymbolicCondensing(ocp, split, compiled=loaded[0]))
         sqp = CondensedSQP(ocp, prep, opts, self.compiled, max_iter=self.max_iter,
                            tol=self.tol, cached_only=self.cached_only,
                            bounds_first=self.bounds_first, recipe=recipe,
-                           objective=None if loaded is None else loaded[1])
+                           compiled=None if loaded is None else (loaded[1], loaded[2]))
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback, condensing.value)
@@ -458,8 +456,9 @@ _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
           "every sample"),
     (replace(RTI, compiled=True), "real-time iteration with the condensing (the symbolic one, "
                                   "or the stage function of the structured one) compiled to C"),
-    (GaussNewtonSQP(), "the real-time iteration's Gauss–Newton SQP step repeated until "
-                       "‖Δw‖∞ ≤ 1e-6: converged at every sample"),
+    (GaussNewtonSQP(), "the real-time iteration's Gauss–Newton SQP step repeated until the "
+                       "iterate is within 1e-6 of the solution (contraction estimate): "
+                       "converged at every sample"),
     (GaussNewtonSQP(compiled=True), "converged Gauss–Newton SQP with the condensing (or its "
                                     "stage function) compiled to C"),
 )

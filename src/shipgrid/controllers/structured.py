@@ -176,7 +176,7 @@ def stage_blocks(ocp: OCP) -> StageBlocks:
 
 
 class StructuredCondensing:
-    """The preparation phase of :class:`~shipgrid.controllers.rti.CondensedSQP`, by stage blocks.
+    """The preparation phase of :class:`~shipgrid.controllers.sqp.CondensedSQP`, by stage blocks.
 
     Parameters
     ----------
