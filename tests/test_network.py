@@ -83,9 +83,13 @@ def _bus_loads(profile: LoadProfile, grid: Grid, t: float) -> np.ndarray:
 @pytest.mark.parametrize("controller", ["primary", "nmpc-central", "nmpc-local"])
 def test_paper_is_unchanged_by_networks(controller):
     # relative 1e-9 of each signal's range: the single-bus code path evaluates the same
-    # expressions as before networks existed (today bit for bit). The arrays were made with
+    # expressions as before networks existed (droop bit for bit). The arrays were made with
     # CVODES as the plant integrator and qpOASES on every QP of the SQP that auto picks; the
-    # strict runs here take that path.
+    # strict runs here take that path. The SQP stops now once its iterate is within 1e-6 V, A
+    # of the solution by the contraction estimate, a step earlier than the SQP that made the
+    # arrays (whose extra step put it ≈ 1e-10 away): the NMPC's strict loops differ by that
+    # stopping error, measured 6e-9 of the ranges and 1.3e-8 relative on the metrics, and are
+    # held to 1e-7 and 1e-6.
     ref = np.load(DATA / "paper_before_networks.npz")
     sc = paper_scenario().with_controller(controller)
     strict = replace(sc, simulation=replace(sc.simulation, integrator="cvodes"))
@@ -100,8 +104,8 @@ def test_paper_is_unchanged_by_networks(controller):
     # this closed loop (≈ 1e-7 of a supercapacitor current's range; the SQP's 1e-6 stop adds
     # ≈ 1e-8 of the inputs'). Metrics: relative 1e-4, as the sampled MAPE of CS-I averages
     # deviations of only ≈ 0.26 V, which an error of 1.3e-5 V moves by 5e-5 of itself.
-    runs = {(1e-9, 1e-9): sg.run_scenario(strict, controller=nmpc),
-            (5e-7, 1e-4): sg.run_scenario(sc)}
+    runs = {(1e-9, 1e-9) if nmpc is None else (1e-7, 1e-6):
+            sg.run_scenario(strict, controller=nmpc), (5e-7, 1e-4): sg.run_scenario(sc)}
     for (tol, metric_tol), run in runs.items():
         for part, ours in (("x", run.result.x), ("u", run.result.u)):
             theirs = ref[f"paper-{controller}-{part}"]

@@ -363,19 +363,18 @@ def test_codegen_without_compiler_falls_back(path: str, plain: str, tmp_path,
 @pytest.mark.slow
 @pytest.mark.parametrize("path", [p for p, _ in CODEGEN_PATHS])
 def test_codegen_library_is_cached_by_content(path: str, tmp_path, monkeypatch) -> None:
-    """The compiled library (the NLP's functions, or the RTI's condensing) lands in the cache
-    (outside the working tree) and a second controller for the same problem reuses it
-    instead of compiling again."""
+    """The compiled libraries (the NLP's functions; or the RTI's condensing and, in one of its
+    own, its bounds-only feedback) land in the cache (outside the working tree) and a second
+    controller for the same problem reuses them instead of compiling again."""
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     s = sg.NMPCSettings(solver=path, horizon=3)
     first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
     assert first.solver_record.used == path
-    libs = list(tmp_path.rglob("*.so"))
-    assert len(libs) == 1
-    mtime = libs[0].stat().st_mtime_ns
+    libs = {lib: lib.stat().st_mtime_ns for lib in tmp_path.rglob("*.so")}
+    assert len(libs) == (2 if path == "rti-codegen" else 1)
     second = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # Q is a parameter
     assert second.solver_record.used == path
-    assert list(tmp_path.rglob("*.so")) == libs and libs[0].stat().st_mtime_ns == mtime
+    assert {lib: lib.stat().st_mtime_ns for lib in tmp_path.rglob("*.so")} == libs
 
 
 @pytest.mark.slow
@@ -397,6 +396,31 @@ def test_a_recorded_build_is_loaded_without_building_the_condensing(tmp_path, mo
     assert np.array_equal(a.u, b.u)
     third = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # another recipe
     assert third.solver_record.compiled and "function" in vars(third.solver._prepare)
+    assert all(c.solver.bounds_fallback is None for c in (first, second, third))
+    assert len(list(tmp_path.rglob("*.so"))) == 2  # the condensing's, the bounds feedback's
+
+
+@pytest.mark.slow
+def test_without_daqp_only_the_bounds_feedback_falls_back(tmp_path, monkeypatch) -> None:
+    """Without DAQP's headers and library (a CasADi built without them) the bounds-only
+    feedback, which links DAQP, runs in CasADi's virtual machine and says why; the condensing
+    (which does not link DAQP) still compiles, and the controller solves, by the bounds-only
+    QP where it is certified."""
+    from shipgrid.controllers import codegen
+
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    monkeypatch.setattr(codegen, "casadi_libraries", lambda: ((), ()))
+    c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti-codegen", horizon=3), T_S, Mode.CENTRAL)
+    assert c.solver_record.compiled and c.solver_record.used == "rti-codegen"
+    assert "daqp" in (c.solver.bounds_fallback or "")
+    x = MODEL.equilibrium(17e6)
+    loads = np.tile([18e6, 0.0], (3, 1))
+    memory = c.start(GRID, x, 0.0)
+    for k in range(3):
+        act = c.step(k * T_S, x, loads, memory)
+        assert act.stats.status is StepStatus.OK
+        memory = act.memory
+    assert c.solver.qp_counts["bounds"] > 0
     assert len(list(tmp_path.rglob("*.so"))) == 1
 
 

@@ -15,7 +15,7 @@ from conftest import PAPER_PLANT
 import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.ocp import Mode
-from shipgrid.controllers.sqp import converged
+from shipgrid.controllers.sqp import SAFETY, converged
 
 T_S = 0.05
 GRID = sg.paper_grid()
@@ -131,9 +131,9 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
 @pytest.mark.parametrize("rate", [1e-4, 0.1, 0.5, 0.9])
 def test_convergence_test_bounds_the_distance_to_the_fixed_point(rate: float) -> None:
     """On a linear contraction e_k = rate · e_{k−1} (the model of the estimate, where it is
-    exact) the test stops at the first iterate within tol of the fixed point once the rate is
-    known (from the second step on), and before it only where the step itself is ≤ tol —
-    which for a rate above 1/2 is an iterate up to rate/(1 − rate) · tol away."""
+    exact) the test stops at the first iterate within κ · tol of the fixed point once the
+    rate is known (from the second step on), and before it only where the step itself is
+    ≤ tol — which for a rate above 1/2 is an iterate up to rate/(1 − rate) · tol away."""
     tol, err, previous = 1e-6, 3.0, np.inf
     for k in range(1, 400):
         step = (1 - rate) * err  # |w_k − w_{k−1}| for e_{k−1} = err
@@ -143,18 +143,50 @@ def test_convergence_test_bounds_the_distance_to_the_fixed_point(rate: float) ->
             assert err <= tol * (1 + 1e-12) or step <= tol, (k, err)
             assert err <= max(1.0, rate / (1 - rate)) * tol * (1 + 1e-12), (k, err)
             break
-        assert k == 1 or err > tol * (1 - 1e-12), (k, err)  # none later than needed
+        assert k == 1 or err > SAFETY * tol * (1 - 1e-12), (k, err)  # none later than needed
         previous = step
     assert stop and k < 399
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,mode", [("paper", Mode.CENTRAL), ("paper", Mode.LOCAL),
+                                           ("paper-limits", Mode.LOCAL)])
+def test_converged_iterates_are_within_tol_of_the_solution(scenario: str, mode: Mode) -> None:
+    """Every sample of 1.5 s of closed loop, solved again from the same warm start by the
+    same SQP run for 60 steps toward a step of 1e-13 (it reaches its rounding floor first):
+    the iterate the convergence test returned is within tol = 1e-6 (V, A) of that solution.
+    (With κ = 1 instead of 0.1, CS-II on ``paper`` returned iterates up to 1.6e-6 away: the
+    rate estimated after the first step is too small.)"""
+    sc = sg.load_scenario(scenario)
+    c = sg.NMPC(sg.GridModel(sc.grid), replace(sc.nmpc, solver="sqp"), sc.simulation.t_s,
+                mode)
+    sqp, solved = c.solver, []
+    solve = sqp.solve
+
+    def recorded(w0, p):
+        sol = solve(w0, p)
+        solved.append((w0.copy(), p.copy(), sol))
+        return sol
+
+    sqp.solve = recorded
+    sg.simulate(sc.grid, c, sc.profile, t_final=1.5, t_s=sc.simulation.t_s)
+    sqp.solve = solve
+    sqp.tol, sqp.max_iter = 1e-13, 60
+    assert len(solved) == 31
+    for w0, p, sol in solved:
+        ref = solve(w0, p)
+        assert sol.success and ref.status in ("converged", "max_iter")
+        assert np.abs(sol.w - ref.w).max() <= 1e-6
+
+
 def test_convergence_test_needs_a_contraction() -> None:
     """The first step (no rate yet) and a step that grows stop only by their own size; a
-    shrinking one by the estimate rate/(1 − rate) · step."""
+    shrinking one by the estimate rate/(1 − rate) · step against κ · tol."""
     assert not converged(2e-6, np.inf, 1e-6) and converged(1e-6, np.inf, 1e-6)
     assert not converged(2e-6, 1e-6, 1e-6)  # growing: no estimate
     assert converged(2e-6, 1e-2, 1e-6)  # rate 2e-4: distance 4e-10
     assert not converged(2e-6, 3e-6, 1e-6)  # rate 2/3: distance 4e-6
+    assert not converged(2e-6, 2e-5, 1e-6)  # rate 0.1: distance 2.2e-7, more than κ · tol
     assert not converged(np.nan, 1e-2, 1e-6)
 
 

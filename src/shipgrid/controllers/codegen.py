@@ -38,8 +38,10 @@ def casadi_libraries() -> tuple[tuple[str, ...], tuple[str, ...]]:
 
     CasADi generates a DAQP ``conic`` as calls into DAQP; its wheel ships DAQP's headers
     (``include/``) and a static, position-independent DAQP library (``libdaqpstat.a``), so
-    the library built needs nothing at run time. Without them: no arguments (compiling code
-    that calls DAQP then fails, and the caller falls back to CasADi's virtual machine).
+    the library built needs nothing at run time. They are passed only where the source
+    includes DAQP's header, and are not part of a library's name: they are CasADi's, whose
+    version is. Without them: no arguments (compiling code that calls DAQP then fails, and
+    the caller falls back to CasADi's virtual machine for that code alone).
     """
     root = Path(ca.__file__).resolve().parent
     archive = root / "libdaqpstat.a"
@@ -143,13 +145,10 @@ def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
 def _digest(content: bytes, cc: str) -> str:
     """The name of what ``content`` builds with compiler ``cc``.
 
-    The SHA-256 of it, the compiler, its flags (:data:`FLAGS`, :func:`casadi_libraries`) and
-    CasADi's version (24 hex digits).
+    The SHA-256 of it, the compiler, its flags and CasADi's version (24 hex digits).
     """
     version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-    before, after = casadi_libraries()
-    flags = " ".join((*FLAGS, *before, *after))
-    return hashlib.sha256(content + cc.encode() + flags.encode()
+    return hashlib.sha256(content + cc.encode() + " ".join(FLAGS).encode()
                           + version.encode()).hexdigest()[:24]
 
 
@@ -203,7 +202,8 @@ def compiled_library(*functions: ca.Function) -> Path:
             _write(functions, Path(tmp))
         out.parent.mkdir(parents=True, exist_ok=True)
         lib = Path(tmp) / "nlp.so"
-        before, after = casadi_libraries()
+        before, after = (casadi_libraries() if b"#include <daqp/api.h>" in src.read_bytes()
+                         else ((), ()))
         proc = subprocess.run([str(compiler()), *FLAGS, *before, str(src), "-o", str(lib),
                                *after], capture_output=True, text=True, check=False)
         if proc.returncode != 0:

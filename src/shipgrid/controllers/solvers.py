@@ -4,9 +4,9 @@ A strategy is a frozen dataclass with its typed options and its compile choice:
 
 - :class:`Ipopt` and :class:`Fatrop`: an NLP solver plugin behind ``nlpsol``, solved to
   convergence at every sample;
-- :class:`GaussNewtonSQP`: the Gauss–Newton SQP of :mod:`shipgrid.controllers.rti` on a
-  condensed QP, to convergence, or one step per sample (``max_iter=1``: the real-time
-  iteration);
+- :class:`GaussNewtonSQP`: the Gauss–Newton SQP of :mod:`shipgrid.controllers.sqp` on the
+  condensed QP of :mod:`shipgrid.controllers.rti`, to convergence, or one step per sample
+  (``max_iter=1``: the real-time iteration);
 - :class:`Auto`: the converged SQP for small condensed QPs, compiled fatrop for large ones.
 
 ``compiled`` chooses whether the problem's functions are evaluated by CasADi's virtual
@@ -36,7 +36,7 @@ from .base import FloatArray
 from .codegen import CodegenError, compiled_library, recorded_functions
 from .evaluation import BufferedFunction, OCPSolver, Solution
 from .rti import Preparation, SymbolicCondensing, objective_function, symbolic_recipe
-from .sqp import CondensedSQP
+from .sqp import CondensedSQP, bounds_recipe
 from .structured import StructuredCondensing
 
 if TYPE_CHECKING:
@@ -320,7 +320,7 @@ class GaussNewtonSQP(SolverStrategy):
     max_iter
         SQP steps per sample: 1 is the real-time iteration (no convergence test, not
         converged); more: until the iterate is within ``tol`` of the solution by the
-        contraction estimate of :func:`~.rti.converged` (or ‖Δw‖∞ ≤ ``tol``), a failure if not
+        contraction estimate of :func:`~.sqp.converged` (or ‖Δw‖∞ ≤ ``tol``), a failure if not
         within ``max_iter``.
     tol
         Convergence test on the iterate's estimated distance from the solution (V, A).
@@ -369,15 +369,19 @@ class GaussNewtonSQP(SolverStrategy):
         split = self.max_iter == 1
         recipe = (symbolic_recipe(ocp, split)
                   if self.compiled and condensing is Condensing.SYMBOLIC else None)
-        loaded = (recorded_functions(recipe, ("rti_prepare", "rti_objective",
-                                              "rti_bounds_feedback"))
+        loaded = (recorded_functions(recipe, ("rti_prepare", "rti_objective"))
                   if recipe is not None else None)
+        bounds = (recorded_functions(bounds_recipe(recipe), ("rti_bounds_feedback",))
+                  if recipe is not None else None)
+        if bounds is None:  # never compiled (or not compilable here): build everything
+            loaded = None
         prep: Preparation = (preparation(ocp, condensing, split) if loaded is None
                              else SymbolicCondensing(ocp, split, compiled=loaded[0]))
         sqp = CondensedSQP(ocp, prep, opts, self.compiled, max_iter=self.max_iter,
                            tol=self.tol, cached_only=self.cached_only,
                            bounds_first=self.bounds_first, recipe=recipe,
-                           compiled=None if loaded is None else (loaded[1], loaded[2]))
+                           compiled=None if loaded is None or bounds is None
+                           else (loaded[1], bounds[0]))
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback, condensing.value)

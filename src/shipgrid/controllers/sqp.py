@@ -28,6 +28,24 @@ from .rti import Preparation, objective_function
 log = logging.getLogger(__name__)
 
 
+def bounds_recipe(recipe: str) -> str:
+    """The recipe of the bounds-only feedback of the preparation built from ``recipe``.
+
+    It is compiled into a library of its own (it links DAQP), recorded under this recipe.
+    """
+    return f"{recipe} | rti_bounds_feedback"
+
+
+SAFETY = 0.1
+"""κ of :func:`converged`: the contraction estimate must be ≤ κ · tol.
+
+Hairer & Wanner (*Solving ODEs II*, IV.8) put κ between 1e-1 and 1e-2 in the same test of
+simplified Newton iterations. The rate is estimated from two steps, and after the first step
+from the warm start, which is not yet in the linear regime, the estimate is too small: by up
+to 2.5× on the paper's CS-II closed loop (its iterates then 1.6e-6 from the solution with
+κ = 1); κ = 0.1 covers that tenfold."""
+
+
 def converged(step: float, previous: float, tol: float) -> bool:
     """Whether the SQP has converged after a step of ‖Δw_k‖∞ = ``step``.
 
@@ -40,11 +58,12 @@ def converged(step: float, previous: float, tol: float) -> bool:
 
         ‖w_k − w*‖ ≤ Θ_k / (1 − Θ_k) · ‖Δw_k‖
 
-    Converged when that bound is ≤ ``tol``, or when the step itself is (‖Δw_k‖ ≤ tol: the
-    only test after the first step, whose rate is unknown, ``previous`` = ∞; and the floor
-    where the steps stop shrinking at rounding level). Where Θ ≤ 1/2 the bound is the smaller
-    of the two, so the returned iterate is within ``tol``; a slower contraction stopped by the
-    step test is within Θ/(1 − Θ) · tol.
+    Converged when that estimate is ≤ κ · ``tol`` (κ = :data:`SAFETY`, for a rate estimated
+    up to 1/κ too small), or when the step itself is ≤ ``tol`` (the only test after the first
+    step, whose rate is unknown, ``previous`` = ∞; and the floor where the steps stop
+    shrinking at rounding level). Where the estimate holds and Θ ≤ 1/2 the returned iterate
+    is within ``tol``; a slower contraction stopped by the step test is within
+    Θ/(1 − Θ) · tol.
 
     Parameters
     ----------
@@ -58,7 +77,7 @@ def converged(step: float, previous: float, tol: float) -> bool:
     if not math.isfinite(previous):
         return False
     rate = step / previous
-    return rate < 1 and rate / (1 - rate) * step <= tol
+    return rate < 1 and rate / (1 - rate) * step <= SAFETY * tol
 
 
 @dataclass(frozen=True)
@@ -104,9 +123,11 @@ class CondensedSQP:
         Options of the qpOASES ``conic``; ``error_on_fail`` must stay False: a failed QP then
         gives a non-zero return code, which fails the solve.
     codegen
-        Compile the preparation's CasADi function, the objective and the bounds-only
-        feedback to C (falls back to CasADi's virtual machine without a compiler:
-        :attr:`compiled` says which, :attr:`fallback` why not).
+        Compile the preparation's CasADi function and the objective, and in a library of its
+        own the bounds-only feedback, to C (each falls back to CasADi's virtual machine
+        without a compiler: :attr:`compiled` says whether the preparation runs compiled,
+        :attr:`fallback` why not, :attr:`bounds_fallback` why the bounds-only feedback does
+        not).
     max_iter
         SQP steps per solve: 1 is the real-time iteration (no convergence test).
     tol
@@ -123,8 +144,8 @@ class CondensedSQP:
         (:func:`~.rti.symbolic_recipe`), under which the compiled build found is recorded.
     compiled
         The compiled objective and bounds-only feedback, loaded with the preparation's
-        compiled build by their recipe (the preparation already evaluates its compiled
-        function): nothing is built or compiled.
+        compiled build by their recipes (:func:`bounds_recipe`; the preparation already
+        evaluates its compiled function): nothing is built or compiled.
 
     Attributes
     ----------
@@ -148,19 +169,26 @@ class CondensedSQP:
         self.max_iter, self.tol = max_iter, tol
         self.compiled = compiled is not None
         self.fallback: str | None = None
+        self.bounds_fallback: str | None = None
         if compiled is None:
             objective = objective_function(ocp)
             bounds = bounds_feedback_function(ocp, preparation.sparsities, objective)
             if codegen:
-                (function, c_objective, c_bounds), self.fallback = compiled_functions(
-                    (preparation.function, objective, bounds), cached_only, recipe)
+                (function, c_objective), self.fallback = compiled_functions(
+                    (preparation.function, objective), cached_only, recipe)
                 if self.fallback is None:
                     self.compiled = True
                     preparation.bind(function)
-                    objective, bounds = c_objective, c_bounds
                 elif not cached_only:
                     log.warning("rti: %s; condensing in CasADi's virtual machine",
                                 self.fallback)
+                # its own library: it links DAQP, which the condensing does not need
+                (bounds,), self.bounds_fallback = compiled_functions(
+                    (bounds,), cached_only, None if recipe is None else bounds_recipe(recipe))
+                if self.bounds_fallback is not None and not cached_only:
+                    log.warning("rti: %s; the bounds-only feedback in CasADi's virtual "
+                                "machine", self.bounds_fallback)
+                objective = c_objective
         else:
             objective, bounds = compiled
         self._prepare = preparation
@@ -169,7 +197,6 @@ class CondensedSQP:
         self._full = BufferedFunction(
             full_feedback_function(ocp, preparation.sparsities, objective, qp_options),
             shared=shared)
-        self._answer = self._full.outputs  # the last feedback's answer: w, step, f
         self._x0 = ocp.x_index(0)
         self._nx = ocp.model.nx
         self._evaluated = False
