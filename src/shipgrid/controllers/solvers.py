@@ -325,7 +325,7 @@ class GaussNewtonSQP(SolverStrategy):
     tol
         Convergence test on the iterate's estimated distance from the solution (V, A).
     compiled
-        Compile the condensing to C.
+        Compile the condensing and the bounds-only feedback to C.
     cached_only
         With ``compiled``: use the compiled condensing only if its build is cached, and
         never compile (what ``auto`` does: a first run stays uncompiled and says so).
