@@ -396,7 +396,8 @@ def test_a_recorded_build_is_loaded_without_building_the_condensing(tmp_path, mo
     assert np.array_equal(a.u, b.u)
     third = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # another recipe
     assert third.solver_record.compiled and "function" in vars(third.solver._prepare)
-    assert all(c.solver.bounds_fallback is None for c in (first, second, third))
+    assert all(c.solver.bounds_fallback is None and c.solver_record.fallback is None
+               for c in (first, second, third))
     assert len(list(tmp_path.rglob("*.so"))) == 2  # the condensing's, the bounds feedback's
 
 
@@ -413,6 +414,10 @@ def test_without_daqp_only_the_bounds_feedback_falls_back(tmp_path, monkeypatch)
     c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti-codegen", horizon=3), T_S, Mode.CENTRAL)
     assert c.solver_record.compiled and c.solver_record.used == "rti-codegen"
     assert "daqp" in (c.solver.bounds_fallback or "")
+    # the record says so (summary.json's solver.fallback, the summary's solver line)
+    assert (c.solver_record.fallback or "").startswith("the bounds-only feedback runs in "
+                                                       "CasADi's virtual machine")
+    assert "daqp" in (c.solver_record.fallback or "")
     x = MODEL.equilibrium(17e6)
     loads = np.tile([18e6, 0.0], (3, 1))
     memory = c.start(GRID, x, 0.0)

@@ -95,7 +95,8 @@ class SolverRecord:
     compiled
         Whether its functions run compiled to C.
     fallback
-        None, or why a compiled path runs without compiled code (e.g. no C compiler).
+        None, or why a compiled path runs without compiled code, or part of it without (e.g.
+        no C compiler; the SQP's bounds-only feedback where DAQP's library is missing).
     condensing
         For the SQP paths, how the QP is condensed (``"symbolic"`` or ``"structured"``,
         :class:`Condensing`); None for the others.
@@ -384,7 +385,11 @@ class GaussNewtonSQP(SolverStrategy):
                            else (loaded[1], bounds[0]))
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
-        return sqp, SolverRecord(self.name, used, sqp.compiled, sqp.fallback, condensing.value)
+        fallback = sqp.fallback
+        if fallback is None and sqp.bounds_fallback is not None:
+            fallback = ("the bounds-only feedback runs in CasADi's virtual machine: "
+                        + sqp.bounds_fallback)
+        return sqp, SolverRecord(self.name, used, sqp.compiled, fallback, condensing.value)
 
 
 RTI = GaussNewtonSQP(max_iter=1)

@@ -351,8 +351,8 @@ def _solver_record() -> list[MetricSpec]:
                    "whether the solver's functions ran compiled to C", short="compiled",
                    source="solver"),
         MetricSpec("solver.fallback", "why the solver ran without compiled code", "", None,
-                   "s", None, "why a compiled path ran without compiled code (null if it "
-                   "did not)", short="not compiled", missing="not a fallback",
+                   "s", None, "why a compiled path ran without compiled code, or part of it "
+                   "without (null if it did not)", short="not compiled", missing="not a fallback",
                    source="solver"),
         MetricSpec("solver.condensing", "how the SQP condenses its QP", "", None, "s", None,
                    "symbolic (one expression of the horizon) or structured (stage by stage in "
