@@ -27,9 +27,14 @@ import numpy as np
 
 from ..errors import ShipgridError
 
-FLAGS = ("-O1", "-fPIC", "-shared")
-"""-O1: about 6 s to compile the paper NMPC and 4× faster evaluations than CasADi's virtual
-machine; -O2/-O3 take 2–3× longer to compile for little more speed."""
+FLAGS = ("-fPIC", "-shared")
+"""The compiler's flags besides the optimisation level."""
+
+OPTIMIZATION = "-O1"
+"""The default optimisation level: about 6 s to compile the paper NMPC and 4× faster
+evaluations than CasADi's virtual machine; -O2/-O3 take 2–3× longer to compile the large
+straight-line functions for little more speed. A caller may ask for another level where it
+measured one better (the SQP's bounds-only feedback)."""
 
 
 @cache
@@ -142,17 +147,18 @@ def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
     return code
 
 
-def _digest(content: bytes, cc: str) -> str:
-    """The name of what ``content`` builds with compiler ``cc``.
+def _digest(content: bytes, cc: str, optimization: str = OPTIMIZATION) -> str:
+    """The name of what ``content`` builds with compiler ``cc`` at ``optimization``.
 
     The SHA-256 of it, the compiler, its flags and CasADi's version (24 hex digits).
     """
     version: str = ca.__version__  # type: ignore[attr-defined]  # not in casadi's stubs
-    return hashlib.sha256(content + cc.encode() + " ".join(FLAGS).encode()
+    return hashlib.sha256(content + cc.encode() + " ".join((optimization, *FLAGS)).encode()
                           + version.encode()).hexdigest()[:24]
 
 
-def _library(functions: tuple[ca.Function, ...], tmp: Path) -> Path:
+def _library(functions: tuple[ca.Function, ...], tmp: Path,
+             optimization: str = OPTIMIZATION) -> Path:
     """The cached library's path for ``functions`` (which may not exist yet).
 
     Named by the SHA-256 of what determines the generated C, the compiler, its flags and
@@ -165,10 +171,10 @@ def _library(functions: tuple[ca.Function, ...], tmp: Path) -> Path:
         content = b"c:" + _write(functions, tmp)
     else:
         content = b"s:" + "".join(fn.serialize() for fn in functions).encode()
-    return cache_dir() / f"nlp_{_digest(content, cc)}.so"
+    return cache_dir() / f"nlp_{_digest(content, cc, optimization)}.so"
 
 
-def cached_library(*functions: ca.Function) -> Path | None:
+def cached_library(*functions: ca.Function, optimization: str = OPTIMIZATION) -> Path | None:
     """The library :func:`compiled_library` would return, if it is cached; else None.
 
     Nothing is compiled.
@@ -179,14 +185,14 @@ def cached_library(*functions: ca.Function) -> Path | None:
         If there is no compiler or the source is too large to be compiled.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _library(functions, Path(tmp))
+        out = _library(functions, Path(tmp), optimization)
     return out if out.is_file() else None
 
 
-def compiled_library(*functions: ca.Function) -> Path:
+def compiled_library(*functions: ca.Function, optimization: str = OPTIMIZATION) -> Path:
     """The shared library of one NLP solver's functions, or of plain ``functions``.
 
-    It is compiled if not yet cached.
+    It is compiled (at ``optimization``, e.g. ``"-O1"``) if not yet cached.
 
     Raises
     ------
@@ -194,7 +200,7 @@ def compiled_library(*functions: ca.Function) -> Path:
         If there is no compiler or compilation fails.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _library(functions, Path(tmp))
+        out = _library(functions, Path(tmp), optimization)
         if out.is_file():
             return out
         src = Path(tmp) / "nlp.c"
@@ -204,8 +210,8 @@ def compiled_library(*functions: ca.Function) -> Path:
         lib = Path(tmp) / "nlp.so"
         before, after = (casadi_libraries() if b"#include <daqp/api.h>" in src.read_bytes()
                          else ((), ()))
-        proc = subprocess.run([str(compiler()), *FLAGS, *before, str(src), "-o", str(lib),
-                               *after], capture_output=True, text=True, check=False)
+        proc = subprocess.run([str(compiler()), optimization, *FLAGS, *before, str(src), "-o",
+                               str(lib), *after], capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise CodegenError(f"compiling the NLP failed: {proc.stderr.strip()[:500]}")
         fd, part = tempfile.mkstemp(dir=out.parent, suffix=".so.part")
@@ -216,7 +222,7 @@ def compiled_library(*functions: ca.Function) -> Path:
 
 
 def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False,
-                       recipe: str | None = None
+                       recipe: str | None = None, optimization: str = OPTIMIZATION
                        ) -> tuple[tuple[ca.Function, ...], str | None]:
     """Plain ``functions`` loaded from their compiled library, or themselves and why not.
 
@@ -224,9 +230,11 @@ def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = F
     missing compiler, a source too large, a failed compilation or (``cached_only``) no cached
     build gives the functions unchanged and the reason. With a ``recipe`` (what the functions
     were built from, see :func:`recorded_functions`) the library found is recorded under it.
+    ``optimization`` is the compiler's optimisation level (:data:`OPTIMIZATION`).
     """
     try:
-        lib = (cached_library if cached_only else compiled_library)(*functions)
+        lib = (cached_library if cached_only else compiled_library)(
+            *functions, optimization=optimization)
     except CodegenError as err:
         return functions, str(err)
     if lib is None:

@@ -65,14 +65,14 @@ def bounds_only_qp(h: ca.MX, g: ca.MX, a: ca.MX, lba: ca.MX, uba: ca.MX, lbx: ca
     """
     n = g.numel()
     keep = np.setdiff1d(np.arange(n), slacks).tolist()
-    h = ca.densify(h)
     xi = ca.MX(n, 1)
     xi[slacks.tolist()] = lbx[slacks.tolist()]
     with quiet_stdout():
         box = ca.conic("rti_bounds_qp", "daqp", {"h": ca.Sparsity.dense(len(keep), len(keep)),
                                                  "a": ca.Sparsity(0, len(keep))},
                        {"error_on_fail": False})
-    xi[keep] = box(h=h[keep, keep], g=(g + ca.mtimes(h, xi))[keep], lbx=lbx[keep],
+    # DAQP takes the Hessian dense; the products keep h's structural zeros
+    xi[keep] = box(h=ca.densify(h[keep, keep]), g=(g + ca.mtimes(h, xi))[keep], lbx=lbx[keep],
                    ubx=ubx[keep])["x"]
     checks = [ca.fabs(xi - ca.fmin(ca.fmax(xi - (ca.mtimes(h, xi) + g), lbx), ubx))]
     if a.size1():

@@ -322,6 +322,9 @@ class SymbolicCondensing:
         The sparsity of every output of :data:`PREPARED`.
     outputs
         Their nonzeros after a call, in buffers allocated once.
+    inputs
+        The arrays it reads, ``"w"`` and ``"p"``, allocated once: :meth:`evaluate` prepares
+        at what they hold.
     """
 
     def __init__(self, ocp: OCP, split: bool, compiled: ca.Function | None = None) -> None:
@@ -342,13 +345,21 @@ class SymbolicCondensing:
         return operation_count(self.function)
 
     def bind(self, function: ca.Function) -> None:
-        """Evaluate ``function`` (``rti_prepare``, compiled or not) at every call."""
-        self._call = BufferedFunction(function)
-        self.outputs = self._call.outputs
+        """Evaluate ``function`` (``rti_prepare``, compiled or not) at every call.
+
+        The buffers of :attr:`inputs` and :attr:`outputs` stay the same arrays.
+        """
+        self._call = BufferedFunction(function, shared=getattr(self, "inputs", None),
+                                      results=getattr(self, "outputs", None))
+        self.inputs, self.outputs = self._call.inputs, self._call.outputs
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
         self._call(w=w, p=p)
+
+    def evaluate(self) -> None:
+        """Prepare the QP at what :attr:`inputs` hold: fill :attr:`outputs`."""
+        self._call()
 
 
 class Preparation(Protocol):
@@ -362,6 +373,8 @@ class Preparation(Protocol):
     """The sparsity of every output of :data:`PREPARED`."""
     outputs: dict[str, FloatArray]
     """Their nonzeros after a call."""
+    inputs: dict[str, FloatArray]
+    """The arrays it reads, ``"w"`` and ``"p"`` (:meth:`evaluate`)."""
     @property
     def flops(self) -> int:
         """Arithmetic operations of one call."""
@@ -374,3 +387,6 @@ class Preparation(Protocol):
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
+
+    def evaluate(self) -> None:
+        """Prepare the QP at what :attr:`inputs` hold: fill :attr:`outputs`."""

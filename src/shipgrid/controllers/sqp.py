@@ -36,6 +36,16 @@ def bounds_recipe(recipe: str) -> str:
     return f"{recipe} | rti_bounds_feedback"
 
 
+BOUNDS_OPTIMIZATION = "-O2"
+"""The compiler's optimisation level for the bounds-only feedback (its own library).
+
+Chosen by measurement (benchmarks/RESULTS.md): on the paper's CS-I closed loop its feedback
+phase is about an eighth faster than at the default -O1, and it compiles as fast (a fraction
+of a second: it is small, mostly loops over sparse products). The preparation's straight-line
+code stays at -O1, where -O2 and -Os take 2.6–3.4× longer to compile for no speed measured
+beyond the machine's noise."""
+
+
 SAFETY = 0.1
 """κ of :func:`converged`: the contraction estimate must be ≤ κ · tol.
 
@@ -184,7 +194,8 @@ class CondensedSQP:
                                 self.fallback)
                 # its own library: it links DAQP, which the condensing does not need
                 (bounds,), self.bounds_fallback = compiled_functions(
-                    (bounds,), cached_only, None if recipe is None else bounds_recipe(recipe))
+                    (bounds,), cached_only, None if recipe is None else bounds_recipe(recipe),
+                    BOUNDS_OPTIMIZATION)
                 if self.bounds_fallback is not None and not cached_only:
                     log.warning("rti: %s; the bounds-only feedback in CasADi's virtual "
                                 "machine", self.bounds_fallback)
@@ -192,13 +203,21 @@ class CondensedSQP:
         else:
             objective, bounds = compiled
         self._prepare = preparation
-        shared = preparation.outputs
+        self._nx = ocp.model.nx
+        # the feedback reads the iterate and the parameters the preparation was evaluated at
+        # (the objective at the new iterate does not depend on x̂ where the step is split:
+        # checked below), the preparation's outputs and Δx̂ in place
+        self._dx = np.zeros(self._nx if self.split else 0)
+        shared = {**preparation.outputs, "w0": preparation.inputs["w"],
+                  "p": preparation.inputs["p"], "dx": self._dx}
+        if self.split and ca.depends_on(ocp.nlp["f"], ocp.nlp["p"][:self._nx]):
+            raise ValueError("the cost depends on the measured state: the RTI cannot split "
+                             "this OCP")
         self._bounds = BufferedFunction(bounds, shared=shared)
         self._full = BufferedFunction(
             full_feedback_function(ocp, preparation.sparsities, objective, qp_options),
             shared=shared)
         self._x0 = ocp.x_index(0)
-        self._nx = ocp.model.nx
         self._evaluated = False
         self._bounds_first = bounds_first
         self._try_bounds = False  # the first QP is the full one
@@ -222,22 +241,22 @@ class CondensedSQP:
         measured one (``p``'s); :attr:`last_phases` holds the times of both phases.
         """
         tic = time.perf_counter()
-        w = np.asarray(w0, float)
-        if self.split:
-            predicted = p.copy()
-            predicted[:self._nx] = w[self._x0]
-            self._prepare(w=w, p=predicted)
-            dx = p[:self._nx] - w[self._x0]
-        else:
-            self._prepare(w=w, p=p)
-            dx = np.zeros(0)
+        w, w_in, p_in = w0, self._prepare.inputs["w"], self._prepare.inputs["p"]
+        w_in[:] = w0
+        p_in[:] = p
+        if self.split:  # prepared at the iterate's own x_0; Δx̂ = x̂ − x_0
+            nx = self._nx
+            p_in[:nx] = w_in[self._x0]
+            np.subtract(p[:nx], p_in[:nx], out=self._dx)
+        self._prepare.evaluate()
         prepared = time.perf_counter()
         previous, objective = math.inf, math.nan
         try:
             for k in range(1, self.max_iter + 1):
                 if k > 1:
-                    self._prepare(w=w, p=p)
-                answer = self._feed_back(w, p, dx)
+                    w_in[:] = w
+                    self._prepare.evaluate()
+                answer = self._feed_back()
                 step = math.nan if answer is None else float(answer["step"][0])
                 if answer is None or not math.isfinite(step):
                     return Solution(w=w, objective=math.nan, success=False,
@@ -254,21 +273,19 @@ class CondensedSQP:
             if self.split:
                 self.last_phases = PhaseTimes(prepared - tic, time.perf_counter() - prepared)
 
-    def _feed_back(self, w: FloatArray, p: FloatArray,
-                   dx: FloatArray) -> dict[str, FloatArray] | None:
-        """One feedback from (``w``, ``p``, ``dx``).
+    def _feed_back(self) -> dict[str, FloatArray] | None:
+        """One feedback from the prepared iterate, its parameters and Δx̂ (read in place).
 
         Its outputs (w, step, f), or None if the QP failed.
         """
-        if self._try_bounds and self._bounds(w0=w, p=p, dx=dx) \
-                and self._bounds.outputs["certified"][0]:
+        if self._try_bounds and self._bounds() and self._bounds.outputs["certified"][0]:
             self.qp_counts["bounds"] += 1
             return self._bounds.outputs
         if self._evaluated:
-            ok = self._full(w0=w, p=p, dx=dx)
+            ok = self._full()
         else:  # the first evaluation creates another qpOASES instance, which prints
             with quiet_stdout():
-                ok = self._full(w0=w, p=p, dx=dx)
+                ok = self._full()
             self._evaluated = True
         self.qp_counts["full"] += 1
         self._try_bounds = self._bounds_first and bool(self._full.outputs["free"][0])

@@ -197,6 +197,9 @@ class StructuredCondensing:
         The sparsity of every output of :data:`~shipgrid.controllers.rti.PREPARED`.
     outputs
         Their nonzeros after a call (column-major), in buffers allocated once.
+    inputs
+        The arrays it reads, ``"w"`` and ``"p"``, allocated once: :meth:`evaluate` prepares
+        at what they hold.
     flops
         Arithmetic operations of one call: those of the stage function times the stages,
         and of the dense block operations (LU 2n³/3, products 2mnk).
@@ -233,6 +236,7 @@ class StructuredCondensing:
         self._inputs = {"z": self._w[:n * lay.stage], "z_next": self._w[lay.stage:],
                         "d": self._p[o:o + m.nd * n], "weights": self._p[-3:]}
         self._nw = ocp.n_w
+        self.inputs = {"w": self._w[:ocp.n_w], "p": self._p}
         # the initial-value rows: g_0 = s_0 + G_p p + c_0, affine with constant coefficients
         nlp = ocp.nlp
         w_sym, p_sym = nlp["x"], nlp["p"]
@@ -315,9 +319,14 @@ class StructuredCondensing:
 
     def __call__(self, w: FloatArray, p: FloatArray) -> None:
         """Prepare the QP at (w̄ = ``w``, ``p``): fill :attr:`outputs`."""
-        n, ns, nq, nl, nx = self._dims
-        self._w[:self._nw] = w
+        self.inputs["w"][:] = w
         self._p[:] = p
+        self.evaluate()
+
+    def evaluate(self) -> None:
+        """Prepare the QP at what :attr:`inputs` hold: fill :attr:`outputs`."""
+        n, ns, nq, nl, nx = self._dims
+        w, p = self.inputs["w"], self._p
         self._call()
         k1, kq = ns + nq + 1, self._kq
         # 1. the lifted variables of every stage: −[L_s L_q a_l] = J_ll⁻¹ [J_ls J_lq g_l]; the
