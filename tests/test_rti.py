@@ -429,3 +429,18 @@ def test_feedback_step_is_the_step_norm_and_nan_for_a_non_finite_iterate(path: s
             assert np.isnan(fb.outputs["step"][0])
     assert c.solver._bounds.outputs["certified"][0] == 1
     np.testing.assert_allclose(answers[0], answers[1], rtol=0, atol=1e-9)
+
+
+def test_operation_count_counts_the_operations_of_called_functions() -> None:
+    """A function called (never inlined) twice counts its operations twice: the flop estimate
+    of a preparation whose stages share one block solve is that of the inlined one."""
+    from shipgrid.controllers.rti import operation_count
+
+    x = ca.SX.sym("x", 2)
+    inner = ca.Function("inner", [x], [ca.sin(x[0]) * x[1] + x[1]], {"never_inline": True})
+    y = ca.SX.sym("y", 4)
+    outer = ca.Function("outer", [y], [inner(y[:2]) * inner(y[2:])])
+    inlined = ca.Function("inlined", [y], [(ca.sin(y[0]) * y[1] + y[1])
+                                            * (ca.sin(y[2]) * y[3] + y[3])])
+    assert any(outer.instruction_id(k) == ca.OP_CALL for k in range(outer.n_instructions()))
+    assert operation_count(outer) == operation_count(inlined) == 7

@@ -127,7 +127,10 @@ def forward_substitution(a: ca.SX, b: ca.SX) -> ca.SX:
 
         Y_k = A_kk⁻¹ (B_k − Σ_{l<k} A_kl Y_l),   Y = Q [Y_1; …; Y_nb]
 
-    so that only the small diagonal blocks are factorised.
+    so that only the small diagonal blocks are factorised. Blocks of one structure (the
+    stages' load equations) share one solve function (:func:`_block_solve`), whose code is
+    generated once rather than once per block: the same operations in less machine code,
+    which is what the closed loop's cold caches pay for.
 
     Raises
     ------
@@ -146,15 +149,38 @@ def forward_substitution(a: ca.SX, b: ca.SX) -> ca.SX:
     if np.any(block[np.asarray(rows, int)] < block[np.asarray(cols, int)]):
         raise ValueError("the block triangular form is not lower triangular")
     parts: list[ca.SX] = []
+    solvers: dict[tuple[str, str], ca.Function] = {}
     for k in range(nb):
         r = list(range(rb[k], rb[k + 1]))
         rhs = bp[r, :]
         if k > 0:
             rhs = rhs - ca.mtimes(ap[r, list(range(cb[k]))], ca.vertcat(*parts))
         diag = ap[r, list(range(cb[k], cb[k + 1]))]
-        parts.append(rhs / diag if len(r) == 1 else ca.solve(diag, rhs))
+        if len(r) == 1:
+            parts.append(rhs / diag)
+            continue
+        parts.append(_block_solve(diag, rhs, solvers))
     y = ca.SX(a.size2(), b.size2())
     y[list(cp), :] = ca.vertcat(*parts)
+    return y
+
+
+def _block_solve(diag: ca.SX, rhs: ca.SX, solvers: dict[tuple[str, str], ca.Function]) -> ca.SX:
+    """diag⁻¹ rhs, by one shared function for every block of the same structure.
+
+    The columns of ``rhs`` without a structural nonzero are left out, so that the blocks of
+    the stages share their structure; each structure's solve is one CasADi function, called
+    (never inlined) by every block that has it: its code is generated once.
+    """
+    cols = np.unique(np.asarray(rhs.sparsity().get_triplet()[1], int)).tolist()
+    packed = rhs[:, cols]
+    key = (diag.sparsity().serialize(), packed.sparsity().serialize())
+    if key not in solvers:
+        d, b = ca.SX.sym("diag", diag.sparsity()), ca.SX.sym("rhs", packed.sparsity())
+        solvers[key] = ca.Function(f"rti_block_solve{len(solvers)}", [d, b], [ca.solve(d, b)],
+                                   {"never_inline": True})
+    y = ca.SX(rhs.size1(), rhs.size2())
+    y[:, cols] = solvers[key](diag, packed)
     return y
 
 
@@ -296,9 +322,19 @@ _NOT_ARITHMETIC = frozenset({ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAM
 
 
 def operation_count(function: ca.Function) -> int:
-    """The arithmetic operations of one evaluation of an SX ``function`` (its flops)."""
-    return sum(function.instruction_id(k) not in _NOT_ARITHMETIC
-               for k in range(function.n_instructions()))
+    """The arithmetic operations of one evaluation of an SX ``function`` (its flops).
+
+    A call to another SX function counts that function's operations.
+    """
+    count, calls = 0, None
+    for k in range(function.n_instructions()):
+        op = function.instruction_id(k)
+        if op == ca.OP_CALL:
+            calls = function.instructions_sx() if calls is None else calls
+            count += operation_count(calls[k].which_function())
+        elif op not in _NOT_ARITHMETIC:
+            count += 1
+    return count
 
 
 class SymbolicCondensing:
