@@ -15,8 +15,7 @@ import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import casadi as ca
 import numpy as np
@@ -127,9 +126,10 @@ class BufferedFunction:
         return dict(self._buffer.stats())
 
 
-@dataclass(frozen=True)
-class Solution:
+class Solution(NamedTuple):
     """One solve of the OCP.
+
+    A named tuple: one is made at every sample, at a third of a frozen dataclass's cost.
 
     Attributes
     ----------

@@ -11,9 +11,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -90,8 +89,7 @@ def converged(step: float, previous: float, tol: float) -> bool:
     return rate < 1 and rate / (1 - rate) * step <= SAFETY * tol
 
 
-@dataclass(frozen=True)
-class PhaseTimes:
+class PhaseTimes(NamedTuple):
     """Wall times (s) of one solve split as acados splits the real-time iteration.
 
     Attributes
