@@ -14,7 +14,7 @@ import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.collocation import RadauCollocation
 from shipgrid.controllers.ocp import OCP, Mode
-from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt
+from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt, describe_solver
 from shipgrid.integration import IntegratorSettings, PlantIntegrator
 
 T_S = 0.05
@@ -418,6 +418,8 @@ def test_without_daqp_only_the_bounds_feedback_falls_back(tmp_path, monkeypatch)
     assert (c.solver_record.fallback or "").startswith("the bounds-only feedback runs in "
                                                        "CasADi's virtual machine")
     assert "daqp" in (c.solver_record.fallback or "")
+    assert "compiled to C; partly not compiled: the bounds-only" in describe_solver(
+        c.solver_record)
     x = MODEL.equilibrium(17e6)
     loads = np.tile([18e6, 0.0], (3, 1))
     memory = c.start(GRID, x, 0.0)
@@ -468,6 +470,29 @@ def test_auto_picks_by_the_size_of_the_condensed_qp(copies: int, mode: Mode, hor
     ramped = OCP(sg.GridModel(sg.paper_limits_grid()), sg.NMPCSettings(horizon=40), T_S,
                  Mode.LOCAL)
     assert resolve("auto", ramped) == names["sqp"]
+
+
+@pytest.mark.slow
+def test_size_estimate_counts_the_shared_block_solves(tmp_path, monkeypatch) -> None:
+    """The size estimate that refuses a source before writing it counts what a call to a
+    shared function writes (its arguments and results, and the function once): on the
+    two-zone ship's CS-I condensing, whose stages share one block solve of 24 load
+    equations, it is within 20 % of the C written (25 bytes per instruction; measured
+    24.6–26.5 on the paper and two-zone condensings, 25.4 here). Counting each call as one
+    instruction would estimate 25 % too little."""
+    from shipgrid.controllers import codegen
+    from shipgrid.controllers.rti import condensing_function
+    from shipgrid.scenario import two_zone_scenario
+
+    sc = two_zone_scenario()
+    fn = condensing_function(OCP(sg.GridModel(sc.grid), sc.nmpc, sc.simulation.t_s,
+                                 Mode.CENTRAL), False)
+    assert any(fn.instruction_id(k) == ca.OP_CALL for k in range(fn.n_instructions()))
+    monkeypatch.setattr(codegen, "MAX_SOURCE_BYTES", 10**9)
+    written = len(codegen._write((fn,), tmp_path))
+    estimate = codegen.BYTES_PER_INSTRUCTION * codegen._instructions(fn)
+    assert 0.8 < estimate / written < 1.2
+    assert codegen._instructions(fn) > fn.n_instructions()
 
 
 def test_a_source_far_beyond_the_size_limit_is_refused_without_writing_it(tmp_path,

@@ -268,6 +268,12 @@ def test_failed_qp_takes_the_fallbacks() -> None:
     counts = r.status_counts()
     assert counts["fallback_droop"] + counts["fallback_shift"] > 0
     assert sg.compute_metrics(r, ())["solver_failures"] == 20 - counts["ok"]
+    # the failed step's solve again: its iterate is a copy too, never the caller's array
+    again = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, {"nWSR": 1})
+    w0 = again.ocp.shift(ok.memory.w)
+    failed = again.solver.solve(w0, again.ocp.parameters(x, ok.memory.u_prev, loads))
+    assert failed.status == "qp_failed" and not np.shares_memory(failed.w, w0)
+    np.testing.assert_array_equal(failed.w, w0)
 
 
 

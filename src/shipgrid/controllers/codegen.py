@@ -31,10 +31,10 @@ FLAGS = ("-fPIC", "-shared")
 """The compiler's flags besides the optimisation level."""
 
 OPTIMIZATION = "-O1"
-"""The default optimisation level: about 6 s to compile the paper NMPC and 4× faster
-evaluations than CasADi's virtual machine; -O2/-O3 take 2–3× longer to compile the large
-straight-line functions for little more speed. A caller may ask for another level where it
-measured one better (the SQP's bounds-only feedback)."""
+"""The default optimisation level: several times faster evaluations than CasADi's virtual
+machine, where -O2, -O3 and -Os take several times longer to compile the large straight-line
+functions for no speed measured beyond the machine's noise (benchmarks/RESULTS.md). A caller
+may ask for another level where it measured one better (the SQP's bounds-only feedback)."""
 
 
 @cache
@@ -57,15 +57,14 @@ def casadi_libraries() -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 MAX_SOURCE_BYTES = 5_000_000
 """Larger generated sources are not compiled: the compile time grows faster than the source
-(about 6 s for the 1.3 MB of the paper NMPC, 50 s for the 4.6 MB of the paper CS-II
-condensing, minutes for the 8 MB of a grid with four copies of every unit), for a gain that
-shrinks as the solver's own work grows."""
+(seconds for the paper's CS-I condensing, tens of seconds for its CS-II one, minutes beyond
+this size; benchmarks/RESULTS.md), for a gain that shrinks as the solver's own work grows."""
 
 
 BYTES_PER_INSTRUCTION = 25.0
-"""Generated C per SX instruction, about 25 bytes (24.6–26.5 on the paper and two-zone
-condensing functions): a source clearly beyond :data:`MAX_SOURCE_BYTES` is refused from its
-instruction count, without the seconds it takes to write it."""
+"""Generated C per SX instruction (:func:`_instructions`), about 25 bytes (24.6–26.5 on the
+paper and two-zone condensing functions): a source clearly beyond :data:`MAX_SOURCE_BYTES` is
+refused from its instruction count, without the seconds it takes to write it."""
 
 
 class CodegenError(ShipgridError):
@@ -105,6 +104,27 @@ def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
     gen.generate()
 
 
+def _instructions(function: ca.Function) -> int:
+    """The instructions the C of ``function`` holds, about one line each.
+
+    An SX function's own, where each call to another function also copies that function's
+    arguments and results (one line per nonzero), and each function it calls once.
+    """
+    count = function.n_instructions()
+    if not function.is_a("SXFunction"):
+        return count
+    calls = [k for k in range(count) if function.instruction_id(k) == ca.OP_CALL]
+    if not calls:
+        return count
+    sx = function.instructions_sx()
+    called: dict[str, ca.Function] = {}
+    for k in calls:
+        fn = sx[k].which_function()
+        called[fn.name()] = fn
+        count += fn.nnz_in() + fn.nnz_out()
+    return count + sum(_instructions(fn) for fn in called.values())
+
+
 def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
     """The compiler, if there is one and the source of ``functions`` is not too large.
 
@@ -118,7 +138,7 @@ def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
     if cc is None:
         raise CodegenError("no C compiler found (set CC, or install gcc)")
     plain = [fn for fn in functions if not fn.is_a("Nlpsol", True)]
-    estimate = BYTES_PER_INSTRUCTION * sum(fn.n_instructions() for fn in plain)
+    estimate = BYTES_PER_INSTRUCTION * sum(_instructions(fn) for fn in plain)
     if plain and estimate > 1.5 * MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code would be about {estimate / 1e6:.0f} MB (more "
                            f"than {MAX_SOURCE_BYTES / 1e6:.0f} MB)")

@@ -129,7 +129,8 @@ class BufferedFunction:
 class Solution(NamedTuple):
     """One solve of the OCP.
 
-    A named tuple: one is made at every sample, at a third of a frozen dataclass's cost.
+    A named tuple: one is made at every sample, and a named tuple is quicker to make than a
+    frozen dataclass.
 
     Attributes
     ----------

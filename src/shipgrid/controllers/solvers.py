@@ -127,7 +127,7 @@ def describe_solver(record: SolverRecord | Mapping[str, Any]) -> str:
     if d["compiled"]:
         text += ", compiled to C"
     if d["fallback"]:
-        text += f"; not compiled: {d['fallback']}"
+        text += f"; {'partly ' if d['compiled'] else ''}not compiled: {d['fallback']}"
     return text
 
 

@@ -27,22 +27,22 @@ from .rti import Preparation, objective_function
 log = logging.getLogger(__name__)
 
 
-def bounds_recipe(recipe: str) -> str:
-    """The recipe of the bounds-only feedback of the preparation built from ``recipe``.
-
-    It is compiled into a library of its own (it links DAQP), recorded under this recipe.
-    """
-    return f"{recipe} | rti_bounds_feedback"
-
-
 BOUNDS_OPTIMIZATION = "-O2"
 """The compiler's optimisation level for the bounds-only feedback (its own library).
 
-Chosen by measurement (benchmarks/RESULTS.md): on the paper's CS-I closed loop its feedback
-phase is about an eighth faster than at the default -O1, and it compiles as fast (a fraction
-of a second: it is small, mostly loops over sparse products). The preparation's straight-line
-code stays at -O1, where -O2 and -Os take 2.6–3.4× longer to compile for no speed measured
-beyond the machine's noise."""
+Chosen by measurement in the closed loop (benchmarks/RESULTS.md): its feedback phase is faster
+than at the default -O1, and it compiles as fast (it is small, mostly loops over sparse
+products). The preparation's straight-line code stays at the default
+(:data:`~.codegen.OPTIMIZATION`)."""
+
+
+def bounds_recipe(recipe: str) -> str:
+    """The recipe of the bounds-only feedback of the preparation built from ``recipe``.
+
+    It is compiled into a library of its own (it links DAQP) at :data:`BOUNDS_OPTIMIZATION`,
+    recorded under this recipe (which names the level).
+    """
+    return f"{recipe} | rti_bounds_feedback {BOUNDS_OPTIMIZATION}"
 
 
 SAFETY = 0.1
@@ -175,6 +175,12 @@ class CondensedSQP:
             raise ValueError("the real-time iteration needs a split preparation, the converged "
                              "SQP an unsplit one")
         self.max_iter, self.tol = max_iter, tol
+        self._nx = ocp.model.nx
+        # the feedback evaluates the cost at the parameters the preparation had, whose x̂ is
+        # the iterate's own x_0 where the step is split: exact only for a cost free of x̂
+        if self.split and ca.depends_on(ocp.nlp["f"], ocp.nlp["p"][:self._nx]):
+            raise ValueError("the cost depends on the measured state: the RTI cannot split "
+                             "this OCP")
         self.compiled = compiled is not None
         self.fallback: str | None = None
         self.bounds_fallback: str | None = None
@@ -201,16 +207,11 @@ class CondensedSQP:
         else:
             objective, bounds = compiled
         self._prepare = preparation
-        self._nx = ocp.model.nx
         # the feedback reads the iterate and the parameters the preparation was evaluated at
-        # (the objective at the new iterate does not depend on x̂ where the step is split:
-        # checked below), the preparation's outputs and Δx̂ in place
+        # (checked above), the preparation's outputs and Δx̂ in place
         self._dx = np.zeros(self._nx if self.split else 0)
         shared = {**preparation.outputs, "w0": preparation.inputs["w"],
                   "p": preparation.inputs["p"], "dx": self._dx}
-        if self.split and ca.depends_on(ocp.nlp["f"], ocp.nlp["p"][:self._nx]):
-            raise ValueError("the cost depends on the measured state: the RTI cannot split "
-                             "this OCP")
         self._bounds = BufferedFunction(bounds, shared=shared)
         self._full = BufferedFunction(
             full_feedback_function(ocp, preparation.sparsities, objective, qp_options),
@@ -257,7 +258,7 @@ class CondensedSQP:
                 answer = self._feed_back()
                 step = math.nan if answer is None else float(answer["step"][0])
                 if answer is None or not math.isfinite(step):
-                    return Solution(w=w, objective=math.nan, success=False,
+                    return Solution(w=np.array(w, float), objective=math.nan, success=False,
                                     status="qp_failed", iterations=k)
                 w, objective = answer["w"].copy(), float(answer["f"][0])
                 if self.max_iter == 1 or converged(step, previous, self.tol):

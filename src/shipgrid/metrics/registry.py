@@ -350,10 +350,10 @@ def _solver_record() -> list[MetricSpec]:
         MetricSpec("solver.compiled", "solver compiled to C", "", None, "s", None,
                    "whether the solver's functions ran compiled to C", short="compiled",
                    source="solver"),
-        MetricSpec("solver.fallback", "why the solver ran without compiled code", "", None,
-                   "s", None, "why a compiled path ran without compiled code, or part of it "
-                   "without (null if it did not)", short="not compiled", missing="not a fallback",
-                   source="solver"),
+        MetricSpec("solver.fallback", "why the solver ran without (part of) its compiled code",
+                   "", None, "s", None, "why a compiled path ran without compiled code, or part "
+                   "of it without (null if it did not)", short="not compiled",
+                   missing="not a fallback", source="solver"),
         MetricSpec("solver.condensing", "how the SQP condenses its QP", "", None, "s", None,
                    "symbolic (one expression of the horizon) or structured (stage by stage in "
                    "dense blocks), for the SQP paths; null for the others", short="condensing",
