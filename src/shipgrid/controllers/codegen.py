@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ShipgridError
+from .evaluation import called_functions
 
 FLAGS = ("-fPIC", "-shared")
 """The compiler's flags besides the optimisation level."""
@@ -110,19 +111,10 @@ def _instructions(function: ca.Function) -> int:
     An SX function's own, where each call to another function also copies that function's
     arguments and results (one line per nonzero), and each function it calls once.
     """
-    count = function.n_instructions()
-    if not function.is_a("SXFunction"):
-        return count
-    calls = [k for k in range(count) if function.instruction_id(k) == ca.OP_CALL]
-    if not calls:
-        return count
-    sx = function.instructions_sx()
-    called: dict[str, ca.Function] = {}
-    for k in calls:
-        fn = sx[k].which_function()
-        called[fn.name()] = fn
-        count += fn.nnz_in() + fn.nnz_out()
-    return count + sum(_instructions(fn) for fn in called.values())
+    calls = called_functions(function)
+    distinct = {fn.name(): fn for fn in calls}
+    return (function.n_instructions() + sum(fn.nnz_in() + fn.nnz_out() for fn in calls)
+            + sum(_instructions(fn) for fn in distinct.values()))
 
 
 def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:

@@ -24,6 +24,22 @@ from numpy.typing import ArrayLike
 from .base import FloatArray
 
 
+def called_functions(function: ca.Function) -> list[ca.Function]:
+    """The function each call instruction of an SX ``function`` calls, one per call.
+
+    A function called (never inlined) at several places appears once per place; none for a
+    function with no calls, or one that is not an SX function.
+    """
+    if not function.is_a("SXFunction"):
+        return []
+    calls = [k for k in range(function.n_instructions())
+             if function.instruction_id(k) == ca.OP_CALL]
+    if not calls:
+        return []
+    sx = function.instructions_sx()
+    return [sx[k].which_function() for k in calls]
+
+
 @contextmanager
 def quiet_stdout() -> Iterator[None]:
     """Silence C-level writes to stdout.

@@ -84,7 +84,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .base import FloatArray
-from .evaluation import BufferedFunction
+from .evaluation import BufferedFunction, called_functions
 from .ocp import OCP
 
 log = logging.getLogger(__name__)
@@ -156,10 +156,7 @@ def forward_substitution(a: ca.SX, b: ca.SX) -> ca.SX:
         if k > 0:
             rhs = rhs - ca.mtimes(ap[r, list(range(cb[k]))], ca.vertcat(*parts))
         diag = ap[r, list(range(cb[k], cb[k + 1]))]
-        if len(r) == 1:
-            parts.append(rhs / diag)
-            continue
-        parts.append(_block_solve(diag, rhs, solvers))
+        parts.append(rhs / diag if len(r) == 1 else _block_solve(diag, rhs, solvers))
     y = ca.SX(a.size2(), b.size2())
     y[list(cp), :] = ca.vertcat(*parts)
     return y
@@ -317,8 +314,9 @@ def objective_function(ocp: OCP) -> ca.Function:
     return ca.Function("rti_objective", [nlp["x"], nlp["p"]], [nlp["f"]], ["w", "p"], ["f"])
 
 
-_NOT_ARITHMETIC = frozenset({ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER,
-                             ca.OP_ASSIGN})
+# instructions that are no operation of their own (a call counts its function's operations)
+_NOT_COUNTED = frozenset({ca.OP_CONST, ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_PARAMETER,
+                          ca.OP_ASSIGN, ca.OP_CALL})
 
 
 def operation_count(function: ca.Function) -> int:
@@ -326,15 +324,9 @@ def operation_count(function: ca.Function) -> int:
 
     A call to another SX function counts that function's operations.
     """
-    count, calls = 0, None
-    for k in range(function.n_instructions()):
-        op = function.instruction_id(k)
-        if op == ca.OP_CALL:
-            calls = function.instructions_sx() if calls is None else calls
-            count += operation_count(calls[k].which_function())
-        elif op not in _NOT_ARITHMETIC:
-            count += 1
-    return count
+    own = sum(function.instruction_id(k) not in _NOT_COUNTED
+              for k in range(function.n_instructions()))
+    return own + sum(operation_count(fn) for fn in called_functions(function))
 
 
 class SymbolicCondensing:

@@ -235,7 +235,6 @@ class StructuredCondensing:
         o = m.nx + ocp.nu
         self._inputs = {"z": self._w[:n * lay.stage], "z_next": self._w[lay.stage:],
                         "d": self._p[o:o + m.nd * n], "weights": self._p[-3:]}
-        self._nw = ocp.n_w
         self.inputs = {"w": self._w[:ocp.n_w], "p": self._p}
         # the initial-value rows: g_0 = s_0 + G_p p + c_0, affine with constant coefficients
         nlp = ocp.nlp
