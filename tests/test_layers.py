@@ -33,6 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("studies",),
     ("service",),
     ("bench", "docs_reference"),
+    ("commands",),
     ("cli",),
 )
 """Module or package names (relative to ``shipgrid``), lowest layer first. The package's own

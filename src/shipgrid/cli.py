@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
@@ -271,18 +272,6 @@ def warn(lines: Sequence[str]) -> None:
         print(f"shipgrid: warning: {line}", file=sys.stderr)
 
 
-def cmd_scenario(args: argparse.Namespace) -> int:
-    """``shipgrid scenario show|list``."""
-    if args.action == "list":
-        for name, make in BUILTIN_SCENARIOS.items():
-            print(f"{name:16s} {make().description}")
-        return 0
-    if not args.name:
-        raise ShipgridError("scenario show needs a NAME or a TOML path")
-    sys.stdout.write(load_scenario(args.name).to_toml(args.units))
-    return 0
-
-
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """``shipgrid reproduce``."""
     from .scenario import paper_scenario
@@ -505,16 +494,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub, cmd_serve, cmd_plant, _serve_options, _plant_options)
 
-    s = sub.add_parser("scenario", help="show or list scenarios",
-                       description="'show NAME' prints a complete scenario TOML that can be "
-                                   "saved, edited and run; 'list' names the built-ins.")
-    s.add_argument("action", choices=["show", "list"])
-    s.add_argument("name", nargs="?", metavar="NAME", help="built-in name or TOML path")
-    s.add_argument("--units", choices=["si", "eng"], default="si",
-                   help="write plain SI numbers (si, default) or engineering quantities "
-                        "with their units, \"30 MW\", \"0.4 mH\" (eng); both load to the "
-                        "same scenario")
-    s.set_defaults(func=cmd_scenario)
+    from .commands import scenario
+
+    scenario.add_parser(sub)
 
     p = sub.add_parser("reproduce", help="the paper's case studies, figures and metrics table",
                        description="Run primary, CS-I and CS-II on the paper scenario into "
@@ -654,6 +636,18 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _announce_compilations() -> None:
+    """Print every compilation of generated C on stderr as it starts and ends (once)."""
+    from .controllers.codegen import announcements
+
+    if not announcements.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("shipgrid: %(message)s"))
+        announcements.addHandler(handler)
+        announcements.setLevel(logging.INFO)
+        announcements.propagate = False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: parse ``argv``, run the command, map errors to exit codes.
 
@@ -666,6 +660,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     quick_exit_collection()
+    _announce_compilations()
     _CREATED.clear()
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)

@@ -236,7 +236,11 @@ class PlantIntegrator:
         zs, errs = acc(z0, pm, tau0, dtau)
         chunk = ca.Function("plant_steps", [z0, pm, tau0, dtau], [zs, errs],
                             ["z0", "p", "tau0", "dtau"], ["z", "err"])
-        (built,), why = compiled_functions((chunk,), recipe=recipe)
+        buses = self.model.n_buses
+        (built,), why = compiled_functions(
+            (chunk,), recipe=recipe,
+            label=f"the plant for this grid ({self.model.nx} states"
+                  f"{f', {buses} buses' if self.model.grid.is_network else ''})")
         if why is not None:
             self.counts.reason = f"CVODES throughout: {why}"
             return None

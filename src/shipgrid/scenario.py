@@ -30,7 +30,7 @@ from .plant.grid import (
 from .plant.profiles import LoadProfile, paper_profile
 from .plant.signals import SIGNAL_KINDS, Pulse, PulseTrain, Table
 from .plant.uncertainty import UncertaintySettings
-from .plant.zonal import two_zone_grid, two_zone_profile
+from .plant.zonal import two_zone_grid, two_zone_profile, zonal_grid, zonal_profile
 from .settings import (
     ControllerKind,
     NMPCSettings,
@@ -283,9 +283,55 @@ def two_zone_split_scenario() -> Scenario:
                                       closed=False) for ln in ("XT1", "XT2")))
 
 
+ZONAL_DV_MAX = 600.0
+"""The zonal ships' restoration range (V): 5 % of 12 kV, the drop of a main generator's
+0.05 per-unit droop at its rating (the paper's 150 V is 2.5 % of its 6 kV)."""
+
+
+def zonal_scenario(zones: int, buses_per_zone: int = 2) -> Scenario:
+    """The notional zonal ship of ``zones`` zones (docs/model.md §11.5) on its loads, 20 s.
+
+    Notional and assembled (every value with its source or reasoning in docs/model.md), not a
+    published benchmark; ``shipgrid scenario zonal --zones N`` prints it.
+    """
+    layout = "port and starboard buses" if buses_per_zone == 2 else "one bus"
+    return Scenario(
+        name=f"zonal-{zones}" if buses_per_zone == 2 else f"zonal-{zones}x1",
+        description=f"notional {zones}-zone 12 kV MVDC ship ({layout} a zone, "
+                    f"{zones * buses_per_zone} buses): two 36 MW main and two 3.8 MW "
+                    "auxiliary generators, two 34.6 MW propulsion motors, a battery and a "
+                    "supercapacitor per zone",
+        grid=zonal_grid(zones, buses_per_zone),
+        profile=zonal_profile(zones, buses_per_zone),
+        nmpc=NMPCSettings(dv_max=ZONAL_DV_MAX),
+    )
+
+
+def four_zone_scenario() -> Scenario:
+    """The notional four-zone ship (docs/model.md §11.5): :func:`zonal_scenario` of 4 zones."""
+    return replace(zonal_scenario(4), name="four-zone")
+
+
+def four_zone_split_scenario() -> Scenario:
+    """``four-zone`` with every cross-tie opened at 10 s: port and starboard islands.
+
+    The port island keeps MTG1, ATG2 and the storage on the port buses, the starboard one
+    MTG2, ATG1 and the storage on the starboard buses; each has a propulsion motor.
+    """
+    base = four_zone_scenario()
+    ties = [ln.name for ln in base.grid.lines if ln.name.startswith("XT")]
+    return replace(base, name="four-zone-split",
+                   description="the four-zone ship split into port and starboard islands at "
+                               "10 s (every cross-tie open)",
+                   events=tuple(Event(kind=EventKind.BREAKER, time=SPLIT_TIME, line=ln,
+                                      closed=False) for ln in ties))
+
+
 BUILTIN_SCENARIOS = {"paper": paper_scenario, "paper-sg-trip": paper_sg_trip_scenario,
                      "stress": stress_scenario, "paper-limits": paper_limits_scenario,
-                     "two-zone": two_zone_scenario, "two-zone-split": two_zone_split_scenario}
+                     "two-zone": two_zone_scenario, "two-zone-split": two_zone_split_scenario,
+                     "four-zone": four_zone_scenario,
+                     "four-zone-split": four_zone_split_scenario}
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -20,6 +20,7 @@ import numpy as np
 
 from .config_check import number
 from .controllers.base import Action, Controller, FloatArray, Preview, StepStats
+from .controllers.codegen import compile_clock
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, ControllerError, SolverError
 from .integration import IntegratorSettings, PlantIntegrator
@@ -137,10 +138,12 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     plants: dict[GridModel, PlantIntegrator] = {}
 
     def plant_of(m: GridModel) -> PlantIntegrator:
-        if m not in plants:  # its build (a compilation, the first time) counts as plant time
+        if m not in plants:  # its build counts as plant time, a compilation as compile time
             tic = time.perf_counter()
-            plants[m] = PlantIntegrator(m, settings)
-            clock["plant"] += time.perf_counter() - tic
+            with compile_clock() as compiled:
+                plants[m] = PlantIntegrator(m, settings)
+            clock["plant"] += time.perf_counter() - tic - compiled[0]
+            clock["compile"] += compiled[0]
         return plants[m]
 
     profile.check_buses(grid)
@@ -245,12 +248,16 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
         )
 
     xs[0] = apply_due(0.0, x0)
-    clock = {"build": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0, "output": 0.0}
+    clock = {"build": 0.0, "compile": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0,
+             "output": 0.0}
     tic = time.perf_counter()
-    if hasattr(controller, "prepare"):  # the problems of the topologies ahead, built now
-        controller = controller.prepare(planned_models(believed, events))
-    memory = controller.start(grid, xs[0], 0.0)
-    clock["build"] = time.perf_counter() - tic
+    with compile_clock() as compiled:
+        plant_of(plant_model)  # the plant's build (and compilation) before the loop
+        if hasattr(controller, "prepare"):  # the problems of the topologies ahead, built now
+            controller = controller.prepare(planned_models(believed, events))
+        memory = controller.start(grid, xs[0], 0.0)
+    clock["build"] = time.perf_counter() - tic - compiled[0] - clock["plant"]
+    clock["compile"] = compiled[0]
     loop_start = time.perf_counter()
     done, message = 0, "completed"
     try:

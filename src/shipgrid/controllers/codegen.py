@@ -15,10 +15,15 @@ determines their C and is quicker to write).
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
 import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 
@@ -70,6 +75,45 @@ refused from its instruction count, without the seconds it takes to write it."""
 
 class CodegenError(ShipgridError):
     """No C compiler, or the generated code did not compile."""
+
+
+announcements = logging.getLogger("shipgrid.compile")
+"""Where every compilation is announced, before it starts and when it ends (INFO): the
+command line prints them (``compiling the plant for this grid, once: …``)."""
+
+_compile_time = threading.local()
+
+
+def _booked() -> list[float]:
+    stack: list[float] | None = getattr(_compile_time, "stack", None)
+    if stack is None:
+        stack = _compile_time.stack = []
+    return stack
+
+
+@contextmanager
+def compile_clock() -> Iterator[list[float]]:
+    """Collect the seconds spent compiling (writing the C, running the compiler) inside.
+
+    Yields a one-element list that holds, once the block ends, the compile time of this
+    thread inside it, so that a caller books it under its own key and never as the time of
+    what it was compiled for. Clocks nest: an inner one's time counts in the outer one too.
+    """
+    stack = _booked()
+    stack.append(0.0)
+    box = [0.0]
+    try:
+        yield box
+    finally:
+        box[0] = stack.pop()
+        if stack:
+            stack[-1] += box[0]
+
+
+def _book(seconds: float) -> None:
+    stack = _booked()
+    if stack:
+        stack[-1] += seconds
 
 
 def cache_dir() -> Path:
@@ -201,10 +245,13 @@ def cached_library(*functions: ca.Function, optimization: str = OPTIMIZATION) ->
     return out if out.is_file() else None
 
 
-def compiled_library(*functions: ca.Function, optimization: str = OPTIMIZATION) -> Path:
+def compiled_library(*functions: ca.Function, optimization: str = OPTIMIZATION,
+                     label: str | None = None) -> Path:
     """The shared library of one NLP solver's functions, or of plain ``functions``.
 
-    It is compiled (at ``optimization``, e.g. ``"-O1"``) if not yet cached.
+    It is compiled (at ``optimization``, e.g. ``"-O1"``) if not yet cached: announced on
+    :data:`announcements` as ``label`` (default: the functions' names) before and after,
+    and its seconds booked on every open :func:`compile_clock`.
 
     Raises
     ------
@@ -215,26 +262,47 @@ def compiled_library(*functions: ca.Function, optimization: str = OPTIMIZATION) 
         out = _library(functions, Path(tmp), optimization)
         if out.is_file():
             return out
-        src = Path(tmp) / "nlp.c"
-        if not src.is_file():
-            _write(functions, Path(tmp))
-        out.parent.mkdir(parents=True, exist_ok=True)
-        lib = Path(tmp) / "nlp.so"
-        before, after = (casadi_libraries() if b"#include <daqp/api.h>" in src.read_bytes()
-                         else ((), ()))
-        proc = subprocess.run([str(compiler()), optimization, *FLAGS, *before, str(src), "-o",
-                               str(lib), *after], capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise CodegenError(f"compiling the NLP failed: {proc.stderr.strip()[:500]}")
-        fd, part = tempfile.mkstemp(dir=out.parent, suffix=".so.part")
-        os.close(fd)
-        shutil.copyfile(lib, part)
-        os.replace(part, out)  # atomic: concurrent builders race harmlessly
+        what = label or ", ".join(fn.name() for fn in functions)
+        announcements.info("compiling %s, once (cached for later runs) ...", what)
+        tic = time.perf_counter()
+        try:
+            _compile(functions, Path(tmp), out, optimization)
+        finally:
+            seconds = time.perf_counter() - tic
+            _book(seconds)
+        announcements.info("compiled %s in %.1f s", what, seconds)
         return out
 
 
+def _compile(functions: tuple[ca.Function, ...], tmp: Path, out: Path,
+             optimization: str) -> None:
+    """Write (if not yet written into ``tmp``) and compile the C of ``functions`` to ``out``.
+
+    Raises
+    ------
+    CodegenError
+        If the source is too large or compilation fails.
+    """
+    src = tmp / "nlp.c"
+    if not src.is_file():
+        _write(functions, tmp)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lib = tmp / "nlp.so"
+    before, after = (casadi_libraries() if b"#include <daqp/api.h>" in src.read_bytes()
+                     else ((), ()))
+    proc = subprocess.run([str(compiler()), optimization, *FLAGS, *before, str(src), "-o",
+                           str(lib), *after], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise CodegenError(f"compiling the NLP failed: {proc.stderr.strip()[:500]}")
+    fd, part = tempfile.mkstemp(dir=out.parent, suffix=".so.part")
+    os.close(fd)
+    shutil.copyfile(lib, part)
+    os.replace(part, out)  # atomic: concurrent builders race harmlessly
+
+
 def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False,
-                       recipe: str | None = None, optimization: str = OPTIMIZATION
+                       recipe: str | None = None, optimization: str = OPTIMIZATION,
+                       label: str | None = None
                        ) -> tuple[tuple[ca.Function, ...], str | None]:
     """Plain ``functions`` loaded from their compiled library, or themselves and why not.
 
@@ -242,11 +310,12 @@ def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = F
     missing compiler, a source too large, a failed compilation or (``cached_only``) no cached
     build gives the functions unchanged and the reason. With a ``recipe`` (what the functions
     were built from, see :func:`recorded_functions`) the library found is recorded under it.
-    ``optimization`` is the compiler's optimisation level (:data:`OPTIMIZATION`).
+    ``optimization`` is the compiler's optimisation level (:data:`OPTIMIZATION`); ``label``
+    what a compilation announces (:func:`compiled_library`).
     """
     try:
-        lib = (cached_library if cached_only else compiled_library)(
-            *functions, optimization=optimization)
+        lib = (cached_library(*functions, optimization=optimization) if cached_only
+               else compiled_library(*functions, optimization=optimization, label=label))
     except CodegenError as err:
         return functions, str(err)
     if lib is None:

@@ -228,7 +228,7 @@ def _nlpsol(name: str, plugin: str, compiled: bool, options: dict[str, Any], ocp
     if not compiled:
         return NLPSolver(plain, ocp), SolverRecord(name, name, False)
     try:
-        lib = compiled_library(plain)
+        lib = compiled_library(plain, label=f"the {name} solver's functions")
     except CodegenError as err:
         log.warning("%s: %s; using %s without compiled functions", name, err, plugin)
         return NLPSolver(plain, ocp), SolverRecord(name, plugin, False, str(err))

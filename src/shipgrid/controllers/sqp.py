@@ -189,7 +189,8 @@ class CondensedSQP:
             bounds = bounds_feedback_function(ocp, preparation.sparsities, objective)
             if codegen:
                 (function, c_objective), self.fallback = compiled_functions(
-                    (preparation.function, objective), cached_only, recipe)
+                    (preparation.function, objective), cached_only, recipe,
+                    label="the controller's condensing")
                 if self.fallback is None:
                     self.compiled = True
                     preparation.bind(function)
@@ -199,7 +200,7 @@ class CondensedSQP:
                 # its own library: it links DAQP, which the condensing does not need
                 (bounds,), self.bounds_fallback = compiled_functions(
                     (bounds,), cached_only, None if recipe is None else bounds_recipe(recipe),
-                    BOUNDS_OPTIMIZATION)
+                    BOUNDS_OPTIMIZATION, label="the controller's feedback phase")
                 if self.bounds_fallback is not None and not cached_only:
                     log.warning("rti: %s; the bounds-only feedback in CasADi's virtual "
                                 "machine", self.bounds_fallback)
