@@ -349,6 +349,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
                                                    flush=True))
     res["ratios"] = summary_ratios(res)
     write_json(out / "bench.json", res)
+    if "scale" in res:
+        from .bench.scale import scale_figure
+
+        scale_figure(res["scale"], out / "scale.png")
     text = markdown(res)
     atomic_write(out / "bench.md", lambda fh: fh.write(text + "\n"))
     print(text)
@@ -538,7 +542,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "in the default, latency (the OPC UA round trip),network (the two-zone "
                         "ship),condensing (symbolic and structured on the paper's ship),qp "
                         "(the QP by its bounds first, or by qpOASES alone),process ('shipgrid "
-                        "run paper --controller nmpc-central' as a process, and the import)")
+                        "run paper --controller nmpc-central' as a process, and the import),scale "
+                        "(cost against the ship's size: the zonal ship at 2-32 buses, "
+                        "scale.png)")
     b.add_argument("--solvers", help="comma-separated solver paths (default: all)")
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")

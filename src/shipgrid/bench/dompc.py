@@ -142,6 +142,8 @@ class DoMPCController(SettingsForecast):
         self.nlpsol_opts = {**DEFAULT_NLPSOL_OPTS, **(solver_options or {})}
         self._u_names = (("dV",) if self.mode is Mode.CENTRAL
                          else tuple(model.input_names))
+        self._d_names = (("P_CPL", "P_PPL") if not model.grid.is_network
+                         else tuple(f"d{i}" for i in range(model.nd)))
         with warnings.catch_warnings():
             # do-mpc 5.1 calls NumPy functions on CasADi values while it sets up the NLP,
             # which CasADi ≥ 3.8 answers with a FutureWarning (legacy behaviour kept)
@@ -213,7 +215,8 @@ class DoMPCController(SettingsForecast):
         x
             Measured plant state at t_k.
         forecast
-            Loads [P_CPL, P_PPL] (W), shape ``(horizon, 2)``: row j holds over interval j.
+            Loads d (W), [P_CPL, P_PPL] on one bus, that pair per bus on a network, shape
+            ``(horizon, nd)``: row j holds over interval j.
         memory
             Ignored (None); do-mpc keeps its own state.
 
@@ -225,11 +228,11 @@ class DoMPCController(SettingsForecast):
         """
         mpc, n = self.mpc, self.horizon
         x = np.asarray(x, float).reshape(-1)
-        loads = np.asarray(forecast, float).reshape(n, 2)
+        loads = np.asarray(forecast, float).reshape(n, len(self._d_names))
         for j in range(n + 1):  # do-mpc's tvp has N + 1 entries; entry N only feeds mterm
             row = loads[min(j, n - 1)]
-            self._tvp["_tvp", j, "P_CPL"] = row[0]
-            self._tvp["_tvp", j, "P_PPL"] = row[1]
+            for name, value in zip(self._d_names, row, strict=True):
+                self._tvp["_tvp", j, name] = value
         mpc.t0 = float(t)
         tic = time.perf_counter()
         u_opt = mpc.make_step(x.reshape(-1, 1))
@@ -262,12 +265,16 @@ class DoMPCController(SettingsForecast):
 
     # ---- building the do-mpc objects ------------------------------------------------------
     def _build_model(self) -> Any:
-        """The continuous-time do-mpc model: 9 named states, δV inputs, loads as tvp."""
+        """The continuous-time do-mpc model: the named states, δV inputs, loads as tvp.
+
+        The loads are [P_CPL, P_PPL] on one bus, the pair of every bus on a network
+        (``d<i>``, in the model's order of d).
+        """
         m = self.model
         dm = do_mpc.model.Model("continuous", "SX")
         x = ca.vertcat(*[dm.set_variable("_x", name) for name in m.state_names])
         u = ca.vertcat(*[dm.set_variable("_u", name) for name in self._u_names])
-        d = ca.vertcat(dm.set_variable("_tvp", "P_CPL"), dm.set_variable("_tvp", "P_PPL"))
+        d = ca.vertcat(*[dm.set_variable("_tvp", name) for name in self._d_names])
         u_units = ca.repmat(u, m.nu, 1) if self.mode is Mode.CENTRAL else u
         rhs = m.rhs(x, u_units, d)
         for i, name in enumerate(m.state_names):
@@ -292,9 +299,10 @@ class DoMPCController(SettingsForecast):
         cfg.nlpsol_opts = dict(self.nlpsol_opts)
 
         x = dm.x.cat
-        vo = dm.x["Vo"]
+        vo = x[m.bus_slice]
+        weights = ca.DM([b.weight for b in m.grid.buses] if m.grid.is_network else [1.0])
         currents = x[m.current_slice]
-        lterm = s.Q * (vo - v_ref) ** 2
+        lterm = s.Q * ca.dot(weights, (vo - v_ref) ** 2)
         if self.economic:
             lterm = lterm + ca.dot(ca.DM(m.psi * s.psi_scale), currents**2)
         mpc.set_objective(mterm=ca.SX(0.0), lterm=lterm)

@@ -33,7 +33,7 @@ RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
 Progress = Callable[[str], None]
 
 PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing", "qp",
-         "plant", "process")
+         "plant", "process", "scale")
 """The parts of the suite (``shipgrid bench --parts``)."""
 
 
@@ -170,6 +170,11 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         from .process import bench_process
 
         res["process"] = bench_process(1 if quick else 3, progress)
+    if "scale" in parts:
+        from .scale import ZONES, bench_scale
+
+        res["scale"] = bench_scale((1, 2, 4) if quick else ZONES, 2.0 if quick else 20.0,
+                                   with_dompc, progress)
     return res
 
 
@@ -226,6 +231,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .process import process_markdown
 
         out += process_markdown(res["process"])
+    if "scale" in res:
+        from .scale import scale_markdown
+
+        out += scale_markdown(res["scale"])
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
@@ -301,6 +310,10 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         from .network import network_goals
 
         out += network_goals(res["network"])
+    if "scale" in res:
+        from .scale import scale_goals
+
+        out += scale_goals(res["scale"])
     for r in res.get("latency", []):
         if r["mode"] == "lock-step":
             out.append(("CS-I over OPC UA, loopback: round trip p99 ≤ 10 ms",

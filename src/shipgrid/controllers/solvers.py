@@ -100,6 +100,8 @@ class SolverRecord:
     condensing
         For the SQP paths, how the QP is condensed (``"symbolic"`` or ``"structured"``,
         :class:`Condensing`); None for the others.
+    reason
+        Why ``auto`` picked the path it did (None for a path asked for by name).
     """
 
     requested: str
@@ -107,9 +109,10 @@ class SolverRecord:
     compiled: bool
     fallback: str | None = None
     condensing: str | None = None
+    reason: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """``{"requested", "used", "compiled", "fallback", "condensing"}``.
+        """``{"requested", "used", "compiled", "fallback", "condensing", "reason"}``.
 
         ``summary.json``'s ``solver``.
         """
@@ -128,6 +131,8 @@ def describe_solver(record: SolverRecord | Mapping[str, Any]) -> str:
         text += ", compiled to C"
     if d["fallback"]:
         text += f"; {'partly ' if d['compiled'] else ''}not compiled: {d['fallback']}"
+    if d.get("reason"):
+        text += f"; chosen because {d['reason']}"
     return text
 
 
@@ -406,8 +411,12 @@ class Auto(SolverStrategy):
     """The fastest path that returns the converged optimum (the default).
 
     The converged :class:`GaussNewtonSQP` when the condensed QP has at most ``sqp_size``
-    variables and whenever the OCP carries ramp-rate rows (fatrop stalls short of its
-    tolerance on those), else :data:`LINEAR_STRATEGY`. The SQP runs compiled when its
+    variables, whenever the OCP carries ramp-rate rows (fatrop stalls short of its
+    tolerance on those) and on a network (the structured condensing: fatrop's generated
+    code for a network is tens of MB, beyond what is compiled, and fatrop in CasADi's virtual
+    machine is an order of magnitude slower than the SQP on `four-zone`'s CS-II, over t_s;
+    measured side by side in ``shipgrid bench --parts scale``), else
+    :data:`LINEAR_STRATEGY`. The SQP runs compiled when its
     compiled build is cached (``sqp-codegen`` built it once) and is never compiled by
     ``auto`` itself: compiling takes seconds to a minute per configuration
     (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. Both
@@ -433,11 +442,30 @@ class Auto(SolverStrategy):
         return "auto"
 
     def resolve(self, ocp: OCP) -> SolverStrategy:
-        """The SQP or compiled fatrop, by the size of ``ocp``'s condensed QP."""
-        size = ocp.horizon * (ocp.nu + ocp.layout.ns)
-        picked = (AUTO_SQP.with_condensing(self.condensing)
-                  if size <= self.sqp_size or ocp.ramped_columns else LINEAR_STRATEGY)
+        """The SQP or compiled fatrop, by the structure and size of ``ocp`` (:meth:`reason`)."""
+        picked = AUTO_SQP.with_condensing(self.condensing) if self._sqp(ocp) else LINEAR_STRATEGY
         return picked.with_options(self.options) if self.options else picked
+
+    def _sqp(self, ocp: OCP) -> str | None:
+        """Why the SQP is picked for ``ocp``, or None where fatrop-codegen is."""
+        size = ocp.horizon * (ocp.nu + ocp.layout.ns)
+        if ocp.ramped_columns:
+            return "the problem has ramp-rate rows, on which fatrop stalls"
+        if resolve_condensing(ocp, self.condensing) is Condensing.STRUCTURED:
+            return ("a network: the SQP condenses it stage by stage, where fatrop's code is "
+                    "too large to compile")
+        if size <= self.sqp_size:
+            return f"its condensed QP has {size} ≤ {self.sqp_size} variables"
+        return None
+
+    def reason(self, ocp: OCP) -> str:
+        """Why :meth:`resolve` picks what it picks for ``ocp``, in words."""
+        why = self._sqp(ocp)
+        if why is not None:
+            return why
+        size = ocp.horizon * (ocp.nu + ocp.layout.ns)
+        return (f"its condensed QP has {size} > {self.sqp_size} variables, where fatrop's "
+                "Riccati recursion is faster than the dense QP")
 
     def with_condensing(self, condensing: Condensing) -> SolverStrategy:
         """``auto`` whose SQP, when picked, condenses by ``condensing``."""
@@ -446,13 +474,14 @@ class Auto(SolverStrategy):
     def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
         """The solver of the strategy picked for ``ocp``; the record names ``auto``."""
         solver, record = self.resolve(ocp).build(ocp)
-        return solver, replace(record, requested=self.name)
+        return solver, replace(record, requested=self.name, reason=self.reason(ocp))
 
 
 _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
-    (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables or with ramp limits "
-             "(compiled where sqp-codegen's build is cached), else fatrop-codegen (the "
-             "default): the fastest converged path without a compile step of its own"),
+    (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables, with ramp limits or "
+             "on a network (compiled where sqp-codegen's build is cached), else "
+             "fatrop-codegen (the default): the fastest converged path without a compile "
+             "step of its own; the solver line says why"),
     (Ipopt(), "IPOPT (interior point, sparse LDLᵀ by MUMPS, exact Hessian), functions in "
               "CasADi's virtual machine: the reference"),
     (Ipopt(compiled=True), "IPOPT with the NLP's functions compiled to C"),
