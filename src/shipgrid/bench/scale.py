@@ -116,7 +116,10 @@ def _in_fresh_process(zones: int, series: str, t_final: float) -> dict[str, Any]
 
 
 def fitted_exponent(buses: Sequence[float], cost: Sequence[float]) -> float:
-    """K of the least-squares fit log cost = log c + k log buses (NaN below two points)."""
+    """The exponent k of the least-squares fit log cost = log c + k log buses (or NaN).
+
+    NaN with fewer than two sizes of at least :data:`FIT_FROM_BUSES` buses.
+    """
     pts = [(math.log(b), math.log(c)) for b, c in zip(buses, cost, strict=True)
            if b >= FIT_FROM_BUSES and c > 0 and math.isfinite(c)]
     if len(pts) < 2:
