@@ -36,9 +36,10 @@ real-time iteration of CS-II (compiled), and do-mpc's CS-I."""
 DOMPC_MAX_ZONES = 8
 """do-mpc's CS-I is timed up to this size (16 buses): beyond, its loop alone takes minutes."""
 
-DOMPC_T_FINAL = 2.0
-"""do-mpc's runs are this long (s, 40 steps): its steps take hundreds of ms on the larger
-ships, and its per-step median needs no more."""
+DOMPC_T_FINAL = 0.5
+"""do-mpc's runs are this long (s, 10 steps): its steps take hundreds of ms to seconds on
+the networks (IPOPT often runs to its iteration limit there: the row counts the fallbacks),
+and its per-step median needs no more."""
 
 FIT_FROM_BUSES = 4
 """The fitted exponents use the sizes from this many buses up."""
