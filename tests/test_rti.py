@@ -172,7 +172,7 @@ def test_converged_iterates_are_within_tol_of_the_solution(scenario: str, mode: 
     sg.simulate(sc.grid, c, sc.profile, t_final=1.5, t_s=sc.simulation.t_s)
     sqp.solve = solve
     sqp.tol, sqp.max_iter = 1e-13, 60
-    assert len(solved) == 31
+    assert len(solved) == 32  # start's two warm-up solves and the 30 samples
     for w0, p, sol in solved:
         ref = solve(w0, p)
         assert sol.success and ref.status in ("converged", "max_iter")

@@ -155,7 +155,7 @@ def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
     summary = json.loads((run.write(tmp_path / "run") / "summary.json").read_text())
     assert summary["solver"] == {"requested": "rti-codegen", "used": "rti", "compiled": False,
                                  "fallback": "no C compiler found (set CC, or install gcc)",
-                                 "condensing": "symbolic"}
+                                 "condensing": "symbolic", "reason": None}
     line = next(x for x in summary_lines(run.metrics, "nmpc-central") if "solver used" in x)
     assert "rti (for rti-codegen)" in line and "no C compiler" in line
 
@@ -167,7 +167,7 @@ def test_summary_solver_of_each_controller(tmp_path, monkeypatch) -> None:
     assert sg.run_scenario(short("nmpc-central")).summary()["solver"] == {
         "requested": "auto", "used": "sqp", "compiled": False,
         "fallback": "no compiled build cached yet (the -codegen path compiles it once)",
-        "condensing": "symbolic"}
+        "condensing": "symbolic", "reason": "its condensed QP has 30 ≤ 80 variables"}
     assert sg.run_scenario(short("primary")).summary()["solver"] is None
     assert LinearMPC(MODEL, sg.NMPCSettings(), T_S).solver_record == SolverRecord(
         "qpoases", "qpoases", False)

@@ -87,12 +87,17 @@ def test_four_zone_power_flow_against_scipy():
                                 [u.C for u in plant.units if not u.kind.resistive]])
         start = np.zeros(n)
         start[:plant.nb] = sc.grid.V_ref
-        ref = root(lambda x, d=loads: plant.rhs(x, np.zeros(plant.nr), d) * scale, start,
+        ref = root(lambda x, d=loads, s=scale: plant.rhs(x, np.zeros(plant.nr), d) * s, start,
                    tol=1e-12)
         assert ref.success
         if t == 0.0:  # shipgrid's own power flow at the t = 0 loads: within 1e-6 V and A
             np.testing.assert_allclose(list(analysis["power_flow"].values()), ref.x,
                                        atol=1e-6)
+        # the loads that this equilibrium serves, read back from its state (KCL at each bus)
+        x_full = np.concatenate([ref.x, np.full(len(GridModel(sc.grid).soc_units), 0.5)])
+        served = GridModel(sc.grid).served_loads(x_full)
+        np.testing.assert_allclose(served[0::2], loads, rtol=1e-9)
+        assert not served[1::2].any()
         il = ref.x[plant.nb:plant.nb + plant.nl]
         losses = sum(ln.R * i**2 for ln, i in zip(sc.grid.lines, il, strict=True))
         v_unit = [ref.x[plant.buses.index(u.bus)] for u in plant.units]
@@ -231,3 +236,20 @@ def test_the_scale_goals_judge_what_was_measured():
     res = {"t_final": 20.0, "rows": slow, "exponents": exponents(slow)}
     goals = {g: ok for g, _, ok in scale_goals(res)}
     assert goals["fitted exponent of cs2 against buses ≤ 1.3"] is False
+
+
+
+@pytest.mark.parametrize(("scenario", "mode", "slack"), [("two-zone", Mode.CENTRAL, 0),
+                                                         ("two-zone", Mode.LOCAL, 0),
+                                                         ("four-zone", Mode.LOCAL, 1)])
+def test_the_first_sample_starts_warm(scenario, mode, slack):
+    """start() runs the controller at x0 before t = 0 and hands its answer on, so the first
+    solve needs no more SQP iterations than the median later one over 1 s (the loads are
+    constant there). Slack: on four-zone CS-II the first sample takes one more than the
+    median, from the horizon's first shift. A cold first sample (the answer discarded, as
+    before) takes one more on two-zone and two more on four-zone: this test fails on it."""
+    sc = load_scenario(scenario)
+    c = sg.NMPC(GridModel(sc.grid), replace(sc.nmpc, solver="sqp"), sc.simulation.t_s, mode)
+    res = sg.simulate(sc.grid, c, sc.profile, t_final=1.0, t_s=sc.simulation.t_s)
+    iterations = [st.iterations for st in res.stats]
+    assert iterations[0] <= np.median(iterations[1:]) + slack, iterations

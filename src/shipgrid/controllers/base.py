@@ -158,18 +158,6 @@ def prepared(controller: Any, models: Sequence[GridModel], build: Callable[[Any]
     return controller
 
 
-def warm_up_loads(model: GridModel, x0: FloatArray) -> FloatArray:
-    """Bus loads d for a warm-up solve at ``x0``.
-
-    The power the units deliver, as constant power, shared equally by the live buses (one
-    bus: [ΣP_k, 0]).
-    """
-    load = max(float(np.sum(model.unit_powers(np.asarray(x0, float)))), 0.0)
-    d = np.zeros(model.nd)
-    d[0::2] = load * model.bus_live / max(float(model.bus_live.sum()), 1.0)
-    return d
-
-
 def restoring(u: FloatArray, vo: float | FloatArray, v_ref: float) -> FloatArray:
     """The components of a fallback input that restore the bus, the others set to zero.
 

@@ -80,7 +80,6 @@ from .base import (
     adapted_to,
     prepared,
     restoring,
-    warm_up_loads,
 )
 from .evaluation import quiet_stdout
 from .ocp import (
@@ -486,7 +485,7 @@ class LinearMPC(SettingsForecast):
         x0 = np.asarray(x0, float)
         _ = self.qp.solver
         u0 = np.zeros(self.qp.nu)
-        point = (x0.copy(), warm_up_loads(self.model, x0))
+        point = (x0.copy(), self.model.served_loads(x0))
         if self.linearization is not Linearization.NOMINAL:
             # the linearisation and discretisation built now, not in the first timed step
             self.linear_model(point[0], np.zeros(self.model.nu), point[1])

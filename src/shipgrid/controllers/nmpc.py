@@ -32,7 +32,6 @@ from .base import (
     adapted_to,
     prepared,
     restoring,
-    warm_up_loads,
 )
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
@@ -155,17 +154,23 @@ class NMPC(SettingsForecast):
         return prepared(self, models, lambda c: c.solver)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> NMPCMemory:
-        """Start with δV = 0 applied before t0 (the grid is under droop control).
+        """Start with δV = 0 applied before t0 (the grid is under droop control), warmed.
 
-        Also solves the OCP once at x0 and discards the answer, so that the solver's one-off
-        set-up (memory allocation, first factorisation) happens here, before the first
-        sample, as it would before a ship's controller is switched in.
+        Solves the OCP at x0 under the loads that x0 serves (:meth:`~shipgrid.plant.model.
+        GridModel.served_loads`: x0 is the droop equilibrium of the t0 loads) held over the
+        horizon, twice, the second from the first's answer, as a ship's controller runs
+        before it is switched in: the solver's one-off set-up (memory allocation, the first
+        factorisation, the first full QP) happens here, and the first sample starts warm
+        from that answer, as every later one does from the last.
         """
         u0 = np.zeros(self.ocp.nu)
-        loads = np.tile(warm_up_loads(self.model, x0), (self.horizon, 1))
-        self.solver.solve(self.ocp.initial_guess(x0, u0, loads),
-                          self.ocp.parameters(x0, u0, loads))
-        return NMPCMemory(u_prev=u0, plan=np.zeros((0, self.ocp.nu)))
+        loads = np.tile(self.model.served_loads(x0), (self.horizon, 1))
+        p = self.ocp.parameters(x0, u0, loads)
+        sol = self.solver.solve(self.ocp.initial_guess(x0, u0, loads), p)
+        if sol.success:
+            sol = self.solver.solve(sol.w, p)
+        return NMPCMemory(u_prev=u0, w=sol.w if sol.success else None,
+                          plan=np.zeros((0, self.ocp.nu)))
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray,
              memory: NMPCMemory) -> Action:

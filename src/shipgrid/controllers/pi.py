@@ -92,7 +92,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from .base import Action, FloatArray, Preview, warm_up_loads
+from .base import Action, FloatArray, Preview
 from .linear_mpc import discrete_linear_model
 from .ocp import Mode, allocation, decision_inputs, input_voltages
 
@@ -193,7 +193,7 @@ def tune_pi(model: GridModel, x_op: FloatArray, t_s: float, mode: Mode = Mode.CE
     if not (0.0 < z1 < 1.0 and -1.0 < z2 <= 0.0):
         raise ConfigError(f"PI poles must satisfy 0 < z1 < 1 and -1 < z2 <= 0, got {poles}")
     x_op = np.asarray(x_op, float)
-    d = warm_up_loads(model, x_op)
+    d = model.served_loads(x_op)
     lin = discrete_linear_model(model, x_op, np.zeros(model.nu), d, t_s)
     buses = np.flatnonzero(model.bus_live)  # the measured voltage: the mean of these
     a = float(lin.B[buses].sum(axis=1).mean())  # one-sample response to a common δV step

@@ -358,6 +358,10 @@ def _solver_record() -> list[MetricSpec]:
                    "symbolic (one expression of the horizon) or structured (stage by stage in "
                    "dense blocks), for the SQP paths; null for the others", short="condensing",
                    missing="not an SQP path", source="solver"),
+        MetricSpec("solver.reason", "why auto picked the path it did", "", None, "s", None,
+                   "why auto picked the path that ran, by the problem's structure and size "
+                   "(null where a path was named)", short="chosen because",
+                   missing="a path was named", source="solver"),
     ]
 
 

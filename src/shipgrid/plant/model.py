@@ -379,6 +379,20 @@ class GridModel:
             k_l[names.index(ln.dst), i] = 1.0
         return k_u, k_l
 
+    def served_loads(self, x: ArrayLike) -> FloatArray:
+        """The loads d = [P_CPL,b, 0, …] that a steady state x serves, bus by bus.
+
+        P_b = V_b · (Σ_{k at b} I_k + Σ_l K_l[b, l] I_l), the current that flows into bus b
+        (Kirchhoff's current law with dV_b/dt = 0) times its voltage, as constant power; a
+        dead bus serves none. On one bus it is Vo · Σ_k I_k, the power the units deliver.
+        """
+        x = np.asarray(x, float)
+        k_u, k_l = self._incidence
+        inflow = k_u @ x[self.current_slice] + k_l @ x[self.line_slice]
+        d = np.zeros(self.nd)
+        d[0::2] = np.asarray(self.bus_voltages(x), float) * inflow * self.bus_live
+        return d
+
     def rhs_load_current(self, x: Any, u: Any, i_load: Any) -> Any:
         """The electrical right-hand side with the loads drawn as currents i_load (A per bus).
 

@@ -362,7 +362,6 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
         Per model: ``model``, ``trajectory``, ``samples``, ``horizon`` and the mean and max
         error after 1 step and after N steps, and the max over all j (V).
     """
-    from ..controllers.base import warm_up_loads
     from ..controllers.collocation import RadauCollocation
     from ..controllers.linear_mpc import discrete_linear_model
 
@@ -374,7 +373,7 @@ def prediction_errors(run: Run, horizon: int | None = None) -> list[dict[str, An
     means = sc.profile.means(np.arange(n + 1) * t_s, sc.grid)
     radau = RadauCollocation(model, t_s, sc.nmpc.elements, sc.nmpc.degree).step_function()
     x0 = r.x[0]
-    nominal = discrete_linear_model(model, x0, np.zeros(model.nu), warm_up_loads(model, x0), t_s)
+    nominal = discrete_linear_model(model, x0, np.zeros(model.nu), model.served_loads(x0), t_s)
     names = ("linear, current point", "linear, nominal point",
              f"nonlinear, Radau {sc.nmpc.elements}x{sc.nmpc.degree}")
     errs: dict[str, list[FloatArray]] = {k: [] for k in names}
