@@ -15,6 +15,7 @@ from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.collocation import RadauCollocation
 from shipgrid.controllers.ocp import OCP, Mode
 from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt, describe_solver
+from shipgrid.errors import ConfigError
 from shipgrid.integration import IntegratorSettings, PlantIntegrator
 
 T_S = 0.05
@@ -521,3 +522,14 @@ def test_a_source_far_beyond_the_size_limit_is_refused_without_writing_it(tmp_pa
     with pytest.raises(codegen.CodegenError, match="the generated code is"):
         codegen._write((fn,), tmp_path)  # what compiling wrote and refused
     assert (tmp_path / "nlp.c").stat().st_size > 6000
+
+
+def test_the_shortest_horizon_allowed_controls_the_bus() -> None:
+    """nmpc.horizon = 1 is refused (its input reaches no cost term: δV ≡ 0); 2, the least
+    allowed, moves the bus: CS-I's δV leaves zero at the first load step of ``paper``."""
+    with pytest.raises(ConfigError, match="nmpc.horizon must be ≥ 2"):
+        sg.NMPCSettings(horizon=1)
+    sc = sg.load_scenario("paper").with_controller("nmpc-central")
+    sc = replace(sc, nmpc=replace(sc.nmpc, horizon=2),
+                 simulation=replace(sc.simulation, t_final=4.0))
+    assert np.abs(sg.run_scenario(sc).result.u).max() > 10.0  # V

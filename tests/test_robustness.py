@@ -110,6 +110,8 @@ def _shown(tmp_path: Path) -> str:
 BREAKAGES = {
     "value": (lambda s: s.replace("R = 0.1\n", "R = -0.1\n"), "R of unit SGb"),
     "type": (lambda s: s.replace("horizon = 10", 'horizon = "ten"'), "nmpc.horizon"),
+    "one stage": (lambda s: s.replace("horizon = 10", "horizon = 1"),
+                  "nmpc.horizon must be ≥ 2 (samples), got 1"),
     "key": (lambda s: s.replace("t_s = 0.05", "ts = 0.05"), "did you mean 't_s'"),
     "syntax": (lambda s: s.replace("t_s = 0.05", "t_s = = 0.05"), "malformed TOML"),
     "kind": (lambda s: s.replace('kind = "battery"', 'kind = "fuelcell"', 1), "kind"),

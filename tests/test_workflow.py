@@ -210,6 +210,35 @@ def test_csv_units_in_header_and_decimal_comma(tmp_path):
     assert prof.ppl[0].values == (0.0, 250e3)
 
 
+@pytest.mark.parametrize("text, values", [
+    # the file's decimal comma (0,5) says how 9,500 reads: 9.5 kW
+    ("t;P_CPL [kW];P_PPL\n0;0,5;0\n1;9,500;0\n", (500.0, 9500.0)),
+    # a decimal point in a ';' file, said by 0.25: 9.500 kW is 9.5 kW
+    ("t;P_CPL [kW];P_PPL\n0;0.25;0\n1;9.500;0\n", (250.0, 9500.0)),
+    # no mark that could group thousands: 0.250 (a leading zero) and 12.5
+    ("t;P_CPL;P_PPL\n0;0.250;0\n1;12.5;0\n", (0.25, 12.5)),
+])
+def test_csv_decimal_marks_read_one_way(tmp_path, text, values):
+    assert _profile(tmp_path, text).cpl[0].values == pytest.approx(values, rel=1e-12)
+
+
+@pytest.mark.parametrize("text, pattern", [
+    # the spreadsheet of the report: decimal commas, and 9.500 (9 500) in a kW column
+    ("t;P_CPL [kW];P_PPL\n0;0,5;0\n1;9.500;0\n",
+     r"l.csv:3: column 'P_CPL \[kW\]': '9.500' reads as 9.5 \(a decimal point\) or as 9500 "
+     r"\(a thousands separator\)"),
+    ("t;P_CPL;P_PPL\n0;1.500;0\n", r"'1.500' reads as 1.5 .* or as 1500"),
+    ("t;P_CPL;P_PPL\n0;0,5;0\n1;0.25;0\n",
+     r"mixed decimal marks: '0,5' \(line 2, column 'P_CPL'\) has a decimal comma and '0.25' "
+     r"\(line 3, column 'P_CPL'\) a decimal point"),
+    ("t;P_CPL;P_PPL\n0;1.234.567;0\n", r"'1.234.567' has a thousands separator"),
+    ("t;P_CPL;P_PPL\n0;1.234,5;0\n", r"'1.234,5' has a thousands separator"),
+])
+def test_csv_numbers_that_read_two_ways_are_refused(tmp_path, text, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        _profile(tmp_path, text)
+
+
 @pytest.mark.parametrize("text, table, pattern", [
     ("t,P_CPL [ms],P_PPL\n0,1,0\n", {}, r"column 'P_CPL': expected a power \(W\), got 'ms' "
                                         r"\(a time\)"),

@@ -170,8 +170,10 @@ class NMPCSettings:
     Parameters
     ----------
     horizon
-        Prediction horizon N_p (samples).
-        Unit: samples. Bounds: integer in [1, MAX_HORIZON].
+        Prediction horizon N_p (samples), at least 2: the input of stage j first moves the
+        state of stage j + 1, so with one stage it reaches no cost term and the controller
+        would be droop (δV ≡ 0) while every solve converges.
+        Unit: samples. Bounds: integer in [2, MAX_HORIZON].
     Q
         Weight of (Vo − V_ref)² (1/V²).
         Unit: 1/V². Bounds: [0, ∞).
@@ -271,6 +273,10 @@ class NMPCSettings:
         w = "nmpc"
         object.__setattr__(self, "horizon", number(self.horizon, f"{w}.horizon", minimum=1,
                                                    integer=True))
+        if self.horizon < 2:
+            raise ConfigError(f"nmpc.horizon must be ≥ 2 (samples), got {self.horizon}: with "
+                              "one stage the input reaches no cost term, and every MPC would "
+                              "hold δV = 0 (droop) while reporting converged solves")
         for name in ("Q", "R", "psi_scale"):
             object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
                                                   minimum=0.0))

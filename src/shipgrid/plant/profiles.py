@@ -118,7 +118,9 @@ class LoadProfile:
         ``t``, every other column one load, named by its header; a header may give its unit
         in brackets (``t [s]``, ``P_prop [MW]``; default s and W). A byte-order mark
         (a spreadsheet's "CSV UTF-8") is accepted, and ``;`` as the separator, with a
-        decimal comma then allowed (``0,5``). Without ``columns`` the header must be
+        decimal comma (``0,5``) or a decimal point, one of them in a file; a number that
+        could also read as digits grouped by thousands (``9.500``) is refused unless the
+        file's other numbers say which. Without ``columns`` the header must be
         ``t,P_CPL,P_PPL``.
         Default: none.
     interpolation : str
@@ -362,6 +364,59 @@ def _columns(raw: Any, interpolation: str, where: str) -> dict[str, Column]:
 
 _HEADER = re.compile(r"\s*(.*?)\s*(?:\[\s*(.*?)\s*\])?\s*")
 
+_GROUPED = re.compile(r"\s*[+-]?[1-9]\d{0,2}(?:([.,])\d{3})+\s*")
+"""A number that reads as digits grouped by thousands: ``9.500``, ``1,250``, ``12.345.678``."""
+
+
+def _decimal_marks(p: Path, cells: Sequence[tuple[int, str, str]]) -> dict[int, str]:
+    """The decimal mark of each cell of a ``;`` table, read one way only, or a ConfigError.
+
+    A ``;`` table may use a decimal comma or a decimal point, not both (a spreadsheet of one
+    locale writes one). The file's mark is the one that its unambiguous cells use
+    (``0,5``, ``12.25``: not three digits after the mark). A cell whose digits could be
+    grouped by thousands (``9.500``: 9.5 with a decimal point, 9 500 with a thousands
+    separator) reads as a decimal only where the file's mark is that cell's mark; otherwise
+    it is refused with its row, column and both readings. Thousands separators are never
+    read: a number with two marks, or two groups (``1.234.567``), is refused.
+
+    Parameters
+    ----------
+    cells
+        (line, column, text) of every cell.
+
+    Returns
+    -------
+    Per cell index, ``"."`` or ``","``; a cell without a mark gets the file's.
+    """
+    clear: dict[str, tuple[int, str, str]] = {}
+    for line, col, text in cells:
+        marks = {m for m in ".," if m in text}
+        if len(marks) == 2 or text.count(next(iter(marks), "?")) > 1:
+            raise ConfigError(f"{p}:{line}: column {col!r}: {text.strip()!r} has a thousands "
+                              "separator, which is not read: write the number without it")
+        if marks and not _GROUPED.fullmatch(text):
+            clear.setdefault(marks.pop(), (line, col, text))
+    if len(clear) == 2:
+        (l1, c1, t1), (l2, c2, t2) = clear[","], clear["."]
+        raise ConfigError(f"{p}: mixed decimal marks: {t1.strip()!r} (line {l1}, column "
+                          f"{c1!r}) has a decimal comma and {t2.strip()!r} (line {l2}, column "
+                          f"{c2!r}) a decimal point; a table uses one")
+    mark = next(iter(clear), None)
+    out: dict[int, str] = {}
+    for i, (line, col, text) in enumerate(cells):
+        grouped = _GROUPED.fullmatch(text)
+        if grouped and grouped.group(1) != mark:
+            m = grouped.group(1)
+            as_decimal = float(text.replace(",", "."))
+            as_grouped = float(text.replace(m, ""))
+            raise ConfigError(
+                f"{p}:{line}: column {col!r}: {text.strip()!r} reads as {as_decimal:g} (a "
+                f"decimal {'comma' if m == ',' else 'point'}) or as {as_grouped:g} (a "
+                f"thousands separator), and the table's other numbers do not say which: "
+                f"write it with the table's decimal mark and no thousands separator")
+        out[i] = mark or "."
+    return out
+
 
 def _read_table(p: Path, text: str, columns: Mapping[str, Column]
                 ) -> tuple[list[float], dict[str, list[float]]]:
@@ -397,17 +452,24 @@ def _read_table(p: Path, text: str, columns: Mapping[str, Column]
                           f"{delim.join(head)} does not have")
     scale = [factor(unit or ("s" if i == 0 else "W"), "s" if i == 0 else "W",
                     f"{where}: column {names[i]!r}") for i, (_, unit) in enumerate(parsed)]
-    times: list[float] = []
-    cols: list[list[float]] = [[] for _ in loads]
+    table: list[tuple[int, list[str]]] = []
     for line, row in rows:
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != len(names):
             raise ConfigError(f"{p}:{line}: expected {len(names)} columns "
                               f"{','.join(names)}, got {len(row)}")
+        table.append((line, row))
+    if delim == ";":
+        cells = [(line, h, c) for line, row in table for h, c in zip(head, row, strict=True)]
+        marks = iter(_decimal_marks(p, cells).values())
+        table = [(line, [c.replace(",", ".") if next(marks) == "," else c for c in row])
+                 for line, row in table]
+    times: list[float] = []
+    cols: list[list[float]] = [[] for _ in loads]
+    for line, row in table:
         try:
-            vals = [scaled(c.replace(",", ".") if delim == ";" else c, s)
-                    for c, s in zip(row, scale, strict=True)]
+            vals = [scaled(c, s) for c, s in zip(row, scale, strict=True)]
         except ValueError:
             raise ConfigError(f"{p}:{line}: values must be numbers, got {row}") from None
         if not all(math.isfinite(v) for v in vals):
