@@ -774,3 +774,18 @@ def test_the_python_api_names_a_wrong_argument():
     # a mode given as its string is the mode
     assert sg.NMPC(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), 0.05,
                    "central").name == "nmpc-central"
+
+
+def test_a_closed_stdout_ends_the_command_silently() -> None:
+    """`shipgrid … | head -1`: the reader closed the pipe. The command stops without an
+    "internal error" or a traceback and exits 141, as a shell reports SIGPIPE."""
+    read, write = os.pipe()
+    os.close(read)  # every write to stdout now fails with EPIPE
+    try:
+        proc = subprocess.run([sys.executable, "-m", "shipgrid.cli", "scenario", "show", "paper"],
+                              stdout=write, stderr=subprocess.PIPE, text=True, timeout=120,
+                              check=False)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141, proc.stderr
+    assert proc.stderr == ""

@@ -659,7 +659,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Exit codes: 0 done (every run complete); 3 a run is degraded (its status says why);
     1 a run ended early (collapse, interruption) or an internal error; 2 bad input (one line
-    naming the field; ``--debug`` shows the traceback); 130 interrupted outside a run.
+    naming the field; ``--debug`` shows the traceback); 130 interrupted outside a run; 141
+    the reader of stdout closed it (``| head``), silently, as a shell reports SIGPIPE.
     """
     from .console import quick_exit_collection
 
@@ -681,6 +682,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("shipgrid: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # what was written stays written; nothing is left to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as err:  # a bug, not bad input: say so in one line unless --debug
         if args.debug:
             raise
