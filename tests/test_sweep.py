@@ -138,6 +138,7 @@ def test_a_key_the_scenario_leaves_out_when_unset_can_be_set() -> None:
 @pytest.mark.parametrize(("path", "words"), [
     ("profile.ppl[0].valeu", ["'valeu'", "did you mean 'profile.ppl[0].value'"]),
     ("nmpc.q", ["'q'", "did you mean 'nmpc.Q'"]),
+    ("nmpc.N_p", ["'N_p'", "did you mean 'nmpc.horizon'"]),  # the symbol of the reports
     ("profile.ppl[3].value", ["has 1 entry", "[3]"]),
     ("profile.ppl.value", ["is a list", "profile.ppl[0].value"]),
     ("controller[0]", ["not a list"]),

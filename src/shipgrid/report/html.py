@@ -297,7 +297,7 @@ def scenario_html(scenario: Scenario, controllers: str | None = None) -> str:
         ("dense output step", engineering(sim.dense_dt, "s") if sim.dense_dt else "none"),
         ("V_ref", engineering(scenario.grid.V_ref, "V")),
         *(() if scenario.grid.is_network else (("C_eq", engineering(scenario.grid.C_eq, "F")),)),
-        ("NMPC: N_p, Q (1/V²), R (1/V²)", f"{nm.horizon}, {nm.Q:g}, {nm.R:g}"),
+        ("NMPC: N_p (nmpc.horizon), Q (1/V²), R (1/V²)", f"{nm.horizon}, {nm.Q:g}, {nm.R:g}"),
         ("NMPC: |δV| ≤, preview, solver",
          f"{engineering(nm.dv_max, 'V')}, {nm.preview}, {nm.solver}"),
     ]

@@ -46,6 +46,11 @@ def parse_field(path: Any, where: str = "field") -> tuple[PathPart, ...]:
     return tuple(parts)
 
 
+SYMBOLS = {"N_p": "horizon", "N": "horizon", "beta": "v_band", "β": "v_band"}
+"""The symbols that docs and reports write for a key (N_p for ``nmpc.horizon``): a path that
+names one gets that key as its did-you-mean."""
+
+
 def _show(parts: Sequence[PathPart]) -> str:
     out = ""
     for p in parts:
@@ -73,6 +78,7 @@ def _child(node: Any, part: PathPart, done: Sequence[PathPart], path: str) -> An
     if part not in node:
         keys = list(dict.fromkeys([*(str(k) for k in node), *table_keys(done, node)]))
         hint = ([k for k in keys if k.lower() == part.lower()]
+                or [k for k in keys if SYMBOLS.get(part) == k]
                 or difflib.get_close_matches(part, keys, n=1))
         extra = f"did you mean {_show([*done, hint[0]])!r}?" if hint else f"keys: {keys}"
         raise ConfigError(f"unknown field {path!r}: {here} has no key {part!r}; {extra}")
