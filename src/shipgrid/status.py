@@ -109,7 +109,7 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     if math.isfinite(out4) and out4 > 0:
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "
                        f"(continuous Vo {metrics['Vo_min']:.1f}–{metrics['Vo_max']:.1f} V)")
-    reasons += _blackouts(metrics)
+    reasons += _blackouts(metrics) + _instability(metrics)
     envelope = metrics.get("voltage_envelope")
     if envelope is None:
         reasons.append("the continuous-time voltage figures are not known (no envelope was "
@@ -177,6 +177,28 @@ def _before_detection(result: SimulationResult, metrics: Mapping[str, Any], key:
     return (f"; of the steps with a violation, {len(inside)} of {count} fall between a fault "
             f"and its detection, when the controller still planned on the grid before it (up "
             f"to {max(inside):.3g} {unit} there, {outside:.3g} {unit} elsewhere)")
+
+
+def _instability(metrics: Mapping[str, Any]) -> list[str]:
+    """Why the run ends where it cannot stay, or an oscillation grows (docs/model.md §12)."""
+    out = []
+    mode = metrics.get("final_mode") or {}
+    if mode.get("exists") is False:
+        out.append(f"the plant has no operating point at the end of the run (t = "
+                   f"{mode['time_s']:.3f} s) under its last input and loads: it cannot carry "
+                   f"them")
+    elif mode.get("stable") is False:
+        rate, freq = mode["growth_per_s"], mode["frequency_Hz"]
+        out.append(f"the operating point at the end of the run (t = {mode['time_s']:.3f} s) is "
+                   f"unstable: a mode of {freq:.1f} Hz grows at {rate:.3g} 1/s (its amplitude "
+                   f"doubles every {math.log(2) / rate:.3g} s)")
+    osc = metrics.get("growing_oscillation") or {}
+    if osc.get("growth_per_s") is not None:
+        out.append(f"an oscillation grows on the continuous trajectory over "
+                   f"{osc['from_s']:.2f}–{osc['to_s']:.2f} s: peak to peak "
+                   f"{osc['peak_to_peak_start_V']:.3g} → {osc['peak_to_peak_end_V']:.3g} V "
+                   f"(growth rate {osc['growth_per_s']:.3g} 1/s)")
+    return out
 
 
 def _blackouts(metrics: Mapping[str, Any]) -> list[str]:

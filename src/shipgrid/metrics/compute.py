@@ -33,6 +33,7 @@ from .registry import (
     band_key,
     power_ratio,
 )
+from .stability import stability_metrics
 from .values import Metrics
 
 SETTLING_FLOOR_W = 1e3
@@ -420,6 +421,7 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metric
         "operating_cost": float(np.sum(result.cost)),
         **solver_metrics(result),
         **limit_metrics(result),
+        **stability_metrics(result, events),
         "faults": list(result.info.get("faults", [])),
         "plant_integrator": dict(result.info.get("plant_integrator", {})),
         **per_event,

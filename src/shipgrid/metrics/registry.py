@@ -427,6 +427,51 @@ def _limits() -> list[MetricSpec]:
     ]
 
 
+def _stability() -> list[MetricSpec]:
+    """The final point's least stable mode, an oscillation's growth (metrics/stability.py)."""
+    osc = "the stretch whose continuous peak-to-peak bus voltage grows fastest"
+    none = "no oscillation grows"
+    return [
+        MetricSpec("final_mode.time_s", "time of the final operating point", "s", None, ".3f",
+                   None, "the end of the run, where its equilibrium is taken",
+                   short="final point at", missing="a run without samples"),
+        MetricSpec("final_mode.exists", "final operating point exists", "", None, "s", None,
+                   "whether the plant has an equilibrium under the last input and the final "
+                   "loads, in its last topology", short="final point exists",
+                   missing="a run without samples"),
+        MetricSpec("final_mode.stable", "final operating point stable", "", None, "s", None,
+                   "whether every mode acting on the buses decays there (Re λ ≤ 1e-3 1/s)",
+                   short="final point stable", missing="a run without samples"),
+        MetricSpec("final_mode.growth_per_s", "growth rate of the least stable final mode",
+                   "1/s", "lower", ".4g", None, "Re λ of the least stable eigenvalue of "
+                   "∂f/∂x at the final operating point (negative: it decays)",
+                   short="final mode growth", missing="no final operating point"),
+        MetricSpec("final_mode.frequency_Hz", "frequency of the least stable final mode",
+                   "Hz", None, ".4g", None, "|Im λ|/2π of that eigenvalue",
+                   short="final mode frequency", missing="no final operating point"),
+        MetricSpec("growing_oscillation.from_s", "start of a growing oscillation, continuous",
+                   "s", None, ".3f", "continuous", f"start of the second half of {osc}",
+                   short="growing from", missing=none),
+        MetricSpec("growing_oscillation.to_s", "end of a growing oscillation, continuous",
+                   "s", None, ".3f", "continuous", f"end of {osc}", short="growing to",
+                   missing=none),
+        MetricSpec("growing_oscillation.peak_to_peak_start_V",
+                   "continuous peak-to-peak bus voltage where it starts to grow", "V", None, ".3g",
+                   "continuous", "the fit of its peak-to-peak at the start of the half judged",
+                   short="growing p-p start", missing=none),
+        MetricSpec("growing_oscillation.peak_to_peak_end_V",
+                   "continuous peak-to-peak bus voltage it grows to", "V", "lower", ".3g",
+                   "continuous",
+                   "the fit of its peak-to-peak at the end of the half judged",
+                   short="growing p-p end", missing=none),
+        MetricSpec("growing_oscillation.growth_per_s", "growth rate of the continuous oscillation",
+                   "1/s", "lower", ".4g", "continuous", "σ of the least-squares fit "
+                   "log p_k ≈ a + σ t_k of the peak-to-peak p_k per sample interval",
+                   short="growth rate",
+                   missing=none),
+    ]
+
+
 def _degradation(by_key: dict[str, MetricSpec]) -> list[MetricSpec]:
     parts = (("with_uncertainty", "with uncertainty"),
              ("nominal", "nominal run (no uncertainty)"),
@@ -476,7 +521,7 @@ def _studies() -> list[MetricSpec]:
 
 def _build() -> tuple[MetricSpec, ...]:
     specs = [*_voltage(), *_events(), *_solver(), *_solver_record(), *_plant_integrator(),
-             *_limits()]
+             *_limits(), *_stability()]
     by_key = {s.key: s for s in specs}
     specs += _degradation(by_key) + _buses(by_key)
     specs += _studies()

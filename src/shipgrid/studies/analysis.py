@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import VoltageCollapseError
 from ..plant.model import GridModel
+from ..plant.modes import acting_states, island_states, least_stable
 from ..scenario import Scenario
 
 MARGIN_RTOL = 1e-6
@@ -119,42 +120,6 @@ def modes(model: GridModel, x: np.ndarray, d: np.ndarray,
                                       -m.eigenvalue.real))
 
 
-def island_states(model: GridModel, island: int) -> list[int]:
-    """The state indices of one island.
-
-    Its buses and lines, its units' currents, their supercapacitor voltages and states of
-    charge.
-    """
-    buses = set(model.islands[island])
-    names = model.grid.bus_names
-    units = [k for k, b in enumerate(model.unit_bus) if b in buses]
-    o = model.current_slice.start
-    out = list(buses) + [model.n_buses + i for i, ln in enumerate(model.grid.lines)
-                         if names.index(ln.src) in buses and model.line_closed[i]]
-    out += [o + k for k in units]
-    out += [model.vc_slice.start + k - model.n_resistive for k in units
-            if k >= model.n_resistive]
-    out += [model.n_electrical + i for i, c in enumerate(model.soc_columns) if c in units]
-    return sorted(out)
-
-
-def acting_states(a: np.ndarray, states: list[int]) -> list[int]:
-    """The ``states`` that act on another (or on themselves) through A = ∂f/∂x.
-
-    A state whose column of A on ``states`` is zero (a state of charge: an integral of its
-    unit's power that nothing reads back while it is inside its window) only adds an
-    eigenvalue 0 that says nothing of the bus's stability; it is left out, and so, in turn,
-    is a state that acts on such states only. The eigenvalues of A on the rest are those of A
-    on ``states`` less those zeros (A is block triangular in that order).
-    """
-    keep = list(states)
-    while True:
-        kept = [k for k in keep if np.any(a[np.ix_(keep, [k])] != 0)]
-        if kept == keep:
-            return keep
-        keep = kept
-
-
 def _island_loads(model: GridModel, island: int) -> np.ndarray:
     """True at the entries of the bus loads d (P_CPL, P_PPL per bus) on ``island``."""
     return np.repeat([b in model.islands[island] for b in range(model.n_buses)], 2)
@@ -178,10 +143,8 @@ def load_pattern(model: GridModel, d: np.ndarray, island: int) -> tuple[np.ndarr
 
 def _max_real(model: GridModel, d: np.ndarray, states: list[int]) -> float:
     """Largest real part of the island's eigenvalues at the operating point of ``d``."""
-    x = power_flow(model, d)
-    a = model.linearize(x, np.zeros(model.nu), d)[0]
-    keep = acting_states(a, states)
-    return float(np.max(np.linalg.eigvals(a[np.ix_(keep, keep)]).real))
+    u = np.zeros(model.nu)
+    return least_stable(model, power_flow(model, d), u, d, states).real
 
 
 def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> tuple[float, float]:
