@@ -28,7 +28,7 @@ def test_sinusoid_against_closed_forms():
                                   (5 * period, 10 * period)]):
         t = np.linspace(lo, hi, math.ceil((hi - lo) / h) + 1)
         segs.append((0 if k < 2 else 1, t, V_REF + a * np.sin(w * t), a * w * np.cos(w * t)))
-    env = batch_envelope(segs, V_REF, h)
+    env, _ = batch_envelope(segs, V_REF, h)
     assert env.n == 2
     # Hermite error bound (ωh)⁴/384·A = 0.0037·150 V ≈ 0.59 V: the extremes within 0.6 V,
     # and the error estimate must cover the true error.

@@ -127,7 +127,7 @@ def test_a_run_into_a_used_folder_leaves_none_of_the_earlier_runs_files(tmp_path
     assert main(["run", "paper", "--quiet", "--out", str(out),
                  "--set", "simulation.t_final=0.5"]) in (0, 3)
     assert {p.name for p in out.iterdir()} == {"timeseries.csv", "summary.json", "report.html",
-                                               "notes.txt"}
+                                               "excursions.json", "notes.txt"}
     assert json.loads((out / "summary.json").read_text())["controller"] == "primary"
 
 

@@ -17,7 +17,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .console import LOG_NAME, NativeOutput, capture_native_output, console, console_is_terminal
+from .console import LOG_NAME, NativeOutput, capture_native_output, console, progress_bar
 from .errors import ConfigError, ShipgridError
 from .metrics.lines import summary_lines
 from .output import remove_stale
@@ -33,34 +33,6 @@ if TYPE_CHECKING:
 EXIT_CONFIG = 2
 FIGURE_FORMATS = ("png", "svg", "pdf")
 """The formats ``--format`` draws figures in."""
-
-
-def _progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callable[[], None]]:
-    """A progress callback and its closer.
-
-    One tqdm bar per named run on the console's stderr; none when stderr is not a terminal.
-    """
-    from tqdm import tqdm
-
-    bars: dict[str, tqdm] = {}
-    quiet = quiet or not console_is_terminal()
-
-    def update(name: str, k: int, n: int) -> None:
-        if quiet:
-            return
-        bar = bars.get(name)
-        if bar is None:
-            for other in bars.values():
-                other.close()
-            bar = bars[name] = tqdm(total=n, desc=f"{name:>12}", unit="step", file=console(),
-                                    leave=True, dynamic_ncols=True)
-        bar.update(k - bar.n)
-
-    def close() -> None:
-        for bar in bars.values():
-            bar.close()
-
-    return update, close
 
 
 def _out_folder(path: str | Path, flag: str = "--out") -> Path:
@@ -160,12 +132,24 @@ def _scenario_of(args: argparse.Namespace) -> Scenario:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``shipgrid run``."""
+    from .commands.check import report
+    from .compliance import excursion_record, load_envelope
     from .studies.run import run_scenario
 
     scenario = _scenario_of(args)
+    envelope = load_envelope(args.envelope) if args.envelope else None
+    bands = sorted(envelope.bands) if envelope else []
     out = _out_folder(args.out or f"runs/{scenario.name}-{scenario.controller.value}")
-    return _run_and_report(scenario, out, args, lambda progress, save: run_scenario(
-        scenario, progress=progress, checkpoint=save))
+    verdict = {"code": 0}
+
+    def judged(run: Run) -> list[str]:  # the envelope's verdict, beside the run's folder
+        verdict["code"], lines = report(excursion_record(run.result), args.envelope, out)
+        return lines
+
+    code = _run_and_report(scenario, out, args, lambda progress, save: run_scenario(
+        scenario, progress=progress, checkpoint=save, bands=bands),
+        judged if envelope else None)
+    return code or verdict["code"]
 
 
 def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
@@ -180,7 +164,7 @@ def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
     from .studies.run import scenario_warnings
 
     warn(scenario_warnings(scenario))
-    update, close = _progress_bar(args.quiet)
+    update, close = progress_bar(args.quiet)
 
     def save(partial: Run) -> None:
         partial.write(out)
@@ -279,7 +263,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     base = with_overrides(paper_scenario(), args)
     out = _out_folder(args.out)
-    update, close = _progress_bar(args.quiet)
+    update, close = progress_bar(args.quiet)
     with _native_log(out, args):
         try:
             res = reproduce(out, base=base, fmt=args.format, workers=args.workers,
@@ -391,7 +375,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     names = parse_controllers(args.controllers)
     scenario = with_overrides(load_scenario(args.scenario), args)
     out = _out_folder(args.out or f"compare/{scenario.name}")
-    update, close = _progress_bar(args.quiet)
+    update, close = progress_bar(args.quiet)
     with _native_log(out, args):
         try:
             comp = compare(scenario, names, out, fmt=args.format, progress=update,
@@ -489,6 +473,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"built-in name ({', '.join(BUILTIN_SCENARIOS)}) or path to a TOML file")
     r.add_argument("--out", metavar="DIR",
                    help="output folder (default runs/<scenario>-<controller>)")
+    r.add_argument("--envelope", metavar="FILE|NAME",
+                   help="also judge every bus against this tolerance envelope (as 'shipgrid "
+                        "check'): compliance.json; exit 3 if non-compliant, 1 if not "
+                        "evaluable, where the run itself is complete")
     _controller_options(r)
     _run_folder_options(r)
     _set_argument(r)
@@ -498,9 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_parsers(sub, cmd_serve, cmd_plant, _serve_options, _plant_options)
 
-    from .commands import scenario
+    from .commands import check, scenario
 
     scenario.add_parser(sub)
+    check.add_parsers(sub)
 
     p = sub.add_parser("reproduce", help="the paper's case studies, figures and metrics table",
                        description="Run primary, CS-I and CS-II on the paper scenario into "

@@ -19,7 +19,7 @@ import os
 import sys
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
@@ -215,3 +215,31 @@ def clipped(text: str, limit: int = 1 << 20) -> str:
     half = limit // 2
     return (f"{text[:half]}\n[... {len(text) - 2 * half} characters left out ...]\n"
             f"{text[-half:]}")
+
+
+def progress_bar(quiet: bool) -> tuple[Callable[[str, int, int], None], Callable[[], None]]:
+    """A progress callback and its closer.
+
+    One tqdm bar per named run on the console's stderr; none when stderr is not a terminal.
+    """
+    from tqdm import tqdm
+
+    bars: dict[str, tqdm] = {}
+    quiet = quiet or not console_is_terminal()
+
+    def update(name: str, k: int, n: int) -> None:
+        if quiet:
+            return
+        bar = bars.get(name)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            bar = bars[name] = tqdm(total=n, desc=f"{name:>12}", unit="step", file=console(),
+                                    leave=True, dynamic_ncols=True)
+        bar.update(k - bar.n)
+
+    def close() -> None:
+        for bar in bars.values():
+            bar.close()
+
+    return update, close

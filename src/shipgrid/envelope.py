@@ -22,13 +22,14 @@ neighbouring intervals (Vo⁗ ≈ Δp‴/h) and reported with the figures.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ConfigError
+from .excursions import Excursions, from_pieces, join_all
 
 FloatArray = NDArray[np.float64]
 
@@ -193,13 +194,21 @@ class EnvelopeRecorder:
         Envelope grid step (s), see :func:`envelope_step`.
     batch
         Intervals reduced together (bounds the memory held).
+    buses
+        The number of buses.
+    levels
+        The bands whose excursions to record on every bus (:mod:`shipgrid.excursions`).
     """
 
-    def __init__(self, v_ref: float, step: float, batch: int = 50, buses: int = 1) -> None:
+    def __init__(self, v_ref: float, step: float, batch: int = 50, buses: int = 1,
+                 levels: Sequence[float] = ()) -> None:
         self.v_ref = v_ref
         self.step = step
         self.batch = batch
         self.buses = buses
+        self.levels = tuple(levels)
+        self._excursions = [[Excursions.none(b, s) for b in self.levels for s in (1, -1)]
+                            for _ in range(buses)]
         self._segments: list[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray,
                                    RateFunction]] = []
         self._done: list[IntervalEnvelope] = [IntervalEnvelope.empty(step)] * buses
@@ -244,6 +253,14 @@ class EnvelopeRecorder:
         self._flush()
         return list(self._done)
 
+    def excursions(self, until: float) -> tuple[tuple[Excursions, ...], ...]:
+        """Per bus, the excursions beyond each recorded band (above, then below) to ``until``.
+
+        Reduces what is pending; ``until`` in s.
+        """
+        self._flush()
+        return tuple(tuple(e.until(until) for e in bus) for bus in self._excursions)
+
     def _flush(self) -> None:
         if not self._segments:
             return
@@ -263,8 +280,9 @@ class EnvelopeRecorder:
         for b in range(self.buses):
             batch = [(s[0], s[1], s[2][:, b], dv[b]) for s, dv in zip(self._segments, dvs,
                                                                       strict=True)]
-            self._done[b] = IntervalEnvelope.concatenate(
-                [self._done[b], batch_envelope(batch, self.v_ref, self.step)], self.step)
+            env, exc = batch_envelope(batch, self.v_ref, self.step, self.levels)
+            self._done[b] = IntervalEnvelope.concatenate([self._done[b], env], self.step)
+            self._excursions[b] = join_all(self._excursions[b], exc)
         self._segments = []
         self._n_pending = 0
 
@@ -302,10 +320,23 @@ def _critical_points(c: FloatArray) -> FloatArray:
 
 
 def _above(c: FloatArray, knots: FloatArray, level: float) -> tuple[FloatArray, FloatArray]:
-    """Measure of {s ∈ [0, 1]: p(s) > level} and ∫ (p − level)₊ ds on every interval.
+    """Measure of {s ∈ [0, 1]: p(s) > level} and ∫ (p − level)₊ ds on every interval."""
+    start, end, inside = _outside_parts(c, knots, level)
+    q = c.copy()
+    q[:, 0] -= level
+    length = np.where(inside, end - start, 0.0)
+    integral = np.where(inside, _poly_integral(q[:, None, :], end)
+                        - _poly_integral(q[:, None, :], start), 0.0)
+    return length.sum(axis=1), np.maximum(integral, 0.0).sum(axis=1)
+
+
+def _outside_parts(c: FloatArray, knots: FloatArray, level: float
+                   ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Where p(s) > level on each monotone piece: its start, its end (s) and whether any.
 
     ``knots`` (shape ``(n, 4)``: 0, the critical points, 1) split [0, 1] into pieces on
     which p is monotone, so each piece holds at most one crossing, found by bisection.
+    Shapes ``(n, 3)``.
     """
     q = c.copy()
     q[:, 0] -= level
@@ -328,15 +359,12 @@ def _above(c: FloatArray, knots: FloatArray, level: float) -> tuple[FloatArray, 
         root[idx] = 0.5 * (lo + hi)
     start = np.where(cross & ~up_a, root, a)
     end = np.where(cross & up_a, root, b)
-    inside = up_a | up_b
-    length = np.where(inside, end - start, 0.0)
-    integral = np.where(inside, _poly_integral(q[:, None, :], end)
-                        - _poly_integral(q[:, None, :], start), 0.0)
-    return length.sum(axis=1), np.maximum(integral, 0.0).sum(axis=1)
+    return start, end, up_a | up_b
 
 
 def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]],
-                   v_ref: float, step: float) -> IntervalEnvelope:
+                   v_ref: float, step: float, levels: Sequence[float] = ()
+                   ) -> tuple[IntervalEnvelope, list[Excursions]]:
     """Continuous-time figures of the Hermite interpolant of Vo, per sampling interval.
 
     Parameters
@@ -349,6 +377,14 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
         Reference voltage (V).
     step
         Envelope grid step (s), recorded with the result.
+    levels
+        The bands b (fractions of V_ref) whose excursions to find
+        (:mod:`shipgrid.excursions`).
+
+    Returns
+    -------
+    The figures, and the excursions beyond each of ``levels`` above, then below
+    (``[b₁ +, b₁ −, b₂ +, …]``).
     """
     ks = np.array([k for k, *_ in segments])
     t = np.concatenate([s[1] for s in segments])
@@ -399,5 +435,14 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     err[:-1] = jump
     err[1:] = np.maximum(err[1:], jump)
     error = np.maximum.reduceat(err, starts)
+    peak = np.maximum(vals.max(axis=1) - v_ref, v_ref - vals.min(axis=1))
+    excursions = []
+    for band in levels:
+        for side in (1, -1):
+            lo, hi, inside = _outside_parts(side * c, knots, side * v_ref * (1 + side * band))
+            t0 = t[left][:, None] + lo * h[:, None]
+            t1 = t[left][:, None] + hi * h[:, None]
+            excursions.append(from_pieces(band, side, t0, t1, inside, peak))
     return IntervalEnvelope(v_min=v_min, v_max=v_max, t_min=t_min, t_max=t_max,
-                            outside=outside, abs_dev=abs_dev, error_V=error, step=step)
+                            outside=outside, abs_dev=abs_dev, error_V=error,
+                            step=step), excursions

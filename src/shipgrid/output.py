@@ -15,6 +15,7 @@ from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
+from .compliance import RECORD_FILE, excursion_record
 from .results import SimulationResult
 
 if TYPE_CHECKING:
@@ -139,7 +140,8 @@ def write_solver_steps(path: Path, result: SimulationResult) -> None:
     atomic_write(path, write)
 
 
-RUN_FILES = ("timeseries.csv", "dense.csv", "solver.csv", "summary.json")
+RUN_FILES = ("timeseries.csv", "dense.csv", "solver.csv", "excursions.json", "summary.json",
+             "compliance.json")
 """The data files of a run folder (:func:`write_run`)."""
 
 
@@ -148,11 +150,11 @@ def write_run(out: Path, result: SimulationResult,
     """Write a run folder into ``out``.
 
     ``timeseries.csv``, ``dense.csv`` (with dense output, unless ``dense`` is False: the same
-    columns at its step), ``solver.csv`` (controllers with a solver) and then
-    ``summary.json``: ``summary(s)``, told the seconds the other files took. A file of
-    :data:`RUN_FILES` that this run does not write, left in ``out`` by an earlier run, is
-    removed (so is a temporary file an interrupted write left), so that the folder holds
-    one run.
+    columns at its step), ``solver.csv`` (controllers with a solver), ``excursions.json``
+    (with excursions recorded: what ``shipgrid check`` judges) and then ``summary.json``:
+    ``summary(s)``, told the seconds the other files took. A file of :data:`RUN_FILES` that
+    this run does not write, left in ``out`` by an earlier run, is removed (so is a
+    temporary file an interrupted write left), so that the folder holds one run.
     """
     tic = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -164,6 +166,9 @@ def write_run(out: Path, result: SimulationResult,
     if result.stats:
         write_solver_steps(out / "solver.csv", result)
         written.add("solver.csv")
+    if result.excursions:
+        write_json(out / RECORD_FILE, excursion_record(result))
+        written.add(RECORD_FILE)
     remove_stale(out, [n for n in RUN_FILES if n not in written], RUN_FILES)
     write_json(out / "summary.json", summary(time.perf_counter() - tic))
 

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from .controllers.base import StepStats, StepStatus
 from .envelope import IntervalEnvelope
 from .errors import ConfigError
+from .excursions import Excursions
 from .markup import HtmlView
 from .plant.grid import Grid
 from .plant.model import GridModel
@@ -107,6 +108,10 @@ class SimulationResult(HtmlView):
     bus_live
         On every interval, 1 for each bus that is live (in an island with a source), 0 for a
         dead one, shape ``(N, n_b)``; empty when not recorded.
+    excursions
+        Per bus (``grid.bus_names`` order; one for a grid without buses), its excursions
+        beyond each recorded band on the continuous trajectory, above then below
+        (:mod:`shipgrid.excursions`); empty when not recorded.
     stats
         Solver statistics per step (empty for controllers without a solver).
     dense
@@ -131,6 +136,7 @@ class SimulationResult(HtmlView):
     envelope: IntervalEnvelope = field(default_factory=IntervalEnvelope.empty)
     bus_envelopes: tuple[IntervalEnvelope, ...] = ()
     bus_live: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    excursions: tuple[tuple[Excursions, ...], ...] = ()
     stats: tuple[StepStats, ...] = ()
     dense: DenseOutput | None = None
     complete: bool = True

@@ -23,6 +23,7 @@ from .controllers.base import Action, Controller, FloatArray, Preview, StepStats
 from .controllers.codegen import compile_clock
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, ControllerError, SolverError
+from .excursions import LEVELS
 from .integration import IntegratorSettings, PlantIntegrator
 from .plant.events import (
     Event,
@@ -71,7 +72,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
              noise: MeasurementNoise | None = None,
              progress: Callable[[int, int], None] | None = None,
              checkpoint: Callable[[SimulationResult], None] | None = None,
-             checkpoint_every: int = 50) -> SimulationResult:
+             checkpoint_every: int = 50,
+             levels: Sequence[float] = LEVELS) -> SimulationResult:
     """Simulate the closed loop of ``grid`` under ``controller`` and the loads of ``profile``.
 
     Parameters
@@ -113,6 +115,9 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     checkpoint
         Called with the partial result every ``checkpoint_every`` steps, so that a caller can
         save what is computed while a long run goes on.
+    levels
+        The bands (fractions of V_ref) whose excursions every bus records on the continuous
+        trajectory (:mod:`shipgrid.excursions`; the result's ``excursions``).
 
     Returns
     -------
@@ -173,7 +178,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     dense_times = _dense_times(dense_dt, t_final) if dense_dt is not None else None
     rng = noise.generator() if noise is not None else None
     recorder = EnvelopeRecorder(grid.V_ref, envelope_step(
-        model.eigenvalues(x0, np.zeros(model.nu), loads[0]), t_s), buses=model.n_buses)
+        model.eigenvalues(x0, np.zeros(model.nu), loads[0]), t_s), buses=model.n_buses,
+        levels=levels)
     live = np.ones((n, model.n_buses))
 
     xs = np.full((n + 1, model.nx), np.nan)
@@ -241,7 +247,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
             energy=energy[:done],
             envelope=worst_bus(envelopes, live[:done]),
             bus_envelopes=tuple(envelopes) if grid.is_network else (),
-            bus_live=live[:done],
+            bus_live=live[:done], excursions=recorder.excursions(float(t[done])),
             stats=tuple(stats), dense=dense, complete=done == n and message == "completed",
             message=message, info={"events": list(applied), "faults": list(faults),
                                    "plant_integrator": plant_record()},

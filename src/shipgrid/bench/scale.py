@@ -227,10 +227,15 @@ def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     peer = at(16, "do-mpc")
     for series, factor in (("cs2", 40.0), ("cs1", 100.0)):
         r = at(16, series)
-        if peer is not None and r is not None and peer["fallbacks"] == 0:
+        if peer is not None and r is not None:
             ratio = peer["median_ms"] / r["median_ms"]
-            out.append((f"16 buses {series} ≥ {factor:g}× faster than do-mpc's CS-I",
-                        f"{ratio:.1f}×", ratio >= factor))
+            goal = f"16 buses {series} ≥ {factor:g}× faster than do-mpc's CS-I"
+            if peer["fallbacks"]:  # its IPOPT ran out of iterations: no answer to compare
+                out.append((goal, f"{ratio:.0f}×, but do-mpc's IPOPT failed on "
+                            f"{peer['fallbacks']} of {peer['steps']} steps: not comparable",
+                            None))
+            else:
+                out.append((goal, f"{ratio:.1f}×", ratio >= factor))
     return out
 
 
@@ -253,6 +258,9 @@ def scale_figure(res: dict[str, Any], path: Path) -> None:
         ax.loglog([r["buses"] for r in mine], [r[key] for r in mine], "o-",
                   label=f"{label}, k = {k:.2f}" if math.isfinite(k) else label)
     ax.axhline(50.0, color="0.5", ls="--", lw=0.8, label="t_s = 50 ms")
+    buses = sorted({r["buses"] for r in res["rows"]})
+    ax.set_xticks(buses, [str(b) for b in buses])
+    ax.minorticks_off()
     ax.set_xlabel("buses")
     ax.set_ylabel("wall time (ms), measured, median over the run")
     ax.set_title("Cost against the ship's size (zonal ship)")

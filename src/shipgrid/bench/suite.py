@@ -284,7 +284,7 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     if rti:
         out.append(("real-time iteration: median ≤ 0.2 ms per step (CS-I)",
                     f"{rti['median_ms']:.3f} ms ({rti['solver']})", rti["median_ms"] <= 0.2))
-    else:
+    elif rows:
         out.append(("real-time iteration: median ≤ 0.2 ms per step (CS-I)", "not run", None))
     linear = [r for r in res.get("horizon", []) if r["requested"] == LINEAR_STRATEGY.name]
     if linear and linear[-1]["horizon"] >= 80:

@@ -14,6 +14,7 @@ from ..controllers.base import Controller
 from ..controllers.factory import make_controller
 from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
+from ..excursions import LEVELS
 from ..metrics import DEGRADATION_METRICS, compute_metrics
 from ..plant.events import EventKind, idle_events, with_sheds
 from ..plant.grid import Unit
@@ -181,7 +182,7 @@ def _above(profile: LoadProfile, t_final: float, limit: Callable[[float], float]
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                  solver_options: dict[str, Any] | None = None,
                  checkpoint: Callable[[Run], None] | None = None,
-                 controller: Controller | None = None) -> Run:
+                 controller: Controller | None = None, bands: Sequence[float] = ()) -> Run:
     """Simulate ``scenario`` under its controller and compute every metric of docs/model.md §10.
 
     With uncertainty (noise, model error) the nominal run is made too and the degradation
@@ -201,6 +202,9 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         The controller of the run, instead of the one the scenario names (built here): e.g.
         a controller served over the network (:mod:`shipgrid.service`). The nominal run of
         a scenario with uncertainty is made with the scenario's own, in this process.
+    bands
+        Bands (fractions of V_ref) whose excursions to record beside
+        :data:`~shipgrid.excursions.LEVELS`: those of an envelope the run will be judged by.
 
     Raises
     ------
@@ -210,7 +214,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     check_feasible(scenario)
     warnings = scenario_warnings(scenario)
     result, used = _simulate(scenario, scenario.uncertainty, progress, solver_options,
-                             checkpoint, warnings, controller)
+                             checkpoint, warnings, controller, bands)
     tic = time.perf_counter()
     metrics = compute_metrics(result, event_times(scenario)).with_items(
         solver=solver_summary(used))
@@ -287,7 +291,8 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
               solver_options: dict[str, Any] | None,
               checkpoint: Callable[[Run], None] | None,
               warnings: tuple[str, ...] = (),
-              controller: Controller | None = None) -> tuple[SimulationResult, Controller]:
+              controller: Controller | None = None,
+              bands: Sequence[float] = ()) -> tuple[SimulationResult, Controller]:
     sim = scenario.simulation
     if controller is None:
         controller = scenario_controller(scenario, unc, solver_options)
@@ -303,6 +308,7 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
         events=scenario.events,
         detection_delay=sim.detection_delay,
         noise=unc.noise(GridModel(scenario.grid)), progress=progress, checkpoint=save,
+        levels=sorted({*LEVELS, *bands}),
     ), controller
 
 
