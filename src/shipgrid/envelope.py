@@ -206,7 +206,7 @@ class EnvelopeRecorder:
         self.step = step
         self.batch = batch
         self.buses = buses
-        self.levels = tuple(levels)
+        self.levels = tuple(sorted(set(levels)))
         self._excursions = [[Excursions.none(b, s) for b in self.levels for s in (1, -1)]
                             for _ in range(buses)]
         self._segments: list[tuple[int, FloatArray, FloatArray, FloatArray, FloatArray,
@@ -418,11 +418,24 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
         first_hit = hit[np.r_[True, owner[hit][1:] != owner[hit][:-1]]]
         j = arg(vals[first_hit], axis=1)
         out[owner[first_hit]] = t[left[first_hit]] + knots[first_hit, j] * h[first_hit]
+    # beyond each band, side by side, only on the grid intervals whose extremes go past it:
+    # the time outside the bands of BANDS per sampling interval, and the excursions
     outside = np.zeros((n, len(BANDS)))
-    for b, band in enumerate(BANDS):
-        above, _ = _above(c, knots, v_ref * (1 + band))
-        below, _ = _above(-c, knots, -v_ref * (1 - band))  # {p < level}, exactly 0 if empty
-        outside[:, b] = np.add.reduceat(h * (above + below), starts)
+    highest, lowest = vals.max(axis=1), vals.min(axis=1)
+    peak = np.maximum(highest - v_ref, v_ref - lowest)
+    excursions = []
+    for band in sorted({*levels, *BANDS}):
+        for side in (1, -1):
+            level = v_ref * (1 + side * band)
+            cand = np.flatnonzero(side * (highest if side > 0 else lowest) > side * level)
+            lo, hi, inside = _outside_parts(side * c[cand], knots[cand], side * level)
+            if band in BANDS:
+                length = np.where(inside, hi - lo, 0.0).sum(axis=1) * h[cand]
+                np.add.at(outside[:, BANDS.index(band)], owner[cand], length)
+            if band in levels:
+                t0 = t[left[cand]][:, None] + lo * h[cand, None]
+                t1 = t[left[cand]][:, None] + hi * h[cand, None]
+                excursions.append(from_pieces(band, side, t0, t1, inside, peak[cand]))
     _, pos = _above(c, knots, v_ref)
     net = _poly_integral(c, np.ones(len(c))) - v_ref
     abs_dev = np.add.reduceat(h * (2.0 * pos - net), starts)
@@ -435,14 +448,6 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     err[:-1] = jump
     err[1:] = np.maximum(err[1:], jump)
     error = np.maximum.reduceat(err, starts)
-    peak = np.maximum(vals.max(axis=1) - v_ref, v_ref - vals.min(axis=1))
-    excursions = []
-    for band in levels:
-        for side in (1, -1):
-            lo, hi, inside = _outside_parts(side * c, knots, side * v_ref * (1 + side * band))
-            t0 = t[left][:, None] + lo * h[:, None]
-            t1 = t[left][:, None] + hi * h[:, None]
-            excursions.append(from_pieces(band, side, t0, t1, inside, peak))
     return IntervalEnvelope(v_min=v_min, v_max=v_max, t_min=t_min, t_max=t_max,
                             outside=outside, abs_dev=abs_dev, error_V=error,
                             step=step), excursions
