@@ -8,14 +8,21 @@ Two figures, each from something other than the sampled trajectory:
    A = ∂f/∂x there with the largest real part, on the states that act on the buses
    (:func:`~shipgrid.plant.modes.least_stable`). Re λ > 0: the point the run ends at cannot
    be held; the mode's frequency |Im λ|/2π and growth rate Re λ name the oscillation.
-2. **Growth on the continuous trajectory.** Per sample interval the peak-to-peak bus voltage
-   p_k = max Vo − min Vo over the interval (the continuous figures of
-   :mod:`shipgrid.envelope`, bus by bus, the largest over the live buses). In every stretch
+2. **Growth on the continuous trajectory.** Per sample interval the span of the bus voltage,
+   p_k = max V − min V over the interval (the continuous figures of
+   :mod:`shipgrid.envelope`, bus by bus, the largest over the live buses), less its net
+   change |V(t_{k+1}) − V(t_k)| where an extreme lies at an end of the interval: an interval
+   that drifts (a controller raising the bus ahead of a load step) has its extremes at its
+   ends and counts only what it swings beyond the drift; an oscillation has them inside and
+   counts twice its amplitude. In every stretch
    between load breakpoints and topology changes long enough to judge
    (:data:`MIN_INTERVALS` intervals in its second half, where the stretch's own transient has
-   died), the growth rate σ of a least-squares fit log p_k ≈ a + σ t_k over that second half.
-   The oscillation grows when p at the stretch's end exceeds :data:`FLOOR_PCT` of V_ref and
-   the fit says it grows by at least :data:`GROWTH_FACTOR` over that half (σ·T ≥ ln 2).
+   died), the growth rate σ of a least-squares fit log p_k ≈ a + σ t_k over the intervals of
+   that second half with a measurable span (above :data:`MEASURABLE` of the floor; at least
+   :data:`MIN_INTERVALS` of them). The oscillation grows when the fit explains at least
+   :data:`R2` of the variance of log p (exponential growth, not a jump between levels), it
+   grows by at least :data:`GROWTH_FACTOR` over that half (σ·T ≥ ln 2) and at the stretch's
+   end exceeds :data:`FLOOR_PCT` of V_ref.
 """
 
 from __future__ import annotations
@@ -34,9 +41,18 @@ from .network import topologies
 MIN_INTERVALS = 8
 """Sample intervals the second half of a stretch needs for its growth to be judged."""
 
-FLOOR_PCT = 0.01
-"""Peak-to-peak voltage below this share of V_ref (%, 1.2 V at 12 kV) is not an oscillation:
-the ripple of a controller's input steps, or rounding."""
+FLOOR_PCT = 0.1
+"""Peak-to-peak voltage below this share of V_ref (%, 12 V at 12 kV) is not an oscillation:
+the ripple of a controller's input steps (up to a few volts where it moves ahead of a load
+step on ``paper-limits``), or rounding."""
+
+MEASURABLE = 0.1
+"""The intervals fitted: those whose span exceeds this share of the floor (an interval that
+only drifts has none to measure)."""
+
+R2 = 0.8
+"""The fit must explain this share of the variance of log p: the growth is exponential, not a
+jump from one level to another (a unit reaching its limit)."""
 
 GROWTH_FACTOR = 2.0
 """A stretch's oscillation grows when the fit says its peak-to-peak grows at least this much
@@ -75,15 +91,27 @@ def final_mode(result: SimulationResult) -> dict[str, Any]:
 
 
 def peak_to_peak(result: SimulationResult) -> np.ndarray:
-    """p_k: the largest peak-to-peak voltage (V) over the live buses on each sample interval.
+    """p_k: the largest oscillating span (V) over the live buses, per sample interval.
 
-    From the continuous figures; empty where none were recorded.
+    max V − min V of every bus, less the net change |V(t_{k+1}) − V(t_k)| where an extreme
+    lies at an end of the interval (within one envelope grid step: the interval drifts);
+    from the continuous figures, empty where none were recorded.
     """
-    if result.bus_envelopes:
-        spans = np.stack([e.v_max - e.v_min for e in result.bus_envelopes], axis=1)
-        live = result.bus_live[: len(spans)] if len(result.bus_live) else np.ones_like(spans)
-        return np.max(np.where(live > 0, spans, 0.0), axis=1)
-    return result.envelope.v_max - result.envelope.v_min
+    envelopes = result.bus_envelopes or (result.envelope,)
+    n = envelopes[0].n
+    if n == 0:
+        return np.zeros(0)
+    v = np.asarray(result.bus_voltages, float)[: n + 1]
+    drift = np.nan_to_num(np.abs(np.diff(v, axis=0)))  # a dead bus's samples: NaN
+    t = np.asarray(result.t, float)[:n, None]
+    edge = envelopes[0].step
+    at_end = np.stack([np.minimum(np.minimum(e.t_min - t[:, 0], t[:, 0] + result.t_s - e.t_min),
+                                  np.minimum(e.t_max - t[:, 0], t[:, 0] + result.t_s - e.t_max))
+                       <= edge for e in envelopes], axis=1)
+    spans = np.stack([e.v_max - e.v_min for e in envelopes], axis=1) - np.where(at_end, drift,
+                                                                               0.0)
+    live = result.bus_live[:n] if len(result.bus_live) else np.ones_like(spans)
+    return np.max(np.where(live > 0, spans, 0.0), axis=1)
 
 
 def growing_oscillation(result: SimulationResult, events: Sequence[float]) -> dict[str, Any]:
@@ -115,12 +143,16 @@ def growing_oscillation(result: SimulationResult, events: Sequence[float]) -> di
     worst: dict[str, Any] | None = None
     for a, b in zip(cuts[:-1], cuts[1:], strict=True):
         idx = np.flatnonzero((t >= 0.5 * (a + b)) & (t + result.t_s <= b + 1e-9))
-        if len(idx) < MIN_INTERVALS or p[idx[-1]] <= floor:
+        idx = idx[p[idx] > MEASURABLE * floor]
+        if len(idx) < MIN_INTERVALS:
             continue
-        tt, lp = t[idx], np.log(np.maximum(p[idx], floor * 1e-6))
-        sigma, icpt = np.polyfit(tt, lp, 1)
+        tt, lp = t[idx], np.log(p[idx])
+        (sigma, icpt), resid, *_ = np.polyfit(tt, lp, 1, full=True)
         span = float(tt[-1] - tt[0])
-        if sigma * span < math.log(GROWTH_FACTOR):
+        total = float(np.sum((lp - lp.mean()) ** 2))
+        exponential = total > 0 and 1.0 - float(resid[0] if len(resid) else 0.0) / total >= R2
+        if (sigma * span < math.log(GROWTH_FACTOR) or not exponential
+                or np.exp(icpt + sigma * tt[-1]) <= floor):
             continue
         if worst is None or sigma > worst["growth_per_s"]:
             worst = {"from_s": float(tt[0]), "to_s": float(tt[-1] + result.t_s),
