@@ -60,3 +60,18 @@ def test_inside_the_margin_a_decaying_mode_leaves_the_run_complete():
     assert m["growing_oscillation"]["growth_per_s"] is None
     assert run.status.value == "complete", run.status_reasons
 
+
+
+@pytest.mark.parametrize(("scenario", "controller", "t_final"), [
+    ("four-zone", "nmpc-local", 6.5),  # the NMPC raises the bus ahead of the 6 s step: a drift
+    ("paper-limits", "nmpc-local", 4.5),  # its input steps ahead of the 4 s step: a ripple
+])
+def test_a_controller_moving_ahead_of_a_load_step_is_no_growing_oscillation(scenario, controller,
+                                                                             t_final):
+    """Two stretches that an undiscerning fit of the peak-to-peak per interval took for growth
+    (from 0.0002 to 0.4 V, from 0.08 to 2 V): the drift and the input ripple are not
+    oscillations, and both runs end at a stable point."""
+    sc = sg.load_scenario(scenario).with_controller(controller)
+    run = sg.run_scenario(replace(sc, simulation=replace(sc.simulation, t_final=t_final)))
+    assert run.metrics["growing_oscillation"]["growth_per_s"] is None
+    assert run.metrics["final_mode"]["stable"]
