@@ -36,7 +36,7 @@ def summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
         f"  controller            {controller}",
         *([f"  solver used           {describe_solver(metrics['solver'])}"]
           if metrics.get("solver") else []),
-        f"  voltage MAPE          {vu(mape)} {where(mape)}, {vu(mape_c)} {where(mape_c)}",
+        f"  voltage MAPE          {vu(mape_c)} {where(mape_c)}, {vu(mape)} {where(mape)}",
         f"  Vo min / max          {v('Vo_min')} / {vu('Vo_max')} {where('Vo_min')}; "
         f"{v('Vo_min_sampled')} / {vu('Vo_max_sampled')} {where('Vo_min_sampled')}",
         f"  outside ±1 % / ±4 %   {v(out1)} / {vu(out4)} {where(out1)}",

@@ -160,7 +160,8 @@ class Comparison:
         Headers, units and formats from the registry (:func:`shipgrid.metrics.metric`).
         """
         solve = [f"solve_time_ms.{q}" for q in ("median", "p95", "max")]
-        keys = ["voltage_mape_pct", "Vo_min", "Vo_max", "time_outside_1pct_s",
+        keys = ["voltage_mape_continuous_pct", "voltage_mape_pct", "Vo_min", "Vo_max",
+                "time_outside_1pct_s",
                 "recovery_time_mean_s", "operating_cost", saving_key(self.reference),
                 "rating_excess_max_A"]
         head = ["controller", "status", *(metric(k).brief_title for k in keys),

@@ -43,8 +43,10 @@ SWEEP_SOURCES = ("run", "uncertainty", "sweep")
 ``results.csv`` column) and the sweep's own :data:`SAVING_COLUMN`."""
 
 
-HEATMAP_METRICS = ("voltage_mape_pct", "Vo_min", "recovery_time_mean_s", "operating_cost")
-"""Heatmaps drawn when ``[plots.heatmap]`` names no ``metrics``."""
+HEATMAP_METRICS = ("voltage_mape_continuous_pct", "voltage_mape_pct", "Vo_min",
+                   "recovery_time_mean_s", "operating_cost")
+"""Heatmaps drawn when ``[plots.heatmap]`` names no ``metrics``: the continuous MAPE first
+(the sampled one rewards a longer t_s, which sees less of the ringing between samples)."""
 
 
 class SweepMode(StrEnum):
