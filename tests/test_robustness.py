@@ -789,3 +789,14 @@ def test_a_closed_stdout_ends_the_command_silently() -> None:
         os.close(write)
     assert proc.returncode == 141, proc.stderr
     assert proc.stderr == ""
+
+
+def test_an_event_after_the_end_of_a_short_look_is_warned_of_not_refused(capsys) -> None:
+    """`--set simulation.t_final=5` on a scenario with a trip at 10 s: the run goes ahead
+    without the trip, and its warning says the event does not happen."""
+    data = sg.load_scenario("paper-sg-trip").to_dict()
+    data["simulation"]["t_final"] = 5.0  # as --set does: through the scenario's own checks
+    run = sg.run_scenario(sg.Scenario.from_dict(data))
+    assert run.result.complete and not run.metrics["faults"]
+    assert any("events[0] (trip at 10 s) comes after simulation.t_final = 5 s" in w
+               for w in run.warnings)

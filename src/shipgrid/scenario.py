@@ -96,7 +96,7 @@ class Scenario(HtmlView):
             raise ConfigError(f"description must be a string, got {self.description!r}")
         object.__setattr__(self, "controller", ControllerKind.parse(self.controller))
         object.__setattr__(self, "events", tuple(self.events))
-        check_events(self.events, self.grid, self.simulation.t_final)
+        check_events(self.events, self.grid)
         self.profile.check_buses(self.grid)
         span, t_final = self.profile.span, self.simulation.t_final
         if span is not None and (span[0] > 0.0 or span[1] < t_final):

@@ -136,7 +136,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile, *, t_fina
     n = sample_count(t_final, t_s)
     checkpoint_every = int(number(checkpoint_every, "checkpoint_every", minimum=1,
                                   integer=True))
-    check_events(events, grid, t_final)
+    check_events(events, grid)
     profile = with_sheds(profile, events)
     model = GridModel(grid)
     settings = integrator or IntegratorSettings()

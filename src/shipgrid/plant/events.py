@@ -61,7 +61,7 @@ class Event:
         cable fault cleared, a bus tie opened; the ship may split into islands).
     time
         When it happens (s).
-        Unit: s. Bounds: [0, ∞); at most simulation.t_final.
+        Unit: s. Bounds: [0, ∞); one after simulation.t_final does not happen (a warning says so).
     unit
         The unit tripped or re-tuned (trip, droop).
         Bounds: the name of a unit of the grid; at least one generator or battery stays.
@@ -164,17 +164,16 @@ class Event:
             raise ConfigError(f"{where}: {err}") from None
 
 
-def check_events(events: Sequence[Event], grid: Grid, t_final: float) -> None:
-    """Check that every event names a unit of ``grid``, fits its kind, and is within the run.
+def check_events(events: Sequence[Event], grid: Grid) -> None:
+    """Check that every event names a unit of ``grid`` and fits its kind.
 
-    At least one resistive unit must stay connected.
+    At least one resistive unit must stay connected. An event after the end of a run is
+    allowed (a short look at a scenario needs no event edited): it does not happen, and the
+    run's warnings say so (:func:`beyond_the_run`).
     """
     tripped: set[str] = set()
     for i, e in enumerate(events):
         where = f"events[{i}]"
-        if e.time > t_final:
-            raise ConfigError(f"{where}.time must be ≤ simulation.t_final = {t_final:g} s, "
-                              f"got {e.time:g} s")
         if e.kind is EventKind.SHED:
             grid.bus_index(e.bus, f"{where}.bus")
             continue
@@ -275,3 +274,10 @@ def plant_events(events: Sequence[Event]) -> list[Event]:
 
 __all__ = ["Event", "EventKind", "after", "check_events", "detected_at", "idle_events",
            "planned_models", "plant_events", "retuned", "with_sheds"]
+
+
+def beyond_the_run(events: Sequence[Event], t_final: float) -> tuple[str, ...]:
+    """A warning for every event after ``t_final``: the run ends before it happens."""
+    return tuple(f"events[{i}] ({e.kind.value} at {e.time:g} s) comes after simulation.t_final "
+                 f"= {t_final:g} s: it does not happen in this run"
+                 for i, e in enumerate(events) if e.time > t_final)

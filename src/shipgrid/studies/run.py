@@ -16,7 +16,7 @@ from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
 from ..excursions import LEVELS
 from ..metrics import DEGRADATION_METRICS, compute_metrics
-from ..plant.events import EventKind, idle_events, with_sheds
+from ..plant.events import EventKind, beyond_the_run, idle_events, with_sheds
 from ..plant.grid import Unit
 from ..plant.model import GridModel
 from ..plant.profiles import LoadProfile
@@ -275,7 +275,8 @@ def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
                        f"{sim.t_s / period:.0f} periods of the bus's fastest mode "
                        f"({1 / period:.0f} Hz): the controller sees its ringing only as "
                        f"aliased samples")
-    return (*out, *idle_events(scenario.events, scenario.grid))
+    return (*out, *idle_events(scenario.events, scenario.grid),
+            *beyond_the_run(scenario.events, sim.t_final))
 
 
 def scenario_controller(scenario: Scenario, unc: UncertaintySettings | None = None,
