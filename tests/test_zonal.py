@@ -253,3 +253,19 @@ def test_the_first_sample_starts_warm(scenario, mode, slack):
     res = sg.simulate(sc.grid, c, sc.profile, t_final=1.0, t_s=sc.simulation.t_s)
     iterations = [st.iterations for st in res.stats]
     assert iterations[0] <= np.median(iterations[1:]) + slack, iterations
+
+
+@pytest.mark.parametrize("name", ["two-zone", "four-zone"])
+def test_scenario_show_in_engineering_units_writes_buses_and_lines_too(name, capsys):
+    """Bus C and line R, L with their units, no float noise (0.004200000000000001), and the
+    file loads back to the same scenario."""
+    import tomllib
+
+    assert main(["scenario", "show", name, "--units", "eng"]) == 0
+    text = capsys.readouterr().out
+    data = tomllib.loads(text)
+    assert all(isinstance(b["C"], str) and b["C"].endswith("F") for b in data["grid"]["buses"])
+    for line in data["grid"]["lines"]:
+        assert line["R"].endswith("Ω") and line["L"].endswith("H"), line
+    assert "00000000" not in text and "99999999" not in text
+    assert Scenario.from_dict(data) == load_scenario(name)

@@ -22,7 +22,9 @@ from .plant.grid import (
     GRID_FIELDS,
     LINE_FIELDS,
     UNIT_FIELDS,
+    Bus,
     Grid,
+    Line,
     Unit,
     paper_grid,
     paper_limits_grid,
@@ -176,6 +178,9 @@ def _engineering(d: dict[str, Any]) -> dict[str, Any]:
     grid = d["grid"]
     out["grid"] = {**in_engineering(Grid, grid),
                    "units": [in_engineering(Unit, u) for u in grid["units"]]}
+    for key, cls in (("buses", Bus), ("lines", Line)):
+        if key in grid:
+            out["grid"][key] = [in_engineering(cls, item) for item in grid[key]]
     out["profile"] = {ch: [in_engineering(SIGNAL_KINDS[s["kind"]], s, {"value": "value_W"})
                            for s in sigs] for ch, sigs in d["profile"].items()}
     out["events"] = [in_engineering(Event, e) for e in d["events"]]

@@ -44,8 +44,14 @@ segment type's)."""
 
 
 def _cable(name: str, src: str, dst: str, kind: str, segments: int = SEGMENTS) -> Line:
+    """A run of ``segments`` reference segments of cable ``kind``: R and L times ``segments``.
+
+    The products are rounded to 12 significant digits (the segment values have four), so
+    that a scenario file shows 4.2 mΩ, not the float product 0.004200000000000001.
+    """
     r, ind = CABLES[kind]
-    return Line(name=name, src=src, dst=dst, R=r * segments, L=ind * segments)
+    return Line(name=name, src=src, dst=dst, R=float(f"{r * segments:.12g}"),
+                L=float(f"{ind * segments:.12g}"))
 
 
 def two_zone_grid() -> Grid:
