@@ -498,3 +498,17 @@ def test_results_carry_the_run_status_and_figures_mark_degraded_cells(
     assert len(images) == 2
     assert images[0].norm.vmin == images[1].norm.vmin
     assert images[0].norm.vmax == images[1].norm.vmax
+
+
+def test_results_hold_the_varied_values_in_si() -> None:
+    """A value varied as "2 MW" is 2000000.0 in results.csv's column, as the scenario holds
+    it, so that the column is numbers."""
+    from shipgrid.studies.sweep.store import results_rows
+
+    d = tiny_sweep_dict()
+    d["vary"][1]["values"] = ["2 MW", "8000 kW"]
+    sweep = Sweep.from_dict(d)
+    record = {"status": "ok", "run_status": "complete", "status_reasons": [], "error": None,
+              "complete": True, "message": "completed", "metrics": {}}
+    rows = results_rows(sweep, {c.key: record for c in sweep.cells()})
+    assert sorted({r["profile.ppl[0].value"] for r in rows}) == [2e6, 8e6]

@@ -14,12 +14,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any
 
-from ...errors import ConfigError
+from ...errors import ConfigError, ShipgridError
 from ...metrics import flatten_metrics, saving_pct
 from ...output import atomic_write, write_json
+from ...scenario import Scenario
 from ...version import __version__
 from .cells import CellOutcome
-from .paths import canonical
+from .paths import apply_assignments, canonical, get_field
 from .spec import SAVING_COLUMN, Cell, CellRole, CellStatus, Sweep
 
 
@@ -134,7 +135,8 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
     """One row per recorded cell, in sweep order.
 
     The varied fields, then every metric, then the saving against the reference (if any),
-    status, error, role and key.
+    status, error, role and key. A varied value is written as the scenario holds it, in SI
+    (``"2 MW"`` as 2000000.0), so that the column is numbers (:func:`_si_values`).
     """
     cells = [c for c in sweep.cells() if c.key in records]
     ref = next((records[c.key] for c in cells if c.role is CellRole.REFERENCE), None)
@@ -144,7 +146,7 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
     rows = []
     for c in cells:
         rec = records[c.key]
-        row: dict[str, Any] = {f: v for f, v in c.values}
+        row: dict[str, Any] = _si_values(sweep, c.assignments, dict(c.values))
         metrics = flatten_metrics(rec.get("metrics"))
         row.update(metrics)
         if sweep.reference:
@@ -159,6 +161,16 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
                     "role": c.role.value, "key": c.key})
         rows.append(row)
     return rows
+
+
+def _si_values(sweep: Sweep, assignments: Sequence[tuple[str, Any]],
+               values: dict[str, Any]) -> dict[str, Any]:
+    """The varied ``values`` as the cell's scenario holds them (SI numbers), where it loads."""
+    try:
+        data = Scenario.from_dict(apply_assignments(sweep.base.to_dict(), assignments)).to_dict()
+        return {f: get_field(data, f) for f in values}
+    except ShipgridError:  # a cell whose scenario is refused keeps what was asked
+        return values
 
 
 def _columns(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
