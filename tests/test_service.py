@@ -54,7 +54,7 @@ def test_namespace_is_the_models_states_and_inputs():
 def test_bounds_by_kind_of_quantity():
     ns = Namespace.of(GridModel(paper_limits_grid()), 150.0)
     b = dict(zip(ns.measurements, zip(ns.lower, ns.upper, strict=True), strict=True))
-    assert 0 < b["Vo"][0] < 1e-300 and b["Vo"][1] == 12000.0  # a bus voltage: positive
+    assert b["Vo"] == (0.0, 12000.0)  # open at 0: a bus voltage is positive
     assert b["Vc_SCa"] == (-12000.0, 12000.0)
     i_max = 2 * 6000.0 / 0.05  # twice the short-circuit current of the stiffest branch
     assert b["I_SGa"] == (-i_max, i_max)
@@ -69,7 +69,9 @@ GOOD = [6000.0, 2000.0, 1000.0, 400.0, 200.0, 0.0, 0.0, 0.0, 0.0, 18e6, 0.0]
 @pytest.mark.parametrize(("seq", "t", "values", "code", "words"), [
     (3, 0.1, [*GOOD[:3], math.nan, *GOOD[4:]], "BadOutOfRange", "I_Ba is not finite"),
     (3, 0.1, [*GOOD[:1], math.inf, *GOOD[2:]], "BadOutOfRange", "I_SGa is not finite"),
-    (3, 0.1, [-5.0, *GOOD[1:]], "BadOutOfRange", "Vo = -5 is out of its physical range"),
+    (3, 0.1, [-5.0, *GOOD[1:]], "BadOutOfRange",
+     "Vo = -5 is out of its physical range (0, 12000]"),
+    (3, 0.1, [0.0, *GOOD[1:]], "BadOutOfRange", "Vo = 0 is out of its physical range (0, "),
     (3, 0.1, [*GOOD[:-2], -1e6, 0.0], "BadOutOfRange", "P_CPL"),
     (3, 0.1, GOOD[:-1], "BadInvalidArgument", "must have 11 entries"),
     (3, 0.1, [*GOOD, 0.0], "BadInvalidArgument", "must have 11 entries"),

@@ -56,6 +56,10 @@ LOAD_FACTOR = 2.0
 """A load beyond this multiple of the grid's maximum transferable power (at the largest δV)
 is out of range; a load must not be negative."""
 
+POSITIVE = ("Vo",)
+"""Measurements whose range is open at its lower end, 0: the single bus's voltage (a bus of a
+network reads 0 while it is dead)."""
+
 SOC_MARGIN = 0.01
 """A state of charge may lie this far outside [0, 1]."""
 
@@ -182,18 +186,19 @@ class Namespace:
         for i, name in enumerate(names):
             if not math.isfinite(x[i]):
                 raise Rejected(f"{name} is not finite: {x[i]}", "BadOutOfRange")
-            if not self.lower[i] <= x[i] <= self.upper[i]:
+            lo, hi = self.lower[i], self.upper[i]
+            positive = name in POSITIVE  # (0, hi]: the single bus never reads 0 V
+            if not (lo < x[i] if positive else lo <= x[i]) or not x[i] <= hi:
                 raise Rejected(f"{name} = {x[i]:.6g} is out of its physical range "
-                               f"[{self.lower[i]:.6g}, {self.upper[i]:.6g}]", "BadOutOfRange")
+                               f"{'(' if positive else '['}{lo:.6g}, {hi:.6g}]",
+                               "BadOutOfRange")
         return x
 
 
 def _bounds(name: str, v_ref: float, i_max: float, p_max: float) -> tuple[float, float]:
     """The physical range of a measurement, by the kind its name's prefix says."""
     v_max = VOLTAGE_FACTOR * v_ref
-    if name == "Vo":  # the one bus's voltage
-        return math.ulp(0.0), v_max
-    if name.startswith("Vo_"):  # a bus of a network: 0 while it is dead
+    if name.startswith("Vo"):  # the one bus (> 0: POSITIVE), or a network's (0 while dead)
         return 0.0, v_max
     if name.startswith("V"):  # a capacitor's voltage (Vc_<sc>, Vsc_<sc>)
         return -v_max, v_max
