@@ -27,6 +27,7 @@ import pytest
 from asyncua import Client, ua
 from asyncua.crypto import security_policies
 
+from shipgrid.errors import ShipgridError
 from shipgrid.plant.events import Event
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.profiles import LoadProfile, Table
@@ -371,3 +372,27 @@ def test_killing_the_plant_leaves_the_service_stale_and_serving(certs, tmp_path)
     assert net.run.metrics["network"]["late"] == 0
     ref = run_scenario(_short(1.0))
     assert _rel(net.run.metrics["voltage_mape_pct"], ref.metrics["voltage_mape_pct"]) < 1e-6
+
+
+@pytest.mark.parametrize("secure_plant", [True, False])
+def test_a_plant_whose_security_the_service_does_not_offer_is_told_which_it_does(
+        secure_plant, certs, tmp_path):
+    """A plant with --certs against a service started --insecure, and one without against a
+    secure service: one line saying what the server offers and what to change, not only
+    "no service answers (TimeoutError)"."""
+    scenario = _short(0.2)
+    path = tmp_path / "s.toml"
+    path.write_text(scenario.to_toml(), encoding="utf-8")
+    url = f"opc.tcp://127.0.0.1:{free_port()}"
+    security = ["--insecure"] if secure_plant else ["--certs", str(certs.root)]
+    proc = start_service([str(path), "--endpoint", url, *security])
+    try:
+        with pytest.raises(ShipgridError) as err:
+            run_plant(scenario.with_controller("primary"), Endpoint.parse(url, "--endpoint"),
+                      certs if secure_plant else None, failsafe=FailSafeSettings(deadline=2.0))
+    finally:
+        _stop(proc)
+    words = ("offers only None None", "run the plant without --certs") if secure_plant else (
+        "offers only Basic256Sha256 SignAndEncrypt", "without --certs the plant asks")
+    for w in words:
+        assert w in str(err.value), str(err.value)

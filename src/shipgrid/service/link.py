@@ -106,7 +106,11 @@ class Link:
         client.max_messagesize = LIMITS.max_message_size
         client.max_chunkcount = LIMITS.max_chunk_count
         await secure_client(client, self.certs)
-        await asyncio.wait_for(client.connect(), CONNECT_TIMEOUT_S)
+        try:
+            await asyncio.wait_for(client.connect(), CONNECT_TIMEOUT_S)
+        except BaseException:  # a session refused or timed out: its socket closed here
+            client.disconnect_socket()
+            raise
         self._client = client
         self._idx = await client.get_namespace_index(URI)
         self._object = client.get_node(node_id(OBJECT, self._idx))
@@ -120,6 +124,18 @@ class Link:
                 await asyncio.wait_for(client.disconnect(), 0.5)
             except Exception:  # a dead link cannot be closed politely
                 client.uaclient.protocol = None
+
+    async def offered(self) -> list[str]:
+        """The security each endpoint of the server offers, asked without security.
+
+        ``"Basic256Sha256 SignAndEncrypt"``, ``"None None"``: what to tell a client whose
+        secure or insecure session it refused.
+        """
+        client = Client(self.endpoint.url, timeout=CONNECT_TIMEOUT_S)
+        found = await asyncio.wait_for(client.connect_and_get_server_endpoints(),
+                                       2 * CONNECT_TIMEOUT_S)
+        return sorted({f"{ep.SecurityPolicyUri.rsplit('#', 1)[-1]} {ep.SecurityMode.name}"
+                       for ep in found})
 
     async def info(self) -> ServiceInfo:
         """Connect and read the service's ``Service`` folder."""

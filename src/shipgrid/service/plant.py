@@ -96,14 +96,11 @@ def run_plant(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | None, *
     try:
         try:
             info = link.run(link.info()).result(timeout=2 * CONNECT_TIMEOUT_S)
-        except Exception as err:  # whatever failed, the service is not there
+        except Exception as err:  # whatever failed, the service is not there as asked
             said = (str(err).strip().splitlines() or [""])[0][:160]
-            hint = ("; without --certs the plant asks for an endpoint without security, "
-                    "which a service started with certificates does not offer"
-                    if certs is None and "endpoint" in said.lower() else "")
             raise ShipgridError(f"{flag} {endpoint.url}: no service answers "
-                                f"({type(err).__name__}{': ' + said if said else ''}){hint}"
-                                ) from None
+                                f"({type(err).__name__}{': ' + said if said else ''})"
+                                f"{_security_hint(link, certs)}") from None
         check_service(info, scenario, flag)
         remote = RemoteController(link, info, failsafe, realtime)
         run = run_scenario(scenario.with_controller(info.controller), progress=progress,
@@ -116,3 +113,20 @@ def run_plant(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | None, *
                           tuple(remote.records))
     finally:
         link.close()
+
+
+def _security_hint(link: Link, certs: CertPaths | None) -> str:
+    """Why a session failed where a server answers, by the security it offers (or '')."""
+    try:
+        offered = link.run(link.offered()).result(timeout=3 * CONNECT_TIMEOUT_S)
+    except Exception:  # nothing answers there at all
+        return ""
+    wanted = POLICY if certs else "None None"
+    if wanted in offered or not offered:
+        return ""
+    if certs:
+        return (f"; a server there offers only {', '.join(offered)} (a service started with "
+                f"--insecure): run the plant without --certs, or the service with them")
+    return (f"; a server there offers only {', '.join(offered)}: without --certs the plant "
+            f"asks for an endpoint without security, which a service started with "
+            f"certificates does not offer")
