@@ -396,3 +396,31 @@ def test_a_plant_whose_security_the_service_does_not_offer_is_told_which_it_does
         "offers only Basic256Sha256 SignAndEncrypt", "without --certs the plant asks")
     for w in words:
         assert w in str(err.value), str(err.value)
+
+
+def test_every_node_is_found_by_its_browse_path_in_the_service_namespace(certs, tmp_path):
+    """A client that resolves ``<idx>:ShipgridController/<idx>:Step`` by browse path (as
+    open62541 and the legacy ``opcua`` clients do) finds the node whose id it would build:
+    the browse names are in the service's namespace, as the node ids are."""
+    proc, endpoint = _serve(_short(0.2), certs, tmp_path)
+
+    async def resolve() -> list[tuple[str, str]]:
+        client = await _session(endpoint, certs)
+        try:
+            idx = await client.get_namespace_index(URI)
+            out = []
+            for path, key in (([OBJECT, "Step"], "Step"),
+                              ([OBJECT, "Service", "Controller"], "Service.Controller"),
+                              ([OBJECT, "Measurement", "Vo"], "Measurement.Vo")):
+                node = await client.nodes.objects.get_child([f"{idx}:{p}" for p in path])
+                out.append((node.nodeid.to_string(), node_id(key, idx).to_string()))
+            return out
+        finally:
+            await client.disconnect()
+
+    try:
+        found = asyncio.run(resolve())
+    finally:
+        _stop(proc)
+    for got, expected in found:
+        assert got == expected

@@ -82,7 +82,10 @@ class ControllerService:
         self._trusted = await secure_server(self.server, self.certs)
         idx = await self.server.register_namespace(URI)
         self.idx = idx
-        obj = await self.server.nodes.objects.add_object(node_id(OBJECT, idx), OBJECT)
+        def name_of(text: str) -> ua.QualifiedName:  # browse names in the service's namespace
+            return ua.QualifiedName(text, idx)
+
+        obj = await self.server.nodes.objects.add_object(node_id(OBJECT, idx), name_of(OBJECT))
         ns = self.core.namespace
         record = solver_summary(self.core.controller)
         sim = self.core.scenario.simulation
@@ -101,15 +104,15 @@ class ControllerService:
                         ("StaleEpisodes", I64, 0)],
         }
         for folder, variables in folders.items():
-            node = await obj.add_folder(node_id(folder, idx), folder)
+            node = await obj.add_folder(node_id(folder, idx), name_of(folder))
             for name, vtype, value in variables:
                 key = f"{folder}.{name}"
-                self._vars[key] = await node.add_variable(node_id(key, idx), name,
+                self._vars[key] = await node.add_variable(node_id(key, idx), name_of(name),
                                                           ua.Variant(value, vtype))
-        await obj.add_method(node_id("Step", idx), "Step", self._step,
+        await obj.add_method(node_id("Step", idx), name_of("Step"), self._step,
                              [_argument(*a) for a in STEP_INPUTS],
                              [_argument(*a) for a in STEP_OUTPUTS])
-        await obj.add_method(node_id("Start", idx), "Start", self._start,
+        await obj.add_method(node_id("Start", idx), name_of("Start"), self._start,
                              [_argument(*a) for a in START_INPUTS], [])
 
     async def _write(self, values: dict[str, tuple[Any, ua.VariantType]]) -> None:
