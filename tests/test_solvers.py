@@ -109,7 +109,8 @@ def test_auto_uses_the_cached_compiled_sqp(tmp_path, monkeypatch) -> None:
     assert built.solver_record.compiled
     libraries = sorted(tmp_path.rglob("*.so"))
     auto = sg.NMPC(MODEL, settings, T_S, Mode.CENTRAL)
-    assert auto.solver_record == SolverRecord("auto", "sqp-codegen", True, None, "symbolic")
+    assert auto.solver_record == SolverRecord("auto", "sqp-codegen", True, None, "symbolic",
+                                              "its condensed QP has 9 ≤ 80 variables")
     assert sorted(tmp_path.rglob("*.so")) == libraries
     w = [c.step(0.0, x, loads, c.start(GRID, x, 0.0)).memory.w for c in (plain, auto)]
     np.testing.assert_allclose(w[1], w[0], rtol=0, atol=1e-9)

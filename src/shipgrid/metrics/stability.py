@@ -97,10 +97,10 @@ def peak_to_peak(result: SimulationResult) -> np.ndarray:
     lies at an end of the interval (within one envelope grid step: the interval drifts);
     from the continuous figures, empty where none were recorded.
     """
-    envelopes = result.bus_envelopes or (result.envelope,)
-    n = envelopes[0].n
+    n = min(result.envelope.n, result.n_steps)  # the intervals that have both ends sampled
     if n == 0:
         return np.zeros(0)
+    envelopes = [e.head(n) for e in (result.bus_envelopes or (result.envelope,))]
     v = np.asarray(result.bus_voltages, float)[: n + 1]
     drift = np.nan_to_num(np.abs(np.diff(v, axis=0)))  # a dead bus's samples: NaN
     t = np.asarray(result.t, float)[:n, None]
