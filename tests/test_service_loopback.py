@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import shutil
 import subprocess
 import sys
 import threading
@@ -424,3 +425,22 @@ def test_every_node_is_found_by_its_browse_path_in_the_service_namespace(certs, 
         _stop(proc)
     for got, expected in found:
         assert got == expected
+
+
+def test_a_pem_client_certificate_in_trusted_is_accepted(certs, tmp_path):
+    """trusted/ holding the plant's certificate as PEM only (as docs/opcua.md allows): the
+    service starts, and the plant's session passes both the certificate and the identity
+    check: the closed loop runs."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives.serialization import Encoding
+
+    root = tmp_path / "certs"
+    shutil.copytree(certs.root, root)
+    der = root / "trusted" / "client.der"
+    pem = x509.load_der_x509_certificate(der.read_bytes()).public_bytes(Encoding.PEM)
+    (root / "trusted" / "client.pem").write_bytes(pem)
+    der.unlink()
+    mine = CertPaths(root)
+    net = _lockstep(_short(0.2), mine, tmp_path)
+    assert net.run.result.complete
+    assert net.run.metrics["network"]["late"] == 0

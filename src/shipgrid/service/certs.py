@@ -124,9 +124,9 @@ class CertPaths:
         for path in need:
             if not path.exists():
                 raise ConfigError(f"{flag} {self.root}: {path.name} is missing")
-        if side == "server" and not any(self.trusted.glob("*.der")):
+        if side == "server" and not trusted_files(self.trusted):
             raise ConfigError(f"{flag} {self.root}: trusted/ holds no client certificate "
-                              f"(*.der)")
+                              f"(*.der, or *.pem)")
         where = f"{flag} {self.root}"
         cert_path, key_path = ((self.server_cert, self.server_key) if side == "server"
                                else (self.client_cert, self.client_key))

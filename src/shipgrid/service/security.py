@@ -23,7 +23,7 @@ from asyncua.crypto.validator import CertificateValidator, CertificateValidatorO
 from asyncua.server.user_managers import CertificateUserManager
 
 from ..errors import ConfigError
-from .certs import CLIENT_URI, SERVER_URI, CertPaths
+from .certs import CLIENT_URI, SERVER_URI, CertPaths, trusted_files
 
 POLICY = "Basic256Sha256 SignAndEncrypt"
 """The one security policy and mode of the secure service, as written in summaries."""
@@ -88,7 +88,7 @@ async def secure_server(server: Server, certs: CertPaths | None) -> int:
     users = CertificateUserManager()
     # asyncua types it a UserManager in all but name
     server.iserver.user_manager = users  # type: ignore[assignment]
-    trusted = sorted(certs.trusted.glob("*.der"))
+    trusted = trusted_files(certs.trusted)  # the trust store's files: DER, or PEM by name
     for path in trusted:
         await users.add_user(path, name=path.stem)
     store = TrustStore([certs.trusted], [])
