@@ -800,3 +800,17 @@ def test_an_event_after_the_end_of_a_short_look_is_warned_of_not_refused(capsys)
     assert run.result.complete and not run.metrics["faults"]
     assert any("events[0] (trip at 10 s) comes after simulation.t_final = 5 s" in w
                for w in run.warnings)
+
+
+@pytest.mark.parametrize(("old", "new", "said"), [
+    ('R = "0.1 Ω"', 'R = "-5 mΩ"', 'R of unit SGb must be a number > 0 Ω, got -0.005 '
+                                   '(written "-5 mΩ")'),
+    ('dv_max = "150 V"', 'dv_max = "-150 V"', 'got -150.0 (written "-150 V")'),
+])
+def test_a_refused_quantity_is_echoed_as_the_file_wrote_it(old, new, said, tmp_path, capsys):
+    text = sg.load_scenario("paper").to_toml("eng")
+    assert old in text
+    path = tmp_path / "eng.toml"
+    path.write_text(text.replace(old, new, 1), encoding="utf-8")
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert said in capsys.readouterr().err

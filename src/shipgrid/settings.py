@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from .config_check import check_keys, enum_value, number, require_table
 from .controllers.base import Preview
 from .errors import ConfigError
-from .units import with_quantities
+from .units import as_written, with_quantities
 
 if TYPE_CHECKING:
     from .controllers.solvers import SolverStrategy
@@ -337,4 +337,5 @@ def from_table(cls: type[T], data: Any, where: str) -> T:
     """TOML table → settings dataclass, rejecting unknown keys with a hint."""
     require_table(data, where)
     check_keys(data, [f.name for f in fields(cls)], where)  # type: ignore[arg-type]
-    return cls(**with_quantities(cls, data, where))
+    with as_written(data):
+        return cls(**with_quantities(cls, data, where))

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from decimal import Decimal, InvalidOperation
 from functools import cache
 from typing import TYPE_CHECKING, Any
@@ -212,3 +213,21 @@ def display(value: float, unit: str) -> tuple[float, str]:
         return value, unit
     exp = _exponent(value, unit)
     return value / 10.0 ** exp, f"{PREFIXES[exp]}{unit}"
+
+
+@contextmanager
+def as_written(data: Mapping[str, Any]) -> Iterator[None]:
+    """Say the text a table wrote where a value it gave as a quantity is refused.
+
+    A ConfigError raised inside, whose message names a key of ``data`` whose value is text
+    (``R = "-5 mΩ"``), is raised again with that text: ``… got -0.005 (written "-5 mΩ")``,
+    so the message shows what the file says as well as the SI number checked.
+    """
+    try:
+        yield
+    except ConfigError as err:
+        message = str(err)
+        for key, value in data.items():
+            if isinstance(value, str) and re.search(rf"(?<!\w){re.escape(key)}\b", message):
+                raise ConfigError(f'{message} (written "{value}")') from None
+        raise

@@ -18,7 +18,7 @@ from typing import Any
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
-from ..units import with_quantities
+from ..units import as_written, with_quantities
 from .grid import Grid, UnitKind
 from .model import GridModel
 from .profiles import LoadProfile
@@ -157,9 +157,10 @@ class Event:
         check_keys(data, _FIELDS[kind], where)
         if "time" not in data:
             raise ConfigError(f"{where}: missing required field 'time'")
-        data = with_quantities(cls, data, where)
+        written, data = data, with_quantities(cls, data, where)
         try:
-            return cls(**data)
+            with as_written(written):
+                return cls(**data)
         except ConfigError as err:
             raise ConfigError(f"{where}: {err}") from None
 

@@ -16,7 +16,7 @@ from typing import Any, TypedDict
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
-from ..units import with_quantities
+from ..units import as_written, with_quantities
 
 
 class UnitKind(StrEnum):
@@ -529,13 +529,16 @@ class Grid:
             for req in ("name", "kind", "R", "L"):
                 if req not in ud:
                     raise ConfigError(f"{uw}: missing required field {req!r}")
-            units.append(Unit(**with_quantities(Unit, ud, uw)))
+            with as_written(ud):
+                units.append(Unit(**with_quantities(Unit, ud, uw)))
         kw = with_quantities(cls, {k: data[k] for k in ("V_ref", "C_eq") if k in data}, where)
         if "buses" in data and "C_eq" in data:
             raise ConfigError(f"{where}.C_eq: a grid with buses has a capacitance per bus "
                               f"(grid.buses[].C); remove C_eq")
-        return cls(units=tuple(units), buses=_tables(data, "buses", Bus, BUS_FIELDS, where),
-                   lines=_tables(data, "lines", Line, LINE_FIELDS, where), **kw)
+        buses = _tables(data, "buses", Bus, BUS_FIELDS, where)
+        lines = _tables(data, "lines", Line, LINE_FIELDS, where)
+        with as_written(data):
+            return cls(units=tuple(units), buses=buses, lines=lines, **kw)
 
 
 def _tables(data: Mapping[str, Any], key: str, cls: type[Bus] | type[Line],
@@ -556,7 +559,8 @@ def _tables(data: Mapping[str, Any], key: str, cls: type[Bus] | type[Line],
         kw = {{"from": "src", "to": "dst"}.get(k, k): v
               for k, v in with_quantities(cls, d, w).items()}
         try:
-            out.append(cls(**kw))
+            with as_written(d):
+                out.append(cls(**kw))
         except ConfigError as err:
             raise ConfigError(f"{w}: {err}") from None
     return tuple(out)

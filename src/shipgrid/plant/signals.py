@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
-from ..units import with_quantities
+from ..units import as_written, with_quantities
 
 FloatArray = NDArray[np.float64]
 
@@ -373,6 +373,7 @@ def signal_from_dict(data: Mapping[str, Any], where: str) -> Signal:
         py = "value_W" if f == "value" else f
         kw[py] = tuple(v) if isinstance(v, list) else v
     try:
-        return cls(**kw)
+        with as_written(data):
+            return cls(**kw)
     except ConfigError as err:
         raise ConfigError(f"{where}: {err}") from None
