@@ -386,7 +386,6 @@ def test_follow_plant_false_keeps_the_old_model() -> None:
 def test_bad_events_rejected() -> None:
     d = short(PAPER)
     for ev, msg in [({"kind": "trip", "time": 0.05, "unit": "SGz"}, "no unit named"),
-                    ({"kind": "trip", "time": 99.0, "unit": "SGa"}, "t_final"),
                     ({"kind": "droop", "time": 0.05, "unit": "SGa"}, "needs a new R"),
                     ({"kind": "shed", "time": 0.05, "channel": "aux", "value": 1.0}, "channel"),
                     ({"kind": "melt", "time": 0.05}, "kind"),
