@@ -39,6 +39,7 @@ def _envelope(*limits: Limit) -> ToleranceEnvelope:
     return ToleranceEnvelope("test", "this test", True, limits)
 
 
+@pytest.mark.slow  # the 20 s CS-I run with dense output at 0.05 ms
 def test_the_excursions_are_the_continuous_figures(cs1):
     m, v_ref = cs1.metrics, cs1.scenario.grid.V_ref
     one = [e for e in cs1.result.excursions[0] if e.band == 0.01]
@@ -48,6 +49,7 @@ def test_the_excursions_are_the_continuous_figures(cs1):
     assert max(e.peak.max() for e in one) == pytest.approx(farthest, rel=1e-12)
 
 
+@pytest.mark.slow  # the 20 s CS-I run with dense output at 0.05 ms
 def test_the_longest_excursion_agrees_with_the_dense_output(cs1):
     d = cs1.result.dense
     outside = np.abs(d.x[:, 0] - cs1.scenario.grid.V_ref) > 0.01 * cs1.scenario.grid.V_ref
@@ -59,6 +61,7 @@ def test_the_longest_excursion_agrees_with_the_dense_output(cs1):
     assert worst == pytest.approx(longest_dense, abs=2 * DENSE_DT)
 
 
+@pytest.mark.slow  # the 20 s CS-I run with dense output at 0.05 ms
 def test_paper_cs1_against_the_bands(cs1):
     record = json.loads(json.dumps(excursion_record(cs1.result)))  # as a folder holds it
     assert judge(record, load_envelope("paper-band"))["verdict"] == "compliant"
@@ -100,12 +103,14 @@ def test_check_and_run_envelope_from_the_command_line(tmp_path, capsys):
     assert main(["check", str(tmp_path / "nowhere"), "--envelope", "paper-band"]) == 2
 
 
+@pytest.mark.slow  # the 20 s CS-I run with dense output at 0.05 ms
 def test_a_run_that_stopped_early_is_not_evaluable(cs1):
     record = {**excursion_record(cs1.result), "complete": False, "message": "interrupted"}
     res = judge(record, load_envelope("paper-band"))
     assert res["verdict"] == "not-evaluable" and "stopped early" in res["why"][0]
 
 
+@pytest.mark.slow  # the 20 s CS-I run with dense output at 0.05 ms
 def test_the_builtin_envelopes_load_and_a_placeholder_says_so(cs1, capsys):
     for name in BUILTIN_ENVELOPES:
         assert load_envelope(name).limits
