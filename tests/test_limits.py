@@ -300,7 +300,7 @@ def test_load_above_the_ratings_is_refused_before_the_run(tmp_path, capsys) -> N
 
     sc = sg.load_scenario("paper-limits")
     sc = replace(sc, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=100e6),)))
-    with pytest.raises(sg.VoltageCollapseError, match="sum of the units' power ratings"):
+    with pytest.raises(sg.VoltageCollapseError, match="what the units' ratings let them deliver"):
         sg.run_scenario(sc)
     path = tmp_path / "big.toml"
     path.write_text(sc.to_toml())
@@ -344,3 +344,21 @@ def test_linear_mpc_carries_the_ocps_limit_rows() -> None:
         assert np.all(soc <= unit.soc_max - SOC_TAPER + 1e-9)
     steps = np.abs(np.diff(xs[:-1, 2]))
     assert steps.max() == pytest.approx(1e6 * T_S / V_REF, rel=1e-3)
+
+
+def test_a_current_rating_alone_bounds_the_load_before_the_run() -> None:
+    """Units rated by their current only (I_max, no P_max): a load above Σ I_max·V_ref
+    (δV = 0 under droop) is refused before the run, naming the current rating; one just
+    below it is not refused."""
+    sc = sg.load_scenario("paper")
+    units = tuple(replace(u, I_max=2000.0) for u in sc.grid.units)
+    grid = replace(sc.grid, units=units)
+    cap = sum(u.I_max for u in units) * grid.V_ref  # 36 MW at 6 kV
+    for load, refused in ((1.02 * cap, True), (0.9 * cap, False)):
+        s = replace(sc, grid=grid, profile=sg.LoadProfile(cpl=(sg.Constant(value_W=load),)),
+                    simulation=replace(sc.simulation, t_final=0.5))
+        if refused:
+            with pytest.raises(sg.VoltageCollapseError, match="I_max at V_ref"):
+                sg.studies.run.check_feasible(s)
+        else:
+            sg.studies.run.check_feasible(s)

@@ -36,12 +36,14 @@ def check_feasible(scenario: Scenario) -> None:
     1. The total load of the profile (sheds included) must never exceed the maximum
        transferable power with every δV at its upper bound (δV = 0 under primary control):
        (Σ g_i (V_ref + δV_max))² / (4 Σ g_i), docs/model.md §7.
-    2. When every connected unit has a power rating, the load must never exceed the sum of
-       the ratings (supercapacitors included): the converters deliver no more.
-    3. Above the sum of the connected generators' and batteries' ratings (an unrated one
-       counts as unlimited), the excess can only come out of capacitors: the bus capacitor
-       C_eq (on a network, every bus's C_b) and the supercapacitors' virtual droop
-       capacitors C_j. The supercapacitor
+    2. When every connected unit has a rating, the load must never exceed the sum of what
+       the ratings let the units deliver (supercapacitors included): the converters deliver
+       no more. A unit's is min(P_max, I_max·(V_ref + δV_max)): its bus never holds above
+       V_ref + δV_max, so its current rating caps its power there (:func:`deliverable`).
+    3. Above the sum of the connected generators' and batteries' deliverable powers (an
+       unrated one counts as unlimited), the excess can only come out of capacitors: the
+       bus capacitor C_eq (on a network, every bus's C_b) and the supercapacitors' virtual
+       droop capacitors C_j. The supercapacitor
        current decays with the time constant R_j·C_j only while the resistive units can
        take the load up; once they are at their ratings the virtual capacitor keeps
        discharging and Vo follows its voltage down, Vo ≈ V_ref − V_C,j, at
@@ -78,8 +80,11 @@ def check_feasible(scenario: Scenario) -> None:
             f"δV = {dv:g} V: the bus voltage would collapse")
     trips = {e.unit: e.time for e in scenario.events if e.kind is EventKind.TRIP}
 
+    v_hi = grid.V_ref + dv
+
     def rated(units: tuple[Unit, ...]) -> Callable[[float], float]:
-        return lambda t: sum(u.P_max for u in units if trips.get(u.name, math.inf) > t)
+        return lambda t: sum(deliverable(u, v_hi) for u in units
+                             if trips.get(u.name, math.inf) > t)
 
     cuts = sorted(t for t in trips.values() if 0.0 < t < sim.t_final)
     beyond = _above(profile, sim.t_final, rated(grid.units), cuts)
@@ -87,20 +92,29 @@ def check_feasible(scenario: Scenario) -> None:
         s = beyond[0]
         raise VoltageCollapseError(
             f"profile: the load reaches {s.peak / 1e6:.3f} MW at t = {s.t_peak:.3f} s, beyond "
-            f"the sum of the units' power ratings (P_max), {s.limit / 1e6:.3f} MW: the bus "
-            f"voltage would collapse")
+            f"what the units' ratings let them deliver (P_max, and I_max at "
+            f"V_ref + δV_max = {v_hi:g} V), {s.limit / 1e6:.3f} MW: the bus voltage would "
+            f"collapse")
     bridge = bridging_energy(scenario)
     beyond = [s for s in _above(profile, sim.t_final, rated(grid.resistive), cuts)
               if s.energy > bridge]
     if beyond:
         s = beyond[0]
         raise VoltageCollapseError(
-            f"profile: the load stays above {s.limit / 1e6:.3f} MW, the sum of the "
-            f"generators' and batteries' power ratings (P_max), from t = {s.start:.3f} s "
+            f"profile: the load stays above {s.limit / 1e6:.3f} MW, what the generators' "
+            f"and batteries' ratings let them deliver, from t = {s.start:.3f} s "
             f"to {s.end:.3f} s (peak {s.peak / 1e6:.3f} MW at t = {s.t_peak:.3f} s): "
             f"{s.energy / 1e6:.3f} MJ above it, beyond the {bridge / 1e6:.3f} MJ that the "
             f"supercapacitors and the bus capacitor can bridge before Vo falls below "
             f"{COLLAPSE_FRACTION:.0%} of V_ref: the bus voltage would collapse")
+
+
+def deliverable(unit: Unit, v_max: float) -> float:
+    """The most power ``unit`` can deliver to a bus at most ``v_max`` (W).
+
+    min(P_max, I_max·v_max); infinite for a unit without ratings.
+    """
+    return min(unit.P_max, unit.I_max * v_max)
 
 
 def _dv_max(scenario: Scenario) -> float:
