@@ -65,6 +65,37 @@ def _quantity(key: str, case: str) -> str:
     return f"{name}, {case} ({spec.unit})" if spec.unit else f"{name}, {case}"
 
 
+def within_factor(value: float | None, paper: float, factor: float = 2.0) -> bool | None:
+    """Whether ``value`` is within ``factor`` of ``paper`` either way: paper/f ≤ v ≤ paper·f."""
+    return None if value is None else paper / factor <= value <= paper * factor
+
+
+def resolution_note(value: float | None, t_s: float) -> str:
+    """What a time figure of the samples means at the sample time ``t_s``.
+
+    A figure under two samples is at the samples' resolution: it says the event is over by
+    the next sample or the one after, not how long it took.
+    """
+    if value is None or value >= 2 * t_s:
+        return ""
+    return (f"{value:.3g} s is {value / t_s:.2g} samples of t_s = {t_s:g} s: below the "
+            f"time resolution of the samples")
+
+
+def paired_difference(first: Mapping[str, Any], second: Mapping[str, Any], key: str
+                      ) -> tuple[float | None, int, int]:
+    """Mean of first − second of a per-event figure over the events both define.
+
+    Like for like: the same events on both sides (the runs share their profile). Returns
+    the mean (None if no event has both), the events paired and the events in all.
+    """
+    a, b = first.get("events") or [], second.get("events") or []
+    pairs = [(x[key], y[key]) for x, y in zip(a, b, strict=False)
+             if x.get(key) is not None and y.get(key) is not None]
+    mean = float(np.mean([x - y for x, y in pairs])) if pairs else None
+    return mean, len(pairs), max(len(a), len(b))
+
+
 def _max_abs_dv(run: Run) -> float:
     return float(np.max(np.abs(run.result.u))) if run.result.u.size else 0.0
 
@@ -95,21 +126,18 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
             max(_max_abs_dv(runs["cs1"]), _max_abs_dv(runs["cs2"])) <= 150 + 1e-6, "",
             rule='upper bound: ≤ 150 V'),
     ]
-    sc1, scp = c1["sc_return_time_mean_s"], p["sc_return_time_mean_s"]
+    sc1 = c1["sc_return_time_mean_s"]
+    t_s = runs["cs1"].result.t_s
     rows.append(Row("SC back below 0.05 MW after an event, CS-I (s)", "0.5", _fmt(sc1),
-                    sc1 is not None and sc1 <= 1.0, "mean over load events",
-                    rule='within a factor of two: ≤ 1 s (loose)'))
-    def returned(m: Mapping[str, Any]) -> str:
-        events = m.get("events") or []
-        back = sum(e.get("sc_return_time") is not None for e in events)
-        return f"{back} of {len(events)} events"
-
-    longer = None if scp is None or sc1 is None else scp - sc1
+                    within_factor(sc1, 0.5), "; ".join(
+                        w for w in ("mean over load events", resolution_note(sc1, t_s)) if w),
+                    rule="within a factor of two either way: 0.25–1 s"))
+    longer, paired, events = paired_difference(p, c1, "sc_return_time")
     rows.append(Row("SC back below 0.05 MW, droop less CS-I (s)", "≈ 2 s longer than NMPC",
                     _fmt(longer), None if longer is None else 1.0 <= longer <= 4.0,
-                    f"means over the events after which the SCs return before the next one: "
-                    f"droop {_fmt(scp)} s ({returned(p)}), CS-I {_fmt(sc1)} s "
-                    f"({returned(c1)}); under droop they often do not return in time",
+                    f"like for like: the mean difference over the {paired} of {events} events "
+                    f"after which the SCs return before the next one under both (under droop "
+                    f"they often do not return in time)",
                     rule='1–4 s longer than CS-I (loose)'))
     ts_p, ts_1 = p["power_settling_time_mean_s"], c1["power_settling_time_mean_s"]
     speed = ts_p / ts_1 if ts_p and ts_1 else None
