@@ -32,7 +32,7 @@ from shipgrid.studies.compare import Comparison, comparison_rows
 from shipgrid.studies.sweep import Sweep
 from shipgrid.studies.sweep.figures import plot_heatmap, plot_pareto
 
-LISTS = {"events", "sharing_ratio_windows", "faults"}
+LISTS = {"events", "sharing_ratio_windows", "faults", "sharing_by_topology"}
 """The metrics that are lists (per event, per window, per fault): left to summary.json (and a
 network's ``islands``)."""
 

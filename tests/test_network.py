@@ -530,3 +530,30 @@ def test_a_network_of_one_bus_is_its_own_capacitance_and_reads_back():
     margin = analyze(sc)["islands"][0]["cpl_stability_margin_W"]
     assert margin == pytest.approx(p_star, rel=5e-6)
     assert Scenario.from_dict(sc.to_dict()).grid == grid
+
+
+def test_sharing_is_reported_for_every_topology_island_by_island():
+    """`two-zone-split` under droop: one island of four buses until the cross-ties open at
+    10 s, then port (PGM1, B2) and starboard (PGM2, B1) apart. Each topology's ratios are
+    those of droop's steady state, P_k = V_b(k)·(V_ref − V_b(k))/R_k at the sampled bus
+    voltages of its steady windows (the last 1 s before 14 s, 16 s and the end: 1e-3, the
+    currents' remaining transient)."""
+    run = sg.run_scenario(sg.load_scenario("two-zone-split"))
+    r, g = run.result, run.scenario.grid
+    tops = run.metrics["sharing_by_topology"]
+    assert [(t["from_s"], t["to_s"]) for t in tops] == [(0.0, 10.0), (10.0, 20.0)]
+    assert [i["buses"] for i in tops[1]["islands"]] == [["Z1P", "Z2P"], ["Z1S", "Z2S"]]
+    units = {u.name: u for u in g.units}
+
+    def droop_power(name, idx):
+        u = units[name]
+        v = r.x[idx, g.bus_names.index(u.bus)]
+        return float(np.mean(v * (g.V_ref - v) / u.R))
+
+    windows = [np.flatnonzero((r.t >= e - 1.0 - 1e-9) & (r.t < e - 1e-9)) for e in (14.0, 16.0, 20.05)]
+    for pair, island in (("PGM1/B2", 0), ("PGM2/B1", 1)):
+        a, b = pair.split("/")
+        expected = np.mean([droop_power(a, w) / droop_power(b, w) for w in windows])
+        assert tops[1]["islands"][island]["sharing_ratio"][pair] == pytest.approx(expected,
+                                                                                rel=1e-3)
+    assert "PGM1/PGM2" in tops[0]["islands"][0]["sharing_ratio"]

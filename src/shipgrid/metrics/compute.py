@@ -22,7 +22,7 @@ from ..envelope import BANDS
 from ..errors import ConfigError
 from ..plant.grid import Grid, UnitKind
 from ..results import FloatArray, SimulationResult, require_result
-from .network import bus_metrics, island_metrics, same_island
+from .network import bus_metrics, island_metrics, same_island, sharing_by_topology
 from .registry import (
     RATING_TOLERANCE,
     RECOVERY_BAND,
@@ -417,6 +417,7 @@ def compute_metrics(result: SimulationResult, events: Sequence[float]) -> Metric
         "power_settling_time_mean_s": _mean_defined([r["power_settling_time"] for r in rows]),
         "sc_return_time_mean_s": _mean_defined([r["sc_return_time"] for r in rows]),
         **sharing_ratios(result, events),
+        "sharing_by_topology": sharing_by_topology(result, events),
         "power_balance_max_W": float(np.max(np.abs(result.balance))) if result.n_steps else 0.0,
         "operating_cost": float(np.sum(result.cost)),
         **solver_metrics(result),

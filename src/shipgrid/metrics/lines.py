@@ -43,6 +43,7 @@ def summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
         f"  operating cost        {v('operating_cost')}",
         "  sharing ratios        " + ", ".join(f"{k} {v(f'sharing_ratio.{k}')}"
                                                for k in metrics["sharing_ratio"]),
+        *_topology_lines(metrics.get("sharing_by_topology") or []),
         f"  solve time ({ms})       median {v('solve_time_ms.median')}, "
         f"p95 {v('solve_time_ms.p95')}, max {v('solve_time_ms.max')}; "
         f"fallbacks {v('solver_failures')}, overruns {v('overruns.count')}",
@@ -59,3 +60,16 @@ def summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
 
 
 __all__ = ["summary_lines"]
+
+
+def _topology_lines(topologies: list[dict[str, Any]]) -> list[str]:
+    """The sharing of each topology, island by island, where the run went through several."""
+    if len(topologies) < 2:
+        return []
+    out = []
+    for top in topologies:
+        when = f"{top['from_s']:.2f}–{top['to_s']:.2f} s"
+        for isl in top["islands"]:
+            ratios = ", ".join(f"{k} {r:.3f}" for k, r in isl["sharing_ratio"].items()) or "–"
+            out.append(f"    {when:<18}  {','.join(isl['buses'])}: {ratios}")
+    return out

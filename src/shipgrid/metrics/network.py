@@ -97,25 +97,11 @@ def island_metrics(result: SimulationResult, events: Sequence[float]) -> list[di
     """The islands of the final topology (see the module docstring)."""
     g = result.grid
     since, model = topologies(result)[-1]
-    t, p = result.t, result.powers
     units = g.ordered_units
-    ends = sorted({e for e in events if e > since + SHARING_WINDOW - 1e-9}
-                  | {float(t[-1]) + result.t_s})
-    starts = [since, *ends[:-1]]
-    windows = [np.flatnonzero((t >= e - SHARING_WINDOW - 1e-9) & (t < e - 1e-9))
-               for s, e in zip(starts, ends, strict=True) if e - s >= SHARING_WINDOW - 1e-9]
-    connected = model.unit_connected
     out = []
     for i, buses in enumerate(model.islands):
         members = [k for k, u in enumerate(units) if model.unit_bus[k] in buses]
-        resistive = [k for k in members if units[k].kind.resistive and connected[k]]
-        ratios: dict[str, float] = {}
-        for other in resistive[1:]:
-            vals = [power_ratio(np.mean(p[idx, resistive[0]]), np.mean(p[idx, other]))
-                    for idx in windows if idx.size]
-            vals = [v for v in vals if math.isfinite(v)]
-            ratios[f"{units[resistive[0]].name}/{units[other].name}"] = (
-                float(np.mean(vals)) if vals else float("nan"))
+        ratios = _island_sharing(result, model, buses, since, _run_end(result), events)
         load = result.loads[-1].reshape(-1, 2).sum(axis=1)
         out.append({"buses": [g.bus_names[b] for b in buses],
                     "units": [units[k].name for k in members],
@@ -124,6 +110,62 @@ def island_metrics(result: SimulationResult, events: Sequence[float]) -> list[di
                     "load_W": float(sum(load[b] for b in buses)),
                     **_island_voltage(result, buses, since, bool(model.live_islands[i])),
                     "sharing_ratio": ratios})
+    return out
+
+
+def _run_end(result: SimulationResult) -> float:
+    """The end of the last sample interval (s): the last window of a run ends there."""
+    return float(result.t[-1]) + result.t_s
+
+
+def _island_sharing(result: SimulationResult, model: GridModel, buses: Sequence[int],
+                    since: float, until: float, events: Sequence[float]) -> dict[str, float]:
+    """P_first/P_other of an island's connected resistive units, in one topology's time.
+
+    The mean over the steady windows of [since, until]: the last :data:`SHARING_WINDOW`
+    seconds before each event and before ``until``, where the previous event (or ``since``)
+    lies at least that far back; NaN for a pair with no such window.
+    """
+    t, p = result.t, result.powers
+    units = result.grid.ordered_units
+    ends = sorted({e for e in events if since + SHARING_WINDOW - 1e-9 < e < until} | {until})
+    starts = [since, *ends[:-1]]
+    windows = [np.flatnonzero((t >= e - SHARING_WINDOW - 1e-9) & (t < e - 1e-9))
+               for s, e in zip(starts, ends, strict=True) if e - s >= SHARING_WINDOW - 1e-9]
+    resistive = [k for k, u in enumerate(units) if model.unit_bus[k] in buses
+                 and u.kind.resistive and model.unit_connected[k]]
+    ratios: dict[str, float] = {}
+    for other in resistive[1:]:
+        vals = [power_ratio(np.mean(p[idx, resistive[0]]), np.mean(p[idx, other]))
+                for idx in windows if idx.size]
+        vals = [v for v in vals if math.isfinite(v)]
+        ratios[f"{units[resistive[0]].name}/{units[other].name}"] = (
+            float(np.mean(vals)) if vals else float("nan"))
+    return ratios
+
+
+def sharing_by_topology(result: SimulationResult, events: Sequence[float]
+                        ) -> list[dict[str, Any]]:
+    """The sharing ratios of every topology the run went through, island by island.
+
+    One entry per topology (the run's first, then one after each trip or breaker event; of
+    several events at one instant, the topology they leave):
+    ``from_s``, ``to_s`` (its time), and per live island its ``buses`` and the
+    ``sharing_ratio`` of its connected resistive units, first against each other, in the
+    steady windows of that time (:func:`_island_sharing`): the pairs of an intermediate
+    topology, which the run's ``sharing_ratio`` (over the windows where a pair shares one
+    island) and ``islands`` (the final topology's) leave out.
+    """
+    models = topologies(result)
+    out = []
+    for i, (since, model) in enumerate(models):
+        until = models[i + 1][0] if i + 1 < len(models) else _run_end(result)
+        if until - since <= 1e-9:  # breakers at one instant: the last topology of it holds
+            continue
+        out.append({"from_s": since, "to_s": min(until, float(result.t[-1])), "islands": [
+            {"buses": [result.grid.bus_names[b] for b in buses],
+             "sharing_ratio": _island_sharing(result, model, buses, since, until, events)}
+            for j, buses in enumerate(model.islands) if model.live_islands[j]]})
     return out
 
 

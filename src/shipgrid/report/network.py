@@ -31,11 +31,17 @@ def network_html(metrics: Mapping[str, Any]) -> str:
                 f"{isl['load_W'] / 1e6:.3f}",
                 ", ".join(f"{k} = {v:.3f}" for k, v in isl["sharing_ratio"].items()) or "–")
                for isl in metrics.get("islands") or []]
+    topologies = [(f"{top['from_s']:.2f}–{top['to_s']:.2f}", ", ".join(isl["buses"]),
+                   ", ".join(f"{k} = {v:.3f}" for k, v in isl["sharing_ratio"].items()) or "–")
+                  for top in metrics.get("sharing_by_topology") or [] for isl in top["islands"]]
     return ("<p>Each bus over the time it is live; the islands of the topology at the end of "
-            "the run, their sharing ratios in the steady windows since then.</p>"
+            "the run, their sharing ratios in the steady windows since then; the sharing of "
+            "every topology the run went through, island by island.</p>"
             + html_table(head, rows, table_id="buses")
             + html_table(["island buses", "units", "state", "since (s)", "load (MW)",
-                          "sharing P_first/P_other"], islands, table_id="islands"))
+                          "sharing P_first/P_other"], islands, table_id="islands")
+            + html_table(["time (s)", "live island", "sharing P_first/P_other"], topologies,
+                         table_id="topologies"))
 
 
 def analysis_report_html(lines: Sequence[str], margin: float | None,
