@@ -550,7 +550,8 @@ def test_sharing_is_reported_for_every_topology_island_by_island():
         v = r.x[idx, g.bus_names.index(u.bus)]
         return float(np.mean(v * (g.V_ref - v) / u.R))
 
-    windows = [np.flatnonzero((r.t >= e - 1.0 - 1e-9) & (r.t < e - 1e-9)) for e in (14.0, 16.0, 20.05)]
+    windows = [np.flatnonzero((r.t >= e - 1.0 - 1e-9) & (r.t < e - 1e-9))
+               for e in (14.0, 16.0, 20.05)]
     for pair, island in (("PGM1/B2", 0), ("PGM2/B1", 1)):
         a, b = pair.split("/")
         expected = np.mean([droop_power(a, w) / droop_power(b, w) for w in windows])
