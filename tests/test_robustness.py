@@ -468,8 +468,9 @@ def test_load_above_every_rating_refused() -> None:
     """Every unit rated, 10 + 5 + 10 = 25 MW: 26 MW at 2 s is refused, 24.9 MW (0.1 s, so
     9.9 MW × 0.1 s = 0.99 MJ above the 15 MW sustained limit) passes."""
     with pytest.raises(sg.VoltageCollapseError,
-                       match=r"26\.000 MW at t = 2\.000 s, beyond the sum of the units' power "
-                             r"ratings \(P_max\), 25\.000 MW"):
+                       match=r"26\.000 MW at t = 2\.000 s, beyond what the units' ratings let "
+                             r"them deliver \(P_max, and I_max at V_ref \+ δV_max = \S+ V\), "
+                             r"25\.000 MW"):
         check_feasible(_rated_scenario(_step(12e6, 14e6, at=2.0), 4.0, {"P_max": 10e6}))
     check_feasible(_rated_scenario(_step(12e6, 12.9e6, at=2.0, until=2.1), 4.0,
                                    {"P_max": 10e6}))
@@ -484,8 +485,8 @@ def test_sustained_load_above_the_resistive_ratings_refused() -> None:
     with pytest.raises(sg.VoltageCollapseError) as err:
         check_feasible(_rated_scenario(_step(12e6, 8e6), 30.0))
     msg = str(err.value)
-    assert "stays above 15.000 MW, the sum of the generators' and batteries' power ratings" \
-        in msg
+    assert "stays above 15.000 MW, what the generators' and batteries' ratings let them " \
+        "deliver" in msg
     assert "from t = 1.000 s to 30.000 s (peak 20.000 MW at t = 1.000 s)" in msg
     assert "145.000 MJ above it, beyond the 135.135 MJ" in msg
     check_feasible(_rated_scenario(_step(12e6, 8e6), 27.0))
