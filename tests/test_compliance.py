@@ -133,3 +133,19 @@ def test_the_builtin_envelopes_load_and_a_placeholder_says_so(cs1, capsys):
 def test_bad_envelopes_are_refused_naming_the_field(raw, words):
     with pytest.raises(ConfigError, match=words.replace("[", r"\[").replace("]", r"\]")):
         ToleranceEnvelope.from_dict(raw, "spec.toml")
+
+
+def test_compare_carries_the_verdict_as_a_column():
+    """`compare --envelope`: each controller's verdict, the same as judging its run alone."""
+    from shipgrid.studies.compare import compare
+
+    sc = sg.load_scenario("paper")
+    comp = compare(sc, "primary,nmpc-central", envelope=load_envelope("paper-band"))
+    for row in comp.rows:
+        run = comp.runs[row["controller"]]
+        alone = judge(excursion_record(run.result), load_envelope("paper-band"))["verdict"]
+        assert row["compliance"] == alone
+    assert "| compliance |" in comp.markdown()
+    # droop's ringing after a pulse edge takes the bus below −4 % for 6 ms; CS-I's does not
+    assert {r["controller"]: r["compliance"] for r in comp.rows} == {
+        "primary": "non-compliant", "nmpc-central": "compliant"}

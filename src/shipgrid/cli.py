@@ -370,17 +370,19 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``shipgrid compare``."""
+    from .compliance import load_envelope
     from .studies.compare import compare, parse_controllers
 
     names = parse_controllers(args.controllers)
     scenario = with_overrides(load_scenario(args.scenario), args)
+    envelope = load_envelope(args.envelope) if args.envelope else None
     out = _out_folder(args.out or f"compare/{scenario.name}")
     update, close = progress_bar(args.quiet)
     with _native_log(out, args):
         try:
             comp = compare(scenario, names, out, fmt=args.format, progress=update,
                            predictions=args.prediction_errors, workers=args.workers,
-                           scheduler=args.scheduler)
+                           scheduler=args.scheduler, envelope=envelope)
         finally:
             close()
     print(f"{scenario.name}: results in {out}/ ({', '.join(names)}, report.html, "
@@ -571,6 +573,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"{', '.join(accepted_controllers())}")
     c.add_argument("--out", metavar="DIR",
                    help="output folder (default compare/<scenario>)")
+    c.add_argument("--envelope", metavar="FILE|NAME",
+                   help="judge every run against this tolerance envelope: a compliance column")
     _figure_options(c)
     _runner_arguments(c)
     c.add_argument("--prediction-errors", action="store_true",

@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ..compliance import ToleranceEnvelope, excursion_record, judge
 from ..errors import ConfigError
 from ..markup import esc
 from ..metrics import flatten_metrics, metric, saving_key, saving_pct
@@ -164,13 +165,16 @@ class Comparison:
                 "time_outside_1pct_s",
                 "recovery_time_mean_s", "operating_cost", saving_key(self.reference),
                 "rating_excess_max_A"]
-        head = ["controller", "status", *(metric(k).brief_title for k in keys),
+        verdicts = any("compliance" in r for r in self.rows)
+        head = ["controller", "status", *(["compliance"] if verdicts else []),
+                *(metric(k).brief_title for k in keys),
                 f"solve {' / '.join(q.rsplit('.', 1)[1] for q in solve)} "
                 f"({metric(solve[0]).unit})", metric("solver_failures").brief_title]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for row in self.rows:
             cells = [
                 row.get("controller"), str(row.get("status", "")),
+                *([str(row.get("compliance", ""))] if verdicts else []),
                 *(metric(k).format(row.get(k), missing="n/a") for k in keys),
                 " / ".join(metric(k).format(row.get(k), missing="n/a") for k in solve),
                 metric("solver_failures").format(row.get("solver_failures"), missing="n/a"),
@@ -207,11 +211,13 @@ def _csv_cell(v: Any) -> str:
     return str(v)
 
 
-def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
+def comparison_rows(runs: Mapping[str, Run], envelope: ToleranceEnvelope | None = None
+                    ) -> list[dict[str, Any]]:
     """One row per run.
 
     Each row holds the controller, completion, every scalar metric, rating columns and the
-    saving against the first run.
+    saving against the first run; with ``envelope``, its ``compliance`` verdict
+    (:func:`~shipgrid.compliance.judge` on the bands every run records).
     """
     ref_name = next(iter(runs))
     ref = runs[ref_name]
@@ -225,6 +231,8 @@ def comparison_rows(runs: Mapping[str, Run]) -> list[dict[str, Any]]:
         # a run that stopped early has the cost of the part it ran: no saving
         row[saving_key(ref_name)] = (saving_pct(run.metrics["operating_cost"], ref_cost)
                                      if run.result.complete else math.nan)
+        if envelope is not None:
+            row["compliance"] = judge(excursion_record(run.result), envelope)["verdict"]
         rows.append(row)
     return rows
 
@@ -235,7 +243,8 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
             reuse: Mapping[str, Run] | None = None,
             solver_options: dict[str, Any] | None = None,
             predictions: bool = False, workers: int | None = None,
-            scheduler: str | None = None) -> Comparison:
+            scheduler: str | None = None,
+            envelope: ToleranceEnvelope | None = None) -> Comparison:
     """Run ``scenario`` under each controller and, if ``out`` is given, write the results.
 
     Parameters
@@ -263,6 +272,10 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
         Where the runs go (:func:`~shipgrid.studies.runner.make_backend`). With ``out``,
         every finished run is kept in ``out/.runs/`` until the comparison is written, so
         that an interrupted comparison, started again, resumes.
+    envelope
+        A tolerance envelope to judge every run by: its verdict in the ``compliance``
+        column (docs/compliance.md; a band outside the recorded ones makes it
+        ``not-evaluable``).
 
     Raises
     ------
@@ -279,7 +292,7 @@ def compare(scenario: Scenario, controllers: str | Sequence[str] = DEFAULT_CONTR
     preds = None
     if predictions:
         preds = prediction_errors(runs[prediction_trajectory(runs)])
-    comp = Comparison(scenario, runs, comparison_rows(runs), preds)
+    comp = Comparison(scenario, runs, comparison_rows(runs, envelope), preds)
     if out is not None:
         write_comparison(comp, out, fmt=fmt)
     if store is not None:
