@@ -512,3 +512,24 @@ def test_results_hold_the_varied_values_in_si() -> None:
               "complete": True, "message": "completed", "metrics": {}}
     rows = results_rows(sweep, {c.key: record for c in sweep.cells()})
     assert sorted({r["profile.ppl[0].value"] for r in rows}) == [2e6, 8e6]
+
+
+def test_a_sweep_judges_every_cell_by_its_envelope(tmp_path) -> None:
+    """`envelope = "paper-band"` in a sweep: results.csv's compliance column is each cell's
+    verdict, as `shipgrid check` gives it on the cell's own run; the envelope is part of
+    the sweep's definition (another envelope is another sweep)."""
+    d = tiny_sweep_dict()
+    d["vary"] = [{"field": "controller", "values": ["primary", "nmpc-central"]}]
+    d.pop("plots")
+    d["envelope"] = "paper-band"
+    sweep = Sweep.from_dict(d)
+    other = Sweep.from_dict({**d, "envelope": "template"})
+    assert sweep.fingerprint() != other.fingerprint()
+    assert Sweep.from_dict(sweep.to_dict()).envelope == sweep.envelope
+    run_sweep(sweep, tmp_path / "s", workers=1, keep_runs=True)
+    rows = read_rows(tmp_path / "s" / "results.csv")
+    for row in rows:
+        rundir = tmp_path / "s" / "runs" / row["key"]
+        assert main(["check", str(rundir), "--envelope", "paper-band"]) in (0, 3)
+        verdict = json.loads((rundir / "compliance.json").read_text())["verdict"]
+        assert row["compliance"] == verdict

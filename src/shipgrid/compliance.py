@@ -110,6 +110,15 @@ class ToleranceEnvelope:
     verified: bool
     limits: tuple[Limit, ...]
 
+    def to_dict(self) -> dict[str, Any]:
+        """The TOML table that :meth:`from_dict` reads back to this envelope."""
+        def limit(lim: Limit) -> dict[str, float]:
+            band = ({"band_pct": lim.lower * 100} if lim.lower == lim.upper
+                    else {"lower_pct": lim.lower * 100, "upper_pct": lim.upper * 100})
+            return {**band, "max_s": lim.max_s}
+        return {"name": self.name, "source": self.source, "verified": self.verified,
+                "limits": [limit(lim) for lim in self.limits]}
+
     @property
     def bands(self) -> set[float]:
         """Every band a limit reads (fractions of V_ref)."""
@@ -151,11 +160,11 @@ def _limit(raw: Any, where: str) -> Limit:
     return Limit(lower, upper, number(raw["max_s"], f"{where}.max_s", minimum=0.0, unit="s"))
 
 
-def load_envelope(name: str) -> ToleranceEnvelope:
-    """A built-in envelope by name, or one read from a TOML file."""
+def load_envelope(name: str, base_dir: Path | None = None) -> ToleranceEnvelope:
+    """A built-in envelope by name, or one read from a TOML file (relative to ``base_dir``)."""
     if name in BUILTIN_ENVELOPES:
         return ToleranceEnvelope.from_dict(tomllib.loads(BUILTIN_ENVELOPES[name]), name)
-    path = Path(name)
+    path = Path(name) if base_dir is None else base_dir / name
     if path.suffix != ".toml" and not path.exists():
         raise ConfigError(f"envelope {name!r}: neither a built-in envelope "
                           f"({', '.join(BUILTIN_ENVELOPES)}) nor a TOML file")

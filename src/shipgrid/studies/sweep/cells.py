@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from ...compliance import ToleranceEnvelope, excursion_record, judge
 from ...console import (
     LOG_NAME,
     capture_native_output,
@@ -49,6 +50,8 @@ class CellOutcome:
         ``host:pid`` of the process that ran it.
     files
         The run folder's files (name → text) when asked for, else None.
+    compliance
+        The verdict of the sweep's tolerance envelope on the run, if it has one.
     solver_log
         What the solver libraries printed while the cell ran (see
         :func:`shipgrid.console.capture_native_output`); appended to the sweep's
@@ -67,6 +70,7 @@ class CellOutcome:
     solver_log: str = ""
     run_status: str = ""
     status_reasons: tuple[str, ...] = ()
+    compliance: str | None = None
 
 
 class CellInterrupted(KeyboardInterrupt):
@@ -86,7 +90,7 @@ def _run_files(run: Any) -> dict[str, str]:
 
 
 def run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
-             keep_run: bool = False) -> CellOutcome:
+             keep_run: bool = False, envelope: Mapping[str, Any] | None = None) -> CellOutcome:
     """Run one cell: ``base`` with ``assignments`` set, through :func:`run_scenario`.
 
     A pure function of its arguments (the metrics are deterministic; only solver wall times
@@ -101,9 +105,12 @@ def run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
         (field path, value) pairs to set on it.
     keep_run
         Also return the run folder's files (``summary.json``, ``timeseries.csv``...).
+    envelope
+        A tolerance envelope's TOML table: the run is judged by it, and recorded with the
+        envelope's bands (:func:`~shipgrid.compliance.judge`).
     """
     with capture_native_output() as native:  # never on the worker's console
-        outcome = _run_cell(base, assignments, keep_run)
+        outcome = _run_cell(base, assignments, keep_run, envelope)
     if not native.text:
         return outcome
     text = clipped(native.text)
@@ -112,14 +119,15 @@ def run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
 
 
 def _run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
-              keep_run: bool) -> CellOutcome:
+              keep_run: bool, envelope: Mapping[str, Any] | None) -> CellOutcome:
     from ..run import run_scenario
 
     tic = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
+    judged = None if envelope is None else ToleranceEnvelope.from_dict(envelope, "envelope")
     try:
         scenario = Scenario.from_dict(apply_assignments(base, assignments))
-        run = run_scenario(scenario)
+        run = run_scenario(scenario, bands=sorted(judged.bands) if judged else ())
         files = _run_files(run) if keep_run else None
     except Exception as err:  # noqa: BLE001  (every failure of a cell is its result)
         tb = None if isinstance(err, ShipgridError) else traceback.format_exc()
@@ -133,4 +141,5 @@ def _run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
         error=None if res.complete else res.message, metrics=run.metrics,
         complete=res.complete, message=res.message, elapsed_s=time.perf_counter() - tic,
         worker=worker, files=files, run_status=run.status.value,
-        status_reasons=tuple(run.status_reasons))
+        status_reasons=tuple(run.status_reasons),
+        compliance=None if judged is None else judge(excursion_record(res), judged)["verdict"])

@@ -277,7 +277,9 @@ def run_sweep(sweep: Sweep, out: str | Path, *, workers: int | None = None,
             say(f"{sweep.name}: interrupted; letting the running cells finish and saving "
                 f"them (Ctrl-C again to abandon them) ...")
 
-        jobs = {c.key: (run_cell, (base, c.assignments, keep_runs)) for c in _order(todo)}
+        envelope = None if sweep.envelope is None else sweep.envelope.to_dict()
+        jobs = {c.key: (run_cell, (base, c.assignments, keep_runs, envelope))
+                for c in _order(todo)}
         try:
             run_jobs(jobs, backend, finish,  # a lost worker, not the cell's own error:
                      lost=lambda key, err: lost.append((key, f"{type(err).__name__}: {err}")),

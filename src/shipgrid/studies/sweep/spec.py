@@ -16,6 +16,7 @@ from typing import Any
 
 import tomli_w
 
+from ...compliance import ToleranceEnvelope, load_envelope
 from ...config_check import check_keys, enum_value, number, read_toml, require_table
 from ...errors import ConfigError
 from ...metrics import SAVING_COLUMN, UnknownMetricError, metric
@@ -26,7 +27,8 @@ SWEEP_DIR = Path(__file__).parents[2] / "data" / "sweeps"
 """Where the built-in sweeps (``<name>.toml``) live."""
 
 
-SWEEP_FIELDS = ("name", "description", "base", "set", "mode", "vary", "reference", "plots")
+SWEEP_FIELDS = ("name", "description", "base", "set", "mode", "vary", "reference", "envelope",
+                "plots")
 
 
 VARY_FIELDS = ("field", "values", "label", "factor")
@@ -227,6 +229,10 @@ class Sweep:
         Assignments of the reference cell, or empty for none.
     heatmap, pareto
         Figures to draw, or None.
+    envelope
+        A tolerance envelope every cell is judged by (docs/compliance.md): its verdict in
+        the ``compliance`` column of ``results.csv``; None for none. In the TOML form a
+        built-in name, a path relative to the sweep file, or an ``[envelope]`` table.
     """
 
     name: str
@@ -237,6 +243,7 @@ class Sweep:
     reference: tuple[tuple[str, Any], ...] = ()
     heatmap: HeatmapSpec | None = None
     pareto: ParetoSpec | None = None
+    envelope: ToleranceEnvelope | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -375,6 +382,7 @@ class Sweep:
             "mode": self.mode.value,
             "vary": [{"field": v.field, "values": list(v.values)} for v in self.vary],
             "reference": [list(a) for a in self.reference],
+            "envelope": None if self.envelope is None else self.envelope.to_dict(),
         }
 
     def fingerprint(self) -> str:
@@ -388,6 +396,8 @@ class Sweep:
                              "vary": [v.to_dict() for v in self.vary]}
         if self.reference:
             d["reference"] = dict(self.reference)
+        if self.envelope is not None:
+            d["envelope"] = self.envelope.to_dict()
         plots = {}
         if self.heatmap is not None:
             plots["heatmap"] = self.heatmap.to_dict()
@@ -435,6 +445,7 @@ class Sweep:
             mode=enum_value(SweepMode, data.get("mode", "grid"), "sweep: mode"),
             vary=tuple(_vary_from(v, i) for i, v in enumerate(raw_vary)),
             reference=_assignments_from(data.get("reference", {}), "reference"),
+            envelope=_envelope_from(data.get("envelope"), base_dir),
             **_plots_from(data.get("plots", {})),
         )
 
@@ -447,6 +458,15 @@ class Sweep:
             return cls.from_dict(data, base_dir=p.parent, default_name=p.stem)
         except ConfigError as err:
             raise ConfigError(f"{p}: {err}") from None
+
+
+def _envelope_from(raw: Any, base_dir: Path | None) -> ToleranceEnvelope | None:
+    """The sweep's ``envelope``: a built-in name or a path, or an inline table; None."""
+    if raw is None:
+        return None
+    if isinstance(raw, str):
+        return load_envelope(raw, base_dir)
+    return ToleranceEnvelope.from_dict(raw, "sweep: envelope")
 
 
 def _resolve_base(raw: Any, base_dir: Path | None) -> Scenario:

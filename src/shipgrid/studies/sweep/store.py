@@ -108,10 +108,10 @@ class SweepFolder:
 def _difference(old: Mapping[str, Any], sweep: Sweep) -> str:
     """What differs between a stored definition and ``sweep``'s, in words."""
     new = sweep.definition()
-    diffs = [k for k in ("base", "mode", "vary", "reference")
+    diffs = [k for k in ("base", "mode", "vary", "reference", "envelope")
              if canonical(old.get(k)) != canonical(new[k])]
     names = {"base": "the base scenario", "mode": "the mode", "vary": "the varied fields or "
-             "values", "reference": "the reference cell"}
+             "values", "reference": "the reference cell", "envelope": "the envelope"}
     return "differs in " + ", ".join(names[d] for d in diffs) if diffs else "another definition"
 
 
@@ -124,6 +124,7 @@ def cell_record(cell: Cell, outcome: CellOutcome) -> dict[str, Any]:
         "status": outcome.status.value, "error": outcome.error,
         "complete": outcome.complete, "message": outcome.message,
         "run_status": outcome.run_status, "status_reasons": list(outcome.status_reasons),
+        "compliance": outcome.compliance,
         "metrics": outcome.metrics, "traceback": outcome.traceback,
         "elapsed_s": outcome.elapsed_s, "worker": outcome.worker,
         "finished_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -154,6 +155,8 @@ def results_rows(sweep: Sweep, records: Mapping[str, dict[str, Any]]) -> list[di
             # a cell that stopped early has the cost of the part it ran: no saving
             row[SAVING_COLUMN] = (saving_pct(cost, ref_cost) if cost is not None
                                   and ref_cost is not None and rec.get("complete") else None)
+        if sweep.envelope is not None:
+            row["compliance"] = rec.get("compliance")
         row.update({"status": rec["status"], "run_status": rec.get("run_status", ""),
                     "status_reasons": "; ".join(rec.get("status_reasons") or []),
                     "error": rec.get("error"),
@@ -174,8 +177,8 @@ def _si_values(sweep: Sweep, assignments: Sequence[tuple[str, Any]],
 
 
 def _columns(sweep: Sweep, rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    tail = ["status", "run_status", "status_reasons", "error", "complete", "message", "role",
-            "key"]
+    tail = [*(["compliance"] if sweep.envelope is not None else []), "status", "run_status",
+            "status_reasons", "error", "complete", "message", "role", "key"]
     head = list(sweep.fields)
     metrics: list[str] = []
     for r in rows:
