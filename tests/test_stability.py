@@ -75,3 +75,19 @@ def test_a_controller_moving_ahead_of_a_load_step_is_no_growing_oscillation(scen
     run = sg.run_scenario(replace(sc, simulation=replace(sc.simulation, t_final=t_final)))
     assert run.metrics["growing_oscillation"]["growth_per_s"] is None
     assert run.metrics["final_mode"]["stable"]
+
+
+@pytest.mark.parametrize(("controller", "settings", "idle"), [
+    ("nmpc-central", {"Q": 0.0}, True),  # no voltage term: the optimum is δV ≡ 0
+    ("linear-mpc", {"Q": 0.0}, True),
+    ("nmpc-central", {}, False),
+])
+def test_a_controller_that_never_acts_is_said_to(controller, settings, idle):
+    """δV ≡ 0 at every step while the bus sags 1.7 % on average under ``paper``'s loads: the
+    run says the controller never acted; the same controller with its weights acts."""
+    sc = sg.load_scenario("paper").with_controller(controller)
+    sc = replace(sc, nmpc=replace(sc.nmpc, **settings),
+                 simulation=replace(sc.simulation, t_final=6.0))
+    run = sg.run_scenario(sc)
+    said = [r for r in run.status_reasons if "it never acted" in r]
+    assert bool(said) is idle, run.status_reasons

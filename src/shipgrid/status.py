@@ -24,6 +24,8 @@ from collections.abc import Mapping, Sequence
 from enum import StrEnum
 from typing import Any
 
+import numpy as np
+
 from .controllers.base import StepStatus
 from .results import SimulationResult
 from .simulate import SNAP
@@ -109,7 +111,7 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     if math.isfinite(out4) and out4 > 0:
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "
                        f"(continuous Vo {metrics['Vo_min']:.1f}–{metrics['Vo_max']:.1f} V)")
-    reasons += _blackouts(metrics) + _instability(metrics)
+    reasons += _blackouts(metrics) + _instability(metrics) + _idle(result, metrics)
     envelope = metrics.get("voltage_envelope")
     if envelope is None:
         reasons.append("the continuous-time voltage figures are not known (no envelope was "
@@ -177,6 +179,28 @@ def _before_detection(result: SimulationResult, metrics: Mapping[str, Any], key:
     return (f"; of the steps with a violation, {len(inside)} of {count} fall between a fault "
             f"and its detection, when the controller still planned on the grid before it (up "
             f"to {max(inside):.3g} {unit} there, {outside:.3g} {unit} elsewhere)")
+
+
+IDLE_DEVIATION_PCT = 0.1
+"""A controller whose input is zero at every step while the continuous voltage MAPE exceeds
+this (%) did nothing where it had something to do."""
+
+IDLE_INPUT_V = 1e-6
+"""An input no larger than this (V, a microvolt) is zero: a solver's rounding, not an act."""
+
+
+def _idle(result: SimulationResult, metrics: Mapping[str, Any]) -> list[str]:
+    """Why a controller that never moved its input left the bus to droop, if it did."""
+    if (result.controller == "primary" or result.u.size == 0
+            or np.any(np.abs(result.u) > IDLE_INPUT_V)):
+        return []
+    mape = float(metrics.get("voltage_mape_continuous_pct", math.nan))
+    if not mape > IDLE_DEVIATION_PCT:
+        return []
+    return [f"the controller held δV = 0 (within {IDLE_INPUT_V:g} V) at every one of its "
+            f"{len(result.u)} steps while the "
+            f"bus was on average {mape:.3g} % from V_ref (continuous MAPE; tolerance "
+            f"{IDLE_DEVIATION_PCT:g} %): it never acted, and the run is droop's"]
 
 
 def _instability(metrics: Mapping[str, Any]) -> list[str]:
