@@ -108,7 +108,13 @@ def paper_rows(runs: dict[str, Run], tradeoff: Sequence[dict[str, float]]) -> li
     factors within a factor of two of the paper's value.
     """
     p, c1, c2 = (runs[k].metrics for k in ("primary", "cs1", "cs2"))
-    rows = [
+    # the continuous MAPE leads: the sampled one the paper reports falls as t_s grows
+    rows = [Row(_quantity("voltage_mape_continuous_pct", case), "not reported",
+                _fmt(m["voltage_mape_continuous_pct"]), None,
+                "the time average of |Vo(t) − V_ref| between the samples too; the paper "
+                "reports the MAPE at the samples (the rows below)")
+            for case, m in (("primary", p), ("CS-I", c1), ("CS-II", c2))]
+    rows += [
         Row(_quantity("voltage_mape_pct", "primary"), "1.67", _fmt(p["voltage_mape_pct"]),
             1.5 <= p["voltage_mape_pct"] <= 1.9,
             "profile reconstructed (docs/model.md §9.1): the paper's load figure is not available",
