@@ -167,10 +167,16 @@ def test_run_page_content(pages, runs):
     spec = metric("voltage_mape_pct")  # label, unit and format from the registry
     assert (f'<td>{spec.label}</td><td>{spec.unit}</td>'
             f'<td class="num">{spec.format(m["voltage_mape_pct"])}</td>') in text
-    for section in ("scenario", "metrics", "timeseries", "solver"):
+    for section in ("summary", "scenario", "metrics", "timeseries", "solver"):
         assert f'<section id="{section}">' in text
-    for div in ("plot-voltage", "plot-powers", "plot-loads", "plot-ratings", "plot-solver"):
+    for div in ("plot-voltage", "plot-powers", "plot-loads", "plot-ratings", "plot-excursions",
+                "plot-solver"):
         assert f'id="{div}"' in text
+    # what a reader looks for leads: the headline figures and the bus voltage, then the
+    # grouped metrics, the scenario last
+    order = [text.index(f'id="{k}"') for k in ("headline", "plot-voltage", "metrics-voltage",
+                                                 "metrics-solver", "plot-powers", "scenario")]
+    assert order == sorted(order)
     # the page draws nothing with matplotlib unless it is handed figures
     assert '<section id="figures">' not in text and '<figure class="static"' not in text
     assert "Full scenario (TOML)" in text
@@ -375,7 +381,7 @@ def test_browser_check_sees_requests_and_errors(browser, tmp_path):
 def test_page_in_browser(browser, pages, kind):
     page, errors, requests = open_page(browser, pages[kind])
 
-    table = page.locator("table#metrics")
+    table = page.locator("table#metrics-voltage" if kind == "run" else "table#metrics")
     assert table.is_visible()
     assert table.locator("tbody tr").count() >= 3
 
@@ -390,12 +396,14 @@ def test_page_in_browser(browser, pages, kind):
 
     plots = page.locator(".plotly-graph-div")
     n_plot = plots.count()
-    assert n_plot == {"run": 5, "reproduce": 3, "compare": 3}.get(kind, 0)
+    assert n_plot == {"run": 6, "reproduce": 3, "compare": 3}.get(kind, 0)
     for i in range(n_plot):
         div = plots.nth(i)
         assert div.is_visible()
         assert div.locator("svg.main-svg").count() >= 1
-        assert div.locator(".scatterlayer .trace").count() >= 2
+        # the excursions of the one bus of paper: one trace; every other figure two or more
+        lines = 1 if div.get_attribute("id") == "plot-excursions" else 2
+        assert div.locator(".scatterlayer .trace").count() >= lines
     if n_plot:  # zoom: drag across the first plot, its x range narrows
         div = plots.first
         div.scroll_into_view_if_needed()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import signal
@@ -189,7 +190,9 @@ def _run_and_report(scenario: Scenario, out: Path, args: argparse.Namespace,
             plot_run(run.result).savefig(out / drawn, dpi=130)
         from .report.pages import write_run_report
 
-        write_run_report(run, out / "report.html", {"overview": out / drawn} if drawn else None)
+        verdict = out / "compliance.json"  # written by `after` (run --envelope) only
+        write_run_report(run, out / "report.html", {"overview": out / drawn} if drawn else None,
+                         json.loads(verdict.read_text("utf-8")) if verdict.exists() else None)
     logged = f", {LOG_NAME}" if native.text else ""
     print(f"{scenario.name}: {run.result.message}; results in {out}/ (report.html{logged})")
     print("\n".join(summary_lines(run.metrics, run.result.controller) + extra))

@@ -226,7 +226,8 @@ def judge(record: Mapping[str, Any], envelope: ToleranceEnvelope) -> dict[str, A
     Returns
     -------
     dict
-        ``envelope`` (name, source, verified), ``verdict``, ``why`` (the reasons it is not
+        ``envelope`` (name, source, verified), ``limits`` (each limit's ``lower``, ``upper``
+        (fractions of V_ref) and ``max_s``), ``verdict``, ``why`` (the reasons it is not
         evaluable, or the limits broken, one sentence each) and per bus, per limit:
         ``limit``, ``max_s``, ``worst_s``, ``worst_at_s``, ``worst_pct`` (the farthest any
         excursion beyond the band went, % of V_ref), ``excursions`` (how many), ``margin_s``
@@ -262,6 +263,8 @@ def judge(record: Mapping[str, Any], envelope: ToleranceEnvelope) -> dict[str, A
                    f"numbers were checked against no specification")
     return {"envelope": {"name": envelope.name, "source": envelope.source,
                          "verified": envelope.verified},
+            "limits": [{"lower": lim.lower, "upper": lim.upper, "max_s": lim.max_s}
+                       for lim in envelope.limits],
             "verdict": verdict, "why": why + broken, "buses": buses}
 
 

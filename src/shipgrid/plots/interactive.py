@@ -430,3 +430,44 @@ def plot_solver_interactive(results: Mapping[str, SimulationResult]) -> PlotlyFi
 
     spec = solver_figure(results)
     return None if spec is None else Figure(spec)
+
+
+def magnitude_duration_figure(result: SimulationResult,
+                              limits: Sequence[tuple[float, float, float]] = ()
+                              ) -> PlotlyDict | None:
+    """Magnitude against duration: each bus's longest excursion beyond each recorded band.
+
+    For every bus and band b (docs/compliance.md) the point (longest excursion beyond ±b, b),
+    on the continuous trajectory; with ``limits`` ((lower, upper, max_s): an envelope's), each
+    limit drawn at (max_s, band) with the durations it allows shaded: a bus's point to the
+    right of its limit's mark breaks it. None when the run recorded no excursions.
+    """
+    if not result.excursions:
+        return None
+    names = result.model.bus_state_names
+    data: list[PlotlyDict] = []
+    for k, (name, recorded) in enumerate(zip(names, result.excursions, strict=False)):
+        worst: dict[float, float] = {}
+        for e in recorded:
+            if len(e.start):
+                worst[e.band] = max(worst.get(e.band, 0.0), float(e.duration.max()))
+        if not worst:
+            continue
+        bands = sorted(worst)
+        data.append({"type": "scatter", "mode": "lines+markers", "name": _html_label(name),
+                     "x": [worst[b] for b in bands], "y": [100 * b for b in bands],
+                     "line": {"width": 1.2, "color": UNIT_COLORS[k % len(UNIT_COLORS)]}})
+    for lower, upper, max_s in limits:
+        sides = ((upper, "±"),) if lower == upper else ((upper, "+"), (lower, "−"))
+        for band, side in sides:
+            data.append({"type": "scatter", "mode": "markers+text", "showlegend": False,
+                         "x": [max(max_s, 1e-5)], "y": [100 * band],
+                         "text": [f"{side}{100 * band:g} % ≤ {max_s:g} s"],
+                         "textposition": "middle right",
+                         "marker": {"symbol": "line-ns-open", "size": 18, "color": "#d62728",
+                                    "line": {"width": 2}}})
+    layout = {"xaxis": {"title": {"text": "longest excursion beyond the band (s), continuous"},
+                        "type": "log"},
+              "yaxis": {"title": {"text": "band (% of V_ref)"}}}
+    return _finish(data, layout, 420, "Magnitude and duration of the excursions, bus by bus"
+                   + (" (red: the envelope's limits)" if limits else ""))

@@ -373,6 +373,42 @@ def metrics_rows(metrics_by_run: Mapping[str, Mapping[str, Any]]
             for key, spec, values in _metric_rows(metrics_by_run)]
 
 
+HEADLINE = ("voltage_mape_continuous_pct", "voltage_mape_pct", "Vo_min", "Vo_max",
+            "time_outside_1pct_s", "time_outside_4pct_s", "operating_cost")
+"""The handful of figures a run leads with (its page's summary, a notebook's view)."""
+
+METRIC_GROUPS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("voltage", "Bus voltage",
+     ("voltage_", "Vo_", "time_outside_", "final_mode", "growing_oscillation")),
+    ("events", "After the load events", ("recovery_", "events_", "power_settling_",
+                                         "sc_return_")),
+    ("sharing", "Power sharing", ("sharing_",)),
+    ("energy", "Energy, cost and balance", ("energy_", "operating_cost", "power_balance")),
+    ("limits", "Ratings, ramps and states of charge", ("rating", "ramp", "soc", "max_slack")),
+    ("solver", "Controller and timing", ("overruns", "wall_time", "plant_integrator",
+                                         "solver_failures")),
+)
+"""The groups of a run page's metrics (id, title, key prefixes), in the page's order; a
+metric no prefix claims goes under "Other"."""
+
+
+def grouped_metrics_html(metrics: Mapping[str, Any]) -> str:
+    """One run's metrics as :data:`METRIC_GROUPS`' tables, each under its title."""
+    rows = _metric_rows({"value": metrics})
+    out: list[str] = []
+    taken: set[str] = set()
+    for gid, title, prefixes in (*METRIC_GROUPS, ("other", "Other", ("",))):
+        mine = [r for r in rows if r[0] not in taken and r[0].startswith(prefixes)]
+        taken.update(r[0] for r in mine)
+        if mine:
+            out.append(f"<h3>{esc(title)}</h3>" + html_table(
+                ["quantity", "unit", "value"],
+                [(spec.label if spec else key, spec.unit if spec else "",
+                  *(_shown(spec, v) for v in values)) for key, spec, values in mine],
+                table_id=f"metrics-{gid}"))
+    return "".join(out)
+
+
 def metrics_html(metrics_by_run: Mapping[str, Mapping[str, Any]],
                  table_id: str | None = None) -> str:
     """The metrics of one or more runs as a table, one column per run.

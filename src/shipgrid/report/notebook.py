@@ -18,11 +18,8 @@ from ..record import Run
 from ..results import SimulationResult
 from ..scenario import Scenario
 from ..status import assess
-from .html import figure_data_uri, html_table, scenario_html
+from .html import HEADLINE, figure_data_uri, html_table, scenario_html
 
-HEADLINE = ("voltage_mape_pct", "voltage_mape_continuous_pct", "Vo_min", "Vo_max",
-            "time_outside_4pct_s", "operating_cost")
-"""The metrics a result shows in a notebook (labels, units and formats from the registry)."""
 NOTEBOOK_DPI = 80
 """Resolution of a result's small figure in a notebook."""
 

@@ -37,6 +37,7 @@ from ..markup import esc
 from ..metrics import find_metric, metric, saving_key
 from ..plots.interactive import (
     load_figure,
+    magnitude_duration_figure,
     powers_figure,
     ratings_figure,
     solver_figure,
@@ -44,9 +45,12 @@ from ..plots.interactive import (
 )
 from ..plots.labels import OVERLAY_STEMS, controller_label
 from .html import (
+    HEADLINE,
     MAX_TABLE_ROWS,
+    Num,
     events_html,
     figures_html,
+    grouped_metrics_html,
     html_table,
     markdown_table_html,
     metrics_html,
@@ -72,53 +76,78 @@ def run_status_html(run: Run) -> str:
 
 def _series_and_solver(results: Mapping[str, SimulationResult],
                        metrics: Mapping[str, Mapping[str, Any]], events: Sequence[float]
-                       ) -> tuple[str, str]:
-    """The zoomable time series (Vo and δV, unit powers) and the solver section."""
-    plots = [plotly_div(voltage_figure(results, events), "plot-voltage"),
-             plotly_div(powers_figure(results, events), "plot-powers")]
+                       ) -> tuple[str, str, str]:
+    """The zoomable bus voltage (Vo and δV), the unit powers, and the solver section."""
     solver = solver_html(results, metrics)
     solver_fig = solver_figure(results)
     if solver_fig is not None:
         solver += plotly_div(solver_fig, "plot-solver")
-    return "\n".join(plots), solver
+    return (plotly_div(voltage_figure(results, events), "plot-voltage"),
+            plotly_div(powers_figure(results, events), "plot-powers"), solver)
 
 
-def run_report_html(run: Run, figures: Mapping[str, Figure | str | Path] | None = None
-                    ) -> str:
+def _glance_html(run: Run, compliance: Mapping[str, Any] | None) -> str:
+    """What a reader looks for first: the verdict, the headline figures."""
+    m = run.metrics
+    out = ""
+    if compliance is not None:
+        env = compliance["envelope"]
+        cls = {"compliant": "ok", "non-compliant": "bad"}.get(compliance["verdict"], "warn")
+        why = "".join(f"<li>{esc(w)}</li>" for w in compliance["why"])
+        out += (f'<p>Tolerance envelope {esc(env["name"])} ({esc(env["source"])}): '
+                f'<span class="status {cls}">{esc(compliance["verdict"])}</span></p>'
+                + (f"<ul>{why}</ul>" if why else ""))
+    rows = [(metric(k).brief_title, Num(metric(k).format(m.get(k))))
+            for k in HEADLINE if k in m]
+    return out + html_table(["figure", "value"], rows, table_id="headline")
+
+
+def run_report_html(run: Run, figures: Mapping[str, Figure | str | Path] | None = None,
+                    compliance: Mapping[str, Any] | None = None) -> str:
     """The HTML of :func:`write_run_report`."""
     r, m = run.result, run.metrics
     name = r.controller
     events = event_times(run.scenario)
-    series, solver = _series_and_solver({name: r}, {name: m}, events)
+    voltage, series, solver = _series_and_solver({name: r}, {name: m}, events)
     series += plotly_div(load_figure(run.scenario.profile, run.scenario.simulation.t_final),
                          "plot-loads")
     ratings = ratings_figure(r) if r.n_steps else None
     if ratings is not None:
         series += plotly_div(ratings, "plot-ratings")
+    limits = [(lim["lower"], lim["upper"], lim["max_s"])
+              for lim in (compliance or {}).get("limits", [])]
+    md = magnitude_duration_figure(r, limits) if r.n_steps else None
+    if md is not None:
+        series += plotly_div(md, "plot-excursions")
     sections = [
-        ("scenario", "Scenario", scenario_html(run.scenario)),
-        ("metrics", "Metrics", metrics_html({name: m}, table_id="metrics") + events_html(m)),
+        ("summary", "At a glance", _glance_html(run, compliance) + voltage),
+        ("metrics", "Metrics", grouped_metrics_html(m) + events_html(m)),
         ("timeseries", "Time series", series),
     ]
     if "buses" in m:
         sections.append(("network", "Buses and islands", network_html(m)))
     if figures:
         sections.append(("figures", "Figures", figures_html(figures)))
-    sections.append(("solver", "Solver statistics", solver))
+    sections += [("solver", "Solver statistics", solver),
+                 ("scenario", "Scenario", scenario_html(run.scenario))]
     sub = (f"{esc(run.scenario.name)} under {controller_label(name, html=True)}, T_f = "
            f"{run.scenario.simulation.t_final:g} s: {run_status_html(run)}")
     return page(f"shipgrid run: {run.scenario.name} / {name}", sub, sections, plotly=True)
 
 
 def write_run_report(run: Run, path: str | Path,
-                     figures: Mapping[str, Figure | str | Path] | None = None) -> Path:
+                     figures: Mapping[str, Figure | str | Path] | None = None,
+                     compliance: Mapping[str, Any] | None = None) -> Path:
     """Write the self-contained HTML report of one run.
 
-    The page holds the scenario, every metric (docs/model.md §10), zoomable figures (Vo with
-    its continuous extremes and bands, and δV; the unit powers, from the dense output,
-    decimated, when the run has one; the load profile; the currents against their ratings
-    and the states of charge against their windows, where the grid has them; the solver's
-    time per step), static figures if given, and the solver statistics. The page needs no
+    The page leads with what a reader looks for: the status and its reasons, the verdict of
+    an envelope when given, the headline figures and the zoomable bus voltage (Vo with its
+    continuous extremes and bands, and δV). Below, every metric (docs/model.md §10) grouped
+    (voltage, events, sharing, energy, limits, timing), the other zoomable figures (the unit
+    powers, from the dense output, decimated, when the run has one; the load profile; the
+    currents against their ratings and the states of charge against their windows, where the
+    grid has them; the magnitude and duration of every bus's excursions; the solver's time
+    per step), static figures if given, the solver statistics and the scenario. The page needs no
     matplotlib: plotly.js draws its figures in the browser.
 
     Parameters
@@ -130,13 +159,16 @@ def write_run_report(run: Run, path: str | Path,
     figures
         Static figures to embed, by stem: matplotlib figures or the image files they were
         saved to (``shipgrid run --figures`` embeds its overview); None for none.
+    compliance
+        The verdict of a tolerance envelope (:func:`~shipgrid.compliance.judge`): shown
+        first, and its limits drawn on the magnitude–duration figure; None for none.
 
     Returns
     -------
     pathlib.Path
         ``path``.
     """
-    text = run_report_html(run, figures)
+    text = run_report_html(run, figures, compliance)
     p = Path(path)
     atomic_write(p, lambda fh: fh.write(text))
     return p
@@ -174,7 +206,8 @@ def reproduce_report_html(res: Mapping[str, Any],
         table += html_table(["Q", *head],
                             [(p["Q"], p["voltage_mape_pct"], p["operating_cost"],
                               p["saving_pct"]) for p in tradeoff])
-    series, solver = _series_and_solver(results, metrics, events)
+    voltage, powers, solver = _series_and_solver(results, metrics, events)
+    series = voltage + "\n" + powers
     sections = [
         ("scenario", "Scenario", scenario_html(scenario, ", ".join(results))),
         ("metrics", "The paper's results beside ours", table),
@@ -246,7 +279,8 @@ def compare_report_html(scenario: Scenario, runs: Mapping[str, Run], table: str,
     """The HTML of :func:`write_compare_report`."""
     results = {name: run.result for name, run in runs.items()}
     metrics = {name: run.metrics for name, run in runs.items()}
-    series, solver = _series_and_solver(results, metrics, event_times(scenario))
+    voltage, powers, solver = _series_and_solver(results, metrics, event_times(scenario))
+    series = voltage + "\n" + powers
     if figures is None:
         from ..plots.compare import overlay_figures
 
