@@ -135,6 +135,7 @@ def test_bad_envelopes_are_refused_naming_the_field(raw, words):
         ToleranceEnvelope.from_dict(raw, "spec.toml")
 
 
+@pytest.mark.slow  # two 20 s runs of paper
 def test_compare_carries_the_verdict_as_a_column():
     """`compare --envelope`: each controller's verdict, the same as judging its run alone."""
     from shipgrid.studies.compare import compare

@@ -79,7 +79,7 @@ def test_a_controller_moving_ahead_of_a_load_step_is_no_growing_oscillation(scen
 
 @pytest.mark.parametrize(("controller", "settings", "idle"), [
     ("nmpc-central", {"Q": 0.0}, True),  # no voltage term: the optimum is δV ≡ 0
-    ("linear-mpc", {"Q": 0.0}, True),
+    pytest.param("linear-mpc", {"Q": 0.0}, True, marks=pytest.mark.slow),
     ("nmpc-central", {}, False),
 ])
 def test_a_controller_that_never_acts_is_said_to(controller, settings, idle):

@@ -241,7 +241,8 @@ def test_the_scale_goals_judge_what_was_measured():
 
 @pytest.mark.parametrize(("scenario", "mode", "slack"), [("two-zone", Mode.CENTRAL, 0),
                                                          ("two-zone", Mode.LOCAL, 0),
-                                                         ("four-zone", Mode.LOCAL, 1)])
+                                                         pytest.param("four-zone", Mode.LOCAL, 1,
+                                                                      marks=pytest.mark.slow)])
 def test_the_first_sample_starts_warm(scenario, mode, slack):
     """start() runs the controller at x0 before t = 0 and hands its answer on, so the first
     solve needs no more SQP iterations than the median later one over 1 s (the loads are
