@@ -19,6 +19,7 @@ from shipgrid.cli import main
 from shipgrid.compliance import (
     BUILTIN_ENVELOPES,
     Limit,
+    Recovery,
     ToleranceEnvelope,
     excursion_record,
     judge,
@@ -150,3 +151,40 @@ def test_compare_carries_the_verdict_as_a_column():
     # droop's ringing after a pulse edge takes the bus below −4 % for 6 ms; CS-I's does not
     assert {r["controller"]: r["compliance"] for r in comp.rows} == {
         "primary": "non-compliant", "nmpc-central": "compliant"}
+
+
+def _record(events, above):
+    """A record of one bus whose excursions beyond ±1 % are ``above`` (start, end)."""
+    from shipgrid.excursions import Excursions
+
+    up = Excursions(0.01, 1, np.array([a for a, _ in above], float),
+                    np.array([b for _, b in above], float), np.full(len(above), 90.0))
+    return {"complete": True, "V_ref": 6000.0, "t_final_s": 10.0, "resolution_s": 1e-4,
+            "bands_pct": [1.0], "events_s": events,
+            "buses": {"Vo": [up.to_dict(), Excursions.none(0.01, -1).to_dict()]}}
+
+
+@pytest.mark.parametrize(("above", "within", "worst", "at", "verdict"), [
+    ([(2.0, 2.1), (2.3, 2.45)], 0.5, 0.45, 2.0, "compliant"),  # back at 2.45 s
+    ([(2.0, 2.1), (2.3, 2.45)], 0.4, 0.45, 2.0, "non-compliant"),
+    ([(4.9, 5.2)], 0.5, 3.0, 2.0, "non-compliant"),  # still out at the next event (5 s): 3 s
+    ([], 0.001, 0.0, 2.0, "compliant"),
+])
+def test_recovery_is_the_last_exit_from_the_band_after_each_event(above, within, worst, at,
+                                                                  verdict):
+    env = ToleranceEnvelope.from_dict(
+        {"name": "r", "source": "this test", "verified": True,
+         "limits": [{"band_pct": 1.0, "max_s": 10.0}],
+         "recovery": [{"band_pct": 1.0, "within_s": within}]}, "r")
+    assert ToleranceEnvelope.from_dict(env.to_dict(), "again") == env
+    row = judge(_record([2.0, 5.0], above), env)["buses"]["Vo"][1]
+    assert row["worst_s"] == pytest.approx(worst) and row["worst_at_s"] == at
+    assert row["verdict"] == verdict
+
+
+def test_a_record_without_its_load_events_cannot_judge_recovery():
+    env = ToleranceEnvelope("r", "t", True, (Limit(0.01, 0.01, 10.0),),
+                            (Recovery(0.01, 0.5),))
+    record = _record([2.0], [])
+    del record["events_s"]
+    assert judge(record, env)["verdict"] == "not-evaluable"

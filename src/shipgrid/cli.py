@@ -135,6 +135,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """``shipgrid run``."""
     from .commands.check import report
     from .compliance import excursion_record, load_envelope
+    from .scenario import event_times
     from .studies.run import run_scenario
 
     scenario = _scenario_of(args)
@@ -144,7 +145,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     verdict = {"code": 0}
 
     def judged(run: Run) -> list[str]:  # the envelope's verdict, beside the run's folder
-        verdict["code"], lines = report(excursion_record(run.result), args.envelope, out)
+        verdict["code"], lines = report(excursion_record(run.result, event_times(scenario)),
+                                        args.envelope, out)
         return lines
 
     code = _run_and_report(scenario, out, args, lambda progress, save: run_scenario(

@@ -102,6 +102,24 @@ class Limit:
 
 
 @dataclass(frozen=True)
+class Recovery:
+    """After each load event, back within ±``band`` (fraction of V_ref) within ``within_s``.
+
+    Back means: no excursion beyond the band runs past e + within_s, for the event e, before
+    the next event.
+    """
+
+    band: float
+    within_s: float
+
+    @property
+    def label(self) -> str:
+        """``back within ±1 % within 0.5 s of each load event``."""
+        return (f"back within ±{self.band * 100:g} % within {self.within_s:g} s of each load "
+                f"event")
+
+
+@dataclass(frozen=True)
 class ToleranceEnvelope:
     """A magnitude–duration envelope (module docstring), with its provenance."""
 
@@ -109,6 +127,7 @@ class ToleranceEnvelope:
     source: str
     verified: bool
     limits: tuple[Limit, ...]
+    recovery: tuple[Recovery, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The TOML table that :meth:`from_dict` reads back to this envelope."""
@@ -116,19 +135,25 @@ class ToleranceEnvelope:
             band = ({"band_pct": lim.lower * 100} if lim.lower == lim.upper
                     else {"lower_pct": lim.lower * 100, "upper_pct": lim.upper * 100})
             return {**band, "max_s": lim.max_s}
-        return {"name": self.name, "source": self.source, "verified": self.verified,
-                "limits": [limit(lim) for lim in self.limits]}
+        out: dict[str, Any] = {"name": self.name, "source": self.source,
+                               "verified": self.verified,
+                               "limits": [limit(lim) for lim in self.limits]}
+        if self.recovery:
+            out["recovery"] = [{"band_pct": r.band * 100, "within_s": r.within_s}
+                               for r in self.recovery]
+        return out
 
     @property
     def bands(self) -> set[float]:
         """Every band a limit reads (fractions of V_ref)."""
-        return {b for lim in self.limits for b in (lim.lower, lim.upper)}
+        return ({b for lim in self.limits for b in (lim.lower, lim.upper)}
+                | {r.band for r in self.recovery})
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], where: str) -> ToleranceEnvelope:
         """An envelope from its TOML table; a ConfigError naming the field if it is wrong."""
         require_table(raw, where)
-        check_keys(raw, ("name", "source", "verified", "limits"), where)
+        check_keys(raw, ("name", "source", "verified", "limits", "recovery"), where)
         for key in ("name", "source"):
             if not isinstance(raw.get(key), str) or not raw[key].strip():
                 raise ConfigError(f"{where}: {key} must be a non-empty string, got "
@@ -139,8 +164,13 @@ class ToleranceEnvelope:
         limits = raw.get("limits")
         if not isinstance(limits, list) or not limits:
             raise ConfigError(f"{where}: limits must be a non-empty list of [[limits]] tables")
+        recovery = raw.get("recovery", [])
+        if not isinstance(recovery, list):
+            raise ConfigError(f"{where}: recovery must be a list of [[recovery]] tables")
         return cls(raw["name"], raw["source"], raw["verified"],
-                   tuple(_limit(lim, f"{where}: limits[{i}]") for i, lim in enumerate(limits)))
+                   tuple(_limit(lim, f"{where}: limits[{i}]") for i, lim in enumerate(limits)),
+                   tuple(_recovery(r, f"{where}: recovery[{i}]")
+                         for i, r in enumerate(recovery)))
 
 
 def _limit(raw: Any, where: str) -> Limit:
@@ -160,6 +190,18 @@ def _limit(raw: Any, where: str) -> Limit:
     return Limit(lower, upper, number(raw["max_s"], f"{where}.max_s", minimum=0.0, unit="s"))
 
 
+def _recovery(raw: Any, where: str) -> Recovery:
+    require_table(raw, where)
+    check_keys(raw, ("band_pct", "within_s"), where)
+    for key, what in (("band_pct", "a band in % of V_ref"),
+                      ("within_s", "the time to be back within it, s")):
+        if key not in raw:
+            raise ConfigError(f"{where}: {key} is missing ({what})")
+    return Recovery(number(raw["band_pct"], f"{where}.band_pct", minimum=0.0, strict=True,
+                           maximum=100.0) / 100,
+                    number(raw["within_s"], f"{where}.within_s", minimum=0.0, unit="s"))
+
+
 def load_envelope(name: str, base_dir: Path | None = None) -> ToleranceEnvelope:
     """A built-in envelope by name, or one read from a TOML file (relative to ``base_dir``)."""
     if name in BUILTIN_ENVELOPES:
@@ -172,12 +214,15 @@ def load_envelope(name: str, base_dir: Path | None = None) -> ToleranceEnvelope:
 
 
 # ---- the record a run leaves -------------------------------------------------------------
-def excursion_record(result: SimulationResult) -> dict[str, Any]:
+def excursion_record(result: SimulationResult, events: Sequence[float] = ()
+                     ) -> dict[str, Any]:
     """What a run folder keeps for ``shipgrid check`` (:data:`RECORD_FILE`).
 
     Its completeness, the envelope grid step (the time resolution), the worst interpolation
-    error, the bands recorded and, per bus, its excursions on the times it was live (a dead
-    bus is blacked out: its own reason in the status, not an excursion).
+    error, the bands recorded, the load events (``events``: the profile's breakpoints inside
+    the run, which a recovery limit is judged after) and, per bus, its excursions on the
+    times it was live (a dead bus is blacked out: its own reason in the status, not an
+    excursion).
     """
     names = result.model.bus_state_names
     live = np.asarray(result.bus_live, float)
@@ -191,7 +236,9 @@ def excursion_record(result: SimulationResult) -> dict[str, Any]:
             "V_ref": result.grid.V_ref, "t_final_s": float(result.t[-1]),
             "resolution_s": result.envelope.step,
             "error_V": float(np.nanmax(error)) if len(error) else None,
-            "bands_pct": [round(b * 100, 10) for b in bands], "buses": buses}
+            "bands_pct": [round(b * 100, 10) for b in bands],
+            "events_s": [float(e) for e in events if 0.0 < e < float(result.t[-1])],
+            "buses": buses}
 
 
 def _dead_spans(result: SimulationResult, live: np.ndarray) -> list[tuple[float, float]]:
@@ -243,6 +290,9 @@ def judge(record: Mapping[str, Any], envelope: ToleranceEnvelope) -> dict[str, A
         why.append(f"the run did not record the bands {', '.join(f'{b:g} %' for b in missing)}"
                    f" (it recorded {', '.join(f'{b:g}' for b in sorted(recorded))} %): run it "
                    f"again with --envelope to record them")
+    if envelope.recovery and "events_s" not in record:
+        why.append("the record holds no load events (a folder written before recovery limits "
+                   "were judged): run it again")
     resolution = float(record.get("resolution_s") or 0.0)
     for lim in envelope.limits:
         if 0 < lim.max_s < resolution:
@@ -257,6 +307,8 @@ def judge(record: Mapping[str, Any], envelope: ToleranceEnvelope) -> dict[str, A
                        for r in rows}
             buses[bus] = [_judge_limit(lim, by_band, v_ref, bus, broken)
                           for lim in envelope.limits]
+            buses[bus] += [_judge_recovery(rec, by_band, record, bus, broken)
+                           for rec in envelope.recovery]
     verdict = ("not-evaluable" if why else "non-compliant" if broken else "compliant")
     if not envelope.verified:
         why.append(f"the envelope {envelope.name!r} is a placeholder (verified = false): its "
@@ -291,14 +343,40 @@ def _judge_limit(lim: Limit, by_band: Mapping[tuple[float, int], Excursions], v_
     return row
 
 
+def _judge_recovery(rec: Recovery, by_band: Mapping[tuple[float, int], Excursions],
+                    record: Mapping[str, Any], bus: str, broken: list[str]) -> dict[str, Any]:
+    """How long the bus took to be back within the band after each load event, the worst."""
+    key = round(rec.band * 100, 8)
+    above, below = by_band[(key, 1)], by_band[(key, -1)]
+    start = np.r_[above.start, below.start]
+    end = np.r_[above.end, below.end]
+    events = list(record.get("events_s", []))
+    stops = [*events[1:], float(record["t_final_s"])][:len(events)]
+    worst, at, count = 0.0, None, 0
+    for e, stop in zip(events, stops, strict=True):
+        mine = (end > e) & (start < stop)  # beyond the band in this event's window
+        count += int(mine.sum())
+        back = float(min(end[mine].max(), stop) - e) if mine.any() else 0.0
+        if at is None or back > worst:
+            worst, at = back, e
+    row = {"limit": rec.label, "max_s": rec.within_s, "excursions": count, "worst_s": worst,
+           "worst_at_s": at, "worst_pct": None, "margin_s": rec.within_s - worst,
+           "verdict": "compliant" if worst <= rec.within_s else "non-compliant"}
+    if row["verdict"] == "non-compliant":
+        broken.append(f"{bus}: {rec.label} broken: back only {worst * 1e3:.3g} ms after the "
+                      f"load event at t = {at:.4f} s")
+    return row
+
+
 def verdict_lines(res: Mapping[str, Any]) -> list[str]:
     """The verdict, what it judged and why, for the console."""
     env = res["envelope"]
     out = [f"compliance with {env['name']!r} ({env['source']}): {res['verdict']}"]
     for bus, rows in res["buses"].items():
         for r in rows:
-            worst = (f"longest {r['worst_s'] * 1e3:.3g} ms at t = {r['worst_at_s']:.4f} s, "
-                     f"up to {r['worst_pct']:.3g} %" if r["excursions"] else "no excursion")
+            far = f", up to {r['worst_pct']:.3g} %" if r["worst_pct"] is not None else ""
+            worst = (f"longest {r['worst_s'] * 1e3:.3g} ms at t = {r['worst_at_s']:.4f} s{far}"
+                     if r["excursions"] else "no excursion")
             out.append(f"  {bus}: {r['limit']}: {r['verdict']} ({r['excursions']} "
                        f"excursion(s), {worst}; margin {r['margin_s'] * 1e3:.3g} ms)")
     out += [f"  - {w}" for w in res["why"]]

@@ -146,7 +146,8 @@ RUN_FILES = ("timeseries.csv", "dense.csv", "solver.csv", "excursions.json", "su
 
 
 def write_run(out: Path, result: SimulationResult,
-              summary: Callable[[float], dict[str, Any]], *, dense: bool = True) -> None:
+              summary: Callable[[float], dict[str, Any]], *, dense: bool = True,
+              events: Sequence[float] = ()) -> None:
     """Write a run folder into ``out``.
 
     ``timeseries.csv``, ``dense.csv`` (with dense output, unless ``dense`` is False: the same
@@ -154,7 +155,8 @@ def write_run(out: Path, result: SimulationResult,
     (with excursions recorded: what ``shipgrid check`` judges) and then ``summary.json``:
     ``summary(s)``, told the seconds the other files took. A file of :data:`RUN_FILES` that
     this run does not write, left in ``out`` by an earlier run, is removed (so is a
-    temporary file an interrupted write left), so that the folder holds one run.
+    temporary file an interrupted write left), so that the folder holds one run. ``events``
+    are the run's load events, which ``excursions.json`` keeps for recovery limits.
     """
     tic = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -167,7 +169,7 @@ def write_run(out: Path, result: SimulationResult,
         write_solver_steps(out / "solver.csv", result)
         written.add("solver.csv")
     if result.excursions:
-        write_json(out / RECORD_FILE, excursion_record(result))
+        write_json(out / RECORD_FILE, excursion_record(result, events))
         written.add(RECORD_FILE)
     remove_stale(out, [n for n in RUN_FILES if n not in written], RUN_FILES)
     write_json(out / "summary.json", summary(time.perf_counter() - tic))

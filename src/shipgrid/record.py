@@ -11,7 +11,7 @@ from .markup import HtmlView
 from .metrics import Metrics
 from .output import write_run
 from .results import SimulationResult
-from .scenario import Scenario
+from .scenario import Scenario, event_times
 from .status import RunStatus, assess
 from .version import __version__
 
@@ -84,5 +84,6 @@ class Run(HtmlView):
         own figures rather than one the user asked for).
         """
         path = Path(out)
-        write_run(path, self.result, self.summary, dense=dense)
+        write_run(path, self.result, self.summary, dense=dense,
+                  events=event_times(self.scenario))
         return path

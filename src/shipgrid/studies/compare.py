@@ -51,7 +51,7 @@ from ..output import atomic_write
 from ..record import Run
 from ..report.html import markdown_table_html
 from ..results import FloatArray, SimulationResult
-from ..scenario import Scenario
+from ..scenario import Scenario, event_times
 from ..settings import ControllerKind
 from .runner import STORE_DIR, run_many
 
@@ -232,7 +232,8 @@ def comparison_rows(runs: Mapping[str, Run], envelope: ToleranceEnvelope | None 
         row[saving_key(ref_name)] = (saving_pct(run.metrics["operating_cost"], ref_cost)
                                      if run.result.complete else math.nan)
         if envelope is not None:
-            row["compliance"] = judge(excursion_record(run.result), envelope)["verdict"]
+            record = excursion_record(run.result, event_times(run.scenario))
+            row["compliance"] = judge(record, envelope)["verdict"]
         rows.append(row)
     return rows
 

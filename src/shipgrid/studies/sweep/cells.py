@@ -22,7 +22,7 @@ from ...console import (
     clipped,
 )
 from ...errors import ShipgridError
-from ...scenario import Scenario
+from ...scenario import Scenario, event_times
 from .paths import apply_assignments
 from .spec import CellStatus
 
@@ -142,4 +142,5 @@ def _run_cell(base: Mapping[str, Any], assignments: Sequence[tuple[str, Any]],
         complete=res.complete, message=res.message, elapsed_s=time.perf_counter() - tic,
         worker=worker, files=files, run_status=run.status.value,
         status_reasons=tuple(run.status_reasons),
-        compliance=None if judged is None else judge(excursion_record(res), judged)["verdict"])
+        compliance=None if judged is None else judge(
+            excursion_record(res, event_times(scenario)), judged)["verdict"])
