@@ -59,9 +59,13 @@ def _fmt(v: float | None, nd: int = 3) -> str:
 
 
 def _quantity(key: str, case: str) -> str:
-    """A metric of one case, named by the registry: ``voltage MAPE, CS-I (%)``."""
+    """A metric of one case, named by the registry: ``voltage MAPE at the samples, CS-I (%)``.
+
+    The name says where the figure is taken (continuous or at the samples), so that the two
+    MAPE rows of a case read apart.
+    """
     spec = metric(key)
-    name = spec.short or spec.label
+    name = spec.brief
     return f"{name}, {case} ({spec.unit})" if spec.unit else f"{name}, {case}"
 
 
