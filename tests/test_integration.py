@@ -248,3 +248,22 @@ def test_a_limit_switching_inside_a_sample_goes_to_cvodes():
         sc.simulation, rtol=1e-12, atol=1e-10, integrator="cvodes")))
     err = np.abs(run.result.x - tight.result.x)
     assert err[:, 0].max() < 1e-4 and err[:, 1:].max() < 1e-3
+
+
+@pytest.mark.parametrize(("zones", "explicit"), [
+    pytest.param(5, True, marks=pytest.mark.slow),  # compiles the 42-state plant once
+    (6, False)])
+def test_auto_takes_cvodes_beyond_the_states_the_explicit_steps_are_faster_for(zones, explicit):
+    """The zonal ship of 5 zones (42 states) is integrated by the compiled explicit steps,
+    that of 6 (50 states) by CVODES throughout, and its record says why: the crossover
+    measured side by side (EXPLICIT_MAX_STATES)."""
+    from shipgrid.integration import EXPLICIT_MAX_STATES
+    from shipgrid.scenario import zonal_scenario
+
+    sc = zonal_scenario(zones).with_controller("primary")
+    sc = replace(sc, simulation=replace(sc.simulation, t_final=0.2))
+    record = sg.run_scenario(sc).summary()["plant_integrator"]
+    assert (record["explicit_segments"] == 4) is explicit
+    assert (record["cvodes_segments"] == 4) is not explicit
+    if not explicit:
+        assert f"50 states, beyond the {EXPLICIT_MAX_STATES}" in record["reason"]

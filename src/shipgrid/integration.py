@@ -46,6 +46,15 @@ SUBSTEPS = 3
 """DOP853 steps per output-grid interval: |λ|·h ≈ 0.26 on the fastest mode, where the
 paper's closed loop passes the error test on every step (with 2, some fail it)."""
 
+EXPLICIT_MAX_STATES = 46
+"""``auto`` compiles the explicit steps for plants of at most this many states; beyond,
+CVODES throughout. The explicit steps march on the envelope grid, whose step the fastest
+mode sets (|λ|max ≈ 6000 1/s on every zonal ship from 4 buses), so their cost per sample
+grows with the states times the grid, while CVODES' adaptive steps stay few. Measured side
+by side under droop (4 s of the zonal ship, best of two, ms per sample): 42 states (5 zones)
+4.9 against 5.4, 50 states (6 zones) 6.2 against 5.6, 130 states (16 zones) 27.8 against
+9.2; and the compile, 30 s at 130 states, is saved (benchmarks/RESULTS.md)."""
+
 CHUNK = 64
 """Output-grid intervals per call of the compiled steps (a paper sample has 62; longer
 grids take several calls, the last one padded with steps of zero length)."""
@@ -203,7 +212,11 @@ class PlantIntegrator:
         self._grids: dict[tuple[float, ...], list[tuple[int, int, FloatArray, FloatArray]]] = {}
         self.counts = SegmentCounts()
         self._steps: BufferedFunction | None = None
-        if settings.method is PlantMethod.AUTO:
+        if settings.method is PlantMethod.AUTO and model.nx > EXPLICIT_MAX_STATES:
+            self.counts.reason = (f"CVODES throughout: {model.nx} states, beyond the "
+                                  f"{EXPLICIT_MAX_STATES} up to which the compiled explicit "
+                                  f"steps are the faster")
+        elif settings.method is PlantMethod.AUTO:
             self._steps = self._compiled_steps()
 
     @property
