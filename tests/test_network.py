@@ -353,18 +353,25 @@ def test_a_network_run_re_integrated_independently(two_zone_runs):
     # atol 1e-6) on the hand-written network: within 0.05 V and 0.5 A at the next sample
     run = two_zone_runs["two-zone:nmpc-central"]
     res = run.result
+    worst_v, worst_i = reintegration_errors(res, two_zone_scenario(), 2.9, 3.6)
+    assert worst_v < 0.05 and worst_i < 0.5
+
+
+def reintegration_errors(res, sc, t0: float, t1: float) -> tuple[float, float]:
+    """The worst state errors (V, A) at the next sample of every step of ``res`` on
+    [t0, t1): each integrated by SciPy's Radau (rtol 1e-10, atol 1e-6) on the hand-written
+    network, from the recorded state with the recorded δV and the loads of ``sc``."""
     plant = NetworkPlant(res.grid)
-    sc = two_zone_scenario()
     n_e = plant.nb + plant.nl + plant.nu + plant.nu - plant.nr
     worst_v = worst_i = 0.0
-    for k in range(int(round(2.9 / res.t_s)), int(round(3.6 / res.t_s))):
+    for k in range(int(round(t0 / res.t_s)), int(round(t1 / res.t_s))):
         loads = _bus_loads(sc.profile, sc.grid, float(res.t[k]) + 1e-9)
         sol = solve_ivp(lambda _t, x, k=k, d=loads: plant.rhs(x, res.u[k], d),
                         (0.0, res.t_s), res.x[k, :n_e], method="Radau", rtol=1e-10, atol=1e-6)
         err = np.abs(sol.y[:, -1] - res.x[k + 1, :n_e])
         worst_v = max(worst_v, err[:plant.nb].max(), err[plant.nb + plant.nl + plant.nu:].max())
         worst_i = max(worst_i, err[plant.nb:plant.nb + plant.nl + plant.nu].max())
-    assert worst_v < 0.05 and worst_i < 0.5
+    return worst_v, worst_i
 
 
 # ---- descriptions ------------------------------------------------------------------------

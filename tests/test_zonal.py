@@ -13,9 +13,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.optimize import root
-from test_network import NetworkPlant, _bus_loads
+from test_network import NetworkPlant, _bus_loads, reintegration_errors
 
 import shipgrid as sg
 from shipgrid.bench.scale import exponents, fitted_exponent, scale_goals, scale_markdown
@@ -122,16 +121,7 @@ def test_four_zone_under_cs2_re_integrated_independently():
     assert res.complete and run.metrics["solver_failures"] == 0
     droop = sg.run_scenario(replace(sc, controller=sg.ControllerKind.PRIMARY))
     assert run.metrics["voltage_mape_pct"] < 0.2 * droop.metrics["voltage_mape_pct"]
-    plant = NetworkPlant(res.grid)
-    n_e = plant.nb + plant.nl + plant.nu + plant.nu - plant.nr
-    worst_v = worst_i = 0.0
-    for k in range(int(round(2.5 / res.t_s)), int(round(4.0 / res.t_s))):
-        loads = _bus_loads(sc.profile, sc.grid, float(res.t[k]) + 1e-9)
-        sol = solve_ivp(lambda _t, x, k=k, d=loads: plant.rhs(x, res.u[k], d),
-                        (0.0, res.t_s), res.x[k, :n_e], method="Radau", rtol=1e-10, atol=1e-6)
-        err = np.abs(sol.y[:, -1] - res.x[k + 1, :n_e])
-        worst_v = max(worst_v, err[:plant.nb].max(), err[plant.nb + plant.nl + plant.nu:].max())
-        worst_i = max(worst_i, err[plant.nb:plant.nb + plant.nl + plant.nu].max())
+    worst_v, worst_i = reintegration_errors(res, sc, 2.5, 4.0)
     assert worst_v < 0.05 and worst_i < 0.5
 
 
