@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "src" / "shipgrid"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("version", "errors", "markup", "fielddoc", "units", "config_check", "console"),
+    ("version", "errors", "markup", "fielddoc", "units", "config_check", "console", "arrays"),
     ("plant",),
     ("controllers",),
     ("settings",),

@@ -28,10 +28,9 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from .arrays import FloatArray
 from .errors import ConfigError
 from .excursions import Excursions, from_pieces, join_all
-
-FloatArray = NDArray[np.float64]
 
 BANDS: tuple[float, float] = (0.01, 0.04)
 """The voltage bands whose continuous exceedance time is measured: ±1 % and ±4 % of V_ref

@@ -34,8 +34,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .arrays import FloatArray
 from .config_check import enum_value
-from .controllers.base import FloatArray
 from .controllers.codegen import compiled_functions, recorded_functions
 from .controllers.evaluation import BufferedFunction
 from .errors import SolverError

@@ -8,8 +8,8 @@ from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from .arrays import FloatArray
 from .controllers.base import StepStats, StepStatus
 from .envelope import IntervalEnvelope
 from .errors import ConfigError
@@ -26,7 +26,6 @@ UNIT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
                "#7f7f7f", "#bcbd22", "#17becf")
 """The colours of the units, in the grid's order (matplotlib's tab10), cycled."""
 
-FloatArray = NDArray[np.float64]
 
 
 def sc_voltage(soc: FloatArray, v_rated: float) -> FloatArray:

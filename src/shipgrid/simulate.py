@@ -18,8 +18,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from .arrays import FloatArray
 from .config_check import number
-from .controllers.base import Action, Controller, FloatArray, Preview, StepStats
+from .controllers.base import Action, Controller, Preview, StepStats
 from .controllers.codegen import compile_clock
 from .envelope import EnvelopeRecorder, envelope_step, worst_bus
 from .errors import ConfigError, ControllerError, SolverError

@@ -74,13 +74,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..controllers.base import (
-    Action,
-    FloatArray,
-    SettingsForecast,
-    StepStats,
-    StepStatus,
-)
+from ..arrays import FloatArray
+from ..controllers.base import Action, SettingsForecast, StepStats, StepStatus
 from ..controllers.ocp import Mode
 from ..plant.grid import Grid
 from ..plant.model import GridModel

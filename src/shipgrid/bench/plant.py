@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controllers.base import FloatArray
+from ..arrays import FloatArray
 from ..integration import IntegratorSettings, PlantIntegrator
 from ..plant.model import GridModel
 from ..scenario import load_scenario

@@ -14,15 +14,14 @@ from enum import StrEnum
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
 
+from ..arrays import FloatArray
 from ..plant.grid import Grid
 from ..plant.model import GridModel
 
 if TYPE_CHECKING:
     from ..settings import NMPCSettings
 
-FloatArray = NDArray[np.float64]
 
 
 class Preview(StrEnum):

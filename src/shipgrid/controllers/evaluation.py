@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .base import FloatArray
+from ..arrays import FloatArray
 
 
 def called_functions(function: ca.Function) -> list[ca.Function]:

@@ -22,9 +22,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..arrays import IntArray
 from .evaluation import quiet_stdout
 from .ocp import OCP
-from .rti import PREPARED, IntArray, free_variables, lifted_variables, stage_variables
+from .rti import PREPARED, free_variables, lifted_variables, stage_variables
 
 CERTIFICATE_TOL = 1e-8
 """Tolerance of the bounds-only QP's certificate (:func:`bounds_only_qp`), in the scaled QP.

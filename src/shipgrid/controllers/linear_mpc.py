@@ -68,19 +68,11 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from ..arrays import FloatArray
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from .base import (
-    Action,
-    FloatArray,
-    SettingsForecast,
-    StepStats,
-    StepStatus,
-    adapted_to,
-    prepared,
-    restoring,
-)
+from .base import Action, SettingsForecast, StepStats, StepStatus, adapted_to, prepared, restoring
 from .evaluation import quiet_stdout
 from .ocp import (
     Mode,

@@ -19,20 +19,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..config_check import enum_value, number
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from .base import (
-    Action,
-    FloatArray,
-    SettingsForecast,
-    StepStats,
-    StepStatus,
-    adapted_to,
-    prepared,
-    restoring,
-)
+from .base import Action, SettingsForecast, StepStats, StepStatus, adapted_to, prepared, restoring
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
 from .solvers import SolverRecord, SolverStrategy

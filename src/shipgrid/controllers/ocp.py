@@ -44,9 +44,9 @@ from typing import TYPE_CHECKING, overload
 import casadi as ca
 import numpy as np
 
+from ..arrays import FloatArray
 from ..plant.grid import SOC_TAPER, UnitKind
 from ..plant.model import GridModel
-from .base import FloatArray
 from .collocation import RadauCollocation
 
 if TYPE_CHECKING:

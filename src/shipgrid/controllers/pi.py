@@ -89,10 +89,11 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from .base import Action, FloatArray, Preview
+from .base import Action, Preview
 from .linear_mpc import discrete_linear_model
 from .ocp import Mode, allocation, decision_inputs, input_voltages
 

@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..plant.grid import Grid
-from .base import Action, FloatArray, Preview
+from .base import Action, Preview
 
 
 @dataclass(frozen=True)

@@ -81,15 +81,13 @@ from typing import Protocol
 
 import casadi as ca
 import numpy as np
-from numpy.typing import NDArray
 
-from .base import FloatArray
+from ..arrays import FloatArray, IntArray
 from .evaluation import BufferedFunction, called_functions
 from .ocp import OCP
 
 log = logging.getLogger(__name__)
 
-IntArray = NDArray[np.int64]
 
 
 def _indices(ocp: OCP, index: Callable[[int], slice], stages: int) -> IntArray:

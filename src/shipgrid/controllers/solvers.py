@@ -31,8 +31,8 @@ from typing import TYPE_CHECKING, Any, Self
 import casadi as ca
 import numpy as np
 
+from ..arrays import FloatArray
 from ..errors import ConfigError
-from .base import FloatArray
 from .codegen import CodegenError, compiled_library, recorded_functions
 from .evaluation import BufferedFunction, OCPSolver, Solution
 from .rti import Preparation, SymbolicCondensing, objective_function, symbolic_recipe

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
-from .base import FloatArray
+from ..arrays import FloatArray
 from .codegen import compiled_functions
 from .evaluation import BufferedFunction, Solution, quiet_stdout
 from .feedback import bounds_feedback_function, feedback_flops, full_feedback_function

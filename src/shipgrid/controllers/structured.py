@@ -50,10 +50,10 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from .base import FloatArray
+from ..arrays import FloatArray, IntArray
 from .evaluation import BufferedFunction
 from .ocp import OCP
-from .rti import IntArray, free_variables, operation_count
+from .rti import free_variables, operation_count
 
 
 def _block_diagonal(blocks: int, rows: int, cols: int, n_rows: int, n_cols: int) -> ca.Sparsity:

@@ -17,11 +17,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..arrays import FloatArray
 from ..controllers.base import StepStatus
 from ..envelope import BANDS
 from ..errors import ConfigError
 from ..plant.grid import Grid, UnitKind
-from ..results import FloatArray, SimulationResult, require_result
+from ..results import SimulationResult, require_result
 from .network import bus_metrics, island_metrics, same_island, sharing_by_topology
 from .registry import (
     RATING_TOLERANCE,

@@ -36,10 +36,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..arrays import FloatArray
 from ..errors import ConfigError, VoltageCollapseError
 from .grid import SOC_TAPER, Grid, Unit, UnitKind
-
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from ..arrays import FloatArray
 from ..config_check import check_keys, not_utf8, require_table
 from ..errors import ConfigError
 from ..units import factor, scaled
@@ -33,9 +34,6 @@ from .signals import (
     Table,
     signal_from_dict,
 )
-
-FloatArray = NDArray[np.float64]
-
 
 PROFILE_FIELDS = ("cpl", "ppl", "csv", "interpolation", "columns", "extend")
 """The keys of a scenario TOML ``[profile]`` table."""

@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..markup import esc
 
 if TYPE_CHECKING:
-    from ..controllers.base import FloatArray
     from ..plant.profiles import LoadProfile
 
 MW = 1e-6

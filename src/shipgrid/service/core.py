@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers.base import Controller, FloatArray, Preview, StepStats
+from ..arrays import FloatArray
+from ..controllers.base import Controller, Preview, StepStats
 from ..plant.events import detected_at, planned_models, plant_events, with_sheds
 from ..plant.model import GridModel
 from ..scenario import Scenario

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..controllers.base import FloatArray
+from ..arrays import FloatArray
 from .records import Applied
 
 LOCKSTEP_DEADLINE_S = 1.0

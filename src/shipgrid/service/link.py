@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 import numpy as np
 from asyncua import Client, Node, ua
 
-from ..controllers.base import FloatArray
+from ..arrays import FloatArray
 from .certs import CertPaths
 from .namespace import OBJECT, URI, node_id
 from .security import LIMITS, Endpoint, secure_client

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from asyncua import ua
 
-from ..controllers.base import FloatArray
+from ..arrays import FloatArray
 from ..plant.model import GridModel
 
 URI = "urn:shipgrid:nmpc-service"

@@ -31,7 +31,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from asyncua.ua.uaerrors import UaStatusCodeError
 
-from ..controllers.base import Action, FloatArray, Preview, StepStats, StepStatus
+from ..arrays import FloatArray
+from ..controllers.base import Action, Preview, StepStats, StepStatus
 from ..controllers.solvers import SolverRecord
 from ..plant.grid import Grid
 from ..status import NETWORK_MISS

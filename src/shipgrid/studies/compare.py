@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import FloatArray
 from ..compliance import ToleranceEnvelope, excursion_record, judge
 from ..errors import ConfigError
 from ..markup import esc
@@ -50,7 +51,7 @@ from ..metrics.compute import over_rating
 from ..output import atomic_write
 from ..record import Run
 from ..report.html import markdown_table_html
-from ..results import FloatArray, SimulationResult
+from ..results import SimulationResult
 from ..scenario import Scenario, event_times
 from ..settings import ControllerKind
 from .runner import STORE_DIR, run_many
