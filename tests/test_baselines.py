@@ -23,10 +23,11 @@ from shipgrid.controllers.linear_mpc import (
 )
 from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.pi import PIControl, tune_pi
-from shipgrid.integration import IntegratorSettings, PlantIntegrator
+from shipgrid.integration import PlantIntegrator
 from shipgrid.metrics import flatten_metrics
 from shipgrid.plant.profiles import LoadProfile, Table
 from shipgrid.scenario import load_scenario
+from shipgrid.settings import SimulationSettings
 from shipgrid.studies.compare import compare, comparison_rows, parse_controllers
 
 T_S = 0.05
@@ -77,7 +78,7 @@ def test_linear_model_matches_plant_near_the_operating_point() -> None:
     x_bar = MODEL.equilibrium(20e6, 50.0)
     u_bar, d_bar = np.full(4, 50.0), np.array([20e6, 0.0])
     disc = discrete_linear_model(MODEL, x_bar, u_bar, d_bar, T_S)
-    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    plant = PlantIntegrator(MODEL, SimulationSettings())
     dx = np.array([2.0, 30.0, -10.0, 5.0, 2.0, -20.0, 10.0, 1.0, -1.0])
     du, dd = np.array([5.0, 5.0, 5.0, 5.0]), np.array([1e6, 0.0])
     errs = []

@@ -19,7 +19,6 @@ import pytest
 
 from shipgrid import docs_reference as ref
 from shipgrid.errors import ConfigError
-from shipgrid.integration import IntegratorSettings
 from shipgrid.plant.events import Event
 from shipgrid.plant.grid import Bus, Grid, Line, Unit, paper_grid
 from shipgrid.plant.profiles import Column, LoadProfile, paper_profile
@@ -98,8 +97,6 @@ def _builder(table: str, attr: str, tmp_path: Path):
         return lambda v: SimulationSettings(**{**extra, attr: v})
     if table == "nmpc":
         return lambda v: NMPCSettings(**{attr: v})
-    if table == "integrator":
-        return lambda v: IntegratorSettings(**{attr: v})
     if table == "uncertainty":
         return lambda v: UncertaintySettings(**{attr: v})
     if table == "grid":

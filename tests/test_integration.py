@@ -15,13 +15,12 @@ from shipgrid.envelope import envelope_step
 from shipgrid.integration import (
     CHUNK,
     SUBSTEPS,
-    IntegratorSettings,
     PlantIntegrator,
     _dop853_interval,
     dop853,
 )
 from shipgrid.plant.model import GridModel
-from shipgrid.settings import PlantMethod
+from shipgrid.settings import PlantMethod, SimulationSettings
 
 MODEL = GridModel(sg.paper_grid())
 LOADS = sg.paper_profile().loads(0.0, sg.paper_grid())
@@ -40,8 +39,8 @@ def _segment(plant: PlantIntegrator, x0=X0, u=U):
 @pytest.fixture(scope="module")
 def reference():
     """CVODES at rtol 1e-12, atol 1e-10: two decades below the default's rtol."""
-    return _segment(PlantIntegrator(MODEL, IntegratorSettings(rtol=1e-12, atol=1e-10,
-                                                              method=PlantMethod.CVODES)))
+    return _segment(PlantIntegrator(MODEL, SimulationSettings(rtol=1e-12, atol=1e-10,
+                                                              integrator=PlantMethod.CVODES)))
 
 
 def test_the_tableau_is_scipys():
@@ -60,7 +59,7 @@ def test_the_compiled_steps_match_cvodes_at_tight_tolerance(reference):
     here too), which `reproduce`'s table already tolerates. The quadratures (cost, net power,
     unit energies) agree to 1e-9 of the largest unit energy (≈ 6e5 J): CVODES leaves them
     out of its error test, and the net power is a difference of terms that large."""
-    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    plant = PlantIntegrator(MODEL, SimulationSettings())
     assert plant.method == "dop853-codegen", plant.counts.reason
     xs, q = _segment(plant)
     assert plant.counts.explicit == 1 and plant.counts.cvodes == 0
@@ -69,7 +68,7 @@ def test_the_compiled_steps_match_cvodes_at_tight_tolerance(reference):
     assert err[:, 0].max() < 1e-6 and err[:, 1:].max() < 1e-6
     assert np.abs(q - ref_q).max() < 1e-9 * np.abs(ref_q).max()
     assert np.abs(ref_x[-1, 0] - X0[0]) > 1.0  # the segment moves: the check means something
-    cv_x, _ = _segment(PlantIntegrator(MODEL, IntegratorSettings(method=PlantMethod.CVODES)))
+    cv_x, _ = _segment(PlantIntegrator(MODEL, SimulationSettings(integrator=PlantMethod.CVODES)))
     assert np.abs(cv_x - ref_x)[:, 0].max() > err[:, 0].max()
 
 
@@ -100,10 +99,10 @@ def test_cvodes_finishes_a_segment_from_the_first_failed_step(taus, at, value):
     integrated by CVODES from the last certified state (in the first call of the compiled
     steps, or in a later one: ``at`` = 70 of 150); the intervals before keep the compiled
     steps' states, and the whole agrees with the tight reference."""
-    ref_x, ref_q = PlantIntegrator(MODEL, IntegratorSettings(
-        rtol=1e-12, atol=1e-10, method=PlantMethod.CVODES)).segment(X0, U, LOADS, SLOPE, T_S,
+    ref_x, ref_q = PlantIntegrator(MODEL, SimulationSettings(
+        rtol=1e-12, atol=1e-10, integrator=PlantMethod.CVODES)).segment(X0, U, LOADS, SLOPE, T_S,
                                                                     taus)
-    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    plant = PlantIntegrator(MODEL, SimulationSettings())
     clean, _ = plant.segment(X0, U, LOADS, SLOPE, T_S, taus)
     assert plant._steps is not None
     call, row = divmod(at, CHUNK)
@@ -119,10 +118,10 @@ def test_cvodes_finishes_a_segment_from_the_first_failed_step(taus, at, value):
 def test_cvodes_alone_when_asked_or_without_a_compiler(monkeypatch):
     """``cvodes`` never builds the compiled steps; ``auto`` without a C compiler runs CVODES
     and says why. Both give CVODES's answer exactly."""
-    asked = PlantIntegrator(MODEL, IntegratorSettings(method="cvodes"))
+    asked = PlantIntegrator(MODEL, SimulationSettings(integrator="cvodes"))
     assert asked.method == "cvodes" and asked.counts.reason is None
     monkeypatch.setenv("CC", "no-such-compiler-here")
-    bare = PlantIntegrator(MODEL, IntegratorSettings())
+    bare = PlantIntegrator(MODEL, SimulationSettings())
     assert bare.method == "cvodes"
     assert "no C compiler" in (bare.counts.reason or "")
     for a, b in zip(_segment(asked), _segment(bare), strict=True):
@@ -159,7 +158,7 @@ def test_the_plant_bench_replays_the_recorded_segments():
     with recorded_segments() as calls:
         run = sg.run_scenario(sc.with_controller("nmpc-central"))
     assert PlantIntegrator.segment.__name__ == "segment" and len(calls) == 4
-    _, states, plant = replay(calls, IntegratorSettings())
+    _, states, plant = replay(calls, SimulationSettings())
     assert plant.method == "dop853-codegen"
     assert np.array_equal(np.array([s[-1] for s in states]), run.result.x[1:])
     row = {"scenario": "paper", "method": "auto", "used": "dop853-codegen",
@@ -178,11 +177,11 @@ def test_the_compiled_steps_are_found_again_by_their_recipe(monkeypatch, tmp_pat
     from shipgrid.controllers import codegen
 
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
-    first = PlantIntegrator(MODEL, IntegratorSettings())
+    first = PlantIntegrator(MODEL, SimulationSettings())
     built = []
     monkeypatch.setattr("shipgrid.integration._dop853_interval",
                         lambda *a: built.append(a) or pytest.fail("built again"))
-    second = PlantIntegrator(MODEL, IntegratorSettings())
+    second = PlantIntegrator(MODEL, SimulationSettings())
     assert second.method == "dop853-codegen" and not built
     for a, b in zip(_segment(first), _segment(second), strict=True):
         assert np.array_equal(a, b)
@@ -199,13 +198,13 @@ def test_the_error_estimate_is_scipys():
     taken here with SciPy's DOP853 coefficients and scored by SciPy's own acceptance test
     (``DOP853._estimate_error_norm``): the states to 1e-12 relative, the estimates to 1e-9.
     The interval is the first after a restoration step, where the estimates are largest."""
-    plant = PlantIntegrator(MODEL, IntegratorSettings(method=PlantMethod.CVODES))
+    plant = PlantIntegrator(MODEL, SimulationSettings(integrator=PlantMethod.CVODES))
     dae, nx = plant._dae, MODEL.nx
     nz = nx + dae["quad"].numel()
     z = ca.SX.sym("z", nz)
     rhs = ca.substitute(ca.vertcat(dae["ode"], dae["quad"]), dae["x"], z[:nx])
     f = ca.Function("f", [z, dae["p"], dae["t"]], [rhs])
-    settings = IntegratorSettings()
+    settings = SimulationSettings()
     interval = _dop853_interval(f, nx, nz, settings.rtol, settings.atol)
     p = np.concatenate([U, LOADS, SLOPE, [T_S]])
     z0 = np.concatenate([X0, np.zeros(nz - nx)])

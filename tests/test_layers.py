@@ -24,6 +24,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("controllers.factory",),
     ("excursions", "envelope", "results"),
     ("integration",),
+    ("loop",),
     ("simulate",),
     ("metrics", "status", "compliance"),
     ("scenario",),

@@ -263,7 +263,8 @@ def test_soc_prediction_matches_the_plant() -> None:
     interval; allowed 2e-3 (10 kJ on SCa), and no drift after it: the error at the end of the
     horizon is within 20 % of the one just after the step.
     """
-    from shipgrid.integration import IntegratorSettings, PlantIntegrator
+    from shipgrid.integration import PlantIntegrator
+    from shipgrid.settings import SimulationSettings
 
     grid = _with(paper_limits_grid(), SGa={"ramp_max": math.inf}, SGb={"ramp_max": math.inf})
     m = GridModel(grid)
@@ -275,7 +276,7 @@ def test_soc_prediction_matches_the_plant() -> None:
     ocp = OCP(m, s, T_S, Mode.LOCAL)
     w = act.memory.w
     plan, predicted = ocp.inputs(w), ocp.states(w)
-    plant = PlantIntegrator(m, IntegratorSettings())
+    plant = PlantIntegrator(m, SimulationSettings())
     xp = [x]
     for j in range(ocp.horizon):
         xp.append(plant.segment(xp[-1], plan[j], forecast[j], np.zeros(2), T_S)[0][-1])

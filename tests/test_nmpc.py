@@ -16,7 +16,8 @@ from shipgrid.controllers.collocation import RadauCollocation
 from shipgrid.controllers.ocp import OCP, Mode
 from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt, describe_solver
 from shipgrid.errors import ConfigError
-from shipgrid.integration import IntegratorSettings, PlantIntegrator
+from shipgrid.integration import PlantIntegrator
+from shipgrid.settings import SimulationSettings
 
 T_S = 0.05
 GRID = sg.paper_grid()
@@ -170,7 +171,7 @@ def test_prediction_matches_plant() -> None:
     second, < 0.05 V from the fourth. The condensed maps reproduce the Newton-solved
     collocation to 1e-6 V/A (round-off of a 54×54 solve).
     """
-    plant = PlantIntegrator(MODEL, IntegratorSettings())
+    plant = PlantIntegrator(MODEL, SimulationSettings())
     rc = RadauCollocation(MODEL, T_S, 2, 3)
     newton = rc.step_function()
     maps = rc.condensed

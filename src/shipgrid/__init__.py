@@ -24,7 +24,6 @@ from .controllers.nmpc import NMPC
 from .controllers.ocp import Mode
 from .controllers.pi import PIControl
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
-from .integration import IntegratorSettings
 from .metrics import Metrics, MetricSpec, compute_metrics, metric
 from .plant.events import Event, EventKind
 from .plant.grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
@@ -66,7 +65,7 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "NMPC", "Action", "ConfigError", "Constant", "Controller", "ControllerKind", "Event",
-    "EventKind", "Grid", "GridModel", "IntegratorSettings", "LinearMPC", "LoadProfile",
+    "EventKind", "Grid", "GridModel", "LinearMPC", "LoadProfile",
     "MetricSpec", "Metrics", "Mode",
     "NMPCSettings", "PIControl", "Preview", "PrimaryControl", "Pulse", "PulseTrain", "Ramp",
     "Run", "RunStatus", "Scenario", "ShipgridError",

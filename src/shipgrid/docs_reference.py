@@ -359,9 +359,6 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
         out[f"signal {kind}"] = (cls, field_docs(cls, keys, sig_names))
     ev_keys = list(dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks))
     out["events"] = (events_mod.Event, field_docs(events_mod.Event, ev_keys))
-    out["integrator"] = (simulate_mod.IntegratorSettings,
-                         field_docs(simulate_mod.IntegratorSettings,
-                                    [f.name for f in fields(simulate_mod.IntegratorSettings)]))
     return out
 
 
@@ -565,12 +562,6 @@ def generate() -> str:
         "`nmpc.follow_plant = true` the NMPC's prediction model follows a trip, a droop "
         "change or a breaker after the detection delay.\n\n"
         + table(t["events"][1], ("kinds", ev_kinds)),
-        "## 12. Python only: the plant integrator",
-        f"{_summary(simulate_mod.IntegratorSettings)} Not a TOML table: a scenario's "
-        "`simulation.rtol`, `simulation.atol` and `simulation.integrator` (§3) are passed to "
-        "it; "
-        "`shipgrid.simulate(..., integrator=IntegratorSettings(...))` takes it directly.\n\n"
-        + table(t["integrator"][1]),
     ]
     return "\n\n".join(parts) + "\n"
 

@@ -35,12 +35,11 @@ import casadi as ca
 import numpy as np
 
 from .arrays import FloatArray
-from .config_check import enum_value
 from .controllers.codegen import compiled_functions, recorded_functions
 from .controllers.evaluation import BufferedFunction
 from .errors import SolverError
 from .plant.model import GridModel
-from .settings import PlantMethod
+from .settings import PlantMethod, SimulationSettings
 
 SUBSTEPS = 3
 """DOP853 steps per output-grid interval: |λ|·h ≈ 0.26 on the fastest mode, where the
@@ -90,31 +89,6 @@ def dop853() -> Tableau:
     """The tableau in :data:`TABLEAU`."""
     d = json.loads(TABLEAU.read_text(encoding="utf-8"))
     return Tableau(*(np.asarray(d[k], dtype=float) for k in ("A", "B", "C", "E3", "E5")))
-
-
-@dataclass(frozen=True, kw_only=True)
-class IntegratorSettings:
-    """Tolerances and method of the plant integrator.
-
-    Parameters
-    ----------
-    rtol
-        Relative tolerance.
-    atol
-        Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
-        Unit: V, A.
-    method
-        ``auto`` or ``cvodes``, see :class:`~shipgrid.settings.PlantMethod`.
-        Bounds: one of "auto", "cvodes".
-    """
-
-    rtol: float = 1e-10
-    atol: float = 1e-8
-    method: PlantMethod = PlantMethod.AUTO
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "method", enum_value(PlantMethod, self.method,
-                                                      "IntegratorSettings.method"))
 
 
 @dataclass
@@ -185,7 +159,7 @@ class PlantIntegrator:
         How many segments each integrator answered, and why the explicit steps are off.
     """
 
-    def __init__(self, model: GridModel, settings: IntegratorSettings) -> None:
+    def __init__(self, model: GridModel, settings: SimulationSettings) -> None:
         self.model = model
         self.settings = settings
         nu, nd = model.nu, model.nd
@@ -212,11 +186,11 @@ class PlantIntegrator:
         self._grids: dict[tuple[float, ...], list[tuple[int, int, FloatArray, FloatArray]]] = {}
         self.counts = SegmentCounts()
         self._steps: BufferedFunction | None = None
-        if settings.method is PlantMethod.AUTO and model.nx > EXPLICIT_MAX_STATES:
+        if settings.integrator is PlantMethod.AUTO and model.nx > EXPLICIT_MAX_STATES:
             self.counts.reason = (f"CVODES throughout: {model.nx} states, beyond the "
                                   f"{EXPLICIT_MAX_STATES} up to which the compiled explicit "
                                   f"steps are the faster")
-        elif settings.method is PlantMethod.AUTO:
+        elif settings.integrator is PlantMethod.AUTO:
             self._steps = self._compiled_steps()
 
     @property

@@ -70,8 +70,7 @@ class Run(HtmlView):
         ``output`` is computing the metrics, the checkpoints and ``written_s``; the per-step
         figures (ms) are the plant's and the controller's totals over the steps run.
         """
-        clock = {"build": 0.0, "plant": 0.0, "controller": 0.0, "loop": 0.0, "output": 0.0,
-                 **self.result.info.get("wall_time_s", {})}
+        clock = self.result.wall_time.as_dict()
         clock["output"] += written_s
         steps = max(1, len(self.result.u))
         return {**clock, "plant_per_step_ms": clock["plant"] / steps * 1e3,

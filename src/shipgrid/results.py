@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +26,44 @@ UNIT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
                "#7f7f7f", "#bcbd22", "#17becf")
 """The colours of the units, in the grid's order (matplotlib's tab10), cycled."""
 
+
+
+@dataclass
+class WallClock:
+    """Where a run's wall-clock time went (s).
+
+    Attributes
+    ----------
+    build
+        The controller's start before t = 0: building its problems, warming its solver.
+    plant
+        The plant's integration, and its integrators' build.
+    controller
+        The controller's steps, its rebuilds after a fault included.
+    loop
+        The closed loop after the build, ``plant`` and ``controller`` included, the
+        checkpoints not.
+    output
+        Checkpoints, metrics and writing the run's files.
+    compile
+        Writing and compiling generated C (the plant's or a controller's), never booked under
+        the part it was compiled for.
+    """
+
+    build: float = 0.0
+    plant: float = 0.0
+    controller: float = 0.0
+    loop: float = 0.0
+    output: float = 0.0
+    compile: float = 0.0
+
+    def book(self, part: str, seconds: float) -> None:
+        """Add ``seconds`` to ``part``."""
+        setattr(self, part, getattr(self, part) + seconds)
+
+    def as_dict(self) -> dict[str, float]:
+        """The parts by name (s), as ``summary.json``'s ``wall_time_s`` holds them."""
+        return asdict(self)
 
 
 def sc_voltage(soc: FloatArray, v_rated: float) -> FloatArray:
@@ -120,6 +158,12 @@ class SimulationResult(HtmlView):
         computed.
     message
         Why the run ended.
+    info
+        The events applied (``events``), the faults and when the controller was told of
+        each (``faults``), and which integrator answered how many segments
+        (``plant_integrator``).
+    wall_time
+        Where the run's wall-clock time went.
     """
 
     grid: Grid
@@ -141,6 +185,7 @@ class SimulationResult(HtmlView):
     complete: bool = True
     message: str = "completed"
     info: dict[str, Any] = field(default_factory=dict, compare=False)
+    wall_time: WallClock = field(default_factory=WallClock, compare=False)
 
     @cached_property
     def model(self) -> GridModel:

@@ -15,8 +15,9 @@ import tomli_w
 
 from .config_check import check_keys, read_toml, require_table
 from .errors import ConfigError
+from .loop.plan import RunPlan
 from .markup import HtmlView
-from .plant.events import Event, EventKind, check_events, event_keys, with_sheds
+from .plant.events import Event, EventKind, check_events, event_keys
 from .plant.grid import (
     BUS_FIELDS,
     GRID_FIELDS,
@@ -110,6 +111,15 @@ class Scenario(HtmlView):
     def with_controller(self, controller: ControllerKind | str) -> Scenario:
         """The same scenario under another controller."""
         return replace(self, controller=ControllerKind.parse(controller))
+
+    def plan(self) -> RunPlan:
+        """The scenario compiled for the closed loop (:class:`~shipgrid.loop.plan.RunPlan`).
+
+        The profile with the sheds folded in, the sample and breakpoint times, the t = 0
+        operating point, the topologies the events produce: what the run, its pre-run checks
+        and the OPC UA service read.
+        """
+        return RunPlan.build(self.grid, self.profile, self.simulation, self.events)
 
     def to_dict(self, units: str = "si") -> dict[str, Any]:
         """The complete TOML form (every setting written out, defaults included).
@@ -352,10 +362,7 @@ def load_scenario(name_or_path: str) -> Scenario:
 
 def event_times(scenario: Scenario) -> tuple[float, ...]:
     """The load and fault event times inside the run (where the metrics measure recovery)."""
-    sim = scenario.simulation
-    times = set(with_sheds(scenario.profile, scenario.events).breakpoints(0.0, sim.t_final))
-    times |= {e.time for e in scenario.events if 0.0 < e.time < sim.t_final}
-    return tuple(sorted(times))
+    return scenario.plan().event_times
 
 
 def table_keys(table: Sequence[str | int], node: Mapping[str, Any]) -> tuple[str, ...]:

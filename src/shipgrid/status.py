@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from .controllers.base import StepStatus
+from .loop.plan import SNAP
 from .results import SimulationResult
-from .simulate import SNAP
 
 
 class RunStatus(StrEnum):

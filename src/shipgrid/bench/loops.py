@@ -63,7 +63,7 @@ def closed_loop(controller: Controller, grid: Grid, profile: LoadProfile,
     r = simulate(grid, controller, profile, t_final=t_final, t_s=T_S)
     wall = time.perf_counter() - tic
     m = compute_metrics(r, profile.breakpoints(0.0, t_final))
-    clock = r.info["wall_time_s"]
+    clock = r.wall_time.as_dict()
     flops = getattr(solver, "flops", None)
     qps = {k: v - before[k] for k, v in getattr(solver, "qp_counts", {}).items()}
     return {"median_ms": m["solve_time_ms"]["median"], "p95_ms": m["solve_time_ms"]["p95"],

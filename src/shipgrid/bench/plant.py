@@ -20,15 +20,15 @@ from typing import Any
 import numpy as np
 
 from ..arrays import FloatArray
-from ..integration import IntegratorSettings, PlantIntegrator
+from ..integration import PlantIntegrator
 from ..plant.model import GridModel
 from ..scenario import load_scenario
-from ..settings import PlantMethod
+from ..settings import PlantMethod, SimulationSettings
 from ..studies.run import run_scenario
 
 SCENARIOS = ("paper", "paper-limits", "two-zone")
 """The scenarios whose CS-I closed loops are replayed."""
-REFERENCE = IntegratorSettings(rtol=1e-12, atol=1e-10, method=PlantMethod.CVODES)
+REFERENCE = SimulationSettings(rtol=1e-12, atol=1e-10, integrator=PlantMethod.CVODES)
 """The replay the others are measured against."""
 
 Segment = tuple[FloatArray, FloatArray, FloatArray, FloatArray, float, tuple[float, ...]]
@@ -52,7 +52,7 @@ def recorded_segments() -> Iterator[list[tuple[GridModel, Segment]]]:
         PlantIntegrator.segment = original  # type: ignore[method-assign]
 
 
-def replay(calls: list[tuple[GridModel, Segment]], settings: IntegratorSettings
+def replay(calls: list[tuple[GridModel, Segment]], settings: SimulationSettings
            ) -> tuple[float, list[FloatArray], PlantIntegrator]:
     """The recorded segments integrated again (s per segment, the states, the integrator).
 
@@ -83,7 +83,7 @@ def bench_plant(repeats: int, progress: Callable[[str], None]) -> list[dict[str,
         for k in range(repeats):
             for method in PlantMethod:
                 progress(f"plant: {name} {method.value} ({k + 1}/{repeats})")
-                per, states, plant = replay(calls, IntegratorSettings(method=method))
+                per, states, plant = replay(calls, SimulationSettings(integrator=method))
                 times[method].append(per)
                 last[method] = (states, plant)
         for method in PlantMethod:

@@ -66,7 +66,7 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
         ctrl = DoMPCController(GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, Mode.CENTRAL)
         result = simulate(sc.grid, ctrl, sc.profile, t_final=t_final, t_s=sc.simulation.t_s)
         metrics = compute_metrics(result, sc.profile.breakpoints(0.0, t_final))
-        clock, status, solver = result.info["wall_time_s"], "–", "do-mpc (IPOPT)"
+        clock, status, solver = result.wall_time.as_dict(), "–", "do-mpc (IPOPT)"
     else:
         kind = {"plant": ControllerKind.PRIMARY, "cs1": ControllerKind.NMPC_CENTRAL,
                 "cs2": ControllerKind.NMPC_LOCAL, "rti": ControllerKind.NMPC_LOCAL}[series]
@@ -75,7 +75,7 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
             sc = replace(sc, nmpc=replace(sc.nmpc, solver=replace(RTI, compiled=True).name))
         run = run_scenario(sc)
         result, metrics, status = run.result, run.metrics, run.status.value
-        clock = result.info["wall_time_s"]
+        clock = result.wall_time.as_dict()
         record = metrics.get("solver")
         solver = record["used"] if isinstance(record, dict) else "droop"
     steps = max(1, len(result.u))

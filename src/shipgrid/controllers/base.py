@@ -217,3 +217,34 @@ class Controller(Protocol):
             What the previous step returned (or :meth:`start`).
         """
         ...
+
+
+@runtime_checkable
+class ModelBased(Protocol):
+    """A controller that predicts with a model of its own (the plant's, or one in error)."""
+
+    @property
+    def model(self) -> GridModel:
+        """The controller's prediction model."""
+        ...
+
+
+@runtime_checkable
+class Adaptive(Protocol):
+    """A controller that follows the plant's faults once it is told of them."""
+
+    def adapted(self, plant: GridModel) -> Controller:
+        """The controller after the plant became ``plant`` (itself if nothing changes).
+
+        The time it takes (rebuilding a problem) counts in the step at which it is told.
+        """
+        ...
+
+
+@runtime_checkable
+class Preparing(Protocol):
+    """A controller that builds, before t = 0, its problems for the topologies ahead."""
+
+    def prepare(self, models: Sequence[GridModel]) -> Controller:
+        """The controller with its problems for the plant ``models`` built in advance."""
+        ...

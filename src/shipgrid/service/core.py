@@ -10,11 +10,12 @@ When no measurement came for ``stale_after`` seconds the outputs are stale
 (:meth:`ServiceCore.watch`): the service stops answering with set-points from the old
 session's memory, and the next measurement starts a fresh one from the measured state.
 
-The scenario's faults (trips, droop changes, breakers) reach the controller as they do in
-``simulate``: each at its detection time (its time plus the detection delay), read from the
-measurement's time, the controller is handed its model with the fault applied (built in
-advance); a schedule forecast leaves out the loads of a bus the faults have blacked out.
-The served controller answers as the one in process.
+The scenario's faults (trips, droop changes, breakers) reach the controller by the fault
+schedule ``simulate`` follows (:class:`~shipgrid.loop.faults.FaultSchedule`): at each
+fault's detection time, read from the measurement's time, the controller is handed its
+model with the faults it has been told of applied (built in advance); a schedule forecast
+leaves out the loads of a bus the faults have blacked out. The served controller answers as
+the one in process.
 """
 
 from __future__ import annotations
@@ -27,11 +28,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..arrays import FloatArray
-from ..controllers.base import Controller, Preview, StepStats
-from ..plant.events import detected_at, planned_models, plant_events, with_sheds
-from ..plant.model import GridModel
+from ..controllers.base import Adaptive, Controller, ModelBased, Preparing, Preview, StepStats
+from ..loop.faults import FaultSchedule
+from ..loop.plan import RunPlan
 from ..scenario import Scenario
-from ..simulate import SNAP
 from .namespace import Namespace, Rejected
 
 LOG = logging.getLogger("shipgrid.service")
@@ -74,12 +74,19 @@ class ServiceCore:
         Seconds without a measurement after which the outputs are stale.
     clock
         Monotonic time (s).
+
+    Attributes
+    ----------
+    plan
+        The scenario's plan (:meth:`~shipgrid.scenario.Scenario.plan`): its schedule, the
+        topologies and detection times of its faults.
     """
 
     scenario: Scenario
     controller: Controller
     stale_after: float = 1.0
     clock: Callable[[], float] = time.monotonic
+    plan: RunPlan = field(init=False)
     namespace: Namespace = field(init=False)
     memory: object = field(init=False, default=None)
     last_seq: int | None = field(init=False, default=None)
@@ -93,35 +100,25 @@ class ServiceCore:
     last_answer: Answer | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
-        plant = GridModel(self.scenario.grid)
-        self.namespace = Namespace.of(plant, self.scenario.nmpc.dv_max)
-        self._profile = with_sheds(self.scenario.profile, self.scenario.events)
-        sim, events = self.scenario.simulation, plant_events(self.scenario.events)
-        delay = sim.t_s if sim.detection_delay is None else sim.detection_delay
-        own = getattr(self.controller, "model", None)
-        believed = planned_models(own if isinstance(own, GridModel) else plant, events)
-        if believed and hasattr(self.controller, "prepare"):
-            self.controller = self.controller.prepare(believed)
+        self.plan = self.scenario.plan()
+        self.namespace = Namespace.of(self.plan.model, self.scenario.nmpc.dv_max)
+        self._faults = FaultSchedule(self.plan, self.controller.model
+                                     if isinstance(self.controller, ModelBased)
+                                     else self.plan.model)
+        if self._faults.believed and isinstance(self.controller, Preparing):
+            self.controller = self.controller.prepare(self._faults.believed)
         self._base = self.controller
-        self._notices = [(detected_at(e, delay), m) for e, m in zip(events, believed,
-                                                                       strict=True)]
         self._told = 0
-        self._snap = SNAP * sim.t_s  # a time this close to a sample is on it, as in simulate
-        self._plant = [(e.time, m) for e, m in zip(events, planned_models(plant, events),
-                                                   strict=True)]
+        self._snap = self.plan.snap  # a time this close to a sample is on it, as in simulate
 
     def _follow(self, t: float) -> None:
         """Hand the controller the model of the faults it has been told of by ``t``."""
-        told = sum(when <= t + self._snap for when, _ in self._notices)
-        if told != self._told and hasattr(self._base, "adapted"):
-            self.controller = self._base.adapted(self._notices[told - 1][1]) if told else self._base
+        told = self._faults.told_by(t)
+        if told != self._told and isinstance(self._base, Adaptive):
+            self.controller = (self._base.adapted(self._faults.believed[told - 1]) if told
+                               else self._base)
             LOG.info("t = %.3f s: the controller follows %d fault(s) of the scenario", t, told)
         self._told = told
-
-    def _live(self, t: float) -> FloatArray:
-        """1 for each bus live at ``t`` after the scenario's faults, 0 for a dead one."""
-        models = [m for when, m in self._plant if when <= t + self._snap]
-        return models[-1].bus_live if models else np.ones(len(self.scenario.grid.bus_names))
 
     def start(self, t: object, state: object) -> None:
         """Begin a session at sample time ``t`` in the measured ``state``."""
@@ -180,13 +177,14 @@ class ServiceCore:
         """
         horizon = max(1, int(self.controller.horizon))
         if self.controller.preview is Preview.SCHEDULE:
-            t_s = self.scenario.simulation.t_s
+            t_s = self.plan.t_s
             k = round(t / t_s)
-            forecast = self._profile.means(np.arange(k, k + horizon + 1) * t_s,
-                                           self.scenario.grid)
+            forecast = self.plan.profile.means(np.arange(k, k + horizon + 1) * t_s,
+                                                self.plan.grid)
         else:
             forecast = np.repeat(loads[None, :], horizon, axis=0)
-        return forecast * np.repeat(self._live(t), 2)  # what a dead bus would draw is shed
+        live = self._faults.plant_at(t).bus_live
+        return forecast * np.repeat(live, 2)  # what a dead bus would draw is shed
 
     def reject(self, where: str, err: Rejected) -> Rejected:
         """Count and log ``err``, a refused call of ``where``; returns it."""

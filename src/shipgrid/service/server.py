@@ -21,7 +21,6 @@ import numpy as np
 from asyncua import Node, Server, ua
 
 from ..controllers.solvers import solver_summary
-from ..plant.model import GridModel
 from ..scenario import Scenario
 from ..studies.run import scenario_controller
 from .certs import CertPaths
@@ -210,10 +209,9 @@ def build_service(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | Non
     solver's one-off set-up happens here, before the first plant connects.
     """
     controller = scenario_controller(scenario)
-    model = GridModel(scenario.grid)
-    x0 = model.operating_point(scenario.profile.loads(0.0, scenario.grid))
-    controller.start(scenario.grid, x0, 0.0)
-    return ControllerService(ServiceCore(scenario, controller, stale_after), endpoint, certs)
+    core = ServiceCore(scenario, controller, stale_after)
+    core.controller.start(scenario.grid, core.plan.x0, 0.0)
+    return ControllerService(core, endpoint, certs)
 
 
 def log_to(path: Path | None) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -15,8 +15,10 @@ from ..controllers.factory import make_controller
 from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
 from ..excursions import LEVELS
+from ..loop.measurement import Measurement
+from ..loop.plan import RunPlan
 from ..metrics import DEGRADATION_METRICS, compute_metrics
-from ..plant.events import EventKind, beyond_the_run, idle_events, with_sheds
+from ..plant.events import EventKind, beyond_the_run, idle_events
 from ..plant.grid import Unit
 from ..plant.model import GridModel
 from ..plant.profiles import LoadProfile
@@ -25,11 +27,13 @@ from ..record import Run
 from ..results import SimulationResult
 from ..scenario import Scenario, event_times
 from ..settings import ControllerKind
-from ..simulate import COLLAPSE_FRACTION, IntegratorSettings, simulate
+from ..simulate import COLLAPSE_FRACTION, close_loop
 
 
-def check_feasible(scenario: Scenario) -> None:
+def check_feasible(scenario: Scenario, plan: RunPlan | None = None) -> None:
     """Refuse, before the run, a load the grid cannot carry at any admissible input.
+
+    ``plan``: the scenario's plan (:meth:`~shipgrid.scenario.Scenario.plan`) if made already.
 
     Three rules, each refusing only what must collapse (the run reports the rest):
 
@@ -68,7 +72,7 @@ def check_feasible(scenario: Scenario) -> None:
     """
     sim = scenario.simulation
     grid = scenario.grid
-    profile = with_sheds(scenario.profile, scenario.events)
+    profile = (plan or scenario.plan()).profile
     dv = _dv_max(scenario)
     p_max = GridModel(grid).max_transferable_power(dv)
     beyond = _above(profile, sim.t_final, lambda t: p_max, [])
@@ -225,19 +229,18 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     VoltageCollapseError
         If the profile asks for more than the grid can ever transfer (:func:`check_feasible`).
     """
-    check_feasible(scenario)
-    warnings = scenario_warnings(scenario)
-    result, used = _simulate(scenario, scenario.uncertainty, progress, solver_options,
+    plan = scenario.plan()
+    check_feasible(scenario, plan)
+    warnings = scenario_warnings(scenario, plan)
+    result, used = _simulate(scenario, plan, scenario.uncertainty, progress, solver_options,
                              checkpoint, warnings, controller, bands)
     tic = time.perf_counter()
     metrics = compute_metrics(result, event_times(scenario)).with_items(
         solver=solver_summary(used))
-    clock = dict(result.info.get("wall_time_s", {}))
-    clock["output"] = clock.get("output", 0.0) + time.perf_counter() - tic
-    result = replace(result, info={**result.info, "wall_time_s": clock})
+    result.wall_time.book("output", time.perf_counter() - tic)
     if scenario.uncertainty.active:
-        nominal, _ = _simulate(scenario, UncertaintySettings(), None, solver_options, None,
-                               warnings)
+        nominal, _ = _simulate(scenario, plan, UncertaintySettings(), None, solver_options,
+                               None, warnings)
         metrics = metrics.with_items(degradation=degradation(
             metrics, compute_metrics(nominal, event_times(scenario))))
     return Run(scenario, result, metrics, warnings)
@@ -248,8 +251,10 @@ MODE_PERIODS_PER_SAMPLE = 20.0
 warning: the controller sees that ringing only as aliased samples."""
 
 
-def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
+def scenario_warnings(scenario: Scenario, plan: RunPlan | None = None) -> tuple[str, ...]:
     """Warnings about the set-up of a scenario, one sentence each.
+
+    ``plan``: the scenario's plan (:meth:`~shipgrid.scenario.Scenario.plan`) if made already.
 
     - a load that holds for less than one sample between two of its breakpoints (a pulse
       shorter than t_s): the samples may miss it (the continuous figures do not);
@@ -262,7 +267,8 @@ def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
     """
     sim = scenario.simulation
     out = []
-    profile = with_sheds(scenario.profile, scenario.events)
+    plan = plan or scenario.plan()
+    profile = plan.profile
     edges = np.array(sorted({0.0, *profile.breakpoints(0.0, sim.t_final), sim.t_final}))
     gaps = np.diff(edges)
     short = np.flatnonzero(gaps < sim.t_s * (1 - 1e-9))
@@ -271,9 +277,8 @@ def scenario_warnings(scenario: Scenario) -> tuple[str, ...]:
         out.append(f"the load holds for only {gaps[i] * 1e3:.3g} ms from t = {edges[i]:.3f} s, "
                    f"less than the sample time t_s = {sim.t_s * 1e3:g} ms: the sampled "
                    f"figures (and the controller) may miss it; the continuous ones do not")
-    model = GridModel(scenario.grid)
-    d0 = profile.loads(0.0, scenario.grid)
-    lam = model.eigenvalues(model.operating_point(d0), np.zeros(model.nu), d0)
+    model, d0 = plan.model, profile.loads(0.0, scenario.grid)
+    lam = model.eigenvalues(plan.x0, np.zeros(model.nu), d0)
     if np.max(lam.real) > 0:
         worst = lam[np.argmax(lam.real)]
         out.append(f"the droop operating point at t = 0 is unstable (an eigenvalue of its "
@@ -301,14 +306,13 @@ def scenario_controller(scenario: Scenario, unc: UncertaintySettings | None = No
                            scenario.nmpc, scenario.simulation.t_s, solver_options)
 
 
-def _simulate(scenario: Scenario, unc: UncertaintySettings,
+def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
               progress: Callable[[int, int], None] | None,
               solver_options: dict[str, Any] | None,
               checkpoint: Callable[[Run], None] | None,
               warnings: tuple[str, ...] = (),
               controller: Controller | None = None,
               bands: Sequence[float] = ()) -> tuple[SimulationResult, Controller]:
-    sim = scenario.simulation
     if controller is None:
         controller = scenario_controller(scenario, unc, solver_options)
     save = None
@@ -316,14 +320,9 @@ def _simulate(scenario: Scenario, unc: UncertaintySettings,
         def save(partial: SimulationResult) -> None:
             checkpoint(Run(scenario, partial, compute_metrics(partial, event_times(scenario)),
                            warnings))
-    return simulate(
-        scenario.grid, controller, scenario.profile, t_final=sim.t_final, t_s=sim.t_s,
-        dense_dt=sim.dense_dt or None,
-        integrator=IntegratorSettings(rtol=sim.rtol, atol=sim.atol, method=sim.integrator),
-        events=scenario.events,
-        detection_delay=sim.detection_delay,
-        noise=unc.noise(GridModel(scenario.grid)), progress=progress, checkpoint=save,
-        levels=sorted({*LEVELS, *bands}),
+    return close_loop(
+        plan, controller, measurement=Measurement(unc.noise(plan.model)), progress=progress,
+        checkpoint=save, levels=sorted({*LEVELS, *bands}),
     ), controller
 
 
