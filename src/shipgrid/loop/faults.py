@@ -99,11 +99,11 @@ class FaultSchedule:
 
         Marks each applied fault whose detection time has come as detected at ``t``.
         """
-        told = min(self.told_by(t), self._reached)
-        if told <= self._told:
-            return None
         for fault, when in zip(self.faults, self.detections, strict=False):
             if fault["detected_at"] is None and when <= t + self.plan.snap:
                 fault["detected_at"] = float(t)
+        told = min(self.told_by(t), self._reached)
+        if told <= self._told:
+            return None
         self._told = told
         return self.believed[told - 1]
