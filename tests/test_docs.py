@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from shipgrid import docs_reference as ref
+from shipgrid.controllers.settings import NMPCSettings
 from shipgrid.errors import ConfigError
 from shipgrid.integration import IntegratorSettings
 from shipgrid.plant.events import Event
@@ -27,7 +28,7 @@ from shipgrid.plant.signals import SIGNAL_KINDS
 from shipgrid.plant.uncertainty import UncertaintySettings
 from shipgrid.plant.zonal import two_zone_grid
 from shipgrid.scenario import Scenario, paper_scenario, two_zone_scenario
-from shipgrid.settings import NMPCSettings, SimulationSettings
+from shipgrid.settings import SimulationSettings
 
 ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs"

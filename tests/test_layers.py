@@ -2,9 +2,9 @@
 
 The layers, lowest first, as in README "What is where". A module may import modules of its
 own layer or of the layers below; no import cycle exists among the package's modules. The
-imports are read from the source (AST), so that one made inside a function counts too. Only
-the imports under ``if TYPE_CHECKING:`` are left out: they are annotations for the type
-checker, never executed, and so they couple no module to another at run time.
+imports are read from the source (AST), so that one made inside a function counts too, and
+so does one under ``if TYPE_CHECKING:``: an annotation names what a module depends on as
+surely as a call does, and a circle of type-only imports is a circle all the same.
 """
 
 from __future__ import annotations
@@ -18,10 +18,9 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "shipgrid"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("version", "errors", "markup", "fielddoc", "units", "config_check", "console", "arrays"),
+    ("settings",),
     ("plant",),
     ("controllers",),
-    ("settings",),
-    ("controllers.factory",),
     ("excursions", "envelope", "results"),
     ("integration",),
     ("simulate",),
@@ -61,12 +60,7 @@ def _imports(name: str, path: Path) -> set[str]:
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
     tree = ast.parse(path.read_text(encoding="utf-8"))
-    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
-                   and ast.unparse(block.test).endswith("TYPE_CHECKING")
-                   for stmt in block.body for n in ast.walk(stmt)}
     for node in ast.walk(tree):
-        if id(node) in typing_only:
-            continue
         targets: list[str] = []
         if isinstance(node, ast.ImportFrom):
             if node.level:
@@ -151,9 +145,9 @@ def test_the_checker_sees_what_it_must() -> None:
     assert "plant.grid" in IMPORTS["scenario"]  # from .plant.grid import ... (module level)
     assert "studies.run" in IMPORTS["cli"]  # from .studies.run import ... (in a function)
     assert _layer("plant.grid") < _layer("scenario") < _layer("cli")
-    # a type-only import is left out: the NMPC names its settings' type, nothing more
-    assert "settings" not in IMPORTS["controllers.nmpc"]
-    assert "NMPCSettings" in MODULES["controllers.nmpc"].read_text(encoding="utf-8")
+    # an import under ``if TYPE_CHECKING:`` counts: the solvers name the OCP's type only
+    assert "controllers.ocp" in IMPORTS["controllers.solvers"]
+    assert "from .ocp import OCP" in MODULES["controllers.solvers"].read_text(encoding="utf-8")
 
 
 def test_no_module_is_too_long() -> None:

@@ -24,8 +24,9 @@ from shipgrid.plant.model import GridModel
 from shipgrid.scenario import paper_scenario
 from shipgrid.service.certs import CLIENT_URI, SERVER_URI, CertPaths, init_certs
 from shipgrid.service.core import ServiceCore
+from shipgrid.service.failsafe import Applied
 from shipgrid.service.namespace import Namespace, Rejected
-from shipgrid.service.records import Applied, StepRecord, network_summary
+from shipgrid.service.records import StepRecord, network_summary
 from shipgrid.service.remote import FailSafe, FailSafeSettings
 from shipgrid.settings import SimulationSettings
 from shipgrid.status import RunStatus, assess

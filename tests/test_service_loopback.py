@@ -34,10 +34,10 @@ from shipgrid.plant.model import GridModel
 from shipgrid.plant.profiles import LoadProfile, Table
 from shipgrid.scenario import Scenario, paper_scenario, two_zone_scenario
 from shipgrid.service.certs import CLIENT_URI, CertPaths, init_certs
+from shipgrid.service.failsafe import Applied
 from shipgrid.service.launch import free_port, start_service
 from shipgrid.service.namespace import OBJECT, URI, node_id
 from shipgrid.service.plant import run_plant
-from shipgrid.service.records import Applied
 from shipgrid.service.remote import FailSafeSettings
 from shipgrid.service.security import Endpoint, secure_client
 from shipgrid.settings import SimulationSettings

@@ -15,6 +15,7 @@ from shipgrid.controllers import codegen
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.linear_mpc import LinearMPC
 from shipgrid.controllers.ocp import Mode
+from shipgrid.controllers.settings import SolverName
 from shipgrid.controllers.solvers import (
     SOLVERS,
     STRATEGIES,
@@ -23,6 +24,7 @@ from shipgrid.controllers.solvers import (
     GaussNewtonSQP,
     Ipopt,
     SolverRecord,
+    chosen_strategy,
     parse_solver,
 )
 from shipgrid.errors import ConfigError
@@ -48,10 +50,16 @@ def test_every_name_round_trips(name: str) -> None:
     strategy = parse_solver(name)
     assert strategy.name == name and STRATEGIES[name] is strategy
     settings = sg.NMPCSettings(solver=name)
-    assert settings.strategy == strategy
+    assert chosen_strategy(settings) == strategy
     table = to_table(settings)
     assert table["solver"] == name
     assert from_table(sg.NMPCSettings, table, "nmpc") == settings
+
+
+def test_the_accepted_names_are_the_named_strategies() -> None:
+    """``nmpc.solver`` accepts the names of :class:`SolverName`: those of the strategies, in
+    their order (docs/scenarios.md lists them in it)."""
+    assert [n.value for n in SolverName] == list(STRATEGIES) == list(SOLVERS)
 
 
 def test_the_names_are_the_typed_strategies() -> None:

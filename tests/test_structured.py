@@ -15,7 +15,8 @@ import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.ocp import OCP, Mode
 from shipgrid.controllers.rti import PREPARED, SymbolicCondensing
-from shipgrid.controllers.solvers import Condensing, preparation
+from shipgrid.controllers.settings import Condensing
+from shipgrid.controllers.solvers import chosen_strategy, preparation
 from shipgrid.controllers.structured import StructuredCondensing
 from shipgrid.scenario import two_zone_scenario
 
@@ -87,9 +88,10 @@ def test_auto_condenses_a_network_by_stage_blocks() -> None:
     assert pick["paper", "condensed"] is SymbolicCondensing
     assert pick["paper", "collocation"] is StructuredCondensing
     assert pick["zonal", "condensed"] is StructuredCondensing
-    forced = sg.NMPCSettings(solver="sqp", condensing="structured").strategy
+    forced = chosen_strategy(sg.NMPCSettings(solver="sqp", condensing="structured"))
     assert forced.condensing is Condensing.STRUCTURED  # type: ignore[attr-defined]
-    auto = sg.NMPCSettings(condensing="symbolic").strategy.resolve(_ocp(zonal, Mode.CENTRAL))
+    auto = chosen_strategy(sg.NMPCSettings(condensing="symbolic")).resolve(
+        _ocp(zonal, Mode.CENTRAL))
     assert auto.condensing is Condensing.SYMBOLIC  # type: ignore[attr-defined]
 
 

@@ -23,6 +23,7 @@ from .controllers.linear_mpc import LinearMPC
 from .controllers.nmpc import NMPC
 from .controllers.ocp import Mode
 from .controllers.pi import PIControl
+from .controllers.settings import NMPCSettings
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError
 from .integration import IntegratorSettings
 from .metrics import Metrics, MetricSpec, compute_metrics, metric
@@ -36,7 +37,7 @@ from .record import Run
 from .report import notebook as _notebook  # noqa: F401 - registers the notebook views
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario, paper_scenario
-from .settings import ControllerKind, NMPCSettings, SimulationSettings
+from .settings import ControllerKind, SimulationSettings
 from .simulate import simulate
 from .status import RunStatus
 from .studies.run import run_scenario

@@ -47,6 +47,7 @@ import tomli_w
 
 from . import scenario as scenario_mod
 from . import settings as settings_mod
+from .controllers import settings as nmpc_mod
 from .controllers import solvers as solvers_mod
 from .fielddoc import parse_entries
 from .plant import events as events_mod
@@ -58,9 +59,9 @@ from .plant import uncertainty as uncertainty_mod
 simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-exports the
 # function ``simulate`` under the module's name
 
-CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, grid_mod, profiles_mod, events_mod,
-                                            uncertainty_mod, simulate_mod, scenario_mod,
-                                            solvers_mod)
+CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, nmpc_mod, grid_mod, profiles_mod,
+                                            events_mod, uncertainty_mod, simulate_mod,
+                                            scenario_mod, solvers_mod)
 """Where the constants named in a ``Bounds:`` tag are looked up, in this order."""
 DEFAULT_PATH = Path("docs") / "scenarios.md"
 """Where ``--write`` puts the page (relative to the repository root)."""
@@ -338,9 +339,9 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
         "simulation": (settings_mod.SimulationSettings,
                        field_docs(settings_mod.SimulationSettings,
                                   [f.name for f in fields(settings_mod.SimulationSettings)])),
-        "nmpc": (settings_mod.NMPCSettings,
-                 field_docs(settings_mod.NMPCSettings,
-                            [f.name for f in fields(settings_mod.NMPCSettings)])),
+        "nmpc": (nmpc_mod.NMPCSettings,
+                 field_docs(nmpc_mod.NMPCSettings,
+                            [f.name for f in fields(nmpc_mod.NMPCSettings)])),
         "uncertainty": (uncertainty_mod.UncertaintySettings,
                         field_docs(uncertainty_mod.UncertaintySettings,
                                    [f.name for f in fields(uncertainty_mod.UncertaintySettings)])),
@@ -453,7 +454,7 @@ def generate() -> str:
     t = tables()
     ctrl = enum_member_docs(settings_mod.ControllerKind)
     kinds = enum_member_docs(grid_mod.UnitKind)
-    preview = enum_member_docs(settings_mod.Preview)
+    preview = enum_member_docs(nmpc_mod.Preview)
     ev_kinds = {k: ", ".join(f"`{e.value}`" for e, ks in events_mod._FIELDS.items() if k in ks)
                 for k in dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks)}
     signal_sections = []
@@ -493,9 +494,9 @@ def generate() -> str:
         "## 3. `[simulation]`",
         f"{_summary(settings_mod.SimulationSettings)}\n\n{table(t['simulation'][1])}",
         "## 4. `[nmpc]`",
-        f"{_summary(settings_mod.NMPCSettings)} Read by `nmpc-central`, `nmpc-local` and "
+        f"{_summary(nmpc_mod.NMPCSettings)} Read by `nmpc-central`, `nmpc-local` and "
         "`linear-mpc`; the PI controllers read only `dv_max`.\n\n" + table(t["nmpc"][1]),
-        _choices("Load preview (`preview`)", settings_mod.Preview, preview),
+        _choices("Load preview (`preview`)", nmpc_mod.Preview, preview),
         "### 4.1 Solver paths (`solver`)\n\nWhat each path is and when `auto` picks which: "
         "[nmpc.md](nmpc.md) §6.\n\n| `solver` | what it is |\n|---|---|\n" + "\n".join(
             f"| `{name}` | {markdown(text)} |" for name, text in solvers_mod.SOLVERS.items()),

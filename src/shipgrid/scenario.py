@@ -14,6 +14,7 @@ from typing import Any
 import tomli_w
 
 from .config_check import check_keys, read_toml, require_table
+from .controllers.settings import NMPCSettings, SolverName
 from .errors import ConfigError
 from .markup import HtmlView
 from .plant.events import Event, EventKind, check_events, event_keys, with_sheds
@@ -33,13 +34,7 @@ from .plant.profiles import LoadProfile, paper_profile
 from .plant.signals import SIGNAL_KINDS, Pulse, PulseTrain, Table
 from .plant.uncertainty import UncertaintySettings
 from .plant.zonal import two_zone_grid, two_zone_profile, zonal_grid, zonal_profile
-from .settings import (
-    ControllerKind,
-    NMPCSettings,
-    SimulationSettings,
-    from_table,
-    to_table,
-)
+from .settings import ControllerKind, SimulationSettings, from_table, to_table
 from .units import in_engineering
 
 UNIT_STYLES = {"si": "SI (V, A, W, Ω, H, F, s)",
@@ -250,7 +245,7 @@ def with_limits(scenario: Scenario) -> Scenario:
     return replace(scenario, name="paper-limits",
                    description="The paper scenario with power ratings, generator ramp rates "
                                "and battery / supercapacitor state of charge",
-                   grid=paper_limits_grid(), nmpc=replace(scenario.nmpc, solver="sqp"))
+                   grid=paper_limits_grid(), nmpc=replace(scenario.nmpc, solver=SolverName.SQP))
 
 
 def paper_limits_scenario() -> Scenario:

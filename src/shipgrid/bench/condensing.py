@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from ..controllers.solvers import RTI, Condensing, GaussNewtonSQP
+from ..controllers.settings import Condensing
+from ..controllers.solvers import RTI, GaussNewtonSQP
 from ..scenario import load_scenario
 from .loops import MODES, alternated, counted, nmpc
 

@@ -77,9 +77,9 @@ import numpy as np
 from ..arrays import FloatArray
 from ..controllers.base import Action, SettingsForecast, StepStats, StepStatus
 from ..controllers.ocp import Mode
+from ..controllers.settings import NMPCSettings
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-from ..settings import NMPCSettings
 
 with warnings.catch_warnings():
     # do-mpc warns at import about its optional features (ONNX, opcua, approximateMPC)
@@ -166,9 +166,7 @@ class DoMPCController(SettingsForecast):
     @property
     def economic(self) -> bool:
         """Whether the economic term Σ ψ_k I_k² is in the cost (as ``OCP.economic``)."""
-        if self.settings.economic == "auto":
-            return self.mode is Mode.LOCAL
-        return self.settings.economic == "on"
+        return self.settings.economic.used(self.mode is Mode.LOCAL)
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> None:
         """Reset do-mpc's hidden state for a run from ``x0`` at ``t0``.

@@ -16,12 +16,12 @@ import numpy as np
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
 from ..controllers.ocp import Mode
+from ..controllers.settings import NMPCSettings
 from ..controllers.solvers import SolverStrategy
 from ..metrics import compute_metrics
 from ..plant.grid import Grid
 from ..plant.model import GridModel
 from ..plant.profiles import LoadProfile
-from ..settings import NMPCSettings
 from ..simulate import simulate
 
 T_S = 0.05

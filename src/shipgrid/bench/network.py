@@ -17,16 +17,16 @@ from dataclasses import replace
 from typing import Any
 
 from ..controllers.ocp import Mode
+from ..controllers.settings import Condensing, NMPCSettings
 from ..controllers.solvers import (
     LINEAR_STRATEGY,
     RTI,
-    Condensing,
     GaussNewtonSQP,
     Ipopt,
     SolverStrategy,
+    chosen_strategy,
 )
 from ..scenario import load_scenario
-from ..settings import NMPCSettings
 from .loops import MODES, closed_loop, compare_to_ipopt, nmpc, solver_table
 
 SCENARIO = "two-zone"
@@ -44,7 +44,7 @@ def _row(settings: NMPCSettings, mode: Mode, path: SolverStrategy) -> dict[str, 
 def bench_network(horizons: Sequence[int], progress: Callable[[str], None]) -> dict[str, Any]:
     """The `two-zone` rows: ``solvers`` (per case and path) and ``horizon`` (CS-I, N_p)."""
     base = load_scenario(SCENARIO).nmpc
-    default = base.strategy
+    default = chosen_strategy(base)
     rows = []
     symbolic = GaussNewtonSQP(condensing=Condensing.SYMBOLIC)  # what the network had before
     # sqp first: the default path of a first run, with nothing compiled; then sqp-codegen,

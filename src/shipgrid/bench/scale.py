@@ -48,7 +48,7 @@ FIT_FROM_BUSES = 4
 def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
     """One row in this (fresh) process: the closed loop of ``series`` on the ``zones`` ship."""
     from ..controllers.ocp import Mode
-    from ..controllers.solvers import RTI
+    from ..controllers.settings import SolverName
     from ..metrics import compute_metrics
     from ..plant.model import GridModel
     from ..scenario import zonal_scenario
@@ -72,7 +72,7 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
                 "cs2": ControllerKind.NMPC_LOCAL, "rti": ControllerKind.NMPC_LOCAL}[series]
         sc = sc.with_controller(kind.value)
         if series == "rti":
-            sc = replace(sc, nmpc=replace(sc.nmpc, solver=replace(RTI, compiled=True).name))
+            sc = replace(sc, nmpc=replace(sc.nmpc, solver=SolverName.RTI_CODEGEN))
         run = run_scenario(sc)
         result, metrics, status = run.result, run.metrics, run.status.value
         clock = result.info["wall_time_s"]

@@ -18,11 +18,11 @@ import casadi as ca
 import numpy as np
 
 from ..controllers.ocp import OCP, Mode
-from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy
+from ..controllers.settings import NMPCSettings
+from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy, chosen_strategy
 from ..plant.grid import paper_grid
 from ..plant.model import GridModel
 from ..plant.profiles import paper_profile
-from ..settings import NMPCSettings
 from ..version import __version__
 from .loops import MODES, T_S, closed_loop, compare_to_ipopt, flop_rate, nmpc, solver_table
 
@@ -133,7 +133,7 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
     ``auto`` (:data:`~shipgrid.controllers.solvers.PATHS`).
     """
     paths = list(paths or PATHS.values())
-    auto = NMPCSettings().strategy
+    auto = chosen_strategy(NMPCSettings())
     default = auto.resolve(OCP(GridModel(paper_grid()), NMPCSettings(), T_S, Mode.CENTRAL))
     res: dict[str, Any] = {"machine": machine(), "default_solver": default.name,
                            "flop_rate": flop_rate()}

@@ -11,26 +11,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..plant.grid import Grid
 from ..plant.model import GridModel
-
-if TYPE_CHECKING:
-    from ..settings import NMPCSettings
-
-
-
-class Preview(StrEnum):
-    """What the controller knows of the future load."""
-
-    SCHEDULE = "schedule"
-    """The load schedule over the horizon (the paper's d(k+j))."""
-    HOLD = "hold"
-    """Only the present load, assumed to persist over the horizon."""
+from .settings import NMPCSettings, Preview
 
 
 class SettingsForecast:

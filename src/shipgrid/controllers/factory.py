@@ -5,13 +5,14 @@ from __future__ import annotations
 from typing import Any
 
 from ..plant.model import GridModel
-from ..settings import ControllerKind, NMPCSettings
+from ..settings import ControllerKind
 from .base import Controller
 from .linear_mpc import LinearMPC
 from .nmpc import NMPC
 from .ocp import Mode
 from .pi import PIControl
 from .primary import PrimaryControl
+from .settings import NMPCSettings
 
 
 def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettings,

@@ -61,14 +61,14 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from enum import StrEnum
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
+from ..config_check import enum_value
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
@@ -87,20 +87,8 @@ from .ocp import (
     soft_rows,
     tracking_cost,
 )
+from .settings import Linearization, NMPCSettings
 from .solvers import SolverRecord
-
-if TYPE_CHECKING:
-    from ..settings import NMPCSettings
-
-
-class Linearization(StrEnum):
-    """Where the linear MPC linearises the plant."""
-
-    CURRENT = "current"
-    """At the measured state, the applied input and the present load, every sample."""
-    NOMINAL = "nominal"
-    """Once, at the initial state of the run (δV = 0, the load it carries)."""
-
 
 QP_SOLVERS: dict[str, dict[str, Any]] = {
     "qpoases": {"printLevel": "none", "error_on_fail": False},
@@ -224,9 +212,7 @@ class LinearQP(StageSizes):
     @property
     def economic(self) -> bool:
         """Whether Σψ I² is in the cost (``auto``: on in local mode, as in the OCP)."""
-        if self.settings.economic == "auto":
-            return self.mode is Mode.LOCAL
-        return self.settings.economic == "on"
+        return self.settings.economic.used(self.mode is Mode.LOCAL)
 
     def unit_inputs(self, u: FloatArray) -> FloatArray:
         """δV per resistive unit from the decision input."""
@@ -422,14 +408,9 @@ class LinearMPC(SettingsForecast):
                                                     repr=False)
 
     def __post_init__(self) -> None:
-        lin = self.linearization
-        if lin is None:
-            lin = getattr(self.settings, "linearization", Linearization.CURRENT)
-        try:
-            object.__setattr__(self, "linearization", Linearization(lin))
-        except ValueError:
-            raise ConfigError(f"nmpc.linearization must be one of "
-                              f"{[k.value for k in Linearization]}, got {lin!r}") from None
+        lin = self.settings.linearization if self.linearization is None else self.linearization
+        object.__setattr__(self, "linearization", enum_value(Linearization, lin,
+                                                             "nmpc.linearization"))
 
     @property
     def name(self) -> str:

@@ -15,7 +15,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -27,10 +27,8 @@ from ..plant.model import GridModel
 from .base import Action, SettingsForecast, StepStats, StepStatus, adapted_to, prepared, restoring
 from .evaluation import OCPSolver
 from .ocp import OCP, Mode
-from .solvers import SolverRecord, SolverStrategy
-
-if TYPE_CHECKING:
-    from ..settings import NMPCSettings
+from .settings import NMPCSettings
+from .solvers import SolverRecord, SolverStrategy, chosen_strategy
 
 
 @dataclass(frozen=True)
@@ -110,7 +108,7 @@ class NMPC(SettingsForecast):
     @property
     def solver_strategy(self) -> SolverStrategy:
         """``strategy`` (else the one ``settings.solver`` names) with ``solver_options``."""
-        strategy = self.strategy or self.settings.strategy
+        strategy = self.strategy or chosen_strategy(self.settings)
         return strategy.with_options(self.solver_options) if self.solver_options else strategy
 
     @cached_property

@@ -39,7 +39,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import StrEnum
 from functools import cached_property
-from typing import TYPE_CHECKING, overload
+from typing import overload
 
 import casadi as ca
 import numpy as np
@@ -48,9 +48,7 @@ from ..arrays import FloatArray
 from ..plant.grid import SOC_TAPER, UnitKind
 from ..plant.model import GridModel
 from .collocation import RadauCollocation
-
-if TYPE_CHECKING:
-    from ..settings import NMPCSettings
+from .settings import NMPCSettings, Transcription
 
 
 def soft_rows(model: GridModel, v_band: float, x: ca.SX, slack: ca.SX) -> list[ca.SX]:
@@ -189,15 +187,6 @@ def limit_rows(model: GridModel, t_s: float, x: ca.SX, ramped: tuple[int, ...],
     return rows
 
 
-class Transcription(StrEnum):
-    """How the interval map F enters the NLP."""
-
-    CONDENSED = "condensed"
-    """Load currents at the collocation points lifted, collocation states eliminated."""
-    COLLOCATION = "collocation"
-    """Every collocation state lifted (direct collocation)."""
-
-
 class Mode(StrEnum):
     """How the restoration signals are allocated."""
 
@@ -333,7 +322,7 @@ class OCP(StageSizes):
     @property
     def transcription(self) -> Transcription:
         """Condensed or full collocation."""
-        return Transcription(self.settings.transcription)
+        return self.settings.transcription
 
     @cached_property
     def layout(self) -> StageLayout:
@@ -403,9 +392,7 @@ class OCP(StageSizes):
     @property
     def economic(self) -> bool:
         """Whether the economic term Σψ I² is in the cost."""
-        if self.settings.economic == "auto":
-            return self.mode is Mode.LOCAL
-        return self.settings.economic == "on"
+        return self.settings.economic.used(self.mode is Mode.LOCAL)
 
     @overload
     def unit_inputs(self, u: ca.SX) -> ca.SX: ...

@@ -9,7 +9,8 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..plant.grid import Grid
-from .base import Action, Preview
+from .base import Action
+from .settings import Preview
 
 
 @dataclass(frozen=True)

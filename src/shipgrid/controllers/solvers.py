@@ -25,7 +25,6 @@ import logging
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
-from enum import StrEnum
 from typing import TYPE_CHECKING, Any, Self
 
 import casadi as ca
@@ -36,6 +35,7 @@ from ..errors import ConfigError
 from .codegen import CodegenError, compiled_library, recorded_functions
 from .evaluation import BufferedFunction, OCPSolver, Solution
 from .rti import Preparation, SymbolicCondensing, objective_function, symbolic_recipe
+from .settings import Condensing, NMPCSettings
 from .sqp import CondensedSQP, bounds_recipe
 from .structured import StructuredCondensing
 
@@ -43,19 +43,6 @@ if TYPE_CHECKING:
     from .ocp import OCP
 
 log = logging.getLogger(__name__)
-
-class Condensing(StrEnum):
-    """How the SQP's preparation phase condenses the QP."""
-
-    AUTO = "auto"
-    """Structured where an interval lifts more than one load current per collocation point
-    (a zonal network, or the ``collocation`` transcription), else symbolic: the symbolic
-    form's size grows with the lifted block, and beyond the paper's ship it is too large
-    to compile (benchmarks/RESULTS.md)."""
-    SYMBOLIC = "symbolic"
-    """One symbolic function of the whole horizon (:class:`~.rti.SymbolicCondensing`)."""
-    STRUCTURED = "structured"
-    """Stage by stage in dense blocks (:class:`~.structured.StructuredCondensing`)."""
 
 
 def resolve_condensing(ocp: OCP, condensing: Condensing) -> Condensing:
@@ -501,7 +488,8 @@ _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
                                     "stage function) compiled to C"),
 )
 STRATEGIES: dict[str, SolverStrategy] = {s.name: s for s, _ in _NAMED}
-"""The named strategies, by the name ``nmpc.solver`` and ``--solver`` accept."""
+"""The named strategies, by the name ``nmpc.solver`` and ``--solver`` accept (the values of
+:class:`~shipgrid.controllers.settings.SolverName`, in its order)."""
 SOLVERS: dict[str, str] = {s.name: text for s, text in _NAMED}
 """The same names, each with its one-line description (docs/scenarios.md §4.1)."""
 PATHS: dict[str, SolverStrategy] = {n: s for n, s in STRATEGIES.items() if not isinstance(s, Auto)}
@@ -519,3 +507,8 @@ def parse_solver(name: object, where: str = "nmpc.solver") -> SolverStrategy:
     if isinstance(name, str) and name in STRATEGIES:
         return STRATEGIES[name]
     raise ConfigError(f"{where} must be one of {sorted(STRATEGIES)}, got {name!r}")
+
+
+def chosen_strategy(settings: NMPCSettings) -> SolverStrategy:
+    """The strategy ``settings.solver`` names, condensing by ``settings.condensing``."""
+    return parse_solver(settings.solver).with_condensing(settings.condensing)

@@ -15,11 +15,11 @@ across the network that applies the rule) does.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from enum import StrEnum
 
 import numpy as np
 
 from ..arrays import FloatArray
-from .records import Applied
 
 LOCKSTEP_DEADLINE_S = 1.0
 """Default deadline of an answer in lock-step (s)."""
@@ -29,6 +29,19 @@ DEFAULT_HOLD = 4
 
 DEFAULT_RAMP = 10
 """Default number of samples over which δV then ramps to zero."""
+
+
+class Applied(StrEnum):
+    """What the plant applied at a sample."""
+
+    ANSWER = "answer"
+    """The service's answer to this sample's measurement."""
+    HOLD = "hold"
+    """The last applied set-point, held."""
+    RAMP = "ramp"
+    """The held set-point ramping down to zero."""
+    DROOP = "droop"
+    """δV = 0: droop alone."""
 
 
 @dataclass(frozen=True)

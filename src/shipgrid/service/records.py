@@ -9,29 +9,14 @@ import csv
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import StrEnum
 from itertools import groupby
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, Any
 
 import numpy as np
 
 from ..output import atomic_write
-
-if TYPE_CHECKING:
-    from .failsafe import FailSafeSettings
-
-class Applied(StrEnum):
-    """What the plant applied at a sample."""
-
-    ANSWER = "answer"
-    """The service's answer to this sample's measurement."""
-    HOLD = "hold"
-    """The last applied set-point, held."""
-    RAMP = "ramp"
-    """The held set-point ramping down to zero."""
-    DROOP = "droop"
-    """δV = 0: droop alone."""
+from .failsafe import Applied, FailSafeSettings
 
 
 @dataclass(frozen=True)

@@ -32,13 +32,14 @@ import numpy as np
 from asyncua.ua.uaerrors import UaStatusCodeError
 
 from ..arrays import FloatArray
-from ..controllers.base import Action, Preview, StepStats, StepStatus
+from ..controllers.base import Action, StepStats, StepStatus
+from ..controllers.settings import Preview
 from ..controllers.solvers import SolverRecord
 from ..plant.grid import Grid
 from ..status import NETWORK_MISS
-from .failsafe import FailSafe, FailSafeSettings
+from .failsafe import Applied, FailSafe, FailSafeSettings
 from .link import Link, Reply, ServiceInfo
-from .records import Applied, StepRecord
+from .records import StepRecord
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,233 @@
+"""The model-based controllers' own settings: the ``[nmpc]`` table and its vocabularies.
+
+:class:`NMPCSettings` is what the NMPC, the linear MPC and do-mpc's controller read (the PI
+controllers only ``dv_max``); each fixed vocabulary of it is a :class:`~enum.StrEnum` here,
+so that a value compares equal to its name (``settings.transcription == "condensed"``) and
+writes to TOML and JSON as that name. The strategy that ``solver`` and ``condensing`` pick
+is :func:`shipgrid.controllers.solvers.chosen_strategy`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+from ..config_check import enum_value, number
+from ..errors import ConfigError
+
+MAX_HORIZON = 1000
+"""Longest NMPC horizon (samples)."""
+
+
+class Preview(StrEnum):
+    """What the controller knows of the future load."""
+
+    SCHEDULE = "schedule"
+    """The load schedule over the horizon (the paper's d(k+j))."""
+    HOLD = "hold"
+    """Only the present load, assumed to persist over the horizon."""
+
+
+class Economic(StrEnum):
+    """Whether the OCP's cost has the economic term Σ ψ_k I_k²."""
+
+    AUTO = "auto"
+    """On for a localized controller (one δV per unit, CS-II), off for a centralized one
+    (CS-I), as in the paper."""
+    ON = "on"
+    """Always."""
+    OFF = "off"
+    """Never."""
+
+    def used(self, local: bool) -> bool:
+        """Whether the term is in the cost of a controller that is ``local`` or not."""
+        return local if self is Economic.AUTO else self is Economic.ON
+
+
+class SolverName(StrEnum):
+    """The optimisation paths ``nmpc.solver`` and ``--solver`` name.
+
+    Each is a strategy of :data:`shipgrid.controllers.solvers.STRATEGIES`, described in
+    :data:`~shipgrid.controllers.solvers.SOLVERS`.
+    """
+
+    AUTO = "auto"
+    IPOPT = "ipopt"
+    IPOPT_CODEGEN = "ipopt-codegen"
+    FATROP = "fatrop"
+    FATROP_CODEGEN = "fatrop-codegen"
+    RTI = "rti"
+    RTI_CODEGEN = "rti-codegen"
+    SQP = "sqp"
+    SQP_CODEGEN = "sqp-codegen"
+
+
+class Condensing(StrEnum):
+    """How the SQP's preparation phase condenses the QP."""
+
+    AUTO = "auto"
+    """Structured where an interval lifts more than one load current per collocation point
+    (a zonal network, or the ``collocation`` transcription), else symbolic: the symbolic
+    form's size grows with the lifted block, and beyond the paper's ship it is too large
+    to compile (benchmarks/RESULTS.md)."""
+    SYMBOLIC = "symbolic"
+    """One symbolic function of the whole horizon (:class:`~.rti.SymbolicCondensing`)."""
+    STRUCTURED = "structured"
+    """Stage by stage in dense blocks (:class:`~.structured.StructuredCondensing`)."""
+
+
+class Transcription(StrEnum):
+    """How the interval map F enters the NLP."""
+
+    CONDENSED = "condensed"
+    """Load currents at the collocation points lifted, collocation states eliminated."""
+    COLLOCATION = "collocation"
+    """Every collocation state lifted (direct collocation)."""
+
+
+class Linearization(StrEnum):
+    """Where the linear MPC linearises the plant."""
+
+    CURRENT = "current"
+    """At the measured state, the applied input and the present load, every sample."""
+    NOMINAL = "nominal"
+    """Once, at the initial state of the run (δV = 0, the load it carries)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class NMPCSettings:
+    """The optimal control problem of docs/nmpc.md and how it is solved.
+
+    Parameters
+    ----------
+    horizon
+        Prediction horizon N_p (samples), at least 2: the input of stage j first moves the
+        state of stage j + 1, so with one stage it reaches no cost term and the controller
+        would be droop (δV ≡ 0) while every solve converges.
+        Unit: samples. Bounds: integer in [2, MAX_HORIZON].
+    Q
+        Weight of (Vo − V_ref)² (1/V²).
+        Unit: 1/V². Bounds: [0, ∞).
+    R
+        Weight of ‖Δu‖² (1/V²).
+        Unit: 1/V². Bounds: [0, ∞).
+    economic
+        Include the economic term Σ ψ_k I_k²: ``"auto"`` (on for nmpc-local, off for
+        nmpc-central, as in the paper), ``"on"`` or ``"off"``.
+    psi_scale
+        Factor applied to every unit's ψ in the economic term.
+        Bounds: [0, ∞).
+    dv_max
+        Bound |δV_i| ≤ dv_max (V).
+        Unit: V. Bounds: (0, ∞).
+    v_band
+        Soft voltage band |Vo − V_ref| ≤ v_band·V_ref (fraction).
+        Unit: fraction of V_ref. Bounds: (0, 1).
+    slack_weight
+        Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
+        Unit: 1/V. Bounds: (0, ∞).
+    limit_weight
+        Weight of the exact (L1) penalty on the violation of the units' current ratings
+        I_max (1/A). Far below ``slack_weight``, so that the band and the tracking of V_ref
+        come first: on a ship loaded beyond its current ratings the optimiser keeps the bus
+        at V_ref and lets the ratings go, rather than sag the bus to spare a rating (the
+        run is then reported degraded). Power ratings, ramps and SOC windows keep
+        ``slack_weight``.
+        Unit: 1/A. Bounds: (0, ∞).
+    preview
+        ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
+    solver
+        Optimisation path (see :data:`shipgrid.controllers.solvers.SOLVERS`): ``"auto"``
+        (default: ``"sqp"`` for small condensed QPs, ``"fatrop-codegen"`` for large ones,
+        see :class:`shipgrid.controllers.solvers.Auto`); ``"fatrop-codegen"`` (it falls back
+        to ``"fatrop"`` without a C compiler), ``"fatrop"``, ``"ipopt-codegen"``,
+        ``"ipopt"`` (the reference); ``"sqp-codegen"`` / ``"sqp"`` (Gauss–Newton SQP on the
+        condensed QP, converged at every sample; the paper's CS-II symbolic condensing takes
+        ~30 s to compile once); ``"rti-codegen"`` / ``"rti"`` (one SQP step per sample: the
+        real-time iteration, not converged).
+    condensing
+        How the SQP paths (``sqp*``, ``rti*``, and ``auto`` when it picks the SQP) condense
+        the QP: ``"auto"`` (structured on a zonal network, symbolic on one bus),
+        ``"symbolic"`` (one CasADi function of the whole horizon, compiled by the
+        ``-codegen`` paths) or ``"structured"`` (stage by stage in dense blocks, the NLP's
+        derivatives compiled by the ``-codegen`` paths); the same QP either way.
+    transcription
+        ``"condensed"`` (collocation states eliminated, load currents lifted) or
+        ``"collocation"`` (every collocation state lifted); the same discretisation.
+    elements
+        Radau collocation elements per sampling interval in the prediction model.
+        Bounds: integer in [1, 20].
+    degree
+        Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
+        Bounds: integer in [1, 9].
+    follow_plant
+        After a fault event the NMPC's model follows the plant's change (True: the trip, the
+        breaker or the new droop gains applied to its own model, a model error included), or
+        keeps the pre-fault model (False: a deliberate plant–model mismatch).
+        Bounds: true or false.
+    prebuild
+        Build, before the run, the problems of the plant models the scenario's events will
+        produce (after each trip, droop change or breaker), as a power-management system
+        holds those of its planned reconfigurations; False: build each one when the fault is
+        detected, inside that step's solve time.
+        Bounds: true or false.
+    linearization
+        linear-mpc only: linearise at the measured state every sample (``"current"``) or
+        once at the initial operating point (``"nominal"``).
+    """
+
+    horizon: int = 10
+    Q: float = 1.0
+    R: float = 0.001
+    economic: Economic = Economic.AUTO
+    psi_scale: float = 1.0
+    dv_max: float = 150.0
+    v_band: float = 0.04
+    slack_weight: float = 1e5
+    limit_weight: float = 10.0
+    preview: Preview = Preview.SCHEDULE
+    solver: SolverName = SolverName.AUTO
+    condensing: Condensing = Condensing.AUTO
+    transcription: Transcription = Transcription.CONDENSED
+    elements: int = 2
+    degree: int = 3
+    follow_plant: bool = True
+    prebuild: bool = True
+    linearization: Linearization = Linearization.CURRENT
+
+    def __post_init__(self) -> None:
+        w = "nmpc"
+        object.__setattr__(self, "horizon", number(self.horizon, f"{w}.horizon", minimum=1,
+                                                   integer=True))
+        if self.horizon < 2:
+            raise ConfigError(f"nmpc.horizon must be ≥ 2 (samples), got {self.horizon}: with "
+                              "one stage the input reaches no cost term, and every MPC would "
+                              "hold δV = 0 (droop) while reporting converged solves")
+        for name in ("Q", "R", "psi_scale"):
+            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
+                                                  minimum=0.0))
+        for name in ("dv_max", "v_band", "slack_weight", "limit_weight"):
+            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
+                                                  minimum=0.0, strict=True))
+        if self.v_band >= 1:
+            raise ConfigError(f"nmpc.v_band is a fraction of V_ref and must be < 1, "
+                              f"got {self.v_band:g}")
+        for name, vocabulary in (("economic", Economic), ("preview", Preview),
+                                 ("solver", SolverName), ("condensing", Condensing),
+                                 ("transcription", Transcription),
+                                 ("linearization", Linearization)):
+            object.__setattr__(self, name, enum_value(vocabulary, getattr(self, name),
+                                                      f"{w}.{name}"))
+        object.__setattr__(self, "elements", number(self.elements, f"{w}.elements",
+                                                    minimum=1, integer=True))
+        object.__setattr__(self, "degree", number(self.degree, f"{w}.degree", minimum=1,
+                                                  integer=True))
+        for flag in ("follow_plant", "prebuild"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ConfigError(f"nmpc.{flag} must be true or false, "
+                                  f"got {getattr(self, flag)!r}")
+        if self.horizon > MAX_HORIZON:
+            raise ConfigError(f"nmpc.horizon must be ≤ {MAX_HORIZON}, got {self.horizon}")
+        if self.elements > 20 or self.degree > 9:
+            raise ConfigError(f"nmpc.elements must be ≤ 20 and nmpc.degree ≤ 9, got "
+                              f"{self.elements} and {self.degree}")
