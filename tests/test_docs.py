@@ -28,6 +28,7 @@ from shipgrid.plant.signals import SIGNAL_KINDS
 from shipgrid.plant.uncertainty import UncertaintySettings
 from shipgrid.plant.zonal import two_zone_grid
 from shipgrid.scenario import Scenario, paper_scenario, two_zone_scenario
+from shipgrid.schema import Choice, FieldSchema, Interval
 from shipgrid.settings import SimulationSettings
 
 ROOT = Path(__file__).parents[1]
@@ -161,7 +162,7 @@ def _rejects(build, value, key: str) -> None:
 def test_documented_bounds_are_enforced(table, row, tmp_path):
     build = _builder(table, row.attr, tmp_path)
     b = row.parsed
-    if isinstance(b, ref.Choice):
+    if isinstance(b, Choice):
         for v in b.values:
             build(v)
         _rejects(build, "not-one-of-them", row.attr)
@@ -187,19 +188,21 @@ def test_documented_bounds_are_enforced(table, row, tmp_path):
         build(math.inf)
 
 
-def test_bounds_parser_reads_every_form():
-    assert ref.parse_bounds("(0, 60]") == ref.Interval(0.0, 60.0, False, True)
-    assert ref.parse_bounds("integer in [1, MAX_HORIZON]; prose") == ref.Interval(
-        1.0, 1000.0, True, True, integer=True)
-    assert ref.parse_bounds("[0, t_s]; at most") == ref.Interval(0.0, "t_s", True, True)
-    assert ref.parse_bounds("(−100, ∞)") == ref.Interval(-100.0, math.inf, False, False)
-    assert ref.parse_bounds('one of "a", "b"') == ref.Choice(("a", "b"))
-    assert "auto" in ref.parse_bounds("one of SOLVERS").values
-    assert ref.parse_bounds("true or false") == ref.Choice((True, False))
-    assert ref.parse_bounds("a non-empty string") is None
+def test_bounds_are_written_in_every_form():
+    assert Interval(0.0, 60.0, False, True).text() == "(0, 60]"
+    assert Interval(2, 1000, integer=True).text() == "integer in [2, 1000]"
+    assert Interval(0.0, "t_s").text() == "[0, t_s]"
+    assert Interval(-100.0, math.inf, False, False).text() == "(-100, ∞)"
+    assert Interval(1e-14, 1e-8).text() == "[1e-14, 1e-8]"
+    assert Interval(0.0, 1e3, False).text() == "(0, 1e3]"
+    assert Interval().text() == "any finite number"
+    assert Choice(("a", "b")).text() == 'one of "a", "b"'
+    assert Choice((True, False)).text() == "true or false"
+    rating = FieldSchema(bounds=Interval(0.0, 1e6, False), infinite="no rating", note="prose")
+    assert rating.bounds_text() == "(0, 1e6]; or inf, no rating; prose"
 
 
-def test_docstring_entries_and_tags_are_parsed():
+def test_docstring_entries_are_parsed():
     doc = """Summary.
 
     Parameters
@@ -207,7 +210,6 @@ def test_docstring_entries_and_tags_are_parsed():
     a, b : str
         First line,
         second line.
-        Unit: V. Bounds: (0, 1]; prose. Default: "x".
     c
         Plain.
 
@@ -219,8 +221,17 @@ def test_docstring_entries_and_tags_are_parsed():
     e = ref.parse_entries(doc)
     assert set(e) == {"a", "b", "c"}
     assert e["a"].type == "str" and e["a"].description == "First line, second line."
-    assert e["a"].tags == {"Unit": "V", "Bounds": "(0, 1]; prose", "Default": '"x"'}
-    assert e["c"].tags == {}
+
+
+def test_no_docstring_states_a_unit_bounds_or_default_as_a_tag():
+    """Units, bounds and defaults are the fields' schemas (shipgrid.schema), which hold under
+    ``python -OO``; a docstring says them in words only."""
+    tag = re.compile(r"^\s+(Unit|Bounds|Default): ")
+    found = [f"{p.relative_to(ROOT)}:{n}: {line.strip()}"
+             for p in sorted((ROOT / "src").rglob("*.py"))
+             for n, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+             if tag.match(line)]
+    assert not found, "\n".join(found)
 
 
 def test_paper_profile_on_the_model_page_is_the_code():

@@ -17,7 +17,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "src" / "shipgrid"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("version", "errors", "markup", "fielddoc", "units", "config_check", "console", "arrays"),
+    ("version", "errors", "markup", "fielddoc", "schema", "units", "config_check", "console",
+     "arrays"),
     ("settings",),
     ("plant",),
     ("controllers",),
@@ -33,7 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("service",),
     ("bench", "docs_reference"),
     ("commands",),
-    ("cli",),
+    ("cli", "__main__"),
 )
 """Module or package names (relative to ``shipgrid``), lowest layer first. The package's own
 ``__init__`` (the public API) may import anything."""

@@ -527,7 +527,7 @@ def test_a_source_far_beyond_the_size_limit_is_refused_without_writing_it(tmp_pa
 def test_the_shortest_horizon_allowed_controls_the_bus() -> None:
     """nmpc.horizon = 1 is refused (its input reaches no cost term: δV ≡ 0); 2, the least
     allowed, moves the bus: CS-I's δV leaves zero at the first load step of ``paper``."""
-    with pytest.raises(ConfigError, match="nmpc.horizon must be ≥ 2"):
+    with pytest.raises(ConfigError, match="nmpc.horizon must be an integer >= 2"):
         sg.NMPCSettings(horizon=1)
     sc = sg.load_scenario("paper").with_controller("nmpc-central")
     sc = replace(sc, nmpc=replace(sc.nmpc, horizon=2),

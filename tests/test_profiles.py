@@ -302,7 +302,7 @@ def test_signal_to_dict_round_trip():
     ({"kind": "table", "times": [0.0, 0.0], "values": [1.0, 2.0]}, r"strictly increasing"),
     ({"kind": "table", "times": [], "values": []}, r"non-empty list"),
     ({"kind": "table", "times": [0.0], "values": [1.0], "interpolation": "spline"},
-     r"'hold' or 'linear'"),
+     r"interpolation must be one of \['hold', 'linear'\]"),
 ])
 def test_bad_signal_dicts(data, pattern):
     with pytest.raises(ConfigError, match=pattern):

@@ -111,7 +111,7 @@ BREAKAGES = {
     "value": (lambda s: s.replace("R = 0.1\n", "R = -0.1\n"), "R of unit SGb"),
     "type": (lambda s: s.replace("horizon = 10", 'horizon = "ten"'), "nmpc.horizon"),
     "one stage": (lambda s: s.replace("horizon = 10", "horizon = 1"),
-                  "nmpc.horizon must be ≥ 2 (samples), got 1"),
+                  "nmpc.horizon must be an integer >= 2 samples, got 1"),
     "key": (lambda s: s.replace("t_s = 0.05", "ts = 0.05"), "did you mean 't_s'"),
     "syntax": (lambda s: s.replace("t_s = 0.05", "t_s = = 0.05"), "malformed TOML"),
     "kind": (lambda s: s.replace('kind = "battery"', 'kind = "fuelcell"', 1), "kind"),
@@ -121,9 +121,11 @@ BREAKAGES = {
     "times": (lambda s: s.replace("    8.0,\n", "    -8.0,\n", 1), "times"),
     "collapse": (lambda s: s.replace("24000000.0", "400000000.0"), "collapse"),
     "atol": (lambda s: s.replace("atol = 1e-08", "atol = 1000.0"),
-             "simulation.atol must be in [1e-14, 1e-05]"),
+             "simulation.atol must be ≤ 1e-5 V, A (where the metrics can trust the plant "
+             "integration), got 1000.0"),
     "rtol": (lambda s: s.replace("rtol = 1e-10", "rtol = 0.001"),
-             "simulation.rtol must be in [1e-14, 1e-08]"),
+             "simulation.rtol must be ≤ 1e-8 (where the metrics can trust the plant "
+             "integration), got 0.001"),
 }
 
 

@@ -245,7 +245,8 @@ def test_csv_numbers_that_read_two_ways_are_refused(tmp_path, text, pattern):
     ("t,P_prop\n0,1\n", {"columns": {"P_prp": {"kind": "cpl"}}},
      r"header column 'P_prop' has no \[profile.columns.P_prop\] table; did you mean 'P_prp'"),
     ("t,A,B\n0,1,0\n", {"columns": {"A": {"kind": "cpl"}}}, r"'B' has no"),
-    ("t,A\n0,1\n", {"columns": {"A": {"kind": "cpu"}}}, r"columns.A.kind must be 'cpl' or"),
+    ("t,A\n0,1\n", {"columns": {"A": {"kind": "cpu"}}},
+     r"columns.A.kind must be one of \['cpl', 'ppl'\]"),
     ("t,A\n0,1\n", {"columns": {"A": {"kind": "cpl", "intrpolation": "hold"}}},
      r"did you mean 'interpolation'"),
 ])

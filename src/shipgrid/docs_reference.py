@@ -1,24 +1,11 @@
 """The scenario reference, ``docs/scenarios.md``, generated from the dataclasses.
 
-Every field of a scenario TOML is described once, in the numpydoc ``Parameters`` (or
-``Other Parameters``) section of the dataclass that holds it. An entry's description may end
-with tags that this module reads::
-
-    t_s
-        Sampling (sample-and-hold) interval of the controller (s).
-        Unit: s. Bounds: (0, 60].
-
-- ``Unit:`` the physical unit of the value (SI, as in the TOML file);
-- ``Bounds:`` what the validation accepts. The part before the first ``;`` is read as data
-  where it has one of the forms ``(a, b]`` / ``[a, b)`` / … (an interval; ``integer in``
-  before it for integers; an end may be a number, ``∞``, a module constant such as
-  ``MAX_HORIZON``, or another field of the same table), ``one of "x", "y"`` or
-  ``one of CONSTANT`` (the keys of a dict constant such as ``SOLVERS``), or ``true or false``;
-  the rest is prose. ``tests/test_docs.py`` checks the validation against every such bound.
-  A field typed with an enum needs no ``Bounds:``: its values are the enum's;
-- ``Default:`` the default, for a key that is not a dataclass field (else the field's).
-
-Constants named in the tags (``MAX_STEPS``, ``SOC_TAPER``, ``SOLVERS``…) are replaced by
+Every field of a scenario TOML is described once: in words, in the numpydoc ``Parameters``
+(or ``Other Parameters``) section of the dataclass that holds it, and as data, in its schema
+(:mod:`shipgrid.schema`): its unit, what the validation accepts and, where it is not the
+field's own, its default. A field typed with an enum needs no bounds: its values are the
+enum's. ``tests/test_docs.py`` checks the validation against every bound the page states as
+data. Constants named in the words of a bound (``MAX_STEPS``, ``SOC_TAPER``…) are replaced by
 their values, so the page states the numbers the code uses.
 
 Run ``python -m shipgrid.docs_reference --write`` from the repository root after changing a
@@ -31,13 +18,12 @@ import argparse
 import ast
 import importlib
 import inspect
-import math
 import re
 import sys
 import textwrap
 import typing
 from collections.abc import Iterable, Mapping
-from dataclasses import MISSING, dataclass, fields, is_dataclass
+from dataclasses import MISSING, dataclass, fields, is_dataclass, replace
 from enum import Enum
 from pathlib import Path
 from types import ModuleType, UnionType
@@ -55,6 +41,7 @@ from .plant import grid as grid_mod
 from .plant import profiles as profiles_mod
 from .plant import signals as signals_mod
 from .plant import uncertainty as uncertainty_mod
+from .schema import Choice, FieldSchema, Interval, schemas
 
 simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-exports the
 # function ``simulate`` under the module's name
@@ -62,12 +49,11 @@ simulate_mod = importlib.import_module("shipgrid.simulate")  # the package re-ex
 CONSTANT_MODULES: tuple[ModuleType, ...] = (settings_mod, nmpc_mod, grid_mod, profiles_mod,
                                             events_mod, uncertainty_mod, simulate_mod,
                                             scenario_mod, solvers_mod)
-"""Where the constants named in a ``Bounds:`` tag are looked up, in this order."""
+"""Where the constants named in the words of a bound are looked up, in this order."""
 DEFAULT_PATH = Path("docs") / "scenarios.md"
 """Where ``--write`` puts the page (relative to the repository root)."""
 
-_CONST_RE = re.compile(r"\b[A-Z][A-Z0-9]*_[A-Z0-9_]+\b|\bSOLVERS\b")
-_INTERVAL_RE = re.compile(r"^(integer in )?([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])$")
+_CONST_RE = re.compile(r"\b[A-Z][A-Z0-9]*_[A-Z0-9_]+\b")
 
 
 def markdown(text: str) -> str:
@@ -96,7 +82,7 @@ def enum_member_docs(cls: type[Enum]) -> dict[str, str]:
     return out
 
 
-# ---- bounds as data ------------------------------------------------------------------------
+# ---- bounds ----------------------------------------------------------------------------
 def constant(name: str) -> Any:
     """The value of the module constant ``name`` (see :data:`CONSTANT_MODULES`)."""
     for mod in CONSTANT_MODULES:
@@ -105,76 +91,13 @@ def constant(name: str) -> Any:
     raise KeyError(f"no constant {name!r} in {[m.__name__ for m in CONSTANT_MODULES]}")
 
 
-@dataclass(frozen=True)
-class Interval:
-    """A numeric bound read from a ``Bounds:`` tag: lo < x < hi, ≤ where closed.
-
-    An end that is a string names another field of the same table.
-    """
-
-    lo: float | str
-    hi: float | str
-    lo_closed: bool
-    hi_closed: bool
-    integer: bool = False
-
-
-@dataclass(frozen=True)
-class Choice:
-    """The accepted values of a string (or boolean) field."""
-
-    values: tuple[Any, ...]
-
-
-def _end(token: str) -> float | str:
-    t = token.replace("−", "-")
-    if t in ("∞", "+∞", "inf"):
-        return math.inf
-    if t in ("-∞", "-inf"):
-        return -math.inf
-    if _CONST_RE.fullmatch(t):
-        return float(constant(t))
-    try:
-        return float(t)
-    except ValueError:
-        if t.isidentifier():
-            return t
-        raise ValueError(f"bad interval end {token!r}") from None
-
-
-def parse_bounds(text: str) -> Interval | Choice | None:
-    """The machine-readable part of a ``Bounds:`` tag (before the first ``;``).
-
-    None where it is prose.
-    """
-    head = text.split(";")[0].strip()
-    if head == "true or false":
-        return Choice((True, False))
-    if head.startswith("one of "):
-        rest = head.removeprefix("one of ").strip()
-        if _CONST_RE.fullmatch(rest):
-            return Choice(tuple(constant(rest)))
-        return Choice(tuple(re.findall(r'"([^"]*)"', rest)))
-    m = _INTERVAL_RE.match(head)
-    if m:
-        return Interval(_end(m.group(3)), _end(m.group(4)), m.group(2) == "[",
-                        m.group(5) == "]", integer=bool(m.group(1)))
-    return None
-
-
 def _render_bounds(text: str) -> str:
-    """A ``Bounds:`` tag for the page: constants replaced by their values."""
-    head, sep, rest = text.partition(";")
-    if head.strip().startswith("one of "):
-        parsed = parse_bounds(head)
-        if isinstance(parsed, Choice):
-            head = "one of " + ", ".join(_quote(v) for v in parsed.values)
-
+    """What a field accepts, for the page: constants replaced by their values."""
     def value(m: re.Match[str]) -> str:
         v = constant(m.group(0))
         return f"{v:g}" if isinstance(v, float) else str(v)
 
-    return (_CONST_RE.sub(value, head) + sep + _CONST_RE.sub(value, rest)).strip()
+    return _CONST_RE.sub(value, text)
 
 
 # ---- fields --------------------------------------------------------------------------------
@@ -210,12 +133,6 @@ class FieldDoc:
     bounds: str
     description: str
     parsed: Interval | Choice | None
-
-
-def _quote(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return f'"{v}"' if isinstance(v, str) else str(v)
 
 
 def toml_value(value: Any) -> str:
@@ -256,8 +173,8 @@ _DOC_TYPES = {"str": "string", "float": "number", "int": "integer", "bool": "boo
               "table": "table"}
 
 
-def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | None = None
-               ) -> list[FieldDoc]:
+def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | None = None,
+               key_schemas: Mapping[str, FieldSchema] | None = None) -> list[FieldDoc]:
     """The documented keys ``keys`` of the table that ``cls`` is built from.
 
     Parameters
@@ -268,6 +185,8 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
         The TOML keys, in page order (what its ``from_dict`` accepts).
     toml_names
         Dataclass field name → TOML key where they differ (``value_W`` → ``value``).
+    key_schemas
+        The schemas of keys that are no field of ``cls`` (``profile.csv``), by key.
 
     Raises
     ------
@@ -275,6 +194,7 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
         If a key has no docstring entry: every key must be described.
     """
     entries = parse_entries(cls.__doc__)
+    specs = {**schemas(cls), **(key_schemas or {})}
     hints = typing.get_type_hints(cls)
     by_key = {v: k for k, v in (toml_names or {}).items()}
     dc_fields = {f.name: f for f in fields(cls)}
@@ -288,9 +208,10 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
         hint = hints.get(attr)
         toml_type = _DOC_TYPES.get(entry.type) or (_toml_type(hint) if hint else "string")
         f = dc_fields.get(attr)
+        spec = specs.get(attr, FieldSchema())
         literal = True
-        if "Default" in entry.tags:
-            default = entry.tags["Default"]
+        if spec.default:
+            default = spec.default
             literal = bool(re.fullmatch(r'".*"|[-+\d.e]+|true|false|inf', default))
         elif f is None or (f.default is MISSING and f.default_factory is MISSING):
             default = "required"
@@ -301,16 +222,11 @@ def field_docs(cls: type, keys: Iterable[str], toml_names: Mapping[str, str] | N
             default = "see its section" if is_dataclass(value) else toml_value(value)
         if literal and default not in ("required", "—", "none", "see its section"):
             default = f"`{default}`"
-        bounds = entry.tags.get("Bounds", "")
-        parsed = parse_bounds(bounds) if bounds else None
-        if not bounds and isinstance(hint, type) and issubclass(hint, Enum):
-            parsed = Choice(tuple(m.value for m in hint))
-            bounds = "one of " + ", ".join(_quote(v) for v in parsed.values)
-        else:
-            bounds = _render_bounds(bounds)
-        out.append(FieldDoc(key=key, attr=attr, type=toml_type, unit=entry.tags.get("Unit", ""),
-                            default=default, bounds=bounds,
-                            description=markdown(entry.description), parsed=parsed))
+        if spec.bounds is None and isinstance(hint, type) and issubclass(hint, Enum):
+            spec = replace(spec, bounds=Choice(tuple(m.value for m in hint)))
+        out.append(FieldDoc(key=key, attr=attr, type=toml_type, unit=spec.unit,
+                            default=default, bounds=_render_bounds(spec.bounds_text()),
+                            description=markdown(entry.description), parsed=spec.bounds))
     return out
 
 
@@ -351,7 +267,8 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
         "grid.lines": (grid_mod.Line, field_docs(grid_mod.Line, grid_mod.LINE_FIELDS,
                                                  {"src": "from", "dst": "to"})),
         "profile": (profiles_mod.LoadProfile,
-                    field_docs(profiles_mod.LoadProfile, profiles_mod.PROFILE_FIELDS)),
+                    field_docs(profiles_mod.LoadProfile, profiles_mod.PROFILE_FIELDS,
+                               key_schemas=profiles_mod.KEY_SCHEMAS)),
         "profile.columns": (profiles_mod.Column,
                             field_docs(profiles_mod.Column, profiles_mod.COLUMN_FIELDS)),
     }
@@ -463,9 +380,9 @@ def generate() -> str:
         signal_sections.append(f"### `kind = \"{kind}\"`\n\n{_summary(cls)}\n\n{table(rows)}")
     parts = [
         "# Scenario files",
-        "<!-- Generated by `python -m shipgrid.docs_reference --write` from the docstrings of "
-        "the settings dataclasses; do not edit by hand (tests/test_docs.py checks it is "
-        "current). -->",
+        "<!-- Generated by `python -m shipgrid.docs_reference --write` from the settings "
+        "dataclasses, their fields' schemas and their docstrings; do not edit by hand "
+        "(tests/test_docs.py checks it is current). -->",
         "A scenario is one TOML file: the grid, the loads, the controller and how to simulate "
         "them. `shipgrid scenario show paper` prints a complete one, every default written out; "
         "`shipgrid run FILE.toml` runs it. A number is in SI units (V, A, W, J, Ω, H, F, s); "

@@ -1,10 +1,9 @@
 """The numpydoc entries of a dataclass's docstring, read as data.
 
-Every field of a scenario TOML is described once, in the ``Parameters`` (or ``Other
-Parameters``) section of the dataclass that holds it, and its description may end with the
-tags ``Unit:``, ``Bounds:`` and ``Default:`` (:mod:`shipgrid.docs_reference` renders them on
-docs/scenarios.md; :mod:`shipgrid.units` reads ``Unit:`` to convert a quantity such as
-``"0.4 mH"`` into the field's unit).
+Every field of a scenario TOML is described once, in words, in the ``Parameters`` (or
+``Other Parameters``) section of the dataclass that holds it; :mod:`shipgrid.docs_reference`
+puts the description on docs/scenarios.md beside the field's unit, bounds and default, which
+are data (:mod:`shipgrid.schema`), not docstring text.
 """
 
 from __future__ import annotations
@@ -15,10 +14,6 @@ from dataclasses import dataclass
 
 SECTIONS = ("Parameters", "Other Parameters", "Attributes")
 """The numpydoc sections whose entries describe fields."""
-TAGS = ("Unit", "Bounds", "Default")
-"""The tags an entry's description may end with."""
-
-_TAG_RE = re.compile(r"\b(Unit|Bounds|Default):\s*")
 
 
 @dataclass(frozen=True)
@@ -32,15 +27,12 @@ class Entry:
     type
         The type after ``name :``, or "".
     description
-        The description without its tags, one paragraph.
-    tags
-        ``{"Unit": ..., "Bounds": ..., "Default": ...}``, those present.
+        The description, one paragraph.
     """
 
     names: tuple[str, ...]
     type: str
     description: str
-    tags: dict[str, str]
 
 
 def parse_entries(doc: str | None) -> dict[str, Entry]:
@@ -59,7 +51,7 @@ def parse_entries(doc: str | None) -> dict[str, Entry]:
             return
         name_part, _, type_part = head.partition(" : ")
         names = tuple(n.strip() for n in name_part.split(","))
-        entry = _entry(names, type_part.strip(), body)
+        entry = Entry(names, type_part.strip(), " ".join(b for b in body if b))
         for n in names:
             out[n] = entry
 
@@ -79,16 +71,3 @@ def parse_entries(doc: str | None) -> dict[str, Entry]:
     flush()
     return out
 
-
-def _entry(names: tuple[str, ...], type_: str, body: list[str]) -> Entry:
-    text = " ".join(b for b in body if b)
-    tags: dict[str, str] = {}
-    first = next((i for i, b in enumerate(body) if _TAG_RE.match(b)), None)
-    if first is not None:
-        text = " ".join(b for b in body[:first] if b)
-        tag_text = " ".join(b for b in body[first:] if b)
-        marks = list(_TAG_RE.finditer(tag_text))
-        for m, nxt in zip(marks, [*marks[1:], None], strict=True):
-            end = nxt.start() if nxt is not None else len(tag_text)
-            tags[m.group(1)] = tag_text[m.end():end].strip().removesuffix(".")
-    return Entry(names, type_, text, tags)

@@ -40,6 +40,7 @@ from .controllers.codegen import compiled_functions, recorded_functions
 from .controllers.evaluation import BufferedFunction
 from .errors import SolverError
 from .plant.model import GridModel
+from .schema import described
 from .settings import PlantMethod
 
 SUBSTEPS = 3
@@ -102,14 +103,12 @@ class IntegratorSettings:
         Relative tolerance.
     atol
         Absolute tolerance (V, A): 1e-8 is far below anything the metrics resolve.
-        Unit: V, A.
     method
         ``auto`` or ``cvodes``, see :class:`~shipgrid.settings.PlantMethod`.
-        Bounds: one of "auto", "cvodes".
     """
 
     rtol: float = 1e-10
-    atol: float = 1e-8
+    atol: float = described(1e-8, unit="V, A")
     method: PlantMethod = PlantMethod.AUTO
 
     def __post_init__(self) -> None:

@@ -34,6 +34,7 @@ from .plant.profiles import LoadProfile, paper_profile
 from .plant.signals import SIGNAL_KINDS, Pulse, PulseTrain, Table
 from .plant.uncertainty import UncertaintySettings
 from .plant.zonal import two_zone_grid, two_zone_profile, zonal_grid, zonal_profile
+from .schema import described
 from .settings import ControllerKind, SimulationSettings, from_table, to_table
 from .units import in_engineering
 
@@ -54,7 +55,6 @@ class Scenario(HtmlView):
     ----------
     name
         Short name, used in results.
-        Bounds: a non-empty line without a slash or a backslash, not starting with '.'.
     description
         One line saying what the scenario is.
     grid
@@ -73,7 +73,8 @@ class Scenario(HtmlView):
         Faults and load sheds (:mod:`shipgrid.plant.events`).
     """
 
-    name: str
+    name: str = described(note="a non-empty line without a slash or a backslash, not "
+                               "starting with '.'")
     description: str = ""
     grid: Grid
     profile: LoadProfile

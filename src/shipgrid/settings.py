@@ -11,8 +11,9 @@ from dataclasses import asdict, dataclass, fields
 from enum import Enum, StrEnum
 from typing import Any, TypeVar
 
-from .config_check import check_keys, enum_value, number, require_table
+from .config_check import check_keys, enum_value, require_table
 from .errors import ConfigError
+from .schema import check_fields, quantity
 from .units import as_written, with_quantities
 
 T = TypeVar("T")
@@ -25,6 +26,8 @@ RTOL_RANGE = (1e-14, 1e-8)
 """Accepted ``simulation.rtol``, see :class:`SimulationSettings`."""
 ATOL_RANGE = (1e-14, 1e-5)
 """Accepted ``simulation.atol``, see :class:`SimulationSettings`."""
+TRUSTED = "where the metrics can trust the plant integration"
+"""Why ``rtol`` and ``atol`` are bounded (:attr:`shipgrid.schema.FieldSchema.why`)."""
 
 
 class ControllerKind(StrEnum):
@@ -91,25 +94,20 @@ class SimulationSettings:
     ----------
     t_final
         Final time T_f (s); must be a whole multiple of ``t_s``.
-        Unit: s. Bounds: (0, ∞); t_final / t_s a whole number of steps, at most MAX_STEPS.
     t_s
         Sampling (sample-and-hold) interval of the controller (s).
-        Unit: s. Bounds: (0, 60].
     dense_dt
         Step of the optional dense output (s); 0 for none.
-        Unit: s. Bounds: [0, t_s]; at most MAX_DENSE_POINTS points (t_final / dense_dt).
     rtol
         Relative tolerance of the plant integrator, where the metrics can trust
         the integration (:data:`RTOL_RANGE`): the loose end is one decade inside the
         loosest tolerance at which every sampled Vo stayed within 0.01 V, and
         ``power_balance_max_W`` within 1 W, of a run at rtol 1e-12, atol 1e-10; the tight
         end is the tightest measured to integrate (docs/tolerances.md).
-        Bounds: [1e-14, 1e-8].
     atol
         Absolute tolerance of the plant integrator, on every state; accepted by the
         rule of ``rtol`` (:data:`ATOL_RANGE`; far tighter values make CVODES fail, which
         the run would report as a collapse).
-        Unit: V, A. Bounds: [1e-14, 1e-5].
     integrator
         ``"auto"``: compiled explicit steps (Dormand–Prince 8(5,3)), every step certified by
         its error estimate at ``rtol`` and ``atol`` as an adaptive integrator accepts a step,
@@ -117,49 +115,34 @@ class SimulationSettings:
         compiler; the compiled build is cached per plant model); ``"cvodes"``: CVODES BDF
         for every segment. The run's ``summary.json`` says which integrated how many
         segments (``plant_integrator``).
-        Bounds: one of "auto", "cvodes".
     detection_delay
         Time (s) between a fault (a trip, a droop change) and the moment a model-based
         controller is told of it; absent: one sample, t_s (the fault is seen in the next
         measurement). An event's own ``detection_delay`` overrides it.
-        Unit: s. Bounds: [0, ∞). Default: one sample, t_s.
     """
 
-    t_final: float = 20.0
-    t_s: float = 0.05
-    dense_dt: float = 0.0
-    rtol: float = 1e-10
-    atol: float = 1e-8
+    t_final: float = quantity(20.0, unit="s", minimum=0.0, strict=True,
+                              note="t_final / t_s a whole number of steps, at most MAX_STEPS")
+    t_s: float = quantity(0.05, unit="s", minimum=0.0, strict=True, maximum=60.0,
+                          why="a controller's sample")
+    dense_dt: float = quantity(0.0, unit="s", minimum=0.0, maximum="t_s",
+                               note="at most MAX_DENSE_POINTS points (t_final / dense_dt)",
+                               why="or 0 for none")
+    rtol: float = quantity(1e-10, minimum=RTOL_RANGE[0], maximum=RTOL_RANGE[1], why=TRUSTED)
+    atol: float = quantity(1e-8, unit="V, A", minimum=ATOL_RANGE[0], maximum=ATOL_RANGE[1],
+                           why=TRUSTED)
     integrator: PlantMethod = PlantMethod.AUTO
-    detection_delay: float | None = None
+    detection_delay: float | None = quantity(None, unit="s", minimum=0.0,
+                                             shown="one sample, t_s")
 
     def __post_init__(self) -> None:
-        w = "simulation"
-        for name in ("t_final", "t_s", "rtol", "atol"):
-            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
-                                                  minimum=0.0, strict=True))
-        object.__setattr__(self, "dense_dt", number(self.dense_dt, f"{w}.dense_dt",
-                                                    minimum=0.0, unit="s"))
+        check_fields(self, lambda name: f"simulation.{name}")
         object.__setattr__(self, "integrator", enum_value(PlantMethod, self.integrator,
-                                                          f"{w}.integrator"))
-        if self.detection_delay is not None:
-            object.__setattr__(self, "detection_delay", number(
-                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
-        if self.t_s > 60.0:
-            raise ConfigError(f"simulation.t_s must be ≤ 60 s (a controller's sample), got "
-                              f"{self.t_s:g}")
+                                                          "simulation.integrator"))
         sample_count(self.t_final, self.t_s)
         if self.dense_dt and self.t_final / self.dense_dt > MAX_DENSE_POINTS:
             raise ConfigError(f"simulation.dense_dt gives {self.t_final / self.dense_dt:.3g} "
                               f"points; at most {MAX_DENSE_POINTS} are kept")
-        if self.dense_dt > self.t_s:
-            raise ConfigError(f"simulation.dense_dt must be ≤ t_s = {self.t_s:g} s "
-                              f"(or 0 for none), got {self.dense_dt:g}")
-        for name, (lo, hi) in (("rtol", RTOL_RANGE), ("atol", ATOL_RANGE)):
-            if not lo <= getattr(self, name) <= hi:
-                raise ConfigError(f"simulation.{name} must be in [{lo:g}, {hi:g}] (where the "
-                                  f"metrics can trust the plant integration), got "
-                                  f"{getattr(self, name):g}")
 
 
 def to_table(obj: Any) -> dict[str, Any]:

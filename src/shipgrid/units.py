@@ -1,12 +1,12 @@
 """Quantities with units: ``"30 MW"``, ``"0.4 mH"``, ``"12 kV"``, ``"250 ms"``, converted once.
 
 A number is in the field's SI unit, as it always was; a string is a magnitude and a unit,
-converted by pint into that unit. The unit of every field is stated once, in the ``Unit:``
-tag of its dataclass docstring (:mod:`shipgrid.fielddoc`), the same tag that
-docs/scenarios.md shows; :func:`with_quantities` reads it. The conversion is exact in
-decimal: ``"0.4 mH"`` gives the float ``0.0004``, the same number as the SI form, so a
-scenario written with units is the same scenario as its SI twin. :func:`engineering` writes
-the inverse (``30e6`` W → ``"30 MW"``), which reads back to the same float.
+converted by pint into that unit. The unit of every field is stated once, in its schema
+(:mod:`shipgrid.schema`), the unit docs/scenarios.md shows; :func:`with_quantities` reads
+it. The conversion is exact in decimal: ``"0.4 mH"`` gives the float ``0.0004``, the same
+number as the SI form, so a scenario written with units is the same scenario as its SI
+twin. :func:`engineering` writes the inverse (``30e6`` W → ``"30 MW"``), which reads back to
+the same float.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from functools import cache
 from typing import TYPE_CHECKING, Any
 
 from .errors import ConfigError
-from .fielddoc import parse_entries
+from .schema import schemas
 
 if TYPE_CHECKING:
     import pint
@@ -52,7 +52,7 @@ def registry() -> pint.UnitRegistry:
 
 
 def _pint_unit(unit: str) -> pint.Unit | None:
-    """The pint unit of a ``Unit:`` tag, or None where the tag is not a physical unit."""
+    """The pint unit of a field's unit, or None where it is not a physical unit."""
     if unit.startswith("fraction") or unit == "1":
         unit = "dimensionless"
     try:
@@ -80,7 +80,7 @@ def factor(unit_text: str, unit: str, where: str, given: str = "") -> Decimal:
     unit_text
         The unit written (``"MW"``; ``""`` for none).
     unit
-        The field's unit (a ``Unit:`` tag).
+        The field's unit (:attr:`shipgrid.schema.FieldSchema.unit`).
     where
         The field, for messages.
     given
@@ -139,9 +139,8 @@ def scaled(text: str, by: Decimal) -> float:
 
 @cache
 def field_units(cls: type) -> dict[str, str]:
-    """Field name → the ``Unit:`` tag of its docstring entry, for the fields that have one."""
-    return {name: e.tags["Unit"] for name, e in parse_entries(cls.__doc__).items()
-            if "Unit" in e.tags}
+    """Field name → its unit (its schema's), for the fields of ``cls`` that have one."""
+    return {name: s.unit for name, s in schemas(cls).items() if s.unit}
 
 
 def with_quantities(cls: type, data: Mapping[str, Any], where: str,
@@ -151,7 +150,7 @@ def with_quantities(cls: type, data: Mapping[str, Any], where: str,
     Parameters
     ----------
     cls
-        The dataclass the table builds; the units are its docstring's ``Unit:`` tags.
+        The dataclass the table builds; the units are its fields' schemas'.
     data
         The table.
     where

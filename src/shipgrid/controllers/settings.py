@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from ..config_check import enum_value, number
-from ..errors import ConfigError
+from ..config_check import enum_value
+from ..schema import check_fields, flag, quantity
 
 MAX_HORIZON = 1000
 """Longest NMPC horizon (samples)."""
@@ -104,28 +104,21 @@ class NMPCSettings:
         Prediction horizon N_p (samples), at least 2: the input of stage j first moves the
         state of stage j + 1, so with one stage it reaches no cost term and the controller
         would be droop (δV ≡ 0) while every solve converges.
-        Unit: samples. Bounds: integer in [2, MAX_HORIZON].
     Q
         Weight of (Vo − V_ref)² (1/V²).
-        Unit: 1/V². Bounds: [0, ∞).
     R
         Weight of ‖Δu‖² (1/V²).
-        Unit: 1/V². Bounds: [0, ∞).
     economic
         Include the economic term Σ ψ_k I_k²: ``"auto"`` (on for nmpc-local, off for
         nmpc-central, as in the paper), ``"on"`` or ``"off"``.
     psi_scale
         Factor applied to every unit's ψ in the economic term.
-        Bounds: [0, ∞).
     dv_max
         Bound |δV_i| ≤ dv_max (V).
-        Unit: V. Bounds: (0, ∞).
     v_band
         Soft voltage band |Vo − V_ref| ≤ v_band·V_ref (fraction).
-        Unit: fraction of V_ref. Bounds: (0, 1).
     slack_weight
         Weight of the exact (L1) penalty on the violation of the soft bounds (1/V).
-        Unit: 1/V. Bounds: (0, ∞).
     limit_weight
         Weight of the exact (L1) penalty on the violation of the units' current ratings
         I_max (1/A). Far below ``slack_weight``, so that the band and the tracking of V_ref
@@ -133,7 +126,6 @@ class NMPCSettings:
         at V_ref and lets the ratings go, rather than sag the bus to spare a rating (the
         run is then reported degraded). Power ratings, ramps and SOC windows keep
         ``slack_weight``.
-        Unit: 1/A. Bounds: (0, ∞).
     preview
         ``"schedule"`` (the load schedule over the horizon) or ``"hold"`` (present load).
     solver
@@ -156,78 +148,47 @@ class NMPCSettings:
         ``"collocation"`` (every collocation state lifted); the same discretisation.
     elements
         Radau collocation elements per sampling interval in the prediction model.
-        Bounds: integer in [1, 20].
     degree
         Degree of the Radau collocation polynomial (3 gives Radau IIA of order 5).
-        Bounds: integer in [1, 9].
     follow_plant
         After a fault event the NMPC's model follows the plant's change (True: the trip, the
         breaker or the new droop gains applied to its own model, a model error included), or
         keeps the pre-fault model (False: a deliberate plant–model mismatch).
-        Bounds: true or false.
     prebuild
         Build, before the run, the problems of the plant models the scenario's events will
         produce (after each trip, droop change or breaker), as a power-management system
         holds those of its planned reconfigurations; False: build each one when the fault is
         detected, inside that step's solve time.
-        Bounds: true or false.
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
     """
 
-    horizon: int = 10
-    Q: float = 1.0
-    R: float = 0.001
+    horizon: int = quantity(10, unit="samples", minimum=2, maximum=MAX_HORIZON, integer=True)
+    Q: float = quantity(1.0, unit="1/V²", minimum=0.0)
+    R: float = quantity(0.001, unit="1/V²", minimum=0.0)
     economic: Economic = Economic.AUTO
-    psi_scale: float = 1.0
-    dv_max: float = 150.0
-    v_band: float = 0.04
-    slack_weight: float = 1e5
-    limit_weight: float = 10.0
+    psi_scale: float = quantity(1.0, minimum=0.0)
+    dv_max: float = quantity(150.0, unit="V", minimum=0.0, strict=True)
+    v_band: float = quantity(0.04, unit="fraction of V_ref", minimum=0.0, strict=True,
+                             maximum=1.0, strict_max=True, why="a fraction of V_ref")
+    slack_weight: float = quantity(1e5, unit="1/V", minimum=0.0, strict=True)
+    limit_weight: float = quantity(10.0, unit="1/A", minimum=0.0, strict=True)
     preview: Preview = Preview.SCHEDULE
     solver: SolverName = SolverName.AUTO
     condensing: Condensing = Condensing.AUTO
     transcription: Transcription = Transcription.CONDENSED
-    elements: int = 2
-    degree: int = 3
-    follow_plant: bool = True
-    prebuild: bool = True
+    elements: int = quantity(2, minimum=1, maximum=20, integer=True)
+    degree: int = quantity(3, minimum=1, maximum=9, integer=True)
+    follow_plant: bool = flag(True)
+    prebuild: bool = flag(True)
     linearization: Linearization = Linearization.CURRENT
 
     def __post_init__(self) -> None:
-        w = "nmpc"
-        object.__setattr__(self, "horizon", number(self.horizon, f"{w}.horizon", minimum=1,
-                                                   integer=True))
-        if self.horizon < 2:
-            raise ConfigError(f"nmpc.horizon must be ≥ 2 (samples), got {self.horizon}: with "
-                              "one stage the input reaches no cost term, and every MPC would "
-                              "hold δV = 0 (droop) while reporting converged solves")
-        for name in ("Q", "R", "psi_scale"):
-            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
-                                                  minimum=0.0))
-        for name in ("dv_max", "v_band", "slack_weight", "limit_weight"):
-            object.__setattr__(self, name, number(getattr(self, name), f"{w}.{name}",
-                                                  minimum=0.0, strict=True))
-        if self.v_band >= 1:
-            raise ConfigError(f"nmpc.v_band is a fraction of V_ref and must be < 1, "
-                              f"got {self.v_band:g}")
+        check_fields(self, lambda name: f"nmpc.{name}")
         for name, vocabulary in (("economic", Economic), ("preview", Preview),
                                  ("solver", SolverName), ("condensing", Condensing),
                                  ("transcription", Transcription),
                                  ("linearization", Linearization)):
             object.__setattr__(self, name, enum_value(vocabulary, getattr(self, name),
-                                                      f"{w}.{name}"))
-        object.__setattr__(self, "elements", number(self.elements, f"{w}.elements",
-                                                    minimum=1, integer=True))
-        object.__setattr__(self, "degree", number(self.degree, f"{w}.degree", minimum=1,
-                                                  integer=True))
-        for flag in ("follow_plant", "prebuild"):
-            if not isinstance(getattr(self, flag), bool):
-                raise ConfigError(f"nmpc.{flag} must be true or false, "
-                                  f"got {getattr(self, flag)!r}")
-        if self.horizon > MAX_HORIZON:
-            raise ConfigError(f"nmpc.horizon must be ≤ {MAX_HORIZON}, got {self.horizon}")
-        if self.elements > 20 or self.degree > 9:
-            raise ConfigError(f"nmpc.elements must be ≤ 20 and nmpc.degree ≤ 9, got "
-                              f"{self.elements} and {self.degree}")
+                                                      f"nmpc.{name}"))

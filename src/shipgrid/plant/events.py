@@ -16,12 +16,13 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any
 
-from ..config_check import check_keys, number, require_table
+from ..config_check import check_keys, require_table
 from ..errors import ConfigError
+from ..schema import check_fields, checked, choice, described, quantity
 from ..units import as_written, with_quantities
 from .grid import Grid, UnitKind
 from .model import GridModel
-from .profiles import LoadProfile
+from .profiles import CHANNELS, LoadProfile
 from .signals import Step
 
 
@@ -61,48 +62,42 @@ class Event:
         cable fault cleared, a bus tie opened; the ship may split into islands).
     time
         When it happens (s).
-        Unit: s. Bounds: [0, ∞); one after simulation.t_final does not happen (a warning says so).
     unit
         The unit tripped or re-tuned (trip, droop).
-        Bounds: the name of a unit of the grid; at least one generator or battery stays.
     R
         The new droop resistance (Ω) (droop; R, C or both).
-        Unit: Ω. Bounds: (0, ∞).
     C
         The new droop capacitance (F) (droop, supercapacitors only; R, C or both).
-        Unit: F. Bounds: (0, ∞).
     channel
         The load channel the power is shed from (shed).
-        Bounds: one of "cpl", "ppl".
     value
         The power shed (W) (shed): that much less load from ``time`` on; a shed event must
         give it.
-        Unit: W. Bounds: (0, ∞); required for a shed.
     bus
         The bus whose load is shed (shed, in a grid with buses).
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     line
         The line whose breaker acts (breaker).
-        Bounds: the name of a line of the grid.
     closed
         Whether the breaker closes (true) or opens (false) (breaker).
-        Default: false.
     detection_delay
         For a fault (trip, droop, breaker): the time (s) before a model-based controller is
         told of it; default the scenario's ``simulation.detection_delay`` (one sample unless set).
-        Unit: s. Bounds: [0, ∞). Default: simulation.detection_delay.
     """
 
     kind: EventKind
-    time: float
-    unit: str = ""
-    R: float | None = None
-    C: float | None = None
-    channel: str = "cpl"
-    value: float = 0.0
-    detection_delay: float | None = None
-    bus: str = ""
-    line: str = ""
+    time: float = quantity(unit="s", minimum=0.0,
+                           note="one after simulation.t_final does not happen (a warning says "
+                                "so)")
+    unit: str = described("", note="the name of a unit of the grid; at least one generator "
+                                   "or battery stays")
+    R: float | None = quantity(None, unit="Ω", minimum=0.0, strict=True)
+    C: float | None = quantity(None, unit="F", minimum=0.0, strict=True)
+    channel: str = choice("cpl", values=CHANNELS)
+    value: float = quantity(0.0, unit="W", minimum=0.0, strict=True, note="required for a shed")
+    detection_delay: float | None = quantity(None, unit="s", minimum=0.0,
+                                             shown="simulation.detection_delay")
+    bus: str = described("", note="a bus name of the grid", shown='"" (the single bus)')
+    line: str = described("", note="the name of a line of the grid")
     closed: bool = False
 
     def __post_init__(self) -> None:
@@ -112,15 +107,13 @@ class Event:
             raise ConfigError(f"event kind must be one of {[k.value for k in EventKind]}, "
                               f"got {self.kind!r}") from None
         w = f"{self.kind.value} event"
-        object.__setattr__(self, "time", number(self.time, f"{w}.time", minimum=0.0, unit="s"))
-        if self.detection_delay is not None:
-            object.__setattr__(self, "detection_delay", number(
-                self.detection_delay, f"{w}.detection_delay", minimum=0.0, unit="s"))
+        def field(name: str) -> str:
+            return f"{w}.{name}"
+
+        check_fields(self, field, ("time", "detection_delay"))
         if self.kind is EventKind.SHED:
-            if self.channel not in ("cpl", "ppl"):
-                raise ConfigError(f"{w}.channel must be 'cpl' or 'ppl', got {self.channel!r}")
-            object.__setattr__(self, "value", number(self.value, f"{w}.value", minimum=0.0,
-                                                     strict=True, unit="W"))
+            checked(self, "channel", f"{w}.channel")
+            check_fields(self, field, ("value",))
             return
         if self.kind is EventKind.BREAKER:
             if not isinstance(self.line, str) or not self.line:
@@ -133,11 +126,7 @@ class Event:
         if self.kind is EventKind.DROOP:
             if self.R is None and self.C is None:
                 raise ConfigError(f"{w} on {self.unit} needs a new R and/or C")
-            for name in ("R", "C"):
-                v = getattr(self, name)
-                if v is not None:
-                    object.__setattr__(self, name, number(v, f"{w}.{name}", minimum=0.0,
-                                                          strict=True))
+            check_fields(self, field, ("R", "C"))
 
     def to_dict(self) -> dict[str, Any]:
         """TOML form (``[[events]]`` table)."""

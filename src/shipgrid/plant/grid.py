@@ -14,8 +14,9 @@ from dataclasses import dataclass, replace
 from enum import StrEnum
 from typing import Any, TypedDict
 
-from ..config_check import check_keys, number, require_table
+from ..config_check import check_keys, require_table
 from ..errors import ConfigError
+from ..schema import UNIT_MISTAKE, check_fields, checked, described, quantity
 from ..units import as_written, with_quantities
 
 
@@ -46,6 +47,10 @@ class UnitKind(StrEnum):
             raise ConfigError(f"{where}: kind must be one of {accepted}, got {value!r}") from None
 
 
+_SOC_RULE = "soc_min ≤ soc0 ≤ soc_max and soc_max − soc_min > 2·SOC_TAPER"
+"""What the state-of-charge fields must satisfy together (:meth:`Unit._check_storage`)."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class Unit:
     """One source on the bus.
@@ -54,68 +59,65 @@ class Unit:
     ----------
     name
         Unique name, used in result columns (``I_<name>``, ``P_<name>``).
-        Bounds: an identifier (letters, digits, _), unique in the grid.
     kind
         Generator, battery (both resistive droop) or supercapacitor (capacitive droop).
     R
         Droop resistance R (Ω). In steady state a resistive unit delivers
         I = (V_ref + δV − Vo)/R.
-        Unit: Ω. Bounds: (0, 1e3].
     L
         Branch inductance L (H).
-        Unit: H. Bounds: (0, 10].
     C
         Droop capacitance C (F), supercapacitors only.
-        Unit: F. Bounds: (0, 1e4]; required for a supercapacitor, refused otherwise.
     psi
         Economic weight ψ of the cost term ψ·I² (1/(A²·s) in the operating cost).
-        Unit: 1/(A²·s). Bounds: [0, ∞).
     I_max
         Current rating (A): the NMPC keeps |I| ≤ I_max (generators 0 ≤ I ≤ I_max).
-        Unit: A. Bounds: (0, 1e6]; or inf, no rating.
     P_max
         Power rating (W). The plant's converter limits the unit to |Vo·I| ≤ P_max
         (generators 0 ≤ Vo·I ≤ P_max, a rectifier cannot absorb power); the NMPC keeps its
         plan within it. Default: no rating.
-        Unit: W. Bounds: (0, 1e10]; or inf, no rating.
     ramp_max
         Ramp-rate limit r (W/s) of a generator's prime mover: the plant keeps
         |dI/dt| ≤ r / V_ref. Generators only. Default: none.
-        Unit: W/s. Bounds: (0, 1e12]; or inf, no limit; generators only.
     E_max
         Storage only. Battery: energy capacity (J). Supercapacitor: usable energy (J),
         the energy between its minimum V_rated/2 and its rated physical voltage. Setting it
         adds the state of charge SOC = stored usable energy / E_max to the model.
-        Unit: J. Bounds: (0, 1e14]; or inf, no state of charge; batteries and
-        supercapacitors only.
     soc0, soc_min, soc_max
         Initial state of charge and its bounds (fractions of E_max), with ``E_max`` only.
-        Unit: fraction of E_max. Bounds: [0, 1]; soc_min ≤ soc0 ≤ soc_max and
-        soc_max − soc_min > 2·SOC_TAPER.
     V_rated
         Supercapacitors with ``E_max`` only: rated physical voltage (V) of the bank, from
         which its physical voltage V_sc = V_rated·√(1/4 + 3/4·SOC) is reported.
-        Unit: V. Bounds: (0, 1e5].
     bus
         The bus the unit feeds, in a grid with ``buses``; empty (the one bus) otherwise.
-        Bounds: a bus name of the grid. Default: "".
     """
 
-    name: str
+    name: str = described(note="an identifier (letters, digits, _), unique in the grid")
     kind: UnitKind
-    R: float
-    L: float
-    C: float | None = None
-    psi: float = 0.0
-    I_max: float = math.inf
-    P_max: float = math.inf
-    ramp_max: float = math.inf
-    E_max: float = math.inf
-    soc0: float = 0.5
-    soc_min: float = 0.0
-    soc_max: float = 1.0
-    V_rated: float | None = None
-    bus: str = ""
+    R: float = quantity(unit="Ω", minimum=0.0, strict=True, maximum=1e3, why=UNIT_MISTAKE)
+    L: float = quantity(unit="H", minimum=0.0, strict=True, maximum=10.0, why=UNIT_MISTAKE)
+    C: float | None = quantity(None, unit="F", minimum=0.0, strict=True, maximum=1e4,
+                               why=UNIT_MISTAKE,
+                               note="required for a supercapacitor, refused otherwise")
+    psi: float = quantity(0.0, unit="1/(A²·s)", minimum=0.0)
+    I_max: float = quantity(math.inf, unit="A", minimum=0.0, strict=True, maximum=1e6,
+                            why=UNIT_MISTAKE, infinite="no rating")
+    P_max: float = quantity(math.inf, unit="W", minimum=0.0, strict=True, maximum=1e10,
+                            why=UNIT_MISTAKE, infinite="no rating")
+    ramp_max: float = quantity(math.inf, unit="W/s", minimum=0.0, strict=True, maximum=1e12,
+                               why=UNIT_MISTAKE, infinite="no limit", note="generators only")
+    E_max: float = quantity(math.inf, unit="J", minimum=0.0, strict=True, maximum=1e14,
+                            why=UNIT_MISTAKE, infinite="no state of charge",
+                            note="batteries and supercapacitors only")
+    soc0: float = quantity(0.5, unit="fraction of E_max", minimum=0.0, maximum=1.0,
+                           note=_SOC_RULE)
+    soc_min: float = quantity(0.0, unit="fraction of E_max", minimum=0.0, maximum=1.0,
+                              note=_SOC_RULE)
+    soc_max: float = quantity(1.0, unit="fraction of E_max", minimum=0.0, maximum=1.0,
+                              note=_SOC_RULE)
+    V_rated: float | None = quantity(None, unit="V", minimum=0.0, strict=True, maximum=1e5,
+                                     why=UNIT_MISTAKE)
+    bus: str = described("", note="a bus name of the grid")
 
     def __post_init__(self) -> None:
         if not isinstance(self.bus, str):
@@ -126,25 +128,18 @@ class Unit:
             )
         where = f"unit {self.name}"
         object.__setattr__(self, "kind", UnitKind.parse(self.kind, where))
-        object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", maximum=1e3,
-                                             minimum=0.0, strict=True))
-        object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", maximum=10.0,
-                                             minimum=0.0, strict=True))
+        check_fields(self, lambda name: f"{name} of {where}", ("R", "L"))
         if self.kind is UnitKind.SUPERCAPACITOR:
             if self.C is None:
                 raise ConfigError(f"C of {where} (a supercapacitor) is required, in F")
-            object.__setattr__(self, "C", number(self.C, f"C of {where}", unit="F",
-                                                 maximum=1e4, minimum=0.0, strict=True))
+            object.__setattr__(self, "C", checked(self, "C", f"C of {where}"))
         elif self.C is not None:
             raise ConfigError(
                 f"C of {where} is only defined for supercapacitors; "
                 f"a {self.kind.value} has resistive droop, got C={self.C!r}"
             )
-        object.__setattr__(self, "psi", number(self.psi, f"psi of {where}", minimum=0.0))
-        for field, unit, top in (("I_max", "A", 1e6), ("P_max", "W", 1e10),
-                                 ("ramp_max", "W/s", 1e12), ("E_max", "J", 1e14)):
-            object.__setattr__(self, field, _rating(getattr(self, field), f"{field} of {where}",
-                                                    unit, top))
+        check_fields(self, lambda name: f"{name} of {where}",
+                     ("psi", "I_max", "P_max", "ramp_max", "E_max"))
         if math.isfinite(self.ramp_max) and self.kind is not UnitKind.GENERATOR:
             raise ConfigError(f"ramp_max of {where} is a prime-mover limit, for generators "
                               f"only; a {self.kind.value} has none, got {self.ramp_max!r}")
@@ -157,8 +152,7 @@ class Unit:
                               f"got {self.E_max!r}")
         socs = {"soc0": 0.5, "soc_min": 0.0, "soc_max": 1.0}
         for field, default in socs.items():
-            value = number(getattr(self, field), f"{field} of {where}", minimum=0.0,
-                           maximum=1.0)
+            value = checked(self, field, f"{field} of {where}")
             object.__setattr__(self, field, value)
             if not self.has_soc and value != default:
                 raise ConfigError(f"{field} of {where} needs E_max (the energy capacity, J) "
@@ -176,9 +170,7 @@ class Unit:
                                   f"supercapacitor bank with E_max; got V_rated="
                                   f"{self.V_rated!r} on a {self.kind.value}"
                                   f"{'' if self.has_soc else ' without E_max'}")
-            object.__setattr__(self, "V_rated", number(self.V_rated, f"V_rated of {where}",
-                                                       minimum=0.0, strict=True, unit="V",
-                                                       maximum=1e5))
+            object.__setattr__(self, "V_rated", checked(self, "V_rated", f"V_rated of {where}"))
 
     @property
     def has_soc(self) -> bool:
@@ -208,13 +200,6 @@ class Unit:
         return d
 
 
-def _rating(value: Any, where: str, unit: str, maximum: float) -> float:
-    """A positive limit, or ∞ (no limit) when ``value`` is ∞."""
-    if isinstance(value, float) and value == math.inf:
-        return value
-    return number(value, where, minimum=0.0, strict=True, unit=unit, maximum=maximum)
-
-
 SOC_TAPER = 0.01
 """Width (fraction of E_max) of the band inside each SOC bound over which the plant's battery
 or supercapacitor management derates the current linearly to zero (**assumption**: a
@@ -242,25 +227,20 @@ class Bus:
     ----------
     name
         Unique name, used in result columns (``Vo_<name>``, ``P_load_<name>``).
-        Bounds: an identifier (letters, digits, _), unique among the buses.
     C
         The bus's capacitance C_b (F): its filter capacitor and the DC links of the drives on it.
-        Unit: F. Bounds: (0, 1e3].
     weight
         Weight of this bus's voltage error in the NMPC's tracking cost, Q·weight·(V_b − V_ref)².
-        Bounds: [0, 1e3]. Default: 1.0 (every bus counts alike).
     """
 
-    name: str
-    C: float
-    weight: float = 1.0
+    name: str = described(note="an identifier (letters, digits, _), unique among the buses")
+    C: float = quantity(unit="F", minimum=0.0, strict=True, maximum=1e3, why=UNIT_MISTAKE)
+    weight: float = quantity(1.0, minimum=0.0, maximum=1e3, why=UNIT_MISTAKE,
+                             shown="1.0 (every bus counts alike)")
 
     def __post_init__(self) -> None:
         _identifier(self.name, "bus name")
-        object.__setattr__(self, "C", number(self.C, f"C of bus {self.name}", unit="F",
-                                             minimum=0.0, strict=True, maximum=1e3))
-        object.__setattr__(self, "weight", number(self.weight, f"weight of bus {self.name}",
-                                                  minimum=0.0, maximum=1e3))
+        check_fields(self, lambda name: f"{name} of bus {self.name}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form, as written in a scenario TOML ``[[grid.buses]]`` table."""
@@ -279,29 +259,23 @@ class Line:
     name
         Unique name, used in result columns (``I_<name>``, positive from its ``from`` bus to
         its ``to`` bus).
-        Bounds: an identifier, unique among the lines and the units.
     src
         The bus it leaves (``from`` in a scenario TOML).
-        Bounds: a bus name of the grid.
     dst
         The bus it enters (``to`` in a scenario TOML).
-        Bounds: a bus name of the grid, not ``from``.
     R
         Series resistance (Ω).
-        Unit: Ω. Bounds: [0, 1e3].
     L
         Series inductance (H).
-        Unit: H. Bounds: (0, 10].
     closed
         Whether its breaker is closed at t = 0; ``kind = "breaker"`` events open and close it.
-        Default: true.
     """
 
-    name: str
-    src: str
-    dst: str
-    R: float
-    L: float
+    name: str = described(note="an identifier, unique among the lines and the units")
+    src: str = described(note="a bus name of the grid")
+    dst: str = described(note="a bus name of the grid, not ``from``")
+    R: float = quantity(unit="Ω", minimum=0.0, maximum=1e3, why=UNIT_MISTAKE)
+    L: float = quantity(unit="H", minimum=0.0, strict=True, maximum=10.0, why=UNIT_MISTAKE)
     closed: bool = True
 
     def __post_init__(self) -> None:
@@ -312,10 +286,7 @@ class Line:
         if self.src == self.dst:
             raise ConfigError(f"{where}: from and to must be different buses, got "
                               f"{self.src!r} twice")
-        object.__setattr__(self, "R", number(self.R, f"R of {where}", unit="Ω", minimum=0.0,
-                                             maximum=1e3))
-        object.__setattr__(self, "L", number(self.L, f"L of {where}", unit="H", minimum=0.0,
-                                             strict=True, maximum=10.0))
+        check_fields(self, lambda name: f"{name} of {where}")
         if not isinstance(self.closed, bool):
             raise ConfigError(f"closed of {where} must be true or false, got {self.closed!r}")
 
@@ -335,27 +306,25 @@ class Grid:
         The sources, in the order they appear in the state vector. Resistive units (generators,
         batteries) come first in the state, then supercapacitor currents, then SC voltages,
         whatever order they are given in.
-        Bounds: at least one unit, at least one of them a generator or a battery.
     C_eq
         Equivalent bus capacitance C_eq (F).
-        Unit: F. Bounds: (0, 1e3].
     V_ref
         Reference (set-point) bus voltage V_ref = V_SP (V).
-        Unit: V. Bounds: (0, 1e6].
     buses
         The buses of a network (``[[grid.buses]]``); empty for the single bus of capacitance
         ``C_eq``. With buses, ``C_eq`` is not used and every unit and load names its bus.
-        Default: none (one bus).
     lines
         The cables, bus ties and breakers between the buses (``[[grid.lines]]``).
-        Default: none.
     """
 
-    units: tuple[Unit, ...]
-    C_eq: float = 0.01
-    V_ref: float = 6000.0
-    buses: tuple[Bus, ...] = ()
-    lines: tuple[Line, ...] = ()
+    units: tuple[Unit, ...] = described(
+        note="at least one unit, at least one of them a generator or a battery")
+    C_eq: float = quantity(0.01, unit="F", minimum=0.0, strict=True, maximum=1e3,
+                           why=UNIT_MISTAKE)
+    V_ref: float = quantity(6000.0, unit="V", minimum=0.0, strict=True, maximum=1e6,
+                            why=UNIT_MISTAKE)
+    buses: tuple[Bus, ...] = described((), shown="none (one bus)")
+    lines: tuple[Line, ...] = described((), shown="none")
 
     def __post_init__(self) -> None:
         units = tuple(self.units)
@@ -374,10 +343,7 @@ class Grid:
                 "supercapacitors alone cannot hold a DC bus voltage in steady state"
             )
         object.__setattr__(self, "units", units)
-        object.__setattr__(self, "C_eq", number(self.C_eq, "grid.C_eq", minimum=0.0, strict=True,
-                                                 unit="F", maximum=1e3))
-        object.__setattr__(self, "V_ref", number(self.V_ref, "grid.V_ref", minimum=0.0, strict=True,
-                                                  unit="V", maximum=1e6))
+        check_fields(self, lambda name: f"grid.{name}")
         self._check_network()
 
     def _check_network(self) -> None:

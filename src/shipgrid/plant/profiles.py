@@ -25,9 +25,11 @@ from numpy.typing import ArrayLike
 from ..arrays import FloatArray
 from ..config_check import check_keys, not_utf8, require_table
 from ..errors import ConfigError
+from ..schema import Choice, FieldSchema, check_fields, choice, described
 from ..units import factor, scaled
 from .grid import Grid
 from .signals import (
+    INTERPOLATIONS,
     Pulse,
     PulseTrain,
     Signal,
@@ -44,6 +46,15 @@ DEFAULT_COLUMNS = {"P_CPL": "cpl", "P_PPL": "ppl"}
 EXTEND = ("refuse", "hold")
 """What ``profile.extend`` accepts: a CSV table that does not cover the run is refused, or
 its first and last rows are held before and after it."""
+CHANNELS = ("cpl", "ppl")
+"""The load channels: constant-power and pulsed-power."""
+KEY_SCHEMAS: dict[str, FieldSchema] = {
+    "csv": FieldSchema(default="none"),
+    "interpolation": FieldSchema(bounds=Choice(INTERPOLATIONS), default='"hold"'),
+    "columns": FieldSchema(default="P_CPL and P_PPL, the channels they name"),
+    "extend": FieldSchema(bounds=Choice(EXTEND), default='"refuse"'),
+}
+"""The schemas of the ``[profile]`` keys that are no field of :class:`LoadProfile`."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,27 +66,20 @@ class Column:
     kind
         The channel the column's load adds to: constant-power (``"cpl"``) or pulsed-power
         (``"ppl"``). Several columns may add to one channel.
-        Bounds: one of "cpl", "ppl".
     interpolation
         Between rows this column is held (``"hold"``, a staircase: a pulse stays a pulse)
         or interpolated linearly (``"linear"``, a ramp).
-        Bounds: one of "hold", "linear". Default: profile.interpolation.
     bus
         The bus the load is on, once the grid has several; "" (the default) is the single
         bus.
-        Bounds: a bus name, or "".
     """
 
-    kind: str
-    interpolation: str = "hold"
-    bus: str = ""
+    kind: str = choice(values=CHANNELS)
+    interpolation: str = choice("hold", values=INTERPOLATIONS, shown="profile.interpolation")
+    bus: str = described("", note='a bus name, or ""')
 
     def __post_init__(self) -> None:
-        if self.kind not in ("cpl", "ppl"):
-            raise ConfigError(f"kind must be 'cpl' or 'ppl', got {self.kind!r}")
-        if self.interpolation not in ("hold", "linear"):
-            raise ConfigError(f"interpolation must be 'hold' or 'linear', "
-                              f"got {self.interpolation!r}")
+        check_fields(self, str)
         if not isinstance(self.bus, str):
             raise ConfigError(f"bus must be a bus name (a string), got {self.bus!r}")
 
@@ -120,22 +124,18 @@ class LoadProfile:
         could also read as digits grouped by thousands (``9.500``) is refused unless the
         file's other numbers say which. Without ``columns`` the header must be
         ``t,P_CPL,P_PPL``.
-        Default: none.
     interpolation : str
         With ``csv`` only: the default of every column's ``interpolation``: held between
         rows (``"hold"``) or interpolated linearly (``"linear"``).
-        Default: "hold". Bounds: one of "hold", "linear".
     columns : table
         With ``csv`` only: one table per load column, named by its header without the
         unit, ``[profile.columns.P_prop]``, with the column's ``kind`` (``"cpl"`` or
         ``"ppl"``), ``interpolation`` and ``bus`` (§10). Every load column of the file must
         have one.
-        Default: P_CPL and P_PPL, the channels they name.
     extend : str
         With ``csv`` only: a table that begins after t = 0 or ends before
         ``simulation.t_final`` is refused (``"refuse"``), or its first and last rows are
         held before and after it (``"hold"``).
-        Default: "refuse". Bounds: one of "refuse", "hold".
     """
 
     cpl: tuple[Signal, ...] = ()
@@ -284,7 +284,7 @@ class LoadProfile:
             if key in data:
                 raise ConfigError(f"{where}.{key} applies only with csv")
         chans: dict[str, tuple[Signal, ...]] = {}
-        for ch in ("cpl", "ppl"):
+        for ch in CHANNELS:
             raw = data.get(ch, [])
             if not isinstance(raw, list):
                 raise ConfigError(f"{where}.{ch} must be a list of signal tables, got {raw!r}")
@@ -317,11 +317,8 @@ class LoadProfile:
         if not p.is_file():
             why = "a folder, not a CSV file" if p.is_dir() else "file not found"
             raise ConfigError(f"profile.csv: {why}: {p}")
-        if interpolation not in ("hold", "linear"):
-            raise ConfigError(f"profile.interpolation must be 'hold' or 'linear', "
-                              f"got {interpolation!r}")
-        if extend not in EXTEND:
-            raise ConfigError(f"profile.extend must be one of {list(EXTEND)}, got {extend!r}")
+        for key, value in (("interpolation", interpolation), ("extend", extend)):
+            KEY_SCHEMAS[key].check(value, f"profile.{key}")
         if columns is None:
             columns = {name: Column(kind=kind, interpolation=interpolation)
                        for name, kind in DEFAULT_COLUMNS.items()}
@@ -334,7 +331,7 @@ class LoadProfile:
         times, loads = _read_table(p, text, columns)
         tt = tuple(times)
         names = {ch: tuple(name for name in loads if columns[name].kind == ch)
-                 for ch in ("cpl", "ppl")}
+                 for ch in CHANNELS}
         return cls(cpl=tuple(columns[n].signal(tt, tuple(loads[n])) for n in names["cpl"]),
                    ppl=tuple(columns[n].signal(tt, tuple(loads[n])) for n in names["ppl"]),
                    source=str(p), span=(tt[0], tt[-1]) if extend == "refuse" else None,

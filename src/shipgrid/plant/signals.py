@@ -18,7 +18,13 @@ from numpy.typing import ArrayLike
 from ..arrays import FloatArray
 from ..config_check import check_keys, number, require_table
 from ..errors import ConfigError
+from ..schema import checked, choice, described, quantity
 from ..units import as_written, with_quantities
+
+INTERPOLATIONS = ("hold", "linear")
+"""How a tabulated load goes between its rows: held (a staircase) or linearly."""
+_BUS = described("", note="a bus name of the grid", shown='"" (the single bus)')
+"""The field ``bus`` of every signal."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -26,7 +32,7 @@ class Signal:
     """Base class of a scalar, piecewise-affine, right-continuous load signal (W)."""
 
     kind: ClassVar[str] = ""
-    bus: str = ""
+    bus: str = _BUS
     """The bus the load is on, in a grid with buses ("" for the single bus)."""
 
     def __post_init__(self) -> None:
@@ -74,14 +80,12 @@ class Constant(Signal):
     ----------
     value_W
         The load's height (W); ``value`` in a scenario TOML.
-        Unit: W. Bounds: any finite number.
     bus
         The bus the load is on, in a grid with buses.
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "constant"
-    value_W: float
+    value_W: float = quantity(unit="W")
 
     def value(self, t: ArrayLike) -> FloatArray:
         """``value_W`` at every ``t``."""
@@ -96,18 +100,15 @@ class Step(Signal):
     ----------
     time
         When the step happens (s).
-        Unit: s. Bounds: any finite number.
     value_W
         The load's height (W); ``value`` in a scenario TOML.
-        Unit: W. Bounds: any finite number.
     bus
         The bus the load is on, in a grid with buses.
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "step"
-    time: float
-    value_W: float
+    time: float = quantity(unit="s")
+    value_W: float = quantity(unit="W")
 
     def value(self, t: ArrayLike) -> FloatArray:
         """``value_W`` from ``time`` on, 0 before."""
@@ -126,22 +127,18 @@ class Pulse(Signal):
     ----------
     start
         When the pulse begins (s).
-        Unit: s. Bounds: any finite number.
     duration
         How long it lasts (s).
-        Unit: s. Bounds: (0, ∞).
     value_W
         The load's height (W); ``value`` in a scenario TOML.
-        Unit: W. Bounds: any finite number.
     bus
         The bus the load is on, in a grid with buses.
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "pulse"
-    start: float
-    duration: float
-    value_W: float
+    start: float = quantity(unit="s")
+    duration: float = quantity(unit="s", minimum=0.0, strict=True)
+    value_W: float = quantity(unit="W")
 
     def value(self, t: ArrayLike) -> FloatArray:
         """``value_W`` on [start, start + duration), 0 elsewhere."""
@@ -162,30 +159,24 @@ class PulseTrain(Signal):
     ----------
     start
         When the first pulse begins (s).
-        Unit: s. Bounds: any finite number.
     on
         Length of each pulse (s).
-        Unit: s. Bounds: (0, ∞).
     off
         Gap between one pulse's end and the next one's start (s).
-        Unit: s. Bounds: [0, ∞).
     count
         Number of pulses.
-        Bounds: integer in [1, ∞).
     value_W
         The load's height (W); ``value`` in a scenario TOML.
-        Unit: W. Bounds: any finite number.
     bus
         The bus the load is on, in a grid with buses.
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "pulse_train"
-    start: float
-    on: float
-    off: float
-    count: int
-    value_W: float
+    start: float = quantity(unit="s")
+    on: float = quantity(unit="s", minimum=0.0, strict=True)
+    off: float = quantity(unit="s", minimum=0.0)
+    count: int = quantity(minimum=1, integer=True)
+    value_W: float = quantity(unit="W")
 
     def value(self, t: ArrayLike) -> FloatArray:
         """The pulse at ``t``: value_W where start + n·(on + off) ≤ t < that + on, n < count.
@@ -224,22 +215,18 @@ class Ramp(Signal):
     ----------
     start
         When the ramp begins (s).
-        Unit: s. Bounds: any finite number.
     end
         When it reaches ``value`` (s).
-        Unit: s. Bounds: any finite number; end > start.
     value_W
         The load's height (W); ``value`` in a scenario TOML.
-        Unit: W. Bounds: any finite number.
     bus
         The bus the load is on, in a grid with buses.
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "ramp"
-    start: float
-    end: float
-    value_W: float
+    start: float = quantity(unit="s")
+    end: float = quantity(unit="s", note="end > start")
+    value_W: float = quantity(unit="W")
 
     def value(self, t: ArrayLike) -> FloatArray:
         """0 before ``start``, linear up to ``value_W`` at ``end``, ``value_W`` after."""
@@ -267,22 +254,20 @@ class Table(Signal):
     ----------
     times
         The table's times (s).
-        Unit: s. Bounds: a non-empty list of finite numbers, strictly increasing.
     values
         The load at each of ``times`` (W).
-        Unit: W. Bounds: a list of finite numbers, as long as ``times``.
     interpolation
         ``"hold"`` (a staircase) or ``"linear"`` between the times.
-        Bounds: one of "hold", "linear".
     bus
         The bus the load is on, in a grid with buses.
-        Bounds: a bus name of the grid. Default: "" (the single bus).
     """
 
     kind: ClassVar[str] = "table"
-    times: tuple[float, ...]
-    values: tuple[float, ...]
-    interpolation: str = "hold"
+    times: tuple[float, ...] = described(
+        unit="s", note="a non-empty list of finite numbers, strictly increasing")
+    values: tuple[float, ...] = described(
+        unit="W", note="a list of finite numbers, as long as ``times``")
+    interpolation: str = choice("hold", values=INTERPOLATIONS)
 
     def value(self, t: ArrayLike) -> FloatArray:
         """The tabulated value at ``t``, held or interpolated."""
@@ -322,26 +307,19 @@ def _signal_fields(cls: type[Signal]) -> list[str]:
 
 
 def _check_signal(sig: Signal, where: str) -> None:
-    """Validate the numbers of one signal."""
+    """Validate the fields of one signal (their values kept as given)."""
     for name, v in sig.__dict__.items():
         fname = _TOML_NAME.get(name, name)
         if name == "bus":
             if not isinstance(v, str) or (v and not v.isidentifier()):
                 raise ConfigError(f"{where}.bus must be a bus name, got {v!r}")
-        elif name == "count":
-            number(v, f"{where}.{fname}", minimum=1, integer=True)
-        elif name in ("duration", "on", "off"):
-            number(v, f"{where}.{fname}", minimum=0.0, strict=name != "off", unit="s")
         elif name in ("times", "values"):
             if not isinstance(v, tuple) or not v:
                 raise ConfigError(f"{where}.{fname} must be a non-empty list of numbers, got {v!r}")
             for i, e in enumerate(v):
                 number(e, f"{where}.{fname}[{i}]")
-        elif name == "interpolation":
-            if v not in ("hold", "linear"):
-                raise ConfigError(f"{where}.interpolation must be 'hold' or 'linear', got {v!r}")
         else:
-            number(v, f"{where}.{fname}")
+            checked(sig, name, f"{where}.{fname}")
     if isinstance(sig, Ramp) and not sig.end > sig.start:
         raise ConfigError(f"{where}: ramp end must be > start, got start={sig.start}, "
                           f"end={sig.end}")

@@ -6,8 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..config_check import number
-from ..errors import ConfigError
+from ..schema import check_fields, quantity
 from .grid import Grid
 from .model import GridModel
 
@@ -44,36 +43,23 @@ class UncertaintySettings:
     ----------
     noise_V
         Standard deviation of the noise on measured voltages (Vo, V_C), V.
-        Unit: V. Bounds: [0, ∞).
     noise_A
         Standard deviation of the noise on measured currents, A.
-        Unit: A. Bounds: [0, ∞).
     seed
         Seed of the noise.
-        Bounds: integer in [0, ∞).
     model_error_pct
         The NMPC's model has every R, L, C and C_eq off by this percentage from the plant's
         (R' = R·(1 + e/100), …); −100 < e.
-        Unit: %. Bounds: (-100, 1000].
     """
 
-    noise_V: float = 0.0
-    noise_A: float = 0.0
-    seed: int = 0
-    model_error_pct: float = 0.0
+    noise_V: float = quantity(0.0, unit="V", minimum=0.0)
+    noise_A: float = quantity(0.0, unit="A", minimum=0.0)
+    seed: int = quantity(0, minimum=0, integer=True)
+    model_error_pct: float = quantity(0.0, unit="%", minimum=-100.0, strict=True,
+                                      maximum=1000.0)
 
     def __post_init__(self) -> None:
-        w = "uncertainty"
-        object.__setattr__(self, "noise_V", number(self.noise_V, f"{w}.noise_V", minimum=0.0,
-                                                   unit="V"))
-        object.__setattr__(self, "noise_A", number(self.noise_A, f"{w}.noise_A", minimum=0.0,
-                                                   unit="A"))
-        object.__setattr__(self, "seed", number(self.seed, f"{w}.seed", minimum=0,
-                                                integer=True))
-        e = number(self.model_error_pct, f"{w}.model_error_pct")
-        if e <= -100.0 or e > 1000.0:
-            raise ConfigError(f"{w}.model_error_pct must be in (-100, 1000] %, got {e:g}")
-        object.__setattr__(self, "model_error_pct", e)
+        check_fields(self, lambda name: f"uncertainty.{name}")
 
     @property
     def active(self) -> bool:
