@@ -41,10 +41,13 @@ class WallClock:
     controller
         The controller's steps, its rebuilds after a fault included.
     loop
-        The closed loop after the build, ``plant`` and ``controller`` included, the
-        checkpoints not.
+        The closed loop after the build, ``plant``, ``controller`` and ``envelope``
+        included, the checkpoints not.
     output
         Checkpoints, metrics and writing the run's files.
+    envelope
+        Reducing the trajectory to its continuous figures, every bus's envelope and
+        excursions (:mod:`shipgrid.envelope`): part of ``loop``.
     compile
         Writing and compiling generated C (the plant's or a controller's), never booked under
         the part it was compiled for.
@@ -56,6 +59,7 @@ class WallClock:
     loop: float = 0.0
     output: float = 0.0
     compile: float = 0.0
+    envelope: float = 0.0
 
     def book(self, part: str, seconds: float) -> None:
         """Add ``seconds`` to ``part``."""

@@ -145,7 +145,7 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     clock, measurement = WallClock(), measurement or Measurement()
     faults = FaultSchedule(plan, controller.model if isinstance(controller, ModelBased)
                            else plan.model)
-    record = Recorder(plan, controller.name, levels)
+    record = Recorder(plan, controller.name, levels, clock)
     horizon = max(1, int(controller.horizon))
     schedule = plan.schedule(horizon)
     with building(clock):
@@ -207,8 +207,9 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
                                     float(record.x[done, 0])))
     except KeyboardInterrupt:
         message = f"interrupted at t = {plan.t[done]:.3f} s"
-    clock.loop = time.perf_counter() - loop_start - clock.output
-    return record.result(done, message, plant.model.bus_live, _info(faults, plant), clock)
+    result = record.result(done, message, plant.model.bus_live, _info(faults, plant))
+    result.wall_time.loop = time.perf_counter() - loop_start - clock.output
+    return result
 
 
 def _changed(settings: SimulationSettings, changes: dict[str, Any]) -> SimulationSettings:

@@ -23,7 +23,7 @@ from typing import Any
 COMMAND = ("run", "paper", "--controller", "nmpc-central")
 """The command timed (``--out`` a temporary folder, ``--quiet``)."""
 
-CLOCKS = ("build", "plant", "controller", "loop", "output")
+CLOCKS = ("build", "plant", "controller", "envelope", "loop", "output")
 """The fields of ``summary.json``'s ``wall_time_s`` that the breakdown reports (s)."""
 
 GOAL_S = 1.5

@@ -10,6 +10,7 @@ of what is recorded so far: the whole run, or the part a checkpoint or a stop sa
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -39,12 +40,17 @@ class Recorder:
     levels
         The bands (fractions of V_ref) whose excursions every bus records on the continuous
         trajectory (:mod:`shipgrid.excursions`).
+    clock
+        The run's wall clock, on which the reduction of the trajectory to its continuous
+        figures is booked (``envelope``).
     """
 
-    def __init__(self, plan: RunPlan, controller: str, levels: Sequence[float]) -> None:
+    def __init__(self, plan: RunPlan, controller: str, levels: Sequence[float],
+                 clock: WallClock) -> None:
         model, n = plan.model, plan.n
         self.plan = plan
         self.controller = controller
+        self.clock = clock
         self.loads = plan.loads()
         self.envelopes = EnvelopeRecorder(plan.grid.V_ref, envelope_step(
             model.eigenvalues(plan.x0, np.zeros(model.nu), self.loads[0]), plan.t_s),
@@ -104,8 +110,10 @@ class Recorder:
         """Record the segment [a, b] of interval ``k``, which began in state ``x_a``."""
         d0, slope = loads
         tt = a + (b - a) * np.array([0.0, *taus])
+        tic = time.perf_counter()  # a batch of intervals is reduced when it is full
         self.envelopes.add(k, tt, np.vstack([x_a, seg.states]), u,
                            d0 + slope * (tt - a)[:, None], seg.rate)
+        self.clock.book("envelope", time.perf_counter() - tic)
         if self.dense_times is not None:
             picked = np.searchsorted(taus, _inside_taus(inside, a, b))
             self._dense_t.extend(inside)
@@ -128,11 +136,12 @@ class Recorder:
         self.balance[k] = (self.plan.model.energy_change(self.x[k], x_end) - q[1]) / self.plan.t_s
         self.x[k + 1] = x_next
 
-    def result(self, done: int, message: str, live: FloatArray, info: dict[str, Any],
-               wall_time: WallClock | None = None) -> SimulationResult:
+    def result(self, done: int, message: str, live: FloatArray, info: dict[str, Any]
+               ) -> SimulationResult:
         """The result of the first ``done`` intervals; complete if they are all, uneventfully.
 
-        ``live``: the plant's live buses at t_done, whose loads the last sample records.
+        ``live``: the plant's live buses at t_done, whose loads the last sample records. The
+        result's wall clock is a copy of the recorder's: the time so far.
         """
         plan, n = self.plan, self.plan.n
         dense = None
@@ -143,7 +152,10 @@ class Recorder:
             m = min(len(td), len(du))
             dense = DenseOutput(t=td[:m], x=np.asarray(self._dense_x)[:m],
                                 u=np.asarray(du)[:m], loads=plan.profile.loads(td[:m], plan.grid))
+        tic = time.perf_counter()
         envelopes = [e.head(done) for e in self.envelopes.results()]
+        excursions = self.envelopes.excursions(float(plan.t[done]))
+        self.clock.book("envelope", time.perf_counter() - tic)
         self.loads[done] = plan.profile.loads(plan.t[done], plan.grid) * np.repeat(live, 2)
         return SimulationResult(
             grid=plan.grid, controller=self.controller, t_s=plan.t_s, t=plan.t[: done + 1],
@@ -151,10 +163,10 @@ class Recorder:
             cost=self.cost[:done], balance=self.balance[:done], energy=self.energy[:done],
             envelope=worst_bus(envelopes, self.live[:done]),
             bus_envelopes=tuple(envelopes) if plan.grid.is_network else (),
-            bus_live=self.live[:done], excursions=self.envelopes.excursions(float(plan.t[done])),
+            bus_live=self.live[:done], excursions=excursions,
             stats=tuple(self.stats), dense=dense,
             complete=done == n and message == "completed", message=message, info=info,
-            wall_time=wall_time if wall_time is not None else WallClock())
+            wall_time=replace(self.clock))
 
 
 def _dense_times(dense_dt: float, t_final: float) -> FloatArray:
