@@ -189,3 +189,24 @@ def test_readme_what_is_where_matches_the_tree() -> None:
     named = {w.strip().strip("`") for row in rows for w in first[row].split(",")}
     for entry in named:
         assert (ROOT / entry).exists(), f"README names {entry}, which does not exist"
+
+
+MAX_COMPLEXITY = 25
+"""No function of the package with a cyclomatic complexity above this (pyproject.toml's
+``tool.ruff.lint.mccabe``, the same number)."""
+
+
+def test_no_function_branches_too_much() -> None:
+    """McCabe's cyclomatic complexity of every function in src/ is at most
+    :data:`MAX_COMPLEXITY`, as ruff's C901 counts it (the rule and the number are the
+    project's, so that the check cannot drift from the linter's)."""
+    import subprocess
+    import sys
+
+    pyproject = (ROOT.parents[1] / "pyproject.toml").read_text(encoding="utf-8")
+    assert f"max-complexity = {MAX_COMPLEXITY}" in pyproject
+    done = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "--no-cache", "--select", "C901",
+         "--output-format", "concise", str(ROOT)],
+        capture_output=True, text=True, cwd=ROOT.parents[1], check=False)
+    assert done.returncode == 0, f"functions over {MAX_COMPLEXITY}:\n{done.stdout}"
