@@ -14,6 +14,7 @@ from scipy.integrate import solve_ivp
 
 import shipgrid as sg
 from shipgrid.cli import main
+from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.linear_mpc import (
     LinearMPC,
@@ -21,7 +22,6 @@ from shipgrid.controllers.linear_mpc import (
     discrete_linear_model,
     linearize_affine,
 )
-from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.pi import PIControl, tune_pi
 from shipgrid.integration import PlantIntegrator
 from shipgrid.metrics import flatten_metrics

@@ -18,7 +18,8 @@ import pytest
 from scipy.integrate import cumulative_trapezoid
 
 import shipgrid as sg
-from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.controllers.allocation import Mode
+from shipgrid.controllers.ocp import OCP
 from shipgrid.errors import ConfigError
 from shipgrid.metrics import limit_metrics
 from shipgrid.plant.grid import SOC_TAPER, Grid, Unit, paper_grid, paper_limits_grid

@@ -11,9 +11,10 @@ import pytest
 from conftest import PAPER_BREAKPOINTS, PAPER_PLANT, paper_load
 
 import shipgrid as sg
+from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.collocation import RadauCollocation
-from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.controllers.ocp import OCP
 from shipgrid.controllers.solvers import Fatrop, GaussNewtonSQP, Ipopt, describe_solver
 from shipgrid.errors import ConfigError
 from shipgrid.integration import PlantIntegrator

@@ -13,8 +13,8 @@ import pytest
 from conftest import PAPER_PLANT
 
 import shipgrid as sg
+from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.base import StepStatus
-from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.sqp import SAFETY, converged
 
 T_S = 0.05

@@ -12,9 +12,9 @@ import pytest
 
 import shipgrid as sg
 from shipgrid.controllers import codegen
+from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.linear_mpc import LinearMPC
-from shipgrid.controllers.ocp import Mode
 from shipgrid.controllers.settings import SolverName
 from shipgrid.controllers.solvers import (
     SOLVERS,

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 import shipgrid as sg
+from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.base import StepStatus
-from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.controllers.ocp import OCP
 from shipgrid.controllers.rti import PREPARED, SymbolicCondensing
 from shipgrid.controllers.settings import Condensing
 from shipgrid.controllers.solvers import chosen_strategy, preparation

@@ -20,7 +20,8 @@ import shipgrid as sg
 from shipgrid.bench.scale import exponents, fitted_exponent, scale_goals, scale_markdown
 from shipgrid.cli import main
 from shipgrid.controllers import codegen
-from shipgrid.controllers.ocp import OCP, Mode
+from shipgrid.controllers.allocation import Mode
+from shipgrid.controllers.ocp import OCP
 from shipgrid.controllers.solvers import AUTO_SQP, Auto
 from shipgrid.errors import ConfigError
 from shipgrid.plant.model import GridModel

@@ -19,9 +19,9 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from .controllers import Action, Controller, Preview, PrimaryControl, StepStats, StepStatus
+from .controllers.allocation import Mode
 from .controllers.linear_mpc import LinearMPC
 from .controllers.nmpc import NMPC
-from .controllers.ocp import Mode
 from .controllers.pi import PIControl
 from .controllers.settings import NMPCSettings
 from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseError

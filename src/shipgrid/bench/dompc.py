@@ -75,8 +75,8 @@ import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
+from ..controllers.allocation import Mode
 from ..controllers.base import Action, SettingsForecast, StepStats, StepStatus
-from ..controllers.ocp import Mode
 from ..controllers.settings import NMPCSettings
 from ..plant.grid import Grid
 from ..plant.model import GridModel

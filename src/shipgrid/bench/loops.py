@@ -13,9 +13,9 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from ..controllers.allocation import Mode
 from ..controllers.base import Controller
 from ..controllers.nmpc import NMPC
-from ..controllers.ocp import Mode
 from ..controllers.settings import NMPCSettings
 from ..controllers.solvers import SolverStrategy
 from ..metrics import compute_metrics

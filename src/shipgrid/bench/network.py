@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
 
-from ..controllers.ocp import Mode
+from ..controllers.allocation import Mode
 from ..controllers.settings import Condensing, NMPCSettings
 from ..controllers.solvers import (
     LINEAR_STRATEGY,

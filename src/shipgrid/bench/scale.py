@@ -47,7 +47,7 @@ FIT_FROM_BUSES = 4
 
 def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
     """One row in this (fresh) process: the closed loop of ``series`` on the ``zones`` ship."""
-    from ..controllers.ocp import Mode
+    from ..controllers.allocation import Mode
     from ..controllers.settings import SolverName
     from ..metrics import compute_metrics
     from ..plant.model import GridModel

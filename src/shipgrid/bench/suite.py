@@ -17,7 +17,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..controllers.ocp import OCP, Mode
+from ..controllers.allocation import Mode
+from ..controllers.ocp import OCP
 from ..controllers.settings import NMPCSettings
 from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy, chosen_strategy
 from ..plant.grid import paper_grid

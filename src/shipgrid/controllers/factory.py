@@ -6,10 +6,10 @@ from typing import Any
 
 from ..plant.model import GridModel
 from ..settings import ControllerKind
+from .allocation import Mode
 from .base import Controller
 from .linear_mpc import LinearMPC
 from .nmpc import NMPC
-from .ocp import Mode
 from .pi import PIControl
 from .primary import PrimaryControl
 from .settings import NMPCSettings

@@ -72,13 +72,11 @@ from ..config_check import enum_value
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
+from .allocation import Mode, decision_inputs, input_voltages
 from .base import Action, SettingsForecast, StepStats, StepStatus, adapted_to, prepared, restoring
 from .evaluation import quiet_stdout
-from .ocp import (
-    Mode,
-    StageSizes,
-    decision_inputs,
-    input_voltages,
+from .ocp import StageSizes
+from .penalties import (
     limit_rows,
     limit_slacks,
     plan_slacks,
@@ -195,13 +193,13 @@ class LinearQP(StageSizes):
     def ramped(self) -> tuple[int, ...]:
         """Indices into x of the currents with ramp rows, as in the OCP.
 
-        See :func:`~shipgrid.controllers.ocp.ramped_columns`.
+        See :func:`~shipgrid.controllers.penalties.ramped_columns`.
         """
         return ramped_columns(self.model, self.mode)
 
     @property
     def n_slack(self) -> int:
-        """Slacks per stage, in the OCP's layout (:func:`~.ocp.limit_slacks`)."""
+        """Slacks per stage, in the OCP's layout (:func:`~.penalties.limit_slacks`)."""
         return limit_slacks(self.model, bool(self.ramped))
 
     @property

@@ -24,9 +24,10 @@ from ..config_check import enum_value, number
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
+from .allocation import Mode
 from .base import Action, SettingsForecast, StepStats, StepStatus, adapted_to, prepared, restoring
 from .evaluation import OCPSolver
-from .ocp import OCP, Mode
+from .ocp import OCP
 from .settings import NMPCSettings
 from .solvers import SolverRecord, SolverStrategy, chosen_strategy
 

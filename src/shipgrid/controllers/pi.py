@@ -93,9 +93,9 @@ from ..arrays import FloatArray
 from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
+from .allocation import Mode, allocation, decision_inputs, input_voltages
 from .base import Action
 from .linear_mpc import discrete_linear_model
-from .ocp import Mode, allocation, decision_inputs, input_voltages
 from .settings import Preview
 
 DOMINANT_POLE = 0.5
