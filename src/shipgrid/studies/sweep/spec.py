@@ -22,7 +22,6 @@ from ...errors import ConfigError
 from ...metrics import SAVING_COLUMN, UnknownMetricError, metric
 from ...scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
 from .paths import apply_assignments, canonical, get_field, parse_field
-from .plotspecs import HeatmapSpec, ParetoSpec, plots_from
 
 SWEEP_DIR = Path(__file__).parents[2] / "data" / "sweeps"
 """Where the built-in sweeps (``<name>.toml``) live."""
@@ -35,9 +34,21 @@ SWEEP_FIELDS = ("name", "description", "base", "set", "mode", "vary", "reference
 VARY_FIELDS = ("field", "values", "label", "factor")
 
 
+HEATMAP_FIELDS = ("x", "y", "panels", "metrics")
+
+
+PARETO_FIELDS = ("x", "y", "label", "series")
+
+
 SWEEP_SOURCES = ("run", "uncertainty", "sweep")
 """The registry's metrics a sweep figure may name: every scalar a run records (its
 ``results.csv`` column) and the sweep's own :data:`SAVING_COLUMN`."""
+
+
+HEATMAP_METRICS = ("voltage_mape_continuous_pct", "voltage_mape_pct", "Vo_min",
+                   "recovery_time_mean_s", "operating_cost")
+"""Heatmaps drawn when ``[plots.heatmap]`` names no ``metrics``: the continuous MAPE first
+(the sampled one rewards a longer t_s, which sees less of the ringing between samples)."""
 
 
 class SweepMode(StrEnum):
@@ -112,6 +123,59 @@ class Vary:
         if self.factor != 1.0:
             d["factor"] = self.factor
         return d
+
+
+@dataclass(frozen=True, kw_only=True)
+class HeatmapSpec:
+    """Heatmaps of metrics over two varied fields, one panel per value of a third.
+
+    Parameters
+    ----------
+    x, y
+        Varied fields on the horizontal and vertical axis.
+    panels
+        Varied field with one panel per value (e.g. ``controller``), or empty.
+    metrics
+        Metric columns, one figure each: keys of the registry
+        (:func:`shipgrid.metrics.metric`), nested ones dotted (``solve_time_ms.median``).
+    """
+
+    x: str
+    y: str
+    panels: str = ""
+    metrics: tuple[str, ...] = HEATMAP_METRICS
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML form."""
+        d: dict[str, Any] = {"x": self.x, "y": self.y, "metrics": list(self.metrics)}
+        if self.panels:
+            d["panels"] = self.panels
+        return d
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParetoSpec:
+    """A trade-off plot of one metric against another, over every cell.
+
+    Parameters
+    ----------
+    x, y
+        Metric columns (e.g. ``voltage_mape_pct`` and ``operating_cost_saving_pct``).
+    label
+        Varied field whose value annotates each point (e.g. ``nmpc.Q``), or empty.
+    series
+        Varied field with one line per value (e.g. ``nmpc.psi_scale``), or empty.
+    """
+
+    x: str
+    y: str
+    label: str = ""
+    series: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """TOML form."""
+        d = {"x": self.x, "y": self.y, "label": self.label, "series": self.series}
+        return {k: v for k, v in d.items() if v}
 
 
 @dataclass(frozen=True)
@@ -382,7 +446,7 @@ class Sweep:
             vary=tuple(_vary_from(v, i) for i, v in enumerate(raw_vary)),
             reference=_assignments_from(data.get("reference", {}), "reference"),
             envelope=_envelope_from(data.get("envelope"), base_dir),
-            **plots_from(data.get("plots", {})),
+            **_plots_from(data.get("plots", {})),
         )
 
     @classmethod
@@ -481,6 +545,44 @@ def _vary_from(raw: Any, i: int) -> Vary:
                     factor=raw.get("factor", 1.0))
     except ConfigError as err:
         raise ConfigError(f"{where}: {err}") from None
+
+
+def _str_field(raw: Mapping[str, Any], key: str, where: str, required: bool) -> str:
+    if key not in raw:
+        if required:
+            raise ConfigError(f"{where}: missing required key {key!r}")
+        return ""
+    v = raw[key]
+    if not isinstance(v, str) or not v:
+        raise ConfigError(f"{where}.{key} must be a non-empty string, got {v!r}")
+    return v
+
+
+def _plots_from(raw: Any) -> dict[str, Any]:
+    require_table(raw, "plots")
+    check_keys(raw, ("heatmap", "pareto"), "plots")
+    out: dict[str, Any] = {}
+    if "heatmap" in raw:
+        h = raw["heatmap"]
+        require_table(h, "plots.heatmap")
+        check_keys(h, HEATMAP_FIELDS, "plots.heatmap")
+        metrics = h.get("metrics", list(HEATMAP_METRICS))
+        if not isinstance(metrics, list) or not metrics:
+            raise ConfigError(f"plots.heatmap.metrics must be a non-empty list of metric "
+                              f"names, got {metrics!r}")
+        out["heatmap"] = HeatmapSpec(
+            x=_str_field(h, "x", "plots.heatmap", True),
+            y=_str_field(h, "y", "plots.heatmap", True),
+            panels=_str_field(h, "panels", "plots.heatmap", False), metrics=tuple(metrics))
+    if "pareto" in raw:
+        p = raw["pareto"]
+        require_table(p, "plots.pareto")
+        check_keys(p, PARETO_FIELDS, "plots.pareto")
+        out["pareto"] = ParetoSpec(
+            x=_str_field(p, "x", "plots.pareto", True), y=_str_field(p, "y", "plots.pareto", True),
+            label=_str_field(p, "label", "plots.pareto", False),
+            series=_str_field(p, "series", "plots.pareto", False))
+    return out
 
 
 def builtin_sweeps() -> list[str]:
