@@ -149,8 +149,8 @@ def test_the_checker_sees_what_it_must() -> None:
     """The reader of imports finds a relative import, one inside a function and an absolute
     one (so the tests above cannot pass by seeing nothing)."""
     assert "plant.grid" in IMPORTS["scenario"]  # from .plant.grid import ... (module level)
-    assert "studies.run" in IMPORTS["cli"]  # from .studies.run import ... (in a function)
-    assert _layer("plant.grid") < _layer("scenario") < _layer("cli")
+    assert "studies.run" in IMPORTS["commands.run"]  # from ..studies.run import ... (in a function)
+    assert _layer("plant.grid") < _layer("scenario") < _layer("commands.run") < _layer("cli")
     # a type-only import is left out: the NMPC names its settings' type, nothing more
     assert "settings" not in IMPORTS["controllers.nmpc"]
     assert "NMPCSettings" in MODULES["controllers.nmpc"].read_text(encoding="utf-8")

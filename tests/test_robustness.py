@@ -265,7 +265,7 @@ def test_cli_out_read_only(tmp_path: Path, capsys, monkeypatch) -> None:
         def refuse(*args: object, **kwargs: object) -> None:
             raise PermissionError(13, "Permission denied")
 
-        monkeypatch.setattr("shipgrid.cli.tempfile.mkstemp", refuse)
+        monkeypatch.setattr("shipgrid.commands.folders.tempfile.mkstemp", refuse)
     try:
         rc = main(["run", "paper", "--out", str(ro), "--quiet"])
     finally:
@@ -626,10 +626,10 @@ def test_the_interrupt_handler_stops_waits_and_abandons(capsys) -> None:
     """``shipgrid run``'s handler: the first signal stops the run (KeyboardInterrupt, the
     stop flag set); one while it stops is told to wait; once the results are being written,
     the first is told to wait and that a second abandons them, and the second does."""
-    from shipgrid.cli import _RunSignals
+    from shipgrid.commands.run import RunSignals
     from shipgrid.simulate import _STOP, stop_requested
 
-    handler = _RunSignals()
+    handler = RunSignals()
     try:
         with pytest.raises(KeyboardInterrupt):
             handler(signal.SIGINT, None)

@@ -25,6 +25,7 @@ from ..compliance import (
 )
 from ..errors import ConfigError
 from ..output import write_json
+from .options import Subcommands
 
 COMPLIANCE_FILE = "compliance.json"
 """What ``check`` (and ``run --envelope``) writes into the run folder."""
@@ -74,8 +75,8 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parsers(sub: Any) -> None:
-    """Register ``check`` and ``envelope`` on the subparsers ``sub`` of ``shipgrid``."""
+def add_check(sub: Subcommands) -> None:
+    """Register ``check`` on the subparsers ``sub`` of ``shipgrid``."""
     c = sub.add_parser("check", help="judge a run folder against a tolerance envelope",
                        description="Judge the continuous bus voltages of the run in RUNDIR "
                                    "against a magnitude-duration envelope (a TOML file or a "
@@ -86,6 +87,10 @@ def add_parsers(sub: Any) -> None:
     c.add_argument("--envelope", required=True, metavar="FILE|NAME",
                    help="the envelope: a TOML file or a built-in name")
     c.set_defaults(func=cmd_check)
+
+
+def add_envelope(sub: Subcommands) -> None:
+    """Register ``envelope`` on the subparsers ``sub`` of ``shipgrid``."""
     e = sub.add_parser("envelope", help="list or show the built-in tolerance envelopes",
                        description="'list' names the built-in envelopes with their sources; "
                                    "'show NAME' prints one as TOML, to start one's own.")

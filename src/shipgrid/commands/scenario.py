@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
 
 from ..errors import ConfigError, ShipgridError
 from ..plant.zonal import MAX_ZONES
 from ..scenario import BUILTIN_SCENARIOS, load_scenario, zonal_scenario
+from .options import Subcommands
 
 ACTIONS = ("show", "list", "zonal")
 
@@ -41,8 +41,8 @@ def cmd_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_parser(sub: Any) -> None:
-    """Register ``scenario`` on the subparsers ``sub`` of the ``shipgrid`` parser."""
+def add_scenario(sub: Subcommands) -> None:
+    """Register ``scenario`` on the subparsers ``sub`` of ``shipgrid``."""
     s = sub.add_parser("scenario", help="show or list scenarios, or build a zonal ship",
                        description="'show NAME' prints a complete scenario TOML that can be "
                                    "saved, edited and run; 'list' names the built-ins; "
