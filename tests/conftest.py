@@ -241,7 +241,7 @@ def spec():
 def paper_primary_run():
     """shipgrid's primary-control run of the paper profile (T_f = 20 s, t_s = 0.05 s)."""
     from shipgrid.controllers import PrimaryControl
-    from shipgrid.plant.grid import paper_grid
+    from shipgrid.plant.paper import paper_grid
     from shipgrid.plant.profiles import paper_profile
     from shipgrid.simulate import simulate
 

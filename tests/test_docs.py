@@ -21,7 +21,8 @@ from shipgrid import docs_reference as ref
 from shipgrid.errors import ConfigError
 from shipgrid.integration import IntegratorSettings
 from shipgrid.plant.events import Event
-from shipgrid.plant.grid import Bus, Grid, Line, Unit, paper_grid
+from shipgrid.plant.grid import Bus, Grid, Line, Unit
+from shipgrid.plant.paper import paper_grid
 from shipgrid.plant.profiles import Column, LoadProfile, paper_profile
 from shipgrid.plant.signals import SIGNAL_KINDS
 from shipgrid.plant.uncertainty import UncertaintySettings

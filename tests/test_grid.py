@@ -7,8 +7,9 @@ import math
 import pytest
 
 from shipgrid.errors import ConfigError
-from shipgrid.plant.grid import Grid, Unit, UnitKind, paper_grid
+from shipgrid.plant.grid import Grid, Unit, UnitKind
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.paper import paper_grid
 
 G, B, S = UnitKind.GENERATOR, UnitKind.BATTERY, UnitKind.SUPERCAPACITOR
 

@@ -39,7 +39,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 """Module or package names (relative to ``shipgrid``), lowest layer first. The package's own
 ``__init__`` (the public API) may import anything."""
 
-MAX_LINES = 700
+MAX_LINES = 600
 """No module longer than this (lines)."""
 
 

@@ -21,8 +21,9 @@ import shipgrid as sg
 from shipgrid.controllers.ocp import OCP, Mode
 from shipgrid.errors import ConfigError
 from shipgrid.metrics import limit_metrics
-from shipgrid.plant.grid import SOC_TAPER, Grid, Unit, paper_grid, paper_limits_grid
+from shipgrid.plant.grid import SOC_TAPER, Grid, Unit
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.paper import paper_grid, paper_limits_grid
 
 T_S = 0.05
 V_REF = 6000.0

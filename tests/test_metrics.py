@@ -16,7 +16,7 @@ from shipgrid.metrics import (
     solver_metrics,
     voltage_mape,
 )
-from shipgrid.plant.grid import paper_grid
+from shipgrid.plant.paper import paper_grid
 from shipgrid.results import SimulationResult
 
 V_REF = 6000.0

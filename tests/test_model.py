@@ -13,8 +13,9 @@ import pytest
 from scipy.optimize import brentq, linear_sum_assignment
 
 from shipgrid.errors import ConfigError, ShipgridError, VoltageCollapseError
-from shipgrid.plant.grid import Grid, Unit, UnitKind, paper_grid
+from shipgrid.plant.grid import Grid, Unit, UnitKind
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.paper import paper_grid
 
 V_REF = 6000.0
 R_RES = np.array([0.05, 0.10, 0.225, 0.45])  # SGa, SGb, Ba, Bb (docs/model.md §6.1)

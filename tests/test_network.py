@@ -23,7 +23,8 @@ from shipgrid.cli import main
 from shipgrid.controllers.solvers import AUTO_SQP, Auto
 from shipgrid.errors import ConfigError
 from shipgrid.plant.events import Event
-from shipgrid.plant.grid import Bus, Grid, Line, paper_grid
+from shipgrid.plant.grid import Bus, Grid, Line
+from shipgrid.plant.paper import paper_grid
 from shipgrid.plant.profiles import LoadProfile, paper_profile
 from shipgrid.plant.signals import Constant
 from shipgrid.scenario import Scenario, load_scenario, paper_scenario, two_zone_scenario

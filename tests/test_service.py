@@ -19,8 +19,9 @@ from shipgrid.cli import main
 from shipgrid.controllers.base import StepStatus
 from shipgrid.controllers.factory import make_controller
 from shipgrid.errors import ConfigError
-from shipgrid.plant.grid import Unit, paper_grid, paper_limits_grid
+from shipgrid.plant.grid import Unit
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.paper import paper_grid, paper_limits_grid
 from shipgrid.scenario import paper_scenario
 from shipgrid.service.certs import CLIENT_URI, SERVER_URI, CertPaths, init_certs
 from shipgrid.service.core import ServiceCore

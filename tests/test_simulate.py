@@ -23,7 +23,8 @@ import pytest
 from shipgrid.controllers import Action, Controller, Preview, PrimaryControl
 from shipgrid.errors import ConfigError, VoltageCollapseError
 from shipgrid.metrics import voltage_mape
-from shipgrid.plant.grid import Grid, Unit, UnitKind, paper_grid
+from shipgrid.plant.grid import Grid, Unit, UnitKind
+from shipgrid.plant.paper import paper_grid
 from shipgrid.plant.profiles import LoadProfile, paper_profile
 from shipgrid.plant.signals import Constant, Pulse, Ramp, Step
 from shipgrid.simulate import simulate

@@ -27,8 +27,9 @@ from .errors import ConfigError, ShipgridError, SolverError, VoltageCollapseErro
 from .integration import IntegratorSettings
 from .metrics import Metrics, MetricSpec, compute_metrics, metric
 from .plant.events import Event, EventKind
-from .plant.grid import Grid, Unit, UnitKind, paper_grid, paper_limits_grid
+from .plant.grid import Grid, Unit, UnitKind
 from .plant.model import GridModel
+from .plant.paper import paper_grid, paper_limits_grid
 from .plant.profiles import LoadProfile, paper_profile
 from .plant.signals import Constant, Pulse, PulseTrain, Ramp, Step, Table
 from .plant.uncertainty import UncertaintySettings

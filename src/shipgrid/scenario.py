@@ -26,9 +26,8 @@ from .plant.grid import (
     Grid,
     Line,
     Unit,
-    paper_grid,
-    paper_limits_grid,
 )
+from .plant.paper import paper_grid, paper_limits_grid
 from .plant.profiles import LoadProfile, paper_profile
 from .plant.signals import SIGNAL_KINDS, Pulse, PulseTrain, Table
 from .plant.uncertainty import UncertaintySettings
@@ -240,8 +239,8 @@ def stress_scenario() -> Scenario:
 def with_limits(scenario: Scenario) -> Scenario:
     """``scenario`` on the paper grid with ratings, ramp rates and state of charge.
 
-    The grid is :func:`~shipgrid.plant.grid.paper_limits_grid` (docs/model.md §6.3); the scenario is
-    renamed ``paper-limits``.
+    The grid is :func:`~shipgrid.plant.paper.paper_limits_grid` (docs/model.md §6.3); the
+    scenario is renamed ``paper-limits``.
 
     Its NMPCs use the converged SQP whatever the horizon: fatrop stalls short of its
     tolerance (dual infeasibility ≈ 1e-4) on the NLP with active ramp-rate rows, where the

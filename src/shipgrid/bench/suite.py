@@ -19,8 +19,8 @@ import numpy as np
 
 from ..controllers.ocp import OCP, Mode
 from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy
-from ..plant.grid import paper_grid
 from ..plant.model import GridModel
+from ..plant.paper import paper_grid
 from ..plant.profiles import paper_profile
 from ..settings import NMPCSettings
 from ..version import __version__

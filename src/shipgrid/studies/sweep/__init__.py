@@ -1,7 +1,8 @@
 """Sweeps: many closed loops over a grid or list of settings, on a pool or Dask, resumable.
 
 The package's modules, lowest first: :mod:`~shipgrid.studies.sweep.paths` (dotted field
-paths), :mod:`~shipgrid.studies.sweep.spec` (the description and its cells),
+paths, a scenario with fields set by them), :mod:`~shipgrid.studies.sweep.spec` (the
+description and its cells),
 :mod:`~shipgrid.studies.sweep.cells` (running one cell, on the backends of
 :mod:`shipgrid.studies.runner`: this process, a local pool, Dask),
 :mod:`~shipgrid.studies.sweep.store` (the folder and ``results.csv``),
@@ -10,7 +11,7 @@ paths), :mod:`~shipgrid.studies.sweep.spec` (the description and its cells),
 """
 
 from .cells import CellOutcome, run_cell
-from .paths import apply_assignments, get_field, parse_field, set_field
+from .paths import apply_assignments, get_field, parse_field, set_field, with_assignments
 from .run import SweepInterrupted, SweepReport, run_sweep
 from .spec import (
     Cell,
@@ -23,7 +24,6 @@ from .spec import (
     Vary,
     builtin_sweeps,
     load_sweep,
-    with_assignments,
 )
 from .store import SweepFolder, results_rows, write_results
 

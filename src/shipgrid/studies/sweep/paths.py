@@ -1,4 +1,4 @@
-"""Dotted field paths into a scenario's TOML form, read and set.
+"""Dotted field paths into a scenario's TOML form, read and set; a scenario with fields set.
 
 For example ``controller``, ``nmpc.Q``, ``profile.ppl[0].value``, ``grid.units[3].psi``.
 """
@@ -10,10 +10,11 @@ import difflib
 import json
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 from ...errors import ConfigError
-from ...scenario import table_keys
+from ...scenario import Scenario, table_keys
 
 # ---- field paths ---------------------------------------------------------------------------
 _SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
@@ -122,6 +123,31 @@ def apply_assignments(base: Mapping[str, Any], assignments: Iterable[tuple[str, 
     for path, value in assignments:
         out = set_field(out, path, value)
     return out
+
+
+def with_assignments(base: Scenario, assignments: Sequence[tuple[str, Any]],
+                     where: str = "set") -> Scenario:
+    """``base`` with every (dotted field path, value) set, validated as a scenario file is.
+
+    A value may be a quantity with a unit (``"8 MW"``). Where no path is under ``profile``
+    the profile is kept as it is (its source and the span of a CSV table, checked against
+    the new ``simulation.t_final``).
+
+    Raises
+    ------
+    ConfigError
+        Prefixed by ``where``: an unknown path (with the nearest existing one) or a value
+        the scenario refuses.
+    """
+    if not assignments:
+        return base
+    try:
+        new = Scenario.from_dict(apply_assignments(base.to_dict(), assignments))
+        if not any(parse_field(path)[0] == "profile" for path, _ in assignments):
+            new = replace(new, profile=base.profile)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+    return new
 
 
 def canonical(obj: Any) -> str:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ from ...config_check import check_keys, enum_value, number, read_toml, require_t
 from ...errors import ConfigError
 from ...metrics import SAVING_COLUMN, UnknownMetricError, metric
 from ...scenario import BUILTIN_SCENARIOS, Scenario, load_scenario
-from .paths import apply_assignments, canonical, get_field, parse_field
+from .paths import apply_assignments, canonical, get_field, parse_field, with_assignments
 
 SWEEP_DIR = Path(__file__).parents[2] / "data" / "sweeps"
 """Where the built-in sweeps (``<name>.toml``) live."""
@@ -503,31 +503,6 @@ def _assignments_from(raw: Any, where: str) -> tuple[tuple[str, Any], ...]:
 
 def _apply_set(base: Scenario, raw: Any) -> Scenario:
     return with_assignments(base, _assignments_from(raw, "set"), "set")
-
-
-def with_assignments(base: Scenario, assignments: Sequence[tuple[str, Any]],
-                     where: str = "set") -> Scenario:
-    """``base`` with every (dotted field path, value) set, validated as a scenario file is.
-
-    A value may be a quantity with a unit (``"8 MW"``). Where no path is under ``profile``
-    the profile is kept as it is (its source and the span of a CSV table, checked against
-    the new ``simulation.t_final``).
-
-    Raises
-    ------
-    ConfigError
-        Prefixed by ``where``: an unknown path (with the nearest existing one) or a value
-        the scenario refuses.
-    """
-    if not assignments:
-        return base
-    try:
-        new = Scenario.from_dict(apply_assignments(base.to_dict(), assignments))
-        if not any(parse_field(path)[0] == "profile" for path, _ in assignments):
-            new = replace(new, profile=base.profile)
-    except ConfigError as err:
-        raise ConfigError(f"{where}: {err}") from None
-    return new
 
 
 def _vary_from(raw: Any, i: int) -> Vary:
