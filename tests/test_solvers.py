@@ -194,3 +194,24 @@ def test_a_buffered_function_reads_and_writes_numpy_arrays_in_place() -> None:
         BufferedFunction(f, results={"y": np.zeros(3)})
     with pytest.raises(ValueError, match="not contiguous"):
         BufferedFunction(f, results={"y": np.zeros((4, 2))[:, 0]})
+
+
+def test_the_c_of_an_nlp_is_written_into_its_folder_as_casadi_writes_it(tmp_path,
+                                                                        monkeypatch) -> None:
+    """The source of an NLP solver's functions is CasADi's ``generate_dependencies`` output,
+    byte for byte (so its library keeps its name in the cache), written into the folder named,
+    with the working directory left as it was (other threads may rely on it)."""
+    import casadi as ca
+
+    from shipgrid.controllers.ocp import OCP
+
+    ocp = OCP(MODEL, sg.NMPCSettings(horizon=3), T_S, Mode.CENTRAL)
+    nlp = ca.nlpsol("nmpc", "ipopt", ocp.nlp, {"expand": True, "print_time": False})
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    monkeypatch.chdir(here)
+    nlp.generate_dependencies("nlp.c")
+    assert codegen._write((nlp,), there) == (here / "nlp.c").read_bytes()
+    assert [p.name for p in there.iterdir()] == ["nlp.c"]
+    assert [p.name for p in here.iterdir()] == ["nlp.c"]

@@ -134,19 +134,22 @@ def compiler() -> str | None:
     return shutil.which("gcc") or shutil.which("cc")
 
 
-def _write_source(functions: tuple[ca.Function, ...], name: str) -> None:
-    """Write the C source ``name`` in the working directory.
+def _write_source(functions: tuple[ca.Function, ...], src: Path) -> None:
+    """Write the C source of ``functions`` into the file ``src``.
 
     The source holds an NLP solver's oracle functions, or the given plain functions (each
-    callable by its name).
+    callable by its name). CasADi writes the file named by the generator into the folder its
+    prefix names (the process's working directory is left alone: other threads may run); an
+    NLP solver's functions are those its ``generate_dependencies`` writes, in its order: the
+    oracle, then every function the solver holds, by name.
     """
     if len(functions) == 1 and functions[0].is_a("Nlpsol", True):
-        functions[0].generate_dependencies(name)
-        return
-    gen = ca.CodeGenerator(name)
+        (solver,) = functions
+        functions = (solver.oracle(), *(solver.get_function(n) for n in solver.get_function()))
+    gen = ca.CodeGenerator(src.name)
     for fn in functions:
         gen.add(fn)
-    gen.generate()
+    gen.generate(f"{src.parent}{os.sep}")
 
 
 def _instructions(function: ca.Function) -> int:
@@ -190,12 +193,7 @@ def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
         If the source is larger than :data:`MAX_SOURCE_BYTES`.
     """
     src = tmp / "nlp.c"
-    cwd = os.getcwd()
-    try:
-        os.chdir(tmp)  # CasADi writes the file relative to the working directory
-        _write_source(functions, src.name)
-    finally:
-        os.chdir(cwd)
+    _write_source(functions, src)
     code = src.read_bytes()
     if len(code) > MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code is {len(code) / 1e6:.1f} MB (more than "
