@@ -44,16 +44,16 @@ def _runs(**change):
                     "sc_return_time_mean_s": 2.5, "events": [{"sc_return_time": 2.5}],
                     "power_settling_time_mean_s": 2.0, "sharing_ratio": {"SGa/SGb": 2.0},
                     "operating_cost": 110.0},
-        "cs1": {"voltage_mape_continuous_pct": 0.02, "voltage_mape_pct": 0.015,
-                "sc_return_time_mean_s": 0.5, "events": [{"sc_return_time": 0.5}],
-                "power_settling_time_mean_s": 0.5, "sharing_ratio": {"SGa/SGb": 2.0},
-                "operating_cost": 100.0},
-        "cs2": {"voltage_mape_continuous_pct": 0.02, "voltage_mape_pct": 0.015,
-                "sc_return_time_mean_s": 0.5, "events": [{"sc_return_time": 0.5}],
-                "power_settling_time_mean_s": 0.5, "sharing_ratio": {"SGa/SGb": 1.5},
-                "operating_cost": 85.0},
+        "nmpc-central": {"voltage_mape_continuous_pct": 0.02, "voltage_mape_pct": 0.015,
+                         "sc_return_time_mean_s": 0.5, "events": [{"sc_return_time": 0.5}],
+                         "power_settling_time_mean_s": 0.5, "sharing_ratio": {"SGa/SGb": 2.0},
+                         "operating_cost": 100.0},
+        "nmpc-local": {"voltage_mape_continuous_pct": 0.02, "voltage_mape_pct": 0.015,
+                       "sc_return_time_mean_s": 0.5, "events": [{"sc_return_time": 0.5}],
+                       "power_settling_time_mean_s": 0.5, "sharing_ratio": {"SGa/SGb": 1.5},
+                       "operating_cost": 85.0},
     }
-    dv = {"cs1": 100.0, "cs2": 100.0, "primary": 0.0}
+    dv = {"nmpc-central": 100.0, "nmpc-local": 100.0, "primary": 0.0}
     for key, value in change.items():
         case, name = key.split("__")
         if name == "dv":
@@ -71,15 +71,15 @@ def _runs(**change):
 
 RULES = [
     ("voltage MAPE at the samples, primary", {"primary__voltage_mape_pct": 1.4}),
-    ("voltage MAPE at the samples, CS-I", {"cs1__voltage_mape_pct": 0.03}),
-    ("voltage MAPE at the samples, CS-II", {"cs2__voltage_mape_pct": 0.03}),
-    ("max abs(δV)", {"cs2__dv": 151.0}),
-    ("SC back below 0.05 MW after an event, CS-I", {"cs1__sc": 0.2}),
+    ("voltage MAPE at the samples, CS-I", {"nmpc-central__voltage_mape_pct": 0.03}),
+    ("voltage MAPE at the samples, CS-II", {"nmpc-local__voltage_mape_pct": 0.03}),
+    ("max abs(δV)", {"nmpc-local__dv": 151.0}),
+    ("SC back below 0.05 MW after an event, CS-I", {"nmpc-central__sc": 0.2}),
     ("SC back below 0.05 MW, droop less CS-I", {"primary__sc": 1.0}),
     ("unit power settling, droop ÷ CS-I", {"primary__power_settling_time_mean_s": 0.75}),
-    ("steady-state SGa/SGb, CS-I", {"cs1__ratio": 2.2, "cs2__ratio": 2.0}),
-    ("steady-state SGa/SGb, CS-II", {"cs2__ratio": 2.5}),
-    ("operating-cost saving, CS-II vs CS-I", {"cs2__operating_cost": 90.0}),
+    ("steady-state SGa/SGb, CS-I", {"nmpc-central__ratio": 2.2, "nmpc-local__ratio": 2.0}),
+    ("steady-state SGa/SGb, CS-II", {"nmpc-local__ratio": 2.5}),
+    ("operating-cost saving, CS-II vs CS-I", {"nmpc-local__operating_cost": 90.0}),
 ]
 
 

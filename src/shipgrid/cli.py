@@ -18,6 +18,7 @@ from .commands import bench, check, run, scenario, service, studies
 from .commands.folders import forget_created, remove_created
 from .commands.options import Subcommands
 from .errors import ShipgridError
+from .plots.labels import CENTRAL_CASE, LOCAL_CASE
 from .version import __version__
 
 EXIT_CONFIG = 2
@@ -36,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="shipgrid",
         description="Simulate an MVDC shipboard microgrid under droop, centralised NMPC "
-                    "(CS-I) or localised economic NMPC (CS-II) control.",
+                    f"({CENTRAL_CASE}) or localised economic NMPC ({LOCAL_CASE}) control.",
     )
     ap.add_argument("--version", action="version", version=f"shipgrid {__version__}")
     ap.add_argument("--debug", action="store_true",

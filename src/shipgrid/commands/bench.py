@@ -7,6 +7,7 @@ import sys
 
 from ..console import console
 from ..errors import ShipgridError
+from ..plots.labels import CENTRAL_CASE, LOCAL_CASE
 from .folders import native_log, out_folder
 from .options import Subcommands
 
@@ -15,7 +16,8 @@ def add_bench(sub: Subcommands) -> None:
     """Register ``bench`` on the subparsers ``sub`` of ``shipgrid``."""
     b = sub.add_parser("bench", help="benchmarks: solver paths beside do-mpc, scaling",
                        description="Time every NMPC solver path (and do-mpc, if installed: "
-                                   "pip install 'shipgrid[bench]') on CS-I and CS-II of the "
+                                   f"pip install 'shipgrid[bench]') on {CENTRAL_CASE} and "
+                                   f"{LOCAL_CASE} of the "
                                    "paper scenario, the scaling with the horizon and the grid "
                                    "size, and the whole 'shipgrid reproduce'. Writes "
                                    "bench.json and bench.md into --out.")

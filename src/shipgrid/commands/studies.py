@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..console import console, progress_bar
 from ..errors import ShipgridError
+from ..plots.labels import CENTRAL_CASE, LOCAL_CASE
 from ..scenario import load_scenario
 from .folders import native_log, out_folder
 from .options import (
@@ -29,9 +30,10 @@ from .options import (
 def add_reproduce(sub: Subcommands) -> None:
     """Register ``reproduce`` on the subparsers ``sub`` of ``shipgrid``."""
     p = sub.add_parser("reproduce", help="the paper's case studies, figures and metrics table",
-                       description="Run primary, CS-I and CS-II on the paper scenario into "
-                                   "DIR/primary, DIR/cs1, DIR/cs2; draw the paper's figures "
-                                   "into DIR/figures; write DIR/metrics.md and metrics.csv.")
+                       description=f"Run primary, {CENTRAL_CASE} and {LOCAL_CASE} on the paper "
+                                   "scenario into DIR/primary, DIR/nmpc-central, "
+                                   "DIR/nmpc-local; draw the paper's figures into "
+                                   "DIR/figures; write DIR/metrics.md and metrics.csv.")
     p.add_argument("--out", metavar="DIR", default="out", help="output folder (default out)")
     figure_options(p)
     runner_options(p)
@@ -53,8 +55,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                             scheduler=args.scheduler, progress=update)
         finally:
             close()
-    print(f"results in {args.out}/ (report.html, primary, cs1, cs2, figures/, metrics.md, "
-          f"metrics.csv)\n")
+    print(f"results in {args.out}/ (report.html, {', '.join(res['runs'])}, figures/, "
+          f"metrics.md, metrics.csv)\n")
     print((Path(args.out) / "metrics.md").read_text())
     return 0 if all(r.result.complete for r in res["runs"].values()) else 1
 

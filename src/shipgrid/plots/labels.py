@@ -19,8 +19,24 @@ if TYPE_CHECKING:
 
 MW = 1e-6
 
-CONTROLLER_LABELS = {"primary": "primary (droop)", "nmpc-central": "δV$^c$-NMPC (CS-I)",
-                     "nmpc-local": "δV$^l$-ENMPC (CS-II)", "linear-mpc": "linear MPC",
+PAPER_CASES = {"nmpc-central": "CS-I", "nmpc-local": "CS-II"}
+"""The paper's names of its case studies, by the controller each runs: the one table of them,
+for every label that shows them (the controllers themselves are named by their kind)."""
+
+CENTRAL_CASE, LOCAL_CASE = PAPER_CASES["nmpc-central"], PAPER_CASES["nmpc-local"]
+"""The paper's names of the case studies of ``nmpc-central`` (CS-I) and ``nmpc-local``
+(CS-II)."""
+
+
+def case_label(name: str) -> str:
+    """The paper's name of the case study controller ``name`` runs (the name itself if none)."""
+    return PAPER_CASES.get(name, name)
+
+
+CONTROLLER_LABELS = {"primary": "primary (droop)",
+                     "nmpc-central": f"δV$^c$-NMPC ({CENTRAL_CASE})",
+                     "nmpc-local": f"δV$^l$-ENMPC ({LOCAL_CASE})",
+                     "linear-mpc": "linear MPC",
                      "linear-mpc-nominal": "linear MPC (nominal point)",
                      "pi-central": "secondary PI (central)",
                      "pi-local": "secondary PI (per unit)"}

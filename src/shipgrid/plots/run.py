@@ -16,7 +16,7 @@ from ..metrics import metric, saving_key
 from ..plant.grid import Grid, UnitKind
 from ..plant.profiles import LoadProfile
 from ..results import SimulationResult, require_result
-from .labels import MW, controller_label, profile_curve
+from .labels import CENTRAL_CASE, LOCAL_CASE, MW, controller_label, profile_curve
 
 
 def label(result: SimulationResult) -> str:
@@ -187,9 +187,9 @@ def plot_tradeoff(points: Sequence[Mapping[str, float]]) -> Figure:
                     textcoords="offset points", xytext=(4, 4))
     ax.set_xscale("log")
     ax.set_xlabel(metric("voltage_mape_pct").title)
-    ax.set_ylabel(metric(saving_key("CS-I")).title)
+    ax.set_ylabel(metric(saving_key(CENTRAL_CASE)).title)
     ax.grid(True, alpha=0.3, which="both")
-    ax.set_title("CS-II: voltage restoration against cost saving (ψ fixed, Q varied)")
+    ax.set_title(f"{LOCAL_CASE}: voltage restoration against cost saving (ψ fixed, Q varied)")
     return fig
 
 

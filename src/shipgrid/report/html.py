@@ -22,6 +22,7 @@ import numpy as np
 from ..markup import esc
 from ..metrics import MetricSpec, find_metric, flatten_metrics, metric, table_rank
 from ..plant.events import Event
+from ..plots.labels import CENTRAL_CASE, LOCAL_CASE
 from ..units import engineering, in_engineering
 from ..version import __version__
 
@@ -223,14 +224,14 @@ def figures_html(figures: Mapping[str, Figure | str | Path] | Sequence[str | Pat
 
 _CAPTIONS = {
     "fig1_load_profile": "Load profile: P_CPL, P_PPL and their sum",
-    "fig2_power_balance": "Power balance: generation against demand, droop and CS-I",
-    "fig3_cs1_voltage": "CS-I: bus voltage (droop and δVc-NMPC) and its δV",
-    "fig4_cs2_voltage": "CS-II: bus voltage (droop and δVl-ENMPC) and its δV_i",
-    "fig5_unit_powers": "Unit powers, droop against CS-I",
-    "fig6_cs1_sharing": "CS-I: power sharing",
-    "fig7_cs2_sharing": "CS-II: power sharing",
+    "fig2_power_balance": f"Power balance: generation against demand, droop and {CENTRAL_CASE}",
+    "fig3_cs1_voltage": f"{CENTRAL_CASE}: bus voltage (droop and δVc-NMPC) and its δV",
+    "fig4_cs2_voltage": f"{LOCAL_CASE}: bus voltage (droop and δVl-ENMPC) and its δV_i",
+    "fig5_unit_powers": f"Unit powers, droop against {CENTRAL_CASE}",
+    "fig6_cs1_sharing": f"{CENTRAL_CASE}: power sharing",
+    "fig7_cs2_sharing": f"{LOCAL_CASE}: power sharing",
     "fig8_transient_zoom": "Fast transient at the first pulse (dense output)",
-    "fig9_cs2_tradeoff": "CS-II: voltage MAPE against cost saving as Q grows",
+    "fig9_cs2_tradeoff": f"{LOCAL_CASE}: voltage MAPE against cost saving as Q grows",
     "overview": "Overview: bus voltage at the samples with its continuous extremes marked, δV "
                 "and unit powers",
     "ratings": "Unit currents at the samples against their ratings ±I_max (dashed), and "
@@ -242,9 +243,10 @@ _CAPTIONS = {
     "fig10_limits_overview": "paper-limits against paper: bus voltage, generator powers "
                              "(ramp-limited) and states of charge against their bounds",
     "fig11_limits_voltage": "paper-limits: bus voltage at the samples with its continuous "
-                            "extremes marked (droop, CS-I, CS-II) and CS-II's δV",
-    "fig12_limits_cs1_sharing": "paper-limits CS-I: power sharing",
-    "fig13_limits_cs2_sharing": "paper-limits CS-II: power sharing",
+                            f"extremes marked (droop, {CENTRAL_CASE}, {LOCAL_CASE}) and "
+                            f"{LOCAL_CASE}'s δV",
+    "fig12_limits_cs1_sharing": f"paper-limits {CENTRAL_CASE}: power sharing",
+    "fig13_limits_cs2_sharing": f"paper-limits {LOCAL_CASE}: power sharing",
     "pareto": "Pareto front",
 }
 

@@ -13,7 +13,7 @@ trace keeps the extremes of every bucket of samples and every sample near a load
 Usage::
 
     from shipgrid.report.pages import write_run_report
-    write_run_report(run, "out/cs1/report.html")
+    write_run_report(run, "out/nmpc-central/report.html")
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from ..plots.interactive import (
     solver_figure,
     voltage_figure,
 )
-from ..plots.labels import OVERLAY_STEMS, controller_label
+from ..plots.labels import CENTRAL_CASE, LOCAL_CASE, OVERLAY_STEMS, controller_label
 from .html import (
     HEADLINE,
     MAX_TABLE_ROWS,
@@ -200,9 +200,10 @@ def reproduce_report_html(res: Mapping[str, Any],
     table = _paper_table(rows) if rows else metrics_html(metrics, table_id="metrics")
     tradeoff = res.get("tradeoff") or []
     if tradeoff:
-        table += "<h3>CS-II trade-off: the voltage weight Q against the cost saving</h3>"
+        table += (f"<h3>{LOCAL_CASE} trade-off: the voltage weight Q against the cost "
+                  f"saving</h3>")
         head = [metric(k).brief_title for k in ("voltage_mape_pct", "operating_cost",
-                                                 saving_key("CS-I"))]
+                                                 saving_key(CENTRAL_CASE))]
         table += html_table(["Q", *head],
                             [(p["Q"], p["voltage_mape_pct"], p["operating_cost"],
                               p["saving_pct"]) for p in tradeoff])
@@ -237,7 +238,8 @@ def reproduce_report_html(res: Mapping[str, Any],
     sections.append(("solver", "Solver statistics", solver))
     complete = all(r.complete for r in results.values())
     sub = (f"Putri et al., <i>Voltage Restoration in MVDC Shipboard Microgrids with Economic "
-           f"Nonlinear Model Predictive Control</i>: primary, CS-I and CS-II on the "
+           f"Nonlinear Model Predictive Control</i>: primary, {CENTRAL_CASE} and {LOCAL_CASE} "
+           f"on the "
            f"{esc(scenario.name)} scenario. {agree} quantities agree with the paper, "
            f"{differ} differ. "
            + status_badge(complete, "all runs completed" if complete else "a run ended early"))
@@ -253,8 +255,8 @@ def write_reproduce_report(res: Mapping[str, Any], path: str | Path,
     ----------
     res
         What :func:`shipgrid.studies.reproduce.reproduce` returns: ``rows`` (the table beside the
-        paper), ``runs`` (``primary``, ``cs1``, ``cs2``), ``tradeoff`` and, optionally,
-        ``comparison`` (its table and overlay figures are added).
+        paper), ``runs`` (``primary``, ``nmpc-central``, ``nmpc-local``), ``tradeoff`` and,
+        optionally, ``comparison`` (its table and overlay figures are added).
     path
         The HTML file to write.
     figures

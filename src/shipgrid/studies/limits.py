@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,36 +19,38 @@ from ..metrics import limit_metrics
 from ..output import atomic_write
 from ..plant.grid import Grid
 from ..plots import run as plots
+from ..plots.labels import CENTRAL_CASE, LOCAL_CASE
 from ..record import Run
 from ..scenario import Scenario, with_limits
+from ..settings import ControllerKind
 
 PREFIX = "limits "
 """Job-name prefix of the ``paper-limits`` runs in :func:`shipgrid.studies.reproduce.run_many`."""
 
 
-def limits_jobs(base: Scenario, cases: Mapping[str, Any]) -> dict[str, Scenario]:
-    """One job per case (``cases``: name → controller kind).
+def limits_jobs(base: Scenario, kinds: Sequence[ControllerKind]) -> dict[str, Scenario]:
+    """One job per controller of ``kinds``, named :data:`PREFIX` and the controller.
 
     Each runs on ``base`` with the limits of :func:`~shipgrid.scenario.with_limits`.
     """
     limited = with_limits(base)
-    return {PREFIX + case: limited.with_controller(kind) for case, kind in cases.items()}
+    return {PREFIX + kind.value: limited.with_controller(kind) for kind in kinds}
 
 
 def limits_rows(paper: Mapping[str, Run], limited: Mapping[str, Run], grid: Grid
                 ) -> list[dict[str, Any]]:
-    """One row per run.
+    """One row per run (``paper`` and ``limited``: the runs by controller).
 
     Voltage, cost and solver health, then the ramp rates and states of charge of
     :func:`~shipgrid.metrics.limit_metrics` measured against ``grid``'s limits.
     """
     rows = []
     for scenario, runs in (("paper", paper), ("paper-limits", limited)):
-        for case, run in runs.items():
+        for controller, run in runs.items():
             m = run.metrics
             lm = limit_metrics(run.result, grid)
             row: dict[str, Any] = {
-                "scenario": scenario, "case": case,
+                "scenario": scenario, "controller": controller,
                 "voltage_mape_pct": m["voltage_mape_pct"], "Vo_min": m["Vo_min"],
                 "operating_cost": m["operating_cost"],
                 "fallbacks": sum(m["fallbacks"].values()),
@@ -86,15 +88,18 @@ def write_limits_table(out: Path, rows: list[dict[str, Any]]) -> None:
 
 def limits_figures(paper: Mapping[str, Run], limited: Mapping[str, Run], grid: Grid
                    ) -> dict[str, Figure]:
-    """The figure set of the limited case, by file stem."""
-    p, c1, c2 = (limited[k].result for k in ("primary", "cs1", "cs2"))
-    overlay = {"paper CS-I": paper["cs1"].result, "paper CS-II": paper["cs2"].result,
-               "limits droop": p, "limits CS-I": c1, "limits CS-II": c2}
+    """The figure set of the limited case, by file stem (the runs by controller)."""
+    central, local = ControllerKind.NMPC_CENTRAL.value, ControllerKind.NMPC_LOCAL.value
+    p, c1, c2 = (limited[k].result for k in (ControllerKind.PRIMARY.value, central, local))
+    overlay = {f"paper {CENTRAL_CASE}": paper[central].result,
+               f"paper {LOCAL_CASE}": paper[local].result,
+               "limits droop": p, f"limits {CENTRAL_CASE}": c1, f"limits {LOCAL_CASE}": c2}
     return {
         "fig10_limits_overview": plots.plot_limits(overlay, grid),
         "fig11_limits_voltage": plots.plot_voltage([p, c1, c2], c2,
                                                    "paper-limits: bus voltage"),
-        "fig12_limits_cs1_sharing": plots.plot_sharing(c1, "paper-limits CS-I: power sharing"),
-        "fig13_limits_cs2_sharing": plots.plot_sharing(c2,
-                                                       "paper-limits CS-II: power sharing"),
+        "fig12_limits_cs1_sharing": plots.plot_sharing(
+            c1, f"paper-limits {CENTRAL_CASE}: power sharing"),
+        "fig13_limits_cs2_sharing": plots.plot_sharing(
+            c2, f"paper-limits {LOCAL_CASE}: power sharing"),
     }
