@@ -50,7 +50,8 @@ def test_eigenvalues_against_a_finite_difference_jacobian(paper: dict) -> None:
         assert min(abs(z - w) for w in ours) < 1e-4 * max(1.0, abs(z))
     # the least-damped mode is the ≈150 Hz LC mode of the bus, the bus voltage taking part
     first = paper["modes"][0]
-    assert 140 < first["frequency_Hz"] < 160 and first["damping_ratio"] < 0.1
+    assert 140 < first["frequency_Hz"] < 160
+    assert first["damping_ratio"] < 0.1
     assert "Vo" in first["states"]
 
 
@@ -76,7 +77,8 @@ def test_stability_margin_of_one_source_against_the_closed_form(r: float, ind: f
                     rtol=1e-12)
     res = analyze(_one_source(r, ind, c, 0.1 * p_star))
     isl = res["islands"][0]
-    assert isl["limited_by"] == "stability" and isl["stable"]
+    assert isl["limited_by"] == "stability"
+    assert isl["stable"]
     assert res["cpl_stability_margin_W"] == pytest.approx(p_star, rel=5e-6)
     assert isl["max_transferable_power_W"] == pytest.approx(p_max, rel=1e-12)
 
@@ -87,7 +89,8 @@ def test_a_load_beyond_the_transferable_power_is_reported_as_collapse(tmp_path, 
     path.write_text(sc.to_toml())
     assert main(["analyze", str(path), "--out", str(tmp_path / "an")]) == 1
     res = json.loads((tmp_path / "an" / "analysis.json").read_text())
-    assert res["islands"][0]["collapsed"] and res["cpl_stability_margin_W"] is None
+    assert res["islands"][0]["collapsed"]
+    assert res["cpl_stability_margin_W"] is None
     assert "180.000 MW" in res["islands"][0]["message"]
     assert "Collapsed" in capsys.readouterr().out
 
@@ -107,7 +110,8 @@ def test_an_unstable_operating_point_exits_3(tmp_path, capsys):
 def test_cli_analyze_writes_its_files(tmp_path, capsys):
     assert main(["analyze", "paper", "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
-    assert "stability margin" in out and (tmp_path / "a" / "analysis.md").exists()
+    assert "stability margin" in out
+    assert (tmp_path / "a" / "analysis.md").exists()
     res = json.loads((tmp_path / "a" / "analysis.json").read_text())
     # the margin of the paper ship (docs/model.md §7: ≈ 58.6 MW), well inside the
     # transferable 330 MW
@@ -133,7 +137,8 @@ def test_states_of_charge_leave_the_bus_stable():
     paper = analyze(sg.paper_scenario())
     limits = analyze(sg.load_scenario("paper-limits"))
     a, b = paper["islands"][0], limits["islands"][0]
-    assert b["stable"] and b["limited_by"] == "stability"
+    assert b["stable"]
+    assert b["limited_by"] == "stability"
     assert limits["cpl_stability_margin_W"] == pytest.approx(paper["cpl_stability_margin_W"],
                                                              rel=1e-9)
     np.testing.assert_allclose([m["eigenvalue"] for m in b["modes"]],
@@ -161,7 +166,8 @@ def test_the_margin_of_an_unloaded_or_lightly_loaded_bus_is_the_closed_form(load
         assert isl["scale"] == pytest.approx(p_star / load, rel=5e-6)
         assert res["cpl_stability_margin_W"] == pytest.approx(p_star, rel=5e-6)
     else:
-        assert isl["scale"] is None and res["cpl_stability_margin_W"] is None
+        assert isl["scale"] is None
+        assert res["cpl_stability_margin_W"] is None
 
 
 def _islands(load_s: float) -> sg.Scenario:
@@ -183,8 +189,10 @@ def test_an_island_that_collapses_leaves_the_other_islands_figures():
     the power flow, modes and margin it has with S at 5 MW (islands do not couple)."""
     heavy, light = analyze(_islands(70e6)), analyze(_islands(5e6))
     assert [isl["buses"] for isl in heavy["islands"]] == [["P", "Q"], ["S"]]
-    assert heavy["islands"][1]["collapsed"] and "70.0] MW" in heavy["islands"][1]["message"]
-    assert not heavy["islands"][0]["collapsed"] and heavy["cpl_stability_margin_W"] is None
+    assert heavy["islands"][1]["collapsed"]
+    assert "70.0] MW" in heavy["islands"][1]["message"]
+    assert not heavy["islands"][0]["collapsed"]
+    assert heavy["cpl_stability_margin_W"] is None
     for key in ("power_flow", "cpl_stability_margin_W", "max_transferable_power_W"):
         assert heavy["islands"][0][key] == light["islands"][0][key], key
     # the ship's margin: all loads scaled by the smaller island scale, over the live load
@@ -200,5 +208,6 @@ def test_a_rating_the_operating_point_exceeds_is_noted():
     sc = replace(sg.paper_scenario(), grid=sg.Grid(units=units, C_eq=0.01, V_ref=6000.0),
                  profile=sg.LoadProfile(cpl=(sg.Constant(value_W=20e6),)))
     isl = analyze(sc)["islands"][0]
-    assert len(isl["notes"]) == 1 and isl["notes"][0].startswith("G1 carries")
+    assert len(isl["notes"]) == 1
+    assert isl["notes"][0].startswith("G1 carries")
     assert "above its rating 5.000 MW" in isl["notes"][0]

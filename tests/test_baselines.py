@@ -134,7 +134,8 @@ def test_linear_mpc_keeps_its_input_at_an_equilibrium(linearization: str) -> Non
         lin = discrete_linear_model(MODEL, x, np.full(4, dv), [18e6, 0.0], T_S)
         memory = replace(memory, nominal=lin, nominal_model=c.model)
     act = c.step(0.0, x, np.tile([18e6, 0.0], (10, 1)), memory)
-    assert act.stats is not None and act.stats.status is StepStatus.OK
+    assert act.stats is not None
+    assert act.stats.status is StepStatus.OK
     np.testing.assert_allclose(act.u, dv, atol=1e-6)
     assert act.stats.objective == pytest.approx(0.0, abs=1e-6)
 
@@ -144,7 +145,8 @@ def test_linear_mpc_restores_the_voltage_after_a_step() -> None:
     samples after the step and ends within 0.05 V of it; |δV| ≤ 150 V; every QP solved."""
     run = sg.run_scenario(step_scenario((0.0, 0.5), (18e6, 24e6), 2.0, "linear-mpc"))
     r = run.result
-    assert r.complete and r.controller == "linear-mpc"
+    assert r.complete
+    assert r.controller == "linear-mpc"
     assert np.abs(r.u).max() <= 150.0
     k = int(round(0.6 / T_S))
     assert np.all(np.abs(r.Vo[k:] - V_REF) < 6.0)
@@ -173,7 +175,8 @@ def test_linearization_setting_is_validated_and_round_trips() -> None:
     import tomllib
 
     back = sg.Scenario.from_dict(tomllib.loads(sc.to_toml()))
-    assert back.nmpc.linearization == "nominal" and back.controller is sg.ControllerKind.LINEAR_MPC
+    assert back.nmpc.linearization == "nominal"
+    assert back.controller is sg.ControllerKind.LINEAR_MPC
 
 
 # ---- PI ------------------------------------------------------------------------------------
@@ -212,7 +215,8 @@ def test_pi_restores_the_voltage_after_a_load_step(controller: str) -> None:
     0.5 s, within 0.05 V at the end) although the droop alone would leave it 28 V low."""
     run = sg.run_scenario(step_scenario((0.0, 0.5), (18e6, 24e6), 3.0, controller))
     r = run.result
-    assert r.complete and r.controller == controller
+    assert r.complete
+    assert r.controller == controller
     k = int(round(1.0 / T_S))
     assert np.all(np.abs(r.Vo[k:] - V_REF) < 6.0)
     assert abs(r.Vo[-1] - V_REF) < 0.05
@@ -296,9 +300,11 @@ def test_compare_writes_folders_and_table(tmp_path) -> None:
     for key in ("voltage_mape_pct", "Vo_min", "Vo_max", "operating_cost",
                 "solve_time_ms.median", "solve_time_ms.p95", "solve_time_ms.max",
                 "sharing_ratio.SGa/SGb", "power_balance_max_W", "recovery_time_mean_s"):
-        assert key in rows[0] and key in flat
+        assert key in rows[0]
+        assert key in flat
     assert "events" not in rows[0]
-    assert "rating_excess_max_A" in rows[0] and "saving_vs_primary_pct" in rows[0]
+    assert "rating_excess_max_A" in rows[0]
+    assert "saving_vs_primary_pct" in rows[0]
     by = {r["controller"]: r for r in rows}
     assert float(by["linear-mpc"]["voltage_mape_pct"]) < 0.1 < float(
         by["primary"]["voltage_mape_pct"])
@@ -324,12 +330,15 @@ def test_a_run_that_stops_early_has_no_saving() -> None:
     runs = {"primary": sg.run_scenario(short.with_controller("primary")),
             "nmpc-local": sg.run_scenario(unstable.with_controller("nmpc-local"))}
     by = {r["controller"]: r for r in comparison_rows(runs)}
-    assert by["nmpc-local"]["status"] == "collapsed" and not by["nmpc-local"]["complete"]
+    assert by["nmpc-local"]["status"] == "collapsed"
+    assert not by["nmpc-local"]["complete"]
     assert np.isnan(by["nmpc-local"]["saving_vs_primary_pct"])
-    assert by["primary"]["complete"] and by["primary"]["saving_vs_primary_pct"] == 0.0
+    assert by["primary"]["complete"]
+    assert by["primary"]["saving_vs_primary_pct"] == 0.0
     run = runs["nmpc-local"]
     assert run.result.n_steps == 0  # it fails within its first interval
-    assert np.isnan(run.metrics["Vo_min_sampled"]) and np.isnan(run.metrics["Vo_max_sampled"])
+    assert np.isnan(run.metrics["Vo_min_sampled"])
+    assert np.isnan(run.metrics["Vo_max_sampled"])
 
 
 def test_the_time_over_rating_is_one_rule_in_the_comparison_and_the_run(tmp_path) -> None:
@@ -405,7 +414,9 @@ def test_prediction_errors_separate_the_models() -> None:
     rows = {r["model"]: r for r in prediction_errors(run)}
     cur, nom, rad = (rows["linear, current point"], rows["linear, nominal point"],
                      rows["nonlinear, Radau 2x3"])
-    assert cur["samples"] == 21 and cur["horizon"] == 10 and cur["trajectory"] == "linear-mpc"
+    assert cur["samples"] == 21
+    assert cur["horizon"] == 10
+    assert cur["trajectory"] == "linear-mpc"
     assert cur["err_1_max_V"] < 0.1
     assert rad["err_1_max_V"] > 1.0 > cur["err_1_max_V"]
     assert nom["err_N_mean_V"] > cur["err_N_mean_V"]

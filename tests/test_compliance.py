@@ -71,11 +71,13 @@ def test_paper_cs1_against_the_bands(cs1):
     two = judge(record, _envelope(Limit(0.01, 0.01, 0.002)))
     assert two["verdict"] == "non-compliant"
     row = two["buses"]["Vo"][0]
-    assert row["worst_s"] > 0.002 and row["margin_s"] == pytest.approx(0.002 - row["worst_s"])
+    assert row["worst_s"] > 0.002
+    assert row["margin_s"] == pytest.approx(0.002 - row["worst_s"])
     assert "±1 % for at most 0.002 s broken" in two["why"][0]
     # a band the run did not record cannot be judged from its folder
     odd = judge(record, _envelope(Limit(0.027, 0.027, 0.0)))
-    assert odd["verdict"] == "not-evaluable" and "2.7 %" in odd["why"][0]
+    assert odd["verdict"] == "not-evaluable"
+    assert "2.7 %" in odd["why"][0]
 
 
 def test_check_and_run_envelope_from_the_command_line(tmp_path, capsys):
@@ -108,7 +110,8 @@ def test_check_and_run_envelope_from_the_command_line(tmp_path, capsys):
 def test_a_run_that_stopped_early_is_not_evaluable(cs1):
     record = {**excursion_record(cs1.result), "complete": False, "message": "interrupted"}
     res = judge(record, load_envelope("paper-band"))
-    assert res["verdict"] == "not-evaluable" and "stopped early" in res["why"][0]
+    assert res["verdict"] == "not-evaluable"
+    assert "stopped early" in res["why"][0]
 
 
 @pytest.mark.slow  # the 20 s CS-I run with dense output at 0.05 ms
@@ -178,7 +181,8 @@ def test_recovery_is_the_last_exit_from_the_band_after_each_event(above, within,
          "recovery": [{"band_pct": 1.0, "within_s": within}]}, "r")
     assert ToleranceEnvelope.from_dict(env.to_dict(), "again") == env
     row = judge(_record([2.0, 5.0], above), env)["buses"]["Vo"][1]
-    assert row["worst_s"] == pytest.approx(worst) and row["worst_at_s"] == at
+    assert row["worst_s"] == pytest.approx(worst)
+    assert row["worst_at_s"] == at
     assert row["verdict"] == verdict
 
 

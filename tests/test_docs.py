@@ -44,7 +44,8 @@ def test_scenarios_page_is_current():
 
 def test_example_scenario_of_the_page_loads():
     scenario = Scenario.from_dict(tomllib.loads(ref.EXAMPLE_TOML))
-    assert scenario.name == "my-ship" and len(scenario.grid.units) == 4
+    assert scenario.name == "my-ship"
+    assert len(scenario.grid.units) == 4
     assert scenario.events[0].unit == "SG2"
 
 
@@ -218,7 +219,8 @@ def test_docstring_entries_and_tags_are_parsed():
     """
     e = ref.parse_entries(doc)
     assert set(e) == {"a", "b", "c"}
-    assert e["a"].type == "str" and e["a"].description == "First line, second line."
+    assert e["a"].type == "str"
+    assert e["a"].description == "First line, second line."
     assert e["a"].tags == {"Unit": "V", "Bounds": "(0, 1]; prose", "Default": '"x"'}
     assert e["c"].tags == {}
 

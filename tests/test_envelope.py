@@ -143,11 +143,13 @@ def test_cs1_paper_run_against_replay():
     _compare(run.metrics, ref)
     # the closed loop's plant at every sample: within 0.05 V and 0.5 A
     err = np.abs(np.asarray(samples) - r.x).max(axis=0)
-    assert err[0] < 0.05 and err[1:7].max() < 0.5, err
+    assert err[0] < 0.05, err
+    assert err[1:7].max() < 0.5, err
     assert run.status is sg.RunStatus.COMPLETE, run.status_reasons
     # the figures of the issue that found the sampled ones wanting: the ringing reaches
     # ≈ ±130 V and leaves ±1 % for ≈ 0.09 s, where the samples say 5993–6009 V and 0 s
-    assert ref["Vo_min"] < 5900 and ref["Vo_max"] > 6100
+    assert ref["Vo_min"] < 5900
+    assert ref["Vo_max"] > 6100
     assert run.metrics["time_outside_1pct_s_sampled"] == 0.0
     assert run.metrics["time_outside_1pct_s"] > 0.05
 

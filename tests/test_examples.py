@@ -34,7 +34,8 @@ def test_example_runs(script, tmp_path):
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, f"{script.name} failed:\n{proc.stdout}\n{proc.stderr}"
     assert proc.stdout.strip()
-    assert out.is_dir() and any(out.rglob("*")), "the example wrote no file"
+    assert out.is_dir(), "the example wrote no file"
+    assert any(out.rglob("*")), "the example wrote no file"
 
 
 @pytest.mark.slow

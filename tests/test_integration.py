@@ -63,10 +63,12 @@ def test_the_compiled_steps_match_cvodes_at_tight_tolerance(reference):
     plant = PlantIntegrator(MODEL, IntegratorSettings())
     assert plant.method == "dop853-codegen", plant.counts.reason
     xs, q = _segment(plant)
-    assert plant.counts.explicit == 1 and plant.counts.cvodes == 0
+    assert plant.counts.explicit == 1
+    assert plant.counts.cvodes == 0
     ref_x, ref_q = reference
     err = np.abs(xs - ref_x)
-    assert err[:, 0].max() < 1e-6 and err[:, 1:].max() < 1e-6
+    assert err[:, 0].max() < 1e-6
+    assert err[:, 1:].max() < 1e-6
     assert np.abs(q - ref_q).max() < 1e-9 * np.abs(ref_q).max()
     assert np.abs(ref_x[-1, 0] - X0[0]) > 1.0  # the segment moves: the check means something
     cv_x, _ = _segment(PlantIntegrator(MODEL, IntegratorSettings(method=PlantMethod.CVODES)))
@@ -109,7 +111,8 @@ def test_cvodes_finishes_a_segment_from_the_first_failed_step(taus, at, value):
     call, row = divmod(at, CHUNK)
     plant._steps = _FailingAt(plant._steps, row, value, call)  # type: ignore[assignment]
     xs, q = plant.segment(X0, U, LOADS, SLOPE, T_S, taus)
-    assert plant.counts.explicit == 1 and plant.counts.cvodes == 1
+    assert plant.counts.explicit == 1
+    assert plant.counts.cvodes == 1
     assert np.array_equal(xs[:at], clean[:at])
     assert not np.array_equal(xs[at:], clean[at:])  # CVODES's own answer from there on
     assert np.abs(xs - ref_x)[:, 0].max() < 1e-4  # CVODES at the default tolerances
@@ -120,7 +123,8 @@ def test_cvodes_alone_when_asked_or_without_a_compiler(monkeypatch):
     """``cvodes`` never builds the compiled steps; ``auto`` without a C compiler runs CVODES
     and says why. Both give CVODES's answer exactly."""
     asked = PlantIntegrator(MODEL, IntegratorSettings(method="cvodes"))
-    assert asked.method == "cvodes" and asked.counts.reason is None
+    assert asked.method == "cvodes"
+    assert asked.counts.reason is None
     monkeypatch.setenv("CC", "no-such-compiler-here")
     bare = PlantIntegrator(MODEL, IntegratorSettings())
     assert bare.method == "cvodes"
@@ -158,14 +162,17 @@ def test_the_plant_bench_replays_the_recorded_segments():
     sc = replace(sc, simulation=replace(sc.simulation, t_final=0.2))
     with recorded_segments() as calls:
         run = sg.run_scenario(sc.with_controller("nmpc-central"))
-    assert PlantIntegrator.segment.__name__ == "segment" and len(calls) == 4
+    assert PlantIntegrator.segment.__name__ == "segment"
+    assert len(calls) == 4
     _, states, plant = replay(calls, IntegratorSettings())
     assert plant.method == "dop853-codegen"
     assert np.array_equal(np.array([s[-1] for s in states]), run.result.x[1:])
     row = {"scenario": "paper", "method": "auto", "used": "dop853-codegen",
            "ms_per_segment": 0.25, "error_V": 3e-7, "error_A": 7e-7}
     goal, measured, met = plant_goal([row])[0]
-    assert "≤ 0.3 ms" in goal and "0.250 ms" in measured and met
+    assert "≤ 0.3 ms" in goal
+    assert "0.250 ms" in measured
+    assert met
     assert not plant_goal([{**row, "ms_per_segment": 0.31}])[0][2]
     assert not plant_goal([{**row, "error_V": 0.06}])[0][2]
 
@@ -183,7 +190,8 @@ def test_the_compiled_steps_are_found_again_by_their_recipe(monkeypatch, tmp_pat
     monkeypatch.setattr("shipgrid.integration._dop853_interval",
                         lambda *a: built.append(a) or pytest.fail("built again"))
     second = PlantIntegrator(MODEL, IntegratorSettings())
-    assert second.method == "dop853-codegen" and not built
+    assert second.method == "dop853-codegen"
+    assert not built
     for a, b in zip(_segment(first), _segment(second), strict=True):
         assert np.array_equal(a, b)
     recipe = f"plant_steps | {MODEL!r} | rtol=1e-10 atol=1e-08"
@@ -243,11 +251,13 @@ def test_a_limit_switching_inside_a_sample_goes_to_cvodes():
     sc = replace(sc, simulation=replace(sc.simulation, t_final=4.5))
     run = sg.run_scenario(sc)
     record = run.metrics["plant_integrator"]
-    assert record["cvodes_segments"] >= 1 and record["explicit_segments"] >= 80
+    assert record["cvodes_segments"] >= 1
+    assert record["explicit_segments"] >= 80
     tight = sg.run_scenario(replace(sc, simulation=replace(
         sc.simulation, rtol=1e-12, atol=1e-10, integrator="cvodes")))
     err = np.abs(run.result.x - tight.result.x)
-    assert err[:, 0].max() < 1e-4 and err[:, 1:].max() < 1e-3
+    assert err[:, 0].max() < 1e-4
+    assert err[:, 1:].max() < 1e-3
 
 
 @pytest.mark.parametrize(("zones", "explicit"), [

@@ -62,7 +62,8 @@ def test_limits_round_trip_and_add_soc_states() -> None:
     g = paper_limits_grid()
     assert Grid.from_dict(g.to_dict()) == g
     m = GridModel(g)
-    assert m.n_electrical == 9 and m.nx == 13
+    assert m.n_electrical == 9
+    assert m.nx == 13
     assert m.state_names[9:] == ("SOC_Ba", "SOC_Bb", "SOC_SCa", "SOC_SCb")
     x = m.equilibrium(18e6)
     np.testing.assert_array_equal(x[9:], [0.6, 0.6, 0.8, 0.8])
@@ -233,7 +234,8 @@ def test_unlimited_run_measured_against_limits() -> None:
     m = limit_metrics(res, paper_limits_grid())
     assert m["ramp"]["SGa"]["max_MW_per_s"] > 10.0
     assert m["ramp"]["SGa"]["exceeded_s"] > 0.0
-    assert "SCa" in m["soc"] and "SOC_SCa" not in res.model.state_names
+    assert "SCa" in m["soc"]
+    assert "SOC_SCa" not in res.model.state_names
 
 
 @pytest.mark.slow
@@ -307,10 +309,12 @@ def test_load_above_the_ratings_is_refused_before_the_run(tmp_path, capsys) -> N
     path.write_text(sc.to_toml())
     assert main(["run", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "85.500 MW" in err and "Traceback" not in err
+    assert "85.500 MW" in err
+    assert "Traceback" not in err
     *before, refusal = err.strip().splitlines()
     assert "85.500 MW" in refusal
-    assert len(before) == 1 and "operating point at t = 0 is unstable" in before[0]
+    assert len(before) == 1
+    assert "operating point at t = 0 is unstable" in before[0]
 
 
 def test_linear_mpc_carries_the_ocps_limit_rows() -> None:

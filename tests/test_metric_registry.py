@@ -93,7 +93,8 @@ def test_the_schema_is_the_same_for_every_controller(runs):
     assert runs["primary"].metrics["solver"] is None
     m = runs["primary"].metrics
     assert m["fallbacks"] == {"fallback_shift": 0, "fallback_droop": 0}
-    assert m["overruns"]["count"] == 0 and m["max_slack_V"] == 0.0
+    assert m["overruns"]["count"] == 0
+    assert m["max_slack_V"] == 0.0
 
 
 def test_uncertainty_adds_the_registered_degradation():
@@ -114,13 +115,16 @@ def test_uncertainty_adds_the_registered_degradation():
 def test_labels_say_where_the_voltage_figures_are_taken():
     for spec in METRICS:
         if spec.where == "continuous":
-            assert "continuous" in spec.label and "at the samples" not in spec.label, spec.key
+            assert "continuous" in spec.label, spec.key
+            assert "at the samples" not in spec.label, spec.key
         elif spec.where == "samples":
-            assert "at the samples" in spec.label and "continuous" not in spec.label, spec.key
+            assert "at the samples" in spec.label, spec.key
+            assert "continuous" not in spec.label, spec.key
         if spec.key.startswith(("Vo_", "voltage_", "time_outside_", "recovery_")):
             assert spec.where is not None, f"{spec.key}: a voltage figure says where"
         assert spec.better in (None, "lower", "higher")
-        assert spec.format(1.0) and spec.format(None) == "–"  # a valid format
+        assert spec.format(1.0)
+        assert spec.format(None) == "–"  # a valid format
 
 
 def test_lookup_names_the_nearest_key():
@@ -132,7 +136,8 @@ def test_lookup_names_the_nearest_key():
         metric("solve_time_ms.mean")
     assert metric("solve_time_ms.median").unit == "ms"
     ratio = metric("sharing_ratio.SGa/SGb")
-    assert ratio.key == "sharing_ratio.SGa/SGb" and "SGa/SGb" in ratio.label
+    assert ratio.key == "sharing_ratio.SGa/SGb"
+    assert "SGa/SGb" in ratio.label
     assert metric("ramp.SGa.limit_MW_per_s").label == "ramp limit of SGa"
     assert find_metric("saving_vs_linear-mpc_pct").brief == "saving vs linear-mpc"
     assert find_metric("rating_excess_max_A", sources=("run",)) is None
@@ -141,9 +146,11 @@ def test_lookup_names_the_nearest_key():
 def test_metrics_keep_the_dict_interface(runs, tmp_path):
     m = runs["nmpc-central"].metrics
     assert isinstance(m, Metrics)
-    assert m.voltage_mape_pct == m["voltage_mape_pct"] and m.Vo_min == m["Vo_min"]
+    assert m.voltage_mape_pct == m["voltage_mape_pct"]
+    assert m.Vo_min == m["Vo_min"]
     assert m.sharing_ratio is m["sharing_ratio"]
-    assert dict(m.items()) == dict(m) and len(m) == len(dict(m))
+    assert dict(m.items()) == dict(m)
+    assert len(m) == len(dict(m))
     assert m.value("solve_time_ms.median") == m["solve_time_ms"]["median"]
     assert m.value("sharing_ratio.SGa/SGb") == m["sharing_ratio"]["SGa/SGb"]
     with pytest.raises(UnknownMetricError, match="did you mean"):
@@ -156,17 +163,21 @@ def test_metrics_keep_the_dict_interface(runs, tmp_path):
     with pytest.raises(TypeError):
         m["Vo_min"] = 0.0  # type: ignore[index]
     again = pickle.loads(pickle.dumps(m))
-    assert isinstance(again, Metrics) and list(again) == list(m)
+    assert isinstance(again, Metrics)
+    assert list(again) == list(m)
     assert again.flat() == pytest.approx(m.flat(), nan_ok=True)
     write_json(tmp_path / "m.json", m)
     back = json.loads((tmp_path / "m.json").read_text())
-    assert list(back) == list(m) and back["voltage_mape_pct"] == m["voltage_mape_pct"]
+    assert list(back) == list(m)
+    assert back["voltage_mape_pct"] == m["voltage_mape_pct"]
     more = m.with_items(degradation={})
-    assert list(more)[-1] == "degradation" and "degradation" not in m
+    assert list(more)[-1] == "degradation"
+    assert "degradation" not in m
     for name, attr in vars(Metrics).items():  # every typed attribute is a registered key
         if type(attr).__name__ == "_Key":
-            assert name in m and (name in LISTS or metric_keys().count(name) or any(
-                k.startswith(name + ".") for k in metric_keys())), name
+            assert name in m, name
+            assert name in LISTS or metric_keys().count(name) or any(
+                k.startswith(name + ".") for k in metric_keys()), name
 
 
 # ---- the words of the report, the summary, the comparison and the sweeps -------------------
@@ -190,7 +201,8 @@ def test_comparison_headers_come_from_the_registry(runs):
     for key in ("voltage_mape_pct", "Vo_min", "time_outside_1pct_s", "saving_vs_primary_pct",
                 "rating_excess_max_A"):
         assert f" {metric(key).brief_title} |" in head, key
-    assert "voltage MAPE at the samples (%)" in head and "Vo min, continuous (V)" in head
+    assert "voltage MAPE at the samples (%)" in head
+    assert "Vo min, continuous (V)" in head
 
 
 def _sweep(plots: dict) -> Sweep:
@@ -208,7 +220,8 @@ def test_sweep_figures_take_their_labels_and_colours_from_the_registry():
              "voltage_mape_pct": 0.01 * q * h, "Vo_min": 5900.0 + q + h,
              "recovery_time_mean_s": None if q == 1.0 else 0.1 * h}
             for q in (1.0, 10.0) for h in (5, 10)]
-    assert sweep.heatmap is not None and sweep.pareto is not None
+    assert sweep.heatmap is not None
+    assert sweep.pareto is not None
     fig = plot_heatmap(rows, sweep, sweep.heatmap, "Vo_min")
     assert fig.get_suptitle().replace("\n", " ") == f"labels: {metric('Vo_min').title}"
     bar = fig.axes[-1]

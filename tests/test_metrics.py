@@ -81,7 +81,8 @@ def test_recovery_settling_and_sc_return(one_event):
     m = compute_metrics(one_event, [1.0])
     (ev,) = m["events"]
     # window_end is t[-1] = 30·0.1 s: 1e-12 covers that product's rounding.
-    assert ev["time"] == 1.0 and ev["window_end"] == pytest.approx(3.0, abs=1e-12)
+    assert ev["time"] == 1.0
+    assert ev["window_end"] == pytest.approx(3.0, abs=1e-12)
     # Times are differences of sample instants, rounded to 1 ns by design: 1e-9 tolerance.
     assert ev["recovery_time"] == pytest.approx(0.6, abs=1e-9)
     # Slowest unit (SGb, 1.5 s) sets the DGU settling time: 0.5 s.
@@ -100,7 +101,8 @@ def test_sharing_ratios_by_construction(one_event):
     # Window 2: the last 1 s of the run (t = 2.1 .. 3.0): 1600/800 = 2, 300/150 = 2.
     # 1e-12: ratios of means of equal constants, rounding only.
     w1, w2 = s["sharing_ratio_windows"]
-    assert w1["before"] == 1.0 and w2["before"] == pytest.approx(3.0, abs=1e-12)  # 30·0.1 s
+    assert w1["before"] == 1.0
+    assert w2["before"] == pytest.approx(3.0, abs=1e-12)  # 30·0.1 s
     assert w1["SGa/SGb"] == pytest.approx(2.5, rel=1e-12)
     assert w1["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
     assert w2["SGa/SGb"] == pytest.approx(2.0, rel=1e-12)
@@ -116,7 +118,8 @@ def test_a_unit_carrying_no_power_has_no_sharing_ratio(one_event):
     x[21:, 1 + 3] = 1e-7  # t ≥ 2.1 s; the columns: Vo, then the currents SGa, SGb, Ba, Bb, …
     s = sharing_ratios(synthetic(x[:, 0], x[:, 1:7], x[:, 7:]), [1.0])
     w1, w2 = s["sharing_ratio_windows"]
-    assert math.isnan(w2["Ba/Bb"]) and w1["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
+    assert math.isnan(w2["Ba/Bb"])
+    assert w1["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
     assert s["sharing_ratio"]["Ba/Bb"] == pytest.approx(3.0, rel=1e-12)
 
 
@@ -157,7 +160,8 @@ def test_events_outside_the_run_are_ignored():
 # event_windows zipped [] against [t[-1]] with strict=True); fixed in commit d17f0b9.
 def test_metrics_of_a_run_without_events():
     m = compute_metrics(synthetic(np.full(11, V_REF), np.full((11, 6), 1.0)), [])
-    assert m["events"] == [] and m["recovery_time_mean_s"] is None
+    assert m["events"] == []
+    assert m["recovery_time_mean_s"] is None
 
 
 def test_metrics_when_all_events_lie_outside_the_run():
@@ -189,7 +193,8 @@ def test_band_times_cost_and_balance(voltages):
     assert m["time_outside_4pct_s_sampled"] == pytest.approx(0.1, abs=1e-12)
     assert m["Vo_max_sampled"] == 6070.0
     # a hand-made result has no continuous trajectory: its continuous figures are unknown
-    assert math.isnan(m["Vo_max"]) and m["voltage_envelope"] is None
+    assert math.isnan(m["Vo_max"])
+    assert m["voltage_envelope"] is None
     # Σ cost = 1.5 + 2.5 + 3 + 4 = 11 (dyadic: exact up to an ulp); max |balance| = 0.7 W.
     assert m["operating_cost"] == pytest.approx(11.0, rel=1e-15)
     assert m["power_balance_max_W"] == 0.7
@@ -218,7 +223,8 @@ def test_solver_metrics():
     assert m["fallbacks"] == {"fallback_shift": 1, "fallback_droop": 1}
     assert m["max_slack_V"] == 2.5
     empty = solver_metrics(synthetic(np.full(4, V_REF), np.ones((4, 6))))
-    assert empty["solver_failures"] == 0 and empty["solve_time_ms"]["max"] == 0.0
+    assert empty["solver_failures"] == 0
+    assert empty["solve_time_ms"]["max"] == 0.0
 
 
 # ---- the primary-control paper run ---------------------------------------------------------

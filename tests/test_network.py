@@ -168,7 +168,8 @@ def test_eigenvalues_against_a_finite_difference_jacobian(two_zone_analysis):
         assert min(abs(z - w) for w in ours) < 1e-4 * max(1.0, abs(z))
     # the least-damped modes are the cables' (≈ 500–830 Hz), a line current taking part
     first = two_zone_analysis["modes"][0]
-    assert 400 < first["frequency_Hz"] < 900 and first["damping_ratio"] < 0.02
+    assert 400 < first["frequency_Hz"] < 900
+    assert first["damping_ratio"] < 0.02
     assert any(k.startswith("I_XT") or k.startswith("I_L") for k in first["states"])
 
 
@@ -178,7 +179,8 @@ def test_a_split_ship_is_analysed_per_island():
     res = analyze(replace(sc, grid=replace(sc.grid, lines=lines)))
     assert [isl["buses"] for isl in res["islands"]] == [["Z1P", "Z2P"], ["Z1S", "Z2S"]]
     for isl in res["islands"]:
-        assert isl["stable"] and isl["limited_by"] in ("stability", "transferable power")
+        assert isl["stable"]
+        assert isl["limited_by"] in ("stability", "transferable power")
     assert [k for k in res["islands"][0]["power_flow"] if k.startswith("Vo")] == [
         "Vo_Z1P", "Vo_Z2P"]
     assert "I_XT1" not in res["islands"][0]["power_flow"]  # an open line has no state
@@ -253,7 +255,8 @@ def test_two_zone_holds_every_bus_within_the_band(two_zone_runs):
         for name, fig in buses.items():
             # continuous-time: no bus leaves ±4 % at any time, events included
             assert fig["time_outside_4pct_s"] == 0.0, (key, name)
-            assert 0.96 * 12e3 < fig["Vo_min"] and fig["Vo_max"] < 1.04 * 12e3, (key, name)
+            assert 0.96 * 12e3 < fig["Vo_min"], (key, name)
+            assert fig["Vo_max"] < 1.04 * 12e3, (key, name)
             assert fig["dead_s"] == 0.0
         if key.endswith("primary"):
             continue
@@ -316,7 +319,8 @@ def test_the_baselines_run_on_a_network_and_follow_the_split(controller):
     du = run.result.u[run.result.t[:-1] >= 10.05 - 1e-9]
     col = {n: du[:, names.index(f"dV_{n}")] for n in ("PGM1", "PGM2", "B1", "B2")}
     if controller != "pi-local":
-        assert np.array_equal(col["PGM1"], col["B2"]) and np.array_equal(col["PGM2"], col["B1"])
+        assert np.array_equal(col["PGM1"], col["B2"])
+        assert np.array_equal(col["PGM2"], col["B1"])
         assert not np.array_equal(col["PGM1"], col["PGM2"])
 
 
@@ -336,11 +340,14 @@ def test_an_island_without_a_source_is_blacked_out_and_the_ship_runs_on(tmp_path
     # a blackout is a caveat of the run, named in its status (not only in faults[])
     assert summary["status"] == "degraded"
     dark = [r for r in summary["status_reasons"] if "blacked out" in r]
-    assert len(dark) == 1 and "Z1S (dead 1.00 s)" in dark[0] and "2 MW" in dark[0], dark
+    assert len(dark) == 1, dark
+    assert "Z1S (dead 1.00 s)" in dark[0], dark
+    assert "2 MW" in dark[0], dark
     assert "breaker of XT1 opened" in dark[0] or "breaker of LS opened" in dark[0]
     ts = run.result.to_pandas()
     dead = ts["t"] > 2.0
-    assert (ts.loc[dead, "Vo_Z1S"] == 0).all() and (ts.loc[dead, "P_load_Z1S"] == 0).all()
+    assert (ts.loc[dead, "Vo_Z1S"] == 0).all()
+    assert (ts.loc[dead, "P_load_Z1S"] == 0).all()
     # open lines: zero to the integrator's round-off (their rate is identically 0)
     assert (ts.loc[dead, ["I_XT1", "I_LS"]].abs() < 1e-12).all().all()
     for b in ("Z1P", "Z2P", "Z2S"):  # the rest holds its band
@@ -355,7 +362,8 @@ def test_a_network_run_re_integrated_independently(two_zone_runs):
     run = two_zone_runs["two-zone:nmpc-central"]
     res = run.result
     worst_v, worst_i = reintegration_errors(res, two_zone_scenario(), 2.9, 3.6)
-    assert worst_v < 0.05 and worst_i < 0.5
+    assert worst_v < 0.05
+    assert worst_i < 0.5
 
 
 def reintegration_errors(res, sc, t0: float, t1: float) -> tuple[float, float]:
@@ -446,16 +454,19 @@ def test_cli_runs_and_analyses_a_network_with_its_report(tmp_path, capsys):
                  "--out", str(out)])
     assert code in (0, 3)
     html = (out / "report.html").read_text()
-    assert 'id="buses"' in html and 'id="islands"' in html
+    assert 'id="buses"' in html
+    assert 'id="islands"' in html
     for bus in ("Z1P", "Z1S", "Z2P", "Z2S"):
         assert f"<td>{bus}</td>" in html
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
-    assert "Vo" not in header and {"Vo_Z1P", "I_LP", "P_load_Z2P"} <= set(header)
+    assert "Vo" not in header
+    assert {"Vo_Z1P", "I_LP", "P_load_Z2P"} <= set(header)
     assert main(["analyze", "two-zone", "--out", str(tmp_path / "an")]) == 0
     page = (tmp_path / "an" / "report.html").read_text()
     res = json.loads((tmp_path / "an" / "analysis.json").read_text())
     assert f"{res['cpl_stability_margin_W'] / 1e6:.3f} MW" in page
-    assert "Island 1: Z1P, Z1S, Z2P, Z2S" in page and "<table" in page
+    assert "Island 1: Z1P, Z1S, Z2P, Z2S" in page
+    assert "<table" in page
 
 
 def test_prediction_errors_of_a_network_run():
@@ -467,7 +478,9 @@ def test_prediction_errors_of_a_network_run():
     sc = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=1.0))
     rows = {r["model"]: r for r in prediction_errors(sg.run_scenario(sc))}
     radau = rows["nonlinear, Radau 2x3"]
-    assert radau["samples"] == 11 and radau["err_1_mean_V"] < 1.0 and radau["err_max_V"] < 20.0
+    assert radau["samples"] == 11
+    assert radau["err_1_mean_V"] < 1.0
+    assert radau["err_max_V"] < 20.0
     assert all(np.isfinite(r["err_max_V"]) for r in rows.values())
 
 
@@ -515,7 +528,8 @@ def test_a_network_run_shows_in_a_notebook_and_plots_its_buses():
     ``Vo_<bus>`` (there is no single ``Vo`` signal on a network)."""
     sc = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=0.2))
     run = sg.run_scenario(sc)
-    assert "<img" in run._repr_html_() and "<img" in run.result._repr_html_()
+    assert "<img" in run._repr_html_()
+    assert "<img" in run.result._repr_html_()
     fig = run.result.plot()
     labels = [line.get_label() for ax in fig.axes for line in ax.get_lines()]
     assert {"Vo_Z1P", "Vo_Z1S", "Vo_Z2P", "Vo_Z2S"} <= set(labels)

@@ -57,7 +57,8 @@ def fixed_state_problem(mode: Mode, **settings: object):
 def solve(settings: sg.NMPCSettings, mode: Mode, x, u_prev, loads) -> tuple[np.ndarray, float]:
     c = sg.NMPC(MODEL, settings, T_S, mode)
     act = c.step(0.0, x, loads, c.start(GRID, x, 0.0))
-    assert act.stats is not None and act.stats.status is StepStatus.OK
+    assert act.stats is not None
+    assert act.stats.status is StepStatus.OK
     return act.memory.w, act.stats.objective
 
 
@@ -287,7 +288,8 @@ def test_forced_failure_takes_fallbacks() -> None:
     r = sg.simulate(GRID, bad, sg.paper_profile(), t_final=1.0, t_s=T_S)
     assert r.complete
     counts = r.status_counts()
-    assert counts["ok"] == 0 and counts["fallback_droop"] == 20
+    assert counts["ok"] == 0
+    assert counts["fallback_droop"] == 20
     m = sg.compute_metrics(r, ())
     assert m["solver_failures"] == 20
 
@@ -388,7 +390,8 @@ def test_a_recorded_build_is_loaded_without_building_the_condensing(tmp_path, mo
     s = sg.NMPCSettings(solver="rti-codegen", horizon=3)
     first = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
     second = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL)
-    assert first.solver_record.compiled and second.solver_record.compiled
+    assert first.solver_record.compiled
+    assert second.solver_record.compiled
     assert "function" in vars(first.solver._prepare)  # built, then compiled
     assert "function" not in vars(second.solver._prepare)  # loaded by its recipe
     x = MODEL.equilibrium(17e6)
@@ -396,7 +399,8 @@ def test_a_recorded_build_is_loaded_without_building_the_condensing(tmp_path, mo
     a, b = (c.step(0.0, x, loads, c.start(GRID, x, 0.0)) for c in (first, second))
     assert np.array_equal(a.u, b.u)
     third = sg.NMPC(MODEL, replace(s, Q=10.0), T_S, Mode.CENTRAL)  # another recipe
-    assert third.solver_record.compiled and "function" in vars(third.solver._prepare)
+    assert third.solver_record.compiled
+    assert "function" in vars(third.solver._prepare)
     assert all(c.solver.bounds_fallback is None and c.solver_record.fallback is None
                for c in (first, second, third))
     assert len(list(tmp_path.rglob("*.so"))) == 2  # the condensing's, the bounds feedback's
@@ -413,7 +417,8 @@ def test_without_daqp_only_the_bounds_feedback_falls_back(tmp_path, monkeypatch)
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     monkeypatch.setattr(codegen, "casadi_libraries", lambda: ((), ()))
     c = sg.NMPC(MODEL, sg.NMPCSettings(solver="rti-codegen", horizon=3), T_S, Mode.CENTRAL)
-    assert c.solver_record.compiled and c.solver_record.used == "rti-codegen"
+    assert c.solver_record.compiled
+    assert c.solver_record.used == "rti-codegen"
     assert "daqp" in (c.solver.bounds_fallback or "")
     # the record says so (summary.json's solver.fallback, the summary's solver line)
     assert (c.solver_record.fallback or "").startswith("the bounds-only feedback runs in "

@@ -20,7 +20,8 @@ def test_example_notebook_executes(tmp_path):
     assert not [o for o in outputs if o.output_type == "error"]
     html = [o["data"]["text/html"] for o in outputs if "text/html" in o.get("data", {})]
     assert len(html) == 3  # the scenario, the run, the comparison
-    assert "<table" in html[0] and "SGa" in html[0]
+    assert "<table" in html[0]
+    assert "SGa" in html[0]
     assert "complete" in html[1] or "degraded" in html[1]
     assert 'src="data:image/png;base64,' in html[1]
     assert "nmpc-central" in html[2]

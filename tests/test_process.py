@@ -77,7 +77,8 @@ def test_the_public_api_is_whole():
     from shipgrid.report.pages import write_run_report
 
     assert all(hasattr(sg, name) for name in sg.__all__)
-    assert sg.plot_run is plot_run and sg.LinearMPC is LinearMPC
+    assert sg.plot_run is plot_run
+    assert sg.LinearMPC is LinearMPC
     assert {"plot_run", "LinearMPC"} <= set(dir(sg))
     assert shipgrid.report.write_run_report is write_run_report
     with pytest.raises(AttributeError, match="no_such_name"):
@@ -213,8 +214,11 @@ def test_a_prepared_controller_builds_its_own_problem_once():
     assert prepared(c, [], lambda x: x.solver) is c
     assert prepared(c, ["a"], lambda x: x.solver) is c
     out = prepared(c, ["b", "a"], lambda x: x.solver)
-    assert out is c and out.solver is c.solver and set(out.prepared) == {"a", "b"}
-    assert out.prepared["a"] is c and out.prepared["b"].prepared is out.prepared
+    assert out is c
+    assert out.solver is c.solver
+    assert set(out.prepared) == {"a", "b"}
+    assert out.prepared["a"] is c
+    assert out.prepared["b"].prepared is out.prepared
     assert sorted(c.builds) == ["a", "b"]
 
 
@@ -241,9 +245,12 @@ def test_process_part_reports_its_goal_from_the_measurement():
            "import": {"best_s": 0.3, "median_s": 0.35}, "run": {"best_s": 1.4, "median_s": 1.6},
            "breakdown_s": clocks}
     goal, measured, met = process_goal(res)
-    assert "as a process ≤ 1.5 s" in goal and "1.60 s median of 3" in measured and not met
+    assert "as a process ≤ 1.5 s" in goal
+    assert "1.60 s median of 3" in measured
+    assert not met
     assert process_goal({**res, "run": {"best_s": 1.2, "median_s": 1.3}})[2]
     assert (goal, measured, met) in closer_goals([], "sqp", None, None, res)
     text = "\n".join(process_markdown(res))
-    assert "| the whole process | 1.40 | 1.60 |" in text and "build 0.30 s" in text
+    assert "| the whole process | 1.40 | 1.60 |" in text
+    assert "build 0.30 s" in text
     assert "process" in PARTS

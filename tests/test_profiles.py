@@ -163,7 +163,8 @@ def test_paper_profile_matches_spec(spec):
     assert pp.breakpoints(0.0, 20.0) == spec.breakpoints
     assert [b for b in pp.breakpoints() if b > 0.0] == list(spec.breakpoints)
     # From docs/model.md §9.1: totals 18..32 MW; every breakpoint on a 0.05 s sample.
-    assert d.sum(1).min() == 18e6 and d.sum(1).max() == 32e6
+    assert d.sum(1).min() == 18e6
+    assert d.sum(1).max() == 32e6
     for b in spec.breakpoints:
         assert abs(b / 0.05 - round(b / 0.05)) < 1e-9  # rounding of b/0.05 only
 
@@ -342,7 +343,8 @@ def test_a_notebooks_lists_arrays_and_numpy_scalars_are_taken():
     import shipgrid as sg
 
     t = Table(times=[0.0, 1.0], values=np.array([1e6, 2e6]))
-    assert t.times == (0.0, 1.0) and t.values == (1e6, 2e6)
+    assert t.times == (0.0, 1.0)
+    assert t.values == (1e6, 2e6)
     assert Constant(value_W=np.int64(1_000_000)).value_W == 1e6
     assert sg.SimulationSettings(t_final=np.float64(1.0), t_s=np.int64(1)).t_s == 1.0
     with pytest.raises(ConfigError, match="must be a number"):

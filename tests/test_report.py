@@ -148,7 +148,8 @@ def test_page_names_nothing_outside_itself(pages, kind):
     assert not NETWORK.search(rest), NETWORK.search(rest)
     for value in ATTR.findall(rest):
         assert value.startswith(("data:", "#")), value
-    assert "<link rel=\"stylesheet\"" not in rest and "<script src" not in rest
+    assert "<link rel=\"stylesheet\"" not in rest
+    assert "<script src" not in rest
     assert "<iframe" not in rest
 
 
@@ -178,7 +179,8 @@ def test_run_page_content(pages, runs):
                                                  "metrics-solver", "plot-powers", "scenario")]
     assert order == sorted(order)
     # the page draws nothing with matplotlib unless it is handed figures
-    assert '<section id="figures">' not in text and '<figure class="static"' not in text
+    assert '<section id="figures">' not in text
+    assert '<figure class="static"' not in text
     assert "Full scenario (TOML)" in text
 
 
@@ -198,10 +200,12 @@ def test_compare_page_content(pages, runs):
 def test_reproduce_writes_report_and_format(pages):
     root = pages["reproduce"].parent
     figs = sorted(p.name for p in (root / "figures").iterdir())
-    assert figs and all(f.endswith(".svg") for f in figs)
+    assert figs
+    assert all(f.endswith(".svg") for f in figs)
     text = pages["reproduce"].read_text(encoding="utf-8")
     assert text.count('<figure class="static"') == len(figs) + 3  # + comparison overlays
-    assert 'class="agrees"' in text and "Baseline controllers" in text
+    assert 'class="agrees"' in text
+    assert "Baseline controllers" in text
     res = pages["reproduce_res"]
     for row in res["rows"]:
         assert f"<td>{row.quantity.replace('&', '&amp;')}</td>" in text
@@ -216,14 +220,16 @@ def test_user_strings_are_escaped(runs, tmp_path, pages):
     assert evil not in text
     assert "&lt;script&gt;alert(&#x27;x&#x27;)&lt;/script&gt; &amp; &lt;b&gt;bold" in text
     sweep = pages["sweep"].read_text(encoding="utf-8")
-    assert "<script>alert" not in sweep and "<b>collapse</b>" not in sweep
+    assert "<script>alert" not in sweep
+    assert "<b>collapse</b>" not in sweep
     assert "ppl &amp; &lt;duty&gt;" in sweep
 
 
 @pytest.mark.slow
 def test_primary_run_has_no_solver_plot(runs, tmp_path):
     text = write_run_report(runs["primary"], tmp_path / "p.html").read_text(encoding="utf-8")
-    assert 'id="plot-solver"' not in text and 'id="solver"' in text
+    assert 'id="plot-solver"' not in text
+    assert 'id="solver"' in text
 
 
 @pytest.mark.slow
@@ -250,7 +256,8 @@ def test_sweep_page(pages):
     assert "7 cells (6 ok, 1 error)" in text
     cli = pages["sweep_cli"].read_text(encoding="utf-8")
     assert (pages["sweep_cli"].parent / "figures" / "heatmap_Vo_min.pdf").exists()
-    assert cli.count('<figure class="static"') == 2 and "a test sweep" in cli
+    assert cli.count('<figure class="static"') == 2
+    assert "a test sweep" in cli
     assert "4 cells (4 ok)" in cli
     assert text.count('<td class="agrees">ok</td>') == 6
     assert text.count('<td class="differs">error</td>') == 1
@@ -271,7 +278,9 @@ def test_every_metric_has_a_row(runs):
 def test_markdown_tables_become_html():
     md = "# title\n\nSome `text`.\n\n| a | b |\n|---|---|\n| 1 | <x> |\n"
     out = markdown_table_html(md)
-    assert "<th>a</th>" in out and "<td>&lt;x&gt;</td>" in out and "<p>Some text.</p>" in out
+    assert "<th>a</th>" in out
+    assert "<td>&lt;x&gt;</td>" in out
+    assert "<p>Some text.</p>" in out
 
 
 def test_decimate_keeps_extremes_and_events():
@@ -373,7 +382,8 @@ def test_browser_check_sees_requests_and_errors(browser, tmp_path):
     page.wait_for_timeout(200)
     page.close()
     assert requests == ["https://example.invalid/x.png"]
-    assert any("boom" in e for e in errors) and any("undefinedFunction" in e for e in errors)
+    assert any("boom" in e for e in errors)
+    assert any("undefinedFunction" in e for e in errors)
 
 
 @pytest.mark.slow

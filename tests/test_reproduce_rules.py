@@ -19,7 +19,8 @@ def test_a_factor_of_two_is_two_sided(value, agrees):
 def test_a_figure_under_two_samples_is_said_to_be_at_the_resolution():
     assert "1.5 samples" in resolution_note(0.075, 0.05)
     assert "below the time resolution" in resolution_note(0.075, 0.05)
-    assert resolution_note(0.5, 0.05) == "" and resolution_note(None, 0.05) == ""
+    assert resolution_note(0.5, 0.05) == ""
+    assert resolution_note(None, 0.05) == ""
 
 
 def test_a_difference_of_means_pairs_the_same_events():

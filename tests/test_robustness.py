@@ -179,11 +179,14 @@ def test_solver_output_goes_to_solver_log_not_the_console(tmp_path: Path) -> Non
     proc = _cli("run", str(_collapsing_toml(tmp_path)), "--out", str(out))
     assert proc.returncode == 1, proc.stderr
     for noise in ("[CVODES", "mxstep", "Internal t ="):
-        assert noise not in proc.stderr and noise not in proc.stdout
+        assert noise not in proc.stderr
+        assert noise not in proc.stdout
     assert proc.stderr == ""  # and no progress bar: stderr is not a terminal
-    assert "voltage collapse" in proc.stdout and "solver.log" in proc.stdout
+    assert "voltage collapse" in proc.stdout
+    assert "solver.log" in proc.stdout
     log = (out / "solver.log").read_text()
-    assert log.startswith("== shipgrid run, ") and "mxstep steps taken" in log
+    assert log.startswith("== shipgrid run, ")
+    assert "mxstep steps taken" in log
     proc = _cli("--debug", "run", str(_collapsing_toml(tmp_path)), "--out", str(out), "--quiet")
     assert "mxstep steps taken" in proc.stderr  # --debug shows it too
     assert (out / "solver.log").read_text().count("== shipgrid run") == 1  # a fresh log
@@ -219,7 +222,8 @@ def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, ca
     log = tmp_path / "solver.log"
     with capture_native_output(log):
         runs = run_many({"collapse": collapse, "calm": calm}, workers=2)
-    assert not runs["collapse"].result.complete and runs["calm"].result.complete
+    assert not runs["collapse"].result.complete
+    assert runs["calm"].result.complete
     shown = capfd.readouterr()
     assert "mxstep" not in shown.err + shown.out
     assert "mxstep steps taken" in log.read_text()
@@ -228,7 +232,8 @@ def test_pool_workers_hand_their_solver_output_to_the_capture(tmp_path: Path, ca
 def _one_error_line(capsys, rc: int, *words: str) -> None:
     err = capsys.readouterr().err
     assert rc == 2
-    assert "Traceback" not in err and "internal error" not in err
+    assert "Traceback" not in err
+    assert "internal error" not in err
     assert len(err.strip().splitlines()) == 1, err
     for w in words:
         assert w in err, err
@@ -339,7 +344,8 @@ def test_trip_inside_an_interval_is_applied_at_its_time() -> None:
             for t in (1.013, 1.05)}
     r1, r2 = runs[1.013].result, runs[1.05].result
     k = int(round(1.05 / 0.05))
-    assert abs(r1.currents[k, 1]) < 1e-12 and r1.currents[k - 1, 1] > 0.0
+    assert abs(r1.currents[k, 1]) < 1e-12
+    assert r1.currents[k - 1, 1] > 0.0
     assert abs(r1.Vo[k] - r2.Vo[k]) > 1.0
 
 
@@ -379,7 +385,8 @@ def test_follow_plant_false_keeps_the_old_model() -> None:
                  simulation=sg.SimulationSettings(t_final=11.0))
     follow = sg.run_scenario(sc).result
     stale = sg.run_scenario(replace(sc, nmpc=replace(sc.nmpc, follow_plant=False))).result
-    assert follow.complete and stale.complete
+    assert follow.complete
+    assert stale.complete
     assert np.max(np.abs(follow.u - stale.u)) > 1.0
 
 
@@ -436,7 +443,8 @@ def test_dynamic_collapse_ends_the_run_cleanly() -> None:
     assert run.status is sg.RunStatus.COLLAPSED
     assert not r.complete
     assert "collapse" in r.message
-    assert r.n_steps >= 10 and np.all(np.isfinite(r.x))
+    assert r.n_steps >= 10
+    assert np.all(np.isfinite(r.x))
 
 
 def _rated_scenario(profile: sg.LoadProfile, t_final: float, sc: dict | None = None,
@@ -618,7 +626,8 @@ def test_a_second_interrupt_does_not_lose_the_report(tmp_path: Path) -> None:
     assert proc.returncode == 1, err
     assert "writing what the run computed" in err
     summary = _check_valid(out)
-    assert summary["complete"] is False and "interrupted" in summary["message"]
+    assert summary["complete"] is False
+    assert "interrupted" in summary["message"]
     assert (out / "report.html").stat().st_size > 10_000
 
 
@@ -684,7 +693,8 @@ def test_run_many_keeps_each_finished_run_and_resumes(tmp_path: Path, monkeypatc
     monkeypatch.setattr(rep, "run_scenario", counting)
     jobs = {"a": _short("primary"), "b": _short("pi-central")}
     first = rep.run_many(jobs, workers=1, store=tmp_path)
-    assert calls == ["primary", "pi-central"] and len(list(tmp_path.glob("*.pickle"))) == 2
+    assert calls == ["primary", "pi-central"]
+    assert len(list(tmp_path.glob("*.pickle"))) == 2
     again = rep.run_many(jobs, workers=1, store=tmp_path)
     assert calls == ["primary", "pi-central"]  # nothing recomputed
     np.testing.assert_array_equal(again["b"].result.x, first["b"].result.x)
@@ -797,7 +807,8 @@ def test_an_event_after_the_end_of_a_short_look_is_warned_of_not_refused(capsys)
     data = sg.load_scenario("paper-sg-trip").to_dict()
     data["simulation"]["t_final"] = 5.0  # as --set does: through the scenario's own checks
     run = sg.run_scenario(sg.Scenario.from_dict(data))
-    assert run.result.complete and not run.metrics["faults"]
+    assert run.result.complete
+    assert not run.metrics["faults"]
     assert any("events[0] (trip at 10 s) comes after simulation.t_final = 5 s" in w
                for w in run.warnings)
 

@@ -76,7 +76,8 @@ def test_one_step_is_the_sqp_step_of_the_full_qp(mode: Mode, condensing: str) ->
     sol = ref(x0=0, lbx=lbw - w_bar, ubx=ubw - w_bar, lbg=lbg.ravel(), ubg=ubg.ravel())
     assert ref.stats()["success"]
     step = c.solver.solve(w_bar, p)
-    assert step.success and step.iterations == 1
+    assert step.success
+    assert step.iterations == 1
     expected = np.asarray(sol["x"]).ravel()
     assert np.abs(expected).max() > 100.0  # a real step, not a fixed point
     last = ocp.u_index(ocp.horizon - 1).start
@@ -114,7 +115,8 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
         assert sol.success
         steps.append(np.abs(sol.w - w).max())
         w = sol.w
-    assert steps[0] > 100.0 and steps[-1] < 1e-8
+    assert steps[0] > 100.0
+    assert steps[-1] < 1e-8
     u, u_ref = ocp.inputs(w), ocp.inputs(w_ref)
     np.testing.assert_allclose(u[:-1], u_ref[:-1], atol=1e-6)
     np.testing.assert_allclose(u[-1], u_ref[-1], atol=1e-3)
@@ -124,7 +126,9 @@ def test_iterated_rti_reaches_the_ipopt_optimum(mode: Mode, grid: sg.Grid,
     # of the fixed point, which the eight steps above reach to 1e-8
     sqp = sg.NMPC(model, replace(settings, solver="sqp"), T_S, mode).solver
     conv = sqp.solve(ocp.initial_guess(x, u_prev, loads), p)
-    assert conv.success and conv.status == "converged" and conv.iterations <= 8
+    assert conv.success
+    assert conv.status == "converged"
+    assert conv.iterations <= 8
     np.testing.assert_allclose(conv.w, w, rtol=0, atol=1e-6 + 1e-8)
 
 
@@ -145,7 +149,8 @@ def test_convergence_test_bounds_the_distance_to_the_fixed_point(rate: float) ->
             break
         assert k == 1 or err > SAFETY * tol * (1 - 1e-12), (k, err)  # none later than needed
         previous = step
-    assert stop and k < 399
+    assert stop
+    assert k < 399
 
 
 @pytest.mark.slow
@@ -175,14 +180,16 @@ def test_converged_iterates_are_within_tol_of_the_solution(scenario: str, mode: 
     assert len(solved) == 32  # start's two warm-up solves and the 30 samples
     for w0, p, sol in solved:
         ref = solve(w0, p)
-        assert sol.success and ref.status in ("converged", "max_iter")
+        assert sol.success
+        assert ref.status in ("converged", "max_iter")
         assert np.abs(sol.w - ref.w).max() <= 1e-6
 
 
 def test_convergence_test_needs_a_contraction() -> None:
     """The first step (no rate yet) and a step that grows stop only by their own size; a
     shrinking one by the estimate rate/(1 − rate) · step against κ · tol."""
-    assert not converged(2e-6, np.inf, 1e-6) and converged(1e-6, np.inf, 1e-6)
+    assert not converged(2e-6, np.inf, 1e-6)
+    assert converged(1e-6, np.inf, 1e-6)
     assert not converged(2e-6, 1e-6, 1e-6)  # growing: no estimate
     assert converged(2e-6, 1e-2, 1e-6)  # rate 2e-4: distance 4e-10
     assert not converged(2e-6, 3e-6, 1e-6)  # rate 2/3: distance 4e-6
@@ -272,7 +279,8 @@ def test_failed_qp_takes_the_fallbacks() -> None:
     again = sg.NMPC(MODEL, s, T_S, Mode.CENTRAL, {"nWSR": 1})
     w0 = again.ocp.shift(ok.memory.w)
     failed = again.solver.solve(w0, again.ocp.parameters(x, ok.memory.u_prev, loads))
-    assert failed.status == "qp_failed" and not np.shares_memory(failed.w, w0)
+    assert failed.status == "qp_failed"
+    assert not np.shares_memory(failed.w, w0)
     np.testing.assert_array_equal(failed.w, w0)
 
 
@@ -345,7 +353,9 @@ def test_bounds_only_qp_is_taken_only_where_it_is_the_qp_optimum() -> None:
             assert wrong or np.any(np.abs(lam_a) > 0)
             caught += wrong and not np.any(np.abs(lam_a) > 0)
     # answers of each kind, and at least one wrong answer of DAQP's with no row binding
-    assert taken >= 10 and refused >= 10 and caught >= 1
+    assert taken >= 10
+    assert refused >= 10
+    assert caught >= 1
 
 
 @pytest.mark.parametrize("case,certified", [
@@ -402,7 +412,8 @@ def test_bounds_first_takes_the_bounds_only_qp_where_no_row_binds(scenario: str,
         counts.append(c.solver.qp_counts)
     qps = sum(counts[1].values())  # a step each, and the start's
     np.testing.assert_allclose(runs[0].u, runs[1].u, atol=1e-6)
-    assert counts[1] == {"bounds": 0, "full": qps} and sum(counts[0].values()) == qps
+    assert counts[1] == {"bounds": 0, "full": qps}
+    assert sum(counts[0].values()) == qps
     if bounds:
         assert counts[0] == {"bounds": qps - 1, "full": 1}
     else:

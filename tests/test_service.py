@@ -49,7 +49,8 @@ def test_namespace_is_the_models_states_and_inputs():
     three = replace(paper_grid(), units=(*paper_grid().units,
                                          Unit(name="SGc", kind="generator", R=0.1, L=1e-3)))
     ns3 = Namespace.of(GridModel(three), 150.0)
-    assert "I_SGc" in ns3.measurements and "dV_SGc" in ns3.setpoints
+    assert "I_SGc" in ns3.measurements
+    assert "dV_SGc" in ns3.setpoints
 
 
 def test_bounds_by_kind_of_quantity():
@@ -59,7 +60,8 @@ def test_bounds_by_kind_of_quantity():
     assert b["Vc_SCa"] == (-12000.0, 12000.0)
     i_max = 2 * 6000.0 / 0.05  # twice the short-circuit current of the stiffest branch
     assert b["I_SGa"] == (-i_max, i_max)
-    assert b["P_CPL"][0] == 0.0 and b["P_CPL"][1] > 50e6
+    assert b["P_CPL"][0] == 0.0
+    assert b["P_CPL"][1] > 50e6
     soc = next(n for n in ns.measurements if n.startswith("SOC_"))
     assert b[soc] == (-0.01, 1.01)
 
@@ -96,7 +98,8 @@ def test_a_bad_measurement_is_rejected_with_its_reason(seq, t, values, code, wor
         ns.check(seq, t, values, last_seq=2)
     assert err.value.code == code
     k, tk, y = ns.check(3, 0.1, GOOD, last_seq=2)  # the good one passes unchanged
-    assert (k, tk) == (3, 0.1) and y.tolist() == GOOD
+    assert (k, tk) == (3, 0.1)
+    assert y.tolist() == GOOD
 
 
 # ---- the service's session ----------------------------------------------------------------
@@ -154,7 +157,8 @@ def test_a_time_going_back_is_rejected_and_the_session_goes_on():
             with pytest.raises(Rejected, match=r"time 0.05 s is before the session's last "
                                                r"step at 0.1 s") as err:
                 core.step(2, 0.05, meas)
-            assert err.value.code == "BadOutOfRange" and core.rejected == 1
+            assert err.value.code == "BadOutOfRange"
+            assert core.rejected == 1
         out.append(core.step(3, 0.15, meas).u.tolist())
         core.step(4, 0.15, meas)  # the same time again
         core.start(0.0, meas[:-2])
@@ -162,7 +166,8 @@ def test_a_time_going_back_is_rejected_and_the_session_goes_on():
         return out
 
     clean, back = run(False), run(True)
-    assert clean == back and back[-1] == back[0]
+    assert clean == back
+    assert back[-1] == back[0]
 
 
 def test_a_start_state_of_the_wrong_length_is_named_a_state():
@@ -196,13 +201,17 @@ def test_stale_outputs_then_a_fresh_start():
     clock.now = 0.4
     assert not core.watch()
     clock.now = 1.2  # 1.2 − 0.0 > 0.5 s without a measurement
-    assert core.watch() and core.stale_episodes == 1 and core.memory is None
+    assert core.watch()
+    assert core.stale_episodes == 1
+    assert core.memory is None
     again = core.step(2, 0.1, meas).u  # a fresh session from the measured state
-    assert np.allclose(again, first) and not core.stale
+    assert np.allclose(again, first)
+    assert not core.stale
     # a rig that restarts its count after a pause (stale outputs) is served from 0 again
     clock.now = 3.0
     assert core.watch()
-    assert np.allclose(core.step(0, 0.15, meas).u, first) and core.last_seq == 0
+    assert np.allclose(core.step(0, 0.15, meas).u, first)
+    assert core.last_seq == 0
 
 
 # ---- the plant's fail-safe ----------------------------------------------------------------
@@ -260,7 +269,8 @@ def test_a_run_with_failsafe_episodes_is_degraded_with_numbers():
                          solver_status="network: link down: ConnectionError")
                  if 4 <= k < 7 else st for k, st in enumerate(run.result.stats))
     _, reasons = assess(replace(run.result, stats=lost), run.metrics.with_items(network=net))
-    assert len(reasons) == 1 and "fell back" not in reasons[0]
+    assert len(reasons) == 1
+    assert "fell back" not in reasons[0]
     own = tuple(replace(st, status=StepStatus.FALLBACK_DROOP) if k == 8 else st
                 for k, st in enumerate(lost))
     _, reasons = assess(replace(run.result, stats=own), run.metrics.with_items(network=net))
@@ -295,7 +305,8 @@ def test_init_certs_makes_a_pair_opc_ua_accepts(tmp_path):
     from cryptography import x509
 
     paths = init_certs(tmp_path / "certs")
-    assert paths.checked("server") == paths and paths.checked("client") == paths
+    assert paths.checked("server") == paths
+    assert paths.checked("client") == paths
     for cert, uri in ((paths.server_cert, SERVER_URI), (paths.client_cert, CLIENT_URI)):
         c = x509.load_der_x509_certificate(cert.read_bytes())
         san = c.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
@@ -385,7 +396,8 @@ def test_a_bad_certificate_or_key_is_refused_at_start_up(side, name, content, wo
     line = _refused([*argv, "--certs", str(folder)], capsys)
     assert f"--certs {folder}: {words}" in line
     if "private key of" in words:  # a key from another pair: both files named
-        assert name in line and name.replace("_key.pem", ".der") in line
+        assert name in line
+        assert name.replace("_key.pem", ".der") in line
     assert not (tmp_path / "o").exists()
 
 
@@ -412,7 +424,8 @@ def test_keys_and_certificates_of_the_wrong_kind_are_refused(two_pairs, tmp_path
         (folder / name).write_bytes(content)
         with pytest.raises(ConfigError, match=re.escape(f"--certs {folder}: {words}")):
             CertPaths(folder).checked("client")
-    assert a.checked("server") == a and a.checked("client") == a
+    assert a.checked("server") == a
+    assert a.checked("client") == a
 
 
 def test_init_certs_never_overwrites(tmp_path, capsys):
@@ -436,7 +449,8 @@ def test_init_certs_never_overwrites(tmp_path, capsys):
     paths.server_key.unlink()
     (folder / "notes.txt").write_text("other files may stay\n")
     assert main(["serve", "--init-certs", str(folder)]) == 0  # emptied: a new pair
-    assert paths.checked("server") == paths and paths.server_cert.read_bytes() != before[
+    assert paths.checked("server") == paths
+    assert paths.server_cert.read_bytes() != before[
         paths.server_cert]
 
 
@@ -469,5 +483,6 @@ def test_cli_refuses_bad_input(argv, words, tmp_path, capsys):
     argv = [a.format(tmp=tmp_path, port=free_port()) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert words in err[-1] and err[-1].startswith("shipgrid: error: ")
+    assert words in err[-1]
+    assert err[-1].startswith("shipgrid: error: ")
     assert not any("Traceback" in line for line in err)

@@ -93,15 +93,18 @@ def _check_realtime(rt) -> None:
     it came within the deadline; every late one is counted, handled by the fail-safe and said
     in the run's status."""
     net, records = rt.run.metrics["network"], rt.records
-    assert net["mode"] == "realtime" and net["steps"] == len(records) == 40
+    assert net["mode"] == "realtime"
+    assert net["steps"] == len(records) == 40
     sent = np.array([r.sent_s for r in records])
     # paced by the wall clock, never faster (one sample's slack for the first one's start)
-    assert np.all(np.diff(sent) >= 0) and sent[-1] - sent[0] >= 39 * 0.05 - 0.05
+    assert np.all(np.diff(sent) >= 0)
+    assert sent[-1] - sent[0] >= 39 * 0.05 - 0.05
     for r in records:  # in time: answered, a positive round trip; late: no answer applied
         assert r.late == (r.applied is not Applied.ANSWER) == (not np.isfinite(r.latency_ms))
         assert r.late or r.latency_ms > 0
     late = sum(r.late for r in records)
-    assert net["late"] == late and net["answered"] == 40 - late
+    assert net["late"] == late
+    assert net["answered"] == 40 - late
     if late:
         assert rt.run.status.value == "degraded"
         assert any(f"{late} of 40 set-points came late" in x for x in rt.run.status_reasons)
@@ -121,7 +124,8 @@ def test_lockstep_over_opcua_is_the_in_process_run(controller, certs, tmp_path):
         _stop(proc)
     ref = run_scenario(scenario)
     run = net.run
-    assert run.result.controller == controller and run.status.value == ref.status.value
+    assert run.result.controller == controller
+    assert run.status.value == ref.status.value
     for key in ("voltage_mape_pct", "operating_cost", "voltage_mape_continuous_pct"):
         assert _rel(run.metrics[key], ref.metrics[key]) < 1e-6, key
     assert np.allclose(run.result.u, ref.result.u, rtol=0, atol=1e-4)
@@ -253,7 +257,8 @@ def test_bad_clients_are_refused_and_the_next_good_step_is_unaffected(certs, tmp
         _stop(proc)
     assert np.allclose(clean, noisy, rtol=1e-9, atol=1e-9)
     assert clean[1][0] < clean[0][0] - 1.0  # the second answer reacts to the restored state
-    assert rejected == 6 and "sequence number 0 does not follow 0" in last
+    assert rejected == 6
+    assert "sequence number 0 does not follow 0" in last
     assert refused == {"anonymous": "BadIdentityTokenRejected",
                        "untrusted certificate": "BadCertificateUntrusted",
                        "untrusted identity": "BadUserAccessDenied"}
@@ -299,7 +304,8 @@ def test_killing_the_controller_falls_back_to_droop_and_restarting_resumes(certs
     late = [r.late for r in records]
     k1 = late.index(True)
     k2 = late.index(False, k1)  # the restarted controller's first answer
-    assert 20 <= k1 <= 22 and k2 - k1 > hold + ramp + 10
+    assert 20 <= k1 <= 22
+    assert k2 - k1 > hold + ramp + 10
     assert not any(late[k2:]), "the loop resumed for good"
     u = run.result.u
     held = u[k1 - 1]
@@ -318,16 +324,20 @@ def test_killing_the_controller_falls_back_to_droop_and_restarting_resumes(certs
     if k2 - k0 > 40:  # 2 s of droop alone: at its equilibrium to 0.1 % (the SCs settle slowly)
         assert abs(run.result.x[k2, 0] - droop_vo) < 6.0
     m = run.metrics
-    assert 0.96 * 6000 <= m["Vo_min"] and m["Vo_max"] <= 1.04 * 6000
+    assert 0.96 * 6000 <= m["Vo_min"]
+    assert m["Vo_max"] <= 1.04 * 6000
     assert abs(run.result.x[-1, 0] - 6000.0) < 6.0  # restored after the restart
     n = m["network"]
-    assert n["reconnects"] == 1 and n["failsafe"]["episodes"] == 1
+    assert n["reconnects"] == 1
+    assert n["failsafe"]["episodes"] == 1
     assert n["episodes"][0]["deepest"] == "droop"
-    assert run.status.value == "degraded" and any(
+    assert run.status.value == "degraded"
+    assert any(
         "came late or not at all over the network" in r for r in run.status_reasons)
     folder = net.write(tmp_path / "killed")
     summary = json.loads((folder / "summary.json").read_text())
-    assert summary["complete"] and summary["status"] == "degraded"
+    assert summary["complete"]
+    assert summary["status"] == "degraded"
     assert len((folder / "network.csv").read_text().splitlines()) == len(records) + 1
 
 
@@ -351,7 +361,8 @@ def test_killing_the_plant_leaves_the_service_stale_and_serving(certs, tmp_path)
     try:
         deadline = time.monotonic() + 30
         while asyncio.run(_read(endpoint, certs, ["Service.Steps"]))[0] < 10:
-            assert time.monotonic() < deadline and plant.poll() is None
+            assert time.monotonic() < deadline
+            assert plant.poll() is None
             time.sleep(0.2)
         plant.kill()
         plant.wait()

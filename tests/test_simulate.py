@@ -56,8 +56,11 @@ def sample_times(t_final):
 # ---- (a) the paper profile under primary control ------------------------------------------
 def test_paper_run_shape_and_initial_state(paper_primary_run, spec):
     r = paper_primary_run
-    assert r.complete and r.message == "completed"
-    assert len(r.t) == 401 and r.x.shape == (401, 9) and r.u.shape == (400, 4)
+    assert r.complete
+    assert r.message == "completed"
+    assert len(r.t) == 401
+    assert r.x.shape == (401, 9)
+    assert r.u.shape == (400, 4)
     # t_k = k·t_s; 1e-12 s covers the rounding of the product (≤ a few ulp of 20 s).
     np.testing.assert_allclose(r.t, np.arange(401) * 0.05, rtol=0, atol=1e-12)
     # docs/model.md §8: x0 is the droop equilibrium at 18 MW (own np.roots solution; 1e-9 relative
@@ -89,7 +92,8 @@ def test_paper_run_table_columns(paper_primary_run):
     assert len(df) == 401
     # P_k = Vo·I_k (docs/model.md §3): one multiplication, so to 1e-15 relative.
     np.testing.assert_allclose(df["P_SGa"], df["Vo"] * df["I_SGa"], rtol=1e-15)
-    assert np.isnan(df["dV_SGa"].iloc[-1]) and np.all(df["dV_SGa"].iloc[:-1] == 0.0)
+    assert np.isnan(df["dV_SGa"].iloc[-1])
+    assert np.all(df["dV_SGa"].iloc[:-1] == 0.0)
 
 
 # ---- (b) a pulse that starts inside a sampling interval ------------------------------------
@@ -121,7 +125,8 @@ def pulse_runs(spec):
 def test_inner_pulse_matches_reference(pulse_runs, spec):
     for start in (1.013, 1.05):
         r, ref, _ = pulse_runs[start]
-        assert r.complete and len(r.t) == 41
+        assert r.complete
+        assert len(r.t) == 41
         assert_matches_reference(r.x, ref, spec.plant)
 
 
@@ -139,7 +144,9 @@ def test_inner_pulse_breakpoint_matters(pulse_runs, spec):
     # Before the first pulse starts both runs are identical (same integrator, same inputs).
     np.testing.assert_array_equal(r1.x[:21], r2.x[:21])
     # The recorded loads: right limits at the sample instants.
-    assert r1.loads[20, 1] == 0.0 and r1.loads[21, 1] == 8e6 and r1.loads[23, 1] == 0.0
+    assert r1.loads[20, 1] == 0.0
+    assert r1.loads[21, 1] == 8e6
+    assert r1.loads[23, 1] == 0.0
 
 
 # ---- (c) a ramp with breakpoints inside intervals ------------------------------------------
@@ -172,11 +179,13 @@ def test_dense_output_grid(dense_pulse_run):
     d = dense_pulse_run.dense
     assert d is not None
     # Time tolerances here (1e-12 s) cover the rounding of k·dt and k·t_s only.
-    assert d.t[0] == 0.0 and d.t[-1] == pytest.approx(2.0, abs=1e-12)
+    assert d.t[0] == 0.0
+    assert d.t[-1] == pytest.approx(2.0, abs=1e-12)
     dt = np.diff(d.t)
     assert np.all(dt > 0)
     assert dt.max() <= 1e-3 + 1e-12  # dense_dt, plus float slack
-    assert d.x.shape == (len(d.t), 9) and d.u.shape == (len(d.t), 4)
+    assert d.x.shape == (len(d.t), 9)
+    assert d.u.shape == (len(d.t), 4)
     # Every sample instant and both inner breakpoints appear (to float rounding, 1e-12 s).
     for tk in [*sample_times(2.0), 1.013, 1.113]:
         assert np.min(np.abs(d.t - tk)) <= 1e-12
@@ -312,8 +321,11 @@ def test_collapse_mid_run_returns_partial_result(collapse_run, spec):
     r = collapse_run
     assert not r.complete
     # Samples 0..20 (t ≤ 1.0 s, before the step) are kept; nothing after t = 1 s.
-    assert len(r.t) == 21 and r.x.shape == (21, 9)
-    assert r.u.shape == (20, 4) and r.cost.shape == (20,) and r.balance.shape == (20,)
+    assert len(r.t) == 21
+    assert r.x.shape == (21, 9)
+    assert r.u.shape == (20, 4)
+    assert r.cost.shape == (20,)
+    assert r.balance.shape == (20,)
     assert r.t[-1] == pytest.approx(1.0, abs=1e-12)  # 20·t_s, rounding only
     # Before the step the plant rests at the 18 MW droop equilibrium (own solution);
     # 1e-6 V / 1e-5 A: integrator drift from an exact equilibrium at rtol 1e-10.
@@ -369,7 +381,8 @@ class NanAfter:
 def test_nan_controller_ends_run_without_crash():
     r = simulate(paper_grid(), NanAfter(), paper_profile(), t_final=2.0, t_s=T_S)
     assert not r.complete
-    assert len(r.t) == 11 and np.all(np.isfinite(r.x))  # samples 0..10 (t ≤ 0.5 s)
+    assert len(r.t) == 11
+    assert np.all(np.isfinite(r.x))  # samples 0..10 (t ≤ 0.5 s)
     assert r.t[-1] == pytest.approx(0.5, abs=1e-12)  # 10·t_s, rounding only
     assert "0.500" in r.message
 
@@ -406,13 +419,15 @@ def constant_dv_run():
 def test_ad_hoc_controller_is_used(constant_dv_run):
     ctrl, r = constant_dv_run
     assert isinstance(ctrl, Controller)
-    assert r.complete and r.controller == "constant-dv"
+    assert r.complete
+    assert r.controller == "constant-dv"
     df = r.to_pandas()
     for name in ("SGa", "SGb", "Ba", "Bb"):
         assert np.all(df[f"dV_{name}"].iloc[:-1] == 50.0)
     # The protocol: start once at t0 = 0 with x0, step at every t_k with the measured state,
     # the memory it returned last time, and a (horizon, 2) forecast of the held load.
-    assert len(ctrl.started) == 1 and ctrl.started[0][2] == 0.0
+    assert len(ctrl.started) == 1
+    assert ctrl.started[0][2] == 0.0
     np.testing.assert_array_equal(ctrl.started[0][1], r.x[0])
     assert len(ctrl.calls) == 300
     for k, (t, x, forecast, memory) in enumerate(ctrl.calls):
@@ -493,7 +508,8 @@ def test_mixed_grid_simulation_matches_reference(spec):
     t = sample_times(0.6)
     ref, _ = plant.integrate(plant.equilibrium(8e6), lambda s: 8e6 + (4e6 if s >= 0.3 else 0),
                              (0.0, 0.3, 0.6), t)
-    assert r.complete and r.x.shape == (13, 12)
+    assert r.complete
+    assert r.x.shape == (13, 12)
     np.testing.assert_allclose(r.x[0], plant.equilibrium(8e6), rtol=1e-9, atol=1e-6)
     assert_matches_reference(r.x, ref, plant)
 
@@ -517,9 +533,11 @@ def test_a_controller_that_breaks_its_contract_is_named_not_a_collapse(answer, w
             return answer(memory) if t >= 0.1 - 1e-9 else super().step(t, x, forecast, memory)
 
     r = simulate(paper_grid(), Broken(4), paper_profile(), t_final=0.3, t_s=0.05)
-    assert not r.complete and r.n_steps == 2  # the steps before the broken one are kept
+    assert not r.complete
+    assert r.n_steps == 2  # the steps before the broken one are kept
     assert r.message.startswith("stopped at t = 0.100 s: controller primary: ")
-    assert words in r.message and "collapse" not in r.message
+    assert words in r.message
+    assert "collapse" not in r.message
     if "δV =" in words:
         assert "4 finite numbers (V), one per resistive unit: dV_SGa, dV_SGb" in r.message
     status, _ = sg.status.assess(r, sg.compute_metrics(r, ()))

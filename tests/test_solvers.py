@@ -46,7 +46,8 @@ def test_every_name_round_trips(name: str) -> None:
     """Each name of ``nmpc.solver`` parses into a strategy whose name it is, and settings holding
     it write the same string to their TOML table and read it back."""
     strategy = parse_solver(name)
-    assert strategy.name == name and STRATEGIES[name] is strategy
+    assert strategy.name == name
+    assert STRATEGIES[name] is strategy
     settings = sg.NMPCSettings(solver=name)
     assert settings.strategy == strategy
     table = to_table(settings)
@@ -63,7 +64,8 @@ def test_the_names_are_the_typed_strategies() -> None:
     assert parse_solver("rti") == GaussNewtonSQP(max_iter=1)
     assert parse_solver("rti-codegen") == GaussNewtonSQP(max_iter=1, compiled=True)
     assert parse_solver("auto") == Auto()
-    assert not parse_solver("rti").converged and parse_solver("sqp").converged
+    assert not parse_solver("rti").converged
+    assert parse_solver("sqp").converged
     assert GaussNewtonSQP(max_iter=1, options={"nWSR": 1}).name == "rti"
 
 
@@ -74,7 +76,8 @@ def test_an_unknown_name_is_one_config_error(bad: object) -> None:
     with pytest.raises(ConfigError) as err:
         sg.NMPCSettings(solver=bad)  # type: ignore[arg-type]
     text = str(err.value)
-    assert text.startswith("nmpc.solver must be one of") and repr(bad) in text
+    assert text.startswith("nmpc.solver must be one of")
+    assert repr(bad) in text
     assert all(repr(name) in text for name in SOLVERS)
     data = sg.paper_scenario().to_dict()
     data["nmpc"]["solver"] = bad
@@ -92,7 +95,8 @@ def test_auto_on_the_paper_cs1_records_the_sqp(tmp_path, monkeypatch) -> None:
     c = sg.NMPC(MODEL, sg.NMPCSettings(), T_S, Mode.CENTRAL)
     rec = c.solver_record
     assert (rec.requested, rec.used, rec.compiled) == ("auto", "sqp", False)
-    assert rec.fallback is not None and "no compiled build cached" in rec.fallback
+    assert rec.fallback is not None
+    assert "no compiled build cached" in rec.fallback
     assert isinstance(c.solver_strategy.resolve(c.ocp), GaussNewtonSQP)
     assert not any(tmp_path.rglob("*.so"))
 
@@ -142,7 +146,8 @@ def test_no_compiler_is_a_recorded_fallback(path: str, plain: str, tmp_path,
     c = sg.NMPC(MODEL, sg.NMPCSettings(solver=path, horizon=3), T_S, Mode.CENTRAL)
     rec = c.solver_record
     assert (rec.requested, rec.used, rec.compiled) == (path, plain, False)
-    assert rec.fallback is not None and "no C compiler" in rec.fallback
+    assert rec.fallback is not None
+    assert "no C compiler" in rec.fallback
     assert not any(tmp_path.rglob("*.so"))
 
 
@@ -158,7 +163,8 @@ def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
                                  "fallback": "no C compiler found (set CC, or install gcc)",
                                  "condensing": "symbolic", "reason": None}
     line = next(x for x in summary_lines(run.metrics, "nmpc-central") if "solver used" in x)
-    assert "rti (for rti-codegen)" in line and "no C compiler" in line
+    assert "rti (for rti-codegen)" in line
+    assert "no C compiler" in line
 
 
 def test_summary_solver_of_each_controller(tmp_path, monkeypatch) -> None:

@@ -42,7 +42,8 @@ def test_past_the_margin_the_run_is_degraded_with_its_growing_mode_named():
     run = _ring_ship(1.02)
     m = run.metrics
     mode, osc = m["final_mode"], m["growing_oscillation"]
-    assert mode["exists"] and not mode["stable"]
+    assert mode["exists"]
+    assert not mode["stable"]
     assert 800 < mode["frequency_Hz"] < 900  # the mode analyze lists first, 855 Hz
     # the trajectory's own growth agrees with the linearisation's: within 10 % (the fit
     # spans 1.75 s of a nonlinear ship whose other modes still decay there)
@@ -50,13 +51,15 @@ def test_past_the_margin_the_run_is_degraded_with_its_growing_mode_named():
     assert osc["peak_to_peak_end_V"] > 2 * osc["peak_to_peak_start_V"]
     assert run.status.value == "degraded"
     reasons = " ".join(run.status_reasons)
-    assert "is unstable: a mode of 855." in reasons and "an oscillation grows" in reasons
+    assert "is unstable: a mode of 855." in reasons
+    assert "an oscillation grows" in reasons
 
 
 def test_inside_the_margin_a_decaying_mode_leaves_the_run_complete():
     run = _ring_ship(0.99)
     m = run.metrics
-    assert m["final_mode"]["stable"] and m["final_mode"]["growth_per_s"] < 0
+    assert m["final_mode"]["stable"]
+    assert m["final_mode"]["growth_per_s"] < 0
     assert m["growing_oscillation"]["growth_per_s"] is None
     assert run.status.value == "complete", run.status_reasons
 

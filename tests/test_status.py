@@ -37,7 +37,8 @@ def test_beyond_its_ratings_the_nmpc_is_degraded_not_worse_than_droop(tmp_path, 
                  "nmpc-central", _toml(sc, tmp_path)])
     out = capsys.readouterr().out
     summary = json.loads((tmp_path / "cs1" / "summary.json").read_text())
-    assert code == 3 and summary["status"] == "degraded"
+    assert code == 3
+    assert summary["status"] == "degraded"
     assert "status: DEGRADED" in out
     # the reasons name the ratings, with numbers
     assert any("above its rating" in r and "%" in r for r in summary["status_reasons"])
@@ -47,7 +48,8 @@ def test_beyond_its_ratings_the_nmpc_is_degraded_not_worse_than_droop(tmp_path, 
     ts = np.genfromtxt(tmp_path / "cs1" / "timeseries.csv", delimiter=",", names=True)
     excess = max(float(np.max(np.abs(ts[f"I_{u.name}"]) - u.I_max))
                  for u in sc.grid.ordered_units if np.isfinite(u.I_max))
-    assert excess > 1.0 and summary["max_slack_A"] >= excess - 1e-6
+    assert excess > 1.0
+    assert summary["max_slack_A"] >= excess - 1e-6
     assert any("soft unit limit" in r and " A (tolerance" in r for r in summary["status_reasons"])
     assert summary["max_slack_V"] < summary["max_slack_A"]
     # every solve converged: no iteration-limit fallback
@@ -74,7 +76,8 @@ def test_sample_time_longer_than_the_pulses(tmp_path, capsys):
     sc = replace(sc, simulation=replace(sc.simulation, t_s=5.0))
     code = main(["run", "--quiet", "--out", str(tmp_path / "slow"), _toml(sc, tmp_path)])
     err = capsys.readouterr().err
-    assert "warning" in err and "less than the sample time" in err
+    assert "warning" in err
+    assert "less than the sample time" in err
     summary = json.loads((tmp_path / "slow" / "summary.json").read_text())
     g = 1 / 0.05 + 1 / 0.1 + 1 / 0.225 + 1 / 0.45
     v32 = (6000 + np.sqrt(6000**2 - 4 * 32e6 / g)) / 2
@@ -82,7 +85,8 @@ def test_sample_time_longer_than_the_pulses(tmp_path, capsys):
     # the samples at 5, 10, 15 and 20 s see at most 26 MW (equilibrium ≈ 5879 V): they miss
     # the pulse train at 12–14 s on 24 MW
     assert summary["Vo_min_sampled"] > v32 + 20
-    assert summary["warnings"] and code in (0, 3)
+    assert summary["warnings"]
+    assert code in (0, 3)
 
 
 @dataclass(frozen=True)
@@ -188,7 +192,8 @@ def test_overruns_are_counted_and_degrade_the_run(tmp_path):
     assert count > 0
     assert summary["overruns"]["count"] == count
     assert summary["overruns"]["worst_ms"] == pytest.approx(max(times), rel=1e-5)
-    assert summary["status"] == "degraded" and code == 3
+    assert summary["status"] == "degraded"
+    assert code == 3
     assert any("longer than the sample time" in r for r in summary["status_reasons"])
 
 
@@ -197,7 +202,8 @@ def test_paper_primary_is_complete(paper_primary_run):
     status, reasons = assess(paper_primary_run, m)
     # droop on ``paper``: the edges' ringing takes the bus below −4 % for a few ms
     assert status is sg.RunStatus.DEGRADED
-    assert len(reasons) == 1 and "±4 % band" in reasons[0]
+    assert len(reasons) == 1
+    assert "±4 % band" in reasons[0]
 
 
 def test_a_plan_slack_before_a_fault_is_detected_is_said_so(paper_primary_run):
@@ -219,4 +225,5 @@ def test_a_plan_slack_before_a_fault_is_detected_is_said_so(paper_primary_run):
     # never detected within the run: stale to its end
     m = m.with_items(faults=[{"kind": "trip", "unit": "SGa", "time": 3.0, "detected_at": None}])
     reason = next(r for r in assess(result, m)[1] if "soft voltage band" in r)
-    assert "1 of 2 fall between" in reason and "up to 3 V there, 1.15e+04 V elsewhere" in reason
+    assert "1 of 2 fall between" in reason
+    assert "up to 3 V there, 1.15e+04 V elsewhere" in reason

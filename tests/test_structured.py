@@ -72,7 +72,8 @@ def test_structured_condensing_is_the_symbolic_one(grid: sg.Grid, mode: Mode,
         scale = max(1.0, float(np.abs(a[finite]).max(initial=0.0)))
         np.testing.assert_allclose(b[finite], a[finite], rtol=0, atol=1e-9 * scale,
                                    err_msg=name)
-    assert np.abs(_dense(struct, "h")).max() > 0 and np.abs(_dense(struct, "zs")).max() > 0
+    assert np.abs(_dense(struct, "h")).max() > 0
+    assert np.abs(_dense(struct, "zs")).max() > 0
 
 
 def test_auto_condenses_a_network_by_stage_blocks() -> None:
@@ -123,7 +124,8 @@ def test_structured_sqp_on_the_network_is_ipopts_closed_loop(two_zone_loops,
     ref = two_zone_loops[mode, "ipopt"]
     sqp, rti = two_zone_loops[mode, "sqp"], two_zone_loops[mode, "rti"]
     for run in (sqp, rti):
-        assert run.complete and all(s.status is StepStatus.OK for s in run.stats)
+        assert run.complete
+        assert all(s.status is StepStatus.OK for s in run.stats)
     assert all(s.solver_status == "converged" for s in sqp.stats)
     assert np.abs(sqp.u - ref.u).max() <= 1e-4
     assert np.abs(rti.u - ref.u).max() <= 0.05

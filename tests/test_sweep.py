@@ -113,7 +113,8 @@ def test_field_paths_address_the_scenario_dict() -> None:
     assert get_field(changed, "profile.ppl[0].duration") == 2.0
     assert get_field(base, "profile.ppl[0].duration") == 0.25  # base untouched
     both = apply_assignments(base, [("controller", "nmpc-local"), ("simulation.t_final", 2.0)])
-    assert both["controller"] == "nmpc-local" and both["simulation"]["t_final"] == 2.0
+    assert both["controller"] == "nmpc-local"
+    assert both["simulation"]["t_final"] == 2.0
 
 
 def test_a_key_the_scenario_leaves_out_when_unset_can_be_set() -> None:
@@ -125,7 +126,8 @@ def test_a_key_the_scenario_leaves_out_when_unset_can_be_set() -> None:
     new = with_assignments(load_scenario("paper-sg-trip"), [
         ("simulation.detection_delay", 0.0), ("grid.units[0].ramp_max", 5e7),
         ("events[0].detection_delay", 0.1)], "--set")
-    assert new.simulation.detection_delay == 0.0 and new.grid.units[0].ramp_max == 5e7
+    assert new.simulation.detection_delay == 0.0
+    assert new.grid.units[0].ramp_max == 5e7
     assert new.events[0].detection_delay == 0.1
     with pytest.raises(ConfigError, match=r"did you mean 'simulation.detection_delay'"):
         set_field(base, "simulation.detection_dela", 0.0)
@@ -228,12 +230,15 @@ def test_builtin_sweeps_are_valid() -> None:
     cells = ppl.validate_cells()
     sizes = {v.field: len(v.values) for v in ppl.vary}
     assert set(ppl.vary[0].values) == {"primary", "nmpc-central", "nmpc-local"}
-    assert sizes["profile.ppl[0].value"] >= 6 and sizes["profile.ppl[0].duration"] >= 6
+    assert sizes["profile.ppl[0].value"] >= 6
+    assert sizes["profile.ppl[0].duration"] >= 6
     assert len(cells) >= 108
     mags = ppl.vary[1].values
     durs = ppl.vary[2].values
-    assert min(mags) <= 2e6 and max(mags) >= 12e6
-    assert min(durs) <= 0.05 and max(durs) >= 2.0
+    assert min(mags) <= 2e6
+    assert max(mags) >= 12e6
+    assert min(durs) <= 0.05
+    assert max(durs) >= 2.0
     # the longest pulse leaves time to recover inside the run
     start = get_field(ppl.base.to_dict(), "profile.ppl[0].start")
     assert ppl.base.simulation.t_final >= start + max(durs) + 1.0
@@ -241,7 +246,8 @@ def test_builtin_sweeps_are_valid() -> None:
     cells = pareto.validate_cells()
     assert pareto.base.controller.value == "nmpc-local"
     assert dict(pareto.reference) == {"controller": "nmpc-central"}
-    assert len(pareto.vary[0].values) >= 6 and cells[-1].role.value == "reference"
+    assert len(pareto.vary[0].values) >= 6
+    assert cells[-1].role.value == "reference"
 
 
 def test_cell_keys_are_stable_and_distinct() -> None:
@@ -255,7 +261,9 @@ def test_cell_keys_are_stable_and_distinct() -> None:
 @pytest.mark.slow
 def test_local_run_writes_one_row_per_cell(local_run: tuple[Sweep, Path, Any]) -> None:
     sweep, out, report = local_run
-    assert report.all_ok and report.computed == 8 and report.skipped == 0
+    assert report.all_ok
+    assert report.computed == 8
+    assert report.skipped == 0
     rows = read_rows(out / "results.csv")
     assert len(rows) == 8
     header = list(rows[0])
@@ -265,9 +273,11 @@ def test_local_run_writes_one_row_per_cell(local_run: tuple[Sweep, Path, Any]) -
     assert "events" not in header  # per-event lists stay in the cell JSON
     assert all(r["status"] == "ok" for r in rows)
     cell = json.loads(next((out / "cells").glob("*.json")).read_text())
-    assert cell["status"] == "ok" and cell["metrics"]["events"]
+    assert cell["status"] == "ok"
+    assert cell["metrics"]["events"]
     definition = json.loads((out / "sweep.json").read_text())
-    assert definition["fingerprint"] == sweep.fingerprint() and definition["cells"] == 8
+    assert definition["fingerprint"] == sweep.fingerprint()
+    assert definition["cells"] == 8
     for metric in ("voltage_mape_pct", "Vo_min", "recovery_time_mean_s", "operating_cost"):
         assert (out / "figures" / f"heatmap_{metric}.png").stat().st_size > 0
 
@@ -297,7 +307,9 @@ def test_dask_cluster_gives_the_same_results(local_run: tuple[Sweep, Path, Any],
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=":0", host="127.0.0.1") as cluster:
         report = run_sweep(sweep, tmp_path / "dask", scheduler=cluster.scheduler_address)
-    assert report.all_ok and report.computed == 8 and "Dask" in report.executor
+    assert report.all_ok
+    assert report.computed == 8
+    assert "Dask" in report.executor
     assert deterministic(read_rows(tmp_path / "dask" / "results.csv")) == \
         deterministic(read_rows(out / "results.csv"))
 
@@ -314,7 +326,9 @@ def test_resume_computes_only_the_missing_cells(local_run: tuple[Sweep, Path, An
     before = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in files if f != gone}
     seen: list[str] = []
     report = run_sweep(sweep, folder, workers=1, on_cell=lambda rec: seen.append(rec["key"]))
-    assert report.computed == 1 and report.skipped == 7 and report.all_ok
+    assert report.computed == 1
+    assert report.skipped == 7
+    assert report.all_ok
     assert seen == [gone.stem]
     assert gone.exists()
     after = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in files if f != gone}
@@ -346,14 +360,17 @@ def test_failing_cell_is_recorded_and_the_others_complete(tmp_path: Path) -> Non
     sweep = Sweep.from_dict(d)
     out = tmp_path / "fail"
     report = run_sweep(sweep, out, workers=2)
-    assert report.computed == 3 and len(report.failed) == 1 and not report.all_ok
+    assert report.computed == 3
+    assert len(report.failed) == 1
+    assert not report.all_ok
     rows = {float(r["profile.cpl[0].value"]): r for r in read_rows(out / "results.csv")}
     assert rows[400e6]["status"] == "error"
     assert "VoltageCollapseError" in rows[400e6]["error"]
     assert rows[400e6]["voltage_mape_pct"] == ""
     assert rows[20e6]["status"] == rows[10e6]["status"] == "ok"
     record = json.loads((out / "cells" / f"{report.failed[0]}.json").read_text())
-    assert record["status"] == CellStatus.ERROR.value and "collapse" in record["error"].lower()
+    assert record["status"] == CellStatus.ERROR.value
+    assert "collapse" in record["error"].lower()
     # failed cells are kept on resume, and computed again on request
     assert run_sweep(sweep, out, workers=1).computed == 0
     assert run_sweep(sweep, out, workers=1, retry_failed=True).computed == 1
@@ -380,7 +397,8 @@ def test_interrupted_sweep_keeps_finished_cells_and_resumes(tmp_path: Path) -> N
     assert "run the same command again to resume" in str(stop.value)
     assert len(read_rows(out / "results.csv")) == done
     report = run_sweep(sweep, out, workers=2)
-    assert report.computed == 8 - done and report.all_ok
+    assert report.computed == 8 - done
+    assert report.all_ok
 
 
 @pytest.mark.slow
@@ -399,7 +417,8 @@ def test_list_mode_with_reference_gives_savings_and_pareto(tmp_path: Path) -> No
     sweep = Sweep.from_dict(d)
     out = tmp_path / "pareto"
     report = run_sweep(sweep, out, workers=2)
-    assert report.all_ok and report.total == 3
+    assert report.all_ok
+    assert report.total == 3
     rows = read_rows(out / "results.csv")
     ref = next(r for r in rows if r["role"] == "reference")
     assert float(ref[SAVING_COLUMN]) == 0.0
@@ -430,14 +449,16 @@ def test_cli_sweep(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run_dirs = list((out / "runs").iterdir())
     assert len(run_dirs) == 4
     for r in run_dirs:
-        assert (r / "summary.json").exists() and (r / "timeseries.csv").exists()
+        assert (r / "summary.json").exists()
+        assert (r / "timeseries.csv").exists()
     assert (out / "figures" / "heatmap_voltage_mape_pct.png").exists()
 
     bad = tmp_path / "bad.toml"
     bad.write_text(tomli_w.dumps(_broken("unknown field")))
     assert main(["sweep", str(bad), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err
-    assert "profile.ppl[0].valeu" in err and "did you mean" in err
+    assert "profile.ppl[0].valeu" in err
+    assert "did you mean" in err
     assert main(["sweep", str(path), "--out", str(out), "--workers", "2",
                  "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert main(["sweep", str(path), "--out", str(out), "--workers", "0"]) == 2
@@ -459,11 +480,14 @@ def test_sweep_workers_keep_solver_output_off_the_console(tmp_path: Path,
     assert main(["sweep", str(path), "--out", str(out), "--workers", "2", "--keep-runs"]) == 1
     shown = capfd.readouterr()
     for noise in ("[CVODES", "mxstep", "Internal t ="):
-        assert noise not in shown.err and noise not in shown.out
+        assert noise not in shown.err
+        assert noise not in shown.out
     log = (out / "solver.log").read_text()
-    assert "== cell " in log and "mxstep steps taken" in log
+    assert "== cell " in log
+    assert "mxstep steps taken" in log
     logs = [p.read_text() for p in (out / "runs").glob("*/solver.log")]
-    assert len(logs) == 1 and "mxstep steps taken" in logs[0]
+    assert len(logs) == 1
+    assert "mxstep steps taken" in logs[0]
 
 
 

@@ -46,7 +46,8 @@ def test_quantity_is_the_exact_si_float(text, unit, si):
 def test_inf_and_nan_with_a_unit_reach_the_fields_own_check(tmp_path, capsys):
     """``"inf A"`` is the unlimited rating TOML's ``inf`` is; ``"nan Ω"`` is refused by the
     field's finiteness check, naming it, not as a string that is not a number."""
-    assert quantity("inf A", "A", "x") == math.inf and quantity("-Inf W", "W", "x") == -math.inf
+    assert quantity("inf A", "A", "x") == math.inf
+    assert quantity("-Inf W", "W", "x") == -math.inf
     assert math.isnan(quantity("nan V", "V", "x"))
     sc = Scenario.from_dict({**paper_scenario().to_dict(), "grid": {
         **paper_scenario().to_dict()["grid"],
@@ -71,7 +72,8 @@ def test_engineering_toml_loads_to_the_same_scenario(name):
     s = load_scenario(name)
     text = s.to_toml("eng")
     kv = f'"{s.grid.V_ref / 1e3:g} kV"'
-    assert kv in text and "mH" in text
+    assert kv in text
+    assert "mH" in text
     assert Scenario.from_dict(tomllib.loads(text)) == s
 
 
@@ -108,7 +110,9 @@ def test_wrong_dimension_is_one_line_and_exit_2(tmp_path, capsys):
 def test_scenario_show_units_eng(capsys):
     assert main(["scenario", "show", "paper", "--units", "eng"]) == 0
     text = capsys.readouterr().out
-    assert 'V_ref = "6 kV"' in text and 't_s = "50 ms"' in text and 'value = "8 MW"' in text
+    assert 'V_ref = "6 kV"' in text
+    assert 't_s = "50 ms"' in text
+    assert 'value = "8 MW"' in text
     assert Scenario.from_dict(tomllib.loads(text)) == paper_scenario()
 
 
@@ -154,8 +158,10 @@ def test_set_overrides_are_applied_and_recorded(tmp_path):
     assert code in (0, 3)
     summary = json.loads((out / "summary.json").read_text())
     cfg = summary["config"]
-    assert cfg["nmpc"]["Q"] == 10 and cfg["simulation"]["t_final"] == 1.0
-    assert cfg["profile"]["ppl"][0]["value"] == 8.5e6 and cfg["grid"]["units"][0]["L"] == 0.0012
+    assert cfg["nmpc"]["Q"] == 10
+    assert cfg["simulation"]["t_final"] == 1.0
+    assert cfg["profile"]["ppl"][0]["value"] == 8.5e6
+    assert cfg["grid"]["units"][0]["L"] == 0.0012
     assert len((out / "timeseries.csv").read_text().splitlines()) == 1 + 21
 
 
@@ -165,7 +171,8 @@ def test_set_on_the_issues_command_runs_40_samples_with_q_10(tmp_path):
     assert main(["run", "paper", "--set", "simulation.t_final=2", "--set", "nmpc.Q=10",
                  "--controller", "nmpc-central", "--quiet", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["config"]["nmpc"]["Q"] == 10 and summary["controller"] == "nmpc-central"
+    assert summary["config"]["nmpc"]["Q"] == 10
+    assert summary["controller"] == "nmpc-central"
     assert len((out / "timeseries.csv").read_text().splitlines()) == 1 + 41  # k = 0 … 40
 
 
@@ -184,11 +191,14 @@ def test_set_needs_an_equals_sign(capsys):
 # ---- CSV load tables -----------------------------------------------------------------------
 def test_spreadsheet_csv_with_three_channels_runs_and_the_pulse_stays_a_pulse():
     raw = (EXAMPLES / "loads.csv").read_bytes()
-    assert raw.startswith(b"\xef\xbb\xbf") and b";" in raw.splitlines()[0]
+    assert raw.startswith(b"\xef\xbb\xbf")
+    assert b";" in raw.splitlines()[0]
     scenario = load_scenario(str(EXAMPLES / "loads.toml"))
-    assert len(scenario.profile.cpl) == 2 and len(scenario.profile.ppl) == 1
+    assert len(scenario.profile.cpl) == 2
+    assert len(scenario.profile.ppl) == 1
     run = run_scenario(scenario)
-    assert run.result.complete and run.result.n_steps == 80
+    assert run.result.complete
+    assert run.result.n_steps == 80
     t, loads = run.result.t, run.result.loads
     ppl = loads[:, 1]
     assert set(np.unique(ppl)) == {0.0, 4e6}  # held: never between 0 and 4 MW
@@ -206,7 +216,8 @@ def _profile(tmp_path: Path, text: str, **table) -> LoadProfile:
 
 def test_csv_units_in_header_and_decimal_comma(tmp_path):
     prof = _profile(tmp_path, "t [ms];P_CPL [MW];P_PPL [kW]\n0;1,5;0\n500;2;250\n")
-    assert prof.cpl[0].times == (0.0, 0.5) and prof.cpl[0].values == (1.5e6, 2e6)
+    assert prof.cpl[0].times == (0.0, 0.5)
+    assert prof.cpl[0].values == (1.5e6, 2e6)
     assert prof.ppl[0].values == (0.0, 250e3)
 
 

@@ -41,7 +41,8 @@ def test_the_zonal_ship_is_built_as_documented(zones, per_zone):
     # two main and two auxiliary generators, a battery and a supercapacitor per zone
     kinds = [u.kind.value for u in g.units]
     assert kinds.count("generator") == 4
-    assert kinds.count("battery") == zones and kinds.count("supercapacitor") == zones
+    assert kinds.count("battery") == zones
+    assert kinds.count("supercapacitor") == zones
     ratings = sorted(u.I_max * g.V_ref for u in g.units if u.kind.value == "generator")
     assert ratings == pytest.approx([P_ATG, P_ATG, P_MTG, P_MTG])
     buses = {b.name for b in g.buses}
@@ -55,7 +56,8 @@ def test_the_zonal_ship_is_built_as_documented(zones, per_zone):
 
 def test_four_zone_is_the_four_zone_construction_and_splits_into_two_islands():
     sc = load_scenario("four-zone")
-    assert sc.grid == zonal_grid(4) and sc.profile == zonal_profile(4)
+    assert sc.grid == zonal_grid(4)
+    assert sc.profile == zonal_profile(4)
     split = load_scenario("four-zone-split")
     assert sorted(e.line for e in split.events) == ["XT1", "XT2", "XT3", "XT4"]
     opened = replace(sc.grid, lines=tuple(replace(ln, closed=not ln.name.startswith("XT"))
@@ -64,7 +66,8 @@ def test_four_zone_is_the_four_zone_construction_and_splits_into_two_islands():
     assert len(islands) == 2
     for island in islands:  # each side keeps a main and an auxiliary generator
         names = set(island["units"])
-        assert len(names & {"MTG1", "MTG2"}) == 1 and len(names & {"ATG1", "ATG2"}) == 1
+        assert len(names & {"MTG1", "MTG2"}) == 1
+        assert len(names & {"ATG1", "ATG2"}) == 1
 
 
 @pytest.mark.parametrize("zones, per_zone", [(0, 2), (65, 2), (2, 3), (True, 2)])
@@ -118,11 +121,13 @@ def test_four_zone_under_cs2_re_integrated_independently():
                  simulation=replace(sc.simulation, t_final=4.0))
     run = sg.run_scenario(sc)
     res = run.result
-    assert res.complete and run.metrics["solver_failures"] == 0
+    assert res.complete
+    assert run.metrics["solver_failures"] == 0
     droop = sg.run_scenario(replace(sc, controller=sg.ControllerKind.PRIMARY))
     assert run.metrics["voltage_mape_pct"] < 0.2 * droop.metrics["voltage_mape_pct"]
     worst_v, worst_i = reintegration_errors(res, sc, 2.5, 4.0)
-    assert worst_v < 0.05 and worst_i < 0.5
+    assert worst_v < 0.05
+    assert worst_i < 0.5
 
 
 # ---- the command ----------------------------------------------------------------------------
@@ -135,7 +140,8 @@ def test_scenario_zonal_prints_an_editable_ship_that_loads_back(tmp_path, capsys
                  "--units", "eng"]) == 0
     path.write_text(capsys.readouterr().out, encoding="utf-8")
     back = Scenario.from_toml(path)
-    assert back.grid == zonal_grid(3, 1) and back.profile == zonal_profile(3, 1)
+    assert back.grid == zonal_grid(3, 1)
+    assert back.profile == zonal_profile(3, 1)
 
 
 @pytest.mark.parametrize("argv, words", [
@@ -148,7 +154,8 @@ def test_scenario_zonal_prints_an_editable_ship_that_loads_back(tmp_path, capsys
 def test_bad_zonal_requests_get_one_line_and_exit_2(argv, words, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and words in err
+    assert len(err.splitlines()) == 1
+    assert words in err
 
 
 # ---- the solver auto picks on a network, and why ---------------------------------------------
@@ -170,7 +177,8 @@ def test_the_compile_clock_books_nested_compilations_once_in_each():
         with codegen.compile_clock() as inner:
             codegen._book(2.0)
         codegen._book(0.5)
-    assert inner == [2.0] and outer == [3.5]
+    assert inner == [2.0]
+    assert outer == [3.5]
     codegen._book(7.0)  # outside every clock: booked nowhere, and no error
 
 
@@ -185,7 +193,8 @@ def test_a_first_run_books_the_plant_compilation_as_compile_time(tmp_path, monke
         first = sg.run_scenario(sc).result.info["wall_time_s"]
     assert any("compiling the plant for this grid" in r.message for r in caplog.records)
     second = sg.run_scenario(sc).result.info["wall_time_s"]
-    assert first["compile"] > 0.1 and second["compile"] == 0.0
+    assert first["compile"] > 0.1
+    assert second["compile"] == 0.0
     # the plant's own time is of the same order on both runs: the compile is not in it
     assert first["plant"] < 5 * second["plant"] + 0.05
 
@@ -221,7 +230,8 @@ def test_the_scale_goals_judge_what_was_measured():
     assert goals["fitted exponent of cs2 against buses ≤ 1.3"] is True
     assert goals["plant ≤ 5 ms per sample at 32 buses"] is True  # 3.2 ms
     text = "\n".join(scale_markdown(res))
-    assert "failed: RuntimeError: boom" in text and "cs2 1.00" in text
+    assert "failed: RuntimeError: boom" in text
+    assert "cs2 1.00" in text
     slow = [_row(b, "cs2", 0.01 * b**2) for b in (4, 8, 16, 32)]
     res = {"t_final": 20.0, "rows": slow, "exponents": exponents(slow)}
     goals = {g: ok for g, _, ok in scale_goals(res)}
@@ -257,6 +267,8 @@ def test_scenario_show_in_engineering_units_writes_buses_and_lines_too(name, cap
     data = tomllib.loads(text)
     assert all(isinstance(b["C"], str) and b["C"].endswith("F") for b in data["grid"]["buses"])
     for line in data["grid"]["lines"]:
-        assert line["R"].endswith("Ω") and line["L"].endswith("H"), line
-    assert "00000000" not in text and "99999999" not in text
+        assert line["R"].endswith("Ω"), line
+        assert line["L"].endswith("H"), line
+    assert "00000000" not in text
+    assert "99999999" not in text
     assert Scenario.from_dict(data) == load_scenario(name)
