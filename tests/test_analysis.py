@@ -25,7 +25,8 @@ def paper() -> dict:
 
 
 def test_power_flow_against_scipy(paper: dict) -> None:
-    # the steady state of the SPEC plant at 18 MW, δV = 0, by SciPy's hybrid root solver
+    # the steady state of the hand-written plant of docs/model.md §3 (conftest's SpecPlant) at
+    # 18 MW, δV = 0, by SciPy's hybrid root solver
     # (tolerance 1e-12 relative): the same state to 1e-6 V and 1e-6 A
     ref = root(lambda x: PAPER_PLANT.rhs(x, 0.0, 18e6), PAPER_PLANT.equilibrium(18e6) * 1.01,
                tol=1e-12)
@@ -35,7 +36,7 @@ def test_power_flow_against_scipy(paper: dict) -> None:
 
 
 def test_eigenvalues_against_a_finite_difference_jacobian(paper: dict) -> None:
-    # central differences of the SPEC plant's right-hand side (step 1e-4 in each state):
+    # central differences of the hand-written plant's right-hand side (step 1e-4 in each state):
     # the truncation error is O(h²·f''') ≈ 1e-6 of the entries; eigenvalues agree to 1e-4
     x0 = PAPER_PLANT.equilibrium(18e6)
     h = 1e-4

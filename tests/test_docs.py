@@ -4,7 +4,8 @@
   what the generator gives now, and every bound it states as data must be what the validation
   enforces (probed at and just beyond each end).
 - docs/outputs.md documents every summary.json key and every CSV column a run writes.
-- No page, module or the README points at material outside the repository.
+- No page, module, test, benchmark or the README points at material outside the repository;
+  every repository path and every section of a page they name exists.
 """
 
 from __future__ import annotations
@@ -339,8 +340,10 @@ style notes, issue numbers, the shared folder."""
 
 
 def _text_files():
-    for folder in (ROOT / "src", ROOT / "docs", ROOT / "examples"):
-        for path in sorted(folder.rglob("*")):
+    """The repository's text: the package, the pages, the examples, the tests, the benchmarks
+    (their recorded results too) and the README."""
+    for folder in ("src", "docs", "examples", "tests", "benchmarks"):
+        for path in sorted((ROOT / folder).rglob("*")):
             if (path.is_file() and path.suffix in (".py", ".md", ".toml", ".txt", ".html")
                     and not any(p.endswith(".egg-info") or p == "__pycache__"
                                 for p in path.parts)):
@@ -351,6 +354,8 @@ def _text_files():
 def test_no_references_outside_the_repository():
     found = []
     for path in _text_files():
+        if path == Path(__file__):  # this file names the patterns themselves
+            continue
         for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             if _OUTSIDE.search(line):
                 found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
@@ -358,8 +363,9 @@ def test_no_references_outside_the_repository():
                        "docs/outputs.md instead:\n" + "\n".join(found))
 
 
-_SECTION_REF = re.compile(r"(?:docs/|\[)(model|nmpc|scenarios|outputs)\.md(?:\]\(\1\.md\))?"
+_SECTION_REF = re.compile(r"(?:docs/|\[)(\w+)\.md(?:\]\(\1\.md\))?"
                           r"((?:,? (?:and )?§\d+(?:\.\d+)?(?:–§\d+(?:\.\d+)?)?)+)")
+"""A reference to sections of a page: "docs/model.md §3, §5.1" or "[model.md](model.md) §3"."""
 
 
 def _has_section(page: str, ref: str) -> bool:
@@ -375,14 +381,31 @@ def _has_section(page: str, ref: str) -> bool:
 
 def test_section_references_exist():
     """Every "docs/model.md §3" (or "[model.md](model.md) §3") in the code, the tests, the
-    README and the pages names a section that exists."""
+    benchmarks, the README and the pages names a page and a section of it that exist."""
     pages = {p.stem: p.read_text(encoding="utf-8") for p in DOCS.glob("*.md")}
-    files = [*_text_files(), *sorted((ROOT / "tests").glob("*.py"))]
     bad = []
-    for path in files:
+    for path in _text_files():
         for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
             for m in _SECTION_REF.finditer(line):
                 for section in re.findall(r"§(\d+(?:\.\d+)?)", m.group(2)):
-                    if not _has_section(pages[m.group(1)], section):
+                    if not _has_section(pages.get(m.group(1), ""), section):
                         bad.append(f"{path.relative_to(ROOT)}:{n}: {m.group(0)} (§{section})")
     assert not bad, "references to sections that do not exist:\n" + "\n".join(bad)
+
+
+_PATH = re.compile(r"(?<![\w./-])((?:docs|benchmarks|examples|tests|src)/[\w./-]*[\w/])")
+"""A path in the repository, from one of its folders: ``docs/model.md``, ``tests/data/``."""
+
+_WRITTEN = {"tests/artifacts/"}
+"""Paths the tests write as they run (the browser tests' screenshots), not in the tree."""
+
+
+def test_named_paths_exist():
+    """Every path in the repository that the code, the tests, the benchmarks, the README or
+    the pages name (``docs/outputs.md``, ``benchmarks/RESULTS.md``) exists."""
+    missing = []
+    for path in _text_files():
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            missing += [f"{path.relative_to(ROOT)}:{n}: {m}" for m in _PATH.findall(line)
+                        if m not in _WRITTEN and not (ROOT / m).exists()]
+    assert not missing, "paths that do not exist:\n" + "\n".join(missing)
