@@ -42,6 +42,6 @@ sg.plot_run(result).savefig(out / "run.png")
 scenario = sg.paper_scenario().with_controller("nmpc-local")
 scenario = replace(scenario, simulation=replace(scenario.simulation, t_final=T_FINAL))
 run = sg.run_scenario(scenario)
-run.write(out / "cs2")                       # summary.json, timeseries.csv, solver.csv
-write_run_report(run, out / "cs2" / "report.html")
+run.write(out / "nmpc-local")                # summary.json, timeseries.csv, solver.csv
+write_run_report(run, out / "nmpc-local" / "report.html")
 print(f"CS-II: voltage MAPE {run.metrics['voltage_mape_pct']:.4f} %; files in {out}")

@@ -51,5 +51,5 @@ def test_readme_quick_start_runs_as_written(tmp_path):
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert float(proc.stdout.split()[0]) < 0.02  # CS-I restores the voltage (docs/nmpc.md §1)
-    for f in ("run.png", "out/cs2/summary.json", "out/cs2/report.html"):
+    for f in ("run.png", "out/nmpc-local/summary.json", "out/nmpc-local/report.html"):
         assert (tmp_path / f).is_file(), f
