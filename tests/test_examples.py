@@ -34,7 +34,8 @@ def test_example_runs(script, tmp_path):
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, f"{script.name} failed:\n{proc.stdout}\n{proc.stderr}"
     assert proc.stdout.strip()
-    assert out.is_dir() and any(out.rglob("*")), "the example wrote no file"
+    assert out.is_dir(), "the example wrote no file"
+    assert any(out.rglob("*")), "the example wrote no file"
 
 
 @pytest.mark.slow
@@ -50,5 +51,5 @@ def test_readme_quick_start_runs_as_written(tmp_path):
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert float(proc.stdout.split()[0]) < 0.02  # CS-I restores the voltage (docs/nmpc.md §1)
-    for f in ("run.png", "out/cs2/summary.json", "out/cs2/report.html"):
+    for f in ("run.png", "out/nmpc-local/summary.json", "out/nmpc-local/report.html"):
         assert (tmp_path / f).is_file(), f

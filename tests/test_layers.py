@@ -40,7 +40,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 """Module or package names (relative to ``shipgrid``), lowest layer first. The package's own
 ``__init__`` (the public API) may import anything."""
 
-MAX_LINES = 700
+MAX_LINES = 600
 """No module longer than this (lines)."""
 
 
@@ -145,8 +145,8 @@ def test_the_checker_sees_what_it_must() -> None:
     """The reader of imports finds a relative import, one inside a function and an absolute
     one (so the tests above cannot pass by seeing nothing)."""
     assert "plant.grid" in IMPORTS["scenario"]  # from .plant.grid import ... (module level)
-    assert "studies.run" in IMPORTS["cli"]  # from .studies.run import ... (in a function)
-    assert _layer("plant.grid") < _layer("scenario") < _layer("cli")
+    assert "studies.run" in IMPORTS["commands.run"]  # from ..studies.run import ... (in a function)
+    assert _layer("plant.grid") < _layer("scenario") < _layer("commands.run") < _layer("cli")
     # an import under ``if TYPE_CHECKING:`` counts: the solvers name the OCP's type only
     assert "controllers.ocp" in IMPORTS["controllers.solvers"]
     assert "from .ocp import OCP" in MODULES["controllers.solvers"].read_text(encoding="utf-8")

@@ -19,8 +19,8 @@ from shipgrid.loop.plan import RunPlan
 from shipgrid.loop.plant import ModelPlant, Plant, Segment
 from shipgrid.loop.timing import building, timed
 from shipgrid.plant.events import Event, after
-from shipgrid.plant.grid import paper_grid
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.paper import paper_grid
 from shipgrid.plant.profiles import LoadProfile
 from shipgrid.plant.signals import Constant, Pulse
 from shipgrid.plant.uncertainty import MeasurementNoise

@@ -31,7 +31,8 @@ def test_a_vocabulary_is_an_enum_written_as_its_name(key: str) -> None:
     for member in enum:
         settings = NMPCSettings(**{key: member.value})
         value = getattr(settings, key)
-        assert value is member and value == member.value
+        assert value is member
+        assert value == member.value
         table = to_table(settings)
         assert type(table[key]) is str and table[key] == member.value
         assert json.dumps(table[key]) == json.dumps(member.value)

@@ -14,7 +14,7 @@ import pytest
 
 import shipgrid
 from shipgrid.errors import ConfigError
-from shipgrid.plant.grid import paper_grid
+from shipgrid.plant.paper import paper_grid
 from shipgrid.scenario import paper_scenario
 from shipgrid.schema import UNIT_MISTAKE, check_fields, described, flag, quantity, schemas
 from shipgrid.settings import SimulationSettings
@@ -58,8 +58,12 @@ def test_a_value_out_of_its_schema_is_refused_naming_the_field(kw, message) -> N
 
 def test_what_a_schema_accepts_is_kept_as_a_number() -> None:
     e = _Example(t_s=1, P=math.inf, n=3, delay=None)
-    assert e.t_s == 1.0 and type(e.t_s) is float and e.P == math.inf and e.n == 3
-    assert e.delay is None and e.name == ""
+    assert e.t_s == 1.0
+    assert type(e.t_s) is float
+    assert e.P == math.inf
+    assert e.n == 3
+    assert e.delay is None
+    assert e.name == ""
     assert set(schemas(_Example)) == {"t_s", "dt", "P", "n", "on", "delay", "name"}
     assert field_units(_Example) == {"t_s": "s", "dt": "s", "P": "W", "delay": "s"}
 

@@ -21,8 +21,8 @@ from ..controllers.allocation import Mode
 from ..controllers.ocp import OCP
 from ..controllers.settings import NMPCSettings
 from ..controllers.solvers import LINEAR_STRATEGY, PATHS, SolverStrategy, chosen_strategy
-from ..plant.grid import paper_grid
 from ..plant.model import GridModel
+from ..plant.paper import paper_grid
 from ..plant.profiles import paper_profile
 from ..version import __version__
 from .loops import MODES, T_S, closed_loop, compare_to_ipopt, flop_rate, nmpc, solver_table
