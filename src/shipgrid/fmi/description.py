@@ -1,0 +1,160 @@
+"""The exported FMU's variables, value references and ``modelDescription.xml`` (FMI 2.0).
+
+The Real value references follow the C layout of ``csource/fmu2.c``: the states, the unit
+powers, the δV inputs, the load inputs, the parameters, then ``integrator.rtol`` and
+``integrator.atol``; the Booleans are the breakers, one per line.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from datetime import UTC, datetime
+
+from ..version import __version__
+from .equations import Parameter
+from .variables import Role, Signal
+
+RTOL = 1e-8
+"""The embedded integrator's relative tolerance by default (``integrator.rtol``; a tolerance
+given to ``fmi2SetupExperiment`` replaces it)."""
+
+ATOL = 1e-6
+"""Its absolute tolerance by default (``integrator.atol``; V, A, and 1 for a SOC)."""
+
+UNITS = {"V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "A": {"A": 1},
+         "W": {"kg": 1, "m": 2, "s": -3}, "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+         "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "F": {"kg": -1, "m": -2, "s": 4, "A": 2},
+         "s": {"s": 1}, "1": {}}
+"""The SI units of the variables, by their base units' exponents."""
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One ScalarVariable of the FMU.
+
+    Attributes
+    ----------
+    name, unit, description
+        As in modelDescription.xml (unit ``""``: a Boolean, no unit).
+    vr
+        Its value reference (Reals and Booleans counted apart).
+    causality, variability, initial
+        FMI 2.0's attributes (``initial`` None: the default of the combination).
+    start
+        Its start value (None: computed, for a ``calculated`` output).
+    """
+
+    name: str
+    unit: str
+    description: str
+    vr: int
+    causality: str
+    variability: str
+    initial: str | None
+    start: float | bool | None
+
+    @property
+    def boolean(self) -> bool:
+        """Whether the variable is a Boolean (a breaker)."""
+        return isinstance(self.start, bool)
+
+
+def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
+              parameters: tuple[Parameter, ...], closed: list[bool]) -> list[Variable]:
+    """The FMU's variables in value-reference order: Reals, then Booleans.
+
+    ``x0`` are the states' start values, ``w0`` the load inputs', ``closed`` the breakers'.
+    """
+    out: list[Variable] = []
+    starts = {Role.STATE: iter(x0), Role.LOAD: iter(w0), Role.BREAKER: iter(closed)}
+    for role in (Role.STATE, Role.POWER, Role.INPUT, Role.LOAD):
+        for s in (s for s in interface if s.role is role):
+            kind = {Role.STATE: ("output", "continuous", "exact"),
+                    Role.POWER: ("output", "continuous", "calculated"),
+                    Role.INPUT: ("input", "continuous", None),
+                    Role.LOAD: ("input", "continuous", None)}[role]
+            start = (None if role is Role.POWER else 0.0 if role is Role.INPUT
+                     else float(next(starts[role])))
+            out.append(Variable(s.name, s.unit, s.description, len(out), *kind, start))
+    for prm in parameters:
+        out.append(Variable(prm.name, prm.unit, prm.description, len(out), "parameter",
+                            "fixed", "exact", prm.value))
+    out.append(Variable("integrator.rtol", "1", "relative tolerance of the embedded RODAS4 "
+                        "integrator (fmi2SetupExperiment's tolerance replaces it)", len(out),
+                        "parameter", "fixed", "exact", RTOL))
+    out.append(Variable("integrator.atol", "", "absolute tolerance of the embedded integrator "
+                        "on every state (V, A; 1 for a SOC)", len(out), "parameter", "fixed",
+                        "exact", ATOL))
+    breakers = [s for s in interface if s.role is Role.BREAKER]
+    out += [Variable(s.name, "", s.description, i, "input", "discrete", None,
+                     bool(next(starts[Role.BREAKER]))) for i, s in enumerate(breakers)]
+    return out
+
+
+def _number(v: float) -> str:
+    return repr(float(v)) if math.isfinite(v) else "0.0"
+
+
+def model_description(variables: list[Variable], *, model_name: str, identifier: str,
+                      guid: str, description: str, t_final: float, step: float,
+                      sources: tuple[str, ...]) -> bytes:
+    """``modelDescription.xml`` for the co-simulation FMU ``identifier``.
+
+    Every output is in ModelStructure/Outputs; the outputs computed at initialisation (the
+    unit powers) are the InitialUnknowns (the states are ``initial="exact"``: their start
+    values, which an importer may set before initialisation).
+    """
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0", "modelName": model_name, "guid": guid,
+        "description": description, "generationTool": f"shipgrid {__version__}",
+        "generationDateAndTime": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "variableNamingConvention": "structured", "numberOfEventIndicators": "0"})
+    cs = ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": identifier, "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "true",
+        "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canNotUseMemoryManagementFunctions": "false", "canGetAndSetFMUstate": "false",
+        "canSerializeFMUstate": "false", "providesDirectionalDerivative": "false"})
+    files = ET.SubElement(cs, "SourceFiles")
+    for name in sources:
+        ET.SubElement(files, "File", {"name": name})
+    units = ET.SubElement(root, "UnitDefinitions")
+    used = {v.unit for v in variables if v.unit}
+    for name, base in UNITS.items():
+        if name in used:
+            ET.SubElement(ET.SubElement(units, "Unit", {"name": name}), "BaseUnit",
+                          {k: str(e) for k, e in base.items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, what in (("logStatusError", "errors: why a call failed"),
+                       ("logAll", "everything else")):
+        ET.SubElement(cats, "Category", {"name": name, "description": what})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _number(t_final),
+                                              "tolerance": _number(RTOL),
+                                              "stepSize": _number(step)})
+    mv = ET.SubElement(root, "ModelVariables")
+    for v in variables:
+        attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial is not None:
+            attrs["initial"] = v.initial
+        sv = ET.SubElement(mv, "ScalarVariable", attrs)
+        if v.boolean:
+            ET.SubElement(sv, "Boolean", {"start": "true" if v.start else "false"})
+            continue
+        real = {"unit": v.unit} if v.unit else {}
+        if v.start is not None:
+            real["start"] = _number(float(v.start))
+        ET.SubElement(sv, "Real", real)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = ET.SubElement(structure, "Outputs")
+    initial = ET.SubElement(structure, "InitialUnknowns")
+    for i, v in enumerate(variables, start=1):
+        if v.causality == "output":
+            ET.SubElement(outputs, "Unknown", {"index": str(i)})
+            if v.initial == "calculated":
+                ET.SubElement(initial, "Unknown", {"index": str(i)})
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)

@@ -1,0 +1,207 @@
+"""The plant's equations for the FMU: GridModel.plant_rhs with tunable parameters and breakers.
+
+The right-hand side is :meth:`~shipgrid.plant.model.GridModel.plant_rhs` itself, evaluated
+on a copy of the grid whose R, L and C (units, lines, buses), C_eq and V_ref are CasADi
+symbols, so that the generated C takes them as parameters (the FMU's ``grid....`` variables,
+named by their scenario path). Two things are added, each reproducing what
+:meth:`~shipgrid.plant.model.GridModel.switched` and the model's own arithmetic do:
+
+- **Breakers**: the model is built with every line closed, and each line's row is
+  multiplied by its breaker c_l ∈ {0, 1}: L_l dI_l/dt = c_l (V_from − V_to − R_l I_l), as
+  an open line's row is in ``switched(line, False)``; the FMU sets I_l = 0 when the breaker
+  opens (``GridModel.dead_state``), so an open line carries no current and adds nothing to
+  its buses. Where every bus stays live this is exactly the switched model's right-hand
+  side; the FMU refuses a breaker state that leaves a bus without a source (a dead bus).
+- **Supercapacitor C**: the model holds a supercapacitor's C as a number (its
+  dV_Cj/dt = I_j / C_j row); that row is rescaled by C_j⁰ / C_j, the exported value over the
+  parameter, which makes it I_j / C_j exactly.
+
+:func:`plant_equations` checks the result against the numeric model at the scenario's
+operating point, every breaker closed and each opened alone, before anything is written.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..arrays import FloatArray
+from ..errors import ConfigError
+from ..plant.grid import Grid
+from ..plant.model import GridModel
+from .variables import load_inputs, load_vector
+
+CHECK_RTOL = 1e-9
+"""How closely the generated right-hand side must equal ``GridModel.plant_rhs`` (relative to
+each row's scale, 1 + |f_i|): rounding only."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One tunable parameter of the FMU.
+
+    Attributes
+    ----------
+    name
+        Its scenario path (``grid.units[0].R``, as ``--set`` writes it).
+    unit
+        ``Ohm``, ``H``, ``F`` or ``V``.
+    description
+        What it is.
+    value
+        The scenario's value, the FMU's start value.
+    """
+
+    name: str
+    unit: str
+    description: str
+    value: float
+
+
+@dataclass(frozen=True)
+class PlantEquations:
+    """The CasADi functions the FMU's C is generated from.
+
+    Every function takes (x, u, w, c, p): the state, the δV inputs, the load inputs
+    (:func:`~shipgrid.fmi.variables.load_names`), the breakers and the parameters.
+
+    Attributes
+    ----------
+    model
+        The numeric model with every line closed (names, dimensions).
+    parameters
+        The entries of p, in order.
+    rhs
+        f(x, u, w, c, p) = dx/dt.
+    jacobian
+        ∂f/∂x, dense (nx × nx, column-major in C).
+    time_derivative
+        ∂f/∂t = ∂f/∂u·u̇ + ∂f/∂w·ẇ for input rates (u̇, ẇ), the two extra arguments.
+    powers
+        The unit powers P_k = V_b(k)·I_k.
+    """
+
+    model: GridModel
+    parameters: tuple[Parameter, ...]
+    rhs: ca.Function
+    jacobian: ca.Function
+    time_derivative: ca.Function
+    powers: ca.Function
+
+    @property
+    def functions(self) -> tuple[ca.Function, ...]:
+        """The four functions, for code generation."""
+        return (self.rhs, self.jacobian, self.time_derivative, self.powers)
+
+
+def _with(obj: Any, **values: Any) -> Any:
+    """A copy of the frozen dataclass ``obj`` with ``values`` set, unvalidated (symbols)."""
+    out = copy.copy(obj)
+    for key, value in values.items():
+        object.__setattr__(out, key, value)
+    return out
+
+
+def _symbolic_grid(grid: Grid) -> tuple[Grid, list[Parameter], list[ca.SX]]:
+    """``grid`` with its R, L, C, C_eq and V_ref as symbols; the parameters, the symbols."""
+    params: list[Parameter] = []
+    syms: list[ca.SX] = []
+
+    def sym(name: str, unit: str, description: str, value: float) -> ca.SX:
+        params.append(Parameter(name, unit, description, float(value)))
+        syms.append(ca.SX.sym(f"p{len(syms)}"))
+        return syms[-1]
+
+    units = []
+    for i, u in enumerate(grid.units):
+        where = f"grid.units[{i}]"
+        units.append(_with(u, R=sym(f"{where}.R", "Ohm", f"droop resistance of {u.name}", u.R),
+                           L=sym(f"{where}.L", "H", f"branch inductance of {u.name}", u.L)))
+    lines = tuple(_with(ln, R=sym(f"grid.lines[{i}].R", "Ohm", f"resistance of line {ln.name}",
+                                  ln.R),
+                        L=sym(f"grid.lines[{i}].L", "H", f"inductance of line {ln.name}", ln.L))
+                  for i, ln in enumerate(grid.lines))
+    buses = tuple(_with(b, C=sym(f"grid.buses[{i}].C", "F", f"capacitance of bus {b.name}", b.C))
+                  for i, b in enumerate(grid.buses))
+    fields: dict[str, Any] = {"units": tuple(units), "lines": lines, "buses": buses}
+    if not grid.buses:
+        fields["C_eq"] = sym("grid.C_eq", "F", "bus capacitance", grid.C_eq)
+    fields["V_ref"] = sym("grid.V_ref", "V", "reference bus voltage", grid.V_ref)
+    for i, u in enumerate(grid.units):  # the supercapacitors' C, applied by rescaling
+        if u.C is not None:
+            sym(f"grid.units[{i}].C", "F", f"droop capacitance of {u.name}", u.C)
+    return _with(grid, **fields), params, syms
+
+
+def plant_equations(grid: Grid, x_check: FloatArray, d_check: FloatArray) -> PlantEquations:
+    """The FMU's functions for ``grid``, checked at the state ``x_check`` and loads ``d_check``.
+
+    Raises
+    ------
+    ConfigError
+        If the generated right-hand side differs from ``GridModel.plant_rhs`` (every breaker
+        closed, or one line opened) by more than :data:`CHECK_RTOL`: the grid uses the
+        model in a way this export does not reproduce.
+    """
+    closed = (True,) * len(grid.lines)
+    model = GridModel(grid, closed=closed)
+    sgrid, params, syms = _symbolic_grid(grid)
+    smodel = GridModel(sgrid, closed=closed)
+    x = ca.SX.sym("x", model.nx)
+    u = ca.SX.sym("u", model.nu)
+    w = ca.SX.sym("w", len(load_inputs(model, d_check)))
+    c = ca.SX.sym("c", model.n_lines)
+    p = ca.vertcat(*syms)
+    f = smodel.plant_rhs(x, u, load_vector(model, w))
+    rows = [f[i] for i in range(model.nx)]
+    for k, line in enumerate(range(model.line_slice.start, model.line_slice.stop)):
+        rows[line] = rows[line] * c[k]
+    sc_params = {prm.name: s for prm, s in zip(params, syms, strict=True)}
+    sc_index = [i for i, v in enumerate(grid.units) if v.C is not None]
+    for j, row in enumerate(range(model.vc_slice.start, model.vc_slice.stop)):
+        unit = grid.supercaps[j]
+        i = next(i for i in sc_index if grid.units[i].name == unit.name)
+        rows[row] = rows[row] * (float(unit.C or 0.0) / sc_params[f"grid.units[{i}].C"])
+    f = ca.vertcat(*rows)
+    args, names = [x, u, w, c, p], ["x", "u", "w", "c", "p"]
+    ud, wd = ca.SX.sym("ud", model.nu), ca.SX.sym("wd", w.numel())
+    eqs = PlantEquations(
+        model=model, parameters=tuple(params),
+        rhs=ca.Function("sgfmu_rhs", args, [f], names, ["xdot"]),
+        jacobian=ca.Function("sgfmu_jac", args, [ca.densify(ca.jacobian(f, x))], names, ["J"]),
+        time_derivative=ca.Function("sgfmu_dfdt", [*args, ud, wd],
+                                    [ca.jtimes(f, ca.vertcat(u, w), ca.vertcat(ud, wd))],
+                                    [*names, "ud", "wd"], ["ft"]),
+        powers=ca.Function("sgfmu_powers", args, [model.unit_powers(x)], names, ["P"]))
+    _check(eqs, x_check, d_check)
+    return eqs
+
+
+def _check(eqs: PlantEquations, x: FloatArray, d: FloatArray) -> None:
+    """Refuse equations that differ from ``GridModel.plant_rhs`` at (x, δV = 1 V, d)."""
+    model = eqs.model
+    p = np.array([prm.value for prm in eqs.parameters])
+    u = np.ones(model.nu)
+    w = load_inputs(model, d)
+    xs, us, ds = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("d", model.nd)
+    cases = [(np.ones(model.n_lines), model)]
+    for ln in model.grid.lines:
+        opened = model.switched(ln.name, False)
+        if opened.bus_live.all():
+            cases.append((np.array(opened.line_closed, dtype=float), opened))
+    for c, ref in cases:
+        xc = ref.dead_state(x)
+        want = np.asarray(ca.Function("ref", [xs, us, ds], [ref.plant_rhs(xs, us, ds)])(
+            xc, u, d)).ravel()
+        got = np.asarray(eqs.rhs(xc, u, w, c, p)).ravel()
+        err = np.abs(got - want) / (1.0 + np.abs(want))
+        if not np.all(np.isfinite(got)) or err.max() > CHECK_RTOL:
+            worst = model.state_names[int(np.nanargmax(np.where(np.isfinite(err), err,
+                                                                np.inf)))]
+            raise ConfigError(f"fmu export: the generated equations differ from the model's "
+                              f"(row {worst}, breakers {c.astype(int).tolist()}): this grid "
+                              f"cannot be exported")

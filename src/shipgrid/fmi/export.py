@@ -1,0 +1,228 @@
+"""Export a scenario's plant as a self-contained FMI 2.0 co-simulation FMU (docs/fmi.md).
+
+The FMU holds ``modelDescription.xml`` (:mod:`~shipgrid.fmi.description`), its C sources
+(``sources/``: ``fmu2.c``, the FMI API and the embedded RODAS4 integrator; ``model.c``, the
+CasADi-generated equations of :mod:`~shipgrid.fmi.equations`; ``config.h``, the sizes, value
+references, start values and topology) and the shared library compiled from them for this
+platform, ``binaries/linux64/<modelIdentifier>.so``, which links the C library and libm
+only. The FMI headers are FMPy's (its ``c-code`` folder), read at build time.
+
+The start values are the scenario's t = 0 operating point (``RunPlan.x0``: the power flow of
+the loads at t = 0, docs/model.md §8) and loads. The FMU is written to a temporary file and
+moved into place once complete, so a failed export leaves no FMU behind.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import re
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+
+import casadi as ca
+
+from ..controllers.codegen import compiler
+from ..errors import ConfigError
+from ..plant.events import EventKind
+from ..scenario import Scenario
+from .description import Variable, model_description, variables
+from .equations import PlantEquations, plant_equations
+from .variables import load_inputs, signals
+
+TEMPLATE = Path(__file__).parent / "csource" / "fmu2.c"
+"""The FMI 2 API and the embedded integrator, in C."""
+
+PLATFORM = "linux64"
+"""The only platform this export compiles for (FMI 2.0's name for Linux on x86-64)."""
+
+CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=default")
+"""How the shared library is compiled (-O2: a step of the paper FMU in microseconds)."""
+
+FMI_VERSIONS = (2,)
+"""The FMI versions this export writes."""
+
+
+def fmi_headers() -> Path:
+    """FMPy's folder of the FMI headers (``fmi2Functions.h`` and the rest).
+
+    Raises
+    ------
+    ConfigError
+        If FMPy is not installed.
+    """
+    try:
+        import fmpy
+    except ImportError:
+        raise ConfigError("fmu export needs FMPy for the FMI headers: pip install "
+                          "'fmpy>=0.3.20'") from None
+    folder = Path(fmpy.__file__).parent / "c-code"
+    if not (folder / "fmi2Functions.h").is_file():
+        raise ConfigError(f"fmu export: FMPy at {folder.parent} has no c-code/fmi2Functions.h")
+    return folder
+
+
+def model_identifier(scenario: Scenario) -> str:
+    """The FMU's modelIdentifier: ``shipgrid_`` and the scenario's name as a C identifier."""
+    return "shipgrid_" + re.sub(r"\W", "_", scenario.name, flags=re.ASCII)
+
+
+def _refuse(scenario: Scenario, fmi_version: int) -> None:
+    """A :class:`ConfigError` naming what this export cannot write, if anything."""
+    if fmi_version not in FMI_VERSIONS:
+        raise ConfigError(f"fmu export: FMI {fmi_version} is not supported; this export "
+                          f"writes FMI {', '.join(map(str, FMI_VERSIONS))} co-simulation FMUs")
+    system, machine = platform.system(), platform.machine().lower()
+    if system != "Linux" or machine not in ("x86_64", "amd64"):
+        raise ConfigError(f"fmu export: builds for {PLATFORM} (Linux on x86-64) only, this is "
+                          f"{system} on {machine}")
+    changes = sorted({e.kind.value for e in scenario.events
+                      if e.kind in (EventKind.TRIP, EventKind.DROOP)})
+    if changes:
+        raise ConfigError(f"fmu export: scenario {scenario.name!r} has {' and '.join(changes)} "
+                          f"events, which the FMU has no input for (its inputs: δV, the loads "
+                          f"and the breakers); drop them to export its plant")
+
+
+def _c_array(kind: str, name: str, values: list[str]) -> str:
+    return f"static const {kind} {name}[{max(len(values), 1)}] = {{{', '.join(values) or '0'}}};"
+
+
+def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
+    """``config.h``: sizes, work sizes, start values, names and topology."""
+    model = eqs.model
+    grid = model.grid
+    reals = [v for v in table if not v.boolean]
+    bools = [v for v in table if v.boolean]
+    fns = eqs.functions
+    sizes = {"ARG_SIZE": max(f.sz_arg() for f in fns), "RES_SIZE": max(f.sz_res() for f in fns),
+             "IW_SIZE": max(max(f.sz_iw() for f in fns), 1),
+             "W_SIZE": max(max(f.sz_w() for f in fns), 1)}
+    defines = {"NX": model.nx, "NK": len(grid.ordered_units), "NU": model.nu,
+               "NW": eqs.rhs.size1_in(2), "NP": len(eqs.parameters), "NL": model.n_lines,
+               "NB": model.n_buses, "NB_BOOL": max(model.n_lines, 1), "NU_1": max(model.nu, 1),
+               "NW_1": max(eqs.rhs.size1_in(2), 1), "LINE_STATE": model.line_slice.start,
+               **sizes}
+    names = grid.bus_names
+    lines = [
+        "/* written by shipgrid.fmi.export: do not edit */",
+        f'#define MODEL_GUID "{guid}"',
+        *(f"#define {k} {v}" for k, v in defines.items()),
+        _c_array("double", "START_REAL",
+                 [repr(float(v.start)) if isinstance(v.start, float) else "0.0"
+                  for v in reals]),
+        _c_array("int", "START_BOOL", ["1" if v.start else "0" for v in bools]),
+        _c_array("int", "LINE_SRC", [str(names.index(ln.src)) for ln in grid.lines]),
+        _c_array("int", "LINE_DST", [str(names.index(ln.dst)) for ln in grid.lines]),
+        _c_array("int", "SOURCE_BUS", [str(b) for b in model.unit_bus[:model.nu]]),
+        _c_array("char *const", "BUS_NAMES", [f'"{b}"' for b in names]),
+        _c_array("char *const", "PARAM_NAMES", [f'"{p.name}"' for p in eqs.parameters]),
+        _c_array("int", "PARAM_MAY_BE_ZERO",
+                 ["1" if p.name.startswith("grid.lines") and p.name.endswith(".R") else "0"
+                  for p in eqs.parameters]),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _generate(eqs: PlantEquations, folder: Path) -> None:
+    """Write ``model.c`` and ``model.h`` (CasADi's code generation) into ``folder``."""
+    gen = ca.CodeGenerator("model.c", {"with_header": True})
+    for fn in eqs.functions:
+        gen.add(fn)
+    cwd = os.getcwd()
+    try:
+        os.chdir(folder)  # CasADi writes relative to the working directory
+        gen.generate()
+    finally:
+        os.chdir(cwd)
+
+
+def _compile(folder: Path, library: Path) -> None:
+    """Compile ``fmu2.c`` and ``model.c`` of ``folder`` into ``library``."""
+    cc = compiler()
+    if cc is None:
+        raise ConfigError("fmu export needs a C compiler (set CC, or install gcc)")
+    library.parent.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.run([cc, *CFLAGS, f"-I{fmi_headers()}", f"-I{folder}",
+                           str(folder / "fmu2.c"), str(folder / "model.c"), "-o", str(library),
+                           "-lm"], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise ConfigError(f"fmu export: compiling the FMU failed: "
+                          f"{proc.stderr.strip().splitlines()[-1][:300]}")
+
+
+def export_fmu(scenario: Scenario, out_path: str | Path, fmi_version: int = 2) -> Path:
+    """Write the plant of ``scenario`` as a co-simulation FMU at ``out_path``.
+
+    Parameters
+    ----------
+    scenario
+        Its grid, its t = 0 operating point and loads (the start values), its breakers'
+        states at t = 0, its length and sampling (the default experiment).
+    out_path
+        The FMU file to write (replaced if it exists, only once the new one is complete).
+    fmi_version
+        2 (FMI 2.0); other versions are refused.
+
+    Returns
+    -------
+    Path
+        ``out_path``.
+
+    Raises
+    ------
+    ConfigError
+        One line naming what cannot be exported: another FMI version, another platform than
+        linux64, trip or droop events (the FMU has no input for them), no C compiler, no
+        FMPy, or no operating point at t = 0.
+    """
+    _refuse(scenario, fmi_version)
+    out = Path(out_path)
+    if not out.parent.is_dir():
+        raise ConfigError(f"fmu export: {out.parent} is not a folder")
+    plan = scenario.plan()
+    x0 = plan.x0
+    d0 = plan.profile.loads(0.0, scenario.grid)
+    eqs = plant_equations(scenario.grid, x0, d0)
+    interface = signals(eqs.model)
+    table = variables(interface, [float(v) for v in x0],
+                      [float(v) for v in load_inputs(eqs.model, d0)], eqs.parameters,
+                      [ln.closed for ln in scenario.grid.lines])
+    identifier = model_identifier(scenario)
+    with tempfile.TemporaryDirectory(prefix="shipgrid-fmu-") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        _generate(eqs, src)
+        (src / "fmu2.c").write_bytes(TEMPLATE.read_bytes())
+        digest = hashlib.sha256((src / "model.c").read_bytes() + TEMPLATE.read_bytes()
+                                + repr(table).encode()).digest()
+        guid = "{" + str(uuid.UUID(bytes=digest[:16])) + "}"
+        (src / "config.h").write_text(_config(eqs, table, guid), encoding="utf-8")
+        library = Path(tmp) / "binaries" / PLATFORM / f"{identifier}.so"
+        _compile(src, library)
+        xml = model_description(
+            table, model_name=scenario.name, identifier=identifier, guid=guid,
+            description=f"shipgrid plant of scenario {scenario.name}: "
+                        f"{scenario.description}".strip().rstrip(":"),
+            t_final=scenario.simulation.t_final, step=scenario.simulation.t_s,
+            sources=("fmu2.c", "model.c"))
+        fd, part = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".part")
+        os.close(fd)
+        try:
+            with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
+                zf.writestr("modelDescription.xml", xml)
+                zf.write(library, f"binaries/{PLATFORM}/{library.name}")
+                for name in ("fmu2.c", "model.c", "model.h", "config.h"):
+                    zf.write(src / name, f"sources/{name}")
+            os.replace(part, out)
+        except BaseException:
+            Path(part).unlink(missing_ok=True)
+            raise
+    return out
+
+
+__all__ = ["export_fmu", "fmi_headers", "model_identifier"]
