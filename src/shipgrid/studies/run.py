@@ -17,6 +17,7 @@ from ..errors import VoltageCollapseError
 from ..excursions import LEVELS
 from ..loop.measurement import Measurement
 from ..loop.plan import RunPlan
+from ..loop.plant import Plant
 from ..metrics import DEGRADATION_METRICS, compute_metrics
 from ..plant.events import EventKind, beyond_the_run, idle_events
 from ..plant.grid import Unit
@@ -200,7 +201,8 @@ def _above(profile: LoadProfile, t_final: float, limit: Callable[[float], float]
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                  solver_options: dict[str, Any] | None = None,
                  checkpoint: Callable[[Run], None] | None = None,
-                 controller: Controller | None = None, bands: Sequence[float] = ()) -> Run:
+                 controller: Controller | None = None, bands: Sequence[float] = (),
+                 plant: Callable[[RunPlan], Plant] | None = None) -> Run:
     """Simulate ``scenario`` under its controller and compute every metric of docs/model.md §10.
 
     With uncertainty (noise, model error) the nominal run is made too and the degradation
@@ -223,6 +225,10 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     bands
         Bands (fractions of V_ref) whose excursions to record beside
         :data:`~shipgrid.excursions.LEVELS`: those of an envelope the run will be judged by.
+    plant
+        Builds the plant of a run from its plan, instead of shipgrid's own model: e.g.
+        ``functools.partial(FmuPlant, "ship.fmu")`` (:class:`~shipgrid.fmi.plant.FmuPlant`);
+        the nominal run of a scenario with uncertainty gets its own.
 
     Raises
     ------
@@ -233,14 +239,14 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     check_feasible(scenario, plan)
     warnings = scenario_warnings(scenario, plan)
     result, used = _simulate(scenario, plan, scenario.uncertainty, progress, solver_options,
-                             checkpoint, warnings, controller, bands)
+                             checkpoint, warnings, controller, bands, plant)
     tic = time.perf_counter()
     metrics = compute_metrics(result, event_times(scenario)).with_items(
         solver=solver_summary(used))
     result.wall_time.book("output", time.perf_counter() - tic)
     if scenario.uncertainty.active:
         nominal, _ = _simulate(scenario, plan, UncertaintySettings(), None, solver_options,
-                               None, warnings)
+                               None, warnings, plant=plant)
         metrics = metrics.with_items(degradation=degradation(
             metrics, compute_metrics(nominal, event_times(scenario))))
     return Run(scenario, result, metrics, warnings)
@@ -312,7 +318,9 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
               checkpoint: Callable[[Run], None] | None,
               warnings: tuple[str, ...] = (),
               controller: Controller | None = None,
-              bands: Sequence[float] = ()) -> tuple[SimulationResult, Controller]:
+              bands: Sequence[float] = (),
+              plant: Callable[[RunPlan], Plant] | None = None
+              ) -> tuple[SimulationResult, Controller]:
     if controller is None:
         controller = scenario_controller(scenario, unc, solver_options)
     save = None
@@ -323,6 +331,7 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
     return close_loop(
         plan, controller, measurement=Measurement(unc.noise(plan.model)), progress=progress,
         checkpoint=save, levels=sorted({*LEVELS, *bands}),
+        plant=None if plant is None else plant(plan),
     ), controller
 
 

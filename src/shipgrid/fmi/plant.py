@@ -1,0 +1,302 @@
+"""An FMU as the closed loop's plant: :class:`FmuPlant`, by the protocol of shipgrid.loop.plant.
+
+Any FMI 2.0 co-simulation FMU with the plant's variables (:mod:`~shipgrid.fmi.variables`,
+by their timeseries names or by a ``mapping``) takes the place of shipgrid's own plant: the
+exported one, or one's own detailed model of the ship under shipgrid's controllers. FMPy
+loads and calls it (``fmpy.fmi2.FMU2Slave``).
+
+Over a segment [a, a + h] the plant holds δV and sets the loads d0 + ḋ·(t − a) at every
+point of the output grid (with their rate ḋ as the inputs' derivative where the FMU
+interpolates inputs, ``canInterpolateInputs``; else the mean load of each interval), steps
+to each grid time by ``fmi2DoStep`` and reads the outputs there. The quadratures of the
+segment (∫Σψ_k I_k² dt, the net power, each unit's energy) are the trapezoidal rule over
+the outputs at the grid points, so their resolution is the output grid's (the continuous
+envelope's step, :mod:`shipgrid.envelope`); dV_b/dt for the envelope is the controller's
+model's (:meth:`~shipgrid.plant.model.GridModel.plant_rhs`) at the FMU's outputs.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import weakref
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..arrays import FloatArray
+from ..errors import ConfigError, SolverError
+from ..loop.plan import RunPlan
+from ..loop.plant import Segment
+from ..plant.events import Event, EventKind, after
+from ..plant.model import GridModel
+from .variables import Role, Signal, load_inputs, signals
+
+PLATFORM = "linux64"
+"""The binaries FmuPlant loads."""
+
+
+def _fmpy() -> Any:
+    try:
+        import fmpy
+    except ImportError:
+        raise ConfigError("FmuPlant needs FMPy: pip install 'fmpy>=0.3.20'") from None
+    return fmpy
+
+
+def read_fmu(path: str | Path) -> Any:
+    """The model description of the FMI 2.0 co-simulation FMU at ``path``, checked.
+
+    Raises
+    ------
+    ConfigError
+        One line naming what is wrong: no such file, not a zip file, no readable
+        modelDescription.xml, another FMI version, no co-simulation interface (model
+        exchange only), no binary for linux64.
+    """
+    fmpy = _fmpy()
+    p = Path(path)
+    where = f"fmu {p}"
+    if not p.is_file():
+        raise ConfigError(f"{where}: no such file")
+    if not zipfile.is_zipfile(p):
+        raise ConfigError(f"{where}: not an FMU (not a zip file)")
+    try:
+        md = fmpy.read_model_description(str(p))
+    except Exception as err:  # FMPy raises bare exceptions for a broken description
+        raise ConfigError(f"{where}: no readable modelDescription.xml "
+                          f"({str(err).splitlines()[0][:200]})") from None
+    if md.fmiVersion != "2.0":
+        raise ConfigError(f"{where}: FMI {md.fmiVersion}; FmuPlant runs FMI 2.0 "
+                          f"co-simulation FMUs")
+    if md.coSimulation is None:
+        raise ConfigError(f"{where}: model exchange only; FmuPlant needs a co-simulation FMU "
+                          f"(one with its own integrator)")
+    if PLATFORM not in fmpy.supported_platforms(str(p)):
+        raise ConfigError(f"{where}: no binary for {PLATFORM} (binaries/{PLATFORM}/"
+                          f"{md.coSimulation.modelIdentifier}.so)")
+    return md
+
+
+def resolve(md: Any, model: GridModel, mapping: Mapping[str, str] | None = None,
+            where: str = "fmu") -> dict[str, Any]:
+    """Each signal of ``model`` (:func:`~shipgrid.fmi.variables.signals`) → its FMU variable.
+
+    ``mapping`` renames signals (timeseries name → FMU variable name); the others go by
+    their own names.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first signal whose variable is missing, of the wrong causality or type,
+        or in another unit, or a mapping entry for no signal.
+    """
+    mapping = dict(mapping or {})
+    sigs = signals(model)
+    unknown = sorted(set(mapping) - {s.name for s in sigs})
+    if unknown:
+        raise ConfigError(f"{where}: mapping names {', '.join(map(repr, unknown))}, no signal "
+                          f"of this plant (its signals: {', '.join(s.name for s in sigs)})")
+    by_name = {v.name: v for v in md.modelVariables}
+    out = {}
+    for s in sigs:
+        name = mapping.get(s.name, s.name)
+        v = by_name.get(name)
+        what = f"{s.description} ({s.name})"
+        if v is None:
+            raise ConfigError(f"{where}: no variable {name!r} for the {what}; map it with "
+                              f"mapping={{{s.name!r}: '<its name in the FMU>'}}")
+        causality = "output" if s.role in (Role.STATE, Role.POWER) else "input"
+        kind = "Boolean" if s.role is Role.BREAKER else "Real"
+        if v.causality != causality or v.type != kind:
+            raise ConfigError(f"{where}: variable {name!r} ({what}) is a {v.causality} "
+                              f"{v.type}, expected a {causality} {kind}")
+        if s.unit and (v.unit or "") != s.unit:
+            raise ConfigError(f"{where}: variable {name!r} ({what}) has unit "
+                              f"{v.unit or 'none'!r}, expected {s.unit!r}")
+        out[s.name] = v
+    return out
+
+
+class _Rate:
+    """dV_b/dt of every bus by ``model``'s plant_rhs at columns of (x, u, d) (RateFunction)."""
+
+    def __init__(self, model: GridModel) -> None:
+        x, u, d = (ca.SX.sym(n, k) for n, k in (("x", model.nx), ("u", model.nu),
+                                                 ("d", model.nd)))
+        self._f = ca.Function("vo_rate", [x, u, d], [model.plant_rhs(x, u, d)[model.bus_slice]])
+        self._one_bus = model.n_buses == 1
+        self._maps: dict[int, ca.Function] = {}
+
+    def __call__(self, x: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
+        m = x.shape[1]
+        if m not in self._maps:
+            self._maps[m] = self._f.map(m)
+        out = np.asarray(self._maps[m](x, u, d))
+        return out.reshape(-1) if self._one_bus else out
+
+
+class FmuPlant:
+    """A co-simulation FMU as the plant of ``plan`` (the :class:`~shipgrid.loop.plant.Plant`
+    protocol).
+
+    Parameters
+    ----------
+    fmu
+        The FMU file (FMI 2.0, co-simulation, a linux64 binary).
+    plan
+        The run's plan: its model names the signals, its x0 is the initial state (set into
+        the FMU where its state outputs can be set before initialisation, ``initial`` exact
+        or approx; else the FMU starts from its own), its breakers at t = 0 are set.
+    mapping
+        FMU variable names by signal name where they differ (``{"Vo": "bus.v"}``).
+
+    Raises
+    ------
+    ConfigError
+        If the FMU is not one FmuPlant runs (:func:`read_fmu`), lacks a variable or has it
+        in another unit (:func:`resolve`), or the plan has trip or droop events (an FMU has
+        no input for them).
+    """
+
+    def __init__(self, fmu: str | Path, plan: RunPlan,
+                 mapping: Mapping[str, str] | None = None) -> None:
+        fmpy = _fmpy()
+        from fmpy.fmi2 import FMU2Slave
+
+        self._path = Path(fmu)
+        md = read_fmu(self._path)
+        model = plan.model
+        self._vars = resolve(md, model, mapping, f"fmu {self._path}")
+        changes = [e for e in plan.events if e.kind in (EventKind.TRIP, EventKind.DROOP)]
+        if changes:
+            e = changes[0]
+            raise ConfigError(f"fmu {self._path}: the run has a {e.kind.value} event at "
+                              f"t = {e.time:g} s, for which an FMU has no input (its inputs: "
+                              f"δV, the loads and the breakers)")
+        sigs = signals(model)
+        vr = {s.name: self._vars[s.name].valueReference for s in sigs}
+        self._x_vr = [vr[n] for n in model.state_names]
+        self._p_vr = [vr[s.name] for s in sigs if s.role is Role.POWER]
+        self._u_vr = [vr[n] for n in model.input_names]
+        self._w_vr = [vr[s.name] for s in sigs if s.role is Role.LOAD]
+        self._b_vr = {ln.name: vr[f"closed_{ln.name}"] for ln in model.grid.lines}
+        self._interpolates = bool(md.coSimulation.canInterpolateInputs)
+        self._md = md
+        self._dir = tempfile.mkdtemp(prefix="shipgrid-fmuplant-")
+        self._finalizer = weakref.finalize(self, shutil.rmtree, self._dir, True)
+        fmpy.extract(str(self._path), self._dir)
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir,
+                              modelIdentifier=md.coSimulation.modelIdentifier,
+                              instanceName="shipgrid")
+        self._model = model
+        self._t = 0.0
+        self._steps = 0
+        self._rates: dict[GridModel, _Rate] = {}
+        try:
+            self._fmu.instantiate()
+            self._fmu.setupExperiment(startTime=0.0)
+            self._fmu.enterInitializationMode()
+            if all(self._vars[n].initial in ("exact", "approx") for n in model.state_names):
+                self._fmu.setReal(self._x_vr, [float(v) for v in plan.x0])
+            self._fmu.setReal(self._w_vr, [float(v) for v in load_inputs(
+                model, plan.profile.loads(0.0, plan.grid))])
+            self._set_breakers(model)
+            self._fmu.exitInitializationMode()
+        except Exception as err:  # FMPy's FMICallException, or the FMU's own
+            raise ConfigError(f"fmu {self._path}: initialisation failed ({err})") from None
+        self._finalizer.detach()
+        self._finalizer = weakref.finalize(self, _close, self._fmu, self._dir)
+        self._x, self._p = self._read()
+
+    def _set_breakers(self, model: GridModel) -> None:
+        if self._b_vr:
+            self._fmu.setBoolean(list(self._b_vr.values()), list(model.line_closed))
+
+    def _read(self) -> tuple[FloatArray, FloatArray]:
+        """The state and the unit powers, from the FMU's outputs."""
+        return (np.array(self._fmu.getReal(self._x_vr)), np.array(self._fmu.getReal(self._p_vr)))
+
+    @property
+    def model(self) -> GridModel:
+        """The plant's topology now."""
+        return self._model
+
+    @property
+    def state(self) -> FloatArray:
+        """The plant's state now (the FMU's state outputs)."""
+        return self._x
+
+    def apply(self, event: Event) -> None:
+        """A breaker event sets ``closed_<line>``; the FMU zeroes an opened line's current."""
+        if event.kind is not EventKind.BREAKER:
+            raise ConfigError(f"fmu {self._path}: no input for a {event.kind.value} event")
+        self._model = after(self._model, event)
+        self._set_breakers(self._model)
+        self._x = self._model.dead_state(self._x)
+
+    def advance(self, u: FloatArray, d0: FloatArray, slope: FloatArray, h: float,
+                taus: tuple[float, ...]) -> Segment:
+        """Step the FMU to every time a + h·τ of ``taus``; the segment from its outputs.
+
+        Raises
+        ------
+        SolverError
+            If a ``fmi2DoStep`` fails (the FMU's integrator, a collapsed bus).
+        """
+        model, a = self._model, self._t
+        grid = np.array([0.0, *taus])
+        n = len(taus)
+        xs = np.empty((n + 1, model.nx))
+        ps = np.empty((n + 1, len(self._p_vr)))
+        xs[0], ps[0] = self._x, self._p
+        self._fmu.setReal(self._u_vr, [float(v) for v in u])
+        rate = load_inputs(model, slope)
+        for i in range(n):
+            t0, dt = a + h * grid[i], h * (grid[i + 1] - grid[i])
+            at = t0 if self._interpolates else t0 + 0.5 * dt
+            self._fmu.setReal(self._w_vr, [float(v) for v in load_inputs(
+                model, d0 + slope * (at - a))])
+            if self._interpolates:
+                self._fmu.setRealInputDerivatives(self._w_vr, [1] * len(self._w_vr),
+                                                  [float(v) for v in rate])
+            try:
+                self._fmu.doStep(currentCommunicationPoint=t0, communicationStepSize=dt)
+            except Exception as err:  # FMPy's FMICallException
+                raise SolverError(f"fmu {self._path}: doStep at t = {t0:.6f} s failed "
+                                  f"({err})") from None
+            self._steps += 1
+            xs[i + 1], ps[i + 1] = self._read()
+        self._t = a + h
+        self._x, self._p = xs[-1], ps[-1]
+        t = a + h * grid
+        loads = d0[None, :] + (t - a)[:, None] * slope[None, :]
+        served = loads @ np.repeat(model.bus_live, 2) + np.array(
+            [float(model.line_losses(x)) for x in xs])
+        psi = model.psi
+        cur = xs[:, model.current_slice]
+        q = np.column_stack([cur**2 @ psi, ps.sum(axis=1) - served, ps])
+        quad = 0.5 * np.diff(t) @ (q[1:] + q[:-1])  # the trapezoidal rule
+        if model not in self._rates:
+            self._rates[model] = _Rate(model)
+        return Segment(states=xs[1:], quadratures=quad, rate=self._rates[model])
+
+    def record(self) -> dict[str, Any]:
+        """The FMU, its generator and how many steps it made; how the quadratures are made."""
+        return {"method": "fmu", "fmu": self._path.name, "model": self._md.modelName,
+                "generation_tool": self._md.generationTool, "do_steps": self._steps,
+                "quadratures": "trapezoidal rule on the output grid"}
+
+
+def _close(fmu: Any, folder: str) -> None:
+    """Terminate and free the FMU's instance, remove its extracted files."""
+    try:
+        fmu.terminate()
+        fmu.freeInstance()
+    except Exception:  # an FMU that already failed may refuse terminate  # noqa: S110
+        pass
+    shutil.rmtree(folder, ignore_errors=True)
