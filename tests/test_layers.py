@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("simulate",),
     ("metrics", "status", "compliance"),
     ("scenario",),
+    ("fmi",),
     ("output", "record"),
     ("plots",),
     ("report",),

@@ -20,6 +20,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 import weakref
+import xml.etree.ElementTree as ET
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -34,7 +35,7 @@ from ..loop.plan import RunPlan
 from ..loop.plant import Segment
 from ..plant.events import Event, EventKind, after
 from ..plant.model import GridModel
-from .variables import Role, Signal, load_inputs, signals
+from .variables import Role, load_inputs, signals
 
 PLATFORM = "linux64"
 """The binaries FmuPlant loads."""
@@ -54,9 +55,9 @@ def read_fmu(path: str | Path) -> Any:
     Raises
     ------
     ConfigError
-        One line naming what is wrong: no such file, not a zip file, no readable
-        modelDescription.xml, another FMI version, no co-simulation interface (model
-        exchange only), no binary for linux64.
+        One line naming what is wrong: no such file, not a zip file, no modelDescription.xml
+        or one FMPy's validation refuses, another FMI version, no co-simulation interface
+        (model exchange only), no binary for linux64.
     """
     fmpy = _fmpy()
     p = Path(path)
@@ -65,14 +66,21 @@ def read_fmu(path: str | Path) -> Any:
         raise ConfigError(f"{where}: no such file")
     if not zipfile.is_zipfile(p):
         raise ConfigError(f"{where}: not an FMU (not a zip file)")
+    with zipfile.ZipFile(p) as zf:
+        if "modelDescription.xml" not in zf.namelist():
+            raise ConfigError(f"{where}: not an FMU (no modelDescription.xml)")
+        xml = zf.read("modelDescription.xml")
     try:
-        md = fmpy.read_model_description(str(p))
+        version = ET.fromstring(xml).get("fmiVersion")
+    except ET.ParseError as err:
+        raise ConfigError(f"{where}: modelDescription.xml is not XML ({err})") from None
+    if version != "2.0":
+        raise ConfigError(f"{where}: FMI {version}; FmuPlant runs FMI 2.0 co-simulation FMUs")
+    try:
+        md = fmpy.read_model_description(str(p), validate=True)
     except Exception as err:  # FMPy raises bare exceptions for a broken description
-        raise ConfigError(f"{where}: no readable modelDescription.xml "
-                          f"({str(err).splitlines()[0][:200]})") from None
-    if md.fmiVersion != "2.0":
-        raise ConfigError(f"{where}: FMI {md.fmiVersion}; FmuPlant runs FMI 2.0 "
-                          f"co-simulation FMUs")
+        raise ConfigError(f"{where}: modelDescription.xml is not valid "
+                          f"({' '.join(str(err).split())[:200]})") from None
     if md.coSimulation is None:
         raise ConfigError(f"{where}: model exchange only; FmuPlant needs a co-simulation FMU "
                           f"(one with its own integrator)")
@@ -141,8 +149,7 @@ class _Rate:
 
 
 class FmuPlant:
-    """A co-simulation FMU as the plant of ``plan`` (the :class:`~shipgrid.loop.plant.Plant`
-    protocol).
+    """A co-simulation FMU as the plant of ``plan``, by the protocol of shipgrid.loop.plant.
 
     Parameters
     ----------
@@ -188,11 +195,15 @@ class FmuPlant:
         self._interpolates = bool(md.coSimulation.canInterpolateInputs)
         self._md = md
         self._dir = tempfile.mkdtemp(prefix="shipgrid-fmuplant-")
-        self._finalizer = weakref.finalize(self, shutil.rmtree, self._dir, True)
-        fmpy.extract(str(self._path), self._dir)
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir,
-                              modelIdentifier=md.coSimulation.modelIdentifier,
-                              instanceName="shipgrid")
+        try:
+            fmpy.extract(str(self._path), self._dir)
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir,
+                                  modelIdentifier=md.coSimulation.modelIdentifier,
+                                  instanceName="shipgrid")
+        except Exception as err:  # a broken archive or binary
+            shutil.rmtree(self._dir, ignore_errors=True)
+            raise ConfigError(f"fmu {self._path}: cannot load its binary ({err})") from None
+        weakref.finalize(self, _close, self._fmu, self._dir)
         self._model = model
         self._t = 0.0
         self._steps = 0
@@ -209,8 +220,6 @@ class FmuPlant:
             self._fmu.exitInitializationMode()
         except Exception as err:  # FMPy's FMICallException, or the FMU's own
             raise ConfigError(f"fmu {self._path}: initialisation failed ({err})") from None
-        self._finalizer.detach()
-        self._finalizer = weakref.finalize(self, _close, self._fmu, self._dir)
         self._x, self._p = self._read()
 
     def _set_breakers(self, model: GridModel) -> None:
@@ -293,10 +302,11 @@ class FmuPlant:
 
 
 def _close(fmu: Any, folder: str) -> None:
-    """Terminate and free the FMU's instance, remove its extracted files."""
-    try:
-        fmu.terminate()
+    """Terminate and free the FMU's instance (if instantiated), remove its extracted files."""
+    if getattr(fmu, "component", None) is not None:
+        try:
+            fmu.terminate()
+        except Exception:  # an FMU that failed may refuse terminate; it is freed all the same
+            pass
         fmu.freeInstance()
-    except Exception:  # an FMU that already failed may refuse terminate  # noqa: S110
-        pass
     shutil.rmtree(folder, ignore_errors=True)
