@@ -1,0 +1,289 @@
+"""The plant as an FMU: export, FMPy's checks, the round trip against shipgrid's own plant.
+
+The reference is always shipgrid's own plant (ModelPlant, CVODES/DOP853 at rtol 1e-10, atol
+1e-8). The FMU integrates by RODAS4 at its default rtol 1e-8, atol 1e-6, so it should agree
+to far better than the goals (0.05 V and 0.5 A at every sample, MAPE and cost within
+0.1 %); those goals are the tolerances asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import re
+import shutil
+import subprocess
+import zipfile
+from dataclasses import replace
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from shipgrid.commands.fmu import register  # noqa: E402
+from shipgrid.errors import ConfigError  # noqa: E402
+from shipgrid.fmi.equations import plant_equations  # noqa: E402
+from shipgrid.fmi.export import export_fmu  # noqa: E402
+from shipgrid.fmi.plant import FmuPlant  # noqa: E402
+from shipgrid.fmi.variables import load_inputs  # noqa: E402
+from shipgrid.integration import PlantIntegrator  # noqa: E402
+from shipgrid.plant.events import Event, EventKind  # noqa: E402
+from shipgrid.plant.model import GridModel  # noqa: E402
+from shipgrid.scenario import Scenario, load_scenario  # noqa: E402
+from shipgrid.studies.run import run_scenario  # noqa: E402
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
+                                reason="the export compiles C")
+
+V_TOL, A_TOL = 0.05, 0.5
+"""The round trip's goals at every sample (V, A)."""
+
+REL_TOL = 1e-3
+"""MAPE and cost of the closed loop around the FMU against the native run: within 0.1 %."""
+
+
+def _short(s: Scenario) -> Scenario:
+    return replace(s, simulation=replace(s.simulation, t_final=1.0)).with_controller(
+        "nmpc-central")
+
+
+def paper_case() -> Scenario:
+    """``paper`` for 1 s with a 4 MW load step at 0.5 s (its own profile is flat until 4 s)."""
+    s = load_scenario("paper")
+    return _short(replace(s, events=(Event(kind=EventKind.SHED, time=0.5, channel="cpl",
+                                           value=4e6),)))
+
+
+def split_case() -> Scenario:
+    """``two-zone-split`` for 1 s with its cross-ties opened at 0.5 s instead of 10 s."""
+    s = load_scenario("two-zone-split")
+    return _short(replace(s, events=tuple(replace(e, time=0.5) for e in s.events)))
+
+
+@pytest.fixture(scope="module")
+def cases(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Scenario, Path, object]]:
+    """Each case: the scenario, its FMU and its native run."""
+    folder = tmp_path_factory.mktemp("fmu")
+    out = {}
+    for s in (paper_case(), split_case()):
+        out[s.name] = (s, export_fmu(s, folder / f"{s.name}.fmu"), run_scenario(s))
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper", "two-zone-split"])
+def test_export_passes_fmpys_validation(cases, name: str) -> None:
+    s, fmu, _ = cases[name]
+    assert validate_fmu(str(fmu)) == []
+    md = fmpy.read_model_description(str(fmu), validate=True)
+    by_name = {v.name: v for v in md.modelVariables}
+    model = GridModel(s.grid)
+    x0 = s.plan().x0
+    for n, x in zip(model.state_names, x0, strict=True):
+        assert by_name[n].causality == "output"
+        assert float(by_name[n].start) == pytest.approx(x, rel=1e-12)
+    assert {by_name[f"P_{u.name}"].unit for u in s.grid.units} == {"W"}
+    assert by_name["grid.units[0].R"].unit == "Ohm"
+    assert by_name["grid.units[0].R"].causality == "parameter"
+    if s.grid.is_network:
+        assert by_name["closed_XT1"].type == "Boolean"
+        assert by_name["grid.lines[0].L"].unit == "H"
+        assert by_name["grid.buses[0].C"].unit == "F"
+        assert by_name[f"P_load_{s.grid.bus_names[0]}"].unit == "W"
+    else:
+        assert by_name["P_CPL"].causality == "input"
+
+
+@pytest.mark.skipif(shutil.which("readelf") is None, reason="needs readelf")
+def test_binary_links_no_python(cases) -> None:
+    _, fmu, _ = cases["paper"]
+    with zipfile.ZipFile(fmu) as zf:
+        names = [n for n in zf.namelist() if n.startswith("binaries/linux64/")]
+        assert names == ["binaries/linux64/shipgrid_paper.so"]
+        data = zf.read(names[0])
+    lib = fmu.parent / "lib.so"
+    lib.write_bytes(data)
+    dynamic = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True,
+                             check=True).stdout
+    needed = set(re.findall(r"Shared library: \[(.+?)\]", dynamic))
+    assert needed <= {"libc.so.6", "libm.so.6"}, needed
+
+
+@pytest.mark.parametrize("name", ["two-zone", "paper-limits"])
+def test_tunable_parameters_are_the_models(name: str) -> None:
+    """The FMU's equations at perturbed parameters equal GridModel of the perturbed grid."""
+    s = load_scenario(name)
+    plan = s.plan()
+    d0 = plan.profile.loads(0.0, s.grid)
+    eqs = plant_equations(s.grid, plan.x0, d0)
+    rng = np.random.default_rng(3)
+    scale = rng.uniform(0.7, 1.4, len(eqs.parameters))
+    grid = s.grid
+    values = {p.name: p.value * f for p, f in zip(eqs.parameters, scale, strict=True)}
+    units = tuple(replace(u, R=values[f"grid.units[{i}].R"], L=values[f"grid.units[{i}].L"],
+                          **({"C": values[f"grid.units[{i}].C"]} if u.C is not None else {}))
+                  for i, u in enumerate(grid.units))
+    lines = tuple(replace(ln, R=values[f"grid.lines[{i}].R"], L=values[f"grid.lines[{i}].L"])
+                  for i, ln in enumerate(grid.lines))
+    buses = tuple(replace(b, C=values[f"grid.buses[{i}].C"]) for i, b in enumerate(grid.buses))
+    extra = {} if grid.buses else {"C_eq": values["grid.C_eq"]}
+    tuned = replace(grid, units=units, lines=lines, buses=buses, V_ref=values["grid.V_ref"],
+                    **extra)
+    ref = GridModel(tuned)
+    x = plan.x0 * rng.uniform(0.98, 1.02, len(plan.x0))
+    u = rng.uniform(-50, 50, ref.nu)
+    xs, us, ds = ca.SX.sym("x", ref.nx), ca.SX.sym("u", ref.nu), ca.SX.sym("d", ref.nd)
+    want = np.asarray(ca.Function("f", [xs, us, ds], [ref.plant_rhs(xs, us, ds)])(x, u, d0))
+    got = np.asarray(eqs.rhs(x, u, load_inputs(ref, d0), np.ones(ref.n_lines),
+                             np.array(list(values.values()))))
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
+
+
+def test_a_parameter_set_in_the_fmu_acts(cases) -> None:
+    """Setting grid.units[0].R before initialisation: 20 ms of the FMU against the native
+    plant of the re-tuned grid from the same state (held δV = 0 and loads)."""
+    s, fmu, _ = cases["paper"]
+    plan = s.plan()
+    r = 1.5 * s.grid.units[0].R
+    res = fmpy.simulate_fmu(str(fmu), stop_time=0.02, output_interval=0.001,
+                            start_values={"grid.units[0].R": r})
+    tuned = replace(s.grid, units=(replace(s.grid.units[0], R=r), *s.grid.units[1:]))
+    model = GridModel(tuned)
+    taus = tuple(np.arange(1, 21) / 20)
+    native, _ = PlantIntegrator(model, s.simulation).segment(
+        plan.x0, np.zeros(model.nu), plan.profile.loads(0.0, s.grid), np.zeros(model.nd),
+        0.02, taus)
+    got = np.column_stack([res[n] for n in model.state_names])[1:]
+    assert np.abs(got[:, 0] - native[:, 0]).max() < V_TOL
+    assert np.abs(got[:, 1:] - native[:, 1:]).max() < A_TOL
+    assert abs(native[-1, 1] - plan.x0[1]) > 10 * A_TOL  # the change is seen, not noise
+
+
+def _input_table(s: Scenario, run) -> np.ndarray:
+    """The recorded run's δV and loads (piecewise constant over the samples) and breakers,
+    as FMPy's input table: two rows per sample instant, before and after it."""
+    model = GridModel(s.grid)
+    res = run.result
+    t, u = res.t, res.u
+    w = np.array([load_inputs(model, d) for d in res.loads])
+    breakers = [ln.name for ln in s.grid.lines]
+    opened = {e.line: e.time for e in s.events if e.kind is EventKind.BREAKER}
+    names = [*model.input_names, *(f"P_{c}" if not s.grid.is_network else f"P_load_{c}"
+                                   for c in (("CPL", "PPL") if not s.grid.is_network
+                                             else s.grid.bus_names)),
+             *(f"closed_{b}" for b in breakers)]
+    dtype = [("time", float), *((n, bool if n.startswith("closed_") else float)
+                                for n in names)]
+    rows = []
+    for k in range(len(t) - 1):
+        for tt in (t[k], t[k + 1]):
+            closed = [opened.get(b, np.inf) > t[k] for b in breakers]
+            rows.append((tt, *u[k], *w[k], *closed))
+    return np.array(rows, dtype=dtype)
+
+
+@pytest.mark.parametrize("name", ["paper", "two-zone-split"])
+def test_fmpy_simulation_matches_the_native_plant(cases, name: str) -> None:
+    """FMPy's own co-simulation of the FMU under the recorded run's inputs: every sample
+    within 0.05 V and 0.5 A of shipgrid's plant."""
+    s, fmu, run = cases[name]
+    plan = s.plan()
+    assert not plan.inner_breakpoints  # the loads are constant between samples
+    res = fmpy.simulate_fmu(str(fmu), stop_time=s.simulation.t_final,
+                            output_interval=s.simulation.t_s / 5,
+                            input=_input_table(s, run))
+    model = GridModel(s.grid)
+    native = run.result
+    idx = np.searchsorted(res["time"], native.t - 1e-9)
+    assert np.allclose(res["time"][idx], native.t, atol=1e-9)
+    got = np.column_stack([res[n] for n in model.state_names])[idx]
+    opened = plan.topologies[-1] if plan.topologies else model
+    at = native.t >= 0.5 - 1e-12  # the state recorded at an event's instant is the one after
+    got[at] = [opened.dead_state(x) for x in got[at]]  # it; the FMU applies it at the next step
+    volts = [i for i, n in enumerate(model.state_names) if n.startswith(("Vo", "Vc_"))]
+    amps = [i for i, n in enumerate(model.state_names) if n.startswith("I_")]
+    assert np.abs(got[:, volts] - native.x[:, volts]).max() < V_TOL
+    assert np.abs(got[:, amps] - native.x[:, amps]).max() < A_TOL
+    if name == "two-zone-split":
+        assert np.all(got[native.t > 0.5][:, model.state_names.index("I_XT1")] == 0.0)
+
+
+@pytest.mark.parametrize("name", ["paper", "two-zone-split"])
+def test_closed_loop_around_the_fmu(cases, name: str) -> None:
+    """nmpc-central around FmuPlant against the native run: MAPE and cost within 0.1 %."""
+    s, fmu, native = cases[name]
+    run = run_scenario(s, plant=functools.partial(FmuPlant, fmu))
+    assert run.result.complete, run.result.message
+    assert run.metrics["plant_integrator"]["method"] == "fmu"
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert run.metrics[key] == pytest.approx(native.metrics[key], rel=REL_TOL), key
+    assert np.abs(run.result.x - native.result.x).max() < A_TOL
+
+
+# ---- what is refused -----------------------------------------------------------------------
+
+def _rewritten(fmu: Path, out: Path, old: bytes, new: bytes) -> Path:
+    """``fmu`` with the first match of the pattern ``old`` in its description replaced."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info.filename)
+            if info.filename == "modelDescription.xml":
+                data, n = re.subn(old, new, data, count=1, flags=re.DOTALL)
+                assert n == 1
+            dst.writestr(info, data)
+    return out
+
+
+def test_bad_fmus_are_refused_in_one_line(cases, tmp_path: Path) -> None:
+    s, fmu, _ = cases["paper"]
+    plan = s.plan()
+    junk = tmp_path / "junk.fmu"
+    junk.write_bytes(b"not a zip")
+    bad = {
+        "not an FMU (not a zip file)": junk,
+        "FMI 3.0; FmuPlant runs FMI 2.0": _rewritten(fmu, tmp_path / "v3.fmu",
+                                                     b'fmiVersion="2.0"', b'fmiVersion="3.0"'),
+        "model exchange only": _rewritten(fmu, tmp_path / "me.fmu",
+                                          rb"<CoSimulation .*?</CoSimulation>",
+                                          b'<ModelExchange modelIdentifier="shipgrid_paper"/>'),
+        "no variable 'Vo' for the voltage of the bus (Vo)": _rewritten(
+            fmu, tmp_path / "novo.fmu", b'name="Vo"', b'name="V_bus"'),
+        "variable 'I_SGa' (current of unit SGa (I_SGa)) has unit 'V', expected 'A'":
+            _rewritten(fmu, tmp_path / "unit.fmu",
+                       b'<Real unit="A" start="1659', b'<Real unit="V" start="1659'),
+    }
+    for message, path in bad.items():
+        with pytest.raises(ConfigError) as err:
+            FmuPlant(path, plan)
+        assert message in str(err.value)
+        assert "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="no variable 'V_bus'"):
+        FmuPlant(fmu, plan, mapping={"Vo": "V_bus"})
+    with pytest.raises(ConfigError, match="trip event"):
+        FmuPlant(fmu, load_scenario("paper-sg-trip").plan())
+
+
+def _cli(args: list[str]) -> int:
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    ns = parser.parse_args(args)
+    return int(ns.func(ns))
+
+
+def test_cli_export_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ship.fmu"
+    assert _cli(["fmu", "export", "paper", "--out", str(out)]) == 0
+    assert validate_fmu(str(out)) == []
+    for args, message in (
+            (["--fmi", "3"], "FMI 3 is not supported"),
+            ([], "trip events, which the FMU has no input for")):
+        target = tmp_path / "refused.fmu"
+        scenario = "paper" if args else "paper-sg-trip"
+        assert _cli(["fmu", "export", scenario, "--out", str(target), *args]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1
+        assert not target.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ship.fmu"]  # no partial file left
