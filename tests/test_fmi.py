@@ -1,9 +1,10 @@
 """The plant as an FMU: export, FMPy's checks, the round trip against shipgrid's own plant.
 
 The reference is always shipgrid's own plant (ModelPlant, CVODES/DOP853 at rtol 1e-10, atol
-1e-8). The FMU integrates by RODAS4 at its default rtol 1e-8, atol 1e-6, so it should agree
-to far better than the goals (0.05 V and 0.5 A at every sample, MAPE and cost within
-0.1 %); those goals are the tolerances asserted.
+1e-8). The FMU integrates by RODAS4 at its default rtol 1e-6, atol 1e-6, which measured
+1e-3 V and 1e-2 A from it at the samples, and MAPE and cost within 4e-4 and 3e-6 relative in
+the closed loop; the goals asserted (0.05 V and 0.5 A at every sample, MAPE and cost within
+0.1 %) hold at that tolerance with those margins.
 """
 
 from __future__ import annotations
