@@ -14,7 +14,7 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 
-from .commands import bench, check, run, scenario, service, studies
+from .commands import bench, check, fmu, run, scenario, service, studies
 from .commands.folders import forget_created, remove_created
 from .commands.options import Subcommands
 from .errors import ShipgridError
@@ -27,7 +27,7 @@ EXIT_CONFIG = 2
 SUBCOMMANDS: tuple[Callable[[Subcommands], None], ...] = (
     run.add_run, service.add_serve, service.add_plant, scenario.add_scenario,
     check.add_check, check.add_envelope, studies.add_reproduce, studies.add_sweep,
-    bench.add_bench, studies.add_analyze, studies.add_compare,
+    bench.add_bench, studies.add_analyze, studies.add_compare, fmu.add_fmu,
 )
 """What registers each subcommand, in the order ``shipgrid --help`` lists them."""
 
