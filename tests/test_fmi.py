@@ -10,6 +10,7 @@ the closed loop; the goals asserted (0.05 V and 0.5 A at every sample, MAPE and 
 from __future__ import annotations
 
 import functools
+import json
 import re
 import shutil
 import subprocess
@@ -280,3 +281,31 @@ def test_cli_export_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[s
         assert err.count("\n") == 1
         assert not target.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ship.fmu"]  # no partial file left
+
+
+@pytest.mark.slow
+def test_shipgrid_run_closes_the_loop_around_an_fmu(cases, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """``shipgrid run paper --plant ship.fmu`` under CS-I: the continuous voltage MAPE and the
+    cost within 0.1 % of the native run (the issue's goal), the plant named in the summary;
+    the power balance, computed on the FMU's outputs by the trapezoidal rule, is reported
+    with that reason rather than the native integrator's remedy. A missing FMU is one line
+    and exit 2 before the run."""
+    _, fmu, _ = cases["paper"]
+    common = ["--controller", "nmpc-central", "--set", "simulation.t_final=2", "--quiet"]
+    main(["run", "paper", *common, "--out", str(tmp_path / "native")])
+    main(["run", "paper", *common, "--plant", str(fmu), "--out", str(tmp_path / "fmu")])
+    native, ours = (json.loads((tmp_path / d / "summary.json").read_text())
+                    for d in ("native", "fmu"))
+    assert ours["complete"]
+    assert ours["plant_integrator"]["method"] == "fmu"
+    for key in ("voltage_mape_continuous_pct", "operating_cost"):
+        assert ours[key] == pytest.approx(native[key], rel=1e-3)
+    said = any("the plant is an FMU" in r for r in ours["status_reasons"])
+    assert said == (ours["power_balance_max_W"] > 1.0)  # said exactly when it does not close
+    capsys.readouterr()
+    assert main(["run", "paper", "--plant", str(tmp_path / "none.fmu"), "--quiet",
+                 "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "none.fmu: no such file" in err
+    assert err.count("\n") == 1

@@ -104,9 +104,12 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
                        f"t = {over['worst_at_s']:.3f} s)")
     balance = float(metrics.get("power_balance_max_W", 0.0))
     if balance > BALANCE_TOLERANCE_W:
+        plant = result.info.get("plant_integrator", {})
+        remedy = (f"the plant is an FMU whose quadratures are the {plant['quadratures']}: "
+                  f"tighten the FMU's tolerance or the output grid" if "quadratures" in plant
+                  else "tighten simulation.rtol/atol")
         reasons.append(f"the plant's power balance does not close: residual up to "
-                       f"{balance:.3g} W (tolerance {BALANCE_TOLERANCE_W:g} W; tighten "
-                       f"simulation.rtol/atol)")
+                       f"{balance:.3g} W (tolerance {BALANCE_TOLERANCE_W:g} W; {remedy})")
     out4 = metrics.get("time_outside_4pct_s", math.nan)
     if math.isfinite(out4) and out4 > 0:
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "

@@ -7,6 +7,7 @@ that stop a run cleanly, the run folder with its report, and the lines printed a
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import signal
 import sys
@@ -49,6 +50,10 @@ def add_run(sub: Subcommands) -> None:
                    help="also judge every bus against this tolerance envelope (as 'shipgrid "
                         "check'): compliance.json; exit 3 if non-compliant, 1 if not "
                         "evaluable, where the run itself is complete")
+    r.add_argument("--plant", metavar="FILE.fmu",
+                   help="close the loop around this FMI 2.0 co-simulation FMU instead of "
+                        "shipgrid's own plant (docs/fmi.md); its variables are checked by "
+                        "name and unit before the run")
     controller_options(r)
     run_folder_options(r)
     set_option(r)
@@ -94,8 +99,14 @@ def cmd_run(args: argparse.Namespace) -> int:
                                         args.envelope, out)
         return lines
 
+    plant = None
+    if args.plant:
+        from ..fmi.plant import FmuPlant
+
+        plant = functools.partial(FmuPlant, args.plant)
+        plant(scenario.plan())  # its variables checked, one line if wrong, before the run
     code = run_and_report(scenario, out, args, lambda progress, save: run_scenario(
-        scenario, progress=progress, checkpoint=save, bands=bands),
+        scenario, progress=progress, checkpoint=save, bands=bands, plant=plant),
         judged if envelope else None)
     return code or verdict["code"]
 
