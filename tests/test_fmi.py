@@ -223,6 +223,26 @@ def test_closed_loop_around_the_fmu(cases, name: str) -> None:
     assert np.abs(run.result.x - native.result.x).max() < A_TOL
 
 
+def test_a_coarser_communication_step_is_the_figures_resolution_and_said(cases) -> None:
+    """FmuPlant(step=5 ms): the output grid, and so the continuous figures, are 5 ms apart
+    (the envelope's step), the run says they are coarser than the bus's fastest mode needs,
+    and the sampled states stay those of the native run (the FMU's own integrator is the
+    same; only the points it reports change): 1 A, far above the FMU's error at its
+    tolerance, far below any figure. A step beyond t_s is refused naming plant.step."""
+    s, fmu, native = cases["paper"]
+    run = run_scenario(s, plant=functools.partial(FmuPlant, fmu, step=0.005))
+    assert run.result.envelope.step == 0.005
+    record = run.metrics["plant_integrator"]
+    assert record["output_step_s"] == 0.005
+    assert record["mode_step_s"] < 0.005
+    assert any("communication step 5 ms, coarser" in r for r in run.status_reasons)
+    assert np.abs(run.result.x - native.result.x).max() < 1.0
+    fine = run_scenario(s, plant=functools.partial(FmuPlant, fmu))
+    assert not any("communication step" in r for r in fine.status_reasons)
+    with pytest.raises(ConfigError, match="plant.step"):
+        FmuPlant(fmu, s.plan(), step=0.1)
+
+
 # ---- what is refused -----------------------------------------------------------------------
 
 def _rewritten(fmu: Path, out: Path, old: bytes, new: bytes) -> Path:

@@ -63,6 +63,10 @@ class RadauPlant:
     def state(self) -> np.ndarray:
         return self._x
 
+    @property
+    def output_step(self) -> None:
+        return None
+
     def apply(self, event: Event) -> None:
         self._model = after(self._model, event)
         self._x = self._model.dead_state(self._x)

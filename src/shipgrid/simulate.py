@@ -145,16 +145,16 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     clock, measurement = WallClock(), measurement or Measurement()
     faults = FaultSchedule(plan, controller.model if isinstance(controller, ModelBased)
                            else plan.model)
-    record = Recorder(plan, controller.name, levels, clock)
     horizon = max(1, int(controller.horizon))
     schedule = plan.schedule(horizon)
     with building(clock):
         plant = plant or ModelPlant(plan.model, plan.x0, plan.settings, clock)
         faults.apply_due(0.0, plant)
-        record.x[0] = plant.state
         if isinstance(controller, Preparing):  # the problems of the topologies ahead
             controller = controller.prepare(faults.believed)
         memory = controller.start(plan.grid, plant.state, 0.0)
+    record = Recorder(plan, controller.name, levels, clock, plant.output_step)
+    record.x[0] = plant.state
     loop_start, done, message = time.perf_counter(), 0, "completed"
     try:
         for k in range(plan.n):

@@ -103,13 +103,18 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
                        f"t_s = {result.t_s * 1e3:g} ms (worst {over['worst_ms']:.1f} ms at "
                        f"t = {over['worst_at_s']:.3f} s)")
     balance = float(metrics.get("power_balance_max_W", 0.0))
+    plant = result.info.get("plant_integrator", {})
     if balance > BALANCE_TOLERANCE_W:
-        plant = result.info.get("plant_integrator", {})
         remedy = (f"the plant is an FMU whose quadratures are the {plant['quadratures']}: "
                   f"tighten the FMU's tolerance or the output grid" if "quadratures" in plant
                   else "tighten simulation.rtol/atol")
         reasons.append(f"the plant's power balance does not close: residual up to "
                        f"{balance:.3g} W (tolerance {BALANCE_TOLERANCE_W:g} W; {remedy})")
+    if plant.get("output_step_s", 0.0) > plant.get("mode_step_s", math.inf) * (1 + 1e-9):
+        reasons.append(f"the continuous figures are at the plant's communication step "
+                       f"{plant['output_step_s'] * 1e3:.3g} ms, coarser than the "
+                       f"{plant['mode_step_s'] * 1e3:.3g} ms the bus's fastest mode needs: "
+                       f"what happens between those points is not seen")
     out4 = metrics.get("time_outside_4pct_s", math.nan)
     if math.isfinite(out4) and out4 > 0:
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "

@@ -30,6 +30,8 @@ import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
+from ..config_check import number
+from ..envelope import envelope_step
 from ..errors import ConfigError, SolverError
 from ..loop.plan import RunPlan
 from ..loop.plant import Segment
@@ -161,6 +163,11 @@ class FmuPlant:
         or approx; else the FMU starts from its own), its breakers at t = 0 are set.
     mapping
         FMU variable names by signal name where they differ (``{"Vo": "bus.v"}``).
+    step
+        The communication step (s): the FMU is stepped, and its outputs read, this far apart,
+        so the run's continuous figures have this resolution. None: the grid the bus's
+        fastest mode needs (:func:`~shipgrid.envelope.envelope_step` at x0), as for
+        shipgrid's own plant.
 
     Raises
     ------
@@ -171,11 +178,18 @@ class FmuPlant:
     """
 
     def __init__(self, fmu: str | Path, plan: RunPlan,
-                 mapping: Mapping[str, str] | None = None) -> None:
+                 mapping: Mapping[str, str] | None = None, step: float | None = None) -> None:
         fmpy = _fmpy()
         from fmpy.fmi2 import FMU2Slave
 
         self._path = Path(fmu)
+        if step is not None:
+            step = number(step, "plant.step", minimum=0.0, strict=True, maximum=plan.t_s,
+                          unit="s")
+        self._step = step
+        model0 = plan.model
+        self._native_step = envelope_step(model0.eigenvalues(
+            plan.x0, np.zeros(model0.nu), plan.profile.loads(0.0, plan.grid)), plan.t_s)
         md = read_fmu(self._path)
         model = plan.model
         self._vars = resolve(md, model, mapping, f"fmu {self._path}")
@@ -240,6 +254,11 @@ class FmuPlant:
         """The plant's state now (the FMU's state outputs)."""
         return self._x
 
+    @property
+    def output_step(self) -> float | None:
+        """The communication step given (s), or None for the loop's own grid."""
+        return self._step
+
     def apply(self, event: Event) -> None:
         """A breaker event sets ``closed_<line>``; the FMU zeroes an opened line's current."""
         if event.kind is not EventKind.BREAKER:
@@ -298,7 +317,9 @@ class FmuPlant:
         """The FMU, its generator and how many steps it made; how the quadratures are made."""
         return {"method": "fmu", "fmu": self._path.name, "model": self._md.modelName,
                 "generation_tool": self._md.generationTool, "do_steps": self._steps,
-                "quadratures": "trapezoidal rule on the output grid"}
+                "quadratures": "trapezoidal rule on the output grid",
+                "output_step_s": self._step if self._step is not None else self._native_step,
+                "mode_step_s": self._native_step}
 
 
 def _close(fmu: Any, folder: str) -> None:

@@ -61,6 +61,15 @@ class Plant(Protocol):
         """The plant's state now."""
         ...
 
+    @property
+    def output_step(self) -> float | None:
+        """The spacing (s) at which it reports its state in a segment; None: any grid asked.
+
+        The loop's output grid (and so the continuous figures) then has this spacing rather
+        than the one the bus's fastest mode needs.
+        """
+        ...
+
     def apply(self, event: Event) -> None:
         """Apply ``event`` (a trip, a droop change, a breaker) now."""
         ...
@@ -117,6 +126,11 @@ class ModelPlant:
     def state(self) -> FloatArray:
         """The plant's state now."""
         return self._x
+
+    @property
+    def output_step(self) -> None:
+        """None: it integrates to any output grid the loop asks."""
+        return None
 
     def apply(self, event: Event) -> None:
         """Switch to the topology after ``event``; what it disconnects is set to zero."""

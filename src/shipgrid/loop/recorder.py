@@ -43,18 +43,24 @@ class Recorder:
     clock
         The run's wall clock, on which the reduction of the trajectory to its continuous
         figures is booked (``envelope``).
+    step
+        The output grid's spacing (s) where the plant sets it
+        (:attr:`~shipgrid.loop.plant.Plant.output_step`); by default the one the fastest
+        mode at x0 needs (:func:`~shipgrid.envelope.envelope_step`).
     """
 
     def __init__(self, plan: RunPlan, controller: str, levels: Sequence[float],
-                 clock: WallClock) -> None:
+                 clock: WallClock, step: float | None = None) -> None:
         model, n = plan.model, plan.n
         self.plan = plan
         self.controller = controller
         self.clock = clock
         self.loads = plan.loads()
-        self.envelopes = EnvelopeRecorder(plan.grid.V_ref, envelope_step(
-            model.eigenvalues(plan.x0, np.zeros(model.nu), self.loads[0]), plan.t_s),
-            buses=model.n_buses, levels=levels)
+        if step is None:
+            step = envelope_step(model.eigenvalues(plan.x0, np.zeros(model.nu), self.loads[0]),
+                                 plan.t_s)
+        self.envelopes = EnvelopeRecorder(plan.grid.V_ref, step, buses=model.n_buses,
+                                          levels=levels)
         dense_dt = plan.settings.dense_dt
         self.dense_times = _dense_times(dense_dt, plan.settings.t_final) if dense_dt else None
         self.live = np.ones((n, model.n_buses))
