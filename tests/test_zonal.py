@@ -191,9 +191,9 @@ def test_a_first_run_books_the_plant_compilation_as_compile_time(tmp_path, monke
     sc = replace(sg.paper_scenario(), simulation=replace(sg.paper_scenario().simulation,
                                                          t_final=0.5))
     with caplog.at_level(logging.INFO, logger="shipgrid.compile"):
-        first = sg.run_scenario(sc).result.info["wall_time_s"]
+        first = sg.run_scenario(sc).result.wall_time.as_dict()
     assert any("compiling the plant for this grid" in r.message for r in caplog.records)
-    second = sg.run_scenario(sc).result.info["wall_time_s"]
+    second = sg.run_scenario(sc).result.wall_time.as_dict()
     assert first["compile"] > 0.1
     assert second["compile"] == 0.0
     # the plant's own time is of the same order on both runs: the compile is not in it
