@@ -329,3 +329,39 @@ def test_shipgrid_run_closes_the_loop_around_an_fmu(cases, tmp_path: Path,
     err = capsys.readouterr().err
     assert "none.fmu: no such file" in err
     assert err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_a_scenario_names_its_fmu_plant(cases, tmp_path: Path) -> None:
+    """``[plant]`` in a scenario file: its FMU (a path from the file's folder), its
+    communication step; the run closes the loop around it as ``--plant`` does, and the
+    table reads back."""
+    _, fmu, _ = cases["paper"]
+    folder = tmp_path / "ship"
+    folder.mkdir()
+    shutil.copy(fmu, folder / "ship.fmu")
+    text = load_scenario("paper").to_toml().replace(
+        '[plant]\nfmu = ""', '[plant]\nfmu = "ship.fmu"\nstep = "5 ms"')
+    (folder / "s.toml").write_text(text, encoding="utf-8")
+    scenario = load_scenario(str(folder / "s.toml"))
+    assert scenario.plant.fmu == str(folder / "ship.fmu")
+    assert scenario.plant.step == 0.005
+    assert main(["run", str(folder / "s.toml"), "--controller", "nmpc-central", "--set",
+                 "simulation.t_final=1", "--quiet", "--out", str(tmp_path / "out")]) == 3
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["plant_integrator"]["method"] == "fmu"
+    assert summary["plant_integrator"]["output_step_s"] == 0.005
+    assert summary["config"]["plant"]["step"] == 0.005
+
+
+def test_the_plant_table_is_checked_naming_the_field() -> None:
+    base = load_scenario("paper")
+    for table, message in (
+            ({"step": 0.001}, "plant.step and plant.map apply to an FMU plant"),
+            ({"fmu": "a.fmu", "step": 0.1}, "plant.step must be at most simulation.t_s"),
+            ({"fmu": "a.fmu", "map": {"Vo": 3}}, "plant.map must be a table of"),
+            ({"fmu": "a.fmu", "stp": 1}, "did you mean 'step'")):
+        data = base.to_dict()
+        data["plant"] = table
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            Scenario.from_dict(data)

@@ -258,6 +258,9 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
         "nmpc": (nmpc_mod.NMPCSettings,
                  field_docs(nmpc_mod.NMPCSettings,
                             [f.name for f in fields(nmpc_mod.NMPCSettings)])),
+        "plant": (settings_mod.PlantSettings,
+                  field_docs(settings_mod.PlantSettings,
+                             [f.name for f in fields(settings_mod.PlantSettings)])),
         "uncertainty": (uncertainty_mod.UncertaintySettings,
                         field_docs(uncertainty_mod.UncertaintySettings,
                                    [f.name for f in fields(uncertainty_mod.UncertaintySettings)])),
@@ -480,6 +483,11 @@ def generate() -> str:
         "`nmpc.follow_plant = true` the NMPC's prediction model follows a trip, a droop "
         "change or a breaker after the detection delay.\n\n"
         + table(t["events"][1], ("kinds", ev_kinds)),
+        "## 12. `[plant]`",
+        f"{_summary(settings_mod.PlantSettings)} With `fmu` set, the loop closes around that "
+        "FMU instead of shipgrid's own model (`shipgrid run --plant FILE.fmu` sets it), and "
+        "`[plant.map]` renames its variables: `Vo = \"bus.v\"`.\n\n"
+        + table(t["plant"][1]),
     ]
     return "\n\n".join(parts) + "\n"
 

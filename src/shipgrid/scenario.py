@@ -35,7 +35,7 @@ from .plant.signals import SIGNAL_KINDS, Pulse, PulseTrain, Table
 from .plant.uncertainty import UncertaintySettings
 from .plant.zonal import two_zone_grid, two_zone_profile, zonal_grid, zonal_profile
 from .schema import described
-from .settings import ControllerKind, SimulationSettings, from_table, to_table
+from .settings import ControllerKind, PlantSettings, SimulationSettings, from_table, to_table
 from .units import in_engineering
 
 UNIT_STYLES = {"si": "SI (V, A, W, Ω, H, F, s)",
@@ -44,7 +44,7 @@ UNIT_STYLES = {"si": "SI (V, A, W, Ω, H, F, s)",
 """How :meth:`Scenario.to_toml` writes quantities: ``scenario show --units``."""
 
 SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "uncertainty",
-                   "grid", "profile", "events")
+                   "grid", "profile", "events", "plant")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,6 +71,8 @@ class Scenario(HtmlView):
         Measurement noise and plant–model mismatch.
     events
         Faults and load sheds (:mod:`shipgrid.plant.events`).
+    plant
+        The plant the loop closes around: shipgrid's own, or an FMU (``[plant]``).
     """
 
     name: str = described(note="a non-empty line without a slash or a backslash, not "
@@ -83,6 +85,7 @@ class Scenario(HtmlView):
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     uncertainty: UncertaintySettings = field(default_factory=UncertaintySettings)
     events: tuple[Event, ...] = ()
+    plant: PlantSettings = field(default_factory=PlantSettings)
 
     def __post_init__(self) -> None:
         if (not isinstance(self.name, str) or not self.name.strip() or self.name[0] == "."
@@ -102,6 +105,9 @@ class Scenario(HtmlView):
                               f"{span[0]:g}–{span[1]:g} s, the run 0–{t_final:g} s; add rows, "
                               f"or set profile.extend = \"hold\" to hold its first and last "
                               f"values")
+        if self.plant.step is not None and self.plant.step > self.simulation.t_s:
+            raise ConfigError(f"plant.step must be at most simulation.t_s = "
+                              f"{self.simulation.t_s:g} s, got {self.plant.step:g} s")
 
     def with_controller(self, controller: ControllerKind | str) -> Scenario:
         """The same scenario under another controller."""
@@ -135,6 +141,7 @@ class Scenario(HtmlView):
             "grid": self.grid.to_dict(),
             "profile": self.profile.to_dict(),
             "events": [e.to_dict() for e in self.events],
+            "plant": to_table(self.plant),
         }
         return _engineering(d) if units == "eng" else d
 
@@ -166,6 +173,7 @@ class Scenario(HtmlView):
             grid=Grid.from_dict(data["grid"]),
             profile=LoadProfile.from_dict(data["profile"], base_dir=base_dir),
             events=_events(data.get("events", [])),
+            plant=_plant(data.get("plant", {}), base_dir),
         )
 
     @classmethod
@@ -189,7 +197,16 @@ def _engineering(d: dict[str, Any]) -> dict[str, Any]:
     out["profile"] = {ch: [in_engineering(SIGNAL_KINDS[s["kind"]], s, {"value": "value_W"})
                            for s in sigs] for ch, sigs in d["profile"].items()}
     out["events"] = [in_engineering(Event, e) for e in d["events"]]
+    out["plant"] = in_engineering(PlantSettings, d["plant"])
     return out
+
+
+def _plant(raw: object, base_dir: Path | None) -> PlantSettings:
+    """The ``[plant]`` table, its FMU's path taken from ``base_dir`` where relative."""
+    plant = from_table(PlantSettings, raw, "plant")
+    if plant.fmu and base_dir is not None and not Path(plant.fmu).is_absolute():
+        plant = replace(plant, fmu=str(base_dir / plant.fmu))
+    return plant
 
 
 def _events(raw: object) -> tuple[Event, ...]:
@@ -372,7 +389,7 @@ def table_keys(table: Sequence[str | int], node: Mapping[str, Any]) -> tuple[str
     if shape == ("events", "[]"):
         return event_keys(node.get("kind"))
     settings = {("simulation",): SimulationSettings, ("nmpc",): NMPCSettings,
-                ("uncertainty",): UncertaintySettings}
+                ("uncertainty",): UncertaintySettings, ("plant",): PlantSettings}
     if shape in settings:
         return tuple(f.name for f in fields(settings[shape]))
     return {(): SCENARIO_FIELDS, ("grid",): GRID_FIELDS, ("grid", "units", "[]"): UNIT_FIELDS,

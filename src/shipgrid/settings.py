@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 
 from .config_check import check_keys, enum_value, require_table
 from .errors import ConfigError
-from .schema import check_fields, quantity
+from .schema import check_fields, described, quantity
 from .units import as_written, with_quantities
 
 T = TypeVar("T")
@@ -143,6 +143,46 @@ class SimulationSettings:
         if self.dense_dt and self.t_final / self.dense_dt > MAX_DENSE_POINTS:
             raise ConfigError(f"simulation.dense_dt gives {self.t_final / self.dense_dt:.3g} "
                               f"points; at most {MAX_DENSE_POINTS} are kept")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantSettings:
+    """Which plant the loop closes around: shipgrid's own model, or an FMU (docs/fmi.md).
+
+    Parameters
+    ----------
+    fmu
+        An FMI 2.0 co-simulation FMU to run as the plant, its variables named as the
+        exported FMU's (``Vo``, ``I_<unit>``, ``dV_<unit>``, ``closed_<line>``, …) or
+        renamed by ``map``; a relative path is taken from the scenario file's folder. Empty:
+        shipgrid's own plant. The controller keeps its own model from the scenario.
+    step
+        The FMU's communication step (s): it is stepped, and its outputs read, this far
+        apart, so the run's continuous figures have this resolution (the status says when
+        it is coarser than the bus's fastest mode needs); absent: that mode's grid.
+    map
+        The FMU's variable names by shipgrid signal name where they differ
+        (``Vo = "bus.v"``).
+    """
+
+    fmu: str = described("", note="a file path, or empty for shipgrid's own plant")
+    step: float | None = quantity(None, unit="s", minimum=0.0, strict=True,
+                                  note="at most simulation.t_s",
+                                  shown="the grid the bus's fastest mode needs")
+    map: dict[str, str] = described(default_factory=dict, hash=False, shown="none renamed",
+                                    note="a table of strings: signal = FMU variable")
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.fmu, str):
+            raise ConfigError(f"plant.fmu must be a file path (a string), got {self.fmu!r}")
+        if self.step is not None:
+            check_fields(self, lambda name: f"plant.{name}", ["step"])
+        if not isinstance(self.map, dict) or not all(
+                isinstance(k, str) and isinstance(v, str) and v for k, v in self.map.items()):
+            raise ConfigError(f"plant.map must be a table of signal = \"FMU variable\" "
+                              f"strings, got {self.map!r}")
+        if (self.step is not None or self.map) and not self.fmu:
+            raise ConfigError("plant.step and plant.map apply to an FMU plant: set plant.fmu")
 
 
 def to_table(obj: Any) -> dict[str, Any]:

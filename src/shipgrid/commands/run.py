@@ -7,7 +7,6 @@ that stop a run cleanly, the run folder with its report, and the lines printed a
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import signal
 import sys
@@ -52,8 +51,8 @@ def add_run(sub: Subcommands) -> None:
                         "evaluable, where the run itself is complete")
     r.add_argument("--plant", metavar="FILE.fmu",
                    help="close the loop around this FMI 2.0 co-simulation FMU instead of "
-                        "shipgrid's own plant (docs/fmi.md); its variables are checked by "
-                        "name and unit before the run")
+                        "shipgrid's own plant (plant.fmu; docs/fmi.md); its variables are "
+                        "checked by name and unit before the run")
     controller_options(r)
     run_folder_options(r)
     set_option(r)
@@ -75,6 +74,8 @@ def scenario_of(args: argparse.Namespace) -> Scenario:
                     if (v := getattr(args, k, None)) is not None}
     if nmpc_changes:
         scenario = replace(scenario, nmpc=replace(scenario.nmpc, **nmpc_changes))
+    if getattr(args, "plant", None):
+        scenario = replace(scenario, plant=replace(scenario.plant, fmu=args.plant))
     if getattr(args, "dense_dt", None) is not None:
         scenario = replace(scenario, simulation=replace(scenario.simulation,
                                                         dense_dt=args.dense_dt))
@@ -99,14 +100,12 @@ def cmd_run(args: argparse.Namespace) -> int:
                                         args.envelope, out)
         return lines
 
-    plant = None
-    if args.plant:
-        from ..fmi.plant import FmuPlant
+    from ..fmi.plant import scenario_plant
 
-        plant = functools.partial(FmuPlant, args.plant)
-        plant(scenario.plan())  # its variables checked, one line if wrong, before the run
+    if (fmu_plant := scenario_plant(scenario)) is not None:
+        fmu_plant(scenario.plan())  # its variables checked, one line if wrong, before the run
     code = run_and_report(scenario, out, args, lambda progress, save: run_scenario(
-        scenario, progress=progress, checkpoint=save, bands=bands, plant=plant),
+        scenario, progress=progress, checkpoint=save, bands=bands),
         judged if envelope else None)
     return code or verdict["code"]
 

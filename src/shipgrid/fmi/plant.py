@@ -17,12 +17,13 @@ model's (:meth:`~shipgrid.plant.model.GridModel.plant_rhs`) at the FMU's outputs
 
 from __future__ import annotations
 
+import functools
 import shutil
 import tempfile
 import weakref
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,7 @@ from ..loop.plan import RunPlan
 from ..loop.plant import Segment
 from ..plant.events import Event, EventKind, after
 from ..plant.model import GridModel
+from ..scenario import Scenario
 from .variables import Role, load_inputs, signals
 
 PLATFORM = "linux64"
@@ -320,6 +322,19 @@ class FmuPlant:
                 "quadratures": "trapezoidal rule on the output grid",
                 "output_step_s": self._step if self._step is not None else self._native_step,
                 "mode_step_s": self._native_step}
+
+
+def scenario_plant(scenario: Scenario) -> Callable[[RunPlan], FmuPlant] | None:
+    """What builds the plant ``scenario`` names in ``[plant]``: its FMU, or None for its own.
+
+    An FmuPlant of ``plant.fmu`` with the scenario's ``plant.map`` and ``plant.step``, built
+    from each run's plan.
+    """
+    settings = scenario.plant
+    if not settings.fmu:
+        return None
+    return functools.partial(FmuPlant, settings.fmu, mapping=dict(settings.map) or None,
+                             step=settings.step)
 
 
 def _close(fmu: Any, folder: str) -> None:

@@ -15,6 +15,7 @@ from ..controllers.factory import make_controller
 from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
 from ..excursions import LEVELS
+from ..fmi.plant import scenario_plant
 from ..loop.measurement import Measurement
 from ..loop.plan import RunPlan
 from ..loop.plant import Plant
@@ -226,7 +227,8 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         Bands (fractions of V_ref) whose excursions to record beside
         :data:`~shipgrid.excursions.LEVELS`: those of an envelope the run will be judged by.
     plant
-        Builds the plant of a run from its plan, instead of shipgrid's own model: e.g.
+        Builds the plant of a run from its plan, instead of the scenario's (its ``[plant]``:
+        shipgrid's own model, or its FMU, :func:`~shipgrid.fmi.plant.scenario_plant`): e.g.
         ``functools.partial(FmuPlant, "ship.fmu")`` (:class:`~shipgrid.fmi.plant.FmuPlant`);
         the nominal run of a scenario with uncertainty gets its own.
 
@@ -238,6 +240,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     plan = scenario.plan()
     check_feasible(scenario, plan)
     warnings = scenario_warnings(scenario, plan)
+    plant = plant or scenario_plant(scenario)
     result, used = _simulate(scenario, plan, scenario.uncertainty, progress, solver_options,
                              checkpoint, warnings, controller, bands, plant)
     tic = time.perf_counter()
