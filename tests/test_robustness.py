@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 import shipgrid as sg
 from shipgrid.cli import main
 from shipgrid.console import capture_native_output, console
-from shipgrid.errors import ShipgridError
+from shipgrid.errors import ConfigError, ShipgridError
 from shipgrid.plant.events import Event
 from shipgrid.studies.run import bridging_energy, check_feasible
 
@@ -100,6 +100,16 @@ def test_any_scenario_runs_or_raises_config_error(path, value, extra_key) -> Non
         assert run.result.complete or run.result.message != "completed"
     except ShipgridError as err:
         assert str(err)
+
+
+def test_a_subnormal_capacitance_is_refused_naming_the_field() -> None:
+    """A positive number below the smallest normal float (found by the property test above:
+    C_eq = 2.2e-313, whose reciprocal overflows to inf in the model's Jacobian) is refused
+    as any other bad value is, naming the field."""
+    d = short(PAPER)
+    d["grid"]["C_eq"] = 2.2250738585e-313
+    with pytest.raises(ConfigError, match=r"grid\.C_eq must be a number > 0 F.*smallest normal"):
+        sg.Scenario.from_dict(d)
 
 
 # ---- the CLI: exit 2, one line naming the field, no traceback ------------------------------

@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 import math
 import numbers
+import sys
 import tomllib
 from collections.abc import Iterable, Mapping
 from enum import Enum
@@ -89,6 +90,10 @@ def number(value: Any, where: str, *, minimum: float | None = None, strict: bool
         raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got {value!r}")
     if not math.isfinite(value):
         raise ConfigError(f"{where} must be finite, got {value!r}")
+    if 0 < abs(value) < sys.float_info.min:
+        raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got "
+                          f"{value!r}: below the smallest normal float "
+                          f"({sys.float_info.min:.3g}), whose reciprocal overflows")
     if minimum is not None and (value <= minimum if strict else value < minimum):
         raise ConfigError(f"{where} must be {kind}{_range(minimum, strict, unit)}, got {value!r}")
     if maximum is not None and value > maximum:

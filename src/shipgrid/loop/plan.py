@@ -83,11 +83,7 @@ class RunPlan:
                               f"{'its' if one else 'their'} island at t = 0 (no closed line "
                               f"to one): give it a source or close a line to one")
         if x0 is not None:
-            x0 = np.asarray(x0, dtype=float)
-            if (x0.shape != (model.nx,) or not np.all(np.isfinite(x0))
-                    or np.any(x0[model.bus_slice] <= 0)):
-                raise ConfigError(f"x0 must be {model.nx} finite numbers with every bus "
-                                  f"voltage > 0, got {x0}")
+            x0 = _checked_state(model, x0)
         changes = tuple(plant_events(events))
         return cls(grid=grid, profile=profile, settings=settings, events=changes, model=model,
                    given_x0=x0, topologies=tuple(planned_models(model, changes)))
@@ -101,10 +97,14 @@ class RunPlan:
         VoltageCollapseError
             If none was given and the loads at t = 0 have no droop equilibrium
             (docs/model.md §8).
+        ConfigError
+            If the equilibrium is not a state with every bus voltage positive and finite
+            (values that overflow, a resistance of 1e-300 Ω).
         """
         if self.given_x0 is not None:
             return self.given_x0
-        return self.model.operating_point(self.profile.loads(0.0, self.grid))
+        return _checked_state(self.model, self.model.operating_point(
+            self.profile.loads(0.0, self.grid)), "the droop equilibrium at t = 0 (x0)")
 
     @property
     def event_times(self) -> tuple[float, ...]:
@@ -182,3 +182,17 @@ class RunPlan:
         if k not in self.inner_breakpoints:  # the whole sample: computed for all at once
             return self.sample_loads[0][k], self.sample_loads[1][k]
         return self.profile.affine(a, b, self.grid)
+
+
+def _checked_state(model: GridModel, x0: FloatArray, what: str = "x0") -> FloatArray:
+    """``x0`` as a state of ``model``, or a ConfigError: finite, every bus voltage > 0.
+
+    ``what`` names it in the message.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    if (x0.shape != (model.nx,) or not np.all(np.isfinite(x0))
+            or np.any(x0[model.bus_slice] <= 0)):
+        hint = "" if what == "x0" else " (a value of the grid overflows it)"
+        raise ConfigError(f"{what} must be {model.nx} finite numbers with every bus voltage "
+                          f"> 0, got {x0}{hint}")
+    return x0
