@@ -114,7 +114,8 @@ class Scenario(HtmlView):
         operating point, the topologies the events produce: what the run, its pre-run checks
         and the OPC UA service read.
         """
-        return RunPlan.build(self.grid, self.profile, self.simulation, self.events)
+        return RunPlan.build(self.grid, self.profile, self.simulation, self.events,
+                             deviation=self.uncertainty.load_deviation)
 
     def to_dict(self, units: str = "si") -> dict[str, Any]:
         """The complete TOML form (every setting written out, defaults included).

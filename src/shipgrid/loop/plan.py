@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import ConfigError
+from ..plant.deviation import LoadDeviation
 from ..plant.events import Event, check_events, planned_models, plant_events, with_sheds
 from ..plant.grid import Grid
 from ..plant.model import GridModel
@@ -38,8 +39,9 @@ class RunPlan:
     grid
         The plant's grid.
     profile
-        The load profile with every shed event folded in as a step
-        (:func:`~shipgrid.plant.events.with_sheds`).
+        The loads the plant draws: the schedule with every shed event folded in as a step
+        (:func:`~shipgrid.plant.events.with_sheds`) and, where the loads deviate from it,
+        that deviation (:mod:`shipgrid.plant.deviation`).
     settings
         Length, sampling, integrator and detection delay of the run.
     events
@@ -50,6 +52,9 @@ class RunPlan:
         The initial state given, or None for the droop equilibrium (:attr:`x0`).
     topologies
         The plant's model after each of ``events`` (one per event, cumulative).
+    forecast_profile
+        The schedule, sheds folded in: what the forecast (:meth:`schedule`), the event times
+        and the warnings read; ``profile`` itself where the loads follow it.
     """
 
     grid: Grid
@@ -59,11 +64,16 @@ class RunPlan:
     model: GridModel
     given_x0: FloatArray | None
     topologies: tuple[GridModel, ...]
+    forecast_profile: LoadProfile
 
     @classmethod
     def build(cls, grid: Grid, profile: LoadProfile, settings: SimulationSettings,
-              events: Sequence[Event] = (), x0: FloatArray | None = None) -> RunPlan:
+              events: Sequence[Event] = (), x0: FloatArray | None = None,
+              deviation: LoadDeviation | None = None) -> RunPlan:
         """The plan of a run, or a :class:`~shipgrid.errors.ConfigError` naming what is wrong.
+
+        ``deviation``: how the plant's loads deviate from ``profile``, their schedule
+        (None: they follow it).
 
         Raises
         ------
@@ -89,8 +99,17 @@ class RunPlan:
                 raise ConfigError(f"x0 must be {model.nx} finite numbers with every bus "
                                   f"voltage > 0, got {x0}")
         changes = tuple(plant_events(events))
-        return cls(grid=grid, profile=profile, settings=settings, events=changes, model=model,
-                   given_x0=x0, topologies=tuple(planned_models(model, changes)))
+        drawn = (profile if deviation is None
+                 else deviation.applied(profile, grid, settings.t_final, settings.t_s))
+        return cls(grid=grid, profile=drawn, settings=settings, events=changes, model=model,
+                   given_x0=x0, topologies=tuple(planned_models(model, changes)),
+                   forecast_profile=profile)
+
+    def on_schedule(self) -> RunPlan:
+        """The same plan with the plant's loads on their schedule (no deviation)."""
+        if self.profile is self.forecast_profile:
+            return self
+        return replace(self, profile=self.forecast_profile)
 
     @cached_property
     def x0(self) -> FloatArray:
@@ -108,9 +127,9 @@ class RunPlan:
 
     @property
     def event_times(self) -> tuple[float, ...]:
-        """The load breakpoints and event times inside the run (s), sorted."""
+        """The schedule's breakpoints and the event times inside the run (s), sorted."""
         t_final = self.settings.t_final
-        times = set(self.profile.breakpoints(0.0, t_final))
+        times = set(self.forecast_profile.breakpoints(0.0, t_final))
         times |= {e.time for e in self.events if 0.0 < e.time < t_final}
         return tuple(sorted(times))
 
@@ -146,7 +165,8 @@ class RunPlan:
 
     def schedule(self, horizon: int) -> FloatArray:
         """The mean load of every sampling interval up to N + ``horizon`` (a forecast's rows)."""
-        return self.profile.means(np.arange(self.n + horizon + 1) * self.t_s, self.grid)
+        return self.forecast_profile.means(np.arange(self.n + horizon + 1) * self.t_s,
+                                           self.grid)
 
     @cached_property
     def sample_loads(self) -> tuple[FloatArray, FloatArray]:

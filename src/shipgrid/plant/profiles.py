@@ -15,7 +15,7 @@ import difflib
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -240,7 +240,7 @@ class LoadProfile:
         """The same profile with every load multiplied by ``factor`` (times unchanged)."""
         def scale(sig: Signal) -> Signal:
             kw = {}
-            for k, v in sig.__dict__.items():
+            for k, v in ((f.name, getattr(sig, f.name)) for f in fields(sig)):
                 if k == "value_W":
                     v = v * factor
                 elif k == "values":

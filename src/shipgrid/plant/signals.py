@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from functools import cached_property
 from typing import Any, ClassVar
 
 import numpy as np
@@ -60,7 +61,7 @@ class Signal:
     def to_dict(self) -> dict[str, Any]:
         """Dict form ``{"kind": ..., fields...}`` as in a scenario TOML (height as ``value``)."""
         d: dict[str, Any] = {"kind": self.kind}
-        for k, v in self.__dict__.items():
+        for k, v in ((f.name, getattr(self, f.name)) for f in fields(self)):
             if k == "bus" and not v:
                 continue
             d[_TOML_NAME.get(k, k)] = list(v) if isinstance(v, tuple) else v
@@ -269,10 +270,19 @@ class Table(Signal):
         unit="W", note="a list of finite numbers, as long as ``times``")
     interpolation: str = choice("hold", values=INTERPOLATIONS)
 
+    @cached_property
+    def _arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``times``, ``values`` and the slopes after each time (0 after the last) as arrays.
+
+        Made once: a long table is read at every segment.
+        """
+        ts, vs = np.asarray(self.times, dtype=float), np.asarray(self.values, dtype=float)
+        return ts, vs, np.append(np.diff(vs) / np.diff(ts), 0.0)
+
     def value(self, t: ArrayLike) -> FloatArray:
         """The tabulated value at ``t``, held or interpolated."""
         t = np.asarray(t, dtype=float)
-        ts, vs = np.asarray(self.times), np.asarray(self.values)
+        ts, vs, _ = self._arrays
         if self.interpolation == "linear":
             return np.interp(t, ts, vs)
         idx = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 1)
@@ -283,8 +293,7 @@ class Table(Signal):
         t = np.asarray(t, dtype=float)
         if self.interpolation != "linear" or len(self.times) < 2:
             return np.zeros_like(t)
-        ts, vs = np.asarray(self.times), np.asarray(self.values)
-        slopes = np.append(np.diff(vs) / np.diff(ts), 0.0)
+        ts, _, slopes = self._arrays
         idx = np.searchsorted(ts, t, side="right") - 1
         return np.where(idx < 0, 0.0, slopes[np.clip(idx, 0, len(ts) - 1)])
 

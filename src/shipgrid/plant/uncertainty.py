@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..schema import check_fields, quantity
+from .deviation import LoadDeviation
 from .grid import Grid
 from .model import GridModel
 
@@ -50,6 +51,13 @@ class UncertaintySettings:
     model_error_pct
         The NMPC's model has every R, L, C and C_eq off by this percentage from the plant's
         (R' = R·(1 + e/100), …); −100 < e.
+    load_sigma_pct
+        The plant's constant-power loads deviate from their schedule by a seeded
+        Ornstein–Uhlenbeck process of this stationary standard deviation, in percent of the
+        scheduled load (:mod:`shipgrid.plant.deviation`); 0: they follow it. The
+        controller's forecast stays the schedule.
+    load_tau
+        The correlation time τ of that deviation (s).
     """
 
     noise_V: float = quantity(0.0, unit="V", minimum=0.0)
@@ -57,6 +65,9 @@ class UncertaintySettings:
     seed: int = quantity(0, minimum=0, integer=True)
     model_error_pct: float = quantity(0.0, unit="%", minimum=-100.0, strict=True,
                                       maximum=1000.0)
+    load_sigma_pct: float = quantity(0.0, unit="%", minimum=0.0, maximum=50.0,
+                                     why="a load deviating by more is no schedule")
+    load_tau: float = quantity(2.0, unit="s", minimum=0.0, strict=True)
 
     def __post_init__(self) -> None:
         check_fields(self, lambda name: f"uncertainty.{name}")
@@ -64,7 +75,15 @@ class UncertaintySettings:
     @property
     def active(self) -> bool:
         """Whether anything is uncertain."""
-        return bool(self.noise_V or self.noise_A or self.model_error_pct)
+        return bool(self.noise_V or self.noise_A or self.model_error_pct
+                    or self.load_sigma_pct)
+
+    @property
+    def load_deviation(self) -> LoadDeviation | None:
+        """The plant's deviation of its loads from their schedule, or None without one."""
+        if not self.load_sigma_pct:
+            return None
+        return LoadDeviation(self.load_sigma_pct, self.load_tau, self.seed)
 
     def noise(self, model: GridModel) -> MeasurementNoise | None:
         """The measurement noise for ``model``'s state, or None without noise.

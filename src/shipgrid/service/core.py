@@ -179,8 +179,8 @@ class ServiceCore:
         if self.controller.preview is Preview.SCHEDULE:
             t_s = self.plan.t_s
             k = round(t / t_s)
-            forecast = self.plan.profile.means(np.arange(k, k + horizon + 1) * t_s,
-                                                self.plan.grid)
+            forecast = self.plan.forecast_profile.means(
+                np.arange(k, k + horizon + 1) * t_s, self.plan.grid)
         else:
             forecast = np.repeat(loads[None, :], horizon, axis=0)
         live = self._faults.plant_at(t).bus_live

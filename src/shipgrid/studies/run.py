@@ -239,8 +239,8 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         solver=solver_summary(used))
     result.wall_time.book("output", time.perf_counter() - tic)
     if scenario.uncertainty.active:
-        nominal, _ = _simulate(scenario, plan, UncertaintySettings(), None, solver_options,
-                               None, warnings)
+        nominal, _ = _simulate(scenario, plan.on_schedule(), UncertaintySettings(), None,
+                               solver_options, None, warnings)
         metrics = metrics.with_items(degradation=degradation(
             metrics, compute_metrics(nominal, event_times(scenario))))
     return Run(scenario, result, metrics, warnings)
@@ -268,7 +268,7 @@ def scenario_warnings(scenario: Scenario, plan: RunPlan | None = None) -> tuple[
     sim = scenario.simulation
     out = []
     plan = plan or scenario.plan()
-    profile = plan.profile
+    profile = plan.forecast_profile
     edges = np.array(sorted({0.0, *profile.breakpoints(0.0, sim.t_final), sim.t_final}))
     gaps = np.diff(edges)
     short = np.flatnonzero(gaps < sim.t_s * (1 - 1e-9))
