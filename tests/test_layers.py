@@ -25,6 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("excursions", "envelope", "results"),
     ("integration",),
     ("loop",),
+    ("estimation",),
     ("simulate",),
     ("metrics", "status", "compliance"),
     ("scenario",),

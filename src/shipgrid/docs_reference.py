@@ -35,7 +35,9 @@ from . import scenario as scenario_mod
 from . import settings as settings_mod
 from .controllers import settings as nmpc_mod
 from .controllers import solvers as solvers_mod
+from .estimation import settings as estimation_mod
 from .fielddoc import parse_entries
+from .loop import measurement as measurement_mod
 from .plant import events as events_mod
 from .plant import grid as grid_mod
 from .plant import profiles as profiles_mod
@@ -261,6 +263,12 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
         "uncertainty": (uncertainty_mod.UncertaintySettings,
                         field_docs(uncertainty_mod.UncertaintySettings,
                                    [f.name for f in fields(uncertainty_mod.UncertaintySettings)])),
+        "measurement": (measurement_mod.MeasurementSettings,
+                        field_docs(measurement_mod.MeasurementSettings,
+                                   [f.name for f in fields(measurement_mod.MeasurementSettings)])),
+        "estimation": (estimation_mod.EstimationSettings,
+                       field_docs(estimation_mod.EstimationSettings,
+                                  [f.name for f in fields(estimation_mod.EstimationSettings)])),
         "grid": (grid_mod.Grid, field_docs(grid_mod.Grid, grid_mod.GRID_FIELDS)),
         "grid.units": (grid_mod.Unit, field_docs(grid_mod.Unit, grid_mod.UNIT_FIELDS)),
         "grid.buses": (grid_mod.Bus, field_docs(grid_mod.Bus, grid_mod.BUS_FIELDS)),
@@ -418,6 +426,14 @@ def generate() -> str:
         f"{_summary(uncertainty_mod.UncertaintySettings)} With any of these set, the run is "
         "repeated without them and the change is reported (`degradation` in "
         "[outputs.md](outputs.md) §2).\n\n" + table(t["uncertainty"][1]),
+        "### 5.1 `[measurement]`",
+        f"{_summary(measurement_mod.MeasurementSettings)} The noise of what is measured is "
+        "`[uncertainty]`'s. A controller receives the full state: with fewer signals the run "
+        "is refused unless an estimator (§5.2) reconstructs it.\n\n"
+        + table(t["measurement"][1]),
+        "### 5.2 `[estimation]`",
+        f"{_summary(estimation_mod.EstimationSettings)} The models, the detectability test "
+        "and the tuning: [nmpc.md](nmpc.md) §9.\n\n" + table(t["estimation"][1]),
         "## 6. `[grid]`",
         f"{_summary(grid_mod.Grid)}\n\n{table(t['grid'][1])}",
         "## 7. `[[grid.units]]`",

@@ -16,6 +16,8 @@ import tomli_w
 from .config_check import check_keys, read_toml, require_table
 from .controllers.settings import NMPCSettings, SolverName
 from .errors import ConfigError
+from .estimation.settings import EstimationSettings
+from .loop.measurement import MeasurementSettings
 from .loop.plan import RunPlan
 from .markup import HtmlView
 from .plant.events import Event, EventKind, check_events, event_keys
@@ -44,7 +46,7 @@ UNIT_STYLES = {"si": "SI (V, A, W, Ω, H, F, s)",
 """How :meth:`Scenario.to_toml` writes quantities: ``scenario show --units``."""
 
 SCENARIO_FIELDS = ("name", "description", "controller", "simulation", "nmpc", "uncertainty",
-                   "grid", "profile", "events")
+                   "measurement", "estimation", "grid", "profile", "events")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,7 +70,11 @@ class Scenario(HtmlView):
     simulation
         Duration, sampling and integrator settings.
     uncertainty
-        Measurement noise and plant–model mismatch.
+        Measurement noise, plant–model mismatch and loads off their schedule.
+    measurement
+        What is measured, and how late.
+    estimation
+        The estimator between the measurement and the controller.
     events
         Faults and load sheds (:mod:`shipgrid.plant.events`).
     """
@@ -82,6 +88,8 @@ class Scenario(HtmlView):
     nmpc: NMPCSettings = field(default_factory=NMPCSettings)
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     uncertainty: UncertaintySettings = field(default_factory=UncertaintySettings)
+    measurement: MeasurementSettings = field(default_factory=MeasurementSettings)
+    estimation: EstimationSettings = field(default_factory=EstimationSettings)
     events: tuple[Event, ...] = ()
 
     def __post_init__(self) -> None:
@@ -133,6 +141,9 @@ class Scenario(HtmlView):
             "simulation": to_table(self.simulation),
             "nmpc": to_table(self.nmpc),
             "uncertainty": to_table(self.uncertainty),
+            "measurement": {**to_table(self.measurement),
+                            "signals": list(self.measurement.signals)},
+            "estimation": to_table(self.estimation),
             "grid": self.grid.to_dict(),
             "profile": self.profile.to_dict(),
             "events": [e.to_dict() for e in self.events],
@@ -164,6 +175,9 @@ class Scenario(HtmlView):
             nmpc=from_table(NMPCSettings, data.get("nmpc", {}), "nmpc"),
             uncertainty=from_table(UncertaintySettings, data.get("uncertainty", {}),
                                    "uncertainty"),
+            measurement=from_table(MeasurementSettings, data.get("measurement", {}),
+                                   "measurement"),
+            estimation=from_table(EstimationSettings, data.get("estimation", {}), "estimation"),
             grid=Grid.from_dict(data["grid"]),
             profile=LoadProfile.from_dict(data["profile"], base_dir=base_dir),
             events=_events(data.get("events", [])),
@@ -180,7 +194,8 @@ def _engineering(d: dict[str, Any]) -> dict[str, Any]:
     """The SI form of :meth:`Scenario.to_dict` with its quantities in engineering units."""
     out = {**d, "simulation": in_engineering(SimulationSettings, d["simulation"]),
            "nmpc": in_engineering(NMPCSettings, d["nmpc"]),
-           "uncertainty": in_engineering(UncertaintySettings, d["uncertainty"])}
+           "uncertainty": in_engineering(UncertaintySettings, d["uncertainty"]),
+           "estimation": in_engineering(EstimationSettings, d["estimation"])}
     grid = d["grid"]
     out["grid"] = {**in_engineering(Grid, grid),
                    "units": [in_engineering(Unit, u) for u in grid["units"]]}
@@ -373,7 +388,8 @@ def table_keys(table: Sequence[str | int], node: Mapping[str, Any]) -> tuple[str
     if shape == ("events", "[]"):
         return event_keys(node.get("kind"))
     settings = {("simulation",): SimulationSettings, ("nmpc",): NMPCSettings,
-                ("uncertainty",): UncertaintySettings}
+                ("uncertainty",): UncertaintySettings, ("measurement",): MeasurementSettings,
+                ("estimation",): EstimationSettings}
     if shape in settings:
         return tuple(f.name for f in fields(settings[shape]))
     return {(): SCENARIO_FIELDS, ("grid",): GRID_FIELDS, ("grid", "units", "[]"): UNIT_FIELDS,

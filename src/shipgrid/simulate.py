@@ -33,7 +33,7 @@ from .controllers.base import (
 from .errors import ConfigError, ControllerError, SolverError
 from .excursions import LEVELS
 from .loop.faults import FaultSchedule
-from .loop.measurement import Measurement
+from .loop.measurement import Measurement, Observer
 from .loop.plan import RunPlan
 from .loop.plant import ModelPlant, Plant
 from .loop.recorder import Recorder
@@ -125,7 +125,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile,
 
 
 def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = None,
-               measurement: Measurement | None = None,
+               measurement: Measurement | None = None, observer: Observer | None = None,
                progress: Callable[[int, int], None] | None = None,
                checkpoint: Callable[[SimulationResult], None] | None = None,
                checkpoint_every: int = 50, levels: Sequence[float] = LEVELS
@@ -138,11 +138,20 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     δV held; the recorder keeps the trajectory; the run stops at a collapse, a failure or a
     stop request, keeping what it computed. ``plant`` is shipgrid's own model of
     ``plan.grid`` (:class:`~shipgrid.loop.plant.ModelPlant`) unless another is given;
-    ``measurement`` the full state, exact, unless given.
+    ``measurement`` the full state, exact, unless given. An ``observer`` (an estimator) turns
+    the measured signals into the state and forecast the controller receives, and is told of
+    every input it answers; without one the measurement must be the full state.
+
+    Raises
+    ------
+    ConfigError
+        If the measurement leaves states out and no observer reconstructs them.
     """
     every = int(number(checkpoint_every, "checkpoint_every", minimum=1, integer=True))
     _STOP.clear()
     clock, measurement = WallClock(), measurement or Measurement()
+    if observer is None and not measurement.full(plan.model.nx):
+        raise ConfigError(_unobserved(plan.model, measurement))
     faults = FaultSchedule(plan, controller.model if isinstance(controller, ModelBased)
                            else plan.model)
     record = Recorder(plan, controller.name, levels, clock)
@@ -169,9 +178,14 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
             forecast = forecast * np.repeat(live, 2)  # what a dead bus would draw is shed
             y = measurement.observe(plant.state)
             tic = time.perf_counter()
+            if observer is not None:
+                y, forecast = observer.estimate(
+                    y if measurement.rows is None else y[measurement.rows], forecast)
             action = controller.step(t_k, y, forecast, memory)
             clock.book("controller", time.perf_counter() - tic + adapt)
             u, memory = _checked_input(action, plan.model, controller.name, t_k), action.memory
+            if observer is not None:
+                observer.applied(u)
             record.sample(k, live, u, action.stats, adapt)
             edges = plan.edges(k)
             for a, b in zip(edges[:-1], edges[1:], strict=True):
@@ -210,6 +224,15 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     result = record.result(done, message, plant.model.bus_live, _info(faults, plant))
     result.wall_time.loop = time.perf_counter() - loop_start - clock.output
     return result
+
+
+def _unobserved(model: GridModel, measurement: Measurement) -> str:
+    """Why a run whose measurement leaves states out cannot start without an estimator."""
+    rows = set() if measurement.rows is None else {int(i) for i in measurement.rows}
+    missing = [n for i, n in enumerate(model.state_names) if i not in rows]
+    return (f"measurement.signals: {', '.join(missing)} not measured, and the controller "
+            f"needs the full state: measure every state (signals = [\"*\"]) or set "
+            f"estimation.estimator = \"ekf\" to estimate them")
 
 
 def _changed(settings: SimulationSettings, changes: dict[str, Any]) -> SimulationSettings:

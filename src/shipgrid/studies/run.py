@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -14,8 +14,11 @@ from ..controllers.base import Controller
 from ..controllers.factory import make_controller
 from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
+from ..estimation.build import estimation_summary, make_observer
+from ..estimation.ekf import ExtendedKalmanFilter
+from ..estimation.settings import EstimationSettings
 from ..excursions import LEVELS
-from ..loop.measurement import Measurement
+from ..loop.measurement import ALL, Measurement
 from ..loop.plan import RunPlan
 from ..metrics import DEGRADATION_METRICS, compute_metrics
 from ..plant.events import EventKind, beyond_the_run, idle_events
@@ -203,8 +206,11 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
                  controller: Controller | None = None, bands: Sequence[float] = ()) -> Run:
     """Simulate ``scenario`` under its controller and compute every metric of docs/model.md §10.
 
-    With uncertainty (noise, model error) the nominal run is made too and the degradation
-    is reported under ``metrics["degradation"]``.
+    With uncertainty (noise, model error, loads off their schedule) the nominal run is made
+    too and the degradation is reported under ``metrics["degradation"]``. With an estimator
+    the same run without it (the full state measured) is made too, and what the estimator
+    did is reported under ``metrics["estimation"]``
+    (:func:`~shipgrid.estimation.build.estimation_summary`).
 
     Parameters
     ----------
@@ -232,14 +238,19 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     plan = scenario.plan()
     check_feasible(scenario, plan)
     warnings = scenario_warnings(scenario, plan)
-    result, used = _simulate(scenario, plan, scenario.uncertainty, progress, solver_options,
-                             checkpoint, warnings, controller, bands)
+    result, used, observer = _simulate(scenario, plan, scenario.uncertainty, progress,
+                                       solver_options, checkpoint, warnings, controller, bands)
     tic = time.perf_counter()
     metrics = compute_metrics(result, event_times(scenario)).with_items(
         solver=solver_summary(used))
     result.wall_time.book("output", time.perf_counter() - tic)
+    if observer is not None:
+        without, _, _ = _simulate(without_estimator(scenario), plan, scenario.uncertainty, None,
+                                  solver_options, None, warnings)
+        metrics = metrics.with_items(estimation=estimation_summary(
+            observer, result, without, plan.event_times))
     if scenario.uncertainty.active:
-        nominal, _ = _simulate(scenario, plan.on_schedule(), UncertaintySettings(), None,
+        nominal, _, _ = _simulate(scenario, plan.on_schedule(), UncertaintySettings(), None,
                                solver_options, None, warnings)
         metrics = metrics.with_items(degradation=degradation(
             metrics, compute_metrics(nominal, event_times(scenario))))
@@ -312,18 +323,33 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
               checkpoint: Callable[[Run], None] | None,
               warnings: tuple[str, ...] = (),
               controller: Controller | None = None,
-              bands: Sequence[float] = ()) -> tuple[SimulationResult, Controller]:
+              bands: Sequence[float] = ()
+              ) -> tuple[SimulationResult, Controller, ExtendedKalmanFilter | None]:
     if controller is None:
         controller = scenario_controller(scenario, unc, solver_options)
+    rows = scenario.measurement.rows(plan.model.state_names)
+    observer = make_observer(
+        scenario.estimation, GridModel(unc.controller_grid(scenario.grid)),
+        scenario.simulation.t_s, rows, plan.x0, plan.profile.loads(0.0, scenario.grid),
+        elements=scenario.nmpc.elements, degree=scenario.nmpc.degree,
+        delay=scenario.measurement.delay, events=len(plan.events))
     save = None
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:
             checkpoint(Run(scenario, partial, compute_metrics(partial, event_times(scenario)),
                            warnings))
+    measurement = Measurement(unc.noise(plan.model), delay=scenario.measurement.delay,
+                              rows=None if len(rows) == plan.model.nx else rows)
     return close_loop(
-        plan, controller, measurement=Measurement(unc.noise(plan.model)), progress=progress,
+        plan, controller, measurement=measurement, observer=observer, progress=progress,
         checkpoint=save, levels=sorted({*LEVELS, *bands}),
-    ), controller
+    ), controller, observer
+
+
+def without_estimator(scenario: Scenario) -> Scenario:
+    """``scenario`` with the full state measured and no estimator (its reference run)."""
+    return replace(scenario, estimation=EstimationSettings(),
+                   measurement=replace(scenario.measurement, signals=ALL))
 
 
 def degradation(with_unc: Mapping[str, Any], nominal: Mapping[str, Any]) -> dict[str, Any]:

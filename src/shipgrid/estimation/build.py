@@ -1,0 +1,156 @@
+"""The estimator a run asks for, checked before it starts, and what it reports after.
+
+:func:`make_observer` builds the ``[estimation]`` estimator on the controller's model and
+refuses, in one line naming why, what it cannot estimate: an undetectable disturbance or
+state (:meth:`~.model.AugmentedModel.undetectable`), a delayed measurement, events.
+:func:`estimation_summary` is ``estimation`` in ``summary.json``: the estimates against
+the plant's truth, the steady offsets of the bus voltage, the filter's time per step and
+its innovation test.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..arrays import FloatArray
+from ..errors import ConfigError
+from ..plant.model import GridModel
+from ..results import SimulationResult
+from .ekf import ExtendedKalmanFilter
+from .model import AugmentedModel
+from .settings import EstimationSettings
+
+STEADY_FRACTION = 0.5
+"""The steady part of a constant-load window: its last half."""
+MIN_WINDOW_S = 1.0
+"""Constant-load windows shorter than this (s) have no steady part."""
+
+
+def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
+                  rows: Sequence[int], x0: FloatArray, d0: FloatArray, *,
+                  elements: int = 2, degree: int = 3, delay: int = 0,
+                  events: int = 0) -> ExtendedKalmanFilter | None:
+    """The estimator ``settings`` names on ``model`` (the controller's), or None for none.
+
+    Parameters
+    ----------
+    settings
+        The ``[estimation]`` table.
+    model
+        The controller's own model (a model error included).
+    t_s
+        The sampling interval (s).
+    rows
+        The measured states (:meth:`~shipgrid.loop.measurement.MeasurementSettings.rows`).
+    x0, d0
+        The operating point at t = 0 and its loads: the filter's prior and where the
+        detectability is tested (δV = 0).
+    elements, degree
+        The NMPC's Radau discretisation, which the filter's model shares.
+    delay
+        ``measurement.delay``: the filter takes its measurements undelayed.
+    events
+        How many plant events the run has: the filter keeps the topology of t = 0.
+
+    Raises
+    ------
+    ConfigError
+        One line naming why: a delay, events, or the undetectable state or disturbance.
+    """
+    if not settings.active:
+        return None
+    if delay:
+        raise ConfigError(f"estimation.estimator = \"{settings.estimator}\" takes undelayed "
+                          f"measurements; measurement.delay = {delay}: set it to 0")
+    if events:
+        raise ConfigError(f"estimation.estimator = \"{settings.estimator}\" keeps the grid's "
+                          f"topology of t = 0, and the scenario has {events} plant event(s) "
+                          f"(trips, droop changes, breakers): run it without them")
+    aug = AugmentedModel(model, t_s, tuple(int(r) for r in rows), elements, degree)
+    lost = aug.undetectable(np.asarray(x0, float), np.zeros(model.nu), np.asarray(d0, float))
+    if lost is not None:
+        raise ConfigError(f"measurement.signals: with {', '.join(aug.names[r] for r in rows)} "
+                          f"measured, {lost} is undetectable (the augmented model fails the "
+                          f"PBH rank test at the t = 0 operating point): measure a signal it "
+                          f"moves")
+    return ExtendedKalmanFilter(aug, settings, x0, d0)
+
+
+def steady_offsets(result: SimulationResult, breakpoints: Sequence[float]) -> list[float]:
+    """Mean Vo − V_ref (V; on a network over the live buses) in the steady part of every window.
+
+    The windows are the stretches between ``breakpoints`` (the schedule's and the events')
+    at least :data:`MIN_WINDOW_S` long; the steady part is the last :data:`STEADY_FRACTION`
+    of each, at the samples.
+    """
+    edges = [0.0, *sorted(b for b in breakpoints if 0.0 < b < result.t[-1]), float(result.t[-1])]
+    model, v_ref = GridModel(result.grid), result.grid.V_ref
+    vo = result.x[:, model.bus_slice]
+    out = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if b - a < MIN_WINDOW_S:
+            continue
+        pick = (result.t >= b - STEADY_FRACTION * (b - a)) & (result.t < b)
+        if pick.any():
+            out.append(float(np.mean(vo[pick] - v_ref)))
+    return out
+
+
+def _rmse(a: FloatArray, b: FloatArray) -> float | None:
+    return float(np.sqrt(np.mean((a - b) ** 2))) if a.size else None
+
+
+def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
+                       without: SimulationResult | None,
+                       breakpoints: Sequence[float]) -> dict[str, Any]:
+    """``estimation`` in ``summary.json``: what the estimator got right, and what it cost.
+
+    Parameters
+    ----------
+    observer
+        The run's filter, with its estimates.
+    result
+        The run: its states are the plant's truth at the samples, its loads the plant's.
+    without
+        The same run without the estimator (the full state measured), or None.
+    breakpoints
+        The schedule's breakpoints and the events' times (:func:`steady_offsets`).
+
+    Returns
+    -------
+    dict
+        ``estimator``; ``rmse_V``, ``rmse_A`` (the voltage and current states) and
+        ``rmse_load_W`` (each bus's constant-power load, the forecast's plus p̂, against the
+        plant's at t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
+        steady windows with and without it, ``offset_removed_V`` their difference;
+        ``step_us`` median and worst of the filter's steps; ``compiled`` (or why not);
+        ``innovation`` the innovation test (:meth:`~.ekf.ExtendedKalmanFilter.innovation_test`).
+    """
+    m = observer.aug.model
+    n = min(len(observer.states), result.n_steps)
+    truth, est = result.x[:n], np.asarray(observer.states[:n])
+    volts = np.r_[np.arange(m.nx)[m.bus_slice], np.arange(m.nx)[m.vc_slice]]
+    amps = np.arange(m.nx)[m.current_slice]
+    loads = np.asarray(observer.loads[:n])[:, 0::2] + np.asarray(observer.disturbances[:n])
+    offsets = [abs(v) for v in steady_offsets(result, breakpoints)]
+    base = None if without is None else [abs(v) for v in steady_offsets(without, breakpoints)]
+    offset = float(np.mean(offsets)) if offsets else None
+    offset_without = float(np.mean(base)) if base else None
+    times = np.asarray(observer.times) * 1e6
+    return {
+        "estimator": observer.name,
+        "rmse_V": _rmse(est[:, volts], truth[:, volts]),
+        "rmse_A": _rmse(est[:, amps], truth[:, amps]),
+        "rmse_load_W": _rmse(loads, result.loads[:n, 0::2]),
+        "offset_V": offset,
+        "offset_without_V": offset_without,
+        "offset_removed_V": (None if offset is None or offset_without is None
+                             else offset_without - offset),
+        "step_us": {"median": float(np.median(times)) if times.size else None,
+                    "worst": float(np.max(times)) if times.size else None},
+        "compiled": observer.compiled_reason is None,
+        "innovation": observer.innovation_test(),
+    }

@@ -1,0 +1,204 @@
+"""The extended Kalman filter in the measurement step, and its innovation test.
+
+On the augmented model of :mod:`.model` (z = [x; p], the controller's own Radau map, every
+bus's load disturbance p a random walk), at every sample t_k, with u_{k−1} the input held
+over the last interval and d_{k−1} the load the forecast gave for it:
+
+    predict   z⁻ = f(z_{k−1}, u_{k−1}, d_{k−1}),   P⁻ = A P_{k−1} Aᵀ + Q,   A = ∂f/∂z,
+    correct   ν = y_k − H z⁻,   S = H P⁻ Hᵀ + R,   K = P⁻ Hᵀ S⁻¹,
+              z_k = z⁻ + K ν,   P_k = (I − K H) P⁻,
+
+computed one measured signal j at a time (R is diagonal, each row h_j of H has ones at a
+state and at its bias): s_j = h_j P h_jᵀ + r_j, k_j = P h_jᵀ / s_j, z += k_j ν_j,
+P −= k_j (P h_jᵀ)ᵀ, ν_j = y_j − h_j z with the z updated so far. This is the batch update
+exactly (the sequential factorisation of S), without a matrix inverse, and
+ε = Σ_j ν_j² / s_j = νᵀ S⁻¹ ν;
+
+the first sample correcting the prior z_0 = [x_0; 0; 0], P_0 = diag(Q_x, (s_d/10)²) only
+(s_d the disturbances' scales, :data:`PRIOR_FRACTION`).
+Both steps are one CasADi function of packed arguments, its Jacobian A exact, compiled to
+C where the machine has a compiler (:mod:`shipgrid.controllers.codegen`; CasADi's virtual
+machine otherwise). The controller receives x̂_k = z_k[:nx] and, with
+``estimation.forecast = "estimated"``, the forecast plus E p̂_k on every row (the estimated
+deviation held over the horizon).
+
+**Innovation test.** ε_k = νᵀ S⁻¹ ν (the normalised innovation squared) is χ²(n_y) for a
+consistent filter; its sum over ``window`` samples, χ²(window · n_y). A sum beyond the
+(1 − alpha) quantile says the filter's model no longer explains the measurements: the
+estimate has diverged (:meth:`ExtendedKalmanFilter.record`).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.stats import chi2
+
+from ..arrays import FloatArray
+from ..controllers.codegen import compiled_functions
+from ..controllers.evaluation import BufferedFunction
+from .model import AugmentedModel
+from .settings import EstimationSettings
+
+SOC_PROCESS_STD = 1e-6
+"""Process noise per sample on a state of charge (fraction): its model is exact but for the
+converters' losses."""
+PRIOR_FRACTION = 0.1
+"""The prior standard deviation of every disturbance: this fraction of its scale (the load
+at t = 0, the current it draws at V_ref, V_ref; :meth:`~.model.AugmentedModel.scales`): a
+model error of 10 % shows as about that much."""
+
+
+def covariances(aug: AugmentedModel, settings: EstimationSettings
+                ) -> tuple[FloatArray, FloatArray]:
+    """(diag Q, diag R): the process noise of z and the measurement noise of y."""
+    m = aug.model
+    q = np.full(aug.nz, settings.q_A ** 2)
+    q[m.bus_slice] = q[m.vc_slice] = settings.q_V ** 2
+    q[m.soc_slice] = SOC_PROCESS_STD ** 2
+    q[aug.nx:aug.nx + m.n_buses] = settings.q_load ** 2
+    q_bias = np.full(aug.nx, settings.q_bias_A ** 2)
+    q_bias[m.bus_slice] = q_bias[m.vc_slice] = settings.q_bias_V ** 2
+    q_bias[m.soc_slice] = SOC_PROCESS_STD ** 2
+    q[aug.nx + m.n_buses:] = q_bias[[aug.rows[j] for j in aug.biased]]
+    r_all = np.full(aug.nx, settings.std_A ** 2)
+    r_all[m.bus_slice] = r_all[m.vc_slice] = settings.std_V ** 2
+    r_all[m.soc_slice] = settings.std_soc ** 2
+    return q, r_all[list(aug.rows)]
+
+
+def filter_functions(aug: AugmentedModel, settings: EstimationSettings
+                     ) -> tuple[ca.Function, ca.Function]:
+    """The ``correct`` and ``step`` (predict, then correct) functions.
+
+    ``correct(z, P, y) → (z_new, P_new, eps)``, ``step(z, P, u, d, y) → (z_new, P_new, eps)``
+    (P column-major, ε the normalised innovation squared).
+    """
+    nz, ny, m = aug.nz, aug.ny, aug.model
+    q, r = covariances(aug, settings)
+
+    def corrected(z: ca.SX, p: ca.SX, y: ca.SX) -> list[ca.SX]:
+        eps = ca.SX(0)
+        for j in range(ny):  # one signal at a time: R is diagonal
+            cols = [int(c) for c in np.flatnonzero(aug.output_map[j])]
+            ph = ca.sum2(p[:, cols])  # P h_jᵀ, h_j having ones at cols
+            s = ca.sum1(ph[cols]) + r[j]
+            nu = y[j] - ca.sum1(z[cols])
+            k = ph / s
+            z = z + k * nu
+            p = p - k @ ph.T
+            eps = eps + nu * nu / s
+        return [z, ca.vec(0.5 * (p + p.T)), eps]
+
+    z, p_vec, y = ca.SX.sym("z", nz), ca.SX.sym("P", nz * nz), ca.SX.sym("y", ny)
+    u, d = ca.SX.sym("u", m.nu), ca.SX.sym("d", m.nd)
+    p = ca.reshape(p_vec, nz, nz)
+    outs = ["z_new", "P_new", "eps"]
+    correct = ca.Function("ekf_correct", [z, p_vec, y], corrected(z, p, y), ["z", "P", "y"],
+                          outs)
+    z_pred, a = aug.transition(z, u, d)
+    p_pred = a @ p @ a.T + ca.diag(q)
+    step = ca.Function("ekf_step", [z, p_vec, u, d, y], corrected(z_pred, p_pred, y),
+                       ["z", "P", "u", "d", "y"], outs)
+    return correct, step
+
+
+class ExtendedKalmanFilter:
+    """The EKF of the module, by the :class:`~shipgrid.loop.measurement.Observer` protocol.
+
+    Parameters
+    ----------
+    aug
+        The augmented model (the controller's own model, the measured rows).
+    settings
+        The ``[estimation]`` table: covariances, forecast, innovation test.
+    x0
+        The initial state (the plant's operating point at t = 0, which the run starts in).
+    d0
+        The loads at t = 0 (the prior of the disturbances, :data:`PRIOR_FRACTION`).
+    compiled
+        Compile the filter's functions to C (False: CasADi's virtual machine).
+
+    Attributes
+    ----------
+    times
+        The wall time of every estimate (s).
+    nis
+        The normalised innovation squared of every sample.
+    states, disturbances
+        The estimates x̂_k and p̂_k of every sample.
+    loads
+        The forecast's load of every interval (the model's d_k before p̂_k is added).
+    """
+
+    name = "ekf"
+
+    def __init__(self, aug: AugmentedModel, settings: EstimationSettings, x0: FloatArray,
+                 d0: FloatArray, compiled: bool = True) -> None:
+        self.aug, self.settings = aug, settings
+        functions: tuple[ca.Function, ...] = filter_functions(aug, settings)
+        why: str | None = "not asked for"
+        if compiled:
+            functions, why = compiled_functions(functions, label="the EKF")
+        self._correct, self._step = (BufferedFunction(f) for f in functions)
+        self.compiled_reason = why
+        q, _ = covariances(aug, settings)
+        prior = q.copy()
+        prior[aug.nx:] = (PRIOR_FRACTION * aug.scales(np.asarray(d0, float))[aug.nx:]) ** 2
+        self._z = np.concatenate([np.asarray(x0, float), np.zeros(aug.nz - aug.nx)])
+        self._p = np.diag(prior).ravel(order="F")
+        self._u: FloatArray | None = None
+        self._d: FloatArray | None = None
+        self.times: list[float] = []
+        self.nis: list[float] = []
+        self.states: list[FloatArray] = []
+        self.disturbances: list[FloatArray] = []
+        self.loads: list[FloatArray] = []
+
+    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
+        tic = time.perf_counter()
+        if self._u is not None and self._d is not None:
+            f = self._step
+            f(z=self._z, P=self._p, u=self._u, d=self._d, y=y)
+        else:
+            f = self._correct
+            f(z=self._z, P=self._p, y=y)
+        out = f.outputs
+        nx = self.aug.nx
+        self._z, self._p = out["z_new"].copy(), out["P_new"].copy()
+        self._d = np.asarray(forecast[0], float)
+        self.loads.append(self._d)
+        x_hat, p_hat = self._z[:nx], self._z[nx:nx + self.aug.model.n_buses]
+        if self.settings.forecast == "estimated":
+            forecast = forecast + self.aug.disturbance_map @ p_hat
+        self.times.append(time.perf_counter() - tic)
+        self.nis.append(float(out["eps"][0]))
+        self.states.append(x_hat.copy())
+        self.disturbances.append(p_hat.copy())
+        return x_hat.copy(), forecast
+
+    def applied(self, u: FloatArray) -> None:
+        """The input held over [t_k, t_k+1): the next prediction's."""
+        self._u = np.asarray(u, float)
+
+    def innovation_test(self) -> dict[str, Any]:
+        """The windowed sum of ε_k against its χ² bound (module docstring).
+
+        ``bound`` the (1 − alpha) quantile of χ²(window · n_y); ``worst`` the largest sum
+        over a full window and ``worst_at`` its last sample; ``exceeded`` how many full
+        windows exceed the bound, ``first_at`` the last sample of the first (None if none).
+        """
+        w = self.settings.window
+        bound = float(chi2.ppf(1.0 - self.settings.alpha, w * self.aug.ny))
+        eps = np.asarray(self.nis)
+        sums = np.convolve(eps, np.ones(w), mode="valid") if len(eps) >= w else np.zeros(0)
+        over = np.flatnonzero(sums > bound)
+        return {"window": w, "bound": bound,
+                "worst": float(sums.max()) if sums.size else None,
+                "worst_at": int(np.argmax(sums)) + w - 1 if sums.size else None,
+                "exceeded": int(over.size),
+                "first_at": int(over[0]) + w - 1 if over.size else None}
