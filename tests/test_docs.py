@@ -21,6 +21,8 @@ import pytest
 from shipgrid import docs_reference as ref
 from shipgrid.controllers.settings import NMPCSettings
 from shipgrid.errors import ConfigError
+from shipgrid.estimation.settings import EstimationSettings
+from shipgrid.loop.measurement import MeasurementSettings
 from shipgrid.plant.events import Event
 from shipgrid.plant.grid import Bus, Grid, Line, Unit
 from shipgrid.plant.paper import paper_grid
@@ -104,6 +106,10 @@ def _builder(table: str, attr: str, tmp_path: Path):
         return lambda v: NMPCSettings(**{attr: v})
     if table == "uncertainty":
         return lambda v: UncertaintySettings(**{attr: v})
+    if table == "measurement":
+        return lambda v: MeasurementSettings(**{attr: v})
+    if table == "estimation":
+        return lambda v: EstimationSettings(**{attr: v})
     if table == "grid":
         return lambda v: Grid(units=paper_grid().units, **{attr: v})
     if table == "grid.units":

@@ -6,7 +6,8 @@ A run is
 - ``degraded`` when it ran to the end but its figures come with a caveat: a controller step
   fell back, a soft constraint of the plans was violated, a solve took longer than t_s, the
   plant's power balance does not close, the continuous bus voltage left the ±4 % band, a
-  trip or breaker left a bus without a source (blacked out, its loads shed), a unit's
+  trip or breaker left a bus without a source (blacked out, its loads shed), the
+  estimator diverged (its innovations beyond their χ² bound), a unit's
   rating, ramp or state-of-charge window was exceeded, the continuous-time figures are not
   known to :data:`ENVELOPE_TOLERANCE_V`, or (a run over the network) a
   set-point came late or not at all and the plant's fail-safe set δV;
@@ -111,7 +112,8 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
     if math.isfinite(out4) and out4 > 0:
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "
                        f"(continuous Vo {metrics['Vo_min']:.1f}–{metrics['Vo_max']:.1f} V)")
-    reasons += _blackouts(metrics) + _instability(metrics) + _idle(result, metrics)
+    reasons += (_blackouts(metrics) + _instability(metrics) + _idle(result, metrics)
+                + _diverged(metrics))
     envelope = metrics.get("voltage_envelope")
     if envelope is None:
         reasons.append("the continuous-time voltage figures are not known (no envelope was "
@@ -201,6 +203,18 @@ def _idle(result: SimulationResult, metrics: Mapping[str, Any]) -> list[str]:
             f"{len(result.u)} steps while the "
             f"bus was on average {mape:.3g} % from V_ref (continuous MAPE; tolerance "
             f"{IDLE_DEVIATION_PCT:g} %): it never acted, and the run is droop's"]
+
+
+def _diverged(metrics: Mapping[str, Any]) -> list[str]:
+    """Why the estimator's figures cannot be trusted, if its innovation test failed."""
+    test = (metrics.get("estimation") or {}).get("innovation") or {}
+    if not test.get("diverged"):
+        return []
+    return [f"the estimator diverged: its normalised innovation squared over "
+            f"{test['window']} samples exceeded the χ² bound {test['bound']:.3g} in "
+            f"{test['exceeded']} of {test['windows']} windows (first at t = "
+            f"{test['first_at_s']:.3f} s, worst {test['worst']:.3g}): its model does not "
+            f"explain the measurements"]
 
 
 def _instability(metrics: Mapping[str, Any]) -> list[str]:

@@ -24,8 +24,11 @@ deviation held over the horizon).
 
 **Innovation test.** ε_k = νᵀ S⁻¹ ν (the normalised innovation squared) is χ²(n_y) for a
 consistent filter; its sum over ``window`` samples, χ²(window · n_y). A sum beyond the
-(1 − alpha) quantile says the filter's model no longer explains the measurements: the
-estimate has diverged (:meth:`ExtendedKalmanFilter.record`).
+(1 − alpha) quantile says the filter's model does not explain the measurements there; when
+more than :data:`DIVERGED_FRACTION` of the run's windows do, the estimate has diverged
+(:meth:`ExtendedKalmanFilter.innovation_test`), and the run is degraded. A transient (the
+disturbances converging from their prior, a load step the model's error mis-predicts)
+exceeds the bound in a few windows and is not divergence.
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ from ..controllers.evaluation import BufferedFunction
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
+DIVERGED_FRACTION = 0.5
+"""The estimate has diverged when more than this fraction of the windows exceed the bound."""
 SOC_PROCESS_STD = 1e-6
 """Process noise per sample on a state of charge (fraction): its model is exact but for the
 converters' losses."""
@@ -189,16 +194,20 @@ class ExtendedKalmanFilter:
         """The windowed sum of ε_k against its χ² bound (module docstring).
 
         ``bound`` the (1 − alpha) quantile of χ²(window · n_y); ``worst`` the largest sum
-        over a full window and ``worst_at`` its last sample; ``exceeded`` how many full
-        windows exceed the bound, ``first_at`` the last sample of the first (None if none).
+        over a full window and ``worst_at_s`` the time of its last sample; ``windows`` the
+        full windows, ``exceeded`` how many exceed the bound, ``first_at_s`` the time of
+        the last sample of the first (None if none); ``diverged`` whether more than
+        :data:`DIVERGED_FRACTION` of the windows exceed it.
         """
         w = self.settings.window
         bound = float(chi2.ppf(1.0 - self.settings.alpha, w * self.aug.ny))
         eps = np.asarray(self.nis)
         sums = np.convolve(eps, np.ones(w), mode="valid") if len(eps) >= w else np.zeros(0)
         over = np.flatnonzero(sums > bound)
+        t_s = self.aug.t_s
         return {"window": w, "bound": bound,
                 "worst": float(sums.max()) if sums.size else None,
-                "worst_at": int(np.argmax(sums)) + w - 1 if sums.size else None,
-                "exceeded": int(over.size),
-                "first_at": int(over[0]) + w - 1 if over.size else None}
+                "worst_at_s": (int(np.argmax(sums)) + w - 1) * t_s if sums.size else None,
+                "windows": int(sums.size), "exceeded": int(over.size),
+                "first_at_s": (int(over[0]) + w - 1) * t_s if over.size else None,
+                "diverged": bool(over.size > DIVERGED_FRACTION * sums.size)}

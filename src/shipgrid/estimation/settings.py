@@ -59,7 +59,7 @@ class EstimationSettings:
     q_A: float = quantity(10.0, unit="A", minimum=0.0)
     q_load: float = quantity(2e5, unit="W", minimum=0.0, strict=True)
     q_bias_V: float = quantity(0.1, unit="V", minimum=0.0, strict=True)
-    q_bias_A: float = quantity(1.0, unit="A", minimum=0.0, strict=True)
+    q_bias_A: float = quantity(10.0, unit="A", minimum=0.0, strict=True)
     window: int = quantity(20, unit="samples", minimum=1, maximum=10_000, integer=True)
     alpha: float = quantity(1e-3, minimum=0.0, strict=True, maximum=0.5)
 
