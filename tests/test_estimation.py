@@ -106,8 +106,10 @@ def test_the_ekf_removes_the_offset_of_a_model_error() -> None:
     Without the estimator the bus settles several
     volts off V_ref (5 V measured); with it, below 0.5 V (the issue's goal). The filter's Vo
     tracks the plant's truth to 0.5 V after the first second (its disturbances converge
-    from their prior), and the load it estimates stays within 10 % (the model error it
-    absorbs) of the plant's 18 MW."""
+    from their prior). The load it estimates tends to the analytic steady state of its
+    model: every unit current (V_ref + δV − Vo)/R' is the plant's over 1.1, so the load
+    the model's bus balance needs is Vo Σ I / 1.1 = 18 MW / 1.1 = 16.36 MW (within 0.5 %
+    at 4 s, still converging by ~0.1 %); the biases take the currents' difference."""
     grid = paper_grid()
     believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
     plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
@@ -130,5 +132,5 @@ def test_the_ekf_removes_the_offset_of_a_model_error() -> None:
     vo_hat = np.asarray(ekf.states)[:, 0]
     assert np.max(np.abs(vo_hat[late] - with_ekf.x[:-1, 0][late])) < 0.5
     load = np.asarray(ekf.loads)[:, 0] + np.asarray(ekf.disturbances)[:, 0]
-    assert np.max(np.abs(load[late] / 18e6 - 1.0)) < 0.1
+    assert load[-1] == pytest.approx(18e6 / 1.1, rel=5e-3)
     assert not ekf.innovation_test()["diverged"]
