@@ -433,7 +433,7 @@ def generate() -> str:
         + table(t["measurement"][1]),
         "### 5.2 `[estimation]`",
         f"{_summary(estimation_mod.EstimationSettings)} The models, the detectability test "
-        "and the tuning: [nmpc.md](nmpc.md) §9.\n\n" + table(t["estimation"][1]),
+        "and the tuning: [nmpc.md](nmpc.md) §12.\n\n" + table(t["estimation"][1]),
         "## 6. `[grid]`",
         f"{_summary(grid_mod.Grid)}\n\n{table(t['grid'][1])}",
         "## 7. `[[grid.units]]`",

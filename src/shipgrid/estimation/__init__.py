@@ -1,4 +1,4 @@
-"""State and disturbance estimation in the measurement step (docs/nmpc.md §9).
+"""State and disturbance estimation in the measurement step (docs/nmpc.md §12).
 
 - :mod:`.settings`: the ``[estimation]`` table (:class:`EstimationSettings`);
 - :mod:`.model`: the estimator's model, the controller's own Radau interval map augmented

@@ -38,7 +38,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from scipy.stats import chi2
 
 from ..arrays import FloatArray
 from ..controllers.codegen import compiled_functions
@@ -199,6 +198,8 @@ class ExtendedKalmanFilter:
         the last sample of the first (None if none); ``diverged`` whether more than
         :data:`DIVERGED_FRACTION` of the windows exceed it.
         """
+        from scipy.stats import chi2  # here: importing scipy.stats is slow, only this needs it
+
         w = self.settings.window
         bound = float(chi2.ppf(1.0 - self.settings.alpha, w * self.aug.ny))
         eps = np.asarray(self.nis)

@@ -14,7 +14,7 @@ FORECASTS = ("estimated", "schedule")
 
 @dataclass(frozen=True, kw_only=True)
 class EstimationSettings:
-    """The estimator between the measurement and the controller (docs/nmpc.md §9).
+    """The estimator between the measurement and the controller (docs/nmpc.md §12).
 
     Parameters
     ----------
