@@ -5,10 +5,12 @@ On one sampling interval the state is approximated by ``elements`` polynomials o
 2d − 1, L-stable). With X_0 the state at the element start and X_r at its collocation points,
 the collocation equations are::
 
-    Σ_{j=0..d} C[j, r] X_j = h f(X_r, u, d)   for r = 1..d,
+    Σ_{j=0..d} C[j, r] E X_j = h f(X_r, u, d)   for r = 1..d,
 
 where h = t_s / elements and C[j, r] = ℓ_j'(τ_r) for the Lagrange basis ℓ_j on
-{0, τ_1, …, τ_d}. The element's end state is X_d (τ_d = 1).
+{0, τ_1, …, τ_d}, and E the model's mass matrix (the identity but for the reduced
+prediction model of :mod:`shipgrid.plant.reduced`, whose network is algebraic). The
+element's end state is X_d (τ_d = 1).
 
 **Condensed form.** The model is affine in (x, u) except for the load currents
 P_b/V_b of the buses. Writing w_r for the load currents at collocation point r (one per
@@ -124,15 +126,25 @@ class RadauCollocation:
         return self.elements * self.degree
 
     def _residuals(self, x0: ca.SX, z: ca.SX, rhs: object) -> tuple[ca.SX, ca.SX]:
-        """Residuals Σ C X / h − rhs(r, X_r) of every point, and the end state."""
+        """Residuals E Σ C X / h − rhs(r, X_r) of every point, and the end state.
+
+        E is the model's mass matrix (:attr:`~shipgrid.plant.model.GridModel.mass_matrix`,
+        on the rows of ``x0``), the identity if it has none: Radau IIA on E dx/dt = f, which
+        for a singular E (an index-1 DAE) ends on its algebraic equations (stiffly accurate).
+        """
         h = self.t_s / self.elements
         c = self.coefficients
+        mass = self.model.mass_matrix
+        n = x0.shape[0]
+        e_mat = None if mass is None else ca.DM(mass[:n, :n])
         res = []
         start = x0
         for e in range(self.elements):
             pts = [start] + [z[:, e * self.degree + r] for r in range(self.degree)]
             for r in range(1, self.degree + 1):
                 lhs = sum(c[j, r] * pts[j] for j in range(self.degree + 1))
+                if e_mat is not None:
+                    lhs = ca.mtimes(e_mat, lhs)
                 res.append(lhs / h - rhs(e * self.degree + r - 1, pts[r]))  # type: ignore[operator]
             start = pts[-1]
         return ca.vertcat(*res), start

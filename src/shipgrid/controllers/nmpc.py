@@ -156,8 +156,9 @@ class NMPC(SettingsForecast):
         """
         u0 = np.zeros(self.ocp.nu)
         loads = np.tile(self.model.served_loads(x0), (self.horizon, 1))
-        p = self.ocp.parameters(x0, u0, loads)
-        sol = self.solver.solve(self.ocp.initial_guess(x0, u0, loads), p)
+        x_hat = self.ocp.measured(x0)
+        p = self.ocp.parameters(x_hat, u0, loads)
+        sol = self.solver.solve(self.ocp.initial_guess(x_hat, u0, loads), p)
         if sol.success:
             sol = self.solver.solve(sol.w, p)
         return NMPCMemory(u_prev=u0, w=sol.w if sol.success else None,
@@ -175,9 +176,10 @@ class NMPC(SettingsForecast):
         if memory.u_prev.shape != (ocp.nu,):  # the islands changed: a new problem
             memory = NMPCMemory(u_prev=ocp.decision_inputs(memory.u_prev),
                                 plan=np.zeros((0, ocp.nu)))
-        p = ocp.parameters(x, memory.u_prev, forecast)
+        x_hat = ocp.measured(x)
+        p = ocp.parameters(x_hat, memory.u_prev, forecast)
         if memory.w is None:
-            w0 = ocp.initial_guess(x, memory.u_prev, forecast)
+            w0 = ocp.initial_guess(x_hat, memory.u_prev, forecast)
         else:
             w0 = ocp.shift(memory.w)
         tic = time.perf_counter()

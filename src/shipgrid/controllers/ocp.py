@@ -44,6 +44,7 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..plant.model import GridModel
+from ..plant.reduced import ReducedModel
 from .allocation import Mode, allocation, decision_inputs, input_voltages
 from .collocation import RadauCollocation
 from .penalties import (
@@ -55,7 +56,7 @@ from .penalties import (
     soft_rows,
     tracking_cost,
 )
-from .settings import NMPCSettings, Transcription
+from .settings import NMPCSettings, Prediction, Transcription
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,10 @@ class OCP(StageSizes):
     Parameters
     ----------
     model
-        Grid model (prediction model = plant model unless configured otherwise).
+        Grid model (prediction model = plant model unless configured otherwise); with
+        ``settings.prediction = "reduced"`` it is replaced by its
+        :class:`~shipgrid.plant.reduced.ReducedModel`, whose state has no line currents
+        (:meth:`measured` maps a measured full state to it).
     settings
         Weights, bounds, horizon and discretisation.
     t_s
@@ -124,6 +128,18 @@ class OCP(StageSizes):
     settings: NMPCSettings
     t_s: float
     mode: Mode
+
+    def __post_init__(self) -> None:
+        if self.settings.prediction is Prediction.REDUCED and not isinstance(self.model,
+                                                                            ReducedModel):
+            object.__setattr__(self, "model", ReducedModel.of(self.model))
+
+    def measured(self, x: FloatArray) -> FloatArray:
+        """The prediction model's state of a measured (full) plant state ``x``.
+
+        ``x`` itself for the full model; without its line currents for the reduced one.
+        """
+        return self.model.reduce(x) if isinstance(self.model, ReducedModel) else x
 
     # ---- sizes -------------------------------------------------------------------------
     def input_voltages(self, x: FloatArray) -> FloatArray:

@@ -85,6 +85,17 @@ class Transcription(StrEnum):
     """Every collocation state lifted (direct collocation)."""
 
 
+class Prediction(StrEnum):
+    """Which model the NMPC predicts with."""
+
+    FULL = "full"
+    """The plant's model: bus voltages and line currents are states (docs/model.md §3, §11)."""
+    REDUCED = "reduced"
+    """Reduced by time-scale separation: the network's LC modes quasi-static, bus voltages and
+    line currents algebraic, unit currents, V_C and SOC dynamic
+    (:class:`~shipgrid.plant.reduced.ReducedModel`, docs/nmpc.md §11)."""
+
+
 class Linearization(StrEnum):
     """Where the linear MPC linearises the plant."""
 
@@ -159,6 +170,12 @@ class NMPCSettings:
         produce (after each trip, droop change or breaker), as a power-management system
         holds those of its planned reconfigurations; False: build each one when the fault is
         detected, inside that step's solve time.
+    prediction
+        The NMPC's prediction model: ``"full"`` (the plant's model) or ``"reduced"`` (the
+        network's 100 Hz–1 kHz modes taken as quasi-static: bus voltages and line currents
+        algebraic, the unit currents, V_C and SOC dynamic; the measured state enters through
+        each island's capacitance-weighted mean voltage, docs/nmpc.md §11). The NMPCs only:
+        the linear MPC linearises the full model.
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
@@ -182,6 +199,7 @@ class NMPCSettings:
     degree: int = quantity(3, minimum=1, maximum=9, integer=True)
     follow_plant: bool = flag(True)
     prebuild: bool = flag(True)
+    prediction: Prediction = Prediction.FULL
     linearization: Linearization = Linearization.CURRENT
 
     def __post_init__(self) -> None:
@@ -189,6 +207,7 @@ class NMPCSettings:
         for name, vocabulary in (("economic", Economic), ("preview", Preview),
                                  ("solver", SolverName), ("condensing", Condensing),
                                  ("transcription", Transcription),
+                                 ("prediction", Prediction),
                                  ("linearization", Linearization)):
             object.__setattr__(self, name, enum_value(vocabulary, getattr(self, name),
                                                       f"nmpc.{name}"))

@@ -57,6 +57,15 @@ class GridModel(Topology):
         """Number of electrical states n_b + n_l + n_r + 2 n_sc (docs/model.md §4, §11)."""
         return self.n_buses + self.n_lines + self.n_resistive + 2 * self.n_supercaps
 
+    @property
+    def mass_matrix(self) -> FloatArray | None:
+        """E of E dx/dt = f: None, every state is differential (E = I).
+
+        The prediction model reduced by time-scale separation
+        (:class:`~shipgrid.plant.reduced.ReducedModel`) has a singular one.
+        """
+        return None
+
     @cached_property
     def soc_units(self) -> tuple[Unit, ...]:
         """The storage units with an energy capacity, in state order."""
@@ -246,7 +255,7 @@ class GridModel(Topology):
         """
         x = np.asarray(x, float)
         k_u, k_l = self._incidence
-        inflow = k_u @ x[self.current_slice] + k_l @ x[self.line_slice]
+        inflow = k_u @ x[self.current_slice] + k_l @ self.line_currents(x)
         d = np.zeros(self.nd)
         d[0::2] = np.asarray(self.bus_voltages(x), float) * inflow * self.bus_live
         return d
@@ -263,43 +272,62 @@ class GridModel(Topology):
         condensed collocation of the NMPC exploits.
         """
         g = self.grid
-        p = self._params
-        nb, nl, nr, ns = self.n_buses, self.n_lines, self.n_resistive, self.n_supercaps
-        o = nb + nl
-        i_all = x[o:o + nr + ns]
-        i_r = x[o:o + nr]
-        i_s = x[o + nr:o + nr + ns]
-        vc = x[o + nr + ns:self.n_electrical]
-        mask = self._mask
+        nb = self.n_buses
+        i_all = x[self.current_slice]
         if nb == 1:
             dv = (ca.sum1(i_all) - i_load) / g.bus_capacitances[0]  # C_eq, or the bus's C
             v_r = v_s = x[0]
         else:
             k_u, k_l = self._incidence
-            v = x[:nb]
-            inflow = ca.mtimes(ca.DM(k_u), i_all) + ca.mtimes(ca.DM(k_l), x[nb:o])
+            inflow = ca.mtimes(ca.DM(k_u), i_all) + ca.mtimes(ca.DM(k_l), self.line_currents(x))
             dv = (inflow - i_load) / np.array(g.bus_capacitances) * self.bus_live
-            v_r = self.unit_voltages(x, range(nr))
-            v_s = self.unit_voltages(x, range(nr, nr + ns))
-        parts = [dv]
-        if nl:
-            names = g.bus_names
-            r_l = np.array([ln.R for ln in g.lines])
-            l_l = np.array([ln.L for ln in g.lines])
-            v_from = ca.vertcat(*[v[names.index(ln.src)] for ln in g.lines])
-            v_to = ca.vertcat(*[v[names.index(ln.dst)] for ln in g.lines])
-            parts.append((v_from - v_to - r_l * x[nb:o]) / l_l * self._line_mask)
+            v_r = self.unit_voltages(x, range(self.n_resistive))
+            v_s = self.unit_voltages(x, range(self.n_resistive, len(self.unit_bus)))
+        return ca.vertcat(dv, *self._line_rates(x), *self._unit_rates(x, u, v_r, v_s))
+
+    def line_currents(self, x: Any) -> Any:
+        """The line currents I_l: the entries of :attr:`line_slice` (states of this model)."""
+        return x[self.line_slice]
+
+    def _line_rates(self, x: Any) -> list[Any]:
+        """dI_l/dt = (V_from − V_to − R_l I_l)/L_l of every closed live line (none: [])."""
+        g = self.grid
+        if not self.n_lines:
+            return []
+        v = x[:self.n_buses]
+        names = g.bus_names
+        r_l = np.array([ln.R for ln in g.lines])
+        l_l = np.array([ln.L for ln in g.lines])
+        v_from = ca.vertcat(*[v[names.index(ln.src)] for ln in g.lines])
+        v_to = ca.vertcat(*[v[names.index(ln.dst)] for ln in g.lines])
+        return [(v_from - v_to - r_l * x[self.line_slice]) / l_l * self._line_mask]
+
+    def _unit_rates(self, x: Any, u: Any, v_r: Any, v_s: Any) -> list[Any]:
+        """The rows of the unit currents and the supercapacitor voltages (module docstring).
+
+        ``v_r`` and ``v_s`` are the bus voltages at the resistive units and the
+        supercapacitors; the currents and V_C are read from :attr:`current_slice` and
+        :attr:`vc_slice`.
+        """
+        g = self.grid
+        p = self._params
+        nr, ns = self.n_resistive, self.n_supercaps
+        o = self.current_slice.start
+        i_r = x[o:o + nr]
+        i_s = x[o + nr:o + nr + ns]
+        vc = x[o + nr + ns:self.n_electrical]
+        mask = self._mask
         di_r = (g.V_ref - p["R"][:nr] * i_r - v_r + u) / p["L"][:nr]
         if not mask[:nr].all():
             di_r = di_r * mask[:nr]
-        parts.append(di_r)
+        parts = [di_r]
         if ns:
             di_s = (g.V_ref - p["R"][nr:] * i_s - vc - v_s) / p["L"][nr:]
             dvc = i_s / p["C"]
             if not mask[nr:].all():
                 di_s, dvc = di_s * mask[nr:], dvc * mask[nr:]
             parts += [di_s, dvc]
-        return ca.vertcat(*parts)
+        return parts
 
     def plant_rhs(self, x: Any, u: Any, d: Any) -> Any:
         """The plant: :meth:`rhs` with the physical limits of the units enforced.
