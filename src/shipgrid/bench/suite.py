@@ -34,7 +34,7 @@ RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
 Progress = Callable[[str], None]
 
 PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing", "qp",
-         "plant", "process", "scale")
+         "plant", "process", "scale", "reduced")
 """The parts of the suite (``shipgrid bench --parts``)."""
 
 
@@ -176,6 +176,12 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
 
         res["scale"] = bench_scale((1, 2, 4) if quick else ZONES, 2.0 if quick else 20.0,
                                    with_dompc, progress)
+    if "reduced" in parts:
+        from . import reduced
+
+        res["reduced"] = reduced.bench_reduced((1, 2) if quick else reduced.ZONES,
+                                       (1,) if quick else reduced.PREDICTION_ZONES,
+                                       1.0 if quick else 3.0, 1 if quick else 3, progress)
     return res
 
 
@@ -236,6 +242,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .scale import scale_markdown
 
         out += scale_markdown(res["scale"])
+    if "reduced" in res:
+        from .reduced import reduced_markdown
+
+        out += reduced_markdown(res["reduced"])
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
