@@ -15,11 +15,16 @@ Two measurements on the zonal ship of :func:`~shipgrid.scenario.zonal_scenario`
 - **Closed loops side by side** (:func:`side_by_side`): CS-I, CS-II (the converged SQP,
   ``auto``'s path) and the real-time iteration of CS-II (``rti-codegen``), on the full and
   the reduced model, each controller built once and its loop run ``repeats`` times, full
-  and reduced alternately in one process (:func:`~shipgrid.bench.loops.alternated`); per row the medians over the repeats of each run's median
-  and worst step, the SQP steps per sample, the flops of one preparation and one feedback
+  and reduced alternately in one process (:func:`~shipgrid.bench.loops.alternated`); per
+  row the medians over the repeats of each loop's median and worst step and of its
+  preparation, the SQP steps per sample, the flops of one preparation and one feedback
   (:attr:`~shipgrid.controllers.sqp.CondensedSQP.flops`: what the time is made of, free of
-  the machine's load), the MAPE and the operating cost (the same at every repeat), and the
-  fitted exponent of the cost against the buses (:func:`~shipgrid.bench.scale.fitted_exponent`).
+  the machine's load), the MAPE and the operating cost (the first loop's; every loop gives
+  the same answer), and the fitted exponent of the median step against the buses
+  (:func:`~shipgrid.bench.scale.fitted_exponent`).
+
+Run with ``OPENBLAS_NUM_THREADS=1`` on a shared machine: OpenBLAS' threads spin against
+other work in the structured condensing's batched products (benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations

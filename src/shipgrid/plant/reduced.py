@@ -43,7 +43,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from ..arrays import FloatArray
@@ -163,6 +162,8 @@ class ReducedModel(GridModel):
         A = ∂f/∂x, E :attr:`mass_matrix`; the algebraic directions (infinite eigenvalues)
         are left out, as are the held states of dead buses and disconnected units.
         """
+        import scipy.linalg  # here: importing the package loads no SciPy
+
         a = self.linearize(x, u, d)[0]
         lam = scipy.linalg.eig(a, self.mass_matrix, right=False)
         lam = lam[np.isfinite(lam) & (np.abs(lam) > 0)]
