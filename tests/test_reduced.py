@@ -112,6 +112,7 @@ def test_the_setting() -> None:
         NMPCSettings(prediction="kron")  # type: ignore[arg-type]
 
 
+@pytest.mark.slow
 def test_nmpc_on_the_reduced_model() -> None:
     """CS-II on two-zone: the structured SQP's first step from the droop state equals
     IPOPT's on the same reduced problem (within 1e-4 V of δV); a 1 s closed loop is within

@@ -89,6 +89,7 @@ def _run(flags: list[str], scenario: Path, out: Path) -> subprocess.CompletedPro
                           text=True, timeout=300, check=False)
 
 
+@pytest.mark.slow
 def test_a_scenario_with_units_runs_the_same_under_python_OO(tmp_path: Path) -> None:
     """``-OO`` strips the docstrings; units and bounds are the schemas', so the file loads,
     validates and runs to the same trajectory."""
@@ -101,6 +102,7 @@ def test_a_scenario_with_units_runs_the_same_under_python_OO(tmp_path: Path) -> 
     assert plain == (tmp_path / "OO" / "timeseries.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_a_bound_holds_under_python_OO(tmp_path: Path) -> None:
     scenario = _scenario_file(tmp_path)
     text = scenario.read_text(encoding="utf-8").replace('L = "1 mH"', 'L = "-1 mH"', 1)
