@@ -223,3 +223,24 @@ def test_the_capabilities_of_controllers_are_declared_protocols():
     droop = PrimaryControl(4)
     assert not isinstance(droop, Adaptive)
     assert not isinstance(droop, ModelBased)
+
+
+def test_the_loop_runs_blas_on_one_thread_and_gives_it_back():
+    """Every step of a run sees BLAS on one thread (the controllers' blocks are too small
+    for threads to pay, and threads competing on a loaded machine made steps overrun); the
+    caller's own setting is back after the run."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    seen: list[int] = []
+
+    class Spy(PrimaryControl):
+        def step(self, t, x, forecast, memory):
+            seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+            return super().step(t, x, forecast, memory)
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        simulate(paper_grid(), Spy(4), _profile(), t_final=0.1, t_s=T_S)
+        after = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    assert seen
+    assert set(seen) == {1}
+    assert after == [2] * len(after)

@@ -37,7 +37,7 @@ from .loop.measurement import Measurement, Observer
 from .loop.plan import RunPlan
 from .loop.plant import ModelPlant, Plant
 from .loop.recorder import Recorder
-from .loop.timing import building
+from .loop.timing import building, one_blas_thread
 from .plant.events import Event
 from .plant.grid import Grid
 from .plant.model import GridModel
@@ -124,6 +124,7 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile,
                       checkpoint=checkpoint, checkpoint_every=checkpoint_every, levels=levels)
 
 
+@one_blas_thread()
 def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = None,
                measurement: Measurement | None = None, observer: Observer | None = None,
                progress: Callable[[int, int], None] | None = None,
@@ -138,7 +139,8 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     δV held; the recorder keeps the trajectory; the run stops at a collapse, a failure or a
     stop request, keeping what it computed. ``plant`` is shipgrid's own model of
     ``plan.grid`` (:class:`~shipgrid.loop.plant.ModelPlant`) unless another is given;
-    ``measurement`` the full state, exact, unless given. An ``observer`` (an estimator) turns
+    ``measurement`` the full state, exact, unless given. The run keeps BLAS on one thread
+    (:func:`~shipgrid.loop.timing.one_blas_thread`). An ``observer`` (an estimator) turns
     the measured signals into the state and forecast the controller receives, and is told of
     every input it answers; without one the measurement must be the full state.
 

@@ -104,14 +104,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"client_key.pem, trusted/client.der")
         return 0
     endpoint, certs = commands.link_of(args, "server", warn)
+    from ..loop.timing import one_blas_thread
     from ..service.server import build_service, log_to
 
     scenario = scenario_of(args)
     log_to(out_folder(args.out) / "service.log" if args.out else None)
     commands.quiet_asyncua()
-    service = build_service(scenario, endpoint, certs, stale_after=commands.stale_after(args))
     try:
-        asyncio.run(service.run(lambda line: print(line, flush=True)))
+        with one_blas_thread():  # the served controller's steps, as in process
+            service = build_service(scenario, endpoint, certs,
+                                    stale_after=commands.stale_after(args))
+            asyncio.run(service.run(lambda line: print(line, flush=True)))
     except OSError as err:
         raise ConfigError(f"--endpoint {args.endpoint}: cannot listen: "
                           f"{err.strerror or err}") from None

@@ -1,10 +1,12 @@
-"""The run's wall clock: each part's seconds, compilations booked apart."""
+"""The run's wall clock: each part's seconds, compilations booked apart; one BLAS thread."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+from threadpoolctl import threadpool_limits
 
 from ..controllers.codegen import compile_clock
 from ..results import WallClock
@@ -38,3 +40,16 @@ def building(clock: WallClock) -> Iterator[None]:
         yield
     clock.compile = compiled_before + compiled[0]
     clock.build += time.perf_counter() - tic - compiled[0] - (clock.plant - plant)
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Run the block with the BLAS libraries (NumPy's OpenBLAS) on one thread.
+
+    The controllers' linear algebra works on blocks far too small for threads to pay: on a
+    loaded machine, BLAS threads that compete with the plant's and the solver's own make a
+    step several times slower and its worst case an overrun (benchmarks/RESULTS.md, "One BLAS
+    thread"). The previous limits are restored after the block.
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
