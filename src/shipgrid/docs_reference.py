@@ -254,24 +254,12 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
     out: dict[str, tuple[type, list[FieldDoc]]] = {
         "scenario": (scenario_mod.Scenario,
                      field_docs(scenario_mod.Scenario, scenario_mod.SCENARIO_FIELDS)),
-        "simulation": (settings_mod.SimulationSettings,
-                       field_docs(settings_mod.SimulationSettings,
-                                  [f.name for f in fields(settings_mod.SimulationSettings)])),
-        "nmpc": (nmpc_mod.NMPCSettings,
-                 field_docs(nmpc_mod.NMPCSettings,
-                            [f.name for f in fields(nmpc_mod.NMPCSettings)])),
-        "plant": (settings_mod.PlantSettings,
-                  field_docs(settings_mod.PlantSettings,
-                             [f.name for f in fields(settings_mod.PlantSettings)])),
-        "uncertainty": (uncertainty_mod.UncertaintySettings,
-                        field_docs(uncertainty_mod.UncertaintySettings,
-                                   [f.name for f in fields(uncertainty_mod.UncertaintySettings)])),
-        "measurement": (measurement_mod.MeasurementSettings,
-                        field_docs(measurement_mod.MeasurementSettings,
-                                   [f.name for f in fields(measurement_mod.MeasurementSettings)])),
-        "estimation": (estimation_mod.EstimationSettings,
-                       field_docs(estimation_mod.EstimationSettings,
-                                  [f.name for f in fields(estimation_mod.EstimationSettings)])),
+        "simulation": _settings_table(settings_mod.SimulationSettings),
+        "nmpc": _settings_table(nmpc_mod.NMPCSettings),
+        "plant": _settings_table(settings_mod.PlantSettings),
+        "uncertainty": _settings_table(uncertainty_mod.UncertaintySettings),
+        "measurement": _settings_table(measurement_mod.MeasurementSettings),
+        "estimation": _settings_table(estimation_mod.EstimationSettings),
         "grid": (grid_mod.Grid, field_docs(grid_mod.Grid, grid_mod.GRID_FIELDS)),
         "grid.units": (grid_mod.Unit, field_docs(grid_mod.Unit, grid_mod.UNIT_FIELDS)),
         "grid.buses": (grid_mod.Bus, field_docs(grid_mod.Bus, grid_mod.BUS_FIELDS)),
@@ -289,6 +277,11 @@ def tables() -> dict[str, tuple[type, list[FieldDoc]]]:
     ev_keys = list(dict.fromkeys(k for ks in events_mod._FIELDS.values() for k in ks))
     out["events"] = (events_mod.Event, field_docs(events_mod.Event, ev_keys))
     return out
+
+
+def _settings_table(cls: type) -> tuple[type, list[Any]]:
+    """A settings dataclass and the rows of its table, one per field in field order."""
+    return cls, field_docs(cls, [f.name for f in fields(cls)])
 
 
 def _choices(title: str, enum: type[Enum], texts: Mapping[str, str]) -> str:
