@@ -56,6 +56,10 @@ def summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
         *[f"  SOC {k:<17} {v(f'soc.{k}.min')} – {v(f'soc.{k}.max')} (bounds "
           f"{s['bounds'][0]:g} – {s['bounds'][1]:g}, outside {vu(f'soc.{k}.outside_s')})"
           for k, s in metrics["soc"].items()],
+        *([f"  estimation            {v('estimation.estimator')}: Vo offset "
+           f"{vu('estimation.offset_V')} (without {vu('estimation.offset_without_V')}); "
+           f"step median {vu('estimation.step_us.median')}"] if metrics.get("estimation")
+          else []),
     ]
 
 

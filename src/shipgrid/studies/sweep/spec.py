@@ -40,7 +40,7 @@ HEATMAP_FIELDS = ("x", "y", "panels", "metrics")
 PARETO_FIELDS = ("x", "y", "label", "series")
 
 
-SWEEP_SOURCES = ("run", "uncertainty", "sweep")
+SWEEP_SOURCES = ("run", "uncertainty", "estimation", "sweep")
 """The registry's metrics a sweep figure may name: every scalar a run records (its
 ``results.csv`` column) and the sweep's own :data:`SAVING_COLUMN`."""
 
