@@ -22,6 +22,7 @@ from ..fmi.plant import scenario_plant
 from ..loop.measurement import ALL, Measurement
 from ..loop.plan import RunPlan
 from ..loop.plant import Plant
+from ..loop.timing import one_blas_thread
 from ..metrics import DEGRADATION_METRICS, compute_metrics
 from ..plant.events import EventKind, beyond_the_run, idle_events
 from ..plant.grid import Unit
@@ -202,12 +203,17 @@ def _above(profile: LoadProfile, t_final: float, limit: Callable[[float], float]
     return out
 
 
+@one_blas_thread()
 def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | None = None,
                  solver_options: dict[str, Any] | None = None,
                  checkpoint: Callable[[Run], None] | None = None,
                  controller: Controller | None = None, bands: Sequence[float] = (),
                  plant: Callable[[RunPlan], Plant] | None = None) -> Run:
     """Simulate ``scenario`` under its controller and compute every metric of docs/model.md §10.
+
+    The controller's build and the run keep BLAS on one thread
+    (:func:`~shipgrid.loop.timing.one_blas_thread`), so that a run's figures are the same
+    whatever the machine's core count.
 
     With uncertainty (noise, model error, loads off their schedule) the nominal run is made
     too and the degradation is reported under ``metrics["degradation"]``. With an estimator
