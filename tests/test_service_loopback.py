@@ -29,6 +29,8 @@ from asyncua import Client, ua
 from asyncua.crypto import security_policies
 
 from shipgrid.errors import ShipgridError
+from shipgrid.estimation.settings import EstimationSettings
+from shipgrid.loop.measurement import MeasurementSettings
 from shipgrid.plant.events import Event
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.profiles import LoadProfile, Table
@@ -455,3 +457,42 @@ def test_a_pem_client_certificate_in_trusted_is_accepted(certs, tmp_path):
     net = _lockstep(_short(0.2), mine, tmp_path)
     assert net.run.result.complete
     assert net.run.metrics["network"]["late"] == 0
+
+
+REDUCED = ("Vo*", "I_SG*", "I_B*", "I_SC*")
+"""``paper`` measured without its supercapacitors' voltages (Vc_SCa, Vc_SCb)."""
+
+
+def test_a_reduced_measurement_with_the_estimator_on_the_service_is_the_in_process_run(
+        certs, tmp_path):
+    """``[measurement] signals`` leave Vc_SC* out and ``[estimation] estimator = "ekf"``: the
+    service lists only the measured states (then the loads), the plant sends only those, the
+    EKF runs on the service's side, and lock-step gives the in-process run's MAPE and cost
+    (relative 1e-6, the tolerance of the full-state lock-step test)."""
+    scenario = replace(_short(3.0), measurement=MeasurementSettings(signals=REDUCED),
+                       estimation=EstimationSettings(estimator="ekf"))
+    names = GridModel(scenario.grid).state_names
+    proc, endpoint = _serve(scenario, certs, tmp_path)
+    try:
+        async def listed() -> list[str]:
+            client = Client(endpoint.url, timeout=5)
+            await secure_client(client, certs)
+            async with client:
+                idx = await client.get_namespace_index(URI)
+                node = client.get_node(node_id("Service.MeasurementNames", idx))
+                return list(await node.read_value())
+
+        assert asyncio.run(listed()) == [*(n for n in names if not n.startswith("Vc_")),
+                                         "P_CPL", "P_PPL"]
+        net = run_plant(scenario.with_controller("primary"), endpoint, certs,
+                        failsafe=FailSafeSettings(deadline=2.0))
+    finally:
+        _stop(proc)
+    ref = run_scenario(scenario)
+    assert "estimation" in ref.metrics
+    run = net.run
+    assert run.scenario.measurement.signals == REDUCED
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert _rel(run.metrics[key], ref.metrics[key]) < 1e-6, key
+    assert np.allclose(run.result.u, ref.result.u, rtol=0, atol=1e-4)
+    assert run.metrics["network"]["late"] == 0

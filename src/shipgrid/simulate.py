@@ -153,7 +153,7 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     _STOP.clear()
     clock, measurement = WallClock(), measurement or Measurement()
     if observer is None and not measurement.full(plan.model.nx):
-        raise ConfigError(_unobserved(plan.model, measurement))
+        raise ConfigError(unobserved(plan.model, measurement))
     faults = FaultSchedule(plan, controller.model if isinstance(controller, ModelBased)
                            else plan.model)
     horizon = max(1, int(controller.horizon))
@@ -240,7 +240,7 @@ def _integrate(plan: RunPlan, k: int, u: FloatArray, plant: Plant, faults: Fault
     return x_end
 
 
-def _unobserved(model: GridModel, measurement: Measurement) -> str:
+def unobserved(model: GridModel, measurement: Measurement) -> str:
     """Why a run whose measurement leaves states out cannot start without an estimator."""
     rows = set() if measurement.rows is None else {int(i) for i in measurement.rows}
     missing = [n for i, n in enumerate(model.state_names) if i not in rows]

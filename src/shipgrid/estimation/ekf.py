@@ -149,18 +149,30 @@ class ExtendedKalmanFilter:
             functions, why = compiled_functions(functions, label="the EKF")
         self._correct, self._step = (BufferedFunction(f) for f in functions)
         self.compiled_reason = why
-        q, _ = covariances(aug, settings)
-        prior = q.copy()
-        prior[aug.nx:] = (PRIOR_FRACTION * aug.scales(np.asarray(d0, float))[aug.nx:]) ** 2
-        self._z = np.concatenate([np.asarray(x0, float), np.zeros(aug.nz - aug.nx)])
-        self._p = np.diag(prior).ravel(order="F")
+        self._d0 = np.asarray(d0, float)
+        self._z, self._p = np.zeros(aug.nz), np.zeros(aug.nz * aug.nz)
         self._u: FloatArray | None = None
         self._d: FloatArray | None = None
+        self.reset(x0)
         self.times: list[float] = []
         self.nis: list[float] = []
         self.states: list[FloatArray] = []
         self.disturbances: list[FloatArray] = []
         self.loads: list[FloatArray] = []
+
+    def reset(self, x0: FloatArray) -> None:
+        """Start afresh from the prior z_0 = [x0; 0; 0], P_0 of the module (the loads d0).
+
+        The next :meth:`estimate` corrects that prior only (no prediction); what was
+        recorded so far stays.
+        """
+        aug = self.aug
+        q, _ = covariances(aug, self.settings)
+        prior = q.copy()
+        prior[aug.nx:] = (PRIOR_FRACTION * aug.scales(self._d0)[aug.nx:]) ** 2
+        self._z = np.concatenate([np.asarray(x0, float), np.zeros(aug.nz - aug.nx)])
+        self._p = np.diag(prior).ravel(order="F")
+        self._u = self._d = None
 
     def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
         """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""

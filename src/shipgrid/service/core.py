@@ -16,6 +16,16 @@ fault's detection time, read from the measurement's time, the controller is hand
 model with the faults it has been told of applied (built in advance); a schedule forecast
 leaves out the loads of a bus the faults have blacked out. The served controller answers as
 the one in process.
+
+**Reduced measurement.** Where the scenario's ``[measurement] signals`` select fewer states,
+a measurement carries only those (then the loads), and the ``[estimation]`` estimator the
+run in process builds (:func:`~shipgrid.studies.run.scenario_observer`) runs here, before
+each controller step, and is told of the input answered after it; without an estimator the
+service refuses to start, as ``shipgrid run`` does. A session's start resets the
+estimator's prior: the measured states at their measured values; the others at the
+scenario's operating point x_0 for a session at t = 0 (a run from its beginning, as in
+process), later at the estimator's last estimate where it has one (a plant that reconnects
+mid-run), else at x_0. The controller starts at that prior.
 """
 
 from __future__ import annotations
@@ -29,9 +39,14 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..controllers.base import Adaptive, Controller, ModelBased, Preparing, Preview, StepStats
+from ..errors import ConfigError
+from ..estimation.ekf import ExtendedKalmanFilter
 from ..loop.faults import FaultSchedule
+from ..loop.measurement import Measurement
 from ..loop.plan import RunPlan
 from ..scenario import Scenario
+from ..simulate import unobserved
+from ..studies.run import scenario_observer
 from .namespace import Namespace, Rejected
 
 LOG = logging.getLogger("shipgrid.service")
@@ -80,6 +95,17 @@ class ServiceCore:
     plan
         The scenario's plan (:meth:`~shipgrid.scenario.Scenario.plan`): its schedule, the
         topologies and detection times of its faults.
+    rows
+        The measured states (``[measurement] signals``), in state order.
+    observer
+        The scenario's estimator, or None (see the module).
+    estimate
+        Its last state estimate x̂ (None before its first).
+
+    Raises
+    ------
+    ConfigError
+        A reduced measurement without an estimator, or one the estimator refuses.
     """
 
     scenario: Scenario
@@ -88,6 +114,9 @@ class ServiceCore:
     clock: Callable[[], float] = time.monotonic
     plan: RunPlan = field(init=False)
     namespace: Namespace = field(init=False)
+    rows: tuple[int, ...] = field(init=False)
+    observer: ExtendedKalmanFilter | None = field(init=False, default=None)
+    estimate: FloatArray | None = field(init=False, default=None)
     memory: object = field(init=False, default=None)
     last_seq: int | None = field(init=False, default=None)
     last_t: float = field(init=False, default=-np.inf)
@@ -101,7 +130,13 @@ class ServiceCore:
 
     def __post_init__(self) -> None:
         self.plan = self.scenario.plan()
-        self.namespace = Namespace.of(self.plan.model, self.scenario.nmpc.dv_max)
+        model = self.plan.model
+        self.rows = self.scenario.measurement.rows(model.state_names)
+        self.observer = scenario_observer(self.scenario, self.plan)
+        if self.observer is None and len(self.rows) != model.nx:
+            raise ConfigError(unobserved(model, Measurement(rows=self.rows)))
+        self.namespace = Namespace.of(model, self.scenario.nmpc.dv_max,
+                                      None if len(self.rows) == model.nx else self.rows)
         self._faults = FaultSchedule(self.plan, self.controller.model
                                      if isinstance(self.controller, ModelBased)
                                      else self.plan.model)
@@ -128,7 +163,13 @@ class ServiceCore:
             raise self.reject("Start", err) from None
         self._begin(t0, x, "Start")
 
-    def _begin(self, t: float, x: FloatArray, why: str) -> None:
+    def _begin(self, t: float, y: FloatArray, why: str) -> None:
+        x = y
+        if self.observer is not None:  # its prior: the measured states, the others (module)
+            later = t > self._snap and self.estimate is not None
+            x = np.array(self.estimate if later else self.plan.x0, float)
+            x[list(self.rows)] = y
+            self.observer.reset(x)
         self._follow(t)
         self.memory = self.controller.start(self.scenario.grid, x, t)
         self.last_seq = None
@@ -157,7 +198,13 @@ class ServiceCore:
         if fresh:
             self._begin(tk, x, "measurement after stale outputs")
         self._follow(tk)
-        action = self.controller.step(tk, x, self._forecast(tk, loads), self.memory)
+        forecast = self._forecast(tk, loads)
+        if self.observer is not None:
+            x, forecast = self.observer.estimate(x, forecast)
+            self.estimate = x
+        action = self.controller.step(tk, x, forecast, self.memory)
+        if self.observer is not None:
+            self.observer.applied(np.asarray(action.u, float))
         self.memory = action.memory
         self.last_seq = k
         self.last_t = tk

@@ -100,7 +100,8 @@ class Namespace:
     Parameters
     ----------
     measurements
-        Names of the measurement array's entries, in order: the states, then the loads.
+        Names of the measurement array's entries, in order: the measured states (in state
+        order), then the loads.
     setpoints
         Names of the set-point array's entries (one δV per resistive unit).
     lower, upper
@@ -113,13 +114,19 @@ class Namespace:
     upper: tuple[float, ...]
 
     @classmethod
-    def of(cls, model: GridModel, dv_max: float) -> Namespace:
-        """The namespace of ``model`` for restoration signals of at most ``dv_max`` (V)."""
+    def of(cls, model: GridModel, dv_max: float, rows: Sequence[int] | None = None
+           ) -> Namespace:
+        """The namespace of ``model`` for restoration signals of at most ``dv_max`` (V).
+
+        ``rows``: the measured states (``[measurement] signals``,
+        :meth:`~shipgrid.loop.measurement.MeasurementSettings.rows`); None, every state.
+        """
         g = model.grid
         v_ref = g.V_ref
         i_max = CURRENT_FACTOR * v_ref / min(u.R for u in g.units)
         p_max = LOAD_FACTOR * model.max_transferable_power(dv_max)
-        names = (*model.state_names, *load_names(model))
+        states = model.state_names if rows is None else [model.state_names[i] for i in rows]
+        names = (*states, *load_names(model))
         lo, hi = zip(*(_bounds(n, v_ref, i_max, p_max) for n in names), strict=True)
         return cls(names, tuple(model.input_names), tuple(lo), tuple(hi))
 

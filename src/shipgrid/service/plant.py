@@ -3,6 +3,10 @@
 The run is :func:`shipgrid.studies.run.run_scenario` with the controller replaced by a
 :class:`~shipgrid.service.remote.RemoteController`: the same closed loop, metrics, status
 and run folder as ``shipgrid run``, plus ``network.csv`` and ``summary.json``'s ``network``.
+
+The estimator (``[estimation]``) runs on the service's side: the plant's loop runs without
+one, measures every state (with the scenario's noise) and sends only the measured signals,
+those of ``Service.MeasurementNames``.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from ..errors import ConfigError, ShipgridError
 from ..plant.model import GridModel
 from ..record import Run
 from ..scenario import Scenario
-from ..studies.run import run_scenario
+from ..studies.run import run_scenario, without_estimator
 from .certs import CertPaths
 from .failsafe import FailSafeSettings
 from .link import CONNECT_TIMEOUT_S, Link, ServiceInfo
@@ -54,7 +58,9 @@ def check_service(info: ServiceInfo, scenario: Scenario, flag: str) -> None:
         raise ConfigError(f"{flag}: the service runs scenario {info.scenario!r}, this plant "
                           f"{scenario.name!r}: its controller follows the faults and the load "
                           f"schedule of its own scenario; serve the same one")
-    ns = Namespace.of(GridModel(scenario.grid), scenario.nmpc.dv_max)
+    model = GridModel(scenario.grid)
+    rows = scenario.measurement.rows(model.state_names)
+    ns = Namespace.of(model, scenario.nmpc.dv_max, None if len(rows) == model.nx else rows)
     for what, theirs, ours in (("measurements", info.measurements, ns.measurements),
                                ("set-points", info.setpoints, ns.setpoints)):
         if tuple(theirs) != ours:
@@ -102,9 +108,14 @@ def run_plant(scenario: Scenario, endpoint: Endpoint, certs: CertPaths | None, *
                                 f"({type(err).__name__}{': ' + said if said else ''})"
                                 f"{_security_hint(link, certs)}") from None
         check_service(info, scenario, flag)
-        remote = RemoteController(link, info, failsafe, realtime)
-        run = run_scenario(scenario.with_controller(info.controller), progress=progress,
-                           checkpoint=checkpoint, controller=remote)
+        names = GridModel(scenario.grid).state_names
+        rows = tuple(names.index(n) for n in info.measurements if n in names)
+        remote = RemoteController(link, info, failsafe, realtime,
+                                  None if len(rows) == len(names) else rows)
+        # the estimator is the service's: this loop measures every state and sends the rows
+        run = run_scenario(without_estimator(scenario).with_controller(info.controller),
+                           progress=progress, checkpoint=checkpoint, controller=remote)
+        run = replace(run, scenario=scenario.with_controller(info.controller))
         net = network_summary(remote.records, endpoint=endpoint.url,
                               security=POLICY if certs else "none", realtime=realtime,
                               failsafe=failsafe, t_s=scenario.simulation.t_s,

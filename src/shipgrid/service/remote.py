@@ -66,6 +66,9 @@ class RemoteController:
         Deadline, hold and ramp.
     realtime
         Pace the samples to the wall clock.
+    rows
+        The measured states sent (``Service.MeasurementNames``' states, indices into the
+        state the loop hands over), or None: every state.
     records
         One :class:`StepRecord` per sample of the run, filled as it goes.
     """
@@ -74,6 +77,7 @@ class RemoteController:
     info: ServiceInfo
     failsafe: FailSafeSettings
     realtime: bool = False
+    rows: tuple[int, ...] | None = None
     records: list[StepRecord] = field(default_factory=list)
     _origin: float = 0.0
 
@@ -121,6 +125,8 @@ class RemoteController:
         """Send the measurement of ``t``; the answer if in time, else the fail-safe's input."""
         if self.realtime:
             time.sleep(max(0.0, t - self._now()))
+        if self.rows is not None:  # only the measured signals go on the wire
+            x = np.asarray(x, float)[list(self.rows)]
         measurement = np.concatenate([x, forecast[0]])
         seq, fresh, pending = memory.seq, memory.fresh, memory.pending
         if pending is not None and pending.done():

@@ -327,6 +327,25 @@ def scenario_controller(scenario: Scenario, unc: UncertaintySettings | None = No
                            scenario.nmpc, scenario.simulation.t_s, solver_options)
 
 
+def scenario_observer(scenario: Scenario, plan: RunPlan,
+                      unc: UncertaintySettings | None = None) -> ExtendedKalmanFilter | None:
+    """The ``[estimation]`` estimator of ``scenario`` on its controller's model, or None.
+
+    Built on the grid the controller's model sees (model error included), for the measured
+    states of ``[measurement] signals``, its prior the plan's x_0 and loads at t = 0
+    (:func:`~shipgrid.estimation.build.make_observer`, which refuses in one line what it
+    cannot estimate). A run in process and the service (:mod:`shipgrid.service`) build it
+    here alike.
+    """
+    unc = scenario.uncertainty if unc is None else unc
+    return make_observer(
+        scenario.estimation, GridModel(unc.controller_grid(scenario.grid)),
+        scenario.simulation.t_s, scenario.measurement.rows(plan.model.state_names), plan.x0,
+        plan.profile.loads(0.0, scenario.grid), elements=scenario.nmpc.elements,
+        degree=scenario.nmpc.degree, delay=scenario.measurement.delay,
+        events=len(plan.events))
+
+
 def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
               progress: Callable[[int, int], None] | None,
               solver_options: dict[str, Any] | None,
@@ -339,11 +358,7 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
     if controller is None:
         controller = scenario_controller(scenario, unc, solver_options)
     rows = scenario.measurement.rows(plan.model.state_names)
-    observer = make_observer(
-        scenario.estimation, GridModel(unc.controller_grid(scenario.grid)),
-        scenario.simulation.t_s, rows, plan.x0, plan.profile.loads(0.0, scenario.grid),
-        elements=scenario.nmpc.elements, degree=scenario.nmpc.degree,
-        delay=scenario.measurement.delay, events=len(plan.events))
+    observer = scenario_observer(scenario, plan, unc)
     save = None
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:
