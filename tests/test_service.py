@@ -487,3 +487,62 @@ def test_cli_refuses_bad_input(argv, words, tmp_path, capsys):
     assert words in err[-1]
     assert err[-1].startswith("shipgrid: error: ")
     assert not any("Traceback" in line for line in err)
+
+
+# ---- a reduced measurement: the estimator on the service's side ----------------------------
+REDUCED = ("Vo*", "I_SG*", "I_B*", "I_SC*")
+
+
+def _reduced(estimator: str = "ekf"):
+    from shipgrid.estimation.settings import EstimationSettings
+    from shipgrid.loop.measurement import MeasurementSettings
+
+    return replace(paper_scenario().with_controller("pi-central"),
+                   measurement=MeasurementSettings(signals=REDUCED),
+                   estimation=EstimationSettings(estimator=estimator))
+
+
+def test_a_reduced_measurement_without_an_estimator_is_refused(tmp_path, capsys):
+    sc = _reduced("none")
+    controller = make_controller(sc.controller, GridModel(sc.grid), sc.nmpc, sc.simulation.t_s)
+    with pytest.raises(ConfigError, match=r"Vc_SCa, Vc_SCb not measured.*estimation.estimator"):
+        ServiceCore(sc, controller)
+    path = tmp_path / "reduced.toml"
+    path.write_text(sc.to_toml(), encoding="utf-8")
+    line = _refused(["serve", str(path), "--endpoint", "opc.tcp://127.0.0.1:4840",
+                     "--insecure"], capsys)
+    assert "Vc_SCa, Vc_SCb not measured" in line
+
+
+def test_a_reduced_measurement_lists_checks_and_estimates_only_the_measured_states():
+    """MeasurementNames are the measured states then the loads; a measurement (and a Start's
+    state) of any other length is refused; the EKF runs before every step, and a Start resets
+    its prior: a session at t = 0 answers as the first did, from the scenario's x_0 where
+    unmeasured; a later one starts the unmeasured states at the last estimate."""
+    sc = _reduced()
+    model = GridModel(sc.grid)
+    controller = make_controller(sc.controller, model, sc.nmpc, sc.simulation.t_s)
+    core = ServiceCore(sc, controller, clock=Clock())
+    measured = [n for n in model.state_names if not n.startswith("Vc_")]
+    assert core.namespace.measurements == (*measured, "P_CPL", "P_PPL")
+    assert core.namespace.n_states == len(measured) == 7
+    x0 = core.plan.x0
+    y = [float(v) for v in x0[:7]]
+    with pytest.raises(Rejected, match=r"^state must have 7 entries"):
+        core.start(0.0, [float(v) for v in x0])
+    with pytest.raises(Rejected, match=r"^measurement must have 9 entries"):
+        core.step(0, 0.0, [*map(float, x0), 18e6, 0.0])
+
+    def session(t0: float) -> list[list[float]]:
+        core.start(t0, [y[0] - 5.0, *y[1:]])
+        return [core.step(k, t0 + 0.05 * k, [y[0] - 5.0, *y[1:], 18e6, 0.0]).u.tolist()
+                for k in range(3)]
+
+    first = session(0.0)
+    assert core.observer is not None and len(core.observer.states) == 3
+    assert core.estimate is not None and core.estimate.shape == (model.nx,)
+    assert session(0.0) == first
+    last = core.estimate.copy()
+    core.start(0.5, y)
+    assert np.allclose(core.observer._z[7:9], last[7:9])  # Vc_SC* from the last estimate
+    assert np.allclose(core.observer._z[:7], y)

@@ -9,7 +9,8 @@ here (or in a process too, to be killed).
   integration of the plant under droop), the bus within ±4 %, a degraded run folder; the
   restarted controller takes over again;
 - killing the plant: the service marks its outputs stale, keeps serving, and a new plant
-  gets the in-process run.
+  gets the in-process run;
+- a reduced measurement with the EKF on the service's side gives the in-process run.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from shipgrid.service.plant import run_plant
 from shipgrid.service.remote import FailSafeSettings
 from shipgrid.service.security import Endpoint, secure_client
 from shipgrid.settings import SimulationSettings
-from shipgrid.studies.run import run_scenario
+from shipgrid.studies.run import run_scenario, without_estimator
 
 pytestmark = pytest.mark.slow
 
@@ -490,6 +491,8 @@ def test_a_reduced_measurement_with_the_estimator_on_the_service_is_the_in_proce
         _stop(proc)
     ref = run_scenario(scenario)
     assert "estimation" in ref.metrics
+    full = run_scenario(without_estimator(scenario))  # the estimate makes a difference
+    assert _rel(full.metrics["voltage_mape_pct"], ref.metrics["voltage_mape_pct"]) > 1e-3
     run = net.run
     assert run.scenario.measurement.signals == REDUCED
     for key in ("voltage_mape_pct", "operating_cost"):
