@@ -51,6 +51,10 @@ from .namespace import Namespace, Rejected
 
 LOG = logging.getLogger("shipgrid.service")
 
+ESTIMATES_KEPT = 1000
+"""The estimator's records (estimates, innovations, times) the service keeps: the latest
+this many, so that a service running for days does not grow."""
+
 
 @dataclass(frozen=True)
 class Answer:
@@ -202,6 +206,7 @@ class ServiceCore:
         if self.observer is not None:
             x, forecast = self.observer.estimate(x, forecast)
             self.estimate = x
+            self._trim(self.observer)
         action = self.controller.step(tk, x, forecast, self.memory)
         if self.observer is not None:
             self.observer.applied(np.asarray(action.u, float))
@@ -215,6 +220,14 @@ class ServiceCore:
                         stats=action.stats)
         self.last_answer = answer
         return answer
+
+    @staticmethod
+    def _trim(observer: ExtendedKalmanFilter) -> None:
+        """Keep the latest :data:`ESTIMATES_KEPT` of the estimator's records."""
+        for record in (observer.times, observer.nis, observer.states, observer.disturbances,
+                       observer.loads):
+            if len(record) > ESTIMATES_KEPT:
+                del record[:-ESTIMATES_KEPT]
 
     def _forecast(self, t: float, loads: FloatArray) -> FloatArray:
         """The load forecast ``simulate`` would give the controller at ``t``.
