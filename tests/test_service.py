@@ -546,3 +546,17 @@ def test_a_reduced_measurement_lists_checks_and_estimates_only_the_measured_stat
     core.start(0.5, y)
     assert np.allclose(core.observer._z[7:9], last[7:9])  # Vc_SC* from the last estimate
     assert np.allclose(core.observer._z[:7], y)
+
+
+def test_a_plant_refuses_a_service_that_measures_other_signals():
+    from shipgrid.service.link import ServiceInfo
+    from shipgrid.service.plant import check_service
+
+    sc = _reduced()
+    model = GridModel(sc.grid)
+    ns = Namespace.of(model, sc.nmpc.dv_max, sc.measurement.rows(model.state_names))
+    info = ServiceInfo(controller="pi-central", scenario="paper", t_s=0.05,
+                       measurements=ns.measurements, setpoints=ns.setpoints, solver="")
+    check_service(info, sc, "--connect")
+    with pytest.raises(ConfigError, match=r"serve the same grid and \[measurement\] signals"):
+        check_service(info, paper_scenario(), "--connect")

@@ -65,7 +65,8 @@ def check_service(info: ServiceInfo, scenario: Scenario, flag: str) -> None:
                                ("set-points", info.setpoints, ns.setpoints)):
         if tuple(theirs) != ours:
             raise ConfigError(f"{flag}: the service's {what} {list(theirs)} are not this "
-                              f"scenario's {list(ours)}: serve the same grid")
+                              f"scenario's {list(ours)}: serve the same grid "
+                              f"and [measurement] signals")
     if info.t_s != scenario.simulation.t_s:
         raise ConfigError(f"{flag}: the service's sample time {info.t_s:g} s is not this "
                           f"scenario's simulation.t_s = {scenario.simulation.t_s:g} s")
