@@ -1,8 +1,9 @@
-"""The exported FMU's variables, value references and ``modelDescription.xml`` (FMI 2.0).
+"""The exported FMU's variables, value references and ``modelDescription.xml`` (FMI 2.0, 3.0).
 
-The Real value references follow the C layout of ``csource/fmu2.c``: the states, the unit
+The Real value references follow the C layout of ``csource/core.h``: the states, the unit
 powers, the δV inputs, the load inputs, the parameters, then ``integrator.rtol`` and
-``integrator.atol``; the Booleans are the breakers, one per line.
+``integrator.atol``; the Booleans are the breakers, one per line (FMI 2 counts them from 0
+apart from the Reals; FMI 3's value references are unique, so there they follow the Reals).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
         out.append(Variable(prm.name, prm.unit, prm.description, len(out), "parameter",
                             "fixed", "exact", prm.value))
     out.append(Variable("integrator.rtol", "1", "relative tolerance of the embedded RODAS4 "
-                        "integrator (fmi2SetupExperiment's tolerance replaces it)", len(out),
+                        "integrator (the importer's tolerance at setup or initialisation replaces it)", len(out),
                         "parameter", "fixed", "exact", RTOL))
     out.append(Variable("integrator.atol", "", "absolute tolerance of the embedded integrator "
                         "on every state (V, A; 1 for a SOC)", len(out), "parameter", "fixed",
@@ -123,19 +124,8 @@ def model_description(variables: list[Variable], *, model_name: str, identifier:
     files = ET.SubElement(cs, "SourceFiles")
     for name in sources:
         ET.SubElement(files, "File", {"name": name})
-    units = ET.SubElement(root, "UnitDefinitions")
-    used = {v.unit for v in variables if v.unit}
-    for name, base in UNITS.items():
-        if name in used:
-            ET.SubElement(ET.SubElement(units, "Unit", {"name": name}), "BaseUnit",
-                          {k: str(e) for k, e in base.items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for name, what in (("logStatusError", "errors: why a call failed"),
-                       ("logAll", "everything else")):
-        ET.SubElement(cats, "Category", {"name": name, "description": what})
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _number(t_final),
-                                              "tolerance": _number(RTOL),
-                                              "stepSize": _number(step)})
+    _units(root, variables)
+    _tail(root, t_final, step)
     mv = ET.SubElement(root, "ModelVariables")
     for v in variables:
         attrs = {"name": v.name, "valueReference": str(v.vr), "description": v.description,
@@ -158,5 +148,93 @@ def model_description(variables: list[Variable], *, model_name: str, identifier:
             ET.SubElement(outputs, "Unknown", {"index": str(i)})
             if v.initial == "calculated":
                 ET.SubElement(initial, "Unknown", {"index": str(i)})
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _units(root: ET.Element, variables: list[Variable], *extra: str) -> None:
+    """UnitDefinitions: the SI units the variables (and ``extra``) use, by their base units."""
+    units = ET.SubElement(root, "UnitDefinitions")
+    used = {v.unit for v in variables if v.unit} | set(extra)
+    for name, base in UNITS.items():
+        if name in used:
+            ET.SubElement(ET.SubElement(units, "Unit", {"name": name}), "BaseUnit",
+                          {k: str(e) for k, e in base.items()})
+
+
+def _tail(root: ET.Element, t_final: float, step: float) -> None:
+    """LogCategories and DefaultExperiment (the same in FMI 2 and 3)."""
+    cats = ET.SubElement(root, "LogCategories")
+    for name, what in (("logStatusError", "errors: why a call failed"),
+                       ("logAll", "everything else")):
+        ET.SubElement(cats, "Category", {"name": name, "description": what})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _number(t_final),
+                                              "tolerance": _number(RTOL),
+                                              "stepSize": _number(step)})
+
+
+def model_description3(variables: list[Variable], *, model_name: str, identifier: str,
+                       token: str, description: str, t_final: float,
+                       step: float) -> bytes:
+    """FMI 3.0's ``modelDescription.xml`` for the co-simulation FMU ``identifier``.
+
+    The same variables as FMI 2's as Float64 and Boolean, the Booleans' value references
+    after the Reals' (FMI 3's are unique across types), and the independent variable
+    ``time`` after them (FMI 3 asks for one); every output is an Output of
+    ModelStructure, and the computed ones (the unit powers) InitialUnknowns.
+    """
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "3.0", "modelName": model_name, "instantiationToken": token,
+        "description": description, "generationTool": f"shipgrid {__version__}",
+        "generationDateAndTime": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "variableNamingConvention": "structured"})
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": identifier, "needsExecutionTool": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "false",
+        "canSerializeFMUState": "false", "providesDirectionalDerivatives": "false",
+        "providesAdjointDerivatives": "false", "canHandleVariableCommunicationStepSize": "true",
+        "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false",
+        "mightReturnEarlyFromDoStep": "false", "hasEventMode": "false"})
+    _units(root, variables, "s")
+    _tail(root, t_final, step)
+    mv = ET.SubElement(root, "ModelVariables")
+    n_real = sum(not v.boolean for v in variables)
+    ET.SubElement(mv, "Float64", {"name": "time", "valueReference": str(len(variables)),
+                                  "description": "simulation time", "causality": "independent",
+                                  "variability": "continuous", "unit": "s"})
+    refs = []
+    for v in variables:
+        vr = v.vr + n_real if v.boolean else v.vr
+        refs.append(vr)
+        attrs = {"name": v.name, "valueReference": str(vr), "description": v.description,
+                 "causality": v.causality, "variability": v.variability}
+        if v.initial is not None:
+            attrs["initial"] = v.initial
+        if v.boolean:
+            ET.SubElement(mv, "Boolean", {**attrs, "start": "true" if v.start else "false"})
+            continue
+        if v.unit:
+            attrs["unit"] = v.unit
+        if v.start is not None:
+            attrs["start"] = _number(float(v.start))
+        ET.SubElement(mv, "Float64", attrs)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = [(v, vr) for v, vr in zip(variables, refs, strict=True) if v.causality == "output"]
+    for _, vr in outputs:
+        ET.SubElement(structure, "Output", {"valueReference": str(vr)})
+    for v, vr in outputs:
+        if v.initial == "calculated":
+            ET.SubElement(structure, "InitialUnknown", {"valueReference": str(vr)})
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def build_description(identifier: str, sources: tuple[str, ...]) -> bytes:
+    """FMI 3.0's ``sources/buildDescription.xml``: the C sources that build ``identifier``."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": identifier})
+    files = ET.SubElement(config, "SourceFileSet", {"language": "C99"})
+    for name in sources:
+        ET.SubElement(files, "SourceFile", {"name": name})
     ET.indent(root)
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True)

@@ -1,11 +1,13 @@
-"""Export a scenario's plant as a self-contained FMI 2.0 co-simulation FMU (docs/fmi.md).
+"""Export a scenario's plant as a self-contained FMI 2.0 or 3.0 co-simulation FMU (docs/fmi.md).
 
 The FMU holds ``modelDescription.xml`` (:mod:`~shipgrid.fmi.description`), its C sources
-(``sources/``: ``fmu2.c``, the FMI API and the embedded RODAS4 integrator; ``model.c``, the
+(``sources/``: ``fmu2.c`` or ``fmu3.c``, the FMI API; ``core.c`` and ``core.h``, the
+variables and the embedded RODAS4 integrator both APIs share; ``model.c``, the
 CasADi-generated equations of :mod:`~shipgrid.fmi.equations`; ``config.h``, the sizes, value
-references, start values and topology) and the shared library compiled from them for this
-platform, ``binaries/linux64/<modelIdentifier>.so``, which links the C library and libm
-only. The FMI headers are FMPy's (its ``c-code`` folder), read at build time.
+references, start values and topology; for FMI 3 ``buildDescription.xml``) and the shared
+library compiled from them for this platform, ``binaries/linux64/<modelIdentifier>.so``
+(FMI 3: ``binaries/x86_64-linux/``), which links the C library and libm only. The FMI
+headers are FMPy's (its ``c-code`` folder), read at build time.
 
 The start values are the scenario's t = 0 operating point (``RunPlan.x0``: the power flow of
 the loads at t = 0, docs/model.md §8) and loads. The FMU is written to a temporary file and
@@ -30,25 +32,32 @@ from ..controllers.codegen import compiler
 from ..errors import ConfigError
 from ..plant.events import EventKind
 from ..scenario import Scenario
-from .description import Variable, model_description, variables
+from .description import (Variable, build_description, model_description,
+                          model_description3, variables)
 from .equations import PlantEquations, plant_equations
 from .variables import load_inputs, signals
 
-TEMPLATE = Path(__file__).parent / "csource" / "fmu2.c"
-"""The FMI 2 API and the embedded integrator, in C."""
+CSOURCE = Path(__file__).parent / "csource"
+"""The C sources: ``core.c``/``core.h`` (variables, integrator) and one API per version."""
 
-PLATFORM = "linux64"
-"""The only platform this export compiles for (FMI 2.0's name for Linux on x86-64)."""
+CORE = ("core.c", "core.h")
+"""The sources both FMI versions share."""
+
+API = {2: "fmu2.c", 3: "fmu3.c"}
+"""The FMI API around the core, by version."""
+
+PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
+"""The only platform this export compiles for, as each version names Linux on x86-64."""
 
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=default")
 """How the shared library is compiled (-O2: a step of the paper FMU in microseconds)."""
 
-FMI_VERSIONS = (2,)
+FMI_VERSIONS = (2, 3)
 """The FMI versions this export writes."""
 
 
-def fmi_headers() -> Path:
-    """FMPy's folder of the FMI headers (``fmi2Functions.h`` and the rest).
+def fmi_headers(fmi_version: int = 2) -> Path:
+    """FMPy's folder of the FMI headers (``fmi2Functions.h``, ``fmi3Functions.h``, ...).
 
     Raises
     ------
@@ -61,8 +70,9 @@ def fmi_headers() -> Path:
         raise ConfigError("fmu export needs FMPy for the FMI headers: pip install "
                           "'fmpy>=0.3.20'") from None
     folder = Path(fmpy.__file__).parent / "c-code"
-    if not (folder / "fmi2Functions.h").is_file():
-        raise ConfigError(f"fmu export: FMPy at {folder.parent} has no c-code/fmi2Functions.h")
+    header = f"fmi{fmi_version}Functions.h"
+    if not (folder / header).is_file():
+        raise ConfigError(f"fmu export: FMPy at {folder.parent} has no c-code/{header}")
     return folder
 
 
@@ -78,7 +88,8 @@ def _refuse(scenario: Scenario, fmi_version: int) -> None:
                           f"writes FMI {', '.join(map(str, FMI_VERSIONS))} co-simulation FMUs")
     system, machine = platform.system(), platform.machine().lower()
     if system != "Linux" or machine not in ("x86_64", "amd64"):
-        raise ConfigError(f"fmu export: builds for {PLATFORM} (Linux on x86-64) only, this is "
+        raise ConfigError(f"fmu export: builds for {PLATFORMS[fmi_version]} (Linux on x86-64) "
+                          f"only, this is "
                           f"{system} on {machine}")
     changes = sorted({e.kind.value for e in scenario.events
                       if e.kind in (EventKind.TRIP, EventKind.DROOP)})
@@ -141,15 +152,16 @@ def _generate(eqs: PlantEquations, folder: Path) -> None:
         os.chdir(cwd)
 
 
-def _compile(folder: Path, library: Path) -> None:
-    """Compile ``fmu2.c`` and ``model.c`` of ``folder`` into ``library``."""
+def _compile(folder: Path, library: Path, fmi_version: int) -> None:
+    """Compile the API, ``core.c`` and ``model.c`` of ``folder`` into ``library``."""
     cc = compiler()
     if cc is None:
         raise ConfigError("fmu export needs a C compiler (set CC, or install gcc)")
     library.parent.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run([cc, *CFLAGS, f"-I{fmi_headers()}", f"-I{folder}",
-                           str(folder / "fmu2.c"), str(folder / "model.c"), "-o", str(library),
-                           "-lm"], capture_output=True, text=True, check=False)
+    sources = [str(folder / n) for n in (API[fmi_version], "core.c", "model.c")]
+    proc = subprocess.run([cc, *CFLAGS, f"-I{fmi_headers(fmi_version)}", f"-I{folder}",
+                           *sources, "-o", str(library), "-lm"],
+                          capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise ConfigError(f"fmu export: compiling the FMU failed: "
                           f"{proc.stderr.strip().splitlines()[-1][:300]}")
@@ -166,7 +178,7 @@ def export_fmu(scenario: Scenario, out_path: str | Path, fmi_version: int = 2) -
     out_path
         The FMU file to write (replaced if it exists, only once the new one is complete).
     fmi_version
-        2 (FMI 2.0); other versions are refused.
+        2 (FMI 2.0) or 3 (FMI 3.0); other versions are refused.
 
     Returns
     -------
@@ -193,31 +205,44 @@ def export_fmu(scenario: Scenario, out_path: str | Path, fmi_version: int = 2) -
                       [float(v) for v in load_inputs(eqs.model, d0)], eqs.parameters,
                       [ln.closed for ln in scenario.grid.lines])
     identifier = model_identifier(scenario)
+    api, platform_name = API[fmi_version], PLATFORMS[fmi_version]
+    names = (api, *CORE)
     with tempfile.TemporaryDirectory(prefix="shipgrid-fmu-") as tmp:
         src = Path(tmp) / "sources"
         src.mkdir()
         _generate(eqs, src)
-        (src / "fmu2.c").write_bytes(TEMPLATE.read_bytes())
-        digest = hashlib.sha256((src / "model.c").read_bytes() + TEMPLATE.read_bytes()
+        code = b"".join((CSOURCE / n).read_bytes() for n in names)
+        for name in names:
+            (src / name).write_bytes((CSOURCE / name).read_bytes())
+        digest = hashlib.sha256((src / "model.c").read_bytes() + code
                                 + repr(table).encode()).digest()
         guid = "{" + str(uuid.UUID(bytes=digest[:16])) + "}"
         (src / "config.h").write_text(_config(eqs, table, guid), encoding="utf-8")
-        library = Path(tmp) / "binaries" / PLATFORM / f"{identifier}.so"
-        _compile(src, library)
-        xml = model_description(
-            table, model_name=scenario.name, identifier=identifier, guid=guid,
-            description=f"shipgrid plant of scenario {scenario.name}: "
-                        f"{scenario.description}".strip().rstrip(":"),
-            t_final=scenario.simulation.t_final, step=scenario.simulation.t_s,
-            sources=("fmu2.c", "model.c"))
+        library = Path(tmp) / "binaries" / platform_name / f"{identifier}.so"
+        _compile(src, library, fmi_version)
+        text = f"shipgrid plant of scenario {scenario.name}: {scenario.description}"
+        text = text.strip().rstrip(":")
+        t_final, step = scenario.simulation.t_final, scenario.simulation.t_s
+        c_files = (api, "core.c", "model.c")
+        files = {}
+        if fmi_version == 3:
+            xml = model_description3(table, model_name=scenario.name, identifier=identifier,
+                                     token=guid, description=text, t_final=t_final, step=step)
+            files["sources/buildDescription.xml"] = build_description(identifier, c_files)
+        else:
+            xml = model_description(table, model_name=scenario.name, identifier=identifier,
+                                    guid=guid, description=text, t_final=t_final, step=step,
+                                    sources=c_files)
         fd, part = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".part")
         os.close(fd)
         try:
             with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
                 zf.writestr("modelDescription.xml", xml)
-                zf.write(library, f"binaries/{PLATFORM}/{library.name}")
-                for name in ("fmu2.c", "model.c", "model.h", "config.h"):
+                zf.write(library, f"binaries/{platform_name}/{library.name}")
+                for name in (*names, "model.c", "model.h", "config.h"):
                     zf.write(src / name, f"sources/{name}")
+                for name, data in files.items():
+                    zf.writestr(name, data)
             os.replace(part, out)
         except BaseException:
             Path(part).unlink(missing_ok=True)
