@@ -190,6 +190,13 @@ def test_fmpy_simulation_matches_the_native_plant(cases, name: str) -> None:
     """FMPy's own co-simulation of the FMU under the recorded run's inputs: every sample
     within 0.05 V and 0.5 A of shipgrid's plant."""
     s, fmu, run = cases[name]
+    _round_trip(s, fmu, run)
+
+
+def _round_trip(s: Scenario, fmu: Path, run) -> np.ndarray:
+    """FMPy's co-simulation of ``fmu`` under ``run``'s inputs, checked against ``run``;
+    its sampled states."""
+    name = s.name
     plan = s.plan()
     assert not plan.inner_breakpoints  # the loads are constant between samples
     res = fmpy.simulate_fmu(str(fmu), stop_time=s.simulation.t_final,
@@ -209,6 +216,7 @@ def test_fmpy_simulation_matches_the_native_plant(cases, name: str) -> None:
     assert np.abs(got[:, amps] - native.x[:, amps]).max() < A_TOL
     if name == "two-zone-split":
         assert np.all(got[native.t > 0.5][:, model.state_names.index("I_XT1")] == 0.0)
+    return got
 
 
 @pytest.mark.parametrize("name", ["paper", "two-zone-split"])
@@ -291,16 +299,17 @@ def test_cli_export_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main(["fmu", "export", "paper", "--out", str(out)]) == 0
     assert validate_fmu(str(out)) == []
     for args, message in (
-            (["--fmi", "3"], "FMI 3 is not supported"),
+            (["--fmi", "3"], "trip events, which the FMU has no input for"),
             ([], "trip events, which the FMU has no input for")):
         target = tmp_path / "refused.fmu"
-        scenario = "paper" if args else "paper-sg-trip"
-        assert main(["fmu", "export", scenario, "--out", str(target), *args]) == 2
+        assert main(["fmu", "export", "paper-sg-trip", "--out", str(target), *args]) == 2
         err = capsys.readouterr().err
         assert message in err
         assert err.count("\n") == 1
         assert not target.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ship.fmu"]  # no partial file left
+    with pytest.raises(ConfigError, match="FMI 4 is not supported; this export writes FMI 2, 3"):
+        export_fmu(load_scenario("paper"), tmp_path / "v4.fmu", fmi_version=4)
 
 
 @pytest.mark.slow
@@ -365,3 +374,124 @@ def test_the_plant_table_is_checked_naming_the_field() -> None:
         data["plant"] = table
         with pytest.raises(ConfigError, match=re.escape(message)):
             Scenario.from_dict(data)
+
+
+# ---- FMI 3.0 -------------------------------------------------------------------------------
+
+class _Fmi3Cases(dict):
+    """Each case as an FMI 3.0 FMU, exported when first asked for (its native run is that
+    of ``cases``)."""
+
+    def __init__(self, cases: dict, folder: Path) -> None:
+        super().__init__()
+        self._cases, self._folder = cases, folder
+
+    def __missing__(self, name: str) -> tuple[Scenario, Path]:
+        s = self._cases[name][0]
+        self[name] = (s, export_fmu(s, self._folder / f"{name}.fmu", fmi_version=3))
+        return self[name]
+
+
+@pytest.fixture(scope="module")
+def cases3(cases, tmp_path_factory: pytest.TempPathFactory) -> _Fmi3Cases:
+    return _Fmi3Cases(cases, tmp_path_factory.mktemp("fmu3"))
+
+
+@pytest.mark.parametrize("name", ["paper", pytest.param("two-zone-split",
+                                                        marks=pytest.mark.slow)])
+def test_fmi3_export_passes_fmpys_validation(cases3, name: str) -> None:
+    """FMI 3.0: fmiVersion, instantiationToken, Float64/Boolean variables with their
+    starts and units, the independent time, Output and InitialUnknown elements, the
+    x86_64-linux binary, buildDescription.xml and the shared core among the sources."""
+    s, fmu = cases3[name]
+    assert validate_fmu(str(fmu)) == []
+    md = fmpy.read_model_description(str(fmu), validate=True)
+    assert md.fmiVersion == "3.0"
+    assert re.fullmatch(r"\{[0-9a-f-]{36}\}", md.instantiationToken)
+    by_name = {v.name: v for v in md.modelVariables}
+    model = GridModel(s.grid)
+    for n, x in zip(model.state_names, s.plan().x0, strict=True):
+        assert (by_name[n].type, by_name[n].causality, by_name[n].initial) == (
+            "Float64", "output", "exact")
+        assert float(by_name[n].start) == pytest.approx(x, rel=1e-12)
+    assert by_name["time"].causality == "independent"
+    assert {by_name[f"P_{u.name}"].unit for u in s.grid.units} == {"W"}
+    assert by_name["grid.units[0].R"].unit == "Ohm"
+    assert {u.name for u in md.unitDefinitions} >= {"V", "A", "W", "Ohm", "s"}
+    refs = [v.valueReference for v in md.modelVariables]
+    assert len(set(refs)) == len(refs)  # unique across types
+    outputs = [v for v in md.modelVariables if v.causality == "output"]
+    assert [u.variable for u in md.outputs] == outputs
+    assert [u.variable for u in md.initialUnknowns] == [
+        v for v in outputs if v.initial == "calculated"]
+    if s.grid.is_network:
+        assert by_name["closed_XT1"].type == "Boolean"
+        assert by_name["closed_XT1"].start in ("true", True)
+    with zipfile.ZipFile(fmu) as zf:
+        names = zf.namelist()
+    assert f"binaries/x86_64-linux/shipgrid_{name.replace('-', '_')}.so" in names
+    assert {"sources/buildDescription.xml", "sources/fmu3.c", "sources/core.c",
+            "sources/core.h"} <= set(names)
+    assert "sources/fmu2.c" not in names
+
+
+@pytest.mark.parametrize("name", ["paper", pytest.param("two-zone-split",
+                                                        marks=pytest.mark.slow)])
+def test_fmi3_simulation_matches_the_native_plant(cases, cases3, name: str) -> None:
+    """FMPy's co-simulation of the FMI 3 FMU under the recorded run's inputs: within 0.05 V
+    and 0.5 A of shipgrid's plant at every sample, and the FMI 2 FMU's numbers exactly (the
+    same equations, the same integrator)."""
+    s, fmu2, run = cases[name]
+    got3 = _round_trip(s, cases3[name][1], run)
+    np.testing.assert_array_equal(got3, _round_trip(s, fmu2, run))
+
+
+def test_fmi3_c_api(cases3) -> None:
+    """The FMI 3 calls themselves: doStep's outputs, lastSuccessfulTime, time, a Reset that
+    starts over to the same numbers, an unsupported call is fmi3Error with its reason, a
+    wrong instantiation token is refused."""
+    from fmpy.fmi3 import FMU3Slave
+
+    s, fmu = cases3["paper"]
+    md = fmpy.read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    folder = fmpy.extract(str(fmu))
+    slave = FMU3Slave(guid=md.instantiationToken, unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="t")
+
+    def run_once() -> list[float]:
+        slave.enterInitializationMode(startTime=0.0)
+        slave.setFloat64([vr["P_CPL"]], [6e6])
+        slave.exitInitializationMode()
+        for k in range(4):
+            assert slave.doStep(0.005 * k, 0.005) == (False, False, False,
+                                                       pytest.approx(0.005 * (k + 1)))
+        assert slave.getFloat64([vr["time"]]) == [pytest.approx(0.02)]
+        return slave.getFloat64([vr["Vo"], vr["P_SGa"]])
+
+    try:
+        slave.instantiate()
+        first = run_once()
+        assert abs(first[0] - s.plan().x0[0]) > 1.0  # the load step is seen
+        slave.reset()
+        assert run_once() == first
+        with pytest.raises(Exception, match=r"status 3 \(error\)"):
+            slave.getFMUState()
+        with pytest.raises(Exception, match=r"status 3 \(error\)"):
+            slave.setFloat64([vr["Vo"]], [1.0])  # a state, after initialisation
+        slave.terminate()
+    finally:
+        slave.freeInstance()
+    bad = FMU3Slave(guid="{0}", unzipDirectory=folder,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="b")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        bad.instantiate()
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_fmi3_cli_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ship.fmu"
+    assert main(["fmu", "export", "paper", "--out", str(out), "--fmi", "3"]) == 0
+    assert "(FMI 3.0 co-simulation)" in capsys.readouterr().out
+    assert fmpy.read_model_description(str(out), validate=True).fmiVersion == "3.0"

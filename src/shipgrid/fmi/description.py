@@ -85,7 +85,7 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
         out.append(Variable(prm.name, prm.unit, prm.description, len(out), "parameter",
                             "fixed", "exact", prm.value))
     out.append(Variable("integrator.rtol", "1", "relative tolerance of the embedded RODAS4 "
-                        "integrator (the importer's tolerance at setup or initialisation replaces it)", len(out),
+                        "integrator (a tolerance the importer gives replaces it)", len(out),
                         "parameter", "fixed", "exact", RTOL))
     out.append(Variable("integrator.atol", "", "absolute tolerance of the embedded integrator "
                         "on every state (V, A; 1 for a SOC)", len(out), "parameter", "fixed",

@@ -32,8 +32,13 @@ from ..controllers.codegen import compiler
 from ..errors import ConfigError
 from ..plant.events import EventKind
 from ..scenario import Scenario
-from .description import (Variable, build_description, model_description,
-                          model_description3, variables)
+from .description import (
+    Variable,
+    build_description,
+    model_description,
+    model_description3,
+    variables,
+)
 from .equations import PlantEquations, plant_equations
 from .variables import load_inputs, signals
 
