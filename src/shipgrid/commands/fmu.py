@@ -1,8 +1,8 @@
 """``shipgrid fmu export SCENARIO --out ship.fmu [--fmi 2|3]``: the plant as an FMU.
 
-Writes the scenario's plant as an FMI 2.0 co-simulation FMU (docs/fmi.md,
+Writes the scenario's plant as an FMI 2.0 or 3.0 co-simulation FMU (docs/fmi.md,
 :func:`~shipgrid.fmi.export.export_fmu`). Exit 0 written, 2 bad input (one line on stderr
-naming what: an unknown scenario, FMI 3, what the FMU cannot carry).
+naming what: an unknown scenario, what the FMU cannot carry).
 """
 
 from __future__ import annotations
@@ -36,10 +36,11 @@ def add_fmu(sub: Subcommands) -> None:
     e = actions.add_parser("export", help="write the scenario's plant as an FMU",
                            description="Write the plant of SCENARIO (its grid, limits and "
                                        "state of charge, started at its t = 0 operating "
-                                       "point) as a self-contained FMI 2.0 co-simulation FMU "
-                                       "for linux64. Exit 0 written, 2 bad input.")
+                                       "point) as a self-contained FMI 2.0 or 3.0 "
+                                       "co-simulation FMU for Linux on x86-64. Exit 0 "
+                                       "written, 2 bad input.")
     e.add_argument("scenario", metavar="SCENARIO", help="a built-in name or a TOML file")
     e.add_argument("--out", required=True, metavar="FILE", help="the FMU to write (.fmu)")
     e.add_argument("--fmi", type=int, choices=(2, 3), default=2,
-                   help="the FMI version (2; 3 is refused: not yet written)")
+                   help="the FMI version: 2 (FMI 2.0, the default) or 3 (FMI 3.0)")
     e.set_defaults(func=cmd_fmu_export)
