@@ -272,8 +272,8 @@ def test_bad_fmus_are_refused_in_one_line(cases, tmp_path: Path) -> None:
     junk.write_bytes(b"not a zip")
     bad = {
         "not an FMU (not a zip file)": junk,
-        "FMI 3.0; FmuPlant runs FMI 2.0": _rewritten(fmu, tmp_path / "v3.fmu",
-                                                     b'fmiVersion="2.0"', b'fmiVersion="3.0"'),
+        "FMI 4.0; FmuPlant runs FMI 2.0 and 3.0": _rewritten(
+            fmu, tmp_path / "v4.fmu", b'fmiVersion="2.0"', b'fmiVersion="4.0"'),
         "model exchange only": _rewritten(fmu, tmp_path / "me.fmu",
                                           rb"<CoSimulation .*?</CoSimulation>",
                                           b'<ModelExchange modelIdentifier="shipgrid_paper"/>'),
@@ -495,3 +495,15 @@ def test_fmi3_cli_export(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert main(["fmu", "export", "paper", "--out", str(out), "--fmi", "3"]) == 0
     assert "(FMI 3.0 co-simulation)" in capsys.readouterr().out
     assert fmpy.read_model_description(str(out), validate=True).fmiVersion == "3.0"
+
+
+def test_closed_loop_around_the_fmi3_fmu(cases, cases3) -> None:
+    """nmpc-central around FmuPlant of the FMI 3 FMU (FMU3Slave; its inputs held over each
+    communication step) against the native run: MAPE and cost within 0.1 %."""
+    s, _, native = cases["paper"]
+    run = run_scenario(s, plant=functools.partial(FmuPlant, cases3["paper"][1]))
+    assert run.result.complete, run.result.message
+    assert run.metrics["plant_integrator"]["method"] == "fmu"
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert run.metrics[key] == pytest.approx(native.metrics[key], rel=REL_TOL), key
+    assert np.abs(run.result.x - native.result.x).max() < A_TOL

@@ -1,9 +1,10 @@
 """An FMU as the closed loop's plant: :class:`FmuPlant`, by the protocol of shipgrid.loop.plant.
 
-Any FMI 2.0 co-simulation FMU with the plant's variables (:mod:`~shipgrid.fmi.variables`,
-by their timeseries names or by a ``mapping``) takes the place of shipgrid's own plant: the
-exported one, or one's own detailed model of the ship under shipgrid's controllers. FMPy
-loads and calls it (``fmpy.fmi2.FMU2Slave``).
+Any FMI 2.0 or 3.0 co-simulation FMU with the plant's variables
+(:mod:`~shipgrid.fmi.variables`, by their timeseries names or by a ``mapping``) takes the
+place of shipgrid's own plant: the exported one, or one's own detailed model of the ship
+under shipgrid's controllers. FMPy loads and calls it (``fmpy.fmi2.FMU2Slave``, or
+``fmpy.fmi3.FMU3Slave`` behind the same calls, :class:`_Slave3`).
 
 Over a segment [a, a + h] the plant holds δV and sets the loads d0 + ḋ·(t − a) at every
 point of the output grid (with their rate ḋ as the inputs' derivative where the FMU
@@ -42,7 +43,10 @@ from ..scenario import Scenario
 from .variables import Role, load_inputs, signals
 
 PLATFORM = "linux64"
-"""The binaries FmuPlant loads."""
+"""The binaries FmuPlant loads (FMPy's name for FMI 2's linux64 and FMI 3's x86_64-linux)."""
+
+VERSIONS = ("2.0", "3.0")
+"""The FMI versions FmuPlant runs."""
 
 
 def _fmpy() -> Any:
@@ -54,7 +58,7 @@ def _fmpy() -> Any:
 
 
 def read_fmu(path: str | Path) -> Any:
-    """The model description of the FMI 2.0 co-simulation FMU at ``path``, checked.
+    """The model description of the FMI 2.0 or 3.0 co-simulation FMU at ``path``, checked.
 
     Raises
     ------
@@ -78,8 +82,9 @@ def read_fmu(path: str | Path) -> Any:
         version = ET.fromstring(xml).get("fmiVersion")
     except ET.ParseError as err:
         raise ConfigError(f"{where}: modelDescription.xml is not XML ({err})") from None
-    if version != "2.0":
-        raise ConfigError(f"{where}: FMI {version}; FmuPlant runs FMI 2.0 co-simulation FMUs")
+    if version not in VERSIONS:
+        raise ConfigError(f"{where}: FMI {version}; FmuPlant runs FMI 2.0 and 3.0 "
+                          f"co-simulation FMUs")
     try:
         md = fmpy.read_model_description(str(p), validate=True)
     except Exception as err:  # FMPy raises bare exceptions for a broken description
@@ -123,7 +128,8 @@ def resolve(md: Any, model: GridModel, mapping: Mapping[str, str] | None = None,
             raise ConfigError(f"{where}: no variable {name!r} for the {what}; map it with "
                               f"mapping={{{s.name!r}: '<its name in the FMU>'}}")
         causality = "output" if s.role in (Role.STATE, Role.POWER) else "input"
-        kind = "Boolean" if s.role is Role.BREAKER else "Real"
+        kind = ("Boolean" if s.role is Role.BREAKER
+                else "Float64" if md.fmiVersion == "3.0" else "Real")
         if v.causality != causality or v.type != kind:
             raise ConfigError(f"{where}: variable {name!r} ({what}) is a {v.causality} "
                               f"{v.type}, expected a {causality} {kind}")
@@ -152,13 +158,76 @@ class _Rate:
         return out.reshape(-1) if self._one_bus else out
 
 
+class _Slave3:
+    """FMPy's FMU3Slave behind the FMI 2 calls FmuPlant makes.
+
+    setReal/getReal are setFloat64/getFloat64, the start time of setupExperiment is given at
+    enterInitializationMode, and a doStep that asks to terminate is an error.
+    """
+
+    def __init__(self, md: Any, folder: str) -> None:
+        from fmpy.fmi3 import FMU3Slave
+
+        self._fmu = FMU3Slave(guid=md.instantiationToken, unzipDirectory=folder,
+                              modelIdentifier=md.coSimulation.modelIdentifier,
+                              instanceName="shipgrid")
+        self._start = 0.0
+
+    @property
+    def component(self) -> Any:
+        return getattr(self._fmu, "component", None)
+
+    def instantiate(self) -> None:
+        self._fmu.instantiate()
+
+    def setupExperiment(self, startTime: float = 0.0) -> None:
+        self._start = startTime
+
+    def enterInitializationMode(self) -> None:
+        self._fmu.enterInitializationMode(startTime=self._start)
+
+    def exitInitializationMode(self) -> None:
+        self._fmu.exitInitializationMode()
+
+    def setReal(self, vr: list[int], values: list[float]) -> None:
+        self._fmu.setFloat64(vr, values)
+
+    def getReal(self, vr: list[int]) -> list[float]:
+        return list(self._fmu.getFloat64(vr))
+
+    def setBoolean(self, vr: list[int], values: list[bool]) -> None:
+        self._fmu.setBoolean(vr, values)
+
+    def doStep(self, currentCommunicationPoint: float,
+               communicationStepSize: float) -> None:
+        _, stop, _, _ = self._fmu.doStep(currentCommunicationPoint, communicationStepSize)
+        if stop:
+            raise RuntimeError("fmi3DoStep asked to terminate the simulation")
+
+    def terminate(self) -> None:
+        self._fmu.terminate()
+
+    def freeInstance(self) -> None:
+        self._fmu.freeInstance()
+
+
+def _slave(md: Any, folder: str) -> Any:
+    """FMPy's co-simulation slave of the FMU extracted in ``folder`` (FMI 2 or 3)."""
+    if md.fmiVersion == "3.0":
+        return _Slave3(md, folder)
+    from fmpy.fmi2 import FMU2Slave
+
+    return FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName="shipgrid")
+
+
 class FmuPlant:
     """A co-simulation FMU as the plant of ``plan``, by the protocol of shipgrid.loop.plant.
 
     Parameters
     ----------
     fmu
-        The FMU file (FMI 2.0, co-simulation, a linux64 binary).
+        The FMU file (FMI 2.0 or 3.0, co-simulation, a binary for Linux on x86-64).
     plan
         The run's plan: its model names the signals, its x0 is the initial state (set into
         the FMU where its state outputs can be set before initialisation, ``initial`` exact
@@ -182,7 +251,6 @@ class FmuPlant:
     def __init__(self, fmu: str | Path, plan: RunPlan,
                  mapping: Mapping[str, str] | None = None, step: float | None = None) -> None:
         fmpy = _fmpy()
-        from fmpy.fmi2 import FMU2Slave
 
         self._path = Path(fmu)
         if step is not None:
@@ -213,9 +281,7 @@ class FmuPlant:
         self._dir = tempfile.mkdtemp(prefix="shipgrid-fmuplant-")
         try:
             fmpy.extract(str(self._path), self._dir)
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir,
-                                  modelIdentifier=md.coSimulation.modelIdentifier,
-                                  instanceName="shipgrid")
+            self._fmu = _slave(md, self._dir)
         except Exception as err:  # a broken archive or binary
             shutil.rmtree(self._dir, ignore_errors=True)
             raise ConfigError(f"fmu {self._path}: cannot load its binary ({err})") from None
