@@ -204,6 +204,9 @@ class _Slave3:
         if stop:
             raise RuntimeError("fmi3DoStep asked to terminate the simulation")
 
+    def reset(self) -> None:
+        self._fmu.reset()
+
     def terminate(self) -> None:
         self._fmu.terminate()
 
@@ -211,8 +214,11 @@ class _Slave3:
         self._fmu.freeInstance()
 
 
-def _slave(md: Any, folder: str) -> Any:
-    """FMPy's co-simulation slave of the FMU extracted in ``folder`` (FMI 2 or 3)."""
+def fmu_slave(md: Any, folder: str) -> Any:
+    """FMPy's co-simulation slave of the FMU of description ``md`` extracted in ``folder``.
+
+    FMI 2: ``FMU2Slave``; FMI 3: ``FMU3Slave`` behind the same calls (:class:`_Slave3`).
+    """
     if md.fmiVersion == "3.0":
         return _Slave3(md, folder)
     from fmpy.fmi2 import FMU2Slave
@@ -281,7 +287,7 @@ class FmuPlant:
         self._dir = tempfile.mkdtemp(prefix="shipgrid-fmuplant-")
         try:
             fmpy.extract(str(self._path), self._dir)
-            self._fmu = _slave(md, self._dir)
+            self._fmu = fmu_slave(md, self._dir)
         except Exception as err:  # a broken archive or binary
             shutil.rmtree(self._dir, ignore_errors=True)
             raise ConfigError(f"fmu {self._path}: cannot load its binary ({err})") from None
