@@ -175,6 +175,10 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h,
 }
 
 /* ---- what this FMU does not support: fmi3Error, and why ------------------------------- */
+/* (their parameters are unused by design) */
+#if defined(__GNUC__)
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+#endif
 
 #define UNSUPPORTED(fn, why, ...)                                                   \
     fmi3Status fn(fmi3Instance c, __VA_ARGS__) { return fail(CORE(c), #fn ": %s", why); }
