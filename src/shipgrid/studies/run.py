@@ -31,7 +31,7 @@ from ..plant.profiles import LoadProfile
 from ..plant.uncertainty import UncertaintySettings
 from ..record import Run
 from ..results import SimulationResult
-from ..scenario import Scenario, event_times
+from ..scenario import Scenario
 from ..settings import ControllerKind
 from ..simulate import COLLAPSE_FRACTION, close_loop
 
@@ -257,7 +257,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
                                        solver_options, checkpoint, warnings, controller, bands,
                                        plant)
     tic = time.perf_counter()
-    metrics = compute_metrics(result, event_times(scenario)).with_items(
+    metrics = compute_metrics(result, plan.event_times).with_items(
         solver=solver_summary(used))
     result.wall_time.book("output", time.perf_counter() - tic)
     if observer is not None:
@@ -269,7 +269,7 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
         nominal, _, _ = _simulate(scenario, plan.on_schedule(), UncertaintySettings(), None,
                                   solver_options, None, warnings, plant=plant)
         metrics = metrics.with_items(degradation=degradation(
-            metrics, compute_metrics(nominal, event_times(scenario))))
+            metrics, compute_metrics(nominal, plan.event_times)))
     return Run(scenario, result, metrics, warnings)
 
 
@@ -368,7 +368,7 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
     save = None
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:
-            checkpoint(Run(scenario, partial, compute_metrics(partial, event_times(scenario)),
+            checkpoint(Run(scenario, partial, compute_metrics(partial, plan.event_times),
                            warnings))
     measurement = Measurement(unc.noise(plan.model), delay=scenario.measurement.delay,
                               rows=None if len(rows) == plan.model.nx else rows)
