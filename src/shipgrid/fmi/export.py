@@ -67,13 +67,10 @@ def fmi_headers(fmi_version: int = 2) -> Path:
     Raises
     ------
     ConfigError
-        If FMPy is not installed.
+        If that FMPy has no header of ``fmi_version``.
     """
-    try:
-        import fmpy
-    except ImportError:
-        raise ConfigError("fmu export needs FMPy for the FMI headers: pip install "
-                          "'fmpy>=0.3.20'") from None
+    import fmpy  # imported where it is used: `import shipgrid` does not load it
+
     folder = Path(fmpy.__file__).parent / "c-code"
     header = f"fmi{fmi_version}Functions.h"
     if not (folder / header).is_file():

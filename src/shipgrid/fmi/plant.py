@@ -49,14 +49,6 @@ VERSIONS = ("2.0", "3.0")
 """The FMI versions FmuPlant runs."""
 
 
-def _fmpy() -> Any:
-    try:
-        import fmpy
-    except ImportError:
-        raise ConfigError("FmuPlant needs FMPy: pip install 'fmpy>=0.3.20'") from None
-    return fmpy
-
-
 def read_fmu(path: str | Path) -> Any:
     """The model description of the FMI 2.0 or 3.0 co-simulation FMU at ``path``, checked.
 
@@ -67,7 +59,7 @@ def read_fmu(path: str | Path) -> Any:
         or one FMPy's validation refuses, another FMI version, no co-simulation interface
         (model exchange only), no binary for linux64.
     """
-    fmpy = _fmpy()
+    import fmpy  # imported where it is used: `import shipgrid` does not load it
     p = Path(path)
     where = f"fmu {p}"
     if not p.is_file():
@@ -256,7 +248,7 @@ class FmuPlant:
 
     def __init__(self, fmu: str | Path, plan: RunPlan,
                  mapping: Mapping[str, str] | None = None, step: float | None = None) -> None:
-        fmpy = _fmpy()
+        import fmpy
 
         self._path = Path(fmu)
         if step is not None:
