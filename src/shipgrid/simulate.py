@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import fields, replace
 from typing import Any
 
@@ -153,7 +153,8 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     _STOP.clear()
     clock, measurement = WallClock(), measurement or Measurement()
     if observer is None and not measurement.full(plan.model.nx):
-        raise ConfigError(unobserved(plan.model, measurement))
+        raise ConfigError(unobserved(plan.model, () if measurement.rows is None
+                                     else measurement.rows))
     faults = FaultSchedule(plan, controller.model if isinstance(controller, ModelBased)
                            else plan.model)
     horizon = max(1, int(controller.horizon))
@@ -240,10 +241,10 @@ def _integrate(plan: RunPlan, k: int, u: FloatArray, plant: Plant, faults: Fault
     return x_end
 
 
-def unobserved(model: GridModel, measurement: Measurement) -> str:
-    """Why a run whose measurement leaves states out cannot start without an estimator."""
-    rows = set() if measurement.rows is None else {int(i) for i in measurement.rows}
-    missing = [n for i, n in enumerate(model.state_names) if i not in rows]
+def unobserved(model: GridModel, rows: Iterable[int]) -> str:
+    """Why a run measuring only the states ``rows`` cannot start without an estimator."""
+    measured = {int(i) for i in rows}
+    missing = [n for i, n in enumerate(model.state_names) if i not in measured]
     return (f"measurement.signals: {', '.join(missing)} not measured, and the controller "
             f"needs the full state: measure every state (signals = [\"*\"]) or set "
             f"estimation.estimator = \"ekf\" to estimate them")

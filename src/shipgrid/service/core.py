@@ -42,7 +42,6 @@ from ..controllers.base import Adaptive, Controller, ModelBased, Preparing, Prev
 from ..errors import ConfigError
 from ..estimation.ekf import ExtendedKalmanFilter
 from ..loop.faults import FaultSchedule
-from ..loop.measurement import Measurement
 from ..loop.plan import RunPlan
 from ..scenario import Scenario
 from ..simulate import unobserved
@@ -138,7 +137,7 @@ class ServiceCore:
         self.rows = self.scenario.measurement.rows(model.state_names)
         self.observer = scenario_observer(self.scenario, self.plan)
         if self.observer is None and len(self.rows) != model.nx:
-            raise ConfigError(unobserved(model, Measurement(rows=self.rows)))
+            raise ConfigError(unobserved(model, self.rows))
         self.namespace = Namespace.of(model, self.scenario.nmpc.dv_max,
                                       None if len(self.rows) == model.nx else self.rows)
         self._faults = FaultSchedule(self.plan, self.controller.model
