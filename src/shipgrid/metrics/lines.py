@@ -57,7 +57,8 @@ def summary_lines(metrics: Mapping[str, Any], controller: str) -> list[str]:
           f"{s['bounds'][0]:g} – {s['bounds'][1]:g}, outside {vu(f'soc.{k}.outside_s')})"
           for k, s in metrics["soc"].items()],
         *([f"  estimation            {v('estimation.estimator')}: Vo offset "
-           f"{vu('estimation.offset_V')} (without {vu('estimation.offset_without_V')}); "
+           f"{vu('estimation.offset_V')} (without {vu('estimation.offset_without_V')}) "
+           f"{where('estimation.offset_V')}; "
            f"step median {vu('estimation.step_us.median')}"] if metrics.get("estimation")
           else []),
     ]

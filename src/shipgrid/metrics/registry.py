@@ -22,7 +22,7 @@ from typing import Any
 
 from ..envelope import BANDS
 from ..errors import ConfigError
-from .spec import MetricSpec, Source
+from .spec import MetricSpec, Source, Where
 
 RECOVERY_BAND = 0.001
 """Voltage recovered: |Vo − V_ref| < 0.1 % of V_ref (docs/model.md §10.4)."""
@@ -335,32 +335,34 @@ def _stability() -> list[MetricSpec]:
 
 
 def _estimation() -> list[MetricSpec]:
-    def spec(key: str, label: str, unit: str, better: Any, fmt: str, text: str,
-             short: str = "") -> MetricSpec:
-        return MetricSpec(f"estimation.{key}", label, unit, better, fmt, description=text,
+    def spec(key: str, label: str, unit: str, better: Any, text: str, short: str = "",
+             where: Where | None = None) -> MetricSpec:
+        return MetricSpec(f"estimation.{key}", label, unit, better, ".3g", where, text,
                           short=short, source="estimation")
 
+    steady = ("the mean, over the windows between load events of at least 1 s, of "
+              "|mean Vo − V_ref| over the last half of each window")
     return [
-        spec("estimator", "estimator", "", None, "s", "the estimator in the measurement step "
+        spec("estimator", "estimator", "", None, "the estimator in the measurement step "
              "([estimation] estimator)"),
-        spec("offset_V", "steady offset of Vo with the estimator", "V", "lower", ".3g",
-             "|mean Vo − V_ref| over the last second before each load event, the largest",
-             short="Vo offset"),
-        spec("offset_without_V", "steady offset of Vo without an estimator", "V", "lower",
-             ".3g", "the same figure of the run beside it: the full state measured, no "
-                    "estimator", short="Vo offset without"),
-        spec("offset_removed_V", "steady offset removed by the estimator", "V", "higher",
-             ".3g", "offset_without_V − offset_V", short="offset removed"),
-        spec("rmse_V", "RMS error of the estimated voltages", "V", "lower", ".3g",
-             "bus voltages and V_C, estimated against the plant's, over the samples"),
-        spec("rmse_A", "RMS error of the estimated currents", "A", "lower", ".3g",
-             "unit and line currents, estimated against the plant's, over the samples"),
-        spec("rmse_load_W", "RMS error of the estimated loads", "W", "lower", ".3g",
+        spec("offset_V", "steady offset of Vo with the estimator, at the samples", "V", "lower",
+             steady, short="Vo offset", where="samples"),
+        spec("offset_without_V", "steady offset of Vo without an estimator, at the samples",
+             "V", "lower", f"{steady}, in the run beside it: the full state measured, no "
+                           f"estimator", short="Vo offset without", where="samples"),
+        spec("offset_removed_V", "steady offset removed by the estimator, at the samples",
+             "V", "higher", "offset_without_V − offset_V", short="offset removed",
+             where="samples"),
+        spec("rmse_V", "RMS error of the estimated voltages, at the samples", "V", "lower",
+             "bus voltages and V_C, estimated against the plant's", where="samples"),
+        spec("rmse_A", "RMS error of the estimated currents, at the samples", "A", "lower",
+             "unit and line currents, estimated against the plant's"),
+        spec("rmse_load_W", "RMS error of the estimated loads, at the samples", "W", "lower",
              "the loads the filter's model needs against the plant's (under a model error "
              "not the load deviation itself, docs/nmpc.md §12)"),
-        spec("step_us.median", "estimator step, median", "µs", "lower", ".3g",
+        spec("step_us.median", "estimator step, median", "µs", "lower",
              "wall time of one estimator step", short="estimator median"),
-        spec("step_us.worst", "estimator step, worst", "µs", "lower", ".3g",
+        spec("step_us.worst", "estimator step, worst", "µs", "lower",
              "wall time of the longest estimator step", short="estimator worst"),
     ]
 
