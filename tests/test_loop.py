@@ -3,6 +3,9 @@ the measurement step and the wall clock, each against what it must do on its own
 
 from __future__ import annotations
 
+import os
+import signal
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -203,6 +206,27 @@ def test_a_stop_asked_of_one_run_does_not_stop_the_next():
     request_stop()
     r = simulate(paper_grid(), PrimaryControl(4), _profile(), t_final=0.2, t_s=T_S)
     assert r.complete, r.message
+
+
+def test_ctrl_c_inside_a_checkpoint_stops_the_run_after_its_step_with_the_record_whole():
+    """SIGINT sent while a checkpoint is being taken (Python's own handler installed, as in a
+    script): the checkpoint finishes, the loop stops at the end of the next step, and the run
+    so far comes back whole, its message saying it was interrupted. (Raised as a
+    KeyboardInterrupt at whatever line was running, it could leave the recorder half way
+    through a step; the command failed so once, its final files never written.)"""
+    plan = RunPlan.build(paper_grid(), _profile(), SimulationSettings(t_final=2.0, t_s=T_S))
+    taken: list[int] = []
+
+    def checkpoint(partial: sg.SimulationResult) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        taken.append(len(partial.u))  # reached: the signal did not raise inside it
+
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    r = close_loop(plan, PrimaryControl(4), checkpoint=checkpoint, checkpoint_every=10)
+    assert taken == [10]
+    assert not r.complete and r.message == f"interrupted at t = {11 * T_S:.3f} s"
+    assert len(r.u) == 11 and r.x.shape[0] == 12 and len(r.cost) == 11
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back
 
 
 def test_simulate_takes_settings_fields_by_name_and_refuses_others():

@@ -614,11 +614,11 @@ def test_interrupted_run_leaves_valid_files(tmp_path: Path, sig: int) -> None:
     proc = _start(tmp_path, out)
     _wait_for(out / "summary.json", proc)
     proc.send_signal(sig)
-    proc.communicate(timeout=60)
-    assert proc.returncode == 1
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
     summary = _check_valid(out)
     assert summary["complete"] is False
-    assert "interrupted" in summary["message"]
+    assert "interrupted" in summary["message"], err
 
 
 @pytest.mark.slow

@@ -49,15 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _interrupt(signum: int, frame: object) -> None:
-    """SIGINT and SIGTERM: the run stops cleanly after its current step.
+    """SIGINT and SIGTERM: a run stops after its step; outside one, KeyboardInterrupt.
 
-    It saves what it computed (the flag survives a solver that swallows the
-    KeyboardInterrupt).
+    The run saves what it computed (:func:`shipgrid.simulate.stop_or_interrupt`).
     """
-    from .simulate import request_stop
+    from .simulate import stop_or_interrupt
 
-    request_stop()
-    raise KeyboardInterrupt
+    stop_or_interrupt()
 
 
 def _announce_compilations() -> None:

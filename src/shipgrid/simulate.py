@@ -11,9 +11,11 @@ sampling interval, so that no step of the integrator straddles a discontinuity.
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import fields, replace
 from typing import Any
 
@@ -50,14 +52,14 @@ COLLAPSE_FRACTION = 0.5
 """The run ends as a voltage collapse if Vo falls below this fraction of V_ref."""
 
 _STOP = threading.Event()
+_LOOPING = threading.Event()
 
 
 def request_stop() -> None:
     """Ask the running simulation to stop after its current step and return what it has.
 
-    For signal handlers: a KeyboardInterrupt raised while a solver runs may be swallowed by
-    the solver (CasADi reports it as a failed solve); this flag is not. Each run clears it
-    as it starts, so that a stop asked of one run never stops the next.
+    Each run clears the request as it starts, so that a stop asked of one run never stops
+    the next.
     """
     _STOP.set()
 
@@ -65,6 +67,42 @@ def request_stop() -> None:
 def stop_requested() -> bool:
     """Whether :func:`request_stop` was called since the present run started."""
     return _STOP.is_set()
+
+
+def stop_or_interrupt() -> None:
+    """For SIGINT and SIGTERM handlers: stop a run's loop after its step, else interrupt.
+
+    Inside the loop of :func:`close_loop` the request is only noted: the loop ends at the
+    end of the step it is in, with its recorder whole, and returns the run so far (an
+    exception raised at an arbitrary point of the step could leave a step half recorded,
+    or be turned by native code into another error). Outside it (building, compiling,
+    writing) KeyboardInterrupt is raised at once.
+    """
+    request_stop()
+    if not _LOOPING.is_set():
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def _looping() -> Iterator[None]:
+    """Within the block a run's loop is going: SIGINT and SIGTERM stop it after its step.
+
+    The shipgrid commands' handlers see it through :func:`stop_or_interrupt`. So that Ctrl-C
+    in a script or a notebook does too, Python's own SIGINT handler (KeyboardInterrupt at
+    whatever line is running) is replaced by :func:`stop_or_interrupt` for the block, when
+    this is the main thread.
+    """
+    ours = (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+    if ours:
+        signal.signal(signal.SIGINT, lambda signum, frame: stop_or_interrupt())
+    _LOOPING.set()
+    try:
+        yield
+    finally:
+        _LOOPING.clear()
+        if ours:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def simulate(grid: Grid, controller: Controller, profile: LoadProfile,
@@ -169,41 +207,42 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     record.x[0] = plant.state
     loop_start, done, message = time.perf_counter(), 0, "completed"
     try:
-        for k in range(plan.n):
-            t_k, adapt = float(plan.t[k]), 0.0
-            if isinstance(controller, Adaptive) and (told := faults.notice(t_k)) is not None:
+        with _looping():
+            for k in range(plan.n):
+                t_k, adapt = float(plan.t[k]), 0.0
+                if isinstance(controller, Adaptive) and (told := faults.notice(t_k)) is not None:
+                    tic = time.perf_counter()
+                    controller = controller.adapted(told)
+                    adapt = time.perf_counter() - tic
+                live = plant.model.bus_live
+                forecast = (schedule[k:k + horizon] if controller.preview is Preview.SCHEDULE
+                            else np.repeat(record.loads[k][None, :], horizon, axis=0))
+                forecast = forecast * np.repeat(live, 2)  # what a dead bus would draw is shed
+                y = measurement.observe(plant.state)
                 tic = time.perf_counter()
-                controller = controller.adapted(told)
-                adapt = time.perf_counter() - tic
-            live = plant.model.bus_live
-            forecast = (schedule[k:k + horizon] if controller.preview is Preview.SCHEDULE
-                        else np.repeat(record.loads[k][None, :], horizon, axis=0))
-            forecast = forecast * np.repeat(live, 2)  # what a dead bus would draw is shed
-            y = measurement.observe(plant.state)
-            tic = time.perf_counter()
-            if observer is not None:
-                y, forecast = observer.estimate(
-                    y if measurement.rows is None else y[measurement.rows], forecast)
-            action = controller.step(t_k, y, forecast, memory)
-            clock.book("controller", time.perf_counter() - tic + adapt)
-            u, memory = _checked_input(action, plan.model, controller.name, t_k), action.memory
-            if observer is not None:
-                observer.applied(u)
-            record.sample(k, live, u, action.stats, adapt)
-            x_end = _integrate(plan, k, u, plant, faults, record, clock)
-            done = k + 1
-            if progress is not None:
-                progress(done, plan.n)
-            if _STOP.is_set():
-                raise KeyboardInterrupt
-            if checkpoint is not None and done % every == 0 and done < plan.n:
-                tic = time.perf_counter()
-                checkpoint(record.result(done, f"running: {done} of {plan.n} steps",
-                                         plant.model.bus_live, _info(faults, plant)))
-                clock.book("output", time.perf_counter() - tic)
-            if (collapse := _collapse(plan, plant.model, x_end, done)) is not None:
-                message = collapse
-                break
+                if observer is not None:
+                    y, forecast = observer.estimate(
+                        y if measurement.rows is None else y[measurement.rows], forecast)
+                action = controller.step(t_k, y, forecast, memory)
+                clock.book("controller", time.perf_counter() - tic + adapt)
+                u, memory = _checked_input(action, plan.model, controller.name, t_k), action.memory
+                if observer is not None:
+                    observer.applied(u)
+                record.sample(k, live, u, action.stats, adapt)
+                x_end = _integrate(plan, k, u, plant, faults, record, clock)
+                done = k + 1
+                if progress is not None:
+                    progress(done, plan.n)
+                if _STOP.is_set():
+                    raise KeyboardInterrupt
+                if checkpoint is not None and done % every == 0 and done < plan.n:
+                    tic = time.perf_counter()
+                    checkpoint(record.result(done, f"running: {done} of {plan.n} steps",
+                                             plant.model.bus_live, _info(faults, plant)))
+                    clock.book("output", time.perf_counter() - tic)
+                if (collapse := _collapse(plan, plant.model, x_end, done)) is not None:
+                    message = collapse
+                    break
     except ControllerError as err:  # the run so far is kept, and says why it stopped
         message = f"stopped at t = {plan.t[done]:.3f} s: {err}"
     except SolverError as err:

@@ -181,11 +181,11 @@ class RunSignals:
 
     def __call__(self, signum: int, frame: object) -> None:
         """Handle one signal (see the class)."""
-        from ..simulate import request_stop, stop_requested
+        from ..simulate import stop_or_interrupt, stop_requested
 
         if not self.writing and not stop_requested():
-            request_stop()
-            raise KeyboardInterrupt
+            stop_or_interrupt()
+            return
         if self.writing and self._noted:
             raise KeyboardInterrupt
         self._noted = self.writing

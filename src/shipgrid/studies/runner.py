@@ -35,7 +35,7 @@ from ..errors import ConfigError, ShipgridError
 from ..output import atomic_write_bytes
 from ..record import Run
 from ..scenario import Scenario
-from ..simulate import request_stop
+from ..simulate import stop_or_interrupt
 from ..version import __version__
 from .run import run_scenario
 
@@ -297,15 +297,14 @@ def make_backend(workers: int | None, scheduler: str | None, n_jobs: int) -> Bac
 def sigterm_as_interrupt() -> Iterator[None]:
     """Within the block, SIGTERM stops like Ctrl-C (main thread only).
 
-    A simulation running in this process stops too (:func:`shipgrid.simulate.request_stop`).
+    A simulation running in this process stops too (:func:`shipgrid.simulate.stop_or_interrupt`).
     """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        request_stop()
-        raise KeyboardInterrupt
+        stop_or_interrupt()
 
     old = signal.signal(signal.SIGTERM, handler)
     try:
