@@ -12,7 +12,8 @@ from .linear_mpc import LinearMPC
 from .nmpc import NMPC
 from .pi import PIControl
 from .primary import PrimaryControl
-from .settings import NMPCSettings
+from .settings import Decomposition, NMPCSettings
+from .zones import zonal_controller
 
 
 def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettings,
@@ -41,4 +42,6 @@ def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettin
         pi_mode = Mode.CENTRAL if kind is ControllerKind.PI_CENTRAL else Mode.LOCAL
         return PIControl(model, t_s, settings.dv_max, pi_mode)
     mode = Mode.CENTRAL if kind is ControllerKind.NMPC_CENTRAL else Mode.LOCAL
+    if settings.decomposition is Decomposition.ZONES:
+        return zonal_controller(model, settings, t_s, mode, dict(solver_options or {}))
     return NMPC(model, settings, t_s, mode, dict(solver_options or {}))

@@ -96,6 +96,17 @@ class Prediction(StrEnum):
     (:class:`~shipgrid.plant.reduced.ReducedModel`, docs/nmpc.md §11)."""
 
 
+class Decomposition(StrEnum):
+    """Whether CS-II solves one problem for the ship or one per zone."""
+
+    NONE = "none"
+    """One problem for the whole ship."""
+    ZONES = "zones"
+    """One problem per zone (``grid.buses[*].zone``), coupled through the cross-zone lines
+    at their measured flows (:class:`~shipgrid.controllers.zones.ZonalNMPC`,
+    docs/nmpc.md §11)."""
+
+
 class Linearization(StrEnum):
     """Where the linear MPC linearises the plant."""
 
@@ -176,6 +187,11 @@ class NMPCSettings:
         algebraic, the unit currents, V_C and SOC dynamic; the measured state enters through
         each island's capacitance-weighted mean voltage, docs/nmpc.md §11). The NMPCs only:
         the linear MPC linearises the full model.
+    decomposition
+        nmpc-local only: ``"none"`` (one problem for the whole ship) or ``"zones"`` (one
+        CS-II problem per zone of ``grid.buses[*].zone``, each zone seeing the cross-zone
+        lines as loads at their measured flows, so that a step's cost grows linearly with
+        the zones; docs/nmpc.md §11).
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
@@ -200,6 +216,7 @@ class NMPCSettings:
     follow_plant: bool = flag(True)
     prebuild: bool = flag(True)
     prediction: Prediction = Prediction.FULL
+    decomposition: Decomposition = Decomposition.NONE
     linearization: Linearization = Linearization.CURRENT
 
     def __post_init__(self) -> None:
@@ -208,6 +225,7 @@ class NMPCSettings:
                                  ("solver", SolverName), ("condensing", Condensing),
                                  ("transcription", Transcription),
                                  ("prediction", Prediction),
+                                 ("decomposition", Decomposition),
                                  ("linearization", Linearization)):
             object.__setattr__(self, name, enum_value(vocabulary, getattr(self, name),
                                                       f"nmpc.{name}"))

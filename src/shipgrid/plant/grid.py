@@ -208,7 +208,7 @@ typical BMS taper; it keeps the plant's state of charge within its bounds)."""
 UNIT_FIELDS = ("name", "kind", "R", "L", "C", "psi", "I_max", "P_max", "ramp_max", "E_max",
                "soc0", "soc_min", "soc_max", "V_rated", "bus")
 GRID_FIELDS = ("V_ref", "C_eq", "units", "buses", "lines")
-BUS_FIELDS = ("name", "C", "weight")
+BUS_FIELDS = ("name", "C", "weight", "zone")
 LINE_FIELDS = ("name", "from", "to", "R", "L", "closed")
 
 
@@ -231,15 +231,23 @@ class Bus:
         The bus's capacitance C_b (F): its filter capacitor and the DC links of the drives on it.
     weight
         Weight of this bus's voltage error in the NMPC's tracking cost, Q·weight·(V_b − V_ref)².
+    zone
+        The zone the bus belongs to, for the NMPC decomposed by zone
+        (``nmpc.decomposition = "zones"``, docs/nmpc.md §11); empty: the bus is a zone of
+        its own.
     """
 
     name: str = described(note="an identifier (letters, digits, _), unique among the buses")
     C: float = quantity(unit="F", minimum=0.0, strict=True, maximum=1e3, why=UNIT_MISTAKE)
     weight: float = quantity(1.0, minimum=0.0, maximum=1e3, why=UNIT_MISTAKE,
                              shown="1.0 (every bus counts alike)")
+    zone: str = described("", shown="none (the bus is a zone of its own)",
+                          note="an identifier; the buses that share it form one zone")
 
     def __post_init__(self) -> None:
         _identifier(self.name, "bus name")
+        if self.zone:
+            _identifier(self.zone, f"zone of bus {self.name}")
         check_fields(self, lambda name: f"{name} of bus {self.name}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -247,6 +255,8 @@ class Bus:
         d: dict[str, Any] = {"name": self.name, "C": self.C}
         if self.weight != 1.0:
             d["weight"] = self.weight
+        if self.zone:
+            d["zone"] = self.zone
         return d
 
 

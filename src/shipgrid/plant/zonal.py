@@ -83,7 +83,7 @@ def two_zone_grid() -> Grid:
         Unit(name="SC2", kind=s, R=0.05 * k, L=0.0004 * k, C=10.0 / k, psi=0.005,
              I_max=18e6 / V_REF, bus="Z2S"),
     )
-    buses = tuple(Bus(name=n, C=BUS_C) for n in ("Z1P", "Z1S", "Z2P", "Z2S"))
+    buses = tuple(Bus(name=n, C=BUS_C, zone=n[:2]) for n in ("Z1P", "Z1S", "Z2P", "Z2S"))
     lines = (
         _cable("LP", "Z1P", "Z2P", "A"),
         _cable("LS", "Z1S", "Z2S", "B"),
@@ -205,7 +205,7 @@ def zonal_grid(zones: int, buses_per_zone: int = 2) -> Grid:
         units.append(Unit(name=f"SC{z}", kind=s, R=0.05 * k, L=0.0004 * k,
                           C=(5.0 if odd else 10.0) / k, psi=0.005, I_max=18e6 / V_REF,
                           bus=here[0] if odd else here[-1]))
-    buses = tuple(Bus(name=n, C=PROPULSION_BUS_C if z == 1 else BUS_C)
+    buses = tuple(Bus(name=n, C=PROPULSION_BUS_C if z == 1 else BUS_C, zone=f"Z{z}")
                   for z in range(1, zones + 1) for n in _zone_buses(z, buses_per_zone))
     lines: list[Line] = []
     for z in range(1, zones + 1):
