@@ -29,9 +29,10 @@ import numpy as np
 ZONES = (1, 2, 4, 8, 16)
 """The ship sizes of the part (zones; two buses a zone)."""
 
-SERIES = ("plant", "cs1", "cs2", "rti", "do-mpc")
+SERIES = ("plant", "cs1", "cs2", "rti", "cs2-zones", "rti-zones", "do-mpc")
 """The rows of one size: the plant under droop, CS-I and CS-II by the default path, the
-real-time iteration of CS-II (compiled), and do-mpc's CS-I."""
+real-time iteration of CS-II (compiled), the last two decomposed by zone
+(``nmpc.decomposition = "zones"``), and do-mpc's CS-I."""
 
 DOMPC_MAX_ZONES = 8
 """do-mpc's CS-I is timed up to this size (16 buses): beyond, its loop alone takes minutes."""
@@ -48,7 +49,7 @@ FIT_FROM_BUSES = 4
 def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
     """One row in this (fresh) process: the closed loop of ``series`` on the ``zones`` ship."""
     from ..controllers.allocation import Mode
-    from ..controllers.settings import SolverName
+    from ..controllers.settings import Decomposition, SolverName
     from ..metrics import compute_metrics
     from ..plant.model import GridModel
     from ..scenario import zonal_scenario
@@ -68,11 +69,13 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
         metrics = compute_metrics(result, sc.profile.breakpoints(0.0, t_final))
         clock, status, solver = result.wall_time.as_dict(), "–", "do-mpc (IPOPT)"
     else:
-        kind = {"plant": ControllerKind.PRIMARY, "cs1": ControllerKind.NMPC_CENTRAL,
-                "cs2": ControllerKind.NMPC_LOCAL, "rti": ControllerKind.NMPC_LOCAL}[series]
+        kind = (ControllerKind.PRIMARY if series == "plant" else ControllerKind.NMPC_CENTRAL
+                if series == "cs1" else ControllerKind.NMPC_LOCAL)
         sc = sc.with_controller(kind.value)
-        if series == "rti":
+        if series.startswith("rti"):
             sc = replace(sc, nmpc=replace(sc.nmpc, solver=SolverName.RTI_CODEGEN))
+        if series.endswith("-zones"):
+            sc = replace(sc, nmpc=replace(sc.nmpc, decomposition=Decomposition.ZONES))
         run = run_scenario(sc)
         result, metrics, status = run.result, run.metrics, run.status.value
         clock = result.wall_time.as_dict()
@@ -188,6 +191,11 @@ def scale_markdown(res: dict[str, Any]) -> list[str]:
             f"{fits}.", ""]
 
 
+def _measured_as(goal: str) -> tuple[str, ...]:
+    """The series a goal of ``goal`` (a controller) is measured on: itself, decomposed too."""
+    return (goal, f"{goal}-zones") if goal in ("cs2", "rti") else (goal,)
+
+
 def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
     """The size goals: 16 and 32 buses, the exponents, memory, the peer."""
     rows = [r for r in res["rows"] if "error" not in r]
@@ -196,23 +204,25 @@ def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         return next((r for r in rows if r["buses"] == buses and r["series"] == series), None)
 
     out: list[tuple[str, str, bool | None]] = []
-    for buses, series, key, limit in ((16, "cs2", "median_ms", 5.0), (16, "cs2", "max_ms", 25.0),
-                                      (16, "cs1", "median_ms", 2.0), (16, "rti", "median_ms", 1.0),
-                                      (32, "cs2", "median_ms", 15.0), (32, "cs2", "max_ms", 50.0),
-                                      (32, "rti", "median_ms", 3.0)):
-        r = at(buses, series)
-        if r is not None:
-            what = "worst step" if key == "max_ms" else "median"
-            out.append((f"{buses} buses {series} {what} ≤ {limit:g} ms",
-                        f"{r[key]:.2f} ms ({r['solver']})", r[key] <= limit))
-    for series in ("cs1", "cs2", "rti"):
+    for buses, goal, key, limit in ((16, "cs2", "median_ms", 5.0), (16, "cs2", "max_ms", 25.0),
+                                    (16, "cs1", "median_ms", 2.0), (16, "rti", "median_ms", 1.0),
+                                    (32, "cs2", "median_ms", 15.0), (32, "cs2", "max_ms", 50.0),
+                                    (32, "rti", "median_ms", 3.0)):
+        for series in _measured_as(goal):
+            r = at(buses, series)
+            if r is not None:
+                what = "worst step" if key == "max_ms" else "median"
+                out.append((f"{buses} buses {series} {what} ≤ {limit:g} ms",
+                            f"{r[key]:.2f} ms ({r['solver']})", r[key] <= limit))
+    for series in ("cs1", "cs2", "rti", "cs2-zones", "rti-zones"):
         r = at(16, series)
         if r is not None:
             out.append((f"16 buses {series}: no overrun, build ≤ 10 s",
                         f"{r['overruns']} overruns, build {r['build_s'] + r['compile_s']:.1f} s",
                         r["overruns"] == 0 and r["build_s"] + r["compile_s"] <= 10.0))
     k = res["exponents"]
-    for series, limit in (("cs1", 1.3), ("cs2", 1.3), ("rti", 1.3), ("plant", 1.2)):
+    for series, limit in (("cs1", 1.3), ("cs2", 1.3), ("rti", 1.3), ("cs2-zones", 1.3),
+                          ("rti-zones", 1.3), ("plant", 1.2)):
         if math.isfinite(k.get(series, math.nan)):
             out.append((f"fitted exponent of {series} against buses ≤ {limit:g}",
                         f"{k[series]:.2f}", k[series] <= limit))

@@ -1,0 +1,173 @@
+"""CS-II decomposed by zone (``nmpc.decomposition = "zones"``, shipgrid.controllers.zones)
+against references that do not share its code: the dispatch against SciPy's SLSQP on the
+same problem and its flows against Kirchhoff's laws solved densely; each zone's model against
+the ship's right-hand side; the closed loop against the undecomposed CS-II."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+import shipgrid as sg
+from shipgrid.controllers.allocation import Mode
+from shipgrid.controllers.dispatch import Dispatch
+from shipgrid.controllers.factory import make_controller
+from shipgrid.controllers.settings import NMPCSettings
+from shipgrid.controllers.zones import ZonalNMPC, zonal_controller, zone_model, zones
+from shipgrid.errors import ConfigError
+from shipgrid.plant.grid import Bus, Grid
+from shipgrid.plant.model import GridModel
+from shipgrid.plant.zonal import zonal_grid, zonal_profile
+from shipgrid.scenario import four_zone_scenario, two_zone_scenario
+from shipgrid.settings import ControllerKind
+
+T_S = 0.05
+
+
+def _loads(zones_: int, t: float) -> tuple[GridModel, np.ndarray]:
+    g = zonal_grid(zones_)
+    return GridModel(g), zonal_profile(zones_).loads(t, g)
+
+
+@pytest.mark.parametrize("t", [1.0, 7.0, 3.2])  # cruise, full power (ATGs at rating), pulse
+def test_the_dispatch_is_the_optimum_slsqp_finds(t: float) -> None:
+    """min Σ ψ I² s.t. Σ I = load / V_ref, generator and battery bounds: the water-filling
+    against SciPy's SLSQP from the droop split. Tolerance 0.05 A: SLSQP's ftol 1e-12 on a
+    cost of order 1e4 leaves the currents within a few mA of its optimum; ours is bisected
+    to double precision."""
+    m, d = _loads(4, t)
+    ours = Dispatch(m).currents(d)[0]
+    psi = m.psi[: m.n_resistive]
+    lo, hi = (b[: m.n_resistive] for b in m.current_limits)
+    need = m.bus_power(d).sum() / m.grid.V_ref
+    res = minimize(lambda i: float(psi @ i**2), np.full(len(psi), need / len(psi)),
+                   jac=lambda i: 2 * psi * i, method="SLSQP", bounds=list(zip(lo, hi)),
+                   constraints=[{"type": "eq", "fun": lambda i: i.sum() - need}],
+                   options={"ftol": 1e-12, "maxiter": 500})
+    assert res.success, res.message
+    np.testing.assert_allclose(ours, res.x, atol=0.05)
+    assert ours.sum() == pytest.approx(need, rel=1e-12)
+
+
+def test_the_dispatch_flows_obey_kirchhoff() -> None:
+    """KCL at every bus (the units' dispatch in, the loads and lines out) and KVL round every
+    loop (Σ R I = 0 on each mesh of the ring: the voltage drops of a DC network), checked on
+    the bus potentials solved densely by least squares, not by the sparse LU under test."""
+    m, d = _loads(8, 7.0)
+    dispatch = Dispatch(m)
+    flows, units = dispatch.flows(d)[0], dispatch.currents(d)[0]
+    g = m.grid
+    names = g.bus_names
+    inject = -m.bus_power(d) / g.V_ref
+    for k, u in enumerate(g.resistive):
+        inject[names.index(u.bus)] += units[k]
+    inc = np.zeros((len(names), len(g.lines)))
+    for i, ln in enumerate(g.lines):
+        inc[names.index(ln.src), i], inc[names.index(ln.dst), i] = 1.0, -1.0
+    np.testing.assert_allclose(inc @ flows, inject, atol=1e-8)
+    lap = inc @ np.diag([1 / ln.R for ln in g.lines]) @ inc.T
+    theta = np.linalg.lstsq(lap, inject, rcond=None)[0]
+    np.testing.assert_allclose(flows, (inc.T @ theta) / [ln.R for ln in g.lines], atol=1e-6)
+
+
+def test_an_open_line_carries_no_dispatch_flow_and_islands_balance_alone() -> None:
+    """Every cross-tie open (port and starboard islands): each island's units meet its own
+    load, and an open line's flow is 0."""
+    g = zonal_grid(4)
+    closed = tuple(not ln.name.startswith("XT") for ln in g.lines)
+    m = GridModel(g, closed=closed)
+    d = zonal_profile(4).loads(7.0, g)
+    dispatch = Dispatch(m)
+    flows, units = dispatch.flows(d)[0], dispatch.currents(d)[0]
+    assert np.all(flows[[not c for c in closed]] == 0.0)
+    for island in m.islands:
+        buses = {g.bus_names[b] for b in island}
+        supply = sum(i for u, i in zip(g.resistive, units, strict=True) if u.bus in buses)
+        load = sum(m.bus_power(d)[b] for b in island) / g.V_ref
+        assert supply == pytest.approx(load, rel=1e-10)
+
+
+def test_a_zone_model_with_its_cut_lines_as_loads_is_the_ship_restricted_to_it() -> None:
+    """At any state, the zone's right-hand side with every cut line's measured current as
+    the load at its end equals the ship's right-hand side on the zone's states: the zone
+    sees its Kirchhoff equations whole."""
+    m, d = _loads(4, 7.0)
+    x = m.operating_point(d)
+    x = x + np.random.default_rng(3).normal(0.0, 5.0, x.size)  # off the equilibrium
+    u = np.linspace(-20.0, 20.0, m.nu)
+    ship = m.evaluate(x, u, d)
+    ctrl = ZonalNMPC(m, NMPCSettings(), T_S)
+    measured = np.tile(x[m.line_slice], (1, 1))
+    for z in ctrl.zones:
+        assert z.controller is not None
+        sub = z.controller.model
+        zone_d = z.forecast(x, d[None, :], measured)[0]
+        np.testing.assert_allclose(sub.evaluate(x[z.states], u[z.inputs], zone_d),
+                                   ship[z.states], rtol=1e-12, atol=1e-9)
+    assert [z.name for z in ctrl.zones] == ["Z1", "Z2", "Z3", "Z4"]
+    assert sum(len(z.cuts) for z in ctrl.zones) == 2 * 6  # LP1–3 and LS1–3, both ends
+
+
+def test_zones_group_buses_by_their_zone_and_unlabelled_buses_stand_alone() -> None:
+    g = two_zone_scenario().grid
+    assert zones(g) == (("Z1P", "Z1S"), ("Z2P", "Z2S"))
+    plain = replace(g, buses=tuple(replace(b, zone="") for b in g.buses))
+    assert zones(plain) == (("Z1P",), ("Z1S",), ("Z2P",), ("Z2S",))
+
+
+def test_what_cannot_be_decomposed_is_refused_in_one_line() -> None:
+    m = GridModel(two_zone_scenario().grid)
+    with pytest.raises(ConfigError, match="nmpc-central.*couples the zones"):
+        zonal_controller(m, NMPCSettings(decomposition="zones"), T_S, Mode.CENTRAL, {})
+    with pytest.raises(ConfigError, match="needs a network"):
+        ZonalNMPC(GridModel(sg.paper_scenario().grid), NMPCSettings(), T_S)
+    # zone 1 port alone: it holds PGM1 and SC1, but zone 1 starboard holds only B1 — fine;
+    # a zone with only a supercapacitor is not
+    g = two_zone_scenario().grid
+    lone = replace(g, units=tuple(u for u in g.units if u.name != "B1"))
+    with pytest.raises(ConfigError, match="Z1S has no generator or battery"):
+        zone_model(GridModel(replace(lone, buses=tuple(
+            replace(b, zone="") for b in lone.buses))), ("Z1S",))
+    with pytest.raises(ConfigError, match="zone of bus Z1P"):
+        Bus(name="Z1P", C=1e-3, zone="zone 1")
+    with pytest.raises(ConfigError, match="nmpc.decomposition"):
+        NMPCSettings(decomposition="by-zone")
+
+
+def test_the_zone_label_round_trips_through_a_scenario_file() -> None:
+    sc = four_zone_scenario()
+    again = sg.Scenario.from_dict(sc.to_dict())
+    assert again.grid == sc.grid
+    assert {b.zone for b in again.grid.buses} == {"Z1", "Z2", "Z3", "Z4"}
+    assert isinstance(Grid.from_dict(sc.to_dict()["grid"]).buses[0], Bus)
+
+
+def test_the_factory_builds_the_decomposition_and_its_record_says_so() -> None:
+    m = GridModel(four_zone_scenario().grid)
+    c = make_controller(ControllerKind.NMPC_LOCAL, m, NMPCSettings(decomposition="zones"), T_S)
+    assert isinstance(c, ZonalNMPC)
+    record = c.solver_record
+    assert "decomposed by zone" in (record.reason or "")
+    assert "4 problems" in (record.reason or "")
+
+
+@pytest.mark.slow
+def test_closed_loop_on_four_zone_keeps_the_cost_of_the_undecomposed_controller() -> None:
+    """20 s of ``four-zone`` under CS-II, decomposed and not, the same plant. Measured: the
+    decomposed run's operating cost −1 % of the undecomposed one's, its MAPE 0.135 % against
+    0.045 % (the zones' stage-0 flows are the dispatch's, not the measured ones). Asserted
+    with margins that a broken coupling (a sign error, flows held at zero) fails by far:
+    cost within 5 %, MAPE below 0.2 %, no fallback, no rating exceeded by the plant."""
+    base = four_zone_scenario().with_controller("nmpc-local")
+    runs = {dec: sg.run_scenario(replace(base, nmpc=replace(base.nmpc, decomposition=dec)))
+            for dec in ("none", "zones")}
+    central, zonal = runs["none"], runs["zones"]
+    assert zonal.result.complete, zonal.result.message
+    assert zonal.metrics["operating_cost"] == pytest.approx(
+        central.metrics["operating_cost"], rel=0.05)
+    assert zonal.metrics["voltage_mape_pct"] < 0.2
+    assert zonal.metrics["fallbacks"] == 0
+    assert not any("rating" in r and "ran above" in r for r in zonal.status_reasons)
