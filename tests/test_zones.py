@@ -16,7 +16,7 @@ from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.dispatch import Dispatch
 from shipgrid.controllers.factory import make_controller
 from shipgrid.controllers.settings import NMPCSettings
-from shipgrid.controllers.zones import ZonalNMPC, zonal_controller, zone_model, zones
+from shipgrid.controllers.zones import ZonalNMPC, zone_model, zones
 from shipgrid.errors import ConfigError
 from shipgrid.plant.grid import Bus, Grid
 from shipgrid.plant.model import GridModel
@@ -99,7 +99,7 @@ def test_a_zone_model_with_its_cut_lines_as_loads_is_the_ship_restricted_to_it()
     x = x + np.random.default_rng(3).normal(0.0, 5.0, x.size)  # off the equilibrium
     u = np.linspace(-20.0, 20.0, m.nu)
     ship = m.evaluate(x, u, d)
-    ctrl = ZonalNMPC(m, NMPCSettings(), T_S)
+    ctrl = ZonalNMPC(m, NMPCSettings(), T_S, Mode.LOCAL)
     measured = np.tile(x[m.line_slice], (1, 1))
     for z in ctrl.zones:
         assert z.controller is not None
@@ -119,11 +119,8 @@ def test_zones_group_buses_by_their_zone_and_unlabelled_buses_stand_alone() -> N
 
 
 def test_what_cannot_be_decomposed_is_refused_in_one_line() -> None:
-    m = GridModel(two_zone_scenario().grid)
-    with pytest.raises(ConfigError, match="nmpc-central.*couples the zones"):
-        zonal_controller(m, NMPCSettings(decomposition="zones"), T_S, Mode.CENTRAL, {})
     with pytest.raises(ConfigError, match="needs a network"):
-        ZonalNMPC(GridModel(sg.paper_scenario().grid), NMPCSettings(), T_S)
+        ZonalNMPC(GridModel(sg.paper_scenario().grid), NMPCSettings(), T_S, Mode.LOCAL)
     # zone 1 port alone: it holds PGM1 and SC1, but zone 1 starboard holds only B1 — fine;
     # a zone with only a supercapacitor is not
     g = two_zone_scenario().grid
@@ -148,10 +145,31 @@ def test_the_zone_label_round_trips_through_a_scenario_file() -> None:
 def test_the_factory_builds_the_decomposition_and_its_record_says_so() -> None:
     m = GridModel(four_zone_scenario().grid)
     c = make_controller(ControllerKind.NMPC_LOCAL, m, NMPCSettings(decomposition="zones"), T_S)
-    assert isinstance(c, ZonalNMPC)
+    assert isinstance(c, ZonalNMPC) and c.name == "nmpc-local"
     record = c.solver_record
     assert "decomposed by zone" in (record.reason or "")
     assert "4 problems" in (record.reason or "")
+
+
+def test_the_flows_cs1_expects_are_droops_split_and_cs2s_the_economic_optimum() -> None:
+    """CS-I keeps the units sharing in proportion to 1/R: its zones expect the flows of
+    that split; CS-II's the flows of the least Σ ψ I²."""
+    m, d = _loads(4, 1.0)
+    cs1 = make_controller(ControllerKind.NMPC_CENTRAL, m, NMPCSettings(decomposition="zones"),
+                          T_S)
+    cs2 = make_controller(ControllerKind.NMPC_LOCAL, m, NMPCSettings(decomposition="zones"),
+                          T_S)
+    assert isinstance(cs1, ZonalNMPC) and isinstance(cs2, ZonalNMPC)
+    hi = m.current_limits[1][: m.n_resistive]
+    r = np.array([u.R for u in m.grid.resistive])
+    psi = m.psi[: m.n_resistive]
+    for ctrl, weight in ((cs1, 1 / r), (cs2, 1 / psi)):
+        currents = ctrl.dispatch.currents(d)[0]
+        free = currents < hi * (1 - 1e-9)  # the others are at their rating (the ATGs)
+        assert free.sum() >= 4
+        np.testing.assert_allclose(currents[free] / weight[free],
+                                   currents[free][0] / weight[free][0], rtol=1e-9)
+        np.testing.assert_allclose(currents[~free], hi[~free], rtol=1e-12)
 
 
 @pytest.mark.slow

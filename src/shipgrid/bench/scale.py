@@ -29,9 +29,9 @@ import numpy as np
 ZONES = (1, 2, 4, 8, 16)
 """The ship sizes of the part (zones; two buses a zone)."""
 
-SERIES = ("plant", "cs1", "cs2", "rti", "cs2-zones", "rti-zones", "do-mpc")
+SERIES = ("plant", "cs1", "cs2", "rti", "cs1-zones", "cs2-zones", "rti-zones", "do-mpc")
 """The rows of one size: the plant under droop, CS-I and CS-II by the default path, the
-real-time iteration of CS-II (compiled), the last two decomposed by zone
+real-time iteration of CS-II (compiled), the three decomposed by zone
 (``nmpc.decomposition = "zones"``), and do-mpc's CS-I."""
 
 DOMPC_MAX_ZONES = 8
@@ -70,7 +70,7 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
         clock, status, solver = result.wall_time.as_dict(), "–", "do-mpc (IPOPT)"
     else:
         kind = (ControllerKind.PRIMARY if series == "plant" else ControllerKind.NMPC_CENTRAL
-                if series == "cs1" else ControllerKind.NMPC_LOCAL)
+                if series.startswith("cs1") else ControllerKind.NMPC_LOCAL)
         sc = sc.with_controller(kind.value)
         if series.startswith("rti"):
             sc = replace(sc, nmpc=replace(sc.nmpc, solver=SolverName.RTI_CODEGEN))
@@ -193,7 +193,7 @@ def scale_markdown(res: dict[str, Any]) -> list[str]:
 
 def _measured_as(goal: str) -> tuple[str, ...]:
     """The series a goal of ``goal`` (a controller) is measured on: itself, decomposed too."""
-    return (goal, f"{goal}-zones") if goal in ("cs2", "rti") else (goal,)
+    return (goal,) if goal == "plant" else (goal, f"{goal}-zones")
 
 
 def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
@@ -214,15 +214,15 @@ def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                 what = "worst step" if key == "max_ms" else "median"
                 out.append((f"{buses} buses {series} {what} ≤ {limit:g} ms",
                             f"{r[key]:.2f} ms ({r['solver']})", r[key] <= limit))
-    for series in ("cs1", "cs2", "rti", "cs2-zones", "rti-zones"):
+    for series in ("cs1", "cs2", "rti", "cs1-zones", "cs2-zones", "rti-zones"):
         r = at(16, series)
         if r is not None:
             out.append((f"16 buses {series}: no overrun, build ≤ 10 s",
                         f"{r['overruns']} overruns, build {r['build_s'] + r['compile_s']:.1f} s",
                         r["overruns"] == 0 and r["build_s"] + r["compile_s"] <= 10.0))
     k = res["exponents"]
-    for series, limit in (("cs1", 1.3), ("cs2", 1.3), ("rti", 1.3), ("cs2-zones", 1.3),
-                          ("rti-zones", 1.3), ("plant", 1.2)):
+    for series, limit in (*((s, 1.3) for s in SERIES if s not in ("plant", "do-mpc")),
+                          ("plant", 1.2)):
         if math.isfinite(k.get(series, math.nan)):
             out.append((f"fitted exponent of {series} against buses ≤ {limit:g}",
                         f"{k[series]:.2f}", k[series] <= limit))

@@ -1,13 +1,15 @@
-"""The ship's economic dispatch in steady state, and the line flows it implies.
+"""The ship's dispatch in steady state, and the line flows it implies.
 
 What the zones of :class:`~shipgrid.controllers.zones.ZonalNMPC` are told to expect on the
 lines between them. In steady state at V_ref the economic term Σ ψ_k I_k² of CS-II is least,
 for a given load, at the dispatch (per island, the connected generators and batteries k)::
 
-    min Σ_k ψ_k I_k²   s.t.   Σ_k I_k = Σ_b P_b / V_ref,   lo_k ≤ I_k ≤ hi_k
+    min Σ_k I_k² / w_k   s.t.   Σ_k I_k = Σ_b P_b / V_ref,   lo_k ≤ I_k ≤ hi_k
 
-whose solution is I_k = clip(μ / ψ_k, lo_k, hi_k), μ the one multiplier that meets the load
-(water-filling, found by bisection on the monotone sum). Supercapacitors carry no steady
+with w_k = 1 / ψ_k, whose solution is I_k = clip(μ w_k, lo_k, hi_k), μ the one multiplier
+that meets the load (water-filling, found by bisection on the monotone sum). Without the
+economic term (CS-I), or where a unit has ψ = 0, w_k = 1 / R_k: the split of droop, which
+CS-I's one δV for every unit keeps. Supercapacitors carry no steady
 current. The dispatch injects J_b = Σ_{k at b} I_k − P_b / V_ref at every bus, and the line
 flows that carry it are those of the DC network of the lines' resistances (the cables' L
 plays no part in steady state)::
@@ -37,9 +39,18 @@ R_FLOOR = 1e-9
 
 @dataclass(frozen=True)
 class Dispatch:
-    """The steady-state dispatch of ``model`` and its line flows (see the module)."""
+    """The steady-state dispatch of ``model`` and its line flows (see the module).
+
+    Parameters
+    ----------
+    model
+        The ship.
+    economic
+        Weights 1/ψ (the economic term's optimum); False: 1/R (droop's split).
+    """
 
     model: GridModel
+    economic: bool = True
 
     @cached_property
     def _units(self) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray]:
@@ -50,7 +61,7 @@ class Dispatch:
         cols = np.flatnonzero(mask > 0)
         psi = np.asarray(m.psi[:n_r], float)[cols]
         r = np.array([u.R for u in m.grid.resistive])[cols]
-        weight = 1.0 / psi if np.all(psi > 0) else 1.0 / r  # ψ = 0 somewhere: droop's split
+        weight = 1.0 / psi if self.economic and np.all(psi > 0) else 1.0 / r
         lo, hi = (np.asarray(b[:n_r], float)[cols] for b in m.current_limits)
         island = np.array([m.bus_island[m.unit_bus[c]] for c in cols], dtype=np.int64)
         return cols, weight, lo, hi, island

@@ -13,7 +13,7 @@ from .nmpc import NMPC
 from .pi import PIControl
 from .primary import PrimaryControl
 from .settings import Decomposition, NMPCSettings
-from .zones import zonal_controller
+from .zones import ZonalNMPC
 
 
 def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettings,
@@ -43,5 +43,5 @@ def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettin
         return PIControl(model, t_s, settings.dv_max, pi_mode)
     mode = Mode.CENTRAL if kind is ControllerKind.NMPC_CENTRAL else Mode.LOCAL
     if settings.decomposition is Decomposition.ZONES:
-        return zonal_controller(model, settings, t_s, mode, dict(solver_options or {}))
+        return ZonalNMPC(model, settings, t_s, mode, dict(solver_options or {}))
     return NMPC(model, settings, t_s, mode, dict(solver_options or {}))

@@ -1,29 +1,29 @@
-"""CS-II decomposed by zone: one NMPC per zone, coupled through the cross-zone lines.
+"""The NMPC decomposed by zone: one problem per zone, coupled through the cross-zone lines.
 
-On a network the condensed problem of CS-II is dense in the whole ship: one interval's
+On a network the condensed problem of the NMPC is dense in the whole ship: one interval's
 transition couples every state to every other, and a step costs O(B²)–O(B³) in the buses B
 (docs/nmpc.md §11). :class:`ZonalNMPC` cuts the ship at the lines between zones
-(``Bus.zone``; a bus without one is a zone of its own) and gives every zone its own CS-II
-problem on the zone alone: its buses, the lines inside it, its units and its loads. A step
-solves the zones one after the other, so its cost is the sum of problems of a zone's size:
-linear in the number of zones.
+(``Bus.zone``; a bus without one is a zone of its own) and gives every zone its own problem
+on the zone alone: its buses, the lines inside it, its units and its loads. A step solves
+the zones one after the other, so its cost is the sum of problems of a zone's size: linear
+in the number of zones.
 
-The coupling. A line ℓ cut between bus a (in zone A) and bus b (in zone B), carrying the
-measured current I_ℓ from a to b, is seen by each zone as a constant-power load at its end::
+The coupling. A line ℓ cut between bus a (in zone A) and bus b (in zone B) is seen by each
+zone as a constant-power load at its end, carrying the flow I*_ℓ,j of the ship's
+steady-state dispatch under stage j's forecast loads (:class:`~.dispatch.Dispatch`)::
 
-    zone A:  P_a += V_a · I_ℓ        zone B:  P_b −= V_b · I_ℓ
+    zone A:  P_a,j += V_a · I*_ℓ,j        zone B:  P_b,j −= V_b · I*_ℓ,j
 
-with V and I_ℓ measured at t_k and held over the horizon (the held interconnection of
-decentralised MPC): each zone predicts its own buses as if the flows on the cut lines stayed
-as measured, and the next sample measures them again. At t_k each zone's model has
-exactly the derivatives of the ship's model at the measured state (the flows enter the
-zone's Kirchhoff equations as they are); what a zone cannot foresee is how the flows will
-move as its neighbours act, which each sample's measurement corrects. It is a different
-controller from the centralised one, not an approximation of its solution: the
-closed-loop cost against the undecomposed CS-II is measured in benchmarks/RESULTS.md.
+at the measured voltages V. The dispatch is the ship's optimum in steady state (for CS-II
+the least Σ ψ_k I_k², for CS-I droop's split), so each zone is told what it should import
+or export, and plans its own units for the rest; when every zone does, the flows are the
+dispatch's. What a zone cannot see is a neighbour's transient: it is corrected by the
+measurement at every sample. This is a different controller from the undecomposed one, not
+its solution: the closed loops side by side are in benchmarks/RESULTS.md.
 
-CS-I has one δV shared by every unit of an island, which couples every zone: it is not
-decomposed (:func:`zonal_controller` refuses it).
+CS-I decomposed has one δV per island of each zone, not one for the whole island of the
+ship: the units of different zones share in proportion to 1/R only as far as the zones'
+δVs agree, which the dispatch's droop split (the flows each zone expects) leads them to.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def zone_model(model: GridModel, buses: Sequence[str]) -> GridModel:
 
 
 def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSettings,
-          t_s: float, options: dict[str, Any]) -> Zone:
+          t_s: float, mode: Mode, options: dict[str, Any]) -> Zone:
     sub = zone_model(model, buses)
     where = {n: i for i, n in enumerate(model.state_names)}
     ship_inputs = [u.name for u in model.grid.resistive]
@@ -165,7 +165,7 @@ def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSetti
     live = any(sub.live_islands)
     return Zone(
         name=name,
-        controller=NMPC(sub, settings, t_s, Mode.LOCAL, options) if live else None,
+        controller=NMPC(sub, settings, t_s, mode, options) if live else None,
         states=np.array([where[n] for n in sub.state_names], dtype=np.int64),
         inputs=np.array([ship_inputs.index(u.name) for u in sub.grid.resistive],
                         dtype=np.int64),
@@ -181,7 +181,7 @@ class ZonalMemory:
 
 @dataclass(frozen=True)
 class ZonalNMPC(SettingsForecast):
-    """CS-II decomposed by zone (see the module).
+    """The NMPC decomposed by zone (see the module).
 
     Parameters
     ----------
@@ -192,6 +192,8 @@ class ZonalNMPC(SettingsForecast):
         is solved whole).
     t_s
         Sampling interval (s).
+    mode
+        CS-I (one δV per island of a zone) or CS-II (one per unit).
     solver_options
         Raw options of every zone's solver (:class:`~shipgrid.controllers.nmpc.NMPC`).
     """
@@ -199,6 +201,7 @@ class ZonalNMPC(SettingsForecast):
     model: GridModel
     settings: NMPCSettings
     t_s: float
+    mode: Mode
     solver_options: dict[str, Any] = field(default_factory=dict)
     prepared: dict[GridModel, ZonalNMPC] = field(default_factory=dict, compare=False,
                                                  repr=False)
@@ -210,21 +213,25 @@ class ZonalNMPC(SettingsForecast):
 
     @property
     def name(self) -> str:
-        """``nmpc-local``: the controller is CS-II, decomposed."""
-        return f"nmpc-{Mode.LOCAL.value}"
+        """``nmpc-central`` or ``nmpc-local``: the controller it decomposes."""
+        return f"nmpc-{self.mode.value}"
 
     @cached_property
     def zones(self) -> tuple[Zone, ...]:
         """Every zone's problem, in the order of :func:`zones`."""
-        return tuple(_zone(self.model, name, buses, self.settings, self.t_s,
+        return tuple(_zone(self.model, name, buses, self.settings, self.t_s, self.mode,
                            self.solver_options)
                      for name, buses in zip(self._zone_names, zones(self.model.grid),
                                             strict=True))
 
     @cached_property
     def dispatch(self) -> Dispatch:
-        """The steady-state dispatch whose line flows the zones expect."""
-        return Dispatch(self.model)
+        """The steady-state dispatch whose line flows the zones expect.
+
+        The economic term's optimum where the zones' cost has it, else droop's split.
+        """
+        return Dispatch(self.model, economic=self.settings.economic.used(
+            self.mode is Mode.LOCAL))
 
     @property
     def _zone_names(self) -> tuple[str, ...]:
@@ -332,14 +339,3 @@ def _combined(stats: Sequence[StepStats]) -> StepStats:
         slack=max(s.slack for s in stats), limit_slack=max(s.limit_slack for s in stats),
         prepare_time=sum(s.prepare_time for s in stats),
         feedback_time=sum(s.feedback_time for s in stats))
-
-
-def zonal_controller(model: GridModel, settings: NMPCSettings, t_s: float, mode: Mode,
-                     solver_options: dict[str, Any]) -> ZonalNMPC:
-    """CS-II decomposed by zone; CS-I refused (one δV shared across the zones)."""
-    if mode is not Mode.LOCAL:
-        raise ConfigError("nmpc.decomposition = \"zones\" decomposes nmpc-local (CS-II, one "
-                          "δV per unit); nmpc-central (CS-I) shares one δV among every unit "
-                          "of an island, which couples the zones: set nmpc.decomposition = "
-                          "\"none\" for it")
-    return ZonalNMPC(model, settings, t_s, dict(solver_options))
