@@ -5,7 +5,11 @@ the ship's right-hand side; the closed loop against the undecomposed CS-II."""
 
 from __future__ import annotations
 
+import io
+import json
+from contextlib import redirect_stdout
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +20,7 @@ from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.dispatch import Dispatch
 from shipgrid.controllers.factory import make_controller
 from shipgrid.controllers.settings import NMPCSettings
-from shipgrid.controllers.zones import ZonalNMPC, zone_model, zones
+from shipgrid.controllers.zones import ZonalNMPC, decomposed, zone_model, zones
 from shipgrid.errors import ConfigError
 from shipgrid.plant.grid import Bus, Grid
 from shipgrid.plant.model import GridModel
@@ -44,7 +48,7 @@ def test_the_dispatch_is_the_optimum_slsqp_finds(t: float) -> None:
     lo, hi = (b[: m.n_resistive] for b in m.current_limits)
     need = m.bus_power(d).sum() / m.grid.V_ref
     res = minimize(lambda i: float(psi @ i**2), np.full(len(psi), need / len(psi)),
-                   jac=lambda i: 2 * psi * i, method="SLSQP", bounds=list(zip(lo, hi)),
+                   jac=lambda i: 2 * psi * i, method="SLSQP", bounds=list(zip(lo, hi, strict=True)),
                    constraints=[{"type": "eq", "fun": lambda i: i.sum() - need}],
                    options={"ftol": 1e-12, "maxiter": 500})
     assert res.success, res.message
@@ -187,5 +191,45 @@ def test_closed_loop_on_four_zone_keeps_the_cost_of_the_undecomposed_controller(
     assert zonal.metrics["operating_cost"] == pytest.approx(
         central.metrics["operating_cost"], rel=0.05)
     assert zonal.metrics["voltage_mape_pct"] < 0.2
-    assert zonal.metrics["fallbacks"] == 0
+    assert sum(zonal.metrics["fallbacks"].values()) == 0
     assert not any("rating" in r and "ran above" in r for r in zonal.status_reasons)
+
+
+def test_auto_decomposes_a_large_ship_only_and_only_one_whose_zones_have_sources() -> None:
+    auto = NMPCSettings()
+    assert auto.decomposition.value == "auto"
+    assert not decomposed(GridModel(four_zone_scenario().grid), auto)  # 8 buses
+    assert not decomposed(GridModel(sg.paper_scenario().grid), auto)
+    big = GridModel(zonal_grid(8))  # 16 buses
+    assert decomposed(big, auto)
+    assert not decomposed(big, NMPCSettings(decomposition="none"))
+    assert decomposed(GridModel(four_zone_scenario().grid), NMPCSettings(decomposition="zones"))
+    g = zonal_grid(8)
+    sourceless = replace(g, units=tuple(u for u in g.units if u.name not in ("B3",)))
+    assert not decomposed(GridModel(sourceless), auto)  # zone 3 has only SC3 left
+    c = make_controller(ControllerKind.NMPC_LOCAL, big, auto, T_S)
+    assert isinstance(c, ZonalNMPC)
+    assert "nmpc.decomposition = auto: 16 buses ≥ 9" in (c.solver_record.reason or "")
+
+
+@pytest.mark.slow
+def test_the_sixteen_bus_ship_from_one_command_runs_decomposed_in_real_time(
+        tmp_path: Path) -> None:
+    """``shipgrid scenario zonal --zones 8 > s8.toml && shipgrid run s8.toml --controller
+    nmpc-local``, 6 s of it (the cruise, the pulse at 3 s, the full-power run from 6 s):
+    decomposed by ``auto``, no fallback, no step over t_s."""
+    from shipgrid.cli import main
+
+    path = tmp_path / "s8.toml"
+    with redirect_stdout(io.StringIO()) as out:
+        assert main(["scenario", "zonal", "--zones", "8"]) == 0
+    path.write_text(out.getvalue())
+    with redirect_stdout(io.StringIO()):
+        code = main(["run", str(path), "--controller", "nmpc-local", "--set",
+                     "simulation.t_final=6.5", "--out", str(tmp_path / "run"), "--quiet"])
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["complete"], summary["message"]
+    assert "decomposed by zone" in summary["solver"]["reason"]
+    assert sum(summary["fallbacks"].values()) == 0
+    assert summary["overruns"]["count"] == 0
+    assert code in (0, 3), summary["status_reasons"]

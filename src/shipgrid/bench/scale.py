@@ -74,8 +74,8 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
         sc = sc.with_controller(kind.value)
         if series.startswith("rti"):
             sc = replace(sc, nmpc=replace(sc.nmpc, solver=SolverName.RTI_CODEGEN))
-        if series.endswith("-zones"):
-            sc = replace(sc, nmpc=replace(sc.nmpc, decomposition=Decomposition.ZONES))
+        sc = replace(sc, nmpc=replace(sc.nmpc, decomposition=Decomposition.ZONES
+                                      if series.endswith("-zones") else Decomposition.NONE))
         run = run_scenario(sc)
         result, metrics, status = run.result, run.metrics, run.status.value
         clock = result.wall_time.as_dict()

@@ -12,8 +12,8 @@ from .linear_mpc import LinearMPC
 from .nmpc import NMPC
 from .pi import PIControl
 from .primary import PrimaryControl
-from .settings import Decomposition, NMPCSettings
-from .zones import ZonalNMPC
+from .settings import NMPCSettings
+from .zones import ZonalNMPC, decomposed
 
 
 def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettings,
@@ -42,6 +42,6 @@ def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettin
         pi_mode = Mode.CENTRAL if kind is ControllerKind.PI_CENTRAL else Mode.LOCAL
         return PIControl(model, t_s, settings.dv_max, pi_mode)
     mode = Mode.CENTRAL if kind is ControllerKind.NMPC_CENTRAL else Mode.LOCAL
-    if settings.decomposition is Decomposition.ZONES:
+    if decomposed(model, settings):
         return ZonalNMPC(model, settings, t_s, mode, dict(solver_options or {}))
     return NMPC(model, settings, t_s, mode, dict(solver_options or {}))

@@ -97,8 +97,12 @@ class Prediction(StrEnum):
 
 
 class Decomposition(StrEnum):
-    """Whether CS-II solves one problem for the ship or one per zone."""
+    """Whether the NMPC solves one problem for the ship or one per zone."""
 
+    AUTO = "auto"
+    """By zone on a ship of more than
+    :data:`~shipgrid.controllers.zones.AUTO_MIN_BUSES` buses in zones that each have a
+    generator or battery, else one problem (:func:`~shipgrid.controllers.zones.decomposed`)."""
     NONE = "none"
     """One problem for the whole ship."""
     ZONES = "zones"
@@ -188,10 +192,12 @@ class NMPCSettings:
         each island's capacitance-weighted mean voltage, docs/nmpc.md §11). The NMPCs only:
         the linear MPC linearises the full model.
     decomposition
-        nmpc-local only: ``"none"`` (one problem for the whole ship) or ``"zones"`` (one
-        CS-II problem per zone of ``grid.buses[*].zone``, each zone seeing the cross-zone
-        lines as loads at their measured flows, so that a step's cost grows linearly with
-        the zones; docs/nmpc.md §11).
+        The NMPCs: ``"none"`` (one problem for the whole ship), ``"zones"`` (one problem
+        per zone of ``grid.buses[*].zone``, each zone seeing the cross-zone lines as loads
+        at the flows of the ship's steady-state dispatch, so that a step's cost grows
+        linearly with the zones; docs/nmpc.md §11) or ``"auto"`` (zones on a ship of more
+        than 8 buses whose zones each have a generator or battery; the solver record says
+        which it chose).
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
@@ -216,7 +222,7 @@ class NMPCSettings:
     follow_plant: bool = flag(True)
     prebuild: bool = flag(True)
     prediction: Prediction = Prediction.FULL
-    decomposition: Decomposition = Decomposition.NONE
+    decomposition: Decomposition = Decomposition.AUTO
     linearization: Linearization = Linearization.CURRENT
 
     def __post_init__(self) -> None:

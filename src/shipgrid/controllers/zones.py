@@ -43,8 +43,13 @@ from .allocation import Mode
 from .base import Action, SettingsForecast, StepStats, StepStatus, followed_model
 from .dispatch import Dispatch
 from .nmpc import NMPC, NMPCMemory
-from .settings import NMPCSettings
+from .settings import Decomposition, NMPCSettings
 from .solvers import SolverRecord
+
+AUTO_MIN_BUSES = 9
+"""``decomposition = "auto"`` decomposes a ship of at least this many buses: up to 8 the
+undecomposed CS-II takes a few ms a step, and from 16 its cost (∝ B^1.7) approaches t_s
+(benchmarks/RESULTS.md, the ship's size)."""
 
 _WORST = (StepStatus.OK, StepStatus.FALLBACK_SHIFT, StepStatus.FALLBACK_DROOP)
 """The step statuses from best to worst: a ship's step is its worst zone's."""
@@ -121,6 +126,20 @@ class Zone:
         for c in self.cuts:
             d[:, c.column] += c.sign * x[c.bus] * flows[:, c.line]
         return d
+
+
+def decomposed(model: GridModel, settings: NMPCSettings) -> bool:
+    """Whether the NMPC of ``settings`` on ``model`` is decomposed by zone.
+
+    ``zones``: always; ``none``: never; ``auto``: on a network of at least
+    :data:`AUTO_MIN_BUSES` buses in two zones or more, each with a generator or battery.
+    """
+    if settings.decomposition is not Decomposition.AUTO:
+        return settings.decomposition is Decomposition.ZONES
+    groups = zones(model.grid)
+    sources = {u.bus for u in model.grid.resistive}
+    return (len(model.grid.buses) >= AUTO_MIN_BUSES and len(groups) > 1
+            and all(sources.intersection(g) for g in groups))
 
 
 def zone_model(model: GridModel, buses: Sequence[str]) -> GridModel:
@@ -253,9 +272,13 @@ class ZonalNMPC(SettingsForecast):
             requested=first.requested, used="+".join(used),
             compiled=all(r.compiled for r in records),
             fallback="; ".join(fallback) or None, condensing=first.condensing,
-            reason=(f"decomposed by zone (nmpc.decomposition = zones): {len(records)} "
+            reason=(f"decomposed by zone (nmpc.decomposition = "
+                    f"{self.settings.decomposition.value}"
+                    + (f": {len(self.model.grid.buses)} buses ≥ {AUTO_MIN_BUSES}"
+                       if self.settings.decomposition is Decomposition.AUTO else "")
+                    + f"): {len(records)} "
                     f"problems of {min(sizes)}–{max(sizes)} states, coupled through "
-                    f"{n_cut} cross-zone lines held at their measured flow"
+                    f"{n_cut} cross-zone lines at the flows of the ship's dispatch"
                     + (f"; each zone's path: {first.reason}" if first.reason else "")))
 
     def adapted(self, plant: GridModel) -> ZonalNMPC:
