@@ -63,7 +63,7 @@ def test_every_toml_key_is_on_the_page():
                       ("uncertainty", UncertaintySettings)):
         assert keys[name] == {f.name for f in fields(cls)}
     assert keys["grid"] == set(paper_grid().to_dict()) | set(two_zone_grid().to_dict())
-    assert keys["grid.buses"] == {"name", "C", "weight"}
+    assert keys["grid.buses"] == {"name", "C", "weight", "zone"}
     assert keys["grid.lines"] == set(two_zone_grid().lines[0].to_dict())
     unit_keys = set()
     for u in (*paper_grid().units, Unit(name="S", kind="supercapacitor", R=1, L=1, C=1,

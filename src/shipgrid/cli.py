@@ -85,8 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     quick_exit_collection()
     _announce_compilations()
     forget_created()
-    signal.signal(signal.SIGTERM, _interrupt)
-    signal.signal(signal.SIGINT, _interrupt)
+    before = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         return int(args.func(args))
     except ShipgridError as err:
@@ -107,6 +106,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"shipgrid: internal error: {type(err).__name__}: {err} "
               f"(run with --debug for the traceback)", file=sys.stderr)
         return 1
+    finally:  # a caller in the same process (a notebook, a test) gets its handlers back
+        for s, handler in before.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -25,13 +25,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..arrays import FloatArray
 from ..plant.model import GridModel
+
+if TYPE_CHECKING:
+    import scipy.sparse.linalg as spla
 
 R_FLOOR = 1e-9
 """The resistance (Ω) a line of R = 0 (a bus tie) is given in the Laplacian."""
@@ -87,6 +89,9 @@ class Dispatch:
     def _network(self) -> tuple[spla.SuperLU | None, np.ndarray, FloatArray, np.ndarray,
                                 np.ndarray]:
         """The grounded Laplacian factorised, the free buses, and each closed line's ends."""
+        import scipy.sparse as sp  # here: importing shipgrid loads no SciPy
+        import scipy.sparse.linalg as spla
+
         m = self.model
         names = m.grid.bus_names
         closed = np.flatnonzero(m.line_closed)

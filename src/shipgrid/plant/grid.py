@@ -528,7 +528,7 @@ def _tables(data: Mapping[str, Any], key: str, cls: type[Bus] | type[Line],
         w = f"{where}.{key}[{i}]"
         require_table(d, w)
         check_keys(d, fields, w)
-        required = [f for f in fields if f not in ("weight", "closed")]
+        required = [f for f in fields if f not in ("weight", "closed", "zone")]
         for req in required:
             if req not in d:
                 raise ConfigError(f"{w}: missing required field {req!r}")
