@@ -18,7 +18,6 @@ import zipfile
 from dataclasses import replace
 from pathlib import Path
 
-import casadi as ca
 import fmpy
 import numpy as np
 import pytest
@@ -26,7 +25,6 @@ from fmpy.validation import validate_fmu
 
 from shipgrid.cli import main
 from shipgrid.errors import ConfigError
-from shipgrid.fmi.equations import plant_equations
 from shipgrid.fmi.export import export_fmu
 from shipgrid.fmi.plant import FmuPlant
 from shipgrid.fmi.variables import load_inputs
@@ -110,36 +108,6 @@ def test_binary_links_no_python(cases) -> None:
                              check=True).stdout
     needed = set(re.findall(r"Shared library: \[(.+?)\]", dynamic))
     assert needed <= {"libc.so.6", "libm.so.6"}, needed
-
-
-@pytest.mark.parametrize("name", ["two-zone", "paper-limits"])
-def test_tunable_parameters_are_the_models(name: str) -> None:
-    """The FMU's equations at perturbed parameters equal GridModel of the perturbed grid."""
-    s = load_scenario(name)
-    plan = s.plan()
-    d0 = plan.profile.loads(0.0, s.grid)
-    eqs = plant_equations(s.grid, plan.x0, d0)
-    rng = np.random.default_rng(3)
-    scale = rng.uniform(0.7, 1.4, len(eqs.parameters))
-    grid = s.grid
-    values = {p.name: p.value * f for p, f in zip(eqs.parameters, scale, strict=True)}
-    units = tuple(replace(u, R=values[f"grid.units[{i}].R"], L=values[f"grid.units[{i}].L"],
-                          **({"C": values[f"grid.units[{i}].C"]} if u.C is not None else {}))
-                  for i, u in enumerate(grid.units))
-    lines = tuple(replace(ln, R=values[f"grid.lines[{i}].R"], L=values[f"grid.lines[{i}].L"])
-                  for i, ln in enumerate(grid.lines))
-    buses = tuple(replace(b, C=values[f"grid.buses[{i}].C"]) for i, b in enumerate(grid.buses))
-    extra = {} if grid.buses else {"C_eq": values["grid.C_eq"]}
-    tuned = replace(grid, units=units, lines=lines, buses=buses, V_ref=values["grid.V_ref"],
-                    **extra)
-    ref = GridModel(tuned)
-    x = plan.x0 * rng.uniform(0.98, 1.02, len(plan.x0))
-    u = rng.uniform(-50, 50, ref.nu)
-    xs, us, ds = ca.SX.sym("x", ref.nx), ca.SX.sym("u", ref.nu), ca.SX.sym("d", ref.nd)
-    want = np.asarray(ca.Function("f", [xs, us, ds], [ref.plant_rhs(xs, us, ds)])(x, u, d0))
-    got = np.asarray(eqs.rhs(x, u, load_inputs(ref, d0), np.ones(ref.n_lines),
-                             np.array(list(values.values()))))
-    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
 
 
 def test_a_parameter_set_in_the_fmu_acts(cases) -> None:

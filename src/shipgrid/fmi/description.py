@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 
 from ..version import __version__
-from .equations import Parameter
+from .equations import FINITE, Parameter
 from .variables import Role, Signal
 
 RTOL = 1e-6
@@ -29,6 +29,7 @@ ATOL = 1e-6
 UNITS = {"V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "A": {"A": 1},
          "W": {"kg": 1, "m": 2, "s": -3}, "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
          "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "F": {"kg": -1, "m": -2, "s": 4, "A": 2},
+         "W/s": {"kg": 1, "m": 2, "s": -4}, "J": {"kg": 1, "m": 2, "s": -2},
          "s": {"s": 1}, "1": {}}
 """The SI units of the variables, by their base units' exponents."""
 
@@ -47,6 +48,9 @@ class Variable:
         FMI 2.0's attributes (``initial`` None: the default of the combination).
     start
         Its start value (None: computed, for a ``calculated`` output).
+    minimum, maximum
+        Its ``min`` and ``max`` attributes (None: none; a parameter's bounds, which the FMU
+        checks at initialisation).
     """
 
     name: str
@@ -57,6 +61,14 @@ class Variable:
     variability: str
     initial: str | None
     start: float | bool | None
+    minimum: float | None = None
+    maximum: float | None = None
+
+    @property
+    def bounds(self) -> dict[str, str]:
+        """Its ``min`` and ``max`` attributes, those it has."""
+        return {k: _number(v) for k, v in (("min", self.minimum), ("max", self.maximum))
+                if v is not None}
 
     @property
     def boolean(self) -> bool:
@@ -82,8 +94,9 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
                      else float(next(starts[role])))
             out.append(Variable(s.name, s.unit, s.description, len(out), *kind, start))
     for prm in parameters:
-        out.append(Variable(prm.name, prm.unit, prm.description, len(out), "parameter",
-                            "fixed", "exact", prm.value))
+        out.append(Variable(prm.name, prm.unit, f"{prm.description}; {prm.rule}", len(out),
+                            "parameter", "fixed", "exact", prm.value, prm.minimum,
+                            prm.maximum if prm.maximum < FINITE else None))
     out.append(Variable("integrator.rtol", "1", "relative tolerance of the embedded RODAS4 "
                         "integrator (a tolerance the importer gives replaces it)", len(out),
                         "parameter", "fixed", "exact", RTOL))
@@ -139,7 +152,7 @@ def model_description(variables: list[Variable], *, model_name: str, identifier:
         real = {"unit": v.unit} if v.unit else {}
         if v.start is not None:
             real["start"] = _number(float(v.start))
-        ET.SubElement(sv, "Real", real)
+        ET.SubElement(sv, "Real", {**real, **v.bounds})
     structure = ET.SubElement(root, "ModelStructure")
     outputs = ET.SubElement(structure, "Outputs")
     initial = ET.SubElement(structure, "InitialUnknowns")
@@ -217,7 +230,7 @@ def model_description3(variables: list[Variable], *, model_name: str, identifier
             attrs["unit"] = v.unit
         if v.start is not None:
             attrs["start"] = _number(float(v.start))
-        ET.SubElement(mv, "Float64", attrs)
+        ET.SubElement(mv, "Float64", {**attrs, **v.bounds})
     structure = ET.SubElement(root, "ModelStructure")
     outputs = [(v, vr) for v, vr in zip(variables, refs, strict=True) if v.causality == "output"]
     for _, vr in outputs:

@@ -1,9 +1,15 @@
 """The plant's equations for the FMU: GridModel.plant_rhs with tunable parameters and breakers.
 
 The right-hand side is :meth:`~shipgrid.plant.model.GridModel.plant_rhs` itself, evaluated
-on a copy of the grid whose R, L and C (units, lines, buses), C_eq and V_ref are CasADi
-symbols, so that the generated C takes them as parameters (the FMU's ``grid....`` variables,
-named by their scenario path). Two things are added, each reproducing what
+on a copy of the grid whose R, L and C (units, lines, buses), C_eq, V_ref and the units'
+limits are CasADi symbols, so that the generated C takes them as parameters (the FMU's
+``grid....`` variables, named by their scenario path). The limits are every unit's power
+rating ``P_max``, every generator's ramp limit ``ramp_max`` and every storage unit's
+``E_max``, ``soc_min`` and ``soc_max`` where it has a state of charge; a unit the scenario
+gives no rating or ramp limit has one all the same, at :data:`NO_RATING`, where the plant's
+clip never acts (so it can be given one before initialisation). A unit's current rating
+``I_max`` is no parameter: the plant does not enforce it (the NMPC does, docs/model.md
+§6.2). Two things are added, each reproducing what
 :meth:`~shipgrid.plant.model.GridModel.switched` and the model's own arithmetic do:
 
 - **Breakers**: the model is built with every line closed, and each line's row is
@@ -23,6 +29,8 @@ operating point, every breaker closed and each opened alone, before anything is 
 from __future__ import annotations
 
 import copy
+import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,13 +39,22 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import ConfigError
-from ..plant.grid import Grid
+from ..plant.grid import Grid, UnitKind
 from ..plant.model import GridModel
 from .variables import load_inputs, load_vector
 
 CHECK_RTOL = 1e-9
 """How closely the generated right-hand side must equal ``GridModel.plant_rhs`` (relative to
 each row's scale, 1 + |f_i|): rounding only."""
+
+NO_RATING = sys.float_info.max
+"""The value of a rating or ramp limit the scenario does not give (the largest double,
+1.7976931348623157e308): the clip it sets never acts, as without one. The scenario's "none"
+is ``inf``; FMI's ``xs:double`` admits ``INF`` as a start value, but many importers do not
+read it, so the FMU's start values are finite and the FMU takes ``inf`` too when set."""
+
+FINITE = sys.float_info.max
+"""The largest value a parameter other than a rating takes (it must be finite)."""
 
 
 @dataclass(frozen=True)
@@ -49,17 +66,55 @@ class Parameter:
     name
         Its scenario path (``grid.units[0].R``, as ``--set`` writes it).
     unit
-        ``Ohm``, ``H``, ``F`` or ``V``.
+        ``Ohm``, ``H``, ``F``, ``V``, ``W``, ``W/s``, ``J`` or ``1``.
     description
         What it is.
     value
-        The scenario's value, the FMU's start value.
+        The scenario's value (:data:`NO_RATING` for a rating it does not give), the FMU's
+        start value.
+    minimum
+        The least value it takes, itself excluded where ``strict``.
+    strict
+        Whether ``minimum`` itself is refused.
+    maximum
+        The largest value it takes: :data:`FINITE` (any finite value), ``inf`` (a rating,
+        which may be infinite: none) or a bound (1 for a state-of-charge bound).
     """
 
     name: str
     unit: str
     description: str
     value: float
+    minimum: float = 0.0
+    strict: bool = True
+    maximum: float = FINITE
+
+    @property
+    def rule(self) -> str:
+        """What its value must be, as the FMU's error message says it."""
+        low = f"{'>' if self.strict else '>='} {self.minimum:g}"
+        if self.maximum == math.inf:
+            return f"{low} (inf or {NO_RATING:.17g}: none)"
+        if self.maximum == FINITE:
+            return f"finite and {low}"
+        return f"{low} and <= {self.maximum:g}"
+
+
+@dataclass(frozen=True)
+class SocWindow:
+    """A state of charge and its tunable bounds: soc_min + 2·SOC_TAPER < soc_max, SOC within.
+
+    Attributes
+    ----------
+    state
+        The index of ``SOC_<unit>`` in the state.
+    low, high
+        The indices of its ``soc_min`` and ``soc_max`` among the parameters.
+    """
+
+    state: int
+    low: int
+    high: int
 
 
 @dataclass(frozen=True)
@@ -75,6 +130,8 @@ class PlantEquations:
         The numeric model with every line closed (names, dimensions).
     parameters
         The entries of p, in order.
+    soc_windows
+        Each state of charge with its bounds among the parameters (the FMU checks them).
     rhs
         f(x, u, w, c, p) = dx/dt.
     jacobian
@@ -87,6 +144,7 @@ class PlantEquations:
 
     model: GridModel
     parameters: tuple[Parameter, ...]
+    soc_windows: tuple[SocWindow, ...]
     rhs: ca.Function
     jacobian: ca.Function
     time_derivative: ca.Function
@@ -107,14 +165,23 @@ def _with(obj: Any, **values: Any) -> Any:
 
 
 def _symbolic_grid(grid: Grid) -> tuple[Grid, list[Parameter], list[ca.SX]]:
-    """``grid`` with its R, L, C, C_eq and V_ref as symbols; the parameters, the symbols."""
+    """``grid`` with its R, L, C, C_eq, V_ref and limits as symbols; the parameters, symbols.
+
+    The parameters are in this order: each unit's R and L, each line's R and L, each bus's
+    C (or C_eq), V_ref, each supercapacitor's C, then each unit's limits (``P_max``, a
+    generator's ``ramp_max``, a storage unit's ``E_max``, ``soc_min``, ``soc_max``).
+    """
     params: list[Parameter] = []
     syms: list[ca.SX] = []
 
-    def sym(name: str, unit: str, description: str, value: float) -> ca.SX:
-        params.append(Parameter(name, unit, description, float(value)))
+    def sym(name: str, unit: str, description: str, value: float, **bounds: Any) -> ca.SX:
+        params.append(Parameter(name, unit, description, float(value), **bounds))
         syms.append(ca.SX.sym(f"p{len(syms)}"))
         return syms[-1]
+
+    def rating(name: str, unit: str, description: str, value: float) -> ca.SX:
+        given = value if math.isfinite(value) else NO_RATING
+        return sym(name, unit, description, given, maximum=math.inf)
 
     units = []
     for i, u in enumerate(grid.units):
@@ -122,19 +189,47 @@ def _symbolic_grid(grid: Grid) -> tuple[Grid, list[Parameter], list[ca.SX]]:
         units.append(_with(u, R=sym(f"{where}.R", "Ohm", f"droop resistance of {u.name}", u.R),
                            L=sym(f"{where}.L", "H", f"branch inductance of {u.name}", u.L)))
     lines = tuple(_with(ln, R=sym(f"grid.lines[{i}].R", "Ohm", f"resistance of line {ln.name}",
-                                  ln.R),
+                                  ln.R, strict=False),
                         L=sym(f"grid.lines[{i}].L", "H", f"inductance of line {ln.name}", ln.L))
                   for i, ln in enumerate(grid.lines))
     buses = tuple(_with(b, C=sym(f"grid.buses[{i}].C", "F", f"capacitance of bus {b.name}", b.C))
                   for i, b in enumerate(grid.buses))
-    fields: dict[str, Any] = {"units": tuple(units), "lines": lines, "buses": buses}
+    fields: dict[str, Any] = {"lines": lines, "buses": buses}
     if not grid.buses:
         fields["C_eq"] = sym("grid.C_eq", "F", "bus capacitance", grid.C_eq)
     fields["V_ref"] = sym("grid.V_ref", "V", "reference bus voltage", grid.V_ref)
     for i, u in enumerate(grid.units):  # the supercapacitors' C, applied by rescaling
         if u.C is not None:
             sym(f"grid.units[{i}].C", "F", f"droop capacitance of {u.name}", u.C)
+    for i, (u, s) in enumerate(zip(grid.units, units, strict=True)):
+        where, limits = f"grid.units[{i}]", {}
+        limits["P_max"] = rating(f"{where}.P_max", "W", f"power rating of {u.name}", u.P_max)
+        if u.kind is UnitKind.GENERATOR:
+            limits["ramp_max"] = rating(f"{where}.ramp_max", "W/s",
+                                        f"ramp-rate limit of {u.name}'s prime mover", u.ramp_max)
+        if u.has_soc:
+            limits["E_max"] = sym(f"{where}.E_max", "J", f"energy capacity of {u.name}",
+                                  u.E_max)
+            for bound in ("soc_min", "soc_max"):
+                limits[bound] = sym(f"{where}.{bound}", "1",
+                                    f"{bound[4:]}imum state of charge of {u.name} "
+                                    f"(a fraction of E_max)", getattr(u, bound),
+                                    strict=False, maximum=1.0)
+        units[i] = _with(s, **limits)
+    fields["units"] = tuple(units)
     return _with(grid, **fields), params, syms
+
+
+def _soc_windows(model: GridModel, params: list[Parameter]) -> tuple[SocWindow, ...]:
+    """Each state of charge of ``model`` with the indices of its bounds in ``params``."""
+    index = {p.name: k for k, p in enumerate(params)}
+    units = [u.name for u in model.grid.units]
+    out = []
+    for j, u in enumerate(model.soc_units):
+        where = f"grid.units[{units.index(u.name)}]"
+        out.append(SocWindow(model.soc_slice.start + j, index[f"{where}.soc_min"],
+                             index[f"{where}.soc_max"]))
+    return tuple(out)
 
 
 def plant_equations(grid: Grid, x_check: FloatArray, d_check: FloatArray) -> PlantEquations:
@@ -170,7 +265,7 @@ def plant_equations(grid: Grid, x_check: FloatArray, d_check: FloatArray) -> Pla
     args, names = [x, u, w, c, p], ["x", "u", "w", "c", "p"]
     ud, wd = ca.SX.sym("ud", model.nu), ca.SX.sym("wd", w.numel())
     eqs = PlantEquations(
-        model=model, parameters=tuple(params),
+        model=model, parameters=tuple(params), soc_windows=_soc_windows(model, params),
         rhs=ca.Function("sgfmu_rhs", args, [f], names, ["xdot"]),
         jacobian=ca.Function("sgfmu_jac", args, [ca.densify(ca.jacobian(f, x))], names, ["J"]),
         time_derivative=ca.Function("sgfmu_dfdt", [*args, ud, wd],

@@ -17,6 +17,7 @@ moved into place once complete, so a failed export leaves no FMU behind.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import platform
 import re
@@ -31,6 +32,7 @@ import casadi as ca
 from ..controllers.codegen import compiler
 from ..errors import ConfigError
 from ..plant.events import EventKind
+from ..plant.grid import SOC_TAPER
 from ..scenario import Scenario
 from .description import (
     Variable,
@@ -105,8 +107,13 @@ def _c_array(kind: str, name: str, values: list[str]) -> str:
     return f"static const {kind} {name}[{max(len(values), 1)}] = {{{', '.join(values) or '0'}}};"
 
 
+def _c_double(value: float) -> str:
+    """``value`` as a C double (``HUGE_VAL`` for inf)."""
+    return "HUGE_VAL" if value == math.inf else repr(float(value))
+
+
 def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
-    """``config.h``: sizes, work sizes, start values, names and topology."""
+    """``config.h``: sizes, work sizes, start values, names, parameter rules and topology."""
     model = eqs.model
     grid = model.grid
     reals = [v for v in table if not v.boolean]
@@ -123,6 +130,7 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
     names = grid.bus_names
     lines = [
         "/* written by shipgrid.fmi.export: do not edit */",
+        "#include <math.h>",
         f'#define MODEL_GUID "{guid}"',
         *(f"#define {k} {v}" for k, v in defines.items()),
         _c_array("double", "START_REAL",
@@ -134,9 +142,16 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
         _c_array("int", "SOURCE_BUS", [str(b) for b in model.unit_bus[:model.nu]]),
         _c_array("char *const", "BUS_NAMES", [f'"{b}"' for b in names]),
         _c_array("char *const", "PARAM_NAMES", [f'"{p.name}"' for p in eqs.parameters]),
-        _c_array("int", "PARAM_MAY_BE_ZERO",
-                 ["1" if p.name.startswith("grid.lines") and p.name.endswith(".R") else "0"
-                  for p in eqs.parameters]),
+        _c_array("double", "PARAM_MIN", [_c_double(p.minimum) for p in eqs.parameters]),
+        _c_array("int", "PARAM_STRICT", ["1" if p.strict else "0" for p in eqs.parameters]),
+        _c_array("double", "PARAM_MAX", [_c_double(p.maximum) for p in eqs.parameters]),
+        _c_array("char *const", "PARAM_RULE", [f'"{p.rule}"' for p in eqs.parameters]),
+        f"#define NSOC {len(eqs.soc_windows)}",
+        f"#define SOC_GAP {2 * SOC_TAPER!r}",
+        _c_array("int", "SOC_STATE", [str(w.state) for w in eqs.soc_windows]),
+        _c_array("int", "SOC_LOW", [str(w.low) for w in eqs.soc_windows]),
+        _c_array("int", "SOC_HIGH", [str(w.high) for w in eqs.soc_windows]),
+        _c_array("char *const", "STATE_NAMES", [f'"{n}"' for n in model.state_names]),
     ]
     return "\n".join(lines) + "\n"
 

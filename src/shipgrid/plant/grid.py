@@ -47,6 +47,15 @@ class UnitKind(StrEnum):
             raise ConfigError(f"{where}: kind must be one of {accepted}, got {value!r}") from None
 
 
+def _given(limit: Any) -> bool:
+    """Whether a rating or limit is set: a finite number (infinite: none), or a symbol.
+
+    The FMU export builds the plant's equations on a grid whose limits are CasADi symbols,
+    its tunable parameters (:mod:`shipgrid.fmi.equations`): those count as set.
+    """
+    return not isinstance(limit, float) or math.isfinite(limit)
+
+
 _SOC_RULE = "soc_min ≤ soc0 ≤ soc_max and soc_max − soc_min > 2·SOC_TAPER"
 """What the state-of-charge fields must satisfy together (:meth:`Unit._check_storage`)."""
 
@@ -175,12 +184,22 @@ class Unit:
     @property
     def has_soc(self) -> bool:
         """Whether the unit has an energy capacity, and so a state of charge."""
-        return math.isfinite(self.E_max)
+        return _given(self.E_max)
+
+    @property
+    def power_rated(self) -> bool:
+        """Whether the unit has a power rating ``P_max``."""
+        return _given(self.P_max)
+
+    @property
+    def ramp_limited(self) -> bool:
+        """Whether the unit has a ramp-rate limit ``ramp_max``."""
+        return _given(self.ramp_max)
 
     @property
     def limited(self) -> bool:
         """Whether the plant enforces a rating, a ramp limit or state-of-charge bounds."""
-        return math.isfinite(self.P_max) or math.isfinite(self.ramp_max) or self.has_soc
+        return self.power_rated or self.ramp_limited or self.has_soc
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form, as written in a scenario TOML ``[[grid.units]]`` table."""

@@ -367,7 +367,7 @@ class GridModel(Topology):
                 a_dis = ca.fmin(ca.fmax((soc - unit.soc_min) / SOC_TAPER, 0.0), 1.0)
                 a_chg = ca.fmin(ca.fmax((unit.soc_max - soc) / SOC_TAPER, 0.0), 1.0)
                 i_ref = a_dis * ca.fmax(i_ref, 0.0) + a_chg * ca.fmin(i_ref, 0.0)
-            if np.isfinite(unit.P_max):
+            if unit.power_rated:
                 v_bus = x[self.unit_bus[k]]
                 if not self.bus_live[self.unit_bus[k]]:
                     v_bus = v_bus + self.grid.V_ref  # a dead bus: the unit is off anyway
@@ -375,7 +375,7 @@ class GridModel(Topology):
                 lo = 0.0 if unit.kind is UnitKind.GENERATOR else -hi
                 i_ref = ca.fmin(ca.fmax(i_ref, lo), hi)
             di = unit.R * (i_ref - cur) / unit.L
-            if np.isfinite(unit.ramp_max):
+            if unit.ramp_limited:
                 r = unit.ramp_max / self.grid.V_ref
                 di = ca.fmin(ca.fmax(di, -r), r)
             rows[o + k] = di * self._mask[k]

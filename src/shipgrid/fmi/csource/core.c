@@ -10,6 +10,7 @@
  * atol + rtol max(|y|, |y_new|) in the RMS norm, accepting a step at norm <= 1, in as many
  * internal steps as the error control asks, the last one ending on the communication point.
  */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -49,8 +50,6 @@ static const double ROS_C[STAGES][STAGES] = {
 static const double ROS_M[STAGES] = {1.221224509226641, 6.019134481288629, 12.53708332932087,
                                      -0.6878860361058950, 1.0, 1.0};
 static const double ROS_E[STAGES] = {0, 0, 0, 0, 0, 1.0};
-
-#define MAX_STEPS 1000000L
 
 typedef int (*CasadiFn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 
@@ -181,8 +180,10 @@ static int integrate(Core *m, double t1) {
         if (++steps > MAX_STEPS || h < 1e-14 * fmax(1.0, fabs(t)) || !isfinite(h)) {
             for (i = 0; i < NX; i++) m->r[VR_X + i] = m->y[i];
             m->h = h;
-            return core_fail(m, "doStep: the integrator failed at t = %s (step size too small or "
-                        "too many steps: the bus voltage collapsed?)", "");
+            char at[32];
+            snprintf(at, sizeof at, "%.9g", t);
+            return core_fail(m, "doStep: the integrator failed at t = %s s (step size too small "
+                             "or too many steps: the bus voltage collapsed?)", at);
         }
     }
     for (i = 0; i < NX; i++) m->r[VR_X + i] = m->y[i];
@@ -253,6 +254,10 @@ int core_set_real(Core *m, unsigned v, double value) {
         return core_fail(m, "setReal: %s can be set before initialization only (states, "
                          "parameters, tolerances)", v < VR_U ? "an initial state" : "a parameter");
     if (v >= VR_P && v < VR_U) return core_fail(m, "setReal: the unit powers are %s", "computed");
+    /* a rating's inf (the scenario's "none") is kept as the largest double, which clips
+     * nothing all the same: at inf the clip's Jacobian would be NaN (0 times inf) */
+    if (v >= VR_PAR && v < VR_RTOL && PARAM_MAX[v - VR_PAR] == HUGE_VAL && value == HUGE_VAL)
+        value = DBL_MAX;
     m->r[v] = value;
     return 0;
 }
@@ -286,16 +291,44 @@ int core_enter_init(Core *m, int tolerance_defined, double tolerance, double sta
     return 0;
 }
 
-int core_exit_init(Core *m) {
+/* every parameter within its range (PARAM_MIN, PARAM_STRICT, PARAM_MAX: NaN in none), each
+ * state of charge's bounds more than SOC_GAP apart and its initial state within them */
+static int check_parameters(Core *m) {
+    char msg[400];
+    const double *p = m->r + VR_PAR;
     int i;
+    for (i = 0; i < NP; i++)
+        if (!(PARAM_STRICT[i] ? p[i] > PARAM_MIN[i] : p[i] >= PARAM_MIN[i]) ||
+            !(p[i] <= PARAM_MAX[i])) {
+            snprintf(msg, sizeof msg, "parameter %s = %g: must be %s", PARAM_NAMES[i], p[i],
+                     PARAM_RULE[i]);
+            return core_fail(m, "%s", msg);
+        }
+    for (i = 0; i < NSOC; i++) {
+        double lo = p[SOC_LOW[i]], hi = p[SOC_HIGH[i]], soc = m->r[VR_X + SOC_STATE[i]];
+        if (!(hi - lo > SOC_GAP)) {
+            snprintf(msg, sizeof msg, "parameters %s = %g and %s = %g: must leave more than %g "
+                     "between them", PARAM_NAMES[SOC_LOW[i]], lo, PARAM_NAMES[SOC_HIGH[i]], hi,
+                     SOC_GAP);
+            return core_fail(m, "%s", msg);
+        }
+        if (!(soc >= lo && soc <= hi)) {
+            snprintf(msg, sizeof msg, "%s = %g at the start: must lie within [%s, %s] = "
+                     "[%g, %g]", STATE_NAMES[SOC_STATE[i]], soc, PARAM_NAMES[SOC_LOW[i]],
+                     PARAM_NAMES[SOC_HIGH[i]], lo, hi);
+            return core_fail(m, "%s", msg);
+        }
+    }
+    return 0;
+}
+
+int core_exit_init(Core *m) {
     if (m->phase != INITIALIZATION)
         return core_fail(m, "exitInitializationMode: %s", "not initializing");
-    for (i = 0; i < NP; i++)
-        if (!(m->r[VR_PAR + i] > 0.0 || (m->r[VR_PAR + i] == 0.0 && PARAM_MAY_BE_ZERO[i])) ||
-            !isfinite(m->r[VR_PAR + i])) {
-            m->phase = BROKEN;
-            return core_fail(m, "parameter %s must be a finite positive number", PARAM_NAMES[i]);
-        }
+    if (check_parameters(m) != 0) {
+        m->phase = BROKEN;
+        return 1;
+    }
     if (!(m->r[VR_RTOL] > 0.0) || !(m->r[VR_ATOL] > 0.0)) {
         m->phase = BROKEN;
         return core_fail(m, "integrator.rtol and integrator.atol must be > 0%s", "");
