@@ -35,7 +35,9 @@ class WallClock:
     Attributes
     ----------
     build
-        The controller's start before t = 0: building its problems, warming its solver.
+        The start before t = 0: the controller's (building its problems, warming its
+        solver), and the plant's where it is not its integrators' (an FMU's loading and
+        initialisation).
     plant
         The plant's integration, and its integrators' build.
     controller

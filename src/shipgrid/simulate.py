@@ -163,7 +163,8 @@ def simulate(grid: Grid, controller: Controller, profile: LoadProfile,
 
 
 @one_blas_thread()
-def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = None,
+def close_loop(plan: RunPlan, controller: Controller, *,
+               plant: Plant | Callable[[RunPlan], Plant] | None = None,
                measurement: Measurement | None = None, observer: Observer | None = None,
                progress: Callable[[int, int], None] | None = None,
                checkpoint: Callable[[SimulationResult], None] | None = None,
@@ -176,8 +177,10 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     over the interval's segments (split at the breakpoints and events inside) under that
     δV held; the recorder keeps the trajectory; the run stops at a collapse, a failure or a
     stop request, keeping what it computed. ``plant`` is shipgrid's own model of
-    ``plan.grid`` (:class:`~shipgrid.loop.plant.ModelPlant`) unless another is given;
-    ``measurement`` the full state, exact, unless given. The run keeps BLAS on one thread
+    ``plan.grid`` (:class:`~shipgrid.loop.plant.ModelPlant`) unless another is given, or
+    a function that builds one from ``plan`` (an FMU's, whose loading and initialisation
+    are then booked under the run's ``build`` time); ``measurement`` the full state, exact,
+    unless given. The run keeps BLAS on one thread
     (:func:`~shipgrid.loop.timing.one_blas_thread`). An ``observer`` (an estimator) turns
     the measured signals into the state and forecast the controller receives, and is told of
     every input it answers; without one the measurement must be the full state.
@@ -198,7 +201,10 @@ def close_loop(plan: RunPlan, controller: Controller, *, plant: Plant | None = N
     horizon = max(1, int(controller.horizon))
     schedule = plan.schedule(horizon)
     with building(clock):
-        plant = plant or ModelPlant(plan.model, plan.x0, plan.settings, clock)
+        if plant is None:
+            plant = ModelPlant(plan.model, plan.x0, plan.settings, clock)
+        elif not isinstance(plant, Plant):
+            plant = plant(plan)
         faults.apply_due(0.0, plant)
         if isinstance(controller, Preparing):  # the problems of the topologies ahead
             controller = controller.prepare(faults.believed)

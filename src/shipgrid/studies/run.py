@@ -375,7 +375,7 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
     return close_loop(
         plan, controller, measurement=measurement, observer=observer, progress=progress,
         checkpoint=save, levels=sorted({*LEVELS, *bands}),
-        plant=None if plant is None else plant(plan),
+        plant=plant,
     ), controller, observer
 
 
