@@ -14,6 +14,7 @@ import json
 import re
 import shutil
 import subprocess
+import time
 import zipfile
 from dataclasses import replace
 from pathlib import Path
@@ -306,6 +307,43 @@ def test_shipgrid_run_closes_the_loop_around_an_fmu(cases, tmp_path: Path,
     err = capsys.readouterr().err
     assert "none.fmu: no such file" in err
     assert err.count("\n") == 1
+
+
+def test_shipgrid_run_loads_its_fmu_once_booked_as_build(
+        cases, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``shipgrid run --plant``: the FMU's binary is loaded once (the check before the run
+    reads its description only), and its loading and initialisation, made 0.5 s longer
+    here, are in the run's ``build`` time (the primary controller's own start is ~0); an FMU
+    that lacks a variable is refused in one line before the run, loading nothing."""
+    import shipgrid.fmi.plant as fmi_plant
+
+    _, fmu, _ = cases["paper"]
+    loaded = []
+
+    def slow_slave(md, folder):
+        loaded.append(folder)
+        time.sleep(0.5)
+        return slave(md, folder)
+
+    slave = fmi_plant.fmu_slave
+    monkeypatch.setattr(fmi_plant, "fmu_slave", slow_slave)
+    out = tmp_path / "run"
+    assert main(["run", "paper", "--controller", "primary", "--set", "simulation.t_final=0.2",
+                 "--plant", str(fmu), "--quiet", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["plant_integrator"]["method"] == "fmu"
+    assert len(loaded) == 1
+    assert summary["wall_time_s"]["build"] >= 0.5
+    capsys.readouterr()
+    bad = _rewritten(fmu, tmp_path / "novo.fmu", b'name="Vo"', b'name="V_bus"')
+    assert main(["run", "paper", "--plant", str(bad), "--quiet",
+                 "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err
+    assert "no variable 'Vo' for the voltage of the bus (Vo)" in err
+    assert err.count("\n") == 1
+    assert len(loaded) == 1
+    assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.slow

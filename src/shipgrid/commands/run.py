@@ -50,9 +50,9 @@ def add_run(sub: Subcommands) -> None:
                         "check'): compliance.json; exit 3 if non-compliant, 1 if not "
                         "evaluable, where the run itself is complete")
     r.add_argument("--plant", metavar="FILE.fmu",
-                   help="close the loop around this FMI 2.0 co-simulation FMU instead of "
-                        "shipgrid's own plant (plant.fmu; docs/fmi.md); its variables are "
-                        "checked by name and unit before the run")
+                   help="close the loop around this FMI 2.0 or 3.0 co-simulation FMU "
+                        "instead of shipgrid's own plant (plant.fmu; docs/fmi.md); its "
+                        "variables are checked by name and unit before the run")
     controller_options(r)
     run_folder_options(r)
     set_option(r)
@@ -100,10 +100,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                                         args.envelope, out)
         return lines
 
-    from ..fmi.plant import scenario_plant
+    from ..fmi.plant import check_scenario_plant
 
-    if (fmu_plant := scenario_plant(scenario)) is not None:
-        fmu_plant(scenario.plan())  # its variables checked, one line if wrong, before the run
+    check_scenario_plant(scenario)  # its FMU's variables, one line if wrong, before the run
     code = run_and_report(scenario, out, args, lambda progress, save: run_scenario(
         scenario, progress=progress, checkpoint=save, bands=bands),
         judged if envelope else None)

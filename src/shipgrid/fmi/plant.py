@@ -24,7 +24,7 @@ import tempfile
 import weakref
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -130,6 +130,47 @@ def resolve(md: Any, model: GridModel, mapping: Mapping[str, str] | None = None,
                               f"{v.unit or 'none'!r}, expected {s.unit!r}")
         out[s.name] = v
     return out
+
+
+def check_fmu(fmu: str | Path, model: GridModel, events: Sequence[Event], t_s: float,
+              mapping: Mapping[str, str] | None = None, step: float | None = None
+              ) -> tuple[Any, dict[str, Any], float | None]:
+    """Check the FMU at ``fmu`` as the plant of ``model``, from its description only.
+
+    Parameters
+    ----------
+    fmu
+        The FMU file.
+    model, events, t_s
+        The run's model (its signals), events (none may be a trip or droop: an FMU has no
+        input for them) and sampling time (the largest ``step``).
+    mapping, step
+        As :class:`FmuPlant` takes them.
+
+    Returns
+    -------
+    tuple
+        The model description (:func:`read_fmu`), the variable of each signal
+        (:func:`resolve`) and the communication step checked.
+
+    Raises
+    ------
+    ConfigError
+        One line naming what is wrong (:func:`read_fmu`, :func:`resolve`, a trip or droop
+        event, a bad ``step``).
+    """
+    path = Path(fmu)
+    if step is not None:
+        step = number(step, "plant.step", minimum=0.0, strict=True, maximum=t_s, unit="s")
+    md = read_fmu(path)
+    variables = resolve(md, model, mapping, f"fmu {path}")
+    changes = [e for e in events if e.kind in (EventKind.TRIP, EventKind.DROOP)]
+    if changes:
+        e = changes[0]
+        raise ConfigError(f"fmu {path}: the run has a {e.kind.value} event at t = {e.time:g} "
+                          f"s, for which an FMU has no input (its inputs: δV, the loads and "
+                          f"the breakers)")
+    return md, variables, step
 
 
 class _Rate:
@@ -251,22 +292,11 @@ class FmuPlant:
         import fmpy
 
         self._path = Path(fmu)
-        if step is not None:
-            step = number(step, "plant.step", minimum=0.0, strict=True, maximum=plan.t_s,
-                          unit="s")
-        self._step = step
-        model0 = plan.model
-        self._native_step = envelope_step(model0.eigenvalues(
-            plan.x0, np.zeros(model0.nu), plan.profile.loads(0.0, plan.grid)), plan.t_s)
-        md = read_fmu(self._path)
         model = plan.model
-        self._vars = resolve(md, model, mapping, f"fmu {self._path}")
-        changes = [e for e in plan.events if e.kind in (EventKind.TRIP, EventKind.DROOP)]
-        if changes:
-            e = changes[0]
-            raise ConfigError(f"fmu {self._path}: the run has a {e.kind.value} event at "
-                              f"t = {e.time:g} s, for which an FMU has no input (its inputs: "
-                              f"δV, the loads and the breakers)")
+        md, self._vars, self._step = check_fmu(self._path, model, plan.events, plan.t_s,
+                                               mapping, step)
+        self._native_step = envelope_step(model.eigenvalues(
+            plan.x0, np.zeros(model.nu), plan.profile.loads(0.0, plan.grid)), plan.t_s)
         sigs = signals(model)
         vr = {s.name: self._vars[s.name].valueReference for s in sigs}
         self._x_vr = [vr[n] for n in model.state_names]
@@ -399,6 +429,25 @@ def scenario_plant(scenario: Scenario) -> Callable[[RunPlan], FmuPlant] | None:
         return None
     return functools.partial(FmuPlant, settings.fmu, mapping=dict(settings.map) or None,
                              step=settings.step)
+
+
+def check_scenario_plant(scenario: Scenario) -> None:
+    """Check the FMU ``scenario`` names in ``[plant]`` (if any), loading nothing.
+
+    :func:`check_fmu` on its description, against the scenario's grid with its breakers at
+    t = 0 (the names do not depend on their states), events and sampling time: what a run
+    would refuse in one line before it starts, without a second instance of the FMU (its
+    binary loads, and initialises, once: when the run builds its plant).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`check_fmu`.
+    """
+    settings = scenario.plant
+    if settings.fmu:
+        check_fmu(settings.fmu, GridModel(scenario.grid), scenario.events,
+                  scenario.simulation.t_s, dict(settings.map) or None, settings.step)
 
 
 def _close(fmu: Any, folder: str) -> None:
