@@ -4,14 +4,17 @@ The FMU holds ``modelDescription.xml`` (:mod:`~shipgrid.fmi.description`), its C
 (``sources/``: ``fmu2.c`` or ``fmu3.c``, the FMI API; ``core.c`` and ``core.h``, the
 variables and the embedded RODAS4 integrator both APIs share; ``model.c``, the
 CasADi-generated equations of :mod:`~shipgrid.fmi.equations`; ``config.h``, the sizes, value
-references, start values and topology; for FMI 3 ``buildDescription.xml``) and the shared
+references, start values, the parameters' ranges and the topology; for FMI 3
+``buildDescription.xml``) and the shared
 library compiled from them for this platform, ``binaries/linux64/<modelIdentifier>.so``
 (FMI 3: ``binaries/x86_64-linux/``), which links the C library and libm only. The FMI
 headers are FMPy's (its ``c-code`` folder), read at build time.
 
 The start values are the scenario's t = 0 operating point (``RunPlan.x0``: the power flow of
-the loads at t = 0, docs/model.md §8) and loads. The FMU is written to a temporary file and
-moved into place once complete, so a failed export leaves no FMU behind.
+the loads at t = 0, docs/model.md §8), loads and parameters (its grid's values and limits,
+:data:`~shipgrid.fmi.equations.NO_RATING` for a rating it does not give). The FMU is written
+to a temporary file and moved into place once complete, so a failed export leaves no FMU
+behind.
 """
 
 from __future__ import annotations

@@ -2,8 +2,9 @@
  * (docs/fmi.md). core.c holds the variables, the embedded RODAS4 integrator and the
  * breakers' topology check; fmu2.c and fmu3.c are the two thin APIs around it.
  *
- * Real value references: [states | unit powers | dV inputs | load inputs | parameters |
- * integrator rtol, atol]; the breakers closed_<line> are Booleans 0..NL-1 (FMI 2 counts them
+ * Real value references: [states | unit powers | dV inputs | load inputs | parameters (the
+ * grid's values and limits, checked at exitInitializationMode) | integrator rtol, atol]; the
+ * breakers closed_<line> are Booleans 0..NL-1 (FMI 2 counts them
  * apart from the Reals; FMI 3, whose value references are unique, numbers them NREAL + l).
  */
 #ifndef SHIPGRID_CORE_H
