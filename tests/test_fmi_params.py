@@ -10,6 +10,7 @@ The references are independent of the FMU: the scenario with the same value set 
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -81,7 +82,8 @@ def test_every_limit_is_a_parameter_under_its_path(fmus, name: str, version: int
         assert (v.causality, v.variability, v.unit) == ("parameter", "fixed", unit), path
         assert unit in defined
         assert float(v.start) == (value if math.isfinite(value) else NO_RATING), path
-        assert s.grid.units[int(path[11])].name in v.description
+        unit_name = s.grid.units[int(re.match(r"grid\.units\[(\d+)]", path)[1])].name
+        assert unit_name in v.description
         assert float(v.min) == 0.0
         assert v.max == ("1.0" if unit == "1" else None), path
     assert not [n for n in by_name if n.endswith(".I_max")]
@@ -219,6 +221,14 @@ def test_a_bad_limit_is_an_fmi2_error(fmus, capsys: pytest.CaptureFixture[str],
     finally:
         slave.freeInstance()
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_a_bad_limit_is_an_fmi3_error(fmus, capsys: pytest.CaptureFixture[str]) -> None:
+    """The same check behind FMI 3: fmi3ExitInitializationMode is fmi3Error (status 3)."""
+    with pytest.raises(Exception, match=r"fmi3ExitInitializationMode.*status 3 \(error\)"):
+        fmpy.simulate_fmu(str(fmus["paper-limits", 3]), stop_time=0.01,
+                          start_values={"grid.units[1].P_max": -1.0})
+    assert "parameter grid.units[1].P_max = -1: must be > 0" in capsys.readouterr().out
 
 
 def test_inf_is_no_rating(fmus) -> None:
