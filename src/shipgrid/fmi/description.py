@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 
 from ..version import __version__
-from .equations import FINITE, Parameter
+from .equations import Parameter
 from .variables import Role, Signal
 
 RTOL = 1e-6
@@ -96,7 +96,7 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
     for prm in parameters:
         out.append(Variable(prm.name, prm.unit, f"{prm.description}; {prm.rule}", len(out),
                             "parameter", "fixed", "exact", prm.value, prm.minimum,
-                            prm.maximum if prm.maximum < FINITE else None))
+                            prm.maximum if prm.maximum != math.inf else None))
     out.append(Variable("integrator.rtol", "1", "relative tolerance of the embedded RODAS4 "
                         "integrator (a tolerance the importer gives replaces it)", len(out),
                         "parameter", "fixed", "exact", RTOL))

@@ -51,10 +51,8 @@ NO_RATING = sys.float_info.max
 """The value of a rating or ramp limit the scenario does not give (the largest double,
 1.7976931348623157e308): the clip it sets never acts, as without one. The scenario's "none"
 is ``inf``; FMI's ``xs:double`` admits ``INF`` as a start value, but many importers do not
-read it, so the FMU's start values are finite and the FMU takes ``inf`` too when set."""
-
-FINITE = sys.float_info.max
-"""The largest value a parameter other than a rating takes (it must be finite)."""
+read it, so the FMU's start values are finite; an ``inf`` set through the FMI API is kept
+as this value (at inf the clip's Jacobian would be NaN)."""
 
 
 @dataclass(frozen=True)
@@ -77,8 +75,8 @@ class Parameter:
     strict
         Whether ``minimum`` itself is refused.
     maximum
-        The largest value it takes: :data:`FINITE` (any finite value), ``inf`` (a rating,
-        which may be infinite: none) or a bound (1 for a state-of-charge bound).
+        The largest value it takes: None for any finite value, ``inf`` for a rating (which
+        may be infinite: none), else a bound (1 for a state-of-charge bound).
     """
 
     name: str
@@ -87,16 +85,16 @@ class Parameter:
     value: float
     minimum: float = 0.0
     strict: bool = True
-    maximum: float = FINITE
+    maximum: float | None = None
 
     @property
     def rule(self) -> str:
         """What its value must be, as the FMU's error message says it."""
         low = f"{'>' if self.strict else '>='} {self.minimum:g}"
+        if self.maximum is None:
+            return f"finite and {low}"
         if self.maximum == math.inf:
             return f"{low} (inf or {NO_RATING:.17g}: none)"
-        if self.maximum == FINITE:
-            return f"finite and {low}"
         return f"{low} and <= {self.maximum:g}"
 
 

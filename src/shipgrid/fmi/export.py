@@ -110,8 +110,10 @@ def _c_array(kind: str, name: str, values: list[str]) -> str:
     return f"static const {kind} {name}[{max(len(values), 1)}] = {{{', '.join(values) or '0'}}};"
 
 
-def _c_double(value: float) -> str:
-    """``value`` as a C double (``HUGE_VAL`` for inf)."""
+def _c_double(value: float | None) -> str:
+    """``value`` as a C double: ``HUGE_VAL`` for inf, ``DBL_MAX`` for None (any finite)."""
+    if value is None:
+        return "DBL_MAX"
     return "HUGE_VAL" if value == math.inf else repr(float(value))
 
 
@@ -133,6 +135,7 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
     names = grid.bus_names
     lines = [
         "/* written by shipgrid.fmi.export: do not edit */",
+        "#include <float.h>",
         "#include <math.h>",
         f'#define MODEL_GUID "{guid}"',
         *(f"#define {k} {v}" for k, v in defines.items()),
