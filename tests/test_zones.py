@@ -5,6 +5,7 @@ the ship's right-hand side; the closed loop against the undecomposed CS-II."""
 
 from __future__ import annotations
 
+import collections
 import io
 import json
 from contextlib import redirect_stdout
@@ -20,7 +21,7 @@ from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.dispatch import Dispatch
 from shipgrid.controllers.factory import make_controller
 from shipgrid.controllers.settings import NMPCSettings
-from shipgrid.controllers.zones import ZonalNMPC, decomposed, zone_model, zones
+from shipgrid.controllers.zones import ZonalNMPC, decomposed, problems, zone_model, zones
 from shipgrid.errors import ConfigError
 from shipgrid.plant.grid import Bus, Grid
 from shipgrid.plant.model import GridModel
@@ -125,17 +126,40 @@ def test_zones_group_buses_by_their_zone_and_unlabelled_buses_stand_alone() -> N
 def test_what_cannot_be_decomposed_is_refused_in_one_line() -> None:
     with pytest.raises(ConfigError, match="needs a network"):
         ZonalNMPC(GridModel(sg.paper_scenario().grid), NMPCSettings(), T_S, Mode.LOCAL)
-    # zone 1 port alone: it holds PGM1 and SC1, but zone 1 starboard holds only B1 — fine;
-    # a zone with only a supercapacitor is not
-    g = two_zone_scenario().grid
-    lone = replace(g, units=tuple(u for u in g.units if u.name != "B1"))
-    with pytest.raises(ConfigError, match="Z1S has no generator or battery"):
-        zone_model(GridModel(replace(lone, buses=tuple(
-            replace(b, zone="") for b in lone.buses))), ("Z1S",))
     with pytest.raises(ConfigError, match="zone of bus Z1P"):
         Bus(name="Z1P", C=1e-3, zone="zone 1")
     with pytest.raises(ConfigError, match="nmpc.decomposition"):
         NMPCSettings(decomposition="by-zone")
+
+
+def test_a_part_without_a_source_joins_the_problem_it_is_joined_to() -> None:
+    """Every bus its own zone and B1 gone: Z1S has no source, and joins Z2S over LS, the
+    first closed line out of it. With LS open it joins Z1P over XT1; with XT1 open too it
+    is dead in the ship and stands alone, with nothing to decide."""
+    g = two_zone_scenario().grid
+    g = replace(g, units=tuple(u for u in g.units if u.name != "B1"),
+                buses=tuple(replace(b, zone="") for b in g.buses))
+    names = [ln.name for ln in g.lines]
+
+    def opened(*lines: str) -> GridModel:
+        return GridModel(g, closed=tuple(n not in lines for n in names))
+
+    assert problems(opened()) == (("Z1P", ("Z1P",)), ("Z1S+Z2S", ("Z1S", "Z2S")),
+                                  ("Z2P", ("Z2P",)))
+    assert problems(opened("LS"))[0] == ("Z1P+Z1S", ("Z1P", "Z1S"))
+    dead = opened("LS", "XT1")
+    assert ("Z1S", ("Z1S",)) in problems(dead)
+    ctrl = ZonalNMPC(dead, NMPCSettings(), T_S, Mode.LOCAL)
+    assert [z.controller is None for z in ctrl.zones] == [False, True, False, False]
+    assert zone_model(dead, ("Z1S",)) is None
+
+
+def test_a_breaker_inside_a_zone_splits_its_problem_by_the_parts_it_leaves() -> None:
+    """``four-zone`` with zone 2's cross-tie open: zone 2's two buses become two problems
+    (each has a source: B2 on Z2P, ATG1 on Z2S), the other zones stay whole."""
+    g = four_zone_scenario().grid
+    m = GridModel(g, closed=tuple(ln.name != "XT2" for ln in g.lines))
+    assert [name for name, _ in problems(m)] == ["Z1", "Z2P", "Z2S", "Z3", "Z4"]
 
 
 def test_the_zone_label_round_trips_through_a_scenario_file() -> None:
@@ -205,8 +229,8 @@ def test_auto_decomposes_a_large_ship_only_and_only_one_whose_zones_have_sources
     assert not decomposed(big, NMPCSettings(decomposition="none"))
     assert decomposed(GridModel(four_zone_scenario().grid), NMPCSettings(decomposition="zones"))
     g = zonal_grid(8)
-    sourceless = replace(g, units=tuple(u for u in g.units if u.name not in ("B3",)))
-    assert not decomposed(GridModel(sourceless), auto)  # zone 3 has only SC3 left
+    one = replace(g, buses=tuple(replace(b, zone="ship") for b in g.buses))
+    assert not decomposed(GridModel(one), auto)  # one zone: one problem
     c = make_controller(ControllerKind.NMPC_LOCAL, big, auto, T_S)
     assert isinstance(c, ZonalNMPC)
     assert "nmpc.decomposition = auto: 16 buses ≥ 9" in (c.solver_record.reason or "")
@@ -233,3 +257,19 @@ def test_the_sixteen_bus_ship_from_one_command_runs_decomposed_in_real_time(
     assert sum(summary["fallbacks"].values()) == 0
     assert summary["overruns"]["count"] == 0
     assert code in (0, 3), summary["status_reasons"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("decomposition", ["none", "zones"])
+def test_the_split_four_zone_ship_is_controlled_on_both_islands(decomposition: str) -> None:
+    """``four-zone-split`` under CS-II to 12 s (its cross-ties open at 10 s). Every step
+    the controller's own answer, before and after the split: the first QP after it once
+    failed in qpOASES' initialisation (its ramping divided by zero) and every hot start
+    after it failed too, so that the ship ran on droop for the rest of the run."""
+    base = sg.load_scenario("four-zone-split").with_controller("nmpc-local")
+    run = sg.run_scenario(replace(base, simulation=replace(base.simulation, t_final=12.0),
+                                  nmpc=replace(base.nmpc, decomposition=decomposition)))
+    assert run.result.complete, run.result.message
+    statuses = [s.status.value for s in run.result.stats]
+    assert statuses.count("ok") == len(statuses), collections.Counter(statuses)
+    assert run.metrics["voltage_mape_pct"] < 0.5

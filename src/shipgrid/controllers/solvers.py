@@ -325,7 +325,10 @@ class GaussNewtonSQP(SolverStrategy):
     options
         Raw qpOASES options (``{"nWSR": 1}``) of the full QP, over the defaults: dense (the
         condensed QP has no sparsity worth exploiting), semidefinite Hessian (the L1 slacks
-        carry no curvature), a failed QP returns a non-zero code rather than an error. They
+        carry no curvature), no ramping of the initial homotopy (with it, qpOASES' start
+        divided by zero on the first QP of ``four-zone-split`` after its split, its inputs at
+        their bounds: "initialisation failed", and every later hot start of that instance
+        failed after it), a failed QP returns a non-zero code rather than an error. They
         do not reach the bounds-only QP (``bounds_first``).
     bounds_first
         Try the certified bounds-only QP (DAQP) before qpOASES
@@ -357,7 +360,7 @@ class GaussNewtonSQP(SolverStrategy):
     def build(self, ocp: OCP) -> tuple[OCPSolver, SolverRecord]:
         """The SQP of ``ocp`` and its record."""
         opts = {"printLevel": "none", "sparse": False, "hessian_type": "semidef",
-                "error_on_fail": False, **self.options}
+                "enableRamping": False, "error_on_fail": False, **self.options}
         condensing = resolve_condensing(ocp, self.condensing)
         split = self.max_iter == 1
         recipe = (symbolic_recipe(ocp, split)

@@ -66,6 +66,63 @@ def zones(grid: Grid) -> tuple[tuple[str, ...], ...]:
     return tuple(tuple(g) for g in groups.values())
 
 
+def problems(model: GridModel) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """The zones' problems on ``model``'s topology: each one's name and buses.
+
+    Every zone of :func:`zones` is split into the parts its closed lines join (a breaker
+    inside a zone may have opened); a part without a connected generator or battery joins
+    a part it is joined to by a closed line (the first such line in ``grid.lines``, again
+    until none is left), so that every problem has a source. A part with no source and no
+    closed line to one is dead in the ship too: it stands alone, with nothing to decide.
+    Ordered by first bus; a whole zone is named by its zone, any other part by its buses.
+    """
+    grid, names = model.grid, model.grid.bus_names
+    labels = zones(grid)
+    parts = _split(model, labels)
+    sourced = {grid.ordered_units[k].bus for k in range(model.n_resistive)
+               if model.unit_connected[k]}
+    while (i := _sourceless_joined(model, parts, sourced)) is not None:
+        ln = next(ln for ln, on in zip(grid.lines, model.line_closed, strict=True)
+                  if on and (ln.src in parts[i]) != (ln.dst in parts[i]))
+        other = ln.dst if ln.src in parts[i] else ln.src
+        j = next(j for j, m in enumerate(parts) if other in m)
+        parts[j] |= parts[i]
+        parts[i] = set()
+    out = []
+    for members in sorted((m for m in parts if m), key=lambda m: min(map(names.index, m))):
+        buses = tuple(b for b in names if b in members)
+        whole = next((g for g in labels if set(g) == members), None)
+        label = grid.buses[names.index(buses[0])].zone
+        out.append((label or buses[0] if whole else "+".join(buses), buses))
+    return tuple(out)
+
+
+def _sourceless_joined(model: GridModel, parts: Sequence[set[str]], sourced: set[str]
+                       ) -> int | None:
+    """The first part without a source that a closed line joins to another part, or None."""
+    for i, members in enumerate(parts):
+        if members and not members & sourced and any(
+                on and (ln.src in members) != (ln.dst in members)
+                for ln, on in zip(model.grid.lines, model.line_closed, strict=True)):
+            return i
+    return None
+
+
+def _split(model: GridModel, labels: Sequence[Sequence[str]]) -> list[set[str]]:
+    """Each zone of ``labels`` split into the parts its own closed lines join."""
+    out: list[set[str]] = []
+    for group in labels:
+        parts = [{b} for b in group]
+        for ln, on in zip(model.grid.lines, model.line_closed, strict=True):
+            a = next((p for p in parts if ln.src in p), None)
+            b = next((p for p in parts if ln.dst in p), None)
+            if on and a is not None and b is not None and a is not b:
+                a |= b
+                parts.remove(b)
+        out.extend(parts)
+    return out
+
+
 @dataclass(frozen=True)
 class Cut:
     """One end of a line between two zones, as the zone at that end sees it.
@@ -95,7 +152,9 @@ class Zone:
     Attributes
     ----------
     name
-        The zone (its buses' ``zone``, or its one bus).
+        The zone (:func:`problems`).
+    buses
+        Its buses.
     controller
         CS-II on the zone alone; None for a zone with no connected generator or battery
         (nothing to decide: its inputs stay 0).
@@ -110,6 +169,7 @@ class Zone:
     """
 
     name: str
+    buses: tuple[str, ...]
     controller: NMPC | None
     states: IntArray
     inputs: IntArray
@@ -131,32 +191,24 @@ class Zone:
 def decomposed(model: GridModel, settings: NMPCSettings) -> bool:
     """Whether the NMPC of ``settings`` on ``model`` is decomposed by zone.
 
-    ``zones``: always; ``none``: never; ``auto``: on a network of at least
-    :data:`AUTO_MIN_BUSES` buses in two zones or more, each with a generator or battery.
+    ``zones``: on any network; ``none``: never; ``auto``: on a network of at least
+    :data:`AUTO_MIN_BUSES` buses that has two zone problems or more (:func:`problems`).
     """
     if settings.decomposition is not Decomposition.AUTO:
         return settings.decomposition is Decomposition.ZONES
-    groups = zones(model.grid)
-    sources = {u.bus for u in model.grid.resistive}
-    return (len(model.grid.buses) >= AUTO_MIN_BUSES and len(groups) > 1
-            and all(sources.intersection(g) for g in groups))
+    return len(model.grid.buses) >= AUTO_MIN_BUSES and len(problems(model)) > 1
 
 
-def zone_model(model: GridModel, buses: Sequence[str]) -> GridModel:
-    """The zone of ``model`` on ``buses`` alone: its units, the lines inside, their states.
+def zone_model(model: GridModel, buses: Sequence[str]) -> GridModel | None:
+    """The part of ``model`` on ``buses`` alone: its units, the lines inside, their states.
 
-    Raises
-    ------
-    ConfigError
-        If the zone has no generator or battery (a grid needs one; such a zone cannot be
-        controlled on its own).
+    None if it has no generator or battery (a grid needs one; with none it has nothing
+    to decide).
     """
     grid, inside = model.grid, set(buses)
     units = tuple(u for u in grid.units if u.bus in inside)
     if not any(u.kind.resistive for u in units):
-        raise ConfigError(f"nmpc.decomposition = \"zones\": zone of buses {', '.join(buses)} "
-                          f"has no generator or battery to decide for; give its buses the "
-                          f"zone of a neighbour (grid.buses[*].zone)")
+        return None
     lines = [i for i, ln in enumerate(grid.lines) if ln.src in inside and ln.dst in inside]
     sub = replace(grid, units=units, buses=tuple(b for b in grid.buses if b.name in inside),
                   lines=tuple(grid.lines[i] for i in lines))
@@ -169,6 +221,10 @@ def zone_model(model: GridModel, buses: Sequence[str]) -> GridModel:
 def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSettings,
           t_s: float, mode: Mode, options: dict[str, Any]) -> Zone:
     sub = zone_model(model, buses)
+    empty = np.zeros(0, dtype=np.int64)
+    if sub is None or not any(sub.live_islands):  # dead in the ship: nothing to decide
+        return Zone(name=name, buses=tuple(buses), controller=None, states=empty,
+                    inputs=empty, loads=empty, cuts=())
     where = {n: i for i, n in enumerate(model.state_names)}
     ship_inputs = [u.name for u in model.grid.resistive]
     bus_names = model.grid.bus_names
@@ -181,10 +237,8 @@ def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSetti
             if end in local and other not in local and model.line_closed[i]:
                 cuts.append(Cut(line=i, bus=bus_names.index(end), column=2 * local[end],
                                 sign=sign))
-    live = any(sub.live_islands)
     return Zone(
-        name=name,
-        controller=NMPC(sub, settings, t_s, mode, options) if live else None,
+        name=name, buses=tuple(buses), controller=NMPC(sub, settings, t_s, mode, options),
         states=np.array([where[n] for n in sub.state_names], dtype=np.int64),
         inputs=np.array([ship_inputs.index(u.name) for u in sub.grid.resistive],
                         dtype=np.int64),
@@ -193,9 +247,20 @@ def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSetti
 
 @dataclass(frozen=True)
 class ZonalMemory:
-    """What :class:`ZonalNMPC` carries from one step to the next: each zone's memory."""
+    """What :class:`ZonalNMPC` carries from one step to the next.
 
-    zones: tuple[NMPCMemory | None, ...]
+    Attributes
+    ----------
+    zones
+        Each zone problem's memory, by its buses (a problem re-formed after a breaker
+        event starts afresh).
+    u
+        The inputs applied (ship's order), from which a new problem takes its previous
+        input.
+    """
+
+    zones: dict[tuple[str, ...], NMPCMemory]
+    u: FloatArray
 
 
 @dataclass(frozen=True)
@@ -237,11 +302,9 @@ class ZonalNMPC(SettingsForecast):
 
     @cached_property
     def zones(self) -> tuple[Zone, ...]:
-        """Every zone's problem, in the order of :func:`zones`."""
+        """Every zone's problem on the model's topology (:func:`problems`)."""
         return tuple(_zone(self.model, name, buses, self.settings, self.t_s, self.mode,
-                           self.solver_options)
-                     for name, buses in zip(self._zone_names, zones(self.model.grid),
-                                            strict=True))
+                           self.solver_options) for name, buses in problems(self.model))
 
     @cached_property
     def dispatch(self) -> Dispatch:
@@ -251,10 +314,6 @@ class ZonalNMPC(SettingsForecast):
         """
         return Dispatch(self.model, economic=self.settings.economic.used(
             self.mode is Mode.LOCAL))
-
-    @property
-    def _zone_names(self) -> tuple[str, ...]:
-        return tuple(dict.fromkeys(b.zone or b.name for b in self.model.grid.buses))
 
     @property
     def solver_record(self) -> SolverRecord:
@@ -317,13 +376,13 @@ class ZonalNMPC(SettingsForecast):
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> ZonalMemory:
         """Every zone's controller started at its part of ``x0`` (warmed, as the NMPC is)."""
-        return ZonalMemory(tuple(
-            z.controller.start(z.controller.model.grid, x0[z.states], t0)
-            if z.controller else None for z in self.zones))
+        return ZonalMemory(
+            {z.buses: z.controller.start(z.controller.model.grid, x0[z.states], t0)
+             for z in self.zones if z.controller}, np.zeros(self.model.nu))
 
     def step(self, t: float, x: FloatArray, forecast: FloatArray,
              memory: ZonalMemory) -> Action:
-        """Every zone's CS-II step at its part of ``x``, one after the other.
+        """Every zone's step at its part of ``x``, one after the other.
 
         The step's statistics are the ship's: its status the worst zone's, its solve time
         (and phases) the sum, its iterations the most, its objective the sum of the zones'
@@ -332,22 +391,21 @@ class ZonalNMPC(SettingsForecast):
         x = np.asarray(x, float)
         flows = self.dispatch.flows(forecast)
         u = np.zeros(self.model.nu)
-        kept = memory.zones if len(memory.zones) == len(self.zones) else ()
-        out: list[NMPCMemory | None] = []
+        out: dict[tuple[str, ...], NMPCMemory] = {}
         stats: list[StepStats] = []
-        for i, z in enumerate(self.zones):
+        for z in self.zones:
             if z.controller is None:
-                out.append(None)
                 continue
-            mem = kept[i] if kept and kept[i] is not None else None
-            if mem is None or mem.u_prev.shape != (z.controller.ocp.nu,):
-                mem = NMPCMemory(u_prev=np.zeros(z.controller.ocp.nu))
+            ocp = z.controller.ocp
+            mem = memory.zones.get(z.buses)
+            if mem is None:  # a problem formed anew: its previous input is the applied one
+                mem = NMPCMemory(u_prev=ocp.decision_inputs(memory.u[z.inputs]))
             action = z.controller.step(t, x[z.states], z.forecast(x, forecast, flows), mem)
             u[z.inputs] = action.u
-            out.append(action.memory)
+            out[z.buses] = action.memory
             if action.stats is not None:
                 stats.append(action.stats)
-        return Action(u=u, memory=ZonalMemory(tuple(out)), stats=_combined(stats))
+        return Action(u=u, memory=ZonalMemory(out, u), stats=_combined(stats))
 
 
 def _combined(stats: Sequence[StepStats]) -> StepStats:
