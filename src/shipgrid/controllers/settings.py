@@ -100,9 +100,9 @@ class Decomposition(StrEnum):
     """Whether the NMPC solves one problem for the ship or one per zone."""
 
     AUTO = "auto"
-    """By zone on a ship of more than
-    :data:`~shipgrid.controllers.zones.AUTO_MIN_BUSES` buses in zones that each have a
-    generator or battery, else one problem (:func:`~shipgrid.controllers.zones.decomposed`)."""
+    """By zone on a ship of at least :data:`~shipgrid.controllers.zones.AUTO_MIN_BUSES`
+    buses that forms two zone problems or more, else one problem
+    (:func:`~shipgrid.controllers.zones.decomposed`)."""
     NONE = "none"
     """One problem for the whole ship."""
     ZONES = "zones"
@@ -195,9 +195,9 @@ class NMPCSettings:
         The NMPCs: ``"none"`` (one problem for the whole ship), ``"zones"`` (one problem
         per zone of ``grid.buses[*].zone``, each zone seeing the cross-zone lines as loads
         at the flows of the ship's steady-state dispatch, so that a step's cost grows
-        linearly with the zones; docs/nmpc.md §11) or ``"auto"`` (zones on a ship of more
-        than 8 buses whose zones each have a generator or battery; the solver record says
-        which it chose).
+        linearly with the zones; docs/nmpc.md §11) or ``"auto"`` (zones on a ship of 9
+        buses or more that forms two zone problems or more; the solver record says which
+        it chose).
     linearization
         linear-mpc only: linearise at the measured state every sample (``"current"``) or
         once at the initial operating point (``"nominal"``).
