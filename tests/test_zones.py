@@ -41,8 +41,8 @@ def _loads(zones_: int, t: float) -> tuple[GridModel, np.ndarray]:
 def test_the_dispatch_is_the_optimum_slsqp_finds(t: float) -> None:
     """min Σ ψ I² s.t. Σ I = load / V_ref, generator and battery bounds: the water-filling
     against SciPy's SLSQP from the droop split. Tolerance 0.05 A: SLSQP's ftol 1e-12 on a
-    cost of order 1e4 leaves the currents within a few mA of its optimum; ours is bisected
-    to double precision."""
+    cost of order 1e4 leaves the currents within a few mA of its optimum; ours is exact between
+    the knots of the piecewise-linear sum."""
     m, d = _loads(4, t)
     ours = Dispatch(m).currents(d)[0]
     psi = m.psi[: m.n_resistive]
@@ -273,3 +273,16 @@ def test_the_split_four_zone_ship_is_controlled_on_both_islands(decomposition: s
     statuses = [s.status.value for s in run.result.stats]
     assert statuses.count("ok") == len(statuses), collections.Counter(statuses)
     assert run.metrics["voltage_mape_pct"] < 0.5
+
+
+def test_the_water_filling_beyond_its_knots_and_its_bounds() -> None:
+    """By hand: a unit without an upper bound takes what the other's rating leaves; below
+    every lower bound each unit sits on it; a unit without a lower bound takes the rest."""
+    from shipgrid.controllers.dispatch import _water_fill
+
+    w = np.array([1.0, 2.0])
+    inf = np.inf
+    got = _water_fill(np.array([40.0, -5.0, 9.0]), w, np.zeros(2), np.array([inf, 10.0]))
+    np.testing.assert_allclose(got, [[30.0, 10.0], [0.0, 0.0], [3.0, 6.0]], atol=1e-12)
+    got = _water_fill(np.array([-20.0]), w, np.array([-inf, -5.0]), np.array([5.0, 5.0]))
+    np.testing.assert_allclose(got, [[-15.0, -5.0]], atol=1e-12)

@@ -7,9 +7,10 @@ for a given load, at the dispatch (per island, the connected generators and batt
     min Σ_k I_k² / w_k   s.t.   Σ_k I_k = Σ_b P_b / V_ref,   lo_k ≤ I_k ≤ hi_k
 
 with w_k = 1 / ψ_k, whose solution is I_k = clip(μ w_k, lo_k, hi_k), μ the one multiplier
-that meets the load (water-filling, found by bisection on the monotone sum). Without the
-economic term (CS-I), or where a unit has ψ = 0, w_k = 1 / R_k: the split of droop, which
-CS-I's one δV for every unit keeps. Supercapacitors carry no steady
+that meets the load (water-filling: the sum is piecewise linear in μ, solved exactly
+between its knots). Without the economic term (CS-I), or where a unit has ψ = 0,
+w_k = 1 / R_k: the split of droop, which CS-I's one δV for every unit keeps.
+Supercapacitors carry no steady
 current. The dispatch injects J_b = Σ_{k at b} I_k − P_b / V_ref at every bus, and the line
 flows that carry it are those of the DC network of the lines' resistances (the cables' L
 plays no part in steady state)::
@@ -128,22 +129,25 @@ class Dispatch:
 
 def _water_fill(need: FloatArray, weight: FloatArray, lo: FloatArray, hi: FloatArray
                 ) -> FloatArray:
-    """I = clip(μ·weight, lo, hi) with Σ I = need, μ by bisection, for every entry of ``need``.
+    """I = clip(μ·weight, lo, hi) with Σ I = need, for every entry of ``need``.
 
-    Returns shape ``(len(need), len(weight))``; a need beyond Σ hi (or below Σ lo) gives
-    every unit its bound.
+    Σ I(μ) is piecewise linear and nondecreasing in μ, its knots where a unit reaches a
+    bound (μ = lo/w, hi/w): evaluated at the knots once, μ is interpolated exactly for
+    every row. Beyond the last knot the units without that bound carry the rest; a need
+    beyond what the bounds allow gives every unit its bound. Returns shape
+    ``(len(need), len(weight))``.
     """
-    rows = need.shape[0]
-    scale = float(np.max(np.abs(np.r_[lo, hi][np.isfinite(np.r_[lo, hi])]), initial=1.0))
-    a = np.full(rows, -1.0)
-    b = np.full(rows, 1.0)
-    span = (np.max(np.abs(need), initial=0.0) + scale) / np.min(weight)
-    a *= span
-    b *= span
-    for _ in range(60):  # the sum is monotone in μ: 60 halvings reach double precision
-        mu = 0.5 * (a + b)
-        total = np.clip(mu[:, None] * weight, lo, hi).sum(1)
-        low = total < need
-        a = np.where(low, mu, a)
-        b = np.where(low, b, mu)
-    return np.clip(0.5 * (a + b)[:, None] * weight, lo, hi)
+    ends = np.r_[lo / weight, hi / weight]
+    knots = np.unique(ends[np.isfinite(ends)])
+    if knots.size == 0:
+        knots = np.zeros(1)
+    total = np.clip(knots[:, None] * weight, lo, hi).sum(1)
+    below = weight[np.isinf(lo)].sum()  # the slope of Σ I beyond the first and last knots
+    above = weight[np.isinf(hi)].sum()
+    mu = np.interp(need, total, knots)
+    if below > 0:
+        mu = np.where(need < total[0], knots[0] + (need - total[0]) / max(below, 1e-300), mu)
+    if above > 0:
+        mu = np.where(need > total[-1], knots[-1] + (need - total[-1]) / max(above, 1e-300),
+                      mu)
+    return np.clip(mu[:, None] * weight, lo, hi)
