@@ -96,3 +96,48 @@ def test_a_scenario_with_a_deviation() -> None:
         UncertaintySettings(load_sigma_pct=60.0)
     with pytest.raises(ConfigError, match="uncertainty.load_tau"):
         UncertaintySettings(load_sigma_pct=5.0, load_tau=0.0)
+
+
+def test_each_pulse_moves_by_its_own_seeded_shift_and_keeps_its_energy() -> None:
+    """A train of 400 pulses and a single pulse, jitter σ_t = 20 ms: the shifts are
+    N(0, σ_t²) — their sample standard deviation within 15 % of σ_t (the estimate's
+    relative standard error is 1/√(2·401) ≈ 3.5 %: over 4 of them), their mean within
+    4 σ_t/√401 of 0 — each pulse keeps its height and length (the energy drawn is the
+    schedule's, whatever the shifts), the same seed draws the same shifts and another seed others, and the
+    constant-power loads are untouched without a σ."""
+    from shipgrid.plant.signals import PulseTrain
+
+    train = PulseTrain(start=1.0, on=0.05, off=0.2, count=400, value_W=2e6)
+    single = Pulse(start=0.01, duration=0.1, value_W=8e6)
+    jitter = LoadDeviation(0.0, 2.0, seed=3, jitter=0.02)
+    moved = jitter.jittered((single, train))
+    assert len(moved) == 401 and all(isinstance(p, Pulse) for p in moved)
+    scheduled = np.r_[single.start, 1.0 + np.arange(400) * 0.25]
+    starts = np.array([p.start for p in moved])  # type: ignore[attr-defined]
+    shifts = (starts - scheduled)[1:]
+    assert abs(shifts.std() - 0.02) < 0.15 * 0.02
+    assert abs(shifts.mean()) < 4 * 0.02 / math.sqrt(400)
+    assert starts[0] >= 0.0  # the single pulse at 10 ms may not start before 0
+    assert all(p.duration == 0.05 and p.value_W == 2e6 for p in moved[1:])  # type: ignore[attr-defined]
+    again = LoadDeviation(0.0, 2.0, seed=3, jitter=0.02).jittered((single, train))
+    assert again == moved
+    other = LoadDeviation(0.0, 2.0, seed=4, jitter=0.02).jittered((single, train))
+    assert other != moved
+    grid = paper_grid()
+    profile = LoadProfile(cpl=(Constant(value_W=18e6),), ppl=(single, train))
+    drawn = jitter.applied(profile, grid, 110.0, T_S)
+    assert drawn.cpl == profile.cpl and drawn.ppl == moved
+    t = np.arange(0.0, 110.0, 1e-3)
+    assert np.max(drawn.loads(t, grid)[:, 1]) == 8e6  # the pulses stay pulses
+
+
+def test_a_scenario_with_jittered_pulses_forecasts_the_schedule() -> None:
+    sc = replace(paper_scenario(), uncertainty=UncertaintySettings(pulse_jitter=0.05, seed=2))
+    assert sc.uncertainty.active
+    plan = sc.plan()
+    t = np.arange(0.0, sc.simulation.t_final, 1e-3)
+    plant, schedule = (p.loads(t, sc.grid)[:, 1] for p in (plan.profile, plan.forecast_profile))
+    assert np.any(plant != schedule)
+    assert plan.profile.cpl == plan.forecast_profile.cpl
+    with pytest.raises(ConfigError, match="uncertainty.pulse_jitter"):
+        UncertaintySettings(pulse_jitter=-0.1)

@@ -1,4 +1,4 @@
-"""Loads that do not follow their schedule: a seeded Ornstein–Uhlenbeck deviation.
+"""Loads that do not follow their schedule: an Ornstein–Uhlenbeck deviation, pulses late.
 
 Each bus's constant-power load P_CPL,b(t) (the schedule) is drawn by the plant as
 
@@ -17,22 +17,30 @@ constant-power loads): the plant's integration restarts at every t_i, exactly as
 schedule's own breakpoints. Across a step of the schedule inside (t_i, t_i+1) the
 deviation interpolates between the values scaled by the load on either side.
 
-The pulsed-power loads keep their schedule. The draw depends on the seed only (its own
-stream, :data:`STREAM`, apart from the measurement noise's), so that the same seed gives
-the same plant under any controller.
+The pulsed-power loads keep their height and length; with a timing jitter σ_t each pulse
+(each of a :class:`~shipgrid.plant.signals.PulseTrain`'s, and every
+:class:`~shipgrid.plant.signals.Pulse`) starts at its scheduled time plus δ ~ N(0, σ_t²),
+drawn independently per pulse, and not before t = 0: a weapon fired or a radar keyed when
+the operator does, not when the schedule says. Other pulsed loads (steps, ramps, tables)
+keep their schedule.
+
+The draws depend on the seed only (their own streams, :data:`STREAM` and
+:data:`JITTER_STREAM`, apart from the measurement noise's), so that the same seed gives the
+same plant under any controller.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..arrays import FloatArray
 from .grid import Grid
 from .profiles import LoadProfile
-from .signals import Table
+from .signals import Pulse, PulseTrain, Signal, Table
 
 POINTS_PER_SAMPLE = 10
 """Points of the deviation's table per sampling interval: Δt = t_s / 10."""
@@ -40,6 +48,9 @@ POINTS_PER_SAMPLE = 10
 STREAM = 1
 """The seed's stream for the load deviation (``default_rng([seed, STREAM])``); the noise
 draws from ``default_rng(seed)``."""
+
+JITTER_STREAM = 2
+"""The seed's stream for the pulses' timing (``default_rng([seed, JITTER_STREAM])``)."""
 
 
 def ou_path(n: int, dt: float, tau: float, sigma: float,
@@ -74,16 +85,20 @@ class LoadDeviation:
     Parameters
     ----------
     sigma_pct
-        Stationary standard deviation σ of ξ, in percent of the scheduled load.
+        Stationary standard deviation σ of ξ, in percent of the scheduled load (0: the
+        constant-power loads follow their schedule).
     tau
         Correlation time τ (s).
     seed
         Seed of the draw.
+    jitter
+        Standard deviation σ_t of each pulse's start against its schedule (s); 0: on time.
     """
 
     sigma_pct: float
     tau: float
     seed: int = 0
+    jitter: float = 0.0
 
     def paths(self, n: int, dt: float, buses: int) -> FloatArray:
         """ξ of every bus on the grid t_i = i Δt, i = 0..n: shape ``(n + 1, buses)``.
@@ -102,14 +117,40 @@ class LoadDeviation:
         ξ_b(t_i) at t_i = i t_s/:data:`POINTS_PER_SAMPLE` up to the first t_i ≥ t_final (held
         after it). The buses are named as the schedule names them (``""``: the single bus).
         """
-        dt = t_s / POINTS_PER_SAMPLE
-        n = math.ceil(t_final / dt - 1e-9)
-        times = np.arange(n + 1) * dt
-        xi = self.paths(n, dt, len(grid.bus_names))
-        loads = profile.loads(times, grid)
-        buses = {grid.bus_index(s.bus, "bus of a load"): s.bus for s in profile.cpl}
-        extra = tuple(Table(times=tuple(times.tolist()),
-                            values=tuple((loads[:, 2 * b] * xi[:, b]).tolist()),
-                            interpolation="linear", bus=bus)
-                      for b, bus in sorted(buses.items()))
-        return LoadProfile(cpl=(*profile.cpl, *extra), ppl=profile.ppl, source=profile.source)
+        extra: tuple[Table, ...] = ()
+        if self.sigma_pct:
+            dt = t_s / POINTS_PER_SAMPLE
+            n = math.ceil(t_final / dt - 1e-9)
+            times = np.arange(n + 1) * dt
+            xi = self.paths(n, dt, len(grid.bus_names))
+            loads = profile.loads(times, grid)
+            buses = {grid.bus_index(s.bus, "bus of a load"): s.bus for s in profile.cpl}
+            extra = tuple(Table(times=tuple(times.tolist()),
+                                values=tuple((loads[:, 2 * b] * xi[:, b]).tolist()),
+                                interpolation="linear", bus=bus)
+                          for b, bus in sorted(buses.items()))
+        ppl = self.jittered(profile.ppl) if self.jitter else profile.ppl
+        return LoadProfile(cpl=(*profile.cpl, *extra), ppl=ppl, source=profile.source)
+
+    def jittered(self, signals: Sequence[Signal]) -> tuple[Signal, ...]:
+        """``signals`` with every pulse moved by its own δ ~ N(0, jitter²), none before 0.
+
+        A pulse train becomes its pulses, each moved by its own δ; the draws are made in
+        the order of ``signals`` and of each train's pulses.
+        """
+        rng = np.random.default_rng([self.seed, JITTER_STREAM])
+        out: list[Signal] = []
+        for sig in signals:
+            if isinstance(sig, PulseTrain):
+                starts = sig.start + np.arange(sig.count) * (sig.on + sig.off)
+                pulses = [Pulse(start=float(t), duration=sig.on, value_W=sig.value_W,
+                                bus=sig.bus) for t in starts]
+            elif isinstance(sig, Pulse):
+                pulses = [sig]
+            else:
+                out.append(sig)
+                continue
+            shifts = rng.normal(0.0, self.jitter, len(pulses))
+            out.extend(replace(p, start=max(0.0, p.start + float(d)))
+                       for p, d in zip(pulses, shifts, strict=True))
+        return tuple(out)

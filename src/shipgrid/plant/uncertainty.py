@@ -58,6 +58,11 @@ class UncertaintySettings:
         controller's forecast stays the schedule.
     load_tau
         The correlation time τ of that deviation (s).
+    pulse_jitter
+        Each pulse of the pulsed-power loads (of a ``pulse`` or a ``pulse_train``) starts
+        early or late by a seeded δ ~ N(0, pulse_jitter²) of its own, in seconds, not
+        before t = 0 (:mod:`shipgrid.plant.deviation`); 0: on time. The controller's
+        forecast keeps the schedule's times.
     """
 
     noise_V: float = quantity(0.0, unit="V", minimum=0.0)
@@ -68,6 +73,7 @@ class UncertaintySettings:
     load_sigma_pct: float = quantity(0.0, unit="%", minimum=0.0, maximum=50.0,
                                      why="a load deviating by more is no schedule")
     load_tau: float = quantity(2.0, unit="s", minimum=0.0, strict=True)
+    pulse_jitter: float = quantity(0.0, unit="s", minimum=0.0, maximum=60.0)
 
     def __post_init__(self) -> None:
         check_fields(self, lambda name: f"uncertainty.{name}")
@@ -76,14 +82,15 @@ class UncertaintySettings:
     def active(self) -> bool:
         """Whether anything is uncertain."""
         return bool(self.noise_V or self.noise_A or self.model_error_pct
-                    or self.load_sigma_pct)
+                    or self.load_sigma_pct or self.pulse_jitter)
 
     @property
     def load_deviation(self) -> LoadDeviation | None:
         """The plant's deviation of its loads from their schedule, or None without one."""
-        if not self.load_sigma_pct:
+        if not (self.load_sigma_pct or self.pulse_jitter):
             return None
-        return LoadDeviation(self.load_sigma_pct, self.load_tau, self.seed)
+        return LoadDeviation(self.load_sigma_pct, self.load_tau, self.seed,
+                             jitter=self.pulse_jitter)
 
     def noise(self, model: GridModel) -> MeasurementNoise | None:
         """The measurement noise for ``model``'s state, or None without noise.
