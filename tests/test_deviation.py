@@ -103,8 +103,8 @@ def test_each_pulse_moves_by_its_own_seeded_shift_and_keeps_its_energy() -> None
     N(0, σ_t²) — their sample standard deviation within 15 % of σ_t (the estimate's
     relative standard error is 1/√(2·401) ≈ 3.5 %: over 4 of them), their mean within
     4 σ_t/√401 of 0 — each pulse keeps its height and length (the energy drawn is the
-    schedule's, whatever the shifts), the same seed draws the same shifts and another seed others, and the
-    constant-power loads are untouched without a σ."""
+    schedule's, whatever the shifts), the same seed draws the same shifts and another
+    seed others, and the constant-power loads are untouched without a σ."""
     from shipgrid.plant.signals import PulseTrain
 
     train = PulseTrain(start=1.0, on=0.05, off=0.2, count=400, value_W=2e6)
