@@ -286,7 +286,7 @@ def unobserved(model: GridModel, rows: Iterable[int]) -> str:
     missing = [n for i, n in enumerate(model.state_names) if i not in measured]
     return (f"measurement.signals: {', '.join(missing)} not measured, and the controller "
             f"needs the full state: measure every state (signals = [\"*\"]) or set "
-            f"estimation.estimator = \"ekf\" to estimate them")
+            f"estimation.estimator = \"ekf\" (or \"mhe\") to estimate them")
 
 
 def _changed(settings: SimulationSettings, changes: dict[str, Any]) -> SimulationSettings:

@@ -19,7 +19,9 @@ from ..arrays import FloatArray
 from ..errors import ConfigError
 from ..plant.model import GridModel
 from ..results import SimulationResult
+from .base import Estimator
 from .ekf import ExtendedKalmanFilter
+from .mhe import MovingHorizonEstimator
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
@@ -32,7 +34,7 @@ MIN_WINDOW_S = 1.0
 def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
                   rows: Sequence[int], x0: FloatArray, d0: FloatArray, *,
                   elements: int = 2, degree: int = 3, delay: int = 0,
-                  events: int = 0) -> ExtendedKalmanFilter | None:
+                  events: int = 0) -> Estimator | None:
     """The estimator ``settings`` names on ``model`` (the controller's), or None for none.
 
     Parameters
@@ -76,7 +78,8 @@ def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
                           f"measured, {lost} is undetectable (the augmented model fails the "
                           f"PBH rank test at the t = 0 operating point): measure a signal it "
                           f"moves")
-    return ExtendedKalmanFilter(aug, settings, x0, d0)
+    kind = MovingHorizonEstimator if settings.estimator == "mhe" else ExtendedKalmanFilter
+    return kind(aug, settings, x0, d0)
 
 
 def steady_offsets(result: SimulationResult, breakpoints: Sequence[float]) -> list[float]:
@@ -103,7 +106,7 @@ def _rmse(a: FloatArray, b: FloatArray) -> float | None:
     return float(np.sqrt(np.mean((a - b) ** 2))) if a.size else None
 
 
-def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
+def estimation_summary(observer: Estimator, result: SimulationResult,
                        without: SimulationResult | None,
                        breakpoints: Sequence[float]) -> dict[str, Any]:
     """``estimation`` in ``summary.json``: what the estimator got right, and what it cost.
@@ -111,7 +114,7 @@ def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
     Parameters
     ----------
     observer
-        The run's filter, with its estimates.
+        The run's estimator, with its estimates.
     result
         The run: its states are the plant's truth at the samples, its loads the plant's.
     without
@@ -127,7 +130,7 @@ def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
         plant's at t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
         steady windows with and without it, ``offset_removed_V`` their difference;
         ``step_us`` median and worst of the filter's steps; ``compiled`` (or why not);
-        ``innovation`` the innovation test (:meth:`~.ekf.ExtendedKalmanFilter.innovation_test`).
+        ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`).
     """
     m = observer.aug.model
     n = min(len(observer.states), result.n_steps)

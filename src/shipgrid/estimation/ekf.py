@@ -1,4 +1,4 @@
-"""The extended Kalman filter in the measurement step, and its innovation test.
+"""The extended Kalman filter in the measurement step.
 
 On the augmented model of :mod:`.model` (z = [x; p], the controller's own Radau map, every
 bus's load disturbance p a random walk), at every sample t_k, with u_{k−1} the input held
@@ -22,19 +22,12 @@ machine otherwise). The controller receives x̂_k = z_k[:nx] and, with
 ``estimation.forecast = "estimated"``, the forecast plus E p̂_k on every row (the estimated
 deviation held over the horizon).
 
-**Innovation test.** ε_k = νᵀ S⁻¹ ν (the normalised innovation squared) is χ²(n_y) for a
-consistent filter; its sum over ``window`` samples, χ²(window · n_y). A sum beyond the
-(1 − alpha) quantile says the filter's model does not explain the measurements there; when
-more than :data:`DIVERGED_FRACTION` of the run's windows do, the estimate has diverged
-(:meth:`ExtendedKalmanFilter.innovation_test`), and the run is degraded. A transient (the
-disturbances converging from their prior, a load step the model's error mis-predicts)
-exceeds the bound in a few windows and is not divergence.
+The innovation test is :class:`~.base.Estimator`'s, on ε_k of this filter.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -42,11 +35,10 @@ import numpy as np
 from ..arrays import FloatArray
 from ..controllers.codegen import compiled_functions
 from ..controllers.evaluation import BufferedFunction
+from .base import Estimator
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
-DIVERGED_FRACTION = 0.5
-"""The estimate has diverged when more than this fraction of the windows exceed the bound."""
 SOC_PROCESS_STD = 1e-6
 """Process noise per sample on a state of charge (fraction): its model is exact but for the
 converters' losses."""
@@ -110,7 +102,7 @@ def filter_functions(aug: AugmentedModel, settings: EstimationSettings
     return correct, step
 
 
-class ExtendedKalmanFilter:
+class ExtendedKalmanFilter(Estimator):
     """The EKF of the module, by the :class:`~shipgrid.loop.measurement.Observer` protocol.
 
     Parameters
@@ -126,39 +118,25 @@ class ExtendedKalmanFilter:
     compiled
         Compile the filter's functions to C (False: CasADi's virtual machine).
 
-    Attributes
-    ----------
-    times
-        The wall time of every estimate (s).
-    nis
-        The normalised innovation squared of every sample.
-    states, disturbances
-        The estimates x̂_k and p̂_k of every sample.
-    loads
-        The forecast's load of every interval (the model's d_k before p̂_k is added).
+    Notes
+    -----
+    Its records are :class:`~.base.Estimator`'s.
     """
 
     name = "ekf"
 
     def __init__(self, aug: AugmentedModel, settings: EstimationSettings, x0: FloatArray,
                  d0: FloatArray, compiled: bool = True) -> None:
-        self.aug, self.settings = aug, settings
+        super().__init__(aug, settings)
         functions: tuple[ca.Function, ...] = filter_functions(aug, settings)
-        why: str | None = "not asked for"
         if compiled:
-            functions, why = compiled_functions(functions, label="the EKF")
+            functions, self.compiled_reason = compiled_functions(functions, label="the EKF")
         self._correct, self._step = (BufferedFunction(f) for f in functions)
-        self.compiled_reason = why
         self._d0 = np.asarray(d0, float)
         self._z, self._p = np.zeros(aug.nz), np.zeros(aug.nz * aug.nz)
         self._u: FloatArray | None = None
         self._d: FloatArray | None = None
         self.reset(x0)
-        self.times: list[float] = []
-        self.nis: list[float] = []
-        self.states: list[FloatArray] = []
-        self.disturbances: list[FloatArray] = []
-        self.loads: list[FloatArray] = []
 
     def reset(self, x0: FloatArray) -> None:
         """Start afresh from the prior z_0 = [x0; 0; 0], P_0 of the module (the loads d0).
@@ -174,9 +152,17 @@ class ExtendedKalmanFilter:
         self._p = np.diag(prior).ravel(order="F")
         self._u = self._d = None
 
-    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
-        tic = time.perf_counter()
+    @property
+    def posterior(self) -> tuple[FloatArray, FloatArray]:
+        """(z_k, P_k) of the last correction (copies; P as an nz × nz matrix)."""
+        nz = self.aug.nz
+        return self._z.copy(), self._p.reshape(nz, nz, order="F").copy()
+
+    def advance(self, y: FloatArray, d: FloatArray) -> float:
+        """Predict (but at the first sample) and correct by ``y``; d the next interval's load.
+
+        Returns ε_k, the normalised innovation squared.
+        """
         if self._u is not None and self._d is not None:
             f = self._step
             f(z=self._z, P=self._p, u=self._u, d=self._d, y=y)
@@ -184,43 +170,16 @@ class ExtendedKalmanFilter:
             f = self._correct
             f(z=self._z, P=self._p, y=y)
         out = f.outputs
-        nx = self.aug.nx
         self._z, self._p = out["z_new"].copy(), out["P_new"].copy()
-        self._d = np.asarray(forecast[0], float)
-        self.loads.append(self._d)
-        x_hat, p_hat = self._z[:nx], self._z[nx:nx + self.aug.model.n_buses]
-        if self.settings.forecast == "estimated":
-            forecast = forecast + self.aug.disturbance_map @ p_hat
-        self.times.append(time.perf_counter() - tic)
-        self.nis.append(float(out["eps"][0]))
-        self.states.append(x_hat.copy())
-        self.disturbances.append(p_hat.copy())
-        return x_hat.copy(), forecast
+        self._d = np.asarray(d, float)
+        return float(out["eps"][0])
+
+    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
+        tic = time.perf_counter()
+        eps = self.advance(y, forecast[0])
+        return self.publish(self._z, forecast, eps, tic)
 
     def applied(self, u: FloatArray) -> None:
         """The input held over [t_k, t_k+1): the next prediction's."""
         self._u = np.asarray(u, float)
-
-    def innovation_test(self) -> dict[str, Any]:
-        """The windowed sum of ε_k against its χ² bound (module docstring).
-
-        ``bound`` the (1 − alpha) quantile of χ²(window · n_y); ``worst`` the largest sum
-        over a full window and ``worst_at_s`` the time of its last sample; ``windows`` the
-        full windows, ``exceeded`` how many exceed the bound, ``first_at_s`` the time of
-        the last sample of the first (None if none); ``diverged`` whether more than
-        :data:`DIVERGED_FRACTION` of the windows exceed it.
-        """
-        from scipy.stats import chi2  # here: importing scipy.stats is slow, only this needs it
-
-        w = self.settings.window
-        bound = float(chi2.ppf(1.0 - self.settings.alpha, w * self.aug.ny))
-        eps = np.asarray(self.nis)
-        sums = np.convolve(eps, np.ones(w), mode="valid") if len(eps) >= w else np.zeros(0)
-        over = np.flatnonzero(sums > bound)
-        t_s = self.aug.t_s
-        return {"window": w, "bound": bound,
-                "worst": float(sums.max()) if sums.size else None,
-                "worst_at_s": (int(np.argmax(sums)) + w - 1) * t_s if sums.size else None,
-                "windows": int(sums.size), "exceeded": int(over.size),
-                "first_at_s": (int(over[0]) + w - 1) * t_s if over.size else None,
-                "diverged": bool(over.size > DIVERGED_FRACTION * sums.size)}

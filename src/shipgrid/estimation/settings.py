@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from ..schema import check_fields, choice, quantity
 
-ESTIMATORS = ("none", "ekf")
+ESTIMATORS = ("none", "ekf", "mhe")
 """What ``estimation.estimator`` accepts."""
 FORECASTS = ("estimated", "schedule")
 """What ``estimation.forecast`` accepts."""
@@ -22,7 +22,10 @@ class EstimationSettings:
         ``"none"``: the controller receives the measured full state; ``"ekf"``: an extended
         Kalman filter on the controller's own model, its state augmented by the load power
         of every bus and a bias of every other measured signal, random walks (offset-free
-        MPC), hands the controller x̂ and the forecast.
+        MPC), hands the controller x̂ and the forecast; ``"mhe"``: a moving-horizon
+        estimator on the same model over ``horizon`` samples, its bus voltages positive and
+        states of charge in [0, 1], its arrival cost that EKF's (the EKF's estimate until
+        the window is full).
     forecast
         What the forecast knows with an estimator: ``"estimated"``, the schedule plus the
         estimated load deviation d̂ of every bus held over the horizon; ``"schedule"``, the
@@ -42,6 +45,8 @@ class EstimationSettings:
         Standard deviation per sample of the random walk of the bias of every measured
         voltage other than a bus's (V) and of every measured current (A): how fast the filter
         lets a measurement's mismatch with the model move (a state of charge's: 1e-6).
+    horizon
+        Samples in the moving-horizon estimator's window (``"mhe"``), N_e.
     window
         Samples in the innovation test's window.
     alpha
@@ -60,6 +65,7 @@ class EstimationSettings:
     q_load: float = quantity(2e5, unit="W", minimum=0.0, strict=True)
     q_bias_V: float = quantity(0.1, unit="V", minimum=0.0, strict=True)
     q_bias_A: float = quantity(10.0, unit="A", minimum=0.0, strict=True)
+    horizon: int = quantity(10, unit="samples", minimum=1, maximum=200, integer=True)
     window: int = quantity(20, unit="samples", minimum=1, maximum=10_000, integer=True)
     alpha: float = quantity(1e-3, minimum=0.0, strict=True, maximum=0.5)
 

@@ -40,7 +40,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..controllers.base import Adaptive, Controller, ModelBased, Preparing, Preview, StepStats
 from ..errors import ConfigError
-from ..estimation.ekf import ExtendedKalmanFilter
+from ..estimation.base import Estimator
 from ..loop.faults import FaultSchedule
 from ..loop.plan import RunPlan
 from ..scenario import Scenario
@@ -118,7 +118,7 @@ class ServiceCore:
     plan: RunPlan = field(init=False)
     namespace: Namespace = field(init=False)
     rows: tuple[int, ...] = field(init=False)
-    observer: ExtendedKalmanFilter | None = field(init=False, default=None)
+    observer: Estimator | None = field(init=False, default=None)
     estimate: FloatArray | None = field(init=False, default=None)
     memory: object = field(init=False, default=None)
     last_seq: int | None = field(init=False, default=None)
@@ -221,7 +221,7 @@ class ServiceCore:
         return answer
 
     @staticmethod
-    def _trim(observer: ExtendedKalmanFilter) -> None:
+    def _trim(observer: Estimator) -> None:
         """Keep the latest :data:`ESTIMATES_KEPT` of the estimator's records."""
         for record in (observer.times, observer.nis, observer.states, observer.disturbances,
                        observer.loads):

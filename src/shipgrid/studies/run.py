@@ -14,8 +14,8 @@ from ..controllers.base import Controller
 from ..controllers.factory import make_controller
 from ..controllers.solvers import solver_summary
 from ..errors import VoltageCollapseError
+from ..estimation.base import Estimator
 from ..estimation.build import estimation_summary, make_observer
-from ..estimation.ekf import ExtendedKalmanFilter
 from ..estimation.settings import EstimationSettings
 from ..excursions import LEVELS
 from ..fmi.plant import scenario_plant
@@ -334,7 +334,7 @@ def scenario_controller(scenario: Scenario, unc: UncertaintySettings | None = No
 
 
 def scenario_observer(scenario: Scenario, plan: RunPlan,
-                      unc: UncertaintySettings | None = None) -> ExtendedKalmanFilter | None:
+                      unc: UncertaintySettings | None = None) -> Estimator | None:
     """The ``[estimation]`` estimator of ``scenario`` on its controller's model, or None.
 
     Built on the grid the controller's model sees (model error included), for the measured
@@ -360,7 +360,7 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
               controller: Controller | None = None,
               bands: Sequence[float] = (),
               plant: Callable[[RunPlan], Plant] | None = None
-              ) -> tuple[SimulationResult, Controller, ExtendedKalmanFilter | None]:
+              ) -> tuple[SimulationResult, Controller, Estimator | None]:
     if controller is None:
         controller = scenario_controller(scenario, unc, solver_options)
     rows = scenario.measurement.rows(plan.model.state_names)

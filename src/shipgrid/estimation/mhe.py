@@ -1,0 +1,244 @@
+"""The moving-horizon estimator in the measurement step, its arrival cost from the EKF.
+
+**Problem.** On the augmented model of :mod:`.model`, its process noise made explicit,
+z_{i+1} = f(z_i, u_i, d_i) + w_i, y_i = H_z z_i + v_i (w ~ N(0, Q), v ~ N(0, R), the
+EKF's covariances, :func:`~.ekf.covariances`), at every sample t_k the estimator solves,
+over the window of the last N = ``estimation.horizon`` intervals,
+
+    min   ‖z_{k−N} − ẑ_{k−N}‖²_{P_{k−N}⁻¹} + Σ_{i=k−N+1}^{k} ‖y_i − H_z z_i‖²_{R⁻¹}
+                                           + Σ_{i=k−N}^{k−1} ‖w_i‖²_{Q⁻¹}
+    s.t.  z_{i+1} = f(z_i, u_i, d_i) + w_i,   z_lo ≤ z_i ≤ z_hi   (i = k−N … k),
+
+and hands the controller x̂_k = z_k[:nx] (and the forecast completed as the EKF's). The
+bounds: every bus voltage ≥ 0 and every state of charge in [0, 1]; the other states are
+free.
+
+**Arrival cost.** The first term stands for the cost of the measurements before the
+window: the EKF run alongside on the same model (:class:`~.ekf.ExtendedKalmanFilter`)
+supplies its filtered estimate and covariance (ẑ_{k−N}, P_{k−N}) = (z_{k−N|k−N},
+P_{k−N|k−N}), the arrival cost Z_{k−N}(z) ≈ ‖z − ẑ_{k−N}‖²_{P_{k−N}⁻¹} of Rao, Rawlings &
+Mayne (2003), *Constrained state estimation for nonlinear discrete-time systems: stability
+and moving horizon approximations*, IEEE Trans. Autom. Control 48(2), 246–258, §IV (the
+EKF's Riccati recursion approximating the arrival cost; Rawlings, Mayne & Diehl, *Model
+Predictive Control*, 2nd ed., §4.3). For a linear model without active bounds the problem
+is the least-squares problem that the Kalman filter solves recursively, so the estimator
+then returns the filter's z_{k|k} exactly (Rao, Rawlings & Lee 2001, Automatica 37, 1619).
+Until the window is full (the first N samples after a reset) the estimate is the EKF's.
+
+**Solver.** A Gauss–Newton SQP: at the iterate z̄ the dynamics are linearised,
+z_{i+1} = f(z̄_i) + A_i (z_i − z̄_i) + w_i (A_i = ∂f/∂z, exact), and the cost, already
+quadratic, is kept: a convex QP in the steps of the stage-ordered variables
+[ζ_0, ω_0, ζ_1, …, ζ_N] (ζ = z ⊘ σ, every state in units of its process noise per sample
+σ = √diag Q, and ω = w ⊘ σ, whose weight is then the identity). HPIPM (``ca.conic``, a
+Riccati-based interior point method on that stage structure) solves it. One step per
+sample, from the last solution shifted by one sample (its new last state the EKF's z_k,
+clipped into the bounds): the real-time iteration of the MHE (Kühl, Diehl, Kraus, Schlöder
+& Bock 2011, *A real-time algorithm for moving horizon state and parameter estimation*,
+Comput. Chem. Eng. 35, 71–83), which on a linear model is the exact solution. The QP's data
+(linearisation and assembly) is one CasADi function, compiled to C where the machine has a
+compiler; HPIPM is called after it on its own (CasADi 3.8's HPIPM interface crashes inside
+an MX function and, through ``Function.buffer()``, answers every call with its first QP). A
+QP that HPIPM does not solve leaves the EKF's estimate for that sample (counted in
+:attr:`MovingHorizonEstimator.failures`).
+
+The innovation test (:class:`~.base.Estimator`) is on the EKF's innovations: the model and
+the covariances are the estimator's.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..arrays import FloatArray
+from ..controllers.codegen import compiled_functions
+from ..controllers.evaluation import BufferedFunction, quiet_stdout
+from ..errors import ConfigError
+from .base import Estimator
+from .ekf import ExtendedKalmanFilter, covariances
+from .model import AugmentedModel
+from .settings import EstimationSettings
+
+HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed", "iter_max": 50, "res_g_max": 1e-8,
+                                 "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-6}
+"""HPIPM's options: its fastest mode; the residuals to 1e-8 in the scaled QP, the complementarity
+to 1e-6 (every free variable has bounds at ±1e8, CasADi's infinity for HPIPM, whose
+complementarity converges slowly: 1e-8 is not reached in 50 iterations)."""
+
+
+def state_bounds(aug: AugmentedModel) -> tuple[FloatArray, FloatArray]:
+    """(z_lo, z_hi): every bus voltage ≥ 0, every state of charge in [0, 1], the rest free."""
+    m = aug.model
+    lo, hi = np.full(aug.nz, -np.inf), np.full(aug.nz, np.inf)
+    lo[m.bus_slice] = 0.0
+    lo[m.soc_slice], hi[m.soc_slice] = 0.0, 1.0
+    return lo, hi
+
+
+def window_qp(aug: AugmentedModel, settings: EstimationSettings,
+              bounds: tuple[FloatArray, FloatArray]) -> ca.Function:
+    """The Gauss–Newton QP of the window at the iterate (module docstring), in Δζ and ω.
+
+    ``mhe_qp(Zbar, prior, Pinv, Y, U, D) → (h, g, a, b, lbx, ubx)``: ``Zbar`` the iterate
+    ζ̄_0…ζ̄_N (nz × (N+1)), ``prior`` ẑ_{k−N} ⊘ σ, ``Pinv`` the scaled P_{k−N}⁻¹
+    (Σ P⁻¹ Σ), ``Y`` the measurements y_{k−N+1}…y_k (ny × N), ``U``, ``D`` the inputs and
+    forecast loads of the intervals (nu × N, nd × N). The QP is min ½ vᵀ h v + gᵀ v,
+    a v = b, lbx ≤ v ≤ ubx over the stage-ordered v = [Δζ_0, ω_0, …, Δζ_N], with the gaps
+    ``A_i Δζ_i + ω_i − Δζ_{i+1} = ζ̄_{i+1} − f(z̄_i) ⊘ σ`` as HPIPM takes them
+    (A_i = Σ⁻¹ ∂f/∂z Σ) and the bounds ``z_lo ⊘ σ − ζ̄_i ≤ Δζ_i ≤ z_hi ⊘ σ − ζ̄_i``.
+    """
+    n, nz, ny, m = settings.horizon, aug.nz, aug.ny, aug.model
+    q, r = covariances(aug, settings)
+    sigma = ca.DM(np.sqrt(q))
+    zbar, prior = ca.SX.sym("Zbar", nz, n + 1), ca.SX.sym("prior", nz)
+    p_inv = ca.SX.sym("Pinv", nz, nz)
+    y, u, d = ca.SX.sym("Y", ny, n), ca.SX.sym("U", m.nu, n), ca.SX.sym("D", m.nd, n)
+    z_next, jac = aug.transition.map(n)(ca.repmat(sigma, 1, n) * zbar[:, :n], u, d)
+    h_s = ca.sparsify(ca.DM(aug.output_map * np.sqrt(q)[None, :]))
+    weighted = h_s.T @ ca.diag(ca.DM(1.0 / r))  # H_σᵀ R⁻¹
+    eye = ca.SX(ca.DM.eye(nz))
+    blocks, grads, rows, gaps = [p_inv], [p_inv @ (zbar[:, 0] - prior)], [], []
+    width = (2 * n + 1) * nz
+    for i in range(n):
+        a_i = ca.diag(1.0 / sigma) @ jac[:, i * nz:(i + 1) * nz] @ ca.diag(sigma)
+        rows.append(ca.horzcat(ca.SX(nz, 2 * i * nz), a_i, eye, -eye,
+                               ca.SX(nz, width - (2 * i + 3) * nz)))
+        gaps.append(zbar[:, i + 1] - z_next[:, i] / sigma)
+        blocks += [eye, ca.SX(weighted @ h_s)]
+        grads += [ca.SX.zeros(nz), -weighted @ (y[:, i] - h_s @ zbar[:, i + 1])]
+    free = ca.DM.inf(nz)
+    lbx = ca.vertcat(*(part for i in range(n + 1)
+                       for part in (ca.DM(bounds[0]) / sigma - zbar[:, i], -free)))
+    ubx = ca.vertcat(*(part for i in range(n + 1)
+                       for part in (ca.DM(bounds[1]) / sigma - zbar[:, i], free)))
+    return ca.Function("mhe_qp", [zbar, prior, p_inv, y, u, d],
+                       [ca.diagcat(*blocks), ca.densify(ca.vertcat(*grads)), ca.vertcat(*rows),
+                        ca.vertcat(*gaps), lbx[:width], ubx[:width]],
+                       ["Zbar", "prior", "Pinv", "Y", "U", "D"],
+                       ["h", "g", "a", "b", "lbx", "ubx"])
+
+
+def hpipm_solver(qp: ca.Function) -> ca.Function:
+    """HPIPM's ``conic`` for the QPs of ``qp`` (:func:`window_qp`), failing where unsolved.
+
+    It is called on its own, with ``qp``'s outputs: inside an MX function CasADi 3.8's HPIPM
+    interface crashes, and through ``Function.buffer()`` it answers every call with the QP
+    of its first.
+    """
+    with quiet_stdout():
+        return ca.conic("mhe_hpipm", "hpipm", {"h": qp.sparsity_out("h"),
+                                               "a": qp.sparsity_out("a")},
+                        {"hpipm": HPIPM_OPTIONS, "error_on_fail": False})
+
+
+class MovingHorizonEstimator(Estimator):
+    """The MHE of the module, by the :class:`~shipgrid.loop.measurement.Observer` protocol.
+
+    Parameters
+    ----------
+    aug
+        The augmented model (the controller's own model, the measured rows).
+    settings
+        The ``[estimation]`` table: covariances, ``horizon``, forecast, innovation test.
+    x0
+        The initial state (the prior of the EKF alongside).
+    d0
+        The loads at t = 0 (the EKF's prior of the disturbances, and the states' scales).
+    compiled
+        Compile the EKF's and the QP's functions to C (False: CasADi's virtual machine).
+
+    Attributes
+    ----------
+    ekf
+        The EKF alongside: the arrival cost, the estimate until the window is full.
+    failures
+        Samples whose QP HPIPM did not solve (their estimate the EKF's).
+
+    Notes
+    -----
+    Its records are :class:`~.base.Estimator`'s.
+    """
+
+    name = "mhe"
+
+    def __init__(self, aug: AugmentedModel, settings: EstimationSettings, x0: FloatArray,
+                 d0: FloatArray, compiled: bool = True) -> None:
+        super().__init__(aug, settings)
+        self.ekf = ExtendedKalmanFilter(aug, settings, x0, d0, compiled)
+        q, _ = covariances(aug, settings)
+        if not np.all(q > 0.0):
+            raise ConfigError("estimation.q_V and estimation.q_A must be positive for "
+                              "estimation.estimator = \"mhe\": its states are scaled by "
+                              "their process noise")
+        self._sigma = np.sqrt(q)
+        lo, hi = state_bounds(aug)
+        self._lo, self._hi = lo / self._sigma, hi / self._sigma
+        qp: tuple[ca.Function, ...] = (window_qp(aug, settings, (lo, hi)),)
+        why: str | None = "not asked for"
+        if compiled:
+            qp, why = compiled_functions(qp, label="the MHE's QP")
+        self.compiled_reason = self.ekf.compiled_reason or why
+        self._qp = BufferedFunction(qp[0])
+        self._solver = hpipm_solver(qp[0])
+        n = settings.horizon
+        self.failures = 0
+        self._posteriors: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n + 1)
+        self._y: deque[FloatArray] = deque(maxlen=n)
+        self._intervals: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n)
+        self._d: FloatArray | None = None
+        self._solution: FloatArray | None = None
+
+    def reset(self, x0: FloatArray) -> None:
+        """Start afresh from the EKF's prior at ``x0``: the window empties (recorded stays)."""
+        self.ekf.reset(x0)
+        for window in (self._posteriors, self._y, self._intervals):
+            window.clear()
+        self._d = self._solution = None
+
+    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
+        tic = time.perf_counter()
+        eps = self.ekf.advance(y, forecast[0])
+        self._posteriors.append(self.ekf.posterior)
+        self._y.append(np.asarray(y, float))
+        self._d = np.asarray(forecast[0], float)
+        z = self._posteriors[-1][0]
+        if len(self._posteriors) == self._posteriors.maxlen:
+            z = self._solve(z)
+        return self.publish(z, forecast, eps, tic)
+
+    def _solve(self, z_k: FloatArray) -> FloatArray:
+        """The window's estimate z_k by the SQP (module docstring); the EKF's if it fails."""
+        n, sigma = self.settings.horizon, self._sigma
+        z_prior, p_prior = self._posteriors[0]
+        guess = (np.array([z for z, _ in self._posteriors]) / sigma if self._solution is None
+                 else np.vstack([self._solution[1:], z_k / sigma]))
+        window = np.clip(guess, self._lo, self._hi)
+        u, d = (np.ravel(column) for column in zip(*self._intervals, strict=True))
+        inputs = self._qp.inputs
+        inputs["prior"][:] = z_prior / sigma
+        inputs["Pinv"][:] = np.linalg.inv(p_prior / np.outer(sigma, sigma)).ravel()
+        inputs["Y"][:], inputs["U"][:], inputs["D"][:] = np.ravel(self._y), u, d
+        inputs["Zbar"][:] = window.ravel()
+        self._qp()
+        out = self._qp.outputs
+        qp = self._qp.function
+        v = self._solver(h=ca.DM(qp.sparsity_out("h"), out["h"]), g=out["g"],
+                         a=ca.DM(qp.sparsity_out("a"), out["a"]), lba=out["b"], uba=out["b"],
+                         lbx=out["lbx"], ubx=out["ubx"])["x"]
+        if not self._solver.stats()["success"]:
+            self.failures += 1
+            self._solution = None
+            return z_k
+        self._solution = window + np.asarray(v).reshape(2 * n + 1, self.aug.nz)[0::2]
+        return self._solution[-1] * sigma
+
+    def applied(self, u: FloatArray) -> None:
+        """The input held over [t_k, t_k+1): the EKF's next prediction's, and the window's."""
+        self.ekf.applied(u)
+        if self._d is not None:
+            self._intervals.append((np.asarray(u, float), self._d))
