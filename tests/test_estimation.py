@@ -97,7 +97,7 @@ def test_the_tables_round_trip() -> None:
     assert back.measurement == sc.measurement and back.estimation == sc.estimation
     assert Scenario.from_dict(sc.to_dict("eng")).estimation == sc.estimation
     with pytest.raises(ConfigError, match="estimation.estimator"):
-        EstimationSettings(estimator="mhe")
+        EstimationSettings(estimator="ukf")
 
 
 def test_the_ekf_removes_the_offset_of_a_model_error() -> None:

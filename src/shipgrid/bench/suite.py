@@ -34,7 +34,7 @@ RTI_PATHS = tuple(sorted((n for n, s in PATHS.items() if not s.converged),
 Progress = Callable[[str], None]
 
 PARTS = ("solvers", "horizon", "grid", "reproduce", "latency", "network", "condensing", "qp",
-         "plant", "process", "scale", "reduced")
+         "plant", "process", "scale", "reduced", "estimation")
 """The parts of the suite (``shipgrid bench --parts``)."""
 
 
@@ -182,6 +182,10 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
         res["reduced"] = reduced.bench_reduced((1, 2) if quick else reduced.ZONES,
                                        (1,) if quick else reduced.PREDICTION_ZONES,
                                        1.0 if quick else 3.0, 1 if quick else 3, progress)
+    if "estimation" in parts:
+        from .estimation import bench_estimation
+
+        res["estimation"] = bench_estimation(progress)
     return res
 
 
@@ -246,6 +250,10 @@ def markdown(res: dict[str, Any]) -> str:
         from .reduced import reduced_markdown
 
         out += reduced_markdown(res["reduced"])
+    if "estimation" in res:
+        from .estimation import estimation_markdown
+
+        out += estimation_markdown(res["estimation"])
     out += ["### Goals", "", "| goal | measured | met |", "|---|---|---|"]
     out += [f"| {g} | {v} | {'–' if ok is None else ('yes' if ok else 'no')} |"
             for g, v, ok in goals(res)]
@@ -325,6 +333,10 @@ def goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         from .scale import scale_goals
 
         out += scale_goals(res["scale"])
+    if "estimation" in res:
+        from .estimation import estimation_goals
+
+        out += estimation_goals(res["estimation"])
     for r in res.get("latency", []):
         if r["mode"] == "lock-step":
             out.append(("CS-I over OPC UA, loopback: round trip p99 ≤ 10 ms",

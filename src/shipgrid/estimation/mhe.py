@@ -10,8 +10,8 @@ over the window of the last N = ``estimation.horizon`` intervals,
     s.t.  z_{i+1} = f(z_i, u_i, d_i) + w_i,   z_lo ≤ z_i ≤ z_hi   (i = k−N … k),
 
 and hands the controller x̂_k = z_k[:nx] (and the forecast completed as the EKF's). The
-bounds: every bus voltage ≥ 0 and every state of charge in [0, 1]; the other states are
-free.
+bounds: every bus voltage positive (≥ 1 % of V_ref, where the constant-power loads' currents
+P/V are finite) and every state of charge in [0, 1]; the other states are free.
 
 **Arrival cost.** The first term stands for the cost of the measurements before the
 window: the EKF run alongside on the same model (:class:`~.ekf.ExtendedKalmanFilter`)
@@ -38,8 +38,8 @@ Comput. Chem. Eng. 35, 71–83), which on a linear model is the exact solution. 
 (linearisation and assembly) is one CasADi function, compiled to C where the machine has a
 compiler; HPIPM is called after it on its own (CasADi 3.8's HPIPM interface crashes inside
 an MX function and, through ``Function.buffer()``, answers every call with its first QP). A
-QP that HPIPM does not solve leaves the EKF's estimate for that sample (counted in
-:attr:`MovingHorizonEstimator.failures`).
+QP that HPIPM does not solve (or that is not a number) leaves the EKF's estimate for that
+sample (counted in :attr:`MovingHorizonEstimator.failures`).
 
 The innovation test (:class:`~.base.Estimator`) is on the EKF's innovations: the model and
 the covariances are the estimator's.
@@ -63,6 +63,9 @@ from .ekf import ExtendedKalmanFilter, covariances
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
+V_MIN_FRACTION = 0.01
+"""A bus voltage is at least this fraction of V_ref: positive, where the constant-power
+load's current P/V, which the interval map evaluates, is finite."""
 HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed", "iter_max": 50, "res_g_max": 1e-8,
                                  "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-6}
 """HPIPM's options: its fastest mode; the residuals to 1e-8 in the scaled QP, the complementarity
@@ -71,10 +74,13 @@ complementarity converges slowly: 1e-8 is not reached in 50 iterations)."""
 
 
 def state_bounds(aug: AugmentedModel) -> tuple[FloatArray, FloatArray]:
-    """(z_lo, z_hi): every bus voltage ≥ 0, every state of charge in [0, 1], the rest free."""
+    """(z_lo, z_hi): every bus voltage ≥ :data:`V_MIN_FRACTION` V_ref, every SOC in [0, 1].
+
+    The other states are free.
+    """
     m = aug.model
     lo, hi = np.full(aug.nz, -np.inf), np.full(aug.nz, np.inf)
-    lo[m.bus_slice] = 0.0
+    lo[m.bus_slice] = V_MIN_FRACTION * m.grid.V_ref
     lo[m.soc_slice], hi[m.soc_slice] = 0.0, 1.0
     return lo, hi
 
@@ -156,7 +162,8 @@ class MovingHorizonEstimator(Estimator):
     ekf
         The EKF alongside: the arrival cost, the estimate until the window is full.
     failures
-        Samples whose QP HPIPM did not solve (their estimate the EKF's).
+        Samples whose QP HPIPM did not solve, or was not a number (their estimate the
+        EKF's).
 
     Notes
     -----
@@ -226,16 +233,22 @@ class MovingHorizonEstimator(Estimator):
         inputs["Zbar"][:] = window.ravel()
         self._qp()
         out = self._qp.outputs
+        if not (np.isfinite(out["h"]).all() and np.isfinite(out["b"]).all()):
+            return self._failed(z_k)
         qp = self._qp.function
         v = self._solver(h=ca.DM(qp.sparsity_out("h"), out["h"]), g=out["g"],
                          a=ca.DM(qp.sparsity_out("a"), out["a"]), lba=out["b"], uba=out["b"],
                          lbx=out["lbx"], ubx=out["ubx"])["x"]
         if not self._solver.stats()["success"]:
-            self.failures += 1
-            self._solution = None
-            return z_k
+            return self._failed(z_k)
         self._solution = window + np.asarray(v).reshape(2 * n + 1, self.aug.nz)[0::2]
         return self._solution[-1] * sigma
+
+    def _failed(self, z_k: FloatArray) -> FloatArray:
+        """The EKF's z_k, where the QP is not a number or HPIPM did not solve it."""
+        self.failures += 1
+        self._solution = None
+        return z_k
 
     def applied(self, u: FloatArray) -> None:
         """The input held over [t_k, t_k+1): the EKF's next prediction's, and the window's."""
