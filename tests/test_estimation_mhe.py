@@ -144,8 +144,9 @@ def test_make_observer_builds_the_mhe_and_refuses_bad_settings() -> None:
 def test_the_mhe_removes_the_offset_of_a_model_error_like_the_ekf() -> None:
     """CS-I on a constant 18 MW load for 4 s, its model's R, L, C 10 % off, the bus voltage
     and unit currents measured without noise. Measured: without an estimator Vo settles
-    5.0 V off V_ref; with the EKF 0.06 V, with the MHE 0.06 V (its window N = 10, its
-    arrival cost the EKF's): both below 0.5 V, the MHE within 0.1 V of the EKF."""
+    4.10 V off V_ref (the mean of the run's second half); with the EKF 0.065 V, with the
+    MHE 0.065 V (its window N = 10, its arrival cost the EKF's): both below 0.5 V, the MHE
+    within 0.1 V of the EKF."""
     grid = paper_grid()
     believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
     plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
