@@ -39,6 +39,7 @@ def bench_estimation(progress: Any) -> list[dict[str, Any]]:
         est = metrics["estimation"]
         rows.append({"estimator": name, "median_us": est["step_us"]["median"],
                      "worst_us": est["step_us"]["worst"], "compiled": est["compiled"],
+                     "failures": est["failures"],
                      "rmse_V": est["rmse_V"], "rmse_A": est["rmse_A"],
                      "rmse_load_W": est["rmse_load_W"], "offset_V": est["offset_V"],
                      "offset_without_V": est["offset_without_V"],
@@ -51,13 +52,13 @@ def estimation_markdown(rows: list[dict[str, Any]]) -> list[str]:
     """The table of :func:`bench_estimation`."""
     out = ["### Estimators on paper CS-I (model error 10 %, load σ 5 %, noise 1 V / 1 A)", "",
            "| estimator | median µs | worst µs | compiled | RMSE V | RMSE A | RMSE load kW | "
-           "Vo offset V | without V | MAPE % | diverged |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "Vo offset V | without V | MAPE % | diverged | fell back |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     out += [f"| {r['estimator']} | {r['median_us']:.0f} | {r['worst_us']:.0f} | "
             f"{'yes' if r['compiled'] else 'no'} | {r['rmse_V']:.3f} | {r['rmse_A']:.2f} | "
             f"{r['rmse_load_W'] / 1e3:.1f} | {r['offset_V']:.3f} | "
             f"{r['offset_without_V']:.3f} | {r['voltage_mape_pct']:.4f} | "
-            f"{'yes' if r['diverged'] else 'no'} |" for r in rows]
+            f"{'yes' if r['diverged'] else 'no'} | {r['failures']} |" for r in rows]
     return [*out, ""]
 
 

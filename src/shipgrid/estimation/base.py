@@ -42,6 +42,8 @@ class Estimator(ABC):
         The estimates x̂_k and p̂_k of every sample.
     loads
         The forecast's load of every interval (the model's d_k before p̂_k is added).
+    failures
+        Samples whose estimate fell back on a simpler one (the MHE's on its EKF's).
     compiled_reason
         Why the estimator's functions run on CasADi's virtual machine (None: compiled).
     """
@@ -52,6 +54,7 @@ class Estimator(ABC):
     def __init__(self, aug: AugmentedModel, settings: EstimationSettings) -> None:
         self.aug, self.settings = aug, settings
         self.compiled_reason: str | None = "not asked for"
+        self.failures = 0
         self.times: list[float] = []
         self.nis: list[float] = []
         self.states: list[FloatArray] = []

@@ -129,7 +129,8 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
         ``rmse_load_W`` (each bus's constant-power load, the forecast's plus p̂, against the
         plant's at t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
         steady windows with and without it, ``offset_removed_V`` their difference;
-        ``step_us`` median and worst of the filter's steps; ``compiled`` (or why not);
+        ``step_us`` median and worst of the estimator's steps; ``compiled`` (or why not);
+        ``failures`` the samples whose estimate fell back (the MHE's on its EKF's);
         ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`).
     """
     m = observer.aug.model
@@ -155,5 +156,6 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
         "step_us": {"median": float(np.median(times)) if times.size else None,
                     "worst": float(np.max(times)) if times.size else None},
         "compiled": observer.compiled_reason is None,
+        "failures": observer.failures,
         "innovation": observer.innovation_test(),
     }

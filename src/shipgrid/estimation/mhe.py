@@ -163,7 +163,7 @@ class MovingHorizonEstimator(Estimator):
         The EKF alongside: the arrival cost, the estimate until the window is full.
     failures
         Samples whose QP HPIPM did not solve, or was not a number (their estimate the
-        EKF's).
+        EKF's); :class:`~.base.Estimator`'s.
 
     Notes
     -----
@@ -192,7 +192,6 @@ class MovingHorizonEstimator(Estimator):
         self._qp = BufferedFunction(qp[0])
         self._solver = hpipm_solver(qp[0])
         n = settings.horizon
-        self.failures = 0
         self._posteriors: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n + 1)
         self._y: deque[FloatArray] = deque(maxlen=n)
         self._intervals: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n)
