@@ -13,6 +13,7 @@ from .nmpc import NMPC
 from .pi import PIControl
 from .primary import PrimaryControl
 from .settings import NMPCSettings
+from .zones import ZonalNMPC, decomposed
 
 
 def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettings,
@@ -41,4 +42,6 @@ def make_controller(kind: ControllerKind, model: GridModel, settings: NMPCSettin
         pi_mode = Mode.CENTRAL if kind is ControllerKind.PI_CENTRAL else Mode.LOCAL
         return PIControl(model, t_s, settings.dv_max, pi_mode)
     mode = Mode.CENTRAL if kind is ControllerKind.NMPC_CENTRAL else Mode.LOCAL
+    if decomposed(model, settings):
+        return ZonalNMPC(model, settings, t_s, mode, dict(solver_options or {}))
     return NMPC(model, settings, t_s, mode, dict(solver_options or {}))

@@ -4,19 +4,23 @@ The FMU holds ``modelDescription.xml`` (:mod:`~shipgrid.fmi.description`), its C
 (``sources/``: ``fmu2.c`` or ``fmu3.c``, the FMI API; ``core.c`` and ``core.h``, the
 variables and the embedded RODAS4 integrator both APIs share; ``model.c``, the
 CasADi-generated equations of :mod:`~shipgrid.fmi.equations`; ``config.h``, the sizes, value
-references, start values and topology; for FMI 3 ``buildDescription.xml``) and the shared
+references, start values, the parameters' ranges and the topology; for FMI 3
+``buildDescription.xml``) and the shared
 library compiled from them for this platform, ``binaries/linux64/<modelIdentifier>.so``
 (FMI 3: ``binaries/x86_64-linux/``), which links the C library and libm only. The FMI
 headers are FMPy's (its ``c-code`` folder), read at build time.
 
 The start values are the scenario's t = 0 operating point (``RunPlan.x0``: the power flow of
-the loads at t = 0, docs/model.md §8) and loads. The FMU is written to a temporary file and
-moved into place once complete, so a failed export leaves no FMU behind.
+the loads at t = 0, docs/model.md §8), loads and parameters (its grid's values and limits,
+:data:`~shipgrid.fmi.equations.NO_RATING` for a rating it does not give). The FMU is written
+to a temporary file and moved into place once complete, so a failed export leaves no FMU
+behind.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import platform
 import re
@@ -31,6 +35,7 @@ import casadi as ca
 from ..controllers.codegen import compiler
 from ..errors import ConfigError
 from ..plant.events import EventKind
+from ..plant.grid import SOC_TAPER
 from ..scenario import Scenario
 from .description import (
     Variable,
@@ -105,8 +110,15 @@ def _c_array(kind: str, name: str, values: list[str]) -> str:
     return f"static const {kind} {name}[{max(len(values), 1)}] = {{{', '.join(values) or '0'}}};"
 
 
+def _c_double(value: float | None) -> str:
+    """``value`` as a C double: ``HUGE_VAL`` for inf, ``DBL_MAX`` for None (any finite)."""
+    if value is None:
+        return "DBL_MAX"
+    return "HUGE_VAL" if value == math.inf else repr(float(value))
+
+
 def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
-    """``config.h``: sizes, work sizes, start values, names and topology."""
+    """``config.h``: sizes, work sizes, start values, names, parameter rules and topology."""
     model = eqs.model
     grid = model.grid
     reals = [v for v in table if not v.boolean]
@@ -123,6 +135,8 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
     names = grid.bus_names
     lines = [
         "/* written by shipgrid.fmi.export: do not edit */",
+        "#include <float.h>",
+        "#include <math.h>",
         f'#define MODEL_GUID "{guid}"',
         *(f"#define {k} {v}" for k, v in defines.items()),
         _c_array("double", "START_REAL",
@@ -134,9 +148,16 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
         _c_array("int", "SOURCE_BUS", [str(b) for b in model.unit_bus[:model.nu]]),
         _c_array("char *const", "BUS_NAMES", [f'"{b}"' for b in names]),
         _c_array("char *const", "PARAM_NAMES", [f'"{p.name}"' for p in eqs.parameters]),
-        _c_array("int", "PARAM_MAY_BE_ZERO",
-                 ["1" if p.name.startswith("grid.lines") and p.name.endswith(".R") else "0"
-                  for p in eqs.parameters]),
+        _c_array("double", "PARAM_MIN", [_c_double(p.minimum) for p in eqs.parameters]),
+        _c_array("int", "PARAM_STRICT", ["1" if p.strict else "0" for p in eqs.parameters]),
+        _c_array("double", "PARAM_MAX", [_c_double(p.maximum) for p in eqs.parameters]),
+        _c_array("char *const", "PARAM_RULE", [f'"{p.rule}"' for p in eqs.parameters]),
+        f"#define NSOC {len(eqs.soc_windows)}",
+        f"#define SOC_GAP {2 * SOC_TAPER!r}",
+        _c_array("int", "SOC_STATE", [str(w.state) for w in eqs.soc_windows]),
+        _c_array("int", "SOC_LOW", [str(w.low) for w in eqs.soc_windows]),
+        _c_array("int", "SOC_HIGH", [str(w.high) for w in eqs.soc_windows]),
+        _c_array("char *const", "STATE_NAMES", [f'"{n}"' for n in model.state_names]),
     ]
     return "\n".join(lines) + "\n"
 

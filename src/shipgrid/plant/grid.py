@@ -47,6 +47,15 @@ class UnitKind(StrEnum):
             raise ConfigError(f"{where}: kind must be one of {accepted}, got {value!r}") from None
 
 
+def _given(limit: Any) -> bool:
+    """Whether a rating or limit is set: a finite number (infinite: none), or a symbol.
+
+    The FMU export builds the plant's equations on a grid whose limits are CasADi symbols,
+    its tunable parameters (:mod:`shipgrid.fmi.equations`): those count as set.
+    """
+    return not isinstance(limit, float) or math.isfinite(limit)
+
+
 _SOC_RULE = "soc_min ≤ soc0 ≤ soc_max and soc_max − soc_min > 2·SOC_TAPER"
 """What the state-of-charge fields must satisfy together (:meth:`Unit._check_storage`)."""
 
@@ -175,12 +184,22 @@ class Unit:
     @property
     def has_soc(self) -> bool:
         """Whether the unit has an energy capacity, and so a state of charge."""
-        return math.isfinite(self.E_max)
+        return _given(self.E_max)
+
+    @property
+    def power_rated(self) -> bool:
+        """Whether the unit has a power rating ``P_max``."""
+        return _given(self.P_max)
+
+    @property
+    def ramp_limited(self) -> bool:
+        """Whether the unit has a ramp-rate limit ``ramp_max``."""
+        return _given(self.ramp_max)
 
     @property
     def limited(self) -> bool:
         """Whether the plant enforces a rating, a ramp limit or state-of-charge bounds."""
-        return math.isfinite(self.P_max) or math.isfinite(self.ramp_max) or self.has_soc
+        return self.power_rated or self.ramp_limited or self.has_soc
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-dict form, as written in a scenario TOML ``[[grid.units]]`` table."""
@@ -208,7 +227,7 @@ typical BMS taper; it keeps the plant's state of charge within its bounds)."""
 UNIT_FIELDS = ("name", "kind", "R", "L", "C", "psi", "I_max", "P_max", "ramp_max", "E_max",
                "soc0", "soc_min", "soc_max", "V_rated", "bus")
 GRID_FIELDS = ("V_ref", "C_eq", "units", "buses", "lines")
-BUS_FIELDS = ("name", "C", "weight")
+BUS_FIELDS = ("name", "C", "weight", "zone")
 LINE_FIELDS = ("name", "from", "to", "R", "L", "closed")
 
 
@@ -231,15 +250,23 @@ class Bus:
         The bus's capacitance C_b (F): its filter capacitor and the DC links of the drives on it.
     weight
         Weight of this bus's voltage error in the NMPC's tracking cost, Q·weight·(V_b − V_ref)².
+    zone
+        The zone the bus belongs to, for the NMPC decomposed by zone
+        (``nmpc.decomposition = "zones"``, docs/nmpc.md §11); empty: the bus is a zone of
+        its own.
     """
 
     name: str = described(note="an identifier (letters, digits, _), unique among the buses")
     C: float = quantity(unit="F", minimum=0.0, strict=True, maximum=1e3, why=UNIT_MISTAKE)
     weight: float = quantity(1.0, minimum=0.0, maximum=1e3, why=UNIT_MISTAKE,
                              shown="1.0 (every bus counts alike)")
+    zone: str = described("", shown="none (the bus is a zone of its own)",
+                          note="an identifier; the buses that share it form one zone")
 
     def __post_init__(self) -> None:
         _identifier(self.name, "bus name")
+        if self.zone:
+            _identifier(self.zone, f"zone of bus {self.name}")
         check_fields(self, lambda name: f"{name} of bus {self.name}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -247,6 +274,8 @@ class Bus:
         d: dict[str, Any] = {"name": self.name, "C": self.C}
         if self.weight != 1.0:
             d["weight"] = self.weight
+        if self.zone:
+            d["zone"] = self.zone
         return d
 
 
@@ -518,7 +547,7 @@ def _tables(data: Mapping[str, Any], key: str, cls: type[Bus] | type[Line],
         w = f"{where}.{key}[{i}]"
         require_table(d, w)
         check_keys(d, fields, w)
-        required = [f for f in fields if f not in ("weight", "closed")]
+        required = [f for f in fields if f not in ("weight", "closed", "zone")]
         for req in required:
             if req not in d:
                 raise ConfigError(f"{w}: missing required field {req!r}")
