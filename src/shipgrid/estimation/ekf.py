@@ -66,6 +66,31 @@ def covariances(aug: AugmentedModel, settings: EstimationSettings
     return q, r_all[list(aug.rows)]
 
 
+Gain = tuple[list[int], ca.SX, ca.SX]
+"""One signal's correction: the columns of h_j, k_j and ν_j / s_j."""
+
+
+def sequential_correction(aug: AugmentedModel, r: FloatArray, z: ca.SX, p: ca.SX, y: ca.SX
+                          ) -> tuple[ca.SX, ca.SX, ca.SX, list[Gain]]:
+    """The correction of the module by ``y``, one signal at a time: (z_k, P_k, ε_k, gains).
+
+    ``r`` the diagonal of R; P_k symmetrised, ½ (P + Pᵀ); ``gains`` every signal's
+    (columns of h_j, k_j, ν_j / s_j), in order.
+    """
+    eps, gains = ca.SX(0), []
+    for j in range(aug.ny):  # one signal at a time: R is diagonal
+        cols = [int(c) for c in np.flatnonzero(aug.output_map[j])]
+        ph = ca.sum2(p[:, cols])  # P h_jᵀ, h_j having ones at cols
+        s = ca.sum1(ph[cols]) + r[j]
+        nu = y[j] - ca.sum1(z[cols])
+        k = ph / s
+        z = z + k * nu
+        p = p - k @ ph.T
+        eps = eps + nu * nu / s
+        gains.append((cols, k, nu / s))
+    return z, 0.5 * (p + p.T), eps, gains
+
+
 def filter_functions(aug: AugmentedModel, settings: EstimationSettings
                      ) -> tuple[ca.Function, ca.Function]:
     """The ``correct`` and ``step`` (predict, then correct) functions.
@@ -77,17 +102,8 @@ def filter_functions(aug: AugmentedModel, settings: EstimationSettings
     q, r = covariances(aug, settings)
 
     def corrected(z: ca.SX, p: ca.SX, y: ca.SX) -> list[ca.SX]:
-        eps = ca.SX(0)
-        for j in range(ny):  # one signal at a time: R is diagonal
-            cols = [int(c) for c in np.flatnonzero(aug.output_map[j])]
-            ph = ca.sum2(p[:, cols])  # P h_jᵀ, h_j having ones at cols
-            s = ca.sum1(ph[cols]) + r[j]
-            nu = y[j] - ca.sum1(z[cols])
-            k = ph / s
-            z = z + k * nu
-            p = p - k @ ph.T
-            eps = eps + nu * nu / s
-        return [z, ca.vec(0.5 * (p + p.T)), eps]
+        z_new, p_new, eps, _ = sequential_correction(aug, r, z, p, y)
+        return [z_new, ca.vec(p_new), eps]
 
     z, p_vec, y = ca.SX.sym("z", nz), ca.SX.sym("P", nz * nz), ca.SX.sym("y", ny)
     u, d = ca.SX.sym("u", m.nu), ca.SX.sym("d", m.nd)

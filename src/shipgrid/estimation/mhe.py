@@ -59,7 +59,7 @@ from ..controllers.codegen import compiled_functions
 from ..controllers.evaluation import BufferedFunction, quiet_stdout
 from ..errors import ConfigError
 from .base import Estimator
-from .ekf import ExtendedKalmanFilter, covariances
+from .ekf import ExtendedKalmanFilter, covariances, sequential_correction
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
@@ -128,6 +128,57 @@ def window_qp(aug: AugmentedModel, settings: EstimationSettings,
                        ["h", "g", "a", "b", "lbx", "ubx"])
 
 
+def window_smoother(aug: AugmentedModel, settings: EstimationSettings) -> ca.Function:
+    """The unconstrained minimiser of the window's QP by its Riccati recursion.
+
+    ``mhe_smoother(Zbar, prior, P, Y, U, D) → Z``, unscaled: ``Zbar`` the iterate
+    z̄_0…z̄_N (nz × (N+1)), ``prior`` ẑ_{k−N}, ``P`` P_{k−N}, ``Y``, ``U``, ``D`` as
+    :func:`window_qp`'s. In the steps Δz = z − z̄ the QP without its bounds is the
+    least-squares problem of the linearised window, Δz_{i+1} = A_i Δz_i + c_i + w_i
+    (c_i = f(z̄_i, u_i, d_i) − z̄_{i+1}), y_i − H_z z̄_i = H_z Δz_i + v_i, Δz_0 ~
+    N(ẑ_{k−N} − z̄_0, P_{k−N}), whose minimiser is the fixed-interval smoother's: the Kalman
+    filter forward, from m_0 = ẑ_{k−N} − z̄_0, P_0 = P_{k−N},
+
+        m⁻_{i+1} = A_i m_i + c_i,   P⁻_{i+1} = A_i P_i A_iᵀ + Q,
+        (m_{i+1}, P_{i+1}) = (m⁻_{i+1}, P⁻_{i+1}) corrected by y_{i+1} − H_z z̄_{i+1}
+
+    one signal at a time (:func:`~.ekf.sequential_correction`: gains k_j, innovations ν_j,
+    variances s_j), then the modified Bryson–Frazier recursion backward (Bierman 1973,
+    *Fixed interval smoothing with discrete measurements*, Int. J. Control 18(1), 65–75),
+    without a matrix inverse: from λ_N = 0, at every stage the signals in reverse order,
+
+        λ ← (I − k_j h_j)ᵀ λ − h_jᵀ ν_j / s_j,   then   λ_{i−1} = A_{i−1}ᵀ λ,
+        Δz_i = m_i − P_i λ_i,
+
+    and Z = z̄ + Δz.
+    """
+    n, nz, m = settings.horizon, aug.nz, aug.model
+    q, r = covariances(aug, settings)
+    zbar, prior = ca.SX.sym("Zbar", nz, n + 1), ca.SX.sym("prior", nz)
+    p = ca.SX.sym("P", nz, nz)
+    y, u, d = ca.SX.sym("Y", aug.ny, n), ca.SX.sym("U", m.nu, n), ca.SX.sym("D", m.nd, n)
+    z_next, jac = aug.transition.map(n)(zbar[:, :n], u, d)
+    h = ca.DM(aug.output_map)
+    means, covs, gains = [prior - zbar[:, 0]], [p], []
+    for i in range(n):
+        a_i = jac[:, i * nz:(i + 1) * nz]
+        mean, cov, _, stage = sequential_correction(
+            aug, r, a_i @ means[-1] + z_next[:, i] - zbar[:, i + 1],
+            a_i @ covs[-1] @ a_i.T + ca.diag(ca.DM(q)), y[:, i] - h @ zbar[:, i + 1])
+        means.append(mean)
+        covs.append(cov)
+        gains.append(stage)
+    lam, steps = ca.SX.zeros(nz), [means[n]]
+    for i in reversed(range(n)):
+        for cols, k, scaled in reversed(gains[i]):
+            lam[cols] -= ca.dot(k, lam) + scaled
+        lam = jac[:, i * nz:(i + 1) * nz].T @ lam
+        steps.insert(0, means[i] - covs[i] @ lam)
+    return ca.Function("mhe_smoother", [zbar, prior, p, y, u, d],
+                       [zbar + ca.horzcat(*steps)], ["Zbar", "prior", "P", "Y", "U", "D"],
+                       ["Z"])
+
+
 def hpipm_solver(qp: ca.Function) -> ca.Function:
     """HPIPM's ``conic`` for the QPs of ``qp`` (:func:`window_qp`), failing where unsolved.
 
@@ -182,15 +233,18 @@ class MovingHorizonEstimator(Estimator):
                               "estimation.estimator = \"mhe\": its states are scaled by "
                               "their process noise")
         self._sigma = np.sqrt(q)
-        lo, hi = state_bounds(aug)
-        self._lo, self._hi = lo / self._sigma, hi / self._sigma
-        qp: tuple[ca.Function, ...] = (window_qp(aug, settings, (lo, hi)),)
-        why: str | None = "not asked for"
-        if compiled:
-            qp, why = compiled_functions(qp, label="the MHE's QP")
-        self.compiled_reason = self.ekf.compiled_reason or why
-        self._qp = BufferedFunction(qp[0])
-        self._solver = hpipm_solver(qp[0])
+        self._lo, self._hi = state_bounds(aug)
+        functions = [window_smoother(aug, settings), window_qp(aug, settings, state_bounds(aug))]
+        self.compiled_reason = self.ekf.compiled_reason
+        if compiled:  # one library each: together they exceed the size compiled
+            for i, label in enumerate(("the MHE's smoother", "the MHE's QP")):
+                (functions[i],), why = compiled_functions((functions[i],), label=label)
+                self.compiled_reason = self.compiled_reason or why
+        else:
+            self.compiled_reason = "not asked for"
+        self._smoother = BufferedFunction(functions[0])
+        self._qp = functions[1]
+        self._solver = hpipm_solver(functions[1])
         n = settings.horizon
         self._posteriors: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n + 1)
         self._y: deque[FloatArray] = deque(maxlen=n)
@@ -219,29 +273,39 @@ class MovingHorizonEstimator(Estimator):
 
     def _solve(self, z_k: FloatArray) -> FloatArray:
         """The window's estimate z_k by the SQP (module docstring); the EKF's if it fails."""
-        n, sigma = self.settings.horizon, self._sigma
         z_prior, p_prior = self._posteriors[0]
-        guess = (np.array([z for z, _ in self._posteriors]) / sigma if self._solution is None
-                 else np.vstack([self._solution[1:], z_k / sigma]))
+        guess = (np.array([z for z, _ in self._posteriors]) if self._solution is None
+                 else np.vstack([self._solution[1:], z_k]))
         window = np.clip(guess, self._lo, self._hi)
         u, d = (np.ravel(column) for column in zip(*self._intervals, strict=True))
-        inputs = self._qp.inputs
-        inputs["prior"][:] = z_prior / sigma
-        inputs["Pinv"][:] = np.linalg.inv(p_prior / np.outer(sigma, sigma)).ravel()
-        inputs["Y"][:], inputs["U"][:], inputs["D"][:] = np.ravel(self._y), u, d
-        inputs["Zbar"][:] = window.ravel()
-        self._qp()
-        out = self._qp.outputs
-        if not (np.isfinite(out["h"]).all() and np.isfinite(out["b"]).all()):
+        smoother = self._smoother
+        smoother(Zbar=window.ravel(), prior=z_prior, P=p_prior.ravel(), Y=np.ravel(self._y),
+                 U=u, D=d)
+        z = smoother.outputs["Z"].reshape(window.shape)
+        if not np.isfinite(z).all():
             return self._failed(z_k)
-        qp = self._qp.function
-        v = self._solver(h=ca.DM(qp.sparsity_out("h"), out["h"]), g=out["g"],
-                         a=ca.DM(qp.sparsity_out("a"), out["a"]), lba=out["b"], uba=out["b"],
-                         lbx=out["lbx"], ubx=out["ubx"])["x"]
+        if not ((z >= self._lo).all() and (z <= self._hi).all()):
+            z = self._bounded(window, z_prior, p_prior)
+            if z is None:
+                return self._failed(z_k)
+        self._solution = z.copy()
+        return self._solution[-1]
+
+    def _bounded(self, window: FloatArray, z_prior: FloatArray, p_prior: FloatArray
+                 ) -> FloatArray | None:
+        """The window's QP with its bounds by HPIPM (module docstring); None if unsolved."""
+        sigma, inputs = self._sigma, self._smoother.inputs
+        p_inv = np.linalg.inv(p_prior / np.outer(sigma, sigma))
+        out = self._qp.call({"Zbar": ca.DM((window / sigma).T), "prior": ca.DM(z_prior / sigma),
+                             "Pinv": ca.DM(p_inv), **{name: ca.DM(inputs[name].reshape(
+                                 self._qp.size_in(name), order="F")) for name in "YUD"}})
+        if not (np.isfinite(out["h"].nonzeros()).all() and np.isfinite(out["b"]).all()):
+            return None
+        v = self._solver.call({"h": out["h"], "g": out["g"], "a": out["a"], "lba": out["b"],
+                               "uba": out["b"], "lbx": out["lbx"], "ubx": out["ubx"]})["x"]
         if not self._solver.stats()["success"]:
-            return self._failed(z_k)
-        self._solution = window + np.asarray(v).reshape(2 * n + 1, self.aug.nz)[0::2]
-        return self._solution[-1] * sigma
+            return None
+        return (window / sigma + np.asarray(v).reshape(-1, self.aug.nz)[0::2]) * sigma
 
     def _failed(self, z_k: FloatArray) -> FloatArray:
         """The EKF's z_k, where the QP is not a number or HPIPM did not solve it."""
