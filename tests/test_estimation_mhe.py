@@ -1,10 +1,12 @@
 """The moving-horizon estimator (shipgrid.estimation.mhe) against independent references: a
 Kalman filter written out in NumPy on a linear model (which the MHE with the EKF's arrival
-cost reproduces exactly), a bound the EKF violates, and the offset of a model error in the
+cost reproduces exactly), a bound the EKF violates (against the window's problem solved
+by IPOPT), and the offset of a model error in the
 closed loop beside the EKF's and the run without an estimator."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import cached_property
 
 import casadi as ca
@@ -15,13 +17,13 @@ from shipgrid.controllers.factory import make_controller
 from shipgrid.errors import ConfigError
 from shipgrid.estimation.build import make_observer, steady_offsets
 from shipgrid.estimation.ekf import PRIOR_FRACTION, ExtendedKalmanFilter, covariances
-from shipgrid.estimation.mhe import MovingHorizonEstimator
+from shipgrid.estimation.mhe import MovingHorizonEstimator, state_bounds
 from shipgrid.estimation.model import AugmentedModel
 from shipgrid.estimation.settings import EstimationSettings
 from shipgrid.loop.measurement import Measurement, MeasurementSettings
 from shipgrid.loop.plan import RunPlan
 from shipgrid.plant.model import GridModel
-from shipgrid.plant.paper import paper_grid
+from shipgrid.plant.paper import paper_grid, paper_limits_grid
 from shipgrid.plant.profiles import LoadProfile
 from shipgrid.plant.signals import Constant
 from shipgrid.plant.uncertainty import UncertaintySettings
@@ -98,21 +100,87 @@ def test_on_a_linear_model_the_mhe_is_the_kalman_filter() -> None:
     assert err.max() < 1e-6, err.max()
 
 
-@pytest.mark.xfail(strict=True, reason="open: HPIPM stops (status 2, its step length too "
-                   "small) on the QP linearised at the EKF's window clipped into the bound, "
-                   "a state thousands of volts from the EKF's and far from the model's "
-                   "operating range; the MHE then hands on the EKF's estimate (failures)")
-def test_the_mhe_keeps_a_bound_the_ekf_violates() -> None:
+def _window_nlp(aug: AugmentedModel, settings: EstimationSettings, prior, ys, us, ds, lo, hi):
+    """The MHE's problem (module docstring of shipgrid.estimation.mhe) over one window, its
+    nonlinear model exact, solved to convergence by IPOPT: z_{k−N} … z_k."""
+    q, r = covariances(aug, settings)
+    n, nz = len(ys), aug.nz
+    z = ca.MX.sym("z", nz, n + 1)
+    sigma = np.sqrt(q)
+    p_inv = np.linalg.inv(prior[1] / np.outer(sigma, sigma))
+    e0 = (z[:, 0] - prior[0]) / sigma
+    cost = ca.bilin(ca.DM(p_inv), e0, e0)
+    for i in range(n):
+        w = (z[:, i + 1] - aug.transition(z[:, i], us[i], ds[i])[0]) / sigma
+        v = ys[i] - ca.DM(aug.output_map) @ z[:, i + 1]
+        cost += ca.sumsqr(w) + ca.sumsqr(v / np.sqrt(r))
+    solver = ca.nlpsol("window", "ipopt", {"x": ca.vec(z), "f": cost},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                        "ipopt.tol": 1e-12, "ipopt.bound_relax_factor": 0.0})
+    guess = np.clip(np.tile(prior[0], (n + 1, 1)), lo, hi).ravel()
+    out = solver(x0=guess, lbx=np.tile(lo, n + 1), ubx=np.tile(hi, n + 1))
+    assert solver.stats()["success"]
+    return np.asarray(out["x"]).reshape(n + 1, nz)
+
+
+@pytest.mark.slow
+def test_the_mhe_keeps_a_state_of_charge_the_ekf_drives_below_empty() -> None:
+    """The limits grid, its battery Ba nearly empty (SOC 0.045 %, 1 MWh), discharging at
+    its operating current (369 A, 3.0e-5 a sample by the model) by the current sensor, while
+    the battery's own SOC reading stays at 0.045 % (a stale reading; the bus voltage and
+    unit currents noisy, 1 V / 1 A). The EKF, which trusts its model's SOC (process noise
+    1e-6 a sample) and puts the SOC reading's mismatch on its bias, integrates the current
+    past empty: −5e-4 after 2 s. The MHE (N = 10) keeps every SOC ≥ 0, to 1e-9, at every
+    sample; its last estimate is that of the same window's problem, the model nonlinear,
+    solved to convergence by IPOPT (to 1e-2 of every state's process noise σ per sample
+    after 30 samples of one Gauss–Newton step each: 1e-3 V, 0.1 A, 1e-8 in SOC; 3e-3
+    measured)."""
+    grid = paper_limits_grid()
+    grid = replace(grid, units=tuple(replace(u, soc0=4.5e-4, soc_min=0.0)
+                                     if u.name == "Ba" else u
+                                     for u in grid.units))
+    model = GridModel(grid)
+    rows = MeasurementSettings(signals=(*UNITS, "SOC*")).rows(model.state_names)
+    x0 = model.operating_point(D0)
+    settings = EstimationSettings(estimator="mhe")
+    aug = AugmentedModel(model, T_S, rows)
+    mhe = MovingHorizonEstimator(aug, settings, x0, D0, compiled=False)
+    ekf = ExtendedKalmanFilter(aug, settings, x0, D0, compiled=False)
+    rng = np.random.default_rng(2)
+    electrical = np.array(rows) < model.n_electrical
+    ys, posteriors = [], []
+    for _ in range(40):
+        y = x0[list(rows)] + np.where(electrical, rng.normal(0.0, 1.0, aug.ny), 0.0)
+        for est in (mhe, ekf):
+            est.estimate(y, np.tile(D0, (5, 1)))
+            est.applied(np.zeros(model.nu))
+        ys.append(y)
+        posteriors.append(ekf.posterior)
+    soc = model.soc_slice
+    assert np.array(ekf.states)[-1, soc][0] < -4e-4
+    assert mhe.failures == 0
+    assert np.array(mhe.states)[:, soc].min() >= -1e-9
+    n = settings.horizon
+    lo, hi = state_bounds(aug)
+    window = _window_nlp(aug, settings, posteriors[-n - 1], ys[-n:],
+                         [np.zeros(model.nu)] * n, [D0] * n, lo, hi)
+    sigma = np.sqrt(covariances(aug, settings)[0])[:aug.nx]
+    err = np.abs(mhe.states[-1] - window[-1, :aug.nx]) / sigma
+    assert err.max() < 1e-2, err.max()
+
+
+def test_the_mhe_keeps_a_bus_voltage_positive_where_its_sensor_reads_minus_8_kv() -> None:
     """A bus-voltage sensor that reads −8 kV from the 5th sample (its sign flipped and
-    more), the filter trusting it (std_V = 0.01 V): the EKF's Vo goes below 0, the MHE's
-    stays positive, at its bound 0.01 V_ref (to HPIPM's complementarity, 1e-6 in units of
-    q_V)."""
+    more), the filter trusting it (std_V = 0.01 V): the EKF's Vo follows it below 0; the
+    MHE's, from the sample its window is full (the 11th; before, it is the EKF's), is at
+    its bound 0.01 V_ref = 60 V exactly (qrqp's active set), its QP solved at every
+    sample."""
     model, x0, rows = _paper()
     settings = EstimationSettings(estimator="mhe", std_V=0.01)
     aug = AugmentedModel(model, T_S, rows)
     mhe = MovingHorizonEstimator(aug, settings, x0, D0, compiled=False)
     ekf = ExtendedKalmanFilter(aug, settings, x0, D0, compiled=False)
-    for k in range(30):
+    for k in range(20):
         y = x0[list(rows)].copy()
         if k >= 5:
             y[0] = -8000.0
@@ -120,11 +188,11 @@ def test_the_mhe_keeps_a_bound_the_ekf_violates() -> None:
             est.estimate(y, np.tile(D0, (5, 1)))
             est.applied(np.zeros(model.nu))
     vo_ekf, vo_mhe = np.array(ekf.states)[:, 0], np.array(mhe.states)[:, 0]
-    assert vo_ekf[-1] < -100.0, vo_ekf[-1]
+    n = settings.horizon
+    assert vo_ekf[-1] < -7000.0, vo_ekf[-1]
     assert mhe.failures == 0
-    bound = 0.01 * model.grid.V_ref
-    assert vo_mhe.min() >= bound - 1e-6 * settings.q_V
-    assert vo_mhe[-1] == pytest.approx(bound, abs=1e-3)
+    np.testing.assert_array_equal(vo_mhe[:n], vo_ekf[:n])
+    np.testing.assert_allclose(vo_mhe[n:], 0.01 * model.grid.V_ref, rtol=1e-12)
 
 
 def test_make_observer_builds_the_mhe_and_refuses_bad_settings() -> None:

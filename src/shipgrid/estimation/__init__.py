@@ -6,5 +6,6 @@
 - :mod:`.base`: what every estimator records and hands on, and the innovation test;
 - :mod:`.ekf`: the extended Kalman filter (:class:`ExtendedKalmanFilter`), compiled;
 - :mod:`.mhe`: the moving-horizon estimator (:class:`MovingHorizonEstimator`), its arrival
-  cost the EKF's, by a Gauss–Newton step on HPIPM each sample.
+  cost the EKF's, by a Gauss–Newton step each sample (its Riccati recursion; an active-set
+  QP where a bound is active).
 """

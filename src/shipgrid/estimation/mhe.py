@@ -27,18 +27,24 @@ Until the window is full (the first N samples after a reset) the estimate is the
 
 **Solver.** A Gauss–Newton SQP: at the iterate z̄ the dynamics are linearised,
 z_{i+1} = f(z̄_i) + A_i (z_i − z̄_i) + w_i (A_i = ∂f/∂z, exact), and the cost, already
-quadratic, is kept: a convex QP in the steps of the stage-ordered variables
-[ζ_0, ω_0, ζ_1, …, ζ_N] (ζ = z ⊘ σ, every state in units of its process noise per sample
-σ = √diag Q, and ω = w ⊘ σ, whose weight is then the identity). HPIPM (``ca.conic``, a
-Riccati-based interior point method on that stage structure) solves it. One step per
-sample, from the last solution shifted by one sample (its new last state the EKF's z_k,
-clipped into the bounds): the real-time iteration of the MHE (Kühl, Diehl, Kraus, Schlöder
-& Bock 2011, *A real-time algorithm for moving horizon state and parameter estimation*,
-Comput. Chem. Eng. 35, 71–83), which on a linear model is the exact solution. The QP's data
-(linearisation and assembly) is one CasADi function, compiled to C where the machine has a
-compiler; HPIPM is called after it on its own (CasADi 3.8's HPIPM interface crashes inside
-an MX function and, through ``Function.buffer()``, answers every call with its first QP). A
-QP that HPIPM does not solve (or that is not a number) leaves the EKF's estimate for that
+quadratic, is kept: a convex QP. One step per sample, from the last solution shifted by one
+sample (its new last state the EKF's z_k), clipped into the bounds: the real-time iteration
+of the MHE (Kühl, Diehl, Kraus, Schlöder & Bock 2011, *A real-time algorithm for moving
+horizon state and parameter estimation*, Comput. Chem. Eng. 35, 71–83), which on a linear
+model is the exact solution. The QP is solved in two stages:
+
+1. Without its bounds it is the least-squares problem of the linearised window, whose
+   minimiser the Kalman filter forward and the modified Bryson–Frazier smoother backward
+   give (:func:`window_smoother`: O(N n_z²) per stage, no matrix inverse, one compiled
+   CasADi function, evaluated in place). Where that window satisfies every bound it is the
+   QP's solution (the QP is convex), and the estimate.
+2. Otherwise (a bound active, or not a number) the QP with its bounds, in the
+   stage-ordered steps [Δζ_0, ω_0, ζ_1, …, Δζ_N] (ζ = z ⊘ σ, every state in units of its
+   process noise per sample σ = √diag Q, and ω = w ⊘ σ, whose weight is then the
+   identity; :func:`window_qp`, compiled), is solved by CasADi's active-set ``qrqp``
+   (:func:`bounded_solver`), its active bounds met exactly.
+
+A QP that is not a number or that qrqp does not solve leaves the EKF's estimate for that
 sample (counted in :attr:`MovingHorizonEstimator.failures`).
 
 The innovation test (:class:`~.base.Estimator`) is on the EKF's innovations: the model and
@@ -56,7 +62,7 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..controllers.codegen import compiled_functions
-from ..controllers.evaluation import BufferedFunction, quiet_stdout
+from ..controllers.evaluation import BufferedFunction
 from ..errors import ConfigError
 from .base import Estimator
 from .ekf import ExtendedKalmanFilter, covariances, sequential_correction
@@ -66,11 +72,9 @@ from .settings import EstimationSettings
 V_MIN_FRACTION = 0.01
 """A bus voltage is at least this fraction of V_ref: positive, where the constant-power
 load's current P/V, which the interval map evaluates, is finite."""
-HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed", "iter_max": 50, "res_g_max": 1e-8,
-                                 "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-6}
-"""HPIPM's options: its fastest mode; the residuals to 1e-8 in the scaled QP, the complementarity
-to 1e-6 (every free variable has bounds at ±1e8, CasADi's infinity for HPIPM, whose
-complementarity converges slowly: 1e-8 is not reached in 50 iterations)."""
+QRQP_OPTIONS: dict[str, Any] = {"max_iter": 1000, "print_iter": False, "print_header": False,
+                                "print_info": False, "error_on_fail": False}
+"""qrqp's options: silent; at most 1000 active-set changes (one per iteration)."""
 
 
 def state_bounds(aug: AugmentedModel) -> tuple[FloatArray, FloatArray]:
@@ -94,7 +98,7 @@ def window_qp(aug: AugmentedModel, settings: EstimationSettings,
     (Σ P⁻¹ Σ), ``Y`` the measurements y_{k−N+1}…y_k (ny × N), ``U``, ``D`` the inputs and
     forecast loads of the intervals (nu × N, nd × N). The QP is min ½ vᵀ h v + gᵀ v,
     a v = b, lbx ≤ v ≤ ubx over the stage-ordered v = [Δζ_0, ω_0, …, Δζ_N], with the gaps
-    ``A_i Δζ_i + ω_i − Δζ_{i+1} = ζ̄_{i+1} − f(z̄_i) ⊘ σ`` as HPIPM takes them
+    ``A_i Δζ_i + ω_i − Δζ_{i+1} = ζ̄_{i+1} − f(z̄_i) ⊘ σ`` (equalities, a = b)
     (A_i = Σ⁻¹ ∂f/∂z Σ) and the bounds ``z_lo ⊘ σ − ζ̄_i ≤ Δζ_i ≤ z_hi ⊘ σ − ζ̄_i``.
     """
     n, nz, ny, m = settings.horizon, aug.nz, aug.ny, aug.model
@@ -152,44 +156,54 @@ def window_smoother(aug: AugmentedModel, settings: EstimationSettings) -> ca.Fun
 
     and Z = z̄ + Δz.
     """
-    n, nz, m = settings.horizon, aug.nz, aug.model
+    n, nz, ny, m = settings.horizon, aug.nz, aug.ny, aug.model
     q, r = covariances(aug, settings)
-    zbar, prior = ca.SX.sym("Zbar", nz, n + 1), ca.SX.sym("prior", nz)
-    p = ca.SX.sym("P", nz, nz)
-    y, u, d = ca.SX.sym("Y", aug.ny, n), ca.SX.sym("U", m.nu, n), ca.SX.sym("D", m.nd, n)
-    z_next, jac = aug.transition.map(n)(zbar[:, :n], u, d)
     h = ca.DM(aug.output_map)
-    means, covs, gains = [prior - zbar[:, 0]], [p], []
+    mean, p = ca.SX.sym("m", nz), ca.SX.sym("P", nz, nz)
+    z_i, z_next, y = ca.SX.sym("zbar", nz), ca.SX.sym("zbar_next", nz), ca.SX.sym("y", ny)
+    u, d = ca.SX.sym("u", m.nu), ca.SX.sym("d", m.nd)
+    f, a = aug.transition(z_i, u, d)
+    m_new, p_new, _, gains = sequential_correction(aug, r, a @ mean + f - z_next,
+                                                   a @ p @ a.T + ca.diag(ca.DM(q)),
+                                                   y - h @ z_next)
+    # one stage each, called N times: the code holds each once (never inlined)
+    forward = ca.Function("mhe_forward", [mean, p, z_i, z_next, y, u, d],
+                          [m_new, p_new, a, ca.horzcat(*(k for _, k, _ in gains)),
+                           ca.vertcat(*(c for _, _, c in gains))], {"never_inline": True})
+    lam, gain, scaled = ca.SX.sym("lam", nz), ca.SX.sym("K", nz, ny), ca.SX.sym("c", ny)
+    a_sym, back = ca.SX.sym("A", a.sparsity()), ca.SX(lam)
+    for j in reversed(range(ny)):
+        back[gains[j][0]] -= ca.dot(gain[:, j], back) + scaled[j]
+    backward = ca.Function("mhe_backward", [lam, a_sym, gain, scaled], [a_sym.T @ back],
+                           {"never_inline": True})
+    zbar, prior = ca.SX.sym("Zbar", nz, n + 1), ca.SX.sym("prior", nz)
+    ys, us, ds = ca.SX.sym("Y", ny, n), ca.SX.sym("U", m.nu, n), ca.SX.sym("D", m.nd, n)
+    means, covs, stages = [prior - zbar[:, 0]], [p], []
     for i in range(n):
-        a_i = jac[:, i * nz:(i + 1) * nz]
-        mean, cov, _, stage = sequential_correction(
-            aug, r, a_i @ means[-1] + z_next[:, i] - zbar[:, i + 1],
-            a_i @ covs[-1] @ a_i.T + ca.diag(ca.DM(q)), y[:, i] - h @ zbar[:, i + 1])
-        means.append(mean)
-        covs.append(cov)
-        gains.append(stage)
+        out = forward(means[-1], covs[-1], zbar[:, i], zbar[:, i + 1], ys[:, i], us[:, i],
+                      ds[:, i])
+        means.append(out[0])
+        covs.append(out[1])
+        stages.append(out[2:])
     lam, steps = ca.SX.zeros(nz), [means[n]]
     for i in reversed(range(n)):
-        for cols, k, scaled in reversed(gains[i]):
-            lam[cols] -= ca.dot(k, lam) + scaled
-        lam = jac[:, i * nz:(i + 1) * nz].T @ lam
+        lam = backward(lam, *stages[i])
         steps.insert(0, means[i] - covs[i] @ lam)
-    return ca.Function("mhe_smoother", [zbar, prior, p, y, u, d],
+    return ca.Function("mhe_smoother", [zbar, prior, p, ys, us, ds],
                        [zbar + ca.horzcat(*steps)], ["Zbar", "prior", "P", "Y", "U", "D"],
                        ["Z"])
 
 
-def hpipm_solver(qp: ca.Function) -> ca.Function:
-    """HPIPM's ``conic`` for the QPs of ``qp`` (:func:`window_qp`), failing where unsolved.
+def bounded_solver(qp: ca.Function) -> ca.Function:
+    """The active-set solver (CasADi's ``qrqp``) of the QPs of ``qp`` (:func:`window_qp`).
 
-    It is called on its own, with ``qp``'s outputs: inside an MX function CasADi 3.8's HPIPM
-    interface crashes, and through ``Function.buffer()`` it answers every call with the QP
-    of its first.
+    A primal–dual active-set method on the sparse KKT system (its QR factorisation): the
+    bounds it leaves active are met exactly. HPIPM (``ca.conic``'s interior point) was
+    tried, and stops (status 2, its step too small) where the measurements are thousands
+    of volts outside a bound, on QPs that qrqp solves.
     """
-    with quiet_stdout():
-        return ca.conic("mhe_hpipm", "hpipm", {"h": qp.sparsity_out("h"),
-                                               "a": qp.sparsity_out("a")},
-                        {"hpipm": HPIPM_OPTIONS, "error_on_fail": False})
+    return ca.conic("mhe_qrqp", "qrqp", {"h": qp.sparsity_out("h"), "a": qp.sparsity_out("a")},
+                    QRQP_OPTIONS)
 
 
 class MovingHorizonEstimator(Estimator):
@@ -213,7 +227,7 @@ class MovingHorizonEstimator(Estimator):
     ekf
         The EKF alongside: the arrival cost, the estimate until the window is full.
     failures
-        Samples whose QP HPIPM did not solve, or was not a number (their estimate the
+        Samples whose QP qrqp did not solve, or was not a number (their estimate the
         EKF's); :class:`~.base.Estimator`'s.
 
     Notes
@@ -244,7 +258,7 @@ class MovingHorizonEstimator(Estimator):
             self.compiled_reason = "not asked for"
         self._smoother = BufferedFunction(functions[0])
         self._qp = functions[1]
-        self._solver = hpipm_solver(functions[1])
+        self._solver = bounded_solver(functions[1])
         n = settings.horizon
         self._posteriors: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n + 1)
         self._y: deque[FloatArray] = deque(maxlen=n)
@@ -281,19 +295,17 @@ class MovingHorizonEstimator(Estimator):
         smoother = self._smoother
         smoother(Zbar=window.ravel(), prior=z_prior, P=p_prior.ravel(), Y=np.ravel(self._y),
                  U=u, D=d)
-        z = smoother.outputs["Z"].reshape(window.shape)
-        if not np.isfinite(z).all():
+        z: FloatArray | None = smoother.outputs["Z"].reshape(window.shape)
+        if z is not None and not ((z >= self._lo).all() and (z <= self._hi).all()):
+            z = self._bounded(window, z_prior, p_prior)  # a bound active, or not a number
+        if z is None or not np.isfinite(z).all():
             return self._failed(z_k)
-        if not ((z >= self._lo).all() and (z <= self._hi).all()):
-            z = self._bounded(window, z_prior, p_prior)
-            if z is None:
-                return self._failed(z_k)
         self._solution = z.copy()
         return self._solution[-1]
 
     def _bounded(self, window: FloatArray, z_prior: FloatArray, p_prior: FloatArray
                  ) -> FloatArray | None:
-        """The window's QP with its bounds by HPIPM (module docstring); None if unsolved."""
+        """The window's QP with its bounds by qrqp (module docstring); None if unsolved."""
         sigma, inputs = self._sigma, self._smoother.inputs
         p_inv = np.linalg.inv(p_prior / np.outer(sigma, sigma))
         out = self._qp.call({"Zbar": ca.DM((window / sigma).T), "prior": ca.DM(z_prior / sigma),
@@ -308,7 +320,7 @@ class MovingHorizonEstimator(Estimator):
         return (window / sigma + np.asarray(v).reshape(-1, self.aug.nz)[0::2]) * sigma
 
     def _failed(self, z_k: FloatArray) -> FloatArray:
-        """The EKF's z_k, where the QP is not a number or HPIPM did not solve it."""
+        """The EKF's z_k, where the window's QP is not a number or qrqp did not solve it."""
         self.failures += 1
         self._solution = None
         return z_k
