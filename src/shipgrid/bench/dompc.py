@@ -86,7 +86,7 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     import do_mpc
 
-__all__ = ["DoMPCController"]
+__all__ = ["DoMPCController", "declare", "load_names"]
 
 DEFAULT_NLPSOL_OPTS: dict[str, Any] = {
     "ipopt.print_level": 0,
@@ -96,6 +96,24 @@ DEFAULT_NLPSOL_OPTS: dict[str, Any] = {
     "ipopt.max_iter": 200,
 }
 """IPOPT options: silent, and the tolerance and iteration limit of shipgrid's IPOPT path."""
+
+
+def load_names(model: GridModel) -> tuple[str, ...]:
+    """do-mpc's names of the loads d: [P_CPL, P_PPL] on one bus, ``d<i>`` on a network."""
+    return (("P_CPL", "P_PPL") if not model.grid.is_network
+            else tuple(f"d{i}" for i in range(model.nd)))
+
+
+def declare(dm: Any, model: GridModel, u_names: tuple[str, ...], d_names: tuple[str, ...]
+            ) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Declare ``model``'s named states, the inputs ``u_names`` and the loads (tvp) on ``dm``.
+
+    Returns the symbols (x, u, d) of the do-mpc model ``dm`` (not yet set up).
+    """
+    x = ca.vertcat(*[dm.set_variable("_x", name) for name in model.state_names])
+    u = ca.vertcat(*[dm.set_variable("_u", name) for name in u_names])
+    d = ca.vertcat(*[dm.set_variable("_tvp", name) for name in d_names])
+    return x, u, d
 
 
 class DoMPCController(SettingsForecast):
@@ -137,8 +155,7 @@ class DoMPCController(SettingsForecast):
         self.nlpsol_opts = {**DEFAULT_NLPSOL_OPTS, **(solver_options or {})}
         self._u_names = (("dV",) if self.mode is Mode.CENTRAL
                          else tuple(model.input_names))
-        self._d_names = (("P_CPL", "P_PPL") if not model.grid.is_network
-                         else tuple(f"d{i}" for i in range(model.nd)))
+        self._d_names = load_names(model)
         with warnings.catch_warnings():
             # do-mpc 5.1 calls NumPy functions on CasADi values while it sets up the NLP,
             # which CasADi ≥ 3.8 answers with a FutureWarning (legacy behaviour kept)
@@ -265,9 +282,7 @@ class DoMPCController(SettingsForecast):
         """
         m = self.model
         dm = do_mpc.model.Model("continuous", "SX")
-        x = ca.vertcat(*[dm.set_variable("_x", name) for name in m.state_names])
-        u = ca.vertcat(*[dm.set_variable("_u", name) for name in self._u_names])
-        d = ca.vertcat(*[dm.set_variable("_tvp", name) for name in self._d_names])
+        x, u, d = declare(dm, m, self._u_names, self._d_names)
         u_units = ca.repmat(u, m.nu, 1) if self.mode is Mode.CENTRAL else u
         rhs = m.rhs(x, u_units, d)
         for i, name in enumerate(m.state_names):

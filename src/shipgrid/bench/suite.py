@@ -185,7 +185,7 @@ def run_suite(*, parts: Sequence[str], paths: Sequence[SolverStrategy] | None = 
     if "estimation" in parts:
         from .estimation import bench_estimation
 
-        res["estimation"] = bench_estimation(progress)
+        res["estimation"] = bench_estimation(progress, with_dompc)
     return res
 
 

@@ -106,6 +106,19 @@ def _rmse(a: FloatArray, b: FloatArray) -> float | None:
     return float(np.sqrt(np.mean((a - b) ** 2))) if a.size else None
 
 
+def state_rmse(model: GridModel, estimates: FloatArray, truth: FloatArray
+               ) -> tuple[float | None, float | None]:
+    """(RMSE of the voltage states, of the current states) of ``estimates`` against ``truth``.
+
+    The voltages: the bus voltages and the V_C; the currents: the units' and lines'; both
+    arrays one row per sample (None where there are none).
+    """
+    volts = np.r_[np.arange(model.nx)[model.bus_slice], np.arange(model.nx)[model.vc_slice]]
+    amps = np.arange(model.nx)[model.current_slice]
+    return (_rmse(estimates[:, volts], truth[:, volts]),
+            _rmse(estimates[:, amps], truth[:, amps]))
+
+
 def estimation_summary(observer: Estimator, result: SimulationResult,
                        without: SimulationResult | None,
                        breakpoints: Sequence[float]) -> dict[str, Any]:
@@ -136,18 +149,17 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
     m = observer.aug.model
     n = min(len(observer.states), result.n_steps)
     truth, est = result.x[:n], np.asarray(observer.states[:n])
-    volts = np.r_[np.arange(m.nx)[m.bus_slice], np.arange(m.nx)[m.vc_slice]]
-    amps = np.arange(m.nx)[m.current_slice]
     loads = np.asarray(observer.loads[:n])[:, 0::2] + np.asarray(observer.disturbances[:n])
     offsets = [abs(v) for v in steady_offsets(result, breakpoints)]
     base = None if without is None else [abs(v) for v in steady_offsets(without, breakpoints)]
     offset = float(np.mean(offsets)) if offsets else None
     offset_without = float(np.mean(base)) if base else None
     times = np.asarray(observer.times) * 1e6
+    rmse_v, rmse_a = state_rmse(m, est, truth)
     return {
         "estimator": observer.name,
-        "rmse_V": _rmse(est[:, volts], truth[:, volts]),
-        "rmse_A": _rmse(est[:, amps], truth[:, amps]),
+        "rmse_V": rmse_v,
+        "rmse_A": rmse_a,
         "rmse_load_W": _rmse(loads, result.loads[:n, 0::2]),
         "offset_V": offset,
         "offset_without_V": offset_without,

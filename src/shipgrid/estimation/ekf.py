@@ -66,6 +66,18 @@ def covariances(aug: AugmentedModel, settings: EstimationSettings
     return q, r_all[list(aug.rows)]
 
 
+def prior_variances(aug: AugmentedModel, settings: EstimationSettings, d0: FloatArray
+                    ) -> FloatArray:
+    """The prior variances diag P_0 of the filter, the disturbances' from the loads ``d0``.
+
+    The states': their process noise per sample; the disturbances': (:data:`PRIOR_FRACTION`
+    × their scale)² (:meth:`~.model.AugmentedModel.scales` at ``d0``).
+    """
+    prior, _ = covariances(aug, settings)
+    prior[aug.nx:] = (PRIOR_FRACTION * aug.scales(d0)[aug.nx:]) ** 2
+    return prior
+
+
 Gain = tuple[list[int], ca.SX, ca.SX]
 """One signal's correction: the columns of h_j, k_j and ν_j / s_j."""
 
@@ -161,11 +173,8 @@ class ExtendedKalmanFilter(Estimator):
         recorded so far stays.
         """
         aug = self.aug
-        q, _ = covariances(aug, self.settings)
-        prior = q.copy()
-        prior[aug.nx:] = (PRIOR_FRACTION * aug.scales(self._d0)[aug.nx:]) ** 2
         self._z = np.concatenate([np.asarray(x0, float), np.zeros(aug.nz - aug.nx)])
-        self._p = np.diag(prior).ravel(order="F")
+        self._p = np.diag(prior_variances(aug, self.settings, self._d0)).ravel(order="F")
         self._u = self._d = None
 
     @property
