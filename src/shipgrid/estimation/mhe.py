@@ -35,11 +35,11 @@ model is the exact solution. The QP is solved in two stages:
 
 1. Without its bounds it is the least-squares problem of the linearised window, whose
    minimiser the Kalman filter forward and the modified Bryson–Frazier smoother backward
-   give (:func:`window_smoother`: O(N n_z²) per stage, no matrix inverse, one compiled
+   give (:func:`window_smoother`: O(n_z³) a stage, no matrix inverse, one compiled
    CasADi function, evaluated in place). Where that window satisfies every bound it is the
    QP's solution (the QP is convex), and the estimate.
 2. Otherwise (a bound active, or not a number) the QP with its bounds, in the
-   stage-ordered steps [Δζ_0, ω_0, ζ_1, …, Δζ_N] (ζ = z ⊘ σ, every state in units of its
+   stage-ordered steps [Δζ_0, ω_0, Δζ_1, …, Δζ_N] (ζ = z ⊘ σ, every state in units of its
    process noise per sample σ = √diag Q, and ω = w ⊘ σ, whose weight is then the
    identity; :func:`window_qp`, compiled), is solved by CasADi's active-set ``qrqp``
    (:func:`bounded_solver`), its active bounds met exactly.
