@@ -173,8 +173,8 @@ def test_the_mhe_keeps_a_bus_voltage_positive_where_its_sensor_reads_minus_8_kv(
     """A bus-voltage sensor that reads −8 kV from the 5th sample (its sign flipped and
     more), the filter trusting it (std_V = 0.01 V): the EKF's Vo follows it below 0; the
     MHE's, from the sample its window is full (the 11th; before, it is the EKF's), is at
-    its bound 0.01 V_ref = 60 V exactly (qrqp's active set), its QP solved at every
-    sample."""
+    its bound 0.01 V_ref = 60 V exactly, its QP solved at every sample (by qrqp's
+    active set where HPIPM stops)."""
     model, x0, rows = _paper()
     settings = EstimationSettings(estimator="mhe", std_V=0.01)
     aug = AugmentedModel(model, T_S, rows)

@@ -30,7 +30,8 @@ def add_bench(sub: Subcommands) -> None:
                         "run paper --controller nmpc-central' as a process, and the import),scale "
                         "(cost against the ship's size: the zonal ship at 2-32 buses, "
                         "scale.png),reduced (the reduced prediction model against the full "
-                        "one at 8-32 buses)")
+                        "one at 8-32 buses),estimation (the EKF and the MHE on paper, and "
+                        "do-mpc's MHE and EKF on the same measurements)")
     b.add_argument("--solvers", help="comma-separated solver paths (default: all)")
     b.add_argument("--no-dompc", action="store_true", help="leave do-mpc out")
     b.add_argument("--quick", action="store_true", help="shorter horizon and grid sweeps")

@@ -41,10 +41,10 @@ model is the exact solution. The QP is solved in two stages:
 2. Otherwise (a bound active, or not a number) the QP with its bounds, in the
    stage-ordered steps [Δζ_0, ω_0, Δζ_1, …, Δζ_N] (ζ = z ⊘ σ, every state in units of its
    process noise per sample σ = √diag Q, and ω = w ⊘ σ, whose weight is then the
-   identity; :func:`window_qp`, compiled), is solved by CasADi's active-set ``qrqp``
-   (:func:`bounded_solver`), its active bounds met exactly.
+   identity; :func:`window_qp`, compiled), is solved by HPIPM, and where HPIPM stops
+   unsolved by CasADi's active-set ``qrqp`` (:func:`bounded_solvers`).
 
-A QP that is not a number or that qrqp does not solve leaves the EKF's estimate for that
+A QP that is not a number or that neither solves leaves the EKF's estimate for that
 sample (counted in :attr:`MovingHorizonEstimator.failures`).
 
 The innovation test (:class:`~.base.Estimator`) is on the EKF's innovations: the model and
@@ -62,7 +62,7 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..controllers.codegen import compiled_functions
-from ..controllers.evaluation import BufferedFunction
+from ..controllers.evaluation import BufferedFunction, quiet_stdout
 from ..errors import ConfigError
 from .base import Estimator
 from .ekf import ExtendedKalmanFilter, covariances, sequential_correction
@@ -72,6 +72,11 @@ from .settings import EstimationSettings
 V_MIN_FRACTION = 0.01
 """A bus voltage is at least this fraction of V_ref: positive, where the constant-power
 load's current P/V, which the interval map evaluates, is finite."""
+HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed", "iter_max": 50, "res_g_max": 1e-8,
+                                 "res_b_max": 1e-8, "res_d_max": 1e-8, "res_m_max": 1e-6}
+"""HPIPM's options: its fastest mode; the residuals to 1e-8 in the scaled QP, the complementarity
+to 1e-6 (every free variable has bounds at ±1e8, CasADi's infinity for HPIPM, whose
+complementarity converges slowly: 1e-8 is not reached in 50 iterations)."""
 QRQP_OPTIONS: dict[str, Any] = {"max_iter": 1000, "print_iter": False, "print_header": False,
                                 "print_info": False, "error_on_fail": False}
 """qrqp's options: silent; at most 1000 active-set changes (one per iteration)."""
@@ -194,16 +199,22 @@ def window_smoother(aug: AugmentedModel, settings: EstimationSettings) -> ca.Fun
                        ["Z"])
 
 
-def bounded_solver(qp: ca.Function) -> ca.Function:
-    """The active-set solver (CasADi's ``qrqp``) of the QPs of ``qp`` (:func:`window_qp`).
+def bounded_solvers(qp: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """HPIPM's and CasADi's ``qrqp`` ``conic`` for the QPs of ``qp`` (:func:`window_qp`).
 
-    A primal–dual active-set method on the sparse KKT system (its QR factorisation): the
-    bounds it leaves active are met exactly. HPIPM (``ca.conic``'s interior point) was
-    tried, and stops (status 2, its step too small) where the measurements are thousands
-    of volts outside a bound, on QPs that qrqp solves.
+    HPIPM (a Riccati-based interior point method on the QP's stage structure) first; where
+    it stops unsolved (status 2, its step too small: measurements thousands of volts outside
+    a bound) ``qrqp``, a primal–dual active-set method on the sparse KKT system, which
+    solves those QPs, its active bounds met exactly, in several times HPIPM's time. Both
+    are called on their own with ``qp``'s outputs as CasADi matrices: CasADi 3.8's HPIPM
+    interface crashes inside an MX function and, through ``Function.buffer()``, answers
+    every call with the QP of its first.
     """
-    return ca.conic("mhe_qrqp", "qrqp", {"h": qp.sparsity_out("h"), "a": qp.sparsity_out("a")},
-                    QRQP_OPTIONS)
+    sparsity = {"h": qp.sparsity_out("h"), "a": qp.sparsity_out("a")}
+    with quiet_stdout():
+        hpipm = ca.conic("mhe_hpipm", "hpipm", sparsity,
+                         {"hpipm": HPIPM_OPTIONS, "error_on_fail": False})
+    return hpipm, ca.conic("mhe_qrqp", "qrqp", sparsity, QRQP_OPTIONS)
 
 
 class MovingHorizonEstimator(Estimator):
@@ -227,8 +238,8 @@ class MovingHorizonEstimator(Estimator):
     ekf
         The EKF alongside: the arrival cost, the estimate until the window is full.
     failures
-        Samples whose QP qrqp did not solve, or was not a number (their estimate the
-        EKF's); :class:`~.base.Estimator`'s.
+        Samples whose QP neither HPIPM nor qrqp solved, or was not a number (their
+        estimate the EKF's); :class:`~.base.Estimator`'s.
 
     Notes
     -----
@@ -258,7 +269,7 @@ class MovingHorizonEstimator(Estimator):
             self.compiled_reason = "not asked for"
         self._smoother = BufferedFunction(functions[0])
         self._qp = functions[1]
-        self._solver = bounded_solver(functions[1])
+        self._solvers = bounded_solvers(functions[1])
         n = settings.horizon
         self._posteriors: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n + 1)
         self._y: deque[FloatArray] = deque(maxlen=n)
@@ -305,7 +316,7 @@ class MovingHorizonEstimator(Estimator):
 
     def _bounded(self, window: FloatArray, z_prior: FloatArray, p_prior: FloatArray
                  ) -> FloatArray | None:
-        """The window's QP with its bounds by qrqp (module docstring); None if unsolved."""
+        """The window's QP with its bounds by HPIPM, else qrqp; None if neither solves it."""
         sigma, inputs = self._sigma, self._smoother.inputs
         p_inv = np.linalg.inv(p_prior / np.outer(sigma, sigma))
         out = self._qp.call({"Zbar": ca.DM((window / sigma).T), "prior": ca.DM(z_prior / sigma),
@@ -313,14 +324,16 @@ class MovingHorizonEstimator(Estimator):
                                  self._qp.size_in(name), order="F")) for name in "YUD"}})
         if not (np.isfinite(out["h"].nonzeros()).all() and np.isfinite(out["b"]).all()):
             return None
-        v = self._solver.call({"h": out["h"], "g": out["g"], "a": out["a"], "lba": out["b"],
-                               "uba": out["b"], "lbx": out["lbx"], "ubx": out["ubx"]})["x"]
-        if not self._solver.stats()["success"]:
-            return None
-        return (window / sigma + np.asarray(v).reshape(-1, self.aug.nz)[0::2]) * sigma
+        qp = {"h": out["h"], "g": out["g"], "a": out["a"], "lba": out["b"], "uba": out["b"],
+              "lbx": out["lbx"], "ubx": out["ubx"]}
+        for solver in self._solvers:
+            v = solver.call(qp)["x"]
+            if solver.stats()["success"]:
+                return (window / sigma + np.asarray(v).reshape(-1, self.aug.nz)[0::2]) * sigma
+        return None
 
     def _failed(self, z_k: FloatArray) -> FloatArray:
-        """The EKF's z_k, where the window's QP is not a number or qrqp did not solve it."""
+        """The EKF's z_k, where the window's QP is not a number or is left unsolved."""
         self.failures += 1
         self._solution = None
         return z_k
