@@ -19,7 +19,9 @@ from ..arrays import FloatArray
 from ..errors import ConfigError
 from ..plant.model import GridModel
 from ..results import SimulationResult
+from .base import Estimator
 from .ekf import ExtendedKalmanFilter
+from .mhe import MovingHorizonEstimator
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
@@ -32,7 +34,7 @@ MIN_WINDOW_S = 1.0
 def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
                   rows: Sequence[int], x0: FloatArray, d0: FloatArray, *,
                   elements: int = 2, degree: int = 3, delay: int = 0,
-                  events: int = 0) -> ExtendedKalmanFilter | None:
+                  events: int = 0) -> Estimator | None:
     """The estimator ``settings`` names on ``model`` (the controller's), or None for none.
 
     Parameters
@@ -76,7 +78,8 @@ def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
                           f"measured, {lost} is undetectable (the augmented model fails the "
                           f"PBH rank test at the t = 0 operating point): measure a signal it "
                           f"moves")
-    return ExtendedKalmanFilter(aug, settings, x0, d0)
+    kind = MovingHorizonEstimator if settings.estimator == "mhe" else ExtendedKalmanFilter
+    return kind(aug, settings, x0, d0)
 
 
 def steady_offsets(result: SimulationResult, breakpoints: Sequence[float]) -> list[float]:
@@ -103,7 +106,20 @@ def _rmse(a: FloatArray, b: FloatArray) -> float | None:
     return float(np.sqrt(np.mean((a - b) ** 2))) if a.size else None
 
 
-def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
+def state_rmse(model: GridModel, estimates: FloatArray, truth: FloatArray
+               ) -> tuple[float | None, float | None]:
+    """(RMSE of the voltage states, of the current states) of ``estimates`` against ``truth``.
+
+    The voltages: the bus voltages and the V_C; the currents: the units' and lines'; both
+    arrays one row per sample (None where there are none).
+    """
+    volts = np.r_[np.arange(model.nx)[model.bus_slice], np.arange(model.nx)[model.vc_slice]]
+    amps = np.arange(model.nx)[model.current_slice]
+    return (_rmse(estimates[:, volts], truth[:, volts]),
+            _rmse(estimates[:, amps], truth[:, amps]))
+
+
+def estimation_summary(observer: Estimator, result: SimulationResult,
                        without: SimulationResult | None,
                        breakpoints: Sequence[float]) -> dict[str, Any]:
     """``estimation`` in ``summary.json``: what the estimator got right, and what it cost.
@@ -111,7 +127,7 @@ def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
     Parameters
     ----------
     observer
-        The run's filter, with its estimates.
+        The run's estimator, with its estimates.
     result
         The run: its states are the plant's truth at the samples, its loads the plant's.
     without
@@ -126,24 +142,24 @@ def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
         ``rmse_load_W`` (each bus's constant-power load, the forecast's plus p̂, against the
         plant's at t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
         steady windows with and without it, ``offset_removed_V`` their difference;
-        ``step_us`` median and worst of the filter's steps; ``compiled`` (or why not);
-        ``innovation`` the innovation test (:meth:`~.ekf.ExtendedKalmanFilter.innovation_test`).
+        ``step_us`` median and worst of the estimator's steps; ``compiled`` (or why not);
+        ``failures`` the samples whose estimate fell back (the MHE's on its EKF's);
+        ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`).
     """
     m = observer.aug.model
     n = min(len(observer.states), result.n_steps)
     truth, est = result.x[:n], np.asarray(observer.states[:n])
-    volts = np.r_[np.arange(m.nx)[m.bus_slice], np.arange(m.nx)[m.vc_slice]]
-    amps = np.arange(m.nx)[m.current_slice]
     loads = np.asarray(observer.loads[:n])[:, 0::2] + np.asarray(observer.disturbances[:n])
     offsets = [abs(v) for v in steady_offsets(result, breakpoints)]
     base = None if without is None else [abs(v) for v in steady_offsets(without, breakpoints)]
     offset = float(np.mean(offsets)) if offsets else None
     offset_without = float(np.mean(base)) if base else None
     times = np.asarray(observer.times) * 1e6
+    rmse_v, rmse_a = state_rmse(m, est, truth)
     return {
         "estimator": observer.name,
-        "rmse_V": _rmse(est[:, volts], truth[:, volts]),
-        "rmse_A": _rmse(est[:, amps], truth[:, amps]),
+        "rmse_V": rmse_v,
+        "rmse_A": rmse_a,
         "rmse_load_W": _rmse(loads, result.loads[:n, 0::2]),
         "offset_V": offset,
         "offset_without_V": offset_without,
@@ -152,5 +168,6 @@ def estimation_summary(observer: ExtendedKalmanFilter, result: SimulationResult,
         "step_us": {"median": float(np.median(times)) if times.size else None,
                     "worst": float(np.max(times)) if times.size else None},
         "compiled": observer.compiled_reason is None,
+        "failures": observer.failures,
         "innovation": observer.innovation_test(),
     }
