@@ -322,14 +322,15 @@ class MovingHorizonEstimator(Estimator):
         out = self._qp.call({"Zbar": ca.DM((window / sigma).T), "prior": ca.DM(z_prior / sigma),
                              "Pinv": ca.DM(p_inv), **{name: ca.DM(inputs[name].reshape(
                                  self._qp.size_in(name), order="F")) for name in "YUD"}})
-        if not (np.isfinite(out["h"].nonzeros()).all() and np.isfinite(out["b"]).all()):
+        if not (np.isfinite(out["h"].nonzeros()).all()
+                and np.isfinite(out["b"].full()).all()):
             return None
         qp = {"h": out["h"], "g": out["g"], "a": out["a"], "lba": out["b"], "uba": out["b"],
               "lbx": out["lbx"], "ubx": out["ubx"]}
         for solver in self._solvers:
             v = solver.call(qp)["x"]
             if solver.stats()["success"]:
-                return (window / sigma + np.asarray(v).reshape(-1, self.aug.nz)[0::2]) * sigma
+                return (window / sigma + v.full().reshape(-1, self.aug.nz)[0::2]) * sigma
         return None
 
     def _failed(self, z_k: FloatArray) -> FloatArray:
