@@ -2,8 +2,10 @@
 
 The Real value references follow the C layout of ``csource/core.h``: the states, the unit
 powers, the δV inputs, the load inputs, the parameters, then ``integrator.rtol`` and
-``integrator.atol``; the Booleans are the breakers, one per line (FMI 2 counts them from 0
-apart from the Reals; FMI 3's value references are unique, so there they follow the Reals).
+``integrator.atol``; the Booleans are the breakers, one per line, then the units'
+connections, one per unit (FMI 2 counts them from 0 apart from the Reals; FMI 3's value
+references are unique, so there they follow the Reals). The droop gains (each unit's R, each
+supercapacitor's C) are tunable parameters, the other parameters fixed.
 """
 
 from __future__ import annotations
@@ -80,7 +82,8 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
               parameters: tuple[Parameter, ...], closed: list[bool]) -> list[Variable]:
     """The FMU's variables in value-reference order: Reals, then Booleans.
 
-    ``x0`` are the states' start values, ``w0`` the load inputs', ``closed`` the breakers'.
+    ``x0`` are the states' start values, ``w0`` the load inputs', ``closed`` the breakers';
+    every unit starts connected.
     """
     out: list[Variable] = []
     starts = {Role.STATE: iter(x0), Role.LOAD: iter(w0), Role.BREAKER: iter(closed)}
@@ -95,7 +98,8 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
             out.append(Variable(s.name, s.unit, s.description, len(out), *kind, start))
     for prm in parameters:
         out.append(Variable(prm.name, prm.unit, f"{prm.description}; {prm.rule}", len(out),
-                            "parameter", "fixed", "exact", prm.value, prm.minimum,
+                            "parameter", "tunable" if prm.tunable else "fixed", "exact",
+                            prm.value, prm.minimum,
                             prm.maximum if prm.maximum != math.inf else None))
     out.append(Variable("integrator.rtol", "1", "relative tolerance of the embedded RODAS4 "
                         "integrator (a tolerance the importer gives replaces it)", len(out),
@@ -103,9 +107,10 @@ def variables(interface: tuple[Signal, ...], x0: list[float], w0: list[float],
     out.append(Variable("integrator.atol", "", "absolute tolerance of the embedded integrator "
                         "on every state (V, A; 1 for a SOC)", len(out), "parameter", "fixed",
                         "exact", ATOL))
-    breakers = [s for s in interface if s.role is Role.BREAKER]
+    switches = [s for s in interface if s.role in (Role.BREAKER, Role.CONNECTION)]
     out += [Variable(s.name, "", s.description, i, "input", "discrete", None,
-                     bool(next(starts[Role.BREAKER]))) for i, s in enumerate(breakers)]
+                     bool(next(starts[Role.BREAKER])) if s.role is Role.BREAKER else True)
+            for i, s in enumerate(switches)]
     return out
 
 

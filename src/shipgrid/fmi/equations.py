@@ -1,4 +1,4 @@
-"""The plant's equations for the FMU: GridModel.plant_rhs with tunable parameters and breakers.
+"""The plant's equations for the FMU: GridModel.plant_rhs with parameters, breakers and trips.
 
 The right-hand side is :meth:`~shipgrid.plant.model.GridModel.plant_rhs` itself, evaluated
 on a copy of the grid whose R, L and C (units, lines, buses), C_eq, V_ref and the units'
@@ -9,21 +9,28 @@ rating ``P_max``, every generator's ramp limit ``ramp_max`` and every storage un
 gives no rating or ramp limit has one all the same, at :data:`NO_RATING`, where the plant's
 clip never acts (so it can be given one before initialisation). A unit's current rating
 ``I_max`` is no parameter: the plant does not enforce it (the NMPC does, docs/model.md
-§6.2). Two things are added, each reproducing what
-:meth:`~shipgrid.plant.model.GridModel.switched` and the model's own arithmetic do:
+§6.2). Each unit's droop resistance R and each supercapacitor's C are *tunable*: a droop
+event sets them between communication steps. Two things are added, each reproducing what
+:meth:`~shipgrid.plant.model.GridModel.switched`,
+:meth:`~shipgrid.plant.model.GridModel.disconnected` and the model's own arithmetic do:
 
-- **Breakers**: the model is built with every line closed, and each line's row is
-  multiplied by its breaker c_l ∈ {0, 1}: L_l dI_l/dt = c_l (V_from − V_to − R_l I_l), as
-  an open line's row is in ``switched(line, False)``; the FMU sets I_l = 0 when the breaker
-  opens (``GridModel.dead_state``), so an open line carries no current and adds nothing to
-  its buses. Where every bus stays live this is exactly the switched model's right-hand
-  side; the FMU refuses a breaker state that leaves a bus without a source (a dead bus).
+- **Breakers, trips and dead buses**: the model is built with every line closed and every
+  unit connected, and takes the topology's activity a ∈ {0, 1}ⁿᵇ⁺ⁿˡ⁺ⁿᵏ
+  (:attr:`~shipgrid.plant.topology.Topology.activity`, which the FMU's C computes from its
+  breakers ``closed_<line>`` and connections ``connected_<unit>`` as ``Topology`` does):
+  the row of each bus, line and unit current (and a supercapacitor's V_C) is multiplied by
+  its entry, as ``GridModel`` masks them, and a dead bus's voltage enters shifted by
+  1 − a_b (1 V, as ``GridModel.load_current`` shifts it) so that its rows stay finite before
+  they are zeroed. The FMU sets what the topology stops to zero when it changes
+  (``GridModel.dead_state``: a dead bus's voltage, an open line's or a tripped unit's
+  current), so that the right-hand side is exactly the switched model's, dead buses included.
 - **Supercapacitor C**: the model holds a supercapacitor's C as a number (its
   dV_Cj/dt = I_j / C_j row); that row is rescaled by C_j⁰ / C_j, the exported value over the
   parameter, which makes it I_j / C_j exactly.
 
 :func:`plant_equations` checks the result against the numeric model at the scenario's
-operating point, every breaker closed and each opened alone, before anything is written.
+operating point, every breaker closed and every unit connected, then each line opened alone
+and each unit tripped alone (dead buses included), before anything is written.
 """
 
 from __future__ import annotations
@@ -74,6 +81,9 @@ class Parameter:
         The least value it takes, itself excluded where ``strict``.
     strict
         Whether ``minimum`` itself is refused.
+    tunable
+        Whether it may be set between communication steps (a unit's R, a supercapacitor's
+        C: the droop gains a droop event changes); the others are fixed at initialisation.
     maximum
         The largest value it takes: None for any finite value, ``inf`` for a rating (which
         may be infinite: none), else a bound (1 for a state-of-charge bound).
@@ -86,6 +96,7 @@ class Parameter:
     minimum: float = 0.0
     strict: bool = True
     maximum: float | None = None
+    tunable: bool = False
 
     @property
     def rule(self) -> str:
@@ -119,19 +130,21 @@ class SocWindow:
 class PlantEquations:
     """The CasADi functions the FMU's C is generated from.
 
-    Every function takes (x, u, w, c, p): the state, the δV inputs, the load inputs
-    (:func:`~shipgrid.fmi.variables.load_names`), the breakers and the parameters.
+    Every function takes (x, u, w, a, p): the state, the δV inputs, the load inputs
+    (:func:`~shipgrid.fmi.variables.load_names`), the topology's activity
+    (:attr:`~shipgrid.plant.topology.Topology.activity`) and the parameters.
 
     Attributes
     ----------
     model
-        The numeric model with every line closed (names, dimensions).
+        The numeric model with every line closed and every unit connected (names,
+        dimensions).
     parameters
         The entries of p, in order.
     soc_windows
         Each state of charge with its bounds among the parameters (the FMU checks them).
     rhs
-        f(x, u, w, c, p) = dx/dt.
+        f(x, u, w, a, p) = dx/dt.
     jacobian
         ∂f/∂x, dense (nx × nx, column-major in C).
     time_derivative
@@ -184,7 +197,8 @@ def _symbolic_grid(grid: Grid) -> tuple[Grid, list[Parameter], list[ca.SX]]:
     units = []
     for i, u in enumerate(grid.units):
         where = f"grid.units[{i}]"
-        units.append(_with(u, R=sym(f"{where}.R", "Ohm", f"droop resistance of {u.name}", u.R),
+        units.append(_with(u, R=sym(f"{where}.R", "Ohm", f"droop resistance of {u.name}", u.R,
+                                    tunable=True),
                            L=sym(f"{where}.L", "H", f"branch inductance of {u.name}", u.L)))
     lines = tuple(_with(ln, R=sym(f"grid.lines[{i}].R", "Ohm", f"resistance of line {ln.name}",
                                   ln.R, strict=False),
@@ -198,7 +212,7 @@ def _symbolic_grid(grid: Grid) -> tuple[Grid, list[Parameter], list[ca.SX]]:
     fields["V_ref"] = sym("grid.V_ref", "V", "reference bus voltage", grid.V_ref)
     for i, u in enumerate(grid.units):  # the supercapacitors' C, applied by rescaling
         if u.C is not None:
-            sym(f"grid.units[{i}].C", "F", f"droop capacitance of {u.name}", u.C)
+            sym(f"grid.units[{i}].C", "F", f"droop capacitance of {u.name}", u.C, tunable=True)
     for i, (u, s) in enumerate(zip(grid.units, units, strict=True)):
         where, limits = f"grid.units[{i}]", {}
         limits["P_max"] = rating(f"{where}.P_max", "W", f"power rating of {u.name}", u.P_max)
@@ -236,9 +250,9 @@ def plant_equations(grid: Grid, x_check: FloatArray, d_check: FloatArray) -> Pla
     Raises
     ------
     ConfigError
-        If the generated right-hand side differs from ``GridModel.plant_rhs`` (every breaker
-        closed, or one line opened) by more than :data:`CHECK_RTOL`: the grid uses the
-        model in a way this export does not reproduce.
+        If the generated right-hand side differs from ``GridModel.plant_rhs`` (everything
+        closed and connected, one line opened or one unit tripped) by more than
+        :data:`CHECK_RTOL`: the grid uses the model in a way this export does not reproduce.
     """
     closed = (True,) * len(grid.lines)
     model = GridModel(grid, closed=closed)
@@ -247,20 +261,21 @@ def plant_equations(grid: Grid, x_check: FloatArray, d_check: FloatArray) -> Pla
     x = ca.SX.sym("x", model.nx)
     u = ca.SX.sym("u", model.nu)
     w = ca.SX.sym("w", len(load_inputs(model, d_check)))
-    c = ca.SX.sym("c", model.n_lines)
+    nb, moving = model.n_buses, model.current_slice.stop
+    a = ca.SX.sym("a", moving)  # the activity: buses, lines, units, as the state's first rows
     p = ca.vertcat(*syms)
-    f = smodel.plant_rhs(x, u, load_vector(model, w))
-    rows = [f[i] for i in range(model.nx)]
-    for k, line in enumerate(range(model.line_slice.start, model.line_slice.stop)):
-        rows[line] = rows[line] * c[k]
+    shifted = ca.vertcat(x[:nb] + (1 - a[:nb]), x[nb:])
+    f = smodel.plant_rhs(shifted, u, load_vector(model, w))
+    rows = [f[i] * a[i] if i < moving else f[i] for i in range(model.nx)]
     sc_params = {prm.name: s for prm, s in zip(params, syms, strict=True)}
     sc_index = [i for i, v in enumerate(grid.units) if v.C is not None]
     for j, row in enumerate(range(model.vc_slice.start, model.vc_slice.stop)):
         unit = grid.supercaps[j]
         i = next(i for i in sc_index if grid.units[i].name == unit.name)
-        rows[row] = rows[row] * (float(unit.C or 0.0) / sc_params[f"grid.units[{i}].C"])
+        rows[row] = rows[row] * (float(unit.C or 0.0) / sc_params[f"grid.units[{i}].C"]
+                                 * a[model.current_slice.start + model.n_resistive + j])
     f = ca.vertcat(*rows)
-    args, names = [x, u, w, c, p], ["x", "u", "w", "c", "p"]
+    args, names = [x, u, w, a, p], ["x", "u", "w", "a", "p"]
     ud, wd = ca.SX.sym("ud", model.nu), ca.SX.sym("wd", w.numel())
     eqs = PlantEquations(
         model=model, parameters=tuple(params), soc_windows=_soc_windows(model, params),
@@ -275,26 +290,29 @@ def plant_equations(grid: Grid, x_check: FloatArray, d_check: FloatArray) -> Pla
 
 
 def _check(eqs: PlantEquations, x: FloatArray, d: FloatArray) -> None:
-    """Refuse equations that differ from ``GridModel.plant_rhs`` at (x, δV = 1 V, d)."""
+    """Refuse equations that differ from ``GridModel.plant_rhs`` at (x, δV = 1 V, d).
+
+    On the model as exported, each line opened alone and each unit tripped alone.
+    """
     model = eqs.model
     p = np.array([prm.value for prm in eqs.parameters])
     u = np.ones(model.nu)
     w = load_inputs(model, d)
     xs, us, ds = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("d", model.nd)
-    cases = [(np.ones(model.n_lines), model)]
-    for ln in model.grid.lines:
-        opened = model.switched(ln.name, False)
-        if opened.bus_live.all():
-            cases.append((np.array(opened.line_closed, dtype=float), opened))
-    for c, ref in cases:
+    cases = [("as exported", model)]
+    cases += [(f"line {ln.name} opened", model.switched(ln.name, False))
+              for ln in model.grid.lines]
+    cases += [(f"unit {v.name} tripped", model.disconnected(v.name))
+              for v in model.grid.ordered_units]
+    for case, ref in cases:
         xc = ref.dead_state(x)
         want = np.asarray(ca.Function("ref", [xs, us, ds], [ref.plant_rhs(xs, us, ds)])(
             xc, u, d)).ravel()
-        got = np.asarray(eqs.rhs(xc, u, w, c, p)).ravel()
+        got = np.asarray(eqs.rhs(xc, u, w, ref.activity, p)).ravel()
         err = np.abs(got - want) / (1.0 + np.abs(want))
         if not np.all(np.isfinite(got)) or err.max() > CHECK_RTOL:
             worst = model.state_names[int(np.nanargmax(np.where(np.isfinite(err), err,
                                                                 np.inf)))]
             raise ConfigError(f"fmu export: the generated equations differ from the model's "
-                              f"(row {worst}, breakers {c.astype(int).tolist()}): this grid "
+                              f"(row {worst}, {case}): this grid "
                               f"cannot be exported")

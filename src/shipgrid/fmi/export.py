@@ -34,7 +34,6 @@ import casadi as ca
 
 from ..controllers.codegen import compiler
 from ..errors import ConfigError
-from ..plant.events import EventKind
 from ..plant.grid import SOC_TAPER
 from ..scenario import Scenario
 from .description import (
@@ -98,12 +97,6 @@ def _refuse(scenario: Scenario, fmi_version: int) -> None:
         raise ConfigError(f"fmu export: builds for {PLATFORMS[fmi_version]} (Linux on x86-64) "
                           f"only, this is "
                           f"{system} on {machine}")
-    changes = sorted({e.kind.value for e in scenario.events
-                      if e.kind in (EventKind.TRIP, EventKind.DROOP)})
-    if changes:
-        raise ConfigError(f"fmu export: scenario {scenario.name!r} has {' and '.join(changes)} "
-                          f"events, which the FMU has no input for (its inputs: δV, the loads "
-                          f"and the breakers); drop them to export its plant")
 
 
 def _c_array(kind: str, name: str, values: list[str]) -> str:
@@ -127,11 +120,12 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
     sizes = {"ARG_SIZE": max(f.sz_arg() for f in fns), "RES_SIZE": max(f.sz_res() for f in fns),
              "IW_SIZE": max(max(f.sz_iw() for f in fns), 1),
              "W_SIZE": max(max(f.sz_w() for f in fns), 1)}
-    defines = {"NX": model.nx, "NK": len(grid.ordered_units), "NU": model.nu,
+    nk = len(grid.ordered_units)
+    defines = {"NX": model.nx, "NK": nk, "NU": model.nu,
                "NW": eqs.rhs.size1_in(2), "NP": len(eqs.parameters), "NL": model.n_lines,
-               "NB": model.n_buses, "NB_BOOL": max(model.n_lines, 1), "NU_1": max(model.nu, 1),
+               "NB": model.n_buses, "NB_BOOL": model.n_lines + nk, "NU_1": max(model.nu, 1),
                "NW_1": max(eqs.rhs.size1_in(2), 1), "LINE_STATE": model.line_slice.start,
-               **sizes}
+               "UNIT_STATE": model.current_slice.start, "NA": eqs.rhs.size1_in(3), **sizes}
     names = grid.bus_names
     lines = [
         "/* written by shipgrid.fmi.export: do not edit */",
@@ -145,12 +139,13 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
         _c_array("int", "START_BOOL", ["1" if v.start else "0" for v in bools]),
         _c_array("int", "LINE_SRC", [str(names.index(ln.src)) for ln in grid.lines]),
         _c_array("int", "LINE_DST", [str(names.index(ln.dst)) for ln in grid.lines]),
-        _c_array("int", "SOURCE_BUS", [str(b) for b in model.unit_bus[:model.nu]]),
+        _c_array("int", "UNIT_BUS", [str(b) for b in model.unit_bus]),
         _c_array("char *const", "BUS_NAMES", [f'"{b}"' for b in names]),
         _c_array("char *const", "PARAM_NAMES", [f'"{p.name}"' for p in eqs.parameters]),
         _c_array("double", "PARAM_MIN", [_c_double(p.minimum) for p in eqs.parameters]),
         _c_array("int", "PARAM_STRICT", ["1" if p.strict else "0" for p in eqs.parameters]),
         _c_array("double", "PARAM_MAX", [_c_double(p.maximum) for p in eqs.parameters]),
+        _c_array("int", "PARAM_TUNABLE", ["1" if p.tunable else "0" for p in eqs.parameters]),
         _c_array("char *const", "PARAM_RULE", [f'"{p.rule}"' for p in eqs.parameters]),
         f"#define NSOC {len(eqs.soc_windows)}",
         f"#define SOC_GAP {2 * SOC_TAPER!r}",
@@ -212,8 +207,7 @@ def export_fmu(scenario: Scenario, out_path: str | Path, fmi_version: int = 2) -
     ------
     ConfigError
         One line naming what cannot be exported: another FMI version, another platform than
-        linux64, trip or droop events (the FMU has no input for them), no C compiler, no
-        FMPy, or no operating point at t = 0.
+        linux64, no C compiler, no FMPy, or no operating point at t = 0.
     """
     _refuse(scenario, fmi_version)
     out = Path(out_path)

@@ -40,7 +40,7 @@ from ..loop.plant import Segment
 from ..plant.events import Event, EventKind, after
 from ..plant.model import GridModel
 from ..scenario import Scenario
-from .variables import Role, load_inputs, signals
+from .variables import Role, Signal, droop_gains, gain_signals, load_inputs, signals
 
 PLATFORM = "linux64"
 """The binaries FmuPlant loads (FMPy's name for FMI 2's linux64 and FMI 3's x86_64-linux)."""
@@ -91,40 +91,75 @@ def read_fmu(path: str | Path) -> Any:
     return md
 
 
+def _needs(model: GridModel, events: Sequence[Event]) -> dict[str, Event]:
+    """Each event signal the events need, with the first event that sets it.
+
+    A trip's ``connected_<unit>``, a droop event's gains
+    (:func:`~shipgrid.fmi.variables.droop_gains`).
+    """
+    out: dict[str, Event] = {}
+    for e in sorted(events, key=lambda e: e.time):
+        names = ([f"connected_{e.unit}"] if e.kind is EventKind.TRIP
+                 else list(droop_gains(model, e)) if e.kind is EventKind.DROOP else [])
+        for name in names:
+            out.setdefault(name, e)
+    return out
+
+
+def _kind_ok(s: Signal, v: Any, real: str) -> tuple[bool, str]:
+    """Whether FMU variable ``v`` can be signal ``s``, and what it must be."""
+    if s.role is Role.GAIN:  # set while stepping: a tunable parameter, or an input
+        ok = v.type == real and (v.causality == "input" or (
+            v.causality == "parameter" and v.variability == "tunable"))
+        return ok, f"a tunable parameter or an input {real}"
+    causality = "output" if s.role in (Role.STATE, Role.POWER) else "input"
+    kind = "Boolean" if s.role in (Role.BREAKER, Role.CONNECTION) else real
+    return v.causality == causality and v.type == kind, f"a {causality} {kind}"
+
+
 def resolve(md: Any, model: GridModel, mapping: Mapping[str, str] | None = None,
-            where: str = "fmu") -> dict[str, Any]:
+            where: str = "fmu", events: Sequence[Event] = ()) -> dict[str, Any]:
     """Each signal of ``model`` (:func:`~shipgrid.fmi.variables.signals`) → its FMU variable.
 
-    ``mapping`` renames signals (timeseries name → FMU variable name); the others go by
-    their own names.
+    The connections ``connected_<unit>`` only of the units ``events`` trip, and the gains
+    (:func:`~shipgrid.fmi.variables.gain_signals`) only those its droop events set: an FMU
+    without them (exported by an older shipgrid, or another's) runs a scenario without such
+    events. ``mapping`` renames signals (timeseries name → FMU variable name); the others go
+    by their own names.
 
     Raises
     ------
     ConfigError
-        Naming the first signal whose variable is missing, of the wrong causality or type,
-        or in another unit, or a mapping entry for no signal.
+        Naming the first signal whose variable is missing, of the wrong causality, type or
+        variability, or in another unit (and the event that needs it), or a mapping entry
+        for no signal.
     """
     mapping = dict(mapping or {})
-    sigs = signals(model)
+    sigs = signals(model) + gain_signals(model)
     unknown = sorted(set(mapping) - {s.name for s in sigs})
     if unknown:
         raise ConfigError(f"{where}: mapping names {', '.join(map(repr, unknown))}, no signal "
                           f"of this plant (its signals: {', '.join(s.name for s in sigs)})")
+    needs = _needs(model, events)
     by_name = {v.name: v for v in md.modelVariables}
+    real = "Float64" if md.fmiVersion == "3.0" else "Real"
     out = {}
     for s in sigs:
+        if s.role in (Role.CONNECTION, Role.GAIN) and s.name not in needs:
+            continue
         name = mapping.get(s.name, s.name)
         v = by_name.get(name)
         what = f"{s.description} ({s.name})"
+        if s.name in needs:
+            e = needs[s.name]
+            what += f", which the {e.kind.value} event at t = {e.time:g} s sets"
         if v is None:
             raise ConfigError(f"{where}: no variable {name!r} for the {what}; map it with "
                               f"mapping={{{s.name!r}: '<its name in the FMU>'}}")
-        causality = "output" if s.role in (Role.STATE, Role.POWER) else "input"
-        kind = ("Boolean" if s.role is Role.BREAKER
-                else "Float64" if md.fmiVersion == "3.0" else "Real")
-        if v.causality != causality or v.type != kind:
+        ok, expected = _kind_ok(s, v, real)
+        if not ok:
             raise ConfigError(f"{where}: variable {name!r} ({what}) is a {v.causality} "
-                              f"{v.type}, expected a {causality} {kind}")
+                              f"{v.type} ({v.variability}), expected {expected}")
         if s.unit and (v.unit or "") != s.unit:
             raise ConfigError(f"{where}: variable {name!r} ({what}) has unit "
                               f"{v.unit or 'none'!r}, expected {s.unit!r}")
@@ -142,8 +177,8 @@ def check_fmu(fmu: str | Path, model: GridModel, events: Sequence[Event], t_s: f
     fmu
         The FMU file.
     model, events, t_s
-        The run's model (its signals), events (none may be a trip or droop: an FMU has no
-        input for them) and sampling time (the largest ``step``).
+        The run's model (its signals), events (what a trip or droop event sets must be
+        there) and sampling time (the largest ``step``).
     mapping, step
         As :class:`FmuPlant` takes them.
 
@@ -156,21 +191,13 @@ def check_fmu(fmu: str | Path, model: GridModel, events: Sequence[Event], t_s: f
     Raises
     ------
     ConfigError
-        One line naming what is wrong (:func:`read_fmu`, :func:`resolve`, a trip or droop
-        event, a bad ``step``).
+        One line naming what is wrong (:func:`read_fmu`, :func:`resolve`, a bad ``step``).
     """
     path = Path(fmu)
     if step is not None:
         step = number(step, "plant.step", minimum=0.0, strict=True, maximum=t_s, unit="s")
     md = read_fmu(path)
-    variables = resolve(md, model, mapping, f"fmu {path}")
-    changes = [e for e in events if e.kind in (EventKind.TRIP, EventKind.DROOP)]
-    if changes:
-        e = changes[0]
-        raise ConfigError(f"fmu {path}: the run has a {e.kind.value} event at t = {e.time:g} "
-                          f"s, for which an FMU has no input (its inputs: δV, the loads and "
-                          f"the breakers)")
-    return md, variables, step
+    return md, resolve(md, model, mapping, f"fmu {path}", events), step
 
 
 class _Rate:
@@ -282,9 +309,8 @@ class FmuPlant:
     Raises
     ------
     ConfigError
-        If the FMU is not one FmuPlant runs (:func:`read_fmu`), lacks a variable or has it
-        in another unit (:func:`resolve`), or the plan has trip or droop events (an FMU has
-        no input for them).
+        If the FMU is not one FmuPlant runs (:func:`read_fmu`), or lacks a variable the
+        plan needs (an event's included) or has it in another unit (:func:`resolve`).
     """
 
     def __init__(self, fmu: str | Path, plan: RunPlan,
@@ -303,7 +329,10 @@ class FmuPlant:
         self._p_vr = [vr[s.name] for s in sigs if s.role is Role.POWER]
         self._u_vr = [vr[n] for n in model.input_names]
         self._w_vr = [vr[s.name] for s in sigs if s.role is Role.LOAD]
-        self._b_vr = {ln.name: vr[f"closed_{ln.name}"] for ln in model.grid.lines}
+        self._b_vr = [vr[f"closed_{ln.name}"] for ln in model.grid.lines]
+        self._k_vr = {k: self._vars[f"connected_{u.name}"].valueReference
+                      for k, u in enumerate(model.grid.ordered_units)
+                      if f"connected_{u.name}" in self._vars}
         self._interpolates = bool(md.coSimulation.canInterpolateInputs)
         self._md = md
         self._dir = tempfile.mkdtemp(prefix="shipgrid-fmuplant-")
@@ -326,15 +355,18 @@ class FmuPlant:
                 self._fmu.setReal(self._x_vr, [float(v) for v in plan.x0])
             self._fmu.setReal(self._w_vr, [float(v) for v in load_inputs(
                 model, plan.profile.loads(0.0, plan.grid))])
-            self._set_breakers(model)
+            self._set_switches(model)
             self._fmu.exitInitializationMode()
         except Exception as err:  # FMPy's FMICallException, or the FMU's own
             raise ConfigError(f"fmu {self._path}: initialisation failed ({err})") from None
         self._x, self._p = self._read()
 
-    def _set_breakers(self, model: GridModel) -> None:
-        if self._b_vr:
-            self._fmu.setBoolean(list(self._b_vr.values()), list(model.line_closed))
+    def _set_switches(self, model: GridModel) -> None:
+        """The breakers and the connections resolved (those the events trip) of ``model``."""
+        vrs = self._b_vr + list(self._k_vr.values())
+        values = list(model.line_closed) + [bool(model.unit_connected[k]) for k in self._k_vr]
+        if vrs:
+            self._fmu.setBoolean(vrs, values)
 
     def _read(self) -> tuple[FloatArray, FloatArray]:
         """The state and the unit powers, from the FMU's outputs."""
@@ -356,11 +388,28 @@ class FmuPlant:
         return self._step
 
     def apply(self, event: Event) -> None:
-        """A breaker event sets ``closed_<line>``; the FMU zeroes an opened line's current."""
-        if event.kind is not EventKind.BREAKER:
-            raise ConfigError(f"fmu {self._path}: no input for a {event.kind.value} event")
+        """Apply ``event`` to the FMU at the current communication point.
+
+        A breaker event sets ``closed_<line>``, a trip ``connected_<unit>`` (the FMU zeroes
+        what they stop at its next step, as ``dead_state`` does here); a droop event sets
+        its gains, the tunable parameters, which act from the next step on.
+
+        Raises
+        ------
+        SolverError
+            If the FMU refuses a droop event's value.
+        """
+        gains = droop_gains(self._model, event) if event.kind is EventKind.DROOP else {}
         self._model = after(self._model, event)
-        self._set_breakers(self._model)
+        if gains:
+            try:
+                self._fmu.setReal([self._vars[n].valueReference for n in gains],
+                                  list(gains.values()))
+            except Exception as err:  # FMPy's FMICallException: the FMU refused the value
+                raise SolverError(f"fmu {self._path}: setting {', '.join(gains)} at the droop "
+                                  f"event failed ({err})") from None
+            return
+        self._set_switches(self._model)
         self._x = self._model.dead_state(self._x)
 
     def advance(self, u: FloatArray, d0: FloatArray, slope: FloatArray, h: float,

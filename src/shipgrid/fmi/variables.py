@@ -15,7 +15,11 @@ name                   unit    causality  what
 ``P_load_<bus>``       W       input      the load of a bus (P_CPL + P_PPL); on the single bus
                                           ``P_CPL`` and ``P_PPL``
 ``closed_<line>``      —       input      the line's breaker (Boolean)
+``connected_<unit>``   —       input      the unit connected (Boolean; false: tripped)
 =====================  ======  =========  ====================================================
+
+A droop event changes a unit's droop gain, the FMU's tunable parameter of the same scenario
+path (:func:`gain_signals`: ``grid.units[i].R``, a supercapacitor's ``grid.units[i].C``).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
+from ..plant.events import Event
 from ..plant.model import GridModel
 
 
@@ -39,6 +44,8 @@ class Role(StrEnum):
     INPUT = "input"
     LOAD = "load"
     BREAKER = "breaker"
+    CONNECTION = "connection"
+    GAIN = "gain"
 
 
 @dataclass(frozen=True)
@@ -50,9 +57,10 @@ class Signal:
     name
         The timeseries name (:mod:`shipgrid.results`), the FMU variable's by default.
     role
-        State, unit power, δV input, load input or breaker input.
+        State, unit power, δV input, load input, breaker or connection input, or droop gain.
     unit
-        ``V``, ``A``, ``W`` or ``1``; ``""`` for a breaker (a Boolean).
+        ``V``, ``A``, ``W``, ``1``, ``Ohm`` or ``F``; ``""`` for a Boolean (a breaker, a
+        connection).
     description
         What it is, in a few words.
     """
@@ -84,7 +92,7 @@ def signals(model: GridModel) -> tuple[Signal, ...]:
     """Every variable of the plant's interface, in the order of their roles' blocks.
 
     The states (``model.state_names``), the unit powers, the δV inputs, the load inputs
-    (:func:`load_names`) and the breakers.
+    (:func:`load_names`), the breakers and the units' connections.
     """
     grid = model.grid
     out = [_state_signal(model, n) for n in model.state_names]
@@ -100,7 +108,36 @@ def signals(model: GridModel) -> tuple[Signal, ...]:
                 Signal("P_PPL", Role.LOAD, "W", "pulsed-power load")]
     out += [Signal(f"closed_{ln.name}", Role.BREAKER, "",
                    f"breaker of line {ln.name} closed") for ln in grid.lines]
+    out += [Signal(f"connected_{u.name}", Role.CONNECTION, "",
+                   f"unit {u.name} connected (false: tripped)") for u in grid.ordered_units]
     return tuple(out)
+
+
+def gain_signals(model: GridModel) -> tuple[Signal, ...]:
+    """The droop gains a droop event sets: each unit's R, each supercapacitor's C.
+
+    Named by their scenario paths, ``grid.units[i].R`` and ``.C`` (``i`` in the scenario's
+    order), as the exported FMU's tunable parameters are.
+    """
+    out = []
+    for u in model.grid.units:
+        out.append(Signal(_gain(model, u.name, "R"), Role.GAIN, "Ohm",
+                          f"droop resistance of {u.name}"))
+        if u.C is not None:
+            out.append(Signal(_gain(model, u.name, "C"), Role.GAIN, "F",
+                              f"droop capacitance of {u.name}"))
+    return tuple(out)
+
+
+def _gain(model: GridModel, unit: str, field: str) -> str:
+    """The scenario path of ``unit``'s gain ``field`` (``R`` or ``C``)."""
+    return f"grid.units[{[u.name for u in model.grid.units].index(unit)}].{field}"
+
+
+def droop_gains(model: GridModel, event: Event) -> dict[str, float]:
+    """The gains the droop ``event`` sets, by signal name (:func:`gain_signals`): new values."""
+    return {_gain(model, event.unit, k): float(v) for k, v in (("R", event.R), ("C", event.C))
+            if v is not None}
 
 
 def load_names(model: GridModel) -> tuple[str, ...]:

@@ -150,6 +150,17 @@ class Topology:
         return np.array([float(on) * live[names.index(ln.src)]
                          for ln, on in zip(self.grid.lines, self.line_closed, strict=True)])
 
+    @cached_property
+    def activity(self) -> FloatArray:
+        """What moves, as 1 or 0: [each bus live, each line, each unit (``ordered_units``)].
+
+        A bus is live on an island with a source; a line moves when it is closed on a live
+        island, a unit when it is connected on a live bus. The rows of the other states are
+        zero (:class:`~shipgrid.plant.model.GridModel`), their values held (at zero, after
+        ``dead_state``).
+        """
+        return np.concatenate([self.bus_live, self._line_mask, self._mask])
+
     def disconnected(self, name: str) -> Self:
         """The same model with unit ``name`` tripped (see ``connected``)."""
         names = [u.name for u in self.grid.ordered_units]

@@ -53,12 +53,12 @@ static const double ROS_E[STAGES] = {0, 0, 0, 0, 0, 1.0};
 
 typedef int (*CasadiFn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int);
 
-/* fn(x, u(t), w(t), c, p[, u', w']) into out */
+/* fn(x, u(t), w(t), a, p[, u', w']) into out */
 static void eval(Core *m, CasadiFn fn, const double *x, double *out) {
     m->arg[0] = x;
     m->arg[1] = m->u;
     m->arg[2] = m->wl;
-    m->arg[3] = m->c;
+    m->arg[3] = m->a;
     m->arg[4] = m->r + VR_PAR;
     m->arg[5] = m->rd + VR_U;
     m->arg[6] = m->rd + VR_W;
@@ -191,8 +191,11 @@ static int integrate(Core *m, double t1) {
     return 0;
 }
 
-/* Every bus must be on an island with a generator or battery; name the first that is not. */
-static int dead_bus(Core *m) {
+/* What moves, as shipgrid's Topology.activity: the buses joined by closed breakers form
+ * islands; a bus is live on an island with a connected generator or battery (the first NU
+ * units), else dead; a line moves when closed on a live island, a unit when connected on a
+ * live bus. */
+static void topology(Core *m) {
     int parent[NB], live[NB], i, l;
     for (i = 0; i < NB; i++) parent[i] = i, live[i] = 0;
     for (l = 0; l < NL; l++) {
@@ -204,30 +207,34 @@ static int dead_bus(Core *m) {
         }
     }
     for (i = 0; i < NU; i++) {
-        int a = SOURCE_BUS[i];
+        int a = UNIT_BUS[i];
         while (parent[a] != a) a = parent[a];
-        live[a] = 1;
+        if (m->b[NL + i]) live[a] = 1;
     }
     for (i = 0; i < NB; i++) {
         int a = i;
         while (parent[a] != a) a = parent[a];
-        if (!live[a]) return i;
+        m->a[i] = live[a];
     }
-    return -1;
+    for (l = 0; l < NL; l++) m->a[NB + l] = m->b[l] && m->a[LINE_SRC[l]] > 0.0;
+    for (i = 0; i < NK; i++) m->a[NB + NL + i] = m->b[NL + i] && m->a[UNIT_BUS[i]] > 0.0;
 }
 
-/* The breakers now: open lines carry no current from this instant on. */
-static int apply_breakers(Core *m) {
-    int l, bus = dead_bus(m);
-    if (bus >= 0)
-        return core_fail(m, "the breakers leave bus %s without a generator or battery on its "
-                    "island (a dead bus): this FMU does not model dead buses", BUS_NAMES[bus]);
-    for (l = 0; l < NL; l++) {
-        m->c[l] = m->b[l] ? 1.0 : 0.0;
-        if (!m->b[l]) m->r[VR_X + LINE_STATE + l] = 0.0;
-        m->applied[l] = m->b[l];
+/* The breakers and connections now: what they stop is zero from this instant on (a dead
+ * bus's voltage, an open line's or a disconnected unit's current: GridModel.dead_state). */
+static void apply_topology(Core *m) {
+    char msg[256];
+    int i;
+    topology(m);
+    for (i = 0; i < NA; i++) { /* the state's first NA rows are the buses, lines and units */
+        if (i < NB && m->a[i] == 0.0 && m->r[VR_X + i] != 0.0 && m->report) {
+            snprintf(msg, sizeof msg, "bus %s is dead (no generator or battery on its island): "
+                     "its voltage is held at 0, its loads are shed", BUS_NAMES[i]);
+            m->report(m, 0, msg);
+        }
+        m->r[VR_X + i] *= m->a[i];
     }
-    return 0;
+    memcpy(m->applied, m->b, sizeof m->applied);
 }
 
 void core_start(Core *m) {
@@ -237,9 +244,20 @@ void core_start(Core *m) {
     m->report = report;
     m->logging = logging;
     for (i = 0; i < NREAL; i++) m->r[i] = START_REAL[i];
-    for (i = 0; i < NL; i++) m->b[i] = START_BOOL[i];
+    for (i = 0; i < NB_BOOL; i++) m->b[i] = START_BOOL[i];
     m->rtol = m->r[VR_RTOL];
     m->phase = INSTANTIATED;
+}
+
+/* parameter i = value within its range (PARAM_MIN, PARAM_STRICT, PARAM_MAX: NaN in none) */
+static int check_parameter(Core *m, int i, double value) {
+    char msg[400];
+    if ((PARAM_STRICT[i] ? value > PARAM_MIN[i] : value >= PARAM_MIN[i]) &&
+        value <= PARAM_MAX[i])
+        return 0;
+    snprintf(msg, sizeof msg, "parameter %s = %g: must be %s", PARAM_NAMES[i], value,
+             PARAM_RULE[i]);
+    return core_fail(m, "%s", msg);
 }
 
 int core_get_real(Core *m, unsigned vr, double *value) {
@@ -250,8 +268,10 @@ int core_get_real(Core *m, unsigned vr, double *value) {
 
 int core_set_real(Core *m, unsigned v, double value) {
     if (v >= NREAL) return core_fail(m, "setReal: no Real variable with this %s", "value reference");
-    if ((v < VR_U || v >= VR_PAR) && m->phase == STEPPING)
-        return core_fail(m, "setReal: %s can be set before initialization only (states, "
+    if (m->phase == STEPPING && v >= VR_PAR && v < VR_RTOL && PARAM_TUNABLE[v - VR_PAR]) {
+        if (check_parameter(m, (int)(v - VR_PAR), value)) return 1; /* from the next step on */
+    } else if ((v < VR_U || v >= VR_PAR) && m->phase == STEPPING)
+        return core_fail(m, "setReal: %s can be set before initialization only (states, fixed "
                          "parameters, tolerances)", v < VR_U ? "an initial state" : "a parameter");
     if (v >= VR_P && v < VR_U) return core_fail(m, "setReal: the unit powers are %s", "computed");
     /* a rating's inf (the scenario's "none") is kept as the largest double, which clips
@@ -263,13 +283,13 @@ int core_set_real(Core *m, unsigned v, double value) {
 }
 
 int core_get_bool(Core *m, unsigned vr, int *value) {
-    if (vr >= NL) return core_fail(m, "getBoolean: no Boolean variable with this %s", "value reference");
+    if (vr >= NB_BOOL) return core_fail(m, "getBoolean: no Boolean variable with this %s", "value reference");
     *value = m->b[vr];
     return 0;
 }
 
 int core_set_bool(Core *m, unsigned vr, int value) {
-    if (vr >= NL) return core_fail(m, "setBoolean: no Boolean variable with this %s", "value reference");
+    if (vr >= NB_BOOL) return core_fail(m, "setBoolean: no Boolean variable with this %s", "value reference");
     m->b[vr] = value ? 1 : 0;
     return 0;
 }
@@ -291,19 +311,14 @@ int core_enter_init(Core *m, int tolerance_defined, double tolerance, double sta
     return 0;
 }
 
-/* every parameter within its range (PARAM_MIN, PARAM_STRICT, PARAM_MAX: NaN in none), each
- * state of charge's bounds more than SOC_GAP apart and its initial state within them */
+/* every parameter within its range, each state of charge's bounds more than SOC_GAP apart
+ * and its initial state within them */
 static int check_parameters(Core *m) {
     char msg[400];
     const double *p = m->r + VR_PAR;
     int i;
     for (i = 0; i < NP; i++)
-        if (!(PARAM_STRICT[i] ? p[i] > PARAM_MIN[i] : p[i] >= PARAM_MIN[i]) ||
-            !(p[i] <= PARAM_MAX[i])) {
-            snprintf(msg, sizeof msg, "parameter %s = %g: must be %s", PARAM_NAMES[i], p[i],
-                     PARAM_RULE[i]);
-            return core_fail(m, "%s", msg);
-        }
+        if (check_parameter(m, i, p[i])) return 1;
     for (i = 0; i < NSOC; i++) {
         double lo = p[SOC_LOW[i]], hi = p[SOC_HIGH[i]], soc = m->r[VR_X + SOC_STATE[i]];
         if (!(hi - lo > SOC_GAP)) {
@@ -334,10 +349,7 @@ int core_exit_init(Core *m) {
         return core_fail(m, "integrator.rtol and integrator.atol must be > 0%s", "");
     }
     m->rtol = m->r[VR_RTOL];
-    if (apply_breakers(m) != 0) {
-        m->phase = BROKEN;
-        return 1;
-    }
+    apply_topology(m);
     outputs(m);
     m->phase = STEPPING;
     return 0;
@@ -350,8 +362,8 @@ int core_do_step(Core *m, double t, double h) {
     if (fabs(t - m->t) > 1e-9 * fmax(1.0, fabs(t)))
         return core_fail(m, "doStep: %s", "the communication point is not the FMU's time");
     m->t = t;
-    for (i = 0; i < NL; i++) changed |= m->b[i] != m->applied[i];
-    if (changed && apply_breakers(m) != 0) return 1;
+    for (i = 0; i < NB_BOOL; i++) changed |= m->b[i] != m->applied[i];
+    if (changed) apply_topology(m);
     m->has_rates = 0;
     for (i = VR_U; i < VR_PAR; i++) m->has_rates |= m->rd[i] != 0.0;
     if (integrate(m, t + h) != 0) {

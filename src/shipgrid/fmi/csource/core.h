@@ -1,11 +1,14 @@
 /* shipgrid's plant behind an FMI co-simulation API: the part FMI 2 and FMI 3 share
  * (docs/fmi.md). core.c holds the variables, the embedded RODAS4 integrator and the
- * breakers' topology check; fmu2.c and fmu3.c are the two thin APIs around it.
+ * topology of the breakers and the units' connections; fmu2.c and fmu3.c are the two thin
+ * APIs around it.
  *
  * Real value references: [states | unit powers | dV inputs | load inputs | parameters (the
- * grid's values and limits, checked at exitInitializationMode) | integrator rtol, atol]; the
- * breakers closed_<line> are Booleans 0..NL-1 (FMI 2 counts them
- * apart from the Reals; FMI 3, whose value references are unique, numbers them NREAL + l).
+ * grid's values and limits, checked at exitInitializationMode; the tunable ones, the droop
+ * gains, also when set while stepping) | integrator rtol, atol]; the Booleans are the
+ * breakers closed_<line> 0..NL-1, then the connections connected_<unit> NL..NL+NK-1 (FMI 2
+ * counts them apart from the Reals; FMI 3, whose value references are unique, numbers them
+ * from NREAL).
  */
 #ifndef SHIPGRID_CORE_H
 #define SHIPGRID_CORE_H
@@ -36,8 +39,8 @@ typedef struct Core {
     int logging;
     double r[NREAL];   /* every Real variable, by value reference */
     double rd[NREAL];  /* the inputs' first time derivatives */
-    int b[NB_BOOL];
-    int applied[NB_BOOL]; /* the breakers the state was last made consistent with */
+    int b[NB_BOOL];       /* the breakers, then the connections */
+    int applied[NB_BOOL]; /* those the state was last made consistent with */
     double t, h;      /* time; the integrator's next step */
     double rtol;
     long steps, rejected;
@@ -45,7 +48,7 @@ typedef struct Core {
     casadi_real *res[RES_SIZE];
     casadi_int iw[IW_SIZE];
     casadi_real w[W_SIZE];
-    double c[NB_BOOL];
+    double a[NA];     /* what moves (1) or is held (0): each bus, line, unit (Topology.activity) */
     double y[NX], yn[NX], yi[NX], k[STAGES][NX], f[NX], ft[NX], J[NX * NX], G[NX * NX];
     double u[NU_1], wl[NW_1];
     int piv[NX];

@@ -1,8 +1,9 @@
 /* shipgrid's plant as an FMI 2.0 co-simulation FMU: the FMI 2 API around core.c (the
- * variables, the embedded RODAS4 integrator, the breakers; docs/fmi.md).
+ * variables, the embedded RODAS4 integrator, the breakers and trips; docs/fmi.md).
  *
  * Real value references: [states | unit powers | dV inputs | load inputs | parameters |
- * integrator rtol, atol]; Boolean value references: the breakers closed_<line>.
+ * integrator rtol, atol]; Boolean value references: the breakers closed_<line>, then the
+ * connections connected_<unit>.
  */
 #include <stdio.h>
 #include <string.h>

@@ -1,8 +1,9 @@
 /* shipgrid's plant as an FMI 3.0 co-simulation FMU: the FMI 3 API around core.c (the
- * variables, the embedded RODAS4 integrator, the breakers; docs/fmi.md).
+ * variables, the embedded RODAS4 integrator, the breakers and trips; docs/fmi.md).
  *
  * Value references, unique across types: the Float64 variables 0..NREAL-1 as in core.h, then
- * the Booleans (the breakers closed_<line>) NREAL..NREAL+NL-1, then the independent variable
+ * the Booleans (the breakers closed_<line>, then the connections connected_<unit>)
+ * NREAL..NREAL+NB_BOOL-1, then the independent variable
  * time (VR_TIME, read only). The inputs are held over a
  * communication step (FMI 3 has no input derivatives for co-simulation); there is no event
  * mode, no intermediate update and no early return.
@@ -14,7 +15,7 @@
 #include "fmi3Functions.h"
 #include "core.h"
 
-#define VR_TIME (NREAL + NL)
+#define VR_TIME (NREAL + NB_BOOL)
 
 typedef struct {
     Core core; /* first: a Core * is an Instance * */
@@ -136,8 +137,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     return fmi3OK;
 }
 
-/* a Boolean's value reference as the core's breaker index (out of range: the core says so) */
-static unsigned breaker(fmi3ValueReference vr) { return vr >= NREAL ? vr - NREAL : (unsigned)-1; }
+/* a Boolean's value reference as the core's index (out of range: the core says so) */
+static unsigned boolean(fmi3ValueReference vr) { return vr >= NREAL ? vr - NREAL : (unsigned)-1; }
 
 fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t n,
                           fmi3Boolean values[], size_t nValues) {
@@ -145,7 +146,7 @@ fmi3Status fmi3GetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     if (nValues != n) return fail(CORE(c), "getBoolean: %s", "one value per value reference");
     for (i = 0; i < n; i++) {
         int b;
-        if (core_get_bool(CORE(c), breaker(vr[i]), &b)) return fmi3Error;
+        if (core_get_bool(CORE(c), boolean(vr[i]), &b)) return fmi3Error;
         values[i] = b != 0;
     }
     return fmi3OK;
@@ -156,7 +157,7 @@ fmi3Status fmi3SetBoolean(fmi3Instance c, const fmi3ValueReference vr[], size_t 
     size_t i;
     if (nValues != n) return fail(CORE(c), "setBoolean: %s", "one value per value reference");
     for (i = 0; i < n; i++)
-        if (core_set_bool(CORE(c), breaker(vr[i]), values[i])) return fmi3Error;
+        if (core_set_bool(CORE(c), boolean(vr[i]), values[i])) return fmi3Error;
     return fmi3OK;
 }
 
