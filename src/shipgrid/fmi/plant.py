@@ -324,15 +324,14 @@ class FmuPlant:
         self._native_step = envelope_step(model.eigenvalues(
             plan.x0, np.zeros(model.nu), plan.profile.loads(0.0, plan.grid)), plan.t_s)
         sigs = signals(model)
-        vr = {s.name: self._vars[s.name].valueReference for s in sigs}
+        vr = {name: v.valueReference for name, v in self._vars.items()}
         self._x_vr = [vr[n] for n in model.state_names]
         self._p_vr = [vr[s.name] for s in sigs if s.role is Role.POWER]
         self._u_vr = [vr[n] for n in model.input_names]
         self._w_vr = [vr[s.name] for s in sigs if s.role is Role.LOAD]
         self._b_vr = [vr[f"closed_{ln.name}"] for ln in model.grid.lines]
-        self._k_vr = {k: self._vars[f"connected_{u.name}"].valueReference
-                      for k, u in enumerate(model.grid.ordered_units)
-                      if f"connected_{u.name}" in self._vars}
+        self._k_vr = {k: vr[f"connected_{u.name}"] for k, u in enumerate(model.grid.ordered_units)
+                      if f"connected_{u.name}" in vr}
         self._interpolates = bool(md.coSimulation.canInterpolateInputs)
         self._md = md
         self._dir = tempfile.mkdtemp(prefix="shipgrid-fmuplant-")
