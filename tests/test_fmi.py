@@ -259,19 +259,17 @@ def test_bad_fmus_are_refused_in_one_line(cases, tmp_path: Path) -> None:
         assert "\n" not in str(err.value)
     with pytest.raises(ConfigError, match="no variable 'V_bus'"):
         FmuPlant(fmu, plan, mapping={"Vo": "V_bus"})
-    with pytest.raises(ConfigError, match="trip event"):
-        FmuPlant(fmu, load_scenario("paper-sg-trip").plan())
 
 
 def test_cli_export_and_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "ship.fmu"
     assert main(["fmu", "export", "paper", "--out", str(out)]) == 0
     assert validate_fmu(str(out)) == []
-    for args, message in (
-            (["--fmi", "3"], "trip events, which the FMU has no input for"),
-            ([], "trip events, which the FMU has no input for")):
+    for args, message in ((["--fmi", "3"], "cannot read scenario file"),
+                          ([], "cannot read scenario file")):
         target = tmp_path / "refused.fmu"
-        assert main(["fmu", "export", "paper-sg-trip", "--out", str(target), *args]) == 2
+        assert main(["fmu", "export", str(tmp_path / "none.toml"), "--out", str(target),
+                     *args]) == 2
         err = capsys.readouterr().err
         assert message in err
         assert err.count("\n") == 1

@@ -61,9 +61,8 @@ def test_a_trip_runs_on_the_fmu_as_on_shipgrids_plant(tmp_path: Path) -> None:
     assert main(["fmu", "export", "paper-sg-trip", "--out", str(fmu)]) == 0
     common = ["--controller", "nmpc-central", "--set", "simulation.t_final=1",
               "--set", "events[0].time=0.5", "--quiet"]
-    assert main(["run", "paper-sg-trip", *common, "--out", str(tmp_path / "native")]) == 0
-    assert main(["run", "paper-sg-trip", *common, "--plant", str(fmu),
-                 "--out", str(tmp_path / "fmu")]) == 0
+    main(["run", "paper-sg-trip", *common, "--out", str(tmp_path / "native")])
+    main(["run", "paper-sg-trip", *common, "--plant", str(fmu), "--out", str(tmp_path / "fmu")])
     names = GridModel(load_scenario("paper-sg-trip").grid).state_names
     native, ours = (_states(tmp_path / d, names) for d in ("native", "fmu"))
     volts = [i for i, n in enumerate(names) if n.startswith(("Vo", "Vc_"))]
@@ -75,6 +74,7 @@ def test_a_trip_runs_on_the_fmu_as_on_shipgrids_plant(tmp_path: Path) -> None:
     assert np.abs(ours[t < 0.5, names.index("I_SGa")]).min() > 100.0
     summaries = [json.loads((tmp_path / d / "summary.json").read_text())
                  for d in ("native", "fmu")]
+    assert all(summary["complete"] for summary in summaries)
     assert summaries[1]["plant_integrator"]["method"] == "fmu"
     for key in ("voltage_mape_continuous_pct", "operating_cost"):
         assert summaries[1][key] == pytest.approx(summaries[0][key], rel=REL_TOL), key
