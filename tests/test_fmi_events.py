@@ -56,7 +56,7 @@ def test_a_trip_runs_on_the_fmu_as_on_shipgrids_plant(tmp_path: Path) -> None:
     """``shipgrid run paper-sg-trip --plant`` under CS-I, SGa's trip moved to 0.5 s: every
     sample of the plant's states within 0.05 V and 0.5 A of the native run (measured 0.024 V,
     0.11 A, in the transient the trip starts), SGa's current zero from the trip on, the
-    voltage MAPE and the cost within 0.1 % (measured 7e-5, 2e-5)."""
+    voltage MAPE and the cost within 0.1 % (measured 1.3e-4, 2e-6)."""
     fmu = tmp_path / "ship.fmu"
     assert main(["fmu", "export", "paper-sg-trip", "--out", str(fmu)]) == 0
     common = ["--controller", "nmpc-central", "--set", "simulation.t_final=1",
@@ -97,8 +97,8 @@ def droop_case() -> Scenario:
 def test_droop_events_run_on_the_fmu_as_on_shipgrids_plant(tmp_path: Path,
                                                             version: int) -> None:
     """Droop events set the FMU's tunable R and C between steps: every sample within 0.05 V
-    and 0.5 A of the native run, MAPE and cost within 0.1 %; and they act (the run differs
-    from one without them by far more)."""
+    and 0.5 A of the native run, MAPE and cost within 0.1 % (measured 1 mV, 1.3 mA; 1.1e-4,
+    6e-7); and they act (the run differs from one without them by far more)."""
     s = droop_case()
     fmu = export_fmu(s, tmp_path / "ship.fmu", fmi_version=version)
     native = run_scenario(s)

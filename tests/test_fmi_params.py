@@ -118,7 +118,7 @@ def test_tuned_equations_are_those_of_the_tuned_scenario(name: str) -> None:
     u = rng.choice([-500.0, 500.0], ref.nu)
     xs, us, ds = ca.SX.sym("x", ref.nx), ca.SX.sym("u", ref.nu), ca.SX.sym("d", ref.nd)
     want = np.asarray(ca.Function("f", [xs, us, ds], [ref.plant_rhs(xs, us, ds)])(x, u, d0))
-    got = np.asarray(eqs.rhs(x, u, load_inputs(ref, d0), np.ones(ref.n_lines),
+    got = np.asarray(eqs.rhs(x, u, load_inputs(ref, d0), ref.activity,
                              np.array(list(values.values()))))
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
     entries = np.diff(eqs.rhs.sparsity_jac(4, 0).colind())  # ∂f/∂p's entries by parameter
