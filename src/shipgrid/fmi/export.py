@@ -124,8 +124,7 @@ def _config(eqs: PlantEquations, table: list[Variable], guid: str) -> str:
     defines = {"NX": model.nx, "NK": nk, "NU": model.nu,
                "NW": eqs.rhs.size1_in(2), "NP": len(eqs.parameters), "NL": model.n_lines,
                "NB": model.n_buses, "NB_BOOL": model.n_lines + nk, "NU_1": max(model.nu, 1),
-               "NW_1": max(eqs.rhs.size1_in(2), 1), "LINE_STATE": model.line_slice.start,
-               "UNIT_STATE": model.current_slice.start, "NA": eqs.rhs.size1_in(3), **sizes}
+               "NW_1": max(eqs.rhs.size1_in(2), 1), "NA": eqs.rhs.size1_in(3), **sizes}
     names = grid.bus_names
     lines = [
         "/* written by shipgrid.fmi.export: do not edit */",
