@@ -189,6 +189,7 @@ def _plant_rhs(model: GridModel, u: np.ndarray, d: np.ndarray):
     return lambda x: np.asarray(f(x)).ravel()
 
 
+@pytest.mark.slow
 def test_a_dead_island_in_the_fmu_is_shipgrids(tmp_path: Path) -> None:
     """Breakers and trips through the FMU's Booleans leave the starboard island dead: its
     voltages and currents zero, and the live island 50 ms on within 1 mV and 10 mA of
