@@ -315,6 +315,7 @@ def test_compare_writes_folders_and_table(tmp_path) -> None:
     assert "| linear-mpc |" in (tmp_path / "comparison.md").read_text()
 
 
+@pytest.mark.slow
 def test_a_run_that_stops_early_has_no_saving() -> None:
     """C_eq = 0.3 mF: the bus is unstable under droop (its linearisation at t = 0 has an
     eigenvalue of real part ≈ +761 1/s), and CS-II's first move sets the divergence off, so
@@ -342,6 +343,7 @@ def test_a_run_that_stops_early_has_no_saving() -> None:
     assert np.isnan(run.metrics["Vo_max_sampled"])
 
 
+@pytest.mark.slow
 def test_the_time_over_rating_is_one_rule_in_the_comparison_and_the_run(tmp_path) -> None:
     """SGa rated 1700 A and Ba 350 A under droop: the comparison's time over rating and each
     unit's ``exceeded_s`` count the samples k ≥ 1 above a rating by more than 1 % (counted here

@@ -9,9 +9,6 @@ import pytest
 import shipgrid as sg
 from shipgrid.controllers.base import StepStatus
 
-pytest.importorskip("do_mpc")
-from shipgrid.bench.dompc import DoMPCController  # noqa: E402
-
 # each test is 6 s of closed loop under shipgrid's NMPC and under do-mpc (6-7 s of wall time
 # on a 2-core machine): there is no quick one to keep in the fast lane
 pytestmark = pytest.mark.slow
@@ -30,6 +27,9 @@ def test_closed_loop_agrees_with_dompc(mode: sg.Mode) -> None:
     0.05 V: both stop IPOPT-like interior points at tol 1e-8 with differently scaled rows, and
     the CS-I cost is flat near Vo = V_ref, which leaves the inputs loose by ~1e-2 V.
     """
+    pytest.importorskip("do_mpc")  # here, not at collection: importing do-mpc takes seconds
+    from shipgrid.bench.dompc import DoMPCController
+
     ours = sg.simulate(GRID, sg.NMPC(MODEL, sg.NMPCSettings(), 0.05, mode), PROFILE,
                        t_final=6.0, t_s=0.05)
     ref = sg.simulate(GRID, DoMPCController(MODEL, sg.NMPCSettings(), 0.05, mode), PROFILE,

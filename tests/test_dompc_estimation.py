@@ -15,8 +15,9 @@ from shipgrid.loop.measurement import MeasurementSettings
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.paper import paper_grid
 
-pytest.importorskip("do_mpc")
-from shipgrid.bench.dompc_estimation import DoMPCEstimator, augmented_model  # noqa: E402
+# every test here imports do-mpc, which takes seconds (in the test, not at collection):
+# the slow lane's
+pytestmark = pytest.mark.slow
 
 T_S = 0.05
 D0 = np.array([18e6, 0.0])
@@ -33,6 +34,9 @@ def test_dompc_receives_the_augmented_model() -> None:
     """At a point off the operating point, disturbances non-zero: do-mpc's right-hand side
     is ẋ = f(x, u, d + E p), ṗ = ḃ = 0 and its measurement [H x + G b; u] (the MHE's
     inputs measured), to round-off."""
+    pytest.importorskip("do_mpc")
+    from shipgrid.bench.dompc_estimation import augmented_model
+
     model, aug, x0 = _aug()
     rng = np.random.default_rng(0)
     z = np.r_[x0 * (1 + 0.01 * rng.standard_normal(model.nx)),
@@ -48,7 +52,6 @@ def test_dompc_receives_the_augmented_model() -> None:
     np.testing.assert_allclose(y, np.r_[aug.output_map @ z, u], rtol=1e-12)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["mhe", "ekf"])
 def test_dompcs_estimators_track_the_truth_beside_ours(kind: str) -> None:
     """The paper's ship held at its operating point (the truth), noise 1 V / 1 A, 20
@@ -56,6 +59,9 @@ def test_dompcs_estimators_track_the_truth_beside_ours(kind: str) -> None:
     and of shipgrid's MHE (N = 5), of every unit current within 15 A (measured: ≤ 0.92 V,
     ≤ 10.8 A from the truth, ≤ 0.75 V, ≤ 4.8 A from ours; the formulations differ, module
     docstring of shipgrid.bench.dompc_estimation)."""
+    pytest.importorskip("do_mpc")
+    from shipgrid.bench.dompc_estimation import DoMPCEstimator
+
     model, aug, x0 = _aug()
     settings = EstimationSettings(estimator="mhe", horizon=5)
     theirs = DoMPCEstimator(aug, settings, x0, D0, kind)

@@ -188,7 +188,8 @@ def _round_trip(s: Scenario, fmu: Path, run) -> np.ndarray:
     return got
 
 
-@pytest.mark.parametrize("name", ["paper", "two-zone-split"])
+@pytest.mark.parametrize("name", ["paper", pytest.param("two-zone-split",
+                                                         marks=pytest.mark.slow)])
 def test_closed_loop_around_the_fmu(cases, name: str) -> None:
     """nmpc-central around FmuPlant against the native run: MAPE and cost within 0.1 %."""
     s, fmu, native = cases[name]

@@ -176,6 +176,7 @@ def test_the_plant_bench_replays_the_recorded_segments():
     assert not plant_goal([{**row, "error_V": 0.06}])[0][2]
 
 
+@pytest.mark.slow
 def test_the_compiled_steps_are_found_again_by_their_recipe(monkeypatch, tmp_path):
     """A fresh cache: the first integrator builds and compiles the steps and records them
     under their recipe (the model's repr, the tolerances); the second loads that library

@@ -554,6 +554,7 @@ def test_a_network_of_one_bus_is_its_own_capacitance_and_reads_back():
     assert Scenario.from_dict(sc.to_dict()).grid == grid
 
 
+@pytest.mark.slow
 def test_sharing_is_reported_for_every_topology_island_by_island():
     """`two-zone-split` under droop: one island of four buses until the cross-ties open at
     10 s, then port (PGM1, B2) and starboard (PGM2, B1) apart. Each topology's ratios are

@@ -64,8 +64,10 @@ def solve(settings: sg.NMPCSettings, mode: Mode, x, u_prev, loads) -> tuple[np.n
     return act.memory.w, act.stats.objective
 
 
-_COMBOS = [("ipopt", "condensed"), ("ipopt-codegen", "condensed"), ("fatrop", "condensed"),
-           ("fatrop-codegen", "condensed"), ("fatrop", "collocation")]
+_SLOW = pytest.mark.slow  # the compiled paths: the same NLP, its C built (or loaded) first
+_COMBOS = [("ipopt", "condensed"), pytest.param("ipopt-codegen", "condensed", marks=_SLOW),
+           ("fatrop", "condensed"), pytest.param("fatrop-codegen", "condensed", marks=_SLOW),
+           ("fatrop", "collocation")]
 
 
 @pytest.mark.parametrize("mode", [Mode.CENTRAL, Mode.LOCAL])

@@ -393,7 +393,8 @@ def test_bounds_only_qp_certificate_at_its_edges(case: str, certified: bool) -> 
         np.testing.assert_allclose(np.asarray(xi).ravel(), [1.0, 0.0, lbx[2]], atol=1e-12)
 
 
-@pytest.mark.parametrize("scenario,bounds", [("paper", True), ("paper-limits", False)])
+@pytest.mark.parametrize("scenario,bounds", [
+    ("paper", True), pytest.param("paper-limits", False, marks=pytest.mark.slow)])
 def test_bounds_first_takes_the_bounds_only_qp_where_no_row_binds(scenario: str,
                                                                   bounds: bool) -> None:
     """The real-time iteration with the bounds-only QP first and with qpOASES on every QP

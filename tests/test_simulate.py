@@ -317,6 +317,7 @@ def collapse_run(spec):
     return simulate(paper_grid(), PrimaryControl(4), collapse_profile(), t_final=3.0, t_s=T_S)
 
 
+@pytest.mark.slow
 def test_collapse_mid_run_returns_partial_result(collapse_run, spec):
     r = collapse_run
     assert not r.complete

@@ -175,6 +175,7 @@ def test_summary_json_carries_the_fallback(tmp_path, monkeypatch) -> None:
     assert "no C compiler" in line
 
 
+@pytest.mark.slow
 def test_summary_solver_of_each_controller(tmp_path, monkeypatch) -> None:
     """The summary names the solver of the NMPC (auto resolved, with nothing cached) and of the
     linear MPC (its QP solver); null for a controller without one."""
