@@ -25,6 +25,7 @@ from shipgrid.estimation.settings import EstimationSettings
 from shipgrid.loop.measurement import MeasurementSettings
 from shipgrid.plant.events import Event
 from shipgrid.plant.grid import Bus, Grid, Line, Unit
+from shipgrid.plant.model import GridModel
 from shipgrid.plant.paper import paper_grid
 from shipgrid.plant.profiles import Column, LoadProfile, paper_profile
 from shipgrid.plant.signals import SIGNAL_KINDS
@@ -268,9 +269,10 @@ def _documented(section: int) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def run_folders(tmp_path_factory):
     """Short runs that between them write every kind of key and column: the paper scenario
-    to just past its first load event under droop, the generator trip under CS-I, and
+    to just past its first load event under droop, the generator trip under CS-I,
     ``paper-limits`` (ratings, ramps, state of charge) with measurement noise (the
-    degradation table)."""
+    degradation table), and the paper's first second under CS-I with an EKF (the estimation
+    table, ``estimation.csv``)."""
     from shipgrid.scenario import paper_limits_scenario, paper_sg_trip_scenario
     from shipgrid.studies.run import run_scenario
 
@@ -282,9 +284,12 @@ def run_folders(tmp_path_factory):
     split = replace(two_zone_scenario(), simulation=SimulationSettings(t_final=3.0), events=(
         Event(kind="trip", time=1.0, unit="B1"),
         *(Event(kind="breaker", time=2.0, line=ln) for ln in ("XT1", "LS"))))
+    estimated = replace(paper_scenario().with_controller("nmpc-central"),
+                        simulation=SimulationSettings(t_final=1.0),
+                        estimation=EstimationSettings(estimator="ekf"))
     folders = {}
     for name, scenario in (("primary", paper), ("cs1", trip.with_controller("nmpc-central")),
-                           ("limits", limits), ("network", split)):
+                           ("limits", limits), ("network", split), ("estimated", estimated)):
         run = run_scenario(scenario)
         assert run.result.complete, run.result.message
         folders[name] = (run.write(out / name), scenario)
@@ -335,8 +340,8 @@ def _pattern(column: str, grid: Grid) -> str:
 def test_every_csv_column_is_documented(run_folders):
     import csv
 
-    series, steps = _documented(3), _documented(4)
-    seen_solver = False
+    series, steps, estimates = _documented(3), _documented(4), _documented(7)
+    seen_solver = seen_estimates = False
     for folder, scenario in run_folders.values():
         with (folder / "timeseries.csv").open() as fh:
             for col in next(csv.reader(fh)):
@@ -347,7 +352,17 @@ def test_every_csv_column_is_documented(run_folders):
             with (folder / "solver.csv").open() as fh:
                 for col in next(csv.reader(fh)):
                     assert col in steps, f"solver.csv column {col!r} is not in docs/outputs.md §4"
-    assert seen_solver
+        if (folder / "estimation.csv").exists():
+            seen_estimates = True
+            states = GridModel(scenario.grid).state_names
+            with (folder / "estimation.csv").open() as fh:
+                for col in next(csv.reader(fh)):
+                    base, est, _ = col.partition("_est")
+                    key = ("<state>" if base in states else
+                           "P_load_<bus>" if base.startswith("P_load_") else base) + est
+                    assert key in estimates, (
+                        f"estimation.csv column {col!r} is not in docs/outputs.md §7")
+    assert seen_solver and seen_estimates
 
 
 # ---- the project stands on its own ---------------------------------------------------------

@@ -16,6 +16,7 @@ from typing import IO, TYPE_CHECKING, Any
 import numpy as np
 
 from .compliance import RECORD_FILE, excursion_record
+from .estimation.base import EstimatorRecord
 from .results import SimulationResult
 
 if TYPE_CHECKING:
@@ -127,31 +128,40 @@ def _ms(seconds: float) -> str:
     return f"{seconds * 1e3:.6g}" if math.isfinite(seconds) else ""
 
 
-def write_solver_steps(path: Path, result: SimulationResult) -> None:
-    """``solver.csv``: one row per control step with its solver statistics."""
+def write_solver_steps(path: Path, result: SimulationResult,
+                       estimator_times: Sequence[float] = ()) -> None:
+    """``solver.csv``: one row per control step with its solver statistics.
+
+    ``estimator_times``: the estimator's wall time of every step (s), its column
+    ``estimator_ms``; empty where there is none (no estimator).
+    """
     def write(fh: IO[str]) -> None:
         w = csv.writer(fh)
         w.writerow(["t", "status", "solver_status", "iterations", "solve_time_ms", "objective",
-                    "slack", "limit_slack", "prepare_ms", "feedback_ms"])
-        for t, s in zip(result.t, result.stats, strict=False):
+                    "slack", "limit_slack", "prepare_ms", "feedback_ms", "estimator_ms"])
+        for k, (t, s) in enumerate(zip(result.t, result.stats, strict=False)):
             w.writerow([f"{t:.10g}", s.status.value, s.solver_status, s.iterations,
                         f"{s.solve_time * 1e3:.6g}", f"{s.objective:.10g}", f"{s.slack:.6g}",
-                        f"{s.limit_slack:.6g}", _ms(s.prepare_time), _ms(s.feedback_time)])
+                        f"{s.limit_slack:.6g}", _ms(s.prepare_time), _ms(s.feedback_time),
+                        _ms(estimator_times[k]) if k < len(estimator_times) else ""])
     atomic_write(path, write)
 
 
-RUN_FILES = ("timeseries.csv", "dense.csv", "solver.csv", "excursions.json", "summary.json",
-             "compliance.json")
+RUN_FILES = ("timeseries.csv", "dense.csv", "solver.csv", "estimation.csv", "excursions.json",
+             "summary.json", "compliance.json")
 """The data files of a run folder (:func:`write_run`)."""
 
 
 def write_run(out: Path, result: SimulationResult,
               summary: Callable[[float], dict[str, Any]], *, dense: bool = True,
-              events: Sequence[float] = ()) -> None:
+              events: Sequence[float] = (), estimates: EstimatorRecord | None = None) -> None:
     """Write a run folder into ``out``.
 
     ``timeseries.csv``, ``dense.csv`` (with dense output, unless ``dense`` is False: the same
-    columns at its step), ``solver.csv`` (controllers with a solver), ``excursions.json``
+    columns at its step), ``solver.csv`` (controllers with a solver; with ``estimates``,
+    the estimator's time per step too), ``estimation.csv`` (with ``estimates``, what the
+    estimator of the run recorded: its estimates beside the plant's truth,
+    :meth:`~shipgrid.estimation.base.EstimatorRecord.columns`), ``excursions.json``
     (with excursions recorded: what ``shipgrid check`` judges) and then ``summary.json``:
     ``summary(s)``, told the seconds the other files took. A file of :data:`RUN_FILES` that
     this run does not write, left in ``out`` by an earlier run, is removed (so is a
@@ -166,8 +176,12 @@ def write_run(out: Path, result: SimulationResult,
         write_columns(out / "dense.csv", result.dense_columns())
         written.add("dense.csv")
     if result.stats:
-        write_solver_steps(out / "solver.csv", result)
+        write_solver_steps(out / "solver.csv", result,
+                           () if estimates is None else estimates.times.tolist())
         written.add("solver.csv")
+    if estimates is not None:
+        write_columns(out / "estimation.csv", estimates.columns(result))
+        written.add("estimation.csv")
     if result.excursions:
         write_json(out / RECORD_FILE, excursion_record(result, events))
         written.add(RECORD_FILE)

@@ -7,6 +7,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
+from .estimation.base import EstimatorRecord
 from .markup import HtmlView
 from .metrics import Metrics
 from .output import write_run
@@ -20,14 +21,17 @@ from .version import __version__
 class Run(HtmlView):
     """A finished run.
 
-    The scenario, its result, its metrics (:func:`shipgrid.metrics.compute_metrics`) and the
-    warnings about its set-up (:func:`scenario_warnings`).
+    The scenario, its result, its metrics (:func:`shipgrid.metrics.compute_metrics`), the
+    warnings about its set-up (:func:`scenario_warnings`) and, with an estimator in its
+    measurement step, what the estimator recorded (its estimates, at the samples of
+    ``result``); None without one.
     """
 
     scenario: Scenario
     result: SimulationResult
     metrics: Metrics
     warnings: tuple[str, ...] = ()
+    estimates: EstimatorRecord | None = None
 
     @cached_property
     def assessment(self) -> tuple[RunStatus, list[str]]:
@@ -84,5 +88,5 @@ class Run(HtmlView):
         """
         path = Path(out)
         write_run(path, self.result, self.summary, dense=dense,
-                  events=event_times(self.scenario))
+                  events=event_times(self.scenario), estimates=self.estimates)
         return path

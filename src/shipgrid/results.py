@@ -235,6 +235,15 @@ class SimulationResult(HtmlView):
         return np.where(self.sample_live > 0, v, np.nan)
 
     @cached_property
+    def bus_loads(self) -> FloatArray:
+        """The load of every bus, P_CPL,b + P_PPL,b (W), holding just after each t_k.
+
+        Shape ``(N+1, n_b)`` (``grid.bus_names`` order; one column for a grid without buses);
+        0 where a bus is dead.
+        """
+        return self.loads[:, 0::2] + self.loads[:, 1::2]
+
+    @cached_property
     def currents(self) -> FloatArray:
         """Unit currents (A), shape ``(N+1, n_units)``, in ``grid.ordered_units`` order."""
         return self.x[:, self.model.current_slice]
@@ -302,8 +311,7 @@ class SimulationResult(HtmlView):
         if name in ("P_CPL", "P_PPL"):
             return self.loads[:, (0 if name == "P_CPL" else 1)::2].sum(axis=1)
         if name.startswith("P_load_") and name[7:] in self.grid.bus_names:
-            b = self.grid.bus_names.index(name[7:])
-            return self.loads[:, 2 * b] + self.loads[:, 2 * b + 1]
+            return self.bus_loads[:, self.grid.bus_names.index(name[7:])]
         raise ConfigError(f"unknown signal {name!r}; known: {list(self.signal_units)}")
 
     def columns(self) -> dict[str, FloatArray]:

@@ -17,16 +17,76 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..arrays import FloatArray
+from ..results import SimulationResult
 from .model import AugmentedModel
 from .settings import EstimationSettings
 
 DIVERGED_FRACTION = 0.5
 """The estimate has diverged when more than this fraction of the windows exceed the bound."""
+ESTIMATE_SUFFIX = "_est"
+"""What ends the name of an estimate's column in ``estimation.csv``: ``Vo_est`` beside ``Vo``."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EstimatorRecord:
+    """What an estimator recorded, one row per sample it estimated, t_0, t_1, …
+
+    A copy of the :class:`Estimator`'s records (:meth:`Estimator.record`), which a
+    :class:`~shipgrid.record.Run` carries into its folder and its report.
+
+    Attributes
+    ----------
+    estimator
+        Its name (``ekf``, ``mhe``).
+    times
+        The wall time of every estimate (s), shape ``(n,)``.
+    nis
+        The normalised innovation squared ε_k of every sample, shape ``(n,)``.
+    states
+        The estimates x̂_k, shape ``(n, nx)``, in the model's state order.
+    loads
+        Every bus's load as the estimator has it (W), shape ``(n, n_b)``: the forecast's
+        P_CPL,b + P_PPL,b of the interval plus the estimated deviation p̂_b.
+    """
+
+    estimator: str
+    times: FloatArray
+    nis: FloatArray
+    states: FloatArray
+    loads: FloatArray
+
+    def samples(self, result: SimulationResult) -> int:
+        """How many samples of ``result`` have an estimate: at most its steps.
+
+        A run that stops at step k after its estimate has one estimate more than steps.
+        """
+        return min(len(self.times), result.n_steps)
+
+    def columns(self, result: SimulationResult) -> dict[str, FloatArray]:
+        """``estimation.csv`` by column (docs/outputs.md §7): the estimates beside the truth.
+
+        ``t``; every state of :meth:`~shipgrid.plant.model.GridModel.state_names`, the
+        plant's at t_k (``result.x``) then the estimate (its name and
+        :data:`ESTIMATE_SUFFIX`); every bus's load ``P_load_<bus>``, the plant's just after
+        t_k (:attr:`~shipgrid.results.SimulationResult.bus_loads`) then the estimate; ``nis``.
+        One row per sample of :meth:`samples`.
+        """
+        n = self.samples(result)
+        cols = {"t": result.t[:n]}
+        for i, name in enumerate(result.model.state_names):
+            cols[name] = result.x[:n, i]
+            cols[name + ESTIMATE_SUFFIX] = self.states[:n, i]
+        for b, bus in enumerate(result.grid.bus_names):
+            cols[f"P_load_{bus}"] = result.bus_loads[:n, b]
+            cols[f"P_load_{bus}{ESTIMATE_SUFFIX}"] = self.loads[:n, b]
+        cols["nis"] = self.nis[:n]
+        return cols
 
 
 class Estimator(ABC):
@@ -90,6 +150,22 @@ class Estimator(ABC):
         self.states.append(x_hat)
         self.disturbances.append(p_hat)
         return x_hat.copy(), forecast
+
+    def record(self) -> EstimatorRecord:
+        """A copy of the records so far, every bus's estimated load made up.
+
+        The load of bus b is the model's P_b of the forecast's loads plus E p̂_k
+        (:meth:`~shipgrid.plant.model.GridModel.bus_power`): the forecast's P_CPL,b + P_PPL,b
+        plus p̂_b.
+        """
+        m, e = self.aug.model, self.aug.disturbance_map
+        loads = [np.atleast_1d(m.bus_power(d + e @ p))
+                 for d, p in zip(self.loads, self.disturbances, strict=True)]
+        return EstimatorRecord(
+            estimator=self.name, times=np.asarray(self.times, float),
+            nis=np.asarray(self.nis, float),
+            states=np.asarray(self.states, float).reshape(-1, self.aug.nx),
+            loads=np.asarray(loads, float).reshape(-1, m.n_buses))
 
     def innovation_test(self) -> dict[str, Any]:
         """The windowed sum of ε_k against its χ² bound (module docstring).

@@ -139,28 +139,26 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
     -------
     dict
         ``estimator``; ``rmse_V``, ``rmse_A`` (the voltage and current states) and
-        ``rmse_load_W`` (each bus's constant-power load, the forecast's plus p̂, against the
-        plant's at t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
+        ``rmse_load_W`` (each bus's load, the forecast's plus p̂,
+        :attr:`~.base.EstimatorRecord.loads`, against the plant's just after t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
         steady windows with and without it, ``offset_removed_V`` their difference;
         ``step_us`` median and worst of the estimator's steps; ``compiled`` (or why not);
         ``failures`` the samples whose estimate fell back (the MHE's on its EKF's);
         ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`).
     """
-    m = observer.aug.model
-    n = min(len(observer.states), result.n_steps)
-    truth, est = result.x[:n], np.asarray(observer.states[:n])
-    loads = np.asarray(observer.loads[:n])[:, 0::2] + np.asarray(observer.disturbances[:n])
+    record = observer.record()
+    n = record.samples(result)
     offsets = [abs(v) for v in steady_offsets(result, breakpoints)]
     base = None if without is None else [abs(v) for v in steady_offsets(without, breakpoints)]
     offset = float(np.mean(offsets)) if offsets else None
     offset_without = float(np.mean(base)) if base else None
-    times = np.asarray(observer.times) * 1e6
-    rmse_v, rmse_a = state_rmse(m, est, truth)
+    times = record.times * 1e6
+    rmse_v, rmse_a = state_rmse(observer.aug.model, record.states[:n], result.x[:n])
     return {
         "estimator": observer.name,
         "rmse_V": rmse_v,
         "rmse_A": rmse_a,
-        "rmse_load_W": _rmse(loads, result.loads[:n, 0::2]),
+        "rmse_load_W": _rmse(record.loads[:n], result.bus_loads[:n]),
         "offset_V": offset,
         "offset_without_V": offset_without,
         "offset_removed_V": (None if offset is None or offset_without is None

@@ -20,12 +20,14 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from plotly.graph_objects import Figure as PlotlyFigure
 
+    from ..estimation.base import EstimatorRecord
     from ..plant.profiles import LoadProfile
     from ..results import SimulationResult
+from ..estimation.base import ESTIMATE_SUFFIX
 from ..markup import esc
 from ..plant.grid import UnitKind
 from ..results import UNIT_COLORS
-from .labels import MW, controller_label, profile_curve
+from .labels import ESTIMATION_TITLE, MW, controller_label, profile_curve
 
 PLOT_BUCKETS = 1000
 """Buckets of the min–max decimation of a zoomable trace (at most two points each)."""
@@ -392,6 +394,37 @@ def ratings_figure(result: SimulationResult) -> PlotlyDict | None:
                    "Unit currents at the samples against their ratings (dashed)"
                    + (" and states of charge at the samples against their windows (shaded)"
                       if socs else ""))
+
+
+def estimation_figure(result: SimulationResult, estimates: EstimatorRecord) -> PlotlyDict:
+    """Every bus's load, the plant's and the estimator's, and the error of its bus voltages.
+
+    At the samples the estimator estimated, from the columns of ``estimation.csv``
+    (:meth:`~shipgrid.estimation.base.EstimatorRecord.columns`): top, each bus's load in its
+    colour, as the plant drew it just after t_k (solid) and as the estimator has it, the
+    forecast's plus p̂ (dashed), each held over its interval (MW); bottom, the estimated
+    bus voltage less the plant's, V̂_b − V_b (V).
+    """
+    cols = estimates.columns(result)
+    t = cols["t"]
+    data = []
+    for b, bus in enumerate(result.grid.bus_names):
+        c, name = UNIT_COLORS[b % len(UNIT_COLORS)], f"P_load_{bus}"
+        for what, col, dash in (("as the plant drew it", name, "solid"),
+                                ("estimated", name + ESTIMATE_SUFFIX, "dash")):
+            data.append(_line(t, cols[col] * MW, 1, name=f"load of {esc(bus)}, {what}",
+                              legendgroup=bus, mode="lines",
+                              line={"width": 1.4, "color": c, "dash": dash, "shape": "hv"}))
+    for b, vo in enumerate(result.model.bus_state_names):
+        data.append(_line(t, cols[vo + ESTIMATE_SUFFIX] - cols[vo], 2,
+                          name=f"{esc(vo)}: estimated − plant's", mode="lines+markers",
+                          line={"width": 1.2, "color": UNIT_COLORS[b % len(UNIT_COLORS)]},
+                          marker={"size": 3}))
+    layout = _stacked_layout(2, 0.08)
+    layout["yaxis"]["title"] = {"text": "bus load (MW)"}
+    layout["yaxis2"]["title"] = {"text": "estimate − plant (V)"}
+    layout["xaxis2"]["title"] = {"text": "time (s)"}
+    return _finish(data, layout, 560, ESTIMATION_TITLE)
 
 
 def plot_voltage_interactive(results: Mapping[str, SimulationResult],

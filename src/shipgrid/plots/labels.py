@@ -55,6 +55,12 @@ def controller_label(name: str, html: bool = False) -> str:
     return re.sub(r"\$\^(\w+)\$", r"<sup>\1</sup>", esc(text))
 
 
+ESTIMATION_TITLE = ("Estimator, at the samples: every bus's load as the plant drew it and as "
+                    "estimated (MW), and the error of the estimated bus voltage (V)")
+"""The title of the report's figure of a run's estimates
+(:func:`~shipgrid.plots.interactive.estimation_figure`)."""
+
+
 OVERLAY_STEMS = ("compare_voltage", "compare_dv", "compare_powers")
 """File stems of :func:`~shipgrid.plots.compare.overlay_figures`, in its order."""
 

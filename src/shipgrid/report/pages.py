@@ -36,6 +36,7 @@ if TYPE_CHECKING:
 from ..markup import esc
 from ..metrics import find_metric, metric, saving_key
 from ..plots.interactive import (
+    estimation_figure,
     load_figure,
     magnitude_duration_figure,
     powers_figure,
@@ -114,6 +115,8 @@ def run_report_html(run: Run, figures: Mapping[str, Figure | str | Path] | None 
     ratings = ratings_figure(r) if r.n_steps else None
     if ratings is not None:
         series += plotly_div(ratings, "plot-ratings")
+    if run.estimates is not None and r.n_steps:
+        series += plotly_div(estimation_figure(r, run.estimates), "plot-estimation")
     limits = [(lim["lower"], lim["upper"], lim["max_s"])
               for lim in (compliance or {}).get("limits", [])]
     md = magnitude_duration_figure(r, limits) if r.n_steps else None
@@ -146,8 +149,9 @@ def write_run_report(run: Run, path: str | Path,
     (voltage, events, sharing, energy, limits, timing), the other zoomable figures (the unit
     powers, from the dense output, decimated, when the run has one; the load profile; the
     currents against their ratings and the states of charge against their windows, where the
-    grid has them; the magnitude and duration of every bus's excursions; the solver's time
-    per step), static figures if given, the solver statistics and the scenario. The page needs no
+    grid has them; with an estimator, every bus's load as the plant drew it and as
+    estimated and the error of the estimated bus voltage; the magnitude and duration of every
+    bus's excursions; the solver's time per step), static figures if given, the solver statistics and the scenario. The page needs no
     matplotlib: plotly.js draws its figures in the browser.
 
     Parameters

@@ -219,7 +219,8 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
     too and the degradation is reported under ``metrics["degradation"]``. With an estimator
     the same run without it (the full state measured) is made too, and what the estimator
     did is reported under ``metrics["estimation"]``
-    (:func:`~shipgrid.estimation.build.estimation_summary`).
+    (:func:`~shipgrid.estimation.build.estimation_summary`); its records are the run's
+    ``estimates`` (:meth:`~shipgrid.estimation.base.Estimator.record`), its checkpoints' too.
 
     Parameters
     ----------
@@ -270,7 +271,8 @@ def run_scenario(scenario: Scenario, *, progress: Callable[[int, int], None] | N
                                   solver_options, None, warnings, plant=plant)
         metrics = metrics.with_items(degradation=degradation(
             metrics, compute_metrics(nominal, plan.event_times)))
-    return Run(scenario, result, metrics, warnings)
+    return Run(scenario, result, metrics, warnings,
+               None if observer is None else observer.record())
 
 
 MODE_PERIODS_PER_SAMPLE = 20.0
@@ -369,7 +371,7 @@ def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
     if checkpoint is not None:
         def save(partial: SimulationResult) -> None:
             checkpoint(Run(scenario, partial, compute_metrics(partial, plan.event_times),
-                           warnings))
+                           warnings, None if observer is None else observer.record()))
     measurement = Measurement(unc.noise(plan.model), delay=scenario.measurement.delay,
                               rows=None if len(rows) == plan.model.nx else rows)
     return close_loop(
