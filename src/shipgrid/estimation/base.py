@@ -35,7 +35,7 @@ ESTIMATE_SUFFIX = "_est"
 
 @dataclass(frozen=True, kw_only=True)
 class EstimatorRecord:
-    """What an estimator recorded, one row per sample it estimated, t_0, t_1, …
+    """What an estimator recorded, one row per sample it estimated (t_0, t_1, …).
 
     A copy of the :class:`Estimator`'s records (:meth:`Estimator.record`), which a
     :class:`~shipgrid.record.Run` carries into its folder and its report.

@@ -140,8 +140,9 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
     dict
         ``estimator``; ``rmse_V``, ``rmse_A`` (the voltage and current states) and
         ``rmse_load_W`` (each bus's load, the forecast's plus p̂,
-        :attr:`~.base.EstimatorRecord.loads`, against the plant's just after t_k); ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the
-        steady windows with and without it, ``offset_removed_V`` their difference;
+        :attr:`~.base.EstimatorRecord.loads`, against the plant's just after t_k);
+        ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the steady windows
+        with and without it, ``offset_removed_V`` their difference;
         ``step_us`` median and worst of the estimator's steps; ``compiled`` (or why not);
         ``failures`` the samples whose estimate fell back (the MHE's on its EKF's);
         ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`).

@@ -150,9 +150,10 @@ def write_run_report(run: Run, path: str | Path,
     powers, from the dense output, decimated, when the run has one; the load profile; the
     currents against their ratings and the states of charge against their windows, where the
     grid has them; with an estimator, every bus's load as the plant drew it and as
-    estimated and the error of the estimated bus voltage; the magnitude and duration of every
-    bus's excursions; the solver's time per step), static figures if given, the solver statistics and the scenario. The page needs no
-    matplotlib: plotly.js draws its figures in the browser.
+    estimated and the error of the estimated bus voltage; the magnitude and duration of
+    every bus's excursions; the solver's time per step), static figures if given, the solver
+    statistics and the scenario. The page needs no matplotlib: plotly.js draws its figures in
+    the browser.
 
     Parameters
     ----------
