@@ -221,12 +221,15 @@ def test_ctrl_c_inside_a_checkpoint_stops_the_run_after_its_step_with_the_record
         os.kill(os.getpid(), signal.SIGINT)
         taken.append(len(partial.u))  # reached: the signal did not raise inside it
 
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    r = close_loop(plan, PrimaryControl(4), checkpoint=checkpoint, checkpoint_every=10)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a script
+    try:  # (a library imported by another test may have left SIGINT ignored)
+        r = close_loop(plan, PrimaryControl(4), checkpoint=checkpoint, checkpoint_every=10)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back
+    finally:
+        signal.signal(signal.SIGINT, before)
     assert taken == [10]
     assert not r.complete and r.message == f"interrupted at t = {11 * T_S:.3f} s"
     assert len(r.u) == 11 and r.x.shape[0] == 12 and len(r.cost) == 11
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back
 
 
 def test_simulate_takes_settings_fields_by_name_and_refuses_others():
