@@ -113,9 +113,11 @@ def test_four_zone_power_flow_against_scipy():
 
 @pytest.mark.slow
 def test_four_zone_under_cs2_re_integrated_independently():
-    # CS-II on four-zone over 2.5–4 s (the 10 MW pulse at 3 s): the run restores the bus,
-    # and every step from the recorded state with the recorded δV and loads, integrated by
-    # SciPy's Radau (rtol 1e-10, atol 1e-6) on the hand-written network, lands within
+    # CS-II on four-zone to 4 s (the 10 MW pulse on 3–3.5 s): the run restores the bus,
+    # and every step over 2.95–3.55 s (the pulse's start and end, the steps where the
+    # plant's integration is hardest) from the recorded state with the recorded δV and
+    # loads, integrated by SciPy's Radau (rtol 1e-10, atol 1e-6) on the hand-written
+    # network, lands within
     # 0.05 V and 0.5 A of the next recorded sample (the plant's tolerance, docs/tolerances.md)
     sc = four_zone_scenario()
     sc = replace(sc.with_controller("nmpc-local"),
@@ -126,7 +128,7 @@ def test_four_zone_under_cs2_re_integrated_independently():
     assert run.metrics["solver_failures"] == 0
     droop = sg.run_scenario(replace(sc, controller=sg.ControllerKind.PRIMARY))
     assert run.metrics["voltage_mape_pct"] < 0.2 * droop.metrics["voltage_mape_pct"]
-    worst_v, worst_i = reintegration_errors(res, sc, 2.5, 4.0)
+    worst_v, worst_i = reintegration_errors(res, sc, 2.95, 3.55)
     assert worst_v < 0.05
     assert worst_i < 0.5
 

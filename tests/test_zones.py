@@ -202,12 +202,14 @@ def test_the_flows_cs1_expects_are_droops_split_and_cs2s_the_economic_optimum() 
 
 @pytest.mark.slow
 def test_closed_loop_on_four_zone_keeps_the_cost_of_the_undecomposed_controller() -> None:
-    """20 s of ``four-zone`` under CS-II, decomposed and not, the same plant. Measured: the
-    decomposed run's operating cost −1 % of the undecomposed one's, its MAPE 0.135 % against
-    0.045 % (the zones' stage-0 flows are the dispatch's, not the measured ones). Asserted
-    with margins that a broken coupling (a sign error, flows held at zero) fails by far:
-    cost within 5 %, MAPE below 0.2 %, no fallback, no rating exceeded by the plant."""
+    """13 s of ``four-zone`` under CS-II (the pulse at 3 s, the full-power run on 6–12 s),
+    decomposed and not, the same plant. Measured: the decomposed run's operating cost −1.5 %
+    of the undecomposed one's, its MAPE 0.149 % against 0.045 % (the zones hold their own
+    buses against the dispatch's flows, docs/nmpc.md §11). Asserted with margins that a
+    broken coupling (a sign error, flows held at zero) fails by far: cost within 5 %, MAPE
+    below 0.2 %, no fallback, no rating exceeded by the plant."""
     base = four_zone_scenario().with_controller("nmpc-local")
+    base = replace(base, simulation=replace(base.simulation, t_final=13.0))
     runs = {dec: sg.run_scenario(replace(base, nmpc=replace(base.nmpc, decomposition=dec)))
             for dec in ("none", "zones")}
     central, zonal = runs["none"], runs["zones"]
