@@ -5,6 +5,7 @@ plant's truth."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -17,13 +18,14 @@ from shipgrid.estimation.build import make_observer, steady_offsets
 from shipgrid.estimation.ekf import ExtendedKalmanFilter
 from shipgrid.estimation.model import AugmentedModel
 from shipgrid.estimation.settings import EstimationSettings
-from shipgrid.loop.measurement import Measurement, MeasurementSettings
+from shipgrid.loop.measurement import Measurement, MeasurementSettings, Observer
 from shipgrid.loop.plan import RunPlan
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.paper import paper_grid, paper_limits_grid
 from shipgrid.plant.profiles import LoadProfile
 from shipgrid.plant.signals import Constant
 from shipgrid.plant.uncertainty import UncertaintySettings
+from shipgrid.results import SimulationResult
 from shipgrid.scenario import Scenario, paper_scenario
 from shipgrid.settings import ControllerKind, SimulationSettings
 from shipgrid.simulate import close_loop
@@ -100,6 +102,26 @@ def test_the_tables_round_trip() -> None:
         EstimationSettings(estimator="ukf")
 
 
+def model_error_case() -> tuple[GridModel, RunPlan, tuple[int, ...],
+                                Callable[[Observer | None], SimulationResult]]:
+    """CS-I on a constant 18 MW load for 4 s, its model's R, L, C 10 % off: the model it
+    believes, the plan, the measured rows (bus voltage and unit currents) and the closed
+    loop under an observer (None: the full state measured, no estimator)."""
+    grid = paper_grid()
+    believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
+    plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
+                         SimulationSettings(t_final=4.0, t_s=T_S))
+    rows = tuple(MeasurementSettings(signals=UNITS).rows(plan.model.state_names))
+
+    def run(observer: Observer | None) -> SimulationResult:
+        controller = make_controller(ControllerKind.NMPC_CENTRAL, believed,
+                                     paper_scenario().nmpc, T_S)
+        return close_loop(plan, controller, observer=observer,
+                          measurement=Measurement(rows=None if observer is None else rows))
+
+    return believed, plan, rows, run
+
+
 def test_the_ekf_removes_the_offset_of_a_model_error() -> None:
     """CS-I on a constant 18 MW load for 4 s, its model's R, L, C 10 % off, the bus voltage
     and unit currents measured without noise (the full state without the estimator).
@@ -110,18 +132,8 @@ def test_the_ekf_removes_the_offset_of_a_model_error() -> None:
     model: every unit current (V_ref + δV − Vo)/R' is the plant's over 1.1, so the load
     the model's bus balance needs is Vo Σ I / 1.1 = 18 MW / 1.1 = 16.36 MW (within 0.5 %
     at 4 s, still converging by ~0.1 %); the biases take the currents' difference."""
-    grid = paper_grid()
-    believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
-    plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
-                         SimulationSettings(t_final=4.0, t_s=T_S))
-    rows = MeasurementSettings(signals=UNITS).rows(plan.model.state_names)
-
-    def run(observer):
-        controller = make_controller(ControllerKind.NMPC_CENTRAL, believed,
-                                     paper_scenario().nmpc, T_S)
-        return close_loop(plan, controller, observer=observer,
-                          measurement=Measurement(rows=None if observer is None else rows))
-
+    believed, plan, rows, run = model_error_case()
+    grid = plan.grid
     ekf = ExtendedKalmanFilter(AugmentedModel(believed, T_S, rows),
                                EstimationSettings(estimator="ekf"), plan.x0,
                                plan.profile.loads(0.0, grid), compiled=False)

@@ -12,24 +12,17 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 import pytest
+from test_estimation import model_error_case
 
-from shipgrid.controllers.factory import make_controller
 from shipgrid.errors import ConfigError
 from shipgrid.estimation.build import make_observer, steady_offsets
 from shipgrid.estimation.ekf import PRIOR_FRACTION, ExtendedKalmanFilter, covariances
 from shipgrid.estimation.mhe import MovingHorizonEstimator, state_bounds
 from shipgrid.estimation.model import AugmentedModel
 from shipgrid.estimation.settings import EstimationSettings
-from shipgrid.loop.measurement import Measurement, MeasurementSettings
-from shipgrid.loop.plan import RunPlan
+from shipgrid.loop.measurement import MeasurementSettings
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.paper import paper_grid, paper_limits_grid
-from shipgrid.plant.profiles import LoadProfile
-from shipgrid.plant.signals import Constant
-from shipgrid.plant.uncertainty import UncertaintySettings
-from shipgrid.scenario import paper_scenario
-from shipgrid.settings import ControllerKind, SimulationSettings
-from shipgrid.simulate import close_loop
 
 T_S = 0.05
 UNITS = ("Vo*", "I_SG*", "I_B*", "I_SC*")
@@ -215,18 +208,8 @@ def test_the_mhe_removes_the_offset_of_a_model_error_like_the_ekf() -> None:
     4.10 V off V_ref (the mean of the run's second half); with the EKF 0.065 V, with the
     MHE 0.065 V (its window N = 10, its arrival cost the EKF's): both below 0.5 V, the MHE
     within 0.1 V of the EKF."""
-    grid = paper_grid()
-    believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
-    plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
-                         SimulationSettings(t_final=4.0, t_s=T_S))
-    rows = MeasurementSettings(signals=UNITS).rows(plan.model.state_names)
-
-    def run(observer):
-        controller = make_controller(ControllerKind.NMPC_CENTRAL, believed,
-                                     paper_scenario().nmpc, T_S)
-        return close_loop(plan, controller, observer=observer,
-                          measurement=Measurement(rows=None if observer is None else rows))
-
+    believed, plan, rows, run = model_error_case()
+    grid = plan.grid
     estimators = [kind(AugmentedModel(believed, T_S, rows), EstimationSettings(estimator=name),
                        plan.x0, plan.profile.loads(0.0, grid), compiled=False)
                   for kind, name in ((ExtendedKalmanFilter, "ekf"),

@@ -10,10 +10,8 @@ import csv
 import ctypes
 import functools
 import json
-import re
 import shutil
 import subprocess
-import zipfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,6 +23,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.model_description import read_model_description
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
+from test_fmi import _rewritten
 
 from shipgrid.cli import main
 from shipgrid.controllers.codegen import compiler
@@ -114,18 +113,6 @@ def test_droop_events_run_on_the_fmu_as_on_shipgrids_plant(tmp_path: Path,
         assert run.metrics[key] == pytest.approx(native.metrics[key], rel=REL_TOL), key
     plain = run_scenario(replace(s, events=s.events[1:2]))
     assert np.abs(plain.result.x - native.result.x)[:, amps].max() > 50 * A_TOL
-
-
-def _rewritten(fmu: Path, out: Path, old: bytes, new: bytes) -> Path:
-    """``fmu`` with the first match of the pattern ``old`` in its description replaced."""
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w") as dst:
-        for info in src.infolist():
-            data = src.read(info.filename)
-            if info.filename == "modelDescription.xml":
-                data, n = re.subn(old, new, data, count=1, flags=re.DOTALL)
-                assert n == 1
-            dst.writestr(info, data)
-    return out
 
 
 def test_an_fmu_without_the_event_variables_is_refused_in_one_line(tmp_path: Path) -> None:
