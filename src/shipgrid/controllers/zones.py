@@ -28,10 +28,10 @@ ship: the units of different zones share in proportion to 1/R only as far as the
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from ..errors import ConfigError
 from ..plant.grid import Grid
 from ..plant.model import GridModel
 from .allocation import Mode
-from .base import Action, SettingsForecast, StepStats, StepStatus, followed_model
+from .base import Action, SettingsForecast, StepStats, StepStatus, adapted_to, prepared
 from .dispatch import Dispatch
 from .nmpc import NMPC, NMPCMemory
 from .settings import Decomposition, NMPCSettings
@@ -91,7 +91,7 @@ def problems(model: GridModel) -> tuple[tuple[str, tuple[str, ...]], ...]:
     out = []
     for members in sorted((m for m in parts if m), key=lambda m: min(map(names.index, m))):
         buses = tuple(b for b in names if b in members)
-        whole = next((g for g in labels if set(g) == members), None)
+        whole = any(set(g) == members for g in labels)
         label = grid.buses[names.index(buses[0])].zone
         out.append((label or buses[0] if whole else "+".join(buses), buses))
     return tuple(out)
@@ -218,8 +218,8 @@ def zone_model(model: GridModel, buses: Sequence[str]) -> GridModel | None:
                      closed=tuple(model.line_closed[i] for i in lines))
 
 
-def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSettings,
-          t_s: float, mode: Mode, options: dict[str, Any]) -> Zone:
+def _zone(model: GridModel, name: str, buses: Sequence[str],
+          controller: Callable[[GridModel], NMPC]) -> Zone:
     sub = zone_model(model, buses)
     empty = np.zeros(0, dtype=np.int64)
     if sub is None or not any(sub.live_islands):  # dead in the ship: nothing to decide
@@ -238,7 +238,7 @@ def _zone(model: GridModel, name: str, buses: Sequence[str], settings: NMPCSetti
                 cuts.append(Cut(line=i, bus=bus_names.index(end), column=2 * local[end],
                                 sign=sign))
     return Zone(
-        name=name, buses=tuple(buses), controller=NMPC(sub, settings, t_s, mode, options),
+        name=name, buses=tuple(buses), controller=controller(sub),
         states=np.array([where[n] for n in sub.state_names], dtype=np.int64),
         inputs=np.array([ship_inputs.index(u.name) for u in sub.grid.resistive],
                         dtype=np.int64),
@@ -280,6 +280,12 @@ class ZonalNMPC(SettingsForecast):
         CS-I (one δV per island of a zone) or CS-II (one per unit).
     solver_options
         Raw options of every zone's solver (:class:`~shipgrid.controllers.nmpc.NMPC`).
+    prepared
+        The controllers built for other plant models (:func:`~.base.prepared`), shared by
+        the copies.
+    built
+        Every zone's controller by the zone's model, shared by the copies: a zone whose
+        own model a fault leaves unchanged keeps its built problem.
     """
 
     model: GridModel
@@ -289,6 +295,7 @@ class ZonalNMPC(SettingsForecast):
     solver_options: dict[str, Any] = field(default_factory=dict)
     prepared: dict[GridModel, ZonalNMPC] = field(default_factory=dict, compare=False,
                                                  repr=False)
+    built: dict[GridModel, NMPC] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if not self.model.grid.is_network:
@@ -303,8 +310,15 @@ class ZonalNMPC(SettingsForecast):
     @cached_property
     def zones(self) -> tuple[Zone, ...]:
         """Every zone's problem on the model's topology (:func:`problems`)."""
-        return tuple(_zone(self.model, name, buses, self.settings, self.t_s, self.mode,
-                           self.solver_options) for name, buses in problems(self.model))
+        return tuple(_zone(self.model, name, buses, self._controller)
+                     for name, buses in problems(self.model))
+
+    def _controller(self, zone: GridModel) -> NMPC:
+        """The zone's NMPC on its model ``zone``: the one built before, else a new one."""
+        if zone not in self.built:
+            self.built[zone] = NMPC(zone, self.settings, self.t_s, self.mode,
+                                    self.solver_options)
+        return self.built[zone]
 
     @cached_property
     def dispatch(self) -> Dispatch:
@@ -341,38 +355,19 @@ class ZonalNMPC(SettingsForecast):
                     + (f"; each zone's path: {first.reason}" if first.reason else "")))
 
     def adapted(self, plant: GridModel) -> ZonalNMPC:
-        """The controller after the plant changed: every zone on the new model.
+        """The controller after the plant changed (:func:`~.base.adapted_to`).
 
-        With ``settings.follow_plant`` (else itself); a zone whose own model is unchanged
-        keeps its built problem.
+        Every zone on the new model; a zone whose own model is unchanged keeps its built
+        problem (:attr:`built`).
         """
-        model = followed_model(self.model, plant, self.settings.follow_plant)
-        if model is self.model:
-            return self
-        if model in self.prepared:
-            return self.prepared[model]
-        return self._rebuilt(model)
-
-    def _rebuilt(self, model: GridModel) -> ZonalNMPC:
-        new = replace(self, model=model)
-        built = {z.controller.model: z.controller for z in self.zones if z.controller}
-        object.__setattr__(new, "zones", tuple(
-            replace(z, controller=built.get(z.controller.model, z.controller))
-            if z.controller else z for z in new.zones))
-        return new
+        return cast(ZonalNMPC, adapted_to(self, plant))
 
     def prepare(self, models: Sequence[GridModel]) -> ZonalNMPC:
-        """The controller with every zone's problem built, for its model and ``models``."""
-        for z in self.zones:
-            if z.controller:
-                z.controller.solver  # noqa: B018  (built now, not at the first step)
-        if self.settings.prebuild and self.settings.follow_plant:
-            for m in models:
-                if m != self.model and m not in self.prepared:
-                    other = self._rebuilt(m)
-                    other.prepare(())
-                    self.prepared[m] = other
-        return self
+        """The controller with its zones' problems for the plant ``models`` built ahead.
+
+        :func:`~.base.prepared`; its own model's are built at :meth:`start`.
+        """
+        return cast(ZonalNMPC, prepared(self, models, _build))
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> ZonalMemory:
         """Every zone's controller started at its part of ``x0`` (warmed, as the NMPC is)."""
@@ -406,6 +401,13 @@ class ZonalNMPC(SettingsForecast):
             if action.stats is not None:
                 stats.append(action.stats)
         return Action(u=u, memory=ZonalMemory(out, u), stats=_combined(stats))
+
+
+def _build(controller: ZonalNMPC) -> None:
+    """Build (and compile) every zone's problem of ``controller``."""
+    for z in controller.zones:
+        if z.controller is not None:
+            z.controller.solver  # noqa: B018  (built now, not at the first step)
 
 
 def _combined(stats: Sequence[StepStats]) -> StepStats:
