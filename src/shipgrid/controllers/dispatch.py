@@ -69,21 +69,32 @@ class Dispatch:
         island = np.array([m.bus_island[m.unit_bus[c]] for c in cols], dtype=np.int64)
         return cols, weight, lo, hi, island
 
+    @cached_property
+    def _islands(self) -> tuple[tuple[list[int], np.ndarray], ...]:
+        """Each island's buses and the mask of its dispatched units (in :attr:`_units`)."""
+        m, island = self.model, self._units[4]
+        return tuple(([b for b in range(m.n_buses) if m.bus_island[b] == k], island == k)
+                     for k in np.unique(island))
+
+    def _demand(self, loads: FloatArray) -> FloatArray:
+        """P_b / V_ref of every bus (A; 0 on a dead bus), for every row of ``loads``."""
+        m = self.model
+        return m.bus_power(loads.T).T / m.grid.V_ref * m.bus_live
+
     def currents(self, loads: FloatArray) -> FloatArray:
         """I_k of the dispatch for every row of ``loads`` (d = [P_CPL,b, P_PPL,b, …], W).
 
         Returns shape ``(rows, n_r)``, zero for a unit that is not dispatched. A load beyond
         the island's ratings puts every unit at its upper bound.
         """
-        m = self.model
-        loads = np.atleast_2d(loads)
-        cols, weight, lo, hi, island = self._units
-        demand = m.bus_power(loads.T).T / m.grid.V_ref * m.bus_live  # (rows, buses), A
-        out = np.zeros((loads.shape[0], m.n_resistive))
-        for k in np.unique(island):
-            here = island == k
-            need = demand[:, [b for b in range(m.n_buses) if m.bus_island[b] == k]].sum(1)
-            out[:, cols[here]] = _water_fill(need, weight[here], lo[here], hi[here])
+        return self._currents(self._demand(np.atleast_2d(loads)))
+
+    def _currents(self, demand: FloatArray) -> FloatArray:
+        cols, weight, lo, hi, _ = self._units
+        out = np.zeros((demand.shape[0], self.model.n_resistive))
+        for buses, here in self._islands:
+            out[:, cols[here]] = _water_fill(demand[:, buses].sum(1), weight[here], lo[here],
+                                             hi[here])
         return out
 
     @cached_property
@@ -115,14 +126,14 @@ class Dispatch:
         For every row of ``loads``; shape ``(rows, n_lines)``, zero on an open line.
         """
         m = self.model
-        loads = np.atleast_2d(loads)
-        inject = -m.bus_power(loads.T).T / m.grid.V_ref * m.bus_live
-        np.add.at(inject.T, list(m.unit_bus[: m.n_resistive]), self.currents(loads).T)
+        demand = self._demand(np.atleast_2d(loads))
+        inject = -demand
+        np.add.at(inject.T, list(m.unit_bus[: m.n_resistive]), self._currents(demand).T)
         lu, free, g, src, dst = self._network
         theta = np.zeros_like(inject)
         if lu is not None:
             theta[:, free] = lu.solve(np.ascontiguousarray(inject[:, free].T)).T
-        out = np.zeros((loads.shape[0], m.n_lines))
+        out = np.zeros((demand.shape[0], m.n_lines))
         out[:, np.flatnonzero(m.line_closed)] = (theta[:, src] - theta[:, dst]) * g
         return out
 
