@@ -288,3 +288,14 @@ def test_the_water_filling_beyond_its_knots_and_its_bounds() -> None:
     np.testing.assert_allclose(got, [[30.0, 10.0], [0.0, 0.0], [3.0, 6.0]], atol=1e-12)
     got = _water_fill(np.array([-20.0]), w, np.array([-inf, -5.0]), np.array([5.0, 5.0]))
     np.testing.assert_allclose(got, [[-15.0, -5.0]], atol=1e-12)
+
+
+def test_a_bad_zone_in_a_file_is_refused_naming_it_not_the_bus_name() -> None:
+    """The "(written …)" note a refused quantity gets is for text written as a number with
+    its unit: a refused zone names the zone's own text, not the bus's name."""
+    d = four_zone_scenario().to_dict()
+    d["grid"]["buses"][0]["zone"] = "Z 1"
+    with pytest.raises(ConfigError) as err:
+        sg.Scenario.from_dict(d)
+    assert "zone of bus Z1P" in str(err.value) and "got 'Z 1'" in str(err.value)
+    assert "written" not in str(err.value)

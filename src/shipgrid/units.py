@@ -227,6 +227,13 @@ def as_written(data: Mapping[str, Any]) -> Iterator[None]:
     except ConfigError as err:
         message = str(err)
         for key, value in data.items():
-            if isinstance(value, str) and re.search(rf"(?<!\w){re.escape(key)}\b", message):
+            if (isinstance(value, str) and _is_quantity(value)
+                    and re.search(rf"(?<!\w){re.escape(key)}\b", message)):
                 raise ConfigError(f'{message} (written "{value}")') from None
         raise
+
+
+def _is_quantity(text: str) -> bool:
+    """Whether ``text`` is written as a quantity, a number and its unit (not a name)."""
+    m = _NUMBER.fullmatch(text)
+    return m is not None and bool(m.group(2))
