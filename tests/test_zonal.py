@@ -223,6 +223,7 @@ def test_the_scale_goals_judge_what_was_measured():
     rows = [_row(b, "cs2", 0.25 * b) for b in (4, 8, 16, 32)]
     rows += [_row(b, "plant", 0.0, plant_ms=0.1 * b) for b in (4, 8, 16, 32)]
     rows += [{"zones": 8, "buses": 16, "series": "rti", "error": "RuntimeError: boom"}]
+    rows += [_row(16, "rti-zones", 2.5, prepare_ms=2.1, feedback_ms=0.4)]
     res = {"t_final": 20.0, "rows": rows, "exponents": exponents(rows)}
     assert res["exponents"]["cs2"] == pytest.approx(1.0)
     goals = {g: ok for g, _, ok in scale_goals(res)}
@@ -232,6 +233,10 @@ def test_the_scale_goals_judge_what_was_measured():
     assert goals["32 buses cs2 worst step ≤ 50 ms"] is True  # 24 ms
     assert goals["fitted exponent of cs2 against buses ≤ 1.3"] is True
     assert goals["plant ≤ 5 ms per sample at 32 buses"] is True  # 3.2 ms
+    # the RTI judged on its whole step (2.5 ms), its feedback (0.4 ms) reported beside it
+    assert goals["16 buses rti-zones median ≤ 1 ms"] is False
+    assert goals["16 buses rti-zones feedback (the latency from measurement to input; the "
+                 "goal is on the whole step) ≤ 1 ms"] is True
     text = "\n".join(scale_markdown(res))
     assert "failed: RuntimeError: boom" in text
     assert "cs2 1.00" in text

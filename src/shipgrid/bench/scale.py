@@ -214,6 +214,13 @@ def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
                 what = "worst step" if key == "max_ms" else "median"
                 out.append((f"{buses} buses {series} {what} ≤ {limit:g} ms",
                             f"{r[key]:.2f} ms ({r['solver']})", r[key] <= limit))
+    for buses, limit in ((16, 1.0), (32, 3.0)):  # the RTI's latency beside its whole step
+        for series in _measured_as("rti"):
+            r = at(buses, series)
+            if r is not None and math.isfinite(r["feedback_ms"]):
+                out.append((f"{buses} buses {series} feedback (the latency from measurement "
+                            f"to input; the goal is on the whole step) ≤ {limit:g} ms",
+                            f"{r['feedback_ms']:.2f} ms", r["feedback_ms"] <= limit))
     for series in ("cs1", "cs2", "rti", "cs1-zones", "cs2-zones", "rti-zones"):
         r = at(16, series)
         if r is not None:
