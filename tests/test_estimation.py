@@ -73,8 +73,8 @@ def test_detectability_names_what_no_signal_sees() -> None:
 
 def test_measurement_settings_and_their_refusals() -> None:
     """Patterns pick states in state order; one that matches none, an empty list and a
-    reduced measurement without an estimator are refused naming the field; an estimator
-    refuses a delay."""
+    reduced measurement without an estimator are refused naming the field; so are a bad
+    delay for an estimator, and an estimator whose delay is not the measurement's."""
     names = GridModel(paper_grid()).state_names
     assert MeasurementSettings().rows(names) == tuple(range(len(names)))
     assert MeasurementSettings(signals=("I_SG*", "Vo")).rows(names) == (0, 1, 2)
@@ -88,8 +88,17 @@ def test_measurement_settings_and_their_refusals() -> None:
     with pytest.raises(ConfigError, match="Vc_SCa, Vc_SCb not measured.*estimation.estimator"):
         close_loop(plan, controller, measurement=Measurement(rows=(0, 1, 2, 3, 4, 5, 6)))
     model, x0, d0 = _point(paper_grid())
-    with pytest.raises(ConfigError, match="measurement.delay = 2"):
-        make_observer(EstimationSettings(estimator="ekf"), model, T_S, (0,), x0, d0, delay=2)
+    for bad in (-1, 1.5):
+        with pytest.raises(ConfigError, match="measurement.delay") as err:
+            make_observer(EstimationSettings(estimator="ekf"), model, T_S, (0,), x0, d0,
+                          delay=bad)
+        assert "\n" not in str(err.value)
+    ekf = ExtendedKalmanFilter(AugmentedModel(model, T_S, tuple(range(model.nx))),
+                               EstimationSettings(estimator="ekf"), x0, d0, compiled=False,
+                               delay=1)
+    with pytest.raises(ConfigError, match="measurement.delay = 2, but the estimator ekf "
+                                          "assumes 1"):
+        close_loop(plan, controller, measurement=Measurement(delay=2), observer=ekf)
 
 
 def test_the_tables_round_trip() -> None:

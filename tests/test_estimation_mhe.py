@@ -16,9 +16,9 @@ from test_estimation import model_error_case
 
 from shipgrid.errors import ConfigError
 from shipgrid.estimation.build import make_observer, steady_offsets
-from shipgrid.estimation.ekf import PRIOR_FRACTION, ExtendedKalmanFilter, covariances
+from shipgrid.estimation.ekf import ExtendedKalmanFilter
 from shipgrid.estimation.mhe import MovingHorizonEstimator, state_bounds
-from shipgrid.estimation.model import AugmentedModel
+from shipgrid.estimation.model import PRIOR_FRACTION, AugmentedModel, covariances
 from shipgrid.estimation.settings import EstimationSettings
 from shipgrid.loop.measurement import MeasurementSettings
 from shipgrid.plant.model import GridModel

@@ -63,12 +63,13 @@ def test_estimation_csv_holds_the_estimates_beside_the_plant(runs, tmp_path):
     assert est is not None and est.estimator == "ekf"
     header, cols = _read(run.write(tmp_path / "run") / "estimation.csv")
     names = GridModel(r.grid).state_names
-    assert header == ["t", *(c for n in names for c in (n, f"{n}_est")),
+    assert header == ["t", "t_measured", *(c for n in names for c in (n, f"{n}_est")),
                       "P_load_bus", "P_load_bus_est", "nis"]
     n = r.n_steps
     assert len(cols["t"]) == n == len(est.times)
     close = {"rtol": 1e-9, "atol": 1e-9}  # ten significant digits
     np.testing.assert_allclose(cols["t"], r.t[:n], **close)
+    np.testing.assert_allclose(cols["t_measured"], r.t[:n], **close)  # undelayed
     for i, name in enumerate(names):
         np.testing.assert_allclose(cols[name], r.x[:n, i], **close)
         np.testing.assert_allclose(cols[f"{name}_est"], est.states[:, i], **close)
@@ -135,14 +136,14 @@ class _Bare(Estimator):
 
     name = "bare"
 
-    def reset(self, x0):
+    def _start(self):
         pass
 
-    def estimate(self, y, forecast):
+    def _update(self, y, interval):
         raise NotImplementedError
 
-    def applied(self, u):
-        pass
+    def _predict(self, z, u, d):
+        raise NotImplementedError
 
 
 @pytest.mark.parametrize("grid", [paper_grid, two_zone_grid], ids=["paper", "two-zone"])
@@ -151,7 +152,8 @@ def test_the_record_is_what_the_estimator_was_handed(grid):
     estimated deviation p̂ of that bus; the states, NIS and times are the estimator's."""
     model = GridModel(grid())
     aug = AugmentedModel(model, 0.05, tuple(range(model.nx)))
-    bare = _Bare(aug, EstimationSettings(estimator="ekf"))
+    bare = _Bare(aug, EstimationSettings(estimator="ekf"), np.zeros(model.nx),
+                 np.zeros(model.nd))
     rng = np.random.default_rng(3)
     zs = [rng.normal(size=aug.nz) for _ in range(3)]
     forecasts = [rng.uniform(0, 5e6, size=(4, 2 * model.n_buses)) for _ in range(3)]

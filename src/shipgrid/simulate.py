@@ -183,12 +183,14 @@ def close_loop(plan: RunPlan, controller: Controller, *,
     unless given. The run keeps BLAS on one thread
     (:func:`~shipgrid.loop.timing.one_blas_thread`). An ``observer`` (an estimator) turns
     the measured signals into the state and forecast the controller receives, and is told of
-    every input it answers; without one the measurement must be the full state.
+    every input it answers, and follows the faults when the controller is told of them
+    (:func:`_told`); without one the measurement must be the full state.
 
     Raises
     ------
     ConfigError
-        If the measurement leaves states out and no observer reconstructs them.
+        If the measurement leaves states out and no observer reconstructs them, or the
+        observer assumes another delay than the measurement's.
     """
     every = int(number(checkpoint_every, "checkpoint_every", minimum=1, integer=True))
     _STOP.clear()
@@ -196,6 +198,10 @@ def close_loop(plan: RunPlan, controller: Controller, *,
     if observer is None and not measurement.full(plan.model.nx):
         raise ConfigError(unobserved(plan.model, () if measurement.rows is None
                                      else measurement.rows))
+    if observer is not None and observer.delay != measurement.delay:
+        raise ConfigError(f"measurement.delay = {measurement.delay}, but the estimator "
+                          f"{observer.name} assumes {observer.delay} samples: build it with "
+                          f"the measurement's delay")
     faults = FaultSchedule(plan, controller.model if isinstance(controller, ModelBased)
                            else plan.model)
     horizon = max(1, int(controller.horizon))
@@ -215,11 +221,8 @@ def close_loop(plan: RunPlan, controller: Controller, *,
     try:
         with _looping():
             for k in range(plan.n):
-                t_k, adapt = float(plan.t[k]), 0.0
-                if isinstance(controller, Adaptive) and (told := faults.notice(t_k)) is not None:
-                    tic = time.perf_counter()
-                    controller = controller.adapted(told)
-                    adapt = time.perf_counter() - tic
+                t_k = float(plan.t[k])
+                controller, adapt = _told(faults, t_k, controller, observer)
                 live = plant.model.bus_live
                 forecast = (schedule[k:k + horizon] if controller.preview is Preview.SCHEDULE
                             else np.repeat(record.loads[k][None, :], horizon, axis=0))
@@ -260,6 +263,29 @@ def close_loop(plan: RunPlan, controller: Controller, *,
     result = record.result(done, message, plant.model.bus_live, _info(faults, plant))
     result.wall_time.loop = time.perf_counter() - loop_start - clock.output
     return result
+
+
+def _told(faults: FaultSchedule, t: float, controller: Controller,
+          observer: Observer | None) -> tuple[Controller, float]:
+    """The controller and the observer at sample ``t``, told of the faults detected by then.
+
+    A controller that is :class:`~shipgrid.controllers.base.Adaptive` is adapted to its own
+    model with them applied; an observer follows them
+    (:meth:`~shipgrid.loop.measurement.Observer.follow`). Returns the controller and the
+    time that took (0 when nothing new was told). Where neither adapts nor follows, the
+    faults are not noticed (their ``detected_at`` stays None).
+    """
+    if not isinstance(controller, Adaptive) and observer is None:
+        return controller, 0.0
+    told = faults.notice(t)
+    if told is None:
+        return controller, 0.0
+    tic = time.perf_counter()
+    if isinstance(controller, Adaptive):
+        controller = controller.adapted(told)
+    if observer is not None:
+        observer.follow(faults.told_events, t)
+    return controller, time.perf_counter() - tic
 
 
 def _integrate(plan: RunPlan, k: int, u: FloatArray, plant: Plant, faults: FaultSchedule,

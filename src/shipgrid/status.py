@@ -7,7 +7,8 @@ A run is
   fell back, a soft constraint of the plans was violated, a solve took longer than t_s, the
   plant's power balance does not close, the continuous bus voltage left the ±4 % band, a
   trip or breaker left a bus without a source (blacked out, its loads shed), the
-  estimator diverged (its innovations beyond their χ² bound), a unit's
+  estimator diverged (its innovations beyond their χ² bound) or lost sight of a state or
+  disturbance after an event (undetectable on the new topology), a unit's
   rating, ramp or state-of-charge window was exceeded, the continuous-time figures are not
   known to :data:`ENVELOPE_TOLERANCE_V`, or (a run over the network) a
   set-point came late or not at all and the plant's fail-safe set δV;
@@ -121,7 +122,7 @@ def assess(result: SimulationResult, metrics: Mapping[str, Any]) -> tuple[RunSta
         reasons.append(f"the bus voltage left the ±4 % band for {out4 * 1e3:.1f} ms in all "
                        f"(continuous Vo {metrics['Vo_min']:.1f}–{metrics['Vo_max']:.1f} V)")
     reasons += (_blackouts(metrics) + _instability(metrics) + _idle(result, metrics)
-                + _diverged(metrics))
+                + _diverged(metrics) + _undetectable(metrics))
     envelope = metrics.get("voltage_envelope")
     if envelope is None:
         reasons.append("the continuous-time voltage figures are not known (no envelope was "
@@ -223,6 +224,20 @@ def _diverged(metrics: Mapping[str, Any]) -> list[str]:
             f"{test['exceeded']} of {test['windows']} windows (first at t = "
             f"{test['first_at_s']:.3f} s, worst {test['worst']:.3g}): its model does not "
             f"explain the measurements"]
+
+
+def _undetectable(metrics: Mapping[str, Any]) -> list[str]:
+    """What the estimator could no longer see after an event, one sentence per loss."""
+    out = []
+    for lost in (metrics.get("estimation") or {}).get("undetectable", ()):
+        e = lost["event"]
+        what = {"trip": f"the trip of {e.get('unit')}", "droop": f"the droop change of "
+                f"{e.get('unit')}", "breaker": f"the breaker of {e.get('line')} "
+                f"{'closing' if e.get('closed') else 'opening'}"}[e["kind"]]
+        out.append(f"after {what} at t = {e['time']:.3f} s (told at t = {lost['t']:.3f} s) "
+                   f"{lost['undetectable']} is undetectable on the new topology: no measured "
+                   f"signal corrects its estimate (measure a signal it moves)")
+    return out
 
 
 def _instability(metrics: Mapping[str, Any]) -> list[str]:

@@ -17,11 +17,11 @@ How do-mpc states the problem, compared with :mod:`shipgrid.estimation.mhe`:
   equation Ṗ = A P + P Aᵀ + Q_c (A = ∂f/∂z at the interval's start).
 - **Noise.** do-mpc's process noise is continuous: a w_c held over each interval, added to
   ż, moves z by ≈ w_c t_s. So Q_c = Q / t_s for its EKF, and its MHE weighs w_c by
-  P_w = diag(t_s² / q), both the discrete Q of :func:`~shipgrid.estimation.ekf.covariances`;
+  P_w = diag(t_s² / q), both the discrete Q of :func:`~shipgrid.estimation.model.covariances`;
   R is the same.
 - **Arrival cost.** do-mpc's MHE weighs the window's first state against its own previous
   estimate of it by a fixed P_x, here P_0⁻¹ (the prior of
-  :func:`~shipgrid.estimation.ekf.prior_variances`); shipgrid's takes the EKF's updated
+  :func:`~shipgrid.estimation.model.prior_variances`); shipgrid's takes the EKF's updated
   (ẑ_{k−N}, P_{k−N}). Its inputs are decision variables, fixed by measuring them exactly
   (the measured u_{k−1} beside y_k, do-mpc's convention). The bus voltages' lower bound is
   shipgrid's (:func:`~shipgrid.estimation.mhe.state_bounds`). IPOPT solves every window
@@ -33,7 +33,6 @@ How do-mpc states the problem, compared with :mod:`shipgrid.estimation.mhe`:
 
 from __future__ import annotations
 
-import time
 import warnings
 from collections import deque
 from typing import Any
@@ -42,10 +41,9 @@ import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
-from ..estimation.base import Estimator
-from ..estimation.ekf import covariances, prior_variances
+from ..estimation.base import Estimator, Interval
 from ..estimation.mhe import state_bounds
-from ..estimation.model import AugmentedModel
+from ..estimation.model import AugmentedModel, covariances, prior_variances
 from ..estimation.settings import EstimationSettings
 from .dompc import DEFAULT_NLPSOL_OPTS, declare, do_mpc, load_names
 
@@ -83,7 +81,7 @@ class DoMPCEstimator(Estimator):
     aug
         The augmented model (the controller's own model, the measured rows).
     settings
-        The ``[estimation]`` table: Q, R (:func:`~shipgrid.estimation.ekf.covariances`) and
+        The ``[estimation]`` table: Q, R (:func:`~shipgrid.estimation.model.covariances`) and
         the MHE's ``horizon``.
     x0, d0
         The initial state and the loads at t = 0: the prior z_0 = [x0; 0], P_0.
@@ -95,30 +93,28 @@ class DoMPCEstimator(Estimator):
     Notes
     -----
     The innovation test does not apply: every ε_k is recorded as NaN. do-mpc keeps its
-    state inside its objects; :meth:`reset` builds them afresh.
+    state inside its objects; :meth:`reset` builds them afresh. It does not follow plant
+    events.
     """
 
     def __init__(self, aug: AugmentedModel, settings: EstimationSettings, x0: FloatArray,
                  d0: FloatArray, kind: str, *, degree: int = 3, elements: int = 2) -> None:
-        super().__init__(aug, settings)
+        super().__init__(aug, settings, x0, d0)
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         self.name = f"do-mpc-{kind}"
         self.kind, self.compiled_reason = kind, "do-mpc: CasADi's virtual machine"
         self._collocation = (degree, elements)
-        self._d0 = np.asarray(d0, float)
         q, r = covariances(aug, settings)
         self._q_c, self._r = np.diag(q / aug.t_s), np.diag(r)
         self._intervals: deque[FloatArray] = deque(maxlen=settings.horizon)
-        self._u: FloatArray | None = None
-        self._d = self._d0
         self.reset(x0)
 
-    def reset(self, x0: FloatArray) -> None:
-        """Build do-mpc's estimator afresh from the prior at ``x0`` (what was recorded stays)."""
+    def _start(self) -> None:
+        """Build do-mpc's estimator afresh from the prior at x0 (what was recorded stays)."""
         aug, s = self.aug, self.settings
         prior = prior_variances(aug, s, self._d0)
-        z0 = np.concatenate([np.asarray(x0, float), np.zeros(aug.nz - aug.nx)])
+        z0 = np.concatenate([self._x0, np.zeros(aug.nz - aug.nx)])
         with warnings.catch_warnings():
             # do-mpc 5.1 calls NumPy functions on CasADi values while it sets up
             warnings.filterwarnings("ignore", message=r"\s*casadi: a numpy function",
@@ -136,7 +132,6 @@ class DoMPCEstimator(Estimator):
             est.set_initial_guess()
         self._est, self._z = est, z0
         self._intervals.clear()
-        self._u = None
 
     def _mhe(self, model: Any, prior: FloatArray) -> Any:
         """do-mpc's MHE on ``model``: settings, objective, bounds, scaling (not set up)."""
@@ -159,28 +154,30 @@ class DoMPCEstimator(Estimator):
             mhe.scaling["_x", name] = scale
         return mhe
 
-    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
-        tic = time.perf_counter()
+    def _update(self, y: FloatArray, interval: Interval | None) -> tuple[FloatArray, float]:
+        """do-mpc's estimate from y_j, ``interval`` the input measured beside it and its load.
+
+        ε is NaN (the innovation test does not apply).
+        """
         if self.kind == "mhe":
-            u = np.zeros(self.aug.model.nu) if self._u is None else self._u
+            u = np.zeros(self.aug.model.nu) if interval is None else interval[0]
+            if interval is not None:
+                self._intervals.append(interval[1])
             for j, d in enumerate(self._window_loads()):
                 self._tvp["_tvp", j] = d
             self._z = np.asarray(self._est.make_step(np.r_[y, u])).ravel()
-        elif self._u is not None:
-            self._tvp.master = ca.DM(self._d)
+        elif interval is not None:
+            self._tvp.master = ca.DM(interval[1])
             self._z = np.asarray(self._est.make_step(np.asarray(y, float).reshape(-1, 1),
-                                                     self._u.reshape(-1, 1), self._q_c,
+                                                     interval[0].reshape(-1, 1), self._q_c,
                                                      self._r)).ravel()
-        self._d = np.asarray(forecast[0], float)
-        return self.publish(self._z, forecast, float("nan"), tic)
+        return self._z.copy(), float("nan")
 
     def _window_loads(self) -> list[FloatArray]:
         """The loads of the MHE's N intervals, the first padding a window not yet full."""
-        loads = list(self._intervals) or [self._d]
+        loads = list(self._intervals) or [self._load]
         return [loads[0]] * (self.settings.horizon - len(loads)) + loads
 
-    def applied(self, u: FloatArray) -> None:
-        """The input held over [t_k, t_k+1): measured beside y_{k+1}, and its interval's load."""
-        self._u = np.asarray(u, float)
-        self._intervals.append(self._d)
+    def _predict(self, z: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
+        """The augmented model's interval map (shipgrid's, on CasADi's virtual machine)."""
+        return np.asarray(self.aug.transition(z, u, d)[0], float).ravel()

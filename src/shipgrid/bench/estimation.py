@@ -18,6 +18,7 @@ the bus voltage and the unit currents measured (seed 1).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -30,6 +31,7 @@ from ..estimation.ekf import ExtendedKalmanFilter
 from ..estimation.mhe import MovingHorizonEstimator
 from ..estimation.settings import EstimationSettings
 from ..loop.measurement import Measurement, MeasurementSettings
+from ..plant.events import Event
 from ..plant.uncertainty import UncertaintySettings
 from ..scenario import Scenario, paper_scenario
 
@@ -80,7 +82,7 @@ class Tape:
     """
 
     def __init__(self, inner: Estimator) -> None:
-        self.inner, self.name = inner, inner.name
+        self.inner, self.name, self.delay = inner, inner.name, inner.delay
         self.y: list[FloatArray] = []
         self.loads: list[FloatArray] = []
         self.u: list[FloatArray] = []
@@ -95,6 +97,10 @@ class Tape:
         """Record u_k; hand it to ``inner``."""
         self.u.append(np.array(u, float))
         self.inner.applied(u)
+
+    def follow(self, events: Sequence[Event], t: float) -> None:
+        """Hand the events told to ``inner``."""
+        self.inner.follow(events, t)
 
 
 def replayed(progress: Any, with_dompc: bool) -> list[dict[str, Any]]:

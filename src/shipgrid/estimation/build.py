@@ -1,11 +1,13 @@
 """The estimator a run asks for, checked before it starts, and what it reports after.
 
-:func:`make_observer` builds the ``[estimation]`` estimator on the controller's model and
-refuses, in one line naming why, what it cannot estimate: an undetectable disturbance or
-state (:meth:`~.model.AugmentedModel.undetectable`), a delayed measurement, events.
+:func:`make_observer` builds the ``[estimation]`` estimator on the controller's model, for
+the measurement's delay and the topologies the run's events produce, and refuses, in one
+line naming why, what it cannot estimate at t = 0: an undetectable disturbance or state
+(:meth:`~.model.AugmentedModel.undetectable`); a loss of detectability after an event is
+recorded instead (:attr:`~.base.Estimator.lost`), and degrades the run.
 :func:`estimation_summary` is ``estimation`` in ``summary.json``: the estimates against
-the plant's truth, the steady offsets of the bus voltage, the filter's time per step and
-its innovation test.
+the plant's truth at the times they are of, the steady offsets of the bus voltage, the
+filter's time per step, its innovation test and what became undetectable.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import ConfigError
+from ..plant.events import Event
 from ..plant.model import GridModel
 from ..results import SimulationResult
 from .base import Estimator
@@ -34,7 +37,7 @@ MIN_WINDOW_S = 1.0
 def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
                   rows: Sequence[int], x0: FloatArray, d0: FloatArray, *,
                   elements: int = 2, degree: int = 3, delay: int = 0,
-                  events: int = 0) -> Estimator | None:
+                  events: Sequence[Event] = ()) -> Estimator | None:
     """The estimator ``settings`` names on ``model`` (the controller's), or None for none.
 
     Parameters
@@ -53,24 +56,20 @@ def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
     elements, degree
         The NMPC's Radau discretisation, which the filter's model shares.
     delay
-        ``measurement.delay``: the filter takes its measurements undelayed.
+        ``measurement.delay`` (samples): the estimator runs at the measurement's time and
+        predicts its estimate forward (:mod:`.base`).
     events
-        How many plant events the run has: the filter keeps the topology of t = 0.
+        The run's plant events: the estimator's models of the topologies they produce are
+        built here, before the run, and it follows them when told (:mod:`.base`).
 
     Raises
     ------
     ConfigError
-        One line naming why: a delay, events, or the undetectable state or disturbance.
+        One line naming why: the undetectable state or disturbance at t = 0, or a bad
+        ``measurement.delay``.
     """
     if not settings.active:
         return None
-    if delay:
-        raise ConfigError(f"estimation.estimator = \"{settings.estimator}\" takes undelayed "
-                          f"measurements; measurement.delay = {delay}: set it to 0")
-    if events:
-        raise ConfigError(f"estimation.estimator = \"{settings.estimator}\" keeps the grid's "
-                          f"topology of t = 0, and the scenario has {events} plant event(s) "
-                          f"(trips, droop changes, breakers): run it without them")
     aug = AugmentedModel(model, t_s, tuple(int(r) for r in rows), elements, degree)
     lost = aug.undetectable(np.asarray(x0, float), np.zeros(model.nu), np.asarray(d0, float))
     if lost is not None:
@@ -79,7 +78,7 @@ def make_observer(settings: EstimationSettings, model: GridModel, t_s: float,
                           f"PBH rank test at the t = 0 operating point): measure a signal it "
                           f"moves")
     kind = MovingHorizonEstimator if settings.estimator == "mhe" else ExtendedKalmanFilter
-    return kind(aug, settings, x0, d0)
+    return kind(aug, settings, x0, d0, delay=delay, events=events)
 
 
 def steady_offsets(result: SimulationResult, breakpoints: Sequence[float]) -> list[float]:
@@ -138,14 +137,20 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
     Returns
     -------
     dict
-        ``estimator``; ``rmse_V``, ``rmse_A`` (the voltage and current states) and
-        ``rmse_load_W`` (each bus's load, the forecast's plus p̂,
+        ``estimator``; ``delay_samples``, the measurement delay d; ``rmse_V``, ``rmse_A``
+        (the voltage and current states handed to the controller, x̂_{k|k−d}, against the
+        plant's at t_k) and ``rmse_load_W`` (each bus's load, the forecast's plus p̂,
         :attr:`~.base.EstimatorRecord.loads`, against the plant's just after t_k);
+        ``rmse_filtered_V``, ``rmse_filtered_A``, the estimates at the measurement's time,
+        x̂_{k−d|k−d}, against the plant's at t_{k−d} (the same as ``rmse_V``, ``rmse_A``
+        without a delay);
         ``offset_V`` and ``offset_without_V``, the mean |Vo − V_ref| of the steady windows
         with and without it, ``offset_removed_V`` their difference;
         ``step_us`` median and worst of the estimator's steps; ``compiled`` (or why not);
         ``failures`` the samples whose estimate fell back (the MHE's on its EKF's);
-        ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`).
+        ``innovation`` the innovation test (:meth:`~.base.Estimator.innovation_test`);
+        ``undetectable``, every loss of detectability after an event
+        (:attr:`~.base.Estimator.lost`).
     """
     record = observer.record()
     n = record.samples(result)
@@ -154,11 +159,17 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
     offset = float(np.mean(offsets)) if offsets else None
     offset_without = float(np.mean(base)) if base else None
     times = record.times * 1e6
-    rmse_v, rmse_a = state_rmse(observer.aug.model, record.states[:n], result.x[:n])
+    model = observer.aug.model
+    rmse_v, rmse_a = state_rmse(model, record.states[:n], result.x[:n])
+    filtered_v, filtered_a = state_rmse(model, record.filtered[:n],
+                                        result.x[record.measured_at(result)])
     return {
         "estimator": observer.name,
+        "delay_samples": record.delay,
         "rmse_V": rmse_v,
         "rmse_A": rmse_a,
+        "rmse_filtered_V": filtered_v,
+        "rmse_filtered_A": filtered_a,
         "rmse_load_W": _rmse(record.loads[:n], result.bus_loads[:n]),
         "offset_V": offset,
         "offset_without_V": offset_without,
@@ -169,4 +180,5 @@ def estimation_summary(observer: Estimator, result: SimulationResult,
         "compiled": observer.compiled_reason is None,
         "failures": observer.failures,
         "innovation": observer.innovation_test(),
+        "undetectable": list(record.lost),
     }

@@ -15,68 +15,34 @@ exactly (the sequential factorisation of S), without a matrix inverse, and
 ε = Σ_j ν_j² / s_j = νᵀ S⁻¹ ν;
 
 the first sample correcting the prior z_0 = [x_0; 0; 0], P_0 = diag(Q_x, (s_d/10)²) only
-(s_d the disturbances' scales, :data:`PRIOR_FRACTION`).
-Both steps are one CasADi function of packed arguments, its Jacobian A exact, compiled to
-C where the machine has a compiler (:mod:`shipgrid.controllers.codegen`; CasADi's virtual
-machine otherwise). The controller receives x̂_k = z_k[:nx] and, with
-``estimation.forecast = "estimated"``, the forecast plus E p̂_k on every row (the estimated
-deviation held over the horizon).
+(s_d the disturbances' scales, :data:`~.model.PRIOR_FRACTION`; Q and R
+:func:`~.model.covariances`). Both steps are one CasADi function of packed arguments, its
+Jacobian A exact, compiled to C where the machine has a compiler
+(:mod:`shipgrid.controllers.codegen`; CasADi's virtual machine otherwise), as is the
+prediction z⁺ = f(z, u, d) alone, which carries a delayed estimate forward. The controller
+receives x̂_k = z_k[:nx] and, with ``estimation.forecast = "estimated"``, the forecast plus
+E p̂_k on every row (the estimated deviation held over the horizon).
 
-The innovation test is :class:`~.base.Estimator`'s, on ε_k of this filter.
+With a measurement delay the filter runs at the measurement's time and its estimate is
+predicted forward; after a plant event it goes on on the new topology, its z and P carried
+across (:class:`~.base.Estimator`). Its functions for every topology the run's events
+produce are built before the run. The innovation test is :class:`~.base.Estimator`'s, on ε_k
+of this filter.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
-from ..controllers.codegen import compiled_functions
 from ..controllers.evaluation import BufferedFunction
-from .base import Estimator
-from .model import AugmentedModel
+from ..plant.events import Event
+from .base import Estimator, Interval
+from .model import AugmentedModel, covariances
 from .settings import EstimationSettings
-
-SOC_PROCESS_STD = 1e-6
-"""Process noise per sample on a state of charge (fraction): its model is exact but for the
-converters' losses."""
-PRIOR_FRACTION = 0.1
-"""The prior standard deviation of every disturbance: this fraction of its scale (the load
-at t = 0, the current it draws at V_ref, V_ref; :meth:`~.model.AugmentedModel.scales`): a
-model error of 10 % shows as about that much."""
-
-
-def covariances(aug: AugmentedModel, settings: EstimationSettings
-                ) -> tuple[FloatArray, FloatArray]:
-    """(diag Q, diag R): the process noise of z and the measurement noise of y."""
-    m = aug.model
-    q = np.full(aug.nz, settings.q_A ** 2)
-    q[m.bus_slice] = q[m.vc_slice] = settings.q_V ** 2
-    q[m.soc_slice] = SOC_PROCESS_STD ** 2
-    q[aug.nx:aug.nx + m.n_buses] = settings.q_load ** 2
-    q_bias = np.full(aug.nx, settings.q_bias_A ** 2)
-    q_bias[m.bus_slice] = q_bias[m.vc_slice] = settings.q_bias_V ** 2
-    q_bias[m.soc_slice] = SOC_PROCESS_STD ** 2
-    q[aug.nx + m.n_buses:] = q_bias[[aug.rows[j] for j in aug.biased]]
-    r_all = np.full(aug.nx, settings.std_A ** 2)
-    r_all[m.bus_slice] = r_all[m.vc_slice] = settings.std_V ** 2
-    r_all[m.soc_slice] = settings.std_soc ** 2
-    return q, r_all[list(aug.rows)]
-
-
-def prior_variances(aug: AugmentedModel, settings: EstimationSettings, d0: FloatArray
-                    ) -> FloatArray:
-    """The prior variances diag P_0 of the filter, the disturbances' from the loads ``d0``.
-
-    The states': their process noise per sample; the disturbances': (:data:`PRIOR_FRACTION`
-    × their scale)² (:meth:`~.model.AugmentedModel.scales` at ``d0``).
-    """
-    prior, _ = covariances(aug, settings)
-    prior[aug.nx:] = (PRIOR_FRACTION * aug.scales(d0)[aug.nx:]) ** 2
-    return prior
-
 
 Gain = tuple[list[int], ca.SX, ca.SX]
 """One signal's correction: the columns of h_j, k_j and ν_j / s_j."""
@@ -104,11 +70,11 @@ def sequential_correction(aug: AugmentedModel, r: FloatArray, z: ca.SX, p: ca.SX
 
 
 def filter_functions(aug: AugmentedModel, settings: EstimationSettings
-                     ) -> tuple[ca.Function, ca.Function]:
-    """The ``correct`` and ``step`` (predict, then correct) functions.
+                     ) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The ``correct``, ``step`` (predict, then correct) and ``predict`` functions.
 
     ``correct(z, P, y) → (z_new, P_new, eps)``, ``step(z, P, u, d, y) → (z_new, P_new, eps)``
-    (P column-major, ε the normalised innovation squared).
+    (P column-major, ε the normalised innovation squared), ``predict(z, u, d) → z_next``.
     """
     nz, ny, m = aug.nz, aug.ny, aug.model
     q, r = covariances(aug, settings)
@@ -127,7 +93,8 @@ def filter_functions(aug: AugmentedModel, settings: EstimationSettings
     p_pred = a @ p @ a.T + ca.diag(q)
     step = ca.Function("ekf_step", [z, p_vec, u, d, y], corrected(z_pred, p_pred, y),
                        ["z", "P", "u", "d", "y"], outs)
-    return correct, step
+    predict = ca.Function("ekf_predict", [z, u, d], [z_pred], ["z", "u", "d"], ["z_next"])
+    return correct, step, predict
 
 
 class ExtendedKalmanFilter(Estimator):
@@ -142,9 +109,11 @@ class ExtendedKalmanFilter(Estimator):
     x0
         The initial state (the plant's operating point at t = 0, which the run starts in).
     d0
-        The loads at t = 0 (the prior of the disturbances, :data:`PRIOR_FRACTION`).
+        The loads at t = 0 (the prior of the disturbances, :data:`~.model.PRIOR_FRACTION`).
     compiled
         Compile the filter's functions to C (False: CasADi's virtual machine).
+    delay, events
+        The measurement delay (samples) and the run's events (:class:`~.base.Estimator`).
 
     Notes
     -----
@@ -154,28 +123,26 @@ class ExtendedKalmanFilter(Estimator):
     name = "ekf"
 
     def __init__(self, aug: AugmentedModel, settings: EstimationSettings, x0: FloatArray,
-                 d0: FloatArray, compiled: bool = True) -> None:
-        super().__init__(aug, settings)
-        functions: tuple[ca.Function, ...] = filter_functions(aug, settings)
-        if compiled:
-            functions, self.compiled_reason = compiled_functions(functions, label="the EKF")
-        self._correct, self._step = (BufferedFunction(f) for f in functions)
-        self._d0 = np.asarray(d0, float)
+                 d0: FloatArray, compiled: bool = True, *, delay: int = 0,
+                 events: Sequence[Event] = ()) -> None:
+        super().__init__(aug, settings, x0, d0, compiled=compiled, delay=delay, events=events)
+        self._kernels: dict[AugmentedModel, tuple[BufferedFunction, ...]] = {}
+        for topology in self.topologies:
+            self._kernel(topology)
         self._z, self._p = np.zeros(aug.nz), np.zeros(aug.nz * aug.nz)
-        self._u: FloatArray | None = None
-        self._d: FloatArray | None = None
         self.reset(x0)
 
-    def reset(self, x0: FloatArray) -> None:
-        """Start afresh from the prior z_0 = [x0; 0; 0], P_0 of the module (the loads d0).
+    def _kernel(self, aug: AugmentedModel) -> tuple[BufferedFunction, ...]:
+        """The ``correct``, ``step`` and ``predict`` functions on ``aug``, built once."""
+        if aug not in self._kernels:
+            functions = self._compiled(filter_functions(aug, self.settings), "the EKF")
+            self._kernels[aug] = tuple(BufferedFunction(f) for f in functions)
+        return self._kernels[aug]
 
-        The next :meth:`estimate` corrects that prior only (no prediction); what was
-        recorded so far stays.
-        """
-        aug = self.aug
-        self._z = np.concatenate([np.asarray(x0, float), np.zeros(aug.nz - aug.nx)])
-        self._p = np.diag(prior_variances(aug, self.settings, self._d0)).ravel(order="F")
-        self._u = self._d = None
+    def _start(self) -> None:
+        """The prior z_0 = [x0; 0; 0], P_0 of the module; the next correction corrects it."""
+        z, p = self.prior(self.aug)
+        self._z, self._p = z, np.diag(p).ravel(order="F")
 
     @property
     def posterior(self) -> tuple[FloatArray, FloatArray]:
@@ -183,28 +150,33 @@ class ExtendedKalmanFilter(Estimator):
         nz = self.aug.nz
         return self._z.copy(), self._p.reshape(nz, nz, order="F").copy()
 
-    def advance(self, y: FloatArray, d: FloatArray) -> float:
-        """Predict (but at the first sample) and correct by ``y``; d the next interval's load.
+    def _adopt(self, z: FloatArray, p: FloatArray) -> None:
+        """Go on from (z, P) on :attr:`aug` (P an nz × nz matrix)."""
+        self._z, self._p = z.copy(), p.ravel(order="F").copy()
 
-        Returns ε_k, the normalised innovation squared.
+    def advance(self, y: FloatArray, interval: Interval | None) -> float:
+        """Predict over ``interval`` (u, d) and correct by ``y``; only correct without one.
+
+        Returns ε, the normalised innovation squared.
         """
-        if self._u is not None and self._d is not None:
-            f = self._step
-            f(z=self._z, P=self._p, u=self._u, d=self._d, y=y)
-        else:
-            f = self._correct
+        correct, step, _ = self._kernel(self.aug)
+        if interval is None:
+            f = correct
             f(z=self._z, P=self._p, y=y)
+        else:
+            f = step
+            f(z=self._z, P=self._p, u=interval[0], d=interval[1], y=y)
         out = f.outputs
         self._z, self._p = out["z_new"].copy(), out["P_new"].copy()
-        self._d = np.asarray(d, float)
         return float(out["eps"][0])
 
-    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
-        tic = time.perf_counter()
-        eps = self.advance(y, forecast[0])
-        return self.publish(self._z, forecast, eps, tic)
+    def _update(self, y: FloatArray, interval: Interval | None) -> tuple[FloatArray, float]:
+        """z_{j|j} and ε_j by :meth:`advance`."""
+        eps = self.advance(y, interval)
+        return self._z.copy(), eps
 
-    def applied(self, u: FloatArray) -> None:
-        """The input held over [t_k, t_k+1): the next prediction's."""
-        self._u = np.asarray(u, float)
+    def _predict(self, z: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
+        """z⁺ = f(z, u, d) on :attr:`aug`."""
+        predict = self._kernel(self.aug)[2]
+        predict(z=z, u=u, d=d)
+        return predict.outputs["z_next"].copy()

@@ -47,26 +47,31 @@ model is the exact solution. The QP is solved in two stages:
 A QP that is not a number or that neither solves leaves the EKF's estimate for that
 sample (counted in :attr:`MovingHorizonEstimator.failures`).
 
-The innovation test (:class:`~.base.Estimator`) is on the EKF's innovations: the model and
-the covariances are the estimator's.
+With a measurement delay the window ends at the measurement's time and its estimate is
+predicted forward (:class:`~.base.Estimator`). After a plant event the EKF alongside goes on
+on the new topology, its estimate and covariance carried across, and the window starts
+again there: until it is full the estimate is the EKF's. The smoother and the QP of every
+topology the run's events produce are built before the run. The innovation test
+(:class:`~.base.Estimator`) is on the EKF's innovations: the model and the covariances are
+the estimator's.
 """
 
 from __future__ import annotations
 
-import time
 from collections import deque
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
-from ..controllers.codegen import compiled_functions
 from ..controllers.evaluation import BufferedFunction, quiet_stdout
 from ..errors import ConfigError
-from .base import Estimator
-from .ekf import ExtendedKalmanFilter, covariances, sequential_correction
-from .model import AugmentedModel
+from ..plant.events import Event
+from .base import Estimator, Interval
+from .ekf import ExtendedKalmanFilter, sequential_correction
+from .model import AugmentedModel, covariances
 from .settings import EstimationSettings
 
 V_MIN_FRACTION = 0.01
@@ -83,13 +88,13 @@ QRQP_OPTIONS: dict[str, Any] = {"max_iter": 1000, "print_iter": False, "print_he
 
 
 def state_bounds(aug: AugmentedModel) -> tuple[FloatArray, FloatArray]:
-    """(z_lo, z_hi): every bus voltage ≥ :data:`V_MIN_FRACTION` V_ref, every SOC in [0, 1].
+    """(z_lo, z_hi): every live bus voltage ≥ :data:`V_MIN_FRACTION` V_ref, every SOC in [0, 1].
 
-    The other states are free.
+    The other states are free (a dead bus's voltage too: the topology holds it at zero).
     """
     m = aug.model
     lo, hi = np.full(aug.nz, -np.inf), np.full(aug.nz, np.inf)
-    lo[m.bus_slice] = V_MIN_FRACTION * m.grid.V_ref
+    lo[m.bus_slice] = np.where(m.bus_live > 0, V_MIN_FRACTION * m.grid.V_ref, -np.inf)
     lo[m.soc_slice], hi[m.soc_slice] = 0.0, 1.0
     return lo, hi
 
@@ -217,6 +222,23 @@ def bounded_solvers(qp: ca.Function) -> tuple[ca.Function, ca.Function]:
     return hpipm, ca.conic("mhe_qrqp", "qrqp", sparsity, QRQP_OPTIONS)
 
 
+class Window(NamedTuple):
+    """The MHE's functions on one augmented model (:meth:`MovingHorizonEstimator.window`)."""
+
+    smoother: BufferedFunction
+    """:func:`window_smoother`, evaluated in place."""
+    qp: ca.Function
+    """:func:`window_qp`."""
+    solvers: tuple[ca.Function, ca.Function]
+    """:func:`bounded_solvers`."""
+    lo: FloatArray
+    """z_lo of :func:`state_bounds`."""
+    hi: FloatArray
+    """z_hi of :func:`state_bounds`."""
+    sigma: FloatArray
+    """σ = √diag Q, the states' scales."""
+
+
 class MovingHorizonEstimator(Estimator):
     """The MHE of the module, by the :class:`~shipgrid.loop.measurement.Observer` protocol.
 
@@ -232,6 +254,8 @@ class MovingHorizonEstimator(Estimator):
         The loads at t = 0 (the EKF's prior of the disturbances, and the states' scales).
     compiled
         Compile the EKF's and the QP's functions to C (False: CasADi's virtual machine).
+    delay, events
+        The measurement delay (samples) and the run's events (:class:`~.base.Estimator`).
 
     Attributes
     ----------
@@ -249,85 +273,107 @@ class MovingHorizonEstimator(Estimator):
     name = "mhe"
 
     def __init__(self, aug: AugmentedModel, settings: EstimationSettings, x0: FloatArray,
-                 d0: FloatArray, compiled: bool = True) -> None:
-        super().__init__(aug, settings)
-        self.ekf = ExtendedKalmanFilter(aug, settings, x0, d0, compiled)
+                 d0: FloatArray, compiled: bool = True, *, delay: int = 0,
+                 events: Sequence[Event] = ()) -> None:
         q, _ = covariances(aug, settings)
         if not np.all(q > 0.0):
             raise ConfigError("estimation.q_V and estimation.q_A must be positive for "
                               "estimation.estimator = \"mhe\": its states are scaled by "
                               "their process noise")
-        self._sigma = np.sqrt(q)
-        self._lo, self._hi = state_bounds(aug)
-        functions = [window_smoother(aug, settings), window_qp(aug, settings, state_bounds(aug))]
+        super().__init__(aug, settings, x0, d0, compiled=compiled, delay=delay, events=events)
+        self.ekf = ExtendedKalmanFilter(aug, settings, x0, d0, compiled, events=events)
         self.compiled_reason = self.ekf.compiled_reason
-        if compiled:  # one library each: together they exceed the size compiled
-            for i, label in enumerate(("the MHE's smoother", "the MHE's QP")):
-                (functions[i],), why = compiled_functions((functions[i],), label=label)
-                self.compiled_reason = self.compiled_reason or why
-        else:
-            self.compiled_reason = "not asked for"
-        self._smoother = BufferedFunction(functions[0])
-        self._qp = functions[1]
-        self._solvers = bounded_solvers(functions[1])
+        self._windows: dict[AugmentedModel, Window] = {}
+        for topology in self.topologies:
+            self.window(topology)
         n = settings.horizon
         self._posteriors: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n + 1)
         self._y: deque[FloatArray] = deque(maxlen=n)
-        self._intervals: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=n)
-        self._d: FloatArray | None = None
+        self._intervals: deque[Interval] = deque(maxlen=n)
         self._solution: FloatArray | None = None
 
-    def reset(self, x0: FloatArray) -> None:
-        """Start afresh from the EKF's prior at ``x0``: the window empties (recorded stays)."""
-        self.ekf.reset(x0)
+    def window(self, aug: AugmentedModel) -> Window:
+        """The smoother, the QP and its solvers on ``aug``, built once."""
+        if aug not in self._windows:
+            bounds = state_bounds(aug)
+            # one library each: together they exceed the size compiled
+            (smoother,) = self._compiled((window_smoother(aug, self.settings),),
+                                         "the MHE's smoother")
+            (qp,) = self._compiled((window_qp(aug, self.settings, bounds),), "the MHE's QP")
+            self._windows[aug] = Window(BufferedFunction(smoother), qp, bounded_solvers(qp),
+                                        *bounds, np.sqrt(covariances(aug, self.settings)[0]))
+        return self._windows[aug]
+
+    def _start(self) -> None:
+        """Start afresh from the EKF's prior at x0: the window empties (recorded stays)."""
+        self.ekf.reset(self._x0)
+        self._restart()
+
+    def _restart(self) -> None:
+        """Empty the window: the estimate is the EKF's until it is full again."""
         for window in (self._posteriors, self._y, self._intervals):
             window.clear()
-        self._d = self._solution = None
+        self._solution = None
 
-    def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """x̂_k and the forecast, from the measured signals ``y`` at t_k (module docstring)."""
-        tic = time.perf_counter()
-        eps = self.ekf.advance(y, forecast[0])
+    @property
+    def posterior(self) -> tuple[FloatArray, FloatArray]:
+        """The EKF's (z, P): what :meth:`follow` carries across."""
+        return self.ekf.posterior
+
+    def _adopt(self, z: FloatArray, p: FloatArray) -> None:
+        """The EKF goes on from (z, P) on the new model; the window starts again."""
+        self.ekf.aug = self.aug
+        self.ekf._adopt(z, p)
+        self._restart()
+
+    def _predict(self, z: FloatArray, u: FloatArray, d: FloatArray) -> FloatArray:
+        """The EKF's interval map."""
+        return self.ekf._predict(z, u, d)
+
+    def _update(self, y: FloatArray, interval: Interval | None) -> tuple[FloatArray, float]:
+        """z_{j|j} of the window ending at the measurement y_j (the EKF's until it is full)."""
+        eps = self.ekf.advance(y, interval)
         self._posteriors.append(self.ekf.posterior)
-        self._y.append(np.asarray(y, float))
-        self._d = np.asarray(forecast[0], float)
+        self._y.append(y)
+        if interval is not None:
+            self._intervals.append(interval)
         z = self._posteriors[-1][0]
         if len(self._posteriors) == self._posteriors.maxlen:
             z = self._solve(z)
-        return self.publish(z, forecast, eps, tic)
+        return z.copy(), eps
 
     def _solve(self, z_k: FloatArray) -> FloatArray:
         """The window's estimate z_k by the SQP (module docstring); the EKF's if it fails."""
+        win = self.window(self.aug)
         z_prior, p_prior = self._posteriors[0]
         guess = (np.array([z for z, _ in self._posteriors]) if self._solution is None
                  else np.vstack([self._solution[1:], z_k]))
-        window = np.clip(guess, self._lo, self._hi)
+        window = np.clip(guess, win.lo, win.hi)
         u, d = (np.ravel(column) for column in zip(*self._intervals, strict=True))
-        smoother = self._smoother
-        smoother(Zbar=window.ravel(), prior=z_prior, P=p_prior.ravel(), Y=np.ravel(self._y),
-                 U=u, D=d)
-        z: FloatArray | None = smoother.outputs["Z"].reshape(window.shape)
-        if z is not None and not ((z >= self._lo).all() and (z <= self._hi).all()):
-            z = self._bounded(window, z_prior, p_prior)  # a bound active, or not a number
+        win.smoother(Zbar=window.ravel(), prior=z_prior, P=p_prior.ravel(),
+                     Y=np.ravel(self._y), U=u, D=d)
+        z: FloatArray | None = win.smoother.outputs["Z"].reshape(window.shape)
+        if z is not None and not ((z >= win.lo).all() and (z <= win.hi).all()):
+            z = self._bounded(win, window, z_prior, p_prior)  # a bound active, or not a number
         if z is None or not np.isfinite(z).all():
             return self._failed(z_k)
         self._solution = z.copy()
         return self._solution[-1]
 
-    def _bounded(self, window: FloatArray, z_prior: FloatArray, p_prior: FloatArray
-                 ) -> FloatArray | None:
+    def _bounded(self, win: Window, window: FloatArray, z_prior: FloatArray,
+                 p_prior: FloatArray) -> FloatArray | None:
         """The window's QP with its bounds by HPIPM, else qrqp; None if neither solves it."""
-        sigma, inputs = self._sigma, self._smoother.inputs
+        sigma, inputs = win.sigma, win.smoother.inputs
         p_inv = np.linalg.inv(p_prior / np.outer(sigma, sigma))
-        out = self._qp.call({"Zbar": ca.DM((window / sigma).T), "prior": ca.DM(z_prior / sigma),
-                             "Pinv": ca.DM(p_inv), **{name: ca.DM(inputs[name].reshape(
-                                 self._qp.size_in(name), order="F")) for name in "YUD"}})
+        out = win.qp.call({"Zbar": ca.DM((window / sigma).T), "prior": ca.DM(z_prior / sigma),
+                           "Pinv": ca.DM(p_inv), **{name: ca.DM(inputs[name].reshape(
+                               win.qp.size_in(name), order="F")) for name in "YUD"}})
         if not (np.isfinite(out["h"].nonzeros()).all()
                 and np.isfinite(out["b"].full()).all()):
             return None
         qp = {"h": out["h"], "g": out["g"], "a": out["a"], "lba": out["b"], "uba": out["b"],
               "lbx": out["lbx"], "ubx": out["ubx"]}
-        for solver in self._solvers:
+        for solver in win.solvers:
             v = solver.call(qp)["x"]
             if solver.stats()["success"]:
                 return (window / sigma + v.full().reshape(-1, self.aug.nz)[0::2]) * sigma
@@ -338,9 +384,3 @@ class MovingHorizonEstimator(Estimator):
         self.failures += 1
         self._solution = None
         return z_k
-
-    def applied(self, u: FloatArray) -> None:
-        """The input held over [t_k, t_k+1): the EKF's next prediction's, and the window's."""
-        self.ekf.applied(u)
-        if self._d is not None:
-            self._intervals.append((np.asarray(u, float), self._d))

@@ -34,11 +34,25 @@ current, which one load per bus cannot fit, and the filter trades a Vo error aga
 current errors (5–6 V on the paper's ship with a 10 % model error). The biases take the
 currents' mismatch; the dynamics, and so the NMPC, need no disturbance but the loads.
 
+**Noise** (:func:`covariances`, :func:`prior_variances`): z_{k+1} = f(z_k, u_k, d_k) + w_k,
+y_k = H_z z_k + v_k, w ~ N(0, Q), v ~ N(0, R), both diagonal, from ``[estimation]``; the
+prior z_0 = [x_0; 0; 0], P_0 = diag(Q_x, (s_d/10)²) (s_d the disturbances' scales).
+
+**What the topology holds** (:attr:`AugmentedModel.known`). After a trip or a breaker the
+model holds some states at zero, as the plant does from the event on
+(:meth:`~shipgrid.plant.model.GridModel.dead_state`): a dead bus's voltage, an open or dead
+line's current, a disconnected unit's current; and a dead bus's load disturbance acts on
+nothing (its loads are shed). These are known: their estimate is 0, their variance 0, their
+process noise :data:`KNOWN_FRACTION` of their own (not 0, so that the MHE's states scaled
+by √q stay finite), and the detectability test leaves them out.
+
 **Detectability** (PBH test): (A, H_z) of the linearisation at the operating point is
 detectable iff rank [λI − A; H_z] = n_z at every eigenvalue λ of A with |λ| ≥ 1 (in
 states scaled to their magnitudes: V_ref, the currents of the buses' load at V_ref, the
-loads). The disturbances' λ = 1 make the test bite: a disturbance whose effect no measured
-signal sees is undetectable.
+loads), the known states left out. The disturbances' λ = 1 make the test bite: a
+disturbance whose effect no measured signal sees is undetectable; so is a state that acts
+on nothing measured, e.g. the V_C of a supercapacitor that has tripped (frozen: its current
+is held at zero).
 """
 
 from __future__ import annotations
@@ -52,6 +66,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..controllers.collocation import RadauCollocation
 from ..plant.model import GridModel
+from .settings import EstimationSettings
 
 FIXED_POINT_STEPS = 6
 """Fixed-point steps on the load currents: from w⁰ = P/V_b(x), ~1e-2 off (the change of V
@@ -63,6 +78,19 @@ disturbances' random walk has λ = 1 exactly)."""
 
 RANK_TOLERANCE = 1e-9
 """A singular value of the scaled PBH matrix below this fraction of its largest is zero."""
+
+SOC_PROCESS_STD = 1e-6
+"""Process noise per sample on a state of charge (fraction): its model is exact but for the
+converters' losses."""
+
+PRIOR_FRACTION = 0.1
+"""The prior standard deviation of every disturbance: this fraction of its scale (the load
+at t = 0, the current it draws at V_ref, V_ref; :meth:`AugmentedModel.scales`): a model
+error of 10 % shows as about that much."""
+
+KNOWN_FRACTION = 1e-6
+"""The process noise (standard deviation) of a state the topology holds at zero
+(:attr:`AugmentedModel.known`), as a fraction of what its kind has otherwise."""
 
 
 def interval_map(model: GridModel, t_s: float, elements: int, degree: int) -> ca.Function:
@@ -151,6 +179,19 @@ class AugmentedModel:
         return (*names, *buses, *(f"bias of {names[self.rows[j]]}" for j in self.biased))
 
     @cached_property
+    def known(self) -> tuple[int, ...]:
+        """The augmented states the topology holds at zero (module docstring), in order.
+
+        The states :meth:`~shipgrid.plant.model.GridModel.dead_state` zeroes (a dead bus's
+        voltage, an open or dead line's current, a disconnected unit's current) and the
+        load disturbance of every dead bus.
+        """
+        m = self.model
+        held = np.flatnonzero(m.dead_state(np.ones(m.nx)) == 0.0)
+        dead = self.nx + np.flatnonzero(m.bus_live == 0.0)
+        return tuple(int(i) for i in np.r_[held, dead])
+
+    @cached_property
     def disturbance_map(self) -> FloatArray:
         """E (nd × n_b): p_b adds to the P_CPL column of bus b."""
         e = np.zeros((self.model.nd, self.model.n_buses))
@@ -202,21 +243,62 @@ class AugmentedModel:
     def undetectable(self, x: FloatArray, u: FloatArray, d: FloatArray) -> str | None:
         """The name of the state or disturbance that makes the augmented system undetectable.
 
-        At the operating point (x, u, d), with the disturbances at zero: for every
-        eigenvalue λ of A with |λ| ≥ :data:`MARGINAL`, the PBH matrix [λI − A; H_z] in scaled
-        states; if one loses rank, the augmented state with the largest entry of its null
-        vector (the mode no measured signal sees). None if the system is detectable.
+        At the operating point (x, u, d), with the disturbances at zero, the :attr:`known`
+        states left out: for every eigenvalue λ of A with |λ| ≥ :data:`MARGINAL`, the PBH
+        matrix [λI − A; H_z] in scaled states; if one loses rank, the augmented state with
+        the largest entry of its null vector (the mode no measured signal sees). None if the
+        system is detectable.
         """
         z = np.concatenate([x, np.zeros(self.nz - self.nx)])
-        a = np.asarray(self.transition(z, u, d)[1])
-        s = self.scales(d)
+        keep = np.setdiff1d(np.arange(self.nz), self.known)
+        s = self.scales(d)[keep]
+        a = np.asarray(self.transition(z, u, d)[1])[np.ix_(keep, keep)]
         a_s = a * s[None, :] / s[:, None]
-        h = self.output_map
+        h = self.output_map[:, keep]
         for lam, _ in zip(*np.linalg.eig(a_s), strict=True):
             if abs(lam) < MARGINAL:
                 continue
-            pbh = np.vstack([lam * np.eye(self.nz) - a_s, h.astype(complex)])
+            pbh = np.vstack([lam * np.eye(keep.size) - a_s, h.astype(complex)])
             _, sv, vh = np.linalg.svd(pbh)
             if sv[-1] < RANK_TOLERANCE * sv[0]:
-                return self.names[int(np.argmax(np.abs(vh[-1])))]
+                return self.names[int(keep[np.argmax(np.abs(vh[-1]))])]
         return None
+
+
+def covariances(aug: AugmentedModel, settings: EstimationSettings
+                ) -> tuple[FloatArray, FloatArray]:
+    """(diag Q, diag R): the process noise of z and the measurement noise of y.
+
+    Q: ``q_V``², ``q_A``² on the voltage and current states, :data:`SOC_PROCESS_STD`² on a
+    state of charge, ``q_load``² on a load disturbance, ``q_bias_V``², ``q_bias_A``² on a
+    bias (by its signal's kind); a :attr:`~AugmentedModel.known` state's times
+    :data:`KNOWN_FRACTION`². R: ``std_V``², ``std_A``², ``std_soc``² by the signal's kind.
+    """
+    m = aug.model
+    q = np.full(aug.nz, settings.q_A ** 2)
+    q[m.bus_slice] = q[m.vc_slice] = settings.q_V ** 2
+    q[m.soc_slice] = SOC_PROCESS_STD ** 2
+    q[aug.nx:aug.nx + m.n_buses] = settings.q_load ** 2
+    q_bias = np.full(aug.nx, settings.q_bias_A ** 2)
+    q_bias[m.bus_slice] = q_bias[m.vc_slice] = settings.q_bias_V ** 2
+    q_bias[m.soc_slice] = SOC_PROCESS_STD ** 2
+    q[aug.nx + m.n_buses:] = q_bias[[aug.rows[j] for j in aug.biased]]
+    q[list(aug.known)] *= KNOWN_FRACTION ** 2
+    r_all = np.full(aug.nx, settings.std_A ** 2)
+    r_all[m.bus_slice] = r_all[m.vc_slice] = settings.std_V ** 2
+    r_all[m.soc_slice] = settings.std_soc ** 2
+    return q, r_all[list(aug.rows)]
+
+
+def prior_variances(aug: AugmentedModel, settings: EstimationSettings, d0: FloatArray
+                    ) -> FloatArray:
+    """The prior variances diag P_0 of the filter, the disturbances' from the loads ``d0``.
+
+    The states': their process noise per sample; the disturbances': (:data:`PRIOR_FRACTION`
+    × their scale)² (:meth:`~AugmentedModel.scales` at ``d0``); the
+    :attr:`~AugmentedModel.known` ones': their process noise.
+    """
+    prior, _ = covariances(aug, settings)
+    free = np.setdiff1d(np.arange(aug.nx, aug.nz), aug.known)
+    prior[free] = (PRIOR_FRACTION * aug.scales(d0)[free]) ** 2
+    return prior

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..plant.events import detected_at, planned_models
+from ..plant.events import Event, detected_at, planned_models
 from ..plant.model import GridModel
 from .plan import RunPlan
 from .plant import Plant
@@ -93,6 +93,11 @@ class FaultSchedule:
                     "shed_W": float(sum(loads[grid.bus_names.index(b)].sum() for b in dead))}
             self.faults.append(fault)
             self._reached += 1
+
+    @property
+    def told_events(self) -> tuple[Event, ...]:
+        """The plant events the controller has been told of by the last :meth:`notice`."""
+        return self.plan.events[:self._told]
 
     def notice(self, t: float) -> GridModel | None:
         """The model to hand the controller at sample ``t``, if it was told of a new event.

@@ -5,8 +5,9 @@ are measured (``[measurement] signals``), their noise (``[uncertainty]``), their
 (``[measurement] delay``). Without an estimator the controller receives the full state,
 with seeded Gaussian noise where the scenario has some
 (:class:`~shipgrid.plant.uncertainty.MeasurementNoise`), ``delay`` samples late; with one
-(:class:`Observer`), the estimator receives the measured signals y_k and hands the
-controller its estimate x̂_k and the forecast it completes.
+(:class:`Observer`), the estimator receives the measured signals as they arrive (y_{k−delay}
+at t_k) and hands the controller its estimate x̂_k of the present state and the forecast it
+completes; it follows the plant's events as the controller does.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..config_check import number
 from ..errors import ConfigError
+from ..plant.events import Event
 from ..plant.uncertainty import MeasurementNoise
 from ..schema import check_fields, described, quantity
 
@@ -83,13 +85,23 @@ class MeasurementSettings:
 class Observer(Protocol):
     """An estimator in the measurement step: y_k → the state and forecast the controller gets.
 
-    Called once per sample, in order: :meth:`estimate` with the measurement, then
-    :meth:`applied` with the input the controller answered.
+    Called once per sample, in order: :meth:`follow` where the controller is told of events,
+    :meth:`estimate` with the measurement, then :meth:`applied` with the input the
+    controller answered.
     """
 
     @property
     def name(self) -> str:
         """Its name in results (``ekf``)."""
+        ...
+
+    @property
+    def delay(self) -> int:
+        """The samples between a measurement and its arrival it assumes: the measurement's."""
+        ...
+
+    def follow(self, events: Sequence[Event], t: float) -> None:
+        """The plant events told by the sample ``t`` (s), all of them so far, in time order."""
         ...
 
     def estimate(self, y: FloatArray, forecast: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -98,7 +110,8 @@ class Observer(Protocol):
         Parameters
         ----------
         y
-            The measured signals at t_k (:attr:`Measurement.rows` of the state, noisy).
+            The measured signals that arrived at t_k (:attr:`Measurement.rows` of the state,
+            noisy, :attr:`delay` samples old).
         forecast
             The loads the loop would forecast, shape ``(horizon, nd)``.
         """

@@ -150,12 +150,17 @@ class ServiceCore:
         self._snap = self.plan.snap  # a time this close to a sample is on it, as in simulate
 
     def _follow(self, t: float) -> None:
-        """Hand the controller the model of the faults it has been told of by ``t``."""
+        """Hand the controller the model of the faults it has been told of by ``t``.
+
+        The estimator follows them too (:meth:`~shipgrid.estimation.base.Estimator.follow`).
+        """
         told = self._faults.told_by(t)
         if told != self._told and isinstance(self._base, Adaptive):
             self.controller = (self._base.adapted(self._faults.believed[told - 1]) if told
                                else self._base)
             LOG.info("t = %.3f s: the controller follows %d fault(s) of the scenario", t, told)
+        if told != self._told and self.observer is not None:
+            self.observer.follow(self.plan.events[:told], t)
         self._told = told
 
     def start(self, t: object, state: object) -> None:
@@ -223,8 +228,8 @@ class ServiceCore:
     @staticmethod
     def _trim(observer: Estimator) -> None:
         """Keep the latest :data:`ESTIMATES_KEPT` of the estimator's records."""
-        for record in (observer.times, observer.nis, observer.states, observer.disturbances,
-                       observer.loads):
+        for record in (observer.times, observer.nis, observer.lags, observer.states,
+                       observer.filtered, observer.disturbances, observer.loads):
             if len(record) > ESTIMATES_KEPT:
                 del record[:-ESTIMATES_KEPT]
 

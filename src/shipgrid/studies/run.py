@@ -342,16 +342,15 @@ def scenario_observer(scenario: Scenario, plan: RunPlan,
     Built on the grid the controller's model sees (model error included), for the measured
     states of ``[measurement] signals``, its prior the plan's x_0 and loads at t = 0
     (:func:`~shipgrid.estimation.build.make_observer`, which refuses in one line what it
-    cannot estimate). A run in process and the service (:mod:`shipgrid.service`) build it
-    here alike.
+    cannot estimate), for the measurement's delay and the topologies of the plan's events.
+    A run in process and the service (:mod:`shipgrid.service`) build it here alike.
     """
     unc = scenario.uncertainty if unc is None else unc
     return make_observer(
         scenario.estimation, GridModel(unc.controller_grid(scenario.grid)),
         scenario.simulation.t_s, scenario.measurement.rows(plan.model.state_names), plan.x0,
         plan.profile.loads(0.0, scenario.grid), elements=scenario.nmpc.elements,
-        degree=scenario.nmpc.degree, delay=scenario.measurement.delay,
-        events=len(plan.events))
+        degree=scenario.nmpc.degree, delay=scenario.measurement.delay, events=plan.events)
 
 
 def _simulate(scenario: Scenario, plan: RunPlan, unc: UncertaintySettings,
