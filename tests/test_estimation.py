@@ -111,11 +111,12 @@ def test_the_tables_round_trip() -> None:
         EstimationSettings(estimator="ukf")
 
 
-def model_error_case() -> tuple[GridModel, RunPlan, tuple[int, ...],
-                                Callable[[Observer | None], SimulationResult]]:
+def model_error_case(delay: int = 0) -> tuple[GridModel, RunPlan, tuple[int, ...],
+                                             Callable[[Observer | None], SimulationResult]]:
     """CS-I on a constant 18 MW load for 4 s, its model's R, L, C 10 % off: the model it
     believes, the plan, the measured rows (bus voltage and unit currents) and the closed
-    loop under an observer (None: the full state measured, no estimator)."""
+    loop under an observer (None: the full state measured, no estimator), the measurements
+    ``delay`` samples late."""
     grid = paper_grid()
     believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
     plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
@@ -126,7 +127,8 @@ def model_error_case() -> tuple[GridModel, RunPlan, tuple[int, ...],
         controller = make_controller(ControllerKind.NMPC_CENTRAL, believed,
                                      paper_scenario().nmpc, T_S)
         return close_loop(plan, controller, observer=observer,
-                          measurement=Measurement(rows=None if observer is None else rows))
+                          measurement=Measurement(rows=None if observer is None else rows,
+                                                  delay=delay))
 
     return believed, plan, rows, run
 

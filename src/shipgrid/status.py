@@ -236,7 +236,7 @@ def _undetectable(metrics: Mapping[str, Any]) -> list[str]:
                 f"{'closing' if e.get('closed') else 'opening'}"}[e["kind"]]
         out.append(f"after {what} at t = {e['time']:.3f} s (told at t = {lost['t']:.3f} s) "
                    f"{lost['undetectable']} is undetectable on the new topology: no measured "
-                   f"signal corrects its estimate (measure a signal it moves)")
+                   f"signal corrects its estimate (measure it, or a signal it moves)")
     return out
 
 
