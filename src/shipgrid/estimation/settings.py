@@ -48,10 +48,11 @@ class EstimationSettings:
     horizon
         Samples in the moving-horizon estimator's window (``"mhe"``), N_e.
     window
-        Samples in the innovation test's window.
+        Measurements in the innovation test's window (one a sample; with a
+        ``measurement.delay`` of d, none at t_1 … t_d, which deliver y_0 again).
     alpha
         The innovation test's false-alarm probability: the run is degraded when the
-        normalised innovation squared summed over ``window`` samples exceeds the
+        normalised innovation squared summed over ``window`` measurements exceeds the
         (1 − alpha) quantile of χ² with ``window`` · n_y degrees of freedom.
     """
 

@@ -45,7 +45,8 @@ class MeasurementSettings:
         set needs an estimator (``[estimation]``).
     delay
         Samples between a measurement and its arrival: at t_k the controller (or the
-        estimator) receives y_{k−delay} (y_0 until then).
+        estimator) receives y_{k−delay} (y_0 until then). An estimator estimates the state
+        of t_{k−delay} from it and predicts it forward to t_k (docs/nmpc.md §12).
     """
 
     signals: tuple[str, ...] = described(
