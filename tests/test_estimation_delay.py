@@ -5,6 +5,10 @@ removed under a delay as without one."""
 
 from __future__ import annotations
 
+import csv
+import json
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from test_estimation import T_S, UNITS, model_error_case
@@ -20,9 +24,11 @@ from shipgrid.loop.plan import RunPlan
 from shipgrid.plant.paper import paper_grid
 from shipgrid.plant.profiles import LoadProfile
 from shipgrid.plant.signals import Constant, Step
+from shipgrid.plant.uncertainty import UncertaintySettings
 from shipgrid.scenario import paper_scenario
 from shipgrid.settings import ControllerKind, SimulationSettings
 from shipgrid.simulate import close_loop
+from shipgrid.studies.run import run_scenario
 
 DELAY = 3
 
@@ -86,3 +92,29 @@ def test_a_delayed_ekf_removes_the_offset_of_a_model_error() -> None:
     assert abs(steady_offsets(without, [])[0]) > 3.0
     assert abs(steady_offsets(with_ekf, [])[0]) < 0.5
     assert not ekf.innovation_test()["diverged"]
+
+
+def test_a_delayed_runs_records_say_what_time_each_estimate_is_of(tmp_path) -> None:
+    """The paper's first second under CS-I, its model 10 % off, measured 2 samples late
+    with the EKF, written to a folder: ``estimation.csv``'s ``t_measured`` is t_{k−2} (t_0
+    for k ≤ 2), its ``nis`` empty at t_1, t_2 (y_0 delivered again), and the summary's
+    ``rmse_V`` is that of the CSV's voltages (``Vo``, ``Vc_SC*``) and their estimates on
+    the same row t_k (the estimate handed over is of the present state), read back from the
+    files."""
+    sc = replace(paper_scenario().with_controller("nmpc-central"),
+                 simulation=SimulationSettings(t_final=1.0),
+                 measurement=MeasurementSettings(signals=UNITS, delay=2),
+                 estimation=EstimationSettings(estimator="ekf"),
+                 uncertainty=UncertaintySettings(model_error_pct=10.0))
+    out = run_scenario(sc).write(tmp_path / "run")
+    with (out / "estimation.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    np.testing.assert_allclose([float(r["t_measured"]) for r in rows],
+                               np.maximum(t - 2 * T_S, 0.0), atol=1e-9)
+    assert [r["nis"] == "" for r in rows[:4]] == [False, True, True, False]
+    error = np.array([[float(r[f"{v}_est"]) - float(r[v]) for v in ("Vo", "Vc_SCa", "Vc_SCb")]
+                      for r in rows])
+    summary = json.loads((out / "summary.json").read_text())["estimation"]
+    assert summary["delay_samples"] == 2
+    assert summary["rmse_V"] == pytest.approx(np.sqrt(np.mean(error ** 2)), rel=1e-6)
