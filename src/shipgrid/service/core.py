@@ -20,8 +20,10 @@ the one in process.
 **Reduced measurement.** Where the scenario's ``[measurement] signals`` select fewer states,
 a measurement carries only those (then the loads), and the ``[estimation]`` estimator the
 run in process builds (:func:`~shipgrid.studies.run.scenario_observer`) runs here, before
-each controller step, and is told of the input answered after it; without an estimator the
-service refuses to start, as ``shipgrid run`` does. A session's start resets the
+each controller step, and is told of the input answered after it, and of the faults when
+the controller is; with a ``[measurement] delay`` the plant sends the measurement of
+t_{k−delay} at t_k, which the estimator predicts forward, as in process. Without an
+estimator the service refuses to start, as ``shipgrid run`` does. A session's start resets the
 estimator's prior: the measured states at their measured values; the others at the
 scenario's operating point x_0 for a session at t = 0 (a run from its beginning, as in
 process), later at the estimator's last estimate where it has one (a plant that reconnects
