@@ -324,8 +324,9 @@ class Estimator(ABC):
         """Re-form on the topology after ``events``, the plant events told by ``t`` (s).
 
         A no-op where the topology is the present one; else the estimate and covariance
-        carried across (:func:`carried`) and the detectability tested at the estimate,
-        the last input applied and the present load (module docstring).
+        carried across (:func:`carried`) and, after an event, the detectability tested at
+        the estimate, the last input applied and the present load (module docstring; the
+        topology of t = 0, which the service may return to, was tested before the run).
         """
         base = self.topologies[0]
         models = planned_models(base.model, events)
@@ -336,6 +337,8 @@ class Estimator(ABC):
         self.aug = aug
         self._adopt(z, p)
         self._latest = z
+        if not events:
+            return
         u = self._pending[-1][0] if self._pending else np.zeros(aug.model.nu)
         p_hat = z[aug.nx:aug.nx + aug.model.n_buses]
         lost = aug.undetectable(z[:aug.nx], u, self._load + aug.disturbance_map @ p_hat)
