@@ -73,8 +73,8 @@ def test_detectability_names_what_no_signal_sees() -> None:
 
 def test_measurement_settings_and_their_refusals() -> None:
     """Patterns pick states in state order; one that matches none, an empty list and a
-    reduced measurement without an estimator are refused naming the field; an estimator
-    refuses a delay."""
+    reduced measurement without an estimator are refused naming the field; so are a bad
+    delay for an estimator, and an estimator whose delay is not the measurement's."""
     names = GridModel(paper_grid()).state_names
     assert MeasurementSettings().rows(names) == tuple(range(len(names)))
     assert MeasurementSettings(signals=("I_SG*", "Vo")).rows(names) == (0, 1, 2)
@@ -88,8 +88,17 @@ def test_measurement_settings_and_their_refusals() -> None:
     with pytest.raises(ConfigError, match="Vc_SCa, Vc_SCb not measured.*estimation.estimator"):
         close_loop(plan, controller, measurement=Measurement(rows=(0, 1, 2, 3, 4, 5, 6)))
     model, x0, d0 = _point(paper_grid())
-    with pytest.raises(ConfigError, match="measurement.delay = 2"):
-        make_observer(EstimationSettings(estimator="ekf"), model, T_S, (0,), x0, d0, delay=2)
+    for bad in (-1, 1.5):
+        with pytest.raises(ConfigError, match="measurement.delay") as err:
+            make_observer(EstimationSettings(estimator="ekf"), model, T_S, (0,), x0, d0,
+                          delay=bad)
+        assert "\n" not in str(err.value)
+    ekf = ExtendedKalmanFilter(AugmentedModel(model, T_S, tuple(range(model.nx))),
+                               EstimationSettings(estimator="ekf"), x0, d0, compiled=False,
+                               delay=1)
+    with pytest.raises(ConfigError, match="measurement.delay = 2, but the estimator ekf "
+                                          "assumes 1"):
+        close_loop(plan, controller, measurement=Measurement(delay=2), observer=ekf)
 
 
 def test_the_tables_round_trip() -> None:
@@ -102,11 +111,12 @@ def test_the_tables_round_trip() -> None:
         EstimationSettings(estimator="ukf")
 
 
-def model_error_case() -> tuple[GridModel, RunPlan, tuple[int, ...],
-                                Callable[[Observer | None], SimulationResult]]:
+def model_error_case(delay: int = 0) -> tuple[GridModel, RunPlan, tuple[int, ...],
+                                             Callable[[Observer | None], SimulationResult]]:
     """CS-I on a constant 18 MW load for 4 s, its model's R, L, C 10 % off: the model it
     believes, the plan, the measured rows (bus voltage and unit currents) and the closed
-    loop under an observer (None: the full state measured, no estimator)."""
+    loop under an observer (None: the full state measured, no estimator), the measurements
+    ``delay`` samples late."""
     grid = paper_grid()
     believed = GridModel(UncertaintySettings(model_error_pct=10.0).controller_grid(grid))
     plan = RunPlan.build(grid, LoadProfile(cpl=(Constant(value_W=18e6),)),
@@ -117,7 +127,8 @@ def model_error_case() -> tuple[GridModel, RunPlan, tuple[int, ...],
         controller = make_controller(ControllerKind.NMPC_CENTRAL, believed,
                                      paper_scenario().nmpc, T_S)
         return close_loop(plan, controller, observer=observer,
-                          measurement=Measurement(rows=None if observer is None else rows))
+                          measurement=Measurement(rows=None if observer is None else rows,
+                                                  delay=delay))
 
     return believed, plan, rows, run
 

@@ -20,8 +20,10 @@ the one in process.
 **Reduced measurement.** Where the scenario's ``[measurement] signals`` select fewer states,
 a measurement carries only those (then the loads), and the ``[estimation]`` estimator the
 run in process builds (:func:`~shipgrid.studies.run.scenario_observer`) runs here, before
-each controller step, and is told of the input answered after it; without an estimator the
-service refuses to start, as ``shipgrid run`` does. A session's start resets the
+each controller step, and is told of the input answered after it, and of the faults when
+the controller is; with a ``[measurement] delay`` the plant sends the measurement of
+t_{k−delay} at t_k, which the estimator predicts forward, as in process. Without an
+estimator the service refuses to start, as ``shipgrid run`` does. A session's start resets the
 estimator's prior: the measured states at their measured values; the others at the
 scenario's operating point x_0 for a session at t = 0 (a run from its beginning, as in
 process), later at the estimator's last estimate where it has one (a plant that reconnects
@@ -150,12 +152,17 @@ class ServiceCore:
         self._snap = self.plan.snap  # a time this close to a sample is on it, as in simulate
 
     def _follow(self, t: float) -> None:
-        """Hand the controller the model of the faults it has been told of by ``t``."""
+        """Hand the controller the model of the faults it has been told of by ``t``.
+
+        The estimator follows them too (:meth:`~shipgrid.estimation.base.Estimator.follow`).
+        """
         told = self._faults.told_by(t)
         if told != self._told and isinstance(self._base, Adaptive):
             self.controller = (self._base.adapted(self._faults.believed[told - 1]) if told
                                else self._base)
             LOG.info("t = %.3f s: the controller follows %d fault(s) of the scenario", t, told)
+        if told != self._told and self.observer is not None:
+            self.observer.follow(self.plan.events[:told], t)
         self._told = told
 
     def start(self, t: object, state: object) -> None:
@@ -223,8 +230,8 @@ class ServiceCore:
     @staticmethod
     def _trim(observer: Estimator) -> None:
         """Keep the latest :data:`ESTIMATES_KEPT` of the estimator's records."""
-        for record in (observer.times, observer.nis, observer.states, observer.disturbances,
-                       observer.loads):
+        for record in (observer.times, observer.nis, observer.lags, observer.states,
+                       observer.filtered, observer.disturbances, observer.loads):
             if len(record) > ESTIMATES_KEPT:
                 del record[:-ESTIMATES_KEPT]
 
