@@ -1,6 +1,7 @@
 """The estimator across plant events (shipgrid.estimation.base.Estimator.follow): the
 estimate and covariance carried by name onto the new topology, a split ship estimated on
-its islands against the plant's truth, and a state no signal sees after a trip reported."""
+its islands against the plant's truth, a tripped unit's frozen state held, and a loss of
+detectability after an event reported."""
 
 from __future__ import annotations
 
@@ -95,10 +96,47 @@ def test_a_ship_split_at_its_cross_ties_is_estimated_on_its_islands(estimator: s
         assert err[:, i].max() < limit, (name, err[:, i].max())
 
 
-def test_a_state_no_signal_sees_after_a_trip_degrades_the_run() -> None:
+def test_a_tripped_supercapacitors_frozen_voltage_is_held_not_lost() -> None:
     """The paper's ship under droop, the bus voltage and unit currents measured, SCa tripped
-    at 0.5 s: its V_C, frozen with its current held at zero, acts on nothing measured. The
-    run completes, degraded, its reason naming the trip and Vc_SCa; the summary records it."""
+    at 0.5 s: its V_C, frozen with its current held at zero, acts on nothing and no signal
+    sees it. That is not a loss of detectability (the controller's model has SCa off too):
+    the run is not degraded for it, nothing is recorded undetectable, and the estimate of
+    V_C stays where it was at the trip (to 1 mV; its process noise is the known states')
+    while the plant's stays at its value there, so the two agree after the trip as well as
+    before it (to 0.5 V, the filter's error on V_C at the trip)."""
+    sc = replace(paper_scenario(), simulation=SimulationSettings(t_final=1.0),
+                 events=(Event(kind="trip", time=0.5, unit="SCa"),),
+                 measurement=MeasurementSettings(signals=("Vo*", "I_SG*", "I_B*", "I_SC*")),
+                 estimation=EstimationSettings(estimator="ekf"))
+    run = sg.run_scenario(sc)
+    assert run.result.complete
+    assert run.metrics["estimation"]["undetectable"] == []
+    assert not any("undetectable" in r for r in run.status_reasons), run.status_reasons
+    result, record = run.result, run.estimates
+    n = record.samples(result)
+    i = result.model.state_names.index("Vc_SCa")
+    after = result.t[:n] >= 0.6
+    held = record.states[:n, i][after]
+    assert np.ptp(held) < 1e-3, np.ptp(held)
+    assert np.abs(held - result.x[:n, i][after]).max() < 0.5
+
+
+def test_a_loss_of_detectability_after_an_event_degrades_the_run(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The reporting of a loss, the test itself made to fail after the event: no built-in
+    ship with a choice of signals detectable at t = 0 loses detectability at a trip once
+    the frozen states are left out (every trip of `paper` and `two-zone` with 2–6 of their
+    signals measured, searched), so the loss is injected. SCa tripped at 0.5 s: the run
+    completes, degraded, its reason naming the trip and the state; the summary records
+    it."""
+    real = AugmentedModel.undetectable
+
+    def after_the_trip(aug: AugmentedModel, x, u, d):  # type: ignore[no-untyped-def]
+        if not aug.model.unit_connected.all():
+            return "P_load"
+        return real(aug, x, u, d)
+
+    monkeypatch.setattr(AugmentedModel, "undetectable", after_the_trip)
     sc = replace(paper_scenario(), simulation=SimulationSettings(t_final=1.0),
                  events=(Event(kind="trip", time=0.5, unit="SCa"),),
                  measurement=MeasurementSettings(signals=("Vo*", "I_SG*", "I_B*", "I_SC*")),
@@ -107,6 +145,6 @@ def test_a_state_no_signal_sees_after_a_trip_degrades_the_run() -> None:
     assert run.result.complete and run.status.value == "degraded"
     assert run.metrics["estimation"]["undetectable"] == [
         {"t": 0.55, "event": {"kind": "trip", "time": 0.5, "unit": "SCa"},
-         "undetectable": "Vc_SCa"}]
+         "undetectable": "P_load"}]
     assert any(r.startswith("after the trip of SCa at t = 0.500 s (told at t = 0.550 s) "
-                            "Vc_SCa is undetectable") for r in run.status_reasons)
+                            "P_load is undetectable") for r in run.status_reasons)

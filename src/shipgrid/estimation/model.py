@@ -44,15 +44,20 @@ model holds some states at zero, as the plant does from the event on
 line's current, a disconnected unit's current; and a dead bus's load disturbance acts on
 nothing (its loads are shed). These are known: their estimate is 0, their variance 0, their
 process noise :data:`KNOWN_FRACTION` of their own (not 0, so that the MHE's states scaled
-by √q stay finite), and the detectability test leaves them out.
+by √q stay finite), and the detectability test leaves them out. A disconnected storage
+unit's own state — a supercapacitor's V_C, a battery's SOC — is *frozen*
+(:attr:`AugmentedModel.frozen`): constant from the event on, at a value the estimator had
+before it, and acting on nothing. It keeps its estimate and variance, gets the known states'
+process noise (it does not wander), and the detectability test leaves it out too: no signal
+sees it, and nothing it could get wrong reaches the controller, whose model has the unit
+disconnected as well.
 
 **Detectability** (PBH test): (A, H_z) of the linearisation at the operating point is
 detectable iff rank [λI − A; H_z] = n_z at every eigenvalue λ of A with |λ| ≥ 1 (in
 states scaled to their magnitudes: V_ref, the currents of the buses' load at V_ref, the
-loads), the known states left out. The disturbances' λ = 1 make the test bite: a
-disturbance whose effect no measured signal sees is undetectable; so is a state that acts
-on nothing measured, e.g. the V_C of a supercapacitor that has tripped (frozen: its current
-is held at zero).
+loads), the known and frozen states left out. The disturbances' λ = 1 make the test bite: a
+disturbance whose effect no measured signal sees is undetectable; so is an island whose
+signals are none of those measured (a ship split where only one side is measured).
 """
 
 from __future__ import annotations
@@ -192,6 +197,26 @@ class AugmentedModel:
         return tuple(int(i) for i in np.r_[held, dead])
 
     @cached_property
+    def frozen(self) -> tuple[int, ...]:
+        """The states a unit's disconnection freezes (module docstring), in order.
+
+        The V_C of a supercapacitor and the SOC of a battery whose current the topology
+        holds at zero (a tripped unit, or one on a dead bus): dV_C/dt = 0, dSOC/dt = 0, and
+        they act on no other state and no signal.
+        """
+        m = self.model
+        names = m.state_names
+        out = []
+        on_live = m.unit_connected * m.bus_live[list(m.unit_bus)]
+        for unit, on in zip(m.grid.ordered_units, on_live, strict=True):
+            if on:
+                continue
+            for name in (f"Vc_{unit.name}", f"SOC_{unit.name}"):
+                if name in names:
+                    out.append(names.index(name))
+        return tuple(sorted(out))
+
+    @cached_property
     def disturbance_map(self) -> FloatArray:
         """E (nd × n_b): p_b adds to the P_CPL column of bus b."""
         e = np.zeros((self.model.nd, self.model.n_buses))
@@ -244,13 +269,13 @@ class AugmentedModel:
         """The name of the state or disturbance that makes the augmented system undetectable.
 
         At the operating point (x, u, d), with the disturbances at zero, the :attr:`known`
-        states left out: for every eigenvalue λ of A with |λ| ≥ :data:`MARGINAL`, the PBH
-        matrix [λI − A; H_z] in scaled states; if one loses rank, the augmented state with
-        the largest entry of its null vector (the mode no measured signal sees). None if the
-        system is detectable.
+        and :attr:`frozen` states left out: for every eigenvalue λ of A with
+        |λ| ≥ :data:`MARGINAL`, the PBH matrix [λI − A; H_z] in scaled states; if one loses
+        rank, the augmented state with the largest entry of its null vector (the mode no
+        measured signal sees). None if the system is detectable.
         """
         z = np.concatenate([x, np.zeros(self.nz - self.nx)])
-        keep = np.setdiff1d(np.arange(self.nz), self.known)
+        keep = np.setdiff1d(np.arange(self.nz), (*self.known, *self.frozen))
         s = self.scales(d)[keep]
         a = np.asarray(self.transition(z, u, d)[1])[np.ix_(keep, keep)]
         a_s = a * s[None, :] / s[:, None]
@@ -271,8 +296,9 @@ def covariances(aug: AugmentedModel, settings: EstimationSettings
 
     Q: ``q_V``², ``q_A``² on the voltage and current states, :data:`SOC_PROCESS_STD`² on a
     state of charge, ``q_load``² on a load disturbance, ``q_bias_V``², ``q_bias_A``² on a
-    bias (by its signal's kind); a :attr:`~AugmentedModel.known` state's times
-    :data:`KNOWN_FRACTION`². R: ``std_V``², ``std_A``², ``std_soc``² by the signal's kind.
+    bias (by its signal's kind); a :attr:`~AugmentedModel.known` or
+    :attr:`~AugmentedModel.frozen` state's times :data:`KNOWN_FRACTION`². R: ``std_V``²,
+    ``std_A``², ``std_soc``² by the signal's kind.
     """
     m = aug.model
     q = np.full(aug.nz, settings.q_A ** 2)
@@ -283,7 +309,7 @@ def covariances(aug: AugmentedModel, settings: EstimationSettings
     q_bias[m.bus_slice] = q_bias[m.vc_slice] = settings.q_bias_V ** 2
     q_bias[m.soc_slice] = SOC_PROCESS_STD ** 2
     q[aug.nx + m.n_buses:] = q_bias[[aug.rows[j] for j in aug.biased]]
-    q[list(aug.known)] *= KNOWN_FRACTION ** 2
+    q[[*aug.known, *aug.frozen]] *= KNOWN_FRACTION ** 2
     r_all = np.full(aug.nx, settings.std_A ** 2)
     r_all[m.bus_slice] = r_all[m.vc_slice] = settings.std_V ** 2
     r_all[m.soc_slice] = settings.std_soc ** 2
