@@ -499,3 +499,25 @@ def test_a_reduced_measurement_with_the_estimator_on_the_service_is_the_in_proce
         assert _rel(run.metrics[key], ref.metrics[key]) < 1e-6, key
     assert np.allclose(run.result.u, ref.result.u, rtol=0, atol=1e-4)
     assert run.metrics["network"]["late"] == 0
+
+
+def test_a_delayed_measurement_and_a_trip_with_the_estimator_on_the_service(certs, tmp_path):
+    """``[measurement] delay = 2``, the reduced signals, the EKF on the service's side and SGa
+    tripping at 0.5 s: the plant sends y_{k−2} at t_k, the service's estimator estimates at
+    the measurement's time, predicts to t_k and follows the trip when its controller is
+    told; lock-step gives the in-process run's inputs (1e-4 V) and MAPE and cost (relative
+    1e-6, the tolerance of the full-state lock-step test)."""
+    scenario = replace(_short(1.5), events=(Event(kind="trip", time=0.5, unit="SGa"),),
+                       measurement=MeasurementSettings(signals=REDUCED, delay=2),
+                       estimation=EstimationSettings(estimator="ekf"))
+    net = _lockstep(scenario, certs, tmp_path)
+    ref = run_scenario(scenario)
+    assert ref.metrics["estimation"]["delay_samples"] == 2
+    # the delay matters: the same run undelayed answers otherwise
+    prompt = run_scenario(replace(scenario, measurement=MeasurementSettings(signals=REDUCED)))
+    assert np.max(np.abs(prompt.result.u - ref.result.u)) > 1e-2
+    assert np.allclose(net.run.result.u, ref.result.u, rtol=0, atol=1e-4)
+    for key in ("voltage_mape_pct", "operating_cost"):
+        assert _rel(net.run.metrics[key], ref.metrics[key]) < 1e-6, key
+    assert net.run.metrics["network"]["late"] == 0
+    assert net.run.result.info["faults"][0]["detected_at"] == pytest.approx(0.55)
