@@ -26,7 +26,7 @@ from shipgrid.errors import ConfigError
 from shipgrid.plant.grid import Bus, Grid
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.zonal import zonal_grid, zonal_profile
-from shipgrid.scenario import four_zone_scenario, two_zone_scenario
+from shipgrid.scenario import four_zone_scenario, two_zone_scenario, zonal_scenario
 from shipgrid.settings import ControllerKind
 
 T_S = 0.05
@@ -181,23 +181,50 @@ def test_the_factory_builds_the_decomposition_and_its_record_says_so() -> None:
 
 def test_the_flows_cs1_expects_are_droops_split_and_cs2s_the_economic_optimum() -> None:
     """CS-I keeps the units sharing in proportion to 1/R: its zones expect the flows of
-    that split; CS-II's the flows of the least Σ ψ I²."""
+    that split; CS-II's the flows of the least Σ ψ I². Either within what the units reach:
+    their rating, and δV_max/R (a unit's steady current at V_ref is δV/R, and |δV| ≤ δV_max):
+    the slow-droop ATGs (R = 3.79 Ω) reach 158 A at δV_max = 600 V, below their 317 A
+    rating, and CS-II's dispatch holds them there."""
     m, d = _loads(4, 1.0)
-    cs1 = make_controller(ControllerKind.NMPC_CENTRAL, m, NMPCSettings(decomposition="zones"),
-                          T_S)
-    cs2 = make_controller(ControllerKind.NMPC_LOCAL, m, NMPCSettings(decomposition="zones"),
-                          T_S)
+    settings = replace(zonal_scenario(4).nmpc, decomposition="zones")  # δV_max 600 V
+    cs1 = make_controller(ControllerKind.NMPC_CENTRAL, m, settings, T_S)
+    cs2 = make_controller(ControllerKind.NMPC_LOCAL, m, settings, T_S)
     assert isinstance(cs1, ZonalNMPC) and isinstance(cs2, ZonalNMPC)
-    hi = m.current_limits[1][: m.n_resistive]
     r = np.array([u.R for u in m.grid.resistive])
+    hi = np.minimum(m.current_limits[1][: m.n_resistive], settings.dv_max / r)
+    atg = [i for i, u in enumerate(m.grid.resistive) if u.name.startswith("ATG")]
+    assert np.all(hi[atg] < m.current_limits[1][atg])  # the set-point is what binds
     psi = m.psi[: m.n_resistive]
     for ctrl, weight in ((cs1, 1 / r), (cs2, 1 / psi)):
         currents = ctrl.dispatch.currents(d)[0]
-        free = currents < hi * (1 - 1e-9)  # the others are at their rating (the ATGs)
+        assert np.all(currents <= hi * (1 + 1e-12))
+        free = currents < hi * (1 - 1e-9)  # the others are at what they reach
         assert free.sum() >= 4
         np.testing.assert_allclose(currents[free] / weight[free],
                                    currents[free][0] / weight[free][0], rtol=1e-9)
         np.testing.assert_allclose(currents[~free], hi[~free], rtol=1e-12)
+    # the economic optimum would load the cheap ATGs beyond what their set-points reach
+    np.testing.assert_allclose(cs2.dispatch.currents(d)[0][atg], settings.dv_max / r[atg],
+                               rtol=1e-12)
+
+
+def test_a_load_beyond_what_the_set_points_reach_is_shared_as_droop_shares_a_sag() -> None:
+    """At δV_max = 150 V the four-zone ship's units reach 2160 A at V_ref, and its 38 MW at
+    t = 1 s need 3167 A: the island sags, and each unit gives δV_max/R plus the sag's
+    share, (δV_max + ΔV)/R with one ΔV for all (droop's split), the total the need; at
+    δV_max = 600 V the economic dispatch is inside the reach and no sag is shared."""
+    m, d = _loads(4, 1.0)
+    r = np.array([u.R for u in m.grid.resistive])
+    need = m.bus_power(d).sum() / m.grid.V_ref
+    low = Dispatch(m, economic=True, dv_max=150.0).currents(d)[0]
+    assert (150.0 / r).sum() < need
+    np.testing.assert_allclose(low.sum(), need, rtol=1e-12)
+    assert np.all(low <= m.current_limits[1][: m.n_resistive])
+    np.testing.assert_allclose(low * r, low[0] * r[0], rtol=1e-9)  # one δV_max + ΔV
+    assert low[0] * r[0] > 150.0
+    high = Dispatch(m, economic=True, dv_max=600.0).currents(d)[0]
+    np.testing.assert_allclose(high.sum(), need, rtol=1e-12)
+    assert np.all(high <= 600.0 / r * (1 + 1e-12))
 
 
 @pytest.mark.slow

@@ -6,7 +6,10 @@ for a given load, at the dispatch (per island, the connected generators and batt
 
     min Σ_k I_k² / w_k   s.t.   Σ_k I_k = Σ_b P_b / V_ref,   lo_k ≤ I_k ≤ hi_k
 
-with w_k = 1 / ψ_k, whose solution is I_k = clip(μ w_k, lo_k, hi_k), μ the one multiplier
+with w_k = 1 / ψ_k, and the bounds the units' ratings and what their set-points reach: a
+unit's current in steady state at V_ref is δV_k / R_k, so |δV_k| ≤ δV_max bounds it to
+|I_k| ≤ δV_max / R_k (a slow-droop generator's set-point saturates before its rating). The
+solution is I_k = clip(μ w_k, lo_k, hi_k), μ the one multiplier
 that meets the load (water-filling: the sum is piecewise linear in μ, solved exactly
 between its knots). Without the economic term (CS-I), or where a unit has ψ = 0,
 w_k = 1 / R_k: the split of droop, which CS-I's one δV for every unit keeps.
@@ -26,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -40,6 +43,27 @@ R_FLOOR = 1e-9
 """The resistance (Ω) a line of R = 0 (a bus tie) is given in the Laplacian."""
 
 
+class _Units(NamedTuple):
+    """The dispatched units (the connected generators and batteries on live buses)."""
+
+    cols: np.ndarray
+    """Their columns among the resistive units."""
+    weight: FloatArray
+    """1/ψ (the economic optimum) or 1/R (droop's split)."""
+    lo: FloatArray
+    """Their lower bounds: the rating's and −δV_max/R's larger."""
+    hi: FloatArray
+    """Their upper bounds: the rating's and δV_max/R's smaller."""
+    g: FloatArray
+    """1/R."""
+    rated_lo: FloatArray
+    """The ratings' lower bounds."""
+    rated_hi: FloatArray
+    """The ratings' upper bounds."""
+    island: np.ndarray
+    """Their island."""
+
+
 @dataclass(frozen=True)
 class Dispatch:
     """The steady-state dispatch of ``model`` and its line flows (see the module).
@@ -50,29 +74,37 @@ class Dispatch:
         The ship.
     economic
         Weights 1/ψ (the economic term's optimum); False: 1/R (droop's split).
+    dv_max
+        The bound |δV| ≤ δV_max of the units' set-points (V): in steady state at V_ref a
+        unit's current is δV/R, so it bounds the dispatch's currents to |I_k| ≤ δV_max/R_k
+        besides the units' ratings (a slow-droop generator's set-point saturates before
+        its rating).
     """
 
     model: GridModel
     economic: bool = True
+    dv_max: float = float("inf")
 
     @cached_property
-    def _units(self) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray, np.ndarray]:
-        """The dispatchable units: columns, weights 1/ψ, bounds, and their island."""
+    def _units(self) -> _Units:
+        """The dispatchable units: columns, weights, bounds, conductances and island."""
         m = self.model
         n_r = m.n_resistive
         mask = m.unit_connected[:n_r] * m.bus_live[list(m.unit_bus[:n_r])]
         cols = np.flatnonzero(mask > 0)
         psi = np.asarray(m.psi[:n_r], float)[cols]
-        r = np.array([u.R for u in m.grid.resistive])[cols]
-        weight = 1.0 / psi if self.economic and np.all(psi > 0) else 1.0 / r
+        g = 1.0 / np.array([u.R for u in m.grid.resistive])[cols]
         lo, hi = (np.asarray(b[:n_r], float)[cols] for b in m.current_limits)
+        reach = self.dv_max * g  # |I| = |δV|/R in steady state at V_ref
         island = np.array([m.bus_island[m.unit_bus[c]] for c in cols], dtype=np.int64)
-        return cols, weight, lo, hi, island
+        return _Units(cols=cols, weight=1.0 / psi if self.economic and np.all(psi > 0) else g,
+                      lo=np.maximum(lo, -reach), hi=np.minimum(hi, reach), g=g, rated_lo=lo,
+                      rated_hi=hi, island=island)
 
     @cached_property
     def _islands(self) -> tuple[tuple[list[int], np.ndarray], ...]:
         """Each island's buses and the mask of its dispatched units (in :attr:`_units`)."""
-        m, island = self.model, self._units[4]
+        m, island = self.model, self._units.island
         return tuple(([b for b in range(m.n_buses) if m.bus_island[b] == k], island == k)
                      for k in np.unique(island))
 
@@ -85,16 +117,25 @@ class Dispatch:
         """I_k of the dispatch for every row of ``loads`` (d = [P_CPL,b, P_PPL,b, …], W).
 
         Returns shape ``(rows, n_r)``, zero for a unit that is not dispatched. A load beyond
-        the island's ratings puts every unit at its upper bound.
+        what the set-points reach at V_ref sags the island, and every unit gives the rest in
+        proportion to 1/R (droop's split of the sag) up to its rating; beyond the ratings
+        every unit is at its rating.
         """
         return self._currents(self._demand(np.atleast_2d(loads)))
 
     def _currents(self, demand: FloatArray) -> FloatArray:
-        cols, weight, lo, hi, _ = self._units
+        u = self._units
         out = np.zeros((demand.shape[0], self.model.n_resistive))
         for buses, here in self._islands:
-            out[:, cols[here]] = _water_fill(demand[:, buses].sum(1), weight[here], lo[here],
-                                             hi[here])
+            need = demand[:, buses].sum(1)
+            lo, hi, g = u.lo[here], u.hi[here], u.g[here]
+            fill = _water_fill(need, u.weight[here], lo, hi)
+            rest = need - fill.sum(1)
+            beyond = (need > hi.sum()) | (need < lo.sum())  # the set-points saturated
+            if beyond.any():
+                fill[beyond] += _water_fill(rest[beyond], g, u.rated_lo[here] - lo,
+                                            u.rated_hi[here] - hi)
+            out[:, u.cols[here]] = fill
         return out
 
     @cached_property

@@ -327,7 +327,7 @@ class ZonalNMPC(SettingsForecast):
         The economic term's optimum where the zones' cost has it, else droop's split.
         """
         return Dispatch(self.model, economic=self.settings.economic.used(
-            self.mode is Mode.LOCAL))
+            self.mode is Mode.LOCAL), dv_max=self.settings.dv_max)
 
     @property
     def solver_record(self) -> SolverRecord:
