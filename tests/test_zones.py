@@ -230,11 +230,11 @@ def test_a_load_beyond_what_the_set_points_reach_is_shared_as_droop_shares_a_sag
 @pytest.mark.slow
 def test_closed_loop_on_four_zone_keeps_the_cost_of_the_undecomposed_controller() -> None:
     """13 s of ``four-zone`` under CS-II (the pulse at 3 s, the full-power run on 6–12 s),
-    decomposed and not, the same plant. Measured: the decomposed run's operating cost −1.5 %
-    of the undecomposed one's, its MAPE 0.149 % against 0.045 % (the zones hold their own
-    buses against the dispatch's flows, docs/nmpc.md §11). Asserted with margins that a
-    broken coupling (a sign error, flows held at zero) fails by far: cost within 5 %, MAPE
-    below 0.2 %, no fallback, no rating exceeded by the plant."""
+    decomposed and not, the same plant. Measured: the decomposed run's operating cost −0.4 %
+    of the undecomposed one's, its MAPE 0.056 % against 0.045 % (0.149 % before the
+    dispatch bounded the ATGs by what their set-points reach, docs/nmpc.md §11). Asserted
+    with margins that a broken coupling (a sign error, flows held at zero) fails by far:
+    cost within 5 %, MAPE below 0.1 %, no fallback, no rating exceeded by the plant."""
     base = four_zone_scenario().with_controller("nmpc-local")
     base = replace(base, simulation=replace(base.simulation, t_final=13.0))
     runs = {dec: sg.run_scenario(replace(base, nmpc=replace(base.nmpc, decomposition=dec)))
@@ -243,7 +243,7 @@ def test_closed_loop_on_four_zone_keeps_the_cost_of_the_undecomposed_controller(
     assert zonal.result.complete, zonal.result.message
     assert zonal.metrics["operating_cost"] == pytest.approx(
         central.metrics["operating_cost"], rel=0.05)
-    assert zonal.metrics["voltage_mape_pct"] < 0.2
+    assert zonal.metrics["voltage_mape_pct"] < 0.1
     assert sum(zonal.metrics["fallbacks"].values()) == 0
     assert not any("rating" in r and "ran above" in r for r in zonal.status_reasons)
 
