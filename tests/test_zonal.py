@@ -198,8 +198,11 @@ def test_a_first_run_books_the_plant_compilation_as_compile_time(tmp_path, monke
     second = sg.run_scenario(sc).result.wall_time.as_dict()
     assert first["compile"] > 0.1
     assert second["compile"] == 0.0
-    # the plant's own time is of the same order on both runs: the compile is not in it
-    assert first["plant"] < 5 * second["plant"] + 0.05
+    # the compile is not in the plant's time: booked there, the first run's plant time
+    # would exceed its compile time. (The first run's plant time is also its integrator's
+    # build, the steps' functions formed and serialised for the cache: ≈ 0.09 s against
+    # 0.005 s for the second run, which loads them, and ≈ 2 s of compile.)
+    assert first["plant"] < 0.5 * first["compile"]
 
 
 # ---- the scale part's arithmetic -------------------------------------------------------------
