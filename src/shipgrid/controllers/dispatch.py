@@ -90,8 +90,7 @@ class Dispatch:
         """The dispatchable units: columns, weights, bounds, conductances and island."""
         m = self.model
         n_r = m.n_resistive
-        mask = m.unit_connected[:n_r] * m.bus_live[list(m.unit_bus[:n_r])]
-        cols = np.flatnonzero(mask > 0)
+        cols = np.flatnonzero(m.unit_live[:n_r] > 0)
         psi = np.asarray(m.psi[:n_r], float)[cols]
         g = 1.0 / np.array([u.R for u in m.grid.resistive])[cols]
         lo, hi = (np.asarray(b[:n_r], float)[cols] for b in m.current_limits)

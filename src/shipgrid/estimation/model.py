@@ -207,8 +207,7 @@ class AugmentedModel:
         m = self.model
         names = m.state_names
         out = []
-        on_live = m.unit_connected * m.bus_live[list(m.unit_bus)]
-        for unit, on in zip(m.grid.ordered_units, on_live, strict=True):
+        for unit, on in zip(m.grid.ordered_units, m.unit_live, strict=True):
             if on:
                 continue
             for name in (f"Vc_{unit.name}", f"SOC_{unit.name}"):

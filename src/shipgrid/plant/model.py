@@ -158,7 +158,7 @@ class GridModel(Topology):
         x = np.array(x, dtype=float)
         x[self.bus_slice] *= self.bus_live
         x[self.line_slice] *= self._line_mask
-        x[self.current_slice] *= self._mask
+        x[self.current_slice] *= self.unit_live
         return x
 
     @property
@@ -316,7 +316,7 @@ class GridModel(Topology):
         i_r = x[o:o + nr]
         i_s = x[o + nr:o + nr + ns]
         vc = x[o + nr + ns:self.n_electrical]
-        mask = self._mask
+        mask = self.unit_live
         di_r = (g.V_ref - p["R"][:nr] * i_r - v_r + u) / p["L"][:nr]
         if not mask[:nr].all():
             di_r = di_r * mask[:nr]
@@ -378,7 +378,7 @@ class GridModel(Topology):
             if unit.ramp_limited:
                 r = unit.ramp_max / self.grid.V_ref
                 di = ca.fmin(ca.fmax(di, -r), r)
-            rows[o + k] = di * self._mask[k]
+            rows[o + k] = di * self.unit_live[k]
         return ca.vertcat(*rows)
 
     @cached_property
@@ -452,7 +452,7 @@ class GridModel(Topology):
         while P ≤ P_max = (Σ g_i (V_ref + δV_i))² / (4 Σ g_i); for a common δV this is
         (V_ref + δV)² / (4 R_th).
         """
-        g = self._mask[: self.nu] / self._params["R"][: self.nu]
+        g = self.unit_live[: self.nu] / self._params["R"][: self.nu]
         if island is not None:
             g = g * np.isin(self.unit_bus[: self.nu], self.islands[island])
         a = float(np.sum(g * (self.grid.V_ref + self._input(dv))))
@@ -478,7 +478,7 @@ class GridModel(Topology):
             raise ConfigError(f"load must be finite, got {load!r}")
         u = self._input(dv)
         r = self._params["R"][: self.nu]
-        g = self._mask[: self.nu] / r
+        g = self.unit_live[: self.nu] / r
         big_g = float(np.sum(g))
         a = float(np.sum(g * (self.grid.V_ref + u)))
         disc = a * a - 4.0 * big_g * load
@@ -503,8 +503,8 @@ class GridModel(Topology):
         Live buses, closed live lines, the branches of connected live units (the others are
         held at zero).
         """
-        keep = np.concatenate([self.bus_live, self._line_mask, self._mask,
-                               self._mask[self.n_resistive:]])
+        keep = np.concatenate([self.bus_live, self._line_mask, self.unit_live,
+                               self.unit_live[self.n_resistive:]])
         return np.flatnonzero(keep > 0)
 
     @cached_property

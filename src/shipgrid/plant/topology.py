@@ -139,8 +139,8 @@ class Topology:
         return np.array([float(self.live_islands[i]) for i in self.bus_island])
 
     @cached_property
-    def _mask(self) -> FloatArray:
-        """1 for a unit connected and on a live bus, else 0."""
+    def unit_live(self) -> FloatArray:
+        """1 for a unit connected and on a live bus, else 0 (``grid.ordered_units`` order)."""
         return self.unit_connected * self.bus_live[list(self.unit_bus)]
 
     @cached_property
@@ -159,7 +159,7 @@ class Topology:
         zero (:class:`~shipgrid.plant.model.GridModel`), their values held (at zero, after
         ``dead_state``).
         """
-        return np.concatenate([self.bus_live, self._line_mask, self._mask])
+        return np.concatenate([self.bus_live, self._line_mask, self.unit_live])
 
     def disconnected(self, name: str) -> Self:
         """The same model with unit ``name`` tripped (see ``connected``)."""
