@@ -129,10 +129,10 @@ class Dispatch:
             need = demand[:, buses].sum(1)
             lo, hi, g = u.lo[here], u.hi[here], u.g[here]
             fill = _water_fill(need, u.weight[here], lo, hi)
-            rest = need - fill.sum(1)
             beyond = (need > hi.sum()) | (need < lo.sum())  # the set-points saturated
             if beyond.any():
-                fill[beyond] += _water_fill(rest[beyond], g, u.rated_lo[here] - lo,
+                rest = need[beyond] - fill[beyond].sum(1)
+                fill[beyond] += _water_fill(rest, g, u.rated_lo[here] - lo,
                                             u.rated_hi[here] - hi)
             out[:, u.cols[here]] = fill
         return out
