@@ -78,6 +78,21 @@ def test_the_dispatch_flows_obey_kirchhoff() -> None:
     np.testing.assert_allclose(flows, (inc.T @ theta) / [ln.R for ln in g.lines], atol=1e-6)
 
 
+def test_the_dispatch_answers_a_repeated_forecast_as_a_new_one() -> None:
+    """The flows of the last loads are kept: asked again (as at the next sample of a
+    piecewise-constant forecast) they equal a fresh dispatch's, and other loads in between,
+    or after, get their own; changing the returned array changes nothing kept."""
+    m, a = _loads(8, 7.0)
+    b = zonal_profile(8).loads(3.2, zonal_grid(8))  # the pulse on: other flows
+    assert not np.allclose(Dispatch(m).flows(a), Dispatch(m).flows(b))
+    dispatch = Dispatch(m)
+    for loads in (a, a, b, b, a):
+        got = dispatch.flows(np.vstack([loads, loads]))
+        np.testing.assert_array_equal(got, Dispatch(m).flows(np.vstack([loads, loads])))
+        got[:] = np.nan
+    np.testing.assert_array_equal(dispatch.flows(a), Dispatch(m).flows(a))
+
+
 def test_an_open_line_carries_no_dispatch_flow_and_islands_balance_alone() -> None:
     """Every cross-tie open (port and starboard islands): each island's units meet its own
     load, and an open line's flow is 0."""

@@ -160,13 +160,29 @@ class Dispatch:
         lu = spla.splu(lap[free][:, free].tocsc()) if free.size else None
         return lu, free, g, src, dst
 
+    @cached_property
+    def _last(self) -> list[tuple[FloatArray, FloatArray]]:
+        """The loads of the last :meth:`flows` call and its answer (one entry, or none)."""
+        return []
+
     def flows(self, loads: FloatArray) -> FloatArray:
         """The current I_ℓ of every line (A, from its ``from`` bus) at the dispatch.
 
-        For every row of ``loads``; shape ``(rows, n_lines)``, zero on an open line.
+        For every row of ``loads``; shape ``(rows, n_lines)``, zero on an open line. Loads
+        equal to the last call's (a forecast of piecewise-constant loads, from one sample to
+        the next) are answered from it.
         """
+        loads = np.atleast_2d(np.asarray(loads, float))
+        last = self._last
+        if last and np.array_equal(last[0][0], loads):
+            return last[0][1].copy()
+        out = self._flows(loads)
+        last[:] = [(loads.copy(), out.copy())]
+        return out
+
+    def _flows(self, loads: FloatArray) -> FloatArray:
         m = self.model
-        demand = self._demand(np.atleast_2d(loads))
+        demand = self._demand(loads)
         inject = -demand
         np.add.at(inject.T, list(m.unit_bus[: m.n_resistive]), self._currents(demand).T)
         lu, free, g, src, dst = self._network
