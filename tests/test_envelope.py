@@ -47,6 +47,39 @@ def test_sinusoid_against_closed_forms():
     assert env.t_max[0] == pytest.approx(period / 4, abs=period / 50)
 
 
+def _time_beyond(c: np.ndarray, level: float, above: bool) -> float:
+    """Measure of {s ∈ [0, 1]: p(s) > level} (or < level) from NumPy's roots of p − level."""
+    roots = np.roots([c[3], c[2], c[1], c[0] - level])
+    cuts = np.sort([r.real for r in roots if abs(r.imag) < 1e-12 and 0 < r.real < 1])
+    edges = np.r_[0.0, cuts, 1.0]
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    value = c[0] + mid * (c[1] + mid * (c[2] + mid * c[3]))
+    return float(np.sum(np.diff(edges)[(value > level) if above else (value < level)]))
+
+
+def test_band_crossings_of_random_cubics_against_numpys_roots():
+    """The time outside each band on 400 random Hermite intervals (one interval each, up to
+    two extremes inside, values within ±6 % of V_ref): against the roots of p − level that
+    NumPy's companion-matrix eigenvalues give. Tolerance 1e-9 of an interval: the roots of a
+    cubic by eigenvalues are good to about that near a double root, where a crossing grazes
+    a band; the envelope's own crossings stop at 1e-12."""
+    rng = np.random.default_rng(7)
+    h = 1e-4
+    segs, cs = [], []
+    for k in range(400):
+        v = V_REF * (1 + rng.uniform(-0.06, 0.06, 2))
+        dv = V_REF * rng.uniform(-0.3, 0.3, 2) / h
+        segs.append((k, np.array([0.0, h]), v, dv))
+        dvv, m0, m1 = v[1] - v[0], h * dv[0], h * dv[1]
+        cs.append([v[0], m0, 3 * dvv - 2 * m0 - m1, -2 * dvv + m0 + m1])
+    env, _ = batch_envelope(segs, V_REF, h)
+    for k, c in enumerate(np.array(cs)):
+        for j, band in enumerate(BANDS):
+            expected = h * (_time_beyond(c, V_REF * (1 + band), True)
+                            + _time_beyond(c, V_REF * (1 - band), False))
+            assert env.outside[k, j] == pytest.approx(expected, abs=1e-9 * h)
+
+
 def _fine_figures(pieces, step: float) -> dict[str, float]:
     """Extremes, band times (by linear interpolation of the crossings) and the continuous
     MAPE of the reference on a grid of at most ``step`` inside every piece."""

@@ -13,10 +13,11 @@ grid interval [t_i, t_i+1] of length h the voltage is the cubic Hermite interpol
     c0 = Vo_i,  c1 = h Vo'_i,  c2 = 3ΔV − 2h Vo'_i − h Vo'_i+1,  c3 = −2ΔV + h Vo'_i + h Vo'_i+1
 
 whose interpolation error is at most h⁴/384 · max|Vo⁗| on the interval. The extremes of p
-(roots of p′), the measure of {|p − V_ref| > b·V_ref} for the bands b (roots of p − level,
-by bisection on the monotone pieces of p) and ∫|p − V_ref| dt are exact for the
-interpolant. The error bound is estimated a posteriori from the jumps of p‴ between
-neighbouring intervals (Vo⁗ ≈ Δp‴/h) and reported with the figures.
+(roots of p′), the measure of {|p − V_ref| > b·V_ref} for the bands b (roots of p − level
+on the monotone pieces of p, by Newton's method inside each root's bracket) and
+∫|p − V_ref| dt are exact for the interpolant. The error bound is estimated a posteriori
+from the jumps of p‴ between neighbouring intervals (Vo⁗ ≈ Δp‴/h) and reported with the
+figures.
 """
 
 from __future__ import annotations
@@ -44,7 +45,14 @@ MAX_STEP = 1e-3
 """Largest envelope grid step (s), whatever the plant's modes."""
 
 _BISECTIONS = 52
-"""Bisection steps for a band crossing: the crossing time to 2⁻⁵² of a grid interval."""
+"""At most this many steps for a band crossing; each Newton step that leaves the crossing's
+bracket is a bisection, so that even then the crossing time is found to 2⁻⁵² of a grid
+interval."""
+
+_ROOT_TOL = 1e-12
+"""A crossing is found when its last step moved it by at most this (in grid intervals, a
+fraction of a femtosecond on any envelope grid): the rounding of p near a crossing of a
+kilovolt level moves Newton's steps by more than 2⁻⁵², so that bound would never be met."""
 
 
 MAX_POINTS_PER_SAMPLE = 100_000
@@ -295,9 +303,9 @@ def _poly_integral(c: FloatArray, s: FloatArray) -> FloatArray:
 
 
 def _critical_points(c: FloatArray) -> FloatArray:
-    """The roots of p′ inside (0, 1) of every interval, shape ``(n, 2)``.
+    """The roots of p′ inside (0, 1) of every interval, shape ``(n, 2)``, in increasing order.
 
-    NaN where there is none.
+    NaN where there is none (after the root there is, if one).
     """
     a, b, cc = 3 * c[:, 3], 2 * c[:, 2], c[:, 1]
     out = np.full((len(c), 2), np.nan)
@@ -315,7 +323,9 @@ def _critical_points(c: FloatArray) -> FloatArray:
         r1 = np.where(lin, -cc / np.where(b == 0, 1.0, b), r1)
     out[:, 0], out[:, 1] = r1, r2
     out[(out <= 0) | (out >= 1)] = np.nan
-    return np.sort(out, axis=1)
+    lo, hi = out[:, 0], out[:, 1]
+    return np.column_stack([np.fmin(lo, hi), np.where(np.isnan(lo) | np.isnan(hi), np.nan,
+                                                      np.fmax(lo, hi))])
 
 
 def _above(c: FloatArray, knots: FloatArray, level: float) -> tuple[FloatArray, FloatArray]:
@@ -334,8 +344,9 @@ def _outside_parts(c: FloatArray, knots: FloatArray, level: float
     """Where p(s) > level on each monotone piece: its start, its end (s) and whether any.
 
     ``knots`` (shape ``(n, 4)``: 0, the critical points, 1) split [0, 1] into pieces on
-    which p is monotone, so each piece holds at most one crossing, found by bisection.
-    Shapes ``(n, 3)``.
+    which p is monotone, so each piece holds at most one crossing, found by Newton's method
+    kept inside the crossing's bracket (a step that would leave it bisects instead; the
+    bracket shrinks at every step). Shapes ``(n, 3)``.
     """
     q = c.copy()
     q[:, 0] -= level
@@ -349,13 +360,22 @@ def _outside_parts(c: FloatArray, knots: FloatArray, level: float
         lo, hi = a[idx].copy(), b[idx].copy()
         qi = q[idx[0]]
         rising = ~up_a[idx]
+        slope = qi[:, 1:] * [1.0, 2.0, 3.0]  # p′ = c1 + 2 c2 s + 3 c3 s²
+        x = 0.5 * (lo + hi)
         for _ in range(_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            pos = _poly(qi, mid) > 0
-            go_lo = pos == rising  # the crossing lies below mid
-            hi = np.where(go_lo, mid, hi)
-            lo = np.where(go_lo, lo, mid)
-        root[idx] = 0.5 * (lo + hi)
+            f = _poly(qi, x)
+            go_lo = (f > 0) == rising  # the crossing lies below x
+            hi = np.where(go_lo, x, hi)
+            lo = np.where(go_lo, lo, x)
+            df = slope[:, 0] + x * (slope[:, 1] + x * slope[:, 2])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                newton = x - f / df
+            nxt = np.where((newton > lo) & (newton < hi), newton, 0.5 * (lo + hi))
+            done = np.all(np.abs(nxt - x) <= _ROOT_TOL)
+            x = nxt
+            if done:
+                break
+        root[idx] = x
     start = np.where(cross & ~up_a, root, a)
     end = np.where(cross & up_a, root, b)
     return start, end, up_a | up_b
@@ -402,12 +422,13 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     dvv = v[left + 1] - v[left]
     c = np.column_stack([v[left], m0, 3 * dvv - 2 * m0 - m1, -2 * dvv + m0 + m1])
     crit = _critical_points(c)
-    knots = np.sort(np.column_stack([np.zeros(len(c)), np.nan_to_num(crit, nan=1.0),
-                                     np.ones(len(c))]), axis=1)
+    # 0, the critical points in increasing order (a missing one at 1), 1: in order already
+    knots = np.column_stack([np.zeros(len(c)), np.nan_to_num(crit, nan=1.0), np.ones(len(c))])
     vals = _poly(c[:, None, :], knots)
     n = int(owner[-1]) + 1
     starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-    piece_min, piece_max = vals.min(axis=1), vals.max(axis=1)
+    piece_min = np.minimum(np.minimum(vals[:, 0], vals[:, 1]), np.minimum(vals[:, 2], vals[:, 3]))
+    piece_max = np.maximum(np.maximum(vals[:, 0], vals[:, 1]), np.maximum(vals[:, 2], vals[:, 3]))
     v_min = np.minimum.reduceat(piece_min, starts)
     v_max = np.maximum.reduceat(piece_max, starts)
     t_min, t_max = np.empty(n), np.empty(n)
@@ -420,7 +441,7 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     # beyond each band, side by side, only on the grid intervals whose extremes go past it:
     # the time outside the bands of BANDS per sampling interval, and the excursions
     outside = np.zeros((n, len(BANDS)))
-    highest, lowest = vals.max(axis=1), vals.min(axis=1)
+    highest, lowest = piece_max, piece_min
     peak = np.maximum(highest - v_ref, v_ref - lowest)
     excursions = []
     for band in sorted({*levels, *BANDS}):

@@ -335,7 +335,7 @@ class LinearQP(StageSizes):
 
     def inputs(self, w: FloatArray) -> FloatArray:
         """Planned decision inputs, shape (N, nu)."""
-        return np.stack([w[self.u_index(j)] for j in range(self.horizon)])
+        return w[: self.horizon * self.nu].reshape(self.horizon, self.nu).copy()
 
     def states(self, w: FloatArray, p: FloatArray) -> FloatArray:
         """Predicted states x_0..x_N of the linear model, shape (N+1, nx)."""
@@ -343,7 +343,8 @@ class LinearQP(StageSizes):
 
     def slacks(self, w: FloatArray) -> tuple[float, float]:
         """The plan's largest slacks: of the band (V), of the limits (A) (:func:`plan_slacks`)."""
-        return plan_slacks(w, (self.s_index(j) for j in range(self.horizon)))
+        n = self.horizon
+        return plan_slacks(w[n * self.nu:].reshape(n, self.n_slack))
 
 
 @dataclass(frozen=True)

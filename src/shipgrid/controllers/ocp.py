@@ -443,14 +443,22 @@ class OCP(StageSizes):
         out[self.v_index(n - 1)] = w[self.v_index(n)]
         return out
 
+    def _stages(self, w: FloatArray, block: slice) -> FloatArray:
+        """The entries ``block`` (a ``*_index(0)`` slice) of every stage j = 0..N−1 of w.
+
+        One row a stage, a view: the stages are laid out alike.
+        """
+        n, size = self.horizon, self.layout.stage
+        return w[: n * size].reshape(n, size)[:, block]
+
     def inputs(self, w: FloatArray) -> FloatArray:
         """Planned decision inputs, shape (N, nu)."""
-        return np.stack([w[self.u_index(j)] for j in range(self.horizon)])
+        return self._stages(w, self.u_index(0)).copy()
 
     def states(self, w: FloatArray) -> FloatArray:
         """Predicted states at the samples, shape (N+1, nx)."""
-        return np.stack([w[self.x_index(j)] for j in range(self.horizon + 1)])
+        return np.vstack([self._stages(w, self.x_index(0)), w[self.x_index(self.horizon)]])
 
     def slacks(self, w: FloatArray) -> tuple[float, float]:
         """The plan's largest slacks: of the band (V), of the limits (A) (:func:`plan_slacks`)."""
-        return plan_slacks(w, (self.s_index(j) for j in range(self.horizon)))
+        return plan_slacks(self._stages(w, self.s_index(0)))

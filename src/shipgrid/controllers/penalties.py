@@ -7,8 +7,6 @@ penalty that keeps each soft row exact whenever it can be held.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-
 import casadi as ca
 import numpy as np
 
@@ -84,14 +82,13 @@ def ramped_columns(model: GridModel, mode: Mode) -> tuple[int, ...]:
                  if np.isfinite(unit.ramp_max))
 
 
-def plan_slacks(w: FloatArray, stages: Iterable[slice]) -> tuple[float, float]:
+def plan_slacks(s: FloatArray) -> tuple[float, float]:
     """The largest slack of a plan: of the voltage band (V) and of the units' limits (A).
 
-    ``stages`` are the slices of w holding each stage's slacks, in the order of
+    ``s`` holds each stage's slacks in a row (shape ``(N, n_slack)``), in the order of
     :func:`limit_slacks`: s^V (the band, V) first, then the limits' (A): the current and
     power ratings, ramps and state-of-charge windows. 0 for a kind the problem has none of.
     """
-    s = np.stack([w[k] for k in stages])
     return float(max(0.0, s[:, 0].max())), float(max(0.0, s[:, 1:].max(initial=0.0)))
 
 
