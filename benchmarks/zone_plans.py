@@ -78,8 +78,9 @@ def main() -> None:
     x1 = runs[Decomposition.ZONES].result.x[1]
     print("first step: each zone's planned V_b − V_ref (V) at stages 1 and 3; the plant's at t_s")
     for ctrl, w in plans:
-        ocp, names = ctrl.ocp, ctrl.model.grid.bus_names
-        s1, s3 = (w[ocp.x_index(j)][ctrl.model.bus_slice] - v_ref for j in (1, 3))
+        ocp = ctrl.ocp
+        names = [b for b in ctrl.model.grid.bus_names if b in model.grid.bus_names]
+        s1, s3 = (w[ocp.x_index(j)][ctrl.model.bus_slice][:len(names)] - v_ref for j in (1, 3))
         plant = [x1[model.bus_slice][model.grid.bus_names.index(b)] - v_ref for b in names]
         print(f"  {'+'.join(names):10s} plan {np.round(s1, 1)} → {np.round(s3, 1)}; "
               f"plant {np.round(plant, 1)}")
