@@ -33,8 +33,8 @@ from shipgrid.studies.run import run_scenario
 DELAY = 3
 
 
-@pytest.mark.parametrize("kind", [ExtendedKalmanFilter,
-                                  pytest.param(MovingHorizonEstimator, marks=pytest.mark.slow)],
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", [ExtendedKalmanFilter, MovingHorizonEstimator],
                          ids=["ekf", "mhe"])
 def test_a_delayed_estimate_is_the_plants_present_state(kind) -> None:
     """CS-I on the paper's ship, 18 MW and a 4 MW step at 0.5 s (in the schedule the
@@ -75,6 +75,7 @@ def test_a_delayed_estimate_is_the_plants_present_state(kind) -> None:
     assert stale[:, 0].max() > 50.0 and stale[:, amps].max() > 1000.0  # what it predicts
 
 
+@pytest.mark.slow
 def test_a_delayed_ekf_removes_the_offset_of_a_model_error() -> None:
     """The model-error case of tests/test_estimation.py (CS-I, 18 MW, R, L, C 10 % off)
     with the bus voltage and unit currents 2 samples late. At a steady state the
@@ -94,6 +95,7 @@ def test_a_delayed_ekf_removes_the_offset_of_a_model_error() -> None:
     assert not ekf.innovation_test()["diverged"]
 
 
+@pytest.mark.slow
 def test_a_delayed_runs_records_say_what_time_each_estimate_is_of(tmp_path) -> None:
     """The paper's first second under CS-I, its model 10 % off, measured 2 samples late
     with the EKF, written to a folder: ``estimation.csv``'s ``t_measured`` is t_{k−2} (t_0

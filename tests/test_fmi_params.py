@@ -29,8 +29,9 @@ from shipgrid.plant.model import GridModel
 from shipgrid.scenario import Scenario, load_scenario
 from shipgrid.studies.sweep import with_assignments
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
-                                reason="the export compiles C")
+pytestmark = [pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
+                                 reason="the export compiles C"),
+              pytest.mark.slow]  # three FMUs compiled: the slow lane
 
 V_TOL, A_TOL = 0.05, 0.5
 """Within these of shipgrid's plant at every sample (V, A): the goals of the round trip of

@@ -67,7 +67,8 @@ def test_inside_the_margin_a_decaying_mode_leaves_the_run_complete():
 
 @pytest.mark.parametrize(("scenario", "controller", "t_final"), [
     pytest.param("four-zone", "nmpc-local", 6.5, marks=pytest.mark.slow),  # a drift ahead of 6 s
-    ("paper-limits", "nmpc-local", 4.5),  # its input steps ahead of the 4 s step: a ripple
+    pytest.param("paper-limits", "nmpc-local", 4.5, marks=pytest.mark.slow),  # its input
+    # steps ahead of the 4 s step: a ripple
 ])
 def test_a_controller_moving_ahead_of_a_load_step_is_no_growing_oscillation(scenario, controller,
                                                                              t_final):
