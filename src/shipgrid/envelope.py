@@ -456,8 +456,13 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
                 t0 = t[left[cand]][:, None] + lo * h[cand, None]
                 t1 = t[left[cand]][:, None] + hi * h[cand, None]
                 excursions.append(from_pieces(band, side, t0, t1, inside, peak[cand]))
-    _, pos = _above(c, knots, v_ref)
+    # ∫|p − V_ref| = 2 ∫(p − V_ref)₊ − ∫(p − V_ref): the positive part is the whole integral
+    # where p stays above V_ref, 0 where below, and found piece by piece where p crosses it
     net = _poly_integral(c, np.ones(len(c))) - v_ref
+    pos = np.where(lowest >= v_ref, net, 0.0)
+    cross = np.flatnonzero((lowest < v_ref) & (highest > v_ref))
+    if cross.size:
+        pos[cross] = _above(c[cross], knots[cross], v_ref)[1]
     abs_dev = np.add.reduceat(h * (2.0 * pos - net), starts)
     # p‴ = 6 c3 / h³ on each grid interval; Vo⁗ ≈ its jump to the next one / h
     d3 = 6.0 * c[:, 3] / h**3
