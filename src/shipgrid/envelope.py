@@ -45,9 +45,9 @@ MAX_STEP = 1e-3
 """Largest envelope grid step (s), whatever the plant's modes."""
 
 _BISECTIONS = 52
-"""At most this many steps for a band crossing; each Newton step that leaves the crossing's
-bracket is a bisection, so that even then the crossing time is found to 2⁻⁵² of a grid
-interval."""
+"""At most this many steps for a band crossing: as many as bisection alone would take to
+2⁻⁵² of a grid interval, the bound should every Newton step leave the crossing's bracket
+(each such step bisects instead)."""
 
 _ROOT_TOL = 1e-12
 """A crossing is found when its last step moved it by at most this (in grid intervals, a
