@@ -427,13 +427,14 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     vals = _poly(c[:, None, :], knots)
     n = int(owner[-1]) + 1
     starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-    piece_min = np.minimum(np.minimum(vals[:, 0], vals[:, 1]), np.minimum(vals[:, 2], vals[:, 3]))
-    piece_max = np.maximum(np.maximum(vals[:, 0], vals[:, 1]), np.maximum(vals[:, 2], vals[:, 3]))
-    v_min = np.minimum.reduceat(piece_min, starts)
-    v_max = np.maximum.reduceat(piece_max, starts)
+    # each grid interval's extremes, over its knots
+    lowest = np.minimum(np.minimum(vals[:, 0], vals[:, 1]), np.minimum(vals[:, 2], vals[:, 3]))
+    highest = np.maximum(np.maximum(vals[:, 0], vals[:, 1]), np.maximum(vals[:, 2], vals[:, 3]))
+    v_min = np.minimum.reduceat(lowest, starts)
+    v_max = np.maximum.reduceat(highest, starts)
     t_min, t_max = np.empty(n), np.empty(n)
-    for out, pick, best, arg in ((t_min, piece_min, v_min, np.argmin),
-                                 (t_max, piece_max, v_max, np.argmax)):
+    for out, pick, best, arg in ((t_min, lowest, v_min, np.argmin),
+                                 (t_max, highest, v_max, np.argmax)):
         hit = np.flatnonzero(pick == best[owner])
         first_hit = hit[np.r_[True, owner[hit][1:] != owner[hit][:-1]]]
         j = arg(vals[first_hit], axis=1)
@@ -441,7 +442,6 @@ def batch_envelope(segments: list[tuple[int, FloatArray, FloatArray, FloatArray]
     # beyond each band, side by side, only on the grid intervals whose extremes go past it:
     # the time outside the bands of BANDS per sampling interval, and the excursions
     outside = np.zeros((n, len(BANDS)))
-    highest, lowest = piece_max, piece_min
     peak = np.maximum(highest - v_ref, v_ref - lowest)
     excursions = []
     for band in sorted({*levels, *BANDS}):
