@@ -43,7 +43,7 @@ import numpy as np
 from ..arrays import FloatArray
 from ..estimation.base import Estimator, Interval
 from ..estimation.mhe import state_bounds
-from ..estimation.model import AugmentedModel, covariances, prior_variances
+from ..estimation.model import AugmentedModel, covariances
 from ..estimation.settings import EstimationSettings
 from .dompc import DEFAULT_NLPSOL_OPTS, declare, do_mpc, load_names
 
@@ -112,9 +112,8 @@ class DoMPCEstimator(Estimator):
 
     def _start(self) -> None:
         """Build do-mpc's estimator afresh from the prior at x0 (what was recorded stays)."""
-        aug, s = self.aug, self.settings
-        prior = prior_variances(aug, s, self._d0)
-        z0 = np.concatenate([self._x0, np.zeros(aug.nz - aug.nx)])
+        aug = self.aug
+        z0, prior = self.prior(aug)
         with warnings.catch_warnings():
             # do-mpc 5.1 calls NumPy functions on CasADi values while it sets up
             warnings.filterwarnings("ignore", message=r"\s*casadi: a numpy function",
