@@ -20,7 +20,7 @@ load step and every new set-point, CVODES resolves to rtol·|V|.
 
 from __future__ import annotations
 
-import sys
+import argparse
 from dataclasses import replace
 
 import casadi as ca
@@ -29,6 +29,7 @@ import numpy as np
 from shipgrid.bench.plant import Segment, recorded_segments, replay
 from shipgrid.controllers.settings import Decomposition
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.zonal import MAX_ZONES
 from shipgrid.scenario import zonal_scenario
 from shipgrid.settings import PlantMethod, SimulationSettings
 from shipgrid.studies.run import run_scenario
@@ -97,7 +98,13 @@ def modes(calls: Calls, at: int) -> None:
 
 def main() -> None:
     """Both recordings, the modes and the two tables."""
-    zones = int(sys.argv[1]) if len(sys.argv) > 1 else 16
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("zones", nargs="?", type=int, default=16,
+                        metavar="ZONES",
+                        help=f"zones of the zonal ship, 1 to {MAX_ZONES} (default 16)")
+    zones = parser.parse_args().zones
+    if not 1 <= zones <= MAX_ZONES:
+        parser.error(f"ZONES must be an integer in [1, {MAX_ZONES}], got {zones}")
     droop = record(zones, "primary", 20.0)
     modes(droop, 300)
     compare(f"droop, {zones} zones", droop)

@@ -13,7 +13,7 @@ its buses' voltages at stages 1 and 3 of its horizon beside the plant's voltages
 
 from __future__ import annotations
 
-import sys
+import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
@@ -26,6 +26,7 @@ from shipgrid.controllers import nmpc
 from shipgrid.controllers.base import Action
 from shipgrid.controllers.settings import Decomposition
 from shipgrid.plant.model import GridModel
+from shipgrid.plant.zonal import MAX_ZONES
 from shipgrid.scenario import zonal_scenario
 from shipgrid.studies.run import run_scenario
 
@@ -54,7 +55,13 @@ def first_plans() -> Iterator[list[tuple[nmpc.NMPC, FloatArray]]]:
 
 def main() -> None:
     """The two runs, the accumulated difference and the first plans."""
-    zones = int(sys.argv[1]) if len(sys.argv) > 1 else 8
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("zones", nargs="?", type=int, default=8,
+                        metavar="ZONES",
+                        help=f"zones of the zonal ship, 1 to {MAX_ZONES} (default 8)")
+    zones = parser.parse_args().zones
+    if not 1 <= zones <= MAX_ZONES:
+        parser.error(f"ZONES must be an integer in [1, {MAX_ZONES}], got {zones}")
     base = zonal_scenario(zones).with_controller("nmpc-local")
     base = replace(base, simulation=replace(base.simulation, t_final=20.0))
     model = GridModel(base.grid)
