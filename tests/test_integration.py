@@ -20,7 +20,7 @@ from shipgrid.integration import (
     dop853,
 )
 from shipgrid.plant.model import GridModel
-from shipgrid.settings import PlantMethod, SimulationSettings
+from shipgrid.settings import Multistep, PlantMethod, SimulationSettings
 
 MODEL = GridModel(sg.paper_grid())
 LOADS = sg.paper_profile().loads(0.0, sg.paper_grid())
@@ -72,6 +72,30 @@ def test_the_compiled_steps_match_cvodes_at_tight_tolerance(reference):
     assert np.abs(ref_x[-1, 0] - X0[0]) > 1.0  # the segment moves: the check means something
     cv_x, _ = _segment(PlantIntegrator(MODEL, SimulationSettings(integrator=PlantMethod.CVODES)))
     assert np.abs(cv_x - ref_x)[:, 0].max() > err[:, 0].max()
+
+
+def test_cvodes_by_adams_and_by_bdf_agree():
+    """CVODES' two methods on the ringing segment. At rtol 1e-12, atol 1e-10 Adams–Moulton
+    and BDF agree within 2e-6 V, A (measured 4.6e-7: each tight run is that close to the
+    truth). At the default tolerances Adams, the default method, is within 1e-5 of BDF's
+    tight run (measured 2.2e-6) and closer to it than BDF at the default tolerances (2.1e-5):
+    why it is the default. Quadratures within 1e-9 of the largest unit energy (measured
+    7e-11)."""
+    def run(**kw):
+        return _segment(PlantIntegrator(MODEL, SimulationSettings(integrator=PlantMethod.CVODES,
+                                                                  **kw)))
+
+    tight_bdf = run(rtol=1e-12, atol=1e-10, multistep=Multistep.BDF)
+    tight_adams = run(rtol=1e-12, atol=1e-10, multistep=Multistep.ADAMS)
+    adams, bdf = run(), run(multistep=Multistep.BDF)
+    scale = np.abs(tight_bdf[1]).max()
+    assert np.abs(tight_adams[0] - tight_bdf[0]).max() < 2e-6
+    assert np.abs(tight_adams[1] - tight_bdf[1]).max() < 1e-9 * scale
+    err_adams = np.abs(adams[0] - tight_bdf[0]).max()
+    assert err_adams < 1e-5
+    assert err_adams < np.abs(bdf[0] - tight_bdf[0]).max()
+    assert np.abs(adams[1] - tight_bdf[1]).max() < 1e-9 * scale
+    assert np.abs(tight_bdf[0][-1, 0] - X0[0]) > 1.0  # the segment moves
 
 
 class _FailingAt:

@@ -85,15 +85,15 @@ def _bus_loads(profile: LoadProfile, grid: Grid, t: float) -> np.ndarray:
 def test_paper_is_unchanged_by_networks(controller):
     # relative 1e-9 of each signal's range: the single-bus code path evaluates the same
     # expressions as before networks existed (droop bit for bit). The arrays were made with
-    # CVODES as the plant integrator and qpOASES on every QP of the SQP that auto picks; the
-    # strict runs here take that path. The SQP stops now once its iterate is within 1e-6 V, A
-    # of the solution by the contraction estimate, a step earlier than the SQP that made the
-    # arrays (whose extra step put it ≈ 1e-10 away): the NMPC's strict loops differ by that
-    # stopping error, measured 6e-9 of the ranges and 1.3e-8 relative on the metrics, and are
-    # held to 1e-7 and 1e-6.
+    # CVODES by BDF (pinned here: Adams–Moulton is the default now) as the plant integrator
+    # and qpOASES on every QP of the SQP that auto picks; the strict runs here take that path.
+    # The SQP stops now once its iterate is within 1e-6 V, A of the solution by the
+    # contraction estimate, a step earlier than the SQP that made the arrays (whose extra step
+    # put it ≈ 1e-10 away): the NMPC's strict loops differ by that stopping error, measured
+    # 6e-9 of the ranges and 1.3e-8 relative on the metrics, and are held to 1e-7 and 1e-6.
     ref = np.load(DATA / "paper_before_networks.npz")
     sc = paper_scenario().with_controller(controller)
-    strict = replace(sc, simulation=replace(sc.simulation, integrator="cvodes"))
+    strict = replace(sc, simulation=replace(sc.simulation, integrator="cvodes", multistep="bdf"))
     nmpc = None
     if controller != "primary":
         nmpc = sg.NMPC(sg.GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, controller[5:],

@@ -237,6 +237,7 @@ class PlantIntegrator:
         f = self._cache.get((t0, grid))
         if f is None:
             opts = {"abstol": self.settings.atol, "reltol": self.settings.rtol,
+                    "linear_multistep_method": self.settings.multistep.value,
                     "max_num_steps": 100000}
             f = BufferedFunction(ca.integrator(f"plant{len(self._cache)}", "cvodes", self._dae,
                                                t0, list(grid), opts))

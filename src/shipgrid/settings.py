@@ -64,7 +64,21 @@ class PlantMethod(StrEnum):
     ``rtol`` and ``atol``; CVODES for a segment they do not certify, and throughout where no C
     compiler is found."""
     CVODES = "cvodes"
-    """CVODES BDF for every segment (the reference)."""
+    """CVODES for every segment, by the method of ``simulation.multistep`` (the reference)."""
+
+
+class Multistep(StrEnum):
+    """CVODES' linear multistep method (docs/tolerances.md, "The two integrators").
+
+    Both adapt step and order and solve each step's implicit equation by Newton's method.
+    """
+
+    ADAMS = "adams"
+    """Adams–Moulton, orders 1–12: for a plant whose fastest modes are lightly damped and
+    resolved (a ship's cable and bus-capacitor ringing), not stiff."""
+    BDF = "bdf"
+    """Backward differentiation formulas, orders 1–5: for a stiff plant, one with fast modes
+    that decay and need not be followed."""
 
 
 def sample_count(t_final: float, t_s: float) -> int:
@@ -112,9 +126,15 @@ class SimulationSettings:
         ``"auto"``: compiled explicit steps (Dormand–Prince 8(5,3)), every step certified by
         its error estimate at ``rtol`` and ``atol`` as an adaptive integrator accepts a step,
         CVODES for a segment with a step that fails it (and throughout without a C
-        compiler; the compiled build is cached per plant model); ``"cvodes"``: CVODES BDF
-        for every segment. The run's ``summary.json`` says which integrated how many
-        segments (``plant_integrator``).
+        compiler; the compiled build is cached per plant model); ``"cvodes"``: CVODES for
+        every segment. The run's ``summary.json`` says which integrated how many segments
+        (``plant_integrator``).
+    multistep
+        CVODES' method, wherever CVODES integrates: ``"adams"`` (Adams–Moulton, orders
+        1–12), the ship's network modes being lightly damped and resolved, not stiff (on
+        every built-in ship and the zonal ships it takes less time than BDF at smaller
+        errors, measured side by side in benchmarks/RESULTS.md);
+        ``"bdf"`` (orders 1–5) for a stiff model of your own, whose fast modes decay.
     detection_delay
         Time (s) between a fault (a trip, a droop change) and the moment a model-based
         controller is told of it; absent: one sample, t_s (the fault is seen in the next
@@ -132,6 +152,7 @@ class SimulationSettings:
     atol: float = quantity(1e-8, unit="V, A", minimum=ATOL_RANGE[0], maximum=ATOL_RANGE[1],
                            why=TRUSTED)
     integrator: PlantMethod = PlantMethod.AUTO
+    multistep: Multistep = Multistep.ADAMS
     detection_delay: float | None = quantity(None, unit="s", minimum=0.0,
                                              shown="one sample, t_s")
 
@@ -139,6 +160,8 @@ class SimulationSettings:
         check_fields(self, lambda name: f"simulation.{name}")
         object.__setattr__(self, "integrator", enum_value(PlantMethod, self.integrator,
                                                           "simulation.integrator"))
+        object.__setattr__(self, "multistep", enum_value(Multistep, self.multistep,
+                                                         "simulation.multistep"))
         sample_count(self.t_final, self.t_s)
         if self.dense_dt and self.t_final / self.dense_dt > MAX_DENSE_POINTS:
             raise ConfigError(f"simulation.dense_dt gives {self.t_final / self.dense_dt:.3g} "

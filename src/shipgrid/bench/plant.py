@@ -5,8 +5,9 @@ segment the loop integrated (its start state, input, affine load and output grid
 recorded. The segments are then replayed, each from its recorded start state, by the
 compiled DOP853 steps (``auto``) and by CVODES alone, alternated ``repeats`` times in one
 process; the figure is the median replay's time per sample. Each is compared with a replay
-by CVODES at rtol 1e-12, atol 1e-10 (the largest difference on the output grid, V and A) and
-counts the segments CVODES finished under ``auto``.
+by CVODES' BDF at rtol 1e-12, atol 1e-10 (the largest difference on the output grid, V and
+A; a method other than the default Adams–Moulton) and counts the segments CVODES finished
+under ``auto``.
 """
 
 from __future__ import annotations
@@ -23,12 +24,13 @@ from ..arrays import FloatArray
 from ..integration import PlantIntegrator
 from ..plant.model import GridModel
 from ..scenario import load_scenario
-from ..settings import PlantMethod, SimulationSettings
+from ..settings import Multistep, PlantMethod, SimulationSettings
 from ..studies.run import run_scenario
 
 SCENARIOS = ("paper", "paper-limits", "two-zone")
 """The scenarios whose CS-I closed loops are replayed."""
-REFERENCE = SimulationSettings(rtol=1e-12, atol=1e-10, integrator=PlantMethod.CVODES)
+REFERENCE = SimulationSettings(rtol=1e-12, atol=1e-10, integrator=PlantMethod.CVODES,
+                               multistep=Multistep.BDF)
 """The replay the others are measured against."""
 
 Segment = tuple[FloatArray, FloatArray, FloatArray, FloatArray, float, tuple[float, ...]]
@@ -103,7 +105,7 @@ def bench_plant(repeats: int, progress: Callable[[str], None]) -> list[dict[str,
 def plant_markdown(rows: list[dict[str, Any]]) -> list[str]:
     """The table: per scenario, both integrators side by side."""
     out = ["### The plant's integrators on the recorded CS-I closed loops (median replay, ms "
-           "per segment; errors against CVODES at rtol 1e-12, atol 1e-10 on the output grid)",
+           "per segment; errors against CVODES BDF at rtol 1e-12, atol 1e-10 on the output grid)",
            "", "| scenario | integrator | ran as | segments | ms per segment | ratio to CVODES "
            "| error V | error A | segments CVODES finished |",
            "|---|---|---|---|---|---|---|---|---|"]

@@ -349,7 +349,8 @@ class GridModel(Topology):
            the generator's rotor, which the reduced model does not carry).
 
         Where no limit acts this is exactly :meth:`rhs`; the clips make it continuous but
-        not smooth, which the BDF integrator of the plant handles.
+        not smooth, which the plant's adaptive integrators handle (a step across a clip's
+        kink fails its error test and is retaken smaller).
         """
         base = self.rhs(x, u, d)
         if not self.grid.limited:
