@@ -49,10 +49,12 @@ EXPLICIT_MAX_STATES = 46
 """``auto`` compiles the explicit steps for plants of at most this many states; beyond,
 CVODES throughout. The explicit steps march on the envelope grid, whose step the fastest
 mode sets (|λ|max ≈ 6000 1/s on every zonal ship from 4 buses), so their cost per sample
-grows with the states times the grid, while CVODES' adaptive steps stay few. Measured side
-by side under droop (4 s of the zonal ship, best of two, ms per sample): 42 states (5 zones)
-4.9 against 5.4, 50 states (6 zones) 6.2 against 5.6, 130 states (16 zones) 27.8 against
-9.2; and the compile, 30 s at 130 states, is saved (benchmarks/RESULTS.md)."""
+grows with the states times the grid whether the plant rings or rests; CVODES' adaptive
+steps are few where it rests and many where it rings. Measured side by side on the zonal
+ships (benchmarks/plant_crossover.py, docs/tolerances.md): under droop CVODES (Adams–Moulton)
+is the faster from about 20 states, under CS-II, whose set-points move every sample, the
+explicit steps up to about 90; the limit lies between, and spares larger plants the compile
+of their steps."""
 
 CHUNK = 64
 """Output-grid intervals per call of the compiled steps (a paper sample has 62; longer

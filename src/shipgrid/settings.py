@@ -132,8 +132,8 @@ class SimulationSettings:
     multistep
         CVODES' method, wherever CVODES integrates: ``"adams"`` (Adams–Moulton, orders
         1–12), the ship's network modes being lightly damped and resolved, not stiff (on
-        every built-in ship and the zonal ships it takes less time than BDF at smaller
-        errors, measured side by side in benchmarks/RESULTS.md);
+        every built-in ship and the zonal ships it takes less time than BDF, at errors of the
+        same order or smaller: docs/tolerances.md);
         ``"bdf"`` (orders 1–5) for a stiff model of your own, whose fast modes decay.
     detection_delay
         Time (s) between a fault (a trip, a droop change) and the moment a model-based
