@@ -10,14 +10,22 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import replace
+from unittest.mock import patch
 
 import numpy as np
 import pytest
+from matplotlib.axes import Axes
 from scipy.optimize import root
 from test_network import NetworkPlant, _bus_loads, reintegration_errors
 
 import shipgrid as sg
-from shipgrid.bench.scale import exponents, fitted_exponent, scale_goals, scale_markdown
+from shipgrid.bench.scale import (
+    exponents,
+    fitted_exponent,
+    scale_figure,
+    scale_goals,
+    scale_markdown,
+)
 from shipgrid.cli import main
 from shipgrid.controllers import codegen
 from shipgrid.controllers.allocation import Mode
@@ -247,6 +255,34 @@ def test_the_scale_goals_judge_what_was_measured():
     res = {"t_final": 20.0, "rows": slow, "exponents": exponents(slow)}
     goals = {g: ok for g, _, ok in scale_goals(res)}
     assert goals["fitted exponent of cs2 against buses ≤ 1.3"] is False
+
+
+def test_a_series_with_failed_solves_is_neither_fitted_nor_drawn_as_answered(tmp_path):
+    """The peer's rows whose IPOPT ran out of iterations (fallbacks) time unanswered solves:
+    no exponent is fitted on them (only the answered sizes count), and the figure draws them
+    hollow, with a legend entry saying so."""
+    rows = [_row(b, "cs2", 0.25 * b) for b in (4, 8, 16)]
+    rows += [_row(4, "do-mpc", 40.0), _row(8, "do-mpc", 4000.0, fallbacks=10),
+             _row(16, "do-mpc", 60000.0, fallbacks=10)]
+    k = exponents(rows)
+    assert k["cs2"] == pytest.approx(1.0)
+    assert math.isnan(k["do-mpc"])  # one answered size: nothing to fit
+    rows.append(_row(32, "do-mpc", 320.0))
+    assert exponents(rows)["do-mpc"] == pytest.approx(1.0)  # 4 and 32 buses: 40 → 320 ms
+    res = {"t_final": 20.0, "rows": rows, "exponents": exponents(rows)}
+    drawn = {}
+    original = Axes.plot
+
+    def plot(self, *args, **kw):
+        drawn.setdefault(kw.get("label"), []).append(kw.get("markerfacecolor"))
+        return original(self, *args, **kw)
+
+    with patch.object(Axes, "plot", plot):
+        scale_figure(res, tmp_path / "scale.png")
+    assert (tmp_path / "scale.png").stat().st_size > 0
+    assert "hollow: failed solves (fallbacks), not fitted" in drawn
+    faces = drawn[None]  # the markers, one per row: two hollow (the failed do-mpc rows)
+    assert faces.count("white") == 2
 
 
 

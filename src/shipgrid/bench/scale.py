@@ -132,11 +132,23 @@ def fitted_exponent(buses: Sequence[float], cost: Sequence[float]) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
+def answered(row: dict[str, Any]) -> bool:
+    """Whether ``row`` ran and every one of its solves returned an answer (no fallback).
+
+    A row with failed solves times solves that ran to their iteration limit: no cost of
+    solving the problem, so it is neither fitted nor drawn as one.
+    """
+    return "error" not in row and not row.get("fallbacks", 0)
+
+
 def exponents(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
-    """The fitted exponent of every series' cost (the plant's per sample, others per step)."""
+    """The fitted exponent of every series' cost (the plant's per sample, others per step).
+
+    Fitted on the rows that :func:`answered` only.
+    """
     out = {}
     for series in SERIES:
-        mine = [r for r in rows if r["series"] == series and "error" not in r]
+        mine = [r for r in rows if r["series"] == series and answered(r)]
         key = "plant_ms" if series == "plant" else "median_ms"
         out[series] = fitted_exponent([r["buses"] for r in mine], [r[key] for r in mine])
     return out
@@ -263,17 +275,27 @@ def scale_figure(res: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    fig, ax = plt.subplots(figsize=(9.0, 4.4))
+    failed = False
     for series in SERIES:
         mine = [r for r in res["rows"] if r["series"] == series and "error" not in r]
         if not mine:
             continue
         key = "plant_ms" if series == "plant" else "median_ms"
-        k = res["exponents"].get(series, math.nan)
+        k = res["exponents"].get(series)  # None where bench.json wrote a NaN
+        k = math.nan if k is None else k
         label = (f"{series} (plant ms per sample)" if series == "plant"
                  else f"{series} (median ms per step)")
-        ax.loglog([r["buses"] for r in mine], [r[key] for r in mine], "o-",
-                  label=f"{label}, k = {k:.2f}" if math.isfinite(k) else label)
+        (line,) = ax.loglog([r["buses"] for r in mine], [r[key] for r in mine], "-",
+                            label=f"{label}, k = {k:.2f}" if math.isfinite(k) else label)
+        for r in mine:  # a row with failed solves hollow: the time of unanswered solves
+            ok = answered(r)
+            failed |= not ok
+            ax.plot(r["buses"], r[key], "o", color=line.get_color(),
+                    markerfacecolor=line.get_color() if ok else "white")
+    if failed:
+        ax.plot([], [], "o", color="0.3", markerfacecolor="white",
+                label="hollow: failed solves (fallbacks), not fitted")
     ax.axhline(50.0, color="0.5", ls="--", lw=0.8, label="t_s = 50 ms")
     buses = sorted({r["buses"] for r in res["rows"]})
     ax.set_xticks(buses, [str(b) for b in buses])
@@ -281,7 +303,7 @@ def scale_figure(res: dict[str, Any], path: Path) -> None:
     ax.set_xlabel("buses")
     ax.set_ylabel("wall time (ms), measured, median over the run")
     ax.set_title("Cost against the ship's size (zonal ship)")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # off the data
     ax.grid(True, which="both", lw=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
