@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -193,7 +194,9 @@ def test_solver_output_goes_to_solver_log_not_the_console(tmp_path: Path) -> Non
     for noise in ("[CVODES", "mxstep", "Internal t ="):
         assert noise not in proc.stderr
         assert noise not in proc.stdout
-    assert proc.stderr == ""  # and no progress bar: stderr is not a terminal
+    # nothing but the announcements of a first run's compilations (a fresh cache), and no
+    # progress bar: stderr is not a terminal
+    assert all(line.startswith("shipgrid: compil") for line in proc.stderr.splitlines())
     assert "voltage collapse" in proc.stdout
     assert "solver.log" in proc.stdout
     log = (out / "solver.log").read_text()
@@ -796,6 +799,25 @@ def test_the_python_api_names_a_wrong_argument():
     # a mode given as its string is the mode
     assert sg.NMPC(sg.GridModel(sg.paper_grid()), sg.NMPCSettings(), 0.05,
                    "central").name == "nmpc-central"
+
+
+@pytest.mark.slow
+def test_a_first_runs_compilations_are_announced_on_the_console(tmp_path: Path) -> None:
+    """With nothing cached, `shipgrid run` says on stderr what it compiles and how long it
+    took, while its run's capture sends the solvers' own output to solver.log (where the
+    announcements went before, unseen)."""
+    env = {**os.environ, "SHIPGRID_CACHE": str(tmp_path / "cache")}
+    proc = subprocess.run([sys.executable, "-m", "shipgrid.cli", "run", "paper", "--controller",
+                           "primary", "--set", "simulation.t_final=0.5", "--out",
+                           str(tmp_path / "run")], capture_output=True, text=True, timeout=300,
+                          env=env, check=False)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert any(line.startswith("shipgrid: compiling the plant for this grid") for line in lines)
+    assert any(re.match(r"shipgrid: compiled the plant for this grid .* in [0-9.]+ s$", line)
+               for line in lines)
+    log = tmp_path / "run" / "solver.log"
+    assert not log.exists() or "compiling" not in log.read_text()
 
 
 def test_a_closed_stdout_ends_the_command_silently() -> None:

@@ -30,7 +30,7 @@ from shipgrid.cli import main
 from shipgrid.controllers import codegen
 from shipgrid.controllers.allocation import Mode
 from shipgrid.controllers.ocp import OCP
-from shipgrid.controllers.solvers import AUTO_SQP, Auto
+from shipgrid.controllers.solvers import AUTO_STRUCTURED_SQP, Auto
 from shipgrid.errors import ConfigError
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.zonal import P_ATG, P_MTG, zonal_grid, zonal_profile
@@ -175,7 +175,7 @@ def test_auto_picks_the_structured_sqp_on_any_network_and_says_why():
     ocp = OCP(GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, Mode.LOCAL)
     # CS-II on 8 buses: beyond the dense SQP's size rule, yet a network
     assert ocp.horizon * (ocp.nu + ocp.layout.ns) > Auto().sqp_size
-    assert Auto().resolve(ocp) == AUTO_SQP
+    assert Auto().resolve(ocp) == AUTO_STRUCTURED_SQP  # compiled on a first run too
     assert "network" in Auto().reason(ocp)
     single = OCP(GridModel(sg.paper_grid()), replace(sc.nmpc, horizon=80), 0.05, Mode.CENTRAL)
     assert "fatrop" in Auto().reason(single)

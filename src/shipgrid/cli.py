@@ -58,12 +58,31 @@ def _interrupt(signum: int, frame: object) -> None:
     stop_or_interrupt()
 
 
+class _ConsoleHandler(logging.Handler):
+    """Writes each record to :func:`~.console.console`, looked up when the record comes.
+
+    The console's stderr also while a run's capture sends descriptor 2 and ``sys.stderr``
+    to its solver log (where a handler bound to ``sys.stderr`` at start-up would write).
+    """
+
+    def emit(self, record: logging.LogRecord) -> None:
+        """Write ``record``, formatted, on the console."""
+        from .console import console
+
+        try:
+            out = console()
+            out.write(self.format(record) + "\n")
+            out.flush()
+        except Exception:  # a closed console: logging's own report, not a crash
+            self.handleError(record)
+
+
 def _announce_compilations() -> None:
-    """Print every compilation of generated C on stderr as it starts and ends (once)."""
+    """Print every compilation of generated C on the console as it starts and ends (once)."""
     from .controllers.codegen import announcements
 
     if not announcements.handlers:
-        handler = logging.StreamHandler(sys.stderr)
+        handler = _ConsoleHandler()
         handler.setFormatter(logging.Formatter("shipgrid: %(message)s"))
         announcements.addHandler(handler)
         announcements.setLevel(logging.INFO)

@@ -390,7 +390,14 @@ class GaussNewtonSQP(SolverStrategy):
 RTI = GaussNewtonSQP(max_iter=1)
 """The real-time iteration: one SQP step per sample."""
 AUTO_SQP = GaussNewtonSQP(compiled=True, cached_only=True)
-"""The converged SQP as ``auto`` runs it: compiled where its build is cached."""
+"""The converged SQP as ``auto`` runs it on the symbolic condensing: compiled where its build
+is cached (its one function of the whole horizon takes seconds to a minute to compile)."""
+AUTO_STRUCTURED_SQP = GaussNewtonSQP(compiled=True, condensing=Condensing.STRUCTURED)
+"""The converged SQP as ``auto`` runs it on the structured condensing (a network): its stage
+function, objective and bounds-only feedback compiled on the first run too. They are small
+(compiled in seconds, where the symbolic condensing takes up to a minute; announced, booked
+under ``compile`` and cached by their recipe), and the stage function in CasADi's virtual
+machine costs several times the compiled one at every preparation (benchmarks/RESULTS.md)."""
 LINEAR_STRATEGY = Fatrop(compiled=True)
 """The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
 which ``auto`` picks for the larger problems."""
@@ -406,11 +413,13 @@ class Auto(SolverStrategy):
     code for a network is tens of MB, beyond what is compiled, and fatrop in CasADi's virtual
     machine is an order of magnitude slower than the SQP on `four-zone`'s CS-II, over t_s;
     measured side by side in ``shipgrid bench --parts scale``), else
-    :data:`LINEAR_STRATEGY`. The SQP runs compiled when its
-    compiled build is cached (``sqp-codegen`` built it once) and is never compiled by
-    ``auto`` itself: compiling takes seconds to a minute per configuration
-    (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. Both
-    return the converged optimum (``shipgrid bench`` checks them against IPOPT).
+    :data:`LINEAR_STRATEGY`. On the symbolic condensing the SQP runs compiled when its
+    compiled build is cached (``sqp-codegen`` built it once; :data:`AUTO_SQP`) and is never
+    compiled by ``auto`` itself: compiling it takes seconds to a minute per configuration
+    (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. On the
+    structured condensing ``auto`` compiles its small functions on the first run too
+    (:data:`AUTO_STRUCTURED_SQP`). Both return the converged optimum (``shipgrid bench``
+    checks them against IPOPT).
 
     Parameters
     ----------
@@ -433,7 +442,12 @@ class Auto(SolverStrategy):
 
     def resolve(self, ocp: OCP) -> SolverStrategy:
         """The SQP or compiled fatrop, by the structure and size of ``ocp`` (:meth:`reason`)."""
-        picked = AUTO_SQP.with_condensing(self.condensing) if self._sqp(ocp) else LINEAR_STRATEGY
+        if not self._sqp(ocp):
+            picked: SolverStrategy = LINEAR_STRATEGY
+        elif resolve_condensing(ocp, self.condensing) is Condensing.STRUCTURED:
+            picked = AUTO_STRUCTURED_SQP
+        else:
+            picked = AUTO_SQP.with_condensing(self.condensing)
         return picked.with_options(self.options) if self.options else picked
 
     def _sqp(self, ocp: OCP) -> str | None:
@@ -469,7 +483,8 @@ class Auto(SolverStrategy):
 
 _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
     (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables, with ramp limits or "
-             "on a network (compiled where sqp-codegen's build is cached), else "
+             "on a network (compiled on a network; elsewhere where sqp-codegen's build is "
+             "cached), else "
              "fatrop-codegen (the default): the fastest converged path without a compile "
              "step of its own; the solver line says why"),
     (Ipopt(), "IPOPT (interior point, sparse LDLᵀ by MUMPS, exact Hessian), functions in "
