@@ -20,8 +20,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from shipgrid.errors import ShipgridError
 from shipgrid.plant.model import GridModel
-from shipgrid.plant.zonal import MAX_ZONES
 from shipgrid.scenario import Scenario, load_scenario, zonal_scenario
 from shipgrid.settings import Multistep, PlantMethod
 from shipgrid.studies.run import run_scenario
@@ -35,13 +35,7 @@ CASES = ("paper:primary:20", "paper:nmpc-local:20", "stress:primary:10",
 
 def scenario(ship: str, controller: str, seconds: float) -> Scenario:
     """The case's scenario, CVODES for every segment."""
-    if ship.startswith("zonal"):
-        zones = int(ship[5:])
-        if not 1 <= zones <= MAX_ZONES:
-            raise SystemExit(f"zonalN: N must be in [1, {MAX_ZONES}], got {zones}")
-        sc = zonal_scenario(zones)
-    else:
-        sc = load_scenario(ship)
+    sc = zonal_scenario(int(ship[5:])) if ship.startswith("zonal") else load_scenario(ship)
     sc = sc.with_controller(controller)
     return replace(sc, simulation=replace(sc.simulation, t_final=seconds,
                                           integrator=PlantMethod.CVODES))
@@ -56,6 +50,8 @@ def main() -> None:
         try:
             ship, controller, seconds = case.split(":")
             base = scenario(ship, controller, float(seconds))
+        except ShipgridError as err:  # a ship, controller or length the scenario refuses
+            parser.error(f"{case}: {err}")
         except ValueError:
             parser.error(f"a case reads SHIP:CONTROLLER:SECONDS, got {case!r}")
         sim = base.simulation

@@ -21,6 +21,7 @@ import math
 from dataclasses import replace
 
 from shipgrid import integration
+from shipgrid.errors import ShipgridError
 from shipgrid.plant.model import GridModel
 from shipgrid.scenario import Scenario, load_scenario, zonal_scenario
 from shipgrid.settings import Multistep, PlantMethod
@@ -44,12 +45,15 @@ def main() -> None:
     parser.add_argument("seconds", type=float)
     parser.add_argument("ships", nargs="+", metavar="SHIP")
     args = parser.parse_args()
+    try:
+        ships = {name: ship(name).with_controller(args.controller) for name in args.ships}
+    except ShipgridError as err:  # a ship or controller the scenario refuses
+        parser.error(str(err))
     integration.EXPLICIT_MAX_STATES = 10**6
     print(f"{args.controller}, {args.seconds:g} s; the plant's ms per sample, best of two")
     print("| ship | states | compiled DOP853 | CVODES Adams | CVODES BDF |")
     print("|---|---|---|---|---|")
-    for name in args.ships:
-        base = ship(name).with_controller(args.controller)
+    for name, base in ships.items():
         best = dict.fromkeys(WAYS, math.inf)
         for _ in range(2):
             for way, settings in WAYS.items():

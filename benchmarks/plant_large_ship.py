@@ -28,9 +28,10 @@ import numpy as np
 
 from shipgrid.bench.plant import Segment, recorded_segments, replay
 from shipgrid.controllers.settings import Decomposition
+from shipgrid.errors import ConfigError
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.zonal import MAX_ZONES
-from shipgrid.scenario import zonal_scenario
+from shipgrid.scenario import Scenario, zonal_scenario
 from shipgrid.settings import PlantMethod, SimulationSettings
 from shipgrid.studies.run import run_scenario
 
@@ -42,10 +43,9 @@ REFERENCE = (1e-12, 1e-10)
 Calls = list[tuple[GridModel, Segment]]
 
 
-def record(zones: int, controller: str, t_final: float) -> Calls:
-    """The segments of one closed loop on the zonal ship (decomposed by zone), with its model."""
-    sc = zonal_scenario(zones)
-    sc = replace(sc, simulation=replace(sc.simulation, t_final=t_final))
+def record(ship: Scenario, controller: str, t_final: float) -> Calls:
+    """The segments of one closed loop on ``ship`` (decomposed by zone), with its model."""
+    sc = replace(ship, simulation=replace(ship.simulation, t_final=t_final))
     sc = sc.with_controller(controller)
     sc = replace(sc, nmpc=replace(sc.nmpc, decomposition=Decomposition.ZONES))
     with recorded_segments() as calls:
@@ -103,12 +103,14 @@ def main() -> None:
                         metavar="ZONES",
                         help=f"zones of the zonal ship, 1 to {MAX_ZONES} (default 16)")
     zones = parser.parse_args().zones
-    if not 1 <= zones <= MAX_ZONES:
-        parser.error(f"ZONES must be an integer in [1, {MAX_ZONES}], got {zones}")
-    droop = record(zones, "primary", 20.0)
+    try:
+        ship = zonal_scenario(zones)
+    except ConfigError as err:  # its size, refused by the ship's own check
+        parser.error(str(err))
+    droop = record(ship, "primary", 20.0)
     modes(droop, 300)
     compare(f"droop, {zones} zones", droop)
-    compare(f"CS-II by zone, {zones} zones", record(zones, "nmpc-local", 6.0))
+    compare(f"CS-II by zone, {zones} zones", record(ship, "nmpc-local", 6.0))
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from shipgrid.arrays import FloatArray
 from shipgrid.controllers import nmpc
 from shipgrid.controllers.base import Action
 from shipgrid.controllers.settings import Decomposition
+from shipgrid.errors import ConfigError
 from shipgrid.plant.model import GridModel
 from shipgrid.plant.zonal import MAX_ZONES
 from shipgrid.scenario import zonal_scenario
@@ -59,10 +60,10 @@ def main() -> None:
     parser.add_argument("zones", nargs="?", type=int, default=8,
                         metavar="ZONES",
                         help=f"zones of the zonal ship, 1 to {MAX_ZONES} (default 8)")
-    zones = parser.parse_args().zones
-    if not 1 <= zones <= MAX_ZONES:
-        parser.error(f"ZONES must be an integer in [1, {MAX_ZONES}], got {zones}")
-    base = zonal_scenario(zones).with_controller("nmpc-local")
+    try:
+        base = zonal_scenario(parser.parse_args().zones).with_controller("nmpc-local")
+    except ConfigError as err:  # its size, refused by the ship's own check
+        parser.error(str(err))
     base = replace(base, simulation=replace(base.simulation, t_final=20.0))
     model = GridModel(base.grid)
     v_ref = base.grid.V_ref
