@@ -50,8 +50,8 @@ def main() -> None:
         try:
             ship, controller, seconds = case.split(":")
             base = scenario(ship, controller, float(seconds))
-        except ShipgridError as err:  # a ship, controller or length the scenario refuses
-            parser.error(f"{case}: {err}")
+        except ShipgridError as refused:  # a ship, controller or length the scenario refuses
+            parser.error(f"{case}: {refused}")
         except ValueError:
             parser.error(f"a case reads SHIP:CONTROLLER:SECONDS, got {case!r}")
         sim = base.simulation

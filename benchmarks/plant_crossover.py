@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import replace
+from typing import Any
 
 from shipgrid import integration
 from shipgrid.errors import ShipgridError
@@ -27,7 +28,7 @@ from shipgrid.scenario import Scenario, load_scenario, zonal_scenario
 from shipgrid.settings import Multistep, PlantMethod
 from shipgrid.studies.run import run_scenario
 
-WAYS = {"dop853": {"integrator": PlantMethod.AUTO},
+WAYS: dict[str, dict[str, Any]] = {"dop853": {"integrator": PlantMethod.AUTO},
         "adams": {"integrator": PlantMethod.CVODES, "multistep": Multistep.ADAMS},
         "bdf": {"integrator": PlantMethod.CVODES, "multistep": Multistep.BDF}}
 """The three ways each ship is integrated, as settings of ``simulation``."""
