@@ -8,6 +8,7 @@ from __future__ import annotations
 import collections
 import io
 import json
+import time
 from contextlib import redirect_stdout
 from dataclasses import replace
 from pathlib import Path
@@ -192,6 +193,31 @@ def test_the_factory_builds_the_decomposition_and_its_record_says_so() -> None:
     record = c.solver_record
     assert "decomposed by zone" in (record.reason or "")
     assert "4 problems" in (record.reason or "")
+
+
+def test_a_steps_solve_time_is_its_wall_time_the_dispatch_included(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The ship's step time is not the sum of its zones' solves: the dispatch's flows (made
+    20 ms slower here) count in it, and the feedback is the rest after the preparations.
+    The dispatch is factorised when the controller starts, not at its first step."""
+    sc = two_zone_scenario()
+    m = GridModel(sc.grid)
+    ctrl = ZonalNMPC(m, NMPCSettings(solver="rti"), T_S, Mode.LOCAL)
+    d = sc.profile.means(np.array([0.0, T_S]), sc.grid)[0]
+    x0 = m.operating_point(d)
+    memory = ctrl.start(sc.grid, x0, 0.0)
+    assert "_network" in vars(ctrl.dispatch)  # factorised at the start
+    flows = Dispatch.flows
+
+    def slow(self: Dispatch, loads: np.ndarray) -> np.ndarray:
+        time.sleep(0.02)
+        return flows(self, loads)
+
+    monkeypatch.setattr(Dispatch, "flows", slow)
+    stats = ctrl.step(0.0, x0, np.tile(d, (ctrl.settings.horizon, 1)), memory).stats
+    assert stats is not None and stats.solve_time >= 0.02
+    assert stats.feedback_time == pytest.approx(stats.solve_time - stats.prepare_time)
+    assert 0.0 < stats.prepare_time < stats.solve_time
 
 
 def test_the_flows_cs1_expects_are_droops_split_and_cs2s_the_economic_optimum() -> None:

@@ -160,6 +160,10 @@ class Dispatch:
         lu = spla.splu(lap[free][:, free].tocsc()) if free.size else None
         return lu, free, g, src, dst
 
+    def factorise(self) -> None:
+        """Factorise the grounded Laplacian now (SciPy imported), not at the first call."""
+        self._network  # noqa: B018
+
     @cached_property
     def _last(self) -> list[tuple[FloatArray, FloatArray]]:
         """The loads of the last :meth:`flows` call and its answer (one entry, or none)."""

@@ -28,6 +28,7 @@ ship: the units of different zones share in proportion to 1/R only as far as the
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -370,7 +371,12 @@ class ZonalNMPC(SettingsForecast):
         return cast(ZonalNMPC, prepared(self, models, _build))
 
     def start(self, grid: Grid, x0: FloatArray, t0: float) -> ZonalMemory:
-        """Every zone's controller started at its part of ``x0`` (warmed, as the NMPC is)."""
+        """Every zone's controller started at its part of ``x0`` (warmed, as the NMPC is).
+
+        The dispatch's network is factorised here too, so that the first step does not pay
+        for it (nor for importing SciPy).
+        """
+        self.dispatch.factorise()
         return ZonalMemory(
             {z.buses: z.controller.start(z.controller.model.grid, x0[z.states], t0)
              for z in self.zones if z.controller}, np.zeros(self.model.nu))
@@ -380,9 +386,11 @@ class ZonalNMPC(SettingsForecast):
         """Every zone's step at its part of ``x``, one after the other.
 
         The step's statistics are the ship's: its status the worst zone's, its solve time
-        (and phases) the sum, its iterations the most, its objective the sum of the zones'
-        and its slacks the largest.
+        the wall time of the whole step (the dispatch, every zone's forecast and solve), its
+        preparation the sum of the zones', its iterations the most, its objective the sum
+        of the zones' and its slacks the largest.
         """
+        tic = time.perf_counter()
         x = np.asarray(x, float)
         flows = self.dispatch.flows(forecast)
         u = np.zeros(self.model.nu)
@@ -400,7 +408,8 @@ class ZonalNMPC(SettingsForecast):
             out[z.buses] = action.memory
             if action.stats is not None:
                 stats.append(action.stats)
-        return Action(u=u, memory=ZonalMemory(out, u), stats=_combined(stats))
+        return Action(u=u, memory=ZonalMemory(out, u),
+                      stats=_combined(stats, time.perf_counter() - tic))
 
 
 def _build(controller: ZonalNMPC) -> None:
@@ -410,15 +419,17 @@ def _build(controller: ZonalNMPC) -> None:
             z.controller.solver  # noqa: B018  (built now, not at the first step)
 
 
-def _combined(stats: Sequence[StepStats]) -> StepStats:
-    """One step's statistics from its zones' (see :meth:`ZonalNMPC.step`)."""
+def _combined(stats: Sequence[StepStats], wall: float) -> StepStats:
+    """One step's statistics from its zones' and its wall time ``wall`` (s).
+
+    See :meth:`ZonalNMPC.step`; the feedback is the rest of the wall time.
+    """
     status = max((s.status for s in stats), key=_WORST.index)
     solver = sorted({s.solver_status for s in stats})
+    prepare = sum(s.prepare_time for s in stats)
     return StepStats(
         status=status, solver_status=solver[0] if len(solver) == 1 else "; ".join(solver),
-        iterations=max(s.iterations for s in stats),
-        solve_time=sum(s.solve_time for s in stats),
+        iterations=max(s.iterations for s in stats), solve_time=wall,
         objective=sum(s.objective for s in stats),
         slack=max(s.slack for s in stats), limit_slack=max(s.limit_slack for s in stats),
-        prepare_time=sum(s.prepare_time for s in stats),
-        feedback_time=sum(s.feedback_time for s in stats))
+        prepare_time=prepare, feedback_time=wall - prepare)
