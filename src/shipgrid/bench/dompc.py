@@ -31,17 +31,18 @@ How do-mpc states the problem, compared with :mod:`shipgrid.controllers.ocp`:
 - **Soft constraints.** ``set_nl_cons(..., soft_constraint=True, penalty_term_cons=W)``
   introduces, for every row of the constraint expression and every stage k = 0..N−1, a slack
   ε ≥ 0 with m(x_k) − ε ≤ ub, and adds W·Σε to the cost: a *linear* (exact, L1) penalty, as
-  ours. The rows differ in one respect: shipgrid uses one voltage slack per stage for both
-  sides of the band (do-mpc: one per side; only one side can be violated, so the penalty is
-  the same) and **one** current slack per stage shared by every current rating, which is
-  penalised by the *largest* violation (an ∞-norm), whereas do-mpc penalises the *sum* of the
-  violations of all rows (an L1 norm). The two differ only when two or more current ratings
-  are violated in the same stage; on the paper profile no soft constraint is active, so the
-  optimum is the same. Ratings that are infinite are left out. do-mpc thus carries
-  2 + 2·6 = 14 slacks per stage on the paper grid (shipgrid 2); as IPOPT relaxes every bound by its
-  ``bound_relax_factor`` (1e-8), each inactive slack settles at about −1e-8 and is worth
-  about −W·1e-8 = −1e-3 in the objective, so the optimal objectives of the two differ by a
-  constant ≈ −0.12 (N = 10, W = 1e5) while the optimisers agree.
+  ours, with our weights (``slack_weight`` on the voltage band, ``limit_weight`` on the
+  current ratings). The rows differ in one respect: shipgrid uses one voltage slack per
+  stage for both sides of the band (do-mpc: one per side; only one side can be violated, so
+  the penalty is the same) and **one** current slack per stage shared by every current
+  rating, which is penalised by the *largest* violation (an ∞-norm), whereas do-mpc
+  penalises the *sum* of the violations of all rows (an L1 norm). The two differ only when
+  two or more current ratings are violated in the same stage; on the paper profile no soft
+  constraint is active, so the optimum is the same. Ratings that are infinite are left out.
+  do-mpc thus carries 2 + 2·6 = 14 slacks per stage on the paper grid (shipgrid 2); as IPOPT
+  relaxes every bound by its ``bound_relax_factor`` (1e-8), each inactive slack settles at
+  about −1e-8 and is worth about −W·1e-8 = −1e-3 in the objective, so the optimal objectives
+  of the two differ by a constant ≈ −0.12 (N = 10, W = 1e5) while the optimisers agree.
 - **Discretisation.** Radau collocation with ``collocation_deg = settings.degree`` (3) and
   ``collocation_ni = settings.elements`` (2) per sampling interval, input and loads held
   over the interval: the same Radau IIA map as shipgrid's, with every collocation state a
@@ -328,5 +329,5 @@ class DoMPCController(SettingsForecast):
         rows += [lo[i] - currents[i] for i in range(len(lo)) if math.isfinite(lo[i])]
         if rows:
             mpc.set_nl_cons("i_rating", ca.vertcat(*rows), ub=0.0,
-                            soft_constraint=True, penalty_term_cons=s.slack_weight)
+                            soft_constraint=True, penalty_term_cons=s.limit_weight)
         return mpc

@@ -37,6 +37,12 @@ real-time iteration of CS-II (compiled), the three decomposed by zone
 DOMPC_MAX_ZONES = 8
 """do-mpc's CS-I is timed up to this size (16 buses): beyond, its loop alone takes minutes."""
 
+DOMPC_OPTIONS = {"ipopt.hessian_approximation": "limited-memory"}
+"""do-mpc's IPOPT on the zonal ships: its Hessian by L-BFGS. With the exact Hessian of the
+Lagrangian (the constant-power loads' curvature in it) IPOPT regularises its steps to a crawl
+and stops at its iteration limit on every step from 4 buses (benchmarks/RESULTS.md); with
+L-BFGS it converges, to shipgrid's optimum (4 buses, CS-I: δV within 3e-4 V)."""
+
 DOMPC_T_FINAL = 0.5
 """do-mpc's runs are this long (s, 10 steps): its steps take hundreds of ms to seconds on
 the networks (IPOPT often runs to its iteration limit there: the row counts the fallbacks),
@@ -64,10 +70,11 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
         from ..simulate import simulate
         from .dompc import DoMPCController
 
-        ctrl = DoMPCController(GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, Mode.CENTRAL)
+        ctrl = DoMPCController(GridModel(sc.grid), sc.nmpc, sc.simulation.t_s, Mode.CENTRAL,
+                               DOMPC_OPTIONS)
         result = simulate(sc.grid, ctrl, sc.profile, t_final=t_final, t_s=sc.simulation.t_s)
         metrics = compute_metrics(result, sc.profile.breakpoints(0.0, t_final))
-        clock, status, solver = result.wall_time.as_dict(), "–", "do-mpc (IPOPT)"
+        clock, status, solver = result.wall_time.as_dict(), "–", "do-mpc (IPOPT, L-BFGS)"
     else:
         kind = (ControllerKind.PRIMARY if series == "plant" else ControllerKind.NMPC_CENTRAL
                 if series.startswith("cs1") else ControllerKind.NMPC_LOCAL)
