@@ -41,8 +41,9 @@ How do-mpc states the problem, compared with :mod:`shipgrid.controllers.ocp`:
   constraint is active, so the optimum is the same. Ratings that are infinite are left out.
   do-mpc thus carries 2 + 2·6 = 14 slacks per stage on the paper grid (shipgrid 2); as IPOPT
   relaxes every bound by its ``bound_relax_factor`` (1e-8), each inactive slack settles at
-  about −1e-8 and is worth about −W·1e-8 = −1e-3 in the objective, so the optimal objectives
-  of the two differ by a constant ≈ −0.12 (N = 10, W = 1e5) while the optimisers agree.
+  about −1e-8 and is worth about −W·1e-8 in the objective (−1e-3 for the band's two a
+  stage at W = 1e5, −1e-7 for a rating's at W = 10), so the optimal objectives of the two
+  differ by a constant ≈ −0.02 (N = 10) while the optimisers agree.
 - **Discretisation.** Radau collocation with ``collocation_deg = settings.degree`` (3) and
   ``collocation_ni = settings.elements`` (2) per sampling interval, input and loads held
   over the interval: the same Radau IIA map as shipgrid's, with every collocation state a
