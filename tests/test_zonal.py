@@ -257,6 +257,28 @@ def test_the_scale_goals_judge_what_was_measured():
     assert goals["fitted exponent of cs2 against buses ≤ 1.3"] is False
 
 
+def test_the_peer_goal_takes_a_step_stopped_at_the_iteration_limit_as_a_lower_bound():
+    """do-mpc's steps that stopped at IPOPT's iteration limit would have taken longer to
+    converge: the ratio against them is a lower bound, judged and said so; a step that
+    failed otherwise leaves the goal not comparable (None), and one that answered is a
+    plain ratio."""
+    ours = [_row(16, "cs2-zones", 5.0), _row(16, "cs1-zones", 5.0)]
+
+    def judged(peer):
+        return {g: (text, ok) for g, text, ok in scale_goals(
+            {"t_final": 20.0, "rows": [*ours, peer], "exponents": {}})}
+
+    goal = "16 buses cs2-zones ≥ 40× faster than do-mpc's CS-I"
+    text, ok = judged(_row(16, "do-mpc", 80000.0, fallbacks=10, iteration_limits=10))[goal]
+    assert ok is True and text.startswith("≥ 16000×") and "lower bound" in text
+    cs1 = judged(_row(16, "do-mpc", 400.0, fallbacks=10, iteration_limits=10))
+    assert cs1["16 buses cs1-zones ≥ 100× faster than do-mpc's CS-I"][1] is False  # 80×
+    text, ok = judged(_row(16, "do-mpc", 80000.0, fallbacks=10, iteration_limits=9))[goal]
+    assert ok is None and "1 of them before its iteration limit" in text
+    text, ok = judged(_row(16, "do-mpc", 300.0))[goal]
+    assert ok is True and text == "60×"
+
+
 def test_a_series_with_failed_solves_is_neither_fitted_nor_drawn_as_answered(tmp_path):
     """The peer's rows whose IPOPT ran out of iterations (fallbacks) time unanswered solves:
     no exponent is fitted on them (only the answered sizes count), and the figure draws them

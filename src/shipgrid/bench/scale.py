@@ -103,6 +103,8 @@ def _measure(zones: int, series: str, t_final: float) -> dict[str, Any]:
         "feedback_ms": _median([s.feedback_time for s in stats]),
         "overruns": sum(s.solve_time > sc.simulation.t_s for s in stats),
         "fallbacks": sum(s.status.value != "ok" for s in stats),
+        "iteration_limits": sum(s.solver_status == "Maximum_Iterations_Exceeded"
+                                for s in stats),
         "voltage_mape_pct": metrics["voltage_mape_pct"],
         "operating_cost": metrics["operating_cost"],
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
@@ -261,18 +263,34 @@ def scale_goals(res: dict[str, Any]) -> list[tuple[str, str, bool | None]]:
         out.append(("peak memory of a 32-bus CS-II run ≤ 2 GB", f"{cs2['peak_mb']:.0f} MB",
                     cs2["peak_mb"] <= 2048.0))
     peer = at(16, "do-mpc")
-    for series, factor in (("cs2", 40.0), ("cs1", 100.0)):
-        r = at(16, series)
-        if peer is not None and r is not None:
-            ratio = peer["median_ms"] / r["median_ms"]
-            goal = f"16 buses {series} ≥ {factor:g}× faster than do-mpc's CS-I"
-            if peer["fallbacks"]:  # its IPOPT ran out of iterations: no answer to compare
-                out.append((goal, f"{ratio:.0f}×, but do-mpc's IPOPT failed on "
-                            f"{peer['fallbacks']} of {peer['steps']} steps: not comparable",
-                            None))
-            else:
-                out.append((goal, f"{ratio:.1f}×", ratio >= factor))
+    for goal_series, factor in (("cs2", 40.0), ("cs1", 100.0)):
+        for series in _measured_as(goal_series):
+            r = at(16, series)
+            if peer is not None and r is not None:
+                out.append(_peer_goal(series, factor, peer, r))
     return out
+
+
+def _peer_goal(series: str, factor: float, peer: dict[str, Any], r: dict[str, Any]
+               ) -> tuple[str, str, bool | None]:
+    """Whether ``series`` (row ``r``) is ``factor``× faster than do-mpc's CS-I (``peer``).
+
+    A do-mpc step that stopped at IPOPT's iteration limit would have taken longer to
+    converge, so where every failed step is one of those the peer's median is a lower bound
+    of its converged median and the ratio a lower bound too; a step that failed otherwise
+    leaves nothing to compare.
+    """
+    ratio = peer["median_ms"] / r["median_ms"]
+    goal = f"16 buses {series} ≥ {factor:g}× faster than do-mpc's CS-I"
+    failed, limits = peer["fallbacks"], peer.get("iteration_limits", 0)
+    if not failed:
+        return goal, f"{ratio:.0f}×", ratio >= factor
+    if limits == failed:
+        return (goal, f"≥ {ratio:.0f}× (a lower bound: do-mpc's IPOPT stopped at its "
+                f"iteration limit on {failed} of {peer['steps']} steps)", ratio >= factor)
+    return (goal, f"{ratio:.0f}×, but do-mpc's IPOPT failed on {failed} of {peer['steps']} "
+            f"steps, {failed - limits} of them before its iteration limit: not comparable",
+            None)
 
 
 def scale_figure(res: dict[str, Any], path: Path) -> None:
