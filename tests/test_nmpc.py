@@ -542,3 +542,29 @@ def test_the_shortest_horizon_allowed_controls_the_bus() -> None:
     sc = replace(sc, nmpc=replace(sc.nmpc, horizon=2),
                  simulation=replace(sc.simulation, t_final=4.0))
     assert np.abs(sg.run_scenario(sc).result.u).max() > 10.0  # V
+
+
+def test_a_steps_solve_time_runs_from_the_measurement_to_the_input(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The parameters the OCP is built from are part of the step: made 20 ms slower, they
+    show in its solve time, in the RTI's feedback phase (everything after the preparation),
+    not in its preparation."""
+    import time
+
+    m = sg.GridModel(sg.paper_grid())
+    ctrl = sg.NMPC(m, sg.NMPCSettings(solver="rti"), 0.05, Mode.CENTRAL)
+    x = m.equilibrium(18e6)
+    forecast = np.array([[18e6, 0.0]] * 10)
+    memory = ctrl.start(m.grid, x, 0.0)
+    parameters = OCP.parameters
+
+    def slow(self: OCP, *args: object) -> np.ndarray:
+        time.sleep(0.02)
+        return parameters(self, *args)
+
+    monkeypatch.setattr(OCP, "parameters", slow)
+    stats = ctrl.step(0.0, x, forecast, memory).stats
+    assert stats is not None and stats.status is StepStatus.OK
+    assert stats.solve_time >= 0.02
+    assert stats.prepare_time < 0.02 <= stats.feedback_time
+    assert stats.feedback_time == pytest.approx(stats.solve_time - stats.prepare_time)

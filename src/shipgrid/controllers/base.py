@@ -66,7 +66,8 @@ class StepStats:
     iterations
         Solver iterations.
     solve_time
-        Wall time of the solve (s).
+        Wall time of the step (s), from the measurement to the input: what the controller
+        computes to answer it, its solver's work and what it builds around it.
     objective
         Optimal cost of the OCP.
     slack

@@ -169,9 +169,13 @@ class NMPC(SettingsForecast):
         """Solve the OCP at (t, x) and return the first input of the plan.
 
         The solve starts from the shifted previous solution (the real-time iteration takes
-        one SQP step). ``solve_time`` is the wall time of the solver's whole computation; a
-        solver split into preparation and feedback (the RTI and SQP) gives both phases' times.
+        one SQP step). ``solve_time`` is the wall time of the whole step, from the
+        measurement to the input: the OCP's parameters and initial guess, the solver's
+        computation and the plan read off its answer; a solver split into preparation and
+        feedback (the RTI and SQP) gives the preparation's time, and the feedback is the
+        rest.
         """
+        tic = time.perf_counter()
         ocp = self.ocp
         if memory.u_prev.shape != (ocp.nu,):  # the islands changed: a new problem
             memory = NMPCMemory(u_prev=ocp.decision_inputs(memory.u_prev),
@@ -182,31 +186,30 @@ class NMPC(SettingsForecast):
             w0 = ocp.initial_guess(x_hat, memory.u_prev, forecast)
         else:
             w0 = ocp.shift(memory.w)
-        tic = time.perf_counter()
         sol = self.solver.solve(w0, p)
-        elapsed = time.perf_counter() - tic
         solver_status, iterations = sol.status, sol.iterations
         phases = getattr(self.solver, "last_phases", None)
-        split = ({} if phases is None else
-                 {"prepare_time": phases.prepare, "feedback_time": elapsed - phases.prepare})
         if sol.success:
             w = sol.w
             # interior-point solvers may overshoot a bound by their tolerance (~1e-6 V)
             plan = np.clip(ocp.inputs(w), -self.settings.dv_max, self.settings.dv_max)
-            u = plan[0]
+            u, rest, status = plan[0], plan[1:], StepStatus.OK
             band, limits = ocp.slacks(w)
-            stats = StepStats(status=StepStatus.OK, solver_status=solver_status,
-                              iterations=iterations, solve_time=elapsed,
-                              objective=sol.objective, slack=band, limit_slack=limits, **split)
-            new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=plan[1:])
+            answer = {"objective": sol.objective, "slack": band, "limit_slack": limits}
+            new = NMPCMemory(u_prev=u, w=w, lam_g=sol.lam_g, lam_x=sol.lam_x, plan=rest)
         else:
             if memory.plan.shape[0] > 0:
                 u = restoring(memory.plan[0], ocp.input_voltages(x), self.model.grid.V_ref)
                 rest, status = memory.plan[1:], StepStatus.FALLBACK_SHIFT
             else:
                 u, rest, status = np.zeros(ocp.nu), memory.plan, StepStatus.FALLBACK_DROOP
-            stats = StepStats(status=status, solver_status=solver_status,
-                              iterations=iterations, solve_time=elapsed, **split)
+            answer = {}
             new = NMPCMemory(u_prev=u, w=None if memory.w is None else ocp.shift(memory.w),
                              plan=rest)
-        return Action(u=np.asarray(ocp.unit_inputs(u), float), memory=new, stats=stats)
+        applied = np.asarray(ocp.unit_inputs(u), float)
+        elapsed = time.perf_counter() - tic
+        split = ({} if phases is None else
+                 {"prepare_time": phases.prepare, "feedback_time": elapsed - phases.prepare})
+        stats = StepStats(status=status, solver_status=solver_status, iterations=iterations,
+                          solve_time=elapsed, **split, **answer)
+        return Action(u=applied, memory=new, stats=stats)
