@@ -230,3 +230,35 @@ def test_the_c_of_an_nlp_is_written_into_its_folder_as_casadi_writes_it(tmp_path
     assert codegen._write((nlp,), there) == (here / "nlp.c").read_bytes()
     assert [p.name for p in there.iterdir()] == ["nlp.c"]
     assert [p.name for p in here.iterdir()] == ["nlp.c"]
+
+
+def test_a_default_path_does_not_compile_beyond_its_first_run_budget(tmp_path,
+                                                                     monkeypatch) -> None:
+    """``auto`` on a network compiles the structured condensing on a first run only while
+    its source is within the budget: four-zone as one problem (≈ 1.1 MB, 6–11 s of
+    compile) runs in CasADi's virtual machine from an empty cache and the record says why,
+    with nothing compiled for the condensing; a -codegen run compiles it, and ``auto``
+    then loads that build."""
+    monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
+    from shipgrid.scenario import four_zone_scenario
+
+    sc = four_zone_scenario()
+    model = sg.GridModel(sc.grid)
+    auto = sg.NMPC(model, replace(sc.nmpc, horizon=2), T_S, Mode.CENTRAL)
+    rec = auto.solver_record
+    assert (rec.used, rec.compiled) == ("sqp", False)
+    assert rec.fallback is not None and "more than the 0.8 MB a first run compiles" in rec.fallback
+    estimate = codegen._estimated_bytes((auto.solver._prepare.function,))
+    assert codegen.FIRST_RUN_BYTES < estimate < codegen.MAX_SOURCE_BYTES
+
+
+def test_the_size_estimate_sees_inside_a_mapped_function() -> None:
+    """A map's code is its function's, once: the estimate of the mapped stage function is
+    the function's own (plus the map's few nodes), not the map's handful of nodes alone."""
+    import casadi as ca
+
+    x = ca.SX.sym("x", 4)
+    inner = ca.Function("f", [x], [ca.sin(x) * ca.cos(x) + x ** 3])
+    mapped = inner.map("m", "serial", 20, [], [])
+    own, seen = codegen._estimated_bytes((inner,)), codegen._estimated_bytes((mapped,))
+    assert own <= seen <= own + codegen.BYTES_PER_INSTRUCTION * 10

@@ -67,6 +67,16 @@ MAX_SOURCE_BYTES = 5_000_000
 this size; benchmarks/RESULTS.md), for a gain that shrinks as the solver's own work grows."""
 
 
+FIRST_RUN_BYTES = 800_000
+"""The largest generated source a default (``auto``) path compiles on a first run, for a
+build within 10 s. The compile time grows at least in proportion to the source, 5–9 s a MB
+(benchmarks/RESULTS.md: the structured condensing of two-zone, 0.27 MB, of four-zone,
+1.16 MB, and of the 16-bus ship as one problem, 3.95 MB), so this much compiles in at most
+≈ 7 s and leaves the rest of the 10 s to the build and the feedback's compile. A larger
+source is compiled by the ``-codegen`` paths only, which the user asks for (and then found
+cached by ``auto``); the default runs it in CasADi's virtual machine and says so."""
+
+
 BYTES_PER_INSTRUCTION = 25.0
 """Generated C per SX instruction (:func:`_instructions`), about 25 bytes (24.6–26.5 on the
 paper and two-zone condensing functions): a source clearly beyond :data:`MAX_SOURCE_BYTES` is
@@ -156,12 +166,24 @@ def _instructions(function: ca.Function) -> int:
     """The instructions the C of ``function`` holds, about one line each.
 
     An SX function's own, where each call to another function also copies that function's
-    arguments and results (one line per nonzero), and each function it calls once.
+    arguments and results (one line per nonzero), and each function it calls once; any
+    other function's own (an MX function's nodes, none for a map) and each function it
+    holds once (a map's code is its function's, called in a loop).
     """
+    if not function.is_a("SXFunction"):
+        own = function.n_instructions() if function.is_a("MXFunction") else 0
+        return own + sum(_instructions(function.get_function(name))
+                         for name in function.get_function())
     calls = called_functions(function)
     distinct = {fn.name(): fn for fn in calls}
     return (function.n_instructions() + sum(fn.nnz_in() + fn.nnz_out() for fn in calls)
             + sum(_instructions(fn) for fn in distinct.values()))
+
+
+def _estimated_bytes(functions: tuple[ca.Function, ...]) -> float:
+    """The generated C of the plain ``functions`` (not NLP solvers), from their instructions."""
+    return BYTES_PER_INSTRUCTION * sum(_instructions(fn) for fn in functions
+                                       if not fn.is_a("Nlpsol", True))
 
 
 def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
@@ -176,9 +198,8 @@ def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
     cc = compiler()
     if cc is None:
         raise CodegenError("no C compiler found (set CC, or install gcc)")
-    plain = [fn for fn in functions if not fn.is_a("Nlpsol", True)]
-    estimate = BYTES_PER_INSTRUCTION * sum(_instructions(fn) for fn in plain)
-    if plain and estimate > 1.5 * MAX_SOURCE_BYTES:
+    estimate = _estimated_bytes(functions)
+    if estimate > 1.5 * MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code would be about {estimate / 1e6:.0f} MB (more "
                            f"than {MAX_SOURCE_BYTES / 1e6:.0f} MB)")
     return cc
@@ -244,22 +265,28 @@ def cached_library(*functions: ca.Function, optimization: str = OPTIMIZATION) ->
 
 
 def compiled_library(*functions: ca.Function, optimization: str = OPTIMIZATION,
-                     label: str | None = None) -> Path:
+                     label: str | None = None, budget: float = MAX_SOURCE_BYTES) -> Path:
     """The shared library of one NLP solver's functions, or of plain ``functions``.
 
-    It is compiled (at ``optimization``, e.g. ``"-O1"``) if not yet cached: announced on
-    :data:`announcements` as ``label`` (default: the functions' names) before and after,
-    and its seconds booked on every open :func:`compile_clock`.
+    It is compiled (at ``optimization``, e.g. ``"-O1"``) if not yet cached and its source
+    is estimated within ``budget`` bytes (:data:`FIRST_RUN_BYTES` for the default paths):
+    announced on :data:`announcements` as ``label`` (default: the functions' names) before
+    and after, and its seconds booked on every open :func:`compile_clock`.
 
     Raises
     ------
     CodegenError
-        If there is no compiler or compilation fails.
+        If there is no compiler, the source is beyond the budget or compilation fails.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
         out = _library(functions, Path(tmp), optimization)
         if out.is_file():
             return out
+        estimate = _estimated_bytes(functions)
+        if estimate > budget:
+            raise CodegenError(f"its generated code would be about {estimate / 1e6:.1f} MB, "
+                               f"more than the {budget / 1e6:.1f} MB a first run compiles "
+                               "(the -codegen path compiles it once)")
         what = label or ", ".join(fn.name() for fn in functions)
         announcements.info("compiling %s, once (cached for later runs) ...", what)
         tic = time.perf_counter()
@@ -300,7 +327,7 @@ def _compile(functions: tuple[ca.Function, ...], tmp: Path, out: Path,
 
 def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = False,
                        recipe: str | None = None, optimization: str = OPTIMIZATION,
-                       label: str | None = None
+                       label: str | None = None, budget: float = MAX_SOURCE_BYTES
                        ) -> tuple[tuple[ca.Function, ...], str | None]:
     """Plain ``functions`` loaded from their compiled library, or themselves and why not.
 
@@ -309,11 +336,13 @@ def compiled_functions(functions: tuple[ca.Function, ...], cached_only: bool = F
     build gives the functions unchanged and the reason. With a ``recipe`` (what the functions
     were built from, see :func:`recorded_functions`) the library found is recorded under it.
     ``optimization`` is the compiler's optimisation level (:data:`OPTIMIZATION`); ``label``
-    what a compilation announces (:func:`compiled_library`).
+    what a compilation announces and ``budget`` the largest source compiled
+    (:func:`compiled_library`).
     """
     try:
         lib = (cached_library(*functions, optimization=optimization) if cached_only
-               else compiled_library(*functions, optimization=optimization, label=label))
+               else compiled_library(*functions, optimization=optimization, label=label,
+                                     budget=budget))
     except CodegenError as err:
         return functions, str(err)
     if lib is None:

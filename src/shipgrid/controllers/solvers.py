@@ -32,7 +32,13 @@ import numpy as np
 
 from ..arrays import FloatArray
 from ..errors import ConfigError
-from .codegen import CodegenError, compiled_library, recorded_functions
+from .codegen import (
+    FIRST_RUN_BYTES,
+    MAX_SOURCE_BYTES,
+    CodegenError,
+    compiled_library,
+    recorded_functions,
+)
 from .evaluation import BufferedFunction, OCPSolver, Solution
 from .rti import Preparation, SymbolicCondensing, objective_function, symbolic_recipe
 from .settings import Condensing, NMPCSettings
@@ -333,6 +339,9 @@ class GaussNewtonSQP(SolverStrategy):
     bounds_first
         Try the certified bounds-only QP (DAQP) before qpOASES
         (:func:`~.feedback.bounds_feedback_function`); False: qpOASES on every QP.
+    budget
+        With ``compiled``: the largest generated source of the condensing compiled (bytes);
+        beyond, the condensing runs in CasADi's virtual machine and the record says why.
     """
 
     max_iter: int = 20
@@ -341,6 +350,7 @@ class GaussNewtonSQP(SolverStrategy):
     cached_only: bool = False
     condensing: Condensing = Condensing.AUTO
     bounds_first: bool = True
+    budget: float = MAX_SOURCE_BYTES
     options: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     @property
@@ -377,7 +387,7 @@ class GaussNewtonSQP(SolverStrategy):
                            tol=self.tol, cached_only=self.cached_only,
                            bounds_first=self.bounds_first, recipe=recipe,
                            compiled=None if loaded is None or bounds is None
-                           else (loaded[1], bounds[0]))
+                           else (loaded[1], bounds[0]), budget=self.budget)
         used = self.name if sqp.compiled or not self.compiled else replace(
             self, compiled=False).name
         fallback = sqp.fallback
@@ -392,12 +402,16 @@ RTI = GaussNewtonSQP(max_iter=1)
 AUTO_SQP = GaussNewtonSQP(compiled=True, cached_only=True)
 """The converged SQP as ``auto`` runs it on the symbolic condensing: compiled where its build
 is cached (its one function of the whole horizon takes seconds to a minute to compile)."""
-AUTO_STRUCTURED_SQP = GaussNewtonSQP(compiled=True, condensing=Condensing.STRUCTURED)
+AUTO_STRUCTURED_SQP = GaussNewtonSQP(compiled=True, condensing=Condensing.STRUCTURED,
+                                     budget=FIRST_RUN_BYTES)
 """The converged SQP as ``auto`` runs it on the structured condensing (a network): its stage
-function, objective and bounds-only feedback compiled on the first run too. They are small
-(compiled in seconds, where the symbolic condensing takes up to a minute; announced, booked
-under ``compile`` and cached by their recipe), and the stage function in CasADi's virtual
-machine costs several times the compiled one at every preparation (benchmarks/RESULTS.md)."""
+function, objective and bounds-only feedback compiled on the first run too, where their
+source is within :data:`~.codegen.FIRST_RUN_BYTES` (a zone's problem, two-zone: compiled in
+seconds; announced, booked under ``compile`` and cached by their recipe), since the stage
+function in CasADi's virtual machine costs several times the compiled one at every
+preparation (benchmarks/RESULTS.md). A larger one (four-zone as one problem, 1.1 MB and
+6–11 s; a 16-bus ship, 4 MB and half a minute) runs in the virtual machine unless a
+``-codegen`` run has cached it, and the record says so."""
 LINEAR_STRATEGY = Fatrop(compiled=True)
 """The path whose cost grows linearly in the horizon (a Riccati recursion over the stages),
 which ``auto`` picks for the larger problems."""

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..arrays import FloatArray
-from .codegen import compiled_functions
+from .codegen import MAX_SOURCE_BYTES, compiled_functions
 from .evaluation import BufferedFunction, Solution, quiet_stdout
 from .feedback import bounds_feedback_function, feedback_flops, full_feedback_function
 from .ocp import OCP
@@ -154,6 +154,10 @@ class CondensedSQP:
         The compiled objective and bounds-only feedback, loaded with the preparation's
         compiled build by their recipes (:func:`bounds_recipe`; the preparation already
         evaluates its compiled function): nothing is built or compiled.
+    budget
+        With ``codegen``: the largest generated source of the condensing compiled (bytes,
+        :func:`~.codegen.compiled_library`); beyond, it runs in CasADi's virtual machine
+        and :attr:`fallback` says why.
 
     Attributes
     ----------
@@ -169,7 +173,8 @@ class CondensedSQP:
                  codegen: bool, max_iter: int = 1, tol: float = 1e-6,
                  cached_only: bool = False, bounds_first: bool = True,
                  recipe: str | None = None,
-                 compiled: tuple[ca.Function, ca.Function] | None = None) -> None:
+                 compiled: tuple[ca.Function, ca.Function] | None = None,
+                 budget: float = MAX_SOURCE_BYTES) -> None:
         self.split = max_iter == 1
         if preparation.split != self.split:
             raise ValueError("the real-time iteration needs a split preparation, the converged "
@@ -190,7 +195,7 @@ class CondensedSQP:
             if codegen:
                 (function, c_objective), self.fallback = compiled_functions(
                     (preparation.function, objective), cached_only, recipe,
-                    label="the controller's condensing")
+                    label="the controller's condensing", budget=budget)
                 if self.fallback is None:
                     self.compiled = True
                     preparation.bind(function)
