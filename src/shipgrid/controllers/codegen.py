@@ -186,8 +186,10 @@ def _estimated_bytes(functions: tuple[ca.Function, ...]) -> float:
                                        if not fn.is_a("Nlpsol", True))
 
 
-def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
+def _checked_compiler(functions: tuple[ca.Function, ...]) -> tuple[str, float]:
     """The compiler, if there is one and the source of ``functions`` is not too large.
+
+    Returns the compiler and the source's estimated size (bytes, :func:`_estimated_bytes`).
 
     Raises
     ------
@@ -202,7 +204,7 @@ def _checked_compiler(functions: tuple[ca.Function, ...]) -> str:
     if estimate > 1.5 * MAX_SOURCE_BYTES:
         raise CodegenError(f"the generated code would be about {estimate / 1e6:.0f} MB (more "
                            f"than {MAX_SOURCE_BYTES / 1e6:.0f} MB)")
-    return cc
+    return cc, estimate
 
 
 def _write(functions: tuple[ca.Function, ...], tmp: Path) -> bytes:
@@ -233,20 +235,20 @@ def _digest(content: bytes, cc: str, optimization: str = OPTIMIZATION) -> str:
 
 
 def _library(functions: tuple[ca.Function, ...], tmp: Path,
-             optimization: str = OPTIMIZATION) -> Path:
+             optimization: str = OPTIMIZATION) -> tuple[Path, float]:
     """The cached library's path for ``functions`` (which may not exist yet).
 
     Named by the SHA-256 of what determines the generated C, the compiler, its flags and
     CasADi's version: for plain functions their serialization (every operation, sparsity and
     name; several times faster than writing the C), for an NLP solver the C of its oracle
-    functions (written into ``tmp``).
+    functions (written into ``tmp``). Returned with the source's estimated size (bytes).
     """
-    cc = _checked_compiler(functions)
+    cc, estimate = _checked_compiler(functions)
     if any(fn.is_a("Nlpsol", True) for fn in functions):
         content = b"c:" + _write(functions, tmp)
     else:
         content = b"s:" + "".join(fn.serialize() for fn in functions).encode()
-    return cache_dir() / f"nlp_{_digest(content, cc, optimization)}.so"
+    return cache_dir() / f"nlp_{_digest(content, cc, optimization)}.so", estimate
 
 
 def cached_library(*functions: ca.Function, optimization: str = OPTIMIZATION) -> Path | None:
@@ -260,7 +262,7 @@ def cached_library(*functions: ca.Function, optimization: str = OPTIMIZATION) ->
         If there is no compiler or the source is too large to be compiled.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _library(functions, Path(tmp), optimization)
+        out, _ = _library(functions, Path(tmp), optimization)
     return out if out.is_file() else None
 
 
@@ -279,10 +281,9 @@ def compiled_library(*functions: ca.Function, optimization: str = OPTIMIZATION,
         If there is no compiler, the source is beyond the budget or compilation fails.
     """
     with tempfile.TemporaryDirectory(prefix="shipgrid-cg-") as tmp:
-        out = _library(functions, Path(tmp), optimization)
+        out, estimate = _library(functions, Path(tmp), optimization)
         if out.is_file():
             return out
-        estimate = _estimated_bytes(functions)
         if estimate > budget:
             raise CodegenError(f"its generated code would be about {estimate / 1e6:.1f} MB, "
                                f"more than the {budget / 1e6:.1f} MB a first run compiles "

@@ -431,9 +431,9 @@ class Auto(SolverStrategy):
     compiled build is cached (``sqp-codegen`` built it once; :data:`AUTO_SQP`) and is never
     compiled by ``auto`` itself: compiling it takes seconds to a minute per configuration
     (benchmarks/RESULTS.md), so a first run stays uncompiled and its record says so. On the
-    structured condensing ``auto`` compiles its small functions on the first run too
-    (:data:`AUTO_STRUCTURED_SQP`). Both return the converged optimum (``shipgrid bench``
-    checks them against IPOPT).
+    structured condensing ``auto`` compiles its functions on the first run too where their
+    source is within :data:`~.codegen.FIRST_RUN_BYTES` (:data:`AUTO_STRUCTURED_SQP`). Both
+    return the converged optimum (``shipgrid bench`` checks them against IPOPT).
 
     Parameters
     ----------
@@ -497,8 +497,8 @@ class Auto(SolverStrategy):
 
 _NAMED: tuple[tuple[SolverStrategy, str], ...] = (
     (Auto(), f"sqp for condensed QPs of up to {AUTO_SQP_SIZE} variables, with ramp limits or "
-             "on a network (compiled on a network; elsewhere where sqp-codegen's build is "
-             "cached), else "
+             "on a network (compiled where sqp-codegen's build is cached, and on a network "
+             "on its first run too where the generated code is small), else "
              "fatrop-codegen (the default): the fastest converged path without a compile "
              "step of its own; the solver line says why"),
     (Ipopt(), "IPOPT (interior point, sparse LDLᵀ by MUMPS, exact Hessian), functions in "
