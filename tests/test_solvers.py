@@ -236,9 +236,10 @@ def test_a_default_path_does_not_compile_beyond_its_first_run_budget(tmp_path,
                                                                      monkeypatch) -> None:
     """``auto`` on a network compiles the structured condensing on a first run only while
     its source is within the budget: four-zone as one problem (≈ 1.1 MB, 6–11 s of
-    compile) runs in CasADi's virtual machine from an empty cache and the record says why,
-    with nothing compiled for the condensing; a -codegen run compiles it, and ``auto``
-    then loads that build."""
+    compile) runs in CasADi's virtual machine from an empty cache and the record says why;
+    its estimated source lies between the budget and the limit the -codegen paths keep.
+    (That ``auto`` loads a build a -codegen run cached is
+    ``test_auto_uses_the_cached_compiled_sqp``'s.)"""
     monkeypatch.setenv("SHIPGRID_CACHE", str(tmp_path))
     from shipgrid.scenario import four_zone_scenario
 
